@@ -1,0 +1,47 @@
+"""Mover velocity from the encoder, as the position loop sees it (never the plant's true v)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._checks import check_dt
+from .errors import AxisConfigError
+
+
+class EncoderVelocityEstimator:
+    """Backward difference of encoder positions through a first-order low-pass filter.
+
+    One encoder increment per sample is a velocity step of resolution/T_s (1 mm/s for 1 um at
+    1 kHz); the filter (cut-off ``cutoff_hz``) smooths it at the cost of a lag of about
+    1/(2 pi f_c).
+
+    Args:
+        n_axes: number of axes.
+        cutoff_hz: low-pass cut-off frequency, Hz.
+    """
+
+    def __init__(self, n_axes: int, cutoff_hz: float = 250.0) -> None:
+        if not (math.isfinite(cutoff_hz) and 1.0 <= cutoff_hz <= 1e5):
+            raise AxisConfigError(f'velocity cutoff_hz = {cutoff_hz!r} is outside [1, 100000]')
+        self.cutoff_hz = float(cutoff_hz)
+        self.velocity = np.zeros(n_axes)
+        self._last = np.zeros(n_axes)
+        self._started = False
+
+    def reset(self) -> None:
+        """Forget the history; the next sample gives zero velocity."""
+        self.velocity[:] = 0.0
+        self._started = False
+
+    def update(self, t: float, dt: float, position_m: np.ndarray) -> np.ndarray:
+        """Velocity estimate after the encoder sample ``position_m`` taken at ``t``, m/s."""
+        check_dt(dt)
+        if not self._started:
+            self._last[:] = position_m
+            self._started = True
+        raw = (position_m - self._last) / dt
+        alpha = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * dt)
+        self.velocity += alpha * (raw - self.velocity)
+        self._last[:] = position_m
+        return self.velocity

@@ -1,0 +1,64 @@
+"""PID position controller, the baseline the paper compares the SMC against (its Fig. 11).
+
+F = K_p e + K_i int(e) + K_d de/dt with e = r - y, the derivative taken on the estimated
+velocity error (no kick at reference steps), conditional-integration anti-windup at the
+thrust limit. Default gains place the three closed-loop poles of the nominal mover
+1/(M s^2 + B s) at s = -w: K_p = 3 M w^2, K_i = M w^3, K_d = 3 M w - B.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._checks import check_dt, per_axis
+
+
+@dataclass(frozen=True)
+class PidGains:
+    """PID tuning by pole placement: all three poles at -pole_radps (rad/s)."""
+
+    pole_radps: float = 70.0
+
+
+class PidController:
+    """PID for N axes, with the same interface as the sliding-mode controller.
+
+    Args:
+        nominal_mass_kg: per-axis nominal mover mass for the pole placement, kg.
+        nominal_friction_Nspm: per-axis nominal viscous friction, N*s/m.
+        force_limit_N: per-axis thrust limit, N.
+        gains: pole placement.
+    """
+
+    def __init__(self, nominal_mass_kg: np.ndarray, nominal_friction_Nspm: np.ndarray,
+                 force_limit_N: np.ndarray, gains: PidGains | None = None) -> None:
+        g = gains or PidGains()
+        n = int(np.size(nominal_mass_kg))
+        self.n_axes = n
+        mass = per_axis('nominal_mass_kg', nominal_mass_kg, n, 1e-3, 1e4)
+        friction = per_axis('nominal_friction_Nspm', nominal_friction_Nspm, n, 0.0, 1e5)
+        self.force_limit = per_axis('force_limit_N', force_limit_N, n, 1e-3, 1e6)
+        w = per_axis('pole_radps', g.pole_radps, n, 0.1, 1e4)
+        self.kp = 3.0 * mass * w * w
+        self.ki = mass * w ** 3
+        self.kd = np.maximum(3.0 * mass * w - friction, 0.0)
+        self.integral = np.zeros(n)
+        self.saturated = np.zeros(n, dtype=bool)
+
+    def reset(self) -> None:
+        """Forget the integral state."""
+        self.integral[:] = 0.0
+        self.saturated[:] = False
+
+    def update(self, t: float, dt: float, position_error_m: np.ndarray, velocity_error_mps: np.ndarray,
+               velocity_mps: np.ndarray, reference_accel_mps2: np.ndarray) -> np.ndarray:
+        """Thrust command, N (same arguments as :meth:`SlidingModeController.update`)."""
+        check_dt(dt)
+        e, de = -position_error_m, -velocity_error_mps
+        force = self.kp * e + self.ki * self.integral + self.kd * de
+        self.saturated = np.abs(force) > self.force_limit
+        # Integrate only while not saturated, or while the error would unwind the integral.
+        unwinding = np.sign(e) != np.sign(force)
+        self.integral += np.where(~self.saturated | unwinding, dt * e, 0.0)
+        return np.clip(force, -self.force_limit, self.force_limit)

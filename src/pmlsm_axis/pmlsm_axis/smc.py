@@ -1,0 +1,125 @@
+"""Integral sliding-mode position controller of the paper (Eqs. 6-10), vectorised over axes.
+
+Error state of axis i (positions from the encoder): x1 = y - r, x2 = v - dr/dt, with the
+nominal mover model M dv/dt = F - B v - F_L (Eq. 4). The target error dynamics are
+A + B K = [[0, 1], [-w^2, -2 zeta w]] (critically damped for zeta = 1). With C = [lambda, 1],
+the integral switching function of Eq. 7 is
+
+    s = C x(t) - z(t),   dz/dt = C (A + B K) x,   z(0) = C x(0)      (so s(0) = 0)
+
+and enforcing the variable exponential reaching law with boundary layer (Eqs. 8-10)
+
+    ds/dt = -eta s - (epsilon |X| + k / M) sat(s / sigma),   |X| = sqrt((lambda x1)^2 + x2^2)
+
+on the nominal model gives the thrust command
+
+    F = B v + M d2r/dt2 - M (w^2 x1 + 2 zeta w x2) - M eta s - (M epsilon |X| + k) sat(s / sigma).
+
+On the sliding surface the error obeys the target dynamics whatever the matched load; the
+integral state gives zero steady-state error to a constant load. Anti-windup: while the
+command exceeds the thrust limit, z is re-based so that |s| <= sigma, i.e. the controller
+restarts its reaching phase from where the saturated axis really is instead of accumulating
+an error it cannot act on.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._checks import check_dt, per_axis
+
+
+@dataclass(frozen=True)
+class SmcGains:
+    """Tuning of the sliding-mode controller (scalars apply to every axis).
+
+    Attributes:
+        natural_frequency_radps: w of the target error dynamics, rad/s.
+        damping: zeta of the target error dynamics (1 = critically damped).
+        surface_slope_per_s: lambda in C = [lambda, 1], 1/s.
+        reaching_rate_per_s: eta of the exponential reaching term, 1/s (eta > epsilon).
+        reaching_state_gain_per_s: epsilon of the state-dependent switching term, 1/s.
+        switching_force_N: k of the boundary-layer switching term (Eq. 9), N.
+        boundary_layer_mps: sigma, thickness of the boundary layer around s = 0, m/s.
+    """
+
+    natural_frequency_radps: float = 110.0
+    damping: float = 1.0
+    surface_slope_per_s: float = 60.0
+    reaching_rate_per_s: float = 120.0
+    reaching_state_gain_per_s: float = 20.0
+    switching_force_N: float = 10.0
+    boundary_layer_mps: float = 0.01
+
+
+class SlidingModeController:
+    """Integral SMC for N axes with nominal models (M_i, B_i) and thrust limits.
+
+    Args:
+        nominal_mass_kg: per-axis nominal mover mass used by the law, kg.
+        nominal_friction_Nspm: per-axis nominal viscous friction, N*s/m.
+        force_limit_N: per-axis largest thrust the drive can deliver, N.
+        gains: tuning; scalars or per-axis arrays are accepted field by field.
+    """
+
+    def __init__(self, nominal_mass_kg: np.ndarray, nominal_friction_Nspm: np.ndarray,
+                 force_limit_N: np.ndarray, gains: SmcGains | None = None) -> None:
+        g = gains or SmcGains()
+        n = int(np.size(nominal_mass_kg))
+        self.n_axes = n
+        self.mass = per_axis('nominal_mass_kg', nominal_mass_kg, n, 1e-3, 1e4)
+        self.friction = per_axis('nominal_friction_Nspm', nominal_friction_Nspm, n, 0.0, 1e5)
+        self.force_limit = per_axis('force_limit_N', force_limit_N, n, 1e-3, 1e6)
+        self.omega = per_axis('natural_frequency_radps', g.natural_frequency_radps, n, 0.1, 1e4)
+        self.zeta = per_axis('damping', g.damping, n, 0.1, 10.0)
+        self.lam = per_axis('surface_slope_per_s', g.surface_slope_per_s, n, 0.0, 1e5)
+        self.eta = per_axis('reaching_rate_per_s', g.reaching_rate_per_s, n, 0.0, 1e5)
+        self.eps = per_axis('reaching_state_gain_per_s', g.reaching_state_gain_per_s, n, 0.0, 1e5)
+        self.k_sw = per_axis('switching_force_N', g.switching_force_N, n, 0.0, 1e6)
+        self.sigma = per_axis('boundary_layer_mps', g.boundary_layer_mps, n, 1e-9, 1e3)
+        self.z = np.zeros(n)
+        self.surface = np.zeros(n)
+        self.saturated = np.zeros(n, dtype=bool)
+        self._started = False
+
+    def reset(self) -> None:
+        """Forget the integral state; the next update starts on the surface (s = 0)."""
+        self.z[:] = 0.0
+        self.surface[:] = 0.0
+        self.saturated[:] = False
+        self._started = False
+
+    def update(self, t: float, dt: float, position_error_m: np.ndarray, velocity_error_mps: np.ndarray,
+               velocity_mps: np.ndarray, reference_accel_mps2: np.ndarray) -> np.ndarray:
+        """Thrust command for this sample, N.
+
+        Args:
+            t: sample time, s (unused by the law; kept for the common controller interface).
+            dt: time since the previous sample, s.
+            position_error_m: x1 = y - r per axis, m.
+            velocity_error_mps: x2 = v - dr/dt per axis, m/s.
+            velocity_mps: estimated mover velocity per axis (friction feed-forward), m/s.
+            reference_accel_mps2: d2r/dt2 per axis (inertia feed-forward), m/s^2.
+        """
+        check_dt(dt)
+        x1, x2 = position_error_m, velocity_error_mps
+        cx = self.lam * x1 + x2
+        if not self._started:
+            self.z[:] = cx
+            self._started = True
+        s = cx - self.z
+        target = self.omega * self.omega * x1 + 2.0 * self.zeta * self.omega * x2
+        norm_x = np.sqrt((self.lam * x1) ** 2 + x2 * x2)
+        switching = np.clip(s / self.sigma, -1.0, 1.0)
+        force = (self.friction * velocity_mps + self.mass * reference_accel_mps2 - self.mass * target
+                 - self.mass * self.eta * s - (self.mass * self.eps * norm_x + self.k_sw) * switching)
+        self.saturated = np.abs(force) > self.force_limit
+        # z integrates C (A + B K) x = lambda x2 - (w^2 x1 + 2 zeta w x2).
+        self.z += dt * (self.lam * x2 - target)
+        if self.saturated.any():
+            s_new = cx - self.z
+            bounded = np.clip(s_new, -self.sigma, self.sigma)
+            self.z = np.where(self.saturated, cx - bounded, self.z)
+        self.surface = s
+        return np.clip(force, -self.force_limit, self.force_limit)

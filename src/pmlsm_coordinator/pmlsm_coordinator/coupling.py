@@ -1,0 +1,181 @@
+"""Tracking and synergistic errors of N axes in a ring, and the per-axis compensation.
+
+Errors (Eq. 19, any N >= 2): e_i = r - y_i and E_i = e_i - e_(i+1), with axis N+1 = axis 1
+(N = 3 gives the paper's E12, E23, E31).
+
+Compensation. Axis i's position law drives the *coupled* error e_i + c_i to zero, i.e. it
+tracks r + c_i (see :mod:`pmlsm_axis.axis`). Strategies:
+
+* ``parallel``: c_i = 0; every axis follows r on its own.
+* ``master-slave``: axis 1 follows r, every other axis follows the master's measured
+  position: c_1 = 0, c_i = y_1 - r = -e_1.
+* ``acc`` (fixed-gain adjacent cross coupling): one PID per synergistic error,
+  P(E) = K_p E + K_i int(E) dt + K_d dE/dt (derivative low-pass filtered), and
+  c_i = g_i (P(E_i) - P(E_(i-1))): an axis that lags both neighbours (e_i larger) is pushed
+  on, one that leads is held back; g_i = 1.
+* ``vgacc`` (variable-gain ACC): the same with g_i from the Mamdani schedule of
+  :mod:`.fuzzy`, fed with |e_i| and the identified M_i, B_i (the axis's nominal values until
+  its estimate is marked converged).
+
+The coordinator sees the encoder positions of sample k and its compensation acts from sample
+k + 1 on (one sample late), so the axes never wait for it; the engine models the same delay.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import CoordinatorConfigError
+from .fuzzy import FuzzyScheduleConfig, MamdaniGainSchedule
+
+STRATEGIES = ('parallel', 'master-slave', 'acc', 'vgacc')
+
+
+def tracking_errors(reference_m: float | np.ndarray, position_m: np.ndarray) -> np.ndarray:
+    """e_i = r - y_i, m."""
+    return reference_m - position_m
+
+
+def synergistic_errors(errors_m: np.ndarray) -> np.ndarray:
+    """E_i = e_i - e_(i+1) around the ring (last axis coupled to the first), m."""
+    return errors_m - np.roll(errors_m, -1, axis=-1)
+
+
+@dataclass(frozen=True)
+class CouplingPid:
+    """PID on each synergistic error: K_p (m/m), K_i (1/s), K_d (s), derivative filter (Hz),
+    and a bound on |c_i| (m) so a stuck axis cannot drag the others without limit."""
+
+    kp: float = 0.5
+    ki: float = 20.0
+    kd: float = 0.0
+    derivative_cutoff_hz: float = 100.0
+    max_compensation_m: float = 2e-3
+
+    def __post_init__(self) -> None:
+        for name in ('kp', 'ki', 'kd'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.0 <= value <= 1e6):
+                raise CoordinatorConfigError(f'coupling.{name} = {value!r} is outside the allowed range [0, 1e6]')
+        if not (math.isfinite(self.derivative_cutoff_hz) and 0.1 <= self.derivative_cutoff_hz <= 1e5):
+            raise CoordinatorConfigError(
+                f'coupling.derivative_cutoff_hz = {self.derivative_cutoff_hz!r} is outside [0.1, 100000]')
+        if not (math.isfinite(self.max_compensation_m) and 0.0 < self.max_compensation_m <= 1.0):
+            raise CoordinatorConfigError(
+                f'coupling.max_compensation_m = {self.max_compensation_m!r} is outside (0, 1]')
+
+
+@dataclass(frozen=True)
+class CoordinatorConfig:
+    """Strategy and tuning of the coordinator.
+
+    Attributes:
+        strategy: one of ``parallel``, ``master-slave``, ``acc``, ``vgacc``.
+        coupling: the PID on the synergistic errors (``acc`` and ``vgacc``).
+        fuzzy: the gain schedule (``vgacc``).
+    """
+
+    strategy: str = 'vgacc'
+    coupling: CouplingPid = field(default_factory=CouplingPid)
+    fuzzy: FuzzyScheduleConfig = field(default_factory=FuzzyScheduleConfig)
+
+    def __post_init__(self) -> None:
+        if self.strategy not in STRATEGIES:
+            raise CoordinatorConfigError(f'strategy = {self.strategy!r}; allowed: {", ".join(STRATEGIES)}')
+
+
+class Coordinator:
+    """Per-axis compensation c_i (m) of N >= 2 axes in a ring.
+
+    Args:
+        config: strategy and tuning.
+        nominal_mass_kg, nominal_friction_Nspm: per-axis nominal values, used by the fuzzy
+            schedule until an axis's estimate is converged, and whose means are the schedule's
+            reference mass and friction.
+    """
+
+    def __init__(self, config: CoordinatorConfig, nominal_mass_kg: np.ndarray,
+                 nominal_friction_Nspm: np.ndarray) -> None:
+        self.nominal_mass = np.asarray(nominal_mass_kg, dtype=float).copy()
+        self.nominal_friction = np.asarray(nominal_friction_Nspm, dtype=float).copy()
+        n = self.nominal_mass.size
+        if n < 2 or self.nominal_friction.shape != (n,):
+            raise CoordinatorConfigError(f'axes: need N >= 2 axes with one mass and friction each, got {n}')
+        self.n_axes = n
+        self.config = config
+        self.schedule = MamdaniGainSchedule(config.fuzzy)
+        self.mass_ref = np.full(n, self.nominal_mass.mean())
+        self.friction_ref = np.full(n, self.nominal_friction.mean())
+        self.integral = np.zeros(n)        # int E_i dt, m*s
+        self.derivative = np.zeros(n)      # filtered dE_i/dt, m/s
+        self._last_sync = np.zeros(n)
+        self._started = False
+        self.gains = np.ones(n)
+        self.compensation = np.zeros(n)
+        self.errors = np.zeros(n)
+        self.synergistic = np.zeros(n)
+
+    def reset(self) -> None:
+        """Forget the PID states; compensation back to zero."""
+        self.integral[:] = 0.0
+        self.derivative[:] = 0.0
+        self._started = False
+        self.compensation[:] = 0.0
+        self.gains[:] = 1.0
+
+    def update(self, t: float, dt: float, reference_m: float, position_m: np.ndarray,
+               mass_kg: np.ndarray | None = None, friction_Nspm: np.ndarray | None = None,
+               converged: np.ndarray | None = None) -> np.ndarray:
+        """Compensation for the next sample from the encoder positions of this one, m.
+
+        Args:
+            t: sample time, s.
+            dt: time since the previous sample, s.
+            reference_m: r at this sample, m.
+            position_m: encoder positions y_i at this sample, m.
+            mass_kg, friction_Nspm: identified M_i, B_i (``vgacc``), kg and N*s/m.
+            converged: which identified values may be used; others fall back to nominal.
+        """
+        if not (math.isfinite(dt) and dt > 0):
+            raise CoordinatorConfigError(f'dt = {dt!r} must be a finite time > 0 s')
+        e = tracking_errors(reference_m, position_m)
+        sync = synergistic_errors(e)
+        self.errors, self.synergistic = e, sync
+        strategy = self.config.strategy
+        if strategy == 'parallel':
+            self.compensation = np.zeros(self.n_axes)
+            return self.compensation
+        if strategy == 'master-slave':
+            comp = np.full(self.n_axes, -e[0])
+            comp[0] = 0.0
+            self.compensation = comp
+            return comp
+        pid = self.config.coupling
+        if not self._started:
+            self._last_sync[:] = sync
+            self._started = True
+        alpha = 1.0 - math.exp(-2.0 * math.pi * pid.derivative_cutoff_hz * dt)
+        self.derivative += alpha * ((sync - self._last_sync) / dt - self.derivative)
+        self._last_sync[:] = sync
+        self.integral += dt * sync
+        per_error = pid.kp * sync + pid.ki * self.integral + pid.kd * self.derivative
+        coupled = per_error - np.roll(per_error, 1)       # P(E_i) - P(E_(i-1))
+        if strategy == 'vgacc':
+            mass, friction = self.nominal_mass, self.nominal_friction
+            if mass_kg is not None and converged is not None:
+                use = np.asarray(converged, dtype=bool) & np.isfinite(mass_kg) & np.isfinite(friction_Nspm)
+                mass = np.where(use, mass_kg, mass)
+                friction = np.where(use, friction_Nspm, friction)
+            inputs = self.schedule.normalise(e, mass, friction, self.mass_ref, self.friction_ref)
+            self.gains = self.schedule.gain(inputs)
+        else:
+            self.gains = np.ones(self.n_axes)
+        limit = pid.max_compensation_m
+        self.compensation = np.clip(self.gains * coupled, -limit, limit)
+        # Anti-windup: stop integrating while the compensation is at its bound.
+        at_bound = np.abs(self.gains * coupled) > limit
+        if at_bound.any():
+            self.integral -= dt * np.where(at_bound | np.roll(at_bound, -1), sync, 0.0)
+        return self.compensation

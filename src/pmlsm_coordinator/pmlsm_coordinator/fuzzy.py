@@ -1,0 +1,127 @@
+"""The paper's Mamdani fuzzy gain schedule (section 3.2, Figs. 4-5, Eq. 20), over N axes.
+
+Inputs per axis, each normalised to the universe [-1, 1]:
+
+* ``error``: distance to the reference, |e_i| / error_scale mapped to [-1, 1]
+  (-1: on the reference, +1: at least error_scale away);
+* ``mass``: (M_i - M_ref) / (span * M_ref), clipped (-1: light, +1: heavy);
+* ``friction``: (B_i - B_ref) / (span * B_ref), clipped (-1: low, +1: high).
+
+Three triangular sets on every universe (Fig. 5): NB = (-1, -1, 0), Z0 = (-1, 0, 1),
+PB = (0, 1, 1). The paper states its three rules for the "small" case only; each is
+completed over its input's three sets here, so that every input value fires some rule:
+
+1. near the reference the gain is smaller: error NB -> NB, Z0 -> Z0, PB -> PB;
+2. a smaller mass gets a bigger gain: mass NB -> PB, Z0 -> Z0, PB -> NB;
+3. a smaller friction raises the gain a little: friction NB -> Z0, Z0 -> Z0, PB -> NB.
+
+Mamdani inference: each rule clips its output set at its firing degree (min), the clipped
+sets are combined by max, and the crisp output is the centre of gravity (Eq. 20) of that
+aggregate, computed exactly for its piecewise-linear interpolation on a uniform grid of the
+output universe (the same rule as scikit-fuzzy's ``centroid``). The output v0 lies in
+[-2/3, 2/3] (the centroids of NB and PB alone); it maps linearly onto
+[gain_min, gain_max], so v0 = 0 gives their midpoint.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import CoordinatorConfigError
+
+SETS = ('NB', 'Z0', 'PB')
+#: For each input, the output set each of its input sets (NB, Z0, PB) concludes.
+RULES: dict[str, tuple[str, str, str]] = {
+    'error': ('NB', 'Z0', 'PB'),
+    'mass': ('PB', 'Z0', 'NB'),
+    'friction': ('Z0', 'Z0', 'NB'),
+}
+OUTPUT_RANGE = (-2.0 / 3.0, 2.0 / 3.0)
+
+
+def triangle_memberships(x: np.ndarray) -> np.ndarray:
+    """Degrees of NB, Z0, PB for values on [-1, 1]; shape x.shape + (3,)."""
+    x = np.clip(x, -1.0, 1.0)
+    return np.stack([np.clip(-x, 0.0, 1.0), 1.0 - np.abs(x), np.clip(x, 0.0, 1.0)], axis=-1)
+
+
+@dataclass(frozen=True)
+class FuzzyScheduleConfig:
+    """Scaling of the schedule's inputs and output.
+
+    Attributes:
+        error_scale_m: |e| at and beyond which the error is "far" (+1), m.
+        mass_span: relative mass deviation that maps to +-1 (0.3 = +-30 %).
+        friction_span: relative friction deviation that maps to +-1.
+        gain_min, gain_max: coupling gain multipliers at the output's extremes.
+        resolution: points of the output universe grid for the centroid.
+    """
+
+    error_scale_m: float = 1e-3
+    mass_span: float = 0.3
+    friction_span: float = 0.5
+    gain_min: float = 0.5
+    gain_max: float = 2.5
+    resolution: int = 201
+
+    def __post_init__(self) -> None:
+        for name in ('error_scale_m', 'mass_span', 'friction_span'):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise CoordinatorConfigError(f'fuzzy.{name} = {value!r} must be > 0')
+        if not (np.isfinite(self.gain_min) and np.isfinite(self.gain_max) and 0 <= self.gain_min <= self.gain_max):
+            raise CoordinatorConfigError(
+                f'fuzzy.gain_min = {self.gain_min!r}, gain_max = {self.gain_max!r}: need 0 <= gain_min <= gain_max')
+        if not (isinstance(self.resolution, int) and 11 <= self.resolution <= 100_001):
+            raise CoordinatorConfigError(f'fuzzy.resolution = {self.resolution!r} is outside [11, 100001]')
+
+
+class MamdaniGainSchedule:
+    """Gain multiplier per axis from (error, mass, friction) by the rules above."""
+
+    def __init__(self, config: FuzzyScheduleConfig | None = None) -> None:
+        self.config = cfg = config or FuzzyScheduleConfig()
+        self.universe = np.linspace(-1.0, 1.0, cfg.resolution)
+        self._output_sets = triangle_memberships(self.universe).T          # (3, R)
+        index = {name: i for i, name in enumerate(SETS)}
+        # conclusion[input][input_set] -> output set index
+        self._conclusion = np.array([[index[c] for c in RULES[k]] for k in ('error', 'mass', 'friction')])
+        h = self.universe[1] - self.universe[0]
+        x0, x1 = self.universe[:-1], self.universe[1:]
+        self._area_w = np.full(cfg.resolution, h)                            # trapezoid weights
+        self._area_w[[0, -1]] = h / 2.0
+        # Exact moment of the piecewise-linear interpolant: per segment h/6 [y0 (2x0 + x1) + y1 (x0 + 2x1)].
+        moment = np.zeros(cfg.resolution)
+        moment[:-1] += h / 6.0 * (2 * x0 + x1)
+        moment[1:] += h / 6.0 * (x0 + 2 * x1)
+        self._moment_w = moment
+
+    def normalise(self, error_m: np.ndarray, mass_kg: np.ndarray, friction_Nspm: np.ndarray,
+                  mass_ref_kg: np.ndarray, friction_ref_Nspm: np.ndarray) -> np.ndarray:
+        """The three normalised inputs, shape (N, 3), each in [-1, 1]."""
+        cfg = self.config
+        n_e = 2.0 * np.minimum(np.abs(error_m) / cfg.error_scale_m, 1.0) - 1.0
+        n_m = np.clip((mass_kg - mass_ref_kg) / (cfg.mass_span * mass_ref_kg), -1.0, 1.0)
+        n_b = np.clip((friction_Nspm - friction_ref_Nspm) / (cfg.friction_span * friction_ref_Nspm), -1.0, 1.0)
+        return np.stack([n_e, n_m, n_b], axis=-1)
+
+    def infer(self, inputs: np.ndarray) -> np.ndarray:
+        """Crisp output v0 in [-2/3, 2/3] per axis from normalised inputs of shape (N, 3)."""
+        degrees = triangle_memberships(inputs)                               # (N, 3 inputs, 3 sets)
+        n = degrees.shape[0]
+        levels = np.zeros((n, 3))
+        for k in range(3):                                                   # max over rules per output set
+            for j in range(3):
+                out = self._conclusion[k, j]
+                levels[:, out] = np.maximum(levels[:, out], degrees[:, k, j])
+        aggregate = np.max(np.minimum(levels[:, :, None], self._output_sets[None]), axis=1)   # (N, R)
+        area = aggregate @ self._area_w
+        return (aggregate @ self._moment_w) / area
+
+    def gain(self, inputs: np.ndarray) -> np.ndarray:
+        """Coupling gain multiplier per axis, in [gain_min, gain_max]."""
+        cfg = self.config
+        lo, hi = OUTPUT_RANGE
+        frac = np.clip((self.infer(inputs) - lo) / (hi - lo), 0.0, 1.0)
+        return cfg.gain_min + frac * (cfg.gain_max - cfg.gain_min)

@@ -1,0 +1,117 @@
+"""Position references for all axes: the paper's square wave, a step, a smooth profile.
+
+Each reference gives r(t), dr/dt and d2r/dt2 (m, m/s, m/s^2) and the list of its
+*segments*: the intervals over which it heads for one constant target, which the metrics
+use to find steady state, overshoot and settling.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .errors import CoordinatorConfigError
+
+
+@dataclass(frozen=True)
+class Segment:
+    """The reference heads for ``target_m`` from ``start_s`` to ``end_s`` (s); the move
+    towards it starts at ``start_s`` from ``from_m``."""
+
+    start_s: float
+    end_s: float
+    from_m: float
+    target_m: float
+
+
+def _check(name: str, value: float, low: float, high: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and low <= value <= high):
+        raise CoordinatorConfigError(f'reference.{name} = {value!r} is outside the allowed range [{low}, {high}]')
+
+
+class SquareWave:
+    """r = +A for the first half of each period, -A for the second (the paper: 0.2 Hz, 30 mm).
+
+    The axes start at 0, so the first step is A and every later one 2 A.
+    """
+
+    kind = 'square'
+
+    def __init__(self, amplitude_m: float = 0.03, frequency_hz: float = 0.2) -> None:
+        _check('amplitude_m', amplitude_m, 1e-6, 10.0)
+        _check('frequency_hz', frequency_hz, 1e-3, 100.0)
+        self.amplitude_m, self.frequency_hz = float(amplitude_m), float(frequency_hz)
+        self.half_period_s = 0.5 / self.frequency_hz
+
+    def target(self, t: float) -> float:
+        half = math.floor(t / self.half_period_s + 1e-9)
+        return self.amplitude_m if half % 2 == 0 else -self.amplitude_m
+
+    def sample(self, t: float) -> tuple[float, float, float]:
+        """(r m, dr/dt m/s, d2r/dt2 m/s^2) at t s."""
+        return self.target(t), 0.0, 0.0
+
+    def segments(self, duration_s: float) -> list[Segment]:
+        out, start, previous = [], 0.0, 0.0
+        while start < duration_s - 1e-9:
+            end = min(start + self.half_period_s, duration_s)
+            target = self.target(start)
+            out.append(Segment(start, end, previous, target))
+            previous, start = target, start + self.half_period_s
+        return out
+
+
+class Step:
+    """r = 0 before ``time_s``, ``amplitude_m`` from then on."""
+
+    kind = 'step'
+
+    def __init__(self, amplitude_m: float = 0.03, time_s: float = 0.0) -> None:
+        _check('amplitude_m', amplitude_m, -10.0, 10.0)
+        _check('time_s', time_s, 0.0, 1e6)
+        self.amplitude_m, self.time_s = float(amplitude_m), float(time_s)
+
+    def sample(self, t: float) -> tuple[float, float, float]:
+        return (self.amplitude_m if t >= self.time_s - 1e-12 else 0.0), 0.0, 0.0
+
+    def segments(self, duration_s: float) -> list[Segment]:
+        out = [] if self.time_s <= 0 else [Segment(0.0, min(self.time_s, duration_s), 0.0, 0.0)]
+        if self.time_s < duration_s:
+            out.append(Segment(self.time_s, duration_s, 0.0, self.amplitude_m))
+        return out
+
+
+class PointToPoint:
+    """The square wave's targets reached by minimum-jerk moves of ``move_time_s``.
+
+    Each move follows r = r0 + (r1 - r0)(10 u^3 - 15 u^4 + 6 u^5), u = (t - t0) / move_time,
+    so velocity and acceleration are continuous and the loops need not saturate.
+    """
+
+    kind = 'p2p'
+
+    def __init__(self, amplitude_m: float = 0.03, frequency_hz: float = 0.2, move_time_s: float = 0.2) -> None:
+        self._square = SquareWave(amplitude_m, frequency_hz)
+        _check('move_time_s', move_time_s, 1e-3, self._square.half_period_s)
+        self.move_time_s = float(move_time_s)
+
+    def sample(self, t: float) -> tuple[float, float, float]:
+        sq = self._square
+        half = math.floor(t / sq.half_period_s + 1e-9)
+        r1 = sq.target(t)
+        r0 = 0.0 if half == 0 else -r1
+        u = (t - half * sq.half_period_s) / self.move_time_s
+        if u >= 1.0:
+            return r1, 0.0, 0.0
+        u = max(u, 0.0)
+        d, tm = r1 - r0, self.move_time_s
+        pos = r0 + d * (10 * u**3 - 15 * u**4 + 6 * u**5)
+        vel = d * (30 * u**2 - 60 * u**3 + 30 * u**4) / tm
+        acc = d * (60 * u - 180 * u**2 + 120 * u**3) / tm**2
+        return pos, vel, acc
+
+    def segments(self, duration_s: float) -> list[Segment]:
+        return self._square.segments(duration_s)
+
+
+Reference = SquareWave | Step | PointToPoint
+REFERENCE_KINDS = {'square': SquareWave, 'step': Step, 'p2p': PointToPoint}

@@ -1,0 +1,7 @@
+"""Online identification of each mover: recursive least squares and the exact ZOH map.
+
+Pure numpy modules (no rclpy): :mod:`.rls` (Eq. 14 with forgetting factor, vectorised over
+axes), :mod:`.zoh` (exact map between the ARX coefficients (a1, a2, b0, b1) and the mover's
+mass M, viscous friction B and any stiffness K), :mod:`.identifier` (the online identifier of
+N axes: well-conditioned regression, excitation guard, termination by Eq. 16).
+"""

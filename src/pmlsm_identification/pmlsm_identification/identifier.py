@@ -1,0 +1,217 @@
+"""Online identification of N movers: ARX by RLS, mapped to mass M and friction B.
+
+Regression. Eq. 11 with the sampled plant's unit delay, y_k + a1 y_(k-1) + a2 y_(k-2) =
+b0 F_(k-1) + b1 F_(k-2), is badly conditioned as it stands: both poles sit next to z = 1,
+so y_(k-1) and y_(k-2) are almost the same column, and positions (~1e-2 m) and thrusts
+(~1e2 N) differ by four orders of magnitude. An exact linear change of coordinates fixes
+both without changing the model:
+
+    (y_k - y_(k-1)) / Y = -(1 + a1 + a2) y_(k-1) / Y + a2 (y_(k-1) - y_(k-2)) / Y
+                          + (b0 F/Y) F_(k-1) / F + (b1 F/Y) F_(k-2) / F
+
+with position scale Y (m) and force scale F (N). RLS (Eq. 14) runs on these coordinates;
+(a1, a2, b0, b1) follow exactly and :func:`~.zoh.physical_from_arx` turns them into
+(M, B, K). theta(0) = 0 in the paper's coordinates (Eq. 15).
+
+Excitation. A square-wave reference leaves the axes standing still for most of each half
+period; forgetting then inflates P in every direction (wind-up) and the next step throws the
+estimates about. Samples are used only while the mover moves by at least ``min_step_m`` per
+sample; otherwise nothing is updated or forgotten. trace(P) is bounded as a second guard.
+
+Termination (Eq. 16). An axis is marked converged and frozen once the relative change of
+every coefficient stays below ``termination_tolerance`` for ``termination_samples``
+consecutive updates. A frozen axis keeps checking its a-priori prediction error; if it
+exceeds ``rearm_error_m`` for ``rearm_samples`` consecutive moving samples (the plant has
+changed: a payload, a spring), it re-arms: P = r I and estimation resumes.
+
+Estimates stay physical: (M, B) are published only from coefficients that map to M > 0,
+B > 0 within ``mass_bounds_kg`` and ``friction_bounds_Nspm``; otherwise the last good
+values are kept.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import IdentificationConfigError
+from .rls import RecursiveLeastSquares
+from .zoh import physical_from_arx
+
+
+@dataclass(frozen=True)
+class IdentifierConfig:
+    """Settings of the online identifier (SI units).
+
+    Attributes:
+        sample_time_s: T_s of the ARX model, s.
+        forgetting: RLS forgetting factor lambda (the paper: 0.999).
+        initial_covariance: r in P(0) = r I, in the scaled coordinates.
+        max_covariance_trace: bound on trace(P), scaled coordinates.
+        position_scale_m: Y, m.
+        force_scale_N: F, N.
+        min_step_m: smallest |y_(k-1) - y_(k-2)| for a sample to be used, m.
+        termination_tolerance: xi of Eq. 16.
+        termination_samples: consecutive updates below xi before freezing.
+        rearm_error_m: a-priori one-step prediction error that re-arms a frozen axis, m.
+        rearm_samples: consecutive moving samples above it before re-arming.
+        mass_bounds_kg: physically plausible mass range, kg.
+        friction_bounds_Nspm: physically plausible viscous friction range, N*s/m.
+    """
+
+    sample_time_s: float = 1e-3
+    forgetting: float = 0.999
+    initial_covariance: float = 100.0
+    max_covariance_trace: float = 1e4
+    position_scale_m: float = 1e-3
+    force_scale_N: float = 1000.0
+    min_step_m: float = 5e-6
+    termination_tolerance: float = 1e-4
+    termination_samples: int = 100
+    rearm_error_m: float = 10e-6
+    rearm_samples: int = 10
+    mass_bounds_kg: tuple[float, float] = (0.1, 500.0)
+    friction_bounds_Nspm: tuple[float, float] = (0.01, 5000.0)
+
+    def __post_init__(self) -> None:
+        checks = {
+            'sample_time_s': (self.sample_time_s, 1e-5, 1.0),
+            'forgetting': (self.forgetting, 1e-6, 1.0),
+            'initial_covariance': (self.initial_covariance, 1e-12, 1e12),
+            'max_covariance_trace': (self.max_covariance_trace, 1e-12, math.inf),
+            'position_scale_m': (self.position_scale_m, 1e-12, 1e3),
+            'force_scale_N': (self.force_scale_N, 1e-9, 1e9),
+            'min_step_m': (self.min_step_m, 0.0, 1.0),
+            'termination_tolerance': (self.termination_tolerance, 0.0, 1.0),
+            'termination_samples': (self.termination_samples, 1, 10**9),
+            'rearm_error_m': (self.rearm_error_m, 0.0, 1.0),
+            'rearm_samples': (self.rearm_samples, 1, 10**9),
+        }
+        for name, (value, low, high) in checks.items():
+            if not (isinstance(value, (int, float)) and low <= value <= high):
+                raise IdentificationConfigError(f'{name} = {value!r} is outside the allowed range [{low}, {high}]')
+        for name, (low, high) in (('mass_bounds_kg', self.mass_bounds_kg),
+                                  ('friction_bounds_Nspm', self.friction_bounds_Nspm)):
+            if not (0 < low < high):
+                raise IdentificationConfigError(f'{name} = {(low, high)!r} must satisfy 0 < low < high')
+
+
+class MoverIdentifier:
+    """Identifies (a1, a2, b0, b1) and (M, B) of N movers from encoder positions and thrust.
+
+    Args:
+        n_axes: number of axes.
+        config: settings.
+        nominal_mass_kg, nominal_friction_Nspm: values reported until a first estimate
+            exists (never used as estimates by the coordinator: see ``converged``).
+    """
+
+    def __init__(self, n_axes: int, config: IdentifierConfig | None = None,
+                 nominal_mass_kg: np.ndarray | float = np.nan,
+                 nominal_friction_Nspm: np.ndarray | float = np.nan) -> None:
+        self.config = cfg = config or IdentifierConfig()
+        self.n_axes = n_axes
+        ys, fs = cfg.position_scale_m, cfg.force_scale_N
+        self._to_arx = np.array([ys / fs, ys / fs])
+        # theta(0) = 0 in (a1, a2, b0, b1) is [1 + 0 + 0, 0, 0, 0] in the scaled coordinates.
+        self.rls = RecursiveLeastSquares(n_axes, 4, cfg.forgetting, cfg.initial_covariance,
+                                         cfg.max_covariance_trace, theta0=np.array([1.0, 0.0, 0.0, 0.0]))
+        self.mass_kg = np.broadcast_to(np.asarray(nominal_mass_kg, dtype=float), (n_axes,)).copy()
+        self.friction_Nspm = np.broadcast_to(np.asarray(nominal_friction_Nspm, dtype=float), (n_axes,)).copy()
+        self.stiffness_Npm = np.zeros(n_axes)
+        self.has_estimate = np.zeros(n_axes, dtype=bool)
+        self.converged = np.zeros(n_axes, dtype=bool)
+        self.updates = np.zeros(n_axes, dtype=int)
+        self.rearms = np.zeros(n_axes, dtype=int)
+        self._quiet = np.zeros(n_axes, dtype=int)    # consecutive updates below xi
+        self._surprise = np.zeros(n_axes, dtype=int)  # consecutive large errors while frozen
+        self._y = np.zeros((2, n_axes))              # y_(k-1), y_(k-2)
+        self._force_prev = np.zeros(n_axes)          # F_(k-2)
+        self._samples = 0
+        self._phi = np.zeros((n_axes, 4))
+
+    @property
+    def arx(self) -> np.ndarray:
+        """Current (a1, a2, b0, b1) per axis, shape (N, 4)."""
+        th = self.rls.theta
+        out = np.empty_like(th)
+        out[:, 1] = th[:, 1]
+        out[:, 0] = th[:, 0] - 1.0 - th[:, 1]
+        out[:, 2:] = th[:, 2:] * self._to_arx
+        return out
+
+    def update(self, t: float, dt: float, position_m: np.ndarray, force_N: np.ndarray) -> np.ndarray:
+        """Take the sample y_k (encoder, m) and F_(k-1) (thrust command held since t - dt, N).
+
+        Returns the mask of axes whose estimates were updated.
+        """
+        cfg = self.config
+        if not (math.isfinite(dt) and abs(dt - cfg.sample_time_s) <= 1e-3 * cfg.sample_time_s):
+            raise IdentificationConfigError(f'dt = {dt!r} s differs from sample_time_s = {cfg.sample_time_s} s')
+        y = np.asarray(position_m, dtype=float)
+        force = np.asarray(force_N, dtype=float)
+        if y.shape != (self.n_axes,) or force.shape != (self.n_axes,) or not (
+                np.all(np.isfinite(y)) and np.all(np.isfinite(force))):
+            raise ValueError('position_m and force_N must be finite arrays of one value per axis')
+        ys, fs = cfg.position_scale_m, cfg.force_scale_N
+        y1, y2 = self._y
+        updated = np.zeros(self.n_axes, dtype=bool)
+        if self._samples >= 2:
+            phi = self._phi
+            phi[:, 0] = -y1 / ys
+            phi[:, 1] = (y1 - y2) / ys
+            phi[:, 2] = force / fs
+            phi[:, 3] = self._force_prev / fs
+            target = (y - y1) / ys
+            moving = np.abs(y1 - y2) >= cfg.min_step_m
+            learning = moving & ~self.converged
+            frozen_moving = moving & self.converged
+            if learning.any() or frozen_moving.any():
+                before = self.rls.theta.copy()
+                error = self.rls.update(phi, target, learning)
+                updated = learning
+                self._terminate(before, learning)
+                self._watch(error * ys, frozen_moving)
+                if updated.any():
+                    self._refresh_physical(updated)
+        self._y[1] = y1
+        self._y[0] = y
+        self._force_prev = force.copy()
+        self._samples += 1
+        return updated
+
+    def _terminate(self, before: np.ndarray, learning: np.ndarray) -> None:
+        """Eq. 16: freeze axes whose relative coefficient change stays below xi."""
+        cfg = self.config
+        change = np.abs(self.rls.theta - before) / np.maximum(np.abs(before), 1e-3)
+        calm = np.all(change < cfg.termination_tolerance, axis=1)
+        self.updates += learning
+        self._quiet = np.where(learning, np.where(calm, self._quiet + 1, 0), self._quiet)
+        newly = learning & (self._quiet >= cfg.termination_samples) & self.has_estimate
+        self.converged |= newly
+
+    def _watch(self, error_m: np.ndarray, frozen_moving: np.ndarray) -> None:
+        """Re-arm frozen axes whose model no longer predicts the motion."""
+        cfg = self.config
+        big = np.abs(error_m) > cfg.rearm_error_m
+        self._surprise = np.where(frozen_moving, np.where(big, self._surprise + 1, 0), self._surprise)
+        rearm = frozen_moving & (self._surprise >= cfg.rearm_samples)
+        if rearm.any():
+            self.converged &= ~rearm
+            self.rearms += rearm
+            self._quiet[rearm] = 0
+            self._surprise[rearm] = 0
+            self.rls.restart_covariance(rearm)
+
+    def _refresh_physical(self, rows: np.ndarray) -> None:
+        cfg = self.config
+        mass, friction, stiffness, valid = physical_from_arx(self.arx, cfg.sample_time_s)
+        lo_m, hi_m = cfg.mass_bounds_kg
+        lo_b, hi_b = cfg.friction_bounds_Nspm
+        with np.errstate(invalid='ignore'):
+            ok = rows & valid & (mass >= lo_m) & (mass <= hi_m) & (friction >= lo_b) & (friction <= hi_b)
+        self.mass_kg = np.where(ok, mass, self.mass_kg)
+        self.friction_Nspm = np.where(ok, friction, self.friction_Nspm)
+        self.stiffness_Npm = np.where(ok, stiffness, self.stiffness_Npm)
+        self.has_estimate |= ok

@@ -1,0 +1,1 @@
+"""pmlsm_msgs_py."""

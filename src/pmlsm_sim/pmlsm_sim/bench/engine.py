@@ -1,0 +1,171 @@
+"""In-process engine: every pure piece of the bench in one loop, no middleware.
+
+It runs exactly the timing of the ROS graph, so it is both the fast tool for sweeps and the
+oracle the graph is checked against. At sample k (t_k = k T_s):
+
+1. the drives sample the encoders: y_k (and the currents);
+2. the coordinator takes y_k, r_k and the identifier's estimates *of sample k-1*, and
+   computes the compensation c_(k+1) for the next sample (it acts one sample late, so the
+   axes never wait for it);
+3. the identifier takes y_k and the thrust command F_(k-1) held since t_(k-1);
+4. each axis takes y_k, r_k (and its derivatives) and c_k, and sends i_q*_k;
+5. the drives hold i_q*_k over [t_k, t_(k+1)) with their 20 kHz current loops, under the
+   load force of sample k: the state moves to sample k+1.
+
+Step 4 acts on the sample it answers without delay (the controller is assumed to compute
+within the sample, as RT-LAB does within its 1 ms); steps 2-3 run beside step 4.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pmlsm_axis.axis import AxisConfig, AxisController
+from pmlsm_coordinator.coupling import CoordinatorConfig, Coordinator
+from pmlsm_coordinator.metrics import axis_metrics
+from pmlsm_identification.identifier import MoverIdentifier
+
+from ..encoder import IncrementalEncoder
+from ..loads import LoadSchedule
+from ..plant import DrivePlant
+from .scenario import Scenario
+
+
+@dataclass
+class Trace:
+    """Every sample of a run (SI units), shape (T,) or (T, N)."""
+
+    t: np.ndarray
+    reference: np.ndarray
+    position: np.ndarray
+    true_position: np.ndarray
+    iq_ref: np.ndarray
+    force_cmd: np.ndarray
+    iq: np.ndarray
+    compensation: np.ndarray
+    gain: np.ndarray
+    mass_hat: np.ndarray
+    friction_hat: np.ndarray
+    converged: np.ndarray
+
+    @classmethod
+    def empty(cls, n_samples: int, n_axes: int) -> 'Trace':
+        def z(*shape, dtype=float):
+            return np.zeros(shape, dtype=dtype)
+        return cls(t=z(n_samples), reference=z(n_samples), position=z(n_samples, n_axes),
+                   true_position=z(n_samples, n_axes), iq_ref=z(n_samples, n_axes),
+                   force_cmd=z(n_samples, n_axes), iq=z(n_samples, n_axes),
+                   compensation=z(n_samples, n_axes), gain=z(n_samples, n_axes),
+                   mass_hat=z(n_samples, n_axes), friction_hat=z(n_samples, n_axes),
+                   converged=z(n_samples, n_axes, dtype=bool))
+
+
+@dataclass
+class RunResult:
+    """A finished run: the scenario, every sample, the metrics and the cost."""
+
+    scenario: Scenario
+    trace: Trace
+    metrics: dict
+    wall_s: float
+    extra: dict = field(default_factory=dict)
+
+
+def axis_configs(sc: Scenario) -> list[AxisConfig]:
+    """The position loop settings of every axis: nominal catalogue models and the tuning."""
+    return [AxisConfig(controller=sc.controller, nominal_mass_kg=m.mass_kg,
+                       nominal_friction_Nspm=m.viscous_friction_Nspm, force_constant_NpA=m.force_constant_NpA,
+                       peak_current_A=m.peak_current_A, velocity_cutoff_hz=sc.velocity_cutoff_hz,
+                       smc=sc.smc, pid=sc.pid) for m in sc.nominal_motors]
+
+
+def coordinator_config(sc: Scenario) -> CoordinatorConfig:
+    return CoordinatorConfig(strategy=sc.strategy, coupling=sc.coupling, fuzzy=sc.fuzzy)
+
+
+def metrics_document(sc: Scenario, trace: Trace, engine: str, wall_s: float,
+                     mass_hat: np.ndarray, friction_hat: np.ndarray) -> dict:
+    """The ``metrics.json`` document (stable schema, read by other tools)."""
+    per_axis = axis_metrics(trace.t, trace.reference, trace.position, sc.make_reference().segments(sc.duration_s),
+                            sc.metrics)
+    axes = []
+    for name, row, m_hat, b_hat in zip(sc.axis_names, per_axis, mass_hat, friction_hat):
+        axes.append({'name': name, **row,
+                     'M_hat_kg': float(m_hat) if np.isfinite(m_hat) else None,
+                     'B_hat_Nspm': float(b_hat) if np.isfinite(b_hat) else None})
+    return {'scenario': sc.name, 'engine': engine, 'strategy': sc.strategy, 'duration_s': sc.duration_s,
+            'wall_s': wall_s, 'realtime_factor': sc.duration_s / wall_s if wall_s > 0 else None, 'axes': axes}
+
+
+class Engine:
+    """Runs one scenario in-process; :meth:`run` returns a :class:`RunResult`."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        sc = self.scenario = scenario
+        n = sc.axes
+        self.n_samples = int(round(sc.duration_s / sc.sample_time_s))
+        self.loads = LoadSchedule(sc.loads, self.n_samples, sc.sample_time_s)
+        self.plant = DrivePlant(sc.motors, sc.sample_time_s, sc.current_loop,
+                                self.loads.spring_stiffness_Npm, self.loads.spring_zero_m)
+        self.encoder = IncrementalEncoder(n, sc.encoder.resolution_m)
+        self.axes = AxisController(axis_configs(sc))
+        nominal_mass = np.array([m.mass_kg for m in sc.nominal_motors])
+        nominal_friction = np.array([m.viscous_friction_Nspm for m in sc.nominal_motors])
+        self.identifier = MoverIdentifier(n, sc.identification, nominal_mass, nominal_friction)
+        self.coordinator = Coordinator(coordinator_config(sc), nominal_mass, nominal_friction)
+        self.reference = sc.make_reference()
+
+    def run(self, progress: bool = False) -> RunResult:
+        sc, n_samples, dt = self.scenario, self.n_samples, self.scenario.sample_time_s
+        n = sc.axes
+        plant, encoder, axes, ident, coord = self.plant, self.encoder, self.axes, self.identifier, self.coordinator
+        trace = Trace.empty(n_samples, n)
+        comp = np.zeros(n)
+        force_prev = np.zeros(n)
+        mass_changes = list(self.loads.mass_changes)
+        est_mass, est_friction = ident.mass_kg.copy(), ident.friction_Nspm.copy()
+        est_converged = ident.converged.copy()
+        start = time.perf_counter()
+        report_every = max(n_samples // 20, 1)
+        for k in range(n_samples):
+            t = k * dt
+            while mass_changes and mass_changes[0][0] <= k:
+                _, axis, mass = mass_changes.pop(0)
+                plant.set_mass(axis, mass)
+            y = encoder.read(plant.position_m)
+            r, r_rate, r_accel = self.reference.sample(t)
+            comp_next = coord.update(t, dt, r, y, est_mass, est_friction, est_converged)
+            ident.update(t, dt, y, force_prev)
+            iq_ref = axes.update(t, dt, y, r, r_rate, r_accel, comp)
+            force_prev = axes.force_constant * iq_ref
+
+            trace.t[k] = t
+            trace.reference[k] = r
+            trace.position[k] = y
+            trace.true_position[k] = plant.position_m
+            trace.iq[k] = plant.current_dq_A[:, 1]
+            trace.iq_ref[k] = iq_ref
+            trace.force_cmd[k] = force_prev
+            trace.compensation[k] = comp
+            trace.gain[k] = coord.gains
+            trace.mass_hat[k] = ident.mass_kg
+            trace.friction_hat[k] = ident.friction_Nspm
+            trace.converged[k] = ident.converged
+
+            plant.step(iq_ref, self.loads.force_N(k))
+            comp = comp_next.copy()
+            est_mass[:] = ident.mass_kg
+            est_friction[:] = ident.friction_Nspm
+            est_converged[:] = ident.converged
+            if progress and (k + 1) % report_every == 0:
+                print(f'\r{sc.name}: {100 * (k + 1) // n_samples:3d} %', end='', file=sys.stderr, flush=True)
+        wall = time.perf_counter() - start
+        if progress:
+            print(f'\r{sc.name}: done in {wall:.2f} s', file=sys.stderr)
+        doc = metrics_document(sc, trace, 'engine', wall, ident.mass_kg, ident.friction_Nspm)
+        extra = {'saturated_samples': plant.saturated_samples, 'identifier_rearms': ident.rearms.tolist(),
+                 'identifier_converged': ident.converged.tolist(), 'stiffness_hat_Npm': ident.stiffness_Npm.tolist()}
+        return RunResult(sc, trace, doc, wall, extra)

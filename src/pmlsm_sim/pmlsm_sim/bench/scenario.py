@@ -1,0 +1,282 @@
+"""Scenario files: one YAML document describes one experiment on the bench.
+
+Top-level fields (all optional except ``name``), SI units::
+
+    name: paper-spring-vgacc
+    description: free text
+    duration_s: 10.0              # simulated time, s
+    sample_time_s: 0.001          # position loop period, s (the paper: 1 kHz)
+    axes: 3                       # N >= 2; motors are the bench's three, repeated
+    seed: 1                       # default seed of every random load
+    motors: [{mass_kg: 6.0}, {}, {}]      # per-axis changes to the *simulated* motor
+    reference: {kind: square, amplitude_m: 0.03, frequency_hz: 0.2}   # or step, p2p
+    controller: smc               # or pid
+    smc: {natural_frequency_radps: 110, ...}      # pmlsm_axis.smc.SmcGains
+    pid: {pole_radps: 70}                         # pmlsm_axis.pid.PidGains
+    velocity_cutoff_hz: 250
+    strategy: vgacc               # parallel, master-slave, acc, vgacc
+    coupling: {kp: 0.5, ki: 20, kd: 0}            # pmlsm_coordinator.coupling.CouplingPid
+    fuzzy: {gain_min: 0.5, gain_max: 2.5}         # pmlsm_coordinator.fuzzy.FuzzyScheduleConfig
+    identification: {forgetting: 0.999}           # pmlsm_identification.identifier.IdentifierConfig
+    loads:                        # per axis name, or "all"
+      all: [{kind: spring, stiffness_Npm: 10000}]
+      axis3: [{kind: random, variance_N2: 2.0}, {kind: step, time_s: 4, force_N: 50},
+              {kind: mass, time_s: 6, mass_kg: 7.0}]
+    encoder: {resolution_m: 1.0e-6}
+    current_loop: {rate_hz: 20000, bandwidth_hz: 1000}
+    metrics: {ss_window_s: 1.0, settle_band_m: 2.0e-5}
+
+The controllers' nominal models are always the bench's catalogue motors; ``motors`` changes
+only the simulated plant, which is how model errors are studied. Every error names the field
+and the allowed values.
+"""
+from __future__ import annotations
+
+import dataclasses
+import importlib.resources
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from pmlsm_axis.axis import CONTROLLERS
+from pmlsm_axis.pid import PidGains
+from pmlsm_axis.smc import SmcGains
+from pmlsm_coordinator.coupling import STRATEGIES, CouplingPid
+from pmlsm_coordinator.fuzzy import FuzzyScheduleConfig
+from pmlsm_coordinator.metrics import MetricsConfig
+from pmlsm_coordinator.reference import REFERENCE_KINDS
+from pmlsm_identification.identifier import IdentifierConfig
+
+from ..loads import Load, MassChange, RandomLoad, SpringLoad, StepLoad
+from ..motors import CurrentLoopParams, MotorParams, bench_motors
+
+
+class ScenarioError(ValueError):
+    """A scenario file or option is malformed; the message names the field."""
+
+
+LOAD_KINDS = {'spring': SpringLoad, 'random': RandomLoad, 'step': StepLoad, 'mass': MassChange}
+
+
+@dataclass(frozen=True)
+class Encoder:
+    """Encoder of every axis: resolution, m."""
+
+    resolution_m: float = 1e-6
+
+
+@dataclass
+class Scenario:
+    """A validated scenario (see the module docstring for the file format)."""
+
+    name: str
+    description: str = ''
+    duration_s: float = 10.0
+    sample_time_s: float = 1e-3
+    axes: int = 3
+    seed: int = 1
+    motors: list[MotorParams] = field(default_factory=list)
+    nominal_motors: list[MotorParams] = field(default_factory=list)
+    reference: dict = field(default_factory=lambda: {'kind': 'square'})
+    controller: str = 'smc'
+    smc: SmcGains = field(default_factory=SmcGains)
+    pid: PidGains = field(default_factory=PidGains)
+    velocity_cutoff_hz: float = 250.0
+    strategy: str = 'vgacc'
+    coupling: CouplingPid = field(default_factory=CouplingPid)
+    fuzzy: FuzzyScheduleConfig = field(default_factory=FuzzyScheduleConfig)
+    identification: IdentifierConfig = field(default_factory=IdentifierConfig)
+    loads: list[list[Load]] = field(default_factory=list)
+    encoder: Encoder = field(default_factory=Encoder)
+    current_loop: CurrentLoopParams = field(default_factory=CurrentLoopParams)
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    source: dict = field(default_factory=dict)
+
+    @property
+    def axis_names(self) -> list[str]:
+        return [m.name for m in self.motors]
+
+    def make_reference(self):
+        """The reference object described by ``reference``."""
+        data = dict(self.reference)
+        kind = data.pop('kind', 'square')
+        cls = REFERENCE_KINDS[kind]
+        return cls(**data)
+
+
+_TOP_FIELDS = ('name', 'description', 'duration_s', 'sample_time_s', 'axes', 'seed', 'motors', 'reference',
+               'controller', 'smc', 'pid', 'velocity_cutoff_hz', 'strategy', 'coupling', 'fuzzy',
+               'identification', 'loads', 'encoder', 'current_loop', 'metrics')
+
+
+def _number(path: str, value: object, kind: type, low: float, high: float) -> float | int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f'{path}: expected a number, got {value!r}')
+    if kind is int and (not float(value).is_integer()):
+        raise ScenarioError(f'{path}: expected an integer, got {value!r}')
+    if not (low <= value <= high):
+        raise ScenarioError(f'{path} = {value!r} is outside the allowed range [{low}, {high}]')
+    return kind(value)
+
+
+def _dataclass_from(path: str, cls: type, data: object, exclude: tuple[str, ...] = ()) -> object:
+    """Build a frozen config dataclass from a mapping, naming bad fields."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ScenarioError(f'{path}: expected a mapping of fields, got {data!r}')
+    hints = typing.get_type_hints(cls)
+    allowed = [f.name for f in dataclasses.fields(cls) if f.name not in exclude]
+    kwargs = {}
+    for key, value in data.items():
+        if key not in allowed:
+            raise ScenarioError(f'{path}.{key}: unknown field; allowed: {", ".join(allowed)}')
+        hint = hints[key]
+        if hint is float:
+            kwargs[key] = _number(f'{path}.{key}', value, float, -1e300, 1e300)
+        elif hint is int:
+            kwargs[key] = _number(f'{path}.{key}', value, int, -2**62, 2**62)
+        elif typing.get_origin(hint) is tuple:
+            if not (isinstance(value, (list, tuple)) and len(value) == 2):
+                raise ScenarioError(f'{path}.{key}: expected [low, high], got {value!r}')
+            kwargs[key] = tuple(_number(f'{path}.{key}', v, float, -1e300, 1e300) for v in value)
+        elif hint is str:
+            if not isinstance(value, str):
+                raise ScenarioError(f'{path}.{key}: expected a string, got {value!r}')
+            kwargs[key] = value
+        else:
+            kwargs[key] = value
+    try:
+        return cls(**kwargs)
+    except ValueError as exc:
+        raise ScenarioError(f'{path}: {exc}') from None
+
+
+def _choice(path: str, value: object, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise ScenarioError(f'{path} = {value!r}; allowed: {", ".join(allowed)}')
+    return value
+
+
+def _loads(data: object, names: list[str], seed: int) -> list[list[Load]]:
+    per_axis: list[list[Load]] = [[] for _ in names]
+    if data is None:
+        return per_axis
+    if not isinstance(data, dict):
+        raise ScenarioError(f'loads: expected a mapping of axis name (or "all") to a list of loads, got {data!r}')
+    for key, items in data.items():
+        if key != 'all' and key not in names:
+            raise ScenarioError(f'loads.{key}: unknown axis; allowed: all, {", ".join(names)}')
+        if not isinstance(items, list):
+            raise ScenarioError(f'loads.{key}: expected a list of loads, got {items!r}')
+        targets = range(len(names)) if key == 'all' else [names.index(key)]
+        for j, item in enumerate(items):
+            path = f'loads.{key}[{j}]'
+            if not isinstance(item, dict) or 'kind' not in item:
+                raise ScenarioError(f'{path}: expected a mapping with a "kind"; allowed kinds: {", ".join(LOAD_KINDS)}')
+            fields = dict(item)
+            kind = _choice(f'{path}.kind', fields.pop('kind'), tuple(LOAD_KINDS))
+            if kind == 'random':
+                fields.setdefault('seed', seed)
+            load = _dataclass_from(path, LOAD_KINDS[kind], fields)
+            for axis in targets:
+                per_axis[axis].append(load)
+    return per_axis
+
+
+def scenario_from_dict(data: object, overrides: dict | None = None) -> Scenario:
+    """Validate a scenario mapping (and command-line overrides: seed, axes, duration_s)."""
+    if not isinstance(data, dict):
+        raise ScenarioError(f'scenario: expected a mapping at the top level, got {type(data).__name__}')
+    data = {**data, **{k: v for k, v in (overrides or {}).items() if v is not None}}
+    for key in data:
+        if key not in _TOP_FIELDS:
+            raise ScenarioError(f'{key}: unknown field; allowed: {", ".join(_TOP_FIELDS)}')
+    if not isinstance(data.get('name'), str) or not data['name']:
+        raise ScenarioError('name: a non-empty string is required')
+    sc = Scenario(name=data['name'], source=data)
+    sc.description = str(data.get('description', ''))
+    sc.duration_s = _number('duration_s', data.get('duration_s', 10.0), float, 0.01, 86400.0)
+    sc.sample_time_s = _number('sample_time_s', data.get('sample_time_s', 1e-3), float, 1e-4, 0.01)
+    sc.axes = _number('axes', data.get('axes', 3), int, 2, 1000)
+    sc.seed = _number('seed', data.get('seed', 1), int, 0, 2**32 - 1)
+    nominal = bench_motors(sc.axes)
+    changes = data.get('motors') or []
+    if not isinstance(changes, list) or len(changes) > sc.axes:
+        raise ScenarioError(f'motors: expected a list of at most {sc.axes} mappings, got {changes!r}')
+    motors = list(nominal)
+    motor_fields = [f.name for f in dataclasses.fields(MotorParams) if f.name != 'name']
+    for i, change in enumerate(changes):
+        change = change or {}
+        if not isinstance(change, dict):
+            raise ScenarioError(f'motors[{i}]: expected a mapping, got {change!r}')
+        for key, value in change.items():
+            if key not in motor_fields:
+                raise ScenarioError(f'motors[{i}].{key}: unknown field; allowed: {", ".join(motor_fields)}')
+            _number(f'motors[{i}].{key}', value, float, -1e300, 1e300)
+        try:
+            motors[i] = nominal[i].replace(**{k: float(v) for k, v in change.items()})
+        except ValueError as exc:
+            raise ScenarioError(f'motors[{i}]: {exc}') from None
+    sc.motors, sc.nominal_motors = motors, nominal
+    ref = data.get('reference') or {'kind': 'square'}
+    if not isinstance(ref, dict):
+        raise ScenarioError(f'reference: expected a mapping, got {ref!r}')
+    kind = _choice('reference.kind', ref.get('kind', 'square'), tuple(REFERENCE_KINDS))
+    _dataclass_like_reference(ref, kind)
+    sc.reference = dict(ref, kind=kind)
+    sc.controller = _choice('controller', data.get('controller', 'smc'), CONTROLLERS)
+    sc.smc = _dataclass_from('smc', SmcGains, data.get('smc'))
+    sc.pid = _dataclass_from('pid', PidGains, data.get('pid'))
+    sc.velocity_cutoff_hz = _number('velocity_cutoff_hz', data.get('velocity_cutoff_hz', 250.0), float, 1.0, 1e5)
+    sc.strategy = _choice('strategy', data.get('strategy', 'vgacc'), STRATEGIES)
+    sc.coupling = _dataclass_from('coupling', CouplingPid, data.get('coupling'))
+    sc.fuzzy = _dataclass_from('fuzzy', FuzzyScheduleConfig, data.get('fuzzy'))
+    ident = dict(data.get('identification') or {})
+    if not isinstance(data.get('identification') or {}, dict):
+        raise ScenarioError('identification: expected a mapping of fields')
+    ident['sample_time_s'] = sc.sample_time_s
+    sc.identification = _dataclass_from('identification', IdentifierConfig, ident)
+    sc.loads = _loads(data.get('loads'), [m.name for m in motors], sc.seed)
+    sc.encoder = _dataclass_from('encoder', Encoder, data.get('encoder'))
+    if not (1e-10 <= sc.encoder.resolution_m <= 1e-2):
+        raise ScenarioError(f'encoder.resolution_m = {sc.encoder.resolution_m!r} is outside [1e-10, 0.01]')
+    sc.current_loop = _dataclass_from('current_loop', CurrentLoopParams, data.get('current_loop'))
+    sc.metrics = _dataclass_from('metrics', MetricsConfig, data.get('metrics'))
+    try:
+        sc.make_reference()
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+    return sc
+
+
+def _dataclass_like_reference(ref: dict, kind: str) -> None:
+    import inspect
+    params = [p for p in inspect.signature(REFERENCE_KINDS[kind]).parameters]
+    for key, value in ref.items():
+        if key == 'kind':
+            continue
+        if key not in params:
+            raise ScenarioError(f'reference.{key}: unknown field for kind {kind!r}; allowed: kind, {", ".join(params)}')
+        _number(f'reference.{key}', value, float, -1e300, 1e300)
+
+
+def builtin_scenarios() -> dict[str, Path]:
+    """Scenario name -> path of every YAML file shipped with the package."""
+    root = importlib.resources.files('pmlsm_sim') / 'scenarios'
+    return {p.name[:-5]: Path(str(p)) for p in sorted(root.iterdir(), key=lambda p: p.name) if p.name.endswith('.yaml')}
+
+
+def load_scenario(name_or_path: str, overrides: dict | None = None) -> Scenario:
+    """Load a shipped scenario by name, or a YAML file by path."""
+    known = builtin_scenarios()
+    path = known.get(name_or_path) or Path(name_or_path)
+    if not path.is_file():
+        raise ScenarioError(f'scenario {name_or_path!r}: no such file or shipped scenario; shipped: {", ".join(known)}')
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f'{path}: not valid YAML: {exc}') from None
+    return scenario_from_dict(data, overrides)

@@ -1,0 +1,37 @@
+"""Incremental linear encoder: quantizes the mover position to its resolution."""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import SimConfigError
+
+
+class IncrementalEncoder:
+    """Counts whole increments of ``resolution_m`` from a zero point set before motion.
+
+    Like a real incremental encoder read by a counter, the reading is
+    ``floor((x - zero) / resolution) * resolution``: it changes only when the mover crosses a
+    graduation, so it lies 0 to 1 increment below the true position.
+
+    Args:
+        n_axes: number of encoders.
+        resolution_m: length of one increment, m (the paper: 1 um).
+    """
+
+    def __init__(self, n_axes: int, resolution_m: float = 1e-6) -> None:
+        if not (np.isfinite(resolution_m) and 1e-10 <= resolution_m <= 1e-2):
+            raise SimConfigError(f'encoder resolution_m = {resolution_m!r} is outside [1e-10, 0.01]')
+        self.resolution_m = float(resolution_m)
+        self.zero_m = np.zeros(n_axes)
+
+    def set_zero(self, position_m: np.ndarray) -> None:
+        """Set the zero point (the paper sets it by hand before operation), m."""
+        self.zero_m = np.array(position_m, dtype=float)
+
+    def counts(self, position_m: np.ndarray) -> np.ndarray:
+        """Whole increments counted from the zero point."""
+        return np.floor((position_m - self.zero_m) / self.resolution_m + 1e-9)
+
+    def read(self, position_m: np.ndarray) -> np.ndarray:
+        """Measured positions, m."""
+        return self.counts(position_m) * self.resolution_m

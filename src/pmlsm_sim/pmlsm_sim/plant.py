@@ -1,0 +1,241 @@
+"""Drives and PMLSMs of N axes: dq electrical model, PI current loop, mechanics.
+
+Per axis, in SI units (the paper's Eqs. 1-4 with a non-salient mover, L_d = L_q = L):
+
+    L di_d/dt = u_d - R i_d + (pi/tau) v L i_q               (Eq. 1, d axis)
+    L di_q/dt = u_q - R i_q - (pi/tau) v (L i_d + psi_f)     (Eq. 1, q axis)
+    F_e = k_t i_q,  k_t = 3/2 (pi/tau) psi_f                 (Eqs. 2-3)
+    M dv/dt = F_e - F_L - B v,  F_L = k_s (x - x_0) + f_ext   (Eq. 4, spring and other loads)
+
+The drive closes a PI current loop with i_d* = 0 at ``rate_hz`` (20 kHz) under the 1 kHz
+position sample: at each 50 us sub-step it samples i_d, i_q and v, computes
+u = PI(i* - i) + decoupling, limits |u| to U_dc/sqrt(3) (conditional-integration
+anti-windup), and holds u over the sub-step (zero-order hold, like the PWM average).
+The motional terms of Eq. 1 are evaluated with the state at the start of each sub-step,
+the same sample the drive's decoupling uses (v changes by at most a few mm/s in 50 us).
+
+Speed: while the voltage limit is not reached, decoupling cancels the motional terms and
+the whole sub-stepped loop is linear, so the 20 sub-steps of one position sample collapse
+into one exact matrix map (computed once with the matrix exponential). Each sample first
+evaluates the voltage that map implies at every sub-step; only the axes whose voltage
+would exceed the limit are stepped sub-step by sub-step with saturation. Both paths give
+the same result to rounding when no limit is active (tested).
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.linalg
+
+from .errors import SimConfigError
+from .motors import CurrentLoopParams, MotorParams
+
+# State columns of one axis.
+I_D, I_Q, X, V, Z_D, Z_Q = range(6)
+STATE_SIZE = 6
+INPUT_SIZE = 2  # [i_q* (A), load force not proportional to x (N)]
+
+
+class DrivePlant:
+    """N drives with their PMLSMs, stepped one position sample at a time.
+
+    Args:
+        motors: one :class:`MotorParams` per axis.
+        sample_time_s: position loop sample time T_s, s (the paper: 1 ms).
+        current_loop: the drive's current regulator settings.
+        spring_stiffness_Npm: per-axis spring stiffness k_s, N/m (0: no spring).
+        spring_zero_m: per-axis spring zero point x_0, m.
+    """
+
+    def __init__(self, motors: Sequence[MotorParams], sample_time_s: float = 1e-3,
+                 current_loop: CurrentLoopParams | None = None,
+                 spring_stiffness_Npm: Sequence[float] | None = None,
+                 spring_zero_m: Sequence[float] | None = None) -> None:
+        if len(motors) < 1:
+            raise SimConfigError('motors: at least one motor is needed')
+        if not (1e-5 <= sample_time_s <= 0.1):
+            raise SimConfigError(f'sample_time_s = {sample_time_s!r} is outside [1e-05, 0.1]')
+        self.motors = list(motors)
+        self.n_axes = len(self.motors)
+        self.sample_time_s = float(sample_time_s)
+        self.current_loop = current_loop or CurrentLoopParams()
+        substeps = self.current_loop.rate_hz * self.sample_time_s
+        if abs(substeps - round(substeps)) > 1e-9 or round(substeps) < 1:
+            raise SimConfigError(
+                f'current_loop.rate_hz = {self.current_loop.rate_hz} must be an integer '
+                f'multiple of the position rate {1.0 / self.sample_time_s} Hz')
+        self.substeps = int(round(substeps))
+        self.substep_s = self.sample_time_s / self.substeps
+        n = self.n_axes
+        self.spring_stiffness_Npm = self._per_axis(spring_stiffness_Npm, 0.0, 'spring_stiffness_Npm')
+        self.spring_zero_m = self._per_axis(spring_zero_m, 0.0, 'spring_zero_m')
+        if np.any(self.spring_stiffness_Npm < 0):
+            raise SimConfigError('spring_stiffness_Npm must be >= 0')
+
+        self.resistance = np.array([m.resistance_ohm for m in self.motors])
+        self.inductance = np.array([m.inductance_H for m in self.motors])
+        self.force_constant = np.array([m.force_constant_NpA for m in self.motors])
+        self.flux = np.array([m.flux_linkage_Wb for m in self.motors])
+        self.pi_over_tau = np.array([m.electrical_rate_radpm for m in self.motors])
+        self.voltage_limit = np.array([m.voltage_limit_V for m in self.motors])
+        self.peak_current = np.array([m.peak_current_A for m in self.motors])
+        wc = 2.0 * np.pi * self.current_loop.bandwidth_hz
+        self.kp_current = self.inductance * wc          # V/A
+        self.ki_current = self.resistance * wc          # V/(A*s)
+        self.mass = np.array([m.mass_kg for m in self.motors])
+        self.friction = np.array([m.viscous_friction_Nspm for m in self.motors])
+
+        self.state = np.zeros((n, STATE_SIZE))
+        self._lifted = np.zeros((n, self.substeps + 1, STATE_SIZE, STATE_SIZE + INPUT_SIZE))
+        self._sub_ad = np.zeros((n, 4, 4))
+        self._sub_bd = np.zeros((n, 4, 3))
+        for axis in range(n):
+            self._build_axis(axis)
+        self._sw = np.zeros((n, STATE_SIZE + INPUT_SIZE))
+        self.saturated_samples = 0  # position samples in which some axis hit the voltage limit
+
+    def _per_axis(self, values: Sequence[float] | None, default: float, name: str) -> np.ndarray:
+        if values is None:
+            return np.full(self.n_axes, default)
+        arr = np.asarray(values, dtype=float)
+        if arr.shape != (self.n_axes,) or not np.all(np.isfinite(arr)):
+            raise SimConfigError(f'{name}: need {self.n_axes} finite values, got {values!r}')
+        return arr.copy()
+
+    # -- model construction -------------------------------------------------------------
+
+    def _build_axis(self, axis: int) -> None:
+        """Exact ZOH sub-step matrices and the lifted linear map of one axis."""
+        r, ell = self.resistance[axis], self.inductance[axis]
+        kt, mass, fric = self.force_constant[axis], self.mass[axis], self.friction[axis]
+        ks = self.spring_stiffness_Npm[axis]
+        a_c = np.array([[-r / ell, 0, 0, 0],
+                        [0, -r / ell, 0, 0],
+                        [0, 0, 0, 1.0],
+                        [0, kt / mass, -ks / mass, -fric / mass]])
+        b_c = np.array([[1 / ell, 0, 0],
+                        [0, 1 / ell, 0],
+                        [0, 0, 0],
+                        [0, 0, -1 / mass]])
+        aug = np.zeros((7, 7))
+        aug[:4, :4] = a_c
+        aug[:4, 4:] = b_c
+        phi = scipy.linalg.expm(aug * self.substep_s)
+        ad, bd = phi[:4, :4], phi[:4, 4:]
+        self._sub_ad[axis], self._sub_bd[axis] = ad, bd
+
+        kp, ki_t = self.kp_current[axis], self.ki_current[axis] * self.substep_s
+        # Linear regime: u = PI output (decoupling cancels the motional EMF exactly).
+        c_u = np.zeros((2, STATE_SIZE))
+        c_u[0, I_D], c_u[0, Z_D] = -kp, 1.0
+        c_u[1, I_Q], c_u[1, Z_Q] = -kp, 1.0
+        d_u = np.array([[0.0, 0.0], [kp, 0.0]])
+        f = np.zeros((STATE_SIZE, STATE_SIZE))
+        g = np.zeros((STATE_SIZE, INPUT_SIZE))
+        f[:4, :4] = ad + bd[:, :2] @ c_u[:, :4]
+        f[:4, 4:] = bd[:, :2] @ c_u[:, 4:]
+        g[:4, :] = bd[:, :2] @ d_u
+        g[:4, 1] += bd[:, 2]
+        f[Z_D, I_D] = -ki_t
+        f[Z_Q, I_Q] = -ki_t
+        f[Z_D, Z_D] = f[Z_Q, Z_Q] = 1.0
+        g[Z_Q, 0] = ki_t
+        lifted = np.zeros((self.substeps + 1, STATE_SIZE, STATE_SIZE + INPUT_SIZE))
+        lifted[0, :, :STATE_SIZE] = np.eye(STATE_SIZE)
+        for j in range(self.substeps):
+            lifted[j + 1, :, :STATE_SIZE] = f @ lifted[j, :, :STATE_SIZE]
+            lifted[j + 1, :, STATE_SIZE:] = f @ lifted[j, :, STATE_SIZE:] + g
+        self._lifted[axis] = lifted
+
+    def set_mass(self, axis: int, mass_kg: float) -> None:
+        """Change one mover's mass (a payload picked up), effective from the next sample."""
+        if not (np.isfinite(mass_kg) and 0.05 <= mass_kg <= 1000.0):
+            raise SimConfigError(f'mass_kg = {mass_kg!r} is outside the allowed range [0.05, 1000]')
+        self.mass[axis] = mass_kg
+        self._build_axis(axis)
+
+    # -- stepping -----------------------------------------------------------------------
+
+    def step(self, iq_ref_A: np.ndarray, load_force_N: np.ndarray) -> None:
+        """Advance every axis by one position sample.
+
+        Args:
+            iq_ref_A: q-axis current command per axis, A; the drive clips it to its peak.
+            load_force_N: load force per axis not proportional to position (random, step
+                loads), N, held over the sample; the spring is part of the model.
+        """
+        iq_ref = np.clip(iq_ref_A, -self.peak_current, self.peak_current)
+        sw = self._sw
+        sw[:, :STATE_SIZE] = self.state
+        sw[:, STATE_SIZE] = iq_ref
+        sw[:, STATE_SIZE + 1] = load_force_N - self.spring_stiffness_Npm * self.spring_zero_m
+        traj = np.einsum('njab,nb->nja', self._lifted, sw)       # state at every sub-step
+        sub = traj[:, :-1]
+        omega = self.pi_over_tau[:, None] * sub[..., V]
+        ell = self.inductance[:, None]
+        kp = self.kp_current[:, None]
+        u_d = sub[..., Z_D] - kp * sub[..., I_D] - omega * ell * sub[..., I_Q]
+        u_q = (sub[..., Z_Q] + kp * (iq_ref[:, None] - sub[..., I_Q])
+               + omega * (ell * sub[..., I_D] + self.flux[:, None]))
+        over = np.any(u_d * u_d + u_q * u_q > self.voltage_limit[:, None] ** 2, axis=1)
+        self.state[:] = traj[:, -1]
+        if over.any():
+            self.saturated_samples += 1
+            idx = np.flatnonzero(over)
+            self.state[idx] = self._step_saturating(idx, sw[idx])
+
+    def _step_saturating(self, idx: np.ndarray, sw: np.ndarray) -> np.ndarray:
+        """Sub-step the axes ``idx`` one by one with voltage limit and anti-windup."""
+        s = sw[:, :STATE_SIZE].copy()
+        iq_ref, w_f = sw[:, STATE_SIZE], sw[:, STATE_SIZE + 1]
+        ad, bd = self._sub_ad[idx], self._sub_bd[idx]
+        ell, flux, pt = self.inductance[idx], self.flux[idx], self.pi_over_tau[idx]
+        kp, ki_t = self.kp_current[idx], self.ki_current[idx] * self.substep_s
+        u_max = self.voltage_limit[idx]
+        inputs = np.empty((len(idx), 3))
+        inputs[:, 2] = w_f
+        for _ in range(self.substeps):
+            e_d, e_q = -s[:, I_D], iq_ref - s[:, I_Q]
+            omega = pt * s[:, V]
+            emf_d = -omega * ell * s[:, I_Q]
+            emf_q = omega * (ell * s[:, I_D] + flux)
+            u_d = kp * e_d + s[:, Z_D] + emf_d        # PI + decoupling feed-forward
+            u_q = kp * e_q + s[:, Z_Q] + emf_q
+            mag = np.hypot(u_d, u_q)
+            free = mag <= u_max
+            scale = np.where(free, 1.0, u_max / np.maximum(mag, 1e-300))
+            inputs[:, 0] = u_d * scale - emf_d
+            inputs[:, 1] = u_q * scale - emf_q
+            s[:, :4] = np.einsum('nab,nb->na', ad, s[:, :4]) + np.einsum('nab,nb->na', bd, inputs)
+            s[:, Z_D] += np.where(free, ki_t * e_d, 0.0)
+            s[:, Z_Q] += np.where(free, ki_t * e_q, 0.0)
+        return s
+
+    # -- measurements -------------------------------------------------------------------
+
+    @property
+    def position_m(self) -> np.ndarray:
+        """True mover positions, m (what the encoder quantizes)."""
+        return self.state[:, X]
+
+    @property
+    def velocity_mps(self) -> np.ndarray:
+        """True mover velocities, m/s."""
+        return self.state[:, V]
+
+    @property
+    def current_dq_A(self) -> np.ndarray:
+        """Sampled d and q currents, shape (N, 2), A."""
+        return self.state[:, I_D:I_Q + 1]
+
+    @property
+    def thrust_N(self) -> np.ndarray:
+        """Electromagnetic thrust k_t * i_q (Eq. 3), N."""
+        return self.force_constant * self.state[:, I_Q]
+
+    def reset(self, position_m: Sequence[float] | None = None) -> None:
+        """Stop every axis with zero current, at the given positions (default 0), m."""
+        self.state[:] = 0.0
+        if position_m is not None:
+            self.state[:, X] = self._per_axis(position_m, 0.0, 'position_m')

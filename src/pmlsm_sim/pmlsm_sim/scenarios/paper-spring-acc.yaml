@@ -1,0 +1,9 @@
+name: paper-spring-acc
+description: Paper case 2 (Table 3), spring of 10 N/mm on every axis, strategy acc.
+duration_s: 10.0
+axes: 3
+reference: {kind: square, amplitude_m: 0.03, frequency_hz: 0.2}
+controller: smc
+strategy: acc
+loads:
+  all: [{kind: spring, stiffness_Npm: 10000.0, zero_m: 0.0}]
