@@ -1,0 +1,236 @@
+"""Typed views of the bench's messages: dataclasses with ``to_msg`` and ``from_msg``.
+
+Stamps are integer nanoseconds of the sim's clock; in lockstep sample k is stamped
+k * T_s exactly, so a stamp names the sample it belongs to. ``from_msg`` refuses
+non-finite values, wrong array sizes and missing fields with :class:`ContractError`
+naming the field, so nothing malformed gets past a subscriber into the control code.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Vector3Stamped
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+
+class ContractError(ValueError):
+    """A message does not satisfy the bench's contract; the message names the field."""
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int) -> Time:
+    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def _finite(name: str, values: object, size: int | None = None, limit: float = 1e9) -> np.ndarray:
+    arr = np.asarray(values, dtype=float)
+    if arr.ndim != 1 or (size is not None and arr.size != size):
+        raise ContractError(f'{name}: expected {size} values, got {arr.size}')
+    if not np.all(np.isfinite(arr)):
+        raise ContractError(f'{name}: non-finite value')
+    if np.any(np.abs(arr) > limit):
+        raise ContractError(f'{name}: magnitude above {limit:g}')
+    return arr
+
+
+@dataclass
+class DriveState:
+    """/pmlsm/drive/state (sensor_msgs/JointState): what the drives measure at one sample.
+
+    Fields: ``name`` axis names; ``position`` encoder positions, m; ``velocity`` encoder
+    backward difference, m/s; ``effort`` measured thrust k_t * i_q, N. Stamp: sample time.
+    """
+
+    stamp_ns: int
+    names: list[str]
+    position_m: np.ndarray
+    velocity_mps: np.ndarray
+    thrust_N: np.ndarray
+
+    def to_msg(self, msg: JointState | None = None) -> JointState:
+        msg = msg or JointState()
+        msg.header.stamp = ns_to_stamp(self.stamp_ns)
+        msg.name = list(self.names)
+        msg.position = self.position_m.tolist()
+        msg.velocity = self.velocity_mps.tolist()
+        msg.effort = self.thrust_N.tolist()
+        return msg
+
+    @classmethod
+    def from_msg(cls, msg: JointState) -> 'DriveState':
+        n = len(msg.name)
+        if n == 0:
+            raise ContractError('name: no axes')
+        return cls(stamp_ns=stamp_to_ns(msg.header.stamp), names=list(msg.name),
+                   position_m=_finite('position', msg.position, n, 100.0),
+                   velocity_mps=_finite('velocity', msg.velocity, n, 1e3),
+                   thrust_N=_finite('effort', msg.effort, n, 1e7))
+
+
+@dataclass
+class CurrentCommand:
+    """/pmlsm/<axis>/current_command (geometry_msgs/Vector3Stamped): one drive's command.
+
+    ``vector.x`` i_d* (A, always 0: the i_d = 0 strategy), ``vector.y`` i_q* (A),
+    ``vector.z`` the thrust command it stands for, F* = k_t i_q* (N), for monitoring.
+    ``header.frame_id`` is the axis name; the stamp is that of the drive state it answers.
+    """
+
+    stamp_ns: int
+    axis: str
+    iq_ref_A: float
+    thrust_N: float
+    id_ref_A: float = 0.0
+
+    def to_msg(self, msg: Vector3Stamped | None = None) -> Vector3Stamped:
+        msg = msg or Vector3Stamped()
+        msg.header.stamp = ns_to_stamp(self.stamp_ns)
+        msg.header.frame_id = self.axis
+        msg.vector.x, msg.vector.y, msg.vector.z = float(self.id_ref_A), float(self.iq_ref_A), float(self.thrust_N)
+        return msg
+
+    @classmethod
+    def from_msg(cls, msg: Vector3Stamped, peak_current_A: float = 1e4) -> 'CurrentCommand':
+        v = _finite('vector', [msg.vector.x, msg.vector.y, msg.vector.z], 3, 1e7)
+        if abs(v[0]) > peak_current_A or abs(v[1]) > peak_current_A:
+            raise ContractError(f'vector: |i_d*| or |i_q*| above the peak current {peak_current_A} A')
+        if not msg.header.frame_id:
+            raise ContractError('header.frame_id: the axis name is required')
+        return cls(stamp_to_ns(msg.header.stamp), msg.header.frame_id, float(v[1]), float(v[2]), float(v[0]))
+
+
+@dataclass
+class Setpoint:
+    """/pmlsm/coordinator/setpoint (trajectory_msgs/JointTrajectory, one point).
+
+    ``joint_names`` axis names; ``points[0].positions`` the coupled reference r + c_i each
+    axis tracks, m; ``velocities`` dr/dt, m/s; ``accelerations`` d2r/dt2, m/s^2; ``effort``
+    the compensation c_i alone, m (so r = positions - effort). The stamp is the sample the
+    setpoint applies to (one sample after the state it was computed from).
+    """
+
+    stamp_ns: int
+    names: list[str]
+    reference_m: float
+    rate_mps: float
+    accel_mps2: float
+    compensation_m: np.ndarray
+
+    def to_msg(self, msg: JointTrajectory | None = None) -> JointTrajectory:
+        msg = msg or JointTrajectory()
+        msg.header.stamp = ns_to_stamp(self.stamp_ns)
+        msg.joint_names = list(self.names)
+        n = len(self.names)
+        point = JointTrajectoryPoint()
+        point.positions = (self.reference_m + self.compensation_m).tolist()
+        point.velocities = [float(self.rate_mps)] * n
+        point.accelerations = [float(self.accel_mps2)] * n
+        point.effort = self.compensation_m.tolist()
+        msg.points = [point]
+        return msg
+
+    @classmethod
+    def from_msg(cls, msg: JointTrajectory) -> 'Setpoint':
+        n = len(msg.joint_names)
+        if n == 0 or len(msg.points) != 1:
+            raise ContractError('points: exactly one point for at least one joint is required')
+        p = msg.points[0]
+        pos = _finite('points[0].positions', p.positions, n, 100.0)
+        comp = _finite('points[0].effort', p.effort, n, 1.0)
+        vel = _finite('points[0].velocities', p.velocities, n, 1e3)
+        acc = _finite('points[0].accelerations', p.accelerations, n, 1e6)
+        return cls(stamp_to_ns(msg.header.stamp), list(msg.joint_names), float(pos[0] - comp[0]),
+                   float(vel[0]), float(acc[0]), comp)
+
+
+@dataclass
+class CoordinatorStatus:
+    """/pmlsm/coordinator/status (sensor_msgs/JointState): for monitoring and reports.
+
+    ``position`` tracking errors e_i = r - y_i, m; ``velocity`` synergistic errors
+    E_i = e_i - e_(i+1), m; ``effort`` coupling gains g_i (dimensionless). Stamp: the
+    sample of the drive state they were computed from.
+    """
+
+    stamp_ns: int
+    names: list[str]
+    errors_m: np.ndarray
+    synergistic_m: np.ndarray
+    gains: np.ndarray
+
+    def to_msg(self, msg: JointState | None = None) -> JointState:
+        msg = msg or JointState()
+        msg.header.stamp = ns_to_stamp(self.stamp_ns)
+        msg.name = list(self.names)
+        msg.position = self.errors_m.tolist()
+        msg.velocity = self.synergistic_m.tolist()
+        msg.effort = self.gains.tolist()
+        return msg
+
+    @classmethod
+    def from_msg(cls, msg: JointState) -> 'CoordinatorStatus':
+        n = len(msg.name)
+        return cls(stamp_to_ns(msg.header.stamp), list(msg.name), _finite('position', msg.position, n),
+                   _finite('velocity', msg.velocity, n), _finite('effort', msg.effort, n))
+
+
+ESTIMATE_FIELDS = ('a1', 'a2', 'b0', 'b1', 'M_kg', 'B_Nspm', 'K_Npm', 'converged')
+
+
+@dataclass
+class Estimates:
+    """/pmlsm/identifier/estimates (sensor_msgs/JointState used as named values).
+
+    ``name`` holds '<axis>/<field>' for every axis and field in :data:`ESTIMATE_FIELDS`,
+    ``position`` the values: ARX coefficients a1, a2 (-), b0, b1 (m/N); mass M (kg);
+    viscous friction B (N*s/m); stiffness K (N/m); converged (1.0 or 0.0, Eq. 16).
+    Stamp: the sample of the last drive state used.
+    """
+
+    stamp_ns: int
+    names: list[str]
+    arx: np.ndarray          # (N, 4)
+    mass_kg: np.ndarray
+    friction_Nspm: np.ndarray
+    stiffness_Npm: np.ndarray
+    converged: np.ndarray    # bool
+
+    def to_msg(self, msg: JointState | None = None) -> JointState:
+        msg = msg or JointState()
+        msg.header.stamp = ns_to_stamp(self.stamp_ns)
+        msg.name = [f'{a}/{f}' for a in self.names for f in ESTIMATE_FIELDS]
+        values = np.column_stack([self.arx, self.mass_kg, self.friction_Nspm, self.stiffness_Npm,
+                                  self.converged.astype(float)])
+        # Not-yet-known values travel as NaN would be refused; use 0 with converged = 0.
+        msg.position = np.nan_to_num(values, nan=0.0).ravel().tolist()
+        return msg
+
+    @classmethod
+    def from_msg(cls, msg: JointState) -> 'Estimates':
+        k = len(ESTIMATE_FIELDS)
+        if len(msg.name) == 0 or len(msg.name) % k:
+            raise ContractError(f'name: expected a multiple of {k} named values')
+        values = _finite('position', msg.position, len(msg.name), 1e9).reshape(-1, k)
+        names = [n.rsplit('/', 1)[0] for n in msg.name[::k]]
+        for i, axis in enumerate(names):
+            for j, f in enumerate(ESTIMATE_FIELDS):
+                if msg.name[i * k + j] != f'{axis}/{f}':
+                    raise ContractError(f'name[{i * k + j}]: expected {axis}/{f!r}, got {msg.name[i * k + j]!r}')
+        return cls(stamp_to_ns(msg.header.stamp), names, values[:, :4], values[:, 4], values[:, 5], values[:, 6],
+                   values[:, 7] > 0.5)
+
+
+def sample_index(stamp_ns: int, sample_time_s: float) -> int:
+    """Sample number k of a lockstep stamp k * T_s."""
+    period_ns = int(round(sample_time_s * 1e9))
+    k, rem = divmod(stamp_ns, period_ns)
+    if rem != 0:
+        raise ContractError(f'header.stamp: {stamp_ns} ns is not a multiple of the sample time {period_ns} ns')
+    return k

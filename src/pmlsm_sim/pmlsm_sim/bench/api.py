@@ -1,0 +1,94 @@
+"""What the ``pmlsm`` commands do, as plain functions (the command line is a thin layer)."""
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+from pmlsm_coordinator.coupling import STRATEGIES
+
+from .engine import Engine, RunResult
+from .plots import plot_comparison, plot_drive, plot_tracking
+from .scenario import ScenarioError, builtin_scenarios, load_scenario
+
+COMPARE_CASES = ('paper-noload', 'paper-spring')
+
+
+def list_scenarios() -> list[tuple[str, str]]:
+    """(name, description) of every shipped scenario."""
+    out = []
+    for name in builtin_scenarios():
+        out.append((name, load_scenario(name).description))
+    return out
+
+
+def write_run(result: RunResult, out: Path, plots: bool = True) -> list[Path]:
+    """Write ``metrics.json`` (and the plots) of a run into ``out``; return the paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    sc = result.scenario
+    paths = [out / 'metrics.json']
+    paths[0].write_text(json.dumps(result.metrics, indent=2) + '\n')
+    if plots:
+        paths.append(plot_tracking(result.trace, sc.axis_names, f'{sc.name} ({sc.strategy}, {sc.controller})',
+                                   out / 'tracking.png'))
+        paths.append(plot_drive(result.trace, sc.axis_names, [m.mass_kg for m in sc.motors],
+                                [m.viscous_friction_Nspm for m in sc.motors], f'{sc.name}: drive and estimates',
+                                out / 'drive.png'))
+    return paths
+
+
+def run_scenario(name: str, out: Path | None = None, seed: int | None = None, axes: int | None = None,
+                 duration_s: float | None = None, plots: bool = True, progress: bool = False) -> RunResult:
+    """Run a scenario in the engine; write its outputs to ``out`` if given."""
+    sc = load_scenario(name, {'seed': seed, 'axes': axes, 'duration_s': duration_s})
+    result = Engine(sc).run(progress=progress)
+    if out is not None:
+        write_run(result, out, plots)
+    return result
+
+
+def _fmt(value: float | None) -> str:
+    if value is None:
+        return 'n/a'
+    return f'{value:.1f} um' if value < 100 else f'{value:.0f} um'
+
+
+def metrics_table(results: dict[str, dict], title: str) -> str:
+    """Markdown table shaped like the paper's Tables 2 and 3 (columns M1..MN per run)."""
+    labels = list(results)
+    n = len(results[labels[0]]['axes'])
+    head = '| ' + title + ' | ' + ' | '.join(f'{lab} M{i + 1}' for lab in labels for i in range(n)) + ' |'
+    rule = '|---' * (1 + n * len(labels)) + '|'
+    rows = []
+    for key, text in (('ss_max_abs_e_um', 'tracking error (ss max)'), ('ss_max_abs_E_um', 'synergistic error (ss max)'),
+                      ('ss_mean_abs_e_um', 'tracking error (ss mean)'), ('peak_abs_E_um', 'synergistic error (peak, run)'),
+                      ('overshoot_um', 'overshoot'), ('settling_ms', 'settling (ms)')):
+        cells = []
+        for lab in labels:
+            for ax in results[lab]['axes']:
+                v = ax[key]
+                cells.append('n/a' if v is None else (f'{v:.0f}' if key == 'settling_ms' else _fmt(v)))
+        rows.append(f'| {text} | ' + ' | '.join(cells) + ' |')
+    return '\n'.join([head, rule, *rows])
+
+
+def compare(case: str, strategies: Sequence[str] = STRATEGIES, out: Path | None = None, seed: int | None = None,
+            duration_s: float | None = None, progress: bool = False) -> tuple[str, dict[str, RunResult]]:
+    """Run ``<case>-<strategy>`` for each strategy; return the Markdown table and the runs."""
+    if case not in COMPARE_CASES:
+        raise ScenarioError(f'case = {case!r}; allowed: {", ".join(COMPARE_CASES)}')
+    for s in strategies:
+        if s not in STRATEGIES:
+            raise ScenarioError(f'strategy = {s!r}; allowed: {", ".join(STRATEGIES)}')
+    results = {}
+    for s in strategies:
+        name = f'{case}-{s}'
+        results[s] = run_scenario(name, out / name if out else None, seed=seed, duration_s=duration_s,
+                                  progress=progress)
+    table = metrics_table({s: r.metrics for s, r in results.items()}, case)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / f'{case}.md').write_text(table + '\n')
+        plot_comparison({s: r.trace for s, r in results.items()}, f'{case}: synergistic errors',
+                        out / f'{case}-synergistic.png')
+    return table, results

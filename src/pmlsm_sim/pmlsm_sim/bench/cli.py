@@ -1,0 +1,96 @@
+"""The ``pmlsm`` command: run scenarios in the in-process engine and compare strategies.
+
+    pmlsm list
+    pmlsm run SCENARIO [--out DIR] [--seed S] [--axes N] [--duration T] [--no-plots]
+    pmlsm compare {paper-noload,paper-spring} [--strategies acc vgacc ...] [--out DIR]
+    pmlsm paper [--out DIR]        the paper's experiment: Tables 2 and 3 and Fig. 11
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from pmlsm_coordinator.coupling import STRATEGIES
+
+from . import api
+from .scenario import ScenarioError
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    for name, description in api.list_scenarios():
+        print(f'{name:28s} {description}')
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    out = Path(args.out) if args.out else Path('runs') / args.scenario
+    result = api.run_scenario(args.scenario, out, args.seed, args.axes, args.duration, plots=not args.no_plots,
+                              progress=True)
+    print(api.metrics_table({result.scenario.strategy: result.metrics}, result.scenario.name))
+    print(f'\nwrote {out}/metrics.json; real-time factor {result.metrics["realtime_factor"]:.1f}')
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    out = Path(args.out) if args.out else Path('runs') / 'compare'
+    table, _ = api.compare(args.case, args.strategies, out, args.seed, args.duration, progress=True)
+    print(table)
+    print(f'\nwrote {out}/{args.case}.md and plots')
+    return 0
+
+
+def _cmd_paper(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    titles = {'paper-noload': 'Table 2 (no load)', 'paper-spring': 'Table 3 (spring 10 N/mm)'}
+    for case in api.COMPARE_CASES:
+        table, _ = api.compare(case, STRATEGIES, out, args.seed, args.duration, progress=True)
+        print(f'\n### {titles[case]}\n\n{table}')
+    smc = api.run_scenario('paper-noload-parallel', None, args.seed, None, args.duration)
+    pid = api.run_scenario('pid-vs-smc', out / 'pid-vs-smc', args.seed, None, args.duration, progress=True)
+    print('\n### Fig. 11 (single axes, no coupling): SMC vs PID\n')
+    print(api.metrics_table({'SMC': smc.metrics, 'PID': pid.metrics}, 'no load'))
+    print(f'\nwrote tables, metrics.json and plots under {out}/')
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='pmlsm', description='Coordinated PMLSM position control bench.')
+    sub = parser.add_subparsers(dest='command', required=True)
+    sub.add_parser('list', help='list the shipped scenarios').set_defaults(func=_cmd_list)
+    run = sub.add_parser('run', help='run a scenario in the in-process engine')
+    run.add_argument('scenario', help='shipped scenario name (see "pmlsm list") or a YAML file')
+    run.add_argument('--out', help='output directory (default runs/SCENARIO)')
+    run.add_argument('--seed', type=int, help='seed of the random loads')
+    run.add_argument('--axes', type=int, help='number of axes N >= 2')
+    run.add_argument('--duration', type=float, help='simulated duration, s')
+    run.add_argument('--no-plots', action='store_true', help='write metrics.json only')
+    run.set_defaults(func=_cmd_run)
+    cmp_ = sub.add_parser('compare', help='run every strategy on a paper case; print a table like Tables 2-3')
+    cmp_.add_argument('case', choices=api.COMPARE_CASES)
+    cmp_.add_argument('--strategies', nargs='+', default=list(STRATEGIES), choices=STRATEGIES)
+    cmp_.add_argument('--out', help='output directory (default runs/compare)')
+    cmp_.add_argument('--seed', type=int)
+    cmp_.add_argument('--duration', type=float)
+    cmp_.set_defaults(func=_cmd_compare)
+    paper = sub.add_parser('paper', help="the paper's experiment: Tables 2 and 3, Fig. 11")
+    paper.add_argument('--out', default='runs/paper')
+    paper.add_argument('--seed', type=int)
+    paper.add_argument('--duration', type=float)
+    paper.set_defaults(func=_cmd_paper)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ScenarioError as exc:
+        print(f'pmlsm: error: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())
