@@ -19,7 +19,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            
+            'axis_node = pmlsm_axis.axis_node:main'
         ],
     },
 )

@@ -19,7 +19,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            
+            'coordinator_node = pmlsm_coordinator.coordinator_node:main'
         ],
     },
 )

@@ -19,7 +19,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            
+            'identifier_node = pmlsm_identification.identifier_node:main'
         ],
     },
 )

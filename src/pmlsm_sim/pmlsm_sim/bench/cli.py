@@ -4,6 +4,8 @@
     pmlsm run SCENARIO [--out DIR] [--seed S] [--axes N] [--duration T] [--no-plots]
     pmlsm compare {paper-noload,paper-spring} [--strategies acc vgacc ...] [--out DIR]
     pmlsm paper [--out DIR]        the paper's experiment: Tables 2 and 3 and Fig. 11
+    pmlsm launch SCENARIO [--out DIR] [--mode lockstep|realtime] [--composed] [--record] ...
+    pmlsm topic list|echo|hz|info ...   topic inspection without the ros2 CLI
 """
 from __future__ import annotations
 
@@ -54,6 +56,33 @@ def _cmd_paper(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_launch(args: argparse.Namespace) -> int:
+    from .launch import LaunchError, launch
+    out = Path(args.out) if args.out else Path('runs') / f'{args.scenario}-ros'
+    try:
+        result = launch(args.scenario, out, args.mode, args.composed, args.duration, args.axes, args.seed,
+                        args.domain_id, args.record)
+    except LaunchError as exc:
+        print(f'pmlsm launch: {exc}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print('pmlsm launch: stopped by the user; every node was stopped', file=sys.stderr)
+        return 0
+    print(api.metrics_table({result.metrics['engine']: result.metrics}, result.scenario.name))
+    rt = result.metrics.get('realtime')
+    if rt:
+        print(f"\nrealtime: {rt['ticks']} ticks, {rt['deadline_misses']} deadline misses "
+              f"({100 * rt['deadline_miss_ratio']:.2f} %), latency p50/p99/max "
+              f"{rt['latency_us']['p50']:.0f}/{rt['latency_us']['p99']:.0f}/{rt['latency_us']['max']:.0f} us")
+    print(f'\nwrote {out}/metrics.json; real-time factor {result.metrics["realtime_factor"]:.2f}')
+    return 0
+
+
+def _cmd_topic(args: argparse.Namespace) -> int:
+    from pmlsm_msgs_py.topic_cli import main as topic_main
+    return topic_main(args.rest)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='pmlsm', description='Coordinated PMLSM position control bench.')
     sub = parser.add_subparsers(dest='command', required=True)
@@ -78,6 +107,20 @@ def build_parser() -> argparse.ArgumentParser:
     paper.add_argument('--seed', type=int)
     paper.add_argument('--duration', type=float)
     paper.set_defaults(func=_cmd_paper)
+    lau = sub.add_parser('launch', help='run a scenario through the ROS 2 graph, one process per node')
+    lau.add_argument('scenario')
+    lau.add_argument('--out', help='run directory (default runs/SCENARIO-ros)')
+    lau.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
+    lau.add_argument('--composed', action='store_true', help='all nodes in one process on one executor')
+    lau.add_argument('--record', action='store_true', help='also record every topic to an MCAP bag')
+    lau.add_argument('--duration', type=float)
+    lau.add_argument('--axes', type=int)
+    lau.add_argument('--seed', type=int)
+    lau.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID of the graph (default: from the process id)')
+    lau.set_defaults(func=_cmd_launch)
+    top = sub.add_parser('topic', help='list, echo, hz, info (like ros2 topic)', add_help=False)
+    top.add_argument('rest', nargs=argparse.REMAINDER)
+    top.set_defaults(func=_cmd_topic)
     return parser
 
 

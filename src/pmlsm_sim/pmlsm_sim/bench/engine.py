@@ -28,9 +28,7 @@ from pmlsm_coordinator.coupling import CoordinatorConfig, Coordinator
 from pmlsm_coordinator.metrics import axis_metrics
 from pmlsm_identification.identifier import MoverIdentifier
 
-from ..encoder import IncrementalEncoder
-from ..loads import LoadSchedule
-from ..plant import DrivePlant
+from ..drives import SimulatedDrives
 from .scenario import Scenario
 
 
@@ -107,10 +105,8 @@ class Engine:
         sc = self.scenario = scenario
         n = sc.axes
         self.n_samples = int(round(sc.duration_s / sc.sample_time_s))
-        self.loads = LoadSchedule(sc.loads, self.n_samples, sc.sample_time_s)
-        self.plant = DrivePlant(sc.motors, sc.sample_time_s, sc.current_loop,
-                                self.loads.spring_stiffness_Npm, self.loads.spring_zero_m)
-        self.encoder = IncrementalEncoder(n, sc.encoder.resolution_m)
+        self.drives = SimulatedDrives(sc.motors, sc.loads, self.n_samples, sc.sample_time_s, sc.current_loop,
+                                      sc.encoder.resolution_m)
         self.axes = AxisController(axis_configs(sc))
         nominal_mass = np.array([m.mass_kg for m in sc.nominal_motors])
         nominal_friction = np.array([m.viscous_friction_Nspm for m in sc.nominal_motors])
@@ -121,21 +117,18 @@ class Engine:
     def run(self, progress: bool = False) -> RunResult:
         sc, n_samples, dt = self.scenario, self.n_samples, self.scenario.sample_time_s
         n = sc.axes
-        plant, encoder, axes, ident, coord = self.plant, self.encoder, self.axes, self.identifier, self.coordinator
+        drives, axes, ident, coord = self.drives, self.axes, self.identifier, self.coordinator
+        plant = drives.plant
         trace = Trace.empty(n_samples, n)
         comp = np.zeros(n)
         force_prev = np.zeros(n)
-        mass_changes = list(self.loads.mass_changes)
         est_mass, est_friction = ident.mass_kg.copy(), ident.friction_Nspm.copy()
         est_converged = ident.converged.copy()
         start = time.perf_counter()
         report_every = max(n_samples // 20, 1)
         for k in range(n_samples):
             t = k * dt
-            while mass_changes and mass_changes[0][0] <= k:
-                _, axis, mass = mass_changes.pop(0)
-                plant.set_mass(axis, mass)
-            y = encoder.read(plant.position_m)
+            y, _, _ = drives.measure()
             r, r_rate, r_accel = self.reference.sample(t)
             comp_next = coord.update(t, dt, r, y, est_mass, est_friction, est_converged)
             ident.update(t, dt, y, force_prev)
@@ -155,7 +148,7 @@ class Engine:
             trace.friction_hat[k] = ident.friction_Nspm
             trace.converged[k] = ident.converged
 
-            plant.step(iq_ref, self.loads.force_N(k))
+            drives.apply(iq_ref)
             comp = comp_next.copy()
             est_mass[:] = ident.mass_kg
             est_friction[:] = ident.friction_Nspm
