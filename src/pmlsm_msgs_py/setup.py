@@ -19,7 +19,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            
+            'recorder = pmlsm_msgs_py.recorder:main',
+            'pmlsm-topic = pmlsm_msgs_py.topic_cli:main',
         ],
     },
 )

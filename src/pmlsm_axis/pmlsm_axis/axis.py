@@ -10,6 +10,7 @@ This is what the axis node runs for its one motor and what the engine runs for a
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -107,22 +108,37 @@ class AxisController:
             AxisInputError: an input is not finite or has the wrong shape; nothing is updated.
         """
         n = self.n_axes
-        args = {'position_m': position_m, 'reference_m': reference_m,
-                'reference_rate_mps': reference_rate_mps,
-                'reference_accel_mps2': reference_accel_mps2, 'compensation_m': compensation_m}
-        for name, value in args.items():
-            arr = np.asarray(value, dtype=float)
-            if arr.shape not in ((), (n,)):
-                raise AxisInputError(f'{name}: expected {n} values, got shape {arr.shape}')
-            if not np.all(np.isfinite(arr)):
-                raise AxisInputError(f'{name}: non-finite value {value!r}')
+        values = (position_m, reference_m, reference_rate_mps, reference_accel_mps2, compensation_m)
+        # Fast path: one finite sum of well-shaped inputs proves them all finite.
+        total = 0.0
+        for value in values:
+            if type(value) is float or type(value) is int:
+                total += value
+            elif isinstance(value, np.ndarray) and value.shape in ((n,), ()):
+                total += float(value.sum())
+            else:
+                total = math.nan
+                break
+        if not math.isfinite(total):
+            self._check_inputs(values)
         v_hat = self.velocity.update(t, dt, position_m)
         x1 = position_m - (reference_m + compensation_m)
         x2 = v_hat - reference_rate_mps
-        accel = np.broadcast_to(reference_accel_mps2, (n,))
-        self.force_N = self.law.update(t, dt, x1, x2, v_hat, accel)
-        self.iq_ref_A = np.clip(self.force_N / self.force_constant, -self.peak_current, self.peak_current)
+        self.force_N = self.law.update(t, dt, x1, x2, v_hat, reference_accel_mps2)
+        self.iq_ref_A = np.minimum(np.maximum(self.force_N / self.force_constant, -self.peak_current),
+                                   self.peak_current)
         return self.iq_ref_A
+
+    def _check_inputs(self, values: tuple) -> None:
+        """Raise naming the first input that is misshapen or not finite (nothing is updated)."""
+        names = ('position_m', 'reference_m', 'reference_rate_mps', 'reference_accel_mps2', 'compensation_m')
+        for name, value in zip(names, values):
+            arr = np.asarray(value, dtype=float)
+            if arr.shape not in ((), (self.n_axes,)):
+                raise AxisInputError(f'{name}: expected {self.n_axes} values, got shape {arr.shape}')
+            if not np.all(np.isfinite(arr)):
+                raise AxisInputError(f'{name}: non-finite value {value!r}')
+        # Well-shaped and finite (e.g. lists, numpy scalars): accepted.
 
 
 def _stack_gains(items: list, cls: type) -> object:

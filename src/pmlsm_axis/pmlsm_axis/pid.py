@@ -61,4 +61,4 @@ class PidController:
         # Integrate only while not saturated, or while the error would unwind the integral.
         unwinding = np.sign(e) != np.sign(force)
         self.integral += np.where(~self.saturated | unwinding, dt * e, 0.0)
-        return np.clip(force, -self.force_limit, self.force_limit)
+        return np.minimum(np.maximum(force, -self.force_limit), self.force_limit)

@@ -111,15 +111,16 @@ class SlidingModeController:
         s = cx - self.z
         target = self.omega * self.omega * x1 + 2.0 * self.zeta * self.omega * x2
         norm_x = np.sqrt((self.lam * x1) ** 2 + x2 * x2)
-        switching = np.clip(s / self.sigma, -1.0, 1.0)
+        switching = np.minimum(np.maximum(s / self.sigma, -1.0), 1.0)
         force = (self.friction * velocity_mps + self.mass * reference_accel_mps2 - self.mass * target
                  - self.mass * self.eta * s - (self.mass * self.eps * norm_x + self.k_sw) * switching)
-        self.saturated = np.abs(force) > self.force_limit
+        limit = self.force_limit
+        self.saturated = np.abs(force) > limit
         # z integrates C (A + B K) x = lambda x2 - (w^2 x1 + 2 zeta w x2).
         self.z += dt * (self.lam * x2 - target)
         if self.saturated.any():
-            s_new = cx - self.z
-            bounded = np.clip(s_new, -self.sigma, self.sigma)
+            bounded = np.minimum(np.maximum(cx - self.z, -self.sigma), self.sigma)
             self.z = np.where(self.saturated, cx - bounded, self.z)
+            force = np.minimum(np.maximum(force, -limit), limit)
         self.surface = s
-        return np.clip(force, -self.force_limit, self.force_limit)
+        return force

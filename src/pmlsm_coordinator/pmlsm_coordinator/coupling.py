@@ -40,7 +40,10 @@ def tracking_errors(reference_m: float | np.ndarray, position_m: np.ndarray) -> 
 
 def synergistic_errors(errors_m: np.ndarray) -> np.ndarray:
     """E_i = e_i - e_(i+1) around the ring (last axis coupled to the first), m."""
-    return errors_m - np.roll(errors_m, -1, axis=-1)
+    out = np.empty_like(errors_m)
+    np.subtract(errors_m[..., :-1], errors_m[..., 1:], out=out[..., :-1])
+    np.subtract(errors_m[..., -1], errors_m[..., 0], out=out[..., -1])
+    return out
 
 
 @dataclass(frozen=True)
@@ -112,6 +115,8 @@ class Coordinator:
         self.derivative = np.zeros(n)      # filtered dE_i/dt, m/s
         self._last_sync = np.zeros(n)
         self._started = False
+        self._previous = np.roll(np.arange(n), 1)   # index of axis i-1 around the ring
+        self._next = np.roll(np.arange(n), -1)      # index of axis i+1
         self.gains = np.ones(n)
         self.compensation = np.zeros(n)
         self.errors = np.zeros(n)
@@ -161,7 +166,7 @@ class Coordinator:
         self._last_sync[:] = sync
         self.integral += dt * sync
         per_error = pid.kp * sync + pid.ki * self.integral + pid.kd * self.derivative
-        coupled = per_error - np.roll(per_error, 1)       # P(E_i) - P(E_(i-1))
+        coupled = per_error - per_error[self._previous]   # P(E_i) - P(E_(i-1))
         if strategy == 'vgacc':
             mass, friction = self.nominal_mass, self.nominal_friction
             if mass_kg is not None and converged is not None:
@@ -173,9 +178,10 @@ class Coordinator:
         else:
             self.gains = np.ones(self.n_axes)
         limit = pid.max_compensation_m
-        self.compensation = np.clip(self.gains * coupled, -limit, limit)
-        # Anti-windup: stop integrating while the compensation is at its bound.
-        at_bound = np.abs(self.gains * coupled) > limit
+        raw = self.gains * coupled
+        self.compensation = np.minimum(np.maximum(raw, -limit), limit)
+        # Anti-windup: stop integrating the errors that feed a compensation at its bound.
+        at_bound = np.abs(raw) > limit
         if at_bound.any():
-            self.integral -= dt * np.where(at_bound | np.roll(at_bound, -1), sync, 0.0)
+            self.integral -= dt * np.where(at_bound | at_bound[self._next], sync, 0.0)
         return self.compensation

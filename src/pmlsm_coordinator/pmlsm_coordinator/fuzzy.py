@@ -42,8 +42,12 @@ OUTPUT_RANGE = (-2.0 / 3.0, 2.0 / 3.0)
 
 def triangle_memberships(x: np.ndarray) -> np.ndarray:
     """Degrees of NB, Z0, PB for values on [-1, 1]; shape x.shape + (3,)."""
-    x = np.clip(x, -1.0, 1.0)
-    return np.stack([np.clip(-x, 0.0, 1.0), 1.0 - np.abs(x), np.clip(x, 0.0, 1.0)], axis=-1)
+    x = np.minimum(np.maximum(x, -1.0), 1.0)
+    out = np.empty(np.shape(x) + (3,))
+    np.maximum(-x, 0.0, out=out[..., 0])
+    np.subtract(1.0, np.abs(x), out=out[..., 1])
+    np.maximum(x, 0.0, out=out[..., 2])
+    return out
 
 
 @dataclass(frozen=True)
@@ -85,8 +89,9 @@ class MamdaniGainSchedule:
         self.universe = np.linspace(-1.0, 1.0, cfg.resolution)
         self._output_sets = triangle_memberships(self.universe).T          # (3, R)
         index = {name: i for i, name in enumerate(SETS)}
-        # conclusion[input][input_set] -> output set index
+        # conclusion[input][input_set] -> output set index; as a mask (output set, 9 rules).
         self._conclusion = np.array([[index[c] for c in RULES[k]] for k in ('error', 'mass', 'friction')])
+        self._rule_mask = (self._conclusion.reshape(1, 9) == np.arange(3)[:, None])
         h = self.universe[1] - self.universe[0]
         x0, x1 = self.universe[:-1], self.universe[1:]
         self._area_w = np.full(cfg.resolution, h)                            # trapezoid weights
@@ -101,21 +106,20 @@ class MamdaniGainSchedule:
                   mass_ref_kg: np.ndarray, friction_ref_Nspm: np.ndarray) -> np.ndarray:
         """The three normalised inputs, shape (N, 3), each in [-1, 1]."""
         cfg = self.config
-        n_e = 2.0 * np.minimum(np.abs(error_m) / cfg.error_scale_m, 1.0) - 1.0
-        n_m = np.clip((mass_kg - mass_ref_kg) / (cfg.mass_span * mass_ref_kg), -1.0, 1.0)
-        n_b = np.clip((friction_Nspm - friction_ref_Nspm) / (cfg.friction_span * friction_ref_Nspm), -1.0, 1.0)
-        return np.stack([n_e, n_m, n_b], axis=-1)
+        out = np.empty(np.shape(error_m) + (3,))
+        out[..., 0] = 2.0 * np.minimum(np.abs(error_m) / cfg.error_scale_m, 1.0) - 1.0
+        out[..., 1] = (mass_kg - mass_ref_kg) / (cfg.mass_span * mass_ref_kg)
+        out[..., 2] = (friction_Nspm - friction_ref_Nspm) / (cfg.friction_span * friction_ref_Nspm)
+        return np.minimum(np.maximum(out, -1.0), 1.0)
 
     def infer(self, inputs: np.ndarray) -> np.ndarray:
         """Crisp output v0 in [-2/3, 2/3] per axis from normalised inputs of shape (N, 3)."""
-        degrees = triangle_memberships(inputs)                               # (N, 3 inputs, 3 sets)
-        n = degrees.shape[0]
-        levels = np.zeros((n, 3))
-        for k in range(3):                                                   # max over rules per output set
-            for j in range(3):
-                out = self._conclusion[k, j]
-                levels[:, out] = np.maximum(levels[:, out], degrees[:, k, j])
-        aggregate = np.max(np.minimum(levels[:, :, None], self._output_sets[None]), axis=1)   # (N, R)
+        degrees = triangle_memberships(inputs).reshape(-1, 1, 9)             # (N, 1, 9 rules)
+        levels = np.max(np.where(self._rule_mask, degrees, 0.0), axis=2)      # (N, 3 output sets)
+        sets = self._output_sets                                             # max_k min(level_k, set_k)
+        aggregate = np.minimum(levels[:, 0:1], sets[0])                      # (N, R)
+        np.maximum(aggregate, np.minimum(levels[:, 1:2], sets[1]), out=aggregate)
+        np.maximum(aggregate, np.minimum(levels[:, 2:3], sets[2]), out=aggregate)
         area = aggregate @ self._area_w
         return (aggregate @ self._moment_w) / area
 
@@ -123,5 +127,5 @@ class MamdaniGainSchedule:
         """Coupling gain multiplier per axis, in [gain_min, gain_max]."""
         cfg = self.config
         lo, hi = OUTPUT_RANGE
-        frac = np.clip((self.infer(inputs) - lo) / (hi - lo), 0.0, 1.0)
+        frac = np.minimum(np.maximum((self.infer(inputs) - lo) / (hi - lo), 0.0), 1.0)
         return cfg.gain_min + frac * (cfg.gain_max - cfg.gain_min)

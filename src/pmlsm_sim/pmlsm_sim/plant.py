@@ -165,7 +165,7 @@ class DrivePlant:
             load_force_N: load force per axis not proportional to position (random, step
                 loads), N, held over the sample; the spring is part of the model.
         """
-        iq_ref = np.clip(iq_ref_A, -self.peak_current, self.peak_current)
+        iq_ref = np.minimum(np.maximum(iq_ref_A, -self.peak_current), self.peak_current)
         sw = self._sw
         sw[:, :STATE_SIZE] = self.state
         sw[:, STATE_SIZE] = iq_ref

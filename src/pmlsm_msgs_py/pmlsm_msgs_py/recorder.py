@@ -1,0 +1,318 @@
+"""``recorder``: record ROS 2 topics into a rosbag2-compatible MCAP bag (no rosbag2 needed).
+
+Usage::
+
+    recorder -o runs/bag1                      # every topic it discovers
+    recorder -o runs/bag1 /pmlsm/drive/state /clock
+    recorder --ros-args -p output:=runs/bag1 -p "topics:=['/pmlsm/drive/state']"
+
+The :class:`BagRecorder` node subscribes with ``raw=True`` so it receives the CDR bytes as
+they came off the wire and stores them unchanged (:mod:`pmlsm_msgs_py.bag` writes the bag).
+Per message it stores the log time = receive time on the node clock, ns (the system clock,
+or /clock when ``use_sim_time`` is true) and the publish time = the publisher's DDS source
+timestamp, ns. Topics (all of them, or the listed ones) are looked for every
+``discovery_period`` seconds; a topic is subscribed once it has a publisher, with the QoS that
+connects to all its publishers (reliable only if every publisher is reliable, transient local
+only if every publisher is; as rosbag2 does) and those publishers' QoS profiles are stored
+as the topic's ``offered_qos_profiles``.
+
+SIGINT or SIGTERM close the bag properly (last chunk, summary, index, metadata.yaml), print
+the per-topic counts and exit 0. A SIGKILL loses at most the chunk in progress (see
+:mod:`pmlsm_msgs_py.bag`; :func:`pmlsm_msgs_py.bag.recover` repairs such a bag).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import functools
+import importlib
+import sys
+from typing import Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.parameter import Parameter
+
+from .bag import BagError, BagWriter, qos_profile_dict, qos_profiles_yaml
+
+__all__ = ['BagRecorder', 'RecorderError', 'adapt_qos_to_publishers', 'message_class',
+           'qos_to_dict', 'main']
+
+
+class RecorderError(RuntimeError):
+    """The recorder cannot start (bad arguments, bag directory not usable...)."""
+
+
+def message_class(type_name: str) -> type:
+    """The Python message class of ``pkg/msg/Type`` (e.g. ``sensor_msgs/msg/JointState``).
+
+    :raises RecorderError: the type's Python package is not installed or has no such type.
+    """
+    parts = type_name.split('/')
+    if len(parts) == 2:
+        parts = [parts[0], 'msg', parts[1]]
+    if len(parts) != 3 or not all(parts):
+        raise RecorderError(f'message type name not understood: {type_name!r}')
+    pkg, namespace, name = parts
+    try:
+        module = importlib.import_module(f'{pkg}.{namespace}')
+        return getattr(module, name)
+    except (ImportError, AttributeError) as exc:
+        raise RecorderError(f'message type {type_name} is not installed: {exc}') from None
+
+
+def _duration_ns(duration: object) -> int | None:
+    ns = getattr(duration, 'nanoseconds', None)
+    if ns is None:
+        return None
+    ns = int(ns)
+    # rmw reports "infinite" as 0 (unspecified) or as a huge value; both mean no limit.
+    if ns <= 0 or ns >= 9223372036854775807:
+        return None
+    return ns
+
+
+def qos_to_dict(qos: QoSProfile) -> dict:
+    """An rclpy QoS profile in rosbag2's v9 form (see :func:`pmlsm_msgs_py.bag.qos_profile_dict`)."""
+    def name(policy: object, default: str) -> str:
+        n = getattr(policy, 'name', None)
+        return n.lower() if n else default
+
+    return qos_profile_dict(
+        history=name(qos.history, 'unknown'), depth=int(qos.depth),
+        reliability=name(qos.reliability, 'unknown'),
+        durability=name(qos.durability, 'unknown'),
+        deadline_ns=_duration_ns(qos.deadline), lifespan_ns=_duration_ns(qos.lifespan),
+        liveliness=name(qos.liveliness, 'unknown'),
+        liveliness_lease_duration_ns=_duration_ns(qos.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=bool(qos.avoid_ros_namespace_conventions))
+
+
+def adapt_qos_to_publishers(endpoints: Sequence[object], depth: int = 1000) -> QoSProfile:
+    """A subscription QoS that connects to every publisher in ``endpoints`` (rosbag2's rule).
+
+    Reliable if all publishers are reliable, else best effort; transient local if all are
+    transient local, else volatile; keep last ``depth`` samples (large, so that a recorder
+    that falls briefly behind a fast reliable publisher loses nothing).
+    """
+    profiles = [e.qos_profile for e in endpoints]
+    reliable = bool(profiles) and all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
+    latched = bool(profiles) and all(
+        p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def _hidden(topic: str) -> bool:
+    return any(part.startswith('_') for part in topic.split('/') if part)
+
+
+def default_bag_name() -> str:
+    """rosbag2's default bag directory name, ``rosbag2_YYYY_MM_DD-HH_MM_SS`` (local time)."""
+    return datetime.datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+
+
+class BagRecorder(Node):
+    """A node recording topics into a :class:`~pmlsm_msgs_py.bag.BagWriter` bag.
+
+    Parameters (ROS; constructor arguments override them):
+
+    * ``output`` (string): bag directory to create; '' = ``rosbag2_<date>-<time>`` in the cwd.
+    * ``topics`` (string array): topics to record; empty = every topic discovered.
+    * ``use_sim_time`` (bool, rclpy's own): stamp log times with /clock instead of the
+      system clock.
+    * ``discovery_period`` (double, s, default 0.5): how often the graph is looked at.
+    * ``qos_depth`` (int, default 1000): history depth of the subscriptions.
+    * ``chunk_size`` (int, bytes, default 262144) and ``flush_interval`` (double, s, default
+      1.0): chunking of the MCAP file (what a SIGKILL can lose at most).
+    * ``compression`` (string, none | zstd | lz4, default none): chunk compression.
+    * ``include_hidden`` (bool, default false): also record hidden topics (``/_x``) when
+      recording all topics.
+    """
+
+    def __init__(self, output: str | None = None, topics: Sequence[str] | None = None, *,
+                 node_name: str = 'bag_recorder', **node_kwargs):
+        super().__init__(node_name, **node_kwargs)
+        self.declare_parameter('output', '', ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, description='bag directory to create'))
+        self.declare_parameter('topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING_ARRAY,
+            description='topics to record; empty records every topic discovered'))
+        self.declare_parameter('discovery_period', 0.5, ParameterDescriptor(
+            type=ParameterType.PARAMETER_DOUBLE, description='graph polling period, s'))
+        self.declare_parameter('qos_depth', 1000, ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, description='subscription history depth'))
+        self.declare_parameter('chunk_size', 256 * 1024, ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, description='MCAP chunk size, bytes'))
+        self.declare_parameter('flush_interval', 1.0, ParameterDescriptor(
+            type=ParameterType.PARAMETER_DOUBLE,
+            description='close the chunk in progress after this long, s'))
+        self.declare_parameter('compression', 'none', ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, description='none, zstd or lz4'))
+        self.declare_parameter('include_hidden', False, ParameterDescriptor(
+            type=ParameterType.PARAMETER_BOOL, description='record hidden topics too'))
+
+        if output is None:
+            output = self.get_parameter('output').value or ''
+        if topics is None:
+            try:
+                topics = list(self.get_parameter('topics').value or [])
+            except Exception:  # uninitialized statically typed parameter
+                topics = []
+        self.output = output or default_bag_name()
+        self.requested_topics = [t if t.startswith('/') else '/' + t for t in topics]
+        self._use_sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._depth = int(self.get_parameter('qos_depth').value)
+        self._include_hidden = bool(self.get_parameter('include_hidden').value)
+        try:
+            self.bag = BagWriter(
+                self.output, chunk_size=int(self.get_parameter('chunk_size').value),
+                compression=str(self.get_parameter('compression').value),
+                flush_interval_s=float(self.get_parameter('flush_interval').value))
+        except BagError as exc:
+            raise RecorderError(str(exc)) from exc
+        self.received: dict[str, int] = {t: 0 for t in self.requested_topics}
+        self._recording_subs: dict[str, object] = {}
+        self._warned: set[str] = set()
+        try:
+            period = float(self.get_parameter('discovery_period').value)
+            self._discovery_timer = self.create_timer(period, self.discover)
+            self._flush_timer = self.create_timer(0.25, self.bag.flush_if_due)
+            what = ', '.join(self.requested_topics) if self.requested_topics else 'all topics'
+            self.get_logger().info(f'recording {what} into {self.output}')
+            self.discover()
+        except BaseException:
+            self.bag.close()
+            raise
+
+    # -- discovery ------------------------------------------------------------------------------
+
+    def discover(self) -> None:
+        """Subscribe to every wanted topic that now has a publisher and a known type."""
+        if self.bag.closed:
+            return
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._recording_subs:
+                continue
+            if self.requested_topics:
+                if topic not in self.requested_topics:
+                    continue
+            elif _hidden(topic) and not self._include_hidden:
+                continue
+            if not types:
+                continue
+            if len(types) > 1 and topic not in self._warned:
+                self._warned.add(topic)
+                self.get_logger().warning(
+                    f'{topic} has several types {types}; recording {types[0]}')
+            self._subscribe(topic, types[0])
+
+    def _subscribe(self, topic: str, type_name: str) -> None:
+        publishers = self.get_publishers_info_by_topic(topic)
+        if not publishers:
+            return  # wait for a publisher: its QoS decides how to subscribe
+        try:
+            msg_type = message_class(type_name)
+            qos_yaml = qos_profiles_yaml([qos_to_dict(p.qos_profile) for p in publishers])
+            self.bag.add_topic(topic, type_name, qos_yaml)
+        except (RecorderError, BagError) as exc:
+            if topic not in self._warned:
+                self._warned.add(topic)
+                self.get_logger().error(f'cannot record {topic}: {exc}')
+            return
+        qos = adapt_qos_to_publishers(publishers, self._depth)
+        self._recording_subs[topic] = self.create_subscription(
+            msg_type, topic, functools.partial(self._on_message, topic), qos, raw=True)
+        self.received.setdefault(topic, 0)
+        self.get_logger().info(f'subscribed to {topic} [{type_name}]')
+
+    # -- messages -------------------------------------------------------------------------------
+
+    def _on_message(self, topic: str, data: bytes, info: dict) -> None:
+        """Store one raw message: log time = node clock now, publish time = source stamp."""
+        if self.bag.closed:
+            return
+        log_time = self.get_clock().now().nanoseconds
+        publish_time = info.get('source_timestamp') or log_time
+        sequence = info.get('publication_sequence_number') or 0
+        self.bag.write(topic, data, log_time, publish_time, sequence)
+        self.received[topic] = self.received.get(topic, 0) + 1
+
+    # -- end ------------------------------------------------------------------------------------
+
+    def close(self) -> dict[str, int]:
+        """Finish the bag (idempotent); return the per-topic counts written."""
+        for sub in self._recording_subs.values():
+            self.destroy_subscription(sub)
+        self._recording_subs.clear()
+        return self.bag.close()
+
+    def summary(self) -> str:
+        """Per-topic received counts, one ``topic: N messages`` line each."""
+        lines = [f'{topic}: {count} messages' for topic, count in sorted(self.received.items())]
+        lines.append(f'total: {sum(self.received.values())} messages in {self.bag.file_path}')
+        return '\n'.join(lines)
+
+
+def _parse_cli(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
+    parser = argparse.ArgumentParser(
+        prog='recorder', description='Record ROS 2 topics into a rosbag2-compatible MCAP bag.')
+    parser.add_argument('-o', '--output', default=None,
+                        help='bag directory to create (default rosbag2_<date>-<time>)')
+    parser.add_argument('topics', nargs='*', help='topics to record (default: all)')
+    parser.add_argument('--chunk-size', type=int, default=None, help='MCAP chunk size, bytes')
+    parser.add_argument('--compression', choices=['none', 'zstd', 'lz4'], default=None)
+    parser.add_argument('--use-sim-time', action='store_true',
+                        help='stamp log times with /clock')
+    return parser.parse_args(argv)
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console entry point: ``recorder [-o DIR] [topics...] [--ros-args ...]``; returns 0."""
+    argv = list(sys.argv[1:] if args is None else args)
+    ros_args: list[str] = []
+    if '--ros-args' in argv:
+        i = argv.index('--ros-args')
+        argv, ros_args = argv[:i], argv[i:]
+    try:
+        cli = _parse_cli(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    overrides = []
+    if cli.chunk_size is not None:
+        overrides.append(Parameter('chunk_size', Parameter.Type.INTEGER, cli.chunk_size))
+    if cli.compression is not None:
+        overrides.append(Parameter('compression', Parameter.Type.STRING, cli.compression))
+    if cli.use_sim_time:
+        overrides.append(Parameter('use_sim_time', Parameter.Type.BOOL, True))
+
+    rclpy.init(args=['recorder', *ros_args])
+    recorder: BagRecorder | None = None
+    rc = 0
+    try:
+        recorder = BagRecorder(cli.output, cli.topics or None, parameter_overrides=overrides)
+        executor = SingleThreadedExecutor()
+        executor.add_node(recorder)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RecorderError as exc:
+        print(f'recorder: {exc}', file=sys.stderr)
+        rc = 1
+    finally:
+        if recorder is not None:
+            recorder.close()
+            print(recorder.summary(), flush=True)
+            recorder.destroy_node()
+        rclpy.try_shutdown()
+    return rc
+
+
+if __name__ == '__main__':
+    sys.exit(main())
