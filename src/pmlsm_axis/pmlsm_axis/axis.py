@@ -120,7 +120,8 @@ class AxisController:
                 total = math.nan
                 break
         if not math.isfinite(total):
-            self._check_inputs(values)
+            position_m, reference_m, reference_rate_mps, reference_accel_mps2, compensation_m = \
+                self._check_inputs(values)
         v_hat = self.velocity.update(t, dt, position_m)
         x1 = position_m - (reference_m + compensation_m)
         x2 = v_hat - reference_rate_mps
@@ -129,16 +130,18 @@ class AxisController:
                                    self.peak_current)
         return self.iq_ref_A
 
-    def _check_inputs(self, values: tuple) -> None:
+    def _check_inputs(self, values: tuple) -> list[np.ndarray]:
         """Raise naming the first input that is misshapen or not finite (nothing is updated)."""
         names = ('position_m', 'reference_m', 'reference_rate_mps', 'reference_accel_mps2', 'compensation_m')
+        arrays = []
         for name, value in zip(names, values):
             arr = np.asarray(value, dtype=float)
             if arr.shape not in ((), (self.n_axes,)):
                 raise AxisInputError(f'{name}: expected {self.n_axes} values, got shape {arr.shape}')
             if not np.all(np.isfinite(arr)):
                 raise AxisInputError(f'{name}: non-finite value {value!r}')
-        # Well-shaped and finite (e.g. lists, numpy scalars): accepted.
+            arrays.append(arr)
+        return arrays                 # well-shaped and finite (e.g. lists, numpy scalars)
 
 
 def _stack_gains(items: list, cls: type) -> object:
