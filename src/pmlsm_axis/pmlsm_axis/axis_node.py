@@ -69,7 +69,7 @@ class AxisNode(Node):
         self.create_subscription(JointState, topics.DRIVE_STATE, self.on_state, topics.CONTROL_QOS)
         self.create_subscription(JointTrajectory, topics.SETPOINT, self.on_setpoint, topics.CONTROL_QOS)
         self.period_ns = int(round(self.sample_time_s * 1e9))
-        self.states: dict[int, tuple[float, float]] = {}      # stamp -> (position m, thrust N)
+        self.states: dict[int, float] = {}                     # stamp -> encoder position, m
         self.setpoints: dict[int, tuple[float, float, float]] = {}
         self.latest_setpoint: tuple[float, float, float] | None = None
         self.next_stamp = 0
@@ -112,12 +112,12 @@ class AxisNode(Node):
         except (ContractError, ValueError):
             self.rejected += 1
             return
-        sample = (float(state.position_m[self.index]), float(state.thrust_N[self.index]))
+        position = float(state.position_m[self.index])
         if self.mode == 'realtime':
             if self.latest_setpoint is not None:
-                self.control(state.stamp_ns, sample[0], self.latest_setpoint)
+                self.control(state.stamp_ns, position, self.latest_setpoint)
             return
-        self.states[state.stamp_ns] = sample
+        self.states[state.stamp_ns] = position
         self.try_control()
 
     def on_setpoint(self, msg: JointTrajectory) -> None:
@@ -138,7 +138,7 @@ class AxisNode(Node):
         """Answer every sample whose state and setpoint are both in, in order."""
         while self.next_stamp in self.states and self.next_stamp in self.setpoints:
             stamp = self.next_stamp
-            position, _ = self.states.pop(stamp)
+            position = self.states.pop(stamp)
             self.control(stamp, position, self.setpoints.pop(stamp))
             self.next_stamp = stamp + self.period_ns
         # Drop anything older than what has been answered (duplicates, stale samples).

@@ -14,6 +14,7 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.task import Future
 
 try:  # EventsExecutor is much faster in one process; it needs finite spin timeouts (design.md).
     from rclpy.experimental import EventsExecutor
@@ -100,10 +101,15 @@ def make_executor(kind: str = 'events'):
 
 
 def spin_until(executor, done: Callable[[], bool], timeout_sec: float = 0.05) -> None:
-    """Spin with a finite timeout (EventsExecutor ignores signals and other processes
-    without one) until ``done()`` is true or rclpy shuts down."""
+    """Spin until ``done()`` is true or rclpy shuts down.
+
+    The executor runs in slices of ``timeout_sec`` (a finite timeout: EventsExecutor ignores
+    signals and other processes without one); within a slice it dispatches events without
+    returning to Python, which is much cheaper than one spin_once() per event.
+    """
+    never = Future()
     while rclpy.ok() and not done():
-        executor.spin_once(timeout_sec=timeout_sec)
+        executor.spin_until_future_complete(never, timeout_sec=timeout_sec)
 
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None, executor_kind: str = 'events',

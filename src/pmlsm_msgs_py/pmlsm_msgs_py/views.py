@@ -30,13 +30,15 @@ def ns_to_stamp(ns: int) -> Time:
 
 
 def _finite(name: str, values: object, size: int | None = None, limit: float = 1e9) -> np.ndarray:
-    arr = np.asarray(values, dtype=float)
+    """Values as a float array, refusing wrong sizes, NaN, +-inf and |x| > limit."""
+    arr = np.array(values, dtype=float)
     if arr.ndim != 1 or (size is not None and arr.size != size):
         raise ContractError(f'{name}: expected {size} values, got {arr.size}')
-    if not np.all(np.isfinite(arr)):
-        raise ContractError(f'{name}: non-finite value')
-    if np.any(np.abs(arr) > limit):
-        raise ContractError(f'{name}: magnitude above {limit:g}')
+    if arr.size:
+        peak = float(np.abs(arr).max())
+        if not peak <= limit:            # NaN fails every comparison
+            problem = 'non-finite value' if not math.isfinite(peak) else f'magnitude above {limit:g}'
+            raise ContractError(f'{name}: {problem}')
     return arr
 
 
@@ -44,15 +46,17 @@ def _finite(name: str, values: object, size: int | None = None, limit: float = 1
 class DriveState:
     """/pmlsm/drive/state (sensor_msgs/JointState): what the drives measure at one sample.
 
-    Fields: ``name`` axis names; ``position`` encoder positions, m; ``velocity`` encoder
-    backward difference, m/s; ``effort`` measured thrust k_t * i_q, N. Stamp: sample time.
+    Fields: ``name`` axis names; ``position`` encoder positions at the sample, m;
+    ``velocity`` encoder backward difference, m/s; ``effort`` the thrust command the drive
+    held over the previous sample (F* = k_t i_q* of the command it applied; 0 at sample 0), N,
+    which is what the identifier regresses the motion on. Stamp: sample time.
     """
 
     stamp_ns: int
     names: list[str]
     position_m: np.ndarray
     velocity_mps: np.ndarray
-    thrust_N: np.ndarray
+    applied_thrust_N: np.ndarray
 
     def to_msg(self, msg: JointState | None = None) -> JointState:
         msg = msg or JointState()
@@ -60,7 +64,7 @@ class DriveState:
         msg.name = list(self.names)
         msg.position = self.position_m.tolist()
         msg.velocity = self.velocity_mps.tolist()
-        msg.effort = self.thrust_N.tolist()
+        msg.effort = self.applied_thrust_N.tolist()
         return msg
 
     @classmethod
@@ -71,7 +75,7 @@ class DriveState:
         return cls(stamp_ns=stamp_to_ns(msg.header.stamp), names=list(msg.name),
                    position_m=_finite('position', msg.position, n, 100.0),
                    velocity_mps=_finite('velocity', msg.velocity, n, 1e3),
-                   thrust_N=_finite('effort', msg.effort, n, 1e7))
+                   applied_thrust_N=_finite('effort', msg.effort, n, 1e7))
 
 
 @dataclass

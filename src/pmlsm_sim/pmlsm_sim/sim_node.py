@@ -70,6 +70,9 @@ class SimNode(Node):
             for i, name in enumerate(self.names)]
         n = len(self.names)
         self.pending = np.zeros(n)                  # i_q* for the sample being stepped, A
+        self.pending_thrust = np.zeros(n)           # its thrust command F*, N
+        self.applied_thrust = np.zeros(n)           # F* held over the previous sample, N
+        self.held_thrust = np.zeros(n)
         self.answered = np.zeros(n, dtype=bool)
         self.held = np.zeros(n)                     # last valid command (realtime hold), A
         self.rejected = {'malformed': 0, 'unknown_axis': 0, 'late': 0, 'wrong_sample': 0}
@@ -119,7 +122,7 @@ class SimNode(Node):
     def publish_state(self) -> None:
         """Measure sample k and publish it (with /clock in lockstep)."""
         k = self.sample
-        y, velocity, thrust = self.drives.measure()
+        y, velocity, _ = self.drives.measure()
         self.trace_y[k] = y
         self.trace_true[k] = self.drives.plant.position_m
         self.trace_iq[k] = self.drives.plant.current_dq_A[:, 1]
@@ -129,7 +132,7 @@ class SimNode(Node):
             self.clock_pub.publish(self._clock_msg)
         self.answered[:] = False
         self._published_at = time.perf_counter_ns()
-        self.state_pub.publish(DriveState(stamp_ns, self.names, y, velocity, thrust).to_msg(self._state_msg))
+        self.state_pub.publish(DriveState(stamp_ns, self.names, y, velocity, self.applied_thrust).to_msg(self._state_msg))
 
     def on_command(self, axis: int, msg: Vector3Stamped) -> None:
         """Store a valid command for the sample being stepped; refuse anything else."""
@@ -148,9 +151,10 @@ class SimNode(Node):
         if not self.answered[axis]:
             self.latency_ns.append(time.perf_counter_ns() - self._published_at)
         self.pending[axis] = cmd.iq_ref_A
+        self.pending_thrust[axis] = cmd.thrust_N
         self.answered[axis] = True
         if self.mode == 'lockstep' and self.answered.all():
-            self.step(self.pending)
+            self.step(self.pending, self.pending_thrust)
 
     def on_realtime_tick(self) -> None:
         """Wall-clock sample: step with what has arrived, holding the last command otherwise."""
@@ -164,10 +168,12 @@ class SimNode(Node):
         else:
             self._miss_run = 0
         self.held = np.where(self.answered, self.pending, self.held)
-        self.step(self.held)
+        self.held_thrust = np.where(self.answered, self.pending_thrust, self.held_thrust)
+        self.step(self.held, self.held_thrust)
 
-    def step(self, iq_ref: np.ndarray) -> None:
+    def step(self, iq_ref: np.ndarray, thrust_N: np.ndarray) -> None:
         self.trace_iq_ref[self.sample] = iq_ref
+        self.applied_thrust = thrust_N.copy()
         self.drives.apply(iq_ref)
         self.sample += 1
         if self.sample >= self.n_samples:
