@@ -18,6 +18,12 @@ period; forgetting then inflates P in every direction (wind-up) and the next ste
 estimates about. Samples are used only while the mover moves by at least ``min_step_m`` per
 sample; otherwise nothing is updated or forgotten. trace(P) is bounded as a second guard.
 
+Model validity. The ZOH model assumes the thrust equals its command over each sample. Right
+after a large change of command the drive's current loop (about 0.16 ms time constant, and
+voltage-limited for big steps) has not caught up, so the force really applied is smaller:
+such samples bias M upwards (by about 4 % on the bench). Samples whose regressor contains a
+command change larger than ``max_force_step_N`` are therefore left out.
+
 Termination (Eq. 16). An axis is marked converged and frozen once the relative change of
 every coefficient stays below ``termination_tolerance`` for ``termination_samples``
 consecutive updates. A frozen axis keeps checking its a-priori prediction error; if it
@@ -52,6 +58,7 @@ class IdentifierConfig:
         position_scale_m: Y, m.
         force_scale_N: F, N.
         min_step_m: smallest |y_(k-1) - y_(k-2)| for a sample to be used, m.
+        max_force_step_N: largest |F_(j) - F_(j-1)| in a used sample's regressor, N.
         termination_tolerance: xi of Eq. 16.
         termination_samples: consecutive updates below xi before freezing.
         rearm_error_m: a-priori one-step prediction error that re-arms a frozen axis, m.
@@ -67,8 +74,9 @@ class IdentifierConfig:
     position_scale_m: float = 1e-3
     force_scale_N: float = 1000.0
     min_step_m: float = 5e-6
-    termination_tolerance: float = 1e-4
-    termination_samples: int = 100
+    max_force_step_N: float = 50.0
+    termination_tolerance: float = 3e-3
+    termination_samples: int = 40
     rearm_error_m: float = 10e-6
     rearm_samples: int = 10
     mass_bounds_kg: tuple[float, float] = (0.1, 500.0)
@@ -83,6 +91,7 @@ class IdentifierConfig:
             'position_scale_m': (self.position_scale_m, 1e-12, 1e3),
             'force_scale_N': (self.force_scale_N, 1e-9, 1e9),
             'min_step_m': (self.min_step_m, 0.0, 1.0),
+            'max_force_step_N': (self.max_force_step_N, 0.0, math.inf),
             'termination_tolerance': (self.termination_tolerance, 0.0, 1.0),
             'termination_samples': (self.termination_samples, 1, 10**9),
             'rearm_error_m': (self.rearm_error_m, 0.0, 1.0),
@@ -128,6 +137,7 @@ class MoverIdentifier:
         self._surprise = np.zeros(n_axes, dtype=int)  # consecutive large errors while frozen
         self._y = np.zeros((2, n_axes))              # y_(k-1), y_(k-2)
         self._force_prev = np.zeros(n_axes)          # F_(k-2)
+        self._force_prev2 = np.zeros(n_axes)         # F_(k-3)
         self._samples = 0
         self._phi = np.zeros((n_axes, 4))
 
@@ -165,6 +175,8 @@ class MoverIdentifier:
             phi[:, 3] = self._force_prev / fs
             target = (y - y1) / ys
             moving = np.abs(y1 - y2) >= cfg.min_step_m
+            moving &= np.abs(force - self._force_prev) <= cfg.max_force_step_N
+            moving &= np.abs(self._force_prev - self._force_prev2) <= cfg.max_force_step_N
             learning = moving & ~self.converged
             frozen_moving = moving & self.converged
             if learning.any() or frozen_moving.any():
@@ -177,6 +189,7 @@ class MoverIdentifier:
                     self._refresh_physical(updated)
         self._y[1] = y1
         self._y[0] = y
+        self._force_prev2 = self._force_prev
         self._force_prev = force.copy()
         self._samples += 1
         return updated
