@@ -39,8 +39,8 @@ PID_RANGES = {'pole_radps': (0.1, 1e4)}
 class AxisNode(Node):
     """One axis's position loop as a node (see the module docstring)."""
 
-    def __init__(self, node_name: str = 'axis') -> None:
-        super().__init__(node_name)
+    def __init__(self, node_name: str = 'axis', **node_kwargs) -> None:
+        super().__init__(node_name, **node_kwargs)
         self.axis = declare(self, 'axis', node_name, 'axis name as in the drive state', read_only=True)
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep or realtime', read_only=True)
         self.sample_time_s = declare(self, 'sample_time_s', 1e-3, 'position loop period, s', read_only=True,

@@ -35,8 +35,8 @@ from .reference import REFERENCE_KINDS
 class CoordinatorNode(Node):
     """The coordinator as a node (see the module docstring)."""
 
-    def __init__(self, node_name: str = 'coordinator') -> None:
-        super().__init__(node_name)
+    def __init__(self, node_name: str = 'coordinator', **node_kwargs) -> None:
+        super().__init__(node_name, **node_kwargs)
         self.axes = list(declare(self, 'axes', ['axis1', 'axis2', 'axis3'], 'axis names, in ring order',
                                  read_only=True, array_type=ParameterType.PARAMETER_STRING_ARRAY))
         n = len(self.axes)
@@ -85,6 +85,7 @@ class CoordinatorNode(Node):
         self.estimates: dict[int, Estimates] = {}
         self.latest_estimates: Estimates | None = None
         self.next_stamp = 0
+        self.last_sample = -1          # newest sample coordinated
         self.rejected = 0
         self.finished = False
         self.comp = np.zeros(n)
@@ -137,7 +138,7 @@ class CoordinatorNode(Node):
             self.trace['friction_hat'][k] = est.friction_Nspm
             self.trace['converged'][k] = est.converged
             self.final_stiffness = est.stiffness_Npm
-            if k == self.run_samples - 1 and self.next_stamp >= self.run_samples * self.period_ns:
+            if k >= self.run_samples - 1 and self.last_sample >= self.run_samples - 1:
                 self.finish()
         if self.mode == 'lockstep':
             self.try_coordinate()
@@ -160,6 +161,7 @@ class CoordinatorNode(Node):
 
     def coordinate(self, stamp_ns: int, position_m: np.ndarray, est: Estimates | None) -> None:
         k = stamp_ns // self.period_ns
+        self.last_sample = max(self.last_sample, k)
         if k == 0:
             self.publish_setpoint(0, self.comp)
         t = k * self.sample_time_s
@@ -179,8 +181,8 @@ class CoordinatorNode(Node):
             tr['position'][k], tr['compensation'][k], tr['gain'][k] = position_m, self.comp, coord.gains
         self.comp = comp_next.copy()
         self.publish_setpoint(k + 1, self.comp)
-        if self.run_samples and k == self.run_samples - 1 and self.latest_estimates is not None and \
-                self.latest_estimates.stamp_ns >= stamp_ns:
+        if self.run_samples and k >= self.run_samples - 1 and self.latest_estimates is not None and \
+                self.latest_estimates.stamp_ns >= (self.run_samples - 1) * self.period_ns:
             self.finish()
 
     def finish(self) -> None:

@@ -22,8 +22,8 @@ from .identifier import IdentifierConfig, MoverIdentifier
 class IdentifierNode(Node):
     """The identifier of all axes as a node (see the module docstring)."""
 
-    def __init__(self, node_name: str = 'identifier') -> None:
-        super().__init__(node_name)
+    def __init__(self, node_name: str = 'identifier', **node_kwargs) -> None:
+        super().__init__(node_name, **node_kwargs)
         self.axes = list(declare(self, 'axes', ['axis1', 'axis2', 'axis3'], 'axis names', read_only=True,
                                  array_type=ParameterType.PARAMETER_STRING_ARRAY))
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep or realtime', read_only=True)

@@ -39,8 +39,8 @@ MODES = ('lockstep', 'realtime')
 class SimNode(Node):
     """The drive cabinet as a node (see the module docstring)."""
 
-    def __init__(self, node_name: str = 'sim') -> None:
-        super().__init__(node_name)
+    def __init__(self, node_name: str = 'sim', **node_kwargs) -> None:
+        super().__init__(node_name, **node_kwargs)
         scenario_file = declare(self, 'scenario_file', '', 'scenario YAML (or shipped name) with motors and loads',
                                 read_only=True)
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep or realtime', read_only=True)

@@ -116,6 +116,15 @@ def node_command(package: str, executable: str, extra: list[str]) -> list[str]:
     raise LaunchError(f'{package}/{executable}: executable not found (is the package installed?)')
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: get SIGTERM if the launcher dies, so no node is orphaned."""
+    try:
+        import ctypes
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
 def default_domain_id() -> int:
     return 1 + os.getpid() % 99
 
@@ -166,7 +175,7 @@ class Launcher:
             log = open(spec.log_path, 'wb')
             spec.popen = subprocess.Popen(node_command(spec.package, spec.executable, extra), env=env,
                                           stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                          start_new_session=True)
+                                          start_new_session=True, preexec_fn=_die_with_parent)
             log.close()
             self.nodes.append(spec)
 
@@ -240,7 +249,7 @@ class Launcher:
         start = time.monotonic()
         self.start(params)
         try:
-            self.supervise(timeout_s=120.0 + 50.0 * self.scenario.duration_s)
+            self.supervise(timeout_s=60.0 + 20.0 * self.scenario.duration_s)
         finally:
             codes = self.stop()
         bad = {k: v for k, v in codes.items() if v not in (0, None) and k not in ('sim', 'coordinator', 'composed')}

@@ -1,0 +1,266 @@
+"""The ROS 2 graph against the in-process engine, and the launcher with real processes.
+
+Tier 1 spins the real node classes in their own rclpy Context and executor inside the test
+process; tier 2 runs ``pmlsm launch`` as a subprocess, one OS process per node. In lockstep
+both must reproduce the engine bit for bit (every sample, every axis).
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+
+from pmlsm_axis.axis_node import AxisNode
+from pmlsm_coordinator.coordinator_node import CoordinatorNode
+from pmlsm_identification.identifier_node import IdentifierNode
+from pmlsm_sim.bench.engine import Engine
+from pmlsm_sim.bench.launch import _dump, node_parameters
+from pmlsm_sim.bench.scenario import load_scenario
+from pmlsm_sim.sim_node import SimNode
+
+PMLSM = str(Path(sys.executable).with_name('pmlsm'))
+SCENARIO = 'paper-noload-vgacc'
+
+
+def write_params(tmp_path: Path, name: str, duration_s: float, mode: str = 'lockstep') -> Path:
+    sc = load_scenario(name, {'duration_s': duration_s})
+    scenario_file = tmp_path / 'scenario.yaml'
+    scenario_file.write_text(_dump(sc.source))
+    params = tmp_path / 'params.yaml'
+    params.write_text(_dump(node_parameters(sc, scenario_file, tmp_path, mode)))
+    return params
+
+
+def engine_trace(name: str, duration_s: float):
+    return Engine(load_scenario(name, {'duration_s': duration_s})).run()
+
+
+def assert_same_as_engine(out: Path, name: str, duration_s: float) -> None:
+    ref = engine_trace(name, duration_s).trace
+    sim = np.load(out / 'sim_trace.npz')
+    coord = np.load(out / 'coordinator_trace.npz')
+    pairs = {'position': (ref.position, sim['position']), 'iq_ref': (ref.iq_ref, sim['iq_ref']),
+             'reference': (ref.reference, coord['reference']), 'compensation': (ref.compensation, coord['compensation']),
+             'gain': (ref.gain, coord['gain']), 'mass_hat': (ref.mass_hat, coord['mass_hat'])}
+    for field, (expected, got) in pairs.items():
+        assert expected.shape == got.shape, field
+        bad = np.argwhere(expected != got)
+        assert bad.size == 0, f'{field} differs from the engine first at sample {bad[0]}'
+
+
+class InProcessGraph:
+    """Every node of a scenario in one Context and executor of the test process."""
+
+    def __init__(self, params: Path, axes: list[str], domain_id: int) -> None:
+        self.context = Context()
+        rclpy.init(args=['--ros-args', '--params-file', str(params)], context=self.context, domain_id=domain_id)
+        kw = {'context': self.context}
+        self.sim = SimNode('sim', **kw)
+        self.axes = [AxisNode(a, **kw) for a in axes]
+        self.identifier = IdentifierNode('identifier', **kw)
+        self.coordinator = CoordinatorNode('coordinator', **kw)
+        self.nodes = [self.sim, *self.axes, self.identifier, self.coordinator]
+        self.executor = SingleThreadedExecutor(context=self.context)
+        for node in self.nodes:
+            self.executor.add_node(node)
+
+    def spin_until_finished(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not (self.sim.finished and self.coordinator.finished):
+            assert time.monotonic() < deadline, f'graph did not finish in {timeout_s} s (sample {self.sim.sample})'
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        for node in self.nodes:
+            node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.mark.timeout(120)
+def test_in_process_graph_is_bit_identical_to_engine(tmp_path, ros_domain):
+    duration = 0.6
+    graph = InProcessGraph(write_params(tmp_path, SCENARIO, duration), ['axis1', 'axis2', 'axis3'], ros_domain)
+    try:
+        graph.spin_until_finished(90)
+        assert graph.sim.rejected == {'malformed': 0, 'unknown_axis': 0, 'late': 0, 'wrong_sample': 0}
+        assert all(a.answered == 600 for a in graph.axes)
+    finally:
+        graph.close()
+    assert_same_as_engine(tmp_path, SCENARIO, duration)
+    position = np.load(tmp_path / 'sim_trace.npz')['position']
+    final_error_um = np.abs(0.03 - position[-1]) * 1e6
+    print('in-process graph: final |e| per axis (um):', final_error_um)
+    assert np.all(final_error_um <= 2.0)
+
+
+@pytest.mark.timeout(60)
+def test_axis_node_parameters_are_validated_and_rejections_change_nothing(tmp_path, ros_domain):
+    params = write_params(tmp_path, SCENARIO, 1.0)
+    context = Context()
+    rclpy.init(args=['--ros-args', '--params-file', str(params)], context=context, domain_id=ros_domain)
+    try:
+        node = AxisNode('axis2', context=context)
+        assert node.get_parameter('nominal_mass_kg').value == pytest.approx(5.2)
+        law_before = node.controller.law
+        results = node.set_parameters([Parameter('smc.damping', value=50.0)])       # range [0.1, 10]
+        assert not results[0].successful
+        results += node.set_parameters([Parameter('nominal_mass_kg', value=9.0)])    # read-only
+        assert not results[1].successful
+        results += node.set_parameters([Parameter('smc.natural_frequency_radps', value=float('nan'))])
+        assert not results[2].successful
+        print('rejection reasons:', [r.reason for r in results])
+        assert node.controller.law is law_before
+        assert node.get_parameter('smc.damping').value == 1.0
+        assert node.get_parameter('nominal_mass_kg').value == pytest.approx(5.2)
+        ok = node.set_parameters([Parameter('smc.natural_frequency_radps', value=90.0)])
+        assert ok[0].successful
+        assert node.controller.law is not law_before
+        assert node.controller.law.omega[0] == 90.0
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def launch(args: list[str], out: Path, domain: int, timeout: float = 150.0) -> subprocess.CompletedProcess:
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    return subprocess.run([PMLSM, 'launch', *args, '--out', str(out), '--domain-id', str(domain)],
+                          capture_output=True, text=True, timeout=timeout, env=env)
+
+
+@pytest.fixture
+def reap(tmp_path):
+    """After the test, kill any process still running from its run directory."""
+    yield
+    for pid in _leftovers(tmp_path):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+def comparable(metrics: dict) -> list[dict]:
+    return [{k: v for k, v in axis.items()} for axis in metrics['axes']]
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize('composed', [False, True], ids=['process-per-node', 'composed'])
+def test_launcher_runs_the_graph_and_matches_the_engine(tmp_path, ros_domain, reap, composed):
+    duration = 1.0
+    result = launch([SCENARIO, '--duration', str(duration)] + (['--composed'] if composed else []),
+                    tmp_path, ros_domain)
+    assert result.returncode == 0, result.stderr + result.stdout
+    metrics = json.loads((tmp_path / 'metrics.json').read_text())
+    assert metrics['engine'] == ('ros-composed' if composed else 'ros')
+    engine = engine_trace(SCENARIO, duration).metrics
+    assert comparable(metrics) == comparable(engine)
+    assert_same_as_engine(tmp_path, SCENARIO, duration)
+    logs = sorted(p.name for p in (tmp_path / 'logs').iterdir())
+    print('launcher', 'composed' if composed else 'processes', 'real-time factor', metrics['realtime_factor'],
+          'logs', logs)
+    assert (tmp_path / 'tracking.png').stat().st_size > 10_000
+    assert not _leftovers(tmp_path)
+
+
+def _leftovers(out: Path) -> list[int]:
+    """PIDs of processes whose command line mentions the run directory."""
+    pids = []
+    for entry in Path('/proc').iterdir():
+        if entry.name.isdigit() and int(entry.name) != os.getpid():
+            try:
+                cmd = (entry / 'cmdline').read_bytes().decode(errors='replace')
+            except OSError:
+                continue
+            if str(out) in cmd:
+                pids.append(int(entry.name))
+    return pids
+
+
+def _node_pid(out: Path, node: str, timeout: float) -> int:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for pid in _leftovers(out):
+            try:
+                cmd = Path(f'/proc/{pid}/cmdline').read_bytes().decode(errors='replace')
+            except OSError:
+                continue
+            if f'__node:={node}' in cmd:
+                return pid
+        time.sleep(0.1)
+    raise AssertionError(f'no process for node {node}')
+
+
+def _wait_for_motion(out: Path, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    log = out / 'logs' / 'sim.log'
+    while time.monotonic() < deadline:
+        if log.exists() and 'starting motion' in log.read_text(errors='replace'):
+            return
+        time.sleep(0.1)
+    raise AssertionError('the graph never started moving')
+
+
+@pytest.mark.timeout(120)
+def test_launcher_names_a_node_that_dies_and_stops_the_graph(tmp_path, ros_domain, reap):
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    proc = subprocess.Popen([PMLSM, 'launch', SCENARIO, '--duration', '60', '--out', str(tmp_path),
+                             '--domain-id', str(ros_domain)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env, start_new_session=True)
+    try:
+        _wait_for_motion(tmp_path, 60)
+        os.kill(_node_pid(tmp_path, 'axis2', 10), signal.SIGKILL)
+        _, err = proc.communicate(timeout=30)
+        print('launcher said:', err.strip().splitlines()[-1])
+        assert proc.returncode == 1
+        assert "'axis2'" in err
+        assert not _leftovers(tmp_path)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+@pytest.mark.timeout(120)
+def test_ctrl_c_stops_every_node_and_exits_zero(tmp_path, ros_domain, reap):
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    proc = subprocess.Popen([PMLSM, 'launch', SCENARIO, '--duration', '60', '--out', str(tmp_path),
+                             '--domain-id', str(ros_domain)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env, start_new_session=True)
+    try:
+        _wait_for_motion(tmp_path, 60)
+        start = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.communicate(timeout=30)
+        elapsed = time.monotonic() - start
+        print(f'stopped in {elapsed:.2f} s')
+        assert proc.returncode == 0
+        assert elapsed < 10.0
+        assert not _leftovers(tmp_path)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+@pytest.mark.timeout(180)
+def test_realtime_mode_reports_deadlines_and_latency(tmp_path, ros_domain, reap):
+    result = launch([SCENARIO, '--duration', '2', '--mode', 'realtime', '--composed'], tmp_path, ros_domain)
+    assert result.returncode == 0, result.stderr + result.stdout
+    metrics = json.loads((tmp_path / 'metrics.json').read_text())
+    rt = metrics['realtime']
+    print('realtime:', rt)
+    assert rt['ticks'] == 2000
+    assert 0 <= rt['deadline_misses'] <= rt['ticks']
+    assert rt['latency_us']['p50'] > 0 and rt['latency_us']['max'] >= rt['latency_us']['p99']
+    # Whatever the misses, a held command is still a valid one: every axis reached the target.
+    for axis in metrics['axes']:
+        assert axis['settling_ms'] is not None, axis
