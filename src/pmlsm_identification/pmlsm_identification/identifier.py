@@ -25,8 +25,9 @@ such samples bias M upwards (by about 4 % on the bench). Samples whose regressor
 command change larger than ``max_force_step_N`` are therefore left out.
 
 Termination (Eq. 16). An axis is marked converged and frozen once the relative change of
-every coefficient stays below ``termination_tolerance`` for ``termination_samples``
-consecutive updates. A frozen axis keeps checking its a-priori prediction error; if it
+every coefficient, and of the M and B they map to, stays below ``termination_tolerance``
+for ``termination_samples`` consecutive updates, with coefficients that map to a physical
+mover. (B lives in 1 - a2, about 3e-3: a2 alone can look calm while B still moves.) A frozen axis keeps checking its a-priori prediction error; if it
 exceeds ``rearm_error_m`` for ``rearm_samples`` consecutive moving samples (the plant has
 changed: a payload, a spring), it re-arms: P = r I and estimation resumes.
 
@@ -180,13 +181,13 @@ class MoverIdentifier:
             learning = moving & ~self.converged
             frozen_moving = moving & self.converged
             if learning.any() or frozen_moving.any():
-                before = self.rls.theta.copy()
+                before = (self.rls.theta.copy(), self.mass_kg.copy(), self.friction_Nspm.copy())
                 error = self.rls.update(phi, target, learning)
                 updated = learning
-                self._terminate(before, learning)
+                self._learning_now = learning
+                physical = self._refresh_physical(updated) if updated.any() else updated
+                self._terminate(before, learning & physical)
                 self._watch(error * ys, frozen_moving)
-                if updated.any():
-                    self._refresh_physical(updated)
         self._y[1] = y1
         self._y[0] = y
         self._force_prev2 = self._force_prev
@@ -194,14 +195,20 @@ class MoverIdentifier:
         self._samples += 1
         return updated
 
-    def _terminate(self, before: np.ndarray, learning: np.ndarray) -> None:
-        """Eq. 16: freeze axes whose relative coefficient change stays below xi."""
+    def _terminate(self, before: tuple[np.ndarray, np.ndarray, np.ndarray], physical: np.ndarray) -> None:
+        """Eq. 16: freeze axes whose relative changes stay below xi (``physical``: the axes
+        updated this sample whose coefficients map to a physical mover)."""
         cfg = self.config
-        change = np.abs(self.rls.theta - before) / np.maximum(np.abs(before), 1e-3)
+        theta, mass, friction = before
+        change = np.abs(self.rls.theta - theta) / np.maximum(np.abs(theta), 1e-3)
         calm = np.all(change < cfg.termination_tolerance, axis=1)
+        with np.errstate(invalid='ignore', divide='ignore'):
+            calm &= np.abs(self.mass_kg - mass) < cfg.termination_tolerance * np.abs(mass)
+            calm &= np.abs(self.friction_Nspm - friction) < cfg.termination_tolerance * np.abs(friction)
+        learning = self._learning_now
         self.updates += learning
-        self._quiet = np.where(learning, np.where(calm, self._quiet + 1, 0), self._quiet)
-        newly = learning & (self._quiet >= cfg.termination_samples) & self.has_estimate
+        self._quiet = np.where(learning, np.where(calm & physical, self._quiet + 1, 0), self._quiet)
+        newly = learning & physical & (self._quiet >= cfg.termination_samples)
         self.converged |= newly
 
     def _watch(self, error_m: np.ndarray, frozen_moving: np.ndarray) -> None:
@@ -217,7 +224,9 @@ class MoverIdentifier:
             self._surprise[rearm] = 0
             self.rls.restart_covariance(rearm)
 
-    def _refresh_physical(self, rows: np.ndarray) -> None:
+    def _refresh_physical(self, rows: np.ndarray) -> np.ndarray:
+        """Take the physical values of the rows whose coefficients map to a plausible mover;
+        return that mask."""
         cfg = self.config
         mass, friction, stiffness, valid = physical_from_arx(self.arx, cfg.sample_time_s)
         lo_m, hi_m = cfg.mass_bounds_kg
@@ -228,3 +237,4 @@ class MoverIdentifier:
         self.friction_Nspm = np.where(ok, friction, self.friction_Nspm)
         self.stiffness_Npm = np.where(ok, stiffness, self.stiffness_Npm)
         self.has_estimate |= ok
+        return ok

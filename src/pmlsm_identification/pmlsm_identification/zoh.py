@@ -91,8 +91,9 @@ def physical_from_arx(theta: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndar
     """Invert :func:`arx_from_physical`: (M kg, B N*s/m, K N/m, valid) from [a1, a2, b0, b1].
 
     ``valid`` is False where the coefficients cannot come from a sampled mover with M > 0
-    and B > 0 (a pole on the negative real axis or outside the unit circle, b0 + b1 <= 0);
-    there M, B, K are NaN.
+    and B > 0 (a pole on the negative real axis or outside the unit circle by more than
+    1e-6, b0 + b1 <= 0); there M, B, K are NaN. K may come out slightly negative for a
+    free mover whose integrator pole was estimated a hair outside the circle.
     """
     theta = np.asarray(theta, dtype=float)
     a1, a2, b0, b1 = (theta[..., i] for i in range(4))
@@ -107,7 +108,11 @@ def physical_from_arx(theta: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndar
         rate_k = (s1 * s2).real
         _, _, b0m, b1m = _unit_mass_zoh(rate_b, rate_k, ts)
         mass = (b0m + b1m) / (b0 + b1)
-    valid = (~real_negative) & (b0 + b1 > 0) & (np.abs(p1) < 1.0 + 1e-12) & (np.abs(p2) < 1.0 + 1e-12)
+    # A free mover has a pole exactly on the unit circle (z = 1); estimates put it a hair
+    # either side, so poles up to 1 + 1e-6 (a continuous pole at most 1e-3 s^-1 unstable at
+    # T = 1 ms) count as that integrator.
+    on_circle = 1.0 + 1e-6
+    valid = (~real_negative) & (b0 + b1 > 0) & (np.abs(p1) <= on_circle) & (np.abs(p2) <= on_circle)
     valid &= np.isfinite(mass) & (mass > 0) & (rate_b > 0)
     nan = np.full(np.shape(a1), np.nan)
     mass = np.where(valid, mass, nan)
