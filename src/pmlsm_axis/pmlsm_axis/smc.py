@@ -23,8 +23,10 @@ an error it cannot act on.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ._checks import check_dt, per_axis
@@ -51,6 +53,31 @@ class SmcGains:
     reaching_state_gain_per_s: float = 20.0
     switching_force_N: float = 10.0
     boundary_layer_mps: float = 0.01
+
+
+@numba.njit(cache=True)
+def _smc_step(dt: float, x1: np.ndarray, x2: np.ndarray, velocity: np.ndarray, accel: np.ndarray, mass: np.ndarray,
+              friction: np.ndarray, limit: np.ndarray, omega: np.ndarray, zeta: np.ndarray, lam: np.ndarray,
+              eta: np.ndarray, eps: np.ndarray, k_sw: np.ndarray, sigma: np.ndarray, z: np.ndarray,
+              surface: np.ndarray, saturated: np.ndarray, force: np.ndarray) -> None:
+    """The law of the module docstring for every axis; updates z, surface, saturated in place."""
+    for i in range(x1.shape[0]):
+        a = accel[i] if accel.shape[0] > 1 else accel[0]
+        cx = lam[i] * x1[i] + x2[i]
+        s = cx - z[i]
+        target = omega[i] * omega[i] * x1[i] + 2.0 * zeta[i] * omega[i] * x2[i]
+        norm_x = math.sqrt((lam[i] * x1[i]) * (lam[i] * x1[i]) + x2[i] * x2[i])
+        switching = min(max(s / sigma[i], -1.0), 1.0)
+        f = (friction[i] * velocity[i] + mass[i] * a - mass[i] * target
+             - mass[i] * eta[i] * s - (mass[i] * eps[i] * norm_x + k_sw[i]) * switching)
+        # z integrates C (A + B K) x = lambda x2 - (w^2 x1 + 2 zeta w x2).
+        z[i] += dt * (lam[i] * x2[i] - target)
+        saturated[i] = abs(f) > limit[i]
+        if saturated[i]:
+            z[i] = cx - min(max(cx - z[i], -sigma[i]), sigma[i])
+            f = min(max(f, -limit[i]), limit[i])
+        surface[i] = s
+        force[i] = f
 
 
 class SlidingModeController:
@@ -103,24 +130,13 @@ class SlidingModeController:
             reference_accel_mps2: d2r/dt2 per axis (inertia feed-forward), m/s^2.
         """
         check_dt(dt)
-        x1, x2 = position_error_m, velocity_error_mps
-        cx = self.lam * x1 + x2
         if not self._started:
-            self.z[:] = cx
+            self.z[:] = self.lam * position_error_m + velocity_error_mps
             self._started = True
-        s = cx - self.z
-        target = self.omega * self.omega * x1 + 2.0 * self.zeta * self.omega * x2
-        norm_x = np.sqrt((self.lam * x1) ** 2 + x2 * x2)
-        switching = np.minimum(np.maximum(s / self.sigma, -1.0), 1.0)
-        force = (self.friction * velocity_mps + self.mass * reference_accel_mps2 - self.mass * target
-                 - self.mass * self.eta * s - (self.mass * self.eps * norm_x + self.k_sw) * switching)
-        limit = self.force_limit
-        self.saturated = np.abs(force) > limit
-        # z integrates C (A + B K) x = lambda x2 - (w^2 x1 + 2 zeta w x2).
-        self.z += dt * (self.lam * x2 - target)
-        if self.saturated.any():
-            bounded = np.minimum(np.maximum(cx - self.z, -self.sigma), self.sigma)
-            self.z = np.where(self.saturated, cx - bounded, self.z)
-            force = np.minimum(np.maximum(force, -limit), limit)
-        self.surface = s
+        accel = np.asarray(reference_accel_mps2, dtype=np.float64).reshape(-1)
+        force = np.empty(self.n_axes)
+        _smc_step(dt, np.asarray(position_error_m, dtype=np.float64), np.asarray(velocity_error_mps, dtype=np.float64),
+                  np.asarray(velocity_mps, dtype=np.float64), accel, self.mass, self.friction, self.force_limit,
+                  self.omega, self.zeta, self.lam, self.eta, self.eps, self.k_sw, self.sigma, self.z, self.surface,
+                  self.saturated, force)
         return force

@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from .errors import CoordinatorConfigError
@@ -89,6 +90,33 @@ class CoordinatorConfig:
             raise CoordinatorConfigError(f'strategy = {self.strategy!r}; allowed: {", ".join(STRATEGIES)}')
 
 
+@numba.njit(cache=True)
+def _cross_coupling(sync: np.ndarray, dt: float, kp: float, ki: float, kd: float, alpha: float, limit: float,
+                    gains: np.ndarray, integral: np.ndarray, derivative: np.ndarray, last_sync: np.ndarray,
+                    out: np.ndarray) -> None:
+    """c_i = g_i (P(E_i) - P(E_(i-1))), |c_i| <= limit; updates the PID states in place.
+
+    P(E) = kp E + ki int(E) dt + kd dE/dt (derivative low-pass filtered with ``alpha``).
+    Anti-windup: E_i stops integrating while a compensation it feeds (c_i or c_(i+1)) is at
+    its bound.
+    """
+    n = sync.shape[0]
+    per_error = np.empty(n)
+    for i in range(n):
+        derivative[i] += alpha * ((sync[i] - last_sync[i]) / dt - derivative[i])
+        last_sync[i] = sync[i]
+        integral[i] += dt * sync[i]
+        per_error[i] = kp * sync[i] + ki * integral[i] + kd * derivative[i]
+    at_bound = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        raw = gains[i] * (per_error[i] - per_error[i - 1])      # i - 1 = -1 wraps to the last axis
+        at_bound[i] = abs(raw) > limit
+        out[i] = min(max(raw, -limit), limit)
+    for i in range(n):
+        if at_bound[i] or at_bound[(i + 1) % n]:
+            integral[i] -= dt * sync[i]
+
+
 class Coordinator:
     """Per-axis compensation c_i (m) of N >= 2 axes in a ring.
 
@@ -115,8 +143,6 @@ class Coordinator:
         self.derivative = np.zeros(n)      # filtered dE_i/dt, m/s
         self._last_sync = np.zeros(n)
         self._started = False
-        self._previous = np.roll(np.arange(n), 1)   # index of axis i-1 around the ring
-        self._next = np.roll(np.arange(n), -1)      # index of axis i+1
         self.gains = np.ones(n)
         self.compensation = np.zeros(n)
         self.errors = np.zeros(n)
@@ -161,27 +187,17 @@ class Coordinator:
         if not self._started:
             self._last_sync[:] = sync
             self._started = True
-        alpha = 1.0 - math.exp(-2.0 * math.pi * pid.derivative_cutoff_hz * dt)
-        self.derivative += alpha * ((sync - self._last_sync) / dt - self.derivative)
-        self._last_sync[:] = sync
-        self.integral += dt * sync
-        per_error = pid.kp * sync + pid.ki * self.integral + pid.kd * self.derivative
-        coupled = per_error - per_error[self._previous]   # P(E_i) - P(E_(i-1))
         if strategy == 'vgacc':
             mass, friction = self.nominal_mass, self.nominal_friction
             if mass_kg is not None and converged is not None:
                 use = np.asarray(converged, dtype=bool) & np.isfinite(mass_kg) & np.isfinite(friction_Nspm)
                 mass = np.where(use, mass_kg, mass)
                 friction = np.where(use, friction_Nspm, friction)
-            inputs = self.schedule.normalise(e, mass, friction, self.mass_ref, self.friction_ref)
-            self.gains = self.schedule.gain(inputs)
+            self.gains = self.schedule.gains_for(e, mass, friction, self.mass_ref, self.friction_ref)
         else:
             self.gains = np.ones(self.n_axes)
-        limit = pid.max_compensation_m
-        raw = self.gains * coupled
-        self.compensation = np.minimum(np.maximum(raw, -limit), limit)
-        # Anti-windup: stop integrating the errors that feed a compensation at its bound.
-        at_bound = np.abs(raw) > limit
-        if at_bound.any():
-            self.integral -= dt * np.where(at_bound | at_bound[self._next], sync, 0.0)
+        alpha = 1.0 - math.exp(-2.0 * math.pi * pid.derivative_cutoff_hz * dt)
+        self.compensation = np.empty(self.n_axes)
+        _cross_coupling(sync, dt, pid.kp, pid.ki, pid.kd, alpha, pid.max_compensation_m, self.gains,
+                        self.integral, self.derivative, self._last_sync, self.compensation)
         return self.compensation

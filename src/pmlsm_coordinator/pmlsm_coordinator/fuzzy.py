@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .errors import CoordinatorConfigError
@@ -81,17 +82,63 @@ class FuzzyScheduleConfig:
             raise CoordinatorConfigError(f'fuzzy.resolution = {self.resolution!r} is outside [11, 100001]')
 
 
+@numba.njit(cache=True)
+def _mamdani_centroid(inputs: np.ndarray, conclusion: np.ndarray, output_sets: np.ndarray, area_w: np.ndarray,
+                      moment_w: np.ndarray, out: np.ndarray) -> None:
+    """Per row of ``inputs``: fire the rules (degree of each input's NB, Z0, PB), clip each
+    output set at the max degree of the rules concluding it, aggregate by max, centroid."""
+    n_points = output_sets.shape[1]
+    levels = np.empty(3)
+    for n in range(inputs.shape[0]):
+        levels[:] = 0.0
+        for k in range(3):
+            x = min(max(inputs[n, k], -1.0), 1.0)
+            degrees = (max(-x, 0.0), 1.0 - abs(x), max(x, 0.0))
+            for j in range(3):
+                o = conclusion[k, j]
+                if degrees[j] > levels[o]:
+                    levels[o] = degrees[j]
+        area = 0.0
+        moment = 0.0
+        for r in range(n_points):
+            mu = 0.0
+            for o in range(3):
+                clipped = min(levels[o], output_sets[o, r])
+                if clipped > mu:
+                    mu = clipped
+            area += mu * area_w[r]
+            moment += mu * moment_w[r]
+        out[n] = moment / area
+
+
+@numba.njit(cache=True)
+def _scheduled_gains(error_m: np.ndarray, mass_kg: np.ndarray, friction_Nspm: np.ndarray, mass_ref: np.ndarray,
+                     friction_ref: np.ndarray, error_scale: float, mass_span: float, friction_span: float,
+                     conclusion: np.ndarray, output_sets: np.ndarray, area_w: np.ndarray, moment_w: np.ndarray,
+                     out_lo: float, out_hi: float, gain_min: float, gain_max: float, out: np.ndarray) -> None:
+    """normalise + infer + the linear map onto [gain_min, gain_max], for every axis."""
+    n = error_m.shape[0]
+    inputs = np.empty((n, 3))
+    for i in range(n):
+        inputs[i, 0] = 2.0 * min(abs(error_m[i]) / error_scale, 1.0) - 1.0
+        inputs[i, 1] = min(max((mass_kg[i] - mass_ref[i]) / (mass_span * mass_ref[i]), -1.0), 1.0)
+        inputs[i, 2] = min(max((friction_Nspm[i] - friction_ref[i]) / (friction_span * friction_ref[i]), -1.0), 1.0)
+    _mamdani_centroid(inputs, conclusion, output_sets, area_w, moment_w, out)
+    for i in range(n):
+        frac = min(max((out[i] - out_lo) / (out_hi - out_lo), 0.0), 1.0)
+        out[i] = gain_min + frac * (gain_max - gain_min)
+
+
 class MamdaniGainSchedule:
     """Gain multiplier per axis from (error, mass, friction) by the rules above."""
 
     def __init__(self, config: FuzzyScheduleConfig | None = None) -> None:
         self.config = cfg = config or FuzzyScheduleConfig()
         self.universe = np.linspace(-1.0, 1.0, cfg.resolution)
-        self._output_sets = triangle_memberships(self.universe).T          # (3, R)
+        self._output_sets = np.ascontiguousarray(triangle_memberships(self.universe).T)   # (3, R)
         index = {name: i for i, name in enumerate(SETS)}
         # conclusion[input][input_set] -> output set index; as a mask (output set, 9 rules).
         self._conclusion = np.array([[index[c] for c in RULES[k]] for k in ('error', 'mass', 'friction')])
-        self._rule_mask = (self._conclusion.reshape(1, 9) == np.arange(3)[:, None])
         h = self.universe[1] - self.universe[0]
         x0, x1 = self.universe[:-1], self.universe[1:]
         self._area_w = np.full(cfg.resolution, h)                            # trapezoid weights
@@ -114,14 +161,20 @@ class MamdaniGainSchedule:
 
     def infer(self, inputs: np.ndarray) -> np.ndarray:
         """Crisp output v0 in [-2/3, 2/3] per axis from normalised inputs of shape (N, 3)."""
-        degrees = triangle_memberships(inputs).reshape(-1, 1, 9)             # (N, 1, 9 rules)
-        levels = np.max(np.where(self._rule_mask, degrees, 0.0), axis=2)      # (N, 3 output sets)
-        sets = self._output_sets                                             # max_k min(level_k, set_k)
-        aggregate = np.minimum(levels[:, 0:1], sets[0])                      # (N, R)
-        np.maximum(aggregate, np.minimum(levels[:, 1:2], sets[1]), out=aggregate)
-        np.maximum(aggregate, np.minimum(levels[:, 2:3], sets[2]), out=aggregate)
-        area = aggregate @ self._area_w
-        return (aggregate @ self._moment_w) / area
+        x = np.ascontiguousarray(inputs, dtype=np.float64)
+        out = np.empty(x.shape[0])
+        _mamdani_centroid(x, self._conclusion, self._output_sets, self._area_w, self._moment_w, out)
+        return out
+
+    def gains_for(self, error_m: np.ndarray, mass_kg: np.ndarray, friction_Nspm: np.ndarray,
+                  mass_ref_kg: np.ndarray, friction_ref_Nspm: np.ndarray) -> np.ndarray:
+        """``gain(normalise(...))`` in one pass: the gain multiplier of every axis."""
+        cfg = self.config
+        out = np.empty(np.shape(error_m)[0])
+        _scheduled_gains(error_m, mass_kg, friction_Nspm, mass_ref_kg, friction_ref_Nspm, cfg.error_scale_m,
+                         cfg.mass_span, cfg.friction_span, self._conclusion, self._output_sets, self._area_w,
+                         self._moment_w, OUTPUT_RANGE[0], OUTPUT_RANGE[1], cfg.gain_min, cfg.gain_max, out)
+        return out
 
     def gain(self, inputs: np.ndarray) -> np.ndarray:
         """Coupling gain multiplier per axis, in [gain_min, gain_max]."""

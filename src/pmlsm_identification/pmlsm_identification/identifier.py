@@ -40,6 +40,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .errors import IdentificationConfigError
@@ -107,6 +108,23 @@ class IdentifierConfig:
                 raise IdentificationConfigError(f'{name} = {(low, high)!r} must satisfy 0 < low < high')
 
 
+@numba.njit(cache=True)
+def _regression_row(y: np.ndarray, force: np.ndarray, y1: np.ndarray, y2: np.ndarray, f1: np.ndarray,
+                    f2: np.ndarray, ys: float, fs: float, min_step: float, max_force_step: float, phi: np.ndarray,
+                    target: np.ndarray, moving: np.ndarray) -> None:
+    """The scaled increment-form regression of every axis (module docstring) and which axes
+    carry information: moving by >= min_step with no command step > max_force_step.
+    ``force`` is F_(k-1), ``f1`` F_(k-2), ``f2`` F_(k-3)."""
+    for i in range(y.shape[0]):
+        phi[i, 0] = -y1[i] / ys
+        phi[i, 1] = (y1[i] - y2[i]) / ys
+        phi[i, 2] = force[i] / fs
+        phi[i, 3] = f1[i] / fs
+        target[i] = (y[i] - y1[i]) / ys
+        moving[i] = (abs(y1[i] - y2[i]) >= min_step and abs(force[i] - f1[i]) <= max_force_step
+                     and abs(f1[i] - f2[i]) <= max_force_step)
+
+
 class MoverIdentifier:
     """Identifies (a1, a2, b0, b1) and (M, B) of N movers from encoder positions and thrust.
 
@@ -141,6 +159,8 @@ class MoverIdentifier:
         self._force_prev2 = np.zeros(n_axes)         # F_(k-3)
         self._samples = 0
         self._phi = np.zeros((n_axes, 4))
+        self._target = np.zeros(n_axes)
+        self._moving = np.zeros(n_axes, dtype=np.bool_)
 
     @property
     def arx(self) -> np.ndarray:
@@ -162,22 +182,16 @@ class MoverIdentifier:
             raise IdentificationConfigError(f'dt = {dt!r} s differs from sample_time_s = {cfg.sample_time_s} s')
         y = np.asarray(position_m, dtype=float)
         force = np.asarray(force_N, dtype=float)
-        if y.shape != (self.n_axes,) or force.shape != (self.n_axes,) or not (
-                np.all(np.isfinite(y)) and np.all(np.isfinite(force))):
+        if y.shape != (self.n_axes,) or force.shape != (self.n_axes,) or not math.isfinite(
+                float(y.sum()) + float(force.sum())):
             raise ValueError('position_m and force_N must be finite arrays of one value per axis')
-        ys, fs = cfg.position_scale_m, cfg.force_scale_N
+        ys = cfg.position_scale_m
         y1, y2 = self._y
         updated = np.zeros(self.n_axes, dtype=bool)
         if self._samples >= 2:
-            phi = self._phi
-            phi[:, 0] = -y1 / ys
-            phi[:, 1] = (y1 - y2) / ys
-            phi[:, 2] = force / fs
-            phi[:, 3] = self._force_prev / fs
-            target = (y - y1) / ys
-            moving = np.abs(y1 - y2) >= cfg.min_step_m
-            moving &= np.abs(force - self._force_prev) <= cfg.max_force_step_N
-            moving &= np.abs(self._force_prev - self._force_prev2) <= cfg.max_force_step_N
+            phi, target, moving = self._phi, self._target, self._moving
+            _regression_row(y, force, y1, y2, self._force_prev, self._force_prev2, ys, cfg.force_scale_N,
+                            cfg.min_step_m, cfg.max_force_step_N, phi, target, moving)
             learning = moving & ~self.converged
             frozen_moving = moving & self.converged
             if learning.any() or frozen_moving.any():

@@ -15,9 +15,47 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from .errors import IdentificationConfigError
+
+
+@numba.njit(cache=True)
+def _rls_step(phi: np.ndarray, y: np.ndarray, rows: np.ndarray, lam: float, max_trace: float, theta: np.ndarray,
+              covariance: np.ndarray, error: np.ndarray) -> None:
+    """Eq. 14 in place for the problems in ``rows``; a-priori errors of all problems."""
+    n, m = phi.shape
+    p_phi = np.empty(m)
+    for k in range(n):
+        pred = 0.0
+        for i in range(m):
+            pred += phi[k, i] * theta[k, i]
+        error[k] = y[k] - pred
+        if not rows[k]:
+            continue
+        denom = lam
+        for i in range(m):
+            acc = 0.0
+            for j in range(m):
+                acc += covariance[k, i, j] * phi[k, j]
+            p_phi[i] = acc
+            denom += phi[k, i] * acc
+        for i in range(m):
+            theta[k, i] += p_phi[i] / denom * error[k]
+        trace = 0.0
+        for i in range(m):
+            for j in range(i, m):
+                # P - K phi^T P with K = P phi / denom, symmetrised, divided by lambda
+                value = (covariance[k, i, j] - p_phi[i] * p_phi[j] / denom) / lam
+                covariance[k, i, j] = value
+                covariance[k, j, i] = value
+            trace += covariance[k, i, i]
+        if trace > max_trace:
+            scale = max_trace / trace
+            for i in range(m):
+                for j in range(m):
+                    covariance[k, i, j] *= scale
 
 
 class RecursiveLeastSquares:
@@ -73,21 +111,9 @@ class RecursiveLeastSquares:
             y: observations, shape (n_problems,).
             mask: which problems to update (default all).
         """
-        p = self.covariance
-        error = y - self.prediction(phi)
-        p_phi = np.einsum('nij,nj->ni', p, phi)
-        denom = np.einsum('ni,ni->n', phi, p_phi) + self.forgetting
-        gain = p_phi / denom[:, None]
-        new_theta = self.theta + gain * error[:, None]
-        new_p = (p - gain[:, :, None] * p_phi[:, None, :]) / self.forgetting
-        new_p = 0.5 * (new_p + np.swapaxes(new_p, 1, 2))
-        trace = np.einsum('nii->n', new_p)
-        over = trace > self.max_trace
-        if over.any():
-            new_p[over] *= (self.max_trace / trace[over])[:, None, None]
-        if mask is None:
-            self.theta, self.covariance = new_theta, new_p
-        else:
-            self.theta = np.where(mask[:, None], new_theta, self.theta)
-            self.covariance = np.where(mask[:, None, None], new_p, p)
+        phi = np.ascontiguousarray(phi, dtype=np.float64)
+        y = np.ascontiguousarray(y, dtype=np.float64)
+        rows = np.ones(self.n_problems, dtype=np.bool_) if mask is None else np.asarray(mask, dtype=np.bool_)
+        error = np.empty(self.n_problems)
+        _rls_step(phi, y, rows, self.forgetting, self.max_trace, self.theta, self.covariance, error)
         return error

@@ -218,7 +218,10 @@ class _Session:
         if not self.spin_until(present, timeout_s):
             what = 'has no publisher' if need_publisher and self.topic_types(True).get(topic) \
                 else 'not found'
-            raise TopicCliError(f'topic {topic} {what} (waited {timeout_s:g} s)')
+            nodes = sorted(ns.rstrip('/') + '/' + n for n, ns in
+                           self.node.get_node_names_and_namespaces() if n != self.node.get_name())
+            raise TopicCliError(f'topic {topic} {what} (waited {timeout_s:g} s; '
+                                f'nodes seen: {", ".join(nodes) or "none"})')
         return found
 
     def close(self) -> None:

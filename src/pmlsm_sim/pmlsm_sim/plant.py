@@ -23,8 +23,10 @@ the same result to rounding when no limit is active (tested).
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
+import numba
 import numpy as np
 import scipy.linalg
 
@@ -35,6 +37,68 @@ from .motors import CurrentLoopParams, MotorParams
 I_D, I_Q, X, V, Z_D, Z_Q = range(6)
 STATE_SIZE = 6
 INPUT_SIZE = 2  # [i_q* (A), load force not proportional to x (N)]
+
+
+@numba.njit(cache=True)
+def _lifted_step(lifted: np.ndarray, sw: np.ndarray, kp: np.ndarray, ell: np.ndarray, flux: np.ndarray,
+                 pi_over_tau: np.ndarray, u_max: np.ndarray, state: np.ndarray, over: np.ndarray) -> None:
+    """Apply the lifted linear map of every axis; flag the axes whose PI + decoupling voltage
+    would exceed the limit at some sub-step (their new state is then not valid)."""
+    n_axes, n_points, n_state, n_in = lifted.shape
+    sub = np.empty(n_state)
+    for n in range(n_axes):
+        limit2 = u_max[n] * u_max[n]
+        over[n] = False
+        for j in range(n_points):
+            for a in range(n_state):
+                acc = 0.0
+                for b in range(n_in):
+                    acc += lifted[n, j, a, b] * sw[n, b]
+                sub[a] = acc
+            if j == n_points - 1:
+                state[n, :] = sub
+            elif not over[n]:
+                omega = pi_over_tau[n] * sub[V]
+                u_d = sub[Z_D] - kp[n] * sub[I_D] - omega * ell[n] * sub[I_Q]
+                u_q = sub[Z_Q] + kp[n] * (sw[n, STATE_SIZE] - sub[I_Q]) + omega * (ell[n] * sub[I_D] + flux[n])
+                if u_d * u_d + u_q * u_q > limit2:
+                    over[n] = True
+
+
+@numba.njit(cache=True)
+def _saturating_substeps(state: np.ndarray, iq_ref: np.ndarray, w_f: np.ndarray, ad: np.ndarray, bd: np.ndarray,
+                         kp: np.ndarray, ki_t: np.ndarray, ell: np.ndarray, flux: np.ndarray,
+                         pi_over_tau: np.ndarray, u_max: np.ndarray, substeps: int) -> None:
+    """The drive's 20 kHz loop sub-step by sub-step: PI + decoupling, |u| limited to u_max
+    (scaled along its direction), integrators frozen while limited; exact ZOH of the rest."""
+    q = np.empty(4)
+    u = np.empty(3)
+    for n in range(state.shape[0]):
+        u[2] = w_f[n]
+        for _ in range(substeps):
+            e_d = -state[n, I_D]
+            e_q = iq_ref[n] - state[n, I_Q]
+            omega = pi_over_tau[n] * state[n, V]
+            emf_d = -omega * ell[n] * state[n, I_Q]
+            emf_q = omega * (ell[n] * state[n, I_D] + flux[n])
+            u_d = kp[n] * e_d + state[n, Z_D] + emf_d
+            u_q = kp[n] * e_q + state[n, Z_Q] + emf_q
+            mag = math.hypot(u_d, u_q)
+            free = mag <= u_max[n]
+            scale = 1.0 if free else u_max[n] / max(mag, 1e-300)
+            u[0] = u_d * scale - emf_d
+            u[1] = u_q * scale - emf_q
+            for a in range(4):
+                acc = 0.0
+                for b in range(4):
+                    acc += ad[n, a, b] * state[n, b]
+                for b in range(3):
+                    acc += bd[n, a, b] * u[b]
+                q[a] = acc
+            state[n, :4] = q
+            if free:
+                state[n, Z_D] += ki_t[n] * e_d
+                state[n, Z_Q] += ki_t[n] * e_q
 
 
 class DrivePlant:
@@ -93,6 +157,7 @@ class DrivePlant:
         for axis in range(n):
             self._build_axis(axis)
         self._sw = np.zeros((n, STATE_SIZE + INPUT_SIZE))
+        self._over = np.zeros(n, dtype=np.bool_)
         self.saturated_samples = 0  # position samples in which some axis hit the voltage limit
 
     def _per_axis(self, values: Sequence[float] | None, default: float, name: str) -> np.ndarray:
@@ -170,16 +235,9 @@ class DrivePlant:
         sw[:, :STATE_SIZE] = self.state
         sw[:, STATE_SIZE] = iq_ref
         sw[:, STATE_SIZE + 1] = load_force_N - self.spring_stiffness_Npm * self.spring_zero_m
-        traj = np.einsum('njab,nb->nja', self._lifted, sw)       # state at every sub-step
-        sub = traj[:, :-1]
-        omega = self.pi_over_tau[:, None] * sub[..., V]
-        ell = self.inductance[:, None]
-        kp = self.kp_current[:, None]
-        u_d = sub[..., Z_D] - kp * sub[..., I_D] - omega * ell * sub[..., I_Q]
-        u_q = (sub[..., Z_Q] + kp * (iq_ref[:, None] - sub[..., I_Q])
-               + omega * (ell * sub[..., I_D] + self.flux[:, None]))
-        over = np.any(u_d * u_d + u_q * u_q > self.voltage_limit[:, None] ** 2, axis=1)
-        self.state[:] = traj[:, -1]
+        over = self._over
+        _lifted_step(self._lifted, sw, self.kp_current, self.inductance, self.flux, self.pi_over_tau,
+                     self.voltage_limit, self.state, over)
         if over.any():
             self.saturated_samples += 1
             idx = np.flatnonzero(over)
@@ -187,30 +245,12 @@ class DrivePlant:
 
     def _step_saturating(self, idx: np.ndarray, sw: np.ndarray) -> np.ndarray:
         """Sub-step the axes ``idx`` one by one with voltage limit and anti-windup."""
-        s = sw[:, :STATE_SIZE].copy()
-        iq_ref, w_f = sw[:, STATE_SIZE], sw[:, STATE_SIZE + 1]
-        ad, bd = self._sub_ad[idx], self._sub_bd[idx]
-        ell, flux, pt = self.inductance[idx], self.flux[idx], self.pi_over_tau[idx]
-        kp, ki_t = self.kp_current[idx], self.ki_current[idx] * self.substep_s
-        u_max = self.voltage_limit[idx]
-        inputs = np.empty((len(idx), 3))
-        inputs[:, 2] = w_f
-        for _ in range(self.substeps):
-            e_d, e_q = -s[:, I_D], iq_ref - s[:, I_Q]
-            omega = pt * s[:, V]
-            emf_d = -omega * ell * s[:, I_Q]
-            emf_q = omega * (ell * s[:, I_D] + flux)
-            u_d = kp * e_d + s[:, Z_D] + emf_d        # PI + decoupling feed-forward
-            u_q = kp * e_q + s[:, Z_Q] + emf_q
-            mag = np.hypot(u_d, u_q)
-            free = mag <= u_max
-            scale = np.where(free, 1.0, u_max / np.maximum(mag, 1e-300))
-            inputs[:, 0] = u_d * scale - emf_d
-            inputs[:, 1] = u_q * scale - emf_q
-            s[:, :4] = np.einsum('nab,nb->na', ad, s[:, :4]) + np.einsum('nab,nb->na', bd, inputs)
-            s[:, Z_D] += np.where(free, ki_t * e_d, 0.0)
-            s[:, Z_Q] += np.where(free, ki_t * e_q, 0.0)
-        return s
+        state = sw[:, :STATE_SIZE].copy()
+        _saturating_substeps(state, sw[:, STATE_SIZE].copy(), sw[:, STATE_SIZE + 1].copy(),
+                             self._sub_ad[idx], self._sub_bd[idx], self.kp_current[idx],
+                             self.ki_current[idx] * self.substep_s, self.inductance[idx], self.flux[idx],
+                             self.pi_over_tau[idx], self.voltage_limit[idx], self.substeps)
+        return state
 
     # -- measurements -------------------------------------------------------------------
 
