@@ -55,6 +55,7 @@ def fuzzy_costs(n_axes: int = 3, samples: int = 300) -> tuple[float, float, floa
     rng = np.random.default_rng(0)
     inputs = rng.uniform(-1, 1, (samples, n_axes, 3))
     schedule = MamdaniGainSchedule()
+    schedule.infer(inputs[0])                      # load the numba kernel first
     start = time.perf_counter()
     ours = np.array([schedule.infer(x) for x in inputs])
     ours_us = (time.perf_counter() - start) / samples * 1e6
@@ -92,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f'# benchmark, {time.strftime("%Y-%m-%d")}, {platform.processor() or platform.machine()}, '
           f'{os.cpu_count()} cores, Python {platform.python_version()}')
     print('\n## engine real-time factor, paper-noload-vgacc (20 kHz current loop inside)')
+    engine_rtf('paper-noload-vgacc', 3, 0.5)       # load the numba kernels (compiled once, cached on disk)
     for axes in (3, 12, 48):
         rtf = engine_rtf('paper-noload-vgacc', axes, args.duration)
         print(f'  {axes:3d} axes: {rtf:6.1f} x real time  ({1e3 / rtf:.0f} us wall per 1 ms sample)')

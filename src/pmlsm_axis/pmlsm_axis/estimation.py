@@ -28,6 +28,7 @@ class EncoderVelocityEstimator:
         self.velocity = np.zeros(n_axes)
         self._last = np.zeros(n_axes)
         self._started = False
+        self._alpha, self._alpha_dt = 0.0, math.nan     # filter coefficient for the last dt
 
     def reset(self) -> None:
         """Forget the history; the next sample gives zero velocity."""
@@ -41,7 +42,9 @@ class EncoderVelocityEstimator:
             self._last[:] = position_m
             self._started = True
         raw = (position_m - self._last) / dt
-        alpha = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * dt)
-        self.velocity += alpha * (raw - self.velocity)
+        if dt != self._alpha_dt:
+            self._alpha = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * dt)
+            self._alpha_dt = dt
+        self.velocity += self._alpha * (raw - self.velocity)
         self._last[:] = position_m
         return self.velocity
