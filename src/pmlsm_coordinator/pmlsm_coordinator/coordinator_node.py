@@ -173,8 +173,9 @@ class CoordinatorNode(Node):
         else:
             comp_next = coord.update(t, self.sample_time_s, r, position_m, est.mass_kg, est.friction_Nspm,
                                      est.converged)
-        self.status_pub.publish(CoordinatorStatus(stamp_ns, self.axes, coord.errors, coord.synergistic, coord.gains)
-                                .to_msg(self._status_msg))
+        if self.status_pub.get_subscription_count():          # monitoring only: skip the cost when unwatched
+            self.status_pub.publish(CoordinatorStatus(stamp_ns, self.axes, coord.errors, coord.synergistic,
+                                                      coord.gains).to_msg(self._status_msg))
         if k < self.run_samples:
             tr = self.trace
             tr['t'][k], tr['reference'][k] = t, r

@@ -48,6 +48,10 @@ class SimNode(Node):
         extra = declare(self, 'expected_subscribers', -1,
                         'subscribers on the drive state before motion starts (-1: N axes + identifier + coordinator)',
                         read_only=True, low=-1, high=10_000)
+        self.clock_every = declare(self, 'clock_period_samples', 10,
+                                   'publish /clock every this many samples (lockstep); the nodes read no time '
+                                   'for control, every control message carries its exact sample stamp',
+                                   read_only=True, low=1, high=1000)
         self.start_timeout_s = declare(self, 'start_timeout_s', 60.0, 'longest wait for the graph to match, s',
                                        read_only=True, low=0.1, high=3600.0)
         if self.mode not in MODES:
@@ -127,7 +131,7 @@ class SimNode(Node):
         self.trace_true[k] = self.drives.plant.position_m
         self.trace_iq[k] = self.drives.plant.current_dq_A[:, 1]
         stamp_ns = k * self.period_ns
-        if self.clock_pub is not None:
+        if self.clock_pub is not None and k % self.clock_every == 0:
             self._clock_msg.clock = ns_to_stamp(stamp_ns)
             self.clock_pub.publish(self._clock_msg)
         self.answered[:] = False
