@@ -196,8 +196,12 @@ class _Session:
             self.executor.spin_once(timeout_sec=remaining)
         return True
 
-    def topic_types(self, include_hidden: bool = False) -> dict[str, list[str]]:
-        return dict(self.node.get_topic_names_and_types(no_demangle=include_hidden))
+    def topic_types(self, include_hidden: bool = True) -> dict[str, list[str]]:
+        """Topic name -> types as the graph has them now (hidden ``/_x`` topics optional)."""
+        topics = dict(self.node.get_topic_names_and_types())
+        if not include_hidden:
+            topics = {k: v for k, v in topics.items() if not _hidden(k)}
+        return topics
 
     def wait_for_topic(self, topic: str, timeout_s: float, need_publisher: bool = False) -> list[str]:
         """The types of ``topic`` once it is in the graph (with a publisher if asked).
@@ -207,7 +211,7 @@ class _Session:
         found: list[str] = []
 
         def present() -> bool:
-            types = self.topic_types(include_hidden=True).get(topic)
+            types = self.topic_types().get(topic)
             if not types:
                 return False
             if need_publisher and self.node.count_publishers(topic) == 0:
@@ -216,7 +220,7 @@ class _Session:
             return True
 
         if not self.spin_until(present, timeout_s):
-            what = 'has no publisher' if need_publisher and self.topic_types(True).get(topic) \
+            what = 'has no publisher' if need_publisher and self.topic_types().get(topic) \
                 else 'not found'
             nodes = sorted(ns.rstrip('/') + '/' + n for n, ns in
                            self.node.get_node_names_and_namespaces() if n != self.node.get_name())
@@ -232,6 +236,10 @@ class _Session:
             self.context.try_shutdown()
 
 
+def _hidden(topic: str) -> bool:
+    return any(part.startswith('_') for part in topic.split('/') if part)
+
+
 def _topic_name(name: str) -> str:
     return name if name.startswith('/') else '/' + name
 
@@ -244,8 +252,6 @@ def _cmd_list(session: _Session, args: argparse.Namespace, out: TextIO) -> int:
     session.spin_for(args.spin_time)
     topics = session.topic_types(include_hidden=args.include_hidden)
     for name in sorted(topics):
-        if not args.include_hidden and any(p.startswith('_') for p in name.split('/') if p):
-            continue
         if args.show_types:
             out.write(f'{name} [{", ".join(topics[name])}]\n')
         else:
@@ -383,7 +389,7 @@ def _cmd_info(session: _Session, args: argparse.Namespace, out: TextIO) -> int:
     types = session.wait_for_topic(topic, args.timeout)
     # endpoints are discovered one by one: give the graph a moment to settle
     session.spin_for(args.settle_time)
-    types = session.topic_types(include_hidden=True).get(topic, types)
+    types = session.topic_types().get(topic, types)
     node = session.node
     publishers = node.get_publishers_info_by_topic(topic)
     subscriptions = node.get_subscriptions_info_by_topic(topic)

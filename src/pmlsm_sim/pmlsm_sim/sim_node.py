@@ -45,9 +45,9 @@ class SimNode(Node):
                                 read_only=True)
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep or realtime', read_only=True)
         self.output_dir = Path(declare(self, 'output_dir', '.', 'directory for sim_trace.npz', read_only=True))
-        extra = declare(self, 'expected_subscribers', -1,
-                        'subscribers on the drive state before motion starts (-1: N axes + identifier + coordinator)',
-                        read_only=True, low=-1, high=10_000)
+        self.extra_subscribers = declare(
+            self, 'extra_subscribers', 0, 'subscribers beyond the graph itself (a recorder: 1) that every topic '
+            'must have before motion starts', read_only=True, low=0, high=100)
         self.clock_every = declare(self, 'clock_period_samples', 10,
                                    'publish /clock every this many samples (lockstep); the nodes read no time '
                                    'for control, every control message carries its exact sample stamp',
@@ -65,7 +65,11 @@ class SimNode(Node):
         self.drives = SimulatedDrives(sc.motors, sc.loads, self.n_samples, sc.sample_time_s, sc.current_loop,
                                       sc.encoder.resolution_m)
         self.peak_current = np.array([m.peak_current_A for m in sc.motors])
-        self.expected_subscribers = len(self.names) + 2 if extra < 0 else extra
+        n, extra = len(self.names), self.extra_subscribers
+        # Who must listen before anything moves: the graph's own nodes, plus any recorder.
+        self.expected = {topics.DRIVE_STATE: n + 2 + extra, topics.SETPOINT: n + extra,
+                         topics.ESTIMATES: 1 + extra, topics.COORDINATOR_STATUS: extra,
+                         **{topics.current_command_topic(a): 1 + extra for a in self.names}}
         self.state_pub = self.create_publisher(JointState, topics.DRIVE_STATE, topics.CONTROL_QOS)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, topics.CLOCK_QOS) if self.mode == 'lockstep' else None
         self.command_subs = [
@@ -105,9 +109,9 @@ class SimNode(Node):
 
     def on_start_check(self) -> None:
         """Start once every node is matched; give up after start_timeout_s."""
-        subscribers = self.count_subscribers(topics.DRIVE_STATE)
+        subscribers = {t: self.count_subscribers(t) for t in self.expected}
         commanders = [self.count_publishers(topics.current_command_topic(n)) for n in self.names]
-        if subscribers >= self.expected_subscribers and all(c >= 1 for c in commanders):
+        if all(subscribers[t] >= need for t, need in self.expected.items()) and all(c >= 1 for c in commanders):
             self.start_timer.cancel()
             self.started = True
             self.wall_start = time.perf_counter()
@@ -116,8 +120,8 @@ class SimNode(Node):
             if self.mode == 'realtime':
                 self.step_timer = self.create_timer(self.scenario.sample_time_s, self.on_realtime_tick)
         elif time.monotonic() - self._wait_started > self.start_timeout_s:
-            self.get_logger().error(f'graph not matched after {self.start_timeout_s} s: {subscribers} subscribers, '
-                                    f'command publishers {commanders}')
+            self.get_logger().error(f'graph not matched after {self.start_timeout_s} s: subscribers {subscribers} '
+                                    f'(needed {self.expected}), command publishers {commanders}')
             self.exit_status = 3
             self.finished = True
 

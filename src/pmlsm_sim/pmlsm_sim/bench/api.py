@@ -72,19 +72,31 @@ def metrics_table(results: dict[str, dict], title: str) -> str:
     return '\n'.join([head, rule, *rows])
 
 
+ENGINES = ('engine', 'ros')
+
+
 def compare(case: str, strategies: Sequence[str] = STRATEGIES, out: Path | None = None, seed: int | None = None,
-            duration_s: float | None = None, progress: bool = False) -> tuple[str, dict[str, RunResult]]:
-    """Run ``<case>-<strategy>`` for each strategy; return the Markdown table and the runs."""
+            duration_s: float | None = None, progress: bool = False,
+            engine: str = 'engine') -> tuple[str, dict[str, RunResult]]:
+    """Run ``<case>-<strategy>`` for each strategy (in the engine, or through the ROS graph
+    with ``engine='ros'``); return the Markdown table and the runs."""
     if case not in COMPARE_CASES:
         raise ScenarioError(f'case = {case!r}; allowed: {", ".join(COMPARE_CASES)}')
     for s in strategies:
         if s not in STRATEGIES:
             raise ScenarioError(f'strategy = {s!r}; allowed: {", ".join(STRATEGIES)}')
+    if engine not in ENGINES:
+        raise ScenarioError(f'engine = {engine!r}; allowed: {", ".join(ENGINES)}')
     results = {}
     for s in strategies:
         name = f'{case}-{s}'
-        results[s] = run_scenario(name, out / name if out else None, seed=seed, duration_s=duration_s,
-                                  progress=progress)
+        if engine == 'ros':
+            from .launch import launch
+            results[s] = launch(name, (out or Path('runs') / 'compare') / f'{name}-ros', duration_s=duration_s,
+                                seed=seed)
+        else:
+            results[s] = run_scenario(name, out / name if out else None, seed=seed, duration_s=duration_s,
+                                      progress=progress)
     table = metrics_table({s: r.metrics for s, r in results.items()}, case)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)

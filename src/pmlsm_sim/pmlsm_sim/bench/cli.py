@@ -2,7 +2,8 @@
 
     pmlsm list
     pmlsm run SCENARIO [--out DIR] [--seed S] [--axes N] [--duration T] [--no-plots]
-    pmlsm compare {paper-noload,paper-spring} [--strategies acc vgacc ...] [--out DIR]
+    pmlsm compare {paper-noload,paper-spring} [--strategies acc vgacc ...] [--out DIR] [--engine ros]
+    pmlsm report BAG [--out DIR] [--scenario FILE]   metrics and plots from a recording
     pmlsm paper [--out DIR]        the paper's experiment: Tables 2 and 3 and Fig. 11
     pmlsm launch SCENARIO [--out DIR] [--mode lockstep|realtime] [--composed] [--record] ...
     pmlsm topic list|echo|hz|info ...   topic inspection without the ros2 CLI
@@ -36,7 +37,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path('runs') / 'compare'
-    table, _ = api.compare(args.case, args.strategies, out, args.seed, args.duration, progress=True)
+    table, _ = api.compare(args.case, args.strategies, out, args.seed, args.duration, progress=True,
+                           engine=args.engine)
     print(table)
     print(f'\nwrote {out}/{args.case}.md and plots')
     return 0
@@ -78,6 +80,21 @@ def _cmd_launch(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_report(args: argparse.Namespace) -> int:
+    from .report import ReportError, report
+    bag = Path(args.bag)
+    out = Path(args.out) if args.out else bag.parent / 'report'
+    try:
+        result = report(bag, args.scenario)
+    except ReportError as exc:
+        print(f'pmlsm report: {exc}', file=sys.stderr)
+        return 1
+    api.write_run(result, out)
+    print(api.metrics_table({'bag': result.metrics}, result.scenario.name))
+    print(f'\nwrote {out}/metrics.json and plots')
+    return 0
+
+
 def _cmd_topic(args: argparse.Namespace) -> int:
     from pmlsm_msgs_py.topic_cli import main as topic_main
     return topic_main(args.rest)
@@ -101,7 +118,14 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument('--out', help='output directory (default runs/compare)')
     cmp_.add_argument('--seed', type=int)
     cmp_.add_argument('--duration', type=float)
+    cmp_.add_argument('--engine', choices=api.ENGINES, default='engine',
+                      help='in-process engine (default) or the ROS graph (pmlsm launch per strategy)')
     cmp_.set_defaults(func=_cmd_compare)
+    rep = sub.add_parser('report', help='metrics.json and plots from a recorded bag')
+    rep.add_argument('bag', help='bag directory (or .mcap file)')
+    rep.add_argument('--out', help='output directory (default: BAG/../report)')
+    rep.add_argument('--scenario', help='scenario of the run (default: scenario.yaml beside the bag)')
+    rep.set_defaults(func=_cmd_report)
     paper = sub.add_parser('paper', help="the paper's experiment: Tables 2 and 3, Fig. 11")
     paper.add_argument('--out', default='runs/paper')
     paper.add_argument('--seed', type=int)

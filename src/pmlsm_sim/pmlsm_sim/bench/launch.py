@@ -68,15 +68,24 @@ def _section(config: object, skip: tuple[str, ...] = ()) -> dict:
     return {k: _plain(v) for k, v in dataclasses.asdict(config).items() if k not in skip and not isinstance(v, tuple)}
 
 
-def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str) -> dict:
-    """The ROS parameter file (as a dict) of every node of the graph for scenario ``sc``."""
+def recorded_topics(sc: Scenario) -> list[str]:
+    """Every topic of the graph (what ``--record`` records)."""
+    from pmlsm_msgs_py import topics
+    return [topics.CLOCK, topics.DRIVE_STATE, topics.SETPOINT, topics.COORDINATOR_STATUS, topics.ESTIMATES,
+            *[topics.current_command_topic(a) for a in sc.axis_names]]
+
+
+def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str, record: bool = False) -> dict:
+    """The ROS parameter file (as a dict) of every node of the graph for scenario ``sc``;
+    with ``record`` the sim also waits for the recorder before moving."""
     sim_time = mode == 'lockstep'
     names = sc.axis_names
     n_samples = int(round(sc.duration_s / sc.sample_time_s))
     nominal_mass = [m.mass_kg for m in sc.nominal_motors]
     nominal_friction = [m.viscous_friction_Nspm for m in sc.nominal_motors]
     params = {'sim': {'ros__parameters': {'scenario_file': str(scenario_file), 'mode': mode,
-                                          'output_dir': str(out)}}}
+                                          'output_dir': str(out),
+                                          'extra_subscribers': 1 if record else 0}}}
     for name, cfg in zip(names, axis_configs(sc)):
         params[name] = {'ros__parameters': {
             'axis': name, 'mode': mode, 'sample_time_s': sc.sample_time_s, 'use_sim_time': sim_time,
@@ -150,7 +159,7 @@ class Launcher:
         scenario_file = out / 'scenario.yaml'
         scenario_file.write_text(_dump(self.scenario.source))
         params_file = out / 'params.yaml'
-        params_file.write_text(_dump(node_parameters(self.scenario, scenario_file, out, self.mode)))
+        params_file.write_text(_dump(node_parameters(self.scenario, scenario_file, out, self.mode, self.record)))
         return params_file
 
     def start(self, params_file: Path) -> None:
@@ -168,7 +177,9 @@ class Launcher:
             if spec.name == 'composed':
                 extra = ['--axes', *self.scenario.axis_names, '--ros-args', '--params-file', str(params_file)]
             elif spec.name == 'recorder':
-                extra = ['-o', str(self.out / 'bag'), '--ros-args', '-r', '__node:=recorder']
+                shutil.rmtree(self.out / 'bag', ignore_errors=True)
+                extra = ['-o', str(self.out / 'bag'), *recorded_topics(self.scenario),
+                         '--ros-args', '-r', '__node:=recorder']
             else:
                 extra = ['--ros-args', '--params-file', str(params_file), '-r', f'__node:={spec.name}']
             spec.log_path = self.out / 'logs' / f'{spec.name}.log'
@@ -202,9 +213,19 @@ class Launcher:
             time.sleep(0.05)
 
     def stop(self) -> dict[str, int | None]:
-        """SIGINT every live node's process group, then SIGTERM, then SIGKILL (bounded waits)."""
+        """SIGINT every live node's process group, then SIGTERM, then SIGKILL (bounded waits);
+        the recorder last, after a second for the last samples to reach it."""
+        control = [n for n in self.nodes if n.name != 'recorder']
+        recorder = [n for n in self.nodes if n.name == 'recorder']
+        self._signal_down(control)
+        if recorder:
+            time.sleep(1.0)
+            self._signal_down(recorder)
+        return {n.name: n.popen.poll() for n in self.nodes if n.popen}
+
+    def _signal_down(self, nodes: list[NodeProcess]) -> None:
         for sig, wait in ((signal.SIGINT, self.stop_timeout_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-            live = [n for n in self.nodes if n.popen and n.popen.poll() is None]
+            live = [n for n in nodes if n.popen and n.popen.poll() is None]
             if not live:
                 break
             for node in live:
@@ -215,7 +236,6 @@ class Launcher:
             end = time.monotonic() + wait
             while time.monotonic() < end and any(n.popen.poll() is None for n in live):
                 time.sleep(0.02)
-        return {n.name: n.popen.poll() for n in self.nodes if n.popen}
 
     def collect(self, wall_s: float) -> RunResult:
         """Merge the nodes' traces into a Trace and compute the metrics document."""

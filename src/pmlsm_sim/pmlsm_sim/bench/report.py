@@ -1,0 +1,123 @@
+"""``pmlsm report BAG``: metrics.json and plots from a recording of the graph.
+
+Reads the MCAP file of a bag directory (or a bare ``.mcap``) with the ``mcap`` library and
+``mcap-ros2-support``'s decoder, rebuilds every sample of the run from the recorded topics,
+and computes the figures with the same code as a live run. The reference is recomputed from
+the scenario (``scenario.yaml`` beside the bag, as ``pmlsm launch --record`` leaves it, or
+``--scenario``) exactly as the coordinator computed it, and checked against the recorded
+setpoints; with every sample recorded the figures equal the live run's.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from pmlsm_msgs_py import topics
+
+from .engine import RunResult, Trace, metrics_document
+from .scenario import Scenario, ScenarioError, load_scenario
+
+
+class ReportError(ValueError):
+    """The recording cannot be turned into a report; the message says what is missing."""
+
+
+def find_mcap(bag: Path) -> Path:
+    """The .mcap file of a bag directory (or the file itself)."""
+    if bag.is_file():
+        return bag
+    files = sorted(bag.glob('*.mcap'))
+    if not files:
+        raise ReportError(f'{bag}: no .mcap file')
+    if len(files) > 1:
+        raise ReportError(f'{bag}: several .mcap files ({", ".join(f.name for f in files)}); name one')
+    return files[0]
+
+
+def find_scenario(bag: Path, scenario: str | None) -> Scenario:
+    if scenario:
+        return load_scenario(scenario)
+    for candidate in (bag.parent / 'scenario.yaml', bag / 'scenario.yaml', bag.parent.parent / 'scenario.yaml'):
+        if candidate.is_file():
+            return load_scenario(str(candidate))
+    raise ReportError(f'{bag}: no scenario.yaml beside the bag; pass --scenario')
+
+
+def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
+    """Every sample of the run from the recording; raises if samples are missing."""
+    n_samples = int(round(sc.duration_s / sc.sample_time_s))
+    names = sc.axis_names
+    n = len(names)
+    period_ns = int(round(sc.sample_time_s * 1e9))
+    trace = Trace.empty(n_samples, n)
+    seen = {'state': np.zeros(n_samples, bool), 'setpoint': np.zeros(n_samples, bool),
+            'estimates': np.zeros(n_samples, bool)}
+    commands = {a: np.zeros(n_samples, bool) for a in names}
+    command_topics = {topics.current_command_topic(a): i for i, a in enumerate(names)}
+    setpoint_reference = np.full(n_samples, np.nan)
+    log_ns = []
+    with open(find_mcap(bag), 'rb') as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        for _, channel, message, msg in reader.iter_decoded_messages():
+            k = None
+            stamp = getattr(getattr(msg, 'header', None), 'stamp', None)
+            if stamp is not None:
+                k, rem = divmod(stamp.sec * 1_000_000_000 + stamp.nanosec, period_ns)
+                if rem or not 0 <= k < n_samples:
+                    continue
+            log_ns.append(message.log_time)
+            topic = channel.topic
+            if topic == topics.DRIVE_STATE:
+                order = [list(msg.name).index(a) for a in names]
+                trace.position[k] = np.asarray(msg.position)[order]
+                if k > 0:
+                    trace.force_cmd[k - 1] = np.asarray(msg.effort)[order]
+                seen['state'][k] = True
+            elif topic == topics.SETPOINT:
+                point = msg.points[0]
+                order = [list(msg.joint_names).index(a) for a in names]
+                trace.compensation[k] = np.asarray(point.effort)[order]
+                setpoint_reference[k] = point.positions[order[0]] - point.effort[order[0]]
+                seen['setpoint'][k] = True
+            elif topic == topics.COORDINATOR_STATUS:
+                order = [list(msg.name).index(a) for a in names]
+                trace.gain[k] = np.asarray(msg.effort)[order]
+            elif topic == topics.ESTIMATES:
+                values = dict(zip(msg.name, msg.position))
+                trace.mass_hat[k] = [values[f'{a}/M_kg'] for a in names]
+                trace.friction_hat[k] = [values[f'{a}/B_Nspm'] for a in names]
+                trace.converged[k] = [values[f'{a}/converged'] > 0.5 for a in names]
+                seen['estimates'][k] = True
+            elif topic in command_topics:
+                i = command_topics[topic]
+                trace.iq_ref[k, i] = msg.vector.y
+                commands[names[i]][k] = True
+    for what, mask in seen.items():
+        if not mask.all():
+            raise ReportError(f'{what}: {int((~mask).sum())} of {n_samples} samples missing from the recording '
+                              f'(first at sample {int(np.argmin(mask))})')
+    reference = sc.make_reference()
+    trace.t[:] = np.arange(n_samples) * sc.sample_time_s
+    trace.reference[:] = [reference.sample(k * sc.sample_time_s)[0] for k in range(n_samples)]
+    gap = np.nanmax(np.abs(setpoint_reference - trace.reference))
+    if not gap < 1e-12:
+        raise ReportError(f'the recorded setpoints do not follow the scenario\'s reference (gap {gap:.3g} m): '
+                          'wrong scenario?')
+    trace.true_position[:] = np.nan                      # not observable on the bus
+    info = {'log_span_s': (max(log_ns) - min(log_ns)) * 1e-9 if log_ns else 0.0,
+            'commands_missing': {a: int((~m).sum()) for a, m in commands.items()}}
+    return trace, info
+
+
+def report(bag: Path, scenario: str | None = None) -> RunResult:
+    """Rebuild a run from its recording and compute its metrics document."""
+    try:
+        sc = find_scenario(bag, scenario)
+    except ScenarioError as exc:
+        raise ReportError(str(exc)) from None
+    trace, info = trace_from_bag(bag, sc)
+    doc = metrics_document(sc, trace, 'bag', info['log_span_s'], trace.mass_hat[-1], trace.friction_hat[-1])
+    return RunResult(sc, trace, doc, info['log_span_s'], info)
