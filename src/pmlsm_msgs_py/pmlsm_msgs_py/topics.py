@@ -1,7 +1,9 @@
 """Topic names and QoS profiles of the bench (see the README's topic table).
 
-All control topics are reliable with a queue of 10 samples: in lockstep no sample may be
-lost, and a queue longer than one lets the sim run a sample ahead of slow subscribers.
+All control topics are reliable with a history of 1000 samples (1 s at 1 kHz): in lockstep
+no sample may be lost, and a reliable writer only re-sends what is still in its history, so
+a subscriber that falls behind for a while (a recorder on a loaded machine) still gets every
+sample. The control nodes themselves consume each sample as it comes.
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ def current_command_topic(axis: str) -> str:
     return f'{NAMESPACE}/{axis}/current_command'
 
 
-CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)

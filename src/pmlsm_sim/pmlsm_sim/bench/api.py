@@ -77,7 +77,7 @@ ENGINES = ('engine', 'ros')
 
 def compare(case: str, strategies: Sequence[str] = STRATEGIES, out: Path | None = None, seed: int | None = None,
             duration_s: float | None = None, progress: bool = False,
-            engine: str = 'engine') -> tuple[str, dict[str, RunResult]]:
+            engine: str = 'engine', domain_id: int | None = None) -> tuple[str, dict[str, RunResult]]:
     """Run ``<case>-<strategy>`` for each strategy (in the engine, or through the ROS graph
     with ``engine='ros'``); return the Markdown table and the runs."""
     if case not in COMPARE_CASES:
@@ -93,7 +93,7 @@ def compare(case: str, strategies: Sequence[str] = STRATEGIES, out: Path | None 
         if engine == 'ros':
             from .launch import launch
             results[s] = launch(name, (out or Path('runs') / 'compare') / f'{name}-ros', duration_s=duration_s,
-                                seed=seed)
+                                seed=seed, domain_id=domain_id)
         else:
             results[s] = run_scenario(name, out / name if out else None, seed=seed, duration_s=duration_s,
                                       progress=progress)

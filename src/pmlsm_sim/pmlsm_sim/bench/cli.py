@@ -38,7 +38,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_compare(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path('runs') / 'compare'
     table, _ = api.compare(args.case, args.strategies, out, args.seed, args.duration, progress=True,
-                           engine=args.engine)
+                           engine=args.engine, domain_id=args.domain_id)
     print(table)
     print(f'\nwrote {out}/{args.case}.md and plots')
     return 0
@@ -120,6 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument('--duration', type=float)
     cmp_.add_argument('--engine', choices=api.ENGINES, default='engine',
                       help='in-process engine (default) or the ROS graph (pmlsm launch per strategy)')
+    cmp_.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID with --engine ros (default: from the process id)')
     cmp_.set_defaults(func=_cmd_compare)
     rep = sub.add_parser('report', help='metrics.json and plots from a recorded bag')
     rep.add_argument('bag', help='bag directory (or .mcap file)')

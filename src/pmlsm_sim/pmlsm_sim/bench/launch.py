@@ -214,12 +214,12 @@ class Launcher:
 
     def stop(self) -> dict[str, int | None]:
         """SIGINT every live node's process group, then SIGTERM, then SIGKILL (bounded waits);
-        the recorder last, after a second for the last samples to reach it."""
+        the recorder last, after two seconds for the last samples to reach it."""
         control = [n for n in self.nodes if n.name != 'recorder']
         recorder = [n for n in self.nodes if n.name == 'recorder']
         self._signal_down(control)
         if recorder:
-            time.sleep(1.0)
+            time.sleep(2.0)
             self._signal_down(recorder)
         return {n.name: n.popen.poll() for n in self.nodes if n.popen}
 

@@ -114,6 +114,7 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
 
 def report(bag: Path, scenario: str | None = None) -> RunResult:
     """Rebuild a run from its recording and compute its metrics document."""
+    find_mcap(bag)
     try:
         sc = find_scenario(bag, scenario)
     except ScenarioError as exc:
