@@ -14,13 +14,14 @@ os.environ.setdefault('ROS_LOG_DIR', os.path.join(_LOGS, 'log'))
 os.environ.setdefault('ROS_HOME', os.path.join(_LOGS, 'home'))
 os.environ.setdefault('MPLBACKEND', 'Agg')
 
-# Domains 1-99 belong to these graph tests (the recorder tests use 100-199); the start
-# depends on the pid so that two pytest sessions on one machine pick different ones.
+# Domains 1-60 belong to the graph tests (the recorder tests use 61-101; above 101 Fast DDS's
+# ports fall into Linux's ephemeral range); the start depends on the pid so that two pytest
+# sessions on one machine are unlikely to pick the same ones.
 _DOMAINS = itertools.count()
-_BASE = os.getpid() % 97
+_BASE = os.getpid() % 60
 
 
 @pytest.fixture
 def ros_domain() -> int:
-    """A ROS_DOMAIN_ID in 1..99 not used by any other test of this session."""
-    return 1 + (_BASE + 11 * next(_DOMAINS)) % 99
+    """A ROS_DOMAIN_ID in 1..60 not used by any other test of this session."""
+    return 1 + (_BASE + 11 * next(_DOMAINS)) % 60

@@ -26,7 +26,9 @@ import argparse
 import datetime
 import functools
 import importlib
+import signal
 import sys
+import time
 from typing import Sequence
 
 import rclpy
@@ -35,6 +37,7 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 
 from .bag import BagError, BagWriter, qos_profile_dict, qos_profiles_yaml
 
@@ -291,15 +294,22 @@ def main(args: Sequence[str] | None = None) -> int:
     if cli.use_sim_time:
         overrides.append(Parameter('use_sim_time', Parameter.Type.BOOL, True))
 
-    rclpy.init(args=['recorder', *ros_args])
+    # SIGINT / SIGTERM only set a flag: the loop then drains what DDS already delivered and
+    # the bag is closed in an orderly way (rclpy's own handlers would shut the context down
+    # first, and the messages still queued in the subscriptions would be lost).
+    stop = _StopFlag()
+    rclpy.init(args=['recorder', *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    previous = {sig: signal.signal(sig, stop.set) for sig in (signal.SIGINT, signal.SIGTERM)}
     recorder: BagRecorder | None = None
     rc = 0
     try:
         recorder = BagRecorder(cli.output, cli.topics or None, parameter_overrides=overrides)
         executor = SingleThreadedExecutor()
         executor.add_node(recorder)
-        while rclpy.ok():
+        while rclpy.ok() and not stop.is_set:
             executor.spin_once(timeout_sec=0.1)
+        if rclpy.ok():
+            _drain(executor, recorder)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RecorderError as exc:
@@ -311,7 +321,35 @@ def main(args: Sequence[str] | None = None) -> int:
             print(recorder.summary(), flush=True)
             recorder.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return rc
+
+
+class _StopFlag:
+    """Signal handler target: remembers that a stop was asked for."""
+
+    def __init__(self) -> None:
+        self.is_set = False
+
+    def set(self, signum: int, _frame: object) -> None:  # noqa: A003
+        self.is_set = True
+
+
+def _drain(executor: SingleThreadedExecutor, recorder: BagRecorder,
+           quiet_s: float = 0.1, limit_s: float = 2.0) -> None:
+    """Keep taking messages until none arrived for ``quiet_s`` s (at most ``limit_s`` s)."""
+    deadline = time.monotonic() + limit_s
+    last_total = -1
+    quiet_since = time.monotonic()
+    while time.monotonic() < deadline and rclpy.ok():
+        executor.spin_once(timeout_sec=0.02)
+        total = sum(recorder.received.values())
+        now = time.monotonic()
+        if total != last_total:
+            last_total, quiet_since = total, now
+        elif now - quiet_since >= quiet_s:
+            return
 
 
 if __name__ == '__main__':
