@@ -4,6 +4,7 @@
     pmlsm run SCENARIO [--out DIR] [--seed S] [--axes N] [--duration T] [--no-plots]
     pmlsm compare {paper-noload,paper-spring} [--strategies acc vgacc ...] [--out DIR] [--engine ros]
     pmlsm report BAG [--out DIR] [--scenario FILE]   metrics and plots from a recording
+    pmlsm recover BAG [--out DIR]  complete a bag whose recorder was killed
     pmlsm paper [--out DIR]        the paper's experiment: Tables 2 and 3 and Fig. 11
     pmlsm launch SCENARIO [--out DIR] [--mode lockstep|realtime] [--composed] [--record] ...
     pmlsm topic list|echo|hz|info ...   topic inspection without the ros2 CLI
@@ -95,6 +96,18 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_recover(args: argparse.Namespace) -> int:
+    from pmlsm_msgs_py.bag import BagError, recover
+    try:
+        counts = recover(args.bag, args.out)
+    except BagError as exc:
+        print(f'pmlsm recover: {exc}', file=sys.stderr)
+        return 1
+    for topic, count in sorted(counts.items()):
+        print(f'{topic}: {count} messages recovered')
+    return 0
+
+
 def _cmd_topic(args: argparse.Namespace) -> int:
     from pmlsm_msgs_py.topic_cli import main as topic_main
     return topic_main(args.rest)
@@ -127,6 +140,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument('--out', help='output directory (default: BAG/../report)')
     rep.add_argument('--scenario', help='scenario of the run (default: scenario.yaml beside the bag)')
     rep.set_defaults(func=_cmd_report)
+    rec = sub.add_parser('recover', help='rewrite a bag whose recorder was killed into a complete one')
+    rec.add_argument('bag', help='bag directory')
+    rec.add_argument('--out', help='new bag directory (default: BAG_recovered)')
+    rec.set_defaults(func=_cmd_recover)
     paper = sub.add_parser('paper', help="the paper's experiment: Tables 2 and 3, Fig. 11")
     paper.add_argument('--out', default='runs/paper')
     paper.add_argument('--seed', type=int)

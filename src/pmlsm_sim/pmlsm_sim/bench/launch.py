@@ -284,6 +284,9 @@ def launch(name: str, out: Path, mode: str = 'lockstep', composed: bool = False,
     """Run scenario ``name`` through the graph; write metrics.json and plots into ``out``."""
     from .api import write_run
     sc = load_scenario(name, {'duration_s': duration_s, 'axes': axes, 'seed': seed})
-    result = Launcher(sc, out, mode, composed, domain_id, record).run()
+    launcher = Launcher(sc, out, mode, composed, domain_id, record)
+    print(f'{sc.name}: graph on ROS_DOMAIN_ID={launcher.domain_id} (localhost only), logs in {out / "logs"}',
+          file=sys.stderr)
+    result = launcher.run()
     write_run(result, out)
     return result
