@@ -211,12 +211,17 @@ def _wait_for_motion(out: Path, timeout: float) -> None:
     raise AssertionError('the graph never started moving')
 
 
+def _start_long_launch(out: Path, domain: int) -> subprocess.Popen:
+    """``pmlsm launch`` of a 60 s run in its own process group (the test stops it early)."""
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    return subprocess.Popen([PMLSM, 'launch', SCENARIO, '--duration', '60', '--out', str(out),
+                             '--domain-id', str(domain)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env, start_new_session=True)
+
+
 @pytest.mark.timeout(120)
 def test_launcher_names_a_node_that_dies_and_stops_the_graph(tmp_path, ros_domain, reap):
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    proc = subprocess.Popen([PMLSM, 'launch', SCENARIO, '--duration', '60', '--out', str(tmp_path),
-                             '--domain-id', str(ros_domain)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env, start_new_session=True)
+    proc = _start_long_launch(tmp_path, ros_domain)
     try:
         _wait_for_motion(tmp_path, 60)
         os.kill(_node_pid(tmp_path, 'axis2', 10), signal.SIGKILL)
@@ -232,10 +237,7 @@ def test_launcher_names_a_node_that_dies_and_stops_the_graph(tmp_path, ros_domai
 
 @pytest.mark.timeout(120)
 def test_ctrl_c_stops_every_node_and_exits_zero(tmp_path, ros_domain, reap):
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    proc = subprocess.Popen([PMLSM, 'launch', SCENARIO, '--duration', '60', '--out', str(tmp_path),
-                             '--domain-id', str(ros_domain)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env, start_new_session=True)
+    proc = _start_long_launch(tmp_path, ros_domain)
     try:
         _wait_for_motion(tmp_path, 60)
         start = time.monotonic()
