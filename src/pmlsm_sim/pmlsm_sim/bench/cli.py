@@ -5,6 +5,7 @@
     pmlsm compare {paper-noload,paper-spring} [--strategies acc vgacc ...] [--out DIR] [--engine ros]
     pmlsm report BAG [--out DIR] [--scenario FILE]   metrics and plots from a recording
     pmlsm recover BAG [--out DIR]  complete a bag whose recorder was killed
+    pmlsm sweep SCENARIO [--draws N] [--mass 0.3] [--friction 0.5] [--kt 0.1]   robustness to model error
     pmlsm paper [--out DIR]        the paper's experiment: Tables 2 and 3 and Fig. 11
     pmlsm launch SCENARIO [--out DIR] [--mode lockstep|realtime] [--composed] [--record] ...
     pmlsm topic list|echo|hz|info ...   topic inspection without the ros2 CLI
@@ -96,6 +97,20 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    import json
+    from .sweep import Spread, sweep, sweep_table
+    rows = sweep(args.scenario, args.draws, Spread(args.mass, args.friction, args.kt), args.seed, args.duration)
+    table = sweep_table(args.scenario, rows)
+    print(table)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / 'sweep.md').write_text(table + '\n')
+        (out / 'sweep.json').write_text(json.dumps(rows, indent=2) + '\n')
+    return 0 if all(r['stable'] for r in rows) else 1
+
+
 def _cmd_recover(args: argparse.Namespace) -> int:
     from pmlsm_msgs_py.bag import BagError, recover
     try:
@@ -140,6 +155,16 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument('--out', help='output directory (default: BAG/../report)')
     rep.add_argument('--scenario', help='scenario of the run (default: scenario.yaml beside the bag)')
     rep.set_defaults(func=_cmd_report)
+    swp = sub.add_parser('sweep', help='run a scenario over random draws of the motors (model error)')
+    swp.add_argument('scenario')
+    swp.add_argument('--draws', type=int, default=20)
+    swp.add_argument('--seed', type=int, default=0, help='seed of the draws')
+    swp.add_argument('--duration', type=float, default=5.0)
+    swp.add_argument('--mass', type=float, default=0.3, help='relative spread of the mover masses (+-)')
+    swp.add_argument('--friction', type=float, default=0.5, help='relative spread of the viscous frictions')
+    swp.add_argument('--kt', type=float, default=0.1, help='relative spread of the force constants')
+    swp.add_argument('--out', help='also write sweep.md and sweep.json here')
+    swp.set_defaults(func=_cmd_sweep)
     rec = sub.add_parser('recover', help='rewrite a bag whose recorder was killed into a complete one')
     rec.add_argument('bag', help='bag directory')
     rec.add_argument('--out', help='new bag directory (default: BAG_recovered)')

@@ -1,0 +1,82 @@
+"""``pmlsm sweep``: one scenario over random draws of the simulated motors' parameters.
+
+Each draw scales every axis's mover mass, viscous friction and force constant by factors
+drawn uniformly from [1 - spread, 1 + spread] (defaults +-30 %, +-50 %, +-10 %), while the
+controllers keep their nominal catalogue models: it shows how far the strategies are robust
+to model error. A draw counts as *stable* when every axis settles after every move and its
+steady-state error stays below ``unstable_um``.
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from .engine import Engine
+from .scenario import load_scenario, scenario_from_dict
+
+
+@dataclass(frozen=True)
+class Spread:
+    """Relative half-widths of the uniform draws (0.3 = +-30 %)."""
+
+    mass: float = 0.3
+    friction: float = 0.5
+    force_constant: float = 0.1
+
+
+def draws(n_draws: int, n_axes: int, spread: Spread, seed: int) -> np.ndarray:
+    """Factors, shape (n_draws, n_axes, 3): mass, friction, force constant."""
+    rng = np.random.default_rng(seed)
+    half = np.array([spread.mass, spread.friction, spread.force_constant])
+    return 1.0 + rng.uniform(-1.0, 1.0, (n_draws, n_axes, 3)) * half
+
+
+def _run_one(args: tuple) -> dict:
+    name, duration_s, factors, unstable_um = args
+    base = load_scenario(name, {'duration_s': duration_s})
+    data = dict(base.source)
+    data['motors'] = [{'mass_kg': m.mass_kg * f[0], 'viscous_friction_Nspm': m.viscous_friction_Nspm * f[1],
+                       'force_constant_NpA': m.force_constant_NpA * f[2]}
+                      for m, f in zip(base.nominal_motors, factors)]
+    metrics = Engine(scenario_from_dict(data)).run().metrics['axes']
+    ss_e = [a['ss_max_abs_e_um'] for a in metrics]
+    stable = all(a['settling_ms'] is not None for a in metrics) and all(
+        v is not None and v < unstable_um for v in ss_e)
+    return {'factors': factors.tolist(), 'stable': stable,
+            'ss_max_abs_e_um': max((v for v in ss_e if v is not None), default=None),
+            'ss_max_abs_E_um': max((a['ss_max_abs_E_um'] or 0.0) for a in metrics),
+            'peak_abs_E_um': max(a['peak_abs_E_um'] for a in metrics),
+            'overshoot_um': max(a['overshoot_um'] for a in metrics),
+            'settling_ms': max((a['settling_ms'] or float('inf')) for a in metrics)}
+
+
+def sweep(name: str, n_draws: int = 20, spread: Spread = Spread(), seed: int = 0, duration_s: float = 5.0,
+          unstable_um: float = 50.0, workers: int | None = None) -> list[dict]:
+    """Run ``name`` for every draw (in parallel processes); one result row per draw."""
+    n_axes = load_scenario(name).axes
+    jobs = [(name, duration_s, f, unstable_um) for f in draws(n_draws, n_axes, spread, seed)]
+    workers = workers or min(os.cpu_count() or 1, n_draws)
+    if workers == 1:
+        return [_run_one(j) for j in jobs]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(_run_one, jobs))
+
+
+def sweep_table(name: str, rows: list[dict]) -> str:
+    """Markdown table of a sweep: one line per draw, then the worst case."""
+    lines = [f'| {name} draw | mass x | friction x | k_t x | stable | ss max e (um) | ss max E (um) | '
+             'peak E (um) | overshoot (um) | settling (ms) |', '|---' * 10 + '|']
+    for i, r in enumerate(rows):
+        f = np.array(r['factors'])
+        fmt = lambda col: '/'.join(f'{v:.2f}' for v in f[:, col])  # noqa: E731
+        lines.append(f"| {i} | {fmt(0)} | {fmt(1)} | {fmt(2)} | {'yes' if r['stable'] else 'NO'} | "
+                     f"{r['ss_max_abs_e_um']:.1f} | {r['ss_max_abs_E_um']:.1f} | {r['peak_abs_E_um']:.0f} | "
+                     f"{r['overshoot_um']:.1f} | {r['settling_ms']:.0f} |")
+    stable = sum(r['stable'] for r in rows)
+    lines.append(f'\n{stable} of {len(rows)} draws stable; worst ss max e '
+                 f"{max(r['ss_max_abs_e_um'] or 0 for r in rows):.1f} um, worst peak E "
+                 f"{max(r['peak_abs_E_um'] for r in rows):.0f} um")
+    return '\n'.join(lines)
