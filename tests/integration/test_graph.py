@@ -52,7 +52,9 @@ def assert_same_as_engine(out: Path, name: str, duration_s: float) -> None:
     coord = np.load(out / 'coordinator_trace.npz')
     pairs = {'position': (ref.position, sim['position']), 'iq_ref': (ref.iq_ref, sim['iq_ref']),
              'reference': (ref.reference, coord['reference']), 'compensation': (ref.compensation, coord['compensation']),
-             'gain': (ref.gain, coord['gain']), 'mass_hat': (ref.mass_hat, coord['mass_hat'])}
+             'gain': (ref.gain, coord['gain']), 'mass_hat': (ref.mass_hat, coord['mass_hat']),
+             'friction_hat': (ref.friction_hat, coord['friction_hat']),
+             'converged': (ref.converged, coord['converged'] > 0.5)}
     for field, (expected, got) in pairs.items():
         assert expected.shape == got.shape, field
         bad = np.argwhere(expected != got)
@@ -88,20 +90,24 @@ class InProcessGraph:
         rclpy.shutdown(context=self.context)
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(180)
 def test_in_process_graph_is_bit_identical_to_engine(tmp_path, ros_domain):
-    duration = 0.6
-    graph = InProcessGraph(write_params(tmp_path, SCENARIO, duration), ['axis1', 'axis2', 'axis3'], ros_domain)
+    """3 s of the spring case: two steps, and the identifier converges (at about 2.6 s), so the
+    estimates -> coordinator path (estimates of sample k-1) is exercised too."""
+    duration, scenario = 3.0, 'paper-spring-vgacc'
+    graph = InProcessGraph(write_params(tmp_path, scenario, duration), ['axis1', 'axis2', 'axis3'], ros_domain)
     try:
-        graph.spin_until_finished(90)
+        graph.spin_until_finished(150)
         assert graph.sim.rejected == {'malformed': 0, 'unknown_axis': 0, 'late': 0, 'wrong_sample': 0}
-        assert all(a.answered == 600 for a in graph.axes)
+        assert all(a.answered == 3000 for a in graph.axes)
     finally:
         graph.close()
-    assert_same_as_engine(tmp_path, SCENARIO, duration)
+    assert_same_as_engine(tmp_path, scenario, duration)
+    coord = np.load(tmp_path / 'coordinator_trace.npz')
+    assert coord['converged'][-1].all(), 'the identifier should have converged within 3 s'
     position = np.load(tmp_path / 'sim_trace.npz')['position']
-    final_error_um = np.abs(0.03 - position[-1]) * 1e6
-    print('in-process graph: final |e| per axis (um):', final_error_um)
+    final_error_um = np.abs(-0.03 - position[-1]) * 1e6
+    print('in-process graph: final |e| per axis (um):', final_error_um, 'M_hat', coord['mass_hat'][-1])
     assert np.all(final_error_um <= 2.0)
 
 

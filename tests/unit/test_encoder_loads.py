@@ -118,7 +118,8 @@ def test_loads_add_up_per_axis():
 def test_spring_stiffness_collected():
     sched = LoadSchedule([[SpringLoad(1e4, 1e-3)], [], [SpringLoad(4e3), SpringLoad(6e3, -2e-3)]], 10, 1e-3)
     np.testing.assert_array_equal(sched.spring_stiffness_Npm, [1e4, 0.0, 1e4])
-    np.testing.assert_array_equal(sched.spring_zero_m, [1e-3, 0.0, -2e-3])
+    # Springs in parallel: one spring of sum(k) about sum(k x0) / sum(k) (4e3 at 0, 6e3 at -2 mm).
+    np.testing.assert_allclose(sched.spring_zero_m, [1e-3, 0.0, -1.2e-3], rtol=1e-12)
     assert np.all(sched._force == 0.0)                       # the spring is the plant's, not a force here
 
 

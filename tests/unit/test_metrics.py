@@ -144,3 +144,14 @@ def test_no_steady_state_gives_none():
     rows = axis_metrics(t, np.full(t.size, 0.03), np.full((t.size, 2), 0.03), segments)
     assert rows[0]['ss_max_abs_e_um'] is None and rows[0]['ss_max_abs_E_um'] is None
     assert rows[0]['peak_abs_E_um'] == 0.0
+
+
+def test_segment_without_samples_at_the_end_is_skipped():
+    """A run of 5.0001 s has a last segment [5.0, 5.0001) with no sample in it."""
+    from pmlsm_coordinator.reference import SquareWave
+    t = np.arange(5000) * 1e-3
+    ref = SquareWave(0.03, 0.2)
+    r = np.array([ref.sample(x)[0] for x in t])
+    y = np.column_stack([r, r])
+    rows = axis_metrics(t, r, y, ref.segments(5.0001))
+    assert rows[0]['ss_max_abs_e_um'] == 0.0 and rows[0]['overshoot_um'] == 0.0

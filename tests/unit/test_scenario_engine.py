@@ -140,3 +140,35 @@ def test_paper_cases_track(name):
         assert a['ss_max_abs_e_um'] is not None and a['ss_max_abs_e_um'] <= 3.0, f'{name}: {figures}'
         assert a['settling_ms'] is not None, f'{name}: {figures}'
         assert a['ss_max_abs_E_um'] <= 6.0, f'{name}: {figures}'
+
+
+def test_compensation_acts_one_sample_late():
+    """Replaying the coordinator offline over the recorded positions: the compensation the
+    axes used at sample k is the one computed from sample k-1, not from sample k."""
+    from pmlsm_coordinator.coupling import Coordinator
+    from pmlsm_sim.bench.engine import coordinator_config
+    sc = load_scenario('paper-noload-acc', {'duration_s': 0.3})
+    result = Engine(sc).run()
+    tr = result.trace
+    nominal_m = np.array([m.mass_kg for m in sc.nominal_motors])
+    nominal_b = np.array([m.viscous_friction_Nspm for m in sc.nominal_motors])
+    replay = Coordinator(coordinator_config(sc), nominal_m, nominal_b)
+    computed = np.array([replay.update(k * sc.sample_time_s, sc.sample_time_s, tr.reference[k], tr.position[k]).copy()
+                         for k in range(len(tr.t))])
+    assert np.array_equal(tr.compensation[0], np.zeros(3))
+    assert np.array_equal(tr.compensation[1:], computed[:-1])
+    assert not np.array_equal(tr.compensation[1:], computed[1:])
+
+
+def test_identifier_converges_on_the_bench_and_rearms_after_a_payload():
+    free = Engine(load_scenario('paper-noload-vgacc', {'duration_s': 5.0})).run()
+    assert free.trace.converged[-1].all(), 'free movers: no convergence within two moves'
+    true_m = np.array([4.6, 5.2, 5.9])
+    m_err = free.trace.mass_hat[-1] / true_m - 1.0
+    print('free movers: M error (%)', np.round(100 * m_err, 2), 'B', free.trace.friction_hat[-1])
+    assert np.all(np.abs(m_err) < 0.03)
+    payload = Engine(load_scenario('payload-vgacc')).run()
+    print('payload: rearms', payload.extra['identifier_rearms'], 'M', payload.trace.mass_hat[-1])
+    assert payload.extra['identifier_rearms'] == [0, 1, 0]
+    assert payload.trace.converged[-1].all()
+    assert abs(payload.trace.mass_hat[-1][1] / 7.0 - 1.0) < 0.03

@@ -89,6 +89,7 @@ class CoordinatorNode(Node):
         self.rejected = 0
         self.finished = False
         self.comp = np.zeros(n)
+        self.comp_gains = np.ones(n)
         self._order: list[int] | None = None
         self._setpoint_msg = JointTrajectory()
         self._status_msg = JointState()
@@ -179,8 +180,9 @@ class CoordinatorNode(Node):
         if k < self.run_samples:
             tr = self.trace
             tr['t'][k], tr['reference'][k] = t, r
-            tr['position'][k], tr['compensation'][k], tr['gain'][k] = position_m, self.comp, coord.gains
+            tr['position'][k], tr['compensation'][k], tr['gain'][k] = position_m, self.comp, self.comp_gains
         self.comp = comp_next.copy()
+        self.comp_gains = coord.gains.copy()         # the gains that went into self.comp
         self.publish_setpoint(k + 1, self.comp)
         if self.run_samples and k >= self.run_samples - 1 and self.latest_estimates is not None and \
                 self.latest_estimates.stamp_ns >= (self.run_samples - 1) * self.period_ns:

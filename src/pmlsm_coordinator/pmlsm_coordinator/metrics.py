@@ -83,6 +83,8 @@ def axis_metrics(t: np.ndarray, reference_m: np.ndarray, position_m: np.ndarray,
             inside = (t >= seg.start_s - 1e-9) & (t < seg.end_s - 1e-9)
             ys = position_m[inside, i]
             ts = t[inside]
+            if ys.size == 0:          # a segment that starts at the very end of the run
+                continue
             overshoot = max(overshoot, float(np.max(np.sign(move) * (ys - seg.target_m)) * UM), 0.0)
             outside = np.flatnonzero(np.abs(ys - seg.target_m) > cfg.settle_band_m)
             if outside.size == 0:

@@ -78,7 +78,7 @@ class IdentifierConfig:
     min_step_m: float = 5e-6
     max_force_step_N: float = 50.0
     termination_tolerance: float = 3e-3
-    termination_samples: int = 40
+    termination_samples: int = 25
     rearm_error_m: float = 10e-6
     rearm_samples: int = 10
     mass_bounds_kg: tuple[float, float] = (0.1, 500.0)
@@ -198,9 +198,8 @@ class MoverIdentifier:
                 before = (self.rls.theta.copy(), self.mass_kg.copy(), self.friction_Nspm.copy())
                 error = self.rls.update(phi, target, learning)
                 updated = learning
-                self._learning_now = learning
                 physical = self._refresh_physical(updated) if updated.any() else updated
-                self._terminate(before, learning & physical)
+                self._terminate(before, learning, learning & physical)
                 self._watch(error * ys, frozen_moving)
         self._y[1] = y1
         self._y[0] = y
@@ -209,9 +208,10 @@ class MoverIdentifier:
         self._samples += 1
         return updated
 
-    def _terminate(self, before: tuple[np.ndarray, np.ndarray, np.ndarray], physical: np.ndarray) -> None:
-        """Eq. 16: freeze axes whose relative changes stay below xi (``physical``: the axes
-        updated this sample whose coefficients map to a physical mover)."""
+    def _terminate(self, before: tuple[np.ndarray, np.ndarray, np.ndarray], learning: np.ndarray,
+                   physical: np.ndarray) -> None:
+        """Eq. 16: freeze axes whose relative changes stay below xi (``learning``: the axes
+        updated this sample; ``physical``: those whose coefficients map to a physical mover)."""
         cfg = self.config
         theta, mass, friction = before
         change = np.abs(self.rls.theta - theta) / np.maximum(np.abs(theta), 1e-3)
@@ -219,7 +219,6 @@ class MoverIdentifier:
         with np.errstate(invalid='ignore', divide='ignore'):
             calm &= np.abs(self.mass_kg - mass) < cfg.termination_tolerance * np.abs(mass)
             calm &= np.abs(self.friction_Nspm - friction) < cfg.termination_tolerance * np.abs(friction)
-        learning = self._learning_now
         self.updates += learning
         self._quiet = np.where(learning, np.where(calm & physical, self._quiet + 1, 0), self._quiet)
         newly = learning & physical & (self._quiet >= cfg.termination_samples)

@@ -72,6 +72,7 @@ class LoadSchedule:
         self.mass_changes: list[tuple[int, int, float]] = []   # (sample, axis, kg)
         self.spring_stiffness_Npm = np.zeros(self.n_axes)
         self.spring_zero_m = np.zeros(self.n_axes)
+        spring_moment = np.zeros(self.n_axes)          # sum of k x0 over an axis's springs, N
         t = np.arange(n_samples) * sample_time_s
         for axis, axis_loads in enumerate(loads):
             for load in axis_loads:
@@ -79,7 +80,7 @@ class LoadSchedule:
                     if not (math.isfinite(load.stiffness_Npm) and load.stiffness_Npm >= 0):
                         raise SimConfigError(f'spring stiffness_Npm = {load.stiffness_Npm!r} must be >= 0')
                     self.spring_stiffness_Npm[axis] += load.stiffness_Npm
-                    self.spring_zero_m[axis] = load.zero_m
+                    spring_moment[axis] += load.stiffness_Npm * load.zero_m
                 elif isinstance(load, RandomLoad):
                     if not (math.isfinite(load.variance_N2) and load.variance_N2 >= 0):
                         raise SimConfigError(f'random variance_N2 = {load.variance_N2!r} must be >= 0')
@@ -92,6 +93,9 @@ class LoadSchedule:
                     self.mass_changes.append((sample, axis, float(load.mass_kg)))
                 else:
                     raise SimConfigError(f'unknown load {load!r}')
+        # Springs in parallel act as one of stiffness sum(k) about the point sum(k x0) / sum(k).
+        springy = self.spring_stiffness_Npm > 0
+        self.spring_zero_m[springy] = spring_moment[springy] / self.spring_stiffness_Npm[springy]
         self.mass_changes.sort()
 
     def force_N(self, sample: int) -> np.ndarray:

@@ -14,6 +14,13 @@ oracle the graph is checked against. At sample k (t_k = k T_s):
 
 Step 4 acts on the sample it answers without delay (the controller is assumed to compute
 within the sample, as RT-LAB does within its 1 ms); steps 2-3 run beside step 4.
+
+Faults (the same pure code as the nodes): soft limits, following-error supervision and the
+quick stop of a faulted axis live in :class:`~pmlsm_axis.axis.AxisController`. When an
+axis faults at sample k the engine does what the coordinator node does on the fault
+report: from sample k + 1 on every axis is held at its position of sample k (the graph
+learns of the fault a few samples later, through /pmlsm/faults, so faulted runs agree with
+the graph in behaviour, not sample for sample).
 """
 from __future__ import annotations
 
@@ -73,15 +80,18 @@ class RunResult:
 
 
 def axis_configs(sc: Scenario) -> list[AxisConfig]:
-    """The position loop settings of every axis: nominal catalogue models and the tuning."""
+    """The position loop settings of every axis: nominal catalogue models, the tuning, the
+    soft limits, the following-error window and the quick stop."""
     return [AxisConfig(controller=sc.controller, nominal_mass_kg=m.mass_kg,
                        nominal_friction_Nspm=m.viscous_friction_Nspm, force_constant_NpA=m.force_constant_NpA,
                        peak_current_A=m.peak_current_A, velocity_cutoff_hz=sc.velocity_cutoff_hz,
-                       smc=sc.smc, pid=sc.pid) for m in sc.nominal_motors]
+                       smc=sc.smc, pid=sc.pid, soft_limits=sc.soft_limits, following_error=sc.following_error,
+                       quick_stop=sc.quick_stop) for m in sc.nominal_motors]
 
 
 def coordinator_config(sc: Scenario) -> CoordinatorConfig:
-    return CoordinatorConfig(strategy=sc.strategy, coupling=sc.coupling, fuzzy=sc.fuzzy)
+    return CoordinatorConfig(strategy=sc.strategy, coupling=sc.coupling, fuzzy=sc.fuzzy,
+                             estimate_bounds=sc.estimate_bounds)
 
 
 def metrics_document(sc: Scenario, trace: Trace, engine: str, wall_s: float,
@@ -106,7 +116,7 @@ class Engine:
         n = sc.axes
         self.n_samples = int(round(sc.duration_s / sc.sample_time_s))
         self.drives = SimulatedDrives(sc.motors, sc.loads, self.n_samples, sc.sample_time_s, sc.current_loop,
-                                      sc.encoder.resolution_m)
+                                      sc.encoder.resolution_m, sc.quick_stop, sc.nominal_motors)
         self.axes = AxisController(axis_configs(sc))
         nominal_mass = np.array([m.mass_kg for m in sc.nominal_motors])
         nominal_friction = np.array([m.viscous_friction_Nspm for m in sc.nominal_motors])
@@ -121,9 +131,12 @@ class Engine:
         plant = drives.plant
         trace = Trace.empty(n_samples, n)
         comp = np.zeros(n)
+        gain = np.ones(n)
         force_prev = np.zeros(n)
         est_mass, est_friction = ident.mass_kg.copy(), ident.friction_Nspm.copy()
         est_converged = ident.converged.copy()
+        hold = None                 # after a fault: the positions every axis is held at, m
+        faults: list[dict] = []
         start = time.perf_counter()
         report_every = max(n_samples // 20, 1)
         for k in range(n_samples):
@@ -132,8 +145,17 @@ class Engine:
             r, r_rate, r_accel = self.reference.sample(t)
             comp_next = coord.update(t, dt, r, y, est_mass, est_friction, est_converged)
             ident.update(t, dt, y, force_prev)
+            if hold is not None:
+                r, r_rate, r_accel, comp = hold[0], 0.0, 0.0, hold - hold[0]
             iq_ref = axes.update(t, dt, y, r, r_rate, r_accel, comp)
             force_prev = axes.force_constant * iq_ref
+            if axes.faulted.any() and len(faults) < int(np.count_nonzero(axes.faulted)):
+                for i in np.flatnonzero(axes.faulted):
+                    if not any(f['axis'] == sc.axis_names[i] for f in faults):
+                        faults.append({'axis': sc.axis_names[i], 'code': axes.monitor.code[i], 'sample': k,
+                                       'peak_error_m': float(axes.monitor.peak_error_m[i])})
+                if hold is None:
+                    hold = y.copy()
 
             trace.t[k] = t
             trace.reference[k] = r
@@ -143,13 +165,14 @@ class Engine:
             trace.iq_ref[k] = iq_ref
             trace.force_cmd[k] = force_prev
             trace.compensation[k] = comp
-            trace.gain[k] = coord.gains
+            trace.gain[k] = gain            # the gains that went into c_k
             trace.mass_hat[k] = ident.mass_kg
             trace.friction_hat[k] = ident.friction_Nspm
             trace.converged[k] = ident.converged
 
             drives.apply(iq_ref)
-            comp = comp_next.copy()
+            comp = comp_next.copy() if hold is None else hold - hold[0]
+            gain = coord.gains.copy()
             est_mass[:] = ident.mass_kg
             est_friction[:] = ident.friction_Nspm
             est_converged[:] = ident.converged
@@ -160,5 +183,7 @@ class Engine:
             print(f'\r{sc.name}: done in {wall:.2f} s', file=sys.stderr)
         doc = metrics_document(sc, trace, 'engine', wall, ident.mass_kg, ident.friction_Nspm)
         extra = {'saturated_samples': plant.saturated_samples, 'identifier_rearms': ident.rearms.tolist(),
-                 'identifier_converged': ident.converged.tolist(), 'stiffness_hat_Npm': ident.stiffness_Npm.tolist()}
+                 'identifier_converged': ident.converged.tolist(), 'stiffness_hat_Npm': ident.stiffness_Npm.tolist(),
+                 'faults': faults, 'soft_limit_braking_samples': axes.limits.braking_samples,
+                 'soft_limit_clamped_samples': axes.limits.clamped_samples}
         return RunResult(sc, trace, doc, wall, extra)
