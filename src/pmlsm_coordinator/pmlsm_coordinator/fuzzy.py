@@ -112,21 +112,34 @@ def _mamdani_centroid(inputs: np.ndarray, conclusion: np.ndarray, output_sets: n
 
 
 @numba.njit(cache=True)
+def _normalise(error_m: np.ndarray, mass_kg: np.ndarray, friction_Nspm: np.ndarray, mass_ref: np.ndarray,
+               friction_ref: np.ndarray, error_scale: float, mass_span: float, friction_span: float,
+               out: np.ndarray) -> None:
+    """The three normalised inputs of every axis (module docstring), each in [-1, 1]."""
+    for i in range(error_m.shape[0]):
+        out[i, 0] = 2.0 * min(abs(error_m[i]) / error_scale, 1.0) - 1.0
+        out[i, 1] = min(max((mass_kg[i] - mass_ref[i]) / (mass_span * mass_ref[i]), -1.0), 1.0)
+        out[i, 2] = min(max((friction_Nspm[i] - friction_ref[i]) / (friction_span * friction_ref[i]), -1.0), 1.0)
+
+
+@numba.njit(cache=True)
+def _to_gain(v0: np.ndarray, out_lo: float, out_hi: float, gain_min: float, gain_max: float) -> None:
+    """The crisp outputs, in place, mapped linearly from [out_lo, out_hi] onto the gains."""
+    for i in range(v0.shape[0]):
+        frac = min(max((v0[i] - out_lo) / (out_hi - out_lo), 0.0), 1.0)
+        v0[i] = gain_min + frac * (gain_max - gain_min)
+
+
+@numba.njit(cache=True)
 def _scheduled_gains(error_m: np.ndarray, mass_kg: np.ndarray, friction_Nspm: np.ndarray, mass_ref: np.ndarray,
                      friction_ref: np.ndarray, error_scale: float, mass_span: float, friction_span: float,
                      conclusion: np.ndarray, output_sets: np.ndarray, area_w: np.ndarray, moment_w: np.ndarray,
                      out_lo: float, out_hi: float, gain_min: float, gain_max: float, out: np.ndarray) -> None:
     """normalise + infer + the linear map onto [gain_min, gain_max], for every axis."""
-    n = error_m.shape[0]
-    inputs = np.empty((n, 3))
-    for i in range(n):
-        inputs[i, 0] = 2.0 * min(abs(error_m[i]) / error_scale, 1.0) - 1.0
-        inputs[i, 1] = min(max((mass_kg[i] - mass_ref[i]) / (mass_span * mass_ref[i]), -1.0), 1.0)
-        inputs[i, 2] = min(max((friction_Nspm[i] - friction_ref[i]) / (friction_span * friction_ref[i]), -1.0), 1.0)
+    inputs = np.empty((error_m.shape[0], 3))
+    _normalise(error_m, mass_kg, friction_Nspm, mass_ref, friction_ref, error_scale, mass_span, friction_span, inputs)
     _mamdani_centroid(inputs, conclusion, output_sets, area_w, moment_w, out)
-    for i in range(n):
-        frac = min(max((out[i] - out_lo) / (out_hi - out_lo), 0.0), 1.0)
-        out[i] = gain_min + frac * (gain_max - gain_min)
+    _to_gain(out, out_lo, out_hi, gain_min, gain_max)
 
 
 class MamdaniGainSchedule:
@@ -153,11 +166,14 @@ class MamdaniGainSchedule:
                   mass_ref_kg: np.ndarray, friction_ref_Nspm: np.ndarray) -> np.ndarray:
         """The three normalised inputs, shape (N, 3), each in [-1, 1]."""
         cfg = self.config
-        out = np.empty(np.shape(error_m) + (3,))
-        out[..., 0] = 2.0 * np.minimum(np.abs(error_m) / cfg.error_scale_m, 1.0) - 1.0
-        out[..., 1] = (mass_kg - mass_ref_kg) / (cfg.mass_span * mass_ref_kg)
-        out[..., 2] = (friction_Nspm - friction_ref_Nspm) / (cfg.friction_span * friction_ref_Nspm)
-        return np.minimum(np.maximum(out, -1.0), 1.0)
+        f64 = np.float64
+        error = np.asarray(error_m, dtype=f64).reshape(-1)
+        n = error.size
+        out = np.empty((n, 3))
+        _normalise(error, *(np.broadcast_to(np.asarray(v, dtype=f64), (n,)).copy()
+                            for v in (mass_kg, friction_Nspm, mass_ref_kg, friction_ref_Nspm)),
+                   cfg.error_scale_m, cfg.mass_span, cfg.friction_span, out)
+        return out
 
     def infer(self, inputs: np.ndarray) -> np.ndarray:
         """Crisp output v0 in [-2/3, 2/3] per axis from normalised inputs of shape (N, 3)."""
@@ -179,6 +195,6 @@ class MamdaniGainSchedule:
     def gain(self, inputs: np.ndarray) -> np.ndarray:
         """Coupling gain multiplier per axis, in [gain_min, gain_max]."""
         cfg = self.config
-        lo, hi = OUTPUT_RANGE
-        frac = np.minimum(np.maximum((self.infer(inputs) - lo) / (hi - lo), 0.0), 1.0)
-        return cfg.gain_min + frac * (cfg.gain_max - cfg.gain_min)
+        v0 = self.infer(inputs)
+        _to_gain(v0, OUTPUT_RANGE[0], OUTPUT_RANGE[1], cfg.gain_min, cfg.gain_max)
+        return v0
