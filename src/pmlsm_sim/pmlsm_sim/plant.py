@@ -136,6 +136,8 @@ class DrivePlant:
         self.spring_zero_m = self._per_axis(spring_zero_m, 0.0, 'spring_zero_m')
         if np.any(self.spring_stiffness_Npm < 0):
             raise SimConfigError('spring_stiffness_Npm must be >= 0')
+        # F_L = k_s x - k_s x0 + f_ext: the constant part joins the load input, N.
+        self._spring_force_at_zero = self.spring_stiffness_Npm * self.spring_zero_m
 
         self.resistance = np.array([m.resistance_ohm for m in self.motors])
         self.inductance = np.array([m.inductance_H for m in self.motors])
@@ -234,7 +236,7 @@ class DrivePlant:
         sw = self._sw
         sw[:, :STATE_SIZE] = self.state
         sw[:, STATE_SIZE] = iq_ref
-        sw[:, STATE_SIZE + 1] = load_force_N - self.spring_stiffness_Npm * self.spring_zero_m
+        sw[:, STATE_SIZE + 1] = load_force_N - self._spring_force_at_zero
         over = self._over
         _lifted_step(self._lifted, sw, self.kp_current, self.inductance, self.flux, self.pi_over_tau,
                      self.voltage_limit, self.state, over)
