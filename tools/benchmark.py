@@ -5,6 +5,9 @@
     python tools/benchmark.py --ros      also the lockstep real-time factor of the ROS graph:
                                          one process per node, --composed, and the engine,
                                          measured side by side in one run
+    python tools/benchmark.py --scale 3 6 12 24 48
+                                         lockstep real-time factor against the number of axes,
+                                         processes / composed / engine side by side
 
 Real-time factor = simulated seconds per wall-clock second. Every ROS run uses its own
 ROS_DOMAIN_ID and localhost-only discovery.
@@ -71,16 +74,16 @@ def fuzzy_costs(n_axes: int = 3, samples: int = 300) -> tuple[float, float, floa
     return ours_us, theirs_us, float(np.max(np.abs(ours - theirs)))
 
 
-def ros_rtfs(name: str, duration_s: float) -> dict[str, float]:
+def ros_rtfs(name: str, duration_s: float, axes: int | None = None) -> dict[str, float]:
     from pmlsm_sim.bench.launch import Launcher
     out = {}
-    base = 150 + os.getpid() % 50
+    base = 1 + os.getpid() % 50
     for i, composed in enumerate((False, True)):
-        sc = load_scenario(name, {'duration_s': duration_s})
+        sc = load_scenario(name, {'duration_s': duration_s, 'axes': axes})
         with tempfile.TemporaryDirectory() as tmp:
             result = Launcher(sc, Path(tmp), 'lockstep', composed, domain_id=base + i).run()
         out['composed' if composed else 'one process per node'] = result.metrics['realtime_factor']
-    out['engine'] = engine_rtf(name, 3, duration_s)
+    out['engine'] = engine_rtf(name, axes or 3, duration_s)
     return out
 
 
@@ -88,10 +91,21 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--ros', action='store_true', help='also benchmark the ROS graph')
     parser.add_argument('--duration', type=float, default=5.0, help='simulated seconds per run')
+    parser.add_argument('--scale', type=int, nargs='+', metavar='N',
+                        help='only the lockstep real-time factor for these numbers of axes (ROS graph and engine)')
     args = parser.parse_args(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     print(f'# benchmark, {time.strftime("%Y-%m-%d")}, {platform.processor() or platform.machine()}, '
           f'{os.cpu_count()} cores, Python {platform.python_version()}')
+    if args.scale:
+        engine_rtf('paper-noload-vgacc', 3, 0.5)        # load the numba kernels first
+        print(f'\n## lockstep real-time factor against N, paper-noload-vgacc, {args.duration:g} s')
+        print('  N    one process per node   composed   engine')
+        for n in args.scale:
+            r = ros_rtfs('paper-noload-vgacc', args.duration, n)
+            print(f"  {n:3d}  {r['one process per node']:10.3f}          {r['composed']:8.3f}   {r['engine']:7.2f}",
+                  flush=True)
+        return 0
     print('\n## engine real-time factor, paper-noload-vgacc (20 kHz current loop inside)')
     engine_rtf('paper-noload-vgacc', 3, 0.5)       # load the numba kernels (compiled once, cached on disk)
     for axes in (3, 12, 48):
