@@ -25,3 +25,9 @@ _BASE = os.getpid() % 60
 def ros_domain() -> int:
     """A ROS_DOMAIN_ID in 1..60 not used by any other test of this session."""
     return 1 + (_BASE + 11 * next(_DOMAINS)) % 60
+
+
+@pytest.fixture
+def ros_domain_factory():
+    """Draws further ROS_DOMAIN_IDs in 1..99 (e.g. a second domain for an isolation test)."""
+    return lambda: 1 + (_BASE + 11 * next(_DOMAINS)) % 99

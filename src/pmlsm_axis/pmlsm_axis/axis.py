@@ -4,12 +4,20 @@ This is what the axis node runs for its one motor and what the engine runs for a
 
 1. velocity from the encoder (:class:`~.estimation.EncoderVelocityEstimator`);
 2. axis reference r_i = r + c_i, where c_i is the coordinator's compensation (m), so the
-   position law drives the coupled error e_i + c_i to zero (Sun-style cross coupling);
-3. thrust command from the sliding-mode law (or the PID baseline), within the drive's limit;
-4. q-axis current command i_q* = F* / k_t (i_d* = 0 is implicit), clipped to the peak current.
+   position law drives the coupled error e_i + c_i to zero (Sun-style cross coupling),
+   clamped to the soft limits (:mod:`.limits`);
+3. thrust command from the sliding-mode law (or the PID baseline), within the drive's limit,
+   capped by the soft limits' braking envelope;
+4. following-error supervision (:mod:`.monitor`): an axis whose fault latches is brought to
+   rest by the quick-stop ramp (:mod:`.quickstop`) instead of its position law;
+5. q-axis current command i_q* = F* / k_t (i_d* = 0 is implicit), clipped to the peak current.
+
+Steps 2-4 change nothing while an axis is far from its limits and within its window, so a
+run without faults is bit for bit the run without them. None of this is safety-rated.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -18,7 +26,10 @@ import numpy as np
 from ._checks import per_axis
 from .errors import AxisConfigError
 from .estimation import EncoderVelocityEstimator
+from .limits import SoftLimitConfig, SoftLimits
+from .monitor import FollowingErrorConfig, FollowingErrorMonitor
 from .pid import PidController, PidGains
+from .quickstop import QuickStop, QuickStopConfig
 from .smc import SlidingModeController, SmcGains
 
 CONTROLLERS = ('smc', 'pid')
@@ -41,6 +52,9 @@ class AxisConfig:
         velocity_cutoff_hz: encoder velocity filter cut-off, Hz.
         smc: sliding-mode tuning.
         pid: PID tuning.
+        soft_limits: travel limits and braking.
+        following_error: following-error window.
+        quick_stop: the ramp that stops a faulted axis.
     """
 
     controller: str = 'smc'
@@ -51,6 +65,9 @@ class AxisConfig:
     velocity_cutoff_hz: float = 250.0
     smc: SmcGains = field(default_factory=SmcGains)
     pid: PidGains = field(default_factory=PidGains)
+    soft_limits: SoftLimitConfig = field(default_factory=SoftLimitConfig)
+    following_error: FollowingErrorConfig = field(default_factory=FollowingErrorConfig)
+    quick_stop: QuickStopConfig = field(default_factory=QuickStopConfig)
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -66,6 +83,9 @@ class AxisController:
         kinds = {c.controller for c in configs}
         if len(kinds) != 1:
             raise AxisConfigError(f'controller: all axes of one controller object must match, got {kinds}')
+        cutoffs = {c.velocity_cutoff_hz for c in configs}
+        if len(cutoffs) != 1:
+            raise AxisConfigError(f'velocity_cutoff_hz: all axes of one controller object must match, got {cutoffs}')
         n = len(configs)
         self.n_axes = n
         self.configs = list(configs)
@@ -81,19 +101,42 @@ class AxisController:
         else:
             gains = _stack_gains([c.pid for c in configs], PidGains)
             self.law = PidController(mass, friction, limit, gains)
+        self.limits = SoftLimits([c.soft_limits for c in configs], mass, friction, limit)
+        self.monitor = FollowingErrorMonitor([c.following_error for c in configs])
+        # The stop follows the ramp on the filtered encoder velocity: its delay is the backward
+        # difference's plus the low-pass filter's time constant.
+        stop = configs[0].quick_stop
+        stop = dataclasses.replace(stop, measurement_delay_s=stop.measurement_delay_s
+                                   + 1.0 / (2.0 * math.pi * configs[0].velocity_cutoff_hz))
+        self.quick_stop = QuickStop(mass, friction, limit, stop)
         self.force_N = np.zeros(n)
         self.iq_ref_A = np.zeros(n)
+        self.target_m = np.zeros(n)
+        self.velocity_mps = np.zeros(n)
+
+    @property
+    def faulted(self) -> np.ndarray:
+        """Axes whose following-error fault has latched (they are being stopped)."""
+        return self.monitor.fault
 
     def reset(self) -> None:
-        """Forget all history (velocity filter, integral states)."""
+        """Forget all history (velocity filter, integral states) and clear the faults."""
         self.velocity.reset()
         self.law.reset()
         self.force_N[:] = 0.0
         self.iq_ref_A[:] = 0.0
+        self.reset_faults()
+
+    def reset_faults(self) -> None:
+        """Clear latched faults; the position law restarts from where the axes are."""
+        if self.monitor.fault.any() or self.quick_stop.active.any():
+            self.law.reset()
+        self.monitor.reset()
+        self.quick_stop.release()
 
     def update(self, t: float, dt: float, position_m: np.ndarray, reference_m: np.ndarray,
                reference_rate_mps: np.ndarray, reference_accel_mps2: np.ndarray,
-               compensation_m: np.ndarray) -> np.ndarray:
+               compensation_m: np.ndarray, plain_reference_m: float | np.ndarray | None = None) -> np.ndarray:
         """q-axis current commands for this sample, A (the thrust command is in ``force_N``).
 
         Args:
@@ -103,6 +146,9 @@ class AxisController:
             reference_m, reference_rate_mps, reference_accel_mps2: reference r and its
                 derivatives, m, m/s, m/s^2 (scalars broadcast to every axis).
             compensation_m: coordinator's per-axis compensation c_i, m.
+            plain_reference_m: the plain reference r when ``reference_m`` already holds
+                r + c_i (the axis node); its steps disarm the following-error window, m.
+                Default: ``reference_m``.
 
         Raises:
             AxisInputError: an input is not finite or has the wrong shape; nothing is updated.
@@ -123,9 +169,23 @@ class AxisController:
             position_m, reference_m, reference_rate_mps, reference_accel_mps2, compensation_m = \
                 self._check_inputs(values)
         v_hat = self.velocity.update(t, dt, position_m)
-        x1 = position_m - (reference_m + compensation_m)
+        target = np.add(reference_m, compensation_m, out=np.empty(n))
+        if self.limits.clamp(target):     # a clamped target stands still
+            clamped = self.limits.clamped
+            reference_rate_mps = np.where(clamped, 0.0, reference_rate_mps)
+            reference_accel_mps2 = np.where(clamped, 0.0, reference_accel_mps2)
+        x1 = position_m - target
         x2 = v_hat - reference_rate_mps
-        self.force_N = self.law.update(t, dt, x1, x2, v_hat, reference_accel_mps2)
+        force = self.limits.brake(position_m, v_hat, self.law.update(t, dt, x1, x2, v_hat, reference_accel_mps2))
+        plain = reference_m if plain_reference_m is None else plain_reference_m
+        new_faults = self.monitor.update(dt, plain, target, position_m)
+        if new_faults is not self.monitor.no_faults:
+            self.quick_stop.engage(new_faults, v_hat)
+        if self.quick_stop.engaged:
+            force = np.where(self.quick_stop.active, self.quick_stop.force(dt, v_hat), force)
+        self.force_N = force
+        self.target_m = target
+        self.velocity_mps = v_hat
         self.iq_ref_A = np.minimum(np.maximum(self.force_N / self.force_constant, -self.peak_current),
                                    self.peak_current)
         return self.iq_ref_A

@@ -6,34 +6,87 @@ runs the sliding-mode law (or the PID baseline) and sends i_q* (i_d* = 0) to its
 /pmlsm/<axis>/current_command, stamped with the state sample it answers.
 
 * lockstep: sample k is answered once both the state and the setpoint stamped k are in.
-* realtime: each state is answered at once with the newest setpoint.
+* realtime: each state is answered at once with the newest setpoint (the readers keep only
+  the newest state and setpoint, so after a stall the axis answers the present, not a
+  backlog).
 
-Callbacks only store samples; the control step runs on complete samples. Malformed or
-non-finite messages are refused and counted (they never reach the controller). The gains
+Callbacks only store samples; the control step runs on complete samples. Malformed,
+non-finite, absurd, stale (already answered) and future (beyond what the graph can have
+sent) messages are refused and counted by kind (they never reach the controller). The gains
 (``smc.*``, ``pid.*``) may be changed while running; any other parameter is read-only.
+
+Faults (not safety-rated):
+
+* Soft limits and the following-error window run in the position loop
+  (:class:`~pmlsm_axis.axis.AxisController`, the same code as the engine). A latched
+  following-error fault quick-stops the axis and is reported on /pmlsm/faults (ERROR), so
+  the coordinator holds the other axes; std_srvs/Trigger /pmlsm/<axis>/reset_faults clears
+  it.
+* Coordinator lost. In real time, when the newest setpoint is more than
+  ``coordinator_timeout_samples`` behind the drive state; in lockstep, when the setpoint of
+  the sample to answer has not come ``coordinator_timeout_s`` of wall time after its state.
+  The axis then continues *uncoupled*: pure position law on the plain reference r, which
+  it computes itself from its own copy of the reference parameters (``reference.*``), so
+  no stale compensation is held; if an ERROR fault is active in the graph it keeps its last
+  setpoint instead (it does not restart motion the coordinator was holding). It reports
+  WARN ``coordinator_lost`` and re-couples only on /pmlsm/<axis>/rearm_coupling, which is
+  refused while the coordinator's setpoints are not fresh.
+* Drive fault on its own axis (reported by the sim): the drive quick-stops the mover by
+  itself; the axis resets its position law and disarms its window until it has settled
+  again after the drive is reset.
+
+On shutdown the node logs its counts and writes ``<axis>_summary.json`` into ``output_dir``
+(if set).
 """
 from __future__ import annotations
 
 import dataclasses
+import time
+from collections import Counter
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from pmlsm_coordinator.reference import REFERENCE_KINDS, make_reference
 from pmlsm_msgs_py import topics
-from pmlsm_msgs_py.runtime import config_from_parameters, declare, declare_config, run_nodes, validating_callback
-from pmlsm_msgs_py.views import ContractError, CurrentCommand, DriveState, Setpoint
+from pmlsm_msgs_py.runtime import (WallHorizon, config_from_parameters, declare, declare_config, run_nodes,
+                                   validating_callback, wall_timer, write_summary)
+from pmlsm_msgs_py.supervision import Supervision
+from pmlsm_msgs_py.views import ERROR, OK, WARN, AxisFault, ContractError, CurrentCommand, DriveState, FaultReport, \
+    Setpoint
 
 from .axis import AxisConfig, AxisController, AxisInputError
+from .limits import SoftLimitConfig
+from .monitor import FollowingErrorConfig
 from .pid import PidGains
+from .quickstop import QuickStopConfig
 from .smc import SmcGains
 
 SMC_RANGES = {'natural_frequency_radps': (0.1, 1e4), 'damping': (0.1, 10.0), 'surface_slope_per_s': (0.0, 1e5),
               'reaching_rate_per_s': (0.0, 1e5), 'reaching_state_gain_per_s': (0.0, 1e5),
               'switching_force_N': (0.0, 1e6), 'boundary_layer_mps': (1e-9, 1e3)}
 PID_RANGES = {'pole_radps': (0.1, 1e4)}
+LIMIT_RANGES = {'min_m': (-100.0, 100.0), 'max_m': (-100.0, 100.0), 'decel_fraction': (0.01, 1.0),
+                'lag_s': (0.0, 1.0), 'envelope_gain_per_s': (1.0, 1e6), 'position_gain_per_s': (1.0, 1e6)}
+FOLLOWING_RANGES = {'window_m': (1e-7, 10.0), 'timeout_s': (0.0, 100.0), 'settle_s': (0.0, 100.0),
+                    'move_timeout_s': (1e-3, 1e4)}
+QUICK_STOP_RANGES = {'decel_mps2': (0.01, 1e5), 'velocity_gain_per_s': (0.0, 1e5), 'rest_velocity_mps': (1e-9, 10.0),
+                     'rest_samples': (1, 100_000), 'measurement_delay_s': (0.0, 1.0)}
+FUTURE_SAMPLES = 100        # real time: a stamp this far ahead of the wall clock is refused as 'future'
+START_GRACE_SAMPLES = 1000  # real time: before the first setpoint, the coordinator has this long to start
+
+
+def warm_up_axis(config: AxisConfig, dt: float) -> None:
+    """Run the numba kernels once on a throwaway controller, so the first real sample is not
+    late by their loading time (a cross-process real-time graph would see it as a fault)."""
+    warm = AxisController([config])
+    for k, y in enumerate((0.0, 0.0, 1e-3, 0.05)):
+        warm.update(k * dt, dt, np.array([y]), 0.03, 0.0, 0.0, 0.0, 0.03)
 
 
 class AxisNode(Node):
@@ -45,6 +98,28 @@ class AxisNode(Node):
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep or realtime', read_only=True)
         self.sample_time_s = declare(self, 'sample_time_s', 1e-3, 'position loop period, s', read_only=True,
                                      low=1e-4, high=0.01)
+        self.output_dir = declare(self, 'output_dir', '', 'directory for <axis>_summary.json at shutdown '
+                                  '(empty: none)', read_only=True)
+        defaults = Supervision()
+        self.coordinator_timeout_samples = declare(
+            self, 'coordinator_timeout_samples', defaults.coordinator_timeout_samples,
+            'real time: newest setpoint this many samples behind the drive state = coordinator lost, samples',
+            read_only=True, low=1, high=100_000)
+        self.coordinator_timeout_s = declare(
+            self, 'coordinator_timeout_s', defaults.coordinator_timeout_s,
+            'lockstep: longest wall time to wait for the setpoint of a sample = coordinator lost, s',
+            read_only=True, low=0.01, high=3600.0)
+        kind = declare(self, 'reference.kind', 'square', f'own copy of the reference (used uncoupled): one of '
+                       f'{", ".join(REFERENCE_KINDS)}', read_only=True)
+        ref_values = {
+            'amplitude_m': declare(self, 'reference.amplitude_m', 0.03, 'amplitude, m', read_only=True,
+                                   low=-10.0, high=10.0),
+            'frequency_hz': declare(self, 'reference.frequency_hz', 0.2, 'square-wave frequency, Hz', read_only=True,
+                                    low=1e-3, high=100.0),
+            'move_time_s': declare(self, 'reference.move_time_s', 0.2, 'p2p move time, s', read_only=True,
+                                   low=1e-3, high=1e3),
+            'time_s': declare(self, 'reference.time_s', 0.0, 'step time, s', read_only=True, low=0.0, high=1e6)}
+        self.own_reference = make_reference(kind, ref_values)
         base = AxisConfig()
         values = declare_config(self, '', base, {
             'controller': 'position law: smc or pid',
@@ -56,29 +131,74 @@ class AxisNode(Node):
             ranges={'nominal_mass_kg': (1e-3, 1e4), 'nominal_friction_Nspm': (0.0, 1e5),
                     'force_constant_NpA': (1e-3, 1e5), 'peak_current_A': (1e-3, 1e5),
                     'velocity_cutoff_hz': (1.0, 1e5)},
-            read_only=True, skip=('smc', 'pid'))
+            read_only=True, skip=('smc', 'pid', 'soft_limits', 'following_error', 'quick_stop'))
         declare_config(self, 'smc', SmcGains(), ranges=SMC_RANGES)
         declare_config(self, 'pid', PidGains(), ranges=PID_RANGES)
+        declare_config(self, 'soft_limits', SoftLimitConfig(), {
+            'min_m': 'lower soft limit, m', 'max_m': 'upper soft limit, m',
+            'decel_fraction': 'braking deceleration as a fraction of k_t I_peak / M',
+            'lag_s': 'delay the braking distance allows for, s',
+            'envelope_gain_per_s': 'how hard the velocity is held on the braking envelope, 1/s',
+            'position_gain_per_s': 'slope of the envelope next to the limit, 1/s'}, ranges=LIMIT_RANGES, read_only=True)
+        declare_config(self, 'following_error', FollowingErrorConfig(), {
+            'enabled': 'supervise the following error',
+            'window_m': 'largest |e| once settled, m', 'timeout_s': 'time |e| may exceed the window, s',
+            'settle_s': 'time inside the window after a step before it arms, s',
+            'move_timeout_s': 'longest time from a reference step to settled, s'},
+            ranges=FOLLOWING_RANGES, read_only=True)
+        declare_config(self, 'quick_stop', QuickStopConfig(), {
+            'decel_mps2': 'quick-stop ramp deceleration of a faulted axis, m/s^2',
+            'velocity_gain_per_s': 'velocity loop gain while following the ramp, 1/s',
+            'rest_velocity_mps': '|v| below which a stopped axis is at rest, m/s',
+            'rest_samples': 'samples at rest before the current is switched off',
+            'measurement_delay_s': 'age of the encoder velocity before its filter, s'},
+            ranges=QUICK_STOP_RANGES, read_only=True)
         self.config = AxisConfig(**values, smc=config_from_parameters(self, 'smc', SmcGains),
-                                 pid=config_from_parameters(self, 'pid', PidGains))
+                                 pid=config_from_parameters(self, 'pid', PidGains),
+                                 soft_limits=config_from_parameters(self, 'soft_limits', SoftLimitConfig),
+                                 following_error=config_from_parameters(self, 'following_error', FollowingErrorConfig),
+                                 quick_stop=config_from_parameters(self, 'quick_stop', QuickStopConfig))
         self.controller = AxisController([self.config])
+        warm_up_axis(self.config, self.sample_time_s)
         validating_callback(self, self.apply_parameters)
 
         self.command_pub = self.create_publisher(Vector3Stamped, topics.current_command_topic(self.axis),
                                                  topics.CONTROL_QOS)
-        self.create_subscription(JointState, topics.DRIVE_STATE, self.on_state, topics.CONTROL_QOS)
-        self.create_subscription(JointTrajectory, topics.SETPOINT, self.on_setpoint, topics.CONTROL_QOS)
+        self.fault_pub = self.create_publisher(DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
+        qos = topics.REALTIME_QOS if self.mode == 'realtime' else topics.CONTROL_QOS
+        self.create_subscription(JointState, topics.DRIVE_STATE, self.on_state, qos)
+        self.create_subscription(JointTrajectory, topics.SETPOINT, self.on_setpoint, qos)
+        self.create_subscription(DiagnosticArray, topics.FAULTS, self.on_faults, topics.FAULTS_QOS)
+        self.create_service(Trigger, topics.axis_reset_faults_service(self.axis), self.on_reset_faults)
+        self.create_service(Trigger, topics.axis_rearm_coupling_service(self.axis), self.on_rearm)
         self.period_ns = int(round(self.sample_time_s * 1e9))
+        self.horizon = WallHorizon(self.sample_time_s, FUTURE_SAMPLES)
         self.states: dict[int, float] = {}                     # stamp -> encoder position, m
-        self.setpoints: dict[int, tuple[float, float, float]] = {}
-        self.latest_setpoint: tuple[float, float, float] | None = None
+        self.setpoints: dict[int, tuple[float, float, float, float]] = {}
+        self.latest_setpoint: tuple[float, float, float, float] | None = None   # (r + c, dr/dt, d2r/dt2, r)
+        self.latest_setpoint_stamp = -1
+        self.newest_setpoint_seen = -1                          # stale ones included (re-arm: in sync?)
+        self.last_state_stamp = -1
         self.next_stamp = 0
         self.index: int | None = None
         self.rejected = 0
+        self.rejected_detail: Counter[str] = Counter()
         self.answered = 0
+        self.answered_uncoupled = 0
+        self.coupled = True
+        self.lost_events: list[dict] = []
+        self.rearms: list[dict] = []
+        self.fault_events: list[dict] = []
+        self.fault_table: dict[tuple[str, str], int] = {}      # (source, axis) -> level, from /pmlsm/faults
+        self._reported_fault = False
+        self._waiting_since: float | None = None                 # lockstep: state in, setpoint not yet
         self.finished = False
         self._msg = Vector3Stamped()
         self._one = np.zeros(1)
+        if self.mode == 'lockstep':
+            self.wait_timer = wall_timer(self, 0.02, self.on_wait_check)
+
+    # -- parameters ------------------------------------------------------------------------
 
     def apply_parameters(self, changes: dict[str, object]) -> None:
         """Validate and apply gain changes; anything invalid raises and changes nothing."""
@@ -88,13 +208,14 @@ class AxisNode(Node):
             return
         for name, value in {**smc, **pid}.items():
             low, high = {**SMC_RANGES, **PID_RANGES}[name]
-            if not (isinstance(value, (int, float)) and low <= value <= high):
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and low <= value <= high):
                 raise ValueError(f'{name} = {value!r} is outside the allowed range [{low}, {high}]')
         config = dataclasses.replace(self.config, smc=dataclasses.replace(self.config.smc, **smc),
                                      pid=dataclasses.replace(self.config.pid, **pid))
         new = AxisController([config])
         old = self.controller
-        new.velocity = old.velocity                      # keep the estimator and integral states
+        new.velocity = old.velocity                      # keep the estimator, integral states and supervision
+        new.monitor, new.limits, new.quick_stop = old.monitor, old.limits, old.quick_stop
         if type(new.law) is type(old.law):
             for attr in ('z', 'integral', 'surface'):
                 if hasattr(old.law, attr):
@@ -104,61 +225,272 @@ class AxisNode(Node):
         self.config, self.controller = config, new
         self.get_logger().info(f'gains changed: {smc or pid}')
 
+    # -- input -----------------------------------------------------------------------------
+
+    def _refuse(self, kind: str) -> None:
+        self.rejected += 1
+        self.rejected_detail[kind] += 1
+
     def on_state(self, msg: JointState) -> None:
         try:
             state = DriveState.from_msg(msg)
-            if self.index is None:
+            if self.index is None or self.index >= len(state.names) or state.names[self.index] != self.axis:
                 self.index = state.names.index(self.axis)
-        except (ContractError, ValueError):
-            self.rejected += 1
+        except ContractError as exc:
+            self._refuse(exc.kind)
+            return
+        except ValueError:
+            self._refuse('unknown_axis')
+            return
+        stamp = state.stamp_ns
+        if stamp % self.period_ns:
+            self._refuse('stamp')
             return
         position = float(state.position_m[self.index])
         if self.mode == 'realtime':
-            if self.latest_setpoint is not None:
-                self.control(state.stamp_ns, position, self.latest_setpoint)
+            if stamp <= self.last_state_stamp:
+                self._refuse('stale')
+                return
+            if self.horizon.future(stamp // self.period_ns):
+                self._refuse('future')
+                return
+            self.last_state_stamp = stamp
+            self.answer_realtime(stamp, position)
             return
-        self.states[state.stamp_ns] = position
+        if stamp < self.next_stamp or stamp in self.states:
+            self._refuse('stale')
+            return
+        if stamp > self.next_stamp:
+            self._refuse('future')            # lockstep: the sim publishes k + 1 only after our answer to k
+            return
+        self.states[stamp] = position
         self.try_control()
 
     def on_setpoint(self, msg: JointTrajectory) -> None:
         try:
             sp = Setpoint.from_msg(msg)
             i = sp.names.index(self.axis)
-        except (ContractError, ValueError):
-            self.rejected += 1
+        except ContractError as exc:
+            self._refuse(exc.kind)
+            return
+        except ValueError:
+            self._refuse('unknown_axis')
+            return
+        stamp = sp.stamp_ns
+        if stamp % self.period_ns:
+            self._refuse('stamp')
             return
         point = msg.points[0]
-        value = (float(point.positions[i]), sp.rate_mps, sp.accel_mps2)
-        self.latest_setpoint = value
+        value = (float(point.positions[i]), sp.rate_mps, sp.accel_mps2, sp.reference_m)
+        self.newest_setpoint_seen = max(self.newest_setpoint_seen, stamp)
         if self.mode == 'lockstep':
-            self.setpoints[sp.stamp_ns] = value
+            if stamp < self.next_stamp or stamp in self.setpoints:
+                self._refuse('stale')
+                return
+            if stamp > self.next_stamp + 2 * self.period_ns:
+                self._refuse('future')
+                return
+        else:
+            if stamp <= self.latest_setpoint_stamp:
+                self._refuse('stale')
+                return
+            if self.horizon.future(stamp // self.period_ns):
+                self._refuse('future')
+                return
+        self.latest_setpoint, self.latest_setpoint_stamp = value, stamp
+        if self.mode == 'lockstep':
+            self.setpoints[stamp] = value
             self.try_control()
 
-    def try_control(self) -> None:
-        """Answer every sample whose state and setpoint are both in, in order."""
-        while self.next_stamp in self.states and self.next_stamp in self.setpoints:
-            stamp = self.next_stamp
-            position = self.states.pop(stamp)
-            self.control(stamp, position, self.setpoints.pop(stamp))
-            self.next_stamp = stamp + self.period_ns
-        # Drop anything older than what has been answered (duplicates, stale samples).
-        for book in (self.states, self.setpoints):
-            for old in [s for s in book if s < self.next_stamp]:
-                del book[old]
-                self.rejected += 1
+    def on_faults(self, msg: DiagnosticArray) -> None:
+        try:
+            report = FaultReport.from_msg(msg)
+        except ContractError as exc:
+            self._refuse(exc.kind)
+            return
+        for a in report.axes:
+            before = self.fault_table.get((report.source, a.axis), OK)
+            self.fault_table[(report.source, a.axis)] = a.level
+            if report.source == 'sim' and a.axis == self.axis and a.level >= ERROR > before:
+                # Our drive quick-stops the axis on its own: the position law and the window
+                # start afresh from wherever that leaves it.
+                self.controller.law.reset()
+                self.controller.monitor.disarm()
+                self.get_logger().warning(f'drive fault on {self.axis} ({a.code}): position law reset, '
+                                          'following-error window disarmed until settled')
 
-    def control(self, stamp_ns: int, position_m: float, setpoint: tuple[float, float, float]) -> None:
-        coupled_reference, rate, accel = setpoint
+    @property
+    def system_fault(self) -> bool:
+        """Some node reports an ERROR (an axis being stopped) somewhere in the graph."""
+        return any(level >= ERROR for level in self.fault_table.values())
+
+    # -- control ---------------------------------------------------------------------------
+
+    def answer_realtime(self, stamp: int, position: float) -> None:
+        k = stamp // self.period_ns
+        if self.coupled:
+            newest = self.latest_setpoint_stamp // self.period_ns if self.latest_setpoint is not None else -1
+            if k - newest > (self.coordinator_timeout_samples if newest >= 0 else START_GRACE_SAMPLES):
+                self.lose_coordinator(k, newest)
+            elif self.latest_setpoint is None:
+                return                         # start-up: the first setpoint is on its way
+            else:
+                self.control(stamp, position, self.latest_setpoint)
+                return
+        self.control(stamp, position, self.uncoupled_setpoint(stamp))
+
+    def try_control(self) -> None:
+        """Answer every sample whose state and setpoint are both in, in order (uncoupled: the
+        state alone)."""
+        while self.next_stamp in self.states:
+            stamp = self.next_stamp
+            if self.coupled:
+                if stamp not in self.setpoints:
+                    if self._waiting_since is None:
+                        self._waiting_since = time.monotonic()
+                    return
+                setpoint = self.setpoints.pop(stamp)
+            else:
+                setpoint = self.uncoupled_setpoint(stamp)
+            self._waiting_since = None
+            self.control(stamp, self.states.pop(stamp), setpoint)
+            self.next_stamp = stamp + self.period_ns
+        for old in [s for s in self.setpoints if s < self.next_stamp]:
+            del self.setpoints[old]
+
+    def on_wait_check(self) -> None:
+        """Lockstep, wall clock: the coordinator is lost when the setpoint of the sample to
+        answer is more than coordinator_timeout_s late."""
+        if not self.coupled or self._waiting_since is None or self.next_stamp not in self.states:
+            return
+        waited = time.monotonic() - self._waiting_since
+        if waited > self.coordinator_timeout_s:
+            newest = self.latest_setpoint_stamp // self.period_ns if self.latest_setpoint is not None else -1
+            self.lose_coordinator(self.next_stamp // self.period_ns, newest, waited)
+            self.try_control()
+
+    def lose_coordinator(self, k: int, newest: int, waited_s: float | None = None) -> None:
+        self.coupled = False
+        self._waiting_since = None
+        event = {'sample': int(k), 'newest_setpoint_sample': int(newest), 'detection_samples': int(k - newest - 1),
+                 'mode': self.mode, 'holding_last_setpoint': self.system_fault}
+        if waited_s is not None:
+            event['waited_s'] = waited_s
+        self.lost_events.append(event)
+        what = 'keeping its last setpoint (a fault is active)' if self.system_fault else \
+            'continuing uncoupled on its own reference'
+        detail = f'{waited_s:.2f} s without the setpoint of sample {k}' if waited_s is not None else \
+            f'newest setpoint for sample {newest} at state {k}'
+        self.get_logger().warning(f'coordinator lost ({detail}): {what}; re-couple with '
+                                  f'{topics.axis_rearm_coupling_service(self.axis)}')
+        self.publish_faults(k)
+
+    def uncoupled_setpoint(self, stamp: int) -> tuple[float, float, float, float]:
+        """Without the coordinator: the plain reference r at this sample, or the last setpoint
+        held still while a fault is active."""
+        if self.system_fault and self.latest_setpoint is not None:
+            held = self.latest_setpoint
+            return held[0], 0.0, 0.0, held[3]
+        r, rate, accel = self.own_reference.sample(stamp * 1e-9)
+        return r, rate, accel, r
+
+    def control(self, stamp_ns: int, position_m: float, setpoint: tuple[float, float, float, float]) -> None:
+        coupled_reference, rate, accel, plain = setpoint
         self._one[0] = position_m
         t = stamp_ns * 1e-9
         try:
-            iq = self.controller.update(t, self.sample_time_s, self._one, coupled_reference, rate, accel, 0.0)
+            iq = self.controller.update(t, self.sample_time_s, self._one, coupled_reference, rate, accel, 0.0,
+                                        plain)
         except AxisInputError:
-            self.rejected += 1
+            self._refuse('non_finite')
             return
         thrust = self.controller.force_constant * iq
         self.command_pub.publish(CurrentCommand(stamp_ns, self.axis, float(iq[0]), float(thrust[0])).to_msg(self._msg))
         self.answered += 1
+        if not self.coupled:
+            self.answered_uncoupled += 1
+        if self.controller.faulted[0] != self._reported_fault:
+            self._reported_fault = bool(self.controller.faulted[0])
+            if self._reported_fault:
+                mon = self.controller.monitor
+                event = {'code': mon.code[0], 'sample': int(stamp_ns // self.period_ns),
+                         'outside_window_samples': int(mon.outside_for[0]), 'peak_error_m': float(mon.peak_error_m[0]),
+                         'error_m': float(abs(self.controller.target_m[0] - position_m)),
+                         'velocity_mps': float(self.controller.velocity_mps[0])}
+                self.fault_events.append(event)
+                self.get_logger().error(f'{self.axis}: {event["code"]} at sample {event["sample"]} (|e| '
+                                        f'{event["error_m"] * 1e3:.2f} mm, peak {event["peak_error_m"] * 1e3:.2f} mm): '
+                                        f'quick stop, latched until {topics.axis_reset_faults_service(self.axis)}')
+            self.publish_faults(stamp_ns // self.period_ns)
+
+    # -- faults ----------------------------------------------------------------------------
+
+    def publish_faults(self, k: int) -> None:
+        if self.controller.faulted[0]:
+            code = self.controller.monitor.code[0]
+            status = AxisFault(self.axis, ERROR, code, int(self.controller.monitor.fault_sample[0]),
+                               f'{code}: quick stop, latched')
+        elif not self.coupled:
+            status = AxisFault(self.axis, WARN, 'coordinator_lost', self.lost_events[-1]['sample'],
+                               'coordinator lost: uncoupled until re-armed')
+        else:
+            status = AxisFault(self.axis, OK)
+        self.fault_pub.publish(FaultReport(max(k, 0) * self.period_ns, self.axis, [status]).to_msg())
+
+    def on_reset_faults(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        was = bool(self.controller.faulted[0])
+        self.controller.reset_faults()
+        self._reported_fault = False
+        response.success = True
+        response.message = f'{self.axis}: following-error fault cleared' if was else f'{self.axis}: no fault latched'
+        self.get_logger().info(response.message)
+        self.publish_faults(self.next_stamp // self.period_ns)
+        return response
+
+    def on_rearm(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self.coupled:
+            response.success, response.message = True, f'{self.axis}: already coupled'
+            return response
+        if self.mode == 'lockstep':
+            # In sync when its newest setpoint is for the sample being answered or the one
+            # before (the setpoint of the next one then comes before its state is answered).
+            fresh = self.newest_setpoint_seen >= self.next_stamp - self.period_ns
+            where = (f'newest setpoint for sample {self.newest_setpoint_seen // self.period_ns}, answering '
+                     f'sample {self.next_stamp // self.period_ns}')
+        else:
+            lag = (self.last_state_stamp - self.latest_setpoint_stamp) // self.period_ns
+            fresh = self.latest_setpoint is not None and lag <= self.coordinator_timeout_samples
+            where = f'newest setpoint {lag} samples behind the drive state'
+        if not fresh:
+            response.success = False
+            response.message = f'{self.axis}: not re-armed: no fresh setpoint from the coordinator ({where})'
+            return response
+        self.coupled = True
+        k = max(self.next_stamp, self.last_state_stamp) // self.period_ns
+        self.rearms.append({'sample': int(k)})
+        response.success, response.message = True, f'{self.axis}: re-coupled at sample {k} ({where})'
+        self.get_logger().info(response.message)
+        self.publish_faults(k)
+        if self.mode == 'lockstep':
+            self.try_control()
+        return response
+
+    def summary(self) -> dict:
+        mon, lim = self.controller.monitor, self.controller.limits
+        return {'axis': self.axis, 'mode': self.mode, 'answered': self.answered,
+                'answered_uncoupled': self.answered_uncoupled, 'rejected': self.rejected,
+                'rejected_detail': dict(sorted(self.rejected_detail.items())), 'coupled_at_end': self.coupled,
+                'coordinator_lost': self.lost_events, 'rearms': self.rearms, 'faults': self.fault_events,
+                'faulted_at_end': bool(self.controller.faulted[0]),
+                'peak_following_error_armed_m': float(mon.peak_error_m[0]),
+                'soft_limit_braking_samples': lim.braking_samples, 'soft_limit_clamped_samples': lim.clamped_samples}
+
+    def on_shutdown(self) -> None:
+        doc = self.summary()
+        write_summary(self.output_dir, self.axis, doc)
+        print(f'[{self.axis}] answered {doc["answered"]} ({doc["answered_uncoupled"]} uncoupled), rejected '
+              f'{doc["rejected"]} {doc["rejected_detail"]}, coordinator lost {len(doc["coordinator_lost"])}x, '
+              f'faults {[f["code"] for f in doc["faults"]]}', flush=True)
 
 
 def main(args: list[str] | None = None) -> int:

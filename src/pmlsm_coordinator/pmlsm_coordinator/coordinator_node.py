@@ -10,26 +10,54 @@ computes the compensation for sample k+1 and publishes the setpoint stamped k+1;
 of sample 0 (no compensation) goes out with the first state. In realtime mode it uses the
 newest estimates instead of waiting for those of sample k-1.
 
-With ``run_samples`` > 0 the node writes ``coordinator_trace.npz`` into ``output_dir`` after
-that many samples (once the estimates of the last one are in) and exits.
+Faults (not safety-rated):
+
+* Hold. When any node reports an ERROR on /pmlsm/faults (an axis is being stopped: drive
+  watchdog or lockstep time-out in the sim, following error in an axis) the coordinator
+  holds every axis where it is: from then on each setpoint is the axis's position at the
+  sample the report arrived (rate and acceleration 0), so the coupled axes stop in a
+  controlled way while the faulted one quick-stops by itself. The hold is reported (WARN
+  ``hold``) and ends only through std_srvs/Trigger /pmlsm/coordinator/reset_faults, which
+  is refused while an ERROR is still active.
+* Identifier lost or bad estimates. Estimates that are non-finite or implausible are refused
+  (the pure :class:`~.coupling.Coordinator` keeps each axis's last good one). In lockstep,
+  when the estimates of sample k-1 have not come ``estimates_timeout_s`` of wall time after
+  the state of sample k, the identifier is declared lost and the coordinator goes on with
+  the last good estimates without waiting again; in real time it is declared lost when the
+  newest estimates are ``estimates_timeout_samples`` old. Tracking is unaffected: only the
+  fuzzy gains would have used newer estimates.
+
+With ``run_samples`` > 0 the node writes ``coordinator_trace.npz`` and
+``coordinator_summary.json`` into ``output_dir`` after that many samples (once the estimates
+of the last one are in, or at once if the identifier is lost) and exits.
 """
 from __future__ import annotations
 
+import dataclasses
+import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pmlsm_msgs_py import topics
-from pmlsm_msgs_py.runtime import config_from_parameters, declare, declare_config, run_nodes, validating_callback
-from pmlsm_msgs_py.views import ContractError, CoordinatorStatus, DriveState, Estimates, Setpoint
+from pmlsm_msgs_py.runtime import (WallHorizon, config_from_parameters, declare, declare_config, run_nodes,
+                                   validating_callback, wall_timer, write_summary)
+from pmlsm_msgs_py.supervision import Supervision
+from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, CoordinatorStatus, DriveState, \
+    Estimates, FaultReport, Setpoint
 
-from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, CouplingPid
+from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, CouplingPid, EstimateBounds
 from .fuzzy import FuzzyScheduleConfig
-from .reference import REFERENCE_KINDS
+from .reference import REFERENCE_KINDS, make_reference
+
+FUTURE_SAMPLES = 1000      # states or estimates further ahead than this (the history depth) are refused
 
 
 class CoordinatorNode(Node):
@@ -51,6 +79,15 @@ class CoordinatorNode(Node):
                                array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
         nominal_friction = declare(self, 'nominal_friction_Nspm', [15.0] * n, 'per-axis nominal friction, N*s/m',
                                    read_only=True, array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
+        defaults = Supervision()
+        self.estimates_timeout_samples = declare(
+            self, 'estimates_timeout_samples', defaults.estimates_timeout_samples,
+            'real time: estimates this many samples old = identifier lost, samples', read_only=True, low=1,
+            high=100_000)
+        self.estimates_timeout_s = declare(
+            self, 'estimates_timeout_s', defaults.estimates_timeout_s,
+            'lockstep: longest wall time to wait for the estimates of a sample = identifier lost, s',
+            read_only=True, low=0.01, high=3600.0)
         kind = declare(self, 'reference.kind', 'square', f'one of {", ".join(REFERENCE_KINDS)}', read_only=True)
         ref_values = {
             'amplitude_m': declare(self, 'reference.amplitude_m', 0.03, 'amplitude, m', read_only=True,
@@ -60,36 +97,56 @@ class CoordinatorNode(Node):
             'move_time_s': declare(self, 'reference.move_time_s', 0.2, 'p2p move time, s', read_only=True,
                                    low=1e-3, high=1e3),
             'time_s': declare(self, 'reference.time_s', 0.0, 'step time, s', read_only=True, low=0.0, high=1e6)}
-        if kind not in REFERENCE_KINDS:
-            raise ValueError(f'reference.kind = {kind!r}; allowed: {", ".join(REFERENCE_KINDS)}')
-        import inspect
-        wanted = inspect.signature(REFERENCE_KINDS[kind]).parameters
-        self.reference = REFERENCE_KINDS[kind](**{k: v for k, v in ref_values.items() if k in wanted})
+        self.reference = make_reference(kind, ref_values)
         declare_config(self, 'coupling', CouplingPid(), ranges={
             'kp': (0.0, 1e6), 'ki': (0.0, 1e6), 'kd': (0.0, 1e6), 'derivative_cutoff_hz': (0.1, 1e5),
             'max_compensation_m': (1e-9, 1.0)})
         declare_config(self, 'fuzzy', FuzzyScheduleConfig(), read_only=True)
+        declare_config(self, 'estimate_bounds', EstimateBounds(), {
+            'mass_min_ratio': 'smallest plausible M_hat / M_nominal', 'mass_max_ratio': 'largest M_hat / M_nominal',
+            'friction_min_ratio': 'smallest plausible B_hat / B_nominal',
+            'friction_max_ratio': 'largest B_hat / B_nominal'},
+            ranges={k: (1e-9, 1e6) for k in ('mass_min_ratio', 'mass_max_ratio', 'friction_min_ratio',
+                                              'friction_max_ratio')}, read_only=True)
         config = CoordinatorConfig(strategy=strategy, coupling=config_from_parameters(self, 'coupling', CouplingPid),
-                                   fuzzy=config_from_parameters(self, 'fuzzy', FuzzyScheduleConfig))
+                                   fuzzy=config_from_parameters(self, 'fuzzy', FuzzyScheduleConfig),
+                                   estimate_bounds=config_from_parameters(self, 'estimate_bounds', EstimateBounds))
         if len(nominal_mass) != n or len(nominal_friction) != n:
             raise ValueError(f'nominal_mass_kg, nominal_friction_Nspm: need {n} values each (one per axis)')
         self.coordinator = Coordinator(config, np.array(nominal_mass), np.array(nominal_friction))
+        # Load the numba kernels on a throwaway coordinator, so the first sample is not late.
+        warm = Coordinator(config, np.array(nominal_mass), np.array(nominal_friction))
+        for k in range(3):
+            warm.update(k * self.sample_time_s, self.sample_time_s, 0.03, np.full(n, 1e-3 * k), warm.nominal_mass,
+                        warm.nominal_friction, np.ones(n, dtype=bool))
         validating_callback(self, self.apply_parameters)
 
         self.setpoint_pub = self.create_publisher(JointTrajectory, topics.SETPOINT, topics.CONTROL_QOS)
         self.status_pub = self.create_publisher(JointState, topics.COORDINATOR_STATUS, topics.CONTROL_QOS)
+        self.fault_pub = self.create_publisher(DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
         self.create_subscription(JointState, topics.DRIVE_STATE, self.on_state, topics.CONTROL_QOS)
         self.create_subscription(JointState, topics.ESTIMATES, self.on_estimates, topics.CONTROL_QOS)
+        self.create_subscription(DiagnosticArray, topics.FAULTS, self.on_faults, topics.FAULTS_QOS)
+        self.create_service(Trigger, topics.COORDINATOR_RESET_FAULTS, self.on_reset_faults)
         self.period_ns = int(round(self.sample_time_s * 1e9))
+        self.horizon = WallHorizon(self.sample_time_s, 100)
         self.states: dict[int, np.ndarray] = {}
         self.estimates: dict[int, Estimates] = {}
         self.latest_estimates: Estimates | None = None
         self.next_stamp = 0
         self.last_sample = -1          # newest sample coordinated
         self.rejected = 0
+        self.rejected_detail: Counter[str] = Counter()
         self.finished = False
         self.comp = np.zeros(n)
         self.comp_gains = np.ones(n)
+        self.r_next = self.reference.sample(0.0)[0]   # r of the setpoint published for the next sample
+        self.fault_table: dict[tuple[str, str], AxisFault] = {}
+        self.hold: np.ndarray | None = None           # positions every axis is held at, m
+        self.holds: list[dict] = []
+        self.identifier_lost = False
+        self.identifier_events: list[dict] = []
+        self._waiting_since: float | None = None
         self._order: list[int] | None = None
         self._setpoint_msg = JointTrajectory()
         self._status_msg = JointState()
@@ -98,42 +155,85 @@ class CoordinatorNode(Node):
                                                        'friction_hat', 'converged')}
         self.trace['t'] = np.zeros(size)
         self.trace['reference'] = np.zeros(size)
+        self.trace['hold'] = np.zeros(size, dtype=bool)
         self.final_stiffness = np.zeros(n)
+        if self.mode == 'lockstep':
+            self.wait_timer = wall_timer(self, 0.02, self.on_wait_check)
 
     def apply_parameters(self, changes: dict[str, object]) -> None:
         """Coupling PID gains may change while running (validated as a whole)."""
         pid = {k[len('coupling.'):]: v for k, v in changes.items() if k.startswith('coupling.')}
         if pid:
-            import dataclasses
             cfg = self.coordinator.config
             new_pid = dataclasses.replace(cfg.coupling, **pid)           # raises with the field's range
             self.coordinator.config = dataclasses.replace(cfg, coupling=new_pid)
 
+    # -- input -----------------------------------------------------------------------------
+
+    def _refuse(self, kind: str) -> None:
+        self.rejected += 1
+        self.rejected_detail[kind] += 1
+
     def on_state(self, msg: JointState) -> None:
         try:
             state = DriveState.from_msg(msg)
-            if self._order is None:
+            if self._order is None or len(state.names) != len(self.axes) or \
+                    any(state.names[j] != a for j, a in zip(self._order, self.axes)):
                 self._order = [state.names.index(a) for a in self.axes]
-        except (ContractError, ValueError):
-            self.rejected += 1
+        except ContractError as exc:
+            self._refuse(exc.kind)
+            return
+        except ValueError:
+            self._refuse('unknown_axis')
+            return
+        stamp = state.stamp_ns
+        if stamp % self.period_ns:
+            self._refuse('stamp')
             return
         y = state.position_m[self._order]
         if self.mode == 'realtime':
-            self.coordinate(state.stamp_ns, y, self.latest_estimates)
+            if stamp <= self.last_sample * self.period_ns:
+                self._refuse('stale')
+                return
+            if self.horizon.future(stamp // self.period_ns):
+                self._refuse('future')
+                return
+            self.check_identifier_realtime(stamp // self.period_ns)
+            self.coordinate(stamp, y, self.latest_estimates)
             return
-        self.states[state.stamp_ns] = y
+        if stamp < self.next_stamp or stamp in self.states:
+            self._refuse('stale')
+            return
+        if stamp > self.next_stamp + FUTURE_SAMPLES * self.period_ns:
+            self._refuse('future')
+            return
+        self.states[stamp] = y
         self.try_coordinate()
 
     def on_estimates(self, msg: JointState) -> None:
         try:
             est = Estimates.from_msg(msg)
-        except ContractError:
-            self.rejected += 1
+        except ContractError as exc:
+            self._refuse(exc.kind)
+            return
+        stamp = est.stamp_ns
+        if stamp % self.period_ns:
+            self._refuse('stamp')
+            return
+        if est.names != self.axes:
+            self._refuse('unknown_axis')
+            return
+        if self.latest_estimates is not None and stamp <= self.latest_estimates.stamp_ns:
+            self._refuse('stale')
+            return
+        if (self.horizon.future(stamp // self.period_ns) if self.mode == 'realtime' else
+                stamp > (max(self.last_sample, 0) + FUTURE_SAMPLES) * self.period_ns):
+            self._refuse('future')
             return
         self.latest_estimates = est
         if self.mode == 'lockstep':
-            self.estimates[est.stamp_ns] = est
-        k = est.stamp_ns // self.period_ns
+            self.estimates[stamp] = est
+        k = stamp // self.period_ns
         if 0 <= k < self.run_samples:
             self.trace['mass_hat'][k] = est.mass_kg
             self.trace['friction_hat'][k] = est.friction_Nspm
@@ -144,6 +244,22 @@ class CoordinatorNode(Node):
         if self.mode == 'lockstep':
             self.try_coordinate()
 
+    def on_faults(self, msg: DiagnosticArray) -> None:
+        try:
+            report = FaultReport.from_msg(msg)
+        except ContractError as exc:
+            self._refuse(exc.kind)
+            return
+        if report.source == self.get_name():
+            return
+        for a in report.axes:
+            self.fault_table[(report.source, a.axis)] = a
+
+    def active_errors(self) -> list[str]:
+        return [f'{src}/{a.axis}: {a.code}' for (src, _), a in sorted(self.fault_table.items()) if a.level >= ERROR]
+
+    # -- lockstep waiting for the identifier -----------------------------------------------
+
     def try_coordinate(self) -> None:
         while self.next_stamp in self.states:
             stamp = self.next_stamp
@@ -151,12 +267,62 @@ class CoordinatorNode(Node):
             if stamp > 0:
                 previous = self.estimates.pop(stamp - self.period_ns, None)
                 if previous is None:
-                    return
+                    if not self.identifier_lost:
+                        if self._waiting_since is None:
+                            self._waiting_since = time.monotonic()
+                        return
+                    previous = self.latest_estimates          # lost: the last good ones, no waiting
+                elif self.identifier_lost:
+                    self.identifier_back(stamp // self.period_ns)
+            self._waiting_since = None
             self.coordinate(stamp, self.states.pop(stamp), previous)
             self.next_stamp = stamp + self.period_ns
+        for old in [s for s in self.estimates if s < self.next_stamp - self.period_ns]:
+            del self.estimates[old]
+
+    def on_wait_check(self) -> None:
+        if self.identifier_lost or self._waiting_since is None or self.finished:
+            return
+        waited = time.monotonic() - self._waiting_since
+        if waited > self.estimates_timeout_s:
+            k = self.next_stamp // self.period_ns
+            self.lose_identifier(k, f'{waited:.2f} s without the estimates of sample {k - 1}', waited)
+            self.try_coordinate()
+
+    def check_identifier_realtime(self, k: int) -> None:
+        newest = self.latest_estimates.stamp_ns // self.period_ns if self.latest_estimates is not None else -1
+        lag = k - newest
+        if lag > self.estimates_timeout_samples and not self.identifier_lost and \
+                (newest >= 0 or k > 10 * self.estimates_timeout_samples):
+            self.lose_identifier(k, f'newest estimates for sample {newest} at state {k}')
+        elif self.identifier_lost and lag <= max(self.estimates_timeout_samples // 5, 1):
+            self.identifier_back(k)
+
+    def lose_identifier(self, k: int, detail: str, waited_s: float | None = None) -> None:
+        self.identifier_lost = True
+        newest = self.latest_estimates.stamp_ns // self.period_ns if self.latest_estimates is not None else -1
+        event = {'lost_at_sample': int(k), 'newest_estimates_sample': int(newest)}
+        if waited_s is not None:
+            event['waited_s'] = waited_s
+        self.identifier_events.append(event)
+        self.get_logger().warning(f'identifier lost ({detail}): going on with the last good estimates')
+        self.publish_faults(k)
+
+    def identifier_back(self, k: int) -> None:
+        self.identifier_lost = False
+        if self.identifier_events:
+            self.identifier_events[-1]['back_at_sample'] = int(k)
+        self.get_logger().info(f'identifier back at sample {k}')
+        self.publish_faults(k)
+
+    # -- the sample ------------------------------------------------------------------------
 
     def publish_setpoint(self, k: int, comp: np.ndarray) -> None:
-        r, rate, accel = self.reference.sample(k * self.sample_time_s)
+        if self.hold is not None:
+            r, rate, accel, comp = float(self.hold[0]), 0.0, 0.0, self.hold - self.hold[0]
+        else:
+            r, rate, accel = self.reference.sample(k * self.sample_time_s)
+        self.r_next = r
         self.setpoint_pub.publish(Setpoint(k * self.period_ns, self.axes, r, rate, accel, comp)
                                   .to_msg(self._setpoint_msg))
 
@@ -165,6 +331,17 @@ class CoordinatorNode(Node):
         self.last_sample = max(self.last_sample, k)
         if k == 0:
             self.publish_setpoint(0, self.comp)
+        r_k = self.r_next                          # r of the setpoint that applies to this sample
+        held_k = self.hold is not None
+        if self.hold is None:
+            errors = self.active_errors()
+            if errors:
+                self.hold = position_m.copy()
+                self.holds.append({'sample': int(k), 'because': errors,
+                                   'positions_m': [float(v) for v in self.hold]})
+                self.get_logger().error(f'holding every axis at its position from sample {k + 1} on: {errors}; '
+                                        f'release with {topics.COORDINATOR_RESET_FAULTS}')
+                self.publish_faults(k)
         t = k * self.sample_time_s
         r, _, _ = self.reference.sample(t)
         coord = self.coordinator
@@ -179,22 +356,74 @@ class CoordinatorNode(Node):
                                                       coord.gains).to_msg(self._status_msg))
         if k < self.run_samples:
             tr = self.trace
-            tr['t'][k], tr['reference'][k] = t, r
+            tr['t'][k], tr['reference'][k] = t, r_k
             tr['position'][k], tr['compensation'][k], tr['gain'][k] = position_m, self.comp, self.comp_gains
-        self.comp = comp_next.copy()
+            tr['hold'][k] = held_k
+            if self.identifier_lost and est is not None:
+                tr['mass_hat'][k], tr['friction_hat'][k], tr['converged'][k] = \
+                    est.mass_kg, est.friction_Nspm, est.converged
+        self.comp = comp_next.copy() if self.hold is None else self.hold - self.hold[0]
         self.comp_gains = coord.gains.copy()         # the gains that went into self.comp
         self.publish_setpoint(k + 1, self.comp)
-        if self.run_samples and k >= self.run_samples - 1 and self.latest_estimates is not None and \
-                self.latest_estimates.stamp_ns >= (self.run_samples - 1) * self.period_ns:
+        if self.run_samples and k >= self.run_samples - 1 and (
+                self.identifier_lost or (self.latest_estimates is not None and
+                                         self.latest_estimates.stamp_ns >= (self.run_samples - 1) * self.period_ns)):
             self.finish()
+
+    # -- faults ----------------------------------------------------------------------------
+
+    def publish_faults(self, k: int) -> None:
+        if self.hold is not None:
+            why = '; '.join(self.holds[-1]['because'])
+            axes = [AxisFault(a, WARN, 'hold', self.holds[-1]['sample'], f'held at its position ({why})')
+                    for a in self.axes]
+        elif self.identifier_lost:
+            axes = [AxisFault(a, WARN, 'identifier_lost', self.identifier_events[-1]['lost_at_sample'],
+                              'identifier lost: last good estimates') for a in self.axes]
+        else:
+            axes = [AxisFault(a) for a in self.axes]
+        self.fault_pub.publish(FaultReport(max(k, 0) * self.period_ns, self.get_name(), axes).to_msg())
+
+    def on_reset_faults(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        errors = self.active_errors()
+        if errors:
+            response.success = False
+            response.message = f'hold kept: faults still latched: {errors} (reset them first)'
+            return response
+        if self.hold is None:
+            response.success, response.message = True, 'no hold was active'
+            return response
+        self.hold = None
+        self.coordinator.reset()
+        self.holds[-1]['released_at_sample'] = int(self.last_sample)
+        response.success, response.message = True, f'hold released at sample {self.last_sample}'
+        self.get_logger().info(response.message)
+        self.publish_faults(self.last_sample)
+        return response
+
+    # -- the end ---------------------------------------------------------------------------
+
+    def summary(self) -> dict:
+        return {'rejected': self.rejected, 'rejected_detail': dict(sorted(self.rejected_detail.items())),
+                'rejected_estimates': self.coordinator.rejected_estimates, 'holds': self.holds,
+                'identifier_lost': self.identifier_events, 'samples': int(self.last_sample + 1)}
 
     def finish(self) -> None:
         if self.finished:
             return
         self.output_dir.mkdir(parents=True, exist_ok=True)
         np.savez(self.output_dir / 'coordinator_trace.npz', stiffness_hat=self.final_stiffness, **self.trace)
-        self.get_logger().info(f'run finished after {self.run_samples} samples; rejected {self.rejected}')
+        write_summary(self.output_dir, 'coordinator', self.summary())
+        self.get_logger().info(f'run finished after {self.run_samples} samples; rejected {self.rejected} '
+                               f'{dict(self.rejected_detail)}, estimates refused {self.coordinator.rejected_estimates}, '
+                               f'holds {len(self.holds)}, identifier lost {len(self.identifier_events)}x')
         self.finished = True
+
+    def on_shutdown(self) -> None:
+        if not self.finished and self.run_samples:
+            write_summary(self.output_dir, 'coordinator', {**self.summary(), 'stopped_by_signal': True})
+            print(f'[coordinator] stopped at sample {self.last_sample}; rejected {self.rejected} '
+                  f'{dict(self.rejected_detail)}', flush=True)
 
 
 def main(args: list[str] | None = None) -> int:

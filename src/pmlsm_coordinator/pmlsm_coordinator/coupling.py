@@ -19,6 +19,12 @@ tracks r + c_i (see :mod:`pmlsm_axis.axis`). Strategies:
 
 The coordinator sees the encoder positions of sample k and its compensation acts from sample
 k + 1 on (one sample late), so the axes never wait for it; the engine models the same delay.
+
+Estimates. The identifier's M_i and B_i are used only while they are finite, marked
+converged and within :class:`EstimateBounds` of the nominal values; an axis whose estimate
+fails that keeps its last good estimate (or the nominal values if it never had one), so a
+lost identifier or a bad estimate leaves the gains where they were (``rejected_estimates``
+counts the refusals).
 """
 from __future__ import annotations
 
@@ -72,6 +78,29 @@ class CouplingPid:
 
 
 @dataclass(frozen=True)
+class EstimateBounds:
+    """Plausible identified values relative to the nominal ones: M_i in
+    [mass_min_ratio, mass_max_ratio] x M_nominal, B_i in [friction_min_ratio,
+    friction_max_ratio] x B_nominal (dimensionless ratios). Wide on purpose: a payload may
+    multiply a mass, and the fuzzy schedule saturates its inputs at +-30 % (M) and +-50 % (B)
+    anyway; the bounds keep out what no mover can be (zero, negative, 1000 x)."""
+
+    mass_min_ratio: float = 0.05
+    mass_max_ratio: float = 20.0
+    friction_min_ratio: float = 0.01
+    friction_max_ratio: float = 100.0
+
+    def __post_init__(self) -> None:
+        for name in ('mass_min_ratio', 'mass_max_ratio', 'friction_min_ratio', 'friction_max_ratio'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                    math.isfinite(value) and 0.0 < value <= 1e6):
+                raise CoordinatorConfigError(f'estimate_bounds.{name} = {value!r} is outside the allowed range (0, 1e6]')
+        if not (self.mass_min_ratio < self.mass_max_ratio and self.friction_min_ratio < self.friction_max_ratio):
+            raise CoordinatorConfigError('estimate_bounds: each min ratio must be below its max ratio')
+
+
+@dataclass(frozen=True)
 class CoordinatorConfig:
     """Strategy and tuning of the coordinator.
 
@@ -79,11 +108,13 @@ class CoordinatorConfig:
         strategy: one of ``parallel``, ``master-slave``, ``acc``, ``vgacc``.
         coupling: the PID on the synergistic errors (``acc`` and ``vgacc``).
         fuzzy: the gain schedule (``vgacc``).
+        estimate_bounds: which identified values are plausible.
     """
 
     strategy: str = 'vgacc'
     coupling: CouplingPid = field(default_factory=CouplingPid)
     fuzzy: FuzzyScheduleConfig = field(default_factory=FuzzyScheduleConfig)
+    estimate_bounds: EstimateBounds = field(default_factory=EstimateBounds)
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGIES:
@@ -117,6 +148,27 @@ def _cross_coupling(sync: np.ndarray, dt: float, kp: float, ki: float, kd: float
             integral[i] -= dt * sync[i]
 
 
+@numba.njit(cache=True)
+def _accept_estimates(mass: np.ndarray, friction: np.ndarray, converged: np.ndarray, m_low: np.ndarray,
+                      m_high: np.ndarray, b_low: np.ndarray, b_high: np.ndarray, good_m: np.ndarray,
+                      good_b: np.ndarray, good: np.ndarray, out_m: np.ndarray, out_b: np.ndarray,
+                      use: np.ndarray) -> int:
+    """:meth:`Coordinator.accept_estimates` per axis (NaN fails every bound); updates the
+    last good values in place; returns how many converged estimates were refused."""
+    refused = 0
+    for i in range(mass.shape[0]):
+        ok = converged[i] and m_low[i] <= mass[i] <= m_high[i] and b_low[i] <= friction[i] <= b_high[i]
+        if ok:
+            good_m[i], good_b[i], good[i] = mass[i], friction[i], True
+            out_m[i], out_b[i], use[i] = mass[i], friction[i], True
+        else:
+            out_m[i], out_b[i] = good_m[i], good_b[i]
+            use[i] = converged[i] and good[i]
+            if converged[i]:
+                refused += 1
+    return refused
+
+
 class Coordinator:
     """Per-axis compensation c_i (m) of N >= 2 axes in a ring.
 
@@ -147,6 +199,29 @@ class Coordinator:
         self.compensation = np.zeros(n)
         self.errors = np.zeros(n)
         self.synergistic = np.zeros(n)
+        b = config.estimate_bounds
+        self._mass_range = (b.mass_min_ratio * self.nominal_mass, b.mass_max_ratio * self.nominal_mass)
+        self._friction_range = (b.friction_min_ratio * self.nominal_friction,
+                                b.friction_max_ratio * self.nominal_friction)
+        self.good_mass = self.nominal_mass.copy()         # last good estimate per axis, kg
+        self.good_friction = self.nominal_friction.copy()  # N*s/m
+        self.good = np.zeros(n, dtype=bool)               # has a good estimate been seen
+        self.rejected_estimates = 0                       # converged estimates refused (per axis sample)
+
+    def accept_estimates(self, mass_kg: np.ndarray, friction_Nspm: np.ndarray,
+                         converged: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(mass, friction, usable) per axis. Converged, finite, plausible estimates pass (and
+        become the axis's last good one); a converged estimate that is not finite or not
+        plausible is refused and the axis's last good one is used instead (if it has one);
+        an axis not converged is not usable (the schedule takes the nominal values)."""
+        mass = np.empty(self.n_axes)
+        friction = np.empty(self.n_axes)
+        use = np.empty(self.n_axes, dtype=np.bool_)
+        self.rejected_estimates += _accept_estimates(
+            np.asarray(mass_kg, dtype=np.float64), np.asarray(friction_Nspm, dtype=np.float64),
+            np.asarray(converged, dtype=np.bool_), self._mass_range[0], self._mass_range[1], self._friction_range[0],
+            self._friction_range[1], self.good_mass, self.good_friction, self.good, mass, friction, use)
+        return mass, friction, use
 
     def reset(self) -> None:
         """Forget the PID states; compensation back to zero."""
@@ -190,9 +265,9 @@ class Coordinator:
         if strategy == 'vgacc':
             mass, friction = self.nominal_mass, self.nominal_friction
             if mass_kg is not None and converged is not None:
-                use = np.asarray(converged, dtype=bool) & np.isfinite(mass_kg) & np.isfinite(friction_Nspm)
-                mass = np.where(use, mass_kg, mass)
-                friction = np.where(use, friction_Nspm, friction)
+                good_mass, good_friction, use = self.accept_estimates(mass_kg, friction_Nspm, converged)
+                mass = np.where(use, good_mass, mass)
+                friction = np.where(use, good_friction, friction)
             self.gains = self.schedule.gains_for(e, mass, friction, self.mass_ref, self.friction_ref)
         else:
             self.gains = np.ones(self.n_axes)

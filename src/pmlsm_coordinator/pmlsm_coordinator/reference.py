@@ -115,3 +115,14 @@ class PointToPoint:
 
 Reference = SquareWave | Step | PointToPoint
 REFERENCE_KINDS = {'square': SquareWave, 'step': Step, 'p2p': PointToPoint}
+
+
+def make_reference(kind: str, values: dict[str, float]) -> Reference:
+    """The reference of ``kind`` from the fields it takes among ``values`` (others ignored):
+    how the coordinator and the axes (their own copy, for when the coordinator is lost)
+    build the same r(t) from the same parameters."""
+    import inspect
+    if kind not in REFERENCE_KINDS:
+        raise CoordinatorConfigError(f'reference.kind = {kind!r}; allowed: {", ".join(REFERENCE_KINDS)}')
+    wanted = inspect.signature(REFERENCE_KINDS[kind]).parameters
+    return REFERENCE_KINDS[kind](**{k: v for k, v in values.items() if k in wanted})

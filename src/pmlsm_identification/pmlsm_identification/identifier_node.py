@@ -3,9 +3,13 @@
 Takes the drives' state (/pmlsm/drive/state: encoder positions y_k and the thrust command
 F_(k-1) each drive held since the previous sample), runs the RLS identifier and publishes
 a1, a2, b0, b1, M, B, K and convergence per axis on /pmlsm/identifier/estimates, stamped
-with the state sample used. States are used in sample order, each exactly once.
+with the state sample used. States are used in sample order, each exactly once; malformed,
+stale and future states are refused and counted by kind, and the counts are logged (and
+written to ``identifier_summary.json`` in ``output_dir``, if set) at shutdown.
 """
 from __future__ import annotations
+
+from collections import Counter
 
 import numpy as np
 from rcl_interfaces.msg import ParameterType
@@ -13,7 +17,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from pmlsm_msgs_py import topics
-from pmlsm_msgs_py.runtime import config_from_parameters, declare, declare_config, run_nodes
+from pmlsm_msgs_py.runtime import config_from_parameters, declare, declare_config, run_nodes, write_summary
 from pmlsm_msgs_py.views import ContractError, DriveState, Estimates
 
 from .identifier import IdentifierConfig, MoverIdentifier
@@ -27,6 +31,8 @@ class IdentifierNode(Node):
         self.axes = list(declare(self, 'axes', ['axis1', 'axis2', 'axis3'], 'axis names', read_only=True,
                                  array_type=ParameterType.PARAMETER_STRING_ARRAY))
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep or realtime', read_only=True)
+        self.output_dir = declare(self, 'output_dir', '', 'directory for identifier_summary.json at shutdown '
+                                  '(empty: none)', read_only=True)
         n = len(self.axes)
         nominal_mass = declare(self, 'nominal_mass_kg', [5.0] * n, 'reported until a first estimate exists, kg',
                                read_only=True, array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
@@ -37,29 +43,55 @@ class IdentifierNode(Node):
         if len(nominal_mass) != n or len(nominal_friction) != n:
             raise ValueError(f'nominal_mass_kg, nominal_friction_Nspm: need {n} values each (one per axis)')
         self.identifier = MoverIdentifier(n, config, np.array(nominal_mass), np.array(nominal_friction))
+        # Load the numba kernels on a throwaway identifier, so the first sample is not late.
+        warm = MoverIdentifier(n, config, np.array(nominal_mass), np.array(nominal_friction))
+        for k in range(6):
+            warm.update(k * config.sample_time_s, config.sample_time_s, np.full(n, 1e-4 * k * k), np.full(n, 10.0))
         self.sample_time_s = config.sample_time_s
         self.period_ns = int(round(self.sample_time_s * 1e9))
         self.pub = self.create_publisher(JointState, topics.ESTIMATES, topics.CONTROL_QOS)
         self.create_subscription(JointState, topics.DRIVE_STATE, self.on_state, topics.CONTROL_QOS)
         self.next_stamp = 0
         self.rejected = 0
+        self.rejected_detail: Counter[str] = Counter()
         self.finished = False
         self._msg = JointState()
         self._order: list[int] | None = None
 
+    def _refuse(self, kind: str) -> None:
+        self.rejected += 1
+        self.rejected_detail[kind] += 1
+
     def on_state(self, msg: JointState) -> None:
         try:
             state = DriveState.from_msg(msg)
-            if self._order is None:
+            if self._order is None or any(j >= len(state.names) or state.names[j] != a
+                                          for j, a in zip(self._order, self.axes)):
                 self._order = [state.names.index(a) for a in self.axes]
-        except (ContractError, ValueError):
-            self.rejected += 1
+        except ContractError as exc:
+            self._refuse(exc.kind)
             return
-        if self.mode == 'lockstep' and state.stamp_ns != self.next_stamp:
-            self.rejected += 1            # a duplicate, stale or skipped sample
+        except ValueError:
+            self._refuse('unknown_axis')
             return
-        self.identify(state.stamp_ns, state.position_m[self._order], state.applied_thrust_N[self._order])
-        self.next_stamp = state.stamp_ns + self.period_ns
+        stamp = state.stamp_ns
+        if stamp % self.period_ns:
+            self._refuse('stamp')
+            return
+        if self.mode == 'lockstep' and stamp != self.next_stamp:
+            self._refuse('stale' if stamp < self.next_stamp else 'future')   # duplicate, stale or skipped
+            return
+        if self.mode == 'realtime' and self.next_stamp and stamp < self.next_stamp:
+            self._refuse('stale')
+            return
+        self.identify(stamp, state.position_m[self._order], state.applied_thrust_N[self._order])
+        self.next_stamp = stamp + self.period_ns
+
+    def on_shutdown(self) -> None:
+        doc = {'rejected': self.rejected, 'rejected_detail': dict(sorted(self.rejected_detail.items())),
+               'next_sample': self.next_stamp // self.period_ns}
+        write_summary(self.output_dir, 'identifier', doc)
+        print(f'[identifier] rejected {self.rejected} {doc["rejected_detail"]}', flush=True)
 
     def identify(self, stamp_ns: int, position_m: np.ndarray, force_N: np.ndarray) -> None:
         ident = self.identifier

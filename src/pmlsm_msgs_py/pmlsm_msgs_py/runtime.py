@@ -6,12 +6,17 @@ validated parameters and runs nodes the Jazzy way.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import sys
+import time
 from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
@@ -93,6 +98,54 @@ def validating_callback(node: Node, apply: Callable[[dict[str, object]], None]) 
     return callback
 
 
+def check_overrides(node: Node) -> None:
+    """Refuse parameters given to ``node`` (parameter file, ``-p``) that it does not declare:
+    a misspelt field would otherwise be ignored without a word. Raises ValueError naming them."""
+    overrides = getattr(node, '_parameter_overrides', {}) or {}
+    unknown = sorted(name for name in overrides if not node.has_parameter(name))
+    if unknown:
+        raise ValueError(f'{node.get_name()}: unknown parameter(s) {", ".join(unknown)}; declared: '
+                         f'{", ".join(sorted(node._parameters))}')
+
+
+def wall_timer(node: Node, period_s: float, callback: Callable[[], None]):
+    """A timer on the steady (wall) clock, whatever ``use_sim_time`` says: for time-outs that
+    must fire while sim time stands still (lockstep waits)."""
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def write_summary(output_dir: str | Path, name: str, doc: dict) -> Path | None:
+    """Write ``<output_dir>/<name>_summary.json`` (nothing if ``output_dir`` is empty)."""
+    if not output_dir:
+        return None
+    path = Path(output_dir) / f'{name}_summary.json'
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=2) + '\n')
+    return path
+
+
+class WallHorizon:
+    """Which sample stamps are *from the future* in real time: the sim steps at most at the
+    wall-clock rate, so a sample cannot be further ahead than the wall time elapsed since the
+    first sample seen (plus ``margin_samples``). Unlike a bound relative to the last sample
+    seen, this stays right after the receiving node itself was stalled."""
+
+    def __init__(self, sample_time_s: float, margin_samples: int = 100) -> None:
+        self.sample_time_s = sample_time_s
+        self.margin = margin_samples
+        self._origin: tuple[int, float] | None = None
+
+    def future(self, sample: int) -> bool:
+        now = time.monotonic()
+        if self._origin is None:
+            if sample > self.margin:
+                return True              # the first sample of a run is sample 0 (or close to it)
+            self._origin = (sample, now)
+            return False
+        k0, t0 = self._origin
+        return sample > k0 + (now - t0) / self.sample_time_s + self.margin
+
+
 def make_executor(kind: str = 'events'):
     """An executor: ``events`` (rclpy.experimental.EventsExecutor) or ``single``."""
     if kind == 'events' and EventsExecutor is not None:
@@ -113,13 +166,27 @@ def spin_until(executor, done: Callable[[], bool], timeout_sec: float = 0.05) ->
 
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None, executor_kind: str = 'events',
-              done: Callable[[Sequence[Node]], bool] | None = None) -> int:
-    """The Jazzy main(): init, build the nodes, spin, and always shut down cleanly."""
+              done: Callable[[Sequence[Node]], bool] | None = None, names: Sequence[str] | None = None) -> int:
+    """The Jazzy main(): init, build the nodes, spin, and always shut down cleanly.
+
+    A bad parameter at start-up (out of range, wrong type, unknown, or refused by the node)
+    prints ``error: <reason naming the parameter>`` and returns 2. On SIGINT/SIGTERM each
+    node's ``on_shutdown()`` (if any) runs before it is destroyed (the sim brings the axes to
+    rest there), and the status is 0."""
     rclpy.init(args=args)
     nodes: list[Node] = []
     status = 0
+    argv = list(sys.argv if args is None else args)
+    renamed = [a.split(':=', 1)[1] for a in argv if a.startswith('__node:=')]
+    labels = list(names) if names is not None else renamed[-1:] * len(factories)
+    starting = ''
     try:
-        nodes = [make() for make in factories]
+        nodes = []
+        for i, make in enumerate(factories):
+            starting = labels[i] if i < len(labels) else ''
+            nodes.append(make())
+            check_overrides(nodes[-1])
+        starting = ''
         executor = make_executor(executor_kind)
         for node in nodes:
             executor.add_node(node)
@@ -127,11 +194,25 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         status = max((getattr(n, 'exit_status', 0) for n in nodes), default=0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:   # a bad parameter at start-up: say which and stop
-        print(f'error: {exc}', file=sys.stderr)
+    except RuntimeError as exc:
+        # rclpy's EventsExecutor (7.1) turns a SIGINT or SIGTERM that lands while it calls into
+        # Python into a pybind11 "Unable to convert call argument" RuntimeError (the pending
+        # KeyboardInterrupt), or raises once the context is shut down under it: both are the
+        # requested shutdown, not a failure.
+        if rclpy.ok() and 'Unable to convert call argument' not in str(exc):
+            raise
+    except (ValueError, ParameterException) as exc:   # a bad parameter at start-up: say which and stop
+        where = f'{starting}: ' if starting and not str(exc).startswith(f'{starting}:') else ''
+        print(f'error: {where}{exc}', file=sys.stderr, flush=True)
         status = 2
     finally:
         for node in nodes:
+            hook = getattr(node, 'on_shutdown', None)
+            if hook is not None:
+                try:
+                    hook()
+                except Exception as exc:          # never let one node's hook keep the others alive
+                    print(f'error: {node.get_name()} shutdown: {exc!r}', file=sys.stderr, flush=True)
             node.destroy_node()
         rclpy.try_shutdown()
     return status

@@ -15,6 +15,21 @@ DRIVE_STATE = f'{NAMESPACE}/drive/state'              # sensor_msgs/JointState, 
 SETPOINT = f'{NAMESPACE}/coordinator/setpoint'        # trajectory_msgs/JointTrajectory, coordinator -> axes
 COORDINATOR_STATUS = f'{NAMESPACE}/coordinator/status'  # sensor_msgs/JointState (e, E, gain)
 ESTIMATES = f'{NAMESPACE}/identifier/estimates'       # sensor_msgs/JointState (named values)
+FAULTS = f'{NAMESPACE}/faults'                        # diagnostic_msgs/DiagnosticArray, sim, axes, coordinator -> all
+
+# std_srvs/srv/Trigger services (not safety-rated fault handling):
+SIM_RESET_FAULTS = f'{NAMESPACE}/sim/reset_faults'            # clear the drives' latched faults
+COORDINATOR_RESET_FAULTS = f'{NAMESPACE}/coordinator/reset_faults'  # end the hold (no ERROR may be active)
+
+
+def axis_reset_faults_service(axis: str) -> str:
+    """std_srvs/Trigger: clear ``axis``'s latched following-error fault."""
+    return f'{NAMESPACE}/{axis}/reset_faults'
+
+
+def axis_rearm_coupling_service(axis: str) -> str:
+    """std_srvs/Trigger: re-couple ``axis`` to the coordinator after it was declared lost."""
+    return f'{NAMESPACE}/{axis}/rearm_coupling'
 
 
 def current_command_topic(axis: str) -> str:
@@ -24,5 +39,15 @@ def current_command_topic(axis: str) -> str:
 
 CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
+# Real time: an axis needs only the newest drive state and setpoint (answering a backlog of
+# old ones after a stall is worse than useless), so its readers keep one sample, best effort:
+# a reliable reader that was stopped makes the writer resend its whole history first (seen
+# to starve a resumed axis for hundreds of samples), a lost sample is a deadline miss anyway.
+REALTIME_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                          durability=DurabilityPolicy.VOLATILE)
+# Fault reports are few and must not be missed by a node that starts listening late: the
+# last reports of each publisher are kept for late joiners.
+FAULTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)

@@ -2,8 +2,11 @@
 
 Stamps are integer nanoseconds of the sim's clock; in lockstep sample k is stamped
 k * T_s exactly, so a stamp names the sample it belongs to. ``from_msg`` refuses
-non-finite values, wrong array sizes and missing fields with :class:`ContractError`
-naming the field, so nothing malformed gets past a subscriber into the control code.
+non-finite values, absurd magnitudes, wrong array sizes, missing, empty or repeated names
+and malformed stamps with :class:`ContractError` naming the field (and a ``kind`` the
+nodes count refusals by), so nothing malformed gets past a subscriber into the control
+code. Whether a well-formed message is *for this sample* (stale, future) is for each node
+to decide; see the nodes.
 """
 from __future__ import annotations
 
@@ -12,17 +15,43 @@ from dataclasses import dataclass
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 
+REFUSAL_KINDS = ('size', 'non_finite', 'magnitude', 'names', 'stamp', 'missing', 'value')
+
+
 class ContractError(ValueError):
-    """A message does not satisfy the bench's contract; the message names the field."""
+    """A message does not satisfy the bench's contract; the message names the field.
+
+    ``kind`` is one of :data:`REFUSAL_KINDS` (what the nodes count refusals by)."""
+
+    def __init__(self, message: str, kind: str = 'value') -> None:
+        super().__init__(message)
+        self.kind = kind
 
 
 def stamp_to_ns(stamp: Time) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+    """Nanoseconds of a stamp; refuses negative seconds and nanoseconds outside [0, 1e9)."""
+    sec, nanosec = int(stamp.sec), int(stamp.nanosec)
+    if sec < 0 or not 0 <= nanosec < 1_000_000_000:
+        raise ContractError(f'header.stamp: {sec} s {nanosec} ns is not a time of the run', 'stamp')
+    return sec * 1_000_000_000 + nanosec
+
+
+def _names(field: str, names: object, required: int | None = None) -> list[str]:
+    """Non-empty, unique names (and exactly ``required`` of them if given)."""
+    out = list(names)
+    if not out:
+        raise ContractError(f'{field}: no names', 'names')
+    if required is not None and len(out) != required:
+        raise ContractError(f'{field}: expected {required} names, got {len(out)}', 'names')
+    if any(not n for n in out) or len(set(out)) != len(out):
+        raise ContractError(f'{field}: names must be non-empty and unique, got {out!r}', 'names')
+    return out
 
 
 def ns_to_stamp(ns: int) -> Time:
@@ -33,12 +62,13 @@ def _finite(name: str, values: object, size: int | None = None, limit: float = 1
     """Values as a float array, refusing wrong sizes, NaN, +-inf and |x| > limit."""
     arr = np.array(values, dtype=float)
     if arr.ndim != 1 or (size is not None and arr.size != size):
-        raise ContractError(f'{name}: expected {size} values, got {arr.size}')
+        raise ContractError(f'{name}: expected {size} values, got {arr.size}', 'size')
     if arr.size:
         peak = float(np.abs(arr).max())
         if not peak <= limit:            # NaN fails every comparison
-            problem = 'non-finite value' if not math.isfinite(peak) else f'magnitude above {limit:g}'
-            raise ContractError(f'{name}: {problem}')
+            if not math.isfinite(peak) or not np.all(np.isfinite(arr)):
+                raise ContractError(f'{name}: non-finite value', 'non_finite')
+            raise ContractError(f'{name}: magnitude above {limit:g}', 'magnitude')
     return arr
 
 
@@ -50,6 +80,9 @@ class DriveState:
     ``velocity`` encoder backward difference, m/s; ``effort`` the thrust command the drive
     held over the previous sample (F* = k_t i_q* of the command it applied; 0 at sample 0), N,
     which is what the identifier regresses the motion on. Stamp: sample time.
+
+    Refused: no, empty or repeated names; array sizes other than the names'; non-finite
+    values; |position| > 10 m, |velocity| > 100 m/s, |effort| > 1e5 N; a malformed stamp.
     """
 
     stamp_ns: int
@@ -67,15 +100,18 @@ class DriveState:
         msg.effort = self.applied_thrust_N.tolist()
         return msg
 
+    POSITION_LIMIT_M = 10.0
+    VELOCITY_LIMIT_MPS = 100.0
+    THRUST_LIMIT_N = 1e5
+
     @classmethod
     def from_msg(cls, msg: JointState) -> 'DriveState':
-        n = len(msg.name)
-        if n == 0:
-            raise ContractError('name: no axes')
-        return cls(stamp_ns=stamp_to_ns(msg.header.stamp), names=list(msg.name),
-                   position_m=_finite('position', msg.position, n, 100.0),
-                   velocity_mps=_finite('velocity', msg.velocity, n, 1e3),
-                   applied_thrust_N=_finite('effort', msg.effort, n, 1e7))
+        names = _names('name', msg.name)
+        n = len(names)
+        return cls(stamp_ns=stamp_to_ns(msg.header.stamp), names=names,
+                   position_m=_finite('position', msg.position, n, cls.POSITION_LIMIT_M),
+                   velocity_mps=_finite('velocity', msg.velocity, n, cls.VELOCITY_LIMIT_MPS),
+                   applied_thrust_N=_finite('effort', msg.effort, n, cls.THRUST_LIMIT_N))
 
 
 @dataclass
@@ -102,11 +138,13 @@ class CurrentCommand:
 
     @classmethod
     def from_msg(cls, msg: Vector3Stamped, peak_current_A: float = 1e4) -> 'CurrentCommand':
-        v = _finite('vector', [msg.vector.x, msg.vector.y, msg.vector.z], 3, 1e7)
+        """Refuses non-finite values, |i_d*| or |i_q*| above ``peak_current_A`` (A), |F*| above
+        1e6 N, a missing axis name and a malformed stamp."""
+        v = _finite('vector', [msg.vector.x, msg.vector.y, msg.vector.z], 3, 1e6)
         if abs(v[0]) > peak_current_A or abs(v[1]) > peak_current_A:
-            raise ContractError(f'vector: |i_d*| or |i_q*| above the peak current {peak_current_A} A')
+            raise ContractError(f'vector: |i_d*| or |i_q*| above the peak current {peak_current_A} A', 'magnitude')
         if not msg.header.frame_id:
-            raise ContractError('header.frame_id: the axis name is required')
+            raise ContractError('header.frame_id: the axis name is required', 'names')
         return cls(stamp_to_ns(msg.header.stamp), msg.header.frame_id, float(v[1]), float(v[2]), float(v[0]))
 
 
@@ -142,15 +180,19 @@ class Setpoint:
 
     @classmethod
     def from_msg(cls, msg: JointTrajectory) -> 'Setpoint':
-        n = len(msg.joint_names)
-        if n == 0 or len(msg.points) != 1:
-            raise ContractError('points: exactly one point for at least one joint is required')
+        """Refuses anything but one point for unique, non-empty joint names with finite
+        values within |r + c| <= 10 m, |c| <= 1 m, |dr/dt| <= 100 m/s, |d2r/dt2| <= 1e5 m/s^2,
+        and a malformed stamp."""
+        names = _names('joint_names', msg.joint_names)
+        n = len(names)
+        if len(msg.points) != 1:
+            raise ContractError(f'points: exactly one point is required, got {len(msg.points)}', 'size')
         p = msg.points[0]
-        pos = _finite('points[0].positions', p.positions, n, 100.0)
+        pos = _finite('points[0].positions', p.positions, n, 10.0)
         comp = _finite('points[0].effort', p.effort, n, 1.0)
-        vel = _finite('points[0].velocities', p.velocities, n, 1e3)
-        acc = _finite('points[0].accelerations', p.accelerations, n, 1e6)
-        return cls(stamp_to_ns(msg.header.stamp), list(msg.joint_names), float(pos[0] - comp[0]),
+        vel = _finite('points[0].velocities', p.velocities, n, 100.0)
+        acc = _finite('points[0].accelerations', p.accelerations, n, 1e5)
+        return cls(stamp_to_ns(msg.header.stamp), names, float(pos[0] - comp[0]),
                    float(vel[0]), float(acc[0]), comp)
 
 
@@ -180,7 +222,7 @@ class CoordinatorStatus:
 
     @classmethod
     def from_msg(cls, msg: JointState) -> 'CoordinatorStatus':
-        n = len(msg.name)
+        n = len(_names('name', msg.name))
         return cls(stamp_to_ns(msg.header.stamp), list(msg.name), _finite('position', msg.position, n),
                    _finite('velocity', msg.velocity, n), _finite('effort', msg.effort, n))
 
@@ -220,21 +262,94 @@ class Estimates:
     def from_msg(cls, msg: JointState) -> 'Estimates':
         k = len(ESTIMATE_FIELDS)
         if len(msg.name) == 0 or len(msg.name) % k:
-            raise ContractError(f'name: expected a multiple of {k} named values')
+            raise ContractError(f'name: expected a multiple of {k} named values', 'names')
         values = _finite('position', msg.position, len(msg.name), 1e9).reshape(-1, k)
-        names = [n.rsplit('/', 1)[0] for n in msg.name[::k]]
+        names = _names('name', [n.rsplit('/', 1)[0] for n in msg.name[::k]])
         for i, axis in enumerate(names):
             for j, f in enumerate(ESTIMATE_FIELDS):
                 if msg.name[i * k + j] != f'{axis}/{f}':
-                    raise ContractError(f'name[{i * k + j}]: expected {axis}/{f!r}, got {msg.name[i * k + j]!r}')
+                    raise ContractError(f'name[{i * k + j}]: expected {axis}/{f!r}, got {msg.name[i * k + j]!r}',
+                                        'names')
         return cls(stamp_to_ns(msg.header.stamp), names, values[:, :4], values[:, 4], values[:, 5], values[:, 6],
                    values[:, 7] > 0.5)
 
 
 def sample_index(stamp_ns: int, sample_time_s: float) -> int:
-    """Sample number k of a lockstep stamp k * T_s."""
+    """Sample number k of a stamp k * T_s (every control message is stamped so)."""
     period_ns = int(round(sample_time_s * 1e9))
     k, rem = divmod(stamp_ns, period_ns)
     if rem != 0:
-        raise ContractError(f'header.stamp: {stamp_ns} ns is not a multiple of the sample time {period_ns} ns')
+        raise ContractError(f'header.stamp: {stamp_ns} ns is not a multiple of the sample time {period_ns} ns',
+                            'stamp')
     return k
+
+
+# -- faults -------------------------------------------------------------------------------
+
+OK, WARN, ERROR = 0, 1, 2          # DiagnosticStatus levels (STALE = 3 is not used)
+FAULT_CODES = ('', 'watchdog', 'lockstep_timeout', 'following_error', 'move_timeout', 'coordinator_lost',
+               'identifier_lost', 'hold')
+
+
+@dataclass
+class AxisFault:
+    """One axis as one source sees it: ``level`` OK/WARN/ERROR; ``code`` one of
+    :data:`FAULT_CODES` ('' when OK); ``sample`` at which it latched (-1: none); ``message``
+    in words. ERROR means the axis is being stopped (latched until reset)."""
+
+    axis: str
+    level: int = OK
+    code: str = ''
+    sample: int = -1
+    message: str = ''
+
+
+@dataclass
+class FaultReport:
+    """/pmlsm/faults (diagnostic_msgs/DiagnosticArray): what one node knows of every axis.
+
+    One DiagnosticStatus per axis: ``level``; ``name`` '<source>/<axis>'; ``hardware_id`` the
+    axis; ``message`` in words; ``values`` code, sample and source as key/value strings.
+    A node publishes its whole report whenever something in it changes. Stamp: the sample
+    time at which it changed. Not safety-rated.
+    """
+
+    stamp_ns: int
+    source: str
+    axes: list[AxisFault]
+
+    def to_msg(self, msg: DiagnosticArray | None = None) -> DiagnosticArray:
+        msg = msg or DiagnosticArray()
+        msg.header.stamp = ns_to_stamp(self.stamp_ns)
+        msg.header.frame_id = self.source
+        msg.status = [DiagnosticStatus(level=bytes([a.level]), name=f'{self.source}/{a.axis}', message=a.message,
+                                       hardware_id=a.axis,
+                                       values=[KeyValue(key='code', value=a.code),
+                                               KeyValue(key='sample', value=str(a.sample)),
+                                               KeyValue(key='source', value=self.source)])
+                      for a in self.axes]
+        return msg
+
+    @classmethod
+    def from_msg(cls, msg: DiagnosticArray) -> 'FaultReport':
+        source = msg.header.frame_id
+        if not source:
+            raise ContractError('header.frame_id: the source node is required', 'names')
+        axes = []
+        for i, st in enumerate(msg.status):
+            level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
+            if level not in (OK, WARN, ERROR):
+                raise ContractError(f'status[{i}].level: {level} is not OK, WARN or ERROR', 'value')
+            if st.name != f'{source}/{st.hardware_id}':
+                raise ContractError(f'status[{i}].name: expected {source}/{st.hardware_id}, got {st.name!r}', 'names')
+            values = {kv.key: kv.value for kv in st.values}
+            code = values.get('code', '')
+            if code not in FAULT_CODES or (level == OK) != (code == ''):
+                raise ContractError(f'status[{i}].values.code: {code!r} with level {level}', 'value')
+            try:
+                sample = int(values.get('sample', '-1'))
+            except ValueError:
+                raise ContractError(f'status[{i}].values.sample: {values.get("sample")!r}', 'value') from None
+            axes.append(AxisFault(st.hardware_id, level, code, sample, st.message))
+        _names('status[].hardware_id', [a.axis for a in axes])
+        return cls(stamp_to_ns(msg.header.stamp), source, axes)

@@ -1,4 +1,4 @@
-"""``ros2 run pmlsm_sim composed --axes axis1 axis2 axis3 --ros-args --params-file P``.
+"""``ros2 run pmlsm_sim composed --axes axis1 axis2 axis3 [--without NODE ...] --ros-args --params-file P``.
 
 Every node of the graph (sim, one axis node per axis, identifier, coordinator) in one
 process on one executor (rclpy's EventsExecutor, spun with finite timeouts): no
@@ -25,13 +25,25 @@ def main(args: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='composed', description=__doc__.splitlines()[0])
     parser.add_argument('--axes', nargs='+', required=True, help='axis names (one axis node each)')
     parser.add_argument('--executor', choices=('events', 'single'), default='events')
+    parser.add_argument('--without', nargs='+', default=[], metavar='NODE',
+                        help='leave these nodes out (they run as processes of their own): sim, identifier, '
+                             'coordinator or axis names')
     opts = parser.parse_args(own)
-    factories = [lambda: SimNode('sim')] + [lambda a=a: AxisNode(a) for a in opts.axes] + \
-        [lambda: IdentifierNode('identifier'), lambda: CoordinatorNode('coordinator')]
+    known = ['sim', *opts.axes, 'identifier', 'coordinator']
+    for name in opts.without:
+        if name not in known:
+            parser.error(f'--without {name}: no such node; nodes: {", ".join(known)}')
+    makers = {'sim': lambda: SimNode('sim'), 'identifier': lambda: IdentifierNode('identifier'),
+              'coordinator': lambda: CoordinatorNode('coordinator'),
+              **{a: (lambda a=a: AxisNode(a)) for a in opts.axes}}
+    names = [n for n in known if n not in opts.without]
+    factories = [makers[n] for n in names]
 
     def done(nodes):
-        return nodes[0].finished and nodes[-1].finished
-    return run_nodes(factories, ['composed', *ros_args], executor_kind=opts.executor, done=done)
+        # Finished when the sim and the coordinator (those of them that run here) have finished.
+        finishers = [node for name, node in zip(names, nodes) if name in ('sim', 'coordinator')]
+        return bool(finishers) and all(node.finished for node in finishers)
+    return run_nodes(factories, ['composed', *ros_args], executor_kind=opts.executor, done=done, names=names)
 
 
 if __name__ == '__main__':

@@ -2,12 +2,20 @@
 
 This is what the sim node runs and what the engine runs; both call :meth:`measure` at
 sample k, then :meth:`apply` with the current commands answering it.
+
+Drive faults (not safety-rated). :meth:`SimulatedDrives.fault` latches a fault on some
+drives (the sim node does so when an axis's commands stop: watchdog, lockstep time-out);
+a faulted drive ignores its commands and quick-stops its mover on its own
+(:class:`pmlsm_axis.quickstop.QuickStop`, from the encoder velocity, on the drive's
+commissioning model of the motor), then holds zero current until :meth:`reset_faults`.
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
 
 import numpy as np
+
+from pmlsm_axis.quickstop import QuickStop, QuickStopConfig
 
 from .encoder import IncrementalEncoder
 from .loads import Load, LoadSchedule
@@ -25,11 +33,15 @@ class SimulatedDrives:
         sample_time_s: position sample time, s.
         current_loop: current regulator settings.
         encoder_resolution_m: encoder increment, m.
+        quick_stop: the drives' quick-stop ramp.
+        drive_models: what each drive knows of its motor for the quick stop (its
+            commissioning data: the catalogue motors); default ``motors``.
     """
 
     def __init__(self, motors: Sequence[MotorParams], loads: Sequence[Sequence[Load]], n_samples: int,
                  sample_time_s: float = 1e-3, current_loop: CurrentLoopParams | None = None,
-                 encoder_resolution_m: float = 1e-6) -> None:
+                 encoder_resolution_m: float = 1e-6, quick_stop: QuickStopConfig | None = None,
+                 drive_models: Sequence[MotorParams] | None = None) -> None:
         self.n_axes = len(motors)
         self.n_samples = n_samples
         self.sample_time_s = sample_time_s
@@ -40,6 +52,15 @@ class SimulatedDrives:
         self._mass_changes = list(self.loads.mass_changes)
         self._last_reading = np.zeros(self.n_axes)
         self.sample = 0
+        models = list(drive_models or motors)
+        self.force_constant = np.array([m.force_constant_NpA for m in models])
+        self.quick_stop = QuickStop(np.array([m.mass_kg for m in models]),
+                                    np.array([m.viscous_friction_Nspm for m in models]),
+                                    np.array([m.peak_force_N for m in models]), quick_stop)
+        self.faulted = np.zeros(self.n_axes, dtype=bool)
+        self.velocity_mps = np.zeros(self.n_axes)       # encoder velocity of the last measurement, m/s
+        self.applied_iq_A = np.zeros(self.n_axes)       # i_q* held over the last sample, A
+        self._measured_sample = -1
 
     def measure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Encoder positions (m), encoder backward-difference velocity (m/s) and measured
@@ -50,11 +71,65 @@ class SimulatedDrives:
         y = self.encoder.read(self.plant.position_m)
         velocity = (y - self._last_reading) / self.sample_time_s if self.sample else np.zeros(self.n_axes)
         self._last_reading = y
+        self.velocity_mps = velocity
+        self._measured_sample = self.sample
         return y, velocity, self.plant.thrust_N
 
+    def fault(self, mask: np.ndarray) -> np.ndarray:
+        """Latch a fault on the drives in ``mask``: they quick-stop from the last measured
+        velocity and ignore commands until :meth:`reset_faults`. Returns the newly faulted."""
+        new = np.asarray(mask, dtype=bool) & ~self.faulted
+        self.faulted |= new
+        self.quick_stop.engage(new, self.velocity_mps)
+        return new
+
+    def reset_faults(self, mask: np.ndarray | None = None) -> np.ndarray:
+        """Clear the faults of ``mask`` (default all); return the drives that were faulted."""
+        m = np.ones(self.n_axes, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        cleared = m & self.faulted
+        self.faulted &= ~m
+        self.quick_stop.release(m)
+        return cleared
+
     def apply(self, iq_ref_A: np.ndarray) -> None:
-        """Hold the current commands over this sample; the drives move to the next sample."""
+        """Hold the current commands over this sample; the drives move to the next sample.
+
+        Faulted drives ignore their command and apply their quick-stop ramp instead
+        (``applied_iq_A`` says what was applied)."""
         if self.sample >= self.n_samples:
             raise IndexError(f'sample {self.sample} is past the end of the run ({self.n_samples} samples)')
-        self.plant.step(iq_ref_A, self.loads.force_N(self.sample))
+        self._step(iq_ref_A, self.loads.force_N(self.sample))
         self.sample += 1
+
+    def _step(self, iq_ref_A: np.ndarray, load_N: np.ndarray) -> None:
+        if self.faulted.any():
+            stop_iq = self.quick_stop.force(self.sample_time_s, self.velocity_mps) / self.force_constant
+            iq_ref_A = np.where(self.faulted, stop_iq, iq_ref_A)
+        self.applied_iq_A = np.asarray(iq_ref_A, dtype=float)
+        self.plant.step(iq_ref_A, load_N)
+
+    def bring_to_rest(self, max_s: float = 5.0) -> dict:
+        """Quick-stop every axis and step the drives until all are at rest (zero current),
+        at most ``max_s`` of simulated time; loads keep acting while there are samples.
+
+        Returns figures: samples stepped, time to rest (s), largest distance travelled
+        while stopping (m), largest |v| before and after (m/s), whether all are at rest.
+        """
+        start_position = self.plant.position_m.copy()
+        start_speed = float(np.abs(self.plant.velocity_mps).max())
+        self.fault(np.ones(self.n_axes, dtype=bool))
+        steps = 0
+        limit = int(round(max_s / self.sample_time_s))
+        zero = np.zeros(self.n_axes)
+        while not self.quick_stop.at_rest.all() and steps < limit:
+            if self._measured_sample != self.sample:
+                self.measure()
+            load = self.loads.force_N(self.sample) if self.sample < self.n_samples else zero
+            self._step(zero, load)
+            self.sample += 1
+            steps += 1
+        return {'samples': steps, 'time_to_rest_s': steps * self.sample_time_s,
+                'max_stop_distance_m': float(np.abs(self.plant.position_m - start_position).max()),
+                'max_speed_before_mps': start_speed,
+                'max_speed_after_mps': float(np.abs(self.plant.velocity_mps).max()),
+                'all_at_rest': bool(self.quick_stop.at_rest.all())}

@@ -35,10 +35,12 @@ class RandomLoad:
 
 @dataclass(frozen=True)
 class StepLoad:
-    """Constant force applied from ``time_s`` on, N."""
+    """Constant force ``force_N`` (N) applied from ``time_s`` (s) on; for ``duration_s`` (s)
+    only if that is > 0 (a pulse: a collision, a tool load), for ever otherwise."""
 
     time_s: float
     force_N: float
+    duration_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -87,7 +89,10 @@ class LoadSchedule:
                     rng = np.random.default_rng([int(load.seed), axis])
                     self._force[:, axis] += rng.normal(load.mean_N, math.sqrt(load.variance_N2), n_samples)
                 elif isinstance(load, StepLoad):
-                    self._force[t >= load.time_s - 1e-12, axis] += load.force_N
+                    on = t >= load.time_s - 1e-12
+                    if load.duration_s > 0:
+                        on &= t < load.time_s + load.duration_s - 1e-12
+                    self._force[on, axis] += load.force_N
                 elif isinstance(load, MassChange):
                     sample = int(round(load.time_s / sample_time_s))
                     self.mass_changes.append((sample, axis, float(load.mass_kg)))

@@ -5,35 +5,62 @@ one current command per axis on /pmlsm/<axis>/current_command.
 
 * lockstep (default): sample k is published only after every axis has answered sample
   k-1; the run is deterministic and identical to the in-process engine.
-* realtime: a wall-clock timer steps the drives at 1/T_s; each drive holds the last valid
-  command it has. A command that has not arrived for the sample being stepped is a deadline
-  miss; latency from publishing a state to receiving its command is recorded.
+* realtime: a wall-clock timer steps the drives at 1/T_s; each drive holds the newest valid
+  command it has (one that arrives a few samples late still replaces an older one), for at
+  most ``hold_samples`` samples, then applies zero current (coasts). A command that has not
+  arrived for the sample being stepped is a deadline miss; latency from publishing a state
+  to receiving its command is recorded.
 
 Nothing moves before every axis, the identifier and the coordinator are matched. Commands
-that are malformed, non-finite, above the peak current, for an unknown axis, or stamped for
-another sample are refused and counted; they never reach a motor model. At the end of the
-run the node writes ``sim_trace.npz`` and ``sim_summary.json`` into ``output_dir`` and exits.
+that are malformed, non-finite, above the peak current, for an unknown axis, stale (older
+than the sample being stepped, in real time older than the watchdog), from the future or
+not multiples of the sample time are refused and counted (``rejected``, broken down in
+``rejected_detail``); they never reach a motor model.
+
+Drive faults (not safety-rated). In real time a drive whose newest valid command is older
+than ``watchdog_samples`` samples latches a ``watchdog`` fault (the watchdog arms with the
+axis's first valid command; before it the drive holds zero current); in lockstep a sample whose
+commands are not all in after ``lockstep_timeout_s`` of wall time latches a
+``lockstep_timeout`` fault on the axes that did not answer (the others go on). A faulted
+drive ignores its commands and quick-stops its mover on a ramp (``quick_stop.*``), then
+holds zero current; the fault is published on /pmlsm/faults (the coordinator then holds the
+other axes) and stays latched until the std_srvs/Trigger service /pmlsm/sim/reset_faults.
+
+Stopping: on SIGINT/SIGTERM before the end of the run the drives quick-stop every axis to
+rest (computed at once, in simulated time) before the node exits with status 0.
+
+At the end of the run (or when stopped) the node writes ``sim_trace.npz`` and
+``sim_summary.json`` into ``output_dir`` and exits.
 """
 from __future__ import annotations
 
 import json
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
+from pmlsm_axis.quickstop import QuickStopConfig
 from pmlsm_msgs_py import topics
-from pmlsm_msgs_py.runtime import declare, run_nodes
-from pmlsm_msgs_py.views import ContractError, CurrentCommand, DriveState, ns_to_stamp
+from pmlsm_msgs_py.runtime import config_from_parameters, declare, declare_config, run_nodes, wall_timer
+from pmlsm_msgs_py.supervision import Supervision
+from pmlsm_msgs_py.views import ERROR, AxisFault, ContractError, CurrentCommand, DriveState, FaultReport, \
+    ns_to_stamp
 
 from .bench.scenario import load_scenario
 from .drives import SimulatedDrives
 
 MODES = ('lockstep', 'realtime')
+START_GRACE_SAMPLES = 1000     # real time: an axis whose first command has not come after this faults
+QUICK_STOP_RANGES = {'decel_mps2': (0.01, 1e5), 'velocity_gain_per_s': (0.0, 1e5), 'rest_velocity_mps': (1e-9, 10.0),
+                     'rest_samples': (1, 100_000), 'measurement_delay_s': (0.0, 1.0)}
 
 
 class SimNode(Node):
@@ -48,12 +75,36 @@ class SimNode(Node):
         self.extra_subscribers = declare(
             self, 'extra_subscribers', 0, 'subscribers beyond the graph itself (a recorder: 1) that every topic '
             'must have before motion starts', read_only=True, low=0, high=100)
+        self.monitors = declare(
+            self, 'extra_state_subscribers', 0, 'subscribers of /pmlsm/drive/state beyond the graph (monitors, '
+            'test probes) that must be matched before motion starts', read_only=True, low=0, high=100)
         self.clock_every = declare(self, 'clock_period_samples', 10,
                                    'publish /clock every this many samples (lockstep); the nodes read no time '
                                    'for control, every control message carries its exact sample stamp',
                                    read_only=True, low=1, high=1000)
         self.start_timeout_s = declare(self, 'start_timeout_s', 60.0, 'longest wait for the graph to match, s',
                                        read_only=True, low=0.1, high=3600.0)
+        defaults = Supervision()
+        self.watchdog_samples = declare(
+            self, 'watchdog_samples', defaults.watchdog_samples, 'real time: a drive whose newest valid command is '
+            'older than this many samples quick-stops its axis (latched fault), samples', read_only=True,
+            low=1, high=100_000)
+        self.hold_samples = declare(
+            self, 'hold_samples', defaults.watchdog_samples, 'real time: a drive applies its newest valid command '
+            'for at most this many samples after the sample it answered, then zero current until the watchdog '
+            'latches (a stale command is not held indefinitely), samples', read_only=True, low=0, high=100_000)
+        self.lockstep_timeout_s = declare(
+            self, 'lockstep_timeout_s', defaults.lockstep_timeout_s, 'lockstep: longest wall time to wait for the '
+            'commands of a sample before the axes that did not answer are quick-stopped, s', read_only=True,
+            low=0.01, high=3600.0)
+        declare_config(self, 'quick_stop', QuickStopConfig(), {
+            'decel_mps2': 'quick-stop ramp deceleration, m/s^2',
+            'velocity_gain_per_s': 'velocity loop gain while following the ramp, 1/s',
+            'rest_velocity_mps': '|v| below which a stopped axis is at rest, m/s',
+            'rest_samples': 'samples at rest before the current is switched off',
+            'measurement_delay_s': 'age of the velocity measurement (backward difference: T_s / 2), s'},
+            ranges=QUICK_STOP_RANGES, read_only=True)
+        quick_stop = config_from_parameters(self, 'quick_stop', QuickStopConfig)
         if self.mode not in MODES:
             raise ValueError(f'mode = {self.mode!r}; allowed: {", ".join(MODES)}')
         if not scenario_file:
@@ -63,39 +114,55 @@ class SimNode(Node):
         self.n_samples = int(round(sc.duration_s / sc.sample_time_s))
         self.period_ns = int(round(sc.sample_time_s * 1e9))
         self.drives = SimulatedDrives(sc.motors, sc.loads, self.n_samples, sc.sample_time_s, sc.current_loop,
-                                      sc.encoder.resolution_m)
+                                      sc.encoder.resolution_m, quick_stop, sc.nominal_motors)
         self.peak_current = np.array([m.peak_current_A for m in sc.motors])
+        self._warm_up(sc, quick_stop)
         n, extra = len(self.names), self.extra_subscribers
         # Who must listen before anything moves: the graph's own nodes, plus any recorder.
-        self.expected = {topics.DRIVE_STATE: n + 2 + extra, topics.SETPOINT: n + extra,
-                         topics.ESTIMATES: 1 + extra, topics.COORDINATOR_STATUS: extra,
+        self.expected = {topics.DRIVE_STATE: n + 2 + extra + self.monitors, topics.SETPOINT: n + extra,
+                         topics.ESTIMATES: 1 + extra, topics.COORDINATOR_STATUS: extra, topics.FAULTS: n + 1,
                          **{topics.current_command_topic(a): 1 + extra for a in self.names}}
         self.state_pub = self.create_publisher(JointState, topics.DRIVE_STATE, topics.CONTROL_QOS)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, topics.CLOCK_QOS) if self.mode == 'lockstep' else None
+        self.fault_pub = self.create_publisher(DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
         self.command_subs = [
             self.create_subscription(Vector3Stamped, topics.current_command_topic(name),
                                      lambda msg, i=i: self.on_command(i, msg), topics.CONTROL_QOS)
             for i, name in enumerate(self.names)]
-        n = len(self.names)
+        self.create_service(Trigger, topics.SIM_RESET_FAULTS, self.on_reset_faults)
         self.pending = np.zeros(n)                  # i_q* for the sample being stepped, A
         self.pending_thrust = np.zeros(n)           # its thrust command F*, N
         self.applied_thrust = np.zeros(n)           # F* held over the previous sample, N
         self.held_thrust = np.zeros(n)
         self.answered = np.zeros(n, dtype=bool)
-        self.held = np.zeros(n)                     # last valid command (realtime hold), A
+        self.held = np.zeros(n)                     # newest valid command (realtime hold), A
+        self.held_sample = np.full(n, -1, dtype=np.int64)   # its sample
+        self.last_valid = np.zeros(n, dtype=np.int64)       # sample of the newest valid command (watchdog)
+        self.armed = np.zeros(n, dtype=bool)                # watchdog armed (a first valid command came)
         self.rejected = {'malformed': 0, 'unknown_axis': 0, 'late': 0, 'wrong_sample': 0}
+        self.rejected_detail: Counter[str] = Counter()
+        self.ignored_while_faulted = 0
+        self.late_applied = 0
+        self.max_command_age = 0                    # real time: oldest command a healthy drive held, samples
+        self.coasting_ticks = 0                     # real time: ticks in which some drive's command was too old to hold
+        self.fault_events: list[dict] = []
+        self.fault_codes = [''] * n
         self.trace_y = np.zeros((self.n_samples, n))
         self.trace_true = np.zeros((self.n_samples, n))
+        self.trace_true_v = np.zeros((self.n_samples, n))
         self.trace_iq_ref = np.zeros((self.n_samples, n))
         self.trace_iq = np.zeros((self.n_samples, n))
+        self.trace_fault = np.zeros((self.n_samples, n), dtype=bool)
         self.latency_ns: list[int] = []
         self.deadline_misses = 0
         self.misses_in_a_row_max = 0
         self._miss_run = 0
         self._published_at = 0
+        self._waiting_since = 0.0
         self.sample = 0
         self.started = False
         self.finished = False
+        self.shutdown_stop: dict | None = None
         self.exit_status = 0
         self._state_msg = JointState()
         self._clock_msg = Clock()
@@ -103,12 +170,30 @@ class SimNode(Node):
         self.wall_start = 0.0
         self.start_timer = self.create_timer(0.01, self.on_start_check)
         self.step_timer = None
-        self.get_logger().info(f'{sc.name}: {n} axes, {self.n_samples} samples, mode {self.mode}')
+        self.free_timer = None
+        self.lockstep_timer = wall_timer(self, 0.02, self.on_lockstep_check) if self.mode == 'lockstep' else None
+        self.get_logger().info(f'{sc.name}: {n} axes, {self.n_samples} samples, mode {self.mode}, watchdog '
+                               f'{self.watchdog_samples} samples, lockstep time-out {self.lockstep_timeout_s} s')
 
     # -- start-up --------------------------------------------------------------------------
 
+    @staticmethod
+    def _warm_up(sc, quick_stop: QuickStopConfig) -> None:
+        """Load the numba kernels (linear and voltage-limited plant steps) on throwaway drives,
+        so the first real samples are not late by their loading time."""
+        warm = SimulatedDrives(sc.motors, [[] for _ in sc.motors], 4, sc.sample_time_s, sc.current_loop,
+                               sc.encoder.resolution_m, quick_stop, sc.nominal_motors)
+        for _ in range(2):
+            warm.measure()
+            warm.apply(np.zeros(len(sc.motors)))
+        plant = warm.plant
+        plant._step_saturating(np.array([0]), np.zeros((1, plant._sw.shape[1])))
+
     def on_start_check(self) -> None:
         """Start once every node is matched; give up after start_timeout_s."""
+        if self.finished:
+            self.start_timer.cancel()
+            return
         subscribers = {t: self.count_subscribers(t) for t in self.expected}
         commanders = [self.count_publishers(topics.current_command_topic(n)) for n in self.names]
         if all(subscribers[t] >= need for t, need in self.expected.items()) and all(c >= 1 for c in commanders):
@@ -116,6 +201,7 @@ class SimNode(Node):
             self.started = True
             self.wall_start = time.perf_counter()
             self.get_logger().info('graph matched: starting motion')
+            self.publish_faults()
             self.publish_state()
             if self.mode == 'realtime':
                 self.step_timer = self.create_timer(self.scenario.sample_time_s, self.on_realtime_tick)
@@ -133,6 +219,7 @@ class SimNode(Node):
         y, velocity, _ = self.drives.measure()
         self.trace_y[k] = y
         self.trace_true[k] = self.drives.plant.position_m
+        self.trace_true_v[k] = self.drives.plant.velocity_mps
         self.trace_iq[k] = self.drives.plant.current_dq_A[:, 1]
         stamp_ns = k * self.period_ns
         if self.clock_pub is not None and k % self.clock_every == 0:
@@ -140,76 +227,227 @@ class SimNode(Node):
             self.clock_pub.publish(self._clock_msg)
         self.answered[:] = False
         self._published_at = time.perf_counter_ns()
+        self._waiting_since = time.monotonic()
         self.state_pub.publish(DriveState(stamp_ns, self.names, y, velocity, self.applied_thrust).to_msg(self._state_msg))
+
+    def _refuse(self, key: str, detail: str) -> None:
+        self.rejected[key] += 1
+        self.rejected_detail[detail] += 1
 
     def on_command(self, axis: int, msg: Vector3Stamped) -> None:
         """Store a valid command for the sample being stepped; refuse anything else."""
         try:
             cmd = CurrentCommand.from_msg(msg, float(self.peak_current[axis]))
-        except ContractError:
-            self.rejected['malformed'] += 1
+        except ContractError as exc:
+            self._refuse('malformed', exc.kind)
             return
         if cmd.axis != self.names[axis]:
-            self.rejected['unknown_axis'] += 1
+            self._refuse('unknown_axis', 'unknown_axis')
             return
-        if not self.started or self.finished or cmd.stamp_ns != self.sample * self.period_ns:
-            late = self.started and cmd.stamp_ns < self.sample * self.period_ns
-            self.rejected['late' if late else 'wrong_sample'] += 1
+        j, rem = divmod(cmd.stamp_ns, self.period_ns)
+        if rem:
+            self._refuse('malformed', 'stamp')
             return
-        if not self.answered[axis]:
+        if not self.started or self.finished:
+            self._refuse('wrong_sample', 'not_running')
+            return
+        k = self.sample
+        if j > k:
+            self._refuse('wrong_sample', 'future')
+            return
+        if self.mode == 'lockstep':
+            if j < k:
+                self._refuse('late', 'stale')
+                return
+        elif j < k - self.watchdog_samples or j <= self.held_sample[axis]:
+            self._refuse('late', 'stale' if j < k - self.watchdog_samples else 'duplicate')
+            return
+        if self.drives.faulted[axis]:
+            self.ignored_while_faulted += 1
+            return
+        if j == k and not self.answered[axis]:
             self.latency_ns.append(time.perf_counter_ns() - self._published_at)
+        self.last_valid[axis] = max(self.last_valid[axis], j)
+        self.armed[axis] = True
+        if self.mode == 'realtime':
+            self.held[axis], self.held_thrust[axis], self.held_sample[axis] = cmd.iq_ref_A, cmd.thrust_N, j
+            if j < k:
+                self.late_applied += 1
+            else:
+                self.answered[axis] = True
+            return
         self.pending[axis] = cmd.iq_ref_A
         self.pending_thrust[axis] = cmd.thrust_N
         self.answered[axis] = True
-        if self.mode == 'lockstep' and self.answered.all():
+        if (self.answered | self.drives.faulted).all():
             self.step(self.pending, self.pending_thrust)
 
     def on_realtime_tick(self) -> None:
-        """Wall-clock sample: step with what has arrived, holding the last command otherwise."""
+        """Wall-clock sample: step with the newest valid commands; the watchdog quick-stops
+        the axes whose newest command is too old."""
         if self.finished:
             return
-        missed = ~self.answered
+        k = self.sample
+        missed = ~self.answered & ~self.drives.faulted
         if missed.any():
             self.deadline_misses += 1
             self._miss_run += 1
             self.misses_in_a_row_max = max(self.misses_in_a_row_max, self._miss_run)
         else:
             self._miss_run = 0
-        self.held = np.where(self.answered, self.pending, self.held)
-        self.held_thrust = np.where(self.answered, self.pending_thrust, self.held_thrust)
-        self.step(self.held, self.held_thrust)
+        # The watchdog of an axis arms with its first valid command (until then its drive holds
+        # zero current); an axis that never answers faults after START_GRACE_SAMPLES.
+        limit = np.where(self.armed, self.watchdog_samples, START_GRACE_SAMPLES)
+        age = k - self.last_valid
+        live = self.armed & ~self.drives.faulted
+        if live.any():
+            self.max_command_age = max(self.max_command_age, int(age[live].max()))
+        stale = ~self.drives.faulted & (age > limit)
+        if stale.any():
+            self.latch(stale, 'watchdog', {i: f'no valid command since sample {self.last_valid[i]} '
+                                              f'({k - self.last_valid[i]} samples > {limit[i]})'
+                                           for i in np.flatnonzero(stale)})
+        fresh = age <= self.hold_samples
+        if fresh.all():
+            self.step(self.held, self.held_thrust)
+        else:
+            self.coasting_ticks += 1
+            self.step(np.where(fresh, self.held, 0.0), np.where(fresh, self.held_thrust, 0.0))
+
+    def on_lockstep_check(self) -> None:
+        """Wall-clock check in lockstep: quick-stop the axes that have not answered the current
+        sample within lockstep_timeout_s, and go on without them."""
+        if not self.started or self.finished:
+            return
+        waiting = ~self.answered & ~self.drives.faulted
+        if waiting.any():
+            waited = time.monotonic() - self._waiting_since
+            if waited > self.lockstep_timeout_s:
+                self.latch(waiting, 'lockstep_timeout',
+                           {i: f'no command for sample {self.sample} after {waited:.2f} s' for i in np.flatnonzero(waiting)},
+                           waited_s=waited)
+                self.step(self.pending, self.pending_thrust)
+        if self.drives.faulted.all() and self.free_timer is None and not self.finished:
+            # Nobody to wait for: step at the sample rate so the other nodes can keep up.
+            self.free_timer = self.create_timer(self.scenario.sample_time_s, self.on_free_tick)
+
+    def on_free_tick(self) -> None:
+        if self.finished or not self.drives.faulted.all():
+            self.free_timer.cancel()
+            self.free_timer = None
+            return
+        self.step(self.pending, self.pending_thrust)
+
+    def latch(self, mask: np.ndarray, code: str, messages: dict[int, str], waited_s: float | None = None) -> None:
+        """Fault the drives in ``mask``: they quick-stop; report it."""
+        new = self.drives.fault(mask)
+        for i in np.flatnonzero(new):
+            event = {'axis': self.names[i], 'code': code, 'sample': int(self.sample),
+                     't_s': self.sample * self.scenario.sample_time_s, 'last_valid_sample': int(self.last_valid[i]),
+                     'detection_samples': int(self.sample - self.last_valid[i]),
+                     'velocity_mps': float(self.drives.velocity_mps[i]), 'message': messages.get(i, '')}
+            if waited_s is not None:
+                event['waited_s'] = waited_s
+            self.fault_events.append(event)
+            self.fault_codes[i] = code
+            self.get_logger().error(f'drive {self.names[i]}: {code}: {event["message"]}; quick stop from '
+                                    f'{event["velocity_mps"]:.3f} m/s (latched until {topics.SIM_RESET_FAULTS})')
+        if new.any():
+            self.publish_faults()
+
+    def publish_faults(self) -> None:
+        axes = [AxisFault(a, ERROR, self.fault_codes[i], int(self.fault_events_sample(a)),
+                          f'drive fault ({self.fault_codes[i]}): quick stop, latched')
+                if self.drives.faulted[i] else AxisFault(a) for i, a in enumerate(self.names)]
+        self.fault_pub.publish(FaultReport(self.sample * self.period_ns, 'sim', axes).to_msg())
+
+    def fault_events_sample(self, axis: str) -> int:
+        return next((e['sample'] for e in reversed(self.fault_events) if e['axis'] == axis), -1)
+
+    def on_reset_faults(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        cleared = self.drives.reset_faults()
+        names = [a for a, c in zip(self.names, cleared) if c]
+        for i in np.flatnonzero(cleared):
+            self.fault_codes[i] = ''
+            self.last_valid[i] = self.sample          # the watchdog starts afresh
+            self.held_sample[i] = -1
+            self.held[i] = self.held_thrust[i] = 0.0
+        response.success = True
+        response.message = f'cleared: {", ".join(names)}' if names else 'no drive fault was latched'
+        self.get_logger().info(f'reset_faults: {response.message}')
+        if names:
+            self.publish_faults()
+        return response
 
     def step(self, iq_ref: np.ndarray, thrust_N: np.ndarray) -> None:
-        self.trace_iq_ref[self.sample] = iq_ref
-        self.applied_thrust = thrust_N.copy()
         self.drives.apply(iq_ref)
+        applied = self.drives.applied_iq_A
+        self.trace_iq_ref[self.sample] = applied
+        self.trace_fault[self.sample] = self.drives.faulted
+        if self.drives.faulted.any():
+            thrust_N = np.where(self.drives.faulted, self.drives.force_constant * applied, thrust_N)
+        self.applied_thrust = thrust_N.copy()
         self.sample += 1
         if self.sample >= self.n_samples:
             self.finish()
         else:
             self.publish_state()
 
-    def finish(self) -> None:
-        wall = time.perf_counter() - self.wall_start
-        self.output_dir.mkdir(parents=True, exist_ok=True)
-        np.savez(self.output_dir / 'sim_trace.npz', position=self.trace_y, true_position=self.trace_true,
-                 iq_ref=self.trace_iq_ref, iq=self.trace_iq)
+    # -- the end ---------------------------------------------------------------------------
+
+    def summary(self, wall: float) -> dict:
         lat = np.array(self.latency_ns, dtype=float) / 1e3
-        summary = {'samples': self.n_samples, 'wall_s': wall, 'mode': self.mode, 'rejected': self.rejected,
-                   'saturated_samples': self.drives.plant.saturated_samples}
+        doc = {'samples': self.n_samples, 'samples_run': int(self.sample), 'wall_s': wall, 'mode': self.mode,
+               'rejected': self.rejected, 'rejected_detail': dict(sorted(self.rejected_detail.items())),
+               'ignored_while_faulted': self.ignored_while_faulted,
+               'saturated_samples': self.drives.plant.saturated_samples,
+               'watchdog_samples': self.watchdog_samples, 'lockstep_timeout_s': self.lockstep_timeout_s,
+               'faults': self.fault_events, 'faulted_at_end': [a for a, f in zip(self.names, self.drives.faulted) if f]}
+        if self.shutdown_stop is not None:
+            doc['stopped_by_signal'] = True
+            doc['shutdown_stop'] = self.shutdown_stop
         if self.mode == 'realtime':
-            summary['realtime'] = {
-                'ticks': self.n_samples, 'deadline_misses': self.deadline_misses,
-                'deadline_miss_ratio': self.deadline_misses / self.n_samples,
-                'max_misses_in_a_row': self.misses_in_a_row_max,
+            ticks = max(int(self.sample), 1)
+            doc['realtime'] = {
+                'ticks': int(self.sample), 'deadline_misses': self.deadline_misses,
+                'deadline_miss_ratio': self.deadline_misses / ticks,
+                'max_misses_in_a_row': self.misses_in_a_row_max, 'late_commands_applied': self.late_applied,
+                'max_command_age_samples': self.max_command_age, 'coasting_ticks': self.coasting_ticks,
                 'latency_us': {'p50': float(np.percentile(lat, 50)) if lat.size else None,
                                'p99': float(np.percentile(lat, 99)) if lat.size else None,
                                'max': float(lat.max()) if lat.size else None}}
-        (self.output_dir / 'sim_summary.json').write_text(json.dumps(summary, indent=2) + '\n')
-        self.get_logger().info(f'run finished: {self.n_samples} samples in {wall:.2f} s wall, rejected {self.rejected}')
-        if self.step_timer is not None:
-            self.step_timer.cancel()
+        return doc
+
+    def write_outputs(self, wall: float) -> None:
+        self.output_dir.mkdir(parents=True, exist_ok=True)
+        np.savez(self.output_dir / 'sim_trace.npz', position=self.trace_y, true_position=self.trace_true,
+                 true_velocity=self.trace_true_v, iq_ref=self.trace_iq_ref, iq=self.trace_iq, drive_fault=self.trace_fault)
+        (self.output_dir / 'sim_summary.json').write_text(json.dumps(self.summary(wall), indent=2) + '\n')
+
+    def finish(self) -> None:
+        wall = time.perf_counter() - self.wall_start
+        self.write_outputs(wall)
+        self.get_logger().info(f'run finished: {self.n_samples} samples in {wall:.2f} s wall, rejected {self.rejected} '
+                               f'{dict(self.rejected_detail)}, drive faults {len(self.fault_events)}')
+        for timer in (self.step_timer, self.free_timer):
+            if timer is not None:
+                timer.cancel()
         self.finished = True
+
+    def on_shutdown(self) -> None:
+        """SIGINT/SIGTERM before the end: bring every axis to rest (quick stop, in simulated
+        time), then write the trace and the summary with the stop's figures."""
+        if self.finished or not self.started:
+            return
+        self.finished = True
+        wall = time.perf_counter() - self.wall_start
+        self.shutdown_stop = self.drives.bring_to_rest()
+        self.write_outputs(wall)
+        text = (f'stopped at sample {self.sample}: every axis brought to rest in {self.shutdown_stop["time_to_rest_s"]:.3f} s '
+                f'(largest stop distance {self.shutdown_stop["max_stop_distance_m"] * 1e3:.1f} mm, |v| '
+                f'{self.shutdown_stop["max_speed_before_mps"]:.3f} -> {self.shutdown_stop["max_speed_after_mps"]:.4f} m/s); '
+                f'rejected {self.rejected} {dict(self.rejected_detail)}')
+        print(f'[sim] {text}', flush=True)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -8,6 +8,8 @@
     pmlsm sweep SCENARIO [--draws N] [--mass 0.3] [--friction 0.5] [--kt 0.1]   robustness to model error
     pmlsm paper [--out DIR]        the paper's experiment: Tables 2 and 3 and Fig. 11
     pmlsm launch SCENARIO [--out DIR] [--mode lockstep|realtime] [--composed] [--record] ...
+                   [--params-file P] [--separate NODE ...]
+    pmlsm faults [--only CASE ...] [--out DIR]   fault scenarios through the graph: a table of figures
     pmlsm topic list|echo|hz|info ...   topic inspection without the ros2 CLI
 """
 from __future__ import annotations
@@ -63,23 +65,59 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 def _cmd_launch(args: argparse.Namespace) -> int:
     from .launch import LaunchError, launch
     out = Path(args.out) if args.out else Path('runs') / f'{args.scenario}-ros'
+    box: list = []
     try:
         result = launch(args.scenario, out, args.mode, args.composed, args.duration, args.axes, args.seed,
-                        args.domain_id, args.record)
+                        args.domain_id, args.record, Path(args.params_file) if args.params_file else None,
+                        args.separate, launcher_box=box, monitors=args.monitors)
     except LaunchError as exc:
         print(f'pmlsm launch: {exc}', file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print('pmlsm launch: stopped by the user; every node was stopped', file=sys.stderr)
-        return 0
+        record = box[0].stop_record if box else {}
+        codes = record.get('exit_codes', {})
+        clean = all(c == 0 for c in codes.values())
+        print(f'pmlsm launch: stopped by the user; every node stopped in {record.get("control_stop_s", 0.0):.2f} s, '
+              f'exit codes {codes}', file=sys.stderr)
+        return 0 if clean else 1
     print(api.metrics_table({result.metrics['engine']: result.metrics}, result.scenario.name))
     rt = result.metrics.get('realtime')
     if rt:
+        p50, p99, peak = (rt['latency_us'][k] for k in ('p50', 'p99', 'max'))
+        fmt = (lambda v: 'n/a' if v is None else f'{v:.0f}')
         print(f"\nrealtime: {rt['ticks']} ticks, {rt['deadline_misses']} deadline misses "
-              f"({100 * rt['deadline_miss_ratio']:.2f} %), latency p50/p99/max "
-              f"{rt['latency_us']['p50']:.0f}/{rt['latency_us']['p99']:.0f}/{rt['latency_us']['max']:.0f} us")
+              f"({100 * rt['deadline_miss_ratio']:.2f} %), latency p50/p99/max {fmt(p50)}/{fmt(p99)}/{fmt(peak)} us")
+    faults = result.metrics.get('faults') or []
+    lost = {a: e for a, e in (result.metrics.get('coordinator_lost') or {}).items() if e}
+    if faults or lost or result.metrics.get('holds') or result.metrics.get('identifier_lost'):
+        print('\nfaults (not safety-rated):')
+        for f in faults:
+            print(f"  {f['source']}: {f['axis']} {f['code']} at sample {f['sample']}")
+        for a, events in lost.items():
+            print(f"  {a}: coordinator lost at sample {events[0]['sample']} (uncoupled)")
+        for h in result.metrics.get('holds') or []:
+            print(f"  coordinator: every axis held from sample {h['sample'] + 1} ({'; '.join(h['because'])})")
+        for e in result.metrics.get('identifier_lost') or []:
+            print(f"  coordinator: identifier lost at sample {e['lost_at_sample']}, last good estimates kept")
+    rejected = {k: v for k, v in (result.metrics.get('rejected') or {}).items() if v}
+    if rejected:
+        print(f'\nrefused messages: {rejected}')
     print(f'\nwrote {out}/metrics.json; real-time factor {result.metrics["realtime_factor"]:.2f}')
     return 0
+
+
+def _cmd_faults(args: argparse.Namespace) -> int:
+    from .faults import CASES, run_cases, table
+    if args.list:
+        for name, case in CASES.items():
+            print(f'{name:24s} {case.description}')
+        return 0
+    rows = run_cases(args.only or list(CASES), Path(args.out), args.domain_id, progress=True)
+    print(table(rows))
+    if args.json:
+        import json
+        Path(args.json).write_text(json.dumps(rows, indent=2) + '\n')
+    return 0 if all(r['passed'] for r in rows) else 1
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
@@ -184,7 +222,22 @@ def build_parser() -> argparse.ArgumentParser:
     lau.add_argument('--axes', type=int)
     lau.add_argument('--seed', type=int)
     lau.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID of the graph (default: from the process id)')
+    lau.add_argument('--params-file', help='ROS parameter file merged over the generated one (node: '
+                     '{ros__parameters: {...}}); a bad field stops the launch with its name')
+    lau.add_argument('--monitors', type=int, default=0, metavar='N',
+                     help='drive-state subscribers outside the graph (monitors) to wait for before motion')
+    lau.add_argument('--separate', nargs='+', metavar='NODE',
+                     help='with --composed: run these nodes as processes of their own (sim, identifier, '
+                          'coordinator or axis names)')
     lau.set_defaults(func=_cmd_launch)
+    flt = sub.add_parser('faults', help='run the fault scenarios through the graph; print a table of the figures')
+    flt.add_argument('--only', nargs='+', metavar='CASE', help='run only these cases (see --list)')
+    flt.add_argument('--list', action='store_true', help='list the cases and exit')
+    flt.add_argument('--out', default='runs/faults', help='run directories go here (default runs/faults)')
+    flt.add_argument('--domain-id', type=int, help='first ROS_DOMAIN_ID (each case takes its own; default: '
+                     'from the process id)')
+    flt.add_argument('--json', help='also write the figures as JSON here')
+    flt.set_defaults(func=_cmd_faults)
     top = sub.add_parser('topic', help='list, echo, hz, info (like ros2 topic)', add_help=False)
     top.add_argument('rest', nargs=argparse.REMAINDER)
     top.set_defaults(func=_cmd_topic)

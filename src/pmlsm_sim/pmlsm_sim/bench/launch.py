@@ -9,8 +9,20 @@ the sim and the coordinator have finished their samples the launcher stops the o
 (SIGINT, then SIGTERM, then SIGKILL, each after a bounded wait), merges the nodes' traces
 and writes the same ``metrics.json`` and plots as ``pmlsm run``, plus each node's log.
 
-A node that dies stops the graph; the launcher then exits with status 1 and names it.
-Ctrl-C stops the whole graph cleanly and exits 0.
+A sim or axis node that dies stops the graph; the launcher then exits with status 1 and
+names it. The coordinator and the identifier may die without stopping it: the axes go on
+uncoupled, the coordinator on the last good estimates; the run is completed, its metrics
+written, and the launcher then exits with status 1 naming the node that died.
+A node that cannot start (a bad parameter file: out-of-range, wrong type or unknown field)
+stops the launch with its error line, which names the field. Ctrl-C (SIGINT) or SIGTERM
+stops the whole graph cleanly: every node gets SIGINT (and SIGCONT, in case it was
+stopped), the sim brings every axis to rest, and the launcher exits 0 if every node exited
+0 (``launch.json`` holds each node's exit status and the stop time).
+
+Faults (not safety-rated) are reported, not fatal: the run goes on with the faulted axes
+stopped and the others held, and ``metrics.json`` lists them (``faults``, ``rejected`` per
+node). If the coordinator cannot finish (stopped or lost samples), the metrics are computed
+from the sim's trace and the scenario's reference (``coordinator_trace: false``).
 """
 from __future__ import annotations
 
@@ -32,6 +44,7 @@ from .engine import RunResult, Trace, axis_configs, metrics_document
 from .scenario import Scenario, load_scenario
 
 MODES = ('lockstep', 'realtime')
+DEGRADABLE = ('coordinator', 'identifier')    # the graph goes on without these (uncoupled, last estimates)
 
 
 class _NoAliasDumper(yaml.SafeDumper):
@@ -75,32 +88,79 @@ def recorded_topics(sc: Scenario) -> list[str]:
             *[topics.current_command_topic(a) for a in sc.axis_names]]
 
 
-def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str, record: bool = False) -> dict:
+def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str, record: bool = False,
+                    monitors: int = 0) -> dict:
     """The ROS parameter file (as a dict) of every node of the graph for scenario ``sc``;
-    with ``record`` the sim also waits for the recorder before moving."""
+    with ``record`` the sim also waits for the recorder before moving, and for ``monitors``
+    more subscribers of the drive state."""
     sim_time = mode == 'lockstep'
     names = sc.axis_names
     n_samples = int(round(sc.duration_s / sc.sample_time_s))
     nominal_mass = [m.mass_kg for m in sc.nominal_motors]
     nominal_friction = [m.viscous_friction_Nspm for m in sc.nominal_motors]
+    sup = sc.supervision
     params = {'sim': {'ros__parameters': {'scenario_file': str(scenario_file), 'mode': mode,
                                           'output_dir': str(out),
-                                          'extra_subscribers': 1 if record else 0}}}
+                                          'extra_subscribers': 1 if record else 0,
+                                          'extra_state_subscribers': int(monitors),
+                                          'watchdog_samples': sup.watchdog_samples,
+                                          'lockstep_timeout_s': float(sup.lockstep_timeout_s),
+                                          'quick_stop': _section(sc.quick_stop)}}}
+    ref = dict(sc.reference)
+    reference = {k: (float(v) if k != 'kind' else v) for k, v in ref.items()}
+    nested = ('smc', 'pid', 'soft_limits', 'following_error', 'quick_stop')
     for name, cfg in zip(names, axis_configs(sc)):
         params[name] = {'ros__parameters': {
             'axis': name, 'mode': mode, 'sample_time_s': sc.sample_time_s, 'use_sim_time': sim_time,
-            **_section(cfg, ('smc', 'pid')), 'smc': _section(cfg.smc), 'pid': _section(cfg.pid)}}
-    ref = dict(sc.reference)
+            'output_dir': str(out), 'coordinator_timeout_samples': sup.coordinator_timeout_samples,
+            'coordinator_timeout_s': float(sup.coordinator_timeout_s), 'reference': reference,
+            **_section(cfg, nested), **{key: _section(getattr(cfg, key)) for key in nested}}}
     params['identifier'] = {'ros__parameters': {
         'axes': names, 'mode': mode, 'use_sim_time': sim_time, 'nominal_mass_kg': nominal_mass,
-        'nominal_friction_Nspm': nominal_friction, 'identification': _section(sc.identification)}}
+        'nominal_friction_Nspm': nominal_friction, 'identification': _section(sc.identification),
+        'output_dir': str(out)}}
     params['coordinator'] = {'ros__parameters': {
         'axes': names, 'mode': mode, 'use_sim_time': sim_time, 'sample_time_s': sc.sample_time_s,
         'strategy': sc.strategy, 'run_samples': n_samples, 'output_dir': str(out),
         'nominal_mass_kg': nominal_mass, 'nominal_friction_Nspm': nominal_friction,
-        'reference': {k: (float(v) if k != 'kind' else v) for k, v in ref.items()},
-        'coupling': _section(sc.coupling), 'fuzzy': _section(sc.fuzzy)}}
+        'reference': reference, 'coupling': _section(sc.coupling), 'fuzzy': _section(sc.fuzzy),
+        'estimate_bounds': _section(sc.estimate_bounds),
+        'estimates_timeout_samples': sup.estimates_timeout_samples,
+        'estimates_timeout_s': float(sup.estimates_timeout_s)}}
     return params
+
+
+def merge_parameters(params: dict, override: object, source: str) -> dict:
+    """``params`` with a user's parameter file merged over it (node by node, key by key).
+
+    The file must map node names of this graph to ``{ros__parameters: {...}}``; anything else
+    raises LaunchError naming the place. The values themselves are checked by the nodes at
+    start-up (range, type, unknown names), which stop with an error naming the field.
+    """
+    if not isinstance(override, dict):
+        raise LaunchError(f'{source}: expected a mapping of node names, got {type(override).__name__}')
+    out = {k: {'ros__parameters': dict(v['ros__parameters'])} for k, v in params.items()}
+
+    def merge(into: dict, extra: dict, path: str) -> None:
+        for key, value in extra.items():
+            if not isinstance(key, str):
+                raise LaunchError(f'{source}: {path}{key!r}: parameter names are strings')
+            if isinstance(value, dict):
+                if not isinstance(into.get(key, {}), dict):
+                    raise LaunchError(f'{source}: {path}{key}: a parameter, not a group')
+                into[key] = dict(into.get(key, {}))
+                merge(into[key], value, f'{path}{key}.')
+            else:
+                into[key] = value
+
+    for node, section in override.items():
+        if node not in out:
+            raise LaunchError(f'{source}: {node!r}: no such node in this graph; nodes: {", ".join(out)}')
+        if not isinstance(section, dict) or set(section) != {'ros__parameters'} or \
+                not isinstance(section['ros__parameters'], dict):
+            raise LaunchError(f'{source}: {node}: expected {{ros__parameters: {{...}}}}')
+        merge(out[node]['ros__parameters'], section['ros__parameters'], f'{node}.')
+    return out
 
 
 def ros_environment(out: Path, domain_id: int) -> dict[str, str]:
@@ -138,44 +198,91 @@ def default_domain_id() -> int:
     return 1 + os.getpid() % 99
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM to the launcher: stop the graph exactly as for Ctrl-C."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise _Terminated()
+
+
 class Launcher:
-    """Starts, supervises and stops the graph of one scenario (see the module docstring)."""
+    """Starts, supervises and stops the graph of one scenario (see the module docstring).
+
+    Args:
+        scenario: what to run.
+        out: run directory.
+        mode: ``lockstep`` or ``realtime``.
+        composed: run the nodes in one process (``separate`` ones excepted).
+        domain_id: ROS_DOMAIN_ID of the graph (default: from the launcher's pid).
+        record: also record every topic.
+        stop_timeout_s: how long each node has to exit after SIGINT, s.
+        params_override: a ROS parameter file merged over the generated one.
+        separate: with ``composed``, nodes (sim, identifier, coordinator or an axis name) that
+            run as processes of their own (so that one of them can be stopped or killed).
+        coordinator_grace_s: once the sim has finished, how long the coordinator may take to
+            finish before it is stopped and the metrics are computed without it, s.
+        monitors: drive-state subscribers outside the graph the sim waits for before motion.
+    """
 
     def __init__(self, scenario: Scenario, out: Path, mode: str = 'lockstep', composed: bool = False,
-                 domain_id: int | None = None, record: bool = False, stop_timeout_s: float = 5.0) -> None:
+                 domain_id: int | None = None, record: bool = False, stop_timeout_s: float = 5.0,
+                 params_override: Path | None = None, separate: list[str] | None = None,
+                 coordinator_grace_s: float = 10.0, monitors: int = 0) -> None:
         if mode not in MODES:
             raise LaunchError(f'mode = {mode!r}; allowed: {", ".join(MODES)}')
         self.scenario, self.out, self.mode, self.composed = scenario, out, mode, composed
         self.domain_id = default_domain_id() if domain_id is None else domain_id
         self.record = record
         self.stop_timeout_s = stop_timeout_s
+        self.params_override = params_override
+        self.separate = list(separate or [])
+        known = ['sim', 'identifier', 'coordinator', *scenario.axis_names]
+        for name in self.separate:
+            if name not in known:
+                raise LaunchError(f'--separate {name}: no such node; nodes: {", ".join(known)}')
+        if self.separate and not composed:
+            raise LaunchError('--separate needs --composed (without it every node is separate already)')
+        self.coordinator_grace_s = coordinator_grace_s
+        self.monitors = monitors
         self.nodes: list[NodeProcess] = []
+        self.stop_record: dict = {}
+        self.died: dict[str, int] = {}          # non-essential nodes that died during the run
 
     def prepare(self) -> Path:
         out = self.out
         (out / 'logs').mkdir(parents=True, exist_ok=True)
-        for stale in ('sim_trace.npz', 'coordinator_trace.npz', 'sim_summary.json'):
-            (out / stale).unlink(missing_ok=True)
+        stale = ['sim_trace.npz', 'coordinator_trace.npz', 'sim_summary.json', 'coordinator_summary.json',
+                 'identifier_summary.json', 'launch.json', *[f'{a}_summary.json' for a in self.scenario.axis_names]]
+        for name in stale:
+            (out / name).unlink(missing_ok=True)
         scenario_file = out / 'scenario.yaml'
         scenario_file.write_text(_dump(self.scenario.source))
+        params = node_parameters(self.scenario, scenario_file, out, self.mode, self.record, self.monitors)
+        if self.params_override is not None:
+            try:
+                extra = yaml.safe_load(Path(self.params_override).read_text())
+            except (OSError, yaml.YAMLError) as exc:
+                raise LaunchError(f'{self.params_override}: cannot read the parameter file: {exc}') from None
+            params = merge_parameters(params, extra, str(self.params_override))
         params_file = out / 'params.yaml'
-        params_file.write_text(_dump(node_parameters(self.scenario, scenario_file, out, self.mode, self.record)))
+        params_file.write_text(_dump(params))
         return params_file
 
     def start(self, params_file: Path) -> None:
         env = ros_environment(self.out, self.domain_id)
+        axes = self.scenario.axis_names
         if self.composed:
             specs = [NodeProcess('composed', 'pmlsm_sim', 'composed')]
+            specs += [self._spec(name) for name in self.separate]
         else:
-            specs = [NodeProcess('sim', 'pmlsm_sim', 'sim_node')]
-            specs += [NodeProcess(a, 'pmlsm_axis', 'axis_node') for a in self.scenario.axis_names]
-            specs += [NodeProcess('identifier', 'pmlsm_identification', 'identifier_node'),
-                      NodeProcess('coordinator', 'pmlsm_coordinator', 'coordinator_node')]
+            specs = [self._spec(name) for name in ('sim', *axes, 'identifier', 'coordinator')]
         if self.record:
             specs.append(NodeProcess('recorder', 'pmlsm_msgs_py', 'recorder'))
         for spec in specs:
             if spec.name == 'composed':
-                extra = ['--axes', *self.scenario.axis_names, '--ros-args', '--params-file', str(params_file)]
+                extra = ['--axes', *axes, *(['--without', *self.separate] if self.separate else []),
+                         '--ros-args', '--params-file', str(params_file)]
             elif spec.name == 'recorder':
                 shutil.rmtree(self.out / 'bag', ignore_errors=True)
                 extra = ['-o', str(self.out / 'bag'), *recorded_topics(self.scenario),
@@ -190,38 +297,96 @@ class Launcher:
             log.close()
             self.nodes.append(spec)
 
-    def _finishers(self) -> list[NodeProcess]:
-        return [n for n in self.nodes if n.name in ('sim', 'coordinator', 'composed')]
+    def _spec(self, name: str) -> NodeProcess:
+        if name == 'sim':
+            return NodeProcess('sim', 'pmlsm_sim', 'sim_node')
+        if name == 'identifier':
+            return NodeProcess('identifier', 'pmlsm_identification', 'identifier_node')
+        if name == 'coordinator':
+            return NodeProcess('coordinator', 'pmlsm_coordinator', 'coordinator_node')
+        return NodeProcess(name, 'pmlsm_axis', 'axis_node')
+
+    def _error_line(self, node: NodeProcess) -> str:
+        """The node's own account of why it stopped (its 'error:' line), if it gave one."""
+        try:
+            lines = node.log_path.read_text(errors='replace').splitlines()
+        except OSError:
+            return ''
+        errors = [ln.strip() for ln in lines if ln.strip().startswith('error:') or 'Error:' in ln]
+        return errors[-1] if errors else ''
+
+    def _finished(self, name: str) -> bool:
+        node = next((n for n in self.nodes if n.name == name), None)
+        return node is not None and node.popen.poll() == 0
 
     def supervise(self, timeout_s: float) -> None:
-        """Wait for the finishing nodes; raise LaunchError if any node dies first."""
+        """Wait for the finishing nodes; raise LaunchError if an essential node (the sim, an
+        axis, the composed process) dies first. The coordinator and the identifier are not
+        essential: the graph is built to go on without them (the axes uncouple, the
+        coordinator keeps the last good estimates), so their death is recorded in ``died``
+        and the run goes on. The coordinator gets ``coordinator_grace_s`` after the sim."""
         deadline = time.monotonic() + timeout_s
+        sim_done_at = None
+        finishers = {'sim', 'coordinator', 'composed'}
         while True:
-            finishers_done = True
+            pending = []
             for node in self.nodes:
+                if node.name in self.died:
+                    continue
                 rc = node.popen.poll()
-                finisher = node in self._finishers()
                 if rc is None:
-                    finishers_done &= not finisher
-                elif rc != 0 or not finisher:
-                    raise LaunchError(f'node {node.name!r} exited with status {rc} (log: {node.log_path})')
-            if finishers_done:
+                    if node.name in finishers:
+                        pending.append(node.name)
+                elif rc == 0 and node.name in finishers:
+                    continue
+                elif node.name in DEGRADABLE:
+                    self.died[node.name] = rc
+                    why = self._error_line(node)
+                    print(f'pmlsm launch: node {node.name!r} exited with status {rc}{": " + why if why else ""}; '
+                          'the graph goes on without it', file=sys.stderr)
+                else:
+                    why = self._error_line(node)
+                    raise LaunchError(f'node {node.name!r} exited with status {rc}'
+                                      f'{": " + why if why else ""} (log: {node.log_path})')
+            if not pending:
                 return
+            if pending == ['coordinator'] and (self._finished('sim') or self._finished('composed')):
+                sim_done_at = sim_done_at or time.monotonic()
+                if time.monotonic() - sim_done_at > self.coordinator_grace_s:
+                    print(f'pmlsm launch: the coordinator did not finish within {self.coordinator_grace_s:.0f} s '
+                          'of the sim; stopping it', file=sys.stderr)
+                    return
             if time.monotonic() > deadline:
                 raise LaunchError(f'the graph did not finish within {timeout_s:.0f} s '
                                   f'(logs in {self.out / "logs"})')
             time.sleep(0.05)
 
     def stop(self) -> dict[str, int | None]:
-        """SIGINT every live node's process group, then SIGTERM, then SIGKILL (bounded waits);
-        the recorder last, after two seconds for the last samples to reach it."""
+        """SIGINT (and SIGCONT) every live node's process group, then SIGTERM, then SIGKILL
+        (bounded waits); the recorder last, after two seconds for the last samples to reach
+        it. Writes ``launch.json`` (exit status of every node, stop time)."""
+        start = time.monotonic()
+        if _main_thread():            # a second Ctrl-C or SIGTERM must not cut the stop short
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
         control = [n for n in self.nodes if n.name != 'recorder']
         recorder = [n for n in self.nodes if n.name == 'recorder']
         self._signal_down(control)
+        control_s = time.monotonic() - start
         if recorder:
             time.sleep(2.0)
             self._signal_down(recorder)
-        return {n.name: n.popen.poll() for n in self.nodes if n.popen}
+        codes = {n.name: n.popen.poll() for n in self.nodes if n.popen}
+        self.stop_record = {'exit_codes': codes, 'stop_s': time.monotonic() - start, 'control_stop_s': control_s,
+                            'domain_id': self.domain_id}
+        try:
+            (self.out / 'launch.json').write_text(json.dumps(self.stop_record, indent=2) + '\n')
+        except OSError:
+            pass
+        if _main_thread():
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        return codes
 
     def _signal_down(self, nodes: list[NodeProcess]) -> None:
         for sig, wait in ((signal.SIGINT, self.stop_timeout_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
@@ -229,31 +394,68 @@ class Launcher:
             if not live:
                 break
             for node in live:
-                try:
-                    os.killpg(node.popen.pid, sig)
-                except ProcessLookupError:
-                    pass
+                for s in (sig, signal.SIGCONT):          # a stopped (SIGSTOP) node must run to exit
+                    try:
+                        os.killpg(node.popen.pid, s)
+                    except ProcessLookupError:
+                        pass
             end = time.monotonic() + wait
             while time.monotonic() < end and any(n.popen.poll() is None for n in live):
                 time.sleep(0.02)
+
+    def _summary(self, name: str) -> dict | None:
+        path = self.out / f'{name}_summary.json'
+        try:
+            return json.loads(path.read_text())
+        except (OSError, ValueError):
+            return None
+
+    def fault_report(self) -> dict:
+        """Faults and refusals of every node, from their summaries."""
+        sim = self._summary('sim') or {}
+        coord = self._summary('coordinator') or {}
+        ident = self._summary('identifier') or {}
+        axes = {a: self._summary(a) for a in self.scenario.axis_names}
+        faults = [dict(e, source='sim') for e in sim.get('faults', [])]
+        for a, doc in axes.items():
+            faults += [dict(e, source=a, axis=a) for e in (doc or {}).get('faults', [])]
+        rejected = {'sim': sum(sim.get('rejected', {}).values()), 'identifier': ident.get('rejected'),
+                    'coordinator': coord.get('rejected'), **{a: (d or {}).get('rejected') for a, d in axes.items()}}
+        detail = {'sim': sim.get('rejected_detail'), 'identifier': ident.get('rejected_detail'),
+                  'coordinator': coord.get('rejected_detail'),
+                  **{a: (d or {}).get('rejected_detail') for a, d in axes.items()}}
+        return {'faults': faults, 'rejected': rejected, 'rejected_detail': detail,
+                'coordinator_lost': {a: (d or {}).get('coordinator_lost', []) for a, d in axes.items()},
+                'holds': coord.get('holds', []), 'identifier_lost': coord.get('identifier_lost', []),
+                'estimates_refused': coord.get('rejected_estimates')}
 
     def collect(self, wall_s: float) -> RunResult:
         """Merge the nodes' traces into a Trace and compute the metrics document."""
         sc = self.scenario
         sim = np.load(self.out / 'sim_trace.npz')
-        coord = np.load(self.out / 'coordinator_trace.npz')
+        coord_path = self.out / 'coordinator_trace.npz'
+        coord = np.load(coord_path) if coord_path.exists() else None
         n_samples, n = sim['position'].shape
         trace = Trace.empty(n_samples, n)
-        trace.t[:], trace.reference[:] = coord['t'], coord['reference']
         trace.position[:], trace.true_position[:] = sim['position'], sim['true_position']
         trace.iq_ref[:], trace.iq[:] = sim['iq_ref'], sim['iq']
         force_constant = np.array([m.force_constant_NpA for m in sc.nominal_motors])
         trace.force_cmd[:] = force_constant * trace.iq_ref
-        trace.compensation[:], trace.gain[:] = coord['compensation'], coord['gain']
-        trace.mass_hat[:], trace.friction_hat[:] = coord['mass_hat'], coord['friction_hat']
-        trace.converged[:] = coord['converged'] > 0.5
-        if not np.array_equal(coord['position'], sim['position']):
-            raise LaunchError('coordinator and sim traces disagree on the positions: samples were lost')
+        report = self.fault_report()
+        if coord is not None:
+            trace.t[:], trace.reference[:] = coord['t'], coord['reference']
+            trace.compensation[:], trace.gain[:] = coord['compensation'], coord['gain']
+            trace.mass_hat[:], trace.friction_hat[:] = coord['mass_hat'], coord['friction_hat']
+            trace.converged[:] = coord['converged'] > 0.5
+            if not np.array_equal(coord['position'], sim['position']):
+                if not (report['faults'] or any(report['coordinator_lost'].values()) or report['identifier_lost']):
+                    raise LaunchError('coordinator and sim traces disagree on the positions: samples were lost')
+        else:                                   # no coordinator trace: the scenario's reference
+            reference = sc.make_reference()
+            trace.t[:] = np.arange(n_samples) * sc.sample_time_s
+            trace.reference[:] = [reference.sample(t)[0] for t in trace.t]
+            trace.gain[:] = np.nan
+            trace.mass_hat[:] = trace.friction_hat[:] = np.nan
         engine = 'ros-composed' if self.composed else 'ros'
         summary = json.loads((self.out / 'sim_summary.json').read_text())
         doc = metrics_document(sc, trace, engine, summary['wall_s'], trace.mass_hat[-1], trace.friction_hat[-1])
@@ -261,32 +463,56 @@ class Launcher:
         if 'realtime' in summary:
             doc['realtime'] = summary['realtime']
         doc['rejected_commands'] = summary['rejected']
-        return RunResult(sc, trace, doc, summary['wall_s'],
-                         {'launcher_wall_s': wall_s, 'stiffness_hat_Npm': coord['stiffness_hat'].tolist()})
+        doc['coordinator_trace'] = coord is not None
+        doc.update(report)
+        extra = {'launcher_wall_s': wall_s,
+                 'stiffness_hat_Npm': coord['stiffness_hat'].tolist() if coord is not None else None}
+        return RunResult(sc, trace, doc, summary['wall_s'], extra)
 
     def run(self) -> RunResult:
         params = self.prepare()
         start = time.monotonic()
-        self.start(params)
+        previous = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
         try:
-            self.supervise(timeout_s=60.0 + 20.0 * self.scenario.duration_s)
+            self.start(params)
+            try:
+                self.supervise(timeout_s=60.0 + 20.0 * self.scenario.duration_s)
+            finally:
+                codes = self.stop()
         finally:
-            codes = self.stop()
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
         bad = {k: v for k, v in codes.items() if v not in (0, None) and k not in ('sim', 'coordinator', 'composed')}
         if bad and any(v is None for v in codes.values()):
             raise LaunchError(f'nodes did not stop: {codes}')
-        return self.collect(time.monotonic() - start)
+        result = self.collect(time.monotonic() - start)
+        result.metrics['died'] = dict(self.died)
+        return result
+
+
+def _main_thread() -> bool:
+    import threading
+    return threading.current_thread() is threading.main_thread()
 
 
 def launch(name: str, out: Path, mode: str = 'lockstep', composed: bool = False, duration_s: float | None = None,
            axes: int | None = None, seed: int | None = None, domain_id: int | None = None,
-           record: bool = False) -> RunResult:
-    """Run scenario ``name`` through the graph; write metrics.json and plots into ``out``."""
+           record: bool = False, params_override: Path | None = None, separate: list[str] | None = None,
+           launcher_box: list | None = None, monitors: int = 0) -> RunResult:
+    """Run scenario ``name`` through the graph; write metrics.json and plots into ``out``.
+    ``launcher_box``, if given, receives the Launcher (to read ``stop_record`` after Ctrl-C)."""
     from .api import write_run
     sc = load_scenario(name, {'duration_s': duration_s, 'axes': axes, 'seed': seed})
-    launcher = Launcher(sc, out, mode, composed, domain_id, record)
+    launcher = Launcher(sc, out, mode, composed, domain_id, record, params_override=params_override,
+                        separate=separate, monitors=monitors)
+    if launcher_box is not None:
+        launcher_box.append(launcher)
     print(f'{sc.name}: graph on ROS_DOMAIN_ID={launcher.domain_id} (localhost only), logs in {out / "logs"}',
           file=sys.stderr)
     result = launcher.run()
     write_run(result, out)
+    if launcher.died:
+        raise LaunchError('the run went on without ' + ', '.join(f'{name!r} (exited with status {rc})'
+                                                                  for name, rc in launcher.died.items())
+                          + f'; metrics in {out / "metrics.json"}')
     return result

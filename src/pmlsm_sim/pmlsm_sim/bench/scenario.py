@@ -25,6 +25,12 @@ Top-level fields (all optional except ``name``), SI units::
     encoder: {resolution_m: 1.0e-6}
     current_loop: {rate_hz: 20000, bandwidth_hz: 1000}
     metrics: {ss_window_s: 1.0, settle_band_m: 2.0e-5}
+    # Fault handling (not safety-rated), every axis alike:
+    soft_limits: {min_m: -0.5, max_m: 0.5, decel_fraction: 0.7}   # pmlsm_axis.limits.SoftLimitConfig
+    following_error: {window_m: 0.005, timeout_s: 0.05}            # pmlsm_axis.monitor.FollowingErrorConfig
+    quick_stop: {decel_mps2: 50.0}                                 # pmlsm_axis.quickstop.QuickStopConfig
+    supervision: {watchdog_samples: 5, lockstep_timeout_s: 4.0}    # pmlsm_msgs_py.supervision.Supervision
+    estimate_bounds: {mass_min_ratio: 0.2}                         # pmlsm_coordinator.coupling.EstimateBounds
 
 The controllers' nominal models are always the bench's catalogue motors; ``motors`` changes
 only the simulated plant, which is how model errors are studied. Every error names the field
@@ -41,13 +47,17 @@ from pathlib import Path
 import yaml
 
 from pmlsm_axis.axis import CONTROLLERS
+from pmlsm_axis.limits import SoftLimitConfig
+from pmlsm_axis.monitor import FollowingErrorConfig
 from pmlsm_axis.pid import PidGains
+from pmlsm_axis.quickstop import QuickStopConfig
 from pmlsm_axis.smc import SmcGains
-from pmlsm_coordinator.coupling import STRATEGIES, CouplingPid
+from pmlsm_coordinator.coupling import STRATEGIES, CouplingPid, EstimateBounds
 from pmlsm_coordinator.fuzzy import FuzzyScheduleConfig
 from pmlsm_coordinator.metrics import MetricsConfig
 from pmlsm_coordinator.reference import REFERENCE_KINDS
 from pmlsm_identification.identifier import IdentifierConfig
+from pmlsm_msgs_py.supervision import Supervision
 
 from ..loads import Load, MassChange, RandomLoad, SpringLoad, StepLoad
 from ..motors import CurrentLoopParams, MotorParams, bench_motors
@@ -92,6 +102,11 @@ class Scenario:
     encoder: Encoder = field(default_factory=Encoder)
     current_loop: CurrentLoopParams = field(default_factory=CurrentLoopParams)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    soft_limits: SoftLimitConfig = field(default_factory=SoftLimitConfig)
+    following_error: FollowingErrorConfig = field(default_factory=FollowingErrorConfig)
+    quick_stop: QuickStopConfig = field(default_factory=QuickStopConfig)
+    supervision: Supervision = field(default_factory=Supervision)
+    estimate_bounds: EstimateBounds = field(default_factory=EstimateBounds)
     source: dict = field(default_factory=dict)
 
     @property
@@ -108,7 +123,8 @@ class Scenario:
 
 _TOP_FIELDS = ('name', 'description', 'duration_s', 'sample_time_s', 'axes', 'seed', 'motors', 'reference',
                'controller', 'smc', 'pid', 'velocity_cutoff_hz', 'strategy', 'coupling', 'fuzzy',
-               'identification', 'loads', 'encoder', 'current_loop', 'metrics')
+               'identification', 'loads', 'encoder', 'current_loop', 'metrics', 'soft_limits', 'following_error',
+               'quick_stop', 'supervision', 'estimate_bounds')
 
 
 def _number(path: str, value: object, kind: type, low: float, high: float) -> float | int:
@@ -145,6 +161,10 @@ def _dataclass_from(path: str, cls: type, data: object, exclude: tuple[str, ...]
         elif hint is str:
             if not isinstance(value, str):
                 raise ScenarioError(f'{path}.{key}: expected a string, got {value!r}')
+            kwargs[key] = value
+        elif hint is bool:
+            if not isinstance(value, bool):
+                raise ScenarioError(f'{path}.{key}: expected true or false, got {value!r}')
             kwargs[key] = value
         else:
             kwargs[key] = value
@@ -245,6 +265,11 @@ def scenario_from_dict(data: object, overrides: dict | None = None) -> Scenario:
         raise ScenarioError(f'encoder.resolution_m = {sc.encoder.resolution_m!r} is outside [1e-10, 0.01]')
     sc.current_loop = _dataclass_from('current_loop', CurrentLoopParams, data.get('current_loop'))
     sc.metrics = _dataclass_from('metrics', MetricsConfig, data.get('metrics'))
+    sc.soft_limits = _dataclass_from('soft_limits', SoftLimitConfig, data.get('soft_limits'))
+    sc.following_error = _dataclass_from('following_error', FollowingErrorConfig, data.get('following_error'))
+    sc.quick_stop = _dataclass_from('quick_stop', QuickStopConfig, data.get('quick_stop'))
+    sc.supervision = _dataclass_from('supervision', Supervision, data.get('supervision'))
+    sc.estimate_bounds = _dataclass_from('estimate_bounds', EstimateBounds, data.get('estimate_bounds'))
     try:
         sc.make_reference()
     except ValueError as exc:

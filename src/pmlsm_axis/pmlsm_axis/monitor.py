@@ -1,0 +1,185 @@
+"""Following-error supervision of N axes (not safety-rated).
+
+Following error e = target - y, with the target the (clamped) setpoint the axis tracks,
+r + c_i. A fault is raised when |e| stays above ``window_m`` for longer than ``timeout_s``.
+
+Steps. The paper's reference is a square wave: r jumps by 60 mm in one sample, and an axis
+at its current limit needs about 50 ms to come within 5 mm of the new target (measured on
+the bench: at most 51 samples for every shipped scenario), so |e| > 5 mm for 50 ms is
+*normal* right after a step. The window is therefore armed only once the axis has settled:
+
+* a step of the plain reference r by more than the window in one sample disarms it;
+* it re-arms once |e| has stayed inside the window for ``settle_s`` (an overshoot that
+  leaves the window again, as the PID baseline's 6.5 mm does, just delays arming);
+* while disarmed, an axis that has not settled ``move_timeout_s`` after the step faults
+  with ``move_timeout`` (so a stalled or blocked axis is caught during moves too).
+
+Why not a "physically followable" shaped reference instead: its acceleration would have to
+be the true one of the mover and of the saturated SMC; the payload scenario changes a mass
+by 35 %, which moves such a reference by more than 5 mm from the real motion and would
+trip the window in a healthy run. Settling needs no model. Smooth references (``p2p``)
+never jump, so their window stays armed throughout the motion.
+
+Faults latch until :meth:`FollowingErrorMonitor.reset`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .errors import AxisConfigError
+
+CODES = ('', 'following_error', 'move_timeout')
+
+
+@dataclass(frozen=True)
+class FollowingErrorConfig:
+    """Following-error window of an axis.
+
+    Attributes:
+        enabled: supervise at all.
+        window_m: largest allowed |e| once settled, m.
+        timeout_s: how long |e| may stay above the window before the fault, s.
+        settle_s: time inside the window after a step before the window arms, s.
+        move_timeout_s: longest time from a reference step to settled, s.
+    """
+
+    enabled: bool = True
+    window_m: float = 5e-3
+    timeout_s: float = 0.05
+    settle_s: float = 0.02
+    move_timeout_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise AxisConfigError(f'following_error.enabled = {self.enabled!r}: expected true or false')
+        for name, low, high in (('window_m', 1e-7, 10.0), ('timeout_s', 0.0, 100.0), ('settle_s', 0.0, 100.0),
+                                ('move_timeout_s', 1e-3, 1e4)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                    math.isfinite(value) and low <= value <= high):
+                raise AxisConfigError(
+                    f'following_error.{name} = {value!r} is outside the allowed range [{low}, {high}]')
+
+
+@numba.njit(cache=True)
+def _monitor_step(dt: float, reference: np.ndarray, target: np.ndarray, position: np.ndarray, window: np.ndarray,
+                  timeout: np.ndarray, settle: np.ndarray, move_timeout: np.ndarray, enabled: np.ndarray,
+                  last_reference: np.ndarray, armed: np.ndarray, inside_for: np.ndarray, outside_for: np.ndarray,
+                  since_step: np.ndarray, fault: np.ndarray, code: np.ndarray, peak: np.ndarray,
+                  new: np.ndarray) -> bool:
+    """One sample of every axis's window (module docstring); durations are counted in
+    samples, a duration D s being ceil(D / dt) samples. Returns True if a fault latched."""
+    any_new = False
+    for i in range(target.shape[0]):
+        r = reference[i] if reference.shape[0] > 1 else reference[0]
+        error = abs(target[i] - position[i])
+        if not abs(r - last_reference[i]) <= window[i]:          # a step (NaN at the start)
+            armed[i] = False
+            since_step[i] = 0
+            inside_for[i] = 0
+        last_reference[i] = r
+        inside = error <= window[i]
+        inside_for[i] = inside_for[i] + 1 if inside else 0
+        outside_for[i] = 0 if (inside or not armed[i]) else outside_for[i] + 1
+        since_step[i] = 0 if armed[i] else since_step[i] + 1
+        if inside_for[i] >= math.ceil(settle[i] / dt - 1e-9):
+            armed[i] = True
+        new[i] = False
+        if enabled[i] and not fault[i]:
+            if armed[i]:
+                peak[i] = max(peak[i], error)
+                if outside_for[i] > math.ceil(timeout[i] / dt - 1e-9):
+                    new[i] = True
+                    code[i] = 1
+            elif since_step[i] > math.ceil(move_timeout[i] / dt - 1e-9):
+                new[i] = True
+                code[i] = 2
+            if new[i]:
+                fault[i] = True
+                any_new = True
+    return any_new
+
+
+class FollowingErrorMonitor:
+    """Following-error windows of N axes (see the module docstring).
+
+    Args:
+        configs: one :class:`FollowingErrorConfig` per axis.
+    """
+
+    def __init__(self, configs: list[FollowingErrorConfig]) -> None:
+        n = len(configs)
+        self.n_axes = n
+        self.enabled = np.array([c.enabled for c in configs], dtype=bool)
+        self.window = np.array([c.window_m for c in configs], dtype=float)
+        self.timeout = np.array([c.timeout_s for c in configs], dtype=float)
+        self.settle = np.array([c.settle_s for c in configs], dtype=float)
+        self.move_timeout = np.array([c.move_timeout_s for c in configs], dtype=float)
+        self.fault = np.zeros(n, dtype=bool)
+        self._code = np.zeros(n, dtype=np.int64)
+        self.fault_sample = np.full(n, -1, dtype=np.int64)   # sample at which each fault latched
+        self.peak_error_m = np.zeros(n)                       # largest |e| while armed (to a fault), m
+        self.armed = np.zeros(n, dtype=bool)
+        self.since_step = np.zeros(n, dtype=np.int64)         # samples since the last step, while disarmed
+        self.inside_for = np.zeros(n, dtype=np.int64)         # consecutive samples inside the window
+        self.outside_for = np.zeros(n, dtype=np.int64)        # consecutive samples outside, while armed
+        self.last_reference = np.full(n, math.nan)
+        self.samples = 0
+        self._ref = np.zeros(1)
+        self._new = np.zeros(n, dtype=bool)
+        self.no_faults = np.zeros(n, dtype=bool)        # what update returns when nothing latched (shared)
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Clear faults on ``mask`` (all axes by default); the window re-arms after settling."""
+        m = np.ones(self.n_axes, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        self.fault[m] = False
+        self.armed[m] = False
+        self.since_step[m] = 0
+        self.inside_for[m] = 0
+        self.outside_for[m] = 0
+        self.fault_sample[m] = -1
+        self._code[m] = 0
+
+    def disarm(self, mask: np.ndarray | None = None) -> None:
+        """Disarm the window of ``mask`` (all axes by default) as a reference step would (the
+        axis must settle again before it re-arms): for when the drive has taken the axis
+        away from its target (a drive fault's quick stop)."""
+        m = np.ones(self.n_axes, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        self.armed[m] = False
+        self.since_step[m] = 0
+        self.inside_for[m] = 0
+        self.outside_for[m] = 0
+
+    @property
+    def code(self) -> list[str]:
+        """Per axis: '' (no fault), 'following_error' or 'move_timeout'."""
+        return [CODES[c] for c in self._code]
+
+    def update(self, dt: float, reference_m: float | np.ndarray, target_m: np.ndarray,
+               position_m: np.ndarray) -> np.ndarray:
+        """Supervise one sample; return the axes whose fault latched at this sample.
+
+        Args:
+            dt: sample time, s.
+            reference_m: plain reference r (steps are detected on it), m (scalar or per axis).
+            target_m: the target the axis tracks (r + c_i, clamped), m.
+            position_m: encoder position, m.
+        """
+        k = self.samples
+        self.samples += 1
+        ref = self._ref
+        if isinstance(reference_m, float):
+            ref[0] = reference_m
+        else:
+            ref = np.asarray(reference_m, dtype=np.float64).reshape(-1)
+        if _monitor_step(dt, ref, np.asarray(target_m, dtype=np.float64), np.asarray(position_m, dtype=np.float64),
+                         self.window, self.timeout, self.settle, self.move_timeout, self.enabled,
+                         self.last_reference, self.armed, self.inside_for, self.outside_for, self.since_step,
+                         self.fault, self._code, self.peak_error_m, self._new):
+            self.fault_sample[self._new] = k
+            return self._new.copy()
+        return self.no_faults

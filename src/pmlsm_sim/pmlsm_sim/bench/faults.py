@@ -1,0 +1,945 @@
+"""``pmlsm faults``: the fault scenarios of the bench, each through the real ROS 2 graph.
+
+NOT SAFETY-RATED. These are the bench's software reactions to faults, for a simulator;
+a real machine needs certified safety functions (STO, safe limits, brakes) in hardware.
+
+Every case starts ``pmlsm launch`` as a subprocess (its own ROS_DOMAIN_ID, localhost-only
+discovery, logs in its run directory), injects the fault with signals (SIGSTOP, SIGKILL,
+SIGINT, SIGTERM), loads or messages, watches the graph through a small probe node of its
+own (drive state, /pmlsm/faults, the Trigger services) and reads the figures from the run
+directory (``sim_summary.json``, ``<node>_summary.json``, ``sim_trace.npz``,
+``launch.json``, ``metrics.json``). Each case returns its figures and the checks they
+pass; :func:`table` prints them. tests/integration/test_faults.py runs the same cases.
+
+All waits are bounded, and every process a case starts is killed when it ends (by its run
+directory), whatever happens.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .engine import Engine
+from .scenario import load_scenario, scenario_from_dict
+
+PMLSM = str(Path(sys.executable).with_name('pmlsm'))
+AXES = ('axis1', 'axis2', 'axis3')
+FAST_SQUARE = {'kind': 'square', 'amplitude_m': 0.03, 'frequency_hz': 1.0}   # a 60 mm step every 0.5 s
+SHORT_SS = {'ss_window_s': 0.2}
+
+
+# -- plumbing -----------------------------------------------------------------------------
+
+def derive(base: str, **changes: object) -> dict:
+    """A scenario mapping: the shipped ``base`` with top-level ``changes``."""
+    data = dict(load_scenario(base).source)
+    data.update(changes)
+    data['name'] = str(changes.get('name', f'{base}-fault'))
+    return data
+
+
+def write_scenario(out: Path, data: dict) -> Path:
+    scenario_from_dict(data)                        # refuse a broken case here, not in the graph
+    path = out / 'case-scenario.yaml'
+    out.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def leftovers(out: Path) -> list[int]:
+    """PIDs of processes whose command line mentions the run directory."""
+    pids = []
+    for entry in Path('/proc').iterdir():
+        if entry.name.isdigit() and int(entry.name) != os.getpid():
+            try:
+                cmd = (entry / 'cmdline').read_bytes().decode(errors='replace')
+            except OSError:
+                continue
+            if str(out) in cmd:
+                pids.append(int(entry.name))
+    return pids
+
+
+def reap(out: Path) -> None:
+    for pid in leftovers(out):
+        for sig in (signal.SIGCONT, signal.SIGKILL):
+            try:
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                pass
+
+
+class Graph:
+    """``pmlsm launch`` as a subprocess in its own session, with bounded waits."""
+
+    def __init__(self, out: Path, domain_id: int, scenario: str | Path, mode: str = 'lockstep', composed: bool = True,
+                 separate: tuple[str, ...] = (), extra: tuple[str, ...] = (), monitors: int = 0) -> None:
+        self.out = out
+        out.mkdir(parents=True, exist_ok=True)
+        cmd = [PMLSM, 'launch', str(scenario), '--out', str(out), '--domain-id', str(domain_id), '--mode', mode]
+        if monitors:
+            cmd += ['--monitors', str(monitors)]
+        if composed:
+            cmd.append('--composed')
+        if separate:
+            cmd += ['--separate', *separate]
+        cmd += list(extra)
+        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_LOG_DIR=str(out / 'ros_log'),
+                   ROS_HOME=str(out / 'ros_home'))
+        self._stdout = open(out / 'launcher.out', 'wb')
+        self._stderr = open(out / 'launcher.err', 'wb')
+        self.popen = subprocess.Popen(cmd, stdout=self._stdout, stderr=self._stderr, stdin=subprocess.DEVNULL,
+                                      env=env, start_new_session=True)
+        self.started = time.monotonic()
+
+    def wait_for_motion(self, timeout: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout
+        logs = [self.out / 'logs' / 'sim.log', self.out / 'logs' / 'composed.log']
+        while time.monotonic() < deadline:
+            for log in logs:
+                if log.exists() and 'starting motion' in log.read_text(errors='replace'):
+                    return
+            if self.popen.poll() is not None:
+                raise RuntimeError(f'the launcher exited with {self.popen.returncode}: {self.stderr()}')
+            time.sleep(0.05)
+        raise RuntimeError('the graph never started moving')
+
+    def pid(self, node: str, timeout: float = 10.0) -> int:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for pid in leftovers(self.out):
+                try:
+                    cmd = Path(f'/proc/{pid}/cmdline').read_bytes().decode(errors='replace')
+                except OSError:
+                    continue
+                if f'__node:={node}' in cmd.split('\0'):
+                    return pid
+            time.sleep(0.05)
+        raise RuntimeError(f'no process for node {node}')
+
+    def kill(self, node: str, sig: int) -> None:
+        os.kill(self.pid(node), sig)
+
+    def signal_launcher(self, sig: int) -> None:
+        os.killpg(self.popen.pid, sig)
+
+    def wait(self, timeout: float) -> int:
+        try:
+            return self.popen.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise RuntimeError(f'the launcher did not exit within {timeout:.0f} s') from None
+
+    def stderr(self) -> str:
+        self._stderr.flush()
+        return (self.out / 'launcher.err').read_text(errors='replace')
+
+    def close(self) -> None:
+        if self.popen.poll() is None:
+            try:
+                os.killpg(self.popen.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            self.popen.wait(timeout=10)
+        reap(self.out)
+        self._stdout.close()
+        self._stderr.close()
+
+
+class Probe:
+    """A small node in its own rclpy Context on the graph's domain, spun in a thread: the
+    newest drive state, every fault report, one-shot triggers on the drive state, message
+    injection and Trigger service calls."""
+
+    def __init__(self, domain_id: int, name: str = 'fault_probe', watch: bool = True) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState
+
+        from pmlsm_msgs_py import topics
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id, args=['--ros-args', '--disable-rosout-logs'])
+        self.node = rclpy.create_node(name, context=self.context)
+        self.sample = -1
+        self.position = np.zeros(len(AXES))
+        self.velocity = np.zeros(len(AXES))
+        self.reports: list[tuple[float, object]] = []
+        self._triggers: list[list] = []
+        self._lock = threading.Lock()
+        if watch:     # every state (reliable): a trigger must not miss the 40 ms of a move
+            self.node.create_subscription(JointState, topics.DRIVE_STATE, self._on_state, topics.CONTROL_QOS)
+            self.node.create_subscription(DiagnosticArray, topics.FAULTS, self._on_faults, topics.FAULTS_QOS)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._running = True
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while self._running:
+            try:
+                self.executor.spin_once(timeout_sec=0.02)
+            except Exception:        # the context went down under us at close
+                if self._running:
+                    raise
+                return
+
+    def _on_state(self, msg) -> None:
+        from pmlsm_msgs_py.views import ContractError, DriveState
+        try:                                   # our own injected garbage comes back to us too
+            state = DriveState.from_msg(msg)
+        except ContractError:
+            return
+        if list(state.names) != list(AXES) or state.stamp_ns // 1_000_000 <= self.sample:
+            return
+        self.sample = state.stamp_ns // 1_000_000
+        self.position = state.position_m
+        self.velocity = state.velocity_mps
+        with self._lock:
+            fire = [t for t in self._triggers if not t[2] and t[0](self)]
+            for t in fire:
+                t[2] = True
+        for predicate, action, _, box in fire:
+            box.append((time.monotonic(), self.sample, self.velocity.copy()))
+            action()
+
+    def _on_faults(self, msg) -> None:
+        from pmlsm_msgs_py.views import ContractError, FaultReport
+        try:
+            report = FaultReport.from_msg(msg)
+        except ContractError:
+            return
+        with self._lock:
+            self.reports.append((time.monotonic(), report))
+
+    def when(self, predicate: Callable[['Probe'], bool], action: Callable[[], None]) -> list:
+        """Run ``action`` once, on the first drive state for which ``predicate(probe)`` holds;
+        the returned list receives (wall time, sample, velocities) when it fires."""
+        box: list = []
+        with self._lock:
+            self._triggers.append([predicate, action, False, box])
+        return box
+
+    def fault(self, source: str, axis: str, level: int | None = None, code: str | None = None) -> object | None:
+        """The first report of ``source`` about ``axis`` with that level and code, if any."""
+        with self._lock:
+            for _, report in self.reports:
+                if report.source != source:
+                    continue
+                for a in report.axes:
+                    if a.axis == axis and (level is None or a.level == level) and (code is None or a.code == code):
+                        return a
+        return None
+
+    def wait_until(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if condition():
+                return
+            time.sleep(0.02)
+        raise RuntimeError(f'timed out after {timeout:.0f} s waiting for {what}')
+
+    def call(self, service: str, timeout: float = 5.0) -> tuple[bool, str]:
+        """Call a std_srvs/Trigger service; (success, message)."""
+        from std_srvs.srv import Trigger
+        client = self.node.create_client(Trigger, service)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                return False, f'{service}: no such service within {timeout} s'
+            done = threading.Event()
+            future = client.call_async(Trigger.Request())
+            future.add_done_callback(lambda _: done.set())
+            if not done.wait(timeout):
+                return False, f'{service}: no answer within {timeout} s'
+            result = future.result()
+            return bool(result.success), str(result.message)
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self) -> None:
+        import rclpy
+        self._running = False
+        self.thread.join(timeout=5)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def load_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def time_to_rest(trace: dict, axis: int, start: int, rest_mps: float = 2e-3, hold: int = 20) -> tuple[int | None, float]:
+    """Samples from ``start`` until the true velocity has stayed below ``rest_mps`` for
+    ``hold`` samples (the first such moment), and the distance travelled meanwhile (m)."""
+    v = np.abs(trace['true_velocity'][:, axis])
+    x = trace['true_position'][:, axis]
+    end = int(trace['samples_run'])
+    still = 0
+    for k in range(start, end):
+        still = still + 1 if v[k] <= rest_mps else 0
+        if still >= hold:
+            rest = k - hold + 1
+            return rest - start, float(abs(x[rest] - x[start]))
+    return None, float(abs(x[end - 1] - x[start]))
+
+
+def sim_trace(out: Path) -> dict:
+    data = dict(np.load(out / 'sim_trace.npz'))
+    data['samples_run'] = load_json(out / 'sim_summary.json').get('samples_run', data['position'].shape[0])
+    return data
+
+
+def all_zero(codes: dict) -> bool:
+    return bool(codes) and all(c == 0 for c in codes.values())
+
+
+@dataclass
+class Case:
+    name: str
+    mode: str
+    description: str
+    run: Callable[[Path, int, int], dict]     # (run directory, domain, second domain) -> row
+
+
+def _row(name: str, mode: str, figures: dict, checks: dict, summary: str) -> dict:
+    return {'case': name, 'mode': mode, 'figures': figures, 'checks': checks, 'passed': all(checks.values()),
+            'summary': summary}
+
+
+# -- the cases ----------------------------------------------------------------------------
+
+def case_watchdog(out: Path, domain: int, other: int) -> dict:
+    """Real time: SIGSTOP axis2 (standing after a step); its drive's watchdog latches and
+    quick-stops it, the coordinator holds the others; SIGCONT, reset the drive and the hold.
+
+    The watchdog is 200 samples here, not the default 5: on this 2-core machine a healthy
+    real-time graph with an axis in its own process holds commands up to 53 samples old
+    (measured), so 5 trips in every run. A drive applies a stale command for hold_samples (5)
+    samples and then coasts at zero current until the watchdog fires; coasting for 195 ms at
+    2 m/s would be 390 mm, so the axis is stopped while it stands. The default (5) at speed is
+    tested in-process (tests/integration/test_faults.py).
+    """
+    from pmlsm_msgs_py import topics
+    from pmlsm_msgs_py.views import ERROR
+    watchdog = 200
+    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=1.8, reference=FAST_SQUARE, metrics=SHORT_SS,
+                                    supervision={'watchdog_samples': watchdog}))
+    probe = Probe(domain)
+    graph = Graph(out, domain, sc, mode='realtime', separate=('axis2',), monitors=1)
+    try:
+        fired = probe.when(lambda p: p.sample > 650 and abs(p.velocity[1]) < 0.01,
+                           lambda: graph.kill('axis2', signal.SIGSTOP))
+        graph.wait_for_motion()
+        probe.wait_until(lambda: fired, 30, 'axis2 standing after the step')
+        probe.wait_until(lambda: probe.fault('sim', 'axis2', ERROR, 'watchdog'), 10, 'the watchdog fault')
+        time.sleep(0.2)
+        graph.kill('axis2', signal.SIGCONT)
+        reset = probe.call(topics.SIM_RESET_FAULTS)
+        probe.wait_until(lambda: probe.fault('sim', 'axis2', 0), 5, 'the drive fault cleared')
+        time.sleep(0.2)
+        release = probe.call(topics.COORDINATOR_RESET_FAULTS)
+        rc = graph.wait(90)
+    finally:
+        probe.close()
+        graph.close()
+    sim = load_json(out / 'sim_summary.json')
+    event = next(e for e in sim['faults'] if e['axis'] == 'axis2')
+    trace = sim_trace(out)
+    rest, distance = time_to_rest(trace, 1, event['sample'])
+    holds = load_json(out / 'coordinator_summary.json').get('holds', [])
+    launch = load_json(out / 'launch.json')
+    axis2 = load_json(out / 'axis2_summary.json')
+    after = [e for e in sim['faults'] if e['axis'] == 'axis2' and e['sample'] > event['sample']]
+    figures = {'sigstop_at_sample': fired[0][1], 'speed_at_sigstop_mps': float(abs(fired[0][2][1])),
+               'watchdog_samples': watchdog, 'detection_samples': event['detection_samples'],
+               'speed_at_fault_mps': abs(event['velocity_mps']), 'time_to_rest_ms': rest,
+               'stop_distance_mm': distance * 1e3,
+               'ramp_distance_mm': event['velocity_mps'] ** 2 / (2 * 50.0) * 1e3,
+               'hold_after_samples': holds[0]['sample'] - event['sample'] if holds else None,
+               'reset': reset, 'hold_released': release, 'exit_codes': launch.get('exit_codes'),
+               'axis2_answered': axis2.get('answered'), 'axis2_rejected': axis2.get('rejected_detail'),
+               'watchdog_again_after_reset': len(after)}
+    checks = {'detected after watchdog + 1 samples': event['detection_samples'] == watchdog + 1,
+              'no fault before the SIGSTOP': event['last_valid_sample'] >= fired[0][1] - 5,
+              'axis2 back under control after the reset': not after,
+              'axis2 at rest within 200 ms': rest is not None and rest <= 200,
+              'others held': bool(holds), 'reset accepted': reset[0], 'hold released': release[0],
+              'launcher exit 0': rc == 0, 'every node exit 0': all_zero(launch.get('exit_codes', {}))}
+    summary = (f"SIGSTOP axis2 (standing) at sample {fired[0][1]}; watchdog ({watchdog}) fired after "
+               f"{event['detection_samples']} samples; quick stop from {figures['speed_at_fault_mps']:.2f} m/s to rest "
+               f"in {rest} ms over {distance * 1e3:.1f} mm; others held {figures['hold_after_samples']} samples "
+               f"later; reset + release ok: {reset[0] and release[0]}")
+    return _row('watchdog', 'realtime', figures, checks, summary)
+
+
+def case_lockstep_timeout(out: Path, domain: int, other: int) -> dict:
+    """Lockstep: SIGSTOP axis2 while it moves; after lockstep_timeout_s the sim quick-stops
+    it and goes on with the other axes (held by the coordinator) to the end of the run."""
+    from pmlsm_msgs_py.views import ERROR
+    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=1.5, reference=FAST_SQUARE, metrics=SHORT_SS))
+    probe = Probe(domain)
+    graph = Graph(out, domain, sc, mode='lockstep', separate=('axis2',), monitors=1)
+    try:
+        fired = probe.when(lambda p: p.sample > 400 and abs(p.velocity[1]) > 0.5,
+                           lambda: graph.kill('axis2', signal.SIGSTOP))
+        graph.wait_for_motion()
+        probe.wait_until(lambda: fired, 60, 'axis2 moving')
+        probe.wait_until(lambda: probe.fault('sim', 'axis2', ERROR, 'lockstep_timeout'), 15, 'the time-out')
+        rc = graph.wait(120)
+    finally:
+        probe.close()
+        graph.close()
+    sim = load_json(out / 'sim_summary.json')
+    event = next(e for e in sim['faults'] if e['axis'] == 'axis2')
+    trace = sim_trace(out)
+    rest, distance = time_to_rest(trace, 1, event['sample'])
+    holds = load_json(out / 'coordinator_summary.json').get('holds', [])
+    others = trace['true_position'][:, [0, 2]]
+    drift = float(np.abs(others[-1] - others[min(event['sample'] + 200, len(others) - 1)]).max()) if holds else None
+    figures = {'timeout_s': sim['lockstep_timeout_s'], 'waited_s': event.get('waited_s'),
+               'fault_sample': event['sample'], 'speed_at_fault_mps': abs(event['velocity_mps']),
+               'time_to_rest_ms': rest, 'stop_distance_mm': distance * 1e3,
+               'samples_run': sim['samples_run'], 'samples': sim['samples'],
+               'hold_after_samples': holds[0]['sample'] - event['sample'] if holds else None,
+               'others_drift_after_hold_um': drift * 1e6 if drift is not None else None}
+    checks = {'time-out after lockstep_timeout_s': event.get('waited_s') is not None
+              and sim['lockstep_timeout_s'] <= event['waited_s'] <= sim['lockstep_timeout_s'] + 2.0,
+              'axis2 at rest within 200 ms': rest is not None and rest <= 200,
+              'run completed without axis2': sim['samples_run'] == sim['samples'], 'others held': bool(holds),
+              'launcher exit 0': rc == 0}
+    summary = (f"SIGSTOP axis2 at sample {event['sample']}; sim waited {event.get('waited_s', float('nan')):.2f} s "
+               f"(time-out {sim['lockstep_timeout_s']} s), quick stop from {figures['speed_at_fault_mps']:.2f} m/s "
+               f"to rest in {rest} ms; run went on to sample {sim['samples_run']} with axis1/3 held")
+    return _row('lockstep_timeout', 'lockstep', figures, checks, summary)
+
+
+def collision_scenario() -> dict:
+    return derive('paper-noload-vgacc', duration_s=1.0,
+                  loads={'axis2': [{'kind': 'step', 'time_s': 0.4, 'force_N': 650.0, 'duration_s': 0.1}]})
+
+
+def case_following_error(out: Path, domain: int, other: int) -> dict:
+    """Lockstep: a 650 N, 0.1 s collision on axis2 (its peak thrust is 600 N) while it stands;
+    the following-error window trips, axis2 quick-stops, the coordinator holds the others."""
+    data = collision_scenario()
+    sc = write_scenario(out, data)
+    graph = Graph(out, domain, sc, mode='lockstep')
+    try:
+        rc = graph.wait(120)
+    finally:
+        graph.close()
+    ax = load_json(out / 'axis2_summary.json')
+    event = ax['faults'][0] if ax.get('faults') else {}
+    engine = Engine(scenario_from_dict(data)).run()
+    engine_fault = next((f for f in engine.extra['faults'] if f['axis'] == 'axis2'), {})
+    holds = load_json(out / 'coordinator_summary.json').get('holds', [])
+    trace = sim_trace(out)
+    rest, _ = time_to_rest(trace, 1, event.get('sample', 0))
+    figures = {'window_mm': 5.0, 'timeout_ms': 50, 'fault_sample': event.get('sample'),
+               'engine_fault_sample': engine_fault.get('sample'),
+               'outside_window_samples': event.get('outside_window_samples'),
+               'peak_error_mm': event.get('peak_error_m', math.nan) * 1e3,
+               'hold_after_samples': holds[0]['sample'] - event['sample'] if holds and event else None,
+               'axis2_time_to_rest_ms': rest}
+    checks = {'following_error on axis2': event.get('code') == 'following_error',
+              'tripped after the 50 ms time-out': event.get('outside_window_samples') == 51,
+              'same sample as the engine': event.get('sample') == engine_fault.get('sample'),
+              'others held within 20 samples': bool(holds) and figures['hold_after_samples'] <= 20,
+              'axis2 at rest': rest is not None, 'launcher exit 0': rc == 0}
+    summary = (f"|e| > 5 mm for {event.get('outside_window_samples')} samples -> following_error at sample "
+               f"{event.get('sample')} (engine: {engine_fault.get('sample')}), peak |e| {figures['peak_error_mm']:.1f} mm; "
+               f"others held {figures['hold_after_samples']} samples later; axis2 at rest {rest} ms after")
+    return _row('following_error', 'lockstep', figures, checks, summary)
+
+
+def case_coordinator_stalled(out: Path, domain: int, other: int) -> dict:
+    """Real time: SIGSTOP the coordinator; every axis detects it and goes on uncoupled on its
+    own reference (a 60 mm step happens meanwhile); SIGCONT; re-arm every axis.
+
+    The time-out is 100 samples here, not the default 3 (tested in-process): across processes
+    on this loaded 2-core machine setpoints are late by more than 3 samples in every healthy
+    run. After SIGCONT the coordinator works off its backlog of states; if it falls behind by
+    more than the time-out again, the axes uncouple again (reported, not a failure).
+    """
+    from pmlsm_msgs_py import topics
+    from pmlsm_msgs_py.views import WARN
+    timeout = 100
+    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=2.0, reference=FAST_SQUARE, metrics=SHORT_SS,
+                                    supervision={'coordinator_timeout_samples': timeout}))
+    probe = Probe(domain)
+    graph = Graph(out, domain, sc, mode='realtime', separate=('coordinator',), monitors=1)
+    try:
+        fired = probe.when(lambda p: p.sample > 300, lambda: graph.kill('coordinator', signal.SIGSTOP))
+        graph.wait_for_motion()
+        probe.wait_until(lambda: fired, 30, 'sample 300')
+        probe.wait_until(lambda: all(probe.fault(a, a, WARN, 'coordinator_lost') for a in AXES), 10,
+                         'every axis uncoupled')
+        probe.wait_until(lambda: probe.sample > 850, 30, 'sample 850 (a step done uncoupled)')
+        resumed_at = probe.sample
+        graph.kill('coordinator', signal.SIGCONT)
+        rearms = {}
+        for a in AXES:
+            deadline = time.monotonic() + 10
+            while True:
+                rearms[a] = probe.call(topics.axis_rearm_coupling_service(a))
+                if rearms[a][0] or time.monotonic() > deadline:
+                    break
+                time.sleep(0.1)
+        rc = graph.wait(90)
+    finally:
+        probe.close()
+        graph.close()
+    summaries = {a: load_json(out / f'{a}_summary.json') for a in AXES}
+    lost = {a: (s.get('coordinator_lost') or [{}])[0] for a, s in summaries.items()}
+    stop_sample = fired[0][1]
+    trace = sim_trace(out)
+    err_um = float(np.abs(trace['position'][resumed_at - 10] - (-0.03)).max() * 1e6)
+    figures = {'sigstop_at_sample': stop_sample, 'timeout_samples': timeout,
+               'detection_samples': {a: e.get('detection_samples') for a, e in lost.items()},
+               'detected_at_sample': {a: e.get('sample') for a, e in lost.items()},
+               'answered_uncoupled': {a: s.get('answered_uncoupled') for a, s in summaries.items()},
+               'max_abs_e_uncoupled_um': err_um, 'rearm': rearms,
+               'coupled_at_end': {a: s.get('coupled_at_end') for a, s in summaries.items()},
+               'lost_again_after_rearm': {a: len(s.get('coordinator_lost', [])) - 1 for a, s in summaries.items()}}
+    checks = {'every axis detected the stall': all(e.get('sample', -1) >= stop_sample for e in lost.values()),
+              'detection = time-out': all(e.get('detection_samples') == timeout for e in lost.values()),
+              'tracked the step uncoupled (|e| < 20 um)': err_um < 20,
+              're-armed': all(r[0] for r in rearms.values()),
+              'launcher exit 0': rc == 0}
+    summary = (f"SIGSTOP coordinator at sample {stop_sample}; axes detected after "
+               f"{sorted(set(figures['detection_samples'].values()))} samples (time-out {timeout}), answered "
+               f"{min(figures['answered_uncoupled'].values())}+ samples uncoupled, |e| {err_um:.0f} um after the "
+               f"uncoupled step; re-armed: {all(r[0] for r in rearms.values())} (uncoupled again later: "
+               f"{sum(v > 0 for v in figures['lost_again_after_rearm'].values())} of 3)")
+    return _row('coordinator_stalled', 'realtime', figures, checks, summary)
+
+
+def case_coordinator_killed(out: Path, domain: int, other: int) -> dict:
+    """Lockstep: SIGKILL the coordinator; after coordinator_timeout_s every axis goes on
+    uncoupled, the run completes, the launcher names the dead node (status 1)."""
+    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=1.5, reference=FAST_SQUARE, metrics=SHORT_SS))
+    probe = Probe(domain)
+    graph = Graph(out, domain, sc, mode='lockstep', separate=('coordinator',), monitors=1)
+    try:
+        fired = probe.when(lambda p: p.sample > 300, lambda: graph.kill('coordinator', signal.SIGKILL))
+        graph.wait_for_motion()
+        probe.wait_until(lambda: fired, 60, 'sample 300')
+        rc = graph.wait(120)
+        err = graph.stderr()
+    finally:
+        probe.close()
+        graph.close()
+    summaries = {a: load_json(out / f'{a}_summary.json') for a in AXES}
+    lost = {a: (s.get('coordinator_lost') or [{}])[0] for a, s in summaries.items()}
+    sim = load_json(out / 'sim_summary.json')
+    metrics = load_json(out / 'metrics.json')
+    trace = sim_trace(out)
+    final_um = float(np.abs(trace['position'][-1] - 0.03).max() * 1e6)   # the last segment heads for +30 mm
+    figures = {'sigkill_at_sample': fired[0][1],
+               'waited_s': {a: round(e.get('waited_s', math.nan), 3) for a, e in lost.items()},
+               'detected_at_sample': {a: e.get('sample') for a, e in lost.items()},
+               'samples_run': sim.get('samples_run'), 'final_abs_e_um': final_um,
+               'coordinator_trace': metrics.get('coordinator_trace')}
+    checks = {'every axis detected it': all('waited_s' in e for e in lost.values()),
+              'after coordinator_timeout_s': all(2.0 <= e.get('waited_s', 0) <= 4.0 for e in lost.values()),
+              'run completed uncoupled': sim.get('samples_run') == sim.get('samples'),
+              'axes reached the reference': final_um < 20,
+              'launcher names it, status 1': rc == 1 and "'coordinator'" in err}
+    summary = (f"SIGKILL coordinator at sample {figures['sigkill_at_sample']}; axes waited "
+               f"{sorted(set(figures['waited_s'].values()))} s, then finished the run uncoupled (final |e| "
+               f"{final_um:.0f} um); launcher exit {rc} naming the coordinator")
+    return _row('coordinator_killed', 'lockstep', figures, checks, summary)
+
+
+def case_identifier_lost(out: Path, domain: int, other: int) -> dict:
+    """Lockstep: SIGSTOP the identifier once every axis has converged; the coordinator waits
+    estimates_timeout_s, then goes on with the last good estimates: the run is bit for bit
+    the engine's (the frozen estimates do not change)."""
+    data = derive('paper-noload-vgacc', duration_s=2.5, reference=FAST_SQUARE, metrics=SHORT_SS)
+    sc = write_scenario(out, data)
+    probe = Probe(domain)
+    graph = Graph(out, domain, sc, mode='lockstep', separate=('identifier',), monitors=1)
+    try:
+        fired = probe.when(lambda p: p.sample > 1600, lambda: graph.kill('identifier', signal.SIGSTOP))
+        graph.wait_for_motion()
+        probe.wait_until(lambda: fired, 60, 'sample 1600')
+        rc = graph.wait(120)
+    finally:
+        probe.close()
+        graph.close()
+    coord = load_json(out / 'coordinator_summary.json')
+    event = (coord.get('identifier_lost') or [{}])[0]
+    engine = Engine(scenario_from_dict(data)).run()
+    trace = sim_trace(out)
+    same = bool(np.array_equal(trace['position'], engine.trace.position))
+    metrics = load_json(out / 'metrics.json')
+    ss = [a['ss_max_abs_e_um'] for a in metrics.get('axes', [])]
+    ss_engine = [a['ss_max_abs_e_um'] for a in engine.metrics['axes']]
+    figures = {'sigstop_at_sample': fired[0][1], 'lost_at_sample': event.get('lost_at_sample'),
+               'waited_s': event.get('waited_s'), 'ss_max_abs_e_um': ss, 'engine_ss_max_abs_e_um': ss_engine,
+               'positions_identical_to_engine': same}
+    checks = {'identifier lost detected': 'waited_s' in event,
+              'after estimates_timeout_s': 1.0 <= event.get('waited_s', 0) <= 3.0,
+              'tracking unaffected (bit-identical to the engine)': same, 'launcher exit 0': rc == 0}
+    summary = (f"SIGSTOP identifier at sample {fired[0][1]}; coordinator waited {event.get('waited_s', math.nan):.2f} s, "
+               f"then kept the last good estimates; positions bit-identical to the engine: {same} "
+               f"(ss max |e| {[round(v) if v is not None else None for v in ss]} um)")
+    return _row('identifier_lost', 'lockstep', figures, checks, summary)
+
+
+def _bad_messages(period_ns: int, now: int, names: list[str]) -> dict[str, list]:
+    """Malformed, non-finite, absurd, misnamed, stale and future messages for every input of
+    the graph; ``now`` is a recent sample (stale stamps are well before it)."""
+    from geometry_msgs.msg import Vector3Stamped
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from pmlsm_msgs_py.views import ESTIMATE_FIELDS, ns_to_stamp
+    far = (now + 100_000) * period_ns
+    old = max(now - 100, 0) * period_ns
+
+    def state(stamp: int, names_: list[str], pos: list[float], vel=None, eff=None) -> JointState:
+        m = JointState()
+        m.header.stamp = ns_to_stamp(stamp)
+        m.name, m.position = names_, pos
+        m.velocity = vel if vel is not None else [0.0] * len(pos)
+        m.effort = eff if eff is not None else [0.0] * len(pos)
+        return m
+
+    def command(stamp: int, axis: str, iq: float, thrust: float = 0.0) -> Vector3Stamped:
+        m = Vector3Stamped()
+        m.header.stamp = ns_to_stamp(stamp)
+        m.header.frame_id = axis
+        m.vector.y, m.vector.z = iq, thrust
+        return m
+
+    def setpoint(stamp: int, names_: list[str], pos: list[float], eff=None, n_points: int = 1) -> JointTrajectory:
+        m = JointTrajectory()
+        m.header.stamp = ns_to_stamp(stamp)
+        m.joint_names = names_
+        for _ in range(n_points):
+            p = JointTrajectoryPoint()
+            p.positions = pos
+            p.velocities = [0.0] * len(pos)
+            p.accelerations = [0.0] * len(pos)
+            p.effort = eff if eff is not None else [0.0] * len(pos)
+            m.points.append(p)
+        return m
+
+    def estimates(stamp: int, names_: list[str], value: float) -> JointState:
+        m = JointState()
+        m.header.stamp = ns_to_stamp(stamp)
+        m.name = [f'{a}/{f}' for a in names_ for f in ESTIMATE_FIELDS]
+        m.position = [value] * len(m.name)
+        return m
+
+    nan, inf = float('nan'), float('inf')
+    odd = now * period_ns + 1                    # not a multiple of the sample time
+    bad_stamp = state(old, names, [0.0] * 3)
+    bad_stamp.header.stamp.nanosec = 1_500_000_000                   # nanoseconds out of range
+    states = [state(old, names, [nan, 0.0, 0.0]), state(old, names, [inf, 0.0, 0.0]),
+              state(old, names, [1e6, 0.0, 0.0]), state(old, names, [0.0, 0.0]),
+              state(old, [], []), state(old, [names[0], names[0], names[2]], [0.0] * 3),
+              state(old, ['x', 'y', 'z'], [0.0] * 3), state(odd, names, [0.0] * 3),
+              state(far, names, [0.0] * 3), state(old, names, [0.0] * 3), bad_stamp]
+    commands = []
+    for a in names:
+        commands += [command(now * period_ns, a, nan), command(now * period_ns, a, inf),
+                     command(now * period_ns, a, 1e6), command(now * period_ns, 'not-' + a, 1.0),
+                     command(odd, a, 1.0), command(far, a, 1.0), command(old, a, 1.0)]
+    setpoints = [setpoint(old, names, [nan, 0.0, 0.0]), setpoint(old, names, [0.0, 0.0]),
+                 setpoint(old, names, [0.0] * 3, n_points=2), setpoint(old, [names[0]] * 3, [0.0] * 3),
+                 setpoint(old, ['x', 'y', 'z'], [0.0] * 3), setpoint(odd, names, [0.0] * 3),
+                 setpoint(far, names, [0.0] * 3), setpoint(old, names, [0.0] * 3),
+                 setpoint(old, names, [1e3, 0.0, 0.0]), setpoint(old, names, [0.0] * 3, eff=[5.0, 0.0, 0.0])]
+    est = [estimates(old, names, nan), estimates(old, names, 1e12), estimates(odd, names, 5.0),
+           estimates(far, names, 5.0), estimates(old, names[:2] + ['x'], 5.0)]
+    bad_names = estimates(old, names, 5.0)
+    bad_names.name[3] = 'axis1/oops'
+    est.append(bad_names)
+    return {'state': states, 'command': commands, 'setpoint': setpoints, 'estimates': est}
+
+
+def _plausible_garbage(period_ns: int, now: int, names: list[str]) -> dict[str, list]:
+    """Well-formed messages that *would* disturb the run if they reached it (the next
+    samples' stamps, large but valid values): for the other domain."""
+    from geometry_msgs.msg import Vector3Stamped
+    from sensor_msgs.msg import JointState
+
+    from pmlsm_msgs_py.views import ns_to_stamp
+    states, commands = [], []
+    for k in range(now, now + 40):
+        m = JointState()
+        m.header.stamp = ns_to_stamp(k * period_ns)
+        m.name, m.position, m.velocity, m.effort = list(names), [0.05, -0.05, 0.02], [1.0, -1.0, 0.5], [100.0] * 3
+        states.append(m)
+        for a in names:
+            c = Vector3Stamped()
+            c.header.stamp = ns_to_stamp(k * period_ns)
+            c.header.frame_id = a
+            c.vector.y, c.vector.z = 11.0, 550.0
+            commands.append(c)
+    return {'state': states, 'command': commands}
+
+
+def case_bad_messages(out: Path, domain: int, other: int) -> dict:
+    """Lockstep: during the run, publish malformed, non-finite, absurd, misnamed, stale and
+    future messages on every input in the graph's domain, and plausible garbage in another
+    domain. Every bad one is refused and counted where it lands; none reaches a motor model
+    (the run stays bit-identical to the engine); nothing from the other domain arrives."""
+    from geometry_msgs.msg import Vector3Stamped
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pmlsm_msgs_py import topics
+    data = derive('paper-noload-vgacc', duration_s=1.5, reference=FAST_SQUARE, metrics=SHORT_SS)
+    sc = write_scenario(out, data)
+    probe = Probe(domain, 'injector')
+    stranger = Probe(other, 'stranger', watch=False)
+    graph = Graph(out, domain, sc, mode='lockstep', monitors=1)
+    injected = {'state': 0, 'command': 0, 'setpoint': 0, 'estimates': 0}
+    foreign = {'state': 0, 'command': 0}
+    try:
+        pubs = {'state': probe.node.create_publisher(JointState, topics.DRIVE_STATE, topics.CONTROL_QOS),
+                'setpoint': probe.node.create_publisher(JointTrajectory, topics.SETPOINT, topics.CONTROL_QOS),
+                'estimates': probe.node.create_publisher(JointState, topics.ESTIMATES, topics.CONTROL_QOS),
+                **{a: probe.node.create_publisher(Vector3Stamped, topics.current_command_topic(a), topics.CONTROL_QOS)
+                   for a in AXES}}
+        far = {'state': stranger.node.create_publisher(JointState, topics.DRIVE_STATE, topics.CONTROL_QOS),
+               **{a: stranger.node.create_publisher(Vector3Stamped, topics.current_command_topic(a),
+                                                    topics.CONTROL_QOS) for a in AXES}}
+        graph.wait_for_motion()
+        # every receiver matched: 3 axes + identifier + coordinator (+ the probe) on the state, ...
+        need = {'state': 5, 'setpoint': 3, 'estimates': 1, **{a: 1 for a in AXES}}
+        probe.wait_until(lambda: all(pubs[k].get_subscription_count() >= n for k, n in need.items()), 20,
+                         'the injector matched')
+        probe.wait_until(lambda: probe.sample > 200, 60, 'sample 200')
+        now = probe.sample
+        bad = _bad_messages(1_000_000, now, list(AXES))
+        for kind in ('state', 'setpoint', 'estimates'):
+            for m in bad[kind]:
+                pubs[kind].publish(m)
+                injected[kind] += 1
+        for m in bad['command']:
+            pubs[m.header.frame_id.replace('not-', '')].publish(m)
+            injected['command'] += 1
+        garbage = _plausible_garbage(1_000_000, now + 5, list(AXES))
+        for m in garbage['state']:
+            far['state'].publish(m)
+            foreign['state'] += 1
+        for m in garbage['command']:
+            far[m.header.frame_id].publish(m)
+            foreign['command'] += 1
+        rc = graph.wait(120)
+        foreign_matched = far['state'].get_subscription_count()
+    finally:
+        stranger.close()
+        probe.close()
+        graph.close()
+    metrics = load_json(out / 'metrics.json')
+    rejected = metrics.get('rejected', {})
+    engine = Engine(scenario_from_dict(data)).run()
+    trace = sim_trace(out)
+    same = bool(np.array_equal(trace['position'], engine.trace.position)
+                and np.array_equal(trace['iq_ref'], engine.trace.iq_ref))
+    expected = {'sim': injected['command'], 'identifier': injected['state'],
+                'coordinator': injected['state'] + injected['estimates'],
+                **{a: injected['state'] + injected['setpoint'] for a in AXES}}
+    figures = {'injected': injected, 'foreign_injected': foreign, 'foreign_subscribers_matched': foreign_matched,
+               'rejected': rejected, 'expected_rejected': expected, 'rejected_detail': metrics.get('rejected_detail'),
+               'bit_identical_to_engine': same}
+    checks = {'every bad message refused where it landed': rejected == expected,
+              'no motor model reached (bit-identical to the engine)': same,
+              'nothing from the other domain arrived': foreign_matched == 0 and same, 'launcher exit 0': rc == 0}
+    summary = (f"injected {sum(injected.values())} bad messages ({injected}); refused {rejected}; "
+               f"{sum(foreign.values())} plausible messages in domain {other}: no subscriber matched, run "
+               f"bit-identical to the engine: {same}")
+    return _row('bad_messages_isolation', 'lockstep', figures, checks, summary)
+
+
+def case_soft_limits(out: Path, domain: int, other: int) -> dict:
+    """Lockstep: the PID baseline (6.5 mm overshoot on 60 mm steps) with soft limits at
+    +-31 mm: the graph brakes on the envelope and stays inside, bit for bit as the engine."""
+    data = derive('pid-vs-smc', duration_s=1.0, reference=FAST_SQUARE, metrics=SHORT_SS,
+                  soft_limits={'min_m': -0.031, 'max_m': 0.031})
+    sc = write_scenario(out, data)
+    graph = Graph(out, domain, sc, mode='lockstep')
+    try:
+        rc = graph.wait(120)
+    finally:
+        graph.close()
+    engine = Engine(scenario_from_dict(data)).run()
+    free = Engine(scenario_from_dict({k: v for k, v in data.items() if k != 'soft_limits'})).run()
+    trace = sim_trace(out)
+    same = bool(np.array_equal(trace['position'], engine.trace.position))
+    peak = float(np.abs(trace['true_position']).max())
+    braking = {a: load_json(out / f'{a}_summary.json').get('soft_limit_braking_samples') for a in AXES}
+    figures = {'limit_mm': 31.0, 'peak_mm': peak * 1e3, 'peak_without_limits_mm': float(np.abs(free.trace.true_position).max()) * 1e3,
+               'braking_samples': braking, 'bit_identical_to_engine': same}
+    checks = {'inside the limits (to 1 um)': peak <= 0.031 + 1e-6, 'braked': all(b for b in braking.values()),
+              'same as the engine': same, 'launcher exit 0': rc == 0}
+    summary = (f"PID with limits +-31 mm: peak {peak * 1e3:.4f} mm (without limits "
+               f"{figures['peak_without_limits_mm']:.1f} mm), braking samples {braking}, bit-identical to the engine: {same}")
+    return _row('soft_limits', 'lockstep', figures, checks, summary)
+
+
+def case_bad_parameters(out: Path, domain: int, other: int) -> dict:
+    """Start-up with a bad parameter file (out of range, unknown field, wrong type) or a bad
+    scenario: the launch stops with the field named and a non-zero status."""
+    results = {}
+    files = {'out_of_range': ({'axis2': {'ros__parameters': {'smc': {'damping': 50.0}}}}, 'smc.damping'),
+             'unknown_field': ({'coordinator': {'ros__parameters': {'coupling': {'kpp': 1.0}}}}, 'coupling.kpp'),
+             'wrong_type': ({'sim': {'ros__parameters': {'watchdog_samples': 'five'}}}, 'watchdog_samples')}
+    for i, (name, (content, field)) in enumerate(files.items()):
+        run = out / name
+        run.mkdir(parents=True, exist_ok=True)
+        params = run / 'bad-params.yaml'
+        params.write_text(yaml.safe_dump(content))
+        graph = Graph(run, domain, 'paper-noload-vgacc', extra=('--duration', '0.5', '--params-file', str(params)))
+        start = time.monotonic()
+        try:
+            rc = graph.wait(60)
+            err = graph.stderr()
+        finally:
+            graph.close()
+        line = next((ln for ln in err.splitlines() if field in ln), '')
+        results[name] = {'status': rc, 'names_field': field in err, 'seconds': round(time.monotonic() - start, 1),
+                         'message': line.strip()[:200]}
+    bad = out / 'bad-scenario.yaml'
+    bad.write_text(yaml.safe_dump({**derive('paper-noload-vgacc'), 'following_error': {'window_m': -1.0}}))
+    done = subprocess.run([PMLSM, 'launch', str(bad), '--out', str(out / 'scenario'), '--domain-id', str(domain)],
+                          capture_output=True, text=True, timeout=60,
+                          env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'))
+    results['bad_scenario'] = {'status': done.returncode, 'names_field': 'following_error.window_m' in done.stderr,
+                               'message': done.stderr.strip().splitlines()[-1][:200] if done.stderr.strip() else ''}
+    checks = {f'{name}: non-zero status naming the field': r['status'] not in (0, None) and r['names_field']
+              for name, r in results.items()}
+    fields = {**{name: field for name, (_, field) in files.items()}, 'bad_scenario': 'following_error.window_m'}
+    summary = '; '.join(f"{name} ({fields[name]}): status {r['status']}, "
+                        f"{'named' if r['names_field'] else 'NOT named'} in {r['message'][r['message'].find('error:'):][:70]!r}"
+                        for name, r in results.items())
+    return _row('bad_parameters', 'start-up', results, checks, summary)
+
+
+def _stop_case(out: Path, domain: int, sig: int, mode: str, composed: bool) -> dict:
+    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=30.0, reference=FAST_SQUARE, metrics=SHORT_SS))
+    probe = Probe(domain)
+    graph = Graph(out, domain, sc, mode=mode, composed=composed, monitors=1)
+    box: list = []
+    try:
+        fired = probe.when(lambda p: p.sample > 400 and np.abs(p.velocity).max() > 0.5,
+                           lambda: (box.append(time.monotonic()), graph.signal_launcher(sig)))
+        graph.wait_for_motion()
+        probe.wait_until(lambda: fired, 60, 'an axis moving')
+        rc = graph.wait(30)
+        elapsed = time.monotonic() - box[0]
+    finally:
+        probe.close()
+        graph.close()
+    sim = load_json(out / 'sim_summary.json')
+    stop = sim.get('shutdown_stop', {})
+    launch = load_json(out / 'launch.json')
+    name = signal.Signals(sig).name
+    figures = {'signal': name, 'at_sample': fired[0][1], 'speed_at_signal_mps': float(np.abs(fired[0][2]).max()),
+               'launcher_exit_s': round(elapsed, 2), 'nodes_stopped_s': round(launch.get('control_stop_s', math.nan), 2),
+               'exit_codes': launch.get('exit_codes'), 'axes_time_to_rest_ms': stop.get('time_to_rest_s', math.nan) * 1e3,
+               'speed_before_mps': stop.get('max_speed_before_mps'), 'speed_after_mps': stop.get('max_speed_after_mps')}
+    checks = {'launcher exit 0': rc == 0, 'every node exit 0': all_zero(launch.get('exit_codes', {})),
+              'within 5 s': elapsed < 5.0, 'every axis at rest': bool(stop.get('all_at_rest'))}
+    summary = (f"{name} at {figures['speed_at_signal_mps']:.2f} m/s: every node exited 0 in {elapsed:.2f} s; axes "
+               f"brought to rest in {figures['axes_time_to_rest_ms']:.0f} ms "
+               f"({stop.get('max_speed_before_mps', math.nan):.2f} -> {stop.get('max_speed_after_mps', math.nan):.4f} m/s)")
+    return _row(f'stop_{name.lower()}', f'{mode}{" composed" if composed else ""}', figures, checks, summary)
+
+
+def case_sigterm(out: Path, domain: int, other: int) -> dict:
+    """SIGTERM to the launcher of a lockstep graph (one process per node) while the axes move."""
+    return _stop_case(out, domain, signal.SIGTERM, 'lockstep', composed=False)
+
+
+def case_sigint(out: Path, domain: int, other: int) -> dict:
+    """SIGINT (Ctrl-C) to the launcher of a real-time graph while the axes move."""
+    return _stop_case(out, domain, signal.SIGINT, 'realtime', composed=True)
+
+
+CASES: dict[str, Case] = {c.name: c for c in (
+    Case('watchdog', 'realtime', case_watchdog.__doc__.split('\n')[0], case_watchdog),
+    Case('lockstep_timeout', 'lockstep', case_lockstep_timeout.__doc__.split('\n')[0], case_lockstep_timeout),
+    Case('following_error', 'lockstep', case_following_error.__doc__.split('\n')[0], case_following_error),
+    Case('coordinator_stalled', 'realtime', case_coordinator_stalled.__doc__.split('\n')[0], case_coordinator_stalled),
+    Case('coordinator_killed', 'lockstep', case_coordinator_killed.__doc__.split('\n')[0], case_coordinator_killed),
+    Case('identifier_lost', 'lockstep', case_identifier_lost.__doc__.split('\n')[0], case_identifier_lost),
+    Case('bad_messages_isolation', 'lockstep', case_bad_messages.__doc__.split('\n')[0], case_bad_messages),
+    Case('soft_limits', 'lockstep', case_soft_limits.__doc__.split('\n')[0], case_soft_limits),
+    Case('bad_parameters', 'start-up', case_bad_parameters.__doc__.split('\n')[0], case_bad_parameters),
+    Case('stop_sigterm', 'lockstep', case_sigterm.__doc__.split('\n')[0], case_sigterm),
+    Case('stop_sigint', 'realtime', case_sigint.__doc__.split('\n')[0], case_sigint),
+)}
+
+
+def run_case(name: str, out: Path, domain: int, other: int) -> dict:
+    """Run one case in ``out`` on ``domain`` (and ``other``, a second free domain); never
+    leaves a process behind."""
+    try:
+        return CASES[name].run(out, domain, other)
+    except Exception as exc:           # a case that cannot even finish is a failed row, not a crash
+        return _row(name, CASES[name].mode, {'error': repr(exc)}, {'ran to the end': False}, f'ERROR: {exc!r}')
+    finally:
+        reap(out)
+
+
+def run_cases(names: list[str], out: Path, domain_base: int | None = None, progress: bool = False) -> list[dict]:
+    """Run the named cases one after the other, each on its own domain (1-99)."""
+    for name in names:
+        if name not in CASES:
+            raise ValueError(f'case {name!r}: unknown; cases: {", ".join(CASES)}')
+    out = Path(out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('ROS_LOG_DIR', str(out / 'ros_log'))
+    os.environ.setdefault('ROS_HOME', str(out / 'ros_home'))
+    base = domain_base if domain_base is not None else 1 + os.getpid() % 80
+    rows = []
+    for i, name in enumerate(names):
+        domain = 1 + (base - 1 + 2 * i) % 99
+        other = 1 + (base + 2 * i) % 99
+        start = time.monotonic()
+        if progress:
+            print(f'{name} (domain {domain}) ...', file=sys.stderr, flush=True)
+        row = run_case(name, out / name, domain, other)
+        row['seconds'] = round(time.monotonic() - start, 1)
+        if progress:
+            print(f'  {"ok" if row["passed"] else "FAILED"} in {row["seconds"]} s: {row["summary"]}', file=sys.stderr,
+                  flush=True)
+        rows.append(row)
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    """Markdown table of the cases: what was done, the figures, the result."""
+    lines = ['| case | mode | figures | result |', '|---|---|---|---|']
+    for r in rows:
+        failed = [k for k, ok in r['checks'].items() if not ok]
+        result = 'pass' if r['passed'] else 'FAIL: ' + '; '.join(failed)
+        cell = r['summary'].replace('|', '\\|')
+        lines.append(f"| {r['case']} | {r['mode']} | {cell} | {result} |")
+    lines.append('')
+    lines.append('Not safety-rated: the bench\'s software reactions to faults, for a simulator.')
+    return '\n'.join(lines)

@@ -1,0 +1,331 @@
+"""Faults and bad input (issue 6; not safety-rated): the graph keeps the motors safe and loses
+no data.
+
+Two tiers, each test printing its figures:
+
+* in-process: the real node classes in their own rclpy Context, driven sample by sample
+  through their callbacks with hand-made messages, so the default thresholds (watchdog 5
+  samples, coordinator lost after 3) are checked exactly, at speed;
+* processes: every case of ``pmlsm faults`` (pmlsm_sim/bench/faults.py): ``pmlsm launch``
+  with real processes, SIGSTOP / SIGKILL / SIGINT / SIGTERM, a probe node on the graph's
+  domain, and the figures read from the run directory.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from pmlsm_axis.axis import AxisController
+from pmlsm_coordinator.coupling import Coordinator
+from pmlsm_msgs_py.views import ERROR, AxisFault, CurrentCommand, DriveState, Estimates, FaultReport, Setpoint
+from pmlsm_sim.bench import faults
+from pmlsm_sim.bench.engine import axis_configs, coordinator_config
+from pmlsm_sim.bench.scenario import load_scenario
+
+AXES = ['axis1', 'axis2', 'axis3']
+PERIOD = 1_000_000
+T = 1e-3
+
+
+@pytest.fixture
+def context(ros_domain):
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    yield ctx
+    rclpy.shutdown(context=ctx)
+
+
+class Capture:
+    """Stands in for a publisher: keeps what would have been published."""
+
+    def __init__(self) -> None:
+        self.messages = []
+
+    def publish(self, msg) -> None:
+        self.messages.append(msg)
+
+
+def _scenario_file(tmp_path, **changes) -> str:
+    data = faults.derive('paper-noload-vgacc', **changes)
+    path = tmp_path / 'scenario.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+# -- the sim's drives --------------------------------------------------------------------
+
+def _drive_sim(sim, controller, samples: int, silent: dict[int, int], wait_s: float = 0.0) -> None:
+    """Answer each state of ``sim`` with the pure position loop's commands, except that axis
+    i stays silent from sample ``silent[i]`` on; step real time by calling the tick."""
+    for _ in range(samples):
+        k = sim.sample
+        y = sim.trace_y[k]
+        iq = controller.update(k * T, T, y, 0.03, 0.0, 0.0, np.zeros(3))
+        for i, name in enumerate(AXES):
+            if k < silent.get(i, 10**9):
+                sim.on_command(i, CurrentCommand(k * PERIOD, name, float(iq[i]), float(50 * iq[i])).to_msg())
+        if sim.mode == 'realtime':
+            sim.on_realtime_tick()
+        elif sim.sample == k:                      # lockstep: somebody did not answer
+            time.sleep(wait_s)
+            sim.on_lockstep_check()
+        if sim.finished:
+            return
+
+
+def _sim(context, tmp_path, mode: str, **params):
+    from pmlsm_sim.sim_node import SimNode
+    overrides = [Parameter('scenario_file', value=_scenario_file(tmp_path, duration_s=1.0)),
+                 Parameter('mode', value=mode), Parameter('output_dir', value=str(tmp_path)),
+                 *[Parameter(k, value=v) for k, v in params.items()]]
+    sim = SimNode('sim', context=context, parameter_overrides=overrides)
+    sim.fault_pub = Capture()
+    sim.started, sim.wall_start = True, time.perf_counter()
+    sim.publish_state()
+    return sim
+
+
+def test_drive_watchdog_quick_stops_a_silent_axis_at_speed(context, tmp_path):
+    """Real time, default watchdog (5 samples): axis2's controller goes silent 15 ms into a
+    30 mm move (about 1 m/s); its drive holds the last command for 5 samples,
+    latches at the 6th and ramps the mover to rest; the other axes go on."""
+    sim = _sim(context, tmp_path, 'realtime')
+    controller = AxisController(axis_configs(sim.scenario))
+    _drive_sim(sim, controller, 400, {1: 15})
+    event = sim.fault_events[0]
+    v = sim.trace_true_v[:, 1]
+    rest = next(k for k in range(event['sample'], 400) if np.all(np.abs(v[k:k + 20]) < 2e-3))
+    distance = abs(sim.trace_true[rest, 1] - sim.trace_true[event['sample'], 1])
+    print(f"watchdog (default {sim.watchdog_samples}): last command sample {event['last_valid_sample']}, fault at "
+          f"sample {event['sample']} ({event['detection_samples']} samples), speed {event['velocity_mps']:.2f} m/s, "
+          f"at rest after {rest - event['sample']} ms over {distance * 1e3:.1f} mm; axis1 at "
+          f"{sim.trace_y[399, 0] * 1e3:.3f} mm")
+    assert sim.watchdog_samples == 5
+    assert (event['axis'], event['code'], event['detection_samples']) == ('axis2', 'watchdog', 6)
+    assert event['sample'] == 14 + 6
+    assert abs(event['velocity_mps']) > 0.8
+    assert rest - event['sample'] < 120
+    assert distance == pytest.approx(event['velocity_mps'] ** 2 / (2 * 50.0), rel=0.3)
+    assert abs(sim.trace_y[399, 0] - 0.03) < 5e-6          # axis1 unaffected
+    report = FaultReport.from_msg(sim.fault_pub.messages[-1])
+    assert [(a.axis, a.level, a.code) for a in report.axes][1] == ('axis2', ERROR, 'watchdog')
+    # latched: commands are ignored until the reset service
+    before = sim.ignored_while_faulted
+    _drive_sim(sim, controller, 5, {})
+    assert sim.ignored_while_faulted == before + 5 and sim.drives.faulted[1]
+    response = sim.on_reset_faults(Trigger.Request(), Trigger.Response())
+    assert response.success and not sim.drives.faulted[1]
+    sim.destroy_node()
+
+
+def test_lockstep_sim_does_not_hang_on_a_silent_axis(context, tmp_path):
+    """Lockstep: axis2 stops answering at sample 15; after lockstep_timeout_s (0.2 s here)
+    the sim quick-stops it and steps on with the other two."""
+    sim = _sim(context, tmp_path, 'lockstep', lockstep_timeout_s=0.2)
+    controller = AxisController(axis_configs(sim.scenario))
+    _drive_sim(sim, controller, 300, {1: 15}, wait_s=0.25)
+    event = sim.fault_events[0]
+    print(f"lockstep time-out {sim.lockstep_timeout_s} s: axis2 faulted at sample {event['sample']} after "
+          f"{event['waited_s']:.2f} s, {abs(event['velocity_mps']):.2f} m/s; run at sample {sim.sample}")
+    assert (event['axis'], event['code'], event['sample']) == ('axis2', 'lockstep_timeout', 15)
+    assert event['waited_s'] >= 0.2
+    assert sim.sample > 200 and abs(sim.trace_true_v[sim.sample - 1, 1]) < 2e-3
+    sim.destroy_node()
+
+
+def test_sim_brings_every_axis_to_rest_when_stopped(context, tmp_path):
+    sim = _sim(context, tmp_path, 'lockstep')
+    _drive_sim(sim, AxisController(axis_configs(sim.scenario)), 20, {})
+    speed = float(np.abs(sim.drives.plant.velocity_mps).max())
+    sim.on_shutdown()
+    stop = sim.shutdown_stop
+    print(f'shutdown at {speed:.2f} m/s: at rest after {stop["time_to_rest_s"] * 1e3:.0f} ms, '
+          f'{stop["max_stop_distance_m"] * 1e3:.1f} mm, {stop["max_speed_after_mps"] * 1e3:.2f} mm/s left')
+    assert speed > 0.8 and stop['all_at_rest'] and stop['max_speed_after_mps'] < 2e-3
+    assert (tmp_path / 'sim_summary.json').exists()
+    sim.destroy_node()
+
+
+# -- the axis: coordinator lost ------------------------------------------------------------
+
+def _state(k: int, y: float) -> object:
+    return DriveState(k * PERIOD, AXES, np.array([0.0, y, 0.0]), np.zeros(3), np.zeros(3)).to_msg()
+
+
+def _setpoint(k: int, r: float, c: float = 1e-3) -> JointTrajectory:
+    return Setpoint(k * PERIOD, AXES, r, 0.0, 0.0, np.full(3, c)).to_msg()
+
+
+def _axis(context, mode: str, **params):
+    from pmlsm_axis.axis_node import AxisNode
+    node = AxisNode('axis2', context=context, parameter_overrides=[
+        Parameter('mode', value=mode), *[Parameter(k, value=v) for k, v in params.items()]])
+    node.command_pub, node.fault_pub = Capture(), Capture()
+    node.horizon.margin = 10**6          # the test feeds samples faster than real time
+    return node
+
+
+def test_axis_detects_a_lost_coordinator_within_3_samples_and_goes_on_uncoupled(context):
+    """Real time, default (3 samples): setpoints stop after sample 50; at the state of sample
+    54 the axis is uncoupled (the setpoint of sample 51 is 3 samples late) and tracks its own
+    copy of the reference with no compensation, exactly as the pure position loop would."""
+    node = _axis(context, 'realtime')
+    twin = AxisController([node.config])
+    y = 0.0
+    expected = []
+    for k in range(120):
+        if k <= 50:
+            node.on_setpoint(_setpoint(k, 0.03))
+        node.on_state(_state(k, y))
+        coupled = k < 54
+        target = 0.03 + 1e-3 if coupled else 0.03          # own reference: r = 30 mm (square wave), c = 0
+        expected.append(float(twin.update(k * T, T, np.array([y]), target, 0.0, 0.0, 0.0,
+                                          0.03 if not coupled else 0.03)[0]))
+        y += 1e-5
+    event = node.lost_events[0]
+    got = [CurrentCommand.from_msg(m).iq_ref_A for m in node.command_pub.messages]
+    print(f"coordinator lost: setpoints up to sample 50, detected at state {event['sample']} "
+          f"({event['detection_samples']} samples late); {node.answered_uncoupled} samples answered uncoupled")
+    assert (event['sample'], event['detection_samples']) == (54, 3)
+    assert not node.coupled and node.answered == 120 and node.answered_uncoupled == 120 - 54
+    assert got == expected                                   # bit for bit the pure law on r
+    report = FaultReport.from_msg(node.fault_pub.messages[-1])
+    assert (report.axes[0].level, report.axes[0].code) == (1, 'coordinator_lost')
+    refused = node.on_rearm(Trigger.Request(), Trigger.Response())
+    assert not refused.success and 'fresh' in refused.message
+    node.on_setpoint(_setpoint(120, 0.03))
+    node.on_state(_state(120, y))
+    accepted = node.on_rearm(Trigger.Request(), Trigger.Response())
+    print('re-arm before fresh setpoints:', refused.message, '| after:', accepted.message)
+    assert accepted.success and node.coupled
+    node.destroy_node()
+
+
+def test_lockstep_axis_does_not_freeze_without_a_coordinator(context):
+    """Lockstep: the setpoint of sample 10 never comes; after coordinator_timeout_s (0.2 s)
+    the axis answers sample 10 and every later one on its own reference."""
+    node = _axis(context, 'lockstep', coordinator_timeout_s=0.2)
+    for k in range(10):
+        node.on_setpoint(_setpoint(k, 0.03))
+        node.on_state(_state(k, 0.0))
+    node.on_state(_state(10, 0.0))
+    assert node.answered == 10
+    time.sleep(0.25)
+    node.on_wait_check()
+    for k in range(11, 30):
+        node.on_state(_state(k, 0.0))
+    event = node.lost_events[0]
+    print(f"lockstep: coordinator lost at sample {event['sample']} after {event['waited_s']:.2f} s; answered "
+          f"{node.answered} samples ({node.answered_uncoupled} uncoupled)")
+    assert event['sample'] == 10 and event['waited_s'] >= 0.2
+    assert node.answered == 30 and node.answered_uncoupled == 20
+    assert not node.on_rearm(Trigger.Request(), Trigger.Response()).success      # the coordinator is still away
+    node.on_setpoint(_setpoint(30, 0.03))                                          # ... and back
+    assert node.on_rearm(Trigger.Request(), Trigger.Response()).success
+    node.on_state(_state(30, 0.0))
+    assert node.coupled and node.answered == 31 and node.answered_uncoupled == 20
+    node.destroy_node()
+
+
+def test_axis_refuses_bad_input_and_keeps_its_state(context):
+    node = _axis(context, 'lockstep')
+    for k in range(5):
+        node.on_setpoint(_setpoint(k, 0.03))
+        node.on_state(_state(k, 0.0))
+    before = (node.answered, node.controller.velocity.velocity.copy(), node.controller.law.z.copy())
+    bad = faults._bad_messages(PERIOD, 200, AXES)
+    for m in bad['state']:
+        node.on_state(m)
+    for m in bad['setpoint']:
+        node.on_setpoint(m)
+    injected = len(bad['state']) + len(bad['setpoint'])
+    print(f'axis: {injected} bad messages, {node.rejected} refused: {dict(node.rejected_detail)}')
+    assert node.rejected == injected
+    assert node.answered == before[0] and np.array_equal(node.controller.law.z, before[2])
+    node.destroy_node()
+
+
+# -- the coordinator -----------------------------------------------------------------------
+
+def _estimates(k: int, mass: np.ndarray, friction: np.ndarray, converged: bool = True):
+    return Estimates(k * PERIOD, AXES, np.zeros((3, 4)), mass, friction, np.zeros(3),
+                     np.full(3, converged)).to_msg()
+
+
+def test_coordinator_keeps_the_last_good_estimates_and_holds_on_a_fault(context, tmp_path):
+    """Bad estimates (non-finite: refused by the contract; out of bounds: refused by the
+    guard) leave the gains as with the last good ones; an ERROR report holds every axis."""
+    from pmlsm_coordinator.coordinator_node import CoordinatorNode
+    sc = load_scenario('paper-noload-vgacc')
+    nominal_m = [m.mass_kg for m in sc.nominal_motors]
+    nominal_b = [m.viscous_friction_Nspm for m in sc.nominal_motors]
+    node = CoordinatorNode('coordinator', context=context, parameter_overrides=[
+        Parameter('nominal_mass_kg', value=nominal_m), Parameter('nominal_friction_Nspm', value=nominal_b),
+        Parameter('output_dir', value=str(tmp_path))])
+    node.setpoint_pub, node.fault_pub = Capture(), Capture()
+    twin = Coordinator(coordinator_config(sc), np.array(nominal_m), np.array(nominal_b))
+    good_m, good_b = np.array(nominal_m) * 1.05, np.array(nominal_b) * 0.9
+    y = np.array([0.01, 0.012, 0.011])
+    node.on_state(_state_all(0, y))
+    node.on_estimates(_estimates(0, good_m, good_b))
+    twin.update(0.0, T, 0.03, y, None, None, None)
+    nan_msg = _estimates(1, good_m, good_b)
+    nan_msg.position[4] = math.nan                          # axis1/M_kg: refused by the contract
+    inputs = {1: [nan_msg, _estimates(1, good_m * 100, good_b)],      # then out of bounds: refused by the guard
+              2: [_estimates(2, good_m, -good_b)], 3: [_estimates(3, good_m * 1e3, good_b)]}
+    gains = []
+    for k in (1, 2, 3):
+        for msg in inputs[k]:
+            node.on_estimates(msg)
+        node.on_state(_state_all(k, y))                     # uses the estimates of sample k - 1
+        twin.update(k * T, T, 0.03, y, good_m, good_b, np.ones(3, dtype=bool))
+        gains.append((node.coordinator.gains.copy(), twin.gains.copy()))
+    print('coordinator: refused', node.rejected, dict(node.rejected_detail), 'by the contract,',
+          node.coordinator.rejected_estimates, 'by the guard; gains', gains[-1][0])
+    assert node.rejected_detail == {'non_finite': 1} and node.coordinator.rejected_estimates == 6  # 2 x 3 axes
+    assert all(np.array_equal(a, b) for a, b in gains)
+    # a drive fault reported by the sim: every axis held where it is
+    node.on_faults(FaultReport(4 * PERIOD, 'sim', [AxisFault('axis1'), AxisFault('axis2', ERROR, 'watchdog', 4),
+                                                   AxisFault('axis3')]).to_msg())
+    node.on_estimates(_estimates(4, good_m, good_b))
+    node.on_state(_state_all(4, y))
+    held = Setpoint.from_msg(node.setpoint_pub.messages[-1])
+    assert np.allclose(held.reference_m + held.compensation_m, y) and held.rate_mps == 0.0
+    refused = node.on_reset_faults(Trigger.Request(), Trigger.Response())
+    node.on_faults(FaultReport(5 * PERIOD, 'sim', [AxisFault(a) for a in AXES]).to_msg())
+    released = node.on_reset_faults(Trigger.Request(), Trigger.Response())
+    print('hold:', node.holds[0]['because'], '| reset while latched:', refused.message, '| after:', released.message)
+    assert not refused.success and released.success and node.hold is None
+    assert node.coordinator.rejected_estimates == 9
+    node.destroy_node()
+
+
+def _state_all(k: int, y: np.ndarray) -> object:
+    return DriveState(k * PERIOD, AXES, y, np.zeros(3), np.zeros(3)).to_msg()
+
+
+# -- the graph, one process per case (pmlsm faults) ----------------------------------------
+
+@pytest.fixture
+def reap_case(tmp_path):
+    yield
+    faults.reap(tmp_path)
+
+
+@pytest.mark.timeout(150)
+@pytest.mark.parametrize('case', list(faults.CASES))
+def test_fault_case_through_the_graph(case, tmp_path, ros_domain, ros_domain_factory, reap_case):
+    row = faults.run_case(case, tmp_path / case, ros_domain, ros_domain_factory())
+    print(f"{case}: {row['summary']}\n  figures: {row['figures']}")
+    failed = [name for name, ok in row['checks'].items() if not ok]
+    assert row['passed'], f'{case}: failed checks {failed}; figures {row["figures"]}'
+    assert not faults.leftovers(tmp_path)
