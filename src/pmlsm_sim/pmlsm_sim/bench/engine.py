@@ -133,8 +133,6 @@ class Engine:
         comp = np.zeros(n)
         gain = np.ones(n)
         force_prev = np.zeros(n)
-        est_mass, est_friction = ident.mass_kg.copy(), ident.friction_Nspm.copy()
-        est_converged = ident.converged.copy()
         hold = None                 # after a fault: the positions every axis is held at, m
         faults: list[dict] = []
         start = time.perf_counter()
@@ -143,7 +141,8 @@ class Engine:
             t = k * dt
             y, _, _ = drives.measure()
             r, r_rate, r_accel = self.reference.sample(t)
-            comp_next = coord.update(t, dt, r, y, est_mass, est_friction, est_converged)
+            # The identifier has not yet taken sample k: its estimates are those of sample k-1.
+            comp_next = coord.update(t, dt, r, y, ident.mass_kg, ident.friction_Nspm, ident.converged)
             ident.update(t, dt, y, force_prev)
             if hold is not None:
                 r, r_rate, r_accel, comp = hold[0], 0.0, 0.0, hold - hold[0]
@@ -171,11 +170,8 @@ class Engine:
             trace.converged[k] = ident.converged
 
             drives.apply(iq_ref)
-            comp = comp_next.copy() if hold is None else hold - hold[0]
-            gain = coord.gains.copy()
-            est_mass[:] = ident.mass_kg
-            est_friction[:] = ident.friction_Nspm
-            est_converged[:] = ident.converged
+            comp = comp_next if hold is None else hold - hold[0]     # update() returns new arrays
+            gain = coord.gains
             if progress and (k + 1) % report_every == 0:
                 print(f'\r{sc.name}: {100 * (k + 1) // n_samples:3d} %', end='', file=sys.stderr, flush=True)
         wall = time.perf_counter() - start

@@ -85,7 +85,7 @@ def recorded_topics(sc: Scenario) -> list[str]:
     """Every topic of the graph (what ``--record`` records)."""
     from pmlsm_msgs_py import topics
     return [topics.CLOCK, topics.DRIVE_STATE, topics.SETPOINT, topics.COORDINATOR_STATUS, topics.ESTIMATES,
-            *[topics.current_command_topic(a) for a in sc.axis_names]]
+            topics.FAULTS, *[topics.current_command_topic(a) for a in sc.axis_names]]
 
 
 def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str, record: bool = False,
