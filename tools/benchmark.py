@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
                   flush=True)
         return 0
     print('\n## engine real-time factor, paper-noload-vgacc (20 kHz current loop inside)')
-    engine_rtf('paper-noload-vgacc', 3, 0.5)       # load the numba kernels (compiled once, cached on disk)
+    engine_rtf('paper-noload-vgacc', 3, 3.0)       # load every numba kernel (compiled once, cached on disk)
     for axes in (3, 12, 48):
         rtf = engine_rtf('paper-noload-vgacc', axes, args.duration)
         print(f'  {axes:3d} axes: {rtf:6.1f} x real time  ({1e3 / rtf:.0f} us wall per 1 ms sample)')
