@@ -57,8 +57,8 @@ from pmlsm_msgs_py import topics
 from pmlsm_msgs_py.runtime import (WallHorizon, config_from_parameters, declare, declare_config, run_nodes,
                                    validating_callback, wall_timer, write_summary)
 from pmlsm_msgs_py.supervision import Supervision
-from pmlsm_msgs_py.views import ERROR, OK, WARN, AxisFault, ContractError, CurrentCommand, DriveState, FaultReport, \
-    Setpoint
+from pmlsm_msgs_py.views import ERROR, OK, WARN, AxisFault, ContractError, CurrentCommand, FaultReport, \
+    Setpoint, decode_state
 
 from .axis import AxisConfig, AxisController, AxisInputError
 from .limits import SoftLimitConfig
@@ -180,7 +180,7 @@ class AxisNode(Node):
         self.newest_setpoint_seen = -1                          # stale ones included (re-arm: in sync?)
         self.last_state_stamp = -1
         self.next_stamp = 0
-        self.index: int | None = None
+        self._order: list[int] | None = None          # index of this axis in the drive state
         self.rejected = 0
         self.rejected_detail: Counter[str] = Counter()
         self.answered = 0
@@ -233,20 +233,12 @@ class AxisNode(Node):
 
     def on_state(self, msg: JointState) -> None:
         try:
-            state = DriveState.from_msg(msg)
-            if self.index is None or self.index >= len(state.names) or state.names[self.index] != self.axis:
-                self.index = state.names.index(self.axis)
+            state, self._order = decode_state(msg, [self.axis], self._order, self.period_ns)
         except ContractError as exc:
             self._refuse(exc.kind)
             return
-        except ValueError:
-            self._refuse('unknown_axis')
-            return
         stamp = state.stamp_ns
-        if stamp % self.period_ns:
-            self._refuse('stamp')
-            return
-        position = float(state.position_m[self.index])
+        position = float(state.position_m[self._order[0]])
         if self.mode == 'realtime':
             if stamp <= self.last_state_stamp:
                 self._refuse('stale')

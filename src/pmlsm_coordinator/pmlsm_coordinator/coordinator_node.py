@@ -50,8 +50,8 @@ from pmlsm_msgs_py import topics
 from pmlsm_msgs_py.runtime import (WallHorizon, config_from_parameters, declare, declare_config, run_nodes,
                                    validating_callback, wall_timer, write_summary)
 from pmlsm_msgs_py.supervision import Supervision
-from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, CoordinatorStatus, DriveState, \
-    Estimates, FaultReport, Setpoint
+from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, CoordinatorStatus, \
+    Estimates, FaultReport, Setpoint, decode_state
 
 from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, CouplingPid, EstimateBounds
 from .fuzzy import FuzzyScheduleConfig
@@ -176,20 +176,11 @@ class CoordinatorNode(Node):
 
     def on_state(self, msg: JointState) -> None:
         try:
-            state = DriveState.from_msg(msg)
-            if self._order is None or len(state.names) != len(self.axes) or \
-                    any(state.names[j] != a for j, a in zip(self._order, self.axes)):
-                self._order = [state.names.index(a) for a in self.axes]
+            state, self._order = decode_state(msg, self.axes, self._order, self.period_ns)
         except ContractError as exc:
             self._refuse(exc.kind)
             return
-        except ValueError:
-            self._refuse('unknown_axis')
-            return
         stamp = state.stamp_ns
-        if stamp % self.period_ns:
-            self._refuse('stamp')
-            return
         y = state.position_m[self._order]
         if self.mode == 'realtime':
             if stamp <= self.last_sample * self.period_ns:

@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 
 from pmlsm_msgs_py import topics
 from pmlsm_msgs_py.runtime import config_from_parameters, declare, declare_config, run_nodes, write_summary
-from pmlsm_msgs_py.views import ContractError, DriveState, Estimates
+from pmlsm_msgs_py.views import ContractError, Estimates, decode_state
 
 from .identifier import IdentifierConfig, MoverIdentifier
 
@@ -64,20 +64,11 @@ class IdentifierNode(Node):
 
     def on_state(self, msg: JointState) -> None:
         try:
-            state = DriveState.from_msg(msg)
-            if self._order is None or any(j >= len(state.names) or state.names[j] != a
-                                          for j, a in zip(self._order, self.axes)):
-                self._order = [state.names.index(a) for a in self.axes]
+            state, self._order = decode_state(msg, self.axes, self._order, self.period_ns)
         except ContractError as exc:
             self._refuse(exc.kind)
             return
-        except ValueError:
-            self._refuse('unknown_axis')
-            return
         stamp = state.stamp_ns
-        if stamp % self.period_ns:
-            self._refuse('stamp')
-            return
         if self.mode == 'lockstep' and stamp != self.next_stamp:
             self._refuse('stale' if stamp < self.next_stamp else 'future')   # duplicate, stale or skipped
             return

@@ -114,6 +114,28 @@ class DriveState:
                    applied_thrust_N=_finite('effort', msg.effort, n, cls.THRUST_LIMIT_N))
 
 
+def decode_state(msg: JointState, axes: list[str], order: list[int] | None,
+                 period_ns: int) -> tuple['DriveState', list[int]]:
+    """What every consumer of /pmlsm/drive/state does first: check the message, find its
+    ``axes`` in it (reusing ``order``, the indices found last time, while they still match)
+    and check the stamp is a whole sample.
+
+    Returns the state and the indices of ``axes`` in it. Raises :class:`ContractError`
+    with kind ``unknown_axis`` or ``stamp`` (or the message's own fault).
+    """
+    state = DriveState.from_msg(msg)
+    names = state.names
+    if order is None or len(order) != len(axes) or any(
+            j >= len(names) or names[j] != a for j, a in zip(order, axes)):
+        try:
+            order = [names.index(a) for a in axes]
+        except ValueError:
+            raise ContractError(f'name: {axes} not all in {names}', 'unknown_axis') from None
+    if state.stamp_ns % period_ns:
+        raise ContractError(f'header.stamp: {state.stamp_ns} ns is not a whole sample of {period_ns} ns', 'stamp')
+    return state, order
+
+
 @dataclass
 class CurrentCommand:
     """/pmlsm/<axis>/current_command (geometry_msgs/Vector3Stamped): one drive's command.
