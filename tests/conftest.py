@@ -2,11 +2,12 @@
 that starts ROS gets its own ROS_DOMAIN_ID so parallel runs cannot cross-talk."""
 from __future__ import annotations
 
-import itertools
 import os
 import tempfile
 
 import pytest
+
+from pmlsm_msgs_py.domains import claim_domain
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 _LOGS = tempfile.mkdtemp(prefix='pmlsm-test-ros-')
@@ -15,19 +16,27 @@ os.environ.setdefault('ROS_HOME', os.path.join(_LOGS, 'home'))
 os.environ.setdefault('MPLBACKEND', 'Agg')
 
 # Domains 1-60 belong to the graph tests (the recorder tests use 61-101; above 101 Fast DDS's
-# ports fall into Linux's ephemeral range); the start depends on the pid so that two pytest
-# sessions on one machine are unlikely to pick the same ones.
-_DOMAINS = itertools.count()
-_BASE = os.getpid() % 60
+# ports fall into Linux's ephemeral range). Each test claims its domains machine-wide
+# (pmlsm_msgs_py.domains: a file lock held until the test ends), so two pytest sessions, a
+# benchmark or a launcher running at the same time never share one.
 
 
 @pytest.fixture
-def ros_domain() -> int:
-    """A ROS_DOMAIN_ID in 1..60 not used by any other test of this session."""
-    return 1 + (_BASE + 11 * next(_DOMAINS)) % 60
+def ros_domain():
+    """A ROS_DOMAIN_ID in 1..60 that no other run on this machine holds during the test."""
+    with claim_domain(1, 60) as claim:
+        yield claim.domain_id
 
 
 @pytest.fixture
 def ros_domain_factory():
-    """Draws further ROS_DOMAIN_IDs in 1..99 (e.g. a second domain for an isolation test)."""
-    return lambda: 1 + (_BASE + 11 * next(_DOMAINS)) % 99
+    """Claims further ROS_DOMAIN_IDs in 1..99 (e.g. a second domain for an isolation test)."""
+    claims = []
+
+    def draw() -> int:
+        claims.append(claim_domain(1, 99))
+        return claims[-1].domain_id
+
+    yield draw
+    for claim in claims:
+        claim.release()

@@ -77,11 +77,10 @@ def fuzzy_costs(n_axes: int = 3, samples: int = 300) -> tuple[float, float, floa
 def ros_rtfs(name: str, duration_s: float, axes: int | None = None) -> dict[str, float]:
     from pmlsm_sim.bench.launch import Launcher
     out = {}
-    base = 1 + os.getpid() % 50
-    for i, composed in enumerate((False, True)):
+    for composed in (False, True):
         sc = load_scenario(name, {'duration_s': duration_s, 'axes': axes})
-        with tempfile.TemporaryDirectory() as tmp:
-            result = Launcher(sc, Path(tmp), 'lockstep', composed, domain_id=base + i).run()
+        with tempfile.TemporaryDirectory() as tmp:     # the launcher claims a free domain
+            result = Launcher(sc, Path(tmp), 'lockstep', composed).run()
         out['composed' if composed else 'one process per node'] = result.metrics['realtime_factor']
     out['engine'] = engine_rtf(name, axes or 3, duration_s)
     return out

@@ -12,7 +12,6 @@ waits for a match are generous (20 s) while the assertions on what was recorded 
 """
 from __future__ import annotations
 
-import itertools
 import os
 import re
 import signal
@@ -26,21 +25,18 @@ from pathlib import Path
 import pytest
 import yaml
 
+from pmlsm_msgs_py.domains import claim_domain
+
 MATCH_TIMEOUT_S = 20.0
-_DOMAINS = itertools.count()
-_DOMAIN_BASE = (os.getpid() * 7) % 41
-
-
-def _next_domain() -> int:
-    """A domain in 61-101, distinct for each test of this session (above 101 Fast DDS's ports
-    fall into Linux's ephemeral port range)."""
-    return 61 + (_DOMAIN_BASE + next(_DOMAINS)) % 41
 
 
 @pytest.fixture
 def ros_env(tmp_path, monkeypatch):
-    """Environment for this test's ROS processes (and the in-process test publisher)."""
-    domain = _next_domain()
+    """Environment for this test's ROS processes (and the in-process test publisher), on a
+    domain in 61-101 claimed machine-wide for the test (above 101 Fast DDS's ports fall into
+    Linux's ephemeral port range)."""
+    claim = claim_domain(61, 101)
+    domain = claim.domain_id
     env = dict(os.environ)
     env.update({
         'ROS_DOMAIN_ID': str(domain),
@@ -52,7 +48,8 @@ def ros_env(tmp_path, monkeypatch):
     env.pop('ROS_LOCALHOST_ONLY', None)
     for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_HOME'):
         monkeypatch.setenv(key, env[key])
-    return env
+    yield env
+    claim.release()
 
 
 class Proc:

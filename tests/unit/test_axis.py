@@ -21,6 +21,7 @@ import pytest
 from pmlsm_axis.axis import AxisConfig, AxisController, AxisInputError
 from pmlsm_axis.errors import AxisConfigError
 from pmlsm_axis.estimation import EncoderVelocityEstimator
+from pmlsm_axis.observer import ObserverConfig
 from pmlsm_axis.pid import PidController, PidGains
 from pmlsm_axis.smc import SlidingModeController, SmcGains
 from pmlsm_sim.encoder import IncrementalEncoder
@@ -29,11 +30,13 @@ from pmlsm_sim.plant import DrivePlant
 
 T = 1e-3
 M, B, LIMIT = 5.2, 15.0, 600.0
-# Default SmcGains: w = 110, zeta = 1, lambda = 60, eta = 120, epsilon = 20, k = 10, sigma = 0.01.
+# The hand-worked SMC tests use w = 110, zeta = 1, lambda = 60, eta = 120, epsilon = 20, k = 10,
+# sigma = 0.01 (the defaults but for eta, which is 300 /s since the observer, see the README).
 
 
 def _smc(limit: float = LIMIT) -> SlidingModeController:
-    return SlidingModeController(np.array([M]), np.array([B]), np.array([limit]))
+    """The law with the hand-worked gains of these tests (eta = 120 /s)."""
+    return SlidingModeController(np.array([M]), np.array([B]), np.array([limit]), SmcGains(reaching_rate_per_s=120.0))
 
 
 def _a(x: float) -> np.ndarray:
@@ -208,7 +211,8 @@ def test_axis_controller_current_command():
 def _state(axes: AxisController) -> dict:
     law = axes.law
     out = {'v': axes.velocity.velocity.copy(), 'last': axes.velocity._last.copy(),
-           'started': axes.velocity._started, 'force': axes.force_N.copy(), 'iq': axes.iq_ref_A.copy()}
+           'started': axes.velocity._started, 'force': axes.force_N.copy(), 'iq': axes.iq_ref_A.copy(),
+           'observer': axes.observer.state.copy(), 'observer_started': axes.observer._started}
     if isinstance(law, SlidingModeController):
         out.update(z=law.z.copy(), surface=law.surface.copy(), law_started=law._started)
     else:
@@ -230,6 +234,7 @@ GOOD = {'position_m': np.array([1e-3, 2e-3]), 'reference_m': 0.03, 'reference_ra
     ('reference_accel_mps2', np.zeros((2, 1))),
     ('compensation_m', np.array([0.0, -np.inf])),
     ('compensation_m', np.zeros(1)),
+    ('applied_force_N', np.array([np.nan, 0.0])),
 ])
 def test_axis_controller_rejects_bad_input_and_keeps_state(controller, field, bad):
     axes = AxisController([AxisConfig(controller=controller)] * 2)
@@ -258,3 +263,35 @@ def test_axis_config_validation():
         AxisController([])
     with pytest.raises(AxisConfigError, match='force_constant_NpA'):
         AxisController([AxisConfig(force_constant_NpA=0.0)])
+
+
+def test_axis_controller_feeds_the_observers_load_estimate_forward():
+    """A mover pushed by a constant 30 N load: the observer (fed with the thrust the drive held)
+    finds the load, the command carries it, and the axis holds its target to the encoder's
+    1 um; with the load feed-forward off the same run needs the sliding variable to carry it."""
+    motor = PAPER_BENCH_MOTORS[1]
+
+    def hold(observer: ObserverConfig) -> tuple[float, float]:
+        plant = DrivePlant([motor], T)
+        encoder = IncrementalEncoder(1)
+        axes = AxisController([AxisConfig(nominal_mass_kg=motor.mass_kg, nominal_friction_Nspm=motor.viscous_friction_Nspm,
+                                          force_constant_NpA=motor.force_constant_NpA, observer=observer)])
+        held = np.zeros(1)
+        loads, errors = [], []
+        for k in range(1500):
+            y = encoder.read(plant.position_m)
+            iq = axes.update(k * T, T, y, 0.0, 0.0, 0.0, np.zeros(1), None, held)
+            held = axes.force_constant * iq
+            plant.step(iq, np.array([30.0]))
+            if k >= 1000:
+                loads.append(axes.observer.load_force_N[0])
+                errors.append(abs(plant.position_m[0]))
+        return float(np.mean(loads)), float(np.max(errors))
+
+    # The 1 um encoder makes the estimate toggle by a few N from sample to sample (the
+    # observer's gain on a one-increment innovation); its mean is the load.
+    load, error = hold(ObserverConfig())
+    assert load == pytest.approx(30.0, abs=0.5)
+    assert error < 2e-6
+    load_off, _ = hold(ObserverConfig(load_feedforward=False))
+    assert load_off == pytest.approx(30.0, abs=0.5)           # still estimated, just not used

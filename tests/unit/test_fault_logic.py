@@ -138,7 +138,9 @@ def test_runaway_thrust_still_stops_inside_the_travel():
 def test_engine_stays_inside_soft_limits(name, limit_m):
     """PID overshoots a 60 mm step by 6.5 mm without limits; SMC heads for 30 mm with the
     limit at 20 mm. Both stay inside (to the encoder's 1 um), same code as the axis node."""
-    d = dict(load_scenario(name).source, duration_s=5.5, soft_limits={'min_m': -limit_m, 'max_m': limit_m})
+    # Without the random load: an axis parked on its limit would jitter by the load's few um.
+    d = dict(load_scenario(name).source, duration_s=5.5, soft_limits={'min_m': -limit_m, 'max_m': limit_m},
+             loads={})
     result = Engine(scenario_from_dict(d)).run()
     over_um = (np.abs(result.trace.true_position).max() - limit_m) * 1e6
     print(f'{name} with soft limits +-{limit_m * 1e3:.0f} mm: largest excursion past them {over_um:.2f} um, '

@@ -17,7 +17,7 @@ import pytest
 
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.scenario import ScenarioError, builtin_scenarios, load_scenario, scenario_from_dict
-from pmlsm_sim.loads import SpringLoad
+from pmlsm_sim.loads import RandomLoad, SpringLoad
 
 PAPER_CASES = ['paper-noload-acc', 'paper-noload-vgacc', 'paper-spring-acc', 'paper-spring-vgacc']
 
@@ -41,9 +41,9 @@ def test_builtin_scenarios_all_load():
         sc.make_reference()
 
 
-def test_paper_spring_case_has_the_papers_spring():
+def test_paper_spring_case_has_the_papers_spring_and_random_load():
     sc = load_scenario('paper-spring-vgacc')
-    assert all(loads == [SpringLoad(10_000.0, 0.0)] for loads in sc.loads)
+    assert all(loads == [SpringLoad(10_000.0, 0.0), RandomLoad(0.0, 2.0, 1)] for loads in sc.loads)
     assert sc.strategy == 'vgacc' and sc.controller == 'smc'
     assert sc.reference == {'kind': 'square', 'amplitude_m': 0.03, 'frequency_hz': 0.2}
 

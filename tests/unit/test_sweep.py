@@ -20,6 +20,6 @@ def test_short_sweep_reports_every_draw():
     rows = sweep('paper-noload-acc', n_draws=2, duration_s=3.0, workers=1)
     assert len(rows) == 2
     assert all(r['stable'] for r in rows), rows
-    assert all(r['ss_max_abs_e_um'] <= 3.0 for r in rows)
+    assert all(r['ss_max_abs_e_um'] <= 4.0 for r in rows)        # issue 5's steady-state bound
     table = sweep_table('paper-noload-acc', rows)
     assert '2 of 2 draws stable' in table

@@ -26,6 +26,7 @@ import numpy as np
 from ._checks import per_axis
 from .errors import AxisConfigError
 from .estimation import EncoderVelocityEstimator
+from .observer import ExtendedStateObserver, ObserverConfig
 from .limits import SoftLimitConfig, SoftLimits
 from .monitor import FollowingErrorConfig, FollowingErrorMonitor
 from .pid import PidController, PidGains
@@ -49,7 +50,8 @@ class AxisConfig:
         nominal_friction_Nspm: viscous friction the law assumes, N*s/m.
         force_constant_NpA: k_t of the motor, N/A.
         peak_current_A: largest |i_q*| sent to the drive, A.
-        velocity_cutoff_hz: encoder velocity filter cut-off, Hz.
+        velocity_cutoff_hz: encoder velocity filter cut-off, Hz (used without the observer).
+        observer: the extended state observer (velocity and load force).
         smc: sliding-mode tuning.
         pid: PID tuning.
         soft_limits: travel limits and braking.
@@ -63,6 +65,7 @@ class AxisConfig:
     force_constant_NpA: float = 50.0
     peak_current_A: float = 12.0
     velocity_cutoff_hz: float = 250.0
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
     smc: SmcGains = field(default_factory=SmcGains)
     pid: PidGains = field(default_factory=PidGains)
     soft_limits: SoftLimitConfig = field(default_factory=SoftLimitConfig)
@@ -95,6 +98,12 @@ class AxisController:
         friction = np.array([c.nominal_friction_Nspm for c in configs])
         limit = self.force_constant * self.peak_current
         self.velocity = EncoderVelocityEstimator(n, configs[0].velocity_cutoff_hz)
+        observers = {c.observer for c in configs}
+        if len(observers) != 1:
+            raise AxisConfigError(f'observer: all axes of one controller object must match, got {observers}')
+        self.observer_config = configs[0].observer
+        self.observer = ExtendedStateObserver(mass, friction, self.observer_config.bandwidth_radps)
+        self._load_feedforward = self.observer_config.enabled and self.observer_config.load_feedforward
         if configs[0].controller == 'smc':
             gains = _stack_gains([c.smc for c in configs], SmcGains)
             self.law: SlidingModeController | PidController = SlidingModeController(mass, friction, limit, gains)
@@ -103,11 +112,12 @@ class AxisController:
             self.law = PidController(mass, friction, limit, gains)
         self.limits = SoftLimits([c.soft_limits for c in configs], mass, friction, limit)
         self.monitor = FollowingErrorMonitor([c.following_error for c in configs])
-        # The stop follows the ramp on the filtered encoder velocity: its delay is the backward
-        # difference's plus the low-pass filter's time constant.
+        # The stop follows the ramp on the estimated velocity: its delay is the backward
+        # difference's plus the low-pass filter's time constant, or the observer's 1 / w_o.
         stop = configs[0].quick_stop
-        stop = dataclasses.replace(stop, measurement_delay_s=stop.measurement_delay_s
-                                   + 1.0 / (2.0 * math.pi * configs[0].velocity_cutoff_hz))
+        lag = (1.0 / self.observer_config.bandwidth_radps if self.observer_config.enabled
+               else 1.0 / (2.0 * math.pi * configs[0].velocity_cutoff_hz))
+        stop = dataclasses.replace(stop, measurement_delay_s=stop.measurement_delay_s + lag)
         self.quick_stop = QuickStop(mass, friction, limit, stop)
         self.force_N = np.zeros(n)
         self.iq_ref_A = np.zeros(n)
@@ -122,6 +132,7 @@ class AxisController:
     def reset(self) -> None:
         """Forget all history (velocity filter, integral states) and clear the faults."""
         self.velocity.reset()
+        self.observer.reset()
         self.law.reset()
         self.force_N[:] = 0.0
         self.iq_ref_A[:] = 0.0
@@ -136,7 +147,8 @@ class AxisController:
 
     def update(self, t: float, dt: float, position_m: np.ndarray, reference_m: np.ndarray,
                reference_rate_mps: np.ndarray, reference_accel_mps2: np.ndarray,
-               compensation_m: np.ndarray, plain_reference_m: float | np.ndarray | None = None) -> np.ndarray:
+               compensation_m: np.ndarray, plain_reference_m: float | np.ndarray | None = None,
+               applied_force_N: np.ndarray | None = None) -> np.ndarray:
         """q-axis current commands for this sample, A (the thrust command is in ``force_N``).
 
         Args:
@@ -149,12 +161,16 @@ class AxisController:
             plain_reference_m: the plain reference r when ``reference_m`` already holds
                 r + c_i (the axis node); its steps disarm the following-error window, m.
                 Default: ``reference_m``.
+            applied_force_N: thrust the drives held since the last sample, as they report it,
+                N (the observer's input). Default: this controller's own last command.
 
         Raises:
             AxisInputError: an input is not finite or has the wrong shape; nothing is updated.
         """
         n = self.n_axes
-        values = (position_m, reference_m, reference_rate_mps, reference_accel_mps2, compensation_m)
+        if applied_force_N is None:
+            applied_force_N = self.force_constant * self.iq_ref_A    # this controller's own last command
+        values = (position_m, reference_m, reference_rate_mps, reference_accel_mps2, compensation_m, applied_force_N)
         # Fast path: one finite sum of well-shaped inputs proves them all finite.
         total = 0.0
         for value in values:
@@ -166,9 +182,13 @@ class AxisController:
                 total = math.nan
                 break
         if not math.isfinite(total):
-            position_m, reference_m, reference_rate_mps, reference_accel_mps2, compensation_m = \
+            position_m, reference_m, reference_rate_mps, reference_accel_mps2, compensation_m, applied_force_N = \
                 self._check_inputs(values)
-        v_hat = self.velocity.update(t, dt, position_m)
+        if self.observer_config.enabled:
+            # The thrust held since the last sample is this controller's own last command.
+            v_hat = self.observer.update(dt, position_m, applied_force_N).copy()
+        else:
+            v_hat = self.velocity.update(t, dt, position_m)
         target = np.add(reference_m, compensation_m, out=np.empty(n))
         if self.limits.clamp(target):     # a clamped target stands still
             clamped = self.limits.clamped
@@ -176,7 +196,8 @@ class AxisController:
             reference_accel_mps2 = np.where(clamped, 0.0, reference_accel_mps2)
         x1 = position_m - target
         x2 = v_hat - reference_rate_mps
-        force = self.limits.brake(position_m, v_hat, self.law.update(t, dt, x1, x2, v_hat, reference_accel_mps2))
+        force = self.limits.brake(position_m, v_hat, self.law.update(
+            t, dt, x1, x2, v_hat, reference_accel_mps2, self.observer.load_force_N if self._load_feedforward else None))
         plain = reference_m if plain_reference_m is None else plain_reference_m
         new_faults = self.monitor.update(dt, plain, target, position_m)
         if new_faults is not self.monitor.no_faults:
@@ -192,7 +213,8 @@ class AxisController:
 
     def _check_inputs(self, values: tuple) -> list[np.ndarray]:
         """Raise naming the first input that is misshapen or not finite (nothing is updated)."""
-        names = ('position_m', 'reference_m', 'reference_rate_mps', 'reference_accel_mps2', 'compensation_m')
+        names = ('position_m', 'reference_m', 'reference_rate_mps', 'reference_accel_mps2', 'compensation_m',
+                 'applied_force_N')
         arrays = []
         for name, value in zip(names, values):
             arr = np.asarray(value, dtype=float)

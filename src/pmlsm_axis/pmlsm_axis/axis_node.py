@@ -65,6 +65,7 @@ from .limits import SoftLimitConfig
 from .monitor import FollowingErrorConfig
 from .pid import PidGains
 from .quickstop import QuickStopConfig
+from .observer import ObserverConfig
 from .smc import SmcGains
 
 SMC_RANGES = {'natural_frequency_radps': (0.1, 1e4), 'damping': (0.1, 10.0), 'surface_slope_per_s': (0.0, 1e5),
@@ -131,7 +132,12 @@ class AxisNode(Node):
             ranges={'nominal_mass_kg': (1e-3, 1e4), 'nominal_friction_Nspm': (0.0, 1e5),
                     'force_constant_NpA': (1e-3, 1e5), 'peak_current_A': (1e-3, 1e5),
                     'velocity_cutoff_hz': (1.0, 1e5)},
-            read_only=True, skip=('smc', 'pid', 'soft_limits', 'following_error', 'quick_stop'))
+            read_only=True, skip=('smc', 'pid', 'soft_limits', 'following_error', 'quick_stop', 'observer'))
+        declare_config(self, 'observer', ObserverConfig(), {
+            'enabled': 'estimate velocity and load force with the extended state observer',
+            'bandwidth_radps': 'estimation-error poles at z = exp(-w_o T), rad/s',
+            'load_feedforward': 'add the estimated load force to the thrust command'},
+            ranges={'bandwidth_radps': (1.0, 5000.0)}, read_only=True)
         declare_config(self, 'smc', SmcGains(), ranges=SMC_RANGES)
         declare_config(self, 'pid', PidGains(), ranges=PID_RANGES)
         declare_config(self, 'soft_limits', SoftLimitConfig(), {
@@ -157,7 +163,8 @@ class AxisNode(Node):
                                  pid=config_from_parameters(self, 'pid', PidGains),
                                  soft_limits=config_from_parameters(self, 'soft_limits', SoftLimitConfig),
                                  following_error=config_from_parameters(self, 'following_error', FollowingErrorConfig),
-                                 quick_stop=config_from_parameters(self, 'quick_stop', QuickStopConfig))
+                                 quick_stop=config_from_parameters(self, 'quick_stop', QuickStopConfig),
+                                 observer=config_from_parameters(self, 'observer', ObserverConfig))
         self.controller = AxisController([self.config])
         warm_up_axis(self.config, self.sample_time_s)
         validating_callback(self, self.apply_parameters)
@@ -173,7 +180,7 @@ class AxisNode(Node):
         self.create_service(Trigger, topics.axis_rearm_coupling_service(self.axis), self.on_rearm)
         self.period_ns = int(round(self.sample_time_s * 1e9))
         self.horizon = WallHorizon(self.sample_time_s, FUTURE_SAMPLES)
-        self.states: dict[int, float] = {}                     # stamp -> encoder position, m
+        self.states: dict[int, tuple[float, float]] = {}       # stamp -> (encoder position m, thrust held N)
         self.setpoints: dict[int, tuple[float, float, float, float]] = {}
         self.latest_setpoint: tuple[float, float, float, float] | None = None   # (r + c, dr/dt, d2r/dt2, r)
         self.latest_setpoint_stamp = -1
@@ -195,6 +202,7 @@ class AxisNode(Node):
         self.finished = False
         self._msg = Vector3Stamped()
         self._one = np.zeros(1)
+        self._applied = np.zeros(1)
         if self.mode == 'lockstep':
             self.wait_timer = wall_timer(self, 0.02, self.on_wait_check)
 
@@ -214,7 +222,7 @@ class AxisNode(Node):
                                      pid=dataclasses.replace(self.config.pid, **pid))
         new = AxisController([config])
         old = self.controller
-        new.velocity = old.velocity                      # keep the estimator, integral states and supervision
+        new.velocity, new.observer = old.velocity, old.observer   # keep the estimators, integral states and supervision
         new.monitor, new.limits, new.quick_stop = old.monitor, old.limits, old.quick_stop
         if type(new.law) is type(old.law):
             for attr in ('z', 'integral', 'surface'):
@@ -238,7 +246,8 @@ class AxisNode(Node):
             self._refuse(exc.kind)
             return
         stamp = state.stamp_ns
-        position = float(state.position_m[self._order[0]])
+        i = self._order[0]
+        position = (float(state.position_m[i]), float(state.applied_thrust_N[i]))
         if self.mode == 'realtime':
             if stamp <= self.last_state_stamp:
                 self._refuse('stale')
@@ -318,7 +327,7 @@ class AxisNode(Node):
 
     # -- control ---------------------------------------------------------------------------
 
-    def answer_realtime(self, stamp: int, position: float) -> None:
+    def answer_realtime(self, stamp: int, position: tuple[float, float]) -> None:
         k = stamp // self.period_ns
         if self.coupled:
             newest = self.latest_setpoint_stamp // self.period_ns if self.latest_setpoint is not None else -1
@@ -386,13 +395,16 @@ class AxisNode(Node):
         r, rate, accel = self.own_reference.sample(stamp * 1e-9)
         return r, rate, accel, r
 
-    def control(self, stamp_ns: int, position_m: float, setpoint: tuple[float, float, float, float]) -> None:
+    def control(self, stamp_ns: int, sample: tuple[float, float], setpoint: tuple[float, float, float, float]) -> None:
+        """Answer one drive sample (encoder position m, thrust the drive held since the last
+        sample N) with the current command for it."""
         coupled_reference, rate, accel, plain = setpoint
+        position_m, self._applied[0] = sample
         self._one[0] = position_m
         t = stamp_ns * 1e-9
         try:
             iq = self.controller.update(t, self.sample_time_s, self._one, coupled_reference, rate, accel, 0.0,
-                                        plain)
+                                        plain, self._applied)
         except AxisInputError:
             self._refuse('non_finite')
             return

@@ -52,11 +52,14 @@ class PidController:
         self.saturated[:] = False
 
     def update(self, t: float, dt: float, position_error_m: np.ndarray, velocity_error_mps: np.ndarray,
-               velocity_mps: np.ndarray, reference_accel_mps2: np.ndarray) -> np.ndarray:
+               velocity_mps: np.ndarray, reference_accel_mps2: np.ndarray,
+               load_feedforward_N: np.ndarray | None = None) -> np.ndarray:
         """Thrust command, N (same arguments as :meth:`SlidingModeController.update`)."""
         check_dt(dt)
         e, de = -position_error_m, -velocity_error_mps
         force = self.kp * e + self.ki * self.integral + self.kd * de
+        if load_feedforward_N is not None:
+            force = force + load_feedforward_N
         self.saturated = np.abs(force) > self.force_limit
         # Integrate only while not saturated, or while the error would unwind the integral.
         unwinding = np.sign(e) != np.sign(force)

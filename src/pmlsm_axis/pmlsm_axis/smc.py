@@ -49,7 +49,7 @@ class SmcGains:
     natural_frequency_radps: float = 110.0
     damping: float = 1.0
     surface_slope_per_s: float = 60.0
-    reaching_rate_per_s: float = 120.0
+    reaching_rate_per_s: float = 300.0
     reaching_state_gain_per_s: float = 20.0
     switching_force_N: float = 10.0
     boundary_layer_mps: float = 0.01
@@ -59,7 +59,7 @@ class SmcGains:
 def _smc_step(dt: float, x1: np.ndarray, x2: np.ndarray, velocity: np.ndarray, accel: np.ndarray, mass: np.ndarray,
               friction: np.ndarray, limit: np.ndarray, omega: np.ndarray, zeta: np.ndarray, lam: np.ndarray,
               eta: np.ndarray, eps: np.ndarray, k_sw: np.ndarray, sigma: np.ndarray, z: np.ndarray,
-              surface: np.ndarray, saturated: np.ndarray, force: np.ndarray) -> None:
+              feedforward: np.ndarray, surface: np.ndarray, saturated: np.ndarray, force: np.ndarray) -> None:
     """The law of the module docstring for every axis; updates z, surface, saturated in place."""
     for i in range(x1.shape[0]):
         a = accel[i] if accel.shape[0] > 1 else accel[0]
@@ -69,7 +69,7 @@ def _smc_step(dt: float, x1: np.ndarray, x2: np.ndarray, velocity: np.ndarray, a
         norm_x = math.sqrt((lam[i] * x1[i]) * (lam[i] * x1[i]) + x2[i] * x2[i])
         switching = min(max(s / sigma[i], -1.0), 1.0)
         f = (friction[i] * velocity[i] + mass[i] * a - mass[i] * target
-             - mass[i] * eta[i] * s - (mass[i] * eps[i] * norm_x + k_sw[i]) * switching)
+             - mass[i] * eta[i] * s - (mass[i] * eps[i] * norm_x + k_sw[i]) * switching + feedforward[i])
         # z integrates C (A + B K) x = lambda x2 - (w^2 x1 + 2 zeta w x2).
         z[i] += dt * (lam[i] * x2[i] - target)
         saturated[i] = abs(f) > limit[i]
@@ -106,6 +106,7 @@ class SlidingModeController:
         self.k_sw = per_axis('switching_force_N', g.switching_force_N, n, 0.0, 1e6)
         self.sigma = per_axis('boundary_layer_mps', g.boundary_layer_mps, n, 1e-9, 1e3)
         self.z = np.zeros(n)
+        self._no_feedforward = np.zeros(n)
         self.surface = np.zeros(n)
         self.saturated = np.zeros(n, dtype=bool)
         self._started = False
@@ -118,7 +119,8 @@ class SlidingModeController:
         self._started = False
 
     def update(self, t: float, dt: float, position_error_m: np.ndarray, velocity_error_mps: np.ndarray,
-               velocity_mps: np.ndarray, reference_accel_mps2: np.ndarray) -> np.ndarray:
+               velocity_mps: np.ndarray, reference_accel_mps2: np.ndarray,
+               load_feedforward_N: np.ndarray | None = None) -> np.ndarray:
         """Thrust command for this sample, N.
 
         Args:
@@ -128,6 +130,7 @@ class SlidingModeController:
             velocity_error_mps: x2 = v - dr/dt per axis, m/s.
             velocity_mps: estimated mover velocity per axis (friction feed-forward), m/s.
             reference_accel_mps2: d2r/dt2 per axis (inertia feed-forward), m/s^2.
+            load_feedforward_N: estimated load force to add to the command, N (none: 0).
         """
         check_dt(dt)
         if not self._started:
@@ -135,8 +138,9 @@ class SlidingModeController:
             self._started = True
         accel = np.asarray(reference_accel_mps2, dtype=np.float64).reshape(-1)
         force = np.empty(self.n_axes)
+        feedforward = self._no_feedforward if load_feedforward_N is None else load_feedforward_N
         _smc_step(dt, np.asarray(position_error_m, dtype=np.float64), np.asarray(velocity_error_mps, dtype=np.float64),
                   np.asarray(velocity_mps, dtype=np.float64), accel, self.mass, self.friction, self.force_limit,
-                  self.omega, self.zeta, self.lam, self.eta, self.eps, self.k_sw, self.sigma, self.z, self.surface,
-                  self.saturated, force)
+                  self.omega, self.zeta, self.lam, self.eta, self.eps, self.k_sw, self.sigma, self.z,
+                  feedforward, self.surface, self.saturated, force)
         return force

@@ -53,8 +53,9 @@ from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, CoordinatorStatus, \
     Estimates, FaultReport, Setpoint, decode_state
 
-from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, CouplingPid, EstimateBounds
+from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, CouplingPid, EstimateBounds, coordinated_reference
 from .fuzzy import FuzzyScheduleConfig
+from .profile import SyncConfig
 from .reference import REFERENCE_KINDS, make_reference
 
 FUTURE_SAMPLES = 1000      # states or estimates further ahead than this (the history depth) are refused
@@ -102,6 +103,13 @@ class CoordinatorNode(Node):
             'kp': (0.0, 1e6), 'ki': (0.0, 1e6), 'kd': (0.0, 1e6), 'derivative_cutoff_hz': (0.1, 1e5),
             'max_compensation_m': (1e-9, 1.0)})
         declare_config(self, 'fuzzy', FuzzyScheduleConfig(), read_only=True)
+        declare_config(self, 'sync', SyncConfig(), {
+            'enabled': 'acc, vgacc: shape each reference step into a move every axis can follow',
+            'accel_fraction': 'move acceleration as a fraction of the smallest k_t I_peak / M of the axes',
+            'jerk_time_s': 'time over which the move acceleration ramps, s'},
+            ranges={'accel_fraction': (1e-6, 1.0), 'jerk_time_s': (0.0, 1.0)}, read_only=True)
+        force_limit = declare(self, 'force_limit_N', [600.0] * n, 'per-axis thrust limit k_t I_peak, N',
+                              read_only=True, array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
         declare_config(self, 'estimate_bounds', EstimateBounds(), {
             'mass_min_ratio': 'smallest plausible M_hat / M_nominal', 'mass_max_ratio': 'largest M_hat / M_nominal',
             'friction_min_ratio': 'smallest plausible B_hat / B_nominal',
@@ -110,9 +118,13 @@ class CoordinatorNode(Node):
                                               'friction_max_ratio')}, read_only=True)
         config = CoordinatorConfig(strategy=strategy, coupling=config_from_parameters(self, 'coupling', CouplingPid),
                                    fuzzy=config_from_parameters(self, 'fuzzy', FuzzyScheduleConfig),
-                                   estimate_bounds=config_from_parameters(self, 'estimate_bounds', EstimateBounds))
-        if len(nominal_mass) != n or len(nominal_friction) != n:
-            raise ValueError(f'nominal_mass_kg, nominal_friction_Nspm: need {n} values each (one per axis)')
+                                   estimate_bounds=config_from_parameters(self, 'estimate_bounds', EstimateBounds),
+                                   sync=config_from_parameters(self, 'sync', SyncConfig))
+        if len(nominal_mass) != n or len(nominal_friction) != n or len(force_limit) != n:
+            raise ValueError(f'nominal_mass_kg, nominal_friction_Nspm, force_limit_N: need {n} values each '
+                             '(one per axis)')
+        # The setpoints follow the synchronised version of the reference (acc, vgacc).
+        self.reference = coordinated_reference(config, self.reference, np.array(force_limit), np.array(nominal_mass))
         self.coordinator = Coordinator(config, np.array(nominal_mass), np.array(nominal_friction))
         # Load the numba kernels on a throwaway coordinator, so the first sample is not late.
         warm = Coordinator(config, np.array(nominal_mass), np.array(nominal_friction))

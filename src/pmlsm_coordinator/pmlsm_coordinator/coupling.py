@@ -36,6 +36,8 @@ import numpy as np
 
 from .errors import CoordinatorConfigError
 from .fuzzy import FuzzyScheduleConfig, MamdaniGainSchedule
+from .profile import SyncConfig, SynchronisedReference, sync_acceleration
+from .reference import Reference
 
 STRATEGIES = ('parallel', 'master-slave', 'acc', 'vgacc')
 
@@ -109,16 +111,30 @@ class CoordinatorConfig:
         coupling: the PID on the synergistic errors (``acc`` and ``vgacc``).
         fuzzy: the gain schedule (``vgacc``).
         estimate_bounds: which identified values are plausible.
+        sync: synchronised moves (``acc``, ``vgacc``), see :mod:`.profile`.
     """
 
     strategy: str = 'vgacc'
     coupling: CouplingPid = field(default_factory=CouplingPid)
     fuzzy: FuzzyScheduleConfig = field(default_factory=FuzzyScheduleConfig)
     estimate_bounds: EstimateBounds = field(default_factory=EstimateBounds)
+    sync: SyncConfig = field(default_factory=SyncConfig)
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGIES:
             raise CoordinatorConfigError(f'strategy = {self.strategy!r}; allowed: {", ".join(STRATEGIES)}')
+
+
+def coordinated_reference(config: CoordinatorConfig, base: Reference, force_limit_N: np.ndarray,
+                          mass_kg: np.ndarray) -> Reference | SynchronisedReference:
+    """The reference the coordinator sends: ``base`` for ``parallel`` and ``master-slave``
+    (and with ``sync.enabled`` false), otherwise its synchronised version, whose moves use
+    ``sync.accel_fraction`` of the smallest k_t I_peak / M of the axes (limits in N, masses
+    in kg: the nominal ones)."""
+    if config.strategy not in ('acc', 'vgacc') or not config.sync.enabled:
+        return base
+    return SynchronisedReference(base, sync_acceleration(force_limit_N, mass_kg, config.sync.accel_fraction),
+                                 config.sync.jerk_time_s)
 
 
 @numba.njit(cache=True)

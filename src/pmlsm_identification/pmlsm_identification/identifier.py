@@ -24,10 +24,15 @@ voltage-limited for big steps) has not caught up, so the force really applied is
 such samples bias M upwards (by about 4 % on the bench). Samples whose regressor contains a
 command change larger than ``max_force_step_N`` are therefore left out.
 
-Termination (Eq. 16). An axis is marked converged and frozen once the relative change of
-every coefficient, and of the M and B they map to, stays below ``termination_tolerance``
-for ``termination_samples`` consecutive updates, with coefficients that map to a physical
-mover. (B lives in 1 - a2, about 3e-3: a2 alone can look calm while B still moves.) A frozen axis keeps checking its a-priori prediction error; if it
+Termination (Eq. 16). An axis is marked converged and frozen once the relative change per
+update of the M and B its coefficients map to stays below ``termination_tolerance`` (M) and
+``friction_termination_tolerance`` (B) for ``termination_samples`` consecutive updates, with
+coefficients that map to a physical mover. Eq. 16 is applied to the physical values the
+gain schedule uses rather than to (a1, a2, b0, b1): a2 alone can look calm while B, which
+lives in 1 - a2 (about 3e-3), still moves, and under the bench's random load b0 and b1 jump
+by more than 3e-3 per update long after M is settled to 0.3 %. B is known about ten times
+less well than M (its information is the small velocity-proportional part of the thrust), so
+its tolerance is ten times wider. A frozen axis keeps checking its a-priori prediction error; if it
 exceeds ``rearm_error_m`` for ``rearm_samples`` consecutive moving samples (the plant has
 changed: a payload, a spring), it re-arms: P = r I and estimation resumes.
 
@@ -61,10 +66,15 @@ class IdentifierConfig:
         force_scale_N: F, N.
         min_step_m: smallest |y_(k-1) - y_(k-2)| for a sample to be used, m.
         max_force_step_N: largest |F_(j) - F_(j-1)| in a used sample's regressor, N.
-        termination_tolerance: xi of Eq. 16.
-        termination_samples: consecutive updates below xi before freezing.
+        termination_tolerance: xi of Eq. 16, for the relative change of M per update.
+        friction_termination_tolerance: the same for B.
+        termination_samples: consecutive updates below both before freezing.
         rearm_error_m: a-priori one-step prediction error that re-arms a frozen axis, m.
         rearm_samples: consecutive moving samples above it before re-arming.
+        max_unstable_rate_per_s: how far outside the unit circle the free mover's integrator
+            pole may be estimated and still count as physical, as a continuous rate, 1/s
+            (1 /s: an instability with a 1 s time constant, i.e. a stiffness of about -B N/m,
+            is what the noise of a few moves leaves and changes M and B by nothing).
         mass_bounds_kg: physically plausible mass range, kg.
         friction_bounds_Nspm: physically plausible viscous friction range, N*s/m.
     """
@@ -78,9 +88,11 @@ class IdentifierConfig:
     min_step_m: float = 5e-6
     max_force_step_N: float = 50.0
     termination_tolerance: float = 3e-3
-    termination_samples: int = 25
+    friction_termination_tolerance: float = 3e-2
+    termination_samples: int = 20
     rearm_error_m: float = 10e-6
     rearm_samples: int = 10
+    max_unstable_rate_per_s: float = 1.0
     mass_bounds_kg: tuple[float, float] = (0.1, 500.0)
     friction_bounds_Nspm: tuple[float, float] = (0.01, 5000.0)
 
@@ -95,9 +107,11 @@ class IdentifierConfig:
             'min_step_m': (self.min_step_m, 0.0, 1.0),
             'max_force_step_N': (self.max_force_step_N, 0.0, math.inf),
             'termination_tolerance': (self.termination_tolerance, 0.0, 1.0),
+            'friction_termination_tolerance': (self.friction_termination_tolerance, 0.0, 1.0),
             'termination_samples': (self.termination_samples, 1, 10**9),
             'rearm_error_m': (self.rearm_error_m, 0.0, 1.0),
             'rearm_samples': (self.rearm_samples, 1, 10**9),
+            'max_unstable_rate_per_s': (self.max_unstable_rate_per_s, 0.0, 100.0),
         }
         for name, (value, low, high) in checks.items():
             if not (isinstance(value, (int, float)) and low <= value <= high):
@@ -213,12 +227,10 @@ class MoverIdentifier:
         """Eq. 16: freeze axes whose relative changes stay below xi (``learning``: the axes
         updated this sample; ``physical``: those whose coefficients map to a physical mover)."""
         cfg = self.config
-        theta, mass, friction = before
-        change = np.abs(self.rls.theta - theta) / np.maximum(np.abs(theta), 1e-3)
-        calm = np.all(change < cfg.termination_tolerance, axis=1)
+        _, mass, friction = before
         with np.errstate(invalid='ignore', divide='ignore'):
-            calm &= np.abs(self.mass_kg - mass) < cfg.termination_tolerance * np.abs(mass)
-            calm &= np.abs(self.friction_Nspm - friction) < cfg.termination_tolerance * np.abs(friction)
+            calm = np.abs(self.mass_kg - mass) < cfg.termination_tolerance * np.abs(mass)
+            calm &= np.abs(self.friction_Nspm - friction) < cfg.friction_termination_tolerance * np.abs(friction)
         self.updates += learning
         self._quiet = np.where(learning, np.where(calm & physical, self._quiet + 1, 0), self._quiet)
         newly = learning & physical & (self._quiet >= cfg.termination_samples)
@@ -241,7 +253,7 @@ class MoverIdentifier:
         """Take the physical values of the rows whose coefficients map to a plausible mover;
         return that mask."""
         cfg = self.config
-        mass, friction, stiffness, valid = physical_from_arx(self.arx, cfg.sample_time_s)
+        mass, friction, stiffness, valid = physical_from_arx(self.arx, cfg.sample_time_s, cfg.max_unstable_rate_per_s)
         lo_m, hi_m = cfg.mass_bounds_kg
         lo_b, hi_b = cfg.friction_bounds_Nspm
         with np.errstate(invalid='ignore'):

@@ -26,6 +26,8 @@ K/M = s1 s2, and 1/M from the numerator's sum b0 + b1 (the steady-state gain).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 _DEGENERATE = 1e-7  # |s1 - s2| * T below which the divided differences use the limit form
@@ -87,13 +89,18 @@ def arx_from_physical(mass_kg: np.ndarray, friction_Nspm: np.ndarray, stiffness_
     return np.stack([a1, a2, b0m / mass, b1m / mass], axis=-1)
 
 
-def physical_from_arx(theta: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def physical_from_arx(theta: np.ndarray, ts: float,
+                      max_unstable_rate_per_s: float = 1e-3) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Invert :func:`arx_from_physical`: (M kg, B N*s/m, K N/m, valid) from [a1, a2, b0, b1].
 
     ``valid`` is False where the coefficients cannot come from a sampled mover with M > 0
-    and B > 0 (a pole on the negative real axis or outside the unit circle by more than
-    1e-6, b0 + b1 <= 0); there M, B, K are NaN. K may come out slightly negative for a
-    free mover whose integrator pole was estimated a hair outside the circle.
+    and B > 0 (a pole on the negative real axis, b0 + b1 <= 0, or a pole outside the unit
+    circle by more than ``max_unstable_rate_per_s``, see below); there M, B, K are NaN.
+
+    A free mover has a pole exactly on the unit circle (z = 1, its integrator); estimates put
+    it a hair either side. Poles up to |z| = exp(max_unstable_rate_per_s * T) count as that
+    integrator, which then shows as a slightly negative K (about -M s B/M for an unstable
+    continuous pole s, 1/s).
     """
     theta = np.asarray(theta, dtype=float)
     a1, a2, b0, b1 = (theta[..., i] for i in range(4))
@@ -108,10 +115,7 @@ def physical_from_arx(theta: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndar
         rate_k = (s1 * s2).real
         _, _, b0m, b1m = _unit_mass_zoh(rate_b, rate_k, ts)
         mass = (b0m + b1m) / (b0 + b1)
-    # A free mover has a pole exactly on the unit circle (z = 1); estimates put it a hair
-    # either side, so poles up to 1 + 1e-6 (a continuous pole at most 1e-3 s^-1 unstable at
-    # T = 1 ms) count as that integrator.
-    on_circle = 1.0 + 1e-6
+    on_circle = math.exp(max_unstable_rate_per_s * ts)
     valid = (~real_negative) & (b0 + b1 > 0) & (np.abs(p1) <= on_circle) & (np.abs(p2) <= on_circle)
     valid &= np.isfinite(mass) & (mass > 0) & (rate_b > 0)
     nan = np.full(np.shape(a1), np.nan)

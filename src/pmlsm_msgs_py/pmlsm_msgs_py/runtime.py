@@ -16,6 +16,7 @@ from pathlib import Path
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -165,6 +166,26 @@ def spin_until(executor, done: Callable[[], bool], timeout_sec: float = 0.05) ->
         executor.spin_until_future_complete(never, timeout_sec=timeout_sec)
 
 
+ACK_TIMEOUT_S = 5.0   # longest wait at exit for subscribers (a recorder) to acknowledge, s
+
+
+def wait_until_delivered(nodes: Sequence[Node], timeout_s: float) -> bool:
+    """Wait (at most ``timeout_s`` in all) until every reliable publisher of ``nodes`` has its
+    messages acknowledged by the subscribers still matched, so a process that exits does not
+    take the last samples a slower subscriber (the recorder) has not read yet with it.
+    Returns whether everything was acknowledged in time."""
+    deadline = time.monotonic() + timeout_s
+    try:
+        for node in nodes:
+            for publisher in node.publishers:
+                left = deadline - time.monotonic()
+                if left <= 0 or not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                    return False
+    except Exception:          # context already shut down (a signal): nothing left to wait for
+        return False
+    return True
+
+
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None, executor_kind: str = 'events',
               done: Callable[[Sequence[Node]], bool] | None = None, names: Sequence[str] | None = None) -> int:
     """The Jazzy main(): init, build the nodes, spin, and always shut down cleanly.
@@ -213,6 +234,8 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
                     hook()
                 except Exception as exc:          # never let one node's hook keep the others alive
                     print(f'error: {node.get_name()} shutdown: {exc!r}', file=sys.stderr, flush=True)
+        wait_until_delivered(nodes, ACK_TIMEOUT_S)
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
     return status

@@ -149,6 +149,23 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0 if all(r['stable'] for r in rows) else 1
 
 
+def _cmd_accuracy(args: argparse.Namespace) -> int:
+    import json
+    from .accuracy import accuracy, check, table
+    if not (1 <= args.seeds <= 1000) or not (1.0 <= args.duration <= 3600.0):
+        print('pmlsm accuracy: --seeds must be in [1, 1000] and --duration in [1, 3600] s', file=sys.stderr)
+        return 2
+    result = accuracy(list(range(1, args.seeds + 1)), args.duration, args.workers)
+    text = table(result)
+    print(text)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / 'accuracy.md').write_text(text + '\n')
+    (out / 'accuracy.json').write_text(json.dumps({**result, 'targets': check(result)}, indent=2) + '\n')
+    print(f'\nwrote {out}/accuracy.md and accuracy.json')
+    return 0 if all(row['met'] for row in check(result)) else 1
+
+
 def _cmd_recover(args: argparse.Namespace) -> int:
     from pmlsm_msgs_py.bag import BagError, recover
     try:
@@ -203,6 +220,13 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument('--kt', type=float, default=0.1, help='relative spread of the force constants')
     swp.add_argument('--out', help='also write sweep.md and sweep.json here')
     swp.set_defaults(func=_cmd_sweep)
+    acc = sub.add_parser('accuracy', help='the paper cases over seeds of the random load, checked against '
+                         'the accuracy targets (exit 1 if one is not met)')
+    acc.add_argument('--seeds', type=int, default=5, help='seeds 1..N (default 5)')
+    acc.add_argument('--duration', type=float, default=10.0, help='simulated seconds per run (default 10)')
+    acc.add_argument('--workers', type=int, help='parallel processes (default: one per core)')
+    acc.add_argument('--out', default='runs/accuracy', help='accuracy.md and accuracy.json go here')
+    acc.set_defaults(func=_cmd_accuracy)
     rec = sub.add_parser('recover', help='rewrite a bag whose recorder was killed into a complete one')
     rec.add_argument('bag', help='bag directory')
     rec.add_argument('--out', help='new bag directory (default: BAG_recovered)')

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pmlsm_axis.axis import AxisConfig, AxisController
-from pmlsm_coordinator.coupling import CoordinatorConfig, Coordinator
+from pmlsm_coordinator.coupling import CoordinatorConfig, Coordinator, coordinated_reference
 from pmlsm_coordinator.metrics import axis_metrics
 from pmlsm_identification.identifier import MoverIdentifier
 
@@ -85,19 +85,32 @@ def axis_configs(sc: Scenario) -> list[AxisConfig]:
     return [AxisConfig(controller=sc.controller, nominal_mass_kg=m.mass_kg,
                        nominal_friction_Nspm=m.viscous_friction_Nspm, force_constant_NpA=m.force_constant_NpA,
                        peak_current_A=m.peak_current_A, velocity_cutoff_hz=sc.velocity_cutoff_hz,
+                       observer=sc.observer,
                        smc=sc.smc, pid=sc.pid, soft_limits=sc.soft_limits, following_error=sc.following_error,
                        quick_stop=sc.quick_stop) for m in sc.nominal_motors]
 
 
 def coordinator_config(sc: Scenario) -> CoordinatorConfig:
     return CoordinatorConfig(strategy=sc.strategy, coupling=sc.coupling, fuzzy=sc.fuzzy,
-                             estimate_bounds=sc.estimate_bounds)
+                             estimate_bounds=sc.estimate_bounds, sync=sc.sync)
+
+
+def setpoint_reference(sc: Scenario):
+    """The reference the coordinator sends to the axes in this scenario: the scenario's own,
+    synchronised for ``acc`` and ``vgacc`` (:mod:`pmlsm_coordinator.profile`) from the
+    nominal masses and thrust limits."""
+    force_limit = np.array([m.force_constant_NpA * m.peak_current_A for m in sc.nominal_motors])
+    mass = np.array([m.mass_kg for m in sc.nominal_motors])
+    return coordinated_reference(coordinator_config(sc), sc.make_reference(), force_limit, mass)
 
 
 def metrics_document(sc: Scenario, trace: Trace, engine: str, wall_s: float,
                      mass_hat: np.ndarray, friction_hat: np.ndarray) -> dict:
     """The ``metrics.json`` document (stable schema, read by other tools)."""
-    per_axis = axis_metrics(trace.t, trace.reference, trace.position, sc.make_reference().segments(sc.duration_s),
+    # Errors are judged against the plain reference, also where the coordinator shaped it.
+    shaped = sc.sync.enabled and sc.strategy in ('acc', 'vgacc')
+    plain = np.array([sc.make_reference().sample(t)[0] for t in trace.t]) if shaped else trace.reference
+    per_axis = axis_metrics(trace.t, plain, trace.position, sc.make_reference().segments(sc.duration_s),
                             sc.metrics)
     axes = []
     for name, row, m_hat, b_hat in zip(sc.axis_names, per_axis, mass_hat, friction_hat):
@@ -122,7 +135,7 @@ class Engine:
         nominal_friction = np.array([m.viscous_friction_Nspm for m in sc.nominal_motors])
         self.identifier = MoverIdentifier(n, sc.identification, nominal_mass, nominal_friction)
         self.coordinator = Coordinator(coordinator_config(sc), nominal_mass, nominal_friction)
-        self.reference = sc.make_reference()
+        self.reference = setpoint_reference(sc)
 
     def run(self, progress: bool = False) -> RunResult:
         sc, n_samples, dt = self.scenario, self.n_samples, self.scenario.sample_time_s

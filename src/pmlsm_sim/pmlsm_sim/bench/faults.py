@@ -31,6 +31,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from pmlsm_msgs_py.domains import claim_domain
+
 from .engine import Engine
 from .scenario import load_scenario, scenario_from_dict
 
@@ -43,8 +45,12 @@ SHORT_SS = {'ss_window_s': 0.2}
 # -- plumbing -----------------------------------------------------------------------------
 
 def derive(base: str, **changes: object) -> dict:
-    """A scenario mapping: the shipped ``base`` with top-level ``changes``."""
+    """A scenario mapping: the shipped ``base`` with top-level ``changes``, and without its
+    loads unless ``changes`` gives some: a stopped axis (zero current, no brake) is then
+    really at rest, which is what the checks look for, instead of pushed about by the
+    bench's random force."""
     data = dict(load_scenario(base).source)
+    data['loads'] = {}
     data.update(changes)
     data['name'] = str(changes.get('name', f'{base}-fault'))
     return data
@@ -906,7 +912,8 @@ def run_case(name: str, out: Path, domain: int, other: int) -> dict:
 
 
 def run_cases(names: list[str], out: Path, domain_base: int | None = None, progress: bool = False) -> list[dict]:
-    """Run the named cases one after the other, each on its own domain (1-99)."""
+    """Run the named cases one after the other, each on its own two domains (1-99, claimed
+    machine-wide while the case runs; ``domain_base``: where to start looking)."""
     for name in names:
         if name not in CASES:
             raise ValueError(f'case {name!r}: unknown; cases: {", ".join(CASES)}')
@@ -915,15 +922,16 @@ def run_cases(names: list[str], out: Path, domain_base: int | None = None, progr
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ.setdefault('ROS_LOG_DIR', str(out / 'ros_log'))
     os.environ.setdefault('ROS_HOME', str(out / 'ros_home'))
-    base = domain_base if domain_base is not None else 1 + os.getpid() % 80
     rows = []
     for i, name in enumerate(names):
-        domain = 1 + (base - 1 + 2 * i) % 99
-        other = 1 + (base + 2 * i) % 99
         start = time.monotonic()
-        if progress:
-            print(f'{name} (domain {domain}) ...', file=sys.stderr, flush=True)
-        row = run_case(name, out / name, domain, other)
+        # Two domains per case, held machine-wide while it runs (pmlsm_msgs_py.domains).
+        first = None if domain_base is None else 1 + (domain_base - 1 + 2 * i) % 99
+        with claim_domain(1, 99, first) as main, claim_domain(1, 99, first) as second:
+            domain, other = main.domain_id, second.domain_id
+            if progress:
+                print(f'{name} (domain {domain}) ...', file=sys.stderr, flush=True)
+            row = run_case(name, out / name, domain, other)
         row['seconds'] = round(time.monotonic() - start, 1)
         if progress:
             print(f'  {"ok" if row["passed"] else "FAILED"} in {row["seconds"]} s: {row["summary"]}', file=sys.stderr,

@@ -40,7 +40,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .engine import RunResult, Trace, axis_configs, metrics_document
+from pmlsm_msgs_py.domains import claim_domain
+
+from .engine import RunResult, Trace, axis_configs, metrics_document, setpoint_reference
 from .scenario import Scenario, load_scenario
 
 MODES = ('lockstep', 'realtime')
@@ -108,7 +110,7 @@ def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str, rec
                                           'quick_stop': _section(sc.quick_stop)}}}
     ref = dict(sc.reference)
     reference = {k: (float(v) if k != 'kind' else v) for k, v in ref.items()}
-    nested = ('smc', 'pid', 'soft_limits', 'following_error', 'quick_stop')
+    nested = ('smc', 'pid', 'soft_limits', 'following_error', 'quick_stop', 'observer')
     for name, cfg in zip(names, axis_configs(sc)):
         params[name] = {'ros__parameters': {
             'axis': name, 'mode': mode, 'sample_time_s': sc.sample_time_s, 'use_sim_time': sim_time,
@@ -124,7 +126,8 @@ def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str, rec
         'strategy': sc.strategy, 'run_samples': n_samples, 'output_dir': str(out),
         'nominal_mass_kg': nominal_mass, 'nominal_friction_Nspm': nominal_friction,
         'reference': reference, 'coupling': _section(sc.coupling), 'fuzzy': _section(sc.fuzzy),
-        'estimate_bounds': _section(sc.estimate_bounds),
+        'estimate_bounds': _section(sc.estimate_bounds), 'sync': _section(sc.sync),
+        'force_limit_N': [m.force_constant_NpA * m.peak_current_A for m in sc.nominal_motors],
         'estimates_timeout_samples': sup.estimates_timeout_samples,
         'estimates_timeout_s': float(sup.estimates_timeout_s)}}
     return params
@@ -194,10 +197,6 @@ def _die_with_parent() -> None:
         pass
 
 
-def default_domain_id() -> int:
-    return 1 + os.getpid() % 99
-
-
 class _Terminated(KeyboardInterrupt):
     """SIGTERM to the launcher: stop the graph exactly as for Ctrl-C."""
 
@@ -214,7 +213,7 @@ class Launcher:
         out: run directory.
         mode: ``lockstep`` or ``realtime``.
         composed: run the nodes in one process (``separate`` ones excepted).
-        domain_id: ROS_DOMAIN_ID of the graph (default: from the launcher's pid).
+        domain_id: ROS_DOMAIN_ID of the graph (default: a free one, claimed machine-wide).
         record: also record every topic.
         stop_timeout_s: how long each node has to exit after SIGINT, s.
         params_override: a ROS parameter file merged over the generated one.
@@ -232,7 +231,9 @@ class Launcher:
         if mode not in MODES:
             raise LaunchError(f'mode = {mode!r}; allowed: {", ".join(MODES)}')
         self.scenario, self.out, self.mode, self.composed = scenario, out, mode, composed
-        self.domain_id = default_domain_id() if domain_id is None else domain_id
+        # Without an explicit domain the launcher claims a free one machine-wide for its life.
+        self._domain_claim = claim_domain(1, 99) if domain_id is None else None
+        self.domain_id = self._domain_claim.domain_id if self._domain_claim else domain_id
         self.record = record
         self.stop_timeout_s = stop_timeout_s
         self.params_override = params_override
@@ -451,7 +452,7 @@ class Launcher:
                 if not (report['faults'] or any(report['coordinator_lost'].values()) or report['identifier_lost']):
                     raise LaunchError('coordinator and sim traces disagree on the positions: samples were lost')
         else:                                   # no coordinator trace: the scenario's reference
-            reference = sc.make_reference()
+            reference = setpoint_reference(sc)
             trace.t[:] = np.arange(n_samples) * sc.sample_time_s
             trace.reference[:] = [reference.sample(t)[0] for t in trace.t]
             trace.gain[:] = np.nan
@@ -482,6 +483,8 @@ class Launcher:
         finally:
             if previous is not None:
                 signal.signal(signal.SIGTERM, previous)
+            if self._domain_claim is not None:
+                self._domain_claim.release()
         bad = {k: v for k, v in codes.items() if v not in (0, None) and k not in ('sim', 'coordinator', 'composed')}
         if bad and any(v is None for v in codes.values()):
             raise LaunchError(f'nodes did not stop: {codes}')

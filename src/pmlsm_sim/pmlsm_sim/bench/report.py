@@ -17,7 +17,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from pmlsm_msgs_py import topics
 
-from .engine import RunResult, Trace, metrics_document
+from .engine import RunResult, Trace, metrics_document, setpoint_reference
 from .scenario import Scenario, ScenarioError, load_scenario
 
 
@@ -57,7 +57,7 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
             'estimates': np.zeros(n_samples, bool)}
     commands = {a: np.zeros(n_samples, bool) for a in names}
     command_topics = {topics.current_command_topic(a): i for i, a in enumerate(names)}
-    setpoint_reference = np.full(n_samples, np.nan)
+    recorded_reference = np.full(n_samples, np.nan)
     log_ns = []
     with open(find_mcap(bag), 'rb') as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
@@ -80,7 +80,7 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
                 point = msg.points[0]
                 order = [list(msg.joint_names).index(a) for a in names]
                 trace.compensation[k] = np.asarray(point.effort)[order]
-                setpoint_reference[k] = point.positions[order[0]] - point.effort[order[0]]
+                recorded_reference[k] = point.positions[order[0]] - point.effort[order[0]]
                 seen['setpoint'][k] = True
             elif topic == topics.COORDINATOR_STATUS:
                 order = [list(msg.name).index(a) for a in names]
@@ -99,10 +99,10 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
         if not mask.all():
             raise ReportError(f'{what}: {int((~mask).sum())} of {n_samples} samples missing from the recording '
                               f'(first at sample {int(np.argmin(mask))})')
-    reference = sc.make_reference()
+    reference = setpoint_reference(sc)
     trace.t[:] = np.arange(n_samples) * sc.sample_time_s
     trace.reference[:] = [reference.sample(k * sc.sample_time_s)[0] for k in range(n_samples)]
-    gap = np.nanmax(np.abs(setpoint_reference - trace.reference))
+    gap = np.nanmax(np.abs(recorded_reference - trace.reference))
     if not gap < 1e-12:
         raise ReportError(f'the recorded setpoints do not follow the scenario\'s reference (gap {gap:.3g} m): '
                           'wrong scenario?')

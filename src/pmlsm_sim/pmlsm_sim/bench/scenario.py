@@ -13,8 +13,10 @@ Top-level fields (all optional except ``name``), SI units::
     controller: smc               # or pid
     smc: {natural_frequency_radps: 110, ...}      # pmlsm_axis.smc.SmcGains
     pid: {pole_radps: 70}                         # pmlsm_axis.pid.PidGains
-    velocity_cutoff_hz: 250
+    velocity_cutoff_hz: 250                       # used only with observer.enabled: false
+    observer: {bandwidth_radps: 400}              # pmlsm_axis.observer.ObserverConfig
     strategy: vgacc               # parallel, master-slave, acc, vgacc
+    sync: {accel_fraction: 0.9}                   # pmlsm_coordinator.profile.SyncConfig (acc, vgacc)
     coupling: {kp: 0.5, ki: 20, kd: 0}            # pmlsm_coordinator.coupling.CouplingPid
     fuzzy: {gain_min: 0.5, gain_max: 2.5}         # pmlsm_coordinator.fuzzy.FuzzyScheduleConfig
     identification: {forgetting: 0.999}           # pmlsm_identification.identifier.IdentifierConfig
@@ -49,11 +51,13 @@ import yaml
 from pmlsm_axis.axis import CONTROLLERS
 from pmlsm_axis.limits import SoftLimitConfig
 from pmlsm_axis.monitor import FollowingErrorConfig
+from pmlsm_axis.observer import ObserverConfig
 from pmlsm_axis.pid import PidGains
 from pmlsm_axis.quickstop import QuickStopConfig
 from pmlsm_axis.smc import SmcGains
 from pmlsm_coordinator.coupling import STRATEGIES, CouplingPid, EstimateBounds
 from pmlsm_coordinator.fuzzy import FuzzyScheduleConfig
+from pmlsm_coordinator.profile import SyncConfig
 from pmlsm_coordinator.metrics import MetricsConfig
 from pmlsm_coordinator.reference import REFERENCE_KINDS
 from pmlsm_identification.identifier import IdentifierConfig
@@ -94,6 +98,7 @@ class Scenario:
     smc: SmcGains = field(default_factory=SmcGains)
     pid: PidGains = field(default_factory=PidGains)
     velocity_cutoff_hz: float = 250.0
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
     strategy: str = 'vgacc'
     coupling: CouplingPid = field(default_factory=CouplingPid)
     fuzzy: FuzzyScheduleConfig = field(default_factory=FuzzyScheduleConfig)
@@ -107,6 +112,7 @@ class Scenario:
     quick_stop: QuickStopConfig = field(default_factory=QuickStopConfig)
     supervision: Supervision = field(default_factory=Supervision)
     estimate_bounds: EstimateBounds = field(default_factory=EstimateBounds)
+    sync: SyncConfig = field(default_factory=SyncConfig)
     source: dict = field(default_factory=dict)
 
     @property
@@ -122,7 +128,7 @@ class Scenario:
 
 
 _TOP_FIELDS = ('name', 'description', 'duration_s', 'sample_time_s', 'axes', 'seed', 'motors', 'reference',
-               'controller', 'smc', 'pid', 'velocity_cutoff_hz', 'strategy', 'coupling', 'fuzzy',
+               'controller', 'smc', 'pid', 'velocity_cutoff_hz', 'observer', 'strategy', 'sync', 'coupling', 'fuzzy',
                'identification', 'loads', 'encoder', 'current_loop', 'metrics', 'soft_limits', 'following_error',
                'quick_stop', 'supervision', 'estimate_bounds')
 
@@ -251,7 +257,9 @@ def scenario_from_dict(data: object, overrides: dict | None = None) -> Scenario:
     sc.smc = _dataclass_from('smc', SmcGains, data.get('smc'))
     sc.pid = _dataclass_from('pid', PidGains, data.get('pid'))
     sc.velocity_cutoff_hz = _number('velocity_cutoff_hz', data.get('velocity_cutoff_hz', 250.0), float, 1.0, 1e5)
+    sc.observer = _dataclass_from('observer', ObserverConfig, data.get('observer'))
     sc.strategy = _choice('strategy', data.get('strategy', 'vgacc'), STRATEGIES)
+    sc.sync = _dataclass_from('sync', SyncConfig, data.get('sync'))
     sc.coupling = _dataclass_from('coupling', CouplingPid, data.get('coupling'))
     sc.fuzzy = _dataclass_from('fuzzy', FuzzyScheduleConfig, data.get('fuzzy'))
     ident = dict(data.get('identification') or {})

@@ -1,0 +1,194 @@
+"""Synchronised reference: the common target reached with an acceleration every axis has.
+
+Why: a 60 mm step of the square wave drives every axis into its current limit, where axis i
+accelerates at k_t,i I_peak,i / M_i (125, 115 and 106 m/s^2 on the bench). Axes that
+accelerate differently drift apart by millimetres within 30 ms, and no feedback acting a
+sample late on saturated axes can pull them together. Coordinated axes are therefore given
+the move the *slowest* of them can follow: the coordinator turns each step of the reference
+into the time-optimal move of a double integrator whose acceleration is limited to
+
+    a_sync = accel_fraction * min_i (k_t,i I_peak,i / M_i)            (m/s^2)
+
+(bang-bang: accelerate, then brake, no cruise), and sends r, dr/dt and d2r/dt2 of that move.
+Every axis then has thrust left to track it (1 - accel_fraction of the weakest, more for
+the others), so the synergistic errors stay small during the move. The fraction leaves room
+for the load (the spring, the random force) and for the inertia feed-forward's model error.
+
+The profile is a pure function of time (each move starts from the profile's own state when
+the underlying target changes), so the coordinator node and the engine sample identical
+values. Only piecewise-constant references (``square``, ``step``) are shaped; the smooth
+``p2p`` reference is passed through unchanged.
+"""
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass
+
+from .errors import CoordinatorConfigError
+from .reference import PointToPoint, Reference, Segment
+
+
+@dataclass(frozen=True)
+class SyncConfig:
+    """Synchronised moves of the coupled strategies (``acc``, ``vgacc``).
+
+    Attributes:
+        enabled: shape every step of the reference into a move all axes can follow.
+        accel_fraction: a_sync as a fraction of the smallest k_t I_peak / M of the axes (0, 1].
+        jerk_time_s: the acceleration ramps over this time instead of jumping, s [0, 1].
+    """
+
+    enabled: bool = True
+    accel_fraction: float = 0.8
+    jerk_time_s: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise CoordinatorConfigError(f'sync.enabled = {self.enabled!r} must be true or false')
+        if isinstance(self.accel_fraction, bool) or not (
+                isinstance(self.accel_fraction, (int, float)) and math.isfinite(self.accel_fraction)
+                and 0.0 < self.accel_fraction <= 1.0):
+            raise CoordinatorConfigError(f'sync.accel_fraction = {self.accel_fraction!r} is outside (0, 1]')
+        if isinstance(self.jerk_time_s, bool) or not (
+                isinstance(self.jerk_time_s, (int, float)) and math.isfinite(self.jerk_time_s)
+                and 0.0 <= self.jerk_time_s <= 1.0):
+            raise CoordinatorConfigError(f'sync.jerk_time_s = {self.jerk_time_s!r} is outside [0, 1]')
+
+
+def sync_acceleration(force_limit_N, mass_kg, accel_fraction: float) -> float:
+    """a_sync = accel_fraction * min_i F_max,i / M_i, m/s^2."""
+    ratios = [float(f) / float(m) for f, m in zip(force_limit_N, mass_kg, strict=True)]
+    if not ratios or not all(math.isfinite(r) and r > 0 for r in ratios):
+        raise CoordinatorConfigError(f'sync: force limits {list(force_limit_N)!r} and masses {list(mass_kg)!r} '
+                                     'must be positive, one per axis')
+    return accel_fraction * min(ratios)
+
+
+@dataclass(frozen=True)
+class _Piece:
+    """Constant acceleration from ``t0``: position p0, velocity v0, acceleration a (SI)."""
+
+    t0: float
+    p0: float
+    v0: float
+    a: float
+
+    def at(self, t: float) -> tuple[float, float]:
+        """(position m, velocity m/s) at t."""
+        tau = t - self.t0
+        return self.p0 + self.v0 * tau + 0.5 * self.a * tau * tau, self.v0 + self.a * tau
+
+    def integrals(self, t1: float, t2: float) -> tuple[float, float, float]:
+        """(int p dt, int v dt, int a dt) over [t1, t2] within this piece."""
+        u1, u2 = t1 - self.t0, t2 - self.t0
+        ip = self.p0 * (u2 - u1) + self.v0 * (u2 ** 2 - u1 ** 2) / 2 + self.a * (u2 ** 3 - u1 ** 3) / 6
+        iv = self.v0 * (u2 - u1) + self.a * (u2 ** 2 - u1 ** 2) / 2
+        return ip, iv, self.a * (u2 - u1)
+
+
+def bang_bang(t0: float, p0: float, v0: float, target: float, accel: float) -> list[_Piece]:
+    """Time-optimal move of a double integrator from (p0, v0) at t0 to rest at ``target``
+    with |acceleration| <= accel: accelerate, brake, stand (three pieces)."""
+    d = target - p0
+    stop = v0 * abs(v0) / (2.0 * accel)                 # distance covered braking from v0
+    if d - stop == 0.0:
+        sign, t1 = (-math.copysign(1.0, v0) if v0 != 0.0 else 1.0), 0.0
+        peak = abs(v0)
+    else:
+        sign = math.copysign(1.0, d - stop)
+        peak = math.sqrt(max(sign * accel * d + 0.5 * v0 * v0, 0.0))     # |v| where braking starts
+        t1 = max((sign * peak - v0) / (sign * accel), 0.0)
+    first = _Piece(t0, p0, v0, sign * accel)
+    p1, v1 = first.at(t0 + t1)
+    t2 = abs(v1) / accel
+    return [first, _Piece(t0 + t1, p1, v1, -sign * accel), _Piece(t0 + t1 + t2, target, 0.0, 0.0)]
+
+
+class SynchronisedReference:
+    """``base`` with each of its steps replaced by a synchronised move (see module doc).
+
+    Each step becomes the bang-bang move at ``accel_mps2``, averaged over a sliding window of
+    ``jerk_time_s``: r(t) = (1/T_j) int_(t-T_j)^t r_bb dt (and the same for dr/dt, d2r/dt2,
+    all in closed form). The average ramps the acceleration over T_j instead of switching it
+    at once (a current cannot jump: the drive's voltage limits di/dt), keeps it within
+    +-accel_mps2, and still ends at rest on the target, T_j later.
+
+    Args:
+        base: the reference whose targets are followed.
+        accel_mps2: a_sync, the moves' acceleration limit, m/s^2.
+        jerk_time_s: T_j, s (0: the plain bang-bang move).
+    """
+
+    def __init__(self, base: Reference, accel_mps2: float, jerk_time_s: float = 0.01) -> None:
+        if not (math.isfinite(accel_mps2) and accel_mps2 > 0):
+            raise CoordinatorConfigError(f'sync: acceleration {accel_mps2!r} must be > 0 m/s^2')
+        if not (math.isfinite(jerk_time_s) and 0.0 <= jerk_time_s <= 1.0):
+            raise CoordinatorConfigError(f'sync.jerk_time_s = {jerk_time_s!r} is outside [0, 1]')
+        self.base = base
+        self.kind = base.kind
+        self.accel_mps2 = float(accel_mps2)
+        self.jerk_time_s = float(jerk_time_s)
+        self._shaped = not isinstance(base, PointToPoint)
+        self._pieces: list[_Piece] = []         # the bang-bang moves, in time order
+        self._starts: list[float] = []
+        self._segments: list[Segment] = []
+        self._planned = 0                       # segments planned so far
+        self._horizon = 0.0
+
+    def _plan_to(self, t: float) -> None:
+        """Plan the moves of every base segment that starts by ``t``."""
+        if t >= self._horizon:
+            self._horizon = max(2.0 * self._horizon, t + 10.0)
+            self._segments = self.base.segments(self._horizon)
+        while self._planned < len(self._segments) and self._segments[self._planned].start_s <= t + 1e-12:
+            seg = self._segments[self._planned]
+            if self._pieces:
+                piece = self._pieces[bisect.bisect_right(self._starts, seg.start_s) - 1]
+                p0, v0 = piece.at(seg.start_s)
+                drop = bisect.bisect_right(self._starts, seg.start_s)     # a move still under way is cut
+                del self._pieces[drop:], self._starts[drop:]
+            else:
+                p0, v0 = seg.from_m, 0.0
+            for piece in bang_bang(seg.start_s, p0, v0, seg.target_m, self.accel_mps2):
+                self._pieces.append(piece)
+                self._starts.append(piece.t0)
+            self._planned += 1
+
+    def _bang_bang_at(self, t: float) -> tuple[float, float, float]:
+        self._plan_to(t)
+        if not self._pieces or t < self._starts[0]:
+            return self.base.sample(t)
+        piece = self._pieces[bisect.bisect_right(self._starts, t) - 1]
+        p, v = piece.at(t)
+        return p, v, piece.a
+
+    def _window_mean(self, t1: float, t2: float) -> tuple[float, float, float]:
+        """Means of (r, dr/dt, d2r/dt2) of the bang-bang moves over [t1, t2]."""
+        self._plan_to(t2)
+        total = [0.0, 0.0, 0.0]
+        first = self._starts[0]
+        if t1 < first:                          # before the first move: the base's start, at rest
+            total[0] += self._pieces[0].p0 * (min(t2, first) - t1)
+            t1 = min(t2, first)
+        i = max(bisect.bisect_right(self._starts, t1) - 1, 0)
+        while t1 < t2:
+            end = self._starts[i + 1] if i + 1 < len(self._starts) else math.inf
+            upper = min(t2, end)
+            for j, value in enumerate(self._pieces[i].integrals(t1, upper)):
+                total[j] += value
+            t1, i = upper, i + 1
+        width = self.jerk_time_s
+        return total[0] / width, total[1] / width, total[2] / width
+
+    def sample(self, t: float) -> tuple[float, float, float]:
+        """(r m, dr/dt m/s, d2r/dt2 m/s^2) at t s."""
+        if not self._shaped:
+            return self.base.sample(t)
+        if self.jerk_time_s == 0.0:
+            return self._bang_bang_at(t)
+        return self._window_mean(t - self.jerk_time_s, t)
+
+    def segments(self, duration_s: float) -> list[Segment]:
+        """The base reference's segments (the metrics judge against the targets)."""
+        return self.base.segments(duration_s)

@@ -1,0 +1,71 @@
+"""ROS_DOMAIN_IDs claimed machine-wide, so graphs started at the same time never share one.
+
+Two test sessions, a benchmark and a launcher may run at once on one machine; graphs on the
+same domain would exchange messages (a setpoint of one run reaching the axes of another).
+Each user of a domain therefore holds an exclusive ``flock`` on a file named after it in
+``$PMLSM_DOMAIN_LOCK_DIR`` (default: ``<tmp>/pmlsm-ros-domains``) for as long as its graph
+runs. The kernel drops the lock when the process ends, however it ends, so a crashed run
+never leaves a domain blocked.
+
+Domains above 101 put Fast DDS's ports into Linux's ephemeral port range (32768+), so the
+claimable range is 0-101.
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+import tempfile
+from pathlib import Path
+
+MAX_DOMAIN = 101
+
+
+class DomainClaim:
+    """An exclusively held ROS_DOMAIN_ID; :meth:`release` (or the end of the process) frees it."""
+
+    def __init__(self, domain_id: int, fd: int) -> None:
+        self.domain_id = domain_id
+        self._fd: int | None = fd
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)            # closing the descriptor drops the flock
+            self._fd = None
+
+    def __enter__(self) -> 'DomainClaim':
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def lock_dir() -> Path:
+    path = Path(os.environ.get('PMLSM_DOMAIN_LOCK_DIR') or Path(tempfile.gettempdir()) / 'pmlsm-ros-domains')
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def claim_domain(low: int = 1, high: int = MAX_DOMAIN, start: int | None = None) -> DomainClaim:
+    """Claim the first free domain in [low, high], searching from ``start`` (default: from
+    the process id, so concurrent claimers rarely contend for the same file).
+
+    Raises:
+        ValueError: the range is outside 0-101 or empty.
+        RuntimeError: every domain of the range is held by another process.
+    """
+    if not (0 <= low <= high <= MAX_DOMAIN):
+        raise ValueError(f'domain range [{low}, {high}] must lie within [0, {MAX_DOMAIN}]')
+    span = high - low + 1
+    first = (os.getpid() if start is None else start - low) % span
+    directory = lock_dir()
+    for i in range(span):
+        domain = low + (first + i) % span
+        fd = os.open(directory / f'domain-{domain}.lock', os.O_CREAT | os.O_RDWR, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        return DomainClaim(domain, fd)
+    raise RuntimeError(f'no free ROS_DOMAIN_ID in [{low}, {high}]: all are held by other runs '
+                       f'(locks in {directory})')

@@ -1,0 +1,121 @@
+"""Synchronised reference (pmlsm_coordinator.profile): closed forms and numerical checks."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pmlsm_coordinator.coupling import CoordinatorConfig, coordinated_reference
+from pmlsm_coordinator.errors import CoordinatorConfigError
+from pmlsm_coordinator.profile import SyncConfig, SynchronisedReference, bang_bang, sync_acceleration
+from pmlsm_coordinator.reference import PointToPoint, SquareWave, Step
+
+A = 84.6          # 0.8 x 52 N/A * 12 A / 5.9 kg, the bench's a_sync, m/s^2
+
+
+def _sample(ref, t):
+    return np.array([ref.sample(x) for x in t])
+
+
+def test_sync_acceleration_is_the_weakest_axis_fraction():
+    # k_t I_peak / M: 576/4.6 = 125.2, 600/5.2 = 115.4, 624/5.9 = 105.8 m/s^2
+    a = sync_acceleration([576.0, 600.0, 624.0], [4.6, 5.2, 5.9], 0.8)
+    assert a == pytest.approx(0.8 * 624.0 / 5.9, rel=1e-12)
+    with pytest.raises(CoordinatorConfigError, match='sync'):
+        sync_acceleration([600.0, -1.0], [5.0, 5.0], 0.8)
+
+
+def test_bang_bang_rest_to_rest_by_hand():
+    """60 mm at 84.6 m/s^2: accelerate for sqrt(d / a) = 26.63 ms to 2.253 m/s, brake as long."""
+    pieces = bang_bang(2.5, 0.03, 0.0, -0.03, A)
+    t_half = math.sqrt(0.06 / A)
+    assert pieces[1].t0 - pieces[0].t0 == pytest.approx(t_half, rel=1e-12)
+    assert pieces[2].t0 - pieces[1].t0 == pytest.approx(t_half, rel=1e-12)
+    assert pieces[1].v0 == pytest.approx(-A * t_half, rel=1e-12)
+    assert pieces[1].p0 == pytest.approx(0.0, abs=1e-15)          # half way at the switch
+    assert (pieces[2].p0, pieces[2].v0, pieces[2].a) == (-0.03, 0.0, 0.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(p0=st.floats(-0.1, 0.1), v0=st.floats(-3.0, 3.0), target=st.floats(-0.1, 0.1))
+def test_bang_bang_from_any_state_ends_at_rest_on_target(p0, v0, target):
+    pieces = bang_bang(0.0, p0, v0, target, A)
+    end = pieces[2].t0
+    p_end, v_end = pieces[1].at(end)
+    assert p_end == pytest.approx(target, abs=1e-9)
+    assert v_end == pytest.approx(0.0, abs=1e-6)
+    assert all(abs(p.a) <= A for p in pieces)
+    assert pieces[1].t0 >= pieces[0].t0 and end >= pieces[1].t0
+
+
+def test_shaped_square_wave_is_smooth_bounded_and_ends_on_target():
+    ref = SynchronisedReference(SquareWave(0.03, 0.2), A, 0.01)
+    t = np.arange(0.0, 5.2, 1e-4)
+    r, v, a = _sample(ref, t).T
+    assert np.max(np.abs(a)) <= A * (1 + 1e-12)
+    jerk = np.diff(a) / 1e-4
+    assert np.max(np.abs(jerk)) <= 2 * A / 0.01 * (1 + 1e-6)      # +a to -a within T_j at most
+    # position, velocity continuous (steps of at most v dt, a dt)
+    assert np.max(np.abs(np.diff(r))) <= np.max(np.abs(v)) * 1e-4 * 1.01 + 1e-15
+    assert np.max(np.abs(np.diff(v))) <= A * 1e-4 * 1.01
+    # velocity is the derivative of position (numerically)
+    np.testing.assert_allclose(np.gradient(r, 1e-4)[10:-10], v[10:-10], atol=A * 1e-4)
+    # on target and at rest once each move (2 sqrt(d / a) + T_j) is over
+    move = 2 * math.sqrt(0.06 / A) + 0.01
+    for t_end, target in ((2 * math.sqrt(0.03 / A) + 0.01, 0.03), (2.5 + move, -0.03), (5.0 + move, 0.03)):
+        assert ref.sample(t_end + 1e-6) == (pytest.approx(target, abs=1e-12), pytest.approx(0.0, abs=1e-9),
+                                            pytest.approx(0.0, abs=1e-9))
+
+
+def test_window_mean_equals_numerical_average_of_the_bang_bang_move():
+    ref = SynchronisedReference(SquareWave(0.03, 0.2), A, 0.01)
+    plain = SynchronisedReference(SquareWave(0.03, 0.2), A, 0.0)
+    for t in (2.505, 2.52, 2.531, 2.55):
+        grid = np.linspace(t - 0.01, t, 20001)
+        values = _sample(plain, grid)
+        mean = np.trapezoid(values, grid, axis=0) / 0.01
+        got = ref.sample(t)
+        np.testing.assert_allclose(got[:2], mean[:2], rtol=1e-6, atol=1e-9)
+        # the trapezoid rule is first order across the +-a switch: |error| <= 2 a h / T_j
+        assert got[2] == pytest.approx(mean[2], abs=2 * A * (grid[1] - grid[0]) / 0.01)
+
+
+def test_pure_function_of_time_in_any_order():
+    a = SynchronisedReference(SquareWave(0.03, 0.2), A)
+    b = SynchronisedReference(SquareWave(0.03, 0.2), A)
+    times = [7.51, 0.01, 2.52, 12.6, 5.03]
+    forward = [a.sample(x) for x in sorted(times)]
+    shuffled = dict((x, b.sample(x)) for x in times)
+    assert forward == [shuffled[x] for x in sorted(times)]
+
+
+def test_step_and_p2p():
+    step = SynchronisedReference(Step(0.01, 1.0), A)
+    assert step.sample(0.5) == (0.0, 0.0, 0.0)
+    assert step.sample(2.0)[0] == pytest.approx(0.01, abs=1e-12)
+    smooth = PointToPoint(0.03, 0.2, 0.2)
+    passed = SynchronisedReference(smooth, A)
+    assert passed.sample(0.1) == smooth.sample(0.1)
+
+
+def test_only_coupled_strategies_are_synchronised():
+    base = SquareWave()
+    limits, masses = np.array([576.0, 600.0, 624.0]), np.array([4.6, 5.2, 5.9])
+    for strategy in ('parallel', 'master-slave'):
+        assert coordinated_reference(CoordinatorConfig(strategy=strategy), base, limits, masses) is base
+    off = CoordinatorConfig(strategy='acc', sync=SyncConfig(enabled=False))
+    assert coordinated_reference(off, base, limits, masses) is base
+    shaped = coordinated_reference(CoordinatorConfig(strategy='vgacc'), base, limits, masses)
+    assert shaped.accel_mps2 == pytest.approx(A, rel=1e-3)
+
+
+def test_bad_sync_settings_are_refused_by_name():
+    with pytest.raises(CoordinatorConfigError, match='sync.accel_fraction'):
+        SyncConfig(accel_fraction=1.5)
+    with pytest.raises(CoordinatorConfigError, match='sync.jerk_time_s'):
+        SyncConfig(jerk_time_s=-0.01)
+    with pytest.raises(CoordinatorConfigError, match='sync.enabled'):
+        SyncConfig(enabled=1)
