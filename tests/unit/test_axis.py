@@ -31,12 +31,13 @@ from pmlsm_sim.plant import DrivePlant
 T = 1e-3
 M, B, LIMIT = 5.2, 15.0, 600.0
 # The hand-worked SMC tests use w = 110, zeta = 1, lambda = 60, eta = 120, epsilon = 20, k = 10,
-# sigma = 0.01 (the defaults but for eta, which is 300 /s since the observer, see the README).
+# sigma = 0.01 (the defaults before the observer; now w = 130, eta = 300, k = 20, see the README).
 
 
 def _smc(limit: float = LIMIT) -> SlidingModeController:
     """The law with the hand-worked gains of these tests (eta = 120 /s)."""
-    return SlidingModeController(np.array([M]), np.array([B]), np.array([limit]), SmcGains(reaching_rate_per_s=120.0))
+    return SlidingModeController(np.array([M]), np.array([B]), np.array([limit]),
+                                 SmcGains(natural_frequency_radps=110.0, reaching_rate_per_s=120.0, switching_force_N=10.0))
 
 
 def _a(x: float) -> np.ndarray:
@@ -101,7 +102,8 @@ def test_smc_saturation_clips_and_rebases_integral():
 
 
 def test_smc_vectorised_axes_are_independent():
-    smc = SlidingModeController(np.array([5.2, 4.6]), np.array([15.0, 12.0]), np.array([600.0, 576.0]))
+    smc = SlidingModeController(np.array([5.2, 4.6]), np.array([15.0, 12.0]), np.array([600.0, 576.0]),
+                                SmcGains(natural_frequency_radps=110.0, reaching_rate_per_s=120.0, switching_force_N=10.0))
     f = smc.update(0.0, T, np.array([2e-4, -0.03]), np.array([-0.01, 0.0]), np.array([0.05, 0.0]), np.array([0.3, 0.0]))
     assert f[0] == pytest.approx(1.166, abs=1e-12)
     assert f[1] == 576.0
@@ -201,8 +203,9 @@ def test_velocity_estimator_bad_cutoff():
 def test_axis_controller_current_command():
     axes = AxisController([AxisConfig(nominal_mass_kg=5.2, nominal_friction_Nspm=15.0, force_constant_NpA=50.0)] * 2)
     iq = axes.update(0.0, T, np.array([0.0, 0.0]), 1e-5, 0.0, 0.0, np.array([0.0, -1e-5]))
-    # Axis 1: x1 = -1e-5, F = 5.2 * 12100 * 1e-5 = 0.6292 N -> 0.012584 A. Axis 2 tracks r + c = 0.
-    np.testing.assert_allclose(axes.force_N, [5.2 * 12100 * 1e-5, 0.0], atol=1e-12)
+    # Axis 1: x1 = -1e-5, s = 0 on the first sample, F = M w^2 |x1| = 5.2 * 130^2 * 1e-5 = 0.87880 N
+    # -> 0.017576 A (the observer starts at rest with no load). Axis 2 tracks r + c = 0.
+    np.testing.assert_allclose(axes.force_N, [5.2 * 16900 * 1e-5, 0.0], atol=1e-12)
     np.testing.assert_allclose(iq, axes.force_N / 50.0)
     iq = axes.update(T, T, np.array([0.0, 0.0]), 1.0, 0.0, 0.0, np.zeros(2))
     np.testing.assert_array_equal(iq, [12.0, 12.0])        # clipped to the peak current

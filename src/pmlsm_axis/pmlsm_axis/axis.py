@@ -104,6 +104,7 @@ class AxisController:
         self.observer_config = configs[0].observer
         self.observer = ExtendedStateObserver(mass, friction, self.observer_config.bandwidth_radps)
         self._load_feedforward = self.observer_config.enabled and self.observer_config.load_feedforward
+        self.load_feedforward_N = np.zeros(n)     # low-passed observer load force, N
         if configs[0].controller == 'smc':
             gains = _stack_gains([c.smc for c in configs], SmcGains)
             self.law: SlidingModeController | PidController = SlidingModeController(mass, friction, limit, gains)
@@ -197,7 +198,7 @@ class AxisController:
         x1 = position_m - target
         x2 = v_hat - reference_rate_mps
         force = self.limits.brake(position_m, v_hat, self.law.update(
-            t, dt, x1, x2, v_hat, reference_accel_mps2, self.observer.load_force_N if self._load_feedforward else None))
+            t, dt, x1, x2, v_hat, reference_accel_mps2, self._feedforward(dt) if self._load_feedforward else None))
         plain = reference_m if plain_reference_m is None else plain_reference_m
         new_faults = self.monitor.update(dt, plain, target, position_m)
         if new_faults is not self.monitor.no_faults:
@@ -210,6 +211,15 @@ class AxisController:
         self.iq_ref_A = np.minimum(np.maximum(self.force_N / self.force_constant, -self.peak_current),
                                    self.peak_current)
         return self.iq_ref_A
+
+    def _feedforward(self, dt: float) -> np.ndarray:
+        """The observer's load force through a first-order low-pass (``feedforward_cutoff_hz``):
+        the slow part of the load (a spring, a constant force) is fed forward, the part near the
+        sampling rate is not (fed forward at once it closes a fast inner loop whose gain is the
+        mass error, unstable for movers much lighter than their nominal model)."""
+        alpha = 1.0 - math.exp(-2.0 * math.pi * self.observer_config.feedforward_cutoff_hz * dt)
+        self.load_feedforward_N += alpha * (self.observer.load_force_N - self.load_feedforward_N)
+        return self.load_feedforward_N
 
     def _check_inputs(self, values: tuple) -> list[np.ndarray]:
         """Raise naming the first input that is misshapen or not finite (nothing is updated)."""

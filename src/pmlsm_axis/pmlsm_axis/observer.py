@@ -42,11 +42,15 @@ class ObserverConfig:
             filtered backward difference of the encoder (:mod:`.estimation`).
         bandwidth_radps: w_o, where the three poles of the estimation error sit, rad/s.
         load_feedforward: add the estimated load force F_L to the thrust command.
+        feedforward_cutoff_hz: the load force goes through a first-order low-pass of this
+            cut-off before it is fed forward, Hz (the disturbance-observer bandwidth; see
+            :meth:`pmlsm_axis.axis.AxisController._feedforward`).
     """
 
     enabled: bool = True
     bandwidth_radps: float = 2400.0
     load_feedforward: bool = True
+    feedforward_cutoff_hz: float = 80.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool) or not isinstance(self.load_feedforward, bool):
@@ -54,6 +58,10 @@ class ObserverConfig:
         if not (isinstance(self.bandwidth_radps, (int, float)) and math.isfinite(self.bandwidth_radps)
                 and 1.0 <= self.bandwidth_radps <= 5000.0):
             raise AxisConfigError(f'observer.bandwidth_radps = {self.bandwidth_radps!r} is outside [1, 5000]')
+        if not (isinstance(self.feedforward_cutoff_hz, (int, float)) and math.isfinite(self.feedforward_cutoff_hz)
+                and 0.1 <= self.feedforward_cutoff_hz <= 1e4):
+            raise AxisConfigError(
+                f'observer.feedforward_cutoff_hz = {self.feedforward_cutoff_hz!r} is outside [0.1, 10000]')
 
 
 def discrete_model(mass_kg: float, friction_Nspm: float, dt: float) -> tuple[np.ndarray, np.ndarray]:

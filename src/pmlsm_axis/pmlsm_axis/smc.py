@@ -46,12 +46,12 @@ class SmcGains:
         boundary_layer_mps: sigma, thickness of the boundary layer around s = 0, m/s.
     """
 
-    natural_frequency_radps: float = 110.0
+    natural_frequency_radps: float = 130.0
     damping: float = 1.0
     surface_slope_per_s: float = 60.0
     reaching_rate_per_s: float = 300.0
     reaching_state_gain_per_s: float = 20.0
-    switching_force_N: float = 10.0
+    switching_force_N: float = 20.0
     boundary_layer_mps: float = 0.01
 
 
