@@ -14,6 +14,11 @@ This is what the axis node runs for its one motor and what the engine runs for a
 
 Steps 2-4 change nothing while an axis is far from its limits and within its window, so a
 run without faults is bit for bit the run without them. None of this is safety-rated.
+
+Speed: steps 1-5 of every axis run in one numba call (:func:`.kernels.smc_sample` or
+:func:`.kernels.pid_sample`) on the state of the classes above, with the same per-axis
+steps their own ``update`` methods run; only the quick stop of a faulted axis (rare) runs
+in numpy after it.
 """
 from __future__ import annotations
 
@@ -23,9 +28,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._checks import per_axis
+from ._checks import check_dt, per_axis
 from .errors import AxisConfigError
 from .estimation import EncoderVelocityEstimator
+from .kernels import CAPPED, CLAMPED, NEW_FAULT, pid_sample, smc_sample
 from .limits import SoftLimitConfig, SoftLimits
 from .monitor import FollowingErrorConfig, FollowingErrorMonitor
 from .pid import PidController, PidGains
@@ -89,8 +95,10 @@ class AxisController:
         n = len(configs)
         self.n_axes = n
         self.configs = list(configs)
-        self.force_constant = per_axis('force_constant_NpA', [c.force_constant_NpA for c in configs], n, 1e-3, 1e5)
-        self.peak_current = per_axis('peak_current_A', [c.peak_current_A for c in configs], n, 1e-3, 1e5)
+        # k_t (N/A) and I_peak (A) as the rows of one matrix for the sample kernel.
+        self._drive = np.array([per_axis('force_constant_NpA', [c.force_constant_NpA for c in configs], n, 1e-3, 1e5),
+                                per_axis('peak_current_A', [c.peak_current_A for c in configs], n, 1e-3, 1e5)])
+        self.force_constant, self.peak_current = self._drive
         mass = np.array([c.nominal_mass_kg for c in configs])
         friction = np.array([c.nominal_friction_Nspm for c in configs])
         limit = self.force_constant * self.peak_current
@@ -113,6 +121,9 @@ class AxisController:
         self.iq_ref_A = np.zeros(n)
         self.target_m = np.zeros(n)
         self.velocity_mps = np.zeros(n)
+        self._smc = isinstance(self.law, SlidingModeController)
+        self._vectors = [np.zeros(1) for _ in range(5)]     # update()'s inputs given as one number
+        self._plain = np.zeros(1)
 
     @property
     def faulted(self) -> np.ndarray:
@@ -155,40 +166,58 @@ class AxisController:
         """
         n = self.n_axes
         values = (position_m, reference_m, reference_rate_mps, reference_accel_mps2, compensation_m)
-        # Fast path: one finite sum of well-shaped inputs proves them all finite.
-        total = 0.0
-        for value in values:
-            if type(value) is float or type(value) is int:
-                total += value
-            elif isinstance(value, np.ndarray) and value.shape in ((n,), ()):
-                total += float(value.sum())
-            else:
-                total = math.nan
-                break
-        if not math.isfinite(total):
-            position_m, reference_m, reference_rate_mps, reference_accel_mps2, compensation_m = \
-                self._check_inputs(values)
-        v_hat = self.velocity.update(t, dt, position_m)
-        target = np.add(reference_m, compensation_m, out=np.empty(n))
-        if self.limits.clamp(target):     # a clamped target stands still
-            clamped = self.limits.clamped
-            reference_rate_mps = np.where(clamped, 0.0, reference_rate_mps)
-            reference_accel_mps2 = np.where(clamped, 0.0, reference_accel_mps2)
-        x1 = position_m - target
-        x2 = v_hat - reference_rate_mps
-        force = self.limits.brake(position_m, v_hat, self.law.update(t, dt, x1, x2, v_hat, reference_accel_mps2))
-        plain = reference_m if plain_reference_m is None else plain_reference_m
-        new_faults = self.monitor.update(dt, plain, target, position_m)
-        if new_faults is not self.monitor.no_faults:
-            self.quick_stop.engage(new_faults, v_hat)
+        buffers = self._vectors
+        try:
+            vectors = [_as_vector(value, buffer, n) for value, buffer in zip(values, buffers)]
+        except _NotAVector:                       # lists, 0-d arrays, other dtypes, or bad shapes
+            vectors = [np.ascontiguousarray(a).reshape(-1) for a in self._check_inputs(values)]
+        if plain_reference_m is None:
+            plain = vectors[1]
+        else:
+            try:
+                plain = _as_vector(plain_reference_m, self._plain, n)
+            except _NotAVector:
+                plain = np.ascontiguousarray(plain_reference_m, dtype=np.float64).reshape(-1)
+                if plain.shape[0] not in (1, n):
+                    raise AxisInputError(f'plain_reference_m: expected {n} values, got shape {plain.shape}')
+        velocity, limits, law, mon = self.velocity, self.limits, self.law, self.monitor
+        force, target, iq = np.empty(n), np.empty(n), np.empty(n)
+        alpha = velocity.coefficient(dt) if dt > 0.0 else math.nan
+        if self._smc:
+            status = smc_sample(dt, *vectors, plain, alpha, velocity._started, velocity.velocity, velocity._last,
+                                limits.parameters, limits.clamped, law._started, law.parameters, law.z, law.surface,
+                                law.saturated, mon.parameters, mon.enabled, mon.last_reference, mon.armed,
+                                mon.inside_for, mon.outside_for, mon.since_step, mon.fault, mon._code,
+                                mon.peak_error_m, mon._new, self._drive, force, target, iq)
+        else:
+            status = pid_sample(dt, *vectors, plain, alpha, velocity._started, velocity.velocity, velocity._last,
+                                limits.parameters, limits.clamped, law.parameters, law.integral, law.saturated,
+                                mon.parameters, mon.enabled, mon.last_reference, mon.armed, mon.inside_for,
+                                mon.outside_for, mon.since_step, mon.fault, mon._code, mon.peak_error_m, mon._new,
+                                self._drive, force, target, iq)
+        if status < 0:                            # refused (NOT_FINITE or BAD_DT): nothing was updated
+            self._check_inputs(values)            # raises AxisInputError naming a non-finite input
+            check_dt(dt)                          # raises AxisConfigError
+        velocity._started = True
+        if self._smc:
+            law._started = True
+        if status & CLAMPED:
+            limits.clamped_samples += 1
+        if status & CAPPED:
+            limits.braking_samples += 1
+        sample = mon.samples
+        mon.samples += 1
+        if status & NEW_FAULT:
+            mon.fault_sample[mon._new] = sample
+            self.quick_stop.engage(mon._new.copy(), velocity.velocity)
         if self.quick_stop.engaged:
-            force = np.where(self.quick_stop.active, self.quick_stop.force(dt, v_hat), force)
+            force = np.where(self.quick_stop.active, self.quick_stop.force(dt, velocity.velocity), force)
+            iq = np.minimum(np.maximum(force / self.force_constant, -self.peak_current), self.peak_current)
         self.force_N = force
         self.target_m = target
-        self.velocity_mps = v_hat
-        self.iq_ref_A = np.minimum(np.maximum(self.force_N / self.force_constant, -self.peak_current),
-                                   self.peak_current)
-        return self.iq_ref_A
+        self.velocity_mps = velocity.velocity
+        self.iq_ref_A = iq
+        return iq
 
     def _check_inputs(self, values: tuple) -> list[np.ndarray]:
         """Raise naming the first input that is misshapen or not finite (nothing is updated)."""
@@ -202,6 +231,27 @@ class AxisController:
                 raise AxisInputError(f'{name}: non-finite value {value!r}')
             arrays.append(arr)
         return arrays                 # well-shaped and finite (e.g. lists, numpy scalars)
+
+
+class _NotAVector(Exception):
+    """An input that :func:`_as_vector` leaves to the slow, checking conversion."""
+
+
+def _as_vector(value: object, buffer: np.ndarray, n_axes: int) -> np.ndarray:
+    """``value`` as a float64 vector of 1 or ``n_axes`` entries without a copy: a Python
+    number goes into ``buffer`` (one entry), a contiguous float64 array of ``n_axes`` values
+    as it is (one layout, so the sample kernels are compiled for one signature only).
+
+    Raises:
+        _NotAVector: anything else (lists, 0-d arrays, views, other dtypes or shapes).
+    """
+    if isinstance(value, float) or type(value) is int:
+        buffer[0] = value
+        return buffer
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n_axes,) and \
+            value.flags.c_contiguous:
+        return value
+    raise _NotAVector
 
 
 def _stack_gains(items: list, cls: type) -> object:

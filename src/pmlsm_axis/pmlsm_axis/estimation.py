@@ -7,6 +7,7 @@ import numpy as np
 
 from ._checks import check_dt
 from .errors import AxisConfigError
+from .kernels import velocity_step
 
 
 class EncoderVelocityEstimator:
@@ -35,16 +36,17 @@ class EncoderVelocityEstimator:
         self.velocity[:] = 0.0
         self._started = False
 
-    def update(self, t: float, dt: float, position_m: np.ndarray) -> np.ndarray:
-        """Velocity estimate after the encoder sample ``position_m`` taken at ``t``, m/s."""
-        check_dt(dt)
-        if not self._started:
-            self._last[:] = position_m
-            self._started = True
-        raw = (position_m - self._last) / dt
+    def coefficient(self, dt: float) -> float:
+        """The low-pass filter's coefficient for the sample time ``dt`` (s), 1 - exp(-2 pi f_c dt)."""
         if dt != self._alpha_dt:
             self._alpha = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * dt)
             self._alpha_dt = dt
-        self.velocity += self._alpha * (raw - self.velocity)
-        self._last[:] = position_m
+        return self._alpha
+
+    def update(self, t: float, dt: float, position_m: np.ndarray) -> np.ndarray:
+        """Velocity estimate after the encoder sample ``position_m`` taken at ``t``, m/s."""
+        check_dt(dt)
+        velocity_step(np.asarray(position_m, dtype=np.float64).reshape(-1), dt, self.coefficient(dt), self._started,
+                      self.velocity, self._last)
+        self._started = True
         return self.velocity

@@ -30,10 +30,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from .errors import AxisConfigError
+from .kernels import brake_step, clamp_in_place
 
 
 @dataclass(frozen=True)
@@ -85,14 +85,6 @@ def allowed_velocity(distance_m: np.ndarray, decel_mps2: np.ndarray, gain_per_s:
     return np.sign(distance_m) * speed
 
 
-@numba.njit(cache=True)
-def _allowed(distance: float, decel: float, gain: float) -> float:
-    x = abs(distance)
-    x_lin = decel / (gain * gain)
-    speed = gain * x if x <= x_lin else math.sqrt(2.0 * decel * (x - 0.5 * x_lin))
-    return math.copysign(speed, distance) if distance != 0.0 else 0.0
-
-
 def braking_force_bounds(position_m: np.ndarray, velocity_mps: np.ndarray, min_m: np.ndarray, max_m: np.ndarray,
                          decel_mps2: np.ndarray, mass_kg: np.ndarray, friction_Nspm: np.ndarray,
                          lag_s: np.ndarray, gain_per_s: np.ndarray,
@@ -118,44 +110,6 @@ def braking_force_bounds(position_m: np.ndarray, velocity_mps: np.ndarray, min_m
     return low, high
 
 
-@numba.njit(cache=True)
-def _clamp_in_place(target: np.ndarray, min_m: np.ndarray, max_m: np.ndarray, clamped: np.ndarray) -> bool:
-    """:func:`clamp_target` in place; True if some axis was clamped."""
-    any_clamped = False
-    for i in range(target.shape[0]):
-        value = min(max(target[i], min_m[i]), max_m[i])
-        clamped[i] = value != target[i]
-        if clamped[i]:
-            target[i] = value
-            any_clamped = True
-    return any_clamped
-
-
-@numba.njit(cache=True)
-def _brake(position: np.ndarray, velocity: np.ndarray, force: np.ndarray, min_m: np.ndarray, max_m: np.ndarray,
-           decel: np.ndarray, mass: np.ndarray, friction: np.ndarray, lag: np.ndarray, gain: np.ndarray,
-           position_gain: np.ndarray, out: np.ndarray) -> bool:
-    """:func:`braking_force_bounds` and the clip, per axis; True if some axis was capped."""
-    capped = False
-    for i in range(position.shape[0]):
-        v = velocity[i]
-        d_up = max_m[i] - position[i] - max(v, 0.0) * lag[i]
-        d_down = position[i] - min_m[i] - max(-v, 0.0) * lag[i]
-        v_up = _allowed(d_up, decel[i], position_gain[i])
-        v_down = -_allowed(d_down, decel[i], position_gain[i])
-        high = friction[i] * v + mass[i] * gain[i] * (v_up - v)
-        low = friction[i] * v + mass[i] * gain[i] * (v_down - v)
-        f = force[i]
-        if f > high:
-            f = high
-            capped = True
-        if f < low:
-            f = low
-            capped = True
-        out[i] = f
-    return capped
-
-
 class SoftLimits:
     """Soft limits of N axes with their nominal models (see the module docstring).
 
@@ -167,14 +121,16 @@ class SoftLimits:
 
     def __init__(self, configs: list[SoftLimitConfig], mass_kg: np.ndarray, friction_Nspm: np.ndarray,
                  force_limit_N: np.ndarray) -> None:
-        self.min_m = np.array([c.min_m for c in configs], dtype=float)
-        self.max_m = np.array([c.max_m for c in configs], dtype=float)
-        self.lag_s = np.array([c.lag_s for c in configs], dtype=float)
-        self.gain = np.array([c.envelope_gain_per_s for c in configs], dtype=float)
-        self.position_gain = np.array([c.position_gain_per_s for c in configs], dtype=float)
-        self.mass = np.asarray(mass_kg, dtype=float).copy()
-        self.friction = np.asarray(friction_Nspm, dtype=float).copy()
-        self.decel = np.array([c.decel_fraction for c in configs]) * np.asarray(force_limit_N, dtype=float) / self.mass
+        mass = np.asarray(mass_kg, dtype=float)
+        # One matrix of the constant parameters (rows: kernels.LIMIT_ROWS); the attributes are its rows.
+        self.parameters = np.array([[c.min_m for c in configs], [c.max_m for c in configs],
+                                    np.array([c.decel_fraction for c in configs]) * np.asarray(force_limit_N,
+                                                                                               dtype=float) / mass,
+                                    mass, np.asarray(friction_Nspm, dtype=float), [c.lag_s for c in configs],
+                                    [c.envelope_gain_per_s for c in configs], [c.position_gain_per_s for c in configs]],
+                                   dtype=float)
+        (self.min_m, self.max_m, self.decel, self.mass, self.friction, self.lag_s, self.gain,
+         self.position_gain) = self.parameters
         self.braking_samples = 0            # samples in which the envelope capped some axis
         self.clamped_samples = 0            # samples in which some target was clamped
         self.clamped = np.zeros(self.min_m.size, dtype=bool)
@@ -182,7 +138,7 @@ class SoftLimits:
     def clamp(self, target_m: np.ndarray) -> bool:
         """Clamp ``target_m`` (float64, one per axis) in place; whether some axis was clamped
         (which ones: :attr:`clamped`)."""
-        if _clamp_in_place(target_m, self.min_m, self.max_m, self.clamped):
+        if clamp_in_place(target_m, self.parameters, self.clamped):
             self.clamped_samples += 1
             return True
         return False
@@ -190,9 +146,8 @@ class SoftLimits:
     def brake(self, position_m: np.ndarray, velocity_mps: np.ndarray, force_N: np.ndarray) -> np.ndarray:
         """The thrust command limited by the braking envelope, N (``force_N`` itself when far)."""
         out = np.empty_like(force_N)
-        if _brake(np.asarray(position_m, dtype=np.float64), np.asarray(velocity_mps, dtype=np.float64),
-                  np.asarray(force_N, dtype=np.float64), self.min_m, self.max_m, self.decel, self.mass,
-                  self.friction, self.lag_s, self.gain, self.position_gain, out):
+        if brake_step(np.asarray(position_m, dtype=np.float64), np.asarray(velocity_mps, dtype=np.float64),
+                      np.asarray(force_N, dtype=np.float64), self.parameters, out):
             self.braking_samples += 1
             return out
         return force_N

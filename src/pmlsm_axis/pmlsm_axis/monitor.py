@@ -27,10 +27,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from .errors import AxisConfigError
+from .kernels import monitor_step
 
 CODES = ('', 'following_error', 'move_timeout')
 
@@ -65,45 +65,6 @@ class FollowingErrorConfig:
                     f'following_error.{name} = {value!r} is outside the allowed range [{low}, {high}]')
 
 
-@numba.njit(cache=True)
-def _monitor_step(dt: float, reference: np.ndarray, target: np.ndarray, position: np.ndarray, window: np.ndarray,
-                  timeout: np.ndarray, settle: np.ndarray, move_timeout: np.ndarray, enabled: np.ndarray,
-                  last_reference: np.ndarray, armed: np.ndarray, inside_for: np.ndarray, outside_for: np.ndarray,
-                  since_step: np.ndarray, fault: np.ndarray, code: np.ndarray, peak: np.ndarray,
-                  new: np.ndarray) -> bool:
-    """One sample of every axis's window (module docstring); durations are counted in
-    samples, a duration D s being ceil(D / dt) samples. Returns True if a fault latched."""
-    any_new = False
-    for i in range(target.shape[0]):
-        r = reference[i] if reference.shape[0] > 1 else reference[0]
-        error = abs(target[i] - position[i])
-        if not abs(r - last_reference[i]) <= window[i]:          # a step (NaN at the start)
-            armed[i] = False
-            since_step[i] = 0
-            inside_for[i] = 0
-        last_reference[i] = r
-        inside = error <= window[i]
-        inside_for[i] = inside_for[i] + 1 if inside else 0
-        outside_for[i] = 0 if (inside or not armed[i]) else outside_for[i] + 1
-        since_step[i] = 0 if armed[i] else since_step[i] + 1
-        if inside_for[i] >= math.ceil(settle[i] / dt - 1e-9):
-            armed[i] = True
-        new[i] = False
-        if enabled[i] and not fault[i]:
-            if armed[i]:
-                peak[i] = max(peak[i], error)
-                if outside_for[i] > math.ceil(timeout[i] / dt - 1e-9):
-                    new[i] = True
-                    code[i] = 1
-            elif since_step[i] > math.ceil(move_timeout[i] / dt - 1e-9):
-                new[i] = True
-                code[i] = 2
-            if new[i]:
-                fault[i] = True
-                any_new = True
-    return any_new
-
-
 class FollowingErrorMonitor:
     """Following-error windows of N axes (see the module docstring).
 
@@ -115,10 +76,10 @@ class FollowingErrorMonitor:
         n = len(configs)
         self.n_axes = n
         self.enabled = np.array([c.enabled for c in configs], dtype=bool)
-        self.window = np.array([c.window_m for c in configs], dtype=float)
-        self.timeout = np.array([c.timeout_s for c in configs], dtype=float)
-        self.settle = np.array([c.settle_s for c in configs], dtype=float)
-        self.move_timeout = np.array([c.move_timeout_s for c in configs], dtype=float)
+        # One matrix of the constant parameters (rows: kernels.MONITOR_ROWS); the attributes are its rows.
+        self.parameters = np.array([[c.window_m for c in configs], [c.timeout_s for c in configs],
+                                    [c.settle_s for c in configs], [c.move_timeout_s for c in configs]], dtype=float)
+        self.window, self.timeout, self.settle, self.move_timeout = self.parameters
         self.fault = np.zeros(n, dtype=bool)
         self._code = np.zeros(n, dtype=np.int64)
         self.fault_sample = np.full(n, -1, dtype=np.int64)   # sample at which each fault latched
@@ -176,10 +137,9 @@ class FollowingErrorMonitor:
             ref[0] = reference_m
         else:
             ref = np.asarray(reference_m, dtype=np.float64).reshape(-1)
-        if _monitor_step(dt, ref, np.asarray(target_m, dtype=np.float64), np.asarray(position_m, dtype=np.float64),
-                         self.window, self.timeout, self.settle, self.move_timeout, self.enabled,
-                         self.last_reference, self.armed, self.inside_for, self.outside_for, self.since_step,
-                         self.fault, self._code, self.peak_error_m, self._new):
+        if monitor_step(dt, ref, np.asarray(target_m, dtype=np.float64), np.asarray(position_m, dtype=np.float64),
+                         self.parameters, self.enabled, self.last_reference, self.armed, self.inside_for,
+                         self.outside_for, self.since_step, self.fault, self._code, self.peak_error_m, self._new):
             self.fault_sample[self._new] = k
             return self._new.copy()
         return self.no_faults

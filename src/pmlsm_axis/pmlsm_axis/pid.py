@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._checks import check_dt, per_axis
+from .kernels import PID_ROWS, pid_step
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,10 @@ class PidController:
         self.kp = 3.0 * mass * w * w
         self.ki = mass * w ** 3
         self.kd = np.maximum(3.0 * mass * w - friction, 0.0)
+        # One matrix of the constant parameters (rows: kernels.PID_ROWS); the attributes are its rows.
+        self.parameters = np.array([getattr(self, name) for name in PID_ROWS])
+        for name, row in zip(PID_ROWS, self.parameters):
+            setattr(self, name, row)
         self.integral = np.zeros(n)
         self.saturated = np.zeros(n, dtype=bool)
 
@@ -55,10 +60,8 @@ class PidController:
                velocity_mps: np.ndarray, reference_accel_mps2: np.ndarray) -> np.ndarray:
         """Thrust command, N (same arguments as :meth:`SlidingModeController.update`)."""
         check_dt(dt)
-        e, de = -position_error_m, -velocity_error_mps
-        force = self.kp * e + self.ki * self.integral + self.kd * de
-        self.saturated = np.abs(force) > self.force_limit
-        # Integrate only while not saturated, or while the error would unwind the integral.
-        unwinding = np.sign(e) != np.sign(force)
-        self.integral += np.where(~self.saturated | unwinding, dt * e, 0.0)
-        return np.minimum(np.maximum(force, -self.force_limit), self.force_limit)
+        force = np.empty(self.n_axes)
+        pid_step(dt, np.asarray(position_error_m, dtype=np.float64).reshape(-1),
+                 np.asarray(velocity_error_mps, dtype=np.float64).reshape(-1), self.parameters, self.integral,
+                 self.saturated, force)
+        return force

@@ -23,13 +23,12 @@ an error it cannot act on.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from ._checks import check_dt, per_axis
+from .kernels import SMC_ROWS, smc_step
 
 
 @dataclass(frozen=True)
@@ -53,31 +52,6 @@ class SmcGains:
     reaching_state_gain_per_s: float = 20.0
     switching_force_N: float = 10.0
     boundary_layer_mps: float = 0.01
-
-
-@numba.njit(cache=True)
-def _smc_step(dt: float, x1: np.ndarray, x2: np.ndarray, velocity: np.ndarray, accel: np.ndarray, mass: np.ndarray,
-              friction: np.ndarray, limit: np.ndarray, omega: np.ndarray, zeta: np.ndarray, lam: np.ndarray,
-              eta: np.ndarray, eps: np.ndarray, k_sw: np.ndarray, sigma: np.ndarray, z: np.ndarray,
-              surface: np.ndarray, saturated: np.ndarray, force: np.ndarray) -> None:
-    """The law of the module docstring for every axis; updates z, surface, saturated in place."""
-    for i in range(x1.shape[0]):
-        a = accel[i] if accel.shape[0] > 1 else accel[0]
-        cx = lam[i] * x1[i] + x2[i]
-        s = cx - z[i]
-        target = omega[i] * omega[i] * x1[i] + 2.0 * zeta[i] * omega[i] * x2[i]
-        norm_x = math.sqrt((lam[i] * x1[i]) * (lam[i] * x1[i]) + x2[i] * x2[i])
-        switching = min(max(s / sigma[i], -1.0), 1.0)
-        f = (friction[i] * velocity[i] + mass[i] * a - mass[i] * target
-             - mass[i] * eta[i] * s - (mass[i] * eps[i] * norm_x + k_sw[i]) * switching)
-        # z integrates C (A + B K) x = lambda x2 - (w^2 x1 + 2 zeta w x2).
-        z[i] += dt * (lam[i] * x2[i] - target)
-        saturated[i] = abs(f) > limit[i]
-        if saturated[i]:
-            z[i] = cx - min(max(cx - z[i], -sigma[i]), sigma[i])
-            f = min(max(f, -limit[i]), limit[i])
-        surface[i] = s
-        force[i] = f
 
 
 class SlidingModeController:
@@ -105,6 +79,10 @@ class SlidingModeController:
         self.eps = per_axis('reaching_state_gain_per_s', g.reaching_state_gain_per_s, n, 0.0, 1e5)
         self.k_sw = per_axis('switching_force_N', g.switching_force_N, n, 0.0, 1e6)
         self.sigma = per_axis('boundary_layer_mps', g.boundary_layer_mps, n, 1e-9, 1e3)
+        # One matrix of the constant parameters (rows: kernels.SMC_ROWS); the attributes are its rows.
+        self.parameters = np.array([getattr(self, name) for name in SMC_ROWS])
+        for name, row in zip(SMC_ROWS, self.parameters):
+            setattr(self, name, row)
         self.z = np.zeros(n)
         self.surface = np.zeros(n)
         self.saturated = np.zeros(n, dtype=bool)
@@ -135,8 +113,7 @@ class SlidingModeController:
             self._started = True
         accel = np.asarray(reference_accel_mps2, dtype=np.float64).reshape(-1)
         force = np.empty(self.n_axes)
-        _smc_step(dt, np.asarray(position_error_m, dtype=np.float64), np.asarray(velocity_error_mps, dtype=np.float64),
-                  np.asarray(velocity_mps, dtype=np.float64), accel, self.mass, self.friction, self.force_limit,
-                  self.omega, self.zeta, self.lam, self.eta, self.eps, self.k_sw, self.sigma, self.z, self.surface,
-                  self.saturated, force)
+        smc_step(dt, np.asarray(position_error_m, dtype=np.float64), np.asarray(velocity_error_mps, dtype=np.float64),
+                 np.asarray(velocity_mps, dtype=np.float64), accel, self.parameters, self.z, self.surface,
+                 self.saturated, force)
         return force
