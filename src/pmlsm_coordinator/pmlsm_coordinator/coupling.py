@@ -25,17 +25,21 @@ converged and within :class:`EstimateBounds` of the nominal values; an axis whos
 fails that keeps its last good estimate (or the nominal values if it never had one), so a
 lost identifier or a bad estimate leaves the gains where they were (``rejected_estimates``
 counts the refusals).
+
+Speed: a sample of ``acc`` / ``vgacc`` (errors, estimate guard, schedule, coupling PID) is
+one numba call, :func:`.kernels.coordinate`, which chains the kernels the classes' own
+methods run.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
+from . import kernels
 from .errors import CoordinatorConfigError
-from .fuzzy import FuzzyScheduleConfig, MamdaniGainSchedule
+from .fuzzy import OUTPUT_RANGE, FuzzyScheduleConfig, MamdaniGainSchedule
 
 STRATEGIES = ('parallel', 'master-slave', 'acc', 'vgacc')
 
@@ -121,54 +125,6 @@ class CoordinatorConfig:
             raise CoordinatorConfigError(f'strategy = {self.strategy!r}; allowed: {", ".join(STRATEGIES)}')
 
 
-@numba.njit(cache=True)
-def _cross_coupling(sync: np.ndarray, dt: float, kp: float, ki: float, kd: float, alpha: float, limit: float,
-                    gains: np.ndarray, integral: np.ndarray, derivative: np.ndarray, last_sync: np.ndarray,
-                    out: np.ndarray) -> None:
-    """c_i = g_i (P(E_i) - P(E_(i-1))), |c_i| <= limit; updates the PID states in place.
-
-    P(E) = kp E + ki int(E) dt + kd dE/dt (derivative low-pass filtered with ``alpha``).
-    Anti-windup: E_i stops integrating while a compensation it feeds (c_i or c_(i+1)) is at
-    its bound.
-    """
-    n = sync.shape[0]
-    per_error = np.empty(n)
-    for i in range(n):
-        derivative[i] += alpha * ((sync[i] - last_sync[i]) / dt - derivative[i])
-        last_sync[i] = sync[i]
-        integral[i] += dt * sync[i]
-        per_error[i] = kp * sync[i] + ki * integral[i] + kd * derivative[i]
-    at_bound = np.empty(n, dtype=np.bool_)
-    for i in range(n):
-        raw = gains[i] * (per_error[i] - per_error[i - 1])      # i - 1 = -1 wraps to the last axis
-        at_bound[i] = abs(raw) > limit
-        out[i] = min(max(raw, -limit), limit)
-    for i in range(n):
-        if at_bound[i] or at_bound[(i + 1) % n]:
-            integral[i] -= dt * sync[i]
-
-
-@numba.njit(cache=True)
-def _accept_estimates(mass: np.ndarray, friction: np.ndarray, converged: np.ndarray, m_low: np.ndarray,
-                      m_high: np.ndarray, b_low: np.ndarray, b_high: np.ndarray, good_m: np.ndarray,
-                      good_b: np.ndarray, good: np.ndarray, out_m: np.ndarray, out_b: np.ndarray,
-                      use: np.ndarray) -> int:
-    """:meth:`Coordinator.accept_estimates` per axis (NaN fails every bound); updates the
-    last good values in place; returns how many converged estimates were refused."""
-    refused = 0
-    for i in range(mass.shape[0]):
-        ok = converged[i] and m_low[i] <= mass[i] <= m_high[i] and b_low[i] <= friction[i] <= b_high[i]
-        if ok:
-            good_m[i], good_b[i], good[i] = mass[i], friction[i], True
-            out_m[i], out_b[i], use[i] = mass[i], friction[i], True
-        else:
-            out_m[i], out_b[i] = good_m[i], good_b[i]
-            use[i] = converged[i] and good[i]
-            if converged[i]:
-                refused += 1
-    return refused
-
-
 class Coordinator:
     """Per-axis compensation c_i (m) of N >= 2 axes in a ring.
 
@@ -181,28 +137,39 @@ class Coordinator:
 
     def __init__(self, config: CoordinatorConfig, nominal_mass_kg: np.ndarray,
                  nominal_friction_Nspm: np.ndarray) -> None:
-        self.nominal_mass = np.asarray(nominal_mass_kg, dtype=float).copy()
-        self.nominal_friction = np.asarray(nominal_friction_Nspm, dtype=float).copy()
-        n = self.nominal_mass.size
-        if n < 2 or self.nominal_friction.shape != (n,):
+        nominal_mass = np.asarray(nominal_mass_kg, dtype=float)
+        nominal_friction = np.asarray(nominal_friction_Nspm, dtype=float)
+        n = nominal_mass.size
+        if n < 2 or nominal_friction.shape != (n,):
             raise CoordinatorConfigError(f'axes: need N >= 2 axes with one mass and friction each, got {n}')
         self.n_axes = n
         self.config = config
         self.schedule = MamdaniGainSchedule(config.fuzzy)
-        self.mass_ref = np.full(n, self.nominal_mass.mean())
-        self.friction_ref = np.full(n, self.nominal_friction.mean())
+        b = config.estimate_bounds
+        # The constant per-axis values as the rows of one matrix (rows: kernels.AXIS_ROWS);
+        # the attributes are its rows.
+        self.axis_parameters = np.array([
+            nominal_mass, nominal_friction, np.full(n, nominal_mass.mean()), np.full(n, nominal_friction.mean()),
+            b.mass_min_ratio * nominal_mass, b.mass_max_ratio * nominal_mass,
+            b.friction_min_ratio * nominal_friction, b.friction_max_ratio * nominal_friction])
+        rows = self.axis_parameters
+        self.nominal_mass, self.nominal_friction = rows[kernels.NOMINAL_MASS], rows[kernels.NOMINAL_FRICTION]
+        self.mass_ref, self.friction_ref = rows[kernels.MASS_REF], rows[kernels.FRICTION_REF]
+        self._mass_range = (rows[kernels.MASS_LOW], rows[kernels.MASS_HIGH])
+        self._friction_range = (rows[kernels.FRICTION_LOW], rows[kernels.FRICTION_HIGH])
+        pid, fuzzy = config.coupling, config.fuzzy
+        self.settings = np.array([fuzzy.error_scale_m, fuzzy.mass_span, fuzzy.friction_span, OUTPUT_RANGE[0],
+                                  OUTPUT_RANGE[1], fuzzy.gain_min, fuzzy.gain_max, pid.kp, pid.ki, pid.kd,
+                                  pid.max_compensation_m], dtype=float)     # kernels.SETTINGS, from the config
         self.integral = np.zeros(n)        # int E_i dt, m*s
         self.derivative = np.zeros(n)      # filtered dE_i/dt, m/s
         self._last_sync = np.zeros(n)
         self._started = False
+        self._alpha, self._alpha_dt = 0.0, math.nan     # derivative filter coefficient for the last dt
         self.gains = np.ones(n)
         self.compensation = np.zeros(n)
         self.errors = np.zeros(n)
         self.synergistic = np.zeros(n)
-        b = config.estimate_bounds
-        self._mass_range = (b.mass_min_ratio * self.nominal_mass, b.mass_max_ratio * self.nominal_mass)
-        self._friction_range = (b.friction_min_ratio * self.nominal_friction,
-                                b.friction_max_ratio * self.nominal_friction)
         self.good_mass = self.nominal_mass.copy()         # last good estimate per axis, kg
         self.good_friction = self.nominal_friction.copy()  # N*s/m
         self.good = np.zeros(n, dtype=bool)               # has a good estimate been seen
@@ -217,11 +184,22 @@ class Coordinator:
         mass = np.empty(self.n_axes)
         friction = np.empty(self.n_axes)
         use = np.empty(self.n_axes, dtype=np.bool_)
-        self.rejected_estimates += _accept_estimates(
-            np.asarray(mass_kg, dtype=np.float64), np.asarray(friction_Nspm, dtype=np.float64),
-            np.asarray(converged, dtype=np.bool_), self._mass_range[0], self._mass_range[1], self._friction_range[0],
-            self._friction_range[1], self.good_mass, self.good_friction, self.good, mass, friction, use)
+        self.rejected_estimates += kernels.accept_estimates(
+            *self._estimates(mass_kg, friction_Nspm, converged), self.axis_parameters, self.good_mass,
+            self.good_friction, self.good, mass, friction, use)
         return mass, friction, use
+
+    def _estimates(self, mass_kg: np.ndarray, friction_Nspm: np.ndarray,
+                   converged: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The identified values as float64 / bool vectors of one entry per axis."""
+        values = (np.ascontiguousarray(mass_kg, dtype=np.float64),
+                  np.ascontiguousarray(friction_Nspm, dtype=np.float64),
+                  np.ascontiguousarray(converged, dtype=np.bool_))
+        if values[0].shape != (self.n_axes,) or values[1].shape != (self.n_axes,) or \
+                values[2].shape != (self.n_axes,):
+            raise ValueError(f'mass_kg, friction_Nspm, converged: expected {self.n_axes} values each, got shapes '
+                             f'{[v.shape for v in values]}')
+        return values
 
     def reset(self) -> None:
         """Forget the PID states; compensation back to zero."""
@@ -246,33 +224,37 @@ class Coordinator:
         """
         if not (math.isfinite(dt) and dt > 0):
             raise CoordinatorConfigError(f'dt = {dt!r} must be a finite time > 0 s')
-        e = tracking_errors(reference_m, position_m)
-        sync = synergistic_errors(e)
-        self.errors, self.synergistic = e, sync
         strategy = self.config.strategy
-        if strategy == 'parallel':
-            self.compensation = np.zeros(self.n_axes)
-            return self.compensation
-        if strategy == 'master-slave':
+        if strategy in ('parallel', 'master-slave'):
+            e = tracking_errors(reference_m, position_m)
+            self.errors, self.synergistic = e, synergistic_errors(e)
+            if strategy == 'parallel':
+                self.compensation = np.zeros(self.n_axes)
+                return self.compensation
             comp = np.full(self.n_axes, -e[0])
             comp[0] = 0.0
             self.compensation = comp
             return comp
-        pid = self.config.coupling
-        if not self._started:
-            self._last_sync[:] = sync
-            self._started = True
-        if strategy == 'vgacc':
-            mass, friction = self.nominal_mass, self.nominal_friction
-            if mass_kg is not None and converged is not None:
-                good_mass, good_friction, use = self.accept_estimates(mass_kg, friction_Nspm, converged)
-                mass = np.where(use, good_mass, mass)
-                friction = np.where(use, good_friction, friction)
-            self.gains = self.schedule.gains_for(e, mass, friction, self.mass_ref, self.friction_ref)
+        n = self.n_axes
+        position = np.ascontiguousarray(position_m, dtype=np.float64)
+        if position.shape != (n,):
+            raise ValueError(f'position_m: expected {n} values, got shape {position.shape}')
+        scheduled = strategy == 'vgacc'
+        estimates = scheduled and mass_kg is not None and converged is not None
+        if estimates:
+            mass, friction, usable = self._estimates(mass_kg, friction_Nspm, converged)
         else:
-            self.gains = np.ones(self.n_axes)
-        alpha = 1.0 - math.exp(-2.0 * math.pi * pid.derivative_cutoff_hz * dt)
-        self.compensation = np.empty(self.n_axes)
-        _cross_coupling(sync, dt, pid.kp, pid.ki, pid.kd, alpha, pid.max_compensation_m, self.gains,
-                        self.integral, self.derivative, self._last_sync, self.compensation)
-        return self.compensation
+            mass, friction, usable = self.nominal_mass, self.nominal_friction, self.good    # not read
+        if dt != self._alpha_dt:
+            self._alpha = 1.0 - math.exp(-2.0 * math.pi * self.config.coupling.derivative_cutoff_hz * dt)
+            self._alpha_dt = dt
+        schedule = self.schedule
+        errors, sync, gains, comp = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        self.rejected_estimates += kernels.coordinate(
+            float(reference_m), position, dt, self._alpha, self._started, scheduled, estimates, mass, friction, usable,
+            self.settings, self.axis_parameters, self.good_mass, self.good_friction, self.good, schedule._conclusion,
+            schedule._output_sets, schedule._area_w, schedule._moment_w, self.integral, self.derivative,
+            self._last_sync, errors, sync, gains, comp)
+        self._started = True
+        self.errors, self.synergistic, self.gains, self.compensation = errors, sync, gains, comp
+        return comp

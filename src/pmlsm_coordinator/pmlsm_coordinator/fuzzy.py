@@ -26,10 +26,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from .errors import CoordinatorConfigError
+from . import kernels
 
 SETS = ('NB', 'Z0', 'PB')
 #: For each input, the output set each of its input sets (NB, Z0, PB) concludes.
@@ -82,66 +82,6 @@ class FuzzyScheduleConfig:
             raise CoordinatorConfigError(f'fuzzy.resolution = {self.resolution!r} is outside [11, 100001]')
 
 
-@numba.njit(cache=True)
-def _mamdani_centroid(inputs: np.ndarray, conclusion: np.ndarray, output_sets: np.ndarray, area_w: np.ndarray,
-                      moment_w: np.ndarray, out: np.ndarray) -> None:
-    """Per row of ``inputs``: fire the rules (degree of each input's NB, Z0, PB), clip each
-    output set at the max degree of the rules concluding it, aggregate by max, centroid."""
-    n_points = output_sets.shape[1]
-    levels = np.empty(3)
-    for n in range(inputs.shape[0]):
-        levels[:] = 0.0
-        for k in range(3):
-            x = min(max(inputs[n, k], -1.0), 1.0)
-            degrees = (max(-x, 0.0), 1.0 - abs(x), max(x, 0.0))
-            for j in range(3):
-                o = conclusion[k, j]
-                if degrees[j] > levels[o]:
-                    levels[o] = degrees[j]
-        area = 0.0
-        moment = 0.0
-        for r in range(n_points):
-            mu = 0.0
-            for o in range(3):
-                clipped = min(levels[o], output_sets[o, r])
-                if clipped > mu:
-                    mu = clipped
-            area += mu * area_w[r]
-            moment += mu * moment_w[r]
-        out[n] = moment / area
-
-
-@numba.njit(cache=True)
-def _normalise(error_m: np.ndarray, mass_kg: np.ndarray, friction_Nspm: np.ndarray, mass_ref: np.ndarray,
-               friction_ref: np.ndarray, error_scale: float, mass_span: float, friction_span: float,
-               out: np.ndarray) -> None:
-    """The three normalised inputs of every axis (module docstring), each in [-1, 1]."""
-    for i in range(error_m.shape[0]):
-        out[i, 0] = 2.0 * min(abs(error_m[i]) / error_scale, 1.0) - 1.0
-        out[i, 1] = min(max((mass_kg[i] - mass_ref[i]) / (mass_span * mass_ref[i]), -1.0), 1.0)
-        out[i, 2] = min(max((friction_Nspm[i] - friction_ref[i]) / (friction_span * friction_ref[i]), -1.0), 1.0)
-
-
-@numba.njit(cache=True)
-def _to_gain(v0: np.ndarray, out_lo: float, out_hi: float, gain_min: float, gain_max: float) -> None:
-    """The crisp outputs, in place, mapped linearly from [out_lo, out_hi] onto the gains."""
-    for i in range(v0.shape[0]):
-        frac = min(max((v0[i] - out_lo) / (out_hi - out_lo), 0.0), 1.0)
-        v0[i] = gain_min + frac * (gain_max - gain_min)
-
-
-@numba.njit(cache=True)
-def _scheduled_gains(error_m: np.ndarray, mass_kg: np.ndarray, friction_Nspm: np.ndarray, mass_ref: np.ndarray,
-                     friction_ref: np.ndarray, error_scale: float, mass_span: float, friction_span: float,
-                     conclusion: np.ndarray, output_sets: np.ndarray, area_w: np.ndarray, moment_w: np.ndarray,
-                     out_lo: float, out_hi: float, gain_min: float, gain_max: float, out: np.ndarray) -> None:
-    """normalise + infer + the linear map onto [gain_min, gain_max], for every axis."""
-    inputs = np.empty((error_m.shape[0], 3))
-    _normalise(error_m, mass_kg, friction_Nspm, mass_ref, friction_ref, error_scale, mass_span, friction_span, inputs)
-    _mamdani_centroid(inputs, conclusion, output_sets, area_w, moment_w, out)
-    _to_gain(out, out_lo, out_hi, gain_min, gain_max)
-
-
 class MamdaniGainSchedule:
     """Gain multiplier per axis from (error, mass, friction) by the rules above."""
 
@@ -170,16 +110,16 @@ class MamdaniGainSchedule:
         error = np.asarray(error_m, dtype=f64).reshape(-1)
         n = error.size
         out = np.empty((n, 3))
-        _normalise(error, *(np.broadcast_to(np.asarray(v, dtype=f64), (n,)).copy()
-                            for v in (mass_kg, friction_Nspm, mass_ref_kg, friction_ref_Nspm)),
-                   cfg.error_scale_m, cfg.mass_span, cfg.friction_span, out)
+        kernels.normalise(error, *(np.broadcast_to(np.asarray(v, dtype=f64), (n,)).copy()
+                                   for v in (mass_kg, friction_Nspm, mass_ref_kg, friction_ref_Nspm)),
+                          cfg.error_scale_m, cfg.mass_span, cfg.friction_span, out)
         return out
 
     def infer(self, inputs: np.ndarray) -> np.ndarray:
         """Crisp output v0 in [-2/3, 2/3] per axis from normalised inputs of shape (N, 3)."""
         x = np.ascontiguousarray(inputs, dtype=np.float64)
         out = np.empty(x.shape[0])
-        _mamdani_centroid(x, self._conclusion, self._output_sets, self._area_w, self._moment_w, out)
+        kernels.mamdani_centroid(x, self._conclusion, self._output_sets, self._area_w, self._moment_w, out)
         return out
 
     def gains_for(self, error_m: np.ndarray, mass_kg: np.ndarray, friction_Nspm: np.ndarray,
@@ -187,14 +127,14 @@ class MamdaniGainSchedule:
         """``gain(normalise(...))`` in one pass: the gain multiplier of every axis."""
         cfg = self.config
         out = np.empty(np.shape(error_m)[0])
-        _scheduled_gains(error_m, mass_kg, friction_Nspm, mass_ref_kg, friction_ref_Nspm, cfg.error_scale_m,
-                         cfg.mass_span, cfg.friction_span, self._conclusion, self._output_sets, self._area_w,
-                         self._moment_w, OUTPUT_RANGE[0], OUTPUT_RANGE[1], cfg.gain_min, cfg.gain_max, out)
+        kernels.scheduled_gains(error_m, mass_kg, friction_Nspm, mass_ref_kg, friction_ref_Nspm, cfg.error_scale_m,
+                                cfg.mass_span, cfg.friction_span, self._conclusion, self._output_sets, self._area_w,
+                                self._moment_w, OUTPUT_RANGE[0], OUTPUT_RANGE[1], cfg.gain_min, cfg.gain_max, out)
         return out
 
     def gain(self, inputs: np.ndarray) -> np.ndarray:
         """Coupling gain multiplier per axis, in [gain_min, gain_max]."""
         cfg = self.config
         v0 = self.infer(inputs)
-        _to_gain(v0, OUTPUT_RANGE[0], OUTPUT_RANGE[1], cfg.gain_min, cfg.gain_max)
+        kernels.to_gain(v0, OUTPUT_RANGE[0], OUTPUT_RANGE[1], cfg.gain_min, cfg.gain_max)
         return v0
