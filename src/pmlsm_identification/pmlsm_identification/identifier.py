@@ -125,6 +125,45 @@ def _regression_row(y: np.ndarray, force: np.ndarray, y1: np.ndarray, y2: np.nda
                      and abs(f1[i] - f2[i]) <= max_force_step)
 
 
+_NOT_FINITE = -1     # _take_sample: an input is NaN or infinite (nothing was updated)
+_LEARNING = 1        # _take_sample: some axis takes this sample into its estimate
+_FROZEN_MOVING = 2   # _take_sample: some converged axis moves (its prediction is watched)
+
+
+@numba.njit(cache=True)
+def _take_sample(y: np.ndarray, force: np.ndarray, history: np.ndarray, f1: np.ndarray, f2: np.ndarray,
+                 regress: bool, ys: float, fs: float, min_step: float, max_force_step: float, converged: np.ndarray,
+                 phi: np.ndarray, target: np.ndarray, moving: np.ndarray, learning: np.ndarray,
+                 frozen_moving: np.ndarray) -> int:
+    """The per-sample part of :meth:`MoverIdentifier.update` that every sample runs: check
+    y_k (m) and F_(k-1) (N) are finite; with ``regress`` (two earlier samples exist), the
+    regression row and the masks of the axes that learn from it (moving, not converged) and
+    of the converged axes that move; then shift the history (``history`` = [y_(k-1),
+    y_(k-2)], ``f1`` = F_(k-2), ``f2`` = F_(k-3)) by one sample. Returns
+    :data:`_NOT_FINITE` (nothing updated) or the OR of :data:`_LEARNING`, :data:`_FROZEN_MOVING`."""
+    n = y.shape[0]
+    for i in range(n):
+        if not (math.isfinite(y[i]) and math.isfinite(force[i])):
+            return _NOT_FINITE
+    flags = 0
+    if regress:
+        _regression_row(y, force, history[0], history[1], f1, f2, ys, fs, min_step, max_force_step, phi, target,
+                        moving)
+        for i in range(n):
+            learning[i] = moving[i] and not converged[i]
+            frozen_moving[i] = moving[i] and converged[i]
+            flags |= (_LEARNING if learning[i] else 0) | (_FROZEN_MOVING if frozen_moving[i] else 0)
+    else:
+        learning[:] = False
+        frozen_moving[:] = False
+    for i in range(n):
+        history[1, i] = history[0, i]
+        history[0, i] = y[i]
+        f2[i] = f1[i]
+        f1[i] = force[i]
+    return flags
+
+
 class MoverIdentifier:
     """Identifies (a1, a2, b0, b1) and (M, B) of N movers from encoder positions and thrust.
 
@@ -161,6 +200,8 @@ class MoverIdentifier:
         self._phi = np.zeros((n_axes, 4))
         self._target = np.zeros(n_axes)
         self._moving = np.zeros(n_axes, dtype=np.bool_)
+        self._learning = np.zeros(n_axes, dtype=np.bool_)         # moving and not converged
+        self._frozen_moving = np.zeros(n_axes, dtype=np.bool_)    # moving and converged
 
     @property
     def arx(self) -> np.ndarray:
@@ -180,32 +221,25 @@ class MoverIdentifier:
         cfg = self.config
         if not (math.isfinite(dt) and abs(dt - cfg.sample_time_s) <= 1e-3 * cfg.sample_time_s):
             raise IdentificationConfigError(f'dt = {dt!r} s differs from sample_time_s = {cfg.sample_time_s} s')
-        y = np.asarray(position_m, dtype=float)
-        force = np.asarray(force_N, dtype=float)
-        if y.shape != (self.n_axes,) or force.shape != (self.n_axes,) or not math.isfinite(
-                float(y.sum()) + float(force.sum())):
+        y = np.ascontiguousarray(position_m, dtype=np.float64)
+        force = np.ascontiguousarray(force_N, dtype=np.float64)
+        if y.shape != (self.n_axes,) or force.shape != (self.n_axes,):
             raise ValueError('position_m and force_N must be finite arrays of one value per axis')
-        ys = cfg.position_scale_m
-        y1, y2 = self._y
-        updated = np.zeros(self.n_axes, dtype=bool)
-        if self._samples >= 2:
-            phi, target, moving = self._phi, self._target, self._moving
-            _regression_row(y, force, y1, y2, self._force_prev, self._force_prev2, ys, cfg.force_scale_N,
-                            cfg.min_step_m, cfg.max_force_step_N, phi, target, moving)
-            learning = moving & ~self.converged
-            frozen_moving = moving & self.converged
-            if learning.any() or frozen_moving.any():
-                before = (self.rls.theta.copy(), self.mass_kg.copy(), self.friction_Nspm.copy())
-                error = self.rls.update(phi, target, learning)
-                updated = learning
-                physical = self._refresh_physical(updated) if updated.any() else updated
-                self._terminate(before, learning, learning & physical)
-                self._watch(error * ys, frozen_moving)
-        self._y[1] = y1
-        self._y[0] = y
-        self._force_prev2 = self._force_prev
-        self._force_prev = force.copy()
+        learning, frozen_moving = self._learning, self._frozen_moving
+        flags = _take_sample(y, force, self._y, self._force_prev, self._force_prev2, self._samples >= 2,
+                             cfg.position_scale_m, cfg.force_scale_N, cfg.min_step_m, cfg.max_force_step_N,
+                             self.converged, self._phi, self._target, self._moving, learning, frozen_moving)
+        if flags == _NOT_FINITE:
+            raise ValueError('position_m and force_N must be finite arrays of one value per axis')
         self._samples += 1
+        if not flags:
+            return np.zeros(self.n_axes, dtype=bool)
+        before = (self.rls.theta.copy(), self.mass_kg.copy(), self.friction_Nspm.copy())
+        error = self.rls.update(self._phi, self._target, learning)
+        updated = learning.copy()
+        physical = self._refresh_physical(updated) if flags & _LEARNING else updated
+        self._terminate(before, updated, updated & physical)
+        self._watch(error * cfg.position_scale_m, frozen_moving)
         return updated
 
     def _terminate(self, before: tuple[np.ndarray, np.ndarray, np.ndarray], learning: np.ndarray,
