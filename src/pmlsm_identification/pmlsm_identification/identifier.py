@@ -164,6 +164,70 @@ def _take_sample(y: np.ndarray, force: np.ndarray, history: np.ndarray, f1: np.n
     return flags
 
 
+@numba.njit(cache=True)
+def _take_physical(rows: np.ndarray, mass: np.ndarray, friction: np.ndarray, stiffness: np.ndarray,
+                   valid: np.ndarray, lo_m: float, hi_m: float, lo_b: float, hi_b: float, mass_kg: np.ndarray,
+                   friction_Nspm: np.ndarray, stiffness_Npm: np.ndarray, has_estimate: np.ndarray,
+                   ok: np.ndarray) -> None:
+    """``ok``: the ``rows`` whose coefficients map to a plausible mover (M kg in [lo_m, hi_m],
+    B N*s/m in [lo_b, hi_b]; NaN is not plausible); they take these physical values in place."""
+    for i in range(rows.shape[0]):
+        ok[i] = (rows[i] and valid[i] and mass[i] >= lo_m and mass[i] <= hi_m and friction[i] >= lo_b
+                 and friction[i] <= hi_b)
+        if ok[i]:
+            mass_kg[i], friction_Nspm[i], stiffness_Npm[i] = mass[i], friction[i], stiffness[i]
+            has_estimate[i] = True
+
+
+@numba.njit(cache=True)
+def _terminate_step(theta_before: np.ndarray, mass_before: np.ndarray, friction_before: np.ndarray,
+                    theta: np.ndarray, mass: np.ndarray, friction: np.ndarray, learning: np.ndarray,
+                    physical: np.ndarray, tolerance: float, termination_samples: int, updates: np.ndarray,
+                    quiet: np.ndarray, converged: np.ndarray) -> None:
+    """Eq. 16 per axis, in place: an axis that learned this sample (``learning``) and whose
+    coefficients, M and B changed by less than ``tolerance`` relative to their values before
+    it, with a ``physical`` mapping, counts a calm update; ``termination_samples`` calm
+    updates in a row freeze it (``converged``)."""
+    for i in range(theta.shape[0]):
+        if not learning[i]:
+            continue
+        calm = True
+        for j in range(theta.shape[1]):
+            scale = abs(theta_before[i, j])
+            if not (scale >= 1e-3 or math.isnan(scale)):      # numpy's maximum(scale, 1e-3)
+                scale = 1e-3
+            calm = calm and abs(theta[i, j] - theta_before[i, j]) / scale < tolerance
+        calm = calm and abs(mass[i] - mass_before[i]) < tolerance * abs(mass_before[i])
+        calm = calm and abs(friction[i] - friction_before[i]) < tolerance * abs(friction_before[i])
+        updates[i] += 1
+        quiet[i] = quiet[i] + 1 if (calm and physical[i]) else 0
+        if physical[i] and quiet[i] >= termination_samples:
+            converged[i] = True
+
+
+@numba.njit(cache=True)
+def _watch_step(error_m: np.ndarray, frozen_moving: np.ndarray, rearm_error: float, rearm_samples: int,
+                surprise: np.ndarray, quiet: np.ndarray, converged: np.ndarray, rearms: np.ndarray,
+                rearm: np.ndarray) -> bool:
+    """The re-arm watch per axis, in place: a converged axis that moves (``frozen_moving``)
+    with an a-priori prediction error above ``rearm_error`` (m) for ``rearm_samples``
+    samples in a row is un-frozen and marked in ``rearm`` (its covariance is the caller's to
+    restart). Returns whether some axis re-armed."""
+    any_rearm = False
+    for i in range(error_m.shape[0]):
+        rearm[i] = False
+        if frozen_moving[i]:
+            surprise[i] = surprise[i] + 1 if abs(error_m[i]) > rearm_error else 0
+            if surprise[i] >= rearm_samples:
+                rearm[i] = True
+                any_rearm = True
+                converged[i] = False
+                rearms[i] += 1
+                quiet[i] = 0
+                surprise[i] = 0
+    return any_rearm
+
+
 class MoverIdentifier:
     """Identifies (a1, a2, b0, b1) and (M, B) of N movers from encoder positions and thrust.
 
@@ -202,6 +266,9 @@ class MoverIdentifier:
         self._moving = np.zeros(n_axes, dtype=np.bool_)
         self._learning = np.zeros(n_axes, dtype=np.bool_)         # moving and not converged
         self._frozen_moving = np.zeros(n_axes, dtype=np.bool_)    # moving and converged
+        self._rearm = np.zeros(n_axes, dtype=np.bool_)            # re-armed at this sample
+        self._none_updated = np.zeros(n_axes, dtype=bool)         # update()'s answer on most samples
+        self._none_updated.flags.writeable = False
 
     @property
     def arx(self) -> np.ndarray:
@@ -216,7 +283,8 @@ class MoverIdentifier:
     def update(self, t: float, dt: float, position_m: np.ndarray, force_N: np.ndarray) -> np.ndarray:
         """Take the sample y_k (encoder, m) and F_(k-1) (thrust command held since t - dt, N).
 
-        Returns the mask of axes whose estimates were updated.
+        Returns the mask of axes whose estimates were updated (a shared read-only array when
+        none was).
         """
         cfg = self.config
         if not (math.isfinite(dt) and abs(dt - cfg.sample_time_s) <= 1e-3 * cfg.sample_time_s):
@@ -233,7 +301,7 @@ class MoverIdentifier:
             raise ValueError('position_m and force_N must be finite arrays of one value per axis')
         self._samples += 1
         if not flags:
-            return np.zeros(self.n_axes, dtype=bool)
+            return self._none_updated
         before = (self.rls.theta.copy(), self.mass_kg.copy(), self.friction_Nspm.copy())
         error = self.rls.update(self._phi, self._target, learning)
         updated = learning.copy()
@@ -247,41 +315,23 @@ class MoverIdentifier:
         """Eq. 16: freeze axes whose relative changes stay below xi (``learning``: the axes
         updated this sample; ``physical``: those whose coefficients map to a physical mover)."""
         cfg = self.config
-        theta, mass, friction = before
-        change = np.abs(self.rls.theta - theta) / np.maximum(np.abs(theta), 1e-3)
-        calm = np.all(change < cfg.termination_tolerance, axis=1)
-        with np.errstate(invalid='ignore', divide='ignore'):
-            calm &= np.abs(self.mass_kg - mass) < cfg.termination_tolerance * np.abs(mass)
-            calm &= np.abs(self.friction_Nspm - friction) < cfg.termination_tolerance * np.abs(friction)
-        self.updates += learning
-        self._quiet = np.where(learning, np.where(calm & physical, self._quiet + 1, 0), self._quiet)
-        newly = learning & physical & (self._quiet >= cfg.termination_samples)
-        self.converged |= newly
+        _terminate_step(*before, self.rls.theta, self.mass_kg, self.friction_Nspm, learning, physical,
+                        cfg.termination_tolerance, cfg.termination_samples, self.updates, self._quiet, self.converged)
 
     def _watch(self, error_m: np.ndarray, frozen_moving: np.ndarray) -> None:
-        """Re-arm frozen axes whose model no longer predicts the motion."""
+        """Re-arm frozen axes whose model no longer predicts the motion (a-priori errors, m)."""
         cfg = self.config
-        big = np.abs(error_m) > cfg.rearm_error_m
-        self._surprise = np.where(frozen_moving, np.where(big, self._surprise + 1, 0), self._surprise)
-        rearm = frozen_moving & (self._surprise >= cfg.rearm_samples)
-        if rearm.any():
-            self.converged &= ~rearm
-            self.rearms += rearm
-            self._quiet[rearm] = 0
-            self._surprise[rearm] = 0
-            self.rls.restart_covariance(rearm)
+        if _watch_step(np.ascontiguousarray(error_m, dtype=np.float64), np.ascontiguousarray(frozen_moving, np.bool_),
+                       cfg.rearm_error_m, cfg.rearm_samples, self._surprise, self._quiet, self.converged,
+                       self.rearms, self._rearm):
+            self.rls.restart_covariance(self._rearm)
 
     def _refresh_physical(self, rows: np.ndarray) -> np.ndarray:
         """Take the physical values of the rows whose coefficients map to a plausible mover;
         return that mask."""
         cfg = self.config
         mass, friction, stiffness, valid = physical_from_arx(self.arx, cfg.sample_time_s)
-        lo_m, hi_m = cfg.mass_bounds_kg
-        lo_b, hi_b = cfg.friction_bounds_Nspm
-        with np.errstate(invalid='ignore'):
-            ok = rows & valid & (mass >= lo_m) & (mass <= hi_m) & (friction >= lo_b) & (friction <= hi_b)
-        self.mass_kg = np.where(ok, mass, self.mass_kg)
-        self.friction_Nspm = np.where(ok, friction, self.friction_Nspm)
-        self.stiffness_Npm = np.where(ok, stiffness, self.stiffness_Npm)
-        self.has_estimate |= ok
+        ok = np.empty(self.n_axes, dtype=np.bool_)
+        _take_physical(rows, mass, friction, stiffness, valid, *cfg.mass_bounds_kg, *cfg.friction_bounds_Nspm,
+                       self.mass_kg, self.friction_Nspm, self.stiffness_Npm, self.has_estimate, ok)
         return ok
