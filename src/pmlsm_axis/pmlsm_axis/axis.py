@@ -233,6 +233,9 @@ class AxisController:
         return arrays                 # well-shaped and finite (e.g. lists, numpy scalars)
 
 
+_FLOAT64 = np.dtype(np.float64)     # numpy's one float64 descriptor (other byte orders take the slow path)
+
+
 class _NotAVector(Exception):
     """An input that :func:`_as_vector` leaves to the slow, checking conversion."""
 
@@ -248,7 +251,7 @@ def _as_vector(value: object, buffer: np.ndarray, n_axes: int) -> np.ndarray:
     if isinstance(value, float) or type(value) is int:
         buffer[0] = value
         return buffer
-    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n_axes,) and \
+    if type(value) is np.ndarray and value.dtype is _FLOAT64 and value.shape == (n_axes,) and \
             value.flags.c_contiguous:
         return value
     raise _NotAVector

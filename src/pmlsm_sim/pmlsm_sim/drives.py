@@ -102,7 +102,7 @@ class SimulatedDrives:
         self.sample += 1
 
     def _step(self, iq_ref_A: np.ndarray, load_N: np.ndarray) -> None:
-        if self.faulted.any():
+        if np.count_nonzero(self.faulted):
             stop_iq = self.quick_stop.force(self.sample_time_s, self.velocity_mps) / self.force_constant
             iq_ref_A = np.where(self.faulted, stop_iq, iq_ref_A)
         self.applied_iq_A = np.asarray(iq_ref_A, dtype=float)

@@ -1,9 +1,18 @@
 """Incremental linear encoder: quantizes the mover position to its resolution."""
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from .errors import SimConfigError
+
+
+@numba.njit(cache=True)
+def _quantize(position: np.ndarray, zero: np.ndarray, resolution: float, scale: float, out: np.ndarray) -> None:
+    """floor((x - zero) / resolution + 1e-9) * scale per axis: whole increments counted
+    (``scale`` 1) or the reading, m (``scale`` = resolution)."""
+    for i in range(position.shape[0]):
+        out[i] = np.floor((position[i] - zero[i]) / resolution + 1e-9) * scale
 
 
 class IncrementalEncoder:
@@ -30,8 +39,21 @@ class IncrementalEncoder:
 
     def counts(self, position_m: np.ndarray) -> np.ndarray:
         """Whole increments counted from the zero point."""
-        return np.floor((position_m - self.zero_m) / self.resolution_m + 1e-9)
+        return self._quantized(position_m, 1.0)
 
     def read(self, position_m: np.ndarray) -> np.ndarray:
         """Measured positions, m."""
-        return self.counts(position_m) * self.resolution_m
+        return self._quantized(position_m, self.resolution_m)
+
+    def _quantized(self, position_m: np.ndarray, scale: float) -> np.ndarray:
+        """floor((x - zero) / resolution + 1e-9) * scale, in the broadcast shape of x and the zero."""
+        position = np.asarray(position_m, dtype=np.float64)
+        zero = self.zero_m
+        if position.ndim == 1 and position.shape == zero.shape:
+            out = np.empty(position.shape[0])
+            _quantize(position, zero, self.resolution_m, scale, out)
+            return out
+        position, zero = (np.ascontiguousarray(a, dtype=np.float64) for a in np.broadcast_arrays(position, zero))
+        out = np.empty(position.shape)
+        _quantize(position.reshape(-1), zero.reshape(-1), self.resolution_m, scale, out.reshape(-1))
+        return out

@@ -40,17 +40,31 @@ INPUT_SIZE = 2  # [i_q* (A), load force not proportional to x (N)]
 
 
 @numba.njit(cache=True)
-def _lifted_step(lifted: np.ndarray, sw: np.ndarray, kp: np.ndarray, ell: np.ndarray, flux: np.ndarray,
-                 pi_over_tau: np.ndarray, u_max: np.ndarray, state: np.ndarray, over: np.ndarray) -> None:
-    """Apply the lifted linear map of every axis; flag the axes whose PI + decoupling voltage
-    would exceed the limit at some sub-step (their new state is then not valid)."""
+def _lifted_step(lifted: np.ndarray, iq_ref: np.ndarray, load: np.ndarray, spring_force_at_zero: np.ndarray,
+                 peak: np.ndarray, kp: np.ndarray, ell: np.ndarray, flux: np.ndarray, pi_over_tau: np.ndarray,
+                 u_max: np.ndarray, sw: np.ndarray, state: np.ndarray, over: np.ndarray) -> bool:
+    """Apply the lifted linear map of every axis to [state, i_q* clipped to +-peak, load -
+    the spring's constant force] (that input row is left in ``sw``); flag the axes whose PI +
+    decoupling voltage would exceed the limit at some sub-step (their new state is then not
+    valid). Returns True if some axis is flagged."""
     n_axes, n_points, n_state, n_in = lifted.shape
     sub = np.empty(n_state)
+    any_over = False
     for n in range(n_axes):
+        sw[n, :STATE_SIZE] = state[n, :]
+        iq = iq_ref[n]                      # clipped to +-peak (NaN stays NaN, as with numpy)
+        if iq < -peak[n]:
+            iq = -peak[n]
+        elif iq > peak[n]:
+            iq = peak[n]
+        sw[n, STATE_SIZE] = iq
+        sw[n, STATE_SIZE + 1] = load[n] - spring_force_at_zero[n]
         limit2 = u_max[n] * u_max[n]
         over[n] = False
         for j in range(n_points):
             for a in range(n_state):
+                if a == X and j < n_points - 1:      # the voltage check does not need the position
+                    continue
                 acc = 0.0
                 for b in range(n_in):
                     acc += lifted[n, j, a, b] * sw[n, b]
@@ -63,6 +77,8 @@ def _lifted_step(lifted: np.ndarray, sw: np.ndarray, kp: np.ndarray, ell: np.nda
                 u_q = sub[Z_Q] + kp[n] * (sw[n, STATE_SIZE] - sub[I_Q]) + omega * (ell[n] * sub[I_D] + flux[n])
                 if u_d * u_d + u_q * u_q > limit2:
                     over[n] = True
+        any_over |= over[n]
+    return any_over
 
 
 @numba.njit(cache=True)
@@ -232,15 +248,14 @@ class DrivePlant:
             load_force_N: load force per axis not proportional to position (random, step
                 loads), N, held over the sample; the spring is part of the model.
         """
-        iq_ref = np.minimum(np.maximum(iq_ref_A, -self.peak_current), self.peak_current)
-        sw = self._sw
-        sw[:, :STATE_SIZE] = self.state
-        sw[:, STATE_SIZE] = iq_ref
-        sw[:, STATE_SIZE + 1] = load_force_N - self._spring_force_at_zero
-        over = self._over
-        _lifted_step(self._lifted, sw, self.kp_current, self.inductance, self.flux, self.pi_over_tau,
-                     self.voltage_limit, self.state, over)
-        if over.any():
+        n = self.n_axes
+        iq_ref = np.ascontiguousarray(iq_ref_A, dtype=np.float64)
+        load = np.ascontiguousarray(load_force_N, dtype=np.float64)
+        if iq_ref.shape != (n,) or load.shape != (n,):
+            iq_ref, load = (np.ascontiguousarray(np.broadcast_to(a, (n,))) for a in (iq_ref, load))
+        sw, over = self._sw, self._over
+        if _lifted_step(self._lifted, iq_ref, load, self._spring_force_at_zero, self.peak_current, self.kp_current,
+                        self.inductance, self.flux, self.pi_over_tau, self.voltage_limit, sw, self.state, over):
             self.saturated_samples += 1
             idx = np.flatnonzero(over)
             self.state[idx] = self._step_saturating(idx, sw[idx])

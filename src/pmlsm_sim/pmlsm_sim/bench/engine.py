@@ -148,7 +148,7 @@ class Engine:
                 r, r_rate, r_accel, comp = hold[0], 0.0, 0.0, hold - hold[0]
             iq_ref = axes.update(t, dt, y, r, r_rate, r_accel, comp)
             force_prev = axes.force_constant * iq_ref
-            if axes.faulted.any() and len(faults) < int(np.count_nonzero(axes.faulted)):
+            if np.count_nonzero(axes.faulted) > len(faults):          # some axis has just faulted
                 for i in np.flatnonzero(axes.faulted):
                     if not any(f['axis'] == sc.axis_names[i] for f in faults):
                         faults.append({'axis': sc.axis_names[i], 'code': axes.monitor.code[i], 'sample': k,
