@@ -28,6 +28,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from pmlsm_axis.axis import AxisConfig, AxisController
@@ -36,7 +37,12 @@ from pmlsm_coordinator.metrics import axis_metrics
 from pmlsm_identification.identifier import MoverIdentifier
 
 from ..drives import SimulatedDrives
+from ..plant import I_Q, X
 from .scenario import Scenario
+
+#: The per-axis float fields of a :class:`Trace` in the order of the engine's recording block.
+RECORDED_ROWS = ('position', 'true_position', 'iq', 'iq_ref', 'force_cmd', 'compensation', 'gain', 'mass_hat',
+                 'friction_hat')
 
 
 @dataclass
@@ -66,6 +72,31 @@ class Trace:
                    compensation=z(n_samples, n_axes), gain=z(n_samples, n_axes),
                    mass_hat=z(n_samples, n_axes), friction_hat=z(n_samples, n_axes),
                    converged=z(n_samples, n_axes, dtype=bool))
+
+
+@numba.njit(cache=True)
+def _record(k: int, t: float, r: float, y: np.ndarray, state: np.ndarray, x_column: int, iq_column: int,
+            iq_ref: np.ndarray, force: np.ndarray, compensation: np.ndarray, gain: np.ndarray, mass: np.ndarray,
+            friction: np.ndarray, converged: np.ndarray, times: np.ndarray, references: np.ndarray,
+            rows: np.ndarray, converged_rows: np.ndarray) -> None:
+    """Sample ``k`` into the trace: t (s), r (m), and per axis into ``rows`` (its first index:
+    :data:`RECORDED_ROWS`) the encoder position, the plant's true position and i_q (columns
+    of ``state``), i_q* (A), thrust command (N), compensation (m), gain, M_hat (kg), B_hat
+    (N*s/m); the converged flags into ``converged_rows`` (one call instead of twelve numpy
+    row assignments)."""
+    times[k] = t
+    references[k] = r
+    for i in range(y.shape[0]):
+        rows[0, k, i] = y[i]
+        rows[1, k, i] = state[i, x_column]
+        rows[2, k, i] = state[i, iq_column]
+        rows[3, k, i] = iq_ref[i]
+        rows[4, k, i] = force[i]
+        rows[5, k, i] = compensation[i]
+        rows[6, k, i] = gain[i]
+        rows[7, k, i] = mass[i]
+        rows[8, k, i] = friction[i]
+        converged_rows[k, i] = converged[i]
 
 
 @dataclass
@@ -129,7 +160,10 @@ class Engine:
         n = sc.axes
         drives, axes, ident, coord = self.drives, self.axes, self.identifier, self.coordinator
         plant = drives.plant
-        trace = Trace.empty(n_samples, n)
+        # The per-axis float fields are views of one block, so that _record fills a sample in one call.
+        rows = np.zeros((len(RECORDED_ROWS), n_samples, n))
+        trace = Trace(t=np.zeros(n_samples), reference=np.zeros(n_samples),
+                      converged=np.zeros((n_samples, n), dtype=bool), **dict(zip(RECORDED_ROWS, rows)))
         comp = np.zeros(n)
         gain = np.ones(n)
         force_prev = np.zeros(n)
@@ -156,18 +190,9 @@ class Engine:
                 if hold is None:
                     hold = y.copy()
 
-            trace.t[k] = t
-            trace.reference[k] = r
-            trace.position[k] = y
-            trace.true_position[k] = plant.position_m
-            trace.iq[k] = plant.current_dq_A[:, 1]
-            trace.iq_ref[k] = iq_ref
-            trace.force_cmd[k] = force_prev
-            trace.compensation[k] = comp
-            trace.gain[k] = gain            # the gains that went into c_k
-            trace.mass_hat[k] = ident.mass_kg
-            trace.friction_hat[k] = ident.friction_Nspm
-            trace.converged[k] = ident.converged
+            # the true position and i_q of sample k, before the drives step; the gains that went into c_k
+            _record(k, t, r, y, plant.state, X, I_Q, iq_ref, force_prev, comp, gain, ident.mass_kg,
+                    ident.friction_Nspm, ident.converged, trace.t, trace.reference, rows, trace.converged)
 
             drives.apply(iq_ref)
             comp = comp_next if hold is None else hold - hold[0]     # update() returns new arrays
