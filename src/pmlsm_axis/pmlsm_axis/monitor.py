@@ -138,8 +138,8 @@ class FollowingErrorMonitor:
         else:
             ref = np.asarray(reference_m, dtype=np.float64).reshape(-1)
         if monitor_step(dt, ref, np.asarray(target_m, dtype=np.float64), np.asarray(position_m, dtype=np.float64),
-                         self.parameters, self.enabled, self.last_reference, self.armed, self.inside_for,
-                         self.outside_for, self.since_step, self.fault, self._code, self.peak_error_m, self._new):
+                        self.parameters, self.enabled, self.last_reference, self.armed, self.inside_for,
+                        self.outside_for, self.since_step, self.fault, self._code, self.peak_error_m, self._new):
             self.fault_sample[self._new] = k
             return self._new.copy()
         return self.no_faults

@@ -155,8 +155,6 @@ class Coordinator:
         rows = self.axis_parameters
         self.nominal_mass, self.nominal_friction = rows[kernels.NOMINAL_MASS], rows[kernels.NOMINAL_FRICTION]
         self.mass_ref, self.friction_ref = rows[kernels.MASS_REF], rows[kernels.FRICTION_REF]
-        self._mass_range = (rows[kernels.MASS_LOW], rows[kernels.MASS_HIGH])
-        self._friction_range = (rows[kernels.FRICTION_LOW], rows[kernels.FRICTION_HIGH])
         pid, fuzzy = config.coupling, config.fuzzy
         self.settings = np.array([fuzzy.error_scale_m, fuzzy.mass_span, fuzzy.friction_span, OUTPUT_RANGE[0],
                                   OUTPUT_RANGE[1], fuzzy.gain_min, fuzzy.gain_max, pid.kp, pid.ki, pid.kd,
