@@ -23,11 +23,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 import scipy.linalg
 
 from .errors import AxisConfigError
+from .kernels import observe_step
 
 
 N_STATES = 3          # x, v, F_L
@@ -89,23 +89,6 @@ def observer_gain(phi: np.ndarray, pole: float) -> np.ndarray:
     unit = np.zeros(n)
     unit[-1] = 1.0
     return p_phi @ np.linalg.solve(obs, unit)
-
-
-@numba.njit(cache=True)
-def _observe(phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray, state: np.ndarray, position: np.ndarray,
-             force: np.ndarray, predicted: np.ndarray) -> None:
-    """Predict every axis's state over one sample under ``force`` and correct it with
-    ``position``; ``state`` (N, n) is updated in place (``predicted``: scratch, n)."""
-    n_states = state.shape[1]
-    for i in range(state.shape[0]):
-        for a in range(n_states):
-            acc = gamma[i, a] * force[i]
-            for b in range(n_states):
-                acc += phi[i, a, b] * state[i, b]
-            predicted[a] = acc
-        innovation = position[i] - predicted[0]
-        for a in range(n_states):
-            state[i, a] = predicted[a] + gain[i, a] * innovation
 
 
 class ExtendedStateObserver:
@@ -184,6 +167,6 @@ class ExtendedStateObserver:
         if not (math.isfinite(dt) and dt > 0):
             raise AxisConfigError(f'observer: dt = {dt!r} must be a finite time > 0 s')
         phi, gamma, gain = self.model(dt)
-        _observe(phi, gamma, gain, self.state, np.asarray(position_m, dtype=np.float64),
-                 np.asarray(applied_force_N, dtype=np.float64), self._predicted)
+        observe_step(phi, gamma, gain, self.state, np.asarray(position_m, dtype=np.float64).reshape(-1),
+                     np.asarray(applied_force_N, dtype=np.float64).reshape(-1), self._predicted)
         return self.state[:, 1]

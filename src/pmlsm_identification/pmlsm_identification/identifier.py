@@ -139,6 +139,103 @@ def _regression_row(y: np.ndarray, force: np.ndarray, y1: np.ndarray, y2: np.nda
                      and abs(f1[i] - f2[i]) <= max_force_step)
 
 
+_NOT_FINITE = -1     # _take_sample: an input is NaN or infinite (nothing was updated)
+_LEARNING = 1        # _take_sample: some axis takes this sample into its estimate
+_FROZEN_MOVING = 2   # _take_sample: some converged axis moves (its prediction is watched)
+
+
+@numba.njit(cache=True)
+def _take_sample(y: np.ndarray, force: np.ndarray, history: np.ndarray, f1: np.ndarray, f2: np.ndarray,
+                 regress: bool, ys: float, fs: float, min_step: float, max_force_step: float, converged: np.ndarray,
+                 phi: np.ndarray, target: np.ndarray, moving: np.ndarray, learning: np.ndarray,
+                 frozen_moving: np.ndarray) -> int:
+    """The per-sample part of :meth:`MoverIdentifier.update` that every sample runs: check
+    y_k (m) and F_(k-1) (N) are finite; with ``regress`` (two earlier samples exist), the
+    regression row and the masks of the axes that learn from it (moving, not converged) and
+    of the converged axes that move; then shift the history (``history`` = [y_(k-1),
+    y_(k-2)], ``f1`` = F_(k-2), ``f2`` = F_(k-3)) by one sample. Returns
+    :data:`_NOT_FINITE` (nothing updated) or the OR of :data:`_LEARNING`, :data:`_FROZEN_MOVING`."""
+    n = y.shape[0]
+    for i in range(n):
+        if not (math.isfinite(y[i]) and math.isfinite(force[i])):
+            return _NOT_FINITE
+    flags = 0
+    if regress:
+        _regression_row(y, force, history[0], history[1], f1, f2, ys, fs, min_step, max_force_step, phi, target,
+                        moving)
+        for i in range(n):
+            learning[i] = moving[i] and not converged[i]
+            frozen_moving[i] = moving[i] and converged[i]
+            flags |= (_LEARNING if learning[i] else 0) | (_FROZEN_MOVING if frozen_moving[i] else 0)
+    else:
+        learning[:] = False
+        frozen_moving[:] = False
+    for i in range(n):
+        history[1, i] = history[0, i]
+        history[0, i] = y[i]
+        f2[i] = f1[i]
+        f1[i] = force[i]
+    return flags
+
+
+@numba.njit(cache=True)
+def _take_physical(rows: np.ndarray, mass: np.ndarray, friction: np.ndarray, stiffness: np.ndarray,
+                   valid: np.ndarray, lo_m: float, hi_m: float, lo_b: float, hi_b: float, mass_kg: np.ndarray,
+                   friction_Nspm: np.ndarray, stiffness_Npm: np.ndarray, has_estimate: np.ndarray,
+                   ok: np.ndarray) -> None:
+    """``ok``: the ``rows`` whose coefficients map to a plausible mover (M kg in [lo_m, hi_m],
+    B N*s/m in [lo_b, hi_b]; NaN is not plausible); they take these physical values in place."""
+    for i in range(rows.shape[0]):
+        ok[i] = (rows[i] and valid[i] and mass[i] >= lo_m and mass[i] <= hi_m and friction[i] >= lo_b
+                 and friction[i] <= hi_b)
+        if ok[i]:
+            mass_kg[i], friction_Nspm[i], stiffness_Npm[i] = mass[i], friction[i], stiffness[i]
+            has_estimate[i] = True
+
+
+@numba.njit(cache=True)
+def _terminate_step(mass_before: np.ndarray, friction_before: np.ndarray, mass: np.ndarray,
+                    friction: np.ndarray, learning: np.ndarray, physical: np.ndarray, mass_tolerance: float,
+                    friction_tolerance: float, termination_samples: int, updates: np.ndarray, quiet: np.ndarray,
+                    converged: np.ndarray) -> None:
+    """Eq. 16 per axis, in place: an axis that learned this sample (``learning``) and whose
+    M and B changed by less than ``mass_tolerance`` and ``friction_tolerance`` relative to
+    their values before it, with a ``physical`` mapping, counts a calm update;
+    ``termination_samples`` calm updates in a row freeze it (``converged``)."""
+    for i in range(mass.shape[0]):
+        if not learning[i]:
+            continue
+        calm = abs(mass[i] - mass_before[i]) < mass_tolerance * abs(mass_before[i])
+        calm = calm and abs(friction[i] - friction_before[i]) < friction_tolerance * abs(friction_before[i])
+        updates[i] += 1
+        quiet[i] = quiet[i] + 1 if (calm and physical[i]) else 0
+        if physical[i] and quiet[i] >= termination_samples:
+            converged[i] = True
+
+
+@numba.njit(cache=True)
+def _watch_step(error_m: np.ndarray, frozen_moving: np.ndarray, rearm_error: float, rearm_samples: int,
+                surprise: np.ndarray, quiet: np.ndarray, converged: np.ndarray, rearms: np.ndarray,
+                rearm: np.ndarray) -> bool:
+    """The re-arm watch per axis, in place: a converged axis that moves (``frozen_moving``)
+    with an a-priori prediction error above ``rearm_error`` (m) for ``rearm_samples``
+    samples in a row is un-frozen and marked in ``rearm`` (its covariance is the caller's to
+    restart). Returns whether some axis re-armed."""
+    any_rearm = False
+    for i in range(error_m.shape[0]):
+        rearm[i] = False
+        if frozen_moving[i]:
+            surprise[i] = surprise[i] + 1 if abs(error_m[i]) > rearm_error else 0
+            if surprise[i] >= rearm_samples:
+                rearm[i] = True
+                any_rearm = True
+                converged[i] = False
+                rearms[i] += 1
+                quiet[i] = 0
+                surprise[i] = 0
+    return any_rearm
+
+
 class MoverIdentifier:
     """Identifies (a1, a2, b0, b1) and (M, B) of N movers from encoder positions and thrust.
 
@@ -175,6 +272,11 @@ class MoverIdentifier:
         self._phi = np.zeros((n_axes, 4))
         self._target = np.zeros(n_axes)
         self._moving = np.zeros(n_axes, dtype=np.bool_)
+        self._learning = np.zeros(n_axes, dtype=np.bool_)         # moving and not converged
+        self._frozen_moving = np.zeros(n_axes, dtype=np.bool_)    # moving and converged
+        self._rearm = np.zeros(n_axes, dtype=np.bool_)            # re-armed at this sample
+        self._none_updated = np.zeros(n_axes, dtype=bool)         # update()'s answer on most samples
+        self._none_updated.flags.writeable = False
 
     @property
     def arx(self) -> np.ndarray:
@@ -189,37 +291,31 @@ class MoverIdentifier:
     def update(self, t: float, dt: float, position_m: np.ndarray, force_N: np.ndarray) -> np.ndarray:
         """Take the sample y_k (encoder, m) and F_(k-1) (thrust command held since t - dt, N).
 
-        Returns the mask of axes whose estimates were updated.
+        Returns the mask of axes whose estimates were updated (a shared read-only array when
+        none was).
         """
         cfg = self.config
         if not (math.isfinite(dt) and abs(dt - cfg.sample_time_s) <= 1e-3 * cfg.sample_time_s):
             raise IdentificationConfigError(f'dt = {dt!r} s differs from sample_time_s = {cfg.sample_time_s} s')
-        y = np.asarray(position_m, dtype=float)
-        force = np.asarray(force_N, dtype=float)
-        if y.shape != (self.n_axes,) or force.shape != (self.n_axes,) or not math.isfinite(
-                float(y.sum()) + float(force.sum())):
+        y = np.ascontiguousarray(position_m, dtype=np.float64)
+        force = np.ascontiguousarray(force_N, dtype=np.float64)
+        if y.shape != (self.n_axes,) or force.shape != (self.n_axes,):
             raise ValueError('position_m and force_N must be finite arrays of one value per axis')
-        ys = cfg.position_scale_m
-        y1, y2 = self._y
-        updated = np.zeros(self.n_axes, dtype=bool)
-        if self._samples >= 2:
-            phi, target, moving = self._phi, self._target, self._moving
-            _regression_row(y, force, y1, y2, self._force_prev, self._force_prev2, ys, cfg.force_scale_N,
-                            cfg.min_step_m, cfg.max_force_step_N, phi, target, moving)
-            learning = moving & ~self.converged
-            frozen_moving = moving & self.converged
-            if learning.any() or frozen_moving.any():
-                before = (self.rls.theta.copy(), self.mass_kg.copy(), self.friction_Nspm.copy())
-                error = self.rls.update(phi, target, learning)
-                updated = learning
-                physical = self._refresh_physical(updated) if updated.any() else updated
-                self._terminate(before, learning, learning & physical)
-                self._watch(error * ys, frozen_moving)
-        self._y[1] = y1
-        self._y[0] = y
-        self._force_prev2 = self._force_prev
-        self._force_prev = force.copy()
+        learning, frozen_moving = self._learning, self._frozen_moving
+        flags = _take_sample(y, force, self._y, self._force_prev, self._force_prev2, self._samples >= 2,
+                             cfg.position_scale_m, cfg.force_scale_N, cfg.min_step_m, cfg.max_force_step_N,
+                             self.converged, self._phi, self._target, self._moving, learning, frozen_moving)
+        if flags == _NOT_FINITE:
+            raise ValueError('position_m and force_N must be finite arrays of one value per axis')
         self._samples += 1
+        if not flags:
+            return self._none_updated
+        before = (self.rls.theta.copy(), self.mass_kg.copy(), self.friction_Nspm.copy())
+        error = self.rls.update(self._phi, self._target, learning)
+        updated = learning.copy()
+        physical = self._refresh_physical(updated) if flags & _LEARNING else updated
+        self._terminate(before, updated, updated & physical)
+        self._watch(error * cfg.position_scale_m, frozen_moving)
         return updated
 
     def _terminate(self, before: tuple[np.ndarray, np.ndarray, np.ndarray], learning: np.ndarray,
@@ -228,38 +324,24 @@ class MoverIdentifier:
         updated this sample; ``physical``: those whose coefficients map to a physical mover)."""
         cfg = self.config
         _, mass, friction = before
-        with np.errstate(invalid='ignore', divide='ignore'):
-            calm = np.abs(self.mass_kg - mass) < cfg.termination_tolerance * np.abs(mass)
-            calm &= np.abs(self.friction_Nspm - friction) < cfg.friction_termination_tolerance * np.abs(friction)
-        self.updates += learning
-        self._quiet = np.where(learning, np.where(calm & physical, self._quiet + 1, 0), self._quiet)
-        newly = learning & physical & (self._quiet >= cfg.termination_samples)
-        self.converged |= newly
+        _terminate_step(mass, friction, self.mass_kg, self.friction_Nspm, learning, physical,
+                        cfg.termination_tolerance, cfg.friction_termination_tolerance, cfg.termination_samples,
+                        self.updates, self._quiet, self.converged)
 
     def _watch(self, error_m: np.ndarray, frozen_moving: np.ndarray) -> None:
-        """Re-arm frozen axes whose model no longer predicts the motion."""
+        """Re-arm frozen axes whose model no longer predicts the motion (a-priori errors, m)."""
         cfg = self.config
-        big = np.abs(error_m) > cfg.rearm_error_m
-        self._surprise = np.where(frozen_moving, np.where(big, self._surprise + 1, 0), self._surprise)
-        rearm = frozen_moving & (self._surprise >= cfg.rearm_samples)
-        if rearm.any():
-            self.converged &= ~rearm
-            self.rearms += rearm
-            self._quiet[rearm] = 0
-            self._surprise[rearm] = 0
-            self.rls.restart_covariance(rearm)
+        if _watch_step(np.ascontiguousarray(error_m, dtype=np.float64), np.ascontiguousarray(frozen_moving, np.bool_),
+                       cfg.rearm_error_m, cfg.rearm_samples, self._surprise, self._quiet, self.converged,
+                       self.rearms, self._rearm):
+            self.rls.restart_covariance(self._rearm)
 
     def _refresh_physical(self, rows: np.ndarray) -> np.ndarray:
         """Take the physical values of the rows whose coefficients map to a plausible mover;
         return that mask."""
         cfg = self.config
         mass, friction, stiffness, valid = physical_from_arx(self.arx, cfg.sample_time_s, cfg.max_unstable_rate_per_s)
-        lo_m, hi_m = cfg.mass_bounds_kg
-        lo_b, hi_b = cfg.friction_bounds_Nspm
-        with np.errstate(invalid='ignore'):
-            ok = rows & valid & (mass >= lo_m) & (mass <= hi_m) & (friction >= lo_b) & (friction <= hi_b)
-        self.mass_kg = np.where(ok, mass, self.mass_kg)
-        self.friction_Nspm = np.where(ok, friction, self.friction_Nspm)
-        self.stiffness_Npm = np.where(ok, stiffness, self.stiffness_Npm)
-        self.has_estimate |= ok
+        ok = np.empty(self.n_axes, dtype=np.bool_)
+        _take_physical(rows, mass, friction, stiffness, valid, *cfg.mass_bounds_kg, *cfg.friction_bounds_Nspm,
+                       self.mass_kg, self.friction_Nspm, self.stiffness_Npm, self.has_estimate, ok)
         return ok
