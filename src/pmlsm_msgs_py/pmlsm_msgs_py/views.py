@@ -77,9 +77,11 @@ class DriveState:
     """/pmlsm/drive/state (sensor_msgs/JointState): what the drives measure at one sample.
 
     Fields: ``name`` axis names; ``position`` encoder positions at the sample, m;
-    ``velocity`` encoder backward difference, m/s; ``effort`` the thrust command the drive
-    held over the previous sample (F* = k_t i_q* of the command it applied; 0 at sample 0), N,
-    which is what the identifier regresses the motion on. Stamp: sample time.
+    ``velocity`` encoder backward difference, m/s; ``effort`` the thrust the drive held over
+    the previous sample (k_t i_q* of the current it applied, i.e. the command within the
+    drive's own current limit, or its quick-stop ramp; 0 at sample 0), N, which is what the
+    identifier regresses the motion on and the axes' observers take as their input. Stamp:
+    sample time.
 
     Refused: no, empty or repeated names; array sizes other than the names'; non-finite
     values; |position| > 10 m, |velocity| > 100 m/s, |effort| > 1e5 N; a malformed stamp.

@@ -59,7 +59,7 @@ class SimulatedDrives:
                                     np.array([m.peak_force_N for m in models]), quick_stop)
         self.faulted = np.zeros(self.n_axes, dtype=bool)
         self.velocity_mps = np.zeros(self.n_axes)       # encoder velocity of the last measurement, m/s
-        self.applied_iq_A = np.zeros(self.n_axes)       # i_q* held over the last sample, A
+        self.applied_iq_A = np.zeros(self.n_axes)       # i_q* held over the last sample, within the limit, A
         self._measured_sample = -1
 
     def measure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -105,8 +105,11 @@ class SimulatedDrives:
         if np.count_nonzero(self.faulted):
             stop_iq = self.quick_stop.force(self.sample_time_s, self.velocity_mps) / self.force_constant
             iq_ref_A = np.where(self.faulted, stop_iq, iq_ref_A)
-        self.applied_iq_A = np.asarray(iq_ref_A, dtype=float)
-        self.plant.step(iq_ref_A, load_N)
+        # What the drive really applies: the command within its own current limit (which a
+        # controller configured for a bigger drive may exceed).
+        peak = self.plant.peak_current
+        self.applied_iq_A = np.minimum(np.maximum(np.asarray(iq_ref_A, dtype=float), -peak), peak)
+        self.plant.step(self.applied_iq_A, load_N)
 
     def bring_to_rest(self, max_s: float = 5.0) -> dict:
         """Quick-stop every axis and step the drives until all are at rest (zero current),

@@ -131,9 +131,7 @@ class SimNode(Node):
             for i, name in enumerate(self.names)]
         self.create_service(Trigger, topics.SIM_RESET_FAULTS, self.on_reset_faults)
         self.pending = np.zeros(n)                  # i_q* for the sample being stepped, A
-        self.pending_thrust = np.zeros(n)           # its thrust command F*, N
         self.applied_thrust = np.zeros(n)           # F* held over the previous sample, N
-        self.held_thrust = np.zeros(n)
         self.answered = np.zeros(n, dtype=bool)
         self.held = np.zeros(n)                     # newest valid command (realtime hold), A
         self.held_sample = np.full(n, -1, dtype=np.int64)   # its sample
@@ -270,17 +268,16 @@ class SimNode(Node):
         self.last_valid[axis] = max(self.last_valid[axis], j)
         self.armed[axis] = True
         if self.mode == 'realtime':
-            self.held[axis], self.held_thrust[axis], self.held_sample[axis] = cmd.iq_ref_A, cmd.thrust_N, j
+            self.held[axis], self.held_sample[axis] = cmd.iq_ref_A, j
             if j < k:
                 self.late_applied += 1
             else:
                 self.answered[axis] = True
             return
         self.pending[axis] = cmd.iq_ref_A
-        self.pending_thrust[axis] = cmd.thrust_N
         self.answered[axis] = True
         if (self.answered | self.drives.faulted).all():
-            self.step(self.pending, self.pending_thrust)
+            self.step(self.pending)
 
     def on_realtime_tick(self) -> None:
         """Wall-clock sample: step with the newest valid commands; the watchdog quick-stops
@@ -309,10 +306,10 @@ class SimNode(Node):
                                            for i in np.flatnonzero(stale)})
         fresh = age <= self.hold_samples
         if fresh.all():
-            self.step(self.held, self.held_thrust)
+            self.step(self.held)
         else:
             self.coasting_ticks += 1
-            self.step(np.where(fresh, self.held, 0.0), np.where(fresh, self.held_thrust, 0.0))
+            self.step(np.where(fresh, self.held, 0.0))
 
     def on_lockstep_check(self) -> None:
         """Wall-clock check in lockstep: quick-stop the axes that have not answered the current
@@ -326,7 +323,7 @@ class SimNode(Node):
                 self.latch(waiting, 'lockstep_timeout',
                            {i: f'no command for sample {self.sample} after {waited:.2f} s' for i in np.flatnonzero(waiting)},
                            waited_s=waited)
-                self.step(self.pending, self.pending_thrust)
+                self.step(self.pending)
         if self.drives.faulted.all() and self.free_timer is None and not self.finished:
             # Nobody to wait for: step at the sample rate so the other nodes can keep up.
             self.free_timer = self.create_timer(self.scenario.sample_time_s, self.on_free_tick)
@@ -336,7 +333,7 @@ class SimNode(Node):
             self.free_timer.cancel()
             self.free_timer = None
             return
-        self.step(self.pending, self.pending_thrust)
+        self.step(self.pending)
 
     def latch(self, mask: np.ndarray, code: str, messages: dict[int, str], waited_s: float | None = None) -> None:
         """Fault the drives in ``mask``: they quick-stop; report it."""
@@ -371,7 +368,7 @@ class SimNode(Node):
             self.fault_codes[i] = ''
             self.last_valid[i] = self.sample          # the watchdog starts afresh
             self.held_sample[i] = -1
-            self.held[i] = self.held_thrust[i] = 0.0
+            self.held[i] = 0.0
         response.success = True
         response.message = f'cleared: {", ".join(names)}' if names else 'no drive fault was latched'
         self.get_logger().info(f'reset_faults: {response.message}')
@@ -379,14 +376,13 @@ class SimNode(Node):
             self.publish_faults()
         return response
 
-    def step(self, iq_ref: np.ndarray, thrust_N: np.ndarray) -> None:
+    def step(self, iq_ref: np.ndarray) -> None:
         self.drives.apply(iq_ref)
         applied = self.drives.applied_iq_A
         self.trace_iq_ref[self.sample] = applied
         self.trace_fault[self.sample] = self.drives.faulted
-        if self.drives.faulted.any():
-            thrust_N = np.where(self.drives.faulted, self.drives.force_constant * applied, thrust_N)
-        self.applied_thrust = thrust_N.copy()
+        # What the drive held (its current limit, a quick stop), not what it was sent.
+        self.applied_thrust = self.drives.force_constant * applied
         self.sample += 1
         if self.sample >= self.n_samples:
             self.finish()

@@ -7,8 +7,10 @@ oracle the graph is checked against. At sample k (t_k = k T_s):
 2. the coordinator takes y_k, r_k and the identifier's estimates *of sample k-1*, and
    computes the compensation c_(k+1) for the next sample (it acts one sample late, so the
    axes never wait for it);
-3. the identifier takes y_k and the thrust command F_(k-1) held since t_(k-1);
-4. each axis takes y_k, r_k (and its derivatives) and c_k, and sends i_q*_k;
+3. the identifier takes y_k and the thrust F_(k-1) the drives held since t_(k-1) (k_t i_q*
+   within the drive's current limit, as the drive state reports it);
+4. each axis takes y_k, r_k (and its derivatives), c_k and F_(k-1) (its observer's input),
+   and sends i_q*_k;
 5. the drives hold i_q*_k over [t_k, t_(k+1)) with their 20 kHz current loops, under the
    load force of sample k: the state moves to sample k+1.
 
@@ -193,8 +195,9 @@ class Engine:
             ident.update(t, dt, y, force_prev)
             if hold is not None:
                 r, r_rate, r_accel, comp = hold[0], 0.0, 0.0, hold - hold[0]
-            iq_ref = axes.update(t, dt, y, r, r_rate, r_accel, comp)
-            force_prev = axes.force_constant * iq_ref
+            # The axes' observers take the thrust the drives report having held, as in the graph.
+            iq_ref = axes.update(t, dt, y, r, r_rate, r_accel, comp, None, force_prev)
+            force_cmd = axes.force_constant * iq_ref
             if np.count_nonzero(axes.faulted) > len(faults):          # some axis has just faulted
                 for i in np.flatnonzero(axes.faulted):
                     if not any(f['axis'] == sc.axis_names[i] for f in faults):
@@ -204,10 +207,11 @@ class Engine:
                     hold = y.copy()
 
             # the true position and i_q of sample k, before the drives step; the gains that went into c_k
-            _record(k, t, r, y, plant.state, X, I_Q, iq_ref, force_prev, comp, gain, ident.mass_kg,
+            _record(k, t, r, y, plant.state, X, I_Q, iq_ref, force_cmd, comp, gain, ident.mass_kg,
                     ident.friction_Nspm, ident.converged, trace.t, trace.reference, rows, trace.converged)
 
             drives.apply(iq_ref)
+            force_prev = drives.force_constant * drives.applied_iq_A      # what the drive state reports
             comp = comp_next if hold is None else hold - hold[0]     # update() returns new arrays
             gain = coord.gains
             if progress and (k + 1) % report_every == 0:
