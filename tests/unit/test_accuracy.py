@@ -123,3 +123,20 @@ def test_a_drive_that_cannot_hold_the_spring_stays_bounded_and_recovers(strategy
         assert np.abs(e[k]).max() < 5e-6
     print(f'{strategy}: stalled axis 3 {e[2490, 2] * 1e3:.2f} mm short, others {np.abs(e[2490, :2]).max() * 1e3:.3f} mm; '
           f'recovered at -30 mm: |e| {np.abs(e[4990]).max() * 1e6:.0f} um')
+
+
+def test_vgacc_plans_its_moves_with_the_identified_masses():
+    """Axis 3 23 % heavier than its catalogue value and k_t 3 % lower (sweep draw 18's worst
+    axis): a move planned from the catalogue masses is more than it can follow. ACC keeps
+    planning so; VG-ACC re-plans once the identifier has converged (during the second move)."""
+    def per_move_peak_e(strategy: str) -> list[float]:
+        data = dict(load_scenario(f'paper-noload-{strategy}', {'duration_s': 7.7}).source,
+                    motors=[{}, {}, {'mass_kg': 5.9 * 1.23, 'force_constant_NpA': 52.0 * 0.97}])
+        engine = Engine(scenario_from_dict(data))
+        tr = engine.run().trace
+        big_e = np.abs(np.roll(tr.position, -1, axis=1) - tr.position)
+        return [float(big_e[int(s * 1000):int(s * 1000) + 200].max() * 1e6) for s in (2.5, 5.0, 7.5)]
+
+    acc, vgacc = per_move_peak_e('acc'), per_move_peak_e('vgacc')
+    print('peak |E| in the moves at 2.5 / 5 / 7.5 s (um): ACC', np.round(acc), 'VG-ACC', np.round(vgacc))
+    assert vgacc[1] <= 0.3 * acc[1] and vgacc[2] <= 0.3 * acc[2]

@@ -119,3 +119,38 @@ def test_bad_sync_settings_are_refused_by_name():
         SyncConfig(jerk_time_s=-0.01)
     with pytest.raises(CoordinatorConfigError, match='sync.enabled'):
         SyncConfig(enabled=1)
+
+
+def test_each_move_is_planned_with_the_acceleration_known_when_it_starts():
+    """accel_source is asked once per move, when the first sample at or after its start is
+    asked for; earlier moves keep their plan."""
+    asked = []
+
+    def source() -> float:
+        asked.append(len(asked))
+        return [A, A, 0.5 * A][min(len(asked) - 1, 2)]
+
+    ref = SynchronisedReference(SquareWave(0.03, 0.2), A, 0.01, source)
+    ref.sample(0.0)
+    ref.sample(2.5)
+    assert ref.planned_accels == [A, A]
+    ref.sample(5.0)
+    assert ref.planned_accels == [A, A, 0.5 * A] and len(asked) == 3
+    for t in (0.01, 2.51, 5.001, 7.6):                      # no move is planned twice
+        ref.sample(t)
+    assert len(asked) == 4                                  # the move at 7.5 s
+    # the move at 5 s takes sqrt(2) times longer at half the acceleration
+    assert abs(ref.sample(5.0 + 2 * math.sqrt(0.06 / A) + 0.01)[0] - 0.03) > 1e-3
+
+
+def test_vgacc_plans_with_the_identified_masses_acc_with_the_catalogue():
+    from pmlsm_coordinator.coupling import Coordinator
+    limits, masses = np.array([576.0, 600.0, 624.0]), np.array([4.6, 5.2, 5.9])
+    coord = Coordinator(CoordinatorConfig(strategy='vgacc'), masses, np.array([12.0, 15.0, 18.5]), limits)
+    assert coord.sync_acceleration() == pytest.approx(A, rel=1e-3)
+    heavy = np.array([4.6, 5.2, 7.5])                       # axis 3 found 27 % heavier, converged
+    coord.update(0.0, 1e-3, 0.0, np.zeros(3), heavy, np.array([12.0, 15.0, 18.5]), np.ones(3, dtype=bool))
+    assert coord.sync_acceleration() == pytest.approx(0.8 * 624.0 / 7.5, rel=1e-12)
+    fixed = Coordinator(CoordinatorConfig(strategy='acc'), masses, np.array([12.0, 15.0, 18.5]), limits)
+    fixed.update(0.0, 1e-3, 0.0, np.zeros(3), heavy, np.array([12.0, 15.0, 18.5]), np.ones(3, dtype=bool))
+    assert fixed.sync_acceleration() == pytest.approx(A, rel=1e-3)

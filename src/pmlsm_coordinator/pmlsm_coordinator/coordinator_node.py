@@ -123,9 +123,11 @@ class CoordinatorNode(Node):
         if len(nominal_mass) != n or len(nominal_friction) != n or len(force_limit) != n:
             raise ValueError(f'nominal_mass_kg, nominal_friction_Nspm, force_limit_N: need {n} values each '
                              '(one per axis)')
-        # The setpoints follow the synchronised version of the reference (acc, vgacc).
-        self.reference = coordinated_reference(config, self.reference, np.array(force_limit), np.array(nominal_mass))
-        self.coordinator = Coordinator(config, np.array(nominal_mass), np.array(nominal_friction))
+        self.coordinator = Coordinator(config, np.array(nominal_mass), np.array(nominal_friction), np.array(force_limit))
+        # The setpoints follow the synchronised version of the reference (acc, vgacc), whose
+        # moves are planned with the masses the coordinator knows at the time.
+        self.reference = coordinated_reference(config, self.reference, np.array(force_limit), np.array(nominal_mass),
+                                               self.coordinator)
         # Load the numba kernels on a throwaway coordinator, so the first sample is not late.
         warm = Coordinator(config, np.array(nominal_mass), np.array(nominal_friction))
         for k in range(3):

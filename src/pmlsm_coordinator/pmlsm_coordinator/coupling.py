@@ -130,15 +130,18 @@ class CoordinatorConfig:
 
 
 def coordinated_reference(config: CoordinatorConfig, base: Reference, force_limit_N: np.ndarray,
-                          mass_kg: np.ndarray) -> Reference | SynchronisedReference:
+                          mass_kg: np.ndarray, coordinator: 'Coordinator | None' = None
+                          ) -> Reference | SynchronisedReference:
     """The reference the coordinator sends: ``base`` for ``parallel`` and ``master-slave``
     (and with ``sync.enabled`` false), otherwise its synchronised version, whose moves use
     ``sync.accel_fraction`` of the smallest k_t I_peak / M of the axes (limits in N, masses
-    in kg: the nominal ones)."""
+    in kg: the nominal ones, or, given the ``coordinator``, the masses it knows when each
+    move is planned: :meth:`Coordinator.sync_acceleration`)."""
     if config.strategy not in ('acc', 'vgacc') or not config.sync.enabled:
         return base
+    source = coordinator.sync_acceleration if coordinator is not None else None
     return SynchronisedReference(base, sync_acceleration(force_limit_N, mass_kg, config.sync.accel_fraction),
-                                 config.sync.jerk_time_s)
+                                 config.sync.jerk_time_s, source)
 
 
 class Coordinator:
@@ -152,7 +155,7 @@ class Coordinator:
     """
 
     def __init__(self, config: CoordinatorConfig, nominal_mass_kg: np.ndarray,
-                 nominal_friction_Nspm: np.ndarray) -> None:
+                 nominal_friction_Nspm: np.ndarray, force_limit_N: np.ndarray | None = None) -> None:
         nominal_mass = np.asarray(nominal_mass_kg, dtype=float)
         nominal_friction = np.asarray(nominal_friction_Nspm, dtype=float)
         n = nominal_mass.size
@@ -188,6 +191,17 @@ class Coordinator:
         self.good_friction = self.nominal_friction.copy()  # N*s/m
         self.good = np.zeros(n, dtype=bool)               # has a good estimate been seen
         self.rejected_estimates = 0                       # converged estimates refused (per axis sample)
+        self.force_limit = None if force_limit_N is None else np.asarray(force_limit_N, dtype=float).copy()
+        if self.force_limit is not None and self.force_limit.shape != (n,):
+            raise CoordinatorConfigError(f'force_limit_N: need {n} values (one per axis), got {self.force_limit!r}')
+
+    def sync_acceleration(self) -> float:
+        """a_sync of a move planned now, m/s^2: ``sync.accel_fraction`` of the smallest
+        k_t I_peak / M, with each axis's last good identified mass (``vgacc``, once accepted)
+        or its catalogue mass."""
+        if self.force_limit is None:
+            raise CoordinatorConfigError('sync: the coordinator needs the force limits (force_limit_N)')
+        return sync_acceleration(self.force_limit, self.good_mass, self.config.sync.accel_fraction)
 
     def accept_estimates(self, mass_kg: np.ndarray, friction_Nspm: np.ndarray,
                          converged: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -14,15 +14,19 @@ Every axis then has thrust left to track it (1 - accel_fraction of the weakest, 
 the others), so the synergistic errors stay small during the move. The fraction leaves room
 for the load (the spring, the random force) and for the inertia feed-forward's model error.
 
-The profile is a pure function of time (each move starts from the profile's own state when
-the underlying target changes), so the coordinator node and the engine sample identical
-values. Only piecewise-constant references (``square``, ``step``) are shaped; the smooth
+Each move starts from the profile's own state when the underlying target changes and is
+planned the first time a sample at or after its start is asked for; the coordinator node
+and the engine ask for the samples in the same order relative to the coordinator's updates,
+so they plan with the same masses and sample identical values. ``vgacc`` plans each move
+with the identified masses the coordinator has accepted by then (converged and plausible;
+the catalogue values until then), ``acc`` with the catalogue values. Only piecewise-constant references (``square``, ``step``) are shaped; the smooth
 ``p2p`` reference is passed through unchanged.
 """
 from __future__ import annotations
 
 import bisect
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from .errors import CoordinatorConfigError
@@ -118,9 +122,13 @@ class SynchronisedReference:
         base: the reference whose targets are followed.
         accel_mps2: a_sync, the moves' acceleration limit, m/s^2.
         jerk_time_s: T_j, s (0: the plain bang-bang move).
+        accel_source: if given, called when a move is planned (the first time a sample at
+            or after its start is asked for) for that move's a_sync, m/s^2, instead of
+            ``accel_mps2``: the coordinator plans with the masses it knows by then.
     """
 
-    def __init__(self, base: Reference, accel_mps2: float, jerk_time_s: float = 0.01) -> None:
+    def __init__(self, base: Reference, accel_mps2: float, jerk_time_s: float = 0.01,
+                 accel_source: Callable[[], float] | None = None) -> None:
         if not (math.isfinite(accel_mps2) and accel_mps2 > 0):
             raise CoordinatorConfigError(f'sync: acceleration {accel_mps2!r} must be > 0 m/s^2')
         if not (math.isfinite(jerk_time_s) and 0.0 <= jerk_time_s <= 1.0):
@@ -129,6 +137,8 @@ class SynchronisedReference:
         self.kind = base.kind
         self.accel_mps2 = float(accel_mps2)
         self.jerk_time_s = float(jerk_time_s)
+        self.accel_source = accel_source
+        self.planned_accels: list[float] = []   # a_sync of each planned move, m/s^2
         self._shaped = not isinstance(base, PointToPoint)
         self._pieces: list[_Piece] = []         # the bang-bang moves, in time order
         self._starts: list[float] = []
@@ -150,7 +160,12 @@ class SynchronisedReference:
                 del self._pieces[drop:], self._starts[drop:]
             else:
                 p0, v0 = seg.from_m, 0.0
-            for piece in bang_bang(seg.start_s, p0, v0, seg.target_m, self.accel_mps2):
+            accel = self.accel_mps2 if self.accel_source is None else float(self.accel_source())
+            if not (math.isfinite(accel) and accel > 0):
+                raise CoordinatorConfigError(f'sync: acceleration {accel!r} for the move at {seg.start_s} s must be '
+                                             '> 0 m/s^2')
+            self.planned_accels.append(accel)
+            for piece in bang_bang(seg.start_s, p0, v0, seg.target_m, accel):
                 self._pieces.append(piece)
                 self._starts.append(piece.t0)
             self._planned += 1

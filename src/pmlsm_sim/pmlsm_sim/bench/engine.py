@@ -128,13 +128,18 @@ def coordinator_config(sc: Scenario) -> CoordinatorConfig:
                              estimate_bounds=sc.estimate_bounds, sync=sc.sync)
 
 
-def setpoint_reference(sc: Scenario):
+def force_limits(sc: Scenario) -> np.ndarray:
+    """k_t I_peak of every axis's catalogue motor, N."""
+    return np.array([m.force_constant_NpA * m.peak_current_A for m in sc.nominal_motors])
+
+
+def setpoint_reference(sc: Scenario, coordinator: Coordinator | None = None):
     """The reference the coordinator sends to the axes in this scenario: the scenario's own,
-    synchronised for ``acc`` and ``vgacc`` (:mod:`pmlsm_coordinator.profile`) from the
-    nominal masses and thrust limits."""
-    force_limit = np.array([m.force_constant_NpA * m.peak_current_A for m in sc.nominal_motors])
+    synchronised for ``acc`` and ``vgacc`` (:mod:`pmlsm_coordinator.profile`); its moves are
+    planned with the masses ``coordinator`` knows at the time (without one: the nominal
+    masses, as a run with no accepted estimate has)."""
     mass = np.array([m.mass_kg for m in sc.nominal_motors])
-    return coordinated_reference(coordinator_config(sc), sc.make_reference(), force_limit, mass)
+    return coordinated_reference(coordinator_config(sc), sc.make_reference(), force_limits(sc), mass, coordinator)
 
 
 def metrics_document(sc: Scenario, trace: Trace, engine: str, wall_s: float,
@@ -167,8 +172,8 @@ class Engine:
         nominal_mass = np.array([m.mass_kg for m in sc.nominal_motors])
         nominal_friction = np.array([m.viscous_friction_Nspm for m in sc.nominal_motors])
         self.identifier = MoverIdentifier(n, sc.identification, nominal_mass, nominal_friction)
-        self.coordinator = Coordinator(coordinator_config(sc), nominal_mass, nominal_friction)
-        self.reference = setpoint_reference(sc)
+        self.coordinator = Coordinator(coordinator_config(sc), nominal_mass, nominal_friction, force_limits(sc))
+        self.reference = setpoint_reference(sc, self.coordinator)
 
     def run(self, progress: bool = False) -> RunResult:
         sc, n_samples, dt = self.scenario, self.n_samples, self.scenario.sample_time_s

@@ -487,7 +487,9 @@ def case_coordinator_stalled(out: Path, domain: int, other: int) -> dict:
     from pmlsm_msgs_py import topics
     from pmlsm_msgs_py.views import WARN
     timeout = 100
-    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=2.0, reference=FAST_SQUARE, metrics=SHORT_SS,
+    # 5 s: after SIGCONT the probe re-arms the axes while they still run, even when the probe,
+    # on a loaded machine, sees the graph's samples a second late (2 s was too short for that).
+    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=5.0, reference=FAST_SQUARE, metrics=SHORT_SS,
                                     supervision={'coordinator_timeout_samples': timeout}))
     probe = Probe(domain)
     graph = Graph(out, domain, sc, mode='realtime', separate=('coordinator',), monitors=1)
@@ -513,8 +515,13 @@ def case_coordinator_stalled(out: Path, domain: int, other: int) -> dict:
         probe.close()
         graph.close()
     summaries = {a: load_json(out / f'{a}_summary.json') for a in AXES}
-    lost = {a: (s.get('coordinator_lost') or [{}])[0] for a, s in summaries.items()}
     stop_sample = fired[0][1]
+    # The stall's detection is the first loss at or after the SIGSTOP (a heavily loaded
+    # machine can make a healthy graph lag by more than the time-out before it; reported).
+    lost = {a: next((e for e in s.get('coordinator_lost', []) if e.get('sample', -1) >= stop_sample), {})
+            for a, s in summaries.items()}
+    early = {a: sum(1 for e in s.get('coordinator_lost', []) if e.get('sample', -1) < stop_sample)
+             for a, s in summaries.items()}
     trace = sim_trace(out)
     err_um = float(np.abs(trace['position'][resumed_at - 10] - (-0.03)).max() * 1e6)
     figures = {'sigstop_at_sample': stop_sample, 'timeout_samples': timeout,
@@ -523,7 +530,9 @@ def case_coordinator_stalled(out: Path, domain: int, other: int) -> dict:
                'answered_uncoupled': {a: s.get('answered_uncoupled') for a, s in summaries.items()},
                'max_abs_e_uncoupled_um': err_um, 'rearm': rearms,
                'coupled_at_end': {a: s.get('coupled_at_end') for a, s in summaries.items()},
-               'lost_again_after_rearm': {a: len(s.get('coordinator_lost', [])) - 1 for a, s in summaries.items()}}
+               'lost_before_the_stall': early,
+               'lost_again_after_rearm': {a: len(s.get('coordinator_lost', [])) - 1 - early[a]
+                                          for a, s in summaries.items()}}
     checks = {'every axis detected the stall': all(e.get('sample', -1) >= stop_sample for e in lost.values()),
               'detection = time-out': all(e.get('detection_samples') == timeout for e in lost.values()),
               'tracked the step uncoupled (|e| < 20 um)': err_um < 20,

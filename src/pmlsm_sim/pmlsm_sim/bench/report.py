@@ -17,7 +17,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from pmlsm_msgs_py import topics
 
-from .engine import RunResult, Trace, metrics_document, setpoint_reference
+from .engine import RunResult, Trace, metrics_document
 from .scenario import Scenario, ScenarioError, load_scenario
 
 
@@ -99,13 +99,19 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
         if not mask.all():
             raise ReportError(f'{what}: {int((~mask).sum())} of {n_samples} samples missing from the recording '
                               f'(first at sample {int(np.argmin(mask))})')
-    reference = setpoint_reference(sc)
     trace.t[:] = np.arange(n_samples) * sc.sample_time_s
-    trace.reference[:] = [reference.sample(k * sc.sample_time_s)[0] for k in range(n_samples)]
-    gap = np.nanmax(np.abs(recorded_reference - trace.reference))
-    if not gap < 1e-12:
-        raise ReportError(f'the recorded setpoints do not follow the scenario\'s reference (gap {gap:.3g} m): '
-                          'wrong scenario?')
+    # The setpoints' reference is what the coordinator sent (for vgacc its moves were planned
+    # with masses identified during the run, so it is not recomputed); every segment must end
+    # on the scenario's target, or the bag is not of this scenario.
+    known = np.isfinite(recorded_reference)
+    trace.reference[:] = np.where(known, recorded_reference, np.nan)
+    plain = sc.make_reference()
+    for seg in plain.segments(n_samples * sc.sample_time_s):
+        last = min(int(round(seg.end_s / sc.sample_time_s)) - 1, n_samples - 1)
+        if seg.end_s - seg.start_s >= 0.2 and known[last] and not abs(recorded_reference[last] - seg.target_m) < 1e-12:
+            raise ReportError(f'the recorded setpoints do not follow the scenario\'s reference (r = '
+                              f'{recorded_reference[last]:.6g} m at {last * sc.sample_time_s:.3f} s, the scenario '
+                              f'heads for {seg.target_m:.6g} m): wrong scenario?')
     trace.true_position[:] = np.nan                      # not observable on the bus
     info = {'log_span_s': (max(log_ns) - min(log_ns)) * 1e-9 if log_ns else 0.0,
             'commands_missing': {a: int((~m).sum()) for a, m in commands.items()}}
