@@ -70,7 +70,7 @@ def test_spring_steps_overshoot_within_20_um(strategy):
 
 @pytest.mark.xfail(strict=True, reason=(
     'with synchronised moves both coupled strategies reach the noise floor of the random load: '
-    'peak |E| VG-ACC 9 / 13 um, ACC 10 / 14 um (no load / spring, seeds 1-5); 0.7 x is not reached'))
+    'peak |E| VG-ACC 9 / 14 um, ACC 10 / 14 um (no load / spring, seeds 1-5); 0.7 x is not reached'))
 @pytest.mark.parametrize('case', CASES)
 def test_vgacc_transient_synergistic_error_below_0_7_of_acc(case):
     assert _worst(case, 'vgacc', 'peak_abs_E_um') <= 0.7 * _worst(case, 'acc', 'peak_abs_E_um')
