@@ -92,14 +92,14 @@ class InProcessGraph:
 
 @pytest.mark.timeout(240)
 def test_in_process_graph_is_bit_identical_to_engine(tmp_path, ros_domain):
-    """5.2 s of the spring case with axis 1's mover at 6.5 kg (catalogue 4.6 kg, so it is the
-    axis that limits the synchronised moves): three steps; the identifier converges on every
-    axis during the second (about 2.52-2.58 s), so the estimates -> coordinator path
-    (estimates of sample k-1) is exercised, and the move at 5 s is planned with the
-    identified masses (71.0 instead of 84.6 m/s^2): the planning path."""
+    """5.2 s of the spring case with axis 1's mover at 7.0 kg (catalogue 4.6 kg, so it is the
+    axis that limits the synchronised moves): three steps; the identifier converges on axes 2
+    and 3 during the first move and on axis 1 during the second (about 2.53 s), so the
+    estimates -> coordinator path (estimates of sample k-1) is exercised, and the move at 5 s
+    is planned with the identified masses (66.3 instead of 84.6 m/s^2): the planning path."""
     duration = 5.2
     scenario = str(tmp_path / 'heavy-axis1.yaml')
-    Path(scenario).write_text(_dump(dict(load_scenario('paper-spring-vgacc').source, motors=[{'mass_kg': 6.5}, {}, {}])))
+    Path(scenario).write_text(_dump(dict(load_scenario('paper-spring-vgacc').source, motors=[{'mass_kg': 7.0}, {}, {}])))
     graph = InProcessGraph(write_params(tmp_path, scenario, duration), ['axis1', 'axis2', 'axis3'], ros_domain)
     try:
         graph.spin_until_finished(200)

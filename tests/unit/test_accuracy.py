@@ -60,12 +60,14 @@ def test_spring_steps_settle_within_150_ms(strategy):
     assert _worst('spring', strategy, 'settling_ms') <= 150.0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    'spring: the load ramps by 600 N during a 63 ms move and the observer\'s 80 Hz feed-forward '
-    'lags it; overshoot 37-38 um (seeds 1-5), target 20 um'))
 @pytest.mark.parametrize('strategy', ['acc', 'vgacc'])
 def test_spring_steps_overshoot_within_20_um(strategy):
-    assert _worst('spring', strategy, 'overshoot_um') <= 20.0
+    """The spring's force ramps by 600 N during a 63 ms move and the observer's 80 Hz feed-
+    forward lags it by tens of um; with the SMC's integral held while the reference
+    accelerates that lag is not released as an overshoot (37 um before, 3 um now)."""
+    overshoot = _worst('spring', strategy, 'overshoot_um')
+    print(f'spring {strategy}: overshoot {overshoot:.0f} um')
+    assert overshoot <= 20.0
 
 
 @pytest.mark.xfail(strict=True, reason=(

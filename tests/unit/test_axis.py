@@ -1,7 +1,8 @@
 """Position loop of one axis (pmlsm_axis: smc, pid, estimation, axis) against hand values.
 
 * SMC: the first sample (s = 0, so only the feed-forward and target-dynamics terms act) and
-  the second (integral state z integrated once by hand, boundary-layer term inside sigma),
+  the second (integral state z integrated once by hand, boundary-layer term inside sigma;
+  z holds while the reference accelerates),
   computed by hand from the law in smc.py's docstring; saturation clips to the force limit
   and re-bases z so that |s| <= sigma.
 * SMC on the nominal plant (DrivePlant with the same motor, 1 um encoder): a 30 mm step
@@ -51,9 +52,13 @@ def test_smc_first_sample_by_hand():
     force = smc.update(0.0, T, _a(2e-4), _a(-0.01), _a(0.05), _a(0.3))
     assert force[0] == pytest.approx(1.166, abs=1e-12)
     assert smc.surface[0] == 0.0
-    # z(0) = lambda x1 + x2 = 0.002; then z += T (lambda x2 - (w^2 x1 + 2 zeta w x2))
+    # z(0) = lambda x1 + x2 = 0.002, not integrated while the reference accelerates (a = 0.3).
+    assert smc.z[0] == pytest.approx(0.002, abs=1e-15)
+    # At rest (a = 0) it integrates: z += T (lambda x2 - (w^2 x1 + 2 zeta w x2))
     #      = 0.002 + 1e-3 (-0.6 - 0.22) = 0.00118.
-    assert smc.z[0] == pytest.approx(0.00118, abs=1e-15)
+    rest = _smc()
+    rest.update(0.0, T, _a(2e-4), _a(-0.01), _a(0.05), _a(0.0))
+    assert rest.z[0] == pytest.approx(0.00118, abs=1e-15)
 
 
 def test_smc_second_sample_by_hand():
@@ -63,7 +68,7 @@ def test_smc_second_sample_by_hand():
     F = 0.6 + 0 + 5.2 * 0.341 + 5.2 * 120 * 0.00178 + (5.2 * 20 * 0.0165517 + 10) * 0.178
       = 0.6 + 1.7732 + 1.11072 + 2.086406 = 5.570326 N."""
     smc = _smc()
-    smc.update(0.0, T, _a(2e-4), _a(-0.01), _a(0.05), _a(0.3))
+    smc.update(0.0, T, _a(2e-4), _a(-0.01), _a(0.05), _a(0.0))      # a = 0: z integrates
     force = smc.update(T, T, _a(1.9e-4), _a(-0.012), _a(0.04), _a(0.0))
     norm_x = math.hypot(60 * 1.9e-4, 0.012)
     expected = 0.6 + 5.2 * 0.341 + 5.2 * 120 * 0.00178 + (5.2 * 20 * norm_x + 10) * 0.178

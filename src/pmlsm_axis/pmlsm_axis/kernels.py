@@ -228,8 +228,10 @@ def smc_axis(i: int, dt: float, x1: float, x2: float, velocity: float, accel: fl
     switching = min(max(s / sigma, -1.0), 1.0)
     f = (p[SMC_FRICTION, i] * velocity + mass * accel - mass * target
          - mass * p[SMC_ETA, i] * s - (mass * p[SMC_EPS, i] * norm_x + p[SMC_K, i]) * switching + feedforward)
-    # z integrates C (A + B K) x = lambda x2 - (w^2 x1 + 2 zeta w x2).
-    z[i] += dt * (lam * x2 - target)
+    # z integrates C (A + B K) x = lambda x2 - (w^2 x1 + 2 zeta w x2), while the reference
+    # does not accelerate (smc.py's docstring).
+    if accel == 0.0:
+        z[i] += dt * (lam * x2 - target)
     saturated[i] = abs(f) > limit
     if saturated[i]:
         z[i] = cx - min(max(cx - z[i], -sigma), sigma)

@@ -16,7 +16,10 @@ on the nominal model gives the thrust command
     F = B v + M d2r/dt2 - M (w^2 x1 + 2 zeta w x2) - M eta s - (M epsilon |X| + k) sat(s / sigma).
 
 On the sliding surface the error obeys the target dynamics whatever the matched load; the
-integral state gives zero steady-state error to a constant load. Anti-windup: while the
+integral state gives zero steady-state error to a constant load. It integrates only while
+the reference does not accelerate (d2r/dt2 = 0): during a synchronised move the axis lags its
+moving target by tens of um, and integrating that lag released it as an overshoot after the
+move (37 um with the spring; 3 um once the integral holds during moves). Anti-windup: while the
 command exceeds the thrust limit, z is re-based so that |s| <= sigma, i.e. the controller
 restarts its reaching phase from where the saturated axis really is instead of accumulating
 an error it cannot act on.

@@ -96,5 +96,7 @@ def axis_metrics(t: np.ndarray, reference_m: np.ndarray, position_m: np.ndarray,
                 settling = max(settling, float((ts[outside[-1] + 1] - seg.start_s) * 1e3))
         row['overshoot_um'] = overshoot
         row['settling_ms'] = settling
-        out.append(row)
+        # To 1e-6 um (1 pm) and 1e-6 ms: far below the encoder's 1 um and the 1 ms sample,
+        # and it drops the rounding noise of metres -> um (3 um, not 2.9999999999995 um).
+        out.append({k: (round(v, 6) if isinstance(v, float) else v) for k, v in row.items()})
     return out
