@@ -120,8 +120,8 @@ def test_converged_estimate_is_the_frozen_thetas():
 @pytest.mark.parametrize('amplitude_N,hold', [
     (400.0, 10),
     pytest.param(100.0, 5, marks=pytest.mark.xfail(strict=True, reason=(
-        'weak excitation (PRBS 100 N held 5 samples): Eq. 16 on M (3e-3) and B (3e-2 per update) freezes '
-        'with M within 0.1 % but B at 39.8 N*s/m (+166 %): B lives in 1 - a2 ~ B T / M ~ 3e-3, and a '
+        'weak excitation (PRBS 100 N held 5 samples): Eq. 16 on M (3e-3) and B (2e-2 per update) freezes '
+        'with M within 0.1 % but B at 39.7 N*s/m (+165 %): B lives in 1 - a2 ~ B T / M ~ 3e-3, and a '
         'change-per-update test cannot tell "settled" from "barely informed"'))),
 ])
 def test_frozen_estimate_is_accurate(amplitude_N, hold):
@@ -129,7 +129,7 @@ def test_frozen_estimate_is_accurate(amplitude_N, hold):
     _arx_run(ident, [(5.2, 15.0, 3000)], amplitude_N=amplitude_N, hold=hold)
     assert ident.converged[0]
     assert ident.mass_kg[0] == pytest.approx(5.2, rel=0.01), f'frozen M {ident.mass_kg[0]:.3f}'
-    # B freezes once it changes by < 3 % per update (friction_termination_tolerance): 16.15 measured.
+    # B freezes once it changes by < 2 % per update (friction_termination_tolerance): 16.15 measured.
     assert ident.friction_Nspm[0] == pytest.approx(15.0, rel=0.10), f'frozen B {ident.friction_Nspm[0]:.3f}'
 
 

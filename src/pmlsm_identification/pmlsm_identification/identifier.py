@@ -30,9 +30,9 @@ update of the M and B its coefficients map to stays below ``termination_toleranc
 coefficients that map to a physical mover. Eq. 16 is applied to the physical values the
 gain schedule uses rather than to (a1, a2, b0, b1): a2 alone can look calm while B, which
 lives in 1 - a2 (about 3e-3), still moves, and under the bench's random load b0 and b1 jump
-by more than 3e-3 per update long after M is settled to 0.3 %. B is known about ten times
-less well than M (its information is the small velocity-proportional part of the thrust), so
-its tolerance is ten times wider. A frozen axis keeps checking its a-priori prediction error; if it
+by more than 3e-3 per update long after M is settled to 0.3 %. B is known several times less
+well than M (its information is the small velocity-proportional part of the thrust), so its
+tolerance is wider (2e-2: with 3e-2 one axis of the bench froze with B 25 % high). A frozen axis keeps checking its a-priori prediction error; if it
 exceeds ``rearm_error_m`` for ``rearm_samples`` consecutive moving samples (the plant has
 changed: a payload, a spring), it re-arms: P = r I and estimation resumes.
 
@@ -88,7 +88,7 @@ class IdentifierConfig:
     min_step_m: float = 5e-6
     max_force_step_N: float = 50.0
     termination_tolerance: float = 3e-3
-    friction_termination_tolerance: float = 3e-2
+    friction_termination_tolerance: float = 2e-2
     termination_samples: int = 20
     rearm_error_m: float = 10e-6
     rearm_samples: int = 10
