@@ -40,8 +40,8 @@ def test_vgacc_steady_state_with_the_random_load(case):
 
 @pytest.mark.parametrize('case', CASES)
 def test_coupling_cuts_the_transient_synergistic_error(case):
-    """Synchronised moves: ACC's peak |E| is a small fraction of parallel's (measured 6-14 um
-    against 3-4 mm), with steady-state figures as good."""
+    """Synchronised moves: ACC's peak |E| is a small fraction of parallel's (measured 9-20 um
+    against 3.7-4.3 mm), with steady-state figures as good."""
     acc, parallel = _worst(case, 'acc', 'peak_abs_E_um'), _worst(case, 'parallel', 'peak_abs_E_um')
     print(f'{case}: peak |E| ACC {acc:.0f} um, parallel {parallel:.0f} um')
     assert acc <= 0.5 * parallel
@@ -72,7 +72,7 @@ def test_spring_steps_overshoot_within_20_um(strategy):
 
 @pytest.mark.xfail(strict=True, reason=(
     'with synchronised moves both coupled strategies reach the noise floor of the random load: '
-    'peak |E| VG-ACC 9 / 14 um, ACC 10 / 14 um (no load / spring, seeds 1-5); 0.7 x is not reached'))
+    'peak |E| VG-ACC 9 / 18 um, ACC 10 / 20 um (no load / spring, seeds 1-5); 0.7 x is not reached'))
 @pytest.mark.parametrize('case', CASES)
 def test_vgacc_transient_synergistic_error_below_0_7_of_acc(case):
     assert _worst(case, 'vgacc', 'peak_abs_E_um') <= 0.7 * _worst(case, 'acc', 'peak_abs_E_um')
