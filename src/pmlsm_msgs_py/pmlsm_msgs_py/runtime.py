@@ -197,6 +197,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     rclpy.init(args=args)
     nodes: list[Node] = []
     status = 0
+    finished = False          # the run ended by itself (not a signal): let subscribers catch up
     argv = list(sys.argv if args is None else args)
     renamed = [a.split(':=', 1)[1] for a in argv if a.startswith('__node:=')]
     labels = list(names) if names is not None else renamed[-1:] * len(factories)
@@ -213,6 +214,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
             executor.add_node(node)
         spin_until(executor, (lambda: done(nodes)) if done else (lambda: False))
         status = max((getattr(n, 'exit_status', 0) for n in nodes), default=0)
+        finished = True
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError as exc:
@@ -234,7 +236,8 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
                     hook()
                 except Exception as exc:          # never let one node's hook keep the others alive
                     print(f'error: {node.get_name()} shutdown: {exc!r}', file=sys.stderr, flush=True)
-        wait_until_delivered(nodes, ACK_TIMEOUT_S)
+        if finished:
+            wait_until_delivered(nodes, ACK_TIMEOUT_S)
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
