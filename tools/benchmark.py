@@ -8,6 +8,15 @@
     python tools/benchmark.py --scale 3 6 12 24 48
                                          lockstep real-time factor against the number of axes,
                                          processes / composed / engine side by side
+    python tools/benchmark.py --realtime [--duration 60] [--callbacks] [--only processes|composed]
+                                         real-time mode (1 kHz wall clock), one process per node and
+                                         --composed: deadline misses, state-to-command latency,
+                                         control-period jitter; with --callbacks the nodes also time
+                                         every callback (profile_callbacks) and the table of their
+                                         per-call cost follows
+    python tools/benchmark.py --memory [--minutes 10]
+                                         resident set size (VmRSS) of every node process shortly
+                                         after motion starts and at the end of a long real-time run
 
 Real-time factor = simulated seconds per wall-clock second. Every ROS run uses its own
 ROS_DOMAIN_ID and localhost-only discovery.
@@ -15,7 +24,9 @@ ROS_DOMAIN_ID and localhost-only discovery.
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import threading
 import platform
 import sys
 import tempfile
@@ -86,16 +97,203 @@ def ros_rtfs(name: str, duration_s: float, axes: int | None = None) -> dict[str,
     return out
 
 
+def profile_override(path: Path, names: list[str]) -> Path:
+    """A parameter file that turns ``profile_callbacks`` on in every node."""
+    import yaml
+    path.write_text(yaml.safe_dump({n: {'ros__parameters': {'profile_callbacks': True}} for n in names}))
+    return path
+
+
+def realtime_run(name: str, duration_s: float, composed: bool, callbacks: bool, out: Path,
+                 on_start: 'callable | None' = None) -> dict:
+    """One real-time launch; returns its metrics' "realtime" block, every node's callback
+    figures (if ``callbacks``) and the launcher's wall time. ``on_start(launcher)`` runs in a
+    thread once the node processes exist (the memory sampler)."""
+    from pmlsm_sim.bench.launch import Launcher
+    sc = load_scenario(name, {'duration_s': duration_s})
+    names = ['sim', *sc.axis_names, 'identifier', 'coordinator']
+    override = profile_override(out / 'profile.yaml', names) if callbacks else None
+    launcher = Launcher(sc, out, 'realtime', composed, params_override=override)   # claims a free domain
+    thread = None
+    if on_start is not None:
+        thread = threading.Thread(target=on_start, args=(launcher,), daemon=True)
+        thread.start()
+    start = time.monotonic()
+    result = launcher.run()
+    wall = time.monotonic() - start
+    if thread is not None:
+        thread.join(timeout=30)
+    doc = {'realtime': result.metrics.get('realtime', {}), 'wall_s': wall,
+           'faults': result.metrics.get('faults', []), 'callbacks': {}}
+    for node in names:
+        try:
+            summary = json.loads((out / f'{node}_summary.json').read_text())
+        except (OSError, ValueError):
+            continue
+        if 'callback_us' in summary:
+            doc['callbacks'][node] = summary['callback_us']
+    return doc
+
+
+def print_realtime(runs: dict[str, dict]) -> None:
+    print('  what                                 ' + ''.join(f'{k:>22s}' for k in runs))
+    rows = [('ticks', lambda r: f"{r['ticks']:d}"),
+            ('deadline misses', lambda r: f"{r['deadline_misses']:d}"),
+            ('deadline miss ratio (target < 1 %)', lambda r: f"{100 * r['deadline_miss_ratio']:.2f} %"),
+            ('most misses in a row (target 1)', lambda r: f"{r['max_misses_in_a_row']:d}"),
+            ('state->command latency p50, us', lambda r: f"{r['latency_us']['p50']:.0f}"),
+            ('state->command latency p99, us', lambda r: f"{r['latency_us']['p99']:.0f}"),
+            ('state->command latency max, us', lambda r: f"{r['latency_us']['max']:.0f}"),
+            ('control period p50, us', lambda r: f"{r['period_us']['p50']:.0f}"),
+            ('control period p99, us', lambda r: f"{r['period_us']['p99']:.0f}"),
+            ('control period min / max, us', lambda r: f"{r['period_us']['min']:.0f} / {r['period_us']['max']:.0f}"),
+            ('period jitter |T - 1 ms| p50, us', lambda r: f"{r['period_jitter_us']['p50']:.0f}"),
+            ('period jitter |T - 1 ms| p99, us', lambda r: f"{r['period_jitter_us']['p99']:.0f}"),
+            ('period jitter |T - 1 ms| max, us', lambda r: f"{r['period_jitter_us']['max']:.0f}"),
+            ('late commands applied', lambda r: f"{r['late_commands_applied']:d}"),
+            ('oldest command held, samples', lambda r: f"{r['max_command_age_samples']:d}"),
+            ('ticks coasting (command too old)', lambda r: f"{r['coasting_ticks']:d}")]
+    for label, get in rows:
+        cells = []
+        for run in runs.values():
+            try:
+                cells.append(get(run['realtime']))
+            except (KeyError, TypeError):
+                cells.append('-')
+        print(f'  {label:37s}' + ''.join(f'{c:>22s}' for c in cells))
+    print('  launcher wall time, s                ' + ''.join(f"{r['wall_s']:>22.1f}" for r in runs.values()))
+    print('  faults                               ' + ''.join(f"{len(r['faults']):>22d}" for r in runs.values()))
+
+
+def print_callbacks(runs: dict[str, dict]) -> None:
+    print('  run                   node         callback             calls     p50 us   p99 us   max us')
+    for label, run in runs.items():
+        for node, cbs in run['callbacks'].items():
+            for cb, f in cbs.items():
+                if not f['calls']:
+                    continue
+                print(f"  {label:21s} {node:12s} {cb:18s} {f['calls']:8d} {f['p50']:9.1f} {f['p99']:8.1f} "
+                      f"{f['max_ever']:8.0f}")
+
+
+def node_pids(launcher) -> dict[str, list[int]]:
+    """The pids in each node's process group (the node itself, and any ``ros2 run`` wrapper)."""
+    groups = {n.popen.pid: n.name for n in launcher.nodes if n.popen is not None}
+    out: dict[str, list[int]] = {name: [] for name in groups.values()}
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / 'stat').read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(')') + 2:].split()
+        pgid = int(fields[2])
+        if pgid in groups:
+            out[groups[pgid]].append(int(entry.name))
+    return out
+
+
+def rss_kib(pid: int) -> int | None:
+    try:
+        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def node_rss(launcher) -> dict[str, tuple[int, int]]:
+    """Node -> (pid, VmRSS KiB) of the largest process of its group (the Python node)."""
+    out = {}
+    for name, pids in node_pids(launcher).items():
+        sizes = [(rss_kib(p) or 0, p) for p in pids]
+        if sizes:
+            kib, pid = max(sizes)
+            out[name] = (pid, kib)
+    return out
+
+
+class RssSampler:
+    """Samples every node's VmRSS: ``settle_s`` after the sim says the graph is matched
+    (motion has started) and then every ``every_s`` until the sim exits; the last full sample
+    is the end figure."""
+
+    def __init__(self, duration_s: float, settle_s: float = 10.0, every_s: float = 10.0) -> None:
+        self.duration_s, self.settle_s, self.every_s = duration_s, settle_s, every_s
+        self.samples: list[tuple[float, dict]] = []      # (s since motion started, node -> (pid, KiB))
+        self.expected = 0
+
+    def __call__(self, launcher) -> None:
+        deadline = time.monotonic() + 120 + 2 * self.duration_s
+        log = launcher.out / 'logs' / 'sim.log'
+        matched = None
+        while time.monotonic() < deadline and matched is None:
+            try:
+                if 'graph matched' in log.read_text(errors='replace'):
+                    matched = time.monotonic()
+            except OSError:
+                pass
+            time.sleep(0.1)
+        if matched is None:
+            return
+        self.expected = len(launcher.nodes)
+        next_at = matched + self.settle_s
+        while time.monotonic() < deadline:
+            time.sleep(max(0.0, next_at - time.monotonic()))
+            sim = next((n for n in launcher.nodes if n.name == 'sim'), None)
+            if sim is None or sim.popen.poll() is not None:
+                return
+            sample = node_rss(launcher)
+            if len(sample) == self.expected and all(k > 0 for _, k in sample.values()):
+                self.samples.append((time.monotonic() - matched, sample))
+            next_at += self.every_s
+
+
+def print_memory(sampler: RssSampler) -> None:
+    if len(sampler.samples) < 2:
+        print('  too few samples of the node processes')
+        return
+    (t0, first), (t1, last) = sampler.samples[0], sampler.samples[-1]
+    print(f'  start: {t0:.0f} s after motion started; end: {t1:.0f} s (last sample before the sim finished); '
+          f'{len(sampler.samples)} samples every {sampler.every_s:.0f} s')
+    print('  node           pid     start MiB   end MiB   peak MiB   growth   (target < 5 %)')
+    for name, (pid, kib0) in first.items():
+        kib1 = last[name][1]
+        peak = max(s[name][1] for _, s in sampler.samples if name in s)
+        print(f'  {name:12s} {pid:7d}  {kib0 / 1024:10.1f} {kib1 / 1024:9.1f} {peak / 1024:10.1f}   '
+              f'{100 * (kib1 - kib0) / kib0:+6.2f} %')
+    total0 = sum(k for _, k in first.values())
+    total1 = sum(v[1] for v in last.values())
+    print(f'  {"all":12s} {"":7s}  {total0 / 1024:10.1f} {total1 / 1024:9.1f} {"":10s}   '
+          f'{100 * (total1 - total0) / total0:+6.2f} %')
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--ros', action='store_true', help='also benchmark the ROS graph')
-    parser.add_argument('--duration', type=float, default=5.0, help='simulated seconds per run')
+    parser.add_argument('--duration', type=float, default=None,
+                        help='simulated seconds per run (default 5, with --realtime 60)')
+    parser.add_argument('--realtime', action='store_true',
+                        help='only the real-time mode figures (processes and composed)')
+    parser.add_argument('--only', choices=('processes', 'composed'), help='with --realtime: only this graph')
+    parser.add_argument('--callbacks', action='store_true',
+                        help='with --realtime: turn profile_callbacks on and print each callback\'s cost')
+    parser.add_argument('--memory', action='store_true',
+                        help='only the resident size of every node process over a long real-time run')
+    parser.add_argument('--minutes', type=float, default=10.0, help='with --memory: run length, min')
+    parser.add_argument('--keep', type=Path, help='keep the run directories under this directory')
     parser.add_argument('--scale', type=int, nargs='+', metavar='N',
                         help='only the lockstep real-time factor for these numbers of axes (ROS graph and engine)')
     args = parser.parse_args(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    print(f'# benchmark, {time.strftime("%Y-%m-%d")}, {platform.processor() or platform.machine()}, '
-          f'{os.cpu_count()} cores, Python {platform.python_version()}')
+    print(f'# benchmark, {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, '
+          f'{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; '
+          f'load average {" ".join(f"{x:.2f}" for x in os.getloadavg())}')
+    if args.realtime or args.memory:
+        return ros_realtime_main(args)
+    args.duration = 5.0 if args.duration is None else args.duration
     if args.scale:
         engine_rtf('paper-noload-vgacc', 3, 0.5)        # load the numba kernels first
         print(f'\n## lockstep real-time factor against N, paper-noload-vgacc, {args.duration:g} s')
@@ -119,6 +317,58 @@ def main(argv: list[str] | None = None) -> int:
         print(f'\n## lockstep real-time factor of the ROS graph, paper-noload-vgacc, 3 axes, {args.duration:g} s')
         for label, rtf in ros_rtfs('paper-noload-vgacc', args.duration).items():
             print(f'  {label:22s} {rtf:6.2f} x real time')
+    return 0
+
+
+def run_dir(args, label: str):
+    """A run directory: under --keep if given (kept), else a temporary one."""
+    if args.keep:
+        path = args.keep / label
+        path.mkdir(parents=True, exist_ok=True)
+        return _Kept(path)
+    return tempfile.TemporaryDirectory(prefix=f'bench-{label}-')
+
+
+class _Kept:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def __enter__(self) -> str:
+        return str(self.path)
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+
+def ros_realtime_main(args) -> int:
+    name = 'paper-noload-vgacc'
+    if args.memory:
+        duration = args.minutes * 60.0
+        sampler = RssSampler(duration)
+        print(f'\n## resident set size (VmRSS) of every node process, real time, {name}, 3 axes, '
+              f'one process per node, {duration:g} s', flush=True)
+        with run_dir(args, 'memory') as tmp:
+            run = realtime_run(name, duration, False, False, Path(tmp), on_start=sampler)
+        print_memory(sampler)
+        r = run['realtime']
+        print(f"  (that run: {r.get('ticks')} ticks, deadline miss ratio {100 * r.get('deadline_miss_ratio', 0):.2f} %, "
+              f"launcher wall {run['wall_s']:.0f} s)")
+        return 0
+    duration = 60.0 if args.duration is None else args.duration
+    graphs = {'processes': False, 'composed': True}
+    if args.only:
+        graphs = {args.only: graphs[args.only]}
+    runs = {}
+    for label, composed in graphs.items():
+        with run_dir(args, f'realtime-{label}') as tmp:
+            runs[label] = realtime_run(name, duration, composed, args.callbacks, Path(tmp))
+        print(f'  ({label}: done in {runs[label]["wall_s"]:.0f} s)', flush=True)
+    what = ', callbacks timed (profile_callbacks)' if args.callbacks else ''
+    print(f'\n## real-time mode, {name}, 3 axes, 1 kHz, {duration:g} s{what}')
+    print_realtime(runs)
+    if args.callbacks:
+        print('\n## per-call wall time of each node callback (p50 / p99 over the last 65536 calls, max over all)')
+        print_callbacks(runs)
     return 0
 
 

@@ -262,7 +262,11 @@ def test_ctrl_c_stops_every_node_and_exits_zero(tmp_path, ros_domain, reap):
 
 @pytest.mark.timeout(180)
 def test_realtime_mode_reports_deadlines_and_latency(tmp_path, ros_domain, reap):
-    result = launch([SCENARIO, '--duration', '2', '--mode', 'realtime', '--composed'], tmp_path, ros_domain)
+    nodes = ['sim', 'axis1', 'axis2', 'axis3', 'identifier', 'coordinator']
+    profile = tmp_path / 'profile.yaml'
+    profile.write_text(''.join(f'{n}:\n  ros__parameters:\n    profile_callbacks: true\n' for n in nodes))
+    result = launch([SCENARIO, '--duration', '2', '--mode', 'realtime', '--composed', '--params-file', str(profile)],
+                    tmp_path, ros_domain)
     assert result.returncode == 0, result.stderr + result.stdout
     metrics = json.loads((tmp_path / 'metrics.json').read_text())
     rt = metrics['realtime']
@@ -270,6 +274,16 @@ def test_realtime_mode_reports_deadlines_and_latency(tmp_path, ros_domain, reap)
     assert rt['ticks'] == 2000
     assert 0 <= rt['deadline_misses'] <= rt['ticks']
     assert rt['latency_us']['p50'] > 0 and rt['latency_us']['max'] >= rt['latency_us']['p99']
+    # The control period: the sim's tick-to-tick wall time and its deviation from 1 ms.
+    assert 0 < rt['period_us']['min'] <= rt['period_us']['p50'] <= rt['period_us']['p99'] <= rt['period_us']['max']
+    assert 0 <= rt['period_jitter_us']['p50'] <= rt['period_jitter_us']['p99'] <= rt['period_jitter_us']['max']
+    # profile_callbacks: every node's summary has the per-callback figures of its 1 kHz callbacks.
+    cost = {n: json.loads((tmp_path / f'{n}_summary.json').read_text())['callback_us'] for n in nodes}
+    print('callback_us:', cost)
+    assert cost['sim']['on_realtime_tick']['calls'] == 1999      # the last tick writes the summary itself
+    assert cost['sim']['on_command']['calls'] > 0
+    for n in nodes[1:]:
+        assert cost[n]['on_state']['calls'] > 0 and cost[n]['on_state']['p99'] >= cost[n]['on_state']['p50'] > 0
     # Whatever the misses, a held command is still a valid one: every axis reached the target.
     for axis in metrics['axes']:
         assert axis['settling_ms'] is not None, axis

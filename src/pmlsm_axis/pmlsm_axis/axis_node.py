@@ -54,6 +54,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pmlsm_coordinator.reference import REFERENCE_KINDS, make_reference
 from pmlsm_msgs_py import topics
+from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.runtime import (WallHorizon, config_from_parameters, declare, declare_config, run_nodes,
                                    validating_callback, wall_timer, write_summary)
 from pmlsm_msgs_py.supervision import Supervision
@@ -101,6 +102,9 @@ class AxisNode(Node):
                                      low=1e-4, high=0.01)
         self.output_dir = declare(self, 'output_dir', '', 'directory for <axis>_summary.json at shutdown '
                                   '(empty: none)', read_only=True)
+        self.timing = callback_timing(declare(
+            self, 'profile_callbacks', False, 'time every subscription and timer callback (ring buffer of the last '
+            '65536 calls each) and write p50/p99/max in us into the summary (callback_us)', read_only=True))
         defaults = Supervision()
         self.coordinator_timeout_samples = declare(
             self, 'coordinator_timeout_samples', defaults.coordinator_timeout_samples,
@@ -173,9 +177,10 @@ class AxisNode(Node):
                                                  topics.CONTROL_QOS)
         self.fault_pub = self.create_publisher(DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
         qos = topics.REALTIME_QOS if self.mode == 'realtime' else topics.CONTROL_QOS
-        self.create_subscription(JointState, topics.DRIVE_STATE, self.on_state, qos)
-        self.create_subscription(JointTrajectory, topics.SETPOINT, self.on_setpoint, qos)
-        self.create_subscription(DiagnosticArray, topics.FAULTS, self.on_faults, topics.FAULTS_QOS)
+        timed = self.timing.wrap
+        self.create_subscription(JointState, topics.DRIVE_STATE, timed('on_state', self.on_state), qos)
+        self.create_subscription(JointTrajectory, topics.SETPOINT, timed('on_setpoint', self.on_setpoint), qos)
+        self.create_subscription(DiagnosticArray, topics.FAULTS, timed('on_faults', self.on_faults), topics.FAULTS_QOS)
         self.create_service(Trigger, topics.axis_reset_faults_service(self.axis), self.on_reset_faults)
         self.create_service(Trigger, topics.axis_rearm_coupling_service(self.axis), self.on_rearm)
         self.period_ns = int(round(self.sample_time_s * 1e9))
@@ -204,7 +209,7 @@ class AxisNode(Node):
         self._one = np.zeros(1)
         self._applied = np.zeros(1)
         if self.mode == 'lockstep':
-            self.wait_timer = wall_timer(self, 0.02, self.on_wait_check)
+            self.wait_timer = wall_timer(self, 0.02, timed('on_wait_check', self.on_wait_check))
 
     # -- parameters ------------------------------------------------------------------------
 
@@ -481,13 +486,17 @@ class AxisNode(Node):
 
     def summary(self) -> dict:
         mon, lim = self.controller.monitor, self.controller.limits
-        return {'axis': self.axis, 'mode': self.mode, 'answered': self.answered,
-                'answered_uncoupled': self.answered_uncoupled, 'rejected': self.rejected,
-                'rejected_detail': dict(sorted(self.rejected_detail.items())), 'coupled_at_end': self.coupled,
-                'coordinator_lost': self.lost_events, 'rearms': self.rearms, 'faults': self.fault_events,
-                'faulted_at_end': bool(self.controller.faulted[0]),
-                'peak_following_error_armed_m': float(mon.peak_error_m[0]),
-                'soft_limit_braking_samples': lim.braking_samples, 'soft_limit_clamped_samples': lim.clamped_samples}
+        doc = {'axis': self.axis, 'mode': self.mode, 'answered': self.answered,
+               'answered_uncoupled': self.answered_uncoupled, 'rejected': self.rejected,
+               'rejected_detail': dict(sorted(self.rejected_detail.items())), 'coupled_at_end': self.coupled,
+               'coordinator_lost': self.lost_events, 'rearms': self.rearms, 'faults': self.fault_events,
+               'faulted_at_end': bool(self.controller.faulted[0]),
+               'peak_following_error_armed_m': float(mon.peak_error_m[0]),
+               'soft_limit_braking_samples': lim.braking_samples, 'soft_limit_clamped_samples': lim.clamped_samples}
+        timing = self.timing.report()
+        if timing is not None:
+            doc['callback_us'] = timing
+        return doc
 
     def on_shutdown(self) -> None:
         doc = self.summary()

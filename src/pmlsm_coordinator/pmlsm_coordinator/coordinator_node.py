@@ -47,6 +47,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pmlsm_msgs_py import topics
+from pmlsm_msgs_py.callback_timing import callback_timing, committed
 from pmlsm_msgs_py.runtime import (WallHorizon, config_from_parameters, declare, declare_config, run_nodes,
                                    validating_callback, wall_timer, write_summary)
 from pmlsm_msgs_py.supervision import Supervision
@@ -76,6 +77,9 @@ class CoordinatorNode(Node):
         self.run_samples = declare(self, 'run_samples', 0, 'samples to run before writing the trace and exiting '
                                    '(0: run until stopped)', read_only=True, low=0, high=2**40)
         self.output_dir = Path(declare(self, 'output_dir', '.', 'directory for coordinator_trace.npz', read_only=True))
+        self.timing = callback_timing(declare(
+            self, 'profile_callbacks', False, 'time every subscription and timer callback (ring buffer of the last '
+            '65536 calls each) and write p50/p99/max in us into the summary (callback_us)', read_only=True))
         nominal_mass = declare(self, 'nominal_mass_kg', [5.0] * n, 'per-axis nominal mass, kg', read_only=True,
                                array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
         nominal_friction = declare(self, 'nominal_friction_Nspm', [15.0] * n, 'per-axis nominal friction, N*s/m',
@@ -136,9 +140,11 @@ class CoordinatorNode(Node):
         self.setpoint_pub = self.create_publisher(JointTrajectory, topics.SETPOINT, topics.CONTROL_QOS)
         self.status_pub = self.create_publisher(JointState, topics.COORDINATOR_STATUS, topics.CONTROL_QOS)
         self.fault_pub = self.create_publisher(DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
-        self.create_subscription(JointState, topics.DRIVE_STATE, self.on_state, topics.CONTROL_QOS)
-        self.create_subscription(JointState, topics.ESTIMATES, self.on_estimates, topics.CONTROL_QOS)
-        self.create_subscription(DiagnosticArray, topics.FAULTS, self.on_faults, topics.FAULTS_QOS)
+        timed = self.timing.wrap
+        self.create_subscription(JointState, topics.DRIVE_STATE, timed('on_state', self.on_state), topics.CONTROL_QOS)
+        self.create_subscription(JointState, topics.ESTIMATES, timed('on_estimates', self.on_estimates),
+                                 topics.CONTROL_QOS)
+        self.create_subscription(DiagnosticArray, topics.FAULTS, timed('on_faults', self.on_faults), topics.FAULTS_QOS)
         self.create_service(Trigger, topics.COORDINATOR_RESET_FAULTS, self.on_reset_faults)
         self.period_ns = int(round(self.sample_time_s * 1e9))
         self.horizon = WallHorizon(self.sample_time_s, 100)
@@ -163,14 +169,14 @@ class CoordinatorNode(Node):
         self._setpoint_msg = JointTrajectory()
         self._status_msg = JointState()
         size = max(self.run_samples, 1)
-        self.trace = {k: np.zeros((size, n)) for k in ('position', 'compensation', 'gain', 'mass_hat',
+        self.trace = {k: committed((size, n)) for k in ('position', 'compensation', 'gain', 'mass_hat',
                                                        'friction_hat', 'converged')}
-        self.trace['t'] = np.zeros(size)
-        self.trace['reference'] = np.zeros(size)
-        self.trace['hold'] = np.zeros(size, dtype=bool)
+        self.trace['t'] = committed(size)
+        self.trace['reference'] = committed(size)
+        self.trace['hold'] = committed(size, dtype=bool)
         self.final_stiffness = np.zeros(n)
         if self.mode == 'lockstep':
-            self.wait_timer = wall_timer(self, 0.02, self.on_wait_check)
+            self.wait_timer = wall_timer(self, 0.02, timed('on_wait_check', self.on_wait_check))
 
     def apply_parameters(self, changes: dict[str, object]) -> None:
         """Coupling PID gains may change while running (validated as a whole)."""
@@ -407,9 +413,13 @@ class CoordinatorNode(Node):
     # -- the end ---------------------------------------------------------------------------
 
     def summary(self) -> dict:
-        return {'rejected': self.rejected, 'rejected_detail': dict(sorted(self.rejected_detail.items())),
-                'rejected_estimates': self.coordinator.rejected_estimates, 'holds': self.holds,
-                'identifier_lost': self.identifier_events, 'samples': int(self.last_sample + 1)}
+        doc = {'rejected': self.rejected, 'rejected_detail': dict(sorted(self.rejected_detail.items())),
+               'rejected_estimates': self.coordinator.rejected_estimates, 'holds': self.holds,
+               'identifier_lost': self.identifier_events, 'samples': int(self.last_sample + 1)}
+        timing = self.timing.report()
+        if timing is not None:
+            doc['callback_us'] = timing
+        return doc
 
     def finish(self) -> None:
         if self.finished:

@@ -17,6 +17,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from pmlsm_msgs_py import topics
+from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.runtime import config_from_parameters, declare, declare_config, run_nodes, write_summary
 from pmlsm_msgs_py.views import ContractError, Estimates, decode_state
 
@@ -33,6 +34,9 @@ class IdentifierNode(Node):
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep or realtime', read_only=True)
         self.output_dir = declare(self, 'output_dir', '', 'directory for identifier_summary.json at shutdown '
                                   '(empty: none)', read_only=True)
+        self.timing = callback_timing(declare(
+            self, 'profile_callbacks', False, 'time every subscription and timer callback (ring buffer of the last '
+            '65536 calls each) and write p50/p99/max in us into the summary (callback_us)', read_only=True))
         n = len(self.axes)
         nominal_mass = declare(self, 'nominal_mass_kg', [5.0] * n, 'reported until a first estimate exists, kg',
                                read_only=True, array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
@@ -50,7 +54,8 @@ class IdentifierNode(Node):
         self.sample_time_s = config.sample_time_s
         self.period_ns = int(round(self.sample_time_s * 1e9))
         self.pub = self.create_publisher(JointState, topics.ESTIMATES, topics.CONTROL_QOS)
-        self.create_subscription(JointState, topics.DRIVE_STATE, self.on_state, topics.CONTROL_QOS)
+        self.create_subscription(JointState, topics.DRIVE_STATE, self.timing.wrap('on_state', self.on_state),
+                                 topics.CONTROL_QOS)
         self.next_stamp = 0
         self.rejected = 0
         self.rejected_detail: Counter[str] = Counter()
@@ -81,6 +86,9 @@ class IdentifierNode(Node):
     def on_shutdown(self) -> None:
         doc = {'rejected': self.rejected, 'rejected_detail': dict(sorted(self.rejected_detail.items())),
                'next_sample': self.next_stamp // self.period_ns}
+        timing = self.timing.report()
+        if timing is not None:
+            doc['callback_us'] = timing
         write_summary(self.output_dir, 'identifier', doc)
         print(f'[identifier] rejected {self.rejected} {doc["rejected_detail"]}', flush=True)
 

@@ -49,6 +49,7 @@ from std_srvs.srv import Trigger
 
 from pmlsm_axis.quickstop import QuickStopConfig
 from pmlsm_msgs_py import topics
+from pmlsm_msgs_py.callback_timing import callback_timing, committed, period_figures
 from pmlsm_msgs_py.runtime import config_from_parameters, declare, declare_config, run_nodes, wall_timer
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, AxisFault, ContractError, CurrentCommand, DriveState, FaultReport, \
@@ -82,6 +83,9 @@ class SimNode(Node):
                                    'publish /clock every this many samples (lockstep); the nodes read no time '
                                    'for control, every control message carries its exact sample stamp',
                                    read_only=True, low=1, high=1000)
+        self.timing = callback_timing(declare(
+            self, 'profile_callbacks', False, 'time every subscription and timer callback (ring buffer of the last '
+            '65536 calls each) and write p50/p99/max in us into the summary (callback_us)', read_only=True))
         self.start_timeout_s = declare(self, 'start_timeout_s', 60.0, 'longest wait for the graph to match, s',
                                        read_only=True, low=0.1, high=3600.0)
         defaults = Supervision()
@@ -127,7 +131,8 @@ class SimNode(Node):
         self.fault_pub = self.create_publisher(DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
         self.command_subs = [
             self.create_subscription(Vector3Stamped, topics.current_command_topic(name),
-                                     lambda msg, i=i: self.on_command(i, msg), topics.CONTROL_QOS)
+                                     self.timing.wrap('on_command', lambda msg, i=i: self.on_command(i, msg)),
+                                     topics.CONTROL_QOS)
             for i, name in enumerate(self.names)]
         self.create_service(Trigger, topics.SIM_RESET_FAULTS, self.on_reset_faults)
         self.pending = np.zeros(n)                  # i_q* for the sample being stepped, A
@@ -145,13 +150,18 @@ class SimNode(Node):
         self.coasting_ticks = 0                     # real time: ticks in which some drive's command was too old to hold
         self.fault_events: list[dict] = []
         self.fault_codes = [''] * n
-        self.trace_y = np.zeros((self.n_samples, n))
-        self.trace_true = np.zeros((self.n_samples, n))
-        self.trace_true_v = np.zeros((self.n_samples, n))
-        self.trace_iq_ref = np.zeros((self.n_samples, n))
-        self.trace_iq = np.zeros((self.n_samples, n))
-        self.trace_fault = np.zeros((self.n_samples, n), dtype=bool)
-        self.latency_ns: list[int] = []
+        # Every per-sample record is allocated and written once here, so a long run neither
+        # grows nor takes page faults on its 1 kHz path (committed(): pages touched up front).
+        self.trace_y = committed((self.n_samples, n))
+        self.trace_true = committed((self.n_samples, n))
+        self.trace_true_v = committed((self.n_samples, n))
+        self.trace_iq_ref = committed((self.n_samples, n))
+        self.trace_iq = committed((self.n_samples, n))
+        self.trace_fault = committed((self.n_samples, n), dtype=bool)
+        realtime = self.mode == 'realtime'
+        self.latency_ns = committed(self.n_samples * n if realtime else 0, dtype=np.int64)  # state -> command
+        self.latency_count = 0
+        self.tick_ns = committed(self.n_samples if realtime else 0, dtype=np.int64)  # when each tick fired
         self.deadline_misses = 0
         self.misses_in_a_row_max = 0
         self._miss_run = 0
@@ -169,7 +179,8 @@ class SimNode(Node):
         self.start_timer = self.create_timer(0.01, self.on_start_check)
         self.step_timer = None
         self.free_timer = None
-        self.lockstep_timer = wall_timer(self, 0.02, self.on_lockstep_check) if self.mode == 'lockstep' else None
+        self.lockstep_timer = (wall_timer(self, 0.02, self.timing.wrap('on_lockstep_check', self.on_lockstep_check))
+                               if self.mode == 'lockstep' else None)
         self.get_logger().info(f'{sc.name}: {n} axes, {self.n_samples} samples, mode {self.mode}, watchdog '
                                f'{self.watchdog_samples} samples, lockstep time-out {self.lockstep_timeout_s} s')
 
@@ -202,7 +213,8 @@ class SimNode(Node):
             self.publish_faults()
             self.publish_state()
             if self.mode == 'realtime':
-                self.step_timer = self.create_timer(self.scenario.sample_time_s, self.on_realtime_tick)
+                self.step_timer = self.create_timer(self.scenario.sample_time_s,
+                                                    self.timing.wrap('on_realtime_tick', self.on_realtime_tick))
         elif time.monotonic() - self._wait_started > self.start_timeout_s:
             self.get_logger().error(f'graph not matched after {self.start_timeout_s} s: subscribers {subscribers} '
                                     f'(needed {self.expected}), command publishers {commanders}')
@@ -263,8 +275,9 @@ class SimNode(Node):
         if self.drives.faulted[axis]:
             self.ignored_while_faulted += 1
             return
-        if j == k and not self.answered[axis]:
-            self.latency_ns.append(time.perf_counter_ns() - self._published_at)
+        if j == k and not self.answered[axis] and self.latency_count < self.latency_ns.size:
+            self.latency_ns[self.latency_count] = time.perf_counter_ns() - self._published_at
+            self.latency_count += 1
         self.last_valid[axis] = max(self.last_valid[axis], j)
         self.armed[axis] = True
         if self.mode == 'realtime':
@@ -285,6 +298,7 @@ class SimNode(Node):
         if self.finished:
             return
         k = self.sample
+        self.tick_ns[k] = time.perf_counter_ns()
         missed = ~self.answered & ~self.drives.faulted
         if missed.any():
             self.deadline_misses += 1
@@ -392,7 +406,7 @@ class SimNode(Node):
     # -- the end ---------------------------------------------------------------------------
 
     def summary(self, wall: float) -> dict:
-        lat = np.array(self.latency_ns, dtype=float) / 1e3
+        lat = self.latency_ns[:self.latency_count] / 1e3
         doc = {'samples': self.n_samples, 'samples_run': int(self.sample), 'wall_s': wall, 'mode': self.mode,
                'rejected': self.rejected, 'rejected_detail': dict(sorted(self.rejected_detail.items())),
                'ignored_while_faulted': self.ignored_while_faulted,
@@ -411,7 +425,11 @@ class SimNode(Node):
                 'max_command_age_samples': self.max_command_age, 'coasting_ticks': self.coasting_ticks,
                 'latency_us': {'p50': float(np.percentile(lat, 50)) if lat.size else None,
                                'p99': float(np.percentile(lat, 99)) if lat.size else None,
-                               'max': float(lat.max()) if lat.size else None}}
+                               'max': float(lat.max()) if lat.size else None},
+                **period_figures(self.tick_ns[:int(self.sample)], self.period_ns)}
+        timing = self.timing.report()
+        if timing is not None:
+            doc['callback_us'] = timing
         return doc
 
     def write_outputs(self, wall: float) -> None:
