@@ -105,12 +105,12 @@ def profile_override(path: Path, names: list[str]) -> Path:
 
 
 def realtime_run(name: str, duration_s: float, composed: bool, callbacks: bool, out: Path,
-                 on_start: 'callable | None' = None) -> dict:
+                 on_start: 'callable | None' = None, supervision: dict | None = None) -> dict:
     """One real-time launch; returns its metrics' "realtime" block, every node's callback
     figures (if ``callbacks``) and the launcher's wall time. ``on_start(launcher)`` runs in a
     thread once the node processes exist (the memory sampler)."""
     from pmlsm_sim.bench.launch import Launcher
-    sc = load_scenario(name, {'duration_s': duration_s})
+    sc = load_scenario(name, {'duration_s': duration_s, **({'supervision': supervision} if supervision else {})})
     names = ['sim', *sc.axis_names, 'identifier', 'coordinator']
     override = profile_override(out / 'profile.yaml', names) if callbacks else None
     launcher = Launcher(sc, out, 'realtime', composed, params_override=override)   # claims a free domain
@@ -162,7 +162,14 @@ def print_realtime(runs: dict[str, dict]) -> None:
                 cells.append('-')
         print(f'  {label:37s}' + ''.join(f'{c:>22s}' for c in cells))
     print('  launcher wall time, s                ' + ''.join(f"{r['wall_s']:>22.1f}" for r in runs.values()))
-    print('  faults                               ' + ''.join(f"{len(r['faults']):>22d}" for r in runs.values()))
+    print('  faults (first at sample)             ' + ''.join(
+        f"{len(r['faults']):>14d} ({min(f.get('sample', -1) for f in r['faults']) if r['faults'] else '-':>5})"
+        for r in runs.values()))
+    for label, r in runs.items():
+        print(f"  supervision ({label}): {r['supervision']}")
+    if any(r['faults'] for r in runs.values()):
+        print('  (a faulted drive is quick-stopped and no longer counted in the deadline misses: the figures '
+              'of a run with faults cover the healthy axes only)')
 
 
 def print_callbacks(runs: dict[str, dict]) -> None:
@@ -280,6 +287,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--only', choices=('processes', 'composed'), help='with --realtime: only this graph')
     parser.add_argument('--callbacks', action='store_true',
                         help='with --realtime: turn profile_callbacks on and print each callback\'s cost')
+    parser.add_argument('--watchdog', type=int, metavar='SAMPLES',
+                        help='with --realtime/--memory: the drives\' watchdog (default: the scenario\'s, 5)')
+    parser.add_argument('--coordinator-timeout', type=int, metavar='SAMPLES',
+                        help='with --realtime/--memory: the axes\' coordinator time-out (default: the scenario\'s, 3)')
     parser.add_argument('--memory', action='store_true',
                         help='only the resident size of every node process over a long real-time run')
     parser.add_argument('--minutes', type=float, default=10.0, help='with --memory: run length, min')
@@ -342,27 +353,31 @@ class _Kept:
 
 def ros_realtime_main(args) -> int:
     name = 'paper-noload-vgacc'
+    supervision = {**({'watchdog_samples': args.watchdog} if args.watchdog else {}),
+                   **({'coordinator_timeout_samples': args.coordinator_timeout} if args.coordinator_timeout else {})}
+    label = ', '.join(f'{k} {v}' for k, v in supervision.items()) or 'scenario default'
     if args.memory:
         duration = args.minutes * 60.0
         sampler = RssSampler(duration)
         print(f'\n## resident set size (VmRSS) of every node process, real time, {name}, 3 axes, '
               f'one process per node, {duration:g} s', flush=True)
         with run_dir(args, 'memory') as tmp:
-            run = realtime_run(name, duration, False, False, Path(tmp), on_start=sampler)
+            run = realtime_run(name, duration, False, False, Path(tmp), on_start=sampler, supervision=supervision)
         print_memory(sampler)
         r = run['realtime']
         print(f"  (that run: {r.get('ticks')} ticks, deadline miss ratio {100 * r.get('deadline_miss_ratio', 0):.2f} %, "
-              f"launcher wall {run['wall_s']:.0f} s)")
+              f"{len(run['faults'])} faults, supervision: {label}, launcher wall {run['wall_s']:.0f} s)")
         return 0
     duration = 60.0 if args.duration is None else args.duration
     graphs = {'processes': False, 'composed': True}
     if args.only:
         graphs = {args.only: graphs[args.only]}
     runs = {}
-    for label, composed in graphs.items():
-        with run_dir(args, f'realtime-{label}') as tmp:
-            runs[label] = realtime_run(name, duration, composed, args.callbacks, Path(tmp))
-        print(f'  ({label}: done in {runs[label]["wall_s"]:.0f} s)', flush=True)
+    for graph, composed in graphs.items():
+        with run_dir(args, f'realtime-{graph}') as tmp:
+            runs[graph] = realtime_run(name, duration, composed, args.callbacks, Path(tmp), supervision=supervision)
+        runs[graph]['supervision'] = label
+        print(f'  ({graph}: done in {runs[graph]["wall_s"]:.0f} s)', flush=True)
     what = ', callbacks timed (profile_callbacks)' if args.callbacks else ''
     print(f'\n## real-time mode, {name}, 3 axes, 1 kHz, {duration:g} s{what}')
     print_realtime(runs)

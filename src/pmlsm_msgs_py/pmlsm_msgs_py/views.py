@@ -58,12 +58,25 @@ def ns_to_stamp(ns: int) -> Time:
     return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
 
 
+def _within(values: list[float], limit: float) -> bool:
+    """Whether every |x| <= limit (False for NaN, which fails every comparison)."""
+    for x in values:
+        if not abs(x) <= limit:
+            return False
+    return True
+
+
+SMALL = 32     # up to this many values the check runs in plain Python (numpy costs ~1.2 us per call)
+
+
 def _finite(name: str, values: object, size: int | None = None, limit: float = 1e9) -> np.ndarray:
     """Values as a float array, refusing wrong sizes, NaN, +-inf and |x| > limit."""
     arr = np.array(values, dtype=float)
     if arr.ndim != 1 or (size is not None and arr.size != size):
         raise ContractError(f'{name}: expected {size} values, got {arr.size}', 'size')
     if arr.size:
+        if arr.size <= SMALL and _within(arr.tolist(), limit):
+            return arr
         peak = float(np.abs(arr).max())
         if not peak <= limit:            # NaN fails every comparison
             if not math.isfinite(peak) or not np.all(np.isfinite(arr)):
