@@ -31,6 +31,7 @@ import platform
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -105,7 +106,7 @@ def profile_override(path: Path, names: list[str]) -> Path:
 
 
 def realtime_run(name: str, duration_s: float, composed: bool, callbacks: bool, out: Path,
-                 on_start: 'callable | None' = None, supervision: dict | None = None) -> dict:
+                 on_start: Callable[[object], None] | None = None, supervision: dict | None = None) -> dict:
     """One real-time launch; returns its metrics' "realtime" block, every node's callback
     figures (if ``callbacks``) and the launcher's wall time. ``on_start(launcher)`` runs in a
     thread once the node processes exist (the memory sampler)."""
