@@ -17,6 +17,10 @@
     python tools/benchmark.py --memory [--minutes 10]
                                          resident set size (VmRSS) of every node process shortly
                                          after motion starts and at the end of a long real-time run
+    --watchdog 200 --coordinator-timeout 100
+                                         with --realtime / --memory: the fault suite's relaxed
+                                         supervision (the 5-sample watchdog stops a process graph
+                                         on this machine within 0.5 s); --keep DIR keeps the runs
 
 Real-time factor = simulated seconds per wall-clock second. Every ROS run uses its own
 ROS_DOMAIN_ID and localhost-only discovery.
