@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -62,6 +63,10 @@ MODES = ('lockstep', 'realtime')
 START_GRACE_SAMPLES = 1000     # real time: an axis whose first command has not come after this faults
 QUICK_STOP_RANGES = {'decel_mps2': (0.01, 1e5), 'velocity_gain_per_s': (0.0, 1e5), 'rest_velocity_mps': (1e-9, 10.0),
                      'rest_samples': (1, 100_000), 'measurement_delay_s': (0.0, 1.0)}
+
+
+RECORDER_SLACK_SAMPLES = 250   # lockstep with a recorder: the most samples it may fall behind
+RECORDER_WAIT_S = 5.0          # the longest the sim waits for it to catch up, s
 
 
 class SimNode(Node):
@@ -238,6 +243,11 @@ class SimNode(Node):
         self.answered[:] = False
         self._published_at = time.perf_counter_ns()
         self._waiting_since = time.monotonic()
+        if self.mode == 'lockstep' and self.extra_subscribers and k and k % RECORDER_SLACK_SAMPLES == 0:
+            # A recorder is not in the lockstep loop: if it fell more than the topics' history
+            # (1000 samples) behind, reliable keep-last writers would drop what it has not read
+            # yet. Every few hundred samples the sim waits (bounded) until it has caught up.
+            self.state_pub.wait_for_all_acked(Duration(seconds=RECORDER_WAIT_S))
         self.state_pub.publish(DriveState(stamp_ns, self.names, y, velocity, self.applied_thrust).to_msg(self._state_msg))
 
     def _refuse(self, key: str, detail: str) -> None:
