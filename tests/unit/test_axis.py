@@ -220,7 +220,7 @@ def _state(axes: AxisController) -> dict:
     law = axes.law
     out = {'v': axes.velocity.velocity.copy(), 'last': axes.velocity._last.copy(),
            'started': axes.velocity._started, 'force': axes.force_N.copy(), 'iq': axes.iq_ref_A.copy(),
-           'observer': axes.observer.state.copy(), 'observer_started': axes.observer._started}
+           'observer': axes.observer.state.copy(), 'observer_started': axes.observer.started}
     if isinstance(law, SlidingModeController):
         out.update(z=law.z.copy(), surface=law.surface.copy(), law_started=law._started)
     else:

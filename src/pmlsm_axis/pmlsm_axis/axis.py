@@ -15,10 +15,9 @@ This is what the axis node runs for its one motor and what the engine runs for a
 Steps 2-4 change nothing while an axis is far from its limits and within its window, so a
 run without faults is bit for bit the run without them. None of this is safety-rated.
 
-Speed: steps 1-5 of every axis run in one numba call (:func:`.kernels.smc_sample` or
-:func:`.kernels.pid_sample`) on the state of the classes above, with the same per-axis
-steps their own ``update`` methods run; only the quick stop of a faulted axis (rare) runs
-in numpy after it.
+Speed: steps 1-5 of every axis run in one numba call (:func:`.kernels.axis_sample`) on the
+state of the classes above, with the same per-axis steps their own ``update`` methods run;
+only the quick stop of a faulted axis (rare) runs in numpy after it.
 """
 from __future__ import annotations
 
@@ -31,7 +30,7 @@ import numpy as np
 from ._checks import check_dt, per_axis
 from .errors import AxisConfigError
 from .estimation import EncoderVelocityEstimator
-from .kernels import CAPPED, CLAMPED, NEW_FAULT, pid_sample, smc_sample
+from .kernels import CAPPED, CLAMPED, NEW_FAULT, axis_sample
 from .observer import ExtendedStateObserver, ObserverConfig
 from .limits import SoftLimitConfig, SoftLimits
 from .monitor import FollowingErrorConfig, FollowingErrorMonitor
@@ -133,6 +132,7 @@ class AxisController:
         self.target_m = np.zeros(n)
         self.velocity_mps = np.zeros(n)
         self._smc = isinstance(self.law, SlidingModeController)
+        self._unused = np.zeros(n)        # the other law's state arrays, which the kernel does not touch
         self._vectors = [np.zeros(1) for _ in range(6)]     # update()'s inputs given as one number
         self._plain = np.zeros(1)
         self._held = np.zeros(n)          # k_t i_q* of the last command: the thrust held since, N
@@ -205,28 +205,23 @@ class AxisController:
         force, target, iq = np.empty(n), np.empty(n), np.empty(n)
         alpha = velocity.coefficient(dt) if dt > 0.0 else math.nan
         obs, use_obs = self.observer, self.observer_config.enabled
-        phi, gamma, gain = obs.model(dt) if dt > 0.0 and math.isfinite(dt) else obs.model(1.0)
+        # A bad dt is refused by the kernel before the model is used; it still needs arrays.
+        phi, gamma, gain = obs.model(dt if dt > 0.0 and math.isfinite(dt) else 1.0)
         ff_alpha = self._feedforward_coefficient(dt)
-        estimation = (use_obs, obs._started, phi, gamma, gain, obs.state, obs._predicted, ff_alpha,
+        estimation = (use_obs, obs.started, phi, gamma, gain, obs.state, obs.scratch, ff_alpha,
                       self._load_feedforward, self.load_feedforward_N)
-        if self._smc:
-            status = smc_sample(dt, *vectors, plain, *estimation, alpha, velocity._started, velocity.velocity,
-                                velocity._last,
-                                limits.parameters, limits.clamped, law._started, law.parameters, law.z, law.surface,
-                                law.saturated, mon.parameters, mon.enabled, mon.last_reference, mon.armed,
-                                mon.inside_for, mon.outside_for, mon.since_step, mon.fault, mon._code,
-                                mon.peak_error_m, mon._new, self._drive, force, target, iq)
-        else:
-            status = pid_sample(dt, *vectors, plain, *estimation, alpha, velocity._started, velocity.velocity,
-                                velocity._last, limits.parameters, limits.clamped, law.parameters, law.integral, law.saturated,
-                                mon.parameters, mon.enabled, mon.last_reference, mon.armed, mon.inside_for,
-                                mon.outside_for, mon.since_step, mon.fault, mon._code, mon.peak_error_m, mon._new,
-                                self._drive, force, target, iq)
+        smc = self._smc
+        status = axis_sample(dt, *vectors, plain, *estimation, alpha, velocity._started, velocity.velocity,
+                             velocity._last, limits.parameters, limits.clamped, smc, smc and law._started,
+                             law.parameters, law.z if smc else self._unused, law.surface if smc else self._unused,
+                             self._unused if smc else law.integral, law.saturated, mon.parameters, mon.enabled,
+                             mon.last_reference, mon.armed, mon.inside_for, mon.outside_for, mon.since_step,
+                             mon.fault, mon._code, mon.peak_error_m, mon._new, self._drive, force, target, iq)
         if status < 0:                            # refused (NOT_FINITE or BAD_DT): nothing was updated
             self._check_inputs(values)            # raises AxisInputError naming a non-finite input
             check_dt(dt)                          # raises AxisConfigError
         velocity._started = True
-        obs._started = obs._started or use_obs
+        obs.started = obs.started or use_obs
         if self._smc:
             law._started = True
         if status & CLAMPED:

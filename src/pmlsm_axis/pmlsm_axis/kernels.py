@@ -5,7 +5,7 @@ observer, the soft limits'
 clamp and braking envelope, the sliding-mode and PID laws and the following-error window.
 Each class (:mod:`.estimation`, :mod:`.limits`, :mod:`.smc`, :mod:`.pid`, :mod:`.monitor`)
 runs its own array kernel built from its per-axis step; :class:`~.axis.AxisController`
-runs :func:`smc_sample` or :func:`pid_sample`, which chain the same per-axis steps for a
+runs :func:`axis_sample`, which chains the same per-axis steps for a
 whole sample in one call (numpy costs about 1 us per call on 3-element arrays, and the
 loop needed some 30 of them per sample). The formulas are documented in each class's
 module; the per-axis steps here do the same floating-point operations in the same order,
@@ -48,7 +48,7 @@ PID_KP, PID_KI, PID_KD, PID_LIMIT = range(4)
 MONITOR_ROWS = ('window', 'timeout', 'settle', 'move_timeout')
 MON_WINDOW, MON_TIMEOUT, MON_SETTLE, MON_MOVE_TIMEOUT = range(4)
 
-#: :func:`smc_sample` / :func:`pid_sample` results: < 0 nothing was updated; >= 0 the
+#: :func:`axis_sample` results: < 0 nothing was updated; >= 0 the
 #: OR of the flags below.
 NOT_FINITE = -1         # an input is NaN or infinite
 BAD_DT = -2             # the sample time is not a finite time > 0
@@ -373,26 +373,28 @@ def _flags(clamped: bool, capped: bool, latched: bool) -> int:
 
 
 @numba.njit(cache=True)
-def smc_sample(dt: float, position: np.ndarray, reference: np.ndarray, rate: np.ndarray, accel: np.ndarray,
-               compensation: np.ndarray, held: np.ndarray, plain: np.ndarray, use_observer: bool,
-               observer_started: bool, phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray, state: np.ndarray,
-               predicted: np.ndarray, ff_alpha: float, use_feedforward: bool, feedforward: np.ndarray,
-               alpha: float, velocity_started: bool,
-               velocity: np.ndarray, last: np.ndarray, limits: np.ndarray, clamped: np.ndarray, law_started: bool,
-               law: np.ndarray, z: np.ndarray, surface: np.ndarray, saturated: np.ndarray, monitor: np.ndarray,
-               enabled: np.ndarray, last_reference: np.ndarray, armed: np.ndarray, inside_for: np.ndarray,
-               outside_for: np.ndarray, since_step: np.ndarray, fault: np.ndarray, code: np.ndarray,
-               peak: np.ndarray, new: np.ndarray, drive: np.ndarray, force_out: np.ndarray, target_out: np.ndarray,
-               iq_out: np.ndarray) -> int:
-    """One sample of every axis with the sliding-mode law: velocity (the observer's, fed with
-    the thrust ``held`` since the last sample, or the filter of coefficient ``alpha``; see
-    :func:`estimate_axis`), clamped target, law (its integral state z starting on the surface
-    unless ``law_started``; the low-passed load estimate added if ``use_feedforward``),
-    braking envelope, following-error window, current command. The inputs are checked
-    first: if they are refused nothing is updated. Parameter matrices:
-    ``limits`` (:data:`LIMIT_ROWS`), ``law`` (:data:`SMC_ROWS`), ``monitor``
-    (:data:`MONITOR_ROWS`), ``drive`` (k_t N/A, I_peak A). Returns :data:`NOT_FINITE`,
-    :data:`BAD_DT` or the flags of the sample."""
+def axis_sample(dt: float, position: np.ndarray, reference: np.ndarray, rate: np.ndarray, accel: np.ndarray,
+                compensation: np.ndarray, held: np.ndarray, plain: np.ndarray, use_observer: bool,
+                observer_started: bool, phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray, state: np.ndarray,
+                predicted: np.ndarray, ff_alpha: float, use_feedforward: bool, feedforward: np.ndarray,
+                alpha: float, velocity_started: bool, velocity: np.ndarray, last: np.ndarray, limits: np.ndarray,
+                clamped: np.ndarray, use_smc: bool, law_started: bool, law: np.ndarray, z: np.ndarray,
+                surface: np.ndarray, integral: np.ndarray, saturated: np.ndarray, monitor: np.ndarray,
+                enabled: np.ndarray, last_reference: np.ndarray, armed: np.ndarray, inside_for: np.ndarray,
+                outside_for: np.ndarray, since_step: np.ndarray, fault: np.ndarray, code: np.ndarray,
+                peak: np.ndarray, new: np.ndarray, drive: np.ndarray, force_out: np.ndarray,
+                target_out: np.ndarray, iq_out: np.ndarray) -> int:
+    """One sample of every axis: velocity (the observer's, fed with the thrust ``held`` since
+    the last sample, or the filter of coefficient ``alpha``; see :func:`estimate_axis`),
+    clamped target, position law, braking envelope, following-error window, current command.
+
+    The law is the sliding-mode one if ``use_smc`` (``law``: :data:`SMC_ROWS`; its integral
+    state z starts on the surface unless ``law_started``; ``integral`` unused), the PID
+    otherwise (``law``: :data:`PID_ROWS`, state ``integral``; ``z``, ``surface`` unused);
+    the low-passed load estimate is added if ``use_feedforward``. The inputs are checked
+    first: if they are refused nothing is updated. Other parameter matrices: ``limits``
+    (:data:`LIMIT_ROWS`), ``monitor`` (:data:`MONITOR_ROWS`), ``drive`` (k_t N/A, I_peak A).
+    Returns :data:`NOT_FINITE`, :data:`BAD_DT` or the flags of the sample."""
     status = _refused(dt, position, reference, rate, accel, compensation, held)
     if status < 0:
         return status
@@ -403,42 +405,13 @@ def smc_sample(dt: float, position: np.ndarray, reference: np.ndarray, rate: np.
         target, target_rate, target_accel = _target(i, reference, rate, accel, compensation, limits, clamped)
         x1 = y - target
         x2 = v - target_rate
-        if not law_started:
-            z[i] = law[SMC_LAMBDA, i] * x1 + x2
-        force = smc_axis(i, dt, x1, x2, v, target_accel, feedforward[i] if use_feedforward else 0.0, law, z,
-                         surface, saturated)
-        force, capped = brake_axis(i, y, v, force, limits)
-        latched = monitor_axis(i, dt, at(plain, i), target, y, monitor, enabled, last_reference, armed, inside_for,
-                               outside_for, since_step, fault, code, peak, new)
-        force_out[i] = force
-        target_out[i] = target
-        iq_out[i] = current_axis(i, force, drive)
-        status |= _flags(clamped[i], capped, latched)
-    return status
-
-
-@numba.njit(cache=True)
-def pid_sample(dt: float, position: np.ndarray, reference: np.ndarray, rate: np.ndarray, accel: np.ndarray,
-               compensation: np.ndarray, held: np.ndarray, plain: np.ndarray, use_observer: bool,
-               observer_started: bool, phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray, state: np.ndarray,
-               predicted: np.ndarray, ff_alpha: float, use_feedforward: bool, feedforward: np.ndarray,
-               alpha: float, velocity_started: bool,
-               velocity: np.ndarray, last: np.ndarray, limits: np.ndarray, clamped: np.ndarray, law: np.ndarray,
-               integral: np.ndarray, saturated: np.ndarray, monitor: np.ndarray, enabled: np.ndarray,
-               last_reference: np.ndarray, armed: np.ndarray, inside_for: np.ndarray, outside_for: np.ndarray,
-               since_step: np.ndarray, fault: np.ndarray, code: np.ndarray, peak: np.ndarray, new: np.ndarray,
-               drive: np.ndarray, force_out: np.ndarray, target_out: np.ndarray, iq_out: np.ndarray) -> int:
-    """:func:`smc_sample` with the PID law (``law``: :data:`PID_ROWS`)."""
-    status = _refused(dt, position, reference, rate, accel, compensation, held)
-    if status < 0:
-        return status
-    for i in range(velocity.shape[0]):
-        y = at(position, i)
-        v = estimate_axis(i, y, dt, at(held, i), use_observer, observer_started, alpha, velocity_started, velocity,
-                          last, phi, gamma, gain, state, predicted, ff_alpha, feedforward)
-        target, target_rate, _ = _target(i, reference, rate, accel, compensation, limits, clamped)
-        force = pid_axis(i, dt, y - target, v - target_rate, feedforward[i] if use_feedforward else 0.0, law,
-                         integral, saturated)
+        load = feedforward[i] if use_feedforward else 0.0
+        if use_smc:
+            if not law_started:
+                z[i] = law[SMC_LAMBDA, i] * x1 + x2
+            force = smc_axis(i, dt, x1, x2, v, target_accel, load, law, z, surface, saturated)
+        else:
+            force = pid_axis(i, dt, x1, x2, load, law, integral, saturated)
         force, capped = brake_axis(i, y, v, force, limits)
         latched = monitor_axis(i, dt, at(plain, i), target, y, monitor, enabled, last_reference, armed, inside_for,
                                outside_for, since_step, fault, code, peak, new)

@@ -113,9 +113,9 @@ class ExtendedStateObserver:
         self.n_axes = self.mass.size
         self.n_states = N_STATES
         self.state = np.zeros((self.n_axes, self.n_states))
-        self._predicted = np.zeros(self.n_states)
+        self.scratch = np.zeros(self.n_states)     # the kernel's prediction buffer
         self._models: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        self._started = False
+        self.started = False                       # has it taken a first sample
 
     def model(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(Phi (N, n, n), Gamma (N, n), L (N, n)) for a sample interval of ``dt`` s."""
@@ -146,7 +146,7 @@ class ExtendedStateObserver:
     def reset(self) -> None:
         """Forget the estimate; the next sample starts from the encoder at rest, no load."""
         self.state[:] = 0.0
-        self._started = False
+        self.started = False
 
     def update(self, dt: float, position_m: np.ndarray, applied_force_N: np.ndarray) -> np.ndarray:
         """Estimate after encoder sample y_k, given the thrust held since the last sample.
@@ -159,14 +159,14 @@ class ExtendedStateObserver:
         Returns:
             The velocity estimate per axis, m/s (a view of the state).
         """
-        if not self._started:
+        if not self.started:
             self.state[:, 0] = position_m
             self.state[:, 1:] = 0.0
-            self._started = True
+            self.started = True
             return self.state[:, 1]
         if not (math.isfinite(dt) and dt > 0):
             raise AxisConfigError(f'observer: dt = {dt!r} must be a finite time > 0 s')
         phi, gamma, gain = self.model(dt)
         observe_step(phi, gamma, gain, self.state, np.asarray(position_m, dtype=np.float64).reshape(-1),
-                     np.asarray(applied_force_N, dtype=np.float64).reshape(-1), self._predicted)
+                     np.asarray(applied_force_N, dtype=np.float64).reshape(-1), self.scratch)
         return self.state[:, 1]

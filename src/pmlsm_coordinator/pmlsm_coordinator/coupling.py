@@ -129,6 +129,11 @@ class CoordinatorConfig:
             raise CoordinatorConfigError(f'strategy = {self.strategy!r}; allowed: {", ".join(STRATEGIES)}')
 
 
+def synchronised(config: CoordinatorConfig) -> bool:
+    """Whether the coordinator sends synchronised moves instead of the plain reference."""
+    return config.strategy in ('acc', 'vgacc') and config.sync.enabled
+
+
 def coordinated_reference(config: CoordinatorConfig, base: Reference, force_limit_N: np.ndarray,
                           mass_kg: np.ndarray, coordinator: 'Coordinator | None' = None
                           ) -> Reference | SynchronisedReference:
@@ -137,7 +142,7 @@ def coordinated_reference(config: CoordinatorConfig, base: Reference, force_limi
     ``sync.accel_fraction`` of the smallest k_t I_peak / M of the axes (limits in N, masses
     in kg: the nominal ones, or, given the ``coordinator``, the masses it knows when each
     move is planned: :meth:`Coordinator.sync_acceleration`)."""
-    if config.strategy not in ('acc', 'vgacc') or not config.sync.enabled:
+    if not synchronised(config):
         return base
     source = coordinator.sync_acceleration if coordinator is not None else None
     return SynchronisedReference(base, sync_acceleration(force_limit_N, mass_kg, config.sync.accel_fraction),

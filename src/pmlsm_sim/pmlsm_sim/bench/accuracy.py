@@ -70,8 +70,7 @@ def accuracy(seeds: list[int], duration_s: float = 10.0, workers: int | None = N
         worst[case] = {}
         for strategy in STRATEGIES:
             mine = [r for r in rows if r['scenario'] == f'paper-{case}-{strategy}']
-            worst[case][strategy] = {k: _worst([v for r in mine for v in r[k]]) for k in (*FIGURES, *LABELS.keys())
-                                     if k in mine[0]}
+            worst[case][strategy] = {k: _worst([v for r in mine for v in r[k]]) for k in LABELS}
     return {'seeds': list(seeds), 'duration_s': duration_s, 'worst': worst, 'runs': rows}
 
 

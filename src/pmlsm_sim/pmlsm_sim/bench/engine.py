@@ -34,7 +34,7 @@ import numba
 import numpy as np
 
 from pmlsm_axis.axis import AxisConfig, AxisController
-from pmlsm_coordinator.coupling import CoordinatorConfig, Coordinator, coordinated_reference
+from pmlsm_coordinator.coupling import CoordinatorConfig, Coordinator, coordinated_reference, synchronised
 from pmlsm_coordinator.metrics import axis_metrics
 from pmlsm_identification.identifier import MoverIdentifier
 
@@ -146,7 +146,7 @@ def metrics_document(sc: Scenario, trace: Trace, engine: str, wall_s: float,
                      mass_hat: np.ndarray, friction_hat: np.ndarray) -> dict:
     """The ``metrics.json`` document (stable schema, read by other tools)."""
     # Errors are judged against the plain reference, also where the coordinator shaped it.
-    shaped = sc.sync.enabled and sc.strategy in ('acc', 'vgacc')
+    shaped = synchronised(coordinator_config(sc))
     plain = np.array([sc.make_reference().sample(t)[0] for t in trace.t]) if shaped else trace.reference
     per_axis = axis_metrics(trace.t, plain, trace.position, sc.make_reference().segments(sc.duration_s),
                             sc.metrics)
