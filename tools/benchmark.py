@@ -3,14 +3,15 @@
     python tools/benchmark.py            engine real-time factor (3, 12, 48 axes) and the
                                          fuzzy schedule's per-sample cost beside scikit-fuzzy's
     python tools/benchmark.py --ros      also the lockstep real-time factor of the ROS graph:
-                                         one process per node, --composed, and the engine,
-                                         measured side by side in one run
+                                         one process per node, --composed (control topics handed
+                                         over in-process), --composed --no-intra-process (through
+                                         DDS) and the engine, measured side by side in one run
     python tools/benchmark.py --scale 3 6 12 24 48
                                          lockstep real-time factor against the number of axes,
-                                         processes / composed / engine side by side
-    python tools/benchmark.py --realtime [--duration 60] [--callbacks] [--only processes|composed]
-                                         real-time mode (1 kHz wall clock), one process per node and
-                                         --composed: deadline misses, state-to-command latency,
+                                         the same four side by side
+    python tools/benchmark.py --realtime [--duration 60] [--callbacks] [--only processes|composed|composed-dds]
+                                         real-time mode (1 kHz wall clock), one process per node,
+                                         --composed and --composed through DDS: deadline misses, state-to-command latency,
                                          control-period jitter; with --callbacks the nodes also time
                                          every callback (profile_callbacks) and the table of their
                                          per-call cost follows
@@ -90,14 +91,19 @@ def fuzzy_costs(n_axes: int = 3, samples: int = 300) -> tuple[float, float, floa
     return ours_us, theirs_us, float(np.max(np.abs(ours - theirs)))
 
 
+# The graphs compared: (composed, intra_process) of each label.
+GRAPHS = {'one process per node': (False, False), 'composed': (True, True), 'composed, through DDS': (True, False)}
+
+
 def ros_rtfs(name: str, duration_s: float, axes: int | None = None) -> dict[str, float]:
+    """Lockstep real-time factor of each graph in GRAPHS and of the engine, one after the other."""
     from pmlsm_sim.bench.launch import Launcher
     out = {}
-    for composed in (False, True):
+    for label, (composed, intra_process) in GRAPHS.items():
         sc = load_scenario(name, {'duration_s': duration_s, 'axes': axes})
         with tempfile.TemporaryDirectory() as tmp:     # the launcher claims a free domain
-            result = Launcher(sc, Path(tmp), 'lockstep', composed).run()
-        out['composed' if composed else 'one process per node'] = result.metrics['realtime_factor']
+            result = Launcher(sc, Path(tmp), 'lockstep', composed, intra_process=intra_process).run()
+        out[label] = result.metrics['realtime_factor']
     out['engine'] = engine_rtf(name, axes or 3, duration_s)
     return out
 
@@ -110,7 +116,8 @@ def profile_override(path: Path, names: list[str]) -> Path:
 
 
 def realtime_run(name: str, duration_s: float, composed: bool, callbacks: bool, out: Path,
-                 on_start: Callable[[object], None] | None = None, supervision: dict | None = None) -> dict:
+                 on_start: Callable[[object], None] | None = None, supervision: dict | None = None,
+                 intra_process: bool = True) -> dict:
     """One real-time launch; returns its metrics' "realtime" block, every node's callback
     figures (if ``callbacks``) and the launcher's wall time. ``on_start(launcher)`` runs in a
     thread once the node processes exist (the memory sampler)."""
@@ -118,7 +125,8 @@ def realtime_run(name: str, duration_s: float, composed: bool, callbacks: bool, 
     sc = load_scenario(name, {'duration_s': duration_s, **({'supervision': supervision} if supervision else {})})
     names = ['sim', *sc.axis_names, 'identifier', 'coordinator']
     override = profile_override(out / 'profile.yaml', names) if callbacks else None
-    launcher = Launcher(sc, out, 'realtime', composed, params_override=override)   # claims a free domain
+    launcher = Launcher(sc, out, 'realtime', composed, params_override=override,   # claims a free domain
+                        intra_process=intra_process)
     thread = None
     if on_start is not None:
         thread = threading.Thread(target=on_start, args=(launcher,), daemon=True)
@@ -289,7 +297,8 @@ def main(argv: list[str] | None = None) -> int:
                         help='simulated seconds per run (default 5, with --realtime 60)')
     parser.add_argument('--realtime', action='store_true',
                         help='only the real-time mode figures (processes and composed)')
-    parser.add_argument('--only', choices=('processes', 'composed'), help='with --realtime: only this graph')
+    parser.add_argument('--only', choices=('processes', 'composed', 'composed-dds'),
+                        help='with --realtime: only this graph (composed-dds: composed, control topics through DDS)')
     parser.add_argument('--callbacks', action='store_true',
                         help='with --realtime: turn profile_callbacks on and print each callback\'s cost')
     parser.add_argument('--watchdog', type=int, metavar='SAMPLES',
@@ -313,11 +322,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.scale:
         engine_rtf('paper-noload-vgacc', 3, 0.5)        # load the numba kernels first
         print(f'\n## lockstep real-time factor against N, paper-noload-vgacc, {args.duration:g} s')
-        print('  N    one process per node   composed   engine')
+        print('  N    one process per node   composed   composed, through DDS   engine')
         for n in args.scale:
             r = ros_rtfs('paper-noload-vgacc', args.duration, n)
-            print(f"  {n:3d}  {r['one process per node']:10.3f}          {r['composed']:8.3f}   {r['engine']:7.2f}",
-                  flush=True)
+            print(f"  {n:3d}  {r['one process per node']:10.3f}          {r['composed']:8.3f}   "
+                  f"{r['composed, through DDS']:10.3f}            {r['engine']:7.2f}", flush=True)
         return 0
     print('\n## engine real-time factor, paper-noload-vgacc (20 kHz current loop inside)')
     engine_rtf('paper-noload-vgacc', 3, 3.0)       # load every numba kernel (compiled once, cached on disk)
@@ -374,13 +383,14 @@ def ros_realtime_main(args) -> int:
               f"{len(run['faults'])} faults, supervision: {label}, launcher wall {run['wall_s']:.0f} s)")
         return 0
     duration = 60.0 if args.duration is None else args.duration
-    graphs = {'processes': False, 'composed': True}
+    graphs = {'processes': (False, False), 'composed': (True, True), 'composed-dds': (True, False)}
     if args.only:
         graphs = {args.only: graphs[args.only]}
     runs = {}
-    for graph, composed in graphs.items():
+    for graph, (composed, intra_process) in graphs.items():
         with run_dir(args, f'realtime-{graph}') as tmp:
-            runs[graph] = realtime_run(name, duration, composed, args.callbacks, Path(tmp), supervision=supervision)
+            runs[graph] = realtime_run(name, duration, composed, args.callbacks, Path(tmp), supervision=supervision,
+                                       intra_process=intra_process)
         runs[graph]['supervision'] = label
         print(f'  ({graph}: done in {runs[graph]["wall_s"]:.0f} s)', flush=True)
     what = ', callbacks timed (profile_callbacks)' if args.callbacks else ''

@@ -20,10 +20,12 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
 
 from pmlsm_axis.axis_node import AxisNode
 from pmlsm_coordinator.coordinator_node import CoordinatorNode
 from pmlsm_identification.identifier_node import IdentifierNode
+from pmlsm_msgs_py import intra, topics
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.launch import _dump, node_parameters
 from pmlsm_sim.bench.scenario import load_scenario
@@ -62,11 +64,15 @@ def assert_same_as_engine(out: Path, name: str, duration_s: float) -> None:
 
 
 class InProcessGraph:
-    """Every node of a scenario in one Context and executor of the test process."""
+    """Every node of a scenario in one Context and executor of the test process
+    (``intra_process``: the control topics handed over in-process, as ``composed`` does)."""
 
-    def __init__(self, params: Path, axes: list[str], domain_id: int) -> None:
+    def __init__(self, params: Path, axes: list[str], domain_id: int, intra_process: bool = False,
+                 extra_args: list[str] | None = None) -> None:
         self.context = Context()
-        rclpy.init(args=['--ros-args', '--params-file', str(params)], context=self.context, domain_id=domain_id)
+        rclpy.init(args=['--ros-args', '--params-file', str(params), *(extra_args or [])], context=self.context,
+                   domain_id=domain_id)
+        self.bus = intra.enable(self.context) if intra_process else None
         kw = {'context': self.context}
         self.sim = SimNode('sim', **kw)
         self.axes = [AxisNode(a, **kw) for a in axes]
@@ -81,12 +87,18 @@ class InProcessGraph:
         deadline = time.monotonic() + timeout_s
         while not (self.sim.finished and self.coordinator.finished):
             assert time.monotonic() < deadline, f'graph did not finish in {timeout_s} s (sample {self.sim.sample})'
-            self.executor.spin_once(timeout_sec=0.05)
+            if self.bus is not None and self.bus.pending:
+                self.bus.drain(0.02)
+                self.executor.spin_once(timeout_sec=0.0)
+            else:
+                self.executor.spin_once(timeout_sec=0.05)
 
     def close(self) -> None:
         self.executor.shutdown()
         for node in self.nodes:
             node.destroy_node()
+        if self.bus is not None:
+            intra.disable(self.context)
         rclpy.shutdown(context=self.context)
 
 
@@ -117,6 +129,66 @@ def test_in_process_graph_is_bit_identical_to_engine(tmp_path, ros_domain):
     print('in-process graph: final |e| per axis (um):', final_error_um, 'M_hat', coord['mass_hat'][-1],
           'move accelerations', planned)
     assert np.all(final_error_um <= 5.0)
+
+
+@pytest.mark.timeout(120)
+def test_in_process_delivery_is_bit_identical_and_yields_to_an_outside_reader(tmp_path, ros_domain):
+    """The composed graph's intra-process path (1.2 s of the no-load case): bit for bit the
+    engine, with (almost) nothing on DDS; then the same run with a drive-state reader in
+    another context (another participant, like a recorder in another process): every state
+    goes through DDS instead, the probe gets all of them in order, and the result is the
+    same again."""
+    duration, n = 1.2, 1200
+    params = write_params(tmp_path, SCENARIO, duration)
+    graph = InProcessGraph(params, ['axis1', 'axis2', 'axis3'], ros_domain, intra_process=True)
+    try:
+        graph.spin_until_finished(100)
+        counts = graph.bus.counts()
+        assert all(a.answered == n for a in graph.axes)
+    finally:
+        graph.close()
+    assert_same_as_engine(tmp_path, SCENARIO, duration)
+    # per sample: the state, 3 commands, the setpoint, the estimates (status: nobody listens)
+    assert counts['local_messages'] >= 6 * n - 10 and counts['dds_messages'] == 0, counts
+    assert counts['dropped'] == {}
+
+    out2 = tmp_path / 'with_probe'
+    out2.mkdir()
+    params2 = write_params(out2, SCENARIO, duration)
+    probe_context = Context()
+    rclpy.init(context=probe_context, domain_id=ros_domain)
+    stamps: list[int] = []
+    probe = rclpy.create_node('probe', context=probe_context)
+    probe.create_subscription(JointState, topics.DRIVE_STATE,
+                              lambda m: stamps.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec),
+                              topics.CONTROL_QOS)
+    probe_executor = SingleThreadedExecutor(context=probe_context)
+    probe_executor.add_node(probe)
+    graph = InProcessGraph(params2, ['axis1', 'axis2', 'axis3'], ros_domain, intra_process=True,
+                           extra_args=['-p', 'sim:extra_state_subscribers:=1'])
+    try:
+        deadline = time.monotonic() + 100
+        while not (graph.sim.finished and graph.coordinator.finished):
+            assert time.monotonic() < deadline, f'graph with probe did not finish (sample {graph.sim.sample})'
+            if graph.bus.pending:
+                graph.bus.drain(0.02)
+                graph.executor.spin_once(timeout_sec=0.0)
+            else:
+                graph.executor.spin_once(timeout_sec=0.01)
+            probe_executor.spin_once(timeout_sec=0.0)
+        end = time.monotonic() + 10
+        while len(stamps) < n and time.monotonic() < end:
+            probe_executor.spin_once(timeout_sec=0.05)
+        counts = graph.bus.counts()
+    finally:
+        graph.close()
+        probe_executor.shutdown()
+        probe.destroy_node()
+        rclpy.shutdown(context=probe_context)
+    assert stamps == [k * 1_000_000 for k in range(n)]
+    assert counts['dds_messages'] >= n, counts       # every drive state went through DDS
+    assert counts['local_messages'] >= 5 * n - 10, counts   # commands, setpoints, estimates stayed local
+    assert_same_as_engine(out2, SCENARIO, duration)
 
 
 @pytest.mark.timeout(60)

@@ -53,7 +53,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pmlsm_coordinator.reference import REFERENCE_KINDS, make_reference
-from pmlsm_msgs_py import topics
+from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.runtime import (WallHorizon, config_from_parameters, declare, declare_config, run_nodes,
                                    validating_callback, wall_timer, write_summary)
@@ -173,14 +173,15 @@ class AxisNode(Node):
         warm_up_axis(self.config, self.sample_time_s)
         validating_callback(self, self.apply_parameters)
 
-        self.command_pub = self.create_publisher(Vector3Stamped, topics.current_command_topic(self.axis),
-                                                 topics.CONTROL_QOS)
-        self.fault_pub = self.create_publisher(DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
+        self.command_pub = intra.create_publisher(self, Vector3Stamped, topics.current_command_topic(self.axis),
+                                                  topics.CONTROL_QOS)
+        self.fault_pub = intra.create_publisher(self, DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
         qos = topics.REALTIME_QOS if self.mode == 'realtime' else topics.CONTROL_QOS
         timed = self.timing.wrap
-        self.create_subscription(JointState, topics.DRIVE_STATE, timed('on_state', self.on_state), qos)
-        self.create_subscription(JointTrajectory, topics.SETPOINT, timed('on_setpoint', self.on_setpoint), qos)
-        self.create_subscription(DiagnosticArray, topics.FAULTS, timed('on_faults', self.on_faults), topics.FAULTS_QOS)
+        intra.create_subscription(self, JointState, topics.DRIVE_STATE, timed('on_state', self.on_state), qos)
+        intra.create_subscription(self, JointTrajectory, topics.SETPOINT, timed('on_setpoint', self.on_setpoint), qos)
+        intra.create_subscription(self, DiagnosticArray, topics.FAULTS, timed('on_faults', self.on_faults),
+                                  topics.FAULTS_QOS)
         self.create_service(Trigger, topics.axis_reset_faults_service(self.axis), self.on_reset_faults)
         self.create_service(Trigger, topics.axis_rearm_coupling_service(self.axis), self.on_rearm)
         self.period_ns = int(round(self.sample_time_s * 1e9))
@@ -414,7 +415,8 @@ class AxisNode(Node):
             self._refuse('non_finite')
             return
         thrust = self.controller.force_constant * iq
-        self.command_pub.publish(CurrentCommand(stamp_ns, self.axis, float(iq[0]), float(thrust[0])).to_msg(self._msg))
+        self.command_pub.publish(CurrentCommand(stamp_ns, self.axis, float(iq[0]), float(thrust[0]))
+                                 .to_msg(intra.reusable(self.command_pub, self._msg)))
         self.answered += 1
         if not self.coupled:
             self.answered_uncoupled += 1

@@ -46,7 +46,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from pmlsm_msgs_py import topics
+from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed
 from pmlsm_msgs_py.runtime import (WallHorizon, config_from_parameters, declare, declare_config, run_nodes,
                                    validating_callback, wall_timer, write_summary)
@@ -139,14 +139,16 @@ class CoordinatorNode(Node):
                         warm.nominal_friction, np.ones(n, dtype=bool))
         validating_callback(self, self.apply_parameters)
 
-        self.setpoint_pub = self.create_publisher(JointTrajectory, topics.SETPOINT, topics.CONTROL_QOS)
-        self.status_pub = self.create_publisher(JointState, topics.COORDINATOR_STATUS, topics.CONTROL_QOS)
-        self.fault_pub = self.create_publisher(DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
+        self.setpoint_pub = intra.create_publisher(self, JointTrajectory, topics.SETPOINT, topics.CONTROL_QOS)
+        self.status_pub = intra.create_publisher(self, JointState, topics.COORDINATOR_STATUS, topics.CONTROL_QOS)
+        self.fault_pub = intra.create_publisher(self, DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
         timed = self.timing.wrap
-        self.create_subscription(JointState, topics.DRIVE_STATE, timed('on_state', self.on_state), topics.CONTROL_QOS)
-        self.create_subscription(JointState, topics.ESTIMATES, timed('on_estimates', self.on_estimates),
+        intra.create_subscription(self, JointState, topics.DRIVE_STATE, timed('on_state', self.on_state),
+                                  topics.CONTROL_QOS)
+        intra.create_subscription(self, JointState, topics.ESTIMATES, timed('on_estimates', self.on_estimates),
                                  topics.CONTROL_QOS)
-        self.create_subscription(DiagnosticArray, topics.FAULTS, timed('on_faults', self.on_faults), topics.FAULTS_QOS)
+        intra.create_subscription(self, DiagnosticArray, topics.FAULTS, timed('on_faults', self.on_faults),
+                                  topics.FAULTS_QOS)
         self.create_service(Trigger, topics.COORDINATOR_RESET_FAULTS, self.on_reset_faults)
         self.period_ns = int(round(self.sample_time_s * 1e9))
         self.horizon = WallHorizon(self.sample_time_s, 100)
@@ -335,7 +337,7 @@ class CoordinatorNode(Node):
             r, rate, accel = self.reference.sample(k * self.sample_time_s)
         self.r_next = r
         self.setpoint_pub.publish(Setpoint(k * self.period_ns, self.axes, r, rate, accel, comp)
-                                  .to_msg(self._setpoint_msg))
+                                  .to_msg(intra.reusable(self.setpoint_pub, self._setpoint_msg)))
 
     def coordinate(self, stamp_ns: int, position_m: np.ndarray, est: Estimates | None) -> None:
         k = stamp_ns // self.period_ns
@@ -364,7 +366,7 @@ class CoordinatorNode(Node):
                                      est.converged)
         if self.status_pub.get_subscription_count():          # monitoring only: skip the cost when unwatched
             self.status_pub.publish(CoordinatorStatus(stamp_ns, self.axes, coord.errors, coord.synergistic,
-                                                      coord.gains).to_msg(self._status_msg))
+                                                      coord.gains).to_msg(intra.reusable(self.status_pub, self._status_msg)))
         if k < self.run_samples:
             tr = self.trace
             tr['t'][k], tr['reference'][k] = t, r_k

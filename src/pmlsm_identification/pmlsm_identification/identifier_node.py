@@ -16,7 +16,7 @@ from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from pmlsm_msgs_py import topics
+from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.runtime import config_from_parameters, declare, declare_config, run_nodes, write_summary
 from pmlsm_msgs_py.views import ContractError, Estimates, decode_state
@@ -53,9 +53,9 @@ class IdentifierNode(Node):
             warm.update(k * config.sample_time_s, config.sample_time_s, np.full(n, 1e-4 * k * k), np.full(n, 10.0))
         self.sample_time_s = config.sample_time_s
         self.period_ns = int(round(self.sample_time_s * 1e9))
-        self.pub = self.create_publisher(JointState, topics.ESTIMATES, topics.CONTROL_QOS)
-        self.create_subscription(JointState, topics.DRIVE_STATE, self.timing.wrap('on_state', self.on_state),
-                                 topics.CONTROL_QOS)
+        self.pub = intra.create_publisher(self, JointState, topics.ESTIMATES, topics.CONTROL_QOS)
+        intra.create_subscription(self, JointState, topics.DRIVE_STATE, self.timing.wrap('on_state', self.on_state),
+                                  topics.CONTROL_QOS)
         self.next_stamp = 0
         self.rejected = 0
         self.rejected_detail: Counter[str] = Counter()
@@ -97,7 +97,7 @@ class IdentifierNode(Node):
         ident.update(stamp_ns * 1e-9, self.sample_time_s, position_m, force_N)
         est = Estimates(stamp_ns, self.axes, ident.arx, ident.mass_kg, ident.friction_Nspm, ident.stiffness_Npm,
                         ident.converged)
-        self.pub.publish(est.to_msg(self._msg))
+        self.pub.publish(est.to_msg(intra.reusable(self.pub, self._msg)))
 
 
 def main(args: list[str] | None = None) -> int:

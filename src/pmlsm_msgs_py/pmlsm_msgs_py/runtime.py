@@ -22,6 +22,9 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
 
+from . import intra
+from .intra import IntraProcessBus
+
 try:  # EventsExecutor is much faster in one process; it needs finite spin timeouts (design.md).
     from rclpy.experimental import EventsExecutor
 except ImportError:  # pragma: no cover
@@ -154,16 +157,31 @@ def make_executor(kind: str = 'events'):
     return SingleThreadedExecutor()
 
 
-def spin_until(executor, done: Callable[[], bool], timeout_sec: float = 0.05) -> None:
+INTRA_SLICE_S = 0.02   # longest run of in-process deliveries before the executor gets a turn, s
+
+
+def spin_until(executor, done: Callable[[], bool], timeout_sec: float = 0.05, bus: IntraProcessBus | None = None) -> None:
     """Spin until ``done()`` is true or rclpy shuts down.
 
     The executor runs in slices of ``timeout_sec`` (a finite timeout: EventsExecutor ignores
     signals and other processes without one); within a slice it dispatches events without
     returning to Python, which is much cheaper than one spin_once() per event.
+
+    With an intra-process ``bus`` the loop also runs its queued deliveries: while messages
+    are queued it drains them (at most INTRA_SLICE_S at a time, then the executor dispatches
+    what is ready: timers, services, messages from other processes); when the queue is empty
+    it waits in the executor until a callback queues a message (the bus completes the wait).
     """
     never = Future()
     while rclpy.ok() and not done():
-        executor.spin_until_future_complete(never, timeout_sec=timeout_sec)
+        if bus is None:
+            executor.spin_until_future_complete(never, timeout_sec=timeout_sec)
+        elif bus.pending:
+            bus.drain(INTRA_SLICE_S)
+            if bus.pending:
+                executor.spin_until_future_complete(never, timeout_sec=0.0)
+        else:
+            executor.spin_until_future_complete(bus.wake_future(), timeout_sec=timeout_sec)
 
 
 ACK_TIMEOUT_S = 5.0   # longest wait at exit for subscribers (a recorder) to acknowledge, s
@@ -187,14 +205,19 @@ def wait_until_delivered(nodes: Sequence[Node], timeout_s: float) -> bool:
 
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None, executor_kind: str = 'events',
-              done: Callable[[Sequence[Node]], bool] | None = None, names: Sequence[str] | None = None) -> int:
+              done: Callable[[Sequence[Node]], bool] | None = None, names: Sequence[str] | None = None,
+              intra_process: bool = False) -> int:
     """The Jazzy main(): init, build the nodes, spin, and always shut down cleanly.
+
+    ``intra_process``: the nodes (of one process) hand their control topics to each other
+    in-process (:mod:`pmlsm_msgs_py.intra`) instead of through DDS.
 
     A bad parameter at start-up (out of range, wrong type, unknown, or refused by the node)
     prints ``error: <reason naming the parameter>`` and returns 2. On SIGINT/SIGTERM each
     node's ``on_shutdown()`` (if any) runs before it is destroyed (the sim brings the axes to
     rest there), and the status is 0."""
     rclpy.init(args=args)
+    bus = intra.enable(rclpy.get_default_context()) if intra_process else None
     nodes: list[Node] = []
     status = 0
     finished = False          # the run ended by itself (not a signal): let subscribers catch up
@@ -212,7 +235,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         executor = make_executor(executor_kind)
         for node in nodes:
             executor.add_node(node)
-        spin_until(executor, (lambda: done(nodes)) if done else (lambda: False))
+        spin_until(executor, (lambda: done(nodes)) if done else (lambda: False), bus=bus)
         status = max((getattr(n, 'exit_status', 0) for n in nodes), default=0)
         finished = True
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -240,5 +263,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
             wait_until_delivered(nodes, ACK_TIMEOUT_S)
         for node in nodes:
             node.destroy_node()
+        if bus is not None:
+            intra.disable(rclpy.get_default_context())
         rclpy.try_shutdown()
     return status

@@ -129,16 +129,30 @@ class DriveState:
                    applied_thrust_N=_finite('effort', msg.effort, n, cls.THRUST_LIMIT_N))
 
 
+_last_decoded: list = [None, None]   # [message, DriveState]: the newest message decode_state() checked
+
+
 def decode_state(msg: JointState, axes: list[str], order: list[int] | None,
                  period_ns: int) -> tuple['DriveState', list[int]]:
     """What every consumer of /pmlsm/drive/state does first: check the message, find its
     ``axes`` in it (reusing ``order``, the indices found last time, while they still match)
     and check the stamp is a whole sample.
 
-    Returns the state and the indices of ``axes`` in it. Raises :class:`ContractError`
-    with kind ``unknown_axis`` or ``stamp`` (or the message's own fault).
+    Returns the state and the indices of ``axes`` in it (the state's arrays are shared with
+    the other subscribers of the same message: read them, do not write them). Raises
+    :class:`ContractError` with kind ``unknown_axis`` or ``stamp`` (or the message's own
+    fault).
+
+    In a composed process the five subscribers of a drive state get the very same message
+    object (in-process delivery, :mod:`pmlsm_msgs_py.intra`, where a published message is
+    never changed afterwards, as ROS requires of a received one), so the checked state of
+    the newest message is kept and reused for the same object.
     """
-    state = DriveState.from_msg(msg)
+    if msg is _last_decoded[0]:
+        state = _last_decoded[1]
+    else:
+        state = DriveState.from_msg(msg)
+        _last_decoded[0], _last_decoded[1] = msg, state
     names = state.names
     if order is None or len(order) != len(axes) or any(
             j >= len(names) or names[j] != a for j, a in zip(order, axes)):

@@ -4,6 +4,10 @@ Every node of the graph (sim, one axis node per axis, identifier, coordinator) i
 process on one executor (rclpy's EventsExecutor, spun with finite timeouts): no
 inter-process hops, so lockstep runs several times faster. Parameters come from the same
 file as for separate processes (each node picks its own section by node name).
+
+The control topics (drive state, current commands, setpoint, estimates, status) are handed
+from node to node in-process (:mod:`pmlsm_msgs_py.intra`) while no other process subscribes
+to them; ``--no-intra-process`` sends everything through DDS as between processes.
 """
 from __future__ import annotations
 
@@ -25,6 +29,8 @@ def main(args: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='composed', description=__doc__.splitlines()[0])
     parser.add_argument('--axes', nargs='+', required=True, help='axis names (one axis node each)')
     parser.add_argument('--executor', choices=('events', 'single'), default='events')
+    parser.add_argument('--no-intra-process', dest='intra_process', action='store_false',
+                        help='send the control topics through DDS even between the nodes of this process')
     parser.add_argument('--without', nargs='+', default=[], metavar='NODE',
                         help='leave these nodes out (they run as processes of their own): sim, identifier, '
                              'coordinator or axis names')
@@ -43,7 +49,8 @@ def main(args: list[str] | None = None) -> int:
         # Finished when the sim and the coordinator (those of them that run here) have finished.
         finishers = [node for name, node in zip(names, nodes) if name in ('sim', 'coordinator')]
         return bool(finishers) and all(node.finished for node in finishers)
-    return run_nodes(factories, ['composed', *ros_args], executor_kind=opts.executor, done=done, names=names)
+    return run_nodes(factories, ['composed', *ros_args], executor_kind=opts.executor, done=done, names=names,
+                     intra_process=opts.intra_process)
 
 
 if __name__ == '__main__':

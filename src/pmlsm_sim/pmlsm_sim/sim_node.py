@@ -49,7 +49,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from pmlsm_axis.quickstop import QuickStopConfig
-from pmlsm_msgs_py import topics
+from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed, period_figures
 from pmlsm_msgs_py.runtime import config_from_parameters, declare, declare_config, run_nodes, wall_timer
 from pmlsm_msgs_py.supervision import Supervision
@@ -131,13 +131,13 @@ class SimNode(Node):
         self.expected = {topics.DRIVE_STATE: n + 2 + extra + self.monitors, topics.SETPOINT: n + extra,
                          topics.ESTIMATES: 1 + extra, topics.COORDINATOR_STATUS: extra, topics.FAULTS: n + 1,
                          **{topics.current_command_topic(a): 1 + extra for a in self.names}}
-        self.state_pub = self.create_publisher(JointState, topics.DRIVE_STATE, topics.CONTROL_QOS)
+        self.state_pub = intra.create_publisher(self, JointState, topics.DRIVE_STATE, topics.CONTROL_QOS)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, topics.CLOCK_QOS) if self.mode == 'lockstep' else None
-        self.fault_pub = self.create_publisher(DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
+        self.fault_pub = intra.create_publisher(self, DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
         self.command_subs = [
-            self.create_subscription(Vector3Stamped, topics.current_command_topic(name),
-                                     self.timing.wrap('on_command', lambda msg, i=i: self.on_command(i, msg)),
-                                     topics.CONTROL_QOS)
+            intra.create_subscription(self, Vector3Stamped, topics.current_command_topic(name),
+                                      self.timing.wrap('on_command', lambda msg, i=i: self.on_command(i, msg)),
+                                      topics.CONTROL_QOS)
             for i, name in enumerate(self.names)]
         self.create_service(Trigger, topics.SIM_RESET_FAULTS, self.on_reset_faults)
         self.pending = np.zeros(n)                  # i_q* for the sample being stepped, A
@@ -248,7 +248,8 @@ class SimNode(Node):
             # (1000 samples) behind, reliable keep-last writers would drop what it has not read
             # yet. Every few hundred samples the sim waits (bounded) until it has caught up.
             self.state_pub.wait_for_all_acked(Duration(seconds=RECORDER_WAIT_S))
-        self.state_pub.publish(DriveState(stamp_ns, self.names, y, velocity, self.applied_thrust).to_msg(self._state_msg))
+        self.state_pub.publish(DriveState(stamp_ns, self.names, y, velocity, self.applied_thrust)
+                               .to_msg(intra.reusable(self.state_pub, self._state_msg)))
 
     def _refuse(self, key: str, detail: str) -> None:
         self.rejected[key] += 1

@@ -69,7 +69,8 @@ def _cmd_launch(args: argparse.Namespace) -> int:
     try:
         result = launch(args.scenario, out, args.mode, args.composed, args.duration, args.axes, args.seed,
                         args.domain_id, args.record, Path(args.params_file) if args.params_file else None,
-                        args.separate, launcher_box=box, monitors=args.monitors)
+                        args.separate, launcher_box=box, monitors=args.monitors,
+                        intra_process=args.intra_process)
     except LaunchError as exc:
         print(f'pmlsm launch: {exc}', file=sys.stderr)
         return 1
@@ -241,6 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
     lau.add_argument('--out', help='run directory (default runs/SCENARIO-ros)')
     lau.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
     lau.add_argument('--composed', action='store_true', help='all nodes in one process on one executor')
+    lau.add_argument('--no-intra-process', dest='intra_process', action='store_false',
+                     help='with --composed: send the control topics through DDS between the nodes of the '
+                          'process too (default: handed over in-process while no other process subscribes)')
     lau.add_argument('--record', action='store_true', help='also record every topic to an MCAP bag')
     lau.add_argument('--duration', type=float)
     lau.add_argument('--axes', type=int)

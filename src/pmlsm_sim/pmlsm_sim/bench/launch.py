@@ -222,12 +222,14 @@ class Launcher:
         coordinator_grace_s: once the sim has finished, how long the coordinator may take to
             finish before it is stopped and the metrics are computed without it, s.
         monitors: drive-state subscribers outside the graph the sim waits for before motion.
+        intra_process: with ``composed``, hand the control topics from node to node in-process
+            (False: through DDS, as between processes; for comparison).
     """
 
     def __init__(self, scenario: Scenario, out: Path, mode: str = 'lockstep', composed: bool = False,
                  domain_id: int | None = None, record: bool = False, stop_timeout_s: float = 5.0,
                  params_override: Path | None = None, separate: list[str] | None = None,
-                 coordinator_grace_s: float = 10.0, monitors: int = 0) -> None:
+                 coordinator_grace_s: float = 10.0, monitors: int = 0, intra_process: bool = True) -> None:
         if mode not in MODES:
             raise LaunchError(f'mode = {mode!r}; allowed: {", ".join(MODES)}')
         self.scenario, self.out, self.mode, self.composed = scenario, out, mode, composed
@@ -246,6 +248,7 @@ class Launcher:
             raise LaunchError('--separate needs --composed (without it every node is separate already)')
         self.coordinator_grace_s = coordinator_grace_s
         self.monitors = monitors
+        self.intra_process = intra_process
         self.nodes: list[NodeProcess] = []
         self.stop_record: dict = {}
         self.died: dict[str, int] = {}          # non-essential nodes that died during the run
@@ -283,7 +286,7 @@ class Launcher:
         for spec in specs:
             if spec.name == 'composed':
                 extra = ['--axes', *axes, *(['--without', *self.separate] if self.separate else []),
-                         '--ros-args', '--params-file', str(params_file)]
+                         *([] if self.intra_process else ['--no-intra-process']), '--ros-args', '--params-file', str(params_file)]
             elif spec.name == 'recorder':
                 shutil.rmtree(self.out / 'bag', ignore_errors=True)
                 extra = ['-o', str(self.out / 'bag'), *recorded_topics(self.scenario),
@@ -501,13 +504,13 @@ def _main_thread() -> bool:
 def launch(name: str, out: Path, mode: str = 'lockstep', composed: bool = False, duration_s: float | None = None,
            axes: int | None = None, seed: int | None = None, domain_id: int | None = None,
            record: bool = False, params_override: Path | None = None, separate: list[str] | None = None,
-           launcher_box: list | None = None, monitors: int = 0) -> RunResult:
+           launcher_box: list | None = None, monitors: int = 0, intra_process: bool = True) -> RunResult:
     """Run scenario ``name`` through the graph; write metrics.json and plots into ``out``.
     ``launcher_box``, if given, receives the Launcher (to read ``stop_record`` after Ctrl-C)."""
     from .api import write_run
     sc = load_scenario(name, {'duration_s': duration_s, 'axes': axes, 'seed': seed})
     launcher = Launcher(sc, out, mode, composed, domain_id, record, params_override=params_override,
-                        separate=separate, monitors=monitors)
+                        separate=separate, monitors=monitors, intra_process=intra_process)
     if launcher_box is not None:
         launcher_box.append(launcher)
     print(f'{sc.name}: graph on ROS_DOMAIN_ID={launcher.domain_id} (localhost only), logs in {out / "logs"}',

@@ -1,0 +1,226 @@
+"""Intra-process delivery for nodes composed into one process (rclpy has none of its own).
+
+rclcpp hands a message from a publisher to the subscriptions of the same process without
+DDS (its "intra-process communication"); rclpy always goes through the middleware:
+serialise, write, wake a reader, take, deserialise, build a Python message, per subscriber.
+In the composed graph that is most of a sample's cost (`README`, "Speed"). This module does
+for rclpy what rclcpp does, for the topics the nodes choose (the 1 kHz control topics):
+
+* Every subscription still has its DDS reader, so publishers in other processes (a bridge,
+  a test probe, a node started with ``--without``) reach it as before.
+* A publisher whose topic has subscriptions in this process delivers to them directly, as
+  long as nobody outside the process subscribes (the DDS writer's matched readers are then
+  exactly this process's own). As soon as an outside reader matches (a recorder,
+  ``ros2 topic echo``), messages go through DDS again, to everyone alike: one message never
+  takes both paths, so no subscriber sees it twice.
+* Delivery is queued, first in first out over all topics, and runs from the spin loop
+  (:meth:`IntraProcessBus.drain`), never inside ``publish``: a callback that publishes
+  (the axis answering a state, the sim stepping on the last command) does not recurse.
+* Each subscription keeps its QoS history depth: a keep-last-1 reader (the axes' real-time
+  readers) that has not run yet sees only the newest message, like its DDS reader would.
+* Topics whose history must outlive the message (``TRANSIENT_LOCAL`` durability: the fault
+  reports, which a node starting late must still get) take both paths: in-process at once,
+  and through DDS, which keeps the history for late joiners in other processes. A local
+  subscription then drops the DDS echo of a message it already had in-process (the equal
+  message it is waiting for), so it still sees each report once.
+* A message handed to :meth:`IntraProcessPublisher.publish` on the local path is shared by
+  every local subscriber and must not be changed afterwards; publishers that reuse a
+  pre-allocated message ask :func:`reusable` whether they may.
+
+Nothing here imports the control code; the nodes opt in through :func:`create_publisher`
+and :func:`create_subscription`, which fall back to plain rclpy when no bus is enabled for
+the node's context (one process per node).
+"""
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile
+from rclpy.task import Future
+
+__all__ = ['IntraProcessBus', 'IntraProcessPublisher', 'LocalSubscription', 'bus_for', 'create_publisher',
+           'create_subscription', 'disable', 'enable', 'reusable']
+
+_BUSES: dict[int, 'IntraProcessBus'] = {}
+
+
+class LocalSubscription:
+    """One subscription's in-process queue (its QoS history depth; None: keep all)."""
+
+    __slots__ = ('topic', 'callback', 'queue', 'delivered', 'dropped', 'echoes', 'echoes_dropped')
+
+    ECHOES_KEPT = 100             # DDS echoes a durable topic's subscription waits for, at most
+
+    def __init__(self, topic: str, callback: Callable[[Any], None], depth: int | None) -> None:
+        self.topic = topic
+        self.callback = callback
+        self.queue: deque = deque(maxlen=depth)
+        self.delivered = 0
+        self.dropped = 0          # overwritten before the callback ran (keep-last history full)
+        self.echoes: deque = deque(maxlen=self.ECHOES_KEPT)   # durable topics: had in-process, due from DDS
+        self.echoes_dropped = 0
+
+    def from_dds(self, msg: Any) -> None:
+        """The DDS reader's callback on a durable topic: run the callback unless ``msg`` is
+        the echo of a message this subscription already had in-process."""
+        for i, echo in enumerate(self.echoes):
+            if echo == msg:
+                del self.echoes[i]
+                self.echoes_dropped += 1
+                return
+        self.callback(msg)
+
+
+class IntraProcessBus:
+    """The in-process message queue of one rclpy context (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self._subscriptions: dict[str, list[LocalSubscription]] = {}
+        self._ready: deque[LocalSubscription] = deque()   # one entry per queued message, in order
+        self._wake: Future | None = None
+        self.local_messages = 0     # messages handed over in-process
+        self.dds_messages = 0       # messages of bus topics that went through DDS (an outside reader)
+
+    # -- wiring ----------------------------------------------------------------------------
+
+    def add_subscription(self, topic: str, callback: Callable[[Any], None], qos: QoSProfile) -> LocalSubscription:
+        depth = None if qos.history == HistoryPolicy.KEEP_ALL else max(int(qos.depth), 1)
+        sub = LocalSubscription(topic, callback, depth)
+        self._subscriptions.setdefault(topic, []).append(sub)
+        return sub
+
+    def subscriptions(self, topic: str) -> list[LocalSubscription]:
+        """The live list of ``topic``'s local subscriptions (later ones join it)."""
+        return self._subscriptions.setdefault(topic, [])
+
+    # -- delivery --------------------------------------------------------------------------
+
+    def deliver(self, subscriptions: list[LocalSubscription], msg: Any, echoed: bool = False) -> None:
+        """Queue ``msg`` for every subscription in ``subscriptions`` (run later by drain());
+        ``echoed``: it also goes through DDS, whose copy the subscriptions are to drop."""
+        ready = self._ready
+        for sub in subscriptions:
+            if echoed:
+                sub.echoes.append(msg)
+            if len(sub.queue) == sub.queue.maxlen:
+                sub.dropped += 1          # deque(maxlen) drops the oldest; its ready entry finds it gone
+            sub.queue.append(msg)
+            ready.append(sub)
+        self.local_messages += 1
+        wake = self._wake
+        if wake is not None:
+            self._wake = None
+            wake.set_result(True)         # the spin loop is waiting in the executor: return to drain
+
+    @property
+    def pending(self) -> bool:
+        return bool(self._ready)
+
+    def drain(self, max_s: float) -> int:
+        """Run queued callbacks in order until the queue is empty or ``max_s`` of wall time
+        has passed (callbacks may queue more); return how many ran."""
+        ready = self._ready
+        deadline = time.perf_counter() + max_s
+        ran = 0
+        while ready:
+            sub = ready.popleft()
+            if not sub.queue:
+                continue                  # its message was overwritten by a newer one (depth reached)
+            msg = sub.queue.popleft()
+            sub.delivered += 1
+            sub.callback(msg)
+            ran += 1
+            if not ran & 15 and time.perf_counter() > deadline:
+                break
+        return ran
+
+    def wake_future(self) -> Future:
+        """A future that completes when the next message is queued (the spin loop waits on it
+        in the executor, so a timer or DDS callback that publishes returns it to drain())."""
+        self._wake = Future()
+        return self._wake
+
+    def counts(self) -> dict[str, object]:
+        return {'local_messages': self.local_messages, 'dds_messages': self.dds_messages,
+                'dropped': {t: sum(s.dropped for s in subs) for t, subs in self._subscriptions.items()
+                            if any(s.dropped for s in subs)}}
+
+
+class IntraProcessPublisher:
+    """An rclpy publisher that hands messages to this process's subscriptions directly while
+    no reader outside the process is matched (every other attribute is the rclpy publisher's)."""
+
+    def __init__(self, bus: IntraProcessBus, publisher) -> None:
+        self.publisher = publisher
+        self.bus = bus
+        self.topic = publisher.topic_name
+        self._local = bus.subscriptions(self.topic)    # the bus's own list: later subscriptions join it
+        self.durable = publisher.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+
+    def _outside_readers(self) -> bool:
+        # Each local subscription has its DDS reader too, matched to this writer.
+        return self.publisher.get_subscription_count() > len(self._local)
+
+    def publish(self, msg: Any) -> None:
+        if self._local and self.durable:
+            self.bus.deliver(self._local, msg, echoed=True)
+            self.publisher.publish(msg)           # the history for late joiners elsewhere
+        elif self._local and not self._outside_readers():
+            self.bus.deliver(self._local, msg)
+        else:
+            if self._local:
+                self.bus.dds_messages += 1
+            self.publisher.publish(msg)
+
+    def reusable(self, msg: Any) -> Any | None:
+        """``msg`` if the caller may fill and publish it again (no local subscriber can still
+        hold it), else None (build a new message)."""
+        return None if self._local else msg
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.publisher, name)
+
+
+def reusable(publisher, msg: Any) -> Any | None:
+    """``msg`` if it may be filled and published again through ``publisher`` (plain rclpy
+    copies at publish), else None: build a new message."""
+    return publisher.reusable(msg) if isinstance(publisher, IntraProcessPublisher) else msg
+
+
+def enable(context) -> IntraProcessBus:
+    """Turn on intra-process delivery for the nodes of ``context`` created after this call."""
+    bus = _BUSES.get(id(context))
+    if bus is None:
+        bus = _BUSES[id(context)] = IntraProcessBus()
+    return bus
+
+
+def disable(context) -> None:
+    _BUSES.pop(id(context), None)
+
+
+def bus_for(context) -> IntraProcessBus | None:
+    return _BUSES.get(id(context))
+
+
+def create_publisher(node: Node, msg_type: type, topic: str, qos: QoSProfile):
+    """``node.create_publisher``, in-process where a bus is enabled for the node's context."""
+    publisher = node.create_publisher(msg_type, topic, qos)
+    bus = bus_for(node.context)
+    return publisher if bus is None else IntraProcessPublisher(bus, publisher)
+
+
+def create_subscription(node: Node, msg_type: type, topic: str, callback: Callable[[Any], None], qos: QoSProfile):
+    """``node.create_subscription``; where a bus is enabled the same callback also takes the
+    messages of this process's publishers in-process (and, on a durable topic, drops their
+    DDS echoes)."""
+    bus = bus_for(node.context)
+    if bus is None:
+        return node.create_subscription(msg_type, topic, callback, qos)
+    local = bus.add_subscription(node.resolve_topic_name(topic), callback, qos)
+    durable = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    return node.create_subscription(msg_type, topic, local.from_dds if durable else callback, qos)

@@ -1,0 +1,195 @@
+"""The intra-process bus (pmlsm_msgs_py.intra) without DDS: order, history depth, no
+recursion, the time slice, and the switch to DDS when a reader outside the process matches."""
+from __future__ import annotations
+
+import time
+
+import pytest
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from pmlsm_msgs_py.intra import IntraProcessBus, IntraProcessPublisher, reusable
+
+KEEP_10 = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+KEEP_1 = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+KEEP_ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class FakeRclpyPublisher:
+    """Stands in for rclpy's Publisher: counts DDS publishes, reports matched readers."""
+
+    qos_profile = KEEP_10
+
+    def __init__(self, topic: str, matched: int) -> None:
+        self.topic_name = topic
+        self.matched = matched
+        self.sent: list = []
+
+    def get_subscription_count(self) -> int:
+        return self.matched
+
+    def publish(self, msg) -> None:
+        self.sent.append(msg)
+
+
+def test_messages_are_delivered_in_publish_order_across_topics():
+    bus = IntraProcessBus()
+    got = []
+    bus.add_subscription('/a', lambda m: got.append(('a', m)), KEEP_10)
+    bus.add_subscription('/b', lambda m: got.append(('b', m)), KEEP_10)
+    a = IntraProcessPublisher(bus, FakeRclpyPublisher('/a', matched=1))
+    b = IntraProcessPublisher(bus, FakeRclpyPublisher('/b', matched=1))
+    a.publish(1)
+    b.publish(2)
+    a.publish(3)
+    assert got == [] and bus.pending          # queued, never run inside publish()
+    assert bus.drain(1.0) == 3
+    assert got == [('a', 1), ('b', 2), ('a', 3)]
+    assert not bus.pending
+    assert a.publisher.sent == [] and b.publisher.sent == []   # nothing went through DDS
+
+
+def test_a_callback_that_publishes_does_not_recurse():
+    """A ping-pong of 10 000 messages (the sim and an axis in lockstep) runs flat."""
+    bus = IntraProcessBus()
+    ping = IntraProcessPublisher(bus, FakeRclpyPublisher('/ping', matched=1))
+    pong = IntraProcessPublisher(bus, FakeRclpyPublisher('/pong', matched=1))
+    seen = []
+
+    def on_ping(k):
+        pong.publish(k)
+
+    def on_pong(k):
+        seen.append(k)
+        if k < 9999:
+            ping.publish(k + 1)
+    bus.add_subscription('/ping', on_ping, KEEP_10)
+    bus.add_subscription('/pong', on_pong, KEEP_10)
+    ping.publish(0)
+    while bus.pending:
+        bus.drain(10.0)
+    assert seen == list(range(10000))
+
+
+def test_keep_last_depth_is_honoured_like_a_dds_reader():
+    """A depth-1 reader that has not run yet sees only the newest message; depth 10 keeps 10."""
+    bus = IntraProcessBus()
+    newest, ten, everything = [], [], []
+    bus.add_subscription('/s', newest.append, KEEP_1)
+    bus.add_subscription('/s', ten.append, KEEP_10)
+    bus.add_subscription('/s', everything.append, KEEP_ALL)
+    pub = IntraProcessPublisher(bus, FakeRclpyPublisher('/s', matched=3))
+    for k in range(25):
+        pub.publish(k)
+    bus.drain(1.0)
+    assert newest == [24]
+    assert ten == list(range(15, 25))
+    assert everything == list(range(25))
+    assert bus.counts()['dropped'] == {'/s': 24 + 15}
+
+
+def test_drain_stops_after_its_time_slice_and_keeps_the_rest():
+    bus = IntraProcessBus()
+    pub = IntraProcessPublisher(bus, FakeRclpyPublisher('/slow', matched=1))
+    bus.add_subscription('/slow', lambda m: time.sleep(0.001), KEEP_ALL)
+    for k in range(200):
+        pub.publish(k)
+    ran = bus.drain(0.02)
+    assert 16 <= ran < 200          # checks the clock every 16 callbacks
+    assert bus.pending
+    assert bus.drain(10.0) == 200 - ran
+
+
+def test_an_outside_reader_sends_every_message_through_dds_instead():
+    """One reader more than the local subscriptions is someone in another process (a
+    recorder): then DDS carries the message to everyone, and the local path carries nothing,
+    so no subscriber gets it twice."""
+    bus = IntraProcessBus()
+    local = []
+    bus.add_subscription('/state', local.append, KEEP_10)
+    dds = FakeRclpyPublisher('/state', matched=1)
+    pub = IntraProcessPublisher(bus, dds)
+    pub.publish('k0')
+    dds.matched = 2                       # a recorder matched
+    pub.publish('k1')
+    dds.matched = 1                       # and left
+    pub.publish('k2')
+    bus.drain(1.0)
+    assert local == ['k0', 'k2']
+    assert dds.sent == ['k1']
+    assert bus.counts()['local_messages'] == 2 and bus.counts()['dds_messages'] == 1
+
+
+def test_subscriptions_added_after_the_publisher_are_reached():
+    bus = IntraProcessBus()
+    pub = IntraProcessPublisher(bus, FakeRclpyPublisher('/late', matched=1))
+    got = []
+    bus.add_subscription('/late', got.append, KEEP_10)
+    pub.publish(7)
+    bus.drain(1.0)
+    assert got == [7]
+
+
+def test_a_message_is_reusable_only_without_local_subscribers():
+    bus = IntraProcessBus()
+    msg = object()
+    alone = IntraProcessPublisher(bus, FakeRclpyPublisher('/nobody', matched=0))
+    assert reusable(alone, msg) is msg
+    bus.add_subscription('/x', lambda m: None, KEEP_10)
+    shared = IntraProcessPublisher(bus, FakeRclpyPublisher('/x', matched=1))
+    assert reusable(shared, msg) is None          # a local subscriber may still hold it
+    assert reusable(FakeRclpyPublisher('/plain', matched=3), msg) is msg   # plain rclpy copies
+
+
+def test_a_publish_completes_the_wake_future_once():
+    bus = IntraProcessBus()
+    bus.add_subscription('/w', lambda m: None, KEEP_10)
+    pub = IntraProcessPublisher(bus, FakeRclpyPublisher('/w', matched=1))
+    wake = bus.wake_future()
+    assert not wake.done()
+    pub.publish(1)
+    assert wake.done()
+    pub.publish(2)                         # nobody waits any more: nothing to complete
+    assert bus.drain(1.0) == 2
+
+
+def test_a_callback_that_raises_leaves_the_rest_queued():
+    bus = IntraProcessBus()
+    got = []
+
+    def boom(m):
+        raise RuntimeError(f'bad message {m}')
+    bus.add_subscription('/e', boom, KEEP_10)
+    bus.add_subscription('/f', got.append, KEEP_10)
+    IntraProcessPublisher(bus, FakeRclpyPublisher('/e', matched=1)).publish(1)
+    IntraProcessPublisher(bus, FakeRclpyPublisher('/f', matched=1)).publish(2)
+    with pytest.raises(RuntimeError, match='bad message 1'):
+        bus.drain(1.0)
+    assert bus.drain(1.0) == 1 and got == [2]
+
+
+DURABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class FakeDurablePublisher(FakeRclpyPublisher):
+    qos_profile = DURABLE
+
+
+def test_a_durable_topic_takes_both_paths_and_each_subscriber_sees_a_report_once():
+    """Fault reports: in-process at once and through DDS (its history serves late joiners in
+    other processes); the local subscription drops the DDS echo of what it already had, but
+    takes a report from another process (not had in-process) and a repeated equal report."""
+    bus = IntraProcessBus()
+    got = []
+    sub = bus.add_subscription('/faults', got.append, DURABLE)
+    dds = FakeDurablePublisher('/faults', matched=1)
+    pub = IntraProcessPublisher(bus, dds)
+    pub.publish({'source': 'axis2', 'level': 2})
+    assert dds.sent == [{'source': 'axis2', 'level': 2}]       # the history is written at once
+    bus.drain(1.0)
+    assert got == [{'source': 'axis2', 'level': 2}]
+    sub.from_dds({'source': 'axis2', 'level': 2})              # its DDS echo: dropped
+    sub.from_dds({'source': 'sim', 'level': 2})                # another process's report: taken
+    assert got == [{'source': 'axis2', 'level': 2}, {'source': 'sim', 'level': 2}]
+    sub.from_dds({'source': 'axis2', 'level': 2})              # the same again, no echo due: taken
+    assert len(got) == 3 and sub.echoes_dropped == 1
