@@ -193,3 +193,27 @@ def test_a_durable_topic_takes_both_paths_and_each_subscriber_sees_a_report_once
     assert got == [{'source': 'axis2', 'level': 2}, {'source': 'sim', 'level': 2}]
     sub.from_dds({'source': 'axis2', 'level': 2})              # the same again, no echo due: taken
     assert len(got) == 3 and sub.echoes_dropped == 1
+
+
+def test_last_decoded_checks_each_message_object_once():
+    """The composed graph's five drive-state subscribers share one message object: it is
+    checked once; another object (from DDS) is checked again, and a refused one is not kept."""
+    import numpy as np
+    from pmlsm_msgs_py.views import ContractError, DriveState, LastDecoded
+
+    calls = []
+
+    def counting(msg):
+        calls.append(msg)
+        return DriveState.from_msg(msg)
+    decode = LastDecoded(counting)
+    msg = DriveState(1_000_000, ['axis1', 'axis2'], np.array([0.01, 0.02]), np.zeros(2), np.array([5.0, 6.0])).to_msg()
+    first = decode(msg)
+    assert decode(msg) is first and len(calls) == 1
+    copy = DriveState.from_msg(msg).to_msg()
+    assert decode(copy) is not first and len(calls) == 2
+    bad = DriveState(2_000_000, ['axis1', 'axis2'], np.array([np.nan, 0.0]), np.zeros(2), np.zeros(2)).to_msg()
+    for _ in range(2):
+        with pytest.raises(ContractError, match='position: non-finite'):
+            decode(bad)
+    assert len(calls) == 4                 # checked each time, never kept

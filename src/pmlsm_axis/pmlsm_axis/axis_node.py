@@ -59,7 +59,7 @@ from pmlsm_msgs_py.runtime import (WallHorizon, config_from_parameters, declare,
                                    validating_callback, wall_timer, write_summary)
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, OK, WARN, AxisFault, ContractError, CurrentCommand, FaultReport, \
-    Setpoint, decode_state
+    decode_setpoint, decode_state
 
 from .axis import AxisConfig, AxisController, AxisInputError
 from .limits import SoftLimitConfig
@@ -275,7 +275,7 @@ class AxisNode(Node):
 
     def on_setpoint(self, msg: JointTrajectory) -> None:
         try:
-            sp = Setpoint.from_msg(msg)
+            sp = decode_setpoint(msg)
             i = sp.names.index(self.axis)
         except ContractError as exc:
             self._refuse(exc.kind)

@@ -11,6 +11,7 @@ to decide; see the nodes.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -129,7 +130,28 @@ class DriveState:
                    applied_thrust_N=_finite('effort', msg.effort, n, cls.THRUST_LIMIT_N))
 
 
-_last_decoded: list = [None, None]   # [message, DriveState]: the newest message decode_state() checked
+class LastDecoded:
+    """``decode(msg)``, kept for the newest message: called again with the very same message
+    object it returns the same view without checking it again.
+
+    In a composed process every subscriber of a topic gets the same message object
+    (in-process delivery, :mod:`pmlsm_msgs_py.intra`, where a published message is never
+    changed afterwards, as ROS requires of a received one): the drive state has five
+    subscribers, the setpoint three. The views are shared: read them, do not write them."""
+
+    def __init__(self, decode: Callable[[object], object]) -> None:
+        self.decode = decode
+        self.msg: object | None = None
+        self.view: object | None = None
+
+    def __call__(self, msg):
+        if msg is not self.msg:
+            self.view = self.decode(msg)      # raises ContractError before anything is kept
+            self.msg = msg
+        return self.view
+
+
+_decode_drive_state = LastDecoded(DriveState.from_msg)
 
 
 def decode_state(msg: JointState, axes: list[str], order: list[int] | None,
@@ -138,21 +160,12 @@ def decode_state(msg: JointState, axes: list[str], order: list[int] | None,
     ``axes`` in it (reusing ``order``, the indices found last time, while they still match)
     and check the stamp is a whole sample.
 
-    Returns the state and the indices of ``axes`` in it (the state's arrays are shared with
-    the other subscribers of the same message: read them, do not write them). Raises
-    :class:`ContractError` with kind ``unknown_axis`` or ``stamp`` (or the message's own
-    fault).
-
-    In a composed process the five subscribers of a drive state get the very same message
-    object (in-process delivery, :mod:`pmlsm_msgs_py.intra`, where a published message is
-    never changed afterwards, as ROS requires of a received one), so the checked state of
-    the newest message is kept and reused for the same object.
+    Returns the state and the indices of ``axes`` in it (the state is shared with the other
+    subscribers of the same message, see :class:`LastDecoded`: read it, do not write it).
+    Raises :class:`ContractError` with kind ``unknown_axis`` or ``stamp`` (or the message's
+    own fault).
     """
-    if msg is _last_decoded[0]:
-        state = _last_decoded[1]
-    else:
-        state = DriveState.from_msg(msg)
-        _last_decoded[0], _last_decoded[1] = msg, state
+    state = _decode_drive_state(msg)
     names = state.names
     if order is None or len(order) != len(axes) or any(
             j >= len(names) or names[j] != a for j, a in zip(order, axes)):
@@ -245,6 +258,9 @@ class Setpoint:
         acc = _finite('points[0].accelerations', p.accelerations, n, 1e5)
         return cls(stamp_to_ns(msg.header.stamp), names, float(pos[0] - comp[0]),
                    float(vel[0]), float(acc[0]), comp)
+
+
+decode_setpoint = LastDecoded(Setpoint.from_msg)   # Setpoint.from_msg, shared by an axis process's subscribers
 
 
 @dataclass
