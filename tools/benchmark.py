@@ -96,13 +96,20 @@ GRAPHS = {'one process per node': (False, False), 'composed': (True, True), 'com
 
 
 def ros_rtfs(name: str, duration_s: float, axes: int | None = None) -> dict[str, float]:
-    """Lockstep real-time factor of each graph in GRAPHS and of the engine, one after the other."""
-    from pmlsm_sim.bench.launch import Launcher
-    out = {}
+    """Lockstep real-time factor of each graph in GRAPHS and of the engine, one after the other
+    (None for a graph that did not finish within the launcher's time limit)."""
+    from pmlsm_sim.bench.launch import Launcher, LaunchError
+    out: dict[str, float | None] = {}
     for label, (composed, intra_process) in GRAPHS.items():
         sc = load_scenario(name, {'duration_s': duration_s, 'axes': axes})
         with tempfile.TemporaryDirectory() as tmp:     # the launcher claims a free domain
-            result = Launcher(sc, Path(tmp), 'lockstep', composed, intra_process=intra_process).run()
+            try:
+                result = Launcher(sc, Path(tmp), 'lockstep', composed, intra_process=intra_process).run()
+            except LaunchError as exc:
+                print(f'  ({label}, {len(sc.axis_names)} axes: {exc})',
+                      flush=True)
+                out[label] = None
+                continue
         out[label] = result.metrics['realtime_factor']
     out['engine'] = engine_rtf(name, axes or 3, duration_s)
     return out
@@ -325,8 +332,9 @@ def main(argv: list[str] | None = None) -> int:
         print('  N    one process per node   composed   composed, through DDS   engine')
         for n in args.scale:
             r = ros_rtfs('paper-noload-vgacc', args.duration, n)
-            print(f"  {n:3d}  {r['one process per node']:10.3f}          {r['composed']:8.3f}   "
-                  f"{r['composed, through DDS']:10.3f}            {r['engine']:7.2f}", flush=True)
+            cell = {k: '-' if v is None else f'{v:.3f}' for k, v in r.items()}
+            print(f"  {n:3d}  {cell['one process per node']:>10s}          {cell['composed']:>8s}   "
+                  f"{cell['composed, through DDS']:>10s}            {r['engine']:7.2f}", flush=True)
         return 0
     print('\n## engine real-time factor, paper-noload-vgacc (20 kHz current loop inside)')
     engine_rtf('paper-noload-vgacc', 3, 3.0)       # load every numba kernel (compiled once, cached on disk)
@@ -341,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.ros:
         print(f'\n## lockstep real-time factor of the ROS graph, paper-noload-vgacc, 3 axes, {args.duration:g} s')
         for label, rtf in ros_rtfs('paper-noload-vgacc', args.duration).items():
-            print(f'  {label:22s} {rtf:6.2f} x real time')
+            print(f'  {label:22s} ' + ('did not finish' if rtf is None else f'{rtf:6.2f} x real time'))
     return 0
 
 
