@@ -15,9 +15,10 @@
                                          control-period jitter; with --callbacks the nodes also time
                                          every callback (profile_callbacks) and the table of their
                                          per-call cost follows
-    python tools/benchmark.py --memory [--minutes 10]
+    python tools/benchmark.py --memory [--minutes 10] [--only composed|composed-dds]
                                          resident set size (VmRSS) of every node process shortly
                                          after motion starts and at the end of a long real-time run
+                                         (one process per node, or the composed process)
     --watchdog 200 --coordinator-timeout 100
                                          with --realtime / --memory: the fault suite's relaxed
                                          supervision (the 5-sample watchdog stops a process graph
@@ -254,14 +255,15 @@ class RssSampler:
 
     def __call__(self, launcher) -> None:
         deadline = time.monotonic() + 120 + 2 * self.duration_s
-        log = launcher.out / 'logs' / 'sim.log'
+        logs = [launcher.out / 'logs' / 'sim.log', launcher.out / 'logs' / 'composed.log']
         matched = None
         while time.monotonic() < deadline and matched is None:
-            try:
-                if 'graph matched' in log.read_text(errors='replace'):
-                    matched = time.monotonic()
-            except OSError:
-                pass
+            for log in logs:
+                try:
+                    if 'graph matched' in log.read_text(errors='replace'):
+                        matched = time.monotonic()
+                except OSError:
+                    pass
             time.sleep(0.1)
         if matched is None:
             return
@@ -269,7 +271,7 @@ class RssSampler:
         next_at = matched + self.settle_s
         while time.monotonic() < deadline:
             time.sleep(max(0.0, next_at - time.monotonic()))
-            sim = next((n for n in launcher.nodes if n.name == 'sim'), None)
+            sim = next((n for n in launcher.nodes if n.name in ('sim', 'composed')), None)
             if sim is None or sim.popen.poll() is not None:
                 return
             sample = node_rss(launcher)
@@ -381,10 +383,14 @@ def ros_realtime_main(args) -> int:
     if args.memory:
         duration = args.minutes * 60.0
         sampler = RssSampler(duration)
+        composed = args.only in ('composed', 'composed-dds')
+        graph = {'composed': 'composed (in-process delivery)', 'composed-dds': 'composed through DDS'}.get(
+            args.only, 'one process per node')
         print(f'\n## resident set size (VmRSS) of every node process, real time, {name}, 3 axes, '
-              f'one process per node, {duration:g} s', flush=True)
+              f'{graph}, {duration:g} s', flush=True)
         with run_dir(args, 'memory') as tmp:
-            run = realtime_run(name, duration, False, False, Path(tmp), on_start=sampler, supervision=supervision)
+            run = realtime_run(name, duration, composed, False, Path(tmp), on_start=sampler, supervision=supervision,
+                               intra_process=args.only != 'composed-dds')
         print_memory(sampler)
         r = run['realtime']
         print(f"  (that run: {r.get('ticks')} ticks, deadline miss ratio {100 * r.get('deadline_miss_ratio', 0):.2f} %, "

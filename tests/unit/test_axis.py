@@ -14,6 +14,7 @@
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -303,3 +304,39 @@ def test_axis_controller_feeds_the_observers_load_estimate_forward():
     assert error < 2e-6
     load_off, _ = hold(ObserverConfig(load_feedforward=False))
     assert load_off == pytest.approx(30.0, abs=0.5)           # still estimated, just not used
+
+
+@pytest.mark.parametrize('law', ['smc', 'pid'])
+def test_retune_keeps_the_state_and_refuses_bad_gains(law):
+    """A live change of gains (axis_node's smc.* / pid.* parameters): the same gains again
+    change nothing, bit for bit; new gains act from the next sample without restarting the
+    law; a gain out of range raises naming it and leaves the controller as it was."""
+    base = AxisConfig(controller=law)
+    twin, retuned, fresh = AxisController([base]), AxisController([base]), AxisController([base])
+
+    def step(c, k):
+        return c.update(k * 1e-3, 1e-3, np.array([1e-7 * k]), np.array([2e-5 if k > 5 else 0.0]),
+                        np.zeros(1), np.zeros(1), np.zeros(1)).copy()
+    for k in range(40):
+        for c in (twin, retuned, fresh):
+            step(c, k)
+    retuned.retune([base])
+    assert all(np.array_equal(step(twin, k), step(retuned, k)) for k in range(40, 60))
+    if law == 'smc':
+        stiffer = dataclasses.replace(base, smc=dataclasses.replace(base.smc, natural_frequency_radps=200.0))
+    else:
+        stiffer = dataclasses.replace(base, pid=dataclasses.replace(base.pid, pole_radps=120.0))
+    before = twin.law.parameters.copy()
+    twin.retune([stiffer])
+    assert not np.array_equal(twin.law.parameters, before)
+    assert not np.array_equal(step(twin, 60), step(retuned, 60))       # the new gains act
+    restarted = AxisController([stiffer])
+    assert not np.array_equal(step(restarted, 60), step(twin, 61))     # but the state was kept
+    bad = (dataclasses.replace(base, smc=SmcGains(natural_frequency_radps=0.0)) if law == 'smc'
+           else dataclasses.replace(base, pid=PidGains(pole_radps=0.0)))
+    kept = twin.law.parameters.copy()
+    with pytest.raises(ValueError, match='natural_frequency_radps|pole_radps'):
+        twin.retune([bad])
+    assert np.array_equal(twin.law.parameters, kept)
+    with pytest.raises(AxisConfigError, match='only the smc and pid gains'):
+        twin.retune([dataclasses.replace(stiffer, nominal_mass_kg=9.0)])

@@ -138,6 +138,22 @@ class AxisController:
         self._held = np.zeros(n)          # k_t i_q* of the last command: the thrust held since, N
         self._ff_dt, self._ff_alpha = math.nan, 0.0
 
+    def retune(self, configs: list[AxisConfig]) -> None:
+        """Take the position-law gains (``smc``, ``pid``) of ``configs`` from the next sample
+        on, keeping every state (estimators, integral, supervision). Anything else in
+        ``configs`` must be what the controller was built with. Out-of-range gains raise
+        ValueError naming the field, and nothing changes."""
+        if len(configs) != self.n_axes:
+            raise AxisConfigError(f'configs: {len(configs)} given for {self.n_axes} axes')
+        for old, new in zip(self.configs, configs):
+            if dataclasses.replace(new, smc=old.smc, pid=old.pid) != old:
+                raise AxisConfigError('retune: only the smc and pid gains can change while running')
+        if self._smc:
+            self.law.retune(_stack_gains([c.smc for c in configs], SmcGains))
+        else:
+            self.law.retune(_stack_gains([c.pid for c in configs], PidGains))
+        self.configs = list(configs)
+
     @property
     def faulted(self) -> np.ndarray:
         """Axes whose following-error fault has latched (they are being stopped)."""

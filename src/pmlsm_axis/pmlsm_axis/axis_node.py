@@ -226,17 +226,8 @@ class AxisNode(Node):
                 raise ValueError(f'{name} = {value!r} is outside the allowed range [{low}, {high}]')
         config = dataclasses.replace(self.config, smc=dataclasses.replace(self.config.smc, **smc),
                                      pid=dataclasses.replace(self.config.pid, **pid))
-        new = AxisController([config])
-        old = self.controller
-        new.velocity, new.observer = old.velocity, old.observer   # keep the estimators, integral states and supervision
-        new.monitor, new.limits, new.quick_stop = old.monitor, old.limits, old.quick_stop
-        if type(new.law) is type(old.law):
-            for attr in ('z', 'integral', 'surface'):
-                if hasattr(old.law, attr):
-                    setattr(new.law, attr, getattr(old.law, attr))
-            if hasattr(old.law, '_started'):
-                new.law._started = old.law._started
-        self.config, self.controller = config, new
+        self.controller.retune([config])          # keeps the estimators, integral states and supervision
+        self.config = config
         self.get_logger().info(f'gains changed: {smc or pid}')
 
     # -- input -----------------------------------------------------------------------------

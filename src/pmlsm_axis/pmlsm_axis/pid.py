@@ -37,8 +37,8 @@ class PidController:
         g = gains or PidGains()
         n = int(np.size(nominal_mass_kg))
         self.n_axes = n
-        mass = per_axis('nominal_mass_kg', nominal_mass_kg, n, 1e-3, 1e4)
-        friction = per_axis('nominal_friction_Nspm', nominal_friction_Nspm, n, 0.0, 1e5)
+        self.mass = mass = per_axis('nominal_mass_kg', nominal_mass_kg, n, 1e-3, 1e4)
+        self.friction = friction = per_axis('nominal_friction_Nspm', nominal_friction_Nspm, n, 0.0, 1e5)
         self.force_limit = per_axis('force_limit_N', force_limit_N, n, 1e-3, 1e6)
         w = per_axis('pole_radps', g.pole_radps, n, 0.1, 1e4)
         self.kp = 3.0 * mass * w * w
@@ -51,6 +51,12 @@ class PidController:
         self.integral = np.zeros(n)
         self.saturated = np.zeros(n, dtype=bool)
         self._no_feedforward = np.zeros(1)
+
+    def retune(self, gains: PidGains) -> None:
+        """New poles from the next sample on; the integral state is kept. Out-of-range gains
+        raise ValueError naming the field, and nothing changes."""
+        fresh = PidController(self.mass, self.friction, self.force_limit.copy(), gains)
+        self.parameters[:] = fresh.parameters       # kp, ki, kd, force_limit are rows of it
 
     def reset(self) -> None:
         """Forget the integral state."""

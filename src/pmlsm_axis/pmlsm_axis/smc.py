@@ -92,6 +92,13 @@ class SlidingModeController:
         self.saturated = np.zeros(n, dtype=bool)
         self._started = False
 
+    def retune(self, gains: SmcGains) -> None:
+        """New gains from the next sample on; the nominal model, the integral state and the
+        surface are kept (a live change of gains does not restart the law). Out-of-range
+        gains raise ValueError naming the field, and nothing changes."""
+        fresh = SlidingModeController(self.mass.copy(), self.friction.copy(), self.force_limit.copy(), gains)
+        self.parameters[:] = fresh.parameters       # the named attributes are rows of it
+
     def reset(self) -> None:
         """Forget the integral state; the next update starts on the surface (s = 0)."""
         self.z[:] = 0.0
