@@ -200,6 +200,7 @@ def test_axis_node_parameters_are_validated_and_rejections_change_nothing(tmp_pa
         node = AxisNode('axis2', context=context)
         assert node.get_parameter('nominal_mass_kg').value == pytest.approx(5.2)
         law_before = node.controller.law
+        gains_before = law_before.parameters.copy()
         results = node.set_parameters([Parameter('smc.damping', value=50.0)])       # range [0.1, 10]
         assert not results[0].successful
         results += node.set_parameters([Parameter('nominal_mass_kg', value=9.0)])    # read-only
@@ -207,13 +208,13 @@ def test_axis_node_parameters_are_validated_and_rejections_change_nothing(tmp_pa
         results += node.set_parameters([Parameter('smc.natural_frequency_radps', value=float('nan'))])
         assert not results[2].successful
         print('rejection reasons:', [r.reason for r in results])
-        assert node.controller.law is law_before
+        assert node.controller.law is law_before and np.array_equal(law_before.parameters, gains_before)
         assert node.get_parameter('smc.damping').value == 1.0
         assert node.get_parameter('nominal_mass_kg').value == pytest.approx(5.2)
         ok = node.set_parameters([Parameter('smc.natural_frequency_radps', value=90.0)])
         assert ok[0].successful
-        assert node.controller.law is not law_before
-        assert node.controller.law.omega[0] == 90.0
+        assert node.controller.law is law_before            # retuned in place: its integral state is kept
+        assert node.controller.law.omega[0] == 90.0 and not np.array_equal(law_before.parameters, gains_before)
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
