@@ -52,7 +52,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from pmlsm_coordinator.reference import REFERENCE_KINDS, make_reference
+from pmlsm_coordinator.reference_params import declare_reference
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.runtime import (WallHorizon, config_from_parameters, declare, declare_config, run_nodes,
@@ -114,17 +114,7 @@ class AxisNode(Node):
             self, 'coordinator_timeout_s', defaults.coordinator_timeout_s,
             'lockstep: longest wall time to wait for the setpoint of a sample = coordinator lost, s',
             read_only=True, low=0.01, high=3600.0)
-        kind = declare(self, 'reference.kind', 'square', f'own copy of the reference (used uncoupled): one of '
-                       f'{", ".join(REFERENCE_KINDS)}', read_only=True)
-        ref_values = {
-            'amplitude_m': declare(self, 'reference.amplitude_m', 0.03, 'amplitude, m', read_only=True,
-                                   low=-10.0, high=10.0),
-            'frequency_hz': declare(self, 'reference.frequency_hz', 0.2, 'square-wave frequency, Hz', read_only=True,
-                                    low=1e-3, high=100.0),
-            'move_time_s': declare(self, 'reference.move_time_s', 0.2, 'p2p move time, s', read_only=True,
-                                   low=1e-3, high=1e3),
-            'time_s': declare(self, 'reference.time_s', 0.0, 'step time, s', read_only=True, low=0.0, high=1e6)}
-        self.own_reference = make_reference(kind, ref_values)
+        self.own_reference = declare_reference(self, 'own copy of the reference (used uncoupled): ')
         base = AxisConfig()
         values = declare_config(self, '', base, {
             'controller': 'position law: smc or pid',

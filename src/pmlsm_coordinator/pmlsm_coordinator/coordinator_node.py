@@ -57,7 +57,7 @@ from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, Coordinat
 from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, CouplingPid, EstimateBounds, coordinated_reference
 from .fuzzy import FuzzyScheduleConfig
 from .profile import SyncConfig
-from .reference import REFERENCE_KINDS, make_reference
+from .reference_params import declare_reference
 
 FUTURE_SAMPLES = 1000      # states or estimates further ahead than this (the history depth) are refused
 
@@ -93,16 +93,7 @@ class CoordinatorNode(Node):
             self, 'estimates_timeout_s', defaults.estimates_timeout_s,
             'lockstep: longest wall time to wait for the estimates of a sample = identifier lost, s',
             read_only=True, low=0.01, high=3600.0)
-        kind = declare(self, 'reference.kind', 'square', f'one of {", ".join(REFERENCE_KINDS)}', read_only=True)
-        ref_values = {
-            'amplitude_m': declare(self, 'reference.amplitude_m', 0.03, 'amplitude, m', read_only=True,
-                                   low=-10.0, high=10.0),
-            'frequency_hz': declare(self, 'reference.frequency_hz', 0.2, 'square-wave frequency, Hz', read_only=True,
-                                    low=1e-3, high=100.0),
-            'move_time_s': declare(self, 'reference.move_time_s', 0.2, 'p2p move time, s', read_only=True,
-                                   low=1e-3, high=1e3),
-            'time_s': declare(self, 'reference.time_s', 0.0, 'step time, s', read_only=True, low=0.0, high=1e6)}
-        self.reference = make_reference(kind, ref_values)
+        self.reference = declare_reference(self)
         declare_config(self, 'coupling', CouplingPid(), ranges={
             'kp': (0.0, 1e6), 'ki': (0.0, 1e6), 'kd': (0.0, 1e6), 'derivative_cutoff_hz': (0.1, 1e5),
             'max_compensation_m': (1e-9, 1.0)})
