@@ -30,6 +30,7 @@ from pmlsm_msgs_py.views import ERROR, AxisFault, CurrentCommand, DriveState, Es
 from pmlsm_sim.bench import faults
 from pmlsm_sim.bench.engine import axis_configs, coordinator_config
 from pmlsm_sim.bench.scenario import load_scenario
+from pmlsm_sim.bench.procs import leftovers, reap
 
 AXES = ['axis1', 'axis2', 'axis3']
 PERIOD = 1_000_000
@@ -318,7 +319,7 @@ def _state_all(k: int, y: np.ndarray) -> object:
 @pytest.fixture
 def reap_case(tmp_path):
     yield
-    faults.reap(tmp_path)
+    reap(tmp_path)
 
 
 @pytest.mark.timeout(150)
@@ -328,4 +329,4 @@ def test_fault_case_through_the_graph(case, tmp_path, ros_domain, ros_domain_fac
     print(f"{case}: {row['summary']}\n  figures: {row['figures']}")
     failed = [name for name, ok in row['checks'].items() if not ok]
     assert row['passed'], f'{case}: failed checks {failed}; figures {row["figures"]}'
-    assert not faults.leftovers(tmp_path)
+    assert not leftovers(tmp_path)

@@ -28,6 +28,8 @@ from pmlsm_identification.identifier_node import IdentifierNode
 from pmlsm_msgs_py import intra, topics
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.launch import _dump, node_parameters
+from pmlsm_sim.bench.procs import leftovers, node_pid, wait_for_motion
+from pmlsm_sim.bench.procs import reap as reap_run
 from pmlsm_sim.bench.scenario import load_scenario
 from pmlsm_sim.sim_node import SimNode
 
@@ -230,11 +232,7 @@ def launch(args: list[str], out: Path, domain: int, timeout: float = 150.0) -> s
 def reap(tmp_path):
     """After the test, kill any process still running from its run directory."""
     yield
-    for pid in _leftovers(tmp_path):
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+    reap_run(tmp_path)
 
 
 def comparable(metrics: dict) -> list[dict]:
@@ -257,45 +255,7 @@ def test_launcher_runs_the_graph_and_matches_the_engine(tmp_path, ros_domain, re
     print('launcher', 'composed' if composed else 'processes', 'real-time factor', metrics['realtime_factor'],
           'logs', logs)
     assert (tmp_path / 'tracking.png').stat().st_size > 10_000
-    assert not _leftovers(tmp_path)
-
-
-def _leftovers(out: Path) -> list[int]:
-    """PIDs of processes whose command line mentions the run directory."""
-    pids = []
-    for entry in Path('/proc').iterdir():
-        if entry.name.isdigit() and int(entry.name) != os.getpid():
-            try:
-                cmd = (entry / 'cmdline').read_bytes().decode(errors='replace')
-            except OSError:
-                continue
-            if str(out) in cmd:
-                pids.append(int(entry.name))
-    return pids
-
-
-def _node_pid(out: Path, node: str, timeout: float) -> int:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        for pid in _leftovers(out):
-            try:
-                cmd = Path(f'/proc/{pid}/cmdline').read_bytes().decode(errors='replace')
-            except OSError:
-                continue
-            if f'__node:={node}' in cmd:
-                return pid
-        time.sleep(0.1)
-    raise AssertionError(f'no process for node {node}')
-
-
-def _wait_for_motion(out: Path, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    log = out / 'logs' / 'sim.log'
-    while time.monotonic() < deadline:
-        if log.exists() and 'starting motion' in log.read_text(errors='replace'):
-            return
-        time.sleep(0.1)
-    raise AssertionError('the graph never started moving')
+    assert not leftovers(tmp_path)
 
 
 def _start_long_launch(out: Path, domain: int) -> subprocess.Popen:
@@ -310,13 +270,13 @@ def _start_long_launch(out: Path, domain: int) -> subprocess.Popen:
 def test_launcher_names_a_node_that_dies_and_stops_the_graph(tmp_path, ros_domain, reap):
     proc = _start_long_launch(tmp_path, ros_domain)
     try:
-        _wait_for_motion(tmp_path, 60)
-        os.kill(_node_pid(tmp_path, 'axis2', 10), signal.SIGKILL)
+        wait_for_motion(tmp_path, 60)
+        os.kill(node_pid(tmp_path, 'axis2', 10), signal.SIGKILL)
         _, err = proc.communicate(timeout=30)
         print('launcher said:', err.strip().splitlines()[-1])
         assert proc.returncode == 1
         assert "'axis2'" in err
-        assert not _leftovers(tmp_path)
+        assert not leftovers(tmp_path)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -326,7 +286,7 @@ def test_launcher_names_a_node_that_dies_and_stops_the_graph(tmp_path, ros_domai
 def test_ctrl_c_stops_every_node_and_exits_zero(tmp_path, ros_domain, reap):
     proc = _start_long_launch(tmp_path, ros_domain)
     try:
-        _wait_for_motion(tmp_path, 60)
+        wait_for_motion(tmp_path, 60)
         start = time.monotonic()
         os.killpg(proc.pid, signal.SIGINT)
         proc.communicate(timeout=30)
@@ -334,7 +294,7 @@ def test_ctrl_c_stops_every_node_and_exits_zero(tmp_path, ros_domain, reap):
         print(f'stopped in {elapsed:.2f} s')
         assert proc.returncode == 0
         assert elapsed < 10.0
-        assert not _leftovers(tmp_path)
+        assert not leftovers(tmp_path)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)

@@ -140,18 +140,6 @@ def test_a_message_is_reusable_only_without_local_subscribers():
     assert reusable(FakeRclpyPublisher('/plain', matched=3), msg) is msg   # plain rclpy copies
 
 
-def test_a_publish_completes_the_wake_future_once():
-    bus = IntraProcessBus()
-    bus.add_subscription('/w', lambda m: None, KEEP_10)
-    pub = IntraProcessPublisher(bus, FakeRclpyPublisher('/w', matched=1))
-    wake = bus.wake_future()
-    assert not wake.done()
-    pub.publish(1)
-    assert wake.done()
-    pub.publish(2)                         # nobody waits any more: nothing to complete
-    assert bus.drain(1.0) == 2
-
-
 def test_a_callback_that_raises_leaves_the_rest_queued():
     bus = IntraProcessBus()
     got = []

@@ -40,7 +40,6 @@ from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile
-from rclpy.task import Future
 
 __all__ = ['IntraProcessBus', 'IntraProcessPublisher', 'LocalSubscription', 'bus_for', 'create_publisher',
            'create_subscription', 'disable', 'enable', 'reusable']
@@ -81,7 +80,6 @@ class IntraProcessBus:
     def __init__(self) -> None:
         self._subscriptions: dict[str, list[LocalSubscription]] = {}
         self._ready: deque[LocalSubscription] = deque()   # one entry per queued message, in order
-        self._wake: Future | None = None
         self.local_messages = 0     # messages handed over in-process
         self.dds_messages = 0       # messages of bus topics that went through DDS (an outside reader)
 
@@ -111,10 +109,6 @@ class IntraProcessBus:
             sub.queue.append(msg)
             ready.append(sub)
         self.local_messages += 1
-        wake = self._wake
-        if wake is not None:
-            self._wake = None
-            wake.set_result(True)         # the spin loop is waiting in the executor: return to drain
 
     @property
     def pending(self) -> bool:
@@ -137,12 +131,6 @@ class IntraProcessBus:
             if not ran & 15 and time.perf_counter() > deadline:
                 break
         return ran
-
-    def wake_future(self) -> Future:
-        """A future that completes when the next message is queued (the spin loop waits on it
-        in the executor, so a timer or DDS callback that publishes returns it to drain())."""
-        self._wake = Future()
-        return self._wake
 
     def counts(self) -> dict[str, object]:
         return {'local_messages': self.local_messages, 'dds_messages': self.dds_messages,

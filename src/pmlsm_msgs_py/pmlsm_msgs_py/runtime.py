@@ -170,7 +170,14 @@ def spin_until(executor, done: Callable[[], bool], timeout_sec: float = 0.05, bu
     With an intra-process ``bus`` the loop also runs its queued deliveries: while messages
     are queued it drains them (at most INTRA_SLICE_S at a time, then the executor dispatches
     what is ready: timers, services, messages from other processes); when the queue is empty
-    it waits in the executor until a callback queues a message (the bus completes the wait).
+    it waits in the executor for the next event (a timer, a message from DDS), runs it and
+    drains what it queued. That wait is ``spin_once``, not ``spin_until_future_complete``:
+    rclpy 7.1's EventsExecutor keeps about 32 bytes for good on every call of the latter
+    (measured: the same with a fresh, a done or a never-completed future; none with
+    spin_once), which the real-time graph would otherwise pay once per 1 ms sample. Where it
+    is still called, its slices cost that 20 times a second without a bus (about 2.3 MB an
+    hour per process) and 50 times a second in a composed lockstep run, whose queue never
+    empties (about 6 MB an hour).
     """
     never = Future()
     while rclpy.ok() and not done():
@@ -181,7 +188,7 @@ def spin_until(executor, done: Callable[[], bool], timeout_sec: float = 0.05, bu
             if bus.pending:
                 executor.spin_until_future_complete(never, timeout_sec=0.0)
         else:
-            executor.spin_until_future_complete(bus.wake_future(), timeout_sec=timeout_sec)
+            executor.spin_once(timeout_sec=timeout_sec)
 
 
 ACK_TIMEOUT_S = 5.0   # longest wait at exit for subscribers (a recorder) to acknowledge, s

@@ -34,6 +34,7 @@ import yaml
 from pmlsm_msgs_py.domains import claim_domain
 
 from .engine import Engine
+from .procs import node_pid, reap, wait_for_motion
 from .scenario import load_scenario, scenario_from_dict
 
 PMLSM = str(Path(sys.executable).with_name('pmlsm'))
@@ -64,29 +65,6 @@ def write_scenario(out: Path, data: dict) -> Path:
     return path
 
 
-def leftovers(out: Path) -> list[int]:
-    """PIDs of processes whose command line mentions the run directory."""
-    pids = []
-    for entry in Path('/proc').iterdir():
-        if entry.name.isdigit() and int(entry.name) != os.getpid():
-            try:
-                cmd = (entry / 'cmdline').read_bytes().decode(errors='replace')
-            except OSError:
-                continue
-            if str(out) in cmd:
-                pids.append(int(entry.name))
-    return pids
-
-
-def reap(out: Path) -> None:
-    for pid in leftovers(out):
-        for sig in (signal.SIGCONT, signal.SIGKILL):
-            try:
-                os.kill(pid, sig)
-            except ProcessLookupError:
-                pass
-
-
 class Graph:
     """``pmlsm launch`` as a subprocess in its own session, with bounded waits."""
 
@@ -111,29 +89,15 @@ class Graph:
         self.started = time.monotonic()
 
     def wait_for_motion(self, timeout: float = 60.0) -> None:
-        deadline = time.monotonic() + timeout
-        logs = [self.out / 'logs' / 'sim.log', self.out / 'logs' / 'composed.log']
-        while time.monotonic() < deadline:
-            for log in logs:
-                if log.exists() and 'starting motion' in log.read_text(errors='replace'):
-                    return
+        try:
+            wait_for_motion(self.out, timeout, alive=lambda: self.popen.poll() is None)
+        except RuntimeError as exc:
             if self.popen.poll() is not None:
-                raise RuntimeError(f'the launcher exited with {self.popen.returncode}: {self.stderr()}')
-            time.sleep(0.05)
-        raise RuntimeError('the graph never started moving')
+                raise RuntimeError(f'the launcher exited with {self.popen.returncode}: {self.stderr()}') from None
+            raise exc
 
     def pid(self, node: str, timeout: float = 10.0) -> int:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            for pid in leftovers(self.out):
-                try:
-                    cmd = Path(f'/proc/{pid}/cmdline').read_bytes().decode(errors='replace')
-                except OSError:
-                    continue
-                if f'__node:={node}' in cmd.split('\0'):
-                    return pid
-            time.sleep(0.05)
-        raise RuntimeError(f'no process for node {node}')
+        return node_pid(self.out, node, timeout)
 
     def kill(self, node: str, sig: int) -> None:
         os.kill(self.pid(node), sig)
