@@ -160,12 +160,20 @@ def make_executor(kind: str = 'events'):
 INTRA_SLICE_S = 0.02   # longest run of in-process deliveries before the executor gets a turn, s
 
 
-def spin_until(executor, done: Callable[[], bool], timeout_sec: float = 0.05, bus: IntraProcessBus | None = None) -> None:
+DONE_CHECK_S = 0.05     # how often the loop asks done() while the executor runs a slice, s
+SLICE_S = 0.5           # longest slice of the executor without an intra-process bus, s
+
+
+def spin_until(executor, done: Callable[[], bool], timeout_sec: float = 0.05, bus: IntraProcessBus | None = None,
+               watch: Node | None = None) -> None:
     """Spin until ``done()`` is true or rclpy shuts down.
 
     The executor runs in slices of ``timeout_sec`` (a finite timeout: EventsExecutor ignores
     signals and other processes without one); within a slice it dispatches events without
-    returning to Python, which is much cheaper than one spin_once() per event.
+    returning to Python, which is much cheaper than one spin_once() per event. With a
+    ``watch`` node (and no bus) the slices are SLICE_S long instead, and a wall timer on that
+    node asks ``done()`` every DONE_CHECK_S and ends the slice at once when it is true: the
+    same reaction for a tenth of the calls (see below for why calls count).
 
     With an intra-process ``bus`` the loop also runs its queued deliveries: while messages
     are queued it drains them (at most INTRA_SLICE_S at a time, then the executor dispatches
@@ -175,11 +183,25 @@ def spin_until(executor, done: Callable[[], bool], timeout_sec: float = 0.05, bu
     rclpy 7.1's EventsExecutor keeps about 32 bytes for good on every call of the latter
     (measured: the same with a fresh, a done or a never-completed future; none with
     spin_once), which the real-time graph would otherwise pay once per 1 ms sample. Where it
-    is still called, its slices cost that 20 times a second without a bus (about 2.3 MB an
-    hour per process) and 50 times a second in a composed lockstep run, whose queue never
-    empties (about 6 MB an hour).
+    is still called it costs that twice a second with a ``watch`` node (about 5.5 MB a
+    day), 20 times a second without one (2.3 MB an hour), and 50 times a second in a
+    composed lockstep run, whose queue never empties (about 6 MB an hour).
     """
     never = Future()
+    if bus is None and watch is not None:
+        finished = Future()
+
+        def check() -> None:
+            if done() and not finished.done():
+                finished.set_result(True)
+        timer = wall_timer(watch, DONE_CHECK_S, check)
+        try:
+            while rclpy.ok() and not done():
+                executor.spin_until_future_complete(finished, timeout_sec=SLICE_S)
+        finally:
+            timer.cancel()
+            watch.destroy_timer(timer)
+        return
     while rclpy.ok() and not done():
         if bus is None:
             executor.spin_until_future_complete(never, timeout_sec=timeout_sec)
@@ -242,7 +264,8 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         executor = make_executor(executor_kind)
         for node in nodes:
             executor.add_node(node)
-        spin_until(executor, (lambda: done(nodes)) if done else (lambda: False), bus=bus)
+        spin_until(executor, (lambda: done(nodes)) if done else (lambda: False), bus=bus,
+                   watch=nodes[0] if nodes else None)
         status = max((getattr(n, 'exit_status', 0) for n in nodes), default=0)
         finished = True
     except (KeyboardInterrupt, ExternalShutdownException):
