@@ -12,6 +12,10 @@ last 1000), executor (EventsExecutor) and discovery (localhost, a domain of its 
 graph. It prints the ticks per second of that pattern, and of the same without the
 identifier's per-tick estimates, so the graph's own lockstep real-time factor
 (``tools/benchmark.py --ros``) can be read against what the middleware alone allows.
+
+It is an optimistic ceiling: its axes answer a state without waiting for the setpoint and
+its coordinator does not wait for the estimates (the graph's lockstep does both), so only
+the sim -> axes -> sim chain sets the pace; the other messages only load the machine.
 """
 from __future__ import annotations
 
@@ -110,9 +114,12 @@ def run_role(role: str, seconds: float, estimates: bool) -> None:
                 publish_state()
         for i in range(AXES):
             node.create_subscription(Vector3Stamped, f'/ceiling/cmd{i}', on_command, qos)
-        spin(lambda: time.monotonic() > deadline or (
-            pub.get_subscription_count() >= AXES + 2 and all(node.count_publishers(f'/ceiling/cmd{i}') >= 1
-                                                             for i in range(AXES))))
+        def matched() -> bool:
+            return pub.get_subscription_count() >= AXES + 2 and all(
+                node.count_publishers(f'/ceiling/cmd{i}') >= 1 for i in range(AXES))
+        spin(lambda: time.monotonic() > deadline or matched())
+        if not matched():
+            raise SystemExit('the six processes did not discover each other within 30 s')
         time.sleep(1.5)          # let the other processes' subscriptions settle
         start = time.perf_counter()
         publish_state()

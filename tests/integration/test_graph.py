@@ -147,8 +147,16 @@ def test_in_process_delivery_is_bit_identical_and_yields_to_an_outside_reader(tm
         graph.spin_until_finished(100)
         counts = graph.bus.counts()
         assert all(a.answered == n for a in graph.axes)
+        fault_subs = graph.bus.subscriptions(topics.FAULTS)
     finally:
         graph.close()
+    # The fault reports (durable: both paths): every node's subscription had each one
+    # in-process and dropped its DDS echo; none reached a callback twice.
+    assert len(fault_subs) == 4 and all(s.delivered >= 1 for s in fault_subs)     # 3 axes, coordinator
+    assert len({s.delivered for s in fault_subs}) == 1, [s.delivered for s in fault_subs]
+    assert all(s.from_dds_taken == 0 and s.echoes_dropped + len(s.echoes) == s.delivered for s in fault_subs), \
+        [(s.delivered, s.echoes_dropped, len(s.echoes), s.from_dds_taken) for s in fault_subs]
+    assert all(s.echoes_dropped >= 1 for s in fault_subs)      # the DDS copies did arrive, and were dropped
     assert_same_as_engine(tmp_path, SCENARIO, duration)
     # per sample: the state, 3 commands, the setpoint, the estimates (status: nobody listens)
     assert counts['local_messages'] >= 6 * n - 10 and counts['dds_messages'] == 0, counts

@@ -312,13 +312,13 @@ def test_retune_keeps_the_state_and_refuses_bad_gains(law):
     change nothing, bit for bit; new gains act from the next sample without restarting the
     law; a gain out of range raises naming it and leaves the controller as it was."""
     base = AxisConfig(controller=law)
-    twin, retuned, fresh = AxisController([base]), AxisController([base]), AxisController([base])
+    twin, retuned = AxisController([base]), AxisController([base])
 
     def step(c, k):
         return c.update(k * 1e-3, 1e-3, np.array([1e-7 * k]), np.array([2e-5 if k > 5 else 0.0]),
                         np.zeros(1), np.zeros(1), np.zeros(1)).copy()
     for k in range(40):
-        for c in (twin, retuned, fresh):
+        for c in (twin, retuned):
             step(c, k)
     retuned.retune([base])
     assert all(np.array_equal(step(twin, k), step(retuned, k)) for k in range(40, 60))
@@ -327,11 +327,16 @@ def test_retune_keeps_the_state_and_refuses_bad_gains(law):
     else:
         stiffer = dataclasses.replace(base, pid=dataclasses.replace(base.pid, pole_radps=120.0))
     before = twin.law.parameters.copy()
+    law_state = [getattr(twin.law, a).copy() for a in ('z', 'surface', 'integral') if hasattr(twin.law, a)]
+    estimators = (twin.observer.state.copy(), twin.load_feedforward_N.copy(), twin.force_N.copy())
     twin.retune([stiffer])
     assert not np.array_equal(twin.law.parameters, before)
+    kept = [getattr(twin.law, a) for a in ('z', 'surface', 'integral') if hasattr(twin.law, a)]
+    assert law_state and all(np.array_equal(a, b) for a, b in zip(law_state, kept))     # the state was kept
+    assert all(np.array_equal(a, b) for a, b in zip(estimators, (twin.observer.state, twin.load_feedforward_N,
+                                                                  twin.force_N)))
+    assert np.any(law_state[0] != 0.0)                # (a state worth keeping: 40 samples of history)
     assert not np.array_equal(step(twin, 60), step(retuned, 60))       # the new gains act
-    restarted = AxisController([stiffer])
-    assert not np.array_equal(step(restarted, 60), step(twin, 61))     # but the state was kept
     bad = (dataclasses.replace(base, smc=SmcGains(natural_frequency_radps=0.0)) if law == 'smc'
            else dataclasses.replace(base, pid=PidGains(pole_radps=0.0)))
     kept = twin.law.parameters.copy()

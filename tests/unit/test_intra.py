@@ -205,3 +205,15 @@ def test_last_decoded_checks_each_message_object_once():
         with pytest.raises(ContractError, match='position: non-finite'):
             decode(bad)
     assert len(calls) == 4                 # checked each time, never kept
+
+
+def test_a_volatile_local_reader_of_a_durable_publisher_drops_the_echo_too():
+    """Echoes are kept for every local subscription of a durable publisher, whatever the
+    subscription's own durability (DDS matches a volatile reader to a durable writer)."""
+    bus = IntraProcessBus()
+    got = []
+    sub = bus.add_subscription('/faults', got.append, KEEP_10)          # volatile
+    IntraProcessPublisher(bus, FakeDurablePublisher('/faults', matched=1)).publish('report')
+    bus.drain(1.0)
+    sub.from_dds('report')
+    assert got == ['report'] and sub.echoes_dropped == 1

@@ -18,11 +18,14 @@ for rclpy what rclcpp does, for the topics the nodes choose (the 1 kHz control t
   (the axis answering a state, the sim stepping on the last command) does not recurse.
 * Each subscription keeps its QoS history depth: a keep-last-1 reader (the axes' real-time
   readers) that has not run yet sees only the newest message, like its DDS reader would.
-* Topics whose history must outlive the message (``TRANSIENT_LOCAL`` durability: the fault
-  reports, which a node starting late must still get) take both paths: in-process at once,
-  and through DDS, which keeps the history for late joiners in other processes. A local
-  subscription then drops the DDS echo of a message it already had in-process (the equal
-  message it is waiting for), so it still sees each report once.
+* A durable publisher (``TRANSIENT_LOCAL``: the fault reports, which a node starting late
+  must still get) sends both ways: in-process at once, and through DDS, which keeps the
+  history for late joiners in other processes. Every local subscription drops the DDS echo
+  of a message it already had in-process (the equal message it is waiting for), so it still
+  sees each report once.
+* When a topic switches back from DDS to in-process (its last outside reader left), a DDS
+  message not yet taken can arrive after a newer in-process one; the real-time nodes refuse
+  it as stale (lockstep has one message per topic in flight, so it cannot happen there).
 * A message handed to :meth:`IntraProcessPublisher.publish` on the local path is shared by
   every local subscriber and must not be changed afterwards; publishers that reuse a
   pre-allocated message ask :func:`reusable` whether they may.
@@ -34,6 +37,7 @@ the node's context (one process per node).
 from __future__ import annotations
 
 import time
+import weakref
 from collections import deque
 from collections.abc import Callable
 from typing import Any
@@ -44,13 +48,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile
 __all__ = ['IntraProcessBus', 'IntraProcessPublisher', 'LocalSubscription', 'bus_for', 'create_publisher',
            'create_subscription', 'disable', 'enable', 'reusable']
 
-_BUSES: dict[int, 'IntraProcessBus'] = {}
+_BUSES: 'weakref.WeakKeyDictionary[object, IntraProcessBus]' = weakref.WeakKeyDictionary()   # context -> bus
 
 
 class LocalSubscription:
     """One subscription's in-process queue (its QoS history depth; None: keep all)."""
 
-    __slots__ = ('topic', 'callback', 'queue', 'delivered', 'dropped', 'echoes', 'echoes_dropped')
+    __slots__ = ('topic', 'callback', 'queue', 'delivered', 'dropped', 'echoes', 'echoes_dropped', 'from_dds_taken')
 
     ECHOES_KEPT = 100             # DDS echoes a durable topic's subscription waits for, at most
 
@@ -62,15 +66,23 @@ class LocalSubscription:
         self.dropped = 0          # overwritten before the callback ran (keep-last history full)
         self.echoes: deque = deque(maxlen=self.ECHOES_KEPT)   # durable topics: had in-process, due from DDS
         self.echoes_dropped = 0
+        self.from_dds_taken = 0   # messages from DDS passed to the callback (other processes' publishers)
+
+    @classmethod
+    def for_qos(cls, topic: str, callback: Callable[[Any], None], qos: QoSProfile) -> 'LocalSubscription':
+        return cls(topic, callback, None if qos.history == HistoryPolicy.KEEP_ALL else max(int(qos.depth), 1))
 
     def from_dds(self, msg: Any) -> None:
-        """The DDS reader's callback on a durable topic: run the callback unless ``msg`` is
-        the echo of a message this subscription already had in-process."""
-        for i, echo in enumerate(self.echoes):
-            if echo == msg:
-                del self.echoes[i]
-                self.echoes_dropped += 1
-                return
+        """The DDS reader's callback: run the callback unless ``msg`` is the echo of a
+        message this subscription already had in-process (only durable publishers send
+        both ways; otherwise ``echoes`` stays empty and this is a plain call)."""
+        if self.echoes:
+            for i, echo in enumerate(self.echoes):
+                if echo == msg:
+                    del self.echoes[i]
+                    self.echoes_dropped += 1
+                    return
+        self.from_dds_taken += 1
         self.callback(msg)
 
 
@@ -86,9 +98,11 @@ class IntraProcessBus:
     # -- wiring ----------------------------------------------------------------------------
 
     def add_subscription(self, topic: str, callback: Callable[[Any], None], qos: QoSProfile) -> LocalSubscription:
-        depth = None if qos.history == HistoryPolicy.KEEP_ALL else max(int(qos.depth), 1)
-        sub = LocalSubscription(topic, callback, depth)
-        self._subscriptions.setdefault(topic, []).append(sub)
+        """A local subscription of ``topic`` (resolved name) with ``qos``'s history depth."""
+        return self.register(LocalSubscription.for_qos(topic, callback, qos))
+
+    def register(self, sub: LocalSubscription) -> LocalSubscription:
+        self._subscriptions.setdefault(sub.topic, []).append(sub)
         return sub
 
     def subscriptions(self, topic: str) -> list[LocalSubscription]:
@@ -181,18 +195,18 @@ def reusable(publisher, msg: Any) -> Any | None:
 
 def enable(context) -> IntraProcessBus:
     """Turn on intra-process delivery for the nodes of ``context`` created after this call."""
-    bus = _BUSES.get(id(context))
+    bus = _BUSES.get(context)
     if bus is None:
-        bus = _BUSES[id(context)] = IntraProcessBus()
+        bus = _BUSES[context] = IntraProcessBus()
     return bus
 
 
 def disable(context) -> None:
-    _BUSES.pop(id(context), None)
+    _BUSES.pop(context, None)
 
 
 def bus_for(context) -> IntraProcessBus | None:
-    return _BUSES.get(id(context))
+    return _BUSES.get(context)
 
 
 def create_publisher(node: Node, msg_type: type, topic: str, qos: QoSProfile):
@@ -209,6 +223,7 @@ def create_subscription(node: Node, msg_type: type, topic: str, callback: Callab
     bus = bus_for(node.context)
     if bus is None:
         return node.create_subscription(msg_type, topic, callback, qos)
-    local = bus.add_subscription(node.resolve_topic_name(topic), callback, qos)
-    durable = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
-    return node.create_subscription(msg_type, topic, local.from_dds if durable else callback, qos)
+    local = LocalSubscription.for_qos(node.resolve_topic_name(topic), callback, qos)
+    subscription = node.create_subscription(msg_type, topic, local.from_dds, qos)
+    bus.register(local)              # only once its DDS reader exists (the outside-reader count relies on it)
+    return subscription

@@ -141,14 +141,15 @@ class LastDecoded:
 
     def __init__(self, decode: Callable[[object], object]) -> None:
         self.decode = decode
-        self.msg: object | None = None
-        self.view: object | None = None
+        self._last: tuple[object, object] | None = None     # (message, view)
 
     def __call__(self, msg):
-        if msg is not self.msg:
-            self.view = self.decode(msg)      # raises ContractError before anything is kept
-            self.msg = msg
-        return self.view
+        last = self._last
+        if last is not None and last[0] is msg:
+            return last[1]
+        view = self.decode(msg)               # raises ContractError before anything is kept
+        self._last = (msg, view)
+        return view
 
 
 _decode_drive_state = LastDecoded(DriveState.from_msg)
