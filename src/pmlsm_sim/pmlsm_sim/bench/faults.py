@@ -132,11 +132,13 @@ class Probe:
     newest drive state, every fault report, one-shot triggers on the drive state, message
     injection and Trigger service calls."""
 
-    def __init__(self, domain_id: int, name: str = 'fault_probe', watch: bool = True) -> None:
+    def __init__(self, domain_id: int, name: str = 'fault_probe', watch: bool = True,
+                 commands_of: tuple[str, ...] = ()) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import Vector3Stamped
         from sensor_msgs.msg import JointState
 
         from pmlsm_msgs_py import topics
@@ -152,6 +154,10 @@ class Probe:
         if watch:     # every state (reliable): a trigger must not miss the 40 ms of a move
             self.node.create_subscription(JointState, topics.DRIVE_STATE, self._on_state, topics.CONTROL_QOS)
             self.node.create_subscription(DiagnosticArray, topics.FAULTS, self._on_faults, topics.FAULTS_QOS)
+        self.commands = {axis: 0 for axis in commands_of}      # current commands seen per axis
+        for axis in commands_of:     # to see an axis process alive (it answers even while its drive is faulted)
+            self.node.create_subscription(Vector3Stamped, topics.current_command_topic(axis),
+                                          lambda msg, axis=axis: self._on_command(axis), topics.REALTIME_QOS)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._running = True
@@ -185,6 +191,10 @@ class Probe:
         for predicate, action, _, box in fire:
             box.append((time.monotonic(), self.sample, self.velocity.copy()))
             action()
+
+    def _on_command(self, axis: str) -> None:
+        with self._lock:
+            self.commands[axis] += 1
 
     def _on_faults(self, msg) -> None:
         from pmlsm_msgs_py.views import ContractError, FaultReport
@@ -313,7 +323,7 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
     # of the separate axis process must not uncouple it before the case begins.
     sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=1.8, reference=FAST_SQUARE, metrics=SHORT_SS,
                                     supervision={'watchdog_samples': watchdog, 'coordinator_timeout_samples': 100}))
-    probe = Probe(domain)
+    probe = Probe(domain, commands_of=('axis2',))
     graph = Graph(out, domain, sc, mode='realtime', separate=('axis2',), monitors=1)
     try:
         fired = probe.when(lambda p: p.sample > 650 and abs(p.velocity[1]) < 0.01,
@@ -323,6 +333,11 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
         probe.wait_until(lambda: probe.fault('sim', 'axis2', ERROR, 'watchdog'), 10, 'the watchdog fault')
         time.sleep(0.2)
         graph.kill('axis2', signal.SIGCONT)
+        # Reset only once the axis process answers again, as an operator would: a process
+        # resumed from SIGSTOP on a loaded 2-core machine can take longer than the 200-sample
+        # watchdog to catch up, and a reset before that only latches the watchdog again.
+        stopped_at = probe.commands['axis2']
+        probe.wait_until(lambda: probe.commands['axis2'] > stopped_at + 10, 10, 'axis2 answering after SIGCONT')
         reset = probe.call(topics.SIM_RESET_FAULTS)
         probe.wait_until(lambda: probe.fault('sim', 'axis2', 0), 5, 'the drive fault cleared')
         time.sleep(0.2)
