@@ -470,8 +470,13 @@ def case_coordinator_stalled(out: Path, domain: int, other: int) -> dict:
     timeout = 100
     # 5 s: after SIGCONT the probe re-arms the axes while they still run, even when the probe,
     # on a loaded machine, sees the graph's samples a second late (2 s was too short for that).
+    # The following-error window is off here (it has its own case): the first 60 mm move
+    # starts with the run, and a start-up stutter of the separate coordinator process on a
+    # loaded machine left the axes holding old setpoints for tens of ms (|e| 19 mm, latched
+    # at sample 72 once in a fresh-clone run), which spoils the case before the stall.
     sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=5.0, reference=FAST_SQUARE, metrics=SHORT_SS,
-                                    supervision={'coordinator_timeout_samples': timeout}))
+                                    supervision={'coordinator_timeout_samples': timeout},
+                                    following_error={'enabled': False}))
     probe = Probe(domain)
     graph = Graph(out, domain, sc, mode='realtime', separate=('coordinator',), monitors=1)
     try:
