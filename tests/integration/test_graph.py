@@ -25,7 +25,7 @@ from sensor_msgs.msg import JointState
 from pmlsm_axis.axis_node import AxisNode
 from pmlsm_coordinator.coordinator_node import CoordinatorNode
 from pmlsm_identification.identifier_node import IdentifierNode
-from pmlsm_msgs_py import intra, topics
+from pmlsm_msgs_py import intra, runtime, topics
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.launch import _dump, node_parameters
 from pmlsm_sim.bench.procs import leftovers, node_pid, wait_for_motion
@@ -85,15 +85,24 @@ class InProcessGraph:
         for node in self.nodes:
             self.executor.add_node(node)
 
+    @property
+    def finished(self) -> bool:
+        return self.sim.finished and self.coordinator.finished
+
+    def step(self, timeout_s: float = 0.05) -> None:
+        """One turn of the loop: queued in-process deliveries first (as runtime.spin_until
+        does in the composed process), then what the executor has ready."""
+        if self.bus is not None and self.bus.pending:
+            self.bus.drain(runtime.INTRA_SLICE_S)
+            self.executor.spin_once(timeout_sec=0.0)
+        else:
+            self.executor.spin_once(timeout_sec=timeout_s)
+
     def spin_until_finished(self, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
-        while not (self.sim.finished and self.coordinator.finished):
+        while not self.finished:
             assert time.monotonic() < deadline, f'graph did not finish in {timeout_s} s (sample {self.sim.sample})'
-            if self.bus is not None and self.bus.pending:
-                self.bus.drain(0.02)
-                self.executor.spin_once(timeout_sec=0.0)
-            else:
-                self.executor.spin_once(timeout_sec=0.05)
+            self.step()
 
     def close(self) -> None:
         self.executor.shutdown()
@@ -178,13 +187,9 @@ def test_in_process_delivery_is_bit_identical_and_yields_to_an_outside_reader(tm
                            extra_args=['-p', 'sim:extra_state_subscribers:=1'])
     try:
         deadline = time.monotonic() + 100
-        while not (graph.sim.finished and graph.coordinator.finished):
+        while not graph.finished:
             assert time.monotonic() < deadline, f'graph with probe did not finish (sample {graph.sim.sample})'
-            if graph.bus.pending:
-                graph.bus.drain(0.02)
-                graph.executor.spin_once(timeout_sec=0.0)
-            else:
-                graph.executor.spin_once(timeout_sec=0.01)
+            graph.step(timeout_s=0.01)
             probe_executor.spin_once(timeout_sec=0.0)
         end = time.monotonic() + 10
         while len(stamps) < n and time.monotonic() < end:
