@@ -67,7 +67,8 @@ def skfuzzy_system(resolution: int):
     out = ctrl.Consequent(universe, 'gain', defuzzify_method='centroid')
     for s, abc in shapes.items():
         out[s] = fuzz.trimf(universe, abc)
-    rules = [ctrl.Rule(inputs[name][SETS[j]], out[RULES[name][j]]) for name in RULES for j in range(3)]
+    rules = [ctrl.Rule(inputs[name][SETS[j]], out[RULES[name][j]]) for name in RULES for j in range(3)
+             if RULES[name][j] is not None]
     return ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules))
 
 

@@ -70,12 +70,29 @@ def test_spring_steps_overshoot_within_20_um(strategy):
     assert overshoot <= 20.0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    'with synchronised moves both coupled strategies reach the noise floor of the random load: '
-    'peak |E| VG-ACC 9 / 18 um, ACC 10 / 20 um (no load / spring, seeds 1-5); 0.7 x is not reached'))
-@pytest.mark.parametrize('case', CASES)
+@pytest.mark.parametrize('case', [
+    'spring',
+    pytest.param('noload', marks=pytest.mark.xfail(strict=True, reason=(
+        'no load: peak |E| VG-ACC 8 um against ACC 10 um (seeds 1-5; 0.8 x, bound 7 um): what is left '
+        'is the jerk of the move at its reversal, 3-4 um above the 4-5 um steady-state noise floor, and '
+        'faster than the coupling can act through the position loops (a gain of 4 gives 8 um too)'))),
+])
 def test_vgacc_transient_synergistic_error_below_0_7_of_acc(case):
-    assert _worst(case, 'vgacc', 'peak_abs_E_um') <= 0.7 * _worst(case, 'acc', 'peak_abs_E_um')
+    """The schedule's gain is 3 x ACC's through a move (far from the reference position) and
+    0.5 x at rest: peak |E| 12 against 20 um with the spring (seeds 1-5)."""
+    vgacc, acc = _worst(case, 'vgacc', 'peak_abs_E_um'), _worst(case, 'acc', 'peak_abs_E_um')
+    print(f'{case}: peak |E| VG-ACC {vgacc:.0f} um, ACC {acc:.0f} um')
+    assert vgacc <= 0.7 * acc
+
+
+@pytest.mark.parametrize('case', CASES)
+@pytest.mark.parametrize('key', ['ss_max_abs_e_um', 'ss_max_abs_E_um', 'ss_mean_abs_e_um'])
+def test_vgacc_steady_state_no_worse_than_acc(case, key):
+    """At rest VG-ACC couples at half ACC's gain: coupling there only trades the axes' encoder
+    and load noise (mean |e| 0.57 against 0.58-0.59 um, seeds 1-5)."""
+    vgacc, acc = _worst(case, 'vgacc', key), _worst(case, 'acc', key)
+    print(f'{case} {key}: VG-ACC {vgacc:.3f}, ACC {acc:.3f}')
+    assert vgacc <= acc
 
 
 @pytest.mark.parametrize('case', CASES)

@@ -7,7 +7,9 @@
   PID output is formed, the derivative starts at 0); second sample with kd and its
   low-pass by hand; |c_i| <= max_compensation_m with the integral's anti-windup.
 * vgacc: with converged=False the identified values are ignored (nominal used); with
-  converged=True they change the gains exactly as the schedule says.
+  converged=True they change the gains exactly as the schedule says; the estimates are
+  compared with each axis's own nominal values (or the means, relative_to: mean); the
+  schedule's error input is the distance to the target (target_m) while E uses r.
 * configuration errors name the field; references' samples and segments by hand.
 """
 from __future__ import annotations
@@ -20,7 +22,7 @@ import pytest
 from pmlsm_coordinator.coupling import (CoordinatorConfig, Coordinator, CouplingPid, synergistic_errors,
                                         tracking_errors)
 from pmlsm_coordinator.errors import CoordinatorConfigError
-from pmlsm_coordinator.fuzzy import MamdaniGainSchedule
+from pmlsm_coordinator.fuzzy import FuzzyScheduleConfig, MamdaniGainSchedule
 from pmlsm_coordinator.reference import PointToPoint, Segment, SquareWave, Step
 
 T = 1e-3
@@ -152,9 +154,11 @@ def test_vgacc_ignores_identified_values_until_converged():
     c_unconverged = unconverged.update(0.0, T, 0.03, y, crazy_m, crazy_b, np.zeros(3, dtype=bool))
     np.testing.assert_array_equal(c_unconverged, c_nominal)
     np.testing.assert_array_equal(unconverged.gains, nominal.gains)
-    # The gains are the schedule's on (|e_i|, nominal M_i, nominal B_i) against the nominal means.
+    # The gains are the schedule's on (|e_i|, nominal M_i, nominal B_i) against each axis's
+    # own nominal values (fuzzy.relative_to: nominal).
     sched = MamdaniGainSchedule()
-    inputs = sched.normalise(0.03 - y, NOMINAL_M, NOMINAL_B, np.full(3, NOMINAL_M.mean()), np.full(3, NOMINAL_B.mean()))
+    inputs = sched.normalise(0.03 - y, NOMINAL_M, NOMINAL_B, NOMINAL_M, NOMINAL_B)
+    np.testing.assert_allclose(inputs[:, 1:], 0.0, atol=1e-15)
     np.testing.assert_allclose(nominal.gains, sched.gain(inputs), rtol=1e-12)
     assert np.ptp(nominal.gains) > 0.01            # the schedule does vary across axes
     # Converged estimates (and only finite ones) do count.
@@ -162,9 +166,45 @@ def test_vgacc_ignores_identified_values_until_converged():
     c_partly = partly.update(0.0, T, 0.03, y, np.array([50.0, np.nan, 5.9]), crazy_b,
                              np.array([True, True, False]))
     inputs_p = sched.normalise(0.03 - y, np.array([50.0, 5.2, 5.9]), np.array([500.0, 15.0, 18.5]),
-                               np.full(3, NOMINAL_M.mean()), np.full(3, NOMINAL_B.mean()))
+                               NOMINAL_M, NOMINAL_B)
     np.testing.assert_allclose(partly.gains, sched.gain(inputs_p), rtol=1e-12)
     assert not np.allclose(c_partly, c_nominal)
+
+
+def test_vgacc_schedule_against_the_mean_of_the_axes():
+    """fuzzy.relative_to: mean compares every axis with the means of the nominal values, so
+    the bench's lighter axis 1 counts as light (mass input (4.6 - 5.233)/(0.3 x 5.233) = -0.40)."""
+    y = np.array([0.0299, 0.03, 0.03005])
+    coord = Coordinator(CoordinatorConfig(strategy='vgacc', fuzzy=FuzzyScheduleConfig(relative_to='mean')),
+                        NOMINAL_M, NOMINAL_B)
+    coord.update(0.0, T, 0.03, y)
+    sched = MamdaniGainSchedule()
+    inputs = sched.normalise(0.03 - y, NOMINAL_M, NOMINAL_B, np.full(3, NOMINAL_M.mean()), np.full(3, NOMINAL_B.mean()))
+    assert inputs[0, 1] == pytest.approx((4.6 - NOMINAL_M.mean()) / (0.3 * NOMINAL_M.mean()), rel=1e-12)
+    np.testing.assert_allclose(coord.gains, sched.gain(inputs), rtol=1e-12)
+    own = _coordinator('vgacc')
+    own.update(0.0, T, 0.03, y)
+    assert coord.gains[0] > own.gains[0]            # light against the mean: a bigger gain
+
+
+def test_vgacc_schedule_takes_the_distance_to_the_target():
+    """During a synchronised move r (0.0 here) is the move's sample and the target (30 mm) is
+    where it ends: E and the coupling PID use r, the schedule the distance to the target, so
+    the gains are those of axes 30 mm away (gain_max) while the compensation is the gains
+    times ACC's, computed from r."""
+    y = np.array([-1e-5, 0.0, 2e-5])
+    acc, vg = _coordinator('acc'), _coordinator('vgacc')
+    c_acc = acc.update(0.0, T, 0.0, y)
+    c_vg = vg.update(0.0, T, 0.0, y, target_m=0.03)
+    np.testing.assert_allclose(vg.gains, 3.0, rtol=1e-12)
+    np.testing.assert_allclose(c_vg, 3.0 * c_acc, rtol=1e-12)
+    np.testing.assert_allclose(vg.errors, acc.errors, rtol=0, atol=0)
+    at_rest = _coordinator('vgacc')
+    at_rest.update(0.0, T, 0.0, y)                  # no target: the distance is to r itself
+    # 10, 0 and 20 um from the reference: gain_min 0.5 on it, rising with the distance, and
+    # well below ACC's 1 (Z0 at degree 0.04 already moves the centroid: 0.66 at 20 um).
+    assert at_rest.gains[1] == pytest.approx(0.5, abs=1e-12)
+    assert at_rest.gains[1] < at_rest.gains[0] < at_rest.gains[2] < 0.7
 
 
 def test_vgacc_compensation_is_gain_times_acc():

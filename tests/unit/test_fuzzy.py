@@ -1,17 +1,19 @@
 """MamdaniGainSchedule (pmlsm_coordinator.fuzzy) against scikit-fuzzy and hand values.
 
 * skfuzzy's low-level API (interp_membership, fmin/fmax, defuzz(..., 'centroid')) on the same
-  201-point universe, the same trimf sets and the 9 single-antecedent rules of
+  201-point universe, the same trimf sets and the 7 single-antecedent rules of
   pmlsm_coordinator.fuzzy.RULES: must agree to 1e-12 (same aggregate on the same grid).
-* skfuzzy.control (Antecedent/Consequent/Rule/ControlSystemSimulation): agrees to 2e-5 only,
+* skfuzzy.control (Antecedent/Consequent/Rule/ControlSystemSimulation): agrees to 5e-5 only,
   because it upsamples the output universe at the points where each term is cut (and not
   where two clipped terms cross), i.e. it integrates a slightly different polyline; the
-  difference is the O(h^2) discretisation of the centroid (h = 0.01). Measured: 7.6e-6.
+  difference is the O(h^2) discretisation of the centroid (h = 0.01, h^2 = 1e-4). Measured: 2.3e-5
+  (7.6e-6 with the earlier rule base, whose aggregates had fewer kinks).
 * Hand-derived values (centroids of max(Z0, PB) etc. integrated by hand).
-* Monotonicity (hypothesis): non-decreasing in error and non-increasing in mass while
-  friction <= 0; not in general (xfail documents the counterexample), and not in friction
-  at all (friction -1 -> -0.5 raises the output: NB and Z0 both conclude Z0).
-* The output range ([-2/3, 5/24] in fact), gain bounds, and config validation.
+* Monotonicity (hypothesis): non-increasing in mass everywhere; non-decreasing in error
+  while friction <= 0, not in general (xfail documents the counterexample), and not in
+  friction at all (friction -1 -> -0.5 lowers the output at rest: its NB concludes Z0).
+* The output range (all of [-2/3, 2/3]: the gain spans [gain_min, gain_max]), gain bounds,
+  and config validation.
 """
 from __future__ import annotations
 
@@ -44,6 +46,8 @@ def _skfuzzy_low_level(x: np.ndarray) -> float:
     level = {s: 0.0 for s in SETS}
     for name, value in zip(INPUTS, x):
         for in_set, out_set in zip(SETS, RULES[name]):
+            if out_set is None:           # a modifier input's Z0 concludes nothing
+                continue
             level[out_set] = max(level[out_set], float(fuzz.interp_membership(UNIVERSE, mfs[in_set], value)))
     aggregate = np.zeros_like(UNIVERSE)
     for s in SETS:
@@ -68,8 +72,8 @@ def test_matches_skfuzzy_control(schedule, random_inputs):
         for s in SETS:
             var[s] = fuzz.trimf(UNIVERSE, TRIMF[s])
     rules = [ctrl.Rule(antecedents[name][in_set], gain[out_set])
-             for name in INPUTS for in_set, out_set in zip(SETS, RULES[name])]
-    assert len(rules) == 9
+             for name in INPUTS for in_set, out_set in zip(SETS, RULES[name]) if out_set is not None]
+    assert len(rules) == 7
     sim = ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules))
     ref = []
     for x in random_inputs:
@@ -80,7 +84,7 @@ def test_matches_skfuzzy_control(schedule, random_inputs):
     ref = np.array(ref)
     ours = schedule.infer(random_inputs)
     diff = np.abs(ours - ref).max()
-    assert diff < 2e-5, f'max |ours - skfuzzy.control| = {diff:.2e}'
+    assert diff < 5e-5, f'max |ours - skfuzzy.control| = {diff:.2e}'
     # And skfuzzy.control is the finer of the two polylines: both converge to the exact
     # centroid of the continuous aggregate (approximated here on a 100001-point grid).
     exact = MamdaniGainSchedule(FuzzyScheduleConfig(resolution=100_001)).infer(random_inputs)
@@ -100,33 +104,35 @@ def test_membership_functions_are_the_papers_triangles():
 def test_hand_values(schedule):
     """Hand integration of the aggregate (then the linear map onto [gain_min, gain_max]).
 
-    * all inputs 0: only Z0 fires (degree 1) -> centroid of Z0 = 0 -> gain (0.5 + 2.5)/2 = 1.5.
-    * error +1, others 0: PB (from error) and Z0 (from mass, friction) at 1. max(Z0, PB):
+    * all inputs 0: only Z0 fires (error Z0; the modifiers' Z0 conclude nothing) -> centroid
+      of Z0 = 0 -> gain (0.5 + 3.0)/2 = 1.75.
+    * error +1, others 0: only PB fires -> 2/3 -> gain_max. Error -1: only NB -> -2/3 -> gain_min.
+    * mass -1 (light), error 0: Z0 (error) and PB (mass NB -> PB) at 1. max(Z0, PB):
       area = 1/2 (on [-1,0]) + 3/8 + 3/8 = 5/4; moment = -1/6 + 1/12 + 7/24 = 5/24 ->
-      v0 = (5/24)/(5/4) = 1/6.
-    * mass -1 (light), others 0: mass NB -> PB, so the same aggregate: 1/6.
-    * mass +1 (heavy), others 0: NB and Z0: by symmetry -1/6. Error -1 (on the reference): -1/6.
-    * friction -1 (low): NB -> Z0, so only Z0 fires: 0. Friction +1: NB and Z0: -1/6.
-    * error -1, mass +1, friction +1: only NB fires: centroid of NB = -2/3 -> gain_min.
+      v0 = (5/24)/(5/4) = 1/6. Mass +1 (heavy): Z0 and NB, by symmetry -1/6.
+    * friction -1 (low), error 0: NB -> Z0, so only Z0 fires: 0. Friction +1: Z0 and NB: -1/6.
+    * error -1, mass +1, friction +1: only NB fires -> -2/3.
+    * error -1, mass -1 (a light axis at rest): NB and PB at 1, symmetric -> 0.
+    * error +1, friction -1 (low friction in a move): PB and Z0 at 1 -> 1/6.
     """
-    cases = np.array([[0, 0, 0], [1, 0, 0], [0, -1, 0], [0, 1, 0], [-1, 0, 0],
-                      [0, 0, -1], [0, 0, 1], [-1, 1, 1]], dtype=float)
-    expected = np.array([0.0, 1 / 6, 1 / 6, -1 / 6, -1 / 6, 0.0, -1 / 6, -2 / 3])
+    cases = np.array([[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, -1, 0], [0, 1, 0],
+                      [0, 0, -1], [0, 0, 1], [-1, 1, 1], [-1, -1, 0], [1, 0, -1]], dtype=float)
+    expected = np.array([0.0, 2 / 3, -2 / 3, 1 / 6, -1 / 6, 0.0, -1 / 6, -2 / 3, 0.0, 1 / 6])
     np.testing.assert_allclose(schedule.infer(cases), expected, rtol=0, atol=1e-12)
     gains = schedule.gain(cases)
-    # v0 in [-2/3, 2/3] maps linearly onto [0.5, 2.5]: gain = 1.5 + 1.5 v0.
-    np.testing.assert_allclose(gains, 1.5 + 1.5 * expected, atol=1e-12)
-    assert gains[-1] == pytest.approx(0.5, abs=1e-12)
+    # v0 in [-2/3, 2/3] maps linearly onto [0.5, 3.0]: gain = 1.75 + 1.875 v0.
+    np.testing.assert_allclose(gains, 1.75 + 1.875 * expected, atol=1e-12)
+    assert gains[1] == pytest.approx(3.0, abs=1e-12) and gains[2] == pytest.approx(0.5, abs=1e-12)
 
 
 def test_half_degrees_by_hand(schedule):
-    """error 0.5 (Z0 0.5, PB 0.5), mass 0, friction 0: Z0 at 1, PB clipped at 0.5.
+    """error 0.5 (Z0 0.5, PB 0.5), mass 0, friction 0: Z0 and PB both clipped at 0.5.
 
-    max(Z0, min(PB, 0.5)): Z0 dominates up to x = 0.5, then the 0.5 plateau.
-    Area: [-1,0] 1/2; [0,0.5] int (1-x) = 3/8; [0.5,1] 0.5 * 0.5 = 1/4 -> 9/8.
-    Moment: -1/6 + 1/12 + 0.5 * (1 - 1/4)/2 = -1/6 + 1/12 + 3/16 = 5/48 -> v0 = (5/48)/(9/8) = 5/54.
+    max(min(Z0, 0.5), min(PB, 0.5)): the ramp 1 + x on [-1, -0.5], then 0.5 up to x = 1.
+    Area: 1/8 + 0.5 * 3/2 = 7/8. Moment: int_(-1)^(-0.5) x (1 + x) dx = -1/12, plus
+    0.5 * (1/2 - 1/8) = 3/16 -> 5/48; v0 = (5/48)/(7/8) = 5/42.
     """
-    assert schedule.infer(np.array([[0.5, 0.0, 0.0]]))[0] == pytest.approx(5 / 54, abs=1e-12)
+    assert schedule.infer(np.array([[0.5, 0.0, 0.0]]))[0] == pytest.approx(5 / 42, abs=1e-12)
 
 
 def test_normalise(schedule):
@@ -151,7 +157,7 @@ def test_gain_non_decreasing_in_error(schedule, e1, e2, m, b):
 
 
 @settings(deadline=None, derandomize=True, database=None, max_examples=200)
-@given(e=unit, m1=unit, m2=unit, b=non_positive)
+@given(e=unit, m1=unit, m2=unit, b=unit)
 def test_gain_non_increasing_in_mass(schedule, e, m1, m2, b):
     lo, hi = min(m1, m2), max(m1, m2)
     g = schedule.gain(np.array([[e, lo, b], [e, hi, b]]))
@@ -160,9 +166,9 @@ def test_gain_non_increasing_in_mass(schedule, e, m1, m2, b):
 
 @pytest.mark.xfail(strict=True, reason=(
     'FINDING fuzzy.py RULES + max aggregation: with friction > 0 (rule friction PB -> NB firing) '
-    'the gain is not monotone in error or mass, contrary to rules 1 and 2 of the docstring: '
+    'the gain is not monotone in error, contrary to rule 1 of the docstring: '
     'infer([[-0.475, -1, 0.475]]) = 0.09970 > infer([[-0.45, -1, 0.475]]) = 0.09771 (more error, '
-    'less gain); worst drop on an 81^3 grid 0.0169 in v0 (0.025 in gain)'))
+    'less gain); worst drop on an 81^3 grid 0.0020 in v0 (0.0037 in gain)'))
 def test_gain_monotone_in_error_with_high_friction(schedule):
     v = schedule.infer(np.array([[-0.475, -1.0, 0.475], [-0.45, -1.0, 0.475]]))
     assert v[1] >= v[0]
@@ -180,17 +186,18 @@ def test_gain_within_bounds(x, lo, span):
     assert g == pytest.approx(lo + span * (v + 2 / 3) / (4 / 3), abs=1e-9)
 
 
-def test_largest_output_is_five_24ths(schedule, random_inputs):
-    """The output's top is 5/24, not +2/3: PB never fires alone (mass PB concludes NB, and
-    friction always keeps Z0 or NB at >= 1/2). Hand value at error >= 0.5, mass -1, friction
-    -0.5: PB at 1, Z0 at 1/2 -> area 1/8 + 1/4 + 1/4 + 3/8 = 1, moment -1/12 + 0 + 7/24 = 5/24.
-    So vgacc's gain never exceeds 1.5 + 1.5 * 5/24 = 1.8125 of the configured [0.5, 2.5]."""
-    assert schedule.infer(np.array([[0.7, -1.0, -0.5]]))[0] == pytest.approx(5 / 24, abs=1e-12)
-    assert schedule.gain(np.array([[0.7, -1.0, -0.5]]))[0] == pytest.approx(1.8125, abs=1e-12)
+def test_output_spans_the_whole_range(schedule, random_inputs):
+    """Far from the reference with nominal mass and friction only PB fires (2/3, gain_max);
+    on it only NB (-2/3, gain_min): rule 1 alone spans the gain range, the modifiers move it
+    inwards only where the motor differs from its reference values. On an 41^3 grid the
+    output covers [-2/3, 2/3] and never leaves it."""
+    assert schedule.gain(np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])) == pytest.approx([3.0, 0.5], abs=1e-12)
     grid = np.linspace(-1.0, 1.0, 41)
     cube = np.stack(np.meshgrid(grid, grid, grid, indexing='ij'), axis=-1).reshape(-1, 3)
-    assert schedule.infer(cube).max() == pytest.approx(5 / 24, abs=1e-12)
-    assert schedule.infer(random_inputs).max() < 5 / 24
+    v = schedule.infer(cube)
+    assert v.max() == pytest.approx(2 / 3, abs=1e-12) and v.min() == pytest.approx(-2 / 3, abs=1e-12)
+    # A modifier away from nominal pulls a far axis's gain in: a heavy mover gets less.
+    assert schedule.infer(np.array([[1.0, 0.5, 0.0]]))[0] < 2 / 3 - 0.05
 
 
 @pytest.mark.parametrize('field,kwargs', [
@@ -201,6 +208,7 @@ def test_largest_output_is_five_24ths(schedule, random_inputs):
     ('gain_min', {'gain_min': -0.1}),
     ('resolution', {'resolution': 5}),
     ('resolution', {'resolution': 201.0}),
+    ('relative_to', {'relative_to': 'median'}),
 ])
 def test_bad_config_names_field(field, kwargs):
     with pytest.raises(CoordinatorConfigError, match=field):

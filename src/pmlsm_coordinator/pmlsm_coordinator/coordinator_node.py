@@ -56,7 +56,7 @@ from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, Coordinat
 
 from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, CouplingPid, EstimateBounds, coordinated_reference
 from .fuzzy import FuzzyScheduleConfig
-from .profile import SyncConfig
+from .profile import SyncConfig, target_position
 from .reference_params import declare_reference
 
 FUTURE_SAMPLES = 1000      # states or estimates further ahead than this (the history depth) are refused
@@ -349,12 +349,13 @@ class CoordinatorNode(Node):
         t = k * self.sample_time_s
         r, _, _ = self.reference.sample(t)
         coord = self.coordinator
+        target = target_position(self.reference, t)
         if est is None:
             comp_next = coord.update(t, self.sample_time_s, r, position_m, coord.nominal_mass, coord.nominal_friction,
-                                     np.zeros(len(self.axes), dtype=bool))
+                                     np.zeros(len(self.axes), dtype=bool), target)
         else:
             comp_next = coord.update(t, self.sample_time_s, r, position_m, est.mass_kg, est.friction_Nspm,
-                                     est.converged)
+                                     est.converged, target)
         if self.status_pub.get_subscription_count():          # monitoring only: skip the cost when unwatched
             self.status_pub.publish(CoordinatorStatus(stamp_ns, self.axes, coord.errors, coord.synergistic,
                                                       coord.gains).to_msg(intra.reusable(self.status_pub, self._status_msg)))

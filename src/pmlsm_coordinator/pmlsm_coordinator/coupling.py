@@ -14,8 +14,10 @@ tracks r + c_i (see :mod:`pmlsm_axis.axis`). Strategies:
   c_i = g_i (P(E_i) - P(E_(i-1))): an axis that lags both neighbours (e_i larger) is pushed
   on, one that leads is held back; g_i = 1.
 * ``vgacc`` (variable-gain ACC): the same with g_i from the Mamdani schedule of
-  :mod:`.fuzzy`, fed with |e_i| and the identified M_i, B_i (the axis's nominal values until
-  its estimate is marked converged).
+  :mod:`.fuzzy`, fed with the axis's distance to the reference position (the step's
+  target, ``target_m``, where the moves are synchronised) and the identified M_i, B_i (the
+  axis's nominal values until its estimate is marked converged): a small gain at rest,
+  where coupling only trades the axes' encoder noise, a large one through a move.
 
 The coordinator sees the encoder positions of sample k and its compensation acts from sample
 k + 1 on (one sample late), so the axes never wait for it; the engine models the same delay.
@@ -155,8 +157,9 @@ class Coordinator:
     Args:
         config: strategy and tuning.
         nominal_mass_kg, nominal_friction_Nspm: per-axis nominal values, used by the fuzzy
-            schedule until an axis's estimate is converged, and whose means are the schedule's
-            reference mass and friction.
+            schedule until an axis's estimate is converged, and the values (or, with
+            ``fuzzy.relative_to: mean``, the means of the values) the schedule compares the
+            estimates with.
     """
 
     def __init__(self, config: CoordinatorConfig, nominal_mass_kg: np.ndarray,
@@ -173,7 +176,7 @@ class Coordinator:
         # The constant per-axis values as the rows of one matrix (rows: kernels.AXIS_ROWS);
         # the attributes are its rows.
         self.axis_parameters = np.array([
-            nominal_mass, nominal_friction, np.full(n, nominal_mass.mean()), np.full(n, nominal_friction.mean()),
+            nominal_mass, nominal_friction, *self._schedule_references(config.fuzzy, nominal_mass, nominal_friction),
             b.mass_min_ratio * nominal_mass, b.mass_max_ratio * nominal_mass,
             b.friction_min_ratio * nominal_friction, b.friction_max_ratio * nominal_friction])
         rows = self.axis_parameters
@@ -199,6 +202,16 @@ class Coordinator:
         self.force_limit = None if force_limit_N is None else np.asarray(force_limit_N, dtype=float).copy()
         if self.force_limit is not None and self.force_limit.shape != (n,):
             raise CoordinatorConfigError(f'force_limit_N: need {n} values (one per axis), got {self.force_limit!r}')
+
+    @staticmethod
+    def _schedule_references(fuzzy: FuzzyScheduleConfig, nominal_mass: np.ndarray,
+                             nominal_friction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The mass (kg) and friction (N*s/m) each axis's estimate is compared with by the
+        schedule: its own nominal values (``relative_to: nominal``) or the means over the axes."""
+        if fuzzy.relative_to == 'nominal':
+            return nominal_mass.copy(), nominal_friction.copy()
+        n = nominal_mass.size
+        return np.full(n, nominal_mass.mean()), np.full(n, nominal_friction.mean())
 
     def sync_acceleration(self) -> float:
         """a_sync of a move planned now, m/s^2: ``sync.accel_fraction`` of the smallest
@@ -244,7 +257,7 @@ class Coordinator:
 
     def update(self, t: float, dt: float, reference_m: float, position_m: np.ndarray,
                mass_kg: np.ndarray | None = None, friction_Nspm: np.ndarray | None = None,
-               converged: np.ndarray | None = None) -> np.ndarray:
+               converged: np.ndarray | None = None, target_m: float | None = None) -> np.ndarray:
         """Compensation for the next sample from the encoder positions of this one, m.
 
         Args:
@@ -254,6 +267,9 @@ class Coordinator:
             position_m: encoder positions y_i at this sample, m.
             mass_kg, friction_Nspm: identified M_i, B_i (``vgacc``), kg and N*s/m.
             converged: which identified values may be used; others fall back to nominal.
+            target_m: the position the axes are to come to rest at, m (the plain reference
+                where ``reference_m`` is a synchronised move; default ``reference_m``): the
+                schedule's "distance to the reference" input (``vgacc``).
         """
         if not (math.isfinite(dt) and dt > 0):
             raise CoordinatorConfigError(f'dt = {dt!r} must be a finite time > 0 s')
@@ -283,8 +299,10 @@ class Coordinator:
             self._alpha_dt = dt
         schedule = self.schedule
         errors, sync, gains, comp = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        target = float(reference_m if target_m is None else target_m)
         self.rejected_estimates += kernels.coordinate(
-            float(reference_m), position, dt, self._alpha, self._started, scheduled, estimates, mass, friction, usable,
+            float(reference_m), target, position, dt, self._alpha, self._started, scheduled, estimates, mass, friction,
+            usable,
             self.settings, self.axis_parameters, self.good_mass, self.good_friction, self.good, schedule._conclusion,
             schedule._output_sets, schedule._area_w, schedule._moment_w, self.integral, self.derivative,
             self._last_sync, errors, sync, gains, comp)

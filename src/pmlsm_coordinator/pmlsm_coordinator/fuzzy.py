@@ -2,25 +2,42 @@
 
 Inputs per axis, each normalised to the universe [-1, 1]:
 
-* ``error``: distance to the reference, |e_i| / error_scale mapped to [-1, 1]
-  (-1: on the reference, +1: at least error_scale away);
-* ``mass``: (M_i - M_ref) / (span * M_ref), clipped (-1: light, +1: heavy);
-* ``friction``: (B_i - B_ref) / (span * B_ref), clipped (-1: low, +1: high).
+* ``error``: distance to the reference position, |d_i| / error_scale mapped to [-1, 1]
+  (-1: on it, +1: at least error_scale away). d_i = U_0 - y_i with U_0 the reference
+  position the axis is to come to rest at (the paper's input "reference position U_0"):
+  the plain square wave, also where the coordinator shapes its steps into synchronised
+  moves (:meth:`pmlsm_coordinator.coupling.Coordinator.update`, ``target_m``), so the
+  input is large through a whole move and small at rest;
+* ``mass``: (M_i - M_ref,i) / (span * M_ref,i), clipped (-1: light, +1: heavy);
+* ``friction``: (B_i - B_ref,i) / (span * B_ref,i), clipped (-1: low, +1: high).
+
+M_ref,i and B_ref,i are axis i's own nominal values (``relative_to: nominal``: the
+identified values measure how the motor has changed, the paper's "system variations"), or
+the means of the nominal values over the axes (``relative_to: mean``: the motors compared
+with one another).
 
 Three triangular sets on every universe (Fig. 5): NB = (-1, -1, 0), Z0 = (-1, 0, 1),
-PB = (0, 1, 1). The paper states its three rules for the "small" case only; each is
-completed over its input's three sets here, so that every input value fires some rule:
+PB = (0, 1, 1). The paper states its three rules for the "small" case only. Rule 1 is
+completed over its input's three sets, so every input value fires some rule; rules 2 and
+3 are modifiers that fire only where the motor differs from its reference values (no rule
+for their Z0):
 
 1. near the reference the gain is smaller: error NB -> NB, Z0 -> Z0, PB -> PB;
-2. a smaller mass gets a bigger gain: mass NB -> PB, Z0 -> Z0, PB -> NB;
-3. a smaller friction raises the gain a little: friction NB -> Z0, Z0 -> Z0, PB -> NB.
+2. a smaller mass gets a bigger gain: mass NB -> PB, PB -> NB;
+3. a smaller friction raises the gain a little: friction NB -> Z0, PB -> NB.
+
+Why no Z0 -> Z0 for the modifiers: with it every nominal axis fired Z0 at full degree, the
+max aggregate held the middle of the output universe, and the crisp output never exceeded
+5/24: on the bench the gain stayed between 1.2 at rest and 1.8 during moves of a
+[0.5, 2.5] range, so rule 1 could make it neither small at rest nor large in a move.
 
 Mamdani inference: each rule clips its output set at its firing degree (min), the clipped
 sets are combined by max, and the crisp output is the centre of gravity (Eq. 20) of that
 aggregate, computed exactly for its piecewise-linear interpolation on a uniform grid of the
 output universe (the same rule as scikit-fuzzy's ``centroid``). The output v0 lies in
-[-2/3, 2/3] (the centroids of NB and PB alone); it maps linearly onto
-[gain_min, gain_max], so v0 = 0 gives their midpoint.
+[-2/3, 2/3] (the centroids of NB and PB alone, reached on the reference and far from it
+with nominal mass and friction); it maps linearly onto [gain_min, gain_max], so v0 = 0
+gives their midpoint.
 """
 from __future__ import annotations
 
@@ -32,13 +49,16 @@ from .errors import CoordinatorConfigError
 from . import kernels
 
 SETS = ('NB', 'Z0', 'PB')
-#: For each input, the output set each of its input sets (NB, Z0, PB) concludes.
-RULES: dict[str, tuple[str, str, str]] = {
+#: For each input, the output set each of its input sets (NB, Z0, PB) concludes (None: no rule).
+RULES: dict[str, tuple[str | None, str | None, str | None]] = {
     'error': ('NB', 'Z0', 'PB'),
-    'mass': ('PB', 'Z0', 'NB'),
-    'friction': ('Z0', 'Z0', 'NB'),
+    'mass': ('PB', None, 'NB'),
+    'friction': ('Z0', None, 'NB'),
 }
 OUTPUT_RANGE = (-2.0 / 3.0, 2.0 / 3.0)
+#: What an axis's identified M and B are compared with: its own nominal values, or the means
+#: of the nominal values over the axes.
+RELATIVE_TO = ('nominal', 'mean')
 
 
 def triangle_memberships(x: np.ndarray) -> np.ndarray:
@@ -56,19 +76,23 @@ class FuzzyScheduleConfig:
     """Scaling of the schedule's inputs and output.
 
     Attributes:
-        error_scale_m: |e| at and beyond which the error is "far" (+1), m.
+        error_scale_m: distance to the reference position at and beyond which it is "far"
+            (+1), m.
         mass_span: relative mass deviation that maps to +-1 (0.3 = +-30 %).
         friction_span: relative friction deviation that maps to +-1.
         gain_min, gain_max: coupling gain multipliers at the output's extremes.
         resolution: points of the output universe grid for the centroid.
+        relative_to: ``nominal`` (each axis's identified M, B against its own nominal
+            values) or ``mean`` (against the means of the nominal values over the axes).
     """
 
     error_scale_m: float = 1e-3
     mass_span: float = 0.3
     friction_span: float = 0.5
     gain_min: float = 0.5
-    gain_max: float = 2.5
+    gain_max: float = 3.0
     resolution: int = 201
+    relative_to: str = 'nominal'
 
     def __post_init__(self) -> None:
         for name in ('error_scale_m', 'mass_span', 'friction_span'):
@@ -78,6 +102,8 @@ class FuzzyScheduleConfig:
         if not (np.isfinite(self.gain_min) and np.isfinite(self.gain_max) and 0 <= self.gain_min <= self.gain_max):
             raise CoordinatorConfigError(
                 f'fuzzy.gain_min = {self.gain_min!r}, gain_max = {self.gain_max!r}: need 0 <= gain_min <= gain_max')
+        if self.relative_to not in RELATIVE_TO:
+            raise CoordinatorConfigError(f'fuzzy.relative_to = {self.relative_to!r}; allowed: {", ".join(RELATIVE_TO)}')
         if not (isinstance(self.resolution, int) and 11 <= self.resolution <= 100_001):
             raise CoordinatorConfigError(f'fuzzy.resolution = {self.resolution!r} is outside [11, 100001]')
 
@@ -91,7 +117,8 @@ class MamdaniGainSchedule:
         self._output_sets = np.ascontiguousarray(triangle_memberships(self.universe).T)   # (3, R)
         index = {name: i for i, name in enumerate(SETS)}
         # conclusion[input][input_set] -> output set index; as a mask (output set, 9 rules).
-        self._conclusion = np.array([[index[c] for c in RULES[k]] for k in ('error', 'mass', 'friction')])
+        self._conclusion = np.array([[-1 if c is None else index[c] for c in RULES[k]]
+                                     for k in ('error', 'mass', 'friction')])
         h = self.universe[1] - self.universe[0]
         x0, x1 = self.universe[:-1], self.universe[1:]
         self._area_w = np.full(cfg.resolution, h)                            # trapezoid weights

@@ -36,7 +36,8 @@ ERROR_SCALE, MASS_SPAN, FRICTION_SPAN, OUT_LO, OUT_HI, GAIN_MIN, GAIN_MAX, KP, K
 def mamdani_centroid(inputs: np.ndarray, conclusion: np.ndarray, output_sets: np.ndarray, area_w: np.ndarray,
                      moment_w: np.ndarray, out: np.ndarray) -> None:
     """Per row of ``inputs``: fire the rules (degree of each input's NB, Z0, PB), clip each
-    output set at the max degree of the rules concluding it, aggregate by max, centroid."""
+    output set at the max degree of the rules concluding it, aggregate by max, centroid.
+    ``conclusion[input, input set]``: the output set concluded, or -1 for no rule."""
     n_points = output_sets.shape[1]
     levels = np.empty(3)
     for n in range(inputs.shape[0]):
@@ -46,7 +47,7 @@ def mamdani_centroid(inputs: np.ndarray, conclusion: np.ndarray, output_sets: np
             degrees = (max(-x, 0.0), 1.0 - abs(x), max(x, 0.0))
             for j in range(3):
                 o = conclusion[k, j]
-                if degrees[j] > levels[o]:
+                if o >= 0 and degrees[j] > levels[o]:         # o < 0: no rule for this input set
                     levels[o] = degrees[j]
         area = 0.0
         moment = 0.0
@@ -144,7 +145,7 @@ def accept_estimates(mass: np.ndarray, friction: np.ndarray, converged: np.ndarr
 
 
 @numba.njit(cache=True)
-def coordinate(reference: float, position: np.ndarray, dt: float, alpha: float, started: bool, scheduled: bool,
+def coordinate(reference: float, target: float, position: np.ndarray, dt: float, alpha: float, started: bool, scheduled: bool,
                estimates: bool, mass_kg: np.ndarray, friction_Nspm: np.ndarray, converged: np.ndarray,
                settings: np.ndarray, axis: np.ndarray, good_m: np.ndarray, good_b: np.ndarray, good: np.ndarray,
                conclusion: np.ndarray, output_sets: np.ndarray, area_w: np.ndarray, moment_w: np.ndarray,
@@ -153,7 +154,8 @@ def coordinate(reference: float, position: np.ndarray, dt: float, alpha: float, 
     """One sample of the ``acc`` (``scheduled`` False: every gain 1) or ``vgacc`` coordinator.
 
     e_i = r - y_i and E_i = e_i - e_(i+1) around the ring into ``errors`` and ``sync`` (m);
-    with ``estimates`` the identified M_i, B_i pass :func:`accept_estimates`, others (and
+    the schedule's error input is the distance to the ``target`` (m), the position the axes
+    are to come to rest at (the plain reference; equal to r unless the moves are shaped); with ``estimates`` the identified M_i, B_i pass :func:`accept_estimates`, others (and
     all without ``estimates``) take the nominal values of ``axis`` (:data:`AXIS_ROWS`);
     the schedule's gains into ``gains``; the coupling PID (derivative filter coefficient
     ``alpha``) gives ``compensation`` (m); ``settings``: :data:`SETTINGS`. Before the first
@@ -178,7 +180,10 @@ def coordinate(reference: float, position: np.ndarray, dt: float, alpha: float, 
             for i in range(n):
                 if use[i]:
                     mass[i], friction[i] = good_mass[i], good_friction[i]
-        scheduled_gains(errors, mass, friction, axis[MASS_REF], axis[FRICTION_REF], settings[ERROR_SCALE],
+        distance = np.empty(n)
+        for i in range(n):
+            distance[i] = target - position[i]
+        scheduled_gains(distance, mass, friction, axis[MASS_REF], axis[FRICTION_REF], settings[ERROR_SCALE],
                         settings[MASS_SPAN], settings[FRICTION_SPAN], conclusion, output_sets, area_w, moment_w,
                         settings[OUT_LO], settings[OUT_HI], settings[GAIN_MIN], settings[GAIN_MAX], gains)
     else:

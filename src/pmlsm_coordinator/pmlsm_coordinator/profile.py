@@ -207,3 +207,10 @@ class SynchronisedReference:
     def segments(self, duration_s: float) -> list[Segment]:
         """The base reference's segments (the metrics judge against the targets)."""
         return self.base.segments(duration_s)
+
+
+def target_position(reference: Reference | SynchronisedReference, t: float) -> float:
+    """Where the axes are to come to rest, at t s, m: the base reference's r for a synchronised
+    reference (the plain step, not the move towards it), r itself for any other."""
+    base = reference.base if isinstance(reference, SynchronisedReference) else reference
+    return base.sample(t)[0]

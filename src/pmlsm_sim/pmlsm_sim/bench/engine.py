@@ -36,6 +36,7 @@ import numpy as np
 from pmlsm_axis.axis import AxisConfig, AxisController
 from pmlsm_coordinator.coupling import CoordinatorConfig, Coordinator, coordinated_reference, synchronised
 from pmlsm_coordinator.metrics import axis_metrics
+from pmlsm_coordinator.profile import target_position
 from pmlsm_identification.identifier import MoverIdentifier
 
 from ..drives import SimulatedDrives
@@ -196,7 +197,8 @@ class Engine:
             y, _, _ = drives.measure()
             r, r_rate, r_accel = self.reference.sample(t)
             # The identifier has not yet taken sample k: its estimates are those of sample k-1.
-            comp_next = coord.update(t, dt, r, y, ident.mass_kg, ident.friction_Nspm, ident.converged)
+            comp_next = coord.update(t, dt, r, y, ident.mass_kg, ident.friction_Nspm, ident.converged,
+                                     target_position(self.reference, t))
             ident.update(t, dt, y, force_prev)
             if hold is not None:
                 r, r_rate, r_accel, comp = hold[0], 0.0, 0.0, hold - hold[0]
