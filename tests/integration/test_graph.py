@@ -115,28 +115,29 @@ class InProcessGraph:
 
 @pytest.mark.timeout(240)
 def test_in_process_graph_is_bit_identical_to_engine(tmp_path, ros_domain):
-    """5.2 s of the spring case with axis 1's mover at 7.0 kg (catalogue 4.6 kg, so it is the
-    axis that limits the synchronised moves): three steps; the identifier converges on axes 2
-    and 3 during the first move and on axis 1 during the second (about 2.53 s), so the
-    estimates -> coordinator path (estimates of sample k-1) is exercised, and the move at 5 s
-    is planned with the identified masses (66.3 instead of 84.6 m/s^2): the planning path."""
-    duration = 5.2
+    """7.7 s of the spring case with axis 1's mover at 7.0 kg (catalogue 4.6 kg, so it is the
+    axis that limits the synchronised moves): four steps; the identifier converges on axes 2
+    and 3 during the second move (about 2.51 s) and on axis 1 during the third (about 5.01 s),
+    so the estimates -> coordinator path (estimates of sample k-1) is exercised, and the move
+    at 7.5 s is planned with the identified masses (about 66 instead of 84.6 m/s^2): the
+    planning path."""
+    duration = 7.7
     scenario = str(tmp_path / 'heavy-axis1.yaml')
     Path(scenario).write_text(_dump(dict(load_scenario('paper-spring-vgacc').source, motors=[{'mass_kg': 7.0}, {}, {}])))
     graph = InProcessGraph(write_params(tmp_path, scenario, duration), ['axis1', 'axis2', 'axis3'], ros_domain)
     try:
         graph.spin_until_finished(200)
         assert graph.sim.rejected == {'malformed': 0, 'unknown_axis': 0, 'late': 0, 'wrong_sample': 0}
-        assert all(a.answered == 5200 for a in graph.axes)
+        assert all(a.answered == 7700 for a in graph.axes)
         planned = list(graph.coordinator.reference.planned_accels)
     finally:
         graph.close()
     assert_same_as_engine(tmp_path, scenario, duration)
     coord = np.load(tmp_path / 'coordinator_trace.npz')
-    assert coord['converged'][2600].all(), 'the identifier should have converged within 2.6 s'
-    assert len(planned) == 3 and planned[2] < 0.9 * planned[0], f'the third move was not re-planned: {planned}'
+    assert coord['converged'][5100].all(), 'the identifier should have converged within 5.1 s'
+    assert len(planned) == 4 and planned[3] < 0.9 * planned[0], f'the fourth move was not re-planned: {planned}'
     position = np.load(tmp_path / 'sim_trace.npz')['position']
-    final_error_um = np.abs(0.03 - position[-1]) * 1e6
+    final_error_um = np.abs(-0.03 - position[-1]) * 1e6      # 200 ms after the step to -30 mm at 7.5 s
     print('in-process graph: final |e| per axis (um):', final_error_um, 'M_hat', coord['mass_hat'][-1],
           'move accelerations', planned)
     assert np.all(final_error_um <= 5.0)

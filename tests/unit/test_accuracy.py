@@ -19,9 +19,12 @@ CASES = ('noload', 'spring')
 
 
 @functools.cache
+def _run(case: str, strategy: str, seed: int):
+    return Engine(load_scenario(f'paper-{case}-{strategy}', {'seed': seed})).run()
+
+
 def _axes(case: str, strategy: str, seed: int) -> tuple[dict, ...]:
-    sc = load_scenario(f'paper-{case}-{strategy}', {'seed': seed})
-    return tuple(Engine(sc).run().metrics['axes'])
+    return tuple(_run(case, strategy, seed).metrics['axes'])
 
 
 def _worst(case: str, strategy: str, key: str) -> float:
@@ -105,6 +108,7 @@ def test_identification_the_schedule_uses(case):
         b_err = np.array([a['B_hat_Nspm'] for a in axes]) / true_b - 1
         print(f'{case} seed {seed}: M error {np.round(100 * m_err, 2)} %, B error {np.round(100 * b_err, 1)} %')
         assert np.all(np.abs(m_err) <= 0.05) and np.all(np.abs(b_err) <= 0.25)
+        assert all(_run(case, 'vgacc', seed).extra['identifier_converged']), f'{case} seed {seed}: not converged'
 
 
 @pytest.mark.parametrize('mass,kt,bound_um', [(0.7, 1.1, 6.0), (1.3, 0.9, 6.0), (0.6, 1.1, 50.0)])

@@ -129,8 +129,10 @@ def test_frozen_estimate_is_accurate(amplitude_N, hold):
     _arx_run(ident, [(5.2, 15.0, 3000)], amplitude_N=amplitude_N, hold=hold)
     assert ident.converged[0]
     assert ident.mass_kg[0] == pytest.approx(5.2, rel=0.01), f'frozen M {ident.mass_kg[0]:.3f}'
-    # B freezes once it changes by < 2 % per update (friction_termination_tolerance): 16.15 measured.
-    assert ident.friction_Nspm[0] == pytest.approx(15.0, rel=0.10), f'frozen B {ident.friction_Nspm[0]:.3f}'
+    # B freezes once it changes by < 2 % per update (friction_termination_tolerance): 17.11
+    # measured (+14 %; 16.15 with max_unstable_rate_per_s 1 /s, which counts the early, less
+    # informed thetas as unphysical for longer). Issue 5's bound for B is 25 %.
+    assert ident.friction_Nspm[0] == pytest.approx(15.0, rel=0.15), f'frozen B {ident.friction_Nspm[0]:.3f}'
 
 
 def test_rearms_after_abrupt_mass_change():

@@ -73,8 +73,11 @@ class IdentifierConfig:
         rearm_samples: consecutive moving samples above it before re-arming.
         max_unstable_rate_per_s: how far outside the unit circle the free mover's integrator
             pole may be estimated and still count as physical, as a continuous rate, 1/s
-            (1 /s: an instability with a 1 s time constant, i.e. a stiffness of about -B N/m,
-            is what the noise of a few moves leaves and changes M and B by nothing).
+            (3 /s: a time constant of 0.33 s, five times a 63 ms move, i.e. a stiffness of
+            about -s (B + s M) = -110 N/m on the bench's heaviest axis, 1 % of the paper's
+            spring. The noise of the closed loop leaves the pole up to +1.7 /s after two moves
+            (VG-ACC, no load, seed 3) with M within 0.3 % and B within 9 %; at 1 /s that axis
+            never converged in 10 s).
         mass_bounds_kg: physically plausible mass range, kg.
         friction_bounds_Nspm: physically plausible viscous friction range, N*s/m.
     """
@@ -92,7 +95,7 @@ class IdentifierConfig:
     termination_samples: int = 20
     rearm_error_m: float = 10e-6
     rearm_samples: int = 10
-    max_unstable_rate_per_s: float = 1.0
+    max_unstable_rate_per_s: float = 3.0
     mass_bounds_kg: tuple[float, float] = (0.1, 500.0)
     friction_bounds_Nspm: tuple[float, float] = (0.01, 5000.0)
 

@@ -10,7 +10,8 @@ checks them against the accuracy targets the project set itself (issue 5):
   steady-state figures of VG-ACC no worse than ACC's;
 * overshoot <= 20 um and settling (to +-20 um) <= 150 ms after every step (coupled strategies);
 * identification (VG-ACC, whose gains use it): M_hat within 5 % and B_hat within 25 % of the
-  simulated mover's values, on every axis.
+  simulated mover's values, on every axis, and every axis's estimate marked converged by the
+  end of the run (the schedule and the move planning use only those).
 
 Each target prints its figure and ``ok`` or ``NOT MET``; nothing is hidden when a target fails.
 """
@@ -32,13 +33,15 @@ FIGURES = ('ss_max_abs_e_um', 'ss_max_abs_E_um', 'ss_mean_abs_e_um', 'peak_abs_E
 LABELS = {'ss_max_abs_e_um': 'tracking error, ss max (um)', 'ss_max_abs_E_um': 'synergistic error, ss max (um)',
           'ss_mean_abs_e_um': 'tracking error, ss mean (um)', 'peak_abs_E_um': 'synergistic error, peak (um)',
           'overshoot_um': 'overshoot (um)', 'settling_ms': 'settling to 20 um (ms)',
-          'mass_error_pct': 'M_hat error, largest (%)', 'friction_error_pct': 'B_hat error, largest (%)'}
+          'mass_error_pct': 'M_hat error, largest (%)', 'friction_error_pct': 'B_hat error, largest (%)',
+          'unconverged_axes': 'axes not converged at the end, worst run'}
 
 
 def _run(args: tuple[str, int, float]) -> dict:
     name, seed, duration_s = args
     sc = load_scenario(name, {'seed': seed, 'duration_s': duration_s})
-    axes = Engine(sc).run().metrics['axes']
+    result = Engine(sc).run()
+    axes = result.metrics['axes']
     true_m = np.array([m.mass_kg for m in sc.motors])
     true_b = np.array([m.viscous_friction_Nspm for m in sc.motors])
     m_hat = np.array([a['M_hat_kg'] if a['M_hat_kg'] is not None else np.nan for a in axes])
@@ -46,6 +49,7 @@ def _run(args: tuple[str, int, float]) -> dict:
     row = {k: [a[k] for a in axes] for k in FIGURES}
     row['mass_error_pct'] = (100 * np.abs(m_hat / true_m - 1)).tolist()
     row['friction_error_pct'] = (100 * np.abs(b_hat / true_b - 1)).tolist()
+    row['unconverged_axes'] = [int(np.count_nonzero(~np.asarray(result.extra['identifier_converged'])))]
     return {'scenario': name, 'seed': seed, **row}
 
 
@@ -105,6 +109,8 @@ def targets() -> list[Target]:
                           lambda w: 5.0))
         out.append(Target(f'{case}: VG-ACC B_hat within 25 %', lambda w, c=case: w[c]['vgacc']['friction_error_pct'],
                           lambda w: 25.0))
+        out.append(Target(f'{case}: VG-ACC every axis converged', lambda w, c=case: w[c]['vgacc']['unconverged_axes'],
+                          lambda w: 0.0))
     return out
 
 
