@@ -1,7 +1,6 @@
 """Issue 5's accuracy targets on the engine: the paper cases with the bench's random load.
 
-Short version of ``pmlsm accuracy`` (seeds 1-2 instead of 1-5; the README quotes the full
-table). Targets not met are strict xfails that state the measured figures, so they fail
+The same runs as ``pmlsm accuracy`` (seeds 1-5, 10 s each; the README quotes its table). Targets not met are strict xfails that state the measured figures, so they fail
 loudly the day they are met.
 """
 from __future__ import annotations
@@ -14,7 +13,7 @@ import pytest
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.scenario import load_scenario, scenario_from_dict
 
-SEEDS = (1, 2)
+SEEDS = (1, 2, 3, 4, 5)
 CASES = ('noload', 'spring')
 
 
@@ -43,7 +42,7 @@ def test_vgacc_steady_state_with_the_random_load(case):
 
 @pytest.mark.parametrize('case', CASES)
 def test_coupling_cuts_the_transient_synergistic_error(case):
-    """Synchronised moves: ACC's peak |E| is a small fraction of parallel's (measured 9-20 um
+    """Synchronised moves: ACC's peak |E| is a small fraction of parallel's (measured 10-26 um
     against 3.7-4.3 mm), with steady-state figures as good."""
     acc, parallel = _worst(case, 'acc', 'peak_abs_E_um'), _worst(case, 'parallel', 'peak_abs_E_um')
     print(f'{case}: peak |E| ACC {acc:.0f} um, parallel {parallel:.0f} um')
@@ -82,7 +81,7 @@ def test_spring_steps_overshoot_within_20_um(strategy):
 ])
 def test_vgacc_transient_synergistic_error_below_0_7_of_acc(case):
     """The schedule's gain is 3 x ACC's through a move (far from the reference position) and
-    0.5 x at rest: peak |E| 12 against 20 um with the spring (seeds 1-5)."""
+    0.5 x at rest: peak |E| 14 against 26 um with the spring (seeds 1-5)."""
     vgacc, acc = _worst(case, 'vgacc', 'peak_abs_E_um'), _worst(case, 'acc', 'peak_abs_E_um')
     print(f'{case}: peak |E| VG-ACC {vgacc:.0f} um, ACC {acc:.0f} um')
     assert vgacc <= 0.7 * acc
@@ -92,7 +91,7 @@ def test_vgacc_transient_synergistic_error_below_0_7_of_acc(case):
 @pytest.mark.parametrize('key', ['ss_max_abs_e_um', 'ss_max_abs_E_um', 'ss_mean_abs_e_um'])
 def test_vgacc_steady_state_no_worse_than_acc(case, key):
     """At rest VG-ACC couples at half ACC's gain: coupling there only trades the axes' encoder
-    and load noise (mean |e| 0.57 against 0.58-0.59 um, seeds 1-5)."""
+    and load noise (mean |e| 0.56 against 0.58 um, seeds 1-5)."""
     vgacc, acc = _worst(case, 'vgacc', key), _worst(case, 'acc', key)
     print(f'{case} {key}: VG-ACC {vgacc:.3f}, ACC {acc:.3f}')
     assert vgacc <= acc

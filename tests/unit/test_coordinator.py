@@ -5,7 +5,8 @@
 * parallel -> 0; master-slave -> c_1 = 0, c_i = -e_1.
 * acc: first sample c_i = (kp + ki dt)(E_i - E_(i-1)) (the integral is updated before the
   PID output is formed, the derivative starts at 0); second sample with kd and its
-  low-pass by hand; |c_i| <= max_compensation_m with the integral's anti-windup.
+  low-pass by hand; |c_i| <= max_compensation_m with the integral's anti-windup; the
+  integral holds while the reference accelerates.
 * vgacc: with converged=False the identified values are ignored (nominal used); with
   converged=True they change the gains exactly as the schedule says; the estimates are
   compared with each axis's own nominal values (or the means, relative_to: mean); the
@@ -119,6 +120,22 @@ def test_acc_pushes_the_lagging_axis():
     c = coord.update(0.0, T, 0.03, np.array([0.03, 0.0299, 0.03]))   # axis 2 lags by 100 um
     assert c[1] > 0 and c[0] < 0 and c[2] < 0       # axis 2 aims further, its neighbours wait
     assert c[1] == pytest.approx(-2 * c[0])
+
+
+def test_integral_holds_while_the_reference_accelerates():
+    """During a synchronised move (d2r/dt2 != 0) the integral keeps its value and only the
+    proportional part acts: c = kp (E_i - E_(i-1)) = 0.5 * [1, -8, 7] e-5 on the first sample;
+    once the move ends (d2r/dt2 = 0) integration resumes from where it stopped."""
+    coord = _coordinator('acc', kp=0.5, ki=20.0)
+    r = 0.03
+    c = coord.update(0.0, T, r, r - E, reference_accel_mps2=84.6)
+    np.testing.assert_allclose(coord.integral, 0.0, atol=0)
+    np.testing.assert_allclose(c, 0.5 * DIFF, rtol=1e-12)
+    coord.update(T, T, r, r - E, reference_accel_mps2=-84.6)
+    np.testing.assert_allclose(coord.integral, 0.0, atol=0)
+    c = coord.update(2 * T, T, r, r - E)
+    np.testing.assert_allclose(coord.integral, T * SYNC, rtol=1e-12)
+    np.testing.assert_allclose(c, (0.5 + 20.0 * T) * DIFF, rtol=1e-9)
 
 
 def test_compensation_clipped_and_integral_frozen():

@@ -146,15 +146,21 @@ def test_compensation_acts_one_sample_late():
     """Replaying the coordinator offline over the recorded positions: the compensation the
     axes used at sample k is the one computed from sample k-1, not from sample k."""
     from pmlsm_coordinator.coupling import Coordinator
-    from pmlsm_sim.bench.engine import coordinator_config
+    from pmlsm_sim.bench.engine import coordinator_config, setpoint_reference
     sc = load_scenario('paper-noload-acc', {'duration_s': 0.3})
     result = Engine(sc).run()
     tr = result.trace
     nominal_m = np.array([m.mass_kg for m in sc.nominal_motors])
     nominal_b = np.array([m.viscous_friction_Nspm for m in sc.nominal_motors])
     replay = Coordinator(coordinator_config(sc), nominal_m, nominal_b)
-    computed = np.array([replay.update(k * sc.sample_time_s, sc.sample_time_s, tr.reference[k], tr.position[k]).copy()
-                         for k in range(len(tr.t))])
+    moves = setpoint_reference(sc)           # acc plans from the catalogue masses: the engine's moves
+    computed = []
+    for k in range(len(tr.t)):
+        r, _, accel = moves.sample(k * sc.sample_time_s)
+        assert r == tr.reference[k]
+        computed.append(replay.update(k * sc.sample_time_s, sc.sample_time_s, r, tr.position[k],
+                                      target_m=0.03, reference_accel_mps2=accel).copy())
+    computed = np.array(computed)
     assert np.array_equal(tr.compensation[0], np.zeros(3))
     assert np.array_equal(tr.compensation[1:], computed[:-1])
     assert not np.array_equal(tr.compensation[1:], computed[1:])

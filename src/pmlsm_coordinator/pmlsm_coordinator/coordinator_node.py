@@ -347,15 +347,15 @@ class CoordinatorNode(Node):
                                         f'release with {topics.COORDINATOR_RESET_FAULTS}')
                 self.publish_faults(k)
         t = k * self.sample_time_s
-        r, _, _ = self.reference.sample(t)
+        r, _, accel = self.reference.sample(t)
         coord = self.coordinator
         target = target_position(self.reference, t)
         if est is None:
             comp_next = coord.update(t, self.sample_time_s, r, position_m, coord.nominal_mass, coord.nominal_friction,
-                                     np.zeros(len(self.axes), dtype=bool), target)
+                                     np.zeros(len(self.axes), dtype=bool), target, accel)
         else:
             comp_next = coord.update(t, self.sample_time_s, r, position_m, est.mass_kg, est.friction_Nspm,
-                                     est.converged, target)
+                                     est.converged, target, accel)
         if self.status_pub.get_subscription_count():          # monitoring only: skip the cost when unwatched
             self.status_pub.publish(CoordinatorStatus(stamp_ns, self.axes, coord.errors, coord.synergistic,
                                                       coord.gains).to_msg(intra.reusable(self.status_pub, self._status_msg)))

@@ -19,6 +19,11 @@ tracks r + c_i (see :mod:`pmlsm_axis.axis`). Strategies:
   axis's nominal values until its estimate is marked converged): a small gain at rest,
   where coupling only trades the axes' encoder noise, a large one through a move.
 
+The coupling integral holds while the reference accelerates (a synchronised move), as the
+SMC's does (:mod:`pmlsm_axis.smc`): during a move the axes' transient lags differ by a few
+to hundreds of um, and integrating them released a compensation after the move that pushed
+every axis past the target (VG-ACC, an axis 23 % heavier than its model: 394 um overshoot).
+
 The coordinator sees the encoder positions of sample k and its compensation acts from sample
 k + 1 on (one sample late), so the axes never wait for it; the engine models the same delay.
 
@@ -257,7 +262,8 @@ class Coordinator:
 
     def update(self, t: float, dt: float, reference_m: float, position_m: np.ndarray,
                mass_kg: np.ndarray | None = None, friction_Nspm: np.ndarray | None = None,
-               converged: np.ndarray | None = None, target_m: float | None = None) -> np.ndarray:
+               converged: np.ndarray | None = None, target_m: float | None = None,
+               reference_accel_mps2: float = 0.0) -> np.ndarray:
         """Compensation for the next sample from the encoder positions of this one, m.
 
         Args:
@@ -270,6 +276,8 @@ class Coordinator:
             target_m: the position the axes are to come to rest at, m (the plain reference
                 where ``reference_m`` is a synchronised move; default ``reference_m``): the
                 schedule's "distance to the reference" input (``vgacc``).
+            reference_accel_mps2: d2r/dt2 at this sample, m/s^2; the coupling integral
+                holds while it is not 0 (during a synchronised move).
         """
         if not (math.isfinite(dt) and dt > 0):
             raise CoordinatorConfigError(f'dt = {dt!r} must be a finite time > 0 s')
@@ -300,10 +308,10 @@ class Coordinator:
         schedule = self.schedule
         errors, sync, gains, comp = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
         target = float(reference_m if target_m is None else target_m)
+        integrate = reference_accel_mps2 == 0.0
         self.rejected_estimates += kernels.coordinate(
-            float(reference_m), target, position, dt, self._alpha, self._started, scheduled, estimates, mass, friction,
-            usable,
-            self.settings, self.axis_parameters, self.good_mass, self.good_friction, self.good, schedule._conclusion,
+            float(reference_m), target, integrate, position, dt, self._alpha, self._started, scheduled, estimates,
+            mass, friction, usable, self.settings, self.axis_parameters, self.good_mass, self.good_friction, self.good, schedule._conclusion,
             schedule._output_sets, schedule._area_w, schedule._moment_w, self.integral, self.derivative,
             self._last_sync, errors, sync, gains, comp)
         self._started = True

@@ -97,20 +97,22 @@ def scheduled_gains(error_m: np.ndarray, mass_kg: np.ndarray, friction_Nspm: np.
 
 @numba.njit(cache=True)
 def cross_coupling(sync: np.ndarray, dt: float, kp: float, ki: float, kd: float, alpha: float, limit: float,
-                   gains: np.ndarray, integral: np.ndarray, derivative: np.ndarray, last_sync: np.ndarray,
-                   out: np.ndarray) -> None:
+                   integrate: bool, gains: np.ndarray, integral: np.ndarray, derivative: np.ndarray,
+                   last_sync: np.ndarray, out: np.ndarray) -> None:
     """c_i = g_i (P(E_i) - P(E_(i-1))), |c_i| <= limit; updates the PID states in place.
 
     P(E) = kp E + ki int(E) dt + kd dE/dt (derivative low-pass filtered with ``alpha``).
-    Anti-windup: E_i stops integrating while a compensation it feeds (c_i or c_(i+1)) is at
-    its bound.
+    The integral only moves while ``integrate`` (the reference is not accelerating, see
+    :mod:`.coupling`). Anti-windup: E_i stops integrating while a compensation it feeds (c_i
+    or c_(i+1)) is at its bound.
     """
     n = sync.shape[0]
     per_error = np.empty(n)
     for i in range(n):
         derivative[i] += alpha * ((sync[i] - last_sync[i]) / dt - derivative[i])
         last_sync[i] = sync[i]
-        integral[i] += dt * sync[i]
+        if integrate:
+            integral[i] += dt * sync[i]
         per_error[i] = kp * sync[i] + ki * integral[i] + kd * derivative[i]
     at_bound = np.empty(n, dtype=np.bool_)
     for i in range(n):
@@ -118,7 +120,7 @@ def cross_coupling(sync: np.ndarray, dt: float, kp: float, ki: float, kd: float,
         at_bound[i] = abs(raw) > limit
         out[i] = min(max(raw, -limit), limit)
     for i in range(n):
-        if at_bound[i] or at_bound[(i + 1) % n]:
+        if integrate and (at_bound[i] or at_bound[(i + 1) % n]):
             integral[i] -= dt * sync[i]
 
 
@@ -145,8 +147,8 @@ def accept_estimates(mass: np.ndarray, friction: np.ndarray, converged: np.ndarr
 
 
 @numba.njit(cache=True)
-def coordinate(reference: float, target: float, position: np.ndarray, dt: float, alpha: float, started: bool, scheduled: bool,
-               estimates: bool, mass_kg: np.ndarray, friction_Nspm: np.ndarray, converged: np.ndarray,
+def coordinate(reference: float, target: float, integrate: bool, position: np.ndarray, dt: float, alpha: float,
+               started: bool, scheduled: bool, estimates: bool, mass_kg: np.ndarray, friction_Nspm: np.ndarray, converged: np.ndarray,
                settings: np.ndarray, axis: np.ndarray, good_m: np.ndarray, good_b: np.ndarray, good: np.ndarray,
                conclusion: np.ndarray, output_sets: np.ndarray, area_w: np.ndarray, moment_w: np.ndarray,
                integral: np.ndarray, derivative: np.ndarray, last_sync: np.ndarray, errors: np.ndarray,
@@ -155,7 +157,8 @@ def coordinate(reference: float, target: float, position: np.ndarray, dt: float,
 
     e_i = r - y_i and E_i = e_i - e_(i+1) around the ring into ``errors`` and ``sync`` (m);
     the schedule's error input is the distance to the ``target`` (m), the position the axes
-    are to come to rest at (the plain reference; equal to r unless the moves are shaped); with ``estimates`` the identified M_i, B_i pass :func:`accept_estimates`, others (and
+    are to come to rest at (the plain reference; equal to r unless the moves are shaped); the
+    coupling integral moves only while ``integrate``; with ``estimates`` the identified M_i, B_i pass :func:`accept_estimates`, others (and
     all without ``estimates``) take the nominal values of ``axis`` (:data:`AXIS_ROWS`);
     the schedule's gains into ``gains``; the coupling PID (derivative filter coefficient
     ``alpha``) gives ``compensation`` (m); ``settings``: :data:`SETTINGS`. Before the first
@@ -188,6 +191,6 @@ def coordinate(reference: float, target: float, position: np.ndarray, dt: float,
                         settings[OUT_LO], settings[OUT_HI], settings[GAIN_MIN], settings[GAIN_MAX], gains)
     else:
         gains[:] = 1.0
-    cross_coupling(sync, dt, settings[KP], settings[KI], settings[KD], alpha, settings[MAX_COMPENSATION], gains,
-                   integral, derivative, last_sync, compensation)
+    cross_coupling(sync, dt, settings[KP], settings[KI], settings[KD], alpha, settings[MAX_COMPENSATION], integrate,
+                   gains, integral, derivative, last_sync, compensation)
     return refused

@@ -6,8 +6,10 @@ validated parameters and runs nodes the Jazzy way.
 from __future__ import annotations
 
 import dataclasses
+import faulthandler
 import json
 import math
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -244,7 +246,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     A bad parameter at start-up (out of range, wrong type, unknown, or refused by the node)
     prints ``error: <reason naming the parameter>`` and returns 2. On SIGINT/SIGTERM each
     node's ``on_shutdown()`` (if any) runs before it is destroyed (the sim brings the axes to
-    rest there), and the status is 0."""
+    rest there), and the status is 0.
+
+    SIGUSR1 writes every thread's Python stack to stderr (the node's log under the launcher),
+    which is how the launcher shows where a node that does not finish is stuck."""
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=args)
     bus = intra.enable(rclpy.get_default_context()) if intra_process else None
     nodes: list[Node] = []

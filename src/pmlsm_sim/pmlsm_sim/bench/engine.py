@@ -198,7 +198,7 @@ class Engine:
             r, r_rate, r_accel = self.reference.sample(t)
             # The identifier has not yet taken sample k: its estimates are those of sample k-1.
             comp_next = coord.update(t, dt, r, y, ident.mass_kg, ident.friction_Nspm, ident.converged,
-                                     target_position(self.reference, t))
+                                     target_position(self.reference, t), r_accel)
             ident.update(t, dt, y, force_prev)
             if hold is not None:
                 r, r_rate, r_accel, comp = hold[0], 0.0, 0.0, hold - hold[0]

@@ -361,9 +361,24 @@ class Launcher:
                           'of the sim; stopping it', file=sys.stderr)
                     return
             if time.monotonic() > deadline:
-                raise LaunchError(f'the graph did not finish within {timeout_s:.0f} s '
-                                  f'(logs in {self.out / "logs"})')
+                self._dump_stacks(pending)
+                raise LaunchError(f'the graph did not finish within {timeout_s:.0f} s: still running '
+                                  f'{", ".join(pending)} (their Python stacks are at the end of their logs, '
+                                  f'in {self.out / "logs"})')
             time.sleep(0.05)
+
+    def _dump_stacks(self, names: list[str]) -> None:
+        """Ask the named nodes' processes for their Python stacks (SIGUSR1, see
+        :func:`pmlsm_msgs_py.runtime.run_nodes`) and give them a moment to write them. The
+        signal goes to the node's process group: under ``ros2 run`` the wrapper ends on it
+        (the graph is being given up anyway) and the node itself writes its stacks."""
+        for node in self.nodes:
+            if node.name in names and node.popen.poll() is None:
+                try:
+                    os.killpg(node.popen.pid, signal.SIGUSR1)
+                except ProcessLookupError:
+                    pass
+        time.sleep(1.0)
 
     def stop(self) -> dict[str, int | None]:
         """SIGINT (and SIGCONT) every live node's process group, then SIGTERM, then SIGKILL
