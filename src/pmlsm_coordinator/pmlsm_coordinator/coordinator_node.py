@@ -264,7 +264,16 @@ class CoordinatorNode(Node):
 
     # -- lockstep waiting for the identifier -----------------------------------------------
 
+    def setpoints_reach_every_axis(self) -> bool:
+        """Whether the setpoint publisher is matched with a reader per axis. The sim starts once
+        it has *discovered* every reader, which across hosts can come before this writer has
+        matched them: a setpoint of sample 0 sent then would be lost (volatile QoS) and the
+        axes would go on uncoupled after their time-out."""
+        return self.setpoint_pub.get_subscription_count() >= len(self.axes)
+
     def try_coordinate(self) -> None:
+        if self.next_stamp == 0 and 0 in self.states and not self.setpoints_reach_every_axis():
+            return                             # on_wait_check tries again every 20 ms
         while self.next_stamp in self.states:
             stamp = self.next_stamp
             previous = None
@@ -285,6 +294,9 @@ class CoordinatorNode(Node):
             del self.estimates[old]
 
     def on_wait_check(self) -> None:
+        if self.next_stamp == 0 and 0 in self.states:
+            self.try_coordinate()              # the first sample waits for the axes' setpoint readers
+            return
         if self.identifier_lost or self._waiting_since is None or self.finished:
             return
         waited = time.monotonic() - self._waiting_since
