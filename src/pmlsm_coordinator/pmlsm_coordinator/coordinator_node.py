@@ -97,7 +97,15 @@ class CoordinatorNode(Node):
         declare_config(self, 'coupling', CouplingPid(), ranges={
             'kp': (0.0, 1e6), 'ki': (0.0, 1e6), 'kd': (0.0, 1e6), 'derivative_cutoff_hz': (0.1, 1e5),
             'max_compensation_m': (1e-9, 1.0)})
-        declare_config(self, 'fuzzy', FuzzyScheduleConfig(), read_only=True)
+        declare_config(self, 'fuzzy', FuzzyScheduleConfig(), {
+            'error_scale_m': 'vgacc: distance to the reference position that counts as far, m',
+            'mass_span': 'vgacc: relative mass change that counts as fully light or heavy',
+            'friction_span': 'vgacc: relative friction change that counts as fully low or high',
+            'gain_min': 'vgacc: coupling gain multiplier on the reference',
+            'gain_max': 'vgacc: coupling gain multiplier far from it',
+            'resolution': 'vgacc: points of the output universe for the centroid',
+            'relative_to': 'vgacc: identified M, B against each axis\'s nominal values (nominal) or their means (mean)'},
+            read_only=True)
         declare_config(self, 'sync', SyncConfig(), {
             'enabled': 'acc, vgacc: shape each reference step into a move every axis can follow',
             'accel_fraction': 'move acceleration as a fraction of the smallest k_t I_peak / M of the axes',
