@@ -54,6 +54,9 @@ class Capture:
     def publish(self, msg) -> None:
         self.messages.append(msg)
 
+    def get_subscription_count(self) -> int:
+        return 1_000                      # "matched": whatever reads it is there
+
 
 def _scenario_file(tmp_path, **changes) -> str:
     data = faults.derive('paper-noload-vgacc', **changes)

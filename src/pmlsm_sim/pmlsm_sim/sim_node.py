@@ -209,6 +209,9 @@ class SimNode(Node):
             self.start_timer.cancel()
             return
         subscribers = {t: self.count_subscribers(t) for t in self.expected}
+        # The state is this node's own writer: count the readers it has matched, not only
+        # those discovered, so that the state of sample 0 reaches every one of them.
+        subscribers[topics.DRIVE_STATE] = min(subscribers[topics.DRIVE_STATE], self.state_pub.get_subscription_count())
         commanders = [self.count_publishers(topics.current_command_topic(n)) for n in self.names]
         if all(subscribers[t] >= need for t, need in self.expected.items()) and all(c >= 1 for c in commanders):
             self.start_timer.cancel()
