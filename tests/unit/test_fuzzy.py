@@ -9,9 +9,9 @@
   difference is the O(h^2) discretisation of the centroid (h = 0.01, h^2 = 1e-4). Measured: 2.3e-5
   (7.6e-6 with the earlier rule base, whose aggregates had fewer kinks).
 * Hand-derived values (centroids of max(Z0, PB) etc. integrated by hand).
-* Monotonicity (hypothesis): non-increasing in mass everywhere; non-decreasing in error
-  while friction <= 0, not in general (xfail documents the counterexample), and not in
-  friction at all (friction -1 -> -0.5 lowers the output at rest: its NB concludes Z0).
+* Monotonicity (hypothesis): non-increasing in mass and in friction everywhere;
+  non-decreasing in error while the two modifiers push the same way (mass and friction
+  inputs both <= 0 or both >= 0), not when they oppose (xfail documents the counterexample).
 * The output range (all of [-2/3, 2/3]: the gain spans [gain_min, gain_max]), gain bounds,
   and config validation.
 """
@@ -110,14 +110,16 @@ def test_hand_values(schedule):
     * mass -1 (light), error 0: Z0 (error) and PB (mass NB -> PB) at 1. max(Z0, PB):
       area = 1/2 (on [-1,0]) + 3/8 + 3/8 = 5/4; moment = -1/6 + 1/12 + 7/24 = 5/24 ->
       v0 = (5/24)/(5/4) = 1/6. Mass +1 (heavy): Z0 and NB, by symmetry -1/6.
-    * friction -1 (low), error 0: NB -> Z0, so only Z0 fires: 0. Friction +1: Z0 and NB: -1/6.
+    * friction -1 (low), error 0: Z0 (error) and PB (friction NB -> PB): 1/6. Friction +1: Z0
+      and NB: -1/6.
     * error -1, mass +1, friction +1: only NB fires -> -2/3.
     * error -1, mass -1 (a light axis at rest): NB and PB at 1, symmetric -> 0.
-    * error +1, friction -1 (low friction in a move): PB and Z0 at 1 -> 1/6.
+    * error +1, friction -1 (low friction in a move): PB from both -> 2/3 (the rule raises,
+      never lowers, the gain).
     """
     cases = np.array([[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, -1, 0], [0, 1, 0],
                       [0, 0, -1], [0, 0, 1], [-1, 1, 1], [-1, -1, 0], [1, 0, -1]], dtype=float)
-    expected = np.array([0.0, 2 / 3, -2 / 3, 1 / 6, -1 / 6, 0.0, -1 / 6, -2 / 3, 0.0, 1 / 6])
+    expected = np.array([0.0, 2 / 3, -2 / 3, 1 / 6, -1 / 6, 1 / 6, -1 / 6, -2 / 3, 0.0, 2 / 3])
     np.testing.assert_allclose(schedule.infer(cases), expected, rtol=0, atol=1e-12)
     gains = schedule.gain(cases)
     # v0 in [-2/3, 2/3] maps linearly onto [0.5, 3.0]: gain = 1.75 + 1.875 v0.
@@ -145,15 +147,23 @@ def test_normalise(schedule):
 
 
 unit = st.floats(-1.0, 1.0)
-non_positive = st.floats(-1.0, 0.0)
+non_negative = st.floats(0.0, 1.0)
+
+
+@settings(deadline=None, derandomize=True, database=None, max_examples=300)
+@given(e1=unit, e2=unit, m=non_negative, b=non_negative, sign=st.sampled_from([-1.0, 1.0]))
+def test_gain_non_decreasing_in_error_while_the_modifiers_agree(schedule, e1, e2, m, b, sign):
+    lo, hi = min(e1, e2), max(e1, e2)
+    g = schedule.gain(np.array([[lo, sign * m, sign * b], [hi, sign * m, sign * b]]))
+    assert g[1] >= g[0] - 1e-12
 
 
 @settings(deadline=None, derandomize=True, database=None, max_examples=200)
-@given(e1=unit, e2=unit, m=unit, b=non_positive)
-def test_gain_non_decreasing_in_error(schedule, e1, e2, m, b):
-    lo, hi = min(e1, e2), max(e1, e2)
-    g = schedule.gain(np.array([[lo, m, b], [hi, m, b]]))
-    assert g[1] >= g[0] - 1e-12
+@given(e=unit, m=unit, b1=unit, b2=unit)
+def test_gain_non_increasing_in_friction(schedule, e, m, b1, b2):
+    lo, hi = min(b1, b2), max(b1, b2)
+    g = schedule.gain(np.array([[e, m, lo], [e, m, hi]]))
+    assert g[1] <= g[0] + 1e-12
 
 
 @settings(deadline=None, derandomize=True, database=None, max_examples=200)
@@ -165,10 +175,12 @@ def test_gain_non_increasing_in_mass(schedule, e, m1, m2, b):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    'FINDING fuzzy.py RULES + max aggregation: with friction > 0 (rule friction PB -> NB firing) '
-    'the gain is not monotone in error, contrary to rule 1 of the docstring: '
-    'infer([[-0.475, -1, 0.475]]) = 0.09970 > infer([[-0.45, -1, 0.475]]) = 0.09771 (more error, '
-    'less gain); worst drop on an 81^3 grid 0.0020 in v0 (0.0037 in gain)'))
+    'FINDING fuzzy.py RULES + max aggregation: where the modifiers oppose (a light mover with high '
+    'friction: mass NB -> PB and friction PB -> NB both firing) the gain is not monotone in error, '
+    'contrary to rule 1 of the docstring: infer([[-0.475, -1, 0.475]]) = 0.09970 > '
+    'infer([[-0.45, -1, 0.475]]) = 0.09771 (more error, less gain); on an 81^3 grid the largest drop '
+    'between any two errors is 0.0169 in v0 (0.032 in gain), e.g. [-0.525, 0.525, -1] -> 0.0853 '
+    'against [0, 0.525, -1] -> 0.0685'))
 def test_gain_monotone_in_error_with_high_friction(schedule):
     v = schedule.infer(np.array([[-0.475, -1.0, 0.475], [-0.45, -1.0, 0.475]]))
     assert v[1] >= v[0]

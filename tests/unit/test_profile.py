@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from pmlsm_coordinator.coupling import CoordinatorConfig, coordinated_reference
 from pmlsm_coordinator.errors import CoordinatorConfigError
-from pmlsm_coordinator.profile import SyncConfig, SynchronisedReference, bang_bang, sync_acceleration
+from pmlsm_coordinator.profile import SyncConfig, SynchronisedReference, bang_bang, sync_acceleration, target_position
 from pmlsm_coordinator.reference import PointToPoint, SquareWave, Step
 
 A = 84.6          # 0.8 x 52 N/A * 12 A / 5.9 kg, the bench's a_sync, m/s^2
@@ -154,3 +154,17 @@ def test_vgacc_plans_with_the_identified_masses_acc_with_the_catalogue():
     fixed = Coordinator(CoordinatorConfig(strategy='acc'), masses, np.array([12.0, 15.0, 18.5]), limits)
     fixed.update(0.0, 1e-3, 0.0, np.zeros(3), heavy, np.array([12.0, 15.0, 18.5]), np.ones(3, dtype=bool))
     assert fixed.sync_acceleration() == pytest.approx(A, rel=1e-3)
+
+
+def test_target_position_is_where_the_move_under_way_ends():
+    """The schedule's "reference position": the square wave's value for a synchronised move
+    (not the move's sample), the end of a p2p move (not its minimum-jerk sample), a step's
+    value, the square wave itself."""
+    moves = SynchronisedReference(SquareWave(0.03, 0.2), 80.0)
+    assert moves.sample(0.01)[0] < 0.002 and target_position(moves, 0.01) == 0.03
+    assert target_position(moves, 2.51) == -0.03
+    p2p = PointToPoint(0.03, 0.2, 0.2)
+    assert p2p.sample(0.05)[0] < 0.004 and target_position(p2p, 0.05) == 0.03
+    assert target_position(p2p, 2.6) == -0.03
+    assert target_position(Step(0.02, 1.0), 0.5) == 0.0 and target_position(Step(0.02, 1.0), 1.0) == 0.02
+    assert target_position(SquareWave(0.03, 0.2), 2.5) == -0.03

@@ -7,8 +7,9 @@ Takes the drives' state (/pmlsm/drive/state) and the identifier's estimates
 
 Timing (as in the engine): from the state of sample k and the estimates of sample k-1 it
 computes the compensation for sample k+1 and publishes the setpoint stamped k+1; the setpoint
-of sample 0 (no compensation) goes out with the first state. In realtime mode it uses the
-newest estimates instead of waiting for those of sample k-1.
+of sample 0 (no compensation) goes out with the first state (in lockstep once the setpoint
+writer has matched its readers, see :meth:`CoordinatorNode.setpoints_reach_every_axis`). In
+realtime mode it uses the newest estimates instead of waiting for those of sample k-1.
 
 Faults (not safety-rated):
 
@@ -60,6 +61,7 @@ from .profile import SyncConfig, target_position
 from .reference_params import declare_reference
 
 FUTURE_SAMPLES = 1000      # states or estimates further ahead than this (the history depth) are refused
+FIRST_SETPOINT_WAIT_S = 1.0   # lockstep: longest wait for the setpoint writer to match its readers, s
 
 
 class CoordinatorNode(Node):
@@ -168,6 +170,7 @@ class CoordinatorNode(Node):
         self.identifier_lost = False
         self.identifier_events: list[dict] = []
         self._waiting_since: float | None = None
+        self._first_wait_since: float | None = None
         self._order: list[int] | None = None
         self._setpoint_msg = JointTrajectory()
         self._status_msg = JointState()
@@ -273,14 +276,30 @@ class CoordinatorNode(Node):
     # -- lockstep waiting for the identifier -----------------------------------------------
 
     def setpoints_reach_every_axis(self) -> bool:
-        """Whether the setpoint publisher is matched with a reader per axis. The sim starts once
-        it has *discovered* every reader, which across hosts can come before this writer has
-        matched them: a setpoint of sample 0 sent then would be lost (volatile QoS) and the
-        axes would go on uncoupled after their time-out."""
-        return self.setpoint_pub.get_subscription_count() >= len(self.axes)
+        """Whether the setpoint writer has matched every reader discovered (and at least one
+        per axis). The sim starts once it has *discovered* every reader, which across hosts
+        can come before this writer has matched them: a setpoint of sample 0 sent then would be
+        lost (volatile QoS) and the axes would go on uncoupled after their time-out."""
+        need = max(len(self.axes), self.count_subscribers(topics.SETPOINT))
+        return self.setpoint_pub.get_subscription_count() >= need
+
+    def first_setpoint_may_go(self) -> bool:
+        """Lockstep, sample 0: wait for :meth:`setpoints_reach_every_axis`, at most
+        FIRST_SETPOINT_WAIT_S (below the axes' 2 s coordinator time-out), then go on and say so."""
+        if self.setpoints_reach_every_axis():
+            return True
+        now = time.monotonic()
+        self._first_wait_since = self._first_wait_since or now
+        if now - self._first_wait_since < FIRST_SETPOINT_WAIT_S:
+            return False
+        self.get_logger().warning(
+            f'setpoint writer matched {self.setpoint_pub.get_subscription_count()} readers of '
+            f'{max(len(self.axes), self.count_subscribers(topics.SETPOINT))} after {FIRST_SETPOINT_WAIT_S} s: '
+            'sending the first setpoint anyway')
+        return True
 
     def try_coordinate(self) -> None:
-        if self.next_stamp == 0 and 0 in self.states and not self.setpoints_reach_every_axis():
+        if self.next_stamp == 0 and 0 in self.states and not self.first_setpoint_may_go():
             return                             # on_wait_check tries again every 20 ms
         while self.next_stamp in self.states:
             stamp = self.next_stamp

@@ -19,10 +19,11 @@ tracks r + c_i (see :mod:`pmlsm_axis.axis`). Strategies:
   axis's nominal values until its estimate is marked converged): a small gain at rest,
   where coupling only trades the axes' encoder noise, a large one through a move.
 
-The coupling integral holds while the reference accelerates (a synchronised move), as the
+The coupling integral holds while the reference accelerates (during a move), as the
 SMC's does (:mod:`pmlsm_axis.smc`): during a move the axes' transient lags differ by a few
 to hundreds of um, and integrating them released a compensation after the move that pushed
-every axis past the target (VG-ACC, an axis 23 % heavier than its model: 394 um overshoot).
+every axis past the target (VG-ACC, sweep draw 18, an axis 23 % heavier than its model: 385 um
+overshoot, 201 um with the hold).
 
 The coordinator sees the encoder positions of sample k and its compensation acts from sample
 k + 1 on (one sample late), so the axes never wait for it; the engine models the same delay.
@@ -277,7 +278,7 @@ class Coordinator:
                 where ``reference_m`` is a synchronised move; default ``reference_m``): the
                 schedule's "distance to the reference" input (``vgacc``).
             reference_accel_mps2: d2r/dt2 at this sample, m/s^2; the coupling integral
-                holds while it is not 0 (during a synchronised move).
+                holds while it is not 0 (during a move).
         """
         if not (math.isfinite(dt) and dt > 0):
             raise CoordinatorConfigError(f'dt = {dt!r} must be a finite time > 0 s')

@@ -24,7 +24,10 @@ for their Z0):
 
 1. near the reference the gain is smaller: error NB -> NB, Z0 -> Z0, PB -> PB;
 2. a smaller mass gets a bigger gain: mass NB -> PB, PB -> NB;
-3. a smaller friction raises the gain a little: friction NB -> Z0, PB -> NB.
+3. a smaller friction raises the gain: friction NB -> PB, PB -> NB. The paper's "to an
+   appropriate small value" is the rule's degree (1 only at half the nominal friction);
+   concluding Z0 instead raised the gain at rest but lowered it in a move (max aggregation
+   pulls the centroid towards Z0 from either side).
 
 Why no Z0 -> Z0 for the modifiers: with it every nominal axis fired Z0 at full degree, the
 max aggregate held the middle of the output universe, and the crisp output never exceeded
@@ -53,7 +56,7 @@ SETS = ('NB', 'Z0', 'PB')
 RULES: dict[str, tuple[str | None, str | None, str | None]] = {
     'error': ('NB', 'Z0', 'PB'),
     'mass': ('PB', None, 'NB'),
-    'friction': ('Z0', None, 'NB'),
+    'friction': ('PB', None, 'NB'),
 }
 OUTPUT_RANGE = (-2.0 / 3.0, 2.0 / 3.0)
 #: What an axis's identified M and B are compared with: its own nominal values, or the means
@@ -116,7 +119,7 @@ class MamdaniGainSchedule:
         self.universe = np.linspace(-1.0, 1.0, cfg.resolution)
         self._output_sets = np.ascontiguousarray(triangle_memberships(self.universe).T)   # (3, R)
         index = {name: i for i, name in enumerate(SETS)}
-        # conclusion[input][input_set] -> output set index; as a mask (output set, 9 rules).
+        # conclusion[input, input set] -> index of the output set it concludes, -1 for no rule.
         self._conclusion = np.array([[-1 if c is None else index[c] for c in RULES[k]]
                                      for k in ('error', 'mass', 'friction')])
         h = self.universe[1] - self.universe[0]

@@ -210,7 +210,7 @@ class SynchronisedReference:
 
 
 def target_position(reference: Reference | SynchronisedReference, t: float) -> float:
-    """Where the axes are to come to rest, at t s, m: the base reference's r for a synchronised
-    reference (the plain step, not the move towards it), r itself for any other."""
+    """Where the axes are to come to rest, at t s, m: the target of the step or move under
+    way (for a synchronised reference its base's, not the move towards it)."""
     base = reference.base if isinstance(reference, SynchronisedReference) else reference
-    return base.sample(t)[0]
+    return base.target(t)

@@ -43,6 +43,7 @@ class SquareWave:
         self.half_period_s = 0.5 / self.frequency_hz
 
     def target(self, t: float) -> float:
+        """Where the axes are to come to rest at t s, m."""
         half = math.floor(t / self.half_period_s + 1e-9)
         return self.amplitude_m if half % 2 == 0 else -self.amplitude_m
 
@@ -70,8 +71,12 @@ class Step:
         _check('time_s', time_s, 0.0, 1e6)
         self.amplitude_m, self.time_s = float(amplitude_m), float(time_s)
 
+    def target(self, t: float) -> float:
+        """Where the axes are to come to rest at t s, m."""
+        return self.amplitude_m if t >= self.time_s - 1e-12 else 0.0
+
     def sample(self, t: float) -> tuple[float, float, float]:
-        return (self.amplitude_m if t >= self.time_s - 1e-12 else 0.0), 0.0, 0.0
+        return self.target(t), 0.0, 0.0
 
     def segments(self, duration_s: float) -> list[Segment]:
         out = [] if self.time_s <= 0 else [Segment(0.0, min(self.time_s, duration_s), 0.0, 0.0)]
@@ -93,6 +98,10 @@ class PointToPoint:
         self._square = SquareWave(amplitude_m, frequency_hz)
         _check('move_time_s', move_time_s, 1e-3, self._square.half_period_s)
         self.move_time_s = float(move_time_s)
+
+    def target(self, t: float) -> float:
+        """Where the current move ends (the square wave's value), m."""
+        return self._square.target(t)
 
     def sample(self, t: float) -> tuple[float, float, float]:
         sq = self._square

@@ -357,8 +357,9 @@ class Launcher:
             if pending == ['coordinator'] and (self._finished('sim') or self._finished('composed')):
                 sim_done_at = sim_done_at or time.monotonic()
                 if time.monotonic() - sim_done_at > self.coordinator_grace_s:
+                    self._dump_stacks(['coordinator'])
                     print(f'pmlsm launch: the coordinator did not finish within {self.coordinator_grace_s:.0f} s '
-                          'of the sim; stopping it', file=sys.stderr)
+                          'of the sim; stopping it (its Python stack is at the end of its log)', file=sys.stderr)
                     return
             if time.monotonic() > deadline:
                 self._dump_stacks(pending)

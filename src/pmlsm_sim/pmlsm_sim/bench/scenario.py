@@ -18,7 +18,7 @@ Top-level fields (all optional except ``name``), SI units::
     strategy: vgacc               # parallel, master-slave, acc, vgacc
     sync: {accel_fraction: 0.9}                   # pmlsm_coordinator.profile.SyncConfig (acc, vgacc)
     coupling: {kp: 0.5, ki: 20, kd: 0}            # pmlsm_coordinator.coupling.CouplingPid
-    fuzzy: {gain_min: 0.5, gain_max: 2.5}         # pmlsm_coordinator.fuzzy.FuzzyScheduleConfig
+    fuzzy: {gain_min: 0.5, gain_max: 3.0}         # pmlsm_coordinator.fuzzy.FuzzyScheduleConfig
     identification: {forgetting: 0.999}           # pmlsm_identification.identifier.IdentifierConfig
     loads:                        # per axis name, or "all"
       all: [{kind: spring, stiffness_Npm: 10000}]
