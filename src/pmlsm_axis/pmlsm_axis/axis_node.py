@@ -55,8 +55,8 @@ from trajectory_msgs.msg import JointTrajectory
 from pmlsm_coordinator.reference_params import declare_reference
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
-from pmlsm_msgs_py.runtime import (WallHorizon, config_from_parameters, declare, declare_config, run_nodes,
-                                   validating_callback, wall_timer, write_summary)
+from pmlsm_msgs_py.runtime import (FirstSampleGate, WallHorizon, config_from_parameters, declare, declare_config,
+                                   run_nodes, validating_callback, wall_timer, write_summary)
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, OK, WARN, AxisFault, ContractError, CurrentCommand, FaultReport, \
     decode_setpoint, decode_state
@@ -165,6 +165,8 @@ class AxisNode(Node):
 
         self.command_pub = intra.create_publisher(self, Vector3Stamped, topics.current_command_topic(self.axis),
                                                   topics.CONTROL_QOS)
+        self.first_command = FirstSampleGate(self, lambda: self.command_pub.get_subscription_count(),
+                                             topics.current_command_topic(self.axis))
         self.fault_pub = intra.create_publisher(self, DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
         qos = topics.REALTIME_QOS if self.mode == 'realtime' else topics.CONTROL_QOS
         timed = self.timing.wrap
@@ -337,6 +339,8 @@ class AxisNode(Node):
                     if self._waiting_since is None:
                         self._waiting_since = time.monotonic()
                     return
+                if stamp == 0 and not self.first_command.open():
+                    return                      # on_wait_check tries again every 20 ms
                 setpoint = self.setpoints.pop(stamp)
             else:
                 setpoint = self.uncoupled_setpoint(stamp)
@@ -349,6 +353,9 @@ class AxisNode(Node):
     def on_wait_check(self) -> None:
         """Lockstep, wall clock: the coordinator is lost when the setpoint of the sample to
         answer is more than coordinator_timeout_s late."""
+        if self.next_stamp == 0 and 0 in self.states and 0 in self.setpoints:
+            self.try_control()                  # the first command waits for the sim's reader
+            return
         if not self.coupled or self._waiting_since is None or self.next_stamp not in self.states:
             return
         waited = time.monotonic() - self._waiting_since

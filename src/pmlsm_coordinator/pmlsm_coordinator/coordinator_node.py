@@ -8,7 +8,7 @@ Takes the drives' state (/pmlsm/drive/state) and the identifier's estimates
 Timing (as in the engine): from the state of sample k and the estimates of sample k-1 it
 computes the compensation for sample k+1 and publishes the setpoint stamped k+1; the setpoint
 of sample 0 (no compensation) goes out with the first state (in lockstep once the setpoint
-writer has matched its readers, see :meth:`CoordinatorNode.setpoints_reach_every_axis`). In
+writer has matched its readers, :class:`pmlsm_msgs_py.runtime.FirstSampleGate`). In
 realtime mode it uses the newest estimates instead of waiting for those of sample k-1.
 
 Faults (not safety-rated):
@@ -49,8 +49,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed
-from pmlsm_msgs_py.runtime import (WallHorizon, config_from_parameters, declare, declare_config, run_nodes,
-                                   validating_callback, wall_timer, write_summary)
+from pmlsm_msgs_py.runtime import (FirstSampleGate, WallHorizon, config_from_parameters, declare, declare_config,
+                                   run_nodes, validating_callback, wall_timer, write_summary)
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, CoordinatorStatus, \
     Estimates, FaultReport, Setpoint, decode_state
@@ -61,7 +61,6 @@ from .profile import SyncConfig, target_position
 from .reference_params import declare_reference
 
 FUTURE_SAMPLES = 1000      # states or estimates further ahead than this (the history depth) are refused
-FIRST_SETPOINT_WAIT_S = 1.0   # lockstep: longest wait for the setpoint writer to match its readers, s
 
 
 class CoordinatorNode(Node):
@@ -143,6 +142,8 @@ class CoordinatorNode(Node):
         self.setpoint_pub = intra.create_publisher(self, JointTrajectory, topics.SETPOINT, topics.CONTROL_QOS)
         self.status_pub = intra.create_publisher(self, JointState, topics.COORDINATOR_STATUS, topics.CONTROL_QOS)
         self.fault_pub = intra.create_publisher(self, DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
+        self.first_setpoint = FirstSampleGate(self, lambda: self.setpoint_pub.get_subscription_count(),
+                                              topics.SETPOINT, at_least=len(self.axes))
         timed = self.timing.wrap
         intra.create_subscription(self, JointState, topics.DRIVE_STATE, timed('on_state', self.on_state),
                                   topics.CONTROL_QOS)
@@ -170,7 +171,6 @@ class CoordinatorNode(Node):
         self.identifier_lost = False
         self.identifier_events: list[dict] = []
         self._waiting_since: float | None = None
-        self._first_wait_since: float | None = None
         self._order: list[int] | None = None
         self._setpoint_msg = JointTrajectory()
         self._status_msg = JointState()
@@ -275,31 +275,8 @@ class CoordinatorNode(Node):
 
     # -- lockstep waiting for the identifier -----------------------------------------------
 
-    def setpoints_reach_every_axis(self) -> bool:
-        """Whether the setpoint writer has matched every reader discovered (and at least one
-        per axis). The sim starts once it has *discovered* every reader, which across hosts
-        can come before this writer has matched them: a setpoint of sample 0 sent then would be
-        lost (volatile QoS) and the axes would go on uncoupled after their time-out."""
-        need = max(len(self.axes), self.count_subscribers(topics.SETPOINT))
-        return self.setpoint_pub.get_subscription_count() >= need
-
-    def first_setpoint_may_go(self) -> bool:
-        """Lockstep, sample 0: wait for :meth:`setpoints_reach_every_axis`, at most
-        FIRST_SETPOINT_WAIT_S (below the axes' 2 s coordinator time-out), then go on and say so."""
-        if self.setpoints_reach_every_axis():
-            return True
-        now = time.monotonic()
-        self._first_wait_since = self._first_wait_since or now
-        if now - self._first_wait_since < FIRST_SETPOINT_WAIT_S:
-            return False
-        self.get_logger().warning(
-            f'setpoint writer matched {self.setpoint_pub.get_subscription_count()} readers of '
-            f'{max(len(self.axes), self.count_subscribers(topics.SETPOINT))} after {FIRST_SETPOINT_WAIT_S} s: '
-            'sending the first setpoint anyway')
-        return True
-
     def try_coordinate(self) -> None:
-        if self.next_stamp == 0 and 0 in self.states and not self.first_setpoint_may_go():
+        if self.next_stamp == 0 and 0 in self.states and not self.first_setpoint.open():
             return                             # on_wait_check tries again every 20 ms
         while self.next_stamp in self.states:
             stamp = self.next_stamp

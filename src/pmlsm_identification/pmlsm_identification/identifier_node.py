@@ -18,7 +18,8 @@ from sensor_msgs.msg import JointState
 
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
-from pmlsm_msgs_py.runtime import config_from_parameters, declare, declare_config, run_nodes, write_summary
+from pmlsm_msgs_py.runtime import (FirstSampleGate, config_from_parameters, declare, declare_config, run_nodes,
+                                   wall_timer, write_summary)
 from pmlsm_msgs_py.views import ContractError, Estimates, decode_state
 
 from .identifier import IdentifierConfig, MoverIdentifier
@@ -54,6 +55,10 @@ class IdentifierNode(Node):
         self.sample_time_s = config.sample_time_s
         self.period_ns = int(round(self.sample_time_s * 1e9))
         self.pub = intra.create_publisher(self, JointState, topics.ESTIMATES, topics.CONTROL_QOS)
+        # Lockstep: the states that arrive while the first estimates wait for their readers.
+        self.first_estimates = FirstSampleGate(self, lambda: self.pub.get_subscription_count(), topics.ESTIMATES)
+        self._held: list[JointState] = []
+        self._hold_timer = None
         intra.create_subscription(self, JointState, topics.DRIVE_STATE, self.timing.wrap('on_state', self.on_state),
                                   topics.CONTROL_QOS)
         self.next_stamp = 0
@@ -68,6 +73,22 @@ class IdentifierNode(Node):
         self.rejected_detail[kind] += 1
 
     def on_state(self, msg: JointState) -> None:
+        if self.mode == 'lockstep' and (self._held or not self.first_estimates.open()):
+            self._held.append(msg)              # in order; taken once the estimates writer matched
+            if self._hold_timer is None:
+                self._hold_timer = wall_timer(self, 0.02, self.on_hold_check)
+            return
+        self.take_state(msg)
+
+    def on_hold_check(self) -> None:
+        if not self.first_estimates.open():
+            return
+        self._hold_timer.cancel()
+        held, self._held = self._held, []
+        for msg in held:
+            self.take_state(msg)
+
+    def take_state(self, msg: JointState) -> None:
         try:
             state, self._order = decode_state(msg, self.axes, self._order, self.period_ns)
         except ContractError as exc:

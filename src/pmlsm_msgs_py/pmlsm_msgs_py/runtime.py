@@ -120,6 +120,41 @@ def wall_timer(node: Node, period_s: float, callback: Callable[[], None]):
     return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
+class FirstSampleGate:
+    """Lockstep start-up across hosts: hold a node's answer to the first sample until its
+    writer on ``topic`` has matched every reader discovered there (and at least
+    ``at_least``), for at most ``wait_s`` (then go on and log it). ``matched`` returns how
+    many readers the writer has matched (its publisher's ``get_subscription_count``).
+
+    The sim starts once it has *discovered* every reader and writer, which across hosts can
+    come before a writer has matched its readers; a message of sample 0 sent then is lost
+    (volatile QoS) and the lockstep time-outs fire. :meth:`open` is polled by the node (its
+    20 ms wait timer) while it holds the sample."""
+
+    def __init__(self, node: Node, matched: Callable[[], int], topic: str, at_least: int = 1,
+                 wait_s: float = 1.0) -> None:
+        self.node, self.matched, self.topic = node, matched, topic
+        self.at_least, self.wait_s = at_least, wait_s
+        self.passed = False
+        self._since: float | None = None
+
+    def open(self) -> bool:
+        """Whether the first sample may go now (True from then on)."""
+        if self.passed:
+            return True
+        need = max(self.at_least, self.node.count_subscribers(self.topic))
+        matched = self.matched()
+        now = time.monotonic()
+        self._since = self._since if self._since is not None else now
+        if matched < need and now - self._since < self.wait_s:
+            return False
+        if matched < need:
+            self.node.get_logger().warning(f'{self.topic}: the writer matched {matched} of {need} readers within '
+                                           f'{self.wait_s} s; sending the first sample anyway')
+        self.passed = True
+        return True
+
+
 def write_summary(output_dir: str | Path, name: str, doc: dict) -> Path | None:
     """Write ``<output_dir>/<name>_summary.json`` (nothing if ``output_dir`` is empty)."""
     if not output_dir:
