@@ -319,6 +319,34 @@ def _state_all(k: int, y: np.ndarray) -> object:
 
 # -- the graph, one process per case (pmlsm faults) ----------------------------------------
 
+def test_first_sample_gate_waits_for_the_readers_then_gives_up(context):
+    """FirstSampleGate (lockstep start-up): closed while the writer has matched fewer readers
+    than it needs, open once a reader in the same participant is matched; without any reader
+    it opens after wait_s (and logs it) rather than holding the run for ever."""
+    from rclpy.node import Node
+    from pmlsm_msgs_py.runtime import FirstSampleGate
+    node = Node('gate_probe', context=context)
+    try:
+        pub = node.create_publisher(JointTrajectory, '/gate_probe/setpoint', 10)
+        gate = FirstSampleGate(node, pub.get_subscription_count, '/gate_probe/setpoint', at_least=1, wait_s=5.0)
+        assert not gate.open()
+        node.create_subscription(JointTrajectory, '/gate_probe/setpoint', lambda msg: None, 10)
+        deadline = time.monotonic() + 3.0
+        while not gate.open() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert gate.passed and time.monotonic() < deadline
+        lonely = node.create_publisher(JointTrajectory, '/gate_probe/nobody', 10)
+        give_up = FirstSampleGate(node, lonely.get_subscription_count, '/gate_probe/nobody', at_least=2, wait_s=0.2)
+        start = time.monotonic()
+        assert not give_up.open()
+        while not give_up.open():
+            assert time.monotonic() - start < 2.0
+            time.sleep(0.01)
+        assert 0.2 <= time.monotonic() - start < 2.0
+    finally:
+        node.destroy_node()
+
+
 @pytest.fixture
 def reap_case(tmp_path):
     yield
