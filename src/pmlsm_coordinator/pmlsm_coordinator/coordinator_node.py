@@ -105,7 +105,8 @@ class CoordinatorNode(Node):
             'gain_min': 'vgacc: coupling gain multiplier on the reference',
             'gain_max': 'vgacc: coupling gain multiplier far from it',
             'resolution': 'vgacc: points of the output universe for the centroid',
-            'relative_to': 'vgacc: identified M, B against each axis\'s nominal values (nominal) or their means (mean)'},
+            'relative_to': "vgacc: identified M, B against each axis's nominal values (nominal) or their "
+                           'means (mean)'},
             read_only=True)
         declare_config(self, 'sync', SyncConfig(), {
             'enabled': 'acc, vgacc: shape each reference step into a move every axis can follow',

@@ -148,19 +148,19 @@ def accept_estimates(mass: np.ndarray, friction: np.ndarray, converged: np.ndarr
 
 @numba.njit(cache=True)
 def coordinate(reference: float, target: float, integrate: bool, position: np.ndarray, dt: float, alpha: float,
-               started: bool, scheduled: bool, estimates: bool, mass_kg: np.ndarray, friction_Nspm: np.ndarray, converged: np.ndarray,
-               settings: np.ndarray, axis: np.ndarray, good_m: np.ndarray, good_b: np.ndarray, good: np.ndarray,
-               conclusion: np.ndarray, output_sets: np.ndarray, area_w: np.ndarray, moment_w: np.ndarray,
+               started: bool, scheduled: bool, estimates: bool, mass_kg: np.ndarray, friction_Nspm: np.ndarray,
+               converged: np.ndarray, settings: np.ndarray, axis: np.ndarray, good_m: np.ndarray,
+               good_b: np.ndarray, good: np.ndarray, conclusion: np.ndarray, output_sets: np.ndarray, area_w: np.ndarray, moment_w: np.ndarray,
                integral: np.ndarray, derivative: np.ndarray, last_sync: np.ndarray, errors: np.ndarray,
                sync: np.ndarray, gains: np.ndarray, compensation: np.ndarray) -> int:
     """One sample of the ``acc`` (``scheduled`` False: every gain 1) or ``vgacc`` coordinator.
 
     e_i = r - y_i and E_i = e_i - e_(i+1) around the ring into ``errors`` and ``sync`` (m);
     the schedule's error input is the distance to the ``target`` (m), the position the axes
-    are to come to rest at (the plain reference; equal to r unless the moves are shaped); the
-    coupling integral moves only while ``integrate``; with ``estimates`` the identified M_i, B_i pass :func:`accept_estimates`, others (and
-    all without ``estimates``) take the nominal values of ``axis`` (:data:`AXIS_ROWS`);
-    the schedule's gains into ``gains``; the coupling PID (derivative filter coefficient
+    are to come to rest at (where the step or move under way ends); the coupling integral
+    moves only while ``integrate``; with ``estimates`` the identified M_i, B_i pass
+    :func:`accept_estimates`, others (and all without ``estimates``) take the nominal values
+    of ``axis`` (:data:`AXIS_ROWS`); the schedule's gains into ``gains``; the coupling PID (derivative filter coefficient
     ``alpha``) gives ``compensation`` (m); ``settings``: :data:`SETTINGS`. Before the first
     sample (not ``started``) the last synergistic errors are this sample's. Returns how many
     converged estimates were refused."""
