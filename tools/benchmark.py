@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pmlsm_coordinator.fuzzy import RULES, SETS, MamdaniGainSchedule
+from pmlsm_coordinator.fuzzy import MamdaniGainSchedule, rule_list
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.scenario import load_scenario
 
@@ -67,8 +67,7 @@ def skfuzzy_system(resolution: int):
     out = ctrl.Consequent(universe, 'gain', defuzzify_method='centroid')
     for s, abc in shapes.items():
         out[s] = fuzz.trimf(universe, abc)
-    rules = [ctrl.Rule(inputs[name][SETS[j]], out[RULES[name][j]]) for name in RULES for j in range(3)
-             if RULES[name][j] is not None]
+    rules = [ctrl.Rule(inputs[name][in_set], out[out_set]) for name, in_set, out_set in rule_list()]
     return ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules))
 
 

@@ -2,7 +2,7 @@
 
 * skfuzzy's low-level API (interp_membership, fmin/fmax, defuzz(..., 'centroid')) on the same
   201-point universe, the same trimf sets and the 7 single-antecedent rules of
-  pmlsm_coordinator.fuzzy.RULES: must agree to 1e-12 (same aggregate on the same grid).
+  pmlsm_coordinator.fuzzy.rule_list(): must agree to 1e-12 (same aggregate on the same grid).
 * skfuzzy.control (Antecedent/Consequent/Rule/ControlSystemSimulation): agrees to 5e-5 only,
   because it upsamples the output universe at the points where each term is cut (and not
   where two clipped terms cross), i.e. it integrates a slightly different polyline; the
@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 
 import skfuzzy as fuzz
 from pmlsm_coordinator.errors import CoordinatorConfigError
-from pmlsm_coordinator.fuzzy import RULES, SETS, FuzzyScheduleConfig, MamdaniGainSchedule, triangle_memberships
+from pmlsm_coordinator.fuzzy import SETS, FuzzyScheduleConfig, MamdaniGainSchedule, rule_list, triangle_memberships
 
 UNIVERSE = np.linspace(-1.0, 1.0, 201)
 TRIMF = {'NB': [-1.0, -1.0, 0.0], 'Z0': [-1.0, 0.0, 1.0], 'PB': [0.0, 1.0, 1.0]}
@@ -44,11 +44,9 @@ def schedule() -> MamdaniGainSchedule:
 def _skfuzzy_low_level(x: np.ndarray) -> float:
     mfs = {s: fuzz.trimf(UNIVERSE, TRIMF[s]) for s in SETS}
     level = {s: 0.0 for s in SETS}
-    for name, value in zip(INPUTS, x):
-        for in_set, out_set in zip(SETS, RULES[name]):
-            if out_set is None:           # a modifier input's Z0 concludes nothing
-                continue
-            level[out_set] = max(level[out_set], float(fuzz.interp_membership(UNIVERSE, mfs[in_set], value)))
+    value = dict(zip(INPUTS, x))
+    for name, in_set, out_set in rule_list():
+        level[out_set] = max(level[out_set], float(fuzz.interp_membership(UNIVERSE, mfs[in_set], value[name])))
     aggregate = np.zeros_like(UNIVERSE)
     for s in SETS:
         aggregate = np.fmax(aggregate, np.fmin(level[s], mfs[s]))
@@ -71,8 +69,7 @@ def test_matches_skfuzzy_control(schedule, random_inputs):
     for var in (*antecedents.values(), gain):
         for s in SETS:
             var[s] = fuzz.trimf(UNIVERSE, TRIMF[s])
-    rules = [ctrl.Rule(antecedents[name][in_set], gain[out_set])
-             for name in INPUTS for in_set, out_set in zip(SETS, RULES[name]) if out_set is not None]
+    rules = [ctrl.Rule(antecedents[name][in_set], gain[out_set]) for name, in_set, out_set in rule_list()]
     assert len(rules) == 7
     sim = ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules))
     ref = []

@@ -59,6 +59,14 @@ RULES: dict[str, tuple[str | None, str | None, str | None]] = {
     'friction': ('PB', None, 'NB'),
 }
 OUTPUT_RANGE = (-2.0 / 3.0, 2.0 / 3.0)
+
+
+def rule_list() -> list[tuple[str, str, str]]:
+    """The rules that exist, as (input, input set, output set): 7 of the 9 (input, set) pairs."""
+    return [(name, in_set, out_set) for name, outs in RULES.items() for in_set, out_set in zip(SETS, outs)
+            if out_set is not None]
+
+
 #: What an axis's identified M and B are compared with: its own nominal values, or the means
 #: of the nominal values over the axes.
 RELATIVE_TO = ('nominal', 'mean')
