@@ -320,8 +320,10 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
     from pmlsm_msgs_py.views import ERROR
     watchdog = 200
     # The coordinator time-out is relaxed as in the stall case (100 samples): a start-up stutter
-    # of the separate axis process must not uncouple it before the case begins.
-    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=1.8, reference=FAST_SQUARE, metrics=SHORT_SS,
+    # of the separate axis process must not uncouple it before the case begins. 3 s, not 1.8 s:
+    # SIGSTOP comes at about 0.65 s, the watchdog 0.2 s later, and on a loaded machine the
+    # resumed process once took longer than the 1.8 s run had left (a fresh-clone suite run).
+    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=3.0, reference=FAST_SQUARE, metrics=SHORT_SS,
                                     supervision={'watchdog_samples': watchdog, 'coordinator_timeout_samples': 100}))
     probe = Probe(domain, commands_of=('axis2',))
     graph = Graph(out, domain, sc, mode='realtime', separate=('axis2',), monitors=1)
