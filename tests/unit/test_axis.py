@@ -337,8 +337,12 @@ def test_retune_keeps_the_state_and_refuses_bad_gains(law):
                                                                   twin.force_N)))
     assert np.any(law_state[0] != 0.0)                # (a state worth keeping: 40 samples of history)
     assert not np.array_equal(step(twin, 60), step(retuned, 60))       # the new gains act
-    bad = (dataclasses.replace(base, smc=SmcGains(natural_frequency_radps=0.0)) if law == 'smc'
-           else dataclasses.replace(base, pid=PidGains(pole_radps=0.0)))
+    with pytest.raises(AxisConfigError, match='natural_frequency_radps|pole_radps'):   # refused when built
+        SmcGains(natural_frequency_radps=0.0) if law == 'smc' else PidGains(pole_radps=0.0)
+    # ... and by retune, for gains that got past the dataclass's own check
+    gains = dataclasses.replace(base.smc) if law == 'smc' else dataclasses.replace(base.pid)
+    object.__setattr__(gains, 'natural_frequency_radps' if law == 'smc' else 'pole_radps', 0.0)
+    bad = dataclasses.replace(base, smc=gains) if law == 'smc' else dataclasses.replace(base, pid=gains)
     kept = twin.law.parameters.copy()
     with pytest.raises(ValueError, match='natural_frequency_radps|pole_radps'):
         twin.retune([bad])

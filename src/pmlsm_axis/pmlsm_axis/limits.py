@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import AxisConfigError
+from pmlsm_msgs_py.spec import check_fields, param
 from .kernels import brake_step, clamp_in_place
 
 
@@ -50,21 +51,16 @@ class SoftLimitConfig:
         position_gain_per_s: w, slope of the envelope's linear part next to the limit, 1/s.
     """
 
-    min_m: float = -0.5
-    max_m: float = 0.5
-    decel_fraction: float = 0.7
-    lag_s: float = 2e-3
-    envelope_gain_per_s: float = 500.0
-    position_gain_per_s: float = 100.0
+    min_m: float = param(-0.5, 'm', -100.0, 100.0, 'lower soft limit')
+    max_m: float = param(0.5, 'm', -100.0, 100.0, 'upper soft limit (> min_m)')
+    decel_fraction: float = param(0.7, '', 0.01, 1.0, 'braking deceleration as a fraction of k_t I_peak / M')
+    lag_s: float = param(2e-3, 's', 0.0, 1.0, 'measurement and command delay the braking distance allows for')
+    envelope_gain_per_s: float = param(500.0, '1/s', 1.0, 1e6, 'how hard the velocity is pulled onto the '
+                                       'braking envelope')
+    position_gain_per_s: float = param(100.0, '1/s', 1.0, 1e6, 'slope of the envelope next to the limit')
 
     def __post_init__(self) -> None:
-        for name, low, high in (('min_m', -100.0, 100.0), ('max_m', -100.0, 100.0), ('decel_fraction', 0.01, 1.0),
-                                ('lag_s', 0.0, 1.0), ('envelope_gain_per_s', 1.0, 1e6),
-                                ('position_gain_per_s', 1.0, 1e6)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                    math.isfinite(value) and low <= value <= high):
-                raise AxisConfigError(f'soft_limits.{name} = {value!r} is outside the allowed range [{low}, {high}]')
+        check_fields(self, 'soft_limits', AxisConfigError)
         if not self.min_m < self.max_m:
             raise AxisConfigError(f'soft_limits: min_m = {self.min_m!r} must be below max_m = {self.max_m!r}')
 

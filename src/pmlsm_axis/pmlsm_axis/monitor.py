@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import AxisConfigError
+from pmlsm_msgs_py.spec import check_fields, param
 from .kernels import monitor_step
 
 CODES = ('', 'following_error', 'move_timeout')
@@ -47,22 +48,14 @@ class FollowingErrorConfig:
         move_timeout_s: longest time from a reference step to settled, s.
     """
 
-    enabled: bool = True
-    window_m: float = 5e-3
-    timeout_s: float = 0.05
-    settle_s: float = 0.02
-    move_timeout_s: float = 0.5
+    enabled: bool = param(True, '', description='supervise the following error')
+    window_m: float = param(5e-3, 'm', 1e-7, 10.0, 'largest allowed |e| once settled')
+    timeout_s: float = param(0.05, 's', 0.0, 100.0, 'how long |e| may stay above the window before the fault')
+    settle_s: float = param(0.02, 's', 0.0, 100.0, 'time inside the window after a step before the window arms')
+    move_timeout_s: float = param(0.5, 's', 1e-3, 1e4, 'longest time from a reference step to settled')
 
     def __post_init__(self) -> None:
-        if not isinstance(self.enabled, bool):
-            raise AxisConfigError(f'following_error.enabled = {self.enabled!r}: expected true or false')
-        for name, low, high in (('window_m', 1e-7, 10.0), ('timeout_s', 0.0, 100.0), ('settle_s', 0.0, 100.0),
-                                ('move_timeout_s', 1e-3, 1e4)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                    math.isfinite(value) and low <= value <= high):
-                raise AxisConfigError(
-                    f'following_error.{name} = {value!r} is outside the allowed range [{low}, {high}]')
+        check_fields(self, 'following_error', AxisConfigError)
 
 
 class FollowingErrorMonitor:

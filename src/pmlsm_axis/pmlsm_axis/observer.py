@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from pmlsm_msgs_py.spec import check_fields, param
+
 from .errors import AxisConfigError
 from .kernels import observe_step
 
@@ -47,21 +49,15 @@ class ObserverConfig:
             :meth:`pmlsm_axis.axis.AxisController._feedforward`).
     """
 
-    enabled: bool = True
-    bandwidth_radps: float = 2400.0
-    load_feedforward: bool = True
-    feedforward_cutoff_hz: float = 80.0
+    enabled: bool = param(True, '', description='estimate velocity and load force with the extended '
+                          'state observer (false: filtered encoder difference)')
+    bandwidth_radps: float = param(2400.0, 'rad/s', 1.0, 5000.0, 'w_o, where the three poles of the '
+                                   'estimation error sit')
+    load_feedforward: bool = param(True, '', description='add the estimated load force to the thrust command')
+    feedforward_cutoff_hz: float = param(80.0, 'Hz', 0.1, 1e4, 'low-pass cut-off of the fed-forward load force')
 
     def __post_init__(self) -> None:
-        if not isinstance(self.enabled, bool) or not isinstance(self.load_feedforward, bool):
-            raise AxisConfigError('observer.enabled and observer.load_feedforward must be true or false')
-        if not (isinstance(self.bandwidth_radps, (int, float)) and math.isfinite(self.bandwidth_radps)
-                and 1.0 <= self.bandwidth_radps <= 5000.0):
-            raise AxisConfigError(f'observer.bandwidth_radps = {self.bandwidth_radps!r} is outside [1, 5000]')
-        if not (isinstance(self.feedforward_cutoff_hz, (int, float)) and math.isfinite(self.feedforward_cutoff_hz)
-                and 0.1 <= self.feedforward_cutoff_hz <= 1e4):
-            raise AxisConfigError(
-                f'observer.feedforward_cutoff_hz = {self.feedforward_cutoff_hz!r} is outside [0.1, 10000]')
+        check_fields(self, 'observer', AxisConfigError)
 
 
 def discrete_model(mass_kg: float, friction_Nspm: float, dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -11,7 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pmlsm_msgs_py.spec import check_fields, param
+
 from ._checks import check_dt, per_axis
+from .errors import AxisConfigError
 from .kernels import PID_ROWS, pid_step
 
 
@@ -19,7 +22,11 @@ from .kernels import PID_ROWS, pid_step
 class PidGains:
     """PID tuning by pole placement: all three poles at -pole_radps (rad/s)."""
 
-    pole_radps: float = 70.0
+    pole_radps: float = param(70.0, 'rad/s', 0.1, 1e4, 'all three closed-loop poles at -pole_radps',
+                              per_axis=True, live=True)
+
+    def __post_init__(self) -> None:
+        check_fields(self, 'pid', AxisConfigError)
 
 
 class PidController:

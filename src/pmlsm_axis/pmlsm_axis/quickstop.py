@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import AxisConfigError
+from pmlsm_msgs_py.spec import check_fields, param
 
 
 @dataclass(frozen=True)
@@ -46,22 +47,15 @@ class QuickStopConfig:
             difference: half a sample, 0.5 ms at 1 kHz).
     """
 
-    decel_mps2: float = 50.0
-    velocity_gain_per_s: float = 100.0
-    rest_velocity_mps: float = 2e-3
-    rest_samples: int = 5
-    measurement_delay_s: float = 5e-4
+    decel_mps2: float = param(50.0, 'm/s^2', 0.01, 1e5, 'deceleration of the quick-stop ramp of a faulted axis')
+    velocity_gain_per_s: float = param(100.0, '1/s', 0.0, 1e5, 'k_v of the velocity loop that follows the ramp')
+    rest_velocity_mps: float = param(2e-3, 'm/s', 1e-9, 10.0, '|v| below which a stopped axis counts as at rest')
+    rest_samples: int = param(5, 'samples', 1, 100_000, 'consecutive samples at rest before the current is '
+                              'switched off')
+    measurement_delay_s: float = param(5e-4, 's', 0.0, 1.0, 'd, how old the velocity measurement is')
 
     def __post_init__(self) -> None:
-        for name, low, high in (('decel_mps2', 0.01, 1e5), ('velocity_gain_per_s', 0.0, 1e5),
-                                ('rest_velocity_mps', 1e-9, 10.0), ('measurement_delay_s', 0.0, 1.0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                    math.isfinite(value) and low <= value <= high):
-                raise AxisConfigError(f'quick_stop.{name} = {value!r} is outside the allowed range [{low}, {high}]')
-        if isinstance(self.rest_samples, bool) or not isinstance(self.rest_samples, int) or \
-                not 1 <= self.rest_samples <= 100_000:
-            raise AxisConfigError(f'quick_stop.rest_samples = {self.rest_samples!r} is outside [1, 100000]')
+        check_fields(self, 'quick_stop', AxisConfigError)
 
 
 class QuickStop:

@@ -30,7 +30,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pmlsm_msgs_py.spec import check_fields, param
+
 from ._checks import check_dt, per_axis
+from .errors import AxisConfigError
 from .kernels import SMC_ROWS, smc_step
 
 
@@ -48,13 +51,23 @@ class SmcGains:
         boundary_layer_mps: sigma, thickness of the boundary layer around s = 0, m/s.
     """
 
-    natural_frequency_radps: float = 130.0
-    damping: float = 1.0
-    surface_slope_per_s: float = 60.0
-    reaching_rate_per_s: float = 300.0
-    reaching_state_gain_per_s: float = 20.0
-    switching_force_N: float = 20.0
-    boundary_layer_mps: float = 0.01
+    natural_frequency_radps: float = param(130.0, 'rad/s', 0.1, 1e4, 'w of the target error dynamics',
+                                           per_axis=True, live=True)
+    damping: float = param(1.0, '', 0.1, 10.0, 'zeta of the target error dynamics (1: critically damped)',
+                           per_axis=True, live=True)
+    surface_slope_per_s: float = param(60.0, '1/s', 0.0, 1e5, 'lambda in C = [lambda, 1]', per_axis=True,
+                                       live=True)
+    reaching_rate_per_s: float = param(300.0, '1/s', 0.0, 1e5, 'eta of the exponential reaching term',
+                                       per_axis=True, live=True)
+    reaching_state_gain_per_s: float = param(20.0, '1/s', 0.0, 1e5, 'epsilon of the state-dependent '
+                                             'switching term', per_axis=True, live=True)
+    switching_force_N: float = param(20.0, 'N', 0.0, 1e6, 'k of the boundary-layer switching term (Eq. 9)',
+                                     per_axis=True, live=True)
+    boundary_layer_mps: float = param(0.01, 'm/s', 1e-9, 1e3, 'sigma, thickness of the boundary layer '
+                                      'around s = 0', per_axis=True, live=True)
+
+    def __post_init__(self) -> None:
+        check_fields(self, 'smc', AxisConfigError)
 
 
 class SlidingModeController:

@@ -45,6 +45,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pmlsm_msgs_py.spec import check_fields, param
+
 from . import kernels
 from .errors import CoordinatorConfigError
 from .fuzzy import OUTPUT_RANGE, FuzzyScheduleConfig, MamdaniGainSchedule
@@ -72,23 +74,15 @@ class CouplingPid:
     """PID on each synergistic error: K_p (m/m), K_i (1/s), K_d (s), derivative filter (Hz),
     and a bound on |c_i| (m) so a stuck axis cannot drag the others without limit."""
 
-    kp: float = 0.5
-    ki: float = 20.0
-    kd: float = 0.0
-    derivative_cutoff_hz: float = 100.0
-    max_compensation_m: float = 2e-3
+    kp: float = param(0.5, 'm/m', 0.0, 1e6, 'K_p of the PID on each synergistic error', live=True)
+    ki: float = param(20.0, '1/s', 0.0, 1e6, 'K_i of the PID on each synergistic error', live=True)
+    kd: float = param(0.0, 's', 0.0, 1e6, 'K_d of the PID on each synergistic error', live=True)
+    derivative_cutoff_hz: float = param(100.0, 'Hz', 0.1, 1e5, 'low-pass cut-off of the derivative term')
+    max_compensation_m: float = param(2e-3, 'm', 0.0, 1.0, 'bound on |c_i|, so a stuck axis cannot drag the '
+                                      'others without limit', open_low=True)
 
     def __post_init__(self) -> None:
-        for name in ('kp', 'ki', 'kd'):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and 0.0 <= value <= 1e6):
-                raise CoordinatorConfigError(f'coupling.{name} = {value!r} is outside the allowed range [0, 1e6]')
-        if not (math.isfinite(self.derivative_cutoff_hz) and 0.1 <= self.derivative_cutoff_hz <= 1e5):
-            raise CoordinatorConfigError(
-                f'coupling.derivative_cutoff_hz = {self.derivative_cutoff_hz!r} is outside [0.1, 100000]')
-        if not (math.isfinite(self.max_compensation_m) and 0.0 < self.max_compensation_m <= 1.0):
-            raise CoordinatorConfigError(
-                f'coupling.max_compensation_m = {self.max_compensation_m!r} is outside (0, 1]')
+        check_fields(self, 'coupling', CoordinatorConfigError)
 
 
 @dataclass(frozen=True)
@@ -99,17 +93,13 @@ class EstimateBounds:
     multiply a mass, and the fuzzy schedule saturates its inputs at +-30 % (M) and +-50 % (B)
     anyway; the bounds keep out what no mover can be (zero, negative, 1000 x)."""
 
-    mass_min_ratio: float = 0.05
-    mass_max_ratio: float = 20.0
-    friction_min_ratio: float = 0.01
-    friction_max_ratio: float = 100.0
+    mass_min_ratio: float = param(0.05, '', 0.0, 1e6, 'smallest plausible M_hat / M_nominal', open_low=True)
+    mass_max_ratio: float = param(20.0, '', 0.0, 1e6, 'largest plausible M_hat / M_nominal', open_low=True)
+    friction_min_ratio: float = param(0.01, '', 0.0, 1e6, 'smallest plausible B_hat / B_nominal', open_low=True)
+    friction_max_ratio: float = param(100.0, '', 0.0, 1e6, 'largest plausible B_hat / B_nominal', open_low=True)
 
     def __post_init__(self) -> None:
-        for name in ('mass_min_ratio', 'mass_max_ratio', 'friction_min_ratio', 'friction_max_ratio'):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                    math.isfinite(value) and 0.0 < value <= 1e6):
-                raise CoordinatorConfigError(f'estimate_bounds.{name} = {value!r} is outside the allowed range (0, 1e6]')
+        check_fields(self, 'estimate_bounds', CoordinatorConfigError)
         if not (self.mass_min_ratio < self.mass_max_ratio and self.friction_min_ratio < self.friction_max_ratio):
             raise CoordinatorConfigError('estimate_bounds: each min ratio must be below its max ratio')
 

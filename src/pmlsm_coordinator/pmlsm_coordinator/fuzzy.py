@@ -48,6 +48,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pmlsm_msgs_py.spec import check_fields, param
+
 from .errors import CoordinatorConfigError
 from . import kernels
 
@@ -97,26 +99,23 @@ class FuzzyScheduleConfig:
             values) or ``mean`` (against the means of the nominal values over the axes).
     """
 
-    error_scale_m: float = 1e-3
-    mass_span: float = 0.3
-    friction_span: float = 0.5
-    gain_min: float = 0.5
-    gain_max: float = 3.0
-    resolution: int = 201
-    relative_to: str = 'nominal'
+    error_scale_m: float = param(1e-3, 'm', 0.0, 10.0, 'distance to the reference position at and beyond '
+                                 'which it is "far" (+1)', open_low=True)
+    mass_span: float = param(0.3, '', 0.0, 10.0, 'relative mass deviation that maps to +-1 (0.3: +-30 %)',
+                             open_low=True)
+    friction_span: float = param(0.5, '', 0.0, 10.0, 'relative friction deviation that maps to +-1',
+                                 open_low=True)
+    gain_min: float = param(0.5, '', 0.0, 100.0, 'coupling gain multiplier at the low end of the output')
+    gain_max: float = param(3.0, '', 0.0, 100.0, 'coupling gain multiplier at the high end (>= gain_min)')
+    resolution: int = param(201, 'points', 11, 100_001, 'points of the output universe grid for the centroid')
+    relative_to: str = param('nominal', description='estimates against each axis\'s own nominal values, or '
+                             'against their mean over the axes', choices=RELATIVE_TO)
 
     def __post_init__(self) -> None:
-        for name in ('error_scale_m', 'mass_span', 'friction_span'):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise CoordinatorConfigError(f'fuzzy.{name} = {value!r} must be > 0')
-        if not (np.isfinite(self.gain_min) and np.isfinite(self.gain_max) and 0 <= self.gain_min <= self.gain_max):
+        check_fields(self, 'fuzzy', CoordinatorConfigError)
+        if not self.gain_min <= self.gain_max:
             raise CoordinatorConfigError(
                 f'fuzzy.gain_min = {self.gain_min!r}, gain_max = {self.gain_max!r}: need 0 <= gain_min <= gain_max')
-        if self.relative_to not in RELATIVE_TO:
-            raise CoordinatorConfigError(f'fuzzy.relative_to = {self.relative_to!r}; allowed: {", ".join(RELATIVE_TO)}')
-        if not (isinstance(self.resolution, int) and 11 <= self.resolution <= 100_001):
-            raise CoordinatorConfigError(f'fuzzy.resolution = {self.resolution!r} is outside [11, 100001]')
 
 
 class MamdaniGainSchedule:

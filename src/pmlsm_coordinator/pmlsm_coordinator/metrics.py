@@ -24,7 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pmlsm_msgs_py.spec import check_fields, param
+
 from .coupling import synergistic_errors
+from .errors import CoordinatorConfigError
 from .reference import Segment
 
 UM = 1e6
@@ -34,8 +37,12 @@ UM = 1e6
 class MetricsConfig:
     """Definition of steady state and settling (s, m)."""
 
-    ss_window_s: float = 1.0
-    settle_band_m: float = 20e-6
+    ss_window_s: float = param(1.0, 's', 0.0, 3600.0, 'steady state: the last this many seconds of every '
+                               'reference segment at least twice as long', open_low=True)
+    settle_band_m: float = param(20e-6, 'm', 0.0, 1.0, 'settled: |e| inside this band for good', open_low=True)
+
+    def __post_init__(self) -> None:
+        check_fields(self, 'metrics', CoordinatorConfigError)
 
 
 def steady_state_mask(t: np.ndarray, segments: Sequence[Segment], window_s: float) -> np.ndarray:

@@ -29,6 +29,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from pmlsm_msgs_py.spec import check_fields, param
+
 from .errors import CoordinatorConfigError
 from .reference import PointToPoint, Reference, Segment
 
@@ -43,21 +45,14 @@ class SyncConfig:
         jerk_time_s: the acceleration ramps over this time instead of jumping, s [0, 1].
     """
 
-    enabled: bool = True
-    accel_fraction: float = 0.8
-    jerk_time_s: float = 0.01
+    enabled: bool = param(True, '', description='shape every step of the reference into a move all axes '
+                          'can follow')
+    accel_fraction: float = param(0.8, '', 0.0, 1.0, 'a_sync as a fraction of the smallest k_t I_peak / M '
+                                  'of the axes', open_low=True)
+    jerk_time_s: float = param(0.01, 's', 0.0, 1.0, 'the acceleration ramps over this time instead of jumping')
 
     def __post_init__(self) -> None:
-        if not isinstance(self.enabled, bool):
-            raise CoordinatorConfigError(f'sync.enabled = {self.enabled!r} must be true or false')
-        if isinstance(self.accel_fraction, bool) or not (
-                isinstance(self.accel_fraction, (int, float)) and math.isfinite(self.accel_fraction)
-                and 0.0 < self.accel_fraction <= 1.0):
-            raise CoordinatorConfigError(f'sync.accel_fraction = {self.accel_fraction!r} is outside (0, 1]')
-        if isinstance(self.jerk_time_s, bool) or not (
-                isinstance(self.jerk_time_s, (int, float)) and math.isfinite(self.jerk_time_s)
-                and 0.0 <= self.jerk_time_s <= 1.0):
-            raise CoordinatorConfigError(f'sync.jerk_time_s = {self.jerk_time_s!r} is outside [0, 1]')
+        check_fields(self, 'sync', CoordinatorConfigError)
 
 
 def sync_acceleration(force_limit_N, mass_kg, accel_fraction: float) -> float:

@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from pmlsm_msgs_py.spec import Spec, check_value
+
 from .errors import CoordinatorConfigError
 
 
@@ -23,9 +25,21 @@ class Segment:
     target_m: float
 
 
-def _check(name: str, value: float, low: float, high: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and low <= value <= high):
-        raise CoordinatorConfigError(f'reference.{name} = {value!r} is outside the allowed range [{low}, {high}]')
+#: What each kind of reference takes (written once: the constructors' checks, the scenario
+#: validation and the scenario reference in doc/ read it).
+SPECS: dict[str, dict[str, Spec]] = {
+    'square': {'amplitude_m': Spec('m', 1e-6, 10.0, 'r = +-amplitude (the paper: 30 mm)'),
+               'frequency_hz': Spec('Hz', 1e-3, 100.0, 'square-wave frequency (the paper: 0.2 Hz)')},
+    'step': {'amplitude_m': Spec('m', -10.0, 10.0, 'r from time_s on'),
+             'time_s': Spec('s', 0.0, 1e6, 'when r steps from 0 to amplitude_m')},
+    'p2p': {'amplitude_m': Spec('m', 1e-6, 10.0, 'targets +-amplitude, as the square wave'),
+            'frequency_hz': Spec('Hz', 1e-3, 100.0, 'frequency of the targets'),
+            'move_time_s': Spec('s', 1e-3, 500.0, 'duration of each minimum-jerk move (at most half a period)')},
+}
+
+
+def _check(kind: str, name: str, value: float) -> float:
+    return check_value(SPECS[kind][name], float, f'reference.{name}', value, CoordinatorConfigError)
 
 
 class SquareWave:
@@ -37,8 +51,8 @@ class SquareWave:
     kind = 'square'
 
     def __init__(self, amplitude_m: float = 0.03, frequency_hz: float = 0.2) -> None:
-        _check('amplitude_m', amplitude_m, 1e-6, 10.0)
-        _check('frequency_hz', frequency_hz, 1e-3, 100.0)
+        _check('square', 'amplitude_m', amplitude_m)
+        _check('square', 'frequency_hz', frequency_hz)
         self.amplitude_m, self.frequency_hz = float(amplitude_m), float(frequency_hz)
         self.half_period_s = 0.5 / self.frequency_hz
 
@@ -67,8 +81,8 @@ class Step:
     kind = 'step'
 
     def __init__(self, amplitude_m: float = 0.03, time_s: float = 0.0) -> None:
-        _check('amplitude_m', amplitude_m, -10.0, 10.0)
-        _check('time_s', time_s, 0.0, 1e6)
+        _check('step', 'amplitude_m', amplitude_m)
+        _check('step', 'time_s', time_s)
         self.amplitude_m, self.time_s = float(amplitude_m), float(time_s)
 
     def target(self, t: float) -> float:
@@ -96,7 +110,10 @@ class PointToPoint:
 
     def __init__(self, amplitude_m: float = 0.03, frequency_hz: float = 0.2, move_time_s: float = 0.2) -> None:
         self._square = SquareWave(amplitude_m, frequency_hz)
-        _check('move_time_s', move_time_s, 1e-3, self._square.half_period_s)
+        _check('p2p', 'move_time_s', move_time_s)
+        if move_time_s > self._square.half_period_s:
+            raise CoordinatorConfigError(f'reference.move_time_s = {move_time_s!r} is longer than half a period '
+                                         f'({self._square.half_period_s:g} s)')
         self.move_time_s = float(move_time_s)
 
     def target(self, t: float) -> float:

@@ -48,6 +48,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from pmlsm_msgs_py.spec import check_fields, param
+
 from .errors import IdentificationConfigError
 from .rls import RecursiveLeastSquares
 from .zoh import physical_from_arx
@@ -82,47 +84,33 @@ class IdentifierConfig:
         friction_bounds_Nspm: physically plausible viscous friction range, N*s/m.
     """
 
-    sample_time_s: float = 1e-3
-    forgetting: float = 0.999
-    initial_covariance: float = 100.0
-    max_covariance_trace: float = 1e4
-    position_scale_m: float = 1e-3
-    force_scale_N: float = 1000.0
-    min_step_m: float = 5e-6
-    max_force_step_N: float = 50.0
-    termination_tolerance: float = 3e-3
-    friction_termination_tolerance: float = 2e-2
-    termination_samples: int = 20
-    rearm_error_m: float = 10e-6
-    rearm_samples: int = 10
-    max_unstable_rate_per_s: float = 3.0
-    mass_bounds_kg: tuple[float, float] = (0.1, 500.0)
-    friction_bounds_Nspm: tuple[float, float] = (0.01, 5000.0)
+    sample_time_s: float = param(1e-3, 's', 1e-5, 1.0, 'T_s of the ARX model (the scenario\'s sample time)')
+    forgetting: float = param(0.999, '', 1e-6, 1.0, 'RLS forgetting factor lambda (the paper: 0.999)')
+    initial_covariance: float = param(100.0, '', 1e-12, 1e12, 'r in P(0) = r I, in the scaled coordinates')
+    max_covariance_trace: float = param(1e4, '', 1e-12, 1e30, 'bound on trace(P), scaled coordinates')
+    position_scale_m: float = param(1e-3, 'm', 1e-12, 1e3, 'Y, the position scale of the regression')
+    force_scale_N: float = param(1000.0, 'N', 1e-9, 1e9, 'F, the force scale of the regression')
+    min_step_m: float = param(5e-6, 'm', 0.0, 1.0, 'smallest |y_(k-1) - y_(k-2)| for a sample to be used')
+    max_force_step_N: float = param(50.0, 'N', 0.0, 1e9, 'largest |F_(j) - F_(j-1)| in a used sample\'s '
+                                    'regressor')
+    termination_tolerance: float = param(3e-3, '', 0.0, 1.0, 'xi of Eq. 16, for the relative change of M per '
+                                         'update')
+    friction_termination_tolerance: float = param(2e-2, '', 0.0, 1.0, 'xi of Eq. 16 for B')
+    termination_samples: int = param(20, 'updates', 1, 10**9, 'consecutive updates below both tolerances '
+                                     'before freezing')
+    rearm_error_m: float = param(10e-6, 'm', 0.0, 1.0, 'a-priori prediction error that re-arms a frozen axis')
+    rearm_samples: int = param(10, 'samples', 1, 10**9, 'consecutive moving samples above it before re-arming')
+    max_unstable_rate_per_s: float = param(3.0, '1/s', 0.0, 100.0, 'how far outside the unit circle the free '
+                                           'mover\'s integrator pole may be estimated and still count as '
+                                           'physical')
+    mass_bounds_kg: tuple[float, float] = param((0.1, 500.0), 'kg', 0.0, 1e6, 'physically plausible mass '
+                                                'range [low, high]', open_low=True)
+    friction_bounds_Nspm: tuple[float, float] = param((0.01, 5000.0), 'N*s/m', 0.0, 1e6, 'physically '
+                                                      'plausible viscous friction range [low, high]',
+                                                      open_low=True)
 
     def __post_init__(self) -> None:
-        checks = {
-            'sample_time_s': (self.sample_time_s, 1e-5, 1.0),
-            'forgetting': (self.forgetting, 1e-6, 1.0),
-            'initial_covariance': (self.initial_covariance, 1e-12, 1e12),
-            'max_covariance_trace': (self.max_covariance_trace, 1e-12, math.inf),
-            'position_scale_m': (self.position_scale_m, 1e-12, 1e3),
-            'force_scale_N': (self.force_scale_N, 1e-9, 1e9),
-            'min_step_m': (self.min_step_m, 0.0, 1.0),
-            'max_force_step_N': (self.max_force_step_N, 0.0, math.inf),
-            'termination_tolerance': (self.termination_tolerance, 0.0, 1.0),
-            'friction_termination_tolerance': (self.friction_termination_tolerance, 0.0, 1.0),
-            'termination_samples': (self.termination_samples, 1, 10**9),
-            'rearm_error_m': (self.rearm_error_m, 0.0, 1.0),
-            'rearm_samples': (self.rearm_samples, 1, 10**9),
-            'max_unstable_rate_per_s': (self.max_unstable_rate_per_s, 0.0, 100.0),
-        }
-        for name, (value, low, high) in checks.items():
-            if not (isinstance(value, (int, float)) and low <= value <= high):
-                raise IdentificationConfigError(f'{name} = {value!r} is outside the allowed range [{low}, {high}]')
-        for name, (low, high) in (('mass_bounds_kg', self.mass_bounds_kg),
-                                  ('friction_bounds_Nspm', self.friction_bounds_Nspm)):
-            if not (0 < low < high):
-                raise IdentificationConfigError(f'{name} = {(low, high)!r} must satisfy 0 < low < high')
+        check_fields(self, 'identification', IdentificationConfigError)
 
 
 @numba.njit(cache=True)

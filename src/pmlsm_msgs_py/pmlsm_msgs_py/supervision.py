@@ -22,6 +22,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from .spec import check_fields, param
+
 
 class SupervisionError(ValueError):
     """A time-out is out of range or the lockstep time-outs do not nest; names the field."""
@@ -44,25 +46,21 @@ class Supervision:
             sample in lockstep, s.
     """
 
-    watchdog_samples: int = 5
-    lockstep_timeout_s: float = 4.0
-    coordinator_timeout_samples: int = 3
-    coordinator_timeout_s: float = 2.0
-    estimates_timeout_samples: int = 50
-    estimates_timeout_s: float = 1.0
-
-    RANGES = {'watchdog_samples': (1, 100_000), 'lockstep_timeout_s': (0.01, 3600.0),
-              'coordinator_timeout_samples': (1, 100_000), 'coordinator_timeout_s': (0.01, 3600.0),
-              'estimates_timeout_samples': (1, 100_000), 'estimates_timeout_s': (0.01, 3600.0)}
+    watchdog_samples: int = param(5, 'samples', 1, 100_000, 'real time: a drive whose newest valid command '
+                                  'is older than this quick-stops its axis')
+    lockstep_timeout_s: float = param(4.0, 's', 0.01, 3600.0, 'lockstep: longest wall time the sim waits for '
+                                      'the commands of a sample')
+    coordinator_timeout_samples: int = param(3, 'samples', 1, 100_000, 'real time: setpoint age at which an '
+                                             'axis declares the coordinator lost')
+    coordinator_timeout_s: float = param(2.0, 's', 0.01, 3600.0, 'lockstep: longest wall time an axis waits '
+                                         'for the setpoint of a sample')
+    estimates_timeout_samples: int = param(50, 'samples', 1, 100_000, 'real time: estimates age at which the '
+                                           'coordinator declares the identifier lost')
+    estimates_timeout_s: float = param(1.0, 's', 0.01, 3600.0, 'lockstep: longest wall time the coordinator '
+                                       'waits for the estimates of a sample')
 
     def __post_init__(self) -> None:
-        for name, (low, high) in self.RANGES.items():
-            value = getattr(self, name)
-            integer = name.endswith('_samples')
-            if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)) or \
-                    not (math.isfinite(value) and low <= value <= high):
-                kind = 'an integer' if integer else 'a number'
-                raise SupervisionError(f'supervision.{name} = {value!r}: expected {kind} in [{low}, {high}]')
+        check_fields(self, 'supervision', SupervisionError)
         if not self.estimates_timeout_s < self.coordinator_timeout_s < self.lockstep_timeout_s:
             raise SupervisionError(
                 'supervision: the lockstep time-outs must nest, estimates_timeout_s '

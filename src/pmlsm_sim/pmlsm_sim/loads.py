@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pmlsm_msgs_py.spec import check_fields, param
+
 from .errors import SimConfigError
 
 
@@ -20,17 +22,24 @@ from .errors import SimConfigError
 class SpringLoad:
     """F_L = stiffness * (x - zero): stiffness N/m (paper: 10 N/mm = 1e4 N/m), zero m."""
 
-    stiffness_Npm: float
-    zero_m: float = 0.0
+    stiffness_Npm: float = param(unit='N/m', low=0.0, high=1e7, description='spring rate (the paper: 10 N/mm '
+                                 '= 1e4 N/m)')
+    zero_m: float = param(0.0, 'm', -100.0, 100.0, 'where the spring is relaxed')
+
+    def __post_init__(self) -> None:
+        check_fields(self, 'spring', SimConfigError)
 
 
 @dataclass(frozen=True)
 class RandomLoad:
     """Gaussian force, new value every position sample: mean N, variance N^2, seed."""
 
-    mean_N: float = 0.0
-    variance_N2: float = 2.0
-    seed: int = 1
+    mean_N: float = param(0.0, 'N', -1e4, 1e4, 'mean of the Gaussian force')
+    variance_N2: float = param(2.0, 'N^2', 0.0, 1e8, 'variance of the Gaussian force (the paper: 2)')
+    seed: int = param(1, '', 0, 2**32 - 1, 'seed of its random stream (default: the scenario\'s seed)')
+
+    def __post_init__(self) -> None:
+        check_fields(self, 'random', SimConfigError)
 
 
 @dataclass(frozen=True)
@@ -38,17 +47,23 @@ class StepLoad:
     """Constant force ``force_N`` (N) applied from ``time_s`` (s) on; for ``duration_s`` (s)
     only if that is > 0 (a pulse: a collision, a tool load), for ever otherwise."""
 
-    time_s: float
-    force_N: float
-    duration_s: float = 0.0
+    time_s: float = param(unit='s', low=0.0, high=1e6, description='when the force starts')
+    force_N: float = param(unit='N', low=-1e5, high=1e5, description='the constant force')
+    duration_s: float = param(0.0, 's', 0.0, 1e6, 'how long it acts (0: for ever)')
+
+    def __post_init__(self) -> None:
+        check_fields(self, 'step', SimConfigError)
 
 
 @dataclass(frozen=True)
 class MassChange:
     """Mover mass becomes ``mass_kg`` at ``time_s`` (a payload picked up or dropped)."""
 
-    time_s: float
-    mass_kg: float
+    time_s: float = param(unit='s', low=0.0, high=1e6, description='when the mass changes')
+    mass_kg: float = param(unit='kg', low=0.05, high=1000.0, description='the new moving mass')
+
+    def __post_init__(self) -> None:
+        check_fields(self, 'mass', SimConfigError)
 
 
 Load = SpringLoad | RandomLoad | StepLoad | MassChange
@@ -79,13 +94,9 @@ class LoadSchedule:
         for axis, axis_loads in enumerate(loads):
             for load in axis_loads:
                 if isinstance(load, SpringLoad):
-                    if not (math.isfinite(load.stiffness_Npm) and load.stiffness_Npm >= 0):
-                        raise SimConfigError(f'spring stiffness_Npm = {load.stiffness_Npm!r} must be >= 0')
                     self.spring_stiffness_Npm[axis] += load.stiffness_Npm
                     spring_moment[axis] += load.stiffness_Npm * load.zero_m
                 elif isinstance(load, RandomLoad):
-                    if not (math.isfinite(load.variance_N2) and load.variance_N2 >= 0):
-                        raise SimConfigError(f'random variance_N2 = {load.variance_N2!r} must be >= 0')
                     rng = np.random.default_rng([int(load.seed), axis])
                     self._force[:, axis] += rng.normal(load.mean_N, math.sqrt(load.variance_N2), n_samples)
                 elif isinstance(load, StepLoad):

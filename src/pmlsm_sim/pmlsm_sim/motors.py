@@ -15,6 +15,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from pmlsm_msgs_py.spec import check_fields, param
+
 from .errors import SimConfigError
 
 
@@ -39,26 +41,19 @@ class MotorParams:
         bus_voltage_V: drive's DC bus voltage, V; the dq voltage limit is U_dc / sqrt(3).
     """
 
-    name: str
-    mass_kg: float
-    viscous_friction_Nspm: float
-    force_constant_NpA: float
-    resistance_ohm: float = 3.0
-    inductance_H: float = 15e-3
-    pole_pitch_m: float = 16e-3
-    peak_current_A: float = 12.0
-    bus_voltage_V: float = 320.0
+    name: str = param(unit='', description='axis name used on topics and in reports')
+    mass_kg: float = param(unit='kg', low=0.05, high=1000.0, description='moving mass M (mover and carriage)')
+    viscous_friction_Nspm: float = param(unit='N*s/m', low=0.0, high=1e4, description='viscous friction '
+                                         'coefficient B')
+    force_constant_NpA: float = param(unit='N/A', low=0.1, high=1e4, description='thrust constant k_t')
+    resistance_ohm: float = param(3.0, 'Ohm', 1e-3, 1e3, 'phase winding resistance R_s')
+    inductance_H: float = param(15e-3, 'H', 1e-6, 10.0, 'synchronous inductance L_d = L_q')
+    pole_pitch_m: float = param(16e-3, 'm', 1e-4, 1.0, 'magnet pole pitch tau')
+    peak_current_A: float = param(12.0, 'A', 0.01, 1e4, "drive's peak q-axis current")
+    bus_voltage_V: float = param(320.0, 'V', 1.0, 1e4, "drive's DC bus voltage (dq limit U_dc / sqrt(3))")
 
     def __post_init__(self) -> None:
-        owner = f'motor {self.name!r}'
-        _check_range(owner, 'mass_kg', self.mass_kg, 0.05, 1000.0)
-        _check_range(owner, 'viscous_friction_Nspm', self.viscous_friction_Nspm, 0.0, 1e4)
-        _check_range(owner, 'force_constant_NpA', self.force_constant_NpA, 0.1, 1e4)
-        _check_range(owner, 'resistance_ohm', self.resistance_ohm, 1e-3, 1e3)
-        _check_range(owner, 'inductance_H', self.inductance_H, 1e-6, 10.0)
-        _check_range(owner, 'pole_pitch_m', self.pole_pitch_m, 1e-4, 1.0)
-        _check_range(owner, 'peak_current_A', self.peak_current_A, 0.01, 1e4)
-        _check_range(owner, 'bus_voltage_V', self.bus_voltage_V, 1.0, 1e4)
+        check_fields(self, f'motor {self.name!r}', SimConfigError)
 
     @property
     def flux_linkage_Wb(self) -> float:
@@ -95,12 +90,15 @@ class CurrentLoopParams:
             cancellation (K_p = L*w_c, K_i = R*w_c), Hz.
     """
 
-    rate_hz: float = 20_000.0
-    bandwidth_hz: float = 1_000.0
+    rate_hz: float = param(20_000.0, 'Hz', 1_000.0, 1e6, 'current loop (PWM) frequency (the paper: 20 kHz)')
+    bandwidth_hz: float = param(1_000.0, 'Hz', 10.0, 2.5e5, 'closed-loop bandwidth of the PI gains, at most '
+                                'rate_hz / 4')
 
     def __post_init__(self) -> None:
-        _check_range('current_loop', 'rate_hz', self.rate_hz, 1_000.0, 1e6)
-        _check_range('current_loop', 'bandwidth_hz', self.bandwidth_hz, 10.0, self.rate_hz / 4.0)
+        check_fields(self, 'current_loop', SimConfigError)
+        if self.bandwidth_hz > self.rate_hz / 4.0:
+            raise SimConfigError(f'current_loop.bandwidth_hz = {self.bandwidth_hz!r} is above rate_hz / 4 = '
+                                 f'{self.rate_hz / 4.0:g} Hz')
 
 
 PAPER_BENCH_MOTORS: tuple[MotorParams, ...] = (

@@ -21,7 +21,7 @@ from pathlib import Path
 from pmlsm_coordinator.coupling import STRATEGIES
 
 from . import api
-from .scenario import ScenarioError
+from .errors import InputError
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
@@ -276,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except ScenarioError as exc:
+    except InputError as exc:
         print(f'pmlsm: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -42,11 +42,8 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.resources
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import yaml
 
 from pmlsm_axis.axis import CONTROLLERS
 from pmlsm_axis.limits import SoftLimitConfig
@@ -60,15 +57,17 @@ from pmlsm_coordinator.fuzzy import FuzzyScheduleConfig
 from pmlsm_coordinator.profile import SyncConfig
 from pmlsm_coordinator.metrics import MetricsConfig
 from pmlsm_coordinator.reference import REFERENCE_KINDS
+from pmlsm_coordinator.reference import SPECS as REFERENCE_SPECS
 from pmlsm_identification.identifier import IdentifierConfig
+from pmlsm_msgs_py.spec import check_value, param, specs
 from pmlsm_msgs_py.supervision import Supervision
 
 from ..loads import Load, MassChange, RandomLoad, SpringLoad, StepLoad
 from ..motors import CurrentLoopParams, MotorParams, bench_motors
+from .errors import ScenarioError
+from .yamlfile import read_yaml
 
-
-class ScenarioError(ValueError):
-    """A scenario file or option is malformed; the message names the field."""
+__all__ = ['Scenario', 'ScenarioError', 'builtin_scenarios', 'load_scenario', 'scenario_from_dict']
 
 
 LOAD_KINDS = {'spring': SpringLoad, 'random': RandomLoad, 'step': StepLoad, 'mass': MassChange}
@@ -78,26 +77,27 @@ LOAD_KINDS = {'spring': SpringLoad, 'random': RandomLoad, 'step': StepLoad, 'mas
 class Encoder:
     """Encoder of every axis: resolution, m."""
 
-    resolution_m: float = 1e-6
+    resolution_m: float = param(1e-6, 'm', 1e-10, 1e-2, 'encoder increment of every axis')
 
 
 @dataclass
 class Scenario:
     """A validated scenario (see the module docstring for the file format)."""
 
-    name: str
-    description: str = ''
-    duration_s: float = 10.0
-    sample_time_s: float = 1e-3
-    axes: int = 3
-    seed: int = 1
+    name: str = param(description='name of the experiment (the default run directory is runs/NAME)')
+    description: str = param('', description='free text')
+    duration_s: float = param(10.0, 's', 0.01, 86400.0, 'simulated time')
+    sample_time_s: float = param(1e-3, 's', 1e-4, 0.01, 'position loop period (the paper: 1 ms)')
+    axes: int = param(3, 'axes', 2, 1000, 'N; the motors are the bench\'s three, repeated')
+    seed: int = param(1, '', 0, 2**32 - 1, 'default seed of every random load')
     motors: list[MotorParams] = field(default_factory=list)
     nominal_motors: list[MotorParams] = field(default_factory=list)
     reference: dict = field(default_factory=lambda: {'kind': 'square'})
     controller: str = 'smc'
     smc: SmcGains = field(default_factory=SmcGains)
     pid: PidGains = field(default_factory=PidGains)
-    velocity_cutoff_hz: float = 250.0
+    velocity_cutoff_hz: float = param(250.0, 'Hz', 1.0, 1e5, 'encoder velocity filter cut-off (used only with '
+                                      'observer.enabled: false)')
     observer: ObserverConfig = field(default_factory=ObserverConfig)
     strategy: str = 'vgacc'
     coupling: CouplingPid = field(default_factory=CouplingPid)
@@ -133,49 +133,42 @@ _TOP_FIELDS = ('name', 'description', 'duration_s', 'sample_time_s', 'axes', 'se
                'quick_stop', 'supervision', 'estimate_bounds')
 
 
-def _number(path: str, value: object, kind: type, low: float, high: float) -> float | int:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f'{path}: expected a number, got {value!r}')
-    if kind is int and (not float(value).is_integer()):
-        raise ScenarioError(f'{path}: expected an integer, got {value!r}')
-    if not (low <= value <= high):
-        raise ScenarioError(f'{path} = {value!r} is outside the allowed range [{low}, {high}]')
-    return kind(value)
+def _top(data: dict, key: str) -> object:
+    """The checked value of the top-level scalar field ``key`` (its default if absent)."""
+    spec, kind = specs(Scenario)[key]
+    default = next(f.default for f in dataclasses.fields(Scenario) if f.name == key)
+    return check_value(spec, kind, key, data.get(key, default), ScenarioError)
+
+
+def _mapping(path: str, data: object) -> dict:
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ScenarioError(f'{path}: expected a mapping of fields, got {data!r}')
+    return data
 
 
 def _dataclass_from(path: str, cls: type, data: object, exclude: tuple[str, ...] = ()) -> object:
-    """Build a frozen config dataclass from a mapping, naming bad fields."""
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ScenarioError(f'{path}: expected a mapping of fields, got {data!r}')
-    hints = typing.get_type_hints(cls)
+    """Build a frozen config dataclass from a mapping, checking each field against its
+    declaration (:mod:`pmlsm_msgs_py.spec`) and naming the field by its path in the file."""
+    data = _mapping(path, data)
+    declared = specs(cls)
     allowed = [f.name for f in dataclasses.fields(cls) if f.name not in exclude]
     kwargs = {}
     for key, value in data.items():
         if key not in allowed:
             raise ScenarioError(f'{path}.{key}: unknown field; allowed: {", ".join(allowed)}')
-        hint = hints[key]
-        if hint is float:
-            kwargs[key] = _number(f'{path}.{key}', value, float, -1e300, 1e300)
-        elif hint is int:
-            kwargs[key] = _number(f'{path}.{key}', value, int, -2**62, 2**62)
-        elif typing.get_origin(hint) is tuple:
-            if not (isinstance(value, (list, tuple)) and len(value) == 2):
-                raise ScenarioError(f'{path}.{key}: expected [low, high], got {value!r}')
-            kwargs[key] = tuple(_number(f'{path}.{key}', v, float, -1e300, 1e300) for v in value)
-        elif hint is str:
-            if not isinstance(value, str):
-                raise ScenarioError(f'{path}.{key}: expected a string, got {value!r}')
-            kwargs[key] = value
-        elif hint is bool:
-            if not isinstance(value, bool):
-                raise ScenarioError(f'{path}.{key}: expected true or false, got {value!r}')
-            kwargs[key] = value
+        if key in declared:
+            spec, kind = declared[key]
+            kwargs[key] = check_value(spec, kind, f'{path}.{key}', value, ScenarioError)
         else:
             kwargs[key] = value
     try:
         return cls(**kwargs)
+    except TypeError as exc:          # a required field is missing
+        missing = [f.name for f in dataclasses.fields(cls) if f.name not in kwargs and f.name in allowed
+                   and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+        raise ScenarioError(f'{path}: required field(s) missing: {", ".join(missing) or exc}') from None
     except ValueError as exc:
         raise ScenarioError(f'{path}: {exc}') from None
 
@@ -220,57 +213,59 @@ def scenario_from_dict(data: object, overrides: dict | None = None) -> Scenario:
     for key in data:
         if key not in _TOP_FIELDS:
             raise ScenarioError(f'{key}: unknown field; allowed: {", ".join(_TOP_FIELDS)}')
-    if not isinstance(data.get('name'), str) or not data['name']:
+    if not isinstance(data.get('name'), str) or not data['name'].strip():
         raise ScenarioError('name: a non-empty string is required')
-    sc = Scenario(name=data['name'], source=data)
-    sc.description = str(data.get('description', ''))
-    sc.duration_s = _number('duration_s', data.get('duration_s', 10.0), float, 0.01, 86400.0)
-    sc.sample_time_s = _number('sample_time_s', data.get('sample_time_s', 1e-3), float, 1e-4, 0.01)
-    sc.axes = _number('axes', data.get('axes', 3), int, 2, 1000)
-    sc.seed = _number('seed', data.get('seed', 1), int, 0, 2**32 - 1)
+    name = data['name']
+    if len(name) > 200 or any(c in name for c in '/\\\0') or name in ('.', '..') or not name.isprintable():
+        raise ScenarioError(f'name = {name!r}: at most 200 printable characters, no "/" or "\\" '
+                            '(it names the run directory)')
+    sc = Scenario(name=name, source=data)
+    sc.description = _top(data, 'description')
+    sc.duration_s = _top(data, 'duration_s')
+    sc.sample_time_s = _top(data, 'sample_time_s')
+    sc.axes = _top(data, 'axes')
+    sc.seed = _top(data, 'seed')
     nominal = bench_motors(sc.axes)
     changes = data.get('motors') or []
     if not isinstance(changes, list) or len(changes) > sc.axes:
         raise ScenarioError(f'motors: expected a list of at most {sc.axes} mappings, got {changes!r}')
     motors = list(nominal)
-    motor_fields = [f.name for f in dataclasses.fields(MotorParams) if f.name != 'name']
+    motor_specs = {k: v for k, v in specs(MotorParams).items() if k != 'name'}
     for i, change in enumerate(changes):
         change = change or {}
         if not isinstance(change, dict):
             raise ScenarioError(f'motors[{i}]: expected a mapping, got {change!r}')
+        checked = {}
         for key, value in change.items():
-            if key not in motor_fields:
-                raise ScenarioError(f'motors[{i}].{key}: unknown field; allowed: {", ".join(motor_fields)}')
-            _number(f'motors[{i}].{key}', value, float, -1e300, 1e300)
+            if key not in motor_specs:
+                raise ScenarioError(f'motors[{i}].{key}: unknown field; allowed: {", ".join(motor_specs)}')
+            spec, kind = motor_specs[key]
+            checked[key] = float(check_value(spec, kind, f'motors[{i}].{key}', value, ScenarioError))
         try:
-            motors[i] = nominal[i].replace(**{k: float(v) for k, v in change.items()})
+            motors[i] = nominal[i].replace(**checked)
         except ValueError as exc:
             raise ScenarioError(f'motors[{i}]: {exc}') from None
     sc.motors, sc.nominal_motors = motors, nominal
-    ref = data.get('reference') or {'kind': 'square'}
-    if not isinstance(ref, dict):
-        raise ScenarioError(f'reference: expected a mapping, got {ref!r}')
+    ref = _mapping('reference', data.get('reference')) or {'kind': 'square'}
     kind = _choice('reference.kind', ref.get('kind', 'square'), tuple(REFERENCE_KINDS))
-    _dataclass_like_reference(ref, kind)
+    _check_reference(ref, kind)
     sc.reference = dict(ref, kind=kind)
     sc.controller = _choice('controller', data.get('controller', 'smc'), CONTROLLERS)
     sc.smc = _dataclass_from('smc', SmcGains, data.get('smc'))
     sc.pid = _dataclass_from('pid', PidGains, data.get('pid'))
-    sc.velocity_cutoff_hz = _number('velocity_cutoff_hz', data.get('velocity_cutoff_hz', 250.0), float, 1.0, 1e5)
+    sc.velocity_cutoff_hz = _top(data, 'velocity_cutoff_hz')
     sc.observer = _dataclass_from('observer', ObserverConfig, data.get('observer'))
     sc.strategy = _choice('strategy', data.get('strategy', 'vgacc'), STRATEGIES)
     sc.sync = _dataclass_from('sync', SyncConfig, data.get('sync'))
     sc.coupling = _dataclass_from('coupling', CouplingPid, data.get('coupling'))
     sc.fuzzy = _dataclass_from('fuzzy', FuzzyScheduleConfig, data.get('fuzzy'))
-    ident = dict(data.get('identification') or {})
-    if not isinstance(data.get('identification') or {}, dict):
-        raise ScenarioError('identification: expected a mapping of fields')
+    ident = dict(_mapping('identification', data.get('identification')))
+    if 'sample_time_s' in ident:
+        raise ScenarioError('identification.sample_time_s: set by the scenario\'s sample_time_s; remove it here')
     ident['sample_time_s'] = sc.sample_time_s
     sc.identification = _dataclass_from('identification', IdentifierConfig, ident)
     sc.loads = _loads(data.get('loads'), [m.name for m in motors], sc.seed)
     sc.encoder = _dataclass_from('encoder', Encoder, data.get('encoder'))
-    if not (1e-10 <= sc.encoder.resolution_m <= 1e-2):
-        raise ScenarioError(f'encoder.resolution_m = {sc.encoder.resolution_m!r} is outside [1e-10, 0.01]')
     sc.current_loop = _dataclass_from('current_loop', CurrentLoopParams, data.get('current_loop'))
     sc.metrics = _dataclass_from('metrics', MetricsConfig, data.get('metrics'))
     sc.soft_limits = _dataclass_from('soft_limits', SoftLimitConfig, data.get('soft_limits'))
@@ -285,15 +280,16 @@ def scenario_from_dict(data: object, overrides: dict | None = None) -> Scenario:
     return sc
 
 
-def _dataclass_like_reference(ref: dict, kind: str) -> None:
-    import inspect
-    params = [p for p in inspect.signature(REFERENCE_KINDS[kind]).parameters]
+def _check_reference(ref: dict, kind: str) -> None:
+    """Check the fields of a reference of ``kind`` against their declarations."""
+    allowed = REFERENCE_SPECS[kind]
     for key, value in ref.items():
         if key == 'kind':
             continue
-        if key not in params:
-            raise ScenarioError(f'reference.{key}: unknown field for kind {kind!r}; allowed: kind, {", ".join(params)}')
-        _number(f'reference.{key}', value, float, -1e300, 1e300)
+        if key not in allowed:
+            raise ScenarioError(f'reference.{key}: unknown field for kind {kind!r}; allowed: kind, '
+                                f'{", ".join(allowed)}')
+        check_value(allowed[key], float, f'reference.{key}', value, ScenarioError)
 
 
 def builtin_scenarios() -> dict[str, Path]:
@@ -307,9 +303,10 @@ def load_scenario(name_or_path: str, overrides: dict | None = None) -> Scenario:
     known = builtin_scenarios()
     path = known.get(name_or_path) or Path(name_or_path)
     if not path.is_file():
-        raise ScenarioError(f'scenario {name_or_path!r}: no such file or shipped scenario; shipped: {", ".join(known)}')
+        what = 'not a regular file' if path.exists() else 'no such file or shipped scenario'
+        raise ScenarioError(f'scenario {name_or_path!r}: {what}; shipped: {", ".join(known)}')
+    data = read_yaml(path, 'scenario', ScenarioError)
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f'{path}: not valid YAML: {exc}') from None
-    return scenario_from_dict(data, overrides)
+        return scenario_from_dict(data, overrides)
+    except ScenarioError as exc:
+        raise ScenarioError(f'scenario {path}: {exc}') from None

@@ -1,0 +1,10 @@
+"""Errors of the bench's commands."""
+
+
+class InputError(ValueError):
+    """A file, field or command-line argument is refused; the message names it and what is
+    allowed. The ``pmlsm`` command prints it on one line and exits 2."""
+
+
+class ScenarioError(InputError):
+    """A scenario file or option is malformed; the message names the field."""
