@@ -604,6 +604,31 @@ class BagWriter:
 # Recovery of a bag whose writer was killed
 # --------------------------------------------------------------------------------------------
 
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+def check_mcap(path: str | os.PathLike) -> bool:
+    """Say what is wrong with a file that should be an MCAP recording, or return whether it
+    is complete (True: it ends with the footer and closing magic, False: truncated).
+
+    :raises BagError: the file is missing, empty, or does not start with the MCAP magic.
+    """
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        with open(path, 'rb') as stream:
+            head = stream.read(len(MCAP_MAGIC))
+            stream.seek(max(size - len(MCAP_MAGIC), 0))
+            tail = stream.read(len(MCAP_MAGIC))
+    except OSError as exc:
+        raise BagError(f'{path}: cannot be read: {exc.strerror or exc}') from None
+    if size == 0:
+        raise BagError(f'{path}: empty file (0 bytes), not an MCAP recording')
+    if head != MCAP_MAGIC[:len(head)] or len(head) < len(MCAP_MAGIC):
+        raise BagError(f'{path}: not an MCAP file (it does not start with the MCAP magic bytes)')
+    return size >= 2 * len(MCAP_MAGIC) and tail == MCAP_MAGIC
+
+
 def recover(path_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None) -> dict[str, int]:
     """Rewrite a bag whose recorder died (no summary, no metadata.yaml) into a complete one.
 
@@ -612,7 +637,8 @@ def recover(path_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
     and messages to a new bag at ``out_dir`` (default: ``<path_dir>_recovered``).
     Returns the recovered message counts per topic.
 
-    :raises BagError: no .mcap file in ``path_dir``, or ``out_dir`` is not empty.
+    :raises BagError: no .mcap file in ``path_dir``, a file that is not MCAP (empty, other
+        bytes), or ``out_dir`` is not empty.
     """
     from mcap.exceptions import McapError
     from mcap.records import Channel, Message, Schema
@@ -622,6 +648,8 @@ def recover(path_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
     files = sorted(src.glob('*.mcap')) if src.is_dir() else [src]
     if not files or not files[0].is_file():
         raise BagError(f'no .mcap file in {src}')
+    for path in files:
+        check_mcap(path)
     out = Path(out_dir) if out_dir is not None else src.with_name(src.name + '_recovered')
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}

@@ -169,10 +169,11 @@ def check_fields(config: object, prefix: str, error: type[Exception]) -> None:
 def reference_rows(cls: type) -> list[tuple[str, str, str, str]]:
     """(field, default, allowed values with unit, description) of every declared field."""
     rows = []
+    kinds = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         if _KEY not in f.metadata:
             continue
-        spec = f.metadata[_KEY]
+        spec, kind = f.metadata[_KEY], kinds[f.name]
         if f.default is not dataclasses.MISSING:
             default = f.default
         elif f.default_factory is not dataclasses.MISSING:        # type: ignore[misc]
@@ -188,7 +189,15 @@ def reference_rows(cls: type) -> list[tuple[str, str, str, str]]:
         else:
             text = str(default)
         allowed = spec.range_text()
-        if allowed == 'any finite value' and spec.unit:
+        if kind is bool:
+            allowed = 'true or false'
+        elif kind is str and not spec.choices:
+            allowed = 'text'
+        elif typing.get_origin(kind) is tuple:
+            allowed = f'[low, high], low < high, both in {allowed}'
+        elif kind is int:
+            allowed = f'integer in {allowed}'
+        elif allowed == 'any finite value' and spec.unit:
             allowed = f'any finite value, {spec.unit}'
         if spec.live:
             allowed += ' (live)'

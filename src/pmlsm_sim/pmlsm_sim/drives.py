@@ -8,6 +8,14 @@ drives (the sim node does so when an axis's commands stop: watchdog, lockstep ti
 a faulted drive ignores its commands and quick-stops its mover on its own
 (:class:`pmlsm_axis.quickstop.QuickStop`, from the encoder velocity, on the drive's
 commissioning model of the motor), then holds zero current until :meth:`reset_faults`.
+
+Drive trips (physical faults, not numerical ones). After every sample each drive checks its
+motor: a current beyond :data:`OVERCURRENT_RATIO` times its peak current (the drive's
+overcurrent trip: the current loop keeps |i| near the peak, so only a load or a speed the
+drive cannot hold gets there) or a state that is no longer finite latches a fault with code
+``overcurrent`` or ``plant_nonfinite`` and the sample it happened in (:attr:`trips`). A
+tripped drive switches its torque off and its carriage's holding brake holds the mover where
+it was last finite (:meth:`DrivePlant.brake`), so no run goes on with a runaway or a NaN state.
 """
 from __future__ import annotations
 
@@ -20,7 +28,11 @@ from pmlsm_axis.quickstop import QuickStop, QuickStopConfig
 from .encoder import IncrementalEncoder
 from .loads import Load, LoadSchedule
 from .motors import CurrentLoopParams, MotorParams
-from .plant import DrivePlant
+from .plant import I_Q, X, DrivePlant, trip_check
+
+#: A drive trips when |i_d| or |i_q| exceeds this multiple of its peak current.
+OVERCURRENT_RATIO = 2.0
+TRIP_CODES = {1: 'plant_nonfinite', 2: 'overcurrent'}
 
 
 class SimulatedDrives:
@@ -61,6 +73,10 @@ class SimulatedDrives:
         self.velocity_mps = np.zeros(self.n_axes)       # encoder velocity of the last measurement, m/s
         self.applied_iq_A = np.zeros(self.n_axes)       # i_q* held over the last sample, within the limit, A
         self._measured_sample = -1
+        self.braked = np.zeros(self.n_axes, dtype=bool)  # tripped: torque off, mover held by the brake
+        self._brake_position = np.zeros(self.n_axes)
+        self._trip_code = np.zeros(self.n_axes, dtype=np.int64)
+        self.trips: list[dict] = []                     # every trip: axis index, code, sample, message
 
     def measure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Encoder positions (m), encoder backward-difference velocity (m/s) and measured
@@ -88,6 +104,7 @@ class SimulatedDrives:
         m = np.ones(self.n_axes, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         cleared = m & self.faulted
         self.faulted &= ~m
+        self.braked &= ~m
         self.quick_stop.release(m)
         return cleared
 
@@ -109,7 +126,33 @@ class SimulatedDrives:
         # controller configured for a bigger drive may exceed).
         peak = self.plant.peak_current
         self.applied_iq_A = np.minimum(np.maximum(np.asarray(iq_ref_A, dtype=float), -peak), peak)
+        braked = bool(self.braked.any())
+        if braked:
+            self.applied_iq_A[self.braked] = 0.0
+        last_position = self.plant.position_m.copy()
         self.plant.step(self.applied_iq_A, load_N)
+        if braked:
+            self.plant.brake(self.braked, self._brake_position)
+        if trip_check(self.plant.state, peak, OVERCURRENT_RATIO, self._trip_code):
+            self._trip(last_position)
+
+    def _trip(self, last_position: np.ndarray) -> None:
+        """Latch the drives whose motor just left its physical range (see the module docstring)."""
+        new = (self._trip_code != 0) & ~self.braked
+        for i in np.flatnonzero(new):
+            code = TRIP_CODES[int(self._trip_code[i])]
+            x, iq = self.plant.state[i, X], self.plant.state[i, I_Q]
+            position = x if np.isfinite(x) else last_position[i]
+            detail = (f'|i_q| = {abs(iq):.4g} A > {OVERCURRENT_RATIO:g} x peak {self.plant.peak_current[i]:g} A'
+                      if code == 'overcurrent' else 'the simulated motor state is no longer finite')
+            self._brake_position[i] = position
+            self.trips.append({'axis': int(i), 'code': code, 'sample': int(self.sample),
+                               'message': f'{detail} in sample {self.sample}: torque off, brake holds the mover '
+                                          f'at {position:.6g} m'})
+        self.braked |= new
+        self.faulted |= new
+        self.quick_stop.engage(new, np.zeros(self.n_axes))    # at rest at once: the brake holds it
+        self.plant.brake(self.braked, self._brake_position)
 
     def bring_to_rest(self, max_s: float = 5.0) -> dict:
         """Quick-stop every axis and step the drives until all are at rest (zero current),

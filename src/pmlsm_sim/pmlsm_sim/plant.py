@@ -117,6 +117,26 @@ def _saturating_substeps(state: np.ndarray, iq_ref: np.ndarray, w_f: np.ndarray,
                 state[n, Z_Q] += ki_t[n] * e_q
 
 
+@numba.njit(cache=True)
+def trip_check(state: np.ndarray, peak_current: np.ndarray, overcurrent_ratio: float, out: np.ndarray) -> bool:
+    """Per axis into ``out``: 1 where the state is no longer finite, 2 where |i_d| or |i_q|
+    exceeds ``overcurrent_ratio`` times the drive's peak current (its overcurrent trip), 0
+    otherwise. Returns True if some axis tripped."""
+    tripped = False
+    for n in range(state.shape[0]):
+        code = 0
+        limit = overcurrent_ratio * peak_current[n]
+        for j in range(state.shape[1]):
+            if not np.isfinite(state[n, j]):
+                code = 1
+                break
+        if code == 0 and (abs(state[n, I_D]) > limit or abs(state[n, I_Q]) > limit):
+            code = 2
+        out[n] = code
+        tripped = tripped or code != 0
+    return tripped
+
+
 class DrivePlant:
     """N drives with their PMLSMs, stepped one position sample at a time.
 
@@ -268,6 +288,13 @@ class DrivePlant:
                              self.ki_current[idx] * self.substep_s, self.inductance[idx], self.flux[idx],
                              self.pi_over_tau[idx], self.voltage_limit[idx], self.substeps)
         return state
+
+    def brake(self, mask: np.ndarray, position_m: np.ndarray) -> None:
+        """Torque off and holding brake on the axes of ``mask``: each mover stands at
+        ``position_m`` with zero current, velocity and current-loop state (what a tripped
+        drive's safe torque off and the carriage's brake do; the run's state stays finite)."""
+        self.state[mask] = 0.0
+        self.state[mask, X] = position_m[mask]
 
     # -- measurements -------------------------------------------------------------------
 

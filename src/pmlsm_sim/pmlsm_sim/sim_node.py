@@ -380,6 +380,20 @@ class SimNode(Node):
         if new.any():
             self.publish_faults()
 
+    def report_trips(self, trips: list[dict]) -> None:
+        """Report drive trips (overcurrent, a motor state no longer finite), which the drives
+        have latched themselves, like any other drive fault."""
+        for trip in trips:
+            i = trip['axis']
+            event = {'axis': self.names[i], 'code': trip['code'], 'sample': trip['sample'],
+                     't_s': trip['sample'] * self.scenario.sample_time_s, 'last_valid_sample': int(self.last_valid[i]),
+                     'detection_samples': 0, 'velocity_mps': 0.0, 'message': trip['message']}
+            self.fault_events.append(event)
+            self.fault_codes[i] = trip['code']
+            self.get_logger().error(f'drive {self.names[i]}: {trip["code"]}: {trip["message"]} '
+                                    f'(latched until {topics.SIM_RESET_FAULTS})')
+        self.publish_faults()
+
     def publish_faults(self) -> None:
         axes = [AxisFault(a, ERROR, self.fault_codes[i], int(self.fault_events_sample(a)),
                           f'drive fault ({self.fault_codes[i]}): quick stop, latched')
@@ -405,7 +419,10 @@ class SimNode(Node):
         return response
 
     def step(self, iq_ref: np.ndarray) -> None:
+        trips = len(self.drives.trips)
         self.drives.apply(iq_ref)
+        if len(self.drives.trips) > trips:
+            self.report_trips(self.drives.trips[trips:])
         applied = self.drives.applied_iq_A
         self.trace_iq_ref[self.sample] = applied
         self.trace_fault[self.sample] = self.drives.faulted

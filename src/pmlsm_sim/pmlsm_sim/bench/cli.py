@@ -15,13 +15,21 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import typing
+from collections.abc import Callable
 from pathlib import Path
 
 from pmlsm_coordinator.coupling import STRATEGIES
+from pmlsm_msgs_py.domains import MAX_DOMAIN
+from pmlsm_msgs_py.spec import Spec, check_value, specs
 
 from . import api
 from .errors import InputError
+from .outdir import default_out, prepare_out
+from .scenario import Scenario, load_scenario
+from .sweep import Spread
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
@@ -30,17 +38,27 @@ def _cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _out(args: argparse.Namespace, suffix: str = '') -> Path:
+    """The checked output directory: ``--out``, or runs/<scenario name><suffix>."""
+    if args.out:
+        return prepare_out(Path(args.out))
+    return prepare_out(default_out(load_scenario(args.scenario).name, suffix))
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
-    out = Path(args.out) if args.out else Path('runs') / args.scenario
+    out = _out(args)
     result = api.run_scenario(args.scenario, out, args.seed, args.axes, args.duration, plots=not args.no_plots,
                               progress=True)
     print(api.metrics_table({result.scenario.strategy: result.metrics}, result.scenario.name))
+    for f in result.extra.get('faults') or []:
+        print(f"fault (not safety-rated): {f.get('source', 'axis')} {f['axis']} {f['code']} at sample {f['sample']}"
+              + (f": {f['message']}" if f.get('message') else ''))
     print(f'\nwrote {out}/metrics.json; real-time factor {result.metrics["realtime_factor"]:.1f}')
     return 0
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    out = Path(args.out) if args.out else Path('runs') / 'compare'
+    out = prepare_out(Path(args.out) if args.out else Path('runs') / 'compare')
     table, _ = api.compare(args.case, args.strategies, out, args.seed, args.duration, progress=True,
                            engine=args.engine, domain_id=args.domain_id)
     print(table)
@@ -49,7 +67,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_paper(args: argparse.Namespace) -> int:
-    out = Path(args.out)
+    out = prepare_out(Path(args.out))
     titles = {'paper-noload': 'Table 2 (no load)', 'paper-spring': 'Table 3 (spring 10 N/mm)'}
     for case in api.COMPARE_CASES:
         table, _ = api.compare(case, STRATEGIES, out, args.seed, args.duration, progress=True)
@@ -64,7 +82,9 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 
 def _cmd_launch(args: argparse.Namespace) -> int:
     from .launch import LaunchError, launch
-    out = Path(args.out) if args.out else Path('runs') / f'{args.scenario}-ros'
+    out = _out(args, '-ros')
+    if args.params_file and not Path(args.params_file).is_file():
+        raise InputError(f'--params-file {args.params_file}: no such file')
     box: list = []
     try:
         result = launch(args.scenario, out, args.mode, args.composed, args.duration, args.axes, args.seed,
@@ -113,7 +133,10 @@ def _cmd_faults(args: argparse.Namespace) -> int:
         for name, case in CASES.items():
             print(f'{name:24s} {case.description}')
         return 0
-    rows = run_cases(args.only or list(CASES), Path(args.out), args.domain_id, progress=True)
+    unknown = [c for c in args.only or [] if c not in CASES]
+    if unknown:
+        raise InputError(f'--only {" ".join(unknown)}: no such case; cases: {", ".join(CASES)}')
+    rows = run_cases(args.only or list(CASES), prepare_out(Path(args.out)), args.domain_id, progress=True)
     print(table(rows))
     if args.json:
         import json
@@ -130,7 +153,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
     except ReportError as exc:
         print(f'pmlsm report: {exc}', file=sys.stderr)
         return 1
-    api.write_run(result, out)
+    api.write_run(result, prepare_out(out))
     print(api.metrics_table({'bag': result.metrics}, result.scenario.name))
     print(f'\nwrote {out}/metrics.json and plots')
     return 0
@@ -138,13 +161,12 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     import json
-    from .sweep import Spread, sweep, sweep_table
+    from .sweep import sweep, sweep_table
+    out = prepare_out(Path(args.out)) if args.out else None
     rows = sweep(args.scenario, args.draws, Spread(args.mass, args.friction, args.kt), args.seed, args.duration)
     table = sweep_table(args.scenario, rows)
     print(table)
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
+    if out is not None:
         (out / 'sweep.md').write_text(table + '\n')
         (out / 'sweep.json').write_text(json.dumps(rows, indent=2) + '\n')
     return 0 if all(r['stable'] for r in rows) else 1
@@ -153,14 +175,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 def _cmd_accuracy(args: argparse.Namespace) -> int:
     import json
     from .accuracy import accuracy, check, table
-    if not (1 <= args.seeds <= 1000) or not (1.0 <= args.duration <= 3600.0):
-        print('pmlsm accuracy: --seeds must be in [1, 1000] and --duration in [1, 3600] s', file=sys.stderr)
-        return 2
+    out = prepare_out(Path(args.out))
     result = accuracy(list(range(1, args.seeds + 1)), args.duration, args.workers)
     text = table(result)
     print(text)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     (out / 'accuracy.md').write_text(text + '\n')
     (out / 'accuracy.json').write_text(json.dumps({**result, 'targets': check(result)}, indent=2) + '\n')
     print(f'\nwrote {out}/accuracy.md and accuracy.json')
@@ -169,10 +187,16 @@ def _cmd_accuracy(args: argparse.Namespace) -> int:
 
 def _cmd_recover(args: argparse.Namespace) -> int:
     from pmlsm_msgs_py.bag import BagError, recover
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise InputError(f'--out {args.out}: exists and is not a directory')
     try:
         counts = recover(args.bag, args.out)
     except BagError as exc:
         print(f'pmlsm recover: {exc}', file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f'pmlsm recover: cannot write the recovered bag: {exc.strerror or exc} ({exc.filename})',
+              file=sys.stderr)
         return 1
     for topic, count in sorted(counts.items()):
         print(f'{topic}: {count} messages recovered')
@@ -184,27 +208,69 @@ def _cmd_topic(args: argparse.Namespace) -> int:
     return topic_main(args.rest)
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose refusals are one line (``pmlsm run: error: argument --seed:
+    ...``, then where the help is) and exit 2."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f'{self.prog}: error: {message} (see {self.prog} -h)\n')
+
+
+def _spec_type(cls: type, name: str, option: str) -> Callable[[str], object]:
+    """An argparse type that parses ``--option`` and checks it against ``cls.name``'s declaration."""
+    spec, kind = specs(cls)[name]
+    return _checked(spec, kind, option)
+
+
+def _checked(spec: Spec, kind: type, option: str) -> Callable[[str], object]:
+    def parse(text: str) -> object:
+        try:
+            value = int(text) if kind is int else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f'{text!r} is not {"an integer" if kind is int else "a number"}; allowed: {spec.range_text()}') from None
+        try:
+            return check_value(spec, kind, option, value, argparse.ArgumentTypeError)
+        except argparse.ArgumentTypeError as exc:
+            why = f' ({spec.description})' if spec.description else ''
+            raise argparse.ArgumentTypeError(str(exc).removeprefix(f'{option} = ') + why) from None
+    parse.__name__ = kind.__name__
+    return parse
+
+
+DOMAIN_ID = _checked(Spec('', 0, MAX_DOMAIN, "Fast DDS's ports of a domain above 101 fall into Linux's "
+                          'ephemeral port range'), int, '--domain-id')
+SEED = _spec_type(Scenario, 'seed', '--seed')
+AXES = _spec_type(Scenario, 'axes', '--axes')
+DURATION = _spec_type(Scenario, 'duration_s', '--duration')
+
+
+def _count(low: int, high: int, option: str) -> Callable[[str], object]:
+    return _checked(Spec('', low, high), int, option)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='pmlsm', description='Coordinated PMLSM position control bench.')
-    sub = parser.add_subparsers(dest='command', required=True)
+    parser = _Parser(prog='pmlsm', description='Coordinated PMLSM position control bench.')
+    parser.add_argument('--debug', action='store_true', help='show the Python traceback of an unexpected error')
+    sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
     sub.add_parser('list', help='list the shipped scenarios').set_defaults(func=_cmd_list)
     run = sub.add_parser('run', help='run a scenario in the in-process engine')
     run.add_argument('scenario', help='shipped scenario name (see "pmlsm list") or a YAML file')
     run.add_argument('--out', help='output directory (default runs/SCENARIO)')
-    run.add_argument('--seed', type=int, help='seed of the random loads')
-    run.add_argument('--axes', type=int, help='number of axes N >= 2')
-    run.add_argument('--duration', type=float, help='simulated duration, s')
+    run.add_argument('--seed', type=SEED, help='seed of the random loads')
+    run.add_argument('--axes', type=AXES, help='number of axes N >= 2')
+    run.add_argument('--duration', type=DURATION, help='simulated duration, s')
     run.add_argument('--no-plots', action='store_true', help='write metrics.json only')
     run.set_defaults(func=_cmd_run)
     cmp_ = sub.add_parser('compare', help='run every strategy on a paper case; print a table like Tables 2-3')
     cmp_.add_argument('case', choices=api.COMPARE_CASES)
     cmp_.add_argument('--strategies', nargs='+', default=list(STRATEGIES), choices=STRATEGIES)
     cmp_.add_argument('--out', help='output directory (default runs/compare)')
-    cmp_.add_argument('--seed', type=int)
-    cmp_.add_argument('--duration', type=float)
+    cmp_.add_argument('--seed', type=SEED)
+    cmp_.add_argument('--duration', type=DURATION)
     cmp_.add_argument('--engine', choices=api.ENGINES, default='engine',
                       help='in-process engine (default) or the ROS graph (pmlsm launch per strategy)')
-    cmp_.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID with --engine ros (default: from the process id)')
+    cmp_.add_argument('--domain-id', type=DOMAIN_ID, help='ROS_DOMAIN_ID with --engine ros (default: from the process id)')
     cmp_.set_defaults(func=_cmd_compare)
     rep = sub.add_parser('report', help='metrics.json and plots from a recorded bag')
     rep.add_argument('bag', help='bag directory (or .mcap file)')
@@ -213,19 +279,19 @@ def build_parser() -> argparse.ArgumentParser:
     rep.set_defaults(func=_cmd_report)
     swp = sub.add_parser('sweep', help='run a scenario over random draws of the motors (model error)')
     swp.add_argument('scenario')
-    swp.add_argument('--draws', type=int, default=20)
-    swp.add_argument('--seed', type=int, default=0, help='seed of the draws')
-    swp.add_argument('--duration', type=float, default=5.0)
-    swp.add_argument('--mass', type=float, default=0.3, help='relative spread of the mover masses (+-)')
-    swp.add_argument('--friction', type=float, default=0.5, help='relative spread of the viscous frictions')
-    swp.add_argument('--kt', type=float, default=0.1, help='relative spread of the force constants')
+    swp.add_argument('--draws', type=_count(1, 10_000, '--draws'), default=20)
+    swp.add_argument('--seed', type=SEED, default=0, help='seed of the draws')
+    swp.add_argument('--duration', type=DURATION, default=5.0)
+    swp.add_argument('--mass', type=_spec_type(Spread, 'mass', '--mass'), default=0.3, help='relative spread of the mover masses (+-)')
+    swp.add_argument('--friction', type=_spec_type(Spread, 'friction', '--friction'), default=0.5, help='relative spread of the viscous frictions')
+    swp.add_argument('--kt', type=_spec_type(Spread, 'force_constant', '--kt'), default=0.1, help='relative spread of the force constants')
     swp.add_argument('--out', help='also write sweep.md and sweep.json here')
     swp.set_defaults(func=_cmd_sweep)
     acc = sub.add_parser('accuracy', help='the paper cases over seeds of the random load, checked against '
                          'the accuracy targets (exit 1 if one is not met)')
-    acc.add_argument('--seeds', type=int, default=5, help='seeds 1..N (default 5)')
-    acc.add_argument('--duration', type=float, default=10.0, help='simulated seconds per run (default 10)')
-    acc.add_argument('--workers', type=int, help='parallel processes (default: one per core)')
+    acc.add_argument('--seeds', type=_count(1, 1000, '--seeds'), default=5, help='seeds 1..N (default 5)')
+    acc.add_argument('--duration', type=_checked(Spec('s', 1.0, 3600.0), float, '--duration'), default=10.0, help='simulated seconds per run (default 10)')
+    acc.add_argument('--workers', type=_count(1, 256, '--workers'), help='parallel processes (default: one per core)')
     acc.add_argument('--out', default='runs/accuracy', help='accuracy.md and accuracy.json go here')
     acc.set_defaults(func=_cmd_accuracy)
     rec = sub.add_parser('recover', help='rewrite a bag whose recorder was killed into a complete one')
@@ -234,8 +300,8 @@ def build_parser() -> argparse.ArgumentParser:
     rec.set_defaults(func=_cmd_recover)
     paper = sub.add_parser('paper', help="the paper's experiment: Tables 2 and 3, Fig. 11")
     paper.add_argument('--out', default='runs/paper')
-    paper.add_argument('--seed', type=int)
-    paper.add_argument('--duration', type=float)
+    paper.add_argument('--seed', type=SEED)
+    paper.add_argument('--duration', type=DURATION)
     paper.set_defaults(func=_cmd_paper)
     lau = sub.add_parser('launch', help='run a scenario through the ROS 2 graph, one process per node')
     lau.add_argument('scenario')
@@ -246,13 +312,13 @@ def build_parser() -> argparse.ArgumentParser:
                      help='with --composed: send the control topics through DDS between the nodes of the '
                           'process too (default: handed over in-process while no other process subscribes)')
     lau.add_argument('--record', action='store_true', help='also record every topic to an MCAP bag')
-    lau.add_argument('--duration', type=float)
-    lau.add_argument('--axes', type=int)
-    lau.add_argument('--seed', type=int)
-    lau.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID of the graph (default: from the process id)')
+    lau.add_argument('--duration', type=DURATION)
+    lau.add_argument('--axes', type=AXES)
+    lau.add_argument('--seed', type=SEED)
+    lau.add_argument('--domain-id', type=DOMAIN_ID, help='ROS_DOMAIN_ID of the graph (default: from the process id)')
     lau.add_argument('--params-file', help='ROS parameter file merged over the generated one (node: '
                      '{ros__parameters: {...}}); a bad field stops the launch with its name')
-    lau.add_argument('--monitors', type=int, default=0, metavar='N',
+    lau.add_argument('--monitors', type=_count(0, 100, '--monitors'), default=0, metavar='N',
                      help='drive-state subscribers outside the graph (monitors) to wait for before motion')
     lau.add_argument('--separate', nargs='+', metavar='NODE',
                      help='with --composed: run these nodes as processes of their own (sim, identifier, '
@@ -262,7 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     flt.add_argument('--only', nargs='+', metavar='CASE', help='run only these cases (see --list)')
     flt.add_argument('--list', action='store_true', help='list the cases and exit')
     flt.add_argument('--out', default='runs/faults', help='run directories go here (default runs/faults)')
-    flt.add_argument('--domain-id', type=int, help='first ROS_DOMAIN_ID (each case takes its own; default: '
+    flt.add_argument('--domain-id', type=DOMAIN_ID, help='first ROS_DOMAIN_ID (each case takes its own; default: '
                      'from the process id)')
     flt.add_argument('--json', help='also write the figures as JSON here')
     flt.set_defaults(func=_cmd_faults)
@@ -273,14 +339,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one ``pmlsm`` command: exit 0 done, 1 failed (a run, a check), 2 refused input
+    (one line naming the file, field or argument), 130 interrupted."""
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
     except InputError as exc:
-        print(f'pmlsm: error: {exc}', file=sys.stderr)
+        print(f'pmlsm {args.command}: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
+    except Exception as exc:                      # noqa: BLE001 - the last word of a command line tool
+        if args.debug or os.environ.get('PMLSM_DEBUG'):
+            raise
+        print(f'pmlsm {args.command}: internal error: {type(exc).__name__}: {exc} '
+              '(run with --debug for the traceback)', file=sys.stderr)
+        return 1
 
 
 if __name__ == '__main__':

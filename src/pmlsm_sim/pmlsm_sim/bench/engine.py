@@ -18,9 +18,10 @@ Step 4 acts on the sample it answers without delay (the controller is assumed to
 within the sample, as RT-LAB does within its 1 ms); steps 2-3 run beside step 4.
 
 Faults (the same pure code as the nodes): soft limits, following-error supervision and the
-quick stop of a faulted axis live in :class:`~pmlsm_axis.axis.AxisController`. When an
-axis faults at sample k the engine does what the coordinator node does on the fault
-report: from sample k + 1 on every axis is held at its position of sample k (the graph
+quick stop of a faulted axis live in :class:`~pmlsm_axis.axis.AxisController`; the drives'
+trips (overcurrent, a motor state no longer finite) in :class:`~pmlsm_sim.drives.SimulatedDrives`.
+When an axis faults or a drive trips at sample k the engine does what the coordinator node
+does on the fault report: from sample k + 1 on every axis is held at its position of sample k (the graph
 learns of the fault a few samples later, through /pmlsm/faults, so faulted runs agree with
 the graph in behaviour, not sample for sample).
 """
@@ -190,6 +191,7 @@ class Engine:
         force_prev = np.zeros(n)
         hold = None                 # after a fault: the positions every axis is held at, m
         faults: list[dict] = []
+        trips_seen = 0
         start = time.perf_counter()
         report_every = max(n_samples // 20, 1)
         for k in range(n_samples):
@@ -208,7 +210,8 @@ class Engine:
             if np.count_nonzero(axes.faulted) > len(faults):          # some axis has just faulted
                 for i in np.flatnonzero(axes.faulted):
                     if not any(f['axis'] == sc.axis_names[i] for f in faults):
-                        faults.append({'axis': sc.axis_names[i], 'code': axes.monitor.code[i], 'sample': k,
+                        faults.append({'source': 'axis', 'axis': sc.axis_names[i], 'code': axes.monitor.code[i],
+                                       'sample': k,
                                        'peak_error_m': float(axes.monitor.peak_error_m[i])})
                 if hold is None:
                     hold = y.copy()
@@ -218,6 +221,13 @@ class Engine:
                     ident.friction_Nspm, ident.converged, trace.t, trace.reference, rows, trace.converged)
 
             drives.apply(iq_ref)
+            if len(drives.trips) > trips_seen:                        # a drive tripped (physical fault)
+                for trip in drives.trips[trips_seen:]:
+                    faults.append({'source': 'drive', 'axis': sc.axis_names[trip['axis']], 'code': trip['code'],
+                                   'sample': trip['sample'], 'message': trip['message']})
+                trips_seen = len(drives.trips)
+                if hold is None:
+                    hold = drives.plant.position_m.copy()
             force_prev = drives.force_constant * drives.applied_iq_A      # what the drive state reports
             comp = comp_next if hold is None else hold - hold[0]     # update() returns new arrays
             gain = coord.gains
@@ -227,6 +237,7 @@ class Engine:
         if progress:
             print(f'\r{sc.name}: done in {wall:.2f} s', file=sys.stderr)
         doc = metrics_document(sc, trace, 'engine', wall, ident.mass_kg, ident.friction_Nspm)
+        doc['faults'] = faults
         extra = {'saturated_samples': plant.saturated_samples, 'identifier_rearms': ident.rearms.tolist(),
                  'identifier_converged': ident.converged.tolist(), 'stiffness_hat_Npm': ident.stiffness_Npm.tolist(),
                  'faults': faults, 'soft_limit_braking_samples': axes.limits.braking_samples,

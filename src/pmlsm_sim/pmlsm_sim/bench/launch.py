@@ -43,7 +43,9 @@ import yaml
 from pmlsm_msgs_py.domains import claim_domain
 
 from .engine import RunResult, Trace, axis_configs, metrics_document, setpoint_reference
+from .errors import InputError
 from .scenario import Scenario, load_scenario
+from .yamlfile import read_yaml
 
 MODES = ('lockstep', 'realtime')
 DEGRADABLE = ('coordinator', 'identifier')    # the graph goes on without these (uncoupled, last estimates)
@@ -133,24 +135,76 @@ def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str, rec
     return params
 
 
+#: Parameter groups of the nodes that are one config dataclass each (``group.field``).
+def _parameter_groups() -> dict[str, type]:
+    from pmlsm_axis.limits import SoftLimitConfig
+    from pmlsm_axis.monitor import FollowingErrorConfig
+    from pmlsm_axis.observer import ObserverConfig
+    from pmlsm_axis.pid import PidGains
+    from pmlsm_axis.quickstop import QuickStopConfig
+    from pmlsm_axis.smc import SmcGains
+    from pmlsm_coordinator.coupling import CouplingPid, EstimateBounds
+    from pmlsm_coordinator.fuzzy import FuzzyScheduleConfig
+    from pmlsm_coordinator.profile import SyncConfig
+    from pmlsm_identification.identifier import IdentifierConfig
+    return {'smc': SmcGains, 'pid': PidGains, 'observer': ObserverConfig, 'soft_limits': SoftLimitConfig,
+            'following_error': FollowingErrorConfig, 'quick_stop': QuickStopConfig, 'coupling': CouplingPid,
+            'fuzzy': FuzzyScheduleConfig, 'sync': SyncConfig, 'estimate_bounds': EstimateBounds,
+            'identification': IdentifierConfig}
+
+
+def read_parameter_file(path: Path) -> dict:
+    """A user's ROS parameter file, read and checked before anything starts.
+
+    File-level faults (not UTF-8, not YAML, duplicate keys, too deep) and values outside the
+    declared range of their field (:mod:`pmlsm_msgs_py.spec`: the ``smc.*``, ``coupling.*``,
+    ... groups and the supervision time-outs) raise InputError naming the file and the
+    parameter. Names the declarations do not cover are checked by the nodes at start-up.
+    """
+    from pmlsm_msgs_py.spec import check_value, specs
+    from pmlsm_msgs_py.supervision import Supervision
+    data = read_yaml(path, 'parameter file')
+    source = f'parameter file {path}'
+    if not isinstance(data, dict):
+        raise InputError(f'{source}: expected a mapping of node names to {{ros__parameters: {{...}}}}, got '
+                         f'{type(data).__name__}')
+    groups = _parameter_groups()
+    for node, section in data.items():
+        if not (isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict)):
+            raise InputError(f'{source}: {node}: expected {{ros__parameters: {{...}}}}')
+        for key, value in section['ros__parameters'].items():
+            if key in groups and isinstance(value, dict):
+                declared = specs(groups[key])
+                for name, item in value.items():
+                    if name not in declared:
+                        raise InputError(f'{source}: {node}.{key}.{name}: unknown parameter; allowed: '
+                                         f'{", ".join(declared)}')
+                    spec, kind = declared[name]
+                    check_value(spec, kind, f'{source}: {node}.{key}.{name}', item, InputError)
+            elif key in specs(Supervision):
+                spec, kind = specs(Supervision)[key]
+                check_value(spec, kind, f'{source}: {node}.{key}', value, InputError)
+    return data
+
+
 def merge_parameters(params: dict, override: object, source: str) -> dict:
     """``params`` with a user's parameter file merged over it (node by node, key by key).
 
     The file must map node names of this graph to ``{ros__parameters: {...}}``; anything else
-    raises LaunchError naming the place. The values themselves are checked by the nodes at
+    raises InputError naming the place. The values themselves are checked by the nodes at
     start-up (range, type, unknown names), which stop with an error naming the field.
     """
     if not isinstance(override, dict):
-        raise LaunchError(f'{source}: expected a mapping of node names, got {type(override).__name__}')
+        raise InputError(f'{source}: expected a mapping of node names, got {type(override).__name__}')
     out = {k: {'ros__parameters': dict(v['ros__parameters'])} for k, v in params.items()}
 
     def merge(into: dict, extra: dict, path: str) -> None:
         for key, value in extra.items():
             if not isinstance(key, str):
-                raise LaunchError(f'{source}: {path}{key!r}: parameter names are strings')
+                raise InputError(f'{source}: {path}{key!r}: parameter names are strings')
             if isinstance(value, dict):
                 if not isinstance(into.get(key, {}), dict):
-                    raise LaunchError(f'{source}: {path}{key}: a parameter, not a group')
+                    raise InputError(f'{source}: {path}{key}: a parameter, not a group')
                 into[key] = dict(into.get(key, {}))
                 merge(into[key], value, f'{path}{key}.')
             else:
@@ -158,10 +212,10 @@ def merge_parameters(params: dict, override: object, source: str) -> dict:
 
     for node, section in override.items():
         if node not in out:
-            raise LaunchError(f'{source}: {node!r}: no such node in this graph; nodes: {", ".join(out)}')
+            raise InputError(f'{source}: {node!r}: no such node in this graph; nodes: {", ".join(out)}')
         if not isinstance(section, dict) or set(section) != {'ros__parameters'} or \
                 not isinstance(section['ros__parameters'], dict):
-            raise LaunchError(f'{source}: {node}: expected {{ros__parameters: {{...}}}}')
+            raise InputError(f'{source}: {node}: expected {{ros__parameters: {{...}}}}')
         merge(out[node]['ros__parameters'], section['ros__parameters'], f'{node}.')
     return out
 
@@ -233,6 +287,8 @@ class Launcher:
         if mode not in MODES:
             raise LaunchError(f'mode = {mode!r}; allowed: {", ".join(MODES)}')
         self.scenario, self.out, self.mode, self.composed = scenario, out, mode, composed
+        # A bad parameter file stops the launch before any node (or domain) is taken.
+        self._params_extra = read_parameter_file(Path(params_override)) if params_override is not None else None
         # Without an explicit domain the launcher claims a free one machine-wide for its life.
         self._domain_claim = claim_domain(1, 99) if domain_id is None else None
         self.domain_id = self._domain_claim.domain_id if self._domain_claim else domain_id
@@ -263,12 +319,8 @@ class Launcher:
         scenario_file = out / 'scenario.yaml'
         scenario_file.write_text(_dump(self.scenario.source))
         params = node_parameters(self.scenario, scenario_file, out, self.mode, self.record, self.monitors)
-        if self.params_override is not None:
-            try:
-                extra = yaml.safe_load(Path(self.params_override).read_text())
-            except (OSError, yaml.YAMLError) as exc:
-                raise LaunchError(f'{self.params_override}: cannot read the parameter file: {exc}') from None
-            params = merge_parameters(params, extra, str(self.params_override))
+        if self._params_extra is not None:
+            params = merge_parameters(params, self._params_extra, f'parameter file {self.params_override}')
         params_file = out / 'params.yaml'
         params_file.write_text(_dump(params))
         return params_file

@@ -9,13 +9,17 @@ setpoints; with every sample recorded the figures equal the live run's.
 """
 from __future__ import annotations
 
+import struct
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from pmlsm_msgs_py import topics
+from pmlsm_msgs_py.bag import BagError, check_mcap
 
 from .engine import RunResult, Trace, metrics_document
 from .scenario import Scenario, ScenarioError, load_scenario
@@ -26,15 +30,29 @@ class ReportError(ValueError):
 
 
 def find_mcap(bag: Path) -> Path:
-    """The .mcap file of a bag directory (or the file itself)."""
+    """The .mcap file of a bag directory (or the file itself), checked to be a complete MCAP
+    recording (:func:`pmlsm_msgs_py.bag.check_mcap`)."""
     if bag.is_file():
-        return bag
+        return _complete(bag)
+    if not bag.exists():
+        raise ReportError(f'{bag}: no such bag directory or file')
     files = sorted(bag.glob('*.mcap'))
     if not files:
         raise ReportError(f'{bag}: no .mcap file')
     if len(files) > 1:
         raise ReportError(f'{bag}: several .mcap files ({", ".join(f.name for f in files)}); name one')
-    return files[0]
+    return _complete(files[0])
+
+
+def _complete(path: Path) -> Path:
+    try:
+        complete = check_mcap(path)
+    except BagError as exc:
+        raise ReportError(str(exc)) from None
+    if not complete:
+        raise ReportError(f'{path}: truncated at byte {path.stat().st_size} (no MCAP footer: was its recorder '
+                          f'killed?); try `pmlsm recover {path.parent if path.suffix == ".mcap" else path}`')
+    return path
 
 
 def find_scenario(bag: Path, scenario: str | None) -> Scenario:
@@ -44,6 +62,14 @@ def find_scenario(bag: Path, scenario: str | None) -> Scenario:
         if candidate.is_file():
             return load_scenario(str(candidate))
     raise ReportError(f'{bag}: no scenario.yaml beside the bag; pass --scenario')
+
+
+def _decoded(path: Path, stream: object) -> Iterator[tuple]:
+    """The decoded messages of an MCAP stream; a corrupt record raises ReportError naming the file."""
+    try:
+        yield from make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
+    except (McapError, EOFError, ValueError, KeyError, struct.error) as exc:
+        raise ReportError(f'{path}: corrupt MCAP ({type(exc).__name__}: {exc}); try `pmlsm recover`') from None
 
 
 def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
@@ -59,9 +85,9 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
     command_topics = {topics.current_command_topic(a): i for i, a in enumerate(names)}
     recorded_reference = np.full(n_samples, np.nan)
     log_ns = []
-    with open(find_mcap(bag), 'rb') as stream:
-        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-        for _, channel, message, msg in reader.iter_decoded_messages():
+    path = find_mcap(bag)
+    with open(path, 'rb') as stream:
+        for _, channel, message, msg in _decoded(path, stream):
             k = None
             stamp = getattr(getattr(msg, 'header', None), 'stamp', None)
             if stamp is not None:

@@ -93,13 +93,13 @@ class Scenario:
     motors: list[MotorParams] = field(default_factory=list)
     nominal_motors: list[MotorParams] = field(default_factory=list)
     reference: dict = field(default_factory=lambda: {'kind': 'square'})
-    controller: str = 'smc'
+    controller: str = param('smc', description='position controller of every axis', choices=CONTROLLERS)
     smc: SmcGains = field(default_factory=SmcGains)
     pid: PidGains = field(default_factory=PidGains)
     velocity_cutoff_hz: float = param(250.0, 'Hz', 1.0, 1e5, 'encoder velocity filter cut-off (used only with '
                                       'observer.enabled: false)')
     observer: ObserverConfig = field(default_factory=ObserverConfig)
-    strategy: str = 'vgacc'
+    strategy: str = param('vgacc', description='coordination strategy', choices=STRATEGIES)
     coupling: CouplingPid = field(default_factory=CouplingPid)
     fuzzy: FuzzyScheduleConfig = field(default_factory=FuzzyScheduleConfig)
     identification: IdentifierConfig = field(default_factory=IdentifierConfig)
@@ -126,6 +126,13 @@ class Scenario:
         cls = REFERENCE_KINDS[kind]
         return cls(**data)
 
+
+#: The scenario's sections that are one config dataclass each (file key -> class).
+SECTIONS: dict[str, type] = {
+    'smc': SmcGains, 'pid': PidGains, 'observer': ObserverConfig, 'sync': SyncConfig, 'coupling': CouplingPid,
+    'fuzzy': FuzzyScheduleConfig, 'encoder': Encoder, 'current_loop': CurrentLoopParams, 'metrics': MetricsConfig,
+    'soft_limits': SoftLimitConfig, 'following_error': FollowingErrorConfig, 'quick_stop': QuickStopConfig,
+    'supervision': Supervision, 'estimate_bounds': EstimateBounds}
 
 _TOP_FIELDS = ('name', 'description', 'duration_s', 'sample_time_s', 'axes', 'seed', 'motors', 'reference',
                'controller', 'smc', 'pid', 'velocity_cutoff_hz', 'observer', 'strategy', 'sync', 'coupling', 'fuzzy',
@@ -250,29 +257,17 @@ def scenario_from_dict(data: object, overrides: dict | None = None) -> Scenario:
     kind = _choice('reference.kind', ref.get('kind', 'square'), tuple(REFERENCE_KINDS))
     _check_reference(ref, kind)
     sc.reference = dict(ref, kind=kind)
-    sc.controller = _choice('controller', data.get('controller', 'smc'), CONTROLLERS)
-    sc.smc = _dataclass_from('smc', SmcGains, data.get('smc'))
-    sc.pid = _dataclass_from('pid', PidGains, data.get('pid'))
+    sc.controller = _top(data, 'controller')
+    for key, cls in SECTIONS.items():           # every section that is one config dataclass
+        setattr(sc, key, _dataclass_from(key, cls, data.get(key)))
     sc.velocity_cutoff_hz = _top(data, 'velocity_cutoff_hz')
-    sc.observer = _dataclass_from('observer', ObserverConfig, data.get('observer'))
-    sc.strategy = _choice('strategy', data.get('strategy', 'vgacc'), STRATEGIES)
-    sc.sync = _dataclass_from('sync', SyncConfig, data.get('sync'))
-    sc.coupling = _dataclass_from('coupling', CouplingPid, data.get('coupling'))
-    sc.fuzzy = _dataclass_from('fuzzy', FuzzyScheduleConfig, data.get('fuzzy'))
+    sc.strategy = _top(data, 'strategy')
     ident = dict(_mapping('identification', data.get('identification')))
     if 'sample_time_s' in ident:
         raise ScenarioError('identification.sample_time_s: set by the scenario\'s sample_time_s; remove it here')
     ident['sample_time_s'] = sc.sample_time_s
     sc.identification = _dataclass_from('identification', IdentifierConfig, ident)
     sc.loads = _loads(data.get('loads'), [m.name for m in motors], sc.seed)
-    sc.encoder = _dataclass_from('encoder', Encoder, data.get('encoder'))
-    sc.current_loop = _dataclass_from('current_loop', CurrentLoopParams, data.get('current_loop'))
-    sc.metrics = _dataclass_from('metrics', MetricsConfig, data.get('metrics'))
-    sc.soft_limits = _dataclass_from('soft_limits', SoftLimitConfig, data.get('soft_limits'))
-    sc.following_error = _dataclass_from('following_error', FollowingErrorConfig, data.get('following_error'))
-    sc.quick_stop = _dataclass_from('quick_stop', QuickStopConfig, data.get('quick_stop'))
-    sc.supervision = _dataclass_from('supervision', Supervision, data.get('supervision'))
-    sc.estimate_bounds = _dataclass_from('estimate_bounds', EstimateBounds, data.get('estimate_bounds'))
     try:
         sc.make_reference()
     except ValueError as exc:

@@ -14,7 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pmlsm_msgs_py.spec import check_fields, param
+
 from .engine import Engine
+from .errors import ScenarioError
 from .scenario import load_scenario, scenario_from_dict
 
 
@@ -22,9 +25,12 @@ from .scenario import load_scenario, scenario_from_dict
 class Spread:
     """Relative half-widths of the uniform draws (0.3 = +-30 %)."""
 
-    mass: float = 0.3
-    friction: float = 0.5
-    force_constant: float = 0.1
+    mass: float = param(0.3, '', 0.0, 0.9, 'relative spread of the mover masses (+-)')
+    friction: float = param(0.5, '', 0.0, 0.99, 'relative spread of the viscous frictions (+-)')
+    force_constant: float = param(0.1, '', 0.0, 0.9, 'relative spread of the force constants (+-)')
+
+    def __post_init__(self) -> None:
+        check_fields(self, 'spread', ScenarioError)
 
 
 def draws(n_draws: int, n_axes: int, spread: Spread, seed: int) -> np.ndarray:
