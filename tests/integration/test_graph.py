@@ -7,6 +7,7 @@ both must reproduce the engine bit for bit (every sample, every axis).
 from __future__ import annotations
 
 import json
+import re
 import os
 import signal
 import subprocess
@@ -341,3 +342,19 @@ def test_realtime_mode_reports_deadlines_and_latency(tmp_path, ros_domain, reap)
     # Whatever the misses, a held command is still a valid one: every axis reached the target.
     for axis in metrics['axes']:
         assert axis['settling_ms'] is not None, axis
+
+
+@pytest.mark.timeout(180)
+def test_a_drive_trip_is_a_named_fault_in_the_graph_at_the_engine_sample(tmp_path, ros_domain, reap):
+    """A load no drive can hold (1e5 N on axis2): the sim latches an overcurrent trip at the
+    same sample as the engine, reports it, and the launcher names it (no NaN, no hang)."""
+    scenario = tmp_path / 'trip.yaml'
+    scenario.write_text('name: trip\nduration_s: 0.4\nloads: {axis2: [{kind: step, time_s: 0.1, force_N: 1e5}]}\n')
+    result = launch([str(scenario), '--composed'], tmp_path / 'run', ros_domain)
+    assert result.returncode == 0, result.stderr + result.stdout
+    metrics = json.loads((tmp_path / 'run' / 'metrics.json').read_text())
+    engine = Engine(load_scenario(str(scenario))).run()
+    expected = [(f['axis'], f['code'], f['sample']) for f in engine.extra['faults'] if f['source'] == 'drive']
+    graph = [(f['axis'], f['code'], f['sample']) for f in metrics['faults'] if f['source'] == 'sim']
+    assert expected and graph == expected, (graph, expected)
+    assert re.search(r'sim: axis2 overcurrent at sample \d+', result.stdout), result.stdout

@@ -39,10 +39,10 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 
 def _out(args: argparse.Namespace, suffix: str = '') -> Path:
-    """The checked output directory: ``--out``, or runs/<scenario name><suffix>."""
-    if args.out:
-        return prepare_out(Path(args.out))
-    return prepare_out(default_out(load_scenario(args.scenario).name, suffix))
+    """The checked output directory: ``--out``, or runs/<scenario name><suffix>; the
+    scenario is validated first, so a refused one leaves no directory behind."""
+    name = load_scenario(args.scenario).name
+    return prepare_out(Path(args.out) if args.out else default_out(name, suffix))
 
 
 def _cmd_run(args: argparse.Namespace) -> int:

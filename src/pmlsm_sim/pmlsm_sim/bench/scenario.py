@@ -176,8 +176,9 @@ def _dataclass_from(path: str, cls: type, data: object, exclude: tuple[str, ...]
         missing = [f.name for f in dataclasses.fields(cls) if f.name not in kwargs and f.name in allowed
                    and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
         raise ScenarioError(f'{path}: required field(s) missing: {", ".join(missing) or exc}') from None
-    except ValueError as exc:
-        raise ScenarioError(f'{path}: {exc}') from None
+    except ValueError as exc:                     # a check across fields; it names its section
+        text = str(exc)
+        raise ScenarioError(text if text.startswith(path) else f'{path}: {text}') from None
 
 
 def _choice(path: str, value: object, allowed: tuple[str, ...]) -> str:
@@ -214,6 +215,8 @@ def _loads(data: object, names: list[str], seed: int) -> list[list[Load]]:
 
 def scenario_from_dict(data: object, overrides: dict | None = None) -> Scenario:
     """Validate a scenario mapping (and command-line overrides: seed, axes, duration_s)."""
+    if data is None:
+        raise ScenarioError('the file holds no YAML document; expected a mapping with at least a name')
     if not isinstance(data, dict):
         raise ScenarioError(f'scenario: expected a mapping at the top level, got {type(data).__name__}')
     data = {**data, **{k: v for k, v in (overrides or {}).items() if v is not None}}
@@ -260,6 +263,10 @@ def scenario_from_dict(data: object, overrides: dict | None = None) -> Scenario:
     sc.controller = _top(data, 'controller')
     for key, cls in SECTIONS.items():           # every section that is one config dataclass
         setattr(sc, key, _dataclass_from(key, cls, data.get(key)))
+    substeps = sc.current_loop.rate_hz * sc.sample_time_s
+    if abs(substeps - round(substeps)) > 1e-9 * max(substeps, 1.0) or round(substeps) < 1:
+        raise ScenarioError(f'current_loop.rate_hz = {sc.current_loop.rate_hz!r}: must be a whole multiple of the '
+                            f'position rate 1 / sample_time_s = {1.0 / sc.sample_time_s:g} Hz')
     sc.velocity_cutoff_hz = _top(data, 'velocity_cutoff_hz')
     sc.strategy = _top(data, 'strategy')
     ident = dict(_mapping('identification', data.get('identification')))

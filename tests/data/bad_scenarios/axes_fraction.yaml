@@ -1,0 +1,2 @@
+name: x
+axes: 2.5

@@ -1,0 +1,2 @@
+name: x
+current_loop: {rate_hz: 15500}

@@ -1,0 +1,2 @@
+name: x
+description: [1, 2]

@@ -1,0 +1,2 @@
+name: x
+encoder: {resolution_m: 0}

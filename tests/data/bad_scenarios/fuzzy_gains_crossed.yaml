@@ -1,0 +1,2 @@
+name: x
+fuzzy: {gain_min: 3, gain_max: 1}

@@ -1,0 +1,2 @@
+name: x
+fuzzy: {relative_to: median}

@@ -1,0 +1,2 @@
+name: x
+identification: [1, 2]

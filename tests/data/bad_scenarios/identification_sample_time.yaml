@@ -1,0 +1,2 @@
+name: x
+identification: {sample_time_s: 0.002}

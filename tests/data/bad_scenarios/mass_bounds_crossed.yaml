@@ -1,0 +1,2 @@
+name: x
+identification: {mass_bounds_kg: [5, 1]}

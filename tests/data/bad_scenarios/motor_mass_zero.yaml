@@ -1,0 +1,2 @@
+name: x
+motors: [{mass_kg: 0}]

@@ -1,0 +1,2 @@
+name: x
+loads: {all: [{kind: random, variance_N2: -2}]}

@@ -1,0 +1,2 @@
+name: x
+reference: {kind: square, time_s: 1}

@@ -1,0 +1,2 @@
+name: x
+smc: {damping: .inf}

@@ -1,0 +1,2 @@
+name: x
+smc: {natural_frequency_radps: .nan}

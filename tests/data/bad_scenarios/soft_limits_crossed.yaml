@@ -1,0 +1,2 @@
+name: x
+soft_limits: {min_m: 0.5, max_m: -0.5}

@@ -1,0 +1,2 @@
+name: x
+loads: {all: [{kind: spring, stiffness_Npm: 1e299}]}

@@ -1,0 +1,2 @@
+name: x
+metrics: {ss_window_s: -1}

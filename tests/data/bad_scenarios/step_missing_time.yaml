@@ -1,0 +1,2 @@
+name: x
+loads: {all: [{kind: step, force_N: 10}]}

@@ -1,0 +1,2 @@
+name: x
+supervision: {estimates_timeout_s: 3}

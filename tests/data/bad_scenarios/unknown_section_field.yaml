@@ -1,0 +1,2 @@
+name: x
+smc: {gain: 1}

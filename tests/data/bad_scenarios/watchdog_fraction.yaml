@@ -1,0 +1,2 @@
+name: x
+supervision: {watchdog_samples: 5.5}
