@@ -57,6 +57,7 @@ from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WallHorizon, config_from_parameters, declare, declare_config,
                                    run_nodes, validating_callback, wall_timer, write_summary)
+from pmlsm_msgs_py.spec import ranges
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, OK, WARN, AxisFault, ContractError, CurrentCommand, FaultReport, \
     decode_setpoint, decode_state
@@ -69,16 +70,6 @@ from .quickstop import QuickStopConfig
 from .observer import ObserverConfig
 from .smc import SmcGains
 
-SMC_RANGES = {'natural_frequency_radps': (0.1, 1e4), 'damping': (0.1, 10.0), 'surface_slope_per_s': (0.0, 1e5),
-              'reaching_rate_per_s': (0.0, 1e5), 'reaching_state_gain_per_s': (0.0, 1e5),
-              'switching_force_N': (0.0, 1e6), 'boundary_layer_mps': (1e-9, 1e3)}
-PID_RANGES = {'pole_radps': (0.1, 1e4)}
-LIMIT_RANGES = {'min_m': (-100.0, 100.0), 'max_m': (-100.0, 100.0), 'decel_fraction': (0.01, 1.0),
-                'lag_s': (0.0, 1.0), 'envelope_gain_per_s': (1.0, 1e6), 'position_gain_per_s': (1.0, 1e6)}
-FOLLOWING_RANGES = {'window_m': (1e-7, 10.0), 'timeout_s': (0.0, 100.0), 'settle_s': (0.0, 100.0),
-                    'move_timeout_s': (1e-3, 1e4)}
-QUICK_STOP_RANGES = {'decel_mps2': (0.01, 1e5), 'velocity_gain_per_s': (0.0, 1e5), 'rest_velocity_mps': (1e-9, 10.0),
-                     'rest_samples': (1, 100_000), 'measurement_delay_s': (0.0, 1.0)}
 FUTURE_SAMPLES = 100        # real time: a stamp this far ahead of the wall clock is refused as 'future'
 START_GRACE_SAMPLES = 1000  # real time: before the first setpoint, the coordinator has this long to start
 
@@ -127,32 +118,12 @@ class AxisNode(Node):
                     'force_constant_NpA': (1e-3, 1e5), 'peak_current_A': (1e-3, 1e5),
                     'velocity_cutoff_hz': (1.0, 1e5)},
             read_only=True, skip=('smc', 'pid', 'soft_limits', 'following_error', 'quick_stop', 'observer'))
-        declare_config(self, 'observer', ObserverConfig(), {
-            'enabled': 'estimate velocity and load force with the extended state observer',
-            'bandwidth_radps': 'estimation-error poles at z = exp(-w_o T), rad/s',
-            'load_feedforward': 'add the estimated load force to the thrust command'},
-            ranges={'bandwidth_radps': (1.0, 5000.0)}, read_only=True)
-        declare_config(self, 'smc', SmcGains(), ranges=SMC_RANGES)
-        declare_config(self, 'pid', PidGains(), ranges=PID_RANGES)
-        declare_config(self, 'soft_limits', SoftLimitConfig(), {
-            'min_m': 'lower soft limit, m', 'max_m': 'upper soft limit, m',
-            'decel_fraction': 'braking deceleration as a fraction of k_t I_peak / M',
-            'lag_s': 'delay the braking distance allows for, s',
-            'envelope_gain_per_s': 'how hard the velocity is held on the braking envelope, 1/s',
-            'position_gain_per_s': 'slope of the envelope next to the limit, 1/s'}, ranges=LIMIT_RANGES, read_only=True)
-        declare_config(self, 'following_error', FollowingErrorConfig(), {
-            'enabled': 'supervise the following error',
-            'window_m': 'largest |e| once settled, m', 'timeout_s': 'time |e| may exceed the window, s',
-            'settle_s': 'time inside the window after a step before it arms, s',
-            'move_timeout_s': 'longest time from a reference step to settled, s'},
-            ranges=FOLLOWING_RANGES, read_only=True)
-        declare_config(self, 'quick_stop', QuickStopConfig(), {
-            'decel_mps2': 'quick-stop ramp deceleration of a faulted axis, m/s^2',
-            'velocity_gain_per_s': 'velocity loop gain while following the ramp, 1/s',
-            'rest_velocity_mps': '|v| below which a stopped axis is at rest, m/s',
-            'rest_samples': 'samples at rest before the current is switched off',
-            'measurement_delay_s': 'age of the encoder velocity before its filter, s'},
-            ranges=QUICK_STOP_RANGES, read_only=True)
+        declare_config(self, 'observer', ObserverConfig(), read_only=True)
+        declare_config(self, 'smc', SmcGains())
+        declare_config(self, 'pid', PidGains())
+        declare_config(self, 'soft_limits', SoftLimitConfig(), read_only=True)
+        declare_config(self, 'following_error', FollowingErrorConfig(), read_only=True)
+        declare_config(self, 'quick_stop', QuickStopConfig(), read_only=True)
         self.config = AxisConfig(**values, smc=config_from_parameters(self, 'smc', SmcGains),
                                  pid=config_from_parameters(self, 'pid', PidGains),
                                  soft_limits=config_from_parameters(self, 'soft_limits', SoftLimitConfig),
@@ -213,7 +184,7 @@ class AxisNode(Node):
         if not smc and not pid:
             return
         for name, value in {**smc, **pid}.items():
-            low, high = {**SMC_RANGES, **PID_RANGES}[name]
+            low, high = {**ranges(SmcGains), **ranges(PidGains)}[name]
             if isinstance(value, bool) or not (isinstance(value, (int, float)) and low <= value <= high):
                 raise ValueError(f'{name} = {value!r} is outside the allowed range [{low}, {high}]')
         config = dataclasses.replace(self.config, smc=dataclasses.replace(self.config.smc, **smc),

@@ -24,6 +24,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
 
+from . import spec
 from . import intra
 from .intra import IntraProcessBus
 
@@ -57,8 +58,12 @@ def declare(node: Node, name: str, default: object, description: str, *, read_on
 def declare_config(node: Node, prefix: str, config: object, descriptions: dict[str, str] | None = None,
                    ranges: dict[str, tuple[float, float]] | None = None, read_only: bool = False,
                    skip: Iterable[str] = ()) -> dict[str, object]:
-    """Declare every scalar field of a dataclass config as ``prefix.field``; return the values."""
-    descriptions, ranges = descriptions or {}, ranges or {}
+    """Declare every scalar field of a dataclass config as ``prefix.field``; return the values.
+
+    Descriptions and ranges come from the fields' declarations (:mod:`pmlsm_msgs_py.spec`);
+    ``descriptions`` and ``ranges`` add to or override them."""
+    descriptions = {**spec.descriptions(type(config)), **(descriptions or {})}
+    ranges = {**spec.ranges(type(config)), **(ranges or {})}
     values = {}
     for f in dataclasses.fields(config):
         if f.name in skip:

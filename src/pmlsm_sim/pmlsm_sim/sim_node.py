@@ -61,8 +61,6 @@ from .drives import SimulatedDrives
 
 MODES = ('lockstep', 'realtime')
 START_GRACE_SAMPLES = 1000     # real time: an axis whose first command has not come after this faults
-QUICK_STOP_RANGES = {'decel_mps2': (0.01, 1e5), 'velocity_gain_per_s': (0.0, 1e5), 'rest_velocity_mps': (1e-9, 10.0),
-                     'rest_samples': (1, 100_000), 'measurement_delay_s': (0.0, 1.0)}
 
 
 RECORDER_SLACK_SAMPLES = 250   # lockstep with a recorder: the most samples it may fall behind
@@ -106,13 +104,7 @@ class SimNode(Node):
             self, 'lockstep_timeout_s', defaults.lockstep_timeout_s, 'lockstep: longest wall time to wait for the '
             'commands of a sample before the axes that did not answer are quick-stopped, s', read_only=True,
             low=0.01, high=3600.0)
-        declare_config(self, 'quick_stop', QuickStopConfig(), {
-            'decel_mps2': 'quick-stop ramp deceleration, m/s^2',
-            'velocity_gain_per_s': 'velocity loop gain while following the ramp, 1/s',
-            'rest_velocity_mps': '|v| below which a stopped axis is at rest, m/s',
-            'rest_samples': 'samples at rest before the current is switched off',
-            'measurement_delay_s': 'age of the velocity measurement (backward difference: T_s / 2), s'},
-            ranges=QUICK_STOP_RANGES, read_only=True)
+        declare_config(self, 'quick_stop', QuickStopConfig(), read_only=True)
         quick_stop = config_from_parameters(self, 'quick_stop', QuickStopConfig)
         if self.mode not in MODES:
             raise ValueError(f'mode = {self.mode!r}; allowed: {", ".join(MODES)}')

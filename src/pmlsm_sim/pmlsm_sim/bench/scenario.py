@@ -35,8 +35,10 @@ Top-level fields (all optional except ``name``), SI units::
     estimate_bounds: {mass_min_ratio: 0.2}                         # pmlsm_coordinator.coupling.EstimateBounds
 
 The controllers' nominal models are always the bench's catalogue motors; ``motors`` changes
-only the simulated plant, which is how model errors are studied. Every error names the field
-and the allowed values.
+only the simulated plant, which is how model errors are studied. Every field's type, unit and
+range is declared once on its config dataclass (:mod:`pmlsm_msgs_py.spec`); the validation
+here reads those declarations, and so does the generated ``doc/scenario-reference.md``. Every
+error names the field (by its path in the file) and the allowed values.
 """
 from __future__ import annotations
 
