@@ -335,7 +335,11 @@ def test_realtime_mode_reports_deadlines_and_latency(tmp_path, ros_domain, reap)
     # profile_callbacks: every node's summary has the per-callback figures of its 1 kHz callbacks.
     cost = {n: json.loads((tmp_path / f'{n}_summary.json').read_text())['callback_us'] for n in nodes}
     print('callback_us:', cost)
-    assert cost['sim']['on_realtime_tick']['calls'] == 1999      # the last tick writes the summary itself
+    # The drives keep the wall clock: a late timer tick steps every sample whose slot passed
+    # (each such period a missed deadline), so ticks + overrun periods = samples.
+    assert rt['timer_ticks'] + rt['overrun_periods'] == 2000 and rt['deadline_misses'] >= rt['overrun_periods']
+    assert 0.9 < rt['realtime_factor'] <= 1.01
+    assert cost['sim']['on_realtime_tick']['calls'] == rt['timer_ticks'] - 1     # the last tick writes the summary
     assert cost['sim']['on_command']['calls'] > 0
     for n in nodes[1:]:
         assert cost[n]['on_state']['calls'] > 0 and cost[n]['on_state']['p99'] >= cost[n]['on_state']['p50'] > 0

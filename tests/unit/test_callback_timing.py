@@ -76,7 +76,7 @@ def test_a_name_never_called_and_timing_off():
     times = CallbackTimes(capacity=4)
     times.wrap('idle', lambda: None)
     assert times.report()['idle'] == {'calls': 0, 'window': 0, 'p50': None, 'p99': None, 'max': None,
-                                      'max_ever': None}
+                                      'max_ever': None, 'first': []}
     off = callback_timing(False)
     fn = lambda: 1                                   # noqa: E731
     assert isinstance(off, NoTiming) and off.wrap('x', fn) is fn and off.report() is None
@@ -107,3 +107,12 @@ def test_period_figures_against_numpy():
     assert f['period_jitter_us']['p99'] == pytest.approx(np.percentile(dev, 99))
     assert f['period_jitter_us']['max'] == pytest.approx(dev.max())
     assert period_figures(np.array([5]), 1_000_000)['period_jitter_us']['p50'] is None
+
+
+def test_the_first_calls_are_reported_while_the_ring_holds_them():
+    times = CallbackTimes(capacity=16)
+    for d in range(1000, 21000, 1000):          # 20 calls of 1..20 us into a ring of 16
+        times.add('cb', d)
+        if d == 10000:
+            assert times.report()['cb']['first'] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
+    assert times.report()['cb']['first'] is None                  # overwritten: not reported

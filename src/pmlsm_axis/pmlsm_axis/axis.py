@@ -138,6 +138,13 @@ class AxisController:
         self._held = np.zeros(n)          # k_t i_q* of the last command: the thrust held since, N
         self._ff_dt, self._ff_alpha = math.nan, 0.0
 
+    def prepare(self, dt: float) -> None:
+        """Compute now what the first sample of interval ``dt`` s would compute: the
+        observer's discrete model (a matrix exponential per axis, a few ms; at the first
+        sample of a 1 kHz real-time graph it made every axis miss 4-8 samples)."""
+        check_dt(dt)
+        self.observer.model(dt)
+
     def retune(self, configs: list[AxisConfig]) -> None:
         """Take the position-law gains (``smc``, ``pid``) of ``configs`` from the next sample
         on, keeping every state (estimators, integral, supervision). Anything else in

@@ -131,6 +131,7 @@ class AxisNode(Node):
                                  quick_stop=config_from_parameters(self, 'quick_stop', QuickStopConfig),
                                  observer=config_from_parameters(self, 'observer', ObserverConfig))
         self.controller = AxisController([self.config])
+        self.controller.prepare(self.sample_time_s)
         warm_up_axis(self.config, self.sample_time_s)
         validating_callback(self, self.apply_parameters)
 

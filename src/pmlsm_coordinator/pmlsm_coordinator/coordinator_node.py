@@ -181,6 +181,7 @@ class CoordinatorNode(Node):
         self.trace['t'] = committed(size)
         self.trace['reference'] = committed(size)
         self.trace['hold'] = committed(size, dtype=bool)
+        self.trace['seen'] = committed(size, dtype=bool)       # real time: the states that came in
         self.final_stiffness = np.zeros(n)
         if self.mode == 'lockstep':
             self.wait_timer = wall_timer(self, 0.02, timed('on_wait_check', self.on_wait_check))
@@ -381,6 +382,7 @@ class CoordinatorNode(Node):
             tr['t'][k], tr['reference'][k] = t, r_k
             tr['position'][k], tr['compensation'][k], tr['gain'][k] = position_m, self.comp, self.comp_gains
             tr['hold'][k] = held_k
+            tr['seen'][k] = True
             if self.identifier_lost and est is not None:
                 tr['mass_hat'][k], tr['friction_hat'][k], tr['converged'][k] = \
                     est.mass_kg, est.friction_Nspm, est.converged

@@ -84,7 +84,10 @@ class CallbackTimes:
                          'p50': float(np.percentile(d, 50)) if d.size else None,
                          'p99': float(np.percentile(d, 99)) if d.size else None,
                          'max': float(d.max()) if d.size else None,
-                         'max_ever': largest / 1e3 if calls else None}
+                         'max_ever': largest / 1e3 if calls else None,
+                         # the first calls (start-up costs), while the ring still holds them
+                         'first': [float(v) / 1e3 for v in self._rows[name][:min(calls, 8)]]
+                         if calls <= self.capacity else None}
         return out
 
 

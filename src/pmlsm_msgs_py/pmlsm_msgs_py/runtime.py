@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import faulthandler
+import gc
 import json
 import math
 import signal
@@ -310,6 +311,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         executor = make_executor(executor_kind)
         for node in nodes:
             executor.add_node(node)
+        # Everything built so far (modules, nodes, warmed-up kernels) lives for the whole run:
+        # moved out of the collector's generations, a full collection during the 1 kHz loop
+        # no longer walks it (without this, one took up to 12 ms at start-up, 12 samples).
+        gc.collect()
+        gc.freeze()
         spin_until(executor, (lambda: done(nodes)) if done else (lambda: False), bus=bus,
                    watch=nodes[0] if nodes else None)
         status = max((getattr(n, 'exit_status', 0) for n in nodes), default=0)

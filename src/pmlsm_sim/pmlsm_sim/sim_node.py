@@ -159,6 +159,9 @@ class SimNode(Node):
         self.latency_ns = committed(self.n_samples * n if realtime else 0, dtype=np.int64)  # state -> command
         self.latency_count = 0
         self.tick_ns = committed(self.n_samples if realtime else 0, dtype=np.int64)  # when each tick fired
+        self.timer_ticks = 0            # real-time timer callbacks (fewer than samples when it fired late)
+        self.overrun_periods = 0        # samples stepped without a tick of their own (the timer overran)
+        self.wall_start_ns = 0
         self.deadline_misses = 0
         self.misses_in_a_row_max = 0
         self._miss_run = 0
@@ -208,7 +211,8 @@ class SimNode(Node):
         if all(subscribers[t] >= need for t, need in self.expected.items()) and all(c >= 1 for c in commanders):
             self.start_timer.cancel()
             self.started = True
-            self.wall_start = time.perf_counter()
+            self.wall_start_ns = time.perf_counter_ns()
+            self.wall_start = self.wall_start_ns / 1e9
             self.get_logger().info('graph matched: starting motion')
             self.publish_faults()
             self.publish_state()
@@ -223,19 +227,25 @@ class SimNode(Node):
 
     # -- the sample loop ---------------------------------------------------------------------
 
-    def publish_state(self) -> None:
-        """Measure sample k and publish it (with /clock in lockstep)."""
+    def measure_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Measure sample k into the trace: encoder positions (m) and velocities (m/s)."""
         k = self.sample
         y, velocity, _ = self.drives.measure()
         self.trace_y[k] = y
         self.trace_true[k] = self.drives.plant.position_m
         self.trace_true_v[k] = self.drives.plant.velocity_mps
         self.trace_iq[k] = self.drives.plant.current_dq_A[:, 1]
+        self.answered[:] = False
+        return y, velocity
+
+    def publish_state(self) -> None:
+        """Measure sample k and publish it (with /clock in lockstep)."""
+        k = self.sample
+        y, velocity = self.measure_state()
         stamp_ns = k * self.period_ns
         if self.clock_pub is not None and k % self.clock_every == 0:
             self._clock_msg.clock = ns_to_stamp(stamp_ns)
             self.clock_pub.publish(self._clock_msg)
-        self.answered[:] = False
         self._published_at = time.perf_counter_ns()
         self._waiting_since = time.monotonic()
         if self.mode == 'lockstep' and self.extra_subscribers and k and k % RECORDER_SLACK_SAMPLES == 0:
@@ -300,18 +310,38 @@ class SimNode(Node):
 
     def on_realtime_tick(self) -> None:
         """Wall-clock sample: step with the newest valid commands; the watchdog quick-stops
-        the axes whose newest command is too old."""
+        the axes whose newest command is too old.
+
+        The drives keep the wall clock, as real drives do: when the timer fires late (the
+        process was starved), every sample whose slot passed is stepped too, holding the last
+        valid commands (within ``hold_samples``, under the watchdog), and each such period
+        counts as a missed deadline; only the newest state is published."""
         if self.finished:
             return
-        k = self.sample
-        self.tick_ns[k] = time.perf_counter_ns()
-        missed = ~self.answered & ~self.drives.faulted
-        if missed.any():
+        now = time.perf_counter_ns()
+        if self.timer_ticks < self.tick_ns.size:
+            self.tick_ns[self.timer_ticks] = now
+        self.timer_ticks += 1
+        # Sample j is due at wall_start + j T: the newest due one, at least the next, at most the last.
+        due = min(max((now - self.wall_start_ns) // self.period_ns, self.sample + 1), self.n_samples)
+        self._deadline(bool((~self.answered & ~self.drives.faulted).any()))
+        self.drive_sample(publish=self.sample + 1 >= due)
+        while not self.finished and self.sample < due:
+            self.overrun_periods += 1            # a period with no tick: no state went out, nobody answered
+            self._deadline(True)
+            self.drive_sample(publish=self.sample + 1 >= due)
+
+    def _deadline(self, missed: bool) -> None:
+        if missed:
             self.deadline_misses += 1
             self._miss_run += 1
             self.misses_in_a_row_max = max(self.misses_in_a_row_max, self._miss_run)
         else:
             self._miss_run = 0
+
+    def drive_sample(self, publish: bool = True) -> None:
+        """Real time: the drives' own sample k (watchdog, held commands), then the step to k + 1."""
+        k = self.sample
         # The watchdog of an axis arms with its first valid command (until then its drive holds
         # zero current); an axis that never answers faults after START_GRACE_SAMPLES.
         limit = np.where(self.armed, self.watchdog_samples, START_GRACE_SAMPLES)
@@ -326,10 +356,10 @@ class SimNode(Node):
                                            for i in np.flatnonzero(stale)})
         fresh = age <= self.hold_samples
         if fresh.all():
-            self.step(self.held)
+            self.step(self.held, publish)
         else:
             self.coasting_ticks += 1
-            self.step(np.where(fresh, self.held, 0.0))
+            self.step(np.where(fresh, self.held, 0.0), publish)
 
     def on_lockstep_check(self) -> None:
         """Wall-clock check in lockstep: quick-stop the axes that have not answered the current
@@ -410,7 +440,9 @@ class SimNode(Node):
             self.publish_faults()
         return response
 
-    def step(self, iq_ref: np.ndarray) -> None:
+    def step(self, iq_ref: np.ndarray, publish: bool = True) -> None:
+        """Hold ``iq_ref`` over sample k; measure k + 1 and publish its state (``publish``
+        False: a sample whose slot passed without a tick is only measured)."""
         trips = len(self.drives.trips)
         self.drives.apply(iq_ref)
         if len(self.drives.trips) > trips:
@@ -423,8 +455,10 @@ class SimNode(Node):
         self.sample += 1
         if self.sample >= self.n_samples:
             self.finish()
-        else:
+        elif publish:
             self.publish_state()
+        else:
+            self.measure_state()
 
     # -- the end ---------------------------------------------------------------------------
 
@@ -442,14 +476,16 @@ class SimNode(Node):
         if self.mode == 'realtime':
             ticks = max(int(self.sample), 1)
             doc['realtime'] = {
-                'ticks': int(self.sample), 'deadline_misses': self.deadline_misses,
+                'ticks': int(self.sample), 'timer_ticks': int(self.timer_ticks),
+                'overrun_periods': int(self.overrun_periods), 'deadline_misses': self.deadline_misses,
                 'deadline_miss_ratio': self.deadline_misses / ticks,
+                'realtime_factor': int(self.sample) * self.scenario.sample_time_s / wall if wall > 0 else None,
                 'max_misses_in_a_row': self.misses_in_a_row_max, 'late_commands_applied': self.late_applied,
                 'max_command_age_samples': self.max_command_age, 'coasting_ticks': self.coasting_ticks,
                 'latency_us': {'p50': float(np.percentile(lat, 50)) if lat.size else None,
                                'p99': float(np.percentile(lat, 99)) if lat.size else None,
                                'max': float(lat.max()) if lat.size else None},
-                **period_figures(self.tick_ns[:int(self.sample)], self.period_ns)}
+                **period_figures(self.tick_ns[:min(self.timer_ticks, self.tick_ns.size)], self.period_ns)}
         timing = self.timing.report()
         if timing is not None:
             doc['callback_us'] = timing

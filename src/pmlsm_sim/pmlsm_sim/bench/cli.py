@@ -106,8 +106,12 @@ def _cmd_launch(args: argparse.Namespace) -> int:
     if rt:
         p50, p99, peak = (rt['latency_us'][k] for k in ('p50', 'p99', 'max'))
         fmt = (lambda v: 'n/a' if v is None else f'{v:.0f}')
-        print(f"\nrealtime: {rt['ticks']} ticks, {rt['deadline_misses']} deadline misses "
-              f"({100 * rt['deadline_miss_ratio']:.2f} %), latency p50/p99/max {fmt(p50)}/{fmt(p99)}/{fmt(peak)} us")
+        rtf = rt.get('realtime_factor')
+        slow = (f'; real-time factor {rtf:.3f}: below 0.99, the graph did not keep up with the wall clock'
+                if rtf is not None and rtf < 0.99 else (f'; real-time factor {rtf:.3f}' if rtf is not None else ''))
+        print(f"\nrealtime: {rt['ticks']} samples, {rt['deadline_misses']} deadline misses "
+              f"({100 * rt['deadline_miss_ratio']:.2f} %; {rt.get('overrun_periods', 0)} periods the sim's timer "
+              f"overran), latency p50/p99/max {fmt(p50)}/{fmt(p99)}/{fmt(peak)} us{slow}")
     faults = result.metrics.get('faults') or []
     lost = {a: e for a, e in (result.metrics.get('coordinator_lost') or {}).items() if e}
     if faults or lost or result.metrics.get('holds') or result.metrics.get('identifier_lost'):

@@ -515,11 +515,17 @@ class Launcher:
         trace.force_cmd[:] = force_constant * trace.iq_ref
         report = self.fault_report()
         if coord is not None:
-            trace.t[:], trace.reference[:] = coord['t'], coord['reference']
-            trace.compensation[:], trace.gain[:] = coord['compensation'], coord['gain']
-            trace.mass_hat[:], trace.friction_hat[:] = coord['mass_hat'], coord['friction_hat']
-            trace.converged[:] = coord['converged'] > 0.5
-            if not np.array_equal(coord['position'], sim['position']):
+            # Real time: a sample whose slot passed without a tick (the sim's timer overran)
+            # was stepped by the drives but never published; the coordinator's record of the
+            # sample before stands for it (the setpoint the axes held).
+            seen = coord['seen'] if 'seen' in coord.files else np.ones(n_samples, dtype=bool)
+            held = np.maximum.accumulate(np.where(seen, np.arange(n_samples), 0))
+            trace.t[:] = np.arange(n_samples) * sc.sample_time_s
+            trace.reference[:] = coord['reference'][held]
+            trace.compensation[:], trace.gain[:] = coord['compensation'][held], coord['gain'][held]
+            trace.mass_hat[:], trace.friction_hat[:] = coord['mass_hat'][held], coord['friction_hat'][held]
+            trace.converged[:] = coord['converged'][held] > 0.5
+            if not np.array_equal(coord['position'][seen], sim['position'][seen]):
                 if not (report['faults'] or any(report['coordinator_lost'].values()) or report['identifier_lost']):
                     raise LaunchError('coordinator and sim traces disagree on the positions: samples were lost')
         else:                                   # no coordinator trace: the scenario's reference
