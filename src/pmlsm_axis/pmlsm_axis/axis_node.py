@@ -462,7 +462,7 @@ class AxisNode(Node):
 
     def on_shutdown(self) -> None:
         doc = self.summary()
-        write_summary(self.output_dir, self.axis, doc)
+        write_summary(self.output_dir, self.axis, doc, self)
         print(f'[{self.axis}] answered {doc["answered"]} ({doc["answered_uncoupled"]} uncoupled), rejected '
               f'{doc["rejected"]} {doc["rejected_detail"]}, coordinator lost {len(doc["coordinator_lost"])}x, '
               f'faults {[f["code"] for f in doc["faults"]]}', flush=True)

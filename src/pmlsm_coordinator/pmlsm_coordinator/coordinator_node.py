@@ -441,7 +441,7 @@ class CoordinatorNode(Node):
             return
         self.output_dir.mkdir(parents=True, exist_ok=True)
         np.savez(self.output_dir / 'coordinator_trace.npz', stiffness_hat=self.final_stiffness, **self.trace)
-        write_summary(self.output_dir, 'coordinator', self.summary())
+        write_summary(self.output_dir, 'coordinator', self.summary(), self)
         self.get_logger().info(f'run finished after {self.run_samples} samples; rejected {self.rejected} '
                                f'{dict(self.rejected_detail)}, estimates refused {self.coordinator.rejected_estimates}, '
                                f'holds {len(self.holds)}, identifier lost {len(self.identifier_events)}x')
@@ -449,7 +449,7 @@ class CoordinatorNode(Node):
 
     def on_shutdown(self) -> None:
         if not self.finished and self.run_samples:
-            write_summary(self.output_dir, 'coordinator', {**self.summary(), 'stopped_by_signal': True})
+            write_summary(self.output_dir, 'coordinator', {**self.summary(), 'stopped_by_signal': True}, self)
             print(f'[coordinator] stopped at sample {self.last_sample}; rejected {self.rejected} '
                   f'{dict(self.rejected_detail)}', flush=True)
 

@@ -110,7 +110,7 @@ class IdentifierNode(Node):
         timing = self.timing.report()
         if timing is not None:
             doc['callback_us'] = timing
-        write_summary(self.output_dir, 'identifier', doc)
+        write_summary(self.output_dir, 'identifier', doc, self)
         print(f'[identifier] rejected {self.rejected} {doc["rejected_detail"]}', flush=True)
 
     def identify(self, stamp_ns: int, position_m: np.ndarray, force_N: np.ndarray) -> None:

@@ -45,8 +45,8 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile
 
-__all__ = ['IntraProcessBus', 'IntraProcessPublisher', 'LocalSubscription', 'bus_for', 'create_publisher',
-           'create_subscription', 'disable', 'enable', 'reusable']
+__all__ = ['CountingPublisher', 'IntraProcessBus', 'IntraProcessPublisher', 'LocalSubscription', 'bus_for',
+           'create_publisher', 'create_subscription', 'disable', 'enable', 'published', 'reusable']
 
 _BUSES: 'weakref.WeakKeyDictionary[object, IntraProcessBus]' = weakref.WeakKeyDictionary()   # context -> bus
 
@@ -94,6 +94,7 @@ class IntraProcessBus:
         self._ready: deque[LocalSubscription] = deque()   # one entry per queued message, in order
         self.local_messages = 0     # messages handed over in-process
         self.dds_messages = 0       # messages of bus topics that went through DDS (an outside reader)
+        self.recorder = None        # an in-process recorder (pmlsm_msgs_py.tap) offered every message
 
     # -- wiring ----------------------------------------------------------------------------
 
@@ -162,12 +163,21 @@ class IntraProcessPublisher:
         self.topic = publisher.topic_name
         self._local = bus.subscriptions(self.topic)    # the bus's own list: later subscriptions join it
         self.durable = publisher.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        self.published = 0                              # messages published, whatever the path
+
+    def _recorder(self):
+        recorder = self.bus.recorder
+        return recorder if recorder is not None and recorder.wants(self.topic) else None
 
     def _outside_readers(self) -> bool:
         # Each local subscription has its DDS reader too, matched to this writer.
         return self.publisher.get_subscription_count() > len(self._local)
 
     def publish(self, msg: Any) -> None:
+        self.published += 1
+        recorder = self.bus.recorder
+        if recorder is not None and recorder.wants(self.topic):
+            recorder.offer(self.publisher, self.topic, msg)
         if self._local and self.durable:
             self.bus.deliver(self._local, msg, echoed=True)
             self.publisher.publish(msg)           # the history for late joiners elsewhere
@@ -180,11 +190,40 @@ class IntraProcessPublisher:
 
     def reusable(self, msg: Any) -> Any | None:
         """``msg`` if the caller may fill and publish it again (no local subscriber can still
-        hold it), else None (build a new message)."""
-        return None if self._local else msg
+        hold it, nor the in-process recorder), else None (build a new message)."""
+        return None if self._local or self._recorder() is not None else msg
+
+    def get_subscription_count(self) -> int:
+        """Matched readers, the in-process recorder counted as one (a node that publishes only
+        while someone listens, like the coordinator's status, publishes for it)."""
+        return self.publisher.get_subscription_count() + (1 if self._recorder() is not None else 0)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.publisher, name)
+
+
+class CountingPublisher:
+    """A plain rclpy publisher that counts what it publishes (one process per node)."""
+
+    def __init__(self, publisher) -> None:
+        self.publisher = publisher
+        self.published = 0
+
+    def publish(self, msg: Any) -> None:
+        self.published += 1
+        self.publisher.publish(msg)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.publisher, name)
+
+
+def published(node: Node) -> dict[str, int]:
+    """Messages ``node`` published per topic through :func:`create_publisher` (what the
+    launcher compares with a recording)."""
+    out: dict[str, int] = {}
+    for pub in node.__dict__.get('_pmlsm_publishers', ()):
+        out[pub.topic_name] = out.get(pub.topic_name, 0) + pub.published
+    return out
 
 
 def reusable(publisher, msg: Any) -> Any | None:
@@ -210,10 +249,13 @@ def bus_for(context) -> IntraProcessBus | None:
 
 
 def create_publisher(node: Node, msg_type: type, topic: str, qos: QoSProfile):
-    """``node.create_publisher``, in-process where a bus is enabled for the node's context."""
+    """``node.create_publisher``, in-process where a bus is enabled for the node's context;
+    either way it counts its messages (:func:`published`)."""
     publisher = node.create_publisher(msg_type, topic, qos)
     bus = bus_for(node.context)
-    return publisher if bus is None else IntraProcessPublisher(bus, publisher)
+    wrapped = CountingPublisher(publisher) if bus is None else IntraProcessPublisher(bus, publisher)
+    node.__dict__.setdefault('_pmlsm_publishers', []).append(wrapped)
+    return wrapped
 
 
 def create_subscription(node: Node, msg_type: type, topic: str, callback: Callable[[Any], None], qos: QoSProfile):

@@ -12,6 +12,7 @@ import json
 import math
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
@@ -161,10 +162,13 @@ class FirstSampleGate:
         return True
 
 
-def write_summary(output_dir: str | Path, name: str, doc: dict) -> Path | None:
-    """Write ``<output_dir>/<name>_summary.json`` (nothing if ``output_dir`` is empty)."""
+def write_summary(output_dir: str | Path, name: str, doc: dict, node: Node | None = None) -> Path | None:
+    """Write ``<output_dir>/<name>_summary.json`` (nothing if ``output_dir`` is empty); with
+    ``node``, also what it published per topic (``published``, :func:`intra.published`)."""
     if not output_dir:
         return None
+    if node is not None:
+        doc = {**doc, 'published': intra.published(node)}
     path = Path(output_dir) / f'{name}_summary.json'
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=2) + '\n')
@@ -278,11 +282,14 @@ def wait_until_delivered(nodes: Sequence[Node], timeout_s: float) -> bool:
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None, executor_kind: str = 'events',
               done: Callable[[Sequence[Node]], bool] | None = None, names: Sequence[str] | None = None,
-              intra_process: bool = False) -> int:
+              intra_process: bool = False, recorder: Callable[[], object] | None = None) -> int:
     """The Jazzy main(): init, build the nodes, spin, and always shut down cleanly.
 
     ``intra_process``: the nodes (of one process) hand their control topics to each other
-    in-process (:mod:`pmlsm_msgs_py.intra`) instead of through DDS.
+    in-process (:mod:`pmlsm_msgs_py.intra`) instead of through DDS. ``recorder`` (with
+    ``intra_process``): builds an in-process recorder (:class:`pmlsm_msgs_py.tap.InProcessRecorder`)
+    that the bus offers every message before the first node is built; it is closed once the
+    last node is destroyed, and its counts are printed.
 
     A bad parameter at start-up (out of range, wrong type, unknown, or refused by the node)
     prints ``error: <reason naming the parameter>`` and returns 2. On SIGINT/SIGTERM each
@@ -294,6 +301,8 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=args)
     bus = intra.enable(rclpy.get_default_context()) if intra_process else None
+    if bus is not None and recorder is not None:
+        bus.recorder = recorder()
     nodes: list[Node] = []
     status = 0
     finished = False          # the run ended by itself (not a signal): let subscribers catch up
@@ -346,6 +355,29 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         for node in nodes:
             node.destroy_node()
         if bus is not None:
+            if bus.recorder is not None:
+                status = max(status, _close_recorder(bus.recorder))
             intra.disable(rclpy.get_default_context())
         rclpy.try_shutdown()
     return status
+
+
+def _close_recorder(recorder) -> int:
+    """Finish the in-process recorder's bag; print its counts (1 if it failed). A SIGINT or
+    SIGTERM while the bag is being finished waits until it is (a launcher stopping the
+    process must not cut its index short)."""
+    masked = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)} \
+        if threading.current_thread() is threading.main_thread() else {}
+    try:
+        counts = recorder.close()
+    except RuntimeError as exc:
+        print(f'error: {exc}', file=sys.stderr, flush=True)
+        return 1
+    finally:
+        for sig, handler in masked.items():
+            signal.signal(sig, handler)
+    for topic, count in sorted(counts.items()):
+        print(f'[recorder] {topic}: {count} messages', flush=True)
+    print(f'[recorder] at most {recorder.max_backlog} messages queued; publishers waited {recorder.waits} times; '
+          f'bag {recorder.bag.file_path}', flush=True)
+    return 0

@@ -51,3 +51,9 @@ FAULTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+
+
+def graph_topics(axes: list[str]) -> list[str]:
+    """Every topic of the graph with these axes (what a recording of a run holds)."""
+    return [CLOCK, DRIVE_STATE, SETPOINT, COORDINATOR_STATUS, ESTIMATES, FAULTS,
+            *[current_command_topic(a) for a in axes]]

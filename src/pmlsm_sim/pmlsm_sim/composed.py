@@ -34,7 +34,13 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument('--without', nargs='+', default=[], metavar='NODE',
                         help='leave these nodes out (they run as processes of their own): sim, identifier, '
                              'coordinator or axis names')
+    parser.add_argument('--record', metavar='BAG', help='record the graph in this process into the bag directory '
+                        'BAG (the control path stays in-process; see pmlsm_msgs_py.tap)')
+    parser.add_argument('--record-topics', nargs='+', metavar='TOPIC', default=[],
+                        help='with --record: the topics to record (default: every topic of the graph)')
     opts = parser.parse_args(own)
+    if opts.record and not opts.intra_process:
+        parser.error('--record records the in-process delivery; it needs intra-process delivery')
     known = ['sim', *opts.axes, 'identifier', 'coordinator']
     for name in opts.without:
         if name not in known:
@@ -49,8 +55,14 @@ def main(args: list[str] | None = None) -> int:
         # Finished when the sim and the coordinator (those of them that run here) have finished.
         finishers = [node for name, node in zip(names, nodes) if name in ('sim', 'coordinator')]
         return bool(finishers) and all(node.finished for node in finishers)
+    recorder = None
+    if opts.record:
+        from pmlsm_msgs_py import topics
+        from pmlsm_msgs_py.tap import InProcessRecorder
+        wanted = opts.record_topics or topics.graph_topics(opts.axes)
+        recorder = (lambda: InProcessRecorder(opts.record, wanted))
     return run_nodes(factories, ['composed', *ros_args], executor_kind=opts.executor, done=done, names=names,
-                     intra_process=opts.intra_process)
+                     intra_process=opts.intra_process, recorder=recorder)
 
 
 if __name__ == '__main__':

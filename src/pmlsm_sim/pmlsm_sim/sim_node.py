@@ -124,7 +124,8 @@ class SimNode(Node):
                          topics.ESTIMATES: 1 + extra, topics.COORDINATOR_STATUS: extra, topics.FAULTS: n + 1,
                          **{topics.current_command_topic(a): 1 + extra for a in self.names}}
         self.state_pub = intra.create_publisher(self, JointState, topics.DRIVE_STATE, topics.CONTROL_QOS)
-        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, topics.CLOCK_QOS) if self.mode == 'lockstep' else None
+        self.clock_pub = (intra.create_publisher(self, Clock, topics.CLOCK, topics.CLOCK_QOS)
+                          if self.mode == 'lockstep' else None)
         self.fault_pub = intra.create_publisher(self, DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
         self.command_subs = [
             intra.create_subscription(self, Vector3Stamped, topics.current_command_topic(name),
@@ -244,8 +245,9 @@ class SimNode(Node):
         y, velocity = self.measure_state()
         stamp_ns = k * self.period_ns
         if self.clock_pub is not None and k % self.clock_every == 0:
-            self._clock_msg.clock = ns_to_stamp(stamp_ns)
-            self.clock_pub.publish(self._clock_msg)
+            clock = intra.reusable(self.clock_pub, self._clock_msg) or Clock()
+            clock.clock = ns_to_stamp(stamp_ns)
+            self.clock_pub.publish(clock)
         self._published_at = time.perf_counter_ns()
         self._waiting_since = time.monotonic()
         if self.mode == 'lockstep' and self.extra_subscribers and k and k % RECORDER_SLACK_SAMPLES == 0:
@@ -469,7 +471,8 @@ class SimNode(Node):
                'ignored_while_faulted': self.ignored_while_faulted,
                'saturated_samples': self.drives.plant.saturated_samples,
                'watchdog_samples': self.watchdog_samples, 'lockstep_timeout_s': self.lockstep_timeout_s,
-               'faults': self.fault_events, 'faulted_at_end': [a for a, f in zip(self.names, self.drives.faulted) if f]}
+               'faults': self.fault_events, 'faulted_at_end': [a for a, f in zip(self.names, self.drives.faulted) if f],
+               'published': intra.published(self)}
         if self.shutdown_stop is not None:
             doc['stopped_by_signal'] = True
             doc['shutdown_stop'] = self.shutdown_stop

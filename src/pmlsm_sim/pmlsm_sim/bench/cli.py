@@ -127,6 +127,17 @@ def _cmd_launch(args: argparse.Namespace) -> int:
     rejected = {k: v for k, v in (result.metrics.get('rejected') or {}).items() if v}
     if rejected:
         print(f'\nrefused messages: {rejected}')
+    recording = result.metrics.get('recording')
+    if recording:
+        where = 'in-process' if recording['in_process'] else 'by a recorder process'
+        if recording['complete']:
+            total = sum(v['recorded'] for v in recording['topics'].values())
+            print(f'\nrecorded {where}: {total} messages in {out / "bag"}, every topic as published')
+        else:
+            print(f'\nrecorded {where}: the bag differs from what was published: '
+                  + (recording.get('reason') or '; '.join(f"{t} {v['recorded']} of {v['published']}"
+                                                          for t, v in recording['topics'].items()
+                                                          if v['recorded'] != v['published'])))
     print(f'\nwrote {out}/metrics.json; real-time factor {result.metrics["realtime_factor"]:.2f}')
     return 0
 

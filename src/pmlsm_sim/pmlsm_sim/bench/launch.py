@@ -88,8 +88,7 @@ def _section(config: object, skip: tuple[str, ...] = ()) -> dict:
 def recorded_topics(sc: Scenario) -> list[str]:
     """Every topic of the graph (what ``--record`` records)."""
     from pmlsm_msgs_py import topics
-    return [topics.CLOCK, topics.DRIVE_STATE, topics.SETPOINT, topics.COORDINATOR_STATUS, topics.ESTIMATES,
-            topics.FAULTS, *[topics.current_command_topic(a) for a in sc.axis_names]]
+    return topics.graph_topics(sc.axis_names)
 
 
 def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str, record: bool = False,
@@ -293,6 +292,10 @@ class Launcher:
         self._domain_claim = claim_domain(1, 99) if domain_id is None else None
         self.domain_id = self._domain_claim.domain_id if self._domain_claim else domain_id
         self.record = record
+        # Composed, the graph records itself in-process (pmlsm_msgs_py.tap): no topic leaves
+        # the in-process path for a recorder. Nodes in processes of their own publish through
+        # DDS anyway; then the recorder is a process of its own, an outside reader.
+        self.record_in_process = record and composed and intra_process and not separate
         self.stop_timeout_s = stop_timeout_s
         self.params_override = params_override
         self.separate = list(separate or [])
@@ -318,7 +321,8 @@ class Launcher:
             (out / name).unlink(missing_ok=True)
         scenario_file = out / 'scenario.yaml'
         scenario_file.write_text(_dump(self.scenario.source))
-        params = node_parameters(self.scenario, scenario_file, out, self.mode, self.record, self.monitors)
+        params = node_parameters(self.scenario, scenario_file, out, self.mode, self.record and not self.record_in_process,
+                                 self.monitors)
         if self._params_extra is not None:
             params = merge_parameters(params, self._params_extra, f'parameter file {self.params_override}')
         params_file = out / 'params.yaml'
@@ -333,14 +337,17 @@ class Launcher:
             specs += [self._spec(name) for name in self.separate]
         else:
             specs = [self._spec(name) for name in ('sim', *axes, 'identifier', 'coordinator')]
-        if self.record:
+        if self.record and not self.record_in_process:
             specs.append(NodeProcess('recorder', 'pmlsm_msgs_py', 'recorder'))
+        if self.record:
+            shutil.rmtree(self.out / 'bag', ignore_errors=True)
         for spec in specs:
             if spec.name == 'composed':
                 extra = ['--axes', *axes, *(['--without', *self.separate] if self.separate else []),
-                         *([] if self.intra_process else ['--no-intra-process']), '--ros-args', '--params-file', str(params_file)]
+                         *([] if self.intra_process else ['--no-intra-process']),
+                         *(['--record', str(self.out / 'bag')] if self.record_in_process else []),
+                         '--ros-args', '--params-file', str(params_file)]
             elif spec.name == 'recorder':
-                shutil.rmtree(self.out / 'bag', ignore_errors=True)
                 extra = ['-o', str(self.out / 'bag'), *recorded_topics(self.scenario),
                          '--ros-args', '-r', '__node:=recorder']
             else:
@@ -543,9 +550,29 @@ class Launcher:
         doc['rejected_commands'] = summary['rejected']
         doc['coordinator_trace'] = coord is not None
         doc.update(report)
+        if self.record:
+            doc['recording'] = self.recording_check()
         extra = {'launcher_wall_s': wall_s,
                  'stiffness_hat_Npm': coord['stiffness_hat'].tolist() if coord is not None else None}
         return RunResult(sc, trace, doc, summary['wall_s'], extra)
+
+    def recording_check(self) -> dict:
+        """Per topic: what the nodes published (their summaries' ``published``) against what
+        the bag holds (its metadata), and whether they agree on every topic."""
+        published: dict[str, int] = {}
+        for path in self.out.glob('*_summary.json'):
+            for topic, count in json.loads(path.read_text()).get('published', {}).items():
+                published[topic] = published.get(topic, 0) + count
+        meta = self.out / 'bag' / 'metadata.yaml'
+        if not meta.is_file():
+            return {'in_process': self.record_in_process, 'complete': False,
+                    'reason': 'the bag has no metadata.yaml (its recorder did not close it)', 'topics': {}}
+        info = yaml.safe_load(meta.read_text())['rosbag2_bagfile_information']
+        recorded = {t['topic_metadata']['name']: t['message_count'] for t in info['topics_with_message_count']}
+        topics = {t: {'published': published.get(t, 0), 'recorded': recorded.get(t, 0)}
+                  for t in recorded_topics(self.scenario)}
+        return {'in_process': self.record_in_process, 'topics': topics,
+                'complete': all(v['published'] == v['recorded'] for v in topics.values())}
 
     def run(self) -> RunResult:
         params = self.prepare()

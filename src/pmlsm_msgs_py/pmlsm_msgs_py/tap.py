@@ -1,0 +1,192 @@
+"""Recording the composed graph from inside its process, without touching the control path.
+
+An outside recorder is one more DDS reader: every topic it subscribes to leaves the
+in-process path (:mod:`.intra`) for DDS, which runs the composed graph at about a third of
+its in-process speed, and the recorder's CPU comes on top. :class:`InProcessRecorder`
+instead *taps* the process's publishers: :meth:`IntraProcessPublisher.publish
+<pmlsm_msgs_py.intra.IntraProcessPublisher.publish>` hands it each message once, whatever
+path the message then takes, and the control thread's share ends there (a reference put on
+a queue: well under a microsecond). A writer thread serialises the messages (CDR, as they
+would go on the wire), writes them into the bag (:class:`~pmlsm_msgs_py.bag.BagWriter`)
+and closes a chunk every ``flush_interval_s`` (0.25 s: what a SIGKILL can lose). It gives
+the interpreter lock back after every message, so a control callback never waits for it
+longer than one message's work (tens of microseconds).
+
+Because nothing is dropped between publish and bag, the bag holds exactly what the nodes
+published (:meth:`InProcessRecorder.close` returns the counts per topic). A tapped
+publisher builds a fresh message for every publish (:func:`~pmlsm_msgs_py.intra.reusable`
+says no), since the writer thread serialises it later.
+
+Log time and publish time of a message are the wall clock (ns since the epoch) at publish,
+as a recorder without ``use_sim_time`` stamps them; the sequence number counts per topic.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+from rclpy.serialization import serialize_message
+
+from .bag import BagWriter
+
+__all__ = ['InProcessRecorder', 'cdr_end', 'serialize', 'type_name_of']
+
+
+_PRIMITIVE_SIZE = {'boolean': 1, 'octet': 1, 'char': 1, 'uint8': 1, 'int8': 1, 'uint16': 2, 'int16': 2,
+                   'wchar': 2, 'uint32': 4, 'int32': 4, 'float': 4, 'uint64': 8, 'int64': 8, 'double': 8,
+                   'long double': 16}
+
+
+def _align(pos: int, size: int) -> int:
+    return pos + (-pos) % size
+
+
+def _value_end(kind: Any, value: Any, pos: int) -> int:
+    from rosidl_parser import definition as d
+    if isinstance(kind, d.BasicType):
+        size = _PRIMITIVE_SIZE[kind.typename]
+        return _align(pos, size) + size
+    if isinstance(kind, (d.AbstractString, d.AbstractWString)):
+        text = value.encode('utf-8') if isinstance(kind, d.AbstractString) else value.encode('utf-16-le')
+        return _align(pos, 4) + 4 + len(text) + (1 if isinstance(kind, d.AbstractString) else 2)
+    if isinstance(kind, d.NamespacedType):
+        return cdr_end(value, pos)
+    if isinstance(kind, d.AbstractNestedType):             # sequences (a uint32 count first) and arrays
+        if isinstance(kind, d.AbstractSequence):
+            pos = _align(pos, 4) + 4
+        element = kind.value_type
+        if isinstance(element, d.BasicType):
+            n = len(value)
+            size = _PRIMITIVE_SIZE[element.typename]
+            return _align(pos, size) + n * size if n else pos
+        for item in value:
+            pos = _value_end(element, item, pos)
+        return pos
+    raise TypeError(f'CDR size of {kind!r} not known')
+
+
+def cdr_end(msg: Any, pos: int = 0) -> int:
+    """Where the CDR encoding (XCDR1, little endian) of ``msg`` ends when it starts at ``pos``
+    bytes after the 4-byte encapsulation header."""
+    for slot, kind in zip(msg.__slots__, msg.SLOT_TYPES):
+        pos = _value_end(kind, getattr(msg, slot), pos)
+    return pos
+
+
+def serialize(msg: Any) -> bytes:
+    """The CDR bytes of ``msg`` as a DDS writer puts them on the wire.
+
+    ``rclpy.serialization.serialize_message`` can return a few bytes more than the data (it
+    reports the size estimate, which aligns empty sequences of doubles: the identifier's
+    estimates came out 644 bytes against 636 on the wire, and rosbags refuses more than 3
+    trailing bytes); the end is computed from the message and the rest cut off (padded to 4
+    bytes, as on the wire)."""
+    data = serialize_message(msg)
+    end = 4 + _align(cdr_end(msg), 4)
+    return data[:end] if len(data) > end else data
+
+
+def type_name_of(msg: Any) -> str:
+    """``pkg/msg/Type`` of a generated ROS message instance (e.g. ``sensor_msgs/msg/JointState``)."""
+    cls = type(msg)
+    package = cls.__module__.split('.')[0]
+    return f'{package}/msg/{cls.__name__}'
+
+
+def offered_qos_yaml(publisher: Any) -> str:
+    """A publisher's QoS as rosbag2's ``offered_qos_profiles`` YAML."""
+    from .bag import qos_profiles_yaml
+    from .recorder import qos_to_dict
+    return qos_profiles_yaml([qos_to_dict(publisher.qos_profile)])
+
+
+class InProcessRecorder:
+    """Records the messages of the topics it is offered into a bag directory (see the module
+    docstring). ``qos_yaml_of(publisher)`` gives a publisher's offered QoS as rosbag2 YAML."""
+
+    IDLE_WAIT_S = 0.002          # the writer thread's wait when the queue is empty, s
+    HIGH_WATER = 2000            # queued messages at which a publisher waits for the writer
+    LOW_WATER = 200              # ... until it is down to this many
+
+    def __init__(self, path: str | Path, topics: list[str], qos_yaml_of=offered_qos_yaml, *,
+                 flush_interval_s: float = 0.25,
+                 chunk_size: int = 256 * 1024) -> None:
+        self.topics = set(topics)
+        self.bag = BagWriter(path, chunk_size=chunk_size, flush_interval_s=flush_interval_s)
+        self._qos_yaml_of = qos_yaml_of
+        self._queue: deque = deque()
+        self._offered: dict[str, int] = {t: 0 for t in topics}
+        self._wake = threading.Event()
+        self._stop = False
+        self.error: BaseException | None = None
+        self.max_backlog = 0                     # most messages queued at once
+        self.waits = 0                           # times a publisher waited for the writer
+        self._thread = threading.Thread(target=self._run, name='pmlsm-recorder', daemon=True)
+        self._thread.start()
+
+    # -- the control thread's side ----------------------------------------------------------
+
+    def wants(self, topic: str) -> bool:
+        return topic in self.topics
+
+    def offer(self, publisher: Any, topic: str, msg: Any) -> None:
+        """Queue one published message (called by the publisher, on the control thread).
+
+        The queue is bounded: past :attr:`HIGH_WATER` messages the caller waits (sleeping,
+        so the writer thread runs) until it is down to :attr:`LOW_WATER`. In real time the
+        writer keeps up and this never happens; in lockstep, where the graph never idles,
+        it is what lets the writer run at all, so the bag still holds every message."""
+        now = time.time_ns()
+        seq = self._offered[topic] = self._offered[topic] + 1
+        queue = self._queue
+        queue.append((publisher, topic, msg, now, seq))
+        if len(queue) > self.HIGH_WATER and self.error is None:
+            self.waits += 1
+            self._wake.set()
+            while len(queue) > self.LOW_WATER and self._thread.is_alive():
+                time.sleep(0.0005)
+
+    @property
+    def offered(self) -> dict[str, int]:
+        """Messages offered so far per topic (what the nodes published)."""
+        return dict(self._offered)
+
+    # -- the writer thread ------------------------------------------------------------------
+
+    def _run(self) -> None:
+        queue, bag = self._queue, self.bag
+        try:
+            while True:
+                if not queue:
+                    if self._stop:
+                        break
+                    bag.flush_if_due()
+                    self._wake.wait(self.IDLE_WAIT_S)
+                    self._wake.clear()
+                    continue
+                self.max_backlog = max(self.max_backlog, len(queue))
+                publisher, topic, msg, stamp, seq = queue.popleft()
+                if topic not in bag.topics:
+                    bag.add_topic(topic, type_name_of(msg), self._qos_yaml_of(publisher))
+                bag.write(topic, serialize(msg), stamp, stamp, seq)
+                time.sleep(0)                    # give the interpreter lock back after each message
+        except BaseException as exc:             # noqa: BLE001 - reported by close()
+            self.error = exc
+
+    def close(self, timeout_s: float = 30.0) -> dict[str, int]:
+        """Write what is queued, finish the bag and return its counts per topic.
+
+        :raises RuntimeError: the writer thread failed (its error) or did not finish in time.
+        """
+        self._stop = True
+        self._wake.set()
+        self._thread.join(timeout_s)
+        if self._thread.is_alive():
+            raise RuntimeError(f'recorder: {len(self._queue)} messages still queued after {timeout_s} s')
+        counts = self.bag.close()
+        if self.error is not None:
+            raise RuntimeError(f'recorder: the writer thread failed: {self.error!r}') from self.error
+        return counts
