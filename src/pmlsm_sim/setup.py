@@ -20,7 +20,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'pmlsm = pmlsm_sim.bench.cli:main',
+            'pmlsm = pmlsm_sim.bench.entry:main',
             'sim_node = pmlsm_sim.sim_node:main',
             'composed = pmlsm_sim.composed:main'
         ],

@@ -476,3 +476,31 @@ def test_topic_cli_main_usage_codes(capsys):
     stats = rate_stats([0.01, 0.01, 0.012, 0.008])
     assert stats is not None and abs(stats.rate_hz - 100.0) < 1e-9 and stats.window == 5
     assert rate_stats([]) is None
+
+
+@pytest.mark.timeout(60)
+def test_pmlsm_topic_help_and_a_quick_hz_that_ends_at_its_duration(ros_env, publisher):
+    """``pmlsm topic -h`` prints the usage (it used to be "unrecognized arguments: -h");
+    ``pmlsm topic hz`` starts without loading the bench (seconds of imports) and ends at
+    ``--duration``, counted from its start."""
+    pmlsm = str(Path(sys.executable).with_name('pmlsm'))
+    done = subprocess.run([pmlsm, 'topic', '-h'], capture_output=True, text=True, timeout=30, env=ros_env)
+    assert done.returncode == 0 and done.stdout.startswith('usage: pmlsm topic'), done.stdout + done.stderr
+    topic = '/test/hz/quick'
+    publisher(topic, rate_hz=200)
+    start = time.monotonic()
+    proc = subprocess.Popen([pmlsm, 'topic', 'hz', topic, '--duration', '4'], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=ros_env)
+    try:
+        first = proc.stdout.readline()
+        first_s = time.monotonic() - start
+        rest, err = proc.communicate(timeout=20)
+    finally:
+        proc.kill()
+    total_s = time.monotonic() - start
+    print(f'first line after {first_s:.2f} s, exit after {total_s:.2f} s: {first.strip()}')
+    assert proc.returncode == 0, err
+    assert first.startswith('average rate:') and first_s < 3.5          # the first message within ~2 s
+    rates = [float(x) for x in re.findall(r'^average rate: ([0-9.]+)$', first + rest, re.M)]
+    assert 160.0 <= rates[-1] <= 240.0, rest
+    assert total_s < 4.0 + 1.5

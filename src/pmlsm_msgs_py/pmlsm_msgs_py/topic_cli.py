@@ -330,6 +330,7 @@ def _cmd_echo(session: _Session, args: argparse.Namespace, out: TextIO) -> int:
 
 
 def _cmd_hz(session: _Session, args: argparse.Namespace, out: TextIO) -> int:
+    start = time.monotonic()                    # --duration counts from here, discovery included
     topic = _topic_name(args.topic)
     msg_class = _resolve_type(session, topic, args.message_type, args.timeout)
     clock = session.node.get_clock()
@@ -337,8 +338,10 @@ def _cmd_hz(session: _Session, args: argparse.Namespace, out: TextIO) -> int:
     intervals: deque[float] = deque(maxlen=max(1, args.window))
     state = {'last': None, 'count': 0}
 
-    def on_message(_data: bytes) -> None:
-        now = clock.now().nanoseconds if use_node_clock else time.monotonic_ns()
+    def on_message(_data: bytes, info: dict) -> None:
+        # The time DDS received the sample (system clock, ns), not when this callback got to
+        # run: a receiver that falls behind at 1 kHz then still measures the arrival rate.
+        now = clock.now().nanoseconds if use_node_clock else (info.get('received_timestamp') or time.time_ns())
         if state['last'] is not None and now > state['last']:
             intervals.append((now - state['last']) * 1e-9)
         state['last'] = now
@@ -346,11 +349,11 @@ def _cmd_hz(session: _Session, args: argparse.Namespace, out: TextIO) -> int:
 
     qos = adapt_qos_to_publishers(session.node.get_publishers_info_by_topic(topic), depth=1000)
     session.node.create_subscription(msg_class, topic, on_message, qos, raw=True)
-    if not session.spin_until(lambda: state['count'] > 0, args.timeout):
-        print(f'no message on {topic} within {args.timeout:g} s', file=sys.stderr)
+    wait = args.timeout if args.duration is None else min(args.timeout, max(args.duration - (time.monotonic() - start), 0))
+    if not session.spin_until(lambda: state['count'] > 0, wait):
+        print(f'no message on {topic} within {wait:g} s', file=sys.stderr)
         return EXIT_NOT_FOUND
 
-    start = time.monotonic()
     printed = False
     last_count = state['count']
     last_report = time.monotonic()
@@ -359,6 +362,8 @@ def _cmd_hz(session: _Session, args: argparse.Namespace, out: TextIO) -> int:
             period = 1.0
             if args.duration is not None:
                 period = min(period, max(0.0, start + args.duration - time.monotonic()))
+                if period == 0.0:
+                    break
             session.spin_for(period)
             if not session.context.ok():
                 break

@@ -220,7 +220,7 @@ def _cmd_recover(args: argparse.Namespace) -> int:
 
 def _cmd_topic(args: argparse.Namespace) -> int:
     from pmlsm_msgs_py.topic_cli import main as topic_main
-    return topic_main(args.rest)
+    return topic_main(args.rest, prog='pmlsm topic')
 
 
 class _Parser(argparse.ArgumentParser):
@@ -356,6 +356,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run one ``pmlsm`` command: exit 0 done, 1 failed (a run, a check), 2 refused input
     (one line naming the file, field or argument), 130 interrupted."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ['topic']:                    # its own options, -h included
+        from pmlsm_msgs_py.topic_cli import main as topic_main
+        return topic_main(argv[1:], prog='pmlsm topic')
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
