@@ -319,7 +319,11 @@ def test_ctrl_c_stops_every_node_and_exits_zero(tmp_path, ros_domain, reap):
 def test_realtime_mode_reports_deadlines_and_latency(tmp_path, ros_domain, reap):
     nodes = ['sim', 'axis1', 'axis2', 'axis3', 'identifier', 'coordinator']
     profile = tmp_path / 'profile.yaml'
-    profile.write_text(''.join(f'{n}:\n  ros__parameters:\n    profile_callbacks: true\n' for n in nodes))
+    # The drives keep the wall clock: on a loaded machine more than 5 samples can pass without
+    # a command, so this test (about the figures, not the watchdog) gives them 100.
+    params = {n: {'ros__parameters': {'profile_callbacks': True}} for n in nodes}
+    params['sim']['ros__parameters'].update(watchdog_samples=100, hold_samples=100)
+    profile.write_text(_dump(params))
     result = launch([SCENARIO, '--duration', '2', '--mode', 'realtime', '--composed', '--params-file', str(profile)],
                     tmp_path, ros_domain)
     assert result.returncode == 0, result.stderr + result.stdout
@@ -362,3 +366,56 @@ def test_a_drive_trip_is_a_named_fault_in_the_graph_at_the_engine_sample(tmp_pat
     graph = [(f['axis'], f['code'], f['sample']) for f in metrics['faults'] if f['source'] == 'sim']
     assert expected and graph == expected, (graph, expected)
     assert re.search(r'sim: axis2 overcurrent at sample \d+', result.stdout), result.stdout
+
+
+@pytest.mark.timeout(150)
+def test_sigint_while_a_service_call_is_handled_exits_zero_with_the_axes_at_rest(tmp_path, ros_domain, reap):
+    """What ``ros2 launch``'s Ctrl-C does: SIGINT reaches the nodes while one of them is
+    inside a service callback. rclpy's own handler raised KeyboardInterrupt there, inside a
+    call from C++, and axis_node aborted (std::terminate, exit -6); the nodes now only note
+    the signal and stop in order. A client hammers axis1's parameter service the whole time."""
+    from rcl_interfaces.srv import GetParameters
+    params = tmp_path / 'watchdog.yaml'
+    params.write_text(_dump({'sim': {'ros__parameters': {'watchdog_samples': 100, 'hold_samples': 100}}}))
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    proc = subprocess.Popen([PMLSM, 'launch', SCENARIO, '--mode', 'realtime', '--duration', '60', '--out',
+                             str(tmp_path), '--domain-id', str(ros_domain), '--params-file', str(params)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    node = rclpy.create_node('hammer', context=context, enable_rosout=False, start_parameter_services=False)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        wait_for_motion(tmp_path, 60)
+        client = node.create_client(GetParameters, '/axis1/get_parameters')
+        assert client.wait_for_service(timeout_sec=20.0)
+        answered = 0
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:        # calls in flight, back to back
+            future = client.call_async(GetParameters.Request(names=['smc.damping']))
+            executor.spin_until_future_complete(future, timeout_sec=2.0)
+            answered += future.done()
+        for _ in range(20):                      # more in flight while the SIGINT lands
+            client.call_async(GetParameters.Request(names=['smc.damping']))
+        # The terminal's SIGINT reaches every process of the group, and ros2 launch sends its
+        # own right after: two SIGINTs, 20 ms apart, to every node.
+        pids = [node_pid(tmp_path, n) for n in ('sim', 'axis1', 'axis2', 'axis3', 'identifier', 'coordinator')]
+        for _ in range(2):
+            for pid in pids:
+                os.killpg(pid, signal.SIGINT)
+            time.sleep(0.02)
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.communicate(timeout=60)
+        print(f'{answered} calls answered before the SIGINT; launcher exit {proc.returncode}')
+        codes = json.loads((tmp_path / 'launch.json').read_text())['exit_codes']
+        assert answered > 10 and codes and all(c == 0 for c in codes.values()), codes
+        stop = json.loads((tmp_path / 'sim_summary.json').read_text())['shutdown_stop']
+        assert stop['all_at_rest'], stop
+        assert not leftovers(tmp_path)
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)

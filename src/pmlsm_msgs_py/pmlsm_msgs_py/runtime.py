@@ -24,6 +24,7 @@ from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from . import spec
@@ -299,7 +300,15 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     SIGUSR1 writes every thread's Python stack to stderr (the node's log under the launcher),
     which is how the launcher shows where a node that does not finish is stuck."""
     faulthandler.register(signal.SIGUSR1, all_threads=True)
-    rclpy.init(args=args)
+    # SIGINT / SIGTERM only note the request: rclpy's own handlers raise KeyboardInterrupt
+    # wherever Python happens to run, and inside a callback that C++ called (a service's,
+    # under ``ros2 launch``'s Ctrl-C) that ended in std::terminate ("pybind11::error_already_set",
+    # exit -6). The spin loop sees the note within DONE_CHECK_S and shuts down in order.
+    stop: list[int] = []
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda signum, _frame: stop.append(signum))
     bus = intra.enable(rclpy.get_default_context()) if intra_process else None
     if bus is not None and recorder is not None:
         bus.recorder = recorder()
@@ -325,10 +334,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         # no longer walks it (without this, one took up to 12 ms at start-up, 12 samples).
         gc.collect()
         gc.freeze()
-        spin_until(executor, (lambda: done(nodes)) if done else (lambda: False), bus=bus,
-                   watch=nodes[0] if nodes else None)
+        if not stop:
+            spin_until(executor, (lambda: bool(stop) or done(nodes)) if done else (lambda: bool(stop)), bus=bus,
+                       watch=nodes[0] if nodes else None)
         status = max((getattr(n, 'exit_status', 0) for n in nodes), default=0)
-        finished = True
+        finished = not stop
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError as exc:
@@ -359,6 +369,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
                 status = max(status, _close_recorder(bus.recorder))
             intra.disable(rclpy.get_default_context())
         rclpy.try_shutdown()
+        # Stopped: a further SIGINT (the terminal's and then ros2 launch's) is ignored from here
+        # on, also while Python tears the C++ objects down (it raised there) or exits (-2).
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, signal.SIG_IGN)
     return status
 
 

@@ -842,7 +842,10 @@ def case_bad_parameters(out: Path, domain: int, other: int) -> dict:
 
 
 def _stop_case(out: Path, domain: int, sig: int, mode: str, composed: bool) -> dict:
-    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=30.0, reference=FAST_SQUARE, metrics=SHORT_SS))
+    # The case is about the stop: a 100-sample watchdog, since the drives keep the wall clock
+    # and on a loaded 2-core machine a real-time graph misses more than 5 samples in a row.
+    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=30.0, reference=FAST_SQUARE, metrics=SHORT_SS,
+                                    supervision={'watchdog_samples': 100, 'coordinator_timeout_samples': 100}))
     probe = Probe(domain)
     graph = Graph(out, domain, sc, mode=mode, composed=composed, monitors=1)
     box: list = []
