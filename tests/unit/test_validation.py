@@ -410,3 +410,64 @@ def test_recover_keeps_what_a_truncated_bag_holds(tmp_path, capsys):
         assert cli.main(['recover', str(cut), '--out', str(tmp_path / f'fixed{percent}')]) == 0
         counts.append(int(capsys.readouterr().out.split('/t: ')[1].split()[0]))
     assert 0 < counts[0] < counts[1] <= counts[2] == 20, counts
+
+
+# -- what an adversarial review found (each was a traceback, a hang or a wrong value) ----------
+
+def test_yaml_1_2_scalars_and_merge_keys():
+    data = parse_yaml('a: on\nb: yes\nc: 1:30\nd: 1_0\ne: 0o17\nf: 0x1F\ng: 2.\nh: 2020-01-01\n'
+                      'base: &b {k: 1, m: 1}\nmerged: {<<: *b, m: 2}\n', 't')
+    assert data == {'a': 'on', 'b': 'yes', 'c': '1:30', 'd': '1_0', 'e': 15, 'f': 31, 'g': 2.0, 'h': '2020-01-01',
+                    'base': {'k': 1, 'm': 1}, 'merged': {'k': 1, 'm': 2}}
+    with pytest.raises(InputError, match='refers to a value that contains it'):
+        parse_yaml('smc: &s {x: *s}\n', 't')
+
+
+def test_accepted_edge_values_run(tmp_path, capsys):
+    # The observer's lag added to the quick stop's delay passed the delay's own 1 s bound.
+    for extra in ({'observer': {'bandwidth_radps': 1.0}}, {'quick_stop': {'measurement_delay_s': 1.0}}):
+        Engine(scenario_from_dict({'name': 'edge', 'duration_s': 0.05, **extra})).run()
+    # A name matplotlib would read as TeX, and a sweep too short for steady-state figures.
+    scenario = tmp_path / 'tex.yaml'
+    scenario.write_text('name: "a_$x_$"\nduration_s: 0.1\n')
+    assert cli.main(['run', str(scenario), '--out', str(tmp_path / 'tex')]) == 0
+    assert (tmp_path / 'tex' / 'tracking.png').is_file()
+    assert cli.main(['sweep', 'paper-spring-vgacc', '--draws', '1', '--duration', '0.2']) in (0, 1)
+    out = capsys.readouterr()
+    assert 'internal error' not in out.err and '| n/a |' in out.out
+
+
+def test_long_paths_and_magic_only_bags_are_refused(tmp_path, capsys):
+    long = tmp_path / ('x' * 300)
+    assert cli.main(['run', 'paper-noload-vgacc', '--duration', '0.05', '--no-plots', '--out', str(long)]) == 2
+    assert cli.main(['run', str(long) + '.yaml']) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all('File name too long' in line for line in err), err
+    bag = tmp_path / 'magic'
+    bag.mkdir()
+    (bag / 'run.mcap').write_bytes(b'\x89MCAP0\r\n')
+    assert cli.main(['recover', str(bag), '--out', str(tmp_path / 'fixed')]) == 1
+    assert 'nothing to recover' in capsys.readouterr().err and not (tmp_path / 'fixed').exists()
+
+
+def test_parameter_file_integers_for_floats_unknown_nodes_and_rules_across_fields(tmp_path):
+    from pmlsm_sim.bench.launch import check_merged_parameters
+    path = tmp_path / 'p.yaml'
+    path.write_text('axis1:\n  ros__parameters:\n    smc: {damping: 2}\n    lockstep_timeout_s: 3\n')
+    data = read_parameter_file(path, ['sim', 'axis1'])
+    assert data['axis1']['ros__parameters']['smc']['damping'] == 2.0
+    assert isinstance(data['axis1']['ros__parameters']['smc']['damping'], float)
+    with pytest.raises(InputError, match="'axis9': no such node in this graph; nodes: sim, axis1"):
+        path.write_text('axis9:\n  ros__parameters: {}\n')
+        read_parameter_file(path, ['sim', 'axis1'])
+    with pytest.raises(InputError, match=r'axis1\.reference\.amplitude_m = nan: expected a finite number'):
+        path.write_text('axis1:\n  ros__parameters:\n    reference: {amplitude_m: .nan}\n')
+        read_parameter_file(path, ['axis1'])
+    merged = {'coordinator': {'ros__parameters': {'fuzzy': {'gain_min': 3.0, 'gain_max': 1.0}}}}
+    with pytest.raises(InputError, match=r'p\.yaml: coordinator\.fuzzy: fuzzy\.gain_min = 3\.0'):
+        check_merged_parameters(merged, str(path))
+
+
+def test_json_documents_hold_no_infinity():
+    assert cli._finite({'a': [1.0, math.inf, {'b': -math.inf, 'c': math.nan}], 'd': 'x'}) == \
+        {'a': [1.0, None, {'b': None, 'c': None}], 'd': 'x'}

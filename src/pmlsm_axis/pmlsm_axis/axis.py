@@ -125,7 +125,9 @@ class AxisController:
         stop = configs[0].quick_stop
         lag = (1.0 / self.observer_config.bandwidth_radps if self.observer_config.enabled
                else 1.0 / (2.0 * math.pi * configs[0].velocity_cutoff_hz))
-        stop = dataclasses.replace(stop, measurement_delay_s=stop.measurement_delay_s + lag)
+        # (the sum is no user setting: it may pass the 1 s that bounds measurement_delay_s)
+        stop = dataclasses.replace(stop, measurement_delay_s=0.0)
+        object.__setattr__(stop, 'measurement_delay_s', configs[0].quick_stop.measurement_delay_s + lag)
         self.quick_stop = QuickStop(mass, friction, limit, stop)
         self.force_N = np.zeros(n)
         self.iq_ref_A = np.zeros(n)

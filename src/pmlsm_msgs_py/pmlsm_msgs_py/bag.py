@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import struct
 import sys
 import time
@@ -684,4 +685,8 @@ def recover(path_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
                     pass  # the file ends inside a record: keep what came before
     finally:
         writer.close()
+    if not writer.message_count:
+        shutil.rmtree(out, ignore_errors=True)
+        sizes = ', '.join(f'{p} ({p.stat().st_size} bytes)' for p in files)
+        raise BagError(f'nothing to recover: no complete message in {sizes}')
     return writer.counts

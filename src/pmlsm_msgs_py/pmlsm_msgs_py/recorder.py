@@ -152,7 +152,7 @@ class BagRecorder(Node):
             type=ParameterType.PARAMETER_INTEGER, description='subscription history depth'))
         self.declare_parameter('chunk_size', 256 * 1024, ParameterDescriptor(
             type=ParameterType.PARAMETER_INTEGER, description='MCAP chunk size, bytes'))
-        self.declare_parameter('flush_interval', 1.0, ParameterDescriptor(
+        self.declare_parameter('flush_interval', 0.25, ParameterDescriptor(
             type=ParameterType.PARAMETER_DOUBLE,
             description='close the chunk in progress after this long, s'))
         self.declare_parameter('compression', 'none', ParameterDescriptor(
@@ -173,19 +173,20 @@ class BagRecorder(Node):
         self._depth = int(self.get_parameter('qos_depth').value)
         self._include_hidden = bool(self.get_parameter('include_hidden').value)
         try:
-            self.bag = BagWriter(
+            from .tap import QueuedBag
+            self.bag = QueuedBag(
                 self.output, chunk_size=int(self.get_parameter('chunk_size').value),
                 compression=str(self.get_parameter('compression').value),
                 flush_interval_s=float(self.get_parameter('flush_interval').value))
         except BagError as exc:
             raise RecorderError(str(exc)) from exc
+        self._cpu_start_s = time.process_time()
         self.received: dict[str, int] = {t: 0 for t in self.requested_topics}
         self._recording_subs: dict[str, object] = {}
         self._warned: set[str] = set()
         try:
             period = float(self.get_parameter('discovery_period').value)
             self._discovery_timer = self.create_timer(period, self.discover)
-            self._flush_timer = self.create_timer(0.25, self.bag.flush_if_due)
             what = ', '.join(self.requested_topics) if self.requested_topics else 'all topics'
             self.get_logger().info(f'recording {what} into {self.output}')
             self.discover()
@@ -222,28 +223,31 @@ class BagRecorder(Node):
         try:
             msg_type = message_class(type_name)
             qos_yaml = qos_profiles_yaml([qos_to_dict(p.qos_profile) for p in publishers])
-            self.bag.add_topic(topic, type_name, qos_yaml)
+            from .bag import schema_text
+            schema_text(type_name)            # its .msg tree is installed (else the writer would fail)
         except (RecorderError, BagError) as exc:
             if topic not in self._warned:
                 self._warned.add(topic)
                 self.get_logger().error(f'cannot record {topic}: {exc}')
             return
         qos = adapt_qos_to_publishers(publishers, self._depth)
+        describe = (lambda: (type_name, qos_yaml))
         self._recording_subs[topic] = self.create_subscription(
-            msg_type, topic, functools.partial(self._on_message, topic), qos, raw=True)
+            msg_type, topic, functools.partial(self._on_message, topic, describe), qos, raw=True)
         self.received.setdefault(topic, 0)
         self.get_logger().info(f'subscribed to {topic} [{type_name}]')
 
     # -- messages -------------------------------------------------------------------------------
 
-    def _on_message(self, topic: str, data: bytes, info: dict) -> None:
-        """Store one raw message: log time = node clock now, publish time = source stamp."""
+    def _on_message(self, topic: str, describe, data: bytes, info: dict) -> None:
+        """Queue one raw message for the writer thread: log time = node clock now, publish
+        time = source stamp (the CDR bytes are stored as they came, never deserialised)."""
         if self.bag.closed:
             return
         log_time = self.get_clock().now().nanoseconds
         publish_time = info.get('source_timestamp') or log_time
         sequence = info.get('publication_sequence_number') or 0
-        self.bag.write(topic, data, log_time, publish_time, sequence)
+        self.bag.put(topic, data, log_time, publish_time, sequence, describe)
         self.received[topic] = self.received.get(topic, 0) + 1
 
     # -- end ------------------------------------------------------------------------------------
@@ -256,9 +260,13 @@ class BagRecorder(Node):
         return self.bag.close()
 
     def summary(self) -> str:
-        """Per-topic received counts, one ``topic: N messages`` line each."""
+        """Per-topic received counts, one ``topic: N messages`` line each, and the CPU time
+        the recorder's process spent per message (both threads)."""
         lines = [f'{topic}: {count} messages' for topic, count in sorted(self.received.items())]
-        lines.append(f'total: {sum(self.received.values())} messages in {self.bag.file_path}')
+        total = sum(self.received.values())
+        cpu_us = (time.process_time() - self._cpu_start_s) * 1e6
+        lines.append(f'total: {total} messages in {self.bag.bag.file_path}; CPU '
+                     f'{cpu_us / total if total else 0.0:.1f} us per message ({cpu_us / 1e6:.2f} s)')
         return '\n'.join(lines)
 
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +33,7 @@ from rclpy.serialization import serialize_message
 
 from .bag import BagWriter
 
-__all__ = ['InProcessRecorder', 'cdr_end', 'serialize', 'type_name_of']
+__all__ = ['InProcessRecorder', 'QueuedBag', 'cdr_end', 'offered_qos_yaml', 'serialize', 'type_name_of']
 
 
 _PRIMITIVE_SIZE = {'boolean': 1, 'octet': 1, 'char': 1, 'uint8': 1, 'int8': 1, 'uint16': 2, 'int16': 2,
@@ -103,58 +104,47 @@ def offered_qos_yaml(publisher: Any) -> str:
     return qos_profiles_yaml([qos_to_dict(publisher.qos_profile)])
 
 
-class InProcessRecorder:
-    """Records the messages of the topics it is offered into a bag directory (see the module
-    docstring). ``qos_yaml_of(publisher)`` gives a publisher's offered QoS as rosbag2 YAML."""
+class QueuedBag:
+    """A bag written by a thread of its own: :meth:`put` only queues (the caller's thread
+    never serialises, writes or flushes), the writer thread serialises message objects (bytes
+    are stored as they are), writes them and closes a chunk every ``flush_interval_s``
+    (0.25 s: what a SIGKILL can lose). It gives the interpreter lock back after every
+    message, so another thread never waits for it longer than one message's work.
+
+    The queue is bounded: past :attr:`HIGH_WATER` messages :meth:`put` waits (sleeping, so
+    the writer runs) until it is down to :attr:`LOW_WATER`. Where the producer idles (real
+    time) this never happens; where it never idles (lockstep) it is what lets the writer run
+    at all, so the bag still holds every message.
+    """
 
     IDLE_WAIT_S = 0.002          # the writer thread's wait when the queue is empty, s
-    HIGH_WATER = 2000            # queued messages at which a publisher waits for the writer
+    HIGH_WATER = 2000            # queued messages at which a producer waits for the writer
     LOW_WATER = 200              # ... until it is down to this many
 
-    def __init__(self, path: str | Path, topics: list[str], qos_yaml_of=offered_qos_yaml, *,
-                 flush_interval_s: float = 0.25,
-                 chunk_size: int = 256 * 1024) -> None:
-        self.topics = set(topics)
-        self.bag = BagWriter(path, chunk_size=chunk_size, flush_interval_s=flush_interval_s)
-        self._qos_yaml_of = qos_yaml_of
+    def __init__(self, path: str | Path, *, flush_interval_s: float = 0.25, chunk_size: int = 256 * 1024,
+                 compression: str = 'none') -> None:
+        self.bag = BagWriter(path, chunk_size=chunk_size, flush_interval_s=flush_interval_s,
+                             compression=compression)
         self._queue: deque = deque()
-        self._offered: dict[str, int] = {t: 0 for t in topics}
         self._wake = threading.Event()
         self._stop = False
         self.error: BaseException | None = None
         self.max_backlog = 0                     # most messages queued at once
-        self.waits = 0                           # times a publisher waited for the writer
-        self._thread = threading.Thread(target=self._run, name='pmlsm-recorder', daemon=True)
+        self.waits = 0                           # times a producer waited for the writer
+        self._thread = threading.Thread(target=self._run, name='pmlsm-bag-writer', daemon=True)
         self._thread.start()
 
-    # -- the control thread's side ----------------------------------------------------------
-
-    def wants(self, topic: str) -> bool:
-        return topic in self.topics
-
-    def offer(self, publisher: Any, topic: str, msg: Any) -> None:
-        """Queue one published message (called by the publisher, on the control thread).
-
-        The queue is bounded: past :attr:`HIGH_WATER` messages the caller waits (sleeping,
-        so the writer thread runs) until it is down to :attr:`LOW_WATER`. In real time the
-        writer keeps up and this never happens; in lockstep, where the graph never idles,
-        it is what lets the writer run at all, so the bag still holds every message."""
-        now = time.time_ns()
-        seq = self._offered[topic] = self._offered[topic] + 1
+    def put(self, topic: str, payload: Any, log_ns: int, publish_ns: int, sequence: int,
+            describe: Callable[[], tuple[str, str]]) -> None:
+        """Queue one message: ``payload`` is CDR bytes or a message object (serialised by the
+        writer); ``describe()`` gives (type name, offered QoS YAML), asked on a topic's first message."""
         queue = self._queue
-        queue.append((publisher, topic, msg, now, seq))
+        queue.append((topic, payload, log_ns, publish_ns, sequence, describe))
         if len(queue) > self.HIGH_WATER and self.error is None:
             self.waits += 1
             self._wake.set()
             while len(queue) > self.LOW_WATER and self._thread.is_alive():
                 time.sleep(0.0005)
-
-    @property
-    def offered(self) -> dict[str, int]:
-        """Messages offered so far per topic (what the nodes published)."""
-        return dict(self._offered)
-
-    # -- the writer thread ------------------------------------------------------------------
 
     def _run(self) -> None:
         queue, bag = self._queue, self.bag
@@ -168,13 +158,18 @@ class InProcessRecorder:
                     self._wake.clear()
                     continue
                 self.max_backlog = max(self.max_backlog, len(queue))
-                publisher, topic, msg, stamp, seq = queue.popleft()
+                topic, payload, log_ns, publish_ns, sequence, describe = queue.popleft()
                 if topic not in bag.topics:
-                    bag.add_topic(topic, type_name_of(msg), self._qos_yaml_of(publisher))
-                bag.write(topic, serialize(msg), stamp, stamp, seq)
+                    bag.add_topic(topic, *describe())
+                data = payload if isinstance(payload, (bytes, bytearray, memoryview)) else serialize(payload)
+                bag.write(topic, data, log_ns, publish_ns, sequence)
                 time.sleep(0)                    # give the interpreter lock back after each message
         except BaseException as exc:             # noqa: BLE001 - reported by close()
             self.error = exc
+
+    @property
+    def closed(self) -> bool:
+        return self.bag.closed
 
     def close(self, timeout_s: float = 30.0) -> dict[str, int]:
         """Write what is queued, finish the bag and return its counts per topic.
@@ -190,3 +185,29 @@ class InProcessRecorder:
         if self.error is not None:
             raise RuntimeError(f'recorder: the writer thread failed: {self.error!r}') from self.error
         return counts
+
+
+class InProcessRecorder(QueuedBag):
+    """Records the messages the process's publishers offer on ``topics`` (see the module
+    docstring). ``qos_yaml_of(publisher)`` gives a publisher's offered QoS as rosbag2 YAML."""
+
+    def __init__(self, path: str | Path, topics: list[str], qos_yaml_of=offered_qos_yaml, *,
+                 flush_interval_s: float = 0.25, chunk_size: int = 256 * 1024) -> None:
+        super().__init__(path, flush_interval_s=flush_interval_s, chunk_size=chunk_size)
+        self.topics = set(topics)
+        self._qos_yaml_of = qos_yaml_of
+        self._offered: dict[str, int] = {t: 0 for t in topics}
+
+    def wants(self, topic: str) -> bool:
+        return topic in self.topics
+
+    def offer(self, publisher: Any, topic: str, msg: Any) -> None:
+        """Queue one published message (called by the publisher, on the control thread)."""
+        now = time.time_ns()
+        seq = self._offered[topic] = self._offered[topic] + 1
+        self.put(topic, msg, now, now, seq, lambda: (type_name_of(msg), self._qos_yaml_of(publisher)))
+
+    @property
+    def offered(self) -> dict[str, int]:
+        """Messages offered so far per topic (what the nodes published)."""
+        return dict(self._offered)

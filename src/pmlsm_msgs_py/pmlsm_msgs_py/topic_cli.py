@@ -420,7 +420,11 @@ def _cmd_info(session: _Session, args: argparse.Namespace, out: TextIO) -> int:
 # --------------------------------------------------------------------------------------------
 
 class _Parser(argparse.ArgumentParser):
-    """argparse that raises instead of exiting, so main() can return the code."""
+    """argparse that raises instead of exiting, so main() can return the code; a usage
+    error is one line (what is wrong, and where the help is)."""
+
+    def error(self, message: str):
+        self.exit(2, f'{self.prog}: error: {message} (see {self.prog} -h)\n')
 
     def exit(self, status: int = 0, message: str | None = None):  # noqa: A003
         if message:

@@ -28,7 +28,7 @@ from pmlsm_axis.quickstop import QuickStop, QuickStopConfig
 from .encoder import IncrementalEncoder
 from .loads import Load, LoadSchedule
 from .motors import CurrentLoopParams, MotorParams
-from .plant import I_Q, X, DrivePlant, trip_check
+from .plant import I_D, I_Q, X, DrivePlant, trip_check
 
 #: A drive trips when |i_d| or |i_q| exceeds this multiple of its peak current.
 OVERCURRENT_RATIO = 2.0
@@ -141,9 +141,11 @@ class SimulatedDrives:
         new = (self._trip_code != 0) & ~self.braked
         for i in np.flatnonzero(new):
             code = TRIP_CODES[int(self._trip_code[i])]
-            x, iq = self.plant.state[i, X], self.plant.state[i, I_Q]
+            x = self.plant.state[i, X]
             position = x if np.isfinite(x) else last_position[i]
-            detail = (f'|i_q| = {abs(iq):.4g} A > {OVERCURRENT_RATIO:g} x peak {self.plant.peak_current[i]:g} A'
+            i_d, i_q = abs(self.plant.state[i, I_D]), abs(self.plant.state[i, I_Q])
+            which, current = ('i_q', i_q) if i_q >= i_d else ('i_d', i_d)
+            detail = (f'|{which}| = {current:.4g} A > {OVERCURRENT_RATIO:g} x peak {self.plant.peak_current[i]:g} A'
                       if code == 'overcurrent' else 'the simulated motor state is no longer finite')
             self._brake_position[i] = position
             self.trips.append({'axis': int(i), 'code': code, 'sample': int(self.sample),

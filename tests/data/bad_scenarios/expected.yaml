@@ -45,3 +45,9 @@ timeouts_not_nested.yaml: 'supervision: the lockstep time-outs must nest'
 unknown_section_field.yaml: 'smc\.gain: unknown field; allowed: natural_frequency_radps'
 unknown_top_field.yaml: 'colour: unknown field; allowed: name, description'
 watchdog_fraction.yaml: 'supervision\.watchdog_samples = 5\.5: expected an integer in \[1, 100000\] samples'
+alias_cycle.yaml: 'an alias at line 2 refers to a value that contains it \(a cycle\)'
+yaml11_sexagesimal.yaml: "axes = '1:30': expected an integer in \\[2, 1000\\]"
+yaml11_on.yaml: "observer\\.enabled = 'on': expected true or false"
+key_with_newline.yaml: "evil\\\\nkey: unknown field"
+run_too_large.yaml: 'duration_s = 86400 s at sample_time_s = 0\.001 s with 100 axes: .* GiB of trace; at most 4 GiB'
+motors_false.yaml: 'motors: expected a list of at most 3 mappings, got False'

@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import typing
@@ -40,8 +41,13 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 def _out(args: argparse.Namespace, suffix: str = '') -> Path:
     """The checked output directory: ``--out``, or runs/<scenario name><suffix>; the
-    scenario is validated first, so a refused one leaves no directory behind."""
-    name = load_scenario(args.scenario).name
+    scenario is validated first (with the command line's overrides), so a refused one leaves
+    no directory behind."""
+    overrides = {'seed': getattr(args, 'seed', None), 'axes': getattr(args, 'axes', None),
+                 'duration_s': getattr(args, 'duration', None)}
+    name = load_scenario(args.scenario, overrides).name
+    if args.out is not None and not args.out.strip():
+        raise InputError('--out: an empty path; name a directory')
     return prepare_out(Path(args.out) if args.out else default_out(name, suffix))
 
 
@@ -82,9 +88,11 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 
 def _cmd_launch(args: argparse.Namespace) -> int:
     from .launch import LaunchError, launch
+    if args.params_file:                         # refused before any directory is made
+        from .launch import read_parameter_file
+        sc = load_scenario(args.scenario, {'axes': args.axes})
+        read_parameter_file(Path(args.params_file), ['sim', 'identifier', 'coordinator', *sc.axis_names])
     out = _out(args, '-ros')
-    if args.params_file and not Path(args.params_file).is_file():
-        raise InputError(f'--params-file {args.params_file}: no such file')
     box: list = []
     try:
         result = launch(args.scenario, out, args.mode, args.composed, args.duration, args.axes, args.seed,
@@ -163,6 +171,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from .report import ReportError, report
     bag = Path(args.bag)
     out = Path(args.out) if args.out else bag.parent / 'report'
+    if args.scenario:
+        load_scenario(args.scenario)                           # a refused scenario: exit 2
     try:
         result = report(bag, args.scenario)
     except ReportError as exc:
@@ -177,6 +187,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     import json
     from .sweep import sweep, sweep_table
+    load_scenario(args.scenario)
     out = prepare_out(Path(args.out)) if args.out else None
     rows = sweep(args.scenario, args.draws, Spread(args.mass, args.friction, args.kt), args.seed, args.duration)
     table = sweep_table(args.scenario, rows)
@@ -195,15 +206,30 @@ def _cmd_accuracy(args: argparse.Namespace) -> int:
     text = table(result)
     print(text)
     (out / 'accuracy.md').write_text(text + '\n')
-    (out / 'accuracy.json').write_text(json.dumps({**result, 'targets': check(result)}, indent=2) + '\n')
+    (out / 'accuracy.json').write_text(json.dumps(_finite({**result, 'targets': check(result)}), indent=2,
+                                                  allow_nan=False) + '\n')
     print(f'\nwrote {out}/accuracy.md and accuracy.json')
     return 0 if all(row['met'] for row in check(result)) else 1
 
 
+def _finite(value: object) -> object:
+    """``value`` with every non-finite float as None (JSON has no Infinity or NaN)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
 def _cmd_recover(args: argparse.Namespace) -> int:
     from pmlsm_msgs_py.bag import BagError, recover
-    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
-        raise InputError(f'--out {args.out}: exists and is not a directory')
+    if args.out is not None:
+        target = Path(args.out)
+        if not args.out.strip() or (target.exists() and not target.is_dir()) or \
+                any(p.exists() and not p.is_dir() for p in target.parents):
+            raise InputError(f'--out {args.out}: not a directory that can be created')
     try:
         counts = recover(args.bag, args.out)
     except BagError as exc:
@@ -223,12 +249,18 @@ def _cmd_topic(args: argparse.Namespace) -> int:
     return topic_main(args.rest, prog='pmlsm topic')
 
 
+def one_line(text: str) -> str:
+    """``text`` with every line break and control character escaped (a file's key or path
+    may hold them): an error is one line and cannot forge another, nor colour a terminal."""
+    return ''.join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 class _Parser(argparse.ArgumentParser):
     """An argument parser whose refusals are one line (``pmlsm run: error: argument --seed:
     ...``, then where the help is) and exit 2."""
 
     def error(self, message: str) -> typing.NoReturn:
-        self.exit(2, f'{self.prog}: error: {message} (see {self.prog} -h)\n')
+        self.exit(2, f'{self.prog}: error: {one_line(message)} (see {self.prog} -h)\n')
 
 
 def _spec_type(cls: type, name: str, option: str) -> Callable[[str], object]:
@@ -364,14 +396,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except InputError as exc:
-        print(f'pmlsm {args.command}: error: {exc}', file=sys.stderr)
+        print(f'pmlsm {args.command}: error: {one_line(str(exc))}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
     except Exception as exc:                      # noqa: BLE001 - the last word of a command line tool
         if args.debug or os.environ.get('PMLSM_DEBUG'):
             raise
-        print(f'pmlsm {args.command}: internal error: {type(exc).__name__}: {exc} '
+        print(f'pmlsm {args.command}: internal error: {type(exc).__name__}: {one_line(str(exc))} '
               '(run with --debug for the traceback)', file=sys.stderr)
         return 1
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import shutil
 import signal
@@ -152,13 +153,15 @@ def _parameter_groups() -> dict[str, type]:
             'identification': IdentifierConfig}
 
 
-def read_parameter_file(path: Path) -> dict:
+def read_parameter_file(path: Path, nodes: list[str] | None = None) -> dict:
     """A user's ROS parameter file, read and checked before anything starts.
 
     File-level faults (not UTF-8, not YAML, duplicate keys, too deep) and values outside the
     declared range of their field (:mod:`pmlsm_msgs_py.spec`: the ``smc.*``, ``coupling.*``,
     ... groups and the supervision time-outs) raise InputError naming the file and the
-    parameter. Names the declarations do not cover are checked by the nodes at start-up.
+    parameter, and so do a node that is not in ``nodes`` and a non-finite ``reference.*``.
+    An integer given for a declared float (``damping: 2``) is made a float, as ROS would
+    refuse its type. Names the declarations do not cover are checked by the nodes at start-up.
     """
     from pmlsm_msgs_py.spec import check_value, specs
     from pmlsm_msgs_py.supervision import Supervision
@@ -169,9 +172,12 @@ def read_parameter_file(path: Path) -> dict:
                          f'{type(data).__name__}')
     groups = _parameter_groups()
     for node, section in data.items():
+        if nodes is not None and node not in nodes:
+            raise InputError(f'{source}: {node!r}: no such node in this graph; nodes: {", ".join(nodes)}')
         if not (isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict)):
             raise InputError(f'{source}: {node}: expected {{ros__parameters: {{...}}}}')
-        for key, value in section['ros__parameters'].items():
+        parameters = section['ros__parameters']
+        for key, value in parameters.items():
             if key in groups and isinstance(value, dict):
                 declared = specs(groups[key])
                 for name, item in value.items():
@@ -179,11 +185,39 @@ def read_parameter_file(path: Path) -> dict:
                         raise InputError(f'{source}: {node}.{key}.{name}: unknown parameter; allowed: '
                                          f'{", ".join(declared)}')
                     spec, kind = declared[name]
-                    check_value(spec, kind, f'{source}: {node}.{key}.{name}', item, InputError)
+                    value[name] = _ros_typed(check_value(spec, kind, f'{source}: {node}.{key}.{name}', item,
+                                                         InputError), kind)
+            elif key == 'reference' and isinstance(value, dict):
+                for name, item in value.items():
+                    if name != 'kind' and not (isinstance(item, (int, float)) and not isinstance(item, bool)
+                                               and math.isfinite(item)):
+                        raise InputError(f'{source}: {node}.reference.{name} = {item!r}: expected a finite number')
             elif key in specs(Supervision):
                 spec, kind = specs(Supervision)[key]
-                check_value(spec, kind, f'{source}: {node}.{key}', value, InputError)
+                parameters[key] = _ros_typed(check_value(spec, kind, f'{source}: {node}.{key}', value, InputError),
+                                             kind)
     return data
+
+
+def _ros_typed(value: object, kind: object) -> object:
+    """A declared float as a float (ROS parameters keep their type: 2 would be an INTEGER)."""
+    return float(value) if kind is float and isinstance(value, int) and not isinstance(value, bool) else value
+
+
+def check_merged_parameters(params: dict, source: str) -> None:
+    """The rules that tie a group's fields together (``fuzzy.gain_min <= gain_max``, ...),
+    on the parameters as the nodes will get them, before any node starts."""
+    groups = _parameter_groups()
+    for node, section in params.items():
+        for key, value in section['ros__parameters'].items():
+            cls = groups.get(key)
+            if cls is None or not isinstance(value, dict):
+                continue
+            fields = {f.name for f in dataclasses.fields(cls)}
+            try:
+                cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in value.items() if k in fields})
+            except (ValueError, TypeError) as exc:
+                raise InputError(f'{source}: {node}.{key}: {exc}') from None
 
 
 def merge_parameters(params: dict, override: object, source: str) -> dict:
@@ -287,7 +321,8 @@ class Launcher:
             raise LaunchError(f'mode = {mode!r}; allowed: {", ".join(MODES)}')
         self.scenario, self.out, self.mode, self.composed = scenario, out, mode, composed
         # A bad parameter file stops the launch before any node (or domain) is taken.
-        self._params_extra = read_parameter_file(Path(params_override)) if params_override is not None else None
+        known = ['sim', 'identifier', 'coordinator', *scenario.axis_names]
+        self._params_extra = read_parameter_file(Path(params_override), known) if params_override is not None else None
         # Without an explicit domain the launcher claims a free one machine-wide for its life.
         self._domain_claim = claim_domain(1, 99) if domain_id is None else None
         self.domain_id = self._domain_claim.domain_id if self._domain_claim else domain_id
@@ -325,6 +360,7 @@ class Launcher:
                                  self.monitors)
         if self._params_extra is not None:
             params = merge_parameters(params, self._params_extra, f'parameter file {self.params_override}')
+            check_merged_parameters(params, f'parameter file {self.params_override}')
         params_file = out / 'params.yaml'
         params_file.write_text(_dump(params))
         return params_file

@@ -15,7 +15,13 @@ def prepare_out(path: Path, option: str = '--out') -> Path:
     """Create ``path`` (and its parents) as a writable directory, or raise InputError naming
     ``option``, the path and why it cannot be one."""
     path = Path(path)
-    if path.exists() and not path.is_dir():
+    try:
+        exists, is_dir = path.exists(), path.is_dir()
+    except OSError as exc:                        # a name longer than the filesystem allows, ...
+        raise InputError(f'{option} {path}: {exc.strerror or exc}') from None
+    if path.is_symlink() and not exists:
+        raise InputError(f'{option} {path}: a symbolic link to nothing')
+    if exists and not is_dir:
         raise InputError(f'{option} {path}: exists and is not a directory')
     try:
         path.mkdir(parents=True, exist_ok=True)

@@ -21,6 +21,11 @@ def _sync_labels(names: list[str]) -> list[str]:
     return [f'E{i + 1}{(i + 1) % n + 1}' for i in range(n)]
 
 
+def _text(title: str) -> str:
+    """A title drawn as it is written (a scenario name like 'a_$x_$' is no TeX)."""
+    return title.replace('$', r'\$')
+
+
 def plot_tracking(trace: Trace, names: list[str], title: str, path: Path, zoom_um: float = 10.0) -> Path:
     """(a) positions, (b) tracking errors, (c) synergistic errors; right column zoomed in, um."""
     e = trace.reference[:, None] - trace.position
@@ -58,7 +63,7 @@ def plot_tracking(trace: Trace, names: list[str], title: str, path: Path, zoom_u
         a.set_xlabel('time (s)')
     for a in ax.flat:
         a.grid(True, lw=0.3)
-    fig.suptitle(title)
+    fig.suptitle(_text(title))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -84,7 +89,7 @@ def plot_drive(trace: Trace, names: list[str], true_mass: list[float], true_fric
     for a in ax:
         a.grid(True, lw=0.3)
         a.legend(loc='upper right', fontsize=8)
-    fig.suptitle(title)
+    fig.suptitle(_text(title))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -103,7 +108,7 @@ def plot_comparison(traces: dict[str, Trace], title: str, path: Path) -> Path:
         peak = np.abs(sync).max() * UM
         ax[row, 0].set_title(f'{label}: peak |E| = {peak:.0f} um', fontsize=9)
     ax[-1, 0].set_xlabel('time (s)')
-    fig.suptitle(title)
+    fig.suptitle(_text(title))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -72,6 +72,10 @@ from .yamlfile import read_yaml
 __all__ = ['Scenario', 'ScenarioError', 'builtin_scenarios', 'load_scenario', 'scenario_from_dict']
 
 
+#: Memory a run keeps per axis and sample (the engine's and the nodes' traces, the loads), bytes.
+TRACE_BYTES_PER_AXIS_SAMPLE = 160
+MAX_TRACE_GIB = 4.0             # a run that would need more is refused before it starts
+
 LOAD_KINDS = {'spring': SpringLoad, 'random': RandomLoad, 'step': StepLoad, 'mass': MassChange}
 
 
@@ -237,8 +241,16 @@ def scenario_from_dict(data: object, overrides: dict | None = None) -> Scenario:
     sc.sample_time_s = _top(data, 'sample_time_s')
     sc.axes = _top(data, 'axes')
     sc.seed = _top(data, 'seed')
+    samples = int(round(sc.duration_s / sc.sample_time_s))
+    trace_gib = samples * sc.axes * TRACE_BYTES_PER_AXIS_SAMPLE / 2**30
+    if trace_gib > MAX_TRACE_GIB:
+        raise ScenarioError(f'duration_s = {sc.duration_s:g} s at sample_time_s = {sc.sample_time_s:g} s with '
+                            f'{sc.axes} axes: {samples} samples x {sc.axes} axes would need {trace_gib:.1f} GiB '
+                            f'of trace; at most {MAX_TRACE_GIB:g} GiB (samples x axes <= '
+                            f'{int(MAX_TRACE_GIB * 2**30 / TRACE_BYTES_PER_AXIS_SAMPLE)})')
     nominal = bench_motors(sc.axes)
-    changes = data.get('motors') or []
+    changes = data.get('motors')
+    changes = [] if changes is None else changes
     if not isinstance(changes, list) or len(changes) > sc.axes:
         raise ScenarioError(f'motors: expected a list of at most {sc.axes} mappings, got {changes!r}')
     motors = list(nominal)
@@ -306,7 +318,11 @@ def load_scenario(name_or_path: str, overrides: dict | None = None) -> Scenario:
     """Load a shipped scenario by name, or a YAML file by path."""
     known = builtin_scenarios()
     path = known.get(name_or_path) or Path(name_or_path)
-    if not path.is_file():
+    try:
+        is_file = path.is_file()
+    except OSError as exc:                       # e.g. a name longer than the filesystem allows
+        raise ScenarioError(f'scenario {name_or_path!r}: {exc.strerror or exc}') from None
+    if not is_file:
         what = 'not a regular file' if path.exists() else 'no such file or shipped scenario'
         raise ScenarioError(f'scenario {name_or_path!r}: {what}; shipped: {", ".join(known)}')
     data = read_yaml(path, 'scenario', ScenarioError)

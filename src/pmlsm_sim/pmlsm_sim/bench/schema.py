@@ -17,7 +17,7 @@ from pmlsm_identification.identifier import IdentifierConfig
 from pmlsm_msgs_py.spec import Spec, reference_rows
 
 from ..motors import MotorParams
-from .scenario import LOAD_KINDS, SECTIONS, Scenario
+from .scenario import LOAD_KINDS, MAX_TRACE_GIB, SECTIONS, TRACE_BYTES_PER_AXIS_SAMPLE, Scenario
 from .yamlfile import MAX_BYTES, MAX_DEPTH, MAX_NODES
 
 _HEAD = f"""# Scenario reference
@@ -31,8 +31,12 @@ A value outside its range, of the wrong type, or an unknown field stops the comm
 anything runs, with one line naming the file, the field and what is allowed, and exit
 status 2. The file itself is refused when it is not UTF-8 text, larger than {MAX_BYTES} bytes,
 nested deeper than {MAX_DEPTH} levels, expands through aliases to more than {MAX_NODES} values,
-or repeats a key. Numbers may be written as YAML 1.2 reads them (`1e6`, `1.0e-3`).
-`.inf` and `.nan` are refused everywhere.
+or repeats a key. Plain values are read by YAML 1.2's core schema: `1e6` and `1.0e-3` are
+numbers, `on`, `yes`, `1:30` and `1_0` are text (YAML 1.1 read them as true, true, 90 and
+10); merge keys (`<<: *anchor`) work; an alias that refers to a value containing it is
+refused. `.inf` and `.nan` are refused everywhere. A run whose traces would need more than
+{MAX_TRACE_GIB:g} GiB (samples x axes above {int(MAX_TRACE_GIB * 2**30 / TRACE_BYTES_PER_AXIS_SAMPLE)}) is
+refused before it starts.
 """
 
 

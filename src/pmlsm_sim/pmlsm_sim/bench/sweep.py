@@ -71,6 +71,10 @@ def sweep(name: str, n_draws: int = 20, spread: Spread = Spread(), seed: int = 0
         return list(pool.map(_run_one, jobs))
 
 
+def _num(value: float | None, digits: int) -> str:
+    return 'n/a' if value is None else f'{value:.{digits}f}'
+
+
 def sweep_table(name: str, rows: list[dict]) -> str:
     """Markdown table of a sweep: one line per draw, then the worst case."""
     lines = [f'| {name} draw | mass x | friction x | k_t x | stable | ss max e (um) | ss max E (um) | '
@@ -79,10 +83,10 @@ def sweep_table(name: str, rows: list[dict]) -> str:
         f = np.array(r['factors'])
         fmt = lambda col: '/'.join(f'{v:.2f}' for v in f[:, col])  # noqa: E731
         lines.append(f"| {i} | {fmt(0)} | {fmt(1)} | {fmt(2)} | {'yes' if r['stable'] else 'NO'} | "
-                     f"{r['ss_max_abs_e_um']:.1f} | {r['ss_max_abs_E_um']:.1f} | {r['peak_abs_E_um']:.0f} | "
-                     f"{r['overshoot_um']:.1f} | {r['settling_ms']:.0f} |")
+                     f"{_num(r['ss_max_abs_e_um'], 1)} | {_num(r['ss_max_abs_E_um'], 1)} | {_num(r['peak_abs_E_um'], 0)} | "
+                     f"{_num(r['overshoot_um'], 1)} | {_num(r['settling_ms'], 0)} |")
     stable = sum(r['stable'] for r in rows)
     lines.append(f'\n{stable} of {len(rows)} draws stable; worst ss max e '
                  f"{max(r['ss_max_abs_e_um'] or 0 for r in rows):.1f} um, worst peak E "
-                 f"{max(r['peak_abs_E_um'] for r in rows):.0f} um")
+                 f"{max(r['peak_abs_E_um'] or 0 for r in rows):.0f} um")
     return '\n'.join(lines)

@@ -23,11 +23,13 @@ MAX_NODES = 100_000        # values after alias expansion ("billion laughs")
 
 
 class _Loader(yaml.SafeLoader):
-    """SafeLoader with YAML 1.2 floats and refused duplicate keys."""
+    """SafeLoader reading plain scalars as YAML 1.2's core schema does, refusing duplicate keys."""
 
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
         seen: dict[object, yaml.Node] = {}
-        for key_node, _ in node.value:
+        for key_node, _ in node.value:                   # the mapping's own keys (a merge may override)
+            if key_node.tag == 'tag:yaml.org,2002:merge':
+                continue
             key = self.construct_object(key_node, deep=True)
             try:
                 duplicate = key in seen
@@ -39,32 +41,66 @@ class _Loader(yaml.SafeLoader):
                 raise InputError(f'duplicate key {key!r} at line {key_node.start_mark.line + 1} '
                                  f'(first at line {first.line + 1}); each key may appear once')
             seen[key] = key_node
-        return super().construct_mapping(node, deep)
+        return super().construct_mapping(node, deep)     # merges (<<) first, then the own keys
 
 
-_Loader.add_implicit_resolver('tag:yaml.org,2002:float',
-                              re.compile(r'^[-+]?(?:[0-9][0-9_]*)?(?:\.[0-9_]*)?[eE][-+]?[0-9]+$'),
-                              list('-+0123456789.'))
+# YAML 1.2's core schema for plain scalars, instead of PyYAML's YAML 1.1 (where `on` and
+# `yes` are true, `1:30` is 90 and `1_0` is 10, and `1e6` is a string).
+_Loader.yaml_implicit_resolvers = {}
+for _tag, _pattern, _first in (
+        ('tag:yaml.org,2002:bool', r'^(?:true|True|TRUE|false|False|FALSE)$', 'tTfF'),
+        ('tag:yaml.org,2002:int', r'^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$', '-+0123456789'),
+        ('tag:yaml.org,2002:float', r'^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?'
+                                    r'|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$', '-+0123456789.'),
+        ('tag:yaml.org,2002:null', r'^(?:~|null|Null|NULL|)$', ['~', 'n', 'N', '']),
+        ('tag:yaml.org,2002:merge', r'^<<$', '<')):
+    _Loader.add_implicit_resolver(_tag, re.compile(_pattern), list(_first))
+
+
+def _construct_int(loader: yaml.SafeLoader, node: yaml.ScalarNode) -> int:
+    text = loader.construct_scalar(node)
+    if text.startswith('0o'):
+        return int(text[2:], 8)
+    return int(text, 16) if text.startswith('0x') else int(text, 10)
+
+
+_Loader.add_constructor('tag:yaml.org,2002:int', _construct_int)
 
 
 def _measure(node: yaml.Node) -> tuple[int, int]:
     """(depth, number of values after alias expansion) of a composed node graph, each
-    shared node measured once (aliases make the graph a DAG, not a tree)."""
+    shared node measured once (aliases make the graph a DAG, not a tree).
+
+    :raises InputError: an alias refers to a node that contains it (``x: &x [*x]``), which
+        no reader can expand.
+    """
     memo: dict[int, tuple[int, int]] = {}
+    open_nodes: set[int] = set()                 # on the current path: seen again means a cycle
     stack: list[tuple[yaml.Node, bool]] = [(node, False)]
     while stack:
         current, children_done = stack.pop()
         if id(current) in memo:
             continue
+        if not children_done and id(current) in open_nodes:
+            mark = current.start_mark
+            raise InputError(f'an alias at line {mark.line + 1} refers to a value that contains it (a cycle)')
         if isinstance(current, yaml.ScalarNode):
             memo[id(current)] = (0, 1)
             continue
         children = [v for pair in current.value for v in pair] if isinstance(current, yaml.MappingNode) \
             else list(current.value)
         if not children_done:
+            open_nodes.add(id(current))
             stack.append((current, True))
-            stack.extend((c, False) for c in children if id(c) not in memo)
+            for child in children:
+                if id(child) in open_nodes:
+                    mark = child.start_mark
+                    raise InputError(f'an alias at line {mark.line + 1} refers to a value that contains it '
+                                     '(a cycle)')
+                if id(child) not in memo:
+                    stack.append((child, False))
             continue
+        open_nodes.discard(id(current))
         depth = 1 + max((memo[id(c)][0] for c in children), default=0)
         count = 1 + sum(memo[id(c)][1] for c in children)
         memo[id(current)] = (depth, min(count, MAX_NODES + 1))
@@ -82,7 +118,10 @@ def parse_yaml(text: str, where: str, error: type[InputError] = InputError) -> o
         raise error(f'{where}: not valid YAML: {_one_line(exc)}') from None
     if node is None:
         return None
-    depth, count = _measure(node)
+    try:
+        depth, count = _measure(node)
+    except InputError as exc:
+        raise error(f'{where}: {exc}') from None
     if depth > MAX_DEPTH:
         raise error(f'{where}: nested too deeply ({depth} levels; at most {MAX_DEPTH})')
     if count > MAX_NODES:
@@ -104,12 +143,12 @@ def read_yaml(path: Path, what: str = 'file', error: type[InputError] = InputErr
     try:
         size = path.stat().st_size
         if size > MAX_BYTES:
-            raise error(f'{what} {path}: {size} bytes is too large for a {what} file (at most {MAX_BYTES})')
+            raise error(f'{what} {path}: {size} bytes is too large (at most {MAX_BYTES})')
         raw = path.read_bytes()
     except OSError as exc:
         raise error(f'{what} {path}: cannot be read: {exc.strerror or exc}') from None
     if len(raw) > MAX_BYTES:
-        raise error(f'{what} {path}: too large for a {what} file (at most {MAX_BYTES} bytes)')
+        raise error(f'{what} {path}: too large (at most {MAX_BYTES} bytes)')
     try:
         text = raw.decode('utf-8')
     except UnicodeDecodeError as exc:

@@ -1,0 +1,2 @@
+name: a
+"evil\nkey": 1

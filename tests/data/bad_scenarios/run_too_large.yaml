@@ -1,0 +1,3 @@
+name: a
+duration_s: 86400
+axes: 100
