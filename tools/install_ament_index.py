@@ -28,6 +28,11 @@ def install(prefix: Path, package: str) -> list[str]:
     share = prefix / 'share' / package
     share.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(src / 'package.xml', share / 'package.xml')
+    launch_dir = src / 'launch'                  # ros2 launch PKG FILE looks in share/<pkg>/launch
+    if launch_dir.is_dir():
+        (share / 'launch').mkdir(exist_ok=True)
+        for launch_file in launch_dir.glob('*.launch.py'):
+            shutil.copyfile(launch_file, share / 'launch' / launch_file.name)
     lib = prefix / 'lib' / package
     lib.mkdir(parents=True, exist_ok=True)
     names = []

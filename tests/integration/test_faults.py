@@ -93,6 +93,11 @@ def _sim(context, tmp_path, mode: str, **params):
                  *[Parameter(k, value=v) for k, v in params.items()]]
     sim = SimNode('sim', context=context, parameter_overrides=overrides)
     sim.fault_pub = Capture()
+    # Real time on a clock of the test's: every tick on time (the answers are computed here,
+    # at whatever speed the machine has), unless a test moves the clock on.
+    sim.wall_start_ns = 0
+    sim.wall_clock_ns = lambda: (sim.sample + 1) * PERIOD + sim.clock_offset_ns
+    sim.clock_offset_ns = 0
     sim.started, sim.wall_start = True, time.perf_counter()
     sim.publish_state()
     return sim
@@ -128,6 +133,33 @@ def test_drive_watchdog_quick_stops_a_silent_axis_at_speed(context, tmp_path):
     assert sim.ignored_while_faulted == before + 5 and sim.drives.faulted[1]
     response = sim.on_reset_faults(Trigger.Request(), Trigger.Response())
     assert response.success and not sim.drives.faulted[1]
+    sim.destroy_node()
+
+
+def test_a_late_tick_steps_every_sample_whose_slot_passed_and_counts_each_as_missed(context, tmp_path):
+    """The drives keep the wall clock: a tick 12 periods late (the process was starved)
+    steps the 11 samples whose slots passed with the held commands, counts each as a missed
+    deadline and publishes only the newest state; with the default 5-sample watchdog the
+    silent axes then latch, as a real drive's would."""
+    sim = _sim(context, tmp_path, 'realtime')
+    controller = AxisController(axis_configs(sim.scenario))
+    _drive_sim(sim, controller, 30, {})
+    before = (sim.sample, sim.deadline_misses, sim.timer_ticks)
+    published = sim.state_pub.get_subscription_count() >= 0 and len(sim.fault_events)
+    sim.clock_offset_ns = 11 * PERIOD                # the next tick comes 12 periods after the last
+    k = sim.sample
+    y = sim.trace_y[k]
+    iq = controller.update(k * T, T, y, 0.03, 0.0, 0.0, np.zeros(3))
+    for i, name in enumerate(AXES):
+        sim.on_command(i, CurrentCommand(k * PERIOD, name, float(iq[i]), float(50 * iq[i])).to_msg())
+    sim.on_realtime_tick()
+    print(f'late tick: samples {before[0]} -> {sim.sample}, misses {before[1]} -> {sim.deadline_misses}, '
+          f'overrun periods {sim.overrun_periods}, faults {[(e["axis"], e["code"], e["sample"]) for e in sim.fault_events]}')
+    assert sim.sample == before[0] + 12 and sim.timer_ticks == before[2] + 1
+    assert sim.overrun_periods == 11 and sim.deadline_misses == before[1] + 11
+    assert np.all(sim.trace_y[k + 1:k + 13] != 0.0)          # every passed sample was measured
+    assert [e['code'] for e in sim.fault_events[published:]] == ['watchdog'] * 3
+    assert all(e['sample'] == k + 6 for e in sim.fault_events[published:])   # 6 samples after the command
     sim.destroy_node()
 
 

@@ -100,6 +100,13 @@ class SimNode(Node):
             self, 'hold_samples', defaults.watchdog_samples, 'real time: a drive applies its newest valid command '
             'for at most this many samples after the sample it answered, then zero current until the watchdog '
             'latches (a stale command is not held indefinitely), samples', read_only=True, low=0, high=100_000)
+        self.realtime_clock = declare(
+            self, 'realtime_clock', 'wall', "real time: 'wall' (the drives keep the wall clock: a late tick "
+            "steps every sample whose slot passed, each a missed deadline) or 'paced' (the plant waits for "
+            "the timer, as a simulator that slows down rather than miss; only missing commands count: for "
+            "supervision tests on a machine that cannot keep the rate)", read_only=True)
+        if self.realtime_clock not in ('wall', 'paced'):
+            raise ValueError(f"realtime_clock = {self.realtime_clock!r}; allowed: wall, paced")
         self.lockstep_timeout_s = declare(
             self, 'lockstep_timeout_s', defaults.lockstep_timeout_s, 'lockstep: longest wall time to wait for the '
             'commands of a sample before the axes that did not answer are quick-stopped, s', read_only=True,
@@ -163,6 +170,7 @@ class SimNode(Node):
         self.timer_ticks = 0            # real-time timer callbacks (fewer than samples when it fired late)
         self.overrun_periods = 0        # samples stepped without a tick of their own (the timer overran)
         self.wall_start_ns = 0
+        self.wall_clock_ns = time.perf_counter_ns    # the drives' clock (a test may step it by hand)
         self.deadline_misses = 0
         self.misses_in_a_row_max = 0
         self._miss_run = 0
@@ -212,7 +220,7 @@ class SimNode(Node):
         if all(subscribers[t] >= need for t, need in self.expected.items()) and all(c >= 1 for c in commanders):
             self.start_timer.cancel()
             self.started = True
-            self.wall_start_ns = time.perf_counter_ns()
+            self.wall_start_ns = self.wall_clock_ns()
             self.wall_start = self.wall_start_ns / 1e9
             self.get_logger().info('graph matched: starting motion')
             self.publish_faults()
@@ -320,12 +328,14 @@ class SimNode(Node):
         counts as a missed deadline; only the newest state is published."""
         if self.finished:
             return
-        now = time.perf_counter_ns()
+        now = self.wall_clock_ns()
         if self.timer_ticks < self.tick_ns.size:
             self.tick_ns[self.timer_ticks] = now
         self.timer_ticks += 1
-        # Sample j is due at wall_start + j T: the newest due one, at least the next, at most the last.
-        due = min(max((now - self.wall_start_ns) // self.period_ns, self.sample + 1), self.n_samples)
+        # Sample j is due at wall_start + j T: the newest due one, at least the next; a catch-up
+        # stops at the last sample, whose state must go out (the coordinator ends on it).
+        due = max(min((now - self.wall_start_ns) // self.period_ns, self.n_samples - 1), self.sample + 1) \
+            if self.realtime_clock == 'wall' else self.sample + 1
         self._deadline(bool((~self.answered & ~self.drives.faulted).any()))
         self.drive_sample(publish=self.sample + 1 >= due)
         while not self.finished and self.sample < due:
@@ -479,7 +489,7 @@ class SimNode(Node):
         if self.mode == 'realtime':
             ticks = max(int(self.sample), 1)
             doc['realtime'] = {
-                'ticks': int(self.sample), 'timer_ticks': int(self.timer_ticks),
+                'clock': self.realtime_clock, 'ticks': int(self.sample), 'timer_ticks': int(self.timer_ticks),
                 'overrun_periods': int(self.overrun_periods), 'deadline_misses': self.deadline_misses,
                 'deadline_miss_ratio': self.deadline_misses / ticks,
                 'realtime_factor': int(self.sample) * self.scenario.sample_time_s / wall if wall > 0 else None,

@@ -69,10 +69,18 @@ class Graph:
     """``pmlsm launch`` as a subprocess in its own session, with bounded waits."""
 
     def __init__(self, out: Path, domain_id: int, scenario: str | Path, mode: str = 'lockstep', composed: bool = True,
-                 separate: tuple[str, ...] = (), extra: tuple[str, ...] = (), monitors: int = 0) -> None:
+                 separate: tuple[str, ...] = (), extra: tuple[str, ...] = (), monitors: int = 0,
+                 paced: bool = False) -> None:
         self.out = out
         out.mkdir(parents=True, exist_ok=True)
         cmd = [PMLSM, 'launch', str(scenario), '--out', str(out), '--domain-id', str(domain_id), '--mode', mode]
+        if paced:
+            # The sim's plant waits for its timer: a graph with processes of its own cannot keep
+            # 1 kHz on a 2-core machine (41 % of the slots missed with a separate coordinator,
+            # 2026-12-17), and these cases test the supervision's reactions, not the timing.
+            params = out / 'paced.yaml'
+            params.write_text(yaml.safe_dump({'sim': {'ros__parameters': {'realtime_clock': 'paced'}}}))
+            cmd += ['--params-file', str(params)]
         if monitors:
             cmd += ['--monitors', str(monitors)]
         if composed:
@@ -326,7 +334,7 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
     sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=3.0, reference=FAST_SQUARE, metrics=SHORT_SS,
                                     supervision={'watchdog_samples': watchdog, 'coordinator_timeout_samples': 100}))
     probe = Probe(domain, commands_of=('axis2',))
-    graph = Graph(out, domain, sc, mode='realtime', separate=('axis2',), monitors=1)
+    graph = Graph(out, domain, sc, mode='realtime', separate=('axis2',), monitors=1, paced=True)
     try:
         fired = probe.when(lambda p: p.sample > 650 and abs(p.velocity[1]) < 0.01,
                            lambda: graph.kill('axis2', signal.SIGSTOP))
@@ -480,7 +488,7 @@ def case_coordinator_stalled(out: Path, domain: int, other: int) -> dict:
                                     supervision={'coordinator_timeout_samples': timeout},
                                     following_error={'enabled': False}))
     probe = Probe(domain)
-    graph = Graph(out, domain, sc, mode='realtime', separate=('coordinator',), monitors=1)
+    graph = Graph(out, domain, sc, mode='realtime', separate=('coordinator',), monitors=1, paced=True)
     try:
         fired = probe.when(lambda p: p.sample > 300, lambda: graph.kill('coordinator', signal.SIGSTOP))
         graph.wait_for_motion()

@@ -365,8 +365,9 @@ class Launcher:
         params_file.write_text(_dump(params))
         return params_file
 
-    def start(self, params_file: Path) -> None:
-        env = ros_environment(self.out, self.domain_id)
+    def processes(self, params_file: Path) -> list[tuple[NodeProcess, list[str]]]:
+        """Every process of the graph and its arguments (what :meth:`start` runs, and what the
+        ROS 2 launch file ``bench.launch.py`` starts)."""
         axes = self.scenario.axis_names
         if self.composed:
             specs = [NodeProcess('composed', 'pmlsm_sim', 'composed')]
@@ -375,8 +376,7 @@ class Launcher:
             specs = [self._spec(name) for name in ('sim', *axes, 'identifier', 'coordinator')]
         if self.record and not self.record_in_process:
             specs.append(NodeProcess('recorder', 'pmlsm_msgs_py', 'recorder'))
-        if self.record:
-            shutil.rmtree(self.out / 'bag', ignore_errors=True)
+        out = []
         for spec in specs:
             if spec.name == 'composed':
                 extra = ['--axes', *axes, *(['--without', *self.separate] if self.separate else []),
@@ -388,6 +388,14 @@ class Launcher:
                          '--ros-args', '-r', '__node:=recorder']
             else:
                 extra = ['--ros-args', '--params-file', str(params_file), '-r', f'__node:={spec.name}']
+            out.append((spec, extra))
+        return out
+
+    def start(self, params_file: Path) -> None:
+        env = ros_environment(self.out, self.domain_id)
+        if self.record:
+            shutil.rmtree(self.out / 'bag', ignore_errors=True)
+        for spec, extra in self.processes(params_file):
             spec.log_path = self.out / 'logs' / f'{spec.name}.log'
             log = open(spec.log_path, 'wb')
             spec.popen = subprocess.Popen(node_command(spec.package, spec.executable, extra), env=env,
