@@ -19,6 +19,12 @@
                                          resident set size (VmRSS) of every node process shortly
                                          after motion starts and at the end of a long real-time run
                                          (one process per node, or the composed process)
+    python tools/benchmark.py --record [--duration 10]
+                                         each graph unrecorded and recorded side by side: composed
+                                         real time (in-process recorder) quiet and beside two CPU
+                                         hogs, composed and one-process-per-node lockstep: deadline
+                                         misses, steady-state max |e|, real-time factor, and whether
+                                         the bag holds exactly what the nodes published
     --watchdog 200 --coordinator-timeout 100
                                          with --realtime / --memory: the fault suite's relaxed
                                          supervision (the 5-sample watchdog stops a process graph
@@ -318,6 +324,8 @@ def main(argv: list[str] | None = None) -> int:
                         help='only the resident size of every node process over a long real-time run')
     parser.add_argument('--minutes', type=float, default=10.0, help='with --memory: run length, min')
     parser.add_argument('--keep', type=Path, help='keep the run directories under this directory')
+    parser.add_argument('--record', action='store_true',
+                        help='only the recorded-against-unrecorded rows (see the module docstring)')
     parser.add_argument('--scale', type=int, nargs='+', metavar='N',
                         help='only the lockstep real-time factor for these numbers of axes (ROS graph and engine)')
     args = parser.parse_args(argv)
@@ -327,6 +335,8 @@ def main(argv: list[str] | None = None) -> int:
           f'load average {" ".join(f"{x:.2f}" for x in os.getloadavg())}')
     if args.realtime or args.memory:
         return ros_realtime_main(args)
+    if args.record:
+        return record_main(args)
     args.duration = 5.0 if args.duration is None else args.duration
     if args.scale:
         engine_rtf('paper-noload-vgacc', 3, 0.5)        # load the numba kernels first
@@ -352,6 +362,58 @@ def main(argv: list[str] | None = None) -> int:
         print(f'\n## lockstep real-time factor of the ROS graph, paper-noload-vgacc, 3 axes, {args.duration:g} s')
         for label, rtf in ros_rtfs('paper-noload-vgacc', args.duration).items():
             print(f'  {label:22s} ' + ('did not finish' if rtf is None else f'{rtf:6.2f} x real time'))
+    return 0
+
+
+def recorded_run(mode: str, composed: bool, record: bool, duration_s: float, hogs: int = 0) -> dict:
+    """One launch of paper-noload-vgacc; its figures (``hogs`` CPU hogs run beside it)."""
+    import subprocess
+    from pmlsm_sim.bench.launch import Launcher
+    sc = load_scenario('paper-noload-vgacc', {'duration_s': duration_s})
+    hog = [subprocess.Popen(['yes'], stdout=subprocess.DEVNULL) for _ in range(hogs)]   # killed below
+    try:
+        with tempfile.TemporaryDirectory(prefix='bench-record-') as tmp:
+            result = Launcher(sc, Path(tmp), mode, composed, record=record).run()
+            cpu = None
+            log = Path(tmp) / 'logs' / 'recorder.log'
+            if log.exists():
+                for line in log.read_text().splitlines():
+                    if 'us per message' in line:
+                        cpu = float(line.split('CPU ')[1].split(' us')[0])
+    finally:
+        for h in hog:
+            h.kill()
+    m = result.metrics
+    rt = m.get('realtime') or {}
+    recording = m.get('recording') or {}
+    return {'misses': rt.get('deadline_miss_ratio'), 'overruns': rt.get('overrun_periods'),
+            'ss_max_e_um': max(a['ss_max_abs_e_um'] or 0.0 for a in m['axes']),
+            'rtf': rt.get('realtime_factor') or m['realtime_factor'],
+            'recorded': None if not record else sum(v['recorded'] for v in recording.get('topics', {}).values()),
+            'complete': recording.get('complete') if record else None, 'recorder_cpu_us': cpu,
+            'faults': len(m.get('faults') or [])}
+
+
+def record_main(args) -> int:
+    duration = 10.0 if args.duration is None else args.duration
+    cases = [('composed, real time', 'realtime', True, 0), ('composed, real time, 2 CPU hogs', 'realtime', True, 2),
+             ('composed, lockstep', 'lockstep', True, 0), ('one process per node, lockstep', 'lockstep', False, 0)]
+    print(f'\n## recording, paper-noload-vgacc, 3 axes, {duration:g} s per run; unrecorded | recorded')
+    print('  graph                               misses %          ss max |e| um     real-time factor   '
+          'bag = published   recorder CPU/msg')
+    for label, mode, composed, hogs in cases:
+        off = recorded_run(mode, composed, False, duration, hogs)
+        on = recorded_run(mode, composed, True, duration, hogs)
+
+        def pair(key: str, fmt: str) -> str:
+            cells = ['-' if r[key] is None else format(r[key] * (100 if key == 'misses' else 1), fmt) for r in (off, on)]
+            return f'{cells[0]:>7s} | {cells[1]:<7s}'
+        print(f"  {label:34s} {pair('misses', '.2f')}   {pair('ss_max_e_um', '.1f')}   {pair('rtf', '.3f')}   "
+              f"{str(on['complete']):>5s} ({on['recorded']})   "
+              f"{'-' if on['recorder_cpu_us'] is None else format(on['recorder_cpu_us'], '.0f') + ' us'}"
+              + (f"   faults {off['faults']} | {on['faults']}" if off['faults'] or on['faults'] else ''), flush=True)
+    print('  (real time: a missed deadline is a sample without its command, or a period the sim\'s timer overran; '
+          'composed --record records in-process, one process per node with a recorder process)')
     return 0
 
 

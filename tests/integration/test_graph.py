@@ -419,3 +419,29 @@ def test_sigint_while_a_service_call_is_handled_exits_zero_with_the_axes_at_rest
         rclpy.try_shutdown(context=context)
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+
+
+@pytest.mark.timeout(180)
+def test_composed_record_is_in_process_and_holds_exactly_what_was_published(tmp_path, ros_domain, reap):
+    """``--composed --record``: no recorder process (no topic leaves the in-process path), the
+    bag's counts equal what every node counted as published, rosbags decodes every message,
+    and ``pmlsm report`` gives the live run's figures back."""
+    from rosbags.highlevel import AnyReader
+    result = launch([SCENARIO, '--composed', '--record', '--duration', '1'], tmp_path / 'run', ros_domain)
+    assert result.returncode == 0, result.stderr + result.stdout
+    assert not (tmp_path / 'run' / 'logs' / 'recorder.log').exists()
+    metrics = json.loads((tmp_path / 'run' / 'metrics.json').read_text())
+    recording = metrics['recording']
+    print('recording:', recording)
+    assert recording['in_process'] and recording['complete']
+    topics_ = recording['topics']
+    assert topics_['/pmlsm/drive/state']['recorded'] == 1000 and topics_['/pmlsm/coordinator/setpoint']['recorded'] == 1001
+    assert all(topics_[f'/pmlsm/{a}/current_command']['recorded'] == 1000 for a in ('axis1', 'axis2', 'axis3'))
+    with AnyReader([tmp_path / 'run' / 'bag']) as reader:
+        decoded = sum(1 for c, _, raw in reader.messages() if reader.deserialize(raw, c.msgtype) is not None)
+    assert decoded == sum(v['recorded'] for v in topics_.values())
+    done = subprocess.run([PMLSM, 'report', str(tmp_path / 'run' / 'bag'), '--out', str(tmp_path / 'report')],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    replayed = json.loads((tmp_path / 'report' / 'metrics.json').read_text())
+    assert comparable(replayed) == comparable(metrics)

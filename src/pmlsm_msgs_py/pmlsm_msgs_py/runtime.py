@@ -394,5 +394,5 @@ def _close_recorder(recorder) -> int:
     for topic, count in sorted(counts.items()):
         print(f'[recorder] {topic}: {count} messages', flush=True)
     print(f'[recorder] at most {recorder.max_backlog} messages queued; publishers waited {recorder.waits} times; '
-          f'bag {recorder.bag.file_path}', flush=True)
+          f'bag {recorder.bag_file}', flush=True)
     return 0

@@ -2,26 +2,22 @@
 
 An outside recorder is one more DDS reader: every topic it subscribes to leaves the
 in-process path (:mod:`.intra`) for DDS, which runs the composed graph at about a third of
-its in-process speed, and the recorder's CPU comes on top. :class:`InProcessRecorder`
+its in-process speed, and the recorder's CPU comes on top. :class:`ProcessRecorder`
 instead *taps* the process's publishers: :meth:`IntraProcessPublisher.publish
 <pmlsm_msgs_py.intra.IntraProcessPublisher.publish>` hands it each message once, whatever
-path the message then takes, and the control thread's share ends there (a reference put on
-a queue: well under a microsecond). A writer thread serialises the messages (CDR, as they
-would go on the wire), writes them into the bag (:class:`~pmlsm_msgs_py.bag.BagWriter`)
-and closes a chunk every ``flush_interval_s`` (0.25 s: what a SIGKILL can lose). It gives
-the interpreter lock back after every message, so a control callback never waits for it
-longer than one message's work (tens of microseconds).
+path the message then takes; the control thread serialises it and queues the bytes, and a
+writer process on the other core writes the bag (closing a chunk every 0.25 s: what a
+SIGKILL can lose). Because nothing is dropped between publish and bag, the bag holds
+exactly what the nodes published.
 
-Because nothing is dropped between publish and bag, the bag holds exactly what the nodes
-published (:meth:`InProcessRecorder.close` returns the counts per topic). A tapped
-publisher builds a fresh message for every publish (:func:`~pmlsm_msgs_py.intra.reusable`
-says no), since the writer thread serialises it later.
-
-Log time and publish time of a message are the wall clock (ns since the epoch) at publish,
-as a recorder without ``use_sim_time`` stamps them; the sequence number counts per topic.
+:class:`QueuedBag` is the same writer as a thread, for a process that does nothing else
+(the ``recorder`` node). Log time and publish time of a tapped message are the wall clock
+(ns since the epoch) at publish, as a recorder without ``use_sim_time`` stamps them; the
+sequence number counts per topic.
 """
 from __future__ import annotations
 
+import pickle
 import threading
 import time
 from collections import deque
@@ -33,7 +29,7 @@ from rclpy.serialization import serialize_message
 
 from .bag import BagWriter
 
-__all__ = ['InProcessRecorder', 'QueuedBag', 'cdr_end', 'offered_qos_yaml', 'serialize', 'type_name_of']
+__all__ = ['ProcessRecorder', 'QueuedBag', 'cdr_end', 'offered_qos_yaml', 'serialize', 'type_name_of']
 
 
 _PRIMITIVE_SIZE = {'boolean': 1, 'octet': 1, 'char': 1, 'uint8': 1, 'int8': 1, 'uint16': 2, 'int16': 2,
@@ -187,27 +183,173 @@ class QueuedBag:
         return counts
 
 
-class InProcessRecorder(QueuedBag):
-    """Records the messages the process's publishers offer on ``topics`` (see the module
-    docstring). ``qos_yaml_of(publisher)`` gives a publisher's offered QoS as rosbag2 YAML."""
+def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
+    """The bag writer of a :class:`ProcessRecorder` (``python -m pmlsm_msgs_py.tap``): takes
+    pickled batches from stdin until the ``None`` that ends them, or the pipe's end (the
+    recording process died), finishes the bag either way, and prints its counts as JSON."""
+    import json
+    import pickle
+    import signal
+    import sys
+    for sig in (signal.SIGINT, signal.SIGTERM):         # the recording process decides when to stop
+        signal.signal(sig, signal.SIG_IGN)
+    from rclpy.serialization import deserialize_message
 
-    def __init__(self, path: str | Path, topics: list[str], qos_yaml_of=offered_qos_yaml, *,
-                 flush_interval_s: float = 0.25, chunk_size: int = 256 * 1024) -> None:
-        super().__init__(path, flush_interval_s=flush_interval_s, chunk_size=chunk_size)
+    from .recorder import message_class
+    bag = BagWriter(path, chunk_size=chunk_size, flush_interval_s=flush_interval_s)
+    classes: dict[str, Any] = {}
+    stream = sys.stdin.buffer
+    error = ''
+    stop = threading.Event()
+
+    def flusher() -> None:                              # a chunk at least every flush_interval_s
+        while not stop.wait(flush_interval_s / 5):
+            with lock:
+                if not bag.closed:
+                    bag.flush_if_due()
+    lock = threading.Lock()
+    thread = threading.Thread(target=flusher, daemon=True)
+    thread.start()
+    try:
+        while True:
+            try:
+                batch = pickle.load(stream)
+            except EOFError:
+                break
+            if batch is None:
+                break
+            with lock:
+                for topic, data, log_ns, publish_ns, sequence, description in batch:
+                    if description is not None:
+                        bag.add_topic(topic, *description)
+                        classes[topic] = message_class(description[0])
+                    # serialize_message can hand over a few bytes too many (see serialize()):
+                    # cut them here, on this process's core, from the message the bytes encode.
+                    end = 4 + _align(cdr_end(deserialize_message(data, classes[topic])), 4)
+                    bag.write(topic, data[:end] if len(data) > end else data, log_ns, publish_ns, sequence)
+    except Exception as exc:                            # noqa: BLE001 - reported to the parent
+        error = repr(exc)
+    finally:
+        stop.set()
+        thread.join()
+        counts = bag.close()
+        print(json.dumps({'counts': counts, 'error': error}), flush=True)
+    return 0
+
+
+class ProcessRecorder:
+    """An in-process recorder whose bag is written by a process of its own.
+
+    In real time the control thread has no time to spare: a writer *thread* in the same
+    process needs the interpreter lock for every message and, measured 2026-12-17, turned a
+    composed real-time run from 4 % to 70 % missed deadlines. Here the control thread only
+    serialises each published message (rclpy's C serialiser, about 15 us) and appends it to a
+    batch; a sender thread hands the batches over a pipe (the write releases the lock) to a
+    writer process on the other core, which writes the bag and closes a chunk every
+    ``flush_interval_s`` (0.25 s). If the recording process dies the writer still finishes
+    the bag from what it had received.
+    """
+
+    HIGH_WATER = 4000            # messages not yet sent at which a publisher waits for the sender
+    LOW_WATER = 500
+    SEND_EVERY_S = 0.005         # the sender's batching period, s
+
+    def __init__(self, path: str | Path, topics: list[str], *, flush_interval_s: float = 0.25,
+                 chunk_size: int = 256 * 1024) -> None:
+        import subprocess
+        import sys
+        if Path(path).exists() and any(Path(path).iterdir()):
+            from .bag import BagError
+            raise BagError(f'bag directory {path} exists and is not empty')
         self.topics = set(topics)
-        self._qos_yaml_of = qos_yaml_of
+        self.path = Path(path)
+        self._process = subprocess.Popen([sys.executable, '-m', 'pmlsm_msgs_py.tap', str(path), str(flush_interval_s),
+                                          str(chunk_size)], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        self._pending: list = []
+        self._lock = threading.Lock()
+        self._described: set[str] = set()
         self._offered: dict[str, int] = {t: 0 for t in topics}
+        self._stop = False
+        self._wake = threading.Event()
+        self.error: str = ''
+        self.max_backlog = 0
+        self.waits = 0
+        self._sender = threading.Thread(target=self._send_loop, name='pmlsm-bag-sender', daemon=True)
+        self._sender.start()
 
     def wants(self, topic: str) -> bool:
         return topic in self.topics
 
     def offer(self, publisher: Any, topic: str, msg: Any) -> None:
-        """Queue one published message (called by the publisher, on the control thread)."""
+        """Serialise one published message and queue it (on the control thread)."""
         now = time.time_ns()
         seq = self._offered[topic] = self._offered[topic] + 1
-        self.put(topic, msg, now, now, seq, lambda: (type_name_of(msg), self._qos_yaml_of(publisher)))
+        description = None
+        if topic not in self._described:
+            self._described.add(topic)
+            description = (type_name_of(msg), offered_qos_yaml(publisher))
+        item = (topic, serialize_message(msg), now, now, seq, description)
+        with self._lock:
+            self._pending.append(item)
+            backlog = len(self._pending)
+        if backlog > self.HIGH_WATER and self._sender.is_alive():
+            self.waits += 1
+            self._wake.set()
+            while len(self._pending) > self.LOW_WATER and self._sender.is_alive():
+                time.sleep(0.0005)
 
     @property
     def offered(self) -> dict[str, int]:
-        """Messages offered so far per topic (what the nodes published)."""
         return dict(self._offered)
+
+    def _send_loop(self) -> None:
+        try:
+            while True:
+                self._wake.wait(self.SEND_EVERY_S)
+                self._wake.clear()
+                with self._lock:
+                    batch, self._pending = self._pending, []
+                if batch:
+                    self.max_backlog = max(self.max_backlog, len(batch))
+                    self._process.stdin.write(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
+                    self._process.stdin.flush()           # the write releases the interpreter lock
+                elif self._stop:
+                    break
+        except (OSError, ValueError) as exc:
+            self.error = f'the bag writer process is gone ({exc!r})'
+
+    @property
+    def bag_file(self) -> Path:
+        return self.path / f'{self.path.resolve().name}_0.mcap'
+
+    def close(self, timeout_s: float = 60.0) -> dict[str, int]:
+        """Send what is queued, let the writer finish the bag; its counts per topic.
+
+        :raises RuntimeError: the writer failed, or did not finish within ``timeout_s``.
+        """
+        import json
+        import subprocess
+        self._stop = True
+        self._wake.set()
+        self._sender.join(timeout_s)
+        error = self.error
+        try:
+            out, _ = self._process.communicate(pickle.dumps(None), timeout=timeout_s)   # the end, then EOF
+        except (BrokenPipeError, ValueError):
+            out = self._process.stdout.read() if self._process.wait(timeout_s) is not None else b''
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            raise RuntimeError(f'recorder: the bag writer did not finish within {timeout_s} s') from None
+        try:
+            result = json.loads(out.decode().strip().splitlines()[-1])
+        except (ValueError, IndexError):
+            raise RuntimeError(f'recorder: the bag writer ended with {self._process.returncode} and no counts') from None
+        error = error or result['error']
+        if error:
+            raise RuntimeError(f'recorder: {error}')
+        return result['counts']
+
+
+if __name__ == '__main__':
+    import sys
+    raise SystemExit(_writer_main(sys.argv[1], float(sys.argv[2]), int(sys.argv[3])))

@@ -58,9 +58,9 @@ def main(args: list[str] | None = None) -> int:
     recorder = None
     if opts.record:
         from pmlsm_msgs_py import topics
-        from pmlsm_msgs_py.tap import InProcessRecorder
+        from pmlsm_msgs_py.tap import ProcessRecorder
         wanted = opts.record_topics or topics.graph_topics(opts.axes)
-        recorder = (lambda: InProcessRecorder(opts.record, wanted))
+        recorder = (lambda: ProcessRecorder(opts.record, wanted))
     return run_nodes(factories, ['composed', *ros_args], executor_kind=opts.executor, done=done, names=names,
                      intra_process=opts.intra_process, recorder=recorder)
 
