@@ -27,7 +27,6 @@ never comes near them is bit-for-bit the run without limits):
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np

@@ -39,7 +39,7 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from .bag import BagError, BagWriter, qos_profile_dict, qos_profiles_yaml
+from .bag import BagError, qos_profile_dict, qos_profiles_yaml
 
 __all__ = ['BagRecorder', 'RecorderError', 'adapt_qos_to_publishers', 'message_class',
            'qos_to_dict', 'main']

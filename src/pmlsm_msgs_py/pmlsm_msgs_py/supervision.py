@@ -19,7 +19,6 @@ while somebody is missing). They nest, so that the node nearest the fault detect
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from .spec import check_fields, param
