@@ -72,6 +72,22 @@ def _decoded(path: Path, stream: object) -> Iterator[tuple]:
         raise ReportError(f'{path}: corrupt MCAP ({type(exc).__name__}: {exc}); try `pmlsm recover`') from None
 
 
+def sample_gaps(mask: np.ndarray) -> list[tuple[int, int]]:
+    """The runs of samples missing from ``mask`` (True: recorded), as (first, last) pairs."""
+    missing = np.flatnonzero(~np.asarray(mask, dtype=bool))
+    if missing.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(missing) > 1)
+    starts = np.concatenate(([missing[0]], missing[breaks + 1]))
+    ends = np.concatenate((missing[breaks], [missing[-1]]))
+    return [(int(a), int(b)) for a, b in zip(starts, ends)]
+
+
+def _gap_text(gaps: list[tuple[int, int]], most: int = 5) -> str:
+    text = ', '.join(f'{a}' if a == b else f'{a}-{b}' for a, b in gaps[:most])
+    return text + (f' and {len(gaps) - most} more' if len(gaps) > most else '')
+
+
 def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
     """Every sample of the run from the recording; raises if samples are missing."""
     n_samples = int(round(sc.duration_s / sc.sample_time_s))
@@ -121,10 +137,14 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
                 i = command_topics[topic]
                 trace.iq_ref[k, i] = msg.vector.y
                 commands[names[i]][k] = True
+    per_topic = {topics.DRIVE_STATE: seen['state'], topics.SETPOINT: seen['setpoint'],
+                 topics.ESTIMATES: seen['estimates'], **{topics.current_command_topic(a): commands[a] for a in names}}
+    gaps = {topic: sample_gaps(mask) for topic, mask in per_topic.items()}
     for what, mask in seen.items():
         if not mask.all():
+            listed = '; '.join(f'{t}: {_gap_text(g)}' for t, g in gaps.items() if g)
             raise ReportError(f'{what}: {int((~mask).sum())} of {n_samples} samples missing from the recording '
-                              f'(first at sample {int(np.argmin(mask))})')
+                              f'(gaps per topic: {listed})')
     trace.t[:] = np.arange(n_samples) * sc.sample_time_s
     # The setpoints' reference is what the coordinator sent (for vgacc its moves were planned
     # with masses identified during the run, so it is not recomputed); every segment must end
@@ -139,7 +159,7 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
                               f'{recorded_reference[last]:.6g} m at {last * sc.sample_time_s:.3f} s, the scenario '
                               f'heads for {seg.target_m:.6g} m): wrong scenario?')
     trace.true_position[:] = np.nan                      # not observable on the bus
-    info = {'log_span_s': (max(log_ns) - min(log_ns)) * 1e-9 if log_ns else 0.0,
+    info = {'gaps': gaps, 'log_span_s': (max(log_ns) - min(log_ns)) * 1e-9 if log_ns else 0.0,
             'commands_missing': {a: int((~m).sum()) for a, m in commands.items()}}
     return trace, info
 
