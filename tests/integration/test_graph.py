@@ -445,3 +445,35 @@ def test_composed_record_is_in_process_and_holds_exactly_what_was_published(tmp_
     assert done.returncode == 0, done.stderr
     replayed = json.loads((tmp_path / 'report' / 'metrics.json').read_text())
     assert comparable(replayed) == comparable(metrics)
+
+
+@pytest.mark.timeout(180)
+def test_a_killed_composed_graph_leaves_a_complete_bag_up_to_its_last_quarter_second(tmp_path, ros_domain, reap):
+    """SIGKILL of the composed process in a recorded real-time run: its bag writer (a process
+    of its own) sees the pipe end and finishes the bag, so it opens without ``pmlsm recover``
+    and holds the run up to at most 0.25 s before the kill."""
+    from rosbags.highlevel import AnyReader
+    params = tmp_path / 'watchdog.yaml'
+    params.write_text(_dump({'sim': {'ros__parameters': {'watchdog_samples': 100, 'hold_samples': 100}}}))
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    run = tmp_path / 'run'
+    proc = subprocess.Popen([PMLSM, 'launch', SCENARIO, '--composed', '--record', '--mode', 'realtime', '--duration',
+                             '60', '--out', str(run), '--domain-id', str(ros_domain), '--params-file', str(params)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    try:
+        wait_for_motion(run, 60)
+        time.sleep(2.0)
+        composed = next(pid for pid in leftovers(run)
+                        if any(arg.endswith(b'/composed') for arg in Path(f'/proc/{pid}/cmdline').read_bytes().split(b'\0')))
+        killed_ns = time.time_ns()
+        os.kill(composed, signal.SIGKILL)
+        proc.communicate(timeout=60)
+        assert (run / 'bag' / 'metadata.yaml').is_file()
+        with AnyReader([run / 'bag']) as reader:
+            newest = max(t for _, t, _ in reader.messages())
+        lost_s = (killed_ns - newest) * 1e-9
+        print(f'newest message {lost_s * 1e3:.1f} ms before the SIGKILL')
+        assert -0.01 < lost_s < 0.25
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
