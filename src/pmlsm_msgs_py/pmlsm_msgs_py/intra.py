@@ -190,8 +190,8 @@ class IntraProcessPublisher:
 
     def reusable(self, msg: Any) -> Any | None:
         """``msg`` if the caller may fill and publish it again (no local subscriber can still
-        hold it, nor the in-process recorder), else None (build a new message)."""
-        return None if self._local or self._recorder() is not None else msg
+        hold it; the in-process recorder serialises at publish), else None (build a new message)."""
+        return None if self._local else msg
 
     def get_subscription_count(self) -> int:
         """Matched readers, the in-process recorder counted as one (a node that publishes only
