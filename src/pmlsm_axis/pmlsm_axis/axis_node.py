@@ -57,7 +57,7 @@ from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WallHorizon, config_from_parameters, declare, declare_config,
                                    run_nodes, validating_callback, wall_timer, write_summary)
-from pmlsm_msgs_py.spec import ranges
+from pmlsm_msgs_py.spec import check_value, specs
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, OK, WARN, AxisFault, ContractError, CurrentCommand, FaultReport, \
     decode_setpoint, decode_state
@@ -184,10 +184,9 @@ class AxisNode(Node):
         pid = {k[4:]: v for k, v in changes.items() if k.startswith('pid.')}
         if not smc and not pid:
             return
+        declared = {**specs(SmcGains), **specs(PidGains)}
         for name, value in {**smc, **pid}.items():
-            low, high = {**ranges(SmcGains), **ranges(PidGains)}[name]
-            if isinstance(value, bool) or not (isinstance(value, (int, float)) and low <= value <= high):
-                raise ValueError(f'{name} = {value!r} is outside the allowed range [{low}, {high}]')
+            check_value(*declared[name], name, value, ValueError)
         config = dataclasses.replace(self.config, smc=dataclasses.replace(self.config.smc, **smc),
                                      pid=dataclasses.replace(self.config.pid, **pid))
         self.controller.retune([config])          # keeps the estimators, integral states and supervision

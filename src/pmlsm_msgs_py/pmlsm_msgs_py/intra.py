@@ -175,8 +175,8 @@ class IntraProcessPublisher:
 
     def publish(self, msg: Any) -> None:
         self.published += 1
-        recorder = self.bus.recorder
-        if recorder is not None and recorder.wants(self.topic):
+        recorder = self._recorder()
+        if recorder is not None:
             recorder.offer(self.publisher, self.topic, msg)
         if self._local and self.durable:
             self.bus.deliver(self._local, msg, echoed=True)

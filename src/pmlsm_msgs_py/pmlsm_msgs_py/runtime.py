@@ -288,7 +288,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
 
     ``intra_process``: the nodes (of one process) hand their control topics to each other
     in-process (:mod:`pmlsm_msgs_py.intra`) instead of through DDS. ``recorder`` (with
-    ``intra_process``): builds an in-process recorder (:class:`pmlsm_msgs_py.tap.InProcessRecorder`)
+    ``intra_process``): builds an in-process recorder (:class:`pmlsm_msgs_py.tap.ProcessRecorder`)
     that the bus offers every message before the first node is built; it is closed once the
     last node is destroyed, and its counts are printed.
 

@@ -29,7 +29,7 @@ from rclpy.serialization import serialize_message
 
 from .bag import BagWriter
 
-__all__ = ['ProcessRecorder', 'QueuedBag', 'cdr_end', 'offered_qos_yaml', 'serialize', 'type_name_of']
+__all__ = ['ProcessRecorder', 'QueuedBag', 'cdr_end', 'offered_qos_yaml', 'type_name_of', 'wire_bytes']
 
 
 _PRIMITIVE_SIZE = {'boolean': 1, 'octet': 1, 'char': 1, 'uint8': 1, 'int8': 1, 'uint16': 2, 'int16': 2,
@@ -73,17 +73,22 @@ def cdr_end(msg: Any, pos: int = 0) -> int:
     return pos
 
 
-def serialize(msg: Any) -> bytes:
-    """The CDR bytes of ``msg`` as a DDS writer puts them on the wire.
+def wire_bytes(data: bytes, msg: Any) -> bytes:
+    """``data`` (``rclpy.serialization.serialize_message(msg)``) cut to what a DDS writer puts
+    on the wire.
 
-    ``rclpy.serialization.serialize_message`` can return a few bytes more than the data (it
-    reports the size estimate, which aligns empty sequences of doubles: the identifier's
-    estimates came out 644 bytes against 636 on the wire, and rosbags refuses more than 3
-    trailing bytes); the end is computed from the message and the rest cut off (padded to 4
-    bytes, as on the wire)."""
-    data = serialize_message(msg)
+    ``serialize_message`` can return a few bytes more than the data (it reports the size
+    estimate, which aligns empty sequences of doubles: the identifier's estimates came out 644
+    bytes against 636 on the wire, and rosbags refuses more than 3 trailing bytes); the end is
+    computed from the message and the rest cut off (padded to 4 bytes, as on the wire)."""
     end = 4 + _align(cdr_end(msg), 4)
     return data[:end] if len(data) > end else data
+
+
+def _wait_for_writer(backlog: Callable[[], int], writer_alive: Callable[[], bool], low: int) -> None:
+    """Back-pressure: sleep (so the writer runs) until fewer than ``low`` messages wait."""
+    while backlog() > low and writer_alive():
+        time.sleep(0.0005)
 
 
 def type_name_of(msg: Any) -> str:
@@ -130,17 +135,16 @@ class QueuedBag:
         self._thread = threading.Thread(target=self._run, name='pmlsm-bag-writer', daemon=True)
         self._thread.start()
 
-    def put(self, topic: str, payload: Any, log_ns: int, publish_ns: int, sequence: int,
+    def put(self, topic: str, data: bytes, log_ns: int, publish_ns: int, sequence: int,
             describe: Callable[[], tuple[str, str]]) -> None:
-        """Queue one message: ``payload`` is CDR bytes or a message object (serialised by the
-        writer); ``describe()`` gives (type name, offered QoS YAML), asked on a topic's first message."""
+        """Queue one message's CDR bytes; ``describe()`` gives (type name, offered QoS YAML),
+        asked on a topic's first message."""
         queue = self._queue
-        queue.append((topic, payload, log_ns, publish_ns, sequence, describe))
+        queue.append((topic, data, log_ns, publish_ns, sequence, describe))
         if len(queue) > self.HIGH_WATER and self.error is None:
             self.waits += 1
             self._wake.set()
-            while len(queue) > self.LOW_WATER and self._thread.is_alive():
-                time.sleep(0.0005)
+            _wait_for_writer(lambda: len(queue), self._thread.is_alive, self.LOW_WATER)
 
     def _run(self) -> None:
         queue, bag = self._queue, self.bag
@@ -154,10 +158,9 @@ class QueuedBag:
                     self._wake.clear()
                     continue
                 self.max_backlog = max(self.max_backlog, len(queue))
-                topic, payload, log_ns, publish_ns, sequence, describe = queue.popleft()
+                topic, data, log_ns, publish_ns, sequence, describe = queue.popleft()
                 if topic not in bag.topics:
                     bag.add_topic(topic, *describe())
-                data = payload if isinstance(payload, (bytes, bytearray, memoryview)) else serialize(payload)
                 bag.write(topic, data, log_ns, publish_ns, sequence)
                 time.sleep(0)                    # give the interpreter lock back after each message
         except BaseException as exc:             # noqa: BLE001 - reported by close()
@@ -223,10 +226,10 @@ def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
                     if description is not None:
                         bag.add_topic(topic, *description)
                         classes[topic] = message_class(description[0])
-                    # serialize_message can hand over a few bytes too many (see serialize()):
-                    # cut them here, on this process's core, from the message the bytes encode.
-                    end = 4 + _align(cdr_end(deserialize_message(data, classes[topic])), 4)
-                    bag.write(topic, data[:end] if len(data) > end else data, log_ns, publish_ns, sequence)
+                    # serialize_message can hand over a few bytes too many (wire_bytes): cut
+                    # them here, on this process's core, from the message the bytes encode.
+                    data = wire_bytes(data, deserialize_message(data, classes[topic]))
+                    bag.write(topic, data, log_ns, publish_ns, sequence)
     except Exception as exc:                            # noqa: BLE001 - reported to the parent
         error = repr(exc)
     finally:
@@ -295,8 +298,7 @@ class ProcessRecorder:
         if backlog > self.HIGH_WATER and self._sender.is_alive():
             self.waits += 1
             self._wake.set()
-            while len(self._pending) > self.LOW_WATER and self._sender.is_alive():
-                time.sleep(0.0005)
+            _wait_for_writer(lambda: len(self._pending), self._sender.is_alive, self.LOW_WATER)
 
     @property
     def offered(self) -> dict[str, int]:

@@ -75,6 +75,7 @@ class SimulatedDrives:
         self._measured_sample = -1
         self.braked = np.zeros(self.n_axes, dtype=bool)  # tripped: torque off, mover held by the brake
         self._brake_position = np.zeros(self.n_axes)
+        self._last_position = np.zeros(self.n_axes)     # the positions before the last step, m
         self._trip_code = np.zeros(self.n_axes, dtype=np.int64)
         self.trips: list[dict] = []                     # every trip: axis index, code, sample, message
 
@@ -129,12 +130,12 @@ class SimulatedDrives:
         braked = bool(self.braked.any())
         if braked:
             self.applied_iq_A[self.braked] = 0.0
-        last_position = self.plant.position_m.copy()
+        np.copyto(self._last_position, self.plant.position_m)     # where each mover was last finite
         self.plant.step(self.applied_iq_A, load_N)
         if braked:
             self.plant.brake(self.braked, self._brake_position)
         if trip_check(self.plant.state, peak, OVERCURRENT_RATIO, self._trip_code):
-            self._trip(last_position)
+            self._trip(self._last_position)
 
     def _trip(self, last_position: np.ndarray) -> None:
         """Latch the drives whose motor just left its physical range (see the module docstring)."""

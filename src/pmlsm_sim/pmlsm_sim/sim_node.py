@@ -34,7 +34,6 @@ At the end of the run (or when stopped) the node writes ``sim_trace.npz`` and
 """
 from __future__ import annotations
 
-import json
 import time
 from collections import Counter
 from pathlib import Path
@@ -51,7 +50,7 @@ from std_srvs.srv import Trigger
 from pmlsm_axis.quickstop import QuickStopConfig
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed, period_figures
-from pmlsm_msgs_py.runtime import config_from_parameters, declare, declare_config, run_nodes, wall_timer
+from pmlsm_msgs_py.runtime import config_from_parameters, declare, declare_config, run_nodes, wall_timer, write_summary
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, AxisFault, ContractError, CurrentCommand, DriveState, FaultReport, \
     ns_to_stamp
@@ -401,29 +400,31 @@ class SimNode(Node):
         """Fault the drives in ``mask``: they quick-stop; report it."""
         new = self.drives.fault(mask)
         for i in np.flatnonzero(new):
-            event = {'axis': self.names[i], 'code': code, 'sample': int(self.sample),
-                     't_s': self.sample * self.scenario.sample_time_s, 'last_valid_sample': int(self.last_valid[i]),
-                     'detection_samples': int(self.sample - self.last_valid[i]),
-                     'velocity_mps': float(self.drives.velocity_mps[i]), 'message': messages.get(i, '')}
+            event = self._fault_event(i, code, int(self.sample), messages.get(i, ''),
+                                      int(self.sample - self.last_valid[i]), float(self.drives.velocity_mps[i]))
             if waited_s is not None:
                 event['waited_s'] = waited_s
-            self.fault_events.append(event)
-            self.fault_codes[i] = code
             self.get_logger().error(f'drive {self.names[i]}: {code}: {event["message"]}; quick stop from '
                                     f'{event["velocity_mps"]:.3f} m/s (latched until {topics.SIM_RESET_FAULTS})')
         if new.any():
             self.publish_faults()
+
+    def _fault_event(self, i: int, code: str, sample: int, message: str, detection_samples: int,
+                     velocity_mps: float) -> dict:
+        """Record a drive fault of axis ``i`` latched at ``sample`` (its event in the summary)."""
+        event = {'axis': self.names[i], 'code': code, 'sample': sample,
+                 't_s': sample * self.scenario.sample_time_s, 'last_valid_sample': int(self.last_valid[i]),
+                 'detection_samples': detection_samples, 'velocity_mps': velocity_mps, 'message': message}
+        self.fault_events.append(event)
+        self.fault_codes[i] = code
+        return event
 
     def report_trips(self, trips: list[dict]) -> None:
         """Report drive trips (overcurrent, a motor state no longer finite), which the drives
         have latched themselves, like any other drive fault."""
         for trip in trips:
             i = trip['axis']
-            event = {'axis': self.names[i], 'code': trip['code'], 'sample': trip['sample'],
-                     't_s': trip['sample'] * self.scenario.sample_time_s, 'last_valid_sample': int(self.last_valid[i]),
-                     'detection_samples': 0, 'velocity_mps': 0.0, 'message': trip['message']}
-            self.fault_events.append(event)
-            self.fault_codes[i] = trip['code']
+            self._fault_event(i, trip['code'], trip['sample'], trip['message'], 0, 0.0)
             self.get_logger().error(f'drive {self.names[i]}: {trip["code"]}: {trip["message"]} '
                                     f'(latched until {topics.SIM_RESET_FAULTS})')
         self.publish_faults()
@@ -481,8 +482,7 @@ class SimNode(Node):
                'ignored_while_faulted': self.ignored_while_faulted,
                'saturated_samples': self.drives.plant.saturated_samples,
                'watchdog_samples': self.watchdog_samples, 'lockstep_timeout_s': self.lockstep_timeout_s,
-               'faults': self.fault_events, 'faulted_at_end': [a for a, f in zip(self.names, self.drives.faulted) if f],
-               'published': intra.published(self)}
+               'faults': self.fault_events, 'faulted_at_end': [a for a, f in zip(self.names, self.drives.faulted) if f]}
         if self.shutdown_stop is not None:
             doc['stopped_by_signal'] = True
             doc['shutdown_stop'] = self.shutdown_stop
@@ -508,7 +508,7 @@ class SimNode(Node):
         self.output_dir.mkdir(parents=True, exist_ok=True)
         np.savez(self.output_dir / 'sim_trace.npz', position=self.trace_y, true_position=self.trace_true,
                  true_velocity=self.trace_true_v, iq_ref=self.trace_iq_ref, iq=self.trace_iq, drive_fault=self.trace_fault)
-        (self.output_dir / 'sim_summary.json').write_text(json.dumps(self.summary(wall), indent=2) + '\n')
+        write_summary(self.output_dir, 'sim', self.summary(wall), self)
 
     def finish(self) -> None:
         wall = time.perf_counter() - self.wall_start

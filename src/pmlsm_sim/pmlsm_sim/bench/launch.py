@@ -45,7 +45,7 @@ from pmlsm_msgs_py.domains import claim_domain
 
 from .engine import RunResult, Trace, axis_configs, metrics_document, setpoint_reference
 from .errors import InputError
-from .scenario import Scenario, load_scenario
+from .scenario import SECTIONS, Scenario, load_scenario
 from .yamlfile import read_yaml
 
 MODES = ('lockstep', 'realtime')
@@ -135,22 +135,13 @@ def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str, rec
     return params
 
 
-#: Parameter groups of the nodes that are one config dataclass each (``group.field``).
 def _parameter_groups() -> dict[str, type]:
-    from pmlsm_axis.limits import SoftLimitConfig
-    from pmlsm_axis.monitor import FollowingErrorConfig
-    from pmlsm_axis.observer import ObserverConfig
-    from pmlsm_axis.pid import PidGains
-    from pmlsm_axis.quickstop import QuickStopConfig
-    from pmlsm_axis.smc import SmcGains
-    from pmlsm_coordinator.coupling import CouplingPid, EstimateBounds
-    from pmlsm_coordinator.fuzzy import FuzzyScheduleConfig
-    from pmlsm_coordinator.profile import SyncConfig
+    """The nodes' parameter groups that are one config dataclass each (``group.field``): the
+    scenario's sections the nodes declare, and the identifier's ``identification``."""
     from pmlsm_identification.identifier import IdentifierConfig
-    return {'smc': SmcGains, 'pid': PidGains, 'observer': ObserverConfig, 'soft_limits': SoftLimitConfig,
-            'following_error': FollowingErrorConfig, 'quick_stop': QuickStopConfig, 'coupling': CouplingPid,
-            'fuzzy': FuzzyScheduleConfig, 'sync': SyncConfig, 'estimate_bounds': EstimateBounds,
-            'identification': IdentifierConfig}
+    node_groups = ('smc', 'pid', 'observer', 'soft_limits', 'following_error', 'quick_stop', 'coupling', 'fuzzy',
+                   'sync', 'estimate_bounds')
+    return {**{g: SECTIONS[g] for g in node_groups}, 'identification': IdentifierConfig}
 
 
 def read_parameter_file(path: Path, nodes: list[str] | None = None) -> dict:

@@ -1,0 +1,59 @@
+"""The recorder's CDR bytes against an independent encoder (rosbags' typestore)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rclpy.serialization import serialize_message
+from rosbags.typesys import Stores, get_typestore
+
+from pmlsm_msgs_py.tap import cdr_end, type_name_of, wire_bytes
+from pmlsm_msgs_py.views import CurrentCommand, DriveState, Setpoint
+
+STORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def _estimates():
+    from sensor_msgs.msg import JointState
+    names = [f'axis{i}/{f}' for i in (1, 2, 3) for f in ('a1', 'a2', 'M_kg', 'B_Nspm', 'converged')]
+    return JointState(name=names, position=[0.5] * len(names))       # empty velocity and effort
+
+
+@pytest.mark.parametrize('make', [
+    _estimates,
+    lambda: DriveState(3_000_000, ['axis1', 'axis2', 'axis3'], np.zeros(3), np.ones(3), np.full(3, 2.0)).to_msg(),
+    lambda: Setpoint(5_000_000, ['axis1', 'axis2'], 0.03, 0.1, 0.0, np.zeros(2)).to_msg(),
+    lambda: CurrentCommand(1_000_000, 'axis2', 1.5, 75.0).to_msg(),
+])
+def test_wire_bytes_are_what_rosbags_encodes(make):
+    """rosbags accepts at most 3 trailing bytes; its own encoding of the decoded message is
+    the reference for the length, and what it decodes is the message's every field (the
+    padding bytes are left as Fast CDR leaves them, not compared)."""
+    msg = make()
+    data = wire_bytes(serialize_message(msg), msg)
+    decoded = STORE.deserialize_cdr(data, type_name_of(msg))
+    reference = STORE.serialize_cdr(decoded, type_name_of(msg))
+    assert 4 + cdr_end(msg) == len(reference)
+    assert len(data) == len(reference) + (-len(reference)) % 4 and len(data) % 4 == 0
+    assert _fields(decoded) == _fields(msg)
+
+
+def _fields(value):
+    """Every field of a ROS message (rclpy's or rosbags'), as plain Python values."""
+    slots = getattr(value, 'get_fields_and_field_types', None)
+    if slots is not None:
+        return {k: _fields(getattr(value, k)) for k in value.get_fields_and_field_types()}
+    if hasattr(value, '__dataclass_fields__'):
+        return {k: _fields(getattr(value, k)) for k in value.__dataclass_fields__ if k != '__msgtype__'}
+    if isinstance(value, (list, tuple, np.ndarray)) or type(value).__name__ == 'array':
+        return [_fields(v) for v in value]
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def test_the_estimates_are_too_long_before_the_cut():
+    """serialize_message gives 8 bytes too many for a JointState whose velocity and effort
+    are empty (the identifier's estimates), which rosbags refuses."""
+    msg = _estimates()
+    raw = serialize_message(msg)
+    assert len(raw) - len(wire_bytes(raw, msg)) == 8
+    with pytest.raises(Exception, match='size mismatch'):
+        STORE.deserialize_cdr(raw, type_name_of(msg))
