@@ -206,7 +206,6 @@ def _axis(context, mode: str, **params):
     node = AxisNode('axis2', context=context, parameter_overrides=[
         Parameter('mode', value=mode), *[Parameter(k, value=v) for k, v in params.items()]])
     node.command_pub, node.fault_pub = Capture(), Capture()
-    node.horizon.margin = 10**6          # the test feeds samples faster than real time
     return node
 
 
@@ -288,6 +287,68 @@ def test_axis_refuses_bad_input_and_keeps_its_state(context):
     assert node.rejected == injected
     assert node.answered == before[0] and np.array_equal(node.controller.law.z, before[2])
     node.destroy_node()
+
+
+def test_realtime_axis_refuses_what_is_ahead_of_its_own_clock_or_of_another_run(context):
+    """Real time, fed faster than the wall clock (so the axis's clock stands at its newest
+    state): a setpoint 50 samples ahead (every axis to 0.2 m), a state 30 ahead, and a state
+    and a setpoint of another run are refused by kind, change neither the answers nor the
+    position law, and the run goes on with the next real sample; a setpoint that came one
+    sample early is applied to its own sample, not the one before."""
+    node = _axis(context, 'realtime')
+    twin = AxisController([node.config])
+    for k in range(20):
+        node.on_setpoint(_setpoint(k, 0.03))
+        node.on_state(_state(k, 0.0))
+        twin.update(k * T, T, np.array([0.0]), 0.031, 0.0, 0.0, 0.0, 0.03)
+    answered, z = node.answered, node.controller.law.z.copy()
+    node.on_setpoint(Setpoint((19 + 50) * PERIOD, AXES, 0.2, 0.0, 0.0, np.zeros(3)).to_msg())
+    node.on_state(_state(19 + 30, 0.05))
+    node.on_state(DriveState(20 * PERIOD, AXES, np.full(3, 0.05), np.zeros(3), np.zeros(3), 'another-run').to_msg())
+    node.on_setpoint(Setpoint(20 * PERIOD, AXES, 0.2, 0.0, 0.0, np.zeros(3), 'another-run').to_msg())
+    print('refused:', dict(node.rejected_detail))
+    assert node.rejected_detail == {'future': 2, 'foreign': 2}
+    assert node.answered == answered and np.array_equal(node.controller.law.z, z)
+    node.on_setpoint(_setpoint(20, 0.03))
+    node.on_setpoint(_setpoint(21, 0.03, c=5e-4))           # early: for sample 21, not 20
+    node.on_state(_state(20, 0.0))
+    expected = twin.update(20 * T, T, np.array([0.0]), 0.031, 0.0, 0.0, 0.0, 0.03)[0]
+    assert node.answered == answered + 1
+    assert CurrentCommand.from_msg(node.command_pub.messages[-1]).iq_ref_A == float(expected)
+    node.destroy_node()
+
+
+def test_writer_watch_latches_a_second_writer_names_it_and_resets_once_it_left(context):
+    """One writer per control topic: a second one is latched and named (after the first,
+    which is not); reset is refused while it is there and accepted once it has gone."""
+    from pmlsm_msgs_py.runtime import WriterWatch
+    reader = rclpy.create_node('watcher', context=context)
+    first = rclpy.create_node('first_writer', context=context)
+    second = rclpy.create_node('second_writer', context=context)
+    seen: list[tuple[str, list[str]]] = []
+    try:
+        watch = WriterWatch(reader, ['/watch_probe/setpoint'], lambda t, e: seen.append((t, e)))
+        first.create_publisher(JointTrajectory, '/watch_probe/setpoint', 10)
+        deadline = time.monotonic() + 5
+        while '/watch_probe/setpoint' not in watch._first and time.monotonic() < deadline:
+            watch.check()
+            time.sleep(0.02)
+        assert watch.foreign is None and not seen
+        pub = second.create_publisher(JointTrajectory, '/watch_probe/setpoint', 10)
+        while not seen and time.monotonic() < deadline:
+            watch.check()
+            time.sleep(0.02)
+        print('named:', seen, '|', watch.describe())
+        assert seen and seen[0][0] == '/watch_probe/setpoint' and len(watch.events) == 1
+        assert 'first_writer' not in ' '.join(seen[-1][1])
+        assert not watch.reset()                      # still there
+        second.destroy_publisher(pub)
+        while reader.count_publishers('/watch_probe/setpoint') > 1 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert watch.reset() and watch.foreign is None
+    finally:
+        for n in (reader, first, second):
+            n.destroy_node()
 
 
 # -- the coordinator -----------------------------------------------------------------------

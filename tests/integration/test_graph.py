@@ -128,7 +128,7 @@ def test_in_process_graph_is_bit_identical_to_engine(tmp_path, ros_domain):
     graph = InProcessGraph(write_params(tmp_path, scenario, duration), ['axis1', 'axis2', 'axis3'], ros_domain)
     try:
         graph.spin_until_finished(200)
-        assert graph.sim.rejected == {'malformed': 0, 'unknown_axis': 0, 'late': 0, 'wrong_sample': 0}
+        assert graph.sim.rejected == {'malformed': 0, 'unknown_axis': 0, 'late': 0, 'wrong_sample': 0, 'foreign': 0}
         assert all(a.answered == 7700 for a in graph.axes)
         planned = list(graph.coordinator.reference.planned_accels)
     finally:

@@ -52,3 +52,37 @@ def test_ranges_outside_what_fast_dds_can_use_are_refused(lock_dir):
 def _pythonpath() -> dict[str, str]:
     import os
     return {k: v for k, v in os.environ.items() if k in ('PATH', 'PYTHONPATH', 'HOME')}
+
+
+def test_a_run_lock_refuses_a_second_run_on_the_domain_naming_the_first(lock_dir):
+    from pmlsm_msgs_py.domains import DomainBusy, RunLock
+    holder = subprocess.Popen([sys.executable, '-c', (
+        'import sys, time\n'
+        'from pmlsm_msgs_py.domains import RunLock\n'
+        'lock = RunLock(33, "pmlsm launch first --out /runs/first")\n'
+        'print("held", flush=True)\n'
+        'time.sleep(30)\n')], stdout=subprocess.PIPE, text=True, env={**__import__('os').environ,
+                                                                    'PMLSM_DOMAIN_LOCK_DIR': str(lock_dir)})
+    try:
+        assert holder.stdout.readline().strip() == 'held'
+        with pytest.raises(DomainBusy, match=rf'ROS_DOMAIN_ID=33 is in use by another run \(pid {holder.pid}, '
+                                             r'pmlsm launch first --out /runs/first'):
+            RunLock(33)
+        RunLock(34).release()                               # another domain is free
+    finally:
+        holder.kill()
+        holder.wait()
+    RunLock(33).release()                                   # freed when its holder ended
+
+
+def test_the_domain_probe_counts_graph_writers_and_graph_nodes_not_lookers():
+    from pmlsm_msgs_py.domain_probe import clashes
+    found = [{'node': '/_ros2cli_daemon_0_abc', 'writes': ['/parameter_events', '/rosout']},
+             {'node': '/_ros2cli_12', 'writes': ['/rosout']},                 # ros2 topic echo
+             {'node': '/recorder', 'writes': ['/rosout']},
+             {'node': '/sim', 'writes': ['/clock', '/pmlsm/drive/state', '/rosout']},
+             {'node': '/axis2', 'writes': []},                                # a graph still starting
+             {'node': '/stray', 'writes': ['/pmlsm/coordinator/setpoint']}]
+    assert clashes(found, ['axis1', 'axis2']) == [
+        '/sim (writes /clock, /pmlsm/drive/state)', '/axis2 (a node of a graph)',
+        '/stray (writes /pmlsm/coordinator/setpoint)']

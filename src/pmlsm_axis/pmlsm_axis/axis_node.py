@@ -10,9 +10,12 @@ runs the sliding-mode law (or the PID baseline) and sends i_q* (i_d* = 0) to its
   the newest state and setpoint, so after a stall the axis answers the present, not a
   backlog).
 
-Callbacks only store samples; the control step runs on complete samples. Malformed,
-non-finite, absurd, stale (already answered) and future (beyond what the graph can have
-sent) messages are refused and counted by kind (they never reach the controller). The gains
+Callbacks only store samples; the control step runs on complete samples. Which message is
+taken for which sample is the graph's sample protocol (:mod:`pmlsm_msgs_py.protocol`):
+malformed, non-finite, absurd, foreign (another run's), stale (already answered) and future
+(beyond the axis's own sample clock) messages are refused and counted by kind (they never
+reach the controller). In real time the axis answers state k with the newest setpoint
+stamped at or before k. The gains
 (``smc.*``, ``pid.*``) may be changed while running; any other parameter is read-only.
 
 Faults (not safety-rated):
@@ -55,12 +58,14 @@ from trajectory_msgs.msg import JointTrajectory
 from pmlsm_coordinator.reference_params import declare_reference
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
-from pmlsm_msgs_py.runtime import (FirstSampleGate, WallHorizon, config_from_parameters, declare, declare_config,
-                                   run_nodes, validating_callback, wall_timer, write_summary)
+from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, CouplingWatch, NewestInbox, SampleClock, SequentialInbox,
+                                    StateStream, held_axis_setpoint, run_refusal)
+from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
+                                   declare_run_id, run_nodes, validating_callback, wall_timer, write_summary)
 from pmlsm_msgs_py.spec import check_value, specs
 from pmlsm_msgs_py.supervision import Supervision
-from pmlsm_msgs_py.views import ERROR, OK, WARN, AxisFault, ContractError, CurrentCommand, FaultReport, \
-    decode_setpoint, decode_state
+from pmlsm_msgs_py.views import DRIVE_STOP_CODES, ERROR, OK, WARN, AxisFault, ContractError, CurrentCommand, \
+    FaultReport, decode_setpoint, decode_state
 
 from .axis import AxisConfig, AxisController, AxisInputError
 from .limits import SoftLimitConfig
@@ -69,9 +74,6 @@ from .pid import PidGains
 from .quickstop import QuickStopConfig
 from .observer import ObserverConfig
 from .smc import SmcGains
-
-FUTURE_SAMPLES = 100        # real time: a stamp this far ahead of the wall clock is refused as 'future'
-START_GRACE_SAMPLES = 1000  # real time: before the first setpoint, the coordinator has this long to start
 
 
 def warm_up_axis(config: AxisConfig, dt: float) -> None:
@@ -89,6 +91,7 @@ class AxisNode(Node):
         super().__init__(node_name, **node_kwargs)
         self.axis = declare(self, 'axis', node_name, 'axis name as in the drive state', read_only=True)
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep or realtime', read_only=True)
+        self.run_id = declare_run_id(self)
         self.sample_time_s = declare(self, 'sample_time_s', 1e-3, 'position loop period, s', read_only=True,
                                      low=1e-4, high=0.01)
         self.output_dir = declare(self, 'output_dir', '', 'directory for <axis>_summary.json at shutdown '
@@ -149,20 +152,23 @@ class AxisNode(Node):
         self.create_service(Trigger, topics.axis_reset_faults_service(self.axis), self.on_reset_faults)
         self.create_service(Trigger, topics.axis_rearm_coupling_service(self.axis), self.on_rearm)
         self.period_ns = int(round(self.sample_time_s * 1e9))
-        self.horizon = WallHorizon(self.sample_time_s, FUTURE_SAMPLES)
-        self.states: dict[int, tuple[float, float]] = {}       # stamp -> (encoder position m, thrust held N)
-        self.setpoints: dict[int, tuple[float, float, float, float]] = {}
+        # The sample protocol: lockstep answers sample k once its state (the sim sends k + 1
+        # only after our answer to k) and its setpoint (computed from state k - 1) are in;
+        # real time answers each state at once, with the newest setpoint for it.
+        self.clock = SampleClock(self.period_ns)
+        self.state_stream = StateStream(self.clock)
+        self.states: SequentialInbox[tuple[float, float]] = SequentialInbox(0)   # (encoder position m, thrust N)
+        self.setpoints: SequentialInbox[tuple] = SequentialInbox(2)
+        self.newest_setpoints: NewestInbox[tuple] = NewestInbox(self.clock, lead=1)
+        self.coupling = CouplingWatch(self.coordinator_timeout_samples, self.coordinator_timeout_s)
         self.latest_setpoint: tuple[float, float, float, float] | None = None   # (r + c, dr/dt, d2r/dt2, r)
         self.latest_setpoint_stamp = -1
         self.newest_setpoint_seen = -1                          # stale ones included (re-arm: in sync?)
-        self.last_state_stamp = -1
-        self.next_stamp = 0
         self._order: list[int] | None = None          # index of this axis in the drive state
         self.rejected = 0
         self.rejected_detail: Counter[str] = Counter()
         self.answered = 0
         self.answered_uncoupled = 0
-        self.coupled = True
         self.lost_events: list[dict] = []
         self.rearms: list[dict] = []
         self.fault_events: list[dict] = []
@@ -175,6 +181,21 @@ class AxisNode(Node):
         self._applied = np.zeros(1)
         if self.mode == 'lockstep':
             self.wait_timer = wall_timer(self, 0.02, timed('on_wait_check', self.on_wait_check))
+        self.writers = WriterWatch(self, [topics.DRIVE_STATE, topics.SETPOINT], self.on_foreign_writer)
+
+    @property
+    def coupled(self) -> bool:
+        return self.coupling.coupled
+
+    @property
+    def next_stamp(self) -> int:
+        """Stamp of the sample answered next (lockstep), ns."""
+        return self.states.expected * self.period_ns
+
+    @property
+    def last_state_stamp(self) -> int:
+        """Stamp of the newest state taken (real time; -1: none), ns."""
+        return self.clock.newest * self.period_ns if self.clock.newest >= 0 else -1
 
     # -- parameters ------------------------------------------------------------------------
 
@@ -205,27 +226,18 @@ class AxisNode(Node):
         except ContractError as exc:
             self._refuse(exc.kind)
             return
-        stamp = state.stamp_ns
+        k = state.stamp_ns // self.period_ns
         i = self._order[0]
-        position = (float(state.position_m[i]), float(state.applied_thrust_N[i]))
+        sample = (float(state.position_m[i]), float(state.applied_thrust_N[i]))
+        why = run_refusal(state.run_id, self.run_id) or (
+            self.state_stream.offer(k) if self.mode == 'realtime' else self.states.offer(k, sample))
+        if why is not None:
+            self._refuse(why)
+            return
         if self.mode == 'realtime':
-            if stamp <= self.last_state_stamp:
-                self._refuse('stale')
-                return
-            if self.horizon.future(stamp // self.period_ns):
-                self._refuse('future')
-                return
-            self.last_state_stamp = stamp
-            self.answer_realtime(stamp, position)
-            return
-        if stamp < self.next_stamp or stamp in self.states:
-            self._refuse('stale')
-            return
-        if stamp > self.next_stamp:
-            self._refuse('future')            # lockstep: the sim publishes k + 1 only after our answer to k
-            return
-        self.states[stamp] = position
-        self.try_control()
+            self.answer_realtime(k, sample)
+        else:
+            self.try_control()
 
     def on_setpoint(self, msg: JointTrajectory) -> None:
         try:
@@ -237,30 +249,23 @@ class AxisNode(Node):
         except ValueError:
             self._refuse('unknown_axis')
             return
-        stamp = sp.stamp_ns
-        if stamp % self.period_ns:
+        k, rem = divmod(sp.stamp_ns, self.period_ns)
+        if rem:
             self._refuse('stamp')
+            return
+        why = run_refusal(sp.run_id, self.run_id)
+        if why is not None:
+            self._refuse(why)
             return
         point = msg.points[0]
         value = (float(point.positions[i]), sp.rate_mps, sp.accel_mps2, sp.reference_m)
-        self.newest_setpoint_seen = max(self.newest_setpoint_seen, stamp)
+        self.newest_setpoint_seen = max(self.newest_setpoint_seen, sp.stamp_ns)
+        why = (self.setpoints if self.mode == 'lockstep' else self.newest_setpoints).offer(k, value)
+        if why is not None:
+            self._refuse(why)
+            return
+        self.latest_setpoint, self.latest_setpoint_stamp = value, sp.stamp_ns
         if self.mode == 'lockstep':
-            if stamp < self.next_stamp or stamp in self.setpoints:
-                self._refuse('stale')
-                return
-            if stamp > self.next_stamp + 2 * self.period_ns:
-                self._refuse('future')
-                return
-        else:
-            if stamp <= self.latest_setpoint_stamp:
-                self._refuse('stale')
-                return
-            if self.horizon.future(stamp // self.period_ns):
-                self._refuse('future')
-                return
-        self.latest_setpoint, self.latest_setpoint_stamp = value, stamp
-        if self.mode == 'lockstep':
-            self.setpoints[stamp] = value
             self.try_control()
 
     def on_faults(self, msg: DiagnosticArray) -> None:
@@ -269,10 +274,14 @@ class AxisNode(Node):
         except ContractError as exc:
             self._refuse(exc.kind)
             return
+        if report.run_id != self.run_id:
+            self._refuse('foreign')
+            return
         for a in report.axes:
             before = self.fault_table.get((report.source, a.axis), OK)
             self.fault_table[(report.source, a.axis)] = a.level
-            if report.source == 'sim' and a.axis == self.axis and a.level >= ERROR > before:
+            if report.source == 'sim' and a.axis == self.axis and a.level >= ERROR > before and \
+                    a.code in DRIVE_STOP_CODES:
                 # Our drive quick-stops the axis on its own: the position law and the window
                 # start afresh from wherever that leaves it.
                 self.controller.law.reset()
@@ -283,60 +292,59 @@ class AxisNode(Node):
     @property
     def system_fault(self) -> bool:
         """Some node reports an ERROR (an axis being stopped) somewhere in the graph."""
-        return any(level >= ERROR for level in self.fault_table.values())
+        return self.writers.foreign is not None or any(level >= ERROR for level in self.fault_table.values())
 
     # -- control ---------------------------------------------------------------------------
 
-    def answer_realtime(self, stamp: int, position: tuple[float, float]) -> None:
-        k = stamp // self.period_ns
+    def answer_realtime(self, k: int, sample: tuple[float, float]) -> None:
+        stamp = k * self.period_ns
         if self.coupled:
-            newest = self.latest_setpoint_stamp // self.period_ns if self.latest_setpoint is not None else -1
-            if k - newest > (self.coordinator_timeout_samples if newest >= 0 else START_GRACE_SAMPLES):
+            newest = self.newest_setpoints.newest
+            if self.coupling.lost_realtime(k, newest):
                 self.lose_coordinator(k, newest)
-            elif self.latest_setpoint is None:
-                return                         # start-up: the first setpoint is on its way
             else:
-                self.control(stamp, position, self.latest_setpoint)
-                return
-        self.control(stamp, position, self.uncoupled_setpoint(stamp))
+                setpoint = self.newest_setpoints.for_sample(k)
+                if setpoint is not None:
+                    self.control(stamp, sample, setpoint[1])
+                return                         # start-up: the first setpoint is on its way
+        self.control(stamp, sample, self.uncoupled_setpoint(stamp))
 
     def try_control(self) -> None:
         """Answer every sample whose state and setpoint are both in, in order (uncoupled: the
         state alone)."""
-        while self.next_stamp in self.states:
-            stamp = self.next_stamp
+        while self.states.ready():
+            k = self.states.expected
             if self.coupled:
-                if stamp not in self.setpoints:
+                if not self.setpoints.ready(k):
                     if self._waiting_since is None:
                         self._waiting_since = time.monotonic()
                     return
-                if stamp == 0 and not self.first_command.open():
+                if k == 0 and not self.first_command.open():
                     return                      # on_wait_check tries again every 20 ms
-                setpoint = self.setpoints.pop(stamp)
+                self.setpoints.skip_to(k)
+                setpoint = self.setpoints.take()
             else:
-                setpoint = self.uncoupled_setpoint(stamp)
+                setpoint = self.uncoupled_setpoint(k * self.period_ns)
+                self.setpoints.skip_to(k + 1)
             self._waiting_since = None
-            self.control(stamp, self.states.pop(stamp), setpoint)
-            self.next_stamp = stamp + self.period_ns
-        for old in [s for s in self.setpoints if s < self.next_stamp]:
-            del self.setpoints[old]
+            self.control(k * self.period_ns, self.states.take(), setpoint)
 
     def on_wait_check(self) -> None:
         """Lockstep, wall clock: the coordinator is lost when the setpoint of the sample to
         answer is more than coordinator_timeout_s late."""
-        if self.next_stamp == 0 and 0 in self.states and 0 in self.setpoints:
+        if self.states.expected == 0 and self.states.ready() and self.setpoints.ready(0):
             self.try_control()                  # the first command waits for the sim's reader
             return
-        if not self.coupled or self._waiting_since is None or self.next_stamp not in self.states:
+        if not self.coupled or self._waiting_since is None or not self.states.ready():
             return
         waited = time.monotonic() - self._waiting_since
-        if waited > self.coordinator_timeout_s:
+        if self.coupling.lost_lockstep(waited):
             newest = self.latest_setpoint_stamp // self.period_ns if self.latest_setpoint is not None else -1
             self.lose_coordinator(self.next_stamp // self.period_ns, newest, waited)
             self.try_control()
 
     def lose_coordinator(self, k: int, newest: int, waited_s: float | None = None) -> None:
-        self.coupled = False
+        self.coupling.coupled = False
         self._waiting_since = None
         event = {'sample': int(k), 'newest_setpoint_sample': int(newest), 'detection_samples': int(k - newest - 1),
                  'mode': self.mode, 'holding_last_setpoint': self.system_fault}
@@ -355,8 +363,7 @@ class AxisNode(Node):
         """Without the coordinator: the plain reference r at this sample, or the last setpoint
         held still while a fault is active."""
         if self.system_fault and self.latest_setpoint is not None:
-            held = self.latest_setpoint
-            return held[0], 0.0, 0.0, held[3]
+            return held_axis_setpoint(self.latest_setpoint)
         r, rate, accel = self.own_reference.sample(stamp * 1e-9)
         return r, rate, accel, r
 
@@ -374,7 +381,7 @@ class AxisNode(Node):
             self._refuse('non_finite')
             return
         thrust = self.controller.force_constant * iq
-        self.command_pub.publish(CurrentCommand(stamp_ns, self.axis, float(iq[0]), float(thrust[0]))
+        self.command_pub.publish(CurrentCommand(stamp_ns, self.axis, float(iq[0]), float(thrust[0]), run_id=self.run_id)
                                  .to_msg(intra.reusable(self.command_pub, self._msg)))
         self.answered += 1
         if not self.coupled:
@@ -395,8 +402,17 @@ class AxisNode(Node):
 
     # -- faults ----------------------------------------------------------------------------
 
+    def on_foreign_writer(self, topic: str, endpoints: list[str]) -> None:
+        """A second writer on a topic the axis reads: a latched ERROR (the coordinator holds
+        every axis); the axis keeps refusing what is not of its run."""
+        self.get_logger().error(f'{self.axis}: foreign writer on {topic}: {", ".join(endpoints)}; latched until '
+                                f'{topics.axis_reset_faults_service(self.axis)}')
+        self.publish_faults(max(self.clock.newest, self.states.expected))
+
     def publish_faults(self, k: int) -> None:
-        if self.controller.faulted[0]:
+        if self.writers.foreign is not None:
+            status = AxisFault(self.axis, ERROR, 'foreign_writer', int(max(k, 0)), self.writers.describe())
+        elif self.controller.faulted[0]:
             code = self.controller.monitor.code[0]
             status = AxisFault(self.axis, ERROR, code, int(self.controller.monitor.fault_sample[0]),
                                f'{code}: quick stop, latched')
@@ -405,9 +421,13 @@ class AxisNode(Node):
                                'coordinator lost: uncoupled until re-armed')
         else:
             status = AxisFault(self.axis, OK)
-        self.fault_pub.publish(FaultReport(max(k, 0) * self.period_ns, self.axis, [status]).to_msg())
+        self.fault_pub.publish(FaultReport(max(k, 0) * self.period_ns, self.axis, [status], self.run_id).to_msg())
 
     def on_reset_faults(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if not self.writers.reset():
+            response.success = False
+            response.message = f'{self.axis}: not reset: {self.writers.describe()}'
+            return response
         was = bool(self.controller.faulted[0])
         self.controller.reset_faults()
         self._reported_fault = False
@@ -422,20 +442,19 @@ class AxisNode(Node):
             response.success, response.message = True, f'{self.axis}: already coupled'
             return response
         if self.mode == 'lockstep':
-            # In sync when its newest setpoint is for the sample being answered or the one
-            # before (the setpoint of the next one then comes before its state is answered).
-            fresh = self.newest_setpoint_seen >= self.next_stamp - self.period_ns
+            fresh = self.coupling.fresh_lockstep(self.newest_setpoint_seen // self.period_ns, self.states.expected)
             where = (f'newest setpoint for sample {self.newest_setpoint_seen // self.period_ns}, answering '
                      f'sample {self.next_stamp // self.period_ns}')
         else:
-            lag = (self.last_state_stamp - self.latest_setpoint_stamp) // self.period_ns
-            fresh = self.latest_setpoint is not None and lag <= self.coordinator_timeout_samples
+            newest = self.newest_setpoints.newest
+            lag = self.clock.newest - newest
+            fresh = self.coupling.fresh_realtime(newest, self.clock.newest)
             where = f'newest setpoint {lag} samples behind the drive state'
         if not fresh:
             response.success = False
             response.message = f'{self.axis}: not re-armed: no fresh setpoint from the coordinator ({where})'
             return response
-        self.coupled = True
+        self.coupling.coupled = True
         k = max(self.next_stamp, self.last_state_stamp) // self.period_ns
         self.rearms.append({'sample': int(k)})
         response.success, response.message = True, f'{self.axis}: re-coupled at sample {k} ({where})'
@@ -451,7 +470,7 @@ class AxisNode(Node):
                'answered_uncoupled': self.answered_uncoupled, 'rejected': self.rejected,
                'rejected_detail': dict(sorted(self.rejected_detail.items())), 'coupled_at_end': self.coupled,
                'coordinator_lost': self.lost_events, 'rearms': self.rearms, 'faults': self.fault_events,
-               'faulted_at_end': bool(self.controller.faulted[0]),
+               'faulted_at_end': bool(self.controller.faulted[0]), 'foreign_writers': self.writers.events,
                'peak_following_error_armed_m': float(mon.peak_error_m[0]),
                'soft_limit_braking_samples': lim.braking_samples, 'soft_limit_clamped_samples': lim.clamped_samples}
         timing = self.timing.report()

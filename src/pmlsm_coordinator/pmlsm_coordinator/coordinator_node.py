@@ -49,8 +49,10 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed
-from pmlsm_msgs_py.runtime import (FirstSampleGate, WallHorizon, config_from_parameters, declare, declare_config,
-                                   run_nodes, validating_callback, wall_timer, write_summary)
+from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, Freshness, NewestInbox, SampleClock, SequentialInbox,
+                                    StateStream, held_setpoint, run_refusal)
+from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
+                                   declare_run_id, run_nodes, validating_callback, wall_timer, write_summary)
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, CoordinatorStatus, \
     Estimates, FaultReport, Setpoint, decode_state
@@ -59,8 +61,6 @@ from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, CouplingPid, E
 from .fuzzy import FuzzyScheduleConfig
 from .profile import SyncConfig, target_position
 from .reference_params import declare_reference
-
-FUTURE_SAMPLES = 1000      # states or estimates further ahead than this (the history depth) are refused
 
 
 class CoordinatorNode(Node):
@@ -72,6 +72,7 @@ class CoordinatorNode(Node):
                                  read_only=True, array_type=ParameterType.PARAMETER_STRING_ARRAY))
         n = len(self.axes)
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep or realtime', read_only=True)
+        self.run_id = declare_run_id(self)
         self.sample_time_s = declare(self, 'sample_time_s', 1e-3, 'position loop period, s', read_only=True,
                                      low=1e-4, high=0.01)
         strategy = declare(self, 'strategy', 'vgacc', f'one of {", ".join(STRATEGIES)}', read_only=True)
@@ -154,11 +155,16 @@ class CoordinatorNode(Node):
                                   topics.FAULTS_QOS)
         self.create_service(Trigger, topics.COORDINATOR_RESET_FAULTS, self.on_reset_faults)
         self.period_ns = int(round(self.sample_time_s * 1e9))
-        self.horizon = WallHorizon(self.sample_time_s, 100)
-        self.states: dict[int, np.ndarray] = {}
-        self.estimates: dict[int, Estimates] = {}
+        # The sample protocol: lockstep takes the states in order (it may fall behind axes that
+        # went on uncoupled, by at most the topics' history) and the estimates of k - 1 with
+        # the state of k; real time takes the newest of each within its own sample clock.
+        self.clock = SampleClock(self.period_ns)
+        self.state_stream = StateStream(self.clock)
+        self.states: SequentialInbox[np.ndarray] = SequentialInbox(LOCKSTEP_DEPTH_SAMPLES)
+        self.estimates: SequentialInbox[Estimates] = SequentialInbox(LOCKSTEP_DEPTH_SAMPLES)
+        self.newest_estimates: NewestInbox[Estimates] = NewestInbox(self.clock)
+        self.freshness = Freshness(self.estimates_timeout_samples)
         self.latest_estimates: Estimates | None = None
-        self.next_stamp = 0
         self.last_sample = -1          # newest sample coordinated
         self.rejected = 0
         self.rejected_detail: Counter[str] = Counter()
@@ -169,7 +175,6 @@ class CoordinatorNode(Node):
         self.fault_table: dict[tuple[str, str], AxisFault] = {}
         self.hold: np.ndarray | None = None           # positions every axis is held at, m
         self.holds: list[dict] = []
-        self.identifier_lost = False
         self.identifier_events: list[dict] = []
         self._waiting_since: float | None = None
         self._order: list[int] | None = None
@@ -185,6 +190,16 @@ class CoordinatorNode(Node):
         self.final_stiffness = np.zeros(n)
         if self.mode == 'lockstep':
             self.wait_timer = wall_timer(self, 0.02, timed('on_wait_check', self.on_wait_check))
+        self.writers = WriterWatch(self, [topics.DRIVE_STATE, topics.ESTIMATES], self.on_foreign_writer)
+
+    @property
+    def identifier_lost(self) -> bool:
+        return self.freshness.lost
+
+    @property
+    def next_stamp(self) -> int:
+        """Stamp of the sample coordinated next (lockstep), ns."""
+        return self.states.expected * self.period_ns
 
     def apply_parameters(self, changes: dict[str, object]) -> None:
         """Coupling PID gains may change while running (validated as a whole)."""
@@ -206,26 +221,18 @@ class CoordinatorNode(Node):
         except ContractError as exc:
             self._refuse(exc.kind)
             return
-        stamp = state.stamp_ns
+        k = state.stamp_ns // self.period_ns
         y = state.position_m[self._order]
+        why = run_refusal(state.run_id, self.run_id) or (
+            self.state_stream.offer(k) if self.mode == 'realtime' else self.states.offer(k, y))
+        if why is not None:
+            self._refuse(why)
+            return
         if self.mode == 'realtime':
-            if stamp <= self.last_sample * self.period_ns:
-                self._refuse('stale')
-                return
-            if self.horizon.future(stamp // self.period_ns):
-                self._refuse('future')
-                return
-            self.check_identifier_realtime(stamp // self.period_ns)
-            self.coordinate(stamp, y, self.latest_estimates)
-            return
-        if stamp < self.next_stamp or stamp in self.states:
-            self._refuse('stale')
-            return
-        if stamp > self.next_stamp + FUTURE_SAMPLES * self.period_ns:
-            self._refuse('future')
-            return
-        self.states[stamp] = y
-        self.try_coordinate()
+            self.check_identifier_realtime(k)
+            self.coordinate(state.stamp_ns, y, self.latest_estimates)
+        else:
+            self.try_coordinate()
 
     def on_estimates(self, msg: JointState) -> None:
         try:
@@ -233,24 +240,20 @@ class CoordinatorNode(Node):
         except ContractError as exc:
             self._refuse(exc.kind)
             return
-        stamp = est.stamp_ns
-        if stamp % self.period_ns:
+        k, rem = divmod(est.stamp_ns, self.period_ns)
+        if rem:
             self._refuse('stamp')
             return
         if est.names != self.axes:
             self._refuse('unknown_axis')
             return
-        if self.latest_estimates is not None and stamp <= self.latest_estimates.stamp_ns:
-            self._refuse('stale')
+        why = run_refusal(est.run_id, self.run_id) or (
+            self.newest_estimates if self.mode == 'realtime' else self.estimates).offer(k, est)
+        if why is not None:
+            self._refuse(why)
             return
-        if (self.horizon.future(stamp // self.period_ns) if self.mode == 'realtime' else
-                stamp > (max(self.last_sample, 0) + FUTURE_SAMPLES) * self.period_ns):
-            self._refuse('future')
-            return
-        self.latest_estimates = est
-        if self.mode == 'lockstep':
-            self.estimates[stamp] = est
-        k = stamp // self.period_ns
+        if self.latest_estimates is None or est.stamp_ns > self.latest_estimates.stamp_ns:
+            self.latest_estimates = est
         if 0 <= k < self.run_samples:
             self.trace['mass_hat'][k] = est.mass_kg
             self.trace['friction_hat'][k] = est.friction_Nspm
@@ -267,40 +270,45 @@ class CoordinatorNode(Node):
         except ContractError as exc:
             self._refuse(exc.kind)
             return
+        if report.run_id != self.run_id:
+            self._refuse('foreign')
+            return
         if report.source == self.get_name():
             return
         for a in report.axes:
             self.fault_table[(report.source, a.axis)] = a
 
     def active_errors(self) -> list[str]:
-        return [f'{src}/{a.axis}: {a.code}' for (src, _), a in sorted(self.fault_table.items()) if a.level >= ERROR]
+        own = ([f'{self.get_name()}: foreign_writer ({self.writers.describe()})'] if self.writers.foreign is not None
+               else [])
+        return own + [f'{src}/{a.axis}: {a.code}' for (src, _), a in sorted(self.fault_table.items())
+                      if a.level >= ERROR]
 
     # -- lockstep waiting for the identifier -----------------------------------------------
 
     def try_coordinate(self) -> None:
-        if self.next_stamp == 0 and 0 in self.states and not self.first_setpoint.open():
+        if self.states.expected == 0 and self.states.ready() and not self.first_setpoint.open():
             return                             # on_wait_check tries again every 20 ms
-        while self.next_stamp in self.states:
-            stamp = self.next_stamp
+        while self.states.ready():
+            k = self.states.expected
             previous = None
-            if stamp > 0:
-                previous = self.estimates.pop(stamp - self.period_ns, None)
-                if previous is None:
-                    if not self.identifier_lost:
-                        if self._waiting_since is None:
-                            self._waiting_since = time.monotonic()
-                        return
+            if k > 0:
+                self.estimates.skip_to(k - 1)
+                if self.estimates.ready():
+                    previous = self.estimates.take()
+                    if self.identifier_lost:
+                        self.identifier_back(k)
+                elif not self.identifier_lost:
+                    if self._waiting_since is None:
+                        self._waiting_since = time.monotonic()
+                    return
+                else:
                     previous = self.latest_estimates          # lost: the last good ones, no waiting
-                elif self.identifier_lost:
-                    self.identifier_back(stamp // self.period_ns)
             self._waiting_since = None
-            self.coordinate(stamp, self.states.pop(stamp), previous)
-            self.next_stamp = stamp + self.period_ns
-        for old in [s for s in self.estimates if s < self.next_stamp - self.period_ns]:
-            del self.estimates[old]
+            self.coordinate(k * self.period_ns, self.states.take(), previous)
 
     def on_wait_check(self) -> None:
-        if self.next_stamp == 0 and 0 in self.states:
+        if self.states.expected == 0 and self.states.ready():
             self.try_coordinate()              # the first sample waits for the axes' setpoint readers
             return
         if self.identifier_lost or self._waiting_since is None or self.finished:
@@ -312,16 +320,22 @@ class CoordinatorNode(Node):
             self.try_coordinate()
 
     def check_identifier_realtime(self, k: int) -> None:
-        newest = self.latest_estimates.stamp_ns // self.period_ns if self.latest_estimates is not None else -1
-        lag = k - newest
-        if lag > self.estimates_timeout_samples and not self.identifier_lost and \
-                (newest >= 0 or k > 10 * self.estimates_timeout_samples):
-            self.lose_identifier(k, f'newest estimates for sample {newest} at state {k}')
-        elif self.identifier_lost and lag <= max(self.estimates_timeout_samples // 5, 1):
-            self.identifier_back(k)
+        newest = self.newest_estimates.newest
+        change = self.freshness.check(k, newest)
+        if change == 'lost':
+            self.announce_identifier_lost(k, f'newest estimates for sample {newest} at state {k}')
+        elif change == 'back':
+            self.announce_identifier_back(k)
 
     def lose_identifier(self, k: int, detail: str, waited_s: float | None = None) -> None:
-        self.identifier_lost = True
+        self.freshness.lost = True
+        self.announce_identifier_lost(k, detail, waited_s)
+
+    def identifier_back(self, k: int) -> None:
+        self.freshness.lost = False
+        self.announce_identifier_back(k)
+
+    def announce_identifier_lost(self, k: int, detail: str, waited_s: float | None = None) -> None:
         newest = self.latest_estimates.stamp_ns // self.period_ns if self.latest_estimates is not None else -1
         event = {'lost_at_sample': int(k), 'newest_estimates_sample': int(newest)}
         if waited_s is not None:
@@ -330,8 +344,7 @@ class CoordinatorNode(Node):
         self.get_logger().warning(f'identifier lost ({detail}): going on with the last good estimates')
         self.publish_faults(k)
 
-    def identifier_back(self, k: int) -> None:
-        self.identifier_lost = False
+    def announce_identifier_back(self, k: int) -> None:
         if self.identifier_events:
             self.identifier_events[-1]['back_at_sample'] = int(k)
         self.get_logger().info(f'identifier back at sample {k}')
@@ -341,11 +354,11 @@ class CoordinatorNode(Node):
 
     def publish_setpoint(self, k: int, comp: np.ndarray) -> None:
         if self.hold is not None:
-            r, rate, accel, comp = float(self.hold[0]), 0.0, 0.0, self.hold - self.hold[0]
+            r, rate, accel, comp = held_setpoint(self.hold)
         else:
             r, rate, accel = self.reference.sample(k * self.sample_time_s)
         self.r_next = r
-        self.setpoint_pub.publish(Setpoint(k * self.period_ns, self.axes, r, rate, accel, comp)
+        self.setpoint_pub.publish(Setpoint(k * self.period_ns, self.axes, r, rate, accel, comp, self.run_id)
                                   .to_msg(intra.reusable(self.setpoint_pub, self._setpoint_msg)))
 
     def coordinate(self, stamp_ns: int, position_m: np.ndarray, est: Estimates | None) -> None:
@@ -376,7 +389,7 @@ class CoordinatorNode(Node):
                                      est.converged, target, accel)
         if self.status_pub.get_subscription_count():          # monitoring only: skip the cost when unwatched
             self.status_pub.publish(CoordinatorStatus(stamp_ns, self.axes, coord.errors, coord.synergistic,
-                                                      coord.gains).to_msg(intra.reusable(self.status_pub, self._status_msg)))
+                                                      coord.gains, self.run_id).to_msg(intra.reusable(self.status_pub, self._status_msg)))
         if k < self.run_samples:
             tr = self.trace
             tr['t'][k], tr['reference'][k] = t, r_k
@@ -386,7 +399,7 @@ class CoordinatorNode(Node):
             if self.identifier_lost and est is not None:
                 tr['mass_hat'][k], tr['friction_hat'][k], tr['converged'][k] = \
                     est.mass_kg, est.friction_Nspm, est.converged
-        self.comp = comp_next.copy() if self.hold is None else self.hold - self.hold[0]
+        self.comp = comp_next.copy() if self.hold is None else held_setpoint(self.hold)[3]
         self.comp_gains = coord.gains.copy()         # the gains that went into self.comp
         self.publish_setpoint(k + 1, self.comp)
         if self.run_samples and k >= self.run_samples - 1 and (
@@ -396,8 +409,16 @@ class CoordinatorNode(Node):
 
     # -- faults ----------------------------------------------------------------------------
 
+    def on_foreign_writer(self, topic: str, endpoints: list[str]) -> None:
+        """A second writer on a topic the coordinator reads: an ERROR like any other (every axis
+        is held from the next sample on), latched until reset_faults once it has gone."""
+        self.get_logger().error(f'foreign writer on {topic}: {", ".join(endpoints)}')
+        self.publish_faults(self.last_sample)
+
     def publish_faults(self, k: int) -> None:
-        if self.hold is not None:
+        if self.writers.foreign is not None:
+            axes = [AxisFault(a, ERROR, 'foreign_writer', int(max(k, 0)), self.writers.describe()) for a in self.axes]
+        elif self.hold is not None:
             why = '; '.join(self.holds[-1]['because'])
             axes = [AxisFault(a, WARN, 'hold', self.holds[-1]['sample'], f'held at its position ({why})')
                     for a in self.axes]
@@ -406,9 +427,13 @@ class CoordinatorNode(Node):
                               'identifier lost: last good estimates') for a in self.axes]
         else:
             axes = [AxisFault(a) for a in self.axes]
-        self.fault_pub.publish(FaultReport(max(k, 0) * self.period_ns, self.get_name(), axes).to_msg())
+        self.fault_pub.publish(FaultReport(max(k, 0) * self.period_ns, self.get_name(), axes, self.run_id).to_msg())
 
     def on_reset_faults(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if not self.writers.reset():
+            response.success = False
+            response.message = f'hold kept: {self.writers.describe()} (still there)'
+            return response
         errors = self.active_errors()
         if errors:
             response.success = False
@@ -430,7 +455,8 @@ class CoordinatorNode(Node):
     def summary(self) -> dict:
         doc = {'rejected': self.rejected, 'rejected_detail': dict(sorted(self.rejected_detail.items())),
                'rejected_estimates': self.coordinator.rejected_estimates, 'holds': self.holds,
-               'identifier_lost': self.identifier_events, 'samples': int(self.last_sample + 1)}
+               'identifier_lost': self.identifier_events, 'samples': int(self.last_sample + 1),
+               'foreign_writers': self.writers.events}
         timing = self.timing.report()
         if timing is not None:
             doc['callback_us'] = timing

@@ -3,24 +3,29 @@
 Takes the drives' state (/pmlsm/drive/state: encoder positions y_k and the thrust command
 F_(k-1) each drive held since the previous sample), runs the RLS identifier and publishes
 a1, a2, b0, b1, M, B, K and convergence per axis on /pmlsm/identifier/estimates, stamped
-with the state sample used. States are used in sample order, each exactly once; malformed,
-stale and future states are refused and counted by kind, and the counts are logged (and
-written to ``identifier_summary.json`` in ``output_dir``, if set) at shutdown.
+with the state sample used. States are used in sample order, each exactly once (the sample
+protocol, :mod:`pmlsm_msgs_py.protocol`); malformed, foreign, stale and future states are
+refused and counted by kind, and the counts are logged (and written to
+``identifier_summary.json`` in ``output_dir``, if set) at shutdown. A second writer of the
+drive state is reported on /pmlsm/faults (ERROR ``foreign_writer``; the coordinator then
+holds every axis).
 """
 from __future__ import annotations
 
 from collections import Counter
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
-from pmlsm_msgs_py.runtime import (FirstSampleGate, config_from_parameters, declare, declare_config, run_nodes,
-                                   wall_timer, write_summary)
-from pmlsm_msgs_py.views import ContractError, Estimates, decode_state
+from pmlsm_msgs_py.protocol import SampleClock, SequentialInbox, StateStream, run_refusal
+from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
+                                   declare_run_id, run_nodes, wall_timer, write_summary)
+from pmlsm_msgs_py.views import ERROR, OK, AxisFault, ContractError, Estimates, FaultReport, decode_state
 
 from .identifier import IdentifierConfig, MoverIdentifier
 
@@ -33,6 +38,7 @@ class IdentifierNode(Node):
         self.axes = list(declare(self, 'axes', ['axis1', 'axis2', 'axis3'], 'axis names', read_only=True,
                                  array_type=ParameterType.PARAMETER_STRING_ARRAY))
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep or realtime', read_only=True)
+        self.run_id = declare_run_id(self)
         self.output_dir = declare(self, 'output_dir', '', 'directory for identifier_summary.json at shutdown '
                                   '(empty: none)', read_only=True)
         self.timing = callback_timing(declare(
@@ -61,7 +67,13 @@ class IdentifierNode(Node):
         self._hold_timer = None
         intra.create_subscription(self, JointState, topics.DRIVE_STATE, self.timing.wrap('on_state', self.on_state),
                                   topics.CONTROL_QOS)
-        self.next_stamp = 0
+        self.fault_pub = intra.create_publisher(self, DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
+        self.writers = WriterWatch(self, [topics.DRIVE_STATE], self.on_foreign_writer,
+                                   on_clear=lambda: self.report_writers(OK))
+        # The sample protocol: lockstep takes every state in order, exactly once; real time
+        # the newest, within the node's own sample clock.
+        self.states: SequentialInbox[None] = SequentialInbox(0)
+        self.state_stream = StateStream(SampleClock(self.period_ns))
         self.rejected = 0
         self.rejected_detail: Counter[str] = Counter()
         self.finished = False
@@ -94,19 +106,32 @@ class IdentifierNode(Node):
         except ContractError as exc:
             self._refuse(exc.kind)
             return
-        stamp = state.stamp_ns
-        if self.mode == 'lockstep' and stamp != self.next_stamp:
-            self._refuse('stale' if stamp < self.next_stamp else 'future')   # duplicate, stale or skipped
+        k = state.stamp_ns // self.period_ns
+        why = run_refusal(state.run_id, self.run_id) or (
+            self.state_stream.offer(k) if self.mode == 'realtime' else self.states.offer(k, None))
+        if why is not None:
+            self._refuse(why)
             return
-        if self.mode == 'realtime' and self.next_stamp and stamp < self.next_stamp:
-            self._refuse('stale')
-            return
-        self.identify(stamp, state.position_m[self._order], state.applied_thrust_N[self._order])
-        self.next_stamp = stamp + self.period_ns
+        if self.mode == 'lockstep':
+            self.states.take()
+        self.identify(state.stamp_ns, state.position_m[self._order], state.applied_thrust_N[self._order])
+
+    def on_foreign_writer(self, topic: str, endpoints: list[str]) -> None:
+        """A second writer of the drive state: reported (ERROR, the coordinator holds)."""
+        self.get_logger().error(f'foreign writer on {topic}: {", ".join(endpoints)}')
+        self.report_writers(ERROR)
+
+    def report_writers(self, level: int) -> None:
+        """Report the foreign writer (ERROR) or that it has gone (OK) on /pmlsm/faults."""
+        k = max(self.states.expected, self.state_stream.clock.newest)
+        axes = [AxisFault(a, ERROR, 'foreign_writer', k, self.writers.describe()) if level == ERROR else AxisFault(a)
+                for a in self.axes]
+        self.fault_pub.publish(FaultReport(k * self.period_ns, self.get_name(), axes, self.run_id).to_msg())
 
     def on_shutdown(self) -> None:
         doc = {'rejected': self.rejected, 'rejected_detail': dict(sorted(self.rejected_detail.items())),
-               'next_sample': self.next_stamp // self.period_ns}
+               'next_sample': max(self.states.expected, self.state_stream.clock.newest + 1),
+               'foreign_writers': self.writers.events}
         timing = self.timing.report()
         if timing is not None:
             doc['callback_us'] = timing
@@ -117,7 +142,7 @@ class IdentifierNode(Node):
         ident = self.identifier
         ident.update(stamp_ns * 1e-9, self.sample_time_s, position_m, force_N)
         est = Estimates(stamp_ns, self.axes, ident.arx, ident.mass_kg, ident.friction_Nspm, ident.stiffness_Npm,
-                        ident.converged)
+                        ident.converged, self.run_id)
         self.pub.publish(est.to_msg(intra.reusable(self.pub, self._msg)))
 
 

@@ -39,6 +39,35 @@ class DomainClaim:
         self.release()
 
 
+class DomainBusy(RuntimeError):
+    """Another graph runs on the domain; the message names its holder."""
+
+
+class RunLock:
+    """The lock a running graph holds on its domain (``domain-<id>.run``), however the domain
+    was chosen: a second launcher on the same domain cannot take it. :meth:`release` (or the
+    end of the process) frees it."""
+
+    def __init__(self, domain_id: int, who: str = '') -> None:
+        self.domain_id = domain_id
+        path = lock_dir() / f'domain-{domain_id}.run'
+        fd = os.open(path, os.O_CREAT | os.O_RDWR, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.read(fd, 4096).decode(errors='replace').strip() or 'unknown'
+            os.close(fd)
+            raise DomainBusy(f'ROS_DOMAIN_ID={domain_id} is in use by another run ({holder}; lock {path})') from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f'pid {os.getpid()}{", " + who if who else ""}'.encode())
+        self._fd: int | None = fd
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
 def lock_dir() -> Path:
     path = Path(os.environ.get('PMLSM_DOMAIN_LOCK_DIR') or Path(tempfile.gettempdir()) / 'pmlsm-ros-domains')
     path.mkdir(parents=True, exist_ok=True)

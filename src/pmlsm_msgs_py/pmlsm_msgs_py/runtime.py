@@ -176,26 +176,90 @@ def write_summary(output_dir: str | Path, name: str, doc: dict, node: Node | Non
     return path
 
 
-class WallHorizon:
-    """Which sample stamps are *from the future* in real time: the sim steps at most at the
-    wall-clock rate, so a sample cannot be further ahead than the wall time elapsed since the
-    first sample seen (plus ``margin_samples``). Unlike a bound relative to the last sample
-    seen, this stays right after the receiving node itself was stalled."""
+def declare_run_id(node: Node) -> str:
+    """Declare ``run_id`` (read-only): the id of the run the node belongs to, which it sends in
+    every message and requires of every message it takes (:mod:`pmlsm_msgs_py.protocol`)."""
+    from .protocol import check_run_id
+    return check_run_id(declare(node, 'run_id', '', 'id of the run (handed out by the launcher): sent in every '
+                                "message's frame_id and required of every message taken; empty: a node started by "
+                                'hand, which takes only messages without one', read_only=True))
 
-    def __init__(self, sample_time_s: float, margin_samples: int = 100) -> None:
-        self.sample_time_s = sample_time_s
-        self.margin = margin_samples
-        self._origin: tuple[int, float] | None = None
 
-    def future(self, sample: int) -> bool:
-        now = time.monotonic()
-        if self._origin is None:
-            if sample > self.margin:
-                return True              # the first sample of a run is sample 0 (or close to it)
-            self._origin = (sample, now)
+class WriterWatch:
+    """One writer per control topic: every ``period_s`` of wall time, count the writers of each
+    of ``topics`` (the control topics a node reads); a second one (another run on the same
+    domain, a stray tool, a misconfigured bridge) latches :attr:`foreign` and calls
+    ``on_foreign(topic, endpoints)`` once, naming the writers that came after the first.
+
+    The latch is cleared by :meth:`reset`, which refuses while the second writer is still
+    there; with ``on_clear`` it clears itself once the second writer has gone, and calls it
+    (for a node that only reports and has no reset service of its own)."""
+
+    def __init__(self, node: Node, topics: Sequence[str], on_foreign: Callable[[str, list[str]], None],
+                 period_s: float = 0.25, on_clear: Callable[[], None] | None = None) -> None:
+        self.node, self.topics, self.on_foreign, self.on_clear = node, list(topics), on_foreign, on_clear
+        self.foreign: dict | None = None          # {'topic', 'endpoints'} while latched
+        self.events: list[dict] = []              # every detection, for the summary
+        self._first: dict[str, bytes] = {}        # topic -> gid of its writer while it was alone
+        self.timer = wall_timer(node, period_s, self.check)
+
+    @staticmethod
+    def _name(info: object) -> str:
+        ns = info.node_namespace.rstrip('/')
+        gid = bytes(info.endpoint_gid).hex()[:16]
+        return f'{ns}/{info.node_name} (gid {gid})'
+
+    def writers(self, topic: str) -> list:
+        return self.node.get_publishers_info_by_topic(topic)
+
+    UNKNOWN = '_NODE_NAME_UNKNOWN_'     # what the graph says of a writer whose node is not known yet
+
+    def check(self) -> None:
+        if self.foreign is not None and self.on_clear is not None and self.reset():
+            self.on_clear()
+        if self.foreign is not None and any(self.UNKNOWN in e for e in self.foreign['endpoints']):
+            self._name_again()
+        for topic in self.topics:
+            if self.node.count_publishers(topic) <= 1:
+                if topic not in self._first:
+                    infos = self.writers(topic)
+                    if len(infos) == 1:
+                        self._first[topic] = bytes(infos[0].endpoint_gid)
+                continue
+            if self.foreign is not None:
+                continue
+            infos = self.writers(topic)
+            first = self._first.get(topic)
+            others = [self._name(i) for i in infos if bytes(i.endpoint_gid) != first]
+            if len(infos) <= 1 or not others:
+                continue
+            self.foreign = {'topic': topic, 'endpoints': others}
+            self.events.append({'topic': topic, 'endpoints': others, 'writers': len(infos)})
+            self.on_foreign(topic, others)
+
+    def _name_again(self) -> None:
+        """The foreign writer was seen before its node's name: report it again once named."""
+        topic = self.foreign['topic']
+        first = self._first.get(topic)
+        others = [self._name(i) for i in self.writers(topic) if bytes(i.endpoint_gid) != first]
+        if others and others != self.foreign['endpoints'] and not any(self.UNKNOWN in e for e in others):
+            self.foreign['endpoints'] = others
+            self.events[-1]['endpoints'] = others
+            self.on_foreign(topic, others)
+
+    def describe(self) -> str:
+        if self.foreign is None:
+            return 'one writer per topic'
+        return f'foreign writer on {self.foreign["topic"]}: {", ".join(self.foreign["endpoints"])}'
+
+    def reset(self) -> bool:
+        """Clear the latch unless a second writer is still there (then False)."""
+        if self.foreign is None:
+            return True
+        if self.node.count_publishers(self.foreign['topic']) > 1:
             return False
-        k0, t0 = self._origin
-        return sample > k0 + (now - t0) / self.sample_time_s + self.margin
+        self.foreign = None
+        return True
 
 
 def make_executor(kind: str = 'events'):

@@ -5,8 +5,13 @@ k * T_s exactly, so a stamp names the sample it belongs to. ``from_msg`` refuses
 non-finite values, absurd magnitudes, wrong array sizes, missing, empty or repeated names
 and malformed stamps with :class:`ContractError` naming the field (and a ``kind`` the
 nodes count refusals by), so nothing malformed gets past a subscriber into the control
-code. Whether a well-formed message is *for this sample* (stale, future) is for each node
-to decide; see the nodes.
+code. Whether a well-formed message is *for this sample* (stale, future) and *of this run* is
+decided by the sample protocol (:mod:`pmlsm_msgs_py.protocol`).
+
+Run identity: every message's ``header.frame_id`` ends in ``@<run id>`` (the id the
+launcher hands every node, ``run_id``), after the name the message already carries there
+(the axis of a command, the source of a fault report; nothing for the others). A node
+started without a run id sends and accepts only messages without one.
 """
 from __future__ import annotations
 
@@ -53,6 +58,20 @@ def _names(field: str, names: object, required: int | None = None) -> list[str]:
     if any(not n for n in out) or len(set(out)) != len(out):
         raise ContractError(f'{field}: names must be non-empty and unique, got {out!r}', 'names')
     return out
+
+
+RUN_MARK = '@'
+
+
+def frame_id(name: str, run_id: str) -> str:
+    """``header.frame_id`` of a message: its ``name`` (axis, source or nothing) and the run."""
+    return f'{name}{RUN_MARK}{run_id}' if run_id else name
+
+
+def split_frame_id(value: str) -> tuple[str, str]:
+    """(name, run id) of a ``header.frame_id`` (see :func:`frame_id`)."""
+    name, _, run_id = value.partition(RUN_MARK)
+    return name, run_id
 
 
 def ns_to_stamp(ns: int) -> Time:
@@ -106,10 +125,12 @@ class DriveState:
     position_m: np.ndarray
     velocity_mps: np.ndarray
     applied_thrust_N: np.ndarray
+    run_id: str = ''
 
     def to_msg(self, msg: JointState | None = None) -> JointState:
         msg = msg or JointState()
         msg.header.stamp = ns_to_stamp(self.stamp_ns)
+        msg.header.frame_id = frame_id('', self.run_id)
         msg.name = list(self.names)
         msg.position = self.position_m.tolist()
         msg.velocity = self.velocity_mps.tolist()
@@ -127,7 +148,8 @@ class DriveState:
         return cls(stamp_ns=stamp_to_ns(msg.header.stamp), names=names,
                    position_m=_finite('position', msg.position, n, cls.POSITION_LIMIT_M),
                    velocity_mps=_finite('velocity', msg.velocity, n, cls.VELOCITY_LIMIT_MPS),
-                   applied_thrust_N=_finite('effort', msg.effort, n, cls.THRUST_LIMIT_N))
+                   applied_thrust_N=_finite('effort', msg.effort, n, cls.THRUST_LIMIT_N),
+                   run_id=split_frame_id(msg.header.frame_id)[1])
 
 
 class LastDecoded:
@@ -185,7 +207,8 @@ class CurrentCommand:
 
     ``vector.x`` i_d* (A, always 0: the i_d = 0 strategy), ``vector.y`` i_q* (A),
     ``vector.z`` the thrust command it stands for, F* = k_t i_q* (N), for monitoring.
-    ``header.frame_id`` is the axis name; the stamp is that of the drive state it answers.
+    ``header.frame_id`` is the axis name (and the run, :func:`frame_id`); the stamp is that of
+    the drive state it answers.
     """
 
     stamp_ns: int
@@ -193,11 +216,12 @@ class CurrentCommand:
     iq_ref_A: float
     thrust_N: float
     id_ref_A: float = 0.0
+    run_id: str = ''
 
     def to_msg(self, msg: Vector3Stamped | None = None) -> Vector3Stamped:
         msg = msg or Vector3Stamped()
         msg.header.stamp = ns_to_stamp(self.stamp_ns)
-        msg.header.frame_id = self.axis
+        msg.header.frame_id = frame_id(self.axis, self.run_id)
         msg.vector.x, msg.vector.y, msg.vector.z = float(self.id_ref_A), float(self.iq_ref_A), float(self.thrust_N)
         return msg
 
@@ -208,9 +232,10 @@ class CurrentCommand:
         v = _finite('vector', [msg.vector.x, msg.vector.y, msg.vector.z], 3, 1e6)
         if abs(v[0]) > peak_current_A or abs(v[1]) > peak_current_A:
             raise ContractError(f'vector: |i_d*| or |i_q*| above the peak current {peak_current_A} A', 'magnitude')
-        if not msg.header.frame_id:
+        axis, run_id = split_frame_id(msg.header.frame_id)
+        if not axis:
             raise ContractError('header.frame_id: the axis name is required', 'names')
-        return cls(stamp_to_ns(msg.header.stamp), msg.header.frame_id, float(v[1]), float(v[2]), float(v[0]))
+        return cls(stamp_to_ns(msg.header.stamp), axis, float(v[1]), float(v[2]), float(v[0]), run_id)
 
 
 @dataclass
@@ -229,10 +254,12 @@ class Setpoint:
     rate_mps: float
     accel_mps2: float
     compensation_m: np.ndarray
+    run_id: str = ''
 
     def to_msg(self, msg: JointTrajectory | None = None) -> JointTrajectory:
         msg = msg or JointTrajectory()
         msg.header.stamp = ns_to_stamp(self.stamp_ns)
+        msg.header.frame_id = frame_id('', self.run_id)
         msg.joint_names = list(self.names)
         n = len(self.names)
         point = JointTrajectoryPoint()
@@ -258,7 +285,7 @@ class Setpoint:
         vel = _finite('points[0].velocities', p.velocities, n, 100.0)
         acc = _finite('points[0].accelerations', p.accelerations, n, 1e5)
         return cls(stamp_to_ns(msg.header.stamp), names, float(pos[0] - comp[0]),
-                   float(vel[0]), float(acc[0]), comp)
+                   float(vel[0]), float(acc[0]), comp, split_frame_id(msg.header.frame_id)[1])
 
 
 decode_setpoint = LastDecoded(Setpoint.from_msg)   # Setpoint.from_msg, shared by an axis process's subscribers
@@ -278,10 +305,12 @@ class CoordinatorStatus:
     errors_m: np.ndarray
     synergistic_m: np.ndarray
     gains: np.ndarray
+    run_id: str = ''
 
     def to_msg(self, msg: JointState | None = None) -> JointState:
         msg = msg or JointState()
         msg.header.stamp = ns_to_stamp(self.stamp_ns)
+        msg.header.frame_id = frame_id('', self.run_id)
         msg.name = list(self.names)
         msg.position = self.errors_m.tolist()
         msg.velocity = self.synergistic_m.tolist()
@@ -292,7 +321,8 @@ class CoordinatorStatus:
     def from_msg(cls, msg: JointState) -> 'CoordinatorStatus':
         n = len(_names('name', msg.name))
         return cls(stamp_to_ns(msg.header.stamp), list(msg.name), _finite('position', msg.position, n),
-                   _finite('velocity', msg.velocity, n), _finite('effort', msg.effort, n))
+                   _finite('velocity', msg.velocity, n), _finite('effort', msg.effort, n),
+                   split_frame_id(msg.header.frame_id)[1])
 
 
 ESTIMATE_FIELDS = ('a1', 'a2', 'b0', 'b1', 'M_kg', 'B_Nspm', 'K_Npm', 'converged')
@@ -315,10 +345,12 @@ class Estimates:
     friction_Nspm: np.ndarray
     stiffness_Npm: np.ndarray
     converged: np.ndarray    # bool
+    run_id: str = ''
 
     def to_msg(self, msg: JointState | None = None) -> JointState:
         msg = msg or JointState()
         msg.header.stamp = ns_to_stamp(self.stamp_ns)
+        msg.header.frame_id = frame_id('', self.run_id)
         msg.name = [f'{a}/{f}' for a in self.names for f in ESTIMATE_FIELDS]
         values = np.column_stack([self.arx, self.mass_kg, self.friction_Nspm, self.stiffness_Npm,
                                   self.converged.astype(float)])
@@ -339,7 +371,7 @@ class Estimates:
                     raise ContractError(f'name[{i * k + j}]: expected {axis}/{f!r}, got {msg.name[i * k + j]!r}',
                                         'names')
         return cls(stamp_to_ns(msg.header.stamp), names, values[:, :4], values[:, 4], values[:, 5], values[:, 6],
-                   values[:, 7] > 0.5)
+                   values[:, 7] > 0.5, split_frame_id(msg.header.frame_id)[1])
 
 
 def sample_index(stamp_ns: int, sample_time_s: float) -> int:
@@ -355,8 +387,10 @@ def sample_index(stamp_ns: int, sample_time_s: float) -> int:
 # -- faults -------------------------------------------------------------------------------
 
 OK, WARN, ERROR = 0, 1, 2          # DiagnosticStatus levels (STALE = 3 is not used)
-FAULT_CODES = ('', 'watchdog', 'lockstep_timeout', 'following_error', 'move_timeout', 'coordinator_lost',
-               'identifier_lost', 'hold')
+FAULT_CODES = ('', 'watchdog', 'lockstep_timeout', 'overcurrent', 'plant_nonfinite', 'following_error',
+               'move_timeout', 'coordinator_lost', 'identifier_lost', 'hold', 'foreign_writer')
+#: ERROR codes that mean the drive itself quick-stops its axis (the sim's reports).
+DRIVE_STOP_CODES = ('watchdog', 'lockstep_timeout', 'overcurrent', 'plant_nonfinite')
 
 
 @dataclass
@@ -385,11 +419,12 @@ class FaultReport:
     stamp_ns: int
     source: str
     axes: list[AxisFault]
+    run_id: str = ''
 
     def to_msg(self, msg: DiagnosticArray | None = None) -> DiagnosticArray:
         msg = msg or DiagnosticArray()
         msg.header.stamp = ns_to_stamp(self.stamp_ns)
-        msg.header.frame_id = self.source
+        msg.header.frame_id = frame_id(self.source, self.run_id)
         msg.status = [DiagnosticStatus(level=bytes([a.level]), name=f'{self.source}/{a.axis}', message=a.message,
                                        hardware_id=a.axis,
                                        values=[KeyValue(key='code', value=a.code),
@@ -400,7 +435,7 @@ class FaultReport:
 
     @classmethod
     def from_msg(cls, msg: DiagnosticArray) -> 'FaultReport':
-        source = msg.header.frame_id
+        source, run_id = split_frame_id(msg.header.frame_id)
         if not source:
             raise ContractError('header.frame_id: the source node is required', 'names')
         axes = []
@@ -420,4 +455,4 @@ class FaultReport:
                 raise ContractError(f'status[{i}].values.sample: {values.get("sample")!r}', 'value') from None
             axes.append(AxisFault(st.hardware_id, level, code, sample, st.message))
         _names('status[].hardware_id', [a.axis for a in axes])
-        return cls(stamp_to_ns(msg.header.stamp), source, axes)
+        return cls(stamp_to_ns(msg.header.stamp), source, axes, run_id)

@@ -11,11 +11,15 @@ one current command per axis on /pmlsm/<axis>/current_command.
   arrived for the sample being stepped is a deadline miss; latency from publishing a state
   to receiving its command is recorded.
 
-Nothing moves before every axis, the identifier and the coordinator are matched. Commands
-that are malformed, non-finite, above the peak current, for an unknown axis, stale (older
-than the sample being stepped, in real time older than the watchdog), from the future or
-not multiples of the sample time are refused and counted (``rejected``, broken down in
-``rejected_detail``); they never reach a motor model.
+Nothing moves before every axis, the identifier and the coordinator are matched. Which
+command a drive applies is the graph's sample protocol (its command arbiter,
+:class:`pmlsm_msgs_py.protocol.CommandArbiter`). Commands that are malformed, non-finite,
+above the peak current, for an unknown axis, of another run (``foreign``), stale (older
+than the sample being stepped, in real time older than the watchdog), duplicates, from the
+future or not multiples of the sample time are refused and counted (``rejected``, broken
+down in ``rejected_detail``); they never reach a motor model. A second writer on a command
+topic is reported on /pmlsm/faults (ERROR ``foreign_writer`` on that axis: the coordinator
+holds every axis), latched until /pmlsm/sim/reset_faults once it has gone.
 
 Drive faults (not safety-rated). In real time a drive whose newest valid command is older
 than ``watchdog_samples`` samples latches a ``watchdog`` fault (the watchdog arms with the
@@ -50,7 +54,9 @@ from std_srvs.srv import Trigger
 from pmlsm_axis.quickstop import QuickStopConfig
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed, period_figures
-from pmlsm_msgs_py.runtime import config_from_parameters, declare, declare_config, run_nodes, wall_timer, write_summary
+from pmlsm_msgs_py.protocol import DUPLICATE, FOREIGN, FUTURE, STALE, CommandArbiter
+from pmlsm_msgs_py.runtime import (WriterWatch, config_from_parameters, declare, declare_config, declare_run_id,
+                                   run_nodes, wall_timer, write_summary)
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, AxisFault, ContractError, CurrentCommand, DriveState, FaultReport, \
     ns_to_stamp
@@ -59,7 +65,6 @@ from .bench.scenario import load_scenario
 from .drives import SimulatedDrives
 
 MODES = ('lockstep', 'realtime')
-START_GRACE_SAMPLES = 1000     # real time: an axis whose first command has not come after this faults
 
 
 RECORDER_SLACK_SAMPLES = 250   # lockstep with a recorder: the most samples it may fall behind
@@ -74,6 +79,7 @@ class SimNode(Node):
         scenario_file = declare(self, 'scenario_file', '', 'scenario YAML (or shipped name) with motors and loads',
                                 read_only=True)
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep or realtime', read_only=True)
+        self.run_id = declare_run_id(self)
         self.output_dir = Path(declare(self, 'output_dir', '.', 'directory for sim_trace.npz', read_only=True))
         self.extra_subscribers = declare(
             self, 'extra_subscribers', 0, 'subscribers beyond the graph itself (a recorder: 1) that every topic '
@@ -139,17 +145,13 @@ class SimNode(Node):
                                       topics.CONTROL_QOS)
             for i, name in enumerate(self.names)]
         self.create_service(Trigger, topics.SIM_RESET_FAULTS, self.on_reset_faults)
-        self.pending = np.zeros(n)                  # i_q* for the sample being stepped, A
         self.applied_thrust = np.zeros(n)           # F* held over the previous sample, N
-        self.answered = np.zeros(n, dtype=bool)
-        self.held = np.zeros(n)                     # newest valid command (realtime hold), A
-        self.held_sample = np.full(n, -1, dtype=np.int64)   # its sample
-        self.last_valid = np.zeros(n, dtype=np.int64)       # sample of the newest valid command (watchdog)
-        self.armed = np.zeros(n, dtype=bool)                # watchdog armed (a first valid command came)
-        self.rejected = {'malformed': 0, 'unknown_axis': 0, 'late': 0, 'wrong_sample': 0}
+        self.commands = CommandArbiter(n, self.mode == 'realtime', self.watchdog_samples, self.hold_samples)
+        self.writers = WriterWatch(self, [topics.current_command_topic(a) for a in self.names], self.on_foreign_writer)
+        self.foreign_axes = np.zeros(n, dtype=bool)        # axes with a second writer on their command topic
+        self.rejected = {'malformed': 0, 'unknown_axis': 0, 'late': 0, 'wrong_sample': 0, 'foreign': 0}
         self.rejected_detail: Counter[str] = Counter()
         self.ignored_while_faulted = 0
-        self.late_applied = 0
         self.max_command_age = 0                    # real time: oldest command a healthy drive held, samples
         self.coasting_ticks = 0                     # real time: ticks in which some drive's command was too old to hold
         self.fault_events: list[dict] = []
@@ -222,6 +224,9 @@ class SimNode(Node):
             self.wall_start_ns = self.wall_clock_ns()
             self.wall_start = self.wall_start_ns / 1e9
             self.get_logger().info('graph matched: starting motion')
+            # Tells the launcher that motion started (a node that exits before it stops the run).
+            self.output_dir.mkdir(parents=True, exist_ok=True)
+            (self.output_dir / 'motion_started').write_text(f'{self.wall_start:.6f}\n')
             self.publish_faults()
             self.publish_state()
             if self.mode == 'realtime':
@@ -243,7 +248,7 @@ class SimNode(Node):
         self.trace_true[k] = self.drives.plant.position_m
         self.trace_true_v[k] = self.drives.plant.velocity_mps
         self.trace_iq[k] = self.drives.plant.current_dq_A[:, 1]
-        self.answered[:] = False
+        self.commands.new_sample()
         return y, velocity
 
     def publish_state(self) -> None:
@@ -262,7 +267,7 @@ class SimNode(Node):
             # (1000 samples) behind, reliable keep-last writers would drop what it has not read
             # yet. Every few hundred samples the sim waits (bounded) until it has caught up.
             self.state_pub.wait_for_all_acked(Duration(seconds=RECORDER_WAIT_S))
-        self.state_pub.publish(DriveState(stamp_ns, self.names, y, velocity, self.applied_thrust)
+        self.state_pub.publish(DriveState(stamp_ns, self.names, y, velocity, self.applied_thrust, self.run_id)
                                .to_msg(intra.reusable(self.state_pub, self._state_msg)))
 
     def _refuse(self, key: str, detail: str) -> None:
@@ -283,39 +288,26 @@ class SimNode(Node):
         if rem:
             self._refuse('malformed', 'stamp')
             return
+        if cmd.run_id != self.run_id:
+            self._refuse('foreign', FOREIGN)
+            return
         if not self.started or self.finished:
             self._refuse('wrong_sample', 'not_running')
             return
         k = self.sample
-        if j > k:
-            self._refuse('wrong_sample', 'future')
-            return
-        if self.mode == 'lockstep':
-            if j < k:
-                self._refuse('late', 'stale')
-                return
-        elif j < k - self.watchdog_samples or j <= self.held_sample[axis]:
-            self._refuse('late', 'stale' if j < k - self.watchdog_samples else 'duplicate')
+        why = self.commands.refusal(axis, j, k)
+        if why is not None:
+            self._refuse({FUTURE: 'wrong_sample', STALE: 'late', DUPLICATE: 'late'}[why], why)
             return
         if self.drives.faulted[axis]:
             self.ignored_while_faulted += 1
             return
-        if j == k and not self.answered[axis] and self.latency_count < self.latency_ns.size:
+        if j == k and not self.commands.answered[axis] and self.latency_count < self.latency_ns.size:
             self.latency_ns[self.latency_count] = time.perf_counter_ns() - self._published_at
             self.latency_count += 1
-        self.last_valid[axis] = max(self.last_valid[axis], j)
-        self.armed[axis] = True
-        if self.mode == 'realtime':
-            self.held[axis], self.held_sample[axis] = cmd.iq_ref_A, j
-            if j < k:
-                self.late_applied += 1
-            else:
-                self.answered[axis] = True
-            return
-        self.pending[axis] = cmd.iq_ref_A
-        self.answered[axis] = True
-        if (self.answered | self.drives.faulted).all():
-            self.step(self.pending)
+        self.commands.take(axis, j, cmd.iq_ref_A, k)
+        if self.mode == 'lockstep' and self.commands.complete(self.drives.faulted):
+            self.step(self.commands.pending)
 
     def on_realtime_tick(self) -> None:
         """Wall-clock sample: step with the newest valid commands; the watchdog quick-stops
@@ -335,7 +327,7 @@ class SimNode(Node):
         # stops at the last sample, whose state must go out (the coordinator ends on it).
         due = max(min((now - self.wall_start_ns) // self.period_ns, self.n_samples - 1), self.sample + 1) \
             if self.realtime_clock == 'wall' else self.sample + 1
-        self._deadline(bool((~self.answered & ~self.drives.faulted).any()))
+        self._deadline(bool((~self.commands.answered & ~self.drives.faulted).any()))
         self.drive_sample(publish=self.sample + 1 >= due)
         while not self.finished and self.sample < due:
             self.overrun_periods += 1            # a period with no tick: no state went out, nobody answered
@@ -353,38 +345,31 @@ class SimNode(Node):
     def drive_sample(self, publish: bool = True) -> None:
         """Real time: the drives' own sample k (watchdog, held commands), then the step to k + 1."""
         k = self.sample
-        # The watchdog of an axis arms with its first valid command (until then its drive holds
-        # zero current); an axis that never answers faults after START_GRACE_SAMPLES.
-        limit = np.where(self.armed, self.watchdog_samples, START_GRACE_SAMPLES)
-        age = k - self.last_valid
-        live = self.armed & ~self.drives.faulted
-        if live.any():
-            self.max_command_age = max(self.max_command_age, int(age[live].max()))
-        stale = ~self.drives.faulted & (age > limit)
+        commands = self.commands
+        self.max_command_age = max(self.max_command_age, commands.command_age(k, self.drives.faulted))
+        stale = commands.overdue(k, self.drives.faulted)
         if stale.any():
-            self.latch(stale, 'watchdog', {i: f'no valid command since sample {self.last_valid[i]} '
-                                              f'({k - self.last_valid[i]} samples > {limit[i]})'
+            last = commands.last_valid
+            self.latch(stale, 'watchdog', {i: f'no valid command since sample {last[i]} ({k - last[i]} samples)'
                                            for i in np.flatnonzero(stale)})
-        fresh = age <= self.hold_samples
-        if fresh.all():
-            self.step(self.held, publish)
-        else:
+        iq, all_fresh = commands.applied(k)
+        if not all_fresh:
             self.coasting_ticks += 1
-            self.step(np.where(fresh, self.held, 0.0), publish)
+        self.step(iq, publish)
 
     def on_lockstep_check(self) -> None:
         """Wall-clock check in lockstep: quick-stop the axes that have not answered the current
         sample within lockstep_timeout_s, and go on without them."""
         if not self.started or self.finished:
             return
-        waiting = ~self.answered & ~self.drives.faulted
+        waiting = ~self.commands.answered & ~self.drives.faulted
         if waiting.any():
             waited = time.monotonic() - self._waiting_since
             if waited > self.lockstep_timeout_s:
                 self.latch(waiting, 'lockstep_timeout',
                            {i: f'no command for sample {self.sample} after {waited:.2f} s' for i in np.flatnonzero(waiting)},
                            waited_s=waited)
-                self.step(self.pending)
+                self.step(self.commands.pending)
         if self.drives.faulted.all() and self.free_timer is None and not self.finished:
             # Nobody to wait for: step at the sample rate so the other nodes can keep up.
             self.free_timer = self.create_timer(self.scenario.sample_time_s, self.on_free_tick)
@@ -394,14 +379,14 @@ class SimNode(Node):
             self.free_timer.cancel()
             self.free_timer = None
             return
-        self.step(self.pending)
+        self.step(self.commands.pending)
 
     def latch(self, mask: np.ndarray, code: str, messages: dict[int, str], waited_s: float | None = None) -> None:
         """Fault the drives in ``mask``: they quick-stop; report it."""
         new = self.drives.fault(mask)
         for i in np.flatnonzero(new):
             event = self._fault_event(i, code, int(self.sample), messages.get(i, ''),
-                                      int(self.sample - self.last_valid[i]), float(self.drives.velocity_mps[i]))
+                                      int(self.sample - self.commands.last_valid[i]), float(self.drives.velocity_mps[i]))
             if waited_s is not None:
                 event['waited_s'] = waited_s
             self.get_logger().error(f'drive {self.names[i]}: {code}: {event["message"]}; quick stop from '
@@ -413,7 +398,7 @@ class SimNode(Node):
                      velocity_mps: float) -> dict:
         """Record a drive fault of axis ``i`` latched at ``sample`` (its event in the summary)."""
         event = {'axis': self.names[i], 'code': code, 'sample': sample,
-                 't_s': sample * self.scenario.sample_time_s, 'last_valid_sample': int(self.last_valid[i]),
+                 't_s': sample * self.scenario.sample_time_s, 'last_valid_sample': int(self.commands.last_valid[i]),
                  'detection_samples': detection_samples, 'velocity_mps': velocity_mps, 'message': message}
         self.fault_events.append(event)
         self.fault_codes[i] = code
@@ -429,23 +414,42 @@ class SimNode(Node):
                                     f'(latched until {topics.SIM_RESET_FAULTS})')
         self.publish_faults()
 
+    def on_foreign_writer(self, topic: str, endpoints: list[str]) -> None:
+        """A second writer on an axis's command topic: reported (ERROR ``foreign_writer``; the
+        coordinator holds every axis); the drive keeps taking only its run's commands."""
+        i = next(i for i, a in enumerate(self.names) if topics.current_command_topic(a) == topic)
+        self.foreign_axes[i] = True
+        self.get_logger().error(f'drive {self.names[i]}: foreign writer on {topic}: {", ".join(endpoints)} '
+                                f'(latched until {topics.SIM_RESET_FAULTS})')
+        self.publish_faults()
+
     def publish_faults(self) -> None:
-        axes = [AxisFault(a, ERROR, self.fault_codes[i], int(self.fault_events_sample(a)),
-                          f'drive fault ({self.fault_codes[i]}): quick stop, latched')
-                if self.drives.faulted[i] else AxisFault(a) for i, a in enumerate(self.names)]
-        self.fault_pub.publish(FaultReport(self.sample * self.period_ns, 'sim', axes).to_msg())
+        axes = []
+        for i, a in enumerate(self.names):
+            if self.drives.faulted[i]:
+                axes.append(AxisFault(a, ERROR, self.fault_codes[i], int(self.fault_events_sample(a)),
+                                      f'drive fault ({self.fault_codes[i]}): quick stop, latched'))
+            elif self.foreign_axes[i]:
+                axes.append(AxisFault(a, ERROR, 'foreign_writer', int(self.sample), self.writers.describe()))
+            else:
+                axes.append(AxisFault(a))
+        self.fault_pub.publish(FaultReport(self.sample * self.period_ns, 'sim', axes, self.run_id).to_msg())
 
     def fault_events_sample(self, axis: str) -> int:
         return next((e['sample'] for e in reversed(self.fault_events) if e['axis'] == axis), -1)
 
     def on_reset_faults(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if not self.writers.reset():
+            response.success = False
+            response.message = f'not reset: {self.writers.describe()} (still there)'
+            return response
+        foreign = self.foreign_axes.copy()
+        self.foreign_axes[:] = False
         cleared = self.drives.reset_faults()
-        names = [a for a, c in zip(self.names, cleared) if c]
+        names = [a for a, c in zip(self.names, cleared | foreign) if c]
         for i in np.flatnonzero(cleared):
             self.fault_codes[i] = ''
-            self.last_valid[i] = self.sample          # the watchdog starts afresh
-            self.held_sample[i] = -1
-            self.held[i] = 0.0
+        self.commands.reset(cleared, self.sample)     # the watchdog starts afresh
         response.success = True
         response.message = f'cleared: {", ".join(names)}' if names else 'no drive fault was latched'
         self.get_logger().info(f'reset_faults: {response.message}')
@@ -482,7 +486,8 @@ class SimNode(Node):
                'ignored_while_faulted': self.ignored_while_faulted,
                'saturated_samples': self.drives.plant.saturated_samples,
                'watchdog_samples': self.watchdog_samples, 'lockstep_timeout_s': self.lockstep_timeout_s,
-               'faults': self.fault_events, 'faulted_at_end': [a for a, f in zip(self.names, self.drives.faulted) if f]}
+               'faults': self.fault_events, 'faulted_at_end': [a for a, f in zip(self.names, self.drives.faulted) if f],
+               'foreign_writers': self.writers.events}
         if self.shutdown_stop is not None:
             doc['stopped_by_signal'] = True
             doc['shutdown_stop'] = self.shutdown_stop
@@ -493,7 +498,7 @@ class SimNode(Node):
                 'overrun_periods': int(self.overrun_periods), 'deadline_misses': self.deadline_misses,
                 'deadline_miss_ratio': self.deadline_misses / ticks,
                 'realtime_factor': int(self.sample) * self.scenario.sample_time_s / wall if wall > 0 else None,
-                'max_misses_in_a_row': self.misses_in_a_row_max, 'late_commands_applied': self.late_applied,
+                'max_misses_in_a_row': self.misses_in_a_row_max, 'late_commands_applied': self.commands.late_applied,
                 'max_command_age_samples': self.max_command_age, 'coasting_ticks': self.coasting_ticks,
                 'latency_us': {'p50': float(np.percentile(lat, 50)) if lat.size else None,
                                'p99': float(np.percentile(lat, 99)) if lat.size else None,

@@ -98,7 +98,7 @@ def _cmd_launch(args: argparse.Namespace) -> int:
         result = launch(args.scenario, out, args.mode, args.composed, args.duration, args.axes, args.seed,
                         args.domain_id, args.record, Path(args.params_file) if args.params_file else None,
                         args.separate, launcher_box=box, monitors=args.monitors,
-                        intra_process=args.intra_process)
+                        intra_process=args.intra_process, force=args.force)
     except LaunchError as exc:
         print(f'pmlsm launch: {exc}', file=sys.stderr)
         return 1
@@ -367,6 +367,8 @@ def build_parser() -> argparse.ArgumentParser:
     lau.add_argument('--axes', type=AXES)
     lau.add_argument('--seed', type=SEED)
     lau.add_argument('--domain-id', type=DOMAIN_ID, help='ROS_DOMAIN_ID of the graph (default: from the process id)')
+    lau.add_argument('--force', action='store_true',
+                     help='start even on a domain where nodes of another graph run (default: refuse, naming them)')
     lau.add_argument('--params-file', help='ROS parameter file merged over the generated one (node: '
                      '{ros__parameters: {...}}); a bad field stops the launch with its name')
     lau.add_argument('--monitors', type=_count(0, 100, '--monitors'), default=0, metavar='N',

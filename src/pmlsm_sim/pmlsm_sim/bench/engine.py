@@ -21,7 +21,8 @@ Faults (the same pure code as the nodes): soft limits, following-error supervisi
 quick stop of a faulted axis live in :class:`~pmlsm_axis.axis.AxisController`; the drives'
 trips (overcurrent, a motor state no longer finite) in :class:`~pmlsm_sim.drives.SimulatedDrives`.
 When an axis faults or a drive trips at sample k the engine does what the coordinator node
-does on the fault report: from sample k + 1 on every axis is held at its position of sample k (the graph
+does on the fault report (the hold policy of :mod:`pmlsm_msgs_py.protocol`): from sample k + 1 on
+every axis is held at its position of sample k (the graph
 learns of the fault a few samples later, through /pmlsm/faults, so faulted runs agree with
 the graph in behaviour, not sample for sample).
 """
@@ -39,6 +40,7 @@ from pmlsm_coordinator.coupling import CoordinatorConfig, Coordinator, coordinat
 from pmlsm_coordinator.metrics import axis_metrics
 from pmlsm_coordinator.profile import target_position
 from pmlsm_identification.identifier import MoverIdentifier
+from pmlsm_msgs_py.protocol import held_setpoint
 
 from ..drives import SimulatedDrives
 from ..plant import I_Q, X
@@ -203,7 +205,7 @@ class Engine:
                                      target_position(self.reference, t), r_accel)
             ident.update(t, dt, y, force_prev)
             if hold is not None:
-                r, r_rate, r_accel, comp = hold[0], 0.0, 0.0, hold - hold[0]
+                r, r_rate, r_accel, comp = held_setpoint(hold)
             # The axes' observers take the thrust the drives report having held, as in the graph.
             iq_ref = axes.update(t, dt, y, r, r_rate, r_accel, comp, None, force_prev)
             force_cmd = axes.force_constant * iq_ref
@@ -229,7 +231,7 @@ class Engine:
                 if hold is None:
                     hold = drives.plant.position_m.copy()
             force_prev = drives.force_constant * drives.applied_iq_A      # what the drive state reports
-            comp = comp_next if hold is None else hold - hold[0]     # update() returns new arrays
+            comp = comp_next if hold is None else held_setpoint(hold)[3]     # update() returns new arrays
             gain = coord.gains
             if progress and (k + 1) % report_every == 0:
                 print(f'\r{sc.name}: {100 * (k + 1) // n_samples:3d} %', end='', file=sys.stderr, flush=True)

@@ -34,14 +34,16 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import yaml
 
-from pmlsm_msgs_py.domains import claim_domain
+from pmlsm_msgs_py.domains import DomainBusy, RunLock, claim_domain
 
 from .engine import RunResult, Trace, axis_configs, metrics_document, setpoint_reference
 from .errors import InputError
@@ -61,6 +63,14 @@ class _NoAliasDumper(yaml.SafeDumper):
 
 def _dump(data: object) -> str:
     return yaml.dump(data, Dumper=_NoAliasDumper, sort_keys=False)
+
+
+#: The sim writes this file into the run directory when motion starts (the graph matched).
+MOTION_STARTED = 'motion_started'
+#: Files a run writes into its directory (besides <node>_summary.json, the plots, bag/, logs/).
+RUN_OUTPUTS = ('metrics.json', 'tracking.png', 'drive.png', 'sim_trace.npz', 'coordinator_trace.npz', 'launch.json',
+               'params.yaml', 'scenario.yaml', MOTION_STARTED)
+DOMAIN_PROBE_S = 1.0        # discovery time of the domain check before a launch, s
 
 
 class LaunchError(RuntimeError):
@@ -93,10 +103,11 @@ def recorded_topics(sc: Scenario) -> list[str]:
 
 
 def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str, record: bool = False,
-                    monitors: int = 0) -> dict:
+                    monitors: int = 0, run_id: str = '') -> dict:
     """The ROS parameter file (as a dict) of every node of the graph for scenario ``sc``;
     with ``record`` the sim also waits for the recorder before moving, and for ``monitors``
-    more subscribers of the drive state."""
+    more subscribers of the drive state. ``run_id``: the id every node sends and requires
+    in its messages (:mod:`pmlsm_msgs_py.protocol`)."""
     sim_time = mode == 'lockstep'
     names = sc.axis_names
     n_samples = int(round(sc.duration_s / sc.sample_time_s))
@@ -132,6 +143,8 @@ def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str, rec
         'force_limit_N': [m.force_constant_NpA * m.peak_current_A for m in sc.nominal_motors],
         'estimates_timeout_samples': sup.estimates_timeout_samples,
         'estimates_timeout_s': float(sup.estimates_timeout_s)}}
+    for node in params.values():
+        node['ros__parameters']['run_id'] = run_id
     return params
 
 
@@ -302,12 +315,15 @@ class Launcher:
         monitors: drive-state subscribers outside the graph the sim waits for before motion.
         intra_process: with ``composed``, hand the control topics from node to node in-process
             (False: through DDS, as between processes; for comparison).
+        force: start even on a domain where other ROS nodes of a graph run
+            (:meth:`check_domain`).
     """
 
     def __init__(self, scenario: Scenario, out: Path, mode: str = 'lockstep', composed: bool = False,
                  domain_id: int | None = None, record: bool = False, stop_timeout_s: float = 5.0,
                  params_override: Path | None = None, separate: list[str] | None = None,
-                 coordinator_grace_s: float = 10.0, monitors: int = 0, intra_process: bool = True) -> None:
+                 coordinator_grace_s: float = 10.0, monitors: int = 0, intra_process: bool = True,
+                 force: bool = False) -> None:
         if mode not in MODES:
             raise LaunchError(f'mode = {mode!r}; allowed: {", ".join(MODES)}')
         self.scenario, self.out, self.mode, self.composed = scenario, out, mode, composed
@@ -334,21 +350,60 @@ class Launcher:
         self.coordinator_grace_s = coordinator_grace_s
         self.monitors = monitors
         self.intra_process = intra_process
+        self.force = force
+        self._run_lock: RunLock | None = None
+        self.run_id = uuid.uuid4().hex[:12]      # every message of this run carries it
         self.nodes: list[NodeProcess] = []
         self.stop_record: dict = {}
         self.died: dict[str, int] = {}          # non-essential nodes that died during the run
 
+    def check_domain(self) -> None:
+        """Refuse a domain on which another graph runs: one whose launcher holds its run lock
+        (:class:`~pmlsm_msgs_py.domains.RunLock`, certain), or on which ROS nodes of a graph are
+        discovered within ``DOMAIN_PROBE_S`` (writers of the bench's topics, or nodes named like
+        the graph's; best effort: a loaded machine can take longer to discover them, and the
+        nodes' writer check catches those at run time). Tools that only look do not count.
+        Skipped with ``force``."""
+        if self.force:
+            return
+        try:
+            self._run_lock = RunLock(self.domain_id, f'pmlsm launch {self.scenario.name} --out {self.out}')
+        except DomainBusy as exc:
+            raise LaunchError(f'{exc}; choose another --domain-id, or --force to run beside it') from None
+        from pmlsm_msgs_py.domain_probe import clashes, run_probe
+        env = ros_environment(self.out, self.domain_id)
+        env['ROS_LOG_DIR'] = tempfile.gettempdir()      # the run directory is not cleared yet
+        try:
+            found = run_probe(env, wait_s=DOMAIN_PROBE_S)
+        except (RuntimeError, subprocess.TimeoutExpired) as exc:
+            raise LaunchError(f'ROS_DOMAIN_ID={self.domain_id}: could not look for other nodes: {exc}') from None
+        busy = clashes(found, self.scenario.axis_names)
+        if busy:
+            raise LaunchError(f'ROS_DOMAIN_ID={self.domain_id} is in use by {len(busy)} node(s): {"; ".join(busy[:6])}'
+                              f'{" ..." if len(busy) > 6 else ""}; choose another --domain-id, or --force to run '
+                              "beside them (each run then refuses the other's messages and reports its writers "
+                              'as foreign_writer faults)')
+
+    def clear_outputs(self) -> None:
+        """Remove everything a run writes into its directory (the previous run's traces,
+        summaries, metrics, plots, bag and logs), so that it holds this run alone."""
+        out = self.out
+        for name in RUN_OUTPUTS:
+            (out / name).unlink(missing_ok=True)
+        for path in out.glob('*_summary.json'):
+            path.unlink(missing_ok=True)
+        for directory in ('bag', 'logs'):
+            shutil.rmtree(out / directory, ignore_errors=True)
+
     def prepare(self) -> Path:
         out = self.out
+        out.mkdir(parents=True, exist_ok=True)
+        self.clear_outputs()
         (out / 'logs').mkdir(parents=True, exist_ok=True)
-        stale = ['sim_trace.npz', 'coordinator_trace.npz', 'sim_summary.json', 'coordinator_summary.json',
-                 'identifier_summary.json', 'launch.json', *[f'{a}_summary.json' for a in self.scenario.axis_names]]
-        for name in stale:
-            (out / name).unlink(missing_ok=True)
         scenario_file = out / 'scenario.yaml'
         scenario_file.write_text(_dump(self.scenario.source))
         params = node_parameters(self.scenario, scenario_file, out, self.mode, self.record and not self.record_in_process,
-                                 self.monitors)
+                                 self.monitors, self.run_id)
         if self._params_extra is not None:
             params = merge_parameters(params, self._params_extra, f'parameter file {self.params_override}')
             check_merged_parameters(params, f'parameter file {self.params_override}')
@@ -384,8 +439,6 @@ class Launcher:
 
     def start(self, params_file: Path) -> None:
         env = ros_environment(self.out, self.domain_id)
-        if self.record:
-            shutil.rmtree(self.out / 'bag', ignore_errors=True)
         for spec, extra in self.processes(params_file):
             spec.log_path = self.out / 'logs' / f'{spec.name}.log'
             log = open(spec.log_path, 'wb')
@@ -437,6 +490,11 @@ class Launcher:
                         pending.append(node.name)
                 elif rc == 0 and node.name in finishers:
                     continue
+                elif not (self.out / MOTION_STARTED).exists():
+                    # Before motion nothing is degraded yet: the graph cannot start without it.
+                    why = self._error_line(node)
+                    raise LaunchError(f'node {node.name!r} exited with status {rc} before motion started'
+                                      f'{": " + why if why else ""}; the graph was stopped (log: {node.log_path})')
                 elif node.name in DEGRADABLE:
                     self.died[node.name] = rc
                     why = self._error_line(node)
@@ -610,10 +668,11 @@ class Launcher:
                 'complete': all(v['published'] == v['recorded'] for v in topics.values())}
 
     def run(self) -> RunResult:
-        params = self.prepare()
         start = time.monotonic()
         previous = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
         try:
+            self.check_domain()                   # before anything of a previous run is cleared
+            params = self.prepare()
             self.start(params)
             try:
                 self.supervise(timeout_s=60.0 + 20.0 * self.scenario.duration_s)
@@ -624,12 +683,23 @@ class Launcher:
                 signal.signal(signal.SIGTERM, previous)
             if self._domain_claim is not None:
                 self._domain_claim.release()
+            if self._run_lock is not None:
+                self._run_lock.release()
         bad = {k: v for k, v in codes.items() if v not in (0, None) and k not in ('sim', 'coordinator', 'composed')}
         if bad and any(v is None for v in codes.values()):
             raise LaunchError(f'nodes did not stop: {codes}')
         result = self.collect(time.monotonic() - start)
         result.metrics['died'] = dict(self.died)
         return result
+
+
+def write_failed(out: Path, scenario: str, reason: str) -> None:
+    """A failed run's ``metrics.json``: its status and reason, no figures."""
+    try:
+        (out / 'metrics.json').write_text(json.dumps({'status': 'failed', 'scenario': scenario, 'reason': reason},
+                                                     indent=2) + '\n')
+    except OSError:
+        pass
 
 
 def _main_thread() -> bool:
@@ -640,18 +710,29 @@ def _main_thread() -> bool:
 def launch(name: str, out: Path, mode: str = 'lockstep', composed: bool = False, duration_s: float | None = None,
            axes: int | None = None, seed: int | None = None, domain_id: int | None = None,
            record: bool = False, params_override: Path | None = None, separate: list[str] | None = None,
-           launcher_box: list | None = None, monitors: int = 0, intra_process: bool = True) -> RunResult:
+           launcher_box: list | None = None, monitors: int = 0, intra_process: bool = True,
+           force: bool = False) -> RunResult:
     """Run scenario ``name`` through the graph; write metrics.json and plots into ``out``.
     ``launcher_box``, if given, receives the Launcher (to read ``stop_record`` after Ctrl-C)."""
     from .api import write_run
     sc = load_scenario(name, {'duration_s': duration_s, 'axes': axes, 'seed': seed})
     launcher = Launcher(sc, out, mode, composed, domain_id, record, params_override=params_override,
-                        separate=separate, monitors=monitors, intra_process=intra_process)
+                        separate=separate, monitors=monitors, intra_process=intra_process, force=force)
     if launcher_box is not None:
         launcher_box.append(launcher)
     print(f'{sc.name}: graph on ROS_DOMAIN_ID={launcher.domain_id} (localhost only), logs in {out / "logs"}',
           file=sys.stderr)
-    result = launcher.run()
+    try:
+        result = launcher.run()
+    except LaunchError as exc:
+        if (out / 'scenario.yaml').exists():          # the run had begun: say it failed, not a previous run
+            write_failed(out, sc.name, str(exc))
+        raise
+    except KeyboardInterrupt:
+        if (out / 'scenario.yaml').exists():
+            write_failed(out, sc.name, 'stopped by the user')
+        raise
+    result.metrics['status'] = 'degraded' if launcher.died else 'ok'
     write_run(result, out)
     if launcher.died:
         raise LaunchError('the run went on without ' + ', '.join(f'{name!r} (exited with status {rc})'

@@ -1,0 +1,389 @@
+"""The sample protocol of the graph: which message a node takes for which sample, and what
+it does without one. Pure (no rclpy): every node and the engine use these rules, and the
+property tests (tests/unit/test_protocol.py) check them over arbitrary message sequences.
+
+It lives in the contract package beside the message views and the time-outs
+(:mod:`~pmlsm_msgs_py.supervision`): these are rules of the contract between the nodes,
+not control maths, and every package already depends on the contract.
+
+**Samples and clocks.** Every control message is stamped with the sample k it belongs to
+(``k * T_s``). A receiver judges a stamp against *its own sample clock*, never against the
+wall time since the start of the run:
+
+* lockstep: the sample it is to take next (it has taken every one before); a message is
+  taken only inside a small window after it (:class:`SequentialInbox`);
+* real time: the newest drive state it has taken, advanced by the wall time since it took
+  it (:class:`SampleClock`); a message is taken only up to ``REALTIME_WINDOW_SAMPLES``
+  beyond that. The sim steps no faster than the wall clock, so no message of the run can
+  be further ahead; after the receiver itself was stalled the clock has advanced by the
+  stall, so the run's present is still inside the window.
+
+A refused message changes nothing: the inboxes keep their state, and the nodes call the
+controllers only with what an inbox gave them. Refusals have a kind (what the nodes count
+them by): ``foreign`` (another run's id), ``stale`` (at or before what was already taken),
+``duplicate`` (a second message for a sample already held), ``future`` (beyond the window).
+
+**Without a sample** (the hold policy, written once here):
+
+* a fault in the graph (some node reports ERROR): every axis is held at its position of
+  the sample the coordinator (or the engine) learnt of it, :func:`held_setpoint`;
+* an axis whose coordinator is lost continues uncoupled on its own reference, or keeps its
+  last setpoint still while a fault is active (:func:`held_axis_setpoint`); it re-couples
+  only on request, when the setpoints are fresh again (:class:`CouplingWatch`);
+* a drive holds its newest valid command for at most ``hold_samples`` samples, then
+  applies zero current; a drive whose newest valid command is older than the watchdog
+  quick-stops its axis (:class:`CommandArbiter`).
+"""
+from __future__ import annotations
+
+import re
+from collections.abc import Callable
+from typing import Generic, TypeVar
+
+import numpy as np
+
+T = TypeVar('T')
+
+FOREIGN, STALE, DUPLICATE, FUTURE = 'foreign', 'stale', 'duplicate', 'future'
+REFUSALS = (FOREIGN, STALE, DUPLICATE, FUTURE)
+
+#: Real time: how far beyond its own sample clock a receiver takes a message, samples.
+#: Covers the delivery jitter between the graph's nodes (a few samples on a loaded 2-core
+#: machine); a message further ahead cannot have been sent by this run.
+REALTIME_WINDOW_SAMPLES = 10
+#: Lockstep: the control topics' history depth (topics.CONTROL_QOS), the most a writer can
+#: be ahead of a reader that has fallen behind (a coordinator behind uncoupled axes).
+LOCKSTEP_DEPTH_SAMPLES = 1000
+#: Real time: before its first setpoint, an axis gives the coordinator this long to start;
+#: before its first command, a drive gives its axis as long, samples.
+START_GRACE_SAMPLES = 1000
+
+_RUN_ID = re.compile(r'[A-Za-z0-9_-]{0,64}')
+
+
+def check_run_id(run_id: str) -> str:
+    """A run id as the launcher hands it out: up to 64 letters, digits, ``_`` or ``-``."""
+    if not isinstance(run_id, str) or not _RUN_ID.fullmatch(run_id):
+        raise ValueError(f'run_id = {run_id!r}: up to 64 letters, digits, _ or -')
+    return run_id
+
+
+def run_refusal(message_run_id: str, own_run_id: str) -> str | None:
+    """``foreign`` when a message is not of this run, else None."""
+    return None if message_run_id == own_run_id else FOREIGN
+
+
+# -- clocks ---------------------------------------------------------------------------------
+
+class SampleClock:
+    """A receiver's own sample clock in real time (see the module docstring).
+
+    Args:
+        period_ns: the sample time, ns.
+        window: how far beyond the clock a message is taken, samples.
+        wall_ns: the receiver's wall clock, ns (monotonic; a test passes its own).
+    """
+
+    def __init__(self, period_ns: int, window: int = REALTIME_WINDOW_SAMPLES,
+                 wall_ns: Callable[[], int] | None = None) -> None:
+        import time
+        self.period_ns = int(period_ns)
+        self.window = int(window)
+        self.wall_ns = wall_ns or time.monotonic_ns
+        self.newest = -1              # newest drive-state sample taken (-1: none yet)
+        self._at_ns = 0               # wall time it was taken
+
+    def now(self) -> int:
+        """The sample the graph can be at by now (-1 before the first state)."""
+        if self.newest < 0:
+            return -1
+        return self.newest + (self.wall_ns() - self._at_ns) // self.period_ns
+
+    def limit(self, lead: int = 0) -> int:
+        """The newest sample a message may be for (``lead``: how far that stream runs ahead
+        of the drive state, e.g. 1 for setpoints, computed for the next sample)."""
+        return max(self.now(), 0) + self.window + lead
+
+    def advance(self, k: int) -> None:
+        """The receiver has taken the drive state of sample ``k``."""
+        if k > self.newest:
+            self.newest = k
+            self._at_ns = self.wall_ns()
+
+
+# -- inboxes ------------------------------------------------------------------------------
+
+class SequentialInbox(Generic[T]):
+    """Lockstep: messages by sample, taken in order, each once.
+
+    A message for sample k is taken when ``expected <= k <= expected + depth`` and no
+    message for k is held; :meth:`take` hands the one for ``expected`` out and moves on.
+
+    Args:
+        depth: how far ahead of the expected sample messages are held, samples.
+        first: the first sample expected.
+    """
+
+    def __init__(self, depth: int, first: int = 0) -> None:
+        self.depth = int(depth)
+        self.expected = int(first)
+        self.held: dict[int, T] = {}
+
+    def offer(self, k: int, value: T) -> str | None:
+        """Hold ``value`` for sample ``k``; the refusal kind if it is not taken (None: taken)."""
+        if k < self.expected:
+            return STALE
+        if k > self.expected + self.depth:
+            return FUTURE
+        if k in self.held:
+            return DUPLICATE
+        self.held[k] = value
+        return None
+
+    def ready(self, k: int | None = None) -> bool:
+        """Whether the message for sample ``k`` (default: the expected one) is in."""
+        return (self.expected if k is None else k) in self.held
+
+    def take(self) -> T:
+        """The message of the expected sample (it must be :meth:`ready`); expects the next."""
+        value = self.held.pop(self.expected)
+        self.expected += 1
+        return value
+
+    def skip_to(self, k: int) -> None:
+        """Expect sample ``k`` next; drop what is held for earlier ones."""
+        self.expected = max(self.expected, int(k))
+        for old in [s for s in self.held if s < self.expected]:
+            del self.held[old]
+
+
+class NewestInbox(Generic[T]):
+    """Real time: the newest messages of a stream, by sample, within the receiver's clock.
+
+    A message for sample k is taken when it is newer than every one taken before and not
+    beyond ``clock.limit(lead)``. :meth:`for_sample` gives the newest one *for* a sample
+    (stamped at or before it), so a setpoint that came early is not applied to the sample
+    before its own.
+
+    Args:
+        clock: the receiver's sample clock.
+        lead: how far the stream runs ahead of the drive state, samples.
+        keep: how many of the newest messages are kept.
+    """
+
+    def __init__(self, clock: SampleClock, lead: int = 0, keep: int = REALTIME_WINDOW_SAMPLES + 2) -> None:
+        self.clock = clock
+        self.lead = int(lead)
+        self.keep = int(keep)
+        self.newest = -1
+        self._items: list[tuple[int, T]] = []        # (sample, value), oldest first
+
+    def offer(self, k: int, value: T) -> str | None:
+        if k <= self.newest:
+            return STALE
+        if k > self.clock.limit(self.lead):
+            return FUTURE
+        self.newest = k
+        self._items.append((k, value))
+        if len(self._items) > self.keep:
+            del self._items[0]
+        return None
+
+    def for_sample(self, k: int) -> tuple[int, T] | None:
+        """(sample, value) of the newest message stamped at or before ``k`` (None: none)."""
+        best = None
+        for item in self._items:
+            if item[0] <= k:
+                best = item
+            else:
+                break
+        return best
+
+    def latest(self) -> tuple[int, T] | None:
+        return self._items[-1] if self._items else None
+
+
+class StateStream:
+    """Real time: the drive states a node takes, newest first: a state older than or equal to
+    the newest taken is stale; one beyond the receiver's clock is from the future. Taking a
+    state advances the clock."""
+
+    def __init__(self, clock: SampleClock) -> None:
+        self.clock = clock
+
+    def offer(self, k: int) -> str | None:
+        if k <= self.clock.newest:
+            return STALE
+        if k > self.clock.limit():
+            return FUTURE
+        self.clock.advance(k)
+        return None
+
+
+# -- the hold policy ------------------------------------------------------------------------
+
+def held_setpoint(positions_m: np.ndarray) -> tuple[float, float, float, np.ndarray]:
+    """The setpoint that holds every axis at ``positions_m`` (m): (r, dr/dt, d2r/dt2, c)
+    with r the first axis's position and c_i = y_i - r, so that r + c_i = y_i."""
+    r = float(positions_m[0])
+    return r, 0.0, 0.0, positions_m - r
+
+
+def held_axis_setpoint(last: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    """An uncoupled axis while a fault is active: its last setpoint (r + c, dr/dt, d2r/dt2,
+    r) held still (rates 0)."""
+    return last[0], 0.0, 0.0, last[3]
+
+
+class CouplingWatch:
+    """An axis's coupling to the coordinator: lost when its setpoints stop coming, re-armed
+    only on request and only while they are fresh.
+
+    Args:
+        timeout_samples: real time: a newest setpoint this many samples behind the drive
+            state loses the coordinator.
+        timeout_s: lockstep: the longest wall time to wait for the setpoint of a sample, s.
+    """
+
+    def __init__(self, timeout_samples: int, timeout_s: float) -> None:
+        self.timeout_samples = int(timeout_samples)
+        self.timeout_s = float(timeout_s)
+        self.coupled = True
+
+    def lost_realtime(self, k: int, newest_setpoint: int) -> bool:
+        """Whether state ``k`` with the newest setpoint for ``newest_setpoint`` (-1: none yet)
+        loses the coordinator (before the first setpoint: after ``START_GRACE_SAMPLES``)."""
+        limit = self.timeout_samples if newest_setpoint >= 0 else START_GRACE_SAMPLES
+        return self.coupled and k - newest_setpoint > limit
+
+    def lost_lockstep(self, waited_s: float) -> bool:
+        return self.coupled and waited_s > self.timeout_s
+
+    def fresh_lockstep(self, newest_setpoint: int, answering: int) -> bool:
+        """Lockstep: in sync when the newest setpoint is for the sample being answered or the
+        one before (the next one then comes before its state is answered)."""
+        return newest_setpoint >= answering - 1
+
+    def fresh_realtime(self, newest_setpoint: int, newest_state: int) -> bool:
+        return newest_setpoint >= 0 and newest_state - newest_setpoint <= self.timeout_samples
+
+
+class Freshness:
+    """A stream that may be lost and come back on its own (the coordinator's estimates): lost
+    when ``timeout_samples`` behind the state, back when within a fifth of that.
+
+    Before its first message the stream is not lost until ``10 * timeout_samples``."""
+
+    def __init__(self, timeout_samples: int) -> None:
+        self.timeout_samples = int(timeout_samples)
+        self.lost = False
+
+    def check(self, k: int, newest: int) -> str | None:
+        """'lost', 'back' or None (no change) at state ``k`` with the newest message for
+        ``newest`` (-1: none yet)."""
+        lag = k - newest
+        if not self.lost and lag > self.timeout_samples and (newest >= 0 or k > 10 * self.timeout_samples):
+            self.lost = True
+            return 'lost'
+        if self.lost and lag <= max(self.timeout_samples // 5, 1):
+            self.lost = False
+            return 'back'
+        return None
+
+
+# -- the drives' command arbiter ---------------------------------------------------------------
+
+class CommandArbiter:
+    """Which current command every drive applies at each sample, and its watchdog.
+
+    Lockstep: the command for sample k is the one stamped k (one per axis); the sample is
+    stepped once every live axis has one. Real time: each drive keeps its newest valid
+    command (one that comes a few samples late still replaces an older one), applies it for
+    at most ``hold_samples`` samples after the sample it answered, then zero current; a
+    drive whose newest valid command is older than ``watchdog_samples`` (before its first
+    one: ``START_GRACE_SAMPLES``) is to be quick-stopped.
+
+    Args:
+        n: number of axes.
+        realtime: real time (else lockstep).
+        watchdog_samples, hold_samples: see above, samples.
+    """
+
+    def __init__(self, n: int, realtime: bool, watchdog_samples: int, hold_samples: int) -> None:
+        self.realtime = realtime
+        self.watchdog_samples = int(watchdog_samples)
+        self.hold_samples = int(hold_samples)
+        self.pending = np.zeros(n)                  # lockstep: i_q* for the sample being stepped, A
+        self.answered = np.zeros(n, dtype=bool)     # a command for the sample being stepped is in
+        self.held = np.zeros(n)                     # real time: newest valid command, A
+        self.held_sample = np.full(n, -1, dtype=np.int64)
+        self.last_valid = np.zeros(n, dtype=np.int64)   # sample of the newest valid command
+        self.armed = np.zeros(n, dtype=bool)            # a first valid command came
+        self.late_applied = 0
+
+    def refusal(self, axis: int, j: int, k: int) -> str | None:
+        """Why a valid command of ``axis`` for sample ``j`` is not taken while the drives are at
+        sample ``k`` (None: it would be); changes nothing."""
+        if j > k:
+            return FUTURE
+        if not self.realtime:
+            if j < k:
+                return STALE
+            return DUPLICATE if self.answered[axis] else None
+        if j < k - self.watchdog_samples:
+            return STALE
+        return DUPLICATE if j <= self.held_sample[axis] else None
+
+    def take(self, axis: int, j: int, iq_A: float, k: int) -> None:
+        """Take the command (``refusal`` said None): lockstep, for this sample; real time, as
+        the drive's newest."""
+        if self.realtime:
+            self.held[axis], self.held_sample[axis] = iq_A, j
+            if j < k:
+                self.late_applied += 1
+        else:
+            self.pending[axis] = iq_A
+        if j == k:
+            self.answered[axis] = True
+        self.last_valid[axis] = max(self.last_valid[axis], j)
+        self.armed[axis] = True
+
+    def offer(self, axis: int, j: int, iq_A: float, k: int) -> str | None:
+        """:meth:`refusal`, and :meth:`take` if there is none."""
+        why = self.refusal(axis, j, k)
+        if why is None:
+            self.take(axis, j, iq_A, k)
+        return why
+
+    def new_sample(self) -> None:
+        """The drives moved on to the next sample: nobody has answered it yet."""
+        self.answered[:] = False
+
+    def complete(self, faulted: np.ndarray) -> bool:
+        """Lockstep: every axis that is not faulted has answered."""
+        return bool((self.answered | faulted).all())
+
+    def overdue(self, k: int, faulted: np.ndarray) -> np.ndarray:
+        """Real time, at sample ``k``: the live drives whose newest valid command is older than
+        the watchdog (before the first one: ``START_GRACE_SAMPLES``)."""
+        limit = np.where(self.armed, self.watchdog_samples, START_GRACE_SAMPLES)
+        return ~faulted & (k - self.last_valid > limit)
+
+    def applied(self, k: int) -> tuple[np.ndarray, bool]:
+        """Real time: the currents the drives apply over sample ``k`` (A) and whether every
+        drive still had a command young enough to hold (False: some coast at zero)."""
+        fresh = k - self.last_valid <= self.hold_samples
+        if fresh.all():
+            return self.held, True
+        return np.where(fresh, self.held, 0.0), False
+
+    def command_age(self, k: int, faulted: np.ndarray) -> int:
+        """The oldest command a live, armed drive holds at sample ``k``, samples (0: none)."""
+        live = self.armed & ~faulted
+        return int((k - self.last_valid[live]).max()) if live.any() else 0
+
+    def reset(self, axes: np.ndarray, k: int) -> None:
+        """Drives ``axes`` (mask) were reset at sample ``k``: their watchdog starts afresh."""
+        self.last_valid[axes] = k
+        self.held_sample[axes] = -1
+        self.held[axes] = 0.0

@@ -1,0 +1,285 @@
+"""The sample protocol (pmlsm_msgs_py.protocol) over arbitrary message sequences.
+
+Properties: nothing outside a receiver's window is ever taken; a refused message changes
+nothing; in lockstep the samples taken from a stream that carries the run's own messages
+among any amount of foreign, stale, future and duplicate ones are exactly the run's, in
+order (what the engine uses at each sample); the drives' arbiter takes only commands for
+the sample being stepped (lockstep) or within the watchdog (real time) and applies what an
+independent re-statement of the rules says.
+"""
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pmlsm_msgs_py.protocol import (DUPLICATE, FOREIGN, FUTURE, STALE, START_GRACE_SAMPLES, CommandArbiter,
+                                    CouplingWatch, Freshness, NewestInbox, SampleClock, SequentialInbox, StateStream,
+                                    check_run_id, held_axis_setpoint, held_setpoint, run_refusal)
+
+PERIOD_NS = 1_000_000
+RUN = 'r1'
+
+
+class FakeWall:
+    """A wall clock the test steps by hand, ns."""
+
+    def __init__(self) -> None:
+        self.ns = 0
+
+    def __call__(self) -> int:
+        return self.ns
+
+
+def snapshot(obj: object) -> dict:
+    """Every attribute of ``obj`` (arrays as lists), to compare before and after."""
+    return copy.deepcopy({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in vars(obj).items()
+                          if k not in ('clock', 'wall_ns')})
+
+
+# -- lockstep -------------------------------------------------------------------------------
+
+@settings(max_examples=300, deadline=None)
+@given(depth=st.integers(0, 5),
+       events=st.lists(st.one_of(st.tuples(st.just('offer'), st.integers(-3, 12)), st.just(('take', 0))),
+                       max_size=60))
+def test_sequential_inbox_takes_only_its_window_and_a_refusal_changes_nothing(depth, events):
+    box = SequentialInbox(depth)
+    for what, k in events:
+        if what == 'take':
+            if box.ready():
+                expected = box.expected
+                assert box.take() == ('value', expected)
+                assert box.expected == expected + 1
+            continue
+        before = snapshot(box)
+        why = box.offer(k, ('value', k))
+        inside = before['expected'] <= k <= before['expected'] + depth
+        if why is None:
+            assert inside and k not in before['held']
+        else:
+            assert snapshot(box) == before
+            assert why == (STALE if k < before['expected'] else FUTURE if not inside else DUPLICATE)
+
+
+# One event of a received stream: the run's next message, or junk of a kind.
+JUNK = st.sampled_from(['foreign', 'stale', 'future', 'duplicate'])
+
+
+@settings(max_examples=300, deadline=None)
+@given(n=st.integers(1, 40), depth=st.integers(0, 3),
+       junk=st.lists(st.tuples(JUNK, st.integers(0, 10 ** 9), st.floats(allow_nan=True)), max_size=80),
+       order=st.randoms(use_true_random=False))
+def test_lockstep_takes_exactly_the_runs_samples_in_order_among_any_junk(n, depth, junk, order):
+    """The run's messages 0..n-1 (value k * 1.5: what the engine uses at sample k) come in
+    order, one sample at a time as in lockstep; junk of every kind comes between them. The
+    receiver takes the run's samples, each once, in order, and no junk."""
+    box: SequentialInbox[float] = SequentialInbox(depth)
+    taken: list[tuple[int, float]] = []
+    events = ['run'] * n + [('junk', j) for j in junk]
+    order.shuffle(events)
+    sent = 0
+
+    def receive(k: int, run_id: str, value: float) -> None:
+        why = run_refusal(run_id, RUN) or box.offer(k, value)
+        if why is None:
+            while box.ready():
+                kk = box.expected
+                taken.append((kk, box.take()))
+
+    for event in events:
+        if event == 'run':
+            if sent < n:
+                receive(sent, RUN, sent * 1.5)
+                sent += 1
+            continue
+        kind, stamp, value = event[1]
+        if kind == 'foreign':
+            receive(stamp % (box.expected + depth + 2), 'other-run', value)
+        elif kind == 'stale' and box.expected > 0:
+            receive(stamp % box.expected, RUN, value)
+        elif kind == 'future':
+            receive(box.expected + depth + 1 + stamp % 1000, RUN, value)
+        elif kind == 'duplicate' and box.held:
+            receive(sorted(box.held)[stamp % len(box.held)], RUN, value)
+    while sent < n:
+        receive(sent, RUN, sent * 1.5)
+        sent += 1
+    assert taken == [(k, k * 1.5) for k in range(n)]
+
+
+# -- real time ------------------------------------------------------------------------------
+
+@settings(max_examples=300, deadline=None)
+@given(window=st.integers(1, 12),
+       events=st.lists(st.tuples(st.integers(0, 3_000_000), st.integers(-5, 2000)), max_size=60))
+def test_state_stream_never_takes_beyond_its_own_clock(window, events):
+    """States offered at arbitrary wall times: one is taken only when newer than the newest
+    taken and not beyond newest + (wall time since it was taken) / T + window (before the
+    first: the window); a refused one moves nothing."""
+    wall = FakeWall()
+    clock = SampleClock(PERIOD_NS, window, wall)
+    stream = StateStream(clock)
+    for dt_ns, k in events:
+        wall.ns += dt_ns
+        newest, at = clock.newest, clock._at_ns
+        limit = (newest + (wall.ns - at) // PERIOD_NS if newest >= 0 else 0) + window
+        why = stream.offer(k)
+        if why is None:
+            assert newest < k <= limit
+            assert clock.newest == k and clock._at_ns == wall.ns
+        else:
+            assert (clock.newest, clock._at_ns) == (newest, at)
+            assert why == (STALE if k <= newest else FUTURE)
+            assert k <= newest or k > limit
+
+
+def test_the_clock_follows_a_stalled_receiver_but_not_a_spoofed_stamp():
+    wall = FakeWall()
+    clock = SampleClock(PERIOD_NS, 10, wall)
+    stream = StateStream(clock)
+    assert stream.offer(10 ** 9) == FUTURE               # a far-future first state
+    assert stream.offer(0) is None
+    wall.ns += PERIOD_NS
+    assert stream.offer(1) is None
+    assert stream.offer(50) == FUTURE                    # 50 ahead, 0 ms later
+    wall.ns += 300 * PERIOD_NS                           # the receiver was stalled for 300 ms
+    assert stream.offer(301) is None                     # the run's present is inside the window
+    assert stream.offer(301 + 11) == FUTURE
+    assert stream.offer(300) == STALE
+
+
+@settings(max_examples=300, deadline=None)
+@given(lead=st.integers(0, 2),
+       events=st.lists(st.tuples(st.sampled_from(['state', 'msg', 'ask']), st.integers(0, 2_000_000),
+                                 st.integers(-5, 80)), max_size=60))
+def test_newest_inbox_gives_the_newest_message_for_a_sample_and_never_a_later_one(lead, events):
+    wall = FakeWall()
+    clock = SampleClock(PERIOD_NS, 10, wall)
+    stream = StateStream(clock)
+    box: NewestInbox[int] = NewestInbox(clock, lead)
+    accepted: list[int] = []
+    for what, dt_ns, k in events:
+        wall.ns += dt_ns
+        if what == 'state':
+            stream.offer(k)
+        elif what == 'msg':
+            before = (box.newest, list(box._items))
+            limit = clock.limit(lead)
+            why = box.offer(k, k)
+            if why is None:
+                assert before[0] < k <= limit
+                accepted.append(k)
+            else:
+                assert (box.newest, box._items) == before
+        else:
+            got = box.for_sample(k)
+            kept = accepted[-box.keep:]
+            candidates = [a for a in kept if a <= k]
+            assert got == ((candidates[-1], candidates[-1]) if candidates else None)
+
+
+# -- the drives' arbiter -------------------------------------------------------------------------
+
+@settings(max_examples=300, deadline=None)
+@given(offers=st.lists(st.tuples(st.integers(0, 2), st.integers(-2, 3), st.floats(-10, 10)), max_size=40))
+def test_lockstep_arbiter_takes_the_first_command_for_this_sample_from_each_axis(offers):
+    k = 5
+    arb = CommandArbiter(3, realtime=False, watchdog_samples=5, hold_samples=5)
+    first: dict[int, float] = {}
+    for axis, dj, iq in offers:
+        j = k + dj
+        before = snapshot(arb)
+        why = arb.offer(axis, j, iq, k)
+        if j == k and axis not in first:
+            assert why is None
+            first[axis] = iq
+        else:
+            assert why == (FUTURE if j > k else STALE if j < k else DUPLICATE)
+            assert snapshot(arb) == before
+    assert arb.complete(np.zeros(3, dtype=bool)) == (len(first) == 3)
+    for axis, iq in first.items():
+        assert arb.pending[axis] == iq
+
+
+@settings(max_examples=300, deadline=None)
+@given(watchdog=st.integers(1, 6), hold=st.integers(0, 6),
+       events=st.lists(st.tuples(st.sampled_from(['cmd', 'tick']), st.integers(0, 2), st.integers(-9, 1),
+                                 st.floats(-10, 10)), max_size=80))
+def test_realtime_arbiter_holds_the_newest_command_within_hold_and_watchdog(watchdog, hold, events):
+    """Against a re-statement of the rules: a drive applies its newest command taken (if it
+    answered a sample at most ``hold`` back), else zero; it is overdue past the watchdog
+    (before its first command: past the start grace)."""
+    arb = CommandArbiter(3, realtime=True, watchdog_samples=watchdog, hold_samples=hold)
+    faulted = np.zeros(3, dtype=bool)
+    k = 20
+    newest: dict[int, tuple[int, float]] = {}
+    for what, axis, dj, iq in events:
+        if what == 'tick':
+            k += 1
+            arb.new_sample()
+            continue
+        j = k + dj
+        why = arb.offer(axis, j, iq, k)
+        if j > k:
+            assert why == FUTURE
+        elif j < k - watchdog:
+            assert why == STALE
+        elif axis in newest and j <= newest[axis][0]:
+            assert why == DUPLICATE
+        else:
+            assert why is None
+            newest[axis] = (j, iq)
+    applied, all_fresh = arb.applied(k)
+    for axis in range(3):
+        j, iq = newest.get(axis, (0, 0.0))
+        assert applied[axis] == (iq if k - j <= hold else 0.0)
+        limit = watchdog if axis in newest else START_GRACE_SAMPLES
+        assert arb.overdue(k, faulted)[axis] == (k - j > limit)
+    assert all_fresh == all(k - newest.get(a, (0, 0.0))[0] <= hold for a in range(3))
+
+
+# -- hold policy, coupling, freshness, run ids ------------------------------------------------------
+
+@given(st.lists(st.floats(-1, 1), min_size=1, max_size=8))
+def test_held_setpoint_puts_every_axis_where_it_is_at_rest(positions):
+    y = np.array(positions)
+    r, rate, accel, comp = held_setpoint(y)
+    assert rate == accel == 0.0
+    np.testing.assert_allclose(r + comp, y, atol=1e-15)
+    assert held_axis_setpoint((0.031, 0.2, 3.0, 0.03)) == (0.031, 0.0, 0.0, 0.03)
+
+
+def test_coupling_watch_by_hand():
+    watch = CouplingWatch(timeout_samples=3, timeout_s=2.0)
+    assert not watch.lost_realtime(10, 7)               # 3 behind: still coupled
+    assert watch.lost_realtime(11, 7)                   # 4 behind: lost
+    assert not watch.lost_realtime(START_GRACE_SAMPLES - 1, -1)   # none yet: k - (-1) = 1000 is the grace
+    assert watch.lost_realtime(START_GRACE_SAMPLES, -1)
+    assert not watch.lost_lockstep(2.0) and watch.lost_lockstep(2.01)
+    assert watch.fresh_lockstep(9, 10) and not watch.fresh_lockstep(8, 10)
+    assert watch.fresh_realtime(7, 10) and not watch.fresh_realtime(6, 10) and not watch.fresh_realtime(-1, 0)
+    watch.coupled = False
+    assert not watch.lost_realtime(10 ** 6, 0)           # lost once, not again
+
+
+def test_freshness_by_hand():
+    f = Freshness(50)
+    assert f.check(100, 50) is None                      # 50 behind: fresh
+    assert f.check(101, 50) == 'lost' and f.lost
+    assert f.check(102, 50) is None                      # still lost, said once
+    assert f.check(200, 189) is None                     # 11 behind: not back yet (needs <= 10)
+    assert f.check(200, 190) == 'back' and not f.lost
+    assert f.check(500, -1) is None                      # none yet: not lost before 10 x timeout
+    assert f.check(501, -1) == 'lost'
+
+
+def test_run_ids():
+    assert run_refusal('a1', 'a1') is None and run_refusal('', 'a1') == FOREIGN and run_refusal('a1', '') == FOREIGN
+    assert check_run_id('3f2a9c_x-1') == '3f2a9c_x-1' and check_run_id('') == ''
+    for bad in ('a@b', 'a b', 'x' * 65, 'ä'):
+        with pytest.raises(ValueError, match='run_id'):
+            check_run_id(bad)
