@@ -366,6 +366,10 @@ def test_a_drive_trip_is_a_named_fault_in_the_graph_at_the_engine_sample(tmp_pat
     graph = [(f['axis'], f['code'], f['sample']) for f in metrics['faults'] if f['source'] == 'sim']
     assert expected and graph == expected, (graph, expected)
     assert re.search(r'sim: axis2 overcurrent at sample \d+', result.stdout), result.stdout
+    # ... and every other node takes the report (its code is part of the contract): the
+    # coordinator holds every axis for it, nobody refuses it.
+    assert any('sim/axis2: overcurrent' in ' '.join(h['because']) for h in metrics['holds']), metrics['holds']
+    assert not any((d or {}).get('value') for d in metrics['rejected_detail'].values()), metrics['rejected_detail']
 
 
 @pytest.mark.timeout(150)
