@@ -283,3 +283,26 @@ def test_run_ids():
     for bad in ('a@b', 'a b', 'x' * 65, 'ä'):
         with pytest.raises(ValueError, match='run_id'):
             check_run_id(bad)
+
+
+def test_start_up_waits_nest_as_the_time_outs_do():
+    """Lockstep start-up: each wait for a first sample covers the writer gates before it, and
+    the waits still nest (estimates < setpoints < commands), for every valid supervision."""
+    from pmlsm_msgs_py.protocol import START_MATCH_S, first_sample_wait
+    from pmlsm_msgs_py.supervision import Supervision
+    sup = Supervision()
+    estimates, setpoint, commands = (first_sample_wait(sup.estimates_timeout_s, 1),
+                                     first_sample_wait(sup.coordinator_timeout_s, 1),
+                                     first_sample_wait(sup.lockstep_timeout_s, 2))
+    assert (estimates, setpoint, commands) == (4.0, 5.0, 10.0)
+    assert estimates < setpoint < commands and setpoint - sup.coordinator_timeout_s == START_MATCH_S
+    watch = CouplingWatch(3, sup.coordinator_timeout_s)
+    assert not watch.lost_lockstep(4.9, k=0) and watch.lost_lockstep(5.01, k=0)   # the first setpoint
+    assert watch.lost_lockstep(2.01, k=1)                                        # any later one
+
+
+@given(e=st.floats(0.01, 100), c=st.floats(0.01, 100), lock=st.floats(0.01, 100))
+def test_start_up_waits_nest_whenever_the_time_outs_do(e, c, lock):
+    from pmlsm_msgs_py.protocol import first_sample_wait
+    if e < c < lock:
+        assert first_sample_wait(e, 1) < first_sample_wait(c, 1) < first_sample_wait(lock, 2)

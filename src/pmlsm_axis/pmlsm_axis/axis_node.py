@@ -338,7 +338,7 @@ class AxisNode(Node):
         if not self.coupled or self._waiting_since is None or not self.states.ready():
             return
         waited = time.monotonic() - self._waiting_since
-        if self.coupling.lost_lockstep(waited):
+        if self.coupling.lost_lockstep(waited, self.states.expected):
             newest = self.latest_setpoint_stamp // self.period_ns if self.latest_setpoint is not None else -1
             self.lose_coordinator(self.next_stamp // self.period_ns, newest, waited)
             self.try_control()

@@ -50,7 +50,7 @@ from trajectory_msgs.msg import JointTrajectory
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed
 from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, Freshness, NewestInbox, SampleClock, SequentialInbox,
-                                    StateStream, held_setpoint, run_refusal)
+                                    StateStream, first_sample_wait, held_setpoint, run_refusal)
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
                                    declare_run_id, run_nodes, validating_callback, wall_timer, write_summary)
 from pmlsm_msgs_py.supervision import Supervision
@@ -314,7 +314,9 @@ class CoordinatorNode(Node):
         if self.identifier_lost or self._waiting_since is None or self.finished:
             return
         waited = time.monotonic() - self._waiting_since
-        if waited > self.estimates_timeout_s:
+        k = self.states.expected
+        limit = first_sample_wait(self.estimates_timeout_s, 1) if k == 1 else self.estimates_timeout_s
+        if waited > limit:
             k = self.next_stamp // self.period_ns
             self.lose_identifier(k, f'{waited:.2f} s without the estimates of sample {k - 1}', waited)
             self.try_coordinate()

@@ -57,6 +57,20 @@ LOCKSTEP_DEPTH_SAMPLES = 1000
 #: Real time: before its first setpoint, an axis gives the coordinator this long to start;
 #: before its first command, a drive gives its axis as long, samples.
 START_GRACE_SAMPLES = 1000
+#: Lockstep start-up: the longest a writer holds the first sample until its readers have
+#: matched it (:class:`pmlsm_msgs_py.runtime.FirstSampleGate`), s. Matching across processes
+#: took more than 1 s on a loaded 2-core machine (2026-12-17: the coordinator's setpoint
+#: writer had matched 2 of 3 axes after 1.0 s, and axis1 lost sample 0).
+START_MATCH_S = 3.0
+
+
+def first_sample_wait(timeout_s: float, gates: int) -> float:
+    """Lockstep: how long a node waits for the message of the *first* sample it needs, s: its
+    time-out plus ``START_MATCH_S`` for each writer gate on the way (the coordinator's before
+    the setpoint of sample 0: 1; the coordinator's and the axis's before the commands of
+    sample 0: 2; the identifier's before the estimates of sample 0: 1). The start-up waits
+    then nest as the time-outs do."""
+    return float(timeout_s) + gates * START_MATCH_S
 
 _RUN_ID = re.compile(r'[A-Za-z0-9_-]{0,64}')
 
@@ -256,8 +270,11 @@ class CouplingWatch:
         limit = self.timeout_samples if newest_setpoint >= 0 else START_GRACE_SAMPLES
         return self.coupled and k - newest_setpoint > limit
 
-    def lost_lockstep(self, waited_s: float) -> bool:
-        return self.coupled and waited_s > self.timeout_s
+    def lost_lockstep(self, waited_s: float, k: int = 1) -> bool:
+        """Whether waiting ``waited_s`` for the setpoint of sample ``k`` loses the coordinator
+        (for sample 0: :func:`first_sample_wait` with the coordinator's gate)."""
+        limit = first_sample_wait(self.timeout_s, 1) if k == 0 else self.timeout_s
+        return self.coupled and waited_s > limit
 
     def fresh_lockstep(self, newest_setpoint: int, answering: int) -> bool:
         """Lockstep: in sync when the newest setpoint is for the sample being answered or the

@@ -140,7 +140,9 @@ class FirstSampleGate:
     20 ms wait timer) while it holds the sample."""
 
     def __init__(self, node: Node, matched: Callable[[], int], topic: str, at_least: int = 1,
-                 wait_s: float = 1.0) -> None:
+                 wait_s: float | None = None) -> None:
+        from .protocol import START_MATCH_S
+        wait_s = START_MATCH_S if wait_s is None else wait_s
         self.node, self.matched, self.topic = node, matched, topic
         self.at_least, self.wait_s = at_least, wait_s
         self.passed = False

@@ -15,7 +15,9 @@ Real time (the sim steps on the wall clock; counted in samples of the drive stat
 Lockstep (the sim waits for every answer; wall-clock seconds, since sim time stands still
 while somebody is missing). They nest, so that the node nearest the fault detects it first:
 ``estimates_timeout_s`` (coordinator waits for the identifier) < ``coordinator_timeout_s``
-(axes wait for the coordinator) < ``lockstep_timeout_s`` (sim waits for the axes).
+(axes wait for the coordinator) < ``lockstep_timeout_s`` (sim waits for the axes). The wait
+for a node's *first* sample adds the start-up gates of the writers before it
+(:func:`pmlsm_msgs_py.protocol.first_sample_wait`), so the start-up waits nest too.
 """
 from __future__ import annotations
 

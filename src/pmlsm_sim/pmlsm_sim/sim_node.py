@@ -54,7 +54,7 @@ from std_srvs.srv import Trigger
 from pmlsm_axis.quickstop import QuickStopConfig
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed, period_figures
-from pmlsm_msgs_py.protocol import DUPLICATE, FOREIGN, FUTURE, STALE, CommandArbiter
+from pmlsm_msgs_py.protocol import DUPLICATE, FOREIGN, FUTURE, STALE, CommandArbiter, first_sample_wait
 from pmlsm_msgs_py.runtime import (WriterWatch, config_from_parameters, declare, declare_config, declare_run_id,
                                    run_nodes, wall_timer, write_summary)
 from pmlsm_msgs_py.supervision import Supervision
@@ -365,7 +365,8 @@ class SimNode(Node):
         waiting = ~self.commands.answered & ~self.drives.faulted
         if waiting.any():
             waited = time.monotonic() - self._waiting_since
-            if waited > self.lockstep_timeout_s:
+            limit = first_sample_wait(self.lockstep_timeout_s, 2) if self.sample == 0 else self.lockstep_timeout_s
+            if waited > limit:
                 self.latch(waiting, 'lockstep_timeout',
                            {i: f'no command for sample {self.sample} after {waited:.2f} s' for i in np.flatnonzero(waiting)},
                            waited_s=waited)

@@ -853,6 +853,28 @@ AT_REST = {'kind': 'step', 'amplitude_m': 0.0, 'time_s': 0.0}
 AHEAD = 300        # samples ahead of the probe's view of the graph that no message of the run can be
 
 
+def _inject_in_realtime(out: Path, domain: int, reference: dict, name: str, msg_type: type, topic: str,
+                        readers: int, after: int, send: Callable[[object, int, str], None]) -> tuple[int, int]:
+    """A composed real-time run (paced, 4 s) into which a writer ``name`` on ``topic``
+    (matched to ``readers``) sends, ``after`` samples once it has matched, what
+    ``send(publisher, sample, run_id)`` publishes; (that sample, the launcher's exit status)."""
+    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=4.0, reference=reference, metrics=SHORT_SS))
+    probe = Probe(domain)
+    graph = Graph(out, domain, sc, mode='realtime', paced=True)
+    injector = None
+    try:
+        graph.wait_for_motion()
+        injector, pub = _injector(domain, name, msg_type, topic, readers)
+        now = _a_while_after(probe, after)
+        send(pub, now, run_id_of(out))
+        return now, graph.wait(120)
+    finally:
+        if injector is not None:
+            injector.close()
+        probe.close()
+        graph.close()
+
+
 def case_spoofed_setpoint(out: Path, domain: int, other: int) -> dict:
     """Real time, composed: a well-formed setpoint every axis to 0.2 m, once stamped 300 samples
     ahead with the run's id and once with none. Every axis refuses both (future, foreign),
@@ -861,27 +883,16 @@ def case_spoofed_setpoint(out: Path, domain: int, other: int) -> dict:
 
     from pmlsm_msgs_py import topics
     from pmlsm_msgs_py.views import Setpoint
-    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=4.0, reference=FAST_SQUARE, metrics=SHORT_SS))
-    probe = Probe(domain)
-    graph = Graph(out, domain, sc, mode='realtime', paced=True)
-    injector = None
-    try:
-        graph.wait_for_motion()
-        injector, pub = _injector(domain, 'spoofer', JointTrajectory, topics.SETPOINT, 3)
-        now = _a_while_after(probe, 100)
-        run_id = run_id_of(out)
+
+    def send(pub, now: int, run_id: str) -> None:
         # The probe sees the graph a few tens of samples late on a loaded machine: 'ahead' is
         # 300 here (the in-process test checks 50 exactly). An axis keeps only the newest
         # setpoint, so the two go 50 ms apart.
         for stamp, rid in ((now + AHEAD, run_id), (now + 1, '')):
             pub.publish(Setpoint(stamp * 1_000_000, list(AXES), 0.2, 0.0, 0.0, np.zeros(3), rid).to_msg())
             time.sleep(0.05)
-        rc = graph.wait(120)
-    finally:
-        if injector is not None:
-            injector.close()
-        probe.close()
-        graph.close()
+
+    now, rc = _inject_in_realtime(out, domain, FAST_SQUARE, 'spoofer', JointTrajectory, topics.SETPOINT, 3, 100, send)
     trace = sim_trace(out)
     peak_mm = float(np.abs(trace['true_position']).max() * 1e3)
     metrics = load_json(out / 'metrics.json')
@@ -903,31 +914,21 @@ def case_spoofed_setpoint(out: Path, domain: int, other: int) -> dict:
 
 def case_far_future_state(out: Path, domain: int, other: int) -> dict:
     """Real time, composed: drive states of the run stamped 10^9 and 300 samples ahead. Every
-    consumer refuses what it receives of them as future; the identifier goes on taking the real states (no storm
-    of stale refusals) and is never lost."""
+    consumer refuses what it receives of them as future; the identifier goes on taking the
+    real states (no storm of stale refusals) and is never lost."""
     from sensor_msgs.msg import JointState
 
     from pmlsm_msgs_py import topics
     from pmlsm_msgs_py.views import DriveState
-    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=4.0, reference=FAST_SQUARE, metrics=SHORT_SS))
-    probe = Probe(domain)
-    graph = Graph(out, domain, sc, mode='realtime', paced=True)
-    injector = None
-    try:
-        graph.wait_for_motion()
-        injector, pub = _injector(domain, 'time_traveller', JointState, topics.DRIVE_STATE, 5)
-        now = _a_while_after(probe, 100)
-        run_id = run_id_of(out)
+
+    def send(pub, now: int, run_id: str) -> None:
         for ahead in (10 ** 9, AHEAD):
             pub.publish(DriveState((now + ahead) * 1_000_000, list(AXES), np.full(3, 0.2), np.zeros(3), np.zeros(3),
                                    run_id).to_msg())
             time.sleep(0.05)
-        rc = graph.wait(120)
-    finally:
-        if injector is not None:
-            injector.close()
-        probe.close()
-        graph.close()
+
+    now, rc = _inject_in_realtime(out, domain, FAST_SQUARE, 'time_traveller', JointState, topics.DRIVE_STATE, 5, 100,
+                                  send)
     nodes = ('identifier', 'coordinator', *AXES)
     future = {n: _refused(out, n, 'future') for n in nodes}
     stale = _refused(out, 'identifier', 'stale')
@@ -959,28 +960,17 @@ def case_nan_burst_at_rest(out: Path, domain: int, other: int) -> dict:
 
     from pmlsm_msgs_py import topics
     from pmlsm_msgs_py.views import frame_id, ns_to_stamp
-    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=4.0, reference=AT_REST, metrics=SHORT_SS))
-    probe = Probe(domain)
-    graph = Graph(out, domain, sc, mode='realtime', paced=True)
-    injector = None
-    try:
-        graph.wait_for_motion()
-        injector, pub = _injector(domain, 'nan_source', JointState, topics.DRIVE_STATE, 5)
-        now = _a_while_after(probe, 300)
-        tag = frame_id('', run_id_of(out))
+
+    def send(pub, now: int, run_id: str) -> None:
         for i in range(20):
             m = JointState()
             m.header.stamp = ns_to_stamp((now + 1 + i % 3) * 1_000_000)
-            m.header.frame_id = tag
+            m.header.frame_id = frame_id('', run_id)
             m.name, m.position = list(AXES), [float('nan')] * 3
             m.velocity, m.effort = [0.0] * 3, [0.0] * 3
             pub.publish(m)
-        rc = graph.wait(120)
-    finally:
-        if injector is not None:
-            injector.close()
-        probe.close()
-        graph.close()
+
+    now, rc = _inject_in_realtime(out, domain, AT_REST, 'nan_source', JointState, topics.DRIVE_STATE, 5, 300, send)
     trace = sim_trace(out)
     y = trace['true_position']
     before = y[300:now]
