@@ -13,7 +13,7 @@ export ROS_LOG_DIR := $(CURDIR)/runs/ros_log
 export ROS_HOME := $(CURDIR)/runs/ros_home
 export MPLBACKEND := Agg
 
-.PHONY: run test bench venv clean
+.PHONY: run test lint bench venv clean
 
 venv: $(STAMP)
 
@@ -27,7 +27,11 @@ $(STAMP): requirements.txt requirements-test.txt $(SETUPS) tools/install_ament_i
 run: $(STAMP)
 	$(VENV)/bin/pmlsm paper --out runs/paper
 
-test: $(STAMP)
+# The lint gate (ruff.toml) runs first: the tree must pass it before the tests run.
+lint: $(STAMP)
+	$(VENV)/bin/ruff check src tests tools
+
+test: lint
 	$(PY) -m pytest -q tests
 
 bench: $(STAMP)

@@ -29,6 +29,25 @@ def ros_domain():
 
 
 @pytest.fixture
+def context(ros_domain):
+    """An rclpy Context of its own on the test's domain (nodes built in the test process)."""
+    import rclpy
+    from rclpy.context import Context
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    yield ctx
+    rclpy.shutdown(context=ctx)
+
+
+@pytest.fixture
+def reap(tmp_path):
+    """After the test, kill any process still running from its run directory."""
+    from pmlsm_sim.bench.procs import reap as reap_run
+    yield
+    reap_run(tmp_path)
+
+
+@pytest.fixture
 def ros_domain_factory():
     """Claims further ROS_DOMAIN_IDs in 1..99 (e.g. a second domain for an isolation test)."""
     claims = []

@@ -11,10 +11,11 @@
                                          the same four side by side
     python tools/benchmark.py --realtime [--duration 60] [--callbacks] [--only processes|composed|composed-dds]
                                          real-time mode (1 kHz wall clock), one process per node,
-                                         --composed and --composed through DDS: deadline misses, state-to-command latency,
-                                         control-period jitter; with --callbacks the nodes also time
-                                         every callback (profile_callbacks) and the table of their
-                                         per-call cost follows
+                                         --composed and --composed through DDS: deadline misses,
+                                         state-to-command latency, control-period jitter; with
+                                         --callbacks the nodes also time every callback
+                                         (profile_callbacks) and the table of their per-call cost
+                                         follows
     python tools/benchmark.py --memory [--minutes 10] [--only composed|composed-dds]
                                          resident set size (VmRSS) of every node process shortly
                                          after motion starts and at the end of a long real-time run
@@ -406,7 +407,8 @@ def record_main(args) -> int:
         on = recorded_run(mode, composed, True, duration, hogs)
 
         def pair(key: str, fmt: str) -> str:
-            cells = ['-' if r[key] is None else format(r[key] * (100 if key == 'misses' else 1), fmt) for r in (off, on)]
+            cells = ['-' if r[key] is None else format(r[key] * (100 if key == 'misses' else 1), fmt)
+                     for r in (off, on)]
             return f'{cells[0]:>7s} | {cells[1]:<7s}'
         print(f"  {label:34s} {pair('misses', '.2f')}   {pair('ss_max_e_um', '.1f')}   {pair('rtf', '.3f')}   "
               f"{str(on['complete']):>5s} ({on['recorded']})   "
@@ -455,7 +457,8 @@ def ros_realtime_main(args) -> int:
                                intra_process=args.only != 'composed-dds')
         print_memory(sampler)
         r = run['realtime']
-        print(f"  (that run: {r.get('ticks')} ticks, deadline miss ratio {100 * r.get('deadline_miss_ratio', 0):.2f} %, "
+        print(f"  (that run: {r.get('ticks')} ticks, "
+              f"deadline miss ratio {100 * r.get('deadline_miss_ratio', 0):.2f} %, "
               f"{len(run['faults'])} faults, supervision: {label}, launcher wall {run['wall_s']:.0f} s)")
         return 0
     duration = 60.0 if args.duration is None else args.duration

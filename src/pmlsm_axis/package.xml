@@ -16,6 +16,8 @@
   <exec_depend>pmlsm_coordinator</exec_depend>
   <exec_depend>pmlsm_msgs_py</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -1,4 +1,5 @@
-"""ament_python package pmlsm_axis: One PMLSM axis: integral sliding-mode position control (PID baseline) and the q-axis current command."""
+"""ament_python package pmlsm_axis: One PMLSM axis: integral sliding-mode position control
+(PID baseline) and the q-axis current command."""
 from setuptools import find_packages, setup
 
 package_name = 'pmlsm_axis'

@@ -1,4 +1,5 @@
-"""ament_python package pmlsm_coordinator: Reference, adjacent cross-coupled synergistic errors, fixed and fuzzy-scheduled coupling gains, metrics."""
+"""ament_python package pmlsm_coordinator: Reference, adjacent cross-coupled synergistic
+errors, fixed and fuzzy-scheduled coupling gains, metrics."""
 from setuptools import find_packages, setup
 
 package_name = 'pmlsm_coordinator'
@@ -15,7 +16,8 @@ setup(
     zip_safe=True,
     maintainer='PMLSM bench maintainers',
     maintainer_email='pmlsm-bench@example.org',
-    description='Reference, adjacent cross-coupled synergistic errors, fixed and fuzzy-scheduled coupling gains, metrics.',
+    description=('Reference, adjacent cross-coupled synergistic errors, fixed and fuzzy-scheduled coupling gains, '
+                 'metrics.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -1,4 +1,5 @@
-"""ament_python package pmlsm_identification: Online recursive least squares of each mover's ARX model and its exact map to mass M and viscous friction B."""
+"""ament_python package pmlsm_identification: Online recursive least squares of each mover's
+ARX model and its exact map to mass M and viscous friction B."""
 from setuptools import find_packages, setup
 
 package_name = 'pmlsm_identification'
@@ -15,7 +16,8 @@ setup(
     zip_safe=True,
     maintainer='PMLSM bench maintainers',
     maintainer_email='pmlsm-bench@example.org',
-    description="Online recursive least squares of each mover's ARX model and its exact map to mass M and viscous friction B.",
+    description=("Online recursive least squares of each mover's ARX model and its exact map to mass M and viscous "
+                 "friction B."),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

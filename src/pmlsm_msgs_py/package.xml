@@ -18,6 +18,9 @@
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <!-- mcap and mcap-ros2-support are PyPI packages: on a ROS install, rosdep resolves these keys
+       through a pip rule (or pip install -r requirements.txt) -->
+  <exec_depend>python3-mcap</exec_depend>
   <!-- recorder / bag writer (pip: PyYAML, mcap; see requirements.txt) -->
   <exec_depend>python3-yaml</exec_depend>
 

@@ -1,4 +1,5 @@
-"""ament_python package pmlsm_msgs_py: The contract of the PMLSM bench: topic names, QoS profiles and typed views over common_interfaces messages."""
+"""ament_python package pmlsm_msgs_py: The contract of the PMLSM bench: topic names, QoS
+profiles and typed views over common_interfaces messages."""
 from setuptools import find_packages, setup
 
 package_name = 'pmlsm_msgs_py'
@@ -15,7 +16,8 @@ setup(
     zip_safe=True,
     maintainer='PMLSM bench maintainers',
     maintainer_email='pmlsm-bench@example.org',
-    description='The contract of the PMLSM bench: topic names, QoS profiles and typed views over common_interfaces messages.',
+    description=('The contract of the PMLSM bench: topic names, QoS profiles and typed views over common_interfaces '
+                 'messages.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

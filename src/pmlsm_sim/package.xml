@@ -18,6 +18,14 @@
   <exec_depend>pmlsm_identification</exec_depend>
   <exec_depend>pmlsm_coordinator</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <!-- mcap and mcap-ros2-support are PyPI packages: on a ROS install, rosdep resolves these keys
+       through a pip rule (or pip install -r requirements.txt) -->
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-mcap</exec_depend>
+  <exec_depend>python3-mcap-ros2-support</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

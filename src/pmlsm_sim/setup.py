@@ -1,4 +1,5 @@
-"""ament_python package pmlsm_sim: Simulated drives and PMLSMs (dq model, 20 kHz PI current loop, loads, 1 um encoder), the in-process engine and the pmlsm command."""
+"""ament_python package pmlsm_sim: Simulated drives and PMLSMs (dq model, 20 kHz PI current
+loop, loads, 1 um encoder), the in-process engine and the pmlsm command."""
 from setuptools import find_packages, setup
 
 package_name = 'pmlsm_sim'
@@ -17,7 +18,8 @@ setup(
     zip_safe=True,
     maintainer='PMLSM bench maintainers',
     maintainer_email='pmlsm-bench@example.org',
-    description='Simulated drives and PMLSMs (dq model, 20 kHz PI current loop, loads, 1 um encoder), the in-process engine and the pmlsm command.',
+    description=('Simulated drives and PMLSMs (dq model, 20 kHz PI current loop, loads, 1 um encoder), '
+                 'the in-process engine and the pmlsm command.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -6,7 +6,7 @@ Two tiers, each test printing its figures:
 * in-process: the real node classes in their own rclpy Context, driven sample by sample
   through their callbacks with hand-made messages, so the default thresholds (watchdog 5
   samples, coordinator lost after 3) are checked exactly, at speed;
-* processes: every case of ``pmlsm faults`` (pmlsm_sim/bench/faults.py): ``pmlsm launch``
+* processes: every case of ``pmlsm faults`` (pmlsm_sim/bench/faults/): ``pmlsm launch``
   with real processes, SIGSTOP / SIGKILL / SIGINT / SIGTERM, a probe node on the graph's
   domain, and the figures read from the run directory.
 """
@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
-from rclpy.context import Context
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -30,19 +29,11 @@ from pmlsm_msgs_py.views import ERROR, AxisFault, CurrentCommand, DriveState, Es
 from pmlsm_sim.bench import faults
 from pmlsm_sim.bench.engine import axis_configs, coordinator_config
 from pmlsm_sim.bench.scenario import load_scenario
-from pmlsm_sim.bench.procs import leftovers, reap
+from pmlsm_sim.bench.procs import leftovers
 
 AXES = ['axis1', 'axis2', 'axis3']
 PERIOD = 1_000_000
 T = 1e-3
-
-
-@pytest.fixture
-def context(ros_domain):
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=ros_domain)
-    yield ctx
-    rclpy.shutdown(context=ctx)
 
 
 class Capture:
@@ -154,7 +145,8 @@ def test_a_late_tick_steps_every_sample_whose_slot_passed_and_counts_each_as_mis
         sim.on_command(i, CurrentCommand(k * PERIOD, name, float(iq[i]), float(50 * iq[i])).to_msg())
     sim.on_realtime_tick()
     print(f'late tick: samples {before[0]} -> {sim.sample}, misses {before[1]} -> {sim.deadline_misses}, '
-          f'overrun periods {sim.overrun_periods}, faults {[(e["axis"], e["code"], e["sample"]) for e in sim.fault_events]}')
+          f'overrun periods {sim.overrun_periods}, '
+          f'faults {[(e["axis"], e["code"], e["sample"]) for e in sim.fault_events]}')
     assert sim.sample == before[0] + 12 and sim.timer_ticks == before[2] + 1
     assert sim.overrun_periods == 11 and sim.deadline_misses == before[1] + 11
     assert np.all(sim.trace_y[k + 1:k + 13] != 0.0)          # every passed sample was measured
@@ -440,15 +432,9 @@ def test_first_sample_gate_waits_for_the_readers_then_gives_up(context):
         node.destroy_node()
 
 
-@pytest.fixture
-def reap_case(tmp_path):
-    yield
-    reap(tmp_path)
-
-
 @pytest.mark.timeout(150)
 @pytest.mark.parametrize('case', list(faults.CASES))
-def test_fault_case_through_the_graph(case, tmp_path, ros_domain, ros_domain_factory, reap_case):
+def test_fault_case_through_the_graph(case, tmp_path, ros_domain, ros_domain_factory, reap):
     row = faults.run_case(case, tmp_path / case, ros_domain, ros_domain_factory())
     print(f"{case}: {row['summary']}\n  figures: {row['figures']}")
     failed = [name for name, ok in row['checks'].items() if not ok]

@@ -28,9 +28,8 @@ from pmlsm_coordinator.coordinator_node import CoordinatorNode
 from pmlsm_identification.identifier_node import IdentifierNode
 from pmlsm_msgs_py import intra, runtime, topics
 from pmlsm_sim.bench.engine import Engine
-from pmlsm_sim.bench.launch import _dump, node_parameters
+from pmlsm_sim.bench.params import _dump, node_parameters
 from pmlsm_sim.bench.procs import leftovers, node_pid, wait_for_motion
-from pmlsm_sim.bench.procs import reap as reap_run
 from pmlsm_sim.bench.scenario import load_scenario
 from pmlsm_sim.sim_node import SimNode
 
@@ -56,7 +55,8 @@ def assert_same_as_engine(out: Path, name: str, duration_s: float) -> None:
     sim = np.load(out / 'sim_trace.npz')
     coord = np.load(out / 'coordinator_trace.npz')
     pairs = {'position': (ref.position, sim['position']), 'iq_ref': (ref.iq_ref, sim['iq_ref']),
-             'reference': (ref.reference, coord['reference']), 'compensation': (ref.compensation, coord['compensation']),
+             'reference': (ref.reference, coord['reference']),
+             'compensation': (ref.compensation, coord['compensation']),
              'gain': (ref.gain, coord['gain']), 'mass_hat': (ref.mass_hat, coord['mass_hat']),
              'friction_hat': (ref.friction_hat, coord['friction_hat']),
              'converged': (ref.converged, coord['converged'] > 0.5)}
@@ -124,7 +124,8 @@ def test_in_process_graph_is_bit_identical_to_engine(tmp_path, ros_domain):
     planning path."""
     duration = 7.7
     scenario = str(tmp_path / 'heavy-axis1.yaml')
-    Path(scenario).write_text(_dump(dict(load_scenario('paper-spring-vgacc').source, motors=[{'mass_kg': 7.0}, {}, {}])))
+    Path(scenario).write_text(_dump(dict(load_scenario('paper-spring-vgacc').source,
+                                         motors=[{'mass_kg': 7.0}, {}, {}])))
     graph = InProcessGraph(write_params(tmp_path, scenario, duration), ['axis1', 'axis2', 'axis3'], ros_domain)
     try:
         graph.spin_until_finished(200)
@@ -241,13 +242,6 @@ def launch(args: list[str], out: Path, domain: int, timeout: float = 150.0) -> s
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     return subprocess.run([PMLSM, 'launch', *args, '--out', str(out), '--domain-id', str(domain)],
                           capture_output=True, text=True, timeout=timeout, env=env)
-
-
-@pytest.fixture
-def reap(tmp_path):
-    """After the test, kill any process still running from its run directory."""
-    yield
-    reap_run(tmp_path)
 
 
 def comparable(metrics: dict) -> list[dict]:
@@ -439,7 +433,8 @@ def test_composed_record_is_in_process_and_holds_exactly_what_was_published(tmp_
     print('recording:', recording)
     assert recording['in_process'] and recording['complete']
     topics_ = recording['topics']
-    assert topics_['/pmlsm/drive/state']['recorded'] == 1000 and topics_['/pmlsm/coordinator/setpoint']['recorded'] == 1001
+    assert (topics_['/pmlsm/drive/state']['recorded'] == 1000
+            and topics_['/pmlsm/coordinator/setpoint']['recorded'] == 1001)
     assert all(topics_[f'/pmlsm/{a}/current_command']['recorded'] == 1000 for a in ('axis1', 'axis2', 'axis3'))
     with AnyReader([tmp_path / 'run' / 'bag']) as reader:
         decoded = sum(1 for c, _, raw in reader.messages() if reader.deserialize(raw, c.msgtype) is not None)
@@ -470,7 +465,8 @@ def test_a_killed_composed_graph_leaves_a_complete_bag_up_to_its_last_quarter_se
         wait_for_motion(run, 60)
         time.sleep(2.0)
         composed = next(pid for pid in leftovers(run)
-                        if any(arg.endswith(b'/composed') for arg in Path(f'/proc/{pid}/cmdline').read_bytes().split(b'\0')))
+                        if any(arg.endswith(b'/composed')
+                               for arg in Path(f'/proc/{pid}/cmdline').read_bytes().split(b'\0')))
         killed_ns = time.time_ns()
         os.kill(composed, signal.SIGKILL)
         proc.communicate(timeout=60)

@@ -1,7 +1,8 @@
 """Issue 5's accuracy targets on the engine: the paper cases with the bench's random load.
 
-The same runs as ``pmlsm accuracy`` (seeds 1-5, 10 s each; the README quotes its table). Targets not met are strict xfails that state the measured figures, so they fail
-loudly the day they are met.
+The same runs as ``pmlsm accuracy`` (seeds 1-5, 10 s each; the README quotes its table).
+Targets not met are strict xfails that state the measured figures, so they fail loudly the
+day they are met.
 """
 from __future__ import annotations
 
@@ -143,7 +144,8 @@ def test_a_drive_that_cannot_hold_the_spring_stays_bounded_and_recovers(strategy
     for t_end in (4.99, 9.99):                      # end of a -30 mm plateau: all recovered
         k = int(round(t_end / 1e-3))
         assert np.abs(e[k]).max() < 5e-6
-    print(f'{strategy}: stalled axis 3 {e[2490, 2] * 1e3:.2f} mm short, others {np.abs(e[2490, :2]).max() * 1e3:.3f} mm; '
+    print(f'{strategy}: stalled axis 3 {e[2490, 2] * 1e3:.2f} mm short, '
+          f'others {np.abs(e[2490, :2]).max() * 1e3:.3f} mm; '
           f'recovered at -30 mm: |e| {np.abs(e[4990]).max() * 1e6:.0f} um')
 
 

@@ -39,7 +39,8 @@ M, B, LIMIT = 5.2, 15.0, 600.0
 def _smc(limit: float = LIMIT) -> SlidingModeController:
     """The law with the hand-worked gains of these tests (eta = 120 /s)."""
     return SlidingModeController(np.array([M]), np.array([B]), np.array([limit]),
-                                 SmcGains(natural_frequency_radps=110.0, reaching_rate_per_s=120.0, switching_force_N=10.0))
+                                 SmcGains(natural_frequency_radps=110.0, reaching_rate_per_s=120.0,
+                                          switching_force_N=10.0))
 
 
 def _a(x: float) -> np.ndarray:
@@ -109,7 +110,8 @@ def test_smc_saturation_clips_and_rebases_integral():
 
 def test_smc_vectorised_axes_are_independent():
     smc = SlidingModeController(np.array([5.2, 4.6]), np.array([15.0, 12.0]), np.array([600.0, 576.0]),
-                                SmcGains(natural_frequency_radps=110.0, reaching_rate_per_s=120.0, switching_force_N=10.0))
+                                SmcGains(natural_frequency_radps=110.0, reaching_rate_per_s=120.0,
+                                         switching_force_N=10.0))
     f = smc.update(0.0, T, np.array([2e-4, -0.03]), np.array([-0.01, 0.0]), np.array([0.05, 0.0]), np.array([0.3, 0.0]))
     assert f[0] == pytest.approx(1.166, abs=1e-12)
     assert f[1] == 576.0
@@ -283,7 +285,8 @@ def test_axis_controller_feeds_the_observers_load_estimate_forward():
     def hold(observer: ObserverConfig) -> tuple[float, float]:
         plant = DrivePlant([motor], T)
         encoder = IncrementalEncoder(1)
-        axes = AxisController([AxisConfig(nominal_mass_kg=motor.mass_kg, nominal_friction_Nspm=motor.viscous_friction_Nspm,
+        axes = AxisController([AxisConfig(nominal_mass_kg=motor.mass_kg,
+                                          nominal_friction_Nspm=motor.viscous_friction_Nspm,
                                           force_constant_NpA=motor.force_constant_NpA, observer=observer)])
         held = np.zeros(1)
         loads, errors = [], []

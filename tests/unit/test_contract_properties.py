@@ -14,12 +14,10 @@ import math
 
 import numpy as np
 import pytest
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from hypothesis import HealthCheck, given, settings, strategies as st
-from rclpy.context import Context
 from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -197,14 +195,6 @@ def _snapshot(node) -> dict:
     return {name: node.get_parameter(name).value for name in node._parameters}
 
 
-@pytest.fixture
-def context(ros_domain):
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=ros_domain)
-    yield ctx
-    rclpy.shutdown(context=ctx)
-
-
 def _check_parameter_sets(node, state_of, data, n_sets: int) -> dict:
     """Draw ``n_sets`` random (name, value) sets; return counts of refusals by reason."""
     names = sorted(node._parameters) + ['no.such.parameter']
@@ -240,7 +230,8 @@ def _nan_equal(a: dict, b: dict) -> bool:
                                         for x, y in ((a[k], b[k]) for k in a))
 
 
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@settings(max_examples=15, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_axis_node_refuses_every_bad_parameter_and_stays_unchanged(context, data):
     from pmlsm_axis.axis_node import AxisNode
@@ -252,7 +243,8 @@ def test_axis_node_refuses_every_bad_parameter_and_stays_unchanged(context, data
     print('axis node parameter sets:', counts)
 
 
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@settings(max_examples=10, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_coordinator_node_refuses_every_bad_parameter_and_stays_unchanged(context, data):
     from pmlsm_coordinator.coordinator_node import CoordinatorNode
@@ -264,7 +256,8 @@ def test_coordinator_node_refuses_every_bad_parameter_and_stays_unchanged(contex
     print('coordinator node parameter sets:', counts)
 
 
-@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@settings(max_examples=5, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_sim_node_refuses_every_bad_parameter_and_stays_unchanged(context, data, tmp_path_factory):
     from pmlsm_sim.sim_node import SimNode

@@ -278,7 +278,8 @@ def test_step_reference():
 def test_point_to_point_minimum_jerk():
     p2p = PointToPoint(0.03, 0.2, 0.2)
     pos, vel, acc = p2p.sample(0.1)           # u = 1/2: 10/8 - 15/16 + 6/32 = 1/2
-    assert pos == pytest.approx(0.015) and vel == pytest.approx(0.03 * 30 / 16 / 0.2) and acc == pytest.approx(0.0, abs=1e-12)
+    assert (pos == pytest.approx(0.015) and vel == pytest.approx(0.03 * 30 / 16 / 0.2)
+            and acc == pytest.approx(0.0, abs=1e-12))
     assert p2p.sample(0.2) == (0.03, 0.0, 0.0)
     pos, _, _ = p2p.sample(2.6)               # second move, from +A to -A, u = 1/2
     assert pos == pytest.approx(0.0, abs=1e-12)

@@ -14,7 +14,7 @@ from pmlsm_axis.axis import AxisConfig, AxisController
 from pmlsm_axis.errors import AxisConfigError
 from pmlsm_axis.limits import SoftLimitConfig, SoftLimits, allowed_velocity, braking_force_bounds
 from pmlsm_axis.monitor import FollowingErrorConfig, FollowingErrorMonitor
-from pmlsm_axis.quickstop import QuickStop, QuickStopConfig, stopping_distance_m
+from pmlsm_msgs_py.quickstop import QuickStop, QuickStopConfig, QuickStopConfigError, stopping_distance_m
 from pmlsm_coordinator.coupling import Coordinator, CoordinatorConfig, EstimateBounds
 from pmlsm_msgs_py.supervision import Supervision, SupervisionError
 from pmlsm_sim.bench.engine import Engine
@@ -74,9 +74,9 @@ def test_quick_stop_brings_the_plant_to_rest_then_zero_current():
 
 
 def test_quick_stop_config_is_validated():
-    with pytest.raises(AxisConfigError, match='quick_stop.decel_mps2'):
+    with pytest.raises(QuickStopConfigError, match='quick_stop.decel_mps2'):
         QuickStopConfig(decel_mps2=math.nan)
-    with pytest.raises(AxisConfigError, match='quick_stop.rest_samples'):
+    with pytest.raises(QuickStopConfigError, match='quick_stop.rest_samples'):
         QuickStopConfig(rest_samples=0)
 
 

@@ -9,9 +9,10 @@
   theta and P bit-for-bit unchanged (min_step gate); without the gate P winds up.
 * Eq. 16 termination: the converged flag is set on noise-free exciting data, and an abrupt
   mass change re-arms it (rearms counter, converged cleared, P = r I, converged again).
-  (Earlier strict xfails documented bugs, now fixed and kept as regressions:) a converged axis could publish a stale (M, B) while its
-  frozen theta maps to no mover, the frozen estimate can be far off (M -73 % or B +126 % on
-  noise-free data), and free-mover estimates whose pole lands a hair above z = 1 are rejected.
+  (Earlier strict xfails documented bugs, now fixed and kept as regressions:) a converged
+  axis could publish a stale (M, B) while its frozen theta maps to no mover, the frozen
+  estimate can be far off (M -73 % or B +126 % on noise-free data), and free-mover estimates
+  whose pole lands a hair above z = 1 are rejected.
 * dt different from the configured sample time, and bad settings, raise.
 """
 from __future__ import annotations

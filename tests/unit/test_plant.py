@@ -197,7 +197,8 @@ def test_voltage_limit_at_the_position_rate():
     plant = DrivePlant([MOTOR], T)
     plant.step(np.array([12.0]), np.zeros(1))
     assert plant.saturated_samples == 1
-    reachable = MOTOR.voltage_limit_V / MOTOR.resistance_ohm * (1 - math.exp(-MOTOR.resistance_ohm * T / MOTOR.inductance_H))
+    reachable = (MOTOR.voltage_limit_V / MOTOR.resistance_ohm
+                 * (1 - math.exp(-MOTOR.resistance_ohm * T / MOTOR.inductance_H)))
     assert plant.current_dq_A[0, 1] < reachable
     assert plant.current_dq_A[0, 1] < 0.99 * 12.0 * _current_loop_recursion(MOTOR, 1.0, 20)[-1]
     # The integrator did not wind up during the limited sub-steps (conditional integration):

@@ -31,7 +31,7 @@ from pmlsm_msgs_py.spec import Spec, check_value, param, specs
 from pmlsm_sim.bench import cli, schema
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.errors import InputError
-from pmlsm_sim.bench.launch import read_parameter_file
+from pmlsm_sim.bench.params import read_parameter_file
 from pmlsm_sim.bench.scenario import LOAD_KINDS, SECTIONS, Scenario, ScenarioError, scenario_from_dict
 from pmlsm_sim.bench.yamlfile import parse_yaml, read_yaml
 
@@ -283,10 +283,13 @@ def _refused_clearly_or_runs_sanely(data: dict, paths: list[str]) -> None:
 # -- command line, output directories, parameter files -----------------------------------------
 
 @pytest.mark.parametrize('argv, text', [
-    (['run', 'paper-noload-vgacc', '--seed', '-1'], r'argument --seed: -1 is outside the allowed range \[0, 4294967295\]'),
-    (['run', 'paper-noload-vgacc', '--duration', 'abc'], r"argument --duration: 'abc' is not a number; allowed: \[0\.01, 86400\] s"),
+    (['run', 'paper-noload-vgacc', '--seed', '-1'],
+     r'argument --seed: -1 is outside the allowed range \[0, 4294967295\]'),
+    (['run', 'paper-noload-vgacc', '--duration', 'abc'],
+     r"argument --duration: 'abc' is not a number; allowed: \[0\.01, 86400\] s"),
     (['run', 'paper-noload-vgacc', '--axes', '1'], r'argument --axes: 1 is outside the allowed range \[2, 1000\]'),
-    (['launch', 'paper-noload-vgacc', '--domain-id', '-1'], r'argument --domain-id: -1 is outside the allowed range \[0, 101\]'),
+    (['launch', 'paper-noload-vgacc', '--domain-id', '-1'],
+     r'argument --domain-id: -1 is outside the allowed range \[0, 101\]'),
     (['launch', 'paper-noload-vgacc', '--domain-id', '300'], r'--domain-id: 300 is outside .* ephemeral port range'),
     (['sweep', 'paper-noload-vgacc', '--mass', '2'], r'argument --mass: 2\.0 is outside the allowed range \[0, 0\.9\]'),
     (['accuracy', '--seeds', '0'], r'argument --seeds: 0 is outside the allowed range \[1, 1000\]'),
@@ -451,7 +454,7 @@ def test_long_paths_and_magic_only_bags_are_refused(tmp_path, capsys):
 
 
 def test_parameter_file_integers_for_floats_unknown_nodes_and_rules_across_fields(tmp_path):
-    from pmlsm_sim.bench.launch import check_merged_parameters
+    from pmlsm_sim.bench.params import check_merged_parameters
     path = tmp_path / 'p.yaml'
     path.write_text('axis1:\n  ros__parameters:\n    smc: {damping: 2}\n    lockstep_timeout_s: 3\n')
     data = read_parameter_file(path, ['sim', 'axis1'])

@@ -35,7 +35,7 @@ from .observer import ExtendedStateObserver, ObserverConfig
 from .limits import SoftLimitConfig, SoftLimits
 from .monitor import FollowingErrorConfig, FollowingErrorMonitor
 from .pid import PidController, PidGains
-from .quickstop import QuickStop, QuickStopConfig
+from pmlsm_msgs_py.quickstop import QuickStop, QuickStopConfig
 from .smc import SlidingModeController, SmcGains
 
 CONTROLLERS = ('smc', 'pid')
@@ -196,8 +196,10 @@ class AxisController:
             t: sample time, s.
             dt: time since the previous sample, s.
             position_m: encoder positions, m.
-            reference_m, reference_rate_mps, reference_accel_mps2: reference r and its
-                derivatives, m, m/s, m/s^2 (scalars broadcast to every axis).
+            reference_m: the reference r, m (a scalar broadcasts to every axis).
+            reference_rate_mps: its derivative dr/dt, m/s (a scalar broadcasts to every axis).
+            reference_accel_mps2: its second derivative d2r/dt2, m/s^2 (a scalar broadcasts to
+                every axis).
             compensation_m: coordinator's per-axis compensation c_i, m.
             plain_reference_m: the plain reference r when ``reference_m`` already holds
                 r + c_i (the axis node); its steps disarm the following-error window, m.

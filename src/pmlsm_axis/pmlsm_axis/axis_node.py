@@ -55,13 +55,14 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from pmlsm_coordinator.reference_params import declare_reference
+from pmlsm_coordinator.reference import reference_fields, reference_from
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
-from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, CouplingWatch, NewestInbox, SampleClock, SequentialInbox,
+from pmlsm_msgs_py.protocol import (CouplingWatch, NewestInbox, SampleClock, SequentialInbox,
                                     StateStream, held_axis_setpoint, run_refusal)
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
-                                   declare_run_id, run_nodes, validating_callback, wall_timer, write_summary)
+                                   declare_fields, declare_run_id, run_nodes, validating_callback, wall_timer,
+                                   write_summary)
 from pmlsm_msgs_py.spec import check_value, specs
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import DRIVE_STOP_CODES, ERROR, OK, WARN, AxisFault, ContractError, CurrentCommand, \
@@ -71,7 +72,7 @@ from .axis import AxisConfig, AxisController, AxisInputError
 from .limits import SoftLimitConfig
 from .monitor import FollowingErrorConfig
 from .pid import PidGains
-from .quickstop import QuickStopConfig
+from pmlsm_msgs_py.quickstop import QuickStopConfig
 from .observer import ObserverConfig
 from .smc import SmcGains
 
@@ -108,7 +109,8 @@ class AxisNode(Node):
             self, 'coordinator_timeout_s', defaults.coordinator_timeout_s,
             'lockstep: longest wall time to wait for the setpoint of a sample = coordinator lost, s',
             read_only=True, low=0.01, high=3600.0)
-        self.own_reference = declare_reference(self, 'own copy of the reference (used uncoupled): ')
+        self.own_reference = reference_from(declare_fields(
+            self, 'reference', reference_fields('own copy of the reference (used uncoupled): '), read_only=True))
         base = AxisConfig()
         values = declare_config(self, '', base, {
             'controller': 'position law: smc or pid',

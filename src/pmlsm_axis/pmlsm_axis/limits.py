@@ -87,10 +87,13 @@ def braking_force_bounds(position_m: np.ndarray, velocity_mps: np.ndarray, min_m
     """(lowest, highest) thrust per axis that keeps it on the braking envelope, N.
 
     Args:
-        position_m, velocity_mps: measured position (m) and velocity (m/s) per axis.
-        min_m, max_m: soft limits, m.
+        position_m: measured position per axis, m.
+        velocity_mps: measured velocity per axis, m/s.
+        min_m: lower soft limit, m.
+        max_m: upper soft limit, m.
         decel_mps2: braking deceleration a, m/s^2.
-        mass_kg, friction_Nspm: nominal mover model, kg and N*s/m.
+        mass_kg: nominal mover mass M, kg.
+        friction_Nspm: nominal viscous friction B, N*s/m.
         lag_s: delay allowance t_lag, s.
         gain_per_s: envelope gain k, 1/s.
         position_gain_per_s: slope w of the envelope next to the limit, 1/s.

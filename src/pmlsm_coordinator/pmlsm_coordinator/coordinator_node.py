@@ -52,7 +52,8 @@ from pmlsm_msgs_py.callback_timing import callback_timing, committed
 from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, Freshness, NewestInbox, SampleClock, SequentialInbox,
                                     StateStream, first_sample_wait, held_setpoint, run_refusal)
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
-                                   declare_run_id, run_nodes, validating_callback, wall_timer, write_summary)
+                                   declare_fields, declare_run_id, run_nodes, validating_callback, wall_timer,
+                                   write_summary)
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, CoordinatorStatus, \
     Estimates, FaultReport, Setpoint, decode_state
@@ -60,7 +61,7 @@ from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, Coordinat
 from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, CouplingPid, EstimateBounds, coordinated_reference
 from .fuzzy import FuzzyScheduleConfig
 from .profile import SyncConfig, target_position
-from .reference_params import declare_reference
+from .reference import reference_fields, reference_from
 
 
 class CoordinatorNode(Node):
@@ -95,7 +96,7 @@ class CoordinatorNode(Node):
             self, 'estimates_timeout_s', defaults.estimates_timeout_s,
             'lockstep: longest wall time to wait for the estimates of a sample = identifier lost, s',
             read_only=True, low=0.01, high=3600.0)
-        self.reference = declare_reference(self)
+        self.reference = reference_from(declare_fields(self, 'reference', reference_fields(), read_only=True))
         declare_config(self, 'coupling', CouplingPid(), ranges={
             'kp': (0.0, 1e6), 'ki': (0.0, 1e6), 'kd': (0.0, 1e6), 'derivative_cutoff_hz': (0.1, 1e5),
             'max_compensation_m': (1e-9, 1.0)})
@@ -129,7 +130,8 @@ class CoordinatorNode(Node):
         if len(nominal_mass) != n or len(nominal_friction) != n or len(force_limit) != n:
             raise ValueError(f'nominal_mass_kg, nominal_friction_Nspm, force_limit_N: need {n} values each '
                              '(one per axis)')
-        self.coordinator = Coordinator(config, np.array(nominal_mass), np.array(nominal_friction), np.array(force_limit))
+        self.coordinator = Coordinator(config, np.array(nominal_mass), np.array(nominal_friction),
+                                       np.array(force_limit))
         # The setpoints follow the synchronised version of the reference (acc, vgacc), whose
         # moves are planned with the masses the coordinator knows at the time.
         self.reference = coordinated_reference(config, self.reference, np.array(force_limit), np.array(nominal_mass),
@@ -391,7 +393,8 @@ class CoordinatorNode(Node):
                                      est.converged, target, accel)
         if self.status_pub.get_subscription_count():          # monitoring only: skip the cost when unwatched
             self.status_pub.publish(CoordinatorStatus(stamp_ns, self.axes, coord.errors, coord.synergistic,
-                                                      coord.gains, self.run_id).to_msg(intra.reusable(self.status_pub, self._status_msg)))
+                                                      coord.gains, self.run_id)
+                                    .to_msg(intra.reusable(self.status_pub, self._status_msg)))
         if k < self.run_samples:
             tr = self.trace
             tr['t'][k], tr['reference'][k] = t, r_k
@@ -471,7 +474,8 @@ class CoordinatorNode(Node):
         np.savez(self.output_dir / 'coordinator_trace.npz', stiffness_hat=self.final_stiffness, **self.trace)
         write_summary(self.output_dir, 'coordinator', self.summary(), self)
         self.get_logger().info(f'run finished after {self.run_samples} samples; rejected {self.rejected} '
-                               f'{dict(self.rejected_detail)}, estimates refused {self.coordinator.rejected_estimates}, '
+                               f'{dict(self.rejected_detail)}, '
+                               f'estimates refused {self.coordinator.rejected_estimates}, '
                                f'holds {len(self.holds)}, identifier lost {len(self.identifier_events)}x')
         self.finished = True
 

@@ -262,7 +262,8 @@ class Coordinator:
             dt: time since the previous sample, s.
             reference_m: r at this sample, m.
             position_m: encoder positions y_i at this sample, m.
-            mass_kg, friction_Nspm: identified M_i, B_i (``vgacc``), kg and N*s/m.
+            mass_kg: identified masses M_i (``vgacc``), kg.
+            friction_Nspm: identified viscous frictions B_i (``vgacc``), N*s/m.
             converged: which identified values may be used; others fall back to nominal.
             target_m: the position the axes are to come to rest at, m (the plain reference
                 where ``reference_m`` is a synchronised move; default ``reference_m``): the

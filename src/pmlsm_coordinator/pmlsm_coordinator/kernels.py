@@ -150,7 +150,8 @@ def accept_estimates(mass: np.ndarray, friction: np.ndarray, converged: np.ndarr
 def coordinate(reference: float, target: float, integrate: bool, position: np.ndarray, dt: float, alpha: float,
                started: bool, scheduled: bool, estimates: bool, mass_kg: np.ndarray, friction_Nspm: np.ndarray,
                converged: np.ndarray, settings: np.ndarray, axis: np.ndarray, good_m: np.ndarray,
-               good_b: np.ndarray, good: np.ndarray, conclusion: np.ndarray, output_sets: np.ndarray, area_w: np.ndarray, moment_w: np.ndarray,
+               good_b: np.ndarray, good: np.ndarray, conclusion: np.ndarray, output_sets: np.ndarray,
+               area_w: np.ndarray, moment_w: np.ndarray,
                integral: np.ndarray, derivative: np.ndarray, last_sync: np.ndarray, errors: np.ndarray,
                sync: np.ndarray, gains: np.ndarray, compensation: np.ndarray) -> int:
     """One sample of the ``acc`` (``scheduled`` False: every gain 1) or ``vgacc`` coordinator.
@@ -160,10 +161,10 @@ def coordinate(reference: float, target: float, integrate: bool, position: np.nd
     are to come to rest at (where the step or move under way ends); the coupling integral
     moves only while ``integrate``; with ``estimates`` the identified M_i, B_i pass
     :func:`accept_estimates`, others (and all without ``estimates``) take the nominal values
-    of ``axis`` (:data:`AXIS_ROWS`); the schedule's gains into ``gains``; the coupling PID (derivative filter coefficient
-    ``alpha``) gives ``compensation`` (m); ``settings``: :data:`SETTINGS`. Before the first
-    sample (not ``started``) the last synergistic errors are this sample's. Returns how many
-    converged estimates were refused."""
+    of ``axis`` (:data:`AXIS_ROWS`); the schedule's gains into ``gains``; the coupling PID
+    (derivative filter coefficient ``alpha``) gives ``compensation`` (m); ``settings``:
+    :data:`SETTINGS`. Before the first sample (not ``started``) the last synergistic errors
+    are this sample's. Returns how many converged estimates were refused."""
     n = position.shape[0]
     for i in range(n):
         errors[i] = reference - position[i]

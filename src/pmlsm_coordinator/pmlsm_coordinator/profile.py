@@ -19,8 +19,9 @@ planned the first time a sample at or after its start is asked for; the coordina
 and the engine ask for the samples in the same order relative to the coordinator's updates,
 so they plan with the same masses and sample identical values. ``vgacc`` plans each move
 with the identified masses the coordinator has accepted by then (converged and plausible;
-the catalogue values until then), ``acc`` with the catalogue values. Only piecewise-constant references (``square``, ``step``) are shaped; the smooth
-``p2p`` reference is passed through unchanged.
+the catalogue values until then), ``acc`` with the catalogue values. Only piecewise-constant
+references (``square``, ``step``) are shaped; the smooth ``p2p`` reference is passed through
+unchanged.
 """
 from __future__ import annotations
 

@@ -143,6 +143,32 @@ Reference = SquareWave | Step | PointToPoint
 REFERENCE_KINDS = {'square': SquareWave, 'step': Step, 'p2p': PointToPoint}
 
 
+#: Defaults of the ``reference.*`` parameters: the paper's 0.2 Hz, 30 mm square wave.
+PARAMETER_DEFAULTS = {'kind': 'square', 'amplitude_m': 0.03, 'frequency_hz': 0.2, 'move_time_s': 0.2, 'time_s': 0.0}
+
+
+def reference_fields(purpose: str = '') -> dict[str, tuple[object, str, float | None, float | None]]:
+    """The ``reference.*`` parameters as the nodes declare them (every node that builds r(t)
+    declares the same ones: the coordinator, and each axis for its own copy): per field its
+    default, description (``purpose`` opens the kind's) and the widest range over the kinds
+    that take it, from :data:`SPECS` (each kind's own range is checked when it is built)."""
+    fields: dict[str, tuple[object, str, float | None, float | None]] = {
+        'kind': (PARAMETER_DEFAULTS['kind'], f'{purpose}one of {", ".join(REFERENCE_KINDS)}', None, None)}
+    for name in ('amplitude_m', 'frequency_hz', 'move_time_s', 'time_s'):
+        takers = {kind: s[name] for kind, s in SPECS.items() if name in s}
+        low = min(s.low for s in takers.values())
+        high = max(s.high for s in takers.values())
+        text = '; '.join(f'{kind}: {s.description}' for kind, s in takers.items())
+        unit = next(iter(takers.values())).unit
+        fields[name] = (PARAMETER_DEFAULTS[name], f'{text}, {unit}', low, high)
+    return fields
+
+
+def reference_from(values: dict[str, object]) -> Reference:
+    """The reference the ``reference.*`` parameter values describe (see :func:`reference_fields`)."""
+    return make_reference(str(values['kind']), {k: v for k, v in values.items() if k != 'kind'})
+
+
 def make_reference(kind: str, values: dict[str, float]) -> Reference:
     """The reference of ``kind`` from the fields it takes among ``values`` (others ignored):
     how the coordinator and the axes (their own copy, for when the coordinator is lost)

@@ -32,9 +32,10 @@ gain schedule uses rather than to (a1, a2, b0, b1): a2 alone can look calm while
 lives in 1 - a2 (about 3e-3), still moves, and under the bench's random load b0 and b1 jump
 by more than 3e-3 per update long after M is settled to 0.3 %. B is known several times less
 well than M (its information is the small velocity-proportional part of the thrust), so its
-tolerance is wider (2e-2: with 3e-2 one axis of the bench froze with B 25 % high). A frozen axis keeps checking its a-priori prediction error; if it
-exceeds ``rearm_error_m`` for ``rearm_samples`` consecutive moving samples (the plant has
-changed: a payload, a spring), it re-arms: P = r I and estimation resumes.
+tolerance is wider (2e-2: with 3e-2 one axis of the bench froze with B 25 % high). A frozen
+axis keeps checking its a-priori prediction error; if it exceeds ``rearm_error_m`` for
+``rearm_samples`` consecutive moving samples (the plant has changed: a payload, a spring),
+it re-arms: P = r I and estimation resumes.
 
 Estimates stay physical: (M, B) are published only from coefficients that map to M > 0,
 B > 0 within ``mass_bounds_kg`` and ``friction_bounds_Nspm``; otherwise the last good

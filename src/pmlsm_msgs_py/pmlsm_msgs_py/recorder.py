@@ -231,7 +231,9 @@ class BagRecorder(Node):
                 self.get_logger().error(f'cannot record {topic}: {exc}')
             return
         qos = adapt_qos_to_publishers(publishers, self._depth)
-        describe = (lambda: (type_name, qos_yaml))
+
+        def describe():
+            return (type_name, qos_yaml)
         self._recording_subs[topic] = self.create_subscription(
             msg_type, topic, functools.partial(self._on_message, topic, describe), qos, raw=True)
         self.received.setdefault(topic, 0)

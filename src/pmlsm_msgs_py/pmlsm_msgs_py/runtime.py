@@ -81,6 +81,14 @@ def declare_config(node: Node, prefix: str, config: object, descriptions: dict[s
     return values
 
 
+def declare_fields(node: Node, prefix: str, fields: dict[str, tuple[object, str, float | None, float | None]],
+                   read_only: bool = False) -> dict[str, object]:
+    """Declare ``prefix.name`` for every ``name: (default, description, low, high)`` of
+    ``fields`` (a group a pure module describes, e.g. the reference); return the values."""
+    return {name: declare(node, f'{prefix}.{name}', default, description, read_only=read_only, low=low, high=high)
+            for name, (default, description, low, high) in fields.items()}
+
+
 def config_from_parameters(node: Node, prefix: str, cls: type, base: object | None = None,
                            overrides: dict[str, object] | None = None) -> object:
     """Build ``cls`` from the node's current ``prefix.*`` parameters (plus ``overrides``)."""

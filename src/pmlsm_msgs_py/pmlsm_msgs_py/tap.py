@@ -345,7 +345,8 @@ class ProcessRecorder:
         try:
             result = json.loads(out.decode().strip().splitlines()[-1])
         except (ValueError, IndexError):
-            raise RuntimeError(f'recorder: the bag writer ended with {self._process.returncode} and no counts') from None
+            raise RuntimeError(f'recorder: the bag writer ended with {self._process.returncode} '
+                               'and no counts') from None
         error = error or result['error']
         if error:
             raise RuntimeError(f'recorder: {error}')

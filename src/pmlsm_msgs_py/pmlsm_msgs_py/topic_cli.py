@@ -349,7 +349,8 @@ def _cmd_hz(session: _Session, args: argparse.Namespace, out: TextIO) -> int:
 
     qos = adapt_qos_to_publishers(session.node.get_publishers_info_by_topic(topic), depth=1000)
     session.node.create_subscription(msg_class, topic, on_message, qos, raw=True)
-    wait = args.timeout if args.duration is None else min(args.timeout, max(args.duration - (time.monotonic() - start), 0))
+    wait = args.timeout if args.duration is None else min(args.timeout,
+                                                          max(args.duration - (time.monotonic() - start), 0))
     if not session.spin_until(lambda: state['count'] > 0, wait):
         print(f'no message on {topic} within {wait:g} s', file=sys.stderr)
         return EXIT_NOT_FOUND

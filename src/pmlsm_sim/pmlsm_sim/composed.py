@@ -60,7 +60,9 @@ def main(args: list[str] | None = None) -> int:
         from pmlsm_msgs_py import topics
         from pmlsm_msgs_py.tap import ProcessRecorder
         wanted = opts.record_topics or topics.graph_topics(opts.axes)
-        recorder = (lambda: ProcessRecorder(opts.record, wanted))
+
+        def recorder():
+            return ProcessRecorder(opts.record, wanted)
     return run_nodes(factories, ['composed', *ros_args], executor_kind=opts.executor, done=done, names=names,
                      intra_process=opts.intra_process, recorder=recorder)
 

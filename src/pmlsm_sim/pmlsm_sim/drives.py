@@ -6,7 +6,7 @@ sample k, then :meth:`apply` with the current commands answering it.
 Drive faults (not safety-rated). :meth:`SimulatedDrives.fault` latches a fault on some
 drives (the sim node does so when an axis's commands stop: watchdog, lockstep time-out);
 a faulted drive ignores its commands and quick-stops its mover on its own
-(:class:`pmlsm_axis.quickstop.QuickStop`, from the encoder velocity, on the drive's
+(:class:`pmlsm_msgs_py.quickstop.QuickStop`, from the encoder velocity, on the drive's
 commissioning model of the motor), then holds zero current until :meth:`reset_faults`.
 
 Drive trips (physical faults, not numerical ones). After every sample each drive checks its
@@ -23,7 +23,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from pmlsm_axis.quickstop import QuickStop, QuickStopConfig
+from pmlsm_msgs_py.quickstop import QuickStop, QuickStopConfig
 
 from .encoder import IncrementalEncoder
 from .loads import Load, LoadSchedule

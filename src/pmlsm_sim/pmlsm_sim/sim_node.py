@@ -51,7 +51,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from pmlsm_axis.quickstop import QuickStopConfig
+from pmlsm_msgs_py.quickstop import QuickStopConfig
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed, period_figures
 from pmlsm_msgs_py.protocol import DUPLICATE, FOREIGN, FUTURE, STALE, CommandArbiter, first_sample_wait
@@ -368,7 +368,8 @@ class SimNode(Node):
             limit = first_sample_wait(self.lockstep_timeout_s, 2) if self.sample == 0 else self.lockstep_timeout_s
             if waited > limit:
                 self.latch(waiting, 'lockstep_timeout',
-                           {i: f'no command for sample {self.sample} after {waited:.2f} s' for i in np.flatnonzero(waiting)},
+                           {i: f'no command for sample {self.sample} after {waited:.2f} s'
+                            for i in np.flatnonzero(waiting)},
                            waited_s=waited)
                 self.step(self.commands.pending)
         if self.drives.faulted.all() and self.free_timer is None and not self.finished:
@@ -387,7 +388,8 @@ class SimNode(Node):
         new = self.drives.fault(mask)
         for i in np.flatnonzero(new):
             event = self._fault_event(i, code, int(self.sample), messages.get(i, ''),
-                                      int(self.sample - self.commands.last_valid[i]), float(self.drives.velocity_mps[i]))
+                                      int(self.sample - self.commands.last_valid[i]),
+                                      float(self.drives.velocity_mps[i]))
             if waited_s is not None:
                 event['waited_s'] = waited_s
             self.get_logger().error(f'drive {self.names[i]}: {code}: {event["message"]}; quick stop from '
@@ -513,7 +515,8 @@ class SimNode(Node):
     def write_outputs(self, wall: float) -> None:
         self.output_dir.mkdir(parents=True, exist_ok=True)
         np.savez(self.output_dir / 'sim_trace.npz', position=self.trace_y, true_position=self.trace_true,
-                 true_velocity=self.trace_true_v, iq_ref=self.trace_iq_ref, iq=self.trace_iq, drive_fault=self.trace_fault)
+                 true_velocity=self.trace_true_v, iq_ref=self.trace_iq_ref, iq=self.trace_iq,
+                 drive_fault=self.trace_fault)
         write_summary(self.output_dir, 'sim', self.summary(wall), self)
 
     def finish(self) -> None:
@@ -535,9 +538,11 @@ class SimNode(Node):
         wall = time.perf_counter() - self.wall_start
         self.shutdown_stop = self.drives.bring_to_rest()
         self.write_outputs(wall)
-        text = (f'stopped at sample {self.sample}: every axis brought to rest in {self.shutdown_stop["time_to_rest_s"]:.3f} s '
+        text = (f'stopped at sample {self.sample}: every axis brought to rest in '
+                f'{self.shutdown_stop["time_to_rest_s"]:.3f} s '
                 f'(largest stop distance {self.shutdown_stop["max_stop_distance_m"] * 1e3:.1f} mm, |v| '
-                f'{self.shutdown_stop["max_speed_before_mps"]:.3f} -> {self.shutdown_stop["max_speed_after_mps"]:.4f} m/s); '
+                f'{self.shutdown_stop["max_speed_before_mps"]:.3f} -> '
+                f'{self.shutdown_stop["max_speed_after_mps"]:.4f} m/s); '
                 f'rejected {self.rejected} {dict(self.rejected_detail)}')
         print(f'[sim] {text}', flush=True)
 

@@ -61,7 +61,8 @@ def metrics_table(results: dict[str, dict], title: str) -> str:
     rule = '|---' * (1 + n * len(labels)) + '|'
     rows = []
     for key, text in (('ss_max_abs_e_um', 'tracking error (ss max)'), ('ss_max_abs_E_um', 'synergistic error (ss max)'),
-                      ('ss_mean_abs_e_um', 'tracking error (ss mean)'), ('peak_abs_E_um', 'synergistic error (peak, run)'),
+                      ('ss_mean_abs_e_um', 'tracking error (ss mean)'),
+                      ('peak_abs_E_um', 'synergistic error (peak, run)'),
                       ('overshoot_um', 'overshoot'), ('settling_ms', 'settling (ms)')):
         cells = []
         for lab in labels:

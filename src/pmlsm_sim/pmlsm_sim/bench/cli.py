@@ -89,7 +89,7 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 def _cmd_launch(args: argparse.Namespace) -> int:
     from .launch import LaunchError, launch
     if args.params_file:                         # refused before any directory is made
-        from .launch import read_parameter_file
+        from .params import read_parameter_file
         sc = load_scenario(args.scenario, {'axes': args.axes})
         read_parameter_file(Path(args.params_file), ['sim', 'identifier', 'coordinator', *sc.axis_names])
     out = _out(args, '-ros')
@@ -113,7 +113,9 @@ def _cmd_launch(args: argparse.Namespace) -> int:
     rt = result.metrics.get('realtime')
     if rt:
         p50, p99, peak = (rt['latency_us'][k] for k in ('p50', 'p99', 'max'))
-        fmt = (lambda v: 'n/a' if v is None else f'{v:.0f}')
+
+        def fmt(v):
+            return 'n/a' if v is None else f'{v:.0f}'
         rtf = rt.get('realtime_factor')
         slow = (f'; real-time factor {rtf:.3f}: below 0.99, the graph did not keep up with the wall clock'
                 if rtf is not None and rtf < 0.99 else (f'; real-time factor {rtf:.3f}' if rtf is not None else ''))
@@ -279,7 +281,8 @@ def _checked(spec: Spec, kind: type, option: str) -> Callable[[str], object]:
             value = int(text) if kind is int else float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(
-                f'{text!r} is not {"an integer" if kind is int else "a number"}; allowed: {spec.range_text()}') from None
+                f'{text!r} is not {"an integer" if kind is int else "a number"}; '
+                f'allowed: {spec.range_text()}') from None
         try:
             return check_value(spec, kind, option, value, argparse.ArgumentTypeError)
         except argparse.ArgumentTypeError as exc:
@@ -321,7 +324,8 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument('--duration', type=DURATION)
     cmp_.add_argument('--engine', choices=api.ENGINES, default='engine',
                       help='in-process engine (default) or the ROS graph (pmlsm launch per strategy)')
-    cmp_.add_argument('--domain-id', type=DOMAIN_ID, help='ROS_DOMAIN_ID with --engine ros (default: from the process id)')
+    cmp_.add_argument('--domain-id', type=DOMAIN_ID,
+                      help='ROS_DOMAIN_ID with --engine ros (default: from the process id)')
     cmp_.set_defaults(func=_cmd_compare)
     rep = sub.add_parser('report', help='metrics.json and plots from a recorded bag')
     rep.add_argument('bag', help='bag directory (or .mcap file)')
@@ -333,15 +337,19 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument('--draws', type=_count(1, 10_000, '--draws'), default=20)
     swp.add_argument('--seed', type=SEED, default=0, help='seed of the draws')
     swp.add_argument('--duration', type=DURATION, default=5.0)
-    swp.add_argument('--mass', type=_spec_type(Spread, 'mass', '--mass'), default=0.3, help='relative spread of the mover masses (+-)')
-    swp.add_argument('--friction', type=_spec_type(Spread, 'friction', '--friction'), default=0.5, help='relative spread of the viscous frictions')
-    swp.add_argument('--kt', type=_spec_type(Spread, 'force_constant', '--kt'), default=0.1, help='relative spread of the force constants')
+    swp.add_argument('--mass', type=_spec_type(Spread, 'mass', '--mass'), default=0.3,
+                     help='relative spread of the mover masses (+-)')
+    swp.add_argument('--friction', type=_spec_type(Spread, 'friction', '--friction'), default=0.5,
+                     help='relative spread of the viscous frictions')
+    swp.add_argument('--kt', type=_spec_type(Spread, 'force_constant', '--kt'), default=0.1,
+                     help='relative spread of the force constants')
     swp.add_argument('--out', help='also write sweep.md and sweep.json here')
     swp.set_defaults(func=_cmd_sweep)
     acc = sub.add_parser('accuracy', help='the paper cases over seeds of the random load, checked against '
                          'the accuracy targets (exit 1 if one is not met)')
     acc.add_argument('--seeds', type=_count(1, 1000, '--seeds'), default=5, help='seeds 1..N (default 5)')
-    acc.add_argument('--duration', type=_checked(Spec('s', 1.0, 3600.0), float, '--duration'), default=10.0, help='simulated seconds per run (default 10)')
+    acc.add_argument('--duration', type=_checked(Spec('s', 1.0, 3600.0), float, '--duration'), default=10.0,
+                     help='simulated seconds per run (default 10)')
     acc.add_argument('--workers', type=_count(1, 256, '--workers'), help='parallel processes (default: one per core)')
     acc.add_argument('--out', default='runs/accuracy', help='accuracy.md and accuracy.json go here')
     acc.set_defaults(func=_cmd_accuracy)

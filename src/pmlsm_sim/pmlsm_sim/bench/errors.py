@@ -6,5 +6,9 @@ class InputError(ValueError):
     allowed. The ``pmlsm`` command prints it on one line and exits 2."""
 
 
+class LaunchError(RuntimeError):
+    """The graph could not be run to the end; the message names the node."""
+
+
 class ScenarioError(InputError):
     """A scenario file or option is malformed; the message names the field."""

@@ -23,12 +23,14 @@ Faults (not safety-rated) are reported, not fatal: the run goes on with the faul
 stopped and the others held, and ``metrics.json`` lists them (``faults``, ``rejected`` per
 node). If the coordinator cannot finish (stopped or lost samples), the metrics are computed
 from the sim's trace and the scenario's reference (``coordinator_trace: false``).
+
+The scenario's translation into the nodes' parameters is :mod:`.params`; merging the nodes'
+outputs into the run's result is :mod:`.results`; this module starts, supervises and stops
+the processes.
 """
 from __future__ import annotations
 
-import dataclasses
 import json
-import math
 import os
 import shutil
 import signal
@@ -40,29 +42,19 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-import yaml
-
 from pmlsm_msgs_py.domains import DomainBusy, RunLock, claim_domain
 
-from .engine import RunResult, Trace, axis_configs, metrics_document, setpoint_reference
-from .errors import InputError
-from .scenario import SECTIONS, Scenario, load_scenario
-from .yamlfile import read_yaml
+from . import results
+from .engine import RunResult
+from .errors import LaunchError
+from .params import _dump, check_merged_parameters, merge_parameters, node_parameters, read_parameter_file, \
+    recorded_topics
+from .scenario import Scenario, load_scenario
+
+__all__ = ['LaunchError', 'Launcher', 'launch', 'node_command', 'ros_environment']
 
 MODES = ('lockstep', 'realtime')
 DEGRADABLE = ('coordinator', 'identifier')    # the graph goes on without these (uncoupled, last estimates)
-
-
-class _NoAliasDumper(yaml.SafeDumper):
-    """rcl's parameter file parser refuses YAML anchors and aliases."""
-
-    def ignore_aliases(self, data: object) -> bool:
-        return True
-
-
-def _dump(data: object) -> str:
-    return yaml.dump(data, Dumper=_NoAliasDumper, sort_keys=False)
 
 
 #: The sim writes this file into the run directory when motion starts (the graph matched).
@@ -73,10 +65,6 @@ RUN_OUTPUTS = ('metrics.json', 'tracking.png', 'drive.png', 'sim_trace.npz', 'co
 DOMAIN_PROBE_S = 1.0        # discovery time of the domain check before a launch, s
 
 
-class LaunchError(RuntimeError):
-    """The graph could not be run to the end; the message names the node."""
-
-
 @dataclass
 class NodeProcess:
     name: str
@@ -84,177 +72,6 @@ class NodeProcess:
     executable: str
     popen: subprocess.Popen | None = None
     log_path: Path | None = None
-
-
-def _plain(value: object) -> object:
-    if isinstance(value, tuple):
-        return list(value)
-    return value
-
-
-def _section(config: object, skip: tuple[str, ...] = ()) -> dict:
-    return {k: _plain(v) for k, v in dataclasses.asdict(config).items() if k not in skip and not isinstance(v, tuple)}
-
-
-def recorded_topics(sc: Scenario) -> list[str]:
-    """Every topic of the graph (what ``--record`` records)."""
-    from pmlsm_msgs_py import topics
-    return topics.graph_topics(sc.axis_names)
-
-
-def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str, record: bool = False,
-                    monitors: int = 0, run_id: str = '') -> dict:
-    """The ROS parameter file (as a dict) of every node of the graph for scenario ``sc``;
-    with ``record`` the sim also waits for the recorder before moving, and for ``monitors``
-    more subscribers of the drive state. ``run_id``: the id every node sends and requires
-    in its messages (:mod:`pmlsm_msgs_py.protocol`)."""
-    sim_time = mode == 'lockstep'
-    names = sc.axis_names
-    n_samples = int(round(sc.duration_s / sc.sample_time_s))
-    nominal_mass = [m.mass_kg for m in sc.nominal_motors]
-    nominal_friction = [m.viscous_friction_Nspm for m in sc.nominal_motors]
-    sup = sc.supervision
-    params = {'sim': {'ros__parameters': {'scenario_file': str(scenario_file), 'mode': mode,
-                                          'output_dir': str(out),
-                                          'extra_subscribers': 1 if record else 0,
-                                          'extra_state_subscribers': int(monitors),
-                                          'watchdog_samples': sup.watchdog_samples,
-                                          'lockstep_timeout_s': float(sup.lockstep_timeout_s),
-                                          'quick_stop': _section(sc.quick_stop)}}}
-    ref = dict(sc.reference)
-    reference = {k: (float(v) if k != 'kind' else v) for k, v in ref.items()}
-    nested = ('smc', 'pid', 'soft_limits', 'following_error', 'quick_stop', 'observer')
-    for name, cfg in zip(names, axis_configs(sc)):
-        params[name] = {'ros__parameters': {
-            'axis': name, 'mode': mode, 'sample_time_s': sc.sample_time_s, 'use_sim_time': sim_time,
-            'output_dir': str(out), 'coordinator_timeout_samples': sup.coordinator_timeout_samples,
-            'coordinator_timeout_s': float(sup.coordinator_timeout_s), 'reference': reference,
-            **_section(cfg, nested), **{key: _section(getattr(cfg, key)) for key in nested}}}
-    params['identifier'] = {'ros__parameters': {
-        'axes': names, 'mode': mode, 'use_sim_time': sim_time, 'nominal_mass_kg': nominal_mass,
-        'nominal_friction_Nspm': nominal_friction, 'identification': _section(sc.identification),
-        'output_dir': str(out)}}
-    params['coordinator'] = {'ros__parameters': {
-        'axes': names, 'mode': mode, 'use_sim_time': sim_time, 'sample_time_s': sc.sample_time_s,
-        'strategy': sc.strategy, 'run_samples': n_samples, 'output_dir': str(out),
-        'nominal_mass_kg': nominal_mass, 'nominal_friction_Nspm': nominal_friction,
-        'reference': reference, 'coupling': _section(sc.coupling), 'fuzzy': _section(sc.fuzzy),
-        'estimate_bounds': _section(sc.estimate_bounds), 'sync': _section(sc.sync),
-        'force_limit_N': [m.force_constant_NpA * m.peak_current_A for m in sc.nominal_motors],
-        'estimates_timeout_samples': sup.estimates_timeout_samples,
-        'estimates_timeout_s': float(sup.estimates_timeout_s)}}
-    for node in params.values():
-        node['ros__parameters']['run_id'] = run_id
-    return params
-
-
-def _parameter_groups() -> dict[str, type]:
-    """The nodes' parameter groups that are one config dataclass each (``group.field``): the
-    scenario's sections the nodes declare, and the identifier's ``identification``."""
-    from pmlsm_identification.identifier import IdentifierConfig
-    node_groups = ('smc', 'pid', 'observer', 'soft_limits', 'following_error', 'quick_stop', 'coupling', 'fuzzy',
-                   'sync', 'estimate_bounds')
-    return {**{g: SECTIONS[g] for g in node_groups}, 'identification': IdentifierConfig}
-
-
-def read_parameter_file(path: Path, nodes: list[str] | None = None) -> dict:
-    """A user's ROS parameter file, read and checked before anything starts.
-
-    File-level faults (not UTF-8, not YAML, duplicate keys, too deep) and values outside the
-    declared range of their field (:mod:`pmlsm_msgs_py.spec`: the ``smc.*``, ``coupling.*``,
-    ... groups and the supervision time-outs) raise InputError naming the file and the
-    parameter, and so do a node that is not in ``nodes`` and a non-finite ``reference.*``.
-    An integer given for a declared float (``damping: 2``) is made a float, as ROS would
-    refuse its type. Names the declarations do not cover are checked by the nodes at start-up.
-    """
-    from pmlsm_msgs_py.spec import check_value, specs
-    from pmlsm_msgs_py.supervision import Supervision
-    data = read_yaml(path, 'parameter file')
-    source = f'parameter file {path}'
-    if not isinstance(data, dict):
-        raise InputError(f'{source}: expected a mapping of node names to {{ros__parameters: {{...}}}}, got '
-                         f'{type(data).__name__}')
-    groups = _parameter_groups()
-    for node, section in data.items():
-        if nodes is not None and node not in nodes:
-            raise InputError(f'{source}: {node!r}: no such node in this graph; nodes: {", ".join(nodes)}')
-        if not (isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict)):
-            raise InputError(f'{source}: {node}: expected {{ros__parameters: {{...}}}}')
-        parameters = section['ros__parameters']
-        for key, value in parameters.items():
-            if key in groups and isinstance(value, dict):
-                declared = specs(groups[key])
-                for name, item in value.items():
-                    if name not in declared:
-                        raise InputError(f'{source}: {node}.{key}.{name}: unknown parameter; allowed: '
-                                         f'{", ".join(declared)}')
-                    spec, kind = declared[name]
-                    value[name] = _ros_typed(check_value(spec, kind, f'{source}: {node}.{key}.{name}', item,
-                                                         InputError), kind)
-            elif key == 'reference' and isinstance(value, dict):
-                for name, item in value.items():
-                    if name != 'kind' and not (isinstance(item, (int, float)) and not isinstance(item, bool)
-                                               and math.isfinite(item)):
-                        raise InputError(f'{source}: {node}.reference.{name} = {item!r}: expected a finite number')
-            elif key in specs(Supervision):
-                spec, kind = specs(Supervision)[key]
-                parameters[key] = _ros_typed(check_value(spec, kind, f'{source}: {node}.{key}', value, InputError),
-                                             kind)
-    return data
-
-
-def _ros_typed(value: object, kind: object) -> object:
-    """A declared float as a float (ROS parameters keep their type: 2 would be an INTEGER)."""
-    return float(value) if kind is float and isinstance(value, int) and not isinstance(value, bool) else value
-
-
-def check_merged_parameters(params: dict, source: str) -> None:
-    """The rules that tie a group's fields together (``fuzzy.gain_min <= gain_max``, ...),
-    on the parameters as the nodes will get them, before any node starts."""
-    groups = _parameter_groups()
-    for node, section in params.items():
-        for key, value in section['ros__parameters'].items():
-            cls = groups.get(key)
-            if cls is None or not isinstance(value, dict):
-                continue
-            fields = {f.name for f in dataclasses.fields(cls)}
-            try:
-                cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in value.items() if k in fields})
-            except (ValueError, TypeError) as exc:
-                raise InputError(f'{source}: {node}.{key}: {exc}') from None
-
-
-def merge_parameters(params: dict, override: object, source: str) -> dict:
-    """``params`` with a user's parameter file merged over it (node by node, key by key).
-
-    The file must map node names of this graph to ``{ros__parameters: {...}}``; anything else
-    raises InputError naming the place. The values themselves are checked by the nodes at
-    start-up (range, type, unknown names), which stop with an error naming the field.
-    """
-    if not isinstance(override, dict):
-        raise InputError(f'{source}: expected a mapping of node names, got {type(override).__name__}')
-    out = {k: {'ros__parameters': dict(v['ros__parameters'])} for k, v in params.items()}
-
-    def merge(into: dict, extra: dict, path: str) -> None:
-        for key, value in extra.items():
-            if not isinstance(key, str):
-                raise InputError(f'{source}: {path}{key!r}: parameter names are strings')
-            if isinstance(value, dict):
-                if not isinstance(into.get(key, {}), dict):
-                    raise InputError(f'{source}: {path}{key}: a parameter, not a group')
-                into[key] = dict(into.get(key, {}))
-                merge(into[key], value, f'{path}{key}.')
-            else:
-                into[key] = value
-
-    for node, section in override.items():
-        if node not in out:
-            raise InputError(f'{source}: {node!r}: no such node in this graph; nodes: {", ".join(out)}')
-        if not isinstance(section, dict) or set(section) != {'ros__parameters'} or \
-                not isinstance(section['ros__parameters'], dict):
-            raise InputError(f'{source}: {node}: expected {{ros__parameters: {{...}}}}')
-        merge(out[node]['ros__parameters'], section['ros__parameters'], f'{node}.')
-    return out
 
 
 def ros_environment(out: Path, domain_id: int) -> dict[str, str]:
@@ -402,8 +219,9 @@ class Launcher:
         (out / 'logs').mkdir(parents=True, exist_ok=True)
         scenario_file = out / 'scenario.yaml'
         scenario_file.write_text(_dump(self.scenario.source))
-        params = node_parameters(self.scenario, scenario_file, out, self.mode, self.record and not self.record_in_process,
-                                 self.monitors, self.run_id)
+        outside_recorder = self.record and not self.record_in_process
+        params = node_parameters(self.scenario, scenario_file, out, self.mode, outside_recorder, self.monitors,
+                                 self.run_id)
         if self._params_extra is not None:
             params = merge_parameters(params, self._params_extra, f'parameter file {self.params_override}')
             check_merged_parameters(params, f'parameter file {self.params_override}')
@@ -575,97 +393,17 @@ class Launcher:
             while time.monotonic() < end and any(n.popen.poll() is None for n in live):
                 time.sleep(0.02)
 
-    def _summary(self, name: str) -> dict | None:
-        path = self.out / f'{name}_summary.json'
-        try:
-            return json.loads(path.read_text())
-        except (OSError, ValueError):
-            return None
-
     def fault_report(self) -> dict:
         """Faults and refusals of every node, from their summaries."""
-        sim = self._summary('sim') or {}
-        coord = self._summary('coordinator') or {}
-        ident = self._summary('identifier') or {}
-        axes = {a: self._summary(a) for a in self.scenario.axis_names}
-        faults = [dict(e, source='sim') for e in sim.get('faults', [])]
-        for a, doc in axes.items():
-            faults += [dict(e, source=a, axis=a) for e in (doc or {}).get('faults', [])]
-        rejected = {'sim': sum(sim.get('rejected', {}).values()), 'identifier': ident.get('rejected'),
-                    'coordinator': coord.get('rejected'), **{a: (d or {}).get('rejected') for a, d in axes.items()}}
-        detail = {'sim': sim.get('rejected_detail'), 'identifier': ident.get('rejected_detail'),
-                  'coordinator': coord.get('rejected_detail'),
-                  **{a: (d or {}).get('rejected_detail') for a, d in axes.items()}}
-        return {'faults': faults, 'rejected': rejected, 'rejected_detail': detail,
-                'coordinator_lost': {a: (d or {}).get('coordinator_lost', []) for a, d in axes.items()},
-                'holds': coord.get('holds', []), 'identifier_lost': coord.get('identifier_lost', []),
-                'estimates_refused': coord.get('rejected_estimates')}
+        return results.fault_report(self.out, self.scenario)
 
     def collect(self, wall_s: float) -> RunResult:
         """Merge the nodes' traces into a Trace and compute the metrics document."""
-        sc = self.scenario
-        sim = np.load(self.out / 'sim_trace.npz')
-        coord_path = self.out / 'coordinator_trace.npz'
-        coord = np.load(coord_path) if coord_path.exists() else None
-        n_samples, n = sim['position'].shape
-        trace = Trace.empty(n_samples, n)
-        trace.position[:], trace.true_position[:] = sim['position'], sim['true_position']
-        trace.iq_ref[:], trace.iq[:] = sim['iq_ref'], sim['iq']
-        force_constant = np.array([m.force_constant_NpA for m in sc.nominal_motors])
-        trace.force_cmd[:] = force_constant * trace.iq_ref
-        report = self.fault_report()
-        if coord is not None:
-            # Real time: a sample whose slot passed without a tick (the sim's timer overran)
-            # was stepped by the drives but never published; the coordinator's record of the
-            # sample before stands for it (the setpoint the axes held).
-            seen = coord['seen'] if 'seen' in coord.files else np.ones(n_samples, dtype=bool)
-            held = np.maximum.accumulate(np.where(seen, np.arange(n_samples), 0))
-            trace.t[:] = np.arange(n_samples) * sc.sample_time_s
-            trace.reference[:] = coord['reference'][held]
-            trace.compensation[:], trace.gain[:] = coord['compensation'][held], coord['gain'][held]
-            trace.mass_hat[:], trace.friction_hat[:] = coord['mass_hat'][held], coord['friction_hat'][held]
-            trace.converged[:] = coord['converged'][held] > 0.5
-            if not np.array_equal(coord['position'][seen], sim['position'][seen]):
-                if not (report['faults'] or any(report['coordinator_lost'].values()) or report['identifier_lost']):
-                    raise LaunchError('coordinator and sim traces disagree on the positions: samples were lost')
-        else:                                   # no coordinator trace: the scenario's reference
-            reference = setpoint_reference(sc)
-            trace.t[:] = np.arange(n_samples) * sc.sample_time_s
-            trace.reference[:] = [reference.sample(t)[0] for t in trace.t]
-            trace.gain[:] = np.nan
-            trace.mass_hat[:] = trace.friction_hat[:] = np.nan
-        engine = 'ros-composed' if self.composed else 'ros'
-        summary = json.loads((self.out / 'sim_summary.json').read_text())
-        doc = metrics_document(sc, trace, engine, summary['wall_s'], trace.mass_hat[-1], trace.friction_hat[-1])
-        doc['mode'] = self.mode
-        if 'realtime' in summary:
-            doc['realtime'] = summary['realtime']
-        doc['rejected_commands'] = summary['rejected']
-        doc['coordinator_trace'] = coord is not None
-        doc.update(report)
-        if self.record:
-            doc['recording'] = self.recording_check()
-        extra = {'launcher_wall_s': wall_s,
-                 'stiffness_hat_Npm': coord['stiffness_hat'].tolist() if coord is not None else None}
-        return RunResult(sc, trace, doc, summary['wall_s'], extra)
+        return results.collect(self, wall_s)
 
     def recording_check(self) -> dict:
-        """Per topic: what the nodes published (their summaries' ``published``) against what
-        the bag holds (its metadata), and whether they agree on every topic."""
-        published: dict[str, int] = {}
-        for path in self.out.glob('*_summary.json'):
-            for topic, count in json.loads(path.read_text()).get('published', {}).items():
-                published[topic] = published.get(topic, 0) + count
-        meta = self.out / 'bag' / 'metadata.yaml'
-        if not meta.is_file():
-            return {'in_process': self.record_in_process, 'complete': False,
-                    'reason': 'the bag has no metadata.yaml (its recorder did not close it)', 'topics': {}}
-        info = yaml.safe_load(meta.read_text())['rosbag2_bagfile_information']
-        recorded = {t['topic_metadata']['name']: t['message_count'] for t in info['topics_with_message_count']}
-        topics = {t: {'published': published.get(t, 0), 'recorded': recorded.get(t, 0)}
-                  for t in recorded_topics(self.scenario)}
-        return {'in_process': self.record_in_process, 'topics': topics,
-                'complete': all(v['published'] == v['recorded'] for v in topics.values())}
+        """Per topic: published (the nodes' summaries) against recorded (the bag)."""
+        return results.recording_check(self.out, self.scenario, self.record_in_process)
 
     def run(self) -> RunResult:
         start = time.monotonic()

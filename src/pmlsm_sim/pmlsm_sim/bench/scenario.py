@@ -30,7 +30,7 @@ Top-level fields (all optional except ``name``), SI units::
     # Fault handling (not safety-rated), every axis alike:
     soft_limits: {min_m: -0.5, max_m: 0.5, decel_fraction: 0.7}   # pmlsm_axis.limits.SoftLimitConfig
     following_error: {window_m: 0.005, timeout_s: 0.05}            # pmlsm_axis.monitor.FollowingErrorConfig
-    quick_stop: {decel_mps2: 50.0}                                 # pmlsm_axis.quickstop.QuickStopConfig
+    quick_stop: {decel_mps2: 50.0}                                 # pmlsm_msgs_py.quickstop.QuickStopConfig
     supervision: {watchdog_samples: 5, lockstep_timeout_s: 4.0}    # pmlsm_msgs_py.supervision.Supervision
     estimate_bounds: {mass_min_ratio: 0.2}                         # pmlsm_coordinator.coupling.EstimateBounds
 
@@ -52,7 +52,7 @@ from pmlsm_axis.limits import SoftLimitConfig
 from pmlsm_axis.monitor import FollowingErrorConfig
 from pmlsm_axis.observer import ObserverConfig
 from pmlsm_axis.pid import PidGains
-from pmlsm_axis.quickstop import QuickStopConfig
+from pmlsm_msgs_py.quickstop import QuickStopConfig
 from pmlsm_axis.smc import SmcGains
 from pmlsm_coordinator.coupling import STRATEGIES, CouplingPid, EstimateBounds
 from pmlsm_coordinator.fuzzy import FuzzyScheduleConfig

@@ -83,7 +83,8 @@ def sweep_table(name: str, rows: list[dict]) -> str:
         f = np.array(r['factors'])
         fmt = lambda col: '/'.join(f'{v:.2f}' for v in f[:, col])  # noqa: E731
         lines.append(f"| {i} | {fmt(0)} | {fmt(1)} | {fmt(2)} | {'yes' if r['stable'] else 'NO'} | "
-                     f"{_num(r['ss_max_abs_e_um'], 1)} | {_num(r['ss_max_abs_E_um'], 1)} | {_num(r['peak_abs_E_um'], 0)} | "
+                     f"{_num(r['ss_max_abs_e_um'], 1)} | {_num(r['ss_max_abs_E_um'], 1)} | "
+                     f"{_num(r['peak_abs_E_um'], 0)} | "
                      f"{_num(r['overshoot_um'], 1)} | {_num(r['settling_ms'], 0)} |")
     stable = sum(r['stable'] for r in rows)
     lines.append(f'\n{stable} of {len(rows)} draws stable; worst ss max e '

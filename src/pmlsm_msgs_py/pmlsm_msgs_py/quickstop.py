@@ -4,6 +4,11 @@ Used by a simulated drive whose controller has gone silent (watchdog, lockstep t
 and by an axis whose position loop has faulted (following error): both bring the mover to
 rest the same way, from its measured velocity, with the same pure code.
 
+It lives in the contract package, not with the controllers or the plant: the quick stop is
+part of the drive interface (CiA 402's quick stop: what a drive does on its own, and what
+a position loop does to stop its axis the same way), so both sides take it from the one
+package they both depend on, and the plant imports no controller package.
+
 When an axis is engaged at velocity v_0 (sample k_0) its velocity reference ramps to zero
 at the configured deceleration a (m/s^2),
 
@@ -16,11 +21,11 @@ and the thrust held over [t_k, t_k+1) follows it on the nominal mover model
 
 clipped to the drive's thrust limit, where d is the measurement's delay (a backward
 difference of encoder positions is the velocity half a sample ago; a filtered one later
-still), so the loop compares like with like and the ramp is not followed with a lag. Once the ramp is at zero and |v| has stayed below
-``rest_velocity_mps`` for ``rest_samples`` samples the axis is *at rest* and the command is
-zero current from then on (a real axis that must hold against gravity or a spring needs a
-brake; that is outside this bench). The stop is latched: only :meth:`QuickStop.release`
-ends it.
+still), so the loop compares like with like and the ramp is not followed with a lag. Once
+the ramp is at zero and |v| has stayed below ``rest_velocity_mps`` for ``rest_samples``
+samples the axis is *at rest* and the command is zero current from then on (a real axis that
+must hold against gravity or a spring needs a brake; that is outside this bench). The stop
+is latched: only :meth:`QuickStop.release` ends it.
 """
 from __future__ import annotations
 
@@ -29,8 +34,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import AxisConfigError
-from pmlsm_msgs_py.spec import check_fields, param
+from .spec import check_fields, param
+
+
+class QuickStopConfigError(ValueError):
+    """A quick-stop setting is outside its allowed range; the message names it."""
 
 
 @dataclass(frozen=True)
@@ -55,7 +63,7 @@ class QuickStopConfig:
     measurement_delay_s: float = param(5e-4, 's', 0.0, 1.0, 'd, how old the velocity measurement is')
 
     def __post_init__(self) -> None:
-        check_fields(self, 'quick_stop', AxisConfigError)
+        check_fields(self, 'quick_stop', QuickStopConfigError)
 
 
 class QuickStop:
@@ -76,7 +84,7 @@ class QuickStop:
         self.force_limit = np.asarray(force_limit_N, dtype=float).copy()
         n = self.mass.size
         if self.friction.shape != (n,) or self.force_limit.shape != (n,):
-            raise AxisConfigError(f'quick stop: need one mass, friction and force limit per axis ({n})')
+            raise QuickStopConfigError(f'quick stop: need one mass, friction and force limit per axis ({n})')
         self.n_axes = n
         self.active = np.zeros(n, dtype=bool)       # engaged (latched until release)
         self.at_rest = np.zeros(n, dtype=bool)      # ramp done and mover still: zero current
@@ -117,7 +125,7 @@ class QuickStop:
             velocity_mps: measured mover velocity per axis, m/s.
         """
         if not (math.isfinite(dt) and dt > 0.0):
-            raise AxisConfigError(f'dt = {dt!r} must be a finite time > 0 s')
+            raise QuickStopConfigError(f'dt = {dt!r} must be a finite time > 0 s')
         cfg = self.config
         v = np.asarray(velocity_mps, dtype=float)
         now = self.velocity_ref

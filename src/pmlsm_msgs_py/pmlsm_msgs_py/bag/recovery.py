@@ -1,0 +1,101 @@
+"""Recovery of a bag whose writer was killed, and the check of what a file is."""
+from __future__ import annotations
+
+import os
+import shutil
+import struct
+from pathlib import Path
+
+
+from .errors import BagError
+from .writer import BagWriter
+
+# --------------------------------------------------------------------------------------------
+# Recovery of a bag whose writer was killed
+# --------------------------------------------------------------------------------------------
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+def check_mcap(path: str | os.PathLike) -> bool:
+    """Say what is wrong with a file that should be an MCAP recording, or return whether it
+    is complete (True: it ends with the footer and closing magic, False: truncated).
+
+    :raises BagError: the file is missing, empty, or does not start with the MCAP magic.
+    """
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        with open(path, 'rb') as stream:
+            head = stream.read(len(MCAP_MAGIC))
+            stream.seek(max(size - len(MCAP_MAGIC), 0))
+            tail = stream.read(len(MCAP_MAGIC))
+    except OSError as exc:
+        raise BagError(f'{path}: cannot be read: {exc.strerror or exc}') from None
+    if size == 0:
+        raise BagError(f'{path}: empty file (0 bytes), not an MCAP recording')
+    if head != MCAP_MAGIC[:len(head)] or len(head) < len(MCAP_MAGIC):
+        raise BagError(f'{path}: not an MCAP file (it does not start with the MCAP magic bytes)')
+    return size >= 2 * len(MCAP_MAGIC) and tail == MCAP_MAGIC
+
+
+def recover(path_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None) -> dict[str, int]:
+    """Rewrite a bag whose recorder died (no summary, no metadata.yaml) into a complete one.
+
+    Reads the bag's .mcap front to back, keeping every record up to the last one that is
+    complete and whose chunk CRC checks, and writes schemas, channels (with their metadata)
+    and messages to a new bag at ``out_dir`` (default: ``<path_dir>_recovered``).
+    Returns the recovered message counts per topic.
+
+    :raises BagError: no .mcap file in ``path_dir``, a file that is not MCAP (empty, other
+        bytes), or ``out_dir`` is not empty.
+    """
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    src = Path(path_dir)
+    files = sorted(src.glob('*.mcap')) if src.is_dir() else [src]
+    if not files or not files[0].is_file():
+        raise BagError(f'no .mcap file in {src}')
+    for path in files:
+        check_mcap(path)
+    out = Path(out_dir) if out_dir is not None else src.with_name(src.name + '_recovered')
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    writer = BagWriter(out, flush_interval_s=None)
+    try:
+        for path in files:
+            with open(path, 'rb') as stream:
+                reader = StreamReader(stream, skip_magic=False, validate_crcs=True)
+                try:
+                    for record in reader.records:
+                        if isinstance(record, Schema):
+                            schemas[record.id] = record
+                        elif isinstance(record, Channel):
+                            channels[record.id] = record
+                        elif isinstance(record, Message):
+                            channel = channels.get(record.channel_id)
+                            if channel is None:
+                                continue
+                            schema = schemas.get(channel.schema_id)
+                            if channel.topic not in writer.topics:
+                                if schema is None:
+                                    continue
+                                writer.add_topic(
+                                    channel.topic, schema.name,
+                                    channel.metadata.get('offered_qos_profiles', ''),
+                                    serialization_format=channel.message_encoding,
+                                    type_hash=channel.metadata.get('topic_type_hash', ''),
+                                    definition=schema.data.decode('utf-8'))
+                            writer.write(channel.topic, record.data, record.log_time,
+                                         record.publish_time, record.sequence)
+                except (McapError, EOFError, ValueError, struct.error):
+                    pass  # the file ends inside a record: keep what came before
+    finally:
+        writer.close()
+    if not writer.message_count:
+        shutil.rmtree(out, ignore_errors=True)
+        sizes = ', '.join(f'{p} ({p.stat().st_size} bytes)' for p in files)
+        raise BagError(f'nothing to recover: no complete message in {sizes}')
+    return writer.counts

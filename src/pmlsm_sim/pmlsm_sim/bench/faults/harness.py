@@ -1,0 +1,372 @@
+"""The fault suite's harness: a graph under test, a probe node, scenarios and readings.
+
+Shared by the cases and by tests/integration/test_faults.py.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..procs import node_pid, reap, wait_for_motion
+from ..scenario import load_scenario, scenario_from_dict
+
+PMLSM = str(Path(sys.executable).with_name('pmlsm'))
+AXES = ('axis1', 'axis2', 'axis3')
+FAST_SQUARE = {'kind': 'square', 'amplitude_m': 0.03, 'frequency_hz': 1.0}   # a 60 mm step every 0.5 s
+SHORT_SS = {'ss_window_s': 0.2}
+
+
+# -- plumbing -----------------------------------------------------------------------------
+
+def derive(base: str, **changes: object) -> dict:
+    """A scenario mapping: the shipped ``base`` with top-level ``changes``, and without its
+    loads unless ``changes`` gives some: a stopped axis (zero current, no brake) is then
+    really at rest, which is what the checks look for, instead of pushed about by the
+    bench's random force."""
+    data = dict(load_scenario(base).source)
+    data['loads'] = {}
+    data.update(changes)
+    data['name'] = str(changes.get('name', f'{base}-fault'))
+    return data
+
+
+def write_scenario(out: Path, data: dict) -> Path:
+    scenario_from_dict(data)                        # refuse a broken case here, not in the graph
+    path = out / 'case-scenario.yaml'
+    out.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+class Graph:
+    """``pmlsm launch`` as a subprocess in its own session, with bounded waits."""
+
+    def __init__(self, out: Path, domain_id: int, scenario: str | Path, mode: str = 'lockstep', composed: bool = True,
+                 separate: tuple[str, ...] = (), extra: tuple[str, ...] = (), monitors: int = 0,
+                 paced: bool = False) -> None:
+        self.out = out
+        out.mkdir(parents=True, exist_ok=True)
+        cmd = [PMLSM, 'launch', str(scenario), '--out', str(out), '--domain-id', str(domain_id), '--mode', mode]
+        if paced:
+            # The sim's plant waits for its timer: a graph with processes of its own cannot keep
+            # 1 kHz on a 2-core machine (41 % of the slots missed with a separate coordinator,
+            # 2026-12-17), and these cases test the supervision's reactions, not the timing.
+            params = out / 'paced.yaml'
+            params.write_text(yaml.safe_dump({'sim': {'ros__parameters': {'realtime_clock': 'paced'}}}))
+            cmd += ['--params-file', str(params)]
+        if monitors:
+            cmd += ['--monitors', str(monitors)]
+        if composed:
+            cmd.append('--composed')
+        if separate:
+            cmd += ['--separate', *separate]
+        cmd += list(extra)
+        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_LOG_DIR=str(out / 'ros_log'),
+                   ROS_HOME=str(out / 'ros_home'))
+        self._stdout = open(out / 'launcher.out', 'wb')
+        self._stderr = open(out / 'launcher.err', 'wb')
+        self.popen = subprocess.Popen(cmd, stdout=self._stdout, stderr=self._stderr, stdin=subprocess.DEVNULL,
+                                      env=env, start_new_session=True)
+        self.started = time.monotonic()
+
+    def wait_for_motion(self, timeout: float = 60.0) -> None:
+        try:
+            wait_for_motion(self.out, timeout, alive=lambda: self.popen.poll() is None)
+        except RuntimeError as exc:
+            if self.popen.poll() is not None:
+                raise RuntimeError(f'the launcher exited with {self.popen.returncode}: {self.stderr()}') from None
+            raise exc
+
+    def pid(self, node: str, timeout: float = 10.0) -> int:
+        return node_pid(self.out, node, timeout)
+
+    def kill(self, node: str, sig: int) -> None:
+        os.kill(self.pid(node), sig)
+
+    def signal_launcher(self, sig: int) -> None:
+        os.killpg(self.popen.pid, sig)
+
+    def wait(self, timeout: float) -> int:
+        try:
+            return self.popen.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise RuntimeError(f'the launcher did not exit within {timeout:.0f} s') from None
+
+    def stderr(self) -> str:
+        self._stderr.flush()
+        return (self.out / 'launcher.err').read_text(errors='replace')
+
+    def close(self) -> None:
+        if self.popen.poll() is None:
+            try:
+                os.killpg(self.popen.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            self.popen.wait(timeout=10)
+        reap(self.out)
+        self._stdout.close()
+        self._stderr.close()
+
+
+class Probe:
+    """A small node in its own rclpy Context on the graph's domain, spun in a thread: the
+    newest drive state, every fault report, one-shot triggers on the drive state, message
+    injection and Trigger service calls."""
+
+    def __init__(self, domain_id: int, name: str = 'fault_probe', watch: bool = True,
+                 commands_of: tuple[str, ...] = ()) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import Vector3Stamped
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+
+        from pmlsm_msgs_py import topics
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id, args=['--ros-args', '--disable-rosout-logs'])
+        self.node = rclpy.create_node(name, context=self.context)
+        self.sample = -1
+        self.position = np.zeros(len(AXES))
+        self.velocity = np.zeros(len(AXES))
+        self.reports: list[tuple[float, object]] = []
+        self._triggers: list[list] = []
+        self._lock = threading.Lock()
+        if watch:     # every state (reliable): a trigger must not miss the 40 ms of a move
+            self.node.create_subscription(JointState, topics.DRIVE_STATE, self._on_state, topics.CONTROL_QOS)
+            self.node.create_subscription(DiagnosticArray, topics.FAULTS, self._on_faults, topics.FAULTS_QOS)
+        self.commands = {axis: 0 for axis in commands_of}      # current commands seen per axis
+        for axis in commands_of:     # to see an axis process alive (it answers even while its drive is faulted)
+            self.node.create_subscription(Vector3Stamped, topics.current_command_topic(axis),
+                                          lambda msg, axis=axis: self._on_command(axis), topics.REALTIME_QOS)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._running = True
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while self._running:
+            try:
+                self.executor.spin_once(timeout_sec=0.02)
+            except Exception:        # the context went down under us at close
+                if self._running:
+                    raise
+                return
+
+    def _on_state(self, msg) -> None:
+        from pmlsm_msgs_py.views import ContractError, DriveState
+        try:                                   # our own injected garbage comes back to us too
+            state = DriveState.from_msg(msg)
+        except ContractError:
+            return
+        if list(state.names) != list(AXES) or state.stamp_ns // 1_000_000 <= self.sample:
+            return
+        self.sample = state.stamp_ns // 1_000_000
+        self.position = state.position_m
+        self.velocity = state.velocity_mps
+        with self._lock:
+            fire = [t for t in self._triggers if not t[2] and t[0](self)]
+            for t in fire:
+                t[2] = True
+        for predicate, action, _, box in fire:
+            box.append((time.monotonic(), self.sample, self.velocity.copy()))
+            action()
+
+    def _on_command(self, axis: str) -> None:
+        with self._lock:
+            self.commands[axis] += 1
+
+    def _on_faults(self, msg) -> None:
+        from pmlsm_msgs_py.views import ContractError, FaultReport
+        try:
+            report = FaultReport.from_msg(msg)
+        except ContractError:
+            return
+        with self._lock:
+            self.reports.append((time.monotonic(), report))
+
+    def when(self, predicate: Callable[['Probe'], bool], action: Callable[[], None]) -> list:
+        """Run ``action`` once, on the first drive state for which ``predicate(probe)`` holds;
+        the returned list receives (wall time, sample, velocities) when it fires."""
+        box: list = []
+        with self._lock:
+            self._triggers.append([predicate, action, False, box])
+        return box
+
+    def fault(self, source: str, axis: str, level: int | None = None, code: str | None = None) -> object | None:
+        """The first report of ``source`` about ``axis`` with that level and code, if any."""
+        with self._lock:
+            for _, report in self.reports:
+                if report.source != source:
+                    continue
+                for a in report.axes:
+                    if a.axis == axis and (level is None or a.level == level) and (code is None or a.code == code):
+                        return a
+        return None
+
+    def reported(self, text: str) -> bool:
+        """Whether some fault report's message holds ``text``."""
+        with self._lock:
+            return any(text in a.message for _, report in self.reports for a in report.axes)
+
+    def wait_until(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if condition():
+                return
+            time.sleep(0.02)
+        raise RuntimeError(f'timed out after {timeout:.0f} s waiting for {what}')
+
+    def call(self, service: str, timeout: float = 5.0) -> tuple[bool, str]:
+        """Call a std_srvs/Trigger service; (success, message)."""
+        from std_srvs.srv import Trigger
+        client = self.node.create_client(Trigger, service)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                return False, f'{service}: no such service within {timeout} s'
+            done = threading.Event()
+            future = client.call_async(Trigger.Request())
+            future.add_done_callback(lambda _: done.set())
+            if not done.wait(timeout):
+                return False, f'{service}: no answer within {timeout} s'
+            result = future.result()
+            return bool(result.success), str(result.message)
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self) -> None:
+        import rclpy
+        self._running = False
+        self.thread.join(timeout=5)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def load_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def time_to_rest(trace: dict, axis: int, start: int, rest_mps: float = 2e-3,
+                 hold: int = 20) -> tuple[int | None, float]:
+    """Samples from ``start`` until the true velocity has stayed below ``rest_mps`` for
+    ``hold`` samples (the first such moment), and the distance travelled meanwhile (m)."""
+    v = np.abs(trace['true_velocity'][:, axis])
+    x = trace['true_position'][:, axis]
+    end = int(trace['samples_run'])
+    still = 0
+    for k in range(start, end):
+        still = still + 1 if v[k] <= rest_mps else 0
+        if still >= hold:
+            rest = k - hold + 1
+            return rest - start, float(abs(x[rest] - x[start]))
+    return None, float(abs(x[end - 1] - x[start]))
+
+
+def sim_trace(out: Path) -> dict:
+    data = dict(np.load(out / 'sim_trace.npz'))
+    data['samples_run'] = load_json(out / 'sim_summary.json').get('samples_run', data['position'].shape[0])
+    return data
+
+
+def all_zero(codes: dict) -> bool:
+    return bool(codes) and all(c == 0 for c in codes.values())
+
+
+@dataclass
+class Case:
+    name: str
+    mode: str
+    description: str
+    run: Callable[[Path, int, int], dict]     # (run directory, domain, second domain) -> row
+
+
+def _row(name: str, mode: str, figures: dict, checks: dict, summary: str) -> dict:
+    return {'case': name, 'mode': mode, 'figures': figures, 'checks': checks, 'passed': all(checks.values()),
+            'summary': summary}
+
+
+# -- the cases ----------------------------------------------------------------------------
+
+def run_id_of(out: Path) -> str:
+    """The run id the launcher handed the nodes of the run in ``out`` (its params.yaml)."""
+    params = yaml.safe_load((out / 'params.yaml').read_text())
+    return params['sim']['ros__parameters']['run_id']
+
+
+def _foreign_writer_events(out: Path) -> list[str]:
+    """Every foreign writer a node of the run in ``out`` named (its summary's foreign_writers)."""
+    named = []
+    for path in sorted(out.glob('*_summary.json')):
+        for event in load_json(path).get('foreign_writers', []):
+            named.append(f"{path.name.split('_summary')[0]}: {event['topic']}: {', '.join(event['endpoints'])}")
+    return named
+
+
+def _refused(out: Path, node: str, kind: str) -> int:
+    """How many messages ``node`` of the run in ``out`` refused as ``kind``."""
+    summary = load_json(out / f'{node}_summary.json')
+    detail = summary.get('rejected_detail') or {}
+    return int(detail.get(kind, 0))
+
+
+def _injector(domain: int, name: str, msg_type: type, topic: str, readers: int):
+    """A probe on ``domain`` with one reliable writer on ``topic``, matched to ``readers``."""
+    from pmlsm_msgs_py import topics
+    probe = Probe(domain, name, watch=False)
+    try:
+        pub = probe.node.create_publisher(msg_type, topic, topics.CONTROL_QOS)
+        probe.wait_until(lambda: pub.get_subscription_count() >= readers, 20, f'{topic} matched {readers} readers')
+    except BaseException:
+        probe.close()
+        raise
+    return probe, pub
+
+
+def _a_while_after(probe: 'Probe', samples: int) -> int:
+    """Wait until the graph is ``samples`` further than now (the newest state the probe saw);
+    that sample."""
+    start = probe.sample
+    probe.wait_until(lambda: probe.sample > start + samples, 60, f'sample {start + samples}')
+    return probe.sample
+
+
+AT_REST = {'kind': 'step', 'amplitude_m': 0.0, 'time_s': 0.0}
+AHEAD = 300        # samples ahead of the probe's view of the graph that no message of the run can be
+
+
+def _inject_in_realtime(out: Path, domain: int, reference: dict, name: str, msg_type: type, topic: str,
+                        readers: int, after: int, send: Callable[[object, int, str], None]) -> tuple[int, int]:
+    """A composed real-time run (paced, 4 s) into which a writer ``name`` on ``topic``
+    (matched to ``readers``) sends, ``after`` samples once it has matched, what
+    ``send(publisher, sample, run_id)`` publishes; (that sample, the launcher's exit status)."""
+    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=4.0, reference=reference, metrics=SHORT_SS))
+    probe = Probe(domain)
+    graph = Graph(out, domain, sc, mode='realtime', paced=True)
+    injector = None
+    try:
+        graph.wait_for_motion()
+        injector, pub = _injector(domain, name, msg_type, topic, readers)
+        now = _a_while_after(probe, after)
+        send(pub, now, run_id_of(out))
+        return now, graph.wait(120)
+    finally:
+        if injector is not None:
+            injector.close()
+        probe.close()
+        graph.close()

@@ -1,0 +1,407 @@
+"""Cases of isolation: bad, spoofed, far-future and NaN messages, a second run and a
+foreign publisher on the domain, a node dying at start-up, bad parameters.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..engine import Engine
+from ..scenario import scenario_from_dict
+from .harness import (AHEAD, AT_REST, AXES, FAST_SQUARE, PMLSM, SHORT_SS, Graph, Probe, _foreign_writer_events,
+                      _inject_in_realtime, _injector, _refused, _row, derive, load_json, run_id_of, sim_trace,
+                      write_scenario)
+from .messages import _bad_messages, _plausible_garbage
+
+
+def case_bad_messages(out: Path, domain: int, other: int) -> dict:
+    """Lockstep: during the run, publish malformed, non-finite, absurd, misnamed, stale and
+    future messages on every input in the graph's domain, and plausible garbage in another
+    domain. Every bad one is refused and counted where it lands; none reaches a motor model
+    (the run is bit-identical to the engine until the hold); the injector is named as a
+    foreign writer and every axis held; nothing from the other domain arrives."""
+    from geometry_msgs.msg import Vector3Stamped
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pmlsm_msgs_py import topics
+    data = derive('paper-noload-vgacc', duration_s=1.5, reference=FAST_SQUARE, metrics=SHORT_SS)
+    sc = write_scenario(out, data)
+    probe = Probe(domain, 'injector')
+    stranger = Probe(other, 'stranger', watch=False)
+    graph = Graph(out, domain, sc, mode='lockstep', monitors=1, extra=('--duration', '2.5'))
+    injected = {'state': 0, 'command': 0, 'setpoint': 0, 'estimates': 0}
+    foreign = {'state': 0, 'command': 0}
+    try:
+        graph.wait_for_motion()        # a writer that is there before the launch is refused by it
+        pubs = {'state': probe.node.create_publisher(JointState, topics.DRIVE_STATE, topics.CONTROL_QOS),
+                'setpoint': probe.node.create_publisher(JointTrajectory, topics.SETPOINT, topics.CONTROL_QOS),
+                'estimates': probe.node.create_publisher(JointState, topics.ESTIMATES, topics.CONTROL_QOS),
+                **{a: probe.node.create_publisher(Vector3Stamped, topics.current_command_topic(a), topics.CONTROL_QOS)
+                   for a in AXES}}
+        far = {'state': stranger.node.create_publisher(JointState, topics.DRIVE_STATE, topics.CONTROL_QOS),
+               **{a: stranger.node.create_publisher(Vector3Stamped, topics.current_command_topic(a),
+                                                    topics.CONTROL_QOS) for a in AXES}}
+        # every receiver matched: 3 axes + identifier + coordinator (+ the probe) on the state, ...
+        need = {'state': 5, 'setpoint': 3, 'estimates': 1, **{a: 1 for a in AXES}}
+        probe.wait_until(lambda: all(pubs[k].get_subscription_count() >= n for k, n in need.items()), 20,
+                         'the injector matched')
+        probe.wait_until(lambda: probe.sample > 200, 60, 'sample 200')
+        now = probe.sample
+        bad = _bad_messages(1_000_000, now, list(AXES), run_id_of(out))
+        for kind in ('state', 'setpoint', 'estimates'):
+            for m in bad[kind]:
+                pubs[kind].publish(m)
+                injected[kind] += 1
+        for m in bad['command']:
+            pubs[m.header.frame_id.split('@')[0].replace('not-', '')].publish(m)
+            injected['command'] += 1
+        garbage = _plausible_garbage(1_000_000, now + 5, list(AXES))
+        for m in garbage['state']:
+            far['state'].publish(m)
+            foreign['state'] += 1
+        for m in garbage['command']:
+            far[m.header.frame_id].publish(m)
+            foreign['command'] += 1
+        rc = graph.wait(120)
+        foreign_matched = far['state'].get_subscription_count()
+    finally:
+        stranger.close()
+        probe.close()
+        graph.close()
+    metrics = load_json(out / 'metrics.json')
+    rejected = metrics.get('rejected', {})
+    engine = Engine(scenario_from_dict(dict(data, duration_s=2.5))).run()
+    trace = sim_trace(out)
+    hold = (metrics.get('holds') or [{}])[0]
+    held_at = hold.get('sample', len(trace['position']))
+    same = bool(np.array_equal(trace['position'][:held_at + 1], engine.trace.position[:held_at + 1])
+                and np.array_equal(trace['iq_ref'][:held_at], engine.trace.iq_ref[:held_at]))
+    named = any('injector' in e for e in _foreign_writer_events(out))
+    expected = {'sim': injected['command'], 'identifier': injected['state'],
+                'coordinator': injected['state'] + injected['estimates'],
+                **{a: injected['state'] + injected['setpoint'] for a in AXES}}
+    figures = {'injected': injected, 'foreign_injected': foreign, 'foreign_subscribers_matched': foreign_matched,
+               'rejected': rejected, 'expected_rejected': expected, 'rejected_detail': metrics.get('rejected_detail'),
+               'held_from_sample': hold.get('sample'), 'bit_identical_to_engine_until_hold': same,
+               'foreign_writer_events': _foreign_writer_events(out)}
+    checks = {'every bad message refused where it landed': rejected == expected,
+              'no motor model reached (bit-identical to the engine until the hold)': same,
+              'the injector named as a foreign writer': named,
+              'every axis held for it': 'foreign_writer' in ' '.join(hold.get('because', [])),
+              'nothing from the other domain arrived': foreign_matched == 0, 'launcher exit 0': rc == 0}
+    summary = (f"injected {sum(injected.values())} bad messages ({injected}); refused {rejected}; the injector "
+               f"named as a foreign writer, every axis held from sample {hold.get('sample')} (bit-identical to the "
+               f"engine until then: {same}); {sum(foreign.values())} plausible messages in domain {other}: no "
+               'subscriber matched')
+    return _row('bad_messages_isolation', 'lockstep', figures, checks, summary)
+
+
+def case_spoofed_setpoint(out: Path, domain: int, other: int) -> dict:
+    """Real time, composed: a well-formed setpoint every axis to 0.2 m, once stamped 300 samples
+    ahead with the run's id and once with none. Every axis refuses both (future, foreign),
+    no axis leaves the +-30 mm reference, the writer is named and every axis held."""
+    from pmlsm_msgs_py.views import Setpoint
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pmlsm_msgs_py import topics
+
+    def send(pub, now: int, run_id: str) -> None:
+        # The probe sees the graph a few tens of samples late on a loaded machine: 'ahead' is
+        # 300 here (the in-process test checks 50 exactly). An axis keeps only the newest
+        # setpoint, so the two go 50 ms apart.
+        for stamp, rid in ((now + AHEAD, run_id), (now + 1, '')):
+            pub.publish(Setpoint(stamp * 1_000_000, list(AXES), 0.2, 0.0, 0.0, np.zeros(3), rid).to_msg())
+            time.sleep(0.05)
+
+    now, rc = _inject_in_realtime(out, domain, FAST_SQUARE, 'spoofer', JointTrajectory, topics.SETPOINT, 3, 100, send)
+    trace = sim_trace(out)
+    peak_mm = float(np.abs(trace['true_position']).max() * 1e3)
+    metrics = load_json(out / 'metrics.json')
+    future = {a: _refused(out, a, 'future') for a in AXES}
+    foreign = {a: _refused(out, a, 'foreign') for a in AXES}
+    named = [e for e in _foreign_writer_events(out) if 'spoofer' in e]
+    figures = {'injected_at_sample': now, 'refused_future': future, 'refused_foreign': foreign,
+               'peak_abs_position_mm': round(peak_mm, 3), 'foreign_writer_events': named,
+               'holds': metrics.get('holds')}
+    checks = {'every axis refused the one ahead (future)': all(v >= 1 for v in future.values()),
+              'every axis refused the one without the run id (foreign)': all(v >= 1 for v in foreign.values()),
+              'no axis left the +-30 mm reference': peak_mm < 31.0,
+              'the spoofer named as a foreign writer': bool(named),
+              'every axis held': bool(metrics.get('holds')), 'launcher exit 0': rc == 0}
+    summary = (f"setpoint to 0.2 m at sample {now} + {AHEAD} (run id) and + 1 (none): refused future {future}, foreign "
+               f"{foreign}; peak |y| {peak_mm:.2f} mm; spoofer named, axes held")
+    return _row('spoofed_setpoint', 'realtime', figures, checks, summary)
+
+
+def case_far_future_state(out: Path, domain: int, other: int) -> dict:
+    """Real time, composed: drive states of the run stamped 10^9 and 300 samples ahead. Every
+    consumer refuses what it receives of them as future; the identifier goes on taking the
+    real states (no storm of stale refusals) and is never lost."""
+    from pmlsm_msgs_py.views import DriveState
+    from sensor_msgs.msg import JointState
+
+    from pmlsm_msgs_py import topics
+
+    def send(pub, now: int, run_id: str) -> None:
+        for ahead in (10 ** 9, AHEAD):
+            pub.publish(DriveState((now + ahead) * 1_000_000, list(AXES), np.full(3, 0.2), np.zeros(3), np.zeros(3),
+                                   run_id).to_msg())
+            time.sleep(0.05)
+
+    now, rc = _inject_in_realtime(out, domain, FAST_SQUARE, 'time_traveller', JointState, topics.DRIVE_STATE, 5, 100,
+                                  send)
+    nodes = ('identifier', 'coordinator', *AXES)
+    future = {n: _refused(out, n, 'future') for n in nodes}
+    stale = _refused(out, 'identifier', 'stale')
+    axes_stale = {a: _refused(out, a, 'stale') for a in AXES}
+    coord = load_json(out / 'coordinator_summary.json')
+    ident = load_json(out / 'identifier_summary.json')
+    figures = {'injected_at_sample': now, 'refused_future': future, 'identifier_refused_stale': stale,
+               'axes_refused_stale': axes_stale,
+               'identifier_next_sample': ident.get('next_sample'), 'identifier_lost': coord.get('identifier_lost')}
+    checks = {'the reliable readers refused both (future)': future['identifier'] == future['coordinator'] == 2,
+              # an axis keeps only the newest state (the probe's reader sends the state through
+              # DDS), so it may never see one of the two; had it taken one, every real state
+              # after it would be stale
+              'every axis refused what it saw of them, took none': all(
+                  1 <= future[a] <= 2 and axes_stale[a] < 10 for a in AXES),
+              'the identifier took the real states on (stale refusals < 10)': stale < 10,
+              'the identifier was never lost': not coord.get('identifier_lost'), 'launcher exit 0': rc == 0}
+    summary = (f"states 10^9 and {AHEAD} samples ahead at sample {now}: refused as future {future}; identifier stale "
+               f"{stale}, lost {len(coord.get('identifier_lost') or [])}x")
+    return _row('far_future_state', 'realtime', figures, checks, summary)
+
+
+def case_nan_burst_at_rest(out: Path, domain: int, other: int) -> dict:
+    """Real time, composed, axes at rest: 20 drive states of the run with NaN positions.
+    Every consumer refuses what it receives of them (non_finite; the identifier and the
+    coordinator read reliably and get all 20, an axis keeps only the newest state); no axis
+    moves beyond its noise at rest."""
+    from pmlsm_msgs_py.views import frame_id, ns_to_stamp
+    from sensor_msgs.msg import JointState
+
+    from pmlsm_msgs_py import topics
+
+    def send(pub, now: int, run_id: str) -> None:
+        for i in range(20):
+            m = JointState()
+            m.header.stamp = ns_to_stamp((now + 1 + i % 3) * 1_000_000)
+            m.header.frame_id = frame_id('', run_id)
+            m.name, m.position = list(AXES), [float('nan')] * 3
+            m.velocity, m.effort = [0.0] * 3, [0.0] * 3
+            pub.publish(m)
+
+    now, rc = _inject_in_realtime(out, domain, AT_REST, 'nan_source', JointState, topics.DRIVE_STATE, 5, 300, send)
+    trace = sim_trace(out)
+    y = trace['true_position']
+    before = y[300:now]
+    centre = before.mean(axis=0)
+    noise_um = np.abs(before - centre).max(axis=0) * 1e6
+    after_um = np.abs(y[now:] - centre).max(axis=0) * 1e6
+    refused = {n: _refused(out, n, 'non_finite') for n in ('identifier', 'coordinator', *AXES)}
+    figures = {'burst_at_sample': now, 'refused_non_finite': refused,
+               'noise_before_um': np.round(noise_um, 2).tolist(), 'max_dev_after_um': np.round(after_um, 2).tolist()}
+    checks = {'the reliable readers refused all 20': refused['identifier'] == refused['coordinator'] == 20,
+              'every axis refused what it received of them': all(1 <= refused[a] <= 20 for a in AXES),
+              'no axis moved beyond its noise (+ 1 um)': bool((after_um <= noise_um + 1.0).all()),
+              'launcher exit 0': rc == 0}
+    summary = (f"20 NaN states at sample {now}: refused {refused}; |y - rest| after "
+               f"{np.round(after_um, 1).tolist()} um "
+               f"against {np.round(noise_um, 1).tolist()} um before")
+    return _row('nan_burst_at_rest', 'realtime', figures, checks, summary)
+
+
+def case_second_run(out: Path, domain: int, other: int) -> dict:
+    """Lockstep: a second ``pmlsm launch`` on the domain of a running graph is refused, naming
+    the nodes it found, and the first run stays bit-identical to the engine; with --force
+    both run, each refuses the other's messages and names its writers."""
+    data = derive('paper-noload-vgacc', duration_s=10.0, reference=FAST_SQUARE, metrics=SHORT_SS)
+    sc = write_scenario(out / 'first', data)
+    first = Graph(out / 'first', domain, sc, mode='lockstep')
+    second = None
+    try:
+        first.wait_for_motion()
+        started = time.monotonic()
+        second = Graph(out / 'second', domain, sc, mode='lockstep')
+        rc_second = second.wait(60)
+        refused_s = time.monotonic() - started
+        err = second.stderr()
+        rc_first = first.wait(120)
+    finally:
+        first.close()
+        if second is not None:
+            second.close()
+    engine = Engine(scenario_from_dict(data)).run()
+    same = bool(np.array_equal(sim_trace(out / 'first')['position'], engine.trace.position))
+    short = derive('paper-noload-vgacc', duration_s=2.0, reference=FAST_SQUARE, metrics=SHORT_SS)
+    pair = [Graph(out / f'forced{i}', domain, write_scenario(out / f'forced{i}', short), mode='lockstep',
+                  extra=('--force',)) for i in (1, 2)]
+    try:
+        rcs = [g.wait(180) for g in pair]
+    finally:
+        for g in pair:
+            g.close()
+    forced = []
+    for i in (1, 2):
+        run = out / f'forced{i}'
+        rejected = load_json(run / 'metrics.json').get('rejected_detail') or {}
+        foreign = sum(int((d or {}).get('foreign', 0)) for d in rejected.values())
+        traced = (run / 'sim_trace.npz').exists()
+        peak_mm = float(np.abs(sim_trace(run)['true_position']).max() * 1e3) if traced else None
+        forced.append({'foreign_refused': foreign, 'foreign_writers': len(_foreign_writer_events(run)),
+                       'peak_abs_position_mm': peak_mm, 'holds': len(load_json(run / 'metrics.json').get('holds', []))})
+    figures = {'second_exit': rc_second, 'refused_after_s': round(refused_s, 1), 'second_stderr': err.strip()[-300:],
+               'first_exit': rc_first, 'first_bit_identical_to_engine': same, 'forced_exits': rcs, 'forced': forced}
+    checks = {'the second run refused, naming the first': rc_second == 1 and 'in use by another run' in err
+              and str(out / 'first') in err,
+              'the first run undisturbed (bit-identical to the engine)': same and rc_first == 0,
+              'with --force: each refused the other\'s messages': all(f['foreign_refused'] > 0 for f in forced),
+              'with --force: each named the other\'s writers and held': all(
+                  f['foreign_writers'] > 0 and f['holds'] > 0 for f in forced),
+              'with --force: no axis left the reference': all(
+                  f['peak_abs_position_mm'] is not None and f['peak_abs_position_mm'] < 31.0 for f in forced)}
+    summary = (f"second launch refused after {refused_s:.1f} s (exit {rc_second}); first run bit-identical: {same}; "
+               f"with --force both ran (exit {rcs}), refused {[f['foreign_refused'] for f in forced]} foreign "
+               'messages, named each other\'s writers and held')
+    return _row('second_run', 'lockstep', figures, checks, summary)
+
+
+def case_foreign_publisher(out: Path, domain: int, other: int) -> dict:
+    """Lockstep: a stray node writes setpoints (every axis to 0.2 m, no run id) mid-run. Every
+    axis refuses them, the stray writer is named (ERROR foreign_writer) and every axis held;
+    once it has gone the faults and the hold are reset and the run completes."""
+    from pmlsm_msgs_py.views import Setpoint
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pmlsm_msgs_py import topics
+    data = derive('paper-noload-vgacc', duration_s=3.0, reference=FAST_SQUARE, metrics=SHORT_SS)
+    sc = write_scenario(out, data)
+    probe = Probe(domain)
+    graph = Graph(out, domain, sc, mode='lockstep', monitors=1)
+    stray = None
+    resets: dict[str, tuple[bool, str]] = {}
+    try:
+        graph.wait_for_motion()
+        probe.wait_until(lambda: probe.sample > 300, 60, 'sample 300')
+        stray, pub = _injector(domain, 'stray_tool', JointTrajectory, topics.SETPOINT, 3)
+        now = probe.sample
+        for i in range(10):
+            pub.publish(Setpoint((now + 1 + i) * 1_000_000, list(AXES), 0.2, 0.0, 0.0, np.zeros(3)).to_msg())
+        probe.wait_until(lambda: probe.fault('axis1', 'axis1', code='foreign_writer') is not None, 20,
+                         'the foreign writer reported')
+        reported = probe.fault('axis1', 'axis1', code='foreign_writer')
+        # Its node's name reaches the graph a little after the writer itself: reported again then.
+        probe.wait_until(lambda: probe.reported('stray_tool'), 10, "the stray writer's node named")
+        stray.close()
+        stray = None
+        deadline = time.monotonic() + 10
+        for service in [topics.axis_reset_faults_service(a) for a in AXES] + [topics.COORDINATOR_RESET_FAULTS]:
+            while True:
+                resets[service] = probe.call(service)
+                if resets[service][0] or time.monotonic() > deadline:
+                    break
+                time.sleep(0.2)
+        rc = graph.wait(120)
+    finally:
+        if stray is not None:
+            stray.close()
+        probe.close()
+        graph.close()
+    metrics = load_json(out / 'metrics.json')
+    hold = (metrics.get('holds') or [{}])[0]
+    foreign = {a: _refused(out, a, 'foreign') for a in AXES}
+    trace = sim_trace(out)
+    peak_mm = float(np.abs(trace['true_position']).max() * 1e3)
+    named = [e for e in _foreign_writer_events(out) if 'stray_tool' in e]
+    figures = {'injected_at_sample': now, 'refused_foreign': foreign,
+               'first_report': getattr(reported, 'message', None),
+               'named': named,
+               'held_from_sample': hold.get('sample'), 'released_at_sample': hold.get('released_at_sample'),
+               'resets': {k: v[1] for k, v in resets.items()}, 'peak_abs_position_mm': round(peak_mm, 3)}
+    checks = {'every axis refused all 10 (foreign)': all(v == 10 for v in foreign.values()),
+              'the stray writer named (ERROR foreign_writer, then by its node)': reported is not None and bool(named),
+              'every axis held': 'foreign_writer' in ' '.join(hold.get('because', [])),
+              'reset once it had gone, hold released': all(ok for ok, _ in resets.values())
+              and hold.get('released_at_sample') is not None,
+              'no axis left the reference': peak_mm < 31.0, 'launcher exit 0': rc == 0}
+    summary = (f"stray setpoints at sample {now}: refused {foreign}; named ({named[0] if named else None}); "
+               f"held from sample {hold.get('sample')}, released at {hold.get('released_at_sample')} after it left")
+    return _row('foreign_publisher', 'lockstep', figures, checks, summary)
+
+
+def case_startup_death(out: Path, domain: int, other: int) -> dict:
+    """Start-up: the coordinator dies before the graph matched. The launcher stops the graph at
+    once naming it (not after the sim's 60 s start time-out), and the run directory, which
+    held a previous run's metrics and plot, says the run failed."""
+    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=1.0, metrics=SHORT_SS))
+    (out / 'metrics.json').write_text(json.dumps({'status': 'ok', 'axes': []}) + '\n')    # a previous run's
+    (out / 'tracking.png').write_bytes(b'previous run')
+    graph = Graph(out, domain, sc, mode='lockstep', separate=('coordinator',))
+    try:
+        os.kill(graph.pid('coordinator', timeout=60), signal.SIGKILL)
+        killed = time.monotonic()
+        rc = graph.wait(60)
+        stopped_s = time.monotonic() - killed
+        err = graph.stderr()
+    finally:
+        graph.close()
+    metrics = load_json(out / 'metrics.json')
+    figures = {'exit': rc, 'stopped_after_s': round(stopped_s, 2), 'stderr': err.strip()[-300:],
+               'metrics': metrics, 'previous_plot_left': (out / 'tracking.png').exists(),
+               'motion_started': (out / 'motion_started').exists()}
+    checks = {'stopped at once (< 10 s), naming the coordinator': rc == 1 and stopped_s < 10
+              and "'coordinator'" in err and 'before motion' in err,
+              'metrics.json says failed, with the reason': metrics.get('status') == 'failed' and 'coordinator' in
+              metrics.get('reason', ''),
+              "the previous run's plot removed": not (out / 'tracking.png').exists(),
+              'nothing moved': not (out / 'motion_started').exists()}
+    summary = (f"SIGKILL coordinator before the graph matched: launcher exit {rc} after {stopped_s:.1f} s naming it; "
+               f"metrics.json status {metrics.get('status')!r}")
+    return _row('startup_death', 'start-up', figures, checks, summary)
+
+
+def case_bad_parameters(out: Path, domain: int, other: int) -> dict:
+    """Start-up with a bad parameter file (out of range, unknown field, wrong type) or a bad
+    scenario: the launch stops with the field named and a non-zero status."""
+    results = {}
+    files = {'out_of_range': ({'axis2': {'ros__parameters': {'smc': {'damping': 50.0}}}}, 'smc.damping'),
+             'unknown_field': ({'coordinator': {'ros__parameters': {'coupling': {'kpp': 1.0}}}}, 'coupling.kpp'),
+             'wrong_type': ({'sim': {'ros__parameters': {'watchdog_samples': 'five'}}}, 'watchdog_samples')}
+    for i, (name, (content, field)) in enumerate(files.items()):
+        run = out / name
+        run.mkdir(parents=True, exist_ok=True)
+        params = run / 'bad-params.yaml'
+        params.write_text(yaml.safe_dump(content))
+        graph = Graph(run, domain, 'paper-noload-vgacc', extra=('--duration', '0.5', '--params-file', str(params)))
+        start = time.monotonic()
+        try:
+            rc = graph.wait(60)
+            err = graph.stderr()
+        finally:
+            graph.close()
+        line = next((ln for ln in err.splitlines() if field in ln), '')
+        results[name] = {'status': rc, 'names_field': field in err, 'seconds': round(time.monotonic() - start, 1),
+                         'message': line.strip()[:200]}
+    bad = out / 'bad-scenario.yaml'
+    bad.write_text(yaml.safe_dump({**derive('paper-noload-vgacc'), 'following_error': {'window_m': -1.0}}))
+    done = subprocess.run([PMLSM, 'launch', str(bad), '--out', str(out / 'scenario'), '--domain-id', str(domain)],
+                          capture_output=True, text=True, timeout=60,
+                          env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'))
+    results['bad_scenario'] = {'status': done.returncode, 'names_field': 'following_error.window_m' in done.stderr,
+                               'message': done.stderr.strip().splitlines()[-1][:200] if done.stderr.strip() else ''}
+    checks = {f'{name}: non-zero status naming the field': r['status'] not in (0, None) and r['names_field']
+              for name, r in results.items()}
+    fields = {**{name: field for name, (_, field) in files.items()}, 'bad_scenario': 'following_error.window_m'}
+    summary = '; '.join(f"{name} ({fields[name]}): status {r['status']}, "
+                        f"{'named' if r['names_field'] else 'NOT named'} in "
+                        f"{r['message'][r['message'].find('error:'):][:70]!r}"
+                        for name, r in results.items())
+    return _row('bad_parameters', 'start-up', results, checks, summary)

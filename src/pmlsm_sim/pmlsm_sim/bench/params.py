@@ -1,0 +1,197 @@
+"""The scenario as the graph's ROS parameters: ``params.yaml`` for every node, and the
+checks of a ``--params-file`` merged over it (one source: the config declarations,
+:mod:`pmlsm_msgs_py.spec`, and the scenario's sections).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import yaml
+
+from .engine import axis_configs
+from .errors import InputError
+from .scenario import SECTIONS, Scenario
+from .yamlfile import read_yaml
+
+class _NoAliasDumper(yaml.SafeDumper):
+    """rcl's parameter file parser refuses YAML anchors and aliases."""
+
+    def ignore_aliases(self, data: object) -> bool:
+        return True
+
+
+def _dump(data: object) -> str:
+    return yaml.dump(data, Dumper=_NoAliasDumper, sort_keys=False)
+
+
+def _plain(value: object) -> object:
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+def _section(config: object, skip: tuple[str, ...] = ()) -> dict:
+    return {k: _plain(v) for k, v in dataclasses.asdict(config).items() if k not in skip and not isinstance(v, tuple)}
+
+
+def recorded_topics(sc: Scenario) -> list[str]:
+    """Every topic of the graph (what ``--record`` records)."""
+    from pmlsm_msgs_py import topics
+    return topics.graph_topics(sc.axis_names)
+
+
+def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str, record: bool = False,
+                    monitors: int = 0, run_id: str = '') -> dict:
+    """The ROS parameter file (as a dict) of every node of the graph for scenario ``sc``;
+    with ``record`` the sim also waits for the recorder before moving, and for ``monitors``
+    more subscribers of the drive state. ``run_id``: the id every node sends and requires
+    in its messages (:mod:`pmlsm_msgs_py.protocol`)."""
+    sim_time = mode == 'lockstep'
+    names = sc.axis_names
+    n_samples = int(round(sc.duration_s / sc.sample_time_s))
+    nominal_mass = [m.mass_kg for m in sc.nominal_motors]
+    nominal_friction = [m.viscous_friction_Nspm for m in sc.nominal_motors]
+    sup = sc.supervision
+    params = {'sim': {'ros__parameters': {'scenario_file': str(scenario_file), 'mode': mode,
+                                          'output_dir': str(out),
+                                          'extra_subscribers': 1 if record else 0,
+                                          'extra_state_subscribers': int(monitors),
+                                          'watchdog_samples': sup.watchdog_samples,
+                                          'lockstep_timeout_s': float(sup.lockstep_timeout_s),
+                                          'quick_stop': _section(sc.quick_stop)}}}
+    ref = dict(sc.reference)
+    reference = {k: (float(v) if k != 'kind' else v) for k, v in ref.items()}
+    nested = ('smc', 'pid', 'soft_limits', 'following_error', 'quick_stop', 'observer')
+    for name, cfg in zip(names, axis_configs(sc)):
+        params[name] = {'ros__parameters': {
+            'axis': name, 'mode': mode, 'sample_time_s': sc.sample_time_s, 'use_sim_time': sim_time,
+            'output_dir': str(out), 'coordinator_timeout_samples': sup.coordinator_timeout_samples,
+            'coordinator_timeout_s': float(sup.coordinator_timeout_s), 'reference': reference,
+            **_section(cfg, nested), **{key: _section(getattr(cfg, key)) for key in nested}}}
+    params['identifier'] = {'ros__parameters': {
+        'axes': names, 'mode': mode, 'use_sim_time': sim_time, 'nominal_mass_kg': nominal_mass,
+        'nominal_friction_Nspm': nominal_friction, 'identification': _section(sc.identification),
+        'output_dir': str(out)}}
+    params['coordinator'] = {'ros__parameters': {
+        'axes': names, 'mode': mode, 'use_sim_time': sim_time, 'sample_time_s': sc.sample_time_s,
+        'strategy': sc.strategy, 'run_samples': n_samples, 'output_dir': str(out),
+        'nominal_mass_kg': nominal_mass, 'nominal_friction_Nspm': nominal_friction,
+        'reference': reference, 'coupling': _section(sc.coupling), 'fuzzy': _section(sc.fuzzy),
+        'estimate_bounds': _section(sc.estimate_bounds), 'sync': _section(sc.sync),
+        'force_limit_N': [m.force_constant_NpA * m.peak_current_A for m in sc.nominal_motors],
+        'estimates_timeout_samples': sup.estimates_timeout_samples,
+        'estimates_timeout_s': float(sup.estimates_timeout_s)}}
+    for node in params.values():
+        node['ros__parameters']['run_id'] = run_id
+    return params
+
+
+def _parameter_groups() -> dict[str, type]:
+    """The nodes' parameter groups that are one config dataclass each (``group.field``): the
+    scenario's sections the nodes declare, and the identifier's ``identification``."""
+    from pmlsm_identification.identifier import IdentifierConfig
+    node_groups = ('smc', 'pid', 'observer', 'soft_limits', 'following_error', 'quick_stop', 'coupling', 'fuzzy',
+                   'sync', 'estimate_bounds')
+    return {**{g: SECTIONS[g] for g in node_groups}, 'identification': IdentifierConfig}
+
+
+def read_parameter_file(path: Path, nodes: list[str] | None = None) -> dict:
+    """A user's ROS parameter file, read and checked before anything starts.
+
+    File-level faults (not UTF-8, not YAML, duplicate keys, too deep) and values outside the
+    declared range of their field (:mod:`pmlsm_msgs_py.spec`: the ``smc.*``, ``coupling.*``,
+    ... groups and the supervision time-outs) raise InputError naming the file and the
+    parameter, and so do a node that is not in ``nodes`` and a non-finite ``reference.*``.
+    An integer given for a declared float (``damping: 2``) is made a float, as ROS would
+    refuse its type. Names the declarations do not cover are checked by the nodes at start-up.
+    """
+    from pmlsm_msgs_py.spec import check_value, specs
+    from pmlsm_msgs_py.supervision import Supervision
+    data = read_yaml(path, 'parameter file')
+    source = f'parameter file {path}'
+    if not isinstance(data, dict):
+        raise InputError(f'{source}: expected a mapping of node names to {{ros__parameters: {{...}}}}, got '
+                         f'{type(data).__name__}')
+    groups = _parameter_groups()
+    for node, section in data.items():
+        if nodes is not None and node not in nodes:
+            raise InputError(f'{source}: {node!r}: no such node in this graph; nodes: {", ".join(nodes)}')
+        if not (isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict)):
+            raise InputError(f'{source}: {node}: expected {{ros__parameters: {{...}}}}')
+        parameters = section['ros__parameters']
+        for key, value in parameters.items():
+            if key in groups and isinstance(value, dict):
+                declared = specs(groups[key])
+                for name, item in value.items():
+                    if name not in declared:
+                        raise InputError(f'{source}: {node}.{key}.{name}: unknown parameter; allowed: '
+                                         f'{", ".join(declared)}')
+                    spec, kind = declared[name]
+                    value[name] = _ros_typed(check_value(spec, kind, f'{source}: {node}.{key}.{name}', item,
+                                                         InputError), kind)
+            elif key == 'reference' and isinstance(value, dict):
+                for name, item in value.items():
+                    if name != 'kind' and not (isinstance(item, (int, float)) and not isinstance(item, bool)
+                                               and math.isfinite(item)):
+                        raise InputError(f'{source}: {node}.reference.{name} = {item!r}: expected a finite number')
+            elif key in specs(Supervision):
+                spec, kind = specs(Supervision)[key]
+                parameters[key] = _ros_typed(check_value(spec, kind, f'{source}: {node}.{key}', value, InputError),
+                                             kind)
+    return data
+
+
+def _ros_typed(value: object, kind: object) -> object:
+    """A declared float as a float (ROS parameters keep their type: 2 would be an INTEGER)."""
+    return float(value) if kind is float and isinstance(value, int) and not isinstance(value, bool) else value
+
+
+def check_merged_parameters(params: dict, source: str) -> None:
+    """The rules that tie a group's fields together (``fuzzy.gain_min <= gain_max``, ...),
+    on the parameters as the nodes will get them, before any node starts."""
+    groups = _parameter_groups()
+    for node, section in params.items():
+        for key, value in section['ros__parameters'].items():
+            cls = groups.get(key)
+            if cls is None or not isinstance(value, dict):
+                continue
+            fields = {f.name for f in dataclasses.fields(cls)}
+            try:
+                cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in value.items() if k in fields})
+            except (ValueError, TypeError) as exc:
+                raise InputError(f'{source}: {node}.{key}: {exc}') from None
+
+
+def merge_parameters(params: dict, override: object, source: str) -> dict:
+    """``params`` with a user's parameter file merged over it (node by node, key by key).
+
+    The file must map node names of this graph to ``{ros__parameters: {...}}``; anything else
+    raises InputError naming the place. The values themselves are checked by the nodes at
+    start-up (range, type, unknown names), which stop with an error naming the field.
+    """
+    if not isinstance(override, dict):
+        raise InputError(f'{source}: expected a mapping of node names, got {type(override).__name__}')
+    out = {k: {'ros__parameters': dict(v['ros__parameters'])} for k, v in params.items()}
+
+    def merge(into: dict, extra: dict, path: str) -> None:
+        for key, value in extra.items():
+            if not isinstance(key, str):
+                raise InputError(f'{source}: {path}{key!r}: parameter names are strings')
+            if isinstance(value, dict):
+                if not isinstance(into.get(key, {}), dict):
+                    raise InputError(f'{source}: {path}{key}: a parameter, not a group')
+                into[key] = dict(into.get(key, {}))
+                merge(into[key], value, f'{path}{key}.')
+            else:
+                into[key] = value
+
+    for node, section in override.items():
+        if node not in out:
+            raise InputError(f'{source}: {node!r}: no such node in this graph; nodes: {", ".join(out)}')
+        if not isinstance(section, dict) or set(section) != {'ros__parameters'} or \
+                not isinstance(section['ros__parameters'], dict):
+            raise InputError(f'{source}: {node}: expected {{ros__parameters: {{...}}}}')
+        merge(out[node]['ros__parameters'], section['ros__parameters'], f'{node}.')
+    return out

@@ -1,0 +1,113 @@
+"""The nodes' outputs of a graph run merged into one result: the traces into a
+:class:`~pmlsm_sim.bench.engine.Trace` and the metrics document, the faults and refusals of
+every node, and the recording's check against what the nodes published.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import yaml
+
+from .engine import RunResult, Trace, metrics_document, setpoint_reference
+from .errors import LaunchError
+from .params import recorded_topics
+from .scenario import Scenario
+
+if TYPE_CHECKING:
+    from .launch import Launcher
+
+
+def summary(out: Path, name: str) -> dict | None:
+    path = out / f'{name}_summary.json'
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+def fault_report(out: Path, sc: Scenario) -> dict:
+    """Faults and refusals of every node, from their summaries."""
+    sim = summary(out, 'sim') or {}
+    coord = summary(out, 'coordinator') or {}
+    ident = summary(out, 'identifier') or {}
+    axes = {a: summary(out, a) for a in sc.axis_names}
+    faults = [dict(e, source='sim') for e in sim.get('faults', [])]
+    for a, doc in axes.items():
+        faults += [dict(e, source=a, axis=a) for e in (doc or {}).get('faults', [])]
+    rejected = {'sim': sum(sim.get('rejected', {}).values()), 'identifier': ident.get('rejected'),
+                'coordinator': coord.get('rejected'), **{a: (d or {}).get('rejected') for a, d in axes.items()}}
+    detail = {'sim': sim.get('rejected_detail'), 'identifier': ident.get('rejected_detail'),
+              'coordinator': coord.get('rejected_detail'),
+              **{a: (d or {}).get('rejected_detail') for a, d in axes.items()}}
+    return {'faults': faults, 'rejected': rejected, 'rejected_detail': detail,
+            'coordinator_lost': {a: (d or {}).get('coordinator_lost', []) for a, d in axes.items()},
+            'holds': coord.get('holds', []), 'identifier_lost': coord.get('identifier_lost', []),
+            'estimates_refused': coord.get('rejected_estimates')}
+
+def collect(launcher: "Launcher", wall_s: float) -> RunResult:
+    """Merge the nodes' traces into a Trace and compute the metrics document."""
+    sc, out = launcher.scenario, launcher.out
+    sim = np.load(out / 'sim_trace.npz')
+    coord_path = out / 'coordinator_trace.npz'
+    coord = np.load(coord_path) if coord_path.exists() else None
+    n_samples, n = sim['position'].shape
+    trace = Trace.empty(n_samples, n)
+    trace.position[:], trace.true_position[:] = sim['position'], sim['true_position']
+    trace.iq_ref[:], trace.iq[:] = sim['iq_ref'], sim['iq']
+    force_constant = np.array([m.force_constant_NpA for m in sc.nominal_motors])
+    trace.force_cmd[:] = force_constant * trace.iq_ref
+    report = fault_report(out, sc)
+    if coord is not None:
+        # Real time: a sample whose slot passed without a tick (the sim's timer overran)
+        # was stepped by the drives but never published; the coordinator's record of the
+        # sample before stands for it (the setpoint the axes held).
+        seen = coord['seen'] if 'seen' in coord.files else np.ones(n_samples, dtype=bool)
+        held = np.maximum.accumulate(np.where(seen, np.arange(n_samples), 0))
+        trace.t[:] = np.arange(n_samples) * sc.sample_time_s
+        trace.reference[:] = coord['reference'][held]
+        trace.compensation[:], trace.gain[:] = coord['compensation'][held], coord['gain'][held]
+        trace.mass_hat[:], trace.friction_hat[:] = coord['mass_hat'][held], coord['friction_hat'][held]
+        trace.converged[:] = coord['converged'][held] > 0.5
+        if not np.array_equal(coord['position'][seen], sim['position'][seen]):
+            if not (report['faults'] or any(report['coordinator_lost'].values()) or report['identifier_lost']):
+                raise LaunchError('coordinator and sim traces disagree on the positions: samples were lost')
+    else:                                   # no coordinator trace: the scenario's reference
+        reference = setpoint_reference(sc)
+        trace.t[:] = np.arange(n_samples) * sc.sample_time_s
+        trace.reference[:] = [reference.sample(t)[0] for t in trace.t]
+        trace.gain[:] = np.nan
+        trace.mass_hat[:] = trace.friction_hat[:] = np.nan
+    engine = 'ros-composed' if launcher.composed else 'ros'
+    summary = json.loads((out / 'sim_summary.json').read_text())
+    doc = metrics_document(sc, trace, engine, summary['wall_s'], trace.mass_hat[-1], trace.friction_hat[-1])
+    doc['mode'] = launcher.mode
+    if 'realtime' in summary:
+        doc['realtime'] = summary['realtime']
+    doc['rejected_commands'] = summary['rejected']
+    doc['coordinator_trace'] = coord is not None
+    doc.update(report)
+    if launcher.record:
+        doc['recording'] = recording_check(out, sc, launcher.record_in_process)
+    extra = {'launcher_wall_s': wall_s,
+             'stiffness_hat_Npm': coord['stiffness_hat'].tolist() if coord is not None else None}
+    return RunResult(sc, trace, doc, summary['wall_s'], extra)
+
+def recording_check(out: Path, sc: Scenario, in_process: bool) -> dict:
+    """Per topic: what the nodes published (their summaries' ``published``) against what
+    the bag holds (its metadata), and whether they agree on every topic."""
+    published: dict[str, int] = {}
+    for path in out.glob('*_summary.json'):
+        for topic, count in json.loads(path.read_text()).get('published', {}).items():
+            published[topic] = published.get(topic, 0) + count
+    meta = out / 'bag' / 'metadata.yaml'
+    if not meta.is_file():
+        return {'in_process': in_process, 'complete': False,
+                'reason': 'the bag has no metadata.yaml (its recorder did not close it)', 'topics': {}}
+    info = yaml.safe_load(meta.read_text())['rosbag2_bagfile_information']
+    recorded = {t['topic_metadata']['name']: t['message_count'] for t in info['topics_with_message_count']}
+    topics = {t: {'published': published.get(t, 0), 'recorded': recorded.get(t, 0)}
+              for t in recorded_topics(sc)}
+    return {'in_process': in_process, 'topics': topics,
+            'complete': all(v['published'] == v['recorded'] for v in topics.values())}
