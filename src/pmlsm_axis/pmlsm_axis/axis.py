@@ -36,6 +36,7 @@ from .limits import SoftLimitConfig, SoftLimits
 from .monitor import FollowingErrorConfig, FollowingErrorMonitor
 from .pid import PidController, PidGains
 from pmlsm_msgs_py.quickstop import QuickStop, QuickStopConfig
+from pmlsm_msgs_py.spec import check_fields, param
 from .smc import SlidingModeController, SmcGains
 
 CONTROLLERS = ('smc', 'pid')
@@ -64,12 +65,14 @@ class AxisConfig:
         quick_stop: the ramp that stops a faulted axis.
     """
 
-    controller: str = 'smc'
-    nominal_mass_kg: float = 5.0
-    nominal_friction_Nspm: float = 15.0
-    force_constant_NpA: float = 50.0
-    peak_current_A: float = 12.0
-    velocity_cutoff_hz: float = 250.0
+    controller: str = param('smc', description='position law: smc (the paper\'s) or pid (the baseline)',
+                            choices=CONTROLLERS)
+    nominal_mass_kg: float = param(5.0, 'kg', 1e-3, 1e4, 'mover mass the law assumes')
+    nominal_friction_Nspm: float = param(15.0, 'N*s/m', 0.0, 1e5, 'viscous friction the law assumes')
+    force_constant_NpA: float = param(50.0, 'N/A', 1e-3, 1e5, 'thrust constant k_t of the motor')
+    peak_current_A: float = param(12.0, 'A', 1e-3, 1e5, 'largest |i_q*| sent to the drive')
+    velocity_cutoff_hz: float = param(250.0, 'Hz', 1.0, 1e5, 'encoder velocity filter cut-off (used without the '
+                                      'observer)')
     observer: ObserverConfig = field(default_factory=ObserverConfig)
     smc: SmcGains = field(default_factory=SmcGains)
     pid: PidGains = field(default_factory=PidGains)
@@ -78,8 +81,7 @@ class AxisConfig:
     quick_stop: QuickStopConfig = field(default_factory=QuickStopConfig)
 
     def __post_init__(self) -> None:
-        if self.controller not in CONTROLLERS:
-            raise AxisConfigError(f'controller = {self.controller!r}; allowed: {", ".join(CONTROLLERS)}')
+        check_fields(self, 'axis', AxisConfigError)
 
 
 class AxisController:

@@ -61,8 +61,8 @@ from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.protocol import (CouplingWatch, NewestInbox, SampleClock, SequentialInbox,
                                     StateStream, held_axis_setpoint, run_refusal)
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
-                                   declare_fields, declare_run_id, run_nodes, validating_callback, wall_timer,
-                                   write_summary)
+                                   declare_field, declare_fields, declare_run_id, run_nodes, validating_callback,
+                                   wall_timer, write_summary)
 from pmlsm_msgs_py.spec import check_value, specs
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import DRIVE_STOP_CODES, ERROR, OK, WARN, AxisFault, ContractError, CurrentCommand, \
@@ -100,35 +100,17 @@ class AxisNode(Node):
         self.timing = callback_timing(declare(
             self, 'profile_callbacks', False, 'time every subscription and timer callback (ring buffer of the last '
             '65536 calls each) and write p50/p99/max in us into the summary (callback_us)', read_only=True))
-        defaults = Supervision()
-        self.coordinator_timeout_samples = declare(
-            self, 'coordinator_timeout_samples', defaults.coordinator_timeout_samples,
-            'real time: newest setpoint this many samples behind the drive state = coordinator lost, samples',
-            read_only=True, low=1, high=100_000)
-        self.coordinator_timeout_s = declare(
-            self, 'coordinator_timeout_s', defaults.coordinator_timeout_s,
-            'lockstep: longest wall time to wait for the setpoint of a sample = coordinator lost, s',
-            read_only=True, low=0.01, high=3600.0)
+        self.coordinator_timeout_samples = declare_field(self, Supervision, 'coordinator_timeout_samples')
+        self.coordinator_timeout_s = declare_field(self, Supervision, 'coordinator_timeout_s')
         self.own_reference = reference_from(declare_fields(
             self, 'reference', reference_fields('own copy of the reference (used uncoupled): '), read_only=True))
         base = AxisConfig()
-        values = declare_config(self, '', base, {
-            'controller': 'position law: smc or pid',
-            'nominal_mass_kg': 'mover mass the law assumes, kg',
-            'nominal_friction_Nspm': 'viscous friction the law assumes, N*s/m',
-            'force_constant_NpA': 'thrust constant k_t, N/A',
-            'peak_current_A': 'largest |i_q*| sent to the drive, A',
-            'velocity_cutoff_hz': 'encoder velocity filter cut-off, Hz'},
-            ranges={'nominal_mass_kg': (1e-3, 1e4), 'nominal_friction_Nspm': (0.0, 1e5),
-                    'force_constant_NpA': (1e-3, 1e5), 'peak_current_A': (1e-3, 1e5),
-                    'velocity_cutoff_hz': (1.0, 1e5)},
-            read_only=True, skip=('smc', 'pid', 'soft_limits', 'following_error', 'quick_stop', 'observer'))
-        declare_config(self, 'observer', ObserverConfig(), read_only=True)
-        declare_config(self, 'smc', SmcGains())
-        declare_config(self, 'pid', PidGains())
-        declare_config(self, 'soft_limits', SoftLimitConfig(), read_only=True)
-        declare_config(self, 'following_error', FollowingErrorConfig(), read_only=True)
-        declare_config(self, 'quick_stop', QuickStopConfig(), read_only=True)
+        values = declare_config(self, '', base,
+                                skip=('smc', 'pid', 'soft_limits', 'following_error', 'quick_stop', 'observer'))
+        for group, cls in (('observer', ObserverConfig), ('smc', SmcGains), ('pid', PidGains),
+                           ('soft_limits', SoftLimitConfig), ('following_error', FollowingErrorConfig),
+                           ('quick_stop', QuickStopConfig)):
+            declare_config(self, group, cls())        # gains live, the rest read-only: their declarations say
         self.config = AxisConfig(**values, smc=config_from_parameters(self, 'smc', SmcGains),
                                  pid=config_from_parameters(self, 'pid', PidGains),
                                  soft_limits=config_from_parameters(self, 'soft_limits', SoftLimitConfig),

@@ -52,8 +52,8 @@ from pmlsm_msgs_py.callback_timing import callback_timing, committed
 from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, Freshness, NewestInbox, SampleClock, SequentialInbox,
                                     StateStream, first_sample_wait, held_setpoint, run_refusal)
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
-                                   declare_fields, declare_run_id, run_nodes, validating_callback, wall_timer,
-                                   write_summary)
+                                   declare_field, declare_fields, declare_run_id, run_nodes, validating_callback,
+                                   wall_timer, write_summary)
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, CoordinatorStatus, \
     Estimates, FaultReport, Setpoint, decode_state
@@ -87,42 +87,16 @@ class CoordinatorNode(Node):
                                array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
         nominal_friction = declare(self, 'nominal_friction_Nspm', [15.0] * n, 'per-axis nominal friction, N*s/m',
                                    read_only=True, array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
-        defaults = Supervision()
-        self.estimates_timeout_samples = declare(
-            self, 'estimates_timeout_samples', defaults.estimates_timeout_samples,
-            'real time: estimates this many samples old = identifier lost, samples', read_only=True, low=1,
-            high=100_000)
-        self.estimates_timeout_s = declare(
-            self, 'estimates_timeout_s', defaults.estimates_timeout_s,
-            'lockstep: longest wall time to wait for the estimates of a sample = identifier lost, s',
-            read_only=True, low=0.01, high=3600.0)
+        self.estimates_timeout_samples = declare_field(self, Supervision, 'estimates_timeout_samples')
+        self.estimates_timeout_s = declare_field(self, Supervision, 'estimates_timeout_s')
         self.reference = reference_from(declare_fields(self, 'reference', reference_fields(), read_only=True))
-        declare_config(self, 'coupling', CouplingPid(), ranges={
-            'kp': (0.0, 1e6), 'ki': (0.0, 1e6), 'kd': (0.0, 1e6), 'derivative_cutoff_hz': (0.1, 1e5),
-            'max_compensation_m': (1e-9, 1.0)})
-        declare_config(self, 'fuzzy', FuzzyScheduleConfig(), {
-            'error_scale_m': 'vgacc: distance to the reference position that counts as far, m',
-            'mass_span': 'vgacc: relative mass change that counts as fully light or heavy',
-            'friction_span': 'vgacc: relative friction change that counts as fully low or high',
-            'gain_min': 'vgacc: coupling gain multiplier on the reference',
-            'gain_max': 'vgacc: coupling gain multiplier far from it',
-            'resolution': 'vgacc: points of the output universe for the centroid',
-            'relative_to': "vgacc: identified M, B against each axis's nominal values (nominal) or their "
-                           'means (mean)'},
-            read_only=True)
-        declare_config(self, 'sync', SyncConfig(), {
-            'enabled': 'acc, vgacc: shape each reference step into a move every axis can follow',
-            'accel_fraction': 'move acceleration as a fraction of the smallest k_t I_peak / M of the axes',
-            'jerk_time_s': 'time over which the move acceleration ramps, s'},
-            ranges={'accel_fraction': (1e-6, 1.0), 'jerk_time_s': (0.0, 1.0)}, read_only=True)
+        # Gains live (coupling.kp, ki, kd), the rest read-only: the declarations say so.
+        declare_config(self, 'coupling', CouplingPid())
+        declare_config(self, 'fuzzy', FuzzyScheduleConfig())
+        declare_config(self, 'sync', SyncConfig())
         force_limit = declare(self, 'force_limit_N', [600.0] * n, 'per-axis thrust limit k_t I_peak, N',
                               read_only=True, array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
-        declare_config(self, 'estimate_bounds', EstimateBounds(), {
-            'mass_min_ratio': 'smallest plausible M_hat / M_nominal', 'mass_max_ratio': 'largest M_hat / M_nominal',
-            'friction_min_ratio': 'smallest plausible B_hat / B_nominal',
-            'friction_max_ratio': 'largest B_hat / B_nominal'},
-            ranges={k: (1e-9, 1e6) for k in ('mass_min_ratio', 'mass_max_ratio', 'friction_min_ratio',
-                                              'friction_max_ratio')}, read_only=True)
+        declare_config(self, 'estimate_bounds', EstimateBounds())
         config = CoordinatorConfig(strategy=strategy, coupling=config_from_parameters(self, 'coupling', CouplingPid),
                                    fuzzy=config_from_parameters(self, 'fuzzy', FuzzyScheduleConfig),
                                    estimate_bounds=config_from_parameters(self, 'estimate_bounds', EstimateBounds),

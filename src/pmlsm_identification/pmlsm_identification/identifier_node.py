@@ -49,7 +49,7 @@ class IdentifierNode(Node):
                                read_only=True, array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
         nominal_friction = declare(self, 'nominal_friction_Nspm', [15.0] * n, 'reported until a first estimate, N*s/m',
                                    read_only=True, array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
-        declare_config(self, 'identification', IdentifierConfig(), read_only=True)
+        declare_config(self, 'identification', IdentifierConfig())
         config = config_from_parameters(self, 'identification', IdentifierConfig)
         if len(nominal_mass) != n or len(nominal_friction) != n:
             raise ValueError(f'nominal_mass_kg, nominal_friction_Nspm: need {n} values each (one per axis)')

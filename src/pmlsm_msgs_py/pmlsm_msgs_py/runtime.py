@@ -58,15 +58,14 @@ def declare(node: Node, name: str, default: object, description: str, *, read_on
     return node.declare_parameter(name, default, desc).value
 
 
-def declare_config(node: Node, prefix: str, config: object, descriptions: dict[str, str] | None = None,
-                   ranges: dict[str, tuple[float, float]] | None = None, read_only: bool = False,
-                   skip: Iterable[str] = ()) -> dict[str, object]:
+def declare_config(node: Node, prefix: str, config: object, skip: Iterable[str] = ()) -> dict[str, object]:
     """Declare every scalar field of a dataclass config as ``prefix.field``; return the values.
 
-    Descriptions and ranges come from the fields' declarations (:mod:`pmlsm_msgs_py.spec`);
-    ``descriptions`` and ``ranges`` add to or override them."""
-    descriptions = {**spec.descriptions(type(config)), **(descriptions or {})}
-    ranges = {**spec.ranges(type(config)), **(ranges or {})}
+    Everything comes from the fields' declarations (:mod:`pmlsm_msgs_py.spec`), written once:
+    description (with unit and range), range, and read-only unless the field is ``live``."""
+    declared = spec.specs(type(config))
+    descriptions = spec.descriptions(type(config))
+    ranges = spec.ranges(type(config))
     values = {}
     for f in dataclasses.fields(config):
         if f.name in skip:
@@ -76,9 +75,19 @@ def declare_config(node: Node, prefix: str, config: object, descriptions: dict[s
             continue
         name = f'{prefix}.{f.name}' if prefix else f.name
         low, high = ranges.get(f.name, (None, None))
+        live = f.name in declared and declared[f.name][0].live
         values[f.name] = declare(node, name, default, descriptions.get(f.name, f'{type(config).__name__}.{f.name}'),
-                                 read_only=read_only, low=low, high=high)
+                                 read_only=not live, low=low, high=high)
     return values
+
+
+def declare_field(node: Node, cls: type, field: str, name: str | None = None) -> object:
+    """Declare one field of the config dataclass ``cls`` as the parameter ``name`` (default:
+    the field's name), from its declaration (default, description, range, live); return the
+    value (for a node that takes a few fields of a shared config, e.g. the supervision)."""
+    declared, _ = spec.specs(cls)[field]
+    return declare(node, name or field, getattr(cls(), field), spec.descriptions(cls)[field],
+                   read_only=not declared.live, low=declared.low, high=declared.high)
 
 
 def declare_fields(node: Node, prefix: str, fields: dict[str, tuple[object, str, float | None, float | None]],

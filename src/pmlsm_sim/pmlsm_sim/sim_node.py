@@ -55,7 +55,8 @@ from pmlsm_msgs_py.quickstop import QuickStopConfig
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed, period_figures
 from pmlsm_msgs_py.protocol import DUPLICATE, FOREIGN, FUTURE, STALE, CommandArbiter, first_sample_wait
-from pmlsm_msgs_py.runtime import (WriterWatch, config_from_parameters, declare, declare_config, declare_run_id,
+from pmlsm_msgs_py.runtime import (WriterWatch, config_from_parameters, declare, declare_config, declare_field,
+                                   declare_run_id,
                                    run_nodes, wall_timer, write_summary)
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, AxisFault, ContractError, CurrentCommand, DriveState, FaultReport, \
@@ -97,10 +98,7 @@ class SimNode(Node):
         self.start_timeout_s = declare(self, 'start_timeout_s', 60.0, 'longest wait for the graph to match, s',
                                        read_only=True, low=0.1, high=3600.0)
         defaults = Supervision()
-        self.watchdog_samples = declare(
-            self, 'watchdog_samples', defaults.watchdog_samples, 'real time: a drive whose newest valid command is '
-            'older than this many samples quick-stops its axis (latched fault), samples', read_only=True,
-            low=1, high=100_000)
+        self.watchdog_samples = declare_field(self, Supervision, 'watchdog_samples')
         self.hold_samples = declare(
             self, 'hold_samples', defaults.watchdog_samples, 'real time: a drive applies its newest valid command '
             'for at most this many samples after the sample it answered, then zero current until the watchdog '
@@ -112,11 +110,8 @@ class SimNode(Node):
             "supervision tests on a machine that cannot keep the rate)", read_only=True)
         if self.realtime_clock not in ('wall', 'paced'):
             raise ValueError(f"realtime_clock = {self.realtime_clock!r}; allowed: wall, paced")
-        self.lockstep_timeout_s = declare(
-            self, 'lockstep_timeout_s', defaults.lockstep_timeout_s, 'lockstep: longest wall time to wait for the '
-            'commands of a sample before the axes that did not answer are quick-stopped, s', read_only=True,
-            low=0.01, high=3600.0)
-        declare_config(self, 'quick_stop', QuickStopConfig(), read_only=True)
+        self.lockstep_timeout_s = declare_field(self, Supervision, 'lockstep_timeout_s')
+        declare_config(self, 'quick_stop', QuickStopConfig())
         quick_stop = config_from_parameters(self, 'quick_stop', QuickStopConfig)
         if self.mode not in MODES:
             raise ValueError(f'mode = {self.mode!r}; allowed: {", ".join(MODES)}')
