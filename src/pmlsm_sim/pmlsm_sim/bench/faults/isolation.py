@@ -241,10 +241,15 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
             second.close()
     engine = Engine(scenario_from_dict(data)).run()
     same = bool(np.array_equal(sim_trace(out / 'first')['position'], engine.trace.position))
-    short = derive('paper-noload-vgacc', duration_s=2.0, reference=FAST_SQUARE, metrics=SHORT_SS)
-    pair = [Graph(out / f'forced{i}', domain, write_scenario(out / f'forced{i}', short), mode='lockstep',
-                  extra=('--force',)) for i in (1, 2)]
+    # The forced pair must overlap: the second starts once the first moves, and 6 s of samples
+    # outlast its start-up (started together, one 2 s run once ended before the other began).
+    short = derive('paper-noload-vgacc', duration_s=6.0, reference=FAST_SQUARE, metrics=SHORT_SS)
+    pair = [Graph(out / 'forced1', domain, write_scenario(out / 'forced1', short), mode='lockstep',
+                  extra=('--force',))]
     try:
+        pair[0].wait_for_motion()
+        pair.append(Graph(out / 'forced2', domain, write_scenario(out / 'forced2', short), mode='lockstep',
+                          extra=('--force',)))
         rcs = [g.wait(180) for g in pair]
     finally:
         for g in pair:
