@@ -241,10 +241,12 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
             second.close()
     engine = Engine(scenario_from_dict(data)).run()
     same = bool(np.array_equal(sim_trace(out / 'first')['position'], engine.trace.position))
-    # The forced pair must overlap: the second starts once the first moves, and 6 s of samples
-    # outlast its start-up (started together, one 2 s run once ended before the other began).
-    short = derive('paper-noload-vgacc', duration_s=6.0, reference=FAST_SQUARE, metrics=SHORT_SS)
-    pair = [Graph(out / 'forced1', domain, write_scenario(out / 'forced1', short), mode='lockstep',
+    # The forced pair must overlap for seconds: the second (4 s of samples) starts once the
+    # first (15 s) moves. Started together, two 2 s runs once never met; a 6 s first run
+    # overlapped the second's start-up (4 s under pytest) by 0.1 s only.
+    longer = derive('paper-noload-vgacc', duration_s=15.0, reference=FAST_SQUARE, metrics=SHORT_SS)
+    short = derive('paper-noload-vgacc', duration_s=4.0, reference=FAST_SQUARE, metrics=SHORT_SS)
+    pair = [Graph(out / 'forced1', domain, write_scenario(out / 'forced1', longer), mode='lockstep',
                   extra=('--force',))]
     try:
         pair[0].wait_for_motion()
