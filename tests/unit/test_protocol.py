@@ -115,18 +115,23 @@ def test_lockstep_takes_exactly_the_runs_samples_in_order_among_any_junk(n, dept
 
 @settings(max_examples=300, deadline=None)
 @given(window=st.integers(1, 12),
-       events=st.lists(st.tuples(st.integers(0, 3_000_000), st.integers(-5, 2000)), max_size=60))
+       events=st.lists(st.tuples(st.integers(0, 3_000_000), st.integers(-5, 3000)), max_size=60))
 def test_state_stream_never_takes_beyond_its_own_clock(window, events):
     """States offered at arbitrary wall times: one is taken only when newer than the newest
     taken and not beyond newest + (wall time since it was taken) / T + window (before the
-    first: the window); a refused one moves nothing."""
+    first: the start-up grace plus the wall time since the first offer); a refused one moves
+    nothing."""
     wall = FakeWall()
     clock = SampleClock(PERIOD_NS, window, wall)
     stream = StateStream(clock)
+    first = None
     for dt_ns, k in events:
         wall.ns += dt_ns
+        first = wall.ns if first is None else first
         newest, at = clock.newest, clock._at_ns
-        limit = (newest + (wall.ns - at) // PERIOD_NS if newest >= 0 else 0) + window
+        # before the first state: the start-up grace, advanced by the wall time since the first offer
+        limit = (newest + (wall.ns - at) // PERIOD_NS if newest >= 0 else
+                 START_GRACE_SAMPLES + (wall.ns - first) // PERIOD_NS) + window
         why = stream.offer(k)
         if why is None:
             assert newest < k <= limit
@@ -306,3 +311,15 @@ def test_start_up_waits_nest_whenever_the_time_outs_do(e, c, lock):
     from pmlsm_msgs_py.protocol import first_sample_wait
     if e < c < lock:
         assert first_sample_wait(e, 1) < first_sample_wait(c, 1) < first_sample_wait(lock, 2)
+
+
+def test_a_receiver_that_starts_late_still_starts():
+    """A receiver whose first state is far into the run (its process was slow to start on a
+    loaded machine: axis2 once refused every one of 4696 states as future) takes it, within
+    the start-up grace and then as its wait goes on; a state beyond that is refused."""
+    wall = FakeWall()
+    stream = StateStream(SampleClock(PERIOD_NS, 10, wall))
+    assert stream.offer(START_GRACE_SAMPLES + 500) == FUTURE   # first look: beyond the grace
+    wall.ns += 600 * PERIOD_NS                                  # 0.6 s on, the run has moved on
+    assert stream.offer(START_GRACE_SAMPLES + 500) is None
+    assert stream.offer(START_GRACE_SAMPLES + 500 + 11) == FUTURE   # from then on: its own clock

@@ -72,6 +72,12 @@ def first_sample_wait(timeout_s: float, gates: int) -> float:
     then nest as the time-outs do."""
     return float(timeout_s) + gates * START_MATCH_S
 
+
+def lockstep_wait(timeout_s: float, first: bool, gates: int) -> float:
+    """Lockstep: how long a node waits for the message it needs now, s: ``timeout_s``, or
+    :func:`first_sample_wait` when it is the first sample's (``gates`` writer gates before it)."""
+    return first_sample_wait(timeout_s, gates) if first else float(timeout_s)
+
 _RUN_ID = re.compile(r'[A-Za-z0-9_-]{0,64}')
 
 
@@ -106,17 +112,24 @@ class SampleClock:
         self.wall_ns = wall_ns or time.monotonic_ns
         self.newest = -1              # newest drive-state sample taken (-1: none yet)
         self._at_ns = 0               # wall time it was taken
+        self._first_ns: int | None = None   # wall time of the first message judged
 
     def now(self) -> int:
-        """The sample the graph can be at by now (-1 before the first state)."""
+        """The sample the graph can be at by now. Before the first state: the start-up grace
+        (a node may join up to ``START_GRACE_SAMPLES`` into the run, as a drive waits that long
+        for its axis) advanced by the wall time since the first message was judged, so a
+        receiver that began late still starts instead of refusing the run for ever."""
+        wall = self.wall_ns()
         if self.newest < 0:
-            return -1
-        return self.newest + (self.wall_ns() - self._at_ns) // self.period_ns
+            if self._first_ns is None:
+                self._first_ns = wall
+            return START_GRACE_SAMPLES + (wall - self._first_ns) // self.period_ns
+        return self.newest + (wall - self._at_ns) // self.period_ns
 
     def limit(self, lead: int = 0) -> int:
         """The newest sample a message may be for (``lead``: how far that stream runs ahead
         of the drive state, e.g. 1 for setpoints, computed for the next sample)."""
-        return max(self.now(), 0) + self.window + lead
+        return self.now() + self.window + lead
 
     def advance(self, k: int) -> None:
         """The receiver has taken the drive state of sample ``k``."""
@@ -213,9 +226,6 @@ class NewestInbox(Generic[T]):
                 break
         return best
 
-    def latest(self) -> tuple[int, T] | None:
-        return self._items[-1] if self._items else None
-
 
 class StateStream:
     """Real time: the drive states a node takes, newest first: a state older than or equal to
@@ -273,8 +283,7 @@ class CouplingWatch:
     def lost_lockstep(self, waited_s: float, k: int = 1) -> bool:
         """Whether waiting ``waited_s`` for the setpoint of sample ``k`` loses the coordinator
         (for sample 0: :func:`first_sample_wait` with the coordinator's gate)."""
-        limit = first_sample_wait(self.timeout_s, 1) if k == 0 else self.timeout_s
-        return self.coupled and waited_s > limit
+        return self.coupled and waited_s > lockstep_wait(self.timeout_s, k == 0, 1)
 
     def fresh_lockstep(self, newest_setpoint: int, answering: int) -> bool:
         """Lockstep: in sync when the newest setpoint is for the sample being answered or the
