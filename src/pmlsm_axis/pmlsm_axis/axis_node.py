@@ -258,8 +258,9 @@ class AxisNode(Node):
         except ContractError as exc:
             self._refuse(exc.kind)
             return
-        if report.run_id != self.run_id:
-            self._refuse('foreign')
+        why = run_refusal(report.run_id, self.run_id)
+        if why is not None:
+            self._refuse(why)
             return
         for a in report.axes:
             before = self.fault_table.get((report.source, a.axis), OK)

@@ -50,7 +50,7 @@ from trajectory_msgs.msg import JointTrajectory
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed
 from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, Freshness, NewestInbox, SampleClock, SequentialInbox,
-                                    StateStream, first_sample_wait, held_setpoint, run_refusal)
+                                    StateStream, held_setpoint, lockstep_wait, run_refusal)
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
                                    declare_field, declare_fields, declare_run_id, run_nodes, validating_callback,
                                    wall_timer, write_summary)
@@ -246,8 +246,9 @@ class CoordinatorNode(Node):
         except ContractError as exc:
             self._refuse(exc.kind)
             return
-        if report.run_id != self.run_id:
-            self._refuse('foreign')
+        why = run_refusal(report.run_id, self.run_id)
+        if why is not None:
+            self._refuse(why)
             return
         if report.source == self.get_name():
             return
@@ -291,8 +292,7 @@ class CoordinatorNode(Node):
             return
         waited = time.monotonic() - self._waiting_since
         k = self.states.expected
-        limit = first_sample_wait(self.estimates_timeout_s, 1) if k == 1 else self.estimates_timeout_s
-        if waited > limit:
+        if waited > lockstep_wait(self.estimates_timeout_s, k == 1, 1):     # estimates of sample 0: one gate
             k = self.next_stamp // self.period_ns
             self.lose_identifier(k, f'{waited:.2f} s without the estimates of sample {k - 1}', waited)
             self.try_coordinate()

@@ -54,7 +54,7 @@ from std_srvs.srv import Trigger
 from pmlsm_msgs_py.quickstop import QuickStopConfig
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed, period_figures
-from pmlsm_msgs_py.protocol import DUPLICATE, FOREIGN, FUTURE, STALE, CommandArbiter, first_sample_wait
+from pmlsm_msgs_py.protocol import DUPLICATE, FOREIGN, FUTURE, STALE, CommandArbiter, lockstep_wait, run_refusal
 from pmlsm_msgs_py.runtime import (WriterWatch, config_from_parameters, declare, declare_config, declare_field,
                                    declare_run_id,
                                    run_nodes, wall_timer, write_summary)
@@ -283,7 +283,7 @@ class SimNode(Node):
         if rem:
             self._refuse('malformed', 'stamp')
             return
-        if cmd.run_id != self.run_id:
+        if run_refusal(cmd.run_id, self.run_id):
             self._refuse('foreign', FOREIGN)
             return
         if not self.started or self.finished:
@@ -360,8 +360,7 @@ class SimNode(Node):
         waiting = ~self.commands.answered & ~self.drives.faulted
         if waiting.any():
             waited = time.monotonic() - self._waiting_since
-            limit = first_sample_wait(self.lockstep_timeout_s, 2) if self.sample == 0 else self.lockstep_timeout_s
-            if waited > limit:
+            if waited > lockstep_wait(self.lockstep_timeout_s, self.sample == 0, 2):   # sample 0: two gates
                 self.latch(waiting, 'lockstep_timeout',
                            {i: f'no command for sample {self.sample} after {waited:.2f} s'
                             for i in np.flatnonzero(waiting)},
