@@ -18,7 +18,6 @@ import time
 import numpy as np
 import pytest
 import rclpy
-import yaml
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -28,7 +27,8 @@ from pmlsm_coordinator.coupling import Coordinator
 from pmlsm_msgs_py.views import ERROR, AxisFault, CurrentCommand, DriveState, Estimates, FaultReport, Setpoint
 from pmlsm_sim.bench import faults
 from pmlsm_sim.bench.engine import axis_configs, coordinator_config
-from pmlsm_sim.bench.scenario import load_scenario
+from pmlsm_sim.bench.params import sim_parameters
+from pmlsm_sim.bench.scenario import load_scenario, scenario_from_dict
 from pmlsm_sim.bench.procs import leftovers
 
 AXES = ['axis1', 'axis2', 'axis3']
@@ -49,11 +49,12 @@ class Capture:
         return 1_000                      # "matched": whatever reads it is there
 
 
-def _scenario_file(tmp_path, **changes) -> str:
-    data = faults.derive('paper-noload-vgacc', **changes)
-    path = tmp_path / 'scenario.yaml'
-    path.write_text(yaml.safe_dump(data))
-    return str(path)
+PAPER_1S = scenario_from_dict(faults.derive('paper-noload-vgacc', duration_s=1.0))
+
+
+def _sim_parameters(sc) -> list[Parameter]:
+    """The sim's scenario parameters (sample time, run length, cabinet) of scenario ``sc``."""
+    return [Parameter(k, value=v) for k, v in sim_parameters(sc).items()]
 
 
 # -- the sim's drives --------------------------------------------------------------------
@@ -79,7 +80,7 @@ def _drive_sim(sim, controller, samples: int, silent: dict[int, int], wait_s: fl
 
 def _sim(context, tmp_path, mode: str, **params):
     from pmlsm_sim.sim_node import SimNode
-    overrides = [Parameter('scenario_file', value=_scenario_file(tmp_path, duration_s=1.0)),
+    overrides = [*_sim_parameters(PAPER_1S),
                  Parameter('mode', value=mode), Parameter('output_dir', value=str(tmp_path)),
                  *[Parameter(k, value=v) for k, v in params.items()]]
     sim = SimNode('sim', context=context, parameter_overrides=overrides)
@@ -99,7 +100,7 @@ def test_drive_watchdog_quick_stops_a_silent_axis_at_speed(context, tmp_path):
     30 mm move (about 1 m/s); its drive holds the last command for 5 samples,
     latches at the 6th and ramps the mover to rest; the other axes go on."""
     sim = _sim(context, tmp_path, 'realtime')
-    controller = AxisController(axis_configs(sim.scenario))
+    controller = AxisController(axis_configs(PAPER_1S))
     _drive_sim(sim, controller, 400, {1: 15})
     event = sim.fault_events[0]
     v = sim.trace_true_v[:, 1]
@@ -133,7 +134,7 @@ def test_a_late_tick_steps_every_sample_whose_slot_passed_and_counts_each_as_mis
     deadline and publishes only the newest state; with the default 5-sample watchdog the
     silent axes then latch, as a real drive's would."""
     sim = _sim(context, tmp_path, 'realtime')
-    controller = AxisController(axis_configs(sim.scenario))
+    controller = AxisController(axis_configs(PAPER_1S))
     _drive_sim(sim, controller, 30, {})
     before = (sim.sample, sim.deadline_misses, sim.timer_ticks)
     published = sim.state_pub.get_subscription_count() >= 0 and len(sim.fault_events)
@@ -159,7 +160,7 @@ def test_lockstep_sim_does_not_hang_on_a_silent_axis(context, tmp_path):
     """Lockstep: axis2 stops answering at sample 15; after lockstep_timeout_s (0.2 s here)
     the sim quick-stops it and steps on with the other two."""
     sim = _sim(context, tmp_path, 'lockstep', lockstep_timeout_s=0.2)
-    controller = AxisController(axis_configs(sim.scenario))
+    controller = AxisController(axis_configs(PAPER_1S))
     _drive_sim(sim, controller, 300, {1: 15}, wait_s=0.25)
     event = sim.fault_events[0]
     print(f"lockstep time-out {sim.lockstep_timeout_s} s: axis2 faulted at sample {event['sample']} after "
@@ -172,7 +173,7 @@ def test_lockstep_sim_does_not_hang_on_a_silent_axis(context, tmp_path):
 
 def test_sim_brings_every_axis_to_rest_when_stopped(context, tmp_path):
     sim = _sim(context, tmp_path, 'lockstep')
-    _drive_sim(sim, AxisController(axis_configs(sim.scenario)), 20, {})
+    _drive_sim(sim, AxisController(axis_configs(PAPER_1S)), 20, {})
     speed = float(np.abs(sim.drives.plant.velocity_mps).max())
     sim.on_shutdown()
     stop = sim.shutdown_stop

@@ -39,10 +39,8 @@ SCENARIO = 'paper-noload-vgacc'
 
 def write_params(tmp_path: Path, name: str, duration_s: float, mode: str = 'lockstep') -> Path:
     sc = load_scenario(name, {'duration_s': duration_s})
-    scenario_file = tmp_path / 'scenario.yaml'
-    scenario_file.write_text(_dump(sc.source))
     params = tmp_path / 'params.yaml'
-    params.write_text(_dump(node_parameters(sc, scenario_file, tmp_path, mode)))
+    params.write_text(_dump(node_parameters(sc, tmp_path, mode)))
     return params
 
 

@@ -23,6 +23,8 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from pmlsm_sim.bench.params import sim_parameters
+from pmlsm_sim.bench.scenario import load_scenario
 from pmlsm_msgs_py.views import (ESTIMATE_FIELDS, FAULT_CODES, ContractError, CurrentCommand, DriveState, Estimates,
                                  FaultReport, Setpoint)
 
@@ -263,7 +265,8 @@ def test_sim_node_refuses_every_bad_parameter_and_stays_unchanged(context, data,
     from pmlsm_sim.sim_node import SimNode
     out = tmp_path_factory.mktemp('sim')
     node = SimNode('sim', context=context, parameter_overrides=[
-        Parameter('scenario_file', value='paper-noload-vgacc'), Parameter('output_dir', value=str(out))])
+        *[Parameter(k, value=v) for k, v in sim_parameters(load_scenario('paper-noload-vgacc')).items()],
+        Parameter('output_dir', value=str(out))])
     try:
         counts = _check_parameter_sets(node, lambda n: (n.watchdog_samples, n.drives.quick_stop.config), data, 20)
     finally:

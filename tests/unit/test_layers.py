@@ -4,7 +4,7 @@
 * the control maths, the estimator, the fuzzy system and the metrics import no rclpy;
 * the engine and the scenario import no rclpy and no ROS message package (they run where
   no ROS is installed, e.g. on a Dask worker);
-* the nodes import no bench code (sim_node still does: a known gap).
+* the nodes import no bench code, and the sim no controller package.
 """
 from __future__ import annotations
 
@@ -27,7 +27,8 @@ def imported_by(module: str) -> set[str]:
     return set(json.loads(out.stdout))
 
 
-@pytest.mark.parametrize('module', ['pmlsm_sim.motors', 'pmlsm_sim.plant', 'pmlsm_sim.loads', 'pmlsm_sim.drives'])
+@pytest.mark.parametrize('module', ['pmlsm_sim.motors', 'pmlsm_sim.plant', 'pmlsm_sim.loads', 'pmlsm_sim.drives',
+                                    'pmlsm_sim.cabinet'])
 def test_the_plant_imports_no_controller_and_no_ros(module):
     loaded = imported_by(module)
     assert not loaded & set(CONTROLLERS), sorted(loaded & set(CONTROLLERS))
@@ -55,8 +56,9 @@ def test_the_nodes_import_no_bench_code(module):
     assert not {m for m in loaded if m.startswith('pmlsm_sim')}, sorted(m for m in loaded if m.startswith('pmlsm_sim'))
 
 
-@pytest.mark.xfail(strict=True, reason='known gap: sim_node reads the scenario file itself (pmlsm_sim.bench.scenario, '
-                                       'and through it every controller package\'s config)')
-def test_sim_node_imports_no_bench_code():
+def test_sim_node_imports_no_bench_code_and_no_controller():
+    """The sim takes its cabinet as parameters (:mod:`pmlsm_sim.cabinet`), not the scenario."""
     loaded = imported_by('pmlsm_sim.sim_node')
-    assert not {m for m in loaded if m.startswith('pmlsm_sim.bench')}
+    assert not {m for m in loaded if m.startswith('pmlsm_sim.bench')}, sorted(m for m in loaded
+                                                                           if m.startswith('pmlsm_sim.bench'))
+    assert not loaded & set(CONTROLLERS), sorted(loaded & set(CONTROLLERS))

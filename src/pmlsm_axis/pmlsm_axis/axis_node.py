@@ -60,6 +60,7 @@ from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.protocol import (CouplingWatch, NewestInbox, SampleClock, SequentialInbox,
                                     StateStream, held_axis_setpoint, run_refusal)
+from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
                                    declare_field, declare_fields, declare_run_id, run_nodes, validating_callback,
                                    wall_timer, write_summary)
@@ -91,15 +92,11 @@ class AxisNode(Node):
     def __init__(self, node_name: str = 'axis', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
         self.axis = declare(self, 'axis', node_name, 'axis name as in the drive state', read_only=True)
-        self.mode = declare(self, 'mode', 'lockstep', 'lockstep or realtime', read_only=True)
+        self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
-        self.sample_time_s = declare(self, 'sample_time_s', 1e-3, 'position loop period, s', read_only=True,
-                                     low=1e-4, high=0.01)
-        self.output_dir = declare(self, 'output_dir', '', 'directory for <axis>_summary.json at shutdown '
-                                  '(empty: none)', read_only=True)
-        self.timing = callback_timing(declare(
-            self, 'profile_callbacks', False, 'time every subscription and timer callback (ring buffer of the last '
-            '65536 calls each) and write p50/p99/max in us into the summary (callback_us)', read_only=True))
+        self.sample_time_s = declare_field(self, GraphParams, 'sample_time_s')
+        self.output_dir = declare_field(self, GraphParams, 'output_dir')
+        self.timing = callback_timing(declare_field(self, GraphParams, 'profile_callbacks'))
         self.coordinator_timeout_samples = declare_field(self, Supervision, 'coordinator_timeout_samples')
         self.coordinator_timeout_s = declare_field(self, Supervision, 'coordinator_timeout_s')
         self.own_reference = reference_from(declare_fields(

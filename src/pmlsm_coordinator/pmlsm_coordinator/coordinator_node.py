@@ -28,8 +28,8 @@ Faults (not safety-rated):
   newest estimates are ``estimates_timeout_samples`` old. Tracking is unaffected: only the
   fuzzy gains would have used newer estimates.
 
-With ``run_samples`` > 0 the node writes ``coordinator_trace.npz`` and
-``coordinator_summary.json`` into ``output_dir`` after that many samples (once the estimates
+The node writes ``coordinator_trace.npz`` and ``coordinator_summary.json`` into
+``output_dir`` after ``run_samples`` samples (once the estimates
 of the last one are in, or at once if the identifier is lost) and exits.
 """
 from __future__ import annotations
@@ -51,6 +51,7 @@ from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed
 from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, Freshness, NewestInbox, SampleClock, SequentialInbox,
                                     StateStream, held_setpoint, lockstep_wait, run_refusal)
+from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
                                    declare_field, declare_fields, declare_run_id, run_nodes, validating_callback,
                                    wall_timer, write_summary)
@@ -72,17 +73,13 @@ class CoordinatorNode(Node):
         self.axes = list(declare(self, 'axes', ['axis1', 'axis2', 'axis3'], 'axis names, in ring order',
                                  read_only=True, array_type=ParameterType.PARAMETER_STRING_ARRAY))
         n = len(self.axes)
-        self.mode = declare(self, 'mode', 'lockstep', 'lockstep or realtime', read_only=True)
+        self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
-        self.sample_time_s = declare(self, 'sample_time_s', 1e-3, 'position loop period, s', read_only=True,
-                                     low=1e-4, high=0.01)
+        self.sample_time_s = declare_field(self, GraphParams, 'sample_time_s')
         strategy = declare(self, 'strategy', 'vgacc', f'one of {", ".join(STRATEGIES)}', read_only=True)
-        self.run_samples = declare(self, 'run_samples', 0, 'samples to run before writing the trace and exiting '
-                                   '(0: run until stopped)', read_only=True, low=0, high=2**40)
-        self.output_dir = Path(declare(self, 'output_dir', '.', 'directory for coordinator_trace.npz', read_only=True))
-        self.timing = callback_timing(declare(
-            self, 'profile_callbacks', False, 'time every subscription and timer callback (ring buffer of the last '
-            '65536 calls each) and write p50/p99/max in us into the summary (callback_us)', read_only=True))
+        self.run_samples = declare_field(self, GraphParams, 'run_samples')
+        self.output_dir = Path(declare_field(self, GraphParams, 'output_dir') or '.')
+        self.timing = callback_timing(declare_field(self, GraphParams, 'profile_callbacks'))
         nominal_mass = declare(self, 'nominal_mass_kg', [5.0] * n, 'per-axis nominal mass, kg', read_only=True,
                                array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
         nominal_friction = declare(self, 'nominal_friction_Nspm', [15.0] * n, 'per-axis nominal friction, N*s/m',
@@ -454,7 +451,7 @@ class CoordinatorNode(Node):
         self.finished = True
 
     def on_shutdown(self) -> None:
-        if not self.finished and self.run_samples:
+        if not self.finished:
             write_summary(self.output_dir, 'coordinator', {**self.summary(), 'stopped_by_signal': True}, self)
             print(f'[coordinator] stopped at sample {self.last_sample}; rejected {self.rejected} '
                   f'{dict(self.rejected_detail)}', flush=True)

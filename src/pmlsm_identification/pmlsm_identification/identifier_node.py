@@ -23,7 +23,9 @@ from sensor_msgs.msg import JointState
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.protocol import SampleClock, SequentialInbox, StateStream, run_refusal
+from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
+                                   declare_field,
                                    declare_run_id, run_nodes, wall_timer, write_summary)
 from pmlsm_msgs_py.views import ERROR, OK, AxisFault, ContractError, Estimates, FaultReport, decode_state
 
@@ -37,13 +39,10 @@ class IdentifierNode(Node):
         super().__init__(node_name, **node_kwargs)
         self.axes = list(declare(self, 'axes', ['axis1', 'axis2', 'axis3'], 'axis names', read_only=True,
                                  array_type=ParameterType.PARAMETER_STRING_ARRAY))
-        self.mode = declare(self, 'mode', 'lockstep', 'lockstep or realtime', read_only=True)
+        self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
-        self.output_dir = declare(self, 'output_dir', '', 'directory for identifier_summary.json at shutdown '
-                                  '(empty: none)', read_only=True)
-        self.timing = callback_timing(declare(
-            self, 'profile_callbacks', False, 'time every subscription and timer callback (ring buffer of the last '
-            '65536 calls each) and write p50/p99/max in us into the summary (callback_us)', read_only=True))
+        self.output_dir = declare_field(self, GraphParams, 'output_dir')
+        self.timing = callback_timing(declare_field(self, GraphParams, 'profile_callbacks'))
         n = len(self.axes)
         nominal_mass = declare(self, 'nominal_mass_kg', [5.0] * n, 'reported until a first estimate exists, kg',
                                read_only=True, array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)

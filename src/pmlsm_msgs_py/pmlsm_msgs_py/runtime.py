@@ -55,6 +55,11 @@ def declare(node: Node, name: str, default: object, description: str, *, read_on
             desc.integer_range = [IntegerRange(from_value=int(low), to_value=int(min(high, 2**62)), step=0)]
         elif isinstance(default, float):
             desc.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+    if isinstance(default, list) and not default and array_type is not None:
+        # rclpy would take [] for a byte array and then refuse a given list of another type:
+        # declare the type alone, which leaves the parameter unset unless it is given.
+        value = node.declare_parameter(name, rclpy.parameter.Parameter.Type(array_type), desc).value
+        return [] if value is None else value
     return node.declare_parameter(name, default, desc).value
 
 
@@ -85,9 +90,12 @@ def declare_field(node: Node, cls: type, field: str, name: str | None = None) ->
     """Declare one field of the config dataclass ``cls`` as the parameter ``name`` (default:
     the field's name), from its declaration (default, description, range, live); return the
     value (for a node that takes a few fields of a shared config, e.g. the supervision)."""
-    declared, _ = spec.specs(cls)[field]
-    return declare(node, name or field, getattr(cls(), field), spec.descriptions(cls)[field],
-                   read_only=not declared.live, low=declared.low, high=declared.high)
+    declared, kind = spec.specs(cls)[field]
+    name = name or field
+    value = declare(node, name, getattr(cls(), field), spec.descriptions(cls)[field],
+                    read_only=not declared.live, low=declared.low, high=declared.high)
+    # ROS checks a number's range; a string's choices are checked here (``mode: lockstp``).
+    return spec.check_value(declared, kind, name, value, ValueError)
 
 
 def declare_fields(node: Node, prefix: str, fields: dict[str, tuple[object, str, float | None, float | None]],

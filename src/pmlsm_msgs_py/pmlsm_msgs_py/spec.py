@@ -107,7 +107,11 @@ def ranges(cls: type) -> dict[str, tuple[float, float]]:
 
 def descriptions(cls: type) -> dict[str, str]:
     """Field name -> description with unit and range (for ROS parameter descriptors)."""
-    return {name: f'{spec.description} ({spec.range_text()})' for name, (spec, _) in specs(cls).items()}
+    out = {}
+    for name, (spec, kind) in specs(cls).items():
+        bounded = spec.choices or (kind in (int, float) or typing.get_origin(kind) is tuple)
+        out[name] = f'{spec.description} ({spec.range_text()})' if bounded else spec.description
+    return out
 
 
 def _is_number(value: object) -> bool:

@@ -20,6 +20,7 @@ it was last finite (:meth:`DrivePlant.brake`), so no run goes on with a runaway 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,6 +30,9 @@ from .encoder import IncrementalEncoder
 from .loads import Load, LoadSchedule
 from .motors import CurrentLoopParams, MotorParams
 from .plant import I_D, I_Q, X, DrivePlant, trip_check
+
+if TYPE_CHECKING:
+    from .cabinet import Cabinet
 
 #: A drive trips when |i_d| or |i_q| exceeds this multiple of its peak current.
 OVERCURRENT_RATIO = 2.0
@@ -64,7 +68,7 @@ class SimulatedDrives:
         self._mass_changes = list(self.loads.mass_changes)
         self._last_reading = np.zeros(self.n_axes)
         self.sample = 0
-        models = list(drive_models or motors)
+        models = self._drive_models = list(drive_models or motors)
         self.force_constant = np.array([m.force_constant_NpA for m in models])
         self.quick_stop = QuickStop(np.array([m.mass_kg for m in models]),
                                     np.array([m.viscous_friction_Nspm for m in models]),
@@ -79,6 +83,25 @@ class SimulatedDrives:
         self._trip_code = np.zeros(self.n_axes, dtype=np.int64)
         self.trips: list[dict] = []                     # every trip: axis index, code, sample, message
 
+
+    @classmethod
+    def from_cabinet(cls, cabinet: Cabinet, n_samples: int, sample_time_s: float,
+                     quick_stop: QuickStopConfig | None = None) -> SimulatedDrives:
+        """The drives of ``cabinet`` (:mod:`pmlsm_sim.cabinet`) for a run of ``n_samples``."""
+        return cls(cabinet.motors, cabinet.loads, n_samples, sample_time_s, cabinet.current_loop,
+                   cabinet.encoder.resolution_m, quick_stop, cabinet.drive_models)
+
+    def warm_up(self) -> None:
+        """Load every compiled kernel of a sample (measure, step, the voltage-limited step) on
+        throwaway drives of the same motors, so the first real samples are not late by their
+        loading time; these drives do not change."""
+        warm = SimulatedDrives(self.plant.motors, [[] for _ in range(self.n_axes)], 4, self.sample_time_s,
+                               self.plant.current_loop, self.encoder.resolution_m, self.quick_stop.config,
+                               self._drive_models)
+        for _ in range(2):
+            warm.measure()
+            warm.apply(np.zeros(self.n_axes))
+        warm.plant.compile_kernels()
     def measure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Encoder positions (m), encoder backward-difference velocity (m/s) and measured
         thrust k_t i_q (N) at the current sample; applies mass changes due at this sample."""

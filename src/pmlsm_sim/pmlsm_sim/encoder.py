@@ -1,10 +1,24 @@
 """Incremental linear encoder: quantizes the mover position to its resolution."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numba
 import numpy as np
 
+from pmlsm_msgs_py.spec import check_fields, param
+
 from .errors import SimConfigError
+
+
+@dataclass(frozen=True)
+class Encoder:
+    """Encoder of every axis: resolution, m."""
+
+    resolution_m: float = param(1e-6, 'm', 1e-10, 1e-2, 'encoder increment of every axis')
+
+    def __post_init__(self) -> None:
+        check_fields(self, 'encoder', SimConfigError)
 
 
 @numba.njit(cache=True)

@@ -68,6 +68,9 @@ class MassChange:
 
 Load = SpringLoad | RandomLoad | StepLoad | MassChange
 
+#: The loads by the ``kind`` a scenario file and the sim's parameters name them with.
+LOAD_KINDS: dict[str, type] = {'spring': SpringLoad, 'random': RandomLoad, 'step': StepLoad, 'mass': MassChange}
+
 
 class LoadSchedule:
     """The force (N) each axis feels at each position sample, except the spring's.

@@ -280,6 +280,13 @@ class DrivePlant:
             idx = np.flatnonzero(over)
             self.state[idx] = self._step_saturating(idx, sw[idx])
 
+    def compile_kernels(self) -> None:
+        """Load the compiled steps (linear and voltage-limited) now, on a copy of one axis's
+        state: the first samples are then not late by their loading time. The plant's own
+        state does not change."""
+        sw = np.zeros((1, self._sw.shape[1]))
+        self._step_saturating(np.array([0]), sw)
+
     def _step_saturating(self, idx: np.ndarray, sw: np.ndarray) -> np.ndarray:
         """Sub-step the axes ``idx`` one by one with voltage limit and anti-windup."""
         state = sw[:, :STATE_SIZE].copy()

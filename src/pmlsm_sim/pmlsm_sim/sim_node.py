@@ -45,7 +45,9 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
+from rcl_interfaces.msg import ParameterType
 from rclpy.duration import Duration
+from rclpy.parameter import Parameter
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -58,18 +60,42 @@ from pmlsm_msgs_py.protocol import DUPLICATE, FOREIGN, FUTURE, STALE, CommandArb
 from pmlsm_msgs_py.runtime import (WriterWatch, config_from_parameters, declare, declare_config, declare_field,
                                    declare_run_id,
                                    run_nodes, wall_timer, write_summary)
+from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, AxisFault, ContractError, CurrentCommand, DriveState, FaultReport, \
     ns_to_stamp
 
-from .bench.scenario import load_scenario
+from .cabinet import Cabinet, cabinet_from, declarations, load_declarations
 from .drives import SimulatedDrives
 
-MODES = ('lockstep', 'realtime')
+_ARRAY_TYPES = {float: ParameterType.PARAMETER_DOUBLE_ARRAY, int: ParameterType.PARAMETER_INTEGER_ARRAY,
+                str: ParameterType.PARAMETER_STRING_ARRAY}
+_UNSET = {float: Parameter.Type.DOUBLE_ARRAY, int: Parameter.Type.INTEGER_ARRAY}
 
 
 RECORDER_SLACK_SAMPLES = 250   # lockstep with a recorder: the most samples it may fall behind
 RECORDER_WAIT_S = 5.0          # the longest the sim waits for it to catch up, s
+
+
+def declare_cabinet(node: Node) -> Cabinet:
+    """Declare the cabinet's parameters (:mod:`pmlsm_sim.cabinet`: motors, drive models,
+    current loop, encoder, loads per axis; all read-only) and return the cabinet they give."""
+    axes = list(declare(node, 'axes', ['axis1', 'axis2', 'axis3'], 'axis names, in ring order', read_only=True,
+                        array_type=ParameterType.PARAMETER_STRING_ARRAY))
+    values: dict[str, object] = {}
+    for name, (default, description) in declarations(axes).items():
+        kind = type(default[0]) if isinstance(default, list) else None
+        values[name] = declare(node, name, default, description, read_only=True,
+                               array_type=_ARRAY_TYPES[kind] if kind else None)
+    for axis in axes:
+        kinds = declare(node, f'loads.{axis}.kinds', [], f'the loads on {axis}, in order (spring, random, step, '
+                        'mass; each kind\'s fields are loads.<axis>.<kind>.<field>, one entry per load)',
+                        read_only=True, array_type=ParameterType.PARAMETER_STRING_ARRAY)
+        values[f'loads.{axis}.kinds'] = list(kinds)
+        for name, (kind, default, description) in load_declarations(axis, kinds).items():
+            values[name] = declare(node, name, default if default is not None else _UNSET[kind], description,
+                                   read_only=True, array_type=_ARRAY_TYPES[kind])
+    return cabinet_from(axes, values)
 
 
 class SimNode(Node):
@@ -77,11 +103,12 @@ class SimNode(Node):
 
     def __init__(self, node_name: str = 'sim', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
-        scenario_file = declare(self, 'scenario_file', '', 'scenario YAML (or shipped name) with motors and loads',
-                                read_only=True)
-        self.mode = declare(self, 'mode', 'lockstep', 'lockstep or realtime', read_only=True)
+        self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
-        self.output_dir = Path(declare(self, 'output_dir', '.', 'directory for sim_trace.npz', read_only=True))
+        self.sample_time_s = declare_field(self, GraphParams, 'sample_time_s')
+        self.n_samples = declare_field(self, GraphParams, 'run_samples')
+        self.output_dir = Path(declare_field(self, GraphParams, 'output_dir') or '.')
+        self.timing = callback_timing(declare_field(self, GraphParams, 'profile_callbacks'))
         self.extra_subscribers = declare(
             self, 'extra_subscribers', 0, 'subscribers beyond the graph itself (a recorder: 1) that every topic '
             'must have before motion starts', read_only=True, low=0, high=100)
@@ -92,9 +119,6 @@ class SimNode(Node):
                                    'publish /clock every this many samples (lockstep); the nodes read no time '
                                    'for control, every control message carries its exact sample stamp',
                                    read_only=True, low=1, high=1000)
-        self.timing = callback_timing(declare(
-            self, 'profile_callbacks', False, 'time every subscription and timer callback (ring buffer of the last '
-            '65536 calls each) and write p50/p99/max in us into the summary (callback_us)', read_only=True))
         self.start_timeout_s = declare(self, 'start_timeout_s', 60.0, 'longest wait for the graph to match, s',
                                        read_only=True, low=0.1, high=3600.0)
         defaults = Supervision()
@@ -113,18 +137,12 @@ class SimNode(Node):
         self.lockstep_timeout_s = declare_field(self, Supervision, 'lockstep_timeout_s')
         declare_config(self, 'quick_stop', QuickStopConfig())
         quick_stop = config_from_parameters(self, 'quick_stop', QuickStopConfig)
-        if self.mode not in MODES:
-            raise ValueError(f'mode = {self.mode!r}; allowed: {", ".join(MODES)}')
-        if not scenario_file:
-            raise ValueError('scenario_file: a scenario is required')
-        sc = self.scenario = load_scenario(scenario_file)
-        self.names = sc.axis_names
-        self.n_samples = int(round(sc.duration_s / sc.sample_time_s))
-        self.period_ns = int(round(sc.sample_time_s * 1e9))
-        self.drives = SimulatedDrives(sc.motors, sc.loads, self.n_samples, sc.sample_time_s, sc.current_loop,
-                                      sc.encoder.resolution_m, quick_stop, sc.nominal_motors)
-        self.peak_current = np.array([m.peak_current_A for m in sc.motors])
-        self._warm_up(sc, quick_stop)
+        self.cabinet = declare_cabinet(self)
+        self.names = list(self.cabinet.axes)
+        self.period_ns = int(round(self.sample_time_s * 1e9))
+        self.drives = SimulatedDrives.from_cabinet(self.cabinet, self.n_samples, self.sample_time_s, quick_stop)
+        self.drives.warm_up()
+        self.peak_current = np.array([m.peak_current_A for m in self.cabinet.motors])
         n, extra = len(self.names), self.extra_subscribers
         # Who must listen before anything moves: the graph's own nodes, plus any recorder.
         self.expected = {topics.DRIVE_STATE: n + 2 + extra + self.monitors, topics.SETPOINT: n + extra,
@@ -186,22 +204,10 @@ class SimNode(Node):
         self.free_timer = None
         self.lockstep_timer = (wall_timer(self, 0.02, self.timing.wrap('on_lockstep_check', self.on_lockstep_check))
                                if self.mode == 'lockstep' else None)
-        self.get_logger().info(f'{sc.name}: {n} axes, {self.n_samples} samples, mode {self.mode}, watchdog '
+        self.get_logger().info(f'{n} axes, {self.n_samples} samples, mode {self.mode}, watchdog '
                                f'{self.watchdog_samples} samples, lockstep time-out {self.lockstep_timeout_s} s')
 
     # -- start-up --------------------------------------------------------------------------
-
-    @staticmethod
-    def _warm_up(sc, quick_stop: QuickStopConfig) -> None:
-        """Load the numba kernels (linear and voltage-limited plant steps) on throwaway drives,
-        so the first real samples are not late by their loading time."""
-        warm = SimulatedDrives(sc.motors, [[] for _ in sc.motors], 4, sc.sample_time_s, sc.current_loop,
-                               sc.encoder.resolution_m, quick_stop, sc.nominal_motors)
-        for _ in range(2):
-            warm.measure()
-            warm.apply(np.zeros(len(sc.motors)))
-        plant = warm.plant
-        plant._step_saturating(np.array([0]), np.zeros((1, plant._sw.shape[1])))
 
     def on_start_check(self) -> None:
         """Start once every node is matched; give up after start_timeout_s."""
@@ -225,7 +231,7 @@ class SimNode(Node):
             self.publish_faults()
             self.publish_state()
             if self.mode == 'realtime':
-                self.step_timer = self.create_timer(self.scenario.sample_time_s,
+                self.step_timer = self.create_timer(self.sample_time_s,
                                                     self.timing.wrap('on_realtime_tick', self.on_realtime_tick))
         elif time.monotonic() - self._wait_started > self.start_timeout_s:
             self.get_logger().error(f'graph not matched after {self.start_timeout_s} s: subscribers {subscribers} '
@@ -368,7 +374,7 @@ class SimNode(Node):
                 self.step(self.commands.pending)
         if self.drives.faulted.all() and self.free_timer is None and not self.finished:
             # Nobody to wait for: step at the sample rate so the other nodes can keep up.
-            self.free_timer = self.create_timer(self.scenario.sample_time_s, self.on_free_tick)
+            self.free_timer = self.create_timer(self.sample_time_s, self.on_free_tick)
 
     def on_free_tick(self) -> None:
         if self.finished or not self.drives.faulted.all():
@@ -395,7 +401,7 @@ class SimNode(Node):
                      velocity_mps: float) -> dict:
         """Record a drive fault of axis ``i`` latched at ``sample`` (its event in the summary)."""
         event = {'axis': self.names[i], 'code': code, 'sample': sample,
-                 't_s': sample * self.scenario.sample_time_s, 'last_valid_sample': int(self.commands.last_valid[i]),
+                 't_s': sample * self.sample_time_s, 'last_valid_sample': int(self.commands.last_valid[i]),
                  'detection_samples': detection_samples, 'velocity_mps': velocity_mps, 'message': message}
         self.fault_events.append(event)
         self.fault_codes[i] = code
@@ -494,7 +500,7 @@ class SimNode(Node):
                 'clock': self.realtime_clock, 'ticks': int(self.sample), 'timer_ticks': int(self.timer_ticks),
                 'overrun_periods': int(self.overrun_periods), 'deadline_misses': self.deadline_misses,
                 'deadline_miss_ratio': self.deadline_misses / ticks,
-                'realtime_factor': int(self.sample) * self.scenario.sample_time_s / wall if wall > 0 else None,
+                'realtime_factor': int(self.sample) * self.sample_time_s / wall if wall > 0 else None,
                 'max_misses_in_a_row': self.misses_in_a_row_max, 'late_commands_applied': self.commands.late_applied,
                 'max_command_age_samples': self.max_command_age, 'coasting_ticks': self.coasting_ticks,
                 'latency_us': {'p50': float(np.percentile(lat, 50)) if lat.size else None,

@@ -170,8 +170,7 @@ class Engine:
         sc = self.scenario = scenario
         n = sc.axes
         self.n_samples = int(round(sc.duration_s / sc.sample_time_s))
-        self.drives = SimulatedDrives(sc.motors, sc.loads, self.n_samples, sc.sample_time_s, sc.current_loop,
-                                      sc.encoder.resolution_m, sc.quick_stop, sc.nominal_motors)
+        self.drives = SimulatedDrives.from_cabinet(sc.cabinet(), self.n_samples, sc.sample_time_s, sc.quick_stop)
         self.axes = AxisController(axis_configs(sc))
         nominal_mass = np.array([m.mass_kg for m in sc.nominal_motors])
         nominal_friction = np.array([m.viscous_friction_Nspm for m in sc.nominal_motors])

@@ -220,7 +220,7 @@ class Launcher:
         scenario_file = out / 'scenario.yaml'
         scenario_file.write_text(_dump(self.scenario.source))
         outside_recorder = self.record and not self.record_in_process
-        params = node_parameters(self.scenario, scenario_file, out, self.mode, outside_recorder, self.monitors,
+        params = node_parameters(self.scenario, out, self.mode, outside_recorder, self.monitors,
                                  self.run_id)
         if self._params_extra is not None:
             params = merge_parameters(params, self._params_extra, f'parameter file {self.params_override}')

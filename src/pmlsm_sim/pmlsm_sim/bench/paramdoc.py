@@ -12,13 +12,26 @@ import os
 import sys
 
 from rcl_interfaces.msg import ParameterType
+from rclpy.exceptions import ParameterUninitializedException
 
 _TYPES = {ParameterType.PARAMETER_BOOL: 'bool', ParameterType.PARAMETER_INTEGER: 'int',
           ParameterType.PARAMETER_DOUBLE: 'float', ParameterType.PARAMETER_STRING: 'str',
           ParameterType.PARAMETER_STRING_ARRAY: 'str[]', ParameterType.PARAMETER_DOUBLE_ARRAY: 'float[]',
           ParameterType.PARAMETER_INTEGER_ARRAY: 'int[]', ParameterType.PARAMETER_BOOL_ARRAY: 'bool[]'}
-#: Node parameters set for the page (the sim needs a scenario); listed as such.
-EXAMPLES = {'sim': {'scenario_file': 'paper-noload-vgacc'}}
+#: Scenario whose loads the page shows (the sim declares a load's parameters only for the
+#: kinds its axes carry): a random load on every axis, a spring on axis1, a step on axis3.
+EXAMPLE_LOADS = {'axis1': [{'kind': 'spring', 'stiffness_Npm': 10000.0}, {'kind': 'random', 'variance_N2': 2.0}],
+                 'axis3': [{'kind': 'step', 'time_s': 4.0, 'force_N': 50.0}, {'kind': 'mass', 'time_s': 6.0,
+                                                                                 'mass_kg': 7.0}]}
+
+
+def example_parameters() -> dict[str, dict[str, object]]:
+    """Node parameters set for the page (the sim's loads), listed as examples."""
+    from .params import sim_parameters
+    from .scenario import load_scenario, scenario_from_dict
+    data = dict(load_scenario('paper-noload-vgacc').source, loads=EXAMPLE_LOADS)
+    loads = {k: v for k, v in sim_parameters(scenario_from_dict(data)).items() if k.startswith('loads.')}
+    return {'sim': loads}
 SKIPPED = ('use_sim_time', 'start_type_description_service')    # rclpy's own, on every node
 
 
@@ -41,12 +54,15 @@ def node_table(node, examples: dict[str, object]) -> list[str]:
         if name in SKIPPED:
             continue
         d = node.describe_parameter(name)
-        value = node.get_parameter(name).value
-        value = f'(required; e.g. {value})' if name in examples else value
+        try:
+            value = node.get_parameter(name).value
+        except ParameterUninitializedException:         # a list declared empty: unset unless given
+            value = []
         if isinstance(value, float):
             value = f'{value:g}'
         elif isinstance(value, (list, tuple)) or type(value).__name__ == 'array':
             value = '[' + ', '.join(f'{v:g}' if isinstance(v, float) else str(v) for v in value) + ']'
+        value = f'(from the scenario; e.g. {value})' if name in examples else value
         rows.append(f'| `{name}` | {_TYPES.get(d.type, "?")} | {_cell(value)} | {_range(d)} | '
                     f'{"" if d.read_only else "yes"} | {_cell(d.description)} |')
     return rows
@@ -74,12 +90,13 @@ def page() -> str:
            '> doc/parameter-reference.md`; a test fails while this page is stale. *live*: may be set while the',
            'node runs (`ros2 param set`), validated as a whole; every other parameter is read-only. The launcher',
            'writes all of them into the run\'s `params.yaml` from the scenario.', '']
+    given = example_parameters()
     with claim_domain(1, 99) as claim:
         ctx = Context()
         rclpy.init(context=ctx, domain_id=claim.domain_id, args=['--ros-args', '--disable-rosout-logs'])
         try:
             for name, cls, command in nodes:
-                examples = EXAMPLES.get(name, {})
+                examples = given.get(name, {})
                 node = cls(name, context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in examples.items()])
                 try:
                     out += [f'## {name}', '', f'`ros2 run {command}`', '', *node_table(node, examples), '']

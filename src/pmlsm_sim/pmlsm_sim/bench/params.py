@@ -10,6 +10,7 @@ from pathlib import Path
 
 import yaml
 
+from ..cabinet import cabinet_parameters
 from .engine import axis_configs
 from .errors import InputError
 from .scenario import SECTIONS, Scenario
@@ -36,13 +37,32 @@ def _section(config: object, skip: tuple[str, ...] = ()) -> dict:
     return {k: _plain(v) for k, v in dataclasses.asdict(config).items() if k not in skip and not isinstance(v, tuple)}
 
 
+def _nested(flat: dict[str, object]) -> dict:
+    """``{'a.b': 1}`` as ``{'a': {'b': 1}}`` (how a ROS parameter file groups dotted names)."""
+    out: dict = {}
+    for name, value in flat.items():
+        *groups, leaf = name.split('.')
+        node = out
+        for g in groups:
+            node = node.setdefault(g, {})
+        node[leaf] = value
+    return out
+
+
+def sim_parameters(sc: Scenario) -> dict[str, object]:
+    """The sim node's parameters that come from the scenario (flat names): the sample time,
+    the run length and the drive cabinet (:mod:`pmlsm_sim.cabinet`)."""
+    return {'sample_time_s': sc.sample_time_s, 'run_samples': int(round(sc.duration_s / sc.sample_time_s)),
+            **cabinet_parameters(sc.cabinet())}
+
+
 def recorded_topics(sc: Scenario) -> list[str]:
     """Every topic of the graph (what ``--record`` records)."""
     from pmlsm_msgs_py import topics
     return topics.graph_topics(sc.axis_names)
 
 
-def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str, record: bool = False,
+def node_parameters(sc: Scenario, out: Path, mode: str, record: bool = False,
                     monitors: int = 0, run_id: str = '') -> dict:
     """The ROS parameter file (as a dict) of every node of the graph for scenario ``sc``;
     with ``record`` the sim also waits for the recorder before moving, and for ``monitors``
@@ -54,13 +74,13 @@ def node_parameters(sc: Scenario, scenario_file: Path, out: Path, mode: str, rec
     nominal_mass = [m.mass_kg for m in sc.nominal_motors]
     nominal_friction = [m.viscous_friction_Nspm for m in sc.nominal_motors]
     sup = sc.supervision
-    params = {'sim': {'ros__parameters': {'scenario_file': str(scenario_file), 'mode': mode,
-                                          'output_dir': str(out),
+    params = {'sim': {'ros__parameters': {'mode': mode, 'output_dir': str(out),
                                           'extra_subscribers': 1 if record else 0,
                                           'extra_state_subscribers': int(monitors),
                                           'watchdog_samples': sup.watchdog_samples,
                                           'lockstep_timeout_s': float(sup.lockstep_timeout_s),
-                                          'quick_stop': _section(sc.quick_stop)}}}
+                                          'quick_stop': _section(sc.quick_stop),
+                                          **_nested(sim_parameters(sc))}}}
     ref = dict(sc.reference)
     reference = {k: (float(v) if k != 'kind' else v) for k, v in ref.items()}
     nested = ('smc', 'pid', 'soft_limits', 'following_error', 'quick_stop', 'observer')

@@ -64,7 +64,9 @@ from pmlsm_identification.identifier import IdentifierConfig
 from pmlsm_msgs_py.spec import check_value, param, specs
 from pmlsm_msgs_py.supervision import Supervision
 
-from ..loads import Load, MassChange, RandomLoad, SpringLoad, StepLoad
+from ..cabinet import Cabinet
+from ..encoder import Encoder
+from ..loads import LOAD_KINDS, Load
 from ..motors import CurrentLoopParams, MotorParams, bench_motors
 from .errors import ScenarioError
 from .yamlfile import read_yaml
@@ -75,15 +77,6 @@ __all__ = ['Scenario', 'ScenarioError', 'builtin_scenarios', 'load_scenario', 's
 #: Memory a run keeps per axis and sample (the engine's and the nodes' traces, the loads), bytes.
 TRACE_BYTES_PER_AXIS_SAMPLE = 160
 MAX_TRACE_GIB = 4.0             # a run that would need more is refused before it starts
-
-LOAD_KINDS = {'spring': SpringLoad, 'random': RandomLoad, 'step': StepLoad, 'mass': MassChange}
-
-
-@dataclass(frozen=True)
-class Encoder:
-    """Encoder of every axis: resolution, m."""
-
-    resolution_m: float = param(1e-6, 'm', 1e-10, 1e-2, 'encoder increment of every axis')
 
 
 @dataclass
@@ -124,6 +117,12 @@ class Scenario:
     @property
     def axis_names(self) -> list[str]:
         return [m.name for m in self.motors]
+
+    def cabinet(self) -> Cabinet:
+        """The drive cabinet this scenario simulates: motors, drive models, loads, encoder
+        and current loop (what the sim node takes as parameters)."""
+        return Cabinet(tuple(self.axis_names), tuple(self.motors), tuple(self.nominal_motors),
+                       tuple(tuple(a) for a in self.loads), self.current_loop, self.encoder)
 
     def make_reference(self):
         """The reference object described by ``reference``."""

@@ -1,0 +1,39 @@
+"""The parameters every node of one graph is given alike, declared once (pure, no rclpy).
+
+The launcher gives each node the same mode, sample time, run length and output directory;
+they are declared here once, with their units and ranges, and every node declares them from
+here (:func:`pmlsm_msgs_py.runtime.declare_field`), so ``ros2 param describe`` says the same
+thing on every node.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .spec import check_fields, param
+
+MODES = ('lockstep', 'realtime')
+
+
+class GraphParamsError(ValueError):
+    """A graph parameter outside its declared range."""
+
+
+@dataclass(frozen=True)
+class GraphParams:
+    """What every node of one graph shares (see the module docstring)."""
+
+    mode: str = param('lockstep', choices=MODES, description="'lockstep' (the sim steps once every axis has "
+                      "answered: deterministic, identical to the engine) or 'realtime' (the sim steps on the wall "
+                      'clock)')
+    sample_time_s: float = param(1e-3, 's', 1e-4, 0.01, 'position loop period (the paper: 1 ms)')
+    run_samples: int = param(10_000, 'samples', 1, 2**40, 'samples of the run; the sim and the coordinator write '
+                             'their traces and exit after the last')
+    output_dir: str = param('', description="directory for the node's trace and summary at the end ('': the sim "
+                            "and the coordinator write into the current directory, the axes and the identifier "
+                            'write no summary)')
+    profile_callbacks: bool = param(False, description='time every subscription and timer callback (ring buffer of '
+                                    'the last 65536 calls each) and write p50/p99/max in us into the summary '
+                                    '(callback_us)')
+
+    def __post_init__(self) -> None:
+        check_fields(self, '', GraphParamsError)
