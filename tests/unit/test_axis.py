@@ -221,11 +221,11 @@ def test_axis_controller_current_command():
 
 def _state(axes: AxisController) -> dict:
     law = axes.law
-    out = {'v': axes.velocity.velocity.copy(), 'last': axes.velocity._last.copy(),
-           'started': axes.velocity._started, 'force': axes.force_N.copy(), 'iq': axes.iq_ref_A.copy(),
+    out = {'v': axes.velocity.velocity.copy(), 'last': axes.velocity.last_position_m.copy(),
+           'started': axes.velocity.started, 'force': axes.force_N.copy(), 'iq': axes.iq_ref_A.copy(),
            'observer': axes.observer.state.copy(), 'observer_started': axes.observer.started}
     if isinstance(law, SlidingModeController):
-        out.update(z=law.z.copy(), surface=law.surface.copy(), law_started=law._started)
+        out.update(z=law.z.copy(), surface=law.surface.copy(), law_started=law.started)
     else:
         out.update(integral=law.integral.copy())
     return out

@@ -157,12 +157,12 @@ def _states(axes: AxisController | ChainedAxes, held: np.ndarray) -> dict[str, o
     states = {
         'output.iq_ref_A': axes.iq_ref_A, 'output.force_N': axes.force_N, 'output.target_m': axes.target_m,
         'output.velocity_mps': axes.velocity_mps, 'output.held_force_N': held,
-        'velocity.velocity': axes.velocity.velocity, 'velocity.last': axes.velocity._last,
+        'velocity.velocity': axes.velocity.velocity, 'velocity.last': axes.velocity.last_position_m,
         'observer.state': axes.observer.state, 'observer.load_feedforward_N': axes.load_feedforward_N,
         'law.saturated': law.saturated,
         'limits.clamped': limits.clamped, 'limits.clamped_samples': limits.clamped_samples,
         'limits.braking_samples': limits.braking_samples,
-        'monitor.fault': mon.fault, 'monitor.code': mon._code, 'monitor.fault_sample': mon.fault_sample,
+        'monitor.fault': mon.fault, 'monitor.code': mon.code_index, 'monitor.fault_sample': mon.fault_sample,
         'monitor.peak_error_m': mon.peak_error_m, 'monitor.armed': mon.armed, 'monitor.since_step': mon.since_step,
         'monitor.inside_for': mon.inside_for, 'monitor.outside_for': mon.outside_for,
         'monitor.last_reference': mon.last_reference, 'monitor.samples': mon.samples,
@@ -172,7 +172,7 @@ def _states(axes: AxisController | ChainedAxes, held: np.ndarray) -> dict[str, o
         'quick_stop.engaged': stop.engaged,
     }
     if isinstance(law, SlidingModeController):
-        states.update({'law.z': law.z, 'law.surface': law.surface, 'law.started': law._started})
+        states.update({'law.z': law.z, 'law.surface': law.surface, 'law.started': law.started})
     else:
         states['law.integral'] = law.integral
     return states

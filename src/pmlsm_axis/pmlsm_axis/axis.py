@@ -15,15 +15,19 @@ This is what the axis node runs for its one motor and what the engine runs for a
 Steps 2-4 change nothing while an axis is far from its limits and within its window, so a
 run without faults is bit for bit the run without them. None of this is safety-rated.
 
-Speed: steps 1-5 of every axis run in one numba call (:func:`.kernels.axis_sample`) on the
-state of the classes above, with the same per-axis steps their own ``update`` methods run;
-only the quick stop of a faulted axis (rare) runs in numpy after it.
+Speed: steps 1-5 of every axis run in one numba call (:func:`.kernels.axis_sample`) on one
+state record the controller owns (:class:`AxisState`, with the constant
+:class:`AxisParameters`), whose arrays are those of the classes above; only the quick stop of
+a faulted axis (rare) runs in numpy after it. The classes' own ``update`` methods are not the
+production path: they are the test references, and ``tests/unit/test_axis_fused.py`` checks
+that the fused sample equals them chained, bit for bit.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -84,6 +88,47 @@ class AxisConfig:
         check_fields(self, 'axis', AxisConfigError)
 
 
+class AxisParameters(NamedTuple):
+    """The constant parameter matrices the fused kernel reads (rows: :mod:`.kernels`). They are
+    the per-step objects' own arrays, so a live retune (which writes them in place) reaches
+    the next sample."""
+
+    limits: np.ndarray          # SoftLimits.parameters, LIMIT_ROWS x N
+    law: np.ndarray             # the position law's parameters, SMC_ROWS or PID_ROWS x N
+    monitor: np.ndarray         # FollowingErrorMonitor.parameters, MONITOR_ROWS x N
+    enabled: np.ndarray         # following-error supervision on, per axis (bool)
+    drive: np.ndarray           # rows k_t (N/A) and I_peak (A)
+
+
+class AxisState(NamedTuple):
+    """Every array one sample of the position loop updates in place, in the order
+    :func:`.kernels.axis_sample` takes them: one record the controller owns and hands to
+    the kernel. They are the per-step objects' own arrays (no copies), so the objects'
+    reports (faults, peaks, estimates) and their ``reset`` see what the kernel wrote. The
+    flags that change once (the velocity filter's, the observer's and the law's ``started``)
+    are the objects' public attributes; the controller sets them after each sample."""
+
+    observer: np.ndarray        # ExtendedStateObserver.state: position m, velocity m/s, load N per axis
+    observer_scratch: np.ndarray  # its prediction buffer
+    load_feedforward_N: np.ndarray  # low-passed observer load force, N
+    velocity_mps: np.ndarray    # EncoderVelocityEstimator.velocity, m/s
+    last_position_m: np.ndarray  # its previous encoder sample, m
+    clamped: np.ndarray         # SoftLimits.clamped (bool)
+    z: np.ndarray               # the SMC's integral state (unused by the PID), m/s
+    surface: np.ndarray         # the SMC's sliding variable s (unused by the PID), m/s
+    integral: np.ndarray        # the PID's integral of x1 (unused by the SMC), m*s
+    saturated: np.ndarray       # the law's thrust was at its limit (bool)
+    last_reference_m: np.ndarray  # FollowingErrorMonitor: the plain reference of the last sample, m
+    armed: np.ndarray           # its window armed (bool)
+    inside_for: np.ndarray      # consecutive samples inside the window
+    outside_for: np.ndarray     # consecutive samples outside it, while armed
+    since_step: np.ndarray      # samples since the last reference step, while disarmed
+    fault: np.ndarray           # latched following-error fault (bool)
+    code: np.ndarray            # its code, an index into monitor.CODES
+    peak_error_m: np.ndarray    # largest |e| while armed, m
+    new_fault: np.ndarray       # a fault latched in this sample (bool)
+
+
 class AxisController:
     """Position loops of N axes with per-axis configurations (N = 1 in an axis node)."""
 
@@ -141,6 +186,16 @@ class AxisController:
         self._plain = np.zeros(1)
         self._held = np.zeros(n)          # k_t i_q* of the last command: the thrust held since, N
         self._ff_dt, self._ff_alpha = math.nan, 0.0
+        law, mon, obs = self.law, self.monitor, self.observer
+        smc = self._smc
+        self.parameters = AxisParameters(self.limits.parameters, law.parameters, mon.parameters, mon.enabled,
+                                         self._drive)
+        self.state = AxisState(obs.state, obs.scratch, self.load_feedforward_N, self.velocity.velocity,
+                               self.velocity.last_position_m, self.limits.clamped,
+                               law.z if smc else self._unused, law.surface if smc else self._unused,
+                               self._unused if smc else law.integral, law.saturated, mon.last_reference, mon.armed,
+                               mon.inside_for, mon.outside_for, mon.since_step, mon.fault, mon.code_index,
+                               mon.peak_error_m, mon.new_fault)
 
     def prepare(self, dt: float) -> None:
         """Compute now what the first sample of interval ``dt`` s would compute: the
@@ -230,38 +285,33 @@ class AxisController:
                 plain = np.ascontiguousarray(plain_reference_m, dtype=np.float64).reshape(-1)
                 if plain.shape[0] not in (1, n):
                     raise AxisInputError(f'plain_reference_m: expected {n} values, got shape {plain.shape}')
-        velocity, limits, law, mon = self.velocity, self.limits, self.law, self.monitor
+        velocity, law, mon = self.velocity, self.law, self.monitor
         force, target, iq = np.empty(n), np.empty(n), np.empty(n)
         alpha = velocity.coefficient(dt) if dt > 0.0 else math.nan
         obs, use_obs = self.observer, self.observer_config.enabled
         # A bad dt is refused by the kernel before the model is used; it still needs arrays.
         phi, gamma, gain = obs.model(dt if dt > 0.0 and math.isfinite(dt) else 1.0)
         ff_alpha = self._feedforward_coefficient(dt)
-        estimation = (use_obs, obs.started, phi, gamma, gain, obs.state, obs.scratch, ff_alpha,
-                      self._load_feedforward, self.load_feedforward_N)
         smc = self._smc
-        status = axis_sample(dt, *vectors, plain, *estimation, alpha, velocity._started, velocity.velocity,
-                             velocity._last, limits.parameters, limits.clamped, smc, smc and law._started,
-                             law.parameters, law.z if smc else self._unused, law.surface if smc else self._unused,
-                             self._unused if smc else law.integral, law.saturated, mon.parameters, mon.enabled,
-                             mon.last_reference, mon.armed, mon.inside_for, mon.outside_for, mon.since_step,
-                             mon.fault, mon._code, mon.peak_error_m, mon._new, self._drive, force, target, iq)
+        status = axis_sample(dt, *vectors, plain, use_obs, obs.started, self._load_feedforward, ff_alpha,
+                             velocity.started, alpha, smc, smc and law.started, phi, gamma, gain,
+                             *self.parameters, *self.state, force, target, iq)
         if status < 0:                            # refused (NOT_FINITE or BAD_DT): nothing was updated
             self._check_inputs(values)            # raises AxisInputError naming a non-finite input
             check_dt(dt)                          # raises AxisConfigError
-        velocity._started = True
+        velocity.started = True
         obs.started = obs.started or use_obs
         if self._smc:
-            law._started = True
+            law.started = True
         if status & CLAMPED:
-            limits.clamped_samples += 1
+            self.limits.clamped_samples += 1
         if status & CAPPED:
-            limits.braking_samples += 1
+            self.limits.braking_samples += 1
         sample = mon.samples
         mon.samples += 1
         if status & NEW_FAULT:
-            mon.fault_sample[mon._new] = sample
-            self.quick_stop.engage(mon._new.copy(), self._velocity())
+            mon.fault_sample[mon.new_fault] = sample
+            self.quick_stop.engage(mon.new_fault.copy(), self._velocity())
         v_hat = self._velocity()
         if self.quick_stop.engaged:
             force = np.where(self.quick_stop.active, self.quick_stop.force(dt, v_hat), force)

@@ -27,14 +27,14 @@ class EncoderVelocityEstimator:
             raise AxisConfigError(f'velocity cutoff_hz = {cutoff_hz!r} is outside [1, 100000]')
         self.cutoff_hz = float(cutoff_hz)
         self.velocity = np.zeros(n_axes)
-        self._last = np.zeros(n_axes)
-        self._started = False
+        self.last_position_m = np.zeros(n_axes)
+        self.started = False
         self._alpha, self._alpha_dt = 0.0, math.nan     # filter coefficient for the last dt
 
     def reset(self) -> None:
         """Forget the history; the next sample gives zero velocity."""
         self.velocity[:] = 0.0
-        self._started = False
+        self.started = False
 
     def coefficient(self, dt: float) -> float:
         """The low-pass filter's coefficient for the sample time ``dt`` (s), 1 - exp(-2 pi f_c dt)."""
@@ -44,9 +44,13 @@ class EncoderVelocityEstimator:
         return self._alpha
 
     def update(self, t: float, dt: float, position_m: np.ndarray) -> np.ndarray:
-        """Velocity estimate after the encoder sample ``position_m`` taken at ``t``, m/s."""
+        """Velocity estimate after the encoder sample ``position_m`` taken at ``t``, m/s.
+
+        Test reference: production runs this step fused in :func:`pmlsm_axis.kernels.axis_sample`
+        (``tests/unit/test_axis_fused.py`` checks the two agree bit for bit).
+        """
         check_dt(dt)
-        velocity_step(np.asarray(position_m, dtype=np.float64).reshape(-1), dt, self.coefficient(dt), self._started,
-                      self.velocity, self._last)
-        self._started = True
+        velocity_step(np.asarray(position_m, dtype=np.float64).reshape(-1), dt, self.coefficient(dt), self.started,
+                      self.velocity, self.last_position_m)
+        self.started = True
         return self.velocity

@@ -374,16 +374,17 @@ def _flags(clamped: bool, capped: bool, latched: bool) -> int:
 
 @numba.njit(cache=True)
 def axis_sample(dt: float, position: np.ndarray, reference: np.ndarray, rate: np.ndarray, accel: np.ndarray,
-                compensation: np.ndarray, held: np.ndarray, plain: np.ndarray, use_observer: bool,
-                observer_started: bool, phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray, state: np.ndarray,
-                predicted: np.ndarray, ff_alpha: float, use_feedforward: bool, feedforward: np.ndarray,
-                alpha: float, velocity_started: bool, velocity: np.ndarray, last: np.ndarray, limits: np.ndarray,
-                clamped: np.ndarray, use_smc: bool, law_started: bool, law: np.ndarray, z: np.ndarray,
-                surface: np.ndarray, integral: np.ndarray, saturated: np.ndarray, monitor: np.ndarray,
-                enabled: np.ndarray, last_reference: np.ndarray, armed: np.ndarray, inside_for: np.ndarray,
+                compensation: np.ndarray, held: np.ndarray, plain: np.ndarray,
+                use_observer: bool, observer_started: bool, use_feedforward: bool, ff_alpha: float,
+                velocity_started: bool, alpha: float, use_smc: bool, law_started: bool,
+                phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray,
+                limits: np.ndarray, law: np.ndarray, monitor: np.ndarray, enabled: np.ndarray, drive: np.ndarray,
+                state: np.ndarray, predicted: np.ndarray, feedforward: np.ndarray, velocity: np.ndarray,
+                last: np.ndarray, clamped: np.ndarray, z: np.ndarray, surface: np.ndarray, integral: np.ndarray,
+                saturated: np.ndarray, last_reference: np.ndarray, armed: np.ndarray, inside_for: np.ndarray,
                 outside_for: np.ndarray, since_step: np.ndarray, fault: np.ndarray, code: np.ndarray,
-                peak: np.ndarray, new: np.ndarray, drive: np.ndarray, force_out: np.ndarray,
-                target_out: np.ndarray, iq_out: np.ndarray) -> int:
+                peak: np.ndarray, new: np.ndarray,
+                force_out: np.ndarray, target_out: np.ndarray, iq_out: np.ndarray) -> int:
     """One sample of every axis: velocity (the observer's, fed with the thrust ``held`` since
     the last sample, or the filter of coefficient ``alpha``; see :func:`estimate_axis`),
     clamped target, position law, braking envelope, following-error window, current command.
@@ -394,6 +395,11 @@ def axis_sample(dt: float, position: np.ndarray, reference: np.ndarray, rate: np
     the low-passed load estimate is added if ``use_feedforward``. The inputs are checked
     first: if they are refused nothing is updated. Other parameter matrices: ``limits``
     (:data:`LIMIT_ROWS`), ``monitor`` (:data:`MONITOR_ROWS`), ``drive`` (k_t N/A, I_peak A).
+
+    The arguments come in five groups: the sample's inputs (``dt`` to ``plain``), its flags
+    and coefficients (``use_observer`` to ``gain``), the constant parameters (``limits`` to
+    ``drive``: :class:`pmlsm_axis.axis.AxisParameters`), the state it updates in place
+    (``state`` to ``new``: :class:`pmlsm_axis.axis.AxisState`) and the outputs.
     Returns :data:`NOT_FINITE`, :data:`BAD_DT` or the flags of the sample."""
     status = _refused(dt, position, reference, rate, accel, compensation, held)
     if status < 0:

@@ -135,14 +135,22 @@ class SoftLimits:
 
     def clamp(self, target_m: np.ndarray) -> bool:
         """Clamp ``target_m`` (float64, one per axis) in place; whether some axis was clamped
-        (which ones: :attr:`clamped`)."""
+        (which ones: :attr:`clamped`).
+
+        Test reference: production runs this step fused in :func:`pmlsm_axis.kernels.axis_sample`
+        (``tests/unit/test_axis_fused.py`` checks the two agree bit for bit).
+        """
         if clamp_in_place(target_m, self.parameters, self.clamped):
             self.clamped_samples += 1
             return True
         return False
 
     def brake(self, position_m: np.ndarray, velocity_mps: np.ndarray, force_N: np.ndarray) -> np.ndarray:
-        """The thrust command limited by the braking envelope, N (``force_N`` itself when far)."""
+        """The thrust command limited by the braking envelope, N (``force_N`` itself when far).
+
+        Test reference: production runs this step fused in :func:`pmlsm_axis.kernels.axis_sample`
+        (``tests/unit/test_axis_fused.py`` checks the two agree bit for bit).
+        """
         out = np.empty_like(force_N)
         if brake_step(np.asarray(position_m, dtype=np.float64), np.asarray(velocity_mps, dtype=np.float64),
                       np.asarray(force_N, dtype=np.float64), self.parameters, out):

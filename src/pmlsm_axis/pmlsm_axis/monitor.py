@@ -74,7 +74,7 @@ class FollowingErrorMonitor:
                                     [c.settle_s for c in configs], [c.move_timeout_s for c in configs]], dtype=float)
         self.window, self.timeout, self.settle, self.move_timeout = self.parameters
         self.fault = np.zeros(n, dtype=bool)
-        self._code = np.zeros(n, dtype=np.int64)
+        self.code_index = np.zeros(n, dtype=np.int64)        # index into CODES per axis
         self.fault_sample = np.full(n, -1, dtype=np.int64)   # sample at which each fault latched
         self.peak_error_m = np.zeros(n)                       # largest |e| while armed (to a fault), m
         self.armed = np.zeros(n, dtype=bool)
@@ -84,7 +84,7 @@ class FollowingErrorMonitor:
         self.last_reference = np.full(n, math.nan)
         self.samples = 0
         self._ref = np.zeros(1)
-        self._new = np.zeros(n, dtype=bool)
+        self.new_fault = np.zeros(n, dtype=bool)
         self.no_faults = np.zeros(n, dtype=bool)        # what update returns when nothing latched (shared)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
@@ -96,7 +96,7 @@ class FollowingErrorMonitor:
         self.inside_for[m] = 0
         self.outside_for[m] = 0
         self.fault_sample[m] = -1
-        self._code[m] = 0
+        self.code_index[m] = 0
 
     def disarm(self, mask: np.ndarray | None = None) -> None:
         """Disarm the window of ``mask`` (all axes by default) as a reference step would (the
@@ -111,11 +111,14 @@ class FollowingErrorMonitor:
     @property
     def code(self) -> list[str]:
         """Per axis: '' (no fault), 'following_error' or 'move_timeout'."""
-        return [CODES[c] for c in self._code]
+        return [CODES[c] for c in self.code_index]
 
     def update(self, dt: float, reference_m: float | np.ndarray, target_m: np.ndarray,
                position_m: np.ndarray) -> np.ndarray:
         """Supervise one sample; return the axes whose fault latched at this sample.
+
+        Test reference: production runs this step fused in :func:`pmlsm_axis.kernels.axis_sample`
+        (``tests/unit/test_axis_fused.py`` checks the two agree bit for bit).
 
         Args:
             dt: sample time, s.
@@ -132,7 +135,8 @@ class FollowingErrorMonitor:
             ref = np.asarray(reference_m, dtype=np.float64).reshape(-1)
         if monitor_step(dt, ref, np.asarray(target_m, dtype=np.float64), np.asarray(position_m, dtype=np.float64),
                         self.parameters, self.enabled, self.last_reference, self.armed, self.inside_for,
-                        self.outside_for, self.since_step, self.fault, self._code, self.peak_error_m, self._new):
-            self.fault_sample[self._new] = k
-            return self._new.copy()
+                        self.outside_for, self.since_step, self.fault, self.code_index, self.peak_error_m,
+                        self.new_fault):
+            self.fault_sample[self.new_fault] = k
+            return self.new_fault.copy()
         return self.no_faults

@@ -147,6 +147,9 @@ class ExtendedStateObserver:
     def update(self, dt: float, position_m: np.ndarray, applied_force_N: np.ndarray) -> np.ndarray:
         """Estimate after encoder sample y_k, given the thrust held since the last sample.
 
+        Test reference: production runs this step fused in :func:`pmlsm_axis.kernels.axis_sample`
+        (``tests/unit/test_axis_fused.py`` checks the two agree bit for bit).
+
         Args:
             dt: time since the previous sample, s (> 0).
             position_m: encoder positions y_k, m.

@@ -73,7 +73,11 @@ class PidController:
     def update(self, t: float, dt: float, position_error_m: np.ndarray, velocity_error_mps: np.ndarray,
                velocity_mps: np.ndarray, reference_accel_mps2: np.ndarray,
                load_feedforward_N: np.ndarray | None = None) -> np.ndarray:
-        """Thrust command, N (same arguments as :meth:`SlidingModeController.update`)."""
+        """Thrust command, N (same arguments as :meth:`SlidingModeController.update`).
+
+        Test reference: production runs this step fused in :func:`pmlsm_axis.kernels.axis_sample`
+        (``tests/unit/test_axis_fused.py`` checks the two agree bit for bit).
+        """
         check_dt(dt)
         force = np.empty(self.n_axes)
         feedforward = self._no_feedforward if load_feedforward_N is None else \

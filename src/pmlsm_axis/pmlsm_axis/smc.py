@@ -103,7 +103,7 @@ class SlidingModeController:
         self._no_feedforward = np.zeros(1)
         self.surface = np.zeros(n)
         self.saturated = np.zeros(n, dtype=bool)
-        self._started = False
+        self.started = False
 
     def retune(self, gains: SmcGains) -> None:
         """New gains from the next sample on; the nominal model, the integral state and the
@@ -117,12 +117,15 @@ class SlidingModeController:
         self.z[:] = 0.0
         self.surface[:] = 0.0
         self.saturated[:] = False
-        self._started = False
+        self.started = False
 
     def update(self, t: float, dt: float, position_error_m: np.ndarray, velocity_error_mps: np.ndarray,
                velocity_mps: np.ndarray, reference_accel_mps2: np.ndarray,
                load_feedforward_N: np.ndarray | None = None) -> np.ndarray:
         """Thrust command for this sample, N.
+
+        Test reference: production runs this step fused in :func:`pmlsm_axis.kernels.axis_sample`
+        (``tests/unit/test_axis_fused.py`` checks the two agree bit for bit).
 
         Args:
             t: sample time, s (unused by the law; kept for the common controller interface).
@@ -134,9 +137,9 @@ class SlidingModeController:
             load_feedforward_N: estimated load force to add to the command, N (none: 0).
         """
         check_dt(dt)
-        if not self._started:
+        if not self.started:
             self.z[:] = self.lam * position_error_m + velocity_error_mps
-            self._started = True
+            self.started = True
         accel = np.asarray(reference_accel_mps2, dtype=np.float64).reshape(-1)
         force = np.empty(self.n_axes)
         feedforward = self._no_feedforward if load_feedforward_N is None else \

@@ -304,7 +304,7 @@ class Coordinator:
         self.rejected_estimates += kernels.coordinate(
             float(reference_m), target, integrate, position, dt, self._alpha, self._started, scheduled, estimates,
             mass, friction, usable, self.settings, self.axis_parameters, self.good_mass, self.good_friction,
-            self.good, schedule._conclusion, schedule._output_sets, schedule._area_w, schedule._moment_w,
+            self.good, schedule.conclusion, schedule.output_sets, schedule.area_weights, schedule.moment_weights,
             self.integral, self.derivative, self._last_sync, errors, sync, gains, comp)
         self._started = True
         self.errors, self.synergistic, self.gains, self.compensation = errors, sync, gains, comp

@@ -124,20 +124,20 @@ class MamdaniGainSchedule:
     def __init__(self, config: FuzzyScheduleConfig | None = None) -> None:
         self.config = cfg = config or FuzzyScheduleConfig()
         self.universe = np.linspace(-1.0, 1.0, cfg.resolution)
-        self._output_sets = np.ascontiguousarray(triangle_memberships(self.universe).T)   # (3, R)
+        self.output_sets = np.ascontiguousarray(triangle_memberships(self.universe).T)   # (3, R)
         index = {name: i for i, name in enumerate(SETS)}
         # conclusion[input, input set] -> index of the output set it concludes, -1 for no rule.
-        self._conclusion = np.array([[-1 if c is None else index[c] for c in RULES[k]]
+        self.conclusion = np.array([[-1 if c is None else index[c] for c in RULES[k]]
                                      for k in ('error', 'mass', 'friction')])
         h = self.universe[1] - self.universe[0]
         x0, x1 = self.universe[:-1], self.universe[1:]
-        self._area_w = np.full(cfg.resolution, h)                            # trapezoid weights
-        self._area_w[[0, -1]] = h / 2.0
+        self.area_weights = np.full(cfg.resolution, h)                            # trapezoid weights
+        self.area_weights[[0, -1]] = h / 2.0
         # Exact moment of the piecewise-linear interpolant: per segment h/6 [y0 (2x0 + x1) + y1 (x0 + 2x1)].
         moment = np.zeros(cfg.resolution)
         moment[:-1] += h / 6.0 * (2 * x0 + x1)
         moment[1:] += h / 6.0 * (x0 + 2 * x1)
-        self._moment_w = moment
+        self.moment_weights = moment
 
     def normalise(self, error_m: np.ndarray, mass_kg: np.ndarray, friction_Nspm: np.ndarray,
                   mass_ref_kg: np.ndarray, friction_ref_Nspm: np.ndarray) -> np.ndarray:
@@ -156,7 +156,7 @@ class MamdaniGainSchedule:
         """Crisp output v0 in [-2/3, 2/3] per axis from normalised inputs of shape (N, 3)."""
         x = np.ascontiguousarray(inputs, dtype=np.float64)
         out = np.empty(x.shape[0])
-        kernels.mamdani_centroid(x, self._conclusion, self._output_sets, self._area_w, self._moment_w, out)
+        kernels.mamdani_centroid(x, self.conclusion, self.output_sets, self.area_weights, self.moment_weights, out)
         return out
 
     def gains_for(self, error_m: np.ndarray, mass_kg: np.ndarray, friction_Nspm: np.ndarray,
@@ -165,8 +165,8 @@ class MamdaniGainSchedule:
         cfg = self.config
         out = np.empty(np.shape(error_m)[0])
         kernels.scheduled_gains(error_m, mass_kg, friction_Nspm, mass_ref_kg, friction_ref_Nspm, cfg.error_scale_m,
-                                cfg.mass_span, cfg.friction_span, self._conclusion, self._output_sets, self._area_w,
-                                self._moment_w, OUTPUT_RANGE[0], OUTPUT_RANGE[1], cfg.gain_min, cfg.gain_max, out)
+                                cfg.mass_span, cfg.friction_span, self.conclusion, self.output_sets, self.area_weights,
+                                self.moment_weights, OUTPUT_RANGE[0], OUTPUT_RANGE[1], cfg.gain_min, cfg.gain_max, out)
         return out
 
     def gain(self, inputs: np.ndarray) -> np.ndarray:
