@@ -18,7 +18,6 @@ import signal
 import struct
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -26,6 +25,7 @@ import pytest
 import yaml
 
 from pmlsm_msgs_py.domains import claim_domain
+from pmlsm_sim.bench.faults.harness import Process, SpunNode
 
 MATCH_TIMEOUT_S = 20.0
 
@@ -52,52 +52,13 @@ def ros_env(tmp_path, monkeypatch):
     claim.release()
 
 
-class Proc:
-    """A program under test in its own session / process group, output in files."""
-
-    def __init__(self, args: list[str], env: dict, workdir: Path, name: str):
-        self.stdout_path = workdir / f'{name}.stdout'
-        self.stderr_path = workdir / f'{name}.stderr'
-        self._out = open(self.stdout_path, 'wb')
-        self._err = open(self.stderr_path, 'wb')
-        self.popen = subprocess.Popen(args, env=env, cwd=workdir, stdout=self._out,
-                                      stderr=self._err, stdin=subprocess.DEVNULL,
-                                      start_new_session=True)
-
-    def signal(self, sig: int) -> None:
-        os.killpg(self.popen.pid, sig)
-
-    def wait(self, timeout: float) -> int:
-        return self.popen.wait(timeout=timeout)
-
-    @property
-    def stdout(self) -> str:
-        self._out.flush()
-        return self.stdout_path.read_text(errors='replace')
-
-    @property
-    def stderr(self) -> str:
-        self._err.flush()
-        return self.stderr_path.read_text(errors='replace')
-
-    def kill(self) -> None:
-        if self.popen.poll() is None:
-            try:
-                os.killpg(self.popen.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            self.popen.wait(timeout=10)
-        self._out.close()
-        self._err.close()
-
-
 @pytest.fixture
 def procs(tmp_path, ros_env):
     """Start programs with ``procs(args, name)``; all are killed at the end of the test."""
-    started: list[Proc] = []
+    started: list[Process] = []
 
-    def start(args: list[str], name: str) -> Proc:
-        proc = Proc(args, ros_env, tmp_path, name)
+    def start(args: list[str], name: str) -> Process:
+        proc = Process(args, ros_env, tmp_path, name, cwd=tmp_path)
         started.append(proc)
         return proc
 
@@ -105,42 +66,24 @@ def procs(tmp_path, ros_env):
         yield start
     finally:
         for proc in started:
-            proc.kill()
+            proc.close()
 
 
-class InProcessPublisher:
-    """JointState publisher in the test process: own Context, executor in a thread."""
+class InProcessPublisher(SpunNode):
+    """JointState publisher in the test process (the fault suite's spun node)."""
 
     def __init__(self, domain: int, topic: str, *, depth: int = 1000, rate_hz: float | None = None):
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
 
+        super().__init__(domain, 'test_publisher', enable_rosout=False, start_parameter_services=False)
         self.JointState = JointState
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node('test_publisher', context=self.context, enable_rosout=False,
-                         start_parameter_services=False)
         self.pub = self.node.create_publisher(
             JointState, topic, QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE))
         self.published = 0
         if rate_hz:
             self.node.create_timer(1.0 / rate_hz, lambda: self.publish(1))
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while not self._stop.is_set() and self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # context shut down under us
-                return
+        self.start()
 
     def message(self, k: int):
         msg = self.JointState(name=['x1', 'x2'], position=[0.25, float(k)],
@@ -165,15 +108,6 @@ class InProcessPublisher:
     def wait_acked(self, timeout_s: float = 10.0) -> None:
         from rclpy.duration import Duration
         assert self.pub.wait_for_all_acked(Duration(seconds=timeout_s))
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
-        try:
-            self.executor.shutdown(timeout_sec=1.0)
-            self.node.destroy_node()
-        finally:
-            self.context.try_shutdown()
 
 
 @pytest.fixture

@@ -49,6 +49,53 @@ def write_scenario(out: Path, data: dict) -> Path:
     return path
 
 
+class Process:
+    """A program in a session (process group) of its own, its output in ``NAME.out`` and
+    ``NAME.err`` in ``out``; :meth:`close` kills the whole group. Used by :class:`Graph` and
+    by the tests that run other programs (the recorder, ``pmlsm topic``)."""
+
+    def __init__(self, args: list[str], env: dict, out: Path, name: str, cwd: Path | None = None) -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        self.stdout_path, self.stderr_path = out / f'{name}.out', out / f'{name}.err'
+        self._stdout = open(self.stdout_path, 'wb')
+        self._stderr = open(self.stderr_path, 'wb')
+        self.popen = subprocess.Popen(args, stdout=self._stdout, stderr=self._stderr, stdin=subprocess.DEVNULL,
+                                      env=env, cwd=cwd, start_new_session=True)
+        self.started = time.monotonic()
+
+    def signal(self, sig: int) -> None:
+        """Send ``sig`` to the whole process group."""
+        os.killpg(self.popen.pid, sig)
+
+    def wait(self, timeout: float) -> int:
+        """The exit status; RuntimeError if it has not exited within ``timeout`` s."""
+        try:
+            return self.popen.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise RuntimeError(f'{self.popen.args[0]} did not exit within {timeout:.0f} s') from None
+
+    @property
+    def stdout(self) -> str:
+        self._stdout.flush()
+        return self.stdout_path.read_text(errors='replace')
+
+    @property
+    def stderr(self) -> str:
+        self._stderr.flush()
+        return self.stderr_path.read_text(errors='replace')
+
+    def close(self) -> None:
+        """Kill the group if it still runs; close the output files."""
+        if self.popen.poll() is None:
+            try:
+                os.killpg(self.popen.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            self.popen.wait(timeout=10)
+        self._stdout.close()
+        self._stderr.close()
+
+
 class Graph:
     """``pmlsm launch`` as a subprocess in its own session, with bounded waits."""
 
@@ -74,11 +121,9 @@ class Graph:
         cmd += list(extra)
         env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_LOG_DIR=str(out / 'ros_log'),
                    ROS_HOME=str(out / 'ros_home'))
-        self._stdout = open(out / 'launcher.out', 'wb')
-        self._stderr = open(out / 'launcher.err', 'wb')
-        self.popen = subprocess.Popen(cmd, stdout=self._stdout, stderr=self._stderr, stdin=subprocess.DEVNULL,
-                                      env=env, start_new_session=True)
-        self.started = time.monotonic()
+        self.process = Process(cmd, env, out, 'launcher')
+        self.popen = self.process.popen
+        self.started = self.process.started
 
     def wait_for_motion(self, timeout: float = 60.0) -> None:
         try:
@@ -95,61 +140,34 @@ class Graph:
         os.kill(self.pid(node), sig)
 
     def signal_launcher(self, sig: int) -> None:
-        os.killpg(self.popen.pid, sig)
+        self.process.signal(sig)
 
     def wait(self, timeout: float) -> int:
-        try:
-            return self.popen.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            raise RuntimeError(f'the launcher did not exit within {timeout:.0f} s') from None
+        return self.process.wait(timeout)
 
     def stderr(self) -> str:
-        self._stderr.flush()
-        return (self.out / 'launcher.err').read_text(errors='replace')
+        return self.process.stderr
 
     def close(self) -> None:
-        if self.popen.poll() is None:
-            try:
-                os.killpg(self.popen.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            self.popen.wait(timeout=10)
+        self.process.close()
         reap(self.out)
-        self._stdout.close()
-        self._stderr.close()
 
+class SpunNode:
+    """A node in an rclpy Context of its own on ``domain_id``, spun in a thread: the base of
+    the suite's probe and of the tests' publishers. Subclasses create their endpoints on
+    ``self.node`` and then call :meth:`start`."""
 
-class Probe:
-    """A small node in its own rclpy Context on the graph's domain, spun in a thread: the
-    newest drive state, every fault report, one-shot triggers on the drive state, message
-    injection and Trigger service calls."""
-
-    def __init__(self, domain_id: int, name: str = 'fault_probe', watch: bool = True,
-                 commands_of: tuple[str, ...] = ()) -> None:
+    def __init__(self, domain_id: int, name: str, **node_kwargs: object) -> None:
         import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import Vector3Stamped
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from sensor_msgs.msg import JointState
-
-        from pmlsm_msgs_py import topics
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id, args=['--ros-args', '--disable-rosout-logs'])
-        self.node = rclpy.create_node(name, context=self.context)
-        self.sample = -1
-        self.position = np.zeros(len(AXES))
-        self.velocity = np.zeros(len(AXES))
-        self.reports: list[tuple[float, object]] = []
-        self._triggers: list[list] = []
-        self._lock = threading.Lock()
-        if watch:     # every state (reliable): a trigger must not miss the 40 ms of a move
-            self.node.create_subscription(JointState, topics.DRIVE_STATE, self._on_state, topics.CONTROL_QOS)
-            self.node.create_subscription(DiagnosticArray, topics.FAULTS, self._on_faults, topics.FAULTS_QOS)
-        self.commands = {axis: 0 for axis in commands_of}      # current commands seen per axis
-        for axis in commands_of:     # to see an axis process alive (it answers even while its drive is faulted)
-            self.node.create_subscription(Vector3Stamped, topics.current_command_topic(axis),
-                                          lambda msg, axis=axis: self._on_command(axis), topics.REALTIME_QOS)
+        self.node = rclpy.create_node(name, context=self.context, **node_kwargs)
+        self._running = False
+
+    def start(self) -> None:
+        """Spin the node in a daemon thread until :meth:`close`."""
+        from rclpy.executors import SingleThreadedExecutor
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._running = True
@@ -164,6 +182,44 @@ class Probe:
                 if self._running:
                     raise
                 return
+
+    def close(self) -> None:
+        import rclpy
+        if self._running:
+            self._running = False
+            self.thread.join(timeout=5)
+            self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+class Probe(SpunNode):
+    """A small node on the graph's domain, spun in a thread: the newest drive state, every
+    fault report, one-shot triggers on the drive state, message injection and Trigger
+    service calls."""
+
+    def __init__(self, domain_id: int, name: str = 'fault_probe', watch: bool = True,
+                 commands_of: tuple[str, ...] = ()) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import Vector3Stamped
+        from sensor_msgs.msg import JointState
+
+        from pmlsm_msgs_py import topics
+        super().__init__(domain_id, name)
+        self.sample = -1
+        self.position = np.zeros(len(AXES))
+        self.velocity = np.zeros(len(AXES))
+        self.reports: list[tuple[float, object]] = []
+        self._triggers: list[list] = []
+        self._lock = threading.Lock()
+        if watch:     # every state (reliable): a trigger must not miss the 40 ms of a move
+            self.node.create_subscription(JointState, topics.DRIVE_STATE, self._on_state, topics.CONTROL_QOS)
+            self.node.create_subscription(DiagnosticArray, topics.FAULTS, self._on_faults, topics.FAULTS_QOS)
+        self.commands = {axis: 0 for axis in commands_of}      # current commands seen per axis
+        for axis in commands_of:     # to see an axis process alive (it answers even while its drive is faulted)
+            self.node.create_subscription(Vector3Stamped, topics.current_command_topic(axis),
+                                          lambda msg, axis=axis: self._on_command(axis), topics.REALTIME_QOS)
+        self.start()
 
     def _on_state(self, msg) -> None:
         from pmlsm_msgs_py.views import ContractError, DriveState
@@ -245,14 +301,6 @@ class Probe:
             return bool(result.success), str(result.message)
         finally:
             self.node.destroy_client(client)
-
-    def close(self) -> None:
-        import rclpy
-        self._running = False
-        self.thread.join(timeout=5)
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
 
 
 def load_json(path: Path) -> dict:
