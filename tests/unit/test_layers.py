@@ -3,7 +3,9 @@
 * the plant (motors, plant, loads, drives) imports no controller package and no rclpy;
 * the control maths, the estimator, the fuzzy system and the metrics import no rclpy;
 * the engine and the scenario import no rclpy and no ROS message package (they run where
-  no ROS is installed, e.g. on a Dask worker);
+  no ROS is installed, e.g. on a Dask worker), and of the contract package only its pure
+  layer (the field declarations, the supervision time-outs, the quick stop, the sample
+  protocol's rules);
 * the nodes import no bench code, and the sim no controller package.
 """
 from __future__ import annotations
@@ -43,10 +45,27 @@ def test_the_pure_parts_import_no_ros(module):
     assert not loaded & set(ROS), sorted(loaded & set(ROS))
 
 
-@pytest.mark.parametrize('module', ['pmlsm_sim.bench.engine', 'pmlsm_sim.bench.scenario'])
-def test_the_engine_and_the_scenario_import_no_ros(module):
+#: The contract package's pure layer: declarations and rules every package shares, with no
+#: rclpy and no message type. Its ROS layer (views, topics, runtime, intra, the bag) is not
+#: for the engine, the scenario or the plant.
+PURE_CONTRACT = {'pmlsm_msgs_py', 'pmlsm_msgs_py.spec', 'pmlsm_msgs_py.supervision', 'pmlsm_msgs_py.quickstop',
+                 'pmlsm_msgs_py.protocol', 'pmlsm_msgs_py.graph_params'}
+
+
+def contract_modules(module: str) -> set[str]:
+    """The pmlsm_msgs_py modules importing ``module`` loads (a fresh interpreter)."""
+    code = (f'import json, sys; import {module}; '
+            'print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] == "pmlsm_msgs_py")))')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True, timeout=120)
+    return set(json.loads(out.stdout))
+
+
+@pytest.mark.parametrize('module', ['pmlsm_sim.bench.engine', 'pmlsm_sim.bench.scenario', 'pmlsm_sim.drives',
+                                    'pmlsm_sim.cabinet'])
+def test_the_engine_the_scenario_and_the_plant_import_no_ros_and_only_the_pure_contract(module):
     loaded = imported_by(module)
     assert not loaded & set(ROS), sorted(loaded & set(ROS))
+    assert contract_modules(module) <= PURE_CONTRACT, sorted(contract_modules(module) - PURE_CONTRACT)
 
 
 @pytest.mark.parametrize('module', ['pmlsm_axis.axis_node', 'pmlsm_coordinator.coordinator_node',
