@@ -22,6 +22,9 @@
        through a pip rule (or pip install -r requirements.txt) -->
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-dask</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
+  <exec_depend>python3-optuna</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-mcap</exec_depend>

@@ -22,8 +22,8 @@ tracks r + c_i (see :mod:`pmlsm_axis.axis`). Strategies:
 The coupling integral holds while the reference accelerates (during a move), as the
 SMC's does (:mod:`pmlsm_axis.smc`): during a move the axes' transient lags differ by a few
 to hundreds of um, and integrating them released a compensation after the move that pushed
-every axis past the target (VG-ACC, sweep draw 18, an axis 23 % heavier than its model: 385 um
-overshoot, 201 um with the hold).
+every axis past the target (VG-ACC with one axis 23 % heavier than its model: 385 um
+overshoot without the hold, 201 um with it; ``pmlsm sweep``).
 
 The coordinator sees the encoder positions of sample k and its compensation acts from sample
 k + 1 on (one sample late), so the axes never wait for it; the engine models the same delay.

@@ -17,13 +17,12 @@ Each target prints its figure and ``ok`` or ``NOT MET``; nothing is hidden when 
 """
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
+from .distributed import run_jobs
 from .engine import Engine
 from .scenario import load_scenario
 
@@ -59,16 +58,13 @@ def _worst(values: list) -> float:
     return max(out)
 
 
-def accuracy(seeds: list[int], duration_s: float = 10.0, workers: int | None = None) -> dict:
-    """{case: {strategy: {figure: worst over seeds and axes}}} plus the per-run rows."""
+def accuracy(seeds: list[int], duration_s: float = 10.0, workers: int | None = None,
+             scheduler: str | None = None, progress: bool = True) -> dict:
+    """{case: {strategy: {figure: worst over seeds and axes}}} plus the per-run rows (the runs
+    on Dask, :func:`.distributed.run_jobs`)."""
     jobs = [(f'paper-{case}-{strategy}', seed, duration_s) for case in CASES for strategy in STRATEGIES
             for seed in seeds]
-    workers = workers or min(len(jobs), os.cpu_count() or 1)
-    if workers > 1:
-        with ProcessPoolExecutor(workers) as pool:
-            rows = list(pool.map(_run, jobs))
-    else:
-        rows = [_run(job) for job in jobs]
+    rows = run_jobs(_run, jobs, workers=workers, scheduler=scheduler, label='accuracy', progress=progress)
     worst: dict = {}
     for case in CASES:
         worst[case] = {}

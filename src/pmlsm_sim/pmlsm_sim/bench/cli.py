@@ -190,12 +190,23 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _distributed_arguments(parser: argparse.ArgumentParser) -> None:
+    """--workers and --scheduler of the commands that run many engine runs (on Dask)."""
+    parser.add_argument('--workers', type=_count(1, 256, '--workers'),
+                        help='worker processes of the local Dask cluster (default: one per core; 1: serial, '
+                             'in this process)')
+    parser.add_argument('--scheduler', metavar='ADDRESS',
+                        help='run on the Dask cluster whose scheduler is at ADDRESS (tcp://host:8786) instead '
+                             'of a local one; its workers need this project installed')
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
     import json
     from .sweep import sweep, sweep_table
     load_scenario(args.scenario)
     out = prepare_out(Path(args.out)) if args.out else None
-    rows = sweep(args.scenario, args.draws, Spread(args.mass, args.friction, args.kt), args.seed, args.duration)
+    rows = sweep(args.scenario, args.draws, Spread(args.mass, args.friction, args.kt), args.seed, args.duration,
+                 workers=args.workers, scheduler=args.scheduler)
     table = sweep_table(args.scenario, rows)
     print(table)
     if out is not None:
@@ -208,7 +219,7 @@ def _cmd_accuracy(args: argparse.Namespace) -> int:
     import json
     from .accuracy import accuracy, check, table
     out = prepare_out(Path(args.out))
-    result = accuracy(list(range(1, args.seeds + 1)), args.duration, args.workers)
+    result = accuracy(list(range(1, args.seeds + 1)), args.duration, args.workers, args.scheduler)
     text = table(result)
     print(text)
     (out / 'accuracy.md').write_text(text + '\n')
@@ -344,14 +355,15 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument('--kt', type=_spec_type(Spread, 'force_constant', '--kt'), default=0.1,
                      help='relative spread of the force constants')
     swp.add_argument('--out', help='also write sweep.md and sweep.json here')
+    _distributed_arguments(swp)
     swp.set_defaults(func=_cmd_sweep)
     acc = sub.add_parser('accuracy', help='the paper cases over seeds of the random load, checked against '
                          'the accuracy targets (exit 1 if one is not met)')
     acc.add_argument('--seeds', type=_count(1, 1000, '--seeds'), default=5, help='seeds 1..N (default 5)')
     acc.add_argument('--duration', type=_checked(Spec('s', 1.0, 3600.0), float, '--duration'), default=10.0,
                      help='simulated seconds per run (default 10)')
-    acc.add_argument('--workers', type=_count(1, 256, '--workers'), help='parallel processes (default: one per core)')
     acc.add_argument('--out', default='runs/accuracy', help='accuracy.md and accuracy.json go here')
+    _distributed_arguments(acc)
     acc.set_defaults(func=_cmd_accuracy)
     rec = sub.add_parser('recover', help='rewrite a bag whose recorder was killed into a complete one')
     rec.add_argument('bag', help='bag directory')

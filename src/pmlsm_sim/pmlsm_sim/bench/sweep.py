@@ -8,14 +8,13 @@ steady-state error stays below ``unstable_um``.
 """
 from __future__ import annotations
 
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
 from pmlsm_msgs_py.spec import check_fields, param
 
+from .distributed import run_jobs
 from .engine import Engine
 from .errors import ScenarioError
 from .scenario import load_scenario, scenario_from_dict
@@ -60,15 +59,13 @@ def _run_one(args: tuple) -> dict:
 
 
 def sweep(name: str, n_draws: int = 20, spread: Spread = Spread(), seed: int = 0, duration_s: float = 5.0,
-          unstable_um: float = 50.0, workers: int | None = None) -> list[dict]:
-    """Run ``name`` for every draw (in parallel processes); one result row per draw."""
+          unstable_um: float = 50.0, workers: int | None = None, scheduler: str | None = None,
+          progress: bool = True) -> list[dict]:
+    """Run ``name`` for every draw (on Dask, :func:`.distributed.run_jobs`); one result row
+    per draw, in the draws' order, the same wherever the runs went."""
     n_axes = load_scenario(name).axes
     jobs = [(name, duration_s, f, unstable_um) for f in draws(n_draws, n_axes, spread, seed)]
-    workers = workers or min(os.cpu_count() or 1, n_draws)
-    if workers == 1:
-        return [_run_one(j) for j in jobs]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(_run_one, jobs))
+    return run_jobs(_run_one, jobs, workers=workers, scheduler=scheduler, label=f'sweep {name}', progress=progress)
 
 
 def _num(value: float | None, digits: int) -> str:

@@ -20,7 +20,7 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
     """Real time: SIGSTOP axis2 (standing after a step); its drive's watchdog latches and
     quick-stops it, the coordinator holds the others; SIGCONT, reset the drive and the hold.
 
-    The watchdog is 200 samples here, not the default 5: on this 2-core machine a healthy
+    The watchdog is 200 samples here, not the default 5: on a 2-core machine a healthy
     real-time graph with an axis in its own process holds commands up to 53 samples old
     (measured), so 5 trips in every run. A drive applies a stale command for hold_samples (5)
     samples and then coasts at zero current until the watchdog fires; coasting for 195 ms at
@@ -176,7 +176,7 @@ def case_coordinator_stalled(out: Path, domain: int, other: int) -> dict:
     own reference (a 60 mm step happens meanwhile); SIGCONT; re-arm every axis.
 
     The time-out is 100 samples here, not the default 3 (tested in-process): across processes
-    on this loaded 2-core machine setpoints are late by more than 3 samples in every healthy
+    on a loaded 2-core machine setpoints are late by more than 3 samples in every healthy
     run. After SIGCONT the coordinator works off its backlog of states; if it falls behind by
     more than the time-out again, the axes uncouple again (reported, not a failure).
     """

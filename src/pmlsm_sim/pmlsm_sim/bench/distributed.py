@@ -1,0 +1,108 @@
+"""Many engine runs at once, on Dask (``dask.distributed``): sweeps, accuracy runs and tuning.
+
+:func:`run_jobs` maps a function over jobs and returns the results in the jobs' order:
+
+* ``workers=1`` and no scheduler: one after the other in this process (no Dask at all);
+* otherwise, by default, on a local cluster of ``workers`` worker processes (one thread
+  each, default: the machine's cores) that it starts and stops itself, listening on
+  127.0.0.1 only, with no dashboard;
+* ``scheduler='tcp://HOST:8786'``: on a cluster someone already runs. Start one with
+  ``dask scheduler`` on one machine and ``dask worker tcp://HOST:8786 --nthreads 1`` on each
+  (every worker needs this project installed: ``make`` in a clone, or the same wheels). The
+  jobs are small (a scenario name and a few numbers) and so are the results (metrics).
+
+Each run is deterministic (the engine draws its random loads from their seeds), so the
+results are bit-identical to a serial run for the same seeds, wherever the runs went. While
+they run a progress line on stderr counts completed runs of the total with an estimate of
+the time left.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
+
+from .errors import InputError
+
+T = TypeVar('T')
+
+
+def default_workers(jobs: int) -> int:
+    """The machine's cores, at most one per job."""
+    return max(1, min(os.cpu_count() or 1, jobs))
+
+
+def _eta(done: int, total: int, elapsed_s: float) -> str:
+    if done == 0:
+        return 'estimating'
+    left = elapsed_s / done * (total - done)
+    return f'{left:.0f} s left' if left < 120 else f'{left / 60:.1f} min left'
+
+
+class Progress:
+    """``label: 3/20 runs, 41 s left`` on one line of ``stream``, rewritten as runs complete."""
+
+    def __init__(self, label: str, total: int, stream=None, enabled: bool = True) -> None:
+        self.label, self.total, self.done = label, total, 0
+        self.stream = stream or sys.stderr
+        self.enabled = enabled
+        self.start = time.monotonic()
+
+    def step(self) -> None:
+        self.done += 1
+        if self.enabled:
+            elapsed = time.monotonic() - self.start
+            print(f'\r{self.label}: {self.done}/{self.total} runs, {_eta(self.done, self.total, elapsed)}   ',
+                  end='', file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self.enabled:
+            print(f'\r{self.label}: {self.done}/{self.total} runs in {time.monotonic() - self.start:.1f} s   ',
+                  file=self.stream, flush=True)
+
+
+def run_jobs(fn: Callable[[Any], T], jobs: Sequence[Any], *, workers: int | None = None,
+             scheduler: str | None = None, label: str = 'runs', progress: bool = True) -> list[T]:
+    """``[fn(job) for job in jobs]``, serial or on Dask (see the module docstring).
+
+    Raises:
+        InputError: ``workers`` below 1, or a scheduler that cannot be reached.
+    """
+    jobs = list(jobs)
+    if workers is not None and workers < 1:
+        raise InputError(f'--workers = {workers}: at least 1')
+    bar = Progress(label, len(jobs), enabled=progress)
+    if scheduler is None and (workers or default_workers(len(jobs))) == 1 or not jobs:
+        results = []
+        for job in jobs:
+            results.append(fn(job))
+            bar.step()
+        bar.close()
+        return results
+    from distributed import Client, LocalCluster, as_completed
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout='10s')
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise InputError(f'--scheduler {scheduler}: cannot reach it ({exc})') from None
+        cluster = None
+    else:
+        cluster = LocalCluster(n_workers=workers or default_workers(len(jobs)), threads_per_worker=1,
+                               processes=True, host='127.0.0.1', dashboard_address=None,
+                               worker_dashboard_address=None, silence_logs=40)
+        client = Client(cluster)
+    try:
+        futures = client.map(fn, jobs, pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        results: list[Any] = [None] * len(jobs)
+        for future in as_completed(futures):
+            results[index[future.key]] = future.result()
+            bar.step()
+        bar.close()
+        return results
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
