@@ -38,9 +38,15 @@ def write_run(result: RunResult, out: Path, plots: bool = True) -> list[Path]:
 
 
 def run_scenario(name: str, out: Path | None = None, seed: int | None = None, axes: int | None = None,
-                 duration_s: float | None = None, plots: bool = True, progress: bool = False) -> RunResult:
-    """Run a scenario in the engine; write its outputs to ``out`` if given."""
-    sc = load_scenario(name, {'seed': seed, 'axes': axes, 'duration_s': duration_s})
+                 duration_s: float | None = None, plots: bool = True, progress: bool = False,
+                 params_file: Path | None = None) -> RunResult:
+    """Run a scenario in the engine (with the gains of ``params_file`` merged over it, see
+    :func:`.params.scenario_with_parameters`); write its outputs to ``out`` if given."""
+    overrides = {'seed': seed, 'axes': axes, 'duration_s': duration_s}
+    sc = load_scenario(name, overrides)
+    if params_file is not None:
+        from .params import scenario_with_parameters
+        sc = scenario_with_parameters(sc, params_file, overrides)
     result = Engine(sc).run(progress=progress)
     if out is not None:
         write_run(result, out, plots)

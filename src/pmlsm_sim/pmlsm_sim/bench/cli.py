@@ -1,11 +1,13 @@
 """The ``pmlsm`` command: run scenarios in the in-process engine and compare strategies.
 
     pmlsm list
-    pmlsm run SCENARIO [--out DIR] [--seed S] [--axes N] [--duration T] [--no-plots]
+    pmlsm run SCENARIO [--out DIR] [--seed S] [--axes N] [--duration T] [--no-plots] [--params-file P]
     pmlsm compare {paper-noload,paper-spring} [--strategies acc vgacc ...] [--out DIR] [--engine ros]
     pmlsm report BAG [--out DIR] [--scenario FILE]   metrics and plots from a recording
     pmlsm recover BAG [--out DIR]  complete a bag whose recorder was killed
     pmlsm sweep SCENARIO [--draws N] [--mass 0.3] [--friction 0.5] [--kt 0.1]   robustness to model error
+    pmlsm tune {acc,vgacc} [--trials N] [--seeds S] [--draws D]   search the coupling gains
+    (sweep, accuracy and tune run on Dask: --workers N for a local cluster, --scheduler ADDRESS)
     pmlsm paper [--out DIR]        the paper's experiment: Tables 2 and 3 and Fig. 11
     pmlsm launch SCENARIO [--out DIR] [--mode lockstep|realtime] [--composed] [--record] ...
                    [--params-file P] [--separate NODE ...]
@@ -54,7 +56,7 @@ def _out(args: argparse.Namespace, suffix: str = '') -> Path:
 def _cmd_run(args: argparse.Namespace) -> int:
     out = _out(args)
     result = api.run_scenario(args.scenario, out, args.seed, args.axes, args.duration, plots=not args.no_plots,
-                              progress=True)
+                              progress=True, params_file=Path(args.params_file) if args.params_file else None)
     print(api.metrics_table({result.scenario.strategy: result.metrics}, result.scenario.name))
     for f in result.extra.get('faults') or []:
         print(f"fault (not safety-rated): {f.get('source', 'axis')} {f['axis']} {f['code']} at sample {f['sample']}"
@@ -215,6 +217,30 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0 if all(r['stable'] for r in rows) else 1
 
 
+def _cmd_tune(args: argparse.Namespace) -> int:
+    import json
+
+    import yaml
+
+    from .tune import TuneSettings, parameter_file, plot, table, tune
+    settings = TuneSettings(args.strategy, args.trials, args.seeds, args.draws, args.draw_seed, args.duration,
+                            args.objective, args.slack, args.seed, args.batch)
+    out = prepare_out(Path(args.out) if args.out else Path('runs') / f'tune-{args.strategy}')
+    result = tune(settings, args.workers, args.scheduler)
+    text = table(result)
+    print(text)
+    (out / 'tune.md').write_text(text + '\n')
+    (out / 'tune.json').write_text(json.dumps(_finite(result), indent=2, allow_nan=False) + '\n')
+    plot(result, out / 'pareto.png')
+    written = ['tune.md', 'tune.json', 'pareto.png']
+    params = parameter_file(result)
+    if params:
+        (out / 'tuned-params.yaml').write_text(yaml.safe_dump(params, sort_keys=False))
+        written.append('tuned-params.yaml (pmlsm run/launch --params-file)')
+    print(f'\nwrote {out}/: {", ".join(written)}')
+    return 0 if result['best'] is not None else 1
+
+
 def _cmd_accuracy(args: argparse.Namespace) -> int:
     import json
     from .accuracy import accuracy, check, table
@@ -326,6 +352,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument('--axes', type=AXES, help='number of axes N >= 2')
     run.add_argument('--duration', type=DURATION, help='simulated duration, s')
     run.add_argument('--no-plots', action='store_true', help='write metrics.json only')
+    run.add_argument('--params-file', help='ROS parameter file whose gains (coordinator: coupling, fuzzy, ...; '
+                     'every axis alike: smc, pid, ...) are merged over the scenario, e.g. pmlsm tune\'s '
+                     'tuned-params.yaml')
     run.set_defaults(func=_cmd_run)
     cmp_ = sub.add_parser('compare', help='run every strategy on a paper case; print a table like Tables 2-3')
     cmp_.add_argument('case', choices=api.COMPARE_CASES)
@@ -357,6 +386,29 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument('--out', help='also write sweep.md and sweep.json here')
     _distributed_arguments(swp)
     swp.set_defaults(func=_cmd_sweep)
+    tun = sub.add_parser('tune', help='search the coupling gains of a strategy (optuna on the Dask engine): '
+                         'best gains, Pareto front, a parameter file')
+    tun.add_argument('strategy', choices=('acc', 'vgacc'))
+    tun.add_argument('--trials', type=_count(1, 10_000, '--trials'), default=40, help='candidates (default 40)')
+    tun.add_argument('--seeds', type=_count(1, 100, '--seeds'), default=2,
+                     help='seeds 1..N of the random load per candidate (default 2)')
+    tun.add_argument('--draws', type=_count(0, 100, '--draws'), default=2,
+                     help='model draws per seed beside the catalogue motors (default 2)')
+    tun.add_argument('--draw-seed', type=SEED, default=0, help='seed of the model draws')
+    tun.add_argument('--duration', type=_checked(Spec('s', 2.0, 3600.0), float, '--duration'), default=5.0,
+                     help='simulated seconds per run (default 5: two moves)')
+    tun.add_argument('--objective', default='peak_abs_E_um',
+                     choices=('peak_abs_E_um', 'ss_max_abs_E_um', 'ss_max_abs_e_um', 'ss_mean_abs_e_um',
+                              'overshoot_um', 'settling_ms'),
+                     help='figure to minimise, worst over cases and axes (default peak_abs_E_um)')
+    tun.add_argument('--slack', type=_checked(Spec('um', 0.0, 1000.0), float, '--slack'), default=0.0,
+                     help='how much worse than untuned the ss mean |e| may be, um (default 0)')
+    tun.add_argument('--seed', type=SEED, default=0, help='seed of the optimiser')
+    tun.add_argument('--batch', type=_count(1, 256, '--batch'), default=4,
+                     help='candidates asked for and run together (default 4)')
+    tun.add_argument('--out', help='output directory (default runs/tune-STRATEGY)')
+    _distributed_arguments(tun)
+    tun.set_defaults(func=_cmd_tune)
     acc = sub.add_parser('accuracy', help='the paper cases over seeds of the random load, checked against '
                          'the accuracy targets (exit 1 if one is not met)')
     acc.add_argument('--seeds', type=_count(1, 1000, '--seeds'), default=5, help='seeds 1..N (default 5)')

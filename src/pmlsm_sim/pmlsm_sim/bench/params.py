@@ -215,3 +215,50 @@ def merge_parameters(params: dict, override: object, source: str) -> dict:
             raise InputError(f'{source}: {node}: expected {{ros__parameters: {{...}}}}')
         merge(out[node]['ros__parameters'], section['ros__parameters'], f'{node}.')
     return out
+
+
+#: The groups of a ROS parameter file the in-process engine takes, per node kind, as the
+#: scenario sections of the same name (``pmlsm run --params-file``).
+ENGINE_GROUPS = {'coordinator': ('coupling', 'fuzzy', 'sync', 'estimate_bounds'), 'identifier': ('identification',),
+                 'axis': ('smc', 'pid', 'observer', 'soft_limits', 'following_error', 'quick_stop')}
+
+
+def scenario_with_parameters(sc: Scenario, path: Path, overrides: dict | None = None) -> Scenario:
+    """Scenario ``sc`` with the gains of a ROS parameter file (the one ``pmlsm tune`` writes,
+    or one for ``pmlsm launch --params-file``) merged over its sections, for the engine.
+
+    The file is checked as for the launcher (:func:`read_parameter_file`). The engine runs
+    one configuration for every axis, so an axis group must be given alike to every axis
+    node; parameters the engine has no use for (a node's mode, the sim's cabinet) are
+    refused by name, as is anything a scenario would refuse.
+
+    Raises:
+        InputError: naming the file and the parameter.
+    """
+    from .scenario import scenario_from_dict
+    source = f'parameter file {path}'
+    data = read_parameter_file(path, ['sim', 'identifier', 'coordinator', *sc.axis_names])
+    merged = dict(sc.source)
+    per_axis: dict[str, dict[str, object]] = {}
+    for node, section in data.items():
+        kind = 'axis' if node in sc.axis_names else node
+        allowed = ENGINE_GROUPS.get(kind, ())
+        for key, value in section['ros__parameters'].items():
+            if key not in allowed or not isinstance(value, dict):
+                takes = ', '.join(f'{node}.{g}.*' for g in allowed) or 'none of its parameters'
+                raise InputError(f'{source}: {node}.{key}: not a setting of the in-process engine; of {node} it '
+                                 f'takes {takes} (pmlsm launch --params-file takes every node parameter)')
+            if kind == 'axis':
+                per_axis.setdefault(key, {})[node] = value
+            else:
+                merged[key] = {**(merged.get(key) or {}), **value}
+    for key, by_axis in per_axis.items():
+        values = list(by_axis.values())
+        if set(by_axis) != set(sc.axis_names) or any(v != values[0] for v in values):
+            raise InputError(f'{source}: {key}.*: the engine runs one {key} for every axis; give it alike to '
+                             f'every axis node ({", ".join(sc.axis_names)}), not only to {", ".join(by_axis)}')
+        merged[key] = {**(merged.get(key) or {}), **values[0]}
+    try:
+        return scenario_from_dict(merged, overrides)
+    except ValueError as exc:
+        raise InputError(f'{source}: {exc}') from None

@@ -39,23 +39,45 @@ def draws(n_draws: int, n_axes: int, spread: Spread, seed: int) -> np.ndarray:
     return 1.0 + rng.uniform(-1.0, 1.0, (n_draws, n_axes, 3)) * half
 
 
+def drawn_scenario(name: str, duration_s: float, factors: np.ndarray | None = None, seed: int | None = None,
+                   sections: dict[str, dict] | None = None):
+    """Scenario ``name`` run for ``duration_s`` with its simulated motors scaled by ``factors``
+    (per axis: mass, friction, force constant; None: as shipped), the random loads drawn
+    from ``seed`` (None: the scenario's), and ``sections`` (``{'coupling': {'kp': 1.0}}``)
+    merged over its own."""
+    base = load_scenario(name, {'duration_s': duration_s, 'seed': seed})
+    data = dict(base.source, duration_s=duration_s)
+    if seed is not None:
+        data['seed'] = seed
+    if factors is not None:
+        data['motors'] = [{'mass_kg': m.mass_kg * f[0], 'viscous_friction_Nspm': m.viscous_friction_Nspm * f[1],
+                           'force_constant_NpA': m.force_constant_NpA * f[2]}
+                          for m, f in zip(base.nominal_motors, factors)]
+    for section, values in (sections or {}).items():
+        data[section] = {**(data.get(section) or {}), **values}
+    return scenario_from_dict(data)
+
+
+def summary(metrics: dict, faults: list, unstable_um: float) -> dict:
+    """The worst figures over the axes of one run, and whether it was *stable*: no fault,
+    every axis settled after every move and its steady-state max |e| below ``unstable_um``."""
+    axes = metrics['axes']
+    ss_e = [a['ss_max_abs_e_um'] for a in axes]
+    stable = not faults and all(a['settling_ms'] is not None for a in axes) and all(
+        v is not None and v < unstable_um for v in ss_e)
+    return {'stable': stable, 'faults': len(faults),
+            'ss_max_abs_e_um': max((v for v in ss_e if v is not None), default=None),
+            'ss_mean_abs_e_um': max((a['ss_mean_abs_e_um'] or 0.0) for a in axes),
+            'ss_max_abs_E_um': max((a['ss_max_abs_E_um'] or 0.0) for a in axes),
+            'peak_abs_E_um': max(a['peak_abs_E_um'] for a in axes),
+            'overshoot_um': max(a['overshoot_um'] for a in axes),
+            'settling_ms': max((a['settling_ms'] or float('inf')) for a in axes)}
+
+
 def _run_one(args: tuple) -> dict:
     name, duration_s, factors, unstable_um = args
-    base = load_scenario(name, {'duration_s': duration_s})
-    data = dict(base.source)
-    data['motors'] = [{'mass_kg': m.mass_kg * f[0], 'viscous_friction_Nspm': m.viscous_friction_Nspm * f[1],
-                       'force_constant_NpA': m.force_constant_NpA * f[2]}
-                      for m, f in zip(base.nominal_motors, factors)]
-    metrics = Engine(scenario_from_dict(data)).run().metrics['axes']
-    ss_e = [a['ss_max_abs_e_um'] for a in metrics]
-    stable = all(a['settling_ms'] is not None for a in metrics) and all(
-        v is not None and v < unstable_um for v in ss_e)
-    return {'factors': factors.tolist(), 'stable': stable,
-            'ss_max_abs_e_um': max((v for v in ss_e if v is not None), default=None),
-            'ss_max_abs_E_um': max((a['ss_max_abs_E_um'] or 0.0) for a in metrics),
-            'peak_abs_E_um': max(a['peak_abs_E_um'] for a in metrics),
-            'overshoot_um': max(a['overshoot_um'] for a in metrics),
-            'settling_ms': max((a['settling_ms'] or float('inf')) for a in metrics)}
+    result = Engine(drawn_scenario(name, duration_s, factors)).run()
+    return {'factors': factors.tolist(), **summary(result.metrics, result.extra['faults'], unstable_um)}
 
 
 def sweep(name: str, n_draws: int = 20, spread: Spread = Spread(), seed: int = 0, duration_s: float = 5.0,
