@@ -1,7 +1,9 @@
 """Benchmarks of the bench, printed as figures (not timed tests).
 
-    python tools/benchmark.py            engine real-time factor (3, 12, 48 axes) and the
-                                         fuzzy schedule's per-sample cost beside scikit-fuzzy's
+    python tools/benchmark.py            engine real-time factor (3, 12, 48 axes), a 20-draw
+                                         sweep serial and on a local Dask cluster, a small
+                                         tuning run, and the fuzzy schedule's per-sample cost
+                                         beside scikit-fuzzy's
     python tools/benchmark.py --ros      also the lockstep real-time factor of the ROS graph:
                                          one process per node, --composed (control topics handed
                                          over in-process), --composed --no-intra-process (through
@@ -306,6 +308,30 @@ def print_memory(sampler: RssSampler) -> None:
           f'{100 * (total1 - total0) / total0:+6.2f} %')
 
 
+def distributed_rows(draws: int = 20, duration_s: float = 2.0) -> None:
+    """A sweep serial and on a local Dask cluster (one worker per core), and a small tuning
+    run on Dask: wall times side by side in this run, and whether the sweeps agree."""
+    from pmlsm_sim.bench.distributed import default_workers
+    from pmlsm_sim.bench.sweep import sweep
+    from pmlsm_sim.bench.tune import TuneSettings, tune
+    workers = default_workers(draws)
+    print(f'\n## {draws}-draw sweep of paper-noload-vgacc, {duration_s:g} s per run')
+    start = time.perf_counter()
+    serial = sweep('paper-noload-vgacc', draws, duration_s=duration_s, workers=1, progress=False)
+    serial_s = time.perf_counter() - start
+    start = time.perf_counter()
+    on_dask = sweep('paper-noload-vgacc', draws, duration_s=duration_s, workers=workers, progress=False)
+    dask_s = time.perf_counter() - start
+    print(f'  serial, in this process:            {serial_s:6.1f} s')
+    print(f'  local Dask cluster, {workers} workers:      {dask_s:6.1f} s  ({serial_s / dask_s:.2f} x; '
+          f'cluster start-up included); same rows as serial: {on_dask == serial}')
+    settings = TuneSettings('acc', trials=8, seeds=1, draws=1, duration_s=duration_s, batch=4)
+    start = time.perf_counter()
+    result = tune(settings, workers=workers, progress=False)
+    print(f'\n## pmlsm tune acc, {settings.trials} candidates x {len(result["cases"])} cases of {duration_s:g} s, '
+          f'{workers} Dask workers: {time.perf_counter() - start:.1f} s')
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--ros', action='store_true', help='also benchmark the ROS graph')
@@ -353,7 +379,9 @@ def main(argv: list[str] | None = None) -> int:
     engine_rtf('paper-noload-vgacc', 3, 3.0)       # load every numba kernel (compiled once, cached on disk)
     for axes in (3, 12, 48):
         rtf = engine_rtf('paper-noload-vgacc', axes, args.duration)
-        print(f'  {axes:3d} axes: {rtf:6.1f} x real time  ({1e3 / rtf:.0f} us wall per 1 ms sample)')
+        print(f'  {axes:3d} axes: {rtf:6.1f} x real time  ({1e3 / rtf:.0f} us wall per 1 ms sample, '
+              f'{1e3 / rtf / axes:.1f} us per axis-sample)')
+    distributed_rows()
     ours, theirs, diff = fuzzy_costs()
     print('\n## fuzzy gain schedule, 3 axes per sample, same inputs and universe (201 points)')
     print(f'  pmlsm_coordinator.fuzzy: {ours:8.1f} us/sample')
