@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -39,3 +41,28 @@ def test_the_nodes_declare_the_config_fields_from_their_declarations():
             assert (row[4] == 'yes') == declared.live, (group, name)
             assert row[5].replace('\\|', '|') == spec.descriptions(cls)[name], (group, name)
     assert checked >= 40, checked
+
+
+@pytest.mark.parametrize('text', ['0e5123456789', '1e3', '123', '1.5', '.inf', 'nan', 'true', 'on', 'no', '0x1f',
+                                  '', 'axis1', 'r0e5123', 'lockstep'])
+def test_params_yaml_keeps_every_string_a_string_for_rcl(tmp_path, text):
+    """rcl's parameter file parser types plain scalars by its own rules: a run id of hex
+    digits such as 0e5123456789 was the double 0.0 to it, and the sim refused to start."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from pmlsm_msgs_py.domains import claim_domain
+    from pmlsm_sim.bench.params import _dump
+    path = tmp_path / 'params.yaml'
+    path.write_text(_dump({'probe': {'ros__parameters': {'run_id': text, 'axes': [text, 'axis2']}}}))
+    with claim_domain(1, 99) as claim:
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=claim.domain_id, args=['--ros-args', '--params-file', str(path)])
+        try:
+            node = Node('probe', context=ctx, automatically_declare_parameters_from_overrides=True)
+            assert node.get_parameter('run_id').value == text
+            assert list(node.get_parameter('axes').value) == [text, 'axis2']
+            node.destroy_node()
+        finally:
+            rclpy.shutdown(context=ctx)

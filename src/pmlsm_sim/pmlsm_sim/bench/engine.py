@@ -151,8 +151,9 @@ def metrics_document(sc: Scenario, trace: Trace, engine: str, wall_s: float,
     """The ``metrics.json`` document (stable schema, read by other tools)."""
     # Errors are judged against the plain reference, also where the coordinator shaped it.
     shaped = synchronised(coordinator_config(sc))
-    plain = np.array([sc.make_reference().sample(t)[0] for t in trace.t]) if shaped else trace.reference
-    per_axis = axis_metrics(trace.t, plain, trace.position, sc.make_reference().segments(sc.duration_s),
+    reference = sc.make_reference()
+    plain = np.array([reference.sample(t)[0] for t in trace.t]) if shaped else trace.reference
+    per_axis = axis_metrics(trace.t, plain, trace.position, reference.segments(sc.duration_s),
                             sc.metrics)
     axes = []
     for name, row, m_hat, b_hat in zip(sc.axis_names, per_axis, mass_hat, friction_hat):

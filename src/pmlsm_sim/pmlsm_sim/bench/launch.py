@@ -169,7 +169,9 @@ class Launcher:
         self.intra_process = intra_process
         self.force = force
         self._run_lock: RunLock | None = None
-        self.run_id = uuid.uuid4().hex[:12]      # every message of this run carries it
+        # Every message of this run carries it; the letter first keeps it a string for any
+        # YAML reader (hex digits alone, as 0e5123..., read as a number).
+        self.run_id = 'r' + uuid.uuid4().hex[:12]
         self.nodes: list[NodeProcess] = []
         self.stop_record: dict = {}
         self.died: dict[str, int] = {}          # non-essential nodes that died during the run

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from pathlib import Path
 
 import yaml
@@ -16,11 +17,27 @@ from .errors import InputError
 from .scenario import SECTIONS, Scenario
 from .yamlfile import read_yaml
 
+#: A plain scalar rcl's parameter parser reads as a number or a bool where PyYAML (YAML 1.1)
+#: writes it unquoted as a string: ``0e5123`` (a run id's hex digits) is the double 0.0 to rcl.
+_NOT_A_PLAIN_STRING = re.compile(
+    r'[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?|[-+]?\.?(inf|Inf|INF)|\.?(nan|NaN|NAN)'
+    r'|0x[0-9a-fA-F]+|0o[0-7]+|(?i:true|false|yes|no|on|off|y|n|null|~)|')
+
+
 class _NoAliasDumper(yaml.SafeDumper):
-    """rcl's parameter file parser refuses YAML anchors and aliases."""
+    """rcl's parameter file parser refuses YAML anchors and aliases, and types a plain scalar
+    by its own rules: a string that could read as anything else is quoted."""
 
     def ignore_aliases(self, data: object) -> bool:
         return True
+
+
+def _represent_str(dumper: yaml.SafeDumper, value: str) -> yaml.ScalarNode:
+    style = "'" if _NOT_A_PLAIN_STRING.fullmatch(value) else None
+    return dumper.represent_scalar('tag:yaml.org,2002:str', value, style=style)
+
+
+_NoAliasDumper.add_representer(str, _represent_str)
 
 
 def _dump(data: object) -> str:
