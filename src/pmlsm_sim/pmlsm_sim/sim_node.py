@@ -61,12 +61,14 @@ from pmlsm_msgs_py.runtime import (WriterWatch, config_from_parameters, declare,
                                    declare_run_id,
                                    run_nodes, wall_timer, write_summary)
 from pmlsm_msgs_py.graph_params import GraphParams
+from pmlsm_msgs_py.spec import specs
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, AxisFault, ContractError, CurrentCommand, DriveState, FaultReport, \
     ns_to_stamp
 
 from .cabinet import Cabinet, cabinet_from, declarations, load_declarations
 from .drives import SimulatedDrives
+from .sim_params import SimNodeParams
 
 _ARRAY_TYPES = {float: ParameterType.PARAMETER_DOUBLE_ARRAY, int: ParameterType.PARAMETER_INTEGER_ARRAY,
                 str: ParameterType.PARAMETER_STRING_ARRAY}
@@ -109,31 +111,11 @@ class SimNode(Node):
         self.n_samples = declare_field(self, GraphParams, 'run_samples')
         self.output_dir = Path(declare_field(self, GraphParams, 'output_dir') or '.')
         self.timing = callback_timing(declare_field(self, GraphParams, 'profile_callbacks'))
-        self.extra_subscribers = declare(
-            self, 'extra_subscribers', 0, 'subscribers beyond the graph itself (a recorder: 1) that every topic '
-            'must have before motion starts', read_only=True, low=0, high=100)
-        self.monitors = declare(
-            self, 'extra_state_subscribers', 0, 'subscribers of /pmlsm/drive/state beyond the graph (monitors, '
-            'test probes) that must be matched before motion starts', read_only=True, low=0, high=100)
-        self.clock_every = declare(self, 'clock_period_samples', 10,
-                                   'publish /clock every this many samples (lockstep); the nodes read no time '
-                                   'for control, every control message carries its exact sample stamp',
-                                   read_only=True, low=1, high=1000)
-        self.start_timeout_s = declare(self, 'start_timeout_s', 60.0, 'longest wait for the graph to match, s',
-                                       read_only=True, low=0.1, high=3600.0)
-        defaults = Supervision()
+        own = {name: declare_field(self, SimNodeParams, name) for name in specs(SimNodeParams)}
+        self.extra_subscribers, self.monitors = own['extra_subscribers'], own['extra_state_subscribers']
+        self.clock_every, self.start_timeout_s = own['clock_period_samples'], own['start_timeout_s']
+        self.hold_samples, self.realtime_clock = own['hold_samples'], own['realtime_clock']
         self.watchdog_samples = declare_field(self, Supervision, 'watchdog_samples')
-        self.hold_samples = declare(
-            self, 'hold_samples', defaults.watchdog_samples, 'real time: a drive applies its newest valid command '
-            'for at most this many samples after the sample it answered, then zero current until the watchdog '
-            'latches (a stale command is not held indefinitely), samples', read_only=True, low=0, high=100_000)
-        self.realtime_clock = declare(
-            self, 'realtime_clock', 'wall', "real time: 'wall' (the drives keep the wall clock: a late tick "
-            "steps every sample whose slot passed, each a missed deadline) or 'paced' (the plant waits for "
-            "the timer, as a simulator that slows down rather than miss; only missing commands count: for "
-            "supervision tests on a machine that cannot keep the rate)", read_only=True)
-        if self.realtime_clock not in ('wall', 'paced'):
-            raise ValueError(f"realtime_clock = {self.realtime_clock!r}; allowed: wall, paced")
         self.lockstep_timeout_s = declare_field(self, Supervision, 'lockstep_timeout_s')
         declare_config(self, 'quick_stop', QuickStopConfig())
         quick_stop = config_from_parameters(self, 'quick_stop', QuickStopConfig)
