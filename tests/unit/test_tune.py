@@ -11,8 +11,7 @@ import yaml
 from pmlsm_sim.bench.errors import InputError
 from pmlsm_sim.bench.params import scenario_with_parameters
 from pmlsm_sim.bench.scenario import load_scenario
-from pmlsm_sim.bench.tune import CONSTRAINED, TuneSettings, _evaluate, pareto_front, parameter_file, score, sections, \
-    tune, untuned
+from pmlsm_sim.bench.tune import CONSTRAINED, TuneSettings, _evaluate, parameter_file, score, sections, tune, untuned
 
 SMALL = TuneSettings('acc', trials=6, seeds=1, draws=1, duration_s=2.0, batch=3, seed=7)
 
@@ -75,7 +74,8 @@ def test_a_ringing_candidate_is_infeasible():
 def test_the_fuzzy_range_is_searched_as_a_valid_pair():
     out = sections({'coupling.kp': 1.0, 'coupling.ki': 5.0, 'fuzzy.gain_min': 0.4, 'fuzzy.gain_span': 1.5,
                     'fuzzy.error_scale_m': 1e-3})
-    assert out == {'coupling': {'kp': 1.0, 'ki': 5.0}, 'fuzzy': {'gain_min': 0.4, 'gain_max': 1.9, 'error_scale_m': 1e-3}}
+    assert out == {'coupling': {'kp': 1.0, 'ki': 5.0},
+                   'fuzzy': {'gain_min': 0.4, 'gain_max': 1.9, 'error_scale_m': 1e-3}}
 
 
 def test_settings_refuse_what_cannot_be_tuned():

@@ -52,9 +52,9 @@ from pmlsm_msgs_py.callback_timing import callback_timing, committed
 from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, Freshness, NewestInbox, SampleClock, SequentialInbox,
                                     StateStream, held_setpoint, lockstep_wait, run_refusal)
 from pmlsm_msgs_py.graph_params import GraphParams
-from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
-                                   declare_field, declare_fields, declare_run_id, run_nodes, validating_callback,
-                                   wall_timer, write_summary)
+from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_axes,
+                                   declare_config, declare_field, declare_fields, declare_nominal_models,
+                                   declare_run_id, run_nodes, validating_callback, wall_timer, write_summary)
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, CoordinatorStatus, \
     Estimates, FaultReport, Setpoint, decode_state
@@ -70,8 +70,7 @@ class CoordinatorNode(Node):
 
     def __init__(self, node_name: str = 'coordinator', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
-        self.axes = list(declare(self, 'axes', ['axis1', 'axis2', 'axis3'], 'axis names, in ring order',
-                                 read_only=True, array_type=ParameterType.PARAMETER_STRING_ARRAY))
+        self.axes = declare_axes(self)
         n = len(self.axes)
         self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
@@ -80,10 +79,7 @@ class CoordinatorNode(Node):
         self.run_samples = declare_field(self, GraphParams, 'run_samples')
         self.output_dir = Path(declare_field(self, GraphParams, 'output_dir') or '.')
         self.timing = callback_timing(declare_field(self, GraphParams, 'profile_callbacks'))
-        nominal_mass = declare(self, 'nominal_mass_kg', [5.0] * n, 'per-axis nominal mass, kg', read_only=True,
-                               array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
-        nominal_friction = declare(self, 'nominal_friction_Nspm', [15.0] * n, 'per-axis nominal friction, N*s/m',
-                                   read_only=True, array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
+        nominal_mass, nominal_friction = declare_nominal_models(self, n)
         self.estimates_timeout_samples = declare_field(self, Supervision, 'estimates_timeout_samples')
         self.estimates_timeout_s = declare_field(self, Supervision, 'estimates_timeout_s')
         self.reference = reference_from(declare_fields(self, 'reference', reference_fields(), read_only=True))

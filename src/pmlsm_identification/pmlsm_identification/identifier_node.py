@@ -16,7 +16,6 @@ from collections import Counter
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -24,8 +23,8 @@ from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.protocol import SampleClock, SequentialInbox, StateStream, run_refusal
 from pmlsm_msgs_py.graph_params import GraphParams
-from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
-                                   declare_field,
+from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare_config,
+                                   declare_axes, declare_field, declare_nominal_models,
                                    declare_run_id, run_nodes, wall_timer, write_summary)
 from pmlsm_msgs_py.views import ERROR, OK, AxisFault, ContractError, Estimates, FaultReport, decode_state
 
@@ -37,17 +36,13 @@ class IdentifierNode(Node):
 
     def __init__(self, node_name: str = 'identifier', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
-        self.axes = list(declare(self, 'axes', ['axis1', 'axis2', 'axis3'], 'axis names', read_only=True,
-                                 array_type=ParameterType.PARAMETER_STRING_ARRAY))
+        self.axes = declare_axes(self)
         self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
         self.output_dir = declare_field(self, GraphParams, 'output_dir')
         self.timing = callback_timing(declare_field(self, GraphParams, 'profile_callbacks'))
         n = len(self.axes)
-        nominal_mass = declare(self, 'nominal_mass_kg', [5.0] * n, 'reported until a first estimate exists, kg',
-                               read_only=True, array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
-        nominal_friction = declare(self, 'nominal_friction_Nspm', [15.0] * n, 'reported until a first estimate, N*s/m',
-                                   read_only=True, array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
+        nominal_mass, nominal_friction = declare_nominal_models(self, n)
         declare_config(self, 'identification', IdentifierConfig())
         config = config_from_parameters(self, 'identification', IdentifierConfig)
         if len(nominal_mass) != n or len(nominal_friction) != n:

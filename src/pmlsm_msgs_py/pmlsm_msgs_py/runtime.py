@@ -98,6 +98,37 @@ def declare_field(node: Node, cls: type, field: str, name: str | None = None) ->
     return spec.check_value(declared, kind, name, value, ValueError)
 
 
+def declare_axes(node: Node) -> list[str]:
+    """Declare ``axes``, the graph's axis names in ring order (read-only); return them."""
+    axes = list(declare(node, 'axes', ['axis1', 'axis2', 'axis3'], 'axis names, in ring order (the coupling '
+                        'pairs each with the next, the last with the first)', read_only=True,
+                        array_type=ParameterType.PARAMETER_STRING_ARRAY))
+    if len(axes) < 2 or len(set(axes)) != len(axes) or not all(axes):
+        raise ValueError(f'axes = {axes!r}: at least two distinct, non-empty names')
+    return axes
+
+
+#: The per-axis catalogue models the identifier and the coordinator are given alike.
+NOMINAL_MODELS = {
+    'nominal_mass_kg': (5.0, 'per axis, the catalogue (nominal) mover mass M_i: what the estimates are compared '
+                        'with and what stands for them until a first one is accepted, kg'),
+    'nominal_friction_Nspm': (15.0, 'per axis, the catalogue (nominal) viscous friction B_i: what the estimates '
+                              'are compared with and what stands for them until a first one is accepted, N*s/m')}
+
+
+def declare_nominal_models(node: Node, n_axes: int) -> tuple[list[float], list[float]]:
+    """Declare ``nominal_mass_kg`` and ``nominal_friction_Nspm`` (one finite value > 0 per
+    axis, read-only); return them. Raises ValueError naming the parameter."""
+    out = []
+    for name, (default, description) in NOMINAL_MODELS.items():
+        values = [float(v) for v in declare(node, name, [default] * n_axes, description, read_only=True,
+                                            array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)]
+        if len(values) != n_axes or not all(math.isfinite(v) and v > 0 for v in values):
+            raise ValueError(f'{name} = {values!r}: need {n_axes} finite values > 0, one per axis')
+        out.append(values)
+    return out[0], out[1]
+
+
 def declare_fields(node: Node, prefix: str, fields: dict[str, tuple[object, str, float | None, float | None]],
                    read_only: bool = False) -> dict[str, object]:
     """Declare ``prefix.name`` for every ``name: (default, description, low, high)`` of
