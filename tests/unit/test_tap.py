@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 from rclpy.serialization import serialize_message
 from rosbags.typesys import Stores, get_typestore
 
-from pmlsm_msgs_py.tap import cdr_end, type_name_of, wire_bytes
+from pmlsm_msgs_py.tap import cdr_end, type_name_of, wire_bytes, wire_bytes_of
 from pmlsm_msgs_py.views import CurrentCommand, DriveState, Setpoint
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
@@ -57,3 +58,49 @@ def test_the_estimates_are_too_long_before_the_cut():
     assert len(raw) - len(wire_bytes(raw, msg)) == 8
     with pytest.raises(Exception, match='size mismatch'):
         STORE.deserialize_cdr(raw, type_name_of(msg))
+
+
+_TEXT = st.text(alphabet=st.characters(codec='utf-8', exclude_categories=('Cs',)), max_size=12)
+_FLOATS = st.lists(st.floats(allow_nan=False, width=64), max_size=5)
+
+
+def _joint_state(names, position, velocity, effort, frame):
+    from sensor_msgs.msg import JointState
+    msg = JointState(name=names, position=position, velocity=velocity, effort=effort)
+    msg.header.frame_id = frame
+    return msg
+
+
+def _trajectory(joints, points, frame):
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    msg = JointTrajectory(joint_names=joints, points=[JointTrajectoryPoint(positions=p, velocities=v)
+                                                      for p, v in points])
+    msg.header.frame_id = frame
+    return msg
+
+
+def _diagnostics(statuses):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    return DiagnosticArray(status=[DiagnosticStatus(level=bytes([lvl]), name=n, message=m,
+                                                    values=[KeyValue(key=k, value=v) for k, v in kv])
+                                   for lvl, n, m, kv in statuses])
+
+
+_MESSAGES = st.one_of(
+    st.builds(_joint_state, st.lists(_TEXT, max_size=4), _FLOATS, _FLOATS, _FLOATS, _TEXT),
+    st.builds(_trajectory, st.lists(_TEXT, max_size=3), st.lists(st.tuples(_FLOATS, _FLOATS), max_size=3), _TEXT),
+    st.builds(_diagnostics, st.lists(st.tuples(st.integers(0, 3), _TEXT, _TEXT,
+                                               st.lists(st.tuples(_TEXT, _TEXT), max_size=2)), max_size=3)),
+    st.builds(lambda x, f: CurrentCommand(1_000_000, f or 'a', x, 2 * x).to_msg(),
+              st.floats(-10, 10), st.text(alphabet='abc12', max_size=8)))
+
+
+@settings(max_examples=300, deadline=None)
+@given(msg=_MESSAGES)
+def test_the_bytes_alone_give_the_same_cut_as_the_message(msg):
+    """The bag writer cuts serialize_message's bytes by reading the lengths in them
+    (:func:`wire_bytes_of`); it must cut where the walk of the message (:func:`wire_bytes`)
+    does, for every layout the graph publishes: strings (multi-byte too), empty and full
+    sequences of doubles and of strings, nested sequences, octets before strings."""
+    data = serialize_message(msg)
+    assert wire_bytes_of(data, type(msg)) == wire_bytes(data, msg)

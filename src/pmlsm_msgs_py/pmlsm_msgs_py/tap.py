@@ -18,6 +18,7 @@ sequence number counts per topic.
 from __future__ import annotations
 
 import pickle
+import struct
 import threading
 import time
 from collections import deque
@@ -29,7 +30,8 @@ from rclpy.serialization import serialize_message
 
 from .bag import BagWriter
 
-__all__ = ['ProcessRecorder', 'QueuedBag', 'cdr_end', 'offered_qos_yaml', 'type_name_of', 'wire_bytes']
+__all__ = ['ProcessRecorder', 'QueuedBag', 'cdr_end', 'offered_qos_yaml', 'plan_of', 'type_name_of', 'wire_bytes',
+           'wire_bytes_of']
 
 
 _PRIMITIVE_SIZE = {'boolean': 1, 'octet': 1, 'char': 1, 'uint8': 1, 'int8': 1, 'uint16': 2, 'int16': 2,
@@ -82,6 +84,93 @@ def wire_bytes(data: bytes, msg: Any) -> bytes:
     bytes against 636 on the wire, and rosbags refuses more than 3 trailing bytes); the end is
     computed from the message and the rest cut off (padded to 4 bytes, as on the wire)."""
     end = 4 + _align(cdr_end(msg), 4)
+    return data[:end] if len(data) > end else data
+
+
+# -- the wire end from the bytes alone (the bag writer's hot path) -----------------------------
+#
+# A plan per message type, compiled once from its rosidl definition: the writer then finds
+# where the data ends by reading only the lengths of strings and sequences in the CDR bytes,
+# instead of deserialising every message to walk it (:func:`cdr_end`), which cost about
+# 60 us a message and made the writer process the bottleneck of a recorded lockstep run.
+
+_PRIM, _STRING, _WSTRING, _NESTED, _SEQ_PRIM, _SEQ_ITEMS, _ARRAY_PRIM, _ARRAY_ITEMS = range(8)
+_PLANS: dict[type, tuple] = {}
+_U32 = struct.Struct('<I')
+
+
+def _element_plan(kind: Any) -> tuple:
+    from rosidl_parser import definition as d
+    if isinstance(kind, d.BasicType):
+        return (_PRIM, _PRIMITIVE_SIZE[kind.typename])
+    if isinstance(kind, d.AbstractWString):
+        return (_WSTRING,)
+    if isinstance(kind, d.AbstractString):
+        return (_STRING,)
+    if isinstance(kind, d.NamespacedType):
+        import importlib
+        module = importlib.import_module('.'.join(kind.namespaces))
+        return (_NESTED, plan_of(getattr(module, kind.name)))
+    if isinstance(kind, d.AbstractNestedType):
+        element = kind.value_type
+        sequence = isinstance(kind, d.AbstractSequence)
+        if isinstance(element, d.BasicType):
+            size = _PRIMITIVE_SIZE[element.typename]
+            return (_SEQ_PRIM, size) if sequence else (_ARRAY_PRIM, size, kind.size)
+        inner = _element_plan(element)
+        return (_SEQ_ITEMS, inner) if sequence else (_ARRAY_ITEMS, inner, kind.size)
+    raise TypeError(f'CDR layout of {kind!r} not known')
+
+
+def plan_of(cls: type) -> tuple:
+    """The CDR layout of message class ``cls`` as a tuple of steps (cached)."""
+    plan = _PLANS.get(cls)
+    if plan is None:
+        plan = _PLANS[cls] = tuple(_element_plan(kind) for kind in cls.SLOT_TYPES)
+    return plan
+
+
+def _walk(plan: tuple, data: bytes, pos: int) -> int:
+    for step in plan:
+        pos = _walk_step(step, data, pos)
+    return pos
+
+
+def _walk_step(step: tuple, data: bytes, pos: int) -> int:
+    kind = step[0]
+    if kind == _PRIM:
+        size = step[1]
+        return pos + (-pos) % size + size
+    if kind == _STRING or kind == _WSTRING:
+        pos += (-pos) % 4
+        n = _U32.unpack_from(data, 4 + pos)[0]
+        return pos + 4 + (n if kind == _STRING else 2 * n)
+    if kind == _NESTED:
+        return _walk(step[1], data, pos)
+    if kind == _SEQ_PRIM:
+        pos += (-pos) % 4
+        n = _U32.unpack_from(data, 4 + pos)[0]
+        pos += 4
+        size = step[1]
+        return pos + (-pos) % size + n * size if n else pos
+    if kind == _ARRAY_PRIM:
+        size, n = step[1], step[2]
+        return pos + (-pos) % size + n * size if n else pos
+    if kind == _SEQ_ITEMS:
+        pos += (-pos) % 4
+        n = _U32.unpack_from(data, 4 + pos)[0]
+        pos += 4
+    else:
+        n = step[2]
+    for _ in range(n):
+        pos = _walk_step(step[1], data, pos)
+    return pos
+
+
+def wire_bytes_of(data: bytes, cls: type) -> bytes:
+    """:func:`wire_bytes` from the CDR bytes alone (``data`` serialised from a message of
+    ``cls``): the same cut, without the message."""
+    end = 4 + _align(_walk(plan_of(cls), data, 0), 4)
     return data[:end] if len(data) > end else data
 
 
@@ -196,8 +285,6 @@ def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
     import sys
     for sig in (signal.SIGINT, signal.SIGTERM):         # the recording process decides when to stop
         signal.signal(sig, signal.SIG_IGN)
-    from rclpy.serialization import deserialize_message
-
     from .recorder import message_class
     bag = BagWriter(path, chunk_size=chunk_size, flush_interval_s=flush_interval_s)
     classes: dict[str, Any] = {}
@@ -227,8 +314,8 @@ def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
                         bag.add_topic(topic, *description)
                         classes[topic] = message_class(description[0])
                     # serialize_message can hand over a few bytes too many (wire_bytes): cut
-                    # them here, on this process's core, from the message the bytes encode.
-                    data = wire_bytes(data, deserialize_message(data, classes[topic]))
+                    # them here, on this process's core, from the lengths in the bytes.
+                    data = wire_bytes_of(data, classes[topic])
                     bag.write(topic, data, log_ns, publish_ns, sequence)
     except Exception as exc:                            # noqa: BLE001 - reported to the parent
         error = repr(exc)
