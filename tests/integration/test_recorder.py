@@ -221,6 +221,45 @@ def test_recorder_sigint_records_every_message(tmp_path, procs, publisher):
     check_bag(bag_dir, topic, 500, t_start, t_end)
 
 
+#: The recorder with its Python thread stalled for STALL_S in its first message callback, as
+#: a loaded machine starves it (DDS's own threads go on receiving and acknowledging).
+STALLED_RECORDER = (
+    'import sys, time\n'
+    'import pmlsm_msgs_py.recorder as r\n'
+    'take, stalled = r.BagRecorder._on_message, []\n'
+    'def slow(self, topic, describe, data, info):\n'
+    '    if not stalled:\n'
+    '        stalled.append(1); time.sleep(float(sys.argv[1]))\n'
+    '    take(self, topic, describe, data, info)\n'
+    'r.BagRecorder._on_message = slow\n'
+    'raise SystemExit(r.main(sys.argv[2:]))\n')
+
+
+@pytest.mark.timeout(120)
+def test_a_recorder_that_falls_far_behind_still_records_every_message(tmp_path, procs, publisher):
+    """5000 messages at about 2 kHz while the recorder's thread stands for 4 s, 8000 samples'
+    worth. DDS acknowledges a sample when it arrives, not when the recorder takes it, so a
+    keep-last reader (as the recorder had, depth 1000) dropped the oldest it had not taken:
+    1329 of 5000 kept in a trial, the cause of a bag that once held 19906 of 19999 commands.
+    Reliable topics are now recorded KEEP_ALL with unlimited reader resources: every one."""
+    topic = '/test/burst'
+    bag_dir = tmp_path / 'bag_burst'
+    t_start = time.time_ns()
+    rec = procs([sys.executable, '-c', STALLED_RECORDER, '4.0', '-o', str(bag_dir), topic], 'recorder')
+    pub = publisher(topic)
+    pub.wait_matched()
+    start = time.monotonic()
+    pub.publish(5000, pause_s=0.0004)
+    burst_s = time.monotonic() - start
+    pub.wait_acked(60.0)
+    time.sleep(max(0.0, 4.5 - burst_s))              # the stall is over: the recorder takes the rest
+    rec.signal(signal.SIGINT)
+    assert rec.wait(timeout=60) == 0, rec.stderr
+    print(f'5000 messages published in {burst_s:.2f} s; recorder: {rec.stdout.strip()[-120:]}')
+    assert f'{topic}: 5000 messages' in rec.stdout, rec.stdout
+    check_bag(bag_dir, topic, 5000, t_start, time.time_ns())
+
+
 @pytest.mark.timeout(90)
 def test_recorder_sigterm_with_ros_parameters(tmp_path, procs, publisher):
     topic = '/test/coordinator/status'
@@ -300,7 +339,7 @@ def test_recorder_sigkill_leaves_readable_chunks(tmp_path, procs, publisher):
 
 
 def test_qos_adaptation_rules():
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     from pmlsm_msgs_py.recorder import adapt_qos_to_publishers, qos_to_dict
 
@@ -311,9 +350,9 @@ def test_qos_adaptation_rules():
     R, B = ReliabilityPolicy.RELIABLE, ReliabilityPolicy.BEST_EFFORT
     V, T = DurabilityPolicy.VOLATILE, DurabilityPolicy.TRANSIENT_LOCAL
     q = adapt_qos_to_publishers([Endpoint(R, T), Endpoint(R, T)], depth=7)
-    assert (q.reliability, q.durability, q.depth) == (R, T, 7)
-    q = adapt_qos_to_publishers([Endpoint(R, V), Endpoint(B, T)])
-    assert (q.reliability, q.durability) == (B, V)
+    assert (q.reliability, q.durability, q.history) == (R, T, HistoryPolicy.KEEP_ALL)   # reliable: every sample
+    q = adapt_qos_to_publishers([Endpoint(R, V), Endpoint(B, T)], depth=7)
+    assert (q.reliability, q.durability, q.history, q.depth) == (B, V, HistoryPolicy.KEEP_LAST, 7)
     d = qos_to_dict(QoSProfile(depth=5, reliability=B, durability=T))
     assert d['history'] == 'keep_last' and d['depth'] == 5
     assert (d['reliability'], d['durability']) == ('best_effort', 'transient_local')

@@ -26,9 +26,11 @@ import argparse
 import datetime
 import functools
 import importlib
+import os
 import signal
 import sys
 import time
+from pathlib import Path
 from typing import Sequence
 
 import rclpy
@@ -94,19 +96,38 @@ def qos_to_dict(qos: QoSProfile) -> dict:
         avoid_ros_namespace_conventions=bool(qos.avoid_ros_namespace_conventions))
 
 
+#: Fast DDS profile of the recorder's readers: no limit on the samples they keep.
+PROFILE = Path(__file__).with_name('recorder_profile.xml')
+_PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+
+
+def use_unbounded_readers() -> bool:
+    """Make this process's DDS readers keep every sample until taken (:data:`PROFILE`),
+    unless the user already gives Fast DDS a profiles file; call it before ``rclpy.init``.
+    Returns whether the profile is in use."""
+    if any(os.environ.get(v) for v in _PROFILE_VARIABLES):
+        return False
+    for variable in _PROFILE_VARIABLES:
+        os.environ[variable] = str(PROFILE)
+    return True
+
+
 def adapt_qos_to_publishers(endpoints: Sequence[object], depth: int = 1000) -> QoSProfile:
     """A subscription QoS that connects to every publisher in ``endpoints`` (rosbag2's rule).
 
     Reliable if all publishers are reliable, else best effort; transient local if all are
-    transient local, else volatile; keep last ``depth`` samples (large, so that a recorder
-    that falls briefly behind a fast reliable publisher loses nothing).
+    transient local, else volatile. A reliable subscription keeps *all* samples until the
+    recorder takes them (with :data:`PROFILE`'s unlimited reader resources): DDS
+    acknowledges a sample when it arrives, not when the application takes it, so a keep-last
+    reader whose Python thread falls behind drops the oldest though the writer saw them
+    acknowledged. A best-effort one keeps the last ``depth``.
     """
     profiles = [e.qos_profile for e in endpoints]
     reliable = bool(profiles) and all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
     latched = bool(profiles) and all(
         p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST, depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
@@ -130,7 +151,8 @@ class BagRecorder(Node):
     * ``use_sim_time`` (bool, rclpy's own): stamp log times with /clock instead of the
       system clock.
     * ``discovery_period`` (double, s, default 0.5): how often the graph is looked at.
-    * ``qos_depth`` (int, default 1000): history depth of the subscriptions.
+    * ``qos_depth`` (int, default 1000): history depth of best-effort subscriptions (reliable
+      ones keep every sample until taken).
     * ``chunk_size`` (int, bytes, default 262144) and ``flush_interval`` (double, s, default
       1.0): chunking of the MCAP file (what a SIGKILL can lose at most).
     * ``compression`` (string, none | zstd | lz4, default none): chunk compression.
@@ -149,7 +171,8 @@ class BagRecorder(Node):
         self.declare_parameter('discovery_period', 0.5, ParameterDescriptor(
             type=ParameterType.PARAMETER_DOUBLE, description='graph polling period, s'))
         self.declare_parameter('qos_depth', 1000, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, description='subscription history depth'))
+            type=ParameterType.PARAMETER_INTEGER,
+            description='history depth of best-effort subscriptions (reliable ones keep every sample)'))
         self.declare_parameter('chunk_size', 256 * 1024, ParameterDescriptor(
             type=ParameterType.PARAMETER_INTEGER, description='MCAP chunk size, bytes'))
         self.declare_parameter('flush_interval', 0.25, ParameterDescriptor(
@@ -308,12 +331,16 @@ def main(args: Sequence[str] | None = None) -> int:
     # the bag is closed in an orderly way (rclpy's own handlers would shut the context down
     # first, and the messages still queued in the subscriptions would be lost).
     stop = _StopFlag()
+    unbounded = use_unbounded_readers()
     rclpy.init(args=['recorder', *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     previous = {sig: signal.signal(sig, stop.set) for sig in (signal.SIGINT, signal.SIGTERM)}
     recorder: BagRecorder | None = None
     rc = 0
     try:
         recorder = BagRecorder(cli.output, cli.topics or None, parameter_overrides=overrides)
+        if not unbounded:
+            recorder.get_logger().warning('a Fast DDS profiles file of your own is in use: reliable topics are '
+                                          'recorded with KEEP_ALL within its reader resource limits')
         executor = SingleThreadedExecutor()
         executor.add_node(recorder)
         while rclpy.ok() and not stop.is_set:
