@@ -141,9 +141,12 @@ def case_spoofed_setpoint(out: Path, domain: int, other: int) -> dict:
     return _row('spoofed_setpoint', 'realtime', figures, checks, summary)
 
 
+ROUNDS = 5          # far_future_state: times each future state is sent
+
+
 def case_far_future_state(out: Path, domain: int, other: int) -> dict:
-    """Real time, composed: drive states of the run stamped 10^9 and 300 samples ahead. Every
-    consumer refuses what it receives of them as future; the identifier goes on taking the
+    """Real time, composed: drive states of the run stamped 10^9 and 300 samples ahead, five
+    times each. Every consumer refuses what it receives of them as future; the identifier goes on taking the
     real states (no storm of stale refusals) and is never lost."""
     from pmlsm_msgs_py.views import DriveState
     from sensor_msgs.msg import JointState
@@ -151,10 +154,11 @@ def case_far_future_state(out: Path, domain: int, other: int) -> dict:
     from pmlsm_msgs_py import topics
 
     def send(pub, now: int, run_id: str) -> None:
-        for ahead in (10 ** 9, AHEAD):
-            pub.publish(DriveState((now + ahead) * 1_000_000, list(AXES), np.full(3, 0.2), np.zeros(3), np.zeros(3),
-                                   run_id).to_msg())
-            time.sleep(0.05)
+        for _ in range(ROUNDS):                 # several rounds: an axis keeps only the newest state
+            for ahead in (10 ** 9, AHEAD):
+                pub.publish(DriveState((now + ahead) * 1_000_000, list(AXES), np.full(3, 0.2), np.zeros(3),
+                                       np.zeros(3), run_id).to_msg())
+                time.sleep(0.02)
 
     now, rc = _inject_in_realtime(out, domain, FAST_SQUARE, 'time_traveller', JointState, topics.DRIVE_STATE, 5, 100,
                                   send)
@@ -167,12 +171,14 @@ def case_far_future_state(out: Path, domain: int, other: int) -> dict:
     figures = {'injected_at_sample': now, 'refused_future': future, 'identifier_refused_stale': stale,
                'axes_refused_stale': axes_stale,
                'identifier_next_sample': ident.get('next_sample'), 'identifier_lost': coord.get('identifier_lost')}
-    checks = {'the reliable readers refused both (future)': future['identifier'] == future['coordinator'] == 2,
+    sent = 2 * ROUNDS
+    checks = {'the reliable readers refused every one (future)': future['identifier'] == future['coordinator'] == sent,
               # an axis keeps only the newest state (the probe's reader sends the state through
-              # DDS), so it may never see one of the two; had it taken one, every real state
-              # after it would be stale
-              'every axis refused what it saw of them, took none': all(
-                  1 <= future[a] <= 2 and axes_stale[a] < 10 for a in AXES),
+              # DDS), so a real state can displace an injected one before the axis takes it (on
+              # a loaded machine an axis once saw none of two); had it taken one, every real
+              # state after it would be stale
+              'the axes refused what they saw of them (some did), took none': sum(future[a] for a in AXES) >= 1
+              and all(future[a] <= sent and axes_stale[a] < 10 for a in AXES),
               'the identifier took the real states on (stale refusals < 10)': stale < 10,
               'the identifier was never lost': not coord.get('identifier_lost'), 'launcher exit 0': rc == 0}
     summary = (f"states 10^9 and {AHEAD} samples ahead at sample {now}: refused as future {future}; identifier stale "
