@@ -308,10 +308,10 @@ def print_memory(sampler: RssSampler) -> None:
           f'{100 * (total1 - total0) / total0:+6.2f} %')
 
 
-def distributed_rows(draws: int = 20, duration_s: float = 2.0) -> None:
+def distributed_rows(draws: int = 20, duration_s: float = 5.0) -> None:
     """A sweep serial and on a local Dask cluster (one worker per core), and a small tuning
     run on Dask: wall times side by side in this run, and whether the sweeps agree."""
-    from pmlsm_sim.bench.distributed import default_workers
+    from pmlsm_sim.bench.distributed import default_workers, run_jobs
     from pmlsm_sim.bench.sweep import sweep
     from pmlsm_sim.bench.tune import TuneSettings, tune
     workers = default_workers(draws)
@@ -322,14 +322,19 @@ def distributed_rows(draws: int = 20, duration_s: float = 2.0) -> None:
     start = time.perf_counter()
     on_dask = sweep('paper-noload-vgacc', draws, duration_s=duration_s, workers=workers, progress=False)
     dask_s = time.perf_counter() - start
+    start = time.perf_counter()
+    run_jobs(abs, [-1] * workers, workers=workers, progress=False)
+    cluster_s = time.perf_counter() - start
     print(f'  serial, in this process:            {serial_s:6.1f} s')
     print(f'  local Dask cluster, {workers} workers:      {dask_s:6.1f} s  ({serial_s / dask_s:.2f} x; '
           f'cluster start-up included); same rows as serial: {on_dask == serial}')
-    settings = TuneSettings('acc', trials=8, seeds=1, draws=1, duration_s=duration_s, batch=4)
+    print(f'  (starting and stopping the cluster alone: {cluster_s:.1f} s; each worker also loads the compiled '
+          'kernels once)')
+    settings = TuneSettings('acc', trials=8, seeds=1, draws=1, duration_s=2.0, batch=4)
     start = time.perf_counter()
     result = tune(settings, workers=workers, progress=False)
-    print(f'\n## pmlsm tune acc, {settings.trials} candidates x {len(result["cases"])} cases of {duration_s:g} s, '
-          f'{workers} Dask workers: {time.perf_counter() - start:.1f} s')
+    print(f'\n## pmlsm tune acc, {settings.trials} candidates x {len(result["cases"])} cases of '
+          f'{settings.duration_s:g} s, {workers} Dask workers: {time.perf_counter() - start:.1f} s')
 
 
 def main(argv: list[str] | None = None) -> int:
