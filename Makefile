@@ -22,6 +22,7 @@ $(STAMP): requirements.txt requirements-test.txt $(SETUPS) tools/install_ament_i
 	$(PY) -m pip install -q -r requirements.txt -r requirements-test.txt
 	$(PY) -m pip install -q --no-deps $(foreach p,$(PKGS),-e src/$(p))
 	$(PY) tools/install_ament_index.py --prefix $(VENV) $(PKGS)
+	$(PY) -m pmlsm_sim.bench.precompile
 	touch $(STAMP)
 
 run: $(STAMP)

@@ -308,6 +308,21 @@ def print_memory(sampler: RssSampler) -> None:
           f'{100 * (total1 - total0) / total0:+6.2f} %')
 
 
+def first_run_rows() -> None:
+    """A 1 s ``pmlsm run`` in a fresh process: with numba's cache empty (what a first run
+    after install did before ``make`` filled it) and with the cache ``make`` fills."""
+    import subprocess
+    pmlsm = str(Path(sys.executable).with_name('pmlsm'))
+    print('\n## first run in a fresh process: pmlsm run paper-noload-vgacc --duration 1')
+    for label, cold in (('empty numba cache (compiles every kernel)', True), ('the cache make fills', False)):
+        with tempfile.TemporaryDirectory(prefix='bench-first-') as tmp:
+            env = dict(os.environ, **({'NUMBA_CACHE_DIR': tmp} if cold else {}))
+            start = time.perf_counter()
+            subprocess.run([pmlsm, 'run', 'paper-noload-vgacc', '--duration', '1', '--no-plots', '--out',
+                            str(Path(tmp) / 'run')], env=env, check=True, capture_output=True)
+            print(f'  {label:44s} {time.perf_counter() - start:6.1f} s')
+
+
 def distributed_rows(draws: int = 20, duration_s: float = 5.0) -> None:
     """A sweep serial and on a local Dask cluster (one worker per core), and a small tuning
     run on Dask: wall times side by side in this run, and whether the sweeps agree."""
@@ -386,6 +401,7 @@ def main(argv: list[str] | None = None) -> int:
         rtf = engine_rtf('paper-noload-vgacc', axes, args.duration)
         print(f'  {axes:3d} axes: {rtf:6.1f} x real time  ({1e3 / rtf:.0f} us wall per 1 ms sample, '
               f'{1e3 / rtf / axes:.1f} us per axis-sample)')
+    first_run_rows()
     distributed_rows()
     ours, theirs, diff = fuzzy_costs()
     print('\n## fuzzy gain schedule, 3 axes per sample, same inputs and universe (201 points)')

@@ -57,7 +57,7 @@ def test_a_sweep_on_a_running_cluster_equals_the_serial_sweep():
 def test_progress_counts_every_run_and_ends_with_the_total(capsys):
     run_jobs(abs, [-1, -2, -3], workers=1, label='demo')
     err = capsys.readouterr().err
-    assert 'demo: 1/3 runs' in err and 'demo: 3/3 runs in' in err
+    assert 'demo [######              ] 1/3 runs' in err and 'demo [####################] 3/3 runs in' in err
 
 
 @pytest.mark.timeout(60)

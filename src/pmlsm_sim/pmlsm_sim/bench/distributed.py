@@ -42,7 +42,10 @@ def _eta(done: int, total: int, elapsed_s: float) -> str:
 
 
 class Progress:
-    """``label: 3/20 runs, 41 s left`` on one line of ``stream``, rewritten as runs complete."""
+    """``label [######              ] 3/20 runs, 41 s left`` on one line of ``stream``,
+    rewritten as runs complete."""
+
+    WIDTH = 20                                  # characters of the bar
 
     def __init__(self, label: str, total: int, stream=None, enabled: bool = True) -> None:
         self.label, self.total, self.done = label, total, 0
@@ -54,12 +57,15 @@ class Progress:
         self.done += 1
         if self.enabled:
             elapsed = time.monotonic() - self.start
-            print(f'\r{self.label}: {self.done}/{self.total} runs, {_eta(self.done, self.total, elapsed)}   ',
+            filled = self.WIDTH * self.done // max(self.total, 1)
+            bar = '#' * filled + ' ' * (self.WIDTH - filled)
+            print(f'\r{self.label} [{bar}] {self.done}/{self.total} runs, {_eta(self.done, self.total, elapsed)}   ',
                   end='', file=self.stream, flush=True)
 
     def close(self) -> None:
         if self.enabled:
-            print(f'\r{self.label}: {self.done}/{self.total} runs in {time.monotonic() - self.start:.1f} s   ',
+            print(f'\r{self.label} [{"#" * self.WIDTH}] {self.done}/{self.total} runs in '
+                  f'{time.monotonic() - self.start:.1f} s   ',
                   file=self.stream, flush=True)
 
 
