@@ -350,7 +350,9 @@ def test_qos_adaptation_rules():
     R, B = ReliabilityPolicy.RELIABLE, ReliabilityPolicy.BEST_EFFORT
     V, T = DurabilityPolicy.VOLATILE, DurabilityPolicy.TRANSIENT_LOCAL
     q = adapt_qos_to_publishers([Endpoint(R, T), Endpoint(R, T)], depth=7)
-    assert (q.reliability, q.durability, q.history) == (R, T, HistoryPolicy.KEEP_ALL)   # reliable: every sample
+    assert (q.reliability, q.durability, q.history, q.depth) == (R, T, HistoryPolicy.KEEP_LAST, 7)   # echo, hz
+    q = adapt_qos_to_publishers([Endpoint(R, T), Endpoint(R, T)], depth=7, keep_all=True)
+    assert (q.reliability, q.durability, q.history) == (R, T, HistoryPolicy.KEEP_ALL)   # the recorder: every sample
     q = adapt_qos_to_publishers([Endpoint(R, V), Endpoint(B, T)], depth=7)
     assert (q.reliability, q.durability, q.history, q.depth) == (B, V, HistoryPolicy.KEEP_LAST, 7)
     d = qos_to_dict(QoSProfile(depth=5, reliability=B, durability=T))

@@ -60,7 +60,10 @@ def test_the_estimates_are_too_long_before_the_cut():
         STORE.deserialize_cdr(raw, type_name_of(msg))
 
 
-_TEXT = st.text(alphabet=st.characters(codec='utf-8', exclude_categories=('Cs',)), max_size=12)
+# No NUL: rclpy's serialiser ends a string at its first NUL, which the bytes then say and the
+# message walk (len of the Python text) does not know.
+_TEXT = st.text(alphabet=st.characters(codec='utf-8', exclude_categories=('Cs',), exclude_characters='\x00'),
+                max_size=12)
 _FLOATS = st.lists(st.floats(allow_nan=False, width=64), max_size=5)
 
 
@@ -104,3 +107,11 @@ def test_the_bytes_alone_give_the_same_cut_as_the_message(msg):
     sequences of doubles and of strings, nested sequences, octets before strings."""
     data = serialize_message(msg)
     assert wire_bytes_of(data, type(msg)) == wire_bytes(data, msg)
+
+
+def test_a_message_without_fields_keeps_its_placeholder_byte():
+    """std_msgs/Empty is one placeholder octet on the wire: neither cut may drop it."""
+    from std_msgs.msg import Empty
+    data = serialize_message(Empty())
+    assert wire_bytes_of(data, Empty) == wire_bytes(data, Empty()) == data
+    assert STORE.deserialize_cdr(data, 'std_msgs/msg/Empty') is not None

@@ -28,8 +28,8 @@ Faults (not safety-rated):
   newest estimates are ``estimates_timeout_samples`` old. Tracking is unaffected: only the
   fuzzy gains would have used newer estimates.
 
-The node writes ``coordinator_trace.npz`` and ``coordinator_summary.json`` into
-``output_dir`` after ``run_samples`` samples (once the estimates
+With ``run_samples`` > 0 the node writes ``coordinator_trace.npz`` and
+``coordinator_summary.json`` into ``output_dir`` after that many samples (once the estimates
 of the last one are in, or at once if the identifier is lost) and exits.
 """
 from __future__ import annotations
@@ -447,7 +447,7 @@ class CoordinatorNode(Node):
         self.finished = True
 
     def on_shutdown(self) -> None:
-        if not self.finished:
+        if not self.finished and self.run_samples:
             write_summary(self.output_dir, 'coordinator', {**self.summary(), 'stopped_by_signal': True}, self)
             print(f'[coordinator] stopped at sample {self.last_sample}; rejected {self.rejected} '
                   f'{dict(self.rejected_detail)}', flush=True)

@@ -26,8 +26,9 @@ class GraphParams:
                       "answered: deterministic, identical to the engine) or 'realtime' (the sim steps on the wall "
                       'clock)')
     sample_time_s: float = param(1e-3, 's', 1e-4, 0.01, 'position loop period (the paper: 1 ms)')
-    run_samples: int = param(10_000, 'samples', 1, 2**40, 'samples of the run; the sim and the coordinator write '
-                             'their traces and exit after the last')
+    run_samples: int = param(10_000, 'samples', 0, 2**40, 'samples of the run; the sim and the coordinator write '
+                             'their traces and exit after the last (the coordinator: 0 runs until stopped; the '
+                             'sim needs at least 1)')
     output_dir: str = param('', description="directory for the node's trace and summary at the end ('': the sim "
                             "and the coordinator write into the current directory, the axes and the identifier "
                             'write no summary)')

@@ -105,29 +105,31 @@ def use_unbounded_readers() -> bool:
     """Make this process's DDS readers keep every sample until taken (:data:`PROFILE`),
     unless the user already gives Fast DDS a profiles file; call it before ``rclpy.init``.
     Returns whether the profile is in use."""
-    if any(os.environ.get(v) for v in _PROFILE_VARIABLES):
+    given = {os.environ.get(v) for v in _PROFILE_VARIABLES} - {None, ''}
+    if given and given != {str(PROFILE)}:
         return False
     for variable in _PROFILE_VARIABLES:
         os.environ[variable] = str(PROFILE)
     return True
 
 
-def adapt_qos_to_publishers(endpoints: Sequence[object], depth: int = 1000) -> QoSProfile:
+def adapt_qos_to_publishers(endpoints: Sequence[object], depth: int = 1000, keep_all: bool = False) -> QoSProfile:
     """A subscription QoS that connects to every publisher in ``endpoints`` (rosbag2's rule).
 
     Reliable if all publishers are reliable, else best effort; transient local if all are
-    transient local, else volatile. A reliable subscription keeps *all* samples until the
-    recorder takes them (with :data:`PROFILE`'s unlimited reader resources): DDS
-    acknowledges a sample when it arrives, not when the application takes it, so a keep-last
-    reader whose Python thread falls behind drops the oldest though the writer saw them
-    acknowledged. A best-effort one keeps the last ``depth``.
+    transient local, else volatile. With ``keep_all`` (the recorder) a reliable
+    subscription keeps *all* samples until they are taken (with :data:`PROFILE`'s unlimited
+    reader resources): DDS acknowledges a sample when it arrives, not when the application
+    takes it, so a keep-last reader whose Python thread falls behind drops the oldest though
+    the writer saw them acknowledged. Otherwise (``topic echo``, ``hz``: the newest matter)
+    and on best-effort topics it keeps the last ``depth``.
     """
     profiles = [e.qos_profile for e in endpoints]
     reliable = bool(profiles) and all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
     latched = bool(profiles) and all(
         p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
     return QoSProfile(
-        history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST, depth=depth,
+        history=HistoryPolicy.KEEP_ALL if reliable and keep_all else HistoryPolicy.KEEP_LAST, depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
@@ -253,7 +255,7 @@ class BagRecorder(Node):
                 self._warned.add(topic)
                 self.get_logger().error(f'cannot record {topic}: {exc}')
             return
-        qos = adapt_qos_to_publishers(publishers, self._depth)
+        qos = adapt_qos_to_publishers(publishers, self._depth, keep_all=True)
 
         def describe():
             return (type_name, qos_yaml)
@@ -269,6 +271,23 @@ class BagRecorder(Node):
         time = source stamp (the CDR bytes are stored as they came, never deserialised)."""
         if self.bag.closed:
             return
+        self._queue(topic, describe, data, info)
+        # Then take what else the reader holds, without a turn of the executor each: its wait
+        # set costs far more than a take (about 300 us of CPU per message in a recorded
+        # lockstep graph, 2026-12-17). At most DRAIN_BATCH, so the other topics get a turn.
+        sub = self._recording_subs.get(topic)
+        if sub is None:
+            return
+        for _ in range(self.DRAIN_BATCH):
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, True)
+            if taken is None:
+                return
+            self._queue(topic, describe, *taken)
+
+    DRAIN_BATCH = 64     # messages taken from one reader per executor turn at most
+
+    def _queue(self, topic: str, describe, data: bytes, info: dict) -> None:
         log_time = self.get_clock().now().nanoseconds
         publish_time = info.get('source_timestamp') or log_time
         sequence = info.get('publication_sequence_number') or 0

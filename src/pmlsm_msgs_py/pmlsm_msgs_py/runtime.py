@@ -10,6 +10,7 @@ import faulthandler
 import gc
 import json
 import math
+import re
 import signal
 import sys
 import threading
@@ -98,13 +99,17 @@ def declare_field(node: Node, cls: type, field: str, name: str | None = None) ->
     return spec.check_value(declared, kind, name, value, ValueError)
 
 
+_AXIS_NAME = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
+
+
 def declare_axes(node: Node) -> list[str]:
     """Declare ``axes``, the graph's axis names in ring order (read-only); return them."""
     axes = list(declare(node, 'axes', ['axis1', 'axis2', 'axis3'], 'axis names, in ring order (the coupling '
                         'pairs each with the next, the last with the first)', read_only=True,
                         array_type=ParameterType.PARAMETER_STRING_ARRAY))
-    if len(axes) < 2 or len(set(axes)) != len(axes) or not all(axes):
-        raise ValueError(f'axes = {axes!r}: at least two distinct, non-empty names')
+    if len(axes) < 2 or len(set(axes)) != len(axes) or not all(_AXIS_NAME.fullmatch(a) for a in axes):
+        raise ValueError(f'axes = {axes!r}: at least two distinct names, each a letter then letters, digits or _ '
+                         '(they name topics and parameters)')
     return axes
 
 

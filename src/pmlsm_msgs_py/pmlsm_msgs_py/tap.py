@@ -83,6 +83,8 @@ def wire_bytes(data: bytes, msg: Any) -> bytes:
     estimate, which aligns empty sequences of doubles: the identifier's estimates came out 644
     bytes against 636 on the wire, and rosbags refuses more than 3 trailing bytes); the end is
     computed from the message and the rest cut off (padded to 4 bytes, as on the wire)."""
+    if not msg.SLOT_TYPES:                      # no fields: one placeholder byte, kept
+        return data
     end = 4 + _align(cdr_end(msg), 4)
     return data[:end] if len(data) > end else data
 
@@ -94,7 +96,7 @@ def wire_bytes(data: bytes, msg: Any) -> bytes:
 # instead of deserialising every message to walk it (:func:`cdr_end`), which cost about
 # 60 us a message and made the writer process the bottleneck of a recorded lockstep run.
 
-_PRIM, _STRING, _WSTRING, _NESTED, _SEQ_PRIM, _SEQ_ITEMS, _ARRAY_PRIM, _ARRAY_ITEMS = range(8)
+_PRIM, _STRING, _NESTED, _SEQ_PRIM, _SEQ_ITEMS, _ARRAY_PRIM, _ARRAY_ITEMS = range(7)
 _PLANS: dict[type, tuple] = {}
 _U32 = struct.Struct('<I')
 
@@ -104,7 +106,7 @@ def _element_plan(kind: Any) -> tuple:
     if isinstance(kind, d.BasicType):
         return (_PRIM, _PRIMITIVE_SIZE[kind.typename])
     if isinstance(kind, d.AbstractWString):
-        return (_WSTRING,)
+        raise TypeError('wide strings: the bytes-only cut is not verified for them')
     if isinstance(kind, d.AbstractString):
         return (_STRING,)
     if isinstance(kind, d.NamespacedType):
@@ -141,10 +143,9 @@ def _walk_step(step: tuple, data: bytes, pos: int) -> int:
     if kind == _PRIM:
         size = step[1]
         return pos + (-pos) % size + size
-    if kind == _STRING or kind == _WSTRING:
+    if kind == _STRING:
         pos += (-pos) % 4
-        n = _U32.unpack_from(data, 4 + pos)[0]
-        return pos + 4 + (n if kind == _STRING else 2 * n)
+        return pos + 4 + _U32.unpack_from(data, 4 + pos)[0]
     if kind == _NESTED:
         return _walk(step[1], data, pos)
     if kind == _SEQ_PRIM:
@@ -169,8 +170,19 @@ def _walk_step(step: tuple, data: bytes, pos: int) -> int:
 
 def wire_bytes_of(data: bytes, cls: type) -> bytes:
     """:func:`wire_bytes` from the CDR bytes alone (``data`` serialised from a message of
-    ``cls``): the same cut, without the message."""
-    end = 4 + _align(_walk(plan_of(cls), data, 0), 4)
+    ``cls``): the same cut, without the message. Types whose layout has no plan (wide
+    strings) take the message walk.
+
+    A message without fields (``std_msgs/Empty``) keeps its one placeholder byte: it is
+    not cut."""
+    try:
+        plan = plan_of(cls)
+    except TypeError:
+        from rclpy.serialization import deserialize_message
+        return wire_bytes(data, deserialize_message(data, cls))
+    if not plan:
+        return data
+    end = 4 + _align(_walk(plan, data, 0), 4)
     return data[:end] if len(data) > end else data
 
 

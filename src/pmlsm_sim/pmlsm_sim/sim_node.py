@@ -57,7 +57,8 @@ from pmlsm_msgs_py.quickstop import QuickStopConfig
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed, period_figures
 from pmlsm_msgs_py.protocol import DUPLICATE, FOREIGN, FUTURE, STALE, CommandArbiter, lockstep_wait, run_refusal
-from pmlsm_msgs_py.runtime import (WriterWatch, config_from_parameters, declare, declare_config, declare_field,
+from pmlsm_msgs_py.runtime import (WriterWatch, config_from_parameters, declare, declare_axes, declare_config,
+                                   declare_field,
                                    declare_run_id,
                                    run_nodes, wall_timer, write_summary)
 from pmlsm_msgs_py.graph_params import GraphParams
@@ -82,8 +83,7 @@ RECORDER_WAIT_S = 5.0          # the longest the sim waits for it to catch up, s
 def declare_cabinet(node: Node) -> Cabinet:
     """Declare the cabinet's parameters (:mod:`pmlsm_sim.cabinet`: motors, drive models,
     current loop, encoder, loads per axis; all read-only) and return the cabinet they give."""
-    axes = list(declare(node, 'axes', ['axis1', 'axis2', 'axis3'], 'axis names, in ring order', read_only=True,
-                        array_type=ParameterType.PARAMETER_STRING_ARRAY))
+    axes = declare_axes(node)
     values: dict[str, object] = {}
     for name, (default, description) in declarations(axes).items():
         kind = type(default[0]) if isinstance(default, list) else None
@@ -109,6 +109,8 @@ class SimNode(Node):
         self.run_id = declare_run_id(self)
         self.sample_time_s = declare_field(self, GraphParams, 'sample_time_s')
         self.n_samples = declare_field(self, GraphParams, 'run_samples')
+        if self.n_samples < 1:
+            raise ValueError(f'run_samples = {self.n_samples}: the sim needs at least 1 sample')
         self.output_dir = Path(declare_field(self, GraphParams, 'output_dir') or '.')
         self.timing = callback_timing(declare_field(self, GraphParams, 'profile_callbacks'))
         own = {name: declare_field(self, SimNodeParams, name) for name in specs(SimNodeParams)}

@@ -69,46 +69,89 @@ class Progress:
                   file=self.stream, flush=True)
 
 
-def run_jobs(fn: Callable[[Any], T], jobs: Sequence[Any], *, workers: int | None = None,
-             scheduler: str | None = None, label: str = 'runs', progress: bool = True) -> list[T]:
-    """``[fn(job) for job in jobs]``, serial or on Dask (see the module docstring).
+class Runner:
+    """Where jobs run: in this process, on a local cluster it starts, or on a running
+    cluster (see the module docstring). A context manager; one cluster serves every
+    :meth:`map` until the ``with`` block ends (a tuning run maps a batch at a time).
+
+    Args:
+        workers: local worker processes (default: the machine's cores, at most ``jobs``;
+            1: in this process). Not with ``scheduler``: that cluster's workers run the jobs.
+        scheduler: address of a running cluster's scheduler (``tcp://host:8786``).
+        jobs: how many jobs there will be (bounds the default number of workers).
 
     Raises:
-        InputError: ``workers`` below 1, or a scheduler that cannot be reached.
+        InputError: ``workers`` below 1, both options, or a scheduler that cannot be
+            reached or has no worker within :attr:`WORKER_WAIT_S`.
     """
-    jobs = list(jobs)
-    if workers is not None and workers < 1:
-        raise InputError(f'--workers = {workers}: at least 1')
-    bar = Progress(label, len(jobs), enabled=progress)
-    if scheduler is None and (workers or default_workers(len(jobs))) == 1 or not jobs:
-        results = []
-        for job in jobs:
-            results.append(fn(job))
-            bar.step()
-        bar.close()
-        return results
-    from distributed import Client, LocalCluster, as_completed
-    if scheduler is not None:
-        try:
-            client = Client(scheduler, timeout='10s')
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise InputError(f'--scheduler {scheduler}: cannot reach it ({exc})') from None
-        cluster = None
-    else:
-        cluster = LocalCluster(n_workers=workers or default_workers(len(jobs)), threads_per_worker=1,
-                               processes=True, host='127.0.0.1', dashboard_address=None,
-                               worker_dashboard_address=None, silence_logs=40)
-        client = Client(cluster)
-    try:
-        futures = client.map(fn, jobs, pure=False)
+
+    WORKER_WAIT_S = 30.0
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None, jobs: int = 1 << 30) -> None:
+        if workers is not None and workers < 1:
+            raise InputError(f'--workers = {workers}: at least 1')
+        if workers is not None and scheduler is not None:
+            raise InputError('--workers sets the local cluster; with --scheduler the running cluster\'s own '
+                             'workers run the jobs')
+        self.scheduler = scheduler
+        self.workers = 1 if scheduler is None and jobs <= 1 else (workers or default_workers(jobs))
+        self.client = None
+        self.cluster = None
+
+    def __enter__(self) -> Runner:
+        if self.scheduler is None and self.workers == 1:
+            return self
+        from distributed import Client, LocalCluster
+        if self.scheduler is not None:
+            try:
+                self.client = Client(self.scheduler, timeout='10s')
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise InputError(f'--scheduler {self.scheduler}: cannot reach it ({exc})') from None
+            try:
+                self.client.wait_for_workers(1, timeout=self.WORKER_WAIT_S)
+            except TimeoutError:
+                self.client.close()
+                raise InputError(f'--scheduler {self.scheduler}: no worker joined it within '
+                                 f'{self.WORKER_WAIT_S:.0f} s') from None
+        else:
+            self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                        host='127.0.0.1', dashboard_address=None, worker_dashboard_address=None,
+                                        silence_logs=40)
+            self.client = Client(self.cluster)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        self.client = self.cluster = None
+
+    def map(self, fn: Callable[[Any], T], jobs: Sequence[Any], label: str = 'runs', progress: bool = True) -> list[T]:
+        """``[fn(job) for job in jobs]``, in the jobs' order, with a progress line."""
+        jobs = list(jobs)
+        bar = Progress(label, len(jobs), enabled=progress)
+        if self.client is None:
+            results = []
+            for job in jobs:
+                results.append(fn(job))
+                bar.step()
+            bar.close()
+            return results
+        from distributed import as_completed
+        futures = self.client.map(fn, jobs, pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
-        results: list[Any] = [None] * len(jobs)
+        out: list[Any] = [None] * len(jobs)
         for future in as_completed(futures):
-            results[index[future.key]] = future.result()
+            out[index[future.key]] = future.result()
             bar.step()
         bar.close()
-        return results
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        return out
+
+
+def run_jobs(fn: Callable[[Any], T], jobs: Sequence[Any], *, workers: int | None = None,
+             scheduler: str | None = None, label: str = 'runs', progress: bool = True) -> list[T]:
+    """``[fn(job) for job in jobs]``, serial or on Dask, on a :class:`Runner` of its own."""
+    jobs = list(jobs)
+    with Runner(workers, scheduler, len(jobs)) as runner:
+        return runner.map(fn, jobs, label, progress)

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 from pathlib import Path
 
 import yaml
@@ -17,24 +16,25 @@ from .errors import InputError
 from .scenario import SECTIONS, Scenario
 from .yamlfile import read_yaml
 
-#: A plain scalar rcl's parameter parser reads as a number or a bool where PyYAML (YAML 1.1)
-#: writes it unquoted as a string: ``0e5123`` (a run id's hex digits) is the double 0.0 to rcl.
-_NOT_A_PLAIN_STRING = re.compile(
-    r'[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?|[-+]?\.?(inf|Inf|INF)|\.?(nan|NaN|NAN)'
-    r'|0x[0-9a-fA-F]+|0o[0-7]+|(?i:true|false|yes|no|on|off|y|n|null|~)|')
-
-
 class _NoAliasDumper(yaml.SafeDumper):
     """rcl's parameter file parser refuses YAML anchors and aliases, and types a plain scalar
-    by its own rules: a string that could read as anything else is quoted."""
+    by its own rules (``0e5123``, a run id's hex digits, is the double 0.0 to it; so are
+    ``Infinity`` and ``0x1p3``): every string value is written quoted, which both readers
+    take as a string."""
 
     def ignore_aliases(self, data: object) -> bool:
         return True
 
+    def represent_mapping(self, tag, mapping, flow_style=None):   # noqa: ANN001 - PyYAML's signature
+        node = super().represent_mapping(tag, mapping, flow_style)
+        for key, _ in node.value:                                   # keys stay plain: they are names
+            if isinstance(key, yaml.ScalarNode) and key.tag == 'tag:yaml.org,2002:str':
+                key.style = None
+        return node
+
 
 def _represent_str(dumper: yaml.SafeDumper, value: str) -> yaml.ScalarNode:
-    style = "'" if _NOT_A_PLAIN_STRING.fullmatch(value) else None
-    return dumper.represent_scalar('tag:yaml.org,2002:str', value, style=style)
+    return dumper.represent_scalar('tag:yaml.org,2002:str', value, style="'")
 
 
 _NoAliasDumper.add_representer(str, _represent_str)
@@ -235,9 +235,11 @@ def merge_parameters(params: dict, override: object, source: str) -> dict:
 
 
 #: The groups of a ROS parameter file the in-process engine takes, per node kind, as the
-#: scenario sections of the same name (``pmlsm run --params-file``).
+#: scenario sections of the same name (``pmlsm run --params-file``). Not an axis's
+#: ``quick_stop``: the engine's scenario section also sets the drives' stop, the graph's axis
+#: parameter only the axis's, so the same file would mean two things.
 ENGINE_GROUPS = {'coordinator': ('coupling', 'fuzzy', 'sync', 'estimate_bounds'), 'identifier': ('identification',),
-                 'axis': ('smc', 'pid', 'observer', 'soft_limits', 'following_error', 'quick_stop')}
+                 'axis': ('smc', 'pid', 'observer', 'soft_limits', 'following_error')}
 
 
 def scenario_with_parameters(sc: Scenario, path: Path, overrides: dict | None = None) -> Scenario:

@@ -39,23 +39,31 @@ def draws(n_draws: int, n_axes: int, spread: Spread, seed: int) -> np.ndarray:
     return 1.0 + rng.uniform(-1.0, 1.0, (n_draws, n_axes, 3)) * half
 
 
-def drawn_scenario(name: str, duration_s: float, factors: np.ndarray | None = None, seed: int | None = None,
+def drawn_scenario(source: dict, duration_s: float, factors: np.ndarray | None = None, seed: int | None = None,
                    sections: dict[str, dict] | None = None):
-    """Scenario ``name`` run for ``duration_s`` with its simulated motors scaled by ``factors``
-    (per axis: mass, friction, force constant; None: as shipped), the random loads drawn
-    from ``seed`` (None: the scenario's), and ``sections`` (``{'coupling': {'kp': 1.0}}``)
-    merged over its own."""
-    base = load_scenario(name, {'duration_s': duration_s, 'seed': seed})
-    data = dict(base.source, duration_s=duration_s)
+    """The scenario ``source`` (a scenario file's mapping: the job carries it, so a worker
+    on another machine needs no file) run for ``duration_s``, with its simulated motors'
+    mass, friction and force constant scaled by ``factors`` (per axis; None: as the file
+    has them; its other motor settings stay), the random loads drawn from ``seed`` (None:
+    the scenario's), and ``sections`` (``{'coupling': {'kp': 1.0}}``) merged over its own."""
+    data = dict(source, duration_s=duration_s)
     if seed is not None:
         data['seed'] = seed
     if factors is not None:
-        data['motors'] = [{'mass_kg': m.mass_kg * f[0], 'viscous_friction_Nspm': m.viscous_friction_Nspm * f[1],
+        base = scenario_from_dict(data)
+        own = list(source.get('motors') or [{}] * len(base.motors))
+        data['motors'] = [{**(own[i] if i < len(own) else {}), 'mass_kg': m.mass_kg * f[0],
+                           'viscous_friction_Nspm': m.viscous_friction_Nspm * f[1],
                            'force_constant_NpA': m.force_constant_NpA * f[2]}
-                          for m, f in zip(base.nominal_motors, factors)]
+                          for i, (m, f) in enumerate(zip(base.motors, factors))]
     for section, values in (sections or {}).items():
         data[section] = {**(data.get(section) or {}), **values}
     return scenario_from_dict(data)
+
+
+def _worst(values: list) -> float | None:
+    """The largest value; None when some axis has none (no steady state to judge)."""
+    return None if any(v is None for v in values) else max(values)
 
 
 def summary(metrics: dict, faults: list, unstable_um: float) -> dict:
@@ -67,16 +75,16 @@ def summary(metrics: dict, faults: list, unstable_um: float) -> dict:
         v is not None and v < unstable_um for v in ss_e)
     return {'stable': stable, 'faults': len(faults),
             'ss_max_abs_e_um': max((v for v in ss_e if v is not None), default=None),
-            'ss_mean_abs_e_um': max((a['ss_mean_abs_e_um'] or 0.0) for a in axes),
-            'ss_max_abs_E_um': max((a['ss_max_abs_E_um'] or 0.0) for a in axes),
+            'ss_mean_abs_e_um': _worst([a['ss_mean_abs_e_um'] for a in axes]),
+            'ss_max_abs_E_um': _worst([a['ss_max_abs_E_um'] for a in axes]),
             'peak_abs_E_um': max(a['peak_abs_E_um'] for a in axes),
             'overshoot_um': max(a['overshoot_um'] for a in axes),
             'settling_ms': max((a['settling_ms'] or float('inf')) for a in axes)}
 
 
 def _run_one(args: tuple) -> dict:
-    name, duration_s, factors, unstable_um = args
-    result = Engine(drawn_scenario(name, duration_s, factors)).run()
+    source, duration_s, factors, unstable_um = args
+    result = Engine(drawn_scenario(source, duration_s, factors)).run()
     return {'factors': factors.tolist(), **summary(result.metrics, result.extra['faults'], unstable_um)}
 
 
@@ -85,8 +93,8 @@ def sweep(name: str, n_draws: int = 20, spread: Spread = Spread(), seed: int = 0
           progress: bool = True) -> list[dict]:
     """Run ``name`` for every draw (on Dask, :func:`.distributed.run_jobs`); one result row
     per draw, in the draws' order, the same wherever the runs went."""
-    n_axes = load_scenario(name).axes
-    jobs = [(name, duration_s, f, unstable_um) for f in draws(n_draws, n_axes, spread, seed)]
+    base = load_scenario(name)
+    jobs = [(base.source, duration_s, f, unstable_um) for f in draws(n_draws, base.axes, spread, seed)]
     return run_jobs(_run_one, jobs, workers=workers, scheduler=scheduler, label=f'sweep {name}', progress=progress)
 
 

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .distributed import run_jobs
+from .distributed import Runner
 from .engine import Engine
 from .errors import InputError
 from .scenario import load_scenario
@@ -114,9 +114,12 @@ def cases(settings: TuneSettings) -> list[tuple[int, list | None]]:
 
 
 def _evaluate(job: tuple) -> dict:
-    """One case of one candidate: its worst-over-axes figures (:func:`.sweep.summary`)."""
-    name, duration_s, seed, factors, candidate = job
-    sc = drawn_scenario(name, duration_s, None if factors is None else np.array(factors), seed, sections(candidate))
+    """One case of one candidate: its worst-over-axes figures (:func:`.sweep.summary`);
+    ``job`` carries the scenario's mapping, not its name (a remote worker has no file)."""
+    source, duration_s, seed, factors, candidate = job
+    if isinstance(source, str):
+        source = load_scenario(source).source
+    sc = drawn_scenario(source, duration_s, None if factors is None else np.array(factors), seed, sections(candidate))
     result = Engine(sc).run()
     return summary(result.metrics, result.extra['faults'], UNSTABLE_UM)
 
@@ -154,33 +157,32 @@ def tune(settings: TuneSettings, workers: int | None = None, scheduler: str | No
     sampler = optuna.samplers.TPESampler(seed=settings.seed, n_startup_trials=8)
     study = optuna.create_study(direction='minimize', sampler=sampler)
     study.enqueue_trial(untuned(settings))
+    source = load_scenario(settings.scenario).source
     asked = 0
-    while asked < settings.trials:
-        batch = [study.ask() for _ in range(min(settings.batch, settings.trials - asked))]
-        asked += len(batch)
-        candidates = []
-        for trial in batch:
-            params = {}
-            for name, (low, high, log) in space.items():
-                params[name] = trial.suggest_float(name, low, high, log=log)
-            candidates.append(params)
-        jobs = [(settings.scenario, settings.duration_s, seed, factors, params)
-                for params in candidates for seed, factors in the_cases]
-        rows = run_jobs(_evaluate, jobs, workers=workers, scheduler=scheduler, progress=progress,
-                        label=f'tune {settings.strategy}: trials {asked - len(batch) + 1}-{asked} of {settings.trials}')
-        for j, (trial, params) in enumerate(zip(batch, candidates)):
-            figures = score(rows[j * len(the_cases):(j + 1) * len(the_cases)])
-            if not baseline:                                  # the first candidate: the untuned gains
-                baseline = figures
-            limit = baseline[CONSTRAINED] + settings.slack_um
-            violation = [figures[CONSTRAINED] - limit if math.isfinite(figures[CONSTRAINED]) else 1e9,
-                         0.0 if figures['stable'] else 1.0]
-            trial.set_constraint('ss_mean_abs_e_um_over_untuned', violation[0])   # feasible when <= 0
-            trial.set_constraint('unstable', violation[1])
-            value = figures[settings.objective]
-            study.tell(trial, value if math.isfinite(value) else 1e12)
-            trials.append({'number': trial.number, 'params': params, 'sections': sections(params),
-                           'figures': figures, 'feasible': all(v <= 0 for v in violation)})
+    with Runner(workers, scheduler, settings.batch * len(the_cases)) as runner:     # one cluster for the search
+        while asked < settings.trials:
+            batch = [study.ask() for _ in range(min(settings.batch, settings.trials - asked))]
+            asked += len(batch)
+            candidates = [{name: trial.suggest_float(name, low, high, log=log)
+                           for name, (low, high, log) in space.items()} for trial in batch]
+            jobs = [(source, settings.duration_s, seed, factors, params)
+                    for params in candidates for seed, factors in the_cases]
+            rows = runner.map(_evaluate, jobs, progress=progress,
+                              label=f'tune {settings.strategy}: trials {asked - len(batch) + 1}-{asked} of '
+                                    f'{settings.trials}')
+            for j, (trial, params) in enumerate(zip(batch, candidates)):
+                figures = score(rows[j * len(the_cases):(j + 1) * len(the_cases)])
+                if not baseline:                                  # the first candidate: the untuned gains
+                    baseline = figures
+                limit = baseline[CONSTRAINED] + settings.slack_um
+                violation = [figures[CONSTRAINED] - limit if math.isfinite(figures[CONSTRAINED]) else 1e9,
+                             0.0 if figures['stable'] else 1.0]
+                trial.set_constraint('ss_mean_abs_e_um_over_untuned', violation[0])   # feasible when <= 0
+                trial.set_constraint('unstable', violation[1])
+                value = figures[settings.objective]
+                study.tell(trial, value if math.isfinite(value) else 1e12)
+                trials.append({'number': trial.number, 'params': params, 'sections': sections(params),
+                               'figures': figures, 'feasible': all(v <= 0 for v in violation)})
     feasible = [t for t in trials if t['feasible']]
     best = min(feasible, key=lambda t: (t['figures'][settings.objective], t['number'])) if feasible else None
     return {'settings': vars(settings), 'cases': the_cases, 'untuned': trials[0], 'trials': trials, 'best': best,
