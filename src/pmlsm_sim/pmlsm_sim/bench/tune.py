@@ -253,20 +253,26 @@ def plot(result: dict, path: Path) -> Path:
         return all(math.isfinite(v) for v in p)
     stable = [point(t) for t in result['trials'] if t['figures']['stable'] and finite(point(t))]
     u = result['untuned']['figures']
-    # The view is the stable candidates' (a ringing one is off by orders of magnitude and would
-    # hide the front); the unstable ones inside it are drawn, the others counted.
-    xs = [p[0] for p in stable] + [u[CONSTRAINED]]
-    ys = [p[1] for p in stable] + [u['peak_abs_E_um']]
+    # The view: the front, the untuned gains and the stable candidates near them (up to 1.3 x
+    # their ss mean |e|, 2 x their peak |E|); far-off candidates (ringing ones are off by
+    # orders of magnitude) would hide the front, so they are counted instead of drawn.
+    front_pts = [point(t) for t in result['front'] if finite(point(t))]
+    anchor = front_pts + [(u[CONSTRAINED], u['peak_abs_E_um'])]
+    x_cap = 1.3 * max(p[0] for p in anchor)
+    y_cap = 2.0 * max(p[1] for p in anchor)
+    near = [p for p in stable if p[0] <= x_cap and p[1] <= y_cap]
+    xs, ys = [p[0] for p in near + anchor], [p[1] for p in near + anchor]
     pad_x, pad_y = 0.1 * (max(xs) - min(xs)) or 0.05, 0.1 * (max(ys) - min(ys)) or 5.0
     xlim, ylim = (min(xs) - pad_x, max(xs) + pad_x), (min(ys) - pad_y, max(ys) + pad_y)
     unstable = [point(t) for t in result['trials'] if not t['figures']['stable']]
     inside = [p for p in unstable if finite(p) and xlim[0] <= p[0] <= xlim[1] and ylim[0] <= p[1] <= ylim[1]]
-    if stable:
-        ax.plot(*zip(*stable), 'o', color='0.6', label='stable', alpha=0.8)
+    if near:
+        ax.plot(*zip(*near), 'o', color='0.6', label='stable', alpha=0.8)
     if inside:
         ax.plot(*zip(*inside), 'x', color='tab:red', label='rings or faults (infeasible)')
-    if len(unstable) > len(inside):
-        ax.text(0.02, 0.97, f'{len(unstable) - len(inside)} candidates that ring or fault lie off this view',
+    off = (len(unstable) - len(inside), len(stable) - len(near))
+    if any(off):
+        ax.text(0.02, 0.97, f'off this view: {off[0]} that ring or fault, {off[1]} stable but far worse',
                 transform=ax.transAxes, va='top', fontsize=8, color='tab:red')
     front = [point(t) for t in result['front']]
     if front:
@@ -283,7 +289,7 @@ def plot(result: dict, path: Path) -> Path:
     ax.set_ylabel('peak |E|, worst case and axis (um)')
     ax.set_title(f"pmlsm tune {result['settings']['strategy']}: {len(result['trials'])} candidates")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc='best', framealpha=0.9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
