@@ -64,3 +64,25 @@ def test_progress_counts_every_run_and_ends_with_the_total(capsys):
 def test_an_unreachable_scheduler_is_a_clear_error():
     with pytest.raises(InputError, match=r'--scheduler tcp://127.0.0.1:9: cannot reach it'):
         run_jobs(abs, [1, 2], scheduler='tcp://127.0.0.1:9', progress=False)
+
+
+def test_workers_with_a_scheduler_is_refused():
+    with pytest.raises(InputError, match='--workers sets the local cluster'):
+        run_jobs(abs, [1, 2], workers=2, scheduler='tcp://127.0.0.1:9', progress=False)
+
+
+def test_a_drawn_scenario_keeps_the_files_own_motor_settings():
+    """weak-drive-spring-vgacc gives axis 3 a 5 A drive; a model draw scales mass, friction
+    and k_t of the file's motors and keeps that (before, the draw rebuilt the motors from the
+    catalogue and the 5 A were lost)."""
+    import numpy as np
+
+    from pmlsm_sim.bench.sweep import drawn_scenario
+    base = load_scenario('weak-drive-spring-vgacc')
+    factors = np.array([[1.1, 0.9, 1.0], [1.0, 1.0, 1.0], [0.8, 1.2, 1.05]])
+    sc = drawn_scenario(base.source, 1.0, factors)
+    assert [m.peak_current_A for m in sc.motors] == [m.peak_current_A for m in base.motors]
+    assert base.motors[2].peak_current_A == 5.0
+    for m, b, f in zip(sc.motors, base.motors, factors):
+        assert (m.mass_kg, m.viscous_friction_Nspm, m.force_constant_NpA) == (
+            b.mass_kg * f[0], b.viscous_friction_Nspm * f[1], b.force_constant_NpA * f[2])

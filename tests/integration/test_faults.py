@@ -441,3 +441,12 @@ def test_fault_case_through_the_graph(case, tmp_path, ros_domain, ros_domain_fac
     failed = [name for name, ok in row['checks'].items() if not ok]
     assert row['passed'], f'{case}: failed checks {failed}; figures {row["figures"]}'
     assert not leftovers(tmp_path)
+
+
+@pytest.mark.parametrize('axes', [['axis1'], ['axis1', 'axis1'], ['axis1', 'axis1.random'], ['1st', 'axis2']])
+def test_axis_names_that_cannot_name_topics_and_parameters_are_refused(context, axes):
+    """Axis names become topic and parameter names (``loads.axis1.random.seed``): a dotted
+    one would collide, a leading digit is no ROS name token."""
+    from pmlsm_sim.sim_node import SimNode
+    with pytest.raises(ValueError, match=r'axes = .*at least two distinct names'):
+        SimNode('sim', context=context, parameter_overrides=[Parameter('axes', value=axes)])

@@ -90,3 +90,13 @@ def test_a_parameter_file_the_engine_cannot_take_is_refused_by_name(tmp_path):
     path.write_text(yaml.safe_dump({'axis1': {'ros__parameters': {'smc': {'damping': 1.2}}}}))
     with pytest.raises(InputError, match=r'smc\.\*: the engine runs one smc for every axis'):
         scenario_with_parameters(load_scenario('paper-noload-acc'), path)
+
+
+def test_an_axis_quick_stop_is_not_taken_by_the_engine(tmp_path):
+    """In the engine the scenario's quick stop is also the drives'; an axis parameter file's
+    quick_stop would mean two things, so it is refused by name."""
+    path = tmp_path / 'p.yaml'
+    axes = ('axis1', 'axis2', 'axis3')
+    path.write_text(yaml.safe_dump({a: {'ros__parameters': {'quick_stop': {'decel_mps2': 20.0}}} for a in axes}))
+    with pytest.raises(InputError, match=r'axis1\.quick_stop: not a setting of the in-process engine'):
+        scenario_with_parameters(load_scenario('paper-noload-acc'), path)
