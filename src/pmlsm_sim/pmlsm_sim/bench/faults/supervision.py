@@ -190,18 +190,30 @@ def case_coordinator_stalled(out: Path, domain: int, other: int) -> dict:
     # starts with the run, and a start-up stutter of the separate coordinator process on a
     # loaded machine left the axes holding old setpoints for tens of ms (|e| 19 mm, latched
     # at sample 72 once in a fresh-clone run), which spoils the case before the stall.
-    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=5.0, reference=FAST_SQUARE, metrics=SHORT_SS,
-                                    supervision={'coordinator_timeout_samples': timeout},
-                                    following_error={'enabled': False}))
+    data = derive('paper-noload-vgacc', duration_s=5.0, reference=FAST_SQUARE, metrics=SHORT_SS,
+                  supervision={'coordinator_timeout_samples': timeout}, following_error={'enabled': False})
+    sc = write_scenario(out, data)
     probe = Probe(domain)
     graph = Graph(out, domain, sc, mode='realtime', separate=('coordinator',), monitors=1, paced=True)
     try:
-        fired = probe.when(lambda p: p.sample > 300, lambda: graph.kill('coordinator', signal.SIGSTOP))
         graph.wait_for_motion()
-        probe.wait_until(lambda: fired, 30, 'sample 300')
+        # A loaded machine can make the separate coordinator lag past the time-out during
+        # start-up (every axis uncoupled before the stall, once under two CPU hogs): re-arm
+        # every axis first (a coupled one answers "already coupled"), so the stall is what
+        # they detect.
+        probe.wait_until(lambda: probe.sample > 250, 30, 'sample 250')
+        before = {a: probe.call(topics.axis_rearm_coupling_service(a)) for a in AXES}
+        start = probe.sample
+        fired = probe.when(lambda p: p.sample > max(300, start + 20),
+                           lambda: graph.kill('coordinator', signal.SIGSTOP))
+        probe.wait_until(lambda: fired, 30, 'the stall')
         probe.wait_until(lambda: all(probe.fault(a, a, WARN, 'coordinator_lost') for a in AXES), 10,
                          'every axis uncoupled')
-        probe.wait_until(lambda: probe.sample > 850, 30, 'sample 850 (a step done uncoupled)')
+        # A step done uncoupled: the first step of the square wave after the stall, settled
+        # 350 samples later (the stall comes at about sample 300 on a quiet machine).
+        half = int(round(0.5 / FAST_SQUARE['frequency_hz'] / 1e-3))
+        settled = (fired[0][1] // half + 1) * half + 350
+        probe.wait_until(lambda: probe.sample > settled, 30, f'sample {settled} (a step done uncoupled)')
         resumed_at = probe.sample
         graph.kill('coordinator', signal.SIGCONT)
         rearms = {}
@@ -219,20 +231,22 @@ def case_coordinator_stalled(out: Path, domain: int, other: int) -> dict:
     summaries = {a: load_json(out / f'{a}_summary.json') for a in AXES}
     stop_sample = fired[0][1]
     # The stall's detection is the first loss at or after the SIGSTOP (a heavily loaded
-    # machine can make a healthy graph lag by more than the time-out before it; reported).
+    # machine can make a healthy graph lag by more than the time-out before it; reported, and
+    # re-armed before the stall).
     lost = {a: next((e for e in s.get('coordinator_lost', []) if e.get('sample', -1) >= stop_sample), {})
             for a, s in summaries.items()}
     early = {a: sum(1 for e in s.get('coordinator_lost', []) if e.get('sample', -1) < stop_sample)
              for a, s in summaries.items()}
     trace = sim_trace(out)
-    err_um = float(np.abs(trace['position'][resumed_at - 10] - (-0.03)).max() * 1e6)
+    level = scenario_from_dict(data).make_reference().target((resumed_at - 10) * 1e-3)
+    err_um = float(np.abs(trace['position'][resumed_at - 10] - level).max() * 1e6)
     figures = {'sigstop_at_sample': stop_sample, 'timeout_samples': timeout,
                'detection_samples': {a: e.get('detection_samples') for a, e in lost.items()},
                'detected_at_sample': {a: e.get('sample') for a, e in lost.items()},
                'answered_uncoupled': {a: s.get('answered_uncoupled') for a, s in summaries.items()},
                'max_abs_e_uncoupled_um': err_um, 'rearm': rearms,
                'coupled_at_end': {a: s.get('coupled_at_end') for a, s in summaries.items()},
-               'lost_before_the_stall': early,
+               'lost_before_the_stall': early, 'rearmed_before_the_stall': before,
                'lost_again_after_rearm': {a: len(s.get('coordinator_lost', [])) - 1 - early[a]
                                           for a, s in summaries.items()}}
     checks = {'every axis detected the stall': all(e.get('sample', -1) >= stop_sample for e in lost.values()),
