@@ -25,7 +25,8 @@ def test_the_search_starts_from_the_untuned_gains_and_scores_them_on_every_case(
     assert result['trials'][0]['params'] == untuned(SMALL) == {'coupling.kp': 0.5, 'coupling.ki': 20.0}
     assert len(result['cases']) == 2 and len(result['trials']) == 6
     # The untuned figures are the worst of its cases, recomputed here one case at a time.
-    rows = [_evaluate((SMALL.scenario, SMALL.duration_s, seed, factors, untuned(SMALL)))
+    source = load_scenario(SMALL.scenario).source
+    rows = [_evaluate((source, SMALL.duration_s, seed, factors, untuned(SMALL)))
             for seed, factors in result['cases']]
     assert result['untuned']['figures'] == score(rows)
 
@@ -67,7 +68,7 @@ def test_the_parameter_file_gives_the_engine_the_best_gains(result, tmp_path):
 
 def test_a_ringing_candidate_is_infeasible():
     """K_p = 3 with the ACC's K_i rings (steady-state max |e| of hundreds of um, never settles)."""
-    row = _evaluate(('paper-noload-acc', 3.0, 1, None, {'coupling.kp': 3.0, 'coupling.ki': 20.0}))
+    row = _evaluate((load_scenario('paper-noload-acc').source, 3.0, 1, None, {'coupling.kp': 3.0, 'coupling.ki': 20.0}))
     assert not row['stable'] and row['ss_max_abs_e_um'] > 50.0 and math.isinf(row['settling_ms'])
 
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import typing
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from pmlsm_msgs_py.spec import check_value, specs
@@ -112,7 +112,7 @@ def declarations(axes: Sequence[str]) -> dict[str, tuple[object, str]]:
         what = ('the simulated motors (the truth)' if group == 'motors' else
                 "each drive's model of its motor (its k_t and its quick stop's M and B)")
         for name, (spec, kind) in _numeric_fields(MotorParams).items():
-            out[f'{group}.{name}'] = ([typing.cast(Callable, kind)(getattr(m, name)) for m in bench],
+            out[f'{group}.{name}'] = ([kind(getattr(m, name)) for m in bench],         # type: ignore[operator]
                                       f'{what}, one per axis: {spec.description} ({spec.range_text()})')
     for cls, prefix in ((CurrentLoopParams, 'current_loop'), (Encoder, 'encoder')):
         default = cls()
@@ -126,10 +126,13 @@ def _element(cls: type, field: str, path: str, value: object) -> object:
     return check_value(spec, kind, path, value, CabinetError)
 
 
-def _per_axis(values: Mapping[str, object], name: str, count: int) -> list:
+def _items(values: Mapping[str, object], name: str, count: int, what: str, each: str) -> list:
+    """The list parameter ``name``, which must hold ``count`` values (one per ``each``)."""
+    if values.get(name) is None:
+        raise CabinetError(f'{name}: missing; one value per {each} is required')
     items = list(values[name])                                       # type: ignore[call-overload]
     if len(items) != count:
-        raise CabinetError(f'{name}: {len(items)} values for {count} axes; expected one per axis')
+        raise CabinetError(f'{name}: {len(items)} values for {count} {what}; expected one per {each}')
     return items
 
 
@@ -144,7 +147,8 @@ def cabinet_from(axes: Sequence[str], values: Mapping[str, object]) -> Cabinet:
         raise CabinetError(f'axes = {list(axes)!r}: expected distinct, non-empty axis names')
     groups = {}
     for group in MOTOR_GROUPS:
-        columns = {name: _per_axis(values, f'{group}.{name}', len(axes)) for name in _numeric_fields(MotorParams)}
+        columns = {name: _items(values, f'{group}.{name}', len(axes), 'axes', 'axis')
+                   for name in _numeric_fields(MotorParams)}
         groups[group] = tuple(
             MotorParams(axis, **{name: _element(MotorParams, name, f'{group}.{name}[{i}]', column[i])
                                  for name, column in columns.items()})
@@ -160,7 +164,8 @@ def cabinet_from(axes: Sequence[str], values: Mapping[str, object]) -> Cabinet:
         columns = {}
         for kind in dict.fromkeys(kinds):
             cls, count = LOAD_KINDS[kind], kinds.count(kind)
-            columns[kind] = {name: _count(values, f'loads.{axis}.{kind}.{name}', count, kind)
+            columns[kind] = {name: _items(values, f'loads.{axis}.{kind}.{name}', count, f'{kind} load(s)',
+                                          f'{kind} load')
                              for name in _numeric_fields(cls)}
         seen = dict.fromkeys(kinds, 0)
         axis_loads: list[Load] = []
@@ -172,13 +177,4 @@ def cabinet_from(axes: Sequence[str], values: Mapping[str, object]) -> Cabinet:
                                      for name, column in columns[kind].items()}))
         loads.append(tuple(axis_loads))
     return Cabinet(axes, groups['motors'], groups['drive_models'], tuple(loads), loop, encoder)
-
-
-def _count(values: Mapping[str, object], name: str, count: int, kind: str) -> list:
-    if values.get(name) is None:
-        raise CabinetError(f'{name}: missing; one value per {kind} load is required')
-    items = list(values[name])                                       # type: ignore[call-overload]
-    if len(items) != count:
-        raise CabinetError(f'{name}: {len(items)} values for {count} {kind} load(s); expected one per load')
-    return items
 

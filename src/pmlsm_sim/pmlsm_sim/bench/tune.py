@@ -117,8 +117,6 @@ def _evaluate(job: tuple) -> dict:
     """One case of one candidate: its worst-over-axes figures (:func:`.sweep.summary`);
     ``job`` carries the scenario's mapping, not its name (a remote worker has no file)."""
     source, duration_s, seed, factors, candidate = job
-    if isinstance(source, str):
-        source = load_scenario(source).source
     sc = drawn_scenario(source, duration_s, None if factors is None else np.array(factors), seed, sections(candidate))
     result = Engine(sc).run()
     return summary(result.metrics, result.extra['faults'], UNSTABLE_UM)
@@ -194,10 +192,8 @@ def _cell(value: float) -> str:
 
 
 def _gains(params: dict[str, float]) -> str:
-    shown = {k: v for k, v in params.items() if k != 'fuzzy.gain_span'}
-    if 'fuzzy.gain_span' in params:
-        shown['fuzzy.gain_max'] = params['fuzzy.gain_min'] + params['fuzzy.gain_span']
-    return ', '.join(f'{k.split(".")[1]} {v:.4g}' for k, v in shown.items())
+    """A candidate's gains as the scenario takes them (gain_max, not the searched span)."""
+    return ', '.join(f'{name} {value:.4g}' for group in sections(params).values() for name, value in group.items())
 
 
 def table(result: dict) -> str:

@@ -16,6 +16,17 @@ from .harness import (AXES, FAST_SQUARE, SHORT_SS, Graph, Probe, _row, all_zero,
                       time_to_rest, write_scenario)
 
 
+def _drive_fault(out: Path, axis: str) -> tuple[dict, dict, dict, int | None, float, list]:
+    """A run's first drive fault of ``axis``, read back: (the sim's summary, the fault event,
+    the sim's trace, time to rest after it in ms, the distance to rest in m, the
+    coordinator's holds)."""
+    sim = load_json(out / 'sim_summary.json')
+    event = next(e for e in sim['faults'] if e['axis'] == axis)
+    trace = sim_trace(out)
+    rest, distance = time_to_rest(trace, AXES.index(axis), event['sample'])
+    return sim, event, trace, rest, distance, load_json(out / 'coordinator_summary.json').get('holds', [])
+
+
 def case_watchdog(out: Path, domain: int, other: int) -> dict:
     """Real time: SIGSTOP axis2 (standing after a step); its drive's watchdog latches and
     quick-stops it, the coordinator holds the others; SIGCONT, reset the drive and the hold.
@@ -60,11 +71,7 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
     finally:
         probe.close()
         graph.close()
-    sim = load_json(out / 'sim_summary.json')
-    event = next(e for e in sim['faults'] if e['axis'] == 'axis2')
-    trace = sim_trace(out)
-    rest, distance = time_to_rest(trace, 1, event['sample'])
-    holds = load_json(out / 'coordinator_summary.json').get('holds', [])
+    sim, event, trace, rest, distance, holds = _drive_fault(out, 'axis2')
     launch = load_json(out / 'launch.json')
     axis2 = load_json(out / 'axis2_summary.json')
     after = [e for e in sim['faults'] if e['axis'] == 'axis2' and e['sample'] > event['sample']]
@@ -107,11 +114,7 @@ def case_lockstep_timeout(out: Path, domain: int, other: int) -> dict:
     finally:
         probe.close()
         graph.close()
-    sim = load_json(out / 'sim_summary.json')
-    event = next(e for e in sim['faults'] if e['axis'] == 'axis2')
-    trace = sim_trace(out)
-    rest, distance = time_to_rest(trace, 1, event['sample'])
-    holds = load_json(out / 'coordinator_summary.json').get('holds', [])
+    sim, event, trace, rest, distance, holds = _drive_fault(out, 'axis2')
     others = trace['true_position'][:, [0, 2]]
     drift = float(np.abs(others[-1] - others[min(event['sample'] + 200, len(others) - 1)]).max()) if holds else None
     figures = {'timeout_s': sim['lockstep_timeout_s'], 'waited_s': event.get('waited_s'),
