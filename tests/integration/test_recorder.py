@@ -252,7 +252,9 @@ def test_a_recorder_that_falls_far_behind_still_records_every_message(tmp_path, 
     pub.publish(5000, pause_s=0.0004)
     burst_s = time.monotonic() - start
     pub.wait_acked(60.0)
-    time.sleep(max(0.0, 4.5 - burst_s))              # the stall is over: the recorder takes the rest
+    # The stall (4 s) is over and the recorder takes its backlog (about 1.3 s of CPU beside two
+    # CPU hogs) before SIGINT, whose drain is bounded at 2 s.
+    time.sleep(max(0.0, 9.0 - burst_s))
     rec.signal(signal.SIGINT)
     assert rec.wait(timeout=60) == 0, rec.stderr
     print(f'5000 messages published in {burst_s:.2f} s; recorder: {rec.stdout.strip()[-120:]}')
