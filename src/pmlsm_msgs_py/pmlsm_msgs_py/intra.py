@@ -183,6 +183,8 @@ class IntraProcessPublisher:
             self.publisher.publish(msg)           # the history for late joiners elsewhere
         elif self._local and not self._outside_readers():
             self.bus.deliver(self._local, msg)
+        elif not self._local and not self.durable and not self.publisher.get_subscription_count():
+            return                                # a volatile topic nobody reads (the recorder has it)
         else:
             if self._local:
                 self.bus.dds_messages += 1

@@ -5,8 +5,9 @@ in-process path (:mod:`.intra`) for DDS, which runs the composed graph at about 
 its in-process speed, and the recorder's CPU comes on top. :class:`ProcessRecorder`
 instead *taps* the process's publishers: :meth:`IntraProcessPublisher.publish
 <pmlsm_msgs_py.intra.IntraProcessPublisher.publish>` hands it each message once, whatever
-path the message then takes; the control thread serialises it and queues the bytes, and a
-writer process on the other core writes the bag (closing a chunk every 0.25 s: what a
+path the message then takes; the control thread keeps its values (:func:`.cdr.snapshot_of`,
+about 1 us) and queues them, and a writer process on the other core encodes them to CDR
+(:func:`.cdr.encoder_of`) and writes the bag (closing a chunk every 0.25 s: what a
 SIGKILL can lose). Because nothing is dropped between publish and bag, the bag holds
 exactly what the nodes published.
 
@@ -29,6 +30,7 @@ from typing import Any
 from rclpy.serialization import serialize_message
 
 from .bag import BagWriter
+from .cdr import UnsupportedType, encoder_of, snapshot_of
 
 __all__ = ['ProcessRecorder', 'QueuedBag', 'cdr_end', 'offered_qos_yaml', 'plan_of', 'type_name_of', 'wire_bytes',
            'wire_bytes_of']
@@ -287,6 +289,25 @@ class QueuedBag:
         return counts
 
 
+
+def _snapshot_or_serialise(cls: type) -> Callable[[Any], Any]:
+    """What the control thread keeps of a message of ``cls``: its :func:`.cdr.snapshot_of`
+    values, or (a type the snapshot does not take) rclpy's CDR bytes."""
+    try:
+        return snapshot_of(cls)
+    except UnsupportedType:
+        return serialize_message
+
+
+def _encoder(cls: type) -> Callable[[Any], bytes]:
+    """The writer's side of :func:`_snapshot_or_serialise` (the same type, the same choice):
+    the wire bytes of what the control thread kept."""
+    try:
+        return encoder_of(cls)
+    except UnsupportedType:
+        return lambda data: wire_bytes_of(data, cls)     # rclpy's bytes, cut to the wire end
+
+
 def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
     """The bag writer of a :class:`ProcessRecorder` (``python -m pmlsm_msgs_py.tap``): takes
     pickled batches from stdin until the ``None`` that ends them, or the pipe's end (the
@@ -299,7 +320,7 @@ def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
         signal.signal(sig, signal.SIG_IGN)
     from .recorder import message_class
     bag = BagWriter(path, chunk_size=chunk_size, flush_interval_s=flush_interval_s)
-    classes: dict[str, Any] = {}
+    encoders: dict[str, Callable[[Any], bytes]] = {}
     stream = sys.stdin.buffer
     error = ''
     stop = threading.Event()
@@ -321,14 +342,11 @@ def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
             if batch is None:
                 break
             with lock:
-                for topic, data, log_ns, publish_ns, sequence, description in batch:
+                for topic, values, stamp_ns, sequence, description in batch:
                     if description is not None:
                         bag.add_topic(topic, *description)
-                        classes[topic] = message_class(description[0])
-                    # serialize_message can hand over a few bytes too many (wire_bytes): cut
-                    # them here, on this process's core, from the lengths in the bytes.
-                    data = wire_bytes_of(data, classes[topic])
-                    bag.write(topic, data, log_ns, publish_ns, sequence)
+                        encoders[topic] = _encoder(message_class(description[0]))
+                    bag.write(topic, encoders[topic](values), stamp_ns, stamp_ns, sequence)
     except Exception as exc:                            # noqa: BLE001 - reported to the parent
         error = repr(exc)
     finally:
@@ -345,10 +363,11 @@ class ProcessRecorder:
     In real time the control thread has no time to spare: a writer *thread* in the same
     process needs the interpreter lock for every message and, measured 2026-12-17, turned a
     composed real-time run from 4 % to 70 % missed deadlines. Here the control thread only
-    serialises each published message (rclpy's C serialiser, about 15 us) and appends it to a
-    batch; a sender thread hands the batches over a pipe (the write releases the lock) to a
-    writer process on the other core, which writes the bag and closes a chunk every
-    ``flush_interval_s`` (0.25 s). If the recording process dies the writer still finishes
+    takes each published message's values (:func:`.cdr.snapshot_of`, 0.2-1.2 us against
+    6-10 us for rclpy's serialiser, measured 2026-12-18) and appends them to a queue; a sender
+    thread pickles the queue every 5 ms and hands it over a pipe (the write releases the lock)
+    to a writer process on the other core, which encodes the CDR, writes the bag and closes a
+    chunk every ``flush_interval_s`` (0.25 s). If the recording process dies the writer still finishes
     the bag from what it had received.
     """
 
@@ -367,8 +386,8 @@ class ProcessRecorder:
         self.path = Path(path)
         self._process = subprocess.Popen([sys.executable, '-m', 'pmlsm_msgs_py.tap', str(path), str(flush_interval_s),
                                           str(chunk_size)], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-        self._pending: list = []
-        self._lock = threading.Lock()
+        self._pending: deque = deque()
+        self._snapshots: dict[type, Callable[[Any], Any]] = {}
         self._described: set[str] = set()
         self._offered: dict[str, int] = {t: 0 for t in topics}
         self._stop = False
@@ -383,33 +402,37 @@ class ProcessRecorder:
         return topic in self.topics
 
     def offer(self, publisher: Any, topic: str, msg: Any) -> None:
-        """Serialise one published message and queue it (on the control thread)."""
+        """Keep one published message's values (on the control thread, about 1 us); the bag
+        writer encodes them (:mod:`.cdr`). A type the snapshot does not take is serialised
+        here by rclpy instead."""
         now = time.time_ns()
         seq = self._offered[topic] = self._offered[topic] + 1
+        cls = type(msg)
+        snapshot = self._snapshots.get(cls)
+        if snapshot is None:
+            snapshot = self._snapshots[cls] = _snapshot_or_serialise(cls)
         description = None
         if topic not in self._described:
             self._described.add(topic)
             description = (type_name_of(msg), offered_qos_yaml(publisher))
-        item = (topic, serialize_message(msg), now, now, seq, description)
-        with self._lock:
-            self._pending.append(item)
-            backlog = len(self._pending)
-        if backlog > self.HIGH_WATER and self._sender.is_alive():
+        pending = self._pending
+        pending.append((topic, snapshot(msg), now, seq, description))
+        if len(pending) > self.HIGH_WATER and self._sender.is_alive():
             self.waits += 1
             self._wake.set()
-            _wait_for_writer(lambda: len(self._pending), self._sender.is_alive, self.LOW_WATER)
+            _wait_for_writer(lambda: len(pending), self._sender.is_alive, self.LOW_WATER)
 
     @property
     def offered(self) -> dict[str, int]:
         return dict(self._offered)
 
     def _send_loop(self) -> None:
+        pending, popleft = self._pending, self._pending.popleft
         try:
             while True:
                 self._wake.wait(self.SEND_EVERY_S)
                 self._wake.clear()
-                with self._lock:
-                    batch, self._pending = self._pending, []
+                batch = [popleft() for _ in range(len(pending))]   # deque: no lock with the publishers
                 if batch:
                     self.max_backlog = max(self.max_backlog, len(batch))
                     self._process.stdin.write(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
