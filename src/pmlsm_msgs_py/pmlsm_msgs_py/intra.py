@@ -94,7 +94,7 @@ class IntraProcessBus:
         self._ready: deque[LocalSubscription] = deque()   # one entry per queued message, in order
         self.local_messages = 0     # messages handed over in-process
         self.dds_messages = 0       # messages of bus topics that went through DDS (an outside reader)
-        self.recorder = None        # an in-process recorder (pmlsm_msgs_py.tap) offered every message
+        self.recorder = None        # an in-process recorder (pmlsm_msgs_py.tap.ProcessRecorder): taps every publisher
 
     # -- wiring ----------------------------------------------------------------------------
 
@@ -164,6 +164,10 @@ class IntraProcessPublisher:
         self._local = bus.subscriptions(self.topic)    # the bus's own list: later subscriptions join it
         self.durable = publisher.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self.published = 0                              # messages published, whatever the path
+        self._tapped_by = None                          # the in-process recorder self._tap belongs to
+        self._tap: Callable[[Any], None] | None = None
+        if bus.recorder is not None:                    # made at start-up, not at the first publish
+            self._tapped_by, self._tap = bus.recorder, bus.recorder.tap(publisher, self.topic)
 
     def _recorder(self):
         recorder = self.bus.recorder
@@ -175,9 +179,12 @@ class IntraProcessPublisher:
 
     def publish(self, msg: Any) -> None:
         self.published += 1
-        recorder = self._recorder()
+        recorder = self.bus.recorder
         if recorder is not None:
-            recorder.offer(self.publisher, self.topic, msg)
+            if recorder is not self._tapped_by:   # the recorder's tap for this topic, made once
+                self._tapped_by, self._tap = recorder, recorder.tap(self.publisher, self.topic)
+            if self._tap is not None:
+                self._tap(msg)
         if self._local and self.durable:
             self.bus.deliver(self._local, msg, echoed=True)
             self.publisher.publish(msg)           # the history for late joiners elsewhere

@@ -18,6 +18,7 @@ sequence number counts per topic.
 """
 from __future__ import annotations
 
+import os
 import pickle
 import struct
 import threading
@@ -195,8 +196,9 @@ def _wait_for_writer(backlog: Callable[[], int], writer_alive: Callable[[], bool
 
 
 def type_name_of(msg: Any) -> str:
-    """``pkg/msg/Type`` of a generated ROS message instance (e.g. ``sensor_msgs/msg/JointState``)."""
-    cls = type(msg)
+    """``pkg/msg/Type`` of a generated ROS message class or instance (e.g.
+    ``sensor_msgs/msg/JointState``)."""
+    cls = msg if isinstance(msg, type) else type(msg)
     package = cls.__module__.split('.')[0]
     return f'{package}/msg/{cls.__name__}'
 
@@ -308,6 +310,28 @@ def _encoder(cls: type) -> Callable[[Any], bytes]:
         return lambda data: wire_bytes_of(data, cls)     # rclpy's bytes, cut to the wire end
 
 
+def _run_when_idle(pid: int) -> None:
+    """Run process ``pid`` (0: this one) only on CPU time nobody else wants (Linux's
+    SCHED_IDLE; elsewhere the lowest nice value)."""
+    try:
+        os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        try:
+            os.setpriority(os.PRIO_PROCESS, pid, 19)
+        except (AttributeError, OSError):
+            pass
+
+
+def _run_as_usual(pid: int) -> None:
+    """Undo :func:`_run_when_idle` for ``pid``: the bag must be finished even if the machine
+    stays busy."""
+    try:
+        os.sched_setscheduler(pid, os.SCHED_OTHER, os.sched_param(0))
+        os.setpriority(os.PRIO_PROCESS, pid, 0)
+    except (AttributeError, OSError):
+        pass
+
+
 def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
     """The bag writer of a :class:`ProcessRecorder` (``python -m pmlsm_msgs_py.tap``): takes
     pickled batches from stdin until the ``None`` that ends them, or the pipe's end (the
@@ -318,6 +342,7 @@ def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
     import sys
     for sig in (signal.SIGINT, signal.SIGTERM):         # the recording process decides when to stop
         signal.signal(sig, signal.SIG_IGN)
+    _run_when_idle(0)            # below everything else: the bag may lag, a sample may not
     from .recorder import message_class
     bag = BagWriter(path, chunk_size=chunk_size, flush_interval_s=flush_interval_s)
     encoders: dict[str, Callable[[Any], bytes]] = {}
@@ -360,20 +385,30 @@ def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
 class ProcessRecorder:
     """An in-process recorder whose bag is written by a process of its own.
 
-    In real time the control thread has no time to spare: a writer *thread* in the same
-    process needs the interpreter lock for every message and, measured 2026-12-17, turned a
-    composed real-time run from 4 % to 70 % missed deadlines. Here the control thread only
-    takes each published message's values (:func:`.cdr.snapshot_of`, 0.2-1.2 us against
-    6-10 us for rclpy's serialiser, measured 2026-12-18) and appends them to a queue; a sender
-    thread pickles the queue every 5 ms and hands it over a pipe (the write releases the lock)
-    to a writer process on the other core, which encodes the CDR, writes the bag and closes a
-    chunk every ``flush_interval_s`` (0.25 s). If the recording process dies the writer still finishes
-    the bag from what it had received.
+    In real time the control thread has no time to spare, and it must never wait for another
+    thread: a writer *thread* in the same process needs the interpreter lock for every
+    message (measured 2026-12-17: a composed real-time run went from 4 % to 70 % missed
+    deadlines), and even a sender thread that only pickled and piped the messages every 5 ms
+    tripled the periods the sim's timer overran (2026-12-18: 88 gaps of 2-6 ms between ticks
+    in 16 s against 7): the control thread waits for the interpreter lock until that thread
+    has been scheduled, on a core where the writer runs. So there is no thread here. The
+    control thread only keeps each published message's values (:func:`.cdr.snapshot_of`,
+    0.2-1.2 us against 6-10 us for rclpy's serialiser) and, every 5 ms, pickles what it kept
+    and writes it to a pipe that does not block (1 MiB buffer; what does not fit waits for
+    the next turn). The writer process encodes the CDR, writes the bag and closes a chunk
+    every ``flush_interval_s`` (0.25 s); it runs only on CPU time that nothing else wants
+    (SCHED_IDLE), back at the usual priority once :meth:`close` is called, so that the bag
+    is finished even on a busy machine. If the recording process dies the writer still
+    finishes the bag from what it had received.
+
+    Back-pressure: past :attr:`HIGH_WATER_BYTES` not yet written (the writer fell that far
+    behind: about a minute of a 3-axis run, e.g. while CPU hogs take every core), a
+    publisher waits until the pipe has taken it all, so the bag still holds every message.
     """
 
-    HIGH_WATER = 4000            # messages not yet sent at which a publisher waits for the sender
-    LOW_WATER = 500
-    SEND_EVERY_S = 0.005         # the sender's batching period, s
+    SEND_EVERY_NS = 5_000_000       # the batching period, ns
+    PIPE_BYTES = 1 << 20            # the pipe's buffer asked for (Linux allows 1 MiB unprivileged)
+    HIGH_WATER_BYTES = 64 << 20     # pickled bytes waiting for the pipe at which a publisher waits (about 60 s)
 
     def __init__(self, path: str | Path, topics: list[str], *, flush_interval_s: float = 0.25,
                  chunk_size: int = 256 * 1024) -> None:
@@ -386,61 +421,100 @@ class ProcessRecorder:
         self.path = Path(path)
         self._process = subprocess.Popen([sys.executable, '-m', 'pmlsm_msgs_py.tap', str(path), str(flush_interval_s),
                                           str(chunk_size)], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        self._fd = self._process.stdin.fileno()
+        try:
+            import fcntl
+            fcntl.fcntl(self._fd, fcntl.F_SETPIPE_SZ, self.PIPE_BYTES)
+        except (ImportError, AttributeError, OSError):       # not Linux, or a lower limit: the default pipe
+            pass
+        os.set_blocking(self._fd, False)
         self._pending: deque = deque()
-        self._snapshots: dict[type, Callable[[Any], Any]] = {}
+        self._unsent: deque = deque()           # pickled batches (memoryviews) the pipe has not taken yet
+        self._unsent_bytes = 0
+        self._send_lock = threading.Lock()
+        self._next_send_ns = 0
         self._described: set[str] = set()
         self._offered: dict[str, int] = {t: 0 for t in topics}
-        self._stop = False
-        self._wake = threading.Event()
         self.error: str = ''
-        self.max_backlog = 0
-        self.waits = 0
-        self._sender = threading.Thread(target=self._send_loop, name='pmlsm-bag-sender', daemon=True)
-        self._sender.start()
+        self.max_backlog = 0                    # most messages in one batch
+        self.waits = 0                          # times a publisher waited for the writer
 
     def wants(self, topic: str) -> bool:
         return topic in self.topics
 
-    def offer(self, publisher: Any, topic: str, msg: Any) -> None:
-        """Keep one published message's values (on the control thread, about 1 us); the bag
-        writer encodes them (:mod:`.cdr`). A type the snapshot does not take is serialised
-        here by rclpy instead."""
-        now = time.time_ns()
-        seq = self._offered[topic] = self._offered[topic] + 1
-        cls = type(msg)
-        snapshot = self._snapshots.get(cls)
-        if snapshot is None:
-            snapshot = self._snapshots[cls] = _snapshot_or_serialise(cls)
-        description = None
-        if topic not in self._described:
-            self._described.add(topic)
-            description = (type_name_of(msg), offered_qos_yaml(publisher))
-        pending = self._pending
-        pending.append((topic, snapshot(msg), now, seq, description))
-        if len(pending) > self.HIGH_WATER and self._sender.is_alive():
+    def tap(self, publisher: Any, topic: str) -> Callable[[Any], None] | None:
+        """The function that records what ``publisher`` publishes on ``topic`` (None: the
+        topic is not recorded). It runs on the control thread at every publish, so it only
+        keeps the message's values (:func:`.cdr.snapshot_of`, 0.2-1.2 us) with the wall clock
+        and the topic's sequence number, and queues them; every 5 ms it also hands the queue
+        to the pipe (:meth:`send`, about 20 us)."""
+        if topic not in self.topics:
+            return None
+        cls = publisher.msg_type
+        snapshot = _snapshot_or_serialise(cls)
+        first = (type_name_of(cls), offered_qos_yaml(publisher))   # made here, not at a publish
+        offered, described, append, time_ns = self._offered, self._described, self._pending.append, time.time_ns
+
+        def offer(msg: Any) -> None:
+            now = time_ns()
+            seq = offered[topic] = offered[topic] + 1
+            description = None
+            if topic not in described:        # the topic's first message carries its type and QoS
+                described.add(topic)
+                description = first
+            append((topic, snapshot(msg), now, seq, description))
+            if now >= self._next_send_ns:
+                self.send(now)
+        return offer
+
+    def send(self, now_ns: int | None = None) -> None:
+        """Pickle what is queued and write what the pipe takes without blocking; past
+        :attr:`HIGH_WATER_BYTES` unwritten, wait until the pipe has taken it all."""
+        if not self._send_lock.acquire(blocking=False):      # another thread is sending
+            return
+        try:
+            pending = self._pending
+            batch = [pending.popleft() for _ in range(len(pending))]
+            if batch:
+                self.max_backlog = max(self.max_backlog, len(batch))
+                self._queue_bytes(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
+            self._write(block=self._unsent_bytes > self.HIGH_WATER_BYTES)
+            self._next_send_ns = (time.time_ns() if now_ns is None else now_ns) + self.SEND_EVERY_NS
+        finally:
+            self._send_lock.release()
+
+    def _queue_bytes(self, data: bytes) -> None:
+        if not self.error:
+            self._unsent.append(memoryview(data))
+            self._unsent_bytes += len(data)
+
+    def _write(self, block: bool) -> None:
+        import select
+        unsent = self._unsent
+        if block:
             self.waits += 1
-            self._wake.set()
-            _wait_for_writer(lambda: len(pending), self._sender.is_alive, self.LOW_WATER)
+        while unsent and not self.error:
+            head = unsent[0]
+            try:
+                written = os.write(self._fd, head)
+            except BlockingIOError:
+                if not block:
+                    return
+                select.select([], [self._fd], [], 1.0)
+                continue
+            except OSError as exc:                  # BrokenPipeError: the writer process is gone
+                self.error = f'the bag writer process is gone ({exc!r})'
+                unsent.clear()
+                return
+            self._unsent_bytes -= written
+            if written == len(head):
+                unsent.popleft()
+            else:
+                unsent[0] = head[written:]
 
     @property
     def offered(self) -> dict[str, int]:
         return dict(self._offered)
-
-    def _send_loop(self) -> None:
-        pending, popleft = self._pending, self._pending.popleft
-        try:
-            while True:
-                self._wake.wait(self.SEND_EVERY_S)
-                self._wake.clear()
-                batch = [popleft() for _ in range(len(pending))]   # deque: no lock with the publishers
-                if batch:
-                    self.max_backlog = max(self.max_backlog, len(batch))
-                    self._process.stdin.write(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
-                    self._process.stdin.flush()           # the write releases the interpreter lock
-                elif self._stop:
-                    break
-        except (OSError, ValueError) as exc:
-            self.error = f'the bag writer process is gone ({exc!r})'
 
     @property
     def bag_file(self) -> Path:
@@ -453,14 +527,17 @@ class ProcessRecorder:
         """
         import json
         import subprocess
-        self._stop = True
-        self._wake.set()
-        self._sender.join(timeout_s)
+        _run_as_usual(self._process.pid)                # the bag is finished even on a busy machine
+        with self._send_lock:
+            pending = self._pending
+            batch = [pending.popleft() for _ in range(len(pending))]
+            if batch:
+                self._queue_bytes(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
+            self._queue_bytes(pickle.dumps(None))       # the end of the batches
+            self._write(block=True)
         error = self.error
         try:
-            out, _ = self._process.communicate(pickle.dumps(None), timeout=timeout_s)   # the end, then EOF
-        except (BrokenPipeError, ValueError):
-            out = self._process.stdout.read() if self._process.wait(timeout_s) is not None else b''
+            out, _ = self._process.communicate(timeout=timeout_s)    # closes the pipe: EOF
         except subprocess.TimeoutExpired:
             self._process.kill()
             raise RuntimeError(f'recorder: the bag writer did not finish within {timeout_s} s') from None

@@ -1,0 +1,144 @@
+"""The composed graph's in-process recorder (pmlsm_msgs_py.tap.ProcessRecorder) with its real
+writer process: what the control thread hands over arrives in the bag value for value, a
+stalled writer does not block the control thread until the high water, past it a publisher
+waits and nothing is lost, and the writer runs on idle CPU time only. No ROS graph: the
+publishers are stand-ins with the two attributes a tap reads (msg_type, qos_profile)."""
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.qos import QoSProfile
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+from sensor_msgs.msg import JointState
+
+from pmlsm_msgs_py.tap import ProcessRecorder
+from pmlsm_msgs_py.views import CurrentCommand, DriveState
+
+NAMES = ['axis1', 'axis2', 'axis3']
+
+
+class StandIn:
+    """What a tap reads of an rclpy publisher."""
+
+    def __init__(self, msg_type: type) -> None:
+        self.msg_type = msg_type
+        self.qos_profile = QoSProfile(depth=1000)
+
+
+@pytest.fixture
+def recorder(tmp_path):
+    rec = ProcessRecorder(tmp_path / 'bag', ['/state', '/command'])
+    yield rec
+    if rec._process.poll() is None:
+        os.kill(rec._process.pid, signal.SIGCONT)
+        rec._process.kill()
+        rec._process.wait(10)
+
+
+def _publish_states(tap, n: int, start: int = 0, msg: JointState | None = None) -> list[tuple]:
+    """Publish ``n`` drive states through ``tap``, filling the same message again each time
+    (as a node that reuses its message does); the values published, in order."""
+    msg = msg or JointState()
+    sent = []
+    for k in range(start, start + n):
+        pos = np.array([k * 1e-6, -k * 1e-6, 0.5])
+        DriveState(k * 1_000_000, NAMES, pos, pos * 2, pos * 3, 'r1').to_msg(msg)
+        tap(msg)
+        sent.append((k * 1_000_000, tuple(pos)))
+    return sent
+
+
+def _read(bag_dir) -> dict[str, list]:
+    out: dict[str, list] = {}
+    with AnyReader([bag_dir], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for conn, _, raw in reader.messages():
+            out.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
+    return out
+
+
+def test_every_tapped_message_reaches_the_bag_with_its_values(recorder, tmp_path):
+    state_tap = recorder.tap(StandIn(JointState), '/state')
+    command_tap = recorder.tap(StandIn(Vector3Stamped), '/command')
+    assert recorder.tap(StandIn(JointState), '/not-recorded') is None
+    sent = _publish_states(state_tap, 3000)
+    for k in range(500):
+        command_tap(CurrentCommand(k * 1_000_000, 'axis2', k * 0.01, k * 0.75, 0.0, 'r1').to_msg())
+    assert recorder.close() == {'/state': 3000, '/command': 500}
+    bag = _read(tmp_path / 'bag')
+    states = [(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, tuple(m.position)) for m in bag['/state']]
+    assert states == sent
+    assert [list(m.name) for m in bag['/state'][:2]] == [NAMES, NAMES]
+    assert np.array_equal([m.effort[0] for m in bag['/state']], [(k * 1e-6) * 3 for k in range(3000)])
+    assert [m.vector.y for m in bag['/command']] == [k * 0.01 for k in range(500)]
+    assert {m.header.frame_id for m in bag['/command']} == {'axis2@r1'}
+
+
+def test_a_stalled_writer_does_not_block_the_publisher_below_the_high_water(recorder, tmp_path):
+    """With the writer stopped, the pipe fills (1 MiB at most) and the rest waits in the
+    recorder without the publisher ever waiting; once the writer runs again, all of it is
+    written."""
+    tap = recorder.tap(StandIn(JointState), '/state')
+    _publish_states(tap, 10)
+    recorder.send()
+    os.kill(recorder._process.pid, signal.SIGSTOP)
+    try:
+        sent = 10 + len(_publish_states(tap, 20000, start=10))
+        recorder.send()
+        assert recorder.waits == 0
+        assert recorder._unsent_bytes > 0                   # more than the pipe takes, kept here
+    finally:
+        os.kill(recorder._process.pid, signal.SIGCONT)
+    assert recorder.close() == {'/state': sent}
+    assert len(_read(tmp_path / 'bag')['/state']) == sent
+
+
+def test_past_the_high_water_a_publisher_waits_for_the_writer_and_nothing_is_lost(recorder, tmp_path):
+    recorder.HIGH_WATER_BYTES = 64 * 1024
+    tap = recorder.tap(StandIn(JointState), '/state')
+    _publish_states(tap, 10)
+    recorder.send()
+    os.kill(recorder._process.pid, signal.SIGSTOP)
+    publisher = threading.Thread(target=_publish_states, args=(tap, 20000, 10), daemon=True)
+    try:
+        publisher.start()
+        deadline = time.monotonic() + 20
+        while recorder.waits == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.3)
+        assert recorder.waits >= 1 and publisher.is_alive()     # held by the full pipe
+    finally:
+        os.kill(recorder._process.pid, signal.SIGCONT)
+    publisher.join(60)
+    assert not publisher.is_alive()
+    assert recorder.close() == {'/state': 20010}
+    assert len(_read(tmp_path / 'bag')['/state']) == 20010
+
+
+def test_the_writer_runs_on_idle_cpu_time_only(recorder):
+    tap = recorder.tap(StandIn(JointState), '/state')
+    _publish_states(tap, 10)
+    recorder.send()
+    deadline = time.monotonic() + 10
+    while os.sched_getscheduler(recorder._process.pid) != os.SCHED_IDLE and time.monotonic() < deadline:
+        time.sleep(0.01)                                         # the writer sets it as it starts
+    assert os.sched_getscheduler(recorder._process.pid) == os.SCHED_IDLE
+    assert recorder.close() == {'/state': 10}
+
+
+def test_a_writer_that_died_is_reported_by_close(recorder):
+    tap = recorder.tap(StandIn(JointState), '/state')
+    _publish_states(tap, 10)
+    recorder.send()
+    recorder._process.kill()
+    recorder._process.wait(10)
+    _publish_states(tap, 3000, start=10)
+    recorder.send()
+    with pytest.raises(RuntimeError, match='writer'):
+        recorder.close()
