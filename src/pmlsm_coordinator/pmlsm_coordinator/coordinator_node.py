@@ -446,6 +446,14 @@ class CoordinatorNode(Node):
                                f'holds {len(self.holds)}, identifier lost {len(self.identifier_events)}x')
         self.finished = True
 
+    def unfinished_reason(self, waited_s: float) -> str:
+        """Why the run has not finished, in words (for a log line when it is given up)."""
+        est = self.latest_estimates
+        last_est = 'none' if est is None else str(est.stamp_ns // self.period_ns)
+        return (f'not finished {waited_s:g} s after the sim: newest drive state {self.last_sample}, newest estimates '
+                f'{last_est}, of {self.run_samples} samples; identifier lost: {bool(self.identifier_lost)}; '
+                'stopping')
+
     def on_shutdown(self) -> None:
         if not self.finished and self.run_samples:
             write_summary(self.output_dir, 'coordinator', {**self.summary(), 'stopped_by_signal': True}, self)

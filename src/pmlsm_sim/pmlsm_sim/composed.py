@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 from pmlsm_axis.axis_node import AxisNode
 from pmlsm_coordinator.coordinator_node import CoordinatorNode
@@ -20,6 +21,34 @@ from pmlsm_identification.identifier_node import IdentifierNode
 from pmlsm_msgs_py.runtime import run_nodes
 
 from .sim_node import SimNode
+
+
+COORDINATOR_GRACE_S = 10.0     # s after the sim finished (pmlsm launch gives a coordinator process as long)
+
+
+class RunEnd:
+    """``done(nodes)`` for :func:`run_nodes`: the composed run has ended when the sim and the
+    coordinator (those of them that run here) have finished, or when the coordinator has not
+    within :data:`COORDINATOR_GRACE_S` of the sim, as the launcher gives a coordinator
+    process of its own. The coordinator then logs why and its summary says it was stopped."""
+
+    def __init__(self, names: list[str], grace_s: float = COORDINATOR_GRACE_S, clock=time.monotonic) -> None:
+        self.names, self.grace_s, self.clock = names, grace_s, clock
+        self.sim_done_at: float | None = None
+
+    def __call__(self, nodes: list) -> bool:
+        finishers = {name: node for name, node in zip(self.names, nodes) if name in ('sim', 'coordinator')}
+        if not finishers or all(node.finished for node in finishers.values()):
+            return bool(finishers)
+        sim, coordinator = finishers.get('sim'), finishers.get('coordinator')
+        if sim is None or coordinator is None or not sim.finished:
+            return False
+        if self.sim_done_at is None:
+            self.sim_done_at = self.clock()
+        if self.clock() - self.sim_done_at <= self.grace_s:
+            return False
+        coordinator.get_logger().error(coordinator.unfinished_reason(self.grace_s))
+        return True
 
 
 def main(args: list[str] | None = None) -> int:
@@ -51,10 +80,7 @@ def main(args: list[str] | None = None) -> int:
     names = [n for n in known if n not in opts.without]
     factories = [makers[n] for n in names]
 
-    def done(nodes):
-        # Finished when the sim and the coordinator (those of them that run here) have finished.
-        finishers = [node for name, node in zip(names, nodes) if name in ('sim', 'coordinator')]
-        return bool(finishers) and all(node.finished for node in finishers)
+    done = RunEnd(names)
     recorder = None
     if opts.record:
         from pmlsm_msgs_py import topics
