@@ -29,12 +29,15 @@ import importlib
 import os
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Sequence
 
 import rclpy
+from rclpy.callback_groups import CallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
@@ -99,6 +102,19 @@ def qos_to_dict(qos: QoSProfile) -> dict:
 #: Fast DDS profile of the recorder's readers: no limit on the samples they keep.
 PROFILE = Path(__file__).with_name('recorder_profile.xml')
 _PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+
+
+#: Fast DDS profile of the graph's writers while an outside recorder records them: a
+#: heartbeat every 10 ms, so that the sim's waits for the recorder's acknowledgements are short.
+WRITER_PROFILE = Path(__file__).with_name('recorded_writer_profile.xml')
+
+
+def recorded_writers_environment(env: dict[str, str]) -> dict[str, str]:
+    """``env`` for a graph process that an outside recorder records: with
+    :data:`WRITER_PROFILE`, unless ``env`` already gives Fast DDS a profiles file."""
+    if any(env.get(v) for v in _PROFILE_VARIABLES):
+        return env
+    return {**env, **{v: str(WRITER_PROFILE) for v in _PROFILE_VARIABLES}}
 
 
 def use_unbounded_readers() -> bool:
@@ -208,6 +224,13 @@ class BagRecorder(Node):
         self._cpu_start_s = time.process_time()
         self.received: dict[str, int] = {t: 0 for t in self.requested_topics}
         self._recording_subs: dict[str, object] = {}
+        self._describers: dict[str, object] = {}
+        # The readers are taken by take_ready() (the recorder's main loop), not by the executor:
+        # an executor turn rebuilds a wait set of every entity of the node (its parameter
+        # services and timers too), which cost about 200-300 us of CPU per message, one message
+        # a turn in a lockstep graph (measured 2026-12-17 and -18).
+        self._readers_group = _TakenByTheReaderLoop()
+        self._readers_changed = self.create_guard_condition(lambda: None, callback_group=self._readers_group)
         self._warned: set[str] = set()
         try:
             period = float(self.get_parameter('discovery_period').value)
@@ -260,32 +283,46 @@ class BagRecorder(Node):
         def describe():
             return (type_name, qos_yaml)
         self._recording_subs[topic] = self.create_subscription(
-            msg_type, topic, functools.partial(self._on_message, topic, describe), qos, raw=True)
+            msg_type, topic, functools.partial(self._on_message, topic, describe), qos, raw=True,
+            callback_group=self._readers_group)
+        self._describers[topic] = describe
+        self._readers_changed.trigger()           # the reader loop waits on the new reader too
         self.received.setdefault(topic, 0)
         self.get_logger().info(f'subscribed to {topic} [{type_name}]')
 
     # -- messages -------------------------------------------------------------------------------
 
     def _on_message(self, topic: str, describe, data: bytes, info: dict) -> None:
-        """Queue one raw message for the writer thread: log time = node clock now, publish
-        time = source stamp (the CDR bytes are stored as they came, never deserialised)."""
-        if self.bag.closed:
-            return
-        self._queue(topic, describe, data, info)
-        # Then take what else the reader holds, without a turn of the executor each: its wait
-        # set costs far more than a take (about 300 us of CPU per message in a recorded
-        # lockstep graph, 2026-12-17). At most DRAIN_BATCH, so the other topics get a turn.
-        sub = self._recording_subs.get(topic)
-        if sub is None:
-            return
-        for _ in range(self.DRAIN_BATCH):
-            with sub.handle:
-                taken = sub.handle.take_message(sub.msg_type, True)
-            if taken is None:
-                return
-            self._queue(topic, describe, *taken)
+        """Queue one raw message (a subscription's callback; :meth:`take_ready` takes them
+        without the executor)."""
+        if not self.bag.closed:
+            self._queue(topic, describe, data, info)
 
-    DRAIN_BATCH = 64     # messages taken from one reader per executor turn at most
+    def take_ready(self, timeout_s: float) -> int:
+        """Wait at most ``timeout_s`` for the recording readers alone (and a new reader being
+        added), then take every message they hold; the number taken.
+
+        Each message is queued for the writer thread with log time = node clock now and
+        publish time = the source stamp (the CDR bytes are stored as they came, never
+        deserialised)."""
+        if self.bag.closed:
+            time.sleep(timeout_s)
+            return 0
+        subs = list(self._recording_subs.items())
+        ready = _wait_for(self.context, [sub for _, sub in subs], self._readers_changed, timeout_s)
+        taken = 0
+        for topic, sub in subs:
+            if sub.handle.pointer not in ready:
+                continue
+            describe = self._describers[topic]
+            while True:
+                with sub.handle:
+                    message = sub.handle.take_message(sub.msg_type, True)
+                if message is None:
+                    break
+                self._queue(topic, describe, *message)
+                taken += 1
+        return taken
 
     def _queue(self, topic: str, describe, data: bytes, info: dict) -> None:
         log_time = self.get_clock().now().nanoseconds
@@ -360,12 +397,18 @@ def main(args: Sequence[str] | None = None) -> int:
         if not unbounded:
             recorder.get_logger().warning('a Fast DDS profiles file of your own is in use: reliable topics are '
                                           'recorded with KEEP_ALL within its reader resource limits')
+        # The executor (discovery timer, parameter services, /clock) runs in a thread of its
+        # own; this thread takes the recorded messages (BagRecorder.take_ready).
         executor = SingleThreadedExecutor()
         executor.add_node(recorder)
+        spinner = threading.Thread(target=_spin_until, args=(executor, stop), name='recorder-executor', daemon=True)
+        spinner.start()
         while rclpy.ok() and not stop.is_set:
-            executor.spin_once(timeout_sec=0.1)
+            recorder.take_ready(0.1)
         if rclpy.ok():
-            _drain(executor, recorder)
+            _drain(recorder)
+        stop.is_set = True
+        spinner.join(5.0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RecorderError as exc:
@@ -392,20 +435,61 @@ class _StopFlag:
         self.is_set = True
 
 
-def _drain(executor: SingleThreadedExecutor, recorder: BagRecorder,
-           quiet_s: float = 0.1, limit_s: float = 2.0) -> None:
+def _spin_until(executor: SingleThreadedExecutor, stop: _StopFlag) -> None:
+    try:
+        while rclpy.ok() and not stop.is_set:
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+
+
+def _drain(recorder: BagRecorder, quiet_s: float = 0.1, limit_s: float = 2.0) -> None:
     """Keep taking messages until none arrived for ``quiet_s`` s (at most ``limit_s`` s)."""
     deadline = time.monotonic() + limit_s
-    last_total = -1
     quiet_since = time.monotonic()
     while time.monotonic() < deadline and rclpy.ok():
-        executor.spin_once(timeout_sec=0.02)
-        total = sum(recorder.received.values())
-        now = time.monotonic()
-        if total != last_total:
-            last_total, quiet_since = total, now
-        elif now - quiet_since >= quiet_s:
+        if recorder.take_ready(0.02):
+            quiet_since = time.monotonic()
+        elif time.monotonic() - quiet_since >= quiet_s:
             return
+
+
+class _TakenByTheReaderLoop(CallbackGroup):
+    """A callback group that executors leave alone: :meth:`BagRecorder.take_ready` waits on
+    and takes its subscriptions itself."""
+
+    def can_execute(self, entity: object) -> bool:
+        return False
+
+    def beginning_execution(self, entity: object) -> bool:
+        return False
+
+    def ending_execution(self, entity: object) -> None:
+        pass
+
+
+def _wait_for(context, subscriptions: list, guard, timeout_s: float) -> set:
+    """rcl's wait on these subscriptions and one guard condition; the pointers of the
+    subscriptions that hold messages."""
+    from contextlib import ExitStack
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    with ExitStack() as held:
+        handles = []
+        for sub in subscriptions:
+            try:
+                held.enter_context(sub.handle)
+                handles.append(sub.handle)
+            except InvalidHandle:                      # destroyed meanwhile (close)
+                pass
+        held.enter_context(guard.handle)
+        held.enter_context(context.handle)
+        wait_set = _rclpy.WaitSet(len(handles), 1, 0, 0, 0, 0, context.handle)
+        wait_set.clear_entities()
+        for handle in handles:
+            wait_set.add_subscription(handle)
+        wait_set.add_guard_condition(guard.handle)
+        wait_set.wait(int(timeout_s * 1e9))
+        return set(wait_set.get_ready_entities('subscription'))
 
 
 if __name__ == '__main__':

@@ -262,7 +262,11 @@ class Launcher:
         for spec, extra in self.processes(params_file):
             spec.log_path = self.out / 'logs' / f'{spec.name}.log'
             log = open(spec.log_path, 'wb')
-            spec.popen = subprocess.Popen(node_command(spec.package, spec.executable, extra), env=env,
+            own_env = env
+            if self.record and not self.record_in_process and spec.name != 'recorder':
+                from pmlsm_msgs_py.recorder import recorded_writers_environment
+                own_env = recorded_writers_environment(env)   # short heartbeats: the sim's ack waits
+            spec.popen = subprocess.Popen(node_command(spec.package, spec.executable, extra), env=own_env,
                                           stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                           start_new_session=True, preexec_fn=_die_with_parent)
             log.close()
