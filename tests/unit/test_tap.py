@@ -115,3 +115,16 @@ def test_a_message_without_fields_keeps_its_placeholder_byte():
     data = serialize_message(Empty())
     assert wire_bytes_of(data, Empty) == wire_bytes(data, Empty()) == data
     assert STORE.deserialize_cdr(data, 'std_msgs/msg/Empty') is not None
+
+
+def test_the_recorded_writers_profile_shortens_the_heartbeat_unless_the_user_has_a_profile():
+    import xml.etree.ElementTree as ET
+    from pmlsm_msgs_py.recorder import WRITER_PROFILE, recorded_writers_environment
+    ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    period = ET.parse(WRITER_PROFILE).getroot().find('.//f:data_writer/f:times/f:heartbeatPeriod', ns)
+    assert int(period.find('f:sec', ns).text) == 0 and int(period.find('f:nanosec', ns).text) == 10_000_000
+    env = recorded_writers_environment({'ROS_DOMAIN_ID': '5'})
+    assert env['FASTDDS_DEFAULT_PROFILES_FILE'] == env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(WRITER_PROFILE)
+    assert env['ROS_DOMAIN_ID'] == '5'
+    own = {'FASTDDS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'}
+    assert recorded_writers_environment(own) == own

@@ -404,7 +404,8 @@ def main(args: Sequence[str] | None = None) -> int:
         spinner = threading.Thread(target=_spin_until, args=(executor, stop), name='recorder-executor', daemon=True)
         spinner.start()
         while rclpy.ok() and not stop.is_set:
-            recorder.take_ready(0.1)
+            if recorder.take_ready(0.1):
+                time.sleep(TAKE_PAUSE_S)        # let messages gather: one wait for several takes
         if rclpy.ok():
             _drain(recorder)
         stop.is_set = True
@@ -433,6 +434,12 @@ class _StopFlag:
 
     def set(self, signum: int, _frame: object) -> None:  # noqa: A003
         self.is_set = True
+
+
+#: After taking, the recorder's loop sleeps this long (s) before it waits again: its readers
+#: keep every sample (KEEP_ALL) and acknowledge them on arrival, so no writer waits for it,
+#: and one wait then serves several messages (a wait costs more than a take).
+TAKE_PAUSE_S = 0.002
 
 
 def _spin_until(executor: SingleThreadedExecutor, stop: _StopFlag) -> None:

@@ -223,7 +223,7 @@ class QueuedBag:
     at all, so the bag still holds every message.
     """
 
-    IDLE_WAIT_S = 0.002          # the writer thread's wait when the queue is empty, s
+    IDLE_WAIT_S = 0.01           # the writer thread's wait when the queue is empty, s (it then takes all)
     HIGH_WATER = 2000            # queued messages at which a producer waits for the writer
     LOW_WATER = 200              # ... until it is down to this many
 
