@@ -199,7 +199,7 @@ class IntraProcessPublisher:
 
     def reusable(self, msg: Any) -> Any | None:
         """``msg`` if the caller may fill and publish it again (no local subscriber can still
-        hold it; the in-process recorder serialises at publish), else None (build a new message)."""
+        hold it; the in-process recorder copies its values at publish), else None (build a new message)."""
         return None if self._local else msg
 
     def get_subscription_count(self) -> int:

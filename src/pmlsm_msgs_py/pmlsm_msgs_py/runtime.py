@@ -520,6 +520,6 @@ def _close_recorder(recorder) -> int:
             signal.signal(sig, handler)
     for topic, count in sorted(counts.items()):
         print(f'[recorder] {topic}: {count} messages', flush=True)
-    print(f'[recorder] at most {recorder.max_backlog} messages queued; publishers waited {recorder.waits} times; '
+    print(f'[recorder] at most {recorder.max_backlog} messages in one batch; publishers waited {recorder.waits} times; '
           f'bag {recorder.bag_file}', flush=True)
     return 0

@@ -70,22 +70,57 @@ def plot_tracking(trace: Trace, names: list[str], title: str, path: Path, zoom_u
     return path
 
 
+def convergence_times(t: np.ndarray, converged: np.ndarray) -> list[float | None]:
+    """Per axis, the time at which the identifier first declared convergence (Eq. 16), s;
+    None for an axis that never converged."""
+    out: list[float | None] = []
+    for i in range(converged.shape[1]):
+        hits = np.flatnonzero(converged[:, i])
+        out.append(float(t[hits[0]]) if hits.size else None)
+    return out
+
+
+def estimate_range(values: np.ndarray, converged: np.ndarray, truth: list[float]) -> tuple[float, float]:
+    """The y range of an estimate panel: from 0 to 1.5 x the larger of the true values and
+    the converged estimates, so that the pre-convergence values of the first move (M_hat
+    near 0, B_hat near 1000 N s/m against a true 12-19) do not flatten what matters:
+    whether, and to what, the estimates converge."""
+    settled = values[converged & np.isfinite(values)]
+    top = max(max(truth), float(np.abs(settled).max()) if settled.size else 0.0)
+    return 0.0, 1.5 * top if top > 0 else 1.0
+
+
 def plot_drive(trace: Trace, names: list[str], true_mass: list[float], true_friction: list[float],
                title: str, path: Path) -> Path:
-    """Thrust commands, coupling gains and compensation, identified M and B."""
+    """Thrust commands, coupling gains, identified M and B against the true values; the
+    estimate panels show a range around the truth (values before convergence that fall
+    outside it are marked at the panel's edge) and each axis's convergence time."""
     fig, ax = plt.subplots(4, 1, figsize=(11, 10), sharex=True)
+    when = convergence_times(trace.t, trace.converged)
     for i, name in enumerate(names):
         ax[0].plot(trace.t, trace.force_cmd[:, i], lw=0.8, label=name)
         ax[1].plot(trace.t, trace.gain[:, i], lw=0.8, label=f'gain {name}')
-        ax[2].plot(trace.t, trace.mass_hat[:, i], lw=1, label=f'M_hat {name}')
-        ax[2].axhline(true_mass[i], color=f'C{i}', ls=':', lw=1)
-        ax[3].plot(trace.t, trace.friction_hat[:, i], lw=1, label=f'B_hat {name}')
-        ax[3].axhline(true_friction[i], color=f'C{i}', ls=':', lw=1)
+        settled = 'not converged' if when[i] is None else f'converged at {when[i]:.2f} s'
+        for a, values, truth, label in ((ax[2], trace.mass_hat, true_mass, 'M_hat'),
+                                        (ax[3], trace.friction_hat, true_friction, 'B_hat')):
+            a.plot(trace.t, values[:, i], lw=1, label=f'{label} {name} ({settled})')
+            a.axhline(truth[i], color=f'C{i}', ls=':', lw=1)
+            if when[i] is not None:
+                a.axvline(when[i], color=f'C{i}', ls='--', lw=0.8)
+    for a, values, truth, what in ((ax[2], trace.mass_hat, true_mass, 'M (kg)'),
+                                   (ax[3], trace.friction_hat, true_friction, 'B (N s/m)')):
+        low, high = estimate_range(values, trace.converged, truth)
+        a.set_ylim(low, high)
+        off = np.isfinite(values) & ((values > high) | (values < low))
+        if off.any():
+            rows = np.flatnonzero(off.any(axis=1))
+            a.plot(trace.t[rows], np.full(rows.size, high * 0.985), 'k|', ms=4)
+            a.set_title(f'{what}: {rows.size} samples before convergence off scale (up to '
+                        f'{np.nanmax(np.abs(values)):.4g}), marked at the top', fontsize=9)
+        a.set_ylabel(f'{what}, dotted: true')
     ax[0].set_ylabel('thrust command (N)')
     ax[1].set_ylabel('coupling gain (-)')
-    ax[2].set_ylabel('M (kg), dotted: true')
-    ax[3].set_ylabel('B (N s/m), dotted: true')
-    ax[3].set_xlabel('time (s)')
+    ax[3].set_xlabel('time (s); dashed: convergence (Eq. 16)')
     for a in ax:
         a.grid(True, lw=0.3)
         a.legend(loc='upper right', fontsize=8)
