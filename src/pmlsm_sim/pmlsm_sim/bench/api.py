@@ -108,6 +108,8 @@ def compare(case: str, strategies: Sequence[str] = STRATEGIES, out: Path | None 
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / f'{case}.md').write_text(table + '\n')
+        any_result = next(iter(results.values()))
         plot_comparison({s: r.trace for s, r in results.items()}, f'{case}: synergistic errors',
-                        out / f'{case}-synergistic.png')
+                        out / f'{case}-synergistic.png',
+                        resolution_um=any_result.scenario.encoder.resolution_m * 1e6)
     return table, results

@@ -131,18 +131,30 @@ def plot_drive(trace: Trace, names: list[str], true_mass: list[float], true_fric
     return path
 
 
-def plot_comparison(traces: dict[str, Trace], title: str, path: Path) -> Path:
-    """Synergistic errors of several strategies side by side (one row per strategy), um."""
-    fig, ax = plt.subplots(len(traces), 1, figsize=(11, 2.6 * len(traces)), sharex=True, squeeze=False)
+def plot_comparison(traces: dict[str, Trace], title: str, path: Path, resolution_um: float | None = None) -> Path:
+    """Synergistic errors of several strategies, one row per strategy, um, on one shared
+    symmetric-log scale (linear within +-10 um), so that 7 um and 4000 um compare at a glance:
+    with a scale per row every strategy filled its row alike. The band is the encoder's
+    floor, +-2 counts of ``resolution_um``: a difference of two quantised positions."""
+    peaks = {label: float(np.abs(synergistic_errors(tr.reference[:, None] - tr.position)).max()) * UM
+             for label, tr in traces.items()}
+    top = max(max(peaks.values(), default=1.0), 10.0) * 1.5
+    fig, ax = plt.subplots(len(traces), 1, figsize=(11, 2.6 * len(traces)), sharex=True, sharey=True,
+                           squeeze=False)
     for row, (label, trace) in enumerate(traces.items()):
         sync = synergistic_errors(trace.reference[:, None] - trace.position)
+        a = ax[row, 0]
+        if resolution_um:
+            a.axhspan(-2 * resolution_um, 2 * resolution_um, color='0.85', lw=0, label='encoder floor')
         for i in range(sync.shape[1]):
-            ax[row, 0].plot(trace.t, sync[:, i] * UM, lw=0.8, label=f'E{i + 1}')
-        ax[row, 0].set_ylabel(f'{label}\nE (um)')
-        ax[row, 0].grid(True, lw=0.3)
-        peak = np.abs(sync).max() * UM
-        ax[row, 0].set_title(f'{label}: peak |E| = {peak:.0f} um', fontsize=9)
-    ax[-1, 0].set_xlabel('time (s)')
+            a.plot(trace.t, sync[:, i] * UM, lw=0.6, alpha=0.8, label=f'E{i + 1}')
+        a.set_yscale('symlog', linthresh=10.0)
+        a.set_ylim(-top, top)
+        a.set_ylabel(f'{label}\nE (um)')
+        a.grid(True, lw=0.3)
+        a.set_title(f'{label}: peak |E| = {peaks[label]:.0f} um', fontsize=9)
+    ax[0, 0].legend(loc='upper right', fontsize=7, ncol=4)
+    ax[-1, 0].set_xlabel('time (s); E on a symmetric-log scale, linear within +-10 um')
     fig.suptitle(_text(title))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
