@@ -20,3 +20,15 @@ def test_the_range_covers_truth_and_converged_estimates_not_the_first_moves_excu
     assert high < 1000.0                              # the unconverged 1000-1050 fall outside
     assert estimate_range(values, np.zeros_like(converged), [15.0, 18.6]) == (0.0, 1.5 * 18.6)
     assert estimate_range(np.zeros((2, 1)), np.zeros((2, 1), dtype=bool), [0.0]) == (0.0, 1.0)
+
+
+def test_the_first_move_window_spans_the_first_change_of_the_reference_with_a_margin():
+    from pmlsm_sim.bench.plots import first_move_window
+    t = np.arange(20) * 0.1
+    r = np.zeros(20)
+    r[5:9] = [1.0, 2.0, 3.0, 3.0]         # moves between samples 4 and 7, then holds
+    r[9:] = 3.0
+    r[15:] = [4.0, 5.0, 5.0, 5.0, 5.0]    # a second move, not in the window
+    start, end = first_move_window(t, r, margin=0.5)
+    assert np.isclose(start, 0.4 - 0.5 * 0.3) and np.isclose(end, 0.7 + 0.5 * 0.3)
+    assert first_move_window(t, np.ones(20)) is None

@@ -26,23 +26,44 @@ def _text(title: str) -> str:
     return title.replace('$', r'\$')
 
 
+def first_move_window(t: np.ndarray, reference: np.ndarray, margin: float = 0.5) -> tuple[float, float] | None:
+    """The time span of the reference's first move (from its first change to the first
+    sample after which it is constant again), widened by ``margin`` of its length on each
+    side, s; None if the reference never moves."""
+    moving = np.flatnonzero(np.diff(reference) != 0.0)
+    if moving.size == 0:
+        return None
+    gaps = np.flatnonzero(np.diff(moving) > 1)
+    first, last = moving[0], moving[gaps[0]] if gaps.size else moving[-1]
+    start, end = t[first], t[last + 1]
+    pad = margin * (end - start)
+    return float(max(t[0], start - pad)), float(min(t[-1], end + pad))
+
+
 def plot_tracking(trace: Trace, names: list[str], title: str, path: Path, zoom_um: float = 10.0) -> Path:
     """(a) positions, (b) tracking errors, (c) synergistic errors; right column zoomed in, um."""
     e = trace.reference[:, None] - trace.position
     sync = synergistic_errors(e)
-    fig, ax = plt.subplots(3, 2, figsize=(13, 9), sharex=True)
-    ax[0, 0].plot(trace.t, trace.reference * MM, 'k--', lw=1, label='reference')
-    for i, name in enumerate(names):
-        ax[0, 0].plot(trace.t, trace.position[:, i] * MM, lw=1, label=name)
-    ax[0, 0].set_ylabel('position (mm)')
+    fig, ax = plt.subplots(3, 2, figsize=(13, 9))
+    for a in ax.flat:
+        if a is not ax[0, 0] and a is not ax[0, 1]:
+            a.sharex(ax[0, 0])
+    for a in (ax[0, 0], ax[0, 1]):
+        a.plot(trace.t, trace.reference * MM, 'k--', lw=1, label='reference')
+        for i, name in enumerate(names):
+            a.plot(trace.t, trace.position[:, i] * MM, lw=1, label=name)
+        a.set_ylabel('position (mm)')
     ax[0, 0].legend(loc='upper right', fontsize=8)
     ax[0, 0].set_title('(a) position tracking')
-    late = trace.t > 0.1
-    for i, name in enumerate(names):
-        ax[0, 1].plot(trace.t[late], trace.position[late, i] * MM - trace.reference[late] * MM, lw=0.8, label=name)
-    ax[0, 1].set_ylim(-zoom_um / 1e3 * 50, zoom_um / 1e3 * 50)
-    ax[0, 1].set_ylabel('y - r (mm)')
-    ax[0, 1].set_title('(a) detail')
+    window = first_move_window(trace.t, trace.reference)    # the whole run's (a) hides the move itself
+    if window is not None:
+        ax[0, 1].set_xlim(*window)
+        inside = (trace.t >= window[0]) & (trace.t <= window[1])
+        low = min(trace.reference[inside].min(), trace.position[inside].min()) * MM
+        high = max(trace.reference[inside].max(), trace.position[inside].max()) * MM
+        pad = 0.05 * (high - low) or 1.0
+        ax[0, 1].set_ylim(low - pad, high + pad)
+    ax[0, 1].set_title('(a) detail: the first move')
     for col, lim in ((0, None), (1, zoom_um)):
         for i, name in enumerate(names):
             ax[1, col].plot(trace.t, e[:, i] * UM, lw=0.8, label=f'e{i + 1}')
