@@ -12,27 +12,29 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 
 from pmlsm_msgs_py import cdr
-from pmlsm_msgs_py.tap import _encoder, _snapshot_or_serialise, cdr_end, type_name_of
+from pmlsm_msgs_py.tap import _encoder, _snapshot_or_serialise, cdr_end, type_name_of, wire_bytes, wire_bytes_of
 from pmlsm_msgs_py.views import (AxisFault, CoordinatorStatus, CurrentCommand, DriveState, Estimates, FaultReport,
                                  Setpoint)
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 MESSAGE_PACKAGES = ('builtin_interfaces', 'std_msgs', 'geometry_msgs', 'sensor_msgs', 'trajectory_msgs',
                     'diagnostic_msgs', 'rosgraph_msgs', 'nav_msgs', 'visualization_msgs', 'shape_msgs',
-                    'stereo_msgs', 'actionlib_msgs', 'unique_identifier_msgs', 'rcl_interfaces', 'lifecycle_msgs')
+                    'stereo_msgs', 'actionlib_msgs', 'unique_identifier_msgs', 'rcl_interfaces', 'lifecycle_msgs',
+                    'std_srvs', 'action_msgs')
 
 
 def _message_classes() -> list[type]:
     out = []
     for package in MESSAGE_PACKAGES:
-        try:
-            module = importlib.import_module(f'{package}.msg')
-        except ImportError:
-            continue
-        for name in sorted(dir(module)):
-            cls = getattr(module, name)
-            if isinstance(cls, type) and hasattr(cls, 'SLOT_TYPES') and hasattr(cls, '_TYPE_SUPPORT'):
-                out.append(cls)
+        for kind in ('msg', 'srv', 'action'):      # services' and actions' messages too (their _Event types)
+            try:
+                module = importlib.import_module(f'{package}.{kind}')
+            except ImportError:
+                continue
+            for name in sorted(dir(module)):
+                cls = getattr(module, name)
+                if isinstance(cls, type) and hasattr(cls, 'SLOT_TYPES') and hasattr(cls, '_TYPE_SUPPORT'):
+                    out.append(cls)
     return out
 
 
@@ -166,3 +168,17 @@ def test_the_recorders_two_sides_agree_for_a_type_the_snapshot_refuses(monkeypat
     assert len(slow) == len(fast) + (-len(fast)) % 4          # wire_bytes pads a cut to 4 bytes
     assert deserialize_message(slow, JointState) == deserialize_message(fast, JointState) == msg
 
+
+
+def test_sequences_of_messages_without_fields_and_strings_with_nul_encode_as_rclpy_does():
+    """A message without fields is one placeholder byte, also as an element of a sequence (a
+    service's _Event type); a string ends at its first NUL, as the C string rclpy makes of it."""
+    from std_msgs.msg import String
+    from std_srvs.srv import Empty, Trigger
+    for msg in (Empty.Event(request=[Empty.Request()], response=[Empty.Response()]),
+                Trigger.Event(request=[Trigger.Request()], response=[Trigger.Response(success=True, message='ok')]),
+                String(data='a\x00bc')):
+        mine = _encoded(msg)
+        raw = serialize_message(msg)
+        assert len(mine) == len(wire_bytes(raw, msg)) == len(wire_bytes_of(raw, type(msg)))  # the cuts count it too
+        assert deserialize_message(mine, type(msg)) == deserialize_message(raw, type(msg))

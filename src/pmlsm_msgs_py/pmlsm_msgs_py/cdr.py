@@ -70,6 +70,16 @@ def _primitive(kind: Any) -> str:
     return ''
 
 
+def _compiled(source: str, name: str, cls: type, namespace: dict[str, Any]) -> Callable:
+    """The function ``name`` defined by generated ``source`` for ``cls``; source that does
+    not compile is a type this module does not take (:class:`UnsupportedType`)."""
+    try:
+        exec(compile(source, f'<{name} {cls.__module__}.{cls.__name__}>', 'exec'), namespace)  # noqa: S102
+    except SyntaxError as exc:
+        raise UnsupportedType(f'CDR {name}: {cls.__name__} is not supported ({exc})') from exc
+    return namespace[name]
+
+
 # -- snapshot: an expression per field ----------------------------------------------------------
 
 def _snapshot_exprs(cls: type, obj: str, depth: int) -> list[str]:
@@ -101,7 +111,7 @@ def _sequence_snapshot(kind: Any, ref: str, depth: int) -> str:
         return f'tuple({ref})'
     if isinstance(element, d.NamespacedType):
         item = f'_x{depth}'
-        inner = _snapshot_exprs(_message_class(element), item, depth + 1)
+        inner = _snapshot_exprs(_message_class(element), item, depth + 1) or ['0']   # no fields: a placeholder
         return f'tuple(({", ".join(inner)},) for {item} in {ref})'
     raise UnsupportedType(f'CDR snapshot: sequence of {element!r} is not supported')
 
@@ -115,9 +125,7 @@ def snapshot_of(cls: type) -> Callable[[Any], tuple]:
     if fn is None:
         exprs = _snapshot_exprs(cls, 'm', 0)
         source = f'def snapshot(m):\n    return ({", ".join(exprs)}{"," if exprs else ""})\n'
-        namespace: dict[str, Any] = {}
-        exec(compile(source, f'<snapshot {cls.__module__}.{cls.__name__}>', 'exec'), namespace)  # noqa: S102
-        fn = _SNAPSHOTS[cls] = namespace['snapshot']
+        fn = _SNAPSHOTS[cls] = _compiled(source, 'snapshot', cls, {})
     return fn
 
 
@@ -147,6 +155,9 @@ def _encode_fields(src: _Source, cls: type, values: str, index: list[int], inden
     """Statements that encode ``cls``'s fields from the flat tuple ``values`` from position
     ``index[0]`` on (advanced past what they use)."""
     d = _definition()
+    if not cls.SLOT_TYPES:                    # a message without fields is one placeholder byte
+        src.emit(indent, "b += b'\\x00'")
+        return
     for slot, kind in _slots(cls):
         if isinstance(kind, d.NamespacedType):
             _encode_fields(src, _message_class(kind), values, index, indent)
@@ -170,7 +181,7 @@ def _encode_fields(src: _Source, cls: type, values: str, index: list[int], inden
 
 def _encode_string(src: _Source, value: str, indent: int) -> None:
     text = src.fresh('s')
-    src.emit(indent, f"{text} = {value}.encode('utf-8')")
+    src.emit(indent, f"{text} = {value}.partition('\\x00')[0].encode('utf-8')")   # a C string ends at NUL
     src.align(indent, 4)
     src.emit(indent, f"b += _pack('<I', len({text}) + 1)")
     src.emit(indent, f"b += {text}")
@@ -218,14 +229,9 @@ def encoder_of(cls: type) -> Callable[[tuple], bytes]:
     fn = _ENCODERS.get(cls)
     if fn is None:
         src = _Source()
-        if cls.SLOT_TYPES:
-            _encode_fields(src, cls, 'v', [0], 1)
-        else:                                 # no fields: one placeholder byte
-            src.emit(1, "b += b'\\x00'")
+        _encode_fields(src, cls, 'v', [0], 1)
         body = '\n'.join(src.lines)
         source = f'def encode(v):\n    b = bytearray(_HEADER)\n{body}\n    return bytes(b)\n'
-        namespace: dict[str, Any] = {'_pack': struct.pack, '_HEADER': ENCAPSULATION,
-                                     '_PAD': [bytes(n) for n in range(8)]}
-        exec(compile(source, f'<cdr encoder {cls.__module__}.{cls.__name__}>', 'exec'), namespace)  # noqa: S102
-        fn = _ENCODERS[cls] = namespace['encode']
+        fn = _ENCODERS[cls] = _compiled(source, 'encode', cls, {'_pack': struct.pack, '_HEADER': ENCAPSULATION,
+                                                               '_PAD': [bytes(n) for n in range(8)]})
     return fn

@@ -72,7 +72,10 @@ def _value_end(kind: Any, value: Any, pos: int) -> int:
 
 def cdr_end(msg: Any, pos: int = 0) -> int:
     """Where the CDR encoding (XCDR1, little endian) of ``msg`` ends when it starts at ``pos``
-    bytes after the 4-byte encapsulation header."""
+    bytes after the 4-byte encapsulation header. A message without fields is one placeholder
+    byte."""
+    if not msg.SLOT_TYPES:
+        return pos + 1
     for slot, kind in zip(msg.__slots__, msg.SLOT_TYPES):
         pos = _value_end(kind, getattr(msg, slot), pos)
     return pos
@@ -136,6 +139,8 @@ def plan_of(cls: type) -> tuple:
 
 
 def _walk(plan: tuple, data: bytes, pos: int) -> int:
+    if not plan:                                  # a message without fields: one placeholder byte
+        return pos + 1
     for step in plan:
         pos = _walk_step(step, data, pos)
     return pos
