@@ -140,5 +140,55 @@ def test_a_writer_that_died_is_reported_by_close(recorder):
     recorder._process.wait(10)
     _publish_states(tap, 3000, start=10)
     recorder.send()
-    with pytest.raises(RuntimeError, match='writer'):
+    with pytest.raises(RuntimeError, match='writer process is gone'):
         recorder.close()
+
+
+def test_a_message_the_writer_cannot_encode_is_counted_and_the_rest_recorded(recorder, tmp_path):
+    """A string that is not UTF-8 (a lone surrogate) cannot go on the wire; the writer refuses
+    that one message, records the others and says so."""
+    from std_msgs.msg import String
+    rec = ProcessRecorder(tmp_path / 'strings', ['/s'])
+    tap = rec.tap(StandIn(String), '/s')
+    for k in range(601):
+        tap(String(data='bad \udcff' if k == 100 else f'message {k}'))
+    with pytest.raises(RuntimeError, match=r"1 messages could not be encoded .*'/s': 1.*message 101"):
+        rec.close()
+    texts = [m.data for m in _read(tmp_path / 'strings')['/s']]
+    assert texts == [f'message {k}' for k in range(601) if k != 100]
+
+
+def test_close_is_bounded_by_its_time_out_when_the_writer_takes_nothing(recorder):
+    tap = recorder.tap(StandIn(JointState), '/state')
+    _publish_states(tap, 10)
+    recorder.send()
+    os.kill(recorder._process.pid, signal.SIGSTOP)
+    _publish_states(tap, 20000, start=10)                      # more than the pipe takes
+    start = time.monotonic()
+    with pytest.raises(RuntimeError, match='time-out|did not finish'):
+        recorder.close(timeout_s=2.0)
+    assert time.monotonic() - start < 10.0
+
+
+def test_after_close_a_tap_records_nothing_and_writes_nowhere(recorder, tmp_path):
+    tap = recorder.tap(StandIn(JointState), '/state')
+    _publish_states(tap, 10)
+    assert recorder.close() == {'/state': 10}
+    _publish_states(tap, 3000, start=10)                        # the nodes may still publish
+    recorder.send()
+    assert recorder.offered == {'/state': 10, '/command': 0}
+
+
+def test_the_writer_has_a_session_of_its_own_and_close_gives_every_thread_its_usual_priority(recorder):
+    from pmlsm_msgs_py.tap import _run_as_usual
+    tap = recorder.tap(StandIn(JointState), '/state')
+    _publish_states(tap, 10)
+    recorder.send()
+    pid = recorder._process.pid
+    assert os.getsid(pid) != os.getsid(0)        # a SIGKILL to the graph's group leaves it to finish the bag
+    deadline = time.monotonic() + 10
+    while len(os.listdir(f'/proc/{pid}/task')) < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)                         # its flusher thread has started
+    assert _run_as_usual(pid)
+    assert {os.sched_getscheduler(int(t)) for t in os.listdir(f'/proc/{pid}/task')} == {os.SCHED_OTHER}
+    assert recorder.close() == {'/state': 10}

@@ -217,3 +217,24 @@ def test_a_volatile_local_reader_of_a_durable_publisher_drops_the_echo_too():
     bus.drain(1.0)
     sub.from_dds('report')
     assert got == ['report'] and sub.echoes_dropped == 1
+
+
+def test_a_volatile_topic_nobody_reads_is_not_written_to_dds_but_a_durable_one_is():
+    """No local subscriber and no matched reader: a volatile DDS write would reach nobody (a
+    reader that matches later gets only later samples), so it is skipped, and it is counted
+    as published (the in-process recorder has it). A durable topic keeps its history for late
+    joiners: written. Once a reader matches, the volatile topic goes out again."""
+    bus = IntraProcessBus()
+    status = FakeRclpyPublisher('/status', matched=0)
+    pub = IntraProcessPublisher(bus, status)
+    pub.publish('s0')
+    status.matched = 1                      # ros2 topic echo, say
+    pub.publish('s1')
+    assert status.sent == ['s1'] and pub.published == 2
+
+    class Durable(FakeRclpyPublisher):
+        qos_profile = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    faults = Durable('/faults', matched=0)
+    IntraProcessPublisher(bus, faults).publish('f0')
+    assert faults.sent == ['f0']

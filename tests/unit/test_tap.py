@@ -128,3 +128,19 @@ def test_the_recorded_writers_profile_shortens_the_heartbeat_unless_the_user_has
     assert env['ROS_DOMAIN_ID'] == '5'
     own = {'FASTDDS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'}
     assert recorded_writers_environment(own) == own
+
+
+def test_the_recorders_executor_thread_keeps_what_ended_it():
+    """An exception in discovery or a service ends the recorder's executor thread; it is kept
+    for main(), which stops and exits 1 (before, the recorder went on without discovery)."""
+    from unittest import mock
+
+    from pmlsm_msgs_py.recorder import _spin_until, _StopFlag
+
+    class Failing:
+        def spin_once(self, timeout_sec):
+            raise ValueError('discovery failed')
+    failure: list = []
+    with mock.patch('pmlsm_msgs_py.recorder.rclpy.ok', lambda: True):
+        _spin_until(Failing(), _StopFlag(), failure)
+    assert [repr(e) for e in failure] == [repr(ValueError('discovery failed'))]

@@ -282,10 +282,10 @@ class BagRecorder(Node):
 
         def describe():
             return (type_name, qos_yaml)
+        self._describers[topic] = describe       # before the reader: take_ready() lists the readers
         self._recording_subs[topic] = self.create_subscription(
             msg_type, topic, functools.partial(self._on_message, topic, describe), qos, raw=True,
             callback_group=self._readers_group)
-        self._describers[topic] = describe
         self._readers_changed.trigger()           # the reader loop waits on the new reader too
         self.received.setdefault(topic, 0)
         self.get_logger().info(f'subscribed to {topic} [{type_name}]')
@@ -401,15 +401,23 @@ def main(args: Sequence[str] | None = None) -> int:
         # own; this thread takes the recorded messages (BagRecorder.take_ready).
         executor = SingleThreadedExecutor()
         executor.add_node(recorder)
-        spinner = threading.Thread(target=_spin_until, args=(executor, stop), name='recorder-executor', daemon=True)
+        failure: list[BaseException] = []
+        spinner = threading.Thread(target=_spin_until, args=(executor, stop, failure), name='recorder-executor',
+                                   daemon=True)
         spinner.start()
-        while rclpy.ok() and not stop.is_set:
-            if recorder.take_ready(0.1):
-                time.sleep(TAKE_PAUSE_S)        # let messages gather: one wait for several takes
-        if rclpy.ok():
-            _drain(recorder)
-        stop.is_set = True
-        spinner.join(5.0)
+        try:
+            while rclpy.ok() and not stop.is_set and spinner.is_alive():
+                if recorder.take_ready(0.1):
+                    time.sleep(TAKE_PAUSE_S)    # let messages gather: one wait for several takes
+            if rclpy.ok():
+                _drain(recorder)
+        finally:
+            stop.is_set = True
+            spinner.join(5.0)
+        if failure:                               # discovery or a service failed: say so, and not 0
+            print(f'recorder: its executor failed: {failure[0]!r}; the bag holds what came before',
+                  file=sys.stderr)
+            rc = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RecorderError as exc:
@@ -442,12 +450,15 @@ class _StopFlag:
 TAKE_PAUSE_S = 0.002
 
 
-def _spin_until(executor: SingleThreadedExecutor, stop: _StopFlag) -> None:
+def _spin_until(executor: SingleThreadedExecutor, stop: _StopFlag, failure: list[BaseException]) -> None:
+    """The recorder's executor thread; an exception ends it and is kept in ``failure``."""
     try:
         while rclpy.ok() and not stop.is_set:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception as exc:                      # noqa: BLE001 - reported by main()
+        failure.append(exc)
 
 
 def _drain(recorder: BagRecorder, quiet_s: float = 0.1, limit_s: float = 2.0) -> None:

@@ -316,25 +316,41 @@ def _encoder(cls: type) -> Callable[[Any], bytes]:
 
 
 def _run_when_idle(pid: int) -> None:
-    """Run process ``pid`` (0: this one) only on CPU time nobody else wants (Linux's
-    SCHED_IDLE; elsewhere the lowest nice value)."""
+    """Run process ``pid`` (0: this one; its threads started later inherit it) only on CPU
+    time nobody else wants: Linux's SCHED_IDLE where :func:`_run_as_usual` may undo it (root,
+    CAP_SYS_NICE or an RLIMIT_NICE that allows nice 0), else nice 10, which a busy machine
+    still gives some time."""
+    import resource
+    may_undo = os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_NICE)[0] >= 20
     try:
+        if not may_undo:
+            raise PermissionError
         os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
     except (AttributeError, OSError):
         try:
-            os.setpriority(os.PRIO_PROCESS, pid, 19)
+            os.setpriority(os.PRIO_PROCESS, pid, 10)
         except (AttributeError, OSError):
             pass
 
 
-def _run_as_usual(pid: int) -> None:
-    """Undo :func:`_run_when_idle` for ``pid``: the bag must be finished even if the machine
-    stays busy."""
+def _run_as_usual(pid: int) -> bool:
+    """Undo :func:`_run_when_idle` for every thread of process ``pid`` (the bag must be
+    finished even if the machine stays busy); False where that is not allowed (a user
+    without CAP_SYS_NICE and with RLIMIT_NICE 0 cannot leave SCHED_IDLE)."""
     try:
-        os.sched_setscheduler(pid, os.SCHED_OTHER, os.sched_param(0))
-        os.setpriority(os.PRIO_PROCESS, pid, 0)
-    except (AttributeError, OSError):
-        pass
+        threads = [int(t) for t in os.listdir(f'/proc/{pid}/task')]
+    except OSError:
+        threads = [pid]
+    done = True
+    for tid in threads:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+            os.setpriority(os.PRIO_PROCESS, tid, 0)
+        except ProcessLookupError:
+            pass
+        except (AttributeError, OSError):
+            done = False
+    return done
 
 
 def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
@@ -353,6 +369,8 @@ def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
     encoders: dict[str, Callable[[Any], bytes]] = {}
     stream = sys.stdin.buffer
     error = ''
+    refused: dict[str, int] = {}             # messages that could not be encoded, per topic
+    first_refusal = ''
     stop = threading.Event()
 
     def flusher() -> None:                              # a chunk at least every flush_interval_s
@@ -376,14 +394,23 @@ def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
                     if description is not None:
                         bag.add_topic(topic, *description)
                         encoders[topic] = _encoder(message_class(description[0]))
-                    bag.write(topic, encoders[topic](values), stamp_ns, stamp_ns, sequence)
+                    try:
+                        data = encoders[topic](values)
+                    except Exception as exc:            # noqa: BLE001 - one message DDS could not send either
+                        refused[topic] = refused.get(topic, 0) + 1
+                        first_refusal = first_refusal or f'{topic} message {sequence}: {exc!r}'
+                        continue
+                    bag.write(topic, data, stamp_ns, stamp_ns, sequence)
     except Exception as exc:                            # noqa: BLE001 - reported to the parent
         error = repr(exc)
     finally:
         stop.set()
         thread.join()
         counts = bag.close()
-        print(json.dumps({'counts': counts, 'error': error}), flush=True)
+        if refused and not error:
+            error = (f'{sum(refused.values())} messages could not be encoded and are not in the bag '
+                     f'{refused}; the first: {first_refusal}')
+        print(json.dumps({'counts': counts, 'error': error, 'refused': refused}), flush=True)
     return 0
 
 
@@ -424,9 +451,13 @@ class ProcessRecorder:
             raise BagError(f'bag directory {path} exists and is not empty')
         self.topics = set(topics)
         self.path = Path(path)
+        # A session of its own: a SIGKILL to the graph's process group (pmlsm launch's last
+        # resort) leaves the writer to finish the bag from what it has.
         self._process = subprocess.Popen([sys.executable, '-m', 'pmlsm_msgs_py.tap', str(path), str(flush_interval_s),
-                                          str(chunk_size)], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+                                          str(chunk_size)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                         start_new_session=True)
         self._fd = self._process.stdin.fileno()
+        self._closed = False
         try:
             import fcntl
             fcntl.fcntl(self._fd, fcntl.F_SETPIPE_SZ, self.PIPE_BYTES)
@@ -461,6 +492,8 @@ class ProcessRecorder:
         offered, described, append, time_ns = self._offered, self._described, self._pending.append, time.time_ns
 
         def offer(msg: Any) -> None:
+            if self._closed:                  # published after the recording ended: not offered
+                return
             now = time_ns()
             seq = offered[topic] = offered[topic] + 1
             description = None
@@ -478,6 +511,8 @@ class ProcessRecorder:
         if not self._send_lock.acquire(blocking=False):      # another thread is sending
             return
         try:
+            if self._closed:
+                return
             pending = self._pending
             batch = [pending.popleft() for _ in range(len(pending))]
             if batch:
@@ -493,7 +528,9 @@ class ProcessRecorder:
             self._unsent.append(memoryview(data))
             self._unsent_bytes += len(data)
 
-    def _write(self, block: bool) -> None:
+    def _write(self, block: bool, deadline: float | None = None) -> None:
+        """Write what the pipe takes; with ``block``, all of it, or until ``deadline``
+        (time.monotonic), after which the rest is given up as an error."""
         import select
         unsent = self._unsent
         if block:
@@ -505,7 +542,12 @@ class ProcessRecorder:
             except BlockingIOError:
                 if not block:
                     return
-                select.select([], [self._fd], [], 1.0)
+                if deadline is not None and time.monotonic() > deadline:
+                    self.error = (f'the bag writer took no more within the time-out: {self._unsent_bytes} bytes '
+                                  f'of messages are not in the bag')
+                    unsent.clear()
+                    return
+                select.select([], [self._fd], [], 0.2)
                 continue
             except OSError as exc:                  # BrokenPipeError: the writer process is gone
                 self.error = f'the bag writer process is gone ({exc!r})'
@@ -532,26 +574,30 @@ class ProcessRecorder:
         """
         import json
         import subprocess
-        _run_as_usual(self._process.pid)                # the bag is finished even on a busy machine
+        deadline = time.monotonic() + timeout_s
+        usual = _run_as_usual(self._process.pid)        # the bag is finished even on a busy machine
         with self._send_lock:
+            self._closed = True
             pending = self._pending
             batch = [pending.popleft() for _ in range(len(pending))]
             if batch:
                 self._queue_bytes(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
             self._queue_bytes(pickle.dumps(None))       # the end of the batches
-            self._write(block=True)
+            self._write(block=True, deadline=deadline)
         error = self.error
+        if error and not usual:
+            error += ' (the writer could not be given back its usual priority)'
         try:
-            out, _ = self._process.communicate(timeout=timeout_s)    # closes the pipe: EOF
+            out, _ = self._process.communicate(timeout=max(deadline - time.monotonic(), 1.0))   # EOF: it finishes
         except subprocess.TimeoutExpired:
             self._process.kill()
             raise RuntimeError(f'recorder: the bag writer did not finish within {timeout_s} s') from None
         try:
             result = json.loads(out.decode().strip().splitlines()[-1])
         except (ValueError, IndexError):
-            raise RuntimeError(f'recorder: the bag writer ended with {self._process.returncode} '
-                               'and no counts') from None
-        error = error or result['error']
+            raise RuntimeError(f'recorder: {error or "the bag writer"} (it ended with {self._process.returncode} '
+                               'and no counts)') from None
+        error = result['error'] or error          # the writer's own account first (it knows why it stopped)
         if error:
             raise RuntimeError(f'recorder: {error}')
         return result['counts']
