@@ -59,3 +59,14 @@ def test_no_grace_before_the_sim_has_finished_and_none_without_a_coordinator_her
     sim.finished = True
     assert alone([sim, axis])
     assert not RunEnd(['axis1'])([Node()])  # neither runs here: the other processes decide
+
+
+def test_the_coordinator_says_how_far_it_got_when_it_is_given_up(context):
+    from pmlsm_coordinator.coordinator_node import CoordinatorNode
+    node = CoordinatorNode('coordinator', context=context)
+    try:
+        line = node.unfinished_reason(10.0)
+    finally:
+        node.destroy_node()
+    assert line.startswith('not finished 10 s after the sim: newest drive state ')
+    assert 'newest estimates none' in line and 'identifier lost: False' in line and line.endswith('stopping')

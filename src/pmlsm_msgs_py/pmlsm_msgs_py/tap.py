@@ -468,6 +468,7 @@ class ProcessRecorder:
         self._unsent: deque = deque()           # pickled batches (memoryviews) the pipe has not taken yet
         self._unsent_bytes = 0
         self._send_lock = threading.Lock()
+        self._first_lock = threading.Lock()       # a topic's first message, described once
         self._next_send_ns = 0
         self._described: set[str] = set()
         self._offered: dict[str, int] = {t: 0 for t in topics}
@@ -495,12 +496,14 @@ class ProcessRecorder:
             if self._closed:                  # published after the recording ended: not offered
                 return
             now = time_ns()
-            seq = offered[topic] = offered[topic] + 1
-            description = None
-            if topic not in described:        # the topic's first message carries its type and QoS
-                described.add(topic)
-                description = first
-            append((topic, snapshot(msg), now, seq, description))
+            if topic in described:
+                seq = offered[topic] = offered[topic] + 1
+                append((topic, snapshot(msg), now, seq, None))
+            else:                             # the topic's first message carries its type and QoS
+                with self._first_lock:        # (and is queued first, whichever thread publishes)
+                    seq = offered[topic] = offered[topic] + 1
+                    append((topic, snapshot(msg), now, seq, None if topic in described else first))
+                    described.add(topic)
             if now >= self._next_send_ns:
                 self.send(now)
         return offer

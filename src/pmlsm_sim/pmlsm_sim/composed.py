@@ -23,7 +23,7 @@ from pmlsm_msgs_py.runtime import run_nodes
 from .sim_node import SimNode
 
 
-COORDINATOR_GRACE_S = 10.0     # s after the sim finished (pmlsm launch gives a coordinator process as long)
+COORDINATOR_GRACE_S = 10.0     # s after the sim finished (pmlsm launch passes its own, also 10 s by default)
 
 
 class RunEnd:
@@ -65,6 +65,8 @@ def main(args: list[str] | None = None) -> int:
                              'coordinator or axis names')
     parser.add_argument('--record', metavar='BAG', help='record the graph in this process into the bag directory '
                         'BAG (the control path stays in-process; see pmlsm_msgs_py.tap)')
+    parser.add_argument('--coordinator-grace-s', type=float, default=COORDINATOR_GRACE_S, metavar='S',
+                        help='how long the coordinator may take to finish after the sim, s (default %(default)s)')
     parser.add_argument('--record-topics', nargs='+', metavar='TOPIC', default=[],
                         help='with --record: the topics to record (default: every topic of the graph)')
     opts = parser.parse_args(own)
@@ -80,7 +82,7 @@ def main(args: list[str] | None = None) -> int:
     names = [n for n in known if n not in opts.without]
     factories = [makers[n] for n in names]
 
-    done = RunEnd(names)
+    done = RunEnd(names, grace_s=opts.coordinator_grace_s)
     recorder = None
     if opts.record:
         from pmlsm_msgs_py import topics

@@ -246,6 +246,7 @@ class Launcher:
         for spec in specs:
             if spec.name == 'composed':
                 extra = ['--axes', *axes, *(['--without', *self.separate] if self.separate else []),
+                         '--coordinator-grace-s', str(self.coordinator_grace_s),
                          *([] if self.intra_process else ['--no-intra-process']),
                          *(['--record', str(self.out / 'bag')] if self.record_in_process else []),
                          '--ros-args', '--params-file', str(params_file)]
