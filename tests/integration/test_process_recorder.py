@@ -179,13 +179,14 @@ def test_after_close_a_tap_records_nothing_and_writes_nowhere(recorder, tmp_path
     assert recorder.offered == {'/state': 10, '/command': 0}
 
 
-def test_the_writer_has_a_session_of_its_own_and_close_gives_every_thread_its_usual_priority(recorder):
+def test_the_writer_has_a_process_group_of_its_own_and_close_gives_every_thread_its_usual_priority(recorder):
     from pmlsm_msgs_py.tap import _run_as_usual
     tap = recorder.tap(StandIn(JointState), '/state')
     _publish_states(tap, 10)
     recorder.send()
     pid = recorder._process.pid
-    assert os.getsid(pid) != os.getsid(0)        # a SIGKILL to the graph's group leaves it to finish the bag
+    assert os.getpgid(pid) == pid != os.getpgid(0)   # a SIGKILL to the graph's group leaves it to finish the bag
+    assert os.getsid(pid) == os.getsid(0)            # the same session: the same autogroup, where SCHED_IDLE yields
     deadline = time.monotonic() + 10
     while len(os.listdir(f'/proc/{pid}/task')) < 2 and time.monotonic() < deadline:
         time.sleep(0.01)                         # its flusher thread has started

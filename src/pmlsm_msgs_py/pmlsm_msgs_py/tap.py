@@ -451,11 +451,15 @@ class ProcessRecorder:
             raise BagError(f'bag directory {path} exists and is not empty')
         self.topics = set(topics)
         self.path = Path(path)
-        # A session of its own: a SIGKILL to the graph's process group (pmlsm launch's last
-        # resort) leaves the writer to finish the bag from what it has.
+        # A process group of its own: a SIGKILL to the graph's group (pmlsm launch's last
+        # resort) leaves the writer to finish the bag from what it has. Not a session of its
+        # own: with Linux's autogroup scheduling a session is a group that shares the CPU
+        # fairly with the graph's, and SCHED_IDLE then yields only within it (a writer in a
+        # new session took the CPU from the control thread: 2.9-4.5 % missed deadlines
+        # against 0.2-0.5 %, 2026-12-18).
         self._process = subprocess.Popen([sys.executable, '-m', 'pmlsm_msgs_py.tap', str(path), str(flush_interval_s),
                                           str(chunk_size)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                         start_new_session=True)
+                                         process_group=0)
         self._fd = self._process.stdin.fileno()
         self._closed = False
         try:
