@@ -12,7 +12,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 
 from pmlsm_msgs_py import cdr
-from pmlsm_msgs_py.tap import _encoder, _snapshot_or_serialise, cdr_end, type_name_of, wire_bytes, wire_bytes_of
+from pmlsm_msgs_py.cdr import cdr_end, wire_bytes, wire_bytes_of
+from pmlsm_msgs_py.tap import _encoder, _snapshot_or_serialise, type_name_of
 from pmlsm_msgs_py.views import (AxisFault, CoordinatorStatus, CurrentCommand, DriveState, Estimates, FaultReport,
                                  Setpoint)
 
@@ -46,7 +47,7 @@ def _encoded(msg) -> bytes:
 
 
 def _same_as_rclpy(msg) -> None:
-    """As long as the data (tap.cdr_end walks the message itself; rclpy's bytes are that
+    """As long as the data (cdr.cdr_end walks the message itself; rclpy's bytes are that
     long, or longer, see test_tap), rclpy's header, and rclpy decodes it to the message."""
     mine = _encoded(msg)
     reference = serialize_message(msg)

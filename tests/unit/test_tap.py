@@ -7,7 +7,8 @@ from hypothesis import given, settings, strategies as st
 from rclpy.serialization import serialize_message
 from rosbags.typesys import Stores, get_typestore
 
-from pmlsm_msgs_py.tap import cdr_end, type_name_of, wire_bytes, wire_bytes_of
+from pmlsm_msgs_py.cdr import cdr_end, wire_bytes, wire_bytes_of
+from pmlsm_msgs_py.tap import type_name_of
 from pmlsm_msgs_py.views import CurrentCommand, DriveState, Setpoint
 
 STORE = get_typestore(Stores.ROS2_JAZZY)

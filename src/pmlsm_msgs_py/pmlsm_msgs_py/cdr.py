@@ -18,7 +18,8 @@ functions from its rosidl definition (``SLOT_TYPES``):
 The two are generated as Python source and compiled, so neither walks the type tree per
 message. Types they cannot take (wide strings, ``long double``, bounded strings: none of the
 graph's) raise :class:`UnsupportedType` when compiled; the recorder then serialises those with
-rclpy as before. Padding bytes are zeros (rclpy leaves them uninitialised); the encoding
+rclpy as before; :func:`wire_bytes_of` then cuts rclpy's bytes to where the data ends (as the
+outside recorder does with the bytes it takes off the wire). Padding bytes are zeros (rclpy leaves them uninitialised); the encoding
 ends where the data ends, equals rclpy's in length and in every value, which ``tests/unit/test_cdr.py`` checks with
 rclpy's deserialiser and with rosbags' independent one.
 """
@@ -28,7 +29,7 @@ import struct
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ['UnsupportedType', 'encoder_of', 'snapshot_of']
+__all__ = ['UnsupportedType', 'cdr_end', 'encoder_of', 'plan_of', 'snapshot_of', 'wire_bytes', 'wire_bytes_of']
 
 ENCAPSULATION = b'\x00\x01\x00\x00'        # CDR, little endian, no options
 
@@ -235,3 +236,166 @@ def encoder_of(cls: type) -> Callable[[tuple], bytes]:
         fn = _ENCODERS[cls] = _compiled(source, 'encode', cls, {'_pack': struct.pack, '_HEADER': ENCAPSULATION,
                                                                '_PAD': [bytes(n) for n in range(8)]})
     return fn
+
+
+# -- where rclpy's bytes end on the wire (the outside recorder, and types without a snapshot) --
+#
+# rclpy's serialize_message can return a few bytes more than the data; rosbags refuses more
+# than 3 trailing bytes. These find the end: from the message (:func:`cdr_end`) or, faster,
+# from the bytes alone (:func:`wire_bytes_of`).
+
+_PRIMITIVE_SIZE = {'boolean': 1, 'octet': 1, 'char': 1, 'uint8': 1, 'int8': 1, 'uint16': 2, 'int16': 2,
+                   'wchar': 2, 'uint32': 4, 'int32': 4, 'float': 4, 'uint64': 8, 'int64': 8, 'double': 8,
+                   'long double': 16}
+
+
+def _align(pos: int, size: int) -> int:
+    return pos + (-pos) % size
+
+
+def _value_end(kind: Any, value: Any, pos: int) -> int:
+    from rosidl_parser import definition as d
+    if isinstance(kind, d.BasicType):
+        size = _PRIMITIVE_SIZE[kind.typename]
+        return _align(pos, size) + size
+    if isinstance(kind, (d.AbstractString, d.AbstractWString)):
+        text = value.encode('utf-8') if isinstance(kind, d.AbstractString) else value.encode('utf-16-le')
+        return _align(pos, 4) + 4 + len(text) + (1 if isinstance(kind, d.AbstractString) else 2)
+    if isinstance(kind, d.NamespacedType):
+        return cdr_end(value, pos)
+    if isinstance(kind, d.AbstractNestedType):             # sequences (a uint32 count first) and arrays
+        if isinstance(kind, d.AbstractSequence):
+            pos = _align(pos, 4) + 4
+        element = kind.value_type
+        if isinstance(element, d.BasicType):
+            n = len(value)
+            size = _PRIMITIVE_SIZE[element.typename]
+            return _align(pos, size) + n * size if n else pos
+        for item in value:
+            pos = _value_end(element, item, pos)
+        return pos
+    raise TypeError(f'CDR size of {kind!r} not known')
+
+
+def cdr_end(msg: Any, pos: int = 0) -> int:
+    """Where the CDR encoding (XCDR1, little endian) of ``msg`` ends when it starts at ``pos``
+    bytes after the 4-byte encapsulation header. A message without fields is one placeholder
+    byte."""
+    if not msg.SLOT_TYPES:
+        return pos + 1
+    for slot, kind in zip(msg.__slots__, msg.SLOT_TYPES):
+        pos = _value_end(kind, getattr(msg, slot), pos)
+    return pos
+
+
+def wire_bytes(data: bytes, msg: Any) -> bytes:
+    """``data`` (``rclpy.serialization.serialize_message(msg)``) cut to what a DDS writer puts
+    on the wire.
+
+    ``serialize_message`` can return a few bytes more than the data (it reports the size
+    estimate, which aligns empty sequences of doubles: the identifier's estimates came out 644
+    bytes against 636 on the wire, and rosbags refuses more than 3 trailing bytes); the end is
+    computed from the message and the rest cut off (padded to 4 bytes, as on the wire)."""
+    if not msg.SLOT_TYPES:                      # no fields: one placeholder byte, kept
+        return data
+    end = 4 + _align(cdr_end(msg), 4)
+    return data[:end] if len(data) > end else data
+
+
+# -- the wire end from the bytes alone (the bag writer's hot path) -----------------------------
+#
+# A plan per message type, compiled once from its rosidl definition: the writer then finds
+# where the data ends by reading only the lengths of strings and sequences in the CDR bytes,
+# instead of deserialising every message to walk it (:func:`cdr_end`), which cost about
+# 60 us a message and made the writer process the bottleneck of a recorded lockstep run.
+
+_PRIM, _STRING, _NESTED, _SEQ_PRIM, _SEQ_ITEMS, _ARRAY_PRIM, _ARRAY_ITEMS = range(7)
+_PLANS: dict[type, tuple] = {}
+_U32 = struct.Struct('<I')
+
+
+def _element_plan(kind: Any) -> tuple:
+    from rosidl_parser import definition as d
+    if isinstance(kind, d.BasicType):
+        return (_PRIM, _PRIMITIVE_SIZE[kind.typename])
+    if isinstance(kind, d.AbstractWString):
+        raise TypeError('wide strings: the bytes-only cut is not verified for them')
+    if isinstance(kind, d.AbstractString):
+        return (_STRING,)
+    if isinstance(kind, d.NamespacedType):
+        import importlib
+        module = importlib.import_module('.'.join(kind.namespaces))
+        return (_NESTED, plan_of(getattr(module, kind.name)))
+    if isinstance(kind, d.AbstractNestedType):
+        element = kind.value_type
+        sequence = isinstance(kind, d.AbstractSequence)
+        if isinstance(element, d.BasicType):
+            size = _PRIMITIVE_SIZE[element.typename]
+            return (_SEQ_PRIM, size) if sequence else (_ARRAY_PRIM, size, kind.size)
+        inner = _element_plan(element)
+        return (_SEQ_ITEMS, inner) if sequence else (_ARRAY_ITEMS, inner, kind.size)
+    raise TypeError(f'CDR layout of {kind!r} not known')
+
+
+def plan_of(cls: type) -> tuple:
+    """The CDR layout of message class ``cls`` as a tuple of steps (cached)."""
+    plan = _PLANS.get(cls)
+    if plan is None:
+        plan = _PLANS[cls] = tuple(_element_plan(kind) for kind in cls.SLOT_TYPES)
+    return plan
+
+
+def _walk(plan: tuple, data: bytes, pos: int) -> int:
+    if not plan:                                  # a message without fields: one placeholder byte
+        return pos + 1
+    for step in plan:
+        pos = _walk_step(step, data, pos)
+    return pos
+
+
+def _walk_step(step: tuple, data: bytes, pos: int) -> int:
+    kind = step[0]
+    if kind == _PRIM:
+        size = step[1]
+        return pos + (-pos) % size + size
+    if kind == _STRING:
+        pos += (-pos) % 4
+        return pos + 4 + _U32.unpack_from(data, 4 + pos)[0]
+    if kind == _NESTED:
+        return _walk(step[1], data, pos)
+    if kind == _SEQ_PRIM:
+        pos += (-pos) % 4
+        n = _U32.unpack_from(data, 4 + pos)[0]
+        pos += 4
+        size = step[1]
+        return pos + (-pos) % size + n * size if n else pos
+    if kind == _ARRAY_PRIM:
+        size, n = step[1], step[2]
+        return pos + (-pos) % size + n * size if n else pos
+    if kind == _SEQ_ITEMS:
+        pos += (-pos) % 4
+        n = _U32.unpack_from(data, 4 + pos)[0]
+        pos += 4
+    else:
+        n = step[2]
+    for _ in range(n):
+        pos = _walk_step(step[1], data, pos)
+    return pos
+
+
+def wire_bytes_of(data: bytes, cls: type) -> bytes:
+    """:func:`wire_bytes` from the CDR bytes alone (``data`` serialised from a message of
+    ``cls``): the same cut, without the message. Types whose layout has no plan (wide
+    strings) take the message walk.
+
+    A message without fields (``std_msgs/Empty``) keeps its one placeholder byte: it is
+    not cut."""
+    try:
+        plan = plan_of(cls)
+    except TypeError:
+        from rclpy.serialization import deserialize_message
+        return wire_bytes(data, deserialize_message(data, cls))
+    if not plan:
+        return data
+    end = 4 + _align(_walk(plan, data, 0), 4)
+    return data[:end] if len(data) > end else data
