@@ -19,9 +19,10 @@ The two are generated as Python source and compiled, so neither walks the type t
 message. Types they cannot take (wide strings, ``long double``, bounded strings: none of the
 graph's) raise :class:`UnsupportedType` when compiled; the recorder then serialises those with
 rclpy as before; :func:`wire_bytes_of` then cuts rclpy's bytes to where the data ends (as the
-outside recorder does with the bytes it takes off the wire). Padding bytes are zeros (rclpy leaves them uninitialised); the encoding
-ends where the data ends, equals rclpy's in length and in every value, which ``tests/unit/test_cdr.py`` checks with
-rclpy's deserialiser and with rosbags' independent one.
+outside recorder does with the bytes it takes off the wire). Padding bytes are zeros (rclpy
+leaves them uninitialised); the encoding ends where the data ends, and equals rclpy's in
+length and in every value, which ``tests/unit/test_cdr.py`` checks with rclpy's deserialiser
+and with rosbags' independent one.
 """
 from __future__ import annotations
 
