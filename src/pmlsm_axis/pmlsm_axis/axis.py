@@ -285,32 +285,36 @@ class AxisController:
                 plain = np.ascontiguousarray(plain_reference_m, dtype=np.float64).reshape(-1)
                 if plain.shape[0] not in (1, n):
                     raise AxisInputError(f'plain_reference_m: expected {n} values, got shape {plain.shape}')
-        velocity, law, mon = self.velocity, self.law, self.monitor
-        force, target, iq = np.empty(n), np.empty(n), np.empty(n)
-        alpha = velocity.coefficient(dt) if dt > 0.0 else math.nan
         obs, use_obs = self.observer, self.observer_config.enabled
-        # A bad dt is refused by the kernel before the model is used; it still needs arrays.
-        phi, gamma, gain = obs.model(dt if dt > 0.0 and math.isfinite(dt) else 1.0)
-        ff_alpha = self._feedforward_coefficient(dt)
+        force, target, iq = np.empty(n), np.empty(n), np.empty(n)
+        alpha, phi, gamma, gain, ff_alpha = self.sample_constants(dt)
         smc = self._smc
         status = axis_sample(dt, *vectors, plain, use_obs, obs.started, self._load_feedforward, ff_alpha,
-                             velocity.started, alpha, smc, smc and law.started, phi, gamma, gain,
+                             self.velocity.started, alpha, smc, smc and self.law.started, phi, gamma, gain,
                              *self.parameters, *self.state, force, target, iq)
         if status < 0:                            # refused (NOT_FINITE or BAD_DT): nothing was updated
             self._check_inputs(values)            # raises AxisInputError naming a non-finite input
             check_dt(dt)                          # raises AxisConfigError
-        velocity.started = True
-        obs.started = obs.started or use_obs
-        if self._smc:
-            law.started = True
-        if status & CLAMPED:
-            self.limits.clamped_samples += 1
-        if status & CAPPED:
-            self.limits.braking_samples += 1
-        sample = mon.samples
-        mon.samples += 1
+        return self.finish(status, dt, force, target, iq)
+
+    def sample_constants(self, dt: float) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, float]:
+        """What :func:`.kernels.axis_sample` takes for a sample of ``dt`` s beside the state:
+        the velocity filter's coefficient, the observer's discrete model (phi, gamma, gain)
+        and the load feed-forward's low-pass coefficient."""
+        alpha = self.velocity.coefficient(dt) if dt > 0.0 else math.nan
+        # A bad dt is refused by the kernel before the model is used; it still needs arrays.
+        phi, gamma, gain = self.observer.model(dt if dt > 0.0 and math.isfinite(dt) else 1.0)
+        return alpha, phi, gamma, gain, self._feedforward_coefficient(dt)
+
+    def finish(self, status: int, dt: float, force: np.ndarray, target: np.ndarray, iq: np.ndarray) -> np.ndarray:
+        """The rest of a sample after :func:`.kernels.axis_sample` returned ``status`` (>= 0)
+        with the thrust (N), target (m) and current (A) commands: the counters, a new fault's
+        quick stop (which replaces the commands of the stopping axes) and the outputs.
+        Returns i_q*, A."""
+        self.account(1, 1 if status & CLAMPED else 0, 1 if status & CAPPED else 0)
+        mon = self.monitor
         if status & NEW_FAULT:
-            mon.fault_sample[mon.new_fault] = sample
+            mon.fault_sample[mon.new_fault] = mon.samples - 1
             self.quick_stop.engage(mon.new_fault.copy(), self._velocity())
         v_hat = self._velocity()
         if self.quick_stop.engaged:
@@ -322,6 +326,25 @@ class AxisController:
         self.iq_ref_A = iq
         np.multiply(self.force_constant, iq, out=self._held)
         return iq
+
+    def account(self, samples: int, clamped: int, capped: int) -> None:
+        """Count ``samples`` samples run by :func:`.kernels.axis_sample`, ``clamped`` of them with
+        a target clamped to the soft limits and ``capped`` with a braking-capped thrust; the
+        estimators and the law have history from then on."""
+        self.velocity.started = True
+        self.observer.started = self.observer.started or self.observer_config.enabled
+        if self._smc:
+            self.law.started = True
+        self.limits.clamped_samples += clamped
+        self.limits.braking_samples += capped
+        self.monitor.samples += samples
+
+    def quiet_outputs(self, force: np.ndarray, target: np.ndarray, iq: np.ndarray) -> None:
+        """Take the commands of the last of a run of samples in which no axis faulted or was
+        being stopped (:meth:`account` counted them), as :meth:`finish` would have."""
+        self.force_N, self.target_m, self.iq_ref_A = force.copy(), target.copy(), iq.copy()
+        self.velocity_mps = self._velocity()
+        np.multiply(self.force_constant, self.iq_ref_A, out=self._held)
 
     def _velocity(self) -> np.ndarray:
         """The velocity estimate the law used this sample, m/s."""

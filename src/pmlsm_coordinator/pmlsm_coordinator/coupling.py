@@ -251,6 +251,13 @@ class Coordinator:
         self.compensation[:] = 0.0
         self.gains[:] = 1.0
 
+    def derivative_coefficient(self, dt: float) -> float:
+        """Coefficient of the coupling derivative's low-pass for a sample of ``dt`` s."""
+        if dt != self._alpha_dt:
+            self._alpha = 1.0 - math.exp(-2.0 * math.pi * self.config.coupling.derivative_cutoff_hz * dt)
+            self._alpha_dt = dt
+        return self._alpha
+
     def update(self, t: float, dt: float, reference_m: float, position_m: np.ndarray,
                mass_kg: np.ndarray | None = None, friction_Nspm: np.ndarray | None = None,
                converged: np.ndarray | None = None, target_m: float | None = None,
@@ -274,35 +281,27 @@ class Coordinator:
         if not (math.isfinite(dt) and dt > 0):
             raise CoordinatorConfigError(f'dt = {dt!r} must be a finite time > 0 s')
         strategy = self.config.strategy
-        if strategy in ('parallel', 'master-slave'):
-            e = tracking_errors(reference_m, position_m)
-            self.errors, self.synergistic = e, synergistic_errors(e)
-            if strategy == 'parallel':
-                self.compensation = np.zeros(self.n_axes)
-                return self.compensation
-            comp = np.full(self.n_axes, -e[0])
-            comp[0] = 0.0
-            self.compensation = comp
-            return comp
         n = self.n_axes
         position = np.ascontiguousarray(position_m, dtype=np.float64)
         if position.shape != (n,):
             raise ValueError(f'position_m: expected {n} values, got shape {position.shape}')
+        errors, sync, gains, comp = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        if strategy in ('parallel', 'master-slave'):
+            kernels.compensate_plain(strategy == 'master-slave', float(reference_m), position, errors, sync, comp)
+            self.errors, self.synergistic, self.compensation = errors, sync, comp
+            return comp
         scheduled = strategy == 'vgacc'
         estimates = scheduled and mass_kg is not None and converged is not None
         if estimates:
             mass, friction, usable = self._estimates(mass_kg, friction_Nspm, converged)
         else:
             mass, friction, usable = self.nominal_mass, self.nominal_friction, self.good    # not read
-        if dt != self._alpha_dt:
-            self._alpha = 1.0 - math.exp(-2.0 * math.pi * self.config.coupling.derivative_cutoff_hz * dt)
-            self._alpha_dt = dt
+        alpha = self.derivative_coefficient(dt)
         schedule = self.schedule
-        errors, sync, gains, comp = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
         target = float(reference_m if target_m is None else target_m)
         integrate = reference_accel_mps2 == 0.0
         self.rejected_estimates += kernels.coordinate(
-            float(reference_m), target, integrate, position, dt, self._alpha, self._started, scheduled, estimates,
+            float(reference_m), target, integrate, position, dt, alpha, self._started, scheduled, estimates,
             mass, friction, usable, self.settings, self.axis_parameters, self.good_mass, self.good_friction,
             self.good, schedule.conclusion, schedule.output_sets, schedule.area_weights, schedule.moment_weights,
             self.integral, self.derivative, self._last_sync, errors, sync, gains, comp)

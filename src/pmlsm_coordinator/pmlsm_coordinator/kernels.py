@@ -195,3 +195,19 @@ def coordinate(reference: float, target: float, integrate: bool, position: np.nd
     cross_coupling(sync, dt, settings[KP], settings[KI], settings[KD], alpha, settings[MAX_COMPENSATION], integrate,
                    gains, integral, derivative, last_sync, compensation)
     return refused
+
+
+@numba.njit(cache=True)
+def compensate_plain(master_slave: bool, reference: float, position: np.ndarray, errors: np.ndarray,
+                     sync: np.ndarray, compensation: np.ndarray) -> None:
+    """One sample of the ``parallel`` (c_i = 0) or ``master-slave`` (c_1 = 0, c_i = -e_1)
+    coordinator: e_i = r - y_i (m), E_i = e_i - e_(i+1) around the ring (m), c_i (m)."""
+    n = position.shape[0]
+    for i in range(n):
+        errors[i] = reference - position[i]
+    for i in range(n - 1):
+        sync[i] = errors[i] - errors[i + 1]
+    sync[n - 1] = errors[n - 1] - errors[0]
+    for i in range(n):
+        compensation[i] = -errors[0] if master_slave and i > 0 else 0.0
+

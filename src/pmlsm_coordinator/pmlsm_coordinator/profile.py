@@ -30,10 +30,14 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from pmlsm_msgs_py.spec import check_fields, param
 
+from . import reference_kernels
 from .errors import CoordinatorConfigError
 from .reference import PointToPoint, Reference, Segment
+from .reference_kernels import BANG_BANG, PLAIN, WINDOW, ReferenceView
 
 
 @dataclass(frozen=True)
@@ -78,13 +82,6 @@ class _Piece:
         """(position m, velocity m/s) at t."""
         tau = t - self.t0
         return self.p0 + self.v0 * tau + 0.5 * self.a * tau * tau, self.v0 + self.a * tau
-
-    def integrals(self, t1: float, t2: float) -> tuple[float, float, float]:
-        """(int p dt, int v dt, int a dt) over [t1, t2] within this piece."""
-        u1, u2 = t1 - self.t0, t2 - self.t0
-        ip = self.p0 * (u2 - u1) + self.v0 * (u2 ** 2 - u1 ** 2) / 2 + self.a * (u2 ** 3 - u1 ** 3) / 6
-        iv = self.v0 * (u2 - u1) + self.a * (u2 ** 2 - u1 ** 2) / 2
-        return ip, iv, self.a * (u2 - u1)
 
 
 def bang_bang(t0: float, p0: float, v0: float, target: float, accel: float) -> list[_Piece]:
@@ -136,8 +133,11 @@ class SynchronisedReference:
         self.accel_source = accel_source
         self.planned_accels: list[float] = []   # a_sync of each planned move, m/s^2
         self._shaped = not isinstance(base, PointToPoint)
-        self._pieces: list[_Piece] = []         # the bang-bang moves, in time order
-        self._starts: list[float] = []
+        self._kind = base.view().kind            # the base's kind as reference_kernels numbers it
+        self._shape = PLAIN if not self._shaped else WINDOW if self.jerk_time_s > 0.0 else BANG_BANG
+        self._pieces = np.zeros((16, 4))        # the bang-bang moves in time order (reference_kernels.T0...)
+        self._count = 0                         # rows of _pieces planned
+        self._starts: list[float] = []          # their start times, s (the planner's bisect)
         self._segments: list[Segment] = []
         self._planned = 0                       # segments planned so far
         self._horizon = 0.0
@@ -149,11 +149,11 @@ class SynchronisedReference:
             self._segments = self.base.segments(self._horizon)
         while self._planned < len(self._segments) and self._segments[self._planned].start_s <= t + 1e-12:
             seg = self._segments[self._planned]
-            if self._pieces:
-                piece = self._pieces[bisect.bisect_right(self._starts, seg.start_s) - 1]
-                p0, v0 = piece.at(seg.start_s)
-                drop = bisect.bisect_right(self._starts, seg.start_s)     # a move still under way is cut
-                del self._pieces[drop:], self._starts[drop:]
+            if self._count:
+                p0, v0, _ = reference_kernels.sample(self._kind, self.base.params, BANG_BANG, self._pieces,
+                                                     self._count, 0.0, seg.start_s)
+                self._count = bisect.bisect_right(self._starts, seg.start_s)     # a move still under way is cut
+                del self._starts[self._count:]
             else:
                 p0, v0 = seg.from_m, 0.0
             accel = self.accel_mps2 if self.accel_source is None else float(self.accel_source())
@@ -162,43 +162,26 @@ class SynchronisedReference:
                                              '> 0 m/s^2')
             self.planned_accels.append(accel)
             for piece in bang_bang(seg.start_s, p0, v0, seg.target_m, accel):
-                self._pieces.append(piece)
+                if self._count == self._pieces.shape[0]:
+                    self._pieces = np.concatenate([self._pieces, np.zeros_like(self._pieces)])
+                self._pieces[self._count] = (piece.t0, piece.p0, piece.v0, piece.a)
+                self._count += 1
                 self._starts.append(piece.t0)
             self._planned += 1
 
-    def _bang_bang_at(self, t: float) -> tuple[float, float, float]:
-        self._plan_to(t)
-        if not self._pieces or t < self._starts[0]:
-            return self.base.sample(t)
-        piece = self._pieces[bisect.bisect_right(self._starts, t) - 1]
-        p, v = piece.at(t)
-        return p, v, piece.a
-
-    def _window_mean(self, t1: float, t2: float) -> tuple[float, float, float]:
-        """Means of (r, dr/dt, d2r/dt2) of the bang-bang moves over [t1, t2]."""
-        self._plan_to(t2)
-        total = [0.0, 0.0, 0.0]
-        first = self._starts[0]
-        if t1 < first:                          # before the first move: the base's start, at rest
-            total[0] += self._pieces[0].p0 * (min(t2, first) - t1)
-            t1 = min(t2, first)
-        i = max(bisect.bisect_right(self._starts, t1) - 1, 0)
-        while t1 < t2:
-            end = self._starts[i + 1] if i + 1 < len(self._starts) else math.inf
-            upper = min(t2, end)
-            for j, value in enumerate(self._pieces[i].integrals(t1, upper)):
-                total[j] += value
-            t1, i = upper, i + 1
-        width = self.jerk_time_s
-        return total[0] / width, total[1] / width, total[2] / width
-
     def sample(self, t: float) -> tuple[float, float, float]:
         """(r m, dr/dt m/s, d2r/dt2 m/s^2) at t s."""
-        if not self._shaped:
-            return self.base.sample(t)
-        if self.jerk_time_s == 0.0:
-            return self._bang_bang_at(t)
-        return self._window_mean(t - self.jerk_time_s, t)
+        if self._shaped:
+            self._plan_to(t)
+        return reference_kernels.sample(self._kind, self.base.params, self._shape, self._pieces, self._count,
+                                        self.jerk_time_s, t)
+
+    def view(self) -> ReferenceView:
+        """The moves planned so far as the compiled kernels take them: valid for every t
+        before the next planning (:func:`.reference_kernels.plan_due`)."""
+        following = self._segments[self._planned].start_s if self._planned < len(self._segments) else math.inf
+        return ReferenceView(self._kind, self.base.params, self._shape, self._pieces, self._count,
+                             self.jerk_time_s, self._horizon, following)
 
     def segments(self, duration_s: float) -> list[Segment]:
         """The base reference's segments (the metrics judge against the targets)."""

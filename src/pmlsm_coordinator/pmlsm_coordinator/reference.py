@@ -9,9 +9,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from pmlsm_msgs_py.spec import Spec, check_value
 
 from .errors import CoordinatorConfigError
+from .reference_kernels import NO_PIECES, P2P, PLAIN, SQUARE, STEP, ReferenceView, base_sample, base_target
 
 
 @dataclass(frozen=True)
@@ -38,6 +41,16 @@ SPECS: dict[str, dict[str, Spec]] = {
 }
 
 
+def _params(amplitude_m: float, half_period_s: float = math.inf, time_s: float = 0.0,
+            move_time_s: float = math.inf) -> np.ndarray:
+    """A base reference's numbers in the order of :data:`.reference_kernels.PARAMS`."""
+    return np.array([amplitude_m, half_period_s, time_s, move_time_s])
+
+
+def _plain_view(kind: int, params: np.ndarray) -> ReferenceView:
+    return ReferenceView(kind, params, PLAIN, NO_PIECES, 0, 0.0, math.inf, math.inf)
+
+
 def _check(kind: str, name: str, value: float) -> float:
     return check_value(SPECS[kind][name], float, f'reference.{name}', value, CoordinatorConfigError)
 
@@ -55,15 +68,19 @@ class SquareWave:
         _check('square', 'frequency_hz', frequency_hz)
         self.amplitude_m, self.frequency_hz = float(amplitude_m), float(frequency_hz)
         self.half_period_s = 0.5 / self.frequency_hz
+        self.params = _params(self.amplitude_m, self.half_period_s)
 
     def target(self, t: float) -> float:
         """Where the axes are to come to rest at t s, m."""
-        half = math.floor(t / self.half_period_s + 1e-9)
-        return self.amplitude_m if half % 2 == 0 else -self.amplitude_m
+        return base_target(SQUARE, self.params, t)
 
     def sample(self, t: float) -> tuple[float, float, float]:
         """(r m, dr/dt m/s, d2r/dt2 m/s^2) at t s."""
-        return self.target(t), 0.0, 0.0
+        return base_sample(SQUARE, self.params, t)
+
+    def view(self) -> ReferenceView:
+        """This reference as the compiled kernels take it (:mod:`.reference_kernels`)."""
+        return _plain_view(SQUARE, self.params)
 
     def segments(self, duration_s: float) -> list[Segment]:
         out, start, previous = [], 0.0, 0.0
@@ -84,13 +101,18 @@ class Step:
         _check('step', 'amplitude_m', amplitude_m)
         _check('step', 'time_s', time_s)
         self.amplitude_m, self.time_s = float(amplitude_m), float(time_s)
+        self.params = _params(self.amplitude_m, time_s=self.time_s)
 
     def target(self, t: float) -> float:
         """Where the axes are to come to rest at t s, m."""
-        return self.amplitude_m if t >= self.time_s - 1e-12 else 0.0
+        return base_target(STEP, self.params, t)
 
     def sample(self, t: float) -> tuple[float, float, float]:
-        return self.target(t), 0.0, 0.0
+        return base_sample(STEP, self.params, t)
+
+    def view(self) -> ReferenceView:
+        """This reference as the compiled kernels take it (:mod:`.reference_kernels`)."""
+        return _plain_view(STEP, self.params)
 
     def segments(self, duration_s: float) -> list[Segment]:
         out = [] if self.time_s <= 0 else [Segment(0.0, min(self.time_s, duration_s), 0.0, 0.0)]
@@ -115,25 +137,18 @@ class PointToPoint:
             raise CoordinatorConfigError(f'reference.move_time_s = {move_time_s!r} is longer than half a period '
                                          f'({self._square.half_period_s:g} s)')
         self.move_time_s = float(move_time_s)
+        self.params = _params(self._square.amplitude_m, self._square.half_period_s, move_time_s=self.move_time_s)
 
     def target(self, t: float) -> float:
         """Where the current move ends (the square wave's value), m."""
-        return self._square.target(t)
+        return base_target(P2P, self.params, t)
 
     def sample(self, t: float) -> tuple[float, float, float]:
-        sq = self._square
-        half = math.floor(t / sq.half_period_s + 1e-9)
-        r1 = sq.target(t)
-        r0 = 0.0 if half == 0 else -r1
-        u = (t - half * sq.half_period_s) / self.move_time_s
-        if u >= 1.0:
-            return r1, 0.0, 0.0
-        u = max(u, 0.0)
-        d, tm = r1 - r0, self.move_time_s
-        pos = r0 + d * (10 * u**3 - 15 * u**4 + 6 * u**5)
-        vel = d * (30 * u**2 - 60 * u**3 + 30 * u**4) / tm
-        acc = d * (60 * u - 180 * u**2 + 120 * u**3) / tm**2
-        return pos, vel, acc
+        return base_sample(P2P, self.params, t)
+
+    def view(self) -> ReferenceView:
+        """This reference as the compiled kernels take it (:mod:`.reference_kernels`)."""
+        return _plain_view(P2P, self.params)
 
     def segments(self, duration_s: float) -> list[Segment]:
         return self._square.segments(duration_s)

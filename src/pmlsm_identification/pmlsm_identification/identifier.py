@@ -114,6 +114,29 @@ class IdentifierConfig:
         check_fields(self, 'identification', IdentificationConfigError)
 
 
+@numba.njit(cache=True, inline='always')
+def _informative(i: int, y1: np.ndarray, y2: np.ndarray, force: np.ndarray, f1: np.ndarray, f2: np.ndarray,
+                 min_step: float, max_force_step: float) -> bool:
+    """Whether axis ``i``'s regression row carries information: it moved by >= min_step (m)
+    between y_(k-2) and y_(k-1), and no thrust step in F_(k-3..k-1) exceeds max_force_step (N)."""
+    return (abs(y1[i] - y2[i]) >= min_step and abs(force[i] - f1[i]) <= max_force_step
+            and abs(f1[i] - f2[i]) <= max_force_step)
+
+
+@numba.njit(cache=True)
+def would_learn(history: np.ndarray, force: np.ndarray, f1: np.ndarray, f2: np.ndarray, samples: int,
+                min_step: float, max_force_step: float) -> bool:
+    """Whether :meth:`MoverIdentifier.update` of the next sample, given F_(k-1) = ``force``
+    (N), would touch any estimate or watch (some axis informative, two earlier samples
+    known): it depends only on what came before y_k."""
+    if samples < 2:
+        return False
+    for i in range(force.shape[0]):
+        if _informative(i, history[0], history[1], force, f1, f2, min_step, max_force_step):
+            return True
+    return False
+
+
 @numba.njit(cache=True)
 def _regression_row(y: np.ndarray, force: np.ndarray, y1: np.ndarray, y2: np.ndarray, f1: np.ndarray,
                     f2: np.ndarray, ys: float, fs: float, min_step: float, max_force_step: float, phi: np.ndarray,
@@ -127,8 +150,7 @@ def _regression_row(y: np.ndarray, force: np.ndarray, y1: np.ndarray, y2: np.nda
         phi[i, 2] = force[i] / fs
         phi[i, 3] = f1[i] / fs
         target[i] = (y[i] - y1[i]) / ys
-        moving[i] = (abs(y1[i] - y2[i]) >= min_step and abs(force[i] - f1[i]) <= max_force_step
-                     and abs(f1[i] - f2[i]) <= max_force_step)
+        moving[i] = _informative(i, y1, y2, force, f1, f2, min_step, max_force_step)
 
 
 _NOT_FINITE = -1     # _take_sample: an input is NaN or infinite (nothing was updated)

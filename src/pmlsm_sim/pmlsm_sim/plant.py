@@ -118,6 +118,33 @@ def _saturating_substeps(state: np.ndarray, iq_ref: np.ndarray, w_f: np.ndarray,
 
 
 @numba.njit(cache=True)
+def step_in_place(lifted: np.ndarray, iq_ref: np.ndarray, load: np.ndarray, spring_force_at_zero: np.ndarray,
+                  peak: np.ndarray, kp: np.ndarray, ki_t: np.ndarray, ell: np.ndarray, flux: np.ndarray,
+                  pi_over_tau: np.ndarray, u_max: np.ndarray, sub_ad: np.ndarray, sub_bd: np.ndarray,
+                  substeps: int, sw: np.ndarray, state: np.ndarray, over: np.ndarray) -> bool:
+    """One position sample of every axis in place: the lifted linear map
+    (:func:`_lifted_step`), then, for the axes whose voltage it would have limited, the
+    sub-stepped loop (:func:`_saturating_substeps`) from the sample's start (``sw``; ``ki_t``
+    is K_i times the sub-step, V/A). Returns True if some axis was voltage-limited."""
+    if not _lifted_step(lifted, iq_ref, load, spring_force_at_zero, peak, kp, ell, flux, pi_over_tau, u_max, sw,
+                        state, over):
+        return False
+    idx = np.flatnonzero(over)
+    m = idx.shape[0]
+    start = np.empty((m, STATE_SIZE))
+    iq, w_f = np.empty(m), np.empty(m)
+    for j in range(m):
+        start[j, :] = sw[idx[j], :STATE_SIZE]
+        iq[j] = sw[idx[j], STATE_SIZE]
+        w_f[j] = sw[idx[j], STATE_SIZE + 1]
+    _saturating_substeps(start, iq, w_f, sub_ad[idx], sub_bd[idx], kp[idx], ki_t[idx], ell[idx], flux[idx],
+                         pi_over_tau[idx], u_max[idx], substeps)
+    for j in range(m):
+        state[idx[j], :] = start[j, :]
+    return True
+
+
+@numba.njit(cache=True)
 def trip_check(state: np.ndarray, peak_current: np.ndarray, overcurrent_ratio: float, out: np.ndarray) -> bool:
     """Per axis into ``out``: 1 where the state is no longer finite, 2 where |i_d| or |i_q|
     exceeds ``overcurrent_ratio`` times the drive's peak current (its overcurrent trip), 0
@@ -185,6 +212,7 @@ class DrivePlant:
         wc = 2.0 * np.pi * self.current_loop.bandwidth_hz
         self.kp_current = self.inductance * wc          # V/A
         self.ki_current = self.resistance * wc          # V/(A*s)
+        self.ki_substep = self.ki_current * self.substep_s   # K_i over one sub-step, V/A
         self.mass = np.array([m.mass_kg for m in self.motors])
         self.friction = np.array([m.viscous_friction_Nspm for m in self.motors])
 
@@ -273,27 +301,34 @@ class DrivePlant:
         load = np.ascontiguousarray(load_force_N, dtype=np.float64)
         if iq_ref.shape != (n,) or load.shape != (n,):
             iq_ref, load = (np.ascontiguousarray(np.broadcast_to(a, (n,))) for a in (iq_ref, load))
-        sw, over = self._sw, self._over
-        if _lifted_step(self._lifted, iq_ref, load, self._spring_force_at_zero, self.peak_current, self.kp_current,
-                        self.inductance, self.flux, self.pi_over_tau, self.voltage_limit, sw, self.state, over):
+        if step_in_place(self._lifted, iq_ref, load, self._spring_force_at_zero, self.peak_current, self.kp_current,
+                         self.ki_substep, self.inductance, self.flux, self.pi_over_tau, self.voltage_limit,
+                         self._sub_ad, self._sub_bd, self.substeps, self._sw, self.state, self._over):
             self.saturated_samples += 1
-            idx = np.flatnonzero(over)
-            self.state[idx] = self._step_saturating(idx, sw[idx])
 
     def compile_kernels(self) -> None:
         """Load the compiled steps (linear and voltage-limited) now, on a copy of one axis's
         state: the first samples are then not late by their loading time. The plant's own
         state does not change."""
-        sw = np.zeros((1, self._sw.shape[1]))
-        self._step_saturating(np.array([0]), sw)
+        one = slice(0, 1)
+        state = np.zeros((1, STATE_SIZE))
+        over = np.ones(1, dtype=np.bool_)
+        _saturating_substeps(state, np.zeros(1), np.zeros(1), self._sub_ad[one], self._sub_bd[one],
+                             self.kp_current[one], self.ki_substep[one], self.inductance[one], self.flux[one],
+                             self.pi_over_tau[one], self.voltage_limit[one], self.substeps)
+        step_in_place(self._lifted[one], np.zeros(1), np.zeros(1), self._spring_force_at_zero[one],
+                      self.peak_current[one], self.kp_current[one], self.ki_substep[one], self.inductance[one],
+                      self.flux[one], self.pi_over_tau[one], self.voltage_limit[one], self._sub_ad[one],
+                      self._sub_bd[one], self.substeps, np.zeros((1, self._sw.shape[1])), state, over)
 
     def _step_saturating(self, idx: np.ndarray, sw: np.ndarray) -> np.ndarray:
-        """Sub-step the axes ``idx`` one by one with voltage limit and anti-windup."""
+        """Sub-step the axes ``idx`` one by one with voltage limit and anti-windup, from
+        ``sw`` (their rows of the lifted step's input); returns their new states."""
         state = sw[:, :STATE_SIZE].copy()
         _saturating_substeps(state, sw[:, STATE_SIZE].copy(), sw[:, STATE_SIZE + 1].copy(),
-                             self._sub_ad[idx], self._sub_bd[idx], self.kp_current[idx],
-                             self.ki_current[idx] * self.substep_s, self.inductance[idx], self.flux[idx],
-                             self.pi_over_tau[idx], self.voltage_limit[idx], self.substeps)
+                             self._sub_ad[idx], self._sub_bd[idx], self.kp_current[idx], self.ki_substep[idx],
+                             self.inductance[idx], self.flux[idx], self.pi_over_tau[idx], self.voltage_limit[idx],
+                             self.substeps)
         return state
 
     def brake(self, mask: np.ndarray, position_m: np.ndarray) -> None:

@@ -30,26 +30,24 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
 from pmlsm_axis.axis import AxisConfig, AxisController
 from pmlsm_coordinator.coupling import CoordinatorConfig, Coordinator, coordinated_reference, synchronised
 from pmlsm_coordinator.metrics import axis_metrics
 from pmlsm_coordinator.profile import target_position
-from pmlsm_identification.identifier import MoverIdentifier
+from pmlsm_coordinator.reference_kernels import plan_due
+from pmlsm_identification.identifier import MoverIdentifier, would_learn
 from pmlsm_msgs_py.protocol import held_setpoint
 
-from ..drives import SimulatedDrives
+from ..drives import OVERCURRENT_RATIO, SimulatedDrives
 from ..plant import I_Q, X
+from . import engine_kernel
+from .engine_kernel import RECORDED_ROWS, STRATEGY_CODES, record
 from .scenario import Scenario
-
-#: The per-axis float fields of a :class:`Trace` in the order of the engine's recording block.
-RECORDED_ROWS = ('position', 'true_position', 'iq', 'iq_ref', 'force_cmd', 'compensation', 'gain', 'mass_hat',
-                 'friction_hat')
-
 
 @dataclass
 class Trace:
@@ -78,31 +76,6 @@ class Trace:
                    compensation=z(n_samples, n_axes), gain=z(n_samples, n_axes),
                    mass_hat=z(n_samples, n_axes), friction_hat=z(n_samples, n_axes),
                    converged=z(n_samples, n_axes, dtype=bool))
-
-
-@numba.njit(cache=True)
-def _record(k: int, t: float, r: float, y: np.ndarray, state: np.ndarray, x_column: int, iq_column: int,
-            iq_ref: np.ndarray, force: np.ndarray, compensation: np.ndarray, gain: np.ndarray, mass: np.ndarray,
-            friction: np.ndarray, converged: np.ndarray, times: np.ndarray, references: np.ndarray,
-            rows: np.ndarray, converged_rows: np.ndarray) -> None:
-    """Sample ``k`` into the trace: t (s), r (m), and per axis into ``rows`` (its first index:
-    :data:`RECORDED_ROWS`) the encoder position, the plant's true position and i_q (columns
-    of ``state``), i_q* (A), thrust command (N), compensation (m), gain, M_hat (kg), B_hat
-    (N*s/m); the converged flags into ``converged_rows`` (one call instead of twelve numpy
-    row assignments)."""
-    times[k] = t
-    references[k] = r
-    for i in range(y.shape[0]):
-        rows[0, k, i] = y[i]
-        rows[1, k, i] = state[i, x_column]
-        rows[2, k, i] = state[i, iq_column]
-        rows[3, k, i] = iq_ref[i]
-        rows[4, k, i] = force[i]
-        rows[5, k, i] = compensation[i]
-        rows[6, k, i] = gain[i]
-        rows[7, k, i] = mass[i]
-        rows[8, k, i] = friction[i]
-        converged_rows[k, i] = converged[i]
 
 
 @dataclass
@@ -179,69 +152,207 @@ class Engine:
         self.coordinator = Coordinator(coordinator_config(sc), nominal_mass, nominal_friction, force_limits(sc))
         self.reference = setpoint_reference(sc, self.coordinator)
 
-    def run(self, progress: bool = False) -> RunResult:
-        sc, n_samples, dt = self.scenario, self.n_samples, self.scenario.sample_time_s
+    def run(self, progress: bool = False, compiled: bool = True) -> RunResult:
+        """Run the scenario; every sample goes through the Python loop with ``compiled``
+        false, else the quiet stretches go through the compiled loop
+        (:mod:`.engine_kernel`; the same bits, tested)."""
+        sc, n_samples = self.scenario, self.n_samples
         n = sc.axes
-        drives, axes, ident, coord = self.drives, self.axes, self.identifier, self.coordinator
-        plant = drives.plant
-        # The per-axis float fields are views of one block, so that _record fills a sample in one call.
-        rows = np.zeros((len(RECORDED_ROWS), n_samples, n))
-        trace = Trace(t=np.zeros(n_samples), reference=np.zeros(n_samples),
-                      converged=np.zeros((n_samples, n), dtype=bool), **dict(zip(RECORDED_ROWS, rows)))
-        comp = np.zeros(n)
-        gain = np.ones(n)
-        force_prev = np.zeros(n)
-        hold = None                 # after a fault: the positions every axis is held at, m
-        faults: list[dict] = []
-        trips_seen = 0
+        # The per-axis float fields are views of one block, so that record() fills a sample in one call.
+        self._rows = rows = np.zeros((len(RECORDED_ROWS), n_samples, n))
+        self.trace = trace = Trace(t=np.zeros(n_samples), reference=np.zeros(n_samples),
+                                   converged=np.zeros((n_samples, n), dtype=bool), **dict(zip(RECORDED_ROWS, rows)))
+        self._comp = np.zeros(n)
+        self._gain = np.ones(n)
+        self._force_prev = np.zeros(n)
+        self._hold = None           # after a fault: the positions every axis is held at, m
+        self._faults: list[dict] = []
+        self._trips_seen = 0
+        self.compiled_samples = 0
+        self.compiled_stops: Counter[str] = Counter()      # why each compiled stretch stopped
         start = time.perf_counter()
         report_every = max(n_samples // 20, 1)
-        for k in range(n_samples):
-            t = k * dt
-            y, _, _ = drives.measure()
-            r, r_rate, r_accel = self.reference.sample(t)
-            # The identifier has not yet taken sample k: its estimates are those of sample k-1.
-            comp_next = coord.update(t, dt, r, y, ident.mass_kg, ident.friction_Nspm, ident.converged,
-                                     target_position(self.reference, t), r_accel)
-            ident.update(t, dt, y, force_prev)
-            if hold is not None:
-                r, r_rate, r_accel, comp = held_setpoint(hold)
-            # The axes' observers take the thrust the drives report having held, as in the graph.
-            iq_ref = axes.update(t, dt, y, r, r_rate, r_accel, comp, None, force_prev)
-            force_cmd = axes.force_constant * iq_ref
-            if np.count_nonzero(axes.faulted) > len(faults):          # some axis has just faulted
-                for i in np.flatnonzero(axes.faulted):
-                    if not any(f['axis'] == sc.axis_names[i] for f in faults):
-                        faults.append({'source': 'axis', 'axis': sc.axis_names[i], 'code': axes.monitor.code[i],
-                                       'sample': k,
-                                       'peak_error_m': float(axes.monitor.peak_error_m[i])})
-                if hold is None:
-                    hold = y.copy()
-
-            # the true position and i_q of sample k, before the drives step; the gains that went into c_k
-            _record(k, t, r, y, plant.state, X, I_Q, iq_ref, force_cmd, comp, gain, ident.mass_kg,
-                    ident.friction_Nspm, ident.converged, trace.t, trace.reference, rows, trace.converged)
-
-            drives.apply(iq_ref)
-            if len(drives.trips) > trips_seen:                        # a drive tripped (physical fault)
-                for trip in drives.trips[trips_seen:]:
-                    faults.append({'source': 'drive', 'axis': sc.axis_names[trip['axis']], 'code': trip['code'],
-                                   'sample': trip['sample'], 'message': trip['message']})
-                trips_seen = len(drives.trips)
-                if hold is None:
-                    hold = drives.plant.position_m.copy()
-            force_prev = drives.force_constant * drives.applied_iq_A      # what the drive state reports
-            comp = comp_next if hold is None else held_setpoint(hold)[3]     # update() returns new arrays
-            gain = coord.gains
-            if progress and (k + 1) % report_every == 0:
-                print(f'\r{sc.name}: {100 * (k + 1) // n_samples:3d} %', end='', file=sys.stderr, flush=True)
+        k = 0
+        while k < n_samples:
+            stop = min(n_samples, (k // report_every + 1) * report_every)
+            if compiled and self._quiet_possible() and self._quiet_next(k):
+                k = self._compiled_stretch(k, stop)
+            if k < stop:
+                self._python_sample(k)
+                k += 1
+            if progress and k % report_every == 0:
+                print(f'\r{sc.name}: {100 * k // n_samples:3d} %', end='', file=sys.stderr, flush=True)
         wall = time.perf_counter() - start
         if progress:
             print(f'\r{sc.name}: done in {wall:.2f} s', file=sys.stderr)
+        ident, axes, faults = self.identifier, self.axes, self._faults
         doc = metrics_document(sc, trace, 'engine', wall, ident.mass_kg, ident.friction_Nspm)
         doc['faults'] = faults
-        extra = {'saturated_samples': plant.saturated_samples, 'identifier_rearms': ident.rearms.tolist(),
+        extra = {'saturated_samples': self.drives.plant.saturated_samples,
+                 'identifier_rearms': ident.rearms.tolist(),
                  'identifier_converged': ident.converged.tolist(), 'stiffness_hat_Npm': ident.stiffness_Npm.tolist(),
                  'faults': faults, 'soft_limit_braking_samples': axes.limits.braking_samples,
-                 'soft_limit_clamped_samples': axes.limits.clamped_samples}
+                 'soft_limit_clamped_samples': axes.limits.clamped_samples,
+                 'compiled_samples': self.compiled_samples}
         return RunResult(sc, trace, doc, wall, extra)
+
+    # -- one sample in Python ----------------------------------------------------------------
+
+    def _python_sample(self, k: int) -> None:
+        """Sample k through the pieces' Python methods (steps 1-5 of the module docstring)."""
+        dt = self.scenario.sample_time_s
+        t = k * dt
+        drives, axes, ident, coord = self.drives, self.axes, self.identifier, self.coordinator
+        y, _, _ = drives.measure()
+        r, r_rate, r_accel = self.reference.sample(t)
+        # The identifier has not yet taken sample k: its estimates are those of sample k-1.
+        comp_next = coord.update(t, dt, r, y, ident.mass_kg, ident.friction_Nspm, ident.converged,
+                                 target_position(self.reference, t), r_accel)
+        ident.update(t, dt, y, self._force_prev)
+        comp = self._comp
+        if self._hold is not None:
+            r, r_rate, r_accel, comp = held_setpoint(self._hold)
+        # The axes' observers take the thrust the drives report having held, as in the graph.
+        iq_ref = axes.update(t, dt, y, r, r_rate, r_accel, comp, None, self._force_prev)
+        self._after_axes(k, t, y, r, iq_ref, comp, comp_next)
+
+    def _after_axes(self, k: int, t: float, y: np.ndarray, r: float, iq_ref: np.ndarray, comp: np.ndarray,
+                    comp_next: np.ndarray) -> None:
+        """Sample k from the axes' commands on: the fault reports, the trace, the drives' step."""
+        sc, axes, drives = self.scenario, self.axes, self.drives
+        force_cmd = axes.force_constant * iq_ref
+        faults = self._faults
+        if np.count_nonzero(axes.faulted) > len(faults):          # some axis has just faulted
+            for i in np.flatnonzero(axes.faulted):
+                if not any(f['axis'] == sc.axis_names[i] for f in faults):
+                    faults.append({'source': 'axis', 'axis': sc.axis_names[i], 'code': axes.monitor.code[i],
+                                   'sample': k, 'peak_error_m': float(axes.monitor.peak_error_m[i])})
+            if self._hold is None:
+                self._hold = y.copy()
+        ident, trace = self.identifier, self.trace
+        # the true position and i_q of sample k, before the drives step; the gains that went into c_k
+        record(k, t, r, y, drives.plant.state, X, I_Q, iq_ref, force_cmd, comp, self._gain, ident.mass_kg,
+               ident.friction_Nspm, ident.converged, trace.t, trace.reference, self._rows, trace.converged)
+        drives.apply(iq_ref)
+        self._after_step(comp_next)
+
+    def _after_step(self, comp_next: np.ndarray) -> None:
+        """The end of a sample: the drives' trips, what the next sample starts from."""
+        sc, drives = self.scenario, self.drives
+        if len(drives.trips) > self._trips_seen:                  # a drive tripped (physical fault)
+            for trip in drives.trips[self._trips_seen:]:
+                self._faults.append({'source': 'drive', 'axis': sc.axis_names[trip['axis']], 'code': trip['code'],
+                                     'sample': trip['sample'], 'message': trip['message']})
+            self._trips_seen = len(drives.trips)
+            if self._hold is None:
+                self._hold = drives.plant.position_m.copy()
+        self._force_prev = drives.force_constant * drives.applied_iq_A      # what the drive state reports
+        self._comp = comp_next if self._hold is None else held_setpoint(self._hold)[3]
+        self._gain = self.coordinator.gains
+
+    # -- quiet stretches, compiled ---------------------------------------------------------------
+
+    def _quiet_possible(self) -> bool:
+        """No fault latched or being stopped, no drive faulted, the identifier's sample time."""
+        drives, axes = self.drives, self.axes
+        cfg = self.identifier.config
+        dt = self.scenario.sample_time_s
+        return (self._hold is None and not self._faults and not drives.faulted.any() and not drives.braked.any()
+                and not axes.monitor.fault.any() and not axes.quick_stop.active.any()
+                and abs(dt - cfg.sample_time_s) <= 1e-3 * cfg.sample_time_s)
+
+    def _quiet_next(self, k: int) -> bool:
+        """Whether sample k can start in the compiled loop (each entry costs about 20 us, a
+        third of a Python sample): the identifier would not learn from it and no move is
+        planned at it (the same tests the loop makes)."""
+        ident, cfg, view = self.identifier, self.identifier.config, self.reference.view()
+        return not (would_learn(ident._y, self._force_prev, ident._force_prev, ident._force_prev2, ident._samples,
+                                cfg.min_step_m, cfg.max_force_step_N)
+                    or plan_due(view.shape, view.plan_horizon_s, view.next_start_s, k * self.scenario.sample_time_s))
+
+    def _compiled_stretch(self, k: int, stop: int) -> int:
+        """Run samples k.. (before ``stop`` and the next mass change) through
+        :func:`.engine_kernel.run_quiet`; take back what it did; finish a sample it stopped
+        within. Returns the first sample not run."""
+        drives, axes, ident, coord = self.drives, self.axes, self.identifier, self.coordinator
+        sc, dt = self.scenario, self.scenario.sample_time_s
+        if drives._mass_changes:
+            stop = min(stop, drives._mass_changes[0][0])
+        if stop <= k or drives.sample != k:
+            return k
+        n = sc.axes
+        plant = drives.plant
+        # Fresh arrays where the Python loop rebinds its own each sample (none is shared).
+        self._comp, self._gain, self._force_prev = (np.array(a, dtype=float) for a in
+                                                    (self._comp, self._gain, self._force_prev))
+        drives._last_reading = drives._last_reading.copy()
+        drives.velocity_mps = drives.velocity_mps.copy()
+        drives.applied_iq_A = np.array(drives.applied_iq_A, dtype=float)
+        coord_out = tuple(np.zeros(n) for _ in range(3)) + (coord.gains.copy(),)
+        y, force, target, iq, force_cmd = (np.zeros(n) for _ in range(5))
+        r_vec, rate_vec, accel_vec = np.zeros(1), np.zeros(1), np.zeros(1)
+        alpha, phi, gamma, gain_o, ff_alpha = axes.sample_constants(dt)
+        smc = axes._smc
+        obs_cfg = axes.observer_config
+        cfg = ident.config
+        settings_c = coord.config
+        counters = np.zeros(6, dtype=np.int64)
+        scalars = np.zeros(4)
+        errors, sync, comp_next, gains_c = coord_out[0], coord_out[1], coord_out[2], coord_out[3]
+        k_end, why = engine_kernel.run_quiet(
+            k, stop, dt, drives.sample_time_s, self.reference.view(),
+            (obs_cfg.enabled, axes.observer.started, axes._load_feedforward, ff_alpha, axes.velocity.started, alpha,
+             smc, smc and axes.law.started, phi, gamma, gain_o, axes.force_constant),
+            tuple(axes.parameters), tuple(axes.state),
+            (STRATEGY_CODES[settings_c.strategy], coord.derivative_coefficient(dt), coord._started, coord.settings,
+             coord.axis_parameters, coord.good_mass, coord.good_friction, coord.good, coord.schedule.conclusion,
+             coord.schedule.output_sets, coord.schedule.area_weights, coord.schedule.moment_weights, coord.integral,
+             coord.derivative, coord._last_sync, errors, sync, gains_c, comp_next),
+            (ident._y, ident._force_prev, ident._force_prev2, ident._samples, cfg.position_scale_m, cfg.force_scale_N,
+             cfg.min_step_m, cfg.max_force_step_N, ident.converged, ident._phi, ident._target, ident._moving,
+             ident._learning, ident._frozen_moving, ident.mass_kg, ident.friction_Nspm),
+            (plant.state, drives.encoder.zero_m, drives.encoder.resolution_m, drives._last_reading,
+             drives.velocity_mps, drives.loads._force, drives.force_constant, plant.peak_current, plant._lifted,
+             plant._spring_force_at_zero, plant.kp_current, plant.ki_substep, plant.inductance, plant.flux,
+             plant.pi_over_tau, plant.voltage_limit, plant._sub_ad, plant._sub_bd, plant.substeps, plant._sw,
+             plant._over, drives.applied_iq_A, drives._last_position, drives._trip_code, OVERCURRENT_RATIO),
+            (self._comp, self._gain, self._force_prev, y, force, target, iq, force_cmd, r_vec, rate_vec, accel_vec),
+            (self.trace.t, self.trace.reference, self._rows, self.trace.converged), counters, scalars)
+        completed = int(counters[engine_kernel.COMPLETED])
+        self.compiled_stops[engine_kernel.STOP_NAMES[why]] += 1
+        within = why in (engine_kernel.STOP_FAULT, engine_kernel.STOP_TRIP)
+        reached = completed + (1 if within or why == engine_kernel.STOP_NOT_FINITE else 0)  # coordinator ran
+        axes_done = completed + (1 if why == engine_kernel.STOP_TRIP else 0)   # the axes finished these
+        self.compiled_samples += axes_done
+        # What the Python methods would have counted and kept.
+        ident._samples += completed + (1 if within else 0)
+        drives.sample = k + completed
+        drives._measured_sample = k + reached - 1
+        if reached:
+            coord._started = coord._started or STRATEGY_CODES[settings_c.strategy] >= 2
+            coord.errors, coord.synergistic, coord.compensation = errors, sync, comp_next
+            coord.gains = gains_c
+        coord.rejected_estimates += int(counters[engine_kernel.REJECTED])
+        plant.saturated_samples += int(counters[engine_kernel.SATURATED_SAMPLES])
+        if axes_done:
+            axes.account(axes_done, int(counters[engine_kernel.CLAMPED_SAMPLES]),
+                         int(counters[engine_kernel.CAPPED_SAMPLES]))
+            if why != engine_kernel.STOP_FAULT:
+                axes.quiet_outputs(force, target, iq)
+        if why == engine_kernel.STOP_NOT_FINITE:
+            raise ValueError('position_m and force_N must be finite arrays of one value per axis')
+        if why == engine_kernel.STOP_FAULT:
+            status = int(counters[engine_kernel.STATUS])
+            if status < 0:
+                raise RuntimeError(f'sample {k_end}: the axes refused a sample the compiled loop gave them '
+                                   f'(status {status})')
+            t, r = float(scalars[0]), float(scalars[1])
+            iq_ref = axes.finish(status, dt, force, target, iq)
+            self._after_axes(k_end, t, y, r, iq_ref, self._comp, comp_next.copy())
+            return k_end + 1
+        if why == engine_kernel.STOP_TRIP:
+            drives._trip(drives._last_position)
+            drives.sample += 1
+            self._after_step(comp_next.copy())
+            return k_end + 1
+        return k_end

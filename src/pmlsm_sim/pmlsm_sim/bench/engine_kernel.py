@@ -1,0 +1,199 @@
+"""The engine's sample loop, compiled: runs of samples in which nothing rare happens.
+
+:meth:`pmlsm_sim.bench.engine.Engine.run` hands the loop to :func:`run_quiet` for as many
+samples as it can. A *quiet* sample is one in which the identifier has nothing to learn or
+watch (no axis moved by ``min_step_m`` over the last sample: the plateaus, which are most of
+a square-wave run), no move of the synchronised reference is due to be planned, no fault is
+latched or being stopped and no mass change is due. Such a sample runs exactly the pure
+pieces the engine's Python loop runs, in the same order and through the same kernels
+(:mod:`pmlsm_coordinator.reference_kernels`, :func:`pmlsm_coordinator.kernels.coordinate`,
+the identifier's ``_take_sample``, :func:`pmlsm_axis.kernels.axis_sample`,
+:func:`pmlsm_sim.plant.step_in_place`, :func:`pmlsm_sim.plant.trip_check`), so it gives
+the same bits as that loop, and as the ROS graph, which calls the same kernels.
+
+:func:`run_quiet` returns the sample it stopped at and why (``STOP_*``):
+
+* before a sample the Python loop must run (the identifier learns from it, a move is
+  planned at it) or at the end of the stretch it was given: that sample is not started;
+* within a sample: an axis's following-error fault latched (the Python side finishes the
+  sample from the axes' quick stop on, :meth:`pmlsm_axis.axis.AxisController.finish`) or a
+  drive tripped after the step (the Python side latches the trip).
+
+Caching. The kernel is cached on disk like the others (``cache=True``), but numba's cache
+checks only the file that defines a function, not the files of the kernels it calls. The
+kernel is therefore made by :func:`_build` as a closure over a digest of every source file
+whose kernels it calls: numba keys its cache on a closure's values, so a change in any of
+them compiles it afresh.
+"""
+from __future__ import annotations
+
+import hashlib
+import inspect
+
+import numba
+import numpy as np
+
+import pmlsm_axis.kernels as axis_kernels
+import pmlsm_coordinator.kernels as coordinator_kernels
+import pmlsm_coordinator.reference_kernels as reference_kernels
+import pmlsm_identification.identifier as identifier
+import pmlsm_sim.encoder as encoder
+import pmlsm_sim.plant as plant
+from pmlsm_axis.kernels import NEW_FAULT, axis_sample
+from pmlsm_coordinator.kernels import compensate_plain, coordinate
+from pmlsm_coordinator.reference_kernels import base_target, plan_due
+from pmlsm_identification.identifier import _take_sample, would_learn
+from pmlsm_sim.encoder import _quantize
+from pmlsm_sim.plant import I_Q, X, step_in_place, trip_check
+
+#: The per-axis float fields of a :class:`~pmlsm_sim.bench.engine.Trace` in the order of
+#: the engine's recording block.
+RECORDED_ROWS = ('position', 'true_position', 'iq', 'iq_ref', 'force_cmd', 'compensation', 'gain', 'mass_hat',
+                 'friction_hat')
+
+#: Why :func:`run_quiet` stopped: the stretch ended; the identifier learns from the next
+#: sample; the reference plans a move at it; an axis faulted within it; a drive tripped in
+#: it; the identifier refused a non-finite sample.
+STOP_END, STOP_LEARN, STOP_PLAN, STOP_FAULT, STOP_TRIP, STOP_NOT_FINITE = range(6)
+STOP_NAMES = ('end', 'learn', 'plan', 'fault', 'trip', 'not_finite')
+#: Entries of the counters :func:`run_quiet` adds to: samples completed, samples with a
+#: target clamped to the soft limits, with a braking-capped thrust, with a voltage-limited
+#: drive, converged estimates the coordinator refused, and the axes' status of the sample
+#: it stopped in.
+COMPLETED, CLAMPED_SAMPLES, CAPPED_SAMPLES, SATURATED_SAMPLES, REJECTED, STATUS = range(6)
+#: Strategy numbers of :func:`run_quiet`.
+STRATEGY_CODES = {'parallel': 0, 'master-slave': 1, 'acc': 2, 'vgacc': 3}
+
+
+@numba.njit(cache=True)
+def record(k: int, t: float, r: float, y: np.ndarray, state: np.ndarray, x_column: int, iq_column: int,
+           iq_ref: np.ndarray, force: np.ndarray, compensation: np.ndarray, gain: np.ndarray, mass: np.ndarray,
+           friction: np.ndarray, converged: np.ndarray, times: np.ndarray, references: np.ndarray,
+           rows: np.ndarray, converged_rows: np.ndarray) -> None:
+    """Sample ``k`` into the trace: t (s), r (m), and per axis into ``rows`` (its first index:
+    :data:`RECORDED_ROWS`) the encoder position, the plant's true position and i_q (columns
+    of ``state``), i_q* (A), thrust command (N), compensation (m), gain, M_hat (kg), B_hat
+    (N*s/m); the converged flags into ``converged_rows``."""
+    times[k] = t
+    references[k] = r
+    for i in range(y.shape[0]):
+        rows[0, k, i] = y[i]
+        rows[1, k, i] = state[i, x_column]
+        rows[2, k, i] = state[i, iq_column]
+        rows[3, k, i] = iq_ref[i]
+        rows[4, k, i] = force[i]
+        rows[5, k, i] = compensation[i]
+        rows[6, k, i] = gain[i]
+        rows[7, k, i] = mass[i]
+        rows[8, k, i] = friction[i]
+        converged_rows[k, i] = converged[i]
+
+
+#: The modules whose kernels :func:`run_quiet` calls (its own file aside).
+DIGESTED = (axis_kernels, coordinator_kernels, reference_kernels, identifier, encoder, plant)
+
+
+def _digest() -> str:
+    """sha256 of the source files whose kernels :func:`run_quiet` calls (see the module doc)."""
+    h = hashlib.sha256()
+    for module in DIGESTED:
+        with open(inspect.getsourcefile(module), 'rb') as f:
+            h.update(f.read())
+    return h.hexdigest()
+
+
+def _build(digest: str):
+    @numba.njit(cache=True)
+    def run_quiet(k: int, k_stop: int, dt: float, drive_dt: float,
+                  reference: tuple, axes_constants: tuple, axes_parameters: tuple, axes_state: tuple,
+                  coordinator: tuple, ident: tuple, drives: tuple, loop: tuple, trace: tuple,
+                  counters: np.ndarray, scalars: np.ndarray) -> tuple[int, int]:
+        """Run samples ``k``, ``k + 1``, ... up to ``k_stop`` (excluded) while they are quiet
+        (module docstring); returns (the sample it stopped at, STOP_*). The tuples hold the
+        pieces' arrays, updated in place (see :meth:`Engine._compiled_stretch`)."""
+        if len(digest) == 0:        # the closure's digest keys numba's cache (module docstring)
+            return k, STOP_END
+        kind, params, shape, pieces, count, jerk_time_s, horizon, next_start = reference
+        (use_obs, obs_started, use_ff, ff_alpha, vel_started, alpha, use_smc, law_started, phi, gamma,
+         gain_o, axis_kt) = axes_constants
+        limits, law, monitor, enabled, drive = axes_parameters
+        (observer, scratch, feedforward, velocity, last, clamped, z, surface, integral, saturated, last_reference,
+         armed, inside_for, outside_for, since_step, fault, code, peak_error, new_fault) = axes_state
+        (strategy, c_alpha, c_started, settings, axis_rows, good_m, good_b, good, conclusion, output_sets, area_w,
+         moment_w, c_integral, c_derivative, c_last_sync, errors, sync, gains_c, comp_next) = coordinator
+        (history, f1, f2, i_samples, ys, fs, min_step, max_force_step, converged, phi_i, target_i, moving,
+         learning, frozen, mass_kg, friction_Nspm) = ident
+        (state, zero, resolution, last_reading, velocity_mps, loads, drive_kt, peak, lifted, spring_at_zero, kp,
+         ki_t, ell, flux, pi_over_tau, u_max, sub_ad, sub_bd, substeps, sw, over, applied, last_position,
+         trip_code, overcurrent_ratio) = drives
+        comp, gain, force_prev, y, force, target, iq, force_cmd, r_vec, rate_vec, accel_vec = loop
+        times, references, rows, converged_rows = trace
+        n = y.shape[0]
+        while k < k_stop:
+            t = k * dt
+            if plan_due(shape, horizon, next_start, t):
+                return k, STOP_PLAN
+            if would_learn(history, force_prev, f1, f2, i_samples, min_step, max_force_step):
+                return k, STOP_LEARN
+            # 1. the drives sample the encoders (SimulatedDrives.measure)
+            _quantize(state[:, X], zero, resolution, resolution, y)
+            for i in range(n):
+                velocity_mps[i] = (y[i] - last_reading[i]) / drive_dt if k else 0.0
+                last_reading[i] = y[i]
+            r, rate, accel = reference_kernels.sample(kind, params, shape, pieces, count, jerk_time_s, t)
+            scalars[0], scalars[1], scalars[2], scalars[3] = t, r, rate, accel
+            # 2. the coordinator, with the identifier's estimates of sample k - 1
+            if strategy < 2:
+                compensate_plain(strategy == 1, r, y, errors, sync, comp_next)
+            else:
+                counters[REJECTED] += coordinate(
+                    r, base_target(kind, params, t), accel == 0.0, y, dt, c_alpha, c_started, strategy == 3,
+                    strategy == 3, mass_kg, friction_Nspm, converged, settings, axis_rows, good_m, good_b, good,
+                    conclusion, output_sets, area_w, moment_w, c_integral, c_derivative, c_last_sync, errors, sync,
+                    gains_c, comp_next)
+                c_started = True
+            # 3. the identifier takes y_k and F_(k-1): nothing to learn (checked above)
+            flags = _take_sample(y, force_prev, history, f1, f2, i_samples >= 2, ys, fs, min_step, max_force_step,
+                                 converged, phi_i, target_i, moving, learning, frozen)
+            if flags != 0:
+                return k, STOP_NOT_FINITE
+            i_samples += 1
+            # 4. the axes
+            r_vec[0], rate_vec[0], accel_vec[0] = r, rate, accel
+            status = axis_sample(dt, y, r_vec, rate_vec, accel_vec, comp, force_prev, r_vec, use_obs, obs_started,
+                                 use_ff, ff_alpha, vel_started, alpha, use_smc, law_started, phi, gamma, gain_o,
+                                 limits, law, monitor, enabled, drive, observer, scratch, feedforward, velocity,
+                                 last, clamped, z, surface, integral, saturated, last_reference, armed, inside_for,
+                                 outside_for, since_step, fault, code, peak_error, new_fault, force, target, iq)
+            counters[STATUS] = status
+            if status < 0 or status & NEW_FAULT:
+                return k, STOP_FAULT
+            obs_started = obs_started or use_obs
+            vel_started = True
+            law_started = law_started or use_smc
+            counters[CLAMPED_SAMPLES] += 1 if status & axis_kernels.CLAMPED else 0
+            counters[CAPPED_SAMPLES] += 1 if status & axis_kernels.CAPPED else 0
+            for i in range(n):
+                force_cmd[i] = axis_kt[i] * iq[i]
+            record(k, t, r, y, state, X, I_Q, iq, force_cmd, comp, gain, mass_kg, friction_Nspm, converged, times,
+                   references, rows, converged_rows)
+            # 5. the drives hold i_q*_k over the sample (SimulatedDrives.apply, no drive faulted)
+            for i in range(n):
+                applied[i] = min(max(iq[i], -peak[i]), peak[i])
+                last_position[i] = state[i, X]
+            if step_in_place(lifted, applied, loads[k], spring_at_zero, peak, kp, ki_t, ell, flux, pi_over_tau,
+                             u_max, sub_ad, sub_bd, substeps, sw, state, over):
+                counters[SATURATED_SAMPLES] += 1
+            if trip_check(state, peak, overcurrent_ratio, trip_code):
+                return k, STOP_TRIP
+            for i in range(n):
+                force_prev[i] = drive_kt[i] * applied[i]
+                comp[i] = comp_next[i]
+                gain[i] = gains_c[i]
+            counters[COMPLETED] += 1
+            k += 1
+        return k, STOP_END
+    return run_quiet
+
+
+run_quiet = _build(_digest())
