@@ -56,10 +56,25 @@ from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.scenario import load_scenario
 
 
-def engine_rtf(name: str, axes: int, duration_s: float) -> float:
+def engine_rtf(name: str, axes: int, duration_s: float, compiled: bool = True) -> float:
     sc = load_scenario(name, {'axes': axes, 'duration_s': duration_s})
-    result = Engine(sc).run()
+    result = Engine(sc).run(compiled=compiled)
     return sc.duration_s / result.wall_s
+
+
+def engine_rows(duration_s: float) -> None:
+    """The engine's cost per sample at 3, 12 and 48 axes, compiled loop beside the Python loop
+    (``compiled=False``: every sample through the pieces' methods, the engine as it was
+    before the loop was compiled) in the same run, and the compiled loop's share of samples."""
+    print(f'\n## engine, paper-noload-vgacc, {duration_s:g} s (20 kHz current loop inside): '
+          'compiled loop | Python loop, same run')
+    engine_rtf('paper-noload-vgacc', 3, 0.5)       # load every numba kernel (compiled once, cached on disk)
+    for axes in (3, 12, 48):
+        fast = engine_rtf('paper-noload-vgacc', axes, duration_s)
+        slow = engine_rtf('paper-noload-vgacc', axes, duration_s, compiled=False)
+        print(f'  {axes:3d} axes: {fast:6.1f} | {slow:5.1f} x real time;  {1e3 / fast:5.1f} | {1e3 / slow:5.1f} us per '
+              f'1 ms sample;  {1e3 / fast / axes:4.2f} | {1e3 / slow / axes:4.1f} us per axis-sample;  '
+              f'{fast / slow:4.1f} x faster', flush=True)
 
 
 def skfuzzy_system(resolution: int):
@@ -395,12 +410,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {n:3d}  {cell['one process per node']:>10s}          {cell['composed']:>8s}   "
                   f"{cell['composed, through DDS']:>10s}            {r['engine']:7.2f}", flush=True)
         return 0
-    print('\n## engine real-time factor, paper-noload-vgacc (20 kHz current loop inside)')
-    engine_rtf('paper-noload-vgacc', 3, 3.0)       # load every numba kernel (compiled once, cached on disk)
-    for axes in (3, 12, 48):
-        rtf = engine_rtf('paper-noload-vgacc', axes, args.duration)
-        print(f'  {axes:3d} axes: {rtf:6.1f} x real time  ({1e3 / rtf:.0f} us wall per 1 ms sample, '
-              f'{1e3 / rtf / axes:.1f} us per axis-sample)')
+    engine_rows(args.duration)
     first_run_rows()
     distributed_rows()
     ours, theirs, diff = fuzzy_costs()
