@@ -164,14 +164,11 @@ class IntraProcessPublisher:
         self._local = bus.subscriptions(self.topic)    # the bus's own list: later subscriptions join it
         self.durable = publisher.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self.published = 0                              # messages published, whatever the path
-        self._tapped_by = None                          # the in-process recorder self._tap belongs to
+        # The in-process recorder's (or viewer's) tap of this topic, made at start-up, not at
+        # the first publish (run_nodes sets bus.recorder before the first node is built).
         self._tap: Callable[[Any], None] | None = None
-        if bus.recorder is not None:                    # made at start-up, not at the first publish
-            self._tapped_by, self._tap = bus.recorder, bus.recorder.tap(publisher, self.topic)
-
-    def _recorder(self):
-        recorder = self.bus.recorder
-        return recorder if recorder is not None and recorder.wants(self.topic) else None
+        if bus.recorder is not None:
+            self._tap = bus.recorder.tap(publisher, self.topic)
 
     def _outside_readers(self) -> bool:
         # Each local subscription has its DDS reader too, matched to this writer.
@@ -179,12 +176,8 @@ class IntraProcessPublisher:
 
     def publish(self, msg: Any) -> None:
         self.published += 1
-        recorder = self.bus.recorder
-        if recorder is not None:
-            if recorder is not self._tapped_by:   # the recorder's tap for this topic, made once
-                self._tapped_by, self._tap = recorder, recorder.tap(self.publisher, self.topic)
-            if self._tap is not None:
-                self._tap(msg)
+        if self._tap is not None:
+            self._tap(msg)
         if self._local and self.durable:
             self.bus.deliver(self._local, msg, echoed=True)
             self.publisher.publish(msg)           # the history for late joiners elsewhere
@@ -205,7 +198,7 @@ class IntraProcessPublisher:
     def get_subscription_count(self) -> int:
         """Matched readers, the in-process recorder counted as one (a node that publishes only
         while someone listens, like the coordinator's status, publishes for it)."""
-        return self.publisher.get_subscription_count() + (1 if self._recorder() is not None else 0)
+        return self.publisher.get_subscription_count() + (1 if self._tap is not None else 0)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.publisher, name)

@@ -505,21 +505,25 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
 
 
 def _close_recorder(recorder) -> int:
-    """Finish the in-process recorder's bag; print its counts (1 if it failed). A SIGINT or
-    SIGTERM while the bag is being finished waits until it is (a launcher stopping the
-    process must not cut its index short)."""
+    """Close the in-process taps (:class:`pmlsm_msgs_py.tap.ProcessRecorder`, or each of a
+    ``TapSet``: a recorder and a viewer): finish the bag, print the counts (1 if one failed).
+    A SIGINT or SIGTERM meanwhile waits until they are closed (a launcher stopping the process
+    must not cut a bag's index short)."""
     masked = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)} \
         if threading.current_thread() is threading.main_thread() else {}
+    status = 0
     try:
-        counts = recorder.close()
-    except RuntimeError as exc:
-        print(f'error: {exc}', file=sys.stderr, flush=True)
-        return 1
+        for tap in getattr(recorder, 'taps', [recorder]):
+            try:
+                counts = tap.close()
+            except RuntimeError as exc:
+                print(f'error: {exc}', file=sys.stderr, flush=True)
+                status = 1
+                continue
+            for topic, count in sorted(counts.items()):
+                print(f'[{tap.label}] {topic}: {count} messages', flush=True)
+            print(f'[{tap.label}] {tap.summary()}', flush=True)
     finally:
         for sig, handler in masked.items():
             signal.signal(sig, handler)
-    for topic, count in sorted(counts.items()):
-        print(f'[recorder] {topic}: {count} messages', flush=True)
-    print(f'[recorder] at most {recorder.max_backlog} messages in one batch; publishers waited {recorder.waits} times; '
-          f'bag {recorder.bag_file}', flush=True)
-    return 0
+    return status

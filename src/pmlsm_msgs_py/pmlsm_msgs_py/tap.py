@@ -32,7 +32,7 @@ from rclpy.serialization import serialize_message
 from .bag import BagWriter
 from .cdr import UnsupportedType, encoder_of, snapshot_of, wire_bytes_of
 
-__all__ = ['ProcessRecorder', 'QueuedBag', 'offered_qos_yaml', 'type_name_of']
+__all__ = ['ProcessRecorder', 'QueuedBag', 'TapSet', 'offered_qos_yaml', 'type_name_of']
 
 
 def _wait_for_writer(backlog: Callable[[], int], writer_alive: Callable[[], bool], low: int) -> None:
@@ -283,24 +283,40 @@ class ProcessRecorder:
     PIPE_BYTES = 1 << 20            # the pipe's buffer asked for (Linux allows 1 MiB unprivileged)
     HIGH_WATER_BYTES = 64 << 20     # pickled bytes waiting for the pipe at which a publisher waits (about 60 s)
 
+    label = 'recorder'              # the log lines' prefix
+    process_name = 'bag writer'     # what the sink process is called in errors
+
     def __init__(self, path: str | Path, topics: list[str], *, flush_interval_s: float = 0.25,
                  chunk_size: int = 256 * 1024) -> None:
-        import subprocess
         import sys
         if Path(path).exists() and any(Path(path).iterdir()):
             from .bag import BagError
             raise BagError(f'bag directory {path} exists and is not empty')
-        self.topics = set(topics)
         self.path = Path(path)
+        self._start([sys.executable, '-m', 'pmlsm_msgs_py.tap', str(path), str(flush_interval_s), str(chunk_size)],
+                    topics)
+
+    def _start(self, command: list[str], topics: list[str], *, lossy: bool = False, min_period_ns: int = 0,
+               decimated: frozenset[str] = frozenset()) -> None:
+        """Start the sink process ``command`` (it reads the pickled batches on its stdin) for
+        ``topics``. ``lossy``: past :attr:`HIGH_WATER_BYTES` unsent, batches are dropped
+        instead of making a publisher wait (a viewer, never a bag). ``min_period_ns``: of the
+        ``decimated`` topics, a message is offered only if the last one offered on its topic
+        is at least that old (wall clock)."""
+        import subprocess
+        self.topics = set(topics)
         # A process group of its own: a SIGKILL to the graph's group (pmlsm launch's last
         # resort) leaves the writer to finish the bag from what it has. Not a session of its
         # own: with Linux's autogroup scheduling a session is a group that shares the CPU
         # fairly with the graph's, and SCHED_IDLE then yields only within it (a writer in a
         # new session took the CPU from the control thread: 2.9-4.5 % missed deadlines
         # against 0.2-0.5 %, 2026-12-18).
-        self._process = subprocess.Popen([sys.executable, '-m', 'pmlsm_msgs_py.tap', str(path), str(flush_interval_s),
-                                          str(chunk_size)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                         process_group=0)
+        self._process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, process_group=0)
+        self._lossy = lossy
+        self._min_period_ns = min_period_ns
+        self._decimated = frozenset(decimated)
+        self._last_offered_ns: dict[str, int] = {}
+        self.dropped = 0                        # messages not offered (decimated) or dropped (lossy)
         self._fd = self._process.stdin.fileno()
         self._closed = False
         try:
@@ -311,6 +327,7 @@ class ProcessRecorder:
         os.set_blocking(self._fd, False)
         self._pending: deque = deque()
         self._unsent: deque = deque()           # pickled batches (memoryviews) the pipe has not taken yet
+        self._unsent_counts: deque = deque()    # per unsent batch: its messages, or 0 if it must not be dropped
         self._unsent_bytes = 0
         self._send_lock = threading.Lock()
         self._first_lock = threading.Lock()       # a topic's first message, described once
@@ -336,11 +353,18 @@ class ProcessRecorder:
         snapshot = _snapshot_or_serialise(cls)
         first = (type_name_of(cls), offered_qos_yaml(publisher))   # made here, not at a publish
         offered, described, append, time_ns = self._offered, self._described, self._pending.append, time.time_ns
+        period = self._min_period_ns if topic in self._decimated else 0
+        last = self._last_offered_ns
 
         def offer(msg: Any) -> None:
             if self._closed:                  # published after the recording ended: not offered
                 return
             now = time_ns()
+            if period:
+                if now - last.get(topic, 0) < period:
+                    self.dropped += 1
+                    return
+                last[topic] = now
             if topic in described:
                 seq = offered[topic] = offered[topic] + 1
                 append((topic, snapshot(msg), now, seq, None))
@@ -365,16 +389,39 @@ class ProcessRecorder:
             batch = [pending.popleft() for _ in range(len(pending))]
             if batch:
                 self.max_backlog = max(self.max_backlog, len(batch))
-                self._queue_bytes(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
-            self._write(block=self._unsent_bytes > self.HIGH_WATER_BYTES)
+                describes = any(item[4] is not None for item in batch)
+                self._queue_bytes(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL), 0 if describes else len(batch))
+            over = self._unsent_bytes > self.HIGH_WATER_BYTES
+            if over and self._lossy:
+                self._drop_unsent()
+            self._write(block=over and not self._lossy)
             self._next_send_ns = (time.time_ns() if now_ns is None else now_ns) + self.SEND_EVERY_NS
         finally:
             self._send_lock.release()
 
-    def _queue_bytes(self, data: bytes) -> None:
+    def _queue_bytes(self, data: bytes, messages: int = 0) -> None:
         if not self.error:
             self._unsent.append(memoryview(data))
+            self._unsent_counts.append(messages)
             self._unsent_bytes += len(data)
+
+    def _drop_unsent(self) -> None:
+        """Lossy: drop the oldest whole batches that carry no topic description (not the one
+        the pipe has begun to take) until half the high water is left."""
+        unsent, counts = self._unsent, self._unsent_counts
+        kept, kept_counts = deque(), deque()
+        if unsent:
+            kept.append(unsent.popleft())
+            kept_counts.append(counts.popleft())
+        while unsent:
+            data, messages = unsent.popleft(), counts.popleft()
+            if messages and self._unsent_bytes > self.HIGH_WATER_BYTES // 2:
+                self._unsent_bytes -= len(data)
+                self.dropped += messages
+                continue
+            kept.append(data)
+            kept_counts.append(messages)
+        self._unsent, self._unsent_counts = kept, kept_counts
 
     def _write(self, block: bool, deadline: float | None = None) -> None:
         """Write what the pipe takes; with ``block``, all of it, or until ``deadline``
@@ -394,22 +441,31 @@ class ProcessRecorder:
                     self.error = (f'the bag writer took no more within the time-out: {self._unsent_bytes} bytes '
                                   f'of messages are not in the bag')
                     unsent.clear()
+                    self._unsent_counts.clear()
                     return
                 select.select([], [self._fd], [], 0.2)
                 continue
             except OSError as exc:                  # BrokenPipeError: the writer process is gone
-                self.error = f'the bag writer process is gone ({exc!r})'
+                self.error = f'the {self.process_name} process is gone ({exc!r})'
                 unsent.clear()
+                self._unsent_counts.clear()
                 return
             self._unsent_bytes -= written
             if written == len(head):
                 unsent.popleft()
+                self._unsent_counts.popleft()
             else:
                 unsent[0] = head[written:]
+                self._unsent_counts[0] = 0        # begun: it must reach the pipe whole
 
     @property
     def offered(self) -> dict[str, int]:
         return dict(self._offered)
+
+    def summary(self) -> str:
+        """One line on how the recording went, for the log once it is closed."""
+        return (f'at most {self.max_backlog} messages in one batch; publishers waited {self.waits} times; '
+                f'bag {self.bag_file}')
 
     @property
     def bag_file(self) -> Path:
@@ -439,16 +495,39 @@ class ProcessRecorder:
             out, _ = self._process.communicate(timeout=max(deadline - time.monotonic(), 1.0))   # EOF: it finishes
         except subprocess.TimeoutExpired:
             self._process.kill()
-            raise RuntimeError(f'recorder: the bag writer did not finish within {timeout_s} s') from None
+            raise RuntimeError(f'{self.label}: the {self.process_name} did not finish within {timeout_s} s') from None
         try:
             result = json.loads(out.decode().strip().splitlines()[-1])
         except (ValueError, IndexError):
-            raise RuntimeError(f'recorder: {error or "the bag writer"} (it ended with {self._process.returncode} '
-                               'and no counts)') from None
+            what = error or f'the {self.process_name}'
+            code = self._process.returncode
+            raise RuntimeError(f'{self.label}: {what} (it ended with {code} and no counts)') from None
         error = result['error'] or error          # the writer's own account first (it knows why it stopped)
         if error:
-            raise RuntimeError(f'recorder: {error}')
+            raise RuntimeError(f'{self.label}: {error}')
         return result['counts']
+
+
+
+class TapSet:
+    """Several in-process taps (a recorder and a viewer) that the bus offers every message
+    as one: ``bus.recorder`` holds it in their place."""
+
+    def __init__(self, taps: list[Any]) -> None:
+        self.taps = list(taps)
+
+    def wants(self, topic: str) -> bool:
+        return any(t.wants(topic) for t in self.taps)
+
+    def tap(self, publisher: Any, topic: str) -> Callable[[Any], None] | None:
+        offers = [f for f in (t.tap(publisher, topic) for t in self.taps) if f is not None]
+        if len(offers) <= 1:
+            return offers[0] if offers else None
+
+        def offer(msg: Any) -> None:
+            for each in offers:
+                each(msg)
+        return offer
 
 
 if __name__ == '__main__':
