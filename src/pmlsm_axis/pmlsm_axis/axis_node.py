@@ -55,6 +55,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from pmlsm_coordinator import reference_kernels
 from pmlsm_coordinator.reference import reference_fields, reference_from
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
@@ -81,6 +82,7 @@ from .smc import SmcGains
 def warm_up_axis(config: AxisConfig, dt: float) -> None:
     """Run the numba kernels once on a throwaway controller, so the first real sample is not
     late by their loading time (a cross-process real-time graph would see it as a fault)."""
+    reference_kernels.warm_up()          # r(t) is sampled from the first sample on
     warm = AxisController([config])
     for k, y in enumerate((0.0, 0.0, 1e-3, 0.05)):
         warm.update(k * dt, dt, np.array([y]), 0.03, 0.0, 0.0, 0.0, 0.03)

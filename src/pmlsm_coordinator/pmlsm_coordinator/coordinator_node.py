@@ -62,6 +62,7 @@ from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, Coordinat
 from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, CouplingPid, EstimateBounds, coordinated_reference
 from .fuzzy import FuzzyScheduleConfig
 from .profile import SyncConfig, target_position
+from . import reference_kernels
 from .reference import reference_fields, reference_from
 
 
@@ -104,6 +105,7 @@ class CoordinatorNode(Node):
         self.reference = coordinated_reference(config, self.reference, np.array(force_limit), np.array(nominal_mass),
                                                self.coordinator)
         # Load the numba kernels on a throwaway coordinator, so the first sample is not late.
+        reference_kernels.warm_up()          # r(t) is sampled from the first sample on
         warm = Coordinator(config, np.array(nominal_mass), np.array(nominal_friction))
         for k in range(3):
             warm.update(k * self.sample_time_s, self.sample_time_s, 0.03, np.full(n, 1e-3 * k), warm.nominal_mass,

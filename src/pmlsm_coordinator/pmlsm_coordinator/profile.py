@@ -151,7 +151,7 @@ class SynchronisedReference:
             seg = self._segments[self._planned]
             if self._count:
                 p0, v0, _ = reference_kernels.sample(self._kind, self.base.params, BANG_BANG, self._pieces,
-                                                     self._count, 0.0, seg.start_s)
+                                                     self._count, 0.0, float(seg.start_s))
                 self._count = bisect.bisect_right(self._starts, seg.start_s)     # a move still under way is cut
                 del self._starts[self._count:]
             else:
@@ -171,6 +171,7 @@ class SynchronisedReference:
 
     def sample(self, t: float) -> tuple[float, float, float]:
         """(r m, dr/dt m/s, d2r/dt2 m/s^2) at t s."""
+        t = float(t)
         if self._shaped:
             self._plan_to(t)
         return reference_kernels.sample(self._kind, self.base.params, self._shape, self._pieces, self._count,

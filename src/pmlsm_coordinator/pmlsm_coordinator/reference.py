@@ -72,11 +72,11 @@ class SquareWave:
 
     def target(self, t: float) -> float:
         """Where the axes are to come to rest at t s, m."""
-        return base_target(SQUARE, self.params, t)
+        return base_target(SQUARE, self.params, float(t))
 
     def sample(self, t: float) -> tuple[float, float, float]:
         """(r m, dr/dt m/s, d2r/dt2 m/s^2) at t s."""
-        return base_sample(SQUARE, self.params, t)
+        return base_sample(SQUARE, self.params, float(t))
 
     def view(self) -> ReferenceView:
         """This reference as the compiled kernels take it (:mod:`.reference_kernels`)."""
@@ -105,10 +105,10 @@ class Step:
 
     def target(self, t: float) -> float:
         """Where the axes are to come to rest at t s, m."""
-        return base_target(STEP, self.params, t)
+        return base_target(STEP, self.params, float(t))
 
     def sample(self, t: float) -> tuple[float, float, float]:
-        return base_sample(STEP, self.params, t)
+        return base_sample(STEP, self.params, float(t))
 
     def view(self) -> ReferenceView:
         """This reference as the compiled kernels take it (:mod:`.reference_kernels`)."""
@@ -141,10 +141,10 @@ class PointToPoint:
 
     def target(self, t: float) -> float:
         """Where the current move ends (the square wave's value), m."""
-        return base_target(P2P, self.params, t)
+        return base_target(P2P, self.params, float(t))
 
     def sample(self, t: float) -> tuple[float, float, float]:
-        return base_sample(P2P, self.params, t)
+        return base_sample(P2P, self.params, float(t))
 
     def view(self) -> ReferenceView:
         """This reference as the compiled kernels take it (:mod:`.reference_kernels`)."""

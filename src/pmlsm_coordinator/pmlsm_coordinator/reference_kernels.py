@@ -129,3 +129,16 @@ def plan_due(shape: int, plan_horizon_s: float, next_start_s: float, t: float) -
 
 
 NO_PIECES = np.zeros((1, 4))
+
+
+def warm_up() -> None:
+    """Load every kernel here (numba's cache, or a compile) on throwaway values, so that a
+    node's first samples are not late by their loading time (tens of ms each)."""
+    params = np.array([0.03, 2.5, 0.0, 0.2])
+    pieces = np.array([[0.0, 0.0, 0.0, 1.0], [0.1, 0.005, 0.1, -1.0], [0.2, 0.01, 0.0, 0.0]])
+    for kind in (SQUARE, STEP, P2P):
+        base_target(kind, params, 0.05)
+        base_sample(kind, params, 0.05)
+        for shape in (PLAIN, WINDOW, BANG_BANG):
+            sample(kind, params, shape, pieces, 3, 0.01, 0.05)
+            plan_due(shape, 10.0, 2.5, 0.05)
