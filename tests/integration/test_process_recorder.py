@@ -180,7 +180,7 @@ def test_after_close_a_tap_records_nothing_and_writes_nowhere(recorder, tmp_path
 
 
 def test_the_writer_has_a_process_group_of_its_own_and_close_gives_every_thread_its_usual_priority(recorder):
-    from pmlsm_msgs_py.tap import _run_as_usual
+    from pmlsm_msgs_py.tap import run_as_usual
     tap = recorder.tap(StandIn(JointState), '/state')
     _publish_states(tap, 10)
     recorder.send()
@@ -190,6 +190,6 @@ def test_the_writer_has_a_process_group_of_its_own_and_close_gives_every_thread_
     deadline = time.monotonic() + 10
     while len(os.listdir(f'/proc/{pid}/task')) < 2 and time.monotonic() < deadline:
         time.sleep(0.01)                         # its flusher thread has started
-    assert _run_as_usual(pid)
+    assert run_as_usual(pid)
     assert {os.sched_getscheduler(int(t)) for t in os.listdir(f'/proc/{pid}/task')} == {os.SCHED_OTHER}
     assert recorder.close() == {'/state': 10}

@@ -147,7 +147,7 @@ def _snapshot_or_serialise(cls: type) -> Callable[[Any], Any]:
         return serialize_message
 
 
-def _encoder(cls: type) -> Callable[[Any], bytes]:
+def wire_encoder(cls: type) -> Callable[[Any], bytes]:
     """The writer's side of :func:`_snapshot_or_serialise` (the same type, the same choice):
     the wire bytes of what the control thread kept."""
     try:
@@ -156,9 +156,9 @@ def _encoder(cls: type) -> Callable[[Any], bytes]:
         return lambda data: wire_bytes_of(data, cls)     # rclpy's bytes, cut to the wire end
 
 
-def _run_when_idle(pid: int) -> None:
+def run_when_idle(pid: int) -> None:
     """Run process ``pid`` (0: this one; its threads started later inherit it) only on CPU
-    time nobody else wants: Linux's SCHED_IDLE where :func:`_run_as_usual` may undo it (root,
+    time nobody else wants: Linux's SCHED_IDLE where :func:`run_as_usual` may undo it (root,
     CAP_SYS_NICE or an RLIMIT_NICE that allows nice 0), else nice 10, which a busy machine
     still gives some time."""
     import resource
@@ -174,8 +174,8 @@ def _run_when_idle(pid: int) -> None:
             pass
 
 
-def _run_as_usual(pid: int) -> bool:
-    """Undo :func:`_run_when_idle` for every thread of process ``pid`` (the bag must be
+def run_as_usual(pid: int) -> bool:
+    """Undo :func:`run_when_idle` for every thread of process ``pid`` (the bag must be
     finished even if the machine stays busy); False where that is not allowed (a user
     without CAP_SYS_NICE and with RLIMIT_NICE 0 cannot leave SCHED_IDLE)."""
     try:
@@ -204,7 +204,7 @@ def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
     import sys
     for sig in (signal.SIGINT, signal.SIGTERM):         # the recording process decides when to stop
         signal.signal(sig, signal.SIG_IGN)
-    _run_when_idle(0)            # below everything else: the bag may lag, a sample may not
+    run_when_idle(0)            # below everything else: the bag may lag, a sample may not
     from .recorder import message_class
     bag = BagWriter(path, chunk_size=chunk_size, flush_interval_s=flush_interval_s)
     encoders: dict[str, Callable[[Any], bytes]] = {}
@@ -234,7 +234,7 @@ def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
                 for topic, values, stamp_ns, sequence, description in batch:
                     if description is not None:
                         bag.add_topic(topic, *description)
-                        encoders[topic] = _encoder(message_class(description[0]))
+                        encoders[topic] = wire_encoder(message_class(description[0]))
                     try:
                         data = encoders[topic](values)
                     except Exception as exc:            # noqa: BLE001 - one message DDS could not send either
@@ -297,12 +297,13 @@ class ProcessRecorder:
                     topics)
 
     def _start(self, command: list[str], topics: list[str], *, lossy: bool = False, min_period_ns: int = 0,
-               decimated: frozenset[str] = frozenset()) -> None:
+               decimated: frozenset[str] = frozenset(), nice: int | None = None) -> None:
         """Start the sink process ``command`` (it reads the pickled batches on its stdin) for
         ``topics``. ``lossy``: past :attr:`HIGH_WATER_BYTES` unsent, batches are dropped
         instead of making a publisher wait (a viewer, never a bag). ``min_period_ns``: of the
         ``decimated`` topics, a message is offered only if the last one offered on its topic
-        is at least that old (wall clock)."""
+        is at least that old (wall clock). ``nice``: the sink's niceness; None: idle CPU time
+        only (:func:`run_when_idle`)."""
         import subprocess
         self.topics = set(topics)
         # A process group of its own: a SIGKILL to the graph's group (pmlsm launch's last
@@ -312,6 +313,13 @@ class ProcessRecorder:
         # new session took the CPU from the control thread: 2.9-4.5 % missed deadlines
         # against 0.2-0.5 %, 2026-12-18).
         self._process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, process_group=0)
+        if nice is None:
+            run_when_idle(self._process.pid)     # from its first instruction: its imports compete with nothing
+        else:
+            try:
+                os.setpriority(os.PRIO_PROCESS, self._process.pid, nice)   # its threads inherit it
+            except OSError:
+                pass
         self._lossy = lossy
         self._min_period_ns = min_period_ns
         self._decimated = frozenset(decimated)
@@ -479,7 +487,7 @@ class ProcessRecorder:
         import json
         import subprocess
         deadline = time.monotonic() + timeout_s
-        usual = _run_as_usual(self._process.pid)        # the bag is finished even on a busy machine
+        usual = run_as_usual(self._process.pid)        # the bag is finished even on a busy machine
         with self._send_lock:
             self._closed = True
             pending = self._pending

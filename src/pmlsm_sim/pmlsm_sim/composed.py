@@ -69,9 +69,21 @@ def main(args: list[str] | None = None) -> int:
                         help='how long the coordinator may take to finish after the sim, s (default %(default)s)')
     parser.add_argument('--record-topics', nargs='+', metavar='TOPIC', default=[],
                         help='with --record: the topics to record (default: every topic of the graph)')
+    parser.add_argument('--view', metavar='HOST:PORT', help='stream the graph to Foxglove from this process '
+                        '(a WebSocket server on HOST:PORT; see pmlsm_sim.view)')
+    parser.add_argument('--view-rate', type=float, default=None, metavar='HZ',
+                        help='with --view: messages per topic and second (0: every message; default 100)')
     opts = parser.parse_args(own)
     if opts.record and not opts.intra_process:
         parser.error('--record records the in-process delivery; it needs intra-process delivery')
+    if opts.view and not opts.intra_process:
+        parser.error('--view taps the in-process delivery; it needs intra-process delivery')
+    view_at = None
+    if opts.view:
+        host, _, port = opts.view.rpartition(':')
+        if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+            parser.error(f'--view {opts.view}: expected HOST:PORT, PORT in [0, 65535]')
+        view_at = (host, int(port))
     known = ['sim', *opts.axes, 'identifier', 'coordinator']
     for name in opts.without:
         if name not in known:
@@ -84,13 +96,18 @@ def main(args: list[str] | None = None) -> int:
 
     done = RunEnd(names, grace_s=opts.coordinator_grace_s)
     recorder = None
-    if opts.record:
+    if opts.record or view_at:
         from pmlsm_msgs_py import topics
-        from pmlsm_msgs_py.tap import ProcessRecorder
+        from pmlsm_msgs_py.tap import ProcessRecorder, TapSet
         wanted = opts.record_topics or topics.graph_topics(opts.axes)
 
         def recorder():
-            return ProcessRecorder(opts.record, wanted)
+            taps = [ProcessRecorder(opts.record, wanted)] if opts.record else []
+            if view_at:
+                from .view.tap import DEFAULT_RATE_HZ, ViewTap
+                rate = DEFAULT_RATE_HZ if opts.view_rate is None else opts.view_rate
+                taps.append(ViewTap(topics.graph_topics(opts.axes), *view_at, rate))
+            return taps[0] if len(taps) == 1 else TapSet(taps)
     return run_nodes(factories, ['composed', *ros_args], executor_kind=opts.executor, done=done, names=names,
                      intra_process=opts.intra_process, recorder=recorder)
 

@@ -100,7 +100,7 @@ def _cmd_launch(args: argparse.Namespace) -> int:
         result = launch(args.scenario, out, args.mode, args.composed, args.duration, args.axes, args.seed,
                         args.domain_id, args.record, Path(args.params_file) if args.params_file else None,
                         args.separate, launcher_box=box, monitors=args.monitors,
-                        intra_process=args.intra_process, force=args.force)
+                        intra_process=args.intra_process, force=args.force, view=_view_options(args))
     except LaunchError as exc:
         print(f'pmlsm launch: {exc}', file=sys.stderr)
         return 1
@@ -152,6 +152,29 @@ def _cmd_launch(args: argparse.Namespace) -> int:
                                                           if v['recorded'] != v['published'])))
     print(f'\nwrote {out}/metrics.json; real-time factor {result.metrics["realtime_factor"]:.2f}')
     return 0
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from ..view.outside import check_arguments, run
+    check_arguments(args.parser, args)
+    return run(args)
+
+
+def _view_options(args: argparse.Namespace) -> dict | None:
+    """The launcher's view options from ``--view*`` (None without ``--view``)."""
+    from ..view.tap import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_RATE_HZ
+    given = [name for name in ('view_host', 'view_port', 'view_rate') if getattr(args, name) is not None]
+    if not args.view:
+        if given:
+            raise SystemExit(f'pmlsm launch: --{given[0].replace("_", "-")} needs --view')
+        return None
+    port = DEFAULT_PORT if args.view_port is None else args.view_port
+    rate = DEFAULT_RATE_HZ if args.view_rate is None else args.view_rate
+    if not 0 <= port <= 65535:
+        raise SystemExit(f'pmlsm launch: --view-port {port}: allowed 0-65535')
+    if not (rate >= 0 and rate < float('inf')):
+        raise SystemExit(f'pmlsm launch: --view-rate {rate}: messages per second >= 0 (0: every message)')
+    return {'host': args.view_host or DEFAULT_HOST, 'port': port, 'rate_hz': rate}
 
 
 def _cmd_faults(args: argparse.Namespace) -> int:
@@ -448,7 +471,17 @@ def build_parser() -> argparse.ArgumentParser:
     lau.add_argument('--separate', nargs='+', metavar='NODE',
                      help='with --composed: run these nodes as processes of their own (sim, identifier, '
                           'coordinator or axis names)')
+    lau.add_argument('--view', action='store_true', help='stream the graph live to Foxglove (ws://127.0.0.1:8765; '
+                     'composed: from inside its process, see pmlsm_sim.view)')
+    lau.add_argument('--view-host', default=None, metavar='HOST', help='with --view: address to listen on')
+    lau.add_argument('--view-port', type=int, default=None, metavar='PORT', help='with --view: WebSocket port')
+    lau.add_argument('--view-rate', type=float, default=None, metavar='HZ',
+                     help='with --view: messages per topic and second (0: every message; default 100)')
     lau.set_defaults(func=_cmd_launch)
+    vie = sub.add_parser('view', help='stream a running graph live to Foxglove (a WebSocket server)')
+    from ..view.outside import add_arguments
+    add_arguments(vie)
+    vie.set_defaults(func=_cmd_view, parser=vie)
     flt = sub.add_parser('faults', help='run the fault scenarios through the graph; print a table of the figures')
     flt.add_argument('--only', nargs='+', metavar='CASE', help='run only these cases (see --list)')
     flt.add_argument('--list', action='store_true', help='list the cases and exit')

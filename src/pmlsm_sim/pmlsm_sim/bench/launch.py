@@ -54,7 +54,7 @@ from .scenario import Scenario, load_scenario
 __all__ = ['LaunchError', 'Launcher', 'launch', 'node_command', 'ros_environment']
 
 MODES = ('lockstep', 'realtime')
-DEGRADABLE = ('coordinator', 'identifier')    # the graph goes on without these (uncoupled, last estimates)
+DEGRADABLE = ('coordinator', 'identifier', 'viewer')   # the graph goes on without these (uncoupled, last estimates)
 
 
 #: The sim writes this file into the run directory when motion starts (the graph matched).
@@ -134,13 +134,17 @@ class Launcher:
             (False: through DDS, as between processes; for comparison).
         force: start even on a domain where other ROS nodes of a graph run
             (:meth:`check_domain`).
+        view: stream the graph live to Foxglove (:mod:`pmlsm_sim.view`): ``host``, ``port``,
+            ``rate_hz``. Composed with in-process delivery, from inside the graph's process
+            (the tap); otherwise a ``viewer`` process of its own, which the graph does without
+            if it dies.
     """
 
     def __init__(self, scenario: Scenario, out: Path, mode: str = 'lockstep', composed: bool = False,
                  domain_id: int | None = None, record: bool = False, stop_timeout_s: float = 5.0,
                  params_override: Path | None = None, separate: list[str] | None = None,
                  coordinator_grace_s: float = 10.0, monitors: int = 0, intra_process: bool = True,
-                 force: bool = False) -> None:
+                 force: bool = False, view: dict | None = None) -> None:
         if mode not in MODES:
             raise LaunchError(f'mode = {mode!r}; allowed: {", ".join(MODES)}')
         self.scenario, self.out, self.mode, self.composed = scenario, out, mode, composed
@@ -155,6 +159,8 @@ class Launcher:
         # the in-process path for a recorder. Nodes in processes of their own publish through
         # DDS anyway; then the recorder is a process of its own, an outside reader.
         self.record_in_process = record and composed and intra_process and not separate
+        self.view = view
+        self.view_in_process = view is not None and composed and intra_process and not separate
         self.stop_timeout_s = stop_timeout_s
         self.params_override = params_override
         self.separate = list(separate or [])
@@ -242,6 +248,9 @@ class Launcher:
             specs = [self._spec(name) for name in ('sim', *axes, 'identifier', 'coordinator')]
         if self.record and not self.record_in_process:
             specs.append(NodeProcess('recorder', 'pmlsm_msgs_py', 'recorder'))
+        view = self.view
+        if view is not None and not self.view_in_process:
+            specs.append(NodeProcess('viewer', 'pmlsm_sim', 'viewer'))
         out = []
         for spec in specs:
             if spec.name == 'composed':
@@ -249,7 +258,11 @@ class Launcher:
                          '--coordinator-grace-s', str(self.coordinator_grace_s),
                          *([] if self.intra_process else ['--no-intra-process']),
                          *(['--record', str(self.out / 'bag')] if self.record_in_process else []),
+                         *(['--view', f'{view["host"]}:{view["port"]}', '--view-rate', str(view['rate_hz'])]
+                           if self.view_in_process else []),
                          '--ros-args', '--params-file', str(params_file)]
+            elif spec.name == 'viewer':
+                extra = ['--host', view['host'], '--port', str(view['port']), '--rate', str(view['rate_hz'])]
             elif spec.name == 'recorder':
                 extra = ['-o', str(self.out / 'bag'), *recorded_topics(self.scenario),
                          '--ros-args', '-r', '__node:=recorder']
@@ -259,19 +272,40 @@ class Launcher:
         return out
 
     def start(self, params_file: Path) -> None:
-        env = ros_environment(self.out, self.domain_id)
+        """Start every node process; a viewer process only once motion has started
+        (:meth:`_start_deferred`): it has nothing to show before, and the graph's discovery
+        and start-up stay what they are without it."""
+        self._env = ros_environment(self.out, self.domain_id)
+        self._deferred = []
         for spec, extra in self.processes(params_file):
-            spec.log_path = self.out / 'logs' / f'{spec.name}.log'
-            log = open(spec.log_path, 'wb')
-            own_env = env
-            if self.record and not self.record_in_process and spec.name != 'recorder':
-                from pmlsm_msgs_py.recorder import recorded_writers_environment
-                own_env = recorded_writers_environment(env)   # short heartbeats: the sim's ack waits
-            spec.popen = subprocess.Popen(node_command(spec.package, spec.executable, extra), env=own_env,
-                                          stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                          start_new_session=True, preexec_fn=_die_with_parent)
-            log.close()
-            self.nodes.append(spec)
+            if spec.name == 'viewer':
+                self._deferred.append((spec, extra))
+            else:
+                self._popen(spec, extra)
+
+    def _popen(self, spec: NodeProcess, extra: list[str]) -> None:
+        spec.log_path = self.out / 'logs' / f'{spec.name}.log'
+        log = open(spec.log_path, 'wb')
+        env = self._env
+        outside_reader = (self.record and not self.record_in_process) or (self.view and not self.view_in_process)
+        if outside_reader and spec.name not in ('recorder', 'viewer'):
+            # Short heartbeats: the sim's ack waits, and a sample lost to a reader on a loaded
+            # machine is sent again within 10 ms, not after the default 3 s (with a viewer
+            # process, an axis's reader once waited so for its first setpoint).
+            from pmlsm_msgs_py.recorder import recorded_writers_environment
+            env = recorded_writers_environment(env)
+        spec.popen = subprocess.Popen(node_command(spec.package, spec.executable, extra), env=env,
+                                      stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                      start_new_session=True, preexec_fn=_die_with_parent)
+        log.close()
+        self.nodes.append(spec)
+
+    def _start_deferred(self) -> None:
+        """The processes :meth:`start` left for when motion has started (the viewer)."""
+        if getattr(self, '_deferred', None) and (self.out / MOTION_STARTED).exists():
+            for spec, extra in self._deferred:
+                self._popen(spec, extra)
+            self._deferred = []
 
     def _spec(self, name: str) -> NodeProcess:
         if name == 'sim':
@@ -305,6 +339,7 @@ class Launcher:
         sim_done_at = None
         finishers = {'sim', 'coordinator', 'composed'}
         while True:
+            self._start_deferred()
             pending = []
             for node in self.nodes:
                 if node.name in self.died:
@@ -456,13 +491,14 @@ def launch(name: str, out: Path, mode: str = 'lockstep', composed: bool = False,
            axes: int | None = None, seed: int | None = None, domain_id: int | None = None,
            record: bool = False, params_override: Path | None = None, separate: list[str] | None = None,
            launcher_box: list | None = None, monitors: int = 0, intra_process: bool = True,
-           force: bool = False) -> RunResult:
+           force: bool = False, view: dict | None = None) -> RunResult:
     """Run scenario ``name`` through the graph; write metrics.json and plots into ``out``.
     ``launcher_box``, if given, receives the Launcher (to read ``stop_record`` after Ctrl-C)."""
     from .api import write_run
     sc = load_scenario(name, {'duration_s': duration_s, 'axes': axes, 'seed': seed})
     launcher = Launcher(sc, out, mode, composed, domain_id, record, params_override=params_override,
-                        separate=separate, monitors=monitors, intra_process=intra_process, force=force)
+                        separate=separate, monitors=monitors, intra_process=intra_process, force=force,
+                        view=view)
     if launcher_box is not None:
         launcher_box.append(launcher)
     print(f'{sc.name}: graph on ROS_DOMAIN_ID={launcher.domain_id} (localhost only), logs in {out / "logs"}',

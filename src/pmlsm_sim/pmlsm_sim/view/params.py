@@ -1,0 +1,139 @@
+"""The viewer's side of ROS parameters: the nodes' live gains, read and set through their
+own parameter services, so a value set from Foxglove goes through the same validation as
+``ros2 param set`` (a refused value is refused with the node's reason and nothing changes).
+
+A parameter is named ``/<node>.<parameter>`` towards Foxglove (``/axis1.smc.lam``), as the
+ROS Foxglove bridge names them. Only the live gains are offered: the ``smc.*`` and ``pid.*``
+parameters of the axis nodes and ``coupling.kp``, ``coupling.ki``, ``coupling.kd`` of the
+coordinator (:data:`LIVE_PREFIXES`); everything else a node has is read-only while it runs.
+"""
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+from rcl_interfaces.msg import ParameterType
+from rclpy.node import Node
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
+
+#: Per node kind, the parameter prefixes that can be set while the graph runs.
+LIVE_PREFIXES = {'axis': ('smc.', 'pid.'), 'coordinator': ('coupling.kp', 'coupling.ki', 'coupling.kd')}
+TIMEOUT_S = 3.0          # how long a parameter service may take to answer, s
+
+
+class ParameterError(RuntimeError):
+    """A parameter service did not answer, or the name is not one the viewer offers."""
+
+
+@dataclass(frozen=True)
+class SetOutcome:
+    """What a set came to: ``value`` is the node's value afterwards (the old one if refused)."""
+
+    name: str
+    successful: bool
+    reason: str
+    value: object
+
+
+def _wait(future, what: str):
+    done = threading.Event()
+    future.add_done_callback(lambda _f: done.set())
+    if not done.wait(TIMEOUT_S):
+        raise ParameterError(f'{what}: no answer within {TIMEOUT_S:g} s')
+    return future.result()
+
+
+class ParameterGateway:
+    """Reads and sets the live gains of the graph's nodes (``axes``, and ``/coordinator``).
+
+    ``node``'s executor must spin in another thread: the calls here wait for the services'
+    answers."""
+
+    def __init__(self, node: Node, axes: list[str]) -> None:
+        self.node = node
+        self._nodes = {f'/{a}': LIVE_PREFIXES['axis'] for a in axes}
+        self._nodes['/coordinator'] = LIVE_PREFIXES['coordinator']
+        self._clients: dict[str, AsyncParameterClient] = {}
+        self._types: dict[str, int] = {}        # offered name -> ParameterType, as the node declared it
+
+    def _client(self, node_name: str) -> AsyncParameterClient:
+        if node_name not in self._clients:
+            self._clients[node_name] = AsyncParameterClient(self.node, node_name)
+        return self._clients[node_name]
+
+    def _split(self, name: str) -> tuple[str, str]:
+        node_name, _, parameter = name.partition('.')
+        prefixes = self._nodes.get(node_name)
+        if not parameter or prefixes is None or not parameter.startswith(prefixes):
+            raise ParameterError(f'{name}: not a live gain of this graph (offered: /<axis>.smc.*, /<axis>.pid.*, '
+                                 '/coordinator.coupling.kp, .ki, .kd)')
+        return node_name, parameter
+
+    def names(self) -> list[str]:
+        """Every live gain of every node that answers, as ``/<node>.<parameter>``."""
+        out = []
+        for node_name, prefixes in self._nodes.items():
+            client = self._client(node_name)
+            if not client.services_are_ready():
+                continue
+            try:
+                result = _wait(client.list_parameters(), f'{node_name} list_parameters')
+            except ParameterError:
+                continue
+            out += [f'{node_name}.{p}' for p in sorted(result.result.names) if p.startswith(prefixes)]
+        return out
+
+    def get(self, names: list[str]) -> dict[str, object]:
+        """The current values of ``names`` (``/<node>.<parameter>``); unknown or unanswered
+        ones are left out."""
+        by_node: dict[str, list[str]] = {}
+        for name in names:
+            try:
+                node_name, parameter = self._split(name)
+            except ParameterError:
+                continue
+            by_node.setdefault(node_name, []).append(parameter)
+        out = {}
+        for node_name, parameters in by_node.items():
+            try:
+                result = _wait(self._client(node_name).get_parameters(parameters), f'{node_name} get_parameters')
+            except ParameterError:
+                continue
+            for parameter, value in zip(parameters, result.values):
+                if value.type != ParameterType.PARAMETER_NOT_SET:
+                    self._types[f'{node_name}.{parameter}'] = value.type
+                    out[f'{node_name}.{parameter}'] = parameter_value_to_python(value)
+        return out
+
+    def set(self, name: str, value: object) -> SetOutcome:
+        """Ask the node to take ``value``; a number is given the type the node declared
+        (a whole number typed in Foxglove for a double gain is sent as a double)."""
+        node_name, parameter = self._split(name)
+        if name not in self._types:
+            self.get([name])
+        kind = self._types.get(name)
+        if kind == ParameterType.PARAMETER_DOUBLE and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        try:
+            ros_value = Parameter(parameter, value=value)
+        except (TypeError, ValueError) as exc:
+            return SetOutcome(name, False, f'{name}: {exc}', self.get([name]).get(name))
+        result = _wait(self._client(node_name).set_parameters([ros_value]), f'{node_name} set_parameters')
+        outcome = result.results[0]
+        current = self.get([name]).get(name)
+        return SetOutcome(name, bool(outcome.successful), outcome.reason, current)
+
+
+def fetch(client: AsyncParameterClient, parameters: list[str]) -> dict[str, object] | None:
+    """``parameters`` of the client's node as Python values, or None while it does not answer
+    (or lacks one of them)."""
+    try:
+        if not client.services_are_ready():
+            return None
+        result = _wait(client.get_parameters(parameters), 'get_parameters')
+    except ParameterError:
+        return None
+    if any(v.type == ParameterType.PARAMETER_NOT_SET for v in result.values):
+        return None
+    return {p: parameter_value_to_python(v) for p, v in zip(parameters, result.values)}

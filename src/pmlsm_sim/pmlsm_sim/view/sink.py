@@ -1,0 +1,108 @@
+"""The viewer process behind a composed graph's in-process tap (:class:`.tap.ViewTap`).
+
+:class:`.tap.ViewTap` is the control thread's side (:class:`pmlsm_msgs_py.tap.ProcessRecorder`'s
+tap, lossy and decimated): each publisher hands it its messages, it keeps the values of one
+message per topic every 1 / ``rate_hz`` s (every message at full rate; the faults topic
+always), and every 5 ms writes what it kept to a pipe that never blocks the publisher (what
+the viewer process has not taken past the high water is dropped, never waited for).
+
+:func:`main` is the viewer process (``python -m pmlsm_sim.view.sink CONFIG``), at nice 10
+(:data:`.tap.VIEWER_NICE`, set by the tap when it starts the process): it encodes the CDR
+(:func:`pmlsm_msgs_py.tap.wire_encoder`), streams it through the
+:class:`.bridge.FoxgloveBridge` and answers Foxglove's parameter requests through a ROS node
+of its own (the nodes' parameter services are not on the control path).
+"""
+from __future__ import annotations
+
+import json
+import pickle
+import signal
+import sys
+import threading
+import time
+from typing import Any
+
+
+def _spin(node: Any, stop: threading.Event) -> None:
+    import rclpy
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
+    while not stop.is_set() and rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The viewer process of a :class:`ViewTap` (module docstring). It reads the pickled
+    batches on stdin until the ``None`` that ends them or the pipe's end, then prints its
+    counts as JSON (what :meth:`ProcessRecorder.close` reads)."""
+    import rclpy
+    from rclpy.node import Node
+
+    from pmlsm_msgs_py.recorder import message_class
+    from pmlsm_msgs_py.tap import wire_encoder
+
+    from .bridge import FoxgloveBridge, describe_when_known
+    args = sys.argv[1:] if argv is None else argv
+    config = json.loads(args[0])
+    for sig in (signal.SIGINT, signal.SIGTERM):         # the graph's process decides when to stop
+        signal.signal(sig, signal.SIG_IGN)
+    counts: dict[str, int] = {}
+    error = ''
+    try:
+        bridge = FoxgloveBridge(config['host'], config['port'])
+    except Exception as exc:      # noqa: BLE001 - e.g. the port is taken: said, and the graph runs on
+        reason = f'the Foxglove server could not start on {config["host"]}:{config["port"]}: {exc}'
+        print(f'error: viewer: {reason}', file=sys.stderr, flush=True)
+        print(json.dumps({'counts': {}, 'error': reason}), flush=True)
+        _drain()
+        return 0
+    print(f'[viewer] Foxglove: open {bridge.url}', file=sys.stderr, flush=True)
+    rclpy.init(args=['--ros-args', '--disable-rosout-logs'])
+    node = Node('pmlsm_viewer', start_parameter_services=False)
+    stop = threading.Event()
+    threads = [threading.Thread(target=_spin, args=(node, stop), daemon=True),
+               threading.Thread(target=describe_when_known, args=(bridge, node, stop), daemon=True)]
+    for t in threads:
+        t.start()
+    encoders: dict[str, Any] = {}
+    stream = sys.stdin.buffer
+    try:
+        while True:
+            try:
+                batch = pickle.load(stream)
+            except (EOFError, pickle.UnpicklingError):      # the end, or the tap closed mid-batch
+                break
+            if batch is None:
+                break
+            for topic, values, stamp_ns, _sequence, description in batch:
+                if description is not None:
+                    bridge.add_topic(topic, description[0])
+                    encoders[topic] = wire_encoder(message_class(description[0]))
+                encoder = encoders.get(topic)
+                if encoder is None:
+                    continue
+                try:
+                    data = encoder(values)
+                except Exception:         # noqa: BLE001 - a message DDS could not send either: not shown
+                    continue
+                bridge.log(topic, data, stamp_ns)
+    except Exception as exc:              # noqa: BLE001 - reported to the graph's process
+        error = repr(exc)
+    finally:
+        stop.set()
+        counts = dict(bridge.logged)
+        bridge.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+        print(json.dumps({'counts': counts, 'error': error}), flush=True)
+    return 0
+
+
+def _drain() -> None:
+    """Read stdin to its end (the tap's pipe must not fill while nothing streams)."""
+    while sys.stdin.buffer.read(1 << 16):
+        time.sleep(0)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
