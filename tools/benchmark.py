@@ -22,6 +22,10 @@
                                          resident set size (VmRSS) of every node process shortly
                                          after motion starts and at the end of a long real-time run
                                          (one process per node, or the composed process)
+    python tools/benchmark.py --view [--duration 10] [--repeats 3]
+                                         composed real time without a viewer and with one and a
+                                         Foxglove client subscribed to every channel, alternately:
+                                         deadline misses side by side
     python tools/benchmark.py --record [--duration 10]
                                          each graph unrecorded and recorded side by side: composed
                                          real time (in-process recorder) quiet and beside two CPU
@@ -386,6 +390,10 @@ def main(argv: list[str] | None = None) -> int:
                         help='only the resident size of every node process over a long real-time run')
     parser.add_argument('--minutes', type=float, default=10.0, help='with --memory: run length, min')
     parser.add_argument('--keep', type=Path, help='keep the run directories under this directory')
+    parser.add_argument('--view', action='store_true',
+                        help='composed real time without and with a Foxglove viewer and a client subscribed to '
+                             'everything, alternately (--repeats times)')
+    parser.add_argument('--repeats', type=int, default=3, help='with --view: runs of each (default %(default)s)')
     parser.add_argument('--record', action='store_true',
                         help='only the recorded-against-unrecorded rows (see the module docstring)')
     parser.add_argument('--scale', type=int, nargs='+', metavar='N',
@@ -399,6 +407,8 @@ def main(argv: list[str] | None = None) -> int:
         return ros_realtime_main(args)
     if args.record:
         return record_main(args)
+    if args.view:
+        return view_main(args)
     args.duration = 5.0 if args.duration is None else args.duration
     if args.scale:
         engine_rtf('paper-noload-vgacc', 3, 0.5)        # load the numba kernels first
@@ -452,6 +462,96 @@ def recorded_run(mode: str, composed: bool, record: bool, duration_s: float, hog
             'recorded': None if not record else sum(v['recorded'] for v in recording.get('topics', {}).values()),
             'complete': recording.get('complete') if record else None, 'recorder_cpu_us': cpu,
             'faults': len(m.get('faults') or [])}
+
+
+def _foxglove_client(port: int, stop, counts: dict) -> None:
+    """A Foxglove WebSocket client subscribed to every channel the viewer advertises; counts
+    the messages (what a Foxglove app with every panel open would receive)."""
+    import asyncio
+    import struct
+    import websockets
+
+    async def run() -> None:
+        while not stop.is_set():
+            try:
+                ws = await websockets.connect(f'ws://127.0.0.1:{port}', subprotocols=['foxglove.sdk.v1'],
+                                              ping_interval=None)
+                break
+            except OSError:
+                await asyncio.sleep(0.2)
+        else:
+            return
+        subscribed = 0
+        while not stop.is_set():
+            try:
+                frame = await asyncio.wait_for(ws.recv(), 0.2)
+            except asyncio.TimeoutError:
+                continue
+            except websockets.exceptions.ConnectionClosed:
+                break
+            if isinstance(frame, bytes):
+                struct.unpack_from('<IQ', frame, 1)
+                counts['messages'] = counts.get('messages', 0) + 1
+                continue
+            doc = json.loads(frame)
+            if doc['op'] == 'advertise':
+                for channel in doc['channels']:
+                    subscribed += 1
+                    await ws.send(json.dumps({'op': 'subscribe',
+                                              'subscriptions': [{'id': subscribed, 'channelId': channel['id']}]}))
+        counts['channels'] = subscribed
+    asyncio.run(run())
+
+
+def viewed_run(view: bool, duration_s: float, rate_hz: float | None = None) -> dict:
+    """A composed real-time launch of paper-noload-vgacc, with ``view`` streamed to Foxglove
+    and a client subscribed to everything; its figures."""
+    import socket
+    import threading
+    from pmlsm_sim.bench.launch import Launcher
+    from pmlsm_sim.view.tap import DEFAULT_RATE_HZ
+    sc = load_scenario('paper-noload-vgacc', {'duration_s': duration_s})
+    counts: dict = {}
+    stop = threading.Event()
+    client = None
+    options = None
+    if view:
+        with socket.socket() as s:
+            s.bind(('127.0.0.1', 0))
+            port = s.getsockname()[1]
+        options = {'host': '127.0.0.1', 'port': port, 'rate_hz': DEFAULT_RATE_HZ if rate_hz is None else rate_hz}
+        client = threading.Thread(target=_foxglove_client, args=(port, stop, counts), daemon=True)
+        client.start()
+    try:
+        with tempfile.TemporaryDirectory(prefix='bench-view-') as tmp:
+            result = Launcher(sc, Path(tmp), 'realtime', True, view=options).run()
+    finally:
+        stop.set()
+        if client is not None:
+            client.join(10.0)
+    rt = result.metrics.get('realtime') or {}
+    return {'misses': rt.get('deadline_miss_ratio'), 'messages': counts.get('messages', 0),
+            'channels': counts.get('channels', 0), 'faults': len(result.metrics.get('faults') or [])}
+
+
+def view_main(args) -> int:
+    """Composed real time without a viewer and with one (and a client subscribed to every
+    channel), alternately, ``--repeats`` times each: deadline misses side by side."""
+    duration = 10.0 if args.duration is None else args.duration
+    print(f'\n## live view, composed real time, paper-noload-vgacc, 3 axes, {duration:g} s per run, '
+          f'{args.repeats} runs each, alternately; without | with a viewer and a client subscribed to everything')
+    rows = []
+    for i in range(args.repeats):
+        off = viewed_run(False, duration)
+        on = viewed_run(True, duration)
+        rows.append((off, on))
+        print(f'  run {i + 1}: misses {100 * off["misses"]:.2f} % | {100 * on["misses"]:.2f} %;  '
+              f'client received {on["messages"]} messages on {on["channels"]} channels'
+              + (f';  faults {off["faults"]} | {on["faults"]}' if off['faults'] or on['faults'] else ''), flush=True)
+    mean = [sum(r[j]['misses'] for r in rows) / len(rows) * 100 for j in (0, 1)]
+    worst = [max(r[j]['misses'] for r in rows) * 100 for j in (0, 1)]
+    print(f'  mean {mean[0]:.2f} % | {mean[1]:.2f} %;  worst {worst[0]:.2f} % | {worst[1]:.2f} %')
+    return 0
 
 
 def record_main(args) -> int:
