@@ -146,6 +146,17 @@ def accept_estimates(mass: np.ndarray, friction: np.ndarray, converged: np.ndarr
     return refused
 
 
+@numba.njit(cache=True, inline='always')
+def ring_errors(reference: float, position: np.ndarray, errors: np.ndarray, sync: np.ndarray) -> None:
+    """e_i = r - y_i and E_i = e_i - e_(i+1) around the ring (Eq. 19), m, into ``errors``, ``sync``."""
+    n = position.shape[0]
+    for i in range(n):
+        errors[i] = reference - position[i]
+    for i in range(n - 1):
+        sync[i] = errors[i] - errors[i + 1]
+    sync[n - 1] = errors[n - 1] - errors[0]
+
+
 @numba.njit(cache=True)
 def coordinate(reference: float, target: float, integrate: bool, position: np.ndarray, dt: float, alpha: float,
                started: bool, scheduled: bool, estimates: bool, mass_kg: np.ndarray, friction_Nspm: np.ndarray,
@@ -166,11 +177,7 @@ def coordinate(reference: float, target: float, integrate: bool, position: np.nd
     :data:`SETTINGS`. Before the first sample (not ``started``) the last synergistic errors
     are this sample's. Returns how many converged estimates were refused."""
     n = position.shape[0]
-    for i in range(n):
-        errors[i] = reference - position[i]
-    for i in range(n - 1):
-        sync[i] = errors[i] - errors[i + 1]
-    sync[n - 1] = errors[n - 1] - errors[0]
+    ring_errors(reference, position, errors, sync)
     if not started:
         last_sync[:] = sync
     refused = 0
@@ -203,11 +210,7 @@ def compensate_plain(master_slave: bool, reference: float, position: np.ndarray,
     """One sample of the ``parallel`` (c_i = 0) or ``master-slave`` (c_1 = 0, c_i = -e_1)
     coordinator: e_i = r - y_i (m), E_i = e_i - e_(i+1) around the ring (m), c_i (m)."""
     n = position.shape[0]
-    for i in range(n):
-        errors[i] = reference - position[i]
-    for i in range(n - 1):
-        sync[i] = errors[i] - errors[i + 1]
-    sync[n - 1] = errors[n - 1] - errors[0]
+    ring_errors(reference, position, errors, sync)
     for i in range(n):
         compensation[i] = -errors[0] if master_slave and i > 0 else 0.0
 

@@ -58,8 +58,8 @@ def layout(axes: tuple[str, ...] | list[str] = DEFAULT_AXES) -> dict:
         'RawMessages!state': {'topicPath': topics.DRIVE_STATE, 'diffEnabled': False, 'expansion': 'all'},
         'RawMessages!faults': {'topicPath': topics.FAULTS, 'diffEnabled': False, 'expansion': 'all'},
     }
-    return {'configById': panels, 'globalVariables': {}, 'userNodes': {}, 'playbackConfig': {'speed': 1.0},
-            'layout': _split(list(panels), 'row')}
+    return {'configById': panels, 'globalVariables': {}, 'userNodes': {}, 'linkedGlobalVariables': [],
+            'playbackConfig': {'speed': 1.0}, 'layout': _split(list(panels), 'row')}
 
 
 def referenced_paths(document: dict) -> list[str]:

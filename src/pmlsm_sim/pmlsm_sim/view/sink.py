@@ -15,6 +15,7 @@ of its own (the nodes' parameter services are not on the control path).
 from __future__ import annotations
 
 import json
+import os
 import pickle
 import signal
 import sys
@@ -46,7 +47,8 @@ def main(argv: list[str] | None = None) -> int:
     config = json.loads(args[0])
     for sig in (signal.SIGINT, signal.SIGTERM):         # the graph's process decides when to stop
         signal.signal(sig, signal.SIG_IGN)
-    counts: dict[str, int] = {}
+    parent = os.getppid()
+    _die_with(parent)
     error = ''
     try:
         bridge = FoxgloveBridge(config['host'], config['port'])
@@ -90,12 +92,25 @@ def main(argv: list[str] | None = None) -> int:
         error = repr(exc)
     finally:
         stop.set()
-        counts = dict(bridge.logged)
-        bridge.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
-        print(json.dumps({'counts': counts, 'error': error}), flush=True)
-    return 0
+        for t in threads:
+            t.join(2.0)
+        print(json.dumps({'counts': dict(bridge.logged), 'error': error}), flush=True)
+    # Nothing is left to keep: end at once rather than wait for the server's and DDS's threads
+    # to wind down (a viewer must never outlive the graph's stop).
+    sys.stderr.flush()
+    os._exit(0)
+
+
+def _die_with(parent: int) -> None:
+    """Be killed when the graph's process ends, however it ends (Linux's PR_SET_PDEATHSIG):
+    a viewer left behind would stay on the graph's domain."""
+    try:
+        import ctypes
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+    except OSError:
+        return
+    if os.getppid() != parent:            # the parent ended before the call took effect
+        os._exit(0)
 
 
 def _drain() -> None:
