@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pmlsm_sim.bench.plots import convergence_times, estimate_range
+from pmlsm_sim.bench.plots import binned_envelope, convergence_times, estimate_range
 
 
 def test_convergence_time_is_the_first_converged_sample_per_axis():
@@ -32,3 +32,12 @@ def test_the_first_move_window_spans_the_first_change_of_the_reference_with_a_ma
     start, end = first_move_window(t, r, margin=0.5)
     assert np.isclose(start, 0.4 - 0.5 * 0.3) and np.isclose(end, 0.7 + 0.5 * 0.3)
     assert first_move_window(t, np.ones(20)) is None
+
+
+def test_the_detail_envelope_is_each_bins_min_mean_and_max():
+    t = np.arange(7) * 1e-3
+    x = np.array([1.0, -1.0, 0.0, 3.0, 2.0, 4.0, -5.0])
+    centres, low, mean, high = binned_envelope(t, x, 3e-3)        # bins [0:3], [3:6], [6:7]
+    assert np.allclose(centres, [1e-3, 4e-3, 6e-3])
+    assert low.tolist() == [-1.0, 2.0, -5.0] and high.tolist() == [1.0, 4.0, -5.0]
+    assert np.allclose(mean, [0.0, 3.0, -5.0])

@@ -14,6 +14,18 @@ from pmlsm_coordinator.coupling import synergistic_errors  # noqa: E402
 from .engine import Trace  # noqa: E402
 
 UM, MM = 1e6, 1e3
+DETAIL_BIN_S = 0.02          # the +-10 um details summarise each 20 ms
+
+
+def binned_envelope(t: np.ndarray, x: np.ndarray, width_s: float) -> tuple[np.ndarray, ...]:
+    """(bin centre time s, min, mean, max) of ``x`` over consecutive bins of ``width_s``
+    (the last, shorter bin too)."""
+    dt = float(t[1] - t[0]) if t.size > 1 else width_s
+    k = max(int(round(width_s / dt)), 1)
+    starts = np.arange(0, x.size, k)
+    centres = np.array([t[i:i + k].mean() for i in starts])
+    return (centres, np.minimum.reduceat(x, starts), np.add.reduceat(x, starts) / np.diff(np.append(starts, x.size)),
+            np.maximum.reduceat(x, starts))
 
 
 def _sync_labels(names: list[str]) -> list[str]:
@@ -64,20 +76,25 @@ def plot_tracking(trace: Trace, names: list[str], title: str, path: Path, zoom_u
         pad = 0.05 * (high - low) or 1.0
         ax[0, 1].set_ylim(low - pad, high + pad)
     ax[0, 1].set_title('(a) detail: the first move')
-    for col, lim in ((0, None), (1, zoom_um)):
-        for i, name in enumerate(names):
-            ax[1, col].plot(trace.t, e[:, i] * UM, lw=0.8, label=f'e{i + 1}')
-        for i, label in enumerate(_sync_labels(names)):
-            ax[2, col].plot(trace.t, sync[:, i] * UM, lw=0.8, label=label)
-        if lim:
-            ax[1, col].set_ylim(-lim, lim)
-            ax[2, col].set_ylim(-lim, lim)
+    for i, name in enumerate(names):
+        ax[1, 0].plot(trace.t, e[:, i] * UM, lw=0.8, label=f'e{i + 1}')
+    for i, label in enumerate(_sync_labels(names)):
+        ax[2, 0].plot(trace.t, sync[:, i] * UM, lw=0.8, label=label)
+    # The details: at the encoder's 1 um the raw samples fill a solid band; per bin, the mean
+    # (line) and the range (shaded) show both the noise and any bias or drift.
+    for row, values, labels in ((1, e, [f'e{i + 1}' for i in range(len(names))]), (2, sync, _sync_labels(names))):
+        for i, label in enumerate(labels):
+            t_bin, low, mean, high = binned_envelope(trace.t, values[:, i] * UM, DETAIL_BIN_S)
+            line, = ax[row, 1].plot(t_bin, mean, lw=0.9, label=label)
+            ax[row, 1].fill_between(t_bin, low, high, color=line.get_color(), alpha=0.2, lw=0)
+        ax[row, 1].set_ylim(-zoom_um, zoom_um)
     ax[1, 0].set_ylabel('tracking error (um)')
     ax[2, 0].set_ylabel('synergistic error (um)')
     ax[1, 0].set_title('(b) tracking errors')
-    ax[1, 1].set_title(f'(b) detail, +-{zoom_um:g} um')
+    detail = f'+-{zoom_um:g} um; per {DETAIL_BIN_S * 1e3:g} ms: mean, and min-max shaded'
+    ax[1, 1].set_title(f'(b) detail, {detail}')
     ax[2, 0].set_title('(c) synergistic errors')
-    ax[2, 1].set_title(f'(c) detail, +-{zoom_um:g} um')
+    ax[2, 1].set_title(f'(c) detail, {detail}')
     ax[1, 1].legend(loc='upper right', fontsize=8)
     ax[2, 1].legend(loc='upper right', fontsize=8)
     for a in ax[2]:
