@@ -155,7 +155,8 @@ def _cmd_launch(args: argparse.Namespace) -> int:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from ..view.outside import check_arguments, run
+    from ..view.options import check_arguments
+    from ..view.outside import run
     check_arguments(args.parser, args)
     return run(args)
 
@@ -479,7 +480,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help='with --view: messages per topic and second (0: every message; default 100)')
     lau.set_defaults(func=_cmd_launch)
     vie = sub.add_parser('view', help='stream a running graph live to Foxglove (a WebSocket server)')
-    from ..view.outside import add_arguments
+    from ..view.options import add_arguments
     add_arguments(vie)
     vie.set_defaults(func=_cmd_view, parser=vie)
     flt = sub.add_parser('faults', help='run the fault scenarios through the graph; print a table of the figures')

@@ -22,6 +22,7 @@ from pmlsm_msgs_py import topics
 from pmlsm_msgs_py.recorder import message_class
 
 from .bridge import Decimator, FoxgloveBridge, describe_when_known
+from .options import add_arguments, check_arguments
 from .tap import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_RATE_HZ
 
 VIEW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -90,32 +91,6 @@ def main(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, rate_hz: float = DE
     print(f'pmlsm view: streamed {streamed} messages; {node.decimator.dropped} not streamed (decimated)',
           file=sys.stderr)
     return 0
-
-
-def add_arguments(parser) -> None:
-    """The viewer's options (``pmlsm view`` and the ``viewer`` executable)."""
-    parser.add_argument('--host', default=DEFAULT_HOST, help='address to listen on (default %(default)s: this '
-                        'machine only)')
-    parser.add_argument('--port', type=int, default=DEFAULT_PORT, help='WebSocket port (default %(default)s; 0: '
-                        'any free one)')
-    rate = parser.add_mutually_exclusive_group()
-    rate.add_argument('--rate', type=float, default=DEFAULT_RATE_HZ, metavar='HZ',
-                      help='messages per topic and second sent to Foxglove (default %(default)g)')
-    rate.add_argument('--full-rate', dest='rate', action='store_const', const=0.0, help='every message')
-    parser.add_argument('--duration', type=float, default=None, metavar='S', help='stop after S seconds')
-    parser.add_argument('--write-layout', metavar='FILE', help='write the Foxglove layout for --axes to FILE and '
-                        'exit (the one installed, pmlsm_sim/view/pmlsm.foxglove-layout.json, is for axis1-axis3)')
-    parser.add_argument('--axes', nargs='+', metavar='AXIS', default=['axis1', 'axis2', 'axis3'],
-                        help='with --write-layout: the axis names (default %(default)s)')
-
-
-def check_arguments(parser, args) -> None:
-    if not 0 <= args.port <= 65535:
-        parser.error(f'--port {args.port}: allowed 0-65535')
-    if not (args.rate >= 0 and args.rate < float('inf')):
-        parser.error(f'--rate {args.rate}: a number of messages per second >= 0 (0: every message)')
-    if args.duration is not None and not args.duration > 0:
-        parser.error(f'--duration {args.duration}: a time > 0 s')
 
 
 def cli(argv: list[str] | None = None) -> int:
