@@ -59,3 +59,24 @@ def ros_domain_factory():
     yield draw
     for claim in claims:
         claim.release()
+
+
+@pytest.fixture(autouse=True)
+def signal_handlers_left_as_found():
+    """SIGINT's and SIGTERM's handlers and the signal mask are put back as they were after
+    every test, with a warning naming it if it changed them: an ignored SIGINT is inherited by
+    every process a later test starts (on 2026-12-18 the full suite's later Ctrl-C tests found
+    their launchers ignoring it; pmlsm's entry point now restores it too)."""
+    import signal
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    yield
+    after = {sig: signal.getsignal(sig) for sig in before}
+    mask_after = signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+    for sig, handler in before.items():
+        signal.signal(sig, handler)
+    # Restored above either way; said, so that the test that changed them can be found.
+    if after != before or mask_after != mask:
+        import warnings
+        warnings.warn(f'the test left SIGINT/SIGTERM changed: handlers {after} (were {before}), mask {mask_after} '
+                      f'(was {mask}); restored')

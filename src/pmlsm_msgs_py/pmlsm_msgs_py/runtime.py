@@ -436,6 +436,8 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda signum, _frame: stop.append(signum))
+        # An inherited blocked mask would keep them from ever arriving (see pmlsm's entry point).
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
     bus = intra.enable(rclpy.get_default_context()) if intra_process else None
     if bus is not None and recorder is not None:
         bus.recorder = recorder()

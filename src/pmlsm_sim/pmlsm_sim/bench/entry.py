@@ -7,10 +7,26 @@ misses what it was started for.
 from __future__ import annotations
 
 import sys
+import threading
+
+
+def interruptible() -> None:
+    """Ctrl-C (SIGINT) and SIGTERM reach this process whatever it inherited: a process
+    started with SIGINT ignored or blocked (both are inherited across exec, and Python keeps
+    an ignored SIGINT ignored) would never stop on Ctrl-C. Seen 2026-12-18: ``pmlsm launch``
+    started late in the test suite ignored the tests' SIGINT."""
+    import signal
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_IGN:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if threading.current_thread() is threading.main_thread():
+        interruptible()
     if argv[:1] == ['topic']:
         from pmlsm_msgs_py.topic_cli import main as topic_main
         return topic_main(argv[1:], prog='pmlsm topic')
