@@ -65,8 +65,9 @@ def ros_domain_factory():
 def signal_handlers_left_as_found():
     """SIGINT's and SIGTERM's handlers and the signal mask are put back as they were after
     every test, with a warning naming it if it changed them: an ignored SIGINT is inherited by
-    every process a later test starts (on 2026-12-18 the full suite's later Ctrl-C tests found
-    their launchers ignoring it; pmlsm's entry point now restores it too)."""
+    every process a later test starts, and a launcher deaf to Ctrl-C hangs its test (seen
+    2026-12-18 with the suite run as a background job, whose SIGINT the shell ignores;
+    pmlsm's entry point now takes SIGINT back whatever it inherits)."""
     import signal
     before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, [])

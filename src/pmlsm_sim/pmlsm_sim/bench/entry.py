@@ -13,8 +13,9 @@ import threading
 def interruptible() -> None:
     """Ctrl-C (SIGINT) and SIGTERM reach this process whatever it inherited: a process
     started with SIGINT ignored or blocked (both are inherited across exec, and Python keeps
-    an ignored SIGINT ignored) would never stop on Ctrl-C. Seen 2026-12-18: ``pmlsm launch``
-    started late in the test suite ignored the tests' SIGINT."""
+    an ignored SIGINT ignored) would never stop on Ctrl-C. Seen 2026-12-18: a test suite run
+    as a background job of a non-interactive shell (which POSIX shells start with SIGINT
+    ignored) found every ``pmlsm launch`` it started deaf to its Ctrl-C."""
     import signal
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
