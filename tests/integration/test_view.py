@@ -31,8 +31,9 @@ from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.procs import leftovers
 from pmlsm_sim.bench.scenario import load_scenario
 from pmlsm_sim.view import layout
-from pmlsm_sim.view.bridge import Decimator, FoxgloveBridge
+from pmlsm_sim.view.bridge import FoxgloveBridge
 from pmlsm_sim.view.derived import FIELDS, derived_topic
+from pmlsm_sim.view.tap import view_decimator
 
 PMLSM = str(Path(sys.executable).with_name('pmlsm'))
 SCENARIO = 'paper-noload-vgacc'
@@ -139,11 +140,11 @@ def test_the_bridge_advertises_the_bag_schema_and_streams_cdr_a_decoder_reads():
 
 
 def test_decimation_keeps_one_message_per_period_and_every_fault():
-    d = Decimator(100.0)
+    d = view_decimator(100.0)
     kept = [d.keep(topics.DRIVE_STATE, t) for t in range(0, 50_000_000, 1_000_000)]     # 1 kHz for 50 ms
     assert sum(kept) == 5 and d.dropped == 45
     assert all(d.keep(topics.FAULTS, 1) for _ in range(10))
-    assert all(Decimator(0.0).keep(topics.DRIVE_STATE, 1) for _ in range(10))
+    assert all(view_decimator(0.0).keep(topics.DRIVE_STATE, 1) for _ in range(10))
 
 
 def test_the_shipped_layout_is_the_generated_one_and_reads_only_what_the_viewer_sends():

@@ -32,7 +32,29 @@ from rclpy.serialization import serialize_message
 from .bag import BagWriter
 from .cdr import UnsupportedType, encoder_of, snapshot_of, wire_bytes_of
 
-__all__ = ['ProcessRecorder', 'QueuedBag', 'TapSet', 'offered_qos_yaml', 'type_name_of']
+__all__ = ['Decimator', 'ProcessRecorder', 'QueuedBag', 'TapSet', 'offered_qos_yaml', 'type_name_of']
+
+
+class Decimator:
+    """Keeps a message of a topic only if the last one it kept of that topic is at least
+    1 / ``rate_hz`` old (``rate_hz`` 0: every message); a topic's first message is kept, and
+    the ``exempt`` topics always (the faults: few, and none may be missed)."""
+
+    def __init__(self, rate_hz: float, exempt: frozenset[str] = frozenset()) -> None:
+        self.period_ns = int(round(1e9 / rate_hz)) if rate_hz > 0 else 0
+        self.exempt = frozenset(exempt)
+        self._last: dict[str, int] = {}
+        self.dropped = 0
+
+    def keep(self, topic: str, now_ns: int) -> bool:
+        if not self.period_ns or topic in self.exempt:
+            return True
+        last = self._last.get(topic)
+        if last is not None and now_ns - last < self.period_ns:
+            self.dropped += 1
+            return False
+        self._last[topic] = now_ns
+        return True
 
 
 def _wait_for_writer(backlog: Callable[[], int], writer_alive: Callable[[], bool], low: int) -> None:
@@ -296,14 +318,13 @@ class ProcessRecorder:
         self._start([sys.executable, '-m', 'pmlsm_msgs_py.tap', str(path), str(flush_interval_s), str(chunk_size)],
                     topics)
 
-    def _start(self, command: list[str], topics: list[str], *, lossy: bool = False, min_period_ns: int = 0,
-               decimated: frozenset[str] = frozenset(), nice: int | None = None) -> None:
+    def _start(self, command: list[str], topics: list[str], *, lossy: bool = False,
+               decimator: Decimator | None = None, nice: int | None = None) -> None:
         """Start the sink process ``command`` (it reads the pickled batches on its stdin) for
         ``topics``. ``lossy``: past :attr:`HIGH_WATER_BYTES` unsent, batches are dropped
-        instead of making a publisher wait (a viewer, never a bag). ``min_period_ns``: of the
-        ``decimated`` topics, a message is offered only if the last one offered on its topic
-        is at least that old (wall clock). ``nice``: the sink's niceness; None: idle CPU time
-        only (:func:`run_when_idle`)."""
+        instead of making a publisher wait (a viewer, never a bag). ``decimator``: which
+        messages are offered at all (wall clock; default every one). ``nice``: the sink's
+        niceness; None: idle CPU time only (:func:`run_when_idle`)."""
         import subprocess
         self.topics = set(topics)
         # A process group of its own: a SIGKILL to the graph's group (pmlsm launch's last
@@ -321,10 +342,8 @@ class ProcessRecorder:
             except OSError:
                 pass
         self._lossy = lossy
-        self._min_period_ns = min_period_ns
-        self._decimated = frozenset(decimated)
-        self._last_offered_ns: dict[str, int] = {}
-        self.dropped = 0                        # messages not offered (decimated) or dropped (lossy)
+        self._decimator = decimator
+        self._lost = 0                          # messages dropped because the sink was behind (lossy)
         self._fd = self._process.stdin.fileno()
         self._closed = False
         try:
@@ -361,18 +380,14 @@ class ProcessRecorder:
         snapshot = _snapshot_or_serialise(cls)
         first = (type_name_of(cls), offered_qos_yaml(publisher))   # made here, not at a publish
         offered, described, append, time_ns = self._offered, self._described, self._pending.append, time.time_ns
-        period = self._min_period_ns if topic in self._decimated else 0
-        last = self._last_offered_ns
+        keep = self._decimator.keep if self._decimator is not None else None
 
         def offer(msg: Any) -> None:
             if self._closed:                  # published after the recording ended: not offered
                 return
             now = time_ns()
-            if period:
-                if now - last.get(topic, 0) < period:
-                    self.dropped += 1
-                    return
-                last[topic] = now
+            if keep is not None and not keep(topic, now):
+                return
             if topic in described:
                 seq = offered[topic] = offered[topic] + 1
                 append((topic, snapshot(msg), now, seq, None))
@@ -425,7 +440,7 @@ class ProcessRecorder:
             data, messages = unsent.popleft(), counts.popleft()
             if messages and self._unsent_bytes > self.HIGH_WATER_BYTES // 2:
                 self._unsent_bytes -= len(data)
-                self.dropped += messages
+                self._lost += messages
                 continue
             kept.append(data)
             kept_counts.append(messages)
@@ -467,6 +482,11 @@ class ProcessRecorder:
                 self._unsent_counts[0] = 0        # begun: it must reach the pipe whole
 
     @property
+    def dropped(self) -> int:
+        """Messages not offered (decimated) or dropped because the sink was behind (lossy)."""
+        return self._lost + (self._decimator.dropped if self._decimator is not None else 0)
+
+    @property
     def offered(self) -> dict[str, int]:
         return dict(self._offered)
 
@@ -484,7 +504,6 @@ class ProcessRecorder:
 
         :raises RuntimeError: the writer failed, or did not finish within ``timeout_s``.
         """
-        import json
         import subprocess
         deadline = time.monotonic() + timeout_s
         usual = run_as_usual(self._process.pid)        # the bag is finished even on a busy machine
@@ -504,13 +523,19 @@ class ProcessRecorder:
         except subprocess.TimeoutExpired:
             self._process.kill()
             raise RuntimeError(f'{self.label}: the {self.process_name} did not finish within {timeout_s} s') from None
+        return self._sink_counts(out, error)
+
+    def _sink_counts(self, out: bytes, error: str = '') -> dict[str, int]:
+        """The counts the sink printed last on its stdout (JSON); RuntimeError with its own
+        account of an error first (it knows why it stopped), else ``error``."""
+        import json
         try:
             result = json.loads(out.decode().strip().splitlines()[-1])
         except (ValueError, IndexError):
             what = error or f'the {self.process_name}'
             code = self._process.returncode
             raise RuntimeError(f'{self.label}: {what} (it ended with {code} and no counts)') from None
-        error = result['error'] or error          # the writer's own account first (it knows why it stopped)
+        error = result['error'] or error
         if error:
             raise RuntimeError(f'{self.label}: {error}')
         return result['counts']

@@ -171,10 +171,10 @@ def _view_options(args: argparse.Namespace) -> dict | None:
         return None
     port = DEFAULT_PORT if args.view_port is None else args.view_port
     rate = DEFAULT_RATE_HZ if args.view_rate is None else args.view_rate
-    if not 0 <= port <= 65535:
-        raise SystemExit(f'pmlsm launch: --view-port {port}: allowed 0-65535')
-    if not (rate >= 0 and rate < float('inf')):
-        raise SystemExit(f'pmlsm launch: --view-rate {rate}: messages per second >= 0 (0: every message)')
+    from ..view.options import view_problem
+    problem = view_problem(port, rate, prefix='--view-')
+    if problem:
+        raise SystemExit(f'pmlsm launch: {problem}')
     return {'host': args.view_host or DEFAULT_HOST, 'port': port, 'rate_hz': rate}
 
 

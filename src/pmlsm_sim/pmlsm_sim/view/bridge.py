@@ -146,26 +146,6 @@ class FoxgloveBridge:
         self.server.stop()
 
 
-class Decimator:
-    """Keeps a message of a topic only if the last one kept is at least ``period_ns`` old
-    (0: every message); the faults topic is never decimated."""
-
-    def __init__(self, rate_hz: float) -> None:
-        self.period_ns = int(round(1e9 / rate_hz)) if rate_hz > 0 else 0
-        self._last: dict[str, int] = {}
-        self.dropped = 0
-
-    def keep(self, topic: str, now_ns: int) -> bool:
-        if not self.period_ns or topic == topics.FAULTS:
-            return True
-        last = self._last.get(topic)
-        if last is not None and now_ns - last < self.period_ns:     # a topic's first message is kept
-            self.dropped += 1
-            return False
-        self._last[topic] = now_ns
-        return True
-
-
 def describe_when_known(bridge: FoxgloveBridge, node: Any, stop: threading.Event, poll_s: float = 0.5) -> None:
     """Ask the coordinator for the graph's description until it answers (or ``stop``);
     then describe the bridge (a thread's target)."""

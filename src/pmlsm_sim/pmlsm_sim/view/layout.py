@@ -14,7 +14,7 @@ from pathlib import Path
 
 from pmlsm_msgs_py import topics
 
-from .derived import FIELDS, derived_topic
+from .derived import derived_topic
 
 SHIPPED = Path(__file__).with_name('pmlsm.foxglove-layout.json')
 DEFAULT_AXES = ('axis1', 'axis2', 'axis3')
@@ -75,5 +75,3 @@ def referenced_paths(document: dict) -> list[str]:
 def write(path: Path, axes: tuple[str, ...] | list[str] = DEFAULT_AXES) -> None:
     Path(path).write_text(json.dumps(layout(axes), indent=2) + '\n')
 
-
-__all__ = ['FIELDS', 'SHIPPED', 'layout', 'referenced_paths', 'write']

@@ -22,10 +22,18 @@ def add_arguments(parser) -> None:
                         help='with --write-layout: the axis names (default %(default)s)')
 
 
+def view_problem(port: int, rate_hz: float, prefix: str = '--') -> str | None:
+    """What is wrong with a viewer's port and rate (the options named with ``prefix``), or None."""
+    if not 0 <= port <= 65535:
+        return f'{prefix}port {port}: allowed 0-65535'
+    if not (rate_hz >= 0 and rate_hz < float('inf')):
+        return f'{prefix}rate {rate_hz}: a number of messages per second >= 0 (0: every message)'
+    return None
+
+
 def check_arguments(parser, args) -> None:
-    if not 0 <= args.port <= 65535:
-        parser.error(f'--port {args.port}: allowed 0-65535')
-    if not (args.rate >= 0 and args.rate < float('inf')):
-        parser.error(f'--rate {args.rate}: a number of messages per second >= 0 (0: every message)')
+    problem = view_problem(args.port, args.rate)
+    if problem:
+        parser.error(problem)
     if args.duration is not None and not args.duration > 0:
         parser.error(f'--duration {args.duration}: a time > 0 s')

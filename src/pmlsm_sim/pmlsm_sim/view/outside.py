@@ -21,9 +21,9 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from pmlsm_msgs_py import topics
 from pmlsm_msgs_py.recorder import message_class
 
-from .bridge import Decimator, FoxgloveBridge, describe_when_known
+from .bridge import FoxgloveBridge, describe_when_known
 from .options import add_arguments, check_arguments
-from .tap import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_RATE_HZ
+from .tap import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_RATE_HZ, view_decimator
 
 VIEW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 #: Topics kept reliable (few, and none may be missed): the faults, with their own QoS.
@@ -40,7 +40,7 @@ class ViewerNode(Node):
     def __init__(self, bridge: FoxgloveBridge, rate_hz: float) -> None:
         super().__init__('pmlsm_viewer', start_parameter_services=False)
         self.bridge = bridge
-        self.decimator = Decimator(rate_hz)
+        self.decimator = view_decimator(rate_hz)
         self._viewed: dict[str, object] = {}
         self.create_timer(DISCOVERY_S, self.on_discovery)
 

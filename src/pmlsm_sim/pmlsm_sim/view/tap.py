@@ -7,7 +7,7 @@ import json
 import sys
 
 from pmlsm_msgs_py import topics
-from pmlsm_msgs_py.tap import ProcessRecorder, run_as_usual
+from pmlsm_msgs_py.tap import Decimator, ProcessRecorder, run_as_usual
 
 #: Where a viewer listens by default (loopback only: pass ``--host`` to serve a network).
 DEFAULT_HOST, DEFAULT_PORT = '127.0.0.1', 8765
@@ -20,6 +20,11 @@ DEFAULT_RATE_HZ = 100.0
 VIEWER_NICE = 10
 
 
+def view_decimator(rate_hz: float) -> Decimator:
+    """A viewer's decimation: ``rate_hz`` messages per topic and second (0: all), the faults all."""
+    return Decimator(rate_hz, exempt=frozenset({topics.FAULTS}))
+
+
 class ViewTap(ProcessRecorder):
     """The in-process tap of a viewer (module docstring); ``rate_hz`` 0 is full rate."""
 
@@ -30,9 +35,8 @@ class ViewTap(ProcessRecorder):
                  rate_hz: float = DEFAULT_RATE_HZ) -> None:
         self.host, self.port, self.rate_hz = host, port, rate_hz
         config = json.dumps({'host': host, 'port': port})
-        period = int(round(1e9 / rate_hz)) if rate_hz > 0 else 0
         self._start([sys.executable, '-m', 'pmlsm_sim.view.sink', config], topic_names, lossy=True,
-                    min_period_ns=period, decimated=frozenset(topic_names) - {topics.FAULTS}, nice=VIEWER_NICE)
+                    decimator=view_decimator(rate_hz), nice=VIEWER_NICE)
 
     def summary(self) -> str:
         rate = f'{self.rate_hz:g} Hz per topic' if self.rate_hz > 0 else 'full rate'
@@ -49,7 +53,7 @@ class ViewTap(ProcessRecorder):
         import subprocess
         with self._send_lock:
             self._closed = True
-            self.dropped += len(self._pending) + sum(self._unsent_counts)
+            self._lost += len(self._pending) + sum(self._unsent_counts)
             self._pending.clear()
             self._unsent.clear()
             self._unsent_counts.clear()
@@ -61,11 +65,5 @@ class ViewTap(ProcessRecorder):
             self._process.kill()
             self._process.wait()
             raise RuntimeError(f'viewer: it did not stop within {timeout_s:g} s and was killed') from None
-        try:
-            result = json.loads(out.decode().strip().splitlines()[-1])
-        except (ValueError, IndexError):
-            raise RuntimeError(f'viewer: it ended with {self._process.returncode} and no counts') from None
-        if result.get('error'):
-            raise RuntimeError(f'viewer: {result["error"]}')
-        return result['counts']
+        return self._sink_counts(out)
 
