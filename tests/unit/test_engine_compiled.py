@@ -66,6 +66,8 @@ def test_the_rare_paths_hand_back_to_python_with_the_same_bits(case, stop):
     python, compiled, engine = both(sc)
     assert_same_run(python, compiled)
     assert engine.compiled_stops[stop] >= 1, dict(engine.compiled_stops)
+    if 'mass' in str(case):
+        assert engine.drives.plant.mass[2] == 7.0          # the payload was picked up in the compiled run
     if stop in ('fault', 'trip'):
         fault = compiled.metrics['faults'][0]
         assert 1500 <= fault['sample'] <= 1504 and fault['code'] == ('following_error' if stop == 'fault'

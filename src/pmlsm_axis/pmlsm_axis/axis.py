@@ -320,12 +320,17 @@ class AxisController:
         if self.quick_stop.engaged:
             force = np.where(self.quick_stop.active, self.quick_stop.force(dt, v_hat), force)
             iq = np.minimum(np.maximum(force / self.force_constant, -self.peak_current), self.peak_current)
+        self._keep_outputs(force, target, iq, v_hat)
+        return iq
+
+    def _keep_outputs(self, force: np.ndarray, target: np.ndarray, iq: np.ndarray, v_hat: np.ndarray) -> None:
+        """The commands of the sample just run (N, m, A) and its velocity estimate (m/s); the
+        thrust they hold until the next sample, N."""
         self.force_N = force
         self.target_m = target
         self.velocity_mps = v_hat
         self.iq_ref_A = iq
         np.multiply(self.force_constant, iq, out=self._held)
-        return iq
 
     def account(self, samples: int, clamped: int, capped: int) -> None:
         """Count ``samples`` samples run by :func:`.kernels.axis_sample`, ``clamped`` of them with
@@ -342,9 +347,7 @@ class AxisController:
     def quiet_outputs(self, force: np.ndarray, target: np.ndarray, iq: np.ndarray) -> None:
         """Take the commands of the last of a run of samples in which no axis faulted or was
         being stopped (:meth:`account` counted them), as :meth:`finish` would have."""
-        self.force_N, self.target_m, self.iq_ref_A = force.copy(), target.copy(), iq.copy()
-        self.velocity_mps = self._velocity()
-        np.multiply(self.force_constant, self.iq_ref_A, out=self._held)
+        self._keep_outputs(force.copy(), target.copy(), iq.copy(), self._velocity())
 
     def _velocity(self) -> np.ndarray:
         """The velocity estimate the law used this sample, m/s."""
