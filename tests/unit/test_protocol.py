@@ -118,28 +118,67 @@ def test_lockstep_takes_exactly_the_runs_samples_in_order_among_any_junk(n, dept
        events=st.lists(st.tuples(st.integers(0, 3_000_000), st.integers(-5, 3000)), max_size=60))
 def test_state_stream_never_takes_beyond_its_own_clock(window, events):
     """States offered at arbitrary wall times: one is taken only when newer than the newest
-    taken and not beyond newest + (wall time since it was taken) / T + window (before the
-    first: the start-up grace plus the wall time since the first offer); a refused one moves
-    nothing."""
+    taken and not beyond the clock + window, where the clock is the largest projection
+    k_i + (wall - t_i) / T over the states taken (k_i taken at t_i), and at least the newest
+    taken (before the first: the start-up grace plus the wall time since the first offer);
+    a refused one moves nothing. The model here is the independent one: every take is
+    remembered and the maximum taken over all of them."""
     wall = FakeWall()
     clock = SampleClock(PERIOD_NS, window, wall)
     stream = StateStream(clock)
     first = None
+    taken: list[tuple[int, int]] = []
     for dt_ns, k in events:
         wall.ns += dt_ns
         first = wall.ns if first is None else first
-        newest, at = clock.newest, clock._at_ns
-        # before the first state: the start-up grace, advanced by the wall time since the first offer
-        limit = (newest + (wall.ns - at) // PERIOD_NS if newest >= 0 else
-                 START_GRACE_SAMPLES + (wall.ns - first) // PERIOD_NS) + window
+        newest = clock.newest
+        if taken:
+            present = max(max(ki + (wall.ns - ti) // PERIOD_NS for ki, ti in taken), newest)
+        else:
+            present = START_GRACE_SAMPLES + (wall.ns - first) // PERIOD_NS
+        limit = present + window
         why = stream.offer(k)
         if why is None:
             assert newest < k <= limit
-            assert clock.newest == k and clock._at_ns == wall.ns
+            assert clock.newest == k
+            taken.append((k, wall.ns))
         else:
-            assert (clock.newest, clock._at_ns) == (newest, at)
+            assert clock.newest == newest
             assert why == (STALE if k <= newest else FUTURE)
             assert k <= newest or k > limit
+
+
+def test_a_late_take_does_not_lock_the_receiver_out():
+    """The lock-out of issue 25: one state taken 11 ms late, then on-time states. With the
+    clock anchored at every take, each on-time state after it was refused as future."""
+    wall = FakeWall()
+    stream = StateStream(SampleClock(PERIOD_NS, 10, wall))
+    for k in range(5):                                   # on time: state k taken at k ms
+        wall.ns = k * PERIOD_NS
+        assert stream.offer(k) is None
+    wall.ns = 5 * PERIOD_NS + 11 * PERIOD_NS             # state 5 taken 11 ms after its slot
+    assert stream.offer(5) is None
+    refused = 0
+    for k in range(17, 10_017):                          # then every state on time again
+        wall.ns = k * PERIOD_NS
+        refused += stream.offer(k) is not None
+    assert refused == 0
+
+
+def test_after_a_stall_of_the_whole_process_the_drives_newest_state_is_taken():
+    """The process was stopped 2 s: the receiver first takes the states queued before the
+    stop (late), then the drives' newest, 2000 samples on."""
+    wall = FakeWall()
+    stream = StateStream(SampleClock(PERIOD_NS, 10, wall))
+    for k in range(100):
+        wall.ns = k * PERIOD_NS
+        assert stream.offer(k) is None
+    wall.ns = 2100 * PERIOD_NS
+    assert stream.offer(100) is None                     # queued before the stop, taken late
+    assert stream.offer(2100) is None                    # the drives' present
+    for k in range(2101, 2200):
+        wall.ns = k * PERIOD_NS
+        assert stream.offer(k) is None
 
 
 def test_the_clock_follows_a_stalled_receiver_but_not_a_spoofed_stamp():
@@ -260,10 +299,24 @@ def test_held_setpoint_puts_every_axis_where_it_is_at_rest(positions):
 
 def test_coupling_watch_by_hand():
     watch = CouplingWatch(timeout_samples=3, timeout_s=2.0)
+    assert not watch.lost_realtime(7, 7)                # states 7..10 answered, setpoint 7 the newest
+    assert not watch.lost_realtime(8, 7)
+    assert not watch.lost_realtime(9, 7)
     assert not watch.lost_realtime(10, 7)               # 3 behind: still coupled
-    assert watch.lost_realtime(11, 7)                   # 4 behind: lost
-    assert not watch.lost_realtime(START_GRACE_SAMPLES - 1, -1)   # none yet: k - (-1) = 1000 is the grace
-    assert watch.lost_realtime(START_GRACE_SAMPLES, -1)
+    assert watch.lost_realtime(11, 7)                   # 4 behind, 5 states without a new one: lost
+    fresh = CouplingWatch(timeout_samples=3, timeout_s=2.0)
+    # none yet: k - (-1) = 1000 is the grace, one state answered per sample
+    assert not any(fresh.lost_realtime(k, -1) for k in range(START_GRACE_SAMPLES))
+    assert fresh.lost_realtime(START_GRACE_SAMPLES, -1)
+    # a stall of the whole process: the drives jump 20 samples ahead in one state, the
+    # coordinator answers it next: the axis was given one chance, not twenty
+    stalled = CouplingWatch(timeout_samples=3, timeout_s=2.0)
+    assert not stalled.lost_realtime(5, 5)
+    assert not stalled.lost_realtime(25, 5)
+    assert not stalled.lost_realtime(26, 26)
+    # a coordinator that stops answering is lost after the limit of states, stall or not
+    assert not any(stalled.lost_realtime(k, 26) for k in (27, 28))
+    assert stalled.lost_realtime(30, 26)
     assert not watch.lost_lockstep(2.0) and watch.lost_lockstep(2.01)
     assert watch.fresh_lockstep(9, 10) and not watch.fresh_lockstep(8, 10)
     assert watch.fresh_realtime(7, 10) and not watch.fresh_realtime(6, 10) and not watch.fresh_realtime(-1, 0)

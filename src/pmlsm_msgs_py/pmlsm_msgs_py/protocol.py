@@ -98,6 +98,15 @@ def run_refusal(message_run_id: str, own_run_id: str) -> str | None:
 class SampleClock:
     """A receiver's own sample clock in real time (see the module docstring).
 
+    The clock is anchored on the *most punctual* drive state it has taken: the one whose
+    sample, projected forward by the wall time since it was taken, gives the latest present.
+    A state taken late (after the receiver, or the whole process, was stalled) never pulls
+    the clock back, so the on-time states after it stay inside the window. (The clock used
+    to re-anchor on every take: one take 11 ms late, and every on-time state after it looked
+    like the future, for the rest of the run.) The drives step no faster than the wall
+    clock and a state is taken no earlier than its slot, so the projection never runs ahead
+    of the graph's real present by more than the best delivery time seen.
+
     Args:
         period_ns: the sample time, ns.
         window: how far beyond the clock a message is taken, samples.
@@ -111,6 +120,7 @@ class SampleClock:
         self.window = int(window)
         self.wall_ns = wall_ns or time.monotonic_ns
         self.newest = -1              # newest drive-state sample taken (-1: none yet)
+        self._anchor = -1             # the most punctual sample taken
         self._at_ns = 0               # wall time it was taken
         self._first_ns: int | None = None   # wall time of the first message judged
 
@@ -124,7 +134,7 @@ class SampleClock:
             if self._first_ns is None:
                 self._first_ns = wall
             return START_GRACE_SAMPLES + (wall - self._first_ns) // self.period_ns
-        return self.newest + (wall - self._at_ns) // self.period_ns
+        return max(self.newest, self._anchor + (wall - self._at_ns) // self.period_ns)
 
     def limit(self, lead: int = 0) -> int:
         """The newest sample a message may be for (``lead``: how far that stream runs ahead
@@ -132,10 +142,14 @@ class SampleClock:
         return self.now() + self.window + lead
 
     def advance(self, k: int) -> None:
-        """The receiver has taken the drive state of sample ``k``."""
-        if k > self.newest:
-            self.newest = k
-            self._at_ns = self.wall_ns()
+        """The receiver has taken the drive state of sample ``k``: the clock re-anchors on it
+        unless an earlier state, projected to now, is further on (``k`` came late)."""
+        if k <= self.newest:
+            return
+        self.newest = k
+        wall = self.wall_ns()
+        if self._anchor < 0 or k >= self._anchor + (wall - self._at_ns) // self.period_ns:
+            self._anchor, self._at_ns = k, wall
 
 
 # -- inboxes ------------------------------------------------------------------------------
@@ -273,12 +287,24 @@ class CouplingWatch:
         self.timeout_samples = int(timeout_samples)
         self.timeout_s = float(timeout_s)
         self.coupled = True
+        self._newest_seen = -1        # real time: the newest setpoint at the last state answered
+        self._states_since = 0        # real time: states answered since it last moved on
 
     def lost_realtime(self, k: int, newest_setpoint: int) -> bool:
         """Whether state ``k`` with the newest setpoint for ``newest_setpoint`` (-1: none yet)
-        loses the coordinator (before the first setpoint: after ``START_GRACE_SAMPLES``)."""
+        loses the coordinator (before the first setpoint: after ``START_GRACE_SAMPLES``).
+        Called once per state answered.
+
+        Lost only when the newest setpoint is more than the limit behind the state *and* the
+        axis has answered more than the limit of states since a setpoint last came: the
+        coordinator had that many chances to answer and took none. After a stall of the whole
+        process the drives jump ahead by the stall (one state, many samples later), and the
+        coordinator, stalled alike, answers that state next: not lost."""
+        if newest_setpoint != self._newest_seen:
+            self._newest_seen, self._states_since = newest_setpoint, 0
+        self._states_since += 1
         limit = self.timeout_samples if newest_setpoint >= 0 else START_GRACE_SAMPLES
-        return self.coupled and k - newest_setpoint > limit
+        return self.coupled and k - newest_setpoint > limit and self._states_since > limit
 
     def lost_lockstep(self, waited_s: float, k: int = 1) -> bool:
         """Whether waiting ``waited_s`` for the setpoint of sample ``k`` loses the coordinator
