@@ -129,7 +129,8 @@ class AxisNode(Node):
         qos = topics.REALTIME_QOS if self.mode == 'realtime' else topics.CONTROL_QOS
         timed = self.timing.wrap
         intra.create_subscription(self, JointState, topics.DRIVE_STATE, timed('on_state', self.on_state), qos)
-        intra.create_subscription(self, JointTrajectory, topics.SETPOINT, timed('on_setpoint', self.on_setpoint), qos)
+        intra.create_subscription(self, JointTrajectory, topics.SETPOINT, timed('on_setpoint', self.on_setpoint),
+                                  topics.REALTIME_SETPOINT_QOS if self.mode == 'realtime' else qos)
         intra.create_subscription(self, DiagnosticArray, topics.FAULTS, timed('on_faults', self.on_faults),
                                   topics.FAULTS_QOS)
         self.create_service(Trigger, topics.axis_reset_faults_service(self.axis), self.on_reset_faults)
@@ -146,6 +147,9 @@ class AxisNode(Node):
         self.coupling = CouplingWatch(self.coordinator_timeout_samples, self.coordinator_timeout_s)
         self.latest_setpoint: tuple[float, float, float, float] | None = None   # (r + c, dr/dt, d2r/dt2, r)
         self.latest_setpoint_stamp = -1
+        # Real time: the newest state, while it waits for a first setpoint that applies to it
+        # (sample 0: its setpoint comes after it; the drives' clock starts once it is answered).
+        self._waiting_state: tuple[int, tuple[float, float]] | None = None
         self.newest_setpoint_seen = -1                          # stale ones included (re-arm: in sync?)
         self._order: list[int] | None = None          # index of this axis in the drive state
         self.rejected = 0
@@ -250,6 +254,9 @@ class AxisNode(Node):
         self.latest_setpoint, self.latest_setpoint_stamp = value, sp.stamp_ns
         if self.mode == 'lockstep':
             self.try_control()
+        elif self._waiting_state is not None and self._waiting_state[0] >= k and self._waiting_state[0] == \
+                self.clock.newest:
+            self.answer_realtime(*self._waiting_state)
 
     def on_faults(self, msg: DiagnosticArray) -> None:
         try:
@@ -289,8 +296,11 @@ class AxisNode(Node):
             else:
                 setpoint = self.newest_setpoints.for_sample(k)
                 if setpoint is not None:
+                    self._waiting_state = None
                     self.control(stamp, sample, setpoint[1])
-                return                         # start-up: the first setpoint is on its way
+                else:                          # start-up: answered when its setpoint comes
+                    self._waiting_state = (k, sample)
+                return
         self.control(stamp, sample, self.uncoupled_setpoint(stamp))
 
     def try_control(self) -> None:

@@ -36,6 +36,7 @@ the node's context (one process per node).
 """
 from __future__ import annotations
 
+import threading
 import time
 import weakref
 from collections import deque
@@ -54,12 +55,14 @@ _BUSES: 'weakref.WeakKeyDictionary[object, IntraProcessBus]' = weakref.WeakKeyDi
 class LocalSubscription:
     """One subscription's in-process queue (its QoS history depth; None: keep all)."""
 
-    __slots__ = ('topic', 'callback', 'queue', 'delivered', 'dropped', 'echoes', 'echoes_dropped', 'from_dds_taken')
+    __slots__ = ('topic', 'callback', 'queue', 'delivered', 'dropped', 'echoes', 'echoes_dropped', 'from_dds_taken',
+                 'urgent')
 
     ECHOES_KEPT = 100             # DDS echoes a durable topic's subscription waits for, at most
 
-    def __init__(self, topic: str, callback: Callable[[Any], None], depth: int | None) -> None:
+    def __init__(self, topic: str, callback: Callable[[Any], None], depth: int | None, urgent: bool = False) -> None:
         self.topic = topic
+        self.urgent = urgent      # delivered before everything else queued (the drives' commands in real time)
         self.callback = callback
         self.queue: deque = deque(maxlen=depth)
         self.delivered = 0
@@ -69,8 +72,9 @@ class LocalSubscription:
         self.from_dds_taken = 0   # messages from DDS passed to the callback (other processes' publishers)
 
     @classmethod
-    def for_qos(cls, topic: str, callback: Callable[[Any], None], qos: QoSProfile) -> 'LocalSubscription':
-        return cls(topic, callback, None if qos.history == HistoryPolicy.KEEP_ALL else max(int(qos.depth), 1))
+    def for_qos(cls, topic: str, callback: Callable[[Any], None], qos: QoSProfile,
+                urgent: bool = False) -> 'LocalSubscription':
+        return cls(topic, callback, None if qos.history == HistoryPolicy.KEEP_ALL else max(int(qos.depth), 1), urgent)
 
     def from_dds(self, msg: Any) -> None:
         """The DDS reader's callback: run the callback unless ``msg`` is the echo of a
@@ -92,9 +96,11 @@ class IntraProcessBus:
     def __init__(self) -> None:
         self._subscriptions: dict[str, list[LocalSubscription]] = {}
         self._ready: deque[LocalSubscription] = deque()   # one entry per queued message, in order
+        self._urgent: deque[LocalSubscription] = deque()  # the same for urgent subscriptions, run first
         self.local_messages = 0     # messages handed over in-process
         self.dds_messages = 0       # messages of bus topics that went through DDS (an outside reader)
         self.recorder = None        # an in-process recorder (pmlsm_msgs_py.tap.ProcessRecorder): taps every publisher
+        self._queued = threading.Event()   # set at every delivery: wait() returns
 
     # -- wiring ----------------------------------------------------------------------------
 
@@ -115,28 +121,36 @@ class IntraProcessBus:
     def deliver(self, subscriptions: list[LocalSubscription], msg: Any, echoed: bool = False) -> None:
         """Queue ``msg`` for every subscription in ``subscriptions`` (run later by drain());
         ``echoed``: it also goes through DDS, whose copy the subscriptions are to drop."""
-        ready = self._ready
         for sub in subscriptions:
             if echoed:
                 sub.echoes.append(msg)
             if len(sub.queue) == sub.queue.maxlen:
                 sub.dropped += 1          # deque(maxlen) drops the oldest; its ready entry finds it gone
             sub.queue.append(msg)
-            ready.append(sub)
+            (self._urgent if sub.urgent else self._ready).append(sub)
         self.local_messages += 1
+        self._queued.set()
+
+    def wait(self, timeout_s: float) -> bool:
+        """Wait at most ``timeout_s`` until something is queued (by any thread); whether it is."""
+        self._queued.wait(timeout_s)
+        self._queued.clear()
+        return bool(self._ready)
 
     @property
     def pending(self) -> bool:
-        return bool(self._ready)
+        return bool(self._ready or self._urgent)
 
     def drain(self, max_s: float) -> int:
         """Run queued callbacks in order until the queue is empty or ``max_s`` of wall time
-        has passed (callbacks may queue more); return how many ran."""
-        ready = self._ready
+        has passed (callbacks may queue more); return how many ran. Urgent subscriptions'
+        messages go first: in real time a drive's command is taken the moment its axis has
+        sent it, before the identifier and the coordinator take the state it answers."""
+        ready, urgent = self._ready, self._urgent
         deadline = time.perf_counter() + max_s
         ran = 0
-        while ready:
-            sub = ready.popleft()
+        while urgent or ready:
+            sub = urgent.popleft() if urgent else ready.popleft()
             if not sub.queue:
                 continue                  # its message was overwritten by a newer one (depth reached)
             msg = sub.queue.popleft()
@@ -260,14 +274,15 @@ def create_publisher(node: Node, msg_type: type, topic: str, qos: QoSProfile):
     return wrapped
 
 
-def create_subscription(node: Node, msg_type: type, topic: str, callback: Callable[[Any], None], qos: QoSProfile):
+def create_subscription(node: Node, msg_type: type, topic: str, callback: Callable[[Any], None], qos: QoSProfile,
+                        urgent: bool = False):
     """``node.create_subscription``; where a bus is enabled the same callback also takes the
     messages of this process's publishers in-process (and, on a durable topic, drops their
-    DDS echoes)."""
+    DDS echoes); ``urgent`` ones before any other queued message."""
     bus = bus_for(node.context)
     if bus is None:
         return node.create_subscription(msg_type, topic, callback, qos)
-    local = LocalSubscription.for_qos(node.resolve_topic_name(topic), callback, qos)
+    local = LocalSubscription.for_qos(node.resolve_topic_name(topic), callback, qos, urgent)
     subscription = node.create_subscription(msg_type, topic, local.from_dds, qos)
     bus.register(local)              # only once its DDS reader exists (the outside-reader count relies on it)
     return subscription

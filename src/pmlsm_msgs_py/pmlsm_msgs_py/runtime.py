@@ -10,6 +10,7 @@ import faulthandler
 import gc
 import json
 import math
+import os
 import re
 import signal
 import sys
@@ -30,6 +31,7 @@ from rclpy.task import Future
 
 from . import spec
 from . import intra
+from . import realtime as rt
 from .intra import IntraProcessBus
 
 try:  # EventsExecutor is much faster in one process; it needs finite spin timeouts (design.md).
@@ -388,6 +390,76 @@ def spin_until(executor, done: Callable[[], bool], timeout_sec: float = 0.05, bu
             executor.spin_once(timeout_sec=timeout_sec)
 
 
+def _other_tasks() -> list[int]:
+    """Thread ids of this process but the caller's, and of its child processes (the bag
+    writer, the viewer), as /proc lists them."""
+    me = threading.get_native_id()
+    tids = []
+    for task in Path('/proc/self/task').iterdir():
+        tid = int(task.name)
+        if tid != me:
+            tids.append(tid)
+        try:
+            children = (task / 'children').read_text().split()
+        except OSError:
+            continue
+        for pid in children:
+            try:
+                tids += [int(t.name) for t in Path(f'/proc/{pid}/task').iterdir()]
+            except OSError:
+                pass
+    return tids
+
+
+def take_realtime(nodes: Sequence[Node], request: rt.RealtimeRequest, control: Sequence[int],
+                  others: Sequence[int]):
+    """Real time: every node logs through a :class:`~pmlsm_msgs_py.realtime.LogRelay`, every
+    other thread of the process (and its children) moves to the others' CPUs, and the
+    calling thread becomes the control thread (:func:`~pmlsm_msgs_py.realtime.make_realtime`).
+    Returns (the relay, what was obtained); the obtained is handed to every node that has a
+    ``scheduling`` attribute (the sim reports it), a warning line printed if something was
+    refused."""
+    relay = rt.LogRelay()
+    for node in nodes:
+        deferred = relay.wrap(node.get_logger())
+        node.get_logger = lambda deferred=deferred: deferred
+    for tid in _other_tasks():
+        try:
+            os.sched_setaffinity(tid, set(others))
+        except OSError:                  # a thread that ended meanwhile
+            pass
+    got = rt.make_realtime(request, control, others)
+    line = rt.warning_line(got)
+    if line is not None:
+        print(line, file=sys.stderr, flush=True)
+    for node in nodes:
+        if hasattr(node, 'scheduling'):
+            node.scheduling = got
+    return relay, got
+
+
+def spin_realtime(executor, nodes: Sequence[Node], done: Callable[[], bool], bus: IntraProcessBus | None,
+                  request: rt.RealtimeRequest, freeze: dict[int, float] | None = None) -> None:
+    """Spin a real-time process until ``done()``: the calling thread becomes the control
+    thread (:func:`take_realtime`). Composed (a ``bus``): it runs a
+    :class:`~pmlsm_msgs_py.realtime.RealtimeLoop` (the drives' tick source: every node with a
+    ``tick_source`` attribute gets it) that serves ``executor`` between samples. A node
+    process of its own: it spins ``executor`` as :func:`spin_until` does."""
+    control, others = rt.split_cpus(request, sorted(os.sched_getaffinity(0)), composed=bus is not None)
+    relay, _ = take_realtime(nodes, request, control, others)
+    try:
+        if bus is None:
+            spin_until(executor, done, watch=nodes[0] if nodes else None)
+            return
+        loop = rt.RealtimeLoop(bus, lambda timeout_s: executor.spin_once(timeout_sec=timeout_s), freeze=freeze)
+        for node in nodes:
+            if hasattr(node, 'tick_source'):
+                node.tick_source = loop
+        loop.run(lambda: not rclpy.ok() or done())
+    finally:
+        relay.close()
+
+
 ACK_TIMEOUT_S = 5.0   # longest wait at exit for subscribers (a recorder) to acknowledge, s
 
 
@@ -410,7 +482,8 @@ def wait_until_delivered(nodes: Sequence[Node], timeout_s: float) -> bool:
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None, executor_kind: str = 'events',
               done: Callable[[Sequence[Node]], bool] | None = None, names: Sequence[str] | None = None,
-              intra_process: bool = False, recorder: Callable[[], object] | None = None) -> int:
+              intra_process: bool = False, recorder: Callable[[], object] | None = None,
+              realtime_request: rt.RealtimeRequest | None = None, freeze: dict[int, float] | None = None) -> int:
     """The Jazzy main(): init, build the nodes, spin, and always shut down cleanly.
 
     ``intra_process``: the nodes (of one process) hand their control topics to each other
@@ -418,6 +491,10 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     ``intra_process``): builds an in-process recorder (:class:`pmlsm_msgs_py.tap.ProcessRecorder`)
     that the bus offers every message before the first node is built; it is closed once the
     last node is destroyed, and its counts are printed.
+
+    Real time (some node's ``mode`` is ``realtime``): :func:`spin_realtime`, with
+    ``realtime_request`` (default: from ``PMLSM_RT_PRIORITY`` / ``PMLSM_RT_CPUS``) and the
+    test hook ``freeze`` (:class:`pmlsm_msgs_py.realtime.RealtimeLoop`).
 
     A bad parameter at start-up (out of range, wrong type, unknown, or refused by the node)
     prints ``error: <reason naming the parameter>`` and returns 2. On SIGINT/SIGTERM each
@@ -455,6 +532,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
             nodes.append(make())
             check_overrides(nodes[-1])
         starting = ''
+        realtime = any(getattr(n, 'mode', None) == 'realtime' for n in nodes)
         executor = make_executor(executor_kind)
         for node in nodes:
             executor.add_node(node)
@@ -463,9 +541,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         # no longer walks it (without this, one took up to 12 ms at start-up, 12 samples).
         gc.collect()
         gc.freeze()
-        if not stop:
-            spin_until(executor, (lambda: bool(stop) or done(nodes)) if done else (lambda: bool(stop)), bus=bus,
-                       watch=nodes[0] if nodes else None)
+        until = (lambda: bool(stop) or done(nodes)) if done else (lambda: bool(stop))
+        if not stop and realtime:
+            spin_realtime(executor, nodes, until, bus, realtime_request or rt.RealtimeRequest.from_environ(), freeze)
+        elif not stop:
+            spin_until(executor, until, bus=bus, watch=nodes[0] if nodes else None)
         status = max((getattr(n, 'exit_status', 0) for n in nodes), default=0)
         finished = not stop
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -477,6 +557,9 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         # requested shutdown, not a failure.
         if rclpy.ok() and 'Unable to convert call argument' not in str(exc):
             raise
+    except rt.SchedulingError as exc:
+        print(f'error: {exc}', file=sys.stderr, flush=True)
+        status = 2
     except (ValueError, ParameterException) as exc:   # a bad parameter at start-up: say which and stop
         where = f'{starting}: ' if starting and not str(exc).startswith(f'{starting}:') else ''
         print(f'error: {where}{exc}', file=sys.stderr, flush=True)

@@ -45,6 +45,11 @@ CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliabilit
 # to starve a resumed axis for hundreds of samples), a lost sample is a deadline miss anyway.
 REALTIME_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
                           durability=DurabilityPolicy.VOLATILE)
+# The setpoints likewise, but two: the coordinator answers the drive state of sample 0 with
+# the setpoints of samples 0 and 1 at once, and the axes answer sample 0 (which starts the
+# drives' clock) with the first of them.
+REALTIME_SETPOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.BEST_EFFORT,
+                                   durability=DurabilityPolicy.VOLATILE)
 # Fault reports are few and must not be missed by a node that starts listening late: the
 # last reports of each publisher are kept for late joiners.
 FAULTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,

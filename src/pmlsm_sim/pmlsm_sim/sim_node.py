@@ -56,7 +56,8 @@ from std_srvs.srv import Trigger
 from pmlsm_msgs_py.quickstop import QuickStopConfig
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed, period_figures
-from pmlsm_msgs_py.protocol import DUPLICATE, FOREIGN, FUTURE, STALE, CommandArbiter, lockstep_wait, run_refusal
+from pmlsm_msgs_py.protocol import (DUPLICATE, FOREIGN, FUTURE, START_GRACE_SAMPLES, STALE, CommandArbiter,
+                                    lockstep_wait, run_refusal)
 from pmlsm_msgs_py.runtime import (WriterWatch, config_from_parameters, declare, declare_axes, declare_config,
                                    declare_field,
                                    declare_run_id,
@@ -139,7 +140,7 @@ class SimNode(Node):
         self.command_subs = [
             intra.create_subscription(self, Vector3Stamped, topics.current_command_topic(name),
                                       self.timing.wrap('on_command', lambda msg, i=i: self.on_command(i, msg)),
-                                      topics.CONTROL_QOS)
+                                      topics.CONTROL_QOS, urgent=self.mode == 'realtime')
             for i, name in enumerate(self.names)]
         self.create_service(Trigger, topics.SIM_RESET_FAULTS, self.on_reset_faults)
         self.applied_thrust = np.zeros(n)           # F* held over the previous sample, N
@@ -185,6 +186,13 @@ class SimNode(Node):
         self.wall_start = 0.0
         self.start_timer = self.create_timer(0.01, self.on_start_check)
         self.step_timer = None
+        # Real time: what steps the drives at 1/T_s. None: an rclpy timer of this node; the
+        # composed graph's control loop sets itself here (pmlsm_msgs_py.realtime.RealtimeLoop).
+        self.tick_source = None
+        self.scheduling = None          # real time: what the control thread obtained (runtime sets it)
+        self._start_wait = 0.0          # real time: when sample 0 went out (monotonic), s
+        self.clock_started = False      # real time: the drives' clock runs (sample 0 was answered)
+        self.first_answer_ms: float | None = None   # real time: sample 0 published -> its last command, ms
         self.free_timer = None
         self.lockstep_timer = (wall_timer(self, 0.02, self.timing.wrap('on_lockstep_check', self.on_lockstep_check))
                                if self.mode == 'lockstep' else None)
@@ -215,13 +223,45 @@ class SimNode(Node):
             self.publish_faults()
             self.publish_state()
             if self.mode == 'realtime':
-                self.step_timer = self.create_timer(self.sample_time_s,
-                                                    self.timing.wrap('on_realtime_tick', self.on_realtime_tick))
+                self._start_wait = time.monotonic()
+                self.start_timer = self.create_timer(0.01, self.on_clock_check)
         elif time.monotonic() - self._wait_started > self.start_timeout_s:
             self.get_logger().error(f'graph not matched after {self.start_timeout_s} s: subscribers {subscribers} '
                                     f'(needed {self.expected}), command publishers {commanders}')
             self.exit_status = 3
             self.finished = True
+
+    def on_clock_check(self) -> None:
+        """Real time: start the drives' clock without every answer to sample 0 once the
+        start-up grace has passed (the drives then wait START_GRACE_SAMPLES for a first
+        command, as before; a node that never answers faults its drive by the watchdog)."""
+        if self.clock_started or self.finished:
+            self.start_timer.cancel()
+            return
+        if time.monotonic() - self._start_wait > START_GRACE_SAMPLES * self.sample_time_s:
+            missing = [a for a, done in zip(self.names, self.commands.answered) if not done]
+            self.get_logger().warning(f'sample 0 not answered by {", ".join(missing)} after '
+                                      f'{START_GRACE_SAMPLES * self.sample_time_s:.1f} s: starting the clock anyway')
+            self.start_clock()
+
+    def start_clock(self) -> None:
+        """Real time: the drives' 1 kHz clock starts now, its sample 0 slot beginning now:
+        once every axis has answered sample 0 (:meth:`on_command`), so every node has run its
+        whole first sample (kernels, first publishes, the taps' first messages) before the
+        first deadline; the next tick is one period later."""
+        if self.clock_started:
+            return
+        self.clock_started = True
+        self.start_timer.cancel()
+        now = self.wall_clock_ns()
+        self.first_answer_ms = (time.perf_counter_ns() - self._published_at) / 1e6
+        self.wall_start_ns = now
+        self.wall_start = now / 1e9
+        tick = self.timing.wrap('on_realtime_tick', self.on_realtime_tick)
+        if self.tick_source is not None:
+            self.tick_source.start(self.period_ns, now, tick)
+        else:
+            self.step_timer = self.create_timer(self.sample_time_s, tick)
 
     # -- the sample loop ---------------------------------------------------------------------
 
@@ -287,12 +327,15 @@ class SimNode(Node):
         if self.drives.faulted[axis]:
             self.ignored_while_faulted += 1
             return
-        if j == k and not self.commands.answered[axis] and self.latency_count < self.latency_ns.size:
+        if (j == k and not self.commands.answered[axis] and self.latency_count < self.latency_ns.size
+                and (self.clock_started or self.mode == 'lockstep')):
             self.latency_ns[self.latency_count] = time.perf_counter_ns() - self._published_at
             self.latency_count += 1
         self.commands.take(axis, j, cmd.iq_ref_A, k)
         if self.mode == 'lockstep' and self.commands.complete(self.drives.faulted):
             self.step(self.commands.pending)
+        elif self.mode == 'realtime' and not self.clock_started and self.commands.complete(self.drives.faulted):
+            self.start_clock()
 
     def on_realtime_tick(self) -> None:
         """Wall-clock sample: step with the newest valid commands; the watchdog quick-stops
@@ -490,7 +533,11 @@ class SimNode(Node):
                 'latency_us': {'p50': float(np.percentile(lat, 50)) if lat.size else None,
                                'p99': float(np.percentile(lat, 99)) if lat.size else None,
                                'max': float(lat.max()) if lat.size else None},
-                **period_figures(self.tick_ns[:min(self.timer_ticks, self.tick_ns.size)], self.period_ns)}
+                **period_figures(self.tick_ns[:min(self.timer_ticks, self.tick_ns.size)], self.period_ns),
+                'tick_source': 'control loop' if self.tick_source is not None else 'rclpy timer',
+                'control_loop': self.tick_source.figures() if self.tick_source is not None else None,
+                'first_answer_ms': self.first_answer_ms,
+                'scheduling': self.scheduling.as_dict() if self.scheduling is not None else None}
         timing = self.timing.report()
         if timing is not None:
             doc['callback_us'] = timing
@@ -511,6 +558,8 @@ class SimNode(Node):
         for timer in (self.step_timer, self.free_timer):
             if timer is not None:
                 timer.cancel()
+        if self.tick_source is not None:
+            self.tick_source.cancel()
         self.finished = True
 
     def on_shutdown(self) -> None:

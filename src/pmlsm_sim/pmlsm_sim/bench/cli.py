@@ -26,6 +26,7 @@ from pathlib import Path
 
 from pmlsm_coordinator.coupling import STRATEGIES
 from pmlsm_msgs_py.domains import MAX_DOMAIN
+from pmlsm_msgs_py.realtime import RealtimeRequest, SchedulingError, check_request, parse_cpus
 from pmlsm_msgs_py.spec import Spec, check_value, specs
 
 from . import api
@@ -94,13 +95,20 @@ def _cmd_launch(args: argparse.Namespace) -> int:
         from .params import read_parameter_file
         sc = load_scenario(args.scenario, {'axes': args.axes})
         read_parameter_file(Path(args.params_file), ['sim', 'identifier', 'coordinator', *sc.axis_names])
+    try:
+        cpus = parse_cpus(args.cpus) if args.cpus is not None else None
+        check_request(args.rt_priority, cpus, sorted(os.sched_getaffinity(0)))
+    except SchedulingError as exc:
+        print(f'pmlsm launch: {exc}', file=sys.stderr)
+        return 2
     out = _out(args, '-ros')
     box: list = []
     try:
         result = launch(args.scenario, out, args.mode, args.composed, args.duration, args.axes, args.seed,
                         args.domain_id, args.record, Path(args.params_file) if args.params_file else None,
                         args.separate, launcher_box=box, monitors=args.monitors,
-                        intra_process=args.intra_process, force=args.force, view=_view_options(args))
+                        intra_process=args.intra_process, force=args.force, view=_view_options(args),
+                        realtime=RealtimeRequest(args.rt_priority, cpus))
     except LaunchError as exc:
         print(f'pmlsm launch: {exc}', file=sys.stderr)
         return 1
@@ -124,6 +132,12 @@ def _cmd_launch(args: argparse.Namespace) -> int:
         print(f"\nrealtime: {rt['ticks']} samples, {rt['deadline_misses']} deadline misses "
               f"({100 * rt['deadline_miss_ratio']:.2f} %; {rt.get('overrun_periods', 0)} periods the sim's timer "
               f"overran), latency p50/p99/max {fmt(p50)}/{fmt(p99)}/{fmt(peak)} us{slow}")
+        sched = rt.get('scheduling')
+        if sched:
+            print(f"scheduling: control thread {sched['policy']}"
+                  f"{' ' + str(sched['priority']) if sched['policy'] == 'SCHED_FIFO' else ''} on CPU "
+                  f"{','.join(map(str, sched['cpus']))}, the rest on {','.join(map(str, sched['other_cpus']))}, "
+                  f"memory {'locked' if sched['memory_locked'] else 'not locked'}")
     faults = result.metrics.get('faults') or []
     lost = {a: e for a, e in (result.metrics.get('coordinator_lost') or {}).items() if e}
     if faults or lost or result.metrics.get('holds') or result.metrics.get('identifier_lost'):
@@ -459,6 +473,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help='with --composed: send the control topics through DDS between the nodes of the '
                           'process too (default: handed over in-process while no other process subscribes)')
     lau.add_argument('--record', action='store_true', help='also record every topic to an MCAP bag')
+    lau.add_argument('--rt-priority', type=int, default=50, metavar='N',
+                     help='real time: SCHED_FIFO priority of the control thread, 1-99 (default %(default)s; '
+                          'where not permitted, a warning and the normal priority)')
+    lau.add_argument('--cpus', metavar='LIST', help='real time: CPUs of the control thread, e.g. 1 or 2-3 '
+                     '(default composed: the last CPU; the others take the recorder, viewer, housekeeping, logs)')
     lau.add_argument('--duration', type=DURATION)
     lau.add_argument('--axes', type=AXES)
     lau.add_argument('--seed', type=SEED)

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pmlsm_msgs_py.domains import DomainBusy, RunLock, claim_domain
+from pmlsm_msgs_py.realtime import RealtimeRequest
 
 from . import results
 from .engine import RunResult
@@ -144,10 +145,11 @@ class Launcher:
                  domain_id: int | None = None, record: bool = False, stop_timeout_s: float = 5.0,
                  params_override: Path | None = None, separate: list[str] | None = None,
                  coordinator_grace_s: float = 10.0, monitors: int = 0, intra_process: bool = True,
-                 force: bool = False, view: dict | None = None) -> None:
+                 force: bool = False, view: dict | None = None, realtime: RealtimeRequest | None = None) -> None:
         if mode not in MODES:
             raise LaunchError(f'mode = {mode!r}; allowed: {", ".join(MODES)}')
         self.scenario, self.out, self.mode, self.composed = scenario, out, mode, composed
+        self.realtime = realtime or RealtimeRequest()      # handed to every node process (real time only)
         # A bad parameter file stops the launch before any node (or domain) is taken.
         known = ['sim', 'identifier', 'coordinator', *scenario.axis_names]
         self._params_extra = read_parameter_file(Path(params_override), known) if params_override is not None else None
@@ -275,7 +277,7 @@ class Launcher:
         """Start every node process; a viewer process only once motion has started
         (:meth:`_start_deferred`): it has nothing to show before, and the graph's discovery
         and start-up stay what they are without it."""
-        self._env = ros_environment(self.out, self.domain_id)
+        self._env = {**ros_environment(self.out, self.domain_id), **self.realtime.environ()}
         self._deferred = []
         for spec, extra in self.processes(params_file):
             if spec.name == 'viewer':
@@ -491,14 +493,14 @@ def launch(name: str, out: Path, mode: str = 'lockstep', composed: bool = False,
            axes: int | None = None, seed: int | None = None, domain_id: int | None = None,
            record: bool = False, params_override: Path | None = None, separate: list[str] | None = None,
            launcher_box: list | None = None, monitors: int = 0, intra_process: bool = True,
-           force: bool = False, view: dict | None = None) -> RunResult:
+           force: bool = False, view: dict | None = None, realtime: RealtimeRequest | None = None) -> RunResult:
     """Run scenario ``name`` through the graph; write metrics.json and plots into ``out``.
     ``launcher_box``, if given, receives the Launcher (to read ``stop_record`` after Ctrl-C)."""
     from .api import write_run
     sc = load_scenario(name, {'duration_s': duration_s, 'axes': axes, 'seed': seed})
     launcher = Launcher(sc, out, mode, composed, domain_id, record, params_override=params_override,
                         separate=separate, monitors=monitors, intra_process=intra_process, force=force,
-                        view=view)
+                        view=view, realtime=realtime)
     if launcher_box is not None:
         launcher_box.append(launcher)
     print(f'{sc.name}: graph on ROS_DOMAIN_ID={launcher.domain_id} (localhost only), logs in {out / "logs"}',

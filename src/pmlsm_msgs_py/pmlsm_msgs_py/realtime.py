@@ -1,0 +1,433 @@
+"""Real-time execution of the graph's nodes: the control thread as a real-time task, the
+composed graph's 1 kHz loop, and what keeps blocking work off that loop.
+
+As ros2_control's realtime_tools does it (``configure_sched_fifo``, ``lock_memory``), the
+thread that does the 1 kHz work asks for SCHED_FIFO (priority ``PMLSM_RT_PRIORITY``, 1-99,
+default 50), locks the process's memory, and has a CPU of its own (``PMLSM_RT_CPUS``; in
+the composed graph by default the last CPU, the others taking everything else). Where the
+system refuses (an unprivileged user without an rtprio limit), one warning line says how to
+grant it and the run goes on at the normal priority. :class:`Scheduling` records what was
+obtained (the sim's summary and ``metrics.json`` carry it).
+
+The composed graph in real time (:class:`RealtimeLoop`): the **control thread** (the
+process's main thread, SCHED_FIFO on its CPU) runs the drives' tick (the sim node's
+``on_realtime_tick``) at each sample's absolute deadline and then every in-process delivery
+it caused (axes, identifier, coordinator, the commands back to the drives) until the bus is
+empty, so a sample is answered within its own period. Between samples it waits in the
+executor (``spin_once`` with the time left until the deadline: a blocking wait, never a
+busy one), which runs the graph's other work one event at a time: services, parameter
+changes, the writer checks, messages from other processes. Those callbacks stay on the
+control thread on purpose: every one of them needs the interpreter, which only one thread
+runs at a time, and on one thread no node is ever entered twice at once (a housekeeping
+thread with rclpy's Python executor was tried: it spent 3 ms of interpreter time per wake-up
+building its wait set, and the samples slowed by half). What needs no interpreter goes to
+the other CPUs: the middleware's own threads, the bag writer and the viewer processes, and
+the log lines.
+
+Log lines of the nodes go out from a thread of their own (:class:`LogRelay`): an rclpy log
+call writes the console, the log file and /rosout, and took 0.4 ms (median) to 20 ms here.
+
+Pure Python and the operating system (os, ctypes, resource); rclpy only through the
+executor the caller hands in.
+"""
+from __future__ import annotations
+
+import ctypes
+import errno
+import os
+import resource
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+__all__ = ['ENV_CPUS', 'ENV_PRIORITY', 'DEFAULT_PRIORITY', 'LogRelay', 'RealtimeLoop',
+           'RealtimeRequest', 'Scheduling', 'SchedulingError', 'check_request', 'confine', 'make_realtime',
+           'parse_cpus', 'split_cpus']
+
+ENV_PRIORITY = 'PMLSM_RT_PRIORITY'      # SCHED_FIFO priority of the control thread, 1-99
+ENV_CPUS = 'PMLSM_RT_CPUS'              # CPUs of the control thread, e.g. "1" or "2,3" or "2-3"
+DEFAULT_PRIORITY = 50                   # realtime_tools' default (configure_sched_fifo)
+GRANT_HINT = ("to grant it, add '<user> - rtprio 99' and '<user> - memlock unlimited' to "
+              "/etc/security/limits.conf (or a file in /etc/security/limits.d/) and log in again")
+
+
+class SchedulingError(ValueError):
+    """A real-time request that cannot be honoured as written (names the variable or option)."""
+
+
+def parse_cpus(text: str, what: str = '--cpus') -> tuple[int, ...]:
+    """``"1"``, ``"0,2"``, ``"2-3"`` -> sorted CPU numbers; a clear error otherwise."""
+    cpus: set[int] = set()
+    for part in str(text).split(','):
+        part = part.strip()
+        lo, dash, hi = part.partition('-')
+        if not lo.isdigit() or (dash and not hi.isdigit()):
+            raise SchedulingError(f'{what} {text!r}: expected CPU numbers such as 1, 0,2 or 2-3')
+        a, b = int(lo), int(hi) if dash else int(lo)
+        if b < a:
+            raise SchedulingError(f'{what} {text!r}: range {part} runs backwards')
+        cpus.update(range(a, b + 1))
+    return tuple(sorted(cpus))
+
+
+def check_request(priority: int, cpus: Sequence[int] | None, available: Sequence[int],
+                  what: tuple[str, str] = ('--rt-priority', '--cpus')) -> None:
+    """Raise :class:`SchedulingError` unless ``priority`` is in 1-99 and ``cpus`` (if given) are
+    CPUs of this machine that leave at least one of ``available`` for the rest."""
+    if isinstance(priority, bool) or not isinstance(priority, int) or not 1 <= priority <= 99:
+        raise SchedulingError(f'{what[0]} {priority}: allowed 1-99 (SCHED_FIFO priorities)')
+    if cpus is None:
+        return
+    have = sorted(available)
+    missing = [c for c in cpus if c not in have]
+    if not cpus or missing:
+        raise SchedulingError(f'{what[1]} {",".join(map(str, cpus))}: this process may use CPUs '
+                              f'{",".join(map(str, have))}; no CPU {",".join(map(str, missing))}')
+    if not set(have) - set(cpus):
+        raise SchedulingError(f'{what[1]} {",".join(map(str, cpus))}: leaves no CPU for the rest '
+                              f'(recorder, viewer, executor housekeeping, logging); CPUs here: '
+                              f'{",".join(map(str, have))}')
+
+
+@dataclass(frozen=True)
+class RealtimeRequest:
+    """What a real-time process asks for: SCHED_FIFO ``priority`` and the control thread's
+    ``cpus`` (None: the composed graph takes the last CPU when there are two or more; a node
+    process of its own is not pinned)."""
+
+    priority: int = DEFAULT_PRIORITY
+    cpus: tuple[int, ...] | None = None
+
+    @classmethod
+    def from_environ(cls, environ: dict[str, str] | None = None) -> 'RealtimeRequest':
+        env = os.environ if environ is None else environ
+        text = env.get(ENV_PRIORITY, '').strip()
+        if text and not text.lstrip('-').isdigit():
+            raise SchedulingError(f'{ENV_PRIORITY}={text!r}: allowed 1-99 (SCHED_FIFO priorities)')
+        priority = int(text) if text else DEFAULT_PRIORITY
+        cpus = parse_cpus(env[ENV_CPUS], ENV_CPUS) if env.get(ENV_CPUS, '').strip() else None
+        check_request(priority, cpus, sorted(os.sched_getaffinity(0)), (ENV_PRIORITY, ENV_CPUS))
+        return cls(priority, cpus)
+
+    def environ(self) -> dict[str, str]:
+        """The variables that hand this request to a node process."""
+        env = {ENV_PRIORITY: str(self.priority)}
+        if self.cpus is not None:
+            env[ENV_CPUS] = ','.join(map(str, self.cpus))
+        return env
+
+
+@dataclass
+class Scheduling:
+    """What the control thread obtained (the sim's summary: ``realtime.scheduling``)."""
+
+    requested_priority: int
+    policy: str = 'SCHED_OTHER'
+    priority: int = 0
+    cpus: list[int] = field(default_factory=list)          # the control thread's
+    other_cpus: list[int] = field(default_factory=list)    # everything else's
+    memory_locked: bool = False
+    warnings: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def split_cpus(request: RealtimeRequest, available: Sequence[int], composed: bool) -> tuple[list[int], list[int]]:
+    """(control CPUs, the others' CPUs). Composed without a request: the last CPU for control,
+    the rest for everything else (one CPU: both share it). A process of its own without a
+    request: not pinned (every available CPU for both)."""
+    have = sorted(available)
+    if request.cpus is not None:
+        control = sorted(request.cpus)
+        return control, [c for c in have if c not in control]
+    if composed and len(have) >= 2:
+        return have[-1:], have[:-1]
+    return have, have
+
+
+def confine(cpus: Sequence[int]) -> None:
+    """Pin the calling thread to ``cpus``; threads and processes it starts later inherit them."""
+    os.sched_setaffinity(0, set(cpus))
+
+
+def _has_ipc_lock() -> bool:
+    try:
+        with open('/proc/self/status') as status:
+            caps = next(line for line in status if line.startswith('CapEff:'))
+        return bool(int(caps.split()[1], 16) >> 14 & 1)        # CAP_IPC_LOCK is capability 14
+    except (OSError, StopIteration, ValueError):
+        return False
+
+
+def lock_memory() -> str | None:
+    """mlockall(MCL_CURRENT | MCL_FUTURE) where the limit allows all of it (unlimited
+    RLIMIT_MEMLOCK or CAP_IPC_LOCK; with a finite limit MCL_FUTURE would make later
+    allocations fail); None if locked, else why not."""
+    soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
+    if soft != resource.RLIM_INFINITY and not _has_ipc_lock():
+        return f'memory not locked (RLIMIT_MEMLOCK {soft} bytes)'
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.mlockall(1 | 2) != 0:                                # MCL_CURRENT | MCL_FUTURE
+        return f'memory not locked (mlockall: {os.strerror(ctypes.get_errno())})'
+    return None
+
+
+def _fifo(priority: int) -> str | None:
+    """SCHED_FIFO at ``priority`` for the calling thread (reset to normal in any child it
+    forks); None if obtained, else why not."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
+        return None
+    except PermissionError:
+        return f'SCHED_FIFO {priority} not permitted (RLIMIT_RTPRIO {resource.getrlimit(resource.RLIMIT_RTPRIO)[0]})'
+    except OSError as exc:
+        return f'SCHED_FIFO {priority}: {os.strerror(exc.errno or errno.EINVAL)}'
+
+
+def make_realtime(request: RealtimeRequest, control: Sequence[int], others: Sequence[int],
+                  lock: bool = True) -> Scheduling:
+    """Make the calling thread the control thread: pinned to ``control``, SCHED_FIFO at the
+    requested priority, memory locked (``lock``). What was refused is in ``warnings`` (the
+    caller prints them as one line) and the run goes on without it."""
+    got = Scheduling(request.priority, cpus=sorted(control), other_cpus=sorted(others))
+    try:
+        confine(control)
+    except OSError as exc:
+        got.warnings.append(f'CPUs {list(control)} not taken ({os.strerror(exc.errno or errno.EINVAL)})')
+        got.cpus = sorted(os.sched_getaffinity(0))
+    why = _fifo(request.priority)
+    if why is None:
+        got.policy, got.priority = 'SCHED_FIFO', request.priority
+    else:
+        got.warnings.append(why)
+    if lock:
+        why = lock_memory()
+        got.memory_locked = why is None
+        if why is not None:
+            got.warnings.append(why)
+    return got
+
+
+def warning_line(got: Scheduling) -> str | None:
+    """The one line a process prints when it did not get all it asked for (None: it did)."""
+    if not got.warnings:
+        return None
+    return ('pmlsm: real time: ' + '; '.join(got.warnings) + ('; the control thread runs at the normal priority'
+            if got.policy != 'SCHED_FIFO' else '') + f'; {GRANT_HINT}')
+
+
+# -- the composed graph's loop ------------------------------------------------------------------
+
+class RealtimeLoop:
+    """The composed graph's control thread in real time (see the module docstring).
+
+    It is the drives' tick source: the sim node calls :meth:`start` once sample 0 has been
+    answered, with the wall time (``clock_ns``'s) its sample 0 slot began; from then the loop
+    runs the tick at every ``start_ns + j * period_ns`` and drains ``bus`` until it is empty.
+    Until the next deadline it waits in ``serve`` (an executor's ``spin_once(timeout_sec)``:
+    it blocks until an event is ready or the time-out, runs at most one event, and returns),
+    draining whatever that queued; it never busy-waits. A deadline that has passed when the
+    loop gets to it (the process was stalled) is not made up tick by tick: the tick itself
+    steps every sample whose slot passed (the drives keep the wall clock), and the loop goes
+    on at the next slot. Before the start and after :meth:`cancel` it serves and drains.
+
+    ``freeze``: {tick: seconds}, a fault-injection hook for tests: the control thread stops
+    for that long right after that tick (as a stall of the process would)."""
+
+    DONE_EVERY_S = 0.05
+    IDLE_WAIT_S = 0.01
+    COST_KEPT = 1 << 16
+
+    def __init__(self, bus: Any, serve: Callable[[float], None], clock_ns: Callable[[], int] = time.perf_counter_ns,
+                 freeze: dict[int, float] | None = None) -> None:
+        self.bus, self.serve, self.clock_ns = bus, serve, clock_ns
+        self.freeze = dict(freeze or {})
+        self._tick: Callable[[], None] | None = None
+        self._period = 0
+        self._next = 0
+        self.ticks = 0
+        self.late_wakeups = 0          # deadlines the loop reached after the next one had passed
+        self.wake_late_ns = 0          # the latest a tick ran after its deadline, ns
+        # What each sample cost the control thread (tick and deliveries), ns: the last
+        # COST_KEPT samples, preallocated, and the wake-up's lateness beside it.
+        self.cost_ns = [0] * self.COST_KEPT
+        self.late_ns = [0] * self.COST_KEPT
+
+    # the tick source the sim node uses
+    def start(self, period_ns: int, start_ns: int, callback: Callable[[], None]) -> None:
+        self._period, self._tick = int(period_ns), callback
+        self._next = int(start_ns) + self._period
+
+    def cancel(self) -> None:
+        self._tick = None
+
+    @property
+    def running(self) -> bool:
+        return self._tick is not None
+
+    def figures(self) -> dict[str, Any]:
+        """The loop's account (the sim's summary: ``realtime.control_loop``): ticks, late
+        wake-ups, and per sample the control thread's cost and its wake-up's lateness, us."""
+        n = min(self.ticks, self.COST_KEPT)
+
+        def pct(values: list[int]) -> dict[str, float | None]:
+            if not n:
+                return {'p50': None, 'p99': None, 'max': None}
+            v = sorted(values[:n])
+            return {'p50': v[n // 2] / 1e3, 'p99': v[min(n - 1, (99 * n) // 100)] / 1e3, 'max': v[-1] / 1e3}
+        return {'ticks': self.ticks, 'late_wakeups': self.late_wakeups, 'sample_cost_us': pct(self.cost_ns),
+                'wake_late_us': pct(self.late_ns)}
+
+    def _serve(self, timeout_s: float) -> None:
+        self.serve(timeout_s)
+        if self.bus.pending:
+            self.bus.drain(float('inf'))
+
+    def run(self, done: Callable[[], bool]) -> None:
+        """Until ``done()`` (asked every DONE_EVERY_S)."""
+        asked = self.clock_ns()
+        every = int(self.DONE_EVERY_S * 1e9)
+        while True:
+            now = self.clock_ns()
+            if now - asked >= every:
+                asked = now
+                if done():
+                    return
+            if self._tick is None:
+                self._serve(self.IDLE_WAIT_S)
+                continue
+            while now < self._next:
+                self._serve((self._next - now) / 1e9)
+                now = self.clock_ns()
+                if self._tick is None:
+                    break
+            tick = self._tick
+            if tick is None:
+                continue
+            self.wake_late_ns = max(self.wake_late_ns, now - self._next)
+            tick()
+            self.bus.drain(float('inf'))
+            slot = self.ticks & (self.COST_KEPT - 1)
+            end = self.clock_ns()
+            self.cost_ns[slot], self.late_ns[slot] = end - now, now - self._next
+            self.ticks += 1
+            pause = self.freeze.pop(self.ticks, None)
+            if pause is not None:
+                time.sleep(pause)
+            now = self.clock_ns()
+            self._next += self._period
+            if self._next <= now:
+                self.late_wakeups += 1
+                self._next += ((now - self._next) // self._period + 1) * self._period
+
+
+# rclpy keys a log call's severity (and its once / throttle state) by the calling line: one
+# line per severity, or the relay's second severity raises "Logger severity cannot be
+# changed between calls".
+def _debug(logger: Any, message: str, kwargs: dict) -> Any:
+    return logger.debug(message, **kwargs)
+
+
+def _info(logger: Any, message: str, kwargs: dict) -> Any:
+    return logger.info(message, **kwargs)
+
+
+def _warning(logger: Any, message: str, kwargs: dict) -> Any:
+    return logger.warning(message, **kwargs)
+
+
+def _error(logger: Any, message: str, kwargs: dict) -> Any:
+    return logger.error(message, **kwargs)
+
+
+def _fatal(logger: Any, message: str, kwargs: dict) -> Any:
+    return logger.fatal(message, **kwargs)
+
+
+_WRITERS = {'debug': _debug, 'info': _info, 'warning': _warning, 'error': _error, 'fatal': _fatal}
+
+
+class DeferredLogger:
+    """A node's logger whose lines the :class:`LogRelay` writes (every other attribute is the
+    rclpy logger's)."""
+
+    def __init__(self, relay: 'LogRelay', logger: Any) -> None:
+        self._relay, self._logger = relay, logger
+
+    def _put(self, level: str, message: str, **kwargs: Any) -> bool:
+        self._relay.put(self._logger, level, message, kwargs)
+        return True
+
+    def debug(self, message: str, **kwargs: Any) -> bool:
+        return self._put('debug', message, **kwargs)
+
+    def info(self, message: str, **kwargs: Any) -> bool:
+        return self._put('info', message, **kwargs)
+
+    def warning(self, message: str, **kwargs: Any) -> bool:
+        return self._put('warning', message, **kwargs)
+
+    warn = warning
+
+    def error(self, message: str, **kwargs: Any) -> bool:
+        return self._put('error', message, **kwargs)
+
+    def fatal(self, message: str, **kwargs: Any) -> bool:
+        return self._put('fatal', message, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._logger, name)
+
+
+class LogRelay:
+    """Writes the nodes' log lines from a thread of its own, in order (at most ``keep``
+    waiting; past that the oldest are dropped and counted). :meth:`close` writes what is
+    left."""
+
+    def __init__(self, keep: int = 10_000) -> None:
+        self._lines: deque = deque(maxlen=keep)
+        self.put_count = 0
+        self.written = 0
+        self._wake = threading.Event()
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name='pmlsm-log', daemon=True)
+        self._thread.start()
+
+    def wrap(self, logger: Any) -> DeferredLogger:
+        return DeferredLogger(self, logger)
+
+    def put(self, logger: Any, level: str, message: str, kwargs: dict) -> None:
+        if self._stop:                   # closed: the caller writes it (the shutdown hooks' lines)
+            self.put_count += 1
+            self.written += 1
+            _WRITERS[level](logger, message, kwargs)
+            return
+        self._lines.append((logger, level, message, kwargs))
+        self.put_count += 1
+        self._wake.set()
+
+    @property
+    def dropped(self) -> int:
+        return self.put_count - self.written - len(self._lines)
+
+    def _write_all(self) -> None:
+        while self._lines:
+            logger, level, message, kwargs = self._lines.popleft()
+            _WRITERS[level](logger, message, kwargs)
+            self.written += 1
+
+    def _run(self) -> None:
+        while not self._stop:
+            self._wake.wait(0.1)
+            self._wake.clear()
+            self._write_all()
+
+    def close(self) -> None:
+        self._stop = True
+        self._wake.set()
+        self._thread.join(2.0)
+        self._write_all()
