@@ -92,6 +92,7 @@ def _sim(context, tmp_path, mode: str, **params):
     sim.wall_clock_ns = lambda: (sim.sample + 1) * PERIOD + sim.clock_offset_ns
     sim.clock_offset_ns = 0
     sim.started, sim.wall_start = True, time.perf_counter()
+    sim.clock_started = mode == 'realtime'       # the drives' clock runs from sample 0 (no start handshake here)
     sim.publish_state()
     return sim
 

@@ -244,8 +244,7 @@ class AxisNode(Node):
         if why is not None:
             self._refuse(why)
             return
-        point = msg.points[0]
-        value = (float(point.positions[i]), sp.rate_mps, sp.accel_mps2, sp.reference_m)
+        value = (float(sp.positions_m[i]), sp.rate_mps, sp.accel_mps2, sp.reference_m)
         self.newest_setpoint_seen = max(self.newest_setpoint_seen, sp.stamp_ns)
         why = (self.setpoints if self.mode == 'lockstep' else self.newest_setpoints).offer(k, value)
         if why is not None:
@@ -375,8 +374,8 @@ class AxisNode(Node):
             self._refuse('non_finite')
             return
         thrust = self.controller.force_constant * iq
-        self.command_pub.publish(CurrentCommand(stamp_ns, self.axis, float(iq[0]), float(thrust[0]), run_id=self.run_id)
-                                 .to_msg(intra.reusable(self.command_pub, self._msg)))
+        command = CurrentCommand(stamp_ns, self.axis, float(iq[0]), float(thrust[0]), run_id=self.run_id)
+        self.command_pub.publish_view(command, lambda: command.to_msg(intra.reusable(self.command_pub, self._msg)))
         self.answered += 1
         if not self.coupled:
             self.answered_uncoupled += 1

@@ -331,8 +331,9 @@ class CoordinatorNode(Node):
         else:
             r, rate, accel = self.reference.sample(k * self.sample_time_s)
         self.r_next = r
-        self.setpoint_pub.publish(Setpoint(k * self.period_ns, self.axes, r, rate, accel, comp, self.run_id)
-                                  .to_msg(intra.reusable(self.setpoint_pub, self._setpoint_msg)))
+        setpoint = Setpoint(k * self.period_ns, self.axes, r, rate, accel, comp, self.run_id)
+        self.setpoint_pub.publish_view(setpoint, lambda: setpoint.to_msg(intra.reusable(self.setpoint_pub,
+                                                                                        self._setpoint_msg)))
 
     def coordinate(self, stamp_ns: int, position_m: np.ndarray, est: Estimates | None) -> None:
         k = stamp_ns // self.period_ns

@@ -135,9 +135,10 @@ class IdentifierNode(Node):
     def identify(self, stamp_ns: int, position_m: np.ndarray, force_N: np.ndarray) -> None:
         ident = self.identifier
         ident.update(stamp_ns * 1e-9, self.sample_time_s, position_m, force_N)
-        est = Estimates(stamp_ns, self.axes, ident.arx, ident.mass_kg, ident.friction_Nspm, ident.stiffness_Npm,
-                        ident.converged, self.run_id)
-        self.pub.publish(est.to_msg(intra.reusable(self.pub, self._msg)))
+        # Copies: the identifier updates its arrays in place, and an in-process view is read later.
+        est = Estimates(stamp_ns, self.axes, ident.arx.copy(), ident.mass_kg.copy(), ident.friction_Nspm.copy(),
+                        ident.stiffness_Npm.copy(), ident.converged.copy(), self.run_id)
+        self.pub.publish_view(est, lambda: est.to_msg(intra.reusable(self.pub, self._msg)))
 
 
 def main(args: list[str] | None = None) -> int:

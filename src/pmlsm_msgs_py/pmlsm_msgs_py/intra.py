@@ -29,6 +29,11 @@ for rclpy what rclcpp does, for the topics the nodes choose (the 1 kHz control t
 * A message handed to :meth:`IntraProcessPublisher.publish` on the local path is shared by
   every local subscriber and must not be changed afterwards; publishers that reuse a
   pre-allocated message ask :func:`reusable` whether they may.
+* The control topics are published as views (:meth:`IntraProcessPublisher.publish_view`):
+  on the local path the subscribers get the view record itself, and no rclpy message is
+  built or read (building and reading them was most of a sample's cost); a message is built
+  only where a DDS reader, the recorder's or the viewer's tap takes it. A view's arrays are
+  the publisher's to give away: it does not change them afterwards.
 
 Nothing here imports the control code; the nodes opt in through :func:`create_publisher`
 and :func:`create_subscription`, which fall back to plain rclpy when no bus is enabled for
@@ -204,6 +209,18 @@ class IntraProcessPublisher:
                 self.bus.dds_messages += 1
             self.publisher.publish(msg)
 
+    def publish_view(self, view: Any, build: Callable[[], Any]) -> None:
+        """Publish ``view`` (a :mod:`pmlsm_msgs_py.views` record): to this process's
+        subscriptions as the view itself while nobody else reads the topic (no outside reader,
+        no tap, not durable), so no rclpy message is built or read on the way; else the
+        message ``build()`` makes, by :meth:`publish`. The subscribers' views read either the
+        same way (``from_msg`` takes both, with the same checks)."""
+        if self._tap is None and self._local and not self.durable and not self._outside_readers():
+            self.published += 1
+            self.bus.deliver(self._local, view)
+            return
+        self.publish(build())
+
     def reusable(self, msg: Any) -> Any | None:
         """``msg`` if the caller may fill and publish it again (no local subscriber can still
         hold it; the in-process recorder copies its values at publish), else None (build a new message)."""
@@ -228,6 +245,9 @@ class CountingPublisher:
     def publish(self, msg: Any) -> None:
         self.published += 1
         self.publisher.publish(msg)
+
+    def publish_view(self, view: Any, build: Callable[[], Any]) -> None:
+        self.publish(build())
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.publisher, name)

@@ -445,6 +445,11 @@ def spin_realtime(executor, nodes: Sequence[Node], done: Callable[[], bool], bus
     :class:`~pmlsm_msgs_py.realtime.RealtimeLoop` (the drives' tick source: every node with a
     ``tick_source`` attribute gets it) that serves ``executor`` between samples. A node
     process of its own: it spins ``executor`` as :func:`spin_until` does."""
+    if bus is None and rt.ENV_PRIORITY not in os.environ:
+        # A node process of its own asks for real-time scheduling only when told to (the
+        # launcher tells one process per node; a node split off a composed graph is not).
+        spin_until(executor, done, watch=nodes[0] if nodes else None)
+        return
     control, others = rt.split_cpus(request, sorted(os.sched_getaffinity(0)), composed=bus is not None)
     relay, _ = take_realtime(nodes, request, control, others)
     try:

@@ -142,14 +142,22 @@ class DriveState:
     THRUST_LIMIT_N = 1e5
 
     @classmethod
-    def from_msg(cls, msg: JointState) -> 'DriveState':
-        names = _names('name', msg.name)
+    def from_msg(cls, msg: 'JointState | DriveState') -> 'DriveState':
+        """The checked view of a message, or of a view handed over in-process (the same
+        checks, on copies of its arrays; :func:`pmlsm_msgs_py.intra.publish_view`)."""
+        if isinstance(msg, DriveState):
+            stamp, name, pos, vel, eff, run_id = (msg.stamp_ns, msg.names, msg.position_m, msg.velocity_mps,
+                                                  msg.applied_thrust_N, msg.run_id)
+        else:
+            stamp, name, pos, vel, eff = stamp_to_ns(msg.header.stamp), msg.name, msg.position, msg.velocity, msg.effort
+            run_id = split_frame_id(msg.header.frame_id)[1]
+        names = _names('name', name)
         n = len(names)
-        return cls(stamp_ns=stamp_to_ns(msg.header.stamp), names=names,
-                   position_m=_finite('position', msg.position, n, cls.POSITION_LIMIT_M),
-                   velocity_mps=_finite('velocity', msg.velocity, n, cls.VELOCITY_LIMIT_MPS),
-                   applied_thrust_N=_finite('effort', msg.effort, n, cls.THRUST_LIMIT_N),
-                   run_id=split_frame_id(msg.header.frame_id)[1])
+        return cls(stamp_ns=stamp, names=names,
+                   position_m=_finite('position', pos, n, cls.POSITION_LIMIT_M),
+                   velocity_mps=_finite('velocity', vel, n, cls.VELOCITY_LIMIT_MPS),
+                   applied_thrust_N=_finite('effort', eff, n, cls.THRUST_LIMIT_N),
+                   run_id=run_id)
 
 
 class LastDecoded:
@@ -226,16 +234,22 @@ class CurrentCommand:
         return msg
 
     @classmethod
-    def from_msg(cls, msg: Vector3Stamped, peak_current_A: float = 1e4) -> 'CurrentCommand':
+    def from_msg(cls, msg: 'Vector3Stamped | CurrentCommand', peak_current_A: float = 1e4) -> 'CurrentCommand':
         """Refuses non-finite values, |i_d*| or |i_q*| above ``peak_current_A`` (A), |F*| above
-        1e6 N, a missing axis name and a malformed stamp."""
-        v = _finite('vector', [msg.vector.x, msg.vector.y, msg.vector.z], 3, 1e6)
+        1e6 N, a missing axis name and a malformed stamp (a view handed over in-process: the
+        same checks)."""
+        if isinstance(msg, CurrentCommand):
+            values, (axis, run_id), stamp = [msg.id_ref_A, msg.iq_ref_A, msg.thrust_N], (msg.axis, msg.run_id), \
+                msg.stamp_ns
+        else:
+            values, (axis, run_id) = [msg.vector.x, msg.vector.y, msg.vector.z], split_frame_id(msg.header.frame_id)
+            stamp = stamp_to_ns(msg.header.stamp)
+        v = _finite('vector', values, 3, 1e6)
         if abs(v[0]) > peak_current_A or abs(v[1]) > peak_current_A:
             raise ContractError(f'vector: |i_d*| or |i_q*| above the peak current {peak_current_A} A', 'magnitude')
-        axis, run_id = split_frame_id(msg.header.frame_id)
         if not axis:
             raise ContractError('header.frame_id: the axis name is required', 'names')
-        return cls(stamp_to_ns(msg.header.stamp), axis, float(v[1]), float(v[2]), float(v[0]), run_id)
+        return cls(stamp, axis, float(v[1]), float(v[2]), float(v[0]), run_id)
 
 
 @dataclass
@@ -255,6 +269,7 @@ class Setpoint:
     accel_mps2: float
     compensation_m: np.ndarray
     run_id: str = ''
+    positions_m: np.ndarray | None = None     # r + c_i, m (set by from_msg)
 
     def to_msg(self, msg: JointTrajectory | None = None) -> JointTrajectory:
         msg = msg or JointTrajectory()
@@ -271,21 +286,30 @@ class Setpoint:
         return msg
 
     @classmethod
-    def from_msg(cls, msg: JointTrajectory) -> 'Setpoint':
+    def from_msg(cls, msg: 'JointTrajectory | Setpoint') -> 'Setpoint':
         """Refuses anything but one point for unique, non-empty joint names with finite
         values within |r + c| <= 10 m, |c| <= 1 m, |dr/dt| <= 100 m/s, |d2r/dt2| <= 1e5 m/s^2,
-        and a malformed stamp."""
-        names = _names('joint_names', msg.joint_names)
-        n = len(names)
-        if len(msg.points) != 1:
-            raise ContractError(f'points: exactly one point is required, got {len(msg.points)}', 'size')
-        p = msg.points[0]
-        pos = _finite('points[0].positions', p.positions, n, 10.0)
-        comp = _finite('points[0].effort', p.effort, n, 1.0)
-        vel = _finite('points[0].velocities', p.velocities, n, 100.0)
-        acc = _finite('points[0].accelerations', p.accelerations, n, 1e5)
-        return cls(stamp_to_ns(msg.header.stamp), names, float(pos[0] - comp[0]),
-                   float(vel[0]), float(acc[0]), comp, split_frame_id(msg.header.frame_id)[1])
+        and a malformed stamp. A view handed over in-process is read as its message would be
+        (r + c_i as the message carries it, r = (r + c_0) - c_0), with the same checks."""
+        if isinstance(msg, Setpoint):
+            names = _names('joint_names', msg.names)
+            n = len(names)
+            positions = msg.reference_m + msg.compensation_m
+            efforts, rates, accels = msg.compensation_m, [float(msg.rate_mps)] * n, [float(msg.accel_mps2)] * n
+            stamp, run_id = msg.stamp_ns, msg.run_id
+        else:
+            names = _names('joint_names', msg.joint_names)
+            n = len(names)
+            if len(msg.points) != 1:
+                raise ContractError(f'points: exactly one point is required, got {len(msg.points)}', 'size')
+            p = msg.points[0]
+            positions, efforts, rates, accels = p.positions, p.effort, p.velocities, p.accelerations
+            stamp, run_id = stamp_to_ns(msg.header.stamp), split_frame_id(msg.header.frame_id)[1]
+        pos = _finite('points[0].positions', positions, n, 10.0)
+        comp = _finite('points[0].effort', efforts, n, 1.0)
+        vel = _finite('points[0].velocities', rates, n, 100.0)
+        acc = _finite('points[0].accelerations', accels, n, 1e5)
+        return cls(stamp, names, float(pos[0] - comp[0]), float(vel[0]), float(acc[0]), comp, run_id, pos)
 
 
 decode_setpoint = LastDecoded(Setpoint.from_msg)   # Setpoint.from_msg, shared by an axis process's subscribers
@@ -347,31 +371,42 @@ class Estimates:
     converged: np.ndarray    # bool
     run_id: str = ''
 
+    def values(self) -> np.ndarray:
+        """The named values in the message's order, (N, 8); not-yet-known values (NaN, which
+        would be refused) travel as 0 with converged = 0."""
+        values = np.column_stack([self.arx, self.mass_kg, self.friction_Nspm, self.stiffness_Npm,
+                                  self.converged.astype(float)])
+        return np.nan_to_num(values, nan=0.0)
+
     def to_msg(self, msg: JointState | None = None) -> JointState:
         msg = msg or JointState()
         msg.header.stamp = ns_to_stamp(self.stamp_ns)
         msg.header.frame_id = frame_id('', self.run_id)
         msg.name = [f'{a}/{f}' for a in self.names for f in ESTIMATE_FIELDS]
-        values = np.column_stack([self.arx, self.mass_kg, self.friction_Nspm, self.stiffness_Npm,
-                                  self.converged.astype(float)])
-        # Not-yet-known values travel as NaN would be refused; use 0 with converged = 0.
-        msg.position = np.nan_to_num(values, nan=0.0).ravel().tolist()
+        msg.position = self.values().ravel().tolist()
         return msg
 
     @classmethod
-    def from_msg(cls, msg: JointState) -> 'Estimates':
+    def from_msg(cls, msg: 'JointState | Estimates') -> 'Estimates':
+        """The checked view; a view handed over in-process is read as its message would be
+        (:meth:`values`), with the same checks."""
         k = len(ESTIMATE_FIELDS)
-        if len(msg.name) == 0 or len(msg.name) % k:
-            raise ContractError(f'name: expected a multiple of {k} named values', 'names')
-        values = _finite('position', msg.position, len(msg.name), 1e9).reshape(-1, k)
-        names = _names('name', [n.rsplit('/', 1)[0] for n in msg.name[::k]])
-        for i, axis in enumerate(names):
-            for j, f in enumerate(ESTIMATE_FIELDS):
-                if msg.name[i * k + j] != f'{axis}/{f}':
-                    raise ContractError(f'name[{i * k + j}]: expected {axis}/{f!r}, got {msg.name[i * k + j]!r}',
-                                        'names')
-        return cls(stamp_to_ns(msg.header.stamp), names, values[:, :4], values[:, 4], values[:, 5], values[:, 6],
-                   values[:, 7] > 0.5, split_frame_id(msg.header.frame_id)[1])
+        if isinstance(msg, Estimates):
+            names = _names('name', msg.names)
+            values = _finite('position', msg.values().ravel(), len(names) * k, 1e9).reshape(-1, k)
+            stamp, run_id = msg.stamp_ns, msg.run_id
+        else:
+            if len(msg.name) == 0 or len(msg.name) % k:
+                raise ContractError(f'name: expected a multiple of {k} named values', 'names')
+            values = _finite('position', msg.position, len(msg.name), 1e9).reshape(-1, k)
+            names = _names('name', [n.rsplit('/', 1)[0] for n in msg.name[::k]])
+            for i, axis in enumerate(names):
+                for j, f in enumerate(ESTIMATE_FIELDS):
+                    if msg.name[i * k + j] != f'{axis}/{f}':
+                        raise ContractError(f'name[{i * k + j}]: expected {axis}/{f!r}, got {msg.name[i * k + j]!r}',
+                                            'names')
+            stamp, run_id = stamp_to_ns(msg.header.stamp), split_frame_id(msg.header.frame_id)[1]
+        return cls(stamp, names, values[:, :4], values[:, 4], values[:, 5], values[:, 6], values[:, 7] > 0.5, run_id)
 
 
 def sample_index(stamp_ns: int, sample_time_s: float) -> int:

@@ -73,7 +73,19 @@ def main(args: list[str] | None = None) -> int:
                         '(a WebSocket server on HOST:PORT; see pmlsm_sim.view)')
     parser.add_argument('--view-rate', type=float, default=None, metavar='HZ',
                         help='with --view: messages per topic and second (0: every message; default 100)')
+    parser.add_argument('--freeze-at', action='append', default=[], metavar='TICK:MS',
+                        help='real time, fault injection for tests: stop the control thread MS ms right after '
+                             'its TICK-th tick, as a stall of the process would (repeatable)')
     opts = parser.parse_args(own)
+    freeze: dict[int, float] = {}
+    for item in opts.freeze_at:
+        tick, _, ms = item.partition(':')
+        try:
+            if int(tick) < 1 or not 0 < float(ms) <= 10_000:
+                raise ValueError
+        except ValueError:
+            parser.error(f'--freeze-at {item}: expected TICK:MS with TICK >= 1 and 0 < MS <= 10000')
+        freeze[int(tick)] = float(ms) / 1e3
     if opts.record and not opts.intra_process:
         parser.error('--record records the in-process delivery; it needs intra-process delivery')
     if opts.view and not opts.intra_process:
@@ -109,7 +121,7 @@ def main(args: list[str] | None = None) -> int:
                 taps.append(ViewTap(topics.graph_topics(opts.axes), *view_at, rate))
             return taps[0] if len(taps) == 1 else TapSet(taps)
     return run_nodes(factories, ['composed', *ros_args], executor_kind=opts.executor, done=done, names=names,
-                     intra_process=opts.intra_process, recorder=recorder)
+                     intra_process=opts.intra_process, recorder=recorder, freeze=freeze)
 
 
 if __name__ == '__main__':

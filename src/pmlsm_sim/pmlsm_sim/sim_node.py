@@ -292,8 +292,8 @@ class SimNode(Node):
             # (1000 samples) behind, reliable keep-last writers would drop what it has not read
             # yet. Every few hundred samples the sim waits (bounded) until it has caught up.
             self.state_pub.wait_for_all_acked(Duration(seconds=RECORDER_WAIT_S))
-        self.state_pub.publish(DriveState(stamp_ns, self.names, y, velocity, self.applied_thrust, self.run_id)
-                               .to_msg(intra.reusable(self.state_pub, self._state_msg)))
+        state = DriveState(stamp_ns, self.names, y, velocity, self.applied_thrust, self.run_id)
+        self.state_pub.publish_view(state, lambda: state.to_msg(intra.reusable(self.state_pub, self._state_msg)))
 
     def _refuse(self, key: str, detail: str) -> None:
         self.rejected[key] += 1

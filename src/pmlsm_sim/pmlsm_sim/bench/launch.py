@@ -277,7 +277,7 @@ class Launcher:
         """Start every node process; a viewer process only once motion has started
         (:meth:`_start_deferred`): it has nothing to show before, and the graph's discovery
         and start-up stay what they are without it."""
-        self._env = {**ros_environment(self.out, self.domain_id), **self.realtime.environ()}
+        self._env = ros_environment(self.out, self.domain_id)
         self._deferred = []
         for spec, extra in self.processes(params_file):
             if spec.name == 'viewer':
@@ -289,6 +289,12 @@ class Launcher:
         spec.log_path = self.out / 'logs' / f'{spec.name}.log'
         log = open(spec.log_path, 'wb')
         env = self._env
+        if spec.name == 'composed' or not self.composed:
+            # The control thread's scheduling: the composed process's, or every node's when each
+            # is a process of its own. A node split off a composed graph (--separate) keeps the
+            # normal priority: at SCHED_FIFO beside the composed control thread, an axis process
+            # unpinned on a 2-core machine fell behind its middleware (following errors).
+            env = {**env, **self.realtime.environ()}
         outside_reader = (self.record and not self.record_in_process) or (self.view and not self.view_in_process)
         if outside_reader and spec.name not in ('recorder', 'viewer'):
             # Short heartbeats: the sim's ack waits, and a sample lost to a reader on a loaded

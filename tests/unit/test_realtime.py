@@ -1,0 +1,197 @@
+"""The real-time module (pmlsm_msgs_py.realtime): the request's checks, the CPU split, the
+control loop on a clock of the test's, the log relay, and the scheduler request and its
+fallback in a child process that may not have SCHED_FIFO."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from pmlsm_msgs_py import realtime as rt
+
+
+def test_cpu_lists_by_hand():
+    assert rt.parse_cpus('1') == (1,)
+    assert rt.parse_cpus('0,2') == (0, 2)
+    assert rt.parse_cpus('2-3,1') == (1, 2, 3)
+    for bad in ('', 'a', '1-', '3-1', '1;2', '-1'):
+        with pytest.raises(rt.SchedulingError, match='--cpus'):
+            rt.parse_cpus(bad)
+
+
+def test_requests_outside_the_allowed_range_name_the_option():
+    for priority in (0, 100, -5):
+        with pytest.raises(rt.SchedulingError, match=r'--rt-priority .*1-99'):
+            rt.check_request(priority, None, [0, 1])
+    with pytest.raises(rt.SchedulingError, match=r'--cpus 7: .*no CPU 7'):
+        rt.check_request(50, (7,), [0, 1])
+    with pytest.raises(rt.SchedulingError, match='leaves no CPU for the rest'):
+        rt.check_request(50, (0, 1), [0, 1])
+    rt.check_request(1, (1,), [0, 1])
+    rt.check_request(99, None, [0])
+
+
+def test_the_environment_hands_the_request_to_node_processes():
+    request = rt.RealtimeRequest(70, (1,))
+    env = request.environ()
+    assert env == {rt.ENV_PRIORITY: '70', rt.ENV_CPUS: '1'}
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) >= 2:
+        assert rt.RealtimeRequest.from_environ(env) == request
+    assert rt.RealtimeRequest.from_environ({}) == rt.RealtimeRequest(rt.DEFAULT_PRIORITY, None)
+    with pytest.raises(rt.SchedulingError, match=rt.ENV_PRIORITY):
+        rt.RealtimeRequest.from_environ({rt.ENV_PRIORITY: 'high'})
+    with pytest.raises(rt.SchedulingError, match=rt.ENV_PRIORITY):
+        rt.RealtimeRequest.from_environ({rt.ENV_PRIORITY: '0'})
+
+
+def test_cpu_split():
+    default = rt.RealtimeRequest()
+    assert rt.split_cpus(default, [0, 1], composed=True) == ([1], [0])
+    assert rt.split_cpus(default, [0, 1, 2, 3], composed=True) == ([3], [0, 1, 2])
+    assert rt.split_cpus(default, [0], composed=True) == ([0], [0])          # one CPU: shared
+    assert rt.split_cpus(default, [0, 1], composed=False) == ([0, 1], [0, 1])   # a node process: not pinned
+    assert rt.split_cpus(rt.RealtimeRequest(50, (0,)), [0, 1], composed=True) == ([0], [1])
+
+
+class FakeClock:
+    """The loop's clock: time moves only when the loop waits (serve) or a tick works."""
+
+    def __init__(self) -> None:
+        self.ns = 0
+
+    def __call__(self) -> int:
+        return self.ns
+
+
+class FakeBus:
+    def __init__(self) -> None:
+        self.drained = 0
+        self.pending = False
+
+    def drain(self, max_s: float) -> int:
+        self.drained += 1
+        return 0
+
+
+def test_the_loop_ticks_at_absolute_deadlines_and_skips_the_slots_a_stall_passed():
+    """Ticks that cost 300 us each come at 1, 2, 3 ms...; a tick that took 20.3 ms (a stall)
+    is followed by the next slot after it, not by 20 make-up ticks; every wait is a blocking
+    serve up to the deadline, never a spin."""
+    clock, bus = FakeClock(), FakeBus()
+    waits: list[float] = []
+
+    def serve(timeout_s: float) -> None:
+        waits.append(timeout_s)
+        clock.ns += int(round(timeout_s * 1e9))
+
+    loop = rt.RealtimeLoop(bus, serve, clock_ns=clock)
+    ticks: list[int] = []
+
+    def tick() -> None:
+        ticks.append(clock.ns)
+        clock.ns += 20_300_000 if len(ticks) == 5 else 300_000
+        if len(ticks) == 12:
+            loop.cancel()
+    loop.start(1_000_000, 0, tick)
+    loop.run(lambda: not loop.running)
+    assert ticks[:5] == [1_000_000, 2_000_000, 3_000_000, 4_000_000, 5_000_000]
+    assert ticks[5] == 26_000_000                     # the first slot after the stall ended (25.3 ms)
+    assert ticks[6:] == [27_000_000 + 1_000_000 * j for j in range(6)]
+    assert loop.late_wakeups == 1
+    # one blocking wait up to each deadline (then, cancelled, the idle waits of 10 ms)
+    assert all(0 < w <= 0.001 for w in waits[:12]) and all(w == loop.IDLE_WAIT_S for w in waits[12:])
+    figures = loop.figures()
+    assert figures['ticks'] == 12 and figures['sample_cost_us']['max'] == pytest.approx(20_300.0)
+    assert figures['sample_cost_us']['p50'] == pytest.approx(300.0)
+
+
+def test_the_freeze_hook_stops_the_control_thread_after_its_tick(monkeypatch):
+    clock, bus = FakeClock(), FakeBus()
+    slept: list[float] = []
+    monkeypatch.setattr(rt.time, 'sleep', lambda s: (slept.append(s), setattr(clock, 'ns', clock.ns + int(s * 1e9))))
+    loop = rt.RealtimeLoop(bus, lambda t: setattr(clock, 'ns', clock.ns + int(round(t * 1e9))), clock_ns=clock,
+                           freeze={3: 0.020})
+    ticks: list[int] = []
+
+    def tick() -> None:
+        ticks.append(clock.ns)
+        if len(ticks) == 5:
+            loop.cancel()
+    loop.start(1_000_000, 0, tick)
+    loop.run(lambda: not loop.running)
+    assert slept == [0.020]
+    assert ticks == [1_000_000, 2_000_000, 3_000_000, 24_000_000, 25_000_000]
+
+
+class FakeLogger:
+    def __init__(self) -> None:
+        self.lines: list[tuple[str, str]] = []
+
+    def info(self, message: str) -> None:
+        self.lines.append(('info', message))
+
+    def warning(self, message: str) -> None:
+        self.lines.append(('warning', message))
+
+    def error(self, message: str) -> None:
+        self.lines.append(('error', message))
+
+
+def test_the_log_relay_writes_every_line_in_order_and_after_close_at_once():
+    relay = rt.LogRelay()
+    logger = FakeLogger()
+    deferred = relay.wrap(logger)
+    deferred.info('a')
+    deferred.warning('b')
+    deferred.warn('c')
+    deferred.error('d')
+    relay.close()
+    assert logger.lines == [('info', 'a'), ('warning', 'b'), ('warning', 'c'), ('error', 'd')]
+    deferred.error('after')                       # a shutdown hook's line, after the relay closed
+    assert logger.lines[-1] == ('error', 'after') and relay.dropped == 0
+
+
+_CHILD = r'''
+import json, os, resource, sys
+from pmlsm_msgs_py import realtime as rt
+if os.geteuid() == 0:                 # root passes any RLIMIT_RTPRIO: become nobody, who may not
+    os.setgid(65534); os.setuid(65534)
+resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
+got = rt.make_realtime(rt.RealtimeRequest(50, None), sorted(os.sched_getaffinity(0)), [])
+print(json.dumps({'got': got.as_dict(), 'line': rt.warning_line(got),
+                  'policy': os.sched_getscheduler(0)}))
+'''
+
+
+def test_where_sched_fifo_is_not_permitted_one_line_says_how_to_grant_it_and_the_run_goes_on():
+    out = subprocess.run([sys.executable, '-c', _CHILD], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    assert doc['got']['policy'] == 'SCHED_OTHER' and doc['got']['priority'] == 0
+    assert doc['policy'] == os.SCHED_OTHER
+    assert any('SCHED_FIFO 50 not permitted' in w for w in doc['got']['warnings'])
+    line = doc['line']
+    assert '\n' not in line and 'limits.conf' in line and 'rtprio' in line and 'normal priority' in line
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO needs root or an rtprio limit here')
+def test_where_permitted_the_control_thread_gets_sched_fifo_and_its_cpu():
+    child = r'''
+import json, os
+from pmlsm_msgs_py import realtime as rt
+cpus = sorted(os.sched_getaffinity(0))
+got = rt.make_realtime(rt.RealtimeRequest(42, None), cpus[-1:], cpus[:-1])
+print(json.dumps({'got': got.as_dict(), 'policy': os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK,
+                  'prio': os.sched_getparam(0).sched_priority, 'cpus': sorted(os.sched_getaffinity(0)),
+                  'child': os.popen('python3 -c "import os; print(os.sched_getscheduler(0))"').read().strip()}))
+'''
+    out = subprocess.run([sys.executable, '-c', child], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    assert doc['got']['policy'] == 'SCHED_FIFO' and doc['policy'] == os.SCHED_FIFO and doc['prio'] == 42
+    assert doc['cpus'] == doc['got']['cpus'] and doc['got']['memory_locked'] and not doc['got']['warnings']
+    assert doc['child'] == str(os.SCHED_OTHER)          # a child it starts runs at the normal priority
