@@ -46,6 +46,9 @@ class Capture:
     def publish(self, msg) -> None:
         self.messages.append(msg)
 
+    def publish_view(self, view, build) -> None:
+        self.messages.append(build())     # as a publisher with an outside reader: the message
+
     def get_subscription_count(self) -> int:
         return 1_000                      # "matched": whatever reads it is there
 

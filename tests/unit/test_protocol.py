@@ -118,34 +118,46 @@ def test_lockstep_takes_exactly_the_runs_samples_in_order_among_any_junk(n, dept
        events=st.lists(st.tuples(st.integers(0, 3_000_000), st.integers(-5, 3000)), max_size=60))
 def test_state_stream_never_takes_beyond_its_own_clock(window, events):
     """States offered at arbitrary wall times: one is taken only when newer than the newest
-    taken and not beyond the clock + window, where the clock is the largest projection
-    k_i + (wall - t_i) / T over the states taken (k_i taken at t_i), and at least the newest
-    taken (before the first: the start-up grace plus the wall time since the first offer);
-    a refused one moves nothing. The model here is the independent one: every take is
-    remembered and the maximum taken over all of them."""
+    taken and not beyond the clock's limit; a refused one moves nothing; the limit is never
+    below the newest taken + window; and a take moves the present back by one sample at
+    most (before the first state: the start-up grace plus the wall time since the first
+    offer, which only the first take ends)."""
     wall = FakeWall()
     clock = SampleClock(PERIOD_NS, window, wall)
     stream = StateStream(clock)
     first = None
-    taken: list[tuple[int, int]] = []
     for dt_ns, k in events:
         wall.ns += dt_ns
         first = wall.ns if first is None else first
-        newest = clock.newest
-        if taken:
-            present = max(max(ki + (wall.ns - ti) // PERIOD_NS for ki, ti in taken), newest)
-        else:
-            present = START_GRACE_SAMPLES + (wall.ns - first) // PERIOD_NS
-        limit = present + window
+        newest, before = clock.newest, clock.now()
+        limit = clock.limit()
+        assert limit == before + window and before >= newest
+        if newest < 0:
+            assert before == START_GRACE_SAMPLES + (wall.ns - first) // PERIOD_NS
         why = stream.offer(k)
         if why is None:
             assert newest < k <= limit
             assert clock.newest == k
-            taken.append((k, wall.ns))
+            if newest >= 1:
+                assert clock.now() >= min(before, k) - 1 and clock.now() >= k
         else:
-            assert clock.newest == newest
+            assert clock.newest == newest and clock.now() == before
             assert why == (STALE if k <= newest else FUTURE)
             assert k <= newest or k > limit
+
+
+def test_a_graph_behind_the_wall_clock_keeps_the_window_narrow():
+    """The drives 10 % slower than the wall clock (a paced clock that cannot keep up) for
+    3 s: the present follows the graph, and a stamp 300 samples ahead of it is refused
+    (with a clock that never moves back it would be 300 samples ahead by then)."""
+    wall = FakeWall()
+    clock = SampleClock(PERIOD_NS, 10, wall)
+    stream = StateStream(clock)
+    for k in range(1, 3000):
+        wall.ns = int(k * 1.1 * PERIOD_NS)
+        assert stream.offer(k) is None
+    assert clock.now() <= 3000 + 10
+    assert stream.offer(2999 + 300) == FUTURE
 
 
 def test_a_late_take_does_not_lock_the_receiver_out():
@@ -179,6 +191,21 @@ def test_after_a_stall_of_the_whole_process_the_drives_newest_state_is_taken():
     for k in range(2101, 2200):
         wall.ns = k * PERIOD_NS
         assert stream.offer(k) is None
+
+
+def test_state_0_does_not_anchor_the_clock():
+    """Real time: state 0 goes out, and the drives' clock starts once it is answered (here
+    1 s later). Had state 0 anchored the clock, the window would stay 1000 samples wide."""
+    wall = FakeWall()
+    clock = SampleClock(PERIOD_NS, 10, wall)
+    stream = StateStream(clock)
+    assert stream.offer(0) is None
+    wall.ns += 1000 * PERIOD_NS                          # the start handshake
+    assert clock.limit() == 10                           # before state 1: state 0 + the window
+    assert stream.offer(11) == FUTURE
+    assert stream.offer(1) is None
+    wall.ns += PERIOD_NS
+    assert stream.offer(2 + 11) == FUTURE and stream.offer(2) is None
 
 
 def test_the_clock_follows_a_stalled_receiver_but_not_a_spoofed_stamp():

@@ -195,3 +195,4 @@ print(json.dumps({'got': got.as_dict(), 'policy': os.sched_getscheduler(0) & ~os
     assert doc['got']['policy'] == 'SCHED_FIFO' and doc['policy'] == os.SCHED_FIFO and doc['prio'] == 42
     assert doc['cpus'] == doc['got']['cpus'] and doc['got']['memory_locked'] and not doc['got']['warnings']
     assert doc['child'] == str(os.SCHED_OTHER)          # a child it starts runs at the normal priority
+

@@ -98,14 +98,14 @@ def run_refusal(message_run_id: str, own_run_id: str) -> str | None:
 class SampleClock:
     """A receiver's own sample clock in real time (see the module docstring).
 
-    The clock is anchored on the *most punctual* drive state it has taken: the one whose
-    sample, projected forward by the wall time since it was taken, gives the latest present.
-    A state taken late (after the receiver, or the whole process, was stalled) never pulls
-    the clock back, so the on-time states after it stay inside the window. (The clock used
-    to re-anchor on every take: one take 11 ms late, and every on-time state after it looked
-    like the future, for the rest of the run.) The drives step no faster than the wall
-    clock and a state is taken no earlier than its slot, so the projection never runs ahead
-    of the graph's real present by more than the best delivery time seen.
+    The present is the newest state taken, projected forward by the wall time since. A state
+    that comes at or beyond the present moves it there; one that comes late (after the
+    receiver, or the whole process, was stalled) moves it back by one sample at most, so
+    the on-time states after it stay inside the window. (The clock used to re-anchor on
+    every take: one take 11 ms late, and every on-time state after it looked like the
+    future, for the rest of the run.) A graph that falls behind the wall clock for good
+    (the paced clock of the fault suite, a slow machine) pulls the present back one sample
+    per state, so the window stays a few samples wide and a spoof far ahead is refused.
 
     Args:
         period_ns: the sample time, ns.
@@ -134,6 +134,8 @@ class SampleClock:
             if self._first_ns is None:
                 self._first_ns = wall
             return START_GRACE_SAMPLES + (wall - self._first_ns) // self.period_ns
+        if self._anchor < 0:          # only sample 0 so far: the drives' clock waits for its answers
+            return self.newest
         return max(self.newest, self._anchor + (wall - self._at_ns) // self.period_ns)
 
     def limit(self, lead: int = 0) -> int:
@@ -143,13 +145,21 @@ class SampleClock:
 
     def advance(self, k: int) -> None:
         """The receiver has taken the drive state of sample ``k``: the clock re-anchors on it
-        unless an earlier state, projected to now, is further on (``k`` came late)."""
+        unless an earlier state, projected to now, is further on (``k`` came late). Sample 0
+        never anchors it: in real time the drives publish it and start their clock only once
+        it has been answered (``SimNode.start_clock``), so it comes before its slot; the
+        clock then stands at 0 until state 1."""
         if k <= self.newest:
             return
         self.newest = k
+        if k < 1:
+            return
         wall = self.wall_ns()
-        if self._anchor < 0 or k >= self._anchor + (wall - self._at_ns) // self.period_ns:
+        present = self._anchor + (wall - self._at_ns) // self.period_ns
+        if self._anchor < 0 or k >= present:
             self._anchor, self._at_ns = k, wall
+        else:                         # late: the present moves back by one sample at most
+            self._anchor, self._at_ns = max(k, present - 1), wall
 
 
 # -- inboxes ------------------------------------------------------------------------------

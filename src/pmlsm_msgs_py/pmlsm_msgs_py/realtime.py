@@ -95,8 +95,8 @@ def check_request(priority: int, cpus: Sequence[int] | None, available: Sequence
 @dataclass(frozen=True)
 class RealtimeRequest:
     """What a real-time process asks for: SCHED_FIFO ``priority`` and the control thread's
-    ``cpus`` (None: the composed graph takes the last CPU when there are two or more; a node
-    process of its own is not pinned)."""
+    ``cpus`` (None: the composed graph takes the last CPU when there are two or more; a
+    node process of its own is not pinned)."""
 
     priority: int = DEFAULT_PRIORITY
     cpus: tuple[int, ...] | None = None

@@ -498,8 +498,9 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     last node is destroyed, and its counts are printed.
 
     Real time (some node's ``mode`` is ``realtime``): :func:`spin_realtime`, with
-    ``realtime_request`` (default: from ``PMLSM_RT_PRIORITY`` / ``PMLSM_RT_CPUS``) and the
-    test hook ``freeze`` (:class:`pmlsm_msgs_py.realtime.RealtimeLoop`).
+    ``realtime_request`` (a node process of its own: default from ``PMLSM_RT_PRIORITY`` /
+    ``PMLSM_RT_CPUS``; with intra-process delivery only when given: the composed graph's
+    control loop) and the test hook ``freeze`` (:class:`pmlsm_msgs_py.realtime.RealtimeLoop`).
 
     A bad parameter at start-up (out of range, wrong type, unknown, or refused by the node)
     prints ``error: <reason naming the parameter>`` and returns 2. On SIGINT/SIGTERM each
@@ -547,7 +548,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         gc.collect()
         gc.freeze()
         until = (lambda: bool(stop) or done(nodes)) if done else (lambda: bool(stop))
-        if not stop and realtime:
+        if not stop and realtime and (realtime_request is not None or bus is None):
             spin_realtime(executor, nodes, until, bus, realtime_request or rt.RealtimeRequest.from_environ(), freeze)
         elif not stop:
             spin_until(executor, until, bus=bus, watch=nodes[0] if nodes else None)

@@ -18,6 +18,7 @@ import time
 from pmlsm_axis.axis_node import AxisNode
 from pmlsm_coordinator.coordinator_node import CoordinatorNode
 from pmlsm_identification.identifier_node import IdentifierNode
+from pmlsm_msgs_py.realtime import RealtimeRequest, SchedulingError
 from pmlsm_msgs_py.runtime import run_nodes
 
 from .sim_node import SimNode
@@ -120,8 +121,18 @@ def main(args: list[str] | None = None) -> int:
                 rate = DEFAULT_RATE_HZ if opts.view_rate is None else opts.view_rate
                 taps.append(ViewTap(topics.graph_topics(opts.axes), *view_at, rate))
             return taps[0] if len(taps) == 1 else TapSet(taps)
+    try:
+        request = RealtimeRequest.from_environ()
+    except SchedulingError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    # With nodes in other processes (--without) the graph's 1 kHz work crosses DDS every
+    # sample; the control loop and its scheduling are for the graph composed whole (with
+    # them, such a graph lost an axis process's commands to the watchdog within 10-250
+    # samples on this 2-core machine): it spins as a node process of its own does.
     return run_nodes(factories, ['composed', *ros_args], executor_kind=opts.executor, done=done, names=names,
-                     intra_process=opts.intra_process, recorder=recorder, freeze=freeze)
+                     intra_process=opts.intra_process, recorder=recorder, freeze=freeze,
+                     realtime_request=None if opts.without else request)
 
 
 if __name__ == '__main__':

@@ -253,7 +253,11 @@ def case_coordinator_stalled(out: Path, domain: int, other: int) -> dict:
                'lost_again_after_rearm': {a: len(s.get('coordinator_lost', [])) - 1 - early[a]
                                           for a, s in summaries.items()}}
     checks = {'every axis detected the stall': all(e.get('sample', -1) >= stop_sample for e in lost.values()),
-              'detection = time-out': all(e.get('detection_samples') == timeout for e in lost.values()),
+              # The axis needs the time-out in samples and as many states answered without a
+              # new setpoint: a sample the drives stepped without publishing (their timer
+              # overran) delays the detection by one (protocol.CouplingWatch).
+              'detection = time-out': all(timeout <= e.get('detection_samples', -1) <= timeout + 20
+                                          for e in lost.values()),
               'tracked the step uncoupled (|e| < 20 um)': err_um < 20,
               're-armed': all(r[0] for r in rearms.values()),
               'launcher exit 0': rc == 0}
