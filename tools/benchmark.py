@@ -26,6 +26,10 @@
                                          composed real time without a viewer and with one and a
                                          Foxglove client subscribed to every channel, alternately:
                                          deadline misses side by side
+    python tools/benchmark.py --rt-figures [--duration 10] [--repeats 5] [--cases quiet hogs ...]
+                                         composed real time quiet, beside two CPU hogs, recorded,
+                                         viewed, with DDS readers of every topic, at 12 axes, and one
+                                         process per node, alternating (tools/realtime_figures.py)
     python tools/benchmark.py --record [--duration 10]
                                          each graph unrecorded and recorded side by side: composed
                                          real time (in-process recorder) quiet and beside two CPU
@@ -394,6 +398,10 @@ def main(argv: list[str] | None = None) -> int:
                         help='composed real time without and with a Foxglove viewer and a client subscribed to '
                              'everything, alternately (--repeats times)')
     parser.add_argument('--repeats', type=int, default=3, help='with --view: runs of each (default %(default)s)')
+    parser.add_argument('--rt-figures', action='store_true',
+                        help='real time as it would drive motors (tools/realtime_figures.py): each case '
+                             '--repeats runs (default 5) alternating, min / median / max')
+    parser.add_argument('--cases', nargs='+', help='with --rt-figures: the cases (default all)')
     parser.add_argument('--record', action='store_true',
                         help='only the recorded-against-unrecorded rows (see the module docstring)')
     parser.add_argument('--scale', type=int, nargs='+', metavar='N',
@@ -405,6 +413,10 @@ def main(argv: list[str] | None = None) -> int:
           f'load average {" ".join(f"{x:.2f}" for x in os.getloadavg())}')
     if args.realtime or args.memory:
         return ros_realtime_main(args)
+    if args.rt_figures:
+        from realtime_figures import CASES, main as rt_main      # tools/realtime_figures.py
+        return rt_main(10.0 if args.duration is None else args.duration, args.repeats if args.repeats != 3 else 5,
+                       tuple(args.cases or CASES))
     if args.record:
         return record_main(args)
     if args.view:

@@ -17,6 +17,7 @@ def test_cpu_lists_by_hand():
     assert rt.parse_cpus('1') == (1,)
     assert rt.parse_cpus('0,2') == (0, 2)
     assert rt.parse_cpus('2-3,1') == (1, 2, 3)
+    assert rt.parse_cpus('all') == ()
     for bad in ('', 'a', '1-', '3-1', '1;2', '-1'):
         with pytest.raises(rt.SchedulingError, match='--cpus'):
             rt.parse_cpus(bad)
@@ -55,6 +56,9 @@ def test_cpu_split():
     assert rt.split_cpus(default, [0], composed=True) == ([0], [0])          # one CPU: shared
     assert rt.split_cpus(default, [0, 1], composed=False) == ([0, 1], [0, 1])   # a node process: not pinned
     assert rt.split_cpus(rt.RealtimeRequest(50, (0,)), [0, 1], composed=True) == ([0], [1])
+    assert rt.split_cpus(rt.RealtimeRequest(50, ()), [0, 1], composed=True) == ([0, 1], [0, 1])   # all
+    assert rt.RealtimeRequest(50, ()).environ()[rt.ENV_CPUS] == 'all'
+    assert rt.RealtimeRequest.from_environ({rt.ENV_CPUS: 'all'}).cpus == ()
 
 
 class FakeClock:

@@ -44,8 +44,8 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 __all__ = ['ENV_CPUS', 'ENV_PRIORITY', 'DEFAULT_PRIORITY', 'LogRelay', 'RealtimeLoop',
-           'RealtimeRequest', 'Scheduling', 'SchedulingError', 'check_request', 'confine', 'make_realtime',
-           'parse_cpus', 'split_cpus']
+           'RealtimeRequest', 'Scheduling', 'SchedulingError', 'check_request', 'confine', 'lock_memory',
+           'make_realtime', 'parse_cpus', 'split_cpus', 'warning_line']
 
 ENV_PRIORITY = 'PMLSM_RT_PRIORITY'      # SCHED_FIFO priority of the control thread, 1-99
 ENV_CPUS = 'PMLSM_RT_CPUS'              # CPUs of the control thread, e.g. "1" or "2,3" or "2-3"
@@ -59,13 +59,16 @@ class SchedulingError(ValueError):
 
 
 def parse_cpus(text: str, what: str = '--cpus') -> tuple[int, ...]:
-    """``"1"``, ``"0,2"``, ``"2-3"`` -> sorted CPU numbers; a clear error otherwise."""
+    """``"1"``, ``"0,2"``, ``"2-3"`` -> sorted CPU numbers; ``"all"`` -> () (not pinned: the
+    control thread and everything else on every CPU); a clear error otherwise."""
+    if str(text).strip() == 'all':
+        return ()
     cpus: set[int] = set()
     for part in str(text).split(','):
         part = part.strip()
         lo, dash, hi = part.partition('-')
         if not lo.isdigit() or (dash and not hi.isdigit()):
-            raise SchedulingError(f'{what} {text!r}: expected CPU numbers such as 1, 0,2 or 2-3')
+            raise SchedulingError(f'{what} {text!r}: expected CPU numbers such as 1, 0,2 or 2-3, or all')
         a, b = int(lo), int(hi) if dash else int(lo)
         if b < a:
             raise SchedulingError(f'{what} {text!r}: range {part} runs backwards')
@@ -79,7 +82,7 @@ def check_request(priority: int, cpus: Sequence[int] | None, available: Sequence
     CPUs of this machine that leave at least one of ``available`` for the rest."""
     if isinstance(priority, bool) or not isinstance(priority, int) or not 1 <= priority <= 99:
         raise SchedulingError(f'{what[0]} {priority}: allowed 1-99 (SCHED_FIFO priorities)')
-    if cpus is None:
+    if cpus is None or cpus == ():
         return
     have = sorted(available)
     missing = [c for c in cpus if c not in have]
@@ -96,7 +99,9 @@ def check_request(priority: int, cpus: Sequence[int] | None, available: Sequence
 class RealtimeRequest:
     """What a real-time process asks for: SCHED_FIFO ``priority`` and the control thread's
     ``cpus`` (None: the composed graph takes the last CPU when there are two or more; a
-    node process of its own is not pinned)."""
+    node process of its own is not pinned; (): not pinned, every thread on every CPU, for
+    a graph whose topics carry much DDS traffic to other processes: confined to the other
+    CPU, its middleware threads fell behind (the fault suite's probes))."""
 
     priority: int = DEFAULT_PRIORITY
     cpus: tuple[int, ...] | None = None
@@ -116,7 +121,7 @@ class RealtimeRequest:
         """The variables that hand this request to a node process."""
         env = {ENV_PRIORITY: str(self.priority)}
         if self.cpus is not None:
-            env[ENV_CPUS] = ','.join(map(str, self.cpus))
+            env[ENV_CPUS] = ','.join(map(str, self.cpus)) if self.cpus else 'all'
         return env
 
 
@@ -141,6 +146,8 @@ def split_cpus(request: RealtimeRequest, available: Sequence[int], composed: boo
     the rest for everything else (one CPU: both share it). A process of its own without a
     request: not pinned (every available CPU for both)."""
     have = sorted(available)
+    if request.cpus == ():
+        return have, have
     if request.cpus is not None:
         control = sorted(request.cpus)
         return control, [c for c in have if c not in control]

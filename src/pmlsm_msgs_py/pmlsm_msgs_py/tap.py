@@ -388,6 +388,8 @@ class ProcessRecorder:
             now = time_ns()
             if keep is not None and not keep(topic, now):
                 return
+            if callable(msg):                 # a view's builder (intra.publish_view): build it now
+                msg = msg()
             if topic in described:
                 seq = offered[topic] = offered[topic] + 1
                 append((topic, snapshot(msg), now, seq, None))

@@ -258,9 +258,12 @@ class SimNode(Node):
         self.wall_start_ns = now
         self.wall_start = now / 1e9
         tick = self.timing.wrap('on_realtime_tick', self.on_realtime_tick)
-        if self.tick_source is not None:
+        if self.tick_source is not None and self.realtime_clock == 'wall':
             self.tick_source.start(self.period_ns, now, tick)
         else:
+            # The paced clock keeps an rclpy timer: its tick waits in the executor behind the
+            # messages already there, which is what it is for (the plant waits for the graph).
+            self.tick_source = None
             self.step_timer = self.create_timer(self.sample_time_s, tick)
 
     # -- the sample loop ---------------------------------------------------------------------

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from pmlsm_coordinator.coupling import STRATEGIES
 from pmlsm_msgs_py.domains import MAX_DOMAIN
-from pmlsm_msgs_py.realtime import RealtimeRequest, SchedulingError, check_request, parse_cpus
+from pmlsm_msgs_py.realtime import DEFAULT_PRIORITY, RealtimeRequest, SchedulingError, check_request, parse_cpus
 from pmlsm_msgs_py.spec import Spec, check_value, specs
 
 from . import api
@@ -97,7 +97,9 @@ def _cmd_launch(args: argparse.Namespace) -> int:
         read_parameter_file(Path(args.params_file), ['sim', 'identifier', 'coordinator', *sc.axis_names])
     try:
         cpus = parse_cpus(args.cpus) if args.cpus is not None else None
-        check_request(args.rt_priority, cpus, sorted(os.sched_getaffinity(0)))
+        asked = args.rt_priority is not None or cpus is not None
+        priority = DEFAULT_PRIORITY if args.rt_priority is None else args.rt_priority
+        check_request(priority, cpus, sorted(os.sched_getaffinity(0)))
     except SchedulingError as exc:
         print(f'pmlsm launch: {exc}', file=sys.stderr)
         return 2
@@ -108,7 +110,7 @@ def _cmd_launch(args: argparse.Namespace) -> int:
                         args.domain_id, args.record, Path(args.params_file) if args.params_file else None,
                         args.separate, launcher_box=box, monitors=args.monitors,
                         intra_process=args.intra_process, force=args.force, view=_view_options(args),
-                        realtime=RealtimeRequest(args.rt_priority, cpus))
+                        realtime=RealtimeRequest(priority, cpus) if asked else None)
     except LaunchError as exc:
         print(f'pmlsm launch: {exc}', file=sys.stderr)
         return 1
@@ -473,11 +475,13 @@ def build_parser() -> argparse.ArgumentParser:
                      help='with --composed: send the control topics through DDS between the nodes of the '
                           'process too (default: handed over in-process while no other process subscribes)')
     lau.add_argument('--record', action='store_true', help='also record every topic to an MCAP bag')
-    lau.add_argument('--rt-priority', type=int, default=50, metavar='N',
-                     help='real time: SCHED_FIFO priority of the control thread, 1-99 (default %(default)s; '
-                          'where not permitted, a warning and the normal priority)')
-    lau.add_argument('--cpus', metavar='LIST', help='real time: CPUs of the control thread, e.g. 1 or 2-3 '
-                     '(default composed: the last CPU; the others take the recorder, viewer, housekeeping, logs)')
+    lau.add_argument('--rt-priority', type=int, default=None, metavar='N',
+                     help='real time: SCHED_FIFO priority of the control thread, 1-99 (default 50 composed; '
+                          'one process per node asks for it only when given; where not permitted, a warning '
+                          'and the normal priority)')
+    lau.add_argument('--cpus', metavar='LIST', help='real time: CPUs of the control thread, e.g. 1 or 2-3, or all '
+                     '(not pinned) (default composed: the last CPU; the others take the recorder, viewer, '
+                     'middleware threads, logs)')
     lau.add_argument('--duration', type=DURATION)
     lau.add_argument('--axes', type=AXES)
     lau.add_argument('--seed', type=SEED)

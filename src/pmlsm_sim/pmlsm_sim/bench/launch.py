@@ -149,7 +149,10 @@ class Launcher:
         if mode not in MODES:
             raise LaunchError(f'mode = {mode!r}; allowed: {", ".join(MODES)}')
         self.scenario, self.out, self.mode, self.composed = scenario, out, mode, composed
-        self.realtime = realtime or RealtimeRequest()      # handed to every node process (real time only)
+        # Real time: the composed process's control thread asks for this (default: SCHED_FIFO
+        # 50, the last CPU); one process per node asks only when given one (six node processes
+        # at SCHED_FIFO on 2 cores starved their middleware threads: 3.8 mm steady-state error).
+        self.realtime, self.realtime_asked = realtime or RealtimeRequest(), realtime is not None
         # A bad parameter file stops the launch before any node (or domain) is taken.
         known = ['sim', 'identifier', 'coordinator', *scenario.axis_names]
         self._params_extra = read_parameter_file(Path(params_override), known) if params_override is not None else None
@@ -289,11 +292,11 @@ class Launcher:
         spec.log_path = self.out / 'logs' / f'{spec.name}.log'
         log = open(spec.log_path, 'wb')
         env = self._env
-        if spec.name == 'composed' or not self.composed:
+        if spec.name == 'composed' or (not self.composed and self.realtime_asked):
             # The control thread's scheduling: the composed process's, or every node's when each
-            # is a process of its own. A node split off a composed graph (--separate) keeps the
-            # normal priority: at SCHED_FIFO beside the composed control thread, an axis process
-            # unpinned on a 2-core machine fell behind its middleware (following errors).
+            # is a process of its own and it was asked for. A node split off a composed graph
+            # (--separate) keeps the normal priority: at SCHED_FIFO beside the composed control
+            # thread, an axis process on a 2-core machine fell behind its middleware.
             env = {**env, **self.realtime.environ()}
         outside_reader = (self.record and not self.record_in_process) or (self.view and not self.view_in_process)
         if outside_reader and spec.name not in ('recorder', 'viewer'):

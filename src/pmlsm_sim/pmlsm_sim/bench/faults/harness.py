@@ -112,6 +112,11 @@ class Graph:
             params = out / 'paced.yaml'
             params.write_text(yaml.safe_dump({'sim': {'ros__parameters': {'realtime_clock': 'paced'}}}))
             cmd += ['--params-file', str(params)]
+        if mode == 'realtime' and composed:
+            # Not pinned: the probes and injectors of these cases read and write the graph's
+            # topics through DDS from other processes, and the graph's middleware threads
+            # confined to the other CPU beside them fell behind (a probe 300 samples late).
+            cmd += ['--cpus', 'all']
         if monitors:
             cmd += ['--monitors', str(monitors)]
         if composed:
