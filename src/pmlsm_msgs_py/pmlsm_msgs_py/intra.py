@@ -211,12 +211,22 @@ class IntraProcessPublisher:
 
     def publish_view(self, view: Any, build: Callable[[], Any]) -> None:
         """Publish ``view`` (a :mod:`pmlsm_msgs_py.views` record): to this process's
-        subscriptions as the view itself while nobody else reads the topic (no outside reader,
-        no tap, not durable), so no rclpy message is built or read on the way; else the
-        message ``build()`` makes, by :meth:`publish`. The subscribers' views read either the
-        same way (``from_msg`` takes both, with the same checks)."""
-        if self._tap is None and self._local and not self.durable and not self._outside_readers():
+        subscriptions as the view itself while no reader outside the process is matched (and
+        the topic is not durable), so no rclpy message is read on the way; else the message
+        ``build()`` makes, by :meth:`publish`. A tap (the recorder's, the viewer's) gets
+        ``build`` itself and calls it only for a message it keeps (the viewer keeps one per
+        10 ms). The subscribers' views read either the same way (``from_msg`` takes both,
+        with the same checks)."""
+        if self._local and not self.durable and not self._outside_readers():
             self.published += 1
+            if self._tap is not None:
+                built: list[Any] = []
+
+                def make() -> Any:
+                    if not built:
+                        built.append(build())
+                    return built[0]
+                self._tap(make)
             self.bus.deliver(self._local, view)
             return
         self.publish(build())
