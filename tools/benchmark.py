@@ -397,7 +397,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--view', action='store_true',
                         help='composed real time without and with a Foxglove viewer and a client subscribed to '
                              'everything, alternately (--repeats times)')
-    parser.add_argument('--repeats', type=int, default=3, help='with --view: runs of each (default %(default)s)')
+    parser.add_argument('--repeats', type=int, default=None,
+                        help='with --view: runs of each (default 3); with --rt-figures (default 5)')
     parser.add_argument('--rt-figures', action='store_true',
                         help='real time as it would drive motors (tools/realtime_figures.py): each case '
                              '--repeats runs (default 5) alternating, min / median / max')
@@ -415,7 +416,7 @@ def main(argv: list[str] | None = None) -> int:
         return ros_realtime_main(args)
     if args.rt_figures:
         from realtime_figures import CASES, main as rt_main      # tools/realtime_figures.py
-        return rt_main(10.0 if args.duration is None else args.duration, args.repeats if args.repeats != 3 else 5,
+        return rt_main(10.0 if args.duration is None else args.duration, 5 if args.repeats is None else args.repeats,
                        tuple(args.cases or CASES))
     if args.record:
         return record_main(args)
@@ -550,6 +551,7 @@ def view_main(args) -> int:
     """Composed real time without a viewer and with one (and a client subscribed to every
     channel), alternately, ``--repeats`` times each: deadline misses side by side."""
     duration = 10.0 if args.duration is None else args.duration
+    args.repeats = 3 if args.repeats is None else args.repeats
     print(f'\n## live view, composed real time, paper-noload-vgacc, 3 axes, {duration:g} s per run, '
           f'{args.repeats} runs each, alternately; without | with a viewer and a client subscribed to everything')
     rows = []

@@ -57,8 +57,8 @@ def one_run(case: str, duration_s: float) -> dict:
                    ROS_LOG_DIR=str(Path(tmp) / 'side_log'))
         try:
             if case == 'hogs':
-                side += [subprocess.Popen(['timeout', str(int(duration_s) + 60), 'yes'],
-                                          stdout=subprocess.DEVNULL) for _ in range(2)]
+                # `yes` itself (killed below), not under `timeout`: killing `timeout` leaves its child running
+                side += [subprocess.Popen(['yes'], stdout=subprocess.DEVNULL) for _ in range(2)]
             if case == 'readers':
                 pmlsm = str(Path(sys.executable).with_name('pmlsm'))
                 side += [subprocess.Popen([pmlsm, 'topic', 'hz', t, '--duration', str(duration_s + 30)], env=env,

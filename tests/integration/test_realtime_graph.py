@@ -66,7 +66,9 @@ def test_a_freeze_of_the_control_thread_costs_samples_not_a_fault_and_the_start_
     assert rt['latency_us']['p50'] < 1000, rt['latency_us']
     sched = rt['scheduling']
     assert set(sched) >= {'policy', 'priority', 'cpus', 'other_cpus', 'memory_locked', 'warnings'}
-    if os.geteuid() == 0:
+    with open('/proc/self/status') as status:
+        caps = int(next(line for line in status if line.startswith('CapEff:')).split()[1], 16)
+    if caps >> 23 & 1 and caps >> 14 & 1:      # CAP_SYS_NICE and CAP_IPC_LOCK (root in a container may lack them)
         assert sched['policy'] == 'SCHED_FIFO' and sched['priority'] == 50 and sched['memory_locked']
         cpus = sorted(os.sched_getaffinity(0))
         if len(cpus) >= 2:

@@ -18,7 +18,7 @@ def test_cpu_lists_by_hand():
     assert rt.parse_cpus('0,2') == (0, 2)
     assert rt.parse_cpus('2-3,1') == (1, 2, 3)
     assert rt.parse_cpus('all') == ()
-    for bad in ('', 'a', '1-', '3-1', '1;2', '-1'):
+    for bad in ('', 'a', '1-', '3-1', '1;2', '-1', '\u00b2'):
         with pytest.raises(rt.SchedulingError, match='--cpus'):
             rt.parse_cpus(bad)
 
@@ -36,10 +36,10 @@ def test_requests_outside_the_allowed_range_name_the_option():
 
 
 def test_the_environment_hands_the_request_to_node_processes():
-    request = rt.RealtimeRequest(70, (1,))
-    env = request.environ()
-    assert env == {rt.ENV_PRIORITY: '70', rt.ENV_CPUS: '1'}
     cpus = sorted(os.sched_getaffinity(0))
+    request = rt.RealtimeRequest(70, (cpus[-1],))
+    env = request.environ()
+    assert env == {rt.ENV_PRIORITY: '70', rt.ENV_CPUS: str(cpus[-1])}
     if len(cpus) >= 2:
         assert rt.RealtimeRequest.from_environ(env) == request
     assert rt.RealtimeRequest.from_environ({}) == rt.RealtimeRequest(rt.DEFAULT_PRIORITY, None)
@@ -47,6 +47,9 @@ def test_the_environment_hands_the_request_to_node_processes():
         rt.RealtimeRequest.from_environ({rt.ENV_PRIORITY: 'high'})
     with pytest.raises(rt.SchedulingError, match=rt.ENV_PRIORITY):
         rt.RealtimeRequest.from_environ({rt.ENV_PRIORITY: '0'})
+    for bad in ('--5', '\u00b2'):
+        with pytest.raises(rt.SchedulingError, match=rt.ENV_PRIORITY):
+            rt.RealtimeRequest.from_environ({rt.ENV_PRIORITY: bad})
 
 
 def test_cpu_split():
@@ -145,6 +148,19 @@ class FakeLogger:
         self.lines.append(('error', message))
 
 
+def test_a_line_rclpy_refuses_is_counted_and_the_relay_goes_on():
+    class Refusing(FakeLogger):
+        def info(self, message: str) -> None:
+            raise ValueError('Requested logging filters cannot be changed between calls.')
+    relay = rt.LogRelay()
+    logger = Refusing()
+    deferred = relay.wrap(logger)
+    deferred.info('refused')
+    deferred.error('kept')
+    relay.close()
+    assert logger.lines == [('error', 'kept')] and relay.failed == 1 and 'filters' in relay.first_error
+
+
 def test_the_log_relay_writes_every_line_in_order_and_after_close_at_once():
     relay = rt.LogRelay()
     logger = FakeLogger()
@@ -182,7 +198,17 @@ def test_where_sched_fifo_is_not_permitted_one_line_says_how_to_grant_it_and_the
     assert '\n' not in line and 'limits.conf' in line and 'rtprio' in line and 'normal priority' in line
 
 
-@pytest.mark.skipif(os.geteuid() != 0, reason='SCHED_FIFO needs root or an rtprio limit here')
+def _capable(bit: int) -> bool:
+    """Whether this process holds capability ``bit`` (CAP_SYS_NICE 23, CAP_IPC_LOCK 14)."""
+    with open('/proc/self/status') as status:
+        caps = next(line for line in status if line.startswith('CapEff:'))
+    return bool(int(caps.split()[1], 16) >> bit & 1)
+
+
+CAN_FIFO = _capable(23) and _capable(14)       # root in a container may have neither
+
+
+@pytest.mark.skipif(not CAN_FIFO, reason='SCHED_FIFO and mlockall need CAP_SYS_NICE and CAP_IPC_LOCK here')
 def test_where_permitted_the_control_thread_gets_sched_fifo_and_its_cpu():
     child = r'''
 import json, os

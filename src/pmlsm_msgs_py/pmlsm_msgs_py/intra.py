@@ -41,7 +41,6 @@ the node's context (one process per node).
 """
 from __future__ import annotations
 
-import threading
 import time
 import weakref
 from collections import deque
@@ -105,7 +104,6 @@ class IntraProcessBus:
         self.local_messages = 0     # messages handed over in-process
         self.dds_messages = 0       # messages of bus topics that went through DDS (an outside reader)
         self.recorder = None        # an in-process recorder (pmlsm_msgs_py.tap.ProcessRecorder): taps every publisher
-        self._queued = threading.Event()   # set at every delivery: wait() returns
 
     # -- wiring ----------------------------------------------------------------------------
 
@@ -134,13 +132,6 @@ class IntraProcessBus:
             sub.queue.append(msg)
             (self._urgent if sub.urgent else self._ready).append(sub)
         self.local_messages += 1
-        self._queued.set()
-
-    def wait(self, timeout_s: float) -> bool:
-        """Wait at most ``timeout_s`` until something is queued (by any thread); whether it is."""
-        self._queued.wait(timeout_s)
-        self._queued.clear()
-        return bool(self._ready)
 
     @property
     def pending(self) -> bool:

@@ -35,6 +35,7 @@ from __future__ import annotations
 import ctypes
 import errno
 import os
+import re
 import resource
 import threading
 import time
@@ -54,6 +55,9 @@ GRANT_HINT = ("to grant it, add '<user> - rtprio 99' and '<user> - memlock unlim
               "/etc/security/limits.conf (or a file in /etc/security/limits.d/) and log in again")
 
 
+_DIGITS = re.compile(r'[0-9]+')        # ASCII digits only (str.isdigit takes '²', which int() refuses)
+
+
 class SchedulingError(ValueError):
     """A real-time request that cannot be honoured as written (names the variable or option)."""
 
@@ -67,7 +71,7 @@ def parse_cpus(text: str, what: str = '--cpus') -> tuple[int, ...]:
     for part in str(text).split(','):
         part = part.strip()
         lo, dash, hi = part.partition('-')
-        if not lo.isdigit() or (dash and not hi.isdigit()):
+        if not _DIGITS.fullmatch(lo) or (dash and not _DIGITS.fullmatch(hi)):
             raise SchedulingError(f'{what} {text!r}: expected CPU numbers such as 1, 0,2 or 2-3, or all')
         a, b = int(lo), int(hi) if dash else int(lo)
         if b < a:
@@ -110,7 +114,7 @@ class RealtimeRequest:
     def from_environ(cls, environ: dict[str, str] | None = None) -> 'RealtimeRequest':
         env = os.environ if environ is None else environ
         text = env.get(ENV_PRIORITY, '').strip()
-        if text and not text.lstrip('-').isdigit():
+        if text and not _DIGITS.fullmatch(text.removeprefix('-')):
             raise SchedulingError(f'{ENV_PRIORITY}={text!r}: allowed 1-99 (SCHED_FIFO priorities)')
         priority = int(text) if text else DEFAULT_PRIORITY
         cpus = parse_cpus(env[ENV_CPUS], ENV_CPUS) if env.get(ENV_CPUS, '').strip() else None
@@ -399,6 +403,8 @@ class LogRelay:
         self._lines: deque = deque(maxlen=keep)
         self.put_count = 0
         self.written = 0
+        self.failed = 0                  # lines rclpy refused to write (the first error kept)
+        self.first_error: str | None = None
         self._wake = threading.Event()
         self._stop = False
         self._thread = threading.Thread(target=self._run, name='pmlsm-log', daemon=True)
@@ -410,8 +416,7 @@ class LogRelay:
     def put(self, logger: Any, level: str, message: str, kwargs: dict) -> None:
         if self._stop:                   # closed: the caller writes it (the shutdown hooks' lines)
             self.put_count += 1
-            self.written += 1
-            _WRITERS[level](logger, message, kwargs)
+            self._write_one(logger, level, message, kwargs)
             return
         self._lines.append((logger, level, message, kwargs))
         self.put_count += 1
@@ -421,11 +426,20 @@ class LogRelay:
     def dropped(self) -> int:
         return self.put_count - self.written - len(self._lines)
 
+    def _write_one(self, logger: Any, level: str, message: str, kwargs: dict) -> None:
+        """One line; an error of rclpy's (a filter changed between calls) is counted, never
+        raised: a log line must not end the relay or the run."""
+        try:
+            _WRITERS[level](logger, message, kwargs)
+        except Exception as exc:
+            self.failed += 1
+            if self.first_error is None:
+                self.first_error = f'{type(exc).__name__}: {exc}'
+        self.written += 1
+
     def _write_all(self) -> None:
         while self._lines:
-            logger, level, message, kwargs = self._lines.popleft()
-            _WRITERS[level](logger, message, kwargs)
-            self.written += 1
+            self._write_one(*self._lines.popleft())
 
     def _run(self) -> None:
         while not self._stop:

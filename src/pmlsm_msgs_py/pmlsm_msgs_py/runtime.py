@@ -419,6 +419,9 @@ def take_realtime(nodes: Sequence[Node], request: rt.RealtimeRequest, control: S
     Returns (the relay, what was obtained); the obtained is handed to every node that has a
     ``scheduling`` attribute (the sim reports it), a warning line printed if something was
     refused."""
+    # A control thread waiting for the interpreter (the log relay's Python, rclpy's caller
+    # lookup) gets it within 0.2 ms instead of the default 5 ms.
+    sys.setswitchinterval(0.0002)
     relay = rt.LogRelay()
     for node in nodes:
         deferred = relay.wrap(node.get_logger())
@@ -463,6 +466,9 @@ def spin_realtime(executor, nodes: Sequence[Node], done: Callable[[], bool], bus
         loop.run(lambda: not rclpy.ok() or done())
     finally:
         relay.close()
+        if relay.failed or relay.dropped:
+            print(f'pmlsm: log relay: {relay.failed} line(s) not written ({relay.first_error}), '
+                  f'{relay.dropped} dropped', file=sys.stderr, flush=True)
 
 
 ACK_TIMEOUT_S = 5.0   # longest wait at exit for subscribers (a recorder) to acknowledge, s

@@ -48,6 +48,14 @@ def stamp_to_ns(stamp: Time) -> int:
     return sec * 1_000_000_000 + nanosec
 
 
+def _view_stamp(ns: object) -> int:
+    """A view's stamp, ns, checked as :func:`stamp_to_ns` checks a message's: a whole number,
+    not negative, and within what a message's int32 seconds can carry."""
+    if isinstance(ns, bool) or not isinstance(ns, (int, np.integer)) or not 0 <= int(ns) < 2**31 * 1_000_000_000:
+        raise ContractError(f'header.stamp: {ns!r} ns is not a time of the run', 'stamp')
+    return int(ns)
+
+
 def _names(field: str, names: object, required: int | None = None) -> list[str]:
     """Non-empty, unique names (and exactly ``required`` of them if given)."""
     out = list(names)
@@ -146,8 +154,8 @@ class DriveState:
         """The checked view of a message, or of a view handed over in-process (the same
         checks, on copies of its arrays; :func:`pmlsm_msgs_py.intra.publish_view`)."""
         if isinstance(msg, DriveState):
-            stamp, name, pos, vel, eff, run_id = (msg.stamp_ns, msg.names, msg.position_m, msg.velocity_mps,
-                                                  msg.applied_thrust_N, msg.run_id)
+            stamp, name, pos, vel, eff, run_id = (_view_stamp(msg.stamp_ns), msg.names, msg.position_m,
+                                                  msg.velocity_mps, msg.applied_thrust_N, msg.run_id)
         else:
             stamp, name, pos, vel, eff = stamp_to_ns(msg.header.stamp), msg.name, msg.position, msg.velocity, msg.effort
             run_id = split_frame_id(msg.header.frame_id)[1]
@@ -240,7 +248,7 @@ class CurrentCommand:
         same checks)."""
         if isinstance(msg, CurrentCommand):
             values, (axis, run_id), stamp = [msg.id_ref_A, msg.iq_ref_A, msg.thrust_N], (msg.axis, msg.run_id), \
-                msg.stamp_ns
+                _view_stamp(msg.stamp_ns)
         else:
             values, (axis, run_id) = [msg.vector.x, msg.vector.y, msg.vector.z], split_frame_id(msg.header.frame_id)
             stamp = stamp_to_ns(msg.header.stamp)
@@ -296,7 +304,7 @@ class Setpoint:
             n = len(names)
             positions = msg.reference_m + msg.compensation_m
             efforts, rates, accels = msg.compensation_m, [float(msg.rate_mps)] * n, [float(msg.accel_mps2)] * n
-            stamp, run_id = msg.stamp_ns, msg.run_id
+            stamp, run_id = _view_stamp(msg.stamp_ns), msg.run_id
         else:
             names = _names('joint_names', msg.joint_names)
             n = len(names)
@@ -393,8 +401,12 @@ class Estimates:
         k = len(ESTIMATE_FIELDS)
         if isinstance(msg, Estimates):
             names = _names('name', msg.names)
-            values = _finite('position', msg.values().ravel(), len(names) * k, 1e9).reshape(-1, k)
-            stamp, run_id = msg.stamp_ns, msg.run_id
+            try:
+                flat = msg.values().ravel()
+            except ValueError as exc:        # arrays of different lengths
+                raise ContractError(f'position: {exc}', 'size') from None
+            values = _finite('position', flat, len(names) * k, 1e9).reshape(-1, k)
+            stamp, run_id = _view_stamp(msg.stamp_ns), msg.run_id
         else:
             if len(msg.name) == 0 or len(msg.name) % k:
                 raise ContractError(f'name: expected a multiple of {k} named values', 'names')

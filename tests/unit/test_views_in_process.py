@@ -1,0 +1,61 @@
+"""A view handed over in-process (pmlsm_msgs_py.intra.publish_view) reads as its message
+would: the same values to the bit, the same refusals (views.from_msg takes both)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pmlsm_msgs_py.views import ContractError, CurrentCommand, DriveState, Estimates, Setpoint
+
+NAMES = ['axis1', 'axis2', 'axis3']
+finite = st.floats(-0.5, 0.5, allow_nan=False, width=64)
+triple = st.lists(finite, min_size=3, max_size=3).map(np.array)
+
+
+def _same(a, b) -> None:
+    for field in a.__dataclass_fields__:
+        x, y = getattr(a, field), getattr(b, field)
+        if isinstance(x, np.ndarray):
+            assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), field
+        else:
+            assert x == y and type(x) is type(y), field
+
+
+@settings(max_examples=200, deadline=None)
+@given(k=st.integers(0, 10**7), y=triple, v=triple, f=triple, r=finite, rate=finite, accel=finite, c=triple,
+       iq=finite, est=st.lists(st.one_of(st.floats(-1e3, 1e3, width=64), st.just(float('nan'))),
+                               min_size=21, max_size=21),
+       conv=st.lists(st.booleans(), min_size=3, max_size=3))
+def test_a_view_reads_as_its_message_does(k, y, v, f, r, rate, accel, c, iq, est, conv):
+    stamp = k * 1_000_000
+    state = DriveState(stamp, NAMES, y, v, f, 'r1')
+    _same(DriveState.from_msg(state), DriveState.from_msg(state.to_msg()))
+    command = CurrentCommand(stamp, 'axis2', iq, 50 * iq, run_id='r1')
+    _same(CurrentCommand.from_msg(command, 12.0), CurrentCommand.from_msg(command.to_msg(), 12.0))
+    setpoint = Setpoint(stamp, NAMES, r, rate, accel, c * 0.1, 'r1')
+    _same(Setpoint.from_msg(setpoint), Setpoint.from_msg(setpoint.to_msg()))
+    e = np.array(est).reshape(3, 7)
+    estimates = Estimates(stamp, NAMES, e[:, :4], e[:, 4], e[:, 5], e[:, 6], np.array(conv), 'r1')
+    _same(Estimates.from_msg(estimates), Estimates.from_msg(estimates.to_msg()))
+
+
+def test_a_view_is_refused_as_its_message_would_be():
+    nan = DriveState(0, NAMES, np.array([0.0, np.nan, 0.0]), np.zeros(3), np.zeros(3), 'r1')
+    with pytest.raises(ContractError) as exc:
+        DriveState.from_msg(nan)
+    assert exc.value.kind == 'non_finite'
+    with pytest.raises(ContractError) as exc:
+        CurrentCommand.from_msg(CurrentCommand(0, 'axis1', 20.0, 1000.0, run_id='r1'), 12.0)
+    assert exc.value.kind == 'magnitude'
+    with pytest.raises(ContractError) as exc:
+        CurrentCommand.from_msg(CurrentCommand(-1_000_000, 'axis1', 1.0, 50.0, run_id='r1'), 12.0)
+    assert exc.value.kind == 'stamp'
+    short = Estimates(0, NAMES, np.zeros((3, 4)), np.zeros(2), np.zeros(3), np.zeros(3), np.zeros(3, bool), 'r1')
+    with pytest.raises(ContractError) as exc:
+        Estimates.from_msg(short)
+    assert exc.value.kind == 'size'
+    with pytest.raises(ContractError) as exc:
+        Setpoint.from_msg(Setpoint(0, ['axis1', 'axis1'], 0.0, 0.0, 0.0, np.zeros(2), 'r1'))
+    assert exc.value.kind == 'names'
