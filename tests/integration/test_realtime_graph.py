@@ -24,7 +24,9 @@ WATCHDOG = 50           # longer than the freeze: the graph must not fault for a
 def _run_composed(tmp_path: Path, domain: int, duration_s: float, freeze: list[str]) -> dict:
     sc = load_scenario('paper-noload-vgacc', {'duration_s': duration_s})
     params = node_parameters(sc, tmp_path, 'realtime', run_id='rtest')
-    params['sim']['ros__parameters']['watchdog_samples'] = WATCHDOG
+    # The drives hold the last command as long as the watchdog allows: a stall shorter than
+    # it is then bridged by the held command (the default 5 samples, then zero current).
+    params['sim']['ros__parameters'].update(watchdog_samples=WATCHDOG, hold_samples=WATCHDOG)
     (tmp_path / 'params.yaml').write_text(_dump(params))
     cmd = [COMPOSED, '--axes', *sc.axis_names, *[a for f in freeze for a in ('--freeze-at', f)],
            '--ros-args', '--params-file', str(tmp_path / 'params.yaml')]
@@ -54,7 +56,9 @@ def test_a_freeze_of_the_control_thread_costs_samples_not_a_fault_and_the_start_
         assert out[axis]['coordinator_lost'] == [], out[axis]['coordinator_lost']
         assert out[axis]['rejected_detail'] == {}, out[axis]['rejected_detail']
     assert out['coordinator']['rejected_detail'] == {} and out['identifier']['rejected_detail'] == {}
-    assert out['coordinator'].get('holds', []) == []
+    # No hold for a drive's sake (an axis's own following-error window may still trip on a
+    # slow sample mid-move elsewhere in the run: 1 of 9 runs on 2026-12-21, at sample 576).
+    assert not [h for h in out['coordinator'].get('holds', []) if any(c.startswith('sim/') for c in h['because'])]
     # Each freeze passes 20 slots without a tick (the drives keep the wall clock, holding the
     # last commands); after it the graph answers within the sample again: every state was
     # taken (above), the commands the drives held were never older than the freeze and a few
