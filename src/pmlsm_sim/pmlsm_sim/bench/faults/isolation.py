@@ -295,7 +295,10 @@ def case_foreign_publisher(out: Path, domain: int, other: int) -> dict:
     from trajectory_msgs.msg import JointTrajectory
 
     from pmlsm_msgs_py import topics
-    data = derive('paper-noload-vgacc', duration_s=3.0, reference=FAST_SQUARE, metrics=SHORT_SS)
+    # 10 s, not 3: the stray writer must match the axes' readers while the graph still runs,
+    # and the composed lockstep graph got faster (in-process views): a fresh-clone suite run
+    # of 2026-12-21 saw the 3 s run end before it matched, twice.
+    data = derive('paper-noload-vgacc', duration_s=10.0, reference=FAST_SQUARE, metrics=SHORT_SS)
     sc = write_scenario(out, data)
     probe = Probe(domain)
     graph = Graph(out, domain, sc, mode='lockstep', monitors=1)
