@@ -236,6 +236,32 @@ def test_axis_node_parameters_are_validated_and_rejections_change_nothing(tmp_pa
         rclpy.shutdown(context=context)
 
 
+@pytest.mark.timeout(60)
+def test_coordinator_coupling_gains_set_live_reach_the_kernel(tmp_path, ros_domain):
+    """coupling.kp / ki / kd set on a running coordinator change what its kernel reads (they
+    changed only the config, which the kernel never reads, from 5e39eed to 2026-12-21); a
+    refused value changes nothing."""
+    from pmlsm_coordinator import kernels
+    params = write_params(tmp_path, SCENARIO, 1.0)
+    context = Context()
+    rclpy.init(args=['--ros-args', '--params-file', str(params)], context=context, domain_id=ros_domain)
+    try:
+        node = CoordinatorNode(context=context)
+        settings = node.coordinator.settings
+        before = settings.copy()
+        refused = node.set_parameters([Parameter('coupling.kp', value=-1.0)])
+        assert not refused[0].successful and 'kp' in refused[0].reason
+        np.testing.assert_array_equal(settings, before)
+        for name, index, value in (('coupling.kp', kernels.KP, 0.9), ('coupling.ki', kernels.KI, 7.5),
+                                   ('coupling.kd', kernels.KD, 0.02)):
+            assert node.set_parameters([Parameter(name, value=value)])[0].successful
+            assert node.coordinator.settings is settings and settings[index] == value
+        assert node.coordinator.config.coupling.kp == 0.9
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
 def launch(args: list[str], out: Path, domain: int, timeout: float = 150.0) -> subprocess.CompletedProcess:
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     return subprocess.run([PMLSM, 'launch', *args, '--out', str(out), '--domain-id', str(domain)],
@@ -263,6 +289,41 @@ def test_launcher_runs_the_graph_and_matches_the_engine(tmp_path, ros_domain, re
           'logs', logs)
     assert (tmp_path / 'tracking.png').stat().st_size > 10_000
     assert not leftovers(tmp_path)
+
+
+@pytest.mark.timeout(240)
+def test_outside_readers_joining_a_composed_lockstep_run_change_nothing(tmp_path, ros_domain, reap):
+    """Readers in other processes that come and go while a composed lockstep run moves (a
+    `pmlsm topic echo --once` of the drive state, then one of the estimates) cost the graph
+    no message: the run stays bit-identical to the engine and nobody refuses a state. (Before
+    the composed profile, such a reader switched the topic from in-process to DDS, and the
+    identifier refused 3597 states as future and was lost.)"""
+    from pmlsm_sim.bench.procs import wait_for_motion
+    duration = 40.0                     # long enough for two readers to start while it moves
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(ros_domain))
+    graph = subprocess.Popen([PMLSM, 'launch', SCENARIO, '--composed', '--duration', str(duration),
+                              '--out', str(tmp_path), '--domain-id', str(ros_domain)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                             start_new_session=True)
+    echoes = []
+    try:
+        wait_for_motion(tmp_path, 120, alive=lambda: graph.poll() is None)
+        echoes = [subprocess.Popen([PMLSM, 'topic', 'echo', topic, '--once', '--timeout', '30'],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                  for topic in (topics.DRIVE_STATE, topics.ESTIMATES)]
+        answers = [e.communicate(timeout=60) for e in echoes]
+        out, err = graph.communicate(timeout=180)
+    finally:
+        for p in [graph, *echoes]:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL) if p is graph else p.kill()
+                p.wait()
+    assert all(e.returncode == 0 and 'stamp' in a[0] for e, a in zip(echoes, answers)), answers
+    assert graph.returncode == 0, err[-3000:]
+    metrics = json.loads((tmp_path / 'metrics.json').read_text())
+    assert metrics['status'] == 'ok', metrics.get('status_reasons')
+    assert not any(metrics['rejected'].values()), metrics['rejected_detail']
+    assert_same_as_engine(tmp_path, SCENARIO, duration)
 
 
 def _start_long_launch(out: Path, domain: int) -> subprocess.Popen:

@@ -232,6 +232,41 @@ def test_vgacc_compensation_is_gain_times_acc():
     np.testing.assert_allclose(c_vg, vg.gains * c_acc, rtol=1e-12)
 
 
+@pytest.mark.parametrize('strategy', ['acc', 'vgacc'])
+@pytest.mark.parametrize('gain', ['kp', 'ki', 'kd'])
+def test_a_retuned_gain_takes_effect_at_the_next_sample(strategy, gain):
+    """A coupling gain changed while running (the node's live parameter) reaches the kernel:
+    from the next sample on the compensation is bit-identical to that of a coordinator built
+    with the new gain from the start and fed the same samples (the states it keeps, the
+    integral and the filtered derivative, do not depend on the gains while |c| stays inside
+    its bound)."""
+    old = {'kp': 0.5, 'ki': 20.0, 'kd': 0.7}
+    new = dict(old, **{gain: old[gain] * 3.0})
+    retuned, fresh = _coordinator(strategy, **old), _coordinator(strategy, **new)
+    rng = np.random.default_rng(7)
+    for k in range(40):
+        r = 0.03 + 1e-4 * k
+        y = r + rng.normal(0.0, 5e-8, 3)        # |c| well inside its bound (no clipping)
+        if k == 20:
+            retuned.retune(CouplingPid(**new))
+        c_retuned = retuned.update(k * T, T, r, y).copy()
+        c_fresh = fresh.update(k * T, T, r, y).copy()
+        if k >= 20:
+            np.testing.assert_array_equal(c_retuned, c_fresh)
+        elif k > 0:
+            assert not np.array_equal(c_retuned, c_fresh)     # the gain does matter before
+    assert retuned.config.coupling == CouplingPid(**new)
+
+
+def test_a_refused_retune_changes_nothing():
+    coord = _coordinator('acc', kp=0.5)
+    settings = coord.settings.copy()
+    with pytest.raises(CoordinatorConfigError, match='kp'):
+        coord.retune(CouplingPid(kp=-1.0))
+    np.testing.assert_array_equal(coord.settings, settings)
+    assert coord.config.coupling.kp == 0.5
+
+
 def test_reset():
     coord = _coordinator('acc')
     coord.update(0.0, T, 0.03, np.array([0.0, 0.01, 0.02]))

@@ -238,3 +238,70 @@ def test_a_volatile_topic_nobody_reads_is_not_written_to_dds_but_a_durable_one_i
     faults = Durable('/faults', matched=0)
     IntraProcessPublisher(bus, faults).publish('f0')
     assert faults.sent == ['f0']
+
+
+# -- a process whose DDS readers do not match its own writers (the composed profile) ---------
+
+def test_with_local_endpoints_ignored_an_outside_reader_gets_dds_copies_and_locals_stay_in_process():
+    """Under the composed profile a local subscription's DDS reader never sees this
+    process's writers: the local path carries every message, and DDS carries a copy only
+    while someone outside reads (then the matched count is that reader alone)."""
+    bus = IntraProcessBus(local_endpoints_match=False)
+    local = []
+    bus.add_subscription('/state', local.append, KEEP_10)
+    dds = FakeRclpyPublisher('/state', matched=0)
+    pub = IntraProcessPublisher(bus, dds)
+    pub.publish('k0')
+    dds.matched = 1                       # ros2 topic echo matched
+    pub.publish('k1')
+    assert pub.get_subscription_count() == 2          # the local subscription and the echo
+    dds.matched = 0                       # and left
+    pub.publish('k2')
+    bus.drain(1.0)
+    assert local == ['k0', 'k1', 'k2']
+    assert dds.sent == ['k1']
+    assert bus.counts()['local_messages'] == 3 and bus.counts()['dds_messages'] == 1
+
+
+def test_with_local_endpoints_ignored_a_view_goes_in_process_and_its_message_is_built_once():
+    """A view reaches the local subscription as itself; an outside reader and the tap share
+    one built message; with nobody outside nothing is built unless the tap keeps it."""
+    bus = IntraProcessBus(local_endpoints_match=False)
+    tapped = []
+
+    class Tap:
+        def tap(self, _publisher, _topic):
+            return lambda make: tapped.append(make())
+    bus.recorder = Tap()
+    local = []
+    bus.add_subscription('/state', local.append, KEEP_10)
+    dds = FakeRclpyPublisher('/state', matched=0)
+    pub = IntraProcessPublisher(bus, dds)
+    builds = []
+
+    def build(k):
+        def make():
+            builds.append(k)
+            return f'msg{k}'
+        return make
+    pub.publish_view('view0', build(0))
+    dds.matched = 1
+    pub.publish_view('view1', build(1))
+    bus.drain(1.0)
+    assert local == ['view0', 'view1']
+    assert dds.sent == ['msg1'] and tapped == ['msg0', 'msg1']
+    assert builds == [0, 1]               # one build per message, shared by the tap and DDS
+
+
+def test_with_local_endpoints_ignored_a_durable_topic_keeps_no_echoes():
+    """No DDS echo can come back to a local reader: a report is delivered in-process once
+    and written to DDS for late joiners elsewhere, and nothing waits for an echo."""
+    bus = IntraProcessBus(local_endpoints_match=False)
+    got = []
+    sub = bus.add_subscription('/faults', got.append, DURABLE)
+    dds = FakeDurablePublisher('/faults', matched=0)
+    IntraProcessPublisher(bus, dds).publish('report')
+    bus.drain(1.0)
+    assert got == ['report'] and dds.sent == ['report'] and not sub.echoes
+    sub.from_dds('report')                # the same report from another process: taken
+    assert got == ['report', 'report']

@@ -84,17 +84,21 @@ class FakeBus:
         return 0
 
 
-def test_the_loop_ticks_at_absolute_deadlines_and_skips_the_slots_a_stall_passed():
+def test_the_loop_ticks_at_absolute_deadlines_and_skips_the_slots_a_stall_passed(monkeypatch):
     """Ticks that cost 300 us each come at 1, 2, 3 ms...; a tick that took 20.3 ms (a stall)
     is followed by the next slot after it, not by 20 make-up ticks; every wait is a blocking
-    serve up to the deadline, never a spin."""
+    serve up to GUARD_S before the deadline and then a sleep to it, never a spin."""
     clock, bus = FakeClock(), FakeBus()
-    waits: list[float] = []
+    waits: list[tuple[str, float]] = []
 
     def serve(timeout_s: float) -> None:
-        waits.append(timeout_s)
+        waits.append(('serve', timeout_s))
         clock.ns += int(round(timeout_s * 1e9))
 
+    def sleep(s: float) -> None:
+        waits.append(('sleep', s))
+        clock.ns += int(round(s * 1e9))
+    monkeypatch.setattr(rt.time, 'sleep', sleep)
     loop = rt.RealtimeLoop(bus, serve, clock_ns=clock)
     ticks: list[int] = []
 
@@ -109,11 +113,39 @@ def test_the_loop_ticks_at_absolute_deadlines_and_skips_the_slots_a_stall_passed
     assert ticks[5] == 26_000_000                     # the first slot after the stall ended (25.3 ms)
     assert ticks[6:] == [27_000_000 + 1_000_000 * j for j in range(6)]
     assert loop.late_wakeups == 1
-    # one blocking wait up to each deadline (then, cancelled, the idle waits of 10 ms)
-    assert all(0 < w <= 0.001 for w in waits[:12]) and all(w == loop.IDLE_WAIT_S for w in waits[12:])
+    # per period: a blocking serve up to the guard, then a sleep of the guard (then,
+    # cancelled, the idle waits of 10 ms)
+    timed = waits[:24]
+    assert [w[0] for w in timed] == ['serve', 'sleep'] * 12
+    assert timed[2] == ('serve', pytest.approx(0.001 - 0.0003 - loop.GUARD_S))
+    assert all(w[1] == pytest.approx(loop.GUARD_S) for w in timed[1::2])
+    assert all(w == ('serve', loop.IDLE_WAIT_S) for w in waits[24:])
     figures = loop.figures()
     assert figures['ticks'] == 12 and figures['sample_cost_us']['max'] == pytest.approx(20_300.0)
     assert figures['sample_cost_us']['p50'] == pytest.approx(300.0)
+
+
+def test_samples_without_slack_still_serve_the_executor_every_serve_every_s(monkeypatch):
+    """Ticks of 0.8 ms leave less than the guard: the loop only sleeps to each deadline, and
+    serves the executor without waiting (timeout 0) once every SERVE_EVERY_S."""
+    clock, bus = FakeClock(), FakeBus()
+    serves: list[tuple[int, float]] = []
+    monkeypatch.setattr(rt.time, 'sleep', lambda s: setattr(clock, 'ns', clock.ns + int(round(s * 1e9))))
+    def serve(timeout_s: float) -> None:
+        serves.append((clock.ns, timeout_s))
+        clock.ns += int(round(timeout_s * 1e9))
+    loop = rt.RealtimeLoop(bus, serve, clock_ns=clock)
+
+    def tick() -> None:
+        clock.ns += 800_000
+        if loop.ticks + 1 == 200:
+            loop.cancel()
+    loop.start(1_000_000, 0, tick)
+    loop.run(lambda: not loop.running)
+    during = [(at, t) for at, t in serves if 1_000_000 <= at < 200_000_000]   # after the first tick
+    assert all(t == 0.0 for _, t in during)
+    gaps = [b - a for (a, _), (b, _) in zip(during, during[1:])]
+    assert 3 <= len(during) <= 5 and all(g <= loop.SERVE_EVERY_S * 1e9 + 1_000_000 for g in gaps)
 
 
 def test_the_freeze_hook_stops_the_control_thread_after_its_tick(monkeypatch):
@@ -130,7 +162,7 @@ def test_the_freeze_hook_stops_the_control_thread_after_its_tick(monkeypatch):
             loop.cancel()
     loop.start(1_000_000, 0, tick)
     loop.run(lambda: not loop.running)
-    assert slept == [0.020]
+    assert 0.020 in slept and all(s == 0.020 or s <= loop.GUARD_S + 1e-9 for s in slept)
     assert ticks == [1_000_000, 2_000_000, 3_000_000, 24_000_000, 25_000_000]
 
 

@@ -197,12 +197,15 @@ class AxisController:
                                mon.inside_for, mon.outside_for, mon.since_step, mon.fault, mon.code_index,
                                mon.peak_error_m, mon.new_fault)
 
-    def prepare(self, dt: float) -> None:
+    def prepare(self, dt: float, spans: int = 1) -> None:
         """Compute now what the first sample of interval ``dt`` s would compute: the
         observer's discrete model (a matrix exponential per axis, a few ms; at the first
-        sample of a 1 kHz real-time graph it made every axis miss 4-8 samples)."""
+        sample of a 1 kHz real-time graph it made every axis miss 4-8 samples). ``spans``:
+        also for the intervals of 2 .. ``spans`` samples, which a real-time sample spans after
+        a stall (:func:`pmlsm_msgs_py.protocol.span_s`)."""
         check_dt(dt)
-        self.observer.model(dt)
+        for j in range(1, spans + 1):
+            self.observer.model(j * dt)
 
     def retune(self, configs: list[AxisConfig]) -> None:
         """Take the position-law gains (``smc``, ``pid``) of ``configs`` from the next sample

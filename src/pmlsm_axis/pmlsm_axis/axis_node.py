@@ -59,8 +59,8 @@ from pmlsm_coordinator import reference_kernels
 from pmlsm_coordinator.reference import reference_fields, reference_from
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
-from pmlsm_msgs_py.protocol import (CouplingWatch, NewestInbox, SampleClock, SequentialInbox,
-                                    StateStream, held_axis_setpoint, run_refusal)
+from pmlsm_msgs_py.protocol import (REALTIME_WINDOW_SAMPLES, CouplingWatch, NewestInbox, SampleClock,
+                                    SequentialInbox, StateStream, span_s, held_axis_setpoint, run_refusal)
 from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
                                    declare_field, declare_fields, declare_run_id, run_nodes, validating_callback,
@@ -117,7 +117,7 @@ class AxisNode(Node):
                                  quick_stop=config_from_parameters(self, 'quick_stop', QuickStopConfig),
                                  observer=config_from_parameters(self, 'observer', ObserverConfig))
         self.controller = AxisController([self.config])
-        self.controller.prepare(self.sample_time_s)
+        self.controller.prepare(self.sample_time_s, REALTIME_WINDOW_SAMPLES)
         warm_up_axis(self.config, self.sample_time_s)
         validating_callback(self, self.apply_parameters)
 
@@ -156,6 +156,7 @@ class AxisNode(Node):
         self.rejected_detail: Counter[str] = Counter()
         self.answered = 0
         self.answered_uncoupled = 0
+        self._controlled_k: int | None = None   # the newest sample answered (a real-time gap spans more)
         self.lost_events: list[dict] = []
         self.rearms: list[dict] = []
         self.fault_events: list[dict] = []
@@ -367,12 +368,14 @@ class AxisNode(Node):
         position_m, self._applied[0] = sample
         self._one[0] = position_m
         t = stamp_ns * 1e-9
+        k = stamp_ns // self.period_ns
         try:
-            iq = self.controller.update(t, self.sample_time_s, self._one, coupled_reference, rate, accel, 0.0,
-                                        plain, self._applied)
+            iq = self.controller.update(t, span_s(k, self._controlled_k, self.sample_time_s), self._one,
+                                        coupled_reference, rate, accel, 0.0, plain, self._applied)
         except AxisInputError:
             self._refuse('non_finite')
             return
+        self._controlled_k = k
         thrust = self.controller.force_constant * iq
         command = CurrentCommand(stamp_ns, self.axis, float(iq[0]), float(thrust[0]), run_id=self.run_id)
         self.command_pub.publish_view(command, lambda: command.to_msg(intra.reusable(self.command_pub, self._msg)))

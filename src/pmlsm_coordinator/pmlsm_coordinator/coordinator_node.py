@@ -50,7 +50,7 @@ from trajectory_msgs.msg import JointTrajectory
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed
 from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, Freshness, NewestInbox, SampleClock, SequentialInbox,
-                                    StateStream, held_setpoint, lockstep_wait, run_refusal)
+                                    StateStream, held_setpoint, lockstep_wait, run_refusal, span_s)
 from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_axes,
                                    declare_config, declare_field, declare_fields, declare_nominal_models,
@@ -137,6 +137,7 @@ class CoordinatorNode(Node):
         self.freshness = Freshness(self.estimates_timeout_samples)
         self.latest_estimates: Estimates | None = None
         self.last_sample = -1          # newest sample coordinated
+        self._coordinated_k: int | None = None   # the same, for the time a sample spans
         self.rejected = 0
         self.rejected_detail: Counter[str] = Counter()
         self.finished = False
@@ -176,9 +177,8 @@ class CoordinatorNode(Node):
         """Coupling PID gains may change while running (validated as a whole)."""
         pid = {k[len('coupling.'):]: v for k, v in changes.items() if k.startswith('coupling.')}
         if pid:
-            cfg = self.coordinator.config
-            new_pid = dataclasses.replace(cfg.coupling, **pid)           # raises with the field's range
-            self.coordinator.config = dataclasses.replace(cfg, coupling=new_pid)
+            # replace() raises naming the field and its range, and nothing changes
+            self.coordinator.retune(dataclasses.replace(self.coordinator.config.coupling, **pid))
 
     # -- input -----------------------------------------------------------------------------
 
@@ -355,12 +355,14 @@ class CoordinatorNode(Node):
         r, _, accel = self.reference.sample(t)
         coord = self.coordinator
         target = target_position(self.reference, t)
+        dt = span_s(k, self._coordinated_k, self.sample_time_s)
+        self._coordinated_k = k
         if est is None:
-            comp_next = coord.update(t, self.sample_time_s, r, position_m, coord.nominal_mass, coord.nominal_friction,
+            comp_next = coord.update(t, dt, r, position_m, coord.nominal_mass, coord.nominal_friction,
                                      np.zeros(len(self.axes), dtype=bool), target, accel)
         else:
-            comp_next = coord.update(t, self.sample_time_s, r, position_m, est.mass_kg, est.friction_Nspm,
-                                     est.converged, target, accel)
+            comp_next = coord.update(t, dt, r, position_m, est.mass_kg, est.friction_Nspm, est.converged, target,
+                                     accel)
         if self.status_pub.get_subscription_count():          # monitoring only: skip the cost when unwatched
             self.status_pub.publish(CoordinatorStatus(stamp_ns, self.axes, coord.errors, coord.synergistic,
                                                       coord.gains, self.run_id)

@@ -40,6 +40,7 @@ methods run.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -178,10 +179,7 @@ class Coordinator:
         rows = self.axis_parameters
         self.nominal_mass, self.nominal_friction = rows[kernels.NOMINAL_MASS], rows[kernels.NOMINAL_FRICTION]
         self.mass_ref, self.friction_ref = rows[kernels.MASS_REF], rows[kernels.FRICTION_REF]
-        pid, fuzzy = config.coupling, config.fuzzy
-        self.settings = np.array([fuzzy.error_scale_m, fuzzy.mass_span, fuzzy.friction_span, OUTPUT_RANGE[0],
-                                  OUTPUT_RANGE[1], fuzzy.gain_min, fuzzy.gain_max, pid.kp, pid.ki, pid.kd,
-                                  pid.max_compensation_m], dtype=float)     # kernels.SETTINGS, from the config
+        self.settings = self._settings(config)     # what the kernel reads (kernels.SETTINGS)
         self.integral = np.zeros(n)        # int E_i dt, m*s
         self.derivative = np.zeros(n)      # filtered dE_i/dt, m/s
         self._last_sync = np.zeros(n)
@@ -257,6 +255,24 @@ class Coordinator:
             self._alpha = 1.0 - math.exp(-2.0 * math.pi * self.config.coupling.derivative_cutoff_hz * dt)
             self._alpha_dt = dt
         return self._alpha
+
+    @staticmethod
+    def _settings(config: CoordinatorConfig) -> np.ndarray:
+        """The kernel's settings row (:data:`.kernels.SETTINGS`) of ``config``."""
+        pid, fuzzy = config.coupling, config.fuzzy
+        return np.array([fuzzy.error_scale_m, fuzzy.mass_span, fuzzy.friction_span, OUTPUT_RANGE[0], OUTPUT_RANGE[1],
+                         fuzzy.gain_min, fuzzy.gain_max, pid.kp, pid.ki, pid.kd, pid.max_compensation_m], dtype=float)
+
+    def retune(self, coupling: CouplingPid) -> None:
+        """Take the coupling PID ``coupling`` from the next :meth:`update` on, keeping every
+        state (integral, filtered derivative, gains). The kernel reads :attr:`settings`,
+        which is rewritten in place (a caller holding it sees the new gains too)."""
+        if not isinstance(coupling, CouplingPid):
+            raise CoordinatorConfigError(f'retune: a CouplingPid, got {type(coupling).__name__}')
+        config = dataclasses.replace(self.config, coupling=coupling)
+        self.settings[:] = self._settings(config)
+        self.config = config
+        self._alpha_dt = math.nan          # the derivative filter's coefficient is computed afresh
 
     def update(self, t: float, dt: float, reference_m: float, position_m: np.ndarray,
                mass_kg: np.ndarray | None = None, friction_Nspm: np.ndarray | None = None,

@@ -292,6 +292,13 @@ class MoverIdentifier:
         self._none_updated = np.zeros(n_axes, dtype=bool)         # update()'s answer on most samples
         self._none_updated.flags.writeable = False
 
+    def restart_history(self) -> None:
+        """Forget the samples before the next one: the ARX rows need y_(k-1), y_(k-2) and
+        the thrusts of consecutive samples, so after a gap in the samples (a real-time stall,
+        the drives stepping the passed slots) the estimates are not updated until two new
+        consecutive samples are in. The estimates and the covariance stay as they are."""
+        self._samples = 0
+
     @property
     def arx(self) -> np.ndarray:
         """Current (a1, a2, b0, b1) per axis, shape (N, 4)."""

@@ -73,6 +73,7 @@ class IdentifierNode(Node):
         self.finished = False
         self._msg = JointState()
         self._order: list[int] | None = None
+        self._identified_k: int | None = None   # the newest sample identified
 
     def _refuse(self, kind: str) -> None:
         self.rejected += 1
@@ -134,6 +135,10 @@ class IdentifierNode(Node):
 
     def identify(self, stamp_ns: int, position_m: np.ndarray, force_N: np.ndarray) -> None:
         ident = self.identifier
+        k = stamp_ns // self.period_ns
+        if self._identified_k is not None and k > self._identified_k + 1:
+            ident.restart_history()         # real time, after a stall: the model's rows span one sample each
+        self._identified_k = k
         ident.update(stamp_ns * 1e-9, self.sample_time_s, position_m, force_N)
         # Copies: the identifier updates its arrays in place, and an in-process view is read later.
         est = Estimates(stamp_ns, self.axes, ident.arx.copy(), ident.mass_kg.copy(), ident.friction_Nspm.copy(),

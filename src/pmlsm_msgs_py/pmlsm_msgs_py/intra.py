@@ -8,11 +8,19 @@ for rclpy what rclcpp does, for the topics the nodes choose (the 1 kHz control t
 
 * Every subscription still has its DDS reader, so publishers in other processes (a bridge,
   a test probe, a node started with ``--without``) reach it as before.
-* A publisher whose topic has subscriptions in this process delivers to them directly, as
-  long as nobody outside the process subscribes (the DDS writer's matched readers are then
-  exactly this process's own). As soon as an outside reader matches (a recorder,
-  ``ros2 topic echo``), messages go through DDS again, to everyone alike: one message never
-  takes both paths, so no subscriber sees it twice.
+* A publisher whose topic has subscriptions in this process delivers to them directly, and
+  through DDS as well where a reader outside the process takes the topic (a recorder,
+  ``ros2 topic echo``). That needs the process's DDS readers not to match its own DDS
+  writers, which the composed process asks of Fast DDS (:data:`PROFILE`,
+  ``fastdds.ignore_local_endpoints``): then no local subscriber sees a message twice, and
+  an outside reader costs the graph only the DDS write of what it reads.
+* Where the local readers do match the local writers (the user gave Fast DDS a profiles
+  file of their own, or a test built its nodes in a process whose profile was fixed
+  before), :func:`enable` finds it out, and a topic goes either way but never both: in
+  process while nobody outside subscribes, all through DDS once an outside reader matches.
+  When such a topic switches back to in-process (its last outside reader left), a DDS
+  message not yet taken can arrive after a newer in-process one; the real-time nodes refuse
+  it as stale (lockstep has one message per topic in flight, so it cannot happen there).
 * Delivery is queued, first in first out over all topics, and runs from the spin loop
   (:meth:`IntraProcessBus.drain`), never inside ``publish``: a callback that publishes
   (the axis answering a state, the sim stepping on the last command) does not recurse.
@@ -20,12 +28,9 @@ for rclpy what rclcpp does, for the topics the nodes choose (the 1 kHz control t
   readers) that has not run yet sees only the newest message, like its DDS reader would.
 * A durable publisher (``TRANSIENT_LOCAL``: the fault reports, which a node starting late
   must still get) sends both ways: in-process at once, and through DDS, which keeps the
-  history for late joiners in other processes. Every local subscription drops the DDS echo
-  of a message it already had in-process (the equal message it is waiting for), so it still
-  sees each report once.
-* When a topic switches back from DDS to in-process (its last outside reader left), a DDS
-  message not yet taken can arrive after a newer in-process one; the real-time nodes refuse
-  it as stale (lockstep has one message per topic in flight, so it cannot happen there).
+  history for late joiners in other processes. Where local readers match local writers,
+  every local subscription drops the DDS echo of a message it already had in-process (the
+  equal message it is waiting for), so it still sees each report once.
 * A message handed to :meth:`IntraProcessPublisher.publish` on the local path is shared by
   every local subscriber and must not be changed afterwards; publishers that reuse a
   pre-allocated message ask :func:`reusable` whether they may.
@@ -41,17 +46,25 @@ the node's context (one process per node).
 """
 from __future__ import annotations
 
+import os
 import time
 import weakref
 from collections import deque
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile
 
-__all__ = ['CountingPublisher', 'IntraProcessBus', 'IntraProcessPublisher', 'LocalSubscription', 'bus_for',
-           'create_publisher', 'create_subscription', 'disable', 'enable', 'published', 'reusable']
+__all__ = ['PROFILE', 'PROFILE_VARIABLES', 'CountingPublisher', 'IntraProcessBus', 'IntraProcessPublisher',
+           'LocalSubscription', 'bus_for', 'create_publisher', 'create_subscription', 'disable', 'enable',
+           'local_endpoints_match', 'published', 'reusable', 'use_composed_profile']
+
+#: Fast DDS profile of a composed process: its readers do not match its own writers.
+PROFILE = Path(__file__).with_name('composed_profile.xml')
+#: The environment variables through which Fast DDS finds a profiles file (either name).
+PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 
 _BUSES: 'weakref.WeakKeyDictionary[object, IntraProcessBus]' = weakref.WeakKeyDictionary()   # context -> bus
 
@@ -97,7 +110,9 @@ class LocalSubscription:
 class IntraProcessBus:
     """The in-process message queue of one rclpy context (see the module docstring)."""
 
-    def __init__(self) -> None:
+    def __init__(self, local_endpoints_match: bool = True) -> None:
+        #: Whether this process's DDS readers match its own DDS writers (module docstring).
+        self.local_endpoints_match = local_endpoints_match
         self._subscriptions: dict[str, list[LocalSubscription]] = {}
         self._ready: deque[LocalSubscription] = deque()   # one entry per queued message, in order
         self._urgent: deque[LocalSubscription] = deque()  # the same for urgent subscriptions, run first
@@ -180,15 +195,26 @@ class IntraProcessPublisher:
         if bus.recorder is not None:
             self._tap = bus.recorder.tap(publisher, self.topic)
 
+    def _own_dds_readers(self) -> int:
+        # Where local readers match local writers, each local subscription's DDS reader is
+        # matched to this writer as well.
+        return len(self._local) if self.bus.local_endpoints_match else 0
+
     def _outside_readers(self) -> bool:
-        # Each local subscription has its DDS reader too, matched to this writer.
-        return self.publisher.get_subscription_count() > len(self._local)
+        return self.publisher.get_subscription_count() > self._own_dds_readers()
 
     def publish(self, msg: Any) -> None:
         self.published += 1
         if self._tap is not None:
             self._tap(msg)
-        if self._local and self.durable:
+        if not self.bus.local_endpoints_match:
+            if self._local:
+                self.bus.deliver(self._local, msg)
+            if self.durable or self.publisher.get_subscription_count():
+                if self._local:
+                    self.bus.dds_messages += 1
+                self.publisher.publish(msg)
+        elif self._local and self.durable:
             self.bus.deliver(self._local, msg, echoed=True)
             self.publisher.publish(msg)           # the history for late joiners elsewhere
         elif self._local and not self._outside_readers():
@@ -202,25 +228,29 @@ class IntraProcessPublisher:
 
     def publish_view(self, view: Any, build: Callable[[], Any]) -> None:
         """Publish ``view`` (a :mod:`pmlsm_msgs_py.views` record): to this process's
-        subscriptions as the view itself while no reader outside the process is matched (and
-        the topic is not durable), so no rclpy message is read on the way; else the message
-        ``build()`` makes, by :meth:`publish`. A tap (the recorder's, the viewer's) gets
-        ``build`` itself and calls it only for a message it keeps (the viewer keeps one per
-        10 ms). The subscribers' views read either the same way (``from_msg`` takes both,
-        with the same checks)."""
-        if self._local and not self.durable and not self._outside_readers():
-            self.published += 1
-            if self._tap is not None:
-                built: list[Any] = []
-
-                def make() -> Any:
-                    if not built:
-                        built.append(build())
-                    return built[0]
-                self._tap(make)
-            self.bus.deliver(self._local, view)
+        subscriptions as the view itself, so no rclpy message is read on the way; to readers
+        outside the process (and on a durable topic) the message ``build()`` makes. Where
+        local readers match local writers, a topic with an outside reader goes all through
+        :meth:`publish` instead. A tap (the recorder's, the viewer's) gets ``build`` itself
+        and calls it only for a message it keeps (the viewer keeps one per 10 ms); the
+        message is built once however many take it. The subscribers' views read either the
+        same way (``from_msg`` takes both, with the same checks)."""
+        if not self._local or self.durable or (self.bus.local_endpoints_match and self._outside_readers()):
+            self.publish(build())
             return
-        self.publish(build())
+        self.published += 1
+        built: list[Any] = []
+
+        def make() -> Any:
+            if not built:
+                built.append(build())
+            return built[0]
+        if self._tap is not None:
+            self._tap(make)
+        self.bus.deliver(self._local, view)
+        if not self.bus.local_endpoints_match and self.publisher.get_subscription_count():
+            self.bus.dds_messages += 1
+            self.publisher.publish(make())
 
     def reusable(self, msg: Any) -> Any | None:
         """``msg`` if the caller may fill and publish it again (no local subscriber can still
@@ -228,9 +258,11 @@ class IntraProcessPublisher:
         return None if self._local else msg
 
     def get_subscription_count(self) -> int:
-        """Matched readers, the in-process recorder counted as one (a node that publishes only
-        while someone listens, like the coordinator's status, publishes for it)."""
-        return self.publisher.get_subscription_count() + (1 if self._tap is not None else 0)
+        """Matched readers: outside the process, in it, and the in-process recorder counted as
+        one (a node that publishes only while someone listens, like the coordinator's status,
+        publishes for it)."""
+        return (self.publisher.get_subscription_count() + len(self._local) - self._own_dds_readers()
+                + (1 if self._tap is not None else 0))
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.publisher, name)
@@ -269,11 +301,41 @@ def reusable(publisher, msg: Any) -> Any | None:
     return publisher.reusable(msg) if isinstance(publisher, IntraProcessPublisher) else msg
 
 
+def use_composed_profile() -> bool:
+    """Give this process's Fast DDS :data:`PROFILE` (its readers do not match its own
+    writers), unless the user already gives Fast DDS a profiles file; call it before
+    ``rclpy.init``. Returns whether the profile is set (whether it holds, :func:`enable`
+    finds out: Fast DDS reads the file once per process)."""
+    given = {os.environ.get(v) for v in PROFILE_VARIABLES} - {None, ''}
+    if given and given != {str(PROFILE)}:
+        return False
+    for variable in PROFILE_VARIABLES:
+        os.environ[variable] = str(PROFILE)
+    return True
+
+
+def local_endpoints_match(context) -> bool:
+    """Whether a DDS reader of ``context`` matches a DDS writer of the same context (the
+    Fast DDS default; not under :data:`PROFILE`). Found out with a throw-away node, writer
+    and reader on a hidden topic of this process: a participant matches its own endpoints
+    the moment they are created."""
+    from std_msgs.msg import Empty       # deferred: only a process that enables a bus needs it
+    probe = Node(f'_pmlsm_intra_probe_{os.getpid()}', context=context, start_parameter_services=False,
+                  enable_rosout=False)
+    try:
+        topic = f'/_pmlsm/intra_probe_{os.getpid()}'
+        publisher = probe.create_publisher(Empty, topic, 1)
+        probe.create_subscription(Empty, topic, lambda _msg: None, 1)
+        return publisher.get_subscription_count() > 0
+    finally:
+        probe.destroy_node()
+
+
 def enable(context) -> IntraProcessBus:
     """Turn on intra-process delivery for the nodes of ``context`` created after this call."""
     bus = _BUSES.get(context)
     if bus is None:
-        bus = _BUSES[context] = IntraProcessBus()
+        bus = _BUSES[context] = IntraProcessBus(local_endpoints_match(context))
     return bus
 
 
@@ -298,8 +360,9 @@ def create_publisher(node: Node, msg_type: type, topic: str, qos: QoSProfile):
 def create_subscription(node: Node, msg_type: type, topic: str, callback: Callable[[Any], None], qos: QoSProfile,
                         urgent: bool = False):
     """``node.create_subscription``; where a bus is enabled the same callback also takes the
-    messages of this process's publishers in-process (and, on a durable topic, drops their
-    DDS echoes); ``urgent`` ones before any other queued message."""
+    messages of this process's publishers in-process (and, where local readers match local
+    writers, drops the DDS echoes of a durable topic); ``urgent`` ones before any other
+    queued message."""
     bus = bus_for(node.context)
     if bus is None:
         return node.create_subscription(msg_type, topic, callback, qos)

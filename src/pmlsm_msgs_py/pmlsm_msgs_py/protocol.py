@@ -268,6 +268,21 @@ class StateStream:
         return None
 
 
+def span_s(k: int, previous_k: int | None, sample_time_s: float) -> float:
+    """The time a controller's sample spans, s: from the previous state it took
+    (``previous_k``; None or not older: the first) to state ``k``.
+
+    In lockstep every state is taken, so this is one sample time. In real time a stall makes
+    the drives step the slots that passed with the command they hold, and the next state
+    taken is some samples on: a controller's derivatives, integrals and filters must span
+    those samples, not one. Taken as one sample, a gap of three tripled the axes' velocity
+    estimate and drove the position law rail to rail (2026-12-21: 2.7 mm steady-state error
+    at 2.5 % missed deadlines, against 3 um without a miss)."""
+    if previous_k is None or k <= previous_k:
+        return sample_time_s
+    return (k - previous_k) * sample_time_s
+
+
 # -- the hold policy ------------------------------------------------------------------------
 
 def held_setpoint(positions_m: np.ndarray) -> tuple[float, float, float, np.ndarray]:

@@ -239,9 +239,14 @@ class RealtimeLoop:
     It is the drives' tick source: the sim node calls :meth:`start` once sample 0 has been
     answered, with the wall time (``clock_ns``'s) its sample 0 slot began; from then the loop
     runs the tick at every ``start_ns + j * period_ns`` and drains ``bus`` until it is empty.
-    Until the next deadline it waits in ``serve`` (an executor's ``spin_once(timeout_sec)``:
-    it blocks until an event is ready or the time-out, runs at most one event, and returns),
-    draining whatever that queued; it never busy-waits. A deadline that has passed when the
+    Until ``GUARD_S`` before the next deadline it waits in ``serve`` (an executor's
+    ``spin_once(timeout_sec)``: it blocks until an event is ready or the time-out, runs at
+    most one event, and returns), draining whatever that queued; the last ``GUARD_S`` it
+    sleeps (``time.sleep``, ``clock_nanosleep`` underneath), so that no housekeeping
+    callback (a writer check, a parameter service) starts so late that it delays the tick,
+    and the wake-up is the kernel's timer, not the executor's. A sample that costs more than
+    ``period - GUARD_S`` leaves no time to serve; the executor is then served without waiting
+    at least every ``SERVE_EVERY_S``. It never busy-waits. A deadline that has passed when the
     loop gets to it (the process was stalled) is not made up tick by tick: the tick itself
     steps every sample whose slot passed (the drives keep the wall clock), and the loop goes
     on at the next slot. Before the start and after :meth:`cancel` it serves and drains.
@@ -252,6 +257,11 @@ class RealtimeLoop:
     DONE_EVERY_S = 0.05
     IDLE_WAIT_S = 0.01
     COST_KEPT = 1 << 16
+    #: The end of a period that only sleeps, s: longer than one housekeeping callback (a
+    #: writer check, 4 graph queries: 0.1-0.3 ms here on a slow day).
+    GUARD_S = 0.0003
+    #: The longest the executor goes unserved when the samples leave no slack, s.
+    SERVE_EVERY_S = 0.05
 
     def __init__(self, bus: Any, serve: Callable[[float], None], clock_ns: Callable[[], int] = time.perf_counter_ns,
                  freeze: dict[int, float] | None = None) -> None:
@@ -300,8 +310,9 @@ class RealtimeLoop:
 
     def run(self, done: Callable[[], bool]) -> None:
         """Until ``done()`` (asked every DONE_EVERY_S)."""
-        asked = self.clock_ns()
+        asked = served = self.clock_ns()
         every = int(self.DONE_EVERY_S * 1e9)
+        guard, serve_every = int(self.GUARD_S * 1e9), int(self.SERVE_EVERY_S * 1e9)
         while True:
             now = self.clock_ns()
             if now - asked >= every:
@@ -311,8 +322,16 @@ class RealtimeLoop:
             if self._tick is None:
                 self._serve(self.IDLE_WAIT_S)
                 continue
+            if now - served >= serve_every:
+                self._serve(0.0)               # no slack for a while: one ready event, no wait
+                served = now = self.clock_ns()
             while now < self._next:
-                self._serve((self._next - now) / 1e9)
+                left = self._next - now
+                if left > guard:
+                    self._serve((left - guard) / 1e9)
+                    served = self.clock_ns()
+                else:
+                    time.sleep(left / 1e9)
                 now = self.clock_ns()
                 if self._tick is None:
                     break

@@ -45,6 +45,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from .bag import BagError, qos_profile_dict, qos_profiles_yaml
+from .intra import PROFILE_VARIABLES
 
 __all__ = ['BagRecorder', 'RecorderError', 'adapt_qos_to_publishers', 'message_class',
            'qos_to_dict', 'main']
@@ -101,7 +102,6 @@ def qos_to_dict(qos: QoSProfile) -> dict:
 
 #: Fast DDS profile of the recorder's readers: no limit on the samples they keep.
 PROFILE = Path(__file__).with_name('recorder_profile.xml')
-_PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 
 
 #: Fast DDS profile of the graph's writers while an outside recorder records them: a
@@ -112,19 +112,19 @@ WRITER_PROFILE = Path(__file__).with_name('recorded_writer_profile.xml')
 def recorded_writers_environment(env: dict[str, str]) -> dict[str, str]:
     """``env`` for a graph process that an outside recorder records: with
     :data:`WRITER_PROFILE`, unless ``env`` already gives Fast DDS a profiles file."""
-    if any(env.get(v) for v in _PROFILE_VARIABLES):
+    if any(env.get(v) for v in PROFILE_VARIABLES):
         return env
-    return {**env, **{v: str(WRITER_PROFILE) for v in _PROFILE_VARIABLES}}
+    return {**env, **{v: str(WRITER_PROFILE) for v in PROFILE_VARIABLES}}
 
 
 def use_unbounded_readers() -> bool:
     """Make this process's DDS readers keep every sample until taken (:data:`PROFILE`),
     unless the user already gives Fast DDS a profiles file; call it before ``rclpy.init``.
     Returns whether the profile is in use."""
-    given = {os.environ.get(v) for v in _PROFILE_VARIABLES} - {None, ''}
+    given = {os.environ.get(v) for v in PROFILE_VARIABLES} - {None, ''}
     if given and given != {str(PROFILE)}:
         return False
-    for variable in _PROFILE_VARIABLES:
+    for variable in PROFILE_VARIABLES:
         os.environ[variable] = str(PROFILE)
     return True
 

@@ -521,6 +521,8 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     # under ``ros2 launch``'s Ctrl-C) that ended in std::terminate ("pybind11::error_already_set",
     # exit -6). The spin loop sees the note within DONE_CHECK_S and shuts down in order.
     stop: list[int] = []
+    if intra_process:
+        intra.use_composed_profile()      # before the process's participant exists
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):

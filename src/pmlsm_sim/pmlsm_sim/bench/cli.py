@@ -91,6 +91,7 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 
 def _cmd_launch(args: argparse.Namespace) -> int:
     from .launch import LaunchError, launch
+    from .results import EXIT_STATUS
     if args.params_file:                         # refused before any directory is made
         from .params import read_parameter_file
         sc = load_scenario(args.scenario, {'axes': args.axes})
@@ -167,7 +168,12 @@ def _cmd_launch(args: argparse.Namespace) -> int:
                                                           for t, v in recording['topics'].items()
                                                           if v['recorded'] != v['published'])))
     print(f'\nwrote {out}/metrics.json; real-time factor {result.metrics["realtime_factor"]:.2f}')
-    return 0
+    status = result.metrics.get('status', 'ok')
+    if status != 'ok':
+        reasons = result.metrics.get('status_reasons') or []
+        print(f'pmlsm launch: the run is {status}: ' + '; '.join(reasons[:3])
+              + (f' (and {len(reasons) - 3} more in metrics.json)' if len(reasons) > 3 else ''), file=sys.stderr)
+    return EXIT_STATUS.get(status, 1)
 
 
 def _cmd_view(args: argparse.Namespace) -> int:

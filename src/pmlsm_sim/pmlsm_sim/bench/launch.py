@@ -524,7 +524,8 @@ def launch(name: str, out: Path, mode: str = 'lockstep', composed: bool = False,
         if (out / 'scenario.yaml').exists():
             write_failed(out, sc.name, 'stopped by the user')
         raise
-    result.metrics['status'] = 'degraded' if launcher.died else 'ok'
+    result.metrics['status'], result.metrics['status_reasons'] = results.run_status(result.metrics,
+                                                                                     launcher.died)
     write_run(result, out)
     if launcher.died:
         raise LaunchError('the run went on without ' + ', '.join(f'{name!r} (exited with status {rc})'

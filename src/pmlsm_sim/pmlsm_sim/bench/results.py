@@ -41,10 +41,49 @@ def fault_report(out: Path, sc: Scenario) -> dict:
     detail = {'sim': sim.get('rejected_detail'), 'identifier': ident.get('rejected_detail'),
               'coordinator': coord.get('rejected_detail'),
               **{a: (d or {}).get('rejected_detail') for a, d in axes.items()}}
+    writers = {'sim': sim.get('foreign_writers', []), 'identifier': ident.get('foreign_writers', []),
+               'coordinator': coord.get('foreign_writers', []),
+               **{a: (d or {}).get('foreign_writers', []) for a, d in axes.items()}}
     return {'faults': faults, 'rejected': rejected, 'rejected_detail': detail,
             'coordinator_lost': {a: (d or {}).get('coordinator_lost', []) for a, d in axes.items()},
             'holds': coord.get('holds', []), 'identifier_lost': coord.get('identifier_lost', []),
-            'estimates_refused': coord.get('rejected_estimates')}
+            'estimates_refused': coord.get('rejected_estimates'),
+            'foreign_writers': {k: v for k, v in writers.items() if v}}
+
+
+#: ``pmlsm launch``'s exit status per run status (``failed``: 1, a refused input: 2).
+EXIT_STATUS = {'ok': 0, 'degraded': 3, 'held': 4}
+
+
+def run_status(doc: dict, died: dict[str, int] | None = None) -> tuple[str, list[str]]:
+    """What a finished run came to, from its metrics document (:func:`fault_report`'s
+    fields) and the nodes that died: ``ok`` (it did what was asked), ``held`` (the
+    coordinator still held every axis at the end: the axes stopped following the reference),
+    or ``degraded`` (it ran to the end, but a node died, a drive faulted, an axis went on
+    uncoupled, the identifier was lost, or a foreign writer was seen), with one reason per
+    finding, naming the node and the sample."""
+    held, degraded = [], []
+    for name, rc in (died or {}).items():
+        degraded.append(f'{name} exited with status {rc} during the run')
+    for h in doc.get('holds') or []:
+        where = f"every axis held from sample {h['sample'] + 1} ({'; '.join(h.get('because') or [])})"
+        if 'released_at_sample' in h:
+            degraded.append(f"{where}, released at sample {h['released_at_sample']}")
+        else:
+            held.append(f'{where} to the end')
+    for f in doc.get('faults') or []:
+        degraded.append(f"{f.get('source')}: {f.get('axis')} {f.get('code')} at sample {f.get('sample')}")
+    for axis, events in (doc.get('coordinator_lost') or {}).items():
+        for e in events:
+            degraded.append(f"{axis}: coordinator lost at sample {e['sample']}, went on uncoupled")
+    for e in doc.get('identifier_lost') or []:
+        degraded.append(f"coordinator: identifier lost at sample {e.get('lost_at_sample')}")
+    for node, events in (doc.get('foreign_writers') or {}).items():
+        for e in events:
+            degraded.append(f"{node}: foreign writer on {e.get('topic')}: {', '.join(e.get('endpoints') or [])}")
+    if held:
+        return 'held', held + degraded
+    return ('degraded', degraded) if degraded else ('ok', [])
 
 def collect(launcher: "Launcher", wall_s: float) -> RunResult:
     """Merge the nodes' traces into a Trace and compute the metrics document."""

@@ -19,6 +19,7 @@ import numpy as np
 import yaml
 
 from ..procs import node_pid, reap, wait_for_motion
+from ..results import EXIT_STATUS
 from ..scenario import load_scenario, scenario_from_dict
 
 PMLSM = str(Path(sys.executable).with_name('pmlsm'))
@@ -339,6 +340,14 @@ def sim_trace(out: Path) -> dict:
 
 def all_zero(codes: dict) -> bool:
     return bool(codes) and all(c == 0 for c in codes.values())
+
+
+def exit_says_status(out: Path, rc: int | None) -> bool:
+    """Whether ``pmlsm launch`` exited with the status its ``metrics.json`` gives the run
+    (:data:`..results.EXIT_STATUS`: ok 0, degraded 3, held 4; a failed run 1): a case that
+    makes a run hold or degrade checks that the launcher does not call it a success."""
+    status = load_json(out / 'metrics.json').get('status')
+    return rc is not None and rc == EXIT_STATUS.get(status, 1)
 
 
 @dataclass

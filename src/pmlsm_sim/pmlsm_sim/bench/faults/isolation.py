@@ -17,7 +17,7 @@ from ..engine import Engine
 from ..scenario import scenario_from_dict
 from .harness import (AHEAD, AT_REST, AXES, FAST_SQUARE, PMLSM, SHORT_SS, Graph, Probe, _foreign_writer_events,
                       _inject_in_realtime, _injector, _refused, _row, derive, load_json, run_id_of, sim_trace,
-                      write_scenario)
+                      write_scenario, exit_says_status)
 from .messages import _bad_messages, _plausible_garbage
 
 
@@ -96,7 +96,8 @@ def case_bad_messages(out: Path, domain: int, other: int) -> dict:
               'no motor model reached (bit-identical to the engine until the hold)': same,
               'the injector named as a foreign writer': named,
               'every axis held for it': 'foreign_writer' in ' '.join(hold.get('because', [])),
-              'nothing from the other domain arrived': foreign_matched == 0, 'launcher exit 0': rc == 0}
+              'nothing from the other domain arrived': foreign_matched == 0,
+              'launcher exit says the run status': exit_says_status(out, rc)}
     summary = (f"injected {sum(injected.values())} bad messages ({injected}); refused {rejected}; the injector "
                f"named as a foreign writer, every axis held from sample {hold.get('sample')} (bit-identical to the "
                f"engine until then: {same}); {sum(foreign.values())} plausible messages in domain {other}: no "
@@ -135,7 +136,8 @@ def case_spoofed_setpoint(out: Path, domain: int, other: int) -> dict:
               'every axis refused the one without the run id (foreign)': all(v >= 1 for v in foreign.values()),
               'no axis left the +-30 mm reference': peak_mm < 31.0,
               'the spoofer named as a foreign writer': bool(named),
-              'every axis held': bool(metrics.get('holds')), 'launcher exit 0': rc == 0}
+              'every axis held': bool(metrics.get('holds')),
+              'launcher exit says the run status': exit_says_status(out, rc)}
     summary = (f"setpoint to 0.2 m at sample {now} + {AHEAD} (run id) and + 1 (none): refused future {future}, foreign "
                f"{foreign}; peak |y| {peak_mm:.2f} mm; spoofer named, axes held")
     return _row('spoofed_setpoint', 'realtime', figures, checks, summary)
@@ -180,7 +182,8 @@ def case_far_future_state(out: Path, domain: int, other: int) -> dict:
               'the axes refused what they saw of them (some did), took none': sum(future[a] for a in AXES) >= 1
               and all(future[a] <= sent and axes_stale[a] < 10 for a in AXES),
               'the identifier took the real states on (stale refusals < 10)': stale < 10,
-              'the identifier was never lost': not coord.get('identifier_lost'), 'launcher exit 0': rc == 0}
+              'the identifier was never lost': not coord.get('identifier_lost'),
+              'launcher exit says the run status': exit_says_status(out, rc)}
     summary = (f"states 10^9 and {AHEAD} samples ahead at sample {now}: refused as future {future}; identifier stale "
                f"{stale}, lost {len(coord.get('identifier_lost') or [])}x")
     return _row('far_future_state', 'realtime', figures, checks, summary)
@@ -218,7 +221,7 @@ def case_nan_burst_at_rest(out: Path, domain: int, other: int) -> dict:
     checks = {'the reliable readers refused all 20': refused['identifier'] == refused['coordinator'] == 20,
               'every axis refused what it received of them': all(1 <= refused[a] <= 20 for a in AXES),
               'no axis moved beyond its noise (+ 1 um)': bool((after_um <= noise_um + 1.0).all()),
-              'launcher exit 0': rc == 0}
+              'launcher exit says the run status': exit_says_status(out, rc)}
     summary = (f"20 NaN states at sample {now}: refused {refused}; |y - rest| after "
                f"{np.round(after_um, 1).tolist()} um "
                f"against {np.round(noise_um, 1).tolist()} um before")
@@ -347,7 +350,8 @@ def case_foreign_publisher(out: Path, domain: int, other: int) -> dict:
               'every axis held': 'foreign_writer' in ' '.join(hold.get('because', [])),
               'reset once it had gone, hold released': all(ok for ok, _ in resets.values())
               and hold.get('released_at_sample') is not None,
-              'no axis left the reference': peak_mm < 31.0, 'launcher exit 0': rc == 0}
+              'no axis left the reference': peak_mm < 31.0,
+              'launcher exit says the run status': exit_says_status(out, rc)}
     summary = (f"stray setpoints at sample {now}: refused {foreign}; named ({named[0] if named else None}); "
                f"held from sample {hold.get('sample')}, released at {hold.get('released_at_sample')} after it left")
     return _row('foreign_publisher', 'lockstep', figures, checks, summary)

@@ -13,7 +13,7 @@ import numpy as np
 from ..engine import Engine
 from ..scenario import scenario_from_dict
 from .harness import (AXES, FAST_SQUARE, SHORT_SS, Graph, Probe, _row, all_zero, derive, load_json, sim_trace,
-                      time_to_rest, write_scenario)
+                      time_to_rest, write_scenario, exit_says_status)
 
 
 def _drive_fault(out: Path, axis: str) -> tuple[dict, dict, dict, int | None, float, list]:
@@ -89,7 +89,8 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
               'axis2 back under control after the reset': not after,
               'axis2 at rest within 200 ms': rest is not None and rest <= 200,
               'others held': bool(holds), 'reset accepted': reset[0], 'hold released': release[0],
-              'launcher exit 0': rc == 0, 'every node exit 0': all_zero(launch.get('exit_codes', {}))}
+              'launcher exit says the run status': exit_says_status(out, rc),
+              'every node exit 0': all_zero(launch.get('exit_codes', {}))}
     summary = (f"SIGSTOP axis2 (standing) at sample {fired[0][1]}; watchdog ({watchdog}) fired after "
                f"{event['detection_samples']} samples; quick stop from {figures['speed_at_fault_mps']:.2f} m/s to rest "
                f"in {rest} ms over {distance * 1e3:.1f} mm; others held {figures['hold_after_samples']} samples "
@@ -127,7 +128,7 @@ def case_lockstep_timeout(out: Path, domain: int, other: int) -> dict:
               and sim['lockstep_timeout_s'] <= event['waited_s'] <= sim['lockstep_timeout_s'] + 2.0,
               'axis2 at rest within 200 ms': rest is not None and rest <= 200,
               'run completed without axis2': sim['samples_run'] == sim['samples'], 'others held': bool(holds),
-              'launcher exit 0': rc == 0}
+              'launcher exit says the run status': exit_says_status(out, rc)}
     summary = (f"SIGSTOP axis2 at sample {event['sample']}; sim waited {event.get('waited_s', float('nan')):.2f} s "
                f"(time-out {sim['lockstep_timeout_s']} s), quick stop from {figures['speed_at_fault_mps']:.2f} m/s "
                f"to rest in {rest} ms; run went on to sample {sim['samples_run']} with axis1/3 held")
@@ -166,7 +167,7 @@ def case_following_error(out: Path, domain: int, other: int) -> dict:
               'tripped after the 50 ms time-out': event.get('outside_window_samples') == 51,
               'same sample as the engine': event.get('sample') == engine_fault.get('sample'),
               'others held within 20 samples': bool(holds) and figures['hold_after_samples'] <= 20,
-              'axis2 at rest': rest is not None, 'launcher exit 0': rc == 0}
+              'axis2 at rest': rest is not None, 'launcher exit says the run status': exit_says_status(out, rc)}
     summary = (f"|e| > 5 mm for {event.get('outside_window_samples')} samples -> following_error at sample "
                f"{event.get('sample')} (engine: {engine_fault.get('sample')}), peak |e| "
                f"{figures['peak_error_mm']:.1f} mm; "
@@ -260,7 +261,7 @@ def case_coordinator_stalled(out: Path, domain: int, other: int) -> dict:
                                           for e in lost.values()),
               'tracked the step uncoupled (|e| < 20 um)': err_um < 20,
               're-armed': all(r[0] for r in rearms.values()),
-              'launcher exit 0': rc == 0}
+              'launcher exit says the run status': exit_says_status(out, rc)}
     summary = (f"SIGSTOP coordinator at sample {stop_sample}; axes detected after "
                f"{sorted(set(figures['detection_samples'].values()))} samples (time-out {timeout}), answered "
                f"{min(figures['answered_uncoupled'].values())}+ samples uncoupled, |e| {err_um:.0f} um after the "
@@ -337,7 +338,8 @@ def case_identifier_lost(out: Path, domain: int, other: int) -> dict:
                'positions_identical_to_engine': same}
     checks = {'identifier lost detected': 'waited_s' in event,
               'after estimates_timeout_s': 1.0 <= event.get('waited_s', 0) <= 3.0,
-              'tracking unaffected (bit-identical to the engine)': same, 'launcher exit 0': rc == 0}
+              'tracking unaffected (bit-identical to the engine)': same,
+              'launcher exit says the run status': exit_says_status(out, rc)}
     summary = (f"SIGSTOP identifier at sample {fired[0][1]}; coordinator waited "
                f"{event.get('waited_s', math.nan):.2f} s, "
                f"then kept the last good estimates; positions bit-identical to the engine: {same} "
@@ -366,7 +368,7 @@ def case_soft_limits(out: Path, domain: int, other: int) -> dict:
                'peak_without_limits_mm': float(np.abs(free.trace.true_position).max()) * 1e3,
                'braking_samples': braking, 'bit_identical_to_engine': same}
     checks = {'inside the limits (to 1 um)': peak <= 0.031 + 1e-6, 'braked': all(b for b in braking.values()),
-              'same as the engine': same, 'launcher exit 0': rc == 0}
+              'same as the engine': same, 'launcher exit says the run status': exit_says_status(out, rc)}
     summary = (f"PID with limits +-31 mm: peak {peak * 1e3:.4f} mm (without limits "
                f"{figures['peak_without_limits_mm']:.1f} mm), braking samples {braking}, bit-identical to the "
                f"engine: {same}")
