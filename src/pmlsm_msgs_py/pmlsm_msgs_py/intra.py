@@ -59,7 +59,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile
 
 __all__ = ['PROFILE', 'PROFILE_VARIABLES', 'CountingPublisher', 'IntraProcessBus', 'IntraProcessPublisher',
            'LocalSubscription', 'bus_for', 'create_publisher', 'create_subscription', 'disable', 'enable',
-           'local_endpoints_match', 'published', 'reusable', 'use_composed_profile']
+           'local_endpoints_match', 'published', 'reusable', 'use_composed_profile', 'use_profile']
 
 #: Fast DDS profile of a composed process: its readers do not match its own writers.
 PROFILE = Path(__file__).with_name('composed_profile.xml')
@@ -301,17 +301,23 @@ def reusable(publisher, msg: Any) -> Any | None:
     return publisher.reusable(msg) if isinstance(publisher, IntraProcessPublisher) else msg
 
 
-def use_composed_profile() -> bool:
-    """Give this process's Fast DDS :data:`PROFILE` (its readers do not match its own
-    writers), unless the user already gives Fast DDS a profiles file; call it before
-    ``rclpy.init``. Returns whether the profile is set (whether it holds, :func:`enable`
-    finds out: Fast DDS reads the file once per process)."""
+def use_profile(profile: Path) -> bool:
+    """Give this process's Fast DDS the profiles file ``profile``, unless the user already
+    gives it one of their own; call it before ``rclpy.init``. Returns whether ``profile``
+    is set."""
     given = {os.environ.get(v) for v in PROFILE_VARIABLES} - {None, ''}
-    if given and given != {str(PROFILE)}:
+    if given and given != {str(profile)}:
         return False
     for variable in PROFILE_VARIABLES:
-        os.environ[variable] = str(PROFILE)
+        os.environ[variable] = str(profile)
     return True
+
+
+def use_composed_profile() -> bool:
+    """:func:`use_profile` with :data:`PROFILE` (the process's readers do not match its own
+    writers). Whether it holds, :func:`enable` finds out (Fast DDS reads the file once per
+    process)."""
+    return use_profile(PROFILE)
 
 
 def local_endpoints_match(context) -> bool:

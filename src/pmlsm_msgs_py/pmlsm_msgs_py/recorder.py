@@ -26,7 +26,6 @@ import argparse
 import datetime
 import functools
 import importlib
-import os
 import signal
 import sys
 import threading
@@ -45,7 +44,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from .bag import BagError, qos_profile_dict, qos_profiles_yaml
-from .intra import PROFILE_VARIABLES
+from .intra import PROFILE_VARIABLES, use_profile
 
 __all__ = ['BagRecorder', 'RecorderError', 'adapt_qos_to_publishers', 'message_class',
            'qos_to_dict', 'main']
@@ -121,12 +120,7 @@ def use_unbounded_readers() -> bool:
     """Make this process's DDS readers keep every sample until taken (:data:`PROFILE`),
     unless the user already gives Fast DDS a profiles file; call it before ``rclpy.init``.
     Returns whether the profile is in use."""
-    given = {os.environ.get(v) for v in PROFILE_VARIABLES} - {None, ''}
-    if given and given != {str(PROFILE)}:
-        return False
-    for variable in PROFILE_VARIABLES:
-        os.environ[variable] = str(PROFILE)
-    return True
+    return use_profile(PROFILE)
 
 
 def adapt_qos_to_publishers(endpoints: Sequence[object], depth: int = 1000, keep_all: bool = False) -> QoSProfile:
