@@ -262,6 +262,27 @@ def test_coordinator_coupling_gains_set_live_reach_the_kernel(tmp_path, ros_doma
         rclpy.shutdown(context=context)
 
 
+@pytest.mark.timeout(60)
+def test_no_node_takes_a_change_of_use_sim_time_while_it_runs(tmp_path, ros_domain):
+    """`ros2 param set /sim use_sim_time true` during a real-time run froze the drives: every
+    node now refuses a change of its clock source with a reason (the same value is fine)."""
+    params = write_params(tmp_path, SCENARIO, 1.0, mode='realtime')
+    context = Context()
+    rclpy.init(args=['--ros-args', '--params-file', str(params)], context=context, domain_id=ros_domain)
+    try:
+        nodes = [SimNode(context=context), IdentifierNode(context=context), CoordinatorNode(context=context),
+                 AxisNode('axis1', context=context)]
+        for node in nodes:
+            result = node.set_parameters([Parameter('use_sim_time', value=True)])[0]
+            assert not result.successful and result.reason.startswith('use_sim_time: fixed'), node.get_name()
+            assert node.get_parameter('use_sim_time').value is False
+            assert node.set_parameters([Parameter('use_sim_time', value=False)])[0].successful
+        for node in nodes:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
 def launch(args: list[str], out: Path, domain: int, timeout: float = 150.0) -> subprocess.CompletedProcess:
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     return subprocess.run([PMLSM, 'launch', *args, '--out', str(out), '--domain-id', str(domain)],

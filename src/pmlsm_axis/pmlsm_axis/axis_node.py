@@ -63,8 +63,8 @@ from pmlsm_msgs_py.protocol import (REALTIME_WINDOW_SAMPLES, CouplingWatch, Newe
                                     SequentialInbox, StateStream, span_s, held_axis_setpoint, run_refusal)
 from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
-                                   declare_field, declare_fields, declare_run_id, run_nodes, validating_callback,
-                                   wall_timer, write_summary)
+                                   declare_field, declare_fields, declare_run_id, keep_clock_fixed, run_nodes,
+                                   validating_callback, wall_timer, write_summary)
 from pmlsm_msgs_py.spec import check_value, specs
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import DRIVE_STOP_CODES, ERROR, OK, WARN, AxisFault, ContractError, CurrentCommand, \
@@ -96,6 +96,7 @@ class AxisNode(Node):
         self.axis = declare(self, 'axis', node_name, 'axis name as in the drive state', read_only=True)
         self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
+        keep_clock_fixed(self)
         self.sample_time_s = declare_field(self, GraphParams, 'sample_time_s')
         self.output_dir = declare_field(self, GraphParams, 'output_dir')
         self.timing = callback_timing(declare_field(self, GraphParams, 'profile_callbacks'))

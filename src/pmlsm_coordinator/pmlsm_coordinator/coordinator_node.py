@@ -54,7 +54,8 @@ from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, Freshness, NewestInb
 from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_axes,
                                    declare_config, declare_field, declare_fields, declare_nominal_models,
-                                   declare_run_id, run_nodes, validating_callback, wall_timer, write_summary)
+                                   declare_run_id, keep_clock_fixed, run_nodes, validating_callback, wall_timer,
+                                   write_summary)
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, CoordinatorStatus, \
     Estimates, FaultReport, Setpoint, decode_state
@@ -75,6 +76,7 @@ class CoordinatorNode(Node):
         n = len(self.axes)
         self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
+        keep_clock_fixed(self)
         self.sample_time_s = declare_field(self, GraphParams, 'sample_time_s')
         strategy = declare(self, 'strategy', 'vgacc', f'one of {", ".join(STRATEGIES)}', read_only=True)
         self.run_samples = declare_field(self, GraphParams, 'run_samples')

@@ -25,7 +25,7 @@ from pmlsm_msgs_py.protocol import SampleClock, SequentialInbox, StateStream, ru
 from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare_config,
                                    declare_axes, declare_field, declare_nominal_models,
-                                   declare_run_id, run_nodes, wall_timer, write_summary)
+                                   declare_run_id, keep_clock_fixed, run_nodes, wall_timer, write_summary)
 from pmlsm_msgs_py.views import ERROR, OK, AxisFault, ContractError, Estimates, FaultReport, decode_state
 
 from .identifier import IdentifierConfig, MoverIdentifier
@@ -39,6 +39,7 @@ class IdentifierNode(Node):
         self.axes = declare_axes(self)
         self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
+        keep_clock_fixed(self)
         self.output_dir = declare_field(self, GraphParams, 'output_dir')
         self.timing = callback_timing(declare_field(self, GraphParams, 'profile_callbacks'))
         n = len(self.axes)

@@ -241,6 +241,22 @@ def write_summary(output_dir: str | Path, name: str, doc: dict, node: Node | Non
     return path
 
 
+def keep_clock_fixed(node: Node) -> None:
+    """Refuse a change of rclpy's own ``use_sim_time`` while the node runs: the graph's time
+    is fixed at start (lockstep: the samples' stamps; real time: the wall clock), and a
+    switch to /clock in a real-time run froze the drives (2026-12-21: accepted on /sim, the
+    launcher gave up after 180 s). A value given at start (a parameter file) still applies;
+    everything else is left to the node's other callbacks."""
+    def callback(params: Sequence[rclpy.parameter.Parameter]) -> SetParametersResult:
+        for p in params:
+            if p.name == 'use_sim_time' and p.value != node.get_parameter('use_sim_time').value:
+                return SetParametersResult(successful=False, reason=(
+                    'use_sim_time: fixed while the node runs (the graph keeps the clock it started with); '
+                    'start the run again to change it'))
+        return SetParametersResult(successful=True)
+    node.add_on_set_parameters_callback(callback)
+
+
 def declare_run_id(node: Node) -> str:
     """Declare ``run_id`` (read-only): the id of the run the node belongs to, which it sends in
     every message and requires of every message it takes (:mod:`pmlsm_msgs_py.protocol`)."""

@@ -59,9 +59,8 @@ from pmlsm_msgs_py.callback_timing import callback_timing, committed, period_fig
 from pmlsm_msgs_py.protocol import (DUPLICATE, FOREIGN, FUTURE, START_GRACE_SAMPLES, STALE, CommandArbiter,
                                     lockstep_wait, run_refusal)
 from pmlsm_msgs_py.runtime import (WriterWatch, config_from_parameters, declare, declare_axes, declare_config,
-                                   declare_field,
-                                   declare_run_id,
-                                   run_nodes, wall_timer, write_summary)
+                                   declare_field, declare_run_id, keep_clock_fixed, run_nodes, wall_timer,
+                                   write_summary)
 from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.spec import specs
 from pmlsm_msgs_py.supervision import Supervision
@@ -108,6 +107,7 @@ class SimNode(Node):
         super().__init__(node_name, **node_kwargs)
         self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
+        keep_clock_fixed(self)
         self.sample_time_s = declare_field(self, GraphParams, 'sample_time_s')
         self.n_samples = declare_field(self, GraphParams, 'run_samples')
         if self.n_samples < 1:
