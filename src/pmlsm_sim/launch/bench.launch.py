@@ -8,7 +8,9 @@ runs/<scenario name>-ros), ``mode`` (lockstep | realtime), ``composed`` (true: e
 one process), ``record`` (true: an MCAP bag in <out>/bag, in-process when composed),
 ``duration`` / ``axes`` / ``seed`` (override the scenario's), ``params_file`` (merged over
 the generated parameters). The scenario and the parameter file are validated as by
-``pmlsm launch``: a refused one stops the launch with its one-line reason. The nodes write
+``pmlsm launch``: a refused one stops the launch with its one-line reason; so does a domain
+on which another graph runs (the run lock and the look for other nodes of ``pmlsm launch``;
+the lock is held until the launch ends). The nodes write
 their traces and summaries into ``out``; ``pmlsm launch`` also merges them into metrics.json.
 Discovery stays as the environment sets it: export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 and a ROS_DOMAIN_ID of your own.
@@ -34,8 +36,12 @@ ARGUMENTS = {'scenario': ('paper-noload-vgacc', 'shipped scenario name or YAML f
              'params_file': ('', 'ROS parameter file merged over the generated one')}
 
 
+#: The launchers of this launch process (each holds its domain's run lock until the process ends).
+_LAUNCHERS: list = []
+
+
 def _graph(context, *args, **kwargs):
-    from pmlsm_sim.bench.launch import Launcher
+    from pmlsm_sim.bench.launch import LaunchError, Launcher
     from pmlsm_sim.bench.outdir import default_out, prepare_out
     from pmlsm_sim.bench.scenario import load_scenario
 
@@ -54,7 +60,11 @@ def _graph(context, *args, **kwargs):
     launcher = Launcher(sc, out.resolve(), value('mode'), flag('composed'),
                         domain_id=int(os.environ.get('ROS_DOMAIN_ID') or 0), record=flag('record'),
                         params_override=Path(value('params_file')) if value('params_file') else None)
-    params_file = launcher.prepare()
+    try:
+        params_file = launcher.begin()        # the run lock and the domain look, as pmlsm launch
+    except LaunchError as exc:
+        raise RuntimeError(str(exc)) from None
+    _LAUNCHERS.append(launcher)               # its run lock lives as long as this launch
     actions = []
     for spec, extra in launcher.processes(params_file):
         essential = spec.name in ('sim', 'composed')

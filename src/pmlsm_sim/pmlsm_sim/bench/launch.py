@@ -225,6 +225,22 @@ class Launcher:
         for directory in ('bag', 'logs'):
             shutil.rmtree(out / directory, ignore_errors=True)
 
+    def release_domain(self) -> None:
+        """Give up the domain: its claim and its run lock (a run's end does it)."""
+        if self._domain_claim is not None:
+            self._domain_claim.release()
+        if self._run_lock is not None:
+            self._run_lock.release()
+
+    def begin(self) -> Path:
+        """What every start of the graph does first (``pmlsm launch``, and ``ros2 launch
+        pmlsm_sim bench.launch.py``): refuse a busy domain (:meth:`check_domain`: the run
+        lock, held until this launcher stops or its process ends, and the look for other
+        nodes), before anything of a previous run is cleared; then write the run's scenario
+        and parameters (:meth:`prepare`). Returns the parameter file."""
+        self.check_domain()
+        return self.prepare()
+
     def prepare(self) -> Path:
         out = self.out
         out.mkdir(parents=True, exist_ok=True)
@@ -462,8 +478,7 @@ class Launcher:
         start = time.monotonic()
         previous = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
         try:
-            self.check_domain()                   # before anything of a previous run is cleared
-            params = self.prepare()
+            params = self.begin()
             self.start(params)
             try:
                 self.supervise(timeout_s=60.0 + 20.0 * self.scenario.duration_s)
@@ -472,10 +487,7 @@ class Launcher:
         finally:
             if previous is not None:
                 signal.signal(signal.SIGTERM, previous)
-            if self._domain_claim is not None:
-                self._domain_claim.release()
-            if self._run_lock is not None:
-                self._run_lock.release()
+            self.release_domain()
         bad = {k: v for k, v in codes.items() if v not in (0, None) and k not in ('sim', 'coordinator', 'composed')}
         if bad and any(v is None for v in codes.values()):
             raise LaunchError(f'nodes did not stop: {codes}')
