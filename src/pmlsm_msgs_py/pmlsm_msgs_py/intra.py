@@ -239,6 +239,10 @@ class IntraProcessPublisher:
             self.publish(build())
             return
         self.published += 1
+        outside = not self.bus.local_endpoints_match and self.publisher.get_subscription_count() > 0
+        if self._tap is None and not outside:
+            self.bus.deliver(self._local, view)       # the usual sample: nothing built, nothing allocated
+            return
         built: list[Any] = []
 
         def make() -> Any:
@@ -248,7 +252,7 @@ class IntraProcessPublisher:
         if self._tap is not None:
             self._tap(make)
         self.bus.deliver(self._local, view)
-        if not self.bus.local_endpoints_match and self.publisher.get_subscription_count():
+        if outside:
             self.bus.dds_messages += 1
             self.publisher.publish(make())
 
