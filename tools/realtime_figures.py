@@ -13,7 +13,7 @@ is bit-identical to the engine, tested), so a real-time row can be read against 
 Cases: ``quiet`` composed; ``hogs`` composed beside two CPU hogs (``yes``); ``record``
 composed with the in-process recorder; ``view`` composed with the viewer and a Foxglove
 client subscribed to every channel; ``readers`` composed with a ``pmlsm topic hz`` process
-on every graph topic (DDS readers: the topics then leave the in-process path); ``axes12``
+on every graph topic (DDS readers: each topic is then written to DDS too); ``axes12``
 composed at 12 axes; ``processes`` one process per node (reported, no target: two cores
 cannot hold six Python processes at 1 kHz).
 """
