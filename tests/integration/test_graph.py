@@ -30,6 +30,7 @@ from pmlsm_msgs_py import intra, runtime, topics
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.params import _dump, node_parameters
 from pmlsm_sim.bench.procs import leftovers, node_pid, wait_for_motion
+from pmlsm_sim.bench.results import EXIT_STATUS
 from pmlsm_sim.bench.scenario import load_scenario
 from pmlsm_sim.sim_node import SimNode
 
@@ -400,7 +401,9 @@ def test_realtime_mode_reports_deadlines_and_latency(tmp_path, ros_domain, reap)
     profile.write_text(_dump(params))
     result = launch([SCENARIO, '--duration', '2', '--mode', 'realtime', '--composed', '--params-file', str(profile)],
                     tmp_path, ros_domain)
-    assert result.returncode == 0, result.stderr + result.stdout
+    # About the figures, not the run's health: on a loaded machine an axis may go on uncoupled
+    # for a while (degraded, exit 3); every axis must still reach its target (below).
+    assert result.returncode in (EXIT_STATUS['ok'], EXIT_STATUS['degraded']), result.stderr + result.stdout
     metrics = json.loads((tmp_path / 'metrics.json').read_text())
     rt = metrics['realtime']
     print('realtime:', rt)
@@ -433,8 +436,11 @@ def test_a_drive_trip_is_a_named_fault_in_the_graph_at_the_engine_sample(tmp_pat
     scenario = tmp_path / 'trip.yaml'
     scenario.write_text('name: trip\nduration_s: 0.4\nloads: {axis2: [{kind: step, time_s: 0.1, force_N: 1e5}]}\n')
     result = launch([str(scenario), '--composed'], tmp_path / 'run', ros_domain)
-    assert result.returncode == 0, result.stderr + result.stdout
     metrics = json.loads((tmp_path / 'run' / 'metrics.json').read_text())
+    # The run did not do what was asked: held to the end, exit 4, and it says why.
+    assert result.returncode == EXIT_STATUS['held'] and metrics['status'] == 'held', result.stderr + result.stdout
+    assert 'the run is held: every axis held from sample' in result.stderr
+    assert any('sim: axis2 overcurrent at sample' in r for r in metrics['status_reasons']), metrics['status_reasons']
     engine = Engine(load_scenario(str(scenario))).run()
     expected = [(f['axis'], f['code'], f['sample']) for f in engine.extra['faults'] if f['source'] == 'drive']
     graph = [(f['axis'], f['code'], f['sample']) for f in metrics['faults'] if f['source'] == 'sim']
