@@ -3,9 +3,11 @@ own parameter services, so a value set from Foxglove goes through the same valid
 ``ros2 param set`` (a refused value is refused with the node's reason and nothing changes).
 
 A parameter is named ``/<node>.<parameter>`` towards Foxglove (``/axis1.smc.lam``), as the
-ROS Foxglove bridge names them. Only the live gains are offered: the ``smc.*`` and ``pid.*``
-parameters of the axis nodes and ``coupling.kp``, ``coupling.ki``, ``coupling.kd`` of the
-coordinator (:data:`LIVE_PREFIXES`); everything else a node has is read-only while it runs.
+ROS Foxglove bridge names them. Only the live gains are offered: what each axis node and the
+coordinator declare writable (their parameter descriptors, from the fields' ``live`` flag:
+today ``smc.*`` and ``pid.*`` of the axes, ``coupling.kp``, ``.ki``, ``.kd`` of the
+coordinator), never rclpy's own (:data:`ROS_OWN`); everything else a node has is read-only
+while it runs. Nothing here lists them again: a field declared live is offered.
 """
 from __future__ import annotations
 
@@ -17,8 +19,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 
-#: Per node kind, the parameter prefixes that can be set while the graph runs.
-LIVE_PREFIXES = {'axis': ('smc.', 'pid.'), 'coordinator': ('coupling.kp', 'coupling.ki', 'coupling.kd')}
+#: rclpy's own parameters: writable by their descriptors, but not a gain (and the nodes
+#: refuse a change of the clock source while they run).
+ROS_OWN = frozenset({'use_sim_time', 'start_type_description_service'})
 TIMEOUT_S = 3.0          # how long a parameter service may take to answer, s
 
 
@@ -52,36 +55,48 @@ class ParameterGateway:
 
     def __init__(self, node: Node, axes: list[str]) -> None:
         self.node = node
-        self._nodes = {f'/{a}': LIVE_PREFIXES['axis'] for a in axes}
-        self._nodes['/coordinator'] = LIVE_PREFIXES['coordinator']
+        self._nodes = [f'/{a}' for a in axes] + ['/coordinator']
         self._clients: dict[str, AsyncParameterClient] = {}
         self._types: dict[str, int] = {}        # offered name -> ParameterType, as the node declared it
+        self._live: dict[str, frozenset[str]] = {}   # node -> its writable parameters, by its descriptors
 
     def _client(self, node_name: str) -> AsyncParameterClient:
         if node_name not in self._clients:
             self._clients[node_name] = AsyncParameterClient(self.node, node_name)
         return self._clients[node_name]
 
+    def live(self, node_name: str) -> frozenset[str]:
+        """The parameters ``node_name`` declares writable (not read-only), asked once.
+
+        :raises ParameterError: the node's parameter services do not answer."""
+        if node_name not in self._live:
+            client = self._client(node_name)
+            if not client.services_are_ready():
+                raise ParameterError(f'{node_name}: its parameter services are not there')
+            listed = list(_wait(client.list_parameters(), f'{node_name} list_parameters').result.names)
+            described = _wait(client.describe_parameters(listed), f'{node_name} describe_parameters').descriptors
+            self._live[node_name] = frozenset(d.name for d in described if not d.read_only and d.name not in ROS_OWN)
+        return self._live[node_name]
+
     def _split(self, name: str) -> tuple[str, str]:
         node_name, _, parameter = name.partition('.')
-        prefixes = self._nodes.get(node_name)
-        if not parameter or prefixes is None or not parameter.startswith(prefixes):
-            raise ParameterError(f'{name}: not a live gain of this graph (offered: /<axis>.smc.*, /<axis>.pid.*, '
-                                 '/coordinator.coupling.kp, .ki, .kd)')
+        if not parameter or node_name not in self._nodes:
+            raise ParameterError(f'{name}: not a live gain of this graph (offered: /<node>.<parameter> of '
+                                 f'{", ".join(self._nodes)})')
+        if parameter not in self.live(node_name):
+            raise ParameterError(f'{name}: not a live gain of {node_name} (it declares it read-only, or has none '
+                                 'of that name)')
         return node_name, parameter
 
     def names(self) -> list[str]:
         """Every live gain of every node that answers, as ``/<node>.<parameter>``."""
         out = []
-        for node_name, prefixes in self._nodes.items():
-            client = self._client(node_name)
-            if not client.services_are_ready():
-                continue
+        for node_name in self._nodes:
             try:
-                result = _wait(client.list_parameters(), f'{node_name} list_parameters')
+                live = self.live(node_name)
             except ParameterError:
                 continue
-            out += [f'{node_name}.{p}' for p in sorted(result.result.names) if p.startswith(prefixes)]
+            out += [f'{node_name}.{p}' for p in sorted(live)]
         return out
 
     def get(self, names: list[str]) -> dict[str, object]:
