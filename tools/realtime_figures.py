@@ -102,10 +102,21 @@ def _mmm(values: list) -> str:
         f'{min(v):.0f} / {statistics.median(v):.0f} / {max(v):.0f}'
 
 
+def calibration_s() -> float:
+    """The machine's speed now: the wall time of a fixed Python loop (the sum of i*i for
+    i < 3e6), s. Printed before and after the runs: this machine's speed drifts by 2-3x
+    between sessions and once 1.8x within one benchmark run (2026-12-21)."""
+    import time
+    start = time.perf_counter()
+    sum(i * i for i in range(3_000_000))
+    return time.perf_counter() - start
+
+
 def main(duration_s: float = 10.0, repeats: int = 5, cases: tuple[str, ...] = CASES) -> int:
     import time
     print(f'real-time figures, {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, paper-noload-vgacc, '
-          f'{duration_s:g} s per run, {repeats} runs per case, cases alternating', flush=True)
+          f'{duration_s:g} s per run, {repeats} runs per case, cases alternating; '
+          f'calibration loop {calibration_s():.3f} s', flush=True)
     runs: dict[str, list[dict]] = {c: [] for c in cases}
     for r in range(repeats):
         for case in cases:
@@ -122,7 +133,8 @@ def main(duration_s: float = 10.0, repeats: int = 5, cases: tuple[str, ...] = CA
               f"{_mmm([r['p99_us'] for r in rows])} | {_mmm([r['cost_p50_us'] for r in rows])} | "
               f"{_mmm([r['ss_um'] for r in rows])} | {ref:.0f} | {sum(r['faults'] for r in rows)} |")
     print('\nmin / median / max over the runs; latency: the sim publishing a state to the last command '
-          'for it; lockstep: the engine (bit-identical to the lockstep graph)')
+          'for it; lockstep: the engine (bit-identical to the lockstep graph); calibration loop after the runs '
+          f'{calibration_s():.3f} s')
     return 0
 
 
