@@ -403,3 +403,13 @@ def test_a_receiver_that_starts_late_still_starts():
     wall.ns += 600 * PERIOD_NS                                  # 0.6 s on, the run has moved on
     assert stream.offer(START_GRACE_SAMPLES + 500) is None
     assert stream.offer(START_GRACE_SAMPLES + 500 + 11) == FUTURE   # from then on: its own clock
+
+
+def test_a_sample_spans_the_samples_since_the_state_taken_before_it():
+    """Lockstep takes every state: one sample time. In real time after a stall the next
+    state taken is some samples on, and the controllers' dt must span them."""
+    from pmlsm_msgs_py.protocol import samples_spanned, span_s
+    assert samples_spanned(0, None) == 1 and span_s(0, None, 1e-3) == 1e-3     # the first state
+    assert samples_spanned(8, 7) == 1 and span_s(8, 7, 1e-3) == 1e-3
+    assert samples_spanned(10, 7) == 3 and span_s(10, 7, 1e-3) == 3e-3         # two slots passed
+    assert samples_spanned(7, 7) == 1 and samples_spanned(5, 7) == 1           # not newer: one sample

@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState
 
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
-from pmlsm_msgs_py.protocol import SampleClock, SequentialInbox, StateStream, run_refusal
+from pmlsm_msgs_py.protocol import SampleClock, SequentialInbox, StateStream, run_refusal, samples_spanned
 from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare_config,
                                    declare_axes, declare_field, declare_nominal_models,
@@ -137,7 +137,7 @@ class IdentifierNode(Node):
     def identify(self, stamp_ns: int, position_m: np.ndarray, force_N: np.ndarray) -> None:
         ident = self.identifier
         k = stamp_ns // self.period_ns
-        if self._identified_k is not None and k > self._identified_k + 1:
+        if samples_spanned(k, self._identified_k) > 1:
             ident.restart_history()         # real time, after a stall: the model's rows span one sample each
         self._identified_k = k
         ident.update(stamp_ns * 1e-9, self.sample_time_s, position_m, force_N)

@@ -6,8 +6,9 @@
      another process (ros2 topic echo, a recorder, a probe) takes the same topic through DDS;
      writers in other processes still reach the process's readers. Without it, an outside
      reader of a topic sent the whole topic back through DDS, to the process's own readers
-     too, and the composed graph in real time missed 4-9 % of its deadlines with a drive
-     fault in every run (tools/benchmark.py rt-figures, "readers", 2026-12-21). Set by
+     too: with one `pmlsm topic hz /pmlsm/drive/state` beside a composed real-time run the
+     graph missed 18-39 % of its deadlines and held every axis, against 0.07-0.18 % with it
+     (2 runs each, 2026-12-21 19:35, doc/results.md). Set by
      pmlsm_msgs_py.runtime.run_nodes for a composed process unless the user has a Fast DDS
      profiles file of their own (pmlsm_msgs_py.intra finds out which holds). -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">

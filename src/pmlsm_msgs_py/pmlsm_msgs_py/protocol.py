@@ -278,9 +278,13 @@ def span_s(k: int, previous_k: int | None, sample_time_s: float) -> float:
     those samples, not one. Taken as one sample, a gap of three tripled the axes' velocity
     estimate and drove the position law rail to rail (2026-12-21: 2.7 mm steady-state error
     at 2.5 % missed deadlines, against 3 um without a miss)."""
-    if previous_k is None or k <= previous_k:
-        return sample_time_s
-    return (k - previous_k) * sample_time_s
+    return samples_spanned(k, previous_k) * sample_time_s
+
+
+def samples_spanned(k: int, previous_k: int | None) -> int:
+    """How many samples state ``k`` is on from ``previous_k``, the state taken before it (1
+    for the first, or for one not newer): more than 1 after a real-time stall (:func:`span_s`)."""
+    return 1 if previous_k is None or k <= previous_k else k - previous_k
 
 
 # -- the hold policy ------------------------------------------------------------------------

@@ -257,8 +257,9 @@ class RealtimeLoop:
     DONE_EVERY_S = 0.05
     IDLE_WAIT_S = 0.01
     COST_KEPT = 1 << 16
-    #: The end of a period that only sleeps, s: longer than one housekeeping callback (a
-    #: writer check, 4 graph queries: 0.1-0.3 ms here on a slow day).
+    #: The end of a period that only sleeps, s: a chosen margin, not a measured callback
+    #: length (with it, --record missed 1.0 / 4.2 % against 8.1 / 5.9 % without, and --view
+    #: 0.47 / 0.44 % against 0.74 / 1.21 %: tools/benchmark.py --rt-figures, 2026-12-21 19:30).
     GUARD_S = 0.0003
     #: The longest the executor goes unserved when the samples leave no slack, s.
     SERVE_EVERY_S = 0.05

@@ -244,8 +244,8 @@ def write_summary(output_dir: str | Path, name: str, doc: dict, node: Node | Non
 def keep_clock_fixed(node: Node) -> None:
     """Refuse a change of rclpy's own ``use_sim_time`` while the node runs: the graph's time
     is fixed at start (lockstep: the samples' stamps; real time: the wall clock), and a
-    switch to /clock in a real-time run froze the drives (2026-12-21: accepted on /sim, the
-    launcher gave up after 180 s). A value given at start (a parameter file) still applies;
+    switch to /clock in a real-time run froze the drives (as issue 27 reports: accepted on
+    /sim, the launcher gave up after 180 s). A value given at start (a parameter file) still applies;
     everything else is left to the node's other callbacks."""
     def callback(params: Sequence[rclpy.parameter.Parameter]) -> SetParametersResult:
         for p in params:

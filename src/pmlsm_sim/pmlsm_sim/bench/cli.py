@@ -141,18 +141,11 @@ def _cmd_launch(args: argparse.Namespace) -> int:
                   f"{' ' + str(sched['priority']) if sched['policy'] == 'SCHED_FIFO' else ''} on CPU "
                   f"{','.join(map(str, sched['cpus']))}, the rest on {','.join(map(str, sched['other_cpus']))}, "
                   f"memory {'locked' if sched['memory_locked'] else 'not locked'}")
-    faults = result.metrics.get('faults') or []
-    lost = {a: e for a, e in (result.metrics.get('coordinator_lost') or {}).items() if e}
-    if faults or lost or result.metrics.get('holds') or result.metrics.get('identifier_lost'):
+    reasons = result.metrics.get('status_reasons') or []
+    if reasons:                               # results.run_status: one line per fault, hold, loss, writer
         print('\nfaults (not safety-rated):')
-        for f in faults:
-            print(f"  {f['source']}: {f['axis']} {f['code']} at sample {f['sample']}")
-        for a, events in lost.items():
-            print(f"  {a}: coordinator lost at sample {events[0]['sample']} (uncoupled)")
-        for h in result.metrics.get('holds') or []:
-            print(f"  coordinator: every axis held from sample {h['sample'] + 1} ({'; '.join(h['because'])})")
-        for e in result.metrics.get('identifier_lost') or []:
-            print(f"  coordinator: identifier lost at sample {e['lost_at_sample']}, last good estimates kept")
+        for reason in reasons:
+            print(f'  {reason}')
     rejected = {k: v for k, v in (result.metrics.get('rejected') or {}).items() if v}
     if rejected:
         print(f'\nrefused messages: {rejected}')
