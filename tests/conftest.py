@@ -37,6 +37,7 @@ def context(ros_domain):
     rclpy.init(context=ctx, domain_id=ros_domain)
     yield ctx
     rclpy.shutdown(context=ctx)
+    ctx.destroy()     # the participant leaves the domain now, not when it is collected
 
 
 @pytest.fixture

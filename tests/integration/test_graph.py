@@ -235,6 +235,7 @@ def test_axis_node_parameters_are_validated_and_rejections_change_nothing(tmp_pa
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
+        context.destroy()     # its participant (nodes named like a graph's) leaves the domain now
 
 
 @pytest.mark.timeout(60)
@@ -261,6 +262,7 @@ def test_coordinator_coupling_gains_set_live_reach_the_kernel(tmp_path, ros_doma
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
+        context.destroy()     # its participant (nodes named like a graph's) leaves the domain now
 
 
 @pytest.mark.timeout(60)
@@ -282,6 +284,7 @@ def test_no_node_takes_a_change_of_use_sim_time_while_it_runs(tmp_path, ros_doma
             node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
+        context.destroy()     # its participant (nodes named like a graph's) leaves the domain now
 
 
 def launch(args: list[str], out: Path, domain: int, timeout: float = 150.0) -> subprocess.CompletedProcess:
