@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
+from rclpy.node import Node
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -464,3 +465,10 @@ def test_axis_names_that_cannot_name_topics_and_parameters_are_refused(context, 
     from pmlsm_sim.sim_node import SimNode
     with pytest.raises(ValueError, match=r'axes = .*at least two distinct names'):
         SimNode('sim', context=context, parameter_overrides=[Parameter('axes', value=axes)])
+    # The refused node destroyed itself: its name is gone from the domain at once, not when
+    # the garbage collector finds it (a later run's domain look on this domain found it).
+    probe = Node('probe', context=context)
+    try:
+        assert ('sim', '/') not in probe.get_node_names_and_namespaces()
+    finally:
+        probe.destroy_node()

@@ -62,7 +62,8 @@ from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.protocol import (REALTIME_WINDOW_SAMPLES, CouplingWatch, NewestInbox, SampleClock,
                                     SequentialInbox, StateStream, span_s, held_axis_setpoint, run_refusal)
 from pmlsm_msgs_py.graph_params import GraphParams
-from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
+from pmlsm_msgs_py.runtime import (destroyed_if_refused,
+                                   FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
                                    declare_field, declare_fields, declare_run_id, keep_clock_fixed, run_nodes,
                                    validating_callback, wall_timer, write_summary)
 from pmlsm_msgs_py.spec import check_value, specs
@@ -91,6 +92,7 @@ def warm_up_axis(config: AxisConfig, dt: float) -> None:
 class AxisNode(Node):
     """One axis's position loop as a node (see the module docstring)."""
 
+    @destroyed_if_refused
     def __init__(self, node_name: str = 'axis', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
         self.axis = declare(self, 'axis', node_name, 'axis name as in the drive state', read_only=True)

@@ -52,7 +52,8 @@ from pmlsm_msgs_py.callback_timing import callback_timing, committed
 from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, Freshness, NewestInbox, SampleClock, SequentialInbox,
                                     StateStream, held_setpoint, lockstep_wait, run_refusal, span_s)
 from pmlsm_msgs_py.graph_params import GraphParams
-from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_axes,
+from pmlsm_msgs_py.runtime import (destroyed_if_refused,
+                                   FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_axes,
                                    declare_config, declare_field, declare_fields, declare_nominal_models,
                                    declare_run_id, keep_clock_fixed, run_nodes, validating_callback, wall_timer,
                                    write_summary)
@@ -70,6 +71,7 @@ from .reference import reference_fields, reference_from
 class CoordinatorNode(Node):
     """The coordinator as a node (see the module docstring)."""
 
+    @destroyed_if_refused
     def __init__(self, node_name: str = 'coordinator', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
         self.axes = declare_axes(self)

@@ -23,7 +23,8 @@ from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.protocol import SampleClock, SequentialInbox, StateStream, run_refusal, samples_spanned
 from pmlsm_msgs_py.graph_params import GraphParams
-from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare_config,
+from pmlsm_msgs_py.runtime import (destroyed_if_refused,
+                                   FirstSampleGate, WriterWatch, config_from_parameters, declare_config,
                                    declare_axes, declare_field, declare_nominal_models,
                                    declare_run_id, keep_clock_fixed, run_nodes, wall_timer, write_summary)
 from pmlsm_msgs_py.views import ERROR, OK, AxisFault, ContractError, Estimates, FaultReport, decode_state
@@ -34,6 +35,7 @@ from .identifier import IdentifierConfig, MoverIdentifier
 class IdentifierNode(Node):
     """The identifier of all axes as a node (see the module docstring)."""
 
+    @destroyed_if_refused
     def __init__(self, node_name: str = 'identifier', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
         self.axes = declare_axes(self)

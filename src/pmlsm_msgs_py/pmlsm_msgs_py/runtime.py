@@ -5,8 +5,10 @@ validated parameters and runs nodes the Jazzy way.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import faulthandler
+import functools
 import gc
 import json
 import math
@@ -239,6 +241,24 @@ def write_summary(output_dir: str | Path, name: str, doc: dict, node: Node | Non
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=2) + '\n')
     return path
+
+
+def destroyed_if_refused(init: Callable[..., None]) -> Callable[..., None]:
+    """Decorate a node's ``__init__`` so that a node that refuses its parameters (raises while
+    it is built) destroys itself before the error goes on. A half-built node otherwise keeps
+    its name on the domain until the garbage collector finds it: in the suite, a refused
+    ``/sim`` built in the test process was still discovered by a later run's domain look on
+    the same ROS_DOMAIN_ID ("in use by 1 node(s): /sim", fresh-clone make test, 2026-12-21)."""
+    @functools.wraps(init)
+    def build(self: Node, *args, **kwargs) -> None:
+        try:
+            init(self, *args, **kwargs)
+        except BaseException:
+            # Node.__init__ itself may be what failed, and then there is nothing to destroy.
+            with contextlib.suppress(Exception):
+                self.destroy_node()
+            raise
+    return build
 
 
 def keep_clock_fixed(node: Node) -> None:

@@ -58,7 +58,8 @@ from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing, committed, period_figures
 from pmlsm_msgs_py.protocol import (DUPLICATE, FOREIGN, FUTURE, START_GRACE_SAMPLES, STALE, CommandArbiter,
                                     lockstep_wait, run_refusal)
-from pmlsm_msgs_py.runtime import (WriterWatch, config_from_parameters, declare, declare_axes, declare_config,
+from pmlsm_msgs_py.runtime import (destroyed_if_refused,
+                                   WriterWatch, config_from_parameters, declare, declare_axes, declare_config,
                                    declare_field, declare_run_id, keep_clock_fixed, run_nodes, wall_timer,
                                    write_summary)
 from pmlsm_msgs_py.graph_params import GraphParams
@@ -103,6 +104,7 @@ def declare_cabinet(node: Node) -> Cabinet:
 class SimNode(Node):
     """The drive cabinet as a node (see the module docstring)."""
 
+    @destroyed_if_refused
     def __init__(self, node_name: str = 'sim', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
         self.mode = declare_field(self, GraphParams, 'mode')
