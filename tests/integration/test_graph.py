@@ -433,25 +433,35 @@ def test_realtime_mode_reports_deadlines_and_latency(tmp_path, ros_domain, reap)
 
 
 @pytest.mark.timeout(180)
-def test_a_drive_trip_is_a_named_fault_in_the_graph_at_the_engine_sample(tmp_path, ros_domain, reap):
-    """A load no drive can hold (1e5 N on axis2): the sim latches an overcurrent trip at the
-    same sample as the engine, reports it, and the launcher names it (no NaN, no hang)."""
+@pytest.mark.parametrize('code, scenario_text', [
+    # A load no drive can hold (1e5 N on axis2), with the drives' limits out of its way.
+    ('overcurrent', 'name: trip\nduration_s: 0.4\nloads: {axis2: [{kind: step, time_s: 0.1, force_N: 1e5}]}\n'
+                    'drive_limits: {position_min_m: -1000, position_max_m: 1000, max_velocity_mps: 1000}\n'),
+    # Drives that allow 1 m/s, where the paper's first move needs about 2 (issue 27: the
+    # drive keeps its own limits whatever reaches it).
+    ('overspeed', 'name: slow-drives\nduration_s: 0.4\ndrive_limits: {max_velocity_mps: 1.0}\n'),
+], ids=['overcurrent', 'overspeed'])
+def test_a_drive_trip_is_a_named_fault_in_the_graph_at_the_engine_sample(tmp_path, ros_domain, reap, code,
+                                                                          scenario_text):
+    """The sim latches a drive trip (overcurrent; a drive limit) at the same sample as the
+    engine, reports it, and the launcher names it (no NaN, no hang)."""
     scenario = tmp_path / 'trip.yaml'
-    scenario.write_text('name: trip\nduration_s: 0.4\nloads: {axis2: [{kind: step, time_s: 0.1, force_N: 1e5}]}\n')
+    scenario.write_text(scenario_text)
     result = launch([str(scenario), '--composed'], tmp_path / 'run', ros_domain)
     metrics = json.loads((tmp_path / 'run' / 'metrics.json').read_text())
     # The run did not do what was asked: held to the end, exit 4, and it says why.
     assert result.returncode == EXIT_STATUS['held'] and metrics['status'] == 'held', result.stderr + result.stdout
     assert 'the run is held: every axis held from sample' in result.stderr
-    assert any('sim: axis2 overcurrent at sample' in r for r in metrics['status_reasons']), metrics['status_reasons']
+    assert any(re.search(rf'sim: axis\d {code} at sample', r) for r in metrics['status_reasons']), \
+        metrics['status_reasons']
     engine = Engine(load_scenario(str(scenario))).run()
     expected = [(f['axis'], f['code'], f['sample']) for f in engine.extra['faults'] if f['source'] == 'drive']
     graph = [(f['axis'], f['code'], f['sample']) for f in metrics['faults'] if f['source'] == 'sim']
-    assert expected and graph == expected, (graph, expected)
-    assert re.search(r'sim: axis2 overcurrent at sample \d+', result.stdout), result.stdout
+    assert expected and graph == expected and {c for _, c, _ in graph} == {code}, (graph, expected)
+    assert re.search(rf'sim: axis\d {code} at sample \d+', result.stdout), result.stdout
     # ... and every other node takes the report (its code is part of the contract): the
     # coordinator holds every axis for it, nobody refuses it.
-    assert any('sim/axis2: overcurrent' in ' '.join(h['because']) for h in metrics['holds']), metrics['holds']
+    assert any(re.search(rf'sim/axis\d: {code}', ' '.join(h['because'])) for h in metrics['holds']), metrics['holds']
     assert not any((d or {}).get('value') for d in metrics['rejected_detail'].values()), metrics['rejected_detail']
 
 

@@ -4,6 +4,10 @@ A current beyond 2 x the drive's peak (its overcurrent trip) or a motor state th
 longer finite latches a drive fault with its sample; the drive switches its torque off and
 the brake holds the mover where it was last finite, so the state stays finite. The engine
 then holds every axis, as for any fault.
+
+The drive's own limits (``DriveLimits``): a mover that could no longer stop inside the
+position limits, or that passes the maximum velocity, latches ``position_limit`` or
+``overspeed`` and the drive quick-stops it; whatever it is commanded, it ends inside them.
 """
 from __future__ import annotations
 
@@ -12,15 +16,19 @@ import pytest
 
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.scenario import scenario_from_dict
-from pmlsm_sim.drives import OVERCURRENT_RATIO, SimulatedDrives
+from pmlsm_sim.drives import OVERCURRENT_RATIO, DriveLimits, SimulatedDrives
+from pmlsm_sim.errors import SimConfigError
 from pmlsm_sim.loads import StepLoad
 from pmlsm_sim.motors import bench_motors
-from pmlsm_sim.plant import I_Q, X
+from pmlsm_sim.plant import I_Q, STATE_SIZE, V, X, trip_check
+
+#: Position and velocity limits out of the way of the physical trips (tested on their own below).
+FAR = DriveLimits(position_min_m=-1e3, position_max_m=1e3, max_velocity_mps=1e3)
 
 
-def drives(loads=None, n_samples=50):
+def drives(loads=None, n_samples=50, limits=FAR):
     motors = bench_motors(3)
-    return SimulatedDrives(motors, loads or [[], [], []], n_samples, 1e-3, None, 1e-6, None, motors)
+    return SimulatedDrives(motors, loads or [[], [], []], n_samples, 1e-3, None, 1e-6, None, motors, limits)
 
 
 def test_normal_operation_never_trips():
@@ -65,6 +73,7 @@ def test_a_non_finite_state_trips_and_keeps_the_last_finite_position():
 
 def test_engine_names_the_trip_holds_the_axes_and_its_trace_is_finite():
     sc = scenario_from_dict({'name': 'trip', 'duration_s': 0.4,
+                             'drive_limits': {'position_min_m': -1e3, 'position_max_m': 1e3, 'max_velocity_mps': 1e3},
                              'loads': {'axis2': [{'kind': 'step', 'time_s': 0.1, 'force_N': 1e5}]}})
     result = Engine(sc).run()
     drive = [f for f in result.extra['faults'] if f['source'] == 'drive']
@@ -83,3 +92,95 @@ def test_the_largest_accepted_loads_end_in_a_fault_or_a_finite_run(load):
     result = Engine(sc).run()
     assert np.all(np.isfinite(result.trace.position)) and np.all(np.isfinite(result.trace.true_position))
     assert np.all(np.isfinite(result.trace.iq))
+
+
+# -- the drive's own limits ---------------------------------------------------------------
+
+def _state(x, v, i_q=0.0):
+    state = np.zeros((1, STATE_SIZE))
+    state[0, X], state[0, V], state[0, I_Q] = x, v, i_q
+    return state
+
+
+@pytest.mark.parametrize('x, v, i_q, code', [
+    # Hand-derived with limits [-0.55, 0.55] m, 4 m/s, decel 50 m/s^2, lag 3 ms: the stopping
+    # point is x + v|v| / 100 + 0.003 v.
+    (0.0, 0.0, 0.0, 0),
+    (0.5, 1.0, 0.0, 0),        # stops at 0.5 + 0.01 + 0.003 = 0.513
+    (0.53, 1.0, 0.0, 0),       # 0.543
+    (0.54, 1.0, 0.0, 3),       # 0.553: past 0.55
+    (-0.54, -1.0, 0.0, 3),     # -0.553, the lower limit
+    (0.54, -1.0, 0.0, 0),      # heading back inside: -0.013 m on
+    (0.56, 0.0, 0.0, 3),       # at rest outside
+    (0.0, 4.5, 0.0, 4),        # stops at 0.216: inside, but faster than 4 m/s
+    (0.0, -4.5, 0.0, 4),
+    (0.0, 3.9, 0.0, 0),
+    (0.0, 0.0, 24.5, 2),       # overcurrent (2 x 12 A) first
+    (0.54, 5.0, 0.0, 3),       # position before velocity
+    (np.nan, 0.0, 0.0, 1),
+])
+def test_trip_check_codes_by_hand(x, v, i_q, code):
+    d = drives(limits=DriveLimits())
+    out = np.zeros(1, dtype=np.int64)
+    assert trip_check(_state(x, v, i_q), np.array([12.0]), d.trip_limits, out) == (code != 0)
+    assert out[0] == code
+
+
+def test_the_drive_limits_are_checked():
+    with pytest.raises(SimConfigError, match=r'drive_limits: position_min_m = 0.5 must be below position_max_m'):
+        DriveLimits(position_min_m=0.5, position_max_m=0.5)
+    with pytest.raises(SimConfigError, match=r'drive_limits.max_velocity_mps'):
+        DriveLimits(max_velocity_mps=0.0)
+
+
+def _run(d, iq, samples):
+    """Command ``iq`` (A, per axis) every sample, as a hijacked command topic would; the
+    largest position and |velocity| of each mover over the run."""
+    top, fastest = np.full(3, -np.inf), np.zeros(3)
+    for _ in range(samples):
+        d.measure()
+        d.apply(iq)
+        top = np.maximum(top, d.plant.state[:, X])
+        fastest = np.maximum(fastest, np.abs(d.plant.state[:, V]))
+    return top, fastest
+
+
+def test_full_current_held_on_an_axis_ends_in_an_overspeed_stop_inside_the_limits():
+    """Issue 27's hijack: +12 A on axis1 from rest (the controllers' soft limits are not in
+    the way of a command that reaches the drive). The drive stops it at 4 m/s."""
+    d = drives(n_samples=1500, limits=DriveLimits())
+    top, fastest = _run(d, np.array([12.0, 0.0, 0.0]), 1500)
+    assert [(t['axis'], t['code']) for t in d.trips] == [(0, 'overspeed')], d.trips
+    assert 'past the maximum velocity 4 m/s' in d.trips[0]['message']
+    # One sample at full thrust past 4 m/s at most (576 N / 4.6 kg: 0.13 m/s a sample).
+    assert fastest[0] <= 4.0 + 0.13
+    assert top[0] < 0.55 and d.faulted[0] and d.quick_stop.at_rest[0]
+    assert abs(d.plant.state[0, V]) < 0.01 and d.applied_iq_A[0] == 0.0       # at rest, no current
+    assert not d.faulted[1:].any()
+
+
+@pytest.mark.parametrize('iq', [1.0, 3.0, 6.0, 12.0, -3.0, -12.0])
+@pytest.mark.parametrize('limit', [0.05, 0.1, 0.3])
+def test_a_mover_driven_at_a_position_limit_stops_inside_it(iq, limit):
+    d = drives(n_samples=2000, limits=DriveLimits(position_min_m=-limit, position_max_m=limit, max_velocity_mps=100))
+    command = np.array([iq, 0.0, 0.0])
+    peak = []
+    for _ in range(2000):
+        d.measure()
+        d.apply(command)
+        peak.append(d.plant.state[0, X])
+    reach = max(peak) if iq > 0 else -min(peak)
+    assert [(t['axis'], t['code']) for t in d.trips] == [(0, 'position_limit')], d.trips
+    assert reach <= limit, f'the mover reached {reach:.5f} m past the limit {limit} m'
+    assert d.quick_stop.at_rest[0] and abs(d.plant.state[0, X]) <= limit
+
+
+def test_the_engine_names_an_overspeed_stop_and_holds_the_axes():
+    """A drive limit below what the paper's moves need (about 2 m/s): the drives stop
+    their axes at the first move, and the engine holds every axis as for any drive fault."""
+    sc = scenario_from_dict({'name': 'slow-drives', 'duration_s': 0.6, 'drive_limits': {'max_velocity_mps': 1.0}})
+    result = Engine(sc).run()
+    drive = [f for f in result.extra['faults'] if f['source'] == 'drive']
+    assert drive and {f['code'] for f in drive} == {'overspeed'}, drive
+    v = np.abs(np.diff(result.trace.position, axis=0)) / sc.sample_time_s
+    assert v.max() <= 1.0 + 0.2        # encoder differences: one sample of full thrust past the limit

@@ -19,7 +19,7 @@ from pmlsm_coordinator.coupling import Coordinator, CoordinatorConfig, EstimateB
 from pmlsm_msgs_py.supervision import Supervision, SupervisionError
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.scenario import ScenarioError, load_scenario, scenario_from_dict
-from pmlsm_sim.drives import SimulatedDrives
+from pmlsm_sim.drives import DriveLimits, SimulatedDrives
 from pmlsm_sim.encoder import IncrementalEncoder
 from pmlsm_sim.motors import PAPER_BENCH_MOTORS
 from pmlsm_sim.plant import DrivePlant
@@ -251,7 +251,10 @@ def test_estimate_guard_keeps_the_last_good_values():
 
 def test_faulted_drive_ignores_commands_and_stops():
     sc = load_scenario('paper-noload-vgacc', {'duration_s': 1.0})
-    drives = SimulatedDrives(sc.motors, sc.loads, 1000, T, sc.current_loop, 1e-6, sc.quick_stop, sc.nominal_motors)
+    # Full current for 0.22 s would pass the drives' 4 m/s: their limits are out of the way here.
+    far = DriveLimits(position_min_m=-1e3, position_max_m=1e3, max_velocity_mps=1e3)
+    drives = SimulatedDrives(sc.motors, sc.loads, 1000, T, sc.current_loop, 1e-6, sc.quick_stop, sc.nominal_motors,
+                             far)
     for _ in range(20):                                 # accelerate every axis
         drives.measure()
         drives.apply(np.full(3, 12.0))

@@ -435,9 +435,10 @@ def sample_index(stamp_ns: int, sample_time_s: float) -> int:
 
 OK, WARN, ERROR = 0, 1, 2          # DiagnosticStatus levels (STALE = 3 is not used)
 FAULT_CODES = ('', 'watchdog', 'lockstep_timeout', 'overcurrent', 'plant_nonfinite', 'following_error',
-               'move_timeout', 'coordinator_lost', 'identifier_lost', 'hold', 'foreign_writer')
+               'move_timeout', 'coordinator_lost', 'identifier_lost', 'hold', 'foreign_writer', 'position_limit',
+               'overspeed')
 #: ERROR codes that mean the drive itself quick-stops its axis (the sim's reports).
-DRIVE_STOP_CODES = ('watchdog', 'lockstep_timeout', 'overcurrent', 'plant_nonfinite')
+DRIVE_STOP_CODES = ('watchdog', 'lockstep_timeout', 'overcurrent', 'plant_nonfinite', 'position_limit', 'overspeed')
 
 
 @dataclass

@@ -10,6 +10,7 @@ parameter file. The names, one entry per axis in the order of ``axes``::
     drive_models.mass_kg: [4.6, 5.2, 5.9]  # what each drive was commissioned with (k_t, quick stop)
     current_loop.rate_hz: 20000.0          # CurrentLoopParams, common to every drive
     encoder.resolution_m: 1.0e-6           # Encoder
+    drive_limits.position_max_m: 0.55      # DriveLimits, common to every drive
     loads.axis3.kinds: [random, step]      # the loads on one axis, in the scenario's order
     loads.axis3.random.variance_N2: [2.0]  # one entry per load of that kind, in that order
     loads.axis3.random.seed: [1]
@@ -29,6 +30,7 @@ from dataclasses import dataclass
 
 from pmlsm_msgs_py.spec import check_value, specs
 
+from .drives import DriveLimits
 from .encoder import Encoder
 from .errors import SimConfigError
 from .loads import LOAD_KINDS, Load
@@ -51,6 +53,11 @@ class Cabinet:
     loads: tuple[tuple[Load, ...], ...]
     current_loop: CurrentLoopParams = CurrentLoopParams()
     encoder: Encoder = Encoder()
+    drive_limits: DriveLimits = DriveLimits()
+
+#: The cabinet's settings common to every drive: parameter prefix -> (field, class).
+COMMON_GROUPS = {'current_loop': ('current_loop', CurrentLoopParams), 'encoder': ('encoder', Encoder),
+                 'drive_limits': ('drive_limits', DriveLimits)}
 
 
 def _numeric_fields(cls: type) -> dict[str, tuple[object, object]]:
@@ -65,9 +72,9 @@ def cabinet_parameters(cabinet: Cabinet) -> dict[str, object]:
     for group, motors in (('motors', cabinet.motors), ('drive_models', cabinet.drive_models)):
         for name, (_, kind) in _numeric_fields(MotorParams).items():
             out[f'{group}.{name}'] = [kind(getattr(m, name)) for m in motors]
-    for name in _numeric_fields(CurrentLoopParams):
-        out[f'current_loop.{name}'] = getattr(cabinet.current_loop, name)
-    out['encoder.resolution_m'] = cabinet.encoder.resolution_m
+    for prefix, (attribute, cls) in COMMON_GROUPS.items():
+        for name in _numeric_fields(cls):
+            out[f'{prefix}.{name}'] = getattr(getattr(cabinet, attribute), name)
     kind_of = {cls: kind for kind, cls in LOAD_KINDS.items()}
     for axis, loads in zip(cabinet.axes, cabinet.loads):
         if not loads:
@@ -114,7 +121,7 @@ def declarations(axes: Sequence[str]) -> dict[str, tuple[object, str]]:
         for name, (spec, kind) in _numeric_fields(MotorParams).items():
             out[f'{group}.{name}'] = ([kind(getattr(m, name)) for m in bench],         # type: ignore[operator]
                                       f'{what}, one per axis: {spec.description} ({spec.range_text()})')
-    for cls, prefix in ((CurrentLoopParams, 'current_loop'), (Encoder, 'encoder')):
+    for prefix, (_, cls) in COMMON_GROUPS.items():
         default = cls()
         for name, (spec, _) in _numeric_fields(cls).items():
             out[f'{prefix}.{name}'] = (getattr(default, name), f'{spec.description} ({spec.range_text()})')
@@ -153,10 +160,13 @@ def cabinet_from(axes: Sequence[str], values: Mapping[str, object]) -> Cabinet:
             MotorParams(axis, **{name: _element(MotorParams, name, f'{group}.{name}[{i}]', column[i])
                                  for name, column in columns.items()})
             for i, axis in enumerate(axes))
-    loop = CurrentLoopParams(**{name: _element(CurrentLoopParams, name, f'current_loop.{name}',
-                                               values[f'current_loop.{name}'])
-                                for name in _numeric_fields(CurrentLoopParams)})
-    encoder = Encoder(_element(Encoder, 'resolution_m', 'encoder.resolution_m', values['encoder.resolution_m']))
+    common = {}
+    for prefix, (attribute, cls) in COMMON_GROUPS.items():
+        try:
+            common[attribute] = cls(**{name: _element(cls, name, f'{prefix}.{name}', values[f'{prefix}.{name}'])
+                                       for name in _numeric_fields(cls)})
+        except SimConfigError as exc:       # a check across fields (its message names the group)
+            raise CabinetError(str(exc)) from None
     loads = []
     for axis in axes:
         kinds = list(values.get(f'loads.{axis}.kinds') or [])            # type: ignore[call-overload]
@@ -176,5 +186,5 @@ def cabinet_from(axes: Sequence[str], values: Mapping[str, object]) -> Cabinet:
             axis_loads.append(cls(**{name: _element(cls, name, f'loads.{axis}.{kind}.{name}[{j}]', column[j])
                                      for name, column in columns[kind].items()}))
         loads.append(tuple(axis_loads))
-    return Cabinet(axes, groups['motors'], groups['drive_models'], tuple(loads), loop, encoder)
+    return Cabinet(axes, groups['motors'], groups['drive_models'], tuple(loads), **common)
 

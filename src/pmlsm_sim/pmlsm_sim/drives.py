@@ -16,27 +16,71 @@ drive cannot hold gets there) or a state that is no longer finite latches a faul
 ``overcurrent`` or ``plant_nonfinite`` and the sample it happened in (:attr:`trips`). A
 tripped drive switches its torque off and its carriage's holding brake holds the mover where
 it was last finite (:meth:`DrivePlant.brake`), so no run goes on with a runaway or a NaN state.
+
+The drive's own limits (:class:`DriveLimits`, not safety-rated), whatever commands reach it.
+The current is held within the motor's peak current (as CiA 402's max torque 0x6072 limits
+the torque: clamped, no fault). A mover that could no longer stop inside the software
+position limits (CiA 402's 0x607D: its stopping point on the quick-stop ramp lies outside
+them) or that moves faster than the maximum velocity (as 0x6080 bounds the motor speed)
+latches a drive fault, ``position_limit`` or ``overspeed``, and the drive quick-stops the
+mover on its own ramp: the check looks ahead by the stopping distance, so an accepted
+command cannot carry a mover past a position limit (a hijacked +12 A command ends in an
+``overspeed`` stop a few centimetres on, tested).
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from pmlsm_msgs_py.quickstop import QuickStop, QuickStopConfig
+from pmlsm_msgs_py.spec import check_fields, param
 
 from .encoder import IncrementalEncoder
 from .loads import Load, LoadSchedule
 from .motors import CurrentLoopParams, MotorParams
-from .plant import I_D, I_Q, X, DrivePlant, trip_check
+from .errors import SimConfigError
+from .plant import I_D, I_Q, V, X, DrivePlant, trip_check
 
 if TYPE_CHECKING:
     from .cabinet import Cabinet
 
 #: A drive trips when |i_d| or |i_q| exceeds this multiple of its peak current.
 OVERCURRENT_RATIO = 2.0
-TRIP_CODES = {1: 'plant_nonfinite', 2: 'overcurrent'}
+TRIP_CODES = {1: 'plant_nonfinite', 2: 'overcurrent', 3: 'position_limit', 4: 'overspeed'}
+#: The trips after which the drive quick-stops the mover (the others switch the torque off
+#: and the brake holds it).
+STOP_TRIPS = ('position_limit', 'overspeed')
+#: How late the quick stop starts after the check, s, in sample times: the check runs after
+#: the step, the ramp starts with the next one, from a velocity half a sample old.
+STOP_LAG_SAMPLES = 3.0
+
+
+@dataclass(frozen=True)
+class DriveLimits:
+    """The drives' own limits, the same for every drive (module docstring; not safety-rated).
+
+    Attributes:
+        position_min_m: lower software position limit, m (CiA 402 0x607D sub 1).
+        position_max_m: upper software position limit, m (0x607D sub 2).
+        max_velocity_mps: largest |v| before an overspeed fault, m/s (as 0x6080).
+    """
+
+    position_min_m: float = param(-0.55, 'm', -1e3, 1e3, "lower software position limit of every drive (CiA 402 "
+                                  '0x607D): a mover that could no longer stop above it quick-stops with a '
+                                  'position_limit fault')
+    position_max_m: float = param(0.55, 'm', -1e3, 1e3, 'upper software position limit of every drive (0x607D): '
+                                  'a mover that could no longer stop below it quick-stops with a position_limit fault')
+    max_velocity_mps: float = param(4.0, 'm/s', 1e-3, 1e3, 'largest |v| of every mover (as 0x6080): beyond it the '
+                                    'drive quick-stops with an overspeed fault')
+
+    def __post_init__(self) -> None:
+        check_fields(self, 'drive_limits', SimConfigError)
+        if not self.position_min_m < self.position_max_m:
+            raise SimConfigError(f'drive_limits: position_min_m = {self.position_min_m!r} must be below '
+                                 f'position_max_m = {self.position_max_m!r}')
 
 
 class SimulatedDrives:
@@ -52,12 +96,13 @@ class SimulatedDrives:
         quick_stop: the drives' quick-stop ramp.
         drive_models: what each drive knows of its motor for the quick stop (its
             commissioning data: the catalogue motors); default ``motors``.
+        limits: the drives' position and velocity limits (default :class:`DriveLimits`).
     """
 
     def __init__(self, motors: Sequence[MotorParams], loads: Sequence[Sequence[Load]], n_samples: int,
                  sample_time_s: float = 1e-3, current_loop: CurrentLoopParams | None = None,
                  encoder_resolution_m: float = 1e-6, quick_stop: QuickStopConfig | None = None,
-                 drive_models: Sequence[MotorParams] | None = None) -> None:
+                 drive_models: Sequence[MotorParams] | None = None, limits: DriveLimits | None = None) -> None:
         self.n_axes = len(motors)
         self.n_samples = n_samples
         self.sample_time_s = sample_time_s
@@ -73,6 +118,11 @@ class SimulatedDrives:
         self.quick_stop = QuickStop(np.array([m.mass_kg for m in models]),
                                     np.array([m.viscous_friction_Nspm for m in models]),
                                     np.array([m.peak_force_N for m in models]), quick_stop)
+        self.limits = limits = limits or DriveLimits()
+        # What trip_check takes (plant.TRIP_* name the slots).
+        self.trip_limits = np.array([OVERCURRENT_RATIO, limits.position_min_m, limits.position_max_m,
+                                     limits.max_velocity_mps, self.quick_stop.config.decel_mps2,
+                                     STOP_LAG_SAMPLES * sample_time_s])
         self.faulted = np.zeros(self.n_axes, dtype=bool)
         self.velocity_mps = np.zeros(self.n_axes)       # encoder velocity of the last measurement, m/s
         self.applied_iq_A = np.zeros(self.n_axes)       # i_q* held over the last sample, within the limit, A
@@ -89,7 +139,7 @@ class SimulatedDrives:
                      quick_stop: QuickStopConfig | None = None) -> SimulatedDrives:
         """The drives of ``cabinet`` (:mod:`pmlsm_sim.cabinet`) for a run of ``n_samples``."""
         return cls(cabinet.motors, cabinet.loads, n_samples, sample_time_s, cabinet.current_loop,
-                   cabinet.encoder.resolution_m, quick_stop, cabinet.drive_models)
+                   cabinet.encoder.resolution_m, quick_stop, cabinet.drive_models, cabinet.drive_limits)
 
     def warm_up(self) -> None:
         """Load every compiled kernel of a sample (measure, step, the voltage-limited step) on
@@ -97,7 +147,7 @@ class SimulatedDrives:
         loading time; these drives do not change."""
         warm = SimulatedDrives(self.plant.motors, [[] for _ in range(self.n_axes)], 4, self.sample_time_s,
                                self.plant.current_loop, self.encoder.resolution_m, self.quick_stop.config,
-                               self._drive_models)
+                               self._drive_models, self.limits)
         for _ in range(2):
             warm.measure()
             warm.apply(np.zeros(self.n_axes))
@@ -157,15 +207,32 @@ class SimulatedDrives:
         self.plant.step(self.applied_iq_A, load_N)
         if braked:
             self.plant.brake(self.braked, self._brake_position)
-        if trip_check(self.plant.state, peak, OVERCURRENT_RATIO, self._trip_code):
+        if trip_check(self.plant.state, peak, self.trip_limits, self._trip_code):
             self._trip(self._last_position)
 
     def _trip(self, last_position: np.ndarray) -> None:
-        """Latch the drives whose motor just left its physical range (see the module docstring)."""
-        new = (self._trip_code != 0) & ~self.braked
-        for i in np.flatnonzero(new):
+        """Latch the drives whose motor just left its physical range or the drive's limits
+        (see the module docstring)."""
+        stopping = np.zeros(self.n_axes, dtype=bool)
+        braking = np.zeros(self.n_axes, dtype=bool)
+        for i in np.flatnonzero(self._trip_code):
             code = TRIP_CODES[int(self._trip_code[i])]
-            x = self.plant.state[i, X]
+            x, v = self.plant.state[i, X], self.plant.state[i, V]
+            if code in STOP_TRIPS:
+                if self.faulted[i]:
+                    continue              # stopping already (a fault of its own, a quick stop, the brake)
+                stopping[i] = True
+                lim = self.limits
+                detail = (f'v = {v:.4g} m/s at x = {x:.6g} m: past the maximum velocity {lim.max_velocity_mps:g} m/s'
+                          if code == 'overspeed' else
+                          f'x = {x:.6g} m at v = {v:.4g} m/s could no longer stop inside the position limits '
+                          f'[{lim.position_min_m:g}, {lim.position_max_m:g}] m')
+                self.trips.append({'axis': int(i), 'code': code, 'sample': int(self.sample),
+                                   'message': f'{detail} in sample {self.sample}: quick stop'})
+                continue
+            if self.braked[i]:
+                continue
+            braking[i] = True
             position = x if np.isfinite(x) else last_position[i]
             i_d, i_q = abs(self.plant.state[i, I_D]), abs(self.plant.state[i, I_Q])
             which, current = ('i_q', i_q) if i_q >= i_d else ('i_d', i_d)
@@ -175,10 +242,13 @@ class SimulatedDrives:
             self.trips.append({'axis': int(i), 'code': code, 'sample': int(self.sample),
                                'message': f'{detail} in sample {self.sample}: torque off, brake holds the mover '
                                           f'at {position:.6g} m'})
-        self.braked |= new
-        self.faulted |= new
-        self.quick_stop.engage(new, np.zeros(self.n_axes))    # at rest at once: the brake holds it
-        self.plant.brake(self.braked, self._brake_position)
+        self.faulted |= stopping | braking
+        # A limit: the drive's own ramp from the velocity it measured last.
+        self.quick_stop.engage(stopping, self.velocity_mps)
+        if braking.any():
+            self.braked |= braking
+            self.quick_stop.engage(braking, np.zeros(self.n_axes))    # at rest at once: the brake holds it
+            self.plant.brake(self.braked, self._brake_position)
 
     def bring_to_rest(self, max_s: float = 5.0) -> dict:
         """Quick-stop every axis and step the drives until all are at rest (zero current),

@@ -144,21 +144,40 @@ def step_in_place(lifted: np.ndarray, iq_ref: np.ndarray, load: np.ndarray, spri
     return True
 
 
+#: ``trip_check``'s ``limits`` array: what each slot holds.
+(TRIP_OVERCURRENT_RATIO, TRIP_POSITION_MIN, TRIP_POSITION_MAX, TRIP_VELOCITY_MAX, TRIP_STOP_DECEL,
+ TRIP_STOP_LAG) = range(6)
+
+
 @numba.njit(cache=True)
-def trip_check(state: np.ndarray, peak_current: np.ndarray, overcurrent_ratio: float, out: np.ndarray) -> bool:
+def trip_check(state: np.ndarray, peak_current: np.ndarray, limits: np.ndarray, out: np.ndarray) -> bool:
     """Per axis into ``out``: 1 where the state is no longer finite, 2 where |i_d| or |i_q|
-    exceeds ``overcurrent_ratio`` times the drive's peak current (its overcurrent trip), 0
-    otherwise. Returns True if some axis tripped."""
+    exceeds ``limits[TRIP_OVERCURRENT_RATIO]`` times the drive's peak current (its
+    overcurrent trip), 3 where the mover could no longer stop inside the drive's position
+    limits (its stopping point x + v|v| / (2 a) + |v| t_lag, with the quick stop's
+    deceleration a = ``limits[TRIP_STOP_DECEL]`` and the lag t_lag =
+    ``limits[TRIP_STOP_LAG]`` of its start, lies outside [``limits[TRIP_POSITION_MIN]``,
+    ``limits[TRIP_POSITION_MAX]``], m), 4 where |v| exceeds ``limits[TRIP_VELOCITY_MAX]``
+    (m/s), 0 otherwise. Returns True if some axis tripped."""
     tripped = False
+    ratio, low, high = limits[TRIP_OVERCURRENT_RATIO], limits[TRIP_POSITION_MIN], limits[TRIP_POSITION_MAX]
+    v_max, decel, lag = limits[TRIP_VELOCITY_MAX], limits[TRIP_STOP_DECEL], limits[TRIP_STOP_LAG]
     for n in range(state.shape[0]):
         code = 0
-        limit = overcurrent_ratio * peak_current[n]
+        limit = ratio * peak_current[n]
         for j in range(state.shape[1]):
             if not np.isfinite(state[n, j]):
                 code = 1
                 break
         if code == 0 and (abs(state[n, I_D]) > limit or abs(state[n, I_Q]) > limit):
             code = 2
+        if code == 0:
+            v = state[n, V]
+            stop_at = state[n, X] + v * abs(v) / (2.0 * decel) + v * lag
+            if stop_at > high or stop_at < low:
+                code = 3
+            elif abs(v) > v_max:
+                code = 4
         out[n] = code
         tripped = tripped or code != 0
     return tripped

@@ -43,7 +43,7 @@ from pmlsm_coordinator.reference_kernels import plan_due
 from pmlsm_identification.identifier import MoverIdentifier, would_learn
 from pmlsm_msgs_py.protocol import held_setpoint
 
-from ..drives import OVERCURRENT_RATIO, SimulatedDrives
+from ..drives import SimulatedDrives
 from ..plant import I_Q, X
 from . import engine_kernel
 from .engine_kernel import RECORDED_ROWS, STRATEGY_CODES, record
@@ -315,7 +315,7 @@ class Engine:
              drives.velocity_mps, drives.loads._force, drives.force_constant, plant.peak_current, plant._lifted,
              plant._spring_force_at_zero, plant.kp_current, plant.ki_substep, plant.inductance, plant.flux,
              plant.pi_over_tau, plant.voltage_limit, plant._sub_ad, plant._sub_bd, plant.substeps, plant._sw,
-             plant._over, drives.applied_iq_A, drives._last_position, drives._trip_code, OVERCURRENT_RATIO),
+             plant._over, drives.applied_iq_A, drives._last_position, drives._trip_code, drives.trip_limits),
             (self._comp, self._gain, self._force_prev, y, force, target, iq, force_cmd, r_vec, rate_vec, accel_vec),
             (self.trace.t, self.trace.reference, self._rows, self.trace.converged), counters, scalars)
         completed = int(counters[engine_kernel.COMPLETED])

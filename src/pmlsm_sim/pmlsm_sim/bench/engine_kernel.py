@@ -125,7 +125,7 @@ def _build(digest: str):
          learning, frozen, mass_kg, friction_Nspm) = ident
         (state, zero, resolution, last_reading, velocity_mps, loads, drive_kt, peak, lifted, spring_at_zero, kp,
          ki_t, ell, flux, pi_over_tau, u_max, sub_ad, sub_bd, substeps, sw, over, applied, last_position,
-         trip_code, overcurrent_ratio) = drives
+         trip_code, trip_limits) = drives
         comp, gain, force_prev, y, force, target, iq, force_cmd, r_vec, rate_vec, accel_vec = loop
         times, references, rows, converged_rows = trace
         n = y.shape[0]
@@ -184,7 +184,7 @@ def _build(digest: str):
             if step_in_place(lifted, applied, loads[k], spring_at_zero, peak, kp, ki_t, ell, flux, pi_over_tau,
                              u_max, sub_ad, sub_bd, substeps, sw, state, over):
                 counters[SATURATED_SAMPLES] += 1
-            if trip_check(state, peak, overcurrent_ratio, trip_code):
+            if trip_check(state, peak, trip_limits, trip_code):
                 return k, STOP_TRIP
             for i in range(n):
                 force_prev[i] = drive_kt[i] * applied[i]

@@ -31,6 +31,7 @@ Top-level fields (all optional except ``name``), SI units::
     soft_limits: {min_m: -0.5, max_m: 0.5, decel_fraction: 0.7}   # pmlsm_axis.limits.SoftLimitConfig
     following_error: {window_m: 0.005, timeout_s: 0.05}            # pmlsm_axis.monitor.FollowingErrorConfig
     quick_stop: {decel_mps2: 50.0}                                 # pmlsm_msgs_py.quickstop.QuickStopConfig
+    drive_limits: {position_min_m: -0.55, position_max_m: 0.55, max_velocity_mps: 4.0}  # pmlsm_sim.drives.DriveLimits
     supervision: {watchdog_samples: 5, lockstep_timeout_s: 4.0}    # pmlsm_msgs_py.supervision.Supervision
     estimate_bounds: {mass_min_ratio: 0.2}                         # pmlsm_coordinator.coupling.EstimateBounds
 
@@ -65,6 +66,7 @@ from pmlsm_msgs_py.spec import check_value, param, specs
 from pmlsm_msgs_py.supervision import Supervision
 
 from ..cabinet import Cabinet
+from ..drives import DriveLimits
 from ..encoder import Encoder
 from ..loads import LOAD_KINDS, Load
 from ..motors import CurrentLoopParams, MotorParams, bench_motors
@@ -109,6 +111,7 @@ class Scenario:
     soft_limits: SoftLimitConfig = field(default_factory=SoftLimitConfig)
     following_error: FollowingErrorConfig = field(default_factory=FollowingErrorConfig)
     quick_stop: QuickStopConfig = field(default_factory=QuickStopConfig)
+    drive_limits: DriveLimits = field(default_factory=DriveLimits)
     supervision: Supervision = field(default_factory=Supervision)
     estimate_bounds: EstimateBounds = field(default_factory=EstimateBounds)
     sync: SyncConfig = field(default_factory=SyncConfig)
@@ -122,7 +125,7 @@ class Scenario:
         """The drive cabinet this scenario simulates: motors, drive models, loads, encoder
         and current loop (what the sim node takes as parameters)."""
         return Cabinet(tuple(self.axis_names), tuple(self.motors), tuple(self.nominal_motors),
-                       tuple(tuple(a) for a in self.loads), self.current_loop, self.encoder)
+                       tuple(tuple(a) for a in self.loads), self.current_loop, self.encoder, self.drive_limits)
 
     def make_reference(self):
         """The reference object described by ``reference``."""
@@ -137,12 +140,12 @@ SECTIONS: dict[str, type] = {
     'smc': SmcGains, 'pid': PidGains, 'observer': ObserverConfig, 'sync': SyncConfig, 'coupling': CouplingPid,
     'fuzzy': FuzzyScheduleConfig, 'encoder': Encoder, 'current_loop': CurrentLoopParams, 'metrics': MetricsConfig,
     'soft_limits': SoftLimitConfig, 'following_error': FollowingErrorConfig, 'quick_stop': QuickStopConfig,
-    'supervision': Supervision, 'estimate_bounds': EstimateBounds}
+    'drive_limits': DriveLimits, 'supervision': Supervision, 'estimate_bounds': EstimateBounds}
 
 _TOP_FIELDS = ('name', 'description', 'duration_s', 'sample_time_s', 'axes', 'seed', 'motors', 'reference',
                'controller', 'smc', 'pid', 'velocity_cutoff_hz', 'observer', 'strategy', 'sync', 'coupling', 'fuzzy',
                'identification', 'loads', 'encoder', 'current_loop', 'metrics', 'soft_limits', 'following_error',
-               'quick_stop', 'supervision', 'estimate_bounds')
+               'quick_stop', 'drive_limits', 'supervision', 'estimate_bounds')
 
 
 def _top(data: dict, key: str) -> object:
@@ -276,6 +279,11 @@ def scenario_from_dict(data: object, overrides: dict | None = None) -> Scenario:
     sc.controller = _top(data, 'controller')
     for key, cls in SECTIONS.items():           # every section that is one config dataclass
         setattr(sc, key, _dataclass_from(key, cls, data.get(key)))
+    soft, drive = sc.soft_limits, sc.drive_limits
+    if soft.min_m < drive.position_min_m or soft.max_m > drive.position_max_m:
+        raise ScenarioError(f'soft_limits: [{soft.min_m:g}, {soft.max_m:g}] m must lie within the drives\' position '
+                            f'limits drive_limits: [{drive.position_min_m:g}, {drive.position_max_m:g}] m (the '
+                            'drives stop an axis that would pass theirs)')
     substeps = sc.current_loop.rate_hz * sc.sample_time_s
     if abs(substeps - round(substeps)) > 1e-9 * max(substeps, 1.0) or round(substeps) < 1:
         raise ScenarioError(f'current_loop.rate_hz = {sc.current_loop.rate_hz!r}: must be a whole multiple of the '
