@@ -88,3 +88,73 @@ def test_local_subscriber_gets_each_message_once_beside_an_outside_reader(mode, 
         assert report['counts']['local_messages'] == 50 and report['counts']['dds_messages'] == 50
     else:
         assert report['counts']['local_messages'] == 0 and report['counts']['dds_messages'] == 50
+
+
+CLOSED_CHILD = textwrap.dedent('''
+    import json, sys, time
+    import rclpy
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+    from pmlsm_msgs_py import intra
+    QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1, reliability=ReliabilityPolicy.RELIABLE)
+    intra.use_composed_profile()
+    rclpy.init()
+    bus = intra.enable(rclpy.get_default_context())
+    bus.close_to_outside_writers(())          # every writer of the topic is in this process
+    writer, reader = rclpy.create_node('writer'), rclpy.create_node('reader')
+    got = []
+    pub = intra.create_publisher(writer, String, '/pmlsm_test/closed', QOS)
+    intra.create_subscription(reader, String, '/pmlsm_test/closed', lambda m: got.append(m.data), QOS)
+    ex = rclpy.executors.SingleThreadedExecutor()
+    ex.add_node(writer); ex.add_node(reader)
+    print('ready', flush=True)
+    end = time.monotonic() + 30
+    k = 0
+    while time.monotonic() < end and intra.refused_from_outside(reader).get('/pmlsm_test/closed', 0) < 20:
+        if k < 10:
+            msg = String(); msg.data = f'own{k}'; pub.publish(msg); k += 1
+        bus.drain(1.0)
+        ex.spin_once(timeout_sec=0.01)
+    for _ in range(20):
+        ex.spin_once(timeout_sec=0.01)
+        bus.drain(1.0)
+    print(json.dumps({'got': got, 'refused': intra.refused_from_outside(reader)}), flush=True)
+    rclpy.shutdown()
+''')
+
+
+def test_a_closed_process_refuses_every_message_of_its_topic_from_another_process(ros_domain, context):
+    """A composed process whose every writer of a topic is its own (the whole graph): 20
+    messages another process writes there (as a hijacker copying the run id would) are
+    refused one by one and counted; its own 10 reach its subscriber in-process."""
+    import rclpy
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+    node = rclpy.create_node('hijacker', context=context)
+    keep_all = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1, reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(String, '/pmlsm_test/closed', keep_all)
+    env = {k: v for k, v in os.environ.items() if k not in ('FASTRTPS_DEFAULT_PROFILES_FILE',
+                                                             'FASTDDS_DEFAULT_PROFILES_FILE')}
+    env['ROS_DOMAIN_ID'] = str(ros_domain)
+    child = subprocess.Popen([sys.executable, '-c', CLOSED_CHILD], env=env, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == 'ready'
+        deadline = time.monotonic() + 20
+        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert pub.get_subscription_count() >= 1, 'the outside writer never matched the reader'
+        for k in range(20):
+            msg = String()
+            msg.data = f'hijack{k}'
+            pub.publish(msg)
+        out, err = child.communicate(timeout=60)
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+        node.destroy_node()
+    assert child.returncode == 0, err
+    report = json.loads(out.strip().splitlines()[-1])
+    assert report['got'] == [f'own{k}' for k in range(10)]
+    assert report['refused'] == {'/pmlsm_test/closed': 20}

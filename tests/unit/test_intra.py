@@ -305,3 +305,27 @@ def test_with_local_endpoints_ignored_a_durable_topic_keeps_no_echoes():
     assert got == ['report'] and dds.sent == ['report'] and not sub.echoes
     sub.from_dds('report')                # the same report from another process: taken
     assert got == ['report', 'report']
+
+
+# -- writers outside the process -----------------------------------------------------------
+
+@pytest.mark.parametrize('match, closed, shared, refused', [
+    (False, True, (), True),            # the composed process under its profile, the whole graph in it
+    (False, True, ('/a',), False),      # /a is written outside too (the faults, with --without)
+    (False, False, (), False),          # not closed (--trust-outside-writers, or a bus of a test)
+    (True, True, (), False),            # local readers match local writers: own messages come through DDS
+])
+def test_a_dds_message_of_a_topic_written_here_is_refused_where_the_graph_is_closed(match, closed, shared, refused):
+    bus = IntraProcessBus(local_endpoints_match=match)
+    got = []
+    sub = bus.add_subscription('/a', got.append, KEEP_10)
+    other = bus.add_subscription('/b', got.append, KEEP_10)   # nobody here writes /b
+    IntraProcessPublisher(bus, FakeRclpyPublisher('/a', matched=0), '/sim')
+    if closed:
+        bus.close_to_outside_writers(shared)
+    assert bus.local_writers('/a') == {'/sim'} and bus.local_writers('/b') == set()
+    sub.from_dds('hijack')           # what the subscription's DDS reader hands over
+    other.from_dds('from a bridge')
+    assert got == (['from a bridge'] if refused else ['hijack', 'from a bridge'])
+    assert sub.refused_outside == (1 if refused else 0) and sub.from_dds_taken == (0 if refused else 1)
+    assert other.refused_outside == 0 and other.from_dds_taken == 1

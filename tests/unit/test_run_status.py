@@ -45,3 +45,18 @@ def test_held_wins_over_degraded_and_keeps_every_reason():
     assert status == 'held'
     assert reasons[0].endswith('to the end') and 'identifier exited with status -9 during the run' in reasons
     assert len(reasons) == 3
+
+
+def test_writers_refused_per_message_degrade_the_run_with_their_counts():
+    """A composed run refuses another process's messages of its own topics before any node
+    (intra.IntraProcessBus.close_to_outside_writers): nobody is held, but the run says so,
+    with the count; a writer gone before its node was named is still counted."""
+    doc = dict(CLEAN, foreign_writers={'sim': [{'topic': '/pmlsm/axis1/current_command',
+                                                'endpoints': ['/hijacker (gid 01)'], 'refused_per_message': True}]},
+               refused_from_outside={'sim': {'/pmlsm/axis1/current_command': 200},
+                                     'axis2': {'/pmlsm/setpoint': 7}})
+    status, reasons = run_status(doc)
+    assert status == 'degraded'
+    assert reasons == ['sim: foreign writer on /pmlsm/axis1/current_command: /hijacker (gid 01) (its messages '
+                       'refused: 200 here)',
+                       'axis2: 7 message(s) of another process refused on /pmlsm/setpoint']

@@ -40,6 +40,15 @@ for rclpy what rclcpp does, for the topics the nodes choose (the 1 kHz control t
   only where a DDS reader, the recorder's or the viewer's tap takes it. A view's arrays are
   the publisher's to give away: it does not change them afterwards.
 
+* Where the whole graph runs in this process (:meth:`IntraProcessBus.close_to_outside_writers`)
+  and local readers do not match local writers, a message of a topic this process writes
+  that comes through DDS is another process's: refused before the callback sees it (it
+  can occupy no reader slot and move nothing) and counted per subscription
+  (:func:`refused_from_outside`), however briefly its writer lived. rclpy (Jazzy) gives a
+  callback no publisher gid to judge a message by (ros2/rclpy#1465); in this process the
+  path a message took is the writer's identity. Topics that nodes outside write too (the
+  fault reports, with ``--without``) are named as shared and judged as before.
+
 Nothing here imports the control code; the nodes opt in through :func:`create_publisher`
 and :func:`create_subscription`, which fall back to plain rclpy when no bus is enabled for
 the node's context (one process per node).
@@ -50,7 +59,7 @@ import os
 import time
 import weakref
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +68,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile
 
 __all__ = ['PROFILE', 'PROFILE_VARIABLES', 'CountingPublisher', 'IntraProcessBus', 'IntraProcessPublisher',
            'LocalSubscription', 'bus_for', 'create_publisher', 'create_subscription', 'disable', 'enable',
-           'local_endpoints_match', 'published', 'reusable', 'use_composed_profile', 'use_profile']
+           'local_endpoints_match', 'published', 'refused_from_outside', 'reusable', 'use_composed_profile',
+           'use_profile']
 
 #: Fast DDS profile of a composed process: its readers do not match its own writers.
 PROFILE = Path(__file__).with_name('composed_profile.xml')
@@ -73,7 +83,7 @@ class LocalSubscription:
     """One subscription's in-process queue (its QoS history depth; None: keep all)."""
 
     __slots__ = ('topic', 'callback', 'queue', 'delivered', 'dropped', 'echoes', 'echoes_dropped', 'from_dds_taken',
-                 'urgent')
+                 'urgent', 'refuses_outside', 'refused_outside')
 
     ECHOES_KEPT = 100             # DDS echoes a durable topic's subscription waits for, at most
 
@@ -87,6 +97,9 @@ class LocalSubscription:
         self.echoes: deque = deque(maxlen=self.ECHOES_KEPT)   # durable topics: had in-process, due from DDS
         self.echoes_dropped = 0
         self.from_dds_taken = 0   # messages from DDS passed to the callback (other processes' publishers)
+        # Whether a DDS message of this topic is now another process's (set by the bus).
+        self.refuses_outside: Callable[[str], bool] | None = None
+        self.refused_outside = 0  # DDS messages refused so (IntraProcessBus.close_to_outside_writers)
 
     @classmethod
     def for_qos(cls, topic: str, callback: Callable[[Any], None], qos: QoSProfile,
@@ -96,7 +109,11 @@ class LocalSubscription:
     def from_dds(self, msg: Any) -> None:
         """The DDS reader's callback: run the callback unless ``msg`` is the echo of a
         message this subscription already had in-process (only durable publishers send
-        both ways; otherwise ``echoes`` stays empty and this is a plain call)."""
+        both ways; otherwise ``echoes`` stays empty and this is a plain call), and refuse it
+        where every writer of its topic is in this process (the module docstring)."""
+        if self.refuses_outside is not None and self.refuses_outside(self.topic):
+            self.refused_outside += 1
+            return
         if self.echoes:
             for i, echo in enumerate(self.echoes):
                 if echo == msg:
@@ -119,6 +136,9 @@ class IntraProcessBus:
         self.local_messages = 0     # messages handed over in-process
         self.dds_messages = 0       # messages of bus topics that went through DDS (an outside reader)
         self.recorder = None        # an in-process recorder (pmlsm_msgs_py.tap.ProcessRecorder): taps every publisher
+        self._written: dict[str, set[str]] = {}   # topic -> the nodes (full names) that write it here
+        self._closed = False                   # close_to_outside_writers was called
+        self._shared: frozenset[str] = frozenset()
 
     # -- wiring ----------------------------------------------------------------------------
 
@@ -128,7 +148,30 @@ class IntraProcessBus:
 
     def register(self, sub: LocalSubscription) -> LocalSubscription:
         self._subscriptions.setdefault(sub.topic, []).append(sub)
+        sub.refuses_outside = self.refuses_outside
         return sub
+
+    def register_writer(self, topic: str, node_name: str) -> None:
+        """A publisher of ``topic`` (resolved name) in this process, of the node ``node_name``
+        (its full name)."""
+        self._written.setdefault(topic, set()).add(node_name)
+
+    def local_writers(self, topic: str) -> set[str]:
+        """The full names of this process's nodes that write ``topic``."""
+        return set(self._written.get(topic, ()))
+
+    def close_to_outside_writers(self, shared: Iterable[str] = ()) -> None:
+        """Every node of the graph that writes a topic this process writes runs in this
+        process, but for the topics in ``shared`` (written by nodes outside too): from now on
+        a DDS message of such a topic is refused (module docstring). Without effect where
+        local readers match local writers: there a message of this process's own can come
+        through DDS."""
+        self._closed, self._shared = True, frozenset(shared)
+
+    def refuses_outside(self, topic: str) -> bool:
+        """Whether a message of ``topic`` that came through DDS is refused."""
+        return self._closed and not self.local_endpoints_match and topic in self._written and \
+            topic not in self._shared
 
     def subscriptions(self, topic: str) -> list[LocalSubscription]:
         """The live list of ``topic``'s local subscriptions (later ones join it)."""
@@ -182,13 +225,14 @@ class IntraProcessPublisher:
     """An rclpy publisher that hands messages to this process's subscriptions directly while
     no reader outside the process is matched (every other attribute is the rclpy publisher's)."""
 
-    def __init__(self, bus: IntraProcessBus, publisher) -> None:
+    def __init__(self, bus: IntraProcessBus, publisher, node_name: str = '') -> None:
         self.publisher = publisher
         self.bus = bus
         self.topic = publisher.topic_name
         self._local = bus.subscriptions(self.topic)    # the bus's own list: later subscriptions join it
         self.durable = publisher.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self.published = 0                              # messages published, whatever the path
+        bus.register_writer(self.topic, node_name)
         # The in-process recorder's (or viewer's) tap of this topic, made at start-up, not at
         # the first publish (run_nodes sets bus.recorder before the first node is built).
         self._tap: Callable[[Any], None] | None = None
@@ -299,6 +343,17 @@ def published(node: Node) -> dict[str, int]:
     return out
 
 
+def refused_from_outside(node: Node) -> dict[str, int]:
+    """Messages refused per topic on ``node``'s in-process subscriptions because they came
+    from another process where every writer of their topic is in this one
+    (:meth:`IntraProcessBus.close_to_outside_writers`); empty if none."""
+    out: dict[str, int] = {}
+    for sub in node.__dict__.get('_pmlsm_subscriptions', ()):
+        if sub.refused_outside:
+            out[sub.topic] = out.get(sub.topic, 0) + sub.refused_outside
+    return out
+
+
 def reusable(publisher, msg: Any) -> Any | None:
     """``msg`` if it may be filled and published again through ``publisher`` (plain rclpy
     copies at publish), else None: build a new message."""
@@ -362,7 +417,8 @@ def create_publisher(node: Node, msg_type: type, topic: str, qos: QoSProfile):
     either way it counts its messages (:func:`published`)."""
     publisher = node.create_publisher(msg_type, topic, qos)
     bus = bus_for(node.context)
-    wrapped = CountingPublisher(publisher) if bus is None else IntraProcessPublisher(bus, publisher)
+    wrapped = (CountingPublisher(publisher) if bus is None else
+               IntraProcessPublisher(bus, publisher, node.get_fully_qualified_name()))
     node.__dict__.setdefault('_pmlsm_publishers', []).append(wrapped)
     return wrapped
 
@@ -379,4 +435,5 @@ def create_subscription(node: Node, msg_type: type, topic: str, callback: Callab
     local = LocalSubscription.for_qos(node.resolve_topic_name(topic), callback, qos, urgent)
     subscription = node.create_subscription(msg_type, topic, local.from_dds, qos)
     bus.register(local)              # only once its DDS reader exists (the outside-reader count relies on it)
+    node.__dict__.setdefault('_pmlsm_subscriptions', []).append(local)
     return subscription

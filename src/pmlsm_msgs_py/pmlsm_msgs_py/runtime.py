@@ -232,11 +232,15 @@ class FirstSampleGate:
 
 def write_summary(output_dir: str | Path, name: str, doc: dict, node: Node | None = None) -> Path | None:
     """Write ``<output_dir>/<name>_summary.json`` (nothing if ``output_dir`` is empty); with
-    ``node``, also what it published per topic (``published``, :func:`intra.published`)."""
+    ``node``, also what it published per topic (``published``, :func:`intra.published`) and
+    what it refused as another process's (``refused_from_outside``, :func:`intra.refused_from_outside`)."""
     if not output_dir:
         return None
     if node is not None:
         doc = {**doc, 'published': intra.published(node)}
+        refused = intra.refused_from_outside(node)
+        if refused:
+            doc['refused_from_outside'] = refused
     path = Path(output_dir) / f'{name}_summary.json'
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=2) + '\n')
@@ -294,7 +298,13 @@ class WriterWatch:
 
     The latch is cleared by :meth:`reset`, which refuses while the second writer is still
     there; with ``on_clear`` it clears itself once the second writer has gone, and calls it
-    (for a node that only reports and has no reset service of its own)."""
+    (for a node that only reports and has no reset service of its own).
+
+    A topic whose every writer is in this process (the composed graph:
+    :meth:`intra.IntraProcessBus.refuses_outside`) refuses the other writers' messages one
+    by one, before any callback; a second writer there is recorded (:attr:`events`, with
+    ``refused_per_message``) and logged once per writer, but latches nothing: there is
+    nothing to hold the axes against, and the run goes on with its own writers' messages."""
 
     def __init__(self, node: Node, topics: Sequence[str], on_foreign: Callable[[str, list[str]], None],
                  period_s: float = 0.25, on_clear: Callable[[], None] | None = None) -> None:
@@ -302,6 +312,7 @@ class WriterWatch:
         self.foreign: dict | None = None          # {'topic', 'endpoints'} while latched
         self.events: list[dict] = []              # every detection, for the summary
         self._first: dict[str, bytes] = {}        # topic -> gid of its writer while it was alone
+        self._refused: dict[str, set[bytes]] = {}   # closed topic -> the other writers recorded
         self.timer = wall_timer(node, period_s, self.check)
 
     @staticmethod
@@ -327,6 +338,10 @@ class WriterWatch:
                     if len(infos) == 1:
                         self._first[topic] = bytes(infos[0].endpoint_gid)
                 continue
+            bus = intra.bus_for(self.node.context)
+            if bus is not None and bus.refuses_outside(topic):
+                self._record_refused(topic, bus.local_writers(topic))
+                continue
             if self.foreign is not None:
                 continue
             infos = self.writers(topic)
@@ -337,6 +352,22 @@ class WriterWatch:
             self.foreign = {'topic': topic, 'endpoints': others}
             self.events.append({'topic': topic, 'endpoints': others, 'writers': len(infos)})
             self.on_foreign(topic, others)
+
+    def _record_refused(self, topic: str, local: set[str]) -> None:
+        """A writer of another process on a topic that refuses other processes' messages
+        (``local``: the full names of this process's nodes that write it): recorded once.
+        One named like a local writer is not told apart here, but its messages are refused
+        all the same."""
+        seen = self._refused.setdefault(topic, set())
+        new = [i for i in self.writers(topic) if bytes(i.endpoint_gid) not in seen and self.UNKNOWN not in i.node_name
+               and f'{i.node_namespace.rstrip("/")}/{i.node_name}' not in local]
+        if not new:
+            return
+        seen.update(bytes(i.endpoint_gid) for i in new)
+        names = [self._name(i) for i in new]
+        self.events.append({'topic': topic, 'endpoints': names, 'writers': len(seen) + 1, 'refused_per_message': True})
+        self.node.get_logger().warning(f'foreign writer on {topic}: {", ".join(names)}; its messages are refused '
+                                       '(every writer of the topic is in this process)')
 
     def _name_again(self) -> None:
         """The foreign writer was seen before its node's name: report it again once named."""
@@ -530,11 +561,15 @@ def wait_until_delivered(nodes: Sequence[Node], timeout_s: float) -> bool:
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None, executor_kind: str = 'events',
               done: Callable[[Sequence[Node]], bool] | None = None, names: Sequence[str] | None = None,
               intra_process: bool = False, recorder: Callable[[], object] | None = None,
-              realtime_request: rt.RealtimeRequest | None = None, freeze: dict[int, float] | None = None) -> int:
+              realtime_request: rt.RealtimeRequest | None = None, freeze: dict[int, float] | None = None,
+              shared_topics: Sequence[str] | None = None) -> int:
     """The Jazzy main(): init, build the nodes, spin, and always shut down cleanly.
 
     ``intra_process``: the nodes (of one process) hand their control topics to each other
-    in-process (:mod:`pmlsm_msgs_py.intra`) instead of through DDS. ``recorder`` (with
+    in-process (:mod:`pmlsm_msgs_py.intra`) instead of through DDS. ``shared_topics`` (with
+    ``intra_process``): every writer of the graph is in this process but for these topics,
+    so a DDS message of any other topic these nodes write is another process's and refused
+    (:meth:`~pmlsm_msgs_py.intra.IntraProcessBus.close_to_outside_writers`). ``recorder`` (with
     ``intra_process``): builds an in-process recorder (:class:`pmlsm_msgs_py.tap.ProcessRecorder`)
     that the bus offers every message before the first node is built; it is closed once the
     last node is destroyed, and its counts are printed.
@@ -566,6 +601,8 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         # An inherited blocked mask would keep them from ever arriving (see pmlsm's entry point).
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
     bus = intra.enable(rclpy.get_default_context()) if intra_process else None
+    if bus is not None and shared_topics is not None:
+        bus.close_to_outside_writers(shared_topics)
     if bus is not None and recorder is not None:
         bus.recorder = recorder()
     nodes: list[Node] = []

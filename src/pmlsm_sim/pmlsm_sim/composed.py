@@ -64,6 +64,10 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument('--without', nargs='+', default=[], metavar='NODE',
                         help='leave these nodes out (they run as processes of their own): sim, identifier, '
                              'coordinator or axis names')
+    parser.add_argument('--trust-outside-writers', action='store_true',
+                        help='take the topics these nodes write from writers in other processes too (by default '
+                             'refused per message where every writer of the topic is here; for tests that inject '
+                             'messages to check the nodes\' own refusals)')
     parser.add_argument('--record', metavar='BAG', help='record the graph in this process into the bag directory '
                         'BAG (the control path stays in-process; see pmlsm_msgs_py.tap)')
     parser.add_argument('--coordinator-grace-s', type=float, default=COORDINATOR_GRACE_S, metavar='S',
@@ -130,9 +134,13 @@ def main(args: list[str] | None = None) -> int:
     # sample; the control loop and its scheduling are for the graph composed whole (with
     # them, such a graph lost an axis process's commands to the watchdog within 10-250
     # samples on this 2-core machine): it spins as a node process of its own does.
+    # Every writer of the topics these nodes write is here, but for the fault reports of the
+    # nodes left out: a message of those topics from another process is refused.
+    from pmlsm_msgs_py import topics as graph_topics
+    shared = None if opts.trust_outside_writers else ([graph_topics.FAULTS] if opts.without else [])
     return run_nodes(factories, ['composed', *ros_args], executor_kind=opts.executor, done=done, names=names,
                      intra_process=opts.intra_process, recorder=recorder, freeze=freeze,
-                     realtime_request=None if opts.without else request)
+                     realtime_request=None if opts.without else request, shared_topics=shared)
 
 
 if __name__ == '__main__':

@@ -111,7 +111,8 @@ def _cmd_launch(args: argparse.Namespace) -> int:
                         args.domain_id, args.record, Path(args.params_file) if args.params_file else None,
                         args.separate, launcher_box=box, monitors=args.monitors,
                         intra_process=args.intra_process, force=args.force, view=_view_options(args),
-                        realtime=RealtimeRequest(priority, cpus) if asked else None)
+                        realtime=RealtimeRequest(priority, cpus) if asked else None,
+                        trust_outside_writers=args.trust_outside_writers)
     except LaunchError as exc:
         print(f'pmlsm launch: {exc}', file=sys.stderr)
         return 1
@@ -473,6 +474,10 @@ def build_parser() -> argparse.ArgumentParser:
     lau.add_argument('--no-intra-process', dest='intra_process', action='store_false',
                      help='with --composed: send the control topics through DDS between the nodes of the '
                           'process too (default: handed over in-process while no other process subscribes)')
+    lau.add_argument('--trust-outside-writers', action='store_true',
+                     help='with --composed: take the topics the composed process writes from writers in other '
+                          'processes too (default: refused per message, since every writer of those topics is in '
+                          "it; the fault suite's message cases use this to test the nodes' own checks)")
     lau.add_argument('--record', action='store_true', help='also record every topic to an MCAP bag')
     lau.add_argument('--rt-priority', type=int, default=None, metavar='N',
                      help='real time: SCHED_FIFO priority of the control thread, 1-99 (default 50 composed; '

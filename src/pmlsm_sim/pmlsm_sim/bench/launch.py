@@ -135,6 +135,10 @@ class Launcher:
             (False: through DDS, as between processes; for comparison).
         force: start even on a domain where other ROS nodes of a graph run
             (:meth:`check_domain`).
+        trust_outside_writers: composed with in-process delivery, take the topics the
+            composed process writes from writers in other processes too (the fault suite's
+            message cases inject so, to test the nodes' own checks); by default they are
+            refused per message (:meth:`pmlsm_msgs_py.intra.IntraProcessBus.close_to_outside_writers`).
         view: stream the graph live to Foxglove (:mod:`pmlsm_sim.view`): ``host``, ``port``,
             ``rate_hz``. Composed with in-process delivery, from inside the graph's process
             (the tap); otherwise a ``viewer`` process of its own, which the graph does without
@@ -145,7 +149,8 @@ class Launcher:
                  domain_id: int | None = None, record: bool = False, stop_timeout_s: float = 5.0,
                  params_override: Path | None = None, separate: list[str] | None = None,
                  coordinator_grace_s: float = 10.0, monitors: int = 0, intra_process: bool = True,
-                 force: bool = False, view: dict | None = None, realtime: RealtimeRequest | None = None) -> None:
+                 force: bool = False, view: dict | None = None, realtime: RealtimeRequest | None = None,
+                 trust_outside_writers: bool = False) -> None:
         if mode not in MODES:
             raise LaunchError(f'mode = {mode!r}; allowed: {", ".join(MODES)}')
         self.scenario, self.out, self.mode, self.composed = scenario, out, mode, composed
@@ -178,6 +183,7 @@ class Launcher:
         self.coordinator_grace_s = coordinator_grace_s
         self.monitors = monitors
         self.intra_process = intra_process
+        self.trust_outside_writers = trust_outside_writers
         self.force = force
         self._run_lock: RunLock | None = None
         # Every message of this run carries it; the letter first keeps it a string for any
@@ -278,6 +284,7 @@ class Launcher:
                 extra = ['--axes', *axes, *(['--without', *self.separate] if self.separate else []),
                          '--coordinator-grace-s', str(self.coordinator_grace_s),
                          *([] if self.intra_process else ['--no-intra-process']),
+                         *(['--trust-outside-writers'] if self.trust_outside_writers else []),
                          *(['--record', str(self.out / 'bag')] if self.record_in_process else []),
                          *(['--view', f'{view["host"]}:{view["port"]}', '--view-rate', str(view['rate_hz'])]
                            if self.view_in_process else []),
@@ -514,14 +521,15 @@ def launch(name: str, out: Path, mode: str = 'lockstep', composed: bool = False,
            axes: int | None = None, seed: int | None = None, domain_id: int | None = None,
            record: bool = False, params_override: Path | None = None, separate: list[str] | None = None,
            launcher_box: list | None = None, monitors: int = 0, intra_process: bool = True,
-           force: bool = False, view: dict | None = None, realtime: RealtimeRequest | None = None) -> RunResult:
+           force: bool = False, view: dict | None = None, realtime: RealtimeRequest | None = None,
+           trust_outside_writers: bool = False) -> RunResult:
     """Run scenario ``name`` through the graph; write metrics.json and plots into ``out``.
     ``launcher_box``, if given, receives the Launcher (to read ``stop_record`` after Ctrl-C)."""
     from .api import write_run
     sc = load_scenario(name, {'duration_s': duration_s, 'axes': axes, 'seed': seed})
     launcher = Launcher(sc, out, mode, composed, domain_id, record, params_override=params_override,
                         separate=separate, monitors=monitors, intra_process=intra_process, force=force,
-                        view=view, realtime=realtime)
+                        view=view, realtime=realtime, trust_outside_writers=trust_outside_writers)
     if launcher_box is not None:
         launcher_box.append(launcher)
     print(f'{sc.name}: graph on ROS_DOMAIN_ID={launcher.domain_id} (localhost only), logs in {out / "logs"}',

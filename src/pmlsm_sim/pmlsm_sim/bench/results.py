@@ -44,7 +44,11 @@ def fault_report(out: Path, sc: Scenario) -> dict:
     writers = {'sim': sim.get('foreign_writers', []), 'identifier': ident.get('foreign_writers', []),
                'coordinator': coord.get('foreign_writers', []),
                **{a: (d or {}).get('foreign_writers', []) for a, d in axes.items()}}
+    refused = {'sim': sim.get('refused_from_outside'), 'identifier': ident.get('refused_from_outside'),
+               'coordinator': coord.get('refused_from_outside'),
+               **{a: (d or {}).get('refused_from_outside') for a, d in axes.items()}}
     return {'faults': faults, 'rejected': rejected, 'rejected_detail': detail,
+            'refused_from_outside': {k: v for k, v in refused.items() if v},
             'coordinator_lost': {a: (d or {}).get('coordinator_lost', []) for a, d in axes.items()},
             'holds': coord.get('holds', []), 'identifier_lost': coord.get('identifier_lost', []),
             'estimates_refused': coord.get('rejected_estimates'),
@@ -78,9 +82,18 @@ def run_status(doc: dict, died: dict[str, int] | None = None) -> tuple[str, list
             degraded.append(f"{axis}: coordinator lost at sample {e['sample']}, went on uncoupled")
     for e in doc.get('identifier_lost') or []:
         degraded.append(f"coordinator: identifier lost at sample {e.get('lost_at_sample')}")
+    refused = doc.get('refused_from_outside') or {}
     for node, events in (doc.get('foreign_writers') or {}).items():
         for e in events:
-            degraded.append(f"{node}: foreign writer on {e.get('topic')}: {', '.join(e.get('endpoints') or [])}")
+            topic = e.get('topic')
+            what = (f" (its messages refused: {(refused.get(node) or {}).get(topic, 0)} here)"
+                    if e.get('refused_per_message') else '')
+            degraded.append(f"{node}: foreign writer on {topic}: {', '.join(e.get('endpoints') or [])}{what}")
+    for node, per_topic in refused.items():
+        named = {e.get('topic') for e in (doc.get('foreign_writers') or {}).get(node, [])}
+        for topic, count in per_topic.items():
+            if topic not in named:          # a writer gone before the graph knew its node's name
+                degraded.append(f'{node}: {count} message(s) of another process refused on {topic}')
     if held:
         return 'held', held + degraded
     return ('degraded', degraded) if degraded else ('ok', [])

@@ -409,6 +409,8 @@ def _a_while_after(probe: 'Probe', samples: int) -> int:
 
 
 AT_REST = {'kind': 'step', 'amplitude_m': 0.0, 'time_s': 0.0}
+#: pmlsm launch's option for a composed graph that takes its topics from other processes too.
+TRUST = '--trust-outside-writers'
 AHEAD = 300        # samples ahead of the probe's view of the graph that no message of the run can be
 
 
@@ -419,7 +421,10 @@ def _inject_in_realtime(out: Path, domain: int, reference: dict, name: str, msg_
     ``send(publisher, sample, run_id)`` publishes; (that sample, the launcher's exit status)."""
     sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=4.0, reference=reference, metrics=SHORT_SS))
     probe = Probe(domain)
-    graph = Graph(out, domain, sc, mode='realtime', paced=True)
+    # The nodes' own checks are what these cases test: the graph takes the injector's
+    # messages (by default a composed graph refuses every message of its own topics that
+    # comes from another process before any node sees it; case_outside_hijack tests that).
+    graph = Graph(out, domain, sc, mode='realtime', paced=True, extra=(TRUST,))
     injector = None
     try:
         graph.wait_for_motion()

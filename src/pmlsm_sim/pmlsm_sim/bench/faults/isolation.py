@@ -15,7 +15,7 @@ import yaml
 
 from ..engine import Engine
 from ..scenario import scenario_from_dict
-from .harness import (AHEAD, AT_REST, AXES, FAST_SQUARE, PMLSM, SHORT_SS, Graph, Probe, _foreign_writer_events,
+from .harness import (AHEAD, AT_REST, AXES, FAST_SQUARE, PMLSM, SHORT_SS, TRUST, Graph, Probe, _foreign_writer_events,
                       _inject_in_realtime, _injector, _refused, _row, derive, load_json, run_id_of, sim_trace,
                       write_scenario, exit_says_status)
 from .messages import _bad_messages, _plausible_garbage
@@ -36,7 +36,7 @@ def case_bad_messages(out: Path, domain: int, other: int) -> dict:
     sc = write_scenario(out, data)
     probe = Probe(domain, 'injector')
     stranger = Probe(other, 'stranger', watch=False)
-    graph = Graph(out, domain, sc, mode='lockstep', monitors=1, extra=('--duration', '2.5'))
+    graph = Graph(out, domain, sc, mode='lockstep', monitors=1, extra=('--duration', '2.5', TRUST))  # the nodes' checks
     injected = {'state': 0, 'command': 0, 'setpoint': 0, 'estimates': 0}
     foreign = {'state': 0, 'command': 0}
     try:
@@ -231,7 +231,8 @@ def case_nan_burst_at_rest(out: Path, domain: int, other: int) -> dict:
 def case_second_run(out: Path, domain: int, other: int) -> dict:
     """Lockstep: a second ``pmlsm launch`` on the domain of a running graph is refused, naming
     the nodes it found, and the first run stays bit-identical to the engine; with --force
-    both run, each refuses the other's messages and names its writers."""
+    both run, each refuses the other's messages (composed: before any node sees them, so
+    each stays bit-identical to the engine) and names its writers."""
     data = derive('paper-noload-vgacc', duration_s=10.0, reference=FAST_SQUARE, metrics=SHORT_SS)
     sc = write_scenario(out / 'first', data)
     first = Graph(out / 'first', domain, sc, mode='lockstep')
@@ -266,27 +267,35 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
         for g in pair:
             g.close()
     forced = []
-    for i in (1, 2):
+    for i, scenario in ((1, longer), (2, short)):
         run = out / f'forced{i}'
-        rejected = load_json(run / 'metrics.json').get('rejected_detail') or {}
-        foreign = sum(int((d or {}).get('foreign', 0)) for d in rejected.values())
+        metrics = load_json(run / 'metrics.json')
+        rejected = metrics.get('rejected_detail') or {}
+        foreign = sum(int((d or {}).get('foreign', 0)) for d in rejected.values())      # by run id, in a node
+        outside = sum(sum(t.values()) for t in (metrics.get('refused_from_outside') or {}).values())
         traced = (run / 'sim_trace.npz').exists()
         peak_mm = float(np.abs(sim_trace(run)['true_position']).max() * 1e3) if traced else None
-        forced.append({'foreign_refused': foreign, 'foreign_writers': len(_foreign_writer_events(run)),
-                       'peak_abs_position_mm': peak_mm, 'holds': len(load_json(run / 'metrics.json').get('holds', []))})
+        alone = traced and bool(np.array_equal(sim_trace(run)['position'],
+                                               Engine(scenario_from_dict(scenario)).run().trace.position))
+        forced.append({'foreign_refused': foreign, 'refused_from_outside': outside,
+                       'foreign_writers': len(_foreign_writer_events(run)), 'peak_abs_position_mm': peak_mm,
+                       'holds': len(metrics.get('holds', [])), 'bit_identical_to_engine': alone})
     figures = {'second_exit': rc_second, 'refused_after_s': round(refused_s, 1), 'second_stderr': err.strip()[-300:],
                'first_exit': rc_first, 'first_bit_identical_to_engine': same, 'forced_exits': rcs, 'forced': forced}
     checks = {'the second run refused, naming the first': rc_second == 1 and 'in use by another run' in err
               and str(out / 'first') in err,
               'the first run undisturbed (bit-identical to the engine)': same and rc_first == 0,
-              'with --force: each refused the other\'s messages': all(f['foreign_refused'] > 0 for f in forced),
-              'with --force: each named the other\'s writers and held': all(
-                  f['foreign_writers'] > 0 and f['holds'] > 0 for f in forced),
+              'with --force: each refused the other\'s messages before its nodes (none by run id)': all(
+                  f['refused_from_outside'] > 0 and f['foreign_refused'] == 0 for f in forced),
+              'with --force: each named the other\'s writers, and neither was held for them': all(
+                  f['foreign_writers'] > 0 and f['holds'] == 0 for f in forced),
+              'with --force: each run bit-identical to the engine': all(f['bit_identical_to_engine'] for f in forced),
               'with --force: no axis left the reference': all(
                   f['peak_abs_position_mm'] is not None and f['peak_abs_position_mm'] < 31.0 for f in forced)}
     summary = (f"second launch refused after {refused_s:.1f} s (exit {rc_second}); first run bit-identical: {same}; "
-               f"with --force both ran (exit {rcs}), refused {[f['foreign_refused'] for f in forced]} foreign "
-               'messages, named each other\'s writers and held')
+               f"with --force both ran (exit {rcs}), refused {[f['refused_from_outside'] for f in forced]} messages "
+               "of the other before any node, named each other's writers, bit-identical "
+               f"{[f['bit_identical_to_engine'] for f in forced]}")
     return _row('second_run', 'lockstep', figures, checks, summary)
 
 
@@ -304,7 +313,7 @@ def case_foreign_publisher(out: Path, domain: int, other: int) -> dict:
     data = derive('paper-noload-vgacc', duration_s=10.0, reference=FAST_SQUARE, metrics=SHORT_SS)
     sc = write_scenario(out, data)
     probe = Probe(domain)
-    graph = Graph(out, domain, sc, mode='lockstep', monitors=1)
+    graph = Graph(out, domain, sc, mode='lockstep', monitors=1, extra=(TRUST,))   # the writer check and its hold
     stray = None
     resets: dict[str, tuple[bool, str]] = {}
     try:
@@ -355,6 +364,79 @@ def case_foreign_publisher(out: Path, domain: int, other: int) -> dict:
     summary = (f"stray setpoints at sample {now}: refused {foreign}; named ({named[0] if named else None}); "
                f"held from sample {hold.get('sample')}, released at {hold.get('released_at_sample')} after it left")
     return _row('foreign_publisher', 'lockstep', figures, checks, summary)
+
+
+def case_outside_hijack(out: Path, domain: int, other: int) -> dict:
+    """Lockstep, composed: a process that copies the run id (from /pmlsm/faults) sends every
+    axis's setpoint to 0.2 m, +12 A on axis1's current command and a forged ERROR and OK of
+    the sim on /pmlsm/faults, for the samples to come (issue 27's hijacks). Every writer of
+    those topics is in the composed process, so each message from another process is refused
+    before any node sees it: the run is bit-identical to the engine's to the end, nobody is
+    held, and the run names the writer and ends degraded (exit 3)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Vector3Stamped
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pmlsm_msgs_py import topics
+    from pmlsm_msgs_py.views import ERROR, OK, AxisFault, CurrentCommand, FaultReport, Setpoint
+    data = derive('paper-noload-vgacc', duration_s=10.0, reference=FAST_SQUARE, metrics=SHORT_SS)
+    sc = write_scenario(out, data)
+    probe = Probe(domain, 'hijacker')
+    graph = Graph(out, domain, sc, mode='lockstep')
+    sent = {'setpoint': 0, 'command': 0, 'faults': 0}
+    try:
+        graph.wait_for_motion()
+        pubs = {'setpoint': probe.node.create_publisher(JointTrajectory, topics.SETPOINT, topics.CONTROL_QOS),
+                'command': probe.node.create_publisher(Vector3Stamped, topics.current_command_topic('axis1'),
+                                                       topics.CONTROL_QOS),
+                'faults': probe.node.create_publisher(DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)}
+        need = {'setpoint': 3, 'command': 1, 'faults': 5}
+        probe.wait_until(lambda: all(pubs[k].get_subscription_count() >= n for k, n in need.items()), 20,
+                         'the hijacker matched')
+        probe.wait_until(lambda: probe.sample > 300, 60, 'sample 300')
+        run_id, now = run_id_of(out), probe.sample
+        for i in range(1, 201):
+            k = now + i
+            pubs['setpoint'].publish(Setpoint(k * 1_000_000, list(AXES), 0.2, 0.0, 0.0, np.zeros(3), run_id).to_msg())
+            pubs['command'].publish(CurrentCommand(k * 1_000_000, 'axis1', 12.0, 12.0 * 48.0, run_id=run_id).to_msg())
+            sent['setpoint'] += 1
+            sent['command'] += 1
+        for level, code in ((ERROR, 'watchdog'), (OK, '')):
+            axes = [AxisFault(a, level, code, now, 'forged') if a == 'axis2' else AxisFault(a) for a in AXES]
+            pubs['faults'].publish(FaultReport(now * 1_000_000, 'sim', axes, run_id).to_msg())
+            sent['faults'] += 1
+        time.sleep(1.5)               # alive for several of the nodes' writer checks (every 0.25 s)
+        rc = graph.wait(180)
+    finally:
+        probe.close()
+        graph.close()
+    metrics = load_json(out / 'metrics.json')
+    engine = Engine(scenario_from_dict(data)).run()
+    trace = sim_trace(out)
+    same = bool(np.array_equal(trace['position'], engine.trace.position)
+                and np.array_equal(trace['iq_ref'], engine.trace.iq_ref))
+    refused = metrics.get('refused_from_outside') or {}
+    setpoint_refused = {a: (refused.get(a) or {}).get(topics.SETPOINT, 0) for a in AXES}
+    command_refused = (refused.get('sim') or {}).get(topics.current_command_topic('axis1'), 0)
+    faults_refused = {n: (refused.get(n) or {}).get(topics.FAULTS, 0) for n in ('coordinator', *AXES)}
+    named = [e for e in _foreign_writer_events(out) if 'hijacker' in e]
+    status = metrics.get('status')
+    figures = {'sent_at_sample': now, 'sent': sent, 'refused_from_outside': refused, 'named': named,
+               'holds': metrics.get('holds'), 'status': status, 'status_reasons': metrics.get('status_reasons'),
+               'bit_identical_to_engine': same, 'exit': rc}
+    checks = {'the run untouched (bit-identical to the engine to the end)': same,
+              "every axis refused the hijacker's setpoints (none taken)": all(
+                  1 <= v <= sent['setpoint'] for v in setpoint_refused.values()),
+              "the drive refused the hijacker's commands": 1 <= command_refused <= sent['command'],
+              'the forged fault reports refused by every reader': all(
+                  1 <= v <= sent['faults'] for v in faults_refused.values()),
+              'the hijacker named as a foreign writer': bool(named),
+              'nobody held (nothing reached a node)': not metrics.get('holds'),
+              'the run ends degraded, naming it (exit 3)': rc == 3 and status == 'degraded' and any(
+                  'hijacker' in r for r in metrics.get('status_reasons') or [])}
+    summary = (f"{sent} hijacking messages with the run id at sample {now}: refused {refused}; bit-identical to the "
+               f"engine: {same}; holds {len(metrics.get('holds') or [])}; status {status}, exit {rc}")
+    return _row('outside_hijack', 'lockstep', figures, checks, summary)
 
 
 def case_startup_death(out: Path, domain: int, other: int) -> dict:
