@@ -295,6 +295,16 @@ def _refused_clearly_or_runs_sanely(data: dict, paths: list[str]) -> None:
     (['accuracy', '--seeds', '0'], r'argument --seeds: 0 is outside the allowed range \[1, 1000\]'),
     (['faults', '--only', 'nope'], r'--only nope: no such case; cases: watchdog'),
     (['run', 'no-such-scenario'], r"scenario 'no-such-scenario': no such file or shipped scenario"),
+    # issue 27's flags and files: each one line, exit 2 (before: unbounded reads, tracebacks, internal errors)
+    (['launch', 'paper-noload-vgacc', '--params-file', '/dev/zero'],
+     r'parameter file /dev/zero: not a regular file; a parameter file is a YAML text file'),
+    (['run', '/dev/zero'], r"scenario '/dev/zero': not a regular file"),
+    (['view', '--rate', '1e-320'], r'--rate 1e-320: 0 \(every message\) or 0\.001-1e\+06 messages per topic'),
+    (['launch', 'paper-noload-vgacc', '--composed', '--view', '--view-rate', '1e-320'],
+     r'--view-rate 1e-320: 0 \(every message\) or 0\.001-1e\+06'),
+    (['launch', 'paper-noload-vgacc', '--view-rate', '3'], r'--view-rate needs --view'),
+    (['view', '--write-layout', '/proc/pmlsm-x'], r'--write-layout /proc/pmlsm-x: cannot write it'),
+    (['topic', 'list', '--ros-args', '--bogus-flag'], r'--ros-args --bogus-flag: refused by rclpy'),
 ])
 def test_bad_arguments_exit_2_with_one_line(argv, text, capsys):
     with pytest.raises(SystemExit) as stop:
@@ -302,6 +312,28 @@ def test_bad_arguments_exit_2_with_one_line(argv, text, capsys):
         raise SystemExit(rc)
     err = capsys.readouterr().err.strip()
     assert stop.value.code == 2 and len(err.splitlines()) == 1 and re.search(text, err), err
+
+
+def test_a_fifo_named_like_a_bag_is_refused_without_opening_it(tmp_path, capsys):
+    """Opening a FIFO blocks until a writer comes: ``report`` hung on one (issue 27)."""
+    bag = tmp_path / 'bag'
+    bag.mkdir()
+    fifo = bag / 'x.mcap'
+    os.mkfifo(fifo)
+    for path in (fifo, bag):              # the file itself, and the bag directory that holds it
+        rc = cli.main(['report', str(path)])
+        err = capsys.readouterr().err.strip()
+        assert rc == 1 and err == f'pmlsm report: {fifo}: not a regular file, not an MCAP recording', err
+
+
+def test_a_message_type_that_is_not_one_is_refused_by_name():
+    """``pmlsm topic echo T os/path/join`` imported any attribute and used it as a type."""
+    from pmlsm_msgs_py.recorder import RecorderError, message_class
+    assert message_class('sensor_msgs/msg/JointState').__name__ == 'JointState'
+    assert message_class('std_msgs/String').__name__ == 'String'
+    for name in ('os/path/join', 'pkg/srv/X', 'a/msg/lower', 'os/msg/Path', 'builtins/msg/Exception'):
+        with pytest.raises(RecorderError, match=re.escape(name)):
+            message_class(name)
 
 
 def test_output_directory_faults_are_named(tmp_path, capsys):

@@ -65,11 +65,17 @@ def message_class(type_name: str) -> type:
     if len(parts) != 3 or not all(parts):
         raise RecorderError(f'message type name not understood: {type_name!r}')
     pkg, namespace, name = parts
+    if namespace != 'msg' or not all(p.isidentifier() for p in parts) or not name[:1].isupper():
+        raise RecorderError(f'message type name not understood: {type_name!r} (expected pkg/msg/Type, e.g. '
+                            'sensor_msgs/msg/JointState)')
     try:
         module = importlib.import_module(f'{pkg}.{namespace}')
-        return getattr(module, name)
+        cls = getattr(module, name)
     except (ImportError, AttributeError) as exc:
         raise RecorderError(f'message type {type_name} is not installed: {exc}') from None
+    if not (isinstance(cls, type) and hasattr(cls, 'get_fields_and_field_types') and hasattr(cls, '_TYPE_SUPPORT')):
+        raise RecorderError(f'{type_name} is not a ROS message type')
+    return cls
 
 
 def _duration_ns(duration: object) -> int | None:

@@ -41,6 +41,8 @@ class Decimator:
     the ``exempt`` topics always (the faults: few, and none may be missed)."""
 
     def __init__(self, rate_hz: float, exempt: frozenset[str] = frozenset()) -> None:
+        if not (rate_hz == 0 or 1e-6 <= rate_hz <= 1e9):
+            raise ValueError(f'rate_hz = {rate_hz!r}: 0 (every message) or 1e-6-1e9 messages per second')
         self.period_ns = int(round(1e9 / rate_hz)) if rate_hz > 0 else 0
         self.exempt = frozenset(exempt)
         self._last: dict[str, int] = {}

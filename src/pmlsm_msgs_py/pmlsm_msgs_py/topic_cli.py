@@ -522,7 +522,12 @@ def main(argv: Sequence[str] | None = None, *, prog: str = 'pmlsm-topic',
     command = {'list': _cmd_list, 'echo': _cmd_echo, 'hz': _cmd_hz, 'info': _cmd_info}
     session = None
     try:
-        session = _Session(ros_args, use_sim_time=bool(getattr(args, 'use_sim_time', False)))
+        try:
+            session = _Session(ros_args, use_sim_time=bool(getattr(args, 'use_sim_time', False)))
+        except RuntimeError as exc:        # rclpy's UnknownROSArgsError, RCLInvalidROSArgsError
+            print(f'{prog}: --ros-args {" ".join(ros_args[1:])}: refused by rclpy ({type(exc).__name__}); see '
+                  "'ros2 run --help' for the ROS arguments", file=sys.stderr)
+            return EXIT_USAGE
         return command[args.command](session, args, out)
     except TopicCliError as exc:
         print(f'{prog}: {exc}', file=sys.stderr)

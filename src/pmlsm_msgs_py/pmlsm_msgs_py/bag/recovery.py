@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import stat
 import struct
 from pathlib import Path
 
@@ -25,7 +26,10 @@ def check_mcap(path: str | os.PathLike) -> bool:
     """
     path = Path(path)
     try:
-        size = path.stat().st_size
+        info = path.stat()
+        if not stat.S_ISREG(info.st_mode):      # a FIFO would block the open, a device never end
+            raise BagError(f'{path}: not a regular file, not an MCAP recording')
+        size = info.st_size
         with open(path, 'rb') as stream:
             head = stream.read(len(MCAP_MAGIC))
             stream.seek(max(size - len(MCAP_MAGIC), 0))

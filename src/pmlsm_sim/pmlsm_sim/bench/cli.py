@@ -183,14 +183,16 @@ def _view_options(args: argparse.Namespace) -> dict | None:
     given = [name for name in ('view_host', 'view_port', 'view_rate') if getattr(args, name) is not None]
     if not args.view:
         if given:
-            raise SystemExit(f'pmlsm launch: --{given[0].replace("_", "-")} needs --view')
+            print(f'pmlsm launch: --{given[0].replace("_", "-")} needs --view', file=sys.stderr)
+            raise SystemExit(2)
         return None
     port = DEFAULT_PORT if args.view_port is None else args.view_port
     rate = DEFAULT_RATE_HZ if args.view_rate is None else args.view_rate
     from ..view.options import view_problem
     problem = view_problem(port, rate, prefix='--view-')
     if problem:
-        raise SystemExit(f'pmlsm launch: {problem}')
+        print(f'pmlsm launch: {problem}', file=sys.stderr)
+        raise SystemExit(2)
     return {'host': args.view_host or DEFAULT_HOST, 'port': port, 'rate_hz': rate}
 
 
@@ -530,19 +532,23 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ['topic']:                    # its own options, -h included
         from pmlsm_msgs_py.topic_cli import main as topic_main
-        return topic_main(argv[1:], prog='pmlsm topic')
-    args = build_parser().parse_args(argv)
+        command, debug = 'topic', '--debug' in argv
+        run = lambda: topic_main([a for a in argv[1:] if a != '--debug'], prog='pmlsm topic')  # noqa: E731
+    else:
+        args = build_parser().parse_args(argv)
+        command, debug = args.command, args.debug
+        run = lambda: args.func(args)  # noqa: E731
     try:
-        return args.func(args)
+        return run()
     except InputError as exc:
-        print(f'pmlsm {args.command}: error: {one_line(str(exc))}', file=sys.stderr)
+        print(f'pmlsm {command}: error: {one_line(str(exc))}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
     except Exception as exc:                      # noqa: BLE001 - the last word of a command line tool
-        if args.debug or os.environ.get('PMLSM_DEBUG'):
+        if debug or os.environ.get('PMLSM_DEBUG'):
             raise
-        print(f'pmlsm {args.command}: internal error: {type(exc).__name__}: {one_line(str(exc))} '
+        print(f'pmlsm {command}: internal error: {type(exc).__name__}: {one_line(str(exc))} '
               '(run with --debug for the traceback)', file=sys.stderr)
         return 1
 

@@ -36,6 +36,8 @@ def find_mcap(bag: Path) -> Path:
         return _complete(bag)
     if not bag.exists():
         raise ReportError(f'{bag}: no such bag directory or file')
+    if not bag.is_dir():                  # a FIFO or a device: never opened (a FIFO would block)
+        raise ReportError(f'{bag}: not a regular file, not an MCAP recording')
     files = sorted(bag.glob('*.mcap'))
     if not files:
         raise ReportError(f'{bag}: no .mcap file')

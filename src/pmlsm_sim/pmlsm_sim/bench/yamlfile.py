@@ -11,6 +11,7 @@ writes them, not strings (PyYAML follows YAML 1.1, which needs ``1.0e+6``).
 from __future__ import annotations
 
 import re
+import stat
 from pathlib import Path
 
 import yaml
@@ -141,10 +142,14 @@ def read_yaml(path: Path, what: str = 'file', error: type[InputError] = InputErr
     """Read and parse the YAML file ``path`` (``what`` it is, for errors: 'scenario', ...);
     a refusal raises ``error``."""
     try:
-        size = path.stat().st_size
-        if size > MAX_BYTES:
-            raise error(f'{what} {path}: {size} bytes is too large (at most {MAX_BYTES})')
-        raw = path.read_bytes()
+        info = path.stat()
+        if not stat.S_ISREG(info.st_mode):
+            # a device (/dev/zero reads without end), a FIFO (blocks), a directory
+            raise error(f'{what} {path}: not a regular file; a {what} is a YAML text file')
+        if info.st_size > MAX_BYTES:
+            raise error(f'{what} {path}: {info.st_size} bytes is too large (at most {MAX_BYTES})')
+        with path.open('rb') as f:
+            raw = f.read(MAX_BYTES + 1)           # bounded, even if the file grows meanwhile
     except OSError as exc:
         raise error(f'{what} {path}: cannot be read: {exc.strerror or exc}') from None
     if len(raw) > MAX_BYTES:

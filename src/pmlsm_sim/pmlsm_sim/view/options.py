@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from .tap import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_RATE_HZ
 
+#: The viewer's rates, messages per topic and second (besides 0: every message): one every
+#: 1000 s at the least, and above the graph's 1 kHz nothing is left to drop.
+MIN_RATE_HZ, MAX_RATE_HZ = 1e-3, 1e6
+
 
 def add_arguments(parser) -> None:
     """The viewer's options (``pmlsm view`` and the ``viewer`` executable)."""
@@ -26,8 +30,9 @@ def view_problem(port: int, rate_hz: float, prefix: str = '--') -> str | None:
     """What is wrong with a viewer's port and rate (the options named with ``prefix``), or None."""
     if not 0 <= port <= 65535:
         return f'{prefix}port {port}: allowed 0-65535'
-    if not (rate_hz >= 0 and rate_hz < float('inf')):
-        return f'{prefix}rate {rate_hz}: a number of messages per second >= 0 (0: every message)'
+    if not (rate_hz == 0 or MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ):
+        return (f'{prefix}rate {rate_hz}: 0 (every message) or {MIN_RATE_HZ:g}-{MAX_RATE_HZ:g} messages per topic '
+                'and second')
     return None
 
 

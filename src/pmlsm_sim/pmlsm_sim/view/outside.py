@@ -109,7 +109,12 @@ def run(args) -> int:
     """``--write-layout``, or stream (the checked arguments of :func:`add_arguments`)."""
     if args.write_layout:
         from .layout import write
-        write(Path(args.write_layout), args.axes)
+        try:
+            write(Path(args.write_layout), args.axes)
+        except OSError as exc:
+            print(f'pmlsm view: --write-layout {args.write_layout}: cannot write it: {exc.strerror or exc}',
+                  file=sys.stderr)
+            return 2
         print(f'pmlsm view: Foxglove layout for {", ".join(args.axes)} written to {args.write_layout}',
               file=sys.stderr)
         return 0
