@@ -69,3 +69,98 @@ def test_compare_through_the_graph(tmp_path, ros_domain):
     assert '| parallel M1 |' in table and '| acc M3 |' in table
     for name in ('paper-noload-parallel-ros', 'paper-noload-acc-ros'):
         assert json.loads((tmp_path / name / 'metrics.json').read_text())['engine'] == 'ros'
+
+
+def _copy_bag(src: Path, dst: Path, edit) -> None:
+    """A copy of the run directory ``src`` at ``dst`` (scenario and parameters beside its
+    bag) whose bag holds what ``edit(topic, msg)`` returns for each message (a list: none,
+    the message, or it and injected ones)."""
+    import shutil
+
+    from mcap.reader import make_reader
+    from rclpy.serialization import serialize_message
+
+    from pmlsm_msgs_py.bag import BagWriter
+    from pmlsm_msgs_py.recorder import message_class
+    dst.mkdir()
+    for name in ('scenario.yaml', 'params.yaml'):
+        shutil.copy(src / name, dst / name)
+    writer = BagWriter(dst / 'bag')
+    added: dict[str, type] = {}
+    with open(next((src / 'bag').glob('*.mcap')), 'rb') as stream:
+        for schema, channel, message in make_reader(stream).iter_messages():
+            if channel.topic not in added:
+                added[channel.topic] = message_class(schema.name)
+                writer.add_topic(channel.topic, schema.name)
+            msg = deserialize_message(message.data, added[channel.topic])
+            for out in edit(channel.topic, msg):
+                writer.write(channel.topic, serialize_message(out), message.log_time)
+    writer.close()
+
+
+@pytest.mark.timeout(300)
+def test_crafted_bags_are_read_as_the_nodes_read_their_messages(tmp_path, ros_domain):
+    """Issue 27: crafted bags ended in "internal error" (KeyError, IndexError), and states of
+    another run were scored (a 470 000 um overshoot, rc 0). Now every recorded message is
+    checked as a node checks it: refused ones, another run's, a second one of a sample are
+    left out and counted, never scored; what then misses is named."""
+    import copy
+
+    from pmlsm_msgs_py.views import split_frame_id
+    run = tmp_path / 'run'
+    live = _run(['launch', 'paper-noload-vgacc', '--duration', '1.0', '--composed', '--record',
+                 '--out', str(run), '--domain-id', str(ros_domain)])
+    assert live.returncode == 0, live.stderr
+    live_axes = json.loads((run / 'metrics.json').read_text())['axes']
+
+    def stamp_k(msg) -> int:
+        return (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) // 1_000_000
+
+    def injected(topic, msg):
+        out = [msg]
+        if topic == '/pmlsm/drive/state' and 100 <= stamp_k(msg) < 110:
+            bad = copy.deepcopy(msg)
+            bad.position = [float('nan')] * len(bad.position)        # a NaN state for the sample
+            other = copy.deepcopy(msg)
+            other.header.frame_id = '@r000000000000'                 # the state of another run
+            other.position = [0.47] * len(other.position)
+            out += [bad, other]
+        if topic == '/pmlsm/axis1/current_command' and 200 <= stamp_k(msg) < 205:
+            wrong = copy.deepcopy(msg)
+            axis, run_id = split_frame_id(msg.header.frame_id)
+            wrong.header.frame_id = f'axis2@{run_id}'                # axis2's command on axis1's topic
+            out.insert(0, wrong)
+        if topic == '/pmlsm/coordinator/setpoint' and stamp_k(msg) == 300:
+            out.append(copy.deepcopy(msg))                           # the same setpoint twice
+        return out
+
+    _copy_bag(run, tmp_path / 'injected', injected)
+    done = _run(['report', str(tmp_path / 'injected' / 'bag'), '--out', str(tmp_path / 'injected' / 'report')])
+    assert done.returncode == 0, done.stderr
+    assert json.loads((tmp_path / 'injected' / 'report' / 'metrics.json').read_text())['axes'] == live_axes
+    assert ('messages left out (not scored): /pmlsm/drive/state: 10 refused (non_finite), 10 of another run; '
+            '/pmlsm/axis1/current_command: 5 refused (unknown_axis); /pmlsm/coordinator/setpoint: 1 a second '
+            'message of its sample') in done.stdout, done.stdout
+
+    def renamed(topic, msg):
+        if topic == '/pmlsm/drive/state' and stamp_k(msg) == 500:
+            msg.name = ['axis1', 'axis9', 'axis3']
+        if topic == '/pmlsm/drive/state' and stamp_k(msg) == 501:
+            msg.position = list(msg.position)[:2]
+        return [msg]
+
+    _copy_bag(run, tmp_path / 'renamed', renamed)
+    done = _run(['report', str(tmp_path / 'renamed' / 'bag')])
+    assert done.returncode == 1 and 'Traceback' not in done.stderr, done.stderr
+    assert ('state: 2 of 1000 samples missing from the recording (gaps per topic: /pmlsm/drive/state: 500-501); '
+            'left out: /pmlsm/drive/state: 1 refused (names), 1 refused (size)') in done.stderr, done.stderr
+
+    # The bag of this run beside the parameters of another: nothing of it is scored.
+    import yaml
+    params = (run / 'params.yaml').read_text()
+    run_id = yaml.safe_load(params)['sim']['ros__parameters']['run_id']
+    _copy_bag(run, tmp_path / 'other', lambda topic, msg: [msg])
+    (tmp_path / 'other' / 'params.yaml').write_text(params.replace(run_id, 'r111111111111'))
+    done = _run(['report', str(tmp_path / 'other' / 'bag')])
+    assert done.returncode == 1 and 'state: 1000 of 1000 samples missing' in done.stderr, done.stderr
+    assert '/pmlsm/drive/state: 1000 of another run' in done.stderr, done.stderr

@@ -20,8 +20,11 @@ from mcap_ros2.decoder import DecoderFactory
 
 from pmlsm_msgs_py import topics
 from pmlsm_msgs_py.bag import BagError, check_mcap
+from pmlsm_msgs_py.views import (ContractError, CoordinatorStatus, CurrentCommand, DriveState, Estimates, Setpoint,
+                                 sample_index)
 
 from .engine import RunResult, Trace, metrics_document
+from .errors import InputError
 from .scenario import Scenario, ScenarioError, load_scenario
 
 
@@ -90,63 +93,120 @@ def _gap_text(gaps: list[tuple[int, int]], most: int = 5) -> str:
     return text + (f' and {len(gaps) - most} more' if len(gaps) > most else '')
 
 
+def _run_id_beside(bag: Path) -> str | None:
+    """The run id the launcher gave the run whose bag this is (``params.yaml`` beside it), or
+    None where there is none to read."""
+    from .yamlfile import read_yaml
+    for candidate in (bag.parent / 'params.yaml', bag / 'params.yaml', bag.parent.parent / 'params.yaml'):
+        if candidate.is_file():
+            try:
+                run_id = read_yaml(candidate, 'parameter file')['sim']['ros__parameters']['run_id']
+            except (InputError, KeyError, TypeError):
+                return None
+            return run_id if isinstance(run_id, str) else None
+    return None
+
+
+def _view_of(topic: str, msg: object, command_topics: dict[str, int], names: list[str]) -> object:
+    """The checked view of a recorded control message (the contract's own checks,
+    :mod:`pmlsm_msgs_py.views`); raises ContractError for one a node would refuse."""
+    if topic == topics.DRIVE_STATE:
+        return DriveState.from_msg(msg)
+    if topic == topics.SETPOINT:
+        return Setpoint.from_msg(msg)
+    if topic == topics.COORDINATOR_STATUS:
+        return CoordinatorStatus.from_msg(msg)
+    if topic == topics.ESTIMATES:
+        return Estimates.from_msg(msg)
+    view = CurrentCommand.from_msg(msg)
+    if view.axis != names[command_topics[topic]]:
+        raise ContractError(f'header.frame_id: a command for {view.axis!r} on {topic}', 'unknown_axis')
+    return view
+
+
 def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
-    """Every sample of the run from the recording; raises if samples are missing."""
+    """Every sample of the run from the recording; raises if samples are missing.
+
+    Every control message is read as the nodes read it (:func:`_view_of`): one they would
+    refuse, one of another run (its run id is not the one in ``params.yaml`` beside the bag,
+    or, without one, not that of the first drive state), one stamped outside the run and a
+    second one of a sample already recorded are left out and counted per topic and reason
+    (``info['left_out']``), never scored."""
     n_samples = int(round(sc.duration_s / sc.sample_time_s))
     names = sc.axis_names
     n = len(names)
-    period_ns = int(round(sc.sample_time_s * 1e9))
     trace = Trace.empty(n_samples, n)
     seen = {'state': np.zeros(n_samples, bool), 'setpoint': np.zeros(n_samples, bool),
             'estimates': np.zeros(n_samples, bool)}
     commands = {a: np.zeros(n_samples, bool) for a in names}
     command_topics = {topics.current_command_topic(a): i for i, a in enumerate(names)}
+    status_seen = np.zeros(n_samples, bool)
     recorded_reference = np.full(n_samples, np.nan)
     log_ns = []
+    run_id = _run_id_beside(bag)
+    left_out: dict[str, dict[str, int]] = {}
+
+    def leave(topic: str, why: str) -> None:
+        per_topic = left_out.setdefault(topic, {})
+        per_topic[why] = per_topic.get(why, 0) + 1
+
+    control = {topics.DRIVE_STATE, topics.SETPOINT, topics.COORDINATOR_STATUS, topics.ESTIMATES, *command_topics}
     path = find_mcap(bag)
     with open(path, 'rb') as stream:
         for _, channel, message, msg in _decoded(path, stream):
-            k = None
-            stamp = getattr(getattr(msg, 'header', None), 'stamp', None)
-            if stamp is not None:
-                k, rem = divmod(stamp.sec * 1_000_000_000 + stamp.nanosec, period_ns)
-                if rem or not 0 <= k < n_samples:
-                    continue
-            log_ns.append(message.log_time)
             topic = channel.topic
+            if topic not in control:
+                continue
+            try:
+                view = _view_of(topic, msg, command_topics, names)
+                k = sample_index(view.stamp_ns, sc.sample_time_s)
+                order = [view.names.index(a) for a in names] if hasattr(view, 'names') else None
+            except ContractError as exc:
+                leave(topic, f'refused ({exc.kind})')
+                continue
+            except (ValueError, AttributeError, TypeError):   # an axis of the scenario missing; not a message
+                leave(topic, 'refused (names)')
+                continue
+            if not 0 <= k < n_samples:
+                leave(topic, 'outside the run')
+                continue
+            if run_id is None and topic == topics.DRIVE_STATE:
+                run_id = view.run_id
+            if view.run_id != run_id:
+                leave(topic, 'of another run')
+                continue
+            mask = (seen['state'] if topic == topics.DRIVE_STATE else seen['setpoint'] if topic == topics.SETPOINT
+                    else seen['estimates'] if topic == topics.ESTIMATES else status_seen
+                    if topic == topics.COORDINATOR_STATUS else commands[names[command_topics[topic]]])
+            if mask[k]:
+                leave(topic, 'a second message of its sample')
+                continue
+            mask[k] = True
+            log_ns.append(message.log_time)
             if topic == topics.DRIVE_STATE:
-                order = [list(msg.name).index(a) for a in names]
-                trace.position[k] = np.asarray(msg.position)[order]
+                trace.position[k] = view.position_m[order]
                 if k > 0:
-                    trace.force_cmd[k - 1] = np.asarray(msg.effort)[order]
-                seen['state'][k] = True
+                    trace.force_cmd[k - 1] = view.applied_thrust_N[order]
             elif topic == topics.SETPOINT:
-                point = msg.points[0]
-                order = [list(msg.joint_names).index(a) for a in names]
-                trace.compensation[k] = np.asarray(point.effort)[order]
-                recorded_reference[k] = point.positions[order[0]] - point.effort[order[0]]
-                seen['setpoint'][k] = True
+                trace.compensation[k] = view.compensation_m[order]
+                recorded_reference[k] = view.positions_m[order[0]] - view.compensation_m[order[0]]
             elif topic == topics.COORDINATOR_STATUS:
-                order = [list(msg.name).index(a) for a in names]
-                trace.gain[k] = np.asarray(msg.effort)[order]
+                trace.gain[k] = view.gains[order]
             elif topic == topics.ESTIMATES:
-                values = dict(zip(msg.name, msg.position))
-                trace.mass_hat[k] = [values[f'{a}/M_kg'] for a in names]
-                trace.friction_hat[k] = [values[f'{a}/B_Nspm'] for a in names]
-                trace.converged[k] = [values[f'{a}/converged'] > 0.5 for a in names]
-                seen['estimates'][k] = True
-            elif topic in command_topics:
-                i = command_topics[topic]
-                trace.iq_ref[k, i] = msg.vector.y
-                commands[names[i]][k] = True
+                trace.mass_hat[k] = view.mass_kg[order]
+                trace.friction_hat[k] = view.friction_Nspm[order]
+                trace.converged[k] = view.converged[order]
+            else:
+                trace.iq_ref[k, command_topics[topic]] = view.iq_ref_A
     per_topic = {topics.DRIVE_STATE: seen['state'], topics.SETPOINT: seen['setpoint'],
                  topics.ESTIMATES: seen['estimates'], **{topics.current_command_topic(a): commands[a] for a in names}}
     gaps = {topic: sample_gaps(mask) for topic, mask in per_topic.items()}
     for what, mask in seen.items():
         if not mask.all():
             listed = '; '.join(f'{t}: {_gap_text(g)}' for t, g in gaps.items() if g)
+            why = f'; left out: {_left_out_text(left_out)}' if left_out else ''
             raise ReportError(f'{what}: {int((~mask).sum())} of {n_samples} samples missing from the recording '
-                              f'(gaps per topic: {listed})')
+                              f'(gaps per topic: {listed}){why}')
     trace.t[:] = np.arange(n_samples) * sc.sample_time_s
     # The setpoints' reference is what the coordinator sent (for vgacc its moves were planned
     # with masses identified during the run, so it is not recomputed); every segment must end
@@ -162,8 +222,15 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
                               f'heads for {seg.target_m:.6g} m): wrong scenario?')
     trace.true_position[:] = np.nan                      # not observable on the bus
     info = {'gaps': gaps, 'log_span_s': (max(log_ns) - min(log_ns)) * 1e-9 if log_ns else 0.0,
-            'commands_missing': {a: int((~m).sum()) for a, m in commands.items()}}
+            'commands_missing': {a: int((~m).sum()) for a, m in commands.items()}, 'left_out': left_out,
+            'run_id': run_id}
     return trace, info
+
+
+def _left_out_text(left_out: dict[str, dict[str, int]]) -> str:
+    """What :func:`trace_from_bag` left out, in words (per topic: count and reason)."""
+    return '; '.join(f'{topic}: ' + ', '.join(f'{count} {why}' for why, count in reasons.items())
+                     for topic, reasons in left_out.items())
 
 
 def report(bag: Path, scenario: str | None = None) -> RunResult:
