@@ -370,7 +370,14 @@ def test_parameter_file_is_checked_before_anything_starts(tmp_path):
              'type': (b'sim:\n  ros__parameters:\n    watchdog_samples: five\n',
                       r"sim\.watchdog_samples = 'five': expected an integer"),
              'duplicate': (b'sim:\n  ros__parameters:\n    mode: a\n    mode: b\n', r"duplicate key 'mode'"),
-             'shape': (b'sim: 3\n', r'sim: expected \{ros__parameters')}
+             'shape': (b'sim: 3\n', r'sim: expected \{ros__parameters'),
+             # issue 27: what the launcher sets for every node alike
+             'run_id': (b"axis1:\n  ros__parameters:\n    run_id: r000000000000\n",
+                        r'axis1\.run_id: set by pmlsm launch for every node alike \(a new id per run\)'),
+             'axes': (b'identifier:\n  ros__parameters:\n    axes: [axis3, axis2, axis1]\n',
+                      r"identifier\.axes: set by pmlsm launch .*the scenario's axes"),
+             'mode': (b'coordinator:\n  ros__parameters:\n    mode: realtime\n', r'coordinator\.mode: .*--mode'),
+             'output_dir': (b'sim:\n  ros__parameters:\n    output_dir: /tmp/elsewhere\n', r'sim\.output_dir: .*--out')}
     for name, (content, text) in cases.items():
         path = tmp_path / f'{name}.yaml'
         path.write_bytes(content)

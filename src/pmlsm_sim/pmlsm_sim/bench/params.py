@@ -134,13 +134,22 @@ def _parameter_groups() -> dict[str, type]:
     return {**{g: SECTIONS[g] for g in node_groups}, 'identification': IdentifierConfig}
 
 
+#: The parameters the launcher gives every node from its own options, the same for all:
+#: a parameter file that changed them for one node would run a broken graph (another run's
+#: id on one axis, the identifier's axes in another order, two modes, the sim's outputs
+#: elsewhere: issue 27). Name -> where it comes from.
+LAUNCHER_OWNED = {'run_id': 'a new id per run', 'mode': '--mode', 'axes': "the scenario's axes",
+                  'output_dir': '--out'}
+
+
 def read_parameter_file(path: Path, nodes: list[str] | None = None) -> dict:
     """A user's ROS parameter file, read and checked before anything starts.
 
     File-level faults (not UTF-8, not YAML, duplicate keys, too deep) and values outside the
     declared range of their field (:mod:`pmlsm_msgs_py.spec`: the ``smc.*``, ``coupling.*``,
     ... groups and the supervision time-outs) raise InputError naming the file and the
-    parameter, and so do a node that is not in ``nodes`` and a non-finite ``reference.*``.
+    parameter, and so do a node that is not in ``nodes``, a non-finite ``reference.*`` and a
+    parameter the launcher sets for every node alike (:data:`LAUNCHER_OWNED`).
     An integer given for a declared float (``damping: 2``) is made a float, as ROS would
     refuse its type. Names the declarations do not cover are checked by the nodes at start-up.
     """
@@ -159,6 +168,9 @@ def read_parameter_file(path: Path, nodes: list[str] | None = None) -> dict:
             raise InputError(f'{source}: {node}: expected {{ros__parameters: {{...}}}}')
         parameters = section['ros__parameters']
         for key, value in parameters.items():
+            if key in LAUNCHER_OWNED:
+                raise InputError(f'{source}: {node}.{key}: set by pmlsm launch for every node alike '
+                                 f'({LAUNCHER_OWNED[key]}); a parameter file cannot change it')
             if key in groups and isinstance(value, dict):
                 declared = specs(groups[key])
                 for name, item in value.items():
