@@ -515,3 +515,38 @@ def test_flush_interval_closes_chunks_by_time(tmp_path):
         writer.write('/js', enc(JointState(position=[float(k)])), k)
         assert len(_stream_messages(writer.file_path)) == k + 1  # each write already on disk
     writer.close()
+
+
+def test_recover_leaves_out_a_damaged_chunk_and_keeps_everything_after_it(tmp_path):
+    """Issue 27: recover stopped at the first chunk whose CRC failed (160-2368 of 3000
+    messages kept after a 1-bit flip). A flipped bit now costs that chunk's messages only."""
+    from sensor_msgs.msg import JointState
+    enc = encoder('sensor_msgs/msg/JointState')
+    writer = BagWriter(tmp_path / 'good', chunk_size=4096, flush_interval_s=None)
+    writer.add_topic('/js', 'sensor_msgs/msg/JointState')
+    for k in range(3000):
+        writer.write('/js', enc(JointState(name=['a'], position=[float(k)])), 10_000 + k)
+    writer.close()
+    data = next((tmp_path / 'good').glob('*.mcap')).read_bytes()
+    chunks, pos = [], 8                      # the chunk records (opcode 0x06), by the MCAP framing
+    while pos + 9 <= len(data):
+        length = int.from_bytes(data[pos + 1:pos + 9], 'little')
+        if data[pos] == 0x06:
+            chunks.append((pos, pos + 9 + length))
+        pos += 9 + length
+    assert len(chunks) > 40
+    for share in (0.1, 0.5, 0.9):             # a bit in the middle of a chunk near the start, middle, end
+        start, end = chunks[int(len(chunks) * share)]
+        flipped = bytearray(data)
+        flipped[(start + end) // 2] ^= 0x10
+        damaged_bag = tmp_path / f'flip{share}'
+        damaged_bag.mkdir()
+        (damaged_bag / 'x.mcap').write_bytes(bytes(flipped))
+        damaged: list[dict] = []
+        counts = bag.recover(damaged_bag, tmp_path / f'out{share}', damaged)
+        assert len(damaged) == 1 and damaged[0]['opcode'] == 0x06 and 'crc' in damaged[0]['why'].lower(), damaged
+        kept = [m.log_time for _, m in _stream_messages(next((tmp_path / f'out{share}').glob('*.mcap')))]
+        lost = sorted(set(range(10_000, 13_000)) - set(kept))
+        # one chunk's messages, in one block, and everything after them kept
+        assert counts == {'/js': len(kept)} and 0 < len(lost) < 100 and lost == list(range(lost[0], lost[-1] + 1))
+        assert kept == sorted(kept) and kept[-1] == 12_999, (share, len(kept))

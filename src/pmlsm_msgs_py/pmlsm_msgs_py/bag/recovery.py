@@ -1,10 +1,13 @@
 """Recovery of a bag whose writer was killed, and the check of what a file is."""
 from __future__ import annotations
 
+import io
+import mmap
 import os
 import shutil
 import stat
 import struct
+from collections.abc import Iterator
 from pathlib import Path
 
 
@@ -43,18 +46,38 @@ def check_mcap(path: str | os.PathLike) -> bool:
     return size >= 2 * len(MCAP_MAGIC) and tail == MCAP_MAGIC
 
 
-def recover(path_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None) -> dict[str, int]:
-    """Rewrite a bag whose recorder died (no summary, no metadata.yaml) into a complete one.
+def _top_level_records(data: bytes | mmap.mmap, start: int) -> Iterator[tuple[int, int, int]]:
+    """(offset, opcode, end) of each top-level MCAP record from ``start`` (framing only: an
+    opcode byte and a little-endian uint64 length), up to the first one that does not fit
+    in ``data`` (the file ends inside it, or its length field is damaged)."""
+    pos, size = start, len(data)
+    while pos + 9 <= size:
+        opcode = data[pos]
+        (length,) = struct.unpack_from('<Q', data, pos + 1)
+        end = pos + 9 + length
+        if end > size:
+            return
+        yield pos, opcode, end
+        pos = end
 
-    Reads the bag's .mcap front to back, keeping every record up to the last one that is
-    complete and whose chunk CRC checks, and writes schemas, channels (with their metadata)
-    and messages to a new bag at ``out_dir`` (default: ``<path_dir>_recovered``).
-    Returns the recovered message counts per topic.
+
+def recover(path_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None,
+            damaged: list[dict] | None = None) -> dict[str, int]:
+    """Rewrite a bag whose recorder died (no summary, no metadata.yaml), or whose file took
+    damage, into a complete one.
+
+    Reads the bag's .mcap record by record: every record that is complete and whose chunk
+    CRC checks is kept, a chunk that fails its CRC (or cannot be read) is left out and the
+    reading goes on with the next record, and the file's end inside a record (a recorder
+    killed mid-write) ends it. Schemas, channels (with their metadata) and messages go to a
+    new bag at ``out_dir`` (default: ``<path_dir>_recovered``). Returns the recovered message
+    counts per topic; ``damaged``, if given, receives one entry per record left out (file,
+    byte offset, length, opcode, why).
 
     :raises BagError: no .mcap file in ``path_dir``, a file that is not MCAP (empty, other
         bytes), or ``out_dir`` is not empty.
     """
-    from mcap.exceptions import McapError
+    from mcap.exceptions import EndOfFile, McapError
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
 
@@ -68,34 +91,45 @@ def recover(path_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     writer = BagWriter(out, flush_interval_s=None)
+
+    def keep(record: object) -> None:
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Message):
+            channel = channels.get(record.channel_id)
+            if channel is None:
+                return
+            schema = schemas.get(channel.schema_id)
+            if channel.topic not in writer.topics:
+                if schema is None:
+                    return
+                writer.add_topic(channel.topic, schema.name, channel.metadata.get('offered_qos_profiles', ''),
+                                 serialization_format=channel.message_encoding,
+                                 type_hash=channel.metadata.get('topic_type_hash', ''),
+                                 definition=schema.data.decode('utf-8'))
+            writer.write(channel.topic, record.data, record.log_time, record.publish_time, record.sequence)
+
     try:
         for path in files:
-            with open(path, 'rb') as stream:
-                reader = StreamReader(stream, skip_magic=False, validate_crcs=True)
-                try:
-                    for record in reader.records:
-                        if isinstance(record, Schema):
-                            schemas[record.id] = record
-                        elif isinstance(record, Channel):
-                            channels[record.id] = record
-                        elif isinstance(record, Message):
-                            channel = channels.get(record.channel_id)
-                            if channel is None:
-                                continue
-                            schema = schemas.get(channel.schema_id)
-                            if channel.topic not in writer.topics:
-                                if schema is None:
-                                    continue
-                                writer.add_topic(
-                                    channel.topic, schema.name,
-                                    channel.metadata.get('offered_qos_profiles', ''),
-                                    serialization_format=channel.message_encoding,
-                                    type_hash=channel.metadata.get('topic_type_hash', ''),
-                                    definition=schema.data.decode('utf-8'))
-                            writer.write(channel.topic, record.data, record.log_time,
-                                         record.publish_time, record.sequence)
-                except (McapError, EOFError, ValueError, struct.error):
-                    pass  # the file ends inside a record: keep what came before
+            with open(path, 'rb') as stream, mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ) as data:
+                for pos, opcode, end in _top_level_records(data, len(MCAP_MAGIC)):
+                    records: list = []
+                    try:
+                        # One record at a time: a damaged chunk costs its own messages only.
+                        for record in StreamReader(io.BytesIO(data[pos:end]), skip_magic=True,
+                                                   validate_crcs=True).records:
+                            records.append(record)
+                    except EndOfFile:
+                        pass                  # the end of the one record it was given: all of it read
+                    except (McapError, EOFError, ValueError, KeyError, struct.error) as exc:
+                        if damaged is not None:
+                            damaged.append({'file': str(path), 'offset': pos, 'length': end - pos,
+                                            'opcode': opcode, 'why': f'{type(exc).__name__}: {exc}'})
+                        continue
+                    for record in records:
+                        keep(record)
     finally:
         writer.close()
     if not writer.message_count:

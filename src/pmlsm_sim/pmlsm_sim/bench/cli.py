@@ -318,8 +318,9 @@ def _cmd_recover(args: argparse.Namespace) -> int:
         if not args.out.strip() or (target.exists() and not target.is_dir()) or \
                 any(p.exists() and not p.is_dir() for p in target.parents):
             raise InputError(f'--out {args.out}: not a directory that can be created')
+    damaged: list[dict] = []
     try:
-        counts = recover(args.bag, args.out)
+        counts = recover(args.bag, args.out, damaged)
     except BagError as exc:
         print(f'pmlsm recover: {exc}', file=sys.stderr)
         return 1
@@ -329,6 +330,9 @@ def _cmd_recover(args: argparse.Namespace) -> int:
         return 1
     for topic, count in sorted(counts.items()):
         print(f'{topic}: {count} messages recovered')
+    for d in damaged:
+        print(f"left out a damaged record (opcode 0x{d['opcode']:02x}, bytes {d['offset']}-{d['offset'] + d['length']} "
+              f"of {d['file']}): {d['why']}")
     return 0
 
 
