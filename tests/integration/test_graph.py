@@ -224,6 +224,10 @@ def test_axis_node_parameters_are_validated_and_rejections_change_nothing(tmp_pa
         assert not results[1].successful
         results += node.set_parameters([Parameter('smc.natural_frequency_radps', value=float('nan'))])
         assert not results[2].successful
+        # In range, but w T_s = 10: the discrete loop is unstable at 1 ms (issue 27)
+        results += node.set_parameters([Parameter('smc.natural_frequency_radps', value=1e4)])
+        assert not results[3].successful and 'smc.natural_frequency_radps = 10000.0: refused' in results[3].reason \
+            and 'the loop does not settle at T_s = 1 ms' in results[3].reason, results[3].reason
         print('rejection reasons:', [r.reason for r in results])
         assert node.controller.law is law_before and np.array_equal(law_before.parameters, gains_before)
         assert node.get_parameter('smc.damping').value == 1.0

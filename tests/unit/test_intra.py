@@ -329,3 +329,14 @@ def test_a_dds_message_of_a_topic_written_here_is_refused_where_the_graph_is_clo
     assert got == (['from a bridge'] if refused else ['hijack', 'from a bridge'])
     assert sub.refused_outside == (1 if refused else 0) and sub.from_dds_taken == (0 if refused else 1)
     assert other.refused_outside == 0 and other.from_dds_taken == 1
+
+
+def test_a_local_writer_is_told_from_a_namesake_elsewhere_by_its_participant():
+    bus = IntraProcessBus(local_endpoints_match=False)
+    IntraProcessPublisher(bus, FakeRclpyPublisher('/a', matched=0), '/sim')
+    own, other = bytes(range(12)), bytes(range(1, 13))
+    bus.participant_prefix = own
+    assert bus.is_local(own + b'\x00\x00\x01\x03', '/sim', '/a')
+    assert not bus.is_local(other + b'\x00\x00\x01\x03', '/sim', '/a')      # another run's /sim
+    bus.participant_prefix = b''                                              # unknown: by name
+    assert bus.is_local(other + b'\x00\x00\x01\x03', '/sim', '/a') and not bus.is_local(own, '/x', '/a')

@@ -78,6 +78,7 @@ from .pid import PidGains
 from pmlsm_msgs_py.quickstop import QuickStopConfig
 from .observer import ObserverConfig
 from .smc import SmcGains
+from .stability import loop_problem
 
 
 def warm_up_axis(config: AxisConfig, dt: float) -> None:
@@ -119,6 +120,9 @@ class AxisNode(Node):
                                  following_error=config_from_parameters(self, 'following_error', FollowingErrorConfig),
                                  quick_stop=config_from_parameters(self, 'quick_stop', QuickStopConfig),
                                  observer=config_from_parameters(self, 'observer', ObserverConfig))
+        problem = loop_problem(self.config, self.sample_time_s)
+        if problem:
+            raise ValueError(f'{self.axis}: the {self.config.controller} gains are refused: {problem}')
         self.controller = AxisController([self.config])
         self.controller.prepare(self.sample_time_s, REALTIME_WINDOW_SAMPLES)
         warm_up_axis(self.config, self.sample_time_s)
@@ -201,6 +205,11 @@ class AxisNode(Node):
             check_value(*declared[name], name, value, ValueError)
         config = dataclasses.replace(self.config, smc=dataclasses.replace(self.config.smc, **smc),
                                      pid=dataclasses.replace(self.config.pid, **pid))
+        problem = loop_problem(config, self.sample_time_s) if (smc if config.controller == 'smc' else pid) else None
+        if problem:
+            given = ', '.join(f'{group}.{k} = {v!r}' for group, values in (('smc', smc), ('pid', pid))
+                              for k, v in values.items())
+            raise ValueError(f'{given}: refused, the gains stay as they were: {problem}')
         self.controller.retune([config])          # keeps the estimators, integral states and supervision
         self.config = config
         self.get_logger().info(f'gains changed: {smc or pid}')

@@ -137,6 +137,9 @@ class IntraProcessBus:
         self.dds_messages = 0       # messages of bus topics that went through DDS (an outside reader)
         self.recorder = None        # an in-process recorder (pmlsm_msgs_py.tap.ProcessRecorder): taps every publisher
         self._written: dict[str, set[str]] = {}   # topic -> the nodes (full names) that write it here
+        #: The GUID prefix of this process's participant (every local endpoint's gid starts
+        #: with it; b'' where unknown): what tells a local writer from a namesake elsewhere.
+        self.participant_prefix = b''
         self._closed = False                   # close_to_outside_writers was called
         self._shared: frozenset[str] = frozenset()
 
@@ -159,6 +162,14 @@ class IntraProcessBus:
     def local_writers(self, topic: str) -> set[str]:
         """The full names of this process's nodes that write ``topic``."""
         return set(self._written.get(topic, ()))
+
+    def is_local(self, gid: bytes, node_name: str, topic: str) -> bool:
+        """Whether the writer of ``topic`` with endpoint ``gid`` (of the node ``node_name``, its
+        full name) is one of this process's: by its participant where that is known, by its
+        node's name otherwise."""
+        if self.participant_prefix:
+            return bytes(gid)[:len(self.participant_prefix)] == self.participant_prefix
+        return node_name in self._written.get(topic, ())
 
     def close_to_outside_writers(self, shared: Iterable[str] = ()) -> None:
         """Every node of the graph that writes a topic this process writes runs in this
@@ -379,11 +390,12 @@ def use_composed_profile() -> bool:
     return use_profile(PROFILE)
 
 
-def local_endpoints_match(context) -> bool:
+def _probe(context) -> tuple[bool, bytes]:
     """Whether a DDS reader of ``context`` matches a DDS writer of the same context (the
-    Fast DDS default; not under :data:`PROFILE`). Found out with a throw-away node, writer
-    and reader on a hidden topic of this process: a participant matches its own endpoints
-    the moment they are created."""
+    Fast DDS default; not under :data:`PROFILE`), and the GUID prefix (the first 12 bytes
+    of an endpoint gid) of the context's participant, which every endpoint of its nodes
+    shares. Found out with a throw-away node, writer and reader on a hidden topic of this
+    process: a participant matches and knows its own endpoints the moment they are created."""
     from std_msgs.msg import Empty       # deferred: only a process that enables a bus needs it
     probe = Node(f'_pmlsm_intra_probe_{os.getpid()}', context=context, start_parameter_services=False,
                   enable_rosout=False)
@@ -391,16 +403,28 @@ def local_endpoints_match(context) -> bool:
         topic = f'/_pmlsm/intra_probe_{os.getpid()}'
         publisher = probe.create_publisher(Empty, topic, 1)
         probe.create_subscription(Empty, topic, lambda _msg: None, 1)
-        return publisher.get_subscription_count() > 0
+        own = [bytes(i.endpoint_gid)[:GUID_PREFIX_BYTES] for i in probe.get_publishers_info_by_topic(topic)]
+        return publisher.get_subscription_count() > 0, own[0] if len(own) == 1 else b''
     finally:
         probe.destroy_node()
+
+
+#: The bytes of an endpoint gid that name its participant (DDS's GUID prefix).
+GUID_PREFIX_BYTES = 12
+
+
+def local_endpoints_match(context) -> bool:
+    """Whether a DDS reader of ``context`` matches a DDS writer of the same context (:func:`_probe`)."""
+    return _probe(context)[0]
 
 
 def enable(context) -> IntraProcessBus:
     """Turn on intra-process delivery for the nodes of ``context`` created after this call."""
     bus = _BUSES.get(context)
     if bus is None:
-        bus = _BUSES[context] = IntraProcessBus(local_endpoints_match(context))
+        match, prefix = _probe(context)
+        bus = _BUSES[context] = IntraProcessBus(match)
+        bus.participant_prefix = prefix
     return bus
 
 

@@ -340,7 +340,7 @@ class WriterWatch:
                 continue
             bus = intra.bus_for(self.node.context)
             if bus is not None and bus.refuses_outside(topic):
-                self._record_refused(topic, bus.local_writers(topic))
+                self._record_refused(topic, bus)
                 continue
             if self.foreign is not None:
                 continue
@@ -353,14 +353,13 @@ class WriterWatch:
             self.events.append({'topic': topic, 'endpoints': others, 'writers': len(infos)})
             self.on_foreign(topic, others)
 
-    def _record_refused(self, topic: str, local: set[str]) -> None:
-        """A writer of another process on a topic that refuses other processes' messages
-        (``local``: the full names of this process's nodes that write it): recorded once.
-        One named like a local writer is not told apart here, but its messages are refused
-        all the same."""
+    def _record_refused(self, topic: str, bus: intra.IntraProcessBus) -> None:
+        """A writer of another process on a topic that refuses other processes' messages:
+        recorded once (told from this process's writers by its participant,
+        :meth:`intra.IntraProcessBus.is_local`, so a namesake of a local node counts too)."""
         seen = self._refused.setdefault(topic, set())
         new = [i for i in self.writers(topic) if bytes(i.endpoint_gid) not in seen and self.UNKNOWN not in i.node_name
-               and f'{i.node_namespace.rstrip("/")}/{i.node_name}' not in local]
+               and not bus.is_local(bytes(i.endpoint_gid), f'{i.node_namespace.rstrip("/")}/{i.node_name}', topic)]
         if not new:
             return
         seen.update(bytes(i.endpoint_gid) for i in new)
