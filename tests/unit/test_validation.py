@@ -147,8 +147,10 @@ def test_read_yaml_names_the_file_level_fault(tmp_path):
     latin.write_bytes('name: caf\xe9\n'.encode('latin-1'))
     with pytest.raises(InputError, match=r'not UTF-8 text \(byte 9 is 0xe9\)'):
         read_yaml(latin, 'scenario')
-    with pytest.raises(InputError, match='cannot be read'):
+    with pytest.raises(InputError, match='not a regular file'):         # a directory
         read_yaml(tmp_path, 'scenario')
+    with pytest.raises(InputError, match='cannot be read'):
+        read_yaml(tmp_path / 'missing.yaml', 'scenario')
 
 
 # -- the corpus ------------------------------------------------------------------------------
