@@ -242,6 +242,48 @@ def test_axis_node_parameters_are_validated_and_rejections_change_nothing(tmp_pa
         context.destroy()     # its participant (nodes named like a graph's) leaves the domain now
 
 
+@pytest.mark.timeout(120)
+def test_a_forged_fault_report_is_cleared_by_the_documented_resets(tmp_path, ros_domain):
+    """Issue 27: a forged ERROR on /pmlsm/faults latched a hold that no documented reset
+    cleared (the sim republished nothing when it had nothing latched), and a report of a
+    source that is no node of the graph would never be answered. Delivered as DDS would
+    deliver it to a node process (straight to the coordinator's callback): a forged report
+    of 'ghost' is refused; a forged ERROR of the sim's and of the identifier's are replaced
+    by their own reports when their resets are called, and then the coordinator's reset ends
+    the hold."""
+    from std_srvs.srv import Trigger
+
+    from pmlsm_msgs_py.views import ERROR, AxisFault, FaultReport
+    params = write_params(tmp_path, SCENARIO, 1.0)
+    graph = InProcessGraph(params, ['axis1', 'axis2', 'axis3'], ros_domain, intra_process=True)
+    try:
+        coordinator, run_id = graph.coordinator, graph.sim.run_id
+        axes = ['axis1', 'axis2', 'axis3']
+
+        def forged(source: str, axis: str = 'axis2'):
+            named = axes if axis in axes else [*axes, axis]
+            return FaultReport(0, source, [AxisFault(a, ERROR, 'watchdog', 0, 'forged') if a == axis else AxisFault(a)
+                                           for a in named], run_id).to_msg()
+        before = coordinator.rejected
+        coordinator.on_faults(forged('ghost'))
+        coordinator.on_faults(forged('sim', axis='axis9'))
+        assert coordinator.rejected == before + 2 and coordinator.rejected_detail['names'] >= 2
+        assert coordinator.active_errors() == []
+        coordinator.on_faults(forged('sim'))
+        coordinator.on_faults(forged('identifier', axis='axis1'))
+        assert coordinator.active_errors() == ['identifier/axis1: watchdog', 'sim/axis2: watchdog']
+        refused = coordinator.on_reset_faults(Trigger.Request(), Trigger.Response())
+        assert not refused.success and 'faults still latched' in refused.message
+        for node in (graph.sim, graph.identifier):
+            assert node.on_reset_faults(Trigger.Request(), Trigger.Response()).success
+        graph.bus.drain(1.0)                            # their reports reach the coordinator
+        assert coordinator.active_errors() == []
+        assert coordinator.on_reset_faults(Trigger.Request(), Trigger.Response()).success
+    finally:
+        graph.close()
+        graph.context.destroy()
+
+
 @pytest.mark.timeout(60)
 def test_coordinator_coupling_gains_set_live_reach_the_kernel(tmp_path, ros_domain):
     """coupling.kp / ki / kd set on a running coordinator change what its kernel reads (they

@@ -149,6 +149,7 @@ class CoordinatorNode(Node):
         self.comp_gains = np.ones(n)
         self.r_next = self.reference.sample(0.0)[0]   # r of the setpoint published for the next sample
         self.fault_table: dict[tuple[str, str], AxisFault] = {}
+        self._sources = frozenset({'sim', 'identifier', *self.axes})   # who reports on /pmlsm/faults
         self.hold: np.ndarray | None = None           # positions every axis is held at, m
         self.holds: list[dict] = []
         self.identifier_events: list[dict] = []
@@ -250,6 +251,11 @@ class CoordinatorNode(Node):
             self._refuse(why)
             return
         if report.source == self.get_name():
+            return
+        # Only the graph's nodes report, and only on its axes: a report of any other source
+        # would latch a hold that no node's reset could ever answer with an OK.
+        if report.source not in self._sources or any(a.axis not in self.axes for a in report.axes):
+            self._refuse('names')
             return
         for a in report.axes:
             self.fault_table[(report.source, a.axis)] = a

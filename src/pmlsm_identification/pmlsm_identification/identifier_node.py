@@ -18,6 +18,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.callback_timing import callback_timing
@@ -67,6 +68,7 @@ class IdentifierNode(Node):
         self.fault_pub = intra.create_publisher(self, DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
         self.writers = WriterWatch(self, [topics.DRIVE_STATE], self.on_foreign_writer,
                                    on_clear=lambda: self.report_writers(OK))
+        self.create_service(Trigger, topics.IDENTIFIER_RESET_FAULTS, self.on_reset_faults)
         # The sample protocol: lockstep takes every state in order, exactly once; real time
         # the newest, within the node's own sample clock.
         self.states: SequentialInbox[None] = SequentialInbox(0)
@@ -125,6 +127,16 @@ class IdentifierNode(Node):
         axes = [AxisFault(a, ERROR, 'foreign_writer', k, self.writers.describe()) if level == ERROR else AxisFault(a)
                 for a in self.axes]
         self.fault_pub.publish(FaultReport(k * self.period_ns, self.get_name(), axes, self.run_id).to_msg())
+
+    def on_reset_faults(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Clear the foreign-writer latch (refused while the writer is still there) and report
+        again what this node knows, which replaces any report said in its name."""
+        if not self.writers.reset():
+            response.success, response.message = False, f'not reset: {self.writers.describe()} (still there)'
+            return response
+        self.report_writers(OK)
+        response.success, response.message = True, 'identifier: reported OK again'
+        return response
 
     def on_shutdown(self) -> None:
         doc = {'rejected': self.rejected, 'rejected_detail': dict(sorted(self.rejected_detail.items())),

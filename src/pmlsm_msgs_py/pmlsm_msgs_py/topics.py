@@ -20,6 +20,7 @@ FAULTS = f'{NAMESPACE}/faults'                        # diagnostic_msgs/Diagnost
 # std_srvs/srv/Trigger services (not safety-rated fault handling):
 SIM_RESET_FAULTS = f'{NAMESPACE}/sim/reset_faults'            # clear the drives' latched faults
 COORDINATOR_RESET_FAULTS = f'{NAMESPACE}/coordinator/reset_faults'  # end the hold (no ERROR may be active)
+IDENTIFIER_RESET_FAULTS = f'{NAMESPACE}/identifier/reset_faults'    # clear its foreign-writer report, report again
 
 
 def axis_reset_faults_service(axis: str) -> str:

@@ -488,8 +488,7 @@ class SimNode(Node):
         response.success = True
         response.message = f'cleared: {", ".join(names)}' if names else 'no drive fault was latched'
         self.get_logger().info(f'reset_faults: {response.message}')
-        if names:
-            self.publish_faults()
+        self.publish_faults()        # always: the drives' own report replaces any other said in their name
         return response
 
     def step(self, iq_ref: np.ndarray, publish: bool = True) -> None:
