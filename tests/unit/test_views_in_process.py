@@ -59,3 +59,30 @@ def test_a_view_is_refused_as_its_message_would_be():
     with pytest.raises(ContractError) as exc:
         Setpoint.from_msg(Setpoint(0, ['axis1', 'axis1'], 0.0, 0.0, 0.0, np.zeros(2), 'r1'))
     assert exc.value.kind == 'names'
+
+
+_VALUES = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=64),
+                    st.sampled_from([0.0, 1e9, -1e9, 1.0000001e9, 4.6, np.nan, np.inf]))
+
+
+@settings(max_examples=300, deadline=None)
+@given(n=st.integers(1, 4), data=st.data())
+def test_an_estimates_view_is_read_quickly_as_its_message_would_be(n, data):
+    """The coordinator's every-sample path (Estimates._view_quickly) against the message
+    path (the view's message, read back): the same values, or the same refusal."""
+    floats = data.draw(st.lists(_VALUES, min_size=7 * n, max_size=7 * n))
+    converged = np.array(data.draw(st.lists(st.booleans(), min_size=n, max_size=n)))
+    arr = np.array(floats)
+    view = Estimates(5_000_000, [f'axis{i}' for i in range(n)], arr[:4 * n].reshape(n, 4), arr[4 * n:5 * n],
+                     arr[5 * n:6 * n], arr[6 * n:], converged, 'r1')
+    try:
+        expected = Estimates.from_msg(view.to_msg())
+    except ContractError as exc:
+        with pytest.raises(ContractError) as got:
+            Estimates.from_msg(view)
+        assert got.value.kind == exc.kind
+        return
+    got = Estimates.from_msg(view)
+    for field in ('arx', 'mass_kg', 'friction_Nspm', 'stiffness_Npm', 'converged'):
+        assert np.array_equal(getattr(got, field), getattr(expected, field)), field
+    assert (got.names, got.stamp_ns, got.run_id) == (expected.names, expected.stamp_ns, expected.run_id)

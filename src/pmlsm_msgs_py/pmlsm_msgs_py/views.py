@@ -401,6 +401,9 @@ class Estimates:
         k = len(ESTIMATE_FIELDS)
         if isinstance(msg, Estimates):
             names = _names('name', msg.names)
+            quick = cls._view_quickly(msg, names)
+            if quick is not None:
+                return quick
             try:
                 flat = msg.values().ravel()
             except ValueError as exc:        # arrays of different lengths
@@ -419,6 +422,26 @@ class Estimates:
                                             'names')
             stamp, run_id = stamp_to_ns(msg.header.stamp), split_frame_id(msg.header.frame_id)[1]
         return cls(stamp, names, values[:, :4], values[:, 4], values[:, 5], values[:, 6], values[:, 7] > 0.5, run_id)
+
+    @classmethod
+    def _view_quickly(cls, view: 'Estimates', names: list[str]) -> 'Estimates | None':
+        """:meth:`from_msg` of a view whose arrays have the shapes a message of ``names``
+        needs, without stacking them (the coordinator takes one every sample): the same
+        values and the same refusals as the message path (a NaN travels as 0, an infinity
+        as a value beyond the 1e9 limit); None where a shape differs (the message path then
+        names it)."""
+        n = len(names)
+        arrays = (view.arx, view.mass_kg, view.friction_Nspm, view.stiffness_Npm, view.converged)
+        if not all(isinstance(a, np.ndarray) for a in arrays) or view.arx.shape != (n, 4) or \
+                any(a.shape != (n,) for a in arrays[1:]):
+            return None
+        flat = np.concatenate((view.arx.ravel(), view.mass_kg, view.friction_Nspm, view.stiffness_Npm,
+                               view.converged.astype(float)))
+        flat[np.isnan(flat)] = 0.0
+        if flat.size and not float(np.abs(flat).max()) <= 1e9:
+            raise ContractError('position: magnitude above 1e+09', 'magnitude')
+        return cls(_view_stamp(view.stamp_ns), names, flat[:4 * n].reshape(n, 4), flat[4 * n:5 * n],
+                   flat[5 * n:6 * n], flat[6 * n:7 * n], flat[7 * n:] > 0.5, view.run_id)
 
 
 def sample_index(stamp_ns: int, sample_time_s: float) -> int:
