@@ -31,7 +31,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._checks import check_dt, per_axis
+from ._checks import check_dt, declared_per_axis
 from .errors import AxisConfigError
 from .estimation import EncoderVelocityEstimator
 from .kernels import CAPPED, CLAMPED, NEW_FAULT, axis_sample
@@ -145,8 +145,8 @@ class AxisController:
         self.n_axes = n
         self.configs = list(configs)
         # k_t (N/A) and I_peak (A) as the rows of one matrix for the sample kernel.
-        self._drive = np.array([per_axis('force_constant_NpA', [c.force_constant_NpA for c in configs], n, 1e-3, 1e5),
-                                per_axis('peak_current_A', [c.peak_current_A for c in configs], n, 1e-3, 1e5)])
+        self._drive = np.array([declared_per_axis(AxisConfig, name, [getattr(c, name) for c in configs], n)
+                                for name in ('force_constant_NpA', 'peak_current_A')])
         self.force_constant, self.peak_current = self._drive
         mass = np.array([c.nominal_mass_kg for c in configs])
         friction = np.array([c.nominal_friction_Nspm for c in configs])

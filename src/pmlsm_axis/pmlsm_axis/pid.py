@@ -13,7 +13,7 @@ import numpy as np
 
 from pmlsm_msgs_py.spec import check_fields, param
 
-from ._checks import check_dt, per_axis
+from ._checks import check_dt, declared_per_axis, per_axis
 from .errors import AxisConfigError
 from .kernels import PID_ROWS, pid_step
 
@@ -47,7 +47,7 @@ class PidController:
         self.mass = mass = per_axis('nominal_mass_kg', nominal_mass_kg, n, 1e-3, 1e4)
         self.friction = friction = per_axis('nominal_friction_Nspm', nominal_friction_Nspm, n, 0.0, 1e5)
         self.force_limit = per_axis('force_limit_N', force_limit_N, n, 1e-3, 1e6)
-        w = per_axis('pole_radps', g.pole_radps, n, 0.1, 1e4)
+        w = declared_per_axis(PidGains, 'pole_radps', g.pole_radps, n)
         self.kp = 3.0 * mass * w * w
         self.ki = mass * w ** 3
         self.kd = np.maximum(3.0 * mass * w - friction, 0.0)

@@ -32,7 +32,7 @@ import numpy as np
 
 from pmlsm_msgs_py.spec import check_fields, param
 
-from ._checks import check_dt, per_axis
+from ._checks import check_dt, declared_per_axis, per_axis
 from .errors import AxisConfigError
 from .kernels import SMC_ROWS, smc_step
 
@@ -88,13 +88,11 @@ class SlidingModeController:
         self.mass = per_axis('nominal_mass_kg', nominal_mass_kg, n, 1e-3, 1e4)
         self.friction = per_axis('nominal_friction_Nspm', nominal_friction_Nspm, n, 0.0, 1e5)
         self.force_limit = per_axis('force_limit_N', force_limit_N, n, 1e-3, 1e6)
-        self.omega = per_axis('natural_frequency_radps', g.natural_frequency_radps, n, 0.1, 1e4)
-        self.zeta = per_axis('damping', g.damping, n, 0.1, 10.0)
-        self.lam = per_axis('surface_slope_per_s', g.surface_slope_per_s, n, 0.0, 1e5)
-        self.eta = per_axis('reaching_rate_per_s', g.reaching_rate_per_s, n, 0.0, 1e5)
-        self.eps = per_axis('reaching_state_gain_per_s', g.reaching_state_gain_per_s, n, 0.0, 1e5)
-        self.k_sw = per_axis('switching_force_N', g.switching_force_N, n, 0.0, 1e6)
-        self.sigma = per_axis('boundary_layer_mps', g.boundary_layer_mps, n, 1e-9, 1e3)
+        for attribute, name in (('omega', 'natural_frequency_radps'), ('zeta', 'damping'),
+                                ('lam', 'surface_slope_per_s'), ('eta', 'reaching_rate_per_s'),
+                                ('eps', 'reaching_state_gain_per_s'), ('k_sw', 'switching_force_N'),
+                                ('sigma', 'boundary_layer_mps')):
+            setattr(self, attribute, declared_per_axis(SmcGains, name, getattr(g, name), n))
         # One matrix of the constant parameters (rows: kernels.SMC_ROWS); the attributes are its rows.
         self.parameters = np.array([getattr(self, name) for name in SMC_ROWS])
         for name, row in zip(SMC_ROWS, self.parameters):
