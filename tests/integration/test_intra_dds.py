@@ -49,6 +49,29 @@ CHILD = textwrap.dedent('''
 ''')
 
 
+def _start(code: str, ros_domain: int, *args: str) -> subprocess.Popen:
+    """A child process running ``code`` on the test's domain, without the caller's Fast DDS
+    profile (the child chooses its own)."""
+    env = {k: v for k, v in os.environ.items() if k not in ('FASTRTPS_DEFAULT_PROFILES_FILE',
+                                                             'FASTDDS_DEFAULT_PROFILES_FILE')}
+    env['ROS_DOMAIN_ID'] = str(ros_domain)
+    return subprocess.Popen([sys.executable, '-c', code, *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _report(child: subprocess.Popen, out: str, err: str) -> dict:
+    """The child's last line (its JSON report), once it has exited 0."""
+    assert child.returncode == 0, err
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def _reap(child: subprocess.Popen, node) -> None:
+    if child.poll() is None:
+        child.kill()
+        child.wait()
+    node.destroy_node()
+
+
 @pytest.mark.parametrize('mode', ['profile', 'default'])
 def test_local_subscriber_gets_each_message_once_beside_an_outside_reader(mode, ros_domain, context):
     from rclpy.executors import SingleThreadedExecutor
@@ -61,23 +84,15 @@ def test_local_subscriber_gets_each_message_once_beside_an_outside_reader(mode, 
     node.create_subscription(String, '/pmlsm_test/chatter', lambda m: outside.append(m.data), keep_all)
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(node)
-    env = {k: v for k, v in os.environ.items() if k not in ('FASTRTPS_DEFAULT_PROFILES_FILE',
-                                                             'FASTDDS_DEFAULT_PROFILES_FILE')}
-    env['ROS_DOMAIN_ID'] = str(ros_domain)
-    child = subprocess.Popen([sys.executable, '-c', CHILD, mode], env=env, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True)
+    child = _start(CHILD, ros_domain, mode)
     try:
         deadline = time.monotonic() + 60
         while child.poll() is None and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.01)
         out, err = child.communicate(timeout=10)
     finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait()
-        node.destroy_node()
-    assert child.returncode == 0, err
-    report = json.loads(out.strip().splitlines()[-1])
+        _reap(child, node)
+    report = _report(child, out, err)
     expected = [f'm{k}' for k in range(50)]
     assert report['match'] is (mode == 'default')
     # Either way the local subscriber sees every message exactly once, in order ...
@@ -133,11 +148,7 @@ def test_a_closed_process_refuses_every_message_of_its_topic_from_another_proces
     node = rclpy.create_node('hijacker', context=context)
     keep_all = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1, reliability=ReliabilityPolicy.RELIABLE)
     pub = node.create_publisher(String, '/pmlsm_test/closed', keep_all)
-    env = {k: v for k, v in os.environ.items() if k not in ('FASTRTPS_DEFAULT_PROFILES_FILE',
-                                                             'FASTDDS_DEFAULT_PROFILES_FILE')}
-    env['ROS_DOMAIN_ID'] = str(ros_domain)
-    child = subprocess.Popen([sys.executable, '-c', CLOSED_CHILD], env=env, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True)
+    child = _start(CLOSED_CHILD, ros_domain)
     try:
         assert child.stdout.readline().strip() == 'ready'
         deadline = time.monotonic() + 20
@@ -150,11 +161,7 @@ def test_a_closed_process_refuses_every_message_of_its_topic_from_another_proces
             pub.publish(msg)
         out, err = child.communicate(timeout=60)
     finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait()
-        node.destroy_node()
-    assert child.returncode == 0, err
-    report = json.loads(out.strip().splitlines()[-1])
+        _reap(child, node)
+    report = _report(child, out, err)
     assert report['got'] == [f'own{k}' for k in range(10)]
     assert report['refused'] == {'/pmlsm_test/closed': 20}
