@@ -482,7 +482,7 @@ def test_realtime_mode_reports_deadlines_and_latency(tmp_path, ros_domain, reap)
 @pytest.mark.parametrize('code, scenario_text', [
     # A load no drive can hold (1e5 N on axis2), with the drives' limits out of its way.
     ('overcurrent', 'name: trip\nduration_s: 0.4\nloads: {axis2: [{kind: step, time_s: 0.1, force_N: 1e5}]}\n'
-                    'drive_limits: {position_min_m: -1000, position_max_m: 1000, max_velocity_mps: 1000}\n'),
+                    'drive_limits: {position_min_m: -1000, position_max_m: 1000, max_velocity_mps: 200}\n'),
     # Drives that allow 1 m/s, where the paper's first move needs about 2 (issue 27: the
     # drive keeps its own limits whatever reaches it).
     ('overspeed', 'name: slow-drives\nduration_s: 0.4\ndrive_limits: {max_velocity_mps: 1.0}\n'),

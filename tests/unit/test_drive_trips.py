@@ -23,7 +23,7 @@ from pmlsm_sim.motors import bench_motors
 from pmlsm_sim.plant import I_Q, STATE_SIZE, V, X, trip_check
 
 #: Position and velocity limits out of the way of the physical trips (tested on their own below).
-FAR = DriveLimits(position_min_m=-1e3, position_max_m=1e3, max_velocity_mps=1e3)
+FAR = DriveLimits(position_min_m=-1e3, position_max_m=1e3, max_velocity_mps=200.0)
 
 
 def drives(loads=None, n_samples=50, limits=FAR):
@@ -73,7 +73,7 @@ def test_a_non_finite_state_trips_and_keeps_the_last_finite_position():
 
 def test_engine_names_the_trip_holds_the_axes_and_its_trace_is_finite():
     sc = scenario_from_dict({'name': 'trip', 'duration_s': 0.4,
-                             'drive_limits': {'position_min_m': -1e3, 'position_max_m': 1e3, 'max_velocity_mps': 1e3},
+                             'drive_limits': {'position_min_m': -1e3, 'position_max_m': 1e3, 'max_velocity_mps': 200.0},
                              'loads': {'axis2': [{'kind': 'step', 'time_s': 0.1, 'force_N': 1e5}]}})
     result = Engine(sc).run()
     drive = [f for f in result.extra['faults'] if f['source'] == 'drive']
@@ -111,7 +111,9 @@ def _state(x, v, i_q=0.0):
     (0.54, 1.0, 0.0, 3),       # 0.553: past 0.55
     (-0.54, -1.0, 0.0, 3),     # -0.553, the lower limit
     (0.54, -1.0, 0.0, 0),      # heading back inside: -0.013 m on
-    (0.56, 0.0, 0.0, 3),       # at rest outside
+    (0.56, 0.0, 0.0, 0),       # at rest outside: it may be brought back
+    (0.56, -0.5, 0.0, 0),      # coming back
+    (0.56, 0.01, 0.0, 3),      # pushed further out (faster than the rest velocity, 2 mm/s)
     (0.0, 4.5, 0.0, 4),        # stops at 0.216: inside, but faster than 4 m/s
     (0.0, -4.5, 0.0, 4),
     (0.0, 3.9, 0.0, 0),
@@ -120,9 +122,9 @@ def _state(x, v, i_q=0.0):
     (np.nan, 0.0, 0.0, 1),
 ])
 def test_trip_check_codes_by_hand(x, v, i_q, code):
-    d = drives(limits=DriveLimits())
+    d = drives(limits=DriveLimits(position_min_m=-0.55, position_max_m=0.55, max_velocity_mps=4.0))
     out = np.zeros(1, dtype=np.int64)
-    assert trip_check(_state(x, v, i_q), np.array([12.0]), d.trip_limits, out) == (code != 0)
+    assert trip_check(_state(x, v, i_q), np.array([12.0]), d.trip_limits[:1], out) == (code != 0)
     assert out[0] == code
 
 
@@ -147,14 +149,15 @@ def _run(d, iq, samples):
 
 def test_full_current_held_on_an_axis_ends_in_an_overspeed_stop_inside_the_limits():
     """Issue 27's hijack: +12 A on axis1 from rest (the controllers' soft limits are not in
-    the way of a command that reaches the drive). The drive stops it at 4 m/s."""
+    the way of a command that reaches the drive). The drive stops it at 3 m/s (the default)."""
     d = drives(n_samples=1500, limits=DriveLimits())
     top, fastest = _run(d, np.array([12.0, 0.0, 0.0]), 1500)
     assert [(t['axis'], t['code']) for t in d.trips] == [(0, 'overspeed')], d.trips
-    assert 'past the maximum velocity 4 m/s' in d.trips[0]['message']
-    # One sample at full thrust past 4 m/s at most (576 N / 4.6 kg: 0.13 m/s a sample).
-    assert fastest[0] <= 4.0 + 0.13
-    assert top[0] < 0.55 and d.faulted[0] and d.quick_stop.at_rest[0]
+    assert 'past the maximum velocity 3 m/s' in d.trips[0]['message']
+    # One sample at full thrust past 3 m/s at most (576 N / 4.6 kg: 0.13 m/s a sample).
+    assert fastest[0] <= 3.0 + 0.13
+    print(d.trips[0]['message'], f'top {top[0]:.3f} m')
+    assert top[0] < 0.6 and d.faulted[0] and d.quick_stop.at_rest[0]
     assert abs(d.plant.state[0, V]) < 0.01 and d.applied_iq_A[0] == 0.0       # at rest, no current
     assert not d.faulted[1:].any()
 
@@ -184,3 +187,31 @@ def test_the_engine_names_an_overspeed_stop_and_holds_the_axes():
     assert drive and {f['code'] for f in drive} == {'overspeed'}, drive
     v = np.abs(np.diff(result.trace.position, axis=0)) / sc.sample_time_s
     assert v.max() <= 1.0 + 0.2        # encoder differences: one sample of full thrust past the limit
+
+
+@pytest.mark.parametrize('decel', [50.0, 1000.0])
+def test_the_look_ahead_counts_only_on_the_thrust_the_drive_has(decel):
+    """A quick-stop ramp set steeper than the drive can follow (1000 m/s^2; axis1's peak
+    thrust gives its 4.6 kg mover about 125): the look-ahead counts on 80 % of the peak
+    thrust instead, and the mover still stops inside (found by a review: at 1000 m/s^2 it
+    stopped 73 mm past a 0.3 m limit)."""
+    from pmlsm_msgs_py.quickstop import QuickStopConfig
+    motors = bench_motors(3)
+    d = SimulatedDrives(motors, [[], [], []], 2000, 1e-3, None, 1e-6, QuickStopConfig(decel_mps2=decel), motors,
+                        DriveLimits(position_min_m=-0.3, position_max_m=0.3, max_velocity_mps=100))
+    top, _ = _run(d, np.array([12.0, 0.0, 0.0]), 2000)
+    assert [(t['axis'], t['code']) for t in d.trips] == [(0, 'position_limit')] and top[0] <= 0.3, (top, d.trips)
+
+
+def test_after_a_position_limit_stop_the_axis_may_be_brought_back():
+    """The stop latches the fault; once reset, a command back into the range is followed
+    and trips nothing, while one further out trips again at once."""
+    d = drives(n_samples=3000, limits=DriveLimits(position_min_m=-0.1, position_max_m=0.1, max_velocity_mps=100))
+    _run(d, np.array([6.0, 0.0, 0.0]), 1000)
+    assert [t['code'] for t in d.trips] == ['position_limit'] and d.quick_stop.at_rest[0]
+    stopped = d.plant.state[0, X]
+    assert d.reset_faults()[0]
+    _run(d, np.array([-1.0, 0.0, 0.0]), 100)                    # back towards the range
+    assert len(d.trips) == 1 and not d.faulted[0] and d.plant.state[0, X] < stopped
+    _run(d, np.array([12.0, 0.0, 0.0]), 400)                    # out again
+    assert [t['code'] for t in d.trips] == ['position_limit'] * 2 and d.plant.state[0, X] <= 0.1

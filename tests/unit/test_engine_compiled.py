@@ -56,7 +56,7 @@ def test_every_builtin_scenario_is_the_same_bits_compiled(name):
     ({'following_error': {'window_m': 5e-6, 'timeout_s': 0.0},
       'loads': {'axis2': [{'kind': 'step', 'time_s': 1.5, 'force_N': 200.0}]}}, 'fault'),
     ({'loads': {'axis2': [{'kind': 'step', 'time_s': 1.5, 'force_N': 1e5}]},       # the overcurrent trip, not
-      'drive_limits': {'position_min_m': -1e3, 'position_max_m': 1e3, 'max_velocity_mps': 1e3}}, 'trip'),  # a limit
+      'drive_limits': {'position_min_m': -1e3, 'position_max_m': 1e3, 'max_velocity_mps': 200.0}}, 'trip'),  # a limit
     ({'loads': {'axis3': [{'kind': 'mass', 'time_s': 1.5, 'mass_kg': 7.0}]}}, 'end'),
     ({'strategy': 'acc', 'sync': {'jerk_time_s': 0.0}, 'reference': {'kind': 'step', 'amplitude_m': 0.01,
                                                                      'time_s': 0.55}}, 'plan'),

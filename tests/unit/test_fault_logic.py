@@ -252,7 +252,7 @@ def test_estimate_guard_keeps_the_last_good_values():
 def test_faulted_drive_ignores_commands_and_stops():
     sc = load_scenario('paper-noload-vgacc', {'duration_s': 1.0})
     # Full current for 0.22 s would pass the drives' 4 m/s: their limits are out of the way here.
-    far = DriveLimits(position_min_m=-1e3, position_max_m=1e3, max_velocity_mps=1e3)
+    far = DriveLimits(position_min_m=-1e3, position_max_m=1e3, max_velocity_mps=200.0)
     drives = SimulatedDrives(sc.motors, sc.loads, 1000, T, sc.current_loop, 1e-6, sc.quick_stop, sc.nominal_motors,
                              far)
     for _ in range(20):                                 # accelerate every axis

@@ -70,3 +70,36 @@ def test_what_it_refuses_misbehaves_in_the_engine_and_what_it_takes_does_not(w, 
         assert faults or error_um > 100.0
     else:
         assert not faults and error_um <= 5.0
+
+
+@pytest.mark.parametrize('config', [BASE, smc(natural_frequency_radps=2000.0),
+                                    dataclasses.replace(BASE, controller='pid'),
+                                    dataclasses.replace(BASE, observer=dataclasses.replace(BASE.observer,
+                                                                                           enabled=False))],
+                         ids=['smc', 'smc-fast', 'pid', 'no-observer'])
+def test_the_compiled_check_is_the_controller_s_own_loop(config):
+    """The check's compiled loop against AxisController.update called sample by sample on the
+    same mover: the same error, bit for bit (as test_axis_fused checks the fused kernel)."""
+    from pmlsm_axis.axis import AxisController
+    from pmlsm_axis.stability import HORIZON_S, STEP_M, _mover_step, _step_response
+    dt = 1e-3
+    axis = dataclasses.replace(config, soft_limits=dataclasses.replace(config.soft_limits, min_m=-1.0, max_m=1.0),
+                               following_error=dataclasses.replace(config.following_error, enabled=False))
+    samples = int(round(HORIZON_S / dt))
+    p, q, a, b = _mover_step(config.nominal_mass_kg, config.nominal_friction_Nspm, dt)
+    by_hand = AxisController([axis])
+    x = v = 0.0
+    expected = np.zeros(samples)
+    for k in range(samples):
+        by_hand.update(k * dt, dt, np.array([x]), STEP_M, 0.0, 0.0, 0.0, STEP_M)
+        force = float(by_hand.force_N[0])
+        x, v = x + p * v + q * force, a * v + b * force
+        expected[k] = STEP_M - x
+    compiled = AxisController([axis])
+    alpha, phi, gamma, gain, ff_alpha = compiled.sample_constants(dt)
+    constants = (compiled.observer_config.enabled, compiled.uses_load_feedforward, ff_alpha, alpha,
+                 config.controller == 'smc', phi, gamma, gain)
+    errors = np.zeros(samples)
+    assert _step_response(samples, dt, STEP_M, np.array([p, q, a, b]), constants, tuple(compiled.parameters),
+                          tuple(compiled.state), errors) == samples
+    assert np.array_equal(errors, expected)

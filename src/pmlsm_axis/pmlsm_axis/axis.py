@@ -300,6 +300,11 @@ class AxisController:
             check_dt(dt)                          # raises AxisConfigError
         return self.finish(status, dt, force, target, iq)
 
+    @property
+    def uses_load_feedforward(self) -> bool:
+        """Whether the observer's load estimate is fed forward into the thrust command."""
+        return self._load_feedforward
+
     def sample_constants(self, dt: float) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, float]:
         """What :func:`.kernels.axis_sample` takes for a sample of ``dt`` s beside the state:
         the velocity filter's coefficient, the observer's discrete model (phi, gamma, gain)

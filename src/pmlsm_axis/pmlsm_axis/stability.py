@@ -5,8 +5,9 @@ and whether a set of gains is stable depends on the sample time: the continuous 
 stable for any positive gains, the sampled one is not (issue 27: w T_s = 10 was accepted and
 overshot 36 mm into following-error faults). So the axis node checks a set of gains before it
 takes it (at start-up and for every live change) by running its own controller
-(:class:`~pmlsm_axis.axis.AxisController`, with the observer or the velocity filter, the law,
-its limits) on the nominal mover the law assumes,
+(:class:`~pmlsm_axis.axis.AxisController`'s parameters and state, with the observer or the
+velocity filter, the law, its limits, through the same compiled sample kernel, in a compiled
+loop: bit-identical to calling ``update``, tested) on the nominal mover the law assumes,
 
     M dv/dt = F - B v,   the thrust held over each sample (zero-order hold, exact),
 
@@ -23,9 +24,11 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numba
 import numpy as np
 
 from .axis import AxisConfig, AxisController
+from .kernels import axis_sample
 
 __all__ = ['GROWTH', 'HORIZON_S', 'RINGING_CROSSINGS', 'SETTLED_SHARE', 'STEP_M', 'loop_problem']
 
@@ -51,25 +54,57 @@ def _mover_step(mass: float, friction: float, dt: float) -> tuple[float, float, 
     return dt, dt * dt / (2.0 * mass), 1.0, dt / mass
 
 
+@numba.njit(cache=True)
+def _step_response(samples: int, dt: float, step: float, mover: np.ndarray, constants: tuple,
+                   parameters: tuple, state: tuple, errors: np.ndarray) -> int:
+    """The check's loop, compiled: ``samples`` samples of :func:`.kernels.axis_sample` (one
+    axis, as :meth:`AxisController.update` runs it) on the nominal mover (``mover``: the ZOH
+    coefficients p, q, a, b of x' = x + p v + q F, v' = a v + b F); the error of each sample
+    into ``errors``. Returns the number of samples run (fewer: the kernel refused a sample,
+    or the mover left +-1 m)."""
+    use_obs, use_ff, ff_alpha, alpha, use_smc, phi, gamma, gain = constants
+    position, reference, zero, held = np.zeros(1), np.full(1, step), np.zeros(1), np.zeros(1)
+    force, target, iq = np.zeros(1), np.zeros(1), np.zeros(1)
+    kt = parameters[4][0, 0]
+    x = v = 0.0
+    obs_started = vel_started = law_started = False
+    for k in range(samples):
+        position[0] = x
+        status = axis_sample(dt, position, reference, zero, zero, zero, held, reference, use_obs, obs_started,
+                             use_ff, ff_alpha, vel_started, alpha, use_smc, law_started, phi, gamma, gain,
+                             *parameters, *state, force, target, iq)
+        if status < 0:
+            return k
+        obs_started, vel_started, law_started = obs_started or use_obs, True, law_started or use_smc
+        held[0] = kt * iq[0]
+        x, v = x + mover[0] * v + mover[1] * force[0], mover[2] * v + mover[3] * force[0]
+        errors[k] = step - x
+        if not (abs(x) <= 1.0):
+            return k + 1
+    return samples
+
+
 def loop_problem(config: AxisConfig, sample_time_s: float) -> str | None:
-    """What is wrong with ``config``'s loop at ``sample_time_s`` (module docstring), or None."""
+    """What is wrong with ``config``'s loop at ``sample_time_s`` (module docstring), or None.
+    The loop is compiled (:func:`_step_response`): a check took 1.3-5.5 ms here (2026-12-21,
+    the machine 2-3x slower than at its fastest; 11-24 ms as Python calls of
+    :meth:`AxisController.update`), so a live change of gains in a real-time run costs a
+    deadline or a few, not the drives' watchdog."""
     axis = dataclasses.replace(config, soft_limits=dataclasses.replace(config.soft_limits, min_m=-1.0, max_m=1.0),
                                following_error=dataclasses.replace(config.following_error, enabled=False))
     controller = AxisController([axis])
-    p, q, a, b = _mover_step(config.nominal_mass_kg, config.nominal_friction_Nspm, sample_time_s)
-    samples = max(int(round(HORIZON_S / sample_time_s)), 8)
-    x = v = 0.0
-    errors = np.empty(samples)
-    position = np.zeros(1)
-    for k in range(samples):
-        position[0] = x
-        controller.update(k * sample_time_s, sample_time_s, position, STEP_M, 0.0, 0.0, 0.0, STEP_M)
-        force = float(controller.force_N[0])
-        x, v = x + p * v + q * force, a * v + b * force
-        errors[k] = STEP_M - x
-        if not math.isfinite(x) or abs(x) > 1.0:
-            return (f'the loop is unstable at T_s = {sample_time_s * 1e3:g} ms: a {STEP_M * 1e6:g} um step on the '
-                    f'nominal mover ({config.nominal_mass_kg:g} kg) diverged within {k + 1} samples')
+    dt = sample_time_s
+    alpha, phi, gamma, gain, ff_alpha = controller.sample_constants(dt)
+    constants = (controller.observer_config.enabled, controller.uses_load_feedforward, ff_alpha, alpha,
+                 config.controller == 'smc', phi, gamma, gain)
+    samples = max(int(round(HORIZON_S / dt)), 8)
+    errors = np.zeros(samples)
+    mover = np.array(_mover_step(config.nominal_mass_kg, config.nominal_friction_Nspm, dt))
+    ran = _step_response(samples, dt, STEP_M, mover, constants, tuple(controller.parameters), tuple(controller.state),
+                         errors)
+    if ran < samples:
+        return (f'the loop is unstable at T_s = {dt * 1e3:g} ms: a {STEP_M * 1e6:g} um step on the nominal mover '
+                f'({config.nominal_mass_kg:g} kg) diverged within {ran} samples')
     quarter = samples // 4
     tail = float(np.abs(errors[-quarter:]).max())            # the last quarter
     mid = float(np.abs(errors[quarter:2 * quarter]).max())    # the second
@@ -79,7 +114,7 @@ def loop_problem(config: AxisConfig, sample_time_s: float) -> str | None:
         return None
     if tail > GROWTH * mid or (tail >= mid and crossings >= RINGING_CROSSINGS):
         what = 'grows' if tail > GROWTH * mid else f'rings ({crossings} sign changes in {HORIZON_S / 2:g} s)'
-        return (f'the loop does not settle at T_s = {sample_time_s * 1e3:g} ms: after a {STEP_M * 1e6:g} um step on '
+        return (f'the loop does not settle at T_s = {dt * 1e3:g} ms: after a {STEP_M * 1e6:g} um step on '
                 f'the nominal mover ({config.nominal_mass_kg:g} kg) its error {what}, up to {tail * 1e6:.3g} um '
                 f'after {0.75 * HORIZON_S:g} s against {mid * 1e6:.3g} um before')
     return None            # slow, but not growing and not ringing: stable

@@ -173,9 +173,13 @@ class _Session:
         self.context = Context()
         rclpy.init(args=['pmlsm-topic', *ros_args], context=self.context)
         overrides = [Parameter('use_sim_time', Parameter.Type.BOOL, True)] if use_sim_time else []
-        self.node = Node(f'_pmlsm_topic_{os.getpid()}', context=self.context,
-                         enable_rosout=False, start_parameter_services=False,
-                         parameter_overrides=overrides)
+        try:
+            self.node = Node(f'_pmlsm_topic_{os.getpid()}', context=self.context,
+                             enable_rosout=False, start_parameter_services=False,
+                             parameter_overrides=overrides)
+        except BaseException:
+            rclpy.shutdown(context=self.context)     # the context started, the node did not
+            raise
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
@@ -524,10 +528,13 @@ def main(argv: Sequence[str] | None = None, *, prog: str = 'pmlsm-topic',
     try:
         try:
             session = _Session(ros_args, use_sim_time=bool(getattr(args, 'use_sim_time', False)))
-        except RuntimeError as exc:        # rclpy's UnknownROSArgsError, RCLInvalidROSArgsError
-            print(f'{prog}: --ros-args {" ".join(ros_args[1:])}: refused by rclpy ({type(exc).__name__}); see '
-                  "'ros2 run --help' for the ROS arguments", file=sys.stderr)
-            return EXIT_USAGE
+        except RuntimeError as exc:        # rclpy's UnknownROSArgsError, RCLInvalidROSArgsError, RCLError
+            if ros_args[1:]:
+                print(f'{prog}: --ros-args {" ".join(ros_args[1:])}: refused by rclpy ({type(exc).__name__}: '
+                      f'{" ".join(str(exc).split())}); see \'ros2 run --help\' for the ROS arguments', file=sys.stderr)
+                return EXIT_USAGE
+            print(f'{prog}: cannot start ROS: {type(exc).__name__}: {" ".join(str(exc).split())}', file=sys.stderr)
+            return EXIT_NOT_FOUND
         return command[args.command](session, args, out)
     except TopicCliError as exc:
         print(f'{prog}: {exc}', file=sys.stderr)

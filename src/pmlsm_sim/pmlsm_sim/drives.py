@@ -19,13 +19,16 @@ it was last finite (:meth:`DrivePlant.brake`), so no run goes on with a runaway 
 
 The drive's own limits (:class:`DriveLimits`, not safety-rated), whatever commands reach it.
 The current is held within the motor's peak current (as CiA 402's max torque 0x6072 limits
-the torque: clamped, no fault). A mover that could no longer stop inside the software
-position limits (CiA 402's 0x607D: its stopping point on the quick-stop ramp lies outside
-them) or that moves faster than the maximum velocity (as 0x6080 bounds the motor speed)
-latches a drive fault, ``position_limit`` or ``overspeed``, and the drive quick-stops the
-mover on its own ramp: the check looks ahead by the stopping distance, so an accepted
-command cannot carry a mover past a position limit (a hijacked +12 A command ends in an
-``overspeed`` stop a few centimetres on, tested).
+the torque: clamped, no fault). A mover heading out that could no longer stop inside the
+software position limits (CiA 402's 0x607D: its stopping point lies outside them) or that
+moves faster than the maximum velocity (as 0x6080 bounds the motor speed) latches a drive
+fault, ``position_limit`` or ``overspeed``, and the drive quick-stops the mover on its own
+ramp. The look-ahead counts on the ramp's deceleration or on 80 % of the drive's peak thrust
+on its model of the mover, whichever is less (:func:`look_ahead_decel_mps2`), so an accepted
+command cannot carry a mover past a position limit unless the mover is over 1.25 times
+heavier than the drive's model of it or a load pushes it on (a hijacked +12 A command ends
+in an ``overspeed`` stop a few centimetres on, tested). A mover outside the limits may
+always be brought back: only moving further out trips.
 """
 from __future__ import annotations
 
@@ -56,6 +59,25 @@ STOP_TRIPS = ('position_limit', 'overspeed')
 #: How late the quick stop starts after the check, s, in sample times: the check runs after
 #: the step, the ramp starts with the next one, from a velocity half a sample old.
 STOP_LAG_SAMPLES = 3.0
+#: The share of a drive's peak thrust its look-ahead counts on for the stop (module docstring).
+STOP_FORCE_SHARE = 0.8
+
+
+def look_ahead_decel_mps2(quick_stop: QuickStopConfig, model: MotorParams) -> float:
+    """The deceleration a drive's position look-ahead counts on for its stop, m/s^2: the
+    quick-stop ramp's, or what :data:`STOP_FORCE_SHARE` of the drive's peak thrust gives its
+    model of the mover, whichever is less."""
+    return min(quick_stop.decel_mps2, STOP_FORCE_SHARE * model.peak_force_N / model.mass_kg)
+
+
+def limit_margin_m(limits: 'DriveLimits', quick_stop: QuickStopConfig, models: Sequence[MotorParams],
+                   sample_time_s: float) -> float:
+    """How far inside the drives' position limits a mover must be able to stop on its own
+    (the controllers' soft limits) for the look-ahead never to trip at up to the maximum
+    velocity: its stopping distance from there, with the lag, m."""
+    v = limits.max_velocity_mps
+    return max(v * v / (2.0 * look_ahead_decel_mps2(quick_stop, m)) + STOP_LAG_SAMPLES * sample_time_s * v
+               for m in models)
 
 
 @dataclass(frozen=True)
@@ -68,12 +90,12 @@ class DriveLimits:
         max_velocity_mps: largest |v| before an overspeed fault, m/s (as 0x6080).
     """
 
-    position_min_m: float = param(-0.55, 'm', -1e3, 1e3, "lower software position limit of every drive (CiA 402 "
+    position_min_m: float = param(-0.6, 'm', -1e3, 1e3, "lower software position limit of every drive (CiA 402 "
                                   '0x607D): a mover that could no longer stop above it quick-stops with a '
                                   'position_limit fault')
-    position_max_m: float = param(0.55, 'm', -1e3, 1e3, 'upper software position limit of every drive (0x607D): '
+    position_max_m: float = param(0.6, 'm', -1e3, 1e3, 'upper software position limit of every drive (0x607D): '
                                   'a mover that could no longer stop below it quick-stops with a position_limit fault')
-    max_velocity_mps: float = param(4.0, 'm/s', 1e-3, 1e3, 'largest |v| of every mover (as 0x6080): beyond it the '
+    max_velocity_mps: float = param(3.0, 'm/s', 1e-3, 1e3, 'largest |v| of every mover (as 0x6080): beyond it the '
                                     'drive quick-stops with an overspeed fault')
 
     def __post_init__(self) -> None:
@@ -119,10 +141,14 @@ class SimulatedDrives:
                                     np.array([m.viscous_friction_Nspm for m in models]),
                                     np.array([m.peak_force_N for m in models]), quick_stop)
         self.limits = limits = limits or DriveLimits()
-        # What trip_check takes (plant.TRIP_* name the slots).
-        self.trip_limits = np.array([OVERCURRENT_RATIO, limits.position_min_m, limits.position_max_m,
-                                     limits.max_velocity_mps, self.quick_stop.config.decel_mps2,
-                                     STOP_LAG_SAMPLES * sample_time_s])
+        # What trip_check takes, a row per axis (plant.TRIP_* name the columns). The stop's
+        # deceleration the look-ahead counts on: the ramp's, or what STOP_FORCE_SHARE of the
+        # drive's peak thrust gives its model of the mover, whichever is less (a heavier
+        # mover than the model, or a load against the stop, eats the rest).
+        qs = self.quick_stop.config
+        self.trip_limits = np.array([[OVERCURRENT_RATIO, limits.position_min_m, limits.position_max_m,
+                                      limits.max_velocity_mps, look_ahead_decel_mps2(qs, m),
+                                      STOP_LAG_SAMPLES * sample_time_s, qs.rest_velocity_mps] for m in models])
         self.faulted = np.zeros(self.n_axes, dtype=bool)
         self.velocity_mps = np.zeros(self.n_axes)       # encoder velocity of the last measurement, m/s
         self.applied_iq_A = np.zeros(self.n_axes)       # i_q* held over the last sample, within the limit, A

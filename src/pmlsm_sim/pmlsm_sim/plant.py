@@ -144,27 +144,27 @@ def step_in_place(lifted: np.ndarray, iq_ref: np.ndarray, load: np.ndarray, spri
     return True
 
 
-#: ``trip_check``'s ``limits`` array: what each slot holds.
+#: ``trip_check``'s ``limits`` array, one row per axis: what each column holds.
 (TRIP_OVERCURRENT_RATIO, TRIP_POSITION_MIN, TRIP_POSITION_MAX, TRIP_VELOCITY_MAX, TRIP_STOP_DECEL,
- TRIP_STOP_LAG) = range(6)
+ TRIP_STOP_LAG, TRIP_REST_VELOCITY) = range(7)
 
 
 @numba.njit(cache=True)
 def trip_check(state: np.ndarray, peak_current: np.ndarray, limits: np.ndarray, out: np.ndarray) -> bool:
-    """Per axis into ``out``: 1 where the state is no longer finite, 2 where |i_d| or |i_q|
-    exceeds ``limits[TRIP_OVERCURRENT_RATIO]`` times the drive's peak current (its
-    overcurrent trip), 3 where the mover could no longer stop inside the drive's position
-    limits (its stopping point x + v|v| / (2 a) + |v| t_lag, with the quick stop's
-    deceleration a = ``limits[TRIP_STOP_DECEL]`` and the lag t_lag =
-    ``limits[TRIP_STOP_LAG]`` of its start, lies outside [``limits[TRIP_POSITION_MIN]``,
-    ``limits[TRIP_POSITION_MAX]``], m), 4 where |v| exceeds ``limits[TRIP_VELOCITY_MAX]``
+    """Per axis n into ``out``, with that axis's row of ``limits``: 1 where the state is no
+    longer finite, 2 where |i_d| or |i_q| exceeds ``TRIP_OVERCURRENT_RATIO`` times the drive's
+    peak current (its overcurrent trip), 3 where the mover, moving outward faster than
+    ``TRIP_REST_VELOCITY`` (m/s), could no longer stop inside the position limits (its
+    stopping point x + v|v| / (2 a) + v t_lag, with the deceleration a = ``TRIP_STOP_DECEL``
+    the drive can count on and the lag t_lag = ``TRIP_STOP_LAG`` of the stop's start, lies
+    beyond [``TRIP_POSITION_MIN``, ``TRIP_POSITION_MAX``], m, on the side it heads for: a
+    mover outside may always be brought back), 4 where |v| exceeds ``TRIP_VELOCITY_MAX``
     (m/s), 0 otherwise. Returns True if some axis tripped."""
     tripped = False
-    ratio, low, high = limits[TRIP_OVERCURRENT_RATIO], limits[TRIP_POSITION_MIN], limits[TRIP_POSITION_MAX]
-    v_max, decel, lag = limits[TRIP_VELOCITY_MAX], limits[TRIP_STOP_DECEL], limits[TRIP_STOP_LAG]
     for n in range(state.shape[0]):
+        row = limits[n]
         code = 0
-        limit = ratio * peak_current[n]
+        limit = row[TRIP_OVERCURRENT_RATIO] * peak_current[n]
         for j in range(state.shape[1]):
             if not np.isfinite(state[n, j]):
                 code = 1
@@ -173,10 +173,11 @@ def trip_check(state: np.ndarray, peak_current: np.ndarray, limits: np.ndarray, 
             code = 2
         if code == 0:
             v = state[n, V]
-            stop_at = state[n, X] + v * abs(v) / (2.0 * decel) + v * lag
-            if stop_at > high or stop_at < low:
+            stop_at = state[n, X] + v * abs(v) / (2.0 * row[TRIP_STOP_DECEL]) + v * row[TRIP_STOP_LAG]
+            rest = row[TRIP_REST_VELOCITY]
+            if (stop_at > row[TRIP_POSITION_MAX] and v > rest) or (stop_at < row[TRIP_POSITION_MIN] and v < -rest):
                 code = 3
-            elif abs(v) > v_max:
+            elif abs(v) > row[TRIP_VELOCITY_MAX]:
                 code = 4
         out[n] = code
         tripped = tripped or code != 0

@@ -51,5 +51,5 @@ yaml11_on.yaml: "observer\\.enabled = 'on': expected true or false"
 key_with_newline.yaml: "evil\\\\nkey: unknown field"
 run_too_large.yaml: 'duration_s = 86400 s at sample_time_s = 0\.001 s with 100 axes: .* GiB of trace; at most 4 GiB'
 motors_false.yaml: 'motors: expected a list of at most 3 mappings, got False'
-soft_limits_outside_drive.yaml: "soft_limits: \\[-0\\.6, 0\\.5\\] m must lie within the drives' position limits drive_limits: \\[-0\\.55, 0\\.55\\] m"
+soft_limits_outside_drive.yaml: "soft_limits: \\[-0\\.6, 0\\.5\\] m must lie within the drives' position limits drive_limits: \\[-0\\.6, 0\\.6\\] m by at least 0\\.099 m: the drives look ahead"
 drive_limits_crossed.yaml: 'drive_limits: position_min_m = 0\.2 must be below position_max_m = 0\.1'

@@ -21,13 +21,17 @@ RUNS = (('paper-noload-vgacc', {}), ('paper-spring-acc', {}), ('paper-random-vga
 
 def precompile(duration_s: float = 0.3) -> float:
     """Run every case of :data:`RUNS` for ``duration_s``; return the wall time, s."""
-    from .engine import Engine
+    from pmlsm_axis.stability import loop_problem
+
+    from .engine import Engine, axis_configs
     from .scenario import load_scenario
     start = time.perf_counter()
     for name, overrides in RUNS:
-        engine = Engine(load_scenario(name, {'duration_s': duration_s, **overrides}))
+        sc = load_scenario(name, {'duration_s': duration_s, **overrides})
+        engine = Engine(sc)
         engine.drives.plant.compile_kernels()          # the voltage-limited sub-steps
         engine.run()
+        loop_problem(axis_configs(sc)[0], sc.sample_time_s)   # the axis nodes' gains check
     return time.perf_counter() - start
 
 

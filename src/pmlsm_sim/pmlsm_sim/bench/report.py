@@ -129,7 +129,7 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
 
     Every control message is read as the nodes read it (:func:`_view_of`): one they would
     refuse, one of another run (its run id is not the one in ``params.yaml`` beside the bag,
-    or, without one, not that of the first drive state), one stamped outside the run and a
+    or, without one, not that of the first control message), one stamped outside the run and a
     second one of a sample already recorded are left out and counted per topic and reason
     (``info['left_out']``), never scored."""
     n_samples = int(round(sc.duration_s / sc.sample_time_s))
@@ -170,7 +170,7 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
             if not 0 <= k < n_samples:
                 leave(topic, 'outside the run')
                 continue
-            if run_id is None and topic == topics.DRIVE_STATE:
+            if run_id is None:            # no params.yaml beside the bag: the first message's run
                 run_id = view.run_id
             if view.run_id != run_id:
                 leave(topic, 'of another run')

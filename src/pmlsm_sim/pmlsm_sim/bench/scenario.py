@@ -31,7 +31,7 @@ Top-level fields (all optional except ``name``), SI units::
     soft_limits: {min_m: -0.5, max_m: 0.5, decel_fraction: 0.7}   # pmlsm_axis.limits.SoftLimitConfig
     following_error: {window_m: 0.005, timeout_s: 0.05}            # pmlsm_axis.monitor.FollowingErrorConfig
     quick_stop: {decel_mps2: 50.0}                                 # pmlsm_msgs_py.quickstop.QuickStopConfig
-    drive_limits: {position_min_m: -0.55, position_max_m: 0.55, max_velocity_mps: 4.0}  # pmlsm_sim.drives.DriveLimits
+    drive_limits: {position_min_m: -0.6, position_max_m: 0.6, max_velocity_mps: 3.0}    # pmlsm_sim.drives.DriveLimits
     supervision: {watchdog_samples: 5, lockstep_timeout_s: 4.0}    # pmlsm_msgs_py.supervision.Supervision
     estimate_bounds: {mass_min_ratio: 0.2}                         # pmlsm_coordinator.coupling.EstimateBounds
 
@@ -66,7 +66,7 @@ from pmlsm_msgs_py.spec import check_value, param, specs
 from pmlsm_msgs_py.supervision import Supervision
 
 from ..cabinet import Cabinet
-from ..drives import DriveLimits
+from ..drives import DriveLimits, limit_margin_m
 from ..encoder import Encoder
 from ..loads import LOAD_KINDS, Load
 from ..motors import CurrentLoopParams, MotorParams, bench_motors
@@ -280,10 +280,14 @@ def scenario_from_dict(data: object, overrides: dict | None = None) -> Scenario:
     for key, cls in SECTIONS.items():           # every section that is one config dataclass
         setattr(sc, key, _dataclass_from(key, cls, data.get(key)))
     soft, drive = sc.soft_limits, sc.drive_limits
-    if soft.min_m < drive.position_min_m or soft.max_m > drive.position_max_m:
+    margin = limit_margin_m(drive, sc.quick_stop, sc.nominal_motors, sc.sample_time_s)
+    if soft.min_m < drive.position_min_m + margin or soft.max_m > drive.position_max_m - margin:
         raise ScenarioError(f'soft_limits: [{soft.min_m:g}, {soft.max_m:g}] m must lie within the drives\' position '
-                            f'limits drive_limits: [{drive.position_min_m:g}, {drive.position_max_m:g}] m (the '
-                            'drives stop an axis that would pass theirs)')
+                            f'limits drive_limits: [{drive.position_min_m:g}, {drive.position_max_m:g}] m by at least '
+                            f'{margin:.3g} m: the drives look ahead by a stop from drive_limits.max_velocity_mps = '
+                            f'{drive.max_velocity_mps:g} m/s at quick_stop.decel_mps2 = {sc.quick_stop.decel_mps2:g} '
+                            "m/s^2 (or 80 % of a drive's peak thrust, if less), starting 3 sample_time_s = "
+                            f'{3 * sc.sample_time_s:g} s late')
     substeps = sc.current_loop.rate_hz * sc.sample_time_s
     if abs(substeps - round(substeps)) > 1e-9 * max(substeps, 1.0) or round(substeps) < 1:
         raise ScenarioError(f'current_loop.rate_hz = {sc.current_loop.rate_hz!r}: must be a whole multiple of the '
