@@ -65,7 +65,10 @@ def message_class(type_name: str) -> type:
     if len(parts) != 3 or not all(parts):
         raise RecorderError(f'message type name not understood: {type_name!r}')
     pkg, namespace, name = parts
-    if namespace != 'msg' or not all(p.isidentifier() for p in parts) or not name[:1].isupper():
+    # msg, and the srv / action namespaces of the types ROS gives hidden topics (service
+    # events, action feedback and status)
+    if namespace not in ('msg', 'srv', 'action') or not all(p.isidentifier() for p in parts) or \
+            not name[:1].isupper():
         raise RecorderError(f'message type name not understood: {type_name!r} (expected pkg/msg/Type, e.g. '
                             'sensor_msgs/msg/JointState)')
     try:

@@ -358,13 +358,14 @@ class WriterWatch:
         recorded once (told from this process's writers by its participant,
         :meth:`intra.IntraProcessBus.is_local`, so a namesake of a local node counts too)."""
         seen = self._refused.setdefault(topic, set())
-        new = [i for i in self.writers(topic) if bytes(i.endpoint_gid) not in seen and self.UNKNOWN not in i.node_name
+        infos = self.writers(topic)
+        new = [i for i in infos if bytes(i.endpoint_gid) not in seen and self.UNKNOWN not in i.node_name
                and not bus.is_local(bytes(i.endpoint_gid), f'{i.node_namespace.rstrip("/")}/{i.node_name}', topic)]
         if not new:
             return
         seen.update(bytes(i.endpoint_gid) for i in new)
         names = [self._name(i) for i in new]
-        self.events.append({'topic': topic, 'endpoints': names, 'writers': len(seen) + 1, 'refused_per_message': True})
+        self.events.append({'topic': topic, 'endpoints': names, 'writers': len(infos), 'refused_per_message': True})
         self.node.get_logger().warning(f'foreign writer on {topic}: {", ".join(names)}; its messages are refused '
                                        '(every writer of the topic is in this process)')
 

@@ -55,9 +55,8 @@ class Cabinet:
     encoder: Encoder = Encoder()
     drive_limits: DriveLimits = DriveLimits()
 
-#: The cabinet's settings common to every drive: parameter prefix -> (field, class).
-COMMON_GROUPS = {'current_loop': ('current_loop', CurrentLoopParams), 'encoder': ('encoder', Encoder),
-                 'drive_limits': ('drive_limits', DriveLimits)}
+#: The cabinet's settings common to every drive: parameter prefix (= the Cabinet field) -> class.
+COMMON_GROUPS = {'current_loop': CurrentLoopParams, 'encoder': Encoder, 'drive_limits': DriveLimits}
 
 
 def _numeric_fields(cls: type) -> dict[str, tuple[object, object]]:
@@ -72,9 +71,9 @@ def cabinet_parameters(cabinet: Cabinet) -> dict[str, object]:
     for group, motors in (('motors', cabinet.motors), ('drive_models', cabinet.drive_models)):
         for name, (_, kind) in _numeric_fields(MotorParams).items():
             out[f'{group}.{name}'] = [kind(getattr(m, name)) for m in motors]
-    for prefix, (attribute, cls) in COMMON_GROUPS.items():
+    for prefix, cls in COMMON_GROUPS.items():
         for name in _numeric_fields(cls):
-            out[f'{prefix}.{name}'] = getattr(getattr(cabinet, attribute), name)
+            out[f'{prefix}.{name}'] = getattr(getattr(cabinet, prefix), name)
     kind_of = {cls: kind for kind, cls in LOAD_KINDS.items()}
     for axis, loads in zip(cabinet.axes, cabinet.loads):
         if not loads:
@@ -121,7 +120,7 @@ def declarations(axes: Sequence[str]) -> dict[str, tuple[object, str]]:
         for name, (spec, kind) in _numeric_fields(MotorParams).items():
             out[f'{group}.{name}'] = ([kind(getattr(m, name)) for m in bench],         # type: ignore[operator]
                                       f'{what}, one per axis: {spec.description} ({spec.range_text()})')
-    for prefix, (_, cls) in COMMON_GROUPS.items():
+    for prefix, cls in COMMON_GROUPS.items():
         default = cls()
         for name, (spec, _) in _numeric_fields(cls).items():
             out[f'{prefix}.{name}'] = (getattr(default, name), f'{spec.description} ({spec.range_text()})')
@@ -161,9 +160,9 @@ def cabinet_from(axes: Sequence[str], values: Mapping[str, object]) -> Cabinet:
                                  for name, column in columns.items()})
             for i, axis in enumerate(axes))
     common = {}
-    for prefix, (attribute, cls) in COMMON_GROUPS.items():
+    for prefix, cls in COMMON_GROUPS.items():
         try:
-            common[attribute] = cls(**{name: _element(cls, name, f'{prefix}.{name}', values[f'{prefix}.{name}'])
+            common[prefix] = cls(**{name: _element(cls, name, f'{prefix}.{name}', values[f'{prefix}.{name}'])
                                        for name in _numeric_fields(cls)})
         except SimConfigError as exc:       # a check across fields (its message names the group)
             raise CabinetError(str(exc)) from None

@@ -18,6 +18,7 @@ import time
 from pmlsm_axis.axis_node import AxisNode
 from pmlsm_coordinator.coordinator_node import CoordinatorNode
 from pmlsm_identification.identifier_node import IdentifierNode
+from pmlsm_msgs_py import topics
 from pmlsm_msgs_py.realtime import RealtimeRequest, SchedulingError
 from pmlsm_msgs_py.runtime import run_nodes
 
@@ -101,6 +102,12 @@ def main(args: list[str] | None = None) -> int:
         if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
             parser.error(f'--view {opts.view}: expected HOST:PORT, PORT in [0, 65535]')
         view_at = (host, int(port))
+        # deferred: the viewer's modules are loaded only by a process that streams
+        from .view.options import view_problem
+        from .view.tap import DEFAULT_RATE_HZ
+        problem = view_problem(int(port), DEFAULT_RATE_HZ if opts.view_rate is None else opts.view_rate, '--view-')
+        if problem:
+            parser.error(problem)
     known = ['sim', *opts.axes, 'identifier', 'coordinator']
     for name in opts.without:
         if name not in known:
@@ -114,7 +121,6 @@ def main(args: list[str] | None = None) -> int:
     done = RunEnd(names, grace_s=opts.coordinator_grace_s)
     recorder = None
     if opts.record or view_at:
-        from pmlsm_msgs_py import topics
         from pmlsm_msgs_py.tap import ProcessRecorder, TapSet
         wanted = opts.record_topics or topics.graph_topics(opts.axes)
 
@@ -136,8 +142,7 @@ def main(args: list[str] | None = None) -> int:
     # samples on this 2-core machine): it spins as a node process of its own does.
     # Every writer of the topics these nodes write is here, but for the fault reports of the
     # nodes left out: a message of those topics from another process is refused.
-    from pmlsm_msgs_py import topics as graph_topics
-    shared = None if opts.trust_outside_writers else ([graph_topics.FAULTS] if opts.without else [])
+    shared = None if opts.trust_outside_writers else ([topics.FAULTS] if opts.without else [])
     return run_nodes(factories, ['composed', *ros_args], executor_kind=opts.executor, done=done, names=names,
                      intra_process=opts.intra_process, recorder=recorder, freeze=freeze,
                      realtime_request=None if opts.without else request, shared_topics=shared)

@@ -25,6 +25,7 @@ from pmlsm_msgs_py.views import (ContractError, CoordinatorStatus, CurrentComman
 
 from .engine import RunResult, Trace, metrics_document
 from .errors import InputError
+from .yamlfile import read_yaml
 from .scenario import Scenario, ScenarioError, load_scenario
 
 
@@ -63,10 +64,18 @@ def _complete(path: Path) -> Path:
 def find_scenario(bag: Path, scenario: str | None) -> Scenario:
     if scenario:
         return load_scenario(scenario)
-    for candidate in (bag.parent / 'scenario.yaml', bag / 'scenario.yaml', bag.parent.parent / 'scenario.yaml'):
-        if candidate.is_file():
-            return load_scenario(str(candidate))
+    candidate = _beside(bag, 'scenario.yaml')
+    if candidate is not None:
+        return load_scenario(str(candidate))
     raise ReportError(f'{bag}: no scenario.yaml beside the bag; pass --scenario')
+
+
+def _beside(bag: Path, name: str) -> Path | None:
+    """The file ``name`` the launcher left beside the bag (in its run directory), if any."""
+    for candidate in (bag.parent / name, bag / name, bag.parent.parent / name):
+        if candidate.is_file():
+            return candidate
+    return None
 
 
 def _decoded(path: Path, stream: object) -> Iterator[tuple]:
@@ -96,15 +105,14 @@ def _gap_text(gaps: list[tuple[int, int]], most: int = 5) -> str:
 def _run_id_beside(bag: Path) -> str | None:
     """The run id the launcher gave the run whose bag this is (``params.yaml`` beside it), or
     None where there is none to read."""
-    from .yamlfile import read_yaml
-    for candidate in (bag.parent / 'params.yaml', bag / 'params.yaml', bag.parent.parent / 'params.yaml'):
-        if candidate.is_file():
-            try:
-                run_id = read_yaml(candidate, 'parameter file')['sim']['ros__parameters']['run_id']
-            except (InputError, KeyError, TypeError):
-                return None
-            return run_id if isinstance(run_id, str) else None
-    return None
+    candidate = _beside(bag, 'params.yaml')
+    if candidate is None:
+        return None
+    try:
+        run_id = read_yaml(candidate, 'parameter file')['sim']['ros__parameters']['run_id']
+    except (InputError, KeyError, TypeError):
+        return None
+    return run_id if isinstance(run_id, str) else None
 
 
 def _view_of(topic: str, msg: object, command_topics: dict[str, int], names: list[str]) -> object:
@@ -204,7 +212,7 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
     for what, mask in seen.items():
         if not mask.all():
             listed = '; '.join(f'{t}: {_gap_text(g)}' for t, g in gaps.items() if g)
-            why = f'; left out: {_left_out_text(left_out)}' if left_out else ''
+            why = f'; left out: {left_out_text(left_out)}' if left_out else ''
             raise ReportError(f'{what}: {int((~mask).sum())} of {n_samples} samples missing from the recording '
                               f'(gaps per topic: {listed}){why}')
     trace.t[:] = np.arange(n_samples) * sc.sample_time_s
@@ -227,7 +235,7 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
     return trace, info
 
 
-def _left_out_text(left_out: dict[str, dict[str, int]]) -> str:
+def left_out_text(left_out: dict[str, dict[str, int]]) -> str:
     """What :func:`trace_from_bag` left out, in words (per topic: count and reason)."""
     return '; '.join(f'{topic}: ' + ', '.join(f'{count} {why}' for why, count in reasons.items())
                      for topic, reasons in left_out.items())
