@@ -10,7 +10,7 @@ parameter file. The names, one entry per axis in the order of ``axes``::
     drive_models.mass_kg: [4.6, 5.2, 5.9]  # what each drive was commissioned with (k_t, quick stop)
     current_loop.rate_hz: 20000.0          # CurrentLoopParams, common to every drive
     encoder.resolution_m: 1.0e-6           # Encoder
-    drive_limits.position_max_m: 0.55      # DriveLimits, common to every drive
+    drive_limits.position_max_m: 0.6       # DriveLimits, common to every drive
     loads.axis3.kinds: [random, step]      # the loads on one axis, in the scenario's order
     loads.axis3.random.variance_N2: [2.0]  # one entry per load of that kind, in that order
     loads.axis3.random.seed: [1]
