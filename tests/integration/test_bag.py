@@ -550,3 +550,36 @@ def test_recover_leaves_out_a_damaged_chunk_and_keeps_everything_after_it(tmp_pa
         # one chunk's messages, in one block, and everything after them kept
         assert counts == {'/js': len(kept)} and 0 < len(lost) < 100 and lost == list(range(lost[0], lost[-1] + 1))
         assert kept == sorted(kept) and kept[-1] == 12_999, (share, len(kept))
+
+
+
+def test_recover_resumes_after_a_record_whose_framing_is_damaged(tmp_path):
+    """A flipped bit in a chunk's opcode or length field (its framing, not its CRC-checked
+    body): the reading skips to the next sound chunk instead of ending there."""
+    from sensor_msgs.msg import JointState
+    enc = encoder('sensor_msgs/msg/JointState')
+    writer = BagWriter(tmp_path / 'good', chunk_size=4096, flush_interval_s=None)
+    writer.add_topic('/js', 'sensor_msgs/msg/JointState')
+    for k in range(3000):
+        writer.write('/js', enc(JointState(name=['a'], position=[float(k)])), 10_000 + k)
+    writer.close()
+    data = next((tmp_path / 'good').glob('*.mcap')).read_bytes()
+    chunks, pos = [], 8
+    while pos + 9 <= len(data):
+        length = int.from_bytes(data[pos + 1:pos + 9], 'little')
+        if data[pos] == 0x06:
+            chunks.append(pos)
+        pos += 9 + length
+    start = chunks[len(chunks) // 2]
+    for where, flip in (('opcode', (start, 0x40)), ('length', (start + 8, 0x01))):   # 0x06 -> 0x46; +2^56 bytes
+        damaged_data = bytearray(data)
+        damaged_data[flip[0]] ^= flip[1]
+        damaged_bag = tmp_path / f'framing-{where}'
+        damaged_bag.mkdir()
+        (damaged_bag / 'x.mcap').write_bytes(bytes(damaged_data))
+        damaged: list[dict] = []
+        counts = bag.recover(damaged_bag, tmp_path / f'out-{where}', damaged)
+        kept = [m.log_time for _, m in _stream_messages(next((tmp_path / f'out-{where}').glob('*.mcap')))]
+        lost = sorted(set(range(10_000, 13_000)) - set(kept))
+        assert damaged and 'resumed at the next sound chunk' in damaged[0]['why'], (where, damaged)
+        assert counts == {'/js': len(kept)} and 0 < len(lost) < 100 and kept[-1] == 12_999, (where, len(kept))

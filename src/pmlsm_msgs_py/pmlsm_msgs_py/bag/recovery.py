@@ -7,9 +7,11 @@ import os
 import shutil
 import stat
 import struct
-from collections.abc import Iterator
 from pathlib import Path
 
+from mcap.exceptions import EndOfFile, McapError
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
 
 from .errors import BagError
 from .writer import BagWriter
@@ -46,19 +48,47 @@ def check_mcap(path: str | os.PathLike) -> bool:
     return size >= 2 * len(MCAP_MAGIC) and tail == MCAP_MAGIC
 
 
-def _top_level_records(data: bytes | mmap.mmap, start: int) -> Iterator[tuple[int, int, int]]:
-    """(offset, opcode, end) of each top-level MCAP record from ``start`` (framing only: an
-    opcode byte and a little-endian uint64 length), up to the first one that does not fit
-    in ``data`` (the file ends inside it, or its length field is damaged)."""
-    pos, size = start, len(data)
-    while pos + 9 <= size:
-        opcode = data[pos]
-        (length,) = struct.unpack_from('<Q', data, pos + 1)
-        end = pos + 9 + length
-        if end > size:
-            return
-        yield pos, opcode, end
-        pos = end
+#: MCAP's record opcodes (Header 0x01 ... DataEnd 0x0F) and the chunk's.
+OPCODES = frozenset(range(0x01, 0x10))
+CHUNK = 0x06
+
+
+def _records_of(data: bytes | mmap.mmap, pos: int, end: int) -> list:
+    """The records of the one top-level MCAP record at ``data[pos:end]`` (a chunk's, its
+    contents), CRCs checked; raises McapError, ValueError, ... where it is damaged."""
+    records: list = []
+    try:
+        for record in StreamReader(io.BytesIO(data[pos:end]), skip_magic=True, validate_crcs=True).records:
+            records.append(record)
+    except EndOfFile:
+        pass                              # the end of the one record it was given: all of it read
+    return records
+
+
+def _framing(data: bytes | mmap.mmap, pos: int) -> int | None:
+    """Where the record at ``pos`` ends, if its framing is sound (a known opcode, a length
+    that stays inside the file), else None."""
+    if pos + 9 > len(data) or data[pos] not in OPCODES:
+        return None
+    end = pos + 9 + struct.unpack_from('<Q', data, pos + 1)[0]
+    return end if end <= len(data) else None
+
+
+def _next_chunk(data: bytes | mmap.mmap, start: int) -> int | None:
+    """The offset of the next chunk at or after ``start`` whose framing is sound, that is
+    followed by a record or the closing magic, and whose CRC checks: where reading resumes
+    after a record whose framing was damaged. None if there is none."""
+    p = data.find(bytes([CHUNK]), start)
+    while p != -1:
+        end = _framing(data, p)
+        if end is not None and (end == len(data) or data[end] in OPCODES or data[end:end + 8] == MCAP_MAGIC):
+            try:
+                _records_of(data, p, end)
+                return p
+            except (McapError, EOFError, ValueError, KeyError, struct.error):
+                pass
+        p = data.find(bytes([CHUNK]), p + 1)
+    return None
 
 
 def recover(path_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None,
@@ -68,8 +98,9 @@ def recover(path_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
 
     Reads the bag's .mcap record by record: every record that is complete and whose chunk
     CRC checks is kept, a chunk that fails its CRC (or cannot be read) is left out and the
-    reading goes on with the next record, and the file's end inside a record (a recorder
-    killed mid-write) ends it. Schemas, channels (with their metadata) and messages go to a
+    reading goes on with the next record; a record whose framing is damaged (its opcode or
+    length) is skipped up to the next sound chunk (:func:`_next_chunk`), and the file's end
+    inside a record (a recorder killed mid-write) ends it. Schemas, channels (with their metadata) and messages go to a
     new bag at ``out_dir`` (default: ``<path_dir>_recovered``). Returns the recovered message
     counts per topic; ``damaged``, if given, receives one entry per record left out (file,
     byte offset, length, opcode, why).
@@ -77,10 +108,6 @@ def recover(path_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
     :raises BagError: no .mcap file in ``path_dir``, a file that is not MCAP (empty, other
         bytes), or ``out_dir`` is not empty.
     """
-    from mcap.exceptions import EndOfFile, McapError
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
-
     src = Path(path_dir)
     files = sorted(src.glob('*.mcap')) if src.is_dir() else [src]
     if not files or not files[0].is_file():
@@ -114,22 +141,30 @@ def recover(path_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
     try:
         for path in files:
             with open(path, 'rb') as stream, mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ) as data:
-                for pos, opcode, end in _top_level_records(data, len(MCAP_MAGIC)):
-                    records: list = []
+                pos = len(MCAP_MAGIC)
+                while pos + 9 <= len(data):
+                    end = _framing(data, pos)
+                    if end is None:           # the file ends inside this record, or its framing is damaged
+                        resume = _next_chunk(data, pos + 1)
+                        if resume is None:
+                            break             # a recorder killed mid-write: keep what came before
+                        if damaged is not None:
+                            damaged.append({'file': str(path), 'offset': pos, 'length': resume - pos,
+                                            'opcode': data[pos], 'why': 'damaged record framing; resumed at the '
+                                            f'next sound chunk, byte {resume}'})
+                        pos = resume
+                        continue
                     try:
-                        # One record at a time: a damaged chunk costs its own messages only.
-                        for record in StreamReader(io.BytesIO(data[pos:end]), skip_magic=True,
-                                                   validate_crcs=True).records:
-                            records.append(record)
-                    except EndOfFile:
-                        pass                  # the end of the one record it was given: all of it read
+                        records = _records_of(data, pos, end)   # a damaged chunk costs its own messages only
                     except (McapError, EOFError, ValueError, KeyError, struct.error) as exc:
                         if damaged is not None:
                             damaged.append({'file': str(path), 'offset': pos, 'length': end - pos,
-                                            'opcode': opcode, 'why': f'{type(exc).__name__}: {exc}'})
+                                            'opcode': data[pos], 'why': f'{type(exc).__name__}: {exc}'})
+                        pos = end
                         continue
                     for record in records:
                         keep(record)
+                    pos = end
     finally:
         writer.close()
     if not writer.message_count:
