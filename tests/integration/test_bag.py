@@ -517,9 +517,9 @@ def test_flush_interval_closes_chunks_by_time(tmp_path):
     writer.close()
 
 
-def test_recover_leaves_out_a_damaged_chunk_and_keeps_everything_after_it(tmp_path):
-    """Issue 27: recover stopped at the first chunk whose CRC failed (160-2368 of 3000
-    messages kept after a 1-bit flip). A flipped bit now costs that chunk's messages only."""
+def _chunked_bag(tmp_path: Path) -> bytes:
+    """The .mcap bytes of a bag of 3000 JointState messages (log times 10 000-12 999) in
+    4 KiB chunks."""
     from sensor_msgs.msg import JointState
     enc = encoder('sensor_msgs/msg/JointState')
     writer = BagWriter(tmp_path / 'good', chunk_size=4096, flush_interval_s=None)
@@ -527,59 +527,57 @@ def test_recover_leaves_out_a_damaged_chunk_and_keeps_everything_after_it(tmp_pa
     for k in range(3000):
         writer.write('/js', enc(JointState(name=['a'], position=[float(k)])), 10_000 + k)
     writer.close()
-    data = next((tmp_path / 'good').glob('*.mcap')).read_bytes()
-    chunks, pos = [], 8                      # the chunk records (opcode 0x06), by the MCAP framing
+    return next((tmp_path / 'good').glob('*.mcap')).read_bytes()
+
+
+def _chunks(data: bytes) -> list[tuple[int, int]]:
+    """(start, end) of every chunk record (opcode 0x06) of an MCAP file, by its framing."""
+    chunks, pos = [], 8
     while pos + 9 <= len(data):
         length = int.from_bytes(data[pos + 1:pos + 9], 'little')
         if data[pos] == 0x06:
             chunks.append((pos, pos + 9 + length))
         pos += 9 + length
+    return chunks
+
+
+def _recover_flipped(tmp_path: Path, data: bytes, name: str, at: int, mask: int) -> tuple[dict, list, list[int]]:
+    """recover() of ``data`` with the bits ``mask`` flipped at byte ``at``: the counts, the
+    damage it reported, and the log times it kept."""
+    flipped = bytearray(data)
+    flipped[at] ^= mask
+    damaged_bag = tmp_path / name
+    damaged_bag.mkdir()
+    (damaged_bag / 'x.mcap').write_bytes(bytes(flipped))
+    damaged: list[dict] = []
+    counts = bag.recover(damaged_bag, tmp_path / f'{name}-out', damaged)
+    kept = [m.log_time for _, m in _stream_messages(next((tmp_path / f'{name}-out').glob('*.mcap')))]
+    return counts, damaged, kept
+
+
+def test_recover_leaves_out_a_damaged_chunk_and_keeps_everything_after_it(tmp_path):
+    """Issue 27: recover stopped at the first chunk whose CRC failed (160-2368 of 3000
+    messages kept after a 1-bit flip). A flipped bit now costs that chunk's messages only."""
+    data = _chunked_bag(tmp_path)
+    chunks = _chunks(data)
     assert len(chunks) > 40
     for share in (0.1, 0.5, 0.9):             # a bit in the middle of a chunk near the start, middle, end
         start, end = chunks[int(len(chunks) * share)]
-        flipped = bytearray(data)
-        flipped[(start + end) // 2] ^= 0x10
-        damaged_bag = tmp_path / f'flip{share}'
-        damaged_bag.mkdir()
-        (damaged_bag / 'x.mcap').write_bytes(bytes(flipped))
-        damaged: list[dict] = []
-        counts = bag.recover(damaged_bag, tmp_path / f'out{share}', damaged)
+        counts, damaged, kept = _recover_flipped(tmp_path, data, f'flip{share}', (start + end) // 2, 0x10)
         assert len(damaged) == 1 and damaged[0]['opcode'] == 0x06 and 'crc' in damaged[0]['why'].lower(), damaged
-        kept = [m.log_time for _, m in _stream_messages(next((tmp_path / f'out{share}').glob('*.mcap')))]
         lost = sorted(set(range(10_000, 13_000)) - set(kept))
         # one chunk's messages, in one block, and everything after them kept
         assert counts == {'/js': len(kept)} and 0 < len(lost) < 100 and lost == list(range(lost[0], lost[-1] + 1))
         assert kept == sorted(kept) and kept[-1] == 12_999, (share, len(kept))
 
 
-
 def test_recover_resumes_after_a_record_whose_framing_is_damaged(tmp_path):
     """A flipped bit in a chunk's opcode or length field (its framing, not its CRC-checked
     body): the reading skips to the next sound chunk instead of ending there."""
-    from sensor_msgs.msg import JointState
-    enc = encoder('sensor_msgs/msg/JointState')
-    writer = BagWriter(tmp_path / 'good', chunk_size=4096, flush_interval_s=None)
-    writer.add_topic('/js', 'sensor_msgs/msg/JointState')
-    for k in range(3000):
-        writer.write('/js', enc(JointState(name=['a'], position=[float(k)])), 10_000 + k)
-    writer.close()
-    data = next((tmp_path / 'good').glob('*.mcap')).read_bytes()
-    chunks, pos = [], 8
-    while pos + 9 <= len(data):
-        length = int.from_bytes(data[pos + 1:pos + 9], 'little')
-        if data[pos] == 0x06:
-            chunks.append(pos)
-        pos += 9 + length
-    start = chunks[len(chunks) // 2]
-    for where, flip in (('opcode', (start, 0x40)), ('length', (start + 8, 0x01))):   # 0x06 -> 0x46; +2^56 bytes
-        damaged_data = bytearray(data)
-        damaged_data[flip[0]] ^= flip[1]
-        damaged_bag = tmp_path / f'framing-{where}'
-        damaged_bag.mkdir()
-        (damaged_bag / 'x.mcap').write_bytes(bytes(damaged_data))
-        damaged: list[dict] = []
-        counts = bag.recover(damaged_bag, tmp_path / f'out-{where}', damaged)
-        kept = [m.log_time for _, m in _stream_messages(next((tmp_path / f'out-{where}').glob('*.mcap')))]
+    data = _chunked_bag(tmp_path)
+    start = _chunks(data)[len(_chunks(data)) // 2][0]
+    for where, at, mask in (('opcode', start, 0x40), ('length', start + 8, 0x01)):   # 0x06 -> 0x46; +2^56 bytes
+        counts, damaged, kept = _recover_flipped(tmp_path, data, f'framing-{where}', at, mask)
         lost = sorted(set(range(10_000, 13_000)) - set(kept))
         assert damaged and 'resumed at the next sound chunk' in damaged[0]['why'], (where, damaged)
         assert counts == {'/js': len(kept)} and 0 < len(lost) < 100 and kept[-1] == 12_999, (where, len(kept))
