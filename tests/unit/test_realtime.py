@@ -258,3 +258,84 @@ print(json.dumps({'got': got.as_dict(), 'policy': os.sched_getscheduler(0) & ~os
     assert doc['cpus'] == doc['got']['cpus'] and doc['got']['memory_locked'] and not doc['got']['warnings']
     assert doc['child'] == str(os.SCHED_OTHER)          # a child it starts runs at the normal priority
 
+
+
+class FakeGc:
+    """The collector's counters as the loop sees them: ``waiting`` objects in the youngest
+    generation; a collection empties it and is recorded with the clock's time."""
+
+    def __init__(self, clock: FakeClock) -> None:
+        self.clock, self.enabled, self.waiting = clock, True, 0
+        self.collected: list[tuple[int, int]] = []
+
+    def isenabled(self) -> bool:
+        return self.enabled
+
+    def disable(self) -> None:
+        self.enabled = False
+
+    def enable(self) -> None:
+        self.enabled = True
+
+    def get_count(self) -> tuple[int, int, int]:
+        return (self.waiting, 0, 0)
+
+    def collect(self, generation: int) -> int:
+        self.collected.append((generation, self.clock.ns))
+        self.clock.ns += 40_000                     # 40 us of collecting
+        self.waiting = 0
+        return 0
+
+
+def _run_with_gc(monkeypatch, cost_ns, allocations: int, ticks: int):
+    clock, bus = FakeClock(), FakeBus()
+    monkeypatch.setattr(rt.time, 'sleep', lambda s: setattr(clock, 'ns', clock.ns + int(round(s * 1e9))))
+    fake = FakeGc(clock)
+    collector = rt.YoungCollector(fake, clock_ns=clock)
+    loop = rt.RealtimeLoop(bus, lambda t: setattr(clock, 'ns', clock.ns + int(round(t * 1e9))), clock_ns=clock,
+                           collector=collector)
+    starts: list[int] = []
+    enabled_during: list[bool] = []
+
+    def tick() -> None:
+        starts.append(clock.ns)
+        enabled_during.append(fake.enabled)
+        clock.ns += cost_ns(len(starts))
+        fake.waiting += allocations
+        if len(starts) == ticks:
+            loop.cancel()
+    fake.waiting = 5000                              # what the start left
+    loop.start(1_000_000, 0, tick)
+    loop.run(lambda: not loop.running)
+    return fake, collector, starts, enabled_during
+
+
+def test_the_collector_runs_only_in_a_samples_slack_and_never_delays_a_tick(monkeypatch):
+    """Python's automatic collection is off while the loop runs (on again after); what the
+    start left is collected before the clock; then a young collection runs once YOUNG
+    objects wait, right after a sample that leaves SLACK_NS before the guard: every tick
+    stays on its deadline. Samples of 0.4 ms, 100 objects each: one collection every third
+    sample."""
+    fake, collector, starts, enabled_during = _run_with_gc(monkeypatch, lambda j: 400_000, 100, 30)
+    assert fake.enabled and not any(enabled_during)
+    assert fake.collected[0] == (0, 0)               # before the clock: at start(), time 0
+    assert starts == [1_000_000 * (j + 1) for j in range(30)]
+    during = [at for _, at in fake.collected[1:]]
+    assert all(g == 0 for g, _ in fake.collected)
+    assert len(during) == 30 // 3                   # 300 >= YOUNG objects wait after every third sample
+    # each right after a sample's end (deadline + 0.4 ms), never in the last guard + slack
+    assert all(at % 1_000_000 == 400_000 for at in during)
+    figures = collector.figures()
+    assert figures['young_collections'] == 10 and figures['without_slack'] == 0
+    assert figures['cost_us']['max'] == pytest.approx(40.0)
+
+
+def test_without_slack_the_collector_waits_and_collects_only_at_force(monkeypatch):
+    """Samples of 0.6 ms leave 0.1 ms before the guard, less than SLACK_NS: nothing is
+    collected until FORCE objects wait; then one collection, counted as without slack."""
+    fake, collector, starts, _ = _run_with_gc(monkeypatch, lambda j: 600_000, 256, 40)
+    during = fake.collected[1:]
+    assert len(during) == 40 * 256 // collector.FORCE == 2
+    figures = collector.figures()
+    assert figures['young_collections'] == 2 and figures['without_slack'] == 2
+    assert starts == [1_000_000 * (j + 1) for j in range(40)]

@@ -86,3 +86,34 @@ def test_an_estimates_view_is_read_quickly_as_its_message_would_be(n, data):
     for field in ('arx', 'mass_kg', 'friction_Nspm', 'stiffness_Npm', 'converged'):
         assert np.array_equal(getattr(got, field), getattr(expected, field)), field
     assert (got.names, got.stamp_ns, got.run_id) == (expected.names, expected.stamp_ns, expected.run_id)
+
+
+wide = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(max_examples=300, deadline=None)
+@given(n=st.integers(1, 4), k=st.integers(0, 2**31 * 1000 - 1), data=st.data(),
+       run_id=st.sampled_from(['', 'r1', 'run-2026-12-23']))
+def test_a_views_wire_snapshot_is_its_messages_snapshot(n, k, data, run_id):
+    """What an in-process recorder keeps of a view (``wire_snapshot``, no message built) is
+    what it kept of the message ``to_msg`` builds (cdr.snapshot_of), value for value and bit
+    for bit: any doubles (NaN, infinities, -0.0), any stamp a message carries, 1-4 axes."""
+    from pmlsm_msgs_py.cdr import encoder_of, snapshot_of
+    names = [f'axis{i + 1}' for i in range(n)]
+    vec = st.lists(wide, min_size=n, max_size=n).map(lambda v: np.array(v, dtype=np.float64))
+    stamp = k * 1_000_000 + data.draw(st.integers(0, 999_999))
+    views = [
+        DriveState(stamp, names, data.draw(vec), data.draw(vec), data.draw(vec), run_id),
+        CurrentCommand(stamp, names[-1], data.draw(wide), data.draw(wide), data.draw(wide), run_id),
+        Setpoint(stamp, names, data.draw(wide), data.draw(wide), data.draw(wide), data.draw(vec), run_id),
+        Estimates(stamp, names, np.array(data.draw(st.lists(wide, min_size=4 * n, max_size=4 * n))).reshape(n, 4),
+                  data.draw(vec), data.draw(vec), data.draw(vec),
+                  np.array(data.draw(st.lists(st.booleans(), min_size=n, max_size=n))), run_id),
+    ]
+    for view in views:
+        msg = view.to_msg()
+        expected = snapshot_of(type(msg))(msg)
+        got = view.wire_snapshot()
+        assert got == expected, type(view).__name__
+        assert [type(v) for v in got] == [type(v) for v in expected], type(view).__name__
+        assert encoder_of(type(msg))(got) == encoder_of(type(msg))(expected)

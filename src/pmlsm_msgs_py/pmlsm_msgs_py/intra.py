@@ -286,10 +286,11 @@ class IntraProcessPublisher:
         subscriptions as the view itself, so no rclpy message is read on the way; to readers
         outside the process (and on a durable topic) the message ``build()`` makes. Where
         local readers match local writers, a topic with an outside reader goes all through
-        :meth:`publish` instead. A tap (the recorder's, the viewer's) gets ``build`` itself
-        and calls it only for a message it keeps (the viewer keeps one per 10 ms); the
-        message is built once however many take it. The subscribers' views read either the
-        same way (``from_msg`` takes both, with the same checks)."""
+        :meth:`publish` instead. A tap (the recorder's, the viewer's) gets the view itself
+        where it has a ``wire_snapshot`` (what the bag needs, without the message), else
+        ``build``, which it calls only for a message it keeps (the viewer keeps one per
+        10 ms); the message is built once however many take it. The subscribers' views read
+        either the same way (``from_msg`` takes both, with the same checks)."""
         if not self._local or self.durable or (self.bus.local_endpoints_match and self._outside_readers()):
             self.publish(build())
             return
@@ -297,6 +298,13 @@ class IntraProcessPublisher:
         outside = not self.bus.local_endpoints_match and self.publisher.get_subscription_count() > 0
         if self._tap is None and not outside:
             self.bus.deliver(self._local, view)       # the usual sample: nothing built, nothing allocated
+            return
+        if self._tap is not None and hasattr(view, 'wire_snapshot'):
+            self._tap(view)
+            self.bus.deliver(self._local, view)
+            if outside:
+                self.bus.dds_messages += 1
+                self.publisher.publish(build())
             return
         built: list[Any] = []
 

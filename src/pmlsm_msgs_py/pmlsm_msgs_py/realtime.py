@@ -27,6 +27,11 @@ the log lines.
 Log lines of the nodes go out from a thread of their own (:class:`LogRelay`): an rclpy log
 call writes the console, the log file and /rosout, and took 0.4 ms (median) to 20 ms here.
 
+The cycle collector runs only where the loop has slack (:class:`YoungCollector`): Python's
+own trigger (every 700 allocations net) started a collection wherever it happened to fall,
+inside a sample too: in a 10 s run, 278 young collections of 88 us (median) to 0.83 ms and
+a collection of the middle generation of 1.1 ms.
+
 Pure Python and the operating system (os, ctypes, resource); rclpy only through the
 executor the caller hands in.
 """
@@ -34,6 +39,7 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import gc
 import os
 import re
 import resource
@@ -44,7 +50,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-__all__ = ['ENV_CPUS', 'ENV_PRIORITY', 'DEFAULT_PRIORITY', 'LogRelay', 'RealtimeLoop',
+__all__ = ['ENV_CPUS', 'ENV_PRIORITY', 'DEFAULT_PRIORITY', 'LogRelay', 'RealtimeLoop', 'YoungCollector',
            'RealtimeRequest', 'Scheduling', 'SchedulingError', 'check_request', 'confine', 'lock_memory',
            'make_realtime', 'parse_cpus', 'split_cpus', 'warning_line']
 
@@ -233,6 +239,69 @@ def warning_line(got: Scheduling) -> str | None:
 
 # -- the composed graph's loop ------------------------------------------------------------------
 
+class YoungCollector:
+    """The cycle collector of a real-time loop: Python's automatic collection is off while
+    the loop runs, and the loop calls :meth:`after_sample` once a sample is answered, with the
+    slack it has before it must stop serving (ns). A collection of the youngest generation
+    (what was allocated since the last one and is still alive: bounded by ``YOUNG``) runs
+    there when at least ``YOUNG`` objects are waiting and the slack is at least ``SLACK_NS``;
+    when the samples leave no such slack, it runs anyway once ``FORCE`` objects wait (a
+    bounded cost instead of growing memory). The older generations are not collected while
+    the loop runs: one of the middle generation took 1.1 ms here, more than a period. What
+    refcounting frees (nearly everything a sample allocates) is freed at once either way;
+    only reference cycles that outlived one young collection wait for the end of the run,
+    where the automatic collection is on again.
+
+    ``gc_module``: the collector to drive (a fake in tests)."""
+
+    #: Objects waiting before a collection: about 30 us of collecting here (700, Python's
+    #: default, took 88 us median and up to 0.83 ms).
+    YOUNG = 256
+    #: The slack a collection needs, ns (its cost's tail with YOUNG waiting, and a margin).
+    SLACK_NS = 150_000
+    #: Objects waiting when a collection runs without slack.
+    FORCE = 16 * YOUNG
+    COST_KEPT = 1 << 12
+
+    def __init__(self, gc_module: Any = gc, clock_ns: Callable[[], int] = time.perf_counter_ns) -> None:
+        self.gc, self.clock_ns = gc_module, clock_ns
+        self._was_enabled = False
+        self.collections = 0
+        self.forced = 0
+        self.cost_ns = [0] * self.COST_KEPT
+
+    def __enter__(self) -> 'YoungCollector':
+        self._was_enabled = self.gc.isenabled()
+        self.gc.disable()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._was_enabled:
+            self.gc.enable()
+
+    def before_clock(self) -> None:
+        """Collect what the start left in the youngest generation (every allocation since the
+        loop began: discovery, sample 0), before the first deadline."""
+        self.gc.collect(0)
+
+    def after_sample(self, slack_ns: int) -> None:
+        waiting = self.gc.get_count()[0]
+        if waiting < self.YOUNG or (slack_ns < self.SLACK_NS and waiting < self.FORCE):
+            return
+        start = self.clock_ns()
+        self.gc.collect(0)
+        self.cost_ns[self.collections & (self.COST_KEPT - 1)] = self.clock_ns() - start
+        self.collections += 1
+        self.forced += slack_ns < self.SLACK_NS
+
+    def figures(self) -> dict[str, Any]:
+        """Young collections run in the loop, those without slack, and their cost, us."""
+        n = min(self.collections, self.COST_KEPT)
+        v = sorted(self.cost_ns[:n])
+        return {'young_collections': self.collections, 'without_slack': self.forced,
+                'cost_us': {'p50': v[n // 2] / 1e3 if n else None, 'max': v[-1] / 1e3 if n else None}}
+
+
 class RealtimeLoop:
     """The composed graph's control thread in real time (see the module docstring).
 
@@ -251,6 +320,8 @@ class RealtimeLoop:
     steps every sample whose slot passed (the drives keep the wall clock), and the loop goes
     on at the next slot. Before the start and after :meth:`cancel` it serves and drains.
 
+    The cycle collector runs only in a sample's slack (:class:`YoungCollector`, ``collector``).
+
     ``freeze``: {tick: seconds}, a fault-injection hook for tests: the control thread stops
     for that long right after that tick (as a stall of the process would)."""
 
@@ -265,9 +336,10 @@ class RealtimeLoop:
     SERVE_EVERY_S = 0.05
 
     def __init__(self, bus: Any, serve: Callable[[float], None], clock_ns: Callable[[], int] = time.perf_counter_ns,
-                 freeze: dict[int, float] | None = None) -> None:
+                 freeze: dict[int, float] | None = None, collector: YoungCollector | None = None) -> None:
         self.bus, self.serve, self.clock_ns = bus, serve, clock_ns
         self.freeze = dict(freeze or {})
+        self.collector = collector if collector is not None else YoungCollector(clock_ns=clock_ns)
         self._tick: Callable[[], None] | None = None
         self._period = 0
         self._next = 0
@@ -283,6 +355,7 @@ class RealtimeLoop:
     def start(self, period_ns: int, start_ns: int, callback: Callable[[], None]) -> None:
         self._period, self._tick = int(period_ns), callback
         self._next = int(start_ns) + self._period
+        self.collector.before_clock()
 
     def cancel(self) -> None:
         self._tick = None
@@ -302,7 +375,7 @@ class RealtimeLoop:
             v = sorted(values[:n])
             return {'p50': v[n // 2] / 1e3, 'p99': v[min(n - 1, (99 * n) // 100)] / 1e3, 'max': v[-1] / 1e3}
         return {'ticks': self.ticks, 'late_wakeups': self.late_wakeups, 'sample_cost_us': pct(self.cost_ns),
-                'wake_late_us': pct(self.late_ns)}
+                'wake_late_us': pct(self.late_ns), 'collector': self.collector.figures()}
 
     def _serve(self, timeout_s: float) -> None:
         self.serve(timeout_s)
@@ -311,6 +384,10 @@ class RealtimeLoop:
 
     def run(self, done: Callable[[], bool]) -> None:
         """Until ``done()`` (asked every DONE_EVERY_S)."""
+        with self.collector:
+            self._run(done)
+
+    def _run(self, done: Callable[[], bool]) -> None:
         asked = served = self.clock_ns()
         every = int(self.DONE_EVERY_S * 1e9)
         guard, serve_every = int(self.GUARD_S * 1e9), int(self.SERVE_EVERY_S * 1e9)
@@ -354,6 +431,7 @@ class RealtimeLoop:
             if self._next <= now:
                 self.late_wakeups += 1
                 self._next += ((now - self._next) // self._period + 1) * self._period
+            self.collector.after_sample(self._next - guard - now)
 
 
 # rclpy keys a log call's severity (and its once / throttle state) by the calling line: one

@@ -390,15 +390,20 @@ class ProcessRecorder:
             now = time_ns()
             if keep is not None and not keep(topic, now):
                 return
-            if callable(msg):                 # a view's builder (intra.publish_view): build it now
-                msg = msg()
+            wire = getattr(msg, 'wire_snapshot', None)
+            if wire is not None:              # a view (intra.publish_view): its values, no message built
+                values = wire()
+            else:
+                if callable(msg):             # a view's builder (intra.publish_view): build it now
+                    msg = msg()
+                values = snapshot(msg)
             if topic in described:
                 seq = offered[topic] = offered[topic] + 1
-                append((topic, snapshot(msg), now, seq, None))
+                append((topic, values, now, seq, None))
             else:                             # the topic's first message carries its type and QoS
                 with self._first_lock:        # (and is queued first, whichever thread publishes)
                     seq = offered[topic] = offered[topic] + 1
-                    append((topic, snapshot(msg), now, seq, None if topic in described else first))
+                    append((topic, values, now, seq, None if topic in described else first))
                     described.add(topic)
             if now >= self._next_send_ns:
                 self.send(now)

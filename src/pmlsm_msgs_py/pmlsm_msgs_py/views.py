@@ -15,6 +15,7 @@ started without a run id sends and accepts only messages without one.
 """
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -86,6 +87,23 @@ def ns_to_stamp(ns: int) -> Time:
     return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
 
 
+# -- wire snapshots ---------------------------------------------------------------------------
+# A view's ``wire_snapshot()`` is the flat tuple :func:`pmlsm_msgs_py.cdr.snapshot_of` takes
+# from the message its ``to_msg()`` builds (the same values, in the order of the message's
+# fields), made from the view's own arrays without building that message: an in-process
+# recorder or viewer keeps it for the writer, which encodes the CDR (a composed real-time
+# run recorded spent 172 us of every 1 ms sample building rclpy messages only for the bag,
+# 2026-12-23). tests/unit/test_views.py checks every view's snapshot against its message's.
+
+def _stamp_fields(ns: int) -> tuple[int, int]:
+    return int(ns // 1_000_000_000), int(ns % 1_000_000_000)
+
+
+def _doubles(values: object) -> bytes:
+    """A float64[] field's snapshot: the raw doubles (as rclpy's array('d') holds them)."""
+    return np.ascontiguousarray(values, dtype=np.float64).tobytes()
+
+
 def _within(values: list[float], limit: float) -> bool:
     """Whether every |x| <= limit (False for NaN, which fails every comparison)."""
     for x in values:
@@ -144,6 +162,11 @@ class DriveState:
         msg.velocity = self.velocity_mps.tolist()
         msg.effort = self.applied_thrust_N.tolist()
         return msg
+
+    def wire_snapshot(self) -> tuple:
+        """``snapshot_of(JointState)(self.to_msg())``, without the message (see above)."""
+        return (*_stamp_fields(self.stamp_ns), frame_id('', self.run_id), tuple(self.names),
+                _doubles(self.position_m), _doubles(self.velocity_mps), _doubles(self.applied_thrust_N))
 
     POSITION_LIMIT_M = 10.0
     VELOCITY_LIMIT_MPS = 100.0
@@ -241,6 +264,11 @@ class CurrentCommand:
         msg.vector.x, msg.vector.y, msg.vector.z = float(self.id_ref_A), float(self.iq_ref_A), float(self.thrust_N)
         return msg
 
+    def wire_snapshot(self) -> tuple:
+        """``snapshot_of(Vector3Stamped)(self.to_msg())``, without the message."""
+        return (*_stamp_fields(self.stamp_ns), frame_id(self.axis, self.run_id), float(self.id_ref_A),
+                float(self.iq_ref_A), float(self.thrust_N))
+
     @classmethod
     def from_msg(cls, msg: 'Vector3Stamped | CurrentCommand', peak_current_A: float = 1e4) -> 'CurrentCommand':
         """Refuses non-finite values, |i_d*| or |i_q*| above ``peak_current_A`` (A), |F*| above
@@ -292,6 +320,14 @@ class Setpoint:
         point.effort = self.compensation_m.tolist()
         msg.points = [point]
         return msg
+
+    def wire_snapshot(self) -> tuple:
+        """``snapshot_of(JointTrajectory)(self.to_msg())``, without the message (one point;
+        time_from_start 0)."""
+        n = len(self.names)
+        point = (_doubles(self.reference_m + self.compensation_m), _doubles([float(self.rate_mps)] * n),
+                 _doubles([float(self.accel_mps2)] * n), _doubles(self.compensation_m), 0, 0)
+        return (*_stamp_fields(self.stamp_ns), frame_id('', self.run_id), tuple(self.names), (point,))
 
     @classmethod
     def from_msg(cls, msg: 'JointTrajectory | Setpoint') -> 'Setpoint':
@@ -360,6 +396,12 @@ class CoordinatorStatus:
 ESTIMATE_FIELDS = ('a1', 'a2', 'b0', 'b1', 'M_kg', 'B_Nspm', 'K_Npm', 'converged')
 
 
+@functools.lru_cache(maxsize=64)
+def _estimate_names(axes: tuple[str, ...]) -> tuple[str, ...]:
+    """The estimates message's names: ``<axis>/<field>`` for every axis and field."""
+    return tuple(f'{a}/{f}' for a in axes for f in ESTIMATE_FIELDS)
+
+
 @dataclass
 class Estimates:
     """/pmlsm/identifier/estimates (sensor_msgs/JointState used as named values).
@@ -390,9 +432,14 @@ class Estimates:
         msg = msg or JointState()
         msg.header.stamp = ns_to_stamp(self.stamp_ns)
         msg.header.frame_id = frame_id('', self.run_id)
-        msg.name = [f'{a}/{f}' for a in self.names for f in ESTIMATE_FIELDS]
+        msg.name = list(_estimate_names(tuple(self.names)))
         msg.position = self.values().ravel().tolist()
         return msg
+
+    def wire_snapshot(self) -> tuple:
+        """``snapshot_of(JointState)(self.to_msg())``, without the message."""
+        return (*_stamp_fields(self.stamp_ns), frame_id('', self.run_id), _estimate_names(tuple(self.names)),
+                _doubles(self.values()), b'', b'')
 
     @classmethod
     def from_msg(cls, msg: 'JointState | Estimates') -> 'Estimates':
