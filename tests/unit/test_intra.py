@@ -340,3 +340,28 @@ def test_a_local_writer_is_told_from_a_namesake_elsewhere_by_its_participant():
     assert not bus.is_local(other + b'\x00\x00\x01\x03', '/sim', '/a')      # another run's /sim
     bus.participant_prefix = b''                                              # unknown: by name
     assert bus.is_local(other + b'\x00\x00\x01\x03', '/sim', '/a') and not bus.is_local(own, '/x', '/a')
+
+
+def test_an_outside_reader_of_a_view_gets_its_cdr_without_the_message_being_built():
+    """publish_view to a reader outside the process: the bytes rclpy publishes as they are
+    (publish_raw) are the view's CDR, which reads back as the message ``to_msg`` builds; the
+    builder is not called, and the local subscription gets the view itself."""
+    import numpy as np
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    from pmlsm_msgs_py.views import DriveState
+    bus = IntraProcessBus(local_endpoints_match=False)
+    local = []
+    bus.add_subscription('/state', local.append, KEEP_10)
+    dds = FakeRclpyPublisher('/state', matched=1)
+    dds.msg_type = JointState
+    pub = IntraProcessPublisher(bus, dds)
+    view = DriveState(7_000_000, ['axis1', 'axis2'], np.array([0.1, -0.0]), np.array([1.5, 2.5]),
+                      np.array([-3.0, 1e-9]), 'r1')
+    built = []
+    pub.publish_view(view, lambda: built.append(1) or view.to_msg())
+    bus.drain(1.0)
+    assert local == [view] and built == []
+    assert len(dds.sent) == 1 and isinstance(dds.sent[0], bytes)
+    assert deserialize_message(dds.sent[0], JointState) == view.to_msg()

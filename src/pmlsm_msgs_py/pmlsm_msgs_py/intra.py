@@ -66,6 +66,8 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile
 
+from .cdr import UnsupportedType, encoder_of
+
 __all__ = ['PROFILE', 'PROFILE_VARIABLES', 'CountingPublisher', 'IntraProcessBus', 'IntraProcessPublisher',
            'LocalSubscription', 'bus_for', 'create_publisher', 'create_subscription', 'disable', 'enable',
            'local_endpoints_match', 'published', 'refused_from_outside', 'reusable', 'use_composed_profile',
@@ -249,6 +251,14 @@ class IntraProcessPublisher:
         self._tap: Callable[[Any], None] | None = None
         if bus.recorder is not None:
             self._tap = bus.recorder.tap(publisher, self.topic)
+        # A view's CDR for readers outside the process (publish_view), made here, not at a publish.
+        self._encode: Callable[[tuple], bytes] | None = None
+        msg_type = getattr(publisher, 'msg_type', None)
+        if msg_type is not None:
+            try:
+                self._encode = encoder_of(msg_type)
+            except UnsupportedType:
+                pass
 
     def _own_dds_readers(self) -> int:
         # Where local readers match local writers, each local subscription's DDS reader is
@@ -289,8 +299,12 @@ class IntraProcessPublisher:
         :meth:`publish` instead. A tap (the recorder's, the viewer's) gets the view itself
         where it has a ``wire_snapshot`` (what the bag needs, without the message), else
         ``build``, which it calls only for a message it keeps (the viewer keeps one per
-        10 ms); the message is built once however many take it. The subscribers' views read
-        either the same way (``from_msg`` takes both, with the same checks)."""
+        10 ms); the message is built once however many take it. Readers outside the process
+        get the view's CDR, encoded from its wire snapshot (rclpy publishes bytes as they
+        are): for a 3-axis graph's state, command, setpoint and estimates, building the rclpy
+        message and serialising it cost 22 / 14 / 22 / 35 us against 6 / 3 / 9 / 31 us for the
+        snapshot and its encoding (2026-12-23, 5000 calls each). The subscribers' views read either
+        the same way (``from_msg`` takes both, with the same checks)."""
         if not self._local or self.durable or (self.bus.local_endpoints_match and self._outside_readers()):
             self.publish(build())
             return
@@ -299,12 +313,14 @@ class IntraProcessPublisher:
         if self._tap is None and not outside:
             self.bus.deliver(self._local, view)       # the usual sample: nothing built, nothing allocated
             return
-        if self._tap is not None and hasattr(view, 'wire_snapshot'):
-            self._tap(view)
+        wire = getattr(view, 'wire_snapshot', None)
+        if wire is not None:
+            if self._tap is not None:
+                self._tap(view)
             self.bus.deliver(self._local, view)
             if outside:
                 self.bus.dds_messages += 1
-                self.publisher.publish(build())
+                self.publisher.publish(self._encode(wire()) if self._encode is not None else build())
             return
         built: list[Any] = []
 
