@@ -193,3 +193,31 @@ def test_the_writer_has_a_process_group_of_its_own_and_close_gives_every_thread_
     assert run_as_usual(pid)
     assert {os.sched_getscheduler(int(t)) for t in os.listdir(f'/proc/{pid}/task')} == {os.SCHED_OTHER}
     assert recorder.close() == {'/state': 10}
+
+
+def test_with_a_loop_sending_in_its_slack_a_publish_only_queues_and_views_reach_the_bag(recorder, tmp_path):
+    """Once a real-time loop takes the sending (slack_sender), a publish keeps its message
+    and sends nothing (the topic's first message excepted: it is due at once); the batch
+    goes out when the loop offers enough slack and it is due, not with less slack. A view
+    handed to the tap (its wire snapshot, no message built) reads back as its message."""
+    recorder.SEND_LATE_NS = 10**12               # no publish sends a late batch in this test
+    send_in_slack = recorder.slack_sender()
+    state_tap = recorder.tap(StandIn(JointState), '/state')
+    views = [DriveState(k * 1_000_000, NAMES, np.array([k * 1e-6, -k * 1e-6, 0.5]), np.array([1.0, -0.0, 2.0]),
+                        np.array([k * 0.5, 0.0, -3.0]), 'r1') for k in range(10)]
+    for view in views:
+        state_tap(view)
+    assert recorder.max_backlog == 1                # the first, sent at once; nine wait
+    time.sleep(recorder.SEND_EVERY_NS / 1e9 + 0.002)
+    send_in_slack(recorder.SEND_SLACK_NS - 1)       # too little slack: still waiting
+    assert recorder.max_backlog == 1
+    send_in_slack(recorder.SEND_SLACK_NS)
+    assert recorder.max_backlog == 9
+    assert recorder.close() == {'/state': 10}
+    got = _read(tmp_path / 'bag')['/state']
+    for view, msg in zip(views, got, strict=True):
+        want = view.to_msg()
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id, list(msg.name)) == \
+            (want.header.stamp.sec, want.header.stamp.nanosec, want.header.frame_id, list(want.name))
+        for field in ('position', 'velocity', 'effort'):
+            assert np.asarray(getattr(msg, field)).tobytes() == np.asarray(getattr(want, field)).tobytes()

@@ -339,3 +339,32 @@ def test_without_slack_the_collector_waits_and_collects_only_at_force(monkeypatc
     figures = collector.figures()
     assert figures['young_collections'] == 2 and figures['without_slack'] == 2
     assert starts == [1_000_000 * (j + 1) for j in range(40)]
+
+
+def test_slack_work_is_offered_the_time_left_before_the_guard_after_every_sample(monkeypatch):
+    """Ticks of 0.4 ms: after each, every slack_work callable gets 1 - 0.4 - GUARD_S ms (ns),
+    less what the work before it took; a tick late by a stall gets the slack of its new slot."""
+    clock, bus = FakeClock(), FakeBus()
+    monkeypatch.setattr(rt.time, 'sleep', lambda s: setattr(clock, 'ns', clock.ns + int(round(s * 1e9))))
+    offered: list[tuple[str, int]] = []
+
+    def first(slack_ns: int) -> None:
+        offered.append(('first', slack_ns))
+        clock.ns += 50_000
+
+    loop = rt.RealtimeLoop(bus, lambda t: setattr(clock, 'ns', clock.ns + int(round(t * 1e9))), clock_ns=clock,
+                           collector=rt.YoungCollector(FakeGc(clock), clock_ns=clock),
+                           slack_work=[first, lambda s: offered.append(('second', s))])
+
+    def tick() -> None:
+        clock.ns += 2_400_000 if loop.ticks == 3 else 400_000
+        if loop.ticks + 1 == 6:
+            loop.cancel()
+    loop.start(1_000_000, 0, tick)
+    loop.run(lambda: not loop.running)
+    guard = int(loop.GUARD_S * 1e9)
+    plain = 1_000_000 - 400_000 - guard
+    assert offered[:6] == [('first', plain), ('second', plain - 50_000)] * 3
+    # the fourth tick (at 4 ms) took 2.4 ms: its next slot is 7 ms, 0.6 ms after it ended
+    assert offered[6] == ('first', 7_000_000 - 6_400_000 - guard)
+    assert len(offered) == 12

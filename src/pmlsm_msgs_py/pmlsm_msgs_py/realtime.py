@@ -320,7 +320,9 @@ class RealtimeLoop:
     steps every sample whose slot passed (the drives keep the wall clock), and the loop goes
     on at the next slot. Before the start and after :meth:`cancel` it serves and drains.
 
-    The cycle collector runs only in a sample's slack (:class:`YoungCollector`, ``collector``).
+    The cycle collector runs only in a sample's slack (:class:`YoungCollector`, ``collector``),
+    and so does ``slack_work``: callables the loop calls after every sample with the time left
+    before the guard (ns), each deciding whether it fits (the in-process recorder's sending).
 
     ``freeze``: {tick: seconds}, a fault-injection hook for tests: the control thread stops
     for that long right after that tick (as a stall of the process would)."""
@@ -336,8 +338,10 @@ class RealtimeLoop:
     SERVE_EVERY_S = 0.05
 
     def __init__(self, bus: Any, serve: Callable[[float], None], clock_ns: Callable[[], int] = time.perf_counter_ns,
-                 freeze: dict[int, float] | None = None, collector: YoungCollector | None = None) -> None:
+                 freeze: dict[int, float] | None = None, collector: YoungCollector | None = None,
+                 slack_work: Sequence[Callable[[int], None]] = ()) -> None:
         self.bus, self.serve, self.clock_ns = bus, serve, clock_ns
+        self.slack_work = tuple(slack_work)
         self.freeze = dict(freeze or {})
         self.collector = collector if collector is not None else YoungCollector(clock_ns=clock_ns)
         self._tick: Callable[[], None] | None = None
@@ -432,6 +436,8 @@ class RealtimeLoop:
                 self.late_wakeups += 1
                 self._next += ((now - self._next) // self._period + 1) * self._period
             self.collector.after_sample(self._next - guard - now)
+            for work in self.slack_work:
+                work(self._next - guard - self.clock_ns())
 
 
 # rclpy keys a log call's severity (and its once / throttle state) by the calling line: one

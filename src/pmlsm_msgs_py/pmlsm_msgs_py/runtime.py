@@ -526,7 +526,10 @@ def spin_realtime(executor, nodes: Sequence[Node], done: Callable[[], bool], bus
         if bus is None:
             spin_until(executor, done, watch=nodes[0] if nodes else None)
             return
-        loop = rt.RealtimeLoop(bus, lambda timeout_s: executor.spin_once(timeout_sec=timeout_s), freeze=freeze)
+        # The in-process recorder's (or viewer's) batches go out in the samples' slack.
+        sender = getattr(bus.recorder, 'slack_sender', None)
+        loop = rt.RealtimeLoop(bus, lambda timeout_s: executor.spin_once(timeout_sec=timeout_s), freeze=freeze,
+                               slack_work=[sender()] if sender is not None else [])
         for node in nodes:
             if hasattr(node, 'tick_source'):
                 node.tick_source = loop

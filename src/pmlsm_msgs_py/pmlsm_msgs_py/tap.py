@@ -304,6 +304,11 @@ class ProcessRecorder:
     """
 
     SEND_EVERY_NS = 5_000_000       # the batching period, ns
+    #: With a real-time loop sending in its slack (:meth:`slack_sender`): how long a batch may
+    #: wait past its period before a publish sends it anyway (no slack came), ns.
+    SEND_LATE_NS = 20_000_000
+    #: The slack a send needs, ns (pickling 5 ms of a 3-axis graph and writing the pipe).
+    SEND_SLACK_NS = 150_000
     PIPE_BYTES = 1 << 20            # the pipe's buffer asked for (Linux allows 1 MiB unprivileged)
     HIGH_WATER_BYTES = 64 << 20     # pickled bytes waiting for the pipe at which a publisher waits (about 60 s)
 
@@ -361,6 +366,7 @@ class ProcessRecorder:
         self._send_lock = threading.Lock()
         self._first_lock = threading.Lock()       # a topic's first message, described once
         self._next_send_ns = 0
+        self._send_grace_ns = 0                 # SEND_LATE_NS once a loop sends in its slack
         self._described: set[str] = set()
         self._offered: dict[str, int] = {t: 0 for t in topics}
         self.error: str = ''
@@ -405,9 +411,22 @@ class ProcessRecorder:
                     seq = offered[topic] = offered[topic] + 1
                     append((topic, values, now, seq, None if topic in described else first))
                     described.add(topic)
-            if now >= self._next_send_ns:
+            if now >= self._next_send_ns + self._send_grace_ns:
                 self.send(now)
         return offer
+
+    def slack_sender(self) -> Callable[[int], None]:
+        """Hand the sending to a real-time loop: it calls the returned ``send_in_slack(slack_ns)``
+        after every sample with the time it has left (ns), and the batch goes out there when
+        it is due and the slack is at least :attr:`SEND_SLACK_NS`, instead of inside whichever
+        publish finds it due (the pickling then landed in one sample in five: 40 messages).
+        A publish still sends a batch :attr:`SEND_LATE_NS` overdue (samples without slack)."""
+        self._send_grace_ns = self.SEND_LATE_NS
+
+        def send_in_slack(slack_ns: int) -> None:
+            if slack_ns >= self.SEND_SLACK_NS and time.time_ns() >= self._next_send_ns:
+                self.send()
+        return send_in_slack
 
     def send(self, now_ns: int | None = None) -> None:
         """Pickle what is queued and write what the pipe takes without blocking; past
@@ -570,6 +589,15 @@ class TapSet:
             for each in offers:
                 each(msg)
         return offer
+
+    def slack_sender(self) -> Callable[[int], None]:
+        """Every tap's :meth:`ProcessRecorder.slack_sender`, as one."""
+        senders = [t.slack_sender() for t in self.taps if hasattr(t, 'slack_sender')]
+
+        def send_in_slack(slack_ns: int) -> None:
+            for each in senders:
+                each(slack_ns)
+        return send_in_slack
 
 
 if __name__ == '__main__':
