@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from pmlsm_axis.axis import AxisConfig
-from pmlsm_axis.stability import loop_problem
+from pmlsm_axis.stability import loop_problem, verdict
 from pmlsm_sim.bench.engine import Engine, axis_configs
 from pmlsm_sim.bench.scenario import builtin_scenarios, load_scenario, scenario_from_dict
 
@@ -103,3 +103,24 @@ def test_the_compiled_check_is_the_controller_s_own_loop(config):
     assert _step_response(samples, dt, STEP_M, np.array([p, q, a, b]), constants, tuple(compiled.parameters),
                           tuple(compiled.state), errors) == samples
     assert np.array_equal(errors, expected)
+
+
+def _ring(amplitudes: list[float], samples: int = 400, period: int = 7) -> np.ndarray:
+    """An error that rings with a sign change every ``period`` samples, its amplitude
+    stepping through ``amplitudes`` (one per quarter), m."""
+    k = np.arange(samples)
+    envelope = np.repeat(amplitudes, samples // len(amplitudes))
+    return envelope * np.where((k // period) % 2 == 0, 1.0, -1.0)
+
+
+@pytest.mark.parametrize('tail_share', [1.0, 0.9, 0.6])
+def test_a_ring_of_about_constant_amplitude_is_refused_whichever_quarter_peaks_higher(tail_share):
+    """A limit cycle's last quarter peaks a little above or below its second by chance (w =
+    2000 rad/s: 49 against 55 um on this machine, the other way on another): refused alike."""
+    problem = verdict(_ring([60e-6, 55e-6, 55e-6, 55e-6 * tail_share]), 1e-3, 4.6)
+    assert problem is not None and 'rings' in problem
+
+
+def test_a_ring_that_decays_to_less_than_half_is_not_refused_for_ringing():
+    assert verdict(_ring([60e-6, 40e-6, 25e-6, 15e-6]), 1e-3, 4.6) is None
+    assert verdict(_ring([60e-6, 55e-6, 55e-6, 90e-6]), 1e-3, 4.6) is not None     # grows

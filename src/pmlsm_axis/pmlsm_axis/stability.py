@@ -30,7 +30,7 @@ import numpy as np
 from .axis import AxisConfig, AxisController
 from .kernels import axis_sample
 
-__all__ = ['GROWTH', 'HORIZON_S', 'RINGING_CROSSINGS', 'SETTLED_SHARE', 'STEP_M', 'loop_problem']
+__all__ = ['GROWTH', 'HORIZON_S', 'RINGING_CROSSINGS', 'RINGING_SHRINK', 'SETTLED_SHARE', 'STEP_M', 'loop_problem', 'verdict']
 
 #: The reference step of the check, m.
 STEP_M = 1e-4
@@ -40,9 +40,13 @@ HORIZON_S = 0.4
 #: which the loop has settled.
 SETTLED_SHARE = 0.05
 #: Above it, a loop whose error in the last quarter exceeds GROWTH times that of the second
-#: grows; one whose error does not shrink and changes sign RINGING_CROSSINGS times or more in
-#: the second half rings. A slow loop (small gains) that neither grows nor rings is stable.
-GROWTH, RINGING_CROSSINGS = 1.5, 4
+#: grows; one whose error has not shrunk below RINGING_SHRINK times that of the second and
+#: changes sign RINGING_CROSSINGS times or more in the second half rings. A slow loop (small
+#: gains) that neither grows nor rings is stable. (A ring of constant amplitude, a limit
+#: cycle at the thrust limit, has its last quarter's peak above or below the second's by
+#: chance: w = 2000 rad/s gave 49 against 55 um here, 2026-12-23, where "does not shrink at
+#: all" had passed it on another machine.)
+GROWTH, RINGING_CROSSINGS, RINGING_SHRINK = 1.5, 4, 0.5
 
 
 def _mover_step(mass: float, friction: float, dt: float) -> tuple[float, float, float, float]:
@@ -105,6 +109,14 @@ def loop_problem(config: AxisConfig, sample_time_s: float) -> str | None:
     if ran < samples:
         return (f'the loop is unstable at T_s = {dt * 1e3:g} ms: a {STEP_M * 1e6:g} um step on the nominal mover '
                 f'({config.nominal_mass_kg:g} kg) diverged within {ran} samples')
+    return verdict(errors, dt, config.nominal_mass_kg)
+
+
+def verdict(errors: np.ndarray, dt: float, mass_kg: float) -> str | None:
+    """The check's judgement of a step response: ``errors`` (m) of the :data:`STEP_M` step,
+    one per sample of ``dt`` s over :data:`HORIZON_S`, on a mover of ``mass_kg``: None
+    (settled, or slow without growing or ringing) or what is wrong, with the figures."""
+    samples = len(errors)
     quarter = samples // 4
     tail = float(np.abs(errors[-quarter:]).max())            # the last quarter
     mid = float(np.abs(errors[quarter:2 * quarter]).max())    # the second
@@ -112,9 +124,9 @@ def loop_problem(config: AxisConfig, sample_time_s: float) -> str | None:
     crossings = int(np.count_nonzero(np.signbit(half[1:]) != np.signbit(half[:-1])))
     if tail <= SETTLED_SHARE * STEP_M:
         return None
-    if tail > GROWTH * mid or (tail >= mid and crossings >= RINGING_CROSSINGS):
+    if tail > GROWTH * mid or (tail >= RINGING_SHRINK * mid and crossings >= RINGING_CROSSINGS):
         what = 'grows' if tail > GROWTH * mid else f'rings ({crossings} sign changes in {HORIZON_S / 2:g} s)'
         return (f'the loop does not settle at T_s = {dt * 1e3:g} ms: after a {STEP_M * 1e6:g} um step on '
-                f'the nominal mover ({config.nominal_mass_kg:g} kg) its error {what}, up to {tail * 1e6:.3g} um '
+                f'the nominal mover ({mass_kg:g} kg) its error {what}, up to {tail * 1e6:.3g} um '
                 f'after {0.75 * HORIZON_S:g} s against {mid * 1e6:.3g} um before')
     return None            # slow, but not growing and not ringing: stable
