@@ -117,3 +117,27 @@ def test_a_views_wire_snapshot_is_its_messages_snapshot(n, k, data, run_id):
         assert got == expected, type(view).__name__
         assert [type(v) for v in got] == [type(v) for v in expected], type(view).__name__
         assert encoder_of(type(msg))(got) == encoder_of(type(msg))(expected)
+
+
+@settings(max_examples=300, deadline=None)
+@given(n=st.integers(1, 4), data=st.data())
+def test_the_estimates_values_are_numpys_column_stack_with_nan_to_num(n, data):
+    """Estimates.values() (what its message and its wire snapshot carry) against the plain
+    numpy oracle it replaced: column_stack, then nan_to_num(nan=0) (an infinity becomes the
+    largest double, which the reader refuses); any doubles, float32 or float64 arrays."""
+    dtype = data.draw(st.sampled_from([np.float64, np.float32]))
+    element = wide if dtype is np.float64 else st.floats(width=32)
+    vec = st.lists(element, min_size=n, max_size=n).map(lambda v: np.array(v, dtype=dtype))
+    arx = np.array(data.draw(st.lists(element, min_size=4 * n, max_size=4 * n)), dtype=dtype).reshape(n, 4)
+    est = Estimates(0, [f'axis{i + 1}' for i in range(n)], arx, data.draw(vec), data.draw(vec), data.draw(vec),
+                    np.array(data.draw(st.lists(st.booleans(), min_size=n, max_size=n))), 'r1')
+    oracle = np.nan_to_num(np.column_stack([est.arx, est.mass_kg, est.friction_Nspm, est.stiffness_Npm,
+                                            est.converged.astype(float)]), nan=0.0)
+    got = est.values()
+    assert got.dtype == oracle.dtype and got.shape == oracle.shape and got.tobytes() == oracle.tobytes()
+
+
+def test_estimates_of_different_lengths_are_refused_as_before():
+    short = Estimates(0, NAMES, np.zeros((3, 4)), np.zeros(2), np.zeros(3), np.zeros(3), np.zeros(3, bool), 'r1')
+    with pytest.raises(ValueError):
+        short.values()

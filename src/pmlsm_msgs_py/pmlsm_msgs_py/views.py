@@ -424,9 +424,18 @@ class Estimates:
     def values(self) -> np.ndarray:
         """The named values in the message's order, (N, 8); not-yet-known values (NaN, which
         would be refused) travel as 0 with converged = 0."""
-        values = np.column_stack([self.arx, self.mass_kg, self.friction_Nspm, self.stiffness_Npm,
-                                  self.converged.astype(float)])
-        return np.nan_to_num(values, nan=0.0)
+        cols = (self.arx, self.mass_kg, self.friction_Nspm, self.stiffness_Npm, self.converged)
+        if all(type(a) is np.ndarray for a in cols) and self.arx.ndim == 2 and all(a.ndim == 1 for a in cols[1:]):
+            # the identifier's own views: one concatenation (6 us here against 32 us for
+            # column_stack and nan_to_num); arrays of different lengths raise ValueError alike
+            values = np.concatenate((self.arx, self.mass_kg[:, None], self.friction_Nspm[:, None],
+                                     self.stiffness_Npm[:, None], self.converged[:, None]), axis=1, dtype=float)
+        else:
+            values = np.column_stack([self.arx, self.mass_kg, self.friction_Nspm, self.stiffness_Npm,
+                                      np.asarray(self.converged).astype(float)])
+        if not np.isfinite(values).all():
+            values = np.nan_to_num(values, nan=0.0)
+        return values
 
     def to_msg(self, msg: JointState | None = None) -> JointState:
         msg = msg or JointState()
