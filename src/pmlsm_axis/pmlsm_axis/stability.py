@@ -30,7 +30,8 @@ import numpy as np
 from .axis import AxisConfig, AxisController
 from .kernels import axis_sample
 
-__all__ = ['GROWTH', 'HORIZON_S', 'RINGING_CROSSINGS', 'RINGING_SHRINK', 'SETTLED_SHARE', 'STEP_M', 'loop_problem', 'verdict']
+__all__ = ['GROWTH', 'HORIZON_S', 'RINGING_CROSSINGS', 'RINGING_SHRINK', 'SETTLED_SHARE', 'STEP_M', 'loop_problem',
+           'verdict']
 
 #: The reference step of the check, m.
 STEP_M = 1e-4
