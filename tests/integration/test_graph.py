@@ -284,6 +284,58 @@ def test_a_forged_fault_report_is_cleared_by_the_documented_resets(tmp_path, ros
         graph.context.destroy()
 
 
+@pytest.mark.timeout(120)
+def test_pmlsm_reset_clears_every_latched_fault_and_ends_the_hold(tmp_path, ros_domain):
+    """Issue 26, item 4: one command resets a held graph. A forged ERROR of the sim's (axis2)
+    and of the identifier's (axis1) hold every axis; ``pmlsm reset``, a process of its own
+    on the graph's domain, calls the sim's, every axis's and the identifier's resets (their
+    reports replace the forged ones) and then the coordinator's, which releases the hold."""
+    from pmlsm_msgs_py.views import ERROR, AxisFault, FaultReport
+    params = write_params(tmp_path, SCENARIO, 0.5)
+    graph = InProcessGraph(params, ['axis1', 'axis2', 'axis3'], ros_domain, intra_process=True)
+    child = None
+    try:
+        coordinator, run_id, axes = graph.coordinator, graph.sim.run_id, ['axis1', 'axis2', 'axis3']
+        for source, axis in (('sim', 'axis2'), ('identifier', 'axis1')):
+            coordinator.on_faults(FaultReport(0, source, [AxisFault(a, ERROR, 'watchdog', 0, 'forged') if a == axis
+                                                          else AxisFault(a) for a in axes], run_id).to_msg())
+        graph.spin_until_finished(60.0)
+        assert coordinator.hold is not None and 'released_at_sample' not in coordinator.holds[-1]
+        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(ros_domain))
+        child = subprocess.Popen([sys.executable, '-m', 'pmlsm_sim.bench.entry', 'reset'], env=env,
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        while child.poll() is None:
+            assert time.monotonic() < deadline, 'pmlsm reset did not end within 60 s'
+            graph.step(0.01)
+        out, err = child.communicate(timeout=10)
+        assert child.returncode == 0, out + err
+        lines = out.strip().splitlines()
+        assert [line.split(':', 1)[0] for line in lines[:-1]] == [
+            topics.SIM_RESET_FAULTS, *(topics.axis_reset_faults_service(a) for a in axes),
+            topics.IDENTIFIER_RESET_FAULTS, topics.COORDINATOR_RESET_FAULTS]
+        assert all(': ok' in line for line in lines[:-1]) and 'hold released' in lines[-2]
+        assert lines[-1] == 'pmlsm reset: all 6 resets succeeded'
+        assert coordinator.hold is None and 'released_at_sample' in coordinator.holds[-1]
+        assert coordinator.active_errors() == []
+    finally:
+        if child is not None and child.poll() is None:
+            child.kill()
+            child.wait()
+        graph.close()
+        graph.context.destroy()
+
+
+@pytest.mark.timeout(60)
+def test_pmlsm_reset_without_a_graph_says_so_and_fails(ros_domain):
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(ros_domain))
+    done = subprocess.run([sys.executable, '-m', 'pmlsm_sim.bench.entry', 'reset', '--wait-s', '0.5'], env=env,
+                          capture_output=True, text=True, timeout=50)
+    assert done.returncode == 1
+    assert done.stdout.strip() == (f'pmlsm reset: no graph on ROS_DOMAIN_ID={ros_domain}: no '
+                                   f'{topics.COORDINATOR_RESET_FAULTS} within 0.5 s')
+
+
 @pytest.mark.timeout(60)
 def test_coordinator_coupling_gains_set_live_reach_the_kernel(tmp_path, ros_domain):
     """coupling.kp / ki / kd set on a running coordinator change what its kernel reads (they

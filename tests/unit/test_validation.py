@@ -305,6 +305,8 @@ def _refused_clearly_or_runs_sanely(data: dict, paths: list[str]) -> None:
     (['launch', 'paper-noload-vgacc', '--composed', '--view', '--view-rate', '1e-320'],
      r'--view-rate 1e-320: 0 \(every message\) or 0\.001-1e\+06'),
     (['launch', 'paper-noload-vgacc', '--view-rate', '3'], r'--view-rate needs --view'),
+    (['reset', '--wait-s', '0'], r'--wait-s: 0\.0 is outside the allowed range \[0\.1, 60\] s'),
+    (['reset', '--settle-s', 'soon'], r"--settle-s: 'soon' is not a number; allowed: \[0\.1, 60\] s"),
     (['view', '--write-layout', '/proc/pmlsm-x'], r'--write-layout /proc/pmlsm-x: cannot write it'),
     (['topic', 'list', '--ros-args', '--bogus-flag'], r'--ros-args --bogus-flag: refused by rclpy'),
 ])

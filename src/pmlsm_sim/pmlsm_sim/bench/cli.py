@@ -196,6 +196,11 @@ def _view_options(args: argparse.Namespace) -> dict | None:
     return {'host': args.view_host or DEFAULT_HOST, 'port': port, 'rate_hz': rate}
 
 
+def _cmd_reset(args: argparse.Namespace) -> int:
+    from .reset import main as reset_main
+    return reset_main(args.wait_s, args.settle_s)
+
+
 def _cmd_faults(args: argparse.Namespace) -> int:
     from .faults import CASES, run_cases, table
     if args.list:
@@ -527,6 +532,14 @@ def build_parser() -> argparse.ArgumentParser:
                      'from the process id)')
     flt.add_argument('--json', help='also write the figures as JSON here')
     flt.set_defaults(func=_cmd_faults)
+    rst = sub.add_parser('reset', help="clear a running graph's latched faults and end its hold (every node's "
+                         'reset_faults, the coordinator last)')
+    rst.add_argument('--wait-s', type=_checked(Spec('s', 0.1, 60.0), float, '--wait-s'), default=3.0, metavar='S',
+                     help='how long to look for the graph on ROS_DOMAIN_ID, s (0.1-60, default %(default)s)')
+    rst.add_argument('--settle-s', type=_checked(Spec('s', 0.1, 60.0), float, '--settle-s'), default=3.0, metavar='S',
+                     help="how long the coordinator's reset is asked again while the others' reports come in, s "
+                          '(0.1-60, default %(default)s)')
+    rst.set_defaults(func=_cmd_reset)
     top = sub.add_parser('topic', help='list, echo, hz, info (like ros2 topic)', add_help=False)
     top.add_argument('rest', nargs=argparse.REMAINDER)
     top.set_defaults(func=_cmd_topic)
