@@ -365,3 +365,27 @@ def test_an_outside_reader_of_a_view_gets_its_cdr_without_the_message_being_buil
     assert local == [view] and built == []
     assert len(dds.sent) == 1 and isinstance(dds.sent[0], bytes)
     assert deserialize_message(dds.sent[0], JointState) == view.to_msg()
+
+
+def test_a_view_on_a_topic_of_another_type_is_built_not_encoded_as_its_own():
+    """The CDR path only where the view's WIRE_TYPE is the publisher's type: a DriveState on a
+    Vector3Stamped publisher goes out as what its builder makes (here a marker), to DDS and
+    to the tap, so no reader gets well-formed bytes of the wrong type."""
+    import numpy as np
+    from geometry_msgs.msg import Vector3Stamped
+
+    from pmlsm_msgs_py.views import DriveState
+    bus = IntraProcessBus(local_endpoints_match=False)
+    tapped = []
+
+    class Tap:
+        def tap(self, _publisher, _topic):
+            return lambda msg: tapped.append(msg() if callable(msg) else msg)
+    bus.recorder = Tap()
+    bus.add_subscription('/odd', lambda _m: None, KEEP_10)
+    dds = FakeRclpyPublisher('/odd', matched=1)
+    dds.msg_type = Vector3Stamped
+    pub = IntraProcessPublisher(bus, dds)
+    view = DriveState(0, ['axis1'], np.zeros(1), np.zeros(1), np.zeros(1), 'r1')
+    pub.publish_view(view, lambda: 'built')
+    assert dds.sent == ['built'] and tapped == ['built']

@@ -367,4 +367,34 @@ def test_slack_work_is_offered_the_time_left_before_the_guard_after_every_sample
     assert offered[:6] == [('first', plain), ('second', plain - 50_000)] * 3
     # the fourth tick (at 4 ms) took 2.4 ms: its next slot is 7 ms, 0.6 ms after it ended
     assert offered[6] == ('first', 7_000_000 - 6_400_000 - guard)
-    assert len(offered) == 12
+    # six samples, then (cancelled) the idle waits, each offered the idle slack
+    assert all(slack == loop.IDLE_SLACK_NS for _, slack in offered[12:]) and len(offered) > 12
+    assert all(slack != loop.IDLE_SLACK_NS for _, slack in offered[:12])
+
+
+def test_without_a_clock_python_keeps_collecting_and_a_cancel_hands_collection_back(monkeypatch):
+    """A loop whose tick source never starts (the fault suite's paced clock) leaves Python's
+    automatic collection on; once started it is off, and a cancel turns it on again while the
+    loop still serves (and offers its idle slack to slack_work)."""
+    clock, bus = FakeClock(), FakeBus()
+    monkeypatch.setattr(rt.time, 'sleep', lambda s: setattr(clock, 'ns', clock.ns + int(round(s * 1e9))))
+    fake = FakeGc(clock)
+    seen: list[tuple[bool, int]] = []
+    loop = rt.RealtimeLoop(bus, lambda t: setattr(clock, 'ns', clock.ns + int(round(t * 1e9))), clock_ns=clock,
+                           collector=rt.YoungCollector(fake, clock_ns=clock),
+                           slack_work=[lambda slack: seen.append((fake.enabled, slack))])
+    loop.run(lambda: clock.ns > 50_000_000)          # never started: 5 idle waits of 10 ms
+    assert fake.enabled and fake.collected == [] and seen[0] == (True, loop.IDLE_SLACK_NS)
+
+    def tick() -> None:
+        clock.ns += 100_000
+        if loop.ticks + 1 == 3:
+            loop.cancel()
+    seen.clear()
+    loop.start(1_000_000, clock.ns, tick)
+    assert not fake.enabled                           # the clock runs
+    loop.run(lambda: clock.ns > 200_000_000)
+    assert fake.enabled
+    # after the three samples (the third cancelled the loop in its tick: collection is back on)
+    assert [enabled for enabled, _ in seen[:3]] == [False, False, True]
+    assert all(enabled and slack == loop.IDLE_SLACK_NS for enabled, slack in seen[3:]) and len(seen) > 3

@@ -124,3 +124,8 @@ def test_a_ring_of_about_constant_amplitude_is_refused_whichever_quarter_peaks_h
 def test_a_ring_that_decays_to_less_than_half_is_not_refused_for_ringing():
     assert verdict(_ring([60e-6, 40e-6, 25e-6, 15e-6]), 1e-3, 4.6) is None
     assert verdict(_ring([60e-6, 55e-6, 55e-6, 90e-6]), 1e-3, 4.6) is not None     # grows
+
+
+def test_a_response_too_short_for_quarters_is_refused_by_name():
+    with pytest.raises(ValueError, match='at least 8'):
+        verdict(np.zeros(7), 1e-3, 4.6)

@@ -97,23 +97,28 @@ wide = st.floats(allow_nan=True, allow_infinity=True, width=64)
 def test_a_views_wire_snapshot_is_its_messages_snapshot(n, k, data, run_id):
     """What an in-process recorder keeps of a view (``wire_snapshot``, no message built) is
     what it kept of the message ``to_msg`` builds (cdr.snapshot_of), value for value and bit
-    for bit: any doubles (NaN, infinities, -0.0), any stamp a message carries, 1-4 axes."""
+    for bit: any doubles or floats (NaN, infinities, -0.0), float64 or float32 arrays, any
+    stamp a message carries, 1-4 axes."""
     from pmlsm_msgs_py.cdr import encoder_of, snapshot_of
     names = [f'axis{i + 1}' for i in range(n)]
-    vec = st.lists(wide, min_size=n, max_size=n).map(lambda v: np.array(v, dtype=np.float64))
+    dtype = data.draw(st.sampled_from([np.float64, np.float32]))     # a view may carry float32 arrays
+    element = wide if dtype is np.float64 else st.floats(width=32)
+    vec = st.lists(element, min_size=n, max_size=n).map(lambda v: np.array(v, dtype=dtype))
     stamp = k * 1_000_000 + data.draw(st.integers(0, 999_999))
     views = [
         DriveState(stamp, names, data.draw(vec), data.draw(vec), data.draw(vec), run_id),
         CurrentCommand(stamp, names[-1], data.draw(wide), data.draw(wide), data.draw(wide), run_id),
         Setpoint(stamp, names, data.draw(wide), data.draw(wide), data.draw(wide), data.draw(vec), run_id),
-        Estimates(stamp, names, np.array(data.draw(st.lists(wide, min_size=4 * n, max_size=4 * n))).reshape(n, 4),
+        Estimates(stamp, names, np.array(data.draw(st.lists(element, min_size=4 * n, max_size=4 * n)),
+                                         dtype=dtype).reshape(n, 4),
                   data.draw(vec), data.draw(vec), data.draw(vec),
                   np.array(data.draw(st.lists(st.booleans(), min_size=n, max_size=n))), run_id),
     ]
     for view in views:
-        msg = view.to_msg()
+        with np.errstate(over='ignore'):          # r + c of a float32 c overflows alike on both paths
+            msg = view.to_msg()
+            got = view.wire_snapshot()
         expected = snapshot_of(type(msg))(msg)
-        got = view.wire_snapshot()
         assert got == expected, type(view).__name__
         assert [type(v) for v in got] == [type(v) for v in expected], type(view).__name__
         assert encoder_of(type(msg))(got) == encoder_of(type(msg))(expected)

@@ -118,6 +118,8 @@ def verdict(errors: np.ndarray, dt: float, mass_kg: float) -> str | None:
     one per sample of ``dt`` s over :data:`HORIZON_S`, on a mover of ``mass_kg``: None
     (settled, or slow without growing or ringing) or what is wrong, with the figures."""
     samples = len(errors)
+    if samples < 8:
+        raise ValueError(f'verdict: {samples} samples; a step response of at least 8 is needed (quarters of 2)')
     quarter = samples // 4
     tail = float(np.abs(errors[-quarter:]).max())            # the last quarter
     mid = float(np.abs(errors[quarter:2 * quarter]).max())    # the second

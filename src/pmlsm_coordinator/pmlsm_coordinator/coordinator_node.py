@@ -424,7 +424,7 @@ class CoordinatorNode(Node):
         errors = self.active_errors()
         if errors:
             response.success = False
-            response.message = f'hold kept: faults still latched: {errors} (reset them first)'
+            response.message = f'{topics.HOLD_KEPT_LATCHED}: {errors} (reset them first)'
             return response
         if self.hold is None:
             response.success, response.message = True, 'no hold was active'

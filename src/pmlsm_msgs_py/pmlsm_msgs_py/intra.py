@@ -314,7 +314,7 @@ class IntraProcessPublisher:
             self.bus.deliver(self._local, view)       # the usual sample: nothing built, nothing allocated
             return
         wire = getattr(view, 'wire_snapshot', None)
-        if wire is not None:
+        if wire is not None and getattr(type(view), 'WIRE_TYPE', None) is getattr(self.publisher, 'msg_type', None):
             if self._tap is not None:
                 self._tap(view)
             self.bus.deliver(self._local, view)

@@ -27,10 +27,11 @@ the log lines.
 Log lines of the nodes go out from a thread of their own (:class:`LogRelay`): an rclpy log
 call writes the console, the log file and /rosout, and took 0.4 ms (median) to 20 ms here.
 
-The cycle collector runs only where the loop has slack (:class:`YoungCollector`): Python's
-own trigger (every 700 allocations net) started a collection wherever it happened to fall,
-inside a sample too: in a 10 s run, 278 young collections of 88 us (median) to 0.83 ms and
-a collection of the middle generation of 1.1 ms.
+While the drives' clock runs, the cycle collector runs only where the loop has slack
+(:class:`YoungCollector`): Python's own trigger (every 700 allocations net) would start a
+collection wherever it fell, inside a sample too (a young one took up to 0.83 ms and one of
+the middle generation 1.1 ms here, under a probe that allocated per sample; the loop itself
+leaves next to nothing alive, so this is a guarantee more than a measured gain).
 
 Pure Python and the operating system (os, ctypes, resource); rclpy only through the
 executor the caller hands in.
@@ -240,22 +241,26 @@ def warning_line(got: Scheduling) -> str | None:
 # -- the composed graph's loop ------------------------------------------------------------------
 
 class YoungCollector:
-    """The cycle collector of a real-time loop: Python's automatic collection is off while
-    the loop runs, and the loop calls :meth:`after_sample` once a sample is answered, with the
-    slack it has before it must stop serving (ns). A collection of the youngest generation
-    (what was allocated since the last one and is still alive: bounded by ``YOUNG``) runs
-    there when at least ``YOUNG`` objects are waiting and the slack is at least ``SLACK_NS``;
-    when the samples leave no such slack, it runs anyway once ``FORCE`` objects wait (a
-    bounded cost instead of growing memory). The older generations are not collected while
-    the loop runs: one of the middle generation took 1.1 ms here, more than a period. What
-    refcounting frees (nearly everything a sample allocates) is freed at once either way;
-    only reference cycles that outlived one young collection wait for the end of the run,
-    where the automatic collection is on again.
+    """The cycle collector of a real-time loop: from the drives' clock start (:meth:`take_over`,
+    when the loop's tick source starts) to its end (:meth:`hand_back`: the loop cancelled or
+    left) Python's automatic collection is off, and the loop calls :meth:`after_sample` once
+    a sample is answered, with the slack it has before it must stop serving (ns). A
+    collection of the youngest generation (what was allocated since the last one and is still
+    alive: bounded by ``YOUNG``) runs there when at least ``YOUNG`` objects are waiting and the
+    slack is at least ``SLACK_NS``; when the samples leave no such slack, it runs anyway once
+    ``FORCE`` objects wait (a bounded cost instead of growing memory). The older generations
+    are not collected while the clock runs: one of the middle generation took 1.1 ms here,
+    more than a period. What refcounting frees (nearly everything a sample allocates) is
+    freed at once either way; only reference cycles that outlived one young collection wait
+    for the end of the run, where the automatic collection is on again. A loop whose tick
+    source never starts (the fault suite's paced clock: the sim ticks on an rclpy timer) keeps
+    Python's automatic collection.
 
     ``gc_module``: the collector to drive (a fake in tests)."""
 
-    #: Objects waiting before a collection: about 30 us of collecting here (700, Python's
-    #: default, took 88 us median and up to 0.83 ms).
+    #: Objects waiting before a collection. Python's own trigger is 700 (under a probe that
+    #: allocated per sample, such collections took 88 us median and up to 0.83 ms here);
+    #: without it the loop leaves next to nothing alive, and this is rarely reached.
     YOUNG = 256
     #: The slack a collection needs, ns (its cost's tail with YOUNG waiting, and a margin).
     SLACK_NS = 150_000
@@ -265,24 +270,27 @@ class YoungCollector:
 
     def __init__(self, gc_module: Any = gc, clock_ns: Callable[[], int] = time.perf_counter_ns) -> None:
         self.gc, self.clock_ns = gc_module, clock_ns
+        self._taken = False
         self._was_enabled = False
         self.collections = 0
         self.forced = 0
         self.cost_ns = [0] * self.COST_KEPT
 
-    def __enter__(self) -> 'YoungCollector':
-        self._was_enabled = self.gc.isenabled()
-        self.gc.disable()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._was_enabled:
-            self.gc.enable()
-
-    def before_clock(self) -> None:
-        """Collect what the start left in the youngest generation (every allocation since the
-        loop began: discovery, sample 0), before the first deadline."""
+    def take_over(self) -> None:
+        """The clock starts: automatic collection off, and what the start left in the youngest
+        generation (every allocation since the nodes were built: discovery, sample 0)
+        collected now, before the first deadline."""
+        if not self._taken:
+            self._taken, self._was_enabled = True, self.gc.isenabled()
+            self.gc.disable()
         self.gc.collect(0)
+
+    def hand_back(self) -> None:
+        """The clock stopped: Python's automatic collection as it was before."""
+        if self._taken:
+            self._taken = False
+            if self._was_enabled:
+                self.gc.enable()
 
     def after_sample(self, slack_ns: int) -> None:
         waiting = self.gc.get_count()[0]
@@ -336,6 +344,8 @@ class RealtimeLoop:
     GUARD_S = 0.0003
     #: The longest the executor goes unserved when the samples leave no slack, s.
     SERVE_EVERY_S = 0.05
+    #: The slack offered to ``slack_work`` while no clock runs, ns (no deadline to keep).
+    IDLE_SLACK_NS = 10_000_000
 
     def __init__(self, bus: Any, serve: Callable[[float], None], clock_ns: Callable[[], int] = time.perf_counter_ns,
                  freeze: dict[int, float] | None = None, collector: YoungCollector | None = None,
@@ -359,10 +369,11 @@ class RealtimeLoop:
     def start(self, period_ns: int, start_ns: int, callback: Callable[[], None]) -> None:
         self._period, self._tick = int(period_ns), callback
         self._next = int(start_ns) + self._period
-        self.collector.before_clock()
+        self.collector.take_over()
 
     def cancel(self) -> None:
         self._tick = None
+        self.collector.hand_back()
 
     @property
     def running(self) -> bool:
@@ -388,8 +399,10 @@ class RealtimeLoop:
 
     def run(self, done: Callable[[], bool]) -> None:
         """Until ``done()`` (asked every DONE_EVERY_S)."""
-        with self.collector:
+        try:
             self._run(done)
+        finally:
+            self.collector.hand_back()
 
     def _run(self, done: Callable[[], bool]) -> None:
         asked = served = self.clock_ns()
@@ -403,6 +416,8 @@ class RealtimeLoop:
                     return
             if self._tick is None:
                 self._serve(self.IDLE_WAIT_S)
+                for work in self.slack_work:       # no clock (yet, or any more): no deadline to keep
+                    work(self.IDLE_SLACK_NS)
                 continue
             if now - served >= serve_every:
                 self._serve(0.0)               # no slack for a while: one ready event, no wait

@@ -306,7 +306,7 @@ class ProcessRecorder:
     SEND_EVERY_NS = 5_000_000       # the batching period, ns
     #: With a real-time loop sending in its slack (:meth:`slack_sender`): how long a batch may
     #: wait past its period before a publish sends it anyway (no slack came), ns.
-    SEND_LATE_NS = 20_000_000
+    SEND_LATE_NS = 5_000_000
     #: The slack a send needs, ns (pickling 5 ms of a 3-axis graph and writing the pipe).
     SEND_SLACK_NS = 150_000
     PIPE_BYTES = 1 << 20            # the pipe's buffer asked for (Linux allows 1 MiB unprivileged)
@@ -389,6 +389,7 @@ class ProcessRecorder:
         first = (type_name_of(cls), offered_qos_yaml(publisher))   # made here, not at a publish
         offered, described, append, time_ns = self._offered, self._described, self._pending.append, time.time_ns
         keep = self._decimator.keep if self._decimator is not None else None
+        takes_views = snapshot is not serialize_message     # a view's wire snapshot is snapshot_of's tuple
 
         def offer(msg: Any) -> None:
             if self._closed:                  # published after the recording ended: not offered
@@ -397,10 +398,12 @@ class ProcessRecorder:
             if keep is not None and not keep(topic, now):
                 return
             wire = getattr(msg, 'wire_snapshot', None)
-            if wire is not None:              # a view (intra.publish_view): its values, no message built
-                values = wire()
+            if wire is not None and takes_views and getattr(type(msg), 'WIRE_TYPE', None) is cls:
+                values = wire()               # a view (intra.publish_view): its values, no message built
             else:
-                if callable(msg):             # a view's builder (intra.publish_view): build it now
+                if wire is not None:          # a view of another type than the topic's: its message
+                    msg = msg.to_msg()
+                elif callable(msg):           # a view's builder (intra.publish_view): build it now
                     msg = msg()
                 values = snapshot(msg)
             if topic in described:
@@ -420,7 +423,9 @@ class ProcessRecorder:
         after every sample with the time it has left (ns), and the batch goes out there when
         it is due and the slack is at least :attr:`SEND_SLACK_NS`, instead of inside whichever
         publish finds it due (the pickling then landed in one sample in five: 40 messages).
-        A publish still sends a batch :attr:`SEND_LATE_NS` overdue (samples without slack)."""
+        A publish still sends a batch :attr:`SEND_LATE_NS` overdue (samples without slack: a
+        batch then holds 10 ms of messages, not more). While the loop has no clock it offers
+        its idle time, so nothing waits for a publish after the run (the viewer's last reports)."""
         self._send_grace_ns = self.SEND_LATE_NS
 
         def send_in_slack(slack_ns: int) -> None:

@@ -20,6 +20,9 @@ FAULTS = f'{NAMESPACE}/faults'                        # diagnostic_msgs/Diagnost
 # std_srvs/srv/Trigger services (not safety-rated fault handling):
 SIM_RESET_FAULTS = f'{NAMESPACE}/sim/reset_faults'            # clear the drives' latched faults
 COORDINATOR_RESET_FAULTS = f'{NAMESPACE}/coordinator/reset_faults'  # end the hold (no ERROR may be active)
+#: The coordinator's reset answers with this (and what is latched) while an ERROR is still
+#: reported: the reports of the other nodes' resets may still be on their way (pmlsm reset).
+HOLD_KEPT_LATCHED = 'hold kept: faults still latched'
 IDENTIFIER_RESET_FAULTS = f'{NAMESPACE}/identifier/reset_faults'    # clear its foreign-writer report, report again
 
 

@@ -84,7 +84,8 @@ def split_frame_id(value: str) -> tuple[str, str]:
 
 
 def ns_to_stamp(ns: int) -> Time:
-    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+    sec, nanosec = _stamp_fields(ns)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 # -- wire snapshots ---------------------------------------------------------------------------
@@ -93,7 +94,7 @@ def ns_to_stamp(ns: int) -> Time:
 # fields), made from the view's own arrays without building that message: an in-process
 # recorder or viewer keeps it for the writer, which encodes the CDR (a composed real-time
 # run recorded spent 172 us of every 1 ms sample building rclpy messages only for the bag,
-# 2026-12-23). tests/unit/test_views.py checks every view's snapshot against its message's.
+# 2026-12-23). tests/unit/test_views_in_process.py checks every view's snapshot against its message's.
 
 def _stamp_fields(ns: int) -> tuple[int, int]:
     return int(ns // 1_000_000_000), int(ns % 1_000_000_000)
@@ -145,6 +146,8 @@ class DriveState:
     Refused: no, empty or repeated names; array sizes other than the names'; non-finite
     values; |position| > 10 m, |velocity| > 100 m/s, |effort| > 1e5 N; a malformed stamp.
     """
+
+    WIRE_TYPE = JointState  # the message type to_msg builds and wire_snapshot stands for
 
     stamp_ns: int
     names: list[str]
@@ -250,6 +253,8 @@ class CurrentCommand:
     the drive state it answers.
     """
 
+    WIRE_TYPE = Vector3Stamped  # the message type to_msg builds and wire_snapshot stands for
+
     stamp_ns: int
     axis: str
     iq_ref_A: float
@@ -297,6 +302,8 @@ class Setpoint:
     the compensation c_i alone, m (so r = positions - effort). The stamp is the sample the
     setpoint applies to (one sample after the state it was computed from).
     """
+
+    WIRE_TYPE = JointTrajectory  # the message type to_msg builds and wire_snapshot stands for
 
     stamp_ns: int
     names: list[str]
@@ -412,6 +419,8 @@ class Estimates:
     Stamp: the sample of the last drive state used.
     """
 
+    WIRE_TYPE = JointState  # the message type to_msg builds and wire_snapshot stands for
+
     stamp_ns: int
     names: list[str]
     arx: np.ndarray          # (N, 4)
@@ -432,7 +441,7 @@ class Estimates:
                                      self.stiffness_Npm[:, None], self.converged[:, None]), axis=1, dtype=float)
         else:
             values = np.column_stack([self.arx, self.mass_kg, self.friction_Nspm, self.stiffness_Npm,
-                                      np.asarray(self.converged).astype(float)])
+                                      self.converged.astype(float)])
         if not np.isfinite(values).all():
             values = np.nan_to_num(values, nan=0.0)
         return values

@@ -7,8 +7,9 @@ Each node keeps what it latched until its own ``reset_faults`` service is called
 (``/pmlsm/identifier/reset_faults``), and the coordinator's hold
 (``/pmlsm/coordinator/reset_faults``), which it keeps while any report of an ERROR is still
 latched. So the coordinator comes last, and its reset is asked again (every 0.1 s, for at
-most ``settle_s``) while it answers that faults are still latched: the others' fresh reports
-are on their way to it. The services are found on the domain (``ROS_DOMAIN_ID``); the axes
+most ``settle_s``) while it answers that faults are still latched
+(:data:`pmlsm_msgs_py.topics.HOLD_KEPT_LATCHED`) and every reset before it succeeded: the
+others' fresh reports are on their way to it. The services are found on the domain (``ROS_DOMAIN_ID``); the axes
 by their services' names; the look ends once the sim's and the coordinator's are seen and
 nothing new has come for 0.3 s.
 
@@ -81,9 +82,10 @@ def reset_graph(node, discovery_s: float = 3.0, settle_s: float = 3.0,
             client = node.create_client(Trigger, service)
             try:
                 result = _call(executor, client, Trigger, service)
-                if service == topics.COORDINATOR_RESET_FAULTS:
+                if service == topics.COORDINATOR_RESET_FAULTS and all(r.success for r in results):
                     settle = time.monotonic() + settle_s
-                    while not result.success and 'still latched' in result.message and time.monotonic() < settle:
+                    while not result.success and result.message.startswith(topics.HOLD_KEPT_LATCHED) and \
+                            time.monotonic() < settle:
                         time.sleep(RETRY_EVERY_S)
                         result = _call(executor, client, Trigger, service)
             finally:
@@ -116,8 +118,9 @@ def main(discovery_s: float, settle_s: float) -> int:
     from rclpy.context import Context
 
     context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node('pmlsm_reset', context=context)
+    rclpy.init(args=[], context=context)
+    # A name of its own (two at once must not clash), and nothing of it on /rosout.
+    node = rclpy.create_node(f'_pmlsm_reset_{os.getpid()}', context=context, enable_rosout=False)
     try:
         results = reset_graph(node, discovery_s, settle_s, report=lambda r: print(
             f"{r.service}: {'ok' if r.success else 'refused'}{': ' + r.message if r.message else ''}", flush=True))
