@@ -115,7 +115,7 @@ def test_a_views_wire_snapshot_is_its_messages_snapshot(n, k, data, run_id):
                   np.array(data.draw(st.lists(st.booleans(), min_size=n, max_size=n))), run_id),
     ]
     for view in views:
-        with np.errstate(over='ignore'):          # r + c of a float32 c overflows alike on both paths
+        with np.errstate(over='ignore', invalid='ignore'):   # r + c overflows (inf - inf: NaN) alike on both paths
             msg = view.to_msg()
             got = view.wire_snapshot()
         expected = snapshot_of(type(msg))(msg)
