@@ -17,11 +17,11 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>rosidl_parser</exec_depend>
+  <exec_depend>rosidl_runtime_py</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <!-- mcap and mcap-ros2-support are PyPI packages: on a ROS install, rosdep resolves these keys
-       through a pip rule (or pip install -r requirements.txt) -->
-  <exec_depend>python3-mcap</exec_depend>
-  <!-- recorder / bag writer (pip: PyYAML, mcap; see requirements.txt) -->
+  <!-- the recorder and bag writer; mcap is PyPI only: a key of this project's rosdep/pmlsm.yaml -->
+  <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -13,24 +13,29 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>pmlsm_msgs_py</exec_depend>
   <exec_depend>pmlsm_axis</exec_depend>
   <exec_depend>pmlsm_identification</exec_depend>
   <exec_depend>pmlsm_coordinator</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <!-- mcap and mcap-ros2-support are PyPI packages: on a ROS install, rosdep resolves these keys
-       through a pip rule (or pip install -r requirements.txt) -->
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-dask</exec_depend>
-  <exec_depend>python3-distributed</exec_depend>
-  <exec_depend>python3-optuna</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-mcap</exec_depend>
-  <exec_depend>python3-mcap-ros2-support</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- PyPI only: keys of this project's rosdep/pmlsm.yaml (see there how to add it) -->
+  <exec_depend>python3-dask-pip</exec_depend>
+  <exec_depend>python3-distributed-pip</exec_depend>
+  <exec_depend>python3-optuna-pip</exec_depend>
+  <exec_depend>python3-mcap-pip</exec_depend>
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
