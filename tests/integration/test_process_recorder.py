@@ -113,6 +113,9 @@ def test_past_the_high_water_a_publisher_waits_for_the_writer_and_nothing_is_los
             time.sleep(0.01)
         time.sleep(0.3)
         assert recorder.waits >= 1 and publisher.is_alive()     # held by the full pipe
+        # While a publisher waits, the writer has its usual priority: at SCHED_IDLE, beside
+        # CPU hogs it would get no time and the publisher would wait forever.
+        assert os.sched_getscheduler(recorder._process.pid) == os.SCHED_OTHER
     finally:
         os.kill(recorder._process.pid, signal.SIGCONT)
     publisher.join(60)
@@ -130,6 +133,21 @@ def test_the_writer_runs_on_idle_cpu_time_only(recorder):
         time.sleep(0.01)                                         # the writer sets it as it starts
     assert os.sched_getscheduler(recorder._process.pid) == os.SCHED_IDLE
     assert recorder.close() == {'/state': 10}
+
+
+def test_a_writer_given_its_usual_priority_while_it_starts_keeps_it(recorder):
+    """run_as_usual (as close calls it) while the writer is still importing: the writer does
+    not go back to idle once it has started (it did, and a close beside CPU hogs then waited
+    for CPU time that never came)."""
+    from pmlsm_msgs_py.tap import run_as_usual
+    pid = recorder._process.pid
+    assert run_as_usual(pid)                  # the constructor has just started it
+    deadline = time.monotonic() + 20
+    while not recorder.bag_file.exists() and time.monotonic() < deadline:
+        time.sleep(0.01)                     # past its imports: it has opened the bag
+    assert recorder.bag_file.exists()
+    assert {os.sched_getscheduler(int(t)) for t in os.listdir(f'/proc/{pid}/task')} == {os.SCHED_OTHER}
+    assert recorder.close() == {}
 
 
 def test_a_writer_that_died_is_reported_by_close(recorder):
@@ -180,18 +198,23 @@ def test_after_close_a_tap_records_nothing_and_writes_nowhere(recorder, tmp_path
 
 
 def test_the_writer_has_a_process_group_of_its_own_and_close_gives_every_thread_its_usual_priority(recorder):
-    from pmlsm_msgs_py.tap import run_as_usual
+    from pmlsm_msgs_py.tap import run_as_usual, run_when_idle
     tap = recorder.tap(StandIn(JointState), '/state')
     _publish_states(tap, 10)
     recorder.send()
     pid = recorder._process.pid
     assert os.getpgid(pid) == pid != os.getpgid(0)   # a SIGKILL to the graph's group leaves it to finish the bag
     assert os.getsid(pid) == os.getsid(0)            # the same session: the same autogroup, where SCHED_IDLE yields
-    deadline = time.monotonic() + 10
-    while len(os.listdir(f'/proc/{pid}/task')) < 2 and time.monotonic() < deadline:
-        time.sleep(0.01)                         # its flusher thread has started
+    assert run_as_usual(pid)                         # so that it starts beside CPU hogs too
+    deadline = time.monotonic() + 20
+    while not recorder.bag_file.exists() and time.monotonic() < deadline:
+        time.sleep(0.01)                             # it has opened the bag and started its flusher thread
+    threads = [int(t) for t in os.listdir(f'/proc/{pid}/task')]
+    assert len(threads) >= 2
+    run_when_idle(pid)
+    assert {os.sched_getscheduler(t) for t in threads} == {os.SCHED_IDLE}
     assert run_as_usual(pid)
-    assert {os.sched_getscheduler(int(t)) for t in os.listdir(f'/proc/{pid}/task')} == {os.SCHED_OTHER}
+    assert {os.sched_getscheduler(t) for t in threads} == {os.SCHED_OTHER}
     assert recorder.close() == {'/state': 10}
 
 

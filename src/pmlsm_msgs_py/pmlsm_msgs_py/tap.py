@@ -181,40 +181,50 @@ def wire_encoder(cls: type) -> Callable[[Any], bytes]:
 
 
 def run_when_idle(pid: int) -> None:
-    """Run process ``pid`` (0: this one; its threads started later inherit it) only on CPU
+    """Run every thread of process ``pid`` (threads it starts later inherit it) only on CPU
     time nobody else wants: Linux's SCHED_IDLE where :func:`run_as_usual` may undo it (root,
     CAP_SYS_NICE or an RLIMIT_NICE that allows nice 0), else nice 10, which a busy machine
     still gives some time."""
     import resource
     may_undo = os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_NICE)[0] >= 20
-    try:
-        if not may_undo:
-            raise PermissionError
-        os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
-    except (AttributeError, OSError):
+    for tid in _threads_of(pid):
         try:
-            os.setpriority(os.PRIO_PROCESS, pid, 10)
-        except (AttributeError, OSError):
+            if not may_undo:
+                raise PermissionError
+            os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+        except ProcessLookupError:
             pass
+        except (AttributeError, OSError):
+            try:
+                os.setpriority(os.PRIO_PROCESS, tid, 10)
+            except (AttributeError, OSError):
+                pass
+
+
+def _threads_of(pid: int) -> set[int]:
+    try:
+        return {int(t) for t in os.listdir(f'/proc/{pid}/task')}
+    except OSError:                             # not Linux, or gone: the process's main thread
+        return {pid}
 
 
 def run_as_usual(pid: int) -> bool:
     """Undo :func:`run_when_idle` for every thread of process ``pid`` (the bag must be
     finished even if the machine stays busy); False where that is not allowed (a user
     without CAP_SYS_NICE and with RLIMIT_NICE 0 cannot leave SCHED_IDLE)."""
-    try:
-        threads = [int(t) for t in os.listdir(f'/proc/{pid}/task')]
-    except OSError:
-        threads = [pid]
     done = True
-    for tid in threads:
-        try:
-            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-            os.setpriority(os.PRIO_PROCESS, tid, 0)
-        except ProcessLookupError:
-            pass
-        except (AttributeError, OSError):
-            done = False
+    seen: set[int] = set()
+    for _ in range(2):          # a thread started while the first pass ran inherited the old policy
+        threads = _threads_of(pid)
+        for tid in threads - seen:
+            try:
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+                os.setpriority(os.PRIO_PROCESS, tid, 0)
+            except ProcessLookupError:
+                pass
+            except (AttributeError, OSError):
+                done = False
+        seen |= threads
     return done
 
 
@@ -228,7 +238,9 @@ def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
     import sys
     for sig in (signal.SIGINT, signal.SIGTERM):         # the recording process decides when to stop
         signal.signal(sig, signal.SIG_IGN)
-    run_when_idle(0)            # below everything else: the bag may lag, a sample may not
+    # No run_when_idle(0) here: the recording process set it from the first instruction, and
+    # asking again would undo a run_as_usual that came while this was still importing (its
+    # close on a busy machine then waited for CPU time that never came).
     from .recorder import message_class
     bag = BagWriter(path, chunk_size=chunk_size, flush_interval_s=flush_interval_s)
     encoders: dict[str, Callable[[Any], bytes]] = {}
@@ -300,7 +312,8 @@ class ProcessRecorder:
 
     Back-pressure: past :attr:`HIGH_WATER_BYTES` not yet written (the writer fell that far
     behind: about a minute of a 3-axis run, e.g. while CPU hogs take every core), a
-    publisher waits until the pipe has taken it all, so the bag still holds every message.
+    publisher waits until the pipe has taken it all, so the bag still holds every message;
+    the writer has its usual priority while a publisher waits for it.
     """
 
     SEND_EVERY_NS = 5_000_000       # the batching period, ns
@@ -341,6 +354,7 @@ class ProcessRecorder:
         # new session took the CPU from the control thread: 2.9-4.5 % missed deadlines
         # against 0.2-0.5 %, 2026-12-18).
         self._process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, process_group=0)
+        self._idle = nice is None
         if nice is None:
             run_when_idle(self._process.pid)     # from its first instruction: its imports compete with nothing
         else:
@@ -450,7 +464,18 @@ class ProcessRecorder:
             over = self._unsent_bytes > self.HIGH_WATER_BYTES
             if over and self._lossy:
                 self._drop_unsent()
-            self._write(block=over and not self._lossy)
+            if over and not self._lossy and self._idle:
+                # The publisher waits for the writer now, so the writer's idle priority
+                # protects nothing: at it, on a machine whose every CPU is busy it would get
+                # no time and the publisher would wait forever. Back to idle once caught up.
+                run_as_usual(self._process.pid)
+                try:
+                    self._write(block=True)
+                finally:
+                    if not self._closed:
+                        run_when_idle(self._process.pid)
+            else:
+                self._write(block=over and not self._lossy)
             self._next_send_ns = (time.time_ns() if now_ns is None else now_ns) + self.SEND_EVERY_NS
         finally:
             self._send_lock.release()
