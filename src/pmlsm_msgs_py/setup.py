@@ -24,6 +24,7 @@ setup(
         'console_scripts': [
             'recorder = pmlsm_msgs_py.recorder:main',
             'pmlsm-topic = pmlsm_msgs_py.topic_cli:main',
+            'pmlsm-lifecycle = pmlsm_msgs_py.lifecycle:main',
         ],
     },
 )

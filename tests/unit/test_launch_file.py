@@ -59,7 +59,16 @@ def test_the_launch_file_starts_the_graph_of_pmlsm_launch_and_holds_the_run_lock
                                                                                    ros_domain, monkeypatch):
     monkeypatch.setenv('ROS_DOMAIN_ID', str(ros_domain))
     actions = launch_file._graph(_context(tmp_path / 'run', 'true'))
-    assert [a.kwargs['executable'] for a in actions] == ['composed']
+    assert [a.kwargs['executable'] for a in actions] == ['composed', 'pmlsm-lifecycle']
+    composed, start = actions
+    assert composed.kwargs['additional_env'] == {'PMLSM_LIFECYCLE': 'managed'}   # its nodes wait for the start
+    assert start.kwargs['additional_env'] == {}
+    assert start.kwargs['arguments'] == ['up', 'sim', 'axis1', 'axis2', 'axis3', 'identifier', 'coordinator',
+                                         '--starts-motion', 'sim']
+    stop_if_failed = start.kwargs['on_exit']
+    assert stop_if_failed(types.SimpleNamespace(returncode=0), None) is None
+    (shutdown,) = stop_if_failed(types.SimpleNamespace(returncode=1), None)
+    assert 'did not start' in shutdown.kwargs['reason'] and 'status 1' in shutdown.kwargs['reason']
     assert (tmp_path / 'run' / 'params.yaml').exists()
     with pytest.raises(Exception, match=f'ROS_DOMAIN_ID={ros_domain} is in use by another run'):
         RunLock(ros_domain)                   # held while the launch runs

@@ -50,7 +50,6 @@ from collections import Counter
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -58,12 +57,12 @@ from trajectory_msgs.msg import JointTrajectory
 from pmlsm_coordinator import reference_kernels
 from pmlsm_coordinator.reference import reference_fields, reference_from
 from pmlsm_msgs_py import intra, topics
+from pmlsm_msgs_py.lifecycle import GraphNode
 from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.protocol import (REALTIME_WINDOW_SAMPLES, CouplingWatch, NewestInbox, SampleClock,
                                     SequentialInbox, StateStream, span_s, held_axis_setpoint, run_refusal)
 from pmlsm_msgs_py.graph_params import GraphParams
-from pmlsm_msgs_py.runtime import (destroyed_if_refused,
-                                   FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
+from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
                                    declare_field, declare_fields, declare_run_id, keep_clock_fixed, run_nodes,
                                    validating_callback, wall_timer, write_summary)
 from pmlsm_msgs_py.spec import check_value, specs
@@ -90,13 +89,16 @@ def warm_up_axis(config: AxisConfig, dt: float) -> None:
         warm.update(k * dt, dt, np.array([y]), 0.03, 0.0, 0.0, 0.0, 0.03)
 
 
-class AxisNode(Node):
+class AxisNode(GraphNode):
     """One axis's position loop as a node (see the module docstring)."""
 
-    @destroyed_if_refused
     def __init__(self, node_name: str = 'axis', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
-        self.axis = declare(self, 'axis', node_name, 'axis name as in the drive state', read_only=True)
+
+    def configure_node(self) -> None:
+        """The lifecycle's configure (:class:`pmlsm_msgs_py.lifecycle.GraphNode`): parameters
+        declared and checked, kernels warmed, endpoints created."""
+        self.axis = declare(self, 'axis', self.get_name(), 'axis name as in the drive state', read_only=True)
         self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
         keep_clock_fixed(self)
@@ -221,6 +223,9 @@ class AxisNode(Node):
         self.rejected_detail[kind] += 1
 
     def on_state(self, msg: JointState) -> None:
+        if not self.active:             # deactivated (lifecycle): this node answers nothing
+            self._refuse('inactive')
+            return
         try:
             state, self._order = decode_state(msg, [self.axis], self._order, self.period_ns)
         except ContractError as exc:
@@ -486,7 +491,7 @@ class AxisNode(Node):
             doc['callback_us'] = timing
         return doc
 
-    def on_shutdown(self) -> None:
+    def on_exit(self) -> None:
         doc = self.summary()
         write_summary(self.output_dir, self.axis, doc, self)
         print(f'[{self.axis}] answered {doc["answered"]} ({doc["answered_uncoupled"]} uncoupled), rejected '

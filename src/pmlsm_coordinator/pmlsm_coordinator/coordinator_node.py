@@ -42,18 +42,17 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pmlsm_msgs_py import intra, topics
+from pmlsm_msgs_py.lifecycle import GraphNode
 from pmlsm_msgs_py.callback_timing import callback_timing, committed
 from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, Freshness, NewestInbox, SampleClock, SequentialInbox,
                                     StateStream, held_setpoint, lockstep_wait, run_refusal, span_s)
 from pmlsm_msgs_py.graph_params import GraphParams
-from pmlsm_msgs_py.runtime import (destroyed_if_refused,
-                                   FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_axes,
+from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_axes,
                                    declare_config, declare_field, declare_fields, declare_nominal_models,
                                    declare_run_id, keep_clock_fixed, run_nodes, validating_callback, wall_timer,
                                    write_summary)
@@ -68,12 +67,15 @@ from . import reference_kernels
 from .reference import reference_fields, reference_from
 
 
-class CoordinatorNode(Node):
+class CoordinatorNode(GraphNode):
     """The coordinator as a node (see the module docstring)."""
 
-    @destroyed_if_refused
     def __init__(self, node_name: str = 'coordinator', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
+
+    def configure_node(self) -> None:
+        """The lifecycle's configure (:class:`pmlsm_msgs_py.lifecycle.GraphNode`): parameters
+        declared and checked, kernels warmed, endpoints created."""
         self.axes = declare_axes(self)
         n = len(self.axes)
         self.mode = declare_field(self, GraphParams, 'mode')
@@ -192,6 +194,9 @@ class CoordinatorNode(Node):
         self.rejected_detail[kind] += 1
 
     def on_state(self, msg: JointState) -> None:
+        if not self.active:             # deactivated (lifecycle): this node answers nothing
+            self._refuse('inactive')
+            return
         try:
             state, self._order = decode_state(msg, self.axes, self._order, self.period_ns)
         except ContractError as exc:
@@ -469,7 +474,7 @@ class CoordinatorNode(Node):
                 f'{last_est}, of {self.run_samples} samples; identifier lost: {bool(self.identifier_lost)}; '
                 'stopping')
 
-    def on_shutdown(self) -> None:
+    def on_exit(self) -> None:
         if not self.finished and self.run_samples:
             write_summary(self.output_dir, 'coordinator', {**self.summary(), 'stopped_by_signal': True}, self)
             print(f'[coordinator] stopped at sample {self.last_sample}; rejected {self.rejected} '

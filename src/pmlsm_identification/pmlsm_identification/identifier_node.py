@@ -16,16 +16,15 @@ from collections import Counter
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from pmlsm_msgs_py import intra, topics
+from pmlsm_msgs_py.lifecycle import GraphNode
 from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.protocol import SampleClock, SequentialInbox, StateStream, run_refusal, samples_spanned
 from pmlsm_msgs_py.graph_params import GraphParams
-from pmlsm_msgs_py.runtime import (destroyed_if_refused,
-                                   FirstSampleGate, WriterWatch, config_from_parameters, declare_config,
+from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare_config,
                                    declare_axes, declare_field, declare_nominal_models,
                                    declare_run_id, keep_clock_fixed, run_nodes, wall_timer, write_summary)
 from pmlsm_msgs_py.views import ERROR, OK, AxisFault, ContractError, Estimates, FaultReport, decode_state
@@ -33,12 +32,15 @@ from pmlsm_msgs_py.views import ERROR, OK, AxisFault, ContractError, Estimates, 
 from .identifier import IdentifierConfig, MoverIdentifier
 
 
-class IdentifierNode(Node):
+class IdentifierNode(GraphNode):
     """The identifier of all axes as a node (see the module docstring)."""
 
-    @destroyed_if_refused
     def __init__(self, node_name: str = 'identifier', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
+
+    def configure_node(self) -> None:
+        """The lifecycle's configure (:class:`pmlsm_msgs_py.lifecycle.GraphNode`): parameters
+        declared and checked, kernels warmed, endpoints created."""
         self.axes = declare_axes(self)
         self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
@@ -85,6 +87,9 @@ class IdentifierNode(Node):
         self.rejected_detail[kind] += 1
 
     def on_state(self, msg: JointState) -> None:
+        if not self.active:             # deactivated (lifecycle): this node answers nothing
+            self._refuse('inactive')
+            return
         if self.mode == 'lockstep' and (self._held or not self.first_estimates.open()):
             self._held.append(msg)              # in order; taken once the estimates writer matched
             if self._hold_timer is None:
@@ -138,7 +143,7 @@ class IdentifierNode(Node):
         response.success, response.message = True, 'identifier: reported OK again'
         return response
 
-    def on_shutdown(self) -> None:
+    def on_exit(self) -> None:
         doc = {'rejected': self.rejected, 'rejected_detail': dict(sorted(self.rejected_detail.items())),
                'next_sample': max(self.states.expected, self.state_stream.clock.newest + 1),
                'foreign_writers': self.writers.events}

@@ -13,6 +13,12 @@ from .spec import check_fields, param
 
 MODES = ('lockstep', 'realtime')
 
+#: Set to ``managed`` in a node process's environment, its graph nodes are built unconfigured
+#: and wait for a lifecycle manager's transitions (``pmlsm launch`` sets it for every node
+#: process and starts the manager, :mod:`pmlsm_msgs_py.lifecycle`); unset, a process brings
+#: its own nodes up.
+MANAGED_ENV = 'PMLSM_LIFECYCLE'
+
 
 class GraphParamsError(ValueError):
     """A graph parameter outside its declared range."""

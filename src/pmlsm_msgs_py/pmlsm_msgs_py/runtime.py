@@ -5,10 +5,8 @@ validated parameters and runs nodes the Jazzy way.
 """
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import faulthandler
-import functools
 import gc
 import json
 import math
@@ -33,6 +31,7 @@ from rclpy.task import Future
 
 from . import spec
 from . import intra
+from . import lifecycle
 from . import realtime as rt
 from .intra import IntraProcessBus
 
@@ -245,24 +244,6 @@ def write_summary(output_dir: str | Path, name: str, doc: dict, node: Node | Non
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=2) + '\n')
     return path
-
-
-def destroyed_if_refused(init: Callable[..., None]) -> Callable[..., None]:
-    """Decorate a node's ``__init__`` so that a node that refuses its parameters (raises while
-    it is built) destroys itself before the error goes on. A half-built node otherwise keeps
-    its name on the domain until the garbage collector finds it: in the suite, a refused
-    ``/sim`` built in the test process was still discovered by a later run's domain look on
-    the same ROS_DOMAIN_ID ("in use by 1 node(s): /sim", fresh-clone make test, 2026-12-21)."""
-    @functools.wraps(init)
-    def build(self: Node, *args, **kwargs) -> None:
-        try:
-            init(self, *args, **kwargs)
-        except BaseException:
-            # Node.__init__ itself may be what failed, and then there is nothing to destroy.
-            with contextlib.suppress(Exception):
-                self.destroy_node()
-            raise
-    return build
 
 
 def keep_clock_fixed(node: Node) -> None:
@@ -584,7 +565,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
 
     A bad parameter at start-up (out of range, wrong type, unknown, or refused by the node)
     prints ``error: <reason naming the parameter>`` and returns 2. On SIGINT/SIGTERM each
-    node's ``on_shutdown()`` (if any) runs before it is destroyed (the sim brings the axes to
+    configured graph node's ``on_exit()`` runs before it is destroyed (the sim brings the axes to
     rest there), and the status is 0.
 
     SIGUSR1 writes every thread's Python stack to stderr (the node's log under the launcher),
@@ -615,23 +596,42 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     renamed = [a.split(':=', 1)[1] for a in argv if a.startswith('__node:=')]
     labels = list(names) if names is not None else renamed[-1:] * len(factories)
     starting = ''
+    managed = os.environ.get(lifecycle.MANAGED_ENV) == 'managed'
     try:
         nodes = []
-        for i, make in enumerate(factories):
-            starting = labels[i] if i < len(labels) else ''
-            nodes.append(make())
-            check_overrides(nodes[-1])
+        with lifecycle.built_unconfigured():
+            for i, make in enumerate(factories):
+                starting = labels[i] if i < len(labels) else ''
+                nodes.append(make())
         starting = ''
-        realtime = any(getattr(n, 'mode', None) == 'realtime' for n in nodes)
+        graph = [n for n in nodes if isinstance(n, lifecycle.GraphNode)]
         executor = make_executor(executor_kind)
         for node in nodes:
             executor.add_node(node)
+        # The start (pmlsm_msgs_py.lifecycle): every node configured, then activated, the sim
+        # last; by a manager in another process (its transitions come through the services
+        # the executor serves here), or here.
+        if managed:
+            _wait_until_configured(executor, graph, stop, bus)
+        else:
+            for i, node in enumerate(nodes):
+                if node in graph:
+                    starting = labels[i] if i < len(labels) else ''
+                    lifecycle.configure(node)
+            starting = ''
+        for node in nodes:
+            check_overrides(node)
+        realtime = any(getattr(n, 'mode', None) == 'realtime' for n in nodes)
         # Everything built so far (modules, nodes, warmed-up kernels) lives for the whole run:
         # moved out of the collector's generations, a full collection during the 1 kHz loop
         # no longer walks it (without this, one took up to 12 ms at start-up, 12 samples).
         gc.collect()
         gc.freeze()
-        until = (lambda: bool(stop) or done(nodes)) if done else (lambda: bool(stop))
+        if not managed:
+            lifecycle.bring_up(graph)
+        def until() -> bool:          # a signal, every node shut down (lifecycle), or the run's end
+            return (bool(stop) or (bool(graph) and all(n.shut_down for n in graph))
+                    or (done is not None and done(nodes)))
         if not stop and realtime and (realtime_request is not None or bus is None):
             spin_realtime(executor, nodes, until, bus, realtime_request or rt.RealtimeRequest.from_environ(), freeze)
         elif not stop:
@@ -650,16 +650,15 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     except rt.SchedulingError as exc:
         print(f'error: {exc}', file=sys.stderr, flush=True)
         status = 2
-    except (ValueError, ParameterException) as exc:   # a bad parameter at start-up: say which and stop
+    except (ValueError, ParameterException, lifecycle.LifecycleError) as exc:   # a bad parameter at start-up
         where = f'{starting}: ' if starting and not str(exc).startswith(f'{starting}:') else ''
         print(f'error: {where}{exc}', file=sys.stderr, flush=True)
         status = 2
     finally:
         for node in nodes:
-            hook = getattr(node, 'on_shutdown', None)
-            if hook is not None:
+            if isinstance(node, lifecycle.GraphNode) and node.configured:
                 try:
-                    hook()
+                    node.on_exit()
                 except Exception as exc:          # never let one node's hook keep the others alive
                     print(f'error: {node.get_name()} shutdown: {exc!r}', file=sys.stderr, flush=True)
         if finished:
@@ -677,6 +676,29 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, signal.SIG_IGN)
     return status
+
+
+CONFIGURE_WAIT_S = 120.0     # a managed process's longest wait for its manager's configure, s
+
+
+def _wait_until_configured(executor, graph: Sequence[Node], stop: list[int], bus: IntraProcessBus | None) -> None:
+    """A managed process (:data:`~pmlsm_msgs_py.lifecycle.MANAGED_ENV`): serve the lifecycle
+    services until every node is configured; raise what a node refused, or
+    :class:`~pmlsm_msgs_py.lifecycle.LifecycleError` if no manager came."""
+    deadline = time.monotonic() + CONFIGURE_WAIT_S
+    while not stop and rclpy.ok():
+        refused = next((n for n in graph if n.refusal is not None), None)
+        if refused is not None:
+            exc = refused.refusal
+            raise exc if str(exc).startswith(f'{refused.get_name()}:') else ValueError(f'{refused.get_name()}: {exc}')
+        if all(n.configured for n in graph):
+            return
+        if time.monotonic() > deadline:
+            waiting = ', '.join(n.get_name() for n in graph if not n.configured)
+            raise lifecycle.LifecycleError(
+                f'{waiting}: not configured within {CONFIGURE_WAIT_S:g} s ({lifecycle.MANAGED_ENV}=managed: the nodes '
+                'wait for a manager, e.g. pmlsm-lifecycle up)')
+        executor.spin_once(timeout_sec=0.05)
 
 
 def _close_recorder(recorder) -> int:

@@ -10,7 +10,10 @@ one process), ``record`` (true: an MCAP bag in <out>/bag, in-process when compos
 the generated parameters). The scenario and the parameter file are validated as by
 ``pmlsm launch``: a refused one stops the launch with its one-line reason; so does a domain
 on which another graph runs (the run lock and the look for other nodes of ``pmlsm launch``;
-the lock is held until the launch ends). The nodes write
+the lock is held until the launch ends). The nodes start by lifecycle handshake: the node
+processes wait, unconfigured, for the ``lifecycle`` process (``pmlsm-lifecycle up``), which
+configures every node, activates every node but the sim, then the sim (a node that refuses
+its parameters ends the launch; its log says why). The nodes write
 their traces and summaries into ``out``; ``pmlsm launch`` also merges them into metrics.json.
 Discovery stays as the environment sets it: export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 and a ROS_DOMAIN_ID of your own.
@@ -41,7 +44,7 @@ _LAUNCHERS: list = []
 
 
 def _graph(context, *args, **kwargs):
-    from pmlsm_sim.bench.launch import LaunchError, Launcher
+    from pmlsm_sim.bench.launch import LIFECYCLE, LaunchError, Launcher
     from pmlsm_sim.bench.outdir import default_out, prepare_out
     from pmlsm_sim.bench.scenario import load_scenario
 
@@ -67,10 +70,24 @@ def _graph(context, *args, **kwargs):
     _LAUNCHERS.append(launcher)               # its run lock lives as long as this launch
     actions = []
     for spec, extra in launcher.processes(params_file):
-        essential = spec.name in ('sim', 'composed')
+        if spec.name in ('sim', 'composed'):
+            on_exit = Shutdown(reason=f'{spec.name} finished')
+        elif spec.name == LIFECYCLE:          # the start: it exits 0 once the sim is active
+            on_exit = _stop_if_the_start_failed
+        else:
+            on_exit = None
         actions.append(Node(package=spec.package, executable=spec.executable, arguments=extra, output='log',
-                            on_exit=Shutdown(reason=f'{spec.name} finished') if essential else None))
+                            additional_env=spec.env, on_exit=on_exit))
     return actions
+
+
+def _stop_if_the_start_failed(event, context):
+    """The lifecycle start refused (a node refused its parameters, or did not come): the
+    launch ends, with the process's last line as the reason (its log has the node's)."""
+    if event.returncode != 0:
+        return [Shutdown(reason=f'the graph did not start (lifecycle exited with status {event.returncode}; '
+                                'its log names the node and its reason)')]
+    return None
 
 
 def generate_launch_description() -> LaunchDescription:

@@ -55,11 +55,11 @@ from std_srvs.srv import Trigger
 
 from pmlsm_msgs_py.quickstop import QuickStopConfig
 from pmlsm_msgs_py import intra, topics
+from pmlsm_msgs_py.lifecycle import GraphNode
 from pmlsm_msgs_py.callback_timing import callback_timing, committed, period_figures
 from pmlsm_msgs_py.protocol import (DUPLICATE, FOREIGN, FUTURE, START_GRACE_SAMPLES, STALE, CommandArbiter,
                                     lockstep_wait, run_refusal)
-from pmlsm_msgs_py.runtime import (destroyed_if_refused,
-                                   WriterWatch, config_from_parameters, declare, declare_axes, declare_config,
+from pmlsm_msgs_py.runtime import (WriterWatch, config_from_parameters, declare, declare_axes, declare_config,
                                    declare_field, declare_run_id, keep_clock_fixed, run_nodes, wall_timer,
                                    write_summary)
 from pmlsm_msgs_py.graph_params import GraphParams
@@ -101,12 +101,15 @@ def declare_cabinet(node: Node) -> Cabinet:
     return cabinet_from(axes, values)
 
 
-class SimNode(Node):
+class SimNode(GraphNode):
     """The drive cabinet as a node (see the module docstring)."""
 
-    @destroyed_if_refused
     def __init__(self, node_name: str = 'sim', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
+
+    def configure_node(self) -> None:
+        """The lifecycle's configure (:class:`pmlsm_msgs_py.lifecycle.GraphNode`): parameters
+        declared and checked, kernels warmed, endpoints created."""
         self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
         keep_clock_fixed(self)
@@ -186,7 +189,7 @@ class SimNode(Node):
         self._clock_msg = Clock()
         self._wait_started = time.monotonic()
         self.wall_start = 0.0
-        self.start_timer = self.create_timer(0.01, self.on_start_check)
+        self.start_timer = None         # activate_node: waits for the graph to match
         self.step_timer = None
         # Real time: what steps the drives at 1/T_s. None: an rclpy timer of this node; the
         # composed graph's control loop sets itself here (pmlsm_msgs_py.realtime.RealtimeLoop).
@@ -203,10 +206,27 @@ class SimNode(Node):
 
     # -- start-up --------------------------------------------------------------------------
 
+    STARTS_MOTION = True                # activated after every other node of the graph
+
+    def activate_node(self) -> None:
+        """The lifecycle's activate: wait for the graph to match (at most start_timeout_s),
+        then publish sample 0 (:meth:`on_start_check`)."""
+        if self.start_timer is None:
+            self._wait_started = time.monotonic()
+            self.start_timer = self.create_timer(0.01, self.on_start_check)
+
+    def deactivate_refusal(self) -> str:
+        if self.started and not self.finished:
+            return ('motion has started: stop the run by SIGINT (the drives quick-stop every axis to rest) or let '
+                    'it end')
+        return ''
+
     def on_start_check(self) -> None:
         """Start once every node is matched; give up after start_timeout_s."""
         if self.finished:
             self.start_timer.cancel()
+            return
+        if not self.active:             # deactivated before motion: wait for the next activate
             return
         subscribers = {t: self.count_subscribers(t) for t in self.expected}
         # The state is this node's own writer: count the readers it has matched, not only
@@ -566,7 +586,7 @@ class SimNode(Node):
             self.tick_source.cancel()
         self.finished = True
 
-    def on_shutdown(self) -> None:
+    def on_exit(self) -> None:
         """SIGINT/SIGTERM before the end: bring every axis to rest (quick stop, in simulated
         time), then write the trace and the summary with the stop's figures."""
         if self.finished or not self.started:

@@ -39,10 +39,11 @@ import sys
 import tempfile
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from pmlsm_msgs_py.domains import DomainBusy, RunLock, claim_domain
+from pmlsm_msgs_py.graph_params import MANAGED_ENV
 from pmlsm_msgs_py.realtime import RealtimeRequest
 
 from . import results
@@ -73,6 +74,15 @@ class NodeProcess:
     executable: str
     popen: subprocess.Popen | None = None
     log_path: Path | None = None
+    env: dict[str, str] = field(default_factory=dict)     # what this process's environment adds
+
+
+#: The process that starts the graph: configure every node, activate every node but the sim,
+#: then the sim (:mod:`pmlsm_msgs_py.lifecycle`); it exits 0 once the sim is active.
+LIFECYCLE = 'lifecycle'
+#: What the graph's node processes get in their environment: their nodes wait, unconfigured,
+#: for the lifecycle process's transitions.
+MANAGED = {MANAGED_ENV: 'managed'}
 
 
 def ros_environment(out: Path, domain_id: int) -> dict[str, str]:
@@ -278,9 +288,15 @@ class Launcher:
         view = self.view
         if view is not None and not self.view_in_process:
             specs.append(NodeProcess('viewer', 'pmlsm_sim', 'viewer'))
+        for spec in specs:
+            if spec.name not in ('recorder', 'viewer'):
+                spec.env = dict(MANAGED)
+        specs.append(NodeProcess(LIFECYCLE, 'pmlsm_msgs_py', 'pmlsm-lifecycle'))
         out = []
         for spec in specs:
-            if spec.name == 'composed':
+            if spec.name == LIFECYCLE:
+                extra = ['up', 'sim', *axes, 'identifier', 'coordinator', '--starts-motion', 'sim']
+            elif spec.name == 'composed':
                 extra = ['--axes', *axes, *(['--without', *self.separate] if self.separate else []),
                          '--coordinator-grace-s', str(self.coordinator_grace_s),
                          *([] if self.intra_process else ['--no-intra-process']),
@@ -314,7 +330,7 @@ class Launcher:
     def _popen(self, spec: NodeProcess, extra: list[str]) -> None:
         spec.log_path = self.out / 'logs' / f'{spec.name}.log'
         log = open(spec.log_path, 'wb')
-        env = self._env
+        env = {**self._env, **spec.env}
         if spec.name == 'composed' or (not self.composed and self.realtime_asked):
             # The control thread's scheduling: the composed process's, or every node's when each
             # is a process of its own and it was asked for. A node split off a composed graph
@@ -382,7 +398,7 @@ class Launcher:
                 if rc is None:
                     if node.name in finishers:
                         pending.append(node.name)
-                elif rc == 0 and node.name in finishers:
+                elif rc == 0 and node.name in (*finishers, LIFECYCLE):
                     continue
                 elif not (self.out / MOTION_STARTED).exists():
                     # Before motion nothing is degraded yet: the graph cannot start without it.

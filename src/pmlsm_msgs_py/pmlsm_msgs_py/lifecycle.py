@@ -1,0 +1,354 @@
+"""The graph's nodes as ROS 2 managed nodes (``rclpy.lifecycle``), and the start that drives them.
+
+Every node of the control graph (sim, axes, identifier, coordinator) is a :class:`GraphNode`,
+a lifecycle node with the states every ROS 2 user knows (``ros2 lifecycle get/set``, or
+``pmlsm lifecycle`` where ros2cli is not installed):
+
+* built **unconfigured**: only its name and its lifecycle services exist;
+* **configure**: it declares and checks its parameters, warms its kernels and creates its
+  endpoints. A refused parameter fails the transition: the node stays unconfigured and logs
+  ``configure refused: <reason naming the parameter and its range>``. A configure is not
+  tried twice (its parameters are declared): restart the node;
+* **activate**: it starts its work. The axes, the identifier and the coordinator answer what
+  they receive; the sim (:attr:`GraphNode.STARTS_MOTION`) is activated after every other node
+  and only then waits for the graph to match and publishes sample 0;
+* **deactivate**: it stops its work (a controller then answers nothing: the sim's watchdog or
+  lockstep time-out faults that drive and the coordinator holds the others). The sim refuses
+  to be deactivated once motion has started: a running sim is stopped by SIGINT (the drives
+  quick-stop to rest) or at the end of its run;
+* **cleanup** is refused (restart the node); **shutdown** stops its work for good, and a
+  process whose every node is shut down ends as on SIGINT.
+
+The start is one sequence wherever it runs (:data:`START_ORDER`): configure every node, then
+activate every node but the sim, then the sim. In one process :func:`bring_up` runs it on the
+nodes; across processes :class:`LifecycleManager` runs it through the nodes' lifecycle
+services (``pmlsm-lifecycle up``, which ``pmlsm launch`` and the launch file start beside the
+node processes, whose nodes then wait for it: :data:`MANAGED_ENV`).
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import contextvars
+import os
+import sys
+import time
+from collections.abc import Iterator, Sequence
+
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.signals import SignalHandlerOptions
+
+from .graph_params import MANAGED_ENV
+
+__all__ = ['GraphNode', 'LifecycleError', 'LifecycleManager', 'MANAGED_ENV', 'TRANSITIONS', 'bring_up',
+           'built_unconfigured', 'main', 'start_order']
+
+
+#: The transitions a user may ask for by label (lifecycle_msgs/Transition ids).
+TRANSITIONS = {'configure': Transition.TRANSITION_CONFIGURE, 'activate': Transition.TRANSITION_ACTIVATE,
+               'deactivate': Transition.TRANSITION_DEACTIVATE, 'cleanup': Transition.TRANSITION_CLEANUP,
+               'shutdown': Transition.TRANSITION_UNCONFIGURED_SHUTDOWN}
+_SHUTDOWN_FROM = {'unconfigured': Transition.TRANSITION_UNCONFIGURED_SHUTDOWN,
+                  'inactive': Transition.TRANSITION_INACTIVE_SHUTDOWN,
+                  'active': Transition.TRANSITION_ACTIVE_SHUTDOWN}
+
+_UNCONFIGURED: contextvars.ContextVar[bool] = contextvars.ContextVar('pmlsm_build_unconfigured', default=False)
+
+
+class LifecycleError(RuntimeError):
+    """A node refused a transition, or did not answer."""
+
+
+@contextlib.contextmanager
+def built_unconfigured() -> Iterator[None]:
+    """Within it, a :class:`GraphNode` built without ``autostart`` stays unconfigured (what a
+    process under a manager, or :func:`bring_up`, does with the nodes its factories build)."""
+    token = _UNCONFIGURED.set(True)
+    try:
+        yield
+    finally:
+        _UNCONFIGURED.reset(token)
+
+
+class GraphNode(LifecycleNode):
+    """A managed node of the control graph (see the module docstring).
+
+    Subclasses put what their constructor did into :meth:`configure_node`, the start of
+    their work into :meth:`activate_node`. Built with ``autostart`` (the default outside
+    :func:`built_unconfigured`) the node configures and activates itself at once, and a
+    refused parameter raises from the constructor as before (the node destroys itself first,
+    so its name leaves the domain at once)."""
+
+    #: The node whose activation starts motion (the sim): activated after every other node.
+    STARTS_MOTION = False
+    # What a process's loop reads of every node, configured or not.
+    mode: str | None = None
+    finished = False
+    exit_status = 0
+
+    def __init__(self, node_name: str, *, autostart: bool | None = None, **node_kwargs) -> None:
+        super().__init__(node_name, **node_kwargs)
+        self.configured = False
+        self.active = False
+        self.shut_down = False
+        self.refusal: BaseException | None = None      # why configure failed
+        if autostart is None:
+            autostart = not _UNCONFIGURED.get()
+        if autostart:
+            try:
+                configure(self)
+                activate(self)
+            except BaseException:
+                with contextlib.suppress(Exception):
+                    self.destroy_node()
+                raise
+
+    # -- what a subclass writes ------------------------------------------------------------
+
+    def configure_node(self) -> None:
+        """Declare and check the parameters, warm the kernels, create the endpoints; raise
+        ValueError (naming the parameter and its range) to refuse."""
+        raise NotImplementedError
+
+    def activate_node(self) -> None:
+        """Start the work (default: answer what comes)."""
+
+    def deactivate_refusal(self) -> str:
+        """Why the node may not be deactivated now ('' : it may)."""
+        return ''
+
+    def on_exit(self) -> None:
+        """Run once before the node is destroyed at the end of its process (configured nodes
+        only): write the summary; the sim brings the axes to rest."""
+
+    # -- the transitions -------------------------------------------------------------------
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self.refusal is not None:
+            self.get_logger().error(f'configure refused: it failed before ({self.refusal}); restart the node')
+            return TransitionCallbackReturn.FAILURE
+        try:
+            self.configure_node()
+        except Exception as exc:        # noqa: BLE001 - the transition fails and says why
+            self.refusal = exc
+            self.get_logger().error(f'configure refused: {exc}')
+            return TransitionCallbackReturn.FAILURE
+        self.configured = True
+        return super().on_configure(state)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self.activate_node()
+        except Exception as exc:        # noqa: BLE001
+            self.get_logger().error(f'activate refused: {exc}')
+            return TransitionCallbackReturn.FAILURE
+        self.active = True
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        reason = self.deactivate_refusal()
+        if reason:
+            self.get_logger().warning(f'deactivate refused: {reason}')
+            return TransitionCallbackReturn.FAILURE
+        self.active = False
+        self.get_logger().warning('deactivated: this node answers nothing until it is activated again')
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.get_logger().warning('cleanup refused: a node of the graph is configured once; restart it to '
+                                  'configure it again')
+        return TransitionCallbackReturn.FAILURE
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self.shut_down = True
+        return super().on_shutdown(state)
+
+    @property
+    def state_label(self) -> str:
+        return self._state_machine.current_state[1]
+
+
+def configure(node: GraphNode) -> None:
+    """Configure ``node`` in this process; raise what refused it."""
+    if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+        raise node.refusal if node.refusal is not None else LifecycleError(f'{node.get_name()}: configure failed')
+
+
+def activate(node: GraphNode) -> None:
+    if node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+        raise LifecycleError(f'{node.get_name()}: activate failed (see its log)')
+
+
+def start_order(names: Sequence[str], starts_motion: Sequence[bool]) -> list[str]:
+    """The activation order: every node but those that start motion, in the given order,
+    then those (the sim)."""
+    return [n for n, s in zip(names, starts_motion) if not s] + [n for n, s in zip(names, starts_motion) if s]
+
+
+#: The start, wherever it runs: configure all, activate all but the sim, activate the sim.
+START_ORDER = ('configure every node', 'activate every node but the sim', 'activate the sim')
+
+
+def bring_up(nodes: Sequence[GraphNode]) -> None:
+    """The start in one process (:data:`START_ORDER`); a node that refuses raises what it
+    refused (the others stay as they are)."""
+    for node in nodes:
+        if not node.configured:
+            configure(node)
+    by_name = {node.get_name(): node for node in nodes}
+    for name in start_order(list(by_name), [n.STARTS_MOTION for n in by_name.values()]):
+        if not by_name[name].active:
+            activate(by_name[name])
+
+
+class LifecycleManager:
+    """The start across processes, through the services ``ros2 lifecycle`` calls
+    (``/<node>/change_state``, ``/<node>/get_state``), on ``node``'s domain."""
+
+    def __init__(self, node, timeout_s: float = 10.0) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+        self.node, self.timeout_s = node, timeout_s
+        self.executor = SingleThreadedExecutor(context=node.context)
+        self.executor.add_node(node)
+        self._change: dict[str, object] = {}
+        self._get: dict[str, object] = {}
+        # Why a node refused: its own log line (the change_state answer says only no).
+        from rcl_interfaces.msg import Log
+        from rclpy.qos import DurabilityPolicy, QoSProfile
+        self.refusals: dict[str, str] = {}
+        self._rosout = node.create_subscription(
+            Log, '/rosout', self._on_log, QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+
+    def _on_log(self, msg) -> None:
+        if msg.level >= 30 and msg.msg.partition(': ')[0].endswith(' refused'):    # 'configure refused: ...'
+            self.refusals[msg.name] = msg.msg
+
+    def why(self, name: str, wait_s: float = 1.0) -> str:
+        """The refusal ``name`` logged (waits at most ``wait_s`` for its log line)."""
+        key = name.lstrip('/').replace('/', '.')
+        deadline = time.monotonic() + wait_s
+        while key not in self.refusals and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+        return self.refusals.get(key, 'refused (its log says why)')
+
+    def _clients(self, name: str):
+        if name not in self._change:
+            base = name if name.startswith('/') else f'/{name}'
+            self._change[name] = self.node.create_client(ChangeState, f'{base}/change_state')
+            self._get[name] = self.node.create_client(GetState, f'{base}/get_state')
+        return self._change[name], self._get[name]
+
+    def wait_for(self, names: Sequence[str], timeout_s: float) -> list[str]:
+        """Wait until every node's lifecycle services are there; those still missing."""
+        deadline = time.monotonic() + timeout_s
+        missing = list(names)
+        while missing and time.monotonic() < deadline:
+            missing = [n for n in missing if not all(c.service_is_ready() for c in self._clients(n))]
+            if missing:
+                self.executor.spin_once(timeout_sec=0.05)
+        return missing
+
+    def _call(self, client, request, what: str):
+        future = client.call_async(request)
+        self.executor.spin_until_future_complete(future, timeout_sec=self.timeout_s)
+        if not future.done():
+            raise LifecycleError(f'{what}: no answer within {self.timeout_s:g} s')
+        return future.result()
+
+    def get(self, name: str) -> str:
+        """The node's state label (unconfigured, inactive, active, finalized, ...)."""
+        _, client = self._clients(name)
+        return self._call(client, GetState.Request(), f'{name}: get_state').current_state.label
+
+    def set(self, name: str, transition: str) -> bool:
+        """Ask ``name`` for ``transition`` (a label of :data:`TRANSITIONS`); whether it succeeded."""
+        if transition not in TRANSITIONS:
+            raise LifecycleError(f'transition {transition!r}: allowed {", ".join(TRANSITIONS)}')
+        client, _ = self._clients(name)
+        tid = TRANSITIONS[transition]
+        if transition == 'shutdown':
+            tid = _SHUTDOWN_FROM.get(self.get(name), tid)
+        self.refusals.pop(name.lstrip('/').replace('/', '.'), None)
+        request = ChangeState.Request()
+        request.transition.id = tid
+        return bool(self._call(client, request, f'{name}: {transition}').success)
+
+    def bring_up(self, names: Sequence[str], starts_motion: Sequence[str], wait_s: float = 60.0,
+                 report=print) -> None:
+        """:data:`START_ORDER` on the nodes ``names`` (those in ``starts_motion`` last)."""
+        missing = self.wait_for(names, wait_s)
+        if missing:
+            raise LifecycleError(f'no lifecycle services of {", ".join(missing)} within {wait_s:g} s')
+        for name in names:
+            state = self.get(name)
+            if state == 'unconfigured' and not self.set(name, 'configure'):
+                raise LifecycleError(f'{name}: {self.why(name)}')
+            if state not in ('unconfigured', 'inactive', 'active'):
+                raise LifecycleError(f'{name}: in state {state}, cannot be started')
+        report(f'configured: {", ".join(names)}')
+        order = start_order(list(names), [n in starts_motion for n in names])
+        for name in order:
+            if self.get(name) != 'active' and not self.set(name, 'activate'):
+                raise LifecycleError(f'{name}: {self.why(name)}')
+        report(f'active: {", ".join(order)}')
+
+
+def _manager_node(name: str):
+    import rclpy
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node(name, context=context, start_parameter_services=False,
+                             enable_rosout=False)
+    return context, node
+
+
+def main(args: list[str] | None = None) -> int:
+    """``pmlsm-lifecycle get NODE`` | ``set NODE TRANSITION`` | ``up NODE... [--starts-motion
+    NODE...]`` on the domain of ``ROS_DOMAIN_ID`` (``pmlsm lifecycle`` too). Exit 0 done, 1 a
+    node refused or did not answer, 2 a bad option."""
+    parser = argparse.ArgumentParser(prog='pmlsm lifecycle', description='the graph nodes\' lifecycle states and '
+                                     'transitions (like ros2 lifecycle)')
+    sub = parser.add_subparsers(dest='command', required=True)
+    get = sub.add_parser('get', help="a node's state")
+    get.add_argument('node')
+    put = sub.add_parser('set', help='ask a node for a transition')
+    put.add_argument('node')
+    put.add_argument('transition', choices=list(TRANSITIONS))
+    up = sub.add_parser('up', help='the start: configure all, activate all but the sim, then the sim')
+    up.add_argument('nodes', nargs='+')
+    up.add_argument('--starts-motion', nargs='*', default=['sim'], metavar='NODE',
+                    help='activated after every other node (default: sim)')
+    up.add_argument('--wait-s', type=float, default=60.0, help="how long to wait for the nodes' services, s")
+    opts = parser.parse_args(args)
+    if opts.command == 'up' and not 0 < opts.wait_s <= 3600:
+        parser.error(f'--wait-s {opts.wait_s:g}: allowed 0 < S <= 3600')
+    context, node = _manager_node(f'_pmlsm_lifecycle_{os.getpid()}')
+    try:
+        manager = LifecycleManager(node)
+        if opts.command == 'up':
+            manager.bring_up(opts.nodes, opts.starts_motion, opts.wait_s,
+                             report=lambda line: print(f'pmlsm lifecycle: {line}', flush=True))
+            return 0
+        if manager.wait_for([opts.node], 5.0):
+            print(f'error: {opts.node}: no lifecycle services found on ROS_DOMAIN_ID='
+                  f'{os.environ.get("ROS_DOMAIN_ID", "0")} within 5 s', file=sys.stderr)
+            return 1
+        if opts.command == 'get':
+            print(manager.get(opts.node))
+            return 0
+        ok = manager.set(opts.node, opts.transition)
+        print(f'{opts.transition}: {"done" if ok else manager.why(opts.node)}; now {manager.get(opts.node)}')
+        return 0 if ok else 1
+    except LifecycleError as exc:
+        print(f'error: {exc}', file=sys.stderr, flush=True)
+        return 1
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
