@@ -181,7 +181,7 @@ def test_sim_brings_every_axis_to_rest_when_stopped(context, tmp_path):
     sim = _sim(context, tmp_path, 'lockstep')
     _drive_sim(sim, AxisController(axis_configs(PAPER_1S)), 20, {})
     speed = float(np.abs(sim.drives.plant.velocity_mps).max())
-    sim.on_shutdown()
+    sim.on_exit()
     stop = sim.shutdown_stop
     print(f'shutdown at {speed:.2f} m/s: at rest after {stop["time_to_rest_s"] * 1e3:.0f} ms, '
           f'{stop["max_stop_distance_m"] * 1e3:.1f} mm, {stop["max_speed_after_mps"] * 1e3:.2f} mm/s left')

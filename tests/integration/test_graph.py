@@ -111,6 +111,10 @@ class InProcessGraph:
         if self.bus is not None:
             intra.disable(self.context)
         rclpy.shutdown(context=self.context)
+        # Its participant leaves the domain now: a lifecycle node's own references keep it
+        # from being freed when the test ends, and a later test's domain look on the same
+        # ROS_DOMAIN_ID found its nodes ("in use by 12 node(s): /sim ...").
+        self.context.destroy()
 
 
 @pytest.mark.timeout(240)
@@ -281,7 +285,6 @@ def test_a_forged_fault_report_is_cleared_by_the_documented_resets(tmp_path, ros
         assert coordinator.on_reset_faults(Trigger.Request(), Trigger.Response()).success
     finally:
         graph.close()
-        graph.context.destroy()
 
 
 @pytest.mark.timeout(120)
@@ -323,7 +326,6 @@ def test_pmlsm_reset_clears_every_latched_fault_and_ends_the_hold(tmp_path, ros_
             child.kill()
             child.wait()
         graph.close()
-        graph.context.destroy()
 
 
 @pytest.mark.timeout(60)

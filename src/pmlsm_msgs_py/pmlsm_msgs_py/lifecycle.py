@@ -54,6 +54,8 @@ _SHUTDOWN_FROM = {'unconfigured': Transition.TRANSITION_UNCONFIGURED_SHUTDOWN,
                   'inactive': Transition.TRANSITION_INACTIVE_SHUTDOWN,
                   'active': Transition.TRANSITION_ACTIVE_SHUTDOWN}
 
+_LABELS = {**{tid: label for label, tid in TRANSITIONS.items()}, **{tid: 'shutdown' for tid in _SHUTDOWN_FROM.values()}}
+
 _UNCONFIGURED: contextvars.ContextVar[bool] = contextvars.ContextVar('pmlsm_build_unconfigured', default=False)
 
 
@@ -166,9 +168,35 @@ class GraphNode(LifecycleNode):
         self.shut_down = True
         return super().on_shutdown(state)
 
+    def destroy_node(self) -> None:
+        """rclpy's, and the lifecycle state machine too: it holds the rcl node (rclpy 7.1
+        leaves it to the garbage collector, and the node's callbacks make a cycle), so the
+        node, and the participant of a destroyed context, stayed on the domain until a
+        collection found it (a later test's domain look saw "/coordinator")."""
+        super().destroy_node()
+        machine = getattr(self, '_state_machine', None)
+        if machine is not None:
+            machine.destroy_when_not_in_use()
+        self._callbacks = {}
+
     @property
     def state_label(self) -> str:
         return self._state_machine.current_state[1]
+
+    def _LifecycleNodeMixin__on_change_state(self, request: ChangeState.Request,
+                                             response: ChangeState.Response) -> ChangeState.Response:
+        """The change_state service (rclpy 7.1 binds it under this name when the node is
+        built): a transition the current state does not have (``cleanup`` while active) is
+        answered no, where rclpy's handler raised out of the executor and ended the
+        node's process."""
+        available = {t[0]: t[1] for t in self._state_machine.available_transitions}
+        wanted = request.transition.label or _LABELS.get(request.transition.id, str(request.transition.id))
+        if request.transition.id not in available and wanted not in available.values():
+            self.get_logger().warning(f'{wanted} refused: not available in state {self.state_label} '
+                                      f'(available: {", ".join(available.values()) or "none"})')
+            response.success = False
+            return response
+        return LifecycleNode._LifecycleNodeMixin__on_change_state(self, request, response)
 
 
 def configure(node: GraphNode) -> None:
@@ -208,7 +236,7 @@ class LifecycleManager:
     """The start across processes, through the services ``ros2 lifecycle`` calls
     (``/<node>/change_state``, ``/<node>/get_state``), on ``node``'s domain."""
 
-    def __init__(self, node, timeout_s: float = 10.0) -> None:
+    def __init__(self, node, timeout_s: float = 60.0) -> None:
         from rclpy.executors import SingleThreadedExecutor
         self.node, self.timeout_s = node, timeout_s
         self.executor = SingleThreadedExecutor(context=node.context)
@@ -252,11 +280,35 @@ class LifecycleManager:
         return missing
 
     def _call(self, client, request, what: str):
-        future = client.call_async(request)
-        self.executor.spin_until_future_complete(future, timeout_sec=self.timeout_s)
-        if not future.done():
-            raise LifecycleError(f'{what}: no answer within {self.timeout_s:g} s')
-        return future.result()
+        return self._call_all([(client, request, what)])[0]
+
+    #: A get_state without an answer after this long is sent again, s. A service is "ready"
+    #: once its request path has matched; its answer path may match later, and an answer
+    #: sent before that is lost (seen on a loaded machine: a get_state never answered). A
+    #: get_state is safe to repeat, and the start asks one of every node before any change.
+    RESEND_S = 1.0
+
+    def _call_all(self, calls: Sequence[tuple]) -> list:
+        """Send every (client, request, what) at once and wait for all the answers (the
+        nodes of several processes configure side by side: each warms its kernels)."""
+        futures = [client.call_async(request) for client, request, _ in calls]
+        sent = [time.monotonic()] * len(calls)
+        deadline = time.monotonic() + self.timeout_s
+        while not all(f.done() for f in futures) and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+            for i, (client, request, _) in enumerate(calls):
+                if (not futures[i].done() and isinstance(request, GetState.Request)
+                        and time.monotonic() - sent[i] > self.RESEND_S):
+                    futures[i], sent[i] = client.call_async(request), time.monotonic()
+        late = [what for f, (_, _, what) in zip(futures, calls) if not f.done()]
+        if late:
+            raise LifecycleError(f'{", ".join(late)}: no answer within {self.timeout_s:g} s')
+        return [f.result() for f in futures]
+
+    def _change_request(self, transition_id: int) -> ChangeState.Request:
+        request = ChangeState.Request()
+        request.transition.id = transition_id
+        return request
 
     def get(self, name: str) -> str:
         """The node's state label (unconfigured, inactive, active, finalized, ...)."""
@@ -268,13 +320,12 @@ class LifecycleManager:
         if transition not in TRANSITIONS:
             raise LifecycleError(f'transition {transition!r}: allowed {", ".join(TRANSITIONS)}')
         client, _ = self._clients(name)
+        state = self.get(name)          # also proves the way back from the node (RESEND_S)
         tid = TRANSITIONS[transition]
         if transition == 'shutdown':
-            tid = _SHUTDOWN_FROM.get(self.get(name), tid)
+            tid = _SHUTDOWN_FROM.get(state, tid)
         self.refusals.pop(name.lstrip('/').replace('/', '.'), None)
-        request = ChangeState.Request()
-        request.transition.id = tid
-        return bool(self._call(client, request, f'{name}: {transition}').success)
+        return bool(self._call(client, self._change_request(tid), f'{name}: {transition}').success)
 
     def bring_up(self, names: Sequence[str], starts_motion: Sequence[str], wait_s: float = 60.0,
                  report=print) -> None:
@@ -282,12 +333,17 @@ class LifecycleManager:
         missing = self.wait_for(names, wait_s)
         if missing:
             raise LifecycleError(f'no lifecycle services of {", ".join(missing)} within {wait_s:g} s')
-        for name in names:
-            state = self.get(name)
-            if state == 'unconfigured' and not self.set(name, 'configure'):
-                raise LifecycleError(f'{name}: {self.why(name)}')
-            if state not in ('unconfigured', 'inactive', 'active'):
-                raise LifecycleError(f'{name}: in state {state}, cannot be started')
+        states = dict(zip(names, (answer.current_state.label for answer in self._call_all(
+            [(self._clients(n)[1], GetState.Request(), f'{n}: get_state') for n in names]))))
+        stuck = [f'{n} ({s})' for n, s in states.items() if s not in ('unconfigured', 'inactive', 'active')]
+        if stuck:
+            raise LifecycleError(f'cannot be started: {", ".join(stuck)}')
+        todo = [n for n in names if states[n] == 'unconfigured']
+        answers = self._call_all([(self._clients(n)[0], self._change_request(TRANSITIONS['configure']),
+                                   f'{n}: configure') for n in todo])
+        refused = [n for n, answer in zip(todo, answers) if not answer.success]
+        if refused:
+            raise LifecycleError('; '.join(f'{n}: {self.why(n)}' for n in refused))
         report(f'configured: {", ".join(names)}')
         order = start_order(list(names), [n in starts_motion for n in names])
         for name in order:

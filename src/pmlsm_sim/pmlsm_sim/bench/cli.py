@@ -540,6 +540,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="how long the coordinator's reset is asked again while the others' reports come in, s "
                           '(0.1-60, default %(default)s)')
     rst.set_defaults(func=_cmd_reset)
+    sub.add_parser('lifecycle', help="get or set a node's lifecycle state, or start a graph's nodes in order "
+                   '(like ros2 lifecycle; pmlsm lifecycle -h)', add_help=False)
     top = sub.add_parser('topic', help='list, echo, hz, info (like ros2 topic)', add_help=False)
     top.add_argument('rest', nargs=argparse.REMAINDER)
     top.set_defaults(func=_cmd_topic)
@@ -554,6 +556,10 @@ def main(argv: list[str] | None = None) -> int:
         from pmlsm_msgs_py.topic_cli import main as topic_main
         command, debug = 'topic', '--debug' in argv
         run = lambda: topic_main([a for a in argv[1:] if a != '--debug'], prog='pmlsm topic')  # noqa: E731
+    elif argv[:1] == ['lifecycle']:
+        from pmlsm_msgs_py.lifecycle import main as lifecycle_main
+        command, debug = 'lifecycle', '--debug' in argv
+        run = lambda: lifecycle_main([a for a in argv[1:] if a != '--debug'])  # noqa: E731
     else:
         args = build_parser().parse_args(argv)
         command, debug = args.command, args.debug

@@ -31,6 +31,9 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ['topic']:
         from pmlsm_msgs_py.topic_cli import main as topic_main
         return topic_main(argv[1:], prog='pmlsm topic')
+    if argv[:1] == ['lifecycle']:                # like ros2 lifecycle, without loading the bench
+        from pmlsm_msgs_py.lifecycle import main as lifecycle_main
+        return lifecycle_main(argv[1:])
     from .cli import main as bench_main
     return bench_main(argv)
 

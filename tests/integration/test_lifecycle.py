@@ -1,0 +1,191 @@
+"""The graph's nodes as managed nodes (pmlsm_msgs_py.lifecycle): what each state holds, the
+start order, the refusals, and the lifecycle services across processes (what ``ros2
+lifecycle get/set`` calls; ``pmlsm lifecycle`` here, where ros2cli is not installed)."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from pmlsm_axis.axis_node import AxisNode
+from pmlsm_coordinator.coordinator_node import CoordinatorNode
+from pmlsm_identification.identifier_node import IdentifierNode
+from pmlsm_msgs_py import lifecycle
+from pmlsm_msgs_py.lifecycle import GraphNode, LifecycleManager, built_unconfigured, start_order
+from pmlsm_sim.bench.params import _dump, node_parameters
+from pmlsm_sim.bench.scenario import load_scenario
+from pmlsm_sim.sim_node import SimNode
+
+SCENARIO = 'paper-noload-vgacc'
+LIFECYCLE = str(Path(sys.executable).with_name('pmlsm-lifecycle'))
+
+
+@pytest.fixture
+def graph_context(tmp_path, ros_domain):
+    """A Context with the scenario's parameter file, as a node process gets it."""
+    params = tmp_path / 'params.yaml'
+    params.write_text(_dump(node_parameters(load_scenario(SCENARIO, {'duration_s': 0.2}), tmp_path, 'lockstep')))
+    ctx = Context()
+    rclpy.init(args=['--ros-args', '--params-file', str(params)], context=ctx, domain_id=ros_domain)
+    yield ctx, params
+    rclpy.shutdown(context=ctx)
+    ctx.destroy()
+
+
+def _build(ctx) -> list[GraphNode]:
+    with built_unconfigured():
+        return [SimNode('sim', context=ctx), AxisNode('axis1', context=ctx), AxisNode('axis2', context=ctx),
+                AxisNode('axis3', context=ctx), IdentifierNode('identifier', context=ctx),
+                CoordinatorNode('coordinator', context=ctx)]
+
+
+def test_the_start_order_activates_whoever_starts_motion_last():
+    assert start_order(['sim', 'axis1', 'identifier', 'coordinator'], [True, False, False, False]) == \
+        ['axis1', 'identifier', 'coordinator', 'sim']
+    assert start_order(['a', 'b'], [False, False]) == ['a', 'b']
+
+
+def test_an_unconfigured_node_has_no_endpoints_and_configure_then_activate_start_it(graph_context):
+    ctx, _ = graph_context
+    nodes = _build(ctx)
+    try:
+        sim, axis1 = nodes[0], nodes[1]
+        assert {n.state_label for n in nodes} == {'unconfigured'}
+        assert not axis1.has_parameter('smc.damping')             # nothing declared yet
+        assert not any(p.topic_name.startswith('/pmlsm/') for p in axis1.publishers)
+        assert axis1.finished is False and sim.mode is None        # what a process loop reads, before configure
+        activated: list[str] = []
+        for node in nodes:
+            original = node.activate_node
+            node.activate_node = lambda node=node, original=original: (activated.append(node.get_name()),
+                                                                        original())[1]
+        lifecycle.bring_up(nodes)
+        assert activated == ['axis1', 'axis2', 'axis3', 'identifier', 'coordinator', 'sim']
+        assert {n.state_label for n in nodes} == {'active'}
+        assert axis1.has_parameter('smc.damping') and sim.start_timer is not None
+        assert '/pmlsm/axis1/current_command' in [p.topic_name for p in axis1.publishers]
+    finally:
+        for node in nodes:
+            node.destroy_node()
+
+
+def test_a_refused_parameter_fails_configure_names_it_and_leaves_the_node_unconfigured(graph_context):
+    ctx, _ = graph_context
+    with built_unconfigured():
+        axis = AxisNode('axis2', context=ctx, parameter_overrides=[Parameter('smc.damping', value=100.0)])
+    try:
+        assert axis.trigger_configure() == TransitionCallbackReturn.FAILURE
+        assert axis.state_label == 'unconfigured' and not axis.configured
+        assert 'smc.damping' in str(axis.refusal) and '10.0' in str(axis.refusal)
+        assert axis.trigger_configure() == TransitionCallbackReturn.FAILURE     # not tried twice: restart it
+        with pytest.raises(InvalidParameterValueException, match='smc.damping'):
+            lifecycle.configure(axis)
+    finally:
+        axis.destroy_node()
+    # Built with autostart (outside built_unconfigured), the constructor raises as before.
+    with pytest.raises(InvalidParameterValueException, match='smc.damping'):
+        AxisNode('axis2', context=ctx, parameter_overrides=[Parameter('smc.damping', value=100.0)])
+
+
+def test_deactivated_an_axis_answers_nothing_and_the_running_sim_refuses_it(graph_context):
+    ctx, _ = graph_context
+    nodes = _build(ctx)
+    try:
+        lifecycle.bring_up(nodes)
+        sim, axis1 = nodes[0], nodes[1]
+        assert axis1.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+        assert axis1.state_label == 'inactive'
+        axis1.on_state(JointState())
+        assert axis1.rejected_detail['inactive'] == 1 and axis1.answered == 0
+        assert axis1.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        axis1.on_state(JointState())                      # active again: refused for what it is (malformed)
+        assert axis1.rejected_detail['inactive'] == 1 and axis1.rejected == 2
+        assert axis1.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+        assert axis1.trigger_cleanup() == TransitionCallbackReturn.FAILURE          # configured once
+        assert axis1.state_label == 'inactive'
+        sim.started = True                               # as once the graph matched and sample 0 went out
+        assert sim.trigger_deactivate() == TransitionCallbackReturn.FAILURE
+        assert sim.state_label == 'active'
+    finally:
+        for node in nodes:
+            node.destroy_node()
+
+
+@pytest.mark.timeout(120)
+def test_a_managed_node_process_waits_unconfigured_and_the_lifecycle_command_drives_it(graph_context, ros_domain,
+                                                                                      tmp_path):
+    """An axis process under PMLSM_LIFECYCLE=managed (as pmlsm launch starts it) waits,
+    unconfigured, serving its lifecycle services; ``pmlsm-lifecycle get/set`` (a process of
+    its own) and a LifecycleManager in this process move it through configure, activate
+    and shutdown, after which the process ends by itself with status 0."""
+    _, params = graph_context
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PMLSM_LIFECYCLE='managed')
+    executable = Path(sys.prefix) / 'lib' / 'pmlsm_axis' / 'axis_node'
+    node_log = open(tmp_path / 'axis1.log', 'wb')
+    proc = subprocess.Popen([str(executable), '--ros-args', '--params-file', str(params), '-r', '__node:=axis1'],
+                            env=env, stdout=node_log, stderr=subprocess.STDOUT)
+    node_log.close()
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    manager_node = rclpy.create_node('lifecycle_test_manager', context=ctx)
+    try:
+        manager = LifecycleManager(manager_node)
+        assert manager.wait_for(['axis1'], 60.0) == []
+
+        def command(*args: str) -> subprocess.CompletedProcess:
+            return subprocess.run([LIFECYCLE, *args], env=env, capture_output=True, text=True, timeout=60)
+
+        got = command('get', 'axis1')
+        assert (got.returncode, got.stdout.strip()) == (0, 'unconfigured'), got.stderr
+        done = command('set', 'axis1', 'configure')
+        assert done.returncode == 0 and done.stdout.strip() == 'configure: done; now inactive', done.stderr
+        assert manager.get('axis1') == 'inactive'
+        assert manager.set('axis1', 'activate') and manager.get('axis1') == 'active'
+        refused = command('set', 'axis1', 'cleanup')
+        assert refused.returncode == 1, refused.stdout + refused.stderr   # not from active: answered, no crash
+        assert refused.stdout.strip() == ('cleanup: cleanup refused: not available in state active (available: '
+                                          'deactivate, shutdown); now active')
+        assert manager.set('axis1', 'shutdown') and manager.get('axis1') == 'finalized'
+        assert proc.wait(timeout=30) == 0, (tmp_path / 'axis1.log').read_text()
+        missing = command('get', 'axis9')
+        assert missing.returncode == 1 and 'axis9: no lifecycle services found' in missing.stderr
+        bad = command('set', 'axis1', 'explode')
+        assert bad.returncode == 2 and 'invalid choice' in bad.stderr
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        manager_node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        ctx.destroy()
+
+
+def test_the_launchers_process_list_ends_with_the_lifecycle_start_and_only_graph_nodes_wait_for_it(tmp_path):
+    """The launcher's half: the lifecycle process is in the process list of both forms (one
+    process per node, composed), the node processes get the managed environment, and the
+    recorder and the viewer (late joiners, plain nodes) do not."""
+    from pmlsm_sim.bench.launch import LIFECYCLE as NAME
+    from pmlsm_sim.bench.launch import Launcher
+    sc = load_scenario(SCENARIO, {'duration_s': 0.2})
+    for composed in (False, True):
+        launcher = Launcher(sc, tmp_path / f'run{composed}', composed=composed, domain_id=1, record=True)
+        procs = launcher.processes(tmp_path / 'params.yaml')
+        names = [spec.name for spec, _ in procs]
+        assert names[-1] == NAME
+        start_args = procs[-1][1]
+        assert start_args[:1] == ['up'] and start_args[-2:] == ['--starts-motion', 'sim']
+        assert set(start_args[1:-2]) == {'sim', 'axis1', 'axis2', 'axis3', 'identifier', 'coordinator'}
+        for spec, _ in procs:
+            managed = spec.name not in ('recorder', 'viewer', NAME)
+            assert spec.env == ({'PMLSM_LIFECYCLE': 'managed'} if managed else {}), spec.name
+        assert ('recorder' in names) is (not composed)
