@@ -189,3 +189,7 @@ def test_the_launchers_process_list_ends_with_the_lifecycle_start_and_only_graph
             managed = spec.name not in ('recorder', 'viewer', NAME)
             assert spec.env == ({'PMLSM_LIFECYCLE': 'managed'} if managed else {}), spec.name
         assert ('recorder' in names) is (not composed)
+    # --force (beside another graph of the same node names): no handshake, whose services would
+    # answer for both graphs; the nodes bring themselves up.
+    forced = Launcher(sc, tmp_path / 'forced', domain_id=1, force=True).processes(tmp_path / 'params.yaml')
+    assert NAME not in [spec.name for spec, _ in forced] and all(spec.env == {} for spec, _ in forced)

@@ -31,6 +31,7 @@ import argparse
 import contextlib
 import contextvars
 import os
+import signal
 import sys
 import time
 from collections.abc import Iterator, Sequence
@@ -387,6 +388,9 @@ def main(args: list[str] | None = None) -> int:
         if opts.command == 'up':
             manager.bring_up(opts.nodes, opts.starts_motion, opts.wait_s,
                              report=lambda line: print(f'pmlsm lifecycle: {line}', flush=True))
+            # Done: a stop of the graph while this closes (motion has just started) is not ours.
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, signal.SIG_IGN)
             return 0
         if manager.wait_for([opts.node], 5.0):
             print(f'error: {opts.node}: no lifecycle services found on ROS_DOMAIN_ID='
@@ -401,6 +405,9 @@ def main(args: list[str] | None = None) -> int:
     except LifecycleError as exc:
         print(f'error: {exc}', file=sys.stderr, flush=True)
         return 1
+    except KeyboardInterrupt:                   # SIGINT: the launcher stopping the graph
+        print('pmlsm lifecycle: stopped', file=sys.stderr, flush=True)
+        return 130
     finally:
         node.destroy_node()
         context.try_shutdown()

@@ -90,7 +90,7 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 
 
 def _cmd_launch(args: argparse.Namespace) -> int:
-    from .launch import LaunchError, launch
+    from .launch import LIFECYCLE, LaunchError, launch
     from .results import EXIT_STATUS
     if args.params_file:                         # refused before any directory is made
         from .params import read_parameter_file
@@ -119,7 +119,9 @@ def _cmd_launch(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         record = box[0].stop_record if box else {}
         codes = record.get('exit_codes', {})
-        clean = all(c == 0 for c in codes.values())
+        # The lifecycle process only starts the graph: stopped with it (it may still be closing
+        # when motion starts), its status says nothing about the nodes.
+        clean = all(c == 0 for name, c in codes.items() if name != LIFECYCLE)
         print(f'pmlsm launch: stopped by the user; every node stopped in {record.get("control_stop_s", 0.0):.2f} s, '
               f'exit codes {codes}', file=sys.stderr)
         return 0 if clean else 1
@@ -505,7 +507,8 @@ def build_parser() -> argparse.ArgumentParser:
     lau.add_argument('--seed', type=SEED)
     lau.add_argument('--domain-id', type=DOMAIN_ID, help='ROS_DOMAIN_ID of the graph (default: from the process id)')
     lau.add_argument('--force', action='store_true',
-                     help='start even on a domain where nodes of another graph run (default: refuse, naming them)')
+                     help='start even on a domain where nodes of another graph run (default: refuse, naming them); '
+                          'the nodes then bring themselves up without the lifecycle handshake')
     lau.add_argument('--params-file', help='ROS parameter file merged over the generated one (node: '
                      '{ros__parameters: {...}}); a bad field stops the launch with its name')
     lau.add_argument('--monitors', type=_count(0, 100, '--monitors'), default=0, metavar='N',

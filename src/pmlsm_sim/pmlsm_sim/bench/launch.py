@@ -144,7 +144,9 @@ class Launcher:
         intra_process: with ``composed``, hand the control topics from node to node in-process
             (False: through DDS, as between processes; for comparison).
         force: start even on a domain where other ROS nodes of a graph run
-            (:meth:`check_domain`).
+            (:meth:`check_domain`). The nodes then bring themselves up, without the lifecycle
+            process: the lifecycle services of two graphs' nodes of the same names answer
+            for each other (a second graph's manager would configure the first's nodes).
         trust_outside_writers: composed with in-process delivery, take the topics the
             composed process writes from writers in other processes too (the fault suite's
             message cases inject so, to test the nodes' own checks); by default they are
@@ -288,10 +290,11 @@ class Launcher:
         view = self.view
         if view is not None and not self.view_in_process:
             specs.append(NodeProcess('viewer', 'pmlsm_sim', 'viewer'))
-        for spec in specs:
-            if spec.name not in ('recorder', 'viewer'):
-                spec.env = dict(MANAGED)
-        specs.append(NodeProcess(LIFECYCLE, 'pmlsm_msgs_py', 'pmlsm-lifecycle'))
+        if not self.force:                  # see force in the class docstring
+            for spec in specs:
+                if spec.name not in ('recorder', 'viewer'):
+                    spec.env = dict(MANAGED)
+            specs.append(NodeProcess(LIFECYCLE, 'pmlsm_msgs_py', 'pmlsm-lifecycle'))
         out = []
         for spec in specs:
             if spec.name == LIFECYCLE:
@@ -511,7 +514,8 @@ class Launcher:
             if previous is not None:
                 signal.signal(signal.SIGTERM, previous)
             self.release_domain()
-        bad = {k: v for k, v in codes.items() if v not in (0, None) and k not in ('sim', 'coordinator', 'composed')}
+        bad = {k: v for k, v in codes.items()
+               if v not in (0, None) and k not in ('sim', 'coordinator', 'composed', LIFECYCLE)}
         if bad and any(v is None for v in codes.values()):
             raise LaunchError(f'nodes did not stop: {codes}')
         result = self.collect(time.monotonic() - start)
