@@ -411,6 +411,20 @@ def _state_all(k: int, y: np.ndarray) -> object:
 
 # -- the graph, one process per case (pmlsm faults) ----------------------------------------
 
+def test_first_sample_gate_does_not_wait_for_a_reader_discovered_after_its_first_look():
+    """A late joiner (a viewer, ``ros2 topic echo``) discovered while the gate waits for the
+    graph's readers does not keep the first sample back: the gate counts the readers it
+    discovered at its first look."""
+    from types import SimpleNamespace
+    from pmlsm_msgs_py.runtime import FirstSampleGate
+    seen = {'discovered': 2, 'matched': 0}
+    node = SimpleNamespace(count_subscribers=lambda topic: seen['discovered'], get_logger=lambda: None)
+    gate = FirstSampleGate(node, lambda: seen['matched'], '/pmlsm/setpoint', at_least=1, wait_s=60.0)
+    assert not gate.open()                      # the two readers of the graph, not matched yet
+    seen.update(discovered=3, matched=2)        # a viewer comes: discovered, not matched
+    assert gate.open() and gate.passed
+
+
 def test_first_sample_gate_waits_for_the_readers_then_gives_up(context):
     """FirstSampleGate (lockstep start-up): closed while the writer has matched fewer readers
     than it needs, open once a reader in the same participant is matched; without any reader

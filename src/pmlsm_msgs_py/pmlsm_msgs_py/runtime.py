@@ -201,7 +201,13 @@ class FirstSampleGate:
     The sim starts once it has *discovered* every reader and writer, which across hosts can
     come before a writer has matched its readers; a message of sample 0 sent then is lost
     (volatile QoS) and the lockstep time-outs fire. :meth:`open` is polled by the node (its
-    20 ms wait timer) while it holds the sample."""
+    20 ms wait timer) while it holds the sample.
+
+    The readers waited for are those discovered at the first poll (the graph's, started
+    before motion): a reader that comes later (a viewer, ``ros2 topic echo``) is not waited
+    for. Counted at every poll, a viewer discovered while the gate waited for a slow match
+    kept the first setpoint back until it matched too, up to ``wait_s``, and an axis took the
+    coordinator for lost."""
 
     def __init__(self, node: Node, matched: Callable[[], int], topic: str, at_least: int = 1,
                  wait_s: float | None = None) -> None:
@@ -211,12 +217,15 @@ class FirstSampleGate:
         self.at_least, self.wait_s = at_least, wait_s
         self.passed = False
         self._since: float | None = None
+        self._need: int | None = None
 
     def open(self) -> bool:
         """Whether the first sample may go now (True from then on)."""
         if self.passed:
             return True
-        need = max(self.at_least, self.node.count_subscribers(self.topic))
+        if self._need is None:
+            self._need = max(self.at_least, self.node.count_subscribers(self.topic))
+        need = self._need
         matched = self.matched()
         now = time.monotonic()
         self._since = self._since if self._since is not None else now
