@@ -240,9 +240,6 @@ def test_a_composed_graph_streams_from_its_tap_and_takes_gains_through_the_proto
     assert not leftovers(tmp_path / 'run')
 
 
-@pytest.mark.xfail(strict=False, reason='known gap (doc/known-gaps.md): with a viewer process beside a graph of '
-                   'node processes, an axis sometimes misses its first setpoints in lockstep and the run leaves the '
-                   "engine's samples (2 of about 10 runs on 2026-12-18)")
 @pytest.mark.timeout(240)
 def test_a_graph_of_node_processes_is_streamed_by_a_viewer_process(tmp_path, ros_domain):
     port = free_port()
