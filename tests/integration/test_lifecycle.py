@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -118,6 +119,93 @@ def test_deactivated_an_axis_answers_nothing_and_the_running_sim_refuses_it(grap
     finally:
         for node in nodes:
             node.destroy_node()
+
+
+def test_a_transition_asked_by_id_alone_that_the_state_lacks_is_answered_no(graph_context):
+    """rclpy's change_state handler raised out of the executor (ending the process) for a
+    transition the state has not; asked by id alone (``unconfigured_shutdown`` of an active
+    node) as well as by label, the node answers no and stays as it was."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+    ctx, _ = graph_context
+    nodes = _build(ctx)
+    try:
+        lifecycle.bring_up(nodes)
+        axis = nodes[1]
+        handler = axis._LifecycleNodeMixin__on_change_state
+        for ask in ({'id': Transition.TRANSITION_UNCONFIGURED_SHUTDOWN}, {'label': 'cleanup'}):
+            request = ChangeState.Request()
+            for key, value in ask.items():
+                setattr(request.transition, key, value)
+            assert handler(request, ChangeState.Response()).success is False
+            assert axis.state_label == 'active'
+        request = ChangeState.Request()
+        request.transition.label = 'deactivate'
+        assert handler(request, ChangeState.Response()).success is True and axis.state_label == 'inactive'
+    finally:
+        for node in nodes:
+            node.destroy_node()
+
+
+def _managed_axis(params: Path, domain: int, log: Path, *overrides: str) -> tuple[subprocess.Popen, dict]:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PMLSM_LIFECYCLE='managed')
+    extra = [a for o in overrides for a in ('-p', o)]
+    with open(log, 'wb') as out:
+        proc = subprocess.Popen([str(Path(sys.prefix) / 'lib' / 'pmlsm_axis' / 'axis_node'), '--ros-args',
+                                 '--params-file', str(params), '-r', '__node:=axis1', *extra],
+                                env=env, stdout=out, stderr=subprocess.STDOUT)
+    return proc, env
+
+
+def _lifecycle(env: dict, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([LIFECYCLE, *args], env=env, capture_output=True, text=True, timeout=90)
+
+
+@pytest.mark.timeout(120)
+def test_a_managed_process_that_refuses_stays_unconfigured_says_why_and_ends_at_shutdown(graph_context, ros_domain,
+                                                                                        tmp_path):
+    _, params = graph_context
+    proc, env = _managed_axis(params, ros_domain, tmp_path / 'axis1.log', 'smc.damping:=100.0')
+    try:
+        start = time.monotonic()
+        refused = _lifecycle(env, 'set', 'axis1', 'configure')
+        assert refused.returncode == 1, refused.stdout + refused.stderr
+        assert refused.stdout.startswith('configure: configure refused: ') and 'smc.damping' in refused.stdout
+        assert refused.stdout.rstrip().endswith('now unconfigured')
+        assert time.monotonic() - start < 60
+        assert proc.poll() is None                   # still there, unconfigured, answering
+        done = _lifecycle(env, 'set', 'axis1', 'shutdown')
+        assert done.returncode == 0, done.stdout + done.stderr
+        assert proc.wait(timeout=30) == 0            # every node shut down: it ends as on SIGINT
+        log = (tmp_path / 'axis1.log').read_text()
+        assert 'unknown parameter' not in log and 'Traceback' not in log, log
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.timeout(120)
+def test_a_managed_process_stopped_before_its_configure_exits_zero_without_an_error(graph_context, ros_domain,
+                                                                                    tmp_path):
+    """A Ctrl-C of a start (or the launcher stopping a graph whose start failed) reaches
+    processes still waiting: they end as on SIGINT (it said 'unknown parameter(s)' of every
+    override and exited 2)."""
+    import signal
+    _, params = graph_context
+    proc, env = _managed_axis(params, ros_domain, tmp_path / 'axis1.log')
+    try:
+        got = _lifecycle(env, 'get', 'axis1')                 # it is up and waiting
+        assert (got.returncode, got.stdout.strip()) == (0, 'unconfigured'), got.stderr
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+        log = (tmp_path / 'axis1.log').read_text()
+        assert 'error' not in log.lower(), log
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
 
 
 @pytest.mark.timeout(120)

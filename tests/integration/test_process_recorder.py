@@ -130,7 +130,7 @@ def test_the_writer_runs_on_idle_cpu_time_only(recorder):
     recorder.send()
     deadline = time.monotonic() + 10
     while os.sched_getscheduler(recorder._process.pid) != os.SCHED_IDLE and time.monotonic() < deadline:
-        time.sleep(0.01)                                         # the writer sets it as it starts
+        time.sleep(0.01)                                         # the recording process sets it after the start
     assert os.sched_getscheduler(recorder._process.pid) == os.SCHED_IDLE
     assert recorder.close() == {'/state': 10}
 

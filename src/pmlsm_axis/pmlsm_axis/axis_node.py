@@ -95,9 +95,7 @@ class AxisNode(GraphNode):
     def __init__(self, node_name: str = 'axis', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
 
-    def configure_node(self) -> None:
-        """The lifecycle's configure (:class:`pmlsm_msgs_py.lifecycle.GraphNode`): parameters
-        declared and checked, kernels warmed, endpoints created."""
+    def configure_node(self) -> None:           # GraphNode.configure_node: parameters, kernels, endpoints
         self.axis = declare(self, 'axis', self.get_name(), 'axis name as in the drive state', read_only=True)
         self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
@@ -343,6 +341,8 @@ class AxisNode(GraphNode):
     def on_wait_check(self) -> None:
         """Lockstep, wall clock: the coordinator is lost when the setpoint of the sample to
         answer is more than coordinator_timeout_s late."""
+        if not self.active:             # deactivated (lifecycle): no answer, no time-out taken
+            return
         if self.states.expected == 0 and self.states.ready() and self.setpoints.ready(0):
             self.try_control()                  # the first command waits for the sim's reader
             return

@@ -73,9 +73,7 @@ class CoordinatorNode(GraphNode):
     def __init__(self, node_name: str = 'coordinator', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
 
-    def configure_node(self) -> None:
-        """The lifecycle's configure (:class:`pmlsm_msgs_py.lifecycle.GraphNode`): parameters
-        declared and checked, kernels warmed, endpoints created."""
+    def configure_node(self) -> None:           # GraphNode.configure_node: parameters, kernels, endpoints
         self.axes = declare_axes(self)
         n = len(self.axes)
         self.mode = declare_field(self, GraphParams, 'mode')
@@ -295,6 +293,8 @@ class CoordinatorNode(GraphNode):
             self.coordinate(k * self.period_ns, self.states.take(), previous)
 
     def on_wait_check(self) -> None:
+        if not self.active:             # deactivated (lifecycle): no answer, no time-out taken
+            return
         if self.states.expected == 0 and self.states.ready():
             self.try_coordinate()              # the first sample waits for the axes' setpoint readers
             return

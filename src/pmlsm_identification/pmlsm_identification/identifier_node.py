@@ -38,9 +38,7 @@ class IdentifierNode(GraphNode):
     def __init__(self, node_name: str = 'identifier', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
 
-    def configure_node(self) -> None:
-        """The lifecycle's configure (:class:`pmlsm_msgs_py.lifecycle.GraphNode`): parameters
-        declared and checked, kernels warmed, endpoints created."""
+    def configure_node(self) -> None:           # GraphNode.configure_node: parameters, kernels, endpoints
         self.axes = declare_axes(self)
         self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
@@ -98,7 +96,7 @@ class IdentifierNode(GraphNode):
         self.take_state(msg)
 
     def on_hold_check(self) -> None:
-        if not self.first_estimates.open():
+        if not self.active or not self.first_estimates.open():    # deactivated (lifecycle): keep them
             return
         self._hold_timer.cancel()
         held, self._held = self._held, []

@@ -51,11 +51,9 @@ __all__ = ['GraphNode', 'LifecycleError', 'LifecycleManager', 'MANAGED_ENV', 'TR
 TRANSITIONS = {'configure': Transition.TRANSITION_CONFIGURE, 'activate': Transition.TRANSITION_ACTIVATE,
                'deactivate': Transition.TRANSITION_DEACTIVATE, 'cleanup': Transition.TRANSITION_CLEANUP,
                'shutdown': Transition.TRANSITION_UNCONFIGURED_SHUTDOWN}
-_SHUTDOWN_FROM = {'unconfigured': Transition.TRANSITION_UNCONFIGURED_SHUTDOWN,
-                  'inactive': Transition.TRANSITION_INACTIVE_SHUTDOWN,
-                  'active': Transition.TRANSITION_ACTIVE_SHUTDOWN}
-
-_LABELS = {**{tid: label for label, tid in TRANSITIONS.items()}, **{tid: 'shutdown' for tid in _SHUTDOWN_FROM.values()}}
+#: The state each transition ends in when it succeeds.
+_GOALS = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive', 'cleanup': 'unconfigured',
+          'shutdown': 'finalized'}
 
 _UNCONFIGURED: contextvars.ContextVar[bool] = contextvars.ContextVar('pmlsm_build_unconfigured', default=False)
 
@@ -191,8 +189,9 @@ class GraphNode(LifecycleNode):
         answered no, where rclpy's handler raised out of the executor and ended the
         node's process."""
         available = {t[0]: t[1] for t in self._state_machine.available_transitions}
-        wanted = request.transition.label or _LABELS.get(request.transition.id, str(request.transition.id))
-        if request.transition.id not in available and wanted not in available.values():
+        label = request.transition.label
+        if (label not in available.values()) if label else (request.transition.id not in available):
+            wanted = label or f'transition {request.transition.id}'
             self.get_logger().warning(f'{wanted} refused: not available in state {self.state_label} '
                                       f'(available: {", ".join(available.values()) or "none"})')
             response.success = False
@@ -235,33 +234,55 @@ def bring_up(nodes: Sequence[GraphNode]) -> None:
 
 class LifecycleManager:
     """The start across processes, through the services ``ros2 lifecycle`` calls
-    (``/<node>/change_state``, ``/<node>/get_state``), on ``node``'s domain."""
+    (``/<node>/change_state``, ``/<node>/get_state``), on ``node``'s domain. ``timeout_s``:
+    the longest wait for one answer (a configure warms the node's kernels: seconds on a
+    loaded machine)."""
+
+    #: A get_state without an answer after this long is sent again, s. A service is "ready"
+    #: once its request path has matched; its answer path may match later, and an answer
+    #: sent before that is lost (seen on a loaded machine: a get_state never answered). A
+    #: get_state is safe to repeat; a change is not, so while a change waits for its answer
+    #: the node's state is asked too, and the goal state reached counts as its success.
+    RESEND_S = 1.0
 
     def __init__(self, node, timeout_s: float = 60.0) -> None:
+        from rcl_interfaces.msg import Log
         from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile
         self.node, self.timeout_s = node, timeout_s
         self.executor = SingleThreadedExecutor(context=node.context)
         self.executor.add_node(node)
         self._change: dict[str, object] = {}
         self._get: dict[str, object] = {}
-        # Why a node refused: its own log line (the change_state answer says only no).
-        from rcl_interfaces.msg import Log
-        from rclpy.qos import DurabilityPolicy, QoSProfile
-        self.refusals: dict[str, str] = {}
+        # Why a node refused: its own log line (the change_state answer says only no), per
+        # node: (stamp ns, line), the lines of a refusal only.
+        self._logged: dict[str, list[tuple[int, str]]] = {}
+        self._asked_ns: dict[str, int] = {}
         self._rosout = node.create_subscription(
             Log, '/rosout', self._on_log, QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL))
 
+    @staticmethod
+    def _key(name: str) -> str:
+        """A node name as /rosout names its logger."""
+        return name.lstrip('/').replace('/', '.')
+
     def _on_log(self, msg) -> None:
         if msg.level >= 30 and msg.msg.partition(': ')[0].endswith(' refused'):    # 'configure refused: ...'
-            self.refusals[msg.name] = msg.msg
+            stamp = msg.stamp.sec * 10**9 + msg.stamp.nanosec
+            self._logged.setdefault(msg.name, []).append((stamp, msg.msg))
 
-    def why(self, name: str, wait_s: float = 1.0) -> str:
-        """The refusal ``name`` logged (waits at most ``wait_s`` for its log line)."""
-        key = name.lstrip('/').replace('/', '.')
+    def why(self, name: str, transition: str, wait_s: float = 1.0) -> str:
+        """The refusal of ``transition`` that ``name`` logged since it was asked (waits at
+        most ``wait_s`` for its log line)."""
+        key, since = self._key(name), self._asked_ns.get(self._key(name), 0)
+
+        def found() -> str:
+            return next((line for stamp, line in self._logged.get(key, [])
+                         if stamp >= since and line.startswith(f'{transition} refused:')), '')
         deadline = time.monotonic() + wait_s
-        while key not in self.refusals and time.monotonic() < deadline:
+        while not found() and time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.05)
-        return self.refusals.get(key, 'refused (its log says why)')
+        return found() or f'{transition} refused (its log says why)'
 
     def _clients(self, name: str):
         if name not in self._change:
@@ -280,53 +301,62 @@ class LifecycleManager:
                 self.executor.spin_once(timeout_sec=0.05)
         return missing
 
-    def _call(self, client, request, what: str):
-        return self._call_all([(client, request, what)])[0]
-
-    #: A get_state without an answer after this long is sent again, s. A service is "ready"
-    #: once its request path has matched; its answer path may match later, and an answer
-    #: sent before that is lost (seen on a loaded machine: a get_state never answered). A
-    #: get_state is safe to repeat, and the start asks one of every node before any change.
-    RESEND_S = 1.0
-
-    def _call_all(self, calls: Sequence[tuple]) -> list:
-        """Send every (client, request, what) at once and wait for all the answers (the
-        nodes of several processes configure side by side: each warms its kernels)."""
-        futures = [client.call_async(request) for client, request, _ in calls]
-        sent = [time.monotonic()] * len(calls)
-        deadline = time.monotonic() + self.timeout_s
-        while not all(f.done() for f in futures) and time.monotonic() < deadline:
+    def states(self, names: Sequence[str], timeout_s: float | None = None) -> dict[str, str]:
+        """Every node's state label (unconfigured, inactive, active, finalized, ...), asked
+        at once, each asked again every RESEND_S until it answers."""
+        timeout_s = self.timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + timeout_s
+        futures = {n: self._clients(n)[1].call_async(GetState.Request()) for n in names}
+        sent = dict.fromkeys(names, time.monotonic())
+        while not all(f.done() for f in futures.values()) and time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.05)
-            for i, (client, request, _) in enumerate(calls):
-                if (not futures[i].done() and isinstance(request, GetState.Request)
-                        and time.monotonic() - sent[i] > self.RESEND_S):
-                    futures[i], sent[i] = client.call_async(request), time.monotonic()
-        late = [what for f, (_, _, what) in zip(futures, calls) if not f.done()]
+            for n, f in futures.items():
+                if not f.done() and time.monotonic() - sent[n] > self.RESEND_S:
+                    futures[n], sent[n] = self._clients(n)[1].call_async(GetState.Request()), time.monotonic()
+        late = [n for n, f in futures.items() if not f.done()]
         if late:
-            raise LifecycleError(f'{", ".join(late)}: no answer within {self.timeout_s:g} s')
-        return [f.result() for f in futures]
+            raise LifecycleError(f'{", ".join(late)}: no answer to get_state within {timeout_s:g} s')
+        return {n: f.result().current_state.label for n, f in futures.items()}
 
-    def _change_request(self, transition_id: int) -> ChangeState.Request:
-        request = ChangeState.Request()
-        request.transition.id = transition_id
-        return request
+    def get(self, name: str, timeout_s: float | None = None) -> str:
+        return self.states([name], timeout_s)[name]
 
-    def get(self, name: str) -> str:
-        """The node's state label (unconfigured, inactive, active, finalized, ...)."""
-        _, client = self._clients(name)
-        return self._call(client, GetState.Request(), f'{name}: get_state').current_state.label
-
-    def set(self, name: str, transition: str) -> bool:
-        """Ask ``name`` for ``transition`` (a label of :data:`TRANSITIONS`); whether it succeeded."""
+    def change(self, names: Sequence[str], transition: str) -> dict[str, bool]:
+        """Ask every node of ``names`` for ``transition`` (a label of :data:`TRANSITIONS`) at
+        once; per node, whether it succeeded. A change without an answer counts as done once
+        the node's state is its goal (see RESEND_S)."""
         if transition not in TRANSITIONS:
             raise LifecycleError(f'transition {transition!r}: allowed {", ".join(TRANSITIONS)}')
-        client, _ = self._clients(name)
-        state = self.get(name)          # also proves the way back from the node (RESEND_S)
-        tid = TRANSITIONS[transition]
-        if transition == 'shutdown':
-            tid = _SHUTDOWN_FROM.get(state, tid)
-        self.refusals.pop(name.lstrip('/').replace('/', '.'), None)
-        return bool(self._call(client, self._change_request(tid), f'{name}: {transition}').success)
+        goal = _GOALS[transition]
+        request = ChangeState.Request()
+        request.transition.label = transition      # the node resolves it from its state (shutdown from any)
+        now_ns = time.time_ns()
+        for n in names:
+            self._asked_ns[self._key(n)] = now_ns
+        futures = {n: self._clients(n)[0].call_async(request) for n in names}
+        probes: dict[str, object] = {}
+        probed = dict.fromkeys(names, time.monotonic())
+        result: dict[str, bool] = {}
+        deadline = time.monotonic() + self.timeout_s
+        while len(result) < len(names) and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+            for n in names:
+                if n in result:
+                    continue
+                if futures[n].done():
+                    result[n] = bool(futures[n].result().success)
+                elif n in probes and probes[n].done() and probes[n].result().current_state.label == goal:
+                    result[n] = True                # the answer was lost; the node got there
+                elif time.monotonic() - probed[n] > self.RESEND_S:
+                    probes[n], probed[n] = self._clients(n)[1].call_async(GetState.Request()), time.monotonic()
+        late = [n for n in names if n not in result]
+        if late:
+            raise LifecycleError(f'{", ".join(late)}: no answer to {transition} within {self.timeout_s:g} s')
+        return result
+
+    def set(self, name: str, transition: str) -> bool:
+        """Ask ``name`` for ``transition``; whether it succeeded."""
+        return self.change([name], transition)[name]
 
     def bring_up(self, names: Sequence[str], starts_motion: Sequence[str], wait_s: float = 60.0,
                  report=print) -> None:
@@ -334,22 +364,19 @@ class LifecycleManager:
         missing = self.wait_for(names, wait_s)
         if missing:
             raise LifecycleError(f'no lifecycle services of {", ".join(missing)} within {wait_s:g} s')
-        states = dict(zip(names, (answer.current_state.label for answer in self._call_all(
-            [(self._clients(n)[1], GetState.Request(), f'{n}: get_state') for n in names]))))
+        states = self.states(names)
         stuck = [f'{n} ({s})' for n, s in states.items() if s not in ('unconfigured', 'inactive', 'active')]
         if stuck:
             raise LifecycleError(f'cannot be started: {", ".join(stuck)}')
-        todo = [n for n in names if states[n] == 'unconfigured']
-        answers = self._call_all([(self._clients(n)[0], self._change_request(TRANSITIONS['configure']),
-                                   f'{n}: configure') for n in todo])
-        refused = [n for n, answer in zip(todo, answers) if not answer.success]
+        done = self.change([n for n in names if states[n] == 'unconfigured'], 'configure')
+        refused = [n for n, ok in done.items() if not ok]
         if refused:
-            raise LifecycleError('; '.join(f'{n}: {self.why(n)}' for n in refused))
+            raise LifecycleError('; '.join(f'{n}: {self.why(n, "configure")}' for n in refused))
         report(f'configured: {", ".join(names)}')
         order = start_order(list(names), [n in starts_motion for n in names])
         for name in order:
-            if self.get(name) != 'active' and not self.set(name, 'activate'):
-                raise LifecycleError(f'{name}: {self.why(name)}')
+            if states[name] != 'active' and not self.set(name, 'activate'):
+                raise LifecycleError(f'{name}: {self.why(name, "activate")}')
         report(f'active: {", ".join(order)}')
 
 
@@ -365,7 +392,8 @@ def _manager_node(name: str):
 def main(args: list[str] | None = None) -> int:
     """``pmlsm-lifecycle get NODE`` | ``set NODE TRANSITION`` | ``up NODE... [--starts-motion
     NODE...]`` on the domain of ``ROS_DOMAIN_ID`` (``pmlsm lifecycle`` too). Exit 0 done, 1 a
-    node refused or did not answer, 2 a bad option."""
+    node refused or did not answer, 2 a bad option, 130 stopped by SIGINT. ``--wait-s``
+    bounds the wait for the nodes' services; each answer has LifecycleManager's 60 s."""
     parser = argparse.ArgumentParser(prog='pmlsm lifecycle', description='the graph nodes\' lifecycle states and '
                                      'transitions (like ros2 lifecycle)')
     sub = parser.add_subparsers(dest='command', required=True)
@@ -400,7 +428,12 @@ def main(args: list[str] | None = None) -> int:
             print(manager.get(opts.node))
             return 0
         ok = manager.set(opts.node, opts.transition)
-        print(f'{opts.transition}: {"done" if ok else manager.why(opts.node)}; now {manager.get(opts.node)}')
+        outcome = 'done' if ok else manager.why(opts.node, opts.transition)
+        try:
+            now = f'now {manager.get(opts.node, timeout_s=3.0)}'
+        except LifecycleError:                  # a node that ended (shutdown) answers no more
+            now = 'the node no longer answers'
+        print(f'{opts.transition}: {outcome}; {now}', flush=True)
         return 0 if ok else 1
     except LifecycleError as exc:
         print(f'error: {exc}', file=sys.stderr, flush=True)

@@ -33,6 +33,7 @@ from . import spec
 from . import intra
 from . import lifecycle
 from . import realtime as rt
+from .graph_params import MANAGED_ENV
 from .intra import IntraProcessBus
 
 try:  # EventsExecutor is much faster in one process; it needs finite spin timeouts (design.md).
@@ -605,7 +606,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     renamed = [a.split(':=', 1)[1] for a in argv if a.startswith('__node:=')]
     labels = list(names) if names is not None else renamed[-1:] * len(factories)
     starting = ''
-    managed = os.environ.get(lifecycle.MANAGED_ENV) == 'managed'
+    managed = os.environ.get(MANAGED_ENV) == 'managed'
     try:
         nodes = []
         with lifecycle.built_unconfigured():
@@ -621,7 +622,8 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         # last; by a manager in another process (its transitions come through the services
         # the executor serves here), or here.
         if managed:
-            _wait_until_configured(executor, graph, stop, bus)
+            if not _wait_until_configured(executor, graph, stop):
+                raise _EndedBeforeTheStart
         else:
             for i, node in enumerate(nodes):
                 if node in graph:
@@ -629,7 +631,8 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
                     lifecycle.configure(node)
             starting = ''
         for node in nodes:
-            check_overrides(node)
+            if getattr(node, 'configured', True):      # a graph node's own parameters exist once configured
+                check_overrides(node)
         realtime = any(getattr(n, 'mode', None) == 'realtime' for n in nodes)
         # Everything built so far (modules, nodes, warmed-up kernels) lives for the whole run:
         # moved out of the collector's generations, a full collection during the 1 kHz loop
@@ -647,7 +650,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
             spin_until(executor, until, bus=bus, watch=nodes[0] if nodes else None)
         status = max((getattr(n, 'exit_status', 0) for n in nodes), default=0)
         finished = not stop
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (KeyboardInterrupt, ExternalShutdownException, _EndedBeforeTheStart):
         pass
     except RuntimeError as exc:
         # rclpy's EventsExecutor (7.1) turns a SIGINT or SIGTERM that lands while it calls into
@@ -690,24 +693,35 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
 CONFIGURE_WAIT_S = 120.0     # a managed process's longest wait for its manager's configure, s
 
 
-def _wait_until_configured(executor, graph: Sequence[Node], stop: list[int], bus: IntraProcessBus | None) -> None:
-    """A managed process (:data:`~pmlsm_msgs_py.lifecycle.MANAGED_ENV`): serve the lifecycle
-    services until every node is configured; raise what a node refused, or
-    :class:`~pmlsm_msgs_py.lifecycle.LifecycleError` if no manager came."""
+class _EndedBeforeTheStart(Exception):
+    """A managed process stopped (a signal, every node shut down) before its nodes were
+    configured: it ends as on SIGINT, status 0."""
+
+
+def _wait_until_configured(executor, graph: Sequence[Node], stop: list[int]) -> bool:
+    """A managed process (:data:`~pmlsm_msgs_py.graph_params.MANAGED_ENV`): serve the
+    lifecycle services until every node is configured (True), or a signal or a shutdown of
+    every node ends the wait (False). A node that refused its configure stays unconfigured
+    and answers (its state, a shutdown) until then. After CONFIGURE_WAIT_S without, raise
+    what a node refused, else :class:`~pmlsm_msgs_py.lifecycle.LifecycleError`."""
     deadline = time.monotonic() + CONFIGURE_WAIT_S
     while not stop and rclpy.ok():
-        refused = next((n for n in graph if n.refusal is not None), None)
-        if refused is not None:
-            exc = refused.refusal
-            raise exc if str(exc).startswith(f'{refused.get_name()}:') else ValueError(f'{refused.get_name()}: {exc}')
         if all(n.configured for n in graph):
-            return
+            return True
+        if all(n.shut_down for n in graph):
+            return False
         if time.monotonic() > deadline:
+            refused = next((n for n in graph if n.refusal is not None), None)
+            if refused is not None:
+                exc = refused.refusal
+                raise exc if str(exc).startswith(f'{refused.get_name()}:') else ValueError(
+                    f'{refused.get_name()}: {exc}')
             waiting = ', '.join(n.get_name() for n in graph if not n.configured)
             raise lifecycle.LifecycleError(
-                f'{waiting}: not configured within {CONFIGURE_WAIT_S:g} s ({lifecycle.MANAGED_ENV}=managed: the nodes '
+                f'{waiting}: not configured within {CONFIGURE_WAIT_S:g} s ({MANAGED_ENV}=managed: the nodes '
                 'wait for a manager, e.g. pmlsm-lifecycle up)')
         executor.spin_once(timeout_sec=0.05)
+    return False
 
 
 def _close_recorder(recorder) -> int:

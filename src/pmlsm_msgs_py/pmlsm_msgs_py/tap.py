@@ -367,6 +367,7 @@ class ProcessRecorder:
         self._lost = 0                          # messages dropped because the sink was behind (lossy)
         self._fd = self._process.stdin.fileno()
         self._closed = False
+        self._closing = False
         try:
             import fcntl
             fcntl.fcntl(self._fd, fcntl.F_SETPIPE_SZ, self.PIPE_BYTES)
@@ -472,7 +473,7 @@ class ProcessRecorder:
                 try:
                     self._write(block=True)
                 finally:
-                    if not self._closed:
+                    if not self._closing:       # close() gave it its usual priority for good
                         run_when_idle(self._process.pid)
             else:
                 self._write(block=over and not self._lossy)
@@ -564,6 +565,7 @@ class ProcessRecorder:
         """
         import subprocess
         deadline = time.monotonic() + timeout_s
+        self._closing = True            # before run_as_usual: a send waiting past the high water leaves it so
         usual = run_as_usual(self._process.pid)        # the bag is finished even on a busy machine
         with self._send_lock:
             self._closed = True

@@ -107,9 +107,7 @@ class SimNode(GraphNode):
     def __init__(self, node_name: str = 'sim', **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
 
-    def configure_node(self) -> None:
-        """The lifecycle's configure (:class:`pmlsm_msgs_py.lifecycle.GraphNode`): parameters
-        declared and checked, kernels warmed, endpoints created."""
+    def configure_node(self) -> None:           # GraphNode.configure_node: parameters, kernels, endpoints
         self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
         keep_clock_fixed(self)
@@ -211,8 +209,8 @@ class SimNode(GraphNode):
     def activate_node(self) -> None:
         """The lifecycle's activate: wait for the graph to match (at most start_timeout_s),
         then publish sample 0 (:meth:`on_start_check`)."""
+        self._wait_started = time.monotonic()        # start_timeout_s counts from each activation
         if self.start_timer is None:
-            self._wait_started = time.monotonic()
             self.start_timer = self.create_timer(0.01, self.on_start_check)
 
     def deactivate_refusal(self) -> str:

@@ -343,6 +343,11 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_lifecycle(args: argparse.Namespace) -> int:
+    from pmlsm_msgs_py.lifecycle import main as lifecycle_main
+    return lifecycle_main(args.rest)
+
+
 def _cmd_topic(args: argparse.Namespace) -> int:
     from pmlsm_msgs_py.topic_cli import main as topic_main
     return topic_main(args.rest, prog='pmlsm topic')
@@ -543,8 +548,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="how long the coordinator's reset is asked again while the others' reports come in, s "
                           '(0.1-60, default %(default)s)')
     rst.set_defaults(func=_cmd_reset)
-    sub.add_parser('lifecycle', help="get or set a node's lifecycle state, or start a graph's nodes in order "
-                   '(like ros2 lifecycle; pmlsm lifecycle -h)', add_help=False)
+    lif = sub.add_parser('lifecycle', help="get or set a node's lifecycle state, or start a graph's nodes in "
+                         'order (like ros2 lifecycle; pmlsm lifecycle -h)', add_help=False)
+    lif.add_argument('rest', nargs=argparse.REMAINDER)
+    lif.set_defaults(func=_cmd_lifecycle)
     top = sub.add_parser('topic', help='list, echo, hz, info (like ros2 topic)', add_help=False)
     top.add_argument('rest', nargs=argparse.REMAINDER)
     top.set_defaults(func=_cmd_topic)
