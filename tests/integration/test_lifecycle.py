@@ -69,6 +69,15 @@ def test_an_unconfigured_node_has_no_endpoints_and_configure_then_activate_start
             original = node.activate_node
             node.activate_node = lambda node=node, original=original: (activated.append(node.get_name()),
                                                                         original())[1]
+        assert sim.unmatched() == ['not configured']
+        for node in nodes:
+            lifecycle.configure(node)
+        # Every endpoint's peers are in this one participant: all matched within a moment.
+        deadline = time.monotonic() + 20
+        while any(n.unmatched() for n in nodes) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert {n.get_name(): n.unmatched() for n in nodes} == {n.get_name(): [] for n in nodes}
+        assert ('/pmlsm/drive/state readers', 5) in [(what, need) for what, _, need in sim.match_needs()]
         lifecycle.bring_up(nodes)
         assert activated == ['axis1', 'axis2', 'axis3', 'identifier', 'coordinator', 'sim']
         assert {n.state_label for n in nodes} == {'active'}
@@ -237,6 +246,11 @@ def test_a_managed_node_process_waits_unconfigured_and_the_lifecycle_command_dri
         assert (got.returncode, got.stdout.strip()) == (0, 'unconfigured'), got.stderr
         done = command('set', 'axis1', 'configure')
         assert done.returncode == 0 and done.stdout.strip() == 'configure: done; now inactive', done.stderr
+        # Alone on the domain, its endpoints have no peers: the manager's wait names them.
+        alone = (r'axis1: /pmlsm/axis1/current_command readers 0 of 1; /pmlsm/drive/state writers 0 of 1; '
+                 r'/pmlsm/coordinator/setpoint writers 0 of 1')
+        with pytest.raises(lifecycle.LifecycleError, match=alone):
+            manager.wait_matched(['axis1'], 3.0)
         assert manager.get('axis1') == 'inactive'
         assert manager.set('axis1', 'activate') and manager.get('axis1') == 'active'
         refused = command('set', 'axis1', 'cleanup')

@@ -57,7 +57,7 @@ from trajectory_msgs.msg import JointTrajectory
 from pmlsm_coordinator import reference_kernels
 from pmlsm_coordinator.reference import reference_fields, reference_from
 from pmlsm_msgs_py import intra, topics
-from pmlsm_msgs_py.lifecycle import GraphNode
+from pmlsm_msgs_py.lifecycle import GraphNode, MatchNeed
 from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.protocol import (REALTIME_WINDOW_SAMPLES, CouplingWatch, NewestInbox, SampleClock,
                                     SequentialInbox, StateStream, span_s, held_axis_setpoint, run_refusal)
@@ -135,9 +135,11 @@ class AxisNode(GraphNode):
         self.fault_pub = intra.create_publisher(self, DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
         qos = topics.REALTIME_QOS if self.mode == 'realtime' else topics.CONTROL_QOS
         timed = self.timing.wrap
-        intra.create_subscription(self, JointState, topics.DRIVE_STATE, timed('on_state', self.on_state), qos)
-        intra.create_subscription(self, JointTrajectory, topics.SETPOINT, timed('on_setpoint', self.on_setpoint),
-                                  topics.REALTIME_SETPOINT_QOS if self.mode == 'realtime' else qos)
+        self.state_sub = intra.create_subscription(self, JointState, topics.DRIVE_STATE,
+                                                   timed('on_state', self.on_state), qos)
+        self.setpoint_sub = intra.create_subscription(
+            self, JointTrajectory, topics.SETPOINT, timed('on_setpoint', self.on_setpoint),
+            topics.REALTIME_SETPOINT_QOS if self.mode == 'realtime' else qos)
         intra.create_subscription(self, DiagnosticArray, topics.FAULTS, timed('on_faults', self.on_faults),
                                   topics.FAULTS_QOS)
         self.create_service(Trigger, topics.axis_reset_faults_service(self.axis), self.on_reset_faults)
@@ -177,6 +179,11 @@ class AxisNode(GraphNode):
         if self.mode == 'lockstep':
             self.wait_timer = wall_timer(self, 0.02, timed('on_wait_check', self.on_wait_check))
         self.writers = WriterWatch(self, [topics.DRIVE_STATE, topics.SETPOINT], self.on_foreign_writer)
+
+    def match_needs(self) -> list[MatchNeed]:
+        return [(f'{topics.current_command_topic(self.axis)} readers', self.command_pub.get_subscription_count, 1),
+                (f'{topics.DRIVE_STATE} writers', lambda: intra.matched_writers(self, self.state_sub), 1),
+                (f'{topics.SETPOINT} writers', lambda: intra.matched_writers(self, self.setpoint_sub), 1)]
 
     @property
     def coupled(self) -> bool:

@@ -47,7 +47,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pmlsm_msgs_py import intra, topics
-from pmlsm_msgs_py.lifecycle import GraphNode
+from pmlsm_msgs_py.lifecycle import GraphNode, MatchNeed
 from pmlsm_msgs_py.callback_timing import callback_timing, committed
 from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, Freshness, NewestInbox, SampleClock, SequentialInbox,
                                     StateStream, held_setpoint, lockstep_wait, run_refusal, span_s)
@@ -122,10 +122,10 @@ class CoordinatorNode(GraphNode):
         self.first_setpoint = FirstSampleGate(self, lambda: self.setpoint_pub.get_subscription_count(),
                                               topics.SETPOINT, at_least=len(self.axes))
         timed = self.timing.wrap
-        intra.create_subscription(self, JointState, topics.DRIVE_STATE, timed('on_state', self.on_state),
-                                  topics.CONTROL_QOS)
-        intra.create_subscription(self, JointState, topics.ESTIMATES, timed('on_estimates', self.on_estimates),
-                                 topics.CONTROL_QOS)
+        self.state_sub = intra.create_subscription(self, JointState, topics.DRIVE_STATE,
+                                                   timed('on_state', self.on_state), topics.CONTROL_QOS)
+        self.estimates_sub = intra.create_subscription(self, JointState, topics.ESTIMATES,
+                                                       timed('on_estimates', self.on_estimates), topics.CONTROL_QOS)
         intra.create_subscription(self, DiagnosticArray, topics.FAULTS, timed('on_faults', self.on_faults),
                                   topics.FAULTS_QOS)
         self.create_service(Trigger, topics.COORDINATOR_RESET_FAULTS, self.on_reset_faults)
@@ -186,6 +186,11 @@ class CoordinatorNode(GraphNode):
             self.coordinator.retune(dataclasses.replace(self.coordinator.config.coupling, **pid))
 
     # -- input -----------------------------------------------------------------------------
+
+    def match_needs(self) -> list[MatchNeed]:
+        return [(f'{topics.SETPOINT} readers', self.setpoint_pub.get_subscription_count, len(self.axes)),
+                (f'{topics.DRIVE_STATE} writers', lambda: intra.matched_writers(self, self.state_sub), 1),
+                (f'{topics.ESTIMATES} writers', lambda: intra.matched_writers(self, self.estimates_sub), 1)]
 
     def _refuse(self, kind: str) -> None:
         self.rejected += 1

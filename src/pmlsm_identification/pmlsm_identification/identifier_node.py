@@ -20,7 +20,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from pmlsm_msgs_py import intra, topics
-from pmlsm_msgs_py.lifecycle import GraphNode
+from pmlsm_msgs_py.lifecycle import GraphNode, MatchNeed
 from pmlsm_msgs_py.callback_timing import callback_timing
 from pmlsm_msgs_py.protocol import SampleClock, SequentialInbox, StateStream, run_refusal, samples_spanned
 from pmlsm_msgs_py.graph_params import GraphParams
@@ -63,8 +63,8 @@ class IdentifierNode(GraphNode):
         self.first_estimates = FirstSampleGate(self, lambda: self.pub.get_subscription_count(), topics.ESTIMATES)
         self._held: list[JointState] = []
         self._hold_timer = None
-        intra.create_subscription(self, JointState, topics.DRIVE_STATE, self.timing.wrap('on_state', self.on_state),
-                                  topics.CONTROL_QOS)
+        self.state_sub = intra.create_subscription(self, JointState, topics.DRIVE_STATE,
+                                                   self.timing.wrap('on_state', self.on_state), topics.CONTROL_QOS)
         self.fault_pub = intra.create_publisher(self, DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
         self.writers = WriterWatch(self, [topics.DRIVE_STATE], self.on_foreign_writer,
                                    on_clear=lambda: self.report_writers(OK))
@@ -79,6 +79,10 @@ class IdentifierNode(GraphNode):
         self._msg = JointState()
         self._order: list[int] | None = None
         self._identified_k: int | None = None   # the newest sample identified
+
+    def match_needs(self) -> list[MatchNeed]:
+        return [(f'{topics.ESTIMATES} readers', self.pub.get_subscription_count, 1),
+                (f'{topics.DRIVE_STATE} writers', lambda: intra.matched_writers(self, self.state_sub), 1)]
 
     def _refuse(self, kind: str) -> None:
         self.rejected += 1

@@ -471,6 +471,17 @@ def create_publisher(node: Node, msg_type: type, topic: str, qos: QoSProfile):
     return wrapped
 
 
+def matched_writers(node: Node, subscription) -> int:
+    """The writers a message of ``subscription`` (of ``node``) can come from: the DDS writers
+    it has matched and, where this process's DDS readers do not match its own DDS writers
+    (the composed profile), the writers of its topic in this process (the bus's path)."""
+    count = subscription.get_publisher_count()
+    bus = bus_for(node.context)
+    if bus is not None and not bus.local_endpoints_match:
+        count += len(bus.local_writers(subscription.topic_name))
+    return count
+
+
 def create_subscription(node: Node, msg_type: type, topic: str, callback: Callable[[Any], None], qos: QoSProfile,
                         urgent: bool = False):
     """``node.create_subscription``; where a bus is enabled the same callback also takes the

@@ -20,7 +20,11 @@ a lifecycle node with the states every ROS 2 user knows (``ros2 lifecycle get/se
   process whose every node is shut down ends as on SIGINT.
 
 The start is one sequence wherever it runs (:data:`START_ORDER`): configure every node, then
-activate every node but the sim, then the sim. In one process :func:`bring_up` runs it on the
+activate every node but the sim, then the sim. Across processes the manager also waits,
+between the two, until every node says (its ``endpoints_matched`` service) that each of its
+endpoints has matched the graph's peers it needs (:meth:`GraphNode.match_needs`: the sim's
+state, every axis, the identifier and the coordinator reading it; each command, setpoint and
+estimate with its writer and readers). In one process :func:`bring_up` runs it on the
 nodes; across processes :class:`LifecycleManager` runs it through the nodes' lifecycle
 services (``pmlsm-lifecycle up``, which ``pmlsm launch`` and the launch file start beside the
 node processes, whose nodes then wait for it: :data:`MANAGED_ENV`).
@@ -34,16 +38,18 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
+from std_srvs.srv import Trigger
 
 from .graph_params import MANAGED_ENV
 
-__all__ = ['GraphNode', 'LifecycleError', 'LifecycleManager', 'MANAGED_ENV', 'TRANSITIONS', 'bring_up',
+__all__ = ['GraphNode', 'LifecycleError', 'LifecycleManager', 'MANAGED_ENV', 'MATCH_WAIT_S', 'MatchNeed', 'TRANSITIONS',
+           'bring_up',
            'built_unconfigured', 'main', 'start_order']
 
 
@@ -56,6 +62,14 @@ _GOALS = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive
           'shutdown': 'finalized'}
 
 _UNCONFIGURED: contextvars.ContextVar[bool] = contextvars.ContextVar('pmlsm_build_unconfigured', default=False)
+
+
+#: One endpoint's need between configure and activate: (what, how many peers it has matched
+#: now, how many of the graph's nodes it needs).
+MatchNeed = tuple[str, Callable[[], int], int]
+
+#: How long the manager waits, once every node is configured, for their endpoints to match, s.
+MATCH_WAIT_S = 30.0
 
 
 class LifecycleError(RuntimeError):
@@ -95,6 +109,9 @@ class GraphNode(LifecycleNode):
         self.active = False
         self.shut_down = False
         self.refusal: BaseException | None = None      # why configure failed
+        # What the manager asks between configure and activate (MatchNeed).
+        self.create_service(Trigger, f'{self.get_fully_qualified_name().rstrip("/")}/endpoints_matched',
+                            self._on_endpoints_matched)
         if autostart is None:
             autostart = not _UNCONFIGURED.get()
         if autostart:
@@ -115,6 +132,22 @@ class GraphNode(LifecycleNode):
 
     def activate_node(self) -> None:
         """Start the work (default: answer what comes)."""
+
+    def match_needs(self) -> list[MatchNeed]:
+        """Each endpoint whose peers are nodes of the graph, with how many it needs: what the
+        manager waits for between configure and activate (:meth:`unmatched`)."""
+        return []
+
+    def unmatched(self) -> list[str]:
+        """The endpoints that have matched fewer peers than they need ('what: got of need')."""
+        if not self.configured:
+            return ['not configured']
+        return [f'{what} {count()} of {need}' for what, count, need in self.match_needs() if count() < need]
+
+    def _on_endpoints_matched(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        missing = self.unmatched()
+        response.success, response.message = not missing, '; '.join(missing) or 'every endpoint matched'
+        return response
 
     def deactivate_refusal(self) -> str:
         """Why the node may not be deactivated now ('' : it may)."""
@@ -216,7 +249,8 @@ def start_order(names: Sequence[str], starts_motion: Sequence[bool]) -> list[str
     return [n for n, s in zip(names, starts_motion) if not s] + [n for n, s in zip(names, starts_motion) if s]
 
 
-#: The start, wherever it runs: configure all, activate all but the sim, activate the sim.
+#: The start, wherever it runs: configure all, activate all but the sim, activate the sim
+#: (the manager waits for every endpoint to match before the activations).
 START_ORDER = ('configure every node', 'activate every node but the sim', 'activate the sim')
 
 
@@ -354,6 +388,37 @@ class LifecycleManager:
             raise LifecycleError(f'{", ".join(late)}: no answer to {transition} within {self.timeout_s:g} s')
         return result
 
+    def wait_matched(self, names: Sequence[str], timeout_s: float) -> None:
+        """Ask every configured node's ``endpoints_matched`` until each says every endpoint
+        has matched the graph's peers it needs (:meth:`GraphNode.match_needs`); raise naming
+        what has not after ``timeout_s``."""
+        clients = {n: self.node.create_client(Trigger, f'{n if n.startswith("/") else "/" + n}/endpoints_matched')
+                   for n in names}
+        last = dict.fromkeys(names, 'no answer')
+        pending: dict[str, object] = {}
+        asked = dict.fromkeys(names, 0.0)
+        deadline = time.monotonic() + timeout_s
+        try:
+            while last and time.monotonic() < deadline:
+                self.executor.spin_once(timeout_sec=0.02)
+                for n in list(last):
+                    f = pending.get(n)
+                    if f is not None and f.done():
+                        answer = f.result()
+                        if answer.success:
+                            del last[n]
+                            continue
+                        last[n], pending[n] = answer.message, None
+                    if (pending.get(n) is None or time.monotonic() - asked[n] > self.RESEND_S) \
+                            and time.monotonic() - asked[n] > 0.05 and clients[n].service_is_ready():
+                        pending[n], asked[n] = clients[n].call_async(Trigger.Request()), time.monotonic()
+        finally:
+            for client in clients.values():
+                self.node.destroy_client(client)
+        if last:
+            raise LifecycleError(f'endpoints not matched within {timeout_s:g} s: '
+                                 + '; '.join(f'{n}: {why}' for n, why in last.items()))
+
     def set(self, name: str, transition: str) -> bool:
         """Ask ``name`` for ``transition``; whether it succeeded."""
         return self.change([name], transition)[name]
@@ -373,6 +438,8 @@ class LifecycleManager:
         if refused:
             raise LifecycleError('; '.join(f'{n}: {self.why(n, "configure")}' for n in refused))
         report(f'configured: {", ".join(names)}')
+        self.wait_matched(names, MATCH_WAIT_S)
+        report(f'matched: {", ".join(names)}')
         order = start_order(list(names), [n in starts_motion for n in names])
         for name in order:
             if states[name] != 'active' and not self.set(name, 'activate'):

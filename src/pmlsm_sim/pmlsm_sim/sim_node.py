@@ -55,7 +55,7 @@ from std_srvs.srv import Trigger
 
 from pmlsm_msgs_py.quickstop import QuickStopConfig
 from pmlsm_msgs_py import intra, topics
-from pmlsm_msgs_py.lifecycle import GraphNode
+from pmlsm_msgs_py.lifecycle import GraphNode, MatchNeed
 from pmlsm_msgs_py.callback_timing import callback_timing, committed, period_figures
 from pmlsm_msgs_py.protocol import (DUPLICATE, FOREIGN, FUTURE, START_GRACE_SAMPLES, STALE, CommandArbiter,
                                     lockstep_wait, run_refusal)
@@ -317,6 +317,12 @@ class SimNode(GraphNode):
             self.state_pub.wait_for_all_acked(Duration(seconds=RECORDER_WAIT_S))
         state = DriveState(stamp_ns, self.names, y, velocity, self.applied_thrust, self.run_id)
         self.state_pub.publish_view(state, lambda: state.to_msg(intra.reusable(self.state_pub, self._state_msg)))
+
+    def match_needs(self) -> list[MatchNeed]:
+        n = len(self.names)     # the state's readers: every axis, the identifier, the coordinator
+        return [(f'{topics.DRIVE_STATE} readers', self.state_pub.get_subscription_count, n + 2),
+                *((f'{topics.current_command_topic(a)} writers', (lambda sub=sub: intra.matched_writers(self, sub)), 1)
+                  for a, sub in zip(self.names, self.command_subs))]
 
     def _refuse(self, key: str, detail: str) -> None:
         self.rejected[key] += 1
