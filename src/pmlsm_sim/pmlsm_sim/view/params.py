@@ -12,6 +12,7 @@ while it runs. Nothing here lists them again: a field declared live is offered.
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import dataclass
 
 from rcl_interfaces.msg import ParameterType
@@ -39,12 +40,24 @@ class SetOutcome:
     value: object
 
 
-def _wait(future, what: str):
-    done = threading.Event()
-    future.add_done_callback(lambda _f: done.set())
-    if not done.wait(TIMEOUT_S):
-        raise ParameterError(f'{what}: no answer within {TIMEOUT_S:g} s')
-    return future.result()
+RESEND_S = 1.0           # a call without an answer after this long is sent again, s
+
+
+def _wait(call, what: str):
+    """The answer of ``call()`` (it sends the request and returns its future), sent again
+    every RESEND_S without one, for at most TIMEOUT_S in all. A client's first requests can
+    be answered before the answers' way back has matched, and such an answer is lost (the
+    viewer then listed no gain at all, 1 of about 10 composed runs under load); these calls
+    are all safe to repeat (a list, a describe, a get, a set to the same value)."""
+    deadline = time.monotonic() + TIMEOUT_S
+    while True:
+        done = threading.Event()
+        future = call()
+        future.add_done_callback(lambda _f: done.set())
+        if done.wait(min(RESEND_S, max(deadline - time.monotonic(), 0.0))):
+            return future.result()
+        if time.monotonic() >= deadline:
+            raise ParameterError(f'{what}: no answer within {TIMEOUT_S:g} s')
 
 
 class ParameterGateway:
@@ -59,6 +72,8 @@ class ParameterGateway:
         self._clients: dict[str, AsyncParameterClient] = {}
         self._types: dict[str, int] = {}        # offered name -> ParameterType, as the node declared it
         self._live: dict[str, frozenset[str]] = {}   # node -> its writable parameters, by its descriptors
+        for node_name in self._nodes:            # made now: they match long before the first request
+            self._client(node_name)
 
     def _client(self, node_name: str) -> AsyncParameterClient:
         if node_name not in self._clients:
@@ -66,16 +81,22 @@ class ParameterGateway:
         return self._clients[node_name]
 
     def live(self, node_name: str) -> frozenset[str]:
-        """The parameters ``node_name`` declares writable (not read-only), asked once.
+        """The parameters ``node_name`` declares writable (not read-only), asked until it has
+        some: a node not configured yet (lifecycle) has declared none of its own, and an
+        answer kept then hid every gain of the run (a viewer asking early listed nothing).
 
         :raises ParameterError: the node's parameter services do not answer."""
         if node_name not in self._live:
             client = self._client(node_name)
             if not client.services_are_ready():
                 raise ParameterError(f'{node_name}: its parameter services are not there')
-            listed = list(_wait(client.list_parameters(), f'{node_name} list_parameters').result.names)
-            described = _wait(client.describe_parameters(listed), f'{node_name} describe_parameters').descriptors
-            self._live[node_name] = frozenset(d.name for d in described if not d.read_only and d.name not in ROS_OWN)
+            listed = list(_wait(lambda: client.list_parameters(), f'{node_name} list_parameters').result.names)
+            described = _wait(lambda: client.describe_parameters(listed),
+                              f'{node_name} describe_parameters').descriptors
+            live = frozenset(d.name for d in described if not d.read_only and d.name not in ROS_OWN)
+            if not live:
+                return live
+            self._live[node_name] = live
         return self._live[node_name]
 
     def _split(self, name: str) -> tuple[str, str]:
@@ -112,7 +133,8 @@ class ParameterGateway:
         out = {}
         for node_name, parameters in by_node.items():
             try:
-                result = _wait(self._client(node_name).get_parameters(parameters), f'{node_name} get_parameters')
+                client = self._client(node_name)
+                result = _wait(lambda: client.get_parameters(parameters), f'{node_name} get_parameters')
             except ParameterError:
                 continue
             for parameter, value in zip(parameters, result.values):
@@ -134,7 +156,7 @@ class ParameterGateway:
             ros_value = Parameter(parameter, value=value)
         except (TypeError, ValueError) as exc:
             return SetOutcome(name, False, f'{name}: {exc}', self.get([name]).get(name))
-        result = _wait(self._client(node_name).set_parameters([ros_value]), f'{node_name} set_parameters')
+        result = _wait(lambda: self._client(node_name).set_parameters([ros_value]), f'{node_name} set_parameters')
         outcome = result.results[0]
         current = self.get([name]).get(name)
         return SetOutcome(name, bool(outcome.successful), outcome.reason, current)
@@ -146,7 +168,7 @@ def fetch(client: AsyncParameterClient, parameters: list[str]) -> dict[str, obje
     try:
         if not client.services_are_ready():
             return None
-        result = _wait(client.get_parameters(parameters), 'get_parameters')
+        result = _wait(lambda: client.get_parameters(parameters), 'get_parameters')
     except ParameterError:
         return None
     if any(v.type == ParameterType.PARAMETER_NOT_SET for v in result.values):
