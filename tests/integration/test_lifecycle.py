@@ -3,10 +3,12 @@ start order, the refusals, and the lifecycle services across processes (what ``r
 lifecycle get/set`` calls; ``pmlsm lifecycle`` here, where ros2cli is not installed)."""
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -156,7 +158,10 @@ def test_a_transition_asked_by_id_alone_that_the_state_lacks_is_answered_no(grap
             node.destroy_node()
 
 
-def _managed_axis(params: Path, domain: int, log: Path, *overrides: str) -> tuple[subprocess.Popen, dict]:
+@contextlib.contextmanager
+def _managed_axis(params: Path, domain: int, log: Path, *overrides: str) -> Iterator[tuple[subprocess.Popen, dict]]:
+    """An axis process under PMLSM_LIFECYCLE=managed on ``domain`` (killed at the end if it
+    still runs), and the environment for the lifecycle command beside it."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PMLSM_LIFECYCLE='managed')
     extra = [a for o in overrides for a in ('-p', o)]
@@ -164,7 +169,12 @@ def _managed_axis(params: Path, domain: int, log: Path, *overrides: str) -> tupl
         proc = subprocess.Popen([str(Path(sys.prefix) / 'lib' / 'pmlsm_axis' / 'axis_node'), '--ros-args',
                                  '--params-file', str(params), '-r', '__node:=axis1', *extra],
                                 env=env, stdout=out, stderr=subprocess.STDOUT)
-    return proc, env
+    try:
+        yield proc, env
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
 
 
 def _lifecycle(env: dict, *args: str) -> subprocess.CompletedProcess:
@@ -175,8 +185,7 @@ def _lifecycle(env: dict, *args: str) -> subprocess.CompletedProcess:
 def test_a_managed_process_that_refuses_stays_unconfigured_says_why_and_ends_at_shutdown(graph_context, ros_domain,
                                                                                         tmp_path):
     _, params = graph_context
-    proc, env = _managed_axis(params, ros_domain, tmp_path / 'axis1.log', 'smc.damping:=100.0')
-    try:
+    with _managed_axis(params, ros_domain, tmp_path / 'axis1.log', 'smc.damping:=100.0') as (proc, env):
         start = time.monotonic()
         refused = _lifecycle(env, 'set', 'axis1', 'configure')
         assert refused.returncode == 1, refused.stdout + refused.stderr
@@ -189,10 +198,6 @@ def test_a_managed_process_that_refuses_stays_unconfigured_says_why_and_ends_at_
         assert proc.wait(timeout=30) == 0            # every node shut down: it ends as on SIGINT
         log = (tmp_path / 'axis1.log').read_text()
         assert 'unknown parameter' not in log and 'Traceback' not in log, log
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
 
 
 @pytest.mark.timeout(120)
@@ -203,18 +208,13 @@ def test_a_managed_process_stopped_before_its_configure_exits_zero_without_an_er
     override and exited 2)."""
     import signal
     _, params = graph_context
-    proc, env = _managed_axis(params, ros_domain, tmp_path / 'axis1.log')
-    try:
+    with _managed_axis(params, ros_domain, tmp_path / 'axis1.log') as (proc, env):
         got = _lifecycle(env, 'get', 'axis1')                 # it is up and waiting
         assert (got.returncode, got.stdout.strip()) == (0, 'unconfigured'), got.stderr
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=30) == 0
         log = (tmp_path / 'axis1.log').read_text()
         assert 'error' not in log.lower(), log
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
 
 
 @pytest.mark.timeout(120)
