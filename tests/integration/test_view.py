@@ -176,6 +176,7 @@ def _watch(port: int, launcher: subprocess.Popen, with_parameters: bool) -> Clie
         await client.connect(120.0)
         await client.receive_for(120.0, until=lambda: len(client.payloads(topics.DRIVE_STATE)) >= 200
                                  and derived_topic('axis1') in client.channels)
+        assert derived_topic('axis1') in client.channels, 'the viewer did not describe the graph within 120 s'
         if with_parameters:
             client.listed = await client.request('getParameters', 'all', parameterNames=[])
             client.refused = await client.request('setParameters', 'bad', parameters=[
@@ -228,7 +229,8 @@ def test_a_composed_graph_streams_from_its_tap_and_takes_gains_through_the_proto
                                                abs=1e-9)
         assert values['M_nominal_kg'] == load_scenario(SCENARIO).nominal_motors[1].mass_kg
     listed = {p['name']: p['value'] for p in client.listed}
-    assert {'/axis1.smc.damping', '/axis3.pid.pole_radps', '/coordinator.coupling.kp'} <= set(listed)
+    assert {'/axis1.smc.damping', '/axis3.pid.pole_radps', '/coordinator.coupling.kp'} <= set(listed), \
+        [s['message'] for s in client.statuses]
     assert not any(name.startswith('/coordinator.reference') for name in listed)    # only live gains
     refusals = [s['message'] for s in client.statuses if 'refused' in s['message']]
     assert refusals and '/axis2.smc.damping' in refusals[0] and 'damping' in refusals[0].split('refused: ')[1]

@@ -44,7 +44,11 @@ class _Listener(ServerListener):
         if gateway is None:
             return []
         try:
-            names = list(param_names) or gateway.names()
+            names = list(param_names)
+            if not names:
+                names = gateway.names()
+                for reason in gateway.unanswered:
+                    self.bridge.status(f'gains not listed: {reason}', StatusLevel.Warning)
             return [Parameter(name, value=value) for name, value in gateway.get(names).items()]
         except ParameterError as exc:
             self.bridge.status(str(exc), StatusLevel.Warning)
@@ -154,10 +158,19 @@ def describe_when_known(bridge: FoxgloveBridge, node: Any, stop: threading.Event
     from .derived import DESCRIPTION_PARAMETERS
     from .params import fetch
     coordinator = AsyncParameterClient(node, '/coordinator')
+    said = False
     while not stop.is_set():
         values = fetch(coordinator, list(DESCRIPTION_PARAMETERS))
         if values is not None:
-            description = GraphDescription.from_parameters(values)
+            try:
+                description = GraphDescription.from_parameters(values)
+            except (KeyError, TypeError, ValueError) as exc:    # a coordinator of another version: asked again
+                if not said:
+                    print(f'[viewer] the coordinator\'s description is not usable ({exc!r}); asking again',
+                          file=sys.stderr, flush=True)
+                    said = True
+                stop.wait(poll_s)
+                continue
             bridge.describe(description, ParameterGateway(node, list(description.axes)))
             print(f'[viewer] graph of {", ".join(description.axes)} described; derived channels and live gains '
                   'offered', file=sys.stderr, flush=True)

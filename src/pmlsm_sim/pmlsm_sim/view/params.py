@@ -72,6 +72,7 @@ class ParameterGateway:
         self._clients: dict[str, AsyncParameterClient] = {}
         self._types: dict[str, int] = {}        # offered name -> ParameterType, as the node declared it
         self._live: dict[str, frozenset[str]] = {}   # node -> its writable parameters, by its descriptors
+        self.unanswered: list[str] = []          # why the last names() left a node out, one line per node
         for node_name in self._nodes:            # made now: they match long before the first request
             self._client(node_name)
 
@@ -88,8 +89,9 @@ class ParameterGateway:
         :raises ParameterError: the node's parameter services do not answer."""
         if node_name not in self._live:
             client = self._client(node_name)
-            if not client.services_are_ready():
-                raise ParameterError(f'{node_name}: its parameter services are not there')
+            if not client.wait_for_services(timeout_sec=TIMEOUT_S):    # a client made a moment ago
+                raise ParameterError(f'{node_name}: its parameter services are not there '
+                                     f'(waited {TIMEOUT_S:g} s)')
             listed = list(_wait(lambda: client.list_parameters(), f'{node_name} list_parameters').result.names)
             described = _wait(lambda: client.describe_parameters(listed),
                               f'{node_name} describe_parameters').descriptors
@@ -110,13 +112,17 @@ class ParameterGateway:
         return node_name, parameter
 
     def names(self) -> list[str]:
-        """Every live gain of every node that answers, as ``/<node>.<parameter>``."""
-        out = []
+        """Every live gain of every node that answers, as ``/<node>.<parameter>``; why a
+        node was left out is in :attr:`unanswered`."""
+        out, self.unanswered = [], []
         for node_name in self._nodes:
             try:
                 live = self.live(node_name)
-            except ParameterError:
+            except ParameterError as exc:
+                self.unanswered.append(str(exc))
                 continue
+            if not live:
+                self.unanswered.append(f'{node_name}: declares no live gain yet (not configured)')
             out += [f'{node_name}.{p}' for p in sorted(live)]
         return out
 
@@ -164,13 +170,16 @@ class ParameterGateway:
 
 def fetch(client: AsyncParameterClient, parameters: list[str]) -> dict[str, object] | None:
     """``parameters`` of the client's node as Python values, or None while it does not answer
-    (or lacks one of them)."""
+    (or lacks one of them). A node that has not declared one of them answers with no values
+    at all (rclpy's get_parameters service): a lifecycle node before its configure does so,
+    and the viewer, started with the graph's process, asks that early."""
     try:
         if not client.services_are_ready():
             return None
         result = _wait(lambda: client.get_parameters(parameters), 'get_parameters')
     except ParameterError:
         return None
-    if any(v.type == ParameterType.PARAMETER_NOT_SET for v in result.values):
+    if len(result.values) != len(parameters) or any(v.type == ParameterType.PARAMETER_NOT_SET
+                                                    for v in result.values):
         return None
     return {p: parameter_value_to_python(v) for p, v in zip(parameters, result.values)}

@@ -1,0 +1,128 @@
+"""The viewer's parameter gateway (pmlsm_sim.view.params) against the graph's real nodes.
+
+The nodes live in one rclpy Context and the viewer's node in another (two DDS participants,
+as the viewer process and the graph's process are), both spun by their own executors. The
+gateway is made the moment the graph is known, as the viewer makes it, and asked at once:
+it must wait for the nodes' parameter services to match rather than offer nothing.
+"""
+from __future__ import annotations
+
+import threading
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.node import Node
+from rclpy.parameter_client import AsyncParameterClient
+
+from pmlsm_axis.axis_node import AxisNode
+from pmlsm_coordinator.coordinator_node import CoordinatorNode
+from pmlsm_msgs_py.lifecycle import built_unconfigured
+from pmlsm_sim.bench.params import _dump, node_parameters
+from pmlsm_sim.bench.scenario import load_scenario
+from pmlsm_sim.view.derived import DESCRIPTION_PARAMETERS, GraphDescription
+from pmlsm_sim.view.params import ParameterGateway, fetch
+
+SCENARIO = 'paper-noload-vgacc'
+
+
+@pytest.fixture
+def graph_and_viewer(tmp_path, ros_domain):
+    """(graph nodes, viewer node): each Context spun in a thread of its own until the end."""
+    params = tmp_path / 'params.yaml'
+    params.write_text(_dump(node_parameters(load_scenario(SCENARIO, {'duration_s': 0.2}), tmp_path, 'lockstep')))
+    graph, viewer = Context(), Context()
+    rclpy.init(args=['--ros-args', '--params-file', str(params)], context=graph, domain_id=ros_domain)
+    rclpy.init(context=viewer, domain_id=ros_domain)
+    nodes = [AxisNode(a, context=graph) for a in ('axis1', 'axis2', 'axis3')] + \
+        [CoordinatorNode('coordinator', context=graph)]
+    viewer_node = Node('pmlsm_viewer', context=viewer, start_parameter_services=False)
+    stop = threading.Event()
+    spinners = []
+    for ctx, members in ((graph, nodes), (viewer, [viewer_node])):
+        executor = SingleThreadedExecutor(context=ctx)
+        for n in members:
+            executor.add_node(n)
+        thread = threading.Thread(target=lambda e=executor: [e.spin_once(timeout_sec=0.05)
+                                                            for _ in iter(stop.is_set, True)], daemon=True)
+        thread.start()
+        spinners.append((executor, thread))
+    try:
+        yield nodes, viewer_node
+    finally:
+        stop.set()
+        for executor, thread in spinners:
+            thread.join(5.0)
+            executor.shutdown()
+        for n in nodes + [viewer_node]:
+            n.destroy_node()
+        for ctx in (graph, viewer):
+            rclpy.shutdown(context=ctx)
+            ctx.destroy()
+
+
+@pytest.mark.timeout(120)
+def test_a_gateway_asked_as_soon_as_it_is_made_lists_every_live_gain_and_sets_through_the_nodes(graph_and_viewer):
+    nodes, viewer_node = graph_and_viewer
+    gateway = ParameterGateway(viewer_node, ['axis1', 'axis2', 'axis3'])
+    names = gateway.names()                     # at once: the clients were made a moment ago
+    assert gateway.unanswered == []
+    declared = {f'/{n.get_name()}.{d.name}' for n in nodes                # the nodes' own API, not a service
+                for d in n.describe_parameters(n.list_parameters([], 0).names)
+                if not d.read_only and d.name not in ('use_sim_time', 'start_type_description_service')}
+    assert set(names) == declared
+    assert {'/axis1.smc.damping', '/axis3.pid.pole_radps', '/coordinator.coupling.kp'} <= set(names)
+    assert not any(name.startswith('/coordinator.reference') for name in names)
+    axis2 = nodes[1]
+    before = axis2.get_parameter('smc.damping').value
+    refused = gateway.set('/axis2.smc.damping', -1.0)
+    assert not refused.successful and 'smc.damping' in refused.reason and refused.value == before
+    assert axis2.get_parameter('smc.damping').value == before
+    accepted = gateway.set('/axis1.pid.pole_radps', 80)     # a whole number for a double gain
+    assert accepted.successful and accepted.value == 80.0
+    assert nodes[0].get_parameter('pid.pole_radps').value == 80.0
+
+
+@pytest.mark.timeout(120)
+def test_the_description_is_asked_until_the_coordinator_is_configured(tmp_path, ros_domain):
+    """Before its configure, the coordinator has declared none of the description's
+    parameters and rclpy answers a get with no values at all: that is "not yet" (the viewer
+    once took it for a description, and its describing thread died on KeyError 'axes')."""
+    params = tmp_path / 'params.yaml'
+    params.write_text(_dump(node_parameters(load_scenario(SCENARIO, {'duration_s': 0.2}), tmp_path, 'lockstep')))
+    graph, viewer = Context(), Context()
+    rclpy.init(args=['--ros-args', '--params-file', str(params)], context=graph, domain_id=ros_domain)
+    rclpy.init(context=viewer, domain_id=ros_domain)
+    executors = []
+    try:
+        with built_unconfigured():
+            coordinator = CoordinatorNode('coordinator', context=graph)
+        viewer_node = Node('pmlsm_viewer', context=viewer, start_parameter_services=False)
+        stop = threading.Event()
+        for ctx, node in ((graph, coordinator), (viewer, viewer_node)):
+            executor = SingleThreadedExecutor(context=ctx)
+            executor.add_node(node)
+            thread = threading.Thread(target=lambda e=executor: [e.spin_once(timeout_sec=0.05)
+                                                                for _ in iter(stop.is_set, True)], daemon=True)
+            thread.start()
+            executors.append((executor, thread, node))
+        client = AsyncParameterClient(viewer_node, '/coordinator')
+        assert client.wait_for_services(timeout_sec=30.0)
+        assert fetch(client, list(DESCRIPTION_PARAMETERS)) is None          # unconfigured: not yet
+        assert coordinator.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        values = fetch(client, list(DESCRIPTION_PARAMETERS))
+        assert values is not None
+        description = GraphDescription.from_parameters(values)
+        assert description.axes == ('axis1', 'axis2', 'axis3')
+        assert description.sample_time_s == load_scenario(SCENARIO).sample_time_s
+    finally:
+        stop.set()
+        for executor, thread, node in executors:
+            thread.join(5.0)
+            executor.shutdown()
+            node.destroy_node()
+        for ctx in (graph, viewer):
+            rclpy.shutdown(context=ctx)
+            ctx.destroy()
