@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
 
 import numpy as np
 import pytest
@@ -456,19 +455,13 @@ def test_first_sample_gate_waits_for_the_readers_then_gives_up(context):
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize('case', list(faults.CASES))
 def test_fault_case_through_the_graph(case, tmp_path, ros_domain, ros_domain_factory, reap):
-    """Every case of the fault suite through the real graph. A case that fails is run once
-    more, on a fresh domain, and the first failure is reported as a warning: several cases
-    are sensitive to load (doc/known-gaps.md; 2026-12-18, three fresh-clone runs of four each
-    had one or two cases fail once, and pass when run again). Two failures in a row fail."""
+    """Every case of the fault suite through the real graph, once: each case waits for what
+    it checks by the graph's own state (a sample, a fault, an exit), never for a time tuned
+    to a quiet machine."""
     row = faults.run_case(case, tmp_path / case, ros_domain, ros_domain_factory())
-    if not row['passed']:
-        first = [name for name, ok in row['checks'].items() if not ok]
-        warnings.warn(f'fault case {case}: the first run failed {first} (figures {row["figures"]}); '
-                      'run once more (load-sensitive, see doc/known-gaps.md)', stacklevel=1)
-        row = faults.run_case(case, tmp_path / f'{case}-again', ros_domain_factory(), ros_domain_factory())
     print(f"{case}: {row['summary']}\n  figures: {row['figures']}")
     failed = [name for name, ok in row['checks'].items() if not ok]
-    assert row['passed'], f'{case}: failed checks {failed} twice in a row; figures {row["figures"]}'
+    assert row['passed'], f'{case}: failed checks {failed}; figures {row["figures"]}'
     assert not leftovers(tmp_path)
 
 

@@ -14,6 +14,7 @@ import numpy as np
 import yaml
 
 from ..engine import Engine
+from ..results import EXIT_STATUS
 from ..scenario import scenario_from_dict
 from .harness import (AHEAD, AT_REST, AXES, FAST_SQUARE, PMLSM, SHORT_SS, TRUST, Graph, Probe, _foreign_writer_events,
                       _inject_in_realtime, _injector, _refused, _row, derive, load_json, run_id_of, sim_trace,
@@ -231,8 +232,9 @@ def case_nan_burst_at_rest(out: Path, domain: int, other: int) -> dict:
 def case_second_run(out: Path, domain: int, other: int) -> dict:
     """Lockstep: a second ``pmlsm launch`` on the domain of a running graph is refused, naming
     the nodes it found, and the first run stays bit-identical to the engine; with --force
-    both run, each refuses the other's messages (composed: before any node sees them, so
-    each stays bit-identical to the engine) and names its writers."""
+    both run (the first until the second has ended, then stopped by SIGINT), each refuses
+    the other's messages (composed: before any node sees them, so each stays bit-identical
+    to the engine) and names its writers."""
     data = derive('paper-noload-vgacc', duration_s=10.0, reference=FAST_SQUARE, metrics=SHORT_SS)
     sc = write_scenario(out / 'first', data)
     first = Graph(out / 'first', domain, sc, mode='lockstep')
@@ -251,10 +253,12 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
             second.close()
     engine = Engine(scenario_from_dict(data)).run()
     same = bool(np.array_equal(sim_trace(out / 'first')['position'], engine.trace.position))
-    # The forced pair must overlap for seconds: the second (4 s of samples) starts once the
-    # first (15 s) moves. Started together, two 2 s runs once never met; a 6 s first run
-    # overlapped the second's start-up (4 s under pytest) by 0.1 s only.
-    longer = derive('paper-noload-vgacc', duration_s=15.0, reference=FAST_SQUARE, metrics=SHORT_SS)
+    # The forced pair must overlap: the second (4 s of samples) starts once the first moves,
+    # and the first, long enough never to end before it (600 s of samples), is stopped by
+    # SIGINT once the second has ended: the overlap is the whole of the second run, however
+    # fast the machine. (Runs of fixed lengths, 15 s and 4 s, missed each other in a CI run:
+    # the first ended before the second's start handshake was done.)
+    longer = derive('paper-noload-vgacc', duration_s=600.0, reference=FAST_SQUARE, metrics=SHORT_SS)
     short = derive('paper-noload-vgacc', duration_s=4.0, reference=FAST_SQUARE, metrics=SHORT_SS)
     pair = [Graph(out / 'forced1', domain, write_scenario(out / 'forced1', longer), mode='lockstep',
                   extra=('--force',))]
@@ -262,29 +266,42 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
         pair[0].wait_for_motion()
         pair.append(Graph(out / 'forced2', domain, write_scenario(out / 'forced2', short), mode='lockstep',
                           extra=('--force',)))
-        rcs = [g.wait(180) for g in pair]
+        rc_forced2 = pair[1].wait(180)
+        first_still_running = pair[0].popen.poll() is None
+        pair[0].signal_launcher(signal.SIGINT)
+        rcs = [pair[0].wait(60), rc_forced2]
     finally:
         for g in pair:
             g.close()
     forced = []
     for i, scenario in ((1, longer), (2, short)):
         run = out / f'forced{i}'
-        metrics = load_json(run / 'metrics.json')
-        rejected = metrics.get('rejected_detail') or {}
-        foreign = sum(int((d or {}).get('foreign', 0)) for d in rejected.values())      # by run id, in a node
-        outside = sum(sum(t.values()) for t in (metrics.get('refused_from_outside') or {}).values())
+        # From the nodes' summaries: the first, stopped by the user, has no metrics of a run.
+        summaries = [load_json(path) for path in sorted(run.glob('*_summary.json'))]
+        foreign = sum(int((d.get('rejected_detail') or {}).get('foreign', 0)) for d in summaries)   # by run id
+        outside = sum(sum((d.get('refused_from_outside') or {}).values()) for d in summaries)
+        holds = load_json(run / 'coordinator_summary.json').get('holds', [])
         traced = (run / 'sim_trace.npz').exists()
-        peak_mm = float(np.abs(sim_trace(run)['true_position']).max() * 1e3) if traced else None
-        alone = traced and bool(np.array_equal(sim_trace(run)['position'],
-                                               Engine(scenario_from_dict(scenario)).run().trace.position))
+        # The first is stopped by SIGINT: its samples up to the stop are compared (the
+        # engine's samples do not depend on the run's length).
+        ran = int(load_json(run / 'sim_summary.json').get('samples_run', 0)) if traced else 0
+        prefix = dict(scenario, duration_s=(ran + 1) * float(scenario.get('sample_time_s', 1e-3)))
+        peak_mm = float(np.abs(sim_trace(run)['true_position'][:ran]).max() * 1e3) if ran else None
+        alone = ran > 0 and bool(np.array_equal(sim_trace(run)['position'][:ran],
+                                                Engine(scenario_from_dict(prefix)).run().trace.position[:ran]))
         forced.append({'foreign_refused': foreign, 'refused_from_outside': outside,
                        'foreign_writers': len(_foreign_writer_events(run)), 'peak_abs_position_mm': peak_mm,
-                       'holds': len(metrics.get('holds', [])), 'bit_identical_to_engine': alone})
+                       'holds': len(holds), 'bit_identical_to_engine': alone,
+                       'status': load_json(run / 'metrics.json').get('status')})
     figures = {'second_exit': rc_second, 'refused_after_s': round(refused_s, 1), 'second_stderr': err.strip()[-300:],
-               'first_exit': rc_first, 'first_bit_identical_to_engine': same, 'forced_exits': rcs, 'forced': forced}
+               'first_exit': rc_first, 'first_bit_identical_to_engine': same, 'forced_exits': rcs,
+               'forced1_running_when_forced2_ended': first_still_running, 'forced': forced}
     checks = {'the second run refused, naming the first': rc_second == 1 and 'in use by another run' in err
               and str(out / 'first') in err,
               'the first run undisturbed (bit-identical to the engine)': same and rc_first == 0,
+              'with --force: the pair overlapped (the second ended while the first ran); the first stopped '
+              'cleanly (exit 0), the second degraded by the foreign writers (exit 3)':
+                  first_still_running and rcs == [0, EXIT_STATUS['degraded']] and forced[1]['status'] == 'degraded',
               'with --force: each refused the other\'s messages before its nodes (none by run id)': all(
                   f['refused_from_outside'] > 0 and f['foreign_refused'] == 0 for f in forced),
               'with --force: each named the other\'s writers, and neither was held for them': all(
