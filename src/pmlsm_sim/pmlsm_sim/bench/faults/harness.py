@@ -387,13 +387,26 @@ def _refused(out: Path, node: str, kind: str) -> int:
     return int(detail.get(kind, 0))
 
 
-def _injector(domain: int, name: str, msg_type: type, topic: str, readers: int):
-    """A probe on ``domain`` with one reliable writer on ``topic``, matched to ``readers``."""
+def matched_readers(node, pub, readers: tuple[str, ...]) -> bool:
+    """Whether ``pub`` (a publisher of ``node``) has matched a reader of each of the nodes
+    ``readers`` (by name) and every other reader discovered on its topic. A count alone is
+    ambiguous: the probes read some of the graph's topics too."""
+    infos = node.get_subscriptions_info_by_topic(pub.topic_name)
+    return set(readers) <= {i.node_name for i in infos} and pub.get_subscription_count() >= len(infos)
+
+
+def _injector(domain: int, name: str, msg_type: type, topic: str, readers: tuple[str, ...]):
+    """A probe on ``domain`` with one reliable writer on ``topic``, matched to the readers of
+    the nodes ``readers`` (:func:`matched_readers`). A count was not enough: the case's own
+    probe reads the drive state too, so "5 readers" could be reached with one axis not
+    matched yet, and that axis then never got the injected messages (nan_burst_at_rest,
+    2026-12-21)."""
     from pmlsm_msgs_py import topics
     probe = Probe(domain, name, watch=False)
     try:
         pub = probe.node.create_publisher(msg_type, topic, topics.CONTROL_QOS)
-        probe.wait_until(lambda: pub.get_subscription_count() >= readers, 20, f'{topic} matched {readers} readers')
+        probe.wait_until(lambda: matched_readers(probe.node, pub, readers), 30,
+                         f'{topic} matched the readers of {", ".join(readers)}')
     except BaseException:
         probe.close()
         raise
@@ -415,9 +428,10 @@ AHEAD = 300        # samples ahead of the probe's view of the graph that no mess
 
 
 def _inject_in_realtime(out: Path, domain: int, reference: dict, name: str, msg_type: type, topic: str,
-                        readers: int, after: int, send: Callable[[object, int, str], None]) -> tuple[int, int]:
+                        readers: tuple[str, ...], after: int,
+                        send: Callable[[object, int, str], None]) -> tuple[int, int]:
     """A composed real-time run (paced, 4 s) into which a writer ``name`` on ``topic``
-    (matched to ``readers``) sends, ``after`` samples once it has matched, what
+    (matched to the nodes ``readers``) sends, ``after`` samples once it has matched, what
     ``send(publisher, sample, run_id)`` publishes; (that sample, the launcher's exit status)."""
     sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=4.0, reference=reference, metrics=SHORT_SS))
     probe = Probe(domain)

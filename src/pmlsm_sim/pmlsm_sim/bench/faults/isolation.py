@@ -17,9 +17,11 @@ from ..engine import Engine
 from ..results import EXIT_STATUS
 from ..scenario import scenario_from_dict
 from .harness import (AHEAD, AT_REST, AXES, FAST_SQUARE, PMLSM, SHORT_SS, TRUST, Graph, Probe, _foreign_writer_events,
-                      _inject_in_realtime, _injector, _refused, _row, derive, load_json, run_id_of, sim_trace,
-                      write_scenario, exit_says_status)
+                      _inject_in_realtime, _injector, _refused, _row, derive, load_json, matched_readers, run_id_of,
+                      sim_trace, write_scenario, exit_says_status)
 from .messages import _bad_messages, _plausible_garbage
+
+STATE_READERS = ('identifier', 'coordinator', *AXES)     # the graph's nodes that read the drive state
 
 
 def case_bad_messages(out: Path, domain: int, other: int) -> dict:
@@ -123,7 +125,8 @@ def case_spoofed_setpoint(out: Path, domain: int, other: int) -> dict:
             pub.publish(Setpoint(stamp * 1_000_000, list(AXES), 0.2, 0.0, 0.0, np.zeros(3), rid).to_msg())
             time.sleep(0.05)
 
-    now, rc = _inject_in_realtime(out, domain, FAST_SQUARE, 'spoofer', JointTrajectory, topics.SETPOINT, 3, 100, send)
+    now, rc = _inject_in_realtime(out, domain, FAST_SQUARE, 'spoofer', JointTrajectory, topics.SETPOINT, AXES, 100,
+                                  send)
     trace = sim_trace(out)
     peak_mm = float(np.abs(trace['true_position']).max() * 1e3)
     metrics = load_json(out / 'metrics.json')
@@ -163,8 +166,8 @@ def case_far_future_state(out: Path, domain: int, other: int) -> dict:
                                        np.zeros(3), run_id).to_msg())
                 time.sleep(0.02)
 
-    now, rc = _inject_in_realtime(out, domain, FAST_SQUARE, 'time_traveller', JointState, topics.DRIVE_STATE, 5, 100,
-                                  send)
+    now, rc = _inject_in_realtime(out, domain, FAST_SQUARE, 'time_traveller', JointState, topics.DRIVE_STATE,
+                                  STATE_READERS, 100, send)
     nodes = ('identifier', 'coordinator', *AXES)
     future = {n: _refused(out, n, 'future') for n in nodes}
     stale = _refused(out, 'identifier', 'stale')
@@ -209,7 +212,8 @@ def case_nan_burst_at_rest(out: Path, domain: int, other: int) -> dict:
             m.velocity, m.effort = [0.0] * 3, [0.0] * 3
             pub.publish(m)
 
-    now, rc = _inject_in_realtime(out, domain, AT_REST, 'nan_source', JointState, topics.DRIVE_STATE, 5, 300, send)
+    now, rc = _inject_in_realtime(out, domain, AT_REST, 'nan_source', JointState, topics.DRIVE_STATE, STATE_READERS,
+                                  300, send)
     trace = sim_trace(out)
     y = trace['true_position']
     before = y[300:now]
@@ -336,7 +340,7 @@ def case_foreign_publisher(out: Path, domain: int, other: int) -> dict:
     try:
         graph.wait_for_motion()
         probe.wait_until(lambda: probe.sample > 300, 60, 'sample 300')
-        stray, pub = _injector(domain, 'stray_tool', JointTrajectory, topics.SETPOINT, 3)
+        stray, pub = _injector(domain, 'stray_tool', JointTrajectory, topics.SETPOINT, AXES)
         now = probe.sample
         for i in range(10):
             pub.publish(Setpoint((now + 1 + i) * 1_000_000, list(AXES), 0.2, 0.0, 0.0, np.zeros(3)).to_msg())
@@ -407,8 +411,8 @@ def case_outside_hijack(out: Path, domain: int, other: int) -> dict:
                 'command': probe.node.create_publisher(Vector3Stamped, topics.current_command_topic('axis1'),
                                                        topics.CONTROL_QOS),
                 'faults': probe.node.create_publisher(DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)}
-        need = {'setpoint': 3, 'command': 1, 'faults': 5}
-        probe.wait_until(lambda: all(pubs[k].get_subscription_count() >= n for k, n in need.items()), 20,
+        need = {'setpoint': AXES, 'command': ('sim',), 'faults': ('coordinator', *AXES)}
+        probe.wait_until(lambda: all(matched_readers(probe.node, pubs[k], n) for k, n in need.items()), 30,
                          'the hijacker matched')
         probe.wait_until(lambda: probe.sample > 300, 60, 'sample 300')
         run_id, now = run_id_of(out), probe.sample
