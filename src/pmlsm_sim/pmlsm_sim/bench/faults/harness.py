@@ -213,6 +213,7 @@ class Probe(SpunNode):
         from pmlsm_msgs_py import topics
         super().__init__(domain_id, name)
         self.sample = -1
+        self.sample_sent_ns = 0          # when the newest state was published (its writer's clock, ns)
         self.position = np.zeros(len(AXES))
         self.velocity = np.zeros(len(AXES))
         self.reports: list[tuple[float, object]] = []
@@ -227,7 +228,7 @@ class Probe(SpunNode):
                                           lambda msg, axis=axis: self._on_command(axis), topics.REALTIME_QOS)
         self.start()
 
-    def _on_state(self, msg) -> None:
+    def _on_state(self, msg, info) -> None:
         from pmlsm_msgs_py.views import ContractError, DriveState
         try:                                   # our own injected garbage comes back to us too
             state = DriveState.from_msg(msg)
@@ -236,6 +237,7 @@ class Probe(SpunNode):
         if list(state.names) != list(AXES) or state.stamp_ns // 1_000_000 <= self.sample:
             return
         self.sample = state.stamp_ns // 1_000_000
+        self.sample_sent_ns = int(info['source_timestamp'])
         self.position = state.position_m
         self.velocity = state.velocity_mps
         with self._lock:
@@ -245,6 +247,15 @@ class Probe(SpunNode):
         for predicate, action, _, box in fire:
             box.append((time.monotonic(), self.sample, self.velocity.copy()))
             action()
+
+    def graph_sample(self, period_ns: int = 1_000_000) -> int:
+        """Real time: the sample the graph is at now, by the drives' wall clock. The newest
+        state the probe took was published (its DDS source timestamp, the host's clock) that
+        many periods ago: on a loaded machine the probe takes states hundreds of samples late,
+        and a stamp meant as "300 ahead" of what it last took was then behind the graph."""
+        with self._lock:
+            sample, sent = self.sample, self.sample_sent_ns
+        return sample + max(0, time.time_ns() - sent) // period_ns
 
     def _on_command(self, axis: str) -> None:
         with self._lock:
@@ -424,15 +435,17 @@ def _a_while_after(probe: 'Probe', samples: int) -> int:
 AT_REST = {'kind': 'step', 'amplitude_m': 0.0, 'time_s': 0.0}
 #: pmlsm launch's option for a composed graph that takes its topics from other processes too.
 TRUST = '--trust-outside-writers'
-AHEAD = 300        # samples ahead of the probe's view of the graph that no message of the run can be
+AHEAD = 300        # samples ahead of the graph (Probe.graph_sample) that no message of the run can be
 
 
 def _inject_in_realtime(out: Path, domain: int, reference: dict, name: str, msg_type: type, topic: str,
                         readers: tuple[str, ...], after: int,
-                        send: Callable[[object, int, str], None]) -> tuple[int, int]:
+                        send: Callable[[object, Callable[[], int], str], None]) -> tuple[int, int]:
     """A composed real-time run (paced, 4 s) into which a writer ``name`` on ``topic``
     (matched to the nodes ``readers``) sends, ``after`` samples once it has matched, what
-    ``send(publisher, sample, run_id)`` publishes; (that sample, the launcher's exit status)."""
+    ``send(publisher, now, run_id)`` publishes, ``now()`` being the graph's sample at the
+    time of asking (:meth:`Probe.graph_sample`); (the sample it started at, the launcher's
+    exit status)."""
     sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=4.0, reference=reference, metrics=SHORT_SS))
     probe = Probe(domain)
     # The nodes' own checks are what these cases test: the graph takes the injector's
@@ -443,8 +456,9 @@ def _inject_in_realtime(out: Path, domain: int, reference: dict, name: str, msg_
     try:
         graph.wait_for_motion()
         injector, pub = _injector(domain, name, msg_type, topic, readers)
-        now = _a_while_after(probe, after)
-        send(pub, now, run_id_of(out))
+        _a_while_after(probe, after)
+        now = probe.graph_sample()
+        send(pub, probe.graph_sample, run_id_of(out))
         return now, graph.wait(120)
     finally:
         if injector is not None:

@@ -117,11 +117,11 @@ def case_spoofed_setpoint(out: Path, domain: int, other: int) -> dict:
 
     from pmlsm_msgs_py import topics
 
-    def send(pub, now: int, run_id: str) -> None:
-        # The probe sees the graph a few tens of samples late on a loaded machine: 'ahead' is
-        # 300 here (the in-process test checks 50 exactly). An axis keeps only the newest
-        # setpoint, so the two go 50 ms apart.
-        for stamp, rid in ((now + AHEAD, run_id), (now + 1, '')):
+    def send(pub, now, run_id: str) -> None:
+        # 'ahead' is 300 samples of the graph's clock here (the in-process test checks 50
+        # exactly). An axis keeps only the newest setpoint, so the two go 50 ms apart.
+        for ahead, rid in ((AHEAD, run_id), (1, '')):
+            stamp = now() + ahead
             pub.publish(Setpoint(stamp * 1_000_000, list(AXES), 0.2, 0.0, 0.0, np.zeros(3), rid).to_msg())
             time.sleep(0.05)
 
@@ -159,10 +159,10 @@ def case_far_future_state(out: Path, domain: int, other: int) -> dict:
 
     from pmlsm_msgs_py import topics
 
-    def send(pub, now: int, run_id: str) -> None:
+    def send(pub, now, run_id: str) -> None:
         for _ in range(ROUNDS):                 # several rounds: an axis keeps only the newest state
             for ahead in (10 ** 9, AHEAD):
-                pub.publish(DriveState((now + ahead) * 1_000_000, list(AXES), np.full(3, 0.2), np.zeros(3),
+                pub.publish(DriveState((now() + ahead) * 1_000_000, list(AXES), np.full(3, 0.2), np.zeros(3),
                                        np.zeros(3), run_id).to_msg())
                 time.sleep(0.02)
 
@@ -203,10 +203,11 @@ def case_nan_burst_at_rest(out: Path, domain: int, other: int) -> dict:
 
     from pmlsm_msgs_py import topics
 
-    def send(pub, now: int, run_id: str) -> None:
+    def send(pub, now, run_id: str) -> None:
+        at = now()
         for i in range(20):
             m = JointState()
-            m.header.stamp = ns_to_stamp((now + 1 + i % 3) * 1_000_000)
+            m.header.stamp = ns_to_stamp((at + 1 + i % 3) * 1_000_000)
             m.header.frame_id = frame_id('', run_id)
             m.name, m.position = list(AXES), [float('nan')] * 3
             m.velocity, m.effort = [0.0] * 3, [0.0] * 3
