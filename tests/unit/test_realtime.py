@@ -398,3 +398,22 @@ def test_without_a_clock_python_keeps_collecting_and_a_cancel_hands_collection_b
     # after the three samples (the third cancelled the loop in its tick: collection is back on)
     assert [enabled for enabled, _ in seen[:3]] == [False, False, True]
     assert all(enabled and slack == loop.IDLE_SLACK_NS for enabled, slack in seen[3:]) and len(seen) > 3
+
+
+def test_steal_time_is_read_per_cpu_from_proc_stat_and_given_in_ms(tmp_path):
+    """/proc/stat: user nice system idle iowait irq softirq steal ... per CPU; the steal
+    column (8th) in USER_HZ ticks, hand-made here; lines without it are left out."""
+    from pmlsm_msgs_py.realtime import cpu_steal_ticks, steal_ms
+    stat = tmp_path / 'stat'
+    stat.write_text('cpu  2065035 16593 399535 2520744 3303 0 9987 3269 0 0\n'
+                    'cpu0 783529 7234 185337 1527080 471 0 6685 1664 0 0\n'
+                    'cpu1 1281505 9359 214198 993663 2831 0 3302 1605 0 0\n'
+                    'cpu2 1 2 3 4\n'
+                    'intr 12345 0 0\n')
+    before = cpu_steal_ticks(str(stat))
+    assert before == {0: 1664, 1: 1605}
+    stat.write_text('cpu0 783529 7234 185337 1527080 471 0 6685 1664 0 0\n'
+                    'cpu1 1281505 9359 214198 993663 2831 0 3302 1631 0 0\n')
+    hz = os.sysconf('SC_CLK_TCK')
+    assert steal_ms(before, cpu_steal_ticks(str(stat))) == {'0': 0.0, '1': 26 * 1000.0 / hz}
+    assert cpu_steal_ticks(str(tmp_path / 'missing')) == {}

@@ -49,11 +49,12 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 __all__ = ['ENV_CPUS', 'ENV_PRIORITY', 'DEFAULT_PRIORITY', 'LogRelay', 'RealtimeLoop', 'YoungCollector',
-           'RealtimeRequest', 'Scheduling', 'SchedulingError', 'check_request', 'confine', 'lock_memory',
-           'make_realtime', 'parse_cpus', 'split_cpus', 'warning_line']
+           'RealtimeRequest', 'Scheduling', 'SchedulingError', 'check_request', 'confine', 'cpu_steal_ticks',
+           'lock_memory', 'make_realtime', 'parse_cpus', 'split_cpus', 'steal_ms', 'warning_line']
 
 ENV_PRIORITY = 'PMLSM_RT_PRIORITY'      # SCHED_FIFO priority of the control thread, 1-99
 ENV_CPUS = 'PMLSM_RT_CPUS'              # CPUs of the control thread, e.g. "1" or "2,3" or "2-3"
@@ -67,6 +68,30 @@ _DIGITS = re.compile(r'[0-9]+')        # ASCII digits only (str.isdigit takes 'Â
 
 class SchedulingError(ValueError):
     """A real-time request that cannot be honoured as written (names the variable or option)."""
+
+
+def cpu_steal_ticks(stat: str = '/proc/stat') -> dict[int, int]:
+    """Per CPU, its "steal" time so far (``/proc/stat``, the 8th column): time the
+    hypervisor gave this virtual machine's CPU to something else while it had work, in
+    USER_HZ ticks. {} where the file or the column is missing (not Linux, an old kernel).
+    On a virtual machine no priority inside the guest can prevent it: a run that lost its
+    control CPU for 10 ms misses 10 deadlines whatever the graph does."""
+    try:
+        lines = Path(stat).read_text().splitlines()
+    except OSError:
+        return {}
+    out = {}
+    for line in lines:
+        name, *values = line.split()
+        if name.startswith('cpu') and name[3:].isdigit() and len(values) >= 8 and _DIGITS.fullmatch(values[7]):
+            out[int(name[3:])] = int(values[7])
+    return out
+
+
+def steal_ms(before: dict[int, int], after: dict[int, int]) -> dict[str, float]:
+    """The steal time between two :func:`cpu_steal_ticks` readings, ms per CPU (by name)."""
+    hz = os.sysconf('SC_CLK_TCK') if hasattr(os, 'sysconf') else 100
+    return {str(cpu): (after[cpu] - before[cpu]) * 1000.0 / hz for cpu in sorted(after) if cpu in before}
 
 
 def parse_cpus(text: str, what: str = '--cpus') -> tuple[int, ...]:
@@ -364,9 +389,11 @@ class RealtimeLoop:
         # COST_KEPT samples, preallocated, and the wake-up's lateness beside it.
         self.cost_ns = [0] * self.COST_KEPT
         self.late_ns = [0] * self.COST_KEPT
+        self._steal_at_start: dict[int, int] = {}
 
     # the tick source the sim node uses
     def start(self, period_ns: int, start_ns: int, callback: Callable[[], None]) -> None:
+        self._steal_at_start = cpu_steal_ticks()
         self._period, self._tick = int(period_ns), callback
         self._next = int(start_ns) + self._period
         self.collector.take_over()
@@ -381,7 +408,9 @@ class RealtimeLoop:
 
     def figures(self) -> dict[str, Any]:
         """The loop's account (the sim's summary: ``realtime.control_loop``): ticks, late
-        wake-ups, and per sample the control thread's cost and its wake-up's lateness, us."""
+        wake-ups, per sample the control thread's cost and its wake-up's lateness, us, and
+        the hypervisor's steal time per CPU since the clock started, ms
+        (:func:`cpu_steal_ticks`; empty where the system does not say)."""
         n = min(self.ticks, self.COST_KEPT)
 
         def pct(values: list[int]) -> dict[str, float | None]:
@@ -390,7 +419,8 @@ class RealtimeLoop:
             v = sorted(values[:n])
             return {'p50': v[n // 2] / 1e3, 'p99': v[min(n - 1, (99 * n) // 100)] / 1e3, 'max': v[-1] / 1e3}
         return {'ticks': self.ticks, 'late_wakeups': self.late_wakeups, 'sample_cost_us': pct(self.cost_ns),
-                'wake_late_us': pct(self.late_ns), 'collector': self.collector.figures()}
+                'wake_late_us': pct(self.late_ns), 'collector': self.collector.figures(),
+                'cpu_steal_ms': steal_ms(self._steal_at_start, cpu_steal_ticks()) if self._steal_at_start else {}}
 
     def _serve(self, timeout_s: float) -> None:
         self.serve(timeout_s)

@@ -144,6 +144,10 @@ def _cmd_launch(args: argparse.Namespace) -> int:
                   f"{' ' + str(sched['priority']) if sched['policy'] == 'SCHED_FIFO' else ''} on CPU "
                   f"{','.join(map(str, sched['cpus']))}, the rest on {','.join(map(str, sched['other_cpus']))}, "
                   f"memory {'locked' if sched['memory_locked'] else 'not locked'}")
+        steal = {cpu: ms for cpu, ms in ((rt.get('control_loop') or {}).get('cpu_steal_ms') or {}).items() if ms > 0}
+        if steal:                     # a virtual machine's CPU taken by its host: no guest priority helps
+            print('steal: the hypervisor took ' + ', '.join(f'{ms:.0f} ms of CPU {cpu}' for cpu, ms in steal.items())
+                  + ' from this virtual machine during the run (/proc/stat): no deadline can be kept while it does')
     reasons = result.metrics.get('status_reasons') or []
     if reasons:                               # results.run_status: one line per fault, hold, loss, writer
         print('\nfaults (not safety-rated):')
