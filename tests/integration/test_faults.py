@@ -455,9 +455,9 @@ def test_first_sample_gate_waits_for_the_readers_then_gives_up(context):
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize('case', list(faults.CASES))
 def test_fault_case_through_the_graph(case, tmp_path, ros_domain, ros_domain_factory, reap):
-    """Every case of the fault suite through the real graph, once: each case waits for what
-    it checks by the graph's own state (a sample, a fault, an exit), never for a time tuned
-    to a quiet machine."""
+    """Every case of the fault suite through the real graph, once (no retry): each case
+    waits for what it checks by the graph's own state (a sample, a fault, an exit), within
+    bounds far above what a quiet machine needs (doc/known-gaps.md says which remain)."""
     row = faults.run_case(case, tmp_path / case, ros_domain, ros_domain_factory())
     print(f"{case}: {row['summary']}\n  figures: {row['figures']}")
     failed = [name for name, ok in row['checks'].items() if not ok]
@@ -479,3 +479,44 @@ def test_axis_names_that_cannot_name_topics_and_parameters_are_refused(context, 
         assert ('sim', '/') not in probe.get_node_names_and_namespaces()
     finally:
         probe.destroy_node()
+
+
+def test_matched_readers_needs_a_reader_of_every_named_node_and_every_reader_discovered():
+    """The harness's match rule (faults.harness.matched_readers), on a fake node: a count
+    alone is not enough (the probe's own reader counts too)."""
+    from types import SimpleNamespace
+    from pmlsm_sim.bench.faults.harness import matched_readers
+    infos = [SimpleNamespace(node_name=n) for n in ('fault_probe', 'identifier', 'coordinator', 'axis1', 'axis2')]
+    node = SimpleNamespace(get_subscriptions_info_by_topic=lambda topic: infos)
+    pub = SimpleNamespace(topic_name='/pmlsm/drive/state', get_subscription_count=lambda: 5)
+    state_readers = ('identifier', 'coordinator', 'axis1', 'axis2', 'axis3')
+    assert not matched_readers(node, pub, state_readers)          # 5 matched, but axis3 not among them
+    infos.append(SimpleNamespace(node_name='axis3'))
+    assert not matched_readers(node, pub, state_readers)          # axis3 discovered, 5 of 6 matched
+    pub.get_subscription_count = lambda: 6
+    assert matched_readers(node, pub, state_readers)
+
+
+@pytest.mark.timeout(60)
+def test_the_probe_keeps_the_graph_clock_and_ignores_a_far_future_state(ros_domain):
+    """Probe.graph_sample: the newest state's sample plus the periods since it was sent
+    (its DDS source timestamp); a state 10^9 samples ahead (far_future_state injects such)
+    moves neither the probe's sample nor its clock."""
+    from pmlsm_sim.bench.faults.harness import AXES, Probe
+    probe = Probe(ros_domain, 'clock_probe')
+    try:
+        with pytest.raises(RuntimeError, match='no drive state yet'):
+            probe.graph_sample()
+
+        def state(k: int):
+            return DriveState(k * 1_000_000, list(AXES), np.zeros(3), np.zeros(3), np.zeros(3)).to_msg()
+        sent = time.time_ns() - 250_000_000                   # published 250 ms ago
+        probe._on_state(state(1000), {'source_timestamp': sent})
+        assert probe.sample == 1000
+        assert 1250 <= probe.graph_sample() <= 1250 + 1000      # 250 periods since, and the test's own time
+        probe._on_state(state(1000 + 10 ** 9), {'source_timestamp': time.time_ns()})
+        assert probe.sample == 1000 and 1250 <= probe.graph_sample() <= 2250
+        probe._on_state(state(1300), {'source_timestamp': time.time_ns()})
+        assert probe.sample == 1300 and 1300 <= probe.graph_sample() <= 2300
+    finally:
+        probe.close()

@@ -82,8 +82,8 @@ def cpu_steal_ticks(stat: str = '/proc/stat') -> dict[int, int]:
         return {}
     out = {}
     for line in lines:
-        name, *values = line.split()
-        if name.startswith('cpu') and name[3:].isdigit() and len(values) >= 8 and _DIGITS.fullmatch(values[7]):
+        name, *values = line.split() or ['']
+        if name.startswith('cpu') and _DIGITS.fullmatch(name[3:]) and len(values) >= 8 and _DIGITS.fullmatch(values[7]):
             out[int(name[3:])] = int(values[7])
     return out
 

@@ -146,8 +146,11 @@ def _cmd_launch(args: argparse.Namespace) -> int:
                   f"memory {'locked' if sched['memory_locked'] else 'not locked'}")
         steal = {cpu: ms for cpu, ms in ((rt.get('control_loop') or {}).get('cpu_steal_ms') or {}).items() if ms > 0}
         if steal:                     # a virtual machine's CPU taken by its host: no guest priority helps
-            print('steal: the hypervisor took ' + ', '.join(f'{ms:.0f} ms of CPU {cpu}' for cpu, ms in steal.items())
-                  + ' from this virtual machine during the run (/proc/stat): no deadline can be kept while it does')
+            control = {str(c) for c in (sched or {}).get('cpus', [])}
+            mark = {cpu: ' (the control thread\'s)' if cpu in control else '' for cpu in steal}
+            taken = ', '.join(f'{ms:.0f} ms of CPU {cpu}{mark[cpu]}' for cpu, ms in steal.items())
+            print(f'steal: the hypervisor took {taken} from this virtual machine during the run (/proc/stat); '
+                  'the control thread cannot keep a deadline while its CPU is taken')
     reasons = result.metrics.get('status_reasons') or []
     if reasons:                               # results.run_status: one line per fault, hold, loss, writer
         print('\nfaults (not safety-rated):')

@@ -73,6 +73,7 @@ class ParameterGateway:
         self._types: dict[str, int] = {}        # offered name -> ParameterType, as the node declared it
         self._live: dict[str, frozenset[str]] = {}   # node -> its writable parameters, by its descriptors
         self.unanswered: list[str] = []          # why the last names() left a node out, one line per node
+        self._waited: set[str] = set()           # nodes whose parameter services were waited for once
         for node_name in self._nodes:            # made now: they match long before the first request
             self._client(node_name)
 
@@ -89,9 +90,14 @@ class ParameterGateway:
         :raises ParameterError: the node's parameter services do not answer."""
         if node_name not in self._live:
             client = self._client(node_name)
-            if not client.wait_for_services(timeout_sec=TIMEOUT_S):    # a client made a moment ago
-                raise ParameterError(f'{node_name}: its parameter services are not there '
-                                     f'(waited {TIMEOUT_S:g} s)')
+            # A client made a moment ago is waited for once; after that a node whose services
+            # are gone is said at once (a request naming several of its gains must not wait
+            # TIMEOUT_S for each).
+            first = node_name not in self._waited
+            self._waited.add(node_name)
+            if not (client.wait_for_services(timeout_sec=TIMEOUT_S) if first else client.services_are_ready()):
+                raise ParameterError(f'{node_name}: its parameter services are not there'
+                                     + (f' (waited {TIMEOUT_S:g} s)' if first else ''))
             listed = list(_wait(lambda: client.list_parameters(), f'{node_name} list_parameters').result.names)
             described = _wait(lambda: client.describe_parameters(listed),
                               f'{node_name} describe_parameters').descriptors
@@ -122,7 +128,7 @@ class ParameterGateway:
                 self.unanswered.append(str(exc))
                 continue
             if not live:
-                self.unanswered.append(f'{node_name}: declares no live gain yet (not configured)')
+                self.unanswered.append(f'{node_name}: declares no live gain (not configured yet?)')
             out += [f'{node_name}.{p}' for p in sorted(live)]
         return out
 

@@ -234,13 +234,14 @@ class Probe(SpunNode):
             state = DriveState.from_msg(msg)
         except ContractError:
             return
-        if list(state.names) != list(AXES) or state.stamp_ns // 1_000_000 <= self.sample:
-            return
-        self.sample = state.stamp_ns // 1_000_000
-        self.sample_sent_ns = int(info['source_timestamp'])
-        self.position = state.position_m
-        self.velocity = state.velocity_mps
+        k = state.stamp_ns // 1_000_000
+        if list(state.names) != list(AXES) or k <= self.sample or (self.sample >= 0 and k > self.sample + MAX_JUMP):
+            return                             # not newer, or an injected far-future state
         with self._lock:
+            self.sample = k
+            self.sample_sent_ns = int(info.get('source_timestamp') or time.time_ns())
+            self.position = state.position_m
+            self.velocity = state.velocity_mps
             fire = [t for t in self._triggers if not t[2] and t[0](self)]
             for t in fire:
                 t[2] = True
@@ -252,9 +253,15 @@ class Probe(SpunNode):
         """Real time: the sample the graph is at now, by the drives' wall clock. The newest
         state the probe took was published (its DDS source timestamp, the host's clock) that
         many periods ago: on a loaded machine the probe takes states hundreds of samples late,
-        and a stamp meant as "300 ahead" of what it last took was then behind the graph."""
+        and a stamp meant as "300 ahead" of what it last took was then behind the graph.
+        The source timestamp is the publishing host's clock: the probe and the graph share a
+        host here (localhost only).
+
+        :raises RuntimeError: no state taken yet."""
         with self._lock:
             sample, sent = self.sample, self.sample_sent_ns
+        if sample < 0:
+            raise RuntimeError('the probe has taken no drive state yet: the graph\'s sample is not known')
         return sample + max(0, time.time_ns() - sent) // period_ns
 
     def _on_command(self, axis: str) -> None:
@@ -435,6 +442,9 @@ def _a_while_after(probe: 'Probe', samples: int) -> int:
 AT_REST = {'kind': 'step', 'amplitude_m': 0.0, 'time_s': 0.0}
 #: pmlsm launch's option for a composed graph that takes its topics from other processes too.
 TRUST = '--trust-outside-writers'
+#: A drive state further ahead than this of the newest the probe took is not the graph's
+#: (no case runs 1000 s; far_future_state injects one 10^9 samples ahead): the probe ignores it.
+MAX_JUMP = 1_000_000
 AHEAD = 300        # samples ahead of the graph (Probe.graph_sample) that no message of the run can be
 
 
@@ -457,8 +467,10 @@ def _inject_in_realtime(out: Path, domain: int, reference: dict, name: str, msg_
         graph.wait_for_motion()
         injector, pub = _injector(domain, name, msg_type, topic, readers)
         _a_while_after(probe, after)
-        now = probe.graph_sample()
-        send(pub, probe.graph_sample, run_id_of(out))
+        # The graph's clock, read once and then run on by the wall clock: the probe reads the
+        # drive state too, so what is injected would otherwise move the probe's own view.
+        now, start = probe.graph_sample(), time.monotonic_ns()
+        send(pub, lambda: now + (time.monotonic_ns() - start) // 1_000_000, run_id_of(out))
         return now, graph.wait(120)
     finally:
         if injector is not None:

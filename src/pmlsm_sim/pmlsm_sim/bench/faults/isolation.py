@@ -259,10 +259,11 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
     engine = Engine(scenario_from_dict(data)).run()
     same = bool(np.array_equal(sim_trace(out / 'first')['position'], engine.trace.position))
     # The forced pair must overlap: the second (4 s of samples) starts once the first moves,
-    # and the first, long enough never to end before it (600 s of samples), is stopped by
-    # SIGINT once the second has ended: the overlap is the whole of the second run, however
-    # fast the machine. (Runs of fixed lengths, 15 s and 4 s, missed each other in a CI run:
-    # the first ended before the second's start handshake was done.)
+    # and the first (600 s of samples, minutes of wall time for this lockstep graph) is
+    # stopped by SIGINT once the second has ended, so the overlap is the whole of the second
+    # run; that the first still ran then is checked, not assumed. (Runs of fixed lengths,
+    # 15 s and 4 s, missed each other in a CI run: the first ended before the second's start
+    # handshake was done.)
     longer = derive('paper-noload-vgacc', duration_s=600.0, reference=FAST_SQUARE, metrics=SHORT_SS)
     short = derive('paper-noload-vgacc', duration_s=4.0, reference=FAST_SQUARE, metrics=SHORT_SS)
     pair = [Graph(out / 'forced1', domain, write_scenario(out / 'forced1', longer), mode='lockstep',
@@ -273,7 +274,8 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
                           extra=('--force',)))
         rc_forced2 = pair[1].wait(180)
         first_still_running = pair[0].popen.poll() is None
-        pair[0].signal_launcher(signal.SIGINT)
+        if first_still_running:
+            pair[0].signal_launcher(signal.SIGINT)
         rcs = [pair[0].wait(60), rc_forced2]
     finally:
         for g in pair:
@@ -290,14 +292,17 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
         # The first is stopped by SIGINT: its samples up to the stop are compared (the
         # engine's samples do not depend on the run's length).
         ran = int(load_json(run / 'sim_summary.json').get('samples_run', 0)) if traced else 0
-        prefix = dict(scenario, duration_s=(ran + 1) * float(scenario.get('sample_time_s', 1e-3)))
-        peak_mm = float(np.abs(sim_trace(run)['true_position'][:ran]).max() * 1e3) if ran else None
-        alone = ran > 0 and bool(np.array_equal(sim_trace(run)['position'][:ran],
+        # (derive() leaves the random loads out, whose draws would depend on the length).
+        prefix = dict(scenario, duration_s=(ran + 1) * scenario_from_dict(scenario).sample_time_s)
+        trace = sim_trace(run) if ran else None
+        peak_mm = float(np.abs(trace['true_position'][:ran]).max() * 1e3) if ran else None
+        alone = ran > 0 and bool(np.array_equal(trace['position'][:ran],
                                                 Engine(scenario_from_dict(prefix)).run().trace.position[:ran]))
         forced.append({'foreign_refused': foreign, 'refused_from_outside': outside,
                        'foreign_writers': len(_foreign_writer_events(run)), 'peak_abs_position_mm': peak_mm,
                        'holds': len(holds), 'bit_identical_to_engine': alone,
-                       'status': load_json(run / 'metrics.json').get('status')})
+                       'status': load_json(run / 'metrics.json').get('status'),
+                       'reason': load_json(run / 'metrics.json').get('reason')})
     figures = {'second_exit': rc_second, 'refused_after_s': round(refused_s, 1), 'second_stderr': err.strip()[-300:],
                'first_exit': rc_first, 'first_bit_identical_to_engine': same, 'forced_exits': rcs,
                'forced1_running_when_forced2_ended': first_still_running, 'forced': forced}
@@ -305,8 +310,9 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
               and str(out / 'first') in err,
               'the first run undisturbed (bit-identical to the engine)': same and rc_first == 0,
               'with --force: the pair overlapped (the second ended while the first ran); the first stopped '
-              'cleanly (exit 0), the second degraded by the foreign writers (exit 3)':
-                  first_still_running and rcs == [0, EXIT_STATUS['degraded']] and forced[1]['status'] == 'degraded',
+              'cleanly (exit 0, "stopped by the user"), the second degraded by the foreign writers (exit 3)':
+                  first_still_running and rcs == [0, EXIT_STATUS['degraded']]
+                  and forced[0]['reason'] == 'stopped by the user' and forced[1]['status'] == 'degraded',
               'with --force: each refused the other\'s messages before its nodes (none by run id)': all(
                   f['refused_from_outside'] > 0 and f['foreign_refused'] == 0 for f in forced),
               'with --force: each named the other\'s writers, and neither was held for them': all(
