@@ -284,14 +284,15 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
     for i, scenario in ((1, longer), (2, short)):
         run = out / f'forced{i}'
         # From the nodes' summaries: the first, stopped by the user, has no metrics of a run.
-        summaries = [load_json(path) for path in sorted(run.glob('*_summary.json'))]
-        foreign = sum(int((d.get('rejected_detail') or {}).get('foreign', 0)) for d in summaries)   # by run id
-        outside = sum(sum((d.get('refused_from_outside') or {}).values()) for d in summaries)
-        holds = load_json(run / 'coordinator_summary.json').get('holds', [])
+        summaries = {path.name.split('_summary')[0]: load_json(path) for path in sorted(run.glob('*_summary.json'))}
+        foreign = sum(int((d.get('rejected_detail') or {}).get('foreign', 0)) for d in summaries.values())  # run id
+        outside = sum(sum((d.get('refused_from_outside') or {}).values()) for d in summaries.values())
+        holds = summaries.get('coordinator', {}).get('holds', [])
+        metrics = load_json(run / 'metrics.json')
         traced = (run / 'sim_trace.npz').exists()
         # The first is stopped by SIGINT: its samples up to the stop are compared (the
         # engine's samples do not depend on the run's length).
-        ran = int(load_json(run / 'sim_summary.json').get('samples_run', 0)) if traced else 0
+        ran = int(summaries.get('sim', {}).get('samples_run', 0)) if traced else 0
         # (derive() leaves the random loads out, whose draws would depend on the length).
         prefix = dict(scenario, duration_s=(ran + 1) * scenario_from_dict(scenario).sample_time_s)
         trace = sim_trace(run) if ran else None
@@ -301,8 +302,7 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
         forced.append({'foreign_refused': foreign, 'refused_from_outside': outside,
                        'foreign_writers': len(_foreign_writer_events(run)), 'peak_abs_position_mm': peak_mm,
                        'holds': len(holds), 'bit_identical_to_engine': alone,
-                       'status': load_json(run / 'metrics.json').get('status'),
-                       'reason': load_json(run / 'metrics.json').get('reason')})
+                       'status': metrics.get('status'), 'reason': metrics.get('reason')})
     figures = {'second_exit': rc_second, 'refused_after_s': round(refused_s, 1), 'second_stderr': err.strip()[-300:],
                'first_exit': rc_first, 'first_bit_identical_to_engine': same, 'forced_exits': rcs,
                'forced1_running_when_forced2_ended': first_still_running, 'forced': forced}
