@@ -287,6 +287,57 @@ def test_a_forged_fault_report_is_cleared_by_the_documented_resets(tmp_path, ros
         graph.close()
 
 
+@pytest.mark.timeout(180)
+def test_a_hold_released_during_a_move_rejoins_without_overshoot(tmp_path, ros_domain):
+    """A CI run of 2026-12-23: every axis held at +30 mm across two steps of a 1 Hz square wave
+    and released 21 ms after the second, while the planned move stood at -14 mm and came at
+    1.8 m/s; the axes were sent to that move and axis1 overshot to 38.1 mm. Here (lockstep, in
+    process, the paper's controller) a forged ERROR of the sim's holds every axis at sample
+    300 and the resets release it between samples 1010 and 1040 (the move of the step at
+    1000 takes 63 ms): the reference rejoins from the held position, and no axis passes
+    +-30 mm by more than the 30 um of an ordinary step."""
+    from std_srvs.srv import Trigger
+
+    from pmlsm_msgs_py.views import ERROR, AxisFault, FaultReport
+    sc = load_scenario(SCENARIO, {'duration_s': 1.5, 'reference': {'kind': 'square', 'amplitude_m': 0.03,
+                                                                   'frequency_hz': 1.0}})
+    params = tmp_path / 'params.yaml'
+    params.write_text(_dump(node_parameters(sc, tmp_path, 'lockstep')))
+    axes = ['axis1', 'axis2', 'axis3']
+    graph = InProcessGraph(params, axes, ros_domain, intra_process=True)
+    try:
+        coordinator, run_id = graph.coordinator, graph.sim.run_id
+        deadline = time.monotonic() + 120
+
+        def run_to(k: int) -> None:       # a sample's callbacks at a time (drain checks its clock every 16)
+            while coordinator.last_sample < k:
+                assert time.monotonic() < deadline, f'the graph did not reach sample {k} (at {coordinator.last_sample})'
+                if graph.bus.pending:
+                    graph.bus.drain(0.0)
+                graph.executor.spin_once(timeout_sec=0.0 if graph.bus.pending else 0.01)
+        run_to(300)
+        coordinator.on_faults(FaultReport(0, 'sim', [AxisFault(a, ERROR, 'watchdog', 0, 'forged') if a == 'axis2'
+                                                     else AxisFault(a) for a in axes], run_id).to_msg())
+        run_to(1010)
+        assert graph.sim.on_reset_faults(Trigger.Request(), Trigger.Response()).success
+        while coordinator.active_errors():              # until its report reaches the coordinator
+            assert time.monotonic() < deadline, coordinator.active_errors()
+            graph.bus.drain(0.0)
+        released = coordinator.on_reset_faults(Trigger.Request(), Trigger.Response())
+        assert released.success, released.message
+        hold = coordinator.holds[-1]
+        assert 300 <= hold['sample'] <= 310 and 1010 <= hold['released_at_sample'] <= 1040, hold
+        assert hold['rejoined_by_move'] and all(abs(p - 0.03) < 1e-4 for p in hold['positions_m']), hold
+        graph.spin_until_finished(120.0)
+    finally:
+        graph.close()
+    position = np.load(tmp_path / 'sim_trace.npz')['true_position']
+    print(f"held {hold['sample']}-{hold['released_at_sample']}: peak |x| {np.abs(position).max() * 1e3:.4f} mm "
+          f"(after the release {np.abs(position[hold['released_at_sample']:]).max() * 1e3:.4f} mm)")
+    assert np.abs(position).max() < 0.03003
+    assert np.abs(position[1100:] - 0.03).max() < 1e-4        # at rest on the target, where it was held
+
+
 @pytest.mark.timeout(120)
 def test_pmlsm_reset_clears_every_latched_fault_and_ends_the_hold(tmp_path, ros_domain):
     """Issue 26, item 4: one command resets a held graph. A forged ERROR of the sim's (axis2)

@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 
 from pmlsm_coordinator.coupling import CoordinatorConfig, coordinated_reference
 from pmlsm_coordinator.errors import CoordinatorConfigError
-from pmlsm_coordinator.profile import SyncConfig, SynchronisedReference, bang_bang, sync_acceleration, target_position
+from pmlsm_coordinator.profile import (SyncConfig, SynchronisedReference, bang_bang, rejoin, sync_acceleration,
+                                     target_position)
 from pmlsm_coordinator.reference import PointToPoint, SquareWave, Step
 
 A = 84.6          # 0.8 x 52 N/A * 12 A / 5.9 kg, the bench's a_sync, m/s^2
@@ -168,3 +169,74 @@ def test_target_position_is_where_the_move_under_way_ends():
     assert target_position(p2p, 2.6) == -0.03
     assert target_position(Step(0.02, 1.0), 0.5) == 0.0 and target_position(Step(0.02, 1.0), 1.0) == 0.02
     assert target_position(SquareWave(0.03, 0.2), 2.5) == -0.03
+
+
+def _check_rejoin(ref, t_r, p0, target, t_next):
+    """From t_r on: r starts at p0 at rest, the acceleration stays within a_sync, the jerk
+    within 2 a / T_j, r and dr/dt are continuous, and r is at rest on ``target`` before t_next."""
+    t = np.arange(t_r, t_next, 1e-4)
+    r, v, a = _sample(ref, t).T
+    assert (r[0], v[0], a[0]) == (pytest.approx(p0, abs=1e-12), pytest.approx(0.0, abs=1e-12),
+                                  pytest.approx(0.0, abs=1e-12))
+    assert np.max(np.abs(a)) <= A * (1 + 1e-12)
+    assert np.max(np.abs(np.diff(a))) <= 2 * A / 0.01 * 1e-4 * (1 + 1e-6)
+    assert np.max(np.abs(np.diff(r))) <= np.max(np.abs(v)) * 1e-4 * 1.01 + 1e-15
+    assert np.max(np.abs(np.diff(v))) <= A * 1e-4 * 1.01
+    assert min(p0, target) - 1e-12 <= r.min() and r.max() <= max(p0, target) + 1e-12    # no overshoot
+    move = 2 * math.sqrt(abs(target - p0) / A) + 0.01
+    assert ref.sample(t_r + move + 1e-6) == (pytest.approx(target, abs=1e-12), pytest.approx(0.0, abs=1e-9),
+                                             pytest.approx(0.0, abs=1e-9))
+
+
+def test_a_released_hold_rejoins_from_the_held_position_not_from_the_move_under_way():
+    """The CI run of 2026-12-23: held at +30 mm across two steps of a 1 Hz square wave and
+    released 21 ms after the step at 7 s, when the planned move stood at -14 mm and came at
+    1.8 m/s. With rejoin, r leaves the held +30 mm at rest (a null move to the target +30 mm)
+    and the next step starts from there; a release mid-move towards -30 mm moves there."""
+    plain = SynchronisedReference(SquareWave(0.03, 1.0), A, 0.01)
+    ref = SynchronisedReference(SquareWave(0.03, 1.0), A, 0.01)
+    for x in np.arange(0.0, 7.021, 1e-3):          # the hold's samples, asked for as the node does
+        ref.sample(x)
+    r, v, _ = ref.sample(7.021)
+    assert r < 0.0 and v > 1.0                     # the move the release used to send the axes to
+    assert rejoin(ref, 7.021, 0.03)
+    _check_rejoin(ref, 7.021, 0.03, 0.03, 7.5)
+    assert ref.sample(7.2) == pytest.approx((0.03, 0.0, 0.0), abs=1e-15)
+    # the next step is the ordinary move from +30 mm
+    for x in (7.5, 7.51, 7.53, 7.56, 7.6):
+        assert ref.sample(x) == pytest.approx(plain.sample(x), abs=1e-12)
+    # released mid-move towards -30 mm, held at +30 mm: a whole move, no overshoot
+    again = SynchronisedReference(SquareWave(0.03, 1.0), A, 0.01)
+    again.sample(7.51)
+    again.rejoin(7.52, 0.03)
+    _check_rejoin(again, 7.52, 0.03, -0.03, 8.0)
+
+
+@settings(max_examples=100, deadline=None)
+@given(t_r=st.floats(0.3, 2.9), p0=st.floats(-0.05, 0.05))
+def test_rejoin_from_any_position_at_any_time_is_smooth_and_ends_on_target(t_r, p0):
+    ref = SynchronisedReference(SquareWave(0.03, 0.2), A, 0.01)
+    ref.sample(t_r - 0.001)
+    ref.rejoin(t_r, p0)
+    target = 0.03 if t_r < 2.5 else -0.03
+    move = 2 * math.sqrt(abs(target - p0) / A) + 0.01
+    if t_r + move < 2.5 or t_r >= 2.5:
+        _check_rejoin(ref, t_r, p0, target, min(t_r + move + 0.01, 5.0))
+    # whatever it left, the following steps end on their targets at rest
+    assert ref.sample(5.0 + 2 * math.sqrt(0.1 / A) + 0.02) == (
+        pytest.approx(0.03, abs=1e-12), pytest.approx(0.0, abs=1e-9), pytest.approx(0.0, abs=1e-9))
+
+
+def test_rejoin_of_a_p2p_base_lasts_until_its_next_move_and_plain_references_step():
+    smooth = PointToPoint(0.03, 1.0, 0.2)
+    ref = SynchronisedReference(smooth, A, 0.01)
+    ref.sample(0.6)
+    assert ref.sample(0.6) == smooth.sample(0.6)   # a min-jerk move under way
+    assert rejoin(ref, 0.61, 0.03)
+    _check_rejoin(ref, 0.61, 0.03, -0.03, 1.0)
+    for x in (1.0, 1.05, 1.3):                     # the base's own next move, from -30 mm
+        assert ref.sample(x) == smooth.sample(x)
+    base = SquareWave(0.03, 1.0)
+    assert not rejoin(base, 0.61, 0.03) and base.sample(0.61) == (-0.03, 0.0, 0.0)
+    with pytest.raises(CoordinatorConfigError, match='not finite'):
+        ref.rejoin(1.2, float('nan'))

@@ -62,7 +62,7 @@ from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, Coordinat
 
 from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, CouplingPid, EstimateBounds, coordinated_reference
 from .fuzzy import FuzzyScheduleConfig
-from .profile import SyncConfig, target_position
+from .profile import SyncConfig, rejoin, target_position
 from . import reference_kernels
 from .reference import reference_fields, reference_from
 
@@ -439,9 +439,13 @@ class CoordinatorNode(GraphNode):
         if self.hold is None:
             response.success, response.message = True, 'no hold was active'
             return response
+        # Bumpless: the setpoint of the next sample is still the held one; the reference
+        # leaves the held position from there by a synchronised move to its target.
+        rejoined = rejoin(self.reference, (self.last_sample + 1) * self.sample_time_s, held_setpoint(self.hold)[0])
         self.hold = None
         self.coordinator.reset()
         self.holds[-1]['released_at_sample'] = int(self.last_sample)
+        self.holds[-1]['rejoined_by_move'] = rejoined
         response.success, response.message = True, f'hold released at sample {self.last_sample}'
         self.get_logger().info(response.message)
         self.publish_faults(self.last_sample)

@@ -141,6 +141,7 @@ class SynchronisedReference:
         self._segments: list[Segment] = []
         self._planned = 0                       # segments planned so far
         self._horizon = 0.0
+        self._rejoin_span = (math.inf, math.inf)   # unshaped base: where the pieces (a rejoin) apply, s
 
     def _plan_to(self, t: float) -> None:
         """Plan the moves of every base segment that starts by ``t``."""
@@ -174,8 +175,40 @@ class SynchronisedReference:
         t = float(t)
         if self._shaped:
             self._plan_to(t)
-        return reference_kernels.sample(self._kind, self.base.params, self._shape, self._pieces, self._count,
+        shape = self._shape
+        if not self._shaped and self._rejoin_span[0] <= t < self._rejoin_span[1]:
+            shape = WINDOW if self.jerk_time_s > 0.0 else BANG_BANG
+        return reference_kernels.sample(self._kind, self.base.params, shape, self._pieces, self._count,
                                         self.jerk_time_s, t)
+
+    def rejoin(self, t: float, position_m: float) -> None:
+        """After a hold: from t s on, r leaves ``position_m`` (m, where the axes stood held) from
+        rest by the synchronised move to the target of the segment under way, and the next step
+        starts from wherever that leaves it (for a ``p2p`` base: the base's next move, from its
+        start on). Without it a released hold sends the axes back to wherever the planned move
+        stands: released 21 ms after a 60 mm step, r was 44 mm behind the held axes and
+        coming at 1.8 m/s, and an axis overshot the target by 8 mm (a CI run of 2026-12-23).
+
+        Samples before t are not to be asked for again (they were the hold's)."""
+        t, p0 = float(t), float(position_m)
+        if not math.isfinite(p0):
+            raise CoordinatorConfigError(f'sync: rejoin from position {position_m!r} m: not finite')
+        stand = t - self.jerk_time_s         # at rest at p0 over the window the first sample averages
+        if self._shaped:
+            self._plan_to(t)
+            self._count = bisect.bisect_left(self._starts, stand)
+        else:
+            self._count = 0
+            half = float(self.base.params[reference_kernels.HALF_PERIOD])      # p2p: its next move's start
+            self._rejoin_span = (stand, (math.floor(t / half) + 1.0) * half)
+        del self._starts[self._count:]
+        accel = self.accel_mps2 if self.accel_source is None else float(self.accel_source())
+        for piece in [_Piece(stand, p0, 0.0, 0.0), *bang_bang(t, p0, 0.0, self.base.target(t), accel)]:
+            if self._count == self._pieces.shape[0]:
+                self._pieces = np.concatenate([self._pieces, np.zeros_like(self._pieces)])
+            self._pieces[self._count] = (piece.t0, piece.p0, piece.v0, piece.a)
+            self._count += 1
+            self._starts.append(piece.t0)
 
     def view(self) -> ReferenceView:
         """The moves planned so far as the compiled kernels take them: valid for every t
@@ -187,6 +220,17 @@ class SynchronisedReference:
     def segments(self, duration_s: float) -> list[Segment]:
         """The base reference's segments (the metrics judge against the targets)."""
         return self.base.segments(duration_s)
+
+
+def rejoin(reference: Reference | SynchronisedReference, t: float, position_m: float) -> bool:
+    """After a hold, ``reference`` from t s on leaves ``position_m`` (m) by a synchronised move
+    (:meth:`SynchronisedReference.rejoin`); False for a plain reference (``parallel``,
+    ``master-slave``, ``sync.enabled`` false), which the axes rejoin as a step, as they take
+    each of its steps."""
+    if not isinstance(reference, SynchronisedReference):
+        return False
+    reference.rejoin(t, position_m)
+    return True
 
 
 def target_position(reference: Reference | SynchronisedReference, t: float) -> float:

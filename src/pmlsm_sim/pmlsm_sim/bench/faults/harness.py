@@ -223,9 +223,11 @@ class Probe(SpunNode):
             self.node.create_subscription(JointState, topics.DRIVE_STATE, self._on_state, topics.CONTROL_QOS)
             self.node.create_subscription(DiagnosticArray, topics.FAULTS, self._on_faults, topics.FAULTS_QOS)
         self.commands = {axis: 0 for axis in commands_of}      # current commands seen per axis
+        self.command_sample = {axis: -1 for axis in commands_of}    # the newest command's sample
+        self._on_time_from: dict[str, int | None] = {axis: None for axis in commands_of}
         for axis in commands_of:     # to see an axis process alive (it answers even while its drive is faulted)
             self.node.create_subscription(Vector3Stamped, topics.current_command_topic(axis),
-                                          lambda msg, axis=axis: self._on_command(axis), topics.REALTIME_QOS)
+                                          lambda msg, axis=axis: self._on_command(axis, msg), topics.REALTIME_QOS)
         self.start()
 
     def _on_state(self, msg, info) -> None:
@@ -242,6 +244,11 @@ class Probe(SpunNode):
             self.sample_sent_ns = int(info.get('source_timestamp') or time.time_ns())
             self.position = state.position_m
             self.velocity = state.velocity_mps
+            for axis, answered in self.command_sample.items():
+                if answered < k - ON_TIME_SAMPLES:
+                    self._on_time_from[axis] = None
+                elif self._on_time_from[axis] is None:
+                    self._on_time_from[axis] = k
             fire = [t for t in self._triggers if not t[2] and t[0](self)]
             for t in fire:
                 t[2] = True
@@ -264,9 +271,20 @@ class Probe(SpunNode):
             raise RuntimeError('the probe has taken no drive state yet: the graph\'s sample is not known')
         return sample + max(0, time.time_ns() - sent) // period_ns
 
-    def _on_command(self, axis: str) -> None:
+    def _on_command(self, axis: str, msg) -> None:
+        stamp = msg.header.stamp
         with self._lock:
             self.commands[axis] += 1
+            self.command_sample[axis] = max(self.command_sample[axis],
+                                            (stamp.sec * 1_000_000_000 + stamp.nanosec) // 1_000_000)
+
+    def answering_on_time(self, axis: str, samples: int) -> bool:
+        """Real time: every drive state of the last ``samples`` samples found a command of
+        ``axis`` at most :data:`ON_TIME_SAMPLES` behind it (an axis process answering steadily,
+        not only alive: one resumed from SIGSTOP answers a burst and can stall again)."""
+        with self._lock:
+            since = self._on_time_from[axis]
+            return since is not None and self.sample - since >= samples
 
     def _on_faults(self, msg) -> None:
         from pmlsm_msgs_py.views import ContractError, FaultReport
@@ -445,6 +463,9 @@ TRUST = '--trust-outside-writers'
 #: A drive state further ahead than this of the newest the probe took is not the graph's
 #: (no case runs 1000 s; far_future_state injects one 10^9 samples ahead): the probe ignores it.
 MAX_JUMP = 1_000_000
+#: A command at most this many samples behind the newest drive state the probe took is on
+#: time (the probe itself takes both late on a loaded machine, about alike).
+ON_TIME_SAMPLES = 20
 AHEAD = 300        # samples ahead of the graph (Probe.graph_sample) that no message of the run can be
 
 

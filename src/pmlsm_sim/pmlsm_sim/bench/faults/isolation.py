@@ -375,13 +375,17 @@ def case_foreign_publisher(out: Path, domain: int, other: int) -> dict:
     hold = (metrics.get('holds') or [{}])[0]
     foreign = {a: _refused(out, a, 'foreign') for a in AXES}
     trace = sim_trace(out)
-    peak_mm = float(np.abs(trace['true_position']).max() * 1e3)
+    travel = np.abs(trace['true_position'])
+    peak_mm = float(travel.max() * 1e3)
+    peak_sample, peak_axis = np.unravel_index(int(travel.argmax()), travel.shape)
     named = [e for e in _foreign_writer_events(out) if 'stray_tool' in e]
     figures = {'injected_at_sample': now, 'refused_foreign': foreign,
                'first_report': getattr(reported, 'message', None),
                'named': named,
                'held_from_sample': hold.get('sample'), 'released_at_sample': hold.get('released_at_sample'),
-               'resets': {k: v[1] for k, v in resets.items()}, 'peak_abs_position_mm': round(peak_mm, 3)}
+               'resets': {k: v[1] for k, v in resets.items()}, 'peak_abs_position_mm': round(peak_mm, 3),
+               'peak_at': {'sample': int(peak_sample), 'axis': AXES[int(peak_axis)]},
+               'holds': metrics.get('holds'), 'drive_faults': load_json(out / 'sim_summary.json').get('faults')}
     checks = {'every axis refused all 10 (foreign)': all(v == 10 for v in foreign.values()),
               'the stray writer named (ERROR foreign_writer, then by its node)': reported is not None and bool(named),
               'every axis held': 'foreign_writer' in ' '.join(hold.get('because', [])),

@@ -43,10 +43,10 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
     from pmlsm_msgs_py import topics
     watchdog = 200
     # The coordinator time-out is relaxed as in the stall case (100 samples): a start-up stutter
-    # of the separate axis process must not uncouple it before the case begins. 3 s, not 1.8 s:
-    # SIGSTOP comes at about 0.65 s, the watchdog 0.2 s later, and on a loaded machine the
-    # resumed process once took longer than the 1.8 s run had left (a fresh-clone suite run).
-    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=3.0, reference=FAST_SQUARE, metrics=SHORT_SS,
+    # of the separate axis process must not uncouple it before the case begins. 5 s: SIGSTOP
+    # comes at about 0.65 s, the watchdog 0.2 s later; on a loaded machine the resumed process
+    # has taken up to 1 s to answer steadily, and the run must go on well past the reset.
+    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=5.0, reference=FAST_SQUARE, metrics=SHORT_SS,
                                     supervision={'watchdog_samples': watchdog, 'coordinator_timeout_samples': 100}))
     probe = Probe(domain, commands_of=('axis2',))
     graph = Graph(out, domain, sc, mode='realtime', separate=('axis2',), monitors=1, paced=True)
@@ -58,11 +58,13 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
         probe.wait_until(lambda: probe.fault('sim', 'axis2', ERROR, 'watchdog'), 10, 'the watchdog fault')
         time.sleep(0.2)
         graph.kill('axis2', signal.SIGCONT)
-        # Reset only once the axis process answers again, as an operator would: a process
-        # resumed from SIGSTOP on a loaded 2-core machine can take longer than the 200-sample
-        # watchdog to catch up, and a reset before that only latches the watchdog again.
-        stopped_at = probe.commands['axis2']
-        probe.wait_until(lambda: probe.commands['axis2'] > stopped_at + 10, 10, 'axis2 answering after SIGCONT')
+        # Reset only once the axis process answers steadily again, as an operator would: a
+        # process resumed from SIGSTOP on a loaded 2-core machine answers a burst and can stall
+        # again for longer than the 200-sample watchdog (a CI run of 2026-12-23 reset after 10
+        # answers, and the watchdog latched again). Steadily: every state of a stretch longer
+        # than the watchdog found a command of axis2 on time.
+        probe.wait_until(lambda: probe.answering_on_time('axis2', 2 * watchdog), 20,
+                         f'axis2 answering on time for {2 * watchdog} samples after SIGCONT')
         reset = probe.call(topics.SIM_RESET_FAULTS)
         probe.wait_until(lambda: probe.fault('sim', 'axis2', 0), 5, 'the drive fault cleared')
         time.sleep(0.2)
@@ -83,7 +85,7 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
                'hold_after_samples': holds[0]['sample'] - event['sample'] if holds else None,
                'reset': reset, 'hold_released': release, 'exit_codes': launch.get('exit_codes'),
                'axis2_answered': axis2.get('answered'), 'axis2_rejected': axis2.get('rejected_detail'),
-               'watchdog_again_after_reset': len(after)}
+               'watchdog_again_after_reset': len(after), 'faults_after_reset': after[:3]}
     checks = {'detected after watchdog + 1 samples': event['detection_samples'] == watchdog + 1,
               'no fault before the SIGSTOP': event['last_valid_sample'] >= fired[0][1] - 5,
               'axis2 back under control after the reset': not after,
