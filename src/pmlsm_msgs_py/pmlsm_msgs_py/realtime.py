@@ -361,6 +361,7 @@ class RealtimeLoop:
     for that long right after that tick (as a stall of the process would)."""
 
     DONE_EVERY_S = 0.05
+    FIRST_KEPT = 10
     IDLE_WAIT_S = 0.01
     COST_KEPT = 1 << 16
     #: The end of a period that only sleeps, s: a chosen margin, not a measured callback
@@ -389,6 +390,8 @@ class RealtimeLoop:
         # COST_KEPT samples, preallocated, and the wake-up's lateness beside it.
         self.cost_ns = [0] * self.COST_KEPT
         self.late_ns = [0] * self.COST_KEPT
+        # The first FIRST_KEPT ticks' (lateness, cost), ns, kept apart: how the clock started.
+        self.first_ticks: list[tuple[int, int]] = []
         self._steal_at_start: dict[int, int] = {}
 
     # the tick source the sim node uses
@@ -419,7 +422,9 @@ class RealtimeLoop:
             v = sorted(values[:n])
             return {'p50': v[n // 2] / 1e3, 'p99': v[min(n - 1, (99 * n) // 100)] / 1e3, 'max': v[-1] / 1e3}
         return {'ticks': self.ticks, 'late_wakeups': self.late_wakeups, 'sample_cost_us': pct(self.cost_ns),
-                'wake_late_us': pct(self.late_ns), 'collector': self.collector.figures(),
+                'wake_late_us': pct(self.late_ns),
+                'first_ticks_us': [{'late': late / 1e3, 'cost': cost / 1e3} for late, cost in self.first_ticks],
+                'collector': self.collector.figures(),
                 'cpu_steal_ms': steal_ms(self._steal_at_start, cpu_steal_ticks()) if self._steal_at_start else {}}
 
     def _serve(self, timeout_s: float) -> None:
@@ -471,6 +476,8 @@ class RealtimeLoop:
             slot = self.ticks & (self.COST_KEPT - 1)
             end = self.clock_ns()
             self.cost_ns[slot], self.late_ns[slot] = end - now, now - self._next
+            if self.ticks < self.FIRST_KEPT:
+                self.first_ticks.append((now - self._next, end - now))
             self.ticks += 1
             pause = self.freeze.pop(self.ticks, None)
             if pause is not None:
