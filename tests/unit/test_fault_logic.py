@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pmlsm_axis.axis import AxisConfig, AxisController
 from pmlsm_axis.errors import AxisConfigError
@@ -71,6 +73,56 @@ def test_quick_stop_brings_the_plant_to_rest_then_zero_current():
     assert qs.force(T, v_meas)[0] == 0.0              # zero current once at rest
     qs.release()
     assert not qs.active[0] and not qs.engaged
+
+
+def _ramp_oracle(cfg, mass, friction, limit, state, dt, v):
+    """The quick-stop ramp of the module docstring written out again, without any shortcut:
+    one sample of (velocity_ref, rest count, at_rest, samples) for engaged mask ``active``."""
+    now, rest, at_rest, samples, active = state
+    nxt = np.where(active, np.sign(now) * np.maximum(np.abs(now) - cfg.decel_mps2 * dt, 0.0), 0.0)
+    delayed = now + (now - nxt) * (cfg.measurement_delay_s / dt)
+    f = np.clip(mass * (nxt - now) / dt + friction * 0.5 * (now + nxt) + mass * cfg.velocity_gain_per_s * (delayed - v),
+                -limit, limit)
+    still = active & (now == 0.0) & (np.abs(v) <= cfg.rest_velocity_mps)
+    rest = np.where(still, rest + 1, 0)
+    at_rest = at_rest | (active & (rest >= cfg.rest_samples))
+    return (nxt, rest, at_rest, samples + active, active), np.where(active & ~at_rest, f, 0.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(events=st.lists(st.tuples(st.sampled_from(['force', 'force', 'force', 'engage', 'release']),
+                                 st.integers(0, 2), st.floats(-2.0, 2.0)), min_size=1, max_size=400))
+def test_quick_stop_once_at_rest_matches_the_full_ramp_bit_for_bit(events):
+    """Once every engaged axis is at rest, force() only counts the sample (a held graph calls
+    it every sample on every stopped axis and drive): its thrust and every public state stay
+    what the full ramp gives, bit for bit, through any order of engage, force and release."""
+    masses, frictions, limits = np.array([4.6, 5.2, 5.9]), np.array([12.0, 15.0, 18.5]), np.full(3, 600.0)
+    cfg = QuickStopConfig(decel_mps2=50.0, rest_samples=3)
+    qs = QuickStop(masses, frictions, limits, cfg)
+    state = (np.zeros(3), np.zeros(3, dtype=np.int64), np.zeros(3, dtype=bool), np.zeros(3, dtype=np.int64),
+             np.zeros(3, dtype=bool))
+    v = np.zeros(3)
+    for kind, axis, value in events:
+        mask = np.arange(3) == axis
+        if kind == 'engage':
+            new = qs.engage(mask, np.full(3, value))
+            now, rest, at_rest, samples, active = state
+            now, rest, at_rest, samples = now.copy(), rest.copy(), at_rest.copy(), samples.copy()
+            now[new], rest[new], at_rest[new], samples[new] = value, 0, False, 0
+            state = (now, rest, at_rest, samples, active | new)
+        elif kind == 'release':
+            qs.release(mask)
+            now, rest, at_rest, samples, active = (x.copy() for x in state)
+            now[mask], rest[mask], at_rest[mask], active[mask] = 0.0, 0, False, False
+            state = (now, rest, at_rest, samples, active)
+        else:
+            v = np.where(np.abs(v) < 1e-3, 0.0, 0.5 * v) if value > 0 else np.full(3, value * 1e-3)
+            state, expected = _ramp_oracle(cfg, masses, frictions, limits, state, T, v)
+            got = qs.force(T, v)
+            assert np.array_equal(got, expected)
+        assert np.array_equal(qs.velocity_ref, state[0]) and np.array_equal(qs.at_rest, state[2])
+        assert np.array_equal(qs.samples, state[3]) and np.array_equal(qs.active, state[4])
+        assert qs.engaged == bool(state[4].any())
 
 
 def test_quick_stop_config_is_validated():

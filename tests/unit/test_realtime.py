@@ -125,7 +125,10 @@ def test_the_loop_ticks_at_absolute_deadlines_and_skips_the_slots_a_stall_passed
     assert figures['sample_cost_us']['p50'] == pytest.approx(300.0)
     # the first 10 ticks kept apart: each on time (the one after the stall runs at the start of
     # the first slot after it), 300 us each but the stall
-    assert figures['first_ticks_us'] == [{'late': 0.0, 'cost': 20_300.0 if j == 4 else 300.0} for j in range(10)]
+    first = figures['first_ticks_us']
+    assert [(t['late'], t['cost']) for t in first] == [(0.0, 20_300.0 if j == 4 else 300.0) for j in range(10)]
+    # the thread's own CPU time (real: the fake clock does not move it) and its CPU's steal
+    assert all(t['cpu'] >= 0.0 and t['cpu_before'] >= 0.0 and t['steal'] >= 0.0 for t in first)
 
 
 def test_samples_without_slack_still_serve_the_executor_every_serve_every_s(monkeypatch):

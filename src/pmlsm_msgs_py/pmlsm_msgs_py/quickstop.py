@@ -93,6 +93,8 @@ class QuickStop:
         self.samples = np.zeros(n, dtype=np.int64)  # samples since engaged
         self.engaged = False                        # some axis is stopping or stopped
         self._rest_count = np.zeros(n, dtype=np.int64)
+        self._resting = False     # every engaged axis at rest: force() only counts the sample
+        self._zeros = np.zeros(n)
 
     def engage(self, mask: np.ndarray, velocity_mps: np.ndarray) -> np.ndarray:
         """Start the ramp on the axes in ``mask`` that are not stopping yet; return those axes."""
@@ -106,6 +108,7 @@ class QuickStop:
             self.samples[new] = 0
             self._rest_count[new] = 0
             self.engaged = True
+            self._resting = False
         return new
 
     def release(self, mask: np.ndarray | None = None) -> None:
@@ -116,6 +119,7 @@ class QuickStop:
         self.velocity_ref[m] = 0.0
         self._rest_count[m] = 0
         self.engaged = bool(self.active.any())
+        self._resting = self.engaged and bool((self.at_rest | ~self.active).all())
 
     def force(self, dt: float, velocity_mps: np.ndarray) -> np.ndarray:
         """Thrust command of this sample for every axis, N (0 for axes not stopping or at rest).
@@ -126,6 +130,12 @@ class QuickStop:
         """
         if not (math.isfinite(dt) and dt > 0.0):
             raise QuickStopConfigError(f'dt = {dt!r} must be a finite time > 0 s')
+        if self._resting:
+            # Every engaged axis is at rest (latched until release) with its ramp at 0: the
+            # thrust is 0 everywhere and only the sample count moves. A held graph runs this
+            # every sample on every stopped axis and drive: the full ramp costs about 25 us.
+            self.samples += self.active
+            return self._zeros.copy()
         cfg = self.config
         v = np.asarray(velocity_mps, dtype=float)
         now = self.velocity_ref
@@ -140,6 +150,7 @@ class QuickStop:
         self._rest_count = np.where(still, self._rest_count + 1, 0)
         self.at_rest |= self.active & (self._rest_count >= cfg.rest_samples)
         self.samples += self.active
+        self._resting = bool((self.at_rest | ~self.active).all())
         return np.where(self.active & ~self.at_rest, f, 0.0)
 
 

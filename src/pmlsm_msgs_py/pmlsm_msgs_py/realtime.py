@@ -390,8 +390,13 @@ class RealtimeLoop:
         # COST_KEPT samples, preallocated, and the wake-up's lateness beside it.
         self.cost_ns = [0] * self.COST_KEPT
         self.late_ns = [0] * self.COST_KEPT
-        # The first FIRST_KEPT ticks' (lateness, cost), ns, kept apart: how the clock started.
-        self.first_ticks: list[tuple[int, int]] = []
+        # The first FIRST_KEPT ticks, kept apart (how the clock started): lateness, cost, the
+        # control thread's CPU time in the tick and since the tick before (or the start), and
+        # the steal of its CPU since the start, ns (wall far above CPU: the thread waited, for
+        # the interpreter lock or the kernel; CPU with steal: the host took the CPU).
+        self.first_ticks: list[tuple[int, int, int, int, int]] = []
+        self._cpu_mark = 0
+        self._own_cpu: int | None = None
         self._steal_at_start: dict[int, int] = {}
 
     # the tick source the sim node uses
@@ -400,6 +405,9 @@ class RealtimeLoop:
         self._period, self._tick = int(period_ns), callback
         self._next = int(start_ns) + self._period
         self.collector.take_over()
+        self._cpu_mark = time.thread_time_ns()
+        cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else []
+        self._own_cpu = cpus[0] if len(cpus) == 1 else None      # the control thread's, when pinned
 
     def cancel(self) -> None:
         self._tick = None
@@ -423,9 +431,19 @@ class RealtimeLoop:
             return {'p50': v[n // 2] / 1e3, 'p99': v[min(n - 1, (99 * n) // 100)] / 1e3, 'max': v[-1] / 1e3}
         return {'ticks': self.ticks, 'late_wakeups': self.late_wakeups, 'sample_cost_us': pct(self.cost_ns),
                 'wake_late_us': pct(self.late_ns),
-                'first_ticks_us': [{'late': late / 1e3, 'cost': cost / 1e3} for late, cost in self.first_ticks],
+                'first_ticks_us': [dict(zip(('late', 'cost', 'cpu', 'cpu_before', 'steal'), (v / 1e3 for v in tick)))
+                                   for tick in self.first_ticks],
                 'collector': self.collector.figures(),
                 'cpu_steal_ms': steal_ms(self._steal_at_start, cpu_steal_ticks()) if self._steal_at_start else {}}
+
+    def _keep_first(self, late_ns: int, cost_ns: int, cpu_start_ns: int) -> None:
+        """One of the first ticks' account (reading /proc/stat costs about 50 us: only these)."""
+        cpu_end = time.thread_time_ns()
+        stolen = steal_ms(self._steal_at_start, cpu_steal_ticks()) if self._steal_at_start else {}
+        steal = stolen.get(str(self._own_cpu), 0.0) if self._own_cpu is not None else 0.0
+        self.first_ticks.append((late_ns, cost_ns, cpu_end - cpu_start_ns, cpu_start_ns - self._cpu_mark,
+                                 int(steal * 1e6)))
+        self._cpu_mark = cpu_end
 
     def _serve(self, timeout_s: float) -> None:
         self.serve(timeout_s)
@@ -471,13 +489,15 @@ class RealtimeLoop:
             if tick is None:
                 continue
             self.wake_late_ns = max(self.wake_late_ns, now - self._next)
+            first = self.ticks < self.FIRST_KEPT
+            cpu_start = time.thread_time_ns() if first else 0
             tick()
             self.bus.drain(float('inf'))
             slot = self.ticks & (self.COST_KEPT - 1)
             end = self.clock_ns()
             self.cost_ns[slot], self.late_ns[slot] = end - now, now - self._next
-            if self.ticks < self.FIRST_KEPT:
-                self.first_ticks.append((now - self._next, end - now))
+            if first:
+                self._keep_first(now - self._next, end - now, cpu_start)
             self.ticks += 1
             pause = self.freeze.pop(self.ticks, None)
             if pause is not None:
