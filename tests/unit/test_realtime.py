@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 
 import pytest
 
@@ -211,6 +212,38 @@ def test_the_log_relay_writes_every_line_in_order_and_after_close_at_once():
     assert logger.lines == [('info', 'a'), ('warning', 'b'), ('warning', 'c'), ('error', 'd')]
     deferred.error('after')                       # a shutdown hook's line, after the relay closed
     assert logger.lines[-1] == ('error', 'after') and relay.dropped == 0
+
+
+def test_without_a_thread_the_relay_writes_in_the_loops_slack_and_a_late_line_without_it(monkeypatch):
+    """In a composed real-time run no Python thread runs beside the control thread: the
+    relay writes in the slack the loop offers, LINE_SLACK_NS a line (each line here costs
+    40 us of a fake clock), and without slack it writes one line that has waited LATE_NS."""
+    clock = FakeClock()
+    monkeypatch.setattr(rt.time, 'perf_counter_ns', clock)
+    before = {t.name for t in threading.enumerate()}
+
+    class Slow(FakeLogger):
+        def info(self, message: str) -> None:
+            clock.ns += 40_000
+            super().info(message)
+    relay = rt.LogRelay(threaded=False)
+    assert {t.name for t in threading.enumerate()} == before          # no thread of its own
+    logger = Slow()
+    deferred = relay.wrap(logger)
+    for i in range(9):
+        deferred.info(f'line {i}')
+    relay.write_in_slack(100_000)                 # less than a line's slack: nothing yet
+    assert logger.lines == []
+    # 400 us: a line while at least 150 us are left, i.e. at 0, 40, ... 240 us: 7 lines
+    relay.write_in_slack(400_000)
+    assert logger.lines == [('info', f'line {i}') for i in range(7)]
+    relay.write_in_slack(0)                       # no slack, and line 7 has not waited LATE_NS
+    assert len(logger.lines) == 7
+    clock.ns += rt.LogRelay.LATE_NS               # now it has: one line, no more
+    relay.write_in_slack(0)
+    assert logger.lines[-1] == ('info', 'line 7') and len(logger.lines) == 8
+    relay.close()                                 # the rest at once
+    assert logger.lines[-1] == ('info', 'line 8') and relay.dropped == 0 and relay.written == 9
 
 
 _CHILD = r'''

@@ -443,7 +443,7 @@ class RealtimeLoop:
         steal = stolen.get(str(self._own_cpu), 0.0) if self._own_cpu is not None else 0.0
         self.first_ticks.append((late_ns, cost_ns, cpu_end - cpu_start_ns, cpu_start_ns - self._cpu_mark,
                                  int(steal * 1e6)))
-        self._cpu_mark = cpu_end
+        self._cpu_mark = time.thread_time_ns()       # this account's own cost is not the next tick's
 
     def _serve(self, timeout_s: float) -> None:
         self.serve(timeout_s)
@@ -571,11 +571,26 @@ class DeferredLogger:
 
 
 class LogRelay:
-    """Writes the nodes' log lines from a thread of its own, in order (at most ``keep``
-    waiting; past that the oldest are dropped and counted). :meth:`close` writes what is
-    left."""
+    """Writes the nodes' log lines apart from the callbacks that log them, in order (at most
+    ``keep`` waiting; past that the oldest are dropped and counted). :meth:`close` writes
+    what is left.
 
-    def __init__(self, keep: int = 10_000) -> None:
+    ``threaded``: from a thread of its own (a node process's own spin loop). Otherwise from
+    the real-time loop's slack (:meth:`write_in_slack`, one of its ``slack_work``), on the
+    control thread itself: a second Python thread holds the interpreter lock while it writes,
+    and where it shares its CPU with other work the kernel can preempt it holding the lock,
+    so the control thread waits for a thread of ordinary priority (with the relay threaded, a
+    composed run beside two CPU hogs found its first tick 6.6 ms late, with 0.3 ms of the
+    control thread's CPU time in that wait, while the relay had "graph matched: starting
+    motion" to write; 2026-12-24, ``control_loop.first_ticks_us``)."""
+
+    #: The slack a line is written in, ns (rclpy and rcutils take 20-60 us a line here).
+    LINE_SLACK_NS = 150_000
+    #: A line waits at most this long for slack; then it is written after the next sample
+    #: anyway, one at a time (samples without slack: a held graph's), ns.
+    LATE_NS = 100_000_000
+
+    def __init__(self, keep: int = 10_000, threaded: bool = True) -> None:
         self._lines: deque = deque(maxlen=keep)
         self.put_count = 0
         self.written = 0
@@ -583,8 +598,10 @@ class LogRelay:
         self.first_error: str | None = None
         self._wake = threading.Event()
         self._stop = False
-        self._thread = threading.Thread(target=self._run, name='pmlsm-log', daemon=True)
-        self._thread.start()
+        self._thread: threading.Thread | None = None
+        if threaded:
+            self._thread = threading.Thread(target=self._run, name='pmlsm-log', daemon=True)
+            self._thread.start()
 
     def wrap(self, logger: Any) -> DeferredLogger:
         return DeferredLogger(self, logger)
@@ -594,15 +611,16 @@ class LogRelay:
             self.put_count += 1
             self._write_one(logger, level, message, kwargs)
             return
-        self._lines.append((logger, level, message, kwargs))
+        self._lines.append((logger, level, message, kwargs, time.perf_counter_ns()))
         self.put_count += 1
-        self._wake.set()
+        if self._thread is not None:
+            self._wake.set()
 
     @property
     def dropped(self) -> int:
         return self.put_count - self.written - len(self._lines)
 
-    def _write_one(self, logger: Any, level: str, message: str, kwargs: dict) -> None:
+    def _write_one(self, logger: Any, level: str, message: str, kwargs: dict, _queued_ns: int = 0) -> None:
         """One line; an error of rclpy's (a filter changed between calls) is counted, never
         raised: a log line must not end the relay or the run."""
         try:
@@ -617,6 +635,21 @@ class LogRelay:
         while self._lines:
             self._write_one(*self._lines.popleft())
 
+    def write_in_slack(self, slack_ns: int) -> None:
+        """The real-time loop's slack work: the lines that fit in ``slack_ns`` (ns left before
+        the next deadline's guard), :data:`LINE_SLACK_NS` each; without slack, one line that
+        has waited :data:`LATE_NS`."""
+        lines = self._lines
+        if not lines:
+            return
+        start = time.perf_counter_ns()
+        if slack_ns < self.LINE_SLACK_NS:
+            if start - lines[0][4] >= self.LATE_NS:
+                self._write_one(*lines.popleft())
+            return
+        while lines and slack_ns - (time.perf_counter_ns() - start) >= self.LINE_SLACK_NS:
+            self._write_one(*lines.popleft())
+
     def _run(self) -> None:
         while not self._stop:
             self._wake.wait(0.1)
@@ -626,5 +659,6 @@ class LogRelay:
     def close(self) -> None:
         self._stop = True
         self._wake.set()
-        self._thread.join(2.0)
+        if self._thread is not None:
+            self._thread.join(2.0)
         self._write_all()

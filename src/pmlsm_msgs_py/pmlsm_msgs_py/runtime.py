@@ -470,8 +470,10 @@ def _other_tasks() -> list[int]:
 
 
 def take_realtime(nodes: Sequence[Node], request: rt.RealtimeRequest, control: Sequence[int],
-                  others: Sequence[int]):
-    """Real time: every node logs through a :class:`~pmlsm_msgs_py.realtime.LogRelay`, every
+                  others: Sequence[int], threaded_log: bool = True):
+    """Real time: every node logs through a :class:`~pmlsm_msgs_py.realtime.LogRelay`
+    (``threaded_log``: from a thread of its own; else the caller gives its
+    ``write_in_slack`` to the real-time loop), every
     other thread of the process (and its children) moves to the others' CPUs, and the
     calling thread becomes the control thread (:func:`~pmlsm_msgs_py.realtime.make_realtime`).
     Returns (the relay, what was obtained); the obtained is handed to every node that has a
@@ -480,7 +482,7 @@ def take_realtime(nodes: Sequence[Node], request: rt.RealtimeRequest, control: S
     # A control thread waiting for the interpreter (the log relay's Python, rclpy's caller
     # lookup) gets it within 0.2 ms instead of the default 5 ms.
     sys.setswitchinterval(0.0002)
-    relay = rt.LogRelay()
+    relay = rt.LogRelay(threaded=threaded_log)
     for node in nodes:
         deferred = relay.wrap(node.get_logger())
         node.get_logger = lambda deferred=deferred: deferred
@@ -512,15 +514,16 @@ def spin_realtime(executor, nodes: Sequence[Node], done: Callable[[], bool], bus
         spin_until(executor, done, watch=nodes[0] if nodes else None)
         return
     control, others = rt.split_cpus(request, sorted(os.sched_getaffinity(0)), composed=bus is not None)
-    relay, _ = take_realtime(nodes, request, control, others)
+    relay, _ = take_realtime(nodes, request, control, others, threaded_log=bus is None)
     try:
         if bus is None:
             spin_until(executor, done, watch=nodes[0] if nodes else None)
             return
-        # The in-process recorder's (or viewer's) batches go out in the samples' slack.
+        # The log lines and the in-process recorder's (or viewer's) batches go out in the
+        # samples' slack, on the control thread: no other Python thread runs beside it.
         sender = getattr(bus.recorder, 'slack_sender', None)
         loop = rt.RealtimeLoop(bus, lambda timeout_s: executor.spin_once(timeout_sec=timeout_s), freeze=freeze,
-                               slack_work=[sender()] if sender is not None else [])
+                               slack_work=[relay.write_in_slack, *([sender()] if sender is not None else [])])
         for node in nodes:
             if hasattr(node, 'tick_source'):
                 node.tick_source = loop
