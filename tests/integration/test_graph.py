@@ -729,3 +729,108 @@ def test_a_killed_composed_graph_leaves_a_complete_bag_up_to_its_last_quarter_se
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+
+
+# -- every live parameter takes effect (issue 28, item 1) ---------------------------------------
+
+def _live_fields() -> list[tuple[str, str, str, object]]:
+    """(scenario controller, node, parameter, new value) for every field declared live that
+    the graph's nodes take as a parameter: the axes' position laws (smc.*, pid.*, each with
+    the controller that uses it) and the coordinator's coupling PID. The new value is the
+    default x 1.25 (kd, 0 by default: 2 ms), inside every declared range."""
+    from pmlsm_axis.pid import PidGains
+    from pmlsm_axis.smc import SmcGains
+    from pmlsm_coordinator.coupling import CouplingPid
+    from pmlsm_msgs_py.spec import specs
+    out = []
+    for controller, node, prefix, cls in (('smc', 'axis2', 'smc', SmcGains), ('pid', 'axis2', 'pid', PidGains),
+                                          ('smc', 'coordinator', 'coupling', CouplingPid)):
+        for name, (declared, _) in specs(cls).items():
+            if declared.live:
+                default = getattr(cls(), name)
+                out.append((controller, node, f'{prefix}.{name}', default * 1.25 if default else 0.002))
+    return out
+
+
+LIVE_FIELDS = _live_fields()
+LIVE_SCENARIO_S = 0.3           # the first move: every gain of the position law and the coupling acts in it
+
+
+def _run_graph(out: Path, controller: str, domain: int, built: dict | None = None,
+               live: tuple[str, str, object] | None = None) -> dict[str, np.ndarray]:
+    """One lockstep run in process: ``built`` {node: {parameter: value}} in its parameter file,
+    ``live`` (node, parameter, value) set through the node's parameter service once it is
+    built and before sample 0. Returns the sim's trace."""
+    out.mkdir(parents=True, exist_ok=True)
+    sc = load_scenario(SCENARIO, {'duration_s': LIVE_SCENARIO_S, 'controller': controller})
+    params = node_parameters(sc, out, 'lockstep')
+    for node, values in (built or {}).items():
+        for name, value in values.items():
+            group, field = name.split('.')
+            params[node]['ros__parameters'][group][field] = value
+    path = out / 'params.yaml'
+    path.write_text(_dump(params))
+    graph = InProcessGraph(path, ['axis1', 'axis2', 'axis3'], domain, intra_process=True)
+    try:
+        if live is not None:
+            node = next(n for n in graph.nodes if n.get_name() == live[0])
+            result = node.set_parameters([Parameter(live[1], value=live[2])])[0]
+            assert result.successful, result.reason
+            assert graph.sim.sample <= 0, 'the change came after the run had started'
+        graph.spin_until_finished(60.0)
+    finally:
+        graph.close()
+    trace = np.load(out / 'sim_trace.npz')
+    return {'true_position': trace['true_position'], 'iq_ref': trace['iq_ref']}
+
+
+_DEFAULT_TRACES: dict[str, dict[str, np.ndarray]] = {}     # per controller, run once per session
+
+
+def _default_trace(controller: str, out: Path, domain: int) -> dict[str, np.ndarray]:
+    """The run with every default (what each change must differ from)."""
+    if controller not in _DEFAULT_TRACES:
+        _DEFAULT_TRACES[controller] = _run_graph(out, controller, domain)
+    return _DEFAULT_TRACES[controller]
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize('controller,node,name,value', LIVE_FIELDS, ids=[f'{n}.{p}' for _, n, p, _ in LIVE_FIELDS])
+def test_every_live_parameter_set_through_the_node_acts_as_if_built_with_it(controller, node, name, value, tmp_path,
+                                                                             ros_domain):
+    """Issue 28: a live field set through the node's parameter service must change what its
+    kernel reads (coupling.kp/ki/kd changed only a config the kernel never read, 5e39eed to
+    2026-12-21). Each live field of every node, set on a built graph before its first sample,
+    gives a run bit-identical to one whose node was built with the value, and different from
+    the defaults' run."""
+    live = _run_graph(tmp_path / 'live', controller, ros_domain, live=(node, name, value))
+    built = _run_graph(tmp_path / 'built', controller, ros_domain, built={node: {name: value}})
+    for key in ('true_position', 'iq_ref'):
+        bad = np.argwhere(live[key] != built[key])
+        assert bad.size == 0, f'{name} set live differs from built with it: {key} first at sample {bad[0]}'
+    default = _default_trace(controller, tmp_path / 'default', ros_domain)
+    moved = np.abs(live['true_position'] - default['true_position']).max()
+    print(f'{node} {name} = {value}: bit-identical to built with it; max |x - x_default| {moved * 1e6:.3f} um')
+    assert moved > 0.0, f'{name} = {value} changed nothing in {LIVE_SCENARIO_S} s'
+
+
+@pytest.mark.timeout(60)
+def test_the_live_fields_tested_are_every_writable_parameter_of_the_graph(tmp_path, ros_domain):
+    """The parametrised test above covers every parameter a graph node lets change while it
+    runs (read_only false in its descriptor, as the viewer's Parameters panel lists them),
+    except rclpy's own use_sim_time, which every node refuses to change (the test below)."""
+    params = write_params(tmp_path, SCENARIO, 0.1)
+    graph = InProcessGraph(params, ['axis1', 'axis2', 'axis3'], ros_domain, intra_process=True)
+    try:
+        writable = {}
+        for node in graph.nodes:
+            names = sorted(node._parameters)
+            writable[node.get_name()] = {n for n, d in zip(names, node.describe_parameters(names))
+                                         if not d.read_only and n != 'use_sim_time'}
+    finally:
+        graph.close()
+    tested = {(node, name) for _, node, name, _ in LIVE_FIELDS}
+    for node in ('axis1', 'axis3'):                  # the axes alike: axis2 stands for them
+        assert writable[node] == writable['axis2'], (node, writable[node] ^ writable['axis2'])
+    assert {(n, p) for n in ('axis2', 'coordinator') for p in writable[n]} == tested
+    assert not writable['sim'] and not writable['identifier'] and not writable['axis1'] - writable['axis2']
