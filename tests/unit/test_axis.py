@@ -352,3 +352,21 @@ def test_retune_keeps_the_state_and_refuses_bad_gains(law):
     assert np.array_equal(twin.law.parameters, kept)
     with pytest.raises(AxisConfigError, match='only the smc and pid gains'):
         twin.retune([dataclasses.replace(stiffer, nominal_mass_kg=9.0)])
+
+
+def test_the_nominal_model_ranges_are_declared_once_and_named_when_broken():
+    """Both position laws check their mover model against one declaration (NominalModel),
+    which AxisConfig shares: the error names the field and its range."""
+    from pmlsm_axis._checks import NominalModel
+    from pmlsm_axis.smc import SlidingModeController
+    from pmlsm_msgs_py.spec import specs
+    for name in ('nominal_mass_kg', 'nominal_friction_Nspm'):
+        assert specs(AxisConfig)[name] == specs(NominalModel)[name]
+    for law in (SlidingModeController, PidController):
+        broken = r' = .* outside the allowed range '
+        with pytest.raises(AxisConfigError, match=r'nominal_mass_kg' + broken + r'\[0.001, 10000.0\]'):
+            law(np.array([5.0, 0.0]), np.array([15.0, 15.0]), np.array([600.0, 600.0]))
+        with pytest.raises(AxisConfigError, match=r'nominal_friction_Nspm' + broken + r'\[0.0, 100000.0\]'):
+            law(np.array([5.0]), np.array([-1.0]), np.array([600.0]))
+        with pytest.raises(AxisConfigError, match=r'force_limit_N' + broken + r'\[0.001, 1000000.0\]'):
+            law(np.array([5.0]), np.array([15.0]), np.array([np.nan]))

@@ -2,10 +2,11 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
-from pmlsm_msgs_py.spec import specs
+from pmlsm_msgs_py.spec import param, specs
 
 from .errors import AxisConfigError
 
@@ -34,3 +35,33 @@ def check_dt(dt: float) -> None:
     """Refuse a non-positive or non-finite sample time."""
     if not (math.isfinite(dt) and dt > 0.0):
         raise AxisConfigError(f'dt = {dt!r} must be a finite time > 0 s')
+
+
+def nominal_mass_field() -> float:
+    """The declaration of a position law's nominal mover mass (AxisConfig's and
+    :class:`NominalModel`'s, written once)."""
+    return param(5.0, 'kg', 1e-3, 1e4, 'mover mass the law assumes')
+
+
+def nominal_friction_field() -> float:
+    """The declaration of a position law's nominal viscous friction (written once)."""
+    return param(15.0, 'N*s/m', 0.0, 1e5, 'viscous friction the law assumes')
+
+
+@dataclass(frozen=True)
+class NominalModel:
+    """The mover model a position law is built on, per axis (the ranges its constructor
+    checks, from these declarations)."""
+
+    nominal_mass_kg: float = nominal_mass_field()
+    nominal_friction_Nspm: float = nominal_friction_field()
+    force_limit_N: float = param(600.0, 'N', 1e-3, 1e6, 'largest thrust the drive delivers, k_t I_peak')
+
+
+def nominal_model(mass_kg: float | np.ndarray, friction_Nspm: float | np.ndarray, force_limit_N: float | np.ndarray,
+                  n_axes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(mass kg, friction N*s/m, thrust limit N), each of shape (n_axes,), checked against
+    :class:`NominalModel`'s declarations; AxisConfigError names the one outside its range."""
+    return (declared_per_axis(NominalModel, 'nominal_mass_kg', mass_kg, n_axes),
+            declared_per_axis(NominalModel, 'nominal_friction_Nspm', friction_Nspm, n_axes),
+            declared_per_axis(NominalModel, 'force_limit_N', force_limit_N, n_axes))

@@ -31,7 +31,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._checks import check_dt, declared_per_axis
+from ._checks import check_dt, declared_per_axis, nominal_friction_field, nominal_mass_field
 from .errors import AxisConfigError
 from .estimation import EncoderVelocityEstimator
 from .kernels import CAPPED, CLAMPED, NEW_FAULT, axis_sample
@@ -71,8 +71,8 @@ class AxisConfig:
 
     controller: str = param('smc', description='position law: smc (the paper\'s) or pid (the baseline)',
                             choices=CONTROLLERS)
-    nominal_mass_kg: float = param(5.0, 'kg', 1e-3, 1e4, 'mover mass the law assumes')
-    nominal_friction_Nspm: float = param(15.0, 'N*s/m', 0.0, 1e5, 'viscous friction the law assumes')
+    nominal_mass_kg: float = nominal_mass_field()
+    nominal_friction_Nspm: float = nominal_friction_field()
     force_constant_NpA: float = param(50.0, 'N/A', 1e-3, 1e5, 'thrust constant k_t of the motor')
     peak_current_A: float = param(12.0, 'A', 1e-3, 1e5, 'largest |i_q*| sent to the drive')
     velocity_cutoff_hz: float = param(250.0, 'Hz', 1.0, 1e5, 'encoder velocity filter cut-off (used without the '

@@ -13,7 +13,7 @@ import numpy as np
 
 from pmlsm_msgs_py.spec import check_fields, param
 
-from ._checks import check_dt, declared_per_axis, per_axis
+from ._checks import check_dt, declared_per_axis, nominal_model
 from .errors import AxisConfigError
 from .kernels import PID_ROWS, pid_step
 
@@ -44,9 +44,9 @@ class PidController:
         g = gains or PidGains()
         n = int(np.size(nominal_mass_kg))
         self.n_axes = n
-        self.mass = mass = per_axis('nominal_mass_kg', nominal_mass_kg, n, 1e-3, 1e4)
-        self.friction = friction = per_axis('nominal_friction_Nspm', nominal_friction_Nspm, n, 0.0, 1e5)
-        self.force_limit = per_axis('force_limit_N', force_limit_N, n, 1e-3, 1e6)
+        self.mass, self.friction, self.force_limit = nominal_model(nominal_mass_kg, nominal_friction_Nspm,
+                                                                   force_limit_N, n)
+        mass, friction = self.mass, self.friction
         w = declared_per_axis(PidGains, 'pole_radps', g.pole_radps, n)
         self.kp = 3.0 * mass * w * w
         self.ki = mass * w ** 3

@@ -32,7 +32,7 @@ import numpy as np
 
 from pmlsm_msgs_py.spec import check_fields, param
 
-from ._checks import check_dt, declared_per_axis, per_axis
+from ._checks import check_dt, declared_per_axis, nominal_model
 from .errors import AxisConfigError
 from .kernels import SMC_ROWS, smc_step
 
@@ -85,9 +85,8 @@ class SlidingModeController:
         g = gains or SmcGains()
         n = int(np.size(nominal_mass_kg))
         self.n_axes = n
-        self.mass = per_axis('nominal_mass_kg', nominal_mass_kg, n, 1e-3, 1e4)
-        self.friction = per_axis('nominal_friction_Nspm', nominal_friction_Nspm, n, 0.0, 1e5)
-        self.force_limit = per_axis('force_limit_N', force_limit_N, n, 1e-3, 1e6)
+        self.mass, self.friction, self.force_limit = nominal_model(nominal_mass_kg, nominal_friction_Nspm,
+                                                                   force_limit_N, n)
         for attribute, name in (('omega', 'natural_frequency_radps'), ('zeta', 'damping'),
                                 ('lam', 'surface_slope_per_s'), ('eta', 'reaching_rate_per_s'),
                                 ('eps', 'reaching_state_gain_per_s'), ('k_sw', 'switching_force_N'),
