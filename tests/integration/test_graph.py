@@ -834,3 +834,48 @@ def test_the_live_fields_tested_are_every_writable_parameter_of_the_graph(tmp_pa
         assert writable[node] == writable['axis2'], (node, writable[node] ^ writable['axis2'])
     assert {(n, p) for n in ('axis2', 'coordinator') for p in writable[n]} == tested
     assert not writable['sim'] and not writable['identifier'] and not writable['axis1'] - writable['axis2']
+
+
+@pytest.mark.timeout(180)
+def test_a_lost_drive_state_is_skipped_by_every_lockstep_receiver(tmp_path, ros_domain):
+    """Issue 26: a lockstep receiver that lost one drive state used to refuse every later one
+    as future (SequentialInbox(0)): the identifier was lost for the rest of a run beside
+    ``pmlsm topic echo``. Here the in-process bus loses state 100 on its way to axis2, 200 to
+    the identifier and 300 to the coordinator. Each skips it once the next comes: the sim
+    times axis2 out at sample 100 (its drive quick-stops: a lockstep answer cannot be made
+    up) and axis2 answers every later sample; the coordinator sends the setpoint the lost
+    sample would have given and goes on coupled; nothing is refused as future."""
+    sc = load_scenario(SCENARIO, {'duration_s': 0.5, 'supervision': {
+        'estimates_timeout_s': 0.2, 'coordinator_timeout_s': 0.5, 'lockstep_timeout_s': 1.0}})
+    params = tmp_path / 'params.yaml'
+    params.write_text(_dump(node_parameters(sc, tmp_path, 'lockstep')))
+    graph = InProcessGraph(params, ['axis1', 'axis2', 'axis3'], ros_domain, intra_process=True)
+    axis2 = graph.axes[1]
+    losses = {axis2: 100, graph.identifier: 200, graph.coordinator: 300}
+    lost: list[tuple[str, int]] = []
+    try:
+        for sub in graph.bus.subscriptions(topics.DRIVE_STATE):
+            node = getattr(sub.callback, '__self__', None)
+            if node in losses:
+                def losing(msg, callback=sub.callback, node=node, sample=losses[node]):
+                    stamp = getattr(msg, 'stamp_ns', None)
+                    if stamp is None:
+                        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                    if stamp == sample * 1_000_000:
+                        lost.append((node.get_name(), sample))
+                        return
+                    callback(msg)
+                sub.callback = losing
+        graph.spin_until_finished(60.0)
+        summaries = {n.get_name(): n for n in graph.nodes}
+        assert sorted(lost) == [('axis2', 100), ('coordinator', 300), ('identifier', 200)]
+        assert axis2.states_lost == 1 and graph.identifier.states_lost == 1 and graph.coordinator.states_lost == 1
+        assert axis2.answered == 500 - 1 and all(a.answered == 500 for a in graph.axes if a is not axis2)
+        for node in summaries.values():
+            assert node.rejected_detail.get('future', 0) == 0, (node.get_name(), dict(node.rejected_detail))
+        assert [(e['axis'], e['code'], e['sample']) for e in graph.sim.fault_events] == [
+            ('axis2', 'lockstep_timeout', 100)]
+        assert all(a.coupled and not a.lost_events for a in graph.axes), [a.lost_events for a in graph.axes]
+        assert graph.coordinator.last_sample == 499
+    finally:
+        graph.close()

@@ -59,7 +59,8 @@ from pmlsm_coordinator.reference import reference_fields, reference_from
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.lifecycle import GraphNode, MatchNeed
 from pmlsm_msgs_py.callback_timing import callback_timing
-from pmlsm_msgs_py.protocol import (REALTIME_WINDOW_SAMPLES, CouplingWatch, NewestInbox, SampleClock,
+from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, REALTIME_WINDOW_SAMPLES, CouplingWatch, NewestInbox,
+                                    SampleClock,
                                     SequentialInbox, StateStream, span_s, held_axis_setpoint, run_refusal)
 from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
@@ -150,7 +151,9 @@ class AxisNode(GraphNode):
         # real time answers each state at once, with the newest setpoint for it.
         self.clock = SampleClock(self.period_ns)
         self.state_stream = StateStream(self.clock)
-        self.states: SequentialInbox[tuple[float, float]] = SequentialInbox(0)   # (encoder position m, thrust N)
+        # (encoder position m, thrust N); a lost state is skipped (SequentialInbox.skip_lost)
+        self.states: SequentialInbox[tuple[float, float]] = SequentialInbox(LOCKSTEP_DEPTH_SAMPLES)
+        self.states_lost = 0
         self.setpoints: SequentialInbox[tuple] = SequentialInbox(2)
         self.newest_setpoints: NewestInbox[tuple] = NewestInbox(self.clock, lead=1)
         self.coupling = CouplingWatch(self.coordinator_timeout_samples, self.coordinator_timeout_s)
@@ -328,7 +331,7 @@ class AxisNode(GraphNode):
     def try_control(self) -> None:
         """Answer every sample whose state and setpoint are both in, in order (uncoupled: the
         state alone)."""
-        while self.states.ready():
+        while self.states.ready() or self._skip_lost_states():
             k = self.states.expected
             if self.coupled:
                 if not self.setpoints.ready(k):
@@ -344,6 +347,16 @@ class AxisNode(GraphNode):
                 self.setpoints.skip_to(k + 1)
             self._waiting_since = None
             self.control(k * self.period_ns, self.states.take(), setpoint)
+
+    def _skip_lost_states(self) -> bool:
+        """Lockstep: a later state came while the expected one did not (the sim went on
+        without this axis: it timed it out, or the state was lost): answer from there on."""
+        skipped = self.states.skip_lost()
+        if skipped:
+            self.states_lost += skipped
+            self.get_logger().warning(f'{self.axis}: {skipped} drive state(s) lost before sample '
+                                      f'{self.states.expected}: answering from there on')
+        return bool(skipped)
 
     def on_wait_check(self) -> None:
         """Lockstep, wall clock: the coordinator is lost when the setpoint of the sample to
@@ -490,6 +503,7 @@ class AxisNode(GraphNode):
                'answered_uncoupled': self.answered_uncoupled, 'rejected': self.rejected,
                'rejected_detail': dict(sorted(self.rejected_detail.items())), 'coupled_at_end': self.coupled,
                'coordinator_lost': self.lost_events, 'rearms': self.rearms, 'faults': self.fault_events,
+               'states_lost': self.states_lost,
                'faulted_at_end': bool(self.controller.faulted[0]), 'foreign_writers': self.writers.events,
                'peak_following_error_armed_m': float(mon.peak_error_m[0]),
                'soft_limit_braking_samples': lim.braking_samples, 'soft_limit_clamped_samples': lim.clamped_samples}

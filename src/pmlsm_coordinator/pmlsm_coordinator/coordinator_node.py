@@ -136,6 +136,7 @@ class CoordinatorNode(GraphNode):
         self.clock = SampleClock(self.period_ns)
         self.state_stream = StateStream(self.clock)
         self.states: SequentialInbox[np.ndarray] = SequentialInbox(LOCKSTEP_DEPTH_SAMPLES)
+        self.states_lost = 0
         self.estimates: SequentialInbox[Estimates] = SequentialInbox(LOCKSTEP_DEPTH_SAMPLES)
         self.newest_estimates: NewestInbox[Estimates] = NewestInbox(self.clock)
         self.freshness = Freshness(self.estimates_timeout_samples)
@@ -279,7 +280,7 @@ class CoordinatorNode(GraphNode):
     def try_coordinate(self) -> None:
         if self.states.expected == 0 and self.states.ready() and not self.first_setpoint.open():
             return                             # on_wait_check tries again every 20 ms
-        while self.states.ready():
+        while self.states.ready() or self._skip_lost_states():
             k = self.states.expected
             previous = None
             if k > 0:
@@ -296,6 +297,21 @@ class CoordinatorNode(GraphNode):
                     previous = self.latest_estimates          # lost: the last good ones, no waiting
             self._waiting_since = None
             self.coordinate(k * self.period_ns, self.states.take(), previous)
+
+    def _skip_lost_states(self) -> bool:
+        """Lockstep: a later state came while the expected one did not (lost on its way: the
+        sim sends in order): coordinate from there on."""
+        first = self.states.expected
+        skipped = self.states.skip_lost()
+        if skipped:
+            self.states_lost += skipped
+            self.get_logger().warning(f'{skipped} drive state(s) lost before sample {self.states.expected}: '
+                                      'coordinating from there on')
+            # The setpoints that coordinating the lost states would have sent (the axes answer
+            # those samples with them), with the compensation as it stands.
+            for j in range(first + 1, self.states.expected + 1):
+                self.publish_setpoint(j, self.comp)
+        return bool(skipped)
 
     def on_wait_check(self) -> None:
         if not self.active:             # deactivated (lifecycle): no answer, no time-out taken
@@ -457,6 +473,7 @@ class CoordinatorNode(GraphNode):
         doc = {'rejected': self.rejected, 'rejected_detail': dict(sorted(self.rejected_detail.items())),
                'rejected_estimates': self.coordinator.rejected_estimates, 'holds': self.holds,
                'identifier_lost': self.identifier_events, 'samples': int(self.last_sample + 1),
+               'states_lost': self.states_lost,
                'foreign_writers': self.writers.events}
         timing = self.timing.report()
         if timing is not None:

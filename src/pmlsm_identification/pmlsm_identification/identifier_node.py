@@ -22,7 +22,8 @@ from std_srvs.srv import Trigger
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.lifecycle import GraphNode, MatchNeed
 from pmlsm_msgs_py.callback_timing import callback_timing
-from pmlsm_msgs_py.protocol import SampleClock, SequentialInbox, StateStream, run_refusal, samples_spanned
+from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, SampleClock, SequentialInbox, StateStream, run_refusal,
+                                    samples_spanned)
 from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare_config,
                                    declare_axes, declare_field, declare_nominal_models,
@@ -71,7 +72,8 @@ class IdentifierNode(GraphNode):
         self.create_service(Trigger, topics.IDENTIFIER_RESET_FAULTS, self.on_reset_faults)
         # The sample protocol: lockstep takes every state in order, exactly once; real time
         # the newest, within the node's own sample clock.
-        self.states: SequentialInbox[None] = SequentialInbox(0)
+        self.states: SequentialInbox[None] = SequentialInbox(LOCKSTEP_DEPTH_SAMPLES)   # a lost one skipped
+        self.states_lost = 0
         self.state_stream = StateStream(SampleClock(self.period_ns))
         self.rejected = 0
         self.rejected_detail: Counter[str] = Counter()
@@ -120,6 +122,11 @@ class IdentifierNode(GraphNode):
             self._refuse(why)
             return
         if self.mode == 'lockstep':
+            skipped = self.states.skip_lost()      # a later state: the one expected was lost
+            if skipped:
+                self.states_lost += skipped
+                self.get_logger().warning(f'{skipped} drive state(s) lost before sample {k}: identifying from '
+                                          'there on')
             self.states.take()
         self.identify(state.stamp_ns, state.position_m[self._order], state.applied_thrust_N[self._order])
 
@@ -148,7 +155,7 @@ class IdentifierNode(GraphNode):
     def on_exit(self) -> None:
         doc = {'rejected': self.rejected, 'rejected_detail': dict(sorted(self.rejected_detail.items())),
                'next_sample': max(self.states.expected, self.state_stream.clock.newest + 1),
-               'foreign_writers': self.writers.events}
+               'states_lost': self.states_lost, 'foreign_writers': self.writers.events}
         timing = self.timing.report()
         if timing is not None:
             doc['callback_us'] = timing

@@ -207,6 +207,21 @@ class SequentialInbox(Generic[T]):
         for old in [s for s in self.held if s < self.expected]:
             del self.held[old]
 
+    def skip_lost(self) -> int:
+        """The expected sample's message has not come but a later one has: expect the earliest
+        held one, and return how many samples were skipped (0: nothing to skip).
+
+        For a stream of one writer that sends in order (the drive state in lockstep: the sim
+        sends k + 1 only once sample k is complete, or timed out for the nodes that did not
+        answer it), a later message means the expected one is lost: waiting for it would stop
+        the receiver for the rest of the run (every later message refused as future)."""
+        if not self.held or self.expected in self.held:
+            return 0
+        first = min(self.held)
+        skipped = first - self.expected
+        self.expected = first
+        return skipped
+
 
 class NewestInbox(Generic[T]):
     """Real time: the newest messages of a stream, by sample, within the receiver's clock.
