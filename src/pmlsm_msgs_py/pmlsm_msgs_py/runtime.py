@@ -555,6 +555,29 @@ def wait_until_delivered(nodes: Sequence[Node], timeout_s: float) -> bool:
     return True
 
 
+def help_asked(argv: Sequence[str]) -> bool:
+    """``-h`` or ``--help`` among a node executable's own arguments (before ``--ros-args``)."""
+    own = list(argv[:list(argv).index('--ros-args')]) if '--ros-args' in argv else list(argv)
+    return any(a in ('-h', '--help') for a in own)
+
+
+def node_help(factories: Sequence[Callable[[], Node]], argv: Sequence[str]) -> str:
+    """What ``ros2 run <package> <node> --help`` prints (nothing is started): the usage, what
+    each node is (its module's first paragraph) and where its parameters are described."""
+    prog = Path(argv[0]).name if argv and not str(argv[0]).startswith('-') else 'node'
+    lines = [f'usage: {prog} [-h] [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] [-r __node:=NAME]]', '']
+    for make in factories:
+        module = sys.modules.get(getattr(make, '__module__', ''))
+        doc = (module.__doc__ or '') if module is not None else ''
+        first = ' '.join(doc.strip().split('\n\n')[0].split()) if doc.strip() else getattr(make, '__name__', '')
+        lines.append(first.replace('``', ''))
+    lines += ['', 'Every parameter a node declares (type, default, range, whether it may change while it runs) is in',
+              "doc/parameter-reference.md, and on a running node: ros2 param describe <node> <name>. A graph is",
+              'started by `pmlsm launch SCENARIO` or `ros2 launch pmlsm_sim bench.launch.py`, which write each',
+              "node's parameter file and drive the lifecycle start."]
+    return '\n'.join(lines)
+
+
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None, executor_kind: str = 'events',
               done: Callable[[Sequence[Node]], bool] | None = None, names: Sequence[str] | None = None,
               intra_process: bool = False, recorder: Callable[[], object] | None = None,
@@ -583,6 +606,10 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
 
     SIGUSR1 writes every thread's Python stack to stderr (the node's log under the launcher),
     which is how the launcher shows where a node that does not finish is stuck."""
+    argv_given = list(sys.argv if args is None else args)
+    if help_asked(argv_given):
+        print(node_help(factories, argv_given))
+        return 0
     faulthandler.register(signal.SIGUSR1, all_threads=True)
     # SIGINT / SIGTERM only note the request: rclpy's own handlers raise KeyboardInterrupt
     # wherever Python happens to run, and inside a callback that C++ called (a service's,
