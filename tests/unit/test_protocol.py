@@ -67,12 +67,13 @@ def test_sequential_inbox_takes_only_its_window_and_a_refusal_changes_nothing(de
 
 @settings(max_examples=300, deadline=None)
 @given(n=st.integers(2, 60), lost=st.sets(st.integers(0, 59), max_size=20))
-def test_a_lost_message_is_skipped_once_a_later_one_comes_and_the_rest_is_taken_in_order(n, lost):
-    """One writer sends 0..n-1 in order and some never arrive: each arrival takes every
-    held sample from the earliest on (skip_lost), so every arriving sample is taken once, in
-    order, the skipped counts add up to the lost samples before the last arrival, and none is
-    refused as future (with depth 0 the first loss refused everything after it)."""
-    box: SequentialInbox[int] = SequentialInbox(1000)
+def test_a_lost_message_is_skipped_once_the_next_one_comes_and_the_rest_is_taken_in_order(n, lost):
+    """One writer sends 0..n-1 in order and some never arrive (never two in a row): each
+    arrival takes every sample it can, skipping a lost one once the next comes (skip_lost),
+    so every arriving sample is taken once, in order, and none is refused as future (with
+    depth 0 the first loss refused everything after it)."""
+    lost = {k for k in lost if k - 1 not in lost and k < n - 1}      # single losses, each followed by a sample
+    box: SequentialInbox[int] = SequentialInbox(1)
     taken, skipped = [], 0
     for k in range(n):
         if k in lost:
@@ -81,24 +82,27 @@ def test_a_lost_message_is_skipped_once_a_later_one_comes_and_the_rest_is_taken_
         while box.ready() or box.skip_lost():
             skipped = box.expected - len(taken)     # the samples before this one that never came
             taken.append(box.take())
-    arrived = [k for k in range(n) if k not in lost]
-    assert taken == arrived
-    if arrived:
-        assert box.expected == arrived[-1] + 1
-        assert skipped == sum(1 for k in lost if k < arrived[-1])
+    assert taken == [k for k in range(n) if k not in lost]
+    assert skipped == len(lost) and box.expected == n
     assert box.skip_lost() == 0                   # nothing held: nothing to skip
 
 
-def test_skip_lost_by_hand():
-    box: SequentialInbox[str] = SequentialInbox(10)
+def test_skip_lost_by_hand_skips_one_sample_never_further():
+    box: SequentialInbox[str] = SequentialInbox(1)
     assert box.skip_lost() == 0
     box.offer(0, 'a')
     assert box.skip_lost() == 0 and box.take() == 'a'      # the expected one is there: no skip
-    box.offer(3, 'd')
-    box.offer(5, 'f')
-    assert box.skip_lost() == 2 and box.expected == 3 and box.take() == 'd'
-    assert box.skip_lost() == 1 and box.take() == 'f' and box.expected == 6
-    assert box.offer(4, 'late') == STALE                    # a skipped one that comes after all
+    assert box.offer(2, 'c') is None                        # 1 lost, 2 came: held within depth 1
+    assert box.skip_lost() == 1 and box.expected == 2 and box.take() == 'c'
+    assert box.offer(2, 'late') == STALE                    # taken already
+    assert box.offer(1, 'late') == STALE                    # the skipped one, coming after all
+    assert box.offer(5, 'far') == FUTURE                    # two or more ahead: refused as before
+    # a receiver that holds messages far ahead (the coordinator, depth 1000) never jumps to them
+    deep: SequentialInbox[str] = SequentialInbox(1000)
+    deep.offer(500, 'forged')
+    assert deep.skip_lost() == 0 and deep.expected == 0
+    deep.offer(1, 'next')
+    assert deep.skip_lost() == 1 and deep.take() == 'next' and deep.skip_lost() == 0
 
 
 # One event of a received stream: the run's next message, or junk of a kind.

@@ -59,8 +59,7 @@ from pmlsm_coordinator.reference import reference_fields, reference_from
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.lifecycle import GraphNode, MatchNeed
 from pmlsm_msgs_py.callback_timing import callback_timing
-from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, REALTIME_WINDOW_SAMPLES, CouplingWatch, NewestInbox,
-                                    SampleClock,
+from pmlsm_msgs_py.protocol import (REALTIME_WINDOW_SAMPLES, CouplingWatch, NewestInbox, SampleClock,
                                     SequentialInbox, StateStream, span_s, held_axis_setpoint, run_refusal)
 from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
@@ -151,8 +150,8 @@ class AxisNode(GraphNode):
         # real time answers each state at once, with the newest setpoint for it.
         self.clock = SampleClock(self.period_ns)
         self.state_stream = StateStream(self.clock)
-        # (encoder position m, thrust N); a lost state is skipped (SequentialInbox.skip_lost)
-        self.states: SequentialInbox[tuple[float, float]] = SequentialInbox(LOCKSTEP_DEPTH_SAMPLES)
+        # (encoder position m, thrust N); one lost state is skipped (SequentialInbox.skip_lost)
+        self.states: SequentialInbox[tuple[float, float]] = SequentialInbox(1)
         self.states_lost = 0
         self.setpoints: SequentialInbox[tuple] = SequentialInbox(2)
         self.newest_setpoints: NewestInbox[tuple] = NewestInbox(self.clock, lead=1)

@@ -22,8 +22,7 @@ from std_srvs.srv import Trigger
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.lifecycle import GraphNode, MatchNeed
 from pmlsm_msgs_py.callback_timing import callback_timing
-from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, SampleClock, SequentialInbox, StateStream, run_refusal,
-                                    samples_spanned)
+from pmlsm_msgs_py.protocol import SampleClock, SequentialInbox, StateStream, run_refusal, samples_spanned
 from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare_config,
                                    declare_axes, declare_field, declare_nominal_models,
@@ -72,7 +71,7 @@ class IdentifierNode(GraphNode):
         self.create_service(Trigger, topics.IDENTIFIER_RESET_FAULTS, self.on_reset_faults)
         # The sample protocol: lockstep takes every state in order, exactly once; real time
         # the newest, within the node's own sample clock.
-        self.states: SequentialInbox[None] = SequentialInbox(LOCKSTEP_DEPTH_SAMPLES)   # a lost one skipped
+        self.states: SequentialInbox[None] = SequentialInbox(1)     # one lost state skipped (skip_lost)
         self.states_lost = 0
         self.state_stream = StateStream(SampleClock(self.period_ns))
         self.rejected = 0

@@ -208,19 +208,21 @@ class SequentialInbox(Generic[T]):
             del self.held[old]
 
     def skip_lost(self) -> int:
-        """The expected sample's message has not come but a later one has: expect the earliest
-        held one, and return how many samples were skipped (0: nothing to skip).
+        """The expected sample's message has not come but the next one has: expect that one, and
+        return 1 (0: nothing to skip).
 
         For a stream of one writer that sends in order (the drive state in lockstep: the sim
         sends k + 1 only once sample k is complete, or timed out for the nodes that did not
-        answer it), a later message means the expected one is lost: waiting for it would stop
-        the receiver for the rest of the run (every later message refused as future)."""
-        if not self.held or self.expected in self.held:
+        answer it), the next sample's message means the expected one is lost: waiting for it
+        would stop the receiver for the rest of the run (every later message refused as
+        future). Only one sample is skipped: a message further ahead is never jumped to (a
+        forged one could be), so two lost in a row still stop the receiver. One ahead grants a
+        forger nothing new: a forged message for the expected sample itself, coming first, is
+        taken as well (judging messages by their writer is issue 27's)."""
+        if self.expected in self.held or self.expected + 1 not in self.held:
             return 0
-        first = min(self.held)
-        skipped = first - self.expected
-        self.expected = first
-        return skipped
+        self.expected += 1
+        return 1
 
 
 class NewestInbox(Generic[T]):
