@@ -844,9 +844,12 @@ def test_a_lost_drive_state_is_skipped_by_every_lockstep_receiver(tmp_path, ros_
     the identifier and 300 to the coordinator. Each skips it once the next comes: the sim
     times axis2 out at sample 100 (its drive quick-stops: a lockstep answer cannot be made
     up) and axis2 answers every later sample; the coordinator sends the setpoint the lost
-    sample would have given and goes on coupled; nothing is refused as future."""
-    sc = load_scenario(SCENARIO, {'duration_s': 0.5, 'supervision': {
-        'estimates_timeout_s': 0.2, 'coordinator_timeout_s': 0.5, 'lockstep_timeout_s': 1.0}})
+    sample would have given and goes on coupled, the identifier the estimates of the lost
+    sample as they stand (the coordinator does not lose it); nothing is refused as future."""
+    # The default waits but the sim's (4 s): it times axis2 out at sample 100 after 2.5 s, and
+    # nobody else waits on a lost state (the identifier's is replaced by its estimates as
+    # they stand), so no wall-clock wait of a slow machine can lose the coordinator.
+    sc = load_scenario(SCENARIO, {'duration_s': 0.5, 'supervision': {'lockstep_timeout_s': 2.5}})
     params = tmp_path / 'params.yaml'
     params.write_text(_dump(node_parameters(sc, tmp_path, 'lockstep')))
     graph = InProcessGraph(params, ['axis1', 'axis2', 'axis3'], ros_domain, intra_process=True)
@@ -876,6 +879,7 @@ def test_a_lost_drive_state_is_skipped_by_every_lockstep_receiver(tmp_path, ros_
         assert [(e['axis'], e['code'], e['sample']) for e in graph.sim.fault_events] == [
             ('axis2', 'lockstep_timeout', 100)]
         assert all(a.coupled and not a.lost_events for a in graph.axes), [a.lost_events for a in graph.axes]
+        assert graph.coordinator.identifier_events == [], graph.coordinator.identifier_events
         assert graph.coordinator.last_sample == 499
     finally:
         graph.close()

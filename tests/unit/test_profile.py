@@ -240,3 +240,26 @@ def test_rejoin_of_a_p2p_base_lasts_until_its_next_move_and_plain_references_ste
     assert not rejoin(base, 0.61, 0.03) and base.sample(0.61) == (-0.03, 0.0, 0.0)
     with pytest.raises(CoordinatorConfigError, match='not finite'):
         ref.rejoin(1.2, float('nan'))
+    with pytest.raises(CoordinatorConfigError, match='no compiled view'):
+        ref.view()
+
+
+def test_a_p2p_rejoin_not_done_by_the_next_move_start_goes_on_from_where_it_stands():
+    """A review's counter-example (2026-12-24): released 10 ms before the p2p base's next move
+    starts, the rejoin (47.7 ms) was cut there and r jumped 29 mm to the base's move from the
+    old target. Now the target's change at 2.5 s is one more synchronised move from where the
+    rejoin stands, r stays continuous within a_sync, and the base takes over at 5 s, at rest."""
+    smooth = PointToPoint(0.03, 0.2, 0.2)
+    ref = SynchronisedReference(smooth, A, 0.01)
+    ref.sample(2.489)
+    ref.rejoin(2.49, 0.0)
+    t = np.arange(2.49, 5.4, 1e-4)
+    r, v, a = _sample(ref, t).T
+    assert (r[0], v[0]) == (pytest.approx(0.0, abs=1e-12), pytest.approx(0.0, abs=1e-12))
+    assert np.max(np.abs(a)) <= A * (1 + 1e-12)
+    assert np.max(np.abs(np.diff(r))) <= np.max(np.abs(v)) * 1e-4 * 1.01 + 1e-15
+    assert np.max(np.abs(np.diff(v))) <= A * 1e-4 * 1.01
+    assert r.min() >= -0.03 - 1e-12 and r.max() <= 0.03 + 1e-12
+    assert ref.sample(4.99) == pytest.approx((-0.03, 0.0, 0.0), abs=1e-12)
+    for x in (5.0, 5.05, 5.3, 7.6):                # the base's own moves from 5 s on
+        assert ref.sample(x) == smooth.sample(x)

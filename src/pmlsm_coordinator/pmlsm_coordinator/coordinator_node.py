@@ -302,7 +302,7 @@ class CoordinatorNode(GraphNode):
         """Lockstep: a later state came while the expected one did not (lost on its way: the
         sim sends in order): coordinate from there on."""
         first = self.states.expected
-        skipped = self.states.skip_lost()
+        skipped = self.states.skip_lost() if first > 0 else 0     # sample 0 has its own gate (first setpoint)
         if skipped:
             self.states_lost += skipped
             self.get_logger().warning(f'{skipped} drive state(s) lost before sample {self.states.expected}: '
@@ -456,8 +456,12 @@ class CoordinatorNode(GraphNode):
             response.success, response.message = True, 'no hold was active'
             return response
         # Bumpless: the setpoint of the next sample is still the held one; the reference
-        # leaves the held position from there by a synchronised move to its target.
-        rejoined = rejoin(self.reference, (self.last_sample + 1) * self.sample_time_s, held_setpoint(self.hold)[0])
+        # leaves the held positions' median from there by a synchronised move to its target.
+        # Each axis's setpoint then steps by its distance from the median (um in a hold at
+        # rest; an axis held off track, after a fault of its own, steps back by its offset:
+        # from the first axis's position, as the hold's setpoint is written, every other
+        # axis would step when that one is the axis off track).
+        rejoined = rejoin(self.reference, (self.last_sample + 1) * self.sample_time_s, float(np.median(self.hold)))
         self.hold = None
         self.coordinator.reset()
         self.holds[-1]['released_at_sample'] = int(self.last_sample)

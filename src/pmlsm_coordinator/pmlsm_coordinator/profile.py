@@ -142,6 +142,7 @@ class SynchronisedReference:
         self._planned = 0                       # segments planned so far
         self._horizon = 0.0
         self._rejoin_span = (math.inf, math.inf)   # unshaped base: where the pieces (a rejoin) apply, s
+        self._rejoin_open = False                  # ... and whether that span may still grow
 
     def _plan_to(self, t: float) -> None:
         """Plan the moves of every base segment that starts by ``t``."""
@@ -176,8 +177,11 @@ class SynchronisedReference:
         if self._shaped:
             self._plan_to(t)
         shape = self._shape
-        if not self._shaped and self._rejoin_span[0] <= t < self._rejoin_span[1]:
-            shape = WINDOW if self.jerk_time_s > 0.0 else BANG_BANG
+        if not self._shaped:
+            if self._rejoin_open and t >= self._rejoin_span[1]:
+                self._extend_rejoin(t)
+            if self._rejoin_span[0] <= t < self._rejoin_span[1]:
+                shape = WINDOW if self.jerk_time_s > 0.0 else BANG_BANG
         return reference_kernels.sample(self._kind, self.base.params, shape, self._pieces, self._count,
                                         self.jerk_time_s, t)
 
@@ -199,20 +203,50 @@ class SynchronisedReference:
             self._count = bisect.bisect_left(self._starts, stand)
         else:
             self._count = 0
-            half = float(self.base.params[reference_kernels.HALF_PERIOD])      # p2p: its next move's start
-            self._rejoin_span = (stand, (math.floor(t / half) + 1.0) * half)
+            self._rejoin_span, self._rejoin_open = (stand, self._next_boundary(t)), True
         del self._starts[self._count:]
-        accel = self.accel_mps2 if self.accel_source is None else float(self.accel_source())
-        for piece in [_Piece(stand, p0, 0.0, 0.0), *bang_bang(t, p0, 0.0, self.base.target(t), accel)]:
+        self._append([_Piece(stand, p0, 0.0, 0.0), *bang_bang(t, p0, 0.0, self.base.target(t), self._accel())])
+
+    def _accel(self) -> float:
+        return self.accel_mps2 if self.accel_source is None else float(self.accel_source())
+
+    def _append(self, pieces: list[_Piece]) -> None:
+        for piece in pieces:
             if self._count == self._pieces.shape[0]:
                 self._pieces = np.concatenate([self._pieces, np.zeros_like(self._pieces)])
             self._pieces[self._count] = (piece.t0, piece.p0, piece.v0, piece.a)
             self._count += 1
             self._starts.append(piece.t0)
 
+    def _next_boundary(self, t: float) -> float:
+        """A p2p base's next move start after t, s (its targets change there, as base_target has it)."""
+        half = float(self.base.params[reference_kernels.HALF_PERIOD])
+        return (math.floor(t / half + 1e-9) + 1.0) * half
+
+    def _extend_rejoin(self, t: float) -> None:
+        """A p2p base after a rejoin, at each of its move starts up to t: hand back to the base
+        there once the rejoin's moves are over (their window mean at rest on the target the base
+        starts from); until then the target's change is one more synchronised move from where
+        the rejoin stands (a rejoin late in a half-period is not done by the next move start: the
+        base's move from the old target at rest would have made r jump, by 29 mm in one case)."""
+        while self._rejoin_open and t >= self._rejoin_span[1]:
+            b = self._rejoin_span[1]
+            if self._starts[-1] + self.jerk_time_s <= b + 1e-12:     # at rest on the target by b
+                self._rejoin_open = False
+                return
+            p, v, _ = reference_kernels.sample(self._kind, self.base.params, BANG_BANG, self._pieces, self._count,
+                                               0.0, b)
+            self._count = bisect.bisect_right(self._starts, b)
+            del self._starts[self._count:]
+            self._append(bang_bang(b, p, v, self.base.target(b), self._accel()))
+            self._rejoin_span = (self._rejoin_span[0], self._next_boundary(b))
+
     def view(self) -> ReferenceView:
         """The moves planned so far as the compiled kernels take them: valid for every t
-        before the next planning (:func:`.reference_kernels.plan_due`)."""
+        before the next planning (:func:`.reference_kernels.plan_due`). Not for a p2p base
+        after a rejoin (the engine, which holds nothing, never rejoins)."""
+        if not self._shaped and self._rejoin_span[0] < math.inf:
+            raise CoordinatorConfigError('sync: a rejoined p2p reference has no compiled view')
         following = self._segments[self._planned].start_s if self._planned < len(self._segments) else math.inf
         return ReferenceView(self._kind, self.base.params, self._shape, self._pieces, self._count,
                              self.jerk_time_s, self._horizon, following)

@@ -121,11 +121,13 @@ class IdentifierNode(GraphNode):
             self._refuse(why)
             return
         if self.mode == 'lockstep':
-            skipped = self.states.skip_lost()      # a later state: the one expected was lost
+            skipped = self.states.skip_lost() if self.states.expected > 0 else 0   # the next came: one was lost
             if skipped:
                 self.states_lost += skipped
                 self.get_logger().warning(f'{skipped} drive state(s) lost before sample {k}: identifying from '
                                           'there on')
+                # The coordinator takes the estimates of k - 1 with the state of k: the ones as they stand.
+                self.publish_estimates((k - 1) * self.period_ns)
             self.states.take()
         self.identify(state.stamp_ns, state.position_m[self._order], state.applied_thrust_N[self._order])
 
@@ -168,6 +170,11 @@ class IdentifierNode(GraphNode):
             ident.restart_history()         # real time, after a stall: the model's rows span one sample each
         self._identified_k = k
         ident.update(stamp_ns * 1e-9, self.sample_time_s, position_m, force_N)
+        self.publish_estimates(stamp_ns)
+
+    def publish_estimates(self, stamp_ns: int) -> None:
+        """The estimates as they stand, stamped ``stamp_ns``."""
+        ident = self.identifier
         # Copies: the identifier updates its arrays in place, and an in-process view is read later.
         est = Estimates(stamp_ns, self.axes, ident.arx.copy(), ident.mass_kg.copy(), ident.friction_Nspm.copy(),
                         ident.stiffness_Npm.copy(), ident.converged.copy(), self.run_id)

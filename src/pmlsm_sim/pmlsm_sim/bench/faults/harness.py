@@ -205,7 +205,7 @@ class Probe(SpunNode):
     service calls."""
 
     def __init__(self, domain_id: int, name: str = 'fault_probe', watch: bool = True,
-                 commands_of: tuple[str, ...] = ()) -> None:
+                 commands_of: tuple[str, ...] = (), on_time_samples: int = 20) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Vector3Stamped
         from sensor_msgs.msg import JointState
@@ -224,6 +224,9 @@ class Probe(SpunNode):
             self.node.create_subscription(DiagnosticArray, topics.FAULTS, self._on_faults, topics.FAULTS_QOS)
         self.commands = {axis: 0 for axis in commands_of}      # current commands seen per axis
         self.command_sample = {axis: -1 for axis in commands_of}    # the newest command's sample
+        # A command at most this many samples behind the newest state taken is on time (the
+        # probe takes both late on a loaded machine, about alike).
+        self.on_time_samples = int(on_time_samples)
         self._on_time_from: dict[str, int | None] = {axis: None for axis in commands_of}
         for axis in commands_of:     # to see an axis process alive (it answers even while its drive is faulted)
             self.node.create_subscription(Vector3Stamped, topics.current_command_topic(axis),
@@ -245,7 +248,7 @@ class Probe(SpunNode):
             self.position = state.position_m
             self.velocity = state.velocity_mps
             for axis, answered in self.command_sample.items():
-                if answered < k - ON_TIME_SAMPLES:
+                if answered < k - self.on_time_samples:
                     self._on_time_from[axis] = None
                 elif self._on_time_from[axis] is None:
                     self._on_time_from[axis] = k
@@ -280,7 +283,7 @@ class Probe(SpunNode):
 
     def answering_on_time(self, axis: str, samples: int) -> bool:
         """Real time: every drive state of the last ``samples`` samples found a command of
-        ``axis`` at most :data:`ON_TIME_SAMPLES` behind it (an axis process answering steadily,
+        ``axis`` at most ``on_time_samples`` behind it (an axis process answering steadily,
         not only alive: one resumed from SIGSTOP answers a burst and can stall again)."""
         with self._lock:
             since = self._on_time_from[axis]
@@ -463,9 +466,6 @@ TRUST = '--trust-outside-writers'
 #: A drive state further ahead than this of the newest the probe took is not the graph's
 #: (no case runs 1000 s; far_future_state injects one 10^9 samples ahead): the probe ignores it.
 MAX_JUMP = 1_000_000
-#: A command at most this many samples behind the newest drive state the probe took is on
-#: time (the probe itself takes both late on a loaded machine, about alike).
-ON_TIME_SAMPLES = 20
 AHEAD = 300        # samples ahead of the graph (Probe.graph_sample) that no message of the run can be
 
 

@@ -48,7 +48,9 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
     # has taken up to 1 s to answer steadily, and the run must go on well past the reset.
     sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=5.0, reference=FAST_SQUARE, metrics=SHORT_SS,
                                     supervision={'watchdog_samples': watchdog, 'coordinator_timeout_samples': 100}))
-    probe = Probe(domain, commands_of=('axis2',))
+    # On time: within half the watchdog (a healthy graph with axis2 in its own process answered
+    # up to 53 samples late, see above).
+    probe = Probe(domain, commands_of=('axis2',), on_time_samples=watchdog // 2)
     graph = Graph(out, domain, sc, mode='realtime', separate=('axis2',), monitors=1, paced=True)
     try:
         fired = probe.when(lambda p: p.sample > 650 and abs(p.velocity[1]) < 0.01,
@@ -65,6 +67,7 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
         # than the watchdog found a command of axis2 on time.
         probe.wait_until(lambda: probe.answering_on_time('axis2', 2 * watchdog), 20,
                          f'axis2 answering on time for {2 * watchdog} samples after SIGCONT')
+        reset_at = probe.sample
         reset = probe.call(topics.SIM_RESET_FAULTS)
         probe.wait_until(lambda: probe.fault('sim', 'axis2', 0), 5, 'the drive fault cleared')
         time.sleep(0.2)
@@ -85,10 +88,12 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
                'hold_after_samples': holds[0]['sample'] - event['sample'] if holds else None,
                'reset': reset, 'hold_released': release, 'exit_codes': launch.get('exit_codes'),
                'axis2_answered': axis2.get('answered'), 'axis2_rejected': axis2.get('rejected_detail'),
-               'watchdog_again_after_reset': len(after), 'faults_after_reset': after[:3]}
+               'watchdog_again_after_reset': len(after), 'faults_after_reset': after[:3],
+               'reset_at_sample': reset_at, 'samples': sim.get('samples')}
     checks = {'detected after watchdog + 1 samples': event['detection_samples'] == watchdog + 1,
               'no fault before the SIGSTOP': event['last_valid_sample'] >= fired[0][1] - 5,
-              'axis2 back under control after the reset': not after,
+              'axis2 back under control after the reset (for 2 x the watchdog at least)': not after
+              and reset_at + 2 * watchdog < int(sim.get('samples_run', 0)),
               'axis2 at rest within 200 ms': rest is not None and rest <= 200,
               'others held': bool(holds), 'reset accepted': reset[0], 'hold released': release[0],
               'launcher exit says the run status': exit_says_status(out, rc),
