@@ -72,7 +72,7 @@ def test_a_lost_message_is_skipped_once_the_next_one_comes_and_the_rest_is_taken
     arrival takes every sample it can, skipping a lost one once the next comes (skip_lost),
     so every arriving sample is taken once, in order, and none is refused as future (with
     depth 0 the first loss refused everything after it)."""
-    lost = {k for k in lost if k - 1 not in lost and k < n - 1}      # single losses, each followed by a sample
+    lost = {k for k in lost if k - 1 not in lost and 0 < k < n - 1}   # single losses after the first sample
     box: SequentialInbox[int] = SequentialInbox(1)
     taken, skipped = [], 0
     for k in range(n):
@@ -90,6 +90,9 @@ def test_a_lost_message_is_skipped_once_the_next_one_comes_and_the_rest_is_taken
 def test_skip_lost_by_hand_skips_one_sample_never_further():
     box: SequentialInbox[str] = SequentialInbox(1)
     assert box.skip_lost() == 0
+    box.offer(1, 'b')
+    assert box.skip_lost() == 0 and box.expected == 0      # the first sample is never skipped
+    box.held.clear()
     box.offer(0, 'a')
     assert box.skip_lost() == 0 and box.take() == 'a'      # the expected one is there: no skip
     assert box.offer(2, 'c') is None                        # 1 lost, 2 came: held within depth 1
@@ -99,9 +102,11 @@ def test_skip_lost_by_hand_skips_one_sample_never_further():
     assert box.offer(5, 'far') == FUTURE                    # two or more ahead: refused as before
     # a receiver that holds messages far ahead (the coordinator, depth 1000) never jumps to them
     deep: SequentialInbox[str] = SequentialInbox(1000)
+    deep.offer(0, 'first')
+    assert deep.take() == 'first'
     deep.offer(500, 'forged')
-    assert deep.skip_lost() == 0 and deep.expected == 0
-    deep.offer(1, 'next')
+    assert deep.skip_lost() == 0 and deep.expected == 1
+    deep.offer(2, 'next')
     assert deep.skip_lost() == 1 and deep.take() == 'next' and deep.skip_lost() == 0
 
 

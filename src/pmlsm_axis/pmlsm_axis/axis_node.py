@@ -350,8 +350,7 @@ class AxisNode(GraphNode):
     def _skip_lost_states(self) -> bool:
         """Lockstep: a later state came while the expected one did not (the sim went on
         without this axis: it timed it out, or the state was lost): answer from there on."""
-        # (not at sample 0: the first command has its own gate, and the sim waits for it)
-        skipped = self.states.skip_lost() if self.states.expected > 0 else 0
+        skipped = self.states.skip_lost()
         if skipped:
             self.states_lost += skipped
             self.get_logger().warning(f'{self.axis}: {skipped} drive state(s) lost before sample '

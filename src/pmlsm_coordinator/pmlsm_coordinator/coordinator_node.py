@@ -302,7 +302,7 @@ class CoordinatorNode(GraphNode):
         """Lockstep: a later state came while the expected one did not (lost on its way: the
         sim sends in order): coordinate from there on."""
         first = self.states.expected
-        skipped = self.states.skip_lost() if first > 0 else 0     # sample 0 has its own gate (first setpoint)
+        skipped = self.states.skip_lost()
         if skipped:
             self.states_lost += skipped
             self.get_logger().warning(f'{skipped} drive state(s) lost before sample {self.states.expected}: '

@@ -121,7 +121,7 @@ class IdentifierNode(GraphNode):
             self._refuse(why)
             return
         if self.mode == 'lockstep':
-            skipped = self.states.skip_lost() if self.states.expected > 0 else 0   # the next came: one was lost
+            skipped = self.states.skip_lost()        # the next came: the one expected was lost
             if skipped:
                 self.states_lost += skipped
                 self.get_logger().warning(f'{skipped} drive state(s) lost before sample {k}: identifying from '

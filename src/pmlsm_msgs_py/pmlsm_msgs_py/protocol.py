@@ -178,6 +178,7 @@ class SequentialInbox(Generic[T]):
     def __init__(self, depth: int, first: int = 0) -> None:
         self.depth = int(depth)
         self.expected = int(first)
+        self.first = int(first)
         self.held: dict[int, T] = {}
 
     def offer(self, k: int, value: T) -> str | None:
@@ -219,8 +220,8 @@ class SequentialInbox(Generic[T]):
         forged one could be), so two lost in a row still stop the receiver. One ahead grants a
         forger nothing new: a forged message for the expected sample itself, coming first, is
         taken as well (judging messages by their writer is issue 27's)."""
-        if self.expected in self.held or self.expected + 1 not in self.held:
-            return 0
+        if self.expected == self.first or self.expected in self.held or self.expected + 1 not in self.held:
+            return 0                     # (the first sample is never skipped: each node gates it)
         self.expected += 1
         return 1
 
