@@ -52,13 +52,21 @@ def wait_for_motion(out: Path, timeout_s: float = 60.0, alive=None) -> None:
     """Wait until the sim (alone or composed) of the run in ``out`` logs that motion started;
     ``alive()``, if given, is asked between looks and a False ends the wait early. Raises
     RuntimeError after ``timeout_s``."""
+    wait_for_log(out, 'starting motion', timeout_s, alive, what='started moving')
+
+
+def wait_for_log(out: Path, text: str, timeout_s: float = 60.0, alive=None, what: str | None = None) -> None:
+    """Wait until a node log of the run in ``out`` (``logs/*.log``: one per process, or
+    composed.log) holds ``text``; ``alive()``, if given, is asked between looks and a False
+    ends the wait early. Raises RuntimeError after ``timeout_s``, saying ``what`` was
+    awaited (default: the text logged)."""
+    what = what or f'logged {text!r}'
     deadline = time.monotonic() + timeout_s
-    logs = [out / 'logs' / 'sim.log', out / 'logs' / 'composed.log']
     while time.monotonic() < deadline:
-        for log in logs:
-            if log.exists() and 'starting motion' in log.read_text(errors='replace'):
+        for log in sorted((out / 'logs').glob('*.log')):
+            if text in log.read_text(errors='replace'):
                 return
         if alive is not None and not alive():
-            raise RuntimeError('the graph stopped before it started moving')
+            raise RuntimeError(f'the graph stopped before it {what}')
         time.sleep(0.05)
-    raise RuntimeError('the graph never started moving')
+    raise RuntimeError(f'the graph never {what} (waited {timeout_s:.0f} s)')

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..procs import node_pid, reap, wait_for_motion
+from ..procs import node_pid, reap, wait_for_log, wait_for_motion
 from ..results import EXIT_STATUS
 from ..scenario import load_scenario, scenario_from_dict
 
@@ -138,6 +138,11 @@ class Graph:
             if self.popen.poll() is not None:
                 raise RuntimeError(f'the launcher exited with {self.popen.returncode}: {self.stderr()}') from None
             raise exc
+
+    def wait_for_log(self, text: str, timeout: float = 60.0) -> None:
+        """Wait until a node of the run logs ``text`` (RuntimeError if the launcher exits or
+        ``timeout`` s pass first)."""
+        wait_for_log(self.out, text, timeout, alive=lambda: self.popen.poll() is None)
 
     def pid(self, node: str, timeout: float = 10.0) -> int:
         return node_pid(self.out, node, timeout)

@@ -14,7 +14,6 @@ import numpy as np
 import yaml
 
 from ..engine import Engine
-from ..results import EXIT_STATUS
 from ..scenario import scenario_from_dict
 from .harness import (AHEAD, AT_REST, AXES, FAST_SQUARE, PMLSM, SHORT_SS, TRUST, Graph, Probe, _foreign_writer_events,
                       _inject_in_realtime, _injector, _refused, _row, derive, load_json, matched_readers, run_id_of,
@@ -237,9 +236,9 @@ def case_nan_burst_at_rest(out: Path, domain: int, other: int) -> dict:
 def case_second_run(out: Path, domain: int, other: int) -> dict:
     """Lockstep: a second ``pmlsm launch`` on the domain of a running graph is refused, naming
     the nodes it found, and the first run stays bit-identical to the engine; with --force
-    both run (the first until the second has ended, then stopped by SIGINT), each refuses
-    the other's messages (composed: before any node sees them, so each stays bit-identical
-    to the engine) and names its writers."""
+    both run until each has named the other's writers (then both are stopped by SIGINT, the
+    second first), each refuses the other's messages (composed: before any node sees them,
+    so each stays bit-identical to the engine)."""
     data = derive('paper-noload-vgacc', duration_s=10.0, reference=FAST_SQUARE, metrics=SHORT_SS)
     sc = write_scenario(out / 'first', data)
     first = Graph(out / 'first', domain, sc, mode='lockstep')
@@ -258,21 +257,25 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
             second.close()
     engine = Engine(scenario_from_dict(data)).run()
     same = bool(np.array_equal(sim_trace(out / 'first')['position'], engine.trace.position))
-    # The forced pair must overlap: the second (4 s of samples) starts once the first moves,
-    # and the first (600 s of samples, minutes of wall time for this lockstep graph) is
-    # stopped by SIGINT once the second has ended, so the overlap is the whole of the second
-    # run; that the first still ran then is checked, not assumed. (Runs of fixed lengths,
-    # 15 s and 4 s, missed each other in a CI run: the first ended before the second's start
-    # handshake was done.)
+    # The forced pair must overlap and must have found each other. Both are long (600 s of
+    # samples, minutes of wall time for this lockstep graph); the second starts once the
+    # first moves, and both are stopped by SIGINT, the second first, once each has named the
+    # other's writers (its log says so: the protocol state, not a wall-clock wait). (A second
+    # run of 4 s of samples ended in 1.8 s in a CI run before DDS discovery between the two
+    # processes had happened, and neither saw the other; Fast DDS re-announces a
+    # participant every 3 s.) That the first still ran when the second ended is checked.
     longer = derive('paper-noload-vgacc', duration_s=600.0, reference=FAST_SQUARE, metrics=SHORT_SS)
-    short = derive('paper-noload-vgacc', duration_s=4.0, reference=FAST_SQUARE, metrics=SHORT_SS)
     pair = [Graph(out / 'forced1', domain, write_scenario(out / 'forced1', longer), mode='lockstep',
                   extra=('--force',))]
     try:
         pair[0].wait_for_motion()
-        pair.append(Graph(out / 'forced2', domain, write_scenario(out / 'forced2', short), mode='lockstep',
+        pair.append(Graph(out / 'forced2', domain, write_scenario(out / 'forced2', longer), mode='lockstep',
                           extra=('--force',)))
-        rc_forced2 = pair[1].wait(180)
+        pair[1].wait_for_motion()
+        for g in pair:
+            g.wait_for_log('foreign writer on', timeout=60)
+        pair[1].signal_launcher(signal.SIGINT)
+        rc_forced2 = pair[1].wait(60)
         first_still_running = pair[0].popen.poll() is None
         if first_still_running:
             pair[0].signal_launcher(signal.SIGINT)
@@ -281,16 +284,16 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
         for g in pair:
             g.close()
     forced = []
-    for i, scenario in ((1, longer), (2, short)):
+    for i, scenario in ((1, longer), (2, longer)):
         run = out / f'forced{i}'
-        # From the nodes' summaries: the first, stopped by the user, has no metrics of a run.
+        # From the nodes' summaries: a run stopped by the user has no metrics of a run.
         summaries = {path.name.split('_summary')[0]: load_json(path) for path in sorted(run.glob('*_summary.json'))}
         foreign = sum(int((d.get('rejected_detail') or {}).get('foreign', 0)) for d in summaries.values())  # run id
         outside = sum(sum((d.get('refused_from_outside') or {}).values()) for d in summaries.values())
         holds = summaries.get('coordinator', {}).get('holds', [])
         metrics = load_json(run / 'metrics.json')
         traced = (run / 'sim_trace.npz').exists()
-        # The first is stopped by SIGINT: its samples up to the stop are compared (the
+        # Each is stopped by SIGINT: its samples up to the stop are compared (the
         # engine's samples do not depend on the run's length).
         ran = int(summaries.get('sim', {}).get('samples_run', 0)) if traced else 0
         # (derive() leaves the random loads out, whose draws would depend on the length).
@@ -309,10 +312,10 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
     checks = {'the second run refused, naming the first': rc_second == 1 and 'in use by another run' in err
               and str(out / 'first') in err,
               'the first run undisturbed (bit-identical to the engine)': same and rc_first == 0,
-              'with --force: the pair overlapped (the second ended while the first ran); the first stopped '
-              'cleanly (exit 0, "stopped by the user"), the second degraded by the foreign writers (exit 3)':
-                  first_still_running and rcs == [0, EXIT_STATUS['degraded']]
-                  and forced[0]['reason'] == 'stopped by the user' and forced[1]['status'] == 'degraded',
+              'with --force: the pair overlapped (the second ended while the first ran); each stopped '
+              'cleanly (exit 0, "stopped by the user")':
+                  first_still_running and rcs == [0, 0]
+                  and all(f['reason'] == 'stopped by the user' for f in forced),
               'with --force: each refused the other\'s messages before its nodes (none by run id)': all(
                   f['refused_from_outside'] > 0 and f['foreign_refused'] == 0 for f in forced),
               'with --force: each named the other\'s writers, and neither was held for them': all(
