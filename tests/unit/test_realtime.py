@@ -130,6 +130,12 @@ def test_the_loop_ticks_at_absolute_deadlines_and_skips_the_slots_a_stall_passed
     assert [(t['late'], t['cost']) for t in first] == [(0.0, 20_300.0 if j == 4 else 300.0) for j in range(10)]
     # the thread's own CPU time (real: the fake clock does not move it) and its CPU's steal
     assert all(t['cpu'] >= 0.0 and t['cpu_before'] >= 0.0 and t['steal'] >= 0.0 for t in first)
+    # the slowest ticks by number (the stall was the fifth, tick 4), then the 300 us ones
+    slowest = figures['slowest_ticks_us']
+    assert len(slowest) == 5 and slowest[0]['tick'] == 4 and slowest[0]['cost'] == pytest.approx(20_300.0)
+    assert all(t['cost'] == pytest.approx(300.0) and 0 <= t['tick'] < 12 for t in slowest[1:])
+    assert figures['sample_cpu_us']['max'] >= 0.0
+    assert figures['outside_readers'] is None          # this bus writes nothing for outside readers
 
 
 def test_samples_without_slack_still_serve_the_executor_every_serve_every_s(monkeypatch):
@@ -456,3 +462,28 @@ def test_steal_time_is_read_per_cpu_from_proc_stat_and_given_in_ms(tmp_path):
     hz = os.sysconf('SC_CLK_TCK')
     assert steal_ms(before, cpu_steal_ticks(str(stat))) == {'0': 0.0, '1': 26 * 1000.0 / hz}
     assert cpu_steal_ticks(str(tmp_path / 'missing')) == {}
+
+
+def test_the_slowest_ticks_are_named_by_their_number_once_the_kept_samples_wrap(monkeypatch):
+    """With 8 samples kept, a 2 ms tick 13 of 20 is still named as tick 13."""
+    clock, bus = FakeClock(), FakeBus()
+    monkeypatch.setattr(rt.time, 'sleep', lambda s: setattr(clock, 'ns', clock.ns + int(round(s * 1e9))))
+
+    class Short(rt.RealtimeLoop):
+        COST_KEPT = 8
+
+    def serve(timeout_s: float) -> None:
+        clock.ns += int(round(timeout_s * 1e9))
+    loop = Short(bus, serve, clock_ns=clock)
+    done = []
+
+    def tick() -> None:
+        clock.ns += 2_000_000 if len(done) == 13 else 100_000 + 1_000 * len(done)
+        done.append(1)
+        if len(done) == 20:
+            loop.cancel()
+    loop.start(1_000_000, 0, tick)
+    loop.run(lambda: not loop.running)
+    slowest = loop.figures()['slowest_ticks_us']
+    assert [t['tick'] for t in slowest] == [13, 19, 18, 17, 16]
+    assert slowest[0]['cost'] == pytest.approx(2_000.0) and slowest[1]['cost'] == pytest.approx(119.0)

@@ -40,6 +40,12 @@ for rclpy what rclcpp does, for the topics the nodes choose (the 1 kHz control t
   only where a DDS reader, the recorder's or the viewer's tap takes it. A view's arrays are
   the publisher's to give away: it does not change them afterwards.
 
+* In real time (:class:`OutsideSender`, set as ``bus.outside`` by the real-time loop) a
+  message for readers outside the process is not written to DDS inside ``publish``: the
+  publish keeps the newest one per topic, and the loop writes them in the samples' slack,
+  so an outside reader can cost the control thread no more than the slack it has (it may
+  get fewer messages than the graph sends: each overwritten one is counted).
+
 * Where the whole graph runs in this process (:meth:`IntraProcessBus.close_to_outside_writers`)
   and local readers do not match local writers, a message of a topic this process writes
   that comes through DDS is another process's: refused before the callback sees it (it
@@ -55,7 +61,10 @@ the node's context (one process per node).
 """
 from __future__ import annotations
 
+import ctypes
+import errno
 import os
+import threading
 import time
 import weakref
 from collections import deque
@@ -65,13 +74,14 @@ from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile
+from rclpy.serialization import serialize_message
 
 from .cdr import UnsupportedType, encoder_of
 
 __all__ = ['PROFILE', 'PROFILE_VARIABLES', 'CountingPublisher', 'IntraProcessBus', 'IntraProcessPublisher',
-           'LocalSubscription', 'bus_for', 'create_publisher', 'create_subscription', 'disable', 'enable',
-           'local_endpoints_match', 'published', 'refused_from_outside', 'reusable', 'use_composed_profile',
-           'use_profile']
+           'LocalSubscription', 'OutsideSender', 'RclWriter', 'bus_for', 'create_publisher', 'create_subscription',
+           'disable', 'enable', 'local_endpoints_match', 'published', 'refused_from_outside', 'reusable',
+           'use_composed_profile', 'use_profile']
 
 #: Fast DDS profile of a composed process: its readers do not match its own writers.
 PROFILE = Path(__file__).with_name('composed_profile.xml')
@@ -126,6 +136,159 @@ class LocalSubscription:
         self.callback(msg)
 
 
+class _RcutilsAllocator(ctypes.Structure):      # rcutils_allocator_t
+    _fields_ = [('allocate', ctypes.c_void_p), ('deallocate', ctypes.c_void_p), ('reallocate', ctypes.c_void_p),
+                ('zero_allocate', ctypes.c_void_p), ('state', ctypes.c_void_p)]
+
+
+class _SerializedMessage(ctypes.Structure):     # rcl_serialized_message_t (rcutils_uint8_array_t)
+    _fields_ = [('buffer', ctypes.c_char_p), ('buffer_length', ctypes.c_size_t),
+                ('buffer_capacity', ctypes.c_size_t), ('allocator', _RcutilsAllocator)]
+
+
+class RclWriter:
+    """Writes serialised messages with ``rcl_publish_serialized_message`` through ctypes,
+    which lets go of the interpreter lock during the call (rclpy's ``publish`` holds it: a
+    write that blocks in the middleware would stop every Python thread of the process)."""
+
+    def __init__(self) -> None:
+        lib = ctypes.CDLL('librcl.so')      # the copy rclpy has loaded (found by its soname)
+        self._publish = lib.rcl_publish_serialized_message
+        self._publish.argtypes = [ctypes.c_void_p, ctypes.POINTER(_SerializedMessage), ctypes.c_void_p]
+        self._publish.restype = ctypes.c_int
+
+    @classmethod
+    def load(cls) -> 'RclWriter | None':
+        """A writer, or None where librcl cannot be loaded or lacks the function."""
+        try:
+            return cls()
+        except (OSError, AttributeError):
+            return None
+
+    def write(self, publisher: Any, data: bytes) -> bool:
+        """Publish ``data`` (a message of ``publisher``'s type, serialised) on ``publisher``
+        (an rclpy publisher); whether rcl took it."""
+        msg = _SerializedMessage(data, len(data), len(data), _RcutilsAllocator())
+        return self._publish(publisher.handle.pointer, ctypes.byref(msg), None) == 0
+
+
+class OutsideSender:
+    """The real-time graph's messages for readers outside the process, written to DDS by a
+    thread of their own, never by the control thread.
+
+    A DDS write from the control thread cost 30-60 us a message at the median and blocked
+    for up to 95 ms (Fast DDS, synchronous publication, reliable writers; a ``pmlsm topic
+    hz`` reader on every topic, 2026-12-24): seven topics read from outside made a sample
+    cost twice as much, and a write that blocked for longer than the drives' watchdog
+    faulted them (5 or 6 faults in every such run, written inline or in the samples' slack).
+
+    Here a publish only keeps its message in its topic's slot (the newest replaces one not
+    yet written, counted as ``overwritten``), as realtime_tools' ``RealtimePublisher`` skips
+    a message while the previous one is being written: an outside reader gets what there is
+    room for, never a late sample, and the in-process recorder still gets every message.
+    The real-time loop's slack work (:meth:`send_in_slack`) wakes the writer thread, which
+    serialises the slots and writes them through :class:`RclWriter`, so the interpreter lock
+    is free while the middleware has the write (where librcl cannot be loaded, through
+    rclpy, which holds it). It runs on the other CPUs at SCHED_FIFO one below the control
+    thread where permitted (:meth:`start`): a thread that holds the interpreter lock when
+    it is preempted stalls the control thread for milliseconds (doc/graph.md, "log relay"),
+    and at SCHED_FIFO the processes beside it do not preempt it.
+
+    A slot holds ``(encode, value)``: ``encode(value)`` is the serialised message (``encode``
+    None: ``value`` is an rclpy message, serialised by the writer thread). A publisher must
+    not fill a message it handed over again (:meth:`IntraProcessPublisher.reusable` says
+    so while an OutsideSender is set)."""
+
+    #: The longest the writer thread sleeps between looks for a stop, s.
+    IDLE_S = 0.1
+
+    def __init__(self, clock_ns: Callable[[], int] = time.perf_counter_ns) -> None:
+        self.clock_ns = clock_ns
+        self.writer = RclWriter.load()
+        self._slots: dict[Any, tuple[Callable[[Any], Any] | None, Any]] = {}   # rclpy publisher -> slot
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._stop = False
+        self.sent: dict[str, int] = {}
+        self.overwritten: dict[str, int] = {}
+        self.failed = 0
+        self.longest_write_ns = 0
+        self.scheduling = 'not started'
+
+    def start(self, priority: int | None = None, cpus: Iterable[int] | None = None) -> None:
+        """Start the writer thread: on ``cpus``, at SCHED_FIFO ``priority`` where permitted
+        (None: SCHED_OTHER)."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, args=(priority, None if cpus is None else set(cpus)),
+                                            name='pmlsm-outside-writer', daemon=True)
+            self._thread.start()
+
+    def put(self, publisher: Any, encode: Callable[[Any], Any] | None, value: Any) -> None:
+        """Keep ``(encode, value)`` as the newest message of ``publisher`` (an rclpy publisher)."""
+        with self._lock:
+            if publisher in self._slots:
+                topic = publisher.topic_name
+                self.overwritten[topic] = self.overwritten.get(topic, 0) + 1
+            self._slots[publisher] = (encode, value)
+
+    @property
+    def pending(self) -> int:
+        return len(self._slots)
+
+    def send_in_slack(self, slack_ns: int) -> None:
+        """The real-time loop's slack work: wake the writer thread if a slot waits."""
+        if self._slots and not self._wake.is_set():
+            self._wake.set()
+
+    def close(self, flush: bool = True) -> None:
+        """Stop the writer thread and write what waits (``flush``; the run has ended: no
+        deadline now)."""
+        if self._thread is not None:
+            self._stop = True
+            self._wake.set()
+            self._thread.join(5.0)
+            self._thread = None
+        if flush:
+            self._write_all()
+
+    def _run(self, priority: int | None, cpus: set[int] | None) -> None:
+        try:
+            if cpus:
+                os.sched_setaffinity(0, cpus)
+            # The thread inherits the control thread's policy: set it either way.
+            policy, param = (os.SCHED_FIFO, priority) if priority is not None else (os.SCHED_OTHER, 0)
+            os.sched_setscheduler(0, policy | os.SCHED_RESET_ON_FORK, os.sched_param(param))
+            self.scheduling = f'SCHED_FIFO {priority}' if priority is not None else 'SCHED_OTHER'
+        except OSError as exc:
+            self.scheduling = f'as the control thread ({os.strerror(exc.errno or errno.EPERM)})'
+        while not self._stop:
+            self._wake.wait(self.IDLE_S)
+            self._wake.clear()
+            self._write_all()
+
+    def _write_all(self) -> None:
+        with self._lock:
+            slots, self._slots = self._slots, {}
+        for publisher, (encode, value) in slots.items():
+            start = self.clock_ns()
+            data = encode(value) if encode is not None else serialize_message(value)
+            if self.writer is not None:
+                self.failed += not self.writer.write(publisher, data)
+            else:
+                publisher.publish(data)
+            self.longest_write_ns = max(self.longest_write_ns, self.clock_ns() - start)
+            topic = publisher.topic_name
+            self.sent[topic] = self.sent.get(topic, 0) + 1
+
+    def figures(self) -> dict[str, Any]:
+        """How the writer thread ran and wrote, per topic the messages written and those
+        overwritten before their turn, writes rcl refused, and the longest write, us."""
+        return {'writer': f"{self.scheduling}, {'rcl (lock released)' if self.writer else 'rclpy (lock held)'}",
+                'sent': dict(self.sent), 'overwritten': dict(self.overwritten), 'failed': self.failed,
+                'longest_write_us': self.longest_write_ns / 1e3}
+
+
 class IntraProcessBus:
     """The in-process message queue of one rclpy context (see the module docstring)."""
 
@@ -144,6 +307,9 @@ class IntraProcessBus:
         self.participant_prefix = b''
         self._closed = False                   # close_to_outside_writers was called
         self._shared: frozenset[str] = frozenset()
+        #: Where messages for outside readers wait for the samples' slack (real time), or None:
+        #: written inside the publish.
+        self.outside: OutsideSender | None = None
 
     # -- wiring ----------------------------------------------------------------------------
 
@@ -229,9 +395,13 @@ class IntraProcessBus:
         return ran
 
     def counts(self) -> dict[str, object]:
-        return {'local_messages': self.local_messages, 'dds_messages': self.dds_messages,
-                'dropped': {t: sum(s.dropped for s in subs) for t, subs in self._subscriptions.items()
-                            if any(s.dropped for s in subs)}}
+        counts: dict[str, object] = {
+            'local_messages': self.local_messages, 'dds_messages': self.dds_messages,
+            'dropped': {t: sum(s.dropped for s in subs) for t, subs in self._subscriptions.items()
+                        if any(s.dropped for s in subs)}}
+        if self.outside is not None:
+            counts['outside'] = self.outside.figures()
+        return counts
 
 
 class IntraProcessPublisher:
@@ -276,9 +446,7 @@ class IntraProcessPublisher:
             if self._local:
                 self.bus.deliver(self._local, msg)
             if self.durable or self.publisher.get_subscription_count():
-                if self._local:
-                    self.bus.dds_messages += 1
-                self.publisher.publish(msg)
+                self._to_outside(None, msg)
         elif self._local and self.durable:
             self.bus.deliver(self._local, msg, echoed=True)
             self.publisher.publish(msg)           # the history for late joiners elsewhere
@@ -319,8 +487,10 @@ class IntraProcessPublisher:
                 self._tap(view)
             self.bus.deliver(self._local, view)
             if outside:
-                self.bus.dds_messages += 1
-                self.publisher.publish(self._encode(wire()) if self._encode is not None else build())
+                if self._encode is not None:
+                    self._to_outside(self._encode, wire())
+                else:
+                    self._to_outside(None, build())
             return
         built: list[Any] = []
 
@@ -332,13 +502,25 @@ class IntraProcessPublisher:
             self._tap(make)
         self.bus.deliver(self._local, view)
         if outside:
+            self._to_outside(None, make())
+
+    def _to_outside(self, encode: Callable[[Any], Any] | None, value: Any) -> None:
+        """Write ``encode(value)`` (``value`` where ``encode`` is None) to DDS for readers
+        outside the process: at once, or in the samples' slack where the bus has an
+        :class:`OutsideSender` (real time; a durable topic's history is written at once)."""
+        if self._local:
             self.bus.dds_messages += 1
-            self.publisher.publish(make())
+        sender = self.bus.outside
+        if sender is None or self.durable:
+            self.publisher.publish(value if encode is None else encode(value))
+        else:
+            sender.put(self.publisher, encode, value)
 
     def reusable(self, msg: Any) -> Any | None:
         """``msg`` if the caller may fill and publish it again (no local subscriber can still
-        hold it; the in-process recorder copies its values at publish), else None (build a new message)."""
-        return None if self._local else msg
+        hold it, nor the writer thread of an :class:`OutsideSender`; the in-process recorder
+        copies its values at publish), else None (build a new message)."""
+        return None if self._local or self.bus.outside is not None else msg
 
     def get_subscription_count(self) -> int:
         """Matched readers: outside the process, in it, and the in-process recorder counted as

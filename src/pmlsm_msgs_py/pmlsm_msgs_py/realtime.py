@@ -390,6 +390,9 @@ class RealtimeLoop:
         # COST_KEPT samples, preallocated, and the wake-up's lateness beside it.
         self.cost_ns = [0] * self.COST_KEPT
         self.late_ns = [0] * self.COST_KEPT
+        # The control thread's CPU time in the same samples, ns (wall far above it: the
+        # thread waited, for the interpreter lock or the kernel).
+        self.cpu_ns = [0] * self.COST_KEPT
         # The first FIRST_KEPT ticks, kept apart (how the clock started): lateness, cost, the
         # control thread's CPU time in the tick and since the tick before (or the start), and
         # the steal of its CPU since the start, ns (wall far above CPU: the thread waited, for
@@ -419,9 +422,11 @@ class RealtimeLoop:
 
     def figures(self) -> dict[str, Any]:
         """The loop's account (the sim's summary: ``realtime.control_loop``): ticks, late
-        wake-ups, per sample the control thread's cost and its wake-up's lateness, us, and
+        wake-ups, per sample the control thread's cost (wall), its CPU time in it and its
+        wake-up's lateness, us, and
         the hypervisor's steal time per CPU since the clock started, ms
-        (:func:`cpu_steal_ticks`; empty where the system does not say)."""
+        (:func:`cpu_steal_ticks`; empty where the system does not say), and what went to
+        readers outside the process (``outside_readers``: written and overwritten per topic)."""
         n = min(self.ticks, self.COST_KEPT)
 
         def pct(values: list[int]) -> dict[str, float | None]:
@@ -429,11 +434,19 @@ class RealtimeLoop:
                 return {'p50': None, 'p99': None, 'max': None}
             v = sorted(values[:n])
             return {'p50': v[n // 2] / 1e3, 'p99': v[min(n - 1, (99 * n) // 100)] / 1e3, 'max': v[-1] / 1e3}
+        slowest = sorted(range(n), key=self.cost_ns.__getitem__)[-5:][::-1]
+        base = self.ticks - n                # the tick of slot 0's oldest kept sample
         return {'ticks': self.ticks, 'late_wakeups': self.late_wakeups, 'sample_cost_us': pct(self.cost_ns),
+                'sample_cpu_us': pct(self.cpu_ns),
+                'slowest_ticks_us': [{'tick': base + (slot - base) % n if n == self.COST_KEPT else slot,
+                                      'cost': self.cost_ns[slot] / 1e3, 'cpu': self.cpu_ns[slot] / 1e3}
+                                     for slot in slowest],
                 'wake_late_us': pct(self.late_ns),
                 'first_ticks_us': [dict(zip(('late', 'cost', 'cpu', 'cpu_before', 'steal'), (v / 1e3 for v in tick)))
                                    for tick in self.first_ticks],
                 'collector': self.collector.figures(),
+                # the messages for readers outside the process (intra.OutsideSender), if any
+                'outside_readers': outside.figures() if (outside := getattr(self.bus, 'outside', None)) else None,
                 'cpu_steal_ms': steal_ms(self._steal_at_start, cpu_steal_ticks()) if self._steal_at_start else {}}
 
     def _keep_first(self, late_ns: int, cost_ns: int, cpu_start_ns: int) -> None:
@@ -490,12 +503,13 @@ class RealtimeLoop:
                 continue
             self.wake_late_ns = max(self.wake_late_ns, now - self._next)
             first = self.ticks < self.FIRST_KEPT
-            cpu_start = time.thread_time_ns() if first else 0
+            cpu_start = time.thread_time_ns()
             tick()
             self.bus.drain(float('inf'))
             slot = self.ticks & (self.COST_KEPT - 1)
             end = self.clock_ns()
             self.cost_ns[slot], self.late_ns[slot] = end - now, now - self._next
+            self.cpu_ns[slot] = time.thread_time_ns() - cpu_start
             if first:
                 self._keep_first(now - self._next, end - now, cpu_start)
             self.ticks += 1

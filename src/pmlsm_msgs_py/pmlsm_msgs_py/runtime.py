@@ -514,21 +514,28 @@ def spin_realtime(executor, nodes: Sequence[Node], done: Callable[[], bool], bus
         spin_until(executor, done, watch=nodes[0] if nodes else None)
         return
     control, others = rt.split_cpus(request, sorted(os.sched_getaffinity(0)), composed=bus is not None)
-    relay, _ = take_realtime(nodes, request, control, others, threaded_log=bus is None)
+    relay, got = take_realtime(nodes, request, control, others, threaded_log=bus is None)
     try:
         if bus is None:
             spin_until(executor, done, watch=nodes[0] if nodes else None)
             return
         # The log lines and the in-process recorder's (or viewer's) batches go out in the
-        # samples' slack, on the control thread: no other Python thread runs beside it.
+        # samples' slack, on the control thread: no other Python thread runs beside it but
+        # the writer of the messages for readers outside the process, which holds the
+        # interpreter lock only between its writes (intra.OutsideSender).
         sender = getattr(bus.recorder, 'slack_sender', None)
+        bus.outside = intra.OutsideSender()
+        bus.outside.start(max(1, got.priority - 1) if got.policy == 'SCHED_FIFO' else None, others)
         loop = rt.RealtimeLoop(bus, lambda timeout_s: executor.spin_once(timeout_sec=timeout_s), freeze=freeze,
-                               slack_work=[relay.write_in_slack, *([sender()] if sender is not None else [])])
+                               slack_work=[relay.write_in_slack, bus.outside.send_in_slack,
+                                           *([sender()] if sender is not None else [])])
         for node in nodes:
             if hasattr(node, 'tick_source'):
                 node.tick_source = loop
         loop.run(lambda: not rclpy.ok() or done())
     finally:
+        if bus is not None and bus.outside is not None:
+            bus.outside.close(flush=rclpy.ok())    # the last messages for outside readers
         relay.close()
         if relay.failed or relay.dropped:
             print(f'pmlsm: log relay: {relay.failed} line(s) not written ({relay.first_error}), '
