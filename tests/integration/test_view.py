@@ -168,9 +168,11 @@ def _launch(out: Path, domain: int, port: int, duration_s: float, *options: str)
 
 
 def _watch(port: int, launcher: subprocess.Popen, with_parameters: bool) -> Client:
-    """Watch until the run ends; with ``with_parameters``, ask for the gains and set two, then
-    stop the run (Ctrl-C) once answered: the viewer runs on idle CPU time only, so on a
-    loaded machine it may be far behind the graph, and the run must last until then."""
+    """Watch until 200 drive states are in; with ``with_parameters``, ask for the gains and
+    set two; then stop the run (Ctrl-C) and watch until it has ended: the viewer runs on
+    idle CPU time only (and as a process of its own it starts once motion has), so on a
+    loaded machine it may be far behind the graph, and the run must last until then (a
+    node-process run of 6 s once ended before its viewer had sent a state)."""
     async def run():
         client = Client(port)
         await client.connect(120.0)
@@ -185,7 +187,7 @@ def _watch(port: int, launcher: subprocess.Popen, with_parameters: bool) -> Clie
                 {'name': '/axis1.pid.pole_radps', 'value': 80}])         # an SMC axis: its PID is not used
             client.after = await client.request('getParameters', 'after', parameterNames=[
                 '/axis1.pid.pole_radps', '/axis2.smc.damping'])
-            launcher.send_signal(signal.SIGINT)
+        launcher.send_signal(signal.SIGINT)
         await client.receive_for(60.0, until=lambda: launcher.poll() is not None)
         return client
     return asyncio.run(run())
@@ -245,14 +247,14 @@ def test_a_composed_graph_streams_from_its_tap_and_takes_gains_through_the_proto
 @pytest.mark.timeout(240)
 def test_a_graph_of_node_processes_is_streamed_by_a_viewer_process(tmp_path, ros_domain):
     port = free_port()
-    launcher = _launch(tmp_path / 'run', ros_domain, port, 6.0)
+    launcher = _launch(tmp_path / 'run', ros_domain, port, 300.0)         # stopped when checked
     try:
         client = _watch(port, launcher, with_parameters=False)
         _, stderr = launcher.communicate(timeout=120)
     finally:
         launcher.kill()
-    assert launcher.returncode == 0, stderr
-    engine = Engine(load_scenario(SCENARIO, {'duration_s': 6.0})).run()
+    assert launcher.returncode == 0, stderr          # stopped by Ctrl-C, cleanly
+    engine = Engine(load_scenario(SCENARIO, {'duration_s': 300.0})).run()
     n = _assert_drive_states_are_the_engines(client, engine)
     assert n >= 100 and derived_topic('axis3') in client.channels
     assert (tmp_path / 'run' / 'logs' / 'viewer.log').exists()
