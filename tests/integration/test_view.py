@@ -59,6 +59,7 @@ class Client:
         self.statuses: list[dict] = []
         self.parameters: dict[str, list[dict]] = {}
         self._by_subscription: dict[int, str] = {}
+        self.resubscribed: list[str] = []      # topics subscribed again (_subscribe_again)
 
     async def connect(self, within_s: float) -> None:
         deadline = time.monotonic() + within_s
@@ -95,6 +96,7 @@ class Client:
                                                    'subscriptions': [{'id': sid, 'channelId': channel['id']}]}))
             elif doc['op'] == 'status':
                 self.statuses.append(doc)
+                await self._subscribe_again(doc.get('message', ''))
             elif doc['op'] == 'parameterValues':
                 self.parameters[doc.get('id', '')] = doc['parameters']
 
@@ -102,6 +104,23 @@ class Client:
         await self.ws.send(json.dumps({'op': op, 'id': request_id, **fields}))
         await self.receive_for(10.0, until=lambda: request_id in self.parameters)
         return self.parameters.get(request_id, [])
+
+    async def _subscribe_again(self, message: str) -> None:
+        """foxglove-sdk 0.30.3 sends a channel's advertisement before it enters the channel
+        into the client's map (rust/foxglove/src/websocket/connected_client.rs,
+        ``advertise_channels``): a subscription that arrives in between is refused with
+        "Unknown channel ID: N" (seen beside 2 CPU hogs, 2 runs in 18). The channel is known
+        a moment later; subscribe once more, as a user would by opening the connection again."""
+        prefix = 'Unknown channel ID: '
+        if not message.startswith(prefix):
+            return
+        channel_id = int(message[len(prefix):])
+        for sid, topic in list(self._by_subscription.items()):
+            if self.channels.get(topic, {}).get('id') == channel_id:
+                await asyncio.sleep(0.05)
+                self.resubscribed.append(topic)
+                await self.ws.send(json.dumps({'op': 'subscribe',
+                                               'subscriptions': [{'id': sid, 'channelId': channel_id}]}))
 
     def payloads(self, topic: str) -> list[bytes]:
         return [data for t, _, data in self.messages if t == topic]

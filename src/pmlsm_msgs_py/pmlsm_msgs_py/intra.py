@@ -40,11 +40,12 @@ for rclpy what rclcpp does, for the topics the nodes choose (the 1 kHz control t
   only where a DDS reader, the recorder's or the viewer's tap takes it. A view's arrays are
   the publisher's to give away: it does not change them afterwards.
 
-* In real time (:class:`OutsideSender`, set as ``bus.outside`` by the real-time loop) a
+* In real time (:class:`OutsideSender`, set as ``bus.outside`` for the real-time loop) a
   message for readers outside the process is not written to DDS inside ``publish``: the
-  publish keeps the newest one per topic, and the loop writes them in the samples' slack,
-  so an outside reader can cost the control thread no more than the slack it has (it may
-  get fewer messages than the graph sends: each overwritten one is counted).
+  publish keeps the newest one per topic, and a writer thread of the sender's writes them
+  with the interpreter lock released, so a DDS write that blocks cannot stop the control
+  thread (an outside reader may get fewer messages than the graph sends: each overwritten
+  one is counted).
 
 * Where the whole graph runs in this process (:meth:`IntraProcessBus.close_to_outside_writers`)
   and local readers do not match local writers, a message of a topic this process writes
