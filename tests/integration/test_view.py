@@ -258,7 +258,7 @@ def test_a_composed_graph_streams_from_its_tap_and_takes_gains_through_the_proto
     after = {p['name']: p['value'] for p in client.after}
     assert after == {'/axis1.pid.pole_radps': 80.0, '/axis2.smc.damping': listed['/axis2.smc.damping']}
     print(f'composed: {n} drive states and {len(derived)} derived messages of axis2 compared; '
-          f'refused with: {refusals[0]}')
+          f'refused with: {refusals[0]}; subscribed again (foxglove-sdk race): {client.resubscribed}')
     assert n >= 200 and len(derived) >= 100
     assert not leftovers(tmp_path / 'run')
 
@@ -275,6 +275,7 @@ def test_a_graph_of_node_processes_is_streamed_by_a_viewer_process(tmp_path, ros
     assert launcher.returncode == 0, stderr          # stopped by Ctrl-C, cleanly
     engine = Engine(load_scenario(SCENARIO, {'duration_s': 300.0})).run()
     n = _assert_drive_states_are_the_engines(client, engine)
+    print(f'node processes: {n} drive states compared; subscribed again (foxglove-sdk race): {client.resubscribed}')
     assert n >= 100 and derived_topic('axis3') in client.channels
     assert (tmp_path / 'run' / 'logs' / 'viewer.log').exists()
     assert not leftovers(tmp_path / 'run')
