@@ -200,9 +200,6 @@ class OutsideSender:
     not fill a message it handed over again (:meth:`IntraProcessPublisher.reusable` says
     so while an OutsideSender is set)."""
 
-    #: The longest the writer thread sleeps between looks for a stop, s.
-    IDLE_S = 0.1
-
     def __init__(self, clock_ns: Callable[[], int] = time.perf_counter_ns) -> None:
         self.clock_ns = clock_ns
         self.writer = RclWriter.load()
@@ -264,7 +261,7 @@ class OutsideSender:
         except OSError as exc:
             self.scheduling = f'as the control thread ({os.strerror(exc.errno or errno.EPERM)})'
         while not self._stop:
-            self._wake.wait(self.IDLE_S)
+            self._wake.wait()            # no time-out: an idle writer never asks for the interpreter
             self._wake.clear()
             self._write_all()
 
