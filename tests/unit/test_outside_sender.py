@@ -65,11 +65,66 @@ def test_an_outside_reader_gets_the_newest_message_of_each_topic_and_the_overwri
     assert values(a.publisher) == [3.0] and values(b.publisher) == [9.0] and order == ['/a', '/b']
     figures = sender.figures()
     assert figures['overwritten'] == {'/a': 2} and figures['sent'] == {'/a': 1, '/b': 1}
-    # while an OutsideSender is set, no message handed over may be filled again
+    # a publisher that handed a message of its own to the sender may not fill it again; one
+    # that did not (no outside reader yet) may
     msg = Float64()
     assert reusable(b, msg) is None
-    bus.outside = None
-    assert reusable(b, msg) is msg
+    c = IntraProcessPublisher(bus, FakeRclpyPublisher('/c'))
+    assert reusable(c, msg) is msg
+
+
+def _wait_until(condition, timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, 'timed out'
+        time.sleep(0.005)
+
+
+@pytest.mark.timeout(60)
+def test_while_one_write_blocks_the_other_topics_slots_take_newer_messages():
+    """/a's write blocks for 0.3 s; /b's message b0, replaced by b1 meanwhile, is never
+    written: the writer takes one slot at a time, each with its newest message."""
+    bus = IntraProcessBus(local_endpoints_match=False)
+    bus.outside = sender = OutsideSender()
+    sender.writer = None
+    a = IntraProcessPublisher(bus, FakeRclpyPublisher('/a', block_s=0.3))
+    b = IntraProcessPublisher(bus, FakeRclpyPublisher('/b'))
+    sender.start()
+    try:
+        a.publish(Float64(data=1.0))
+        b.publish(Float64(data=10.0))
+        sender.send_in_slack(0)
+        _wait_until(lambda: sender.pending == 1)       # the writer is in /a's write
+        b.publish(Float64(data=11.0))
+        _wait_until(lambda: sender.pending == 0 and b.publisher.sent)
+    finally:
+        sender.close(flush=True)
+    assert values(a.publisher) == [1.0] and values(b.publisher) == [11.0]
+    assert sender.figures()['overwritten'] == {'/b': 1}
+
+
+@pytest.mark.timeout(60)
+def test_a_write_that_raises_is_counted_and_the_writer_goes_on():
+    bus = IntraProcessBus(local_endpoints_match=False)
+    bus.outside = sender = OutsideSender()
+    sender.writer = None
+    bad = IntraProcessPublisher(bus, FakeRclpyPublisher('/bad'))
+    good = IntraProcessPublisher(bus, FakeRclpyPublisher('/good'))
+    sender.start()
+    try:
+        bad.publish('not a message')                 # serialize_message raises on it
+        good.publish(Float64(data=2.0))
+        sender.send_in_slack(0)
+        _wait_until(lambda: good.publisher.sent)
+        good.publish(Float64(data=3.0))
+        sender.send_in_slack(0)
+        _wait_until(lambda: len(good.publisher.sent) == 2)
+        figures = sender.figures()
+        assert figures['alive'] and figures['errors'] == 1 and figures['first_error'].startswith('/bad: ')
+    finally:
+        sender.close(flush=True)
+    assert values(good.publisher) == [2.0, 3.0] and bad.publisher.sent == []
+    assert not sender.figures()['alive'] and not sender.stuck
 
 
 def _run_loop(bus: IntraProcessBus, publisher: IntraProcessPublisher, ticks: int) -> list[int]:

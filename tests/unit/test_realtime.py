@@ -134,8 +134,9 @@ def test_the_loop_ticks_at_absolute_deadlines_and_skips_the_slots_a_stall_passed
     slowest = figures['slowest_ticks_us']
     assert len(slowest) == 5 and slowest[0]['tick'] == 4 and slowest[0]['cost'] == pytest.approx(20_300.0)
     assert all(t['cost'] == pytest.approx(300.0) and 0 <= t['tick'] < 12 for t in slowest[1:])
-    assert figures['sample_cpu_us']['max'] >= 0.0
     assert figures['outside_readers'] is None          # this bus writes nothing for outside readers
+    bus.outside = type('Outside', (), {'figures': lambda self: {'sent': {'/a': 3}}})()
+    assert loop.figures()['outside_readers'] == {'sent': {'/a': 3}}
 
 
 def test_samples_without_slack_still_serve_the_executor_every_serve_every_s(monkeypatch):

@@ -41,11 +41,11 @@ for rclpy what rclcpp does, for the topics the nodes choose (the 1 kHz control t
   the publisher's to give away: it does not change them afterwards.
 
 * In real time (:class:`OutsideSender`, set as ``bus.outside`` for the real-time loop) a
-  message for readers outside the process is not written to DDS inside ``publish``: the
-  publish keeps the newest one per topic, and a writer thread of the sender's writes them
-  with the interpreter lock released, so a DDS write that blocks cannot stop the control
-  thread (an outside reader may get fewer messages than the graph sends: each overwritten
-  one is counted).
+  message of a volatile topic for readers outside the process is not written to DDS inside
+  ``publish``: the publish keeps the newest one per topic, and a writer thread of the
+  sender's writes them with the interpreter lock released, so such a write that blocks
+  cannot stop the control thread (an outside reader may get fewer messages than the graph
+  sends: each overwritten one is counted). Durable topics are still written at once.
 
 * Where the whole graph runs in this process (:meth:`IntraProcessBus.close_to_outside_writers`)
   and local readers do not match local writers, a message of a topic this process writes
@@ -153,10 +153,15 @@ class RclWriter:
     write that blocks in the middleware would stop every Python thread of the process)."""
 
     def __init__(self) -> None:
-        lib = ctypes.CDLL('librcl.so')      # the copy rclpy has loaded (found by its soname)
+        lib = ctypes.CDLL('librcl.so')      # the copies rclpy has loaded (found by their sonames)
         self._publish = lib.rcl_publish_serialized_message
         self._publish.argtypes = [ctypes.c_void_p, ctypes.POINTER(_SerializedMessage), ctypes.c_void_p]
         self._publish.restype = ctypes.c_int
+        rcutils = ctypes.CDLL('librcutils.so')
+        # rcl keeps a failed call's error per thread; reset it (as rclpy does) so that a later
+        # rcl call on the same thread does not find it and warn that it is overwritten.
+        self._reset_error = rcutils.rcutils_reset_error
+        self._reset_error.argtypes, self._reset_error.restype = [], None
 
     @classmethod
     def load(cls) -> 'RclWriter | None':
@@ -168,14 +173,19 @@ class RclWriter:
 
     def write(self, publisher: Any, data: bytes) -> bool:
         """Publish ``data`` (a message of ``publisher``'s type, serialised) on ``publisher``
-        (an rclpy publisher); whether rcl took it."""
+        (an rclpy publisher); whether rcl took it. The publisher's handle is held for the
+        call, as rclpy's own ``publish`` does: a node destroyed meanwhile waits for it."""
         msg = _SerializedMessage(data, len(data), len(data), _RcutilsAllocator())
-        return self._publish(publisher.handle.pointer, ctypes.byref(msg), None) == 0
+        with publisher.handle:
+            ok = self._publish(publisher.handle.pointer, ctypes.byref(msg), None) == 0
+        if not ok:
+            self._reset_error()
+        return ok
 
 
 class OutsideSender:
     """The real-time graph's messages for readers outside the process, written to DDS by a
-    thread of their own, never by the control thread.
+    thread of their own, not by the control thread.
 
     A DDS write from the control thread cost 30-60 us a message at the median and blocked
     for up to 95 ms (Fast DDS, synchronous publication, reliable writers; a ``pmlsm topic
@@ -185,32 +195,44 @@ class OutsideSender:
 
     Here a publish only keeps its message in its topic's slot (the newest replaces one not
     yet written, counted as ``overwritten``), as realtime_tools' ``RealtimePublisher`` skips
-    a message while the previous one is being written: an outside reader gets what there is
-    room for, never a late sample, and the in-process recorder still gets every message.
-    The real-time loop's slack work (:meth:`send_in_slack`) wakes the writer thread, which
-    serialises the slots and writes them through :class:`RclWriter`, so the interpreter lock
-    is free while the middleware has the write (where librcl cannot be loaded, through
-    rclpy, which holds it). It runs on the other CPUs at SCHED_FIFO one below the control
-    thread where permitted (:meth:`start`): a thread that holds the interpreter lock when
-    it is preempted stalls the control thread for milliseconds (doc/graph.md, "log relay"),
-    and at SCHED_FIFO the processes beside it do not preempt it.
+    a message while the previous one is being written: an outside reader gets the newest
+    message of a topic when the writer comes to it, and the in-process recorder still gets
+    every message. The real-time loop's slack work (:meth:`send_in_slack`) wakes the writer
+    thread, which takes the slots one at a time, the longest waiting first (so a write that
+    blocked leaves the other topics' slots to be refreshed meanwhile), serialises each and
+    writes it through :class:`RclWriter`, with the interpreter lock free while the
+    middleware has the write (where librcl cannot be loaded: through rclpy, which holds it).
+    It runs on the other CPUs at SCHED_FIFO one below the control thread where permitted
+    (:meth:`start`; 1 where the control thread has 1): a thread that holds the interpreter
+    lock when it is preempted stalls the control thread for milliseconds (doc/graph.md,
+    "log relay"), and at SCHED_FIFO the processes beside it do not preempt it. A write that
+    raises is counted (``errors``, the first one's text kept) and the thread goes on.
 
-    A slot holds ``(encode, value)``: ``encode(value)`` is the serialised message (``encode``
-    None: ``value`` is an rclpy message, serialised by the writer thread). A publisher must
-    not fill a message it handed over again (:meth:`IntraProcessPublisher.reusable` says
-    so while an OutsideSender is set)."""
+    Durable topics (the fault reports: few, and their history must reach late joiners) are
+    still written inside the publish, on the control thread.
+
+    A slot holds ``(topic, encode, value)``: ``encode(value)`` is the serialised message
+    (``encode`` None: ``value`` is an rclpy message, serialised by the writer thread). A
+    publisher must not fill a message it handed over again
+    (:meth:`IntraProcessPublisher.reusable` says so)."""
+
+    #: How long :meth:`close` waits for the writer thread to finish its write, s.
+    JOIN_S = 5.0
 
     def __init__(self, clock_ns: Callable[[], int] = time.perf_counter_ns) -> None:
         self.clock_ns = clock_ns
         self.writer = RclWriter.load()
-        self._slots: dict[Any, tuple[Callable[[Any], Any] | None, Any]] = {}   # rclpy publisher -> slot
+        self._slots: dict[Any, tuple[str, Callable[[Any], Any] | None, Any]] = {}   # rclpy publisher -> slot
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._thread: threading.Thread | None = None
         self._stop = False
         self.sent: dict[str, int] = {}
         self.overwritten: dict[str, int] = {}
-        self.failed = 0
+        self.failed = 0                 # writes rcl refused
+        self.errors = 0                 # writes that raised
+        self.first_error = ''
+        self.stuck = False              # the writer thread did not end within JOIN_S at close
         self.longest_write_ns = 0
         self.scheduling = 'not started'
 
@@ -222,13 +244,17 @@ class OutsideSender:
                                             name='pmlsm-outside-writer', daemon=True)
             self._thread.start()
 
-    def put(self, publisher: Any, encode: Callable[[Any], Any] | None, value: Any) -> None:
-        """Keep ``(encode, value)`` as the newest message of ``publisher`` (an rclpy publisher)."""
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def put(self, publisher: Any, topic: str, encode: Callable[[Any], Any] | None, value: Any) -> None:
+        """Keep ``(encode, value)`` as the newest message of ``publisher`` (an rclpy
+        publisher of ``topic``)."""
         with self._lock:
             if publisher in self._slots:
-                topic = publisher.topic_name
                 self.overwritten[topic] = self.overwritten.get(topic, 0) + 1
-            self._slots[publisher] = (encode, value)
+            self._slots[publisher] = (topic, encode, value)     # a waiting slot keeps its place
 
     @property
     def pending(self) -> int:
@@ -241,49 +267,71 @@ class OutsideSender:
 
     def close(self, flush: bool = True) -> None:
         """Stop the writer thread and write what waits (``flush``; the run has ended: no
-        deadline now)."""
+        deadline now). A writer thread still in a write after :attr:`JOIN_S` is left to it
+        (``stuck``), and nothing more is written from here."""
         if self._thread is not None:
             self._stop = True
             self._wake.set()
-            self._thread.join(5.0)
-            self._thread = None
-        if flush:
-            self._write_all()
+            self._thread.join(self.JOIN_S)
+            self.stuck = self._thread.is_alive()
+        if flush and not self.stuck:
+            while self._write_oldest():
+                pass
 
     def _run(self, priority: int | None, cpus: set[int] | None) -> None:
-        try:
-            if cpus:
+        # A thread started by the control thread runs at SCHED_OTHER (the control thread asked
+        # for SCHED_RESET_ON_FORK) on the control thread's CPU: move it, then ask for its policy.
+        where = []
+        if cpus:
+            try:
                 os.sched_setaffinity(0, cpus)
-            # The thread inherits the control thread's policy: set it either way.
-            policy, param = (os.SCHED_FIFO, priority) if priority is not None else (os.SCHED_OTHER, 0)
-            os.sched_setscheduler(0, policy | os.SCHED_RESET_ON_FORK, os.sched_param(param))
-            self.scheduling = f'SCHED_FIFO {priority}' if priority is not None else 'SCHED_OTHER'
-        except OSError as exc:
-            self.scheduling = f'as the control thread ({os.strerror(exc.errno or errno.EPERM)})'
+                where.append(f'CPUs {sorted(cpus)}')
+            except OSError as exc:
+                where.append(f'CPUs {sorted(cpus)} not taken ({os.strerror(exc.errno or errno.EINVAL)})')
+        policy = 'SCHED_OTHER'
+        if priority is not None:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
+                policy = f'SCHED_FIFO {priority}'
+            except OSError as exc:
+                policy = f'SCHED_OTHER (SCHED_FIFO {priority}: {os.strerror(exc.errno or errno.EPERM)})'
+        self.scheduling = ', '.join([policy, *where])
         while not self._stop:
             self._wake.wait()            # no time-out: an idle writer never asks for the interpreter
             self._wake.clear()
-            self._write_all()
+            while not self._stop and self._write_oldest():
+                pass
 
-    def _write_all(self) -> None:
+    def _write_oldest(self) -> bool:
+        """Write the slot that has waited longest (its newest message); False if none waits."""
         with self._lock:
-            slots, self._slots = self._slots, {}
-        for publisher, (encode, value) in slots.items():
-            start = self.clock_ns()
+            if not self._slots:
+                return False
+            publisher = next(iter(self._slots))
+            topic, encode, value = self._slots.pop(publisher)
+        start = self.clock_ns()
+        try:
             data = encode(value) if encode is not None else serialize_message(value)
             if self.writer is not None:
                 self.failed += not self.writer.write(publisher, data)
             else:
                 publisher.publish(data)
-            self.longest_write_ns = max(self.longest_write_ns, self.clock_ns() - start)
-            topic = publisher.topic_name
-            self.sent[topic] = self.sent.get(topic, 0) + 1
+        except Exception as exc:         # noqa: BLE001 - counted and kept; the writer goes on
+            self.errors += 1
+            if not self.first_error:
+                self.first_error = f'{topic}: {exc!r}'
+            return True
+        self.longest_write_ns = max(self.longest_write_ns, self.clock_ns() - start)
+        self.sent[topic] = self.sent.get(topic, 0) + 1
+        return True
 
     def figures(self) -> dict[str, Any]:
-        """How the writer thread ran and wrote, per topic the messages written and those
-        overwritten before their turn, writes rcl refused, and the longest write, us."""
+        """How the writer thread ran and wrote (``alive``: it still runs), per topic the
+        messages written and those overwritten before their turn, writes rcl refused and
+        writes that raised (with the first one's text), and the longest write, us."""
         return {'writer': f"{self.scheduling}, {'rcl (lock released)' if self.writer else 'rclpy (lock held)'}",
-                'sent': dict(self.sent), 'overwritten': dict(self.overwritten), 'failed': self.failed,
+                'alive': self.alive, 'sent': dict(self.sent), 'overwritten': dict(self.overwritten),
+                'failed': self.failed, 'errors': self.errors, 'first_error': self.first_error,
                 'longest_write_us': self.longest_write_ns / 1e3}
 
 
@@ -413,6 +461,7 @@ class IntraProcessPublisher:
         self._local = bus.subscriptions(self.topic)    # the bus's own list: later subscriptions join it
         self.durable = publisher.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self.published = 0                              # messages published, whatever the path
+        self._handed_over = False                       # a message of its own went to an OutsideSender
         bus.register_writer(self.topic, node_name)
         # The in-process recorder's (or viewer's) tap of this topic, made at start-up, not at
         # the first publish (run_nodes sets bus.recorder before the first node is built).
@@ -512,13 +561,14 @@ class IntraProcessPublisher:
         if sender is None or self.durable:
             self.publisher.publish(value if encode is None else encode(value))
         else:
-            sender.put(self.publisher, encode, value)
+            self._handed_over |= encode is None
+            sender.put(self.publisher, self.topic, encode, value)
 
     def reusable(self, msg: Any) -> Any | None:
         """``msg`` if the caller may fill and publish it again (no local subscriber can still
         hold it, nor the writer thread of an :class:`OutsideSender`; the in-process recorder
         copies its values at publish), else None (build a new message)."""
-        return None if self._local or self.bus.outside is not None else msg
+        return None if self._local or self._handed_over else msg
 
     def get_subscription_count(self) -> int:
         """Matched readers: outside the process, in it, and the in-process recorder counted as

@@ -535,7 +535,12 @@ def spin_realtime(executor, nodes: Sequence[Node], done: Callable[[], bool], bus
         loop.run(lambda: not rclpy.ok() or done())
     finally:
         if bus is not None and bus.outside is not None:
-            bus.outside.close(flush=rclpy.ok())    # the last messages for outside readers
+            outside, bus.outside = bus.outside, None     # from here on written inside the publish
+            outside.close(flush=rclpy.ok())              # the last messages for outside readers
+            if outside.stuck or outside.errors:
+                print(f'pmlsm: outside readers\' writer: {outside.errors} write(s) raised '
+                      f'({outside.first_error or "none"}){"; still in a write at exit" if outside.stuck else ""}',
+                      file=sys.stderr, flush=True)
         relay.close()
         if relay.failed or relay.dropped:
             print(f'pmlsm: log relay: {relay.failed} line(s) not written ({relay.first_error}), '
