@@ -13,8 +13,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from pmlsm_msgs_py import spec
+
 from ..engine import Engine
-from ..scenario import scenario_from_dict
+from ..scenario import Scenario, scenario_from_dict
 from .harness import (AHEAD, AT_REST, AXES, FAST_SQUARE, PMLSM, SHORT_SS, TRUST, Graph, Probe, _foreign_writer_events,
                       _inject_in_realtime, _injector, _refused, _row, derive, load_json, matched_readers, run_id_of,
                       sim_trace, write_scenario, exit_says_status)
@@ -233,6 +235,12 @@ def case_nan_burst_at_rest(out: Path, domain: int, other: int) -> dict:
     return _row('nan_burst_at_rest', 'realtime', figures, checks, summary)
 
 
+#: second_run: how long the forced pair runs on together once each has named the other, s.
+OVERLAP_S = 2.0
+#: The shortest scenario the engine runs (``duration_s``'s lower bound), s.
+MIN_DURATION_S = spec.ranges(Scenario)['duration_s'][0]
+
+
 def case_second_run(out: Path, domain: int, other: int) -> dict:
     """Lockstep: a second ``pmlsm launch`` on the domain of a running graph is refused, naming
     the nodes it found, and the first run stays bit-identical to the engine; with --force
@@ -274,6 +282,10 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
         pair[1].wait_for_motion()
         for g in pair:
             g.wait_for_log('foreign writer on', timeout=60)
+        # Each names the other's writers as soon as DDS has matched them, which can be before
+        # the second's first sample (beside two CPU hogs it was stopped 6 samples in): both
+        # run on together for a while, so that each has the other's messages to refuse.
+        time.sleep(OVERLAP_S)
         pair[1].signal_launcher(signal.SIGINT)
         rc_forced2 = pair[1].wait(60)
         first_still_running = pair[0].popen.poll() is None
@@ -297,7 +309,8 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
         # engine's samples do not depend on the run's length).
         ran = int(summaries.get('sim', {}).get('samples_run', 0)) if traced else 0
         # (derive() leaves the random loads out, whose draws would depend on the length).
-        prefix = dict(scenario, duration_s=(ran + 1) * scenario_from_dict(scenario).sample_time_s)
+        sample_time_s = scenario_from_dict(scenario).sample_time_s
+        prefix = dict(scenario, duration_s=max(ran + 1, round(MIN_DURATION_S / sample_time_s)) * sample_time_s)
         trace = sim_trace(run) if ran else None
         peak_mm = float(np.abs(trace['true_position'][:ran]).max() * 1e3) if ran else None
         alone = ran > 0 and bool(np.array_equal(trace['position'][:ran],
