@@ -7,7 +7,7 @@ import threading
 import time
 
 import pytest
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Float64
 
@@ -197,3 +197,30 @@ def test_rcl_writer_bytes_reach_a_reader_as_the_message(context, ros_domain):
     finally:
         executor.shutdown()
         node.destroy_node()
+
+
+def test_a_durable_topics_messages_are_all_written_in_order_and_before_the_slots():
+    """Three fault reports (a durable topic) and two volatile messages: all three reports
+    are written, in order and first, none counted as overwritten; the volatile topic's
+    newest only."""
+    bus = IntraProcessBus(local_endpoints_match=False)
+    bus.outside = sender = OutsideSender()
+    sender.writer = None
+    durable = FakeRclpyPublisher('/faults')
+    durable.qos_profile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                                     reliability=ReliabilityPolicy.RELIABLE,
+                                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    faults = IntraProcessPublisher(bus, durable)
+    state = IntraProcessPublisher(bus, FakeRclpyPublisher('/state'))
+    order: list[str] = []
+    for pub in (faults, state):
+        pub.publisher.publish = lambda d, p=pub.publisher: (order.append(p.topic_name), p.sent.append(d))
+    state.publish(Float64(data=1.0))
+    for v in (7.0, 8.0, 9.0):
+        faults.publish(Float64(data=v))
+    state.publish(Float64(data=2.0))
+    assert durable.sent == [] and sender.pending == 4       # nothing inside the publish
+    sender.close(flush=True)
+    assert values(durable) == [7.0, 8.0, 9.0] and values(state.publisher) == [2.0]
+    assert order == ['/faults', '/faults', '/faults', '/state']
+    assert sender.figures()['overwritten'] == {'/state': 1}

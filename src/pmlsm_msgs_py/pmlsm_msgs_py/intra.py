@@ -45,7 +45,8 @@ for rclpy what rclcpp does, for the topics the nodes choose (the 1 kHz control t
   ``publish``: the publish keeps the newest one per topic, and a writer thread of the
   sender's writes them with the interpreter lock released, so such a write that blocks
   cannot stop the control thread (an outside reader may get fewer messages than the graph
-  sends: each overwritten one is counted). Durable topics are still written at once.
+  sends: each overwritten one is counted). A durable topic's messages are all written, in
+  order, by the same thread.
 
 * Where the whole graph runs in this process (:meth:`IntraProcessBus.close_to_outside_writers`)
   and local readers do not match local writers, a message of a topic this process writes
@@ -208,8 +209,9 @@ class OutsideSender:
     "log relay"), and at SCHED_FIFO the processes beside it do not preempt it. A write that
     raises is counted (``errors``, the first one's text kept) and the thread goes on.
 
-    Durable topics (the fault reports: few, and their history must reach late joiners) are
-    still written inside the publish, on the control thread.
+    Durable topics (the fault reports: few, and each must reach its readers) are queued
+    in order instead (:meth:`put_in_order`: none replaced, written before the slots); the
+    DDS writer's history then keeps them for late joiners as before.
 
     A slot holds ``(topic, encode, value)``: ``encode(value)`` is the serialised message
     (``encode`` None: ``value`` is an rclpy message, serialised by the writer thread). A
@@ -223,6 +225,8 @@ class OutsideSender:
         self.clock_ns = clock_ns
         self.writer = RclWriter.load()
         self._slots: dict[Any, tuple[str, Callable[[Any], Any] | None, Any]] = {}   # rclpy publisher -> slot
+        # Durable topics' messages, every one in order (a fault report must not be replaced).
+        self._in_order: deque[tuple[Any, str, Callable[[Any], Any] | None, Any]] = deque()
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._thread: threading.Thread | None = None
@@ -256,13 +260,20 @@ class OutsideSender:
                 self.overwritten[topic] = self.overwritten.get(topic, 0) + 1
             self._slots[publisher] = (topic, encode, value)     # a waiting slot keeps its place
 
+    def put_in_order(self, publisher: Any, topic: str, encode: Callable[[Any], Any] | None, value: Any) -> None:
+        """Queue ``(encode, value)`` on ``publisher`` behind the messages queued before it,
+        none replaced (a durable topic: the fault reports), and wake the writer at once."""
+        with self._lock:
+            self._in_order.append((publisher, topic, encode, value))
+        self._wake.set()
+
     @property
     def pending(self) -> int:
-        return len(self._slots)
+        return len(self._slots) + len(self._in_order)
 
     def send_in_slack(self, slack_ns: int) -> None:
         """The real-time loop's slack work: wake the writer thread if a slot waits."""
-        if self._slots and not self._wake.is_set():
+        if (self._slots or self._in_order) and not self._wake.is_set():
             self._wake.set()
 
     def close(self, flush: bool = True) -> None:
@@ -303,12 +314,16 @@ class OutsideSender:
                 pass
 
     def _write_oldest(self) -> bool:
-        """Write the slot that has waited longest (its newest message); False if none waits."""
+        """Write the oldest durable message, else the slot that has waited longest (its
+        newest message); False if none waits."""
         with self._lock:
-            if not self._slots:
+            if self._in_order:
+                publisher, topic, encode, value = self._in_order.popleft()
+            elif self._slots:
+                publisher = next(iter(self._slots))
+                topic, encode, value = self._slots.pop(publisher)
+            else:
                 return False
-            publisher = next(iter(self._slots))
-            topic, encode, value = self._slots.pop(publisher)
         start = self.clock_ns()
         try:
             data = encode(value) if encode is not None else serialize_message(value)
@@ -553,16 +568,17 @@ class IntraProcessPublisher:
 
     def _to_outside(self, encode: Callable[[Any], Any] | None, value: Any) -> None:
         """Write ``encode(value)`` (``value`` where ``encode`` is None) to DDS for readers
-        outside the process: at once, or in the samples' slack where the bus has an
-        :class:`OutsideSender` (real time; a durable topic's history is written at once)."""
+        outside the process: at once, or by the writer thread of the bus's
+        :class:`OutsideSender` (real time: the newest message per volatile topic, every
+        message of a durable one, in order)."""
         if self._local:
             self.bus.dds_messages += 1
         sender = self.bus.outside
-        if sender is None or self.durable:
+        if sender is None:
             self.publisher.publish(value if encode is None else encode(value))
-        else:
-            self._handed_over |= encode is None
-            sender.put(self.publisher, self.topic, encode, value)
+            return
+        self._handed_over |= encode is None
+        (sender.put_in_order if self.durable else sender.put)(self.publisher, self.topic, encode, value)
 
     def reusable(self, msg: Any) -> Any | None:
         """``msg`` if the caller may fill and publish it again (no local subscriber can still
