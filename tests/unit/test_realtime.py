@@ -488,3 +488,30 @@ def test_the_slowest_ticks_are_named_by_their_number_once_the_kept_samples_wrap(
     slowest = loop.figures()['slowest_ticks_us']
     assert [t['tick'] for t in slowest] == [13, 19, 18, 17, 16]
     assert slowest[0]['cost'] == pytest.approx(2_000.0) and slowest[1]['cost'] == pytest.approx(119.0)
+
+
+def test_a_helper_thread_runs_one_below_the_control_thread_on_the_other_cpus():
+    """take_helper_thread in a thread of its own: pinned to the CPUs given; SCHED_FIFO one
+    below a SCHED_FIFO control thread where permitted (said either way), 1 below 2 but
+    never 0, and the normal priority beside a control thread that has it."""
+    cpus = sorted(os.sched_getaffinity(0))[:1]
+    seen: dict[str, tuple] = {}
+
+    def helper(name: str, control: rt.Scheduling) -> None:
+        said = rt.take_helper_thread(control, cpus)
+        seen[name] = (said, sorted(os.sched_getaffinity(0)), os.sched_getscheduler(0),
+                      os.sched_getparam(0).sched_priority)
+    for name, control in (('other', rt.Scheduling(50)), ('fifo', rt.Scheduling(50, 'SCHED_FIFO', 50)),
+                          ('lowest', rt.Scheduling(1, 'SCHED_FIFO', 1))):
+        t = threading.Thread(target=helper, args=(name, control))
+        t.start()
+        t.join(10)
+    assert seen['other'][0] == f'SCHED_OTHER, CPUs {cpus}' and seen['other'][1:3] == (cpus, os.SCHED_OTHER)
+    for name, priority in (('fifo', 49), ('lowest', 1)):
+        said, affinity, policy, got = seen[name]
+        assert affinity == cpus
+        if said.startswith('SCHED_FIFO'):
+            assert said == f'SCHED_FIFO {priority}, CPUs {cpus}' and (policy & ~os.SCHED_RESET_ON_FORK, got) == \
+                (os.SCHED_FIFO, priority)
+        else:
+            assert said.startswith(f'SCHED_OTHER (SCHED_FIFO {priority} not permitted') and policy == os.SCHED_OTHER

@@ -64,7 +64,6 @@ the node's context (one process per node).
 from __future__ import annotations
 
 import ctypes
-import errno
 import os
 import threading
 import time
@@ -204,7 +203,7 @@ class OutsideSender:
     writes it through :class:`RclWriter`, with the interpreter lock free while the
     middleware has the write (where librcl cannot be loaded: through rclpy, which holds it).
     It runs on the other CPUs at SCHED_FIFO one below the control thread where permitted
-    (:meth:`start`; 1 where the control thread has 1): a thread that holds the interpreter
+    (:meth:`start`, :func:`pmlsm_msgs_py.realtime.take_helper_thread`): a thread that holds the interpreter
     lock when it is preempted stalls the control thread for milliseconds (doc/graph.md,
     "log relay"), and at SCHED_FIFO the processes beside it do not preempt it. A write that
     raises is counted (``errors``, the first one's text kept) and the thread goes on.
@@ -240,12 +239,13 @@ class OutsideSender:
         self.longest_write_ns = 0
         self.scheduling = 'not started'
 
-    def start(self, priority: int | None = None, cpus: Iterable[int] | None = None) -> None:
-        """Start the writer thread: on ``cpus``, at SCHED_FIFO ``priority`` where permitted
-        (None: SCHED_OTHER)."""
+    def start(self, setup: Callable[[], str] | None = None) -> None:
+        """Start the writer thread; it first calls ``setup()`` (its scheduling: where it runs
+        and at which policy, :func:`pmlsm_msgs_py.realtime.take_helper_thread`), whose
+        answer :meth:`figures` reports."""
         if self._thread is None:
-            self._thread = threading.Thread(target=self._run, args=(priority, None if cpus is None else set(cpus)),
-                                            name='pmlsm-outside-writer', daemon=True)
+            self._thread = threading.Thread(target=self._run, args=(setup,), name='pmlsm-outside-writer',
+                                            daemon=True)
             self._thread.start()
 
     @property
@@ -289,24 +289,8 @@ class OutsideSender:
             while self._write_oldest():
                 pass
 
-    def _run(self, priority: int | None, cpus: set[int] | None) -> None:
-        # A thread started by the control thread runs at SCHED_OTHER (the control thread asked
-        # for SCHED_RESET_ON_FORK) on the control thread's CPU: move it, then ask for its policy.
-        where = []
-        if cpus:
-            try:
-                os.sched_setaffinity(0, cpus)
-                where.append(f'CPUs {sorted(cpus)}')
-            except OSError as exc:
-                where.append(f'CPUs {sorted(cpus)} not taken ({os.strerror(exc.errno or errno.EINVAL)})')
-        policy = 'SCHED_OTHER'
-        if priority is not None:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
-                policy = f'SCHED_FIFO {priority}'
-            except OSError as exc:
-                policy = f'SCHED_OTHER (SCHED_FIFO {priority}: {os.strerror(exc.errno or errno.EPERM)})'
-        self.scheduling = ', '.join([policy, *where])
+    def _run(self, setup: Callable[[], str] | None) -> None:
+        self.scheduling = setup() if setup is not None else 'as started'
         while not self._stop:
             self._wake.wait()            # no time-out: an idle writer never asks for the interpreter
             self._wake.clear()

@@ -255,6 +255,25 @@ def make_realtime(request: RealtimeRequest, control: Sequence[int], others: Sequ
     return got
 
 
+def take_helper_thread(control: Scheduling, cpus: Sequence[int]) -> str:
+    """Make the calling thread a helper of the control thread (the writer for outside
+    readers): pinned to ``cpus`` (the others'), at SCHED_FIFO one below the control thread
+    (1 where that has 1) where the control thread got SCHED_FIFO, else at the normal
+    priority (a thread the control thread starts begins at SCHED_OTHER: it asked for
+    SCHED_RESET_ON_FORK). Returns what it got, in words."""
+    got = []
+    try:
+        confine(cpus)
+        got.append(f'CPUs {sorted(cpus)}')
+    except OSError as exc:
+        got.append(f'CPUs {sorted(cpus)} not taken ({os.strerror(exc.errno or errno.EINVAL)})')
+    if control.policy != 'SCHED_FIFO':
+        return ', '.join(['SCHED_OTHER', *got])
+    priority = max(1, control.priority - 1)
+    why = _fifo(priority)
+    return ', '.join([f'SCHED_FIFO {priority}' if why is None else f'SCHED_OTHER ({why})', *got])
+
+
 def warning_line(got: Scheduling) -> str | None:
     """The one line a process prints when it did not get all it asked for (None: it did)."""
     if not got.warnings:
@@ -438,7 +457,7 @@ class RealtimeLoop:
         base = self.ticks - n                # the tick of slot 0's oldest kept sample
         return {'ticks': self.ticks, 'late_wakeups': self.late_wakeups, 'sample_cost_us': pct(self.cost_ns),
                 'sample_cpu_us': pct(self.cpu_ns),
-                'slowest_ticks_us': [{'tick': base + (slot - base) % n if n == self.COST_KEPT else slot,
+                'slowest_ticks_us': [{'tick': base + (slot - base) % n,
                                       'cost': self.cost_ns[slot] / 1e3, 'cpu': self.cpu_ns[slot] / 1e3}
                                      for slot in slowest],
                 'wake_late_us': pct(self.late_ns),

@@ -525,7 +525,7 @@ def spin_realtime(executor, nodes: Sequence[Node], done: Callable[[], bool], bus
         # interpreter lock only between its writes (intra.OutsideSender).
         sender = getattr(bus.recorder, 'slack_sender', None)
         bus.outside = intra.OutsideSender()
-        bus.outside.start(max(1, got.priority - 1) if got.policy == 'SCHED_FIFO' else None, others)
+        bus.outside.start(lambda: rt.take_helper_thread(got, others))
         loop = rt.RealtimeLoop(bus, lambda timeout_s: executor.spin_once(timeout_sec=timeout_s), freeze=freeze,
                                slack_work=[relay.write_in_slack, bus.outside.send_in_slack,
                                            *([sender()] if sender is not None else [])])
