@@ -7,6 +7,7 @@ import time
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from pmlsm_msgs_py import intra
 from pmlsm_msgs_py.intra import IntraProcessBus, IntraProcessPublisher, reusable
 
 KEEP_10 = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -29,6 +30,59 @@ class FakeRclpyPublisher:
 
     def publish(self, msg) -> None:
         self.sent.append(msg)
+
+
+@pytest.fixture(autouse=True)
+def _counts_read_at_every_publish(monkeypatch, request):
+    """The rules below are about which readers are matched when a message is published: a
+    publish reads the count every time here (in a node it trusts a count for 10 ms, tested
+    on its own below)."""
+    if 'count_is_trusted' not in request.node.name:
+        monkeypatch.setattr(IntraProcessPublisher, 'DDS_READERS_FRESH_NS', 0)
+
+
+class CountingFake(FakeRclpyPublisher):
+    def __init__(self, topic: str, matched: int) -> None:
+        super().__init__(topic, matched)
+        self.asked = 0
+
+    def get_subscription_count(self) -> int:
+        self.asked += 1
+        return self.matched
+
+
+def test_the_readers_count_is_trusted_for_its_window_then_read_again(monkeypatch):
+    """rclpy's count costs about 2.5 us (it takes the publisher's handle): a publish reads it
+    at most once per DDS_READERS_FRESH_NS; a reader that matched is written to from the first
+    publish after that window, one that left is no longer written to after it."""
+    now = [10**12]
+    monkeypatch.setattr(intra.time, 'perf_counter_ns', lambda: now[0])
+    window = IntraProcessPublisher.DDS_READERS_FRESH_NS
+    assert window == 10_000_000
+    bus = IntraProcessBus()
+    local = []
+    bus.add_subscription('/state', local.append, KEEP_10)
+    dds = CountingFake('/state', matched=1)       # the local subscription's own reader
+    pub = IntraProcessPublisher(bus, dds)
+    bus.local_endpoints_match = True
+    pub.publish('k0')
+    assert dds.asked == 1
+    dds.matched = 2                               # an outside reader matched ...
+    now[0] += window - 1
+    pub.publish('k1')                             # ... not seen yet: still in-process only
+    assert dds.asked == 1 and dds.sent == []
+    now[0] += 1
+    pub.publish('k2')                             # the window passed: read again, through DDS
+    assert dds.asked == 2 and dds.sent == ['k2']
+    dds.matched = 1                               # it left
+    now[0] += window
+    pub.publish('k3')
+    bus.drain(1.0)
+    assert dds.asked == 3 and dds.sent == ['k2'] and local == ['k0', 'k1', 'k3']
+    # the exact count stays exact (the start handshake reads it)
+    dds.matched = 5
+    assert pub.get_subscription_count() == 5 + 1 - 1
+    assert dds.asked == 4
 
 
 def test_messages_are_delivered_in_publish_order_across_topics():

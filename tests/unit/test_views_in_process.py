@@ -91,6 +91,28 @@ def test_an_estimates_view_is_read_quickly_as_its_message_would_be(n, data):
 wide = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
 
+@settings(max_examples=400, deadline=None)
+@given(values=st.lists(st.one_of(_VALUES, st.floats(-20.0, 20.0), st.integers(-20, 20),
+                                 st.floats(-20.0, 20.0).map(np.float64)), min_size=3, max_size=3),
+       peak=st.sampled_from([12.0, 1e7, 0.0, float('nan')]), axis=st.sampled_from(['axis2', '']),
+       stamp=st.sampled_from([0, 5_000_000, 2**31 * 10**9 - 1]))
+def test_a_command_view_is_read_quickly_as_its_message_would_be(values, peak, axis, stamp):
+    """The drives' every-command path (a view of Python floats checked without an array)
+    against the message path: the same values and types, or the same refusal, for any
+    values (NaN, infinities, numpy floats, ints, beyond 1e6 or the peak current), axis and
+    stamp (a view's stamp a message cannot carry is refused as 'stamp' first, above)."""
+    i_d, i_q, thrust = values
+    view = CurrentCommand(stamp, axis, i_q, thrust, i_d, 'r1')
+    try:
+        expected = CurrentCommand.from_msg(view.to_msg(), peak)
+    except ContractError as exc:
+        with pytest.raises(ContractError) as got:
+            CurrentCommand.from_msg(view, peak)
+        assert got.value.kind == exc.kind
+        return
+    _same(CurrentCommand.from_msg(view, peak), expected)
+
+
 @settings(max_examples=300, deadline=None)
 @given(n=st.integers(1, 4), k=st.integers(0, 2**31 * 1000 - 1), data=st.data(),
        run_id=st.sampled_from(['', 'r1', 'run-2026-12-23']))

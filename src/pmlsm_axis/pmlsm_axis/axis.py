@@ -186,6 +186,8 @@ class AxisController:
         self._plain = np.zeros(1)
         self._held = np.zeros(n)          # k_t i_q* of the last command: the thrust held since, N
         self._ff_dt, self._ff_alpha = math.nan, 0.0
+        self._constants_dt = math.nan     # sample_constants' last interval (s) and its constants
+        self._constants: tuple = ()
         law, mon, obs = self.law, self.monitor, self.observer
         smc = self._smc
         self.parameters = AxisParameters(self.limits.parameters, law.parameters, mon.parameters, mon.enabled,
@@ -274,9 +276,8 @@ class AxisController:
         if applied_force_N is None:
             applied_force_N = self._held                # this controller's own last command, N
         values = (position_m, reference_m, reference_rate_mps, reference_accel_mps2, compensation_m, applied_force_N)
-        buffers = self._vectors
         try:
-            vectors = [_as_vector(value, buffer, n) for value, buffer in zip(values, buffers)]
+            vectors = _as_vectors(values, self._vectors, n)
         except _NotAVector:                       # lists, 0-d arrays, other dtypes, or bad shapes
             vectors = [np.ascontiguousarray(a).reshape(-1) for a in self._check_inputs(values)]
         if plain_reference_m is None:
@@ -288,13 +289,13 @@ class AxisController:
                 plain = np.ascontiguousarray(plain_reference_m, dtype=np.float64).reshape(-1)
                 if plain.shape[0] not in (1, n):
                     raise AxisInputError(f'plain_reference_m: expected {n} values, got shape {plain.shape}')
-        obs, use_obs = self.observer, self.observer_config.enabled
         force, target, iq = np.empty(n), np.empty(n), np.empty(n)
         alpha, phi, gamma, gain, ff_alpha = self.sample_constants(dt)
         smc = self._smc
-        status = axis_sample(dt, *vectors, plain, use_obs, obs.started, self._load_feedforward, ff_alpha,
-                             self.velocity.started, alpha, smc, smc and self.law.started, phi, gamma, gain,
-                             *self.parameters, *self.state, force, target, iq)
+        status = axis_sample(dt, *vectors, plain, self.observer_config.enabled, self.observer.started,
+                             self._load_feedforward, ff_alpha, self.velocity.started, alpha, smc,
+                             smc and self.law.started, phi, gamma, gain, *self.parameters, *self.state,
+                             force, target, iq)
         if status < 0:                            # refused (NOT_FINITE or BAD_DT): nothing was updated
             self._check_inputs(values)            # raises AxisInputError naming a non-finite input
             check_dt(dt)                          # raises AxisConfigError
@@ -309,10 +310,15 @@ class AxisController:
         """What :func:`.kernels.axis_sample` takes for a sample of ``dt`` s beside the state:
         the velocity filter's coefficient, the observer's discrete model (phi, gamma, gain)
         and the load feed-forward's low-pass coefficient."""
+        if dt == self._constants_dt:                 # the usual sample: the interval of the one before
+            return self._constants
         alpha = self.velocity.coefficient(dt) if dt > 0.0 else math.nan
         # A bad dt is refused by the kernel before the model is used; it still needs arrays.
         phi, gamma, gain = self.observer.model(dt if dt > 0.0 and math.isfinite(dt) else 1.0)
-        return alpha, phi, gamma, gain, self._feedforward_coefficient(dt)
+        # None of these changes while the controller runs (retune changes the law's gains only).
+        self._constants = (alpha, phi, gamma, gain, self._feedforward_coefficient(dt))
+        self._constants_dt = dt
+        return self._constants
 
     def finish(self, status: int, dt: float, force: np.ndarray, target: np.ndarray, iq: np.ndarray) -> np.ndarray:
         """The rest of a sample after :func:`.kernels.axis_sample` returned ``status`` (>= 0)
@@ -410,6 +416,11 @@ def _as_vector(value: object, buffer: np.ndarray, n_axes: int) -> np.ndarray:
             value.flags.c_contiguous:
         return value
     raise _NotAVector
+
+
+def _as_vectors(values: tuple, buffers: list[np.ndarray], n_axes: int) -> list[np.ndarray]:
+    """:func:`_as_vector` of each of ``values`` into its buffer of ``buffers``."""
+    return [_as_vector(value, buffer, n_axes) for value, buffer in zip(values, buffers)]
 
 
 def _stack_gains(items: list, cls: type) -> object:

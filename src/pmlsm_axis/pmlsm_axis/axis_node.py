@@ -177,6 +177,7 @@ class AxisNode(GraphNode):
         self.finished = False
         self._msg = Vector3Stamped()
         self._one = np.zeros(1)
+        self._axes = [self.axis]          # the names decode_state finds in a drive state
         self._applied = np.zeros(1)
         if self.mode == 'lockstep':
             self.wait_timer = wall_timer(self, 0.02, timed('on_wait_check', self.on_wait_check))
@@ -234,7 +235,7 @@ class AxisNode(GraphNode):
             self._refuse('inactive')
             return
         try:
-            state, self._order = decode_state(msg, [self.axis], self._order, self.period_ns)
+            state, self._order = decode_state(msg, self._axes, self._order, self.period_ns)
         except ContractError as exc:
             self._refuse(exc.kind)
             return
@@ -412,8 +413,9 @@ class AxisNode(GraphNode):
             self._refuse('non_finite')
             return
         self._controlled_k = k
-        thrust = self.controller.force_constant * iq
-        command = CurrentCommand(stamp_ns, self.axis, float(iq[0]), float(thrust[0]), run_id=self.run_id)
+        iq_A = float(iq[0])
+        command = CurrentCommand(stamp_ns, self.axis, iq_A, float(self.controller.force_constant[0]) * iq_A,
+                                 run_id=self.run_id)
         self.command_pub.publish_view(command, lambda: command.to_msg(intra.reusable(self.command_pub, self._msg)))
         self.answered += 1
         if not self.coupled:

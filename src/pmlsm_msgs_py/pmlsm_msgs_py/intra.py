@@ -453,6 +453,9 @@ class IntraProcessPublisher:
     """An rclpy publisher that hands messages to this process's subscriptions directly while
     no reader outside the process is matched (every other attribute is the rclpy publisher's)."""
 
+    #: How long a publish trusts the matched DDS readers' count it read last, ns.
+    DDS_READERS_FRESH_NS = 10_000_000
+
     def __init__(self, bus: IntraProcessBus, publisher, node_name: str = '') -> None:
         self.publisher = publisher
         self.bus = bus
@@ -461,6 +464,13 @@ class IntraProcessPublisher:
         self.durable = publisher.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self.published = 0                              # messages published, whatever the path
         self._handed_over = False                       # a message of its own went to an OutsideSender
+        # The DDS readers matched, as a publish asks for them: read again when older than
+        # DDS_READERS_FRESH_NS (rclpy's count takes the publisher's handle, about 2.5 us here,
+        # and seven publishes of a 3-axis sample asked it every sample). A reader that
+        # matches later gets the topic from at most that much later on; the matching is
+        # itself asynchronous, and the start handshake reads the exact count.
+        self._dds_readers = 0
+        self._dds_readers_at = -self.DDS_READERS_FRESH_NS
         bus.register_writer(self.topic, node_name)
         # The in-process recorder's (or viewer's) tap of this topic, made at start-up, not at
         # the first publish (run_nodes sets bus.recorder before the first node is built).
@@ -482,7 +492,14 @@ class IntraProcessPublisher:
         return len(self._local) if self.bus.local_endpoints_match else 0
 
     def _outside_readers(self) -> bool:
-        return self.publisher.get_subscription_count() > self._own_dds_readers()
+        return self._dds_reader_count() > self._own_dds_readers()
+
+    def _dds_reader_count(self) -> int:
+        """The DDS readers matched to this writer, read at most DDS_READERS_FRESH_NS ago."""
+        now = time.perf_counter_ns()
+        if now - self._dds_readers_at >= self.DDS_READERS_FRESH_NS:
+            self._dds_readers, self._dds_readers_at = self.publisher.get_subscription_count(), now
+        return self._dds_readers
 
     def publish(self, msg: Any) -> None:
         self.published += 1
@@ -491,14 +508,14 @@ class IntraProcessPublisher:
         if not self.bus.local_endpoints_match:
             if self._local:
                 self.bus.deliver(self._local, msg)
-            if self.durable or self.publisher.get_subscription_count():
+            if self.durable or self._dds_reader_count():
                 self._to_outside(None, msg)
         elif self._local and self.durable:
             self.bus.deliver(self._local, msg, echoed=True)
             self.publisher.publish(msg)           # the history for late joiners elsewhere
         elif self._local and not self._outside_readers():
             self.bus.deliver(self._local, msg)
-        elif not self._local and not self.durable and not self.publisher.get_subscription_count():
+        elif not self._local and not self.durable and not self._dds_reader_count():
             return                                # a volatile topic nobody reads (the recorder has it)
         else:
             if self._local:
@@ -523,7 +540,7 @@ class IntraProcessPublisher:
             self.publish(build())
             return
         self.published += 1
-        outside = not self.bus.local_endpoints_match and self.publisher.get_subscription_count() > 0
+        outside = not self.bus.local_endpoints_match and self._dds_reader_count() > 0
         if self._tap is None and not outside:
             self.bus.deliver(self._local, view)       # the usual sample: nothing built, nothing allocated
             return

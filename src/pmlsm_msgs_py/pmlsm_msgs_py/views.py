@@ -49,10 +49,15 @@ def stamp_to_ns(stamp: Time) -> int:
     return sec * 1_000_000_000 + nanosec
 
 
+_STAMP_END_NS = 2**31 * 1_000_000_000      # the first time a message's int32 seconds cannot carry, ns
+
+
 def _view_stamp(ns: object) -> int:
     """A view's stamp, ns, checked as :func:`stamp_to_ns` checks a message's: a whole number,
     not negative, and within what a message's int32 seconds can carry."""
-    if isinstance(ns, bool) or not isinstance(ns, (int, np.integer)) or not 0 <= int(ns) < 2**31 * 1_000_000_000:
+    if type(ns) is int and 0 <= ns < _STAMP_END_NS:          # the usual view: a plain int
+        return ns
+    if isinstance(ns, bool) or not isinstance(ns, (int, np.integer)) or not 0 <= int(ns) < _STAMP_END_NS:
         raise ContractError(f'header.stamp: {ns!r} ns is not a time of the run', 'stamp')
     return int(ns)
 
@@ -114,6 +119,15 @@ def _within(values: list[float], limit: float) -> bool:
 
 
 SMALL = 32     # up to this many values the check runs in plain Python (numpy costs ~1.2 us per call)
+
+
+def _floats_within(values: tuple, limit: float) -> bool:
+    """Whether every value is a Python float with |x| <= limit: the values of a view made
+    in-process, checked without an array (anything else takes :func:`_finite`'s path)."""
+    for x in values:
+        if type(x) is not float or not abs(x) <= limit:
+            return False
+    return True
 
 
 def _finite(name: str, values: object, size: int | None = None, limit: float = 1e9) -> np.ndarray:
@@ -219,6 +233,17 @@ class LastDecoded:
 _decode_drive_state = LastDecoded(DriveState.from_msg)
 
 
+def _order_holds(order: list[int] | None, axes: list[str], names: list[str]) -> bool:
+    """Whether ``names[order[i]] == axes[i]`` for every axis (the indices found last time)."""
+    if order is None or len(order) != len(axes):
+        return False
+    n = len(names)
+    for j, a in zip(order, axes):
+        if j >= n or names[j] != a:
+            return False
+    return True
+
+
 def decode_state(msg: JointState, axes: list[str], order: list[int] | None,
                  period_ns: int) -> tuple['DriveState', list[int]]:
     """What every consumer of /pmlsm/drive/state does first: check the message, find its
@@ -232,8 +257,7 @@ def decode_state(msg: JointState, axes: list[str], order: list[int] | None,
     """
     state = _decode_drive_state(msg)
     names = state.names
-    if order is None or len(order) != len(axes) or any(
-            j >= len(names) or names[j] != a for j, a in zip(order, axes)):
+    if not _order_holds(order, axes, names):
         try:
             order = [names.index(a) for a in axes]
         except ValueError:
@@ -280,8 +304,11 @@ class CurrentCommand:
         1e6 N, a missing axis name and a malformed stamp (a view handed over in-process: the
         same checks)."""
         if isinstance(msg, CurrentCommand):
-            values, (axis, run_id), stamp = [msg.id_ref_A, msg.iq_ref_A, msg.thrust_N], (msg.axis, msg.run_id), \
+            values, (axis, run_id), stamp = (msg.id_ref_A, msg.iq_ref_A, msg.thrust_N), (msg.axis, msg.run_id), \
                 _view_stamp(msg.stamp_ns)
+            if _floats_within(values, 1e6) and abs(values[0]) <= peak_current_A and \
+                    abs(values[1]) <= peak_current_A and axis:
+                return cls(stamp, axis, values[1], values[2], values[0], run_id)     # the usual command
         else:
             values, (axis, run_id) = [msg.vector.x, msg.vector.y, msg.vector.z], split_frame_id(msg.header.frame_id)
             stamp = stamp_to_ns(msg.header.stamp)

@@ -131,6 +131,7 @@ class SimNode(GraphNode):
         self.drives = SimulatedDrives.from_cabinet(self.cabinet, self.n_samples, self.sample_time_s, quick_stop)
         self.drives.warm_up()
         self.peak_current = np.array([m.peak_current_A for m in self.cabinet.motors])
+        self._peak_current_A = self.peak_current.tolist()      # per axis, as every command is checked
         n, extra = len(self.names), self.extra_subscribers
         # Who must listen before anything moves: the graph's own nodes, plus any recorder.
         self.expected = {topics.DRIVE_STATE: n + 2 + extra + self.monitors, topics.SETPOINT: n + extra,
@@ -331,7 +332,7 @@ class SimNode(GraphNode):
     def on_command(self, axis: int, msg: Vector3Stamped) -> None:
         """Store a valid command for the sample being stepped; refuse anything else."""
         try:
-            cmd = CurrentCommand.from_msg(msg, float(self.peak_current[axis]))
+            cmd = CurrentCommand.from_msg(msg, self._peak_current_A[axis])
         except ContractError as exc:
             self._refuse('malformed', exc.kind)
             return
