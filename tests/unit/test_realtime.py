@@ -139,6 +139,46 @@ def test_the_loop_ticks_at_absolute_deadlines_and_skips_the_slots_a_stall_passed
     assert loop.figures()['outside_readers'] == {'sent': {'/a': 3}}
 
 
+def test_a_clock_started_from_inside_a_delivery_begins_when_that_delivery_and_its_slack_work_end(monkeypatch):
+    """The sim starts the drives' clock from inside sample 0's deliveries (the last command
+    of sample 0); the identifier's and the coordinator's answers and the log lines come after
+    it. With start_ns None the slot of sample 0 begins when the loop has control again: the
+    origin it is told is after all that, and the first tick is one period later, on time
+    (with the time of the start itself, that work came out of the first period: every run's
+    first tick was about 1 ms late)."""
+    clock, bus = FakeClock(), FakeBus()
+    monkeypatch.setattr(rt.time, 'sleep', lambda s: setattr(clock, 'ns', clock.ns + int(round(s * 1e9))))
+    origins: list[int] = []
+    ticks: list[int] = []
+    loop = None
+
+    def tick() -> None:
+        ticks.append(clock.ns)
+        clock.ns += 200_000
+        if len(ticks) == 3:
+            loop.cancel()
+
+    def serve(timeout_s: float) -> None:
+        if not origins and loop.ticks == 0 and not loop.running and clock.ns >= 30_000_000:
+            clock.ns += 100_000                               # sample 0's commands ...
+            loop.start(1_000_000, None, tick, origin=origins.append)
+            clock.ns += 900_000                               # ... then the rest of sample 0
+        else:
+            clock.ns += int(round(timeout_s * 1e9))
+
+    def slack(left_ns: int) -> None:
+        if loop.running and not origins:
+            clock.ns += 150_000                               # the log lines sample 0 left
+    loop = rt.RealtimeLoop(bus, serve, clock_ns=clock, slack_work=[slack])
+    loop.run(lambda: bool(ticks) and not loop.running)
+    assert len(origins) == 1
+    started = 30_000_000 + 100_000
+    assert origins[0] == started + 900_000 + 150_000          # after the delivery and the slack work
+    assert ticks == [origins[0] + 1_000_000 * j for j in (1, 2, 3)]
+    assert [t['late'] for t in loop.figures()['first_ticks_us']] == [0.0, 0.0, 0.0]
+    assert loop.late_wakeups == 0
+
+
 def test_samples_without_slack_still_serve_the_executor_every_serve_every_s(monkeypatch):
     """Ticks of 0.8 ms leave less than the guard: the loop only sleeps to each deadline, and
     serves the executor without waiting (timeout 0) once every SERVE_EVERY_S."""

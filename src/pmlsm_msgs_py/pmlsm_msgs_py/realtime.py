@@ -400,6 +400,7 @@ class RealtimeLoop:
         self.freeze = dict(freeze or {})
         self.collector = collector if collector is not None else YoungCollector(clock_ns=clock_ns)
         self._tick: Callable[[], None] | None = None
+        self._origin: Callable[[int], None] | None = None   # started without a time: told it here
         self._period = 0
         self._next = 0
         self.ticks = 0
@@ -422,17 +423,34 @@ class RealtimeLoop:
         self._steal_at_start: dict[int, int] = {}
 
     # the tick source the sim node uses
-    def start(self, period_ns: int, start_ns: int, callback: Callable[[], None]) -> None:
-        self._steal_at_start = cpu_steal_ticks()
+    def start(self, period_ns: int, start_ns: int | None, callback: Callable[[], None],
+              origin: Callable[[int], None] | None = None) -> None:
+        """Tick ``callback`` every ``period_ns`` from ``start_ns`` (the wall time its sample 0
+        slot began, ns) on. ``start_ns`` None: the slot begins when the loop next has control,
+        after what is being delivered now (the rest of sample 0: the identifier's and the
+        coordinator's first answers, which come after the commands), the log lines it left and
+        the collection of what the start allocated; ``origin(ns)`` is then told that time.
+        Started from inside sample 0's deliveries with a time of then, the first tick came
+        about 1 ms late in every run, its period taken by that work (2026-12-24,
+        ``first_ticks_us``: late 1009-1117 us, 890-970 us of the thread's CPU before it)."""
         self._period, self._tick = int(period_ns), callback
-        self._next = int(start_ns) + self._period
         self.collector.take_over()
-        self._cpu_mark = time.thread_time_ns()
         cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else []
         self._own_cpu = cpus[0] if len(cpus) == 1 else None      # the control thread's, when pinned
+        if start_ns is None:
+            self._origin = origin if origin is not None else (lambda _ns: None)
+            return
+        self._anchor(int(start_ns))
+
+    def _anchor(self, start_ns: int) -> None:
+        """Sample 0's slot began at ``start_ns``: the first deadline is one period later."""
+        self._steal_at_start = cpu_steal_ticks()
+        self._next = start_ns + self._period
+        self._cpu_mark = time.thread_time_ns()
 
     def cancel(self) -> None:
         self._tick = None
+        self._origin = None
         self.collector.hand_back()
 
     @property
@@ -504,6 +522,12 @@ class RealtimeLoop:
                 for work in self.slack_work:       # no clock (yet, or any more): no deadline to keep
                     work(self.IDLE_SLACK_NS)
                 continue
+            if self._origin is not None:       # started from inside a delivery: sample 0's slot begins now
+                self.collector.take_over()     # what the rest of sample 0 allocated, before the clock
+                origin, self._origin = self._origin, None
+                served = now = self.clock_ns()
+                self._anchor(now)
+                origin(now)
             if now - served >= serve_every:
                 self._serve(0.0)               # no slack for a while: one ready event, no wait
                 served = now = self.clock_ns()

@@ -280,12 +280,19 @@ class SimNode(GraphNode):
         self.wall_start = now / 1e9
         tick = self.timing.wrap('on_realtime_tick', self.on_realtime_tick)
         if self.tick_source is not None and self.realtime_clock == 'wall':
-            self.tick_source.start(self.period_ns, now, tick)
+            # The slot of sample 0 begins once the loop has control again (the rest of sample
+            # 0 delivered, RealtimeLoop.start): the drives' clock takes that origin.
+            self.tick_source.start(self.period_ns, None, tick, origin=self._clock_origin)
         else:
             # The paced clock keeps an rclpy timer: its tick waits in the executor behind the
             # messages already there, which is what it is for (the plant waits for the graph).
             self.tick_source = None
             self.step_timer = self.create_timer(self.sample_time_s, tick)
+
+    def _clock_origin(self, ns: int) -> None:
+        """Real time: the wall time (``wall_clock_ns``'s, ns) sample 0's slot began."""
+        self.wall_start_ns = ns
+        self.wall_start = ns / 1e9
 
     # -- the sample loop ---------------------------------------------------------------------
 
