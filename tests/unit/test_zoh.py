@@ -196,3 +196,91 @@ def test_paper_eq18_is_undefined_on_paper_table1():
     mass, fric, stiff, valid = physical_from_arx(np.array([a1, a2, b0, b1]), T)
     assert bool(valid)
     assert float(mass) < 1e-3   # kg: nothing like a PMLSM mover
+
+
+# -- the numpy form the compiled kernels replaced (2026-12-24), as an oracle -----------------
+# One mover per element of arrays, numpy's complex sqrt, log, exp and expm1: the kernels
+# agree with it to rounding and refuse exactly what it refused.
+
+def _numpy_unit_mass_zoh(rate_b, rate_k, ts):
+    rate_b = np.asarray(rate_b, dtype=complex)
+    rate_k = np.asarray(rate_k, dtype=complex)
+    root = np.sqrt(rate_b * rate_b - 4.0 * rate_k)
+    s1, s2 = (-rate_b + root) / 2.0, (-rate_b - root) / 2.0
+
+    def divided(f, df):
+        f1, f2 = f(s1), f(s2)
+        diff = s1 - s2
+        close = np.abs(diff) < 1e-7
+        safe = np.where(close, 1.0, diff)
+        c1 = np.where(close, df(0.5 * (s1 + s2)), (f1 - f2) / safe)
+        return np.where(close, f1 - s1 * c1, (s1 * f2 - s2 * f1) / safe), c1
+
+    def g(s):
+        small = np.abs(s * ts) < 1e-12
+        return np.where(small, ts + 0.5 * s * ts * ts, np.expm1(s * ts) / np.where(small, 1.0, s))
+
+    def dg(s):
+        small = np.abs(s * ts) < 1e-5
+        safe = np.where(small, 1.0, s)
+        return np.where(small, ts * ts / 2.0 + s * ts ** 3 / 3.0,
+                        (ts * np.exp(s * ts) * safe - np.expm1(s * ts)) / (safe * safe))
+
+    c0, c1 = divided(lambda s: np.exp(s * ts), lambda s: ts * np.exp(s * ts))
+    d0, d1 = divided(g, dg)
+    return (-(2.0 * c0 - rate_b * c1)).real, np.exp(-rate_b * ts).real, d1.real, (c1 * d0 - c0 * d1).real
+
+
+def _numpy_physical_from_arx(theta, ts, max_rate=1e-3):
+    a1, a2, b0, b1 = (theta[..., i] for i in range(4))
+    root = np.sqrt(np.asarray(a1 * a1 - 4.0 * a2, dtype=complex))
+    p1, p2 = (-a1 + root) / 2.0, (-a1 - root) / 2.0
+    real_negative = ((np.abs(p1.imag) < 1e-15) & (p1.real <= 0)) | ((np.abs(p2.imag) < 1e-15) & (p2.real <= 0))
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        s1 = np.log(np.where(real_negative, 1.0, p1)) / ts
+        s2 = np.log(np.where(real_negative, 1.0, p2)) / ts
+        rate_b, rate_k = -(s1 + s2).real, (s1 * s2).real
+        _, _, b0m, b1m = _numpy_unit_mass_zoh(rate_b, rate_k, ts)
+        mass = (b0m + b1m) / (b0 + b1)
+        on_circle = math.exp(max_rate * ts)
+        valid = (~real_negative) & (b0 + b1 > 0) & (np.abs(p1) <= on_circle) & (np.abs(p2) <= on_circle)
+        valid &= np.isfinite(mass) & (mass > 0) & (rate_b > 0)
+        return np.where(valid, mass, np.nan), np.where(valid, rate_b * mass, np.nan), \
+            np.where(valid, rate_k * mass, np.nan), valid
+
+
+@settings(deadline=None, derandomize=True, database=None, max_examples=400)
+@given(m=masses, b=frictions, k=stiffnesses)
+def test_the_kernels_agree_with_the_numpy_form_they_replaced(m, b, k):
+    """arx_from_physical and physical_from_arx (compiled, one mover at a time) against the
+    vectorised numpy form they replaced: the same coefficients and estimates to rounding."""
+    with np.errstate(all='ignore'):
+        a1, a2, b0m, b1m = _numpy_unit_mass_zoh(b / m, k / m, T)
+    expected = np.array([a1, a2, b0m / m, b1m / m])
+    theta = arx_from_physical(m, b, k, T)
+    np.testing.assert_allclose(theta, expected, rtol=1e-9, atol=1e-18)
+    got, want = physical_from_arx(theta, T), _numpy_physical_from_arx(theta, T)
+    assert bool(got[3]) == bool(want[3])
+    for g, w in zip(got[:3], want[:3]):
+        np.testing.assert_allclose(g, w, rtol=1e-7, atol=1e-9, equal_nan=True)
+
+
+@settings(deadline=None, derandomize=True, database=None, max_examples=400)
+@given(theta=st.lists(st.one_of(st.floats(-3.0, 3.0), st.floats(-1e-5, 1e-5), st.just(float('nan')),
+                                st.sampled_from([-2.0, 1.0, 0.0, -1.0, 1e-7, -1e-7])), min_size=4, max_size=4))
+def test_the_kernel_refuses_what_the_numpy_form_refused(theta):
+    """Any coefficients (poles on the negative real axis, outside the unit circle, a gain
+    b0 + b1 <= 0, NaN): valid exactly where the numpy form said so, NaN elsewhere."""
+    theta = np.array(theta)
+    got, want = physical_from_arx(theta, T), _numpy_physical_from_arx(theta, T)
+    if bool(want[3]) != bool(got[3]):
+        # Poles on the unit circle (a2 = 1): B/M = -2 ln|p| / T is rounding noise there
+        # (e.g. [1, 1, 0, 1], B / M T = 9e-17 by numpy's log), and 'B > 0' falls either side.
+        rate_b_ts = (want[1] / want[0] if want[3] else got[1] / got[0]) * T
+        assert abs(rate_b_ts) < 1e-12, (theta, got, want)
+        return
+    if got[3]:
+        for g, w in zip(got[:3], want[:3]):
+            np.testing.assert_allclose(g, w, rtol=1e-6, atol=1e-9)
+    else:
+        assert all(np.isnan(v) for v in got[:3])

@@ -26,52 +26,96 @@ K/M = s1 s2, and 1/M from the numerator's sum b0 + b1 (the steady-state gain).
 """
 from __future__ import annotations
 
+import cmath
 import math
 
+import numba
 import numpy as np
 
 _DEGENERATE = 1e-7  # |s1 - s2| * T below which the divided differences use the limit form
 
+# Scalar kernels, one mover at a time (numba, complex arithmetic). The identifier maps its
+# coefficients back to M, B, K on every learning sample; written with numpy arrays this cost
+# 150-380 us a call (3 axes, 2026-12-24), most of a real-time sample.
 
-def _divided(f_of: callable, s1: np.ndarray, s2: np.ndarray, df_of: callable) -> tuple[np.ndarray, np.ndarray]:
-    """(c0, c1) with f(A) = c0 I + c1 A for the 2x2 A with eigenvalues s1, s2."""
-    f1, f2 = f_of(s1), f_of(s2)
+
+@numba.njit(cache=True)
+def _expm1(z: complex) -> complex:
+    """exp(z) - 1 without cancellation for small z (numpy's complex expm1 formula)."""
+    a = math.sin(z.imag / 2.0)
+    return complex(math.expm1(z.real) * math.cos(z.imag) - 2.0 * a * a, math.exp(z.real) * math.sin(z.imag))
+
+
+@numba.njit(cache=True)
+def _g(s: complex, ts: float) -> complex:
+    """(e^(s ts) - 1) / s, and its limit ts + s ts^2 / 2 where |s ts| < 1e-12."""
+    if abs(s * ts) < 1e-12:
+        return ts + 0.5 * s * ts * ts
+    return _expm1(s * ts) / s
+
+
+@numba.njit(cache=True)
+def _dg(s: complex, ts: float) -> complex:
+    """d/ds of :func:`_g` (its series where |s ts| < 1e-5)."""
+    if abs(s * ts) < 1e-5:
+        return ts * ts / 2.0 + s * ts ** 3 / 3.0
+    return (ts * cmath.exp(s * ts) * s - _expm1(s * ts)) / (s * s)
+
+
+@numba.njit(cache=True)
+def _unit_mass_zoh(rate_b: float, rate_k: float, ts: float) -> tuple[float, float, float, float]:
+    """(a1, a2, b0*M, b1*M) of 1/(s^2 + rate_b s + rate_k) sampled with period ts (see the
+    module docstring: f(A) = c0 I + c1 A by divided differences over the roots s1, s2)."""
+    b = complex(rate_b, 0.0)
+    root = cmath.sqrt(b * b - 4.0 * complex(rate_k, 0.0))
+    s1, s2 = (-b + root) / 2.0, (-b - root) / 2.0
     diff = s1 - s2
-    close = np.abs(diff) < _DEGENERATE
-    safe = np.where(close, 1.0, diff)
-    c1 = np.where(close, df_of(0.5 * (s1 + s2)), (f1 - f2) / safe)
-    c0 = np.where(close, f1 - s1 * c1, (s1 * f2 - s2 * f1) / safe)
-    return c0, c1
-
-
-def _unit_mass_zoh(rate_b: np.ndarray, rate_k: np.ndarray, ts: float) -> tuple[np.ndarray, ...]:
-    """(a1, a2, b0*M, b1*M) of 1/(s^2 + rate_b s + rate_k) sampled with period ts."""
-    rate_b = np.asarray(rate_b, dtype=complex)
-    rate_k = np.asarray(rate_k, dtype=complex)
-    root = np.sqrt(rate_b * rate_b - 4.0 * rate_k)
-    s1, s2 = (-rate_b + root) / 2.0, (-rate_b - root) / 2.0
-
-    def exp_t(s):
-        return np.exp(s * ts)
-
-    def dexp_t(s):
-        return ts * np.exp(s * ts)
-
-    def g(s):
-        small = np.abs(s * ts) < 1e-12
-        return np.where(small, ts + 0.5 * s * ts * ts, np.expm1(s * ts) / np.where(small, 1.0, s))
-
-    def dg(s):
-        small = np.abs(s * ts) < 1e-5
-        safe = np.where(small, 1.0, s)
-        exact = (ts * np.exp(s * ts) * safe - np.expm1(s * ts)) / (safe * safe)
-        return np.where(small, ts * ts / 2.0 + s * ts ** 3 / 3.0, exact)
-
-    c0, c1 = _divided(exp_t, s1, s2, dexp_t)
-    d0, d1 = _divided(g, s1, s2, dg)
-    a1 = -(2.0 * c0 - rate_b * c1)
-    a2 = np.exp(-rate_b * ts)
+    e1, e2 = cmath.exp(s1 * ts), cmath.exp(s2 * ts)
+    g1, g2 = _g(s1, ts), _g(s2, ts)
+    if abs(diff) < _DEGENERATE:
+        mid = 0.5 * (s1 + s2)
+        c1 = ts * cmath.exp(mid * ts)
+        c0 = e1 - s1 * c1
+        d1 = _dg(mid, ts)
+        d0 = g1 - s1 * d1
+    else:
+        c1 = (e1 - e2) / diff
+        c0 = (s1 * e2 - s2 * e1) / diff
+        d1 = (g1 - g2) / diff
+        d0 = (s1 * g2 - s2 * g1) / diff
+    a1 = -(2.0 * c0 - b * c1)
+    a2 = cmath.exp(-b * ts)
     return a1.real, a2.real, d1.real, (c1 * d0 - c0 * d1).real
+
+
+@numba.njit(cache=True)
+def _arx_rows(mass: np.ndarray, friction: np.ndarray, stiffness: np.ndarray, ts: float, out: np.ndarray) -> None:
+    for i in range(mass.size):
+        a1, a2, b0m, b1m = _unit_mass_zoh(friction[i] / mass[i], stiffness[i] / mass[i], ts)
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = a1, a2, b0m / mass[i], b1m / mass[i]
+
+
+@numba.njit(cache=True)
+def _physical_rows(theta: np.ndarray, ts: float, on_circle: float, mass: np.ndarray, friction: np.ndarray,
+                   stiffness: np.ndarray, valid: np.ndarray) -> None:
+    nan = math.nan
+    for i in range(theta.shape[0]):
+        a1, a2, b0, b1 = theta[i, 0], theta[i, 1], theta[i, 2], theta[i, 3]
+        root = cmath.sqrt(complex(a1 * a1 - 4.0 * a2, 0.0))
+        p1, p2 = (-a1 + root) / 2.0, (-a1 - root) / 2.0
+        real_negative = (abs(p1.imag) < 1e-15 and p1.real <= 0.0) or (abs(p2.imag) < 1e-15 and p2.real <= 0.0)
+        ok = not real_negative and b0 + b1 > 0.0 and abs(p1) <= on_circle and abs(p2) <= on_circle
+        m = rate_b = rate_k = nan
+        if ok:
+            s1, s2 = cmath.log(p1) / ts, cmath.log(p2) / ts
+            rate_b, rate_k = -(s1 + s2).real, (s1 * s2).real
+            _, _, b0m, b1m = _unit_mass_zoh(rate_b, rate_k, ts)
+            m = (b0m + b1m) / (b0 + b1)
+            ok = math.isfinite(m) and m > 0.0 and rate_b > 0.0
+        valid[i] = ok
+        mass[i] = m if ok else nan
+        friction[i] = rate_b * m if ok else nan
+        stiffness[i] = rate_k * m if ok else nan
 
 
 def arx_from_physical(mass_kg: np.ndarray, friction_Nspm: np.ndarray, stiffness_Npm: np.ndarray | float,
@@ -84,14 +128,18 @@ def arx_from_physical(mass_kg: np.ndarray, friction_Nspm: np.ndarray, stiffness_
         stiffness_Npm: stiffness K, N/m (>= 0; 0 without a spring).
         ts: sample time T, s.
     """
-    mass = np.asarray(mass_kg, dtype=float)
-    a1, a2, b0m, b1m = _unit_mass_zoh(np.asarray(friction_Nspm) / mass, np.asarray(stiffness_Npm) / mass, ts)
-    return np.stack([a1, a2, b0m / mass, b1m / mass], axis=-1)
+    mass, friction, stiffness = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64)
+                                                      for v in (mass_kg, friction_Nspm, stiffness_Npm)))
+    out = np.empty((mass.size, 4))
+    _arx_rows(np.ascontiguousarray(mass).reshape(-1), np.ascontiguousarray(friction).reshape(-1),
+              np.ascontiguousarray(stiffness).reshape(-1), float(ts), out)
+    return out.reshape(mass.shape + (4,))
 
 
 def physical_from_arx(theta: np.ndarray, ts: float,
                       max_unstable_rate_per_s: float = 1e-3) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Invert :func:`arx_from_physical`: (M kg, B N*s/m, K N/m, valid) from [a1, a2, b0, b1].
+    """Invert :func:`arx_from_physical`: (M kg, B N*s/m, K N/m, valid) from [a1, a2, b0, b1]
+    (shape (..., 4); the results have shape (...)).
 
     ``valid`` is False where the coefficients cannot come from a sampled mover with M > 0
     and B > 0 (a pole on the negative real axis, b0 + b1 <= 0, or a pole outside the unit
@@ -102,22 +150,11 @@ def physical_from_arx(theta: np.ndarray, ts: float,
     integrator, which then shows as a slightly negative K (about -M s B/M for an unstable
     continuous pole s, 1/s).
     """
-    theta = np.asarray(theta, dtype=float)
-    a1, a2, b0, b1 = (theta[..., i] for i in range(4))
-    disc = np.asarray(a1 * a1 - 4.0 * a2, dtype=complex)
-    root = np.sqrt(disc)
-    p1, p2 = (-a1 + root) / 2.0, (-a1 - root) / 2.0
-    real_negative = ((np.abs(p1.imag) < 1e-15) & (p1.real <= 0)) | ((np.abs(p2.imag) < 1e-15) & (p2.real <= 0))
-    with np.errstate(divide='ignore', invalid='ignore'):
-        s1 = np.log(np.where(real_negative, 1.0, p1)) / ts
-        s2 = np.log(np.where(real_negative, 1.0, p2)) / ts
-        rate_b = -(s1 + s2).real
-        rate_k = (s1 * s2).real
-        _, _, b0m, b1m = _unit_mass_zoh(rate_b, rate_k, ts)
-        mass = (b0m + b1m) / (b0 + b1)
-    on_circle = math.exp(max_unstable_rate_per_s * ts)
-    valid = (~real_negative) & (b0 + b1 > 0) & (np.abs(p1) <= on_circle) & (np.abs(p2) <= on_circle)
-    valid &= np.isfinite(mass) & (mass > 0) & (rate_b > 0)
-    nan = np.full(np.shape(a1), np.nan)
-    mass = np.where(valid, mass, nan)
-    return mass, np.where(valid, rate_b * mass, nan), np.where(valid, rate_k * mass, nan), valid
+    theta = np.asarray(theta, dtype=np.float64)
+    shape = theta.shape[:-1]
+    rows = np.ascontiguousarray(theta).reshape(-1, 4)
+    n = rows.shape[0]
+    mass, friction, stiffness = np.empty(n), np.empty(n), np.empty(n)
+    valid = np.empty(n, dtype=np.bool_)
+    _physical_rows(rows, float(ts), math.exp(max_unstable_rate_per_s * ts), mass, friction, stiffness, valid)
+    return mass.reshape(shape), friction.reshape(shape), stiffness.reshape(shape), valid.reshape(shape)
