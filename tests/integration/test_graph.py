@@ -338,6 +338,64 @@ def test_a_hold_released_during_a_move_rejoins_without_overshoot(tmp_path, ros_d
     assert np.abs(position[1100:] - 0.03).max() < 1e-4        # at rest on the target, where it was held
 
 
+def test_an_axis_its_drive_stopped_off_the_others_is_held_where_it_stops_and_rejoins_by_a_move(tmp_path,
+                                                                                              ros_domain):
+    """A fault case beside two CPU hogs (2026-12-24): axis2's drive stopped it 230 mm off the
+    others (its watchdog); the hold kept the setpoint it had when the hold began, and the
+    release sent the axis back to the others by a step, at full thrust, until its drive
+    tripped on overspeed. Here (lockstep, in process) axis2's drive is faulted in the middle
+    of the 60 mm move at 0.5 s and stops it short of the others; after the drive's reset and
+    the release the axis comes back at most at the rejoin speed, and nothing faults again."""
+    from std_srvs.srv import Trigger
+
+    from pmlsm_coordinator.profile import REJOIN_SPEED_MPS
+    sc = load_scenario(SCENARIO, {'duration_s': 1.5, 'reference': {'kind': 'square', 'amplitude_m': 0.03,
+                                                                   'frequency_hz': 1.0}})
+    params = tmp_path / 'params.yaml'
+    params.write_text(_dump(node_parameters(sc, tmp_path, 'lockstep')))
+    graph = InProcessGraph(params, ['axis1', 'axis2', 'axis3'], ros_domain, intra_process=True)
+    try:
+        coordinator, sim = graph.coordinator, graph.sim
+        deadline = time.monotonic() + 120
+
+        def run_to(k: int) -> None:
+            while coordinator.last_sample < k:
+                assert time.monotonic() < deadline, f'the graph did not reach sample {k} (at {coordinator.last_sample})'
+                if graph.bus.pending:
+                    graph.bus.drain(0.0)
+                graph.executor.spin_once(timeout_sec=0.0 if graph.bus.pending else 0.01)
+        run_to(515)
+        sim.latch(np.array([False, True, False]), 'watchdog', {1: 'forced by the test'})
+        run_to(700)
+        assert sim.on_reset_faults(Trigger.Request(), Trigger.Response()).success
+        while coordinator.active_errors():
+            assert time.monotonic() < deadline, coordinator.active_errors()
+            graph.bus.drain(0.0)
+        run_to(760)
+        released = coordinator.on_reset_faults(Trigger.Request(), Trigger.Response())
+        assert released.success, released.message
+        hold = coordinator.holds[-1]
+        graph.spin_until_finished(120.0)
+    finally:
+        graph.close()
+    trace = np.load(tmp_path / 'sim_trace.npz')
+    x = trace['true_position']
+    off = x[:, 1] - 0.5 * (x[:, 0] + x[:, 2])           # axis2 against the others, m
+    reset, release = 700, hold['released_at_sample']
+    rate = np.abs(np.diff(off)) / sc.sample_time_s
+    print(f"hold {hold}: axis2 {off[release] * 1e3:.2f} mm off at the release; |d off/dt| max "
+          f"{rate[reset:release].max():.3f} m/s between the reset and the release, {rate[release:].max():.3f} m/s "
+          f"after it; faults {[e['code'] for e in sim.fault_events]}")
+    assert [e['code'] for e in sim.fault_events] == ['watchdog']           # nothing faulted again
+    assert abs(off[release]) > 0.005, 'the test needs axis2 stopped off the others'
+    assert abs(hold['rejoin_offsets_m'][1]) == pytest.approx(abs(off[release]), abs=2e-3)
+    # the reset did not send it back to where the hold began (that step was 0.32 m/s here;
+    # what is left is the position law's restart, 0.08 m/s for a few samples)
+    assert rate[reset:release].max() < 0.15
+    assert rate[release:].max() < REJOIN_SPEED_MPS * 1.5     # back at the rejoin speed, not by a step
+    assert np.abs(x[-100:] - 0.03).max() < 2e-4  # at rest on the target at the end
+
+
 @pytest.mark.timeout(120)
 def test_pmlsm_reset_clears_every_latched_fault_and_ends_the_hold(tmp_path, ros_domain):
     """Issue 26, item 4: one command resets a held graph. A forged ERROR of the sim's (axis2)

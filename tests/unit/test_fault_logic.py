@@ -344,3 +344,12 @@ def test_supervision_timeouts_nest_and_name_the_field():
         Supervision(watchdog_samples=0)
     with pytest.raises(ScenarioError, match='supervision.watchdog_samples'):
         scenario_from_dict({'name': 'x', 'supervision': {'watchdog_samples': 2.5}})
+
+
+def test_the_axis_stop_codes_are_the_following_error_monitors():
+    """The contract (pmlsm_msgs_py, which imports no control package) names the codes with
+    which an axis's controller quick-stops its mover; they are the monitor's, written twice."""
+    from pmlsm_axis.monitor import CODES
+    from pmlsm_msgs_py.views import AXIS_STOP_CODES, FAULT_CODES
+    assert set(AXIS_STOP_CODES) == set(CODES) - {''}
+    assert set(AXIS_STOP_CODES) <= set(FAULT_CODES)

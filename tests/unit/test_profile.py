@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from pmlsm_coordinator.coupling import CoordinatorConfig, coordinated_reference
 from pmlsm_coordinator.errors import CoordinatorConfigError
-from pmlsm_coordinator.profile import (SyncConfig, SynchronisedReference, bang_bang, rejoin, sync_acceleration,
+from pmlsm_coordinator.profile import (RejoinOffsets, SyncConfig, SynchronisedReference, bang_bang, rejoin, sync_acceleration,
                                      target_position)
 from pmlsm_coordinator.reference import PointToPoint, SquareWave, Step
 
@@ -263,3 +263,43 @@ def test_a_p2p_rejoin_not_done_by_the_next_move_start_goes_on_from_where_it_stan
     assert ref.sample(4.99) == pytest.approx((-0.03, 0.0, 0.0), abs=1e-12)
     for x in (5.0, 5.05, 5.3, 7.6):                # the base's own moves from 5 s on
         assert ref.sample(x) == smooth.sample(x)
+
+
+def test_rejoin_offsets_by_hand():
+    """Triangle: 20 mm at 10 m/s^2 and at most 1 m/s (1 m/s would need 100 mm): accelerate
+    for sqrt(0.02 / 10) = 44.7 ms, brake as long; half way (10 mm) at 44.7 ms. Trapezoid:
+    -200 mm at 0.25 m/s, 10 m/s^2: 25 ms ramps, 0.2 / 0.25 + 0.025 = 0.825 s in all."""
+    ramp = math.sqrt(0.02 / 10.0)
+    tri = RejoinOffsets(np.array([0.02, 0.0]), 1.0, 1.0, 10.0)
+    assert tri.duration_s[0] == pytest.approx(2 * ramp) and tri.duration_s[1] == 0.0
+    assert tri.at(1.0 + ramp)[0] == pytest.approx(0.01)                    # half way at the end of the ramp
+    assert tri.at(1.0 + 2 * ramp - 0.01)[0] == pytest.approx(0.5 * 10 * 0.01 ** 2)
+    rj = RejoinOffsets(np.array([0.02, -0.2, 0.0]), 1.0, 0.25, 10.0)
+    assert rj.duration_s[1] == pytest.approx(0.825)
+    np.testing.assert_array_equal(rj.at(0.5), [0.02, -0.2, 0.0])           # before the release: all of it
+    np.testing.assert_allclose(rj.at(1.0 + 0.01), [0.02 - 0.5 * 10 * 0.01 ** 2, -0.2 + 0.5 * 10 * 0.01 ** 2, 0.0])
+    assert rj.at(1.0 + 0.025 + 0.4)[1] == pytest.approx(-0.2 + 0.5 * 10 * 0.025 ** 2 + 0.25 * 0.4)  # cruising
+    assert rj.at(1.0 + 0.825 - 0.01)[1] == pytest.approx(-0.5 * 10 * 0.01 ** 2)   # braking
+    assert not rj.done(1.82) and rj.done(1.826)
+    np.testing.assert_array_equal(rj.at(2.0), [0.0, 0.0, 0.0])
+    with pytest.raises(CoordinatorConfigError, match='speed'):
+        RejoinOffsets(np.zeros(2), 0.0, 0.0, 1.0)
+    with pytest.raises(CoordinatorConfigError, match='finite'):
+        RejoinOffsets(np.array([np.nan]), 0.0, 1.0, 1.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(offset=st.one_of(st.just(0.0), st.floats(1e-9, 0.6), st.floats(-0.6, -1e-9)), speed=st.floats(0.01, 3.0),
+       accel=st.floats(0.1, 200.0))
+def test_rejoin_offsets_move_within_their_limits_to_zero(offset, speed, accel):
+    """From the whole offset to 0, monotonic, never faster than speed_mps nor (over two
+    samples) accelerating harder than accel_mps2, and at rest at 0 at the end."""
+    rj = RejoinOffsets(np.array([offset]), 0.0, speed, accel)
+    ts = max(float(rj.duration_s[0]), 1e-3) / 2000       # a second difference averages the acceleration
+    t = np.arange(0.0, float(rj.duration_s[0]) + 3 * ts, ts)
+    d = np.array([rj.at(float(x))[0] for x in t])
+    assert d[0] == offset and d[-1] == 0.0 and rj.done(float(t[-1]))
+    assert np.all(np.abs(d[1:]) <= np.abs(d[:-1]) + 1e-15)
+    v = np.diff(d) / ts
+    assert np.abs(v).max() <= speed * (1 + 1e-9) + 1e-12
+    assert np.abs(np.diff(v) / ts).max() <= accel * (1 + 1e-6) + 1e-6

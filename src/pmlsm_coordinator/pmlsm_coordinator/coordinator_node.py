@@ -57,12 +57,12 @@ from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_par
                                    declare_run_id, keep_clock_fixed, run_nodes, validating_callback, wall_timer,
                                    write_summary)
 from pmlsm_msgs_py.supervision import Supervision
-from pmlsm_msgs_py.views import ERROR, WARN, AxisFault, ContractError, CoordinatorStatus, \
-    Estimates, FaultReport, Setpoint, decode_state
+from pmlsm_msgs_py.views import AXIS_STOP_CODES, DRIVE_STOP_CODES, ERROR, WARN, AxisFault, ContractError, \
+    CoordinatorStatus, Estimates, FaultReport, Setpoint, decode_state
 
 from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, CouplingPid, EstimateBounds, coordinated_reference
 from .fuzzy import FuzzyScheduleConfig
-from .profile import SyncConfig, rejoin, target_position
+from .profile import REJOIN_ACCEL_FRACTION, REJOIN_SPEED_MPS, RejoinOffsets, SyncConfig, rejoin, target_position
 from . import reference_kernels
 from .reference import reference_fields, reference_from
 
@@ -151,7 +151,9 @@ class CoordinatorNode(GraphNode):
         self.r_next = self.reference.sample(0.0)[0]   # r of the setpoint published for the next sample
         self.fault_table: dict[tuple[str, str], AxisFault] = {}
         self._sources = frozenset({'sim', 'identifier', *self.axes})   # who reports on /pmlsm/faults
+        self._axis_index = {a: i for i, a in enumerate(self.axes)}
         self.hold: np.ndarray | None = None           # positions every axis is held at, m
+        self.rejoining: RejoinOffsets | None = None   # after a release: the axes held off the others
         self.holds: list[dict] = []
         self.identifier_events: list[dict] = []
         self._waiting_since: float | None = None
@@ -269,6 +271,16 @@ class CoordinatorNode(GraphNode):
         for a in report.axes:
             self.fault_table[(report.source, a.axis)] = a
 
+    def _stopped_axes(self) -> np.ndarray:
+        """The axes with a fault latched by their drive (the sim's report) or by their own
+        controller (the axis's): both quick-stop the mover, whatever the setpoint says."""
+        stopped = np.zeros(len(self.axes), dtype=bool)
+        for (src, axis), a in self.fault_table.items():
+            if a.level >= ERROR and ((src == 'sim' and a.code in DRIVE_STOP_CODES)
+                                     or (src == axis and a.code in AXIS_STOP_CODES)):
+                stopped[self._axis_index[axis]] = True
+        return stopped
+
     def active_errors(self) -> list[str]:
         own = ([f'{self.get_name()}: foreign_writer ({self.writers.describe()})'] if self.writers.foreign is not None
                else [])
@@ -382,22 +394,35 @@ class CoordinatorNode(GraphNode):
             errors = self.active_errors()
             if errors:
                 self.hold = position_m.copy()
+                self.rejoining = None
                 self.holds.append({'sample': int(k), 'because': errors,
                                    'positions_m': [float(v) for v in self.hold]})
                 self.get_logger().error(f'holding every axis at its position from sample {k + 1} on: {errors}; '
                                         f'release with {topics.COORDINATOR_RESET_FAULTS}')
                 self.publish_faults(k)
+        if self.hold is not None:
+            # An axis its drive (or its own controller) is stopping is held where it stops,
+            # so that the reset of that fault does not send it back to where the hold began.
+            stopping = self._stopped_axes()
+            if stopping.any():
+                self.hold[stopping] = position_m[stopping]
         t = k * self.sample_time_s
         r, _, accel = self.reference.sample(t)
         coord = self.coordinator
         target = target_position(self.reference, t)
         dt = span_s(k, self._coordinated_k, self.sample_time_s)
         self._coordinated_k = k
+        seen = position_m
+        if self.rejoining is not None:
+            # The coupling sees each axis against its own way back (not as an error to
+            # spread to its neighbours), and holds its integral while any axis is on it.
+            seen = position_m - self.rejoining.at(t)
+            accel = accel if accel != 0.0 or self.rejoining.done(t) else self.rejoining.accel_mps2
         if est is None:
-            comp_next = coord.update(t, dt, r, position_m, coord.nominal_mass, coord.nominal_friction,
+            comp_next = coord.update(t, dt, r, seen, coord.nominal_mass, coord.nominal_friction,
                                      np.zeros(len(self.axes), dtype=bool), target, accel)
         else:
-            comp_next = coord.update(t, dt, r, position_m, est.mass_kg, est.friction_Nspm, est.converged, target,
+            comp_next = coord.update(t, dt, r, seen, est.mass_kg, est.friction_Nspm, est.converged, target,
                                      accel)
         if self.status_pub.get_subscription_count():          # monitoring only: skip the cost when unwatched
             self.status_pub.publish(CoordinatorStatus(stamp_ns, self.axes, coord.errors, coord.synergistic,
@@ -413,6 +438,11 @@ class CoordinatorNode(GraphNode):
                 tr['mass_hat'][k], tr['friction_hat'][k], tr['converged'][k] = \
                     est.mass_kg, est.friction_Nspm, est.converged
         self.comp = comp_next.copy() if self.hold is None else held_setpoint(self.hold)[3]
+        if self.rejoining is not None and self.hold is None:
+            t_next = (k + 1) * self.sample_time_s
+            self.comp += self.rejoining.at(t_next)         # the setpoint of sample k + 1 carries it
+            if self.rejoining.done(t_next):
+                self.rejoining = None
         self.comp_gains = coord.gains.copy()         # the gains that went into self.comp
         self.publish_setpoint(k + 1, self.comp)
         if self.run_samples and k >= self.run_samples - 1 and (
@@ -456,16 +486,25 @@ class CoordinatorNode(GraphNode):
             response.success, response.message = True, 'no hold was active'
             return response
         # Bumpless: the setpoint of the next sample is still the held one; the reference
-        # leaves the held positions' median from there by a synchronised move to its target.
-        # Each axis's setpoint then steps by its distance from the median (um in a hold at
-        # rest; an axis held off track, after a fault of its own, steps back by its offset:
-        # from the first axis's position, as the hold's setpoint is written, every other
-        # axis would step when that one is the axis off track).
-        rejoined = rejoin(self.reference, (self.last_sample + 1) * self.sample_time_s, float(np.median(self.hold)))
+        # leaves the held positions' median from there by a synchronised move to its target
+        # (from the first axis's position, as the hold's setpoint is written, every other
+        # axis would have to come back when that one is the axis off track). Each axis's
+        # distance from the median (um in a hold at rest; an axis held off track, after a
+        # fault of its own, by its offset) is carried in its setpoint and brought to 0 by a
+        # move of its own (RejoinOffsets); a plain reference is rejoined as a step.
+        t_next = (self.last_sample + 1) * self.sample_time_s
+        median = float(np.median(self.hold))
+        rejoined = rejoin(self.reference, t_next, median)
+        if rejoined:      # each axis comes to where r rejoins by a move of its own (RejoinOffsets)
+            self.rejoining = RejoinOffsets(self.hold - median, t_next, REJOIN_SPEED_MPS,
+                                           REJOIN_ACCEL_FRACTION * self.reference.acceleration())
         self.hold = None
         self.coordinator.reset()
         self.holds[-1]['released_at_sample'] = int(self.last_sample)
         self.holds[-1]['rejoined_by_move'] = rejoined
+        if self.rejoining is not None:
+            self.holds[-1]['rejoin_offsets_m'] = [float(v) for v in self.rejoining.offsets_m]
+            self.holds[-1]['rejoin_s'] = float(self.rejoining.duration_s.max())
         response.success, response.message = True, f'hold released at sample {self.last_sample}'
         self.get_logger().info(response.message)
         self.publish_faults(self.last_sample)

@@ -205,9 +205,10 @@ class SynchronisedReference:
             self._count = 0
             self._rejoin_span, self._rejoin_open = (stand, self._next_boundary(t)), True
         del self._starts[self._count:]
-        self._append([_Piece(stand, p0, 0.0, 0.0), *bang_bang(t, p0, 0.0, self.base.target(t), self._accel())])
+        self._append([_Piece(stand, p0, 0.0, 0.0), *bang_bang(t, p0, 0.0, self.base.target(t), self.acceleration())])
 
-    def _accel(self) -> float:
+    def acceleration(self) -> float:
+        """a_sync for a move planned now, m/s^2."""
         return self.accel_mps2 if self.accel_source is None else float(self.accel_source())
 
     def _append(self, pieces: list[_Piece]) -> None:
@@ -238,7 +239,7 @@ class SynchronisedReference:
                                                0.0, b)
             self._count = bisect.bisect_right(self._starts, b)
             del self._starts[self._count:]
-            self._append(bang_bang(b, p, v, self.base.target(b), self._accel()))
+            self._append(bang_bang(b, p, v, self.base.target(b), self.acceleration()))
             self._rejoin_span = (self._rejoin_span[0], self._next_boundary(b))
 
     def view(self) -> ReferenceView:
@@ -254,6 +255,64 @@ class SynchronisedReference:
     def segments(self, duration_s: float) -> list[Segment]:
         """The base reference's segments (the metrics judge against the targets)."""
         return self.base.segments(duration_s)
+
+
+#: An axis held off the others comes back to them after a release at most this fast, m/s ...
+REJOIN_SPEED_MPS = 0.25
+#: ... and with at most this fraction of the synchronised moves' acceleration a_sync (the
+#: setpoint feeds the common reference's rate and acceleration forward, not this move's:
+#: the axis follows it by feedback alone).
+REJOIN_ACCEL_FRACTION = 0.25
+
+
+class RejoinOffsets:
+    """After a hold, each axis's distance from where the reference rejoins (its held position
+    minus the held positions' median, m), brought to 0 by a move of its own: at most
+    ``speed_mps`` and ``accel_mps2`` (accelerate, cruise, brake; a triangle when the distance
+    is short), from rest at ``t_s`` to rest.
+
+    The coordinator adds :meth:`at` to each axis's setpoint and takes it off the positions its
+    coupling sees, so the release is bumpless for every axis: without it an axis held off the
+    others (after a fault of its own: a drive stopped 230 mm away by its watchdog, a fault
+    case beside two CPU hogs on 2026-12-24) was sent back by a step, at full thrust, until its
+    drive tripped on overspeed (3 m/s)."""
+
+    def __init__(self, offsets_m: np.ndarray, t_s: float, speed_mps: float, accel_mps2: float) -> None:
+        if not (math.isfinite(speed_mps) and speed_mps > 0 and math.isfinite(accel_mps2) and accel_mps2 > 0):
+            raise CoordinatorConfigError(f'rejoin: speed {speed_mps!r} m/s and acceleration {accel_mps2!r} m/s^2 '
+                                         'must be > 0')
+        offsets = np.asarray(offsets_m, dtype=float)
+        if not np.all(np.isfinite(offsets)):
+            raise CoordinatorConfigError(f'rejoin: offsets {offsets!r} m must be finite')
+        self.offsets_m, self.t_s = offsets.copy(), float(t_s)
+        self.speed_mps, self.accel_mps2 = float(speed_mps), float(accel_mps2)
+        distance = np.abs(offsets)
+        triangle = distance <= speed_mps * speed_mps / accel_mps2
+        # per axis: the time spent accelerating (and braking), and the whole move, s
+        self._ramp_s = np.where(triangle, np.sqrt(distance / accel_mps2), speed_mps / accel_mps2)
+        self.duration_s = np.where(triangle, 2.0 * self._ramp_s, distance / speed_mps + speed_mps / accel_mps2)
+
+    def at(self, t: float) -> np.ndarray:
+        """Each axis's offset left at t s, m (the whole offset before ``t_s``, 0 after its move)."""
+        tau = min(max(t - self.t_s, 0.0), float(self.duration_s.max()))
+        out = np.empty_like(self.offsets_m)
+        a = self.accel_mps2
+        for i, (offset, ramp, whole) in enumerate(zip(self.offsets_m, self._ramp_s, self.duration_s)):
+            distance = abs(offset)
+            if tau >= whole:
+                covered = distance
+            elif tau <= ramp:
+                covered = 0.5 * a * tau * tau
+            elif tau >= whole - ramp:
+                covered = distance - 0.5 * a * (whole - tau) ** 2
+            else:                                    # cruising
+                covered = 0.5 * a * ramp * ramp + a * ramp * (tau - ramp)
+            out[i] = math.copysign(max(distance - covered, 0.0), offset)
+        return out
+
+    def done(self, t: float) -> bool:
+        """Whether every axis is back (t s at or past the end of every move)."""
+        return t - self.t_s >= float(self.duration_s.max())
 
 
 def rejoin(reference: Reference | SynchronisedReference, t: float, position_m: float) -> bool:

@@ -554,6 +554,8 @@ FAULT_CODES = ('', 'watchdog', 'lockstep_timeout', 'overcurrent', 'plant_nonfini
                'overspeed')
 #: ERROR codes that mean the drive itself quick-stops its axis (the sim's reports).
 DRIVE_STOP_CODES = ('watchdog', 'lockstep_timeout', 'overcurrent', 'plant_nonfinite', 'position_limit', 'overspeed')
+#: ERROR codes with which an axis's own controller quick-stops its mover (its own reports).
+AXIS_STOP_CODES = ('following_error', 'move_timeout')
 
 
 @dataclass
