@@ -417,7 +417,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.rt_figures:
         from realtime_figures import CASES, main as rt_main      # tools/realtime_figures.py
         return rt_main(10.0 if args.duration is None else args.duration, 5 if args.repeats is None else args.repeats,
-                       tuple(args.cases or CASES))
+                       tuple(args.cases or CASES), args.keep)
     if args.record:
         return record_main(args)
     if args.view:

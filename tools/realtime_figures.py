@@ -21,12 +21,14 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import socket
 import statistics
 import subprocess
 import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
 
 CASES = ('quiet', 'hogs', 'record', 'view', 'readers', 'axes12', 'processes')
@@ -39,8 +41,10 @@ def _engine_ss_um(axes: int | None, duration_s: float) -> float:
     return max(a['ss_max_abs_e_um'] or 0.0 for a in Engine(sc).run().metrics['axes'])
 
 
-def one_run(case: str, duration_s: float) -> dict:
-    """One launch of paper-noload-vgacc in real time as ``case`` says; its figures."""
+def one_run(case: str, duration_s: float, keep: Path | None = None) -> dict:
+    """One launch of paper-noload-vgacc in real time as ``case`` says; its figures. ``keep``:
+    a run that faulted is copied there (its logs, summaries and traces) before its
+    temporary directory goes."""
     from pmlsm_msgs_py import topics
     from pmlsm_msgs_py.domains import claim_domain
     from pmlsm_sim.bench.launch import Launcher
@@ -77,6 +81,10 @@ def one_run(case: str, duration_s: float) -> dict:
                                 record=case == 'record', view=view, force=True)
             metrics = launcher.run().metrics
             sim = json.loads((Path(tmp) / 'run' / 'sim_summary.json').read_text())
+            if keep is not None and metrics.get('faults'):
+                kept = Path(keep) / f'{case}-{time.strftime("%H%M%S")}'
+                shutil.copytree(Path(tmp) / 'run', kept)
+                print(f'  (faulted: kept in {kept})', flush=True)
         finally:
             stop.set()
             for p in side:
@@ -90,7 +98,9 @@ def one_run(case: str, duration_s: float) -> dict:
             'p50_us': rt['latency_us']['p50'], 'p99_us': rt['latency_us']['p99'],
             'cost_p50_us': (loop.get('sample_cost_us') or {}).get('p50'),
             'ss_um': max(a['ss_max_abs_e_um'] or 0.0 for a in metrics['axes']),
-            'faults': len(metrics.get('faults') or []), 'messages_viewed': counts.get('messages'),
+            'faults': len(metrics.get('faults') or []),
+            'fault_codes': sorted({f"{f.get('axis', '?')}:{f.get('code', '?')}" for f in metrics.get('faults') or []}),
+            'messages_viewed': counts.get('messages'),
             'policy': (rt.get('scheduling') or {}).get('policy')}
 
 
@@ -112,15 +122,14 @@ def calibration_s() -> float:
     return time.perf_counter() - start
 
 
-def main(duration_s: float = 10.0, repeats: int = 5, cases: tuple[str, ...] = CASES) -> int:
-    import time
+def main(duration_s: float = 10.0, repeats: int = 5, cases: tuple[str, ...] = CASES, keep: Path | None = None) -> int:
     print(f'real-time figures, {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, paper-noload-vgacc, '
           f'{duration_s:g} s per run, {repeats} runs per case, cases alternating; '
           f'calibration loop {calibration_s():.3f} s', flush=True)
     runs: dict[str, list[dict]] = {c: [] for c in cases}
     for r in range(repeats):
         for case in cases:
-            row = one_run(case, duration_s)
+            row = one_run(case, duration_s, keep)
             runs[case].append(row)
             print(f'  run {r + 1} {case}: {json.dumps(row)}', flush=True)
     lockstep = {None: _engine_ss_um(None, duration_s), 12: _engine_ss_um(12, duration_s)}
