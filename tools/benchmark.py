@@ -393,7 +393,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--memory', action='store_true',
                         help='only the resident size of every node process over a long real-time run')
     parser.add_argument('--minutes', type=float, default=10.0, help='with --memory: run length, min')
-    parser.add_argument('--keep', type=Path, help='keep the run directories under this directory')
+    parser.add_argument('--keep', type=Path, help='keep the run directories under this directory (with '
+                        '--rt-figures: the runs that faulted or failed)')
     parser.add_argument('--view', action='store_true',
                         help='composed real time without and with a Foxglove viewer and a client subscribed to '
                              'everything, alternately (--repeats times)')

@@ -43,8 +43,9 @@ def _engine_ss_um(axes: int | None, duration_s: float) -> float:
 
 def one_run(case: str, duration_s: float, keep: Path | None = None) -> dict:
     """One launch of paper-noload-vgacc in real time as ``case`` says; its figures. ``keep``:
-    a run that faulted is copied there (its logs, summaries and traces) before its
-    temporary directory goes."""
+    a run that faulted, or that raised before its figures were read, is copied there (its
+    logs, summaries and traces, and the side processes' logs) before its temporary
+    directory goes."""
     from pmlsm_msgs_py import topics
     from pmlsm_msgs_py.domains import claim_domain
     from pmlsm_sim.bench.launch import Launcher
@@ -79,12 +80,9 @@ def one_run(case: str, duration_s: float, keep: Path | None = None) -> dict:
                 client.start()
             launcher = Launcher(sc, Path(tmp) / 'run', 'realtime', case != 'processes', claim.domain_id,
                                 record=case == 'record', view=view, force=True)
+            metrics: dict = {}
             metrics = launcher.run().metrics
             sim = json.loads((Path(tmp) / 'run' / 'sim_summary.json').read_text())
-            if keep is not None and metrics.get('faults'):
-                kept = Path(keep) / f'{case}-{time.strftime("%H%M%S")}'
-                shutil.copytree(Path(tmp) / 'run', kept)
-                print(f'  (faulted: kept in {kept})', flush=True)
         finally:
             stop.set()
             for p in side:
@@ -92,6 +90,13 @@ def one_run(case: str, duration_s: float, keep: Path | None = None) -> dict:
                 p.wait()
             if client is not None:
                 client.join(10.0)
+            if keep is not None and (metrics.get('faults') or sys.exc_info()[0] is not None):
+                # a faulted run, or one that did not end with its figures: everything of it (the
+                # run directory and the side processes' logs) under a name of its own
+                Path(keep).mkdir(parents=True, exist_ok=True)
+                kept = tempfile.mkdtemp(prefix=f'{case}-{time.strftime("%H%M%S", time.gmtime())}Z-', dir=keep)
+                shutil.copytree(tmp, kept, dirs_exist_ok=True)
+                print(f'  (kept in {kept})', flush=True)
     rt = metrics.get('realtime') or {}
     loop = (sim.get('realtime') or {}).get('control_loop') or {}
     return {'misses_pct': 100 * rt.get('deadline_miss_ratio', float('nan')),

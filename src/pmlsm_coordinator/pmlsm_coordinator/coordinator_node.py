@@ -153,6 +153,7 @@ class CoordinatorNode(GraphNode):
         self._sources = frozenset({'sim', 'identifier', *self.axes})   # who reports on /pmlsm/faults
         self._axis_index = {a: i for i, a in enumerate(self.axes)}
         self.hold: np.ndarray | None = None           # positions every axis is held at, m
+        self.hold_r = 0.0                             # r of the held setpoint, m
         self.rejoining: RejoinOffsets | None = None   # after a release: the axes held off the others
         self.holds: list[dict] = []
         self.identifier_events: list[dict] = []
@@ -375,7 +376,7 @@ class CoordinatorNode(GraphNode):
 
     def publish_setpoint(self, k: int, comp: np.ndarray) -> None:
         if self.hold is not None:
-            r, rate, accel, comp = held_setpoint(self.hold)
+            r, rate, accel, comp = held_setpoint(self.hold, self.hold_r)
         else:
             r, rate, accel = self.reference.sample(k * self.sample_time_s)
         self.r_next = r
@@ -394,6 +395,7 @@ class CoordinatorNode(GraphNode):
             errors = self.active_errors()
             if errors:
                 self.hold = position_m.copy()
+                self.hold_r = float(self.hold[0])         # r of the held setpoint, for the whole hold
                 self.rejoining = None
                 self.holds.append({'sample': int(k), 'because': errors,
                                    'positions_m': [float(v) for v in self.hold]})
@@ -437,7 +439,7 @@ class CoordinatorNode(GraphNode):
             if self.identifier_lost and est is not None:
                 tr['mass_hat'][k], tr['friction_hat'][k], tr['converged'][k] = \
                     est.mass_kg, est.friction_Nspm, est.converged
-        self.comp = comp_next.copy() if self.hold is None else held_setpoint(self.hold)[3]
+        self.comp = comp_next.copy() if self.hold is None else held_setpoint(self.hold, self.hold_r)[3]
         if self.rejoining is not None and self.hold is None:
             t_next = (k + 1) * self.sample_time_s
             self.comp += self.rejoining.at(t_next)         # the setpoint of sample k + 1 carries it

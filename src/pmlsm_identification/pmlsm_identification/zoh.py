@@ -36,17 +36,18 @@ _DEGENERATE = 1e-7  # |s1 - s2| * T below which the divided differences use the 
 
 # Scalar kernels, one mover at a time (numba, complex arithmetic). The identifier maps its
 # coefficients back to M, B, K on every learning sample; written with numpy arrays this cost
-# 150-380 us a call (3 axes, 2026-12-24), most of a real-time sample.
+# 150-380 us a call (3 axes, 2026-12-24), most of a real-time sample. error_model='numpy': a
+# division by zero gives inf or NaN, as numpy's did, instead of raising.
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def _expm1(z: complex) -> complex:
     """exp(z) - 1 without cancellation for small z (numpy's complex expm1 formula)."""
     a = math.sin(z.imag / 2.0)
     return complex(math.expm1(z.real) * math.cos(z.imag) - 2.0 * a * a, math.exp(z.real) * math.sin(z.imag))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def _g(s: complex, ts: float) -> complex:
     """(e^(s ts) - 1) / s, and its limit ts + s ts^2 / 2 where |s ts| < 1e-12."""
     if abs(s * ts) < 1e-12:
@@ -54,7 +55,7 @@ def _g(s: complex, ts: float) -> complex:
     return _expm1(s * ts) / s
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def _dg(s: complex, ts: float) -> complex:
     """d/ds of :func:`_g` (its series where |s ts| < 1e-5)."""
     if abs(s * ts) < 1e-5:
@@ -62,7 +63,7 @@ def _dg(s: complex, ts: float) -> complex:
     return (ts * cmath.exp(s * ts) * s - _expm1(s * ts)) / (s * s)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def _unit_mass_zoh(rate_b: float, rate_k: float, ts: float) -> tuple[float, float, float, float]:
     """(a1, a2, b0*M, b1*M) of 1/(s^2 + rate_b s + rate_k) sampled with period ts (see the
     module docstring: f(A) = c0 I + c1 A by divided differences over the roots s1, s2)."""
@@ -88,14 +89,14 @@ def _unit_mass_zoh(rate_b: float, rate_k: float, ts: float) -> tuple[float, floa
     return a1.real, a2.real, d1.real, (c1 * d0 - c0 * d1).real
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def _arx_rows(mass: np.ndarray, friction: np.ndarray, stiffness: np.ndarray, ts: float, out: np.ndarray) -> None:
     for i in range(mass.size):
         a1, a2, b0m, b1m = _unit_mass_zoh(friction[i] / mass[i], stiffness[i] / mass[i], ts)
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = a1, a2, b0m / mass[i], b1m / mass[i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model='numpy')
 def _physical_rows(theta: np.ndarray, ts: float, on_circle: float, mass: np.ndarray, friction: np.ndarray,
                    stiffness: np.ndarray, valid: np.ndarray) -> None:
     nan = math.nan
@@ -151,10 +152,13 @@ def physical_from_arx(theta: np.ndarray, ts: float,
     continuous pole s, 1/s).
     """
     theta = np.asarray(theta, dtype=np.float64)
+    if theta.ndim == 0 or theta.shape[-1] != 4:
+        raise ValueError(f'theta: expected shape (..., 4) of [a1, a2, b0, b1], got {theta.shape}')
     shape = theta.shape[:-1]
     rows = np.ascontiguousarray(theta).reshape(-1, 4)
     n = rows.shape[0]
     mass, friction, stiffness = np.empty(n), np.empty(n), np.empty(n)
     valid = np.empty(n, dtype=np.bool_)
     _physical_rows(rows, float(ts), math.exp(max_unstable_rate_per_s * ts), mass, friction, stiffness, valid)
-    return mass.reshape(shape), friction.reshape(shape), stiffness.reshape(shape), valid.reshape(shape)
+    # one mover: 0-d arrays, and a numpy bool for valid (as numpy's elementwise form gave)
+    return mass.reshape(shape), friction.reshape(shape), stiffness.reshape(shape), valid.reshape(shape)[()]

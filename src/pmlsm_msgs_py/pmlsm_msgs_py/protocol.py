@@ -307,10 +307,12 @@ def samples_spanned(k: int, previous_k: int | None) -> int:
 
 # -- the hold policy ------------------------------------------------------------------------
 
-def held_setpoint(positions_m: np.ndarray) -> tuple[float, float, float, np.ndarray]:
+def held_setpoint(positions_m: np.ndarray, reference_m: float | None = None) -> tuple[float, float, float, np.ndarray]:
     """The setpoint that holds every axis at ``positions_m`` (m): (r, dr/dt, d2r/dt2, c)
-    with r the first axis's position and c_i = y_i - r, so that r + c_i = y_i."""
-    r = float(positions_m[0])
+    with r = ``reference_m`` (default the first axis's position) and c_i = y_i - r, so that
+    r + c_i = y_i. A hold whose positions change (an axis held where its drive stops it)
+    keeps the r it began with: the axes read r's steps as the reference's."""
+    r = float(positions_m[0]) if reference_m is None else float(reference_m)
     return r, 0.0, 0.0, positions_m - r
 
 

@@ -24,7 +24,10 @@ When an axis faults or a drive trips at sample k the engine does what the coordi
 does on the fault report (the hold policy of :mod:`pmlsm_msgs_py.protocol`): from sample k + 1 on
 every axis is held at its position of sample k (the graph
 learns of the fault a few samples later, through /pmlsm/faults, so faulted runs agree with
-the graph in behaviour, not sample for sample).
+the graph in behaviour, not sample for sample). The coordinator node also moves the held
+position of an axis that is being stopped to where it stops, and rejoins the axes after a
+reset; the engine resets nothing, and a stopping axis ignores its setpoint, so that
+changes nothing here.
 """
 from __future__ import annotations
 
