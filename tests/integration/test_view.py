@@ -195,9 +195,12 @@ def _watch(port: int, launcher: subprocess.Popen, with_parameters: bool) -> Clie
     async def run():
         client = Client(port)
         await client.connect(120.0)
+        # every axis's derived channel (they are advertised one by one, and the viewer, on idle
+        # CPU time only, was stopped beside two CPU hogs before it had sent axis3's: 1 of 20)
+        described = [derived_topic(a) for a in ('axis1', 'axis2', 'axis3')]
         await client.receive_for(120.0, until=lambda: len(client.payloads(topics.DRIVE_STATE)) >= 200
-                                 and derived_topic('axis1') in client.channels)
-        assert derived_topic('axis1') in client.channels, 'the viewer did not describe the graph within 120 s'
+                                 and all(t in client.channels for t in described))
+        assert all(t in client.channels for t in described), 'the viewer did not describe the graph within 120 s'
         if with_parameters:
             client.listed = await client.request('getParameters', 'all', parameterNames=[])
             client.refused = await client.request('setParameters', 'bad', parameters=[
