@@ -98,6 +98,17 @@ class InProcessGraph:
         else:
             self.executor.spin_once(timeout_sec=timeout_s)
 
+    def run_to(self, k: int, deadline: float) -> None:
+        """Until the coordinator has taken sample ``k`` (before ``deadline``, time.monotonic()),
+        a sample's callbacks at a time (drain checks its clock every 16)."""
+        while self.coordinator.last_sample < k:
+            assert time.monotonic() < deadline, \
+                f'the graph did not reach sample {k} (at {self.coordinator.last_sample})'
+            pending = self.bus is not None and self.bus.pending
+            if pending:
+                self.bus.drain(0.0)
+            self.executor.spin_once(timeout_sec=0.0 if self.bus is not None and self.bus.pending else 0.01)
+
     def spin_until_finished(self, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
         while not self.finished:
@@ -309,12 +320,8 @@ def test_a_hold_released_during_a_move_rejoins_without_overshoot(tmp_path, ros_d
         coordinator, run_id = graph.coordinator, graph.sim.run_id
         deadline = time.monotonic() + 120
 
-        def run_to(k: int) -> None:       # a sample's callbacks at a time (drain checks its clock every 16)
-            while coordinator.last_sample < k:
-                assert time.monotonic() < deadline, f'the graph did not reach sample {k} (at {coordinator.last_sample})'
-                if graph.bus.pending:
-                    graph.bus.drain(0.0)
-                graph.executor.spin_once(timeout_sec=0.0 if graph.bus.pending else 0.01)
+        def run_to(k: int) -> None:
+            graph.run_to(k, deadline)
         run_to(300)
         coordinator.on_faults(FaultReport(0, 'sim', [AxisFault(a, ERROR, 'watchdog', 0, 'forged') if a == 'axis2'
                                                      else AxisFault(a) for a in axes], run_id).to_msg())
@@ -359,11 +366,7 @@ def test_an_axis_its_drive_stopped_off_the_others_is_held_where_it_stops_and_rej
         deadline = time.monotonic() + 120
 
         def run_to(k: int) -> None:
-            while coordinator.last_sample < k:
-                assert time.monotonic() < deadline, f'the graph did not reach sample {k} (at {coordinator.last_sample})'
-                if graph.bus.pending:
-                    graph.bus.drain(0.0)
-                graph.executor.spin_once(timeout_sec=0.0 if graph.bus.pending else 0.01)
+            graph.run_to(k, deadline)
         run_to(515)
         sim.latch(np.array([False, True, False]), 'watchdog', {1: 'forced by the test'})
         run_to(700)
