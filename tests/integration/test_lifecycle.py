@@ -257,7 +257,9 @@ def test_a_managed_node_process_waits_unconfigured_and_the_lifecycle_command_dri
         assert refused.returncode == 1, refused.stdout + refused.stderr   # not from active: answered, no crash
         assert refused.stdout.strip() == ('cleanup: cleanup refused: not available in state active (available: '
                                           'deactivate, shutdown); now active')
-        assert manager.set('axis1', 'shutdown') and manager.get('axis1') == 'finalized'
+        # Finalized, the process ends by itself at once: a get_state asked after the shutdown
+        # can find it gone (a fresh clone's make test, 2026-12-24: no answer within 60 s).
+        assert manager.set('axis1', 'shutdown')
         assert proc.wait(timeout=30) == 0, (tmp_path / 'axis1.log').read_text()
         missing = command('get', 'axis9')
         assert missing.returncode == 1 and 'axis9: no lifecycle services found' in missing.stderr
