@@ -414,18 +414,17 @@ class CoordinatorNode(GraphNode):
         target = target_position(self.reference, t)
         dt = span_s(k, self._coordinated_k, self.sample_time_s)
         self._coordinated_k = k
-        seen = position_m
+        seen, rejoining = position_m, False
         if self.rejoining is not None:
             # The coupling sees each axis against its own way back (not as an error to
             # spread to its neighbours), and holds its integral while any axis is on it.
-            seen = position_m - self.rejoining.at(t)
-            accel = accel if accel != 0.0 or self.rejoining.done(t) else self.rejoining.accel_mps2
+            seen, rejoining = position_m - self.rejoining.at(t), not self.rejoining.done(t)
         if est is None:
             comp_next = coord.update(t, dt, r, seen, coord.nominal_mass, coord.nominal_friction,
-                                     np.zeros(len(self.axes), dtype=bool), target, accel)
+                                     np.zeros(len(self.axes), dtype=bool), target, accel, rejoining)
         else:
             comp_next = coord.update(t, dt, r, seen, est.mass_kg, est.friction_Nspm, est.converged, target,
-                                     accel)
+                                     accel, rejoining)
         if self.status_pub.get_subscription_count():          # monitoring only: skip the cost when unwatched
             self.status_pub.publish(CoordinatorStatus(stamp_ns, self.axes, coord.errors, coord.synergistic,
                                                       coord.gains, self.run_id)

@@ -277,7 +277,7 @@ class Coordinator:
     def update(self, t: float, dt: float, reference_m: float, position_m: np.ndarray,
                mass_kg: np.ndarray | None = None, friction_Nspm: np.ndarray | None = None,
                converged: np.ndarray | None = None, target_m: float | None = None,
-               reference_accel_mps2: float = 0.0) -> np.ndarray:
+               reference_accel_mps2: float = 0.0, hold_integral: bool = False) -> np.ndarray:
         """Compensation for the next sample from the encoder positions of this one, m.
 
         Args:
@@ -293,6 +293,8 @@ class Coordinator:
                 schedule's "distance to the reference" input (``vgacc``).
             reference_accel_mps2: d2r/dt2 at this sample, m/s^2; the coupling integral
                 holds while it is not 0 (during a move).
+            hold_integral: hold the coupling integral whatever r does (an axis on its own
+                way back after a hold, :class:`.profile.RejoinOffsets`).
         """
         if not (math.isfinite(dt) and dt > 0):
             raise CoordinatorConfigError(f'dt = {dt!r} must be a finite time > 0 s')
@@ -315,7 +317,7 @@ class Coordinator:
         alpha = self.derivative_coefficient(dt)
         schedule = self.schedule
         target = float(reference_m if target_m is None else target_m)
-        integrate = reference_accel_mps2 == 0.0
+        integrate = reference_accel_mps2 == 0.0 and not hold_integral
         self.rejected_estimates += kernels.coordinate(
             float(reference_m), target, integrate, position, dt, alpha, self._started, scheduled, estimates,
             mass, friction, usable, self.settings, self.axis_parameters, self.good_mass, self.good_friction,

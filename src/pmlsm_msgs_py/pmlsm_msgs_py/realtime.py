@@ -434,12 +434,12 @@ class RealtimeLoop:
         about 1 ms late in every run, its period taken by that work (2026-12-24,
         ``first_ticks_us``: late 1009-1117 us, 890-970 us of the thread's CPU before it)."""
         self._period, self._tick = int(period_ns), callback
-        self.collector.take_over()
         cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else []
         self._own_cpu = cpus[0] if len(cpus) == 1 else None      # the control thread's, when pinned
-        if start_ns is None:
+        if start_ns is None:                 # the loop takes over collection at the origin (_run)
             self._origin = origin if origin is not None else (lambda _ns: None)
             return
+        self.collector.take_over()
         self._anchor(int(start_ns))
 
     def _anchor(self, start_ns: int) -> None:
