@@ -85,6 +85,35 @@ def engine_rows(duration_s: float) -> None:
               f'{fast / slow:4.1f} x faster', flush=True)
 
 
+def scenario_rows() -> None:
+    """Every shipped scenario at its own length, warm (its kernels loaded by a short run
+    first): the compiled loop beside the Python loop (``compiled=False``) in the same run,
+    the compiled loop's cost per axis-sample and its share of the samples, and the fixed
+    cost of a run around the loop (building the scenario and the engine, the metrics, and
+    writing ``metrics.json``), ms."""
+    from pmlsm_sim.bench.api import write_run
+    from pmlsm_sim.bench.scenario import builtin_scenarios
+    print('\n## engine, every shipped scenario, warm: compiled loop | Python loop, same run')
+    print('  scenario                      s    compiled | Python loop, x real time   us per axis-sample   '
+          'speed-up   compiled share   fixed cost, ms')
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in sorted(builtin_scenarios()):
+            Engine(load_scenario(name, {'duration_s': 0.5})).run()
+            start = time.perf_counter()
+            sc = load_scenario(name)
+            engine = Engine(sc)
+            result = engine.run()
+            write_run(result, Path(tmp) / name, plots=False)
+            fixed_s = time.perf_counter() - start - result.wall_s
+            slow = Engine(sc).run(compiled=False).wall_s
+            samples = len(result.trace.t)
+            share = result.extra['compiled_samples'] / samples
+            print(f'  {name:28s} {sc.duration_s:4.0f}  {sc.duration_s / result.wall_s:7.1f} | '
+                  f'{sc.duration_s / slow:5.1f}              {1e6 * result.wall_s / samples / sc.axes:5.2f} | '
+                  f'{1e6 * slow / samples / sc.axes:5.1f}       {slow / result.wall_s:5.1f} x   {share:7.1%}'
+                  f'          {1e3 * fixed_s:6.1f}', flush=True)
+
+
 def skfuzzy_system(resolution: int):
     import skfuzzy as fuzz
     from skfuzzy import control as ctrl
@@ -435,6 +464,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{cell['composed, through DDS']:>10s}            {r['engine']:7.2f}", flush=True)
         return 0
     engine_rows(args.duration)
+    scenario_rows()
     first_run_rows()
     distributed_rows()
     ours, theirs, diff = fuzzy_costs()

@@ -60,7 +60,6 @@ def test_every_builtin_scenario_is_the_same_bits_compiled(name):
     ({'loads': {'axis3': [{'kind': 'mass', 'time_s': 1.5, 'mass_kg': 7.0}]}}, 'end'),
     ({'strategy': 'acc', 'sync': {'jerk_time_s': 0.0}, 'reference': {'kind': 'step', 'amplitude_m': 0.01,
                                                                      'time_s': 0.55}}, 'plan'),
-    ({'strategy': 'master-slave', 'reference': {'kind': 'p2p', 'move_time_s': 0.3}}, 'learn'),
 ])
 def test_the_rare_paths_hand_back_to_python_with_the_same_bits(case, stop):
     sc = scenario_from_dict({'name': f'rare-{stop}', 'duration_s': 2.0, **case})
@@ -73,6 +72,24 @@ def test_the_rare_paths_hand_back_to_python_with_the_same_bits(case, stop):
         fault = compiled.metrics['faults'][0]
         assert 1500 <= fault['sample'] <= 1504 and fault['code'] == ('following_error' if stop == 'fault'
                                                                     else 'overcurrent')
+
+
+def test_the_samples_the_identifier_learns_from_run_compiled_with_the_same_bits():
+    """Since the identifier's learning is a kernel (take_sample), a run of moves stays in the
+    compiled loop: every sample but the planned ones, the same bits as the Python loop, with
+    the identifier's updates and estimates as the Python loop had them."""
+    sc = scenario_from_dict({'name': 'learning', 'duration_s': 2.0, 'strategy': 'master-slave',
+                             'reference': {'kind': 'p2p', 'move_time_s': 0.3}})
+    python_engine, engine = Engine(sc), Engine(sc)
+    python, compiled = python_engine.run(compiled=False), engine.run()
+    assert_same_run(python, compiled)
+    assert engine.identifier.updates.min() > 100, engine.identifier.updates
+    assert engine.identifier.updates.tolist() == python_engine.identifier.updates.tolist()
+    for name in ('theta', 'covariance', 'mass_kg', 'friction_Nspm', 'stiffness_Npm'):
+        assert np.array_equal(getattr(engine.identifier.state, name), getattr(python_engine.identifier.state, name),
+                              equal_nan=True), name
+    share = compiled.extra['compiled_samples'] / len(compiled.trace.t)
+    assert share > 0.99, (share, dict(engine.compiled_stops))
 
 
 def test_a_fault_inside_a_compiled_stretch_is_reported_in_its_own_sample():

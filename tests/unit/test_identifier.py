@@ -33,12 +33,12 @@ T = 1e-3
 NO_TERMINATION = IdentifierConfig(termination_samples=10**9)
 
 
-def _arx_run(identifier: MoverIdentifier, segments, amplitude_N=400.0, hold=10, seed=1, log=None):
+def _arx_run(identifier: MoverIdentifier, segments, amplitude_N=400.0, hold=10, seed=1, log=None, each=None):
     """Drive one ARX mover per segment (M, B, samples) with a PRBS force; feed the identifier.
 
     y_k = -a1 y_(k-1) - a2 y_(k-2) + b0 F_(k-1) + b1 F_(k-2) exactly; F_k = PRBS - 3000 y_k -
     40 (y_k - y_(k-1))/T keeps |y| below ~0.25 m. The identifier gets (y_k, F_(k-1)) at k.
-    Returns the final (y, F) history.
+    ``each()`` is called after every update. Returns the final (y, F) history.
     """
     rng = np.random.default_rng(seed)
     y, f = [0.0, 0.0], [0.0, 0.0]
@@ -54,6 +54,8 @@ def _arx_run(identifier: MoverIdentifier, segments, amplitude_N=400.0, hold=10, 
             f.append(amplitude_N * sign - 3000.0 * yk - 40.0 * (yk - y[-1]) / T)
             y.append(yk)
             k += 1
+            if each is not None:
+                each()
             if log is not None:
                 log.append((bool(identifier.converged[0]), int(identifier.rearms[0]),
                             float(identifier.mass_kg[0]), float(identifier.friction_Nspm[0])))
@@ -153,15 +155,23 @@ def test_rearms_after_abrupt_mass_change():
 
 
 def test_rearm_restarts_the_covariance():
+    """The update that re-arms a frozen axis (the mass doubled) leaves it at P = r I, bit for
+    bit, and un-frozen; the estimate then converges to the new mass."""
     ident = MoverIdentifier(1)
+    at_rearm = []
+
+    def each():
+        if ident.rearms[0] == 1 and not at_rearm:
+            at_rearm.append((ident.rls.covariance[0].copy(), bool(ident.converged[0])))
+
     _arx_run(ident, [(5.2, 15.0, 2000)])
-    assert ident.converged[0]
-    ident._watch(np.array([1.0]), np.array([True]))      # 10 consecutive large errors re-arm
-    for _ in range(ident.config.rearm_samples - 1):
-        assert ident.converged[0]
-        ident._watch(np.array([1.0]), np.array([True]))
-    assert not ident.converged[0] and ident.rearms[0] == 1
-    np.testing.assert_array_equal(ident.rls.covariance[0], ident.config.initial_covariance * np.eye(4))
+    assert ident.converged[0] and ident.rearms[0] == 0
+    _arx_run(ident, [(10.4, 15.0, 3000)], each=each)
+    assert at_rearm, 'never re-armed'
+    covariance, converged = at_rearm[0]
+    np.testing.assert_array_equal(covariance, ident.config.initial_covariance * np.eye(4))
+    assert not converged
+    assert ident.converged[0] and abs(ident.mass_kg[0] / 10.4 - 1) < 0.01
 
 
 def test_no_windup_while_standing_still():

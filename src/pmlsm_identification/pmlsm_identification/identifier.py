@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -52,8 +53,8 @@ import numpy as np
 from pmlsm_msgs_py.spec import check_fields, param
 
 from .errors import IdentificationConfigError
-from .rls import RecursiveLeastSquares
-from .zoh import physical_from_arx
+from .rls import RecursiveLeastSquares, rls_step
+from .zoh import physical_rows
 
 
 @dataclass(frozen=True)
@@ -121,20 +122,6 @@ def _informative(i: int, y1: np.ndarray, y2: np.ndarray, force: np.ndarray, f1: 
     between y_(k-2) and y_(k-1), and no thrust step in F_(k-3..k-1) exceeds max_force_step (N)."""
     return (abs(y1[i] - y2[i]) >= min_step and abs(force[i] - f1[i]) <= max_force_step
             and abs(f1[i] - f2[i]) <= max_force_step)
-
-
-@numba.njit(cache=True)
-def would_learn(history: np.ndarray, force: np.ndarray, f1: np.ndarray, f2: np.ndarray, samples: int,
-                min_step: float, max_force_step: float) -> bool:
-    """Whether :meth:`MoverIdentifier.update` of the next sample, given F_(k-1) = ``force``
-    (N), would touch any estimate or watch (some axis informative, two earlier samples
-    known): it depends only on what came before y_k."""
-    if samples < 2:
-        return False
-    for i in range(force.shape[0]):
-        if _informative(i, history[0], history[1], force, f1, f2, min_step, max_force_step):
-            return True
-    return False
 
 
 @numba.njit(cache=True)
@@ -250,6 +237,125 @@ def _watch_step(error_m: np.ndarray, frozen_moving: np.ndarray, rearm_error: flo
     return any_rearm
 
 
+class IdentifierConstants(NamedTuple):
+    """The identifier's settings as its kernels read them, made once from
+    :class:`IdentifierConfig` (:attr:`MoverIdentifier.constants`)."""
+
+    position_scale_m: float       # Y, m
+    force_scale_N: float          # F, N
+    min_step_m: float             # smallest |y_(k-1) - y_(k-2)| of a used sample, m
+    max_force_step_N: float       # largest thrust step in a used sample's regressor, N
+    forgetting: float             # RLS lambda
+    max_covariance_trace: float   # bound on trace(P)
+    initial_covariance: float     # r in P = r I (a re-arm restarts P there)
+    sample_time_s: float          # T, s
+    on_circle: float              # exp(max_unstable_rate_per_s T): the largest |pole| taken as the integrator
+    to_arx: float                 # Y / F: scaled b0, b1 -> b0, b1
+    mass_low_kg: float            # mass_bounds_kg
+    mass_high_kg: float
+    friction_low_Nspm: float      # friction_bounds_Nspm
+    friction_high_Nspm: float
+    termination_tolerance: float  # xi of Eq. 16 for M
+    friction_termination_tolerance: float   # xi for B
+    termination_samples: int      # calm updates in a row that freeze an axis
+    rearm_error_m: float          # a-priori error that re-arms a frozen axis, m
+    rearm_samples: int            # moving samples in a row above it before re-arming
+
+
+class IdentifierState(NamedTuple):
+    """Every array a sample of the identifier reads or updates in place, in one record the
+    identifier owns and hands to its kernels (:attr:`MoverIdentifier.state`): the engine's
+    compiled loop runs the same kernels on the same arrays. They are the identifier's own
+    arrays (no copies): its public attributes (``mass_kg``, ``converged``, ...) and the RLS
+    object's ``theta`` and ``covariance`` are these."""
+
+    samples: np.ndarray           # [samples taken since the history (re)started] (int64)
+    history: np.ndarray           # y_(k-1), y_(k-2), m, shape (2, N)
+    force_prev: np.ndarray        # F_(k-2), N
+    force_prev2: np.ndarray       # F_(k-3), N
+    theta: np.ndarray             # RLS estimates, scaled coordinates, (N, 4)
+    covariance: np.ndarray        # RLS P, (N, 4, 4)
+    mass_kg: np.ndarray           # the published estimates
+    friction_Nspm: np.ndarray
+    stiffness_Npm: np.ndarray
+    has_estimate: np.ndarray      # (bool)
+    converged: np.ndarray         # frozen by Eq. 16 (bool)
+    updates: np.ndarray           # RLS updates per axis
+    rearms: np.ndarray            # re-arms per axis
+    quiet: np.ndarray             # consecutive calm updates
+    surprise: np.ndarray          # consecutive large errors while frozen
+    phi: np.ndarray               # the sample's regression rows, (N, 4)
+    target: np.ndarray            # its targets
+    moving: np.ndarray            # axes with information (bool)
+    learning: np.ndarray          # moving and not converged (bool): the axes updated
+    frozen_moving: np.ndarray     # moving and converged (bool): the axes watched
+    rearm: np.ndarray             # re-armed at this sample (bool)
+    error: np.ndarray             # a-priori errors, scaled
+    arx: np.ndarray               # (a1, a2, b0, b1) of the learning sample, (N, 4)
+    mass_before: np.ndarray       # M, B before the learning sample
+    friction_before: np.ndarray
+    mapped: np.ndarray            # M, B, K the coefficients map to (NaN where not physical), (3, N)
+    valid: np.ndarray             # the map's validity (bool)
+    physical: np.ndarray          # updated and mapped to a plausible mover (bool)
+
+
+@numba.njit(cache=True)
+def learn(flags: int, c: IdentifierConstants, s: IdentifierState) -> None:
+    """The part of a sample that only learning samples run, after :func:`_take_sample`
+    answered ``flags`` (> 0): the RLS update of the ``learning`` axes (Eq. 14), the map of
+    their coefficients to a plausible mover if some axis learned, Eq. 16, and the re-arm
+    watch of the frozen axes that move (a re-armed axis restarts at P = r I)."""
+    n = s.mass_kg.shape[0]
+    for i in range(n):
+        s.mass_before[i] = s.mass_kg[i]
+        s.friction_before[i] = s.friction_Nspm[i]
+    rls_step(s.phi, s.target, s.learning, c.forgetting, c.max_covariance_trace, s.theta, s.covariance, s.error)
+    if flags & _LEARNING:
+        for i in range(n):
+            s.arx[i, 1] = s.theta[i, 1]
+            s.arx[i, 0] = s.theta[i, 0] - 1.0 - s.theta[i, 1]
+            s.arx[i, 2] = s.theta[i, 2] * c.to_arx
+            s.arx[i, 3] = s.theta[i, 3] * c.to_arx
+        physical_rows(s.arx, c.sample_time_s, c.on_circle, s.mapped[0], s.mapped[1], s.mapped[2], s.valid)
+        _take_physical(s.learning, s.mapped[0], s.mapped[1], s.mapped[2], s.valid, c.mass_low_kg, c.mass_high_kg,
+                       c.friction_low_Nspm, c.friction_high_Nspm, s.mass_kg, s.friction_Nspm, s.stiffness_Npm,
+                       s.has_estimate, s.physical)
+        for i in range(n):
+            s.physical[i] = s.physical[i] and s.learning[i]
+    else:
+        for i in range(n):
+            s.physical[i] = s.learning[i]
+    _terminate_step(s.mass_before, s.friction_before, s.mass_kg, s.friction_Nspm, s.learning, s.physical,
+                    c.termination_tolerance, c.friction_termination_tolerance, c.termination_samples, s.updates,
+                    s.quiet, s.converged)
+    for i in range(n):
+        s.error[i] *= c.position_scale_m
+    if _watch_step(s.error, s.frozen_moving, c.rearm_error_m, c.rearm_samples, s.surprise, s.quiet, s.converged,
+                   s.rearms, s.rearm):
+        m = s.theta.shape[1]
+        for i in range(n):
+            if s.rearm[i]:
+                for a in range(m):
+                    for b in range(m):
+                        s.covariance[i, a, b] = c.initial_covariance if a == b else 0.0
+
+
+@numba.njit(cache=True)
+def take_sample(y: np.ndarray, force: np.ndarray, c: IdentifierConstants, s: IdentifierState) -> int:
+    """One sample of :meth:`MoverIdentifier.update` in one kernel (the engine's compiled
+    loop): y_k (m) and F_(k-1) (N) taken, learned from where they inform; returns the flags
+    of :func:`_take_sample` (:data:`_NOT_FINITE`: nothing was taken)."""
+    flags = _take_sample(y, force, s.history, s.force_prev, s.force_prev2, s.samples[0] >= 2, c.position_scale_m,
+                         c.force_scale_N, c.min_step_m, c.max_force_step_N, s.converged, s.phi, s.target, s.moving,
+                         s.learning, s.frozen_moving)
+    if flags == _NOT_FINITE:
+        return flags
+    s.samples[0] += 1
+    if flags:
+        learn(flags, c, s)
+    return flags
+
+
 class MoverIdentifier:
     """Identifies (a1, a2, b0, b1) and (M, B) of N movers from encoder positions and thrust.
 
@@ -258,38 +364,45 @@ class MoverIdentifier:
         config: settings.
         nominal_mass_kg, nominal_friction_Nspm: values reported until a first estimate
             exists (never used as estimates by the coordinator: see ``converged``).
+
+    Its kernels' inputs are two named records: :attr:`constants` (the settings) and
+    :attr:`state` (every array a sample updates, which the public attributes below are).
+    A sample is :func:`_take_sample` and, where it informs some axis, :func:`learn`; the
+    engine's compiled loop runs the same two through :func:`take_sample`.
     """
 
     def __init__(self, n_axes: int, config: IdentifierConfig | None = None,
                  nominal_mass_kg: np.ndarray | float = np.nan,
                  nominal_friction_Nspm: np.ndarray | float = np.nan) -> None:
         self.config = cfg = config or IdentifierConfig()
-        self.n_axes = n_axes
+        self.n_axes = n = n_axes
         ys, fs = cfg.position_scale_m, cfg.force_scale_N
-        self._to_arx = np.array([ys / fs, ys / fs])
         # theta(0) = 0 in (a1, a2, b0, b1) is [1 + 0 + 0, 0, 0, 0] in the scaled coordinates.
-        self.rls = RecursiveLeastSquares(n_axes, 4, cfg.forgetting, cfg.initial_covariance,
+        self.rls = RecursiveLeastSquares(n, 4, cfg.forgetting, cfg.initial_covariance,
                                          cfg.max_covariance_trace, theta0=np.array([1.0, 0.0, 0.0, 0.0]))
-        self.mass_kg = np.broadcast_to(np.asarray(nominal_mass_kg, dtype=float), (n_axes,)).copy()
-        self.friction_Nspm = np.broadcast_to(np.asarray(nominal_friction_Nspm, dtype=float), (n_axes,)).copy()
-        self.stiffness_Npm = np.zeros(n_axes)
-        self.has_estimate = np.zeros(n_axes, dtype=bool)
-        self.converged = np.zeros(n_axes, dtype=bool)
-        self.updates = np.zeros(n_axes, dtype=int)
-        self.rearms = np.zeros(n_axes, dtype=int)
-        self._quiet = np.zeros(n_axes, dtype=int)    # consecutive updates below xi
-        self._surprise = np.zeros(n_axes, dtype=int)  # consecutive large errors while frozen
-        self._y = np.zeros((2, n_axes))              # y_(k-1), y_(k-2)
-        self._force_prev = np.zeros(n_axes)          # F_(k-2)
-        self._force_prev2 = np.zeros(n_axes)         # F_(k-3)
-        self._samples = 0
-        self._phi = np.zeros((n_axes, 4))
-        self._target = np.zeros(n_axes)
-        self._moving = np.zeros(n_axes, dtype=np.bool_)
-        self._learning = np.zeros(n_axes, dtype=np.bool_)         # moving and not converged
-        self._frozen_moving = np.zeros(n_axes, dtype=np.bool_)    # moving and converged
-        self._rearm = np.zeros(n_axes, dtype=np.bool_)            # re-armed at this sample
-        self._none_updated = np.zeros(n_axes, dtype=bool)         # update()'s answer on most samples
+        ts = float(cfg.sample_time_s)
+        self.constants = IdentifierConstants(
+            float(ys), float(fs), float(cfg.min_step_m), float(cfg.max_force_step_N), self.rls.forgetting,
+            self.rls.max_trace, self.rls.initial_covariance, ts, math.exp(cfg.max_unstable_rate_per_s * ts),
+            ys / fs, *map(float, cfg.mass_bounds_kg), *map(float, cfg.friction_bounds_Nspm),
+            float(cfg.termination_tolerance), float(cfg.friction_termination_tolerance),
+            int(cfg.termination_samples), float(cfg.rearm_error_m), int(cfg.rearm_samples))
+        flags = (np.zeros(n, dtype=np.bool_) for _ in range(7))
+        counts = (np.zeros(n, dtype=np.int64) for _ in range(4))
+        self.state = st = IdentifierState(
+            samples=np.zeros(1, dtype=np.int64), history=np.zeros((2, n)), force_prev=np.zeros(n),
+            force_prev2=np.zeros(n), theta=self.rls.theta, covariance=self.rls.covariance,
+            mass_kg=np.broadcast_to(np.asarray(nominal_mass_kg, dtype=float), (n,)).copy(),
+            friction_Nspm=np.broadcast_to(np.asarray(nominal_friction_Nspm, dtype=float), (n,)).copy(),
+            stiffness_Npm=np.zeros(n), has_estimate=next(flags), converged=next(flags), updates=next(counts),
+            rearms=next(counts), quiet=next(counts), surprise=next(counts), phi=np.zeros((n, 4)),
+            target=np.zeros(n), moving=next(flags), learning=next(flags), frozen_moving=next(flags),
+            rearm=next(flags), error=np.zeros(n), arx=np.zeros((n, 4)), mass_before=np.zeros(n),
+            friction_before=np.zeros(n), mapped=np.zeros((3, n)), valid=next(flags), physical=np.zeros(n, np.bool_))
+        self.mass_kg, self.friction_Nspm, self.stiffness_Npm = st.mass_kg, st.friction_Nspm, st.stiffness_Npm
+        self.has_estimate, self.converged = st.has_estimate, st.converged
+        self.updates, self.rearms = st.updates, st.rearms
+        self._none_updated = np.zeros(n, dtype=bool)         # update()'s answer on most samples
         self._none_updated.flags.writeable = False
 
     def restart_history(self) -> None:
@@ -297,7 +410,12 @@ class MoverIdentifier:
         the thrusts of consecutive samples, so after a gap in the samples (a real-time stall,
         the drives stepping the passed slots) the estimates are not updated until two new
         consecutive samples are in. The estimates and the covariance stay as they are."""
-        self._samples = 0
+        self.state.samples[0] = 0
+
+    @property
+    def samples(self) -> int:
+        """Samples taken since the history (re)started (two are needed before a regression)."""
+        return int(self.state.samples[0])
 
     @property
     def arx(self) -> np.ndarray:
@@ -306,7 +424,7 @@ class MoverIdentifier:
         out = np.empty_like(th)
         out[:, 1] = th[:, 1]
         out[:, 0] = th[:, 0] - 1.0 - th[:, 1]
-        out[:, 2:] = th[:, 2:] * self._to_arx
+        out[:, 2:] = th[:, 2:] * self.constants.to_arx
         return out
 
     def update(self, t: float, dt: float, position_m: np.ndarray, force_N: np.ndarray) -> np.ndarray:
@@ -315,54 +433,22 @@ class MoverIdentifier:
         Returns the mask of axes whose estimates were updated (a shared read-only array when
         none was).
         """
-        cfg = self.config
+        cfg, c, s = self.config, self.constants, self.state
         if not (math.isfinite(dt) and abs(dt - cfg.sample_time_s) <= 1e-3 * cfg.sample_time_s):
             raise IdentificationConfigError(f'dt = {dt!r} s differs from sample_time_s = {cfg.sample_time_s} s')
         y = np.ascontiguousarray(position_m, dtype=np.float64)
         force = np.ascontiguousarray(force_N, dtype=np.float64)
         if y.shape != (self.n_axes,) or force.shape != (self.n_axes,):
             raise ValueError('position_m and force_N must be finite arrays of one value per axis')
-        learning, frozen_moving = self._learning, self._frozen_moving
-        flags = _take_sample(y, force, self._y, self._force_prev, self._force_prev2, self._samples >= 2,
-                             cfg.position_scale_m, cfg.force_scale_N, cfg.min_step_m, cfg.max_force_step_N,
-                             self.converged, self._phi, self._target, self._moving, learning, frozen_moving)
+        # take_sample's two steps, called apart: one record costs a call about 4 us more than
+        # separate arrays, and most samples need only the first.
+        flags = _take_sample(y, force, s.history, s.force_prev, s.force_prev2, s.samples[0] >= 2, c.position_scale_m,
+                             c.force_scale_N, c.min_step_m, c.max_force_step_N, s.converged, s.phi, s.target,
+                             s.moving, s.learning, s.frozen_moving)
         if flags == _NOT_FINITE:
             raise ValueError('position_m and force_N must be finite arrays of one value per axis')
-        self._samples += 1
+        s.samples[0] += 1
         if not flags:
             return self._none_updated
-        before = (self.rls.theta.copy(), self.mass_kg.copy(), self.friction_Nspm.copy())
-        error = self.rls.update(self._phi, self._target, learning)
-        updated = learning.copy()
-        physical = self._refresh_physical(updated) if flags & _LEARNING else updated
-        self._terminate(before, updated, updated & physical)
-        self._watch(error * cfg.position_scale_m, frozen_moving)
-        return updated
-
-    def _terminate(self, before: tuple[np.ndarray, np.ndarray, np.ndarray], learning: np.ndarray,
-                   physical: np.ndarray) -> None:
-        """Eq. 16: freeze axes whose relative changes stay below xi (``learning``: the axes
-        updated this sample; ``physical``: those whose coefficients map to a physical mover)."""
-        cfg = self.config
-        _, mass, friction = before
-        _terminate_step(mass, friction, self.mass_kg, self.friction_Nspm, learning, physical,
-                        cfg.termination_tolerance, cfg.friction_termination_tolerance, cfg.termination_samples,
-                        self.updates, self._quiet, self.converged)
-
-    def _watch(self, error_m: np.ndarray, frozen_moving: np.ndarray) -> None:
-        """Re-arm frozen axes whose model no longer predicts the motion (a-priori errors, m)."""
-        cfg = self.config
-        if _watch_step(np.ascontiguousarray(error_m, dtype=np.float64), np.ascontiguousarray(frozen_moving, np.bool_),
-                       cfg.rearm_error_m, cfg.rearm_samples, self._surprise, self._quiet, self.converged,
-                       self.rearms, self._rearm):
-            self.rls.restart_covariance(self._rearm)
-
-    def _refresh_physical(self, rows: np.ndarray) -> np.ndarray:
-        """Take the physical values of the rows whose coefficients map to a plausible mover;
-        return that mask."""
-        cfg = self.config
-        mass, friction, stiffness, valid = physical_from_arx(self.arx, cfg.sample_time_s, cfg.max_unstable_rate_per_s)
-        ok = np.empty(self.n_axes, dtype=np.bool_)
-        _take_physical(rows, mass, friction, stiffness, valid, *cfg.mass_bounds_kg, *cfg.friction_bounds_Nspm,
-                       self.mass_kg, self.friction_Nspm, self.stiffness_Npm, self.has_estimate, ok)
-        return ok
+        learn(flags, c, s)
+        return s.learning.copy()

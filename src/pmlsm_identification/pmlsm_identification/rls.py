@@ -22,8 +22,8 @@ from .errors import IdentificationConfigError
 
 
 @numba.njit(cache=True)
-def _rls_step(phi: np.ndarray, y: np.ndarray, rows: np.ndarray, lam: float, max_trace: float, theta: np.ndarray,
-              covariance: np.ndarray, error: np.ndarray) -> None:
+def rls_step(phi: np.ndarray, y: np.ndarray, rows: np.ndarray, lam: float, max_trace: float, theta: np.ndarray,
+             covariance: np.ndarray, error: np.ndarray) -> None:
     """Eq. 14 in place for the problems in ``rows``; a-priori errors of all problems."""
     n, m = phi.shape
     p_phi = np.empty(m)
@@ -115,5 +115,5 @@ class RecursiveLeastSquares:
         y = np.ascontiguousarray(y, dtype=np.float64)
         rows = np.ones(self.n_problems, dtype=np.bool_) if mask is None else np.asarray(mask, dtype=np.bool_)
         error = np.empty(self.n_problems)
-        _rls_step(phi, y, rows, self.forgetting, self.max_trace, self.theta, self.covariance, error)
+        rls_step(phi, y, rows, self.forgetting, self.max_trace, self.theta, self.covariance, error)
         return error

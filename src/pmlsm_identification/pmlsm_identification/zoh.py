@@ -97,8 +97,10 @@ def _arx_rows(mass: np.ndarray, friction: np.ndarray, stiffness: np.ndarray, ts:
 
 
 @numba.njit(cache=True, error_model='numpy')
-def _physical_rows(theta: np.ndarray, ts: float, on_circle: float, mass: np.ndarray, friction: np.ndarray,
-                   stiffness: np.ndarray, valid: np.ndarray) -> None:
+def physical_rows(theta: np.ndarray, ts: float, on_circle: float, mass: np.ndarray, friction: np.ndarray,
+                  stiffness: np.ndarray, valid: np.ndarray) -> None:
+    """:func:`physical_from_arx` of the rows of ``theta`` (N, 4) into ``mass``, ``friction``,
+    ``stiffness`` and ``valid``, in place; ``on_circle`` = exp(max_unstable_rate_per_s ts)."""
     nan = math.nan
     for i in range(theta.shape[0]):
         a1, a2, b0, b1 = theta[i, 0], theta[i, 1], theta[i, 2], theta[i, 3]
@@ -159,6 +161,6 @@ def physical_from_arx(theta: np.ndarray, ts: float,
     n = rows.shape[0]
     mass, friction, stiffness = np.empty(n), np.empty(n), np.empty(n)
     valid = np.empty(n, dtype=np.bool_)
-    _physical_rows(rows, float(ts), math.exp(max_unstable_rate_per_s * ts), mass, friction, stiffness, valid)
+    physical_rows(rows, float(ts), math.exp(max_unstable_rate_per_s * ts), mass, friction, stiffness, valid)
     # one mover: 0-d arrays, and a numpy bool for valid (as numpy's elementwise form gave)
     return mass.reshape(shape), friction.reshape(shape), stiffness.reshape(shape), valid.reshape(shape)[()]

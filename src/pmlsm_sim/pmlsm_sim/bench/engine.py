@@ -43,7 +43,7 @@ from pmlsm_coordinator.coupling import CoordinatorConfig, Coordinator, coordinat
 from pmlsm_coordinator.metrics import axis_metrics
 from pmlsm_coordinator.profile import target_position
 from pmlsm_coordinator.reference_kernels import plan_due
-from pmlsm_identification.identifier import MoverIdentifier, would_learn
+from pmlsm_identification.identifier import MoverIdentifier
 from pmlsm_msgs_py.protocol import held_setpoint
 
 from ..drives import SimulatedDrives
@@ -266,12 +266,9 @@ class Engine:
 
     def _quiet_next(self, k: int) -> bool:
         """Whether sample k can start in the compiled loop (each entry costs about 20 us, a
-        third of a Python sample): the identifier would not learn from it and no move is
-        planned at it (the same tests the loop makes)."""
-        ident, cfg, view = self.identifier, self.identifier.config, self.reference.view()
-        return not (would_learn(ident._y, self._force_prev, ident._force_prev, ident._force_prev2, ident._samples,
-                                cfg.min_step_m, cfg.max_force_step_N)
-                    or plan_due(view.shape, view.plan_horizon_s, view.next_start_s, k * self.scenario.sample_time_s))
+        third of a Python sample): no move is planned at it (the test the loop makes)."""
+        view = self.reference.view()
+        return not plan_due(view.shape, view.plan_horizon_s, view.next_start_s, k * self.scenario.sample_time_s)
 
     def _compiled_stretch(self, k: int, stop: int) -> int:
         """Run samples k.. (before ``stop`` and the next mass change) through
@@ -297,7 +294,6 @@ class Engine:
         alpha, phi, gamma, gain_o, ff_alpha = axes.sample_constants(dt)
         smc = axes._smc
         obs_cfg = axes.observer_config
-        cfg = ident.config
         settings_c = coord.config
         counters = np.zeros(6, dtype=np.int64)
         scalars = np.zeros(4)
@@ -311,9 +307,7 @@ class Engine:
              coord.axis_parameters, coord.good_mass, coord.good_friction, coord.good, coord.schedule.conclusion,
              coord.schedule.output_sets, coord.schedule.area_weights, coord.schedule.moment_weights, coord.integral,
              coord.derivative, coord._last_sync, errors, sync, gains_c, comp_next),
-            (ident._y, ident._force_prev, ident._force_prev2, ident._samples, cfg.position_scale_m, cfg.force_scale_N,
-             cfg.min_step_m, cfg.max_force_step_N, ident.converged, ident._phi, ident._target, ident._moving,
-             ident._learning, ident._frozen_moving, ident.mass_kg, ident.friction_Nspm),
+            (ident.constants, ident.state),
             (plant.state, drives.encoder.zero_m, drives.encoder.resolution_m, drives._last_reading,
              drives.velocity_mps, drives.loads._force, drives.force_constant, plant.peak_current, plant._lifted,
              plant._spring_force_at_zero, plant.kp_current, plant.ki_substep, plant.inductance, plant.flux,
@@ -327,8 +321,7 @@ class Engine:
         reached = completed + (1 if within or why == engine_kernel.STOP_NOT_FINITE else 0)  # coordinator ran
         axes_done = completed + (1 if why == engine_kernel.STOP_TRIP else 0)   # the axes finished these
         self.compiled_samples += axes_done
-        # What the Python methods would have counted and kept.
-        ident._samples += completed + (1 if within else 0)
+        # What the Python methods would have counted and kept (the identifier counts its own).
         drives.sample = k + completed
         drives._measured_sample = k + reached - 1
         if reached:

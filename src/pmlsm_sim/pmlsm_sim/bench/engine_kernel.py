@@ -1,20 +1,21 @@
 """The engine's sample loop, compiled: runs of samples in which nothing rare happens.
 
 :meth:`pmlsm_sim.bench.engine.Engine.run` hands the loop to :func:`run_quiet` for as many
-samples as it can. A *quiet* sample is one in which the identifier has nothing to learn or
-watch (no axis moved by ``min_step_m`` over the last sample: the plateaus, which are most of
-a square-wave run), no move of the synchronised reference is due to be planned, no fault is
-latched or being stopped and no mass change is due. Such a sample runs exactly the pure
+samples as it can. A *quiet* sample is one in which no move of the synchronised reference is
+due to be planned, no fault is latched or being stopped and no mass change is due: since
+2026-12-24 that includes the samples the identifier learns from (its RLS update, the map
+to M and B, Eq. 16 and the re-arm watch are kernels of its own, :func:`pmlsm_identification.
+identifier.take_sample`, which its Python path calls as well). Such a sample runs exactly the pure
 pieces the engine's Python loop runs, in the same order and through the same kernels
 (:mod:`pmlsm_coordinator.reference_kernels`, :func:`pmlsm_coordinator.kernels.coordinate`,
-the identifier's ``_take_sample``, :func:`pmlsm_axis.kernels.axis_sample`,
+the identifier's ``take_sample``, :func:`pmlsm_axis.kernels.axis_sample`,
 :func:`pmlsm_sim.plant.step_in_place`, :func:`pmlsm_sim.plant.trip_check`), so it gives
 the same bits as that loop, and as the ROS graph, which calls the same kernels.
 
 :func:`run_quiet` returns the sample it stopped at and why (``STOP_*``):
 
-* before a sample the Python loop must run (the identifier learns from it, a move is
-  planned at it) or at the end of the stretch it was given: that sample is not started;
+* before a sample the Python loop must run (a move is planned at it) or at the end of the
+  stretch it was given: that sample is not started;
 * within a sample: an axis's following-error fault latched (the Python side finishes the
   sample from the axes' quick stop on, :meth:`pmlsm_axis.axis.AxisController.finish`) or a
   drive tripped after the step (the Python side latches the trip).
@@ -37,12 +38,14 @@ import pmlsm_axis.kernels as axis_kernels
 import pmlsm_coordinator.kernels as coordinator_kernels
 import pmlsm_coordinator.reference_kernels as reference_kernels
 import pmlsm_identification.identifier as identifier
+import pmlsm_identification.rls as rls
+import pmlsm_identification.zoh as zoh
 import pmlsm_sim.encoder as encoder
 import pmlsm_sim.plant as plant
 from pmlsm_axis.kernels import NEW_FAULT, axis_sample
 from pmlsm_coordinator.kernels import compensate_plain, coordinate
 from pmlsm_coordinator.reference_kernels import base_target, plan_due
-from pmlsm_identification.identifier import _take_sample, would_learn
+from pmlsm_identification.identifier import take_sample
 from pmlsm_sim.encoder import _quantize
 from pmlsm_sim.plant import I_Q, X, step_in_place, trip_check
 
@@ -51,11 +54,11 @@ from pmlsm_sim.plant import I_Q, X, step_in_place, trip_check
 RECORDED_ROWS = ('position', 'true_position', 'iq', 'iq_ref', 'force_cmd', 'compensation', 'gain', 'mass_hat',
                  'friction_hat')
 
-#: Why :func:`run_quiet` stopped: the stretch ended; the identifier learns from the next
-#: sample; the reference plans a move at it; an axis faulted within it; a drive tripped in
-#: it; the identifier refused a non-finite sample.
-STOP_END, STOP_LEARN, STOP_PLAN, STOP_FAULT, STOP_TRIP, STOP_NOT_FINITE = range(6)
-STOP_NAMES = ('end', 'learn', 'plan', 'fault', 'trip', 'not_finite')
+#: Why :func:`run_quiet` stopped: the stretch ended; the reference plans a move at the next
+#: sample; an axis faulted within it; a drive tripped in it; the identifier refused a
+#: non-finite sample.
+STOP_END, STOP_PLAN, STOP_FAULT, STOP_TRIP, STOP_NOT_FINITE = range(5)
+STOP_NAMES = ('end', 'plan', 'fault', 'trip', 'not_finite')
 #: Entries of the counters :func:`run_quiet` adds to: samples completed, samples with a
 #: target clamped to the soft limits, with a braking-capped thrust, with a voltage-limited
 #: drive, converged estimates the coordinator refused, and the axes' status of the sample
@@ -90,7 +93,7 @@ def record(k: int, t: float, r: float, y: np.ndarray, state: np.ndarray, x_colum
 
 
 #: The modules whose kernels :func:`run_quiet` calls (its own file aside).
-DIGESTED = (axis_kernels, coordinator_kernels, reference_kernels, identifier, encoder, plant)
+DIGESTED = (axis_kernels, coordinator_kernels, reference_kernels, identifier, rls, zoh, encoder, plant)
 
 
 def _digest() -> str:
@@ -121,8 +124,8 @@ def _build(digest: str):
          armed, inside_for, outside_for, since_step, fault, code, peak_error, new_fault) = axes_state
         (strategy, c_alpha, c_started, settings, axis_rows, good_m, good_b, good, conclusion, output_sets, area_w,
          moment_w, c_integral, c_derivative, c_last_sync, errors, sync, gains_c, comp_next) = coordinator
-        (history, f1, f2, i_samples, ys, fs, min_step, max_force_step, converged, phi_i, target_i, moving,
-         learning, frozen, mass_kg, friction_Nspm) = ident
+        i_constants, i_state = ident
+        mass_kg, friction_Nspm, converged = i_state.mass_kg, i_state.friction_Nspm, i_state.converged
         (state, zero, resolution, last_reading, velocity_mps, loads, drive_kt, peak, lifted, spring_at_zero, kp,
          ki_t, ell, flux, pi_over_tau, u_max, sub_ad, sub_bd, substeps, sw, over, applied, last_position,
          trip_code, trip_limits) = drives
@@ -133,8 +136,6 @@ def _build(digest: str):
             t = k * dt
             if plan_due(shape, horizon, next_start, t):
                 return k, STOP_PLAN
-            if would_learn(history, force_prev, f1, f2, i_samples, min_step, max_force_step):
-                return k, STOP_LEARN
             # 1. the drives sample the encoders (SimulatedDrives.measure)
             _quantize(state[:, X], zero, resolution, resolution, y)
             for i in range(n):
@@ -152,12 +153,9 @@ def _build(digest: str):
                     conclusion, output_sets, area_w, moment_w, c_integral, c_derivative, c_last_sync, errors, sync,
                     gains_c, comp_next)
                 c_started = True
-            # 3. the identifier takes y_k and F_(k-1): nothing to learn (checked above)
-            flags = _take_sample(y, force_prev, history, f1, f2, i_samples >= 2, ys, fs, min_step, max_force_step,
-                                 converged, phi_i, target_i, moving, learning, frozen)
-            if flags != 0:
+            # 3. the identifier takes y_k and F_(k-1), and learns from them where they inform
+            if take_sample(y, force_prev, i_constants, i_state) < 0:
                 return k, STOP_NOT_FINITE
-            i_samples += 1
             # 4. the axes
             r_vec[0], rate_vec[0], accel_vec[0] = r, rate, accel
             status = axis_sample(dt, y, r_vec, rate_vec, accel_vec, comp, force_prev, r_vec, use_obs, obs_started,
