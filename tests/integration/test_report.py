@@ -74,7 +74,7 @@ def test_compare_through_the_graph(tmp_path, ros_domain):
 def _copy_bag(src: Path, dst: Path, edit) -> None:
     """A copy of the run directory ``src`` at ``dst`` (scenario and parameters beside its
     bag) whose bag holds what ``edit(topic, msg)`` returns for each message (a list: none,
-    the message, or it and injected ones)."""
+    the message, or it and injected ones; bytes are written as they are)."""
     import shutil
 
     from mcap.reader import make_reader
@@ -93,9 +93,16 @@ def _copy_bag(src: Path, dst: Path, edit) -> None:
                 added[channel.topic] = message_class(schema.name)
                 writer.add_topic(channel.topic, schema.name)
             msg = deserialize_message(message.data, added[channel.topic])
-            for out in edit(channel.topic, msg):
-                writer.write(channel.topic, serialize_message(out), message.log_time)
+            for out in edit(channel.topic, msg):       # a message, or bytes written as they are
+                writer.write(channel.topic, out if isinstance(out, bytes) else serialize_message(out),
+                             message.log_time)
     writer.close()
+
+
+def _left_out(stdout: str) -> tuple[str, dict[str, str]]:
+    """The report's "messages left out" line and its reasons per topic."""
+    line = next(line for line in stdout.splitlines() if line.startswith('messages left out'))
+    return line, dict(part.split(': ', 1) for part in line.split(': ', 1)[1].split('; '))
 
 
 @pytest.mark.timeout(300)
@@ -138,9 +145,13 @@ def test_crafted_bags_are_read_as_the_nodes_read_their_messages(tmp_path, ros_do
     done = _run(['report', str(tmp_path / 'injected' / 'bag'), '--out', str(tmp_path / 'injected' / 'report')])
     assert done.returncode == 0, done.stderr
     assert json.loads((tmp_path / 'injected' / 'report' / 'metrics.json').read_text())['axes'] == live_axes
-    assert ('messages left out (not scored): /pmlsm/drive/state: 10 refused (non_finite), 10 of another run; '
-            '/pmlsm/axis1/current_command: 5 refused (unknown_axis); /pmlsm/coordinator/setpoint: 1 a second '
-            'message of its sample') in done.stdout, done.stdout
+    left_out, per_topic = _left_out(done.stdout)
+    assert per_topic['/pmlsm/drive/state'] == '10 refused (non_finite), 10 of another run', left_out
+    assert per_topic['/pmlsm/axis1/current_command'] == '5 refused (unknown_axis)', left_out
+    # the coordinator's answer to the last state is the setpoint of sample 1000, outside the run
+    assert set(per_topic['/pmlsm/coordinator/setpoint'].split(', ')) <= {'1 a second message of its sample',
+                                                                          '1 outside the run'}, left_out
+    assert '1 a second message of its sample' in per_topic['/pmlsm/coordinator/setpoint'], left_out
 
     def renamed(topic, msg):
         if topic == '/pmlsm/drive/state' and stamp_k(msg) == 500:
@@ -164,3 +175,65 @@ def test_crafted_bags_are_read_as_the_nodes_read_their_messages(tmp_path, ros_do
     done = _run(['report', str(tmp_path / 'other' / 'bag')])
     assert done.returncode == 1 and 'state: 1000 of 1000 samples missing' in done.stderr, done.stderr
     assert '/pmlsm/drive/state: 1000 of another run' in done.stderr, done.stderr
+
+    # Without params.yaml the run is the one most drive states carry: a forged state of
+    # another run ahead of the first real one is left out, not the run's own 1000.
+    def forged_first(topic, msg):
+        if topic == '/pmlsm/drive/state' and stamp_k(msg) == 0:
+            other = copy.deepcopy(msg)
+            other.header.frame_id = '@r222222222222'
+            return [other, msg]
+        return [msg]
+
+    _copy_bag(run, tmp_path / 'forged', forged_first)
+    (tmp_path / 'forged' / 'params.yaml').unlink()
+    done = _run(['report', str(tmp_path / 'forged' / 'bag'), '--out', str(tmp_path / 'forged' / 'report')])
+    assert done.returncode == 0, done.stderr
+    assert json.loads((tmp_path / 'forged' / 'report' / 'metrics.json').read_text())['axes'] == live_axes
+    left_out, per_topic = _left_out(done.stdout)
+    assert per_topic['/pmlsm/drive/state'] == '1 of another run', left_out
+
+    # Bytes that are not their topic's type are left out and counted, as a node would refuse
+    # them (before: "corrupt MCAP ... try pmlsm recover", which cannot help).
+    def undecodable(topic, msg):
+        if topic == '/pmlsm/drive/state' and stamp_k(msg) == 700:
+            return [b'\x00\x01\x00\x00\x05']                      # a CDR header and one byte
+        return [msg]
+
+    _copy_bag(run, tmp_path / 'undecodable', undecodable)
+    done = _run(['report', str(tmp_path / 'undecodable' / 'bag')])
+    assert done.returncode == 1 and 'Traceback' not in done.stderr, done.stderr
+    assert done.stderr.startswith('pmlsm report: state: 1 of 1000 samples missing from the recording (gaps per '
+                                  'topic: /pmlsm/drive/state: 700); left out: /pmlsm/drive/state: 1 not '
+                                  'decodable ('), done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+def test_a_topic_whose_schema_or_encoding_cannot_be_decoded_is_left_out_by_name(tmp_path):
+    """A drive-state channel with a schema text that does not parse, or a foreign message
+    encoding: one line naming the topic and why (it was "internal error: InvalidResourceName",
+    with the parser's own line printed before it)."""
+    import shutil
+
+    from mcap.writer import Writer
+    good = tmp_path / 'good'
+    good.mkdir()
+    (good / 'scenario.yaml').write_text('name: paper-noload-vgacc\nduration_s: 0.02\n')
+    for name, encoding, schema_encoding, schema, why in (
+            ('schema', 'cdr', 'ros2msg', b'this is {{ not a msg', 'not decodable (its schema: InvalidResourceName)'),
+            ('json', 'json', 'jsonschema', b'{}', "not decodable (encoding 'json')")):
+        run = tmp_path / name
+        shutil.copytree(good, run)
+        (run / 'bag').mkdir()
+        with open(run / 'bag' / 'bag_0.mcap', 'wb') as stream:
+            writer = Writer(stream)
+            writer.start('ros2', 'test')
+            schema_id = writer.register_schema('sensor_msgs/msg/JointState', schema_encoding, schema)
+            channel = writer.register_channel('/pmlsm/drive/state', encoding, schema_id)
+            for k in range(3):
+                writer.add_message(channel, k * 1_000_000 + 1, b'\x00\x01\x00\x00', k * 1_000_000)
+            writer.finish()
+        done = _run(['report', str(run / 'bag')])
+        assert done.returncode == 1 and 'Traceback' not in done.stderr, done.stderr
+        assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+        assert done.stderr.strip().endswith(f'left out: /pmlsm/drive/state: 3 {why}'), done.stderr

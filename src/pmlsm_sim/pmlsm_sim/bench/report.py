@@ -9,8 +9,11 @@ setpoints; with every sample recorded the figures equal the live run's.
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import struct
-from collections.abc import Iterator
+from collections import Counter
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -78,10 +81,37 @@ def _beside(bag: Path, name: str) -> Path | None:
     return None
 
 
-def _decoded(path: Path, stream: object) -> Iterator[tuple]:
-    """The decoded messages of an MCAP stream; a corrupt record raises ReportError naming the file."""
+def _decoded(path: Path, stream: object, wanted: set[str],
+             leave: Callable[[str, str], None]) -> Iterator[tuple[object, object, object]]:
+    """(channel, message, decoded message) of every message of the ``wanted`` topics of an
+    MCAP stream. A message that cannot be decoded (no decoder for its encoding, a schema text
+    that does not parse, bytes that are not its type) is left out and counted through
+    ``leave(topic, reason)``, as the nodes would refuse it; a corrupt record of the file itself
+    raises ReportError naming the file."""
+    factory = DecoderFactory()
+    decoders: dict[int, tuple[Callable[[bytes], object] | None, str]] = {}   # channel id -> (decoder, why not)
     try:
-        yield from make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
+        for schema, channel, message in make_reader(stream).iter_messages():
+            if channel.topic not in wanted:
+                continue
+            if channel.id not in decoders:
+                try:
+                    with contextlib.redirect_stderr(io.StringIO()):     # its parser prints what it raises
+                        decoder = factory.decoder_for(channel.message_encoding, schema)
+                    why = '' if decoder is not None else f'not decodable (encoding {channel.message_encoding!r})'
+                except Exception as exc:        # noqa: BLE001 - the schema text is the file's, parsed by mcap_ros2
+                    decoder, why = None, f'not decodable (its schema: {type(exc).__name__})'
+                decoders[channel.id] = (decoder, why)
+            decoder, why = decoders[channel.id]
+            if decoder is None:
+                leave(channel.topic, why)
+                continue
+            try:
+                msg = decoder(message.data)
+            except Exception as exc:            # noqa: BLE001 - the bytes are the file's, decoded by mcap_ros2
+                leave(channel.topic, f'not decodable ({type(exc).__name__})')
+                continue
+            yield channel, message, msg
     except (McapError, EOFError, ValueError, KeyError, struct.error) as exc:
         raise ReportError(f'{path}: corrupt MCAP ({type(exc).__name__}: {exc}); try `pmlsm recover`') from None
 
@@ -136,8 +166,9 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
     """Every sample of the run from the recording; raises if samples are missing.
 
     Every control message is read as the nodes read it (:func:`_view_of`): one they would
-    refuse, one of another run (its run id is not the one in ``params.yaml`` beside the bag,
-    or, without one, not that of the first control message), one stamped outside the run and a
+    refuse, one that cannot be decoded, one of another run (its run id is not the one in
+    ``params.yaml`` beside the bag, or, without one, not the one most drive states carry), one
+    stamped outside the run and a
     second one of a sample already recorded are left out and counted per topic and reason
     (``info['left_out']``), never scored."""
     n_samples = int(round(sc.duration_s / sc.sample_time_s))
@@ -160,11 +191,10 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
 
     control = {topics.DRIVE_STATE, topics.SETPOINT, topics.COORDINATOR_STATUS, topics.ESTIMATES, *command_topics}
     path = find_mcap(bag)
+    taken = []                 # (topic, view, sample, axis order, log time) of every message the nodes would take
     with open(path, 'rb') as stream:
-        for _, channel, message, msg in _decoded(path, stream):
+        for channel, message, msg in _decoded(path, stream, control, leave):
             topic = channel.topic
-            if topic not in control:
-                continue
             try:
                 view = _view_of(topic, msg, command_topics, names)
                 k = sample_index(view.stamp_ns, sc.sample_time_s)
@@ -178,34 +208,39 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
             if not 0 <= k < n_samples:
                 leave(topic, 'outside the run')
                 continue
-            if run_id is None:            # no params.yaml beside the bag: the first message's run
-                run_id = view.run_id
-            if view.run_id != run_id:
-                leave(topic, 'of another run')
-                continue
-            mask = (seen['state'] if topic == topics.DRIVE_STATE else seen['setpoint'] if topic == topics.SETPOINT
-                    else seen['estimates'] if topic == topics.ESTIMATES else status_seen
-                    if topic == topics.COORDINATOR_STATUS else commands[names[command_topics[topic]]])
-            if mask[k]:
-                leave(topic, 'a second message of its sample')
-                continue
-            mask[k] = True
-            log_ns.append(message.log_time)
-            if topic == topics.DRIVE_STATE:
-                trace.position[k] = view.position_m[order]
-                if k > 0:
-                    trace.force_cmd[k - 1] = view.applied_thrust_N[order]
-            elif topic == topics.SETPOINT:
-                trace.compensation[k] = view.compensation_m[order]
-                recorded_reference[k] = view.positions_m[order[0]] - view.compensation_m[order[0]]
-            elif topic == topics.COORDINATOR_STATUS:
-                trace.gain[k] = view.gains[order]
-            elif topic == topics.ESTIMATES:
-                trace.mass_hat[k] = view.mass_kg[order]
-                trace.friction_hat[k] = view.friction_Nspm[order]
-                trace.converged[k] = view.converged[order]
-            else:
-                trace.iq_ref[k, command_topics[topic]] = view.iq_ref_A
+            taken.append((topic, view, k, order, message.log_time))
+    if run_id is None and taken:
+        # No params.yaml beside the bag: the run is the one most drive states carry (a few
+        # messages of another run, first or not, cannot make the real ones foreign).
+        states = Counter(view.run_id for topic, view, *_ in taken if topic == topics.DRIVE_STATE)
+        run_id = (states or Counter(view.run_id for _, view, *_ in taken)).most_common(1)[0][0]
+    for topic, view, k, order, log_time in taken:
+        if view.run_id != run_id:
+            leave(topic, 'of another run')
+            continue
+        mask = (seen['state'] if topic == topics.DRIVE_STATE else seen['setpoint'] if topic == topics.SETPOINT
+                else seen['estimates'] if topic == topics.ESTIMATES else status_seen
+                if topic == topics.COORDINATOR_STATUS else commands[names[command_topics[topic]]])
+        if mask[k]:
+            leave(topic, 'a second message of its sample')
+            continue
+        mask[k] = True
+        log_ns.append(log_time)
+        if topic == topics.DRIVE_STATE:
+            trace.position[k] = view.position_m[order]
+            if k > 0:
+                trace.force_cmd[k - 1] = view.applied_thrust_N[order]
+        elif topic == topics.SETPOINT:
+            trace.compensation[k] = view.compensation_m[order]
+            recorded_reference[k] = view.positions_m[order[0]] - view.compensation_m[order[0]]
+        elif topic == topics.COORDINATOR_STATUS:
+            trace.gain[k] = view.gains[order]
+        elif topic == topics.ESTIMATES:
+            trace.mass_hat[k] = view.mass_kg[order]
+            trace.friction_hat[k] = view.friction_Nspm[order]
+            trace.converged[k] = view.converged[order]
+        else:
+            trace.iq_ref[k, command_topics[topic]] = view.iq_ref_A
     per_topic = {topics.DRIVE_STATE: seen['state'], topics.SETPOINT: seen['setpoint'],
                  topics.ESTIMATES: seen['estimates'], **{topics.current_command_topic(a): commands[a] for a in names}}
     gaps = {topic: sample_gaps(mask) for topic, mask in per_topic.items()}
