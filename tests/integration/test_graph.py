@@ -263,7 +263,8 @@ def test_a_forged_fault_report_is_cleared_by_the_documented_resets(tmp_path, ros
     cleared (the sim republished nothing when it had nothing latched), and a report of a
     source that is no node of the graph would never be answered. Delivered as DDS would
     deliver it to a node process (straight to the coordinator's callback): a forged report
-    of 'ghost' is refused; a forged ERROR of the sim's and of the identifier's are replaced
+    of 'ghost' is refused, as is an axis's report about another axis; a forged ERROR of the
+    sim's and of the identifier's are replaced
     by their own reports when their resets are called, and then the coordinator's reset ends
     the hold."""
     from std_srvs.srv import Trigger
@@ -282,7 +283,13 @@ def test_a_forged_fault_report_is_cleared_by_the_documented_resets(tmp_path, ros
         before = coordinator.rejected
         coordinator.on_faults(forged('ghost'))
         coordinator.on_faults(forged('sim', axis='axis9'))
-        assert coordinator.rejected == before + 2 and coordinator.rejected_detail['names'] >= 2
+        # an axis node reports on its own axis only: axis1's report about axis2 (which
+        # axis1's reset would never answer) is refused, as is one naming both
+        coordinator.on_faults(FaultReport(0, 'axis1', [AxisFault('axis2', ERROR, 'watchdog', 0, 'forged')],
+                                          run_id).to_msg())
+        coordinator.on_faults(FaultReport(0, 'axis1', [AxisFault('axis1'), AxisFault('axis2', ERROR, 'watchdog', 0,
+                                                                                      'forged')], run_id).to_msg())
+        assert coordinator.rejected == before + 4 and coordinator.rejected_detail['names'] >= 4
         assert coordinator.active_errors() == []
         coordinator.on_faults(forged('sim'))
         coordinator.on_faults(forged('identifier', axis='axis1'))

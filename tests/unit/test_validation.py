@@ -308,7 +308,11 @@ def _refused_clearly_or_runs_sanely(data: dict, paths: list[str]) -> None:
     (['reset', '--wait-s', '0'], r'--wait-s: 0\.0 is outside the allowed range \[0\.1, 60\] s'),
     (['reset', '--settle-s', 'soon'], r"--settle-s: 'soon' is not a number; allowed: \[0\.1, 60\] s"),
     (['view', '--write-layout', '/proc/pmlsm-x'], r'--write-layout /proc/pmlsm-x: cannot write it'),
+    (['view', '--write-layout', '/dev/null'], r'--write-layout /dev/null: cannot write it: not a regular file'),
     (['topic', 'list', '--ros-args', '--bogus-flag'], r'--ros-args --bogus-flag: refused by rclpy'),
+    # a type given is checked before the topic is waited for (it waited 10 s, then exit 1)
+    (['topic', 'echo', '/pmlsm/drive/state', 'os/path/join'], r"message type name not understood: 'os/path/join'"),
+    (['topic', 'hz', '/pmlsm/drive/state', 'sensor_msgs/msg/Nope'], r'sensor_msgs/msg/Nope is not installed'),
 ])
 def test_bad_arguments_exit_2_with_one_line(argv, text, capsys):
     with pytest.raises(SystemExit) as stop:
@@ -328,6 +332,16 @@ def test_a_fifo_named_like_a_bag_is_refused_without_opening_it(tmp_path, capsys)
         rc = cli.main(['report', str(path)])
         err = capsys.readouterr().err.strip()
         assert rc == 1 and err == f'pmlsm report: {fifo}: not a regular file, not an MCAP recording', err
+
+
+def test_a_layout_is_not_written_into_a_fifo(tmp_path, capsys):
+    """``pmlsm view --write-layout`` on a FIFO waited for a reader for good (issue 27)."""
+    fifo = tmp_path / 'layout.json'
+    os.mkfifo(fifo)
+    rc = cli.main(['view', '--write-layout', str(fifo)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err == (f'pmlsm view: --write-layout {fifo}: cannot write it: not a regular file; a layout '
+                               'is a JSON text file'), err
 
 
 def test_a_message_type_that_is_not_one_is_refused_by_name():

@@ -264,9 +264,11 @@ class CoordinatorNode(GraphNode):
             return
         if report.source == self.get_name():
             return
-        # Only the graph's nodes report, and only on its axes: a report of any other source
-        # would latch a hold that no node's reset could ever answer with an OK.
-        if report.source not in self._sources or any(a.axis not in self.axes for a in report.axes):
+        # Only the graph's nodes report, and only on its axes (an axis node only on its own):
+        # a report of any other source, or an axis's about another axis, would latch a hold
+        # that no node's reset could ever answer with an OK.
+        if report.source not in self._sources or any(a.axis not in self.axes for a in report.axes) or \
+                (report.source in self._axis_index and any(a.axis != report.source for a in report.axes)):
             self._refuse('names')
             return
         for a in report.axes:

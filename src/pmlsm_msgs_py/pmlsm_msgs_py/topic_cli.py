@@ -523,6 +523,12 @@ def main(argv: Sequence[str] | None = None, *, prog: str = 'pmlsm-topic',
                   file=sys.stderr)
             return EXIT_USAGE
 
+    if getattr(args, 'message_type', None) is not None:
+        try:                               # a type given is checked before any discovery wait
+            message_class(args.message_type)
+        except RecorderError as exc:
+            print(f'{prog}: {exc}', file=sys.stderr)
+            return EXIT_USAGE
     command = {'list': _cmd_list, 'echo': _cmd_echo, 'hz': _cmd_hz, 'info': _cmd_info}
     session = None
     try:

@@ -9,7 +9,10 @@ writes one for other axes.
 """
 from __future__ import annotations
 
+import errno
 import json
+import os
+import stat
 from pathlib import Path
 
 from pmlsm_msgs_py import topics
@@ -73,5 +76,24 @@ def referenced_paths(document: dict) -> list[str]:
 
 
 def write(path: Path, axes: tuple[str, ...] | list[str] = DEFAULT_AXES) -> None:
-    Path(path).write_text(json.dumps(layout(axes), indent=2) + '\n')
+    """Write the layout for ``axes`` to ``path``, a regular file (made or replaced).
+
+    :raises OSError: it cannot be written, or ``path`` is not a regular file (a FIFO would
+        block the open until a reader came, a device takes anything).
+    """
+    text = (json.dumps(layout(axes), indent=2) + '\n').encode()
+    path = Path(path)
+    if path.exists() and not path.is_file():
+        raise OSError(errno.EINVAL, 'not a regular file; a layout is a JSON text file')
+    # O_NONBLOCK: a FIFO made after the check is refused (ENXIO), never waited on.
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_NONBLOCK, 0o644)
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise OSError(errno.EINVAL, 'not a regular file; a layout is a JSON text file')
+        os.ftruncate(fd, 0)
+        view = memoryview(text)
+        while view:
+            view = view[os.write(fd, view):]
+    finally:
+        os.close(fd)
 
