@@ -31,6 +31,7 @@ run: $(STAMP)
 # The lint gate (ruff.toml) runs first: the tree must pass it before the tests run.
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests tools
+	$(PY) tools/contract_lint.py src
 
 test: lint
 	$(PY) -m pytest -q tests

@@ -28,7 +28,7 @@ from pmlsm_coordinator.coordinator_node import CoordinatorNode
 from pmlsm_identification.identifier_node import IdentifierNode
 from pmlsm_msgs_py import intra, runtime, topics
 from pmlsm_sim.bench.engine import Engine
-from pmlsm_sim.bench.params import _dump, node_parameters
+from pmlsm_sim.bench.params import dump_yaml, node_parameters
 from pmlsm_sim.bench.procs import leftovers, node_pid, wait_for_motion
 from pmlsm_sim.bench.results import EXIT_STATUS
 from pmlsm_sim.bench.scenario import load_scenario
@@ -41,7 +41,7 @@ SCENARIO = 'paper-noload-vgacc'
 def write_params(tmp_path: Path, name: str, duration_s: float, mode: str = 'lockstep') -> Path:
     sc = load_scenario(name, {'duration_s': duration_s})
     params = tmp_path / 'params.yaml'
-    params.write_text(_dump(node_parameters(sc, tmp_path, mode)))
+    params.write_text(dump_yaml(node_parameters(sc, tmp_path, mode)))
     return params
 
 
@@ -138,7 +138,7 @@ def test_in_process_graph_is_bit_identical_to_engine(tmp_path, ros_domain):
     planning path."""
     duration = 7.7
     scenario = str(tmp_path / 'heavy-axis1.yaml')
-    Path(scenario).write_text(_dump(dict(load_scenario('paper-spring-vgacc').source,
+    Path(scenario).write_text(dump_yaml(dict(load_scenario('paper-spring-vgacc').source,
                                          motors=[{'mass_kg': 7.0}, {}, {}])))
     graph = InProcessGraph(write_params(tmp_path, scenario, duration), ['axis1', 'axis2', 'axis3'], ros_domain)
     try:
@@ -320,7 +320,7 @@ def test_a_hold_released_during_a_move_rejoins_without_overshoot(tmp_path, ros_d
     sc = load_scenario(SCENARIO, {'duration_s': 1.5, 'reference': {'kind': 'square', 'amplitude_m': 0.03,
                                                                    'frequency_hz': 1.0}})
     params = tmp_path / 'params.yaml'
-    params.write_text(_dump(node_parameters(sc, tmp_path, 'lockstep')))
+    params.write_text(dump_yaml(node_parameters(sc, tmp_path, 'lockstep')))
     axes = ['axis1', 'axis2', 'axis3']
     graph = InProcessGraph(params, axes, ros_domain, intra_process=True)
     try:
@@ -366,7 +366,7 @@ def test_an_axis_its_drive_stopped_off_the_others_is_held_where_it_stops_and_rej
     sc = load_scenario(SCENARIO, {'duration_s': 1.5, 'reference': {'kind': 'square', 'amplitude_m': 0.03,
                                                                    'frequency_hz': 1.0}})
     params = tmp_path / 'params.yaml'
-    params.write_text(_dump(node_parameters(sc, tmp_path, 'lockstep')))
+    params.write_text(dump_yaml(node_parameters(sc, tmp_path, 'lockstep')))
     graph = InProcessGraph(params, ['axis1', 'axis2', 'axis3'], ros_domain, intra_process=True)
     try:
         coordinator, sim = graph.coordinator, graph.sim
@@ -620,7 +620,7 @@ def test_realtime_mode_reports_deadlines_and_latency(tmp_path, ros_domain, reap)
     # a command, so this test (about the figures, not the watchdog) gives them 100.
     params = {n: {'ros__parameters': {'profile_callbacks': True}} for n in nodes}
     params['sim']['ros__parameters'].update(watchdog_samples=100, hold_samples=100)
-    profile.write_text(_dump(params))
+    profile.write_text(dump_yaml(params))
     result = launch([SCENARIO, '--duration', '2', '--mode', 'realtime', '--composed', '--params-file', str(profile)],
                     tmp_path, ros_domain)
     # About the figures, not the run's health: on a loaded machine an axis may go on uncoupled
@@ -692,7 +692,7 @@ def test_sigint_while_a_service_call_is_handled_exits_zero_with_the_axes_at_rest
     the signal and stop in order. A client hammers axis1's parameter service the whole time."""
     from rcl_interfaces.srv import GetParameters
     params = tmp_path / 'watchdog.yaml'
-    params.write_text(_dump({'sim': {'ros__parameters': {'watchdog_samples': 100, 'hold_samples': 100}}}))
+    params.write_text(dump_yaml({'sim': {'ros__parameters': {'watchdog_samples': 100, 'hold_samples': 100}}}))
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     proc = subprocess.Popen([PMLSM, 'launch', SCENARIO, '--mode', 'realtime', '--duration', '60', '--out',
                              str(tmp_path), '--domain-id', str(ros_domain), '--params-file', str(params)],
@@ -773,7 +773,7 @@ def test_a_killed_composed_graph_leaves_a_complete_bag_up_to_its_last_quarter_se
     asserted here is 1 s."""
     from rosbags.highlevel import AnyReader
     params = tmp_path / 'watchdog.yaml'
-    params.write_text(_dump({'sim': {'ros__parameters': {'watchdog_samples': 100, 'hold_samples': 100}}}))
+    params.write_text(dump_yaml({'sim': {'ros__parameters': {'watchdog_samples': 100, 'hold_samples': 100}}}))
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     run = tmp_path / 'run'
     proc = subprocess.Popen([PMLSM, 'launch', SCENARIO, '--composed', '--record', '--mode', 'realtime', '--duration',
@@ -837,7 +837,7 @@ def _run_graph(out: Path, controller: str, domain: int, built: dict | None = Non
             group, field = name.split('.')
             params[node]['ros__parameters'][group][field] = value
     path = out / 'params.yaml'
-    path.write_text(_dump(params))
+    path.write_text(dump_yaml(params))
     graph = InProcessGraph(path, ['axis1', 'axis2', 'axis3'], domain, intra_process=True)
     try:
         if live is not None:
@@ -919,7 +919,7 @@ def test_a_lost_drive_state_is_skipped_by_every_lockstep_receiver(tmp_path, ros_
     # they stand), so no wall-clock wait of a slow machine can lose the coordinator.
     sc = load_scenario(SCENARIO, {'duration_s': 0.5, 'supervision': {'lockstep_timeout_s': 2.5}})
     params = tmp_path / 'params.yaml'
-    params.write_text(_dump(node_parameters(sc, tmp_path, 'lockstep')))
+    params.write_text(dump_yaml(node_parameters(sc, tmp_path, 'lockstep')))
     graph = InProcessGraph(params, ['axis1', 'axis2', 'axis3'], ros_domain, intra_process=True)
     axis2 = graph.axes[1]
     losses = {axis2: 100, graph.identifier: 200, graph.coordinator: 300}

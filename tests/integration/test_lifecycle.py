@@ -24,7 +24,7 @@ from pmlsm_coordinator.coordinator_node import CoordinatorNode
 from pmlsm_identification.identifier_node import IdentifierNode
 from pmlsm_msgs_py import lifecycle
 from pmlsm_msgs_py.lifecycle import GraphNode, LifecycleManager, built_unconfigured, start_order
-from pmlsm_sim.bench.params import _dump, node_parameters
+from pmlsm_sim.bench.params import dump_yaml, node_parameters
 from pmlsm_sim.bench.scenario import load_scenario
 from pmlsm_sim.sim_node import SimNode
 
@@ -36,7 +36,7 @@ LIFECYCLE = str(Path(sys.executable).with_name('pmlsm-lifecycle'))
 def graph_context(tmp_path, ros_domain):
     """A Context with the scenario's parameter file, as a node process gets it."""
     params = tmp_path / 'params.yaml'
-    params.write_text(_dump(node_parameters(load_scenario(SCENARIO, {'duration_s': 0.2}), tmp_path, 'lockstep')))
+    params.write_text(dump_yaml(node_parameters(load_scenario(SCENARIO, {'duration_s': 0.2}), tmp_path, 'lockstep')))
     ctx = Context()
     rclpy.init(args=['--ros-args', '--params-file', str(params)], context=ctx, domain_id=ros_domain)
     yield ctx, params

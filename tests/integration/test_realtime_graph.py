@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from pmlsm_sim.bench.params import _dump, node_parameters
+from pmlsm_sim.bench.params import dump_yaml, node_parameters
 from pmlsm_sim.bench.scenario import load_scenario
 
 COMPOSED = str(Path(sys.executable).with_name('composed'))
@@ -27,7 +27,7 @@ def _run_composed(tmp_path: Path, domain: int, duration_s: float, freeze: list[s
     # The drives hold the last command as long as the watchdog allows: a stall shorter than
     # it is then bridged by the held command (the default 5 samples, then zero current).
     params['sim']['ros__parameters'].update(watchdog_samples=WATCHDOG, hold_samples=WATCHDOG)
-    (tmp_path / 'params.yaml').write_text(_dump(params))
+    (tmp_path / 'params.yaml').write_text(dump_yaml(params))
     cmd = [COMPOSED, '--axes', *sc.axis_names, *[a for f in freeze for a in ('--freeze-at', f)],
            '--ros-args', '--params-file', str(tmp_path / 'params.yaml')]
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')

@@ -221,7 +221,7 @@ def test_a_topic_whose_schema_or_encoding_cannot_be_decoded_is_left_out_by_name(
     (good / 'scenario.yaml').write_text('name: paper-noload-vgacc\nduration_s: 0.02\n')
     for name, encoding, schema_encoding, schema, why in (
             ('schema', 'cdr', 'ros2msg', b'this is {{ not a msg', 'not decodable (its schema: InvalidResourceName)'),
-            ('json', 'json', 'jsonschema', b'{}', "not decodable (encoding 'json')")):
+            ('json', 'json', 'jsonschema', b'{}', "not decodable (encoding 'json', schema 'jsonschema')")):
         run = tmp_path / name
         shutil.copytree(good, run)
         (run / 'bag').mkdir()

@@ -24,7 +24,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from pmlsm_axis.axis_node import AxisNode
 from pmlsm_coordinator.coordinator_node import CoordinatorNode
 from pmlsm_msgs_py.lifecycle import built_unconfigured
-from pmlsm_sim.bench.params import _dump, node_parameters
+from pmlsm_sim.bench.params import dump_yaml, node_parameters
 from pmlsm_sim.bench.scenario import load_scenario
 from pmlsm_sim.view.derived import DESCRIPTION_PARAMETERS, GraphDescription
 from pmlsm_sim.view.params import ParameterGateway, fetch
@@ -38,7 +38,7 @@ def _graph_and_viewer(tmp_path: Path, domain: int, build) -> Iterator[tuple[list
     as a node process gets it) and the viewer's node in another, each spun by a thread of
     its own until the end; everything destroyed after, also when building fails."""
     params = tmp_path / 'params.yaml'
-    params.write_text(_dump(node_parameters(load_scenario(SCENARIO, {'duration_s': 0.2}), tmp_path, 'lockstep')))
+    params.write_text(dump_yaml(node_parameters(load_scenario(SCENARIO, {'duration_s': 0.2}), tmp_path, 'lockstep')))
     graph, viewer = Context(), Context()
     rclpy.init(args=['--ros-args', '--params-file', str(params)], context=graph, domain_id=domain)
     rclpy.init(context=viewer, domain_id=domain)

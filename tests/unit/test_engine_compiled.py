@@ -103,6 +103,21 @@ def test_a_fault_inside_a_compiled_stretch_is_reported_in_its_own_sample():
     assert np.ptp(result.trace.reference[k + 1:]) == 0.0
 
 
+def _direct_dispatchers(dispatcher) -> set:
+    """The numba functions ``dispatcher`` names in its code (its direct callees)."""
+    func = dispatcher.py_func
+    names = set(func.__code__.co_names)
+    for const in func.__code__.co_consts:
+        if inspect.iscode(const):
+            names |= set(const.co_names)
+    found = set()
+    for name in names:
+        value = func.__globals__.get(name)
+        candidates = [getattr(value, attr) for attr in dir(value)] if inspect.ismodule(value) else [value]
+        found |= {c for c in candidates if isinstance(c, numba.core.registry.CPUDispatcher) and c is not dispatcher}
+    return found
+
+
 def _called_dispatchers(dispatcher, seen):
     """Every numba function ``dispatcher`` calls, directly or through the ones it calls."""
     func = dispatcher.py_func
@@ -132,3 +147,15 @@ def test_the_cache_digest_covers_every_file_whose_kernels_the_loop_calls():
     assert len(called) >= 10
     assert files - {inspect.getsourcefile(engine_kernel)} <= covered, files - covered
     assert engine_kernel.run_quiet.py_func.__closure__[0].cell_contents == engine_kernel._digest()
+
+
+def test_every_kernel_the_loop_calls_calls_only_kernels_of_its_own_file():
+    """The digest recompiles the loop itself, but a kernel it calls is loaded from that
+    kernel's own cache, which numba checks against that kernel's file only: a kernel that
+    called one in another file would keep running the callee's old code after a change there
+    (the identifier's learn calling rls.py and zoh.py did, until they moved to one kernels
+    module)."""
+    for kernel in _called_dispatchers(engine_kernel.run_quiet, set()):
+        home = inspect.getsourcefile(kernel.py_func)
+        foreign = {inspect.getsourcefile(c.py_func) for c in _direct_dispatchers(kernel)} - {home}
+        assert not foreign, f'{kernel.py_func.__qualname__} ({home}) calls kernels of {foreign}'

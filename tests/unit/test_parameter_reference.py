@@ -53,9 +53,9 @@ def test_params_yaml_keeps_every_string_a_string_for_rcl(tmp_path, text):
     from rclpy.node import Node
 
     from pmlsm_msgs_py.domains import claim_domain
-    from pmlsm_sim.bench.params import _dump
+    from pmlsm_sim.bench.params import dump_yaml
     path = tmp_path / 'params.yaml'
-    path.write_text(_dump({'probe': {'ros__parameters': {'run_id': text, 'axes': [text, 'axis2']}}}))
+    path.write_text(dump_yaml({'probe': {'ros__parameters': {'run_id': text, 'axes': [text, 'axis2']}}}))
     with claim_domain(1, 99) as claim:
         ctx = Context()
         rclpy.init(context=ctx, domain_id=claim.domain_id, args=['--ros-args', '--params-file', str(path)])

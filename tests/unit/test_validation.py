@@ -534,10 +534,10 @@ def test_json_documents_hold_no_infinity():
 
 
 def test_sample_gaps_are_runs_of_missing_samples():
-    from pmlsm_sim.bench.report import _gap_text, sample_gaps
+    from pmlsm_sim.bench.report import gap_text, sample_gaps
     mask = np.ones(20, dtype=bool)
     mask[[3, 4, 5, 9, 19]] = False
     assert sample_gaps(mask) == [(3, 5), (9, 9), (19, 19)]
     assert sample_gaps(np.ones(4, dtype=bool)) == [] and sample_gaps(np.zeros(3, dtype=bool)) == [(0, 2)]
-    assert _gap_text([(3, 5), (9, 9)]) == '3-5, 9'
-    assert _gap_text([(i, i) for i in range(7)]) == '0, 1, 2, 3, 4 and 2 more'
+    assert gap_text([(3, 5), (9, 9)]) == '3-5, 9'
+    assert gap_text([(i, i) for i in range(7)]) == '0, 1, 2, 3, 4 and 2 more'

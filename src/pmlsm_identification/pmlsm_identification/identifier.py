@@ -45,16 +45,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from pmlsm_msgs_py.spec import check_fields, param
 
 from .errors import IdentificationConfigError
-from .rls import RecursiveLeastSquares, rls_step
-from .zoh import physical_rows
+from .kernels import NOT_FINITE, IdentifierConstants, IdentifierState, arx_of, learn, sample_step
+from .rls import RecursiveLeastSquares
 
 
 @dataclass(frozen=True)
@@ -115,247 +113,6 @@ class IdentifierConfig:
         check_fields(self, 'identification', IdentificationConfigError)
 
 
-@numba.njit(cache=True, inline='always')
-def _informative(i: int, y1: np.ndarray, y2: np.ndarray, force: np.ndarray, f1: np.ndarray, f2: np.ndarray,
-                 min_step: float, max_force_step: float) -> bool:
-    """Whether axis ``i``'s regression row carries information: it moved by >= min_step (m)
-    between y_(k-2) and y_(k-1), and no thrust step in F_(k-3..k-1) exceeds max_force_step (N)."""
-    return (abs(y1[i] - y2[i]) >= min_step and abs(force[i] - f1[i]) <= max_force_step
-            and abs(f1[i] - f2[i]) <= max_force_step)
-
-
-@numba.njit(cache=True)
-def _regression_row(y: np.ndarray, force: np.ndarray, y1: np.ndarray, y2: np.ndarray, f1: np.ndarray,
-                    f2: np.ndarray, ys: float, fs: float, min_step: float, max_force_step: float, phi: np.ndarray,
-                    target: np.ndarray, moving: np.ndarray) -> None:
-    """The scaled increment-form regression of every axis (module docstring) and which axes
-    carry information: moving by >= min_step with no command step > max_force_step.
-    ``force`` is F_(k-1), ``f1`` F_(k-2), ``f2`` F_(k-3)."""
-    for i in range(y.shape[0]):
-        phi[i, 0] = -y1[i] / ys
-        phi[i, 1] = (y1[i] - y2[i]) / ys
-        phi[i, 2] = force[i] / fs
-        phi[i, 3] = f1[i] / fs
-        target[i] = (y[i] - y1[i]) / ys
-        moving[i] = _informative(i, y1, y2, force, f1, f2, min_step, max_force_step)
-
-
-_NOT_FINITE = -1     # _take_sample: an input is NaN or infinite (nothing was updated)
-_LEARNING = 1        # _take_sample: some axis takes this sample into its estimate
-_FROZEN_MOVING = 2   # _take_sample: some converged axis moves (its prediction is watched)
-
-
-@numba.njit(cache=True)
-def _take_sample(y: np.ndarray, force: np.ndarray, history: np.ndarray, f1: np.ndarray, f2: np.ndarray,
-                 regress: bool, ys: float, fs: float, min_step: float, max_force_step: float, converged: np.ndarray,
-                 phi: np.ndarray, target: np.ndarray, moving: np.ndarray, learning: np.ndarray,
-                 frozen_moving: np.ndarray) -> int:
-    """The per-sample part of :meth:`MoverIdentifier.update` that every sample runs: check
-    y_k (m) and F_(k-1) (N) are finite; with ``regress`` (two earlier samples exist), the
-    regression row and the masks of the axes that learn from it (moving, not converged) and
-    of the converged axes that move; then shift the history (``history`` = [y_(k-1),
-    y_(k-2)], ``f1`` = F_(k-2), ``f2`` = F_(k-3)) by one sample. Returns
-    :data:`_NOT_FINITE` (nothing updated) or the OR of :data:`_LEARNING`, :data:`_FROZEN_MOVING`."""
-    n = y.shape[0]
-    for i in range(n):
-        if not (math.isfinite(y[i]) and math.isfinite(force[i])):
-            return _NOT_FINITE
-    flags = 0
-    if regress:
-        _regression_row(y, force, history[0], history[1], f1, f2, ys, fs, min_step, max_force_step, phi, target,
-                        moving)
-        for i in range(n):
-            learning[i] = moving[i] and not converged[i]
-            frozen_moving[i] = moving[i] and converged[i]
-            flags |= (_LEARNING if learning[i] else 0) | (_FROZEN_MOVING if frozen_moving[i] else 0)
-    else:
-        learning[:] = False
-        frozen_moving[:] = False
-    for i in range(n):
-        history[1, i] = history[0, i]
-        history[0, i] = y[i]
-        f2[i] = f1[i]
-        f1[i] = force[i]
-    return flags
-
-
-@numba.njit(cache=True)
-def _take_physical(rows: np.ndarray, mass: np.ndarray, friction: np.ndarray, stiffness: np.ndarray,
-                   valid: np.ndarray, lo_m: float, hi_m: float, lo_b: float, hi_b: float, mass_kg: np.ndarray,
-                   friction_Nspm: np.ndarray, stiffness_Npm: np.ndarray, has_estimate: np.ndarray,
-                   ok: np.ndarray) -> None:
-    """``ok``: the ``rows`` whose coefficients map to a plausible mover (M kg in [lo_m, hi_m],
-    B N*s/m in [lo_b, hi_b]; NaN is not plausible); they take these physical values in place."""
-    for i in range(rows.shape[0]):
-        ok[i] = (rows[i] and valid[i] and mass[i] >= lo_m and mass[i] <= hi_m and friction[i] >= lo_b
-                 and friction[i] <= hi_b)
-        if ok[i]:
-            mass_kg[i], friction_Nspm[i], stiffness_Npm[i] = mass[i], friction[i], stiffness[i]
-            has_estimate[i] = True
-
-
-@numba.njit(cache=True)
-def _terminate_step(mass_before: np.ndarray, friction_before: np.ndarray, mass: np.ndarray,
-                    friction: np.ndarray, learning: np.ndarray, physical: np.ndarray, mass_tolerance: float,
-                    friction_tolerance: float, termination_samples: int, updates: np.ndarray, quiet: np.ndarray,
-                    converged: np.ndarray) -> None:
-    """Eq. 16 per axis, in place: an axis that learned this sample (``learning``) and whose
-    M and B changed by less than ``mass_tolerance`` and ``friction_tolerance`` relative to
-    their values before it, with a ``physical`` mapping, counts a calm update;
-    ``termination_samples`` calm updates in a row freeze it (``converged``)."""
-    for i in range(mass.shape[0]):
-        if not learning[i]:
-            continue
-        calm = abs(mass[i] - mass_before[i]) < mass_tolerance * abs(mass_before[i])
-        calm = calm and abs(friction[i] - friction_before[i]) < friction_tolerance * abs(friction_before[i])
-        updates[i] += 1
-        quiet[i] = quiet[i] + 1 if (calm and physical[i]) else 0
-        if physical[i] and quiet[i] >= termination_samples:
-            converged[i] = True
-
-
-@numba.njit(cache=True)
-def _watch_step(error_m: np.ndarray, frozen_moving: np.ndarray, rearm_error: float, rearm_samples: int,
-                surprise: np.ndarray, quiet: np.ndarray, converged: np.ndarray, rearms: np.ndarray,
-                rearm: np.ndarray) -> bool:
-    """The re-arm watch per axis, in place: a converged axis that moves (``frozen_moving``)
-    with an a-priori prediction error above ``rearm_error`` (m) for ``rearm_samples``
-    samples in a row is un-frozen and marked in ``rearm`` (its covariance is the caller's to
-    restart). Returns whether some axis re-armed."""
-    any_rearm = False
-    for i in range(error_m.shape[0]):
-        rearm[i] = False
-        if frozen_moving[i]:
-            surprise[i] = surprise[i] + 1 if abs(error_m[i]) > rearm_error else 0
-            if surprise[i] >= rearm_samples:
-                rearm[i] = True
-                any_rearm = True
-                converged[i] = False
-                rearms[i] += 1
-                quiet[i] = 0
-                surprise[i] = 0
-    return any_rearm
-
-
-class IdentifierConstants(NamedTuple):
-    """The identifier's settings as its kernels read them, made once from
-    :class:`IdentifierConfig` (:attr:`MoverIdentifier.constants`)."""
-
-    position_scale_m: float       # Y, m
-    force_scale_N: float          # F, N
-    min_step_m: float             # smallest |y_(k-1) - y_(k-2)| of a used sample, m
-    max_force_step_N: float       # largest thrust step in a used sample's regressor, N
-    forgetting: float             # RLS lambda
-    max_covariance_trace: float   # bound on trace(P)
-    initial_covariance: float     # r in P = r I (a re-arm restarts P there)
-    sample_time_s: float          # T, s
-    on_circle: float              # exp(max_unstable_rate_per_s T): the largest |pole| taken as the integrator
-    to_arx: float                 # Y / F: scaled b0, b1 -> b0, b1
-    mass_low_kg: float            # mass_bounds_kg
-    mass_high_kg: float
-    friction_low_Nspm: float      # friction_bounds_Nspm
-    friction_high_Nspm: float
-    termination_tolerance: float  # xi of Eq. 16 for M
-    friction_termination_tolerance: float   # xi for B
-    termination_samples: int      # calm updates in a row that freeze an axis
-    rearm_error_m: float          # a-priori error that re-arms a frozen axis, m
-    rearm_samples: int            # moving samples in a row above it before re-arming
-
-
-class IdentifierState(NamedTuple):
-    """Every array a sample of the identifier reads or updates in place, in one record the
-    identifier owns and hands to its kernels (:attr:`MoverIdentifier.state`): the engine's
-    compiled loop runs the same kernels on the same arrays. They are the identifier's own
-    arrays (no copies): its public attributes (``mass_kg``, ``converged``, ...) and the RLS
-    object's ``theta`` and ``covariance`` are these."""
-
-    samples: np.ndarray           # [samples taken since the history (re)started] (int64)
-    history: np.ndarray           # y_(k-1), y_(k-2), m, shape (2, N)
-    force_prev: np.ndarray        # F_(k-2), N
-    force_prev2: np.ndarray       # F_(k-3), N
-    theta: np.ndarray             # RLS estimates, scaled coordinates, (N, 4)
-    covariance: np.ndarray        # RLS P, (N, 4, 4)
-    mass_kg: np.ndarray           # the published estimates
-    friction_Nspm: np.ndarray
-    stiffness_Npm: np.ndarray
-    has_estimate: np.ndarray      # (bool)
-    converged: np.ndarray         # frozen by Eq. 16 (bool)
-    updates: np.ndarray           # RLS updates per axis
-    rearms: np.ndarray            # re-arms per axis
-    quiet: np.ndarray             # consecutive calm updates
-    surprise: np.ndarray          # consecutive large errors while frozen
-    phi: np.ndarray               # the sample's regression rows, (N, 4)
-    target: np.ndarray            # its targets
-    moving: np.ndarray            # axes with information (bool)
-    learning: np.ndarray          # moving and not converged (bool): the axes updated
-    frozen_moving: np.ndarray     # moving and converged (bool): the axes watched
-    rearm: np.ndarray             # re-armed at this sample (bool)
-    error: np.ndarray             # a-priori errors, scaled
-    arx: np.ndarray               # (a1, a2, b0, b1) of the learning sample, (N, 4)
-    mass_before: np.ndarray       # M, B before the learning sample
-    friction_before: np.ndarray
-    mapped: np.ndarray            # M, B, K the coefficients map to (NaN where not physical), (3, N)
-    valid: np.ndarray             # the map's validity (bool)
-    physical: np.ndarray          # updated and mapped to a plausible mover (bool)
-
-
-@numba.njit(cache=True)
-def learn(flags: int, c: IdentifierConstants, s: IdentifierState) -> None:
-    """The part of a sample that only learning samples run, after :func:`_take_sample`
-    answered ``flags`` (> 0): the RLS update of the ``learning`` axes (Eq. 14), the map of
-    their coefficients to a plausible mover if some axis learned, Eq. 16, and the re-arm
-    watch of the frozen axes that move (a re-armed axis restarts at P = r I)."""
-    n = s.mass_kg.shape[0]
-    for i in range(n):
-        s.mass_before[i] = s.mass_kg[i]
-        s.friction_before[i] = s.friction_Nspm[i]
-    rls_step(s.phi, s.target, s.learning, c.forgetting, c.max_covariance_trace, s.theta, s.covariance, s.error)
-    if flags & _LEARNING:
-        for i in range(n):
-            s.arx[i, 1] = s.theta[i, 1]
-            s.arx[i, 0] = s.theta[i, 0] - 1.0 - s.theta[i, 1]
-            s.arx[i, 2] = s.theta[i, 2] * c.to_arx
-            s.arx[i, 3] = s.theta[i, 3] * c.to_arx
-        physical_rows(s.arx, c.sample_time_s, c.on_circle, s.mapped[0], s.mapped[1], s.mapped[2], s.valid)
-        _take_physical(s.learning, s.mapped[0], s.mapped[1], s.mapped[2], s.valid, c.mass_low_kg, c.mass_high_kg,
-                       c.friction_low_Nspm, c.friction_high_Nspm, s.mass_kg, s.friction_Nspm, s.stiffness_Npm,
-                       s.has_estimate, s.physical)
-        for i in range(n):
-            s.physical[i] = s.physical[i] and s.learning[i]
-    else:
-        for i in range(n):
-            s.physical[i] = s.learning[i]
-    _terminate_step(s.mass_before, s.friction_before, s.mass_kg, s.friction_Nspm, s.learning, s.physical,
-                    c.termination_tolerance, c.friction_termination_tolerance, c.termination_samples, s.updates,
-                    s.quiet, s.converged)
-    for i in range(n):
-        s.error[i] *= c.position_scale_m
-    if _watch_step(s.error, s.frozen_moving, c.rearm_error_m, c.rearm_samples, s.surprise, s.quiet, s.converged,
-                   s.rearms, s.rearm):
-        m = s.theta.shape[1]
-        for i in range(n):
-            if s.rearm[i]:
-                for a in range(m):
-                    for b in range(m):
-                        s.covariance[i, a, b] = c.initial_covariance if a == b else 0.0
-
-
-@numba.njit(cache=True)
-def take_sample(y: np.ndarray, force: np.ndarray, c: IdentifierConstants, s: IdentifierState) -> int:
-    """One sample of :meth:`MoverIdentifier.update` in one kernel (the engine's compiled
-    loop): y_k (m) and F_(k-1) (N) taken, learned from where they inform; returns the flags
-    of :func:`_take_sample` (:data:`_NOT_FINITE`: nothing was taken)."""
-    flags = _take_sample(y, force, s.history, s.force_prev, s.force_prev2, s.samples[0] >= 2, c.position_scale_m,
-                         c.force_scale_N, c.min_step_m, c.max_force_step_N, s.converged, s.phi, s.target, s.moving,
-                         s.learning, s.frozen_moving)
-    if flags == _NOT_FINITE:
-        return flags
-    s.samples[0] += 1
-    if flags:
-        learn(flags, c, s)
-    return flags
-
-
 class MoverIdentifier:
     """Identifies (a1, a2, b0, b1) and (M, B) of N movers from encoder positions and thrust.
 
@@ -367,7 +124,7 @@ class MoverIdentifier:
 
     Its kernels' inputs are two named records: :attr:`constants` (the settings) and
     :attr:`state` (every array a sample updates, which the public attributes below are).
-    A sample is :func:`_take_sample` and, where it informs some axis, :func:`learn`; the
+    A sample is :func:`sample_step` and, where it informs some axis, :func:`learn`; the
     engine's compiled loop runs the same two through :func:`take_sample`.
     """
 
@@ -420,11 +177,8 @@ class MoverIdentifier:
     @property
     def arx(self) -> np.ndarray:
         """Current (a1, a2, b0, b1) per axis, shape (N, 4)."""
-        th = self.rls.theta
-        out = np.empty_like(th)
-        out[:, 1] = th[:, 1]
-        out[:, 0] = th[:, 0] - 1.0 - th[:, 1]
-        out[:, 2:] = th[:, 2:] * self.constants.to_arx
+        out = np.empty_like(self.rls.theta)
+        arx_of(self.rls.theta, self.constants.to_arx, out)
         return out
 
     def update(self, t: float, dt: float, position_m: np.ndarray, force_N: np.ndarray) -> np.ndarray:
@@ -442,10 +196,10 @@ class MoverIdentifier:
             raise ValueError('position_m and force_N must be finite arrays of one value per axis')
         # take_sample's two steps, called apart: one record costs a call about 4 us more than
         # separate arrays, and most samples need only the first.
-        flags = _take_sample(y, force, s.history, s.force_prev, s.force_prev2, s.samples[0] >= 2, c.position_scale_m,
+        flags = sample_step(y, force, s.history, s.force_prev, s.force_prev2, s.samples[0] >= 2, c.position_scale_m,
                              c.force_scale_N, c.min_step_m, c.max_force_step_N, s.converged, s.phi, s.target,
                              s.moving, s.learning, s.frozen_moving)
-        if flags == _NOT_FINITE:
+        if flags == NOT_FINITE:
             raise ValueError('position_m and force_N must be finite arrays of one value per axis')
         s.samples[0] += 1
         if not flags:

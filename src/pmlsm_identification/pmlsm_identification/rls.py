@@ -15,47 +15,10 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
 from .errors import IdentificationConfigError
-
-
-@numba.njit(cache=True)
-def rls_step(phi: np.ndarray, y: np.ndarray, rows: np.ndarray, lam: float, max_trace: float, theta: np.ndarray,
-             covariance: np.ndarray, error: np.ndarray) -> None:
-    """Eq. 14 in place for the problems in ``rows``; a-priori errors of all problems."""
-    n, m = phi.shape
-    p_phi = np.empty(m)
-    for k in range(n):
-        pred = 0.0
-        for i in range(m):
-            pred += phi[k, i] * theta[k, i]
-        error[k] = y[k] - pred
-        if not rows[k]:
-            continue
-        denom = lam
-        for i in range(m):
-            acc = 0.0
-            for j in range(m):
-                acc += covariance[k, i, j] * phi[k, j]
-            p_phi[i] = acc
-            denom += phi[k, i] * acc
-        for i in range(m):
-            theta[k, i] += p_phi[i] / denom * error[k]
-        trace = 0.0
-        for i in range(m):
-            for j in range(i, m):
-                # P - K phi^T P with K = P phi / denom, symmetrised, divided by lambda
-                value = (covariance[k, i, j] - p_phi[i] * p_phi[j] / denom) / lam
-                covariance[k, i, j] = value
-                covariance[k, j, i] = value
-            trace += covariance[k, i, i]
-        if trace > max_trace:
-            scale = max_trace / trace
-            for i in range(m):
-                for j in range(m):
-                    covariance[k, i, j] *= scale
+from .kernels import restart_covariance, rls_step
 
 
 class RecursiveLeastSquares:
@@ -96,8 +59,11 @@ class RecursiveLeastSquares:
         self.covariance[rows] = self.initial_covariance * np.eye(self.n_params)
 
     def restart_covariance(self, rows: np.ndarray) -> None:
-        """P = r I for the given rows, keeping theta (re-arm after a change)."""
-        self.covariance[rows] = self.initial_covariance * np.eye(self.n_params)
+        """P = r I for the given rows (a mask or indices), keeping theta (re-arm after a
+        change; the identifier's re-arm runs the same kernel)."""
+        mask = np.zeros(self.n_problems, dtype=np.bool_)
+        mask[rows] = True
+        restart_covariance(self.covariance, mask, self.initial_covariance)
 
     def prediction(self, phi: np.ndarray) -> np.ndarray:
         """A-priori prediction phi^T theta per problem."""

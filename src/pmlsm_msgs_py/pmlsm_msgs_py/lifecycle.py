@@ -229,7 +229,7 @@ class GraphNode(LifecycleNode):
                                       f'(available: {", ".join(available.values()) or "none"})')
             response.success = False
             return response
-        return LifecycleNode._LifecycleNodeMixin__on_change_state(self, request, response)
+        return LifecycleNode._LifecycleNodeMixin__on_change_state(self, request, response)  # contract: rclpy's own
 
 
 def configure(node: GraphNode) -> None:

@@ -184,7 +184,7 @@ def check_overrides(node: Node) -> None:
     unknown = sorted(name for name in overrides if not node.has_parameter(name))
     if unknown:
         raise ValueError(f'{node.get_name()}: unknown parameter(s) {", ".join(unknown)}; declared: '
-                         f'{", ".join(sorted(node._parameters))}')
+                         f'{", ".join(sorted(node.list_parameters([], 0).names))}')
 
 
 def wall_timer(node: Node, period_s: float, callback: Callable[[], None]):

@@ -22,7 +22,7 @@ class Encoder:
 
 
 @numba.njit(cache=True)
-def _quantize(position: np.ndarray, zero: np.ndarray, resolution: float, scale: float, out: np.ndarray) -> None:
+def quantize(position: np.ndarray, zero: np.ndarray, resolution: float, scale: float, out: np.ndarray) -> None:
     """floor((x - zero) / resolution + 1e-9) * scale per axis: whole increments counted
     (``scale`` 1) or the reading, m (``scale`` = resolution)."""
     for i in range(position.shape[0]):
@@ -65,9 +65,9 @@ class IncrementalEncoder:
         zero = self.zero_m
         if position.ndim == 1 and position.shape == zero.shape:
             out = np.empty(position.shape[0])
-            _quantize(position, zero, self.resolution_m, scale, out)
+            quantize(position, zero, self.resolution_m, scale, out)
             return out
         position, zero = (np.ascontiguousarray(a, dtype=np.float64) for a in np.broadcast_arrays(position, zero))
         out = np.empty(position.shape)
-        _quantize(position.reshape(-1), zero.reshape(-1), self.resolution_m, scale, out.reshape(-1))
+        quantize(position.reshape(-1), zero.reshape(-1), self.resolution_m, scale, out.reshape(-1))
         return out

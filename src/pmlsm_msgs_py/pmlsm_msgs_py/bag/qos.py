@@ -6,15 +6,15 @@ from typing import Sequence
 import yaml
 
 from .errors import BagError
-from .schema import _INFINITE_NS, _INFINITE_S
+from .schema import INFINITE_NS, INFINITE_S
 
 # --------------------------------------------------------------------------------------------
 # QoS profiles as rosbag2 (Jazzy, metadata version 9) serializes them
 # --------------------------------------------------------------------------------------------
 
 def _duration(value_ns: int | None) -> dict[str, int]:
-    if value_ns is None or value_ns < 0 or value_ns >= _INFINITE_S * 1_000_000_000 + _INFINITE_NS:
-        return {'sec': _INFINITE_S, 'nsec': _INFINITE_NS}
+    if value_ns is None or value_ns < 0 or value_ns >= INFINITE_S * 1_000_000_000 + INFINITE_NS:
+        return {'sec': INFINITE_S, 'nsec': INFINITE_NS}
     return {'sec': int(value_ns // 1_000_000_000), 'nsec': int(value_ns % 1_000_000_000)}
 
 
@@ -64,7 +64,7 @@ def qos_profiles_yaml(profiles: Sequence[dict]) -> str:
     return '\n'.join(lines)
 
 
-def _parse_qos_yaml(qos_yaml: str) -> list:
+def parse_qos_yaml(qos_yaml: str) -> list:
     if not qos_yaml or not qos_yaml.strip():
         return []
     try:

@@ -20,8 +20,8 @@ DELIMITER = '=' * 80
 MAX_RECURSION_DEPTH = 50
 """Same guard as rosbag2_cpp's ROSBAG2_CPP_LOCAL_MESSAGE_DEFINITION_SOURCE_MAX_RECURSION_DEPTH."""
 
-_INFINITE_S = 9223372036
-_INFINITE_NS = 854775807
+INFINITE_S = 9223372036
+INFINITE_NS = 854775807
 """RMW_DURATION_INFINITE as (sec, nsec), as rosbag2 dumps infinite QoS durations."""
 
 
@@ -77,7 +77,7 @@ def default_share_dirs() -> list[Path]:
     return unique
 
 
-def _share_dirs(share_dirs: str | os.PathLike | Iterable[str | os.PathLike] | None) -> list[Path]:
+def share_dir_list(share_dirs: str | os.PathLike | Iterable[str | os.PathLike] | None) -> list[Path]:
     if share_dirs is None:
         return default_share_dirs()
     if isinstance(share_dirs, (str, os.PathLike)):
@@ -127,7 +127,7 @@ def schema_text(type_name: str,
     :raises TypeNameError: a type name is malformed.
     :raises BagError: the dependency tree is deeper than :data:`MAX_RECURSION_DEPTH`.
     """
-    dirs = _share_dirs(share_dirs)
+    dirs = share_dir_list(share_dirs)
     cache: dict[str, tuple[str, list[str]]] = {}
 
     def load(name: str) -> tuple[str, list[str]]:
@@ -169,7 +169,7 @@ def type_description_hash(type_name: str,
     compare it only when both sides have one, so '' is always safe.
     """
     pkg, namespace, short = split_type_name(type_name)
-    path = _find_definition_file(pkg, namespace, short, '.json', _share_dirs(share_dirs))
+    path = _find_definition_file(pkg, namespace, short, '.json', share_dir_list(share_dirs))
     if path is None:
         return ''
     try:

@@ -12,8 +12,8 @@ import yaml
 from mcap.writer import CompressionType, Writer
 
 from .errors import BagError
-from .qos import _parse_qos_yaml
-from .schema import METADATA_VERSION, _share_dirs, schema_name, schema_text, type_description_hash
+from .qos import parse_qos_yaml
+from .schema import METADATA_VERSION, share_dir_list, schema_name, schema_text, type_description_hash
 
 # --------------------------------------------------------------------------------------------
 # Writer
@@ -117,7 +117,7 @@ class BagWriter:
         self.file_name = f'{self.path.resolve().name}_0.mcap'
         self.file_path = self.path / self.file_name
         self.compression = '' if compression == 'none' else compression
-        self._share_dirs = _share_dirs(share_dirs)
+        self._share_dirs = share_dir_list(share_dirs)
         self._ros_distro = ros_distro
         self._flush_interval_ns = None if flush_interval_s is None else int(flush_interval_s * 1e9)
         self._stream = _WriteThrough(self.file_path, fsync=fsync)
@@ -160,7 +160,7 @@ class BagWriter:
             if info.type != full_type:
                 raise BagError(f'topic {name} already recorded as {info.type}, not {full_type}')
             return info.channel_id
-        _parse_qos_yaml(qos_yaml)  # refuse what readers would not parse
+        parse_qos_yaml(qos_yaml)  # refuse what readers would not parse
         schema = self._schemas.get(full_type)
         if schema is None:
             text = definition if definition is not None else schema_text(full_type, self._share_dirs)
@@ -261,7 +261,7 @@ class BagWriter:
                         'name': t.name,
                         'type': t.type,
                         'serialization_format': t.serialization_format,
-                        'offered_qos_profiles': _parse_qos_yaml(t.qos_yaml),
+                        'offered_qos_profiles': parse_qos_yaml(t.qos_yaml),
                         'type_description_hash': t.type_hash,
                     },
                     'message_count': t.message_count,

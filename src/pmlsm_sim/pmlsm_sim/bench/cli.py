@@ -240,9 +240,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
         return 1
     api.write_run(result, prepare_out(out))
     print(api.metrics_table({'bag': result.metrics}, result.scenario.name))
-    from .report import _gap_text, left_out_text
+    from .report import gap_text, left_out_text
     gaps = result.extra.get('gaps') or {}
-    print('\nsamples missing per topic: ' + ('; '.join(f'{t}: {_gap_text(g)}' for t, g in gaps.items() if g)
+    print('\nsamples missing per topic: ' + ('; '.join(f'{t}: {gap_text(g)}' for t, g in gaps.items() if g)
                                              or f'none on {", ".join(gaps)}'))
     left_out = result.extra.get('left_out') or {}
     if left_out:

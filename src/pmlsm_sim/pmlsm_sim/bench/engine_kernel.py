@@ -4,8 +4,8 @@
 samples as it can. A *quiet* sample is one in which no move of the synchronised reference is
 due to be planned, no fault is latched or being stopped and no mass change is due: since
 2026-12-24 that includes the samples the identifier learns from (its RLS update, the map
-to M and B, Eq. 16 and the re-arm watch are kernels of its own, :func:`pmlsm_identification.
-identifier.take_sample`, which its Python path calls as well). Such a sample runs exactly the pure
+to M and B, Eq. 16 and the re-arm watch are kernels, :func:`pmlsm_identification.kernels.
+take_sample`: the ``sample_step`` and ``learn`` its Python path calls). Such a sample runs exactly the pure
 pieces the engine's Python loop runs, in the same order and through the same kernels
 (:mod:`pmlsm_coordinator.reference_kernels`, :func:`pmlsm_coordinator.kernels.coordinate`,
 the identifier's ``take_sample``, :func:`pmlsm_axis.kernels.axis_sample`,
@@ -37,16 +37,14 @@ import numpy as np
 import pmlsm_axis.kernels as axis_kernels
 import pmlsm_coordinator.kernels as coordinator_kernels
 import pmlsm_coordinator.reference_kernels as reference_kernels
-import pmlsm_identification.identifier as identifier
-import pmlsm_identification.rls as rls
-import pmlsm_identification.zoh as zoh
+import pmlsm_identification.kernels as identifier_kernels
 import pmlsm_sim.encoder as encoder
 import pmlsm_sim.plant as plant
 from pmlsm_axis.kernels import NEW_FAULT, axis_sample
 from pmlsm_coordinator.kernels import compensate_plain, coordinate
 from pmlsm_coordinator.reference_kernels import base_target, plan_due
-from pmlsm_identification.identifier import take_sample
-from pmlsm_sim.encoder import _quantize
+from pmlsm_identification.kernels import take_sample
+from pmlsm_sim.encoder import quantize
 from pmlsm_sim.plant import I_Q, X, step_in_place, trip_check
 
 #: The per-axis float fields of a :class:`~pmlsm_sim.bench.engine.Trace` in the order of
@@ -93,7 +91,7 @@ def record(k: int, t: float, r: float, y: np.ndarray, state: np.ndarray, x_colum
 
 
 #: The modules whose kernels :func:`run_quiet` calls (its own file aside).
-DIGESTED = (axis_kernels, coordinator_kernels, reference_kernels, identifier, rls, zoh, encoder, plant)
+DIGESTED = (axis_kernels, coordinator_kernels, reference_kernels, identifier_kernels, encoder, plant)
 
 
 def _digest() -> str:
@@ -137,7 +135,7 @@ def _build(digest: str):
             if plan_due(shape, horizon, next_start, t):
                 return k, STOP_PLAN
             # 1. the drives sample the encoders (SimulatedDrives.measure)
-            _quantize(state[:, X], zero, resolution, resolution, y)
+            quantize(state[:, X], zero, resolution, resolution, y)
             for i in range(n):
                 velocity_mps[i] = (y[i] - last_reading[i]) / drive_dt if k else 0.0
                 last_reading[i] = y[i]

@@ -49,7 +49,7 @@ from pmlsm_msgs_py.realtime import RealtimeRequest
 from . import results
 from .engine import RunResult
 from .errors import LaunchError
-from .params import _dump, check_merged_parameters, merge_parameters, node_parameters, read_parameter_file, \
+from .params import dump_yaml, check_merged_parameters, merge_parameters, node_parameters, read_parameter_file, \
     recorded_topics
 from .scenario import Scenario, load_scenario
 
@@ -265,7 +265,7 @@ class Launcher:
         self.clear_outputs()
         (out / 'logs').mkdir(parents=True, exist_ok=True)
         scenario_file = out / 'scenario.yaml'
-        scenario_file.write_text(_dump(self.scenario.source))
+        scenario_file.write_text(dump_yaml(self.scenario.source))
         outside_recorder = self.record and not self.record_in_process
         params = node_parameters(self.scenario, out, self.mode, outside_recorder, self.monitors,
                                  self.run_id)
@@ -273,7 +273,7 @@ class Launcher:
             params = merge_parameters(params, self._params_extra, f'parameter file {self.params_override}')
             check_merged_parameters(params, f'parameter file {self.params_override}')
         params_file = out / 'params.yaml'
-        params_file.write_text(_dump(params))
+        params_file.write_text(dump_yaml(params))
         return params_file
 
     def processes(self, params_file: Path) -> list[tuple[NodeProcess, list[str]]]:

@@ -50,7 +50,7 @@ def _range(descriptor) -> str:
 def node_table(node, examples: dict[str, object]) -> list[str]:
     """One node's parameters as Markdown table rows."""
     rows = ['| parameter | type | default | range | live | description |', '|---|---|---|---|---|---|']
-    for name in sorted(node._parameters):
+    for name in sorted(node.list_parameters([], 0).names):
         if name in SKIPPED:
             continue
         d = node.describe_parameter(name)

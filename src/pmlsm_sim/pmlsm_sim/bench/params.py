@@ -40,7 +40,7 @@ def _represent_str(dumper: yaml.SafeDumper, value: str) -> yaml.ScalarNode:
 _NoAliasDumper.add_representer(str, _represent_str)
 
 
-def _dump(data: object) -> str:
+def dump_yaml(data: object) -> str:
     return yaml.dump(data, Dumper=_NoAliasDumper, sort_keys=False)
 
 

@@ -98,7 +98,11 @@ def _decoded(path: Path, stream: object, wanted: set[str],
                 try:
                     with contextlib.redirect_stderr(io.StringIO()):     # its parser prints what it raises
                         decoder = factory.decoder_for(channel.message_encoding, schema)
-                    why = '' if decoder is not None else f'not decodable (encoding {channel.message_encoding!r})'
+                    why = '' if decoder is not None else (
+                        f'not decodable (encoding {channel.message_encoding!r}, schema '
+                        f'{"none" if schema is None else repr(schema.encoding)})')
+                except MemoryError:
+                    raise
                 except Exception as exc:        # noqa: BLE001 - the schema text is the file's, parsed by mcap_ros2
                     decoder, why = None, f'not decodable (its schema: {type(exc).__name__})'
                 decoders[channel.id] = (decoder, why)
@@ -108,12 +112,28 @@ def _decoded(path: Path, stream: object, wanted: set[str],
                 continue
             try:
                 msg = decoder(message.data)
+            except MemoryError:
+                raise
             except Exception as exc:            # noqa: BLE001 - the bytes are the file's, decoded by mcap_ros2
                 leave(channel.topic, f'not decodable ({type(exc).__name__})')
                 continue
             yield channel, message, msg
     except (McapError, EOFError, ValueError, KeyError, struct.error) as exc:
         raise ReportError(f'{path}: corrupt MCAP ({type(exc).__name__}: {exc}); try `pmlsm recover`') from None
+
+
+def _most_states_run_id(path: Path, sc: Scenario, command_topics: dict[str, int], names: list[str]) -> str | None:
+    """Without params.yaml beside the bag: the run id most of its drive states (that a node
+    would take) carry, so that a few messages of another run, first or not, cannot make the
+    run's own foreign (a pass over the drive states alone; None: there is none)."""
+    runs: Counter[str] = Counter()
+    with open(path, 'rb') as stream:
+        for channel, _, msg in _decoded(path, stream, {topics.DRIVE_STATE}, lambda topic, why: None):
+            try:
+                runs[_view_of(channel.topic, msg, command_topics, names).run_id] += 1
+            except (ContractError, ValueError, AttributeError, TypeError):
+                continue
+    return runs.most_common(1)[0][0] if runs else None
 
 
 def sample_gaps(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -127,7 +147,7 @@ def sample_gaps(mask: np.ndarray) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(starts, ends)]
 
 
-def _gap_text(gaps: list[tuple[int, int]], most: int = 5) -> str:
+def gap_text(gaps: list[tuple[int, int]], most: int = 5) -> str:
     text = ', '.join(f'{a}' if a == b else f'{a}-{b}' for a, b in gaps[:most])
     return text + (f' and {len(gaps) - most} more' if len(gaps) > most else '')
 
@@ -191,7 +211,8 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
 
     control = {topics.DRIVE_STATE, topics.SETPOINT, topics.COORDINATOR_STATUS, topics.ESTIMATES, *command_topics}
     path = find_mcap(bag)
-    taken = []                 # (topic, view, sample, axis order, log time) of every message the nodes would take
+    if run_id is None:
+        run_id = _most_states_run_id(path, sc, command_topics, names)
     with open(path, 'rb') as stream:
         for channel, message, msg in _decoded(path, stream, control, leave):
             topic = channel.topic
@@ -208,45 +229,38 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
             if not 0 <= k < n_samples:
                 leave(topic, 'outside the run')
                 continue
-            taken.append((topic, view, k, order, message.log_time))
-    if run_id is None and taken:
-        # No params.yaml beside the bag: the run is the one most drive states carry (a few
-        # messages of another run, first or not, cannot make the real ones foreign).
-        states = Counter(view.run_id for topic, view, *_ in taken if topic == topics.DRIVE_STATE)
-        run_id = (states or Counter(view.run_id for _, view, *_ in taken)).most_common(1)[0][0]
-    for topic, view, k, order, log_time in taken:
-        if view.run_id != run_id:
-            leave(topic, 'of another run')
-            continue
-        mask = (seen['state'] if topic == topics.DRIVE_STATE else seen['setpoint'] if topic == topics.SETPOINT
-                else seen['estimates'] if topic == topics.ESTIMATES else status_seen
-                if topic == topics.COORDINATOR_STATUS else commands[names[command_topics[topic]]])
-        if mask[k]:
-            leave(topic, 'a second message of its sample')
-            continue
-        mask[k] = True
-        log_ns.append(log_time)
-        if topic == topics.DRIVE_STATE:
-            trace.position[k] = view.position_m[order]
-            if k > 0:
-                trace.force_cmd[k - 1] = view.applied_thrust_N[order]
-        elif topic == topics.SETPOINT:
-            trace.compensation[k] = view.compensation_m[order]
-            recorded_reference[k] = view.positions_m[order[0]] - view.compensation_m[order[0]]
-        elif topic == topics.COORDINATOR_STATUS:
-            trace.gain[k] = view.gains[order]
-        elif topic == topics.ESTIMATES:
-            trace.mass_hat[k] = view.mass_kg[order]
-            trace.friction_hat[k] = view.friction_Nspm[order]
-            trace.converged[k] = view.converged[order]
-        else:
-            trace.iq_ref[k, command_topics[topic]] = view.iq_ref_A
+            if view.run_id != run_id:
+                leave(topic, 'of another run')
+                continue
+            mask = (seen['state'] if topic == topics.DRIVE_STATE else seen['setpoint'] if topic == topics.SETPOINT
+                    else seen['estimates'] if topic == topics.ESTIMATES else status_seen
+                    if topic == topics.COORDINATOR_STATUS else commands[names[command_topics[topic]]])
+            if mask[k]:
+                leave(topic, 'a second message of its sample')
+                continue
+            mask[k] = True
+            log_ns.append(message.log_time)
+            if topic == topics.DRIVE_STATE:
+                trace.position[k] = view.position_m[order]
+                if k > 0:
+                    trace.force_cmd[k - 1] = view.applied_thrust_N[order]
+            elif topic == topics.SETPOINT:
+                trace.compensation[k] = view.compensation_m[order]
+                recorded_reference[k] = view.positions_m[order[0]] - view.compensation_m[order[0]]
+            elif topic == topics.COORDINATOR_STATUS:
+                trace.gain[k] = view.gains[order]
+            elif topic == topics.ESTIMATES:
+                trace.mass_hat[k] = view.mass_kg[order]
+                trace.friction_hat[k] = view.friction_Nspm[order]
+                trace.converged[k] = view.converged[order]
+            else:
+                trace.iq_ref[k, command_topics[topic]] = view.iq_ref_A
     per_topic = {topics.DRIVE_STATE: seen['state'], topics.SETPOINT: seen['setpoint'],
                  topics.ESTIMATES: seen['estimates'], **{topics.current_command_topic(a): commands[a] for a in names}}
     gaps = {topic: sample_gaps(mask) for topic, mask in per_topic.items()}
     for what, mask in seen.items():
         if not mask.all():
-            listed = '; '.join(f'{t}: {_gap_text(g)}' for t, g in gaps.items() if g)
+            listed = '; '.join(f'{t}: {gap_text(g)}' for t, g in gaps.items() if g)
             why = f'; left out: {left_out_text(left_out)}' if left_out else ''
             raise ReportError(f'{what}: {int((~mask).sum())} of {n_samples} samples missing from the recording '
                               f'(gaps per topic: {listed}){why}')

@@ -83,13 +83,14 @@ def write(path: Path, axes: tuple[str, ...] | list[str] = DEFAULT_AXES) -> None:
     """
     text = (json.dumps(layout(axes), indent=2) + '\n').encode()
     path = Path(path)
+    not_regular = OSError(errno.EINVAL, 'not a regular file; a layout is a JSON text file')
     if path.exists() and not path.is_file():
-        raise OSError(errno.EINVAL, 'not a regular file; a layout is a JSON text file')
+        raise not_regular
     # O_NONBLOCK: a FIFO made after the check is refused (ENXIO), never waited on.
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_NONBLOCK, 0o644)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_NONBLOCK, 0o666)     # less the umask, as open() does
     try:
         if not stat.S_ISREG(os.fstat(fd).st_mode):
-            raise OSError(errno.EINVAL, 'not a regular file; a layout is a JSON text file')
+            raise not_regular
         os.ftruncate(fd, 0)
         view = memoryview(text)
         while view:

@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     # Nothing is left to keep: end at once rather than wait for the server's and DDS's threads
     # to wind down (a viewer must never outlive the graph's stop).
     sys.stderr.flush()
-    os._exit(0)
+    os._exit(0)  # contract: the standard library's exit without clean-up
 
 
 def _die_with(parent: int) -> None:
@@ -110,7 +110,7 @@ def _die_with(parent: int) -> None:
     except OSError:
         return
     if os.getppid() != parent:            # the parent ended before the call took effect
-        os._exit(0)
+        os._exit(0)  # contract: the standard library's exit without clean-up
 
 
 def _drain() -> None:

@@ -17,8 +17,8 @@ directory), whatever happens.
 from __future__ import annotations
 
 from .harness import AXES, Case, Graph, Probe, derive, write_scenario
-from .messages import _bad_messages, _plausible_garbage
+from .messages import bad_messages, plausible_garbage
 from .runner import CASES, run_case, run_cases, table
 
-__all__ = ['AXES', 'CASES', 'Case', 'Graph', 'Probe', '_bad_messages', '_plausible_garbage', 'derive', 'run_case',
+__all__ = ['AXES', 'CASES', 'Case', 'Graph', 'Probe', 'bad_messages', 'plausible_garbage', 'derive', 'run_case',
            'run_cases', 'table', 'write_scenario']

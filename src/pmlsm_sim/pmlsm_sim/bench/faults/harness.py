@@ -402,7 +402,7 @@ class Case:
     run: Callable[[Path, int, int], dict]     # (run directory, domain, second domain) -> row
 
 
-def _row(name: str, mode: str, figures: dict, checks: dict, summary: str) -> dict:
+def case_row(name: str, mode: str, figures: dict, checks: dict, summary: str) -> dict:
     return {'case': name, 'mode': mode, 'figures': figures, 'checks': checks, 'passed': all(checks.values()),
             'summary': summary}
 
@@ -415,7 +415,7 @@ def run_id_of(out: Path) -> str:
     return params['sim']['ros__parameters']['run_id']
 
 
-def _foreign_writer_events(out: Path) -> list[str]:
+def foreign_writer_events_of(out: Path) -> list[str]:
     """Every foreign writer a node of the run in ``out`` named (its summary's foreign_writers)."""
     named = []
     for path in sorted(out.glob('*_summary.json')):
@@ -424,7 +424,7 @@ def _foreign_writer_events(out: Path) -> list[str]:
     return named
 
 
-def _refused(out: Path, node: str, kind: str) -> int:
+def refused_count(out: Path, node: str, kind: str) -> int:
     """How many messages ``node`` of the run in ``out`` refused as ``kind``."""
     summary = load_json(out / f'{node}_summary.json')
     detail = summary.get('rejected_detail') or {}
@@ -439,7 +439,7 @@ def matched_readers(node, pub, readers: tuple[str, ...]) -> bool:
     return set(readers) <= {i.node_name for i in infos} and pub.get_subscription_count() >= len(infos)
 
 
-def _injector(domain: int, name: str, msg_type: type, topic: str, readers: tuple[str, ...]):
+def make_injector(domain: int, name: str, msg_type: type, topic: str, readers: tuple[str, ...]):
     """A probe on ``domain`` with one reliable writer on ``topic``, matched to the readers of
     the nodes ``readers`` (:func:`matched_readers`). A count was not enough: the case's own
     probe reads the drive state too, so "5 readers" could be reached with one axis not
@@ -474,7 +474,7 @@ MAX_JUMP = 1_000_000
 AHEAD = 300        # samples ahead of the graph (Probe.graph_sample) that no message of the run can be
 
 
-def _inject_in_realtime(out: Path, domain: int, reference: dict, name: str, msg_type: type, topic: str,
+def inject_in_realtime(out: Path, domain: int, reference: dict, name: str, msg_type: type, topic: str,
                         readers: tuple[str, ...], after: int,
                         send: Callable[[object, Callable[[], int], str], None]) -> tuple[int, int]:
     """A composed real-time run (paced, 4 s) into which a writer ``name`` on ``topic``
@@ -491,7 +491,7 @@ def _inject_in_realtime(out: Path, domain: int, reference: dict, name: str, msg_
     injector = None
     try:
         graph.wait_for_motion()
-        injector, pub = _injector(domain, name, msg_type, topic, readers)
+        injector, pub = make_injector(domain, name, msg_type, topic, readers)
         _a_while_after(probe, after)
         # The graph's clock, read once and then run on by the wall clock: the probe reads the
         # drive state too, so what is injected would otherwise move the probe's own view.

@@ -17,10 +17,10 @@ from pmlsm_msgs_py import spec
 
 from ..engine import Engine
 from ..scenario import Scenario, scenario_from_dict
-from .harness import (AHEAD, AT_REST, AXES, FAST_SQUARE, PMLSM, SHORT_SS, TRUST, Graph, Probe, _foreign_writer_events,
-                      _inject_in_realtime, _injector, _refused, _row, derive, load_json, matched_readers, run_id_of,
-                      sim_trace, write_scenario, exit_says_status)
-from .messages import _bad_messages, _plausible_garbage
+from .harness import (AHEAD, AT_REST, AXES, FAST_SQUARE, PMLSM, SHORT_SS, TRUST, Graph, Probe, case_row, derive,
+                      exit_says_status, foreign_writer_events_of, inject_in_realtime, load_json, make_injector,
+                      matched_readers, refused_count, run_id_of, sim_trace, write_scenario)
+from .messages import bad_messages, plausible_garbage
 
 STATE_READERS = ('identifier', 'coordinator', *AXES)     # the graph's nodes that read the drive state
 
@@ -59,7 +59,7 @@ def case_bad_messages(out: Path, domain: int, other: int) -> dict:
                          'the injector matched')
         probe.wait_until(lambda: probe.sample > 200, 60, 'sample 200')
         now = probe.sample
-        bad = _bad_messages(1_000_000, now, list(AXES), run_id_of(out))
+        bad = bad_messages(1_000_000, now, list(AXES), run_id_of(out))
         for kind in ('state', 'setpoint', 'estimates'):
             for m in bad[kind]:
                 pubs[kind].publish(m)
@@ -67,7 +67,7 @@ def case_bad_messages(out: Path, domain: int, other: int) -> dict:
         for m in bad['command']:
             pubs[m.header.frame_id.split('@')[0].replace('not-', '')].publish(m)
             injected['command'] += 1
-        garbage = _plausible_garbage(1_000_000, now + 5, list(AXES))
+        garbage = plausible_garbage(1_000_000, now + 5, list(AXES))
         for m in garbage['state']:
             far['state'].publish(m)
             foreign['state'] += 1
@@ -88,14 +88,14 @@ def case_bad_messages(out: Path, domain: int, other: int) -> dict:
     held_at = hold.get('sample', len(trace['position']))
     same = bool(np.array_equal(trace['position'][:held_at + 1], engine.trace.position[:held_at + 1])
                 and np.array_equal(trace['iq_ref'][:held_at], engine.trace.iq_ref[:held_at]))
-    named = any('injector' in e for e in _foreign_writer_events(out))
+    named = any('injector' in e for e in foreign_writer_events_of(out))
     expected = {'sim': injected['command'], 'identifier': injected['state'],
                 'coordinator': injected['state'] + injected['estimates'],
                 **{a: injected['state'] + injected['setpoint'] for a in AXES}}
     figures = {'injected': injected, 'foreign_injected': foreign, 'foreign_subscribers_matched': foreign_matched,
                'rejected': rejected, 'expected_rejected': expected, 'rejected_detail': metrics.get('rejected_detail'),
                'held_from_sample': hold.get('sample'), 'bit_identical_to_engine_until_hold': same,
-               'foreign_writer_events': _foreign_writer_events(out)}
+               'foreign_writer_events': foreign_writer_events_of(out)}
     checks = {'every bad message refused where it landed': rejected == expected,
               'no motor model reached (bit-identical to the engine until the hold)': same,
               'the injector named as a foreign writer': named,
@@ -106,7 +106,7 @@ def case_bad_messages(out: Path, domain: int, other: int) -> dict:
                f"named as a foreign writer, every axis held from sample {hold.get('sample')} (bit-identical to the "
                f"engine until then: {same}); {sum(foreign.values())} plausible messages in domain {other}: no "
                'subscriber matched')
-    return _row('bad_messages_isolation', 'lockstep', figures, checks, summary)
+    return case_row('bad_messages_isolation', 'lockstep', figures, checks, summary)
 
 
 def case_spoofed_setpoint(out: Path, domain: int, other: int) -> dict:
@@ -126,14 +126,14 @@ def case_spoofed_setpoint(out: Path, domain: int, other: int) -> dict:
             pub.publish(Setpoint(stamp * 1_000_000, list(AXES), 0.2, 0.0, 0.0, np.zeros(3), rid).to_msg())
             time.sleep(0.05)
 
-    now, rc = _inject_in_realtime(out, domain, FAST_SQUARE, 'spoofer', JointTrajectory, topics.SETPOINT, AXES, 100,
+    now, rc = inject_in_realtime(out, domain, FAST_SQUARE, 'spoofer', JointTrajectory, topics.SETPOINT, AXES, 100,
                                   send)
     trace = sim_trace(out)
     peak_mm = float(np.abs(trace['true_position']).max() * 1e3)
     metrics = load_json(out / 'metrics.json')
-    future = {a: _refused(out, a, 'future') for a in AXES}
-    foreign = {a: _refused(out, a, 'foreign') for a in AXES}
-    named = [e for e in _foreign_writer_events(out) if 'spoofer' in e]
+    future = {a: refused_count(out, a, 'future') for a in AXES}
+    foreign = {a: refused_count(out, a, 'foreign') for a in AXES}
+    named = [e for e in foreign_writer_events_of(out) if 'spoofer' in e]
     figures = {'injected_at_sample': now, 'refused_future': future, 'refused_foreign': foreign,
                'peak_abs_position_mm': round(peak_mm, 3), 'foreign_writer_events': named,
                'holds': metrics.get('holds')}
@@ -145,7 +145,7 @@ def case_spoofed_setpoint(out: Path, domain: int, other: int) -> dict:
               'launcher exit says the run status': exit_says_status(out, rc)}
     summary = (f"setpoint to 0.2 m at sample {now} + {AHEAD} (run id) and + 1 (none): refused future {future}, foreign "
                f"{foreign}; peak |y| {peak_mm:.2f} mm; spoofer named, axes held")
-    return _row('spoofed_setpoint', 'realtime', figures, checks, summary)
+    return case_row('spoofed_setpoint', 'realtime', figures, checks, summary)
 
 
 ROUNDS = 5          # far_future_state: times each future state is sent
@@ -167,12 +167,12 @@ def case_far_future_state(out: Path, domain: int, other: int) -> dict:
                                        np.zeros(3), run_id).to_msg())
                 time.sleep(0.02)
 
-    now, rc = _inject_in_realtime(out, domain, FAST_SQUARE, 'time_traveller', JointState, topics.DRIVE_STATE,
+    now, rc = inject_in_realtime(out, domain, FAST_SQUARE, 'time_traveller', JointState, topics.DRIVE_STATE,
                                   STATE_READERS, 100, send)
     nodes = ('identifier', 'coordinator', *AXES)
-    future = {n: _refused(out, n, 'future') for n in nodes}
-    stale = _refused(out, 'identifier', 'stale')
-    axes_stale = {a: _refused(out, a, 'stale') for a in AXES}
+    future = {n: refused_count(out, n, 'future') for n in nodes}
+    stale = refused_count(out, 'identifier', 'stale')
+    axes_stale = {a: refused_count(out, a, 'stale') for a in AXES}
     coord = load_json(out / 'coordinator_summary.json')
     ident = load_json(out / 'identifier_summary.json')
     figures = {'injected_at_sample': now, 'refused_future': future, 'identifier_refused_stale': stale,
@@ -191,7 +191,7 @@ def case_far_future_state(out: Path, domain: int, other: int) -> dict:
               'launcher exit says the run status': exit_says_status(out, rc)}
     summary = (f"states 10^9 and {AHEAD} samples ahead at sample {now}: refused as future {future}; identifier stale "
                f"{stale}, lost {len(coord.get('identifier_lost') or [])}x")
-    return _row('far_future_state', 'realtime', figures, checks, summary)
+    return case_row('far_future_state', 'realtime', figures, checks, summary)
 
 
 def case_nan_burst_at_rest(out: Path, domain: int, other: int) -> dict:
@@ -214,7 +214,7 @@ def case_nan_burst_at_rest(out: Path, domain: int, other: int) -> dict:
             m.velocity, m.effort = [0.0] * 3, [0.0] * 3
             pub.publish(m)
 
-    now, rc = _inject_in_realtime(out, domain, AT_REST, 'nan_source', JointState, topics.DRIVE_STATE, STATE_READERS,
+    now, rc = inject_in_realtime(out, domain, AT_REST, 'nan_source', JointState, topics.DRIVE_STATE, STATE_READERS,
                                   300, send)
     trace = sim_trace(out)
     y = trace['true_position']
@@ -222,7 +222,7 @@ def case_nan_burst_at_rest(out: Path, domain: int, other: int) -> dict:
     centre = before.mean(axis=0)
     noise_um = np.abs(before - centre).max(axis=0) * 1e6
     after_um = np.abs(y[now:] - centre).max(axis=0) * 1e6
-    refused = {n: _refused(out, n, 'non_finite') for n in ('identifier', 'coordinator', *AXES)}
+    refused = {n: refused_count(out, n, 'non_finite') for n in ('identifier', 'coordinator', *AXES)}
     figures = {'burst_at_sample': now, 'refused_non_finite': refused,
                'noise_before_um': np.round(noise_um, 2).tolist(), 'max_dev_after_um': np.round(after_um, 2).tolist()}
     checks = {'the reliable readers refused all 20': refused['identifier'] == refused['coordinator'] == 20,
@@ -232,7 +232,7 @@ def case_nan_burst_at_rest(out: Path, domain: int, other: int) -> dict:
     summary = (f"20 NaN states at sample {now}: refused {refused}; |y - rest| after "
                f"{np.round(after_um, 1).tolist()} um "
                f"against {np.round(noise_um, 1).tolist()} um before")
-    return _row('nan_burst_at_rest', 'realtime', figures, checks, summary)
+    return case_row('nan_burst_at_rest', 'realtime', figures, checks, summary)
 
 
 #: second_run: how long the forced pair runs on together once each has named the other, s.
@@ -316,7 +316,7 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
         alone = ran > 0 and bool(np.array_equal(trace['position'][:ran],
                                                 Engine(scenario_from_dict(prefix)).run().trace.position[:ran]))
         forced.append({'foreign_refused': foreign, 'refused_from_outside': outside,
-                       'foreign_writers': len(_foreign_writer_events(run)), 'peak_abs_position_mm': peak_mm,
+                       'foreign_writers': len(foreign_writer_events_of(run)), 'peak_abs_position_mm': peak_mm,
                        'holds': len(holds), 'bit_identical_to_engine': alone,
                        'status': metrics.get('status'), 'reason': metrics.get('reason')})
     figures = {'second_exit': rc_second, 'refused_after_s': round(refused_s, 1), 'second_stderr': err.strip()[-300:],
@@ -340,7 +340,7 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
                f"with --force both ran (exit {rcs}), refused {[f['refused_from_outside'] for f in forced]} messages "
                "of the other before any node, named each other's writers, bit-identical "
                f"{[f['bit_identical_to_engine'] for f in forced]}")
-    return _row('second_run', 'lockstep', figures, checks, summary)
+    return case_row('second_run', 'lockstep', figures, checks, summary)
 
 
 def case_foreign_publisher(out: Path, domain: int, other: int) -> dict:
@@ -363,7 +363,7 @@ def case_foreign_publisher(out: Path, domain: int, other: int) -> dict:
     try:
         graph.wait_for_motion()
         probe.wait_until(lambda: probe.sample > 300, 60, 'sample 300')
-        stray, pub = _injector(domain, 'stray_tool', JointTrajectory, topics.SETPOINT, AXES)
+        stray, pub = make_injector(domain, 'stray_tool', JointTrajectory, topics.SETPOINT, AXES)
         now = probe.sample
         for i in range(10):
             pub.publish(Setpoint((now + 1 + i) * 1_000_000, list(AXES), 0.2, 0.0, 0.0, np.zeros(3)).to_msg())
@@ -389,12 +389,12 @@ def case_foreign_publisher(out: Path, domain: int, other: int) -> dict:
         graph.close()
     metrics = load_json(out / 'metrics.json')
     hold = (metrics.get('holds') or [{}])[0]
-    foreign = {a: _refused(out, a, 'foreign') for a in AXES}
+    foreign = {a: refused_count(out, a, 'foreign') for a in AXES}
     trace = sim_trace(out)
     travel = np.abs(trace['true_position'])
     peak_mm = float(travel.max() * 1e3)
     peak_sample, peak_axis = np.unravel_index(int(travel.argmax()), travel.shape)
-    named = [e for e in _foreign_writer_events(out) if 'stray_tool' in e]
+    named = [e for e in foreign_writer_events_of(out) if 'stray_tool' in e]
     figures = {'injected_at_sample': now, 'refused_foreign': foreign,
                'first_report': getattr(reported, 'message', None),
                'named': named,
@@ -411,7 +411,7 @@ def case_foreign_publisher(out: Path, domain: int, other: int) -> dict:
               'launcher exit says the run status': exit_says_status(out, rc)}
     summary = (f"stray setpoints at sample {now}: refused {foreign}; named ({named[0] if named else None}); "
                f"held from sample {hold.get('sample')}, released at {hold.get('released_at_sample')} after it left")
-    return _row('foreign_publisher', 'lockstep', figures, checks, summary)
+    return case_row('foreign_publisher', 'lockstep', figures, checks, summary)
 
 
 def case_outside_hijack(out: Path, domain: int, other: int) -> dict:
@@ -467,7 +467,7 @@ def case_outside_hijack(out: Path, domain: int, other: int) -> dict:
     setpoint_refused = {a: (refused.get(a) or {}).get(topics.SETPOINT, 0) for a in AXES}
     command_refused = (refused.get('sim') or {}).get(topics.current_command_topic('axis1'), 0)
     faults_refused = {n: (refused.get(n) or {}).get(topics.FAULTS, 0) for n in ('coordinator', *AXES)}
-    named = [e for e in _foreign_writer_events(out) if 'hijacker' in e]
+    named = [e for e in foreign_writer_events_of(out) if 'hijacker' in e]
     status = metrics.get('status')
     figures = {'sent_at_sample': now, 'sent': sent, 'refused_from_outside': refused, 'named': named,
                'holds': metrics.get('holds'), 'status': status, 'status_reasons': metrics.get('status_reasons'),
@@ -484,7 +484,7 @@ def case_outside_hijack(out: Path, domain: int, other: int) -> dict:
                   'hijacker' in r for r in metrics.get('status_reasons') or [])}
     summary = (f"{sent} hijacking messages with the run id at sample {now}: refused {refused}; bit-identical to the "
                f"engine: {same}; holds {len(metrics.get('holds') or [])}; status {status}, exit {rc}")
-    return _row('outside_hijack', 'lockstep', figures, checks, summary)
+    return case_row('outside_hijack', 'lockstep', figures, checks, summary)
 
 
 def case_startup_death(out: Path, domain: int, other: int) -> dict:
@@ -515,7 +515,7 @@ def case_startup_death(out: Path, domain: int, other: int) -> dict:
               'nothing moved': not (out / 'motion_started').exists()}
     summary = (f"SIGKILL coordinator before the graph matched: launcher exit {rc} after {stopped_s:.1f} s naming it; "
                f"metrics.json status {metrics.get('status')!r}")
-    return _row('startup_death', 'start-up', figures, checks, summary)
+    return case_row('startup_death', 'start-up', figures, checks, summary)
 
 
 def case_bad_parameters(out: Path, domain: int, other: int) -> dict:
@@ -554,4 +554,4 @@ def case_bad_parameters(out: Path, domain: int, other: int) -> dict:
                         f"{'named' if r['names_field'] else 'NOT named'} in "
                         f"{r['message'][r['message'].find('error:'):][:70]!r}"
                         for name, r in results.items())
-    return _row('bad_parameters', 'start-up', results, checks, summary)
+    return case_row('bad_parameters', 'start-up', results, checks, summary)

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 
-def _bad_messages(period_ns: int, now: int, names: list[str], run_id: str = '') -> dict[str, list]:
+def bad_messages(period_ns: int, now: int, names: list[str], run_id: str = '') -> dict[str, list]:
     """Malformed, non-finite, absurd, misnamed, stale and future messages for every input of
     the graph, carrying ``run_id`` (so that each is refused for its own defect, not as
     foreign); ``now`` is a recent sample (stale stamps are well before it)."""
@@ -80,7 +80,7 @@ def _bad_messages(period_ns: int, now: int, names: list[str], run_id: str = '') 
     return {'state': states, 'command': commands, 'setpoint': setpoints, 'estimates': est}
 
 
-def _plausible_garbage(period_ns: int, now: int, names: list[str]) -> dict[str, list]:
+def plausible_garbage(period_ns: int, now: int, names: list[str]) -> dict[str, list]:
     """Well-formed messages that *would* disturb the run if they reached it (the next
     samples' stamps, large but valid values): for the other domain."""
     from geometry_msgs.msg import Vector3Stamped

@@ -9,7 +9,7 @@ from pathlib import Path
 from pmlsm_msgs_py.domains import claim_domain
 
 from ..procs import reap
-from .harness import Case, _row
+from .harness import Case, case_row
 from .isolation import (case_bad_messages, case_bad_parameters, case_far_future_state, case_foreign_publisher,
                         case_nan_burst_at_rest, case_outside_hijack, case_second_run, case_spoofed_setpoint,
                         case_startup_death)
@@ -45,7 +45,7 @@ def run_case(name: str, out: Path, domain: int, other: int) -> dict:
     try:
         return CASES[name].run(out, domain, other)
     except Exception as exc:           # a case that cannot even finish is a failed row, not a crash
-        return _row(name, CASES[name].mode, {'error': repr(exc)}, {'ran to the end': False}, f'ERROR: {exc!r}')
+        return case_row(name, CASES[name].mode, {'error': repr(exc)}, {'ran to the end': False}, f'ERROR: {exc!r}')
     finally:
         reap(out)
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .harness import FAST_SQUARE, SHORT_SS, Graph, Probe, _row, all_zero, derive, load_json, write_scenario
+from .harness import FAST_SQUARE, SHORT_SS, Graph, Probe, case_row, all_zero, derive, load_json, write_scenario
 
 
 def _stop_case(out: Path, domain: int, sig: int, mode: str, composed: bool) -> dict:
@@ -45,7 +45,7 @@ def _stop_case(out: Path, domain: int, sig: int, mode: str, composed: bool) -> d
                f"brought to rest in {figures['axes_time_to_rest_ms']:.0f} ms "
                f"({stop.get('max_speed_before_mps', math.nan):.2f} -> "
                f"{stop.get('max_speed_after_mps', math.nan):.4f} m/s)")
-    return _row(f'stop_{name.lower()}', f'{mode}{" composed" if composed else ""}', figures, checks, summary)
+    return case_row(f'stop_{name.lower()}', f'{mode}{" composed" if composed else ""}', figures, checks, summary)
 
 
 def case_sigterm(out: Path, domain: int, other: int) -> dict:

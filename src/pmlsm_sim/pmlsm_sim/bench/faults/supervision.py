@@ -12,7 +12,7 @@ import numpy as np
 
 from ..engine import Engine
 from ..scenario import scenario_from_dict
-from .harness import (AXES, FAST_SQUARE, SHORT_SS, Graph, Probe, _row, all_zero, derive, load_json, sim_trace,
+from .harness import (AXES, FAST_SQUARE, SHORT_SS, Graph, Probe, case_row, all_zero, derive, load_json, sim_trace,
                       time_to_rest, write_scenario, exit_says_status)
 
 
@@ -102,7 +102,7 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
                f"{event['detection_samples']} samples; quick stop from {figures['speed_at_fault_mps']:.2f} m/s to rest "
                f"in {rest} ms over {distance * 1e3:.1f} mm; others held {figures['hold_after_samples']} samples "
                f"later; reset + release ok: {reset[0] and release[0]}")
-    return _row('watchdog', 'realtime', figures, checks, summary)
+    return case_row('watchdog', 'realtime', figures, checks, summary)
 
 
 def case_lockstep_timeout(out: Path, domain: int, other: int) -> dict:
@@ -139,7 +139,7 @@ def case_lockstep_timeout(out: Path, domain: int, other: int) -> dict:
     summary = (f"SIGSTOP axis2 at sample {event['sample']}; sim waited {event.get('waited_s', float('nan')):.2f} s "
                f"(time-out {sim['lockstep_timeout_s']} s), quick stop from {figures['speed_at_fault_mps']:.2f} m/s "
                f"to rest in {rest} ms; run went on to sample {sim['samples_run']} with axis1/3 held")
-    return _row('lockstep_timeout', 'lockstep', figures, checks, summary)
+    return case_row('lockstep_timeout', 'lockstep', figures, checks, summary)
 
 
 def collision_scenario() -> dict:
@@ -179,7 +179,7 @@ def case_following_error(out: Path, domain: int, other: int) -> dict:
                f"{event.get('sample')} (engine: {engine_fault.get('sample')}), peak |e| "
                f"{figures['peak_error_mm']:.1f} mm; "
                f"others held {figures['hold_after_samples']} samples later; axis2 at rest {rest} ms after")
-    return _row('following_error', 'lockstep', figures, checks, summary)
+    return case_row('following_error', 'lockstep', figures, checks, summary)
 
 
 def case_coordinator_stalled(out: Path, domain: int, other: int) -> dict:
@@ -274,7 +274,7 @@ def case_coordinator_stalled(out: Path, domain: int, other: int) -> dict:
                f"{min(figures['answered_uncoupled'].values())}+ samples uncoupled, |e| {err_um:.0f} um after the "
                f"uncoupled step; re-armed: {all(r[0] for r in rearms.values())} (uncoupled again later: "
                f"{sum(v > 0 for v in figures['lost_again_after_rearm'].values())} of 3)")
-    return _row('coordinator_stalled', 'realtime', figures, checks, summary)
+    return case_row('coordinator_stalled', 'realtime', figures, checks, summary)
 
 
 def case_coordinator_killed(out: Path, domain: int, other: int) -> dict:
@@ -313,7 +313,7 @@ def case_coordinator_killed(out: Path, domain: int, other: int) -> dict:
     summary = (f"SIGKILL coordinator at sample {figures['sigkill_at_sample']}; axes waited "
                f"{sorted(set(figures['waited_s'].values()))} s, then finished the run uncoupled (final |e| "
                f"{final_um:.0f} um); launcher exit {rc} naming the coordinator")
-    return _row('coordinator_killed', 'lockstep', figures, checks, summary)
+    return case_row('coordinator_killed', 'lockstep', figures, checks, summary)
 
 
 def case_identifier_lost(out: Path, domain: int, other: int) -> dict:
@@ -351,7 +351,7 @@ def case_identifier_lost(out: Path, domain: int, other: int) -> dict:
                f"{event.get('waited_s', math.nan):.2f} s, "
                f"then kept the last good estimates; positions bit-identical to the engine: {same} "
                f"(ss max |e| {[round(v) if v is not None else None for v in ss]} um)")
-    return _row('identifier_lost', 'lockstep', figures, checks, summary)
+    return case_row('identifier_lost', 'lockstep', figures, checks, summary)
 
 
 def case_soft_limits(out: Path, domain: int, other: int) -> dict:
@@ -379,4 +379,4 @@ def case_soft_limits(out: Path, domain: int, other: int) -> dict:
     summary = (f"PID with limits +-31 mm: peak {peak * 1e3:.4f} mm (without limits "
                f"{figures['peak_without_limits_mm']:.1f} mm), braking samples {braking}, bit-identical to the "
                f"engine: {same}")
-    return _row('soft_limits', 'lockstep', figures, checks, summary)
+    return case_row('soft_limits', 'lockstep', figures, checks, summary)

@@ -1,0 +1,131 @@
+"""The house rules of the compiled loop's contract (issue 28, item 2), checked on the source.
+
+    python tools/contract_lint.py [ROOT ...]      (default: src; `make lint` runs it)
+
+Three rules, each on the syntax tree of every ``.py`` file:
+
+* **No reading another object's private attributes**: ``x._name`` where ``x`` is not
+  ``self`` or ``cls`` (dunders aside). A piece offers what others need as public attributes
+  or named records (``AxisController.parameters``, ``MoverIdentifier.state``) and takes results
+  back through its methods (``AxisController.account``).
+* **No private imports across modules**: ``from module import _name``.
+* **No kernel with more than** :data:`MAX_KERNEL_ARGS` **arguments**: a function decorated
+  with numba's ``njit``/``jit`` groups its inputs in records.
+
+A line that must break a rule for a reason outside this project (a private name of the
+standard library or of rclpy) says so with ``# contract: <reason>``. What is not yet brought
+under the rules is listed in :data:`PENDING` with its count: the check fails if a count
+grows, and also if it shrinks without the list being lowered, so the list only ever gets
+shorter and always says what is left. Exit status 1 with one line per finding, 0 when clean.
+"""
+from __future__ import annotations
+
+import ast
+import sys
+from collections import Counter
+from pathlib import Path
+
+MAX_KERNEL_ARGS = 12
+PRAGMA = '# contract:'
+
+#: What is left to bring under the rules (issue 28, item 2), per file and rule: the
+#: engine's compiled stretch still packs the drives', the plant's, the axes' and the
+#: coordinator's insides (the identifier offers its records since 2026-12-24), and these
+#: kernels take their arrays one by one.
+PENDING: dict[tuple[str, str], int] = {
+    ('pmlsm_sim/bench/engine.py', 'private attribute'): 23,
+    ('pmlsm_axis/kernels.py', 'kernel axis_sample'): 46,
+    ('pmlsm_axis/kernels.py', 'kernel estimate_axis'): 17,
+    ('pmlsm_axis/kernels.py', 'kernel monitor_axis'): 16,
+    ('pmlsm_axis/kernels.py', 'kernel monitor_step'): 15,
+    ('pmlsm_coordinator/kernels.py', 'kernel coordinate'): 28,
+    ('pmlsm_coordinator/kernels.py', 'kernel scheduled_gains'): 17,
+    ('pmlsm_coordinator/kernels.py', 'kernel cross_coupling'): 13,
+    ('pmlsm_identification/kernels.py', 'kernel sample_step'): 16,
+    ('pmlsm_identification/kernels.py', 'kernel _take_physical'): 14,
+    ('pmlsm_identification/kernels.py', 'kernel _regression_row'): 13,
+    ('pmlsm_sim/bench/engine_kernel.py', 'kernel record'): 18,
+    ('pmlsm_sim/bench/engine_kernel.py', 'kernel run_quiet'): 15,
+    ('pmlsm_sim/plant.py', 'kernel step_in_place'): 17,
+    ('pmlsm_sim/plant.py', 'kernel _lifted_step'): 13,
+}
+
+
+def _is_kernel(node: ast.FunctionDef) -> bool:
+    for deco in node.decorator_list:
+        target = deco.func if isinstance(deco, ast.Call) else deco
+        name = target.attr if isinstance(target, ast.Attribute) else getattr(target, 'id', '')
+        if name in ('njit', 'jit'):
+            return True
+    return False
+
+
+def _private(name: str) -> bool:
+    return name.startswith('_') and not (name.startswith('__') and name.endswith('__'))
+
+
+def findings(source: str) -> list[tuple[int, str, str]]:
+    """(line, rule key, text) of every break of the rules in ``source`` (a module's text).
+    Rule keys: 'private attribute', 'private import', 'kernel NAME' (the argument count is
+    the text's first word)."""
+    lines = source.splitlines()
+    out: list[tuple[int, str, str]] = []
+
+    def excused(lineno: int) -> bool:
+        return PRAGMA in lines[lineno - 1] if 0 < lineno <= len(lines) else False
+
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Attribute) and _private(node.attr):
+            base = node.value
+            if not (isinstance(base, ast.Name) and base.id in ('self', 'cls')) and not excused(node.lineno):
+                out.append((node.lineno, 'private attribute', f'{ast.unparse(node)}: a private attribute of '
+                            'another object (offer it as a public attribute or a record)'))
+        elif isinstance(node, ast.ImportFrom):
+            for alias in node.names:
+                if _private(alias.name) and not excused(node.lineno):
+                    out.append((node.lineno, 'private import', f'from {"." * node.level}{node.module or ""} import '
+                                f'{alias.name}: a private name of another module'))
+        elif isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and _is_kernel(node):
+            n = len(node.args.posonlyargs) + len(node.args.args) + len(node.args.kwonlyargs)
+            if n > MAX_KERNEL_ARGS and not excused(node.lineno):
+                out.append((node.lineno, f'kernel {node.name}', f'{n} arguments: kernel {node.name} takes more than '
+                            f'{MAX_KERNEL_ARGS} (group them in records)'))
+    return out
+
+
+def check(roots: list[Path]) -> list[str]:
+    """The problems in the ``.py`` files under ``roots``, as lines (none: clean)."""
+    problems: list[str] = []
+    counts: Counter[tuple[str, str]] = Counter()
+    where: dict[tuple[str, str], list[str]] = {}
+    for root in roots:
+        for path in sorted(root.rglob('*.py')):
+            parts = path.relative_to(root).parts
+            key_file = '/'.join(parts[1:] if len(parts) > 2 and parts[0] == parts[1] else parts)  # pkg/pkg/x -> pkg/x
+            for lineno, rule, text in findings(path.read_text(encoding='utf-8')):
+                key = (key_file, rule)
+                weight = int(text.split()[0]) if rule.startswith('kernel ') else 1
+                counts[key] += weight
+                where.setdefault(key, []).append(f'{path}:{lineno}: {text}')
+    for key in sorted(set(counts) | set(PENDING)):
+        have, allowed = counts.get(key, 0), PENDING.get(key, 0)
+        if have > allowed:
+            problems.extend(where[key] if allowed == 0 else
+                            [f'{key[0]}: {key[1]}: {have} where {allowed} are pending (PENDING in '
+                             f'tools/contract_lint.py); the new one(s):'] + where[key])
+        elif have < allowed:
+            problems.append(f'{key[0]}: {key[1]}: {have} left where PENDING in tools/contract_lint.py says '
+                            f'{allowed}: lower it to {have}' + (' (remove the entry)' if have == 0 else ''))
+    return problems
+
+
+def main(argv: list[str] | None = None) -> int:
+    roots = [Path(a) for a in (sys.argv[1:] if argv is None else argv)] or [Path('src')]
+    problems = check(roots)
+    for line in problems:
+        print(line)
+    return 1 if problems else 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
