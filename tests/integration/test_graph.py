@@ -306,6 +306,38 @@ def test_a_forged_fault_report_is_cleared_by_the_documented_resets(tmp_path, ros
 
 
 @pytest.mark.timeout(180)
+def test_a_forged_ok_in_the_drives_name_is_replaced_by_their_own_report_within_a_tenth_of_a_second(tmp_path,
+                                                                                                   ros_domain):
+    """Issue 27: a forged OK of the sim's, while axis2's drive fault was latched, cleared it in
+    the coordinator's table (a node process cannot tell writers apart), so a reset released
+    the hold. The sim reports a latched fault again every LATCHED_REPORT_SAMPLES: the forged
+    OK lasts at most that long, and the coordinator refuses the reset again after it."""
+    from std_srvs.srv import Trigger
+
+    from pmlsm_msgs_py.views import AxisFault, FaultReport
+    from pmlsm_sim.sim_node import LATCHED_REPORT_SAMPLES
+    axes = ['axis1', 'axis2', 'axis3']
+    graph = InProcessGraph(write_params(tmp_path, SCENARIO, 1.0), axes, ros_domain, intra_process=True)
+    try:
+        coordinator, sim = graph.coordinator, graph.sim
+        deadline = time.monotonic() + 120
+        graph.run_to(200, deadline)
+        sim.latch(np.array([False, True, False]), 'watchdog', {1: 'forced by the test'})
+        graph.run_to(210, deadline)
+        assert coordinator.active_errors() == ['sim/axis2: watchdog']
+        k = coordinator.last_sample
+        coordinator.on_faults(FaultReport(k * sim.period_ns, 'sim', [AxisFault(a) for a in axes],
+                                          sim.run_id).to_msg())      # as DDS hands it to a node process
+        assert coordinator.active_errors() == []
+        graph.run_to(k + LATCHED_REPORT_SAMPLES + 2, deadline)
+        assert coordinator.active_errors() == ['sim/axis2: watchdog']
+        refused = coordinator.on_reset_faults(Trigger.Request(), Trigger.Response())
+        assert not refused.success and 'faults still latched' in refused.message
+    finally:
+        graph.close()
+
+
+@pytest.mark.timeout(180)
 def test_a_hold_released_during_a_move_rejoins_without_overshoot(tmp_path, ros_domain):
     """A CI run of 2026-12-23: every axis held at +30 mm across two steps of a 1 Hz square wave
     and released 21 ms after the second, while the planned move stood at -14 mm and came at

@@ -78,6 +78,12 @@ _UNSET = {float: Parameter.Type.DOUBLE_ARRAY, int: Parameter.Type.INTEGER_ARRAY}
 
 
 RECORDER_SLACK_SAMPLES = 250   # lockstep with a recorder: the most samples it may fall behind
+#: While a drive fault is latched its report goes out again every this many samples (0.1 s
+#: at 1 kHz): a report said in the drives' name by another process (an OK while a drive is
+#: faulted) is replaced by the drives' own within it. Where writers cannot be told apart
+#: (one process per node: rclpy gives a callback no publisher gid) that is what limits a
+#: forged report.
+LATCHED_REPORT_SAMPLES = 100
 RECORDER_WAIT_S = 5.0          # the longest the sim waits for it to catch up, s
 
 
@@ -536,6 +542,8 @@ class SimNode(GraphNode):
         # What the drive held (its current limit, a quick stop), not what it was sent.
         self.applied_thrust = self.drives.force_constant * applied
         self.sample += 1
+        if not self.sample % LATCHED_REPORT_SAMPLES and (self.drives.faulted.any() or self.foreign_axes.any()):
+            self.publish_faults()
         if self.sample >= self.n_samples:
             self.finish()
         elif publish:
