@@ -33,7 +33,6 @@ PRAGMA = '# contract:'
 #: coordinator's insides (the identifier offers its records since 2026-12-24), and these
 #: kernels take their arrays one by one.
 PENDING: dict[tuple[str, str], int] = {
-    ('pmlsm_sim/bench/engine.py', 'private attribute'): 23,
     ('pmlsm_axis/kernels.py', 'kernel axis_sample'): 46,
     ('pmlsm_axis/kernels.py', 'kernel estimate_axis'): 17,
     ('pmlsm_axis/kernels.py', 'kernel monitor_axis'): 16,

@@ -129,6 +129,24 @@ class AxisState(NamedTuple):
     new_fault: np.ndarray       # a fault latched in this sample (bool)
 
 
+class AxisConstants(NamedTuple):
+    """What :func:`.kernels.axis_sample` takes beside the parameters and the state, for a
+    sample of a given length (:meth:`AxisController.compiled_constants`)."""
+
+    observer_on: bool             # the extended state observer runs
+    observer_started: bool        # it has history
+    load_feedforward: bool        # the observer's load estimate is fed forward
+    feedforward_alpha: float      # its low-pass coefficient
+    velocity_started: bool        # the velocity filter has history
+    velocity_alpha: float         # its coefficient
+    smc: bool                     # the law is the SMC (else the PID)
+    law_started: bool             # the SMC's integral has history
+    phi: np.ndarray               # the observer's discrete model
+    gamma: np.ndarray
+    observer_gain: np.ndarray
+    force_constant: np.ndarray    # k_t per axis, N/A
+
+
 class AxisController:
     """Position loops of N axes with per-axis configurations (N = 1 in an axis node)."""
 
@@ -319,6 +337,14 @@ class AxisController:
         self._constants = (alpha, phi, gamma, gain, self._feedforward_coefficient(dt))
         self._constants_dt = dt
         return self._constants
+
+    def compiled_constants(self, dt: float) -> AxisConstants:
+        """The constants of a sample of ``dt`` s (:meth:`sample_constants`) and the flags of
+        what has history, as the engine's compiled loop takes them."""
+        alpha, phi, gamma, gain_o, ff_alpha = self.sample_constants(dt)
+        return AxisConstants(self.observer_config.enabled, self.observer.started, self._load_feedforward, ff_alpha,
+                             self.velocity.started, alpha, self._smc, self._smc and self.law.started, phi, gamma,
+                             gain_o, self.force_constant)
 
     def finish(self, status: int, dt: float, force: np.ndarray, target: np.ndarray, iq: np.ndarray) -> np.ndarray:
         """The rest of a sample after :func:`.kernels.axis_sample` returned ``status`` (>= 0)

@@ -43,6 +43,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -148,6 +149,32 @@ def coordinated_reference(config: CoordinatorConfig, base: Reference, force_limi
                                  config.sync.jerk_time_s, source)
 
 
+class CoordinatorKernel(NamedTuple):
+    """What the engine's compiled loop reads and writes of the coordinator, in the order it
+    takes them (:meth:`Coordinator.begin_compiled`): the coordinator's own arrays and the
+    loop's outputs of this stretch."""
+
+    strategy: int                 # 0 parallel, 1 master-slave, 2 acc, 3 vgacc
+    derivative_alpha: float       # the derivative low-pass's coefficient at the sample time
+    started: bool                 # the coupling PID has history
+    settings: np.ndarray          # kernels.SETTINGS
+    axis_parameters: np.ndarray
+    good_mass: np.ndarray         # last good estimates per axis
+    good_friction: np.ndarray
+    good: np.ndarray
+    conclusion: np.ndarray        # the fuzzy schedule's tables
+    output_sets: np.ndarray
+    area_weights: np.ndarray
+    moment_weights: np.ndarray
+    integral: np.ndarray          # int E_i dt, m*s
+    derivative: np.ndarray        # filtered dE_i/dt, m/s
+    last_sync: np.ndarray         # E_i of the sample before
+    errors: np.ndarray            # the stretch's outputs: e_i, E_i, gains, compensation
+    synergistic: np.ndarray
+    gains: np.ndarray
+    compensation: np.ndarray
+
+
 class Coordinator:
     """Per-axis compensation c_i (m) of N >= 2 axes in a ring.
 
@@ -248,6 +275,27 @@ class Coordinator:
         self._started = False
         self.compensation[:] = 0.0
         self.gains[:] = 1.0
+
+    def begin_compiled(self, dt: float) -> CoordinatorKernel:
+        """Hand samples of ``dt`` s to the engine's compiled loop: the coordinator's arrays as
+        the loop updates them, with fresh output arrays for the stretch (the gains start as
+        the last sample's)."""
+        n, schedule = self.n_axes, self.schedule
+        return CoordinatorKernel(
+            kernels.STRATEGY_CODES[self.config.strategy], self.derivative_coefficient(dt), self._started,
+            self.settings, self.axis_parameters, self.good_mass, self.good_friction, self.good, schedule.conclusion,
+            schedule.output_sets, schedule.area_weights, schedule.moment_weights, self.integral, self.derivative,
+            self._last_sync, np.zeros(n), np.zeros(n), self.gains.copy(), np.zeros(n))
+
+    def end_compiled(self, record: CoordinatorKernel, reached: bool, rejected: int) -> None:
+        """Take back a compiled stretch begun with ``record``: ``reached``, the loop ran this
+        coordinator at least once (its outputs are the last sample's); ``rejected`` converged
+        estimates it refused."""
+        if reached:
+            self._started = self._started or record.strategy >= kernels.STRATEGY_CODES['acc']
+            self.errors, self.synergistic, self.compensation = record.errors, record.synergistic, record.compensation
+            self.gains = record.gains
+        self.rejected_estimates += rejected
 
     def derivative_coefficient(self, dt: float) -> float:
         """Coefficient of the coupling derivative's low-pass for a sample of ``dt`` s."""

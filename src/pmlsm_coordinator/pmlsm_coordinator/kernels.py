@@ -32,6 +32,11 @@ ERROR_SCALE, MASS_SPAN, FRICTION_SPAN, OUT_LO, OUT_HI, GAIN_MIN, GAIN_MAX, KP, K
 
 # -- fuzzy schedule (fuzzy.py) ----------------------------------------------------------------
 
+
+#: The strategies' numbers in the kernels (the compiled loop's ``strategy``): below 2 the
+#: plain references, from 2 on the cross-coupling.
+STRATEGY_CODES = {'parallel': 0, 'master-slave': 1, 'acc': 2, 'vgacc': 3}
+
 @numba.njit(cache=True)
 def mamdani_centroid(inputs: np.ndarray, conclusion: np.ndarray, output_sets: np.ndarray, area_w: np.ndarray,
                      moment_w: np.ndarray, out: np.ndarray) -> None:

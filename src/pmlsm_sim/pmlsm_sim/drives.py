@@ -34,7 +34,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -45,7 +45,7 @@ from .encoder import IncrementalEncoder
 from .loads import Load, LoadSchedule
 from .motors import CurrentLoopParams, MotorParams
 from .errors import SimConfigError
-from .plant import I_D, I_Q, V, X, DrivePlant, trip_check
+from .plant import I_D, I_Q, V, X, DrivePlant, PlantKernel, trip_check
 
 if TYPE_CHECKING:
     from .cabinet import Cabinet
@@ -105,6 +105,23 @@ class DriveLimits:
                                  f'position_max_m = {self.position_max_m!r}')
 
 
+class DrivesKernel(NamedTuple):
+    """What the engine's compiled loop reads and writes of the drives, in its order
+    (:meth:`SimulatedDrives.begin_compiled`): their own arrays, no copies."""
+
+    zero_m: np.ndarray              # the encoders' zero, m
+    resolution_m: float             # their increment, m
+    last_reading: np.ndarray        # the previous encoder reading, m
+    velocity_mps: np.ndarray        # the encoder velocity of the last measurement, m/s
+    loads_N: np.ndarray             # every sample's load force per axis, N (LoadSchedule.forces_N)
+    force_constant: np.ndarray      # k_t, N/A
+    applied_iq_A: np.ndarray        # i_q* held over the last sample, A
+    last_position: np.ndarray       # the positions before the last step, m
+    trip_code: np.ndarray           # plant.trip_check's answer per axis
+    trip_limits: np.ndarray         # what trip_check takes, a row per axis
+    plant: PlantKernel              # the motors' (DrivePlant.kernel_record)
+
+
 class SimulatedDrives:
     """Drives, motors, loads and encoders of N axes.
 
@@ -157,6 +174,7 @@ class SimulatedDrives:
         self._brake_position = np.zeros(self.n_axes)
         self._last_position = np.zeros(self.n_axes)     # the positions before the last step, m
         self._trip_code = np.zeros(self.n_axes, dtype=np.int64)
+        self._compiled_from = 0                        # begin_compiled's sample
         self.trips: list[dict] = []                     # every trip: axis index, code, sample, message
 
 
@@ -190,6 +208,36 @@ class SimulatedDrives:
         self.velocity_mps = velocity
         self._measured_sample = self.sample
         return y, velocity, self.plant.thrust_N
+
+    @property
+    def next_mass_change_sample(self) -> int | None:
+        """The sample of the next mass change still to come (None: none is)."""
+        return self._mass_changes[0][0] if self._mass_changes else None
+
+    def begin_compiled(self, k: int) -> DrivesKernel | None:
+        """Hand samples k.. to the compiled loop: the drives' arrays as it steps them (None if
+        the drives are not at sample k). The arrays that :meth:`measure` and :meth:`apply`
+        rebind every sample are made fresh first, so none is shared with a caller's copy."""
+        if self.sample != k:
+            return None
+        self._compiled_from = k
+        self._last_reading = self._last_reading.copy()
+        self.velocity_mps = self.velocity_mps.copy()
+        self.applied_iq_A = np.array(self.applied_iq_A, dtype=float)
+        return DrivesKernel(self.encoder.zero_m, self.encoder.resolution_m, self._last_reading, self.velocity_mps,
+                            self.loads.forces_N, self.force_constant, self.applied_iq_A, self._last_position,
+                            self._trip_code, self.trip_limits, self.plant.kernel_record())
+
+    def end_compiled(self, stepped: int, measured: int, tripped: bool) -> None:
+        """Take back what the compiled loop did from :meth:`begin_compiled`'s sample on: it
+        stepped ``stepped`` samples and measured ``measured``; ``tripped``: a drive tripped in
+        the sample after the stepped ones (its step done, the trip not yet latched)."""
+        k = self._compiled_from
+        self.sample = k + stepped
+        self._measured_sample = k + measured - 1
+        if tripped:
+            self._trip(self._last_position)
+            self.sample += 1
 
     def fault(self, mask: np.ndarray) -> np.ndarray:
         """Latch a fault on the drives in ``mask``: they quick-stop from the last measured

@@ -120,3 +120,9 @@ class LoadSchedule:
     def force_N(self, sample: int) -> np.ndarray:
         """Load force per axis at position sample ``sample`` (spring excluded), N."""
         return self._force[sample]
+
+    @property
+    def forces_N(self) -> np.ndarray:
+        """Every sample's load force per axis (spring excluded), N, shape (samples, axes):
+        the table the compiled loop indexes (the schedule's own; not to be written)."""
+        return self._force

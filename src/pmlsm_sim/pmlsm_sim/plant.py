@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -184,6 +185,28 @@ def trip_check(state: np.ndarray, peak_current: np.ndarray, limits: np.ndarray, 
     return tripped
 
 
+class PlantKernel(NamedTuple):
+    """The plant's arrays and constants as :func:`step_in_place` reads them (the engine's
+    compiled loop; :meth:`DrivePlant.kernel_record`): the plant's own arrays, no copies, so
+    what the loop writes is the plant's state."""
+
+    state: np.ndarray              # per axis: x m, v m/s, i_q A, the current loop's integral V
+    peak_current: np.ndarray       # I_peak, A
+    lifted: np.ndarray             # the exact sub-step map per axis
+    spring_force_at_zero: np.ndarray   # k_s x_0, N
+    kp_current: np.ndarray         # the current loop's K_p, V/A
+    ki_substep: np.ndarray         # its K_i over one sub-step, V/A
+    inductance: np.ndarray         # L, H
+    flux: np.ndarray               # flux linkage, Wb
+    pi_over_tau: np.ndarray        # pi / tau_p, rad/m
+    voltage_limit: np.ndarray      # V
+    sub_ad: np.ndarray             # one sub-step's A_d (the voltage-limited path)
+    sub_bd: np.ndarray             # its B_d
+    substeps: int                  # sub-steps per position sample
+    sw: np.ndarray                 # scratch: a sub-step's state and input
+    over: np.ndarray               # scratch: axes at their voltage limit (bool)
+
+
 class DrivePlant:
     """N drives with their PMLSMs, stepped one position sample at a time.
 
@@ -325,6 +348,13 @@ class DrivePlant:
                          self.ki_substep, self.inductance, self.flux, self.pi_over_tau, self.voltage_limit,
                          self._sub_ad, self._sub_bd, self.substeps, self._sw, self.state, self._over):
             self.saturated_samples += 1
+
+    def kernel_record(self) -> PlantKernel:
+        """The plant's arrays as the compiled loop steps them (read anew: a mass change
+        rebuilds an axis's map in place, a record made before still holds it)."""
+        return PlantKernel(self.state, self.peak_current, self._lifted, self._spring_force_at_zero, self.kp_current,
+                           self.ki_substep, self.inductance, self.flux, self.pi_over_tau, self.voltage_limit,
+                           self._sub_ad, self._sub_bd, self.substeps, self._sw, self._over)
 
     def compile_kernels(self) -> None:
         """Load the compiled steps (linear and voltage-limited) now, on a copy of one axis's

@@ -49,7 +49,7 @@ from pmlsm_msgs_py.protocol import held_setpoint
 from ..drives import SimulatedDrives
 from ..plant import I_Q, X
 from . import engine_kernel
-from .engine_kernel import RECORDED_ROWS, STRATEGY_CODES, record
+from .engine_kernel import RECORDED_ROWS, record
 from .scenario import Scenario
 
 @dataclass
@@ -273,46 +273,29 @@ class Engine:
     def _compiled_stretch(self, k: int, stop: int) -> int:
         """Run samples k.. (before ``stop`` and the next mass change) through
         :func:`.engine_kernel.run_quiet`; take back what it did; finish a sample it stopped
-        within. Returns the first sample not run."""
+        within. Returns the first sample not run. Each piece hands the loop its arrays as a
+        named record and takes the loop's results back through its own methods."""
         drives, axes, ident, coord = self.drives, self.axes, self.identifier, self.coordinator
-        sc, dt = self.scenario, self.scenario.sample_time_s
-        if drives._mass_changes:
-            stop = min(stop, drives._mass_changes[0][0])
-        if stop <= k or drives.sample != k:
+        dt, n = self.scenario.sample_time_s, self.scenario.axes
+        change = drives.next_mass_change_sample
+        if change is not None:
+            stop = min(stop, change)
+        if stop <= k:
             return k
-        n = sc.axes
-        plant = drives.plant
+        drives_k = drives.begin_compiled(k)
+        if drives_k is None:
+            return k
         # Fresh arrays where the Python loop rebinds its own each sample (none is shared).
         self._comp, self._gain, self._force_prev = (np.array(a, dtype=float) for a in
                                                     (self._comp, self._gain, self._force_prev))
-        drives._last_reading = drives._last_reading.copy()
-        drives.velocity_mps = drives.velocity_mps.copy()
-        drives.applied_iq_A = np.array(drives.applied_iq_A, dtype=float)
-        coord_out = tuple(np.zeros(n) for _ in range(3)) + (coord.gains.copy(),)
+        coord_k = coord.begin_compiled(dt)
         y, force, target, iq, force_cmd = (np.zeros(n) for _ in range(5))
         r_vec, rate_vec, accel_vec = np.zeros(1), np.zeros(1), np.zeros(1)
-        alpha, phi, gamma, gain_o, ff_alpha = axes.sample_constants(dt)
-        smc = axes._smc
-        obs_cfg = axes.observer_config
-        settings_c = coord.config
         counters = np.zeros(6, dtype=np.int64)
         scalars = np.zeros(4)
-        errors, sync, comp_next, gains_c = coord_out[0], coord_out[1], coord_out[2], coord_out[3]
         k_end, why = engine_kernel.run_quiet(
-            k, stop, dt, drives.sample_time_s, self.reference.view(),
-            (obs_cfg.enabled, axes.observer.started, axes._load_feedforward, ff_alpha, axes.velocity.started, alpha,
-             smc, smc and axes.law.started, phi, gamma, gain_o, axes.force_constant),
-            tuple(axes.parameters), tuple(axes.state),
-            (STRATEGY_CODES[settings_c.strategy], coord.derivative_coefficient(dt), coord._started, coord.settings,
-             coord.axis_parameters, coord.good_mass, coord.good_friction, coord.good, coord.schedule.conclusion,
-             coord.schedule.output_sets, coord.schedule.area_weights, coord.schedule.moment_weights, coord.integral,
-             coord.derivative, coord._last_sync, errors, sync, gains_c, comp_next),
-            (ident.constants, ident.state),
-            (plant.state, drives.encoder.zero_m, drives.encoder.resolution_m, drives._last_reading,
-             drives.velocity_mps, drives.loads._force, drives.force_constant, plant.peak_current, plant._lifted,
-             plant._spring_force_at_zero, plant.kp_current, plant.ki_substep, plant.inductance, plant.flux,
-             plant.pi_over_tau, plant.voltage_limit, plant._sub_ad, plant._sub_bd, plant.substeps, plant._sw,
-             plant._over, drives.applied_iq_A, drives._last_position, drives._trip_code, drives.trip_limits),
+            k, stop, dt, drives.sample_time_s, self.reference.view(), axes.compiled_constants(dt),
+            tuple(axes.parameters), tuple(axes.state), coord_k, (ident.constants, ident.state), drives_k,
             (self._comp, self._gain, self._force_prev, y, force, target, iq, force_cmd, r_vec, rate_vec, accel_vec),
             (self.trace.t, self.trace.reference, self._rows, self.trace.converged), counters, scalars)
         completed = int(counters[engine_kernel.COMPLETED])
@@ -322,14 +305,10 @@ class Engine:
         axes_done = completed + (1 if why == engine_kernel.STOP_TRIP else 0)   # the axes finished these
         self.compiled_samples += axes_done
         # What the Python methods would have counted and kept (the identifier counts its own).
-        drives.sample = k + completed
-        drives._measured_sample = k + reached - 1
-        if reached:
-            coord._started = coord._started or STRATEGY_CODES[settings_c.strategy] >= 2
-            coord.errors, coord.synergistic, coord.compensation = errors, sync, comp_next
-            coord.gains = gains_c
-        coord.rejected_estimates += int(counters[engine_kernel.REJECTED])
-        plant.saturated_samples += int(counters[engine_kernel.SATURATED_SAMPLES])
+        drives.end_compiled(completed, reached, why == engine_kernel.STOP_TRIP)
+        coord.end_compiled(coord_k, reached > 0, int(counters[engine_kernel.REJECTED]))
+        comp_next = coord_k.compensation
+        drives.plant.saturated_samples += int(counters[engine_kernel.SATURATED_SAMPLES])
         if axes_done:
             axes.account(axes_done, int(counters[engine_kernel.CLAMPED_SAMPLES]),
                          int(counters[engine_kernel.CAPPED_SAMPLES]))
@@ -347,8 +326,6 @@ class Engine:
             self._after_axes(k_end, t, y, r, iq_ref, self._comp, comp_next.copy())
             return k_end + 1
         if why == engine_kernel.STOP_TRIP:
-            drives._trip(drives._last_position)
-            drives.sample += 1
             self._after_step(comp_next.copy())
             return k_end + 1
         return k_end

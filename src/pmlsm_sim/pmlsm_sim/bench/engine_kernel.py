@@ -62,8 +62,6 @@ STOP_NAMES = ('end', 'plan', 'fault', 'trip', 'not_finite')
 #: drive, converged estimates the coordinator refused, and the axes' status of the sample
 #: it stopped in.
 COMPLETED, CLAMPED_SAMPLES, CAPPED_SAMPLES, SATURATED_SAMPLES, REJECTED, STATUS = range(6)
-#: Strategy numbers of :func:`run_quiet`.
-STRATEGY_CODES = {'parallel': 0, 'master-slave': 1, 'acc': 2, 'vgacc': 3}
 
 
 @numba.njit(cache=True)
@@ -110,8 +108,10 @@ def _build(digest: str):
                   coordinator: tuple, ident: tuple, drives: tuple, loop: tuple, trace: tuple,
                   counters: np.ndarray, scalars: np.ndarray) -> tuple[int, int]:
         """Run samples ``k``, ``k + 1``, ... up to ``k_stop`` (excluded) while they are quiet
-        (module docstring); returns (the sample it stopped at, STOP_*). The tuples hold the
-        pieces' arrays, updated in place (see :meth:`Engine._compiled_stretch`)."""
+        (module docstring); returns (the sample it stopped at, STOP_*). The records are the
+        pieces' own (AxisConstants, AxisParameters, AxisState, CoordinatorKernel, the
+        identifier's constants and state, DrivesKernel with PlantKernel), updated in place;
+        ``strategy`` is :data:`pmlsm_coordinator.kernels.STRATEGY_CODES`'s."""
         if len(digest) == 0:        # the closure's digest keys numba's cache (module docstring)
             return k, STOP_END
         kind, params, shape, pieces, count, jerk_time_s, horizon, next_start = reference
@@ -124,9 +124,10 @@ def _build(digest: str):
          moment_w, c_integral, c_derivative, c_last_sync, errors, sync, gains_c, comp_next) = coordinator
         i_constants, i_state = ident
         mass_kg, friction_Nspm, converged = i_state.mass_kg, i_state.friction_Nspm, i_state.converged
-        (state, zero, resolution, last_reading, velocity_mps, loads, drive_kt, peak, lifted, spring_at_zero, kp,
-         ki_t, ell, flux, pi_over_tau, u_max, sub_ad, sub_bd, substeps, sw, over, applied, last_position,
-         trip_code, trip_limits) = drives
+        (zero, resolution, last_reading, velocity_mps, loads, drive_kt, applied, last_position, trip_code, trip_limits,
+         plant_k) = drives
+        (state, peak, lifted, spring_at_zero, kp, ki_t, ell, flux, pi_over_tau, u_max, sub_ad, sub_bd, substeps, sw,
+         over) = plant_k
         comp, gain, force_prev, y, force, target, iq, force_cmd, r_vec, rate_vec, accel_vec = loop
         times, references, rows, converged_rows = trace
         n = y.shape[0]
