@@ -29,13 +29,31 @@ def ros_domain():
 
 
 @pytest.fixture
-def context(ros_domain):
-    """An rclpy Context of its own on the test's domain (nodes built in the test process)."""
+def context(ros_domain, monkeypatch):
+    """An rclpy Context of its own on the test's domain (nodes built in the test process).
+    Every node built on it is destroyed when the test ends, also when the test failed before
+    its own clean-up: a node left alive (held by the failure's traceback) keeps the context's
+    participant on the domain, which the next test then claims and finds taken (a fresh
+    clone's run on 2026-12-24: one failing test's /axis2 failed the 14 fault cases after it)."""
+    import weakref
+
     import rclpy
     from rclpy.context import Context
+    from rclpy.node import Node
     ctx = Context()
     rclpy.init(context=ctx, domain_id=ros_domain)
+    built: weakref.WeakSet = weakref.WeakSet()
+    init = Node.__init__
+
+    def tracked_init(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        if self.context is ctx:
+            built.add(self)
+
+    monkeypatch.setattr(Node, '__init__', tracked_init)
     yield ctx
+    for node in list(built):
+        node.destroy_node()           # a second destroy (the test's own) is harmless
     rclpy.shutdown(context=ctx)
     ctx.destroy()     # the participant leaves the domain now, not when it is collected
 

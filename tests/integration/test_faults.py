@@ -275,7 +275,7 @@ def test_axis_refuses_bad_input_and_keeps_its_state(context):
         node.on_setpoint(_setpoint(k, 0.03))
         node.on_state(_state(k, 0.0))
     before = (node.answered, node.controller.velocity.velocity.copy(), node.controller.law.z.copy())
-    bad = faults._bad_messages(PERIOD, 200, AXES)
+    bad = faults.bad_messages(PERIOD, 200, AXES)
     for m in bad['state']:
         node.on_state(m)
     for m in bad['setpoint']:
