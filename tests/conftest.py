@@ -35,6 +35,7 @@ def context(ros_domain, monkeypatch):
     its own clean-up: a node left alive (held by the failure's traceback) keeps the context's
     participant on the domain, which the next test then claims and finds taken (a fresh
     clone's run on 2026-12-24: one failing test's /axis2 failed the 14 fault cases after it)."""
+    import functools
     import weakref
 
     import rclpy
@@ -50,12 +51,16 @@ def context(ros_domain, monkeypatch):
         if self.context is ctx:
             built.add(self)
 
-    monkeypatch.setattr(Node, '__init__', tracked_init)
-    yield ctx
-    for node in list(built):
-        node.destroy_node()           # a second destroy (the test's own) is harmless
-    rclpy.shutdown(context=ctx)
-    ctx.destroy()     # the participant leaves the domain now, not when it is collected
+    monkeypatch.setattr(Node, '__init__', functools.wraps(init)(tracked_init))
+    try:
+        yield ctx
+    finally:
+        try:
+            for node in list(built):
+                node.destroy_node()   # a second destroy (the test's own) is harmless
+        finally:
+            ctx.try_shutdown()        # the test may have shut it down itself
+            ctx.destroy()     # the participant leaves the domain now, not when it is collected
 
 
 @pytest.fixture

@@ -5,10 +5,13 @@
 Three rules, each on the syntax tree of every ``.py`` file:
 
 * **No reading another object's private attributes**: ``x._name`` where ``x`` is not
-  ``self`` or ``cls`` (dunders aside). A piece offers what others need as public attributes
+  ``self`` or ``cls`` (dunders aside), ``getattr(x, '_name')`` and its kin, and
+  ``x.__dict__``. A piece offers what others need as public attributes
   or named records (``AxisController.parameters``, ``MoverIdentifier.state``) and takes results
   back through its methods (``AxisController.account``).
-* **No private imports across modules**: ``from module import _name``.
+* **No private imports across modules**: ``from module import _name``, and imports of
+  another package's private module (``import a._b``, ``from a._b import c``; a package's
+  own, ``from ._checks import c``, is its business).
 * **No kernel with more than** :data:`MAX_KERNEL_ARGS` **arguments**: a function decorated
   with numba's ``njit``/``jit`` groups its inputs in records.
 
@@ -73,17 +76,33 @@ def findings(source: str) -> list[tuple[int, str, str]]:
     def excused(lineno: int) -> bool:
         return PRAGMA in lines[lineno - 1] if 0 < lineno <= len(lines) else False
 
+    def own(base: ast.expr) -> bool:
+        return isinstance(base, ast.Name) and base.id in ('self', 'cls')
+
     for node in ast.walk(ast.parse(source)):
-        if isinstance(node, ast.Attribute) and _private(node.attr):
-            base = node.value
-            if not (isinstance(base, ast.Name) and base.id in ('self', 'cls')) and not excused(node.lineno):
-                out.append((node.lineno, 'private attribute', f'{ast.unparse(node)}: a private attribute of '
-                            'another object (offer it as a public attribute or a record)'))
+        if isinstance(node, ast.Attribute) and (_private(node.attr) or node.attr == '__dict__'):
+            if not own(node.value) and not excused(node.lineno):
+                what = 'the attribute dictionary' if node.attr == '__dict__' else 'a private attribute'
+                out.append((node.lineno, 'private attribute', f'{ast.unparse(node)}: {what} of another object '
+                            '(offer what is needed as a public attribute or a record)'))
+        elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and \
+                node.func.id in ('getattr', 'hasattr', 'setattr', 'delattr') and len(node.args) >= 2 and \
+                isinstance(node.args[1], ast.Constant) and isinstance(node.args[1].value, str) and \
+                _private(node.args[1].value) and not own(node.args[0]) and not excused(node.lineno):
+            out.append((node.lineno, 'private attribute', f'{ast.unparse(node)}: a private attribute of another '
+                        'object, by name'))
         elif isinstance(node, ast.ImportFrom):
+            module = node.module or ''
+            # a private module of one's own package (``from ._checks import x``) is the package's
+            foreign_module = node.level == 0 and any(_private(part) for part in module.split('.'))
             for alias in node.names:
-                if _private(alias.name) and not excused(node.lineno):
-                    out.append((node.lineno, 'private import', f'from {"." * node.level}{node.module or ""} import '
+                if (_private(alias.name) or foreign_module) and not excused(node.lineno):
+                    out.append((node.lineno, 'private import', f'from {"." * node.level}{module} import '
                                 f'{alias.name}: a private name of another module'))
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                if any(_private(part) for part in alias.name.split('.')) and not excused(node.lineno):
+                    out.append((node.lineno, 'private import', f'import {alias.name}: a private module'))
         elif isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and _is_kernel(node):
             n = len(node.args.posonlyargs) + len(node.args.args) + len(node.args.kwonlyargs)
             if n > MAX_KERNEL_ARGS and not excused(node.lineno):

@@ -31,6 +31,21 @@ def test_a_private_import_is_found_and_a_public_one_is_not():
     assert rules('from .engine import Engine, _hidden\nfrom os import path\n') == [(1, 'private import')]
 
 
+def test_a_private_attribute_by_name_or_through_the_dict_is_found():
+    assert rules('''
+        getattr(other, '_x', None)
+        hasattr(other, 'public')
+        setattr(self, '_mine', 1)
+        other.__dict__.get('_y')
+        self.__dict__
+        ''') == [(2, 'private attribute'), (5, 'private attribute')]
+
+
+def test_another_packages_private_module_is_found_and_ones_own_is_not():
+    assert rules('import numba._helperlib\nfrom rclpy._rclpy_pybind11 import Node\nfrom ._checks import check_dt\n') \
+        == [(1, 'private import'), (2, 'private import')]
+
+
 @pytest.mark.parametrize('decorator', ['@numba.njit(cache=True)', '@njit', '@numba.jit(nopython=True)'])
 def test_a_kernel_with_more_than_twelve_arguments_is_found(decorator):
     args13 = ', '.join(f'a{i}' for i in range(13))

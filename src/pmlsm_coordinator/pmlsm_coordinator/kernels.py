@@ -28,14 +28,13 @@ NOMINAL_MASS, NOMINAL_FRICTION, MASS_REF, FRICTION_REF, MASS_LOW, MASS_HIGH, FRI
 SETTINGS = ('error_scale', 'mass_span', 'friction_span', 'out_lo', 'out_hi', 'gain_min', 'gain_max', 'kp', 'ki',
             'kd', 'max_compensation')
 ERROR_SCALE, MASS_SPAN, FRICTION_SPAN, OUT_LO, OUT_HI, GAIN_MIN, GAIN_MAX, KP, KI, KD, MAX_COMPENSATION = range(11)
+#: The strategies' numbers in the kernels (the compiled loop's ``strategy``): below 2 the
+#: plain references, from 2 on the cross-coupling.
+STRATEGY_CODES = {'parallel': 0, 'master-slave': 1, 'acc': 2, 'vgacc': 3}
 
 
 # -- fuzzy schedule (fuzzy.py) ----------------------------------------------------------------
 
-
-#: The strategies' numbers in the kernels (the compiled loop's ``strategy``): below 2 the
-#: plain references, from 2 on the cross-coupling.
-STRATEGY_CODES = {'parallel': 0, 'master-slave': 1, 'acc': 2, 'vgacc': 3}
 
 @numba.njit(cache=True)
 def mamdani_centroid(inputs: np.ndarray, conclusion: np.ndarray, output_sets: np.ndarray, area_w: np.ndarray,

@@ -90,6 +90,9 @@ PROFILE = Path(__file__).with_name('composed_profile.xml')
 PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 
 _BUSES: 'weakref.WeakKeyDictionary[object, IntraProcessBus]' = weakref.WeakKeyDictionary()   # context -> bus
+# What create_publisher / create_subscription made for each node (published(), refused_from_outside()).
+_NODE_PUBLISHERS: 'weakref.WeakKeyDictionary[Node, list]' = weakref.WeakKeyDictionary()
+_NODE_SUBSCRIPTIONS: 'weakref.WeakKeyDictionary[Node, list[LocalSubscription]]' = weakref.WeakKeyDictionary()
 
 
 class LocalSubscription:
@@ -620,7 +623,7 @@ def published(node: Node) -> dict[str, int]:
     """Messages ``node`` published per topic through :func:`create_publisher` (what the
     launcher compares with a recording)."""
     out: dict[str, int] = {}
-    for pub in node.__dict__.get('_pmlsm_publishers', ()):
+    for pub in _NODE_PUBLISHERS.get(node, ()):
         out[pub.topic_name] = out.get(pub.topic_name, 0) + pub.published
     return out
 
@@ -630,7 +633,7 @@ def refused_from_outside(node: Node) -> dict[str, int]:
     from another process where every writer of their topic is in this one
     (:meth:`IntraProcessBus.close_to_outside_writers`); empty if none."""
     out: dict[str, int] = {}
-    for sub in node.__dict__.get('_pmlsm_subscriptions', ()):
+    for sub in _NODE_SUBSCRIPTIONS.get(node, ()):
         if sub.refused_outside:
             out[sub.topic] = out.get(sub.topic, 0) + sub.refused_outside
     return out
@@ -714,7 +717,7 @@ def create_publisher(node: Node, msg_type: type, topic: str, qos: QoSProfile):
     bus = bus_for(node.context)
     wrapped = (CountingPublisher(publisher) if bus is None else
                IntraProcessPublisher(bus, publisher, node.get_fully_qualified_name()))
-    node.__dict__.setdefault('_pmlsm_publishers', []).append(wrapped)
+    _NODE_PUBLISHERS.setdefault(node, []).append(wrapped)
     return wrapped
 
 
@@ -741,5 +744,5 @@ def create_subscription(node: Node, msg_type: type, topic: str, callback: Callab
     local = LocalSubscription.for_qos(node.resolve_topic_name(topic), callback, qos, urgent)
     subscription = node.create_subscription(msg_type, topic, local.from_dds, qos)
     bus.register(local)              # only once its DDS reader exists (the outside-reader count relies on it)
-    node.__dict__.setdefault('_pmlsm_subscriptions', []).append(local)
+    _NODE_SUBSCRIPTIONS.setdefault(node, []).append(local)
     return subscription

@@ -180,7 +180,7 @@ def validating_callback(node: Node, apply: Callable[[dict[str, object]], None]) 
 def check_overrides(node: Node) -> None:
     """Refuse parameters given to ``node`` (parameter file, ``-p``) that it does not declare:
     a misspelt field would otherwise be ignored without a word. Raises ValueError naming them."""
-    overrides = getattr(node, '_parameter_overrides', {}) or {}
+    overrides = getattr(node, '_parameter_overrides', {}) or {}   # contract: rclpy's (no public accessor)
     unknown = sorted(name for name in overrides if not node.has_parameter(name))
     if unknown:
         raise ValueError(f'{node.get_name()}: unknown parameter(s) {", ".join(unknown)}; declared: '

@@ -106,8 +106,10 @@ class DriveLimits:
 
 
 class DrivesKernel(NamedTuple):
-    """What the engine's compiled loop reads and writes of the drives, in its order
-    (:meth:`SimulatedDrives.begin_compiled`): their own arrays, no copies."""
+    """What the engine's compiled loop reads and writes of the drives
+    (:meth:`SimulatedDrives.begin_compiled`, read by field name): the drives' own arrays, so
+    what the loop writes is theirs (the three that the Python path rebinds every sample are
+    made fresh when the stretch begins)."""
 
     zero_m: np.ndarray              # the encoders' zero, m
     resolution_m: float             # their increment, m
@@ -174,7 +176,7 @@ class SimulatedDrives:
         self._brake_position = np.zeros(self.n_axes)
         self._last_position = np.zeros(self.n_axes)     # the positions before the last step, m
         self._trip_code = np.zeros(self.n_axes, dtype=np.int64)
-        self._compiled_from = 0                        # begin_compiled's sample
+        self._compiled_from: int | None = None         # begin_compiled's sample, until end_compiled
         self.trips: list[dict] = []                     # every trip: axis index, code, sample, message
 
 
@@ -233,6 +235,9 @@ class SimulatedDrives:
         stepped ``stepped`` samples and measured ``measured``; ``tripped``: a drive tripped in
         the sample after the stepped ones (its step done, the trip not yet latched)."""
         k = self._compiled_from
+        if k is None:
+            raise RuntimeError('end_compiled without begin_compiled')
+        self._compiled_from = None
         self.sample = k + stepped
         self._measured_sample = k + measured - 1
         if tripped:

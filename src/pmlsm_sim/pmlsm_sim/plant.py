@@ -350,8 +350,8 @@ class DrivePlant:
             self.saturated_samples += 1
 
     def kernel_record(self) -> PlantKernel:
-        """The plant's arrays as the compiled loop steps them (read anew: a mass change
-        rebuilds an axis's map in place, a record made before still holds it)."""
+        """The plant's arrays as the compiled loop steps them, taken at each stretch (a mass
+        change rebuilds an axis's map inside the same arrays, and a stretch ends before one)."""
         return PlantKernel(self.state, self.peak_current, self._lifted, self._spring_force_at_zero, self.kp_current,
                            self.ki_substep, self.inductance, self.flux, self.pi_over_tau, self.voltage_limit,
                            self._sub_ad, self._sub_bd, self.substeps, self._sw, self._over)

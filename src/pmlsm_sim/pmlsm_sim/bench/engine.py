@@ -295,7 +295,7 @@ class Engine:
         scalars = np.zeros(4)
         k_end, why = engine_kernel.run_quiet(
             k, stop, dt, drives.sample_time_s, self.reference.view(), axes.compiled_constants(dt),
-            tuple(axes.parameters), tuple(axes.state), coord_k, (ident.constants, ident.state), drives_k,
+            axes.parameters, axes.state, coord_k, (ident.constants, ident.state), drives_k,
             (self._comp, self._gain, self._force_prev, y, force, target, iq, force_cmd, r_vec, rate_vec, accel_vec),
             (self.trace.t, self.trace.reference, self._rows, self.trace.converged), counters, scalars)
         completed = int(counters[engine_kernel.COMPLETED])

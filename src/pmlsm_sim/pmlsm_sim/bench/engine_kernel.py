@@ -109,25 +109,49 @@ def _build(digest: str):
                   counters: np.ndarray, scalars: np.ndarray) -> tuple[int, int]:
         """Run samples ``k``, ``k + 1``, ... up to ``k_stop`` (excluded) while they are quiet
         (module docstring); returns (the sample it stopped at, STOP_*). The records are the
-        pieces' own (AxisConstants, AxisParameters, AxisState, CoordinatorKernel, the
-        identifier's constants and state, DrivesKernel with PlantKernel), updated in place;
+        pieces' own (ReferenceView, AxisConstants, AxisParameters, AxisState,
+        CoordinatorKernel, the identifier's constants and state, DrivesKernel with
+        PlantKernel), read by field name and updated in place;
         ``strategy`` is :data:`pmlsm_coordinator.kernels.STRATEGY_CODES`'s."""
         if len(digest) == 0:        # the closure's digest keys numba's cache (module docstring)
             return k, STOP_END
-        kind, params, shape, pieces, count, jerk_time_s, horizon, next_start = reference
-        (use_obs, obs_started, use_ff, ff_alpha, vel_started, alpha, use_smc, law_started, phi, gamma,
-         gain_o, axis_kt) = axes_constants
-        limits, law, monitor, enabled, drive = axes_parameters
-        (observer, scratch, feedforward, velocity, last, clamped, z, surface, integral, saturated, last_reference,
-         armed, inside_for, outside_for, since_step, fault, code, peak_error, new_fault) = axes_state
-        (strategy, c_alpha, c_started, settings, axis_rows, good_m, good_b, good, conclusion, output_sets, area_w,
-         moment_w, c_integral, c_derivative, c_last_sync, errors, sync, gains_c, comp_next) = coordinator
+        # Each record's fields by name (a record whose fields moved still reads right).
+        kind, params, shape, pieces = reference.kind, reference.params, reference.shape, reference.pieces
+        count, jerk_time_s = reference.count, reference.jerk_time_s
+        horizon, next_start = reference.plan_horizon_s, reference.next_start_s
+        a = axes_constants
+        use_obs, obs_started, use_ff, ff_alpha = a.observer_on, a.observer_started, a.load_feedforward, \
+            a.feedforward_alpha
+        vel_started, alpha, use_smc, law_started = a.velocity_started, a.velocity_alpha, a.smc, a.law_started
+        phi, gamma, gain_o, axis_kt = a.phi, a.gamma, a.observer_gain, a.force_constant
+        p = axes_parameters
+        limits, law, monitor, enabled, drive = p.limits, p.law, p.monitor, p.enabled, p.drive
+        s = axes_state
+        observer, scratch, feedforward, velocity, last = (s.observer, s.observer_scratch, s.load_feedforward_N,
+                                                          s.velocity_mps, s.last_position_m)
+        clamped, z, surface, integral, saturated = s.clamped, s.z, s.surface, s.integral, s.saturated
+        last_reference, armed, inside_for, outside_for = s.last_reference_m, s.armed, s.inside_for, s.outside_for
+        since_step, fault, code, peak_error, new_fault = s.since_step, s.fault, s.code, s.peak_error_m, s.new_fault
+        c = coordinator
+        strategy, c_alpha, c_started, settings, axis_rows = (c.strategy, c.derivative_alpha, c.started, c.settings,
+                                                             c.axis_parameters)
+        good_m, good_b, good, conclusion, output_sets = c.good_mass, c.good_friction, c.good, c.conclusion, \
+            c.output_sets
+        area_w, moment_w, c_integral, c_derivative, c_last_sync = (c.area_weights, c.moment_weights, c.integral,
+                                                                   c.derivative, c.last_sync)
+        errors, sync, gains_c, comp_next = c.errors, c.synergistic, c.gains, c.compensation
         i_constants, i_state = ident
         mass_kg, friction_Nspm, converged = i_state.mass_kg, i_state.friction_Nspm, i_state.converged
-        (zero, resolution, last_reading, velocity_mps, loads, drive_kt, applied, last_position, trip_code, trip_limits,
-         plant_k) = drives
-        (state, peak, lifted, spring_at_zero, kp, ki_t, ell, flux, pi_over_tau, u_max, sub_ad, sub_bd, substeps, sw,
-         over) = plant_k
+        d = drives
+        zero, resolution, last_reading, velocity_mps, loads = (d.zero_m, d.resolution_m, d.last_reading,
+                                                               d.velocity_mps, d.loads_N)
+        drive_kt, applied, last_position, trip_code, trip_limits = (d.force_constant, d.applied_iq_A,
+                                                                    d.last_position, d.trip_code, d.trip_limits)
+        pk = d.plant
+        state, peak, lifted, spring_at_zero, kp = pk.state, pk.peak_current, pk.lifted, pk.spring_force_at_zero, \
+            pk.kp_current
+        ki_t, ell, flux, pi_over_tau, u_max = pk.ki_substep, pk.inductance, pk.flux, pk.pi_over_tau, pk.voltage_limit
+        sub_ad, sub_bd, substeps, sw, over = pk.sub_ad, pk.sub_bd, pk.substeps, pk.sw, pk.over
         comp, gain, force_prev, y, force, target, iq, force_cmd, r_vec, rate_vec, accel_vec = loop
         times, references, rows, converged_rows = trace
         n = y.shape[0]
