@@ -2,8 +2,10 @@
 that starts ROS gets its own ROS_DOMAIN_ID so parallel runs cannot cross-talk."""
 from __future__ import annotations
 
+import functools
 import os
 import tempfile
+import weakref
 
 import pytest
 
@@ -29,38 +31,58 @@ def ros_domain():
 
 
 @pytest.fixture
-def context(ros_domain, monkeypatch):
-    """An rclpy Context of its own on the test's domain (nodes built in the test process).
-    Every node built on it is destroyed when the test ends, also when the test failed before
-    its own clean-up: a node left alive (held by the failure's traceback) keeps the context's
-    participant on the domain, which the next test then claims and finds taken (a fresh
-    clone's run on 2026-12-24: one failing test's /axis2 failed the 14 fault cases after it)."""
-    import functools
-    import weakref
-
+def context(ros_domain):
+    """An rclpy Context of its own on the test's domain (nodes built in the test process;
+    :func:`ros_left_as_found` destroys what the test leaves)."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.node import Node
     ctx = Context()
     rclpy.init(context=ctx, domain_id=ros_domain)
-    built: weakref.WeakSet = weakref.WeakSet()
-    init = Node.__init__
+    yield ctx
+    ctx.try_shutdown()        # the test may have shut it down itself
+    ctx.destroy()             # the participant leaves the domain now, not when it is collected
 
-    def tracked_init(self, *args, **kwargs):
-        init(self, *args, **kwargs)
-        if self.context is ctx:
-            built.add(self)
 
-    monkeypatch.setattr(Node, '__init__', functools.wraps(init)(tracked_init))
+@pytest.fixture(autouse=True)
+def ros_left_as_found(monkeypatch):
+    """Every rclpy node and context a test builds in this process is destroyed when the test
+    ends, also where the test failed before its own clean-up: a node left alive (held by the
+    failure's traceback) keeps its context's participant on the domain, which the next test
+    then claims and finds taken (a fresh clone's run on 2026-12-24: one failing test's
+    /axis2 failed the 14 fault cases after it). The default context is left alone."""
+    from rclpy.context import Context
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+    from rclpy.node import Node
+    from rclpy.utilities import get_default_context
+    nodes: weakref.WeakSet = weakref.WeakSet()
+    contexts: weakref.WeakSet = weakref.WeakSet()
+    node_init, context_init = Node.__init__, Context.init
+
+    def tracked_node_init(self, *args, **kwargs):
+        node_init(self, *args, **kwargs)
+        nodes.add(self)
+
+    def tracked_context_init(self, *args, **kwargs):
+        context_init(self, *args, **kwargs)
+        contexts.add(self)
+
+    monkeypatch.setattr(Node, '__init__', functools.wraps(node_init)(tracked_node_init))
+    monkeypatch.setattr(Context, 'init', functools.wraps(context_init)(tracked_context_init))
+    yield
+    default = get_default_context()
     try:
-        yield ctx
-    finally:
-        try:
-            for node in list(built):
+        for node in list(nodes):
+            if node.context is not default:
                 node.destroy_node()   # a second destroy (the test's own) is harmless
-        finally:
-            ctx.try_shutdown()        # the test may have shut it down itself
-            ctx.destroy()     # the participant leaves the domain now, not when it is collected
+    finally:
+        for ctx in list(contexts):
+            if ctx is default:
+                continue
+            try:
+                ctx.try_shutdown()
+                ctx.destroy()
+            except rclpy_implementation.InvalidHandle:   # destroyed by the test already
+                pass
 
 
 @pytest.fixture
