@@ -168,3 +168,22 @@ def test_estimates_of_different_lengths_are_refused_as_before():
     short = Estimates(0, NAMES, np.zeros((3, 4)), np.zeros(2), np.zeros(3), np.zeros(3), np.zeros(3, bool), 'r1')
     with pytest.raises(ValueError):
         short.values()
+
+
+def test_a_message_naming_more_axes_than_any_graph_has_is_refused_by_its_size():
+    """Issue 27: a drive state of 10**6 elements took 0.24 s to be refused by its names (every
+    receiver listed and compared them); past MAX_AXES names it is refused by its size at once,
+    and a message at the bound is still read."""
+    from sensor_msgs.msg import JointState
+
+    from pmlsm_msgs_py.views import MAX_AXES
+    big = JointState()
+    big.name = [f'a{i}' for i in range(MAX_AXES + 1)]
+    big.position = big.velocity = big.effort = [0.0] * (MAX_AXES + 1)
+    with pytest.raises(ContractError) as exc:
+        DriveState.from_msg(big)
+    assert exc.value.kind == 'size' and f'at most {MAX_AXES}' in str(exc.value)
+    most = JointState()
+    most.name = [f'a{i}' for i in range(MAX_AXES)]
+    most.position = most.velocity = most.effort = [0.0] * MAX_AXES
+    assert len(DriveState.from_msg(most).names) == MAX_AXES

@@ -62,8 +62,17 @@ def _view_stamp(ns: object) -> int:
     return int(ns)
 
 
+#: The most axes a message names (a scenario's ``axes`` is bounded by it): a message that
+#: names more is refused by its size before its names are read (a 10**6-element drive state
+#: took 0.24 s to be refused by its names, 2026-12-21).
+MAX_AXES = 1000
+
+
 def _names(field: str, names: object, required: int | None = None) -> list[str]:
-    """Non-empty, unique names (and exactly ``required`` of them if given)."""
+    """Non-empty, unique names (and exactly ``required`` of them if given), at most
+    :data:`MAX_AXES`."""
+    if hasattr(names, '__len__') and len(names) > MAX_AXES:
+        raise ContractError(f'{field}: {len(names)} names, at most {MAX_AXES}', 'size')
     out = list(names)
     if not out:
         raise ContractError(f'{field}: no names', 'names')

@@ -64,6 +64,7 @@ from pmlsm_coordinator.reference import SPECS as REFERENCE_SPECS
 from pmlsm_identification.identifier import IdentifierConfig
 from pmlsm_msgs_py.spec import check_value, param, specs
 from pmlsm_msgs_py.supervision import Supervision
+from pmlsm_msgs_py.views import MAX_AXES
 
 from ..cabinet import Cabinet
 from ..drives import DriveLimits, limit_margin_m
@@ -89,7 +90,7 @@ class Scenario:
     description: str = param('', description='free text')
     duration_s: float = param(10.0, 's', 0.01, 86400.0, 'simulated time')
     sample_time_s: float = param(1e-3, 's', 1e-4, 0.01, 'position loop period (the paper: 1 ms)')
-    axes: int = param(3, 'axes', 2, 1000, 'N; the motors are the bench\'s three, repeated')
+    axes: int = param(3, 'axes', 2, MAX_AXES, 'N; the motors are the bench\'s three, repeated')
     seed: int = param(1, '', 0, 2**32 - 1, 'default seed of every random load')
     motors: list[MotorParams] = field(default_factory=list)
     nominal_motors: list[MotorParams] = field(default_factory=list)
