@@ -319,8 +319,13 @@ def case_coordinator_killed(out: Path, domain: int, other: int) -> dict:
 def case_identifier_lost(out: Path, domain: int, other: int) -> dict:
     """Lockstep: SIGSTOP the identifier once every axis has converged; the coordinator waits
     estimates_timeout_s, then goes on with the last good estimates: the run is bit for bit
-    the engine's (the frozen estimates do not change)."""
-    data = derive('paper-noload-vgacc', duration_s=2.5, reference=FAST_SQUARE, metrics=SHORT_SS)
+    the engine's (the frozen estimates do not change).
+
+    The probe takes every drive state (reliable, up to 1000 queued), so on a loaded machine
+    it can see sample 1600 up to about 1000 samples after the graph passed it; the run goes
+    on 3400 samples past it so that the stop still lands mid-run (with 900, beside two CPU
+    hogs on 2026-12-24, it landed after the identifier's last estimate)."""
+    data = derive('paper-noload-vgacc', duration_s=5.0, reference=FAST_SQUARE, metrics=SHORT_SS)
     sc = write_scenario(out, data)
     probe = Probe(domain)
     graph = Graph(out, domain, sc, mode='lockstep', separate=('identifier',), monitors=1)
