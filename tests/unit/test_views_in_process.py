@@ -176,7 +176,7 @@ def test_a_message_naming_more_axes_than_any_graph_has_is_refused_by_its_size():
     and a message at the bound is still read."""
     from sensor_msgs.msg import JointState
 
-    from pmlsm_msgs_py.views import MAX_AXES
+    from pmlsm_msgs_py.protocol import MAX_AXES
     big = JointState()
     big.name = [f'a{i}' for i in range(MAX_AXES + 1)]
     big.position = big.velocity = big.effort = [0.0] * (MAX_AXES + 1)

@@ -44,6 +44,11 @@ import numpy as np
 
 T = TypeVar('T')
 
+#: The most axes a message names (a scenario's ``axes`` is bounded by it): a message that
+#: names more is refused by its size before its names are read (a 10**6-element drive state
+#: took 0.24 s to be refused by its names, 2026-12-21).
+MAX_AXES = 1000
+
 FOREIGN, STALE, DUPLICATE, FUTURE = 'foreign', 'stale', 'duplicate', 'future'
 REFUSALS = (FOREIGN, STALE, DUPLICATE, FUTURE)
 

@@ -27,6 +27,8 @@ from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from .protocol import MAX_AXES
+
 
 REFUSAL_KINDS = ('size', 'non_finite', 'magnitude', 'names', 'stamp', 'missing', 'value')
 
@@ -60,12 +62,6 @@ def _view_stamp(ns: object) -> int:
     if isinstance(ns, bool) or not isinstance(ns, (int, np.integer)) or not 0 <= int(ns) < _STAMP_END_NS:
         raise ContractError(f'header.stamp: {ns!r} ns is not a time of the run', 'stamp')
     return int(ns)
-
-
-#: The most axes a message names (a scenario's ``axes`` is bounded by it): a message that
-#: names more is refused by its size before its names are read (a 10**6-element drive state
-#: took 0.24 s to be refused by its names, 2026-12-21).
-MAX_AXES = 1000
 
 
 def _names(field: str, names: object, required: int | None = None) -> list[str]:

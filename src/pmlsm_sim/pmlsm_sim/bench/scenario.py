@@ -62,9 +62,9 @@ from pmlsm_coordinator.metrics import MetricsConfig
 from pmlsm_coordinator.reference import REFERENCE_KINDS
 from pmlsm_coordinator.reference import SPECS as REFERENCE_SPECS
 from pmlsm_identification.identifier import IdentifierConfig
+from pmlsm_msgs_py.protocol import MAX_AXES
 from pmlsm_msgs_py.spec import check_value, param, specs
 from pmlsm_msgs_py.supervision import Supervision
-from pmlsm_msgs_py.views import MAX_AXES
 
 from ..cabinet import Cabinet
 from ..drives import DriveLimits, limit_margin_m
