@@ -477,12 +477,14 @@ AHEAD = 300        # samples ahead of the graph (Probe.graph_sample) that no mes
 def inject_in_realtime(out: Path, domain: int, reference: dict, name: str, msg_type: type, topic: str,
                         readers: tuple[str, ...], after: int,
                         send: Callable[[object, Callable[[], int], str], None]) -> tuple[int, int]:
-    """A composed real-time run (paced, 4 s) into which a writer ``name`` on ``topic``
+    """A composed real-time run (paced, 8 s) into which a writer ``name`` on ``topic``
     (matched to the nodes ``readers``) sends, ``after`` samples once it has matched, what
     ``send(publisher, now, run_id)`` publishes, ``now()`` being the graph's sample at the
     time of asking (:meth:`Probe.graph_sample`); (the sample it started at, the launcher's
-    exit status)."""
-    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=4.0, reference=reference, metrics=SHORT_SS))
+    exit status). The writer is made once motion has started and matching it to every reader
+    took up to 3.9 s (a quiet fresh clone, 2026-12-24: with a 4 s run the case then waited
+    for a sample past the run's end), hence 8 s."""
+    sc = write_scenario(out, derive('paper-noload-vgacc', duration_s=8.0, reference=reference, metrics=SHORT_SS))
     probe = Probe(domain)
     # The nodes' own checks are what these cases test: the graph takes the injector's
     # messages (by default a composed graph refuses every message of its own topics that
