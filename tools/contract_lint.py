@@ -31,26 +31,9 @@ from pathlib import Path
 MAX_KERNEL_ARGS = 12
 PRAGMA = '# contract:'
 
-#: What is left to bring under the rules (issue 28, item 2), per file and rule: the
-#: engine's compiled stretch still packs the drives', the plant's, the axes' and the
-#: coordinator's insides (the identifier offers its records since 2026-12-24), and these
-#: kernels take their arrays one by one.
-PENDING: dict[tuple[str, str], int] = {
-    ('pmlsm_axis/kernels.py', 'kernel axis_sample'): 46,
-    ('pmlsm_axis/kernels.py', 'kernel estimate_axis'): 17,
-    ('pmlsm_axis/kernels.py', 'kernel monitor_axis'): 16,
-    ('pmlsm_axis/kernels.py', 'kernel monitor_step'): 15,
-    ('pmlsm_coordinator/kernels.py', 'kernel coordinate'): 28,
-    ('pmlsm_coordinator/kernels.py', 'kernel scheduled_gains'): 17,
-    ('pmlsm_coordinator/kernels.py', 'kernel cross_coupling'): 13,
-    ('pmlsm_identification/kernels.py', 'kernel sample_step'): 16,
-    ('pmlsm_identification/kernels.py', 'kernel _take_physical'): 14,
-    ('pmlsm_identification/kernels.py', 'kernel _regression_row'): 13,
-    ('pmlsm_sim/bench/engine_kernel.py', 'kernel record'): 18,
-    ('pmlsm_sim/bench/engine_kernel.py', 'kernel run_quiet'): 15,
-    ('pmlsm_sim/plant.py', 'kernel step_in_place'): 17,
-    ('pmlsm_sim/plant.py', 'kernel _lifted_step'): 13,
-}
+#: What is left to bring under the rules, per file and rule (nothing since 2026-12-24:
+#: every kernel takes its arrays in named records).
+PENDING: dict[tuple[str, str], int] = {}
 
 
 def _is_kernel(node: ast.FunctionDef) -> bool:
@@ -62,8 +45,13 @@ def _is_kernel(node: ast.FunctionDef) -> bool:
     return False
 
 
+#: Public despite the underscore: a NamedTuple's documented methods (the records' API).
+NAMEDTUPLE_API = {'_replace', '_fields', '_asdict', '_make', '_field_defaults'}
+
+
 def _private(name: str) -> bool:
-    return name.startswith('_') and not (name.startswith('__') and name.endswith('__'))
+    return (name.startswith('_') and not (name.startswith('__') and name.endswith('__'))
+            and name not in NAMEDTUPLE_API)
 
 
 def findings(source: str) -> list[tuple[int, str, str]]:

@@ -96,12 +96,9 @@ def test_the_compiled_check_is_the_controller_s_own_loop(config):
         x, v = x + p * v + q * force, a * v + b * force
         expected[k] = STEP_M - x
     compiled = AxisController([axis])
-    alpha, phi, gamma, gain, ff_alpha = compiled.sample_constants(dt)
-    constants = (compiled.observer_config.enabled, compiled.uses_load_feedforward, ff_alpha, alpha,
-                 config.controller == 'smc', phi, gamma, gain)
     errors = np.zeros(samples)
-    assert _step_response(samples, dt, STEP_M, np.array([p, q, a, b]), constants, tuple(compiled.parameters),
-                          tuple(compiled.state), errors) == samples
+    assert _step_response(samples, dt, STEP_M, np.array([p, q, a, b]), compiled.compiled_constants(dt),
+                          compiled.parameters, compiled.state, errors) == samples
     assert np.array_equal(errors, expected)
 
 

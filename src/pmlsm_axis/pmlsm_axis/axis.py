@@ -27,14 +27,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
-
 import numpy as np
 
 from ._checks import check_dt, declared_per_axis, nominal_friction_field, nominal_mass_field
 from .errors import AxisConfigError
 from .estimation import EncoderVelocityEstimator
-from .kernels import CAPPED, CLAMPED, NEW_FAULT, axis_sample
+from .kernels import CAPPED, CLAMPED, NEW_FAULT, AxisConstants, AxisParameters, AxisState, axis_sample, fields_of
 from .observer import ExtendedStateObserver, ObserverConfig
 from .limits import SoftLimitConfig, SoftLimits
 from .monitor import FollowingErrorConfig, FollowingErrorMonitor
@@ -86,65 +84,6 @@ class AxisConfig:
 
     def __post_init__(self) -> None:
         check_fields(self, 'axis', AxisConfigError)
-
-
-class AxisParameters(NamedTuple):
-    """The constant parameter matrices the fused kernel reads (rows: :mod:`.kernels`). They are
-    the per-step objects' own arrays, so a live retune (which writes them in place) reaches
-    the next sample."""
-
-    limits: np.ndarray          # SoftLimits.parameters, LIMIT_ROWS x N
-    law: np.ndarray             # the position law's parameters, SMC_ROWS or PID_ROWS x N
-    monitor: np.ndarray         # FollowingErrorMonitor.parameters, MONITOR_ROWS x N
-    enabled: np.ndarray         # following-error supervision on, per axis (bool)
-    drive: np.ndarray           # rows k_t (N/A) and I_peak (A)
-
-
-class AxisState(NamedTuple):
-    """Every array one sample of the position loop updates in place, in the order
-    :func:`.kernels.axis_sample` takes them: one record the controller owns and hands to
-    the kernel. They are the per-step objects' own arrays (no copies), so the objects'
-    reports (faults, peaks, estimates) and their ``reset`` see what the kernel wrote. The
-    flags that change once (the velocity filter's, the observer's and the law's ``started``)
-    are the objects' public attributes; the controller sets them after each sample."""
-
-    observer: np.ndarray        # ExtendedStateObserver.state: position m, velocity m/s, load N per axis
-    observer_scratch: np.ndarray  # its prediction buffer
-    load_feedforward_N: np.ndarray  # low-passed observer load force, N
-    velocity_mps: np.ndarray    # EncoderVelocityEstimator.velocity, m/s
-    last_position_m: np.ndarray  # its previous encoder sample, m
-    clamped: np.ndarray         # SoftLimits.clamped (bool)
-    z: np.ndarray               # the SMC's integral state (unused by the PID), m/s
-    surface: np.ndarray         # the SMC's sliding variable s (unused by the PID), m/s
-    integral: np.ndarray        # the PID's integral of x1 (unused by the SMC), m*s
-    saturated: np.ndarray       # the law's thrust was at its limit (bool)
-    last_reference_m: np.ndarray  # FollowingErrorMonitor: the plain reference of the last sample, m
-    armed: np.ndarray           # its window armed (bool)
-    inside_for: np.ndarray      # consecutive samples inside the window
-    outside_for: np.ndarray     # consecutive samples outside it, while armed
-    since_step: np.ndarray      # samples since the last reference step, while disarmed
-    fault: np.ndarray           # latched following-error fault (bool)
-    code: np.ndarray            # its code, an index into monitor.CODES
-    peak_error_m: np.ndarray    # largest |e| while armed, m
-    new_fault: np.ndarray       # a fault latched in this sample (bool)
-
-
-class AxisConstants(NamedTuple):
-    """What :func:`.kernels.axis_sample` takes beside the parameters and the state, for a
-    sample of a given length (:meth:`AxisController.compiled_constants`)."""
-
-    observer_on: bool             # the extended state observer runs
-    observer_started: bool        # it has history
-    load_feedforward: bool        # the observer's load estimate is fed forward
-    feedforward_alpha: float      # its low-pass coefficient
-    velocity_started: bool        # the velocity filter has history
-    velocity_alpha: float         # its coefficient
-    smc: bool                     # the law is the SMC (else the PID)
-    law_started: bool             # the SMC's integral has history
-    phi: np.ndarray               # the observer's discrete model
-    gamma: np.ndarray
-    observer_gain: np.ndarray
-    force_constant: np.ndarray    # k_t per axis, N/A
 
 
 class AxisController:
@@ -213,9 +152,9 @@ class AxisController:
         self.state = AxisState(obs.state, obs.scratch, self.load_feedforward_N, self.velocity.velocity,
                                self.velocity.last_position_m, self.limits.clamped,
                                law.z if smc else self._unused, law.surface if smc else self._unused,
-                               self._unused if smc else law.integral, law.saturated, mon.last_reference, mon.armed,
-                               mon.inside_for, mon.outside_for, mon.since_step, mon.fault, mon.code_index,
-                               mon.peak_error_m, mon.new_fault)
+                               self._unused if smc else law.integral, law.saturated, mon.state)
+        # The records as the kernel takes them: their fields as plain tuples (kernels, "Records").
+        self._parameter_fields, self._state_fields = fields_of(self.parameters), fields_of(self.state)
 
     def prepare(self, dt: float, spans: int = 1) -> None:
         """Compute now what the first sample of interval ``dt`` s would compute: the
@@ -308,12 +247,8 @@ class AxisController:
                 if plain.shape[0] not in (1, n):
                     raise AxisInputError(f'plain_reference_m: expected {n} values, got shape {plain.shape}')
         force, target, iq = np.empty(n), np.empty(n), np.empty(n)
-        alpha, phi, gamma, gain, ff_alpha = self.sample_constants(dt)
-        smc = self._smc
-        status = axis_sample(dt, *vectors, plain, self.observer_config.enabled, self.observer.started,
-                             self._load_feedforward, ff_alpha, self.velocity.started, alpha, smc,
-                             smc and self.law.started, phi, gamma, gain, *self.parameters, *self.state,
-                             force, target, iq)
+        status = axis_sample(dt, (*vectors, plain), tuple(self.compiled_constants(dt)), self._parameter_fields,
+                             self._state_fields, (force, target, iq))
         if status < 0:                            # refused (NOT_FINITE or BAD_DT): nothing was updated
             self._check_inputs(values)            # raises AxisInputError naming a non-finite input
             check_dt(dt)                          # raises AxisConfigError

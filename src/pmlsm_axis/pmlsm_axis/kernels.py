@@ -23,10 +23,19 @@ the kernels it calls. The per-axis steps are inlined into their callers
 
 Vectors that may be given as one value for every axis (a reference, a feed-forward) are
 1-D arrays of either 1 or N entries, read with :func:`at`.
+
+Records. What a kernel reads and updates comes in named records (:class:`AxisInputs`,
+:class:`AxisConstants`, :class:`AxisParameters`, :class:`AxisState`, :class:`AxisOutputs`,
+:class:`MonitorState`), whose arrays are the owning objects' own. A kernel that Python calls
+takes each record as the plain tuple of its fields and names it again on entry
+(``AxisState(*state)``): numba types a plain tuple in C but a NamedTuple field by field in
+Python, 0.02 against 0.1 us more per array than separate arguments (measured 2026-12-24 with
+10 arrays: 0.97, 1.85 and 0.78 us a call). Kernels called from kernels take the records.
 """
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -55,6 +64,98 @@ BAD_DT = -2             # the sample time is not a finite time > 0
 CLAMPED = 1             # some target was clamped to the soft limits
 CAPPED = 2              # the braking envelope capped some thrust command
 NEW_FAULT = 4           # some axis's following-error fault latched
+
+
+class AxisParameters(NamedTuple):
+    """The constant parameter matrices the fused kernel reads (rows: the constants above). They are
+    the per-step objects' own arrays, so a live retune (which writes them in place) reaches
+    the next sample."""
+
+    limits: np.ndarray          # SoftLimits.parameters, LIMIT_ROWS x N
+    law: np.ndarray             # the position law's parameters, SMC_ROWS or PID_ROWS x N
+    monitor: np.ndarray         # FollowingErrorMonitor.parameters, MONITOR_ROWS x N
+    enabled: np.ndarray         # following-error supervision on, per axis (bool)
+    drive: np.ndarray           # rows k_t (N/A) and I_peak (A)
+
+
+class AxisState(NamedTuple):
+    """Every array one sample of the position loop updates in place: one record the
+    controller owns and hands to :func:`axis_sample`. They are the per-step objects' own
+    arrays (no copies), so the objects' reports (faults, peaks, estimates) and their
+    ``reset`` see what the kernel wrote. The flags that change once (the velocity filter's,
+    the observer's and the law's ``started``) are the objects' public attributes; the
+    controller sets them after each sample."""
+
+    observer: np.ndarray        # ExtendedStateObserver.state: position m, velocity m/s, load N per axis
+    observer_scratch: np.ndarray  # its prediction buffer
+    load_feedforward_N: np.ndarray  # low-passed observer load force, N
+    velocity_mps: np.ndarray    # EncoderVelocityEstimator.velocity, m/s
+    last_position_m: np.ndarray  # its previous encoder sample, m
+    clamped: np.ndarray         # SoftLimits.clamped (bool)
+    z: np.ndarray               # the SMC's integral state (unused by the PID), m/s
+    surface: np.ndarray         # the SMC's sliding variable s (unused by the PID), m/s
+    integral: np.ndarray        # the PID's integral of x1 (unused by the SMC), m*s
+    saturated: np.ndarray       # the law's thrust was at its limit (bool)
+    monitor: tuple              # the following-error window's MonitorState (as its fields from Python)
+
+
+def fields_of(record: tuple) -> tuple:
+    """A record as a kernel takes it from Python: the plain tuple of its fields, a record
+    within it as the plain tuple of its own (module docstring, "Records")."""
+    return tuple(fields_of(f) if isinstance(f, tuple) else f for f in record)
+
+
+class AxisConstants(NamedTuple):
+    """What :func:`axis_sample` takes beside the parameters and the state, for a
+    sample of a given length (:meth:`pmlsm_axis.axis.AxisController.compiled_constants`)."""
+
+    observer_on: bool             # the extended state observer runs
+    observer_started: bool        # it has history
+    load_feedforward: bool        # the observer's load estimate is fed forward
+    feedforward_alpha: float      # its low-pass coefficient
+    velocity_started: bool        # the velocity filter has history
+    velocity_alpha: float         # its coefficient
+    smc: bool                     # the law is the SMC (else the PID)
+    law_started: bool             # the SMC's integral has history
+    phi: np.ndarray               # the observer's discrete model
+    gamma: np.ndarray
+    observer_gain: np.ndarray
+    force_constant: np.ndarray    # k_t per axis, N/A
+
+class AxisInputs(NamedTuple):
+    """One sample's inputs of :func:`axis_sample`, 1-D arrays of 1 (every axis) or N entries."""
+
+    position_m: np.ndarray        # encoder positions, m
+    reference_m: np.ndarray       # the reference the law tracks (r + c_i in an axis node), m
+    rate_mps: np.ndarray          # its rate, m/s
+    accel_mps2: np.ndarray        # its acceleration, m/s^2
+    compensation_m: np.ndarray    # the coordinator's compensation c_i, m
+    held_N: np.ndarray            # the thrust the drives held since the last sample, N
+    plain_m: np.ndarray           # the plain reference r, whose steps disarm the window, m
+
+
+class AxisOutputs(NamedTuple):
+    """What :func:`axis_sample` writes per axis."""
+
+    force_N: np.ndarray           # thrust command
+    target_m: np.ndarray          # the clamped target
+    iq_A: np.ndarray              # q-axis current command
+
+
+class MonitorState(NamedTuple):
+    """The following-error window's state per axis, updated in place
+    (:class:`pmlsm_axis.monitor.FollowingErrorMonitor`'s own arrays)."""
+
+    last_reference_m: np.ndarray  # the plain reference of the last sample, m
+    armed: np.ndarray             # the window armed (bool)
+    inside_for: np.ndarray        # consecutive samples inside the window
+    outside_for: np.ndarray       # consecutive samples outside it, while armed
+    since_step: np.ndarray        # samples since the last reference step, while disarmed
+    fault: np.ndarray             # latched following-error fault (bool)
+    code: np.ndarray              # its code, an index into monitor.CODES
+    peak_error_m: np.ndarray      # largest |e| while armed, m
+    new_fault: np.ndarray         # a fault latched in this sample (bool)
+
 
 
 @numba.njit(cache=True, inline='always')
@@ -126,26 +227,25 @@ def observe_step(phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray, state: np
 
 
 @numba.njit(cache=True, inline='always')
-def estimate_axis(i: int, y: float, dt: float, held: float, use_observer: bool, observer_started: bool,
-                  alpha: float, velocity_started: bool, velocity: np.ndarray, last: np.ndarray, phi: np.ndarray,
-                  gamma: np.ndarray, gain: np.ndarray, state: np.ndarray, predicted: np.ndarray, ff_alpha: float,
-                  feedforward: np.ndarray) -> float:
+def estimate_axis(i: int, y: float, dt: float, held: float, c: AxisConstants, s: AxisState) -> float:
     """Axis ``i``'s velocity (m/s) from encoder sample ``y`` (m): the observer's, fed with the
     thrust ``held`` (N) since the last sample (its load estimate low-passed into
-    ``feedforward[i]`` with coefficient ``ff_alpha``), or the filtered backward difference.
-    Without history the observer starts at ``y`` at rest with no load."""
-    if use_observer:
-        if not observer_started:
+    ``s.load_feedforward_N[i]`` with ``c.feedforward_alpha``), or the filtered backward
+    difference. Without history the observer starts at ``y`` at rest with no load."""
+    state = s.observer
+    if c.observer_on:
+        if not c.observer_started:
             state[i, 0] = y
             for a in range(1, state.shape[1]):
                 state[i, a] = 0.0
         else:
-            observer_axis(i, y, held, phi, gamma, gain, state, predicted)
-        feedforward[i] += ff_alpha * (state[i, 2] - feedforward[i])
+            observer_axis(i, y, held, c.phi, c.gamma, c.observer_gain, state, s.observer_scratch)
+        feedforward = s.load_feedforward_N
+        feedforward[i] += c.feedforward_alpha * (state[i, 2] - feedforward[i])
         return state[i, 1]
-    if not velocity_started:
-        last[i] = y
-    return velocity_axis(i, y, dt, alpha, velocity, last)
+    if not c.velocity_started:
+        s.last_position_m[i] = y
+    return velocity_axis(i, y, dt, c.velocity_alpha, s.velocity_mps, s.last_position_m)
 
 
 # -- soft limits (limits.py) ----------------------------------------------------------------
@@ -287,20 +387,20 @@ def pid_step(dt: float, x1: np.ndarray, x2: np.ndarray, feedforward: np.ndarray,
 
 @numba.njit(cache=True, inline='always')
 def monitor_axis(i: int, dt: float, reference: float, target: float, position: float, p: np.ndarray,
-                 enabled: np.ndarray, last_reference: np.ndarray, armed: np.ndarray, inside_for: np.ndarray,
-                 outside_for: np.ndarray, since_step: np.ndarray, fault: np.ndarray, code: np.ndarray,
-                 peak: np.ndarray, new: np.ndarray) -> bool:
-    """One sample of axis ``i``'s window (parameters ``p``: :data:`MONITOR_ROWS`): plain
-    reference r, target and encoder position (m). Durations are counted in samples, a
-    duration D s being ceil(D / dt) samples. Returns (and sets ``new[i]``) whether its
-    fault latched at this sample."""
+                 enabled: np.ndarray, m: MonitorState) -> bool:
+    """One sample of axis ``i``'s window (parameters ``p``: :data:`MONITOR_ROWS`; ``enabled``
+    per axis; state ``m``, updated in place): plain reference r, target and encoder position
+    (m). Durations are counted in samples, a duration D s being ceil(D / dt) samples.
+    Returns (and sets ``m.new_fault[i]``) whether its fault latched at this sample."""
     window = p[MON_WINDOW, i]
     error = abs(target - position)
-    if not abs(reference - last_reference[i]) <= window:          # a step (NaN at the start)
+    armed, inside_for, outside_for, since_step = m.armed, m.inside_for, m.outside_for, m.since_step
+    fault, new = m.fault, m.new_fault
+    if not abs(reference - m.last_reference_m[i]) <= window:          # a step (NaN at the start)
         armed[i] = False
         since_step[i] = 0
         inside_for[i] = 0
-    last_reference[i] = reference
+    m.last_reference_m[i] = reference
     inside = error <= window
     inside_for[i] = inside_for[i] + 1 if inside else 0
     outside_for[i] = 0 if (inside or not armed[i]) else outside_for[i] + 1
@@ -310,13 +410,13 @@ def monitor_axis(i: int, dt: float, reference: float, target: float, position: f
     new[i] = False
     if enabled[i] and not fault[i]:
         if armed[i]:
-            peak[i] = max(peak[i], error)
+            m.peak_error_m[i] = max(m.peak_error_m[i], error)
             if outside_for[i] > math.ceil(p[MON_TIMEOUT, i] / dt - 1e-9):
                 new[i] = True
-                code[i] = 1
+                m.code[i] = 1
         elif since_step[i] > math.ceil(p[MON_MOVE_TIMEOUT, i] / dt - 1e-9):
             new[i] = True
-            code[i] = 2
+            m.code[i] = 2
         if new[i]:
             fault[i] = True
     return new[i]
@@ -324,14 +424,13 @@ def monitor_axis(i: int, dt: float, reference: float, target: float, position: f
 
 @numba.njit(cache=True)
 def monitor_step(dt: float, reference: np.ndarray, target: np.ndarray, position: np.ndarray, p: np.ndarray,
-                 enabled: np.ndarray, last_reference: np.ndarray, armed: np.ndarray, inside_for: np.ndarray,
-                 outside_for: np.ndarray, since_step: np.ndarray, fault: np.ndarray, code: np.ndarray,
-                 peak: np.ndarray, new: np.ndarray) -> bool:
-    """:func:`monitor_axis` for every axis; True if some fault latched."""
+                 enabled: np.ndarray, fields: tuple) -> bool:
+    """:func:`monitor_axis` for every axis, on the state of the fields of a
+    :class:`MonitorState` (module docstring, "Records"); True if some fault latched."""
+    m = MonitorState(*fields)
     any_new = False
     for i in range(target.shape[0]):
-        any_new |= monitor_axis(i, dt, at(reference, i), target[i], position[i], p, enabled, last_reference, armed,
-                                inside_for, outside_for, since_step, fault, code, peak, new)
+        any_new |= monitor_axis(i, dt, at(reference, i), target[i], position[i], p, enabled, m)
     return any_new
 
 
@@ -373,56 +472,57 @@ def _flags(clamped: bool, capped: bool, latched: bool) -> int:
 
 
 @numba.njit(cache=True)
-def axis_sample(dt: float, position: np.ndarray, reference: np.ndarray, rate: np.ndarray, accel: np.ndarray,
-                compensation: np.ndarray, held: np.ndarray, plain: np.ndarray,
-                use_observer: bool, observer_started: bool, use_feedforward: bool, ff_alpha: float,
-                velocity_started: bool, alpha: float, use_smc: bool, law_started: bool,
-                phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray,
-                limits: np.ndarray, law: np.ndarray, monitor: np.ndarray, enabled: np.ndarray, drive: np.ndarray,
-                state: np.ndarray, predicted: np.ndarray, feedforward: np.ndarray, velocity: np.ndarray,
-                last: np.ndarray, clamped: np.ndarray, z: np.ndarray, surface: np.ndarray, integral: np.ndarray,
-                saturated: np.ndarray, last_reference: np.ndarray, armed: np.ndarray, inside_for: np.ndarray,
-                outside_for: np.ndarray, since_step: np.ndarray, fault: np.ndarray, code: np.ndarray,
-                peak: np.ndarray, new: np.ndarray,
-                force_out: np.ndarray, target_out: np.ndarray, iq_out: np.ndarray) -> int:
-    """One sample of every axis: velocity (the observer's, fed with the thrust ``held`` since
-    the last sample, or the filter of coefficient ``alpha``; see :func:`estimate_axis`),
-    clamped target, position law, braking envelope, following-error window, current command.
+def axis_sample(dt: float, inputs: tuple, constants: tuple, parameters: tuple, state: tuple,
+                outputs: tuple) -> int:
+    """One sample of every axis: velocity (the observer's, fed with the thrust held since the
+    last sample, or the filter's; see :func:`estimate_axis`), clamped target, position law,
+    braking envelope, following-error window, current command.
 
-    The law is the sliding-mode one if ``use_smc`` (``law``: :data:`SMC_ROWS`; its integral
-    state z starts on the surface unless ``law_started``; ``integral`` unused), the PID
-    otherwise (``law``: :data:`PID_ROWS`, state ``integral``; ``z``, ``surface`` unused);
-    the low-passed load estimate is added if ``use_feedforward``. The inputs are checked
-    first: if they are refused nothing is updated. Other parameter matrices: ``limits``
+    The arguments are the fields of the records (module docstring, "Records"):
+    :class:`AxisInputs`, :class:`AxisConstants`, :class:`AxisParameters`, the
+    :class:`AxisState` it updates in place, and the :class:`AxisOutputs` it writes. The law
+    is the sliding-mode one if ``constants.smc`` (``parameters.law``: :data:`SMC_ROWS`; its
+    integral state z starts on the surface unless ``law_started``; ``integral`` unused), the
+    PID otherwise (:data:`PID_ROWS`, state ``integral``; ``z``, ``surface`` unused); the
+    low-passed load estimate is added if ``load_feedforward``. The inputs are checked first:
+    if they are refused nothing is updated. Other parameter matrices: ``limits``
     (:data:`LIMIT_ROWS`), ``monitor`` (:data:`MONITOR_ROWS`), ``drive`` (k_t N/A, I_peak A).
-
-    The arguments come in five groups: the sample's inputs (``dt`` to ``plain``), its flags
-    and coefficients (``use_observer`` to ``gain``), the constant parameters (``limits`` to
-    ``drive``: :class:`pmlsm_axis.axis.AxisParameters`), the state it updates in place
-    (``state`` to ``new``: :class:`pmlsm_axis.axis.AxisState`) and the outputs.
     Returns :data:`NOT_FINITE`, :data:`BAD_DT` or the flags of the sample."""
-    status = _refused(dt, position, reference, rate, accel, compensation, held)
+    x, c, p, s, out = (AxisInputs(*inputs), AxisConstants(*constants), AxisParameters(*parameters),
+                       AxisState(*state), AxisOutputs(*outputs))
+    reference, rate, accel, compensation = x.reference_m, x.rate_mps, x.accel_mps2, x.compensation_m
+    status = _refused(dt, x.position_m, reference, rate, accel, compensation, x.held_N)
     if status < 0:
         return status
-    for i in range(velocity.shape[0]):
-        y = at(position, i)
-        v = estimate_axis(i, y, dt, at(held, i), use_observer, observer_started, alpha, velocity_started, velocity,
-                          last, phi, gamma, gain, state, predicted, ff_alpha, feedforward)
+    law, limits, clamped = p.law, p.limits, s.clamped
+    m = MonitorState(*s.monitor)
+    for i in range(s.velocity_mps.shape[0]):
+        y = at(x.position_m, i)
+        v = estimate_axis(i, y, dt, at(x.held_N, i), c, s)
         target, target_rate, target_accel = _target(i, reference, rate, accel, compensation, limits, clamped)
         x1 = y - target
         x2 = v - target_rate
-        load = feedforward[i] if use_feedforward else 0.0
-        if use_smc:
-            if not law_started:
-                z[i] = law[SMC_LAMBDA, i] * x1 + x2
-            force = smc_axis(i, dt, x1, x2, v, target_accel, load, law, z, surface, saturated)
+        load = s.load_feedforward_N[i] if c.load_feedforward else 0.0
+        if c.smc:
+            if not c.law_started:
+                s.z[i] = law[SMC_LAMBDA, i] * x1 + x2
+            force = smc_axis(i, dt, x1, x2, v, target_accel, load, law, s.z, s.surface, s.saturated)
         else:
-            force = pid_axis(i, dt, x1, x2, load, law, integral, saturated)
+            force = pid_axis(i, dt, x1, x2, load, law, s.integral, s.saturated)
         force, capped = brake_axis(i, y, v, force, limits)
-        latched = monitor_axis(i, dt, at(plain, i), target, y, monitor, enabled, last_reference, armed, inside_for,
-                               outside_for, since_step, fault, code, peak, new)
-        force_out[i] = force
-        target_out[i] = target
-        iq_out[i] = current_axis(i, force, drive)
+        latched = monitor_axis(i, dt, at(x.plain_m, i), target, y, p.monitor, p.enabled, m)
+        out.force_N[i] = force
+        out.target_m[i] = target
+        out.iq_A[i] = current_axis(i, force, p.drive)
         status |= _flags(clamped[i], capped, latched)
     return status
+
+
+@numba.njit(cache=True, inline='always')
+def constants_after_sample(c: AxisConstants) -> AxisConstants:
+    """The constants of the sample after one :func:`axis_sample` ran: the velocity filter,
+    the observer (if on) and the SMC's integral (if the law is the SMC) have history (what
+    :meth:`pmlsm_axis.axis.AxisController.account` records on the objects)."""
+    return AxisConstants(c.observer_on, c.observer_started or c.observer_on, c.load_feedforward, c.feedforward_alpha,
+                         True, c.velocity_alpha, c.smc, c.law_started or c.smc, c.phi, c.gamma, c.observer_gain,
+                         c.force_constant)

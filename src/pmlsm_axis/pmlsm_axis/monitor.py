@@ -31,7 +31,7 @@ import numpy as np
 
 from .errors import AxisConfigError
 from pmlsm_msgs_py.spec import check_fields, param
-from .kernels import monitor_step
+from .kernels import MonitorState, monitor_step
 
 CODES = ('', 'following_error', 'move_timeout')
 
@@ -86,6 +86,10 @@ class FollowingErrorMonitor:
         self._ref = np.zeros(1)
         self.new_fault = np.zeros(n, dtype=bool)
         self.no_faults = np.zeros(n, dtype=bool)        # what update returns when nothing latched (shared)
+        # The state the kernel updates, as its record and as the plain tuple it takes (kernels, "Records").
+        self.state = MonitorState(self.last_reference, self.armed, self.inside_for, self.outside_for, self.since_step,
+                                  self.fault, self.code_index, self.peak_error_m, self.new_fault)
+        self._state_fields = tuple(self.state)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Clear faults on ``mask`` (all axes by default); the window re-arms after settling."""
@@ -134,9 +138,7 @@ class FollowingErrorMonitor:
         else:
             ref = np.asarray(reference_m, dtype=np.float64).reshape(-1)
         if monitor_step(dt, ref, np.asarray(target_m, dtype=np.float64), np.asarray(position_m, dtype=np.float64),
-                        self.parameters, self.enabled, self.last_reference, self.armed, self.inside_for,
-                        self.outside_for, self.since_step, self.fault, self.code_index, self.peak_error_m,
-                        self.new_fault):
+                        self.parameters, self.enabled, self._state_fields):
             self.fault_sample[self.new_fault] = k
             return self.new_fault.copy()
         return self.no_faults

@@ -28,7 +28,7 @@ import numba
 import numpy as np
 
 from .axis import AxisConfig, AxisController
-from .kernels import axis_sample
+from .kernels import AxisConstants, AxisParameters, AxisState, axis_sample, constants_after_sample
 
 __all__ = ['GROWTH', 'HORIZON_S', 'RINGING_CROSSINGS', 'RINGING_SHRINK', 'SETTLED_SHARE', 'STEP_M', 'loop_problem',
            'verdict']
@@ -60,27 +60,24 @@ def _mover_step(mass: float, friction: float, dt: float) -> tuple[float, float, 
 
 
 @numba.njit(cache=True)
-def _step_response(samples: int, dt: float, step: float, mover: np.ndarray, constants: tuple,
-                   parameters: tuple, state: tuple, errors: np.ndarray) -> int:
+def _step_response(samples: int, dt: float, step: float, mover: np.ndarray, constants: AxisConstants,
+                   parameters: AxisParameters, state: AxisState, errors: np.ndarray) -> int:
     """The check's loop, compiled: ``samples`` samples of :func:`.kernels.axis_sample` (one
     axis, as :meth:`AxisController.update` runs it) on the nominal mover (``mover``: the ZOH
     coefficients p, q, a, b of x' = x + p v + q F, v' = a v + b F); the error of each sample
     into ``errors``. Returns the number of samples run (fewer: the kernel refused a sample,
     or the mover left +-1 m)."""
-    use_obs, use_ff, ff_alpha, alpha, use_smc, phi, gamma, gain = constants
     position, reference, zero, held = np.zeros(1), np.full(1, step), np.zeros(1), np.zeros(1)
     force, target, iq = np.zeros(1), np.zeros(1), np.zeros(1)
-    kt = parameters[4][0, 0]
+    kt = parameters.drive[0, 0]
     x = v = 0.0
-    obs_started = vel_started = law_started = False
     for k in range(samples):
         position[0] = x
-        status = axis_sample(dt, position, reference, zero, zero, zero, held, reference, use_obs, obs_started,
-                             use_ff, ff_alpha, vel_started, alpha, use_smc, law_started, phi, gamma, gain,
-                             *parameters, *state, force, target, iq)
+        status = axis_sample(dt, (position, reference, zero, zero, zero, held, reference), constants, parameters,
+                             state, (force, target, iq))
         if status < 0:
             return k
-        obs_started, vel_started, law_started = obs_started or use_obs, True, law_started or use_smc
+        constants = constants_after_sample(constants)
         held[0] = kt * iq[0]
         x, v = x + mover[0] * v + mover[1] * force[0], mover[2] * v + mover[3] * force[0]
         errors[k] = step - x
@@ -99,14 +96,11 @@ def loop_problem(config: AxisConfig, sample_time_s: float) -> str | None:
                                following_error=dataclasses.replace(config.following_error, enabled=False))
     controller = AxisController([axis])
     dt = sample_time_s
-    alpha, phi, gamma, gain, ff_alpha = controller.sample_constants(dt)
-    constants = (controller.observer_config.enabled, controller.uses_load_feedforward, ff_alpha, alpha,
-                 config.controller == 'smc', phi, gamma, gain)
+    constants = controller.compiled_constants(dt)         # nothing has history yet
     samples = max(int(round(HORIZON_S / dt)), 8)
     errors = np.zeros(samples)
     mover = np.array(_mover_step(config.nominal_mass_kg, config.nominal_friction_Nspm, dt))
-    ran = _step_response(samples, dt, STEP_M, mover, constants, tuple(controller.parameters), tuple(controller.state),
-                         errors)
+    ran = _step_response(samples, dt, STEP_M, mover, constants, controller.parameters, controller.state, errors)
     if ran < samples:
         return (f'the loop is unstable at T_s = {dt * 1e3:g} ms: a {STEP_M * 1e6:g} um step on the nominal mover '
                 f'({config.nominal_mass_kg:g} kg) diverged within {ran} samples')

@@ -43,13 +43,13 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
 
 import numpy as np
 
 from pmlsm_msgs_py.spec import check_fields, param
 
 from . import kernels
+from .kernels import CoordinatorKernel
 from .errors import CoordinatorConfigError
 from .fuzzy import OUTPUT_RANGE, FuzzyScheduleConfig, MamdaniGainSchedule
 from .profile import SyncConfig, SynchronisedReference, sync_acceleration
@@ -147,32 +147,6 @@ def coordinated_reference(config: CoordinatorConfig, base: Reference, force_limi
     source = coordinator.sync_acceleration if coordinator is not None else None
     return SynchronisedReference(base, sync_acceleration(force_limit_N, mass_kg, config.sync.accel_fraction),
                                  config.sync.jerk_time_s, source)
-
-
-class CoordinatorKernel(NamedTuple):
-    """What the engine's compiled loop reads and writes of the coordinator, in the order it
-    takes them (:meth:`Coordinator.begin_compiled`): the coordinator's own arrays and the
-    loop's outputs of this stretch."""
-
-    strategy: int                 # 0 parallel, 1 master-slave, 2 acc, 3 vgacc
-    derivative_alpha: float       # the derivative low-pass's coefficient at the sample time
-    started: bool                 # the coupling PID has history
-    settings: np.ndarray          # kernels.SETTINGS
-    axis_parameters: np.ndarray
-    good_mass: np.ndarray         # last good estimates per axis
-    good_friction: np.ndarray
-    good: np.ndarray
-    conclusion: np.ndarray        # the fuzzy schedule's tables
-    output_sets: np.ndarray
-    area_weights: np.ndarray
-    moment_weights: np.ndarray
-    integral: np.ndarray          # int E_i dt, m*s
-    derivative: np.ndarray        # filtered dE_i/dt, m/s
-    last_sync: np.ndarray         # E_i of the sample before
-    errors: np.ndarray            # the stretch's outputs: e_i, E_i, gains, compensation
-    synergistic: np.ndarray
-    gains: np.ndarray
-    compensation: np.ndarray
 
 
 class Coordinator:
@@ -276,23 +250,29 @@ class Coordinator:
         self.compensation[:] = 0.0
         self.gains[:] = 1.0
 
-    def begin_compiled(self, dt: float) -> CoordinatorKernel:
-        """Hand samples of ``dt`` s to the engine's compiled loop: the coordinator's arrays as
-        the loop updates them, with fresh output arrays for the stretch (the gains start as
-        the last sample's)."""
-        n, schedule = self.n_axes, self.schedule
+    def kernel_record(self, dt: float, errors: np.ndarray, synergistic: np.ndarray, gains: np.ndarray,
+                      compensation: np.ndarray) -> CoordinatorKernel:
+        """The coordinator as :func:`.kernels.coordinate` takes it for samples of ``dt`` s: its
+        own arrays, which the kernel updates in place, and the output arrays given."""
+        schedule = self.schedule
         return CoordinatorKernel(
             kernels.STRATEGY_CODES[self.config.strategy], self.derivative_coefficient(dt), self._started,
             self.settings, self.axis_parameters, self.good_mass, self.good_friction, self.good, schedule.conclusion,
             schedule.output_sets, schedule.area_weights, schedule.moment_weights, self.integral, self.derivative,
-            self._last_sync, np.zeros(n), np.zeros(n), self.gains.copy(), np.zeros(n))
+            self._last_sync, errors, synergistic, gains, compensation)
+
+    def begin_compiled(self, dt: float) -> CoordinatorKernel:
+        """Hand samples of ``dt`` s to the engine's compiled loop: :meth:`kernel_record` with
+        fresh output arrays for the stretch (the gains start as the last sample's)."""
+        n = self.n_axes
+        return self.kernel_record(dt, np.zeros(n), np.zeros(n), self.gains.copy(), np.zeros(n))
 
     def end_compiled(self, record: CoordinatorKernel, reached: bool, rejected: int) -> None:
         """Take back a compiled stretch begun with ``record``: ``reached``, the loop ran this
         coordinator at least once (its outputs are the last sample's); ``rejected`` converged
         estimates it refused."""
         if reached:
-            self._started = self._started or record.strategy >= kernels.STRATEGY_CODES['acc']
+            self._started = self._started or record.strategy >= kernels.ACC
             self.errors, self.synergistic, self.compensation = record.errors, record.synergistic, record.compensation
             self.gains = record.gains
         self.rejected_estimates += rejected
@@ -362,15 +342,11 @@ class Coordinator:
             mass, friction, usable = self._estimates(mass_kg, friction_Nspm, converged)
         else:
             mass, friction, usable = self.nominal_mass, self.nominal_friction, self.good    # not read
-        alpha = self.derivative_coefficient(dt)
-        schedule = self.schedule
         target = float(reference_m if target_m is None else target_m)
         integrate = reference_accel_mps2 == 0.0 and not hold_integral
         self.rejected_estimates += kernels.coordinate(
-            float(reference_m), target, integrate, position, dt, alpha, self._started, scheduled, estimates,
-            mass, friction, usable, self.settings, self.axis_parameters, self.good_mass, self.good_friction,
-            self.good, schedule.conclusion, schedule.output_sets, schedule.area_weights, schedule.moment_weights,
-            self.integral, self.derivative, self._last_sync, errors, sync, gains, comp)
+            float(reference_m), target, integrate, position, dt, self._started, estimates, mass, friction, usable,
+            tuple(self.kernel_record(dt, errors, sync, gains, comp)))
         self._started = True
         self.errors, self.synergistic, self.gains, self.compensation = errors, sync, gains, comp
         return comp

@@ -10,8 +10,16 @@ classes run on their own, so both give the same bits.
 All the kernels live in this one file on purpose: numba's on-disk cache (``cache=True``)
 notices a change only in the file that defines the cached function, not in the files of
 the kernels it calls.
+
+Records. What a kernel reads and updates comes in named records (:class:`FuzzyRules`,
+:class:`CouplingState`, :class:`CoordinatorKernel`) whose arrays are the owning objects'
+own. A kernel that Python calls takes each record as the plain tuple of its fields and
+names it again on entry, as :mod:`pmlsm_axis.kernels` explains (numba types a plain tuple
+in C, a NamedTuple field by field in Python).
 """
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -30,7 +38,52 @@ SETTINGS = ('error_scale', 'mass_span', 'friction_span', 'out_lo', 'out_hi', 'ga
 ERROR_SCALE, MASS_SPAN, FRICTION_SPAN, OUT_LO, OUT_HI, GAIN_MIN, GAIN_MAX, KP, KI, KD, MAX_COMPENSATION = range(11)
 #: The strategies' numbers in the kernels (the compiled loop's ``strategy``): below 2 the
 #: plain references, from 2 on the cross-coupling.
-STRATEGY_CODES = {'parallel': 0, 'master-slave': 1, 'acc': 2, 'vgacc': 3}
+PARALLEL, MASTER_SLAVE, ACC, VGACC = range(4)
+STRATEGY_CODES = {'parallel': PARALLEL, 'master-slave': MASTER_SLAVE, 'acc': ACC, 'vgacc': VGACC}
+
+
+class FuzzyRules(NamedTuple):
+    """The Mamdani schedule's tables (:class:`pmlsm_coordinator.fuzzy.MamdaniGainSchedule`'s own)."""
+
+    conclusion: np.ndarray        # conclusion[input, input set]: the output set concluded, -1 for no rule
+    output_sets: np.ndarray       # the output sets' memberships on the universe's points, (3, R)
+    area_weights: np.ndarray      # the centroid's trapezoid weights, (R,)
+    moment_weights: np.ndarray    # the same times the points, (R,)
+
+
+class CouplingState(NamedTuple):
+    """The cross-coupling PID's state per synergistic error, updated in place."""
+
+    integral: np.ndarray          # int E_i dt, m*s
+    derivative: np.ndarray        # filtered dE_i/dt, m/s
+    last_sync: np.ndarray         # E_i of the sample before, m
+
+
+class CoordinatorKernel(NamedTuple):
+    """What :func:`coordinate` reads and writes of the coordinator
+    (:meth:`pmlsm_coordinator.coupling.Coordinator.kernel_record`): the coordinator's own
+    arrays, updated in place, and the outputs of the sample (or of the engine's compiled
+    stretch)."""
+
+    strategy: int                 # 0 parallel, 1 master-slave, 2 acc, 3 vgacc
+    derivative_alpha: float       # the derivative low-pass's coefficient at the sample time
+    started: bool                 # the coupling PID has history
+    settings: np.ndarray          # kernels.SETTINGS
+    axis_parameters: np.ndarray
+    good_mass: np.ndarray         # last good estimates per axis
+    good_friction: np.ndarray
+    good: np.ndarray
+    conclusion: np.ndarray        # the fuzzy schedule's tables
+    output_sets: np.ndarray
+    area_weights: np.ndarray
+    moment_weights: np.ndarray
+    integral: np.ndarray          # int E_i dt, m*s
+    derivative: np.ndarray        # filtered dE_i/dt, m/s
+    last_sync: np.ndarray         # E_i of the sample before
+    errors: np.ndarray            # the stretch's outputs: e_i, E_i, gains, compensation
+    synergistic: np.ndarray
+    gains: np.ndarray
+    compensation: np.ndarray
 
 
 # -- fuzzy schedule (fuzzy.py) ----------------------------------------------------------------
@@ -87,29 +140,34 @@ def to_gain(v0: np.ndarray, out_lo: float, out_hi: float, gain_min: float, gain_
 
 @numba.njit(cache=True)
 def scheduled_gains(error_m: np.ndarray, mass_kg: np.ndarray, friction_Nspm: np.ndarray, mass_ref: np.ndarray,
-                    friction_ref: np.ndarray, error_scale: float, mass_span: float, friction_span: float,
-                    conclusion: np.ndarray, output_sets: np.ndarray, area_w: np.ndarray, moment_w: np.ndarray,
-                    out_lo: float, out_hi: float, gain_min: float, gain_max: float, out: np.ndarray) -> None:
-    """normalise + infer + the linear map onto [gain_min, gain_max], for every axis."""
+                    friction_ref: np.ndarray, scaling: np.ndarray, rules: tuple, out: np.ndarray) -> None:
+    """normalise + infer + the linear map onto [gain_min, gain_max], for every axis.
+    ``scaling``: the schedule's entries of :data:`SETTINGS` (``error_scale`` to ``gain_max``,
+    the first seven, at their indices); ``rules``: the fields of :class:`FuzzyRules`."""
+    r = FuzzyRules(*rules)
     inputs = np.empty((error_m.shape[0], 3))
-    normalise(error_m, mass_kg, friction_Nspm, mass_ref, friction_ref, error_scale, mass_span, friction_span, inputs)
-    mamdani_centroid(inputs, conclusion, output_sets, area_w, moment_w, out)
-    to_gain(out, out_lo, out_hi, gain_min, gain_max)
+    normalise(error_m, mass_kg, friction_Nspm, mass_ref, friction_ref, scaling[ERROR_SCALE], scaling[MASS_SPAN],
+              scaling[FRICTION_SPAN], inputs)
+    mamdani_centroid(inputs, r.conclusion, r.output_sets, r.area_weights, r.moment_weights, out)
+    to_gain(out, scaling[OUT_LO], scaling[OUT_HI], scaling[GAIN_MIN], scaling[GAIN_MAX])
 
 
 # -- coupling (coupling.py) -------------------------------------------------------------------
 
 @numba.njit(cache=True)
-def cross_coupling(sync: np.ndarray, dt: float, kp: float, ki: float, kd: float, alpha: float, limit: float,
-                   integrate: bool, gains: np.ndarray, integral: np.ndarray, derivative: np.ndarray,
-                   last_sync: np.ndarray, out: np.ndarray) -> None:
-    """c_i = g_i (P(E_i) - P(E_(i-1))), |c_i| <= limit; updates the PID states in place.
+def cross_coupling(sync: np.ndarray, dt: float, settings: np.ndarray, alpha: float, integrate: bool,
+                   gains: np.ndarray, state: CouplingState, out: np.ndarray) -> None:
+    """c_i = g_i (P(E_i) - P(E_(i-1))), |c_i| <= limit; updates the PID ``state`` in place.
 
-    P(E) = kp E + ki int(E) dt + kd dE/dt (derivative low-pass filtered with ``alpha``).
+    P(E) = kp E + ki int(E) dt + kd dE/dt (derivative low-pass filtered with ``alpha``);
+    kp, ki, kd and the limit (``max_compensation``) are entries of ``settings``
+    (:data:`SETTINGS`).
     The integral only moves while ``integrate`` (the reference is not accelerating, see
     :mod:`.coupling`). Anti-windup: E_i stops integrating while a compensation it feeds (c_i
     or c_(i+1)) is at its bound.
     """
+    kp, ki, kd, limit = settings[KP], settings[KI], settings[KD], settings[MAX_COMPENSATION]
+    integral, derivative, last_sync = state.integral, state.derivative, state.last_sync
     n = sync.shape[0]
     per_error = np.empty(n)
     for i in range(n):
@@ -162,49 +220,47 @@ def ring_errors(reference: float, position: np.ndarray, errors: np.ndarray, sync
 
 
 @numba.njit(cache=True)
-def coordinate(reference: float, target: float, integrate: bool, position: np.ndarray, dt: float, alpha: float,
-               started: bool, scheduled: bool, estimates: bool, mass_kg: np.ndarray, friction_Nspm: np.ndarray,
-               converged: np.ndarray, settings: np.ndarray, axis: np.ndarray, good_m: np.ndarray,
-               good_b: np.ndarray, good: np.ndarray, conclusion: np.ndarray, output_sets: np.ndarray,
-               area_w: np.ndarray, moment_w: np.ndarray,
-               integral: np.ndarray, derivative: np.ndarray, last_sync: np.ndarray, errors: np.ndarray,
-               sync: np.ndarray, gains: np.ndarray, compensation: np.ndarray) -> int:
-    """One sample of the ``acc`` (``scheduled`` False: every gain 1) or ``vgacc`` coordinator.
+def coordinate(reference: float, target: float, integrate: bool, position: np.ndarray, dt: float, started: bool,
+               estimates: bool, mass_kg: np.ndarray, friction_Nspm: np.ndarray, converged: np.ndarray,
+               record: tuple) -> int:
+    """One sample of the ``acc`` or ``vgacc`` coordinator (``record``: the fields of a
+    :class:`CoordinatorKernel`, whose ``strategy`` says which; under ``acc`` every gain is 1).
 
-    e_i = r - y_i and E_i = e_i - e_(i+1) around the ring into ``errors`` and ``sync`` (m);
-    the schedule's error input is the distance to the ``target`` (m), the position the axes
-    are to come to rest at (where the step or move under way ends); the coupling integral
-    moves only while ``integrate``; with ``estimates`` the identified M_i, B_i pass
+    e_i = r - y_i and E_i = e_i - e_(i+1) around the ring into ``errors`` and ``synergistic``
+    (m); the schedule's error input is the distance to the ``target`` (m), the position the
+    axes are to come to rest at (where the step or move under way ends); the coupling
+    integral moves only while ``integrate``; with ``estimates`` the identified M_i, B_i pass
     :func:`accept_estimates`, others (and all without ``estimates``) take the nominal values
-    of ``axis`` (:data:`AXIS_ROWS`); the schedule's gains into ``gains``; the coupling PID
-    (derivative filter coefficient ``alpha``) gives ``compensation`` (m); ``settings``:
-    :data:`SETTINGS`. Before the first sample (not ``started``) the last synergistic errors
-    are this sample's. Returns how many converged estimates were refused."""
+    of ``axis_parameters`` (:data:`AXIS_ROWS`); the schedule's gains into ``gains``; the
+    coupling PID (derivative filter coefficient ``derivative_alpha``) gives ``compensation``
+    (m); ``settings``: :data:`SETTINGS`. Before the first sample (not ``started``) the last
+    synergistic errors are this sample's. Returns how many converged estimates were refused."""
+    c = CoordinatorKernel(*record)
+    axis, sync, gains = c.axis_parameters, c.synergistic, c.gains
     n = position.shape[0]
-    ring_errors(reference, position, errors, sync)
+    ring_errors(reference, position, c.errors, sync)
     if not started:
-        last_sync[:] = sync
+        c.last_sync[:] = sync
     refused = 0
-    if scheduled:
+    if c.strategy == VGACC:
         mass = axis[NOMINAL_MASS].copy()
         friction = axis[NOMINAL_FRICTION].copy()
         if estimates:
             good_mass, good_friction, use = np.empty(n), np.empty(n), np.empty(n, dtype=np.bool_)
-            refused = accept_estimates(mass_kg, friction_Nspm, converged, axis, good_m, good_b, good, good_mass,
-                                       good_friction, use)
+            refused = accept_estimates(mass_kg, friction_Nspm, converged, axis, c.good_mass, c.good_friction, c.good,
+                                       good_mass, good_friction, use)
             for i in range(n):
                 if use[i]:
                     mass[i], friction[i] = good_mass[i], good_friction[i]
         distance = np.empty(n)
         for i in range(n):
             distance[i] = target - position[i]
-        scheduled_gains(distance, mass, friction, axis[MASS_REF], axis[FRICTION_REF], settings[ERROR_SCALE],
-                        settings[MASS_SPAN], settings[FRICTION_SPAN], conclusion, output_sets, area_w, moment_w,
-                        settings[OUT_LO], settings[OUT_HI], settings[GAIN_MIN], settings[GAIN_MAX], gains)
+        scheduled_gains(distance, mass, friction, axis[MASS_REF], axis[FRICTION_REF], c.settings,
+                        FuzzyRules(c.conclusion, c.output_sets, c.area_weights, c.moment_weights), gains)
     else:
         gains[:] = 1.0
-    cross_coupling(sync, dt, settings[KP], settings[KI], settings[KD], alpha, settings[MAX_COMPENSATION], integrate,
-                   gains, integral, derivative, last_sync, compensation)
+    cross_coupling(sync, dt, c.settings, c.derivative_alpha, integrate, gains,
+                   CouplingState(c.integral, c.derivative, c.last_sync), c.compensation)
     return refused
 
 

@@ -51,7 +51,7 @@ import numpy as np
 from pmlsm_msgs_py.spec import check_fields, param
 
 from .errors import IdentificationConfigError
-from .kernels import NOT_FINITE, IdentifierConstants, IdentifierState, arx_of, learn, sample_step
+from .kernels import NOT_FINITE, IdentifierConstants, IdentifierState, arx_of, take_sample
 from .rls import RecursiveLeastSquares
 
 
@@ -124,8 +124,8 @@ class MoverIdentifier:
 
     Its kernels' inputs are two named records: :attr:`constants` (the settings) and
     :attr:`state` (every array a sample updates, which the public attributes below are).
-    A sample is :func:`sample_step` and, where it informs some axis, :func:`learn`; the
-    engine's compiled loop runs the same two through :func:`take_sample`.
+    A sample is :func:`.kernels.take_sample` (its regression row and, where it informs some
+    axis, what it learns), which the engine's compiled loop runs too.
     """
 
     def __init__(self, n_axes: int, config: IdentifierConfig | None = None,
@@ -159,6 +159,8 @@ class MoverIdentifier:
         self.mass_kg, self.friction_Nspm, self.stiffness_Npm = st.mass_kg, st.friction_Nspm, st.stiffness_Npm
         self.has_estimate, self.converged = st.has_estimate, st.converged
         self.updates, self.rearms = st.updates, st.rearms
+        # The records as take_sample takes them from Python: plain tuples (kernels, "Records").
+        self._constant_fields, self._state_fields = tuple(self.constants), tuple(self.state)
         self._none_updated = np.zeros(n, dtype=bool)         # update()'s answer on most samples
         self._none_updated.flags.writeable = False
 
@@ -187,22 +189,16 @@ class MoverIdentifier:
         Returns the mask of axes whose estimates were updated (a shared read-only array when
         none was).
         """
-        cfg, c, s = self.config, self.constants, self.state
+        cfg, s = self.config, self.state
         if not (math.isfinite(dt) and abs(dt - cfg.sample_time_s) <= 1e-3 * cfg.sample_time_s):
             raise IdentificationConfigError(f'dt = {dt!r} s differs from sample_time_s = {cfg.sample_time_s} s')
         y = np.ascontiguousarray(position_m, dtype=np.float64)
         force = np.ascontiguousarray(force_N, dtype=np.float64)
         if y.shape != (self.n_axes,) or force.shape != (self.n_axes,):
             raise ValueError('position_m and force_N must be finite arrays of one value per axis')
-        # take_sample's two steps, called apart: one record costs a call about 4 us more than
-        # separate arrays, and most samples need only the first.
-        flags = sample_step(y, force, s.history, s.force_prev, s.force_prev2, s.samples[0] >= 2, c.position_scale_m,
-                             c.force_scale_N, c.min_step_m, c.max_force_step_N, s.converged, s.phi, s.target,
-                             s.moving, s.learning, s.frozen_moving)
+        flags = take_sample(y, force, self._constant_fields, self._state_fields)
         if flags == NOT_FINITE:
             raise ValueError('position_m and force_N must be finite arrays of one value per axis')
-        s.samples[0] += 1
         if not flags:
             return self._none_updated
-        learn(flags, c, s)
         return s.learning.copy()

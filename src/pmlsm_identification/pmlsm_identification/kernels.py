@@ -5,10 +5,14 @@ in another file would leave its caller's cached code stale).
 * the exact zero-order-hold map (:mod:`.zoh` has the maths and the array wrappers):
   :func:`arx_rows`, :func:`physical_rows`;
 * recursive least squares, Eq. 14 (:mod:`.rls`): :func:`rls_step`;
-* one sample of the identifier (:mod:`.identifier`): :func:`sample_step`, which every sample
-  runs, and :func:`learn`, which the samples that inform some axis run, on the named records
-  :class:`IdentifierConstants` and :class:`IdentifierState`; :func:`take_sample` is the two
-  in one kernel (the engine's compiled loop).
+* one sample of the identifier (:mod:`.identifier`): :func:`take_sample`, which runs
+  :func:`sample_step` (every sample) and :func:`learn` (the samples that inform some axis),
+  on the named records :class:`IdentifierConstants` and :class:`IdentifierState`.
+
+Records. The records' arrays are the identifier's own. Python hands :func:`take_sample`
+each record as the plain tuple of its fields, which the kernel names again on entry
+(numba types a plain tuple in C, a NamedTuple field by field in Python; see
+:mod:`pmlsm_axis.kernels`); kernels called from kernels take the records.
 """
 from __future__ import annotations
 
@@ -156,128 +160,6 @@ def rls_step(phi: np.ndarray, y: np.ndarray, rows: np.ndarray, lam: float, max_t
 
 # -- one sample of the identifier ---------------------------------------------------------------
 
-@numba.njit(cache=True, inline='always')
-def _informative(i: int, y1: np.ndarray, y2: np.ndarray, force: np.ndarray, f1: np.ndarray, f2: np.ndarray,
-                 min_step: float, max_force_step: float) -> bool:
-    """Whether axis ``i``'s regression row carries information: it moved by >= min_step (m)
-    between y_(k-2) and y_(k-1), and no thrust step in F_(k-3..k-1) exceeds max_force_step (N)."""
-    return (abs(y1[i] - y2[i]) >= min_step and abs(force[i] - f1[i]) <= max_force_step
-            and abs(f1[i] - f2[i]) <= max_force_step)
-
-
-@numba.njit(cache=True)
-def _regression_row(y: np.ndarray, force: np.ndarray, y1: np.ndarray, y2: np.ndarray, f1: np.ndarray,
-                    f2: np.ndarray, ys: float, fs: float, min_step: float, max_force_step: float, phi: np.ndarray,
-                    target: np.ndarray, moving: np.ndarray) -> None:
-    """The scaled increment-form regression of every axis (module docstring) and which axes
-    carry information: moving by >= min_step with no command step > max_force_step.
-    ``force`` is F_(k-1), ``f1`` F_(k-2), ``f2`` F_(k-3)."""
-    for i in range(y.shape[0]):
-        phi[i, 0] = -y1[i] / ys
-        phi[i, 1] = (y1[i] - y2[i]) / ys
-        phi[i, 2] = force[i] / fs
-        phi[i, 3] = f1[i] / fs
-        target[i] = (y[i] - y1[i]) / ys
-        moving[i] = _informative(i, y1, y2, force, f1, f2, min_step, max_force_step)
-
-
-NOT_FINITE = -1     # _take_sample: an input is NaN or infinite (nothing was updated)
-LEARNING = 1        # _take_sample: some axis takes this sample into its estimate
-FROZEN_MOVING = 2   # _take_sample: some converged axis moves (its prediction is watched)
-
-
-@numba.njit(cache=True)
-def sample_step(y: np.ndarray, force: np.ndarray, history: np.ndarray, f1: np.ndarray, f2: np.ndarray,
-                 regress: bool, ys: float, fs: float, min_step: float, max_force_step: float, converged: np.ndarray,
-                 phi: np.ndarray, target: np.ndarray, moving: np.ndarray, learning: np.ndarray,
-                 frozen_moving: np.ndarray) -> int:
-    """The per-sample part of :meth:`MoverIdentifier.update` that every sample runs: check
-    y_k (m) and F_(k-1) (N) are finite; with ``regress`` (two earlier samples exist), the
-    regression row and the masks of the axes that learn from it (moving, not converged) and
-    of the converged axes that move; then shift the history (``history`` = [y_(k-1),
-    y_(k-2)], ``f1`` = F_(k-2), ``f2`` = F_(k-3)) by one sample. Returns
-    :data:`NOT_FINITE` (nothing updated) or the OR of :data:`LEARNING`, :data:`FROZEN_MOVING`."""
-    n = y.shape[0]
-    for i in range(n):
-        if not (math.isfinite(y[i]) and math.isfinite(force[i])):
-            return NOT_FINITE
-    flags = 0
-    if regress:
-        _regression_row(y, force, history[0], history[1], f1, f2, ys, fs, min_step, max_force_step, phi, target,
-                        moving)
-        for i in range(n):
-            learning[i] = moving[i] and not converged[i]
-            frozen_moving[i] = moving[i] and converged[i]
-            flags |= (LEARNING if learning[i] else 0) | (FROZEN_MOVING if frozen_moving[i] else 0)
-    else:
-        learning[:] = False
-        frozen_moving[:] = False
-    for i in range(n):
-        history[1, i] = history[0, i]
-        history[0, i] = y[i]
-        f2[i] = f1[i]
-        f1[i] = force[i]
-    return flags
-
-
-@numba.njit(cache=True)
-def _take_physical(rows: np.ndarray, mass: np.ndarray, friction: np.ndarray, stiffness: np.ndarray,
-                   valid: np.ndarray, lo_m: float, hi_m: float, lo_b: float, hi_b: float, mass_kg: np.ndarray,
-                   friction_Nspm: np.ndarray, stiffness_Npm: np.ndarray, has_estimate: np.ndarray,
-                   ok: np.ndarray) -> None:
-    """``ok``: the ``rows`` whose coefficients map to a plausible mover (M kg in [lo_m, hi_m],
-    B N*s/m in [lo_b, hi_b]; NaN is not plausible); they take these physical values in place."""
-    for i in range(rows.shape[0]):
-        ok[i] = (rows[i] and valid[i] and mass[i] >= lo_m and mass[i] <= hi_m and friction[i] >= lo_b
-                 and friction[i] <= hi_b)
-        if ok[i]:
-            mass_kg[i], friction_Nspm[i], stiffness_Npm[i] = mass[i], friction[i], stiffness[i]
-            has_estimate[i] = True
-
-
-@numba.njit(cache=True)
-def _terminate_step(mass_before: np.ndarray, friction_before: np.ndarray, mass: np.ndarray,
-                    friction: np.ndarray, learning: np.ndarray, physical: np.ndarray, mass_tolerance: float,
-                    friction_tolerance: float, termination_samples: int, updates: np.ndarray, quiet: np.ndarray,
-                    converged: np.ndarray) -> None:
-    """Eq. 16 per axis, in place: an axis that learned this sample (``learning``) and whose
-    M and B changed by less than ``mass_tolerance`` and ``friction_tolerance`` relative to
-    their values before it, with a ``physical`` mapping, counts a calm update;
-    ``termination_samples`` calm updates in a row freeze it (``converged``)."""
-    for i in range(mass.shape[0]):
-        if not learning[i]:
-            continue
-        calm = abs(mass[i] - mass_before[i]) < mass_tolerance * abs(mass_before[i])
-        calm = calm and abs(friction[i] - friction_before[i]) < friction_tolerance * abs(friction_before[i])
-        updates[i] += 1
-        quiet[i] = quiet[i] + 1 if (calm and physical[i]) else 0
-        if physical[i] and quiet[i] >= termination_samples:
-            converged[i] = True
-
-
-@numba.njit(cache=True)
-def _watch_step(error_m: np.ndarray, frozen_moving: np.ndarray, rearm_error: float, rearm_samples: int,
-                surprise: np.ndarray, quiet: np.ndarray, converged: np.ndarray, rearms: np.ndarray,
-                rearm: np.ndarray) -> bool:
-    """The re-arm watch per axis, in place: a converged axis that moves (``frozen_moving``)
-    with an a-priori prediction error above ``rearm_error`` (m) for ``rearm_samples``
-    samples in a row is un-frozen and marked in ``rearm`` (its covariance is the caller's to
-    restart). Returns whether some axis re-armed."""
-    any_rearm = False
-    for i in range(error_m.shape[0]):
-        rearm[i] = False
-        if frozen_moving[i]:
-            surprise[i] = surprise[i] + 1 if abs(error_m[i]) > rearm_error else 0
-            if surprise[i] >= rearm_samples:
-                rearm[i] = True
-                any_rearm = True
-                converged[i] = False
-                rearms[i] += 1
-                quiet[i] = 0
-                surprise[i] = 0
-    return any_rearm
-
-
 class IdentifierConstants(NamedTuple):
     """The identifier's settings as its kernels read them, made once from
     :class:`IdentifierConfig` (:attr:`MoverIdentifier.constants`)."""
@@ -340,6 +222,129 @@ class IdentifierState(NamedTuple):
     physical: np.ndarray          # updated and mapped to a plausible mover (bool)
 
 
+
+@numba.njit(cache=True, inline='always')
+def _informative(i: int, y1: np.ndarray, y2: np.ndarray, force: np.ndarray, f1: np.ndarray, f2: np.ndarray,
+                 min_step: float, max_force_step: float) -> bool:
+    """Whether axis ``i``'s regression row carries information: it moved by >= min_step (m)
+    between y_(k-2) and y_(k-1), and no thrust step in F_(k-3..k-1) exceeds max_force_step (N)."""
+    return (abs(y1[i] - y2[i]) >= min_step and abs(force[i] - f1[i]) <= max_force_step
+            and abs(f1[i] - f2[i]) <= max_force_step)
+
+
+@numba.njit(cache=True)
+def _regression_row(y: np.ndarray, force: np.ndarray, c: IdentifierConstants, s: IdentifierState) -> None:
+    """The scaled increment-form regression of every axis (module docstring) into ``s.phi``
+    and ``s.target``, and which axes carry information (``s.moving``): moving by >=
+    ``c.min_step_m`` with no command step > ``c.max_force_step_N``. ``force`` is F_(k-1),
+    ``s.force_prev`` F_(k-2), ``s.force_prev2`` F_(k-3)."""
+    y1, y2, f1, f2 = s.history[0], s.history[1], s.force_prev, s.force_prev2
+    ys, fs, phi = c.position_scale_m, c.force_scale_N, s.phi
+    for i in range(y.shape[0]):
+        phi[i, 0] = -y1[i] / ys
+        phi[i, 1] = (y1[i] - y2[i]) / ys
+        phi[i, 2] = force[i] / fs
+        phi[i, 3] = f1[i] / fs
+        s.target[i] = (y[i] - y1[i]) / ys
+        s.moving[i] = _informative(i, y1, y2, force, f1, f2, c.min_step_m, c.max_force_step_N)
+
+
+NOT_FINITE = -1     # _take_sample: an input is NaN or infinite (nothing was updated)
+LEARNING = 1        # _take_sample: some axis takes this sample into its estimate
+FROZEN_MOVING = 2   # _take_sample: some converged axis moves (its prediction is watched)
+
+
+@numba.njit(cache=True)
+def sample_step(y: np.ndarray, force: np.ndarray, c: IdentifierConstants, s: IdentifierState) -> int:
+    """The per-sample part of :meth:`MoverIdentifier.update` that every sample runs: check
+    y_k (m) and F_(k-1) (N) are finite; once two earlier samples exist, the regression row
+    and the masks of the axes that learn from it (``s.learning``: moving, not converged) and
+    of the converged axes that move (``s.frozen_moving``); then shift the history
+    (``s.history`` = [y_(k-1), y_(k-2)], ``s.force_prev`` = F_(k-2), ``s.force_prev2`` =
+    F_(k-3)) by one sample. Returns :data:`NOT_FINITE` (nothing updated) or the OR of
+    :data:`LEARNING`, :data:`FROZEN_MOVING`."""
+    n = y.shape[0]
+    for i in range(n):
+        if not (math.isfinite(y[i]) and math.isfinite(force[i])):
+            return NOT_FINITE
+    flags = 0
+    learning, frozen_moving, moving, converged = s.learning, s.frozen_moving, s.moving, s.converged
+    if s.samples[0] >= 2:
+        _regression_row(y, force, c, s)
+        for i in range(n):
+            learning[i] = moving[i] and not converged[i]
+            frozen_moving[i] = moving[i] and converged[i]
+            flags |= (LEARNING if learning[i] else 0) | (FROZEN_MOVING if frozen_moving[i] else 0)
+    else:
+        learning[:] = False
+        frozen_moving[:] = False
+    history, f1, f2 = s.history, s.force_prev, s.force_prev2
+    for i in range(n):
+        history[1, i] = history[0, i]
+        history[0, i] = y[i]
+        f2[i] = f1[i]
+        f1[i] = force[i]
+    return flags
+
+
+@numba.njit(cache=True)
+def _take_physical(c: IdentifierConstants, s: IdentifierState) -> None:
+    """``s.physical``: the ``s.learning`` axes whose coefficients map (``s.mapped``,
+    ``s.valid``) to a plausible mover (M kg and B N*s/m within ``c``'s bounds; NaN is not
+    plausible); they take these physical values in place."""
+    mass, friction, stiffness = s.mapped[0], s.mapped[1], s.mapped[2]
+    rows, valid, ok = s.learning, s.valid, s.physical
+    for i in range(rows.shape[0]):
+        ok[i] = (rows[i] and valid[i] and mass[i] >= c.mass_low_kg and mass[i] <= c.mass_high_kg
+                 and friction[i] >= c.friction_low_Nspm and friction[i] <= c.friction_high_Nspm)
+        if ok[i]:
+            s.mass_kg[i], s.friction_Nspm[i], s.stiffness_Npm[i] = mass[i], friction[i], stiffness[i]
+            s.has_estimate[i] = True
+
+
+@numba.njit(cache=True)
+def _terminate_step(mass_before: np.ndarray, friction_before: np.ndarray, mass: np.ndarray,
+                    friction: np.ndarray, learning: np.ndarray, physical: np.ndarray, mass_tolerance: float,
+                    friction_tolerance: float, termination_samples: int, updates: np.ndarray, quiet: np.ndarray,
+                    converged: np.ndarray) -> None:
+    """Eq. 16 per axis, in place: an axis that learned this sample (``learning``) and whose
+    M and B changed by less than ``mass_tolerance`` and ``friction_tolerance`` relative to
+    their values before it, with a ``physical`` mapping, counts a calm update;
+    ``termination_samples`` calm updates in a row freeze it (``converged``)."""
+    for i in range(mass.shape[0]):
+        if not learning[i]:
+            continue
+        calm = abs(mass[i] - mass_before[i]) < mass_tolerance * abs(mass_before[i])
+        calm = calm and abs(friction[i] - friction_before[i]) < friction_tolerance * abs(friction_before[i])
+        updates[i] += 1
+        quiet[i] = quiet[i] + 1 if (calm and physical[i]) else 0
+        if physical[i] and quiet[i] >= termination_samples:
+            converged[i] = True
+
+
+@numba.njit(cache=True)
+def _watch_step(error_m: np.ndarray, frozen_moving: np.ndarray, rearm_error: float, rearm_samples: int,
+                surprise: np.ndarray, quiet: np.ndarray, converged: np.ndarray, rearms: np.ndarray,
+                rearm: np.ndarray) -> bool:
+    """The re-arm watch per axis, in place: a converged axis that moves (``frozen_moving``)
+    with an a-priori prediction error above ``rearm_error`` (m) for ``rearm_samples``
+    samples in a row is un-frozen and marked in ``rearm`` (its covariance is the caller's to
+    restart). Returns whether some axis re-armed."""
+    any_rearm = False
+    for i in range(error_m.shape[0]):
+        rearm[i] = False
+        if frozen_moving[i]:
+            surprise[i] = surprise[i] + 1 if abs(error_m[i]) > rearm_error else 0
+            if surprise[i] >= rearm_samples:
+                rearm[i] = True
+                any_rearm = True
+                converged[i] = False
+                rearms[i] += 1
+                quiet[i] = 0
+                surprise[i] = 0
+    return any_rearm
+
+
 @numba.njit(cache=True)
 def arx_of(theta: np.ndarray, to_arx: float, out: np.ndarray) -> None:
     """(a1, a2, b0, b1) per axis into ``out`` from the RLS estimates ``theta`` in the scaled
@@ -365,9 +370,7 @@ def learn(flags: int, c: IdentifierConstants, s: IdentifierState) -> None:
     if flags & LEARNING:
         arx_of(s.theta, c.to_arx, s.arx)
         physical_rows(s.arx, c.sample_time_s, c.on_circle, s.mapped[0], s.mapped[1], s.mapped[2], s.valid)
-        _take_physical(s.learning, s.mapped[0], s.mapped[1], s.mapped[2], s.valid, c.mass_low_kg, c.mass_high_kg,
-                       c.friction_low_Nspm, c.friction_high_Nspm, s.mass_kg, s.friction_Nspm, s.stiffness_Npm,
-                       s.has_estimate, s.physical)       # physical: learning, and mapped to a plausible mover
+        _take_physical(c, s)       # physical: learning, and mapped to a plausible mover
     else:
         for i in range(n):
             s.physical[i] = s.learning[i]
@@ -393,18 +396,16 @@ def restart_covariance(covariance: np.ndarray, rows: np.ndarray, r: float) -> No
 
 
 @numba.njit(cache=True)
-def take_sample(y: np.ndarray, force: np.ndarray, c: IdentifierConstants, s: IdentifierState) -> int:
-    """One sample of :meth:`MoverIdentifier.update` in one kernel (the engine's compiled
-    loop): y_k (m) and F_(k-1) (N) taken, learned from where they inform; returns the flags
-    of :func:`sample_step` (:data:`NOT_FINITE`: nothing was taken)."""
-    flags = sample_step(y, force, s.history, s.force_prev, s.force_prev2, s.samples[0] >= 2, c.position_scale_m,
-                         c.force_scale_N, c.min_step_m, c.max_force_step_N, s.converged, s.phi, s.target, s.moving,
-                         s.learning, s.frozen_moving)
+def take_sample(y: np.ndarray, force: np.ndarray, constants: tuple, state: tuple) -> int:
+    """One sample of :meth:`MoverIdentifier.update` in one kernel: y_k (m) and F_(k-1) (N)
+    taken, learned from where they inform; ``constants`` and ``state``: the fields of the
+    :class:`IdentifierConstants` and :class:`IdentifierState` (module docstring, "Records").
+    Returns the flags of :func:`sample_step` (:data:`NOT_FINITE`: nothing was taken)."""
+    c, s = IdentifierConstants(*constants), IdentifierState(*state)
+    flags = sample_step(y, force, c, s)
     if flags == NOT_FINITE:
         return flags
     s.samples[0] += 1
     if flags:
         learn(flags, c, s)
     return flags
-
-

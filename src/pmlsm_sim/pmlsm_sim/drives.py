@@ -41,11 +41,11 @@ import numpy as np
 from pmlsm_msgs_py.quickstop import QuickStop, QuickStopConfig
 from pmlsm_msgs_py.spec import check_fields, param
 
-from .encoder import IncrementalEncoder
+from .encoder import IncrementalEncoder, read_encoders
 from .loads import Load, LoadSchedule
 from .motors import CurrentLoopParams, MotorParams
 from .errors import SimConfigError
-from .plant import I_D, I_Q, V, X, DrivePlant, PlantKernel, trip_check
+from .plant import I_D, I_Q, SATURATED, TRIPPED, V, X, DrivePlant, PlantKernel, apply_in_place
 
 if TYPE_CHECKING:
     from .cabinet import Cabinet
@@ -121,6 +121,8 @@ class DrivesKernel(NamedTuple):
     last_position: np.ndarray       # the positions before the last step, m
     trip_code: np.ndarray           # plant.trip_check's answer per axis
     trip_limits: np.ndarray         # what trip_check takes, a row per axis
+    braked: np.ndarray              # tripped: torque off, the brake holds the mover (bool)
+    brake_position_m: np.ndarray    # where it holds it, m
     plant: PlantKernel              # the motors' (DrivePlant.kernel_record)
 
 
@@ -204,9 +206,10 @@ class SimulatedDrives:
         while self._mass_changes and self._mass_changes[0][0] <= self.sample:
             _, axis, mass = self._mass_changes.pop(0)
             self.plant.set_mass(axis, mass)
-        y = self.encoder.read(self.plant.position_m)
-        velocity = (y - self._last_reading) / self.sample_time_s if self.sample else np.zeros(self.n_axes)
-        self._last_reading = y
+        n = self.n_axes
+        y, velocity = np.empty(n), np.empty(n)
+        read_encoders(self.sample == 0, self.sample_time_s, self.encoder.zero_m, self.encoder.resolution_m,
+                      self.plant.position_m, self._last_reading, y, velocity)
         self.velocity_mps = velocity
         self._measured_sample = self.sample
         return y, velocity, self.plant.thrust_N
@@ -228,7 +231,8 @@ class SimulatedDrives:
         self.applied_iq_A = np.array(self.applied_iq_A, dtype=float)
         return DrivesKernel(self.encoder.zero_m, self.encoder.resolution_m, self._last_reading, self.velocity_mps,
                             self.loads.forces_N, self.force_constant, self.applied_iq_A, self._last_position,
-                            self._trip_code, self.trip_limits, self.plant.kernel_record())
+                            self._trip_code, self.trip_limits, self.braked, self._brake_position,
+                            self.plant.kernel_record())
 
     def end_compiled(self, stepped: int, measured: int, tripped: bool) -> None:
         """Take back what the compiled loop did from :meth:`begin_compiled`'s sample on: it
@@ -276,17 +280,18 @@ class SimulatedDrives:
             stop_iq = self.quick_stop.force(self.sample_time_s, self.velocity_mps) / self.force_constant
             iq_ref_A = np.where(self.faulted, stop_iq, iq_ref_A)
         # What the drive really applies: the command within its own current limit (which a
-        # controller configured for a bigger drive may exceed).
-        peak = self.plant.peak_current
-        self.applied_iq_A = np.minimum(np.maximum(np.asarray(iq_ref_A, dtype=float), -peak), peak)
-        braked = bool(self.braked.any())
-        if braked:
-            self.applied_iq_A[self.braked] = 0.0
-        np.copyto(self._last_position, self.plant.position_m)     # where each mover was last finite
-        self.plant.step(self.applied_iq_A, load_N)
-        if braked:
-            self.plant.brake(self.braked, self._brake_position)
-        if trip_check(self.plant.state, peak, self.trip_limits, self._trip_code):
+        # controller configured for a bigger drive may exceed); a braked drive none.
+        n = self.n_axes
+        iq_ref = np.ascontiguousarray(iq_ref_A, dtype=np.float64)
+        load = np.ascontiguousarray(load_N, dtype=np.float64)
+        if iq_ref.shape != (n,) or load.shape != (n,):
+            iq_ref, load = (np.ascontiguousarray(np.broadcast_to(a, (n,))) for a in (iq_ref, load))
+        self.applied_iq_A = np.empty(n)
+        flags = apply_in_place(iq_ref, load, self.braked, self._brake_position, self.applied_iq_A,
+                               self._last_position, self.trip_limits, self._trip_code, self.plant.kernel_fields)
+        if flags & SATURATED:
+            self.plant.saturated_samples += 1
+        if flags & TRIPPED:
             self._trip(self._last_position)
 
     def _trip(self, last_position: np.ndarray) -> None:

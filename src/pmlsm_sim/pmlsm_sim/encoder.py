@@ -29,6 +29,19 @@ def quantize(position: np.ndarray, zero: np.ndarray, resolution: float, scale: f
         out[i] = np.floor((position[i] - zero[i]) / resolution + 1e-9) * scale
 
 
+@numba.njit(cache=True)
+def read_encoders(first: bool, dt: float, zero: np.ndarray, resolution: float, position: np.ndarray,
+                  last_reading: np.ndarray, reading: np.ndarray, velocity: np.ndarray) -> None:
+    """One measurement of the drives (:meth:`pmlsm_sim.drives.SimulatedDrives.measure` and the
+    engine's compiled loop): each encoder's ``reading`` of the true ``position`` (m,
+    :func:`quantize`) and its backward-difference ``velocity`` over ``dt`` s from
+    ``last_reading`` (m/s; 0 at the ``first`` sample), which then becomes this reading."""
+    quantize(position, zero, resolution, resolution, reading)
+    for i in range(reading.shape[0]):
+        velocity[i] = 0.0 if first else (reading[i] - last_reading[i]) / dt
+        last_reading[i] = reading[i]
+
+
 class IncrementalEncoder:
     """Counts whole increments of ``resolution_m`` from a zero point set before motion.
 

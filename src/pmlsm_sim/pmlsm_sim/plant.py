@@ -40,14 +40,38 @@ STATE_SIZE = 6
 INPUT_SIZE = 2  # [i_q* (A), load force not proportional to x (N)]
 
 
+class PlantKernel(NamedTuple):
+    """The plant's arrays and constants as :func:`step_in_place` reads them
+    (:meth:`DrivePlant.kernel_record`): the plant's own arrays, no copies, so what the kernel
+    writes is the plant's state. Python hands it to the kernel as the plain tuple of its
+    fields, which the kernel names again (as :mod:`pmlsm_axis.kernels` explains)."""
+
+    state: np.ndarray              # per axis: x m, v m/s, i_q A, the current loop's integral V
+    peak_current: np.ndarray       # I_peak, A
+    lifted: np.ndarray             # the exact sub-step map per axis
+    spring_force_at_zero: np.ndarray   # k_s x_0, N
+    kp_current: np.ndarray         # the current loop's K_p, V/A
+    ki_substep: np.ndarray         # its K_i over one sub-step, V/A
+    inductance: np.ndarray         # L, H
+    flux: np.ndarray               # flux linkage, Wb
+    pi_over_tau: np.ndarray        # pi / tau_p, rad/m
+    voltage_limit: np.ndarray      # V
+    sub_ad: np.ndarray             # one sub-step's A_d (the voltage-limited path)
+    sub_bd: np.ndarray             # its B_d
+    substeps: int                  # sub-steps per position sample
+    sw: np.ndarray                 # scratch: a sub-step's state and input
+    over: np.ndarray               # scratch: axes at their voltage limit (bool)
+
+
 @numba.njit(cache=True)
-def _lifted_step(lifted: np.ndarray, iq_ref: np.ndarray, load: np.ndarray, spring_force_at_zero: np.ndarray,
-                 peak: np.ndarray, kp: np.ndarray, ell: np.ndarray, flux: np.ndarray, pi_over_tau: np.ndarray,
-                 u_max: np.ndarray, sw: np.ndarray, state: np.ndarray, over: np.ndarray) -> bool:
+def _lifted_step(iq_ref: np.ndarray, load: np.ndarray, p: PlantKernel) -> bool:
     """Apply the lifted linear map of every axis to [state, i_q* clipped to +-peak, load -
-    the spring's constant force] (that input row is left in ``sw``); flag the axes whose PI +
-    decoupling voltage would exceed the limit at some sub-step (their new state is then not
-    valid). Returns True if some axis is flagged."""
+    the spring's constant force] (that input row is left in ``p.sw``); flag the axes whose PI
+    + decoupling voltage would exceed the limit at some sub-step (``p.over``: their new state
+    is then not valid). Returns True if some axis is flagged."""
+    lifted, state, sw, over, peak = p.lifted, p.state, p.sw, p.over, p.peak_current
+    spring_force_at_zero, kp, ell, flux = p.spring_force_at_zero, p.kp_current, p.inductance, p.flux
+    pi_over_tau, u_max = p.pi_over_tau, p.voltage_limit
     n_axes, n_points, n_state, n_in = lifted.shape
     sub = np.empty(n_state)
     any_over = False
@@ -119,18 +143,17 @@ def _saturating_substeps(state: np.ndarray, iq_ref: np.ndarray, w_f: np.ndarray,
 
 
 @numba.njit(cache=True)
-def step_in_place(lifted: np.ndarray, iq_ref: np.ndarray, load: np.ndarray, spring_force_at_zero: np.ndarray,
-                  peak: np.ndarray, kp: np.ndarray, ki_t: np.ndarray, ell: np.ndarray, flux: np.ndarray,
-                  pi_over_tau: np.ndarray, u_max: np.ndarray, sub_ad: np.ndarray, sub_bd: np.ndarray,
-                  substeps: int, sw: np.ndarray, state: np.ndarray, over: np.ndarray) -> bool:
-    """One position sample of every axis in place: the lifted linear map
-    (:func:`_lifted_step`), then, for the axes whose voltage it would have limited, the
-    sub-stepped loop (:func:`_saturating_substeps`) from the sample's start (``sw``; ``ki_t``
-    is K_i times the sub-step, V/A). Returns True if some axis was voltage-limited."""
-    if not _lifted_step(lifted, iq_ref, load, spring_force_at_zero, peak, kp, ell, flux, pi_over_tau, u_max, sw,
-                        state, over):
+def step_in_place(iq_ref: np.ndarray, load: np.ndarray, plant: tuple) -> bool:
+    """One position sample of every axis in place (``plant``: the fields of a
+    :class:`PlantKernel`): the lifted linear map (:func:`_lifted_step`), then, for the axes
+    whose voltage it would have limited, the sub-stepped loop (:func:`_saturating_substeps`)
+    from the sample's start (``sw``; ``ki_substep`` is K_i times the sub-step, V/A). Returns
+    True if some axis was voltage-limited."""
+    p = PlantKernel(*plant)
+    if not _lifted_step(iq_ref, load, p):
         return False
-    idx = np.flatnonzero(over)
+    sw, state = p.sw, p.state
+    idx = np.flatnonzero(p.over)
     m = idx.shape[0]
     start = np.empty((m, STATE_SIZE))
     iq, w_f = np.empty(m), np.empty(m)
@@ -138,11 +161,51 @@ def step_in_place(lifted: np.ndarray, iq_ref: np.ndarray, load: np.ndarray, spri
         start[j, :] = sw[idx[j], :STATE_SIZE]
         iq[j] = sw[idx[j], STATE_SIZE]
         w_f[j] = sw[idx[j], STATE_SIZE + 1]
-    _saturating_substeps(start, iq, w_f, sub_ad[idx], sub_bd[idx], kp[idx], ki_t[idx], ell[idx], flux[idx],
-                         pi_over_tau[idx], u_max[idx], substeps)
+    _saturating_substeps(start, iq, w_f, p.sub_ad[idx], p.sub_bd[idx], p.kp_current[idx], p.ki_substep[idx],
+                         p.inductance[idx], p.flux[idx], p.pi_over_tau[idx], p.voltage_limit[idx], p.substeps)
     for j in range(m):
         state[idx[j], :] = start[j, :]
     return True
+
+
+@numba.njit(cache=True)
+def brake_in_place(state: np.ndarray, mask: np.ndarray, position: np.ndarray) -> None:
+    """Torque off and holding brake on the axes of ``mask``: each mover's state is zero but
+    its position, which is ``position`` (m)."""
+    for n in range(state.shape[0]):
+        if mask[n]:
+            state[n, :] = 0.0
+            state[n, X] = position[n]
+
+
+#: :func:`apply_in_place`'s answer: some axis was voltage-limited; some drive tripped.
+SATURATED, TRIPPED = 1, 2
+
+
+@numba.njit(cache=True)
+def apply_in_place(iq_ref: np.ndarray, load: np.ndarray, braked: np.ndarray, brake_position: np.ndarray,
+                   applied: np.ndarray, last_position: np.ndarray, trip_limits: np.ndarray, trip_code: np.ndarray,
+                   plant: tuple) -> int:
+    """One sample of the drives after their commands (:meth:`pmlsm_sim.drives.SimulatedDrives.apply`
+    and the engine's compiled loop): each holds its command within its own current limit
+    (``applied``, A; 0 where ``braked``), the positions before the step go to
+    ``last_position`` (m), the motors step (``plant``: the fields of a :class:`PlantKernel`,
+    :func:`step_in_place`), the brakes hold the braked movers at ``brake_position`` and
+    :func:`trip_check` judges the new state (``trip_limits``, into ``trip_code``).
+    Returns the OR of :data:`SATURATED` and :data:`TRIPPED`."""
+    p = PlantKernel(*plant)
+    state, peak = p.state, p.peak_current
+    any_braked = False
+    for n in range(state.shape[0]):
+        applied[n] = 0.0 if braked[n] else min(max(iq_ref[n], -peak[n]), peak[n])
+        last_position[n] = state[n, X]            # where each mover was last finite
+        any_braked |= braked[n]
+    flags = SATURATED if step_in_place(applied, load, p) else 0
+    if any_braked:
+        brake_in_place(state, braked, brake_position)
+    if trip_check(state, peak, trip_limits, trip_code):
+        flags |= TRIPPED
+    return flags
 
 
 #: ``trip_check``'s ``limits`` array, one row per axis: what each column holds.
@@ -183,28 +246,6 @@ def trip_check(state: np.ndarray, peak_current: np.ndarray, limits: np.ndarray, 
         out[n] = code
         tripped = tripped or code != 0
     return tripped
-
-
-class PlantKernel(NamedTuple):
-    """The plant's arrays and constants as :func:`step_in_place` reads them (the engine's
-    compiled loop; :meth:`DrivePlant.kernel_record`): the plant's own arrays, no copies, so
-    what the loop writes is the plant's state."""
-
-    state: np.ndarray              # per axis: x m, v m/s, i_q A, the current loop's integral V
-    peak_current: np.ndarray       # I_peak, A
-    lifted: np.ndarray             # the exact sub-step map per axis
-    spring_force_at_zero: np.ndarray   # k_s x_0, N
-    kp_current: np.ndarray         # the current loop's K_p, V/A
-    ki_substep: np.ndarray         # its K_i over one sub-step, V/A
-    inductance: np.ndarray         # L, H
-    flux: np.ndarray               # flux linkage, Wb
-    pi_over_tau: np.ndarray        # pi / tau_p, rad/m
-    voltage_limit: np.ndarray      # V
-    sub_ad: np.ndarray             # one sub-step's A_d (the voltage-limited path)
-    sub_bd: np.ndarray             # its B_d
-    substeps: int                  # sub-steps per position sample
-    sw: np.ndarray                 # scratch: a sub-step's state and input
-    over: np.ndarray               # scratch: axes at their voltage limit (bool)
 
 
 class DrivePlant:
@@ -268,6 +309,7 @@ class DrivePlant:
         self._sw = np.zeros((n, STATE_SIZE + INPUT_SIZE))
         self._over = np.zeros(n, dtype=np.bool_)
         self.saturated_samples = 0  # position samples in which some axis hit the voltage limit
+        self.kernel_fields = tuple(self.kernel_record())      # as step_in_place takes them
 
     def _per_axis(self, values: Sequence[float] | None, default: float, name: str) -> np.ndarray:
         if values is None:
@@ -344,9 +386,7 @@ class DrivePlant:
         load = np.ascontiguousarray(load_force_N, dtype=np.float64)
         if iq_ref.shape != (n,) or load.shape != (n,):
             iq_ref, load = (np.ascontiguousarray(np.broadcast_to(a, (n,))) for a in (iq_ref, load))
-        if step_in_place(self._lifted, iq_ref, load, self._spring_force_at_zero, self.peak_current, self.kp_current,
-                         self.ki_substep, self.inductance, self.flux, self.pi_over_tau, self.voltage_limit,
-                         self._sub_ad, self._sub_bd, self.substeps, self._sw, self.state, self._over):
+        if step_in_place(iq_ref, load, self.kernel_fields):
             self.saturated_samples += 1
 
     def kernel_record(self) -> PlantKernel:
@@ -366,10 +406,9 @@ class DrivePlant:
         _saturating_substeps(state, np.zeros(1), np.zeros(1), self._sub_ad[one], self._sub_bd[one],
                              self.kp_current[one], self.ki_substep[one], self.inductance[one], self.flux[one],
                              self.pi_over_tau[one], self.voltage_limit[one], self.substeps)
-        step_in_place(self._lifted[one], np.zeros(1), np.zeros(1), self._spring_force_at_zero[one],
-                      self.peak_current[one], self.kp_current[one], self.ki_substep[one], self.inductance[one],
-                      self.flux[one], self.pi_over_tau[one], self.voltage_limit[one], self._sub_ad[one],
-                      self._sub_bd[one], self.substeps, np.zeros((1, self._sw.shape[1])), state, over)
+        first = PlantKernel(*(f[one] if isinstance(f, np.ndarray) else f for f in self.kernel_record()))
+        step_in_place(np.zeros(1), np.zeros(1), tuple(first._replace(state=state, sw=np.zeros((1, self._sw.shape[1])),
+                                                                     over=over)))
 
     def _step_saturating(self, idx: np.ndarray, sw: np.ndarray) -> np.ndarray:
         """Sub-step the axes ``idx`` one by one with voltage limit and anti-windup, from
@@ -385,8 +424,7 @@ class DrivePlant:
         """Torque off and holding brake on the axes of ``mask``: each mover stands at
         ``position_m`` with zero current, velocity and current-loop state (what a tripped
         drive's safe torque off and the carriage's brake do; the run's state stays finite)."""
-        self.state[mask] = 0.0
-        self.state[mask, X] = position_m[mask]
+        brake_in_place(self.state, np.asarray(mask, dtype=np.bool_), np.asarray(position_m, dtype=np.float64))
 
     # -- measurements -------------------------------------------------------------------
 

@@ -47,7 +47,6 @@ from pmlsm_identification.identifier import MoverIdentifier
 from pmlsm_msgs_py.protocol import held_setpoint
 
 from ..drives import SimulatedDrives
-from ..plant import I_Q, X
 from . import engine_kernel
 from .engine_kernel import RECORDED_ROWS, record
 from .scenario import Scenario
@@ -162,9 +161,11 @@ class Engine:
         sc, n_samples = self.scenario, self.n_samples
         n = sc.axes
         # The per-axis float fields are views of one block, so that record() fills a sample in one call.
-        self._rows = rows = np.zeros((len(RECORDED_ROWS), n_samples, n))
+        rows = np.zeros((len(RECORDED_ROWS), n_samples, n))
         self.trace = trace = Trace(t=np.zeros(n_samples), reference=np.zeros(n_samples),
                                    converged=np.zeros((n_samples, n), dtype=bool), **dict(zip(RECORDED_ROWS, rows)))
+        # The trace's arrays as record() takes them (engine_kernel.TraceArrays' fields).
+        self._trace_fields = (trace.t, trace.reference, rows, trace.converged)
         self._comp = np.zeros(n)
         self._gain = np.ones(n)
         self._force_prev = np.zeros(n)
@@ -232,10 +233,10 @@ class Engine:
                                    'sample': k, 'peak_error_m': float(axes.monitor.peak_error_m[i])})
             if self._hold is None:
                 self._hold = y.copy()
-        ident, trace = self.identifier, self.trace
+        ident = self.identifier
         # the true position and i_q of sample k, before the drives step; the gains that went into c_k
-        record(k, t, r, y, drives.plant.state, X, I_Q, iq_ref, force_cmd, comp, self._gain, ident.mass_kg,
-               ident.friction_Nspm, ident.converged, trace.t, trace.reference, self._rows, trace.converged)
+        record(k, t, r, (y, iq_ref, force_cmd, comp, self._gain, ident.mass_kg, ident.friction_Nspm, ident.converged),
+               drives.plant.state, self._trace_fields)
         drives.apply(iq_ref)
         self._after_step(comp_next)
 
@@ -290,14 +291,14 @@ class Engine:
                                                     (self._comp, self._gain, self._force_prev))
         coord_k = coord.begin_compiled(dt)
         y, force, target, iq, force_cmd = (np.zeros(n) for _ in range(5))
-        r_vec, rate_vec, accel_vec = np.zeros(1), np.zeros(1), np.zeros(1)
-        counters = np.zeros(6, dtype=np.int64)
-        scalars = np.zeros(4)
-        k_end, why = engine_kernel.run_quiet(
-            k, stop, dt, drives.sample_time_s, self.reference.view(), axes.compiled_constants(dt),
-            axes.parameters, axes.state, coord_k, (ident.constants, ident.state), drives_k,
-            (self._comp, self._gain, self._force_prev, y, force, target, iq, force_cmd, r_vec, rate_vec, accel_vec),
-            (self.trace.t, self.trace.reference, self._rows, self.trace.converged), counters, scalars)
+        loop = engine_kernel.LoopArrays(self._comp, self._gain, self._force_prev, y, force, target, iq, force_cmd,
+                                        np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(6, dtype=np.int64),
+                                        np.zeros(4))
+        counters, scalars = loop.counters, loop.scalars
+        pieces = engine_kernel.Pieces(self.reference.view(), axes.compiled_constants(dt), axes.parameters, axes.state,
+                                      coord_k, ident.constants, ident.state, drives_k)
+        k_end, why = engine_kernel.run_quiet(k, stop, dt, drives.sample_time_s, pieces, loop,
+                                             engine_kernel.TraceArrays(*self._trace_fields))
         completed = int(counters[engine_kernel.COMPLETED])
         self.compiled_stops[engine_kernel.STOP_NAMES[why]] += 1
         within = why in (engine_kernel.STOP_FAULT, engine_kernel.STOP_TRIP)
