@@ -51,6 +51,7 @@ import json
 import os
 import threading
 import platform
+import subprocess
 import sys
 import tempfile
 import time
@@ -112,6 +113,39 @@ def scenario_rows() -> None:
                   f'{sc.duration_s / slow:5.1f}              {1e6 * result.wall_s / samples / sc.axes:5.2f} | '
                   f'{1e6 * slow / samples / sc.axes:5.1f}       {slow / result.wall_s:5.1f} x   {share:7.1%}'
                   f'          {1e3 * fixed_s:6.1f}', flush=True)
+
+
+BLAS_PROBE = """
+import sys, time
+if sys.argv[1] == 'ours':
+    import pmlsm_sim.plant                       # any pmlsm package first: one BLAS thread
+import numpy as np, scipy.linalg
+a = np.zeros((7, 7)); a[:4, :4] = np.diag([-40.0, -40.0, 0.0, -0.1]) * 5e-5; a[2, 3] = 5e-5; a[3, 1] = 8e-3
+scipy.linalg.expm(a)
+times = []
+for _ in range(5):
+    start = time.perf_counter()
+    scipy.linalg.expm(a)
+    times.append(time.perf_counter() - start)
+print(min(times) * 1e6)
+"""
+
+
+def blas_rows(processes: int = 8) -> None:
+    """scipy's expm of a 7x7 matrix (the plant's sub-step; the fastest of 5 calls) in fresh
+    processes: OpenBLAS's default threads against the one thread the packages ask for
+    (:mod:`pmlsm_msgs_py`, "One BLAS thread"), alternating; min / median / max, us."""
+    env = {k: v for k, v in os.environ.items() if k != 'OPENBLAS_NUM_THREADS'}
+    got: dict[str, list[float]] = {'default': [], 'ours': []}
+    for _ in range(processes):
+        for side in got:
+            out = subprocess.run([sys.executable, '-c', BLAS_PROBE, side], env=env, capture_output=True, text=True,
+                                 timeout=120, check=True)
+            got[side].append(float(out.stdout))
+    print(f'\n## BLAS threads: expm of a 7x7 matrix, fastest of 5 calls, {processes} fresh processes each')
+    for side, label in (('default', "OpenBLAS's default threads"), ('ours', 'one thread (import pmlsm_*)')):
+        v = sorted(got[side])
+        print(f'  {label:30s} min {v[0]:8.0f}   median {v[len(v) // 2]:8.0f}   max {v[-1]:8.0f} us')
 
 
 def skfuzzy_system(resolution: int):
@@ -429,6 +463,8 @@ def main(argv: list[str] | None = None) -> int:
                              'everything, alternately (--repeats times)')
     parser.add_argument('--repeats', type=int, default=None,
                         help='with --view: runs of each (default 3); with --rt-figures (default 5)')
+    parser.add_argument('--blas', action='store_true',
+                        help="only: a small matrix function under OpenBLAS's default threads and under one")
     parser.add_argument('--rt-figures', action='store_true',
                         help='real time as it would drive motors (tools/realtime_figures.py): each case '
                              '--repeats runs (default 5) alternating, min / median / max')
@@ -444,6 +480,9 @@ def main(argv: list[str] | None = None) -> int:
           f'load average {" ".join(f"{x:.2f}" for x in os.getloadavg())}')
     if args.realtime or args.memory:
         return ros_realtime_main(args)
+    if args.blas:
+        blas_rows()
+        return 0
     if args.rt_figures:
         from realtime_figures import CASES, main as rt_main      # tools/realtime_figures.py
         return rt_main(10.0 if args.duration is None else args.duration, 5 if args.repeats is None else args.repeats,
@@ -466,6 +505,7 @@ def main(argv: list[str] | None = None) -> int:
     engine_rows(args.duration)
     scenario_rows()
     first_run_rows()
+    blas_rows()
     distributed_rows()
     ours, theirs, diff = fuzzy_costs()
     print('\n## fuzzy gain schedule, 3 axes per sample, same inputs and universe (201 points)')

@@ -12,7 +12,7 @@ from pmlsm_coordinator.coupling import CoordinatorConfig, coordinated_reference
 from pmlsm_coordinator.errors import CoordinatorConfigError
 from pmlsm_coordinator.profile import (RejoinOffsets, SyncConfig, SynchronisedReference, bang_bang, rejoin,
                                      sync_acceleration, target_position)
-from pmlsm_coordinator.reference import PointToPoint, SquareWave, Step
+from pmlsm_coordinator.reference import PointToPoint, SquareWave, Step, plain_positions
 
 A = 84.6          # 0.8 x 52 N/A * 12 A / 5.9 kg, the bench's a_sync, m/s^2
 
@@ -303,3 +303,20 @@ def test_rejoin_offsets_move_within_their_limits_to_zero(offset, speed, accel):
     v = np.diff(d) / ts
     assert np.abs(v).max() <= speed * (1 + 1e-9) + 1e-12
     assert np.abs(np.diff(v) / ts).max() <= accel * (1 + 1e-6) + 1e-6
+
+
+@pytest.mark.parametrize('reference', [SquareWave(0.03, 0.2), Step(0.02, 0.35), PointToPoint(0.04, 0.2, 0.3)],
+                         ids=['square', 'step', 'p2p'])
+def test_plain_positions_are_the_samples_one_by_one(reference):
+    """The metrics' plain reference in one kernel call: bit for bit what ``sample`` gives at
+    each time (on the sample grid and between)."""
+    times = np.concatenate([np.arange(6000) * 1e-3, np.linspace(0.0, 6.0, 777)])
+    one_by_one = np.array([reference.sample(t)[0] for t in times])
+    assert np.array_equal(plain_positions(reference, times), one_by_one)
+
+
+def test_plain_positions_refuse_a_shaped_reference():
+    """A synchronised square wave's r is planned move by move: no one-call form."""
+    shaped = SynchronisedReference(SquareWave(0.03, 0.2), A, 0.01)
+    with pytest.raises(CoordinatorConfigError, match='plain_positions: a plain reference is needed'):
+        plain_positions(shaped, np.zeros(3))

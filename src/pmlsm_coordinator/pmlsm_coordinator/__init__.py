@@ -5,3 +5,5 @@ Pure numpy modules (no rclpy): :mod:`.reference` (square wave, step, point-to-po
 fixed-gain ACC / variable-gain ACC), :mod:`.fuzzy` (the Mamdani gain schedule of section
 3.2), :mod:`.metrics` (steady-state and transient figures of Tables 2 and 3).
 """
+
+import pmlsm_msgs_py  # noqa: F401,E402  (first: one BLAS thread before numpy loads, see there)

@@ -14,7 +14,7 @@ import numpy as np
 from pmlsm_msgs_py.spec import Spec, check_value
 
 from .errors import CoordinatorConfigError
-from .reference_kernels import NO_PIECES, P2P, PLAIN, SQUARE, STEP, ReferenceView, base_sample, base_target
+from .reference_kernels import NO_PIECES, P2P, PLAIN, SQUARE, STEP, ReferenceView, base_sample, base_target, positions
 
 
 @dataclass(frozen=True)
@@ -193,3 +193,17 @@ def make_reference(kind: str, values: dict[str, float]) -> Reference:
         raise CoordinatorConfigError(f'reference.kind = {kind!r}; allowed: {", ".join(REFERENCE_KINDS)}')
     wanted = inspect.signature(REFERENCE_KINDS[kind]).parameters
     return REFERENCE_KINDS[kind](**{k: v for k, v in values.items() if k in wanted})
+
+
+def plain_positions(reference: Reference, times_s: np.ndarray) -> np.ndarray:
+    """r (m) of a plain (unshaped) ``reference`` at every one of ``times_s`` (s), in one
+    kernel call (:func:`.reference_kernels.positions`): the values its ``sample`` gives one
+    by one, which a run's metrics judge the axes against."""
+    view = reference.view()
+    if view.shape != PLAIN:
+        raise CoordinatorConfigError(f'plain_positions: a plain reference is needed, not a shaped '
+                                     f'{type(reference).__name__}')
+    times = np.ascontiguousarray(times_s, dtype=np.float64)
+    out = np.empty(times.shape[0])
+    positions(view.kind, view.params, times, out)
+    return out

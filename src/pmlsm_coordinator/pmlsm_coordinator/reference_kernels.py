@@ -122,6 +122,14 @@ def sample(kind: int, params: np.ndarray, shape: int, pieces: np.ndarray, count:
 
 
 @numba.njit(cache=True)
+def positions(kind: int, params: np.ndarray, times: np.ndarray, out: np.ndarray) -> None:
+    """r (m) of the base reference at every one of ``times`` (s), into ``out``: what
+    :func:`base_sample` gives one by one (a run's metrics judge against it)."""
+    for j in range(times.shape[0]):
+        out[j] = base_sample(kind, params, times[j])[0]
+
+
+@numba.njit(cache=True)
 def plan_due(shape: int, plan_horizon_s: float, next_start_s: float, t: float) -> bool:
     """Whether a sample at t s needs the Python planner first (a shaped reference whose next
     move starts by t, or whose segment list ends before t)."""
@@ -139,6 +147,7 @@ def warm_up() -> None:
     for kind in (SQUARE, STEP, P2P):
         base_target(kind, params, 0.05)
         base_sample(kind, params, 0.05)
+        positions(kind, params, np.array([0.0, 0.05]), np.empty(2))
         for shape in (PLAIN, WINDOW, BANG_BANG):
             sample(kind, params, shape, pieces, 3, 0.01, 0.05)
             plan_due(shape, 10.0, 2.5, 0.05)

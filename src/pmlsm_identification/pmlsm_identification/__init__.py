@@ -6,3 +6,5 @@ mass M, viscous friction B and any stiffness K), :mod:`.identifier` (the online 
 N axes: well-conditioned regression, excitation guard, termination by Eq. 16), and
 :mod:`.kernels` (their numba kernels, in one file, which the engine's compiled loop calls too).
 """
+
+import pmlsm_msgs_py  # noqa: F401,E402  (first: one BLAS thread before numpy loads, see there)

@@ -2,4 +2,22 @@
 
 Every topic uses a common_interfaces type so any ROS tool can show it; :mod:`.views` says
 what each field means, in SI units, and converts to and from the messages.
+
+One BLAS thread. numpy and scipy ship OpenBLAS, which by default runs a worker thread per
+CPU and hands it work even for a 7x7 matrix: on a busy machine the caller then waits for
+the worker to get a CPU, a scheduler slice. On this 2-core machine, loaded (load average
+5.9), scipy's ``expm`` of a 7x7 matrix took 7.9-8.0 ms under the default threads and
+22-27 us under one (``python tools/benchmark.py --blas``, 8 fresh processes each,
+2026-12-24); the plant computes one per axis at start and at a mass change, the observer
+one per sample interval. Every matrix here is tiny, so importing any of the five packages (each
+imports this one first) asks OpenBLAS for one thread: ``OPENBLAS_NUM_THREADS=1`` before
+numpy loads it, unless the user set the variable, and :func:`.blas.limit` where numpy was
+loaded before (:mod:`.blas`).
 """
+import os as _os
+import sys as _sys
+
+_os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+if 'numpy' in _sys.modules and _os.environ['OPENBLAS_NUM_THREADS'] == '1':     # loaded before us
+    from .blas import limit as _limit
+    _limit(1)

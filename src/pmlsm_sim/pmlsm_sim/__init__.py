@@ -5,3 +5,5 @@ Pure numpy modules (no rclpy): :mod:`.motors` (parameters), :mod:`.plant` (dq mo
 subpackage wires every pure piece of the bench into the in-process engine and the
 ``pmlsm`` command.
 """
+
+import pmlsm_msgs_py  # noqa: F401,E402  (first: one BLAS thread before numpy loads, see there)

@@ -42,6 +42,7 @@ from pmlsm_axis.axis import AxisConfig, AxisController
 from pmlsm_coordinator.coupling import CoordinatorConfig, Coordinator, coordinated_reference, synchronised
 from pmlsm_coordinator.metrics import axis_metrics
 from pmlsm_coordinator.profile import target_position
+from pmlsm_coordinator.reference import plain_positions
 from pmlsm_coordinator.reference_kernels import plan_due
 from pmlsm_identification.identifier import MoverIdentifier
 from pmlsm_msgs_py.protocol import held_setpoint
@@ -127,7 +128,7 @@ def metrics_document(sc: Scenario, trace: Trace, engine: str, wall_s: float,
     # Errors are judged against the plain reference, also where the coordinator shaped it.
     shaped = synchronised(coordinator_config(sc))
     reference = sc.make_reference()
-    plain = np.array([reference.sample(t)[0] for t in trace.t]) if shaped else trace.reference
+    plain = plain_positions(reference, trace.t) if shaped else trace.reference
     per_axis = axis_metrics(trace.t, plain, trace.position, reference.segments(sc.duration_s),
                             sc.metrics)
     axes = []
