@@ -12,6 +12,7 @@ waits for a match are generous (20 s) while the assertions on what was recorded 
 """
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -455,31 +456,42 @@ def test_topic_cli_main_usage_codes(capsys):
     assert rate_stats([]) is None
 
 
-@pytest.mark.timeout(60)
+#: What ``pmlsm topic`` must not load: the bench's engine, numba's kernels, matplotlib
+#: (seconds of imports, which a ``pmlsm topic hz`` would spend before it measures anything).
+BENCH_MODULES = ('pmlsm_sim.bench.engine', 'pmlsm_sim.bench.cli', 'numba', 'matplotlib')
+
+HZ_PROBE = """
+import json, sys, time
+from pmlsm_sim.bench.entry import main
+start = time.monotonic()
+code = main(['topic', 'hz', sys.argv[1], '--duration', '4'])
+elapsed = time.monotonic() - start
+print(json.dumps({'code': code, 'elapsed_s': elapsed,
+                  'bench': sorted(m for m in sys.modules if m.startswith(tuple(sys.argv[2:])))}), flush=True)
+"""
+
+
+@pytest.mark.timeout(90)
 def test_pmlsm_topic_help_and_a_quick_hz_that_ends_at_its_duration(ros_env, publisher):
     """``pmlsm topic -h`` prints the usage (it used to be "unrecognized arguments: -h");
-    ``pmlsm topic hz`` starts without loading the bench (seconds of imports) and ends at
-    ``--duration``, counted from its start."""
+    ``pmlsm topic hz`` loads nothing of the bench (:data:`BENCH_MODULES`) and ends at
+    ``--duration``, counted from its own start (discovery included), not from its first
+    message. Its elapsed time is taken inside its process, so the interpreter's start on a
+    loaded machine (4.9 s to the first line beside two CPU hogs, 2026-12-24) is not counted."""
     pmlsm = str(Path(sys.executable).with_name('pmlsm'))
     done = subprocess.run([pmlsm, 'topic', '-h'], capture_output=True, text=True, timeout=30, env=ros_env)
     assert done.returncode == 0 and done.stdout.startswith('usage: pmlsm topic'), done.stdout + done.stderr
     topic = '/test/hz/quick'
     publisher(topic, rate_hz=200)
-    start = time.monotonic()
-    proc = subprocess.Popen([pmlsm, 'topic', 'hz', topic, '--duration', '4'], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=ros_env)
-    try:
-        first = proc.stdout.readline()
-        first_s = time.monotonic() - start
-        rest, err = proc.communicate(timeout=20)
-    finally:
-        proc.kill()
-    total_s = time.monotonic() - start
-    print(f'first line after {first_s:.2f} s, exit after {total_s:.2f} s: {first.strip()}')
-    assert proc.returncode == 0, err
-    assert first.startswith('average rate:') and first_s < 3.5          # the first message within ~2 s
-    rates = [float(x) for x in re.findall(r'^average rate: ([0-9.]+)$', first + rest, re.M)]
-    assert 160.0 <= rates[-1] <= 240.0, rest
-    # It ends at its duration, not later: 4.85-4.90 s from the start here (2026-12-21, the
-    # start-up about 0.9 s of it); 4 + 1.5 s failed 1 run of 4 on a slow moment of this machine.
-    assert total_s < 4.0 + 3.0
+    run = subprocess.run([sys.executable, '-c', HZ_PROBE, topic, *BENCH_MODULES], capture_output=True, text=True,
+                         timeout=60, env=ros_env)
+    assert run.returncode == 0, run.stderr
+    lines = run.stdout.strip().splitlines()
+    result = json.loads(lines[-1])
+    print(result, lines[:2])
+    assert result['code'] == 0 and result['bench'] == [], result
+    rates = [float(x) for x in re.findall(r'^average rate: ([0-9.]+)$', run.stdout, re.M)]
+    assert rates and 160.0 <= rates[-1] <= 240.0, run.stdout
+    # It ends at its duration from its own start: 4.0 s plus the node's shutdown (a regression
+    # that counted from discovery or from the first message would add 1-2 s).
+    assert 4.0 <= result['elapsed_s'] < 4.0 + 1.5, result

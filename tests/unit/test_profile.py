@@ -320,3 +320,19 @@ def test_plain_positions_refuse_a_shaped_reference():
     shaped = SynchronisedReference(SquareWave(0.03, 0.2), A, 0.01)
     with pytest.raises(CoordinatorConfigError, match='plain_positions: a plain reference is needed'):
         plain_positions(shaped, np.zeros(3))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.sampled_from([0.0, 0.01, 0.5, 2.5, 2.51, 5.0]), min_size=0, max_size=12),
+       st.sampled_from([-1.0, 0.0, 0.01, 0.5, 2.5, 3.0, 5.0, 9.0]))
+def test_a_plan_is_cut_where_bisect_cuts_it(starts, t):
+    """pieces_up_to (the planner's cut, compiled) is Python's bisect right and left on the
+    pieces' start times, ties included; rows past ``count`` are not looked at."""
+    import bisect
+
+    from pmlsm_coordinator.reference_kernels import pieces_up_to
+    starts = sorted(starts)
+    pieces = np.full((len(starts) + 2, 4), -7.0)
+    pieces[:len(starts), 0] = starts
+    assert pieces_up_to(pieces, len(starts), t, True) == bisect.bisect_right(starts, t)
+    assert pieces_up_to(pieces, len(starts), t, False) == bisect.bisect_left(starts, t)

@@ -145,6 +145,8 @@ class AxisController:
         self._ff_dt, self._ff_alpha = math.nan, 0.0
         self._constants_dt = math.nan     # sample_constants' last interval (s) and its constants
         self._constants: tuple = ()
+        self._constant_key: tuple = ()    # _constant_fields' last (dt, flags) and its answer
+        self._constant_values: tuple = ()
         law, mon, obs = self.law, self.monitor, self.observer
         smc = self._smc
         self.parameters = AxisParameters(self.limits.parameters, law.parameters, mon.parameters, mon.enabled,
@@ -247,7 +249,7 @@ class AxisController:
                 if plain.shape[0] not in (1, n):
                     raise AxisInputError(f'plain_reference_m: expected {n} values, got shape {plain.shape}')
         force, target, iq = np.empty(n), np.empty(n), np.empty(n)
-        status = axis_sample(dt, (*vectors, plain), tuple(self.compiled_constants(dt)), self._parameter_fields,
+        status = axis_sample(dt, (*vectors, plain), self._constant_fields(dt), self._parameter_fields,
                              self._state_fields, (force, target, iq))
         if status < 0:                            # refused (NOT_FINITE or BAD_DT): nothing was updated
             self._check_inputs(values)            # raises AxisInputError naming a non-finite input
@@ -272,6 +274,14 @@ class AxisController:
         self._constants = (alpha, phi, gamma, gain, self._feedforward_coefficient(dt))
         self._constants_dt = dt
         return self._constants
+
+    def _constant_fields(self, dt: float) -> tuple:
+        """:meth:`compiled_constants` as the kernel takes them from Python (kernels, "Records"),
+        made again only when the interval or a flag of what has history changed."""
+        key = (dt, self.observer.started, self.velocity.started, self.law.started if self._smc else False)
+        if key != self._constant_key:
+            self._constant_key, self._constant_values = key, tuple(self.compiled_constants(dt))
+        return self._constant_values
 
     def compiled_constants(self, dt: float) -> AxisConstants:
         """The constants of a sample of ``dt`` s (:meth:`sample_constants`) and the flags of

@@ -142,20 +142,26 @@ class AxisOutputs(NamedTuple):
     iq_A: np.ndarray              # q-axis current command
 
 
+#: Rows of :attr:`MonitorState.values` (m): the plain reference of the last sample, the
+#: largest |e| while armed.
+MON_LAST_REFERENCE, MON_PEAK = range(2)
+#: Rows of :attr:`MonitorState.counts`: consecutive samples inside the window, outside it
+#: while armed, samples since the last reference step while disarmed, the fault's code (an
+#: index into monitor.CODES).
+MON_INSIDE, MON_OUTSIDE, MON_SINCE_STEP, MON_CODE = range(4)
+#: Rows of :attr:`MonitorState.flags`: the window armed, a latched fault, a fault latched in
+#: this sample.
+MON_ARMED, MON_FAULT, MON_NEW = range(3)
+
+
 class MonitorState(NamedTuple):
-    """The following-error window's state per axis, updated in place
-    (:class:`pmlsm_axis.monitor.FollowingErrorMonitor`'s own arrays)."""
+    """The following-error window's state per axis, updated in place: three matrices, a row
+    per quantity (:class:`pmlsm_axis.monitor.FollowingErrorMonitor`'s named attributes are
+    views of the rows), so that the window's per-axis step takes three arrays."""
 
-    last_reference_m: np.ndarray  # the plain reference of the last sample, m
-    armed: np.ndarray             # the window armed (bool)
-    inside_for: np.ndarray        # consecutive samples inside the window
-    outside_for: np.ndarray       # consecutive samples outside it, while armed
-    since_step: np.ndarray        # samples since the last reference step, while disarmed
-    fault: np.ndarray             # latched following-error fault (bool)
-    code: np.ndarray              # its code, an index into monitor.CODES
-    peak_error_m: np.ndarray      # largest |e| while armed, m
-    new_fault: np.ndarray         # a fault latched in this sample (bool)
-
+    values: np.ndarray            # MON_LAST_REFERENCE, MON_PEAK x N, m
+    counts: np.ndarray            # MON_INSIDE ... MON_CODE x N (int64)
+    flags: np.ndarray             # MON_ARMED, MON_FAULT, MON_NEW x N (bool)
 
 
 @numba.njit(cache=True, inline='always')
@@ -227,25 +233,22 @@ def observe_step(phi: np.ndarray, gamma: np.ndarray, gain: np.ndarray, state: np
 
 
 @numba.njit(cache=True, inline='always')
-def estimate_axis(i: int, y: float, dt: float, held: float, c: AxisConstants, s: AxisState) -> float:
-    """Axis ``i``'s velocity (m/s) from encoder sample ``y`` (m): the observer's, fed with the
-    thrust ``held`` (N) since the last sample (its load estimate low-passed into
-    ``s.load_feedforward_N[i]`` with ``c.feedforward_alpha``), or the filtered backward
-    difference. Without history the observer starts at ``y`` at rest with no load."""
-    state = s.observer
-    if c.observer_on:
-        if not c.observer_started:
-            state[i, 0] = y
-            for a in range(1, state.shape[1]):
-                state[i, a] = 0.0
-        else:
-            observer_axis(i, y, held, c.phi, c.gamma, c.observer_gain, state, s.observer_scratch)
-        feedforward = s.load_feedforward_N
-        feedforward[i] += c.feedforward_alpha * (state[i, 2] - feedforward[i])
-        return state[i, 1]
-    if not c.velocity_started:
-        s.last_position_m[i] = y
-    return velocity_axis(i, y, dt, c.velocity_alpha, s.velocity_mps, s.last_position_m)
+def estimate_axis(i: int, y: float, held: float, started: bool, ff_alpha: float, phi: np.ndarray, gamma: np.ndarray,
+                  gain: np.ndarray, state: np.ndarray, predicted: np.ndarray, feedforward: np.ndarray) -> float:
+    """Axis ``i``'s velocity (m/s) from the observer, fed with encoder sample ``y`` (m) and
+    the thrust ``held`` (N) since the last sample; its load estimate is low-passed into
+    ``feedforward[i]`` with coefficient ``ff_alpha``. Without history (not ``started``) the
+    observer starts at ``y`` at rest with no load. (The velocity filter's case is
+    :func:`velocity_axis`; the arrays come one by one because a record handed to an inlined
+    step is copied, a reference count per array and axis: 0.3 us a sample of 3 axes.)"""
+    if not started:
+        state[i, 0] = y
+        for a in range(1, state.shape[1]):
+            state[i, a] = 0.0
+    else:
+        observer_axis(i, y, held, phi, gamma, gain, state, predicted)
+    feedforward[i] += ff_alpha * (state[i, 2] - feedforward[i])
+    return state[i, 1]
 
 
 # -- soft limits (limits.py) ----------------------------------------------------------------
@@ -387,50 +390,49 @@ def pid_step(dt: float, x1: np.ndarray, x2: np.ndarray, feedforward: np.ndarray,
 
 @numba.njit(cache=True, inline='always')
 def monitor_axis(i: int, dt: float, reference: float, target: float, position: float, p: np.ndarray,
-                 enabled: np.ndarray, m: MonitorState) -> bool:
+                 enabled: np.ndarray, values: np.ndarray, counts: np.ndarray, flags: np.ndarray) -> bool:
     """One sample of axis ``i``'s window (parameters ``p``: :data:`MONITOR_ROWS`; ``enabled``
-    per axis; state ``m``, updated in place): plain reference r, target and encoder position
-    (m). Durations are counted in samples, a duration D s being ceil(D / dt) samples.
-    Returns (and sets ``m.new_fault[i]``) whether its fault latched at this sample."""
+    per axis; the state's matrices of :class:`MonitorState`, updated in place): plain
+    reference r, target and encoder position (m). Durations are counted in samples, a
+    duration D s being ceil(D / dt) samples. Returns (and flags ``MON_NEW``) whether its
+    fault latched at this sample."""
     window = p[MON_WINDOW, i]
     error = abs(target - position)
-    armed, inside_for, outside_for, since_step = m.armed, m.inside_for, m.outside_for, m.since_step
-    fault, new = m.fault, m.new_fault
-    if not abs(reference - m.last_reference_m[i]) <= window:          # a step (NaN at the start)
-        armed[i] = False
-        since_step[i] = 0
-        inside_for[i] = 0
-    m.last_reference_m[i] = reference
+    if not abs(reference - values[MON_LAST_REFERENCE, i]) <= window:          # a step (NaN at the start)
+        flags[MON_ARMED, i] = False
+        counts[MON_SINCE_STEP, i] = 0
+        counts[MON_INSIDE, i] = 0
+    values[MON_LAST_REFERENCE, i] = reference
     inside = error <= window
-    inside_for[i] = inside_for[i] + 1 if inside else 0
-    outside_for[i] = 0 if (inside or not armed[i]) else outside_for[i] + 1
-    since_step[i] = 0 if armed[i] else since_step[i] + 1
-    if inside_for[i] >= math.ceil(p[MON_SETTLE, i] / dt - 1e-9):
-        armed[i] = True
-    new[i] = False
-    if enabled[i] and not fault[i]:
-        if armed[i]:
-            m.peak_error_m[i] = max(m.peak_error_m[i], error)
-            if outside_for[i] > math.ceil(p[MON_TIMEOUT, i] / dt - 1e-9):
-                new[i] = True
-                m.code[i] = 1
-        elif since_step[i] > math.ceil(p[MON_MOVE_TIMEOUT, i] / dt - 1e-9):
-            new[i] = True
-            m.code[i] = 2
-        if new[i]:
-            fault[i] = True
-    return new[i]
+    armed = flags[MON_ARMED, i]
+    counts[MON_INSIDE, i] = counts[MON_INSIDE, i] + 1 if inside else 0
+    counts[MON_OUTSIDE, i] = 0 if (inside or not armed) else counts[MON_OUTSIDE, i] + 1
+    counts[MON_SINCE_STEP, i] = 0 if armed else counts[MON_SINCE_STEP, i] + 1
+    if counts[MON_INSIDE, i] >= math.ceil(p[MON_SETTLE, i] / dt - 1e-9):
+        flags[MON_ARMED, i] = True
+    new = False
+    if enabled[i] and not flags[MON_FAULT, i]:
+        if flags[MON_ARMED, i]:
+            values[MON_PEAK, i] = max(values[MON_PEAK, i], error)
+            if counts[MON_OUTSIDE, i] > math.ceil(p[MON_TIMEOUT, i] / dt - 1e-9):
+                new = True
+                counts[MON_CODE, i] = 1
+        elif counts[MON_SINCE_STEP, i] > math.ceil(p[MON_MOVE_TIMEOUT, i] / dt - 1e-9):
+            new = True
+            counts[MON_CODE, i] = 2
+        if new:
+            flags[MON_FAULT, i] = True
+    flags[MON_NEW, i] = new
+    return new
 
 
 @numba.njit(cache=True)
 def monitor_step(dt: float, reference: np.ndarray, target: np.ndarray, position: np.ndarray, p: np.ndarray,
-                 enabled: np.ndarray, fields: tuple) -> bool:
-    """:func:`monitor_axis` for every axis, on the state of the fields of a
-    :class:`MonitorState` (module docstring, "Records"); True if some fault latched."""
-    m = MonitorState(*fields)
+                 enabled: np.ndarray, values: np.ndarray, counts: np.ndarray, flags: np.ndarray) -> bool:
+    """:func:`monitor_axis` for every axis; True if some fault latched."""
     any_new = False
     for i in range(target.shape[0]):
-        any_new |= monitor_axis(i, dt, at(reference, i), target[i], position[i], p, enabled, m)
+        any_new |= monitor_axis(i, dt, at(reference, i), target[i], position[i], p, enabled, values, counts, flags)
     return any_new
 
 
@@ -474,46 +476,71 @@ def _flags(clamped: bool, capped: bool, latched: bool) -> int:
 @numba.njit(cache=True)
 def axis_sample(dt: float, inputs: tuple, constants: tuple, parameters: tuple, state: tuple,
                 outputs: tuple) -> int:
+    """:func:`axis_sample_records` called from Python: the arguments are the fields of its
+    records (module docstring, "Records"), the state's :class:`MonitorState` included."""
+    s = AxisState(*state[:-1], MonitorState(*state[-1]))        # its last field: the window's record
+    return axis_sample_records(dt, AxisInputs(*inputs), AxisConstants(*constants), AxisParameters(*parameters), s,
+                               AxisOutputs(*outputs))
+
+
+@numba.njit(cache=True)
+def axis_sample_records(dt: float, x: AxisInputs, c: AxisConstants, p: AxisParameters, s: AxisState,
+                        out: AxisOutputs) -> int:
     """One sample of every axis: velocity (the observer's, fed with the thrust held since the
     last sample, or the filter's; see :func:`estimate_axis`), clamped target, position law,
     braking envelope, following-error window, current command.
 
-    The arguments are the fields of the records (module docstring, "Records"):
-    :class:`AxisInputs`, :class:`AxisConstants`, :class:`AxisParameters`, the
-    :class:`AxisState` it updates in place, and the :class:`AxisOutputs` it writes. The law
-    is the sliding-mode one if ``constants.smc`` (``parameters.law``: :data:`SMC_ROWS`; its
-    integral state z starts on the surface unless ``law_started``; ``integral`` unused), the
-    PID otherwise (:data:`PID_ROWS`, state ``integral``; ``z``, ``surface`` unused); the
-    low-passed load estimate is added if ``load_feedforward``. The inputs are checked first:
-    if they are refused nothing is updated. Other parameter matrices: ``limits``
-    (:data:`LIMIT_ROWS`), ``monitor`` (:data:`MONITOR_ROWS`), ``drive`` (k_t N/A, I_peak A).
-    Returns :data:`NOT_FINITE`, :data:`BAD_DT` or the flags of the sample."""
-    x, c, p, s, out = (AxisInputs(*inputs), AxisConstants(*constants), AxisParameters(*parameters),
-                       AxisState(*state), AxisOutputs(*outputs))
+    The records: this sample's inputs ``x``, the constants ``c``, the parameters ``p``, the
+    state ``s`` it updates in place, and the outputs ``out`` it writes (kernels called in a
+    kernel take the records themselves: rebuilding one from its fields costs a reference
+    count per array, 0.35 us a call of this kernel with 3 axes). The law is the sliding-mode
+    one if ``c.smc`` (``p.law``: :data:`SMC_ROWS`; its integral state z starts on the surface
+    unless ``law_started``; ``integral`` unused), the PID otherwise (:data:`PID_ROWS`, state
+    ``integral``; ``z``, ``surface`` unused); the low-passed load estimate is added if
+    ``load_feedforward``. The inputs are checked first: if they are refused nothing is
+    updated. Other parameter matrices: ``limits`` (:data:`LIMIT_ROWS`), ``monitor``
+    (:data:`MONITOR_ROWS`), ``drive`` (k_t N/A, I_peak A). Returns :data:`NOT_FINITE`,
+    :data:`BAD_DT` or the flags of the sample."""
     reference, rate, accel, compensation = x.reference_m, x.rate_mps, x.accel_mps2, x.compensation_m
     status = _refused(dt, x.position_m, reference, rate, accel, compensation, x.held_N)
     if status < 0:
         return status
-    law, limits, clamped = p.law, p.limits, s.clamped
-    m = MonitorState(*s.monitor)
+    # The fields the per-axis loop reads, once (a field read in the loop costs each axis).
+    position, held, plain = x.position_m, x.held_N, x.plain_m
+    law, limits, clamped, monitor, enabled, drive = p.law, p.limits, s.clamped, p.monitor, p.enabled, p.drive
+    z, surface, integral, saturated, feedforward = s.z, s.surface, s.integral, s.saturated, s.load_feedforward_N
+    force_out, target_out, iq_out = out.force_N, out.target_m, out.iq_A
+    smc, law_started, use_feedforward = c.smc, c.law_started, c.load_feedforward
+    use_observer, observer_started, ff_alpha, velocity_started, alpha = (c.observer_on, c.observer_started,
+                                                                        c.feedforward_alpha, c.velocity_started,
+                                                                        c.velocity_alpha)
+    phi, gamma, gain, observer, scratch = c.phi, c.gamma, c.observer_gain, s.observer, s.observer_scratch
+    velocity, last = s.velocity_mps, s.last_position_m
+    values, counts, flags = s.monitor.values, s.monitor.counts, s.monitor.flags
     for i in range(s.velocity_mps.shape[0]):
-        y = at(x.position_m, i)
-        v = estimate_axis(i, y, dt, at(x.held_N, i), c, s)
+        y = at(position, i)
+        if use_observer:
+            v = estimate_axis(i, y, at(held, i), observer_started, ff_alpha, phi, gamma, gain, observer, scratch,
+                              feedforward)
+        else:
+            if not velocity_started:
+                last[i] = y
+            v = velocity_axis(i, y, dt, alpha, velocity, last)
         target, target_rate, target_accel = _target(i, reference, rate, accel, compensation, limits, clamped)
         x1 = y - target
         x2 = v - target_rate
-        load = s.load_feedforward_N[i] if c.load_feedforward else 0.0
-        if c.smc:
-            if not c.law_started:
-                s.z[i] = law[SMC_LAMBDA, i] * x1 + x2
-            force = smc_axis(i, dt, x1, x2, v, target_accel, load, law, s.z, s.surface, s.saturated)
+        load = feedforward[i] if use_feedforward else 0.0
+        if smc:
+            if not law_started:
+                z[i] = law[SMC_LAMBDA, i] * x1 + x2
+            force = smc_axis(i, dt, x1, x2, v, target_accel, load, law, z, surface, saturated)
         else:
-            force = pid_axis(i, dt, x1, x2, load, law, s.integral, s.saturated)
+            force = pid_axis(i, dt, x1, x2, load, law, integral, saturated)
         force, capped = brake_axis(i, y, v, force, limits)
-        latched = monitor_axis(i, dt, at(x.plain_m, i), target, y, p.monitor, p.enabled, m)
-        out.force_N[i] = force
-        out.target_m[i] = target
-        out.iq_A[i] = current_axis(i, force, p.drive)
+        latched = monitor_axis(i, dt, at(plain, i), target, y, monitor, enabled, values, counts, flags)
+        force_out[i] = force
+        target_out[i] = target
+        iq_out[i] = current_axis(i, force, drive)
         status |= _flags(clamped[i], capped, latched)
     return status
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from .errors import AxisConfigError
 from pmlsm_msgs_py.spec import check_fields, param
-from .kernels import MonitorState, monitor_step
+from .kernels import MON_LAST_REFERENCE, MonitorState, monitor_step
 
 CODES = ('', 'following_error', 'move_timeout')
 
@@ -73,23 +73,19 @@ class FollowingErrorMonitor:
         self.parameters = np.array([[c.window_m for c in configs], [c.timeout_s for c in configs],
                                     [c.settle_s for c in configs], [c.move_timeout_s for c in configs]], dtype=float)
         self.window, self.timeout, self.settle, self.move_timeout = self.parameters
-        self.fault = np.zeros(n, dtype=bool)
-        self.code_index = np.zeros(n, dtype=np.int64)        # index into CODES per axis
+        # The state the kernel updates: three matrices (kernels.MonitorState); the named
+        # attributes are views of their rows.
+        self.state = MonitorState(np.zeros((2, n)), np.zeros((4, n), dtype=np.int64), np.zeros((3, n), dtype=bool))
+        self.state.values[MON_LAST_REFERENCE] = math.nan
+        self.last_reference, self.peak_error_m = self.state.values    # m; largest |e| while armed (to a fault)
+        # consecutive samples inside the window, outside it while armed, samples since the
+        # last step while disarmed; the fault's index into CODES per axis
+        self.inside_for, self.outside_for, self.since_step, self.code_index = self.state.counts
+        self.armed, self.fault, self.new_fault = self.state.flags
         self.fault_sample = np.full(n, -1, dtype=np.int64)   # sample at which each fault latched
-        self.peak_error_m = np.zeros(n)                       # largest |e| while armed (to a fault), m
-        self.armed = np.zeros(n, dtype=bool)
-        self.since_step = np.zeros(n, dtype=np.int64)         # samples since the last step, while disarmed
-        self.inside_for = np.zeros(n, dtype=np.int64)         # consecutive samples inside the window
-        self.outside_for = np.zeros(n, dtype=np.int64)        # consecutive samples outside, while armed
-        self.last_reference = np.full(n, math.nan)
         self.samples = 0
         self._ref = np.zeros(1)
-        self.new_fault = np.zeros(n, dtype=bool)
         self.no_faults = np.zeros(n, dtype=bool)        # what update returns when nothing latched (shared)
-        # The state the kernel updates, as its record and as the plain tuple it takes (kernels, "Records").
-        self.state = MonitorState(self.last_reference, self.armed, self.inside_for, self.outside_for, self.since_step,
-                                  self.fault, self.code_index, self.peak_error_m, self.new_fault)
-        self._state_fields = tuple(self.state)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Clear faults on ``mask`` (all axes by default); the window re-arms after settling."""
@@ -138,7 +134,7 @@ class FollowingErrorMonitor:
         else:
             ref = np.asarray(reference_m, dtype=np.float64).reshape(-1)
         if monitor_step(dt, ref, np.asarray(target_m, dtype=np.float64), np.asarray(position_m, dtype=np.float64),
-                        self.parameters, self.enabled, self._state_fields):
+                        self.parameters, self.enabled, *self.state):
             self.fault_sample[self.new_fault] = k
             return self.new_fault.copy()
         return self.no_faults

@@ -28,7 +28,8 @@ import numba
 import numpy as np
 
 from .axis import AxisConfig, AxisController
-from .kernels import AxisConstants, AxisParameters, AxisState, axis_sample, constants_after_sample
+from .kernels import (AxisConstants, AxisInputs, AxisOutputs, AxisParameters, AxisState, axis_sample_records,
+                      constants_after_sample)
 
 __all__ = ['GROWTH', 'HORIZON_S', 'RINGING_CROSSINGS', 'RINGING_SHRINK', 'SETTLED_SHARE', 'STEP_M', 'loop_problem',
            'verdict']
@@ -69,12 +70,12 @@ def _step_response(samples: int, dt: float, step: float, mover: np.ndarray, cons
     or the mover left +-1 m)."""
     position, reference, zero, held = np.zeros(1), np.full(1, step), np.zeros(1), np.zeros(1)
     force, target, iq = np.zeros(1), np.zeros(1), np.zeros(1)
+    inputs, outputs = AxisInputs(position, reference, zero, zero, zero, held, reference), AxisOutputs(force, target, iq)
     kt = parameters.drive[0, 0]
     x = v = 0.0
     for k in range(samples):
         position[0] = x
-        status = axis_sample(dt, (position, reference, zero, zero, zero, held, reference), constants, parameters,
-                             state, (force, target, iq))
+        status = axis_sample_records(dt, inputs, constants, parameters, state, outputs)
         if status < 0:
             return k
         constants = constants_after_sample(constants)

@@ -186,6 +186,8 @@ class Coordinator:
         self._last_sync = np.zeros(n)
         self._started = False
         self._alpha, self._alpha_dt = 0.0, math.nan     # derivative filter coefficient for the last dt
+        self._record_key: tuple = ()           # _record_fields' last (dt, started, alpha's dt) and answer
+        self._record_values: tuple = ()
         self.gains = np.ones(n)
         self.compensation = np.zeros(n)
         self.errors = np.zeros(n)
@@ -260,6 +262,17 @@ class Coordinator:
             self.settings, self.axis_parameters, self.good_mass, self.good_friction, self.good, schedule.conclusion,
             schedule.output_sets, schedule.area_weights, schedule.moment_weights, self.integral, self.derivative,
             self._last_sync, errors, synergistic, gains, compensation)
+
+    def _record_fields(self, dt: float) -> tuple:
+        """The fields of :meth:`kernel_record` before its outputs, as :func:`.kernels.coordinate`
+        takes them from Python (kernels, "Records"), made again only when the interval or the
+        PID's history changed (a retune rewrites ``settings`` in place)."""
+        key = (dt, self._started, self._alpha_dt)
+        if key != self._record_key:
+            n = self.n_axes
+            fields = tuple(self.kernel_record(dt, *(np.empty(n) for _ in range(4))))
+            self._record_key, self._record_values = (dt, self._started, self._alpha_dt), fields[:-4]
+        return self._record_values
 
     def begin_compiled(self, dt: float) -> CoordinatorKernel:
         """Hand samples of ``dt`` s to the engine's compiled loop: :meth:`kernel_record` with
@@ -346,7 +359,7 @@ class Coordinator:
         integrate = reference_accel_mps2 == 0.0 and not hold_integral
         self.rejected_estimates += kernels.coordinate(
             float(reference_m), target, integrate, position, dt, self._started, estimates, mass, friction, usable,
-            tuple(self.kernel_record(dt, errors, sync, gains, comp)))
+            self._record_fields(dt) + (errors, sync, gains, comp))
         self._started = True
         self.errors, self.synergistic, self.gains, self.compensation = errors, sync, gains, comp
         return comp

@@ -167,7 +167,7 @@ class MamdaniGainSchedule:
         scaling = np.array([cfg.error_scale_m, cfg.mass_span, cfg.friction_span, OUTPUT_RANGE[0], OUTPUT_RANGE[1],
                             cfg.gain_min, cfg.gain_max])       # kernels.SETTINGS' first seven
         kernels.scheduled_gains(error_m, mass_kg, friction_Nspm, mass_ref_kg, friction_ref_Nspm, scaling,
-                                (self.conclusion, self.output_sets, self.area_weights, self.moment_weights), out)
+                                self.conclusion, self.output_sets, self.area_weights, self.moment_weights, out)
         return out
 
     def gain(self, inputs: np.ndarray) -> np.ndarray:

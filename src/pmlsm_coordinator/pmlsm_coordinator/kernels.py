@@ -11,11 +11,12 @@ All the kernels live in this one file on purpose: numba's on-disk cache (``cache
 notices a change only in the file that defines the cached function, not in the files of
 the kernels it calls.
 
-Records. What a kernel reads and updates comes in named records (:class:`FuzzyRules`,
-:class:`CouplingState`, :class:`CoordinatorKernel`) whose arrays are the owning objects'
-own. A kernel that Python calls takes each record as the plain tuple of its fields and
-names it again on entry, as :mod:`pmlsm_axis.kernels` explains (numba types a plain tuple
-in C, a NamedTuple field by field in Python).
+Records. What a sample of the coordinator reads and updates comes in a named record
+(:class:`CoordinatorKernel`) whose arrays are the owning objects' own. Python calls
+:func:`coordinate` with the plain tuple of its fields, which it names again for
+:func:`coordinate_records` (numba types a plain tuple in C, a NamedTuple field by field in
+Python; see :mod:`pmlsm_axis.kernels`), which the engine's compiled loop calls with the
+record itself.
 """
 from __future__ import annotations
 
@@ -40,23 +41,6 @@ ERROR_SCALE, MASS_SPAN, FRICTION_SPAN, OUT_LO, OUT_HI, GAIN_MIN, GAIN_MAX, KP, K
 #: plain references, from 2 on the cross-coupling.
 PARALLEL, MASTER_SLAVE, ACC, VGACC = range(4)
 STRATEGY_CODES = {'parallel': PARALLEL, 'master-slave': MASTER_SLAVE, 'acc': ACC, 'vgacc': VGACC}
-
-
-class FuzzyRules(NamedTuple):
-    """The Mamdani schedule's tables (:class:`pmlsm_coordinator.fuzzy.MamdaniGainSchedule`'s own)."""
-
-    conclusion: np.ndarray        # conclusion[input, input set]: the output set concluded, -1 for no rule
-    output_sets: np.ndarray       # the output sets' memberships on the universe's points, (3, R)
-    area_weights: np.ndarray      # the centroid's trapezoid weights, (R,)
-    moment_weights: np.ndarray    # the same times the points, (R,)
-
-
-class CouplingState(NamedTuple):
-    """The cross-coupling PID's state per synergistic error, updated in place."""
-
-    integral: np.ndarray          # int E_i dt, m*s
-    derivative: np.ndarray        # filtered dE_i/dt, m/s
-    last_sync: np.ndarray         # E_i of the sample before, m
 
 
 class CoordinatorKernel(NamedTuple):
@@ -140,15 +124,15 @@ def to_gain(v0: np.ndarray, out_lo: float, out_hi: float, gain_min: float, gain_
 
 @numba.njit(cache=True)
 def scheduled_gains(error_m: np.ndarray, mass_kg: np.ndarray, friction_Nspm: np.ndarray, mass_ref: np.ndarray,
-                    friction_ref: np.ndarray, scaling: np.ndarray, rules: tuple, out: np.ndarray) -> None:
-    """normalise + infer + the linear map onto [gain_min, gain_max], for every axis.
-    ``scaling``: the schedule's entries of :data:`SETTINGS` (``error_scale`` to ``gain_max``,
-    the first seven, at their indices); ``rules``: the fields of :class:`FuzzyRules`."""
-    r = FuzzyRules(*rules)
+                    friction_ref: np.ndarray, scaling: np.ndarray, conclusion: np.ndarray, output_sets: np.ndarray,
+                    area_w: np.ndarray, moment_w: np.ndarray, out: np.ndarray) -> None:
+    """normalise + infer (the schedule's tables: :func:`mamdani_centroid`) + the linear map
+    onto [gain_min, gain_max], for every axis. ``scaling``: the schedule's entries of
+    :data:`SETTINGS` (``error_scale`` to ``gain_max``, the first seven, at their indices)."""
     inputs = np.empty((error_m.shape[0], 3))
     normalise(error_m, mass_kg, friction_Nspm, mass_ref, friction_ref, scaling[ERROR_SCALE], scaling[MASS_SPAN],
               scaling[FRICTION_SPAN], inputs)
-    mamdani_centroid(inputs, r.conclusion, r.output_sets, r.area_weights, r.moment_weights, out)
+    mamdani_centroid(inputs, conclusion, output_sets, area_w, moment_w, out)
     to_gain(out, scaling[OUT_LO], scaling[OUT_HI], scaling[GAIN_MIN], scaling[GAIN_MAX])
 
 
@@ -156,8 +140,10 @@ def scheduled_gains(error_m: np.ndarray, mass_kg: np.ndarray, friction_Nspm: np.
 
 @numba.njit(cache=True)
 def cross_coupling(sync: np.ndarray, dt: float, settings: np.ndarray, alpha: float, integrate: bool,
-                   gains: np.ndarray, state: CouplingState, out: np.ndarray) -> None:
-    """c_i = g_i (P(E_i) - P(E_(i-1))), |c_i| <= limit; updates the PID ``state`` in place.
+                   gains: np.ndarray, integral: np.ndarray, derivative: np.ndarray, last_sync: np.ndarray,
+                   out: np.ndarray) -> None:
+    """c_i = g_i (P(E_i) - P(E_(i-1))), |c_i| <= limit; updates the PID states (int E_i dt,
+    the filtered dE_i/dt, the last E_i) in place.
 
     P(E) = kp E + ki int(E) dt + kd dE/dt (derivative low-pass filtered with ``alpha``);
     kp, ki, kd and the limit (``max_compensation``) are entries of ``settings``
@@ -167,7 +153,6 @@ def cross_coupling(sync: np.ndarray, dt: float, settings: np.ndarray, alpha: flo
     or c_(i+1)) is at its bound.
     """
     kp, ki, kd, limit = settings[KP], settings[KI], settings[KD], settings[MAX_COMPENSATION]
-    integral, derivative, last_sync = state.integral, state.derivative, state.last_sync
     n = sync.shape[0]
     per_error = np.empty(n)
     for i in range(n):
@@ -223,8 +208,18 @@ def ring_errors(reference: float, position: np.ndarray, errors: np.ndarray, sync
 def coordinate(reference: float, target: float, integrate: bool, position: np.ndarray, dt: float, started: bool,
                estimates: bool, mass_kg: np.ndarray, friction_Nspm: np.ndarray, converged: np.ndarray,
                record: tuple) -> int:
-    """One sample of the ``acc`` or ``vgacc`` coordinator (``record``: the fields of a
-    :class:`CoordinatorKernel`, whose ``strategy`` says which; under ``acc`` every gain is 1).
+    """:func:`coordinate_records` called from Python: ``record`` the fields of a
+    :class:`CoordinatorKernel` (module docstring, "Records")."""
+    return coordinate_records(reference, target, integrate, position, dt, started, estimates, mass_kg, friction_Nspm,
+                              converged, CoordinatorKernel(*record))
+
+
+@numba.njit(cache=True)
+def coordinate_records(reference: float, target: float, integrate: bool, position: np.ndarray, dt: float,
+                       started: bool, estimates: bool, mass_kg: np.ndarray, friction_Nspm: np.ndarray,
+                       converged: np.ndarray, c: CoordinatorKernel) -> int:
+    """One sample of the ``acc`` or ``vgacc`` coordinator ``c`` (whose ``strategy`` says which;
+    under ``acc`` every gain is 1).
 
     e_i = r - y_i and E_i = e_i - e_(i+1) around the ring into ``errors`` and ``synergistic``
     (m); the schedule's error input is the distance to the ``target`` (m), the position the
@@ -235,7 +230,6 @@ def coordinate(reference: float, target: float, integrate: bool, position: np.nd
     coupling PID (derivative filter coefficient ``derivative_alpha``) gives ``compensation``
     (m); ``settings``: :data:`SETTINGS`. Before the first sample (not ``started``) the last
     synergistic errors are this sample's. Returns how many converged estimates were refused."""
-    c = CoordinatorKernel(*record)
     axis, sync, gains = c.axis_parameters, c.synergistic, c.gains
     n = position.shape[0]
     ring_errors(reference, position, c.errors, sync)
@@ -255,12 +249,12 @@ def coordinate(reference: float, target: float, integrate: bool, position: np.nd
         distance = np.empty(n)
         for i in range(n):
             distance[i] = target - position[i]
-        scheduled_gains(distance, mass, friction, axis[MASS_REF], axis[FRICTION_REF], c.settings,
-                        FuzzyRules(c.conclusion, c.output_sets, c.area_weights, c.moment_weights), gains)
+        scheduled_gains(distance, mass, friction, axis[MASS_REF], axis[FRICTION_REF], c.settings, c.conclusion,
+                        c.output_sets, c.area_weights, c.moment_weights, gains)
     else:
         gains[:] = 1.0
-    cross_coupling(sync, dt, c.settings, c.derivative_alpha, integrate, gains,
-                   CouplingState(c.integral, c.derivative, c.last_sync), c.compensation)
+    cross_coupling(sync, dt, c.settings, c.derivative_alpha, integrate, gains, c.integral, c.derivative, c.last_sync,
+                   c.compensation)
     return refused
 
 

@@ -25,7 +25,6 @@ unchanged.
 """
 from __future__ import annotations
 
-import bisect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -86,20 +85,11 @@ class _Piece:
 
 def bang_bang(t0: float, p0: float, v0: float, target: float, accel: float) -> list[_Piece]:
     """Time-optimal move of a double integrator from (p0, v0) at t0 to rest at ``target``
-    with |acceleration| <= accel: accelerate, brake, stand (three pieces)."""
-    d = target - p0
-    stop = v0 * abs(v0) / (2.0 * accel)                 # distance covered braking from v0
-    if d - stop == 0.0:
-        sign, t1 = (-math.copysign(1.0, v0) if v0 != 0.0 else 1.0), 0.0
-        peak = abs(v0)
-    else:
-        sign = math.copysign(1.0, d - stop)
-        peak = math.sqrt(max(sign * accel * d + 0.5 * v0 * v0, 0.0))     # |v| where braking starts
-        t1 = max((sign * peak - v0) / (sign * accel), 0.0)
-    first = _Piece(t0, p0, v0, sign * accel)
-    p1, v1 = first.at(t0 + t1)
-    t2 = abs(v1) / accel
-    return [first, _Piece(t0 + t1, p1, v1, -sign * accel), _Piece(t0 + t1 + t2, target, 0.0, 0.0)]
+    with |acceleration| <= accel: accelerate, brake, stand (three pieces; the kernel the
+    planner writes them with, :func:`.reference_kernels.bang_bang_rows`)."""
+    rows = np.empty((3, 4))
+    reference_kernels.bang_bang_rows(float(t0), float(p0), float(v0), float(target), float(accel), rows, 0)
+    return [_Piece(*(float(x) for x in row)) for row in rows]
 
 
 class SynchronisedReference:
@@ -137,7 +127,6 @@ class SynchronisedReference:
         self._shape = PLAIN if not self._shaped else WINDOW if self.jerk_time_s > 0.0 else BANG_BANG
         self._pieces = np.zeros((16, 4))        # the bang-bang moves in time order (reference_kernels.T0...)
         self._count = 0                         # rows of _pieces planned
-        self._starts: list[float] = []          # their start times, s (the planner's bisect)
         self._segments: list[Segment] = []
         self._planned = 0                       # segments planned so far
         self._horizon = 0.0
@@ -151,11 +140,11 @@ class SynchronisedReference:
             self._segments = self.base.segments(self._horizon)
         while self._planned < len(self._segments) and self._segments[self._planned].start_s <= t + 1e-12:
             seg = self._segments[self._planned]
+            start = float(seg.start_s)
             if self._count:
                 p0, v0, _ = reference_kernels.sample(self._kind, self.base.params, BANG_BANG, self._pieces,
-                                                     self._count, 0.0, float(seg.start_s))
-                self._count = bisect.bisect_right(self._starts, seg.start_s)     # a move still under way is cut
-                del self._starts[self._count:]
+                                                     self._count, 0.0, start)
+                self._cut(start, True)                   # a move still under way is cut
             else:
                 p0, v0 = seg.from_m, 0.0
             accel = self.accel_mps2 if self.accel_source is None else float(self.accel_source())
@@ -163,12 +152,7 @@ class SynchronisedReference:
                 raise CoordinatorConfigError(f'sync: acceleration {accel!r} for the move at {seg.start_s} s must be '
                                              '> 0 m/s^2')
             self.planned_accels.append(accel)
-            for piece in bang_bang(seg.start_s, p0, v0, seg.target_m, accel):
-                if self._count == self._pieces.shape[0]:
-                    self._pieces = np.concatenate([self._pieces, np.zeros_like(self._pieces)])
-                self._pieces[self._count] = (piece.t0, piece.p0, piece.v0, piece.a)
-                self._count += 1
-                self._starts.append(piece.t0)
+            self._append_move(start, p0, v0, seg.target_m, accel)
             self._planned += 1
 
     def sample(self, t: float) -> tuple[float, float, float]:
@@ -200,24 +184,34 @@ class SynchronisedReference:
         stand = t - self.jerk_time_s         # at rest at p0 over the window the first sample averages
         if self._shaped:
             self._plan_to(t)
-            self._count = bisect.bisect_left(self._starts, stand)
+            self._cut(stand, False)
         else:
             self._count = 0
             self._rejoin_span, self._rejoin_open = (stand, self._next_boundary(t)), True
-        del self._starts[self._count:]
-        self._append([_Piece(stand, p0, 0.0, 0.0), *bang_bang(t, p0, 0.0, self.base.target(t), self.acceleration())])
+        self._reserve(1)
+        self._pieces[self._count] = (stand, p0, 0.0, 0.0)
+        self._count += 1
+        self._append_move(t, p0, 0.0, self.base.target(t), self.acceleration())
 
     def acceleration(self) -> float:
         """a_sync for a move planned now, m/s^2."""
         return self.accel_mps2 if self.accel_source is None else float(self.accel_source())
 
-    def _append(self, pieces: list[_Piece]) -> None:
-        for piece in pieces:
-            if self._count == self._pieces.shape[0]:
-                self._pieces = np.concatenate([self._pieces, np.zeros_like(self._pieces)])
-            self._pieces[self._count] = (piece.t0, piece.p0, piece.v0, piece.a)
-            self._count += 1
-            self._starts.append(piece.t0)
+    def _reserve(self, rows: int) -> None:
+        """Room for ``rows`` more pieces."""
+        while self._count + rows > self._pieces.shape[0]:
+            self._pieces = np.concatenate([self._pieces, np.zeros_like(self._pieces)])
+
+    def _cut(self, t: float, inclusive: bool) -> None:
+        """Forget the pieces that start after t s (and at t unless ``inclusive``)."""
+        self._count = int(reference_kernels.pieces_up_to(self._pieces, self._count, float(t), inclusive))
+
+    def _append_move(self, t0: float, p0: float, v0: float, target: float, accel: float) -> None:
+        """The bang-bang move from (p0, v0) at t0 to rest at ``target`` after the planned pieces."""
+        self._reserve(3)
+        reference_kernels.bang_bang_rows(float(t0), float(p0), float(v0), float(target), float(accel), self._pieces,
+                                         self._count)
+        self._count += 3
 
     def _next_boundary(self, t: float) -> float:
         """A p2p base's next move start after t, s (its targets change there, as base_target has it)."""
@@ -232,14 +226,13 @@ class SynchronisedReference:
         base's move from the old target at rest would have made r jump, by 29 mm in one case)."""
         while self._rejoin_open and t >= self._rejoin_span[1]:
             b = self._rejoin_span[1]
-            if self._starts[-1] + self.jerk_time_s <= b + 1e-12:     # at rest on the target by b
+            if self._pieces[self._count - 1, reference_kernels.T0] + self.jerk_time_s <= b + 1e-12:   # at rest by b
                 self._rejoin_open = False
                 return
             p, v, _ = reference_kernels.sample(self._kind, self.base.params, BANG_BANG, self._pieces, self._count,
                                                0.0, b)
-            self._count = bisect.bisect_right(self._starts, b)
-            del self._starts[self._count:]
-            self._append(bang_bang(b, p, v, self.base.target(b), self.acceleration()))
+            self._cut(b, True)
+            self._append_move(b, p, v, self.base.target(b), self.acceleration())
             self._rejoin_span = (self._rejoin_span[0], self._next_boundary(b))
 
     def view(self) -> ReferenceView:

@@ -82,6 +82,41 @@ def _piece_index(pieces: np.ndarray, count: int, t: float) -> int:
 
 
 @numba.njit(cache=True)
+def pieces_up_to(pieces: np.ndarray, count: int, t: float, inclusive: bool) -> int:
+    """How many of the first ``count`` pieces (in time order) start before t s, or at t too
+    if ``inclusive`` (where a plan is cut: Python's bisect right, or left)."""
+    if inclusive:
+        return np.searchsorted(pieces[:count, T0], t, side='right')
+    return np.searchsorted(pieces[:count, T0], t, side='left')
+
+
+@numba.njit(cache=True)
+def bang_bang_rows(t0: float, p0: float, v0: float, target: float, accel: float, out: np.ndarray,
+                   row: int) -> None:
+    """The time-optimal move of a double integrator from (p0 m, v0 m/s) at t0 s to rest at
+    ``target`` (m) with |acceleration| <= ``accel`` (m/s^2): accelerate, brake, stand, as
+    rows ``row`` to ``row + 2`` of ``out`` (columns :data:`T0` ... :data:`A`)."""
+    d = target - p0
+    stop = v0 * abs(v0) / (2.0 * accel)                 # distance covered braking from v0
+    if d - stop == 0.0:
+        sign = -math.copysign(1.0, v0) if v0 != 0.0 else 1.0
+        t1 = 0.0
+    else:
+        sign = math.copysign(1.0, d - stop)
+        peak = math.sqrt(max(sign * accel * d + 0.5 * v0 * v0, 0.0))     # |v| where braking starts
+        t1 = max((sign * peak - v0) / (sign * accel), 0.0)
+    a1 = sign * accel
+    t_brake = t0 + t1
+    tau = t_brake - t0
+    v1 = v0 + a1 * tau
+    out[row, T0], out[row, P0], out[row, V0], out[row, A] = t0, p0, v0, a1
+    out[row + 1, T0], out[row + 1, P0], out[row + 1, V0] = t_brake, p0 + v0 * tau + 0.5 * a1 * tau * tau, v1
+    out[row + 1, A] = -sign * accel
+    out[row + 2, T0], out[row + 2, P0], out[row + 2, V0], out[row + 2, A] = t_brake + abs(v1) / accel, target, 0.0, \
+        0.0
+
+
+@numba.njit(cache=True)
 def window_mean(pieces: np.ndarray, count: int, t1: float, t2: float,
                 width: float) -> tuple[float, float, float]:
     """Means of (r, dr/dt, d2r/dt2) of the planned bang-bang pieces over [t1, t2] divided by
@@ -148,6 +183,9 @@ def warm_up() -> None:
         base_target(kind, params, 0.05)
         base_sample(kind, params, 0.05)
         positions(kind, params, np.array([0.0, 0.05]), np.empty(2))
+        bang_bang_rows(0.0, 0.0, 0.0, 0.01, 80.0, pieces.copy(), 0)
+        pieces_up_to(pieces, 3, 0.1, True)
+        pieces_up_to(pieces, 3, 0.1, False)
         for shape in (PLAIN, WINDOW, BANG_BANG):
             sample(kind, params, shape, pieces, 3, 0.01, 0.05)
             plan_due(shape, 10.0, 2.5, 0.05)

@@ -51,7 +51,8 @@ import numpy as np
 from pmlsm_msgs_py.spec import check_fields, param
 
 from .errors import IdentificationConfigError
-from .kernels import NOT_FINITE, IdentifierConstants, IdentifierState, arx_of, take_sample
+from .kernels import (NOT_FINITE, VEC_FRICTION, VEC_MASS, IdentifierBlocks, IdentifierConstants, arx_of, state_of,
+                      take_sample)
 from .rls import RecursiveLeastSquares
 
 
@@ -144,23 +145,18 @@ class MoverIdentifier:
             ys / fs, *map(float, cfg.mass_bounds_kg), *map(float, cfg.friction_bounds_Nspm),
             float(cfg.termination_tolerance), float(cfg.friction_termination_tolerance),
             int(cfg.termination_samples), float(cfg.rearm_error_m), int(cfg.rearm_samples))
-        flags = (np.zeros(n, dtype=np.bool_) for _ in range(7))
-        counts = (np.zeros(n, dtype=np.int64) for _ in range(4))
-        self.state = st = IdentifierState(
-            samples=np.zeros(1, dtype=np.int64), history=np.zeros((2, n)), force_prev=np.zeros(n),
-            force_prev2=np.zeros(n), theta=self.rls.theta, covariance=self.rls.covariance,
-            mass_kg=np.broadcast_to(np.asarray(nominal_mass_kg, dtype=float), (n,)).copy(),
-            friction_Nspm=np.broadcast_to(np.asarray(nominal_friction_Nspm, dtype=float), (n,)).copy(),
-            stiffness_Npm=np.zeros(n), has_estimate=next(flags), converged=next(flags), updates=next(counts),
-            rearms=next(counts), quiet=next(counts), surprise=next(counts), phi=np.zeros((n, 4)),
-            target=np.zeros(n), moving=next(flags), learning=next(flags), frozen_moving=next(flags),
-            rearm=next(flags), error=np.zeros(n), arx=np.zeros((n, 4)), mass_before=np.zeros(n),
-            friction_before=np.zeros(n), mapped=np.zeros((3, n)), valid=next(flags), physical=np.zeros(n, np.bool_))
+        self.blocks = blocks = IdentifierBlocks(
+            samples=np.zeros(1, dtype=np.int64), history=np.zeros((2, n)), theta=self.rls.theta,
+            covariance=self.rls.covariance, phi=np.zeros((n, 4)), arx=np.zeros((n, 4)), mapped=np.zeros((3, n)),
+            vectors=np.zeros((9, n)), flags=np.zeros((8, n), dtype=np.bool_), counts=np.zeros((4, n), dtype=np.int64))
+        blocks.vectors[VEC_MASS] = np.broadcast_to(np.asarray(nominal_mass_kg, dtype=float), (n,))
+        blocks.vectors[VEC_FRICTION] = np.broadcast_to(np.asarray(nominal_friction_Nspm, dtype=float), (n,))
+        self.state = st = state_of(*blocks)          # the blocks' rows by name (views)
         self.mass_kg, self.friction_Nspm, self.stiffness_Npm = st.mass_kg, st.friction_Nspm, st.stiffness_Npm
         self.has_estimate, self.converged = st.has_estimate, st.converged
         self.updates, self.rearms = st.updates, st.rearms
         # The records as take_sample takes them from Python: plain tuples (kernels, "Records").
-        self._constant_fields, self._state_fields = tuple(self.constants), tuple(self.state)
+        self._constant_fields, self._block_fields = tuple(self.constants), tuple(blocks)
         self._none_updated = np.zeros(n, dtype=bool)         # update()'s answer on most samples
         self._none_updated.flags.writeable = False
 
@@ -196,7 +192,7 @@ class MoverIdentifier:
         force = np.ascontiguousarray(force_N, dtype=np.float64)
         if y.shape != (self.n_axes,) or force.shape != (self.n_axes,):
             raise ValueError('position_m and force_N must be finite arrays of one value per axis')
-        flags = take_sample(y, force, self._constant_fields, self._state_fields)
+        flags = take_sample(y, force, self._constant_fields, self._block_fields)
         if flags == NOT_FINITE:
             raise ValueError('position_m and force_N must be finite arrays of one value per axis')
         if not flags:

@@ -23,8 +23,9 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-__all__ = ['FROZEN_MOVING', 'LEARNING', 'NOT_FINITE', 'IdentifierConstants', 'IdentifierState', 'arx_of',
-           'arx_rows', 'learn', 'physical_rows', 'restart_covariance', 'rls_step', 'sample_step', 'take_sample']
+__all__ = ['FROZEN_MOVING', 'LEARNING', 'NOT_FINITE', 'IdentifierBlocks', 'IdentifierConstants', 'IdentifierState',
+           'arx_of', 'arx_rows', 'learn', 'physical_rows', 'restart_covariance', 'rls_step', 'sample_step', 'state_of',
+           'take_sample', 'take_sample_records']
 
 # -- the zero-order-hold map ---------------------------------------------------------------------
 
@@ -185,6 +186,35 @@ class IdentifierConstants(NamedTuple):
     rearm_samples: int            # moving samples in a row above it before re-arming
 
 
+#: Rows of :attr:`IdentifierBlocks.vectors` (per axis, float): F_(k-2), F_(k-3) (N), the
+#: sample's target, M (kg), B (N*s/m), K (N/m) published, the a-priori error, M and B before
+#: the learning sample.
+(VEC_FORCE_PREV, VEC_FORCE_PREV2, VEC_TARGET, VEC_MASS, VEC_FRICTION, VEC_STIFFNESS, VEC_ERROR, VEC_MASS_BEFORE,
+ VEC_FRICTION_BEFORE) = range(9)
+#: Rows of :attr:`IdentifierBlocks.flags` (per axis, bool).
+(FLAG_HAS_ESTIMATE, FLAG_CONVERGED, FLAG_MOVING, FLAG_LEARNING, FLAG_FROZEN_MOVING, FLAG_REARM, FLAG_VALID,
+ FLAG_PHYSICAL) = range(8)
+#: Rows of :attr:`IdentifierBlocks.counts` (per axis, int64).
+COUNT_UPDATES, COUNT_REARMS, COUNT_QUIET, COUNT_SURPRISE = range(4)
+
+
+class IdentifierBlocks(NamedTuple):
+    """The identifier's arrays as they are stored: the per-axis vectors of one kind as the
+    rows of one matrix, so that a call from Python hands numba 10 arrays, not 28 (about
+    2.5 us a sample less, 2026-12-24). :func:`state_of` names their rows."""
+
+    samples: np.ndarray           # [samples taken since the history (re)started] (int64)
+    history: np.ndarray           # y_(k-1), y_(k-2), m, (2, N)
+    theta: np.ndarray             # RLS estimates, scaled coordinates, (N, 4)
+    covariance: np.ndarray        # RLS P, (N, 4, 4)
+    phi: np.ndarray               # the sample's regression rows, (N, 4)
+    arx: np.ndarray               # (a1, a2, b0, b1) of the last sample some axis learned from, (N, 4)
+    mapped: np.ndarray            # M, B, K the coefficients map to (NaN where not physical), (3, N)
+    vectors: np.ndarray           # VEC_* x N, float
+    flags: np.ndarray             # FLAG_* x N, bool
+    counts: np.ndarray            # COUNT_* x N, int64
+
+
 class IdentifierState(NamedTuple):
     """Every array a sample of the identifier reads or updates in place, in one record the
     identifier owns and hands to its kernels (:attr:`MoverIdentifier.state`): the engine's
@@ -220,6 +250,21 @@ class IdentifierState(NamedTuple):
     mapped: np.ndarray            # M, B, K the coefficients map to (NaN where not physical), (3, N)
     valid: np.ndarray             # the map's validity (bool)
     physical: np.ndarray          # updated and mapped to a plausible mover (bool)
+
+
+@numba.njit(cache=True)
+def state_of(samples: np.ndarray, history: np.ndarray, theta: np.ndarray, covariance: np.ndarray, phi: np.ndarray,
+             arx: np.ndarray, mapped: np.ndarray, vectors: np.ndarray, flags: np.ndarray,
+             counts: np.ndarray) -> IdentifierState:
+    """The :class:`IdentifierState` of the fields of an :class:`IdentifierBlocks`: its matrices'
+    rows by name (views: what a kernel writes is the blocks')."""
+    return IdentifierState(
+        samples, history, vectors[VEC_FORCE_PREV], vectors[VEC_FORCE_PREV2], theta, covariance, vectors[VEC_MASS],
+        vectors[VEC_FRICTION], vectors[VEC_STIFFNESS], flags[FLAG_HAS_ESTIMATE], flags[FLAG_CONVERGED],
+        counts[COUNT_UPDATES], counts[COUNT_REARMS], counts[COUNT_QUIET], counts[COUNT_SURPRISE], phi,
+        vectors[VEC_TARGET], flags[FLAG_MOVING], flags[FLAG_LEARNING], flags[FLAG_FROZEN_MOVING], flags[FLAG_REARM],
+        vectors[VEC_ERROR], arx, vectors[VEC_MASS_BEFORE], vectors[VEC_FRICTION_BEFORE], mapped, flags[FLAG_VALID],
+        flags[FLAG_PHYSICAL])
 
 
 
@@ -396,12 +441,18 @@ def restart_covariance(covariance: np.ndarray, rows: np.ndarray, r: float) -> No
 
 
 @numba.njit(cache=True)
-def take_sample(y: np.ndarray, force: np.ndarray, constants: tuple, state: tuple) -> int:
+def take_sample(y: np.ndarray, force: np.ndarray, constants: tuple, blocks: tuple) -> int:
+    """:func:`take_sample_records` called from Python: ``constants`` and ``blocks`` the fields
+    of the :class:`IdentifierConstants` and :class:`IdentifierBlocks` (module docstring,
+    "Records")."""
+    return take_sample_records(y, force, IdentifierConstants(*constants), state_of(*blocks))
+
+
+@numba.njit(cache=True)
+def take_sample_records(y: np.ndarray, force: np.ndarray, c: IdentifierConstants, s: IdentifierState) -> int:
     """One sample of :meth:`MoverIdentifier.update` in one kernel: y_k (m) and F_(k-1) (N)
-    taken, learned from where they inform; ``constants`` and ``state``: the fields of the
-    :class:`IdentifierConstants` and :class:`IdentifierState` (module docstring, "Records").
-    Returns the flags of :func:`sample_step` (:data:`NOT_FINITE`: nothing was taken)."""
-    c, s = IdentifierConstants(*constants), IdentifierState(*state)
+    taken, learned from where they inform. Returns the flags of :func:`sample_step`
+    (:data:`NOT_FINITE`: nothing was taken)."""
     flags = sample_step(y, force, c, s)
     if flags == NOT_FINITE:
         return flags

@@ -334,7 +334,8 @@ def _cmd_echo(session: _Session, args: argparse.Namespace, out: TextIO) -> int:
 
 
 def _cmd_hz(session: _Session, args: argparse.Namespace, out: TextIO) -> int:
-    start = time.monotonic()                    # --duration counts from here, discovery included
+    start = args.started                        # --duration counts from the command's start: ROS's start
+    #                                             and discovery included
     topic = _topic_name(args.topic)
     msg_class = _resolve_type(session, topic, args.message_type, args.timeout)
     clock = session.node.get_clock()
@@ -502,6 +503,7 @@ def main(argv: Sequence[str] | None = None, *, prog: str = 'pmlsm-topic',
         arguments may follow ``--ros-args``.
     :param out: where results are written (default ``sys.stdout``); errors go to stderr.
     """
+    started = time.monotonic()                  # hz's --duration counts from here
     argv = list(sys.argv[1:] if argv is None else argv)
     out = sys.stdout if out is None else out
     ros_args: list[str] = []
@@ -512,6 +514,7 @@ def main(argv: Sequence[str] | None = None, *, prog: str = 'pmlsm-topic',
         args = _build_parser(prog).parse_args(argv)
     except _ParserExit as exc:
         return EXIT_USAGE if exc.status else EXIT_OK
+    args.started = started
     for name in ('count', 'window'):
         if getattr(args, name, None) is not None and getattr(args, name) < 1:
             print(f'{prog}: --{name} must be at least 1', file=sys.stderr)

@@ -144,12 +144,17 @@ def _saturating_substeps(state: np.ndarray, iq_ref: np.ndarray, w_f: np.ndarray,
 
 @numba.njit(cache=True)
 def step_in_place(iq_ref: np.ndarray, load: np.ndarray, plant: tuple) -> bool:
-    """One position sample of every axis in place (``plant``: the fields of a
-    :class:`PlantKernel`): the lifted linear map (:func:`_lifted_step`), then, for the axes
-    whose voltage it would have limited, the sub-stepped loop (:func:`_saturating_substeps`)
-    from the sample's start (``sw``; ``ki_substep`` is K_i times the sub-step, V/A). Returns
-    True if some axis was voltage-limited."""
-    p = PlantKernel(*plant)
+    """:func:`step_plant` called from Python (``plant``: the fields of a :class:`PlantKernel`)."""
+    return step_plant(iq_ref, load, PlantKernel(*plant))
+
+
+@numba.njit(cache=True)
+def step_plant(iq_ref: np.ndarray, load: np.ndarray, p: PlantKernel) -> bool:
+    """One position sample of every axis of the plant ``p`` in place: the lifted linear map
+    (:func:`_lifted_step`), then, for the axes whose voltage it would have limited, the
+    sub-stepped loop (:func:`_saturating_substeps`) from the sample's start (``sw``;
+    ``ki_substep`` is K_i times the sub-step, V/A). Returns True if some axis was
+    voltage-limited."""
     if not _lifted_step(iq_ref, load, p):
         return False
     sw, state = p.sw, p.state
@@ -186,21 +191,29 @@ SATURATED, TRIPPED = 1, 2
 def apply_in_place(iq_ref: np.ndarray, load: np.ndarray, braked: np.ndarray, brake_position: np.ndarray,
                    applied: np.ndarray, last_position: np.ndarray, trip_limits: np.ndarray, trip_code: np.ndarray,
                    plant: tuple) -> int:
+    """:func:`apply_drives` called from Python (``plant``: the fields of a :class:`PlantKernel`)."""
+    return apply_drives(iq_ref, load, braked, brake_position, applied, last_position, trip_limits, trip_code,
+                        PlantKernel(*plant))
+
+
+@numba.njit(cache=True)
+def apply_drives(iq_ref: np.ndarray, load: np.ndarray, braked: np.ndarray, brake_position: np.ndarray,
+                 applied: np.ndarray, last_position: np.ndarray, trip_limits: np.ndarray, trip_code: np.ndarray,
+                 p: PlantKernel) -> int:
     """One sample of the drives after their commands (:meth:`pmlsm_sim.drives.SimulatedDrives.apply`
     and the engine's compiled loop): each holds its command within its own current limit
     (``applied``, A; 0 where ``braked``), the positions before the step go to
-    ``last_position`` (m), the motors step (``plant``: the fields of a :class:`PlantKernel`,
-    :func:`step_in_place`), the brakes hold the braked movers at ``brake_position`` and
-    :func:`trip_check` judges the new state (``trip_limits``, into ``trip_code``).
-    Returns the OR of :data:`SATURATED` and :data:`TRIPPED`."""
-    p = PlantKernel(*plant)
+    ``last_position`` (m), the motors ``p`` step (:func:`step_plant`), the brakes hold the
+    braked movers at ``brake_position`` and :func:`trip_check` judges the new state
+    (``trip_limits``, into ``trip_code``). Returns the OR of :data:`SATURATED` and
+    :data:`TRIPPED`."""
     state, peak = p.state, p.peak_current
     any_braked = False
     for n in range(state.shape[0]):
         applied[n] = 0.0 if braked[n] else min(max(iq_ref[n], -peak[n]), peak[n])
         last_position[n] = state[n, X]            # where each mover was last finite
         any_braked |= braked[n]
-    flags = SATURATED if step_in_place(applied, load, p) else 0
+    flags = SATURATED if step_plant(applied, load, p) else 0
     if any_braked:
         brake_in_place(state, braked, brake_position)
     if trip_check(state, peak, trip_limits, trip_code):

@@ -43,12 +43,12 @@ import pmlsm_coordinator.reference_kernels as reference_kernels
 import pmlsm_identification.kernels as identifier_kernels
 import pmlsm_sim.encoder as encoder
 import pmlsm_sim.plant as plant
-from pmlsm_axis.kernels import NEW_FAULT, axis_sample, constants_after_sample
-from pmlsm_coordinator.kernels import ACC, MASTER_SLAVE, VGACC, compensate_plain, coordinate
+from pmlsm_axis.kernels import NEW_FAULT, AxisInputs, AxisOutputs, axis_sample_records, constants_after_sample
+from pmlsm_coordinator.kernels import ACC, MASTER_SLAVE, VGACC, compensate_plain, coordinate_records
 from pmlsm_coordinator.reference_kernels import base_target, plan_due
-from pmlsm_identification.kernels import take_sample
+from pmlsm_identification.kernels import take_sample_records
 from pmlsm_sim.encoder import read_encoders
-from pmlsm_sim.plant import I_Q, SATURATED, TRIPPED, X, apply_in_place
+from pmlsm_sim.plant import I_Q, SATURATED, TRIPPED, X, apply_drives
 
 #: The per-axis float fields of a :class:`~pmlsm_sim.bench.engine.Trace` in the order of
 #: the engine's recording block.
@@ -124,25 +124,32 @@ class Pieces(NamedTuple):
 
 @numba.njit(cache=True)
 def record(k: int, t: float, r: float, sample: tuple, plant_state: np.ndarray, trace: tuple) -> None:
-    """Sample ``k`` into the trace (``trace``: the fields of :class:`TraceArrays`): t (s), r
-    (m), and per axis into its ``rows`` (:data:`RECORDED_ROWS`) the encoder position, the
-    plant's true position and i_q (columns of ``plant_state``), then the fields of
-    ``sample`` (:class:`TraceSample`); the converged flags into ``converged``."""
-    x, out = TraceSample(*sample), TraceArrays(*trace)
+    """:func:`record_sample` called from Python (the fields of a :class:`TraceSample` and of
+    :class:`TraceArrays`)."""
+    record_sample(k, t, r, TraceSample(*sample), plant_state, TraceArrays(*trace))
+
+
+@numba.njit(cache=True)
+def record_sample(k: int, t: float, r: float, x: TraceSample, plant_state: np.ndarray, out: TraceArrays) -> None:
+    """Sample ``k`` into the trace ``out``: t (s), r (m), and per axis into its ``rows``
+    (:data:`RECORDED_ROWS`) the encoder position, the plant's true position and i_q (columns
+    of ``plant_state``), then the fields of ``x``; the converged flags into ``converged``."""
     rows = out.rows
     out.times_s[k] = t
     out.reference_m[k] = r
-    for i in range(x.position_m.shape[0]):
-        rows[0, k, i] = x.position_m[i]
+    position, iq_ref, force, compensation, gain = x.position_m, x.iq_ref_A, x.force_cmd_N, x.compensation_m, x.gain
+    mass, friction, converged, converged_rows = x.mass_kg, x.friction_Nspm, x.converged, out.converged
+    for i in range(position.shape[0]):
+        rows[0, k, i] = position[i]
         rows[1, k, i] = plant_state[i, X]
         rows[2, k, i] = plant_state[i, I_Q]
-        rows[3, k, i] = x.iq_ref_A[i]
-        rows[4, k, i] = x.force_cmd_N[i]
-        rows[5, k, i] = x.compensation_m[i]
-        rows[6, k, i] = x.gain[i]
-        rows[7, k, i] = x.mass_kg[i]
-        rows[8, k, i] = x.friction_Nspm[i]
-        out.converged[k, i] = x.converged[i]
+        rows[3, k, i] = iq_ref[i]
+        rows[4, k, i] = force[i]
+        rows[5, k, i] = compensation[i]
+        rows[6, k, i] = gain[i]
+        rows[7, k, i] = mass[i]
+        rows[8, k, i] = friction[i]
+        converged_rows[k, i] = converged[i]
 
 
 #: The modules whose kernels :func:`run_quiet` calls (its own file aside).
@@ -176,33 +183,44 @@ def _build(digest: str):
         iq, counters, scalars = loop.iq_A, loop.counters, loop.scalars
         sample = TraceSample(y, iq, loop.force_cmd_N, comp, gain, i_state.mass_kg, i_state.friction_Nspm,
                              i_state.converged)
-        axis_inputs = (y, loop.reference, loop.rate, loop.accel, comp, force_prev, loop.reference)
-        axis_outputs = (loop.force_N, loop.target_m, iq)
+        axis_inputs = AxisInputs(y, loop.reference, loop.rate, loop.accel, comp, force_prev, loop.reference)
+        axis_outputs = AxisOutputs(loop.force_N, loop.target_m, iq)
+        # The fields the loop reads, once: a record's field read in the loop costs every sample.
+        kind, params, shape, planned, count = ref.kind, ref.params, ref.shape, ref.pieces, ref.count
+        jerk_time_s, horizon, next_start = ref.jerk_time_s, ref.plan_horizon_s, ref.next_start_s
+        zero, resolution, last_reading, velocity_mps = d.zero_m, d.resolution_m, d.last_reading, d.velocity_mps
+        loads, braked, brake_position, applied = d.loads_N, d.braked, d.brake_position_m, d.applied_iq_A
+        last_position, trip_limits, trip_code, drive_kt = d.last_position, d.trip_limits, d.trip_code, d.force_constant
+        state = pk.state
+        true_position = state[:, X]
+        errors, sync, gains_c, comp_next = c.errors, c.synergistic, c.gains, c.compensation
+        mass_kg, friction_Nspm, converged = i_state.mass_kg, i_state.friction_Nspm, i_state.converged
+        axes_parameters, axes_state = pieces.axes_parameters, pieces.axes_state
+        r_vec, rate_vec, accel_vec, force_cmd, axis_kt = loop.reference, loop.rate, loop.accel, loop.force_cmd_N, \
+            a.force_constant
         n = y.shape[0]
         while k < k_stop:
             t = k * dt
-            if plan_due(ref.shape, ref.plan_horizon_s, ref.next_start_s, t):
+            if plan_due(shape, horizon, next_start, t):
                 return k, STOP_PLAN
             # 1. the drives sample the encoders (SimulatedDrives.measure)
-            read_encoders(k == 0, drive_dt, d.zero_m, d.resolution_m, pk.state[:, X], d.last_reading, y,
-                          d.velocity_mps)
-            r, rate, accel = reference_kernels.sample(ref.kind, ref.params, ref.shape, ref.pieces, ref.count,
-                                                      ref.jerk_time_s, t)
+            read_encoders(k == 0, drive_dt, zero, resolution, true_position, last_reading, y, velocity_mps)
+            r, rate, accel = reference_kernels.sample(kind, params, shape, planned, count, jerk_time_s, t)
             scalars[0], scalars[1], scalars[2], scalars[3] = t, r, rate, accel
             # 2. the coordinator, with the identifier's estimates of sample k - 1
             if strategy < ACC:
-                compensate_plain(strategy == MASTER_SLAVE, r, y, c.errors, c.synergistic, c.compensation)
+                compensate_plain(strategy == MASTER_SLAVE, r, y, errors, sync, comp_next)
             else:
-                counters[REJECTED] += coordinate(r, base_target(ref.kind, ref.params, t), accel == 0.0, y, dt,
-                                                 c_started, strategy == VGACC, i_state.mass_kg,
-                                                 i_state.friction_Nspm, i_state.converged, c)
+                counters[REJECTED] += coordinate_records(r, base_target(kind, params, t), accel == 0.0, y, dt,
+                                                         c_started, strategy == VGACC, mass_kg, friction_Nspm,
+                                                         converged, c)
                 c_started = True
             # 3. the identifier takes y_k and F_(k-1), and learns from them where they inform
-            if take_sample(y, force_prev, i_constants, i_state) < 0:
+            if take_sample_records(y, force_prev, i_constants, i_state) < 0:
                 return k, STOP_NOT_FINITE
             # 4. the axes
-            loop.reference[0], loop.rate[0], loop.accel[0] = r, rate, accel
-            status = axis_sample(dt, axis_inputs, a, pieces.axes_parameters, pieces.axes_state, axis_outputs)
+            r_vec[0], rate_vec[0], accel_vec[0] = r, rate, accel
+            status = axis_sample_records(dt, axis_inputs, a, axes_parameters, axes_state, axis_outputs)
             counters[STATUS] = status
             if status < 0 or status & NEW_FAULT:
                 return k, STOP_FAULT
@@ -210,19 +228,19 @@ def _build(digest: str):
             counters[CLAMPED_SAMPLES] += 1 if status & axis_kernels.CLAMPED else 0
             counters[CAPPED_SAMPLES] += 1 if status & axis_kernels.CAPPED else 0
             for i in range(n):
-                loop.force_cmd_N[i] = a.force_constant[i] * iq[i]
-            record(k, t, r, sample, pk.state, trace)
+                force_cmd[i] = axis_kt[i] * iq[i]
+            record_sample(k, t, r, sample, state, trace)
             # 5. the drives hold i_q*_k over the sample (SimulatedDrives.apply, no drive faulted)
-            flags = apply_in_place(iq, d.loads_N[k], d.braked, d.brake_position_m, d.applied_iq_A, d.last_position,
-                                   d.trip_limits, d.trip_code, pk)
+            flags = apply_drives(iq, loads[k], braked, brake_position, applied, last_position, trip_limits, trip_code,
+                                 pk)
             if flags & SATURATED:
                 counters[SATURATED_SAMPLES] += 1
             if flags & TRIPPED:
                 return k, STOP_TRIP
             for i in range(n):
-                force_prev[i] = d.force_constant[i] * d.applied_iq_A[i]
-                comp[i] = c.compensation[i]
-                gain[i] = c.gains[i]
+                force_prev[i] = drive_kt[i] * applied[i]
+                comp[i] = comp_next[i]
+                gain[i] = gains_c[i]
             counters[COMPLETED] += 1
             k += 1
         return k, STOP_END
