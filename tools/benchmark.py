@@ -115,6 +115,33 @@ def scenario_rows() -> None:
                   f'          {1e3 * fixed_s:6.1f}', flush=True)
 
 
+def piece_rows(calls: int = 20000) -> None:
+    """The per-sample call of each piece from Python (what its node runs each sample), on
+    the paper scenario's 3 axes mid-run: the mean of ``calls`` calls, us."""
+    from pmlsm_sim.drives import SimulatedDrives
+    engine = Engine(load_scenario('paper-noload-vgacc', {'duration_s': 2.0}))
+    engine.run(compiled=False)                      # every kernel loaded; the objects mid-run
+    axes, coordinator, identifier = engine.axes, engine.coordinator, engine.identifier
+    drives = SimulatedDrives.from_cabinet(engine.scenario.cabinet(), 10 * calls + 10, 1e-3)
+    y, comp, force, zero = np.array([0.03, 0.0301, 0.0299]), np.zeros(3), np.array([1.0, 2.0, 3.0]), np.zeros(3)
+
+    def drives_sample() -> None:
+        drives.measure()
+        drives.apply(zero)
+    pieces = {'AxisController.update': lambda: axes.update(0.0, 1e-3, y, 0.03, 0.0, 0.0, comp),
+              'Coordinator.update': lambda: coordinator.update(0.0, 1e-3, 0.03, y, identifier.mass_kg,
+                                                               identifier.friction_Nspm, identifier.converged),
+              'MoverIdentifier.update': lambda: identifier.update(0.0, 1e-3, y, force),
+              'SimulatedDrives.measure + apply': drives_sample}
+    print(f'\n## each piece\'s sample from Python, 3 axes, mean of {calls} calls')
+    for name, call in pieces.items():
+        call()
+        start = time.perf_counter()
+        for _ in range(calls):
+            call()
+        print(f'  {name:32s} {(time.perf_counter() - start) / calls * 1e6:7.2f} us', flush=True)
+
+
 BLAS_PROBE = """
 import sys, time
 if sys.argv[1] == 'ours':
@@ -463,6 +490,8 @@ def main(argv: list[str] | None = None) -> int:
                              'everything, alternately (--repeats times)')
     parser.add_argument('--repeats', type=int, default=None,
                         help='with --view: runs of each (default 3); with --rt-figures (default 5)')
+    parser.add_argument('--pieces', action='store_true',
+                        help="only: each piece's per-sample call from Python (what its node runs)")
     parser.add_argument('--blas', action='store_true',
                         help="only: a small matrix function under OpenBLAS's default threads and under one")
     parser.add_argument('--rt-figures', action='store_true',
@@ -482,6 +511,9 @@ def main(argv: list[str] | None = None) -> int:
         return ros_realtime_main(args)
     if args.blas:
         blas_rows()
+        return 0
+    if args.pieces:
+        piece_rows()
         return 0
     if args.rt_figures:
         from realtime_figures import CASES, main as rt_main      # tools/realtime_figures.py
@@ -504,6 +536,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     engine_rows(args.duration)
     scenario_rows()
+    piece_rows()
     first_run_rows()
     blas_rows()
     distributed_rows()
