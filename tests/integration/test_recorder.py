@@ -463,6 +463,7 @@ BENCH_MODULES = ('pmlsm_sim.bench.engine', 'pmlsm_sim.bench.cli', 'numba', 'matp
 HZ_PROBE = """
 import json, sys, time
 from pmlsm_sim.bench.entry import main
+import pmlsm_msgs_py.topic_cli, rclpy              # loaded before the clock starts, as hz's own clock
 start = time.monotonic()
 code = main(['topic', 'hz', sys.argv[1], '--duration', '4'])
 elapsed = time.monotonic() - start

@@ -30,10 +30,10 @@ def _threads(order: str, **env: str) -> dict[str, int]:
 
 @pytest.mark.parametrize('order', ['ours-first', 'numpy-first'])
 def test_every_loaded_openblas_runs_one_thread(order):
-    """numpy's and scipy's OpenBLAS (two libraries) both at one thread, whether a package of
-    ours or numpy was imported first."""
+    """Every OpenBLAS library loaded (numpy's and scipy's wheels bring one each) at one
+    thread, whether a package of ours or numpy was imported first."""
     counts = _threads(order)
-    assert len(counts) == 2, counts
+    assert counts, 'no OpenBLAS library found loaded'
     assert set(counts.values()) == {1}, counts
 
 

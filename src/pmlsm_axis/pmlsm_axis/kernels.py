@@ -24,13 +24,15 @@ the kernels it calls. The per-axis steps are inlined into their callers
 Vectors that may be given as one value for every axis (a reference, a feed-forward) are
 1-D arrays of either 1 or N entries, read with :func:`at`.
 
-Records. What a kernel reads and updates comes in named records (:class:`AxisInputs`,
+Records. What a whole sample reads and updates comes in named records (:class:`AxisInputs`,
 :class:`AxisConstants`, :class:`AxisParameters`, :class:`AxisState`, :class:`AxisOutputs`,
-:class:`MonitorState`), whose arrays are the owning objects' own. A kernel that Python calls
-takes each record as the plain tuple of its fields and names it again on entry
-(``AxisState(*state)``): numba types a plain tuple in C but a NamedTuple field by field in
-Python, 0.02 against 0.1 us more per array than separate arguments (measured 2026-12-24 with
-10 arrays: 0.97, 1.85 and 0.78 us a call). Kernels called from kernels take the records.
+:class:`MonitorState`), whose arrays are the owning objects' own. Python calls
+:func:`axis_sample` with the plain tuple of each record's fields (numba types a plain tuple in
+C but a NamedTuple field by field in Python: 0.97 against 1.85 us a call with 10 arrays,
+0.78 us as separate arguments, 2026-12-24), which names them again for
+:func:`axis_sample_records`; the engine's compiled loop calls that with the records. The
+inlined per-axis steps take their few arrays as arguments: a record handed to one is copied,
+a reference count per array and axis.
 """
 from __future__ import annotations
 
@@ -122,6 +124,7 @@ class AxisConstants(NamedTuple):
     observer_gain: np.ndarray
     force_constant: np.ndarray    # k_t per axis, N/A
 
+
 class AxisInputs(NamedTuple):
     """One sample's inputs of :func:`axis_sample`, 1-D arrays of 1 (every axis) or N entries."""
 
@@ -144,14 +147,14 @@ class AxisOutputs(NamedTuple):
 
 #: Rows of :attr:`MonitorState.values` (m): the plain reference of the last sample, the
 #: largest |e| while armed.
-MON_LAST_REFERENCE, MON_PEAK = range(2)
+WINDOW_LAST_REFERENCE, WINDOW_PEAK = range(2)
 #: Rows of :attr:`MonitorState.counts`: consecutive samples inside the window, outside it
 #: while armed, samples since the last reference step while disarmed, the fault's code (an
 #: index into monitor.CODES).
-MON_INSIDE, MON_OUTSIDE, MON_SINCE_STEP, MON_CODE = range(4)
+WINDOW_INSIDE, WINDOW_OUTSIDE, WINDOW_SINCE_STEP, WINDOW_CODE = range(4)
 #: Rows of :attr:`MonitorState.flags`: the window armed, a latched fault, a fault latched in
 #: this sample.
-MON_ARMED, MON_FAULT, MON_NEW = range(3)
+WINDOW_ARMED, WINDOW_FAULT, WINDOW_NEW = range(3)
 
 
 class MonitorState(NamedTuple):
@@ -159,9 +162,9 @@ class MonitorState(NamedTuple):
     per quantity (:class:`pmlsm_axis.monitor.FollowingErrorMonitor`'s named attributes are
     views of the rows), so that the window's per-axis step takes three arrays."""
 
-    values: np.ndarray            # MON_LAST_REFERENCE, MON_PEAK x N, m
-    counts: np.ndarray            # MON_INSIDE ... MON_CODE x N (int64)
-    flags: np.ndarray             # MON_ARMED, MON_FAULT, MON_NEW x N (bool)
+    values: np.ndarray            # WINDOW_LAST_REFERENCE, WINDOW_PEAK x N, m
+    counts: np.ndarray            # WINDOW_INSIDE ... WINDOW_CODE x N (int64)
+    flags: np.ndarray             # WINDOW_ARMED, WINDOW_FAULT, WINDOW_NEW x N (bool)
 
 
 @numba.njit(cache=True, inline='always')
@@ -394,35 +397,35 @@ def monitor_axis(i: int, dt: float, reference: float, target: float, position: f
     """One sample of axis ``i``'s window (parameters ``p``: :data:`MONITOR_ROWS`; ``enabled``
     per axis; the state's matrices of :class:`MonitorState`, updated in place): plain
     reference r, target and encoder position (m). Durations are counted in samples, a
-    duration D s being ceil(D / dt) samples. Returns (and flags ``MON_NEW``) whether its
+    duration D s being ceil(D / dt) samples. Returns (and flags ``WINDOW_NEW``) whether its
     fault latched at this sample."""
     window = p[MON_WINDOW, i]
     error = abs(target - position)
-    if not abs(reference - values[MON_LAST_REFERENCE, i]) <= window:          # a step (NaN at the start)
-        flags[MON_ARMED, i] = False
-        counts[MON_SINCE_STEP, i] = 0
-        counts[MON_INSIDE, i] = 0
-    values[MON_LAST_REFERENCE, i] = reference
+    if not abs(reference - values[WINDOW_LAST_REFERENCE, i]) <= window:          # a step (NaN at the start)
+        flags[WINDOW_ARMED, i] = False
+        counts[WINDOW_SINCE_STEP, i] = 0
+        counts[WINDOW_INSIDE, i] = 0
+    values[WINDOW_LAST_REFERENCE, i] = reference
     inside = error <= window
-    armed = flags[MON_ARMED, i]
-    counts[MON_INSIDE, i] = counts[MON_INSIDE, i] + 1 if inside else 0
-    counts[MON_OUTSIDE, i] = 0 if (inside or not armed) else counts[MON_OUTSIDE, i] + 1
-    counts[MON_SINCE_STEP, i] = 0 if armed else counts[MON_SINCE_STEP, i] + 1
-    if counts[MON_INSIDE, i] >= math.ceil(p[MON_SETTLE, i] / dt - 1e-9):
-        flags[MON_ARMED, i] = True
+    armed = flags[WINDOW_ARMED, i]
+    counts[WINDOW_INSIDE, i] = counts[WINDOW_INSIDE, i] + 1 if inside else 0
+    counts[WINDOW_OUTSIDE, i] = 0 if (inside or not armed) else counts[WINDOW_OUTSIDE, i] + 1
+    counts[WINDOW_SINCE_STEP, i] = 0 if armed else counts[WINDOW_SINCE_STEP, i] + 1
+    if counts[WINDOW_INSIDE, i] >= math.ceil(p[MON_SETTLE, i] / dt - 1e-9):
+        flags[WINDOW_ARMED, i] = True
     new = False
-    if enabled[i] and not flags[MON_FAULT, i]:
-        if flags[MON_ARMED, i]:
-            values[MON_PEAK, i] = max(values[MON_PEAK, i], error)
-            if counts[MON_OUTSIDE, i] > math.ceil(p[MON_TIMEOUT, i] / dt - 1e-9):
+    if enabled[i] and not flags[WINDOW_FAULT, i]:
+        if flags[WINDOW_ARMED, i]:
+            values[WINDOW_PEAK, i] = max(values[WINDOW_PEAK, i], error)
+            if counts[WINDOW_OUTSIDE, i] > math.ceil(p[MON_TIMEOUT, i] / dt - 1e-9):
                 new = True
-                counts[MON_CODE, i] = 1
-        elif counts[MON_SINCE_STEP, i] > math.ceil(p[MON_MOVE_TIMEOUT, i] / dt - 1e-9):
+                counts[WINDOW_CODE, i] = 1
+        elif counts[WINDOW_SINCE_STEP, i] > math.ceil(p[MON_MOVE_TIMEOUT, i] / dt - 1e-9):
             new = True
-            counts[MON_CODE, i] = 2
+            counts[WINDOW_CODE, i] = 2
         if new:
-            flags[MON_FAULT, i] = True
-    flags[MON_NEW, i] = new
+            flags[WINDOW_FAULT, i] = True
+    flags[WINDOW_NEW, i] = new
     return new
 
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from .errors import AxisConfigError
 from pmlsm_msgs_py.spec import check_fields, param
-from .kernels import MON_LAST_REFERENCE, MonitorState, monitor_step
+from .kernels import WINDOW_LAST_REFERENCE, MonitorState, monitor_step
 
 CODES = ('', 'following_error', 'move_timeout')
 
@@ -76,7 +76,7 @@ class FollowingErrorMonitor:
         # The state the kernel updates: three matrices (kernels.MonitorState); the named
         # attributes are views of their rows.
         self.state = MonitorState(np.zeros((2, n)), np.zeros((4, n), dtype=np.int64), np.zeros((3, n), dtype=bool))
-        self.state.values[MON_LAST_REFERENCE] = math.nan
+        self.state.values[WINDOW_LAST_REFERENCE] = math.nan
         self.last_reference, self.peak_error_m = self.state.values    # m; largest |e| while armed (to a fault)
         # consecutive samples inside the window, outside it while armed, samples since the
         # last step while disarmed; the fault's index into CODES per axis

@@ -186,7 +186,7 @@ class Coordinator:
         self._last_sync = np.zeros(n)
         self._started = False
         self._alpha, self._alpha_dt = 0.0, math.nan     # derivative filter coefficient for the last dt
-        self._record_key: tuple = ()           # _record_fields' last (dt, started, alpha's dt) and answer
+        self._record_key: tuple = ()           # _record_fields' last (dt, started, alpha) and answer
         self._record_values: tuple = ()
         self.gains = np.ones(n)
         self.compensation = np.zeros(n)
@@ -265,13 +265,14 @@ class Coordinator:
 
     def _record_fields(self, dt: float) -> tuple:
         """The fields of :meth:`kernel_record` before its outputs, as :func:`.kernels.coordinate`
-        takes them from Python (kernels, "Records"), made again only when the interval or the
-        PID's history changed (a retune rewrites ``settings`` in place)."""
-        key = (dt, self._started, self._alpha_dt)
+        takes them from Python (kernels, "Records"), made again only when the interval, the
+        PID's history or the derivative filter's coefficient changed (a retune rewrites
+        ``settings`` in place)."""
+        key = (dt, self._started, self.derivative_coefficient(dt))
         if key != self._record_key:
             n = self.n_axes
-            fields = tuple(self.kernel_record(dt, *(np.empty(n) for _ in range(4))))
-            self._record_key, self._record_values = (dt, self._started, self._alpha_dt), fields[:-4]
+            self._record_key = key
+            self._record_values = tuple(self.kernel_record(dt, *(np.empty(n) for _ in range(4))))[:-4]
         return self._record_values
 
     def begin_compiled(self, dt: float) -> CoordinatorKernel:

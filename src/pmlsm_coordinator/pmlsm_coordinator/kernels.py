@@ -72,7 +72,6 @@ class CoordinatorKernel(NamedTuple):
 
 # -- fuzzy schedule (fuzzy.py) ----------------------------------------------------------------
 
-
 @numba.njit(cache=True)
 def mamdani_centroid(inputs: np.ndarray, conclusion: np.ndarray, output_sets: np.ndarray, area_w: np.ndarray,
                      moment_w: np.ndarray, out: np.ndarray) -> None:

@@ -188,10 +188,11 @@ class SynchronisedReference:
         else:
             self._count = 0
             self._rejoin_span, self._rejoin_open = (stand, self._next_boundary(t)), True
+        accel = self.acceleration()          # first: a source that raises leaves the plan as it was
         self._reserve(1)
         self._pieces[self._count] = (stand, p0, 0.0, 0.0)
         self._count += 1
-        self._append_move(t, p0, 0.0, self.base.target(t), self.acceleration())
+        self._append_move(t, p0, 0.0, self.base.target(t), accel)
 
     def acceleration(self) -> float:
         """a_sync for a move planned now, m/s^2."""

@@ -118,7 +118,6 @@ def physical_rows(theta: np.ndarray, ts: float, on_circle: float, mass: np.ndarr
         stiffness[i] = rate_k * m if ok else nan
 
 
-
 # -- recursive least squares -------------------------------------------------------------------
 
 @numba.njit(cache=True)
@@ -156,7 +155,6 @@ def rls_step(phi: np.ndarray, y: np.ndarray, rows: np.ndarray, lam: float, max_t
             for i in range(m):
                 for j in range(m):
                     covariance[k, i, j] *= scale
-
 
 
 # -- one sample of the identifier ---------------------------------------------------------------
@@ -265,7 +263,6 @@ def state_of(samples: np.ndarray, history: np.ndarray, theta: np.ndarray, covari
         vectors[VEC_TARGET], flags[FLAG_MOVING], flags[FLAG_LEARNING], flags[FLAG_FROZEN_MOVING], flags[FLAG_REARM],
         vectors[VEC_ERROR], arx, vectors[VEC_MASS_BEFORE], vectors[VEC_FRICTION_BEFORE], mapped, flags[FLAG_VALID],
         flags[FLAG_PHYSICAL])
-
 
 
 @numba.njit(cache=True, inline='always')

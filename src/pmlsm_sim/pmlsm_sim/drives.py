@@ -108,8 +108,8 @@ class DriveLimits:
 class DrivesKernel(NamedTuple):
     """What the engine's compiled loop reads and writes of the drives
     (:meth:`SimulatedDrives.begin_compiled`, read by field name): the drives' own arrays, so
-    what the loop writes is theirs (the three that the Python path rebinds every sample are
-    made fresh when the stretch begins)."""
+    what the loop writes is theirs (the two that the Python path rebinds every sample, the
+    velocity and the applied current, are made fresh when the stretch begins)."""
 
     zero_m: np.ndarray              # the encoders' zero, m
     resolution_m: float             # their increment, m
@@ -222,11 +222,11 @@ class SimulatedDrives:
     def begin_compiled(self, k: int) -> DrivesKernel | None:
         """Hand samples k.. to the compiled loop: the drives' arrays as it steps them (None if
         the drives are not at sample k). The arrays that :meth:`measure` and :meth:`apply`
-        rebind every sample are made fresh first, so none is shared with a caller's copy."""
+        rebind every sample (``velocity_mps``, ``applied_iq_A``) are made fresh first, so none
+        is shared with a caller's copy."""
         if self.sample != k:
             return None
         self._compiled_from = k
-        self._last_reading = self._last_reading.copy()
         self.velocity_mps = self.velocity_mps.copy()
         self.applied_iq_A = np.array(self.applied_iq_A, dtype=float)
         return DrivesKernel(self.encoder.zero_m, self.encoder.resolution_m, self._last_reading, self.velocity_mps,

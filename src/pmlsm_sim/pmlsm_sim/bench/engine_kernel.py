@@ -8,9 +8,11 @@ to M and B, Eq. 16 and the re-arm watch are kernels, :func:`pmlsm_identification
 take_sample`, which its Python path calls too). Such a sample runs exactly the pure pieces
 the engine's Python loop runs, in the same order and through the same kernels
 (:func:`pmlsm_sim.encoder.read_encoders`, :mod:`pmlsm_coordinator.reference_kernels`,
-:func:`pmlsm_coordinator.kernels.coordinate`, the identifier's ``take_sample``,
-:func:`pmlsm_axis.kernels.axis_sample`, :func:`pmlsm_sim.plant.apply_in_place`), so it
-gives the same bits as that loop, and as the ROS graph, which calls the same kernels. Each
+:func:`pmlsm_coordinator.kernels.coordinate_records`, the identifier's
+``take_sample_records``, :func:`pmlsm_axis.kernels.axis_sample_records`,
+:func:`pmlsm_sim.plant.apply_drives`: what the pieces' Python entries ``coordinate``,
+``take_sample``, ``axis_sample`` and ``apply_in_place`` call), so it gives the same bits as
+that loop, and as the ROS graph, which calls the same kernels. Each
 piece hands the loop its arrays as a named record (:class:`Pieces`) and takes the results
 back through its own methods.
 
