@@ -245,13 +245,14 @@ def test_a_composed_graph_streams_from_its_tap_and_takes_gains_through_the_proto
     engine = Engine(load_scenario(SCENARIO, {'duration_s': 300.0})).run()
     n = _assert_drive_states_are_the_engines(client, engine)
     # The derived channel: e_i against the plain reference, at the drive state's sample.
-    plain = load_scenario(SCENARIO).make_reference()
+    scenario = load_scenario(SCENARIO)      # once: read per message it took over 240 s beside CPU hogs
+    plain, nominal_mass = scenario.make_reference(), scenario.nominal_motors[1].mass_kg
     derived = [json.loads(d) for d in client.payloads(derived_topic('axis2'))]
     for values in derived:
         k = int(round(values['t_s'] * 1000))
         assert values['e_um'] == pytest.approx((plain.sample(k * 1e-3)[0] - engine.trace.position[k, 1]) * 1e6,
                                                abs=1e-9)
-        assert values['M_nominal_kg'] == load_scenario(SCENARIO).nominal_motors[1].mass_kg
+        assert values['M_nominal_kg'] == nominal_mass
     listed = {p['name']: p['value'] for p in client.listed}
     assert {'/axis1.smc.damping', '/axis3.pid.pole_radps', '/coordinator.coupling.kp'} <= set(listed), \
         [s['message'] for s in client.statuses]
