@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from pmlsm_coordinator.coupling import CoordinatorConfig, coordinated_reference
@@ -214,13 +214,17 @@ def test_a_released_hold_rejoins_from_the_held_position_not_from_the_move_under_
 
 @settings(max_examples=100, deadline=None)
 @given(t_r=st.floats(0.3, 2.9), p0=st.floats(-0.05, 0.05))
+@example(t_r=2.453125, p0=0.046875)
 def test_rejoin_from_any_position_at_any_time_is_smooth_and_ends_on_target(t_r, p0):
     ref = SynchronisedReference(SquareWave(0.03, 0.2), A, 0.01)
     ref.sample(t_r - 0.001)
     ref.rejoin(t_r, p0)
     target = 0.03 if t_r < 2.5 else -0.03
     move = 2 * math.sqrt(abs(target - p0) / A) + 0.01
-    if t_r + move < 2.5 or t_r >= 2.5:
+    # The check's window (the move and 10 ms after it) must end before the next step: a rejoin
+    # at 2.453125 s from 46.875 mm ended its move 8.6 ms before the step at 2.5 s, and the
+    # window then held the next move's start (found by hypothesis in a fresh clone).
+    if t_r + move + 0.01 < 2.5 or t_r >= 2.5:
         _check_rejoin(ref, t_r, p0, target, min(t_r + move + 0.01, 5.0))
     # whatever it left, the following steps end on their targets at rest
     assert ref.sample(5.0 + 2 * math.sqrt(0.1 / A) + 0.02) == (
