@@ -51,7 +51,7 @@ from pmlsm_msgs_py.spec import check_fields, param
 from . import kernels
 from .kernels import CoordinatorKernel
 from .errors import CoordinatorConfigError
-from .fuzzy import OUTPUT_RANGE, FuzzyScheduleConfig, MamdaniGainSchedule
+from .fuzzy import FuzzyScheduleConfig, MamdaniGainSchedule, schedule_scaling
 from .profile import SyncConfig, SynchronisedReference, sync_acceleration
 from .reference import Reference
 
@@ -301,9 +301,8 @@ class Coordinator:
     @staticmethod
     def _settings(config: CoordinatorConfig) -> np.ndarray:
         """The kernel's settings row (:data:`.kernels.SETTINGS`) of ``config``."""
-        pid, fuzzy = config.coupling, config.fuzzy
-        return np.array([fuzzy.error_scale_m, fuzzy.mass_span, fuzzy.friction_span, OUTPUT_RANGE[0], OUTPUT_RANGE[1],
-                         fuzzy.gain_min, fuzzy.gain_max, pid.kp, pid.ki, pid.kd, pid.max_compensation_m], dtype=float)
+        pid = config.coupling
+        return np.array([*schedule_scaling(config.fuzzy), pid.kp, pid.ki, pid.kd, pid.max_compensation_m], dtype=float)
 
     def retune(self, coupling: CouplingPid) -> None:
         """Take the coupling PID ``coupling`` from the next :meth:`update` on, keeping every

@@ -164,10 +164,9 @@ class MamdaniGainSchedule:
         """``gain(normalise(...))`` in one pass: the gain multiplier of every axis."""
         cfg = self.config
         out = np.empty(np.shape(error_m)[0])
-        scaling = np.array([cfg.error_scale_m, cfg.mass_span, cfg.friction_span, OUTPUT_RANGE[0], OUTPUT_RANGE[1],
-                            cfg.gain_min, cfg.gain_max])       # kernels.SETTINGS' first seven
-        kernels.scheduled_gains(error_m, mass_kg, friction_Nspm, mass_ref_kg, friction_ref_Nspm, scaling,
-                                self.conclusion, self.output_sets, self.area_weights, self.moment_weights, out)
+        kernels.scheduled_gains(error_m, mass_kg, friction_Nspm, mass_ref_kg, friction_ref_Nspm,
+                                np.array(schedule_scaling(cfg)), self.conclusion, self.output_sets, self.area_weights,
+                                self.moment_weights, out)
         return out
 
     def gain(self, inputs: np.ndarray) -> np.ndarray:
@@ -176,3 +175,10 @@ class MamdaniGainSchedule:
         v0 = self.infer(inputs)
         kernels.to_gain(v0, OUTPUT_RANGE[0], OUTPUT_RANGE[1], cfg.gain_min, cfg.gain_max)
         return v0
+
+
+def schedule_scaling(cfg: FuzzyScheduleConfig) -> list[float]:
+    """The schedule's entries of :data:`.kernels.SETTINGS`, in its order (its first seven):
+    error scale (m), mass and friction spans, the crisp output range, the gain range."""
+    return [cfg.error_scale_m, cfg.mass_span, cfg.friction_span, OUTPUT_RANGE[0], OUTPUT_RANGE[1], cfg.gain_min,
+            cfg.gain_max]
