@@ -43,6 +43,42 @@ def context(ros_domain):
     ctx.destroy()             # the participant leaves the domain now, not when it is collected
 
 
+@pytest.fixture
+def participants(ros_domain):
+    """``make()``: a new rclpy Context on the test's domain, a DDS participant of its own as a
+    process would have (each shut down and destroyed when the test ends)."""
+    import rclpy
+    from rclpy.context import Context
+    made = []
+
+    def make():
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=ros_domain)
+        made.append(ctx)
+        return ctx
+
+    yield make
+    for ctx in made:
+        ctx.try_shutdown()
+        ctx.destroy()
+
+
+def spin_until(executor, done, timeout_s: float, what: str) -> None:
+    """Spin ``executor`` until ``done()``, at most ``timeout_s``; fails naming ``what``."""
+    import time
+    deadline = time.monotonic() + timeout_s
+    while not done():
+        if time.monotonic() > deadline:
+            raise AssertionError(f'{what}: not within {timeout_s} s')
+        executor.spin_once(timeout_sec=0.02)
+
+
+@pytest.fixture(name='spin_until')
+def spin_until_fixture():
+    """:func:`spin_until`, for tests."""
+    return spin_until
+
+
 @pytest.fixture(autouse=True)
 def ros_left_as_found(monkeypatch):
     """Every rclpy node and context a test builds in this process is destroyed when the test

@@ -243,6 +243,88 @@ def test_axis_detects_a_lost_coordinator_within_3_samples_and_goes_on_uncoupled(
     node.destroy_node()
 
 
+TARGET = 0.03 + 1e-3          # the setpoints' r + c, m
+
+
+def _settled_axis(context) -> tuple[object, list[int]]:
+    """A real-time axis (the wall clock the test's own, ns) settled at its setpoint, its
+    window armed, after 600 samples."""
+    node = _axis(context, 'realtime')
+    wall = [0]
+    node.clock.wall_ns = lambda: wall[0]
+    for k in range(600):
+        wall[0] = k * PERIOD
+        node.on_setpoint(_setpoint(k, 0.03))
+        node.on_state(_state(k, TARGET))
+    return node, wall
+
+
+def _stopped_state(node, wall: list[int], k: int, stopped: tuple[str, ...]) -> None:
+    """Sample ``k``: its setpoint, then the state of a drive stopped 20 mm short."""
+    wall[0] = k * PERIOD
+    node.on_setpoint(_setpoint(k, 0.03))
+    node.on_state(DriveState(k * PERIOD, AXES, np.array([0.0, TARGET - 0.02, 0.0]), np.zeros(3), np.zeros(3),
+                             stopped=stopped).to_msg())
+
+
+def _sim_report(node, k: int, level: int) -> None:
+    axes = [AxisFault(a, level, 'watchdog' if level else '', k, 'test') if a == 'axis2' else AxisFault(a) for a in AXES]
+    node.on_faults(FaultReport(k * PERIOD, 'sim', axes).to_msg())
+
+
+def _after_a_drive_stop(context, stopped: tuple[str, ...]) -> object:
+    """A real-time axis settled at its setpoint (window armed) reads, as its first state
+    after a stall, its drive quick-stopped 20 mm short (``stopped`` in the state or not),
+    with no fault report read yet: the CI run of stop 40 (watchdog case, 2026-12-24)."""
+    node, wall = _settled_axis(context)
+    armed = bool(node.controller.monitor.armed[0])
+    for k in range(1000, 1080):                 # 0.4 s stalled: the first state spans them
+        _stopped_state(node, wall, k, stopped)
+    return node, armed
+
+
+def test_an_axis_whose_drive_state_says_stopped_does_not_latch_a_following_error(context):
+    """The drive's own stop rides on the state (DriveState.stopped, a status word): the axis
+    resets its law and disarms its window at that very sample, whatever order the sim's fault
+    report comes in; without it the same samples latch following_error (the check can fail)."""
+    told, armed_told = _after_a_drive_stop(context, ('axis2',))
+    untold, armed_untold = _after_a_drive_stop(context, ())
+    print(f'armed before the stop: {armed_told}/{armed_untold}; faults with the status: {told.fault_events}, '
+          f'without: {[e["code"] for e in untold.fault_events]}')
+    assert armed_told and armed_untold
+    assert told.fault_events == [] and told.answered == 680
+    assert [e['code'] for e in untold.fault_events] == ['following_error']
+    told.destroy_node()
+    untold.destroy_node()
+
+
+def test_a_drive_stop_is_handled_once_whichever_comes_first_and_again_after_a_reset(context):
+    """One handling (law reset, window disarmed) per stop of the drive: the report first, then
+    stopped states: once; the drive reset (OK) and stopped again with no following state in
+    between (a trip that latches again at once): handled again; the new ERROR report after
+    that: nothing more; a following state ends the stop, and the next stopped state is a new one."""
+    node, wall = _settled_axis(context)
+    handled: list[int] = []
+    handle = node.on_drive_stopped
+    node.on_drive_stopped = lambda sample, why: (handled.append(sample), handle(sample, why))
+    _sim_report(node, 600, ERROR)                      # the report before the states
+    for k in range(601, 611):
+        _stopped_state(node, wall, k, ('axis2',))
+    assert handled == [600]
+    _sim_report(node, 611, 0)                          # reset: OK
+    _stopped_state(node, wall, 612, ('axis2',))        # latched again at once
+    _sim_report(node, 612, ERROR)
+    _stopped_state(node, wall, 613, ('axis2',))
+    assert handled == [600, 612]
+    _stopped_state(node, wall, 614, ())                # the drive follows again
+    _stopped_state(node, wall, 615, ('axis2',))        # a new stop, known from its state first
+    _sim_report(node, 615, 0)
+    _sim_report(node, 615, ERROR)                      # (its report, after a reset in between)
+    print(f'stops handled at samples {handled}')
+    assert handled == [600, 612, 615, 615]
+    node.destroy_node()
+
+
 def test_lockstep_axis_does_not_freeze_without_a_coordinator(context):
     """Lockstep: the setpoint of sample 10 never comes; after coordinator_timeout_s (0.2 s)
     the axis answers sample 10 and every later one on its own reference."""

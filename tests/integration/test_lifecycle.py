@@ -278,6 +278,7 @@ def test_the_launchers_process_list_ends_with_the_lifecycle_start_and_only_graph
     """The launcher's half: the lifecycle process is in the process list of both forms (one
     process per node, composed), the node processes get the managed environment, and the
     recorder and the viewer (late joiners, plain nodes) do not."""
+    from pmlsm_msgs_py.graph_params import KEY_ENV
     from pmlsm_sim.bench.launch import LIFECYCLE as NAME
     from pmlsm_sim.bench.launch import Launcher
     sc = load_scenario(SCENARIO, {'duration_s': 0.2})
@@ -289,11 +290,19 @@ def test_the_launchers_process_list_ends_with_the_lifecycle_start_and_only_graph
         start_args = procs[-1][1]
         assert start_args[:1] == ['up'] and start_args[-2:] == ['--starts-motion', 'sim']
         assert set(start_args[1:-2]) == {'sim', 'axis1', 'axis2', 'axis3', 'identifier', 'coordinator'}
+        keys = set()
         for spec, _ in procs:
             managed = spec.name not in ('recorder', 'viewer', NAME)
-            assert spec.env == ({'PMLSM_LIFECYCLE': 'managed'} if managed else {}), spec.name
+            key = spec.env.get(KEY_ENV)
+            assert spec.env == ({'PMLSM_LIFECYCLE': 'managed', KEY_ENV: key} if managed else {}), spec.name
+            if managed:
+                assert len(bytes.fromhex(key)) == 32
+                keys.add(key)
+        assert len(keys) == 1                     # one key per run, in every node process and nowhere else
         assert ('recorder' in names) is (not composed)
     # --force (beside another graph of the same node names): no handshake, whose services would
     # answer for both graphs; the nodes bring themselves up.
     forced = Launcher(sc, tmp_path / 'forced', domain_id=1, force=True).processes(tmp_path / 'params.yaml')
-    assert NAME not in [spec.name for spec, _ in forced] and all(spec.env == {} for spec, _ in forced)
+    assert NAME not in [spec.name for spec, _ in forced]
+    assert all(set(spec.env) == {KEY_ENV} for spec, _ in forced if spec.name not in ('recorder', 'viewer'))
+    assert len({spec.env[KEY_ENV] for spec, _ in forced}) == 1      # one key for the run's processes

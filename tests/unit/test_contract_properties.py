@@ -56,22 +56,38 @@ def values_ok(values: list[float], n: int, limit: float) -> bool:
     return len(values) == n and all(math.isfinite(v) and abs(v) <= limit for v in values)
 
 
+def stopped_ok(name: str, names: list[str]) -> bool:
+    """The drive state's frame name: anything without 'stopped=' in front, or 'stopped=' and
+    unique names of the state."""
+    if not name.startswith('stopped='):
+        return True
+    listed = name[len('stopped='):].split(',')
+    return all(a in names for a in listed) and len(set(listed)) == len(listed)
+
+
 @SETTINGS
 @given(names=names, data=st.data(), ts=stamps)
 def test_drive_state_refuses_exactly_the_bad_ones(names, data, ts):
     arrays = [data.draw(st.lists(floats, min_size=0, max_size=5)) for _ in range(3)]
+    listed = data.draw(st.lists(st.sampled_from([*names, 'axis9', '']), max_size=3))
+    name = data.draw(st.sampled_from(['', 'stopped=' + ','.join(listed), ','.join(listed), 'stopped']))
     msg = JointState()
     msg.header.stamp = stamp(ts)
+    msg.header.frame_id = f'{name}@run7'
     msg.name, msg.position, msg.velocity, msg.effort = names, *arrays
     n = len(names)
     valid = names_ok(names) and stamp_ok(ts) and values_ok(arrays[0], n, 10.0) and \
-        values_ok(arrays[1], n, 100.0) and values_ok(arrays[2], n, 1e5)
+        values_ok(arrays[1], n, 100.0) and values_ok(arrays[2], n, 1e5) and stopped_ok(name, names)
     if not valid:
         with pytest.raises(ContractError):
             DriveState.from_msg(msg)
         return
     view = DriveState.from_msg(msg)
-    assert view.names == names and view.stamp_ns == ts[0] * 10**9 + ts[1]
+    assert view.names == names and view.stamp_ns == ts[0] * 10**9 + ts[1] and view.run_id == 'run7'
+    listed = name.startswith('stopped=')
+    assert view.stopped == (tuple(name[len('stopped='):].split(',')) if listed else ())
+    if listed or not name:
+        assert DriveState.from_msg(view).to_msg().header.frame_id == msg.header.frame_id
     assert np.array_equal(view.position_m, arrays[0]) and np.array_equal(view.applied_thrust_N, arrays[2])
 
 

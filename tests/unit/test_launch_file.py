@@ -61,7 +61,9 @@ def test_the_launch_file_starts_the_graph_of_pmlsm_launch_and_holds_the_run_lock
     actions = launch_file._graph(_context(tmp_path / 'run', 'true'))
     assert [a.kwargs['executable'] for a in actions] == ['composed', 'pmlsm-lifecycle']
     composed, start = actions
-    assert composed.kwargs['additional_env'] == {'PMLSM_LIFECYCLE': 'managed'}   # its nodes wait for the start
+    env = composed.kwargs['additional_env']
+    assert env == {'PMLSM_LIFECYCLE': 'managed', 'PMLSM_RUN_KEY': env['PMLSM_RUN_KEY']}   # nodes wait for the start
+    assert len(bytes.fromhex(env['PMLSM_RUN_KEY'])) == 32          # and announce themselves under the run's key
     assert start.kwargs['additional_env'] == {}
     assert start.kwargs['arguments'] == ['up', 'sim', 'axis1', 'axis2', 'axis3', 'identifier', 'coordinator',
                                          '--starts-motion', 'sim']

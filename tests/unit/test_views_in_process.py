@@ -30,8 +30,9 @@ def _same(a, b) -> None:
        conv=st.lists(st.booleans(), min_size=3, max_size=3))
 def test_a_view_reads_as_its_message_does(k, y, v, f, r, rate, accel, c, iq, est, conv):
     stamp = k * 1_000_000
-    state = DriveState(stamp, NAMES, y, v, f, 'r1')
-    _same(DriveState.from_msg(state), DriveState.from_msg(state.to_msg()))
+    for stopped in ((), ('axis2',), ('axis3', 'axis1')):
+        state = DriveState(stamp, NAMES, y, v, f, 'r1', stopped)
+        _same(DriveState.from_msg(state), DriveState.from_msg(state.to_msg()))
     command = CurrentCommand(stamp, 'axis2', iq, 50 * iq, run_id='r1')
     _same(CurrentCommand.from_msg(command, 12.0), CurrentCommand.from_msg(command.to_msg(), 12.0))
     setpoint = Setpoint(stamp, NAMES, r, rate, accel, c * 0.1, 'r1')
@@ -128,7 +129,8 @@ def test_a_views_wire_snapshot_is_its_messages_snapshot(n, k, data, run_id):
     vec = st.lists(element, min_size=n, max_size=n).map(lambda v: np.array(v, dtype=dtype))
     stamp = k * 1_000_000 + data.draw(st.integers(0, 999_999))
     views = [
-        DriveState(stamp, names, data.draw(vec), data.draw(vec), data.draw(vec), run_id),
+        DriveState(stamp, names, data.draw(vec), data.draw(vec), data.draw(vec), run_id,
+                   tuple(data.draw(st.lists(st.sampled_from(names), unique=True)))),
         CurrentCommand(stamp, names[-1], data.draw(wide), data.draw(wide), data.draw(wide), run_id),
         Setpoint(stamp, names, data.draw(wide), data.draw(wide), data.draw(wide), data.draw(vec), run_id),
         Estimates(stamp, names, np.array(data.draw(st.lists(element, min_size=4 * n, max_size=4 * n)),

@@ -34,9 +34,12 @@ Faults (not safety-rated):
   setpoint instead (it does not restart motion the coordinator was holding). It reports
   WARN ``coordinator_lost`` and re-couples only on /pmlsm/<axis>/rearm_coupling, which is
   refused while the coordinator's setpoints are not fresh.
-* Drive fault on its own axis (reported by the sim): the drive quick-stops the mover by
-  itself; the axis resets its position law and disarms its window until it has settled
-  again after the drive is reset.
+* Drive fault on its own axis: the drive quick-stops the mover by itself; the axis resets
+  its position law and disarms its window until it has settled again after the drive is
+  reset. It learns it from the drive state itself (``DriveState.stopped``, answered in
+  sample order) or from the sim's fault report, whichever it reads first: a report read
+  after the state (an axis that was stopped, then reads the newest state at once) would
+  otherwise latch a following error the drive's own stop made.
 
 On shutdown the node logs its counts and writes ``<axis>_summary.json`` into ``output_dir``
 (if set).
@@ -142,16 +145,17 @@ class AxisNode(GraphNode):
             topics.REALTIME_SETPOINT_QOS if self.mode == 'realtime' else qos)
         intra.create_subscription(self, DiagnosticArray, topics.FAULTS, timed('on_faults', self.on_faults),
                                   topics.FAULTS_QOS)
-        self.create_service(Trigger, topics.axis_reset_faults_service(self.axis), self.on_reset_faults)
-        self.create_service(Trigger, topics.axis_rearm_coupling_service(self.axis), self.on_rearm)
+        self.create_run_service(Trigger, topics.axis_reset_faults_service(self.axis), self.on_reset_faults)
+        self.create_run_service(Trigger, topics.axis_rearm_coupling_service(self.axis), self.on_rearm)
         self.period_ns = int(round(self.sample_time_s * 1e9))
         # The sample protocol: lockstep answers sample k once its state (the sim sends k + 1
         # only after our answer to k) and its setpoint (computed from state k - 1) are in;
         # real time answers each state at once, with the newest setpoint for it.
         self.clock = SampleClock(self.period_ns)
         self.state_stream = StateStream(self.clock)
-        # (encoder position m, thrust N); one lost state is skipped (SequentialInbox.skip_lost)
-        self.states: SequentialInbox[tuple[float, float]] = SequentialInbox(1)
+        # (encoder position m, thrust N, our drive stopped on its own); one lost state is
+        # skipped (SequentialInbox.skip_lost)
+        self.states: SequentialInbox[tuple[float, float, bool]] = SequentialInbox(1)
         self.states_lost = 0
         self.setpoints: SequentialInbox[tuple] = SequentialInbox(2)
         self.newest_setpoints: NewestInbox[tuple] = NewestInbox(self.clock, lead=1)
@@ -160,7 +164,12 @@ class AxisNode(GraphNode):
         self.latest_setpoint_stamp = -1
         # Real time: the newest state, while it waits for a first setpoint that applies to it
         # (sample 0: its setpoint comes after it; the drives' clock starts once it is answered).
-        self._waiting_state: tuple[int, tuple[float, float]] | None = None
+        self._waiting_state: tuple[int, tuple[float, float, bool]] | None = None
+        # A stop of our drive by itself, handled (law reset, window disarmed) and not over yet,
+        # and the sample it was first known at (its report's latch sample, or the first
+        # stopped state): one handling per stop, whichever of state and report comes first.
+        self._stop_open = False
+        self._stop_sample = -1
         self.newest_setpoint_seen = -1                          # stale ones included (re-arm: in sync?)
         self._order: list[int] | None = None          # index of this axis in the drive state
         self.rejected = 0
@@ -241,7 +250,7 @@ class AxisNode(GraphNode):
             return
         k = state.stamp_ns // self.period_ns
         i = self._order[0]
-        sample = (float(state.position_m[i]), float(state.applied_thrust_N[i]))
+        sample = (float(state.position_m[i]), float(state.applied_thrust_N[i]), self.axis in state.stopped)
         why = run_refusal(state.run_id, self.run_id) or (
             self.state_stream.offer(k) if self.mode == 'realtime' else self.states.offer(k, sample))
         if why is not None:
@@ -296,14 +305,21 @@ class AxisNode(GraphNode):
         for a in report.axes:
             before = self.fault_table.get((report.source, a.axis), OK)
             self.fault_table[(report.source, a.axis)] = a.level
-            if report.source == 'sim' and a.axis == self.axis and a.level >= ERROR > before and \
-                    a.code in DRIVE_STOP_CODES:
-                # Our drive quick-stops the axis on its own: the position law and the window
-                # start afresh from wherever that leaves it.
-                self.controller.law.reset()
-                self.controller.monitor.disarm()
-                self.get_logger().warning(f'drive fault on {self.axis} ({a.code}): position law reset, '
-                                          'following-error window disarmed until settled')
+            if report.source != 'sim' or a.axis != self.axis:
+                continue
+            if a.level >= ERROR > before and a.code in DRIVE_STOP_CODES and not self._stop_open:
+                self.on_drive_stopped(a.sample, f'{a.code}, reported for sample {a.sample}')
+            elif a.level < ERROR <= before:
+                self._stop_open = False         # the drive was reset: its next stop is a new one
+
+    def on_drive_stopped(self, sample: int, why: str) -> None:
+        """Our drive quick-stops the axis on its own (known since ``sample``): the position
+        law and the window start afresh from wherever that leaves it."""
+        self._stop_open, self._stop_sample = True, int(sample)
+        self.controller.law.reset()
+        self.controller.monitor.disarm()
+        self.get_logger().warning(f'drive fault on {self.axis} ({why}): position law reset, '
+                                  'following-error window disarmed until settled')
 
     @property
     def system_fault(self) -> bool:
@@ -312,7 +328,7 @@ class AxisNode(GraphNode):
 
     # -- control ---------------------------------------------------------------------------
 
-    def answer_realtime(self, k: int, sample: tuple[float, float]) -> None:
+    def answer_realtime(self, k: int, sample: tuple[float, float, bool]) -> None:
         stamp = k * self.period_ns
         if self.coupled:
             newest = self.newest_setpoints.newest
@@ -398,14 +414,20 @@ class AxisNode(GraphNode):
         r, rate, accel = self.own_reference.sample(stamp * 1e-9)
         return r, rate, accel, r
 
-    def control(self, stamp_ns: int, sample: tuple[float, float], setpoint: tuple[float, float, float, float]) -> None:
+    def control(self, stamp_ns: int, sample: tuple[float, float, bool],
+                setpoint: tuple[float, float, float, float]) -> None:
         """Answer one drive sample (encoder position m, thrust the drive held since the last
-        sample N) with the current command for it."""
+        sample N, whether our drive has stopped on its own) with the current command for it."""
         coupled_reference, rate, accel, plain = setpoint
-        position_m, self._applied[0] = sample
+        position_m, self._applied[0], drive_stopped = sample
         self._one[0] = position_m
         t = stamp_ns * 1e-9
         k = stamp_ns // self.period_ns
+        if drive_stopped:
+            if not self._stop_open:
+                self.on_drive_stopped(k, f'drive state of sample {k}')
+        elif self._stop_open and k > self._stop_sample:
+            self._stop_open = False             # a state after the stop's start says the drive follows again
         try:
             iq = self.controller.update(t, span_s(k, self._controlled_k, self.sample_time_s), self._one,
                                         coupled_reference, rate, accel, 0.0, plain, self._applied)

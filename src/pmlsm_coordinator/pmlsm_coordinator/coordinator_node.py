@@ -128,7 +128,7 @@ class CoordinatorNode(GraphNode):
                                                        timed('on_estimates', self.on_estimates), topics.CONTROL_QOS)
         intra.create_subscription(self, DiagnosticArray, topics.FAULTS, timed('on_faults', self.on_faults),
                                   topics.FAULTS_QOS)
-        self.create_service(Trigger, topics.COORDINATOR_RESET_FAULTS, self.on_reset_faults)
+        self.create_run_service(Trigger, topics.COORDINATOR_RESET_FAULTS, self.on_reset_faults)
         self.period_ns = int(round(self.sample_time_s * 1e9))
         # The sample protocol: lockstep takes the states in order (it may fall behind axes that
         # went on uncoupled, by at most the topics' history) and the estimates of k - 1 with

@@ -68,7 +68,7 @@ class IdentifierNode(GraphNode):
         self.fault_pub = intra.create_publisher(self, DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
         self.writers = WriterWatch(self, [topics.DRIVE_STATE], self.on_foreign_writer,
                                    on_clear=lambda: self.report_writers(OK))
-        self.create_service(Trigger, topics.IDENTIFIER_RESET_FAULTS, self.on_reset_faults)
+        self.create_run_service(Trigger, topics.IDENTIFIER_RESET_FAULTS, self.on_reset_faults)
         # The sample protocol: lockstep takes every state in order, exactly once; real time
         # the newest, within the node's own sample clock.
         self.states: SequentialInbox[None] = SequentialInbox(1)     # one lost state skipped (skip_lost)

@@ -12,6 +12,7 @@ claimable range is 0-101.
 """
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import tempfile
@@ -98,3 +99,56 @@ def claim_domain(low: int = 1, high: int = MAX_DOMAIN, start: int | None = None)
         return DomainClaim(domain, fd)
     raise RuntimeError(f'no free ROS_DOMAIN_ID in [{low}, {high}]: all are held by other runs '
                        f'(locks in {directory})')
+
+
+# -- the run's key, for the run's own callers ----------------------------------------------
+# The launcher gives the processes of a run a secret key (pmlsm_msgs_py.graph_params.KEY_ENV)
+# and leaves it in a file of the lock directory that only its user can read, so that a tool
+# of that user (``pmlsm reset``, the fault suite's probes) can join the run and be answered by
+# its judged services (pmlsm_msgs_py.writer_services). Another user cannot read it; a process
+# of the same user could read the key from the nodes' environment anyway (doc/known-gaps.md).
+
+def key_path(domain_id: int) -> Path:
+    """Where the run on ``domain_id`` leaves its key (``domain-<id>.key``)."""
+    return lock_dir() / f'domain-{int(domain_id)}.key'
+
+
+def write_run_key(domain_id: int, key_hex: str) -> Path:
+    """Leave the run's key for its user's tools (call it holding the domain's
+    :class:`RunLock`): written to a new file of mode 0600, then renamed over any older one (a
+    reader never sees half a key)."""
+    path = key_path(domain_id)
+    fd, tmp = tempfile.mkstemp(prefix=f'{path.name}.', suffix='.tmp', dir=path.parent)     # mode 0600
+    try:
+        os.write(fd, key_hex.encode())
+        os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.close(fd)
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def read_run_key(domain_id: int) -> str | None:
+    """The key the run on ``domain_id`` left: None if there is none, or the file is not this
+    user's alone (another owner, or readable by group or others), or not a key."""
+    path = key_path(domain_id)
+    try:
+        info = os.stat(path)
+        if info.st_uid != os.getuid() or info.st_mode & 0o077:
+            return None
+        text = path.read_text(encoding='ascii').strip()
+    except (OSError, ValueError):         # ValueError: not ASCII (UnicodeDecodeError)
+        return None
+    return text if text and all(c in '0123456789abcdef' for c in text) else None
+
+
+def remove_run_key(domain_id: int, key_hex: str) -> None:
+    """Remove the run's key file, if it still holds ``key_hex`` (not a later run's; call it
+    holding the domain's :class:`RunLock`, as its writer did)."""
+    if read_run_key(domain_id) == key_hex:
+        with contextlib.suppress(OSError):
+            key_path(domain_id).unlink()

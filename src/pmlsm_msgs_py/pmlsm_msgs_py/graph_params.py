@@ -7,6 +7,7 @@ thing on every node.
 """
 from __future__ import annotations
 
+import secrets
 from dataclasses import dataclass
 
 from .spec import check_fields, param
@@ -18,6 +19,16 @@ MODES = ('lockstep', 'realtime')
 #: process and starts the manager, :mod:`pmlsm_msgs_py.lifecycle`); unset, a process brings
 #: its own nodes up.
 MANAGED_ENV = 'PMLSM_LIFECYCLE'
+#: The run's secret key (64 hex digits) in a node process's environment, and only there: the
+#: process announces itself as one of the run's writers under it, and its nodes take only the
+#: messages of writers so announced (:mod:`pmlsm_msgs_py.writers`). ``pmlsm launch`` and the
+#: launch file draw one per run (:func:`new_run_key`).
+KEY_ENV = 'PMLSM_RUN_KEY'
+
+
+def new_run_key() -> str:
+    """A run's key for :data:`KEY_ENV`: 32 random bytes, as hex."""
+    return secrets.token_hex(32)
 
 
 class GraphParamsError(ValueError):

@@ -55,11 +55,13 @@ for rclpy what rclcpp does, for the topics the nodes choose (the 1 kHz control t
   (:func:`refused_from_outside`), however briefly its writer lived. rclpy (Jazzy) gives a
   callback no publisher gid to judge a message by (ros2/rclpy#1465); in this process the
   path a message took is the writer's identity. Topics that nodes outside write too (the
-  fault reports, with ``--without``) are named as shared and judged as before.
+  fault reports, with ``--separate``) are named as shared; where the run has a key their DDS
+  messages are judged by their writer's gid (:mod:`pmlsm_msgs_py.writers`).
 
 Nothing here imports the control code; the nodes opt in through :func:`create_publisher`
 and :func:`create_subscription`, which fall back to plain rclpy when no bus is enabled for
-the node's context (one process per node).
+the node's context (one process per node), or to a
+:class:`~pmlsm_msgs_py.writers.CheckedSubscription` where the node has joined a keyed run.
 """
 from __future__ import annotations
 
@@ -77,7 +79,11 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile
 from rclpy.serialization import serialize_message
 
+from . import writers
 from .cdr import UnsupportedType, encoder_of
+from .rcl_c import RcutilsAllocator as _RcutilsAllocator
+from .rcl_c import SerializedMessage as _SerializedMessage
+from .writers import GUID_PREFIX_BYTES
 
 __all__ = ['PROFILE', 'PROFILE_VARIABLES', 'CountingPublisher', 'IntraProcessBus', 'IntraProcessPublisher',
            'LocalSubscription', 'OutsideSender', 'RclWriter', 'bus_for', 'create_publisher', 'create_subscription',
@@ -138,16 +144,6 @@ class LocalSubscription:
                     return
         self.from_dds_taken += 1
         self.callback(msg)
-
-
-class _RcutilsAllocator(ctypes.Structure):      # rcutils_allocator_t
-    _fields_ = [('allocate', ctypes.c_void_p), ('deallocate', ctypes.c_void_p), ('reallocate', ctypes.c_void_p),
-                ('zero_allocate', ctypes.c_void_p), ('state', ctypes.c_void_p)]
-
-
-class _SerializedMessage(ctypes.Structure):     # rcl_serialized_message_t (rcutils_uint8_array_t)
-    _fields_ = [('buffer', ctypes.c_char_p), ('buffer_length', ctypes.c_size_t),
-                ('buffer_capacity', ctypes.c_size_t), ('allocator', _RcutilsAllocator)]
 
 
 class RclWriter:
@@ -395,6 +391,11 @@ class IntraProcessBus:
         through DDS."""
         self._closed, self._shared = True, frozenset(shared)
 
+    def shares(self, topic: str) -> bool:
+        """Whether ``topic`` is one that nodes outside this process write too, where the graph
+        is otherwise closed to outside writers (:meth:`close_to_outside_writers`)."""
+        return self._closed and topic in self._shared
+
     def refuses_outside(self, topic: str) -> bool:
         """Whether a message of ``topic`` that came through DDS is refused."""
         return self._closed and not self.local_endpoints_match and topic in self._written and \
@@ -629,10 +630,11 @@ def published(node: Node) -> dict[str, int]:
 
 
 def refused_from_outside(node: Node) -> dict[str, int]:
-    """Messages refused per topic on ``node``'s in-process subscriptions because they came
-    from another process where every writer of their topic is in this one
-    (:meth:`IntraProcessBus.close_to_outside_writers`); empty if none."""
-    out: dict[str, int] = {}
+    """Messages refused per topic on ``node``'s subscriptions because they came from another
+    process where every writer of their topic is in this one
+    (:meth:`IntraProcessBus.close_to_outside_writers`), or from a writer that is not the
+    run's (one process per node: :mod:`pmlsm_msgs_py.writers`); empty if none."""
+    out = writers.refused(node)
     for sub in _NODE_SUBSCRIPTIONS.get(node, ()):
         if sub.refused_outside:
             out[sub.topic] = out.get(sub.topic, 0) + sub.refused_outside
@@ -683,10 +685,6 @@ def _probe(context) -> tuple[bool, bytes]:
         probe.destroy_node()
 
 
-#: The bytes of an endpoint gid that name its participant (DDS's GUID prefix).
-GUID_PREFIX_BYTES = 12
-
-
 def local_endpoints_match(context) -> bool:
     """Whether a DDS reader of ``context`` matches a DDS writer of the same context (:func:`_probe`)."""
     return _probe(context)[0]
@@ -734,15 +732,23 @@ def matched_writers(node: Node, subscription) -> int:
 
 def create_subscription(node: Node, msg_type: type, topic: str, callback: Callable[[Any], None], qos: QoSProfile,
                         urgent: bool = False):
-    """``node.create_subscription``; where a bus is enabled the same callback also takes the
-    messages of this process's publishers in-process (and, where local readers match local
+    """``node.create_subscription``; in a node that judges each message by its writer (a
+    node of a run with a key, :func:`pmlsm_msgs_py.writers.join_run`, outside a bus) a
+    :class:`~pmlsm_msgs_py.writers.CheckedSubscription`; where a bus is enabled the same
+    callback also takes the messages of this process's publishers in-process (and, where local readers match local
     writers, drops the DDS echoes of a durable topic); ``urgent`` ones before any other
     queued message."""
     bus = bus_for(node.context)
+    if bus is None and writers.run_writers_of(node) is not None:
+        return writers.create_checked_subscription(node, msg_type, topic, callback, qos)
     if bus is None:
         return node.create_subscription(msg_type, topic, callback, qos)
     local = LocalSubscription.for_qos(node.resolve_topic_name(topic), callback, qos, urgent)
-    subscription = node.create_subscription(msg_type, topic, local.from_dds, qos)
+    if bus.shares(local.topic) and writers.run_writers_of(node) is not None:
+        # written by the run's nodes outside too (--separate): judged by writer like theirs
+        subscription = writers.create_checked_subscription(node, msg_type, topic, local.from_dds, qos)
+    else:
+        subscription = node.create_subscription(msg_type, topic, local.from_dds, qos)
     bus.register(local)              # only once its DDS reader exists (the outside-reader count relies on it)
     _NODE_SUBSCRIPTIONS.setdefault(node, []).append(local)
     return subscription

@@ -39,6 +39,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
+from typing import Any
 
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
@@ -46,6 +47,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
+from . import writer_services, writers
 from .graph_params import MANAGED_ENV
 
 __all__ = ['GraphNode', 'LifecycleError', 'LifecycleManager', 'MANAGED_ENV', 'MATCH_WAIT_S', 'MatchNeed', 'TRANSITIONS',
@@ -112,6 +114,9 @@ class GraphNode(LifecycleNode):
         # What the manager asks between configure and activate (MatchNeed).
         self.create_service(Trigger, f'{self.get_fully_qualified_name().rstrip("/")}/endpoints_matched',
                             self._on_endpoints_matched)
+        # A process of a run started with the run's key: it announces itself as one of the
+        # run's writers and judges each message by its writer (pmlsm_msgs_py.writers).
+        self.run_writers = writers.join_run(self)
         if autostart is None:
             autostart = not _UNCONFIGURED.get()
         if autostart:
@@ -132,6 +137,11 @@ class GraphNode(LifecycleNode):
 
     def activate_node(self) -> None:
         """Start the work (default: answer what comes)."""
+
+    def create_run_service(self, srv_type: type, name: str, callback: Callable[[Any, Any], Any]) -> Any:
+        """A service that only the run's processes reach where this node judges by writer
+        (:func:`pmlsm_msgs_py.writer_services.create_run_service`): the resets."""
+        return writer_services.create_run_service(self, srv_type, name, callback)
 
     def match_needs(self) -> list[MatchNeed]:
         """Each endpoint whose peers are nodes of the graph, with how many it needs: what the
@@ -174,6 +184,9 @@ class GraphNode(LifecycleNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
+            if self.run_writers is not None:
+                self.get_logger().info(f"the run's writers: {len(self.run_writers.participants)} process(es) "
+                                       "announced; every other writer's messages are refused")
             self.activate_node()
         except Exception as exc:        # noqa: BLE001
             self.get_logger().error(f'activate refused: {exc}')
@@ -205,6 +218,7 @@ class GraphNode(LifecycleNode):
         leaves it to the garbage collector, and the node's callbacks make a cycle), so the
         node, and the participant of a destroyed context, stayed on the domain until a
         collection found it (a later test's domain look saw "/coordinator")."""
+        writers.leave_run(self)
         super().destroy_node()
         machine = getattr(self, '_state_machine', None)
         if machine is not None:
@@ -358,7 +372,8 @@ class LifecycleManager:
     def change(self, names: Sequence[str], transition: str) -> dict[str, bool]:
         """Ask every node of ``names`` for ``transition`` (a label of :data:`TRANSITIONS`) at
         once; per node, whether it succeeded. A change without an answer counts as done once
-        the node's state is its goal (see RESEND_S)."""
+        the node's state is its goal (see RESEND_S), and a shutdown once the node's services
+        have left the graph."""
         if transition not in TRANSITIONS:
             raise LifecycleError(f'transition {transition!r}: allowed {", ".join(TRANSITIONS)}')
         goal = _GOALS[transition]
@@ -381,6 +396,10 @@ class LifecycleManager:
                     result[n] = bool(futures[n].result().success)
                 elif n in probes and probes[n].done() and probes[n].result().current_state.label == goal:
                     result[n] = True                # the answer was lost; the node got there
+                elif goal == 'finalized' and not self._clients(n)[0].service_is_ready():
+                    # Shut down, and its process ended before the answer reached us (a process
+                    # whose every node is shut down ends at once, taking an unsent answer along).
+                    result[n] = True
                 elif time.monotonic() - probed[n] > self.RESEND_S:
                     probes[n], probed[n] = self._clients(n)[1].call_async(GetState.Request()), time.monotonic()
         late = [n for n in names if n not in result]

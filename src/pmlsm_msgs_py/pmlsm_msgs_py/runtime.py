@@ -33,6 +33,7 @@ from . import spec
 from . import intra
 from . import lifecycle
 from . import realtime as rt
+from . import writers
 from .graph_params import MANAGED_ENV
 from .intra import IntraProcessBus
 
@@ -291,11 +292,12 @@ class WriterWatch:
     there; with ``on_clear`` it clears itself once the second writer has gone, and calls it
     (for a node that only reports and has no reset service of its own).
 
-    A topic whose every writer is in this process (the composed graph:
-    :meth:`intra.IntraProcessBus.refuses_outside`) refuses the other writers' messages one
-    by one, before any callback; a second writer there is recorded (:attr:`events`, with
-    ``refused_per_message``) and logged once per writer, but latches nothing: there is
-    nothing to hold the axes against, and the run goes on with its own writers' messages."""
+    A topic whose messages are judged one by one before any callback (the composed graph's,
+    whose every writer is in its process: :meth:`intra.IntraProcessBus.refuses_outside`; a
+    node process's, which takes only the run's announced writers: :mod:`pmlsm_msgs_py.writers`)
+    records a writer it refuses (:attr:`events`, with ``refused_per_message``) and logs it
+    once, but latches nothing: nothing it sent was applied, and the run goes on with its own
+    writers' messages. Two admitted writers on one such topic are latched as above."""
 
     def __init__(self, node: Node, topics: Sequence[str], on_foreign: Callable[[str, list[str]], None],
                  period_s: float = 0.25, on_clear: Callable[[], None] | None = None) -> None:
@@ -331,8 +333,17 @@ class WriterWatch:
                 continue
             bus = intra.bus_for(self.node.context)
             if bus is not None and bus.refuses_outside(topic):
-                self._record_refused(topic, bus)
+                self._record_refused(topic, lambda gid, name, t=topic: bus.is_local(gid, name, t),
+                                     'every writer of the topic is in this process')
                 continue
+            judge = writers.judges(self.node, topic)
+            if judge is not None:
+                self._record_refused(topic, lambda gid, _name, j=judge: j.admits(gid),
+                                     "it is not one of the run's announced writers")
+                if sum(judge.admits(bytes(i.endpoint_gid)) for i in self.writers(topic)) <= 1:
+                    continue
+                # Two admitted writers of a one-writer topic (a gid is not authenticated: a
+                # forged participant prefix): latched below, as without the judge.
             if self.foreign is not None:
                 continue
             infos = self.writers(topic)
@@ -344,21 +355,22 @@ class WriterWatch:
             self.events.append({'topic': topic, 'endpoints': others, 'writers': len(infos)})
             self.on_foreign(topic, others)
 
-    def _record_refused(self, topic: str, bus: intra.IntraProcessBus) -> None:
-        """A writer of another process on a topic that refuses other processes' messages:
-        recorded once (told from this process's writers by its participant,
-        :meth:`intra.IntraProcessBus.is_local`, so a namesake of a local node counts too)."""
+    def _record_refused(self, topic: str, is_own: Callable[[bytes, str], bool], why: str) -> None:
+        """A foreign writer on a topic whose messages are judged one by one (``is_own(gid,
+        node name)``: the composed graph's :meth:`intra.IntraProcessBus.is_local`, which tells
+        this process's writers by their participant, so a namesake of a local node counts
+        too; or the run's writers of :mod:`pmlsm_msgs_py.writers`): recorded once per writer."""
         seen = self._refused.setdefault(topic, set())
         infos = self.writers(topic)
         new = [i for i in infos if bytes(i.endpoint_gid) not in seen and self.UNKNOWN not in i.node_name
-               and not bus.is_local(bytes(i.endpoint_gid), f'{i.node_namespace.rstrip("/")}/{i.node_name}', topic)]
+               and not is_own(bytes(i.endpoint_gid), f'{i.node_namespace.rstrip("/")}/{i.node_name}')]
         if not new:
             return
         seen.update(bytes(i.endpoint_gid) for i in new)
         names = [self._name(i) for i in new]
         self.events.append({'topic': topic, 'endpoints': names, 'writers': len(infos), 'refused_per_message': True})
         self.node.get_logger().warning(f'foreign writer on {topic}: {", ".join(names)}; its messages are refused '
-                                       '(every writer of the topic is in this process)')
+                                       f'({why})')
 
     def _name_again(self) -> None:
         """The foreign writer was seen before its node's name: report it again once named."""
@@ -642,6 +654,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     if bus is not None and recorder is not None:
         bus.recorder = recorder()
     nodes: list[Node] = []
+    executor = None
     status = 0
     finished = False          # the run ended by itself (not a signal): let subscribers catch up
     argv = list(sys.argv if args is None else args)
@@ -717,6 +730,14 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
                     print(f'error: {node.get_name()} shutdown: {exc!r}', file=sys.stderr, flush=True)
         if finished:
             wait_until_delivered(nodes, ACK_TIMEOUT_S)
+        if executor is not None and not executor.shutdown(timeout_sec=EXECUTOR_SHUTDOWN_S):
+            # Before the nodes: the EventsExecutor keeps the rcl subscription of a node's
+            # CheckedSubscription (a Waitable) until it lets go of the node. Where it has not
+            # within the time, those subscriptions are left to the process's end (a node
+            # process stopped by SIGTERM beside two CPU hogs was killed after 7 s, its summary
+            # written, with an unbounded shutdown here).
+            for node in nodes:
+                writers.abandon(node)
         for node in nodes:
             node.destroy_node()
         if bus is not None:
@@ -733,6 +754,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
 
 
 CONFIGURE_WAIT_S = 120.0     # a managed process's longest wait for its manager's configure, s
+EXECUTOR_SHUTDOWN_S = 1.0    # how long the end of a process waits for its executor's callbacks, s
 
 
 class _EndedBeforeTheStart(Exception):

@@ -16,6 +16,7 @@ SETPOINT = f'{NAMESPACE}/coordinator/setpoint'        # trajectory_msgs/JointTra
 COORDINATOR_STATUS = f'{NAMESPACE}/coordinator/status'  # sensor_msgs/JointState (e, E, gain)
 ESTIMATES = f'{NAMESPACE}/identifier/estimates'       # sensor_msgs/JointState (named values)
 FAULTS = f'{NAMESPACE}/faults'                        # diagnostic_msgs/DiagnosticArray, sim, axes, coordinator -> all
+WRITERS = f'{NAMESPACE}/writers'                      # std_msgs/String, each node process -> all (writers.py)
 
 # std_srvs/srv/Trigger services (not safety-rated fault handling):
 SIM_RESET_FAULTS = f'{NAMESPACE}/sim/reset_faults'            # clear the drives' latched faults
@@ -58,6 +59,10 @@ REALTIME_SETPOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, rel
 # last reports of each publisher are kept for late joiners.
 FAULTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Each node process's announcement of itself as one of the run's writers: few, and a node
+# that starts late must still get every one.
+WRITERS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 

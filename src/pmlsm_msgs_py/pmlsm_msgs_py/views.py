@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -160,10 +160,18 @@ class DriveState:
     the previous sample (k_t i_q* of the current it applied, i.e. the command within the
     drive's own current limit, or its quick-stop ramp; 0 at sample 0), N, which is what the
     identifier regresses the motion on and the axes' observers take as their input. Stamp:
-    sample time.
+    sample time. ``header.frame_id``: the run (:func:`frame_id`) and, while some drive holds
+    a fault of its own (quick stop or brake, latched until /pmlsm/sim/reset_faults), the
+    names of those axes as ``stopped=axis1,axis3`` (``stopped``): what a CiA 402 drive's
+    status word says in the same PDO as its position, so that a receiver knows from the
+    sample itself, whatever order the fault report comes in, that the drive is no longer
+    following its commands (an empty name: every drive follows).
 
     Refused: no, empty or repeated names; array sizes other than the names'; non-finite
-    values; |position| > 10 m, |velocity| > 100 m/s, |effort| > 1e5 N; a malformed stamp.
+    values; |position| > 10 m, |velocity| > 100 m/s, |effort| > 1e5 N; a malformed stamp; a
+    ``stopped=`` frame name that lists other than unique names of the state's axes (any
+    other frame name says no drive is stopped, as before there was one: a bag of another
+    source reads as it did).
     """
 
     WIRE_TYPE = JointState  # the message type to_msg builds and wire_snapshot stands for
@@ -174,11 +182,12 @@ class DriveState:
     velocity_mps: np.ndarray
     applied_thrust_N: np.ndarray
     run_id: str = ''
+    stopped: tuple[str, ...] = ()       # the axes whose drive holds a fault of its own
 
     def to_msg(self, msg: JointState | None = None) -> JointState:
         msg = msg or JointState()
         msg.header.stamp = ns_to_stamp(self.stamp_ns)
-        msg.header.frame_id = frame_id('', self.run_id)
+        msg.header.frame_id = frame_id(stopped_name(self.stopped), self.run_id)
         msg.name = list(self.names)
         msg.position = self.position_m.tolist()
         msg.velocity = self.velocity_mps.tolist()
@@ -187,7 +196,7 @@ class DriveState:
 
     def wire_snapshot(self) -> tuple:
         """``snapshot_of(JointState)(self.to_msg())``, without the message (see above)."""
-        return (*_stamp_fields(self.stamp_ns), frame_id('', self.run_id), tuple(self.names),
+        return (*_stamp_fields(self.stamp_ns), frame_id(stopped_name(self.stopped), self.run_id), tuple(self.names),
                 _doubles(self.position_m), _doubles(self.velocity_mps), _doubles(self.applied_thrust_N))
 
     POSITION_LIMIT_M = 10.0
@@ -201,16 +210,39 @@ class DriveState:
         if isinstance(msg, DriveState):
             stamp, name, pos, vel, eff, run_id = (_view_stamp(msg.stamp_ns), msg.names, msg.position_m,
                                                   msg.velocity_mps, msg.applied_thrust_N, msg.run_id)
+            stopped = stopped_name(msg.stopped)
         else:
             stamp, name, pos, vel, eff = stamp_to_ns(msg.header.stamp), msg.name, msg.position, msg.velocity, msg.effort
-            run_id = split_frame_id(msg.header.frame_id)[1]
+            stopped, run_id = split_frame_id(msg.header.frame_id)
         names = _names('name', name)
         n = len(names)
         return cls(stamp_ns=stamp, names=names,
                    position_m=_finite('position', pos, n, cls.POSITION_LIMIT_M),
                    velocity_mps=_finite('velocity', vel, n, cls.VELOCITY_LIMIT_MPS),
                    applied_thrust_N=_finite('effort', eff, n, cls.THRUST_LIMIT_N),
-                   run_id=run_id)
+                   run_id=run_id, stopped=parse_stopped(stopped, names))
+
+
+#: The frame name of a drive state while some drive holds a fault of its own (see DriveState).
+STOPPED_MARK = 'stopped='
+
+
+def stopped_name(stopped: Sequence[str]) -> str:
+    """The drive state's frame name for the axes ``stopped`` ('' when none is)."""
+    return STOPPED_MARK + ','.join(stopped) if stopped else ''
+
+
+def parse_stopped(name: str, names: list[str]) -> tuple[str, ...]:
+    """The stopped axes a drive state's frame name lists (:func:`stopped_name`; none for a
+    name without the mark), checked against the state's axis ``names``; raises
+    :class:`ContractError` (kind ``names``)."""
+    if not name.startswith(STOPPED_MARK):
+        return ()
+    listed = name[len(STOPPED_MARK):].split(',')
+    if any(a not in names for a in listed) or len(set(listed)) != len(listed):
+        raise ContractError(f'header.frame_id: {name!r} does not list unique names of {names} after '
+                            f'{STOPPED_MARK!r}', 'names')
+    return tuple(listed)
 
 
 class LastDecoded:

@@ -20,6 +20,7 @@ and a ROS_DOMAIN_ID of your own.
 """
 from __future__ import annotations
 
+import atexit
 import os
 from pathlib import Path
 
@@ -68,6 +69,7 @@ def _graph(context, *args, **kwargs):
     except LaunchError as exc:
         raise RuntimeError(str(exc)) from None
     _LAUNCHERS.append(launcher)               # its run lock lives as long as this launch
+    atexit.register(launcher.release_domain)  # and the key it leaves for its user's tools goes with it
     actions = []
     for spec, extra in launcher.processes(params_file):
         if spec.name in ('sim', 'composed'):

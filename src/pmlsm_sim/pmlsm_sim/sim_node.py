@@ -152,7 +152,7 @@ class SimNode(GraphNode):
                                       self.timing.wrap('on_command', lambda msg, i=i: self.on_command(i, msg)),
                                       topics.CONTROL_QOS, urgent=self.mode == 'realtime')
             for i, name in enumerate(self.names)]
-        self.create_service(Trigger, topics.SIM_RESET_FAULTS, self.on_reset_faults)
+        self.create_run_service(Trigger, topics.SIM_RESET_FAULTS, self.on_reset_faults)
         self.applied_thrust = np.zeros(n)           # F* held over the previous sample, N
         self.commands = CommandArbiter(n, self.mode == 'realtime', self.watchdog_samples, self.hold_samples)
         self.writers = WriterWatch(self, [topics.current_command_topic(a) for a in self.names], self.on_foreign_writer)
@@ -329,7 +329,9 @@ class SimNode(GraphNode):
             # (1000 samples) behind, reliable keep-last writers would drop what it has not read
             # yet. Every few hundred samples the sim waits (bounded) until it has caught up.
             self.state_pub.wait_for_all_acked(Duration(seconds=RECORDER_WAIT_S))
-        state = DriveState(stamp_ns, self.names, y, velocity, self.applied_thrust, self.run_id)
+        faulted = self.drives.faulted        # said in the sample itself, as a drive's status word
+        stopped = tuple(a for a, f in zip(self.names, faulted) if f) if faulted.any() else ()
+        state = DriveState(stamp_ns, self.names, y, velocity, self.applied_thrust, self.run_id, stopped)
         self.state_pub.publish_view(state, lambda: state.to_msg(intra.reusable(self.state_pub, self._state_msg)))
 
     def match_needs(self) -> list[MatchNeed]:

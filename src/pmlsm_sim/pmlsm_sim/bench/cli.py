@@ -503,9 +503,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help='with --composed: send the control topics through DDS between the nodes of the '
                           'process too (default: handed over in-process while no other process subscribes)')
     lau.add_argument('--trust-outside-writers', action='store_true',
-                     help='with --composed: take the topics the composed process writes from writers in other '
-                          'processes too (default: refused per message, since every writer of those topics is in '
-                          "it; the fault suite's message cases use this to test the nodes' own checks)")
+                     help="take the graph's topics from writers outside the run too (default: refused per "
+                          'message: the composed process writes every one of its topics itself, and node processes '
+                          "take only writers announced under the run's key; the fault suite's message cases use "
+                          "this to test the nodes' own checks)")
     lau.add_argument('--record', action='store_true', help='also record every topic to an MCAP bag')
     lau.add_argument('--rt-priority', type=int, default=None, metavar='N',
                      help='real time: SCHED_FIFO priority of the control thread, 1-99 (default 50 composed; '

@@ -42,8 +42,8 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pmlsm_msgs_py.domains import DomainBusy, RunLock, claim_domain
-from pmlsm_msgs_py.graph_params import MANAGED_ENV
+from pmlsm_msgs_py.domains import DomainBusy, RunLock, claim_domain, remove_run_key, write_run_key
+from pmlsm_msgs_py.graph_params import KEY_ENV, MANAGED_ENV, new_run_key
 from pmlsm_msgs_py.realtime import RealtimeRequest
 
 from . import results
@@ -88,6 +88,7 @@ MANAGED = {MANAGED_ENV: 'managed'}
 def ros_environment(out: Path, domain_id: int) -> dict[str, str]:
     """Environment of every node: own domain, localhost-only discovery, logs in the run dir."""
     env = dict(os.environ)
+    env.pop(KEY_ENV, None)           # a run's key reaches only the processes it is given to
     prefix = sys.prefix
     env.update({'ROS_DOMAIN_ID': str(domain_id), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
                 'ROS_LOG_DIR': str(out / 'ros_log'), 'ROS_HOME': str(out / 'ros_home'), 'PYTHONUNBUFFERED': '1'})
@@ -147,10 +148,13 @@ class Launcher:
             (:meth:`check_domain`). The nodes then bring themselves up, without the lifecycle
             process: the lifecycle services of two graphs' nodes of the same names answer
             for each other (a second graph's manager would configure the first's nodes).
-        trust_outside_writers: composed with in-process delivery, take the topics the
-            composed process writes from writers in other processes too (the fault suite's
-            message cases inject so, to test the nodes' own checks); by default they are
-            refused per message (:meth:`pmlsm_msgs_py.intra.IntraProcessBus.close_to_outside_writers`).
+        trust_outside_writers: take the graph's topics from writers outside the run too (the
+            fault suite's message cases inject so, to test the nodes' own checks). By default
+            they are refused per message: in the composed process every writer of its topics is
+            its own (:meth:`pmlsm_msgs_py.intra.IntraProcessBus.close_to_outside_writers`), and
+            every node process is given the run's key (:data:`pmlsm_msgs_py.graph_params.KEY_ENV`),
+            under which the run's writers announce themselves (:mod:`pmlsm_msgs_py.writers`);
+            with this flag no key is given.
         view: stream the graph live to Foxglove (:mod:`pmlsm_sim.view`): ``host``, ``port``,
             ``rate_hz``. Composed with in-process delivery, from inside the graph's process
             (the tap); otherwise a ``viewer`` process of its own, which the graph does without
@@ -198,6 +202,7 @@ class Launcher:
         self.trust_outside_writers = trust_outside_writers
         self.force = force
         self._run_lock: RunLock | None = None
+        self._run_key: str | None = None      # the key left for this user's tools (write_run_key)
         # Every message of this run carries it; the letter first keeps it a string for any
         # YAML reader (hex digits alone, as 0e5123..., read as a number).
         self.run_id = 'r' + uuid.uuid4().hex[:12]
@@ -244,7 +249,11 @@ class Launcher:
             shutil.rmtree(out / directory, ignore_errors=True)
 
     def release_domain(self) -> None:
-        """Give up the domain: its claim and its run lock (a run's end does it)."""
+        """Give up the domain: its claim, its run lock and the key left for its tools (a run's
+        end does it)."""
+        if self._run_key is not None:
+            remove_run_key(self.domain_id, self._run_key)
+            self._run_key = None
         if self._domain_claim is not None:
             self._domain_claim.release()
         if self._run_lock is not None:
@@ -290,10 +299,16 @@ class Launcher:
         view = self.view
         if view is not None and not self.view_in_process:
             specs.append(NodeProcess('viewer', 'pmlsm_sim', 'viewer'))
-        if not self.force:                  # see force in the class docstring
-            for spec in specs:
-                if spec.name not in ('recorder', 'viewer'):
-                    spec.env = dict(MANAGED)
+        # The run's writers announce themselves under its key (trust_outside_writers: none);
+        # the key is left for this user's tools too (pmlsm reset: the judged resets answer them).
+        key = {} if self.trust_outside_writers else {KEY_ENV: new_run_key()}
+        if key and self._run_lock is not None:     # only a run that holds its domain (not --force)
+            write_run_key(self.domain_id, key[KEY_ENV])
+            self._run_key = key[KEY_ENV]
+        for spec in specs:
+            if spec.name not in ('recorder', 'viewer'):
+                spec.env = {**(MANAGED if not self.force else {}), **key}   # force: the class docstring
+        if not self.force:
             specs.append(NodeProcess(LIFECYCLE, 'pmlsm_msgs_py', 'pmlsm-lifecycle'))
         out = []
         for spec in specs:

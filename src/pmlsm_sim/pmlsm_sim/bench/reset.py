@@ -117,13 +117,23 @@ def main(discovery_s: float, settle_s: float) -> int:
     import rclpy
     from rclpy.context import Context
 
+    from pmlsm_msgs_py.domains import key_path
+    from pmlsm_msgs_py.writer_services import REFUSED, join_with_run_key
+
     context = Context()
     rclpy.init(args=[], context=context)
     # A name of its own (two at once must not clash), and nothing of it on /rosout.
     node = rclpy.create_node(f'_pmlsm_reset_{os.getpid()}', context=context, enable_rosout=False)
+    # One of the run's processes, with the key its launcher left for this user: the graph's
+    # resets answer only the run's processes (pmlsm_msgs_py.writer_services).
+    domain = int(os.environ.get('ROS_DOMAIN_ID') or 0)
+    joined = join_with_run_key(node, domain)
     try:
         results = reset_graph(node, discovery_s, settle_s, report=lambda r: print(
             f"{r.service}: {'ok' if r.success else 'refused'}{': ' + r.message if r.message else ''}", flush=True))
+        if not joined and any(r.message.startswith(REFUSED) for r in results):
+            print(f'pmlsm reset: no key of the run on ROS_DOMAIN_ID={domain} to join with ({key_path(domain)} '
+                  'is missing or not this user\'s alone): run it as the user who launched the graph', flush=True)
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import sys
 import threading
+import time
 from typing import Any
 
 import foxglove
@@ -150,17 +151,24 @@ class FoxgloveBridge:
         self.server.stop()
 
 
-def describe_when_known(bridge: FoxgloveBridge, node: Any, stop: threading.Event, poll_s: float = 0.5) -> None:
+#: How long the viewer waits for one answer of the coordinator's description (nobody waits on
+#: it: on a loaded machine, at the viewer's niceness, an answer can take seconds), s.
+DESCRIBE_WAIT_S = 30.0
+
+
+def describe_when_known(bridge: FoxgloveBridge, node: Any, stop: threading.Event, poll_s: float = 0.5,
+                        described: threading.Event | None = None) -> None:
     """Ask the coordinator for the graph's description until it answers (or ``stop``);
-    then describe the bridge (a thread's target)."""
+    then describe the bridge and set ``described`` (a thread's target)."""
     from rclpy.parameter_client import AsyncParameterClient
 
     from .derived import DESCRIPTION_PARAMETERS
     from .params import fetch
     coordinator = AsyncParameterClient(node, '/coordinator')
     said = False
+    started = time.monotonic()
     while not stop.is_set():
-        values = fetch(coordinator, list(DESCRIPTION_PARAMETERS))
+        values = fetch(coordinator, list(DESCRIPTION_PARAMETERS), DESCRIBE_WAIT_S)
         if values is not None:
             try:
                 description = GraphDescription.from_parameters(values)
@@ -172,7 +180,10 @@ def describe_when_known(bridge: FoxgloveBridge, node: Any, stop: threading.Event
                 stop.wait(poll_s)
                 continue
             bridge.describe(description, ParameterGateway(node, list(description.axes)))
-            print(f'[viewer] graph of {", ".join(description.axes)} described; derived channels and live gains '
+            if described is not None:
+                described.set()
+            print(f'[viewer] graph of {", ".join(description.axes)} described '
+                  f'{time.monotonic() - started:.1f} s after the viewer asked; derived channels and live gains '
                   'offered', file=sys.stderr, flush=True)
             return
         stop.wait(poll_s)

@@ -43,21 +43,26 @@ class SetOutcome:
 RESEND_S = 1.0           # a call without an answer after this long is sent again, s
 
 
-def _wait(call, what: str):
+def _wait(call, what: str, timeout_s: float = TIMEOUT_S):
     """The answer of ``call()`` (it sends the request and returns its future), sent again
-    every RESEND_S without one, for at most TIMEOUT_S in all. A client's first requests can
-    be answered before the answers' way back has matched, and such an answer is lost (the
-    viewer then listed no gain at all, 1 of about 10 composed runs under load); these calls
-    are all safe to repeat (a list, a describe, a get, a set to the same value)."""
-    deadline = time.monotonic() + TIMEOUT_S
+    every RESEND_S without one, for at most ``timeout_s`` in all; the first answer to any of
+    the requests sent counts. A client's first requests can be answered before the answers'
+    way back has matched, and such an answer is lost (the viewer then listed no gain at all,
+    1 of about 10 composed runs under load); on a loaded machine an answer can come after the
+    next request has gone (taking only the newest request's answer, the viewer beside two CPU
+    hogs never described the graph: every answer came more than RESEND_S after its request).
+    These calls are all safe to repeat (a list, a describe, a get, a set to the same value)."""
+    deadline = time.monotonic() + timeout_s
+    answered = threading.Event()
+    futures = []
     while True:
-        done = threading.Event()
         future = call()
-        future.add_done_callback(lambda _f: done.set())
-        if done.wait(min(RESEND_S, max(deadline - time.monotonic(), 0.0))):
-            return future.result()
+        futures.append(future)
+        future.add_done_callback(lambda _f: answered.set())
+        if answered.wait(min(RESEND_S, max(deadline - time.monotonic(), 0.0))):
+            return next(f for f in futures if f.done()).result()
         if time.monotonic() >= deadline:
-            raise ParameterError(f'{what}: no answer within {TIMEOUT_S:g} s')
+            raise ParameterError(f'{what}: no answer within {timeout_s:g} s')
 
 
 class ParameterGateway:
@@ -174,7 +179,8 @@ class ParameterGateway:
         return SetOutcome(name, bool(outcome.successful), outcome.reason, current)
 
 
-def fetch(client: AsyncParameterClient, parameters: list[str]) -> dict[str, object] | None:
+def fetch(client: AsyncParameterClient, parameters: list[str],
+          timeout_s: float = TIMEOUT_S) -> dict[str, object] | None:
     """``parameters`` of the client's node as Python values, or None while it does not answer
     (or lacks one of them). A node that has not declared one of them answers with no values
     at all (rclpy's get_parameters service): a lifecycle node before its configure does so,
@@ -182,7 +188,7 @@ def fetch(client: AsyncParameterClient, parameters: list[str]) -> dict[str, obje
     try:
         if not client.services_are_ready():
             return None
-        result = _wait(lambda: client.get_parameters(parameters), 'get_parameters')
+        result = _wait(lambda: client.get_parameters(parameters), 'get_parameters', timeout_s)
     except ParameterError:
         return None
     if len(result.values) != len(parameters) or any(v.type == ParameterType.PARAMETER_NOT_SET

@@ -32,6 +32,10 @@ def _spin(node: Any, stop: threading.Event) -> None:
         executor.spin_once(timeout_sec=0.1)
 
 
+#: How long the stream pauses after each batch while the graph is not described yet, s.
+YIELD_UNTIL_DESCRIBED_S = 0.002
+
+
 def main(argv: list[str] | None = None) -> int:
     """The viewer process of a :class:`ViewTap` (module docstring). It reads the pickled
     batches on stdin until the ``None`` that ends them or the pipe's end, then prints its
@@ -61,9 +65,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f'[viewer] Foxglove: open {bridge.url}', file=sys.stderr, flush=True)
     rclpy.init(args=['--ros-args', '--disable-rosout-logs'])
     node = Node('pmlsm_viewer', start_parameter_services=False)
-    stop = threading.Event()
+    stop, described = threading.Event(), threading.Event()
     threads = [threading.Thread(target=_spin, args=(node, stop), daemon=True),
-               threading.Thread(target=describe_when_known, args=(bridge, node, stop), daemon=True)]
+               threading.Thread(target=describe_when_known, args=(bridge, node, stop, 0.5, described), daemon=True)]
     for t in threads:
         t.start()
     encoders: dict[str, Any] = {}
@@ -88,6 +92,11 @@ def main(argv: list[str] | None = None) -> int:
                 except Exception:         # noqa: BLE001 - a message DDS could not send either: not shown
                     continue
                 bridge.log(topic, data, stamp_ns)
+            # Let the other threads have the interpreter after each batch: the batches never
+            # stop coming, and at the viewer's niceness beside busy CPUs the thread asking for
+            # the graph's description (and the executor taking its answer) waited for the lock
+            # so long that a run was described minutes late (a fresh clone beside two CPU hogs).
+            time.sleep(0.0 if described.is_set() else YIELD_UNTIL_DESCRIBED_S)
     except Exception as exc:              # noqa: BLE001 - reported to the graph's process
         error = repr(exc)
     finally:

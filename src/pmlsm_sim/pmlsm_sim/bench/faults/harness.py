@@ -171,6 +171,7 @@ class SpunNode:
     def __init__(self, domain_id: int, name: str, **node_kwargs: object) -> None:
         import rclpy
         from rclpy.context import Context
+        self.domain_id = domain_id
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id, args=['--ros-args', '--disable-rosout-logs'])
         self.node = rclpy.create_node(name, context=self.context, **node_kwargs)
@@ -335,9 +336,15 @@ class Probe(SpunNode):
             time.sleep(0.02)
         raise RuntimeError(f'timed out after {timeout:.0f} s waiting for {what}')
 
-    def call(self, service: str, timeout: float = 5.0) -> tuple[bool, str]:
-        """Call a std_srvs/Trigger service; (success, message)."""
+    def call(self, service: str, timeout: float = 5.0, join: bool = True) -> tuple[bool, str]:
+        """Call a std_srvs/Trigger service; (success, message). The probe first joins the run
+        with the key its launcher left, as ``pmlsm reset`` does (the resets answer only the
+        run's processes), unless ``join`` is False (an outsider's call)."""
         from std_srvs.srv import Trigger
+
+        from pmlsm_msgs_py.writer_services import join_with_run_key
+        if join:
+            join_with_run_key(self.node, self.domain_id)
         client = self.node.create_client(Trigger, service)
         try:
             if not client.wait_for_service(timeout_sec=timeout):

@@ -3,6 +3,7 @@ foreign publisher on the domain, a node dying at start-up, bad parameters.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -417,23 +418,54 @@ def case_foreign_publisher(out: Path, domain: int, other: int) -> dict:
 def case_outside_hijack(out: Path, domain: int, other: int) -> dict:
     """Lockstep, composed: a process that copies the run id (from /pmlsm/faults) sends every
     axis's setpoint to 0.2 m, +12 A on axis1's current command and a forged ERROR and OK of
-    the sim on /pmlsm/faults, for the samples to come (issue 27's hijacks). Every writer of
+    the sim on /pmlsm/faults, for the samples to come (issue 27's hijacks), then setpoints from
+    4 writers that live 60 ms each (the bursts that escaped a polling writer check). Every writer of
     those topics is in the composed process, so each message from another process is refused
     before any node sees it: the run is bit-identical to the engine's to the end, nobody is
     held, and the run names the writer and ends degraded (exit 3)."""
+    return _hijack(out, domain, composed=True)
+
+
+def case_process_hijack(out: Path, domain: int, other: int) -> dict:
+    """Lockstep, one process per node: the hijacks of outside_hijack (setpoints, +12 A, a forged
+    ERROR and OK, short-lived setpoint writers) from a process that copies the run id. Each
+    node judges every message by its writer's gid against the run's writers announced under
+    its key (pmlsm_msgs_py.writers):
+    the run is bit-identical to the engine's to the end, nobody is held, the writer is named
+    and the run ends degraded (exit 3)."""
+    return _hijack(out, domain, composed=False)
+
+
+#: The hijack cases' run, s: the composed lockstep graph ran 10 s in 4.4 s of a quiet
+#: machine's wall time (2026-12-24), which the hijack, the bursts and the refused resets
+#: (about 4 s from sample 300) must fit in.
+HIJACK_S = 20.0
+
+
+def _hijack(out: Path, domain: int, composed: bool) -> dict:
+    """The hijacks of :func:`case_outside_hijack`, on a composed graph or one of a process per node."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Vector3Stamped
+    from std_srvs.srv import Trigger
     from trajectory_msgs.msg import JointTrajectory
 
     from pmlsm_msgs_py import topics
     from pmlsm_msgs_py.views import ERROR, OK, AxisFault, CurrentCommand, FaultReport, Setpoint
-    data = derive('paper-noload-vgacc', duration_s=10.0, reference=FAST_SQUARE, metrics=SHORT_SS)
+    from pmlsm_msgs_py.writer_services import REFUSED
+    data = derive('paper-noload-vgacc', duration_s=HIJACK_S, reference=FAST_SQUARE, metrics=SHORT_SS)
     sc = write_scenario(out, data)
     probe = Probe(domain, 'hijacker')
-    graph = Graph(out, domain, sc, mode='lockstep')
+    graph = Graph(out, domain, sc, mode='lockstep', composed=composed)
     sent = {'setpoint': 0, 'command': 0, 'faults': 0}
+    resets: dict[str, tuple[bool, str]] = {}
     try:
+        # The resets, called as from a shell (not joined with the run's key), first: found
+        # while the graph starts, answered refused after UNANNOUNCED_WAIT_S while the rest goes on.
+        clients = {service: probe.node.create_client(Trigger, service)
+                   for service in (topics.SIM_RESET_FAULTS, topics.COORDINATOR_RESET_FAULTS)}
         graph.wait_for_motion()
+        probe.wait_until(lambda: all(c.service_is_ready() for c in clients.values()), 30, 'the resets found')
+        calls = {service: client.call_async(Trigger.Request()) for service, client in clients.items()}
         pubs = {'setpoint': probe.node.create_publisher(JointTrajectory, topics.SETPOINT, topics.CONTROL_QOS),
                 'command': probe.node.create_publisher(Vector3Stamped, topics.current_command_topic('axis1'),
                                                        topics.CONTROL_QOS),
@@ -453,8 +485,14 @@ def case_outside_hijack(out: Path, domain: int, other: int) -> dict:
             axes = [AxisFault(a, level, code, now, 'forged') if a == 'axis2' else AxisFault(a) for a in AXES]
             pubs['faults'].publish(FaultReport(now * 1_000_000, 'sim', axes, run_id).to_msg())
             sent['faults'] += 1
-        time.sleep(1.5)               # alive for several of the nodes' writer checks (every 0.25 s)
-        rc = graph.wait(180)
+        # The bursts (about 1.5 s) while those writers stay alive for several of the nodes'
+        # writer checks (every 0.25 s).
+        sent['bursts'] = _setpoint_bursts(probe, run_id)
+        with contextlib.suppress(RuntimeError):          # an unanswered call is a failed check below
+            probe.wait_until(lambda: all(f.done() for f in calls.values()), 15, 'the resets answered')
+        resets = {service: (bool(f.result().success), f.result().message) if f.done() else (False, 'no answer')
+                  for service, f in calls.items()}
+        rc = graph.wait(300)
     finally:
         probe.close()
         graph.close()
@@ -469,13 +507,19 @@ def case_outside_hijack(out: Path, domain: int, other: int) -> dict:
     faults_refused = {n: (refused.get(n) or {}).get(topics.FAULTS, 0) for n in ('coordinator', *AXES)}
     named = [e for e in foreign_writer_events_of(out) if 'hijacker' in e]
     status = metrics.get('status')
-    figures = {'sent_at_sample': now, 'sent': sent, 'refused_from_outside': refused, 'named': named,
+    figures = {'sent_at_sample': now, 'sent': sent, 'refused_from_outside': refused, 'named': named, 'resets': resets,
                'holds': metrics.get('holds'), 'status': status, 'status_reasons': metrics.get('status_reasons'),
                'bit_identical_to_engine': same, 'exit': rc}
+    burst_sent = sum(sent['bursts'])
     checks = {'the run untouched (bit-identical to the engine to the end)': same,
               "every axis refused the hijacker's setpoints (none taken)": all(
-                  1 <= v <= sent['setpoint'] for v in setpoint_refused.values()),
+                  1 <= v <= sent['setpoint'] + burst_sent for v in setpoint_refused.values()),
+              'every axis refused setpoints of the short-lived writers too (judged per message)': all(
+                  v > sent['setpoint'] for v in setpoint_refused.values()),
               "the drive refused the hijacker's commands": 1 <= command_refused <= sent['command'],
+              # (a composed process keeps plain services for now: writer_services.create_run_service)
+              "the resets refused the hijacker's calls": composed or all(
+                  not ok and message.startswith(REFUSED) for ok, message in resets.values()),
               'the forged fault reports refused by every reader': all(
                   1 <= v <= sent['faults'] for v in faults_refused.values()),
               'the hijacker named as a foreign writer': bool(named),
@@ -484,7 +528,38 @@ def case_outside_hijack(out: Path, domain: int, other: int) -> dict:
                   'hijacker' in r for r in metrics.get('status_reasons') or [])}
     summary = (f"{sent} hijacking messages with the run id at sample {now}: refused {refused}; bit-identical to the "
                f"engine: {same}; holds {len(metrics.get('holds') or [])}; status {status}, exit {rc}")
-    return case_row('outside_hijack', 'lockstep', figures, checks, summary)
+    return case_row('outside_hijack' if composed else 'process_hijack', 'lockstep', figures, checks, summary)
+
+
+#: Short-lived hijacking writers: how many, how long each publishes (s), the pause between.
+BURSTS, BURST_S, BURST_GAP_S = 4, 0.06, 0.3
+
+
+def _setpoint_bursts(probe: Probe, run_id: str) -> list[int]:
+    """Setpoint writers that live :data:`BURST_S` at a time (the issue-27 bursts that escaped a
+    writer check polling every 0.25 s and moved every axis 3.6-4.2 mm each): each is created,
+    waits (bounded) until the axes have matched it, publishes one setpoint a millisecond with
+    the run id for BURST_S, and is destroyed. The setpoints each burst sent."""
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pmlsm_msgs_py import topics
+    from pmlsm_msgs_py.views import Setpoint
+    sent = []
+    for _ in range(BURSTS):
+        pub = probe.node.create_publisher(JointTrajectory, topics.SETPOINT, topics.CONTROL_QOS)
+        try:
+            probe.wait_until(lambda: matched_readers(probe.node, pub, AXES), 30, 'a burst writer matched')
+            n, end = 0, time.monotonic() + BURST_S
+            while time.monotonic() < end:
+                k = probe.sample + 1
+                pub.publish(Setpoint(k * 1_000_000, list(AXES), 0.2, 0.0, 0.0, np.zeros(3), run_id).to_msg())
+                n += 1
+                time.sleep(1e-3)
+            sent.append(n)
+        finally:
+            probe.node.destroy_publisher(pub)
+        time.sleep(BURST_GAP_S)
+    return sent
 
 
 def case_startup_death(out: Path, domain: int, other: int) -> dict:

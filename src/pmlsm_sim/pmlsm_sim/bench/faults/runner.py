@@ -11,8 +11,8 @@ from pmlsm_msgs_py.domains import claim_domain
 from ..procs import reap
 from .harness import Case, case_row
 from .isolation import (case_bad_messages, case_bad_parameters, case_far_future_state, case_foreign_publisher,
-                        case_nan_burst_at_rest, case_outside_hijack, case_second_run, case_spoofed_setpoint,
-                        case_startup_death)
+                        case_nan_burst_at_rest, case_outside_hijack, case_process_hijack, case_second_run,
+                        case_spoofed_setpoint, case_startup_death)
 from .stops import case_sigint, case_sigterm
 from .supervision import (case_coordinator_killed, case_coordinator_stalled, case_following_error, case_identifier_lost,
                           case_lockstep_timeout, case_soft_limits, case_watchdog)
@@ -31,6 +31,7 @@ CASES: dict[str, Case] = {c.name: c for c in (
     Case('second_run', 'lockstep', case_second_run.__doc__.split('\n')[0], case_second_run),
     Case('foreign_publisher', 'lockstep', case_foreign_publisher.__doc__.split('\n')[0], case_foreign_publisher),
     Case('outside_hijack', 'lockstep', case_outside_hijack.__doc__.split('\n')[0], case_outside_hijack),
+    Case('process_hijack', 'lockstep', case_process_hijack.__doc__.split('\n')[0], case_process_hijack),
     Case('startup_death', 'start-up', case_startup_death.__doc__.split('\n')[0], case_startup_death),
     Case('soft_limits', 'lockstep', case_soft_limits.__doc__.split('\n')[0], case_soft_limits),
     Case('bad_parameters', 'start-up', case_bad_parameters.__doc__.split('\n')[0], case_bad_parameters),
