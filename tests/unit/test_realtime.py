@@ -555,3 +555,60 @@ def test_a_helper_thread_runs_one_below_the_control_thread_on_the_other_cpus():
                 (os.SCHED_FIFO, priority)
         else:
             assert said.startswith(f'SCHED_OTHER (SCHED_FIFO {priority} not permitted') and policy == os.SCHED_OTHER
+
+
+ARENA_CHILD = r'''
+import json, resource, sys
+from pmlsm_msgs_py import realtime as rt
+kept = rt.reserve_arenas(int(sys.argv[1])) if int(sys.argv[1]) else 0
+def chain(n):                      # small objects only (tuples and floats), no large array
+    x = None
+    for i in range(n):
+        x = (x, float(i))
+    return x
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+x = chain(6 * 1024 * 1024 // 88)   # about 6 MiB of them
+print(json.dumps({'kept': kept, 'faults': resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before}))
+'''
+
+
+def test_reserved_arenas_take_the_runs_growth_without_mapping_new_pages():
+    """A fresh interpreter that grows by about 6 MiB of small objects maps new arenas and
+    faults their pages in (1 fault per 4 KiB page: well over 1000); after reserve_arenas(16)
+    the same growth lands in the reserved arenas (a handful of faults), and the reserve says
+    how many arenas it holds (at least the 16 asked for)."""
+    def run(arenas: int) -> dict:
+        out = subprocess.run([sys.executable, '-c', ARENA_CHILD, str(arenas)], capture_output=True, text=True,
+                             timeout=60)
+        assert out.returncode == 0, out.stderr
+        return json.loads(out.stdout)
+    plain, reserved = run(0), run(16)
+    assert plain['faults'] > 1000, plain
+    assert reserved['faults'] < 100 and reserved['kept'] >= 16, reserved
+
+
+def test_the_page_faults_of_each_sample_are_counted_beside_its_cost(monkeypatch):
+    """A tick that touches 64 fresh pages (a 256 KiB bytearray, written) shows about 64 page
+    faults in its slowest-ticks entry and in the loop's totals; the others show none."""
+    clock, bus = FakeClock(), FakeBus()
+    monkeypatch.setattr(rt.time, 'sleep', lambda s: setattr(clock, 'ns', clock.ns + int(round(s * 1e9))))
+    loop = rt.RealtimeLoop(bus, lambda t: setattr(clock, 'ns', clock.ns + int(round(t * 1e9))), clock_ns=clock)
+    done, keep = [], []
+
+    def tick() -> None:
+        clock.ns += 100_000
+        if len(done) == 5:
+            clock.ns += 900_000                    # the slowest tick, and the one that faults
+            block = bytearray(256 * 1024)          # fresh pages, zero-filled on first touch
+            for i in range(0, len(block), 4096):
+                block[i] = 1
+            keep.append(block)
+        done.append(1)
+        if len(done) == 10:
+            loop.cancel()
+    loop.start(1_000_000, 0, tick)
+    loop.run(lambda: not loop.running)
+    figures = loop.figures()
+    slowest = figures['slowest_ticks_us'][0]
+    assert slowest['tick'] == 5 and 60 <= slowest['page_faults'] <= 80, figures['slowest_ticks_us']
+    assert figures['page_faults']['samples_with'] >= 1 and figures['page_faults']['max'] == slowest['page_faults']

@@ -171,6 +171,7 @@ class Scheduling:
     cpus: list[int] = field(default_factory=list)          # the control thread's
     other_cpus: list[int] = field(default_factory=list)    # everything else's
     memory_locked: bool = False
+    python_arenas_reserved: int = 0      # interpreter arenas mapped and kept before the clock
     warnings: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
@@ -219,6 +220,39 @@ def lock_memory() -> str | None:
     return None
 
 
+#: Python's small-object arenas kept mapped before the clock starts (1 MiB each in CPython
+#: 3.10+). Without a reserve, the run maps a fresh arena when its objects outgrow the ones it
+#: has; with memory locked (MCL_FUTURE) the kernel populates all 256 pages at that mmap, on
+#: the control thread, inside a sample: 256 page faults that cost that sample 1.2-5.5 ms here
+#: (2026-12-24, ``page_faults`` in the control loop's account: one such sample in every run
+#: of 10 s, at 3.2-4.6 s).
+RESERVE_ARENAS = 16
+_RESERVE_BUCKET_BITS = 18     # one kept object per 256 KiB of addresses: at least one per arena
+_reserve: list[object] = []   # the kept objects (each keeps its arena mapped)
+
+
+def reserve_arenas(arenas: int = RESERVE_ARENAS) -> int:
+    """Map about ``arenas`` of Python's small-object arenas now and keep them for the run.
+
+    pymalloc returns an arena to the system only when every object in it is freed, and
+    allocates from the fullest arenas first. So: allocate ``arenas`` MiB of small objects,
+    keep one of them in every 256 KiB of addresses (so every arena holds a live object and
+    stays mapped), free the rest. The rest of each arena is free pools that any object size
+    can use, so later growth fills these arenas before the run maps a new one. Called with
+    memory locked, the pages are populated here, before the clock. Returns the number of
+    distinct arenas (1 MiB address ranges) the kept objects hold."""
+    per_arena = (1 << 20) // 32                  # 32-byte blocks (a float is 24: the 32 class)
+    fresh = [float(i) + 0.5 for i in range(arenas * per_arena)]
+    seen: set[int] = set()
+    for obj in fresh:
+        bucket = id(obj) >> _RESERVE_BUCKET_BITS
+        if bucket not in seen:
+            seen.add(bucket)
+            _reserve.append(obj)
+    del fresh
+    return len({id(obj) >> 20 for obj in _reserve})
+
+
 def _fifo(priority: int) -> str | None:
     """SCHED_FIFO at ``priority`` for the calling thread (reset to normal in any child it
     forks); None if obtained, else why not."""
@@ -252,6 +286,7 @@ def make_realtime(request: RealtimeRequest, control: Sequence[int], others: Sequ
         got.memory_locked = why is None
         if why is not None:
             got.warnings.append(why)
+    got.python_arenas_reserved = reserve_arenas()
     return got
 
 
@@ -413,6 +448,9 @@ class RealtimeLoop:
         # The control thread's CPU time in the same samples, ns (wall far above it: the
         # thread waited, for the interpreter lock or the kernel).
         self.cpu_ns = [0] * self.COST_KEPT
+        # The page faults the control thread took in the same samples (minor + major:
+        # getrusage(RUSAGE_THREAD)), to tell a sample slowed by memory from one slowed by work.
+        self.faults = [0] * self.COST_KEPT
         # The first FIRST_KEPT ticks, kept apart (how the clock started): lateness, cost, the
         # control thread's CPU time in the tick and since the tick before (or the start), and
         # the steal of its CPU since the start, ns (wall far above CPU: the thread waited, for
@@ -475,8 +513,11 @@ class RealtimeLoop:
         base = self.ticks - n                # the tick of slot 0's oldest kept sample
         return {'ticks': self.ticks, 'late_wakeups': self.late_wakeups, 'sample_cost_us': pct(self.cost_ns),
                 'sample_cpu_us': pct(self.cpu_ns),
+                'page_faults': {'total': sum(self.faults[:n]), 'max': max(self.faults[:n], default=0),
+                                'samples_with': sum(1 for f in self.faults[:n] if f)},
                 'slowest_ticks_us': [{'tick': base + (slot - base) % n,
-                                      'cost': self.cost_ns[slot] / 1e3, 'cpu': self.cpu_ns[slot] / 1e3}
+                                      'cost': self.cost_ns[slot] / 1e3, 'cpu': self.cpu_ns[slot] / 1e3,
+                                      'page_faults': self.faults[slot]}
                                      for slot in slowest],
                 'wake_late_us': pct(self.late_ns),
                 'first_ticks_us': [dict(zip(('late', 'cost', 'cpu', 'cpu_before', 'steal'), (v / 1e3 for v in tick)))
@@ -547,12 +588,16 @@ class RealtimeLoop:
             self.wake_late_ns = max(self.wake_late_ns, now - self._next)
             first = self.ticks < self.FIRST_KEPT
             cpu_start = time.thread_time_ns()
+            use = resource.getrusage(resource.RUSAGE_THREAD)
+            faults = use.ru_minflt + use.ru_majflt
             tick()
             self.bus.drain(float('inf'))
             slot = self.ticks & (self.COST_KEPT - 1)
             end = self.clock_ns()
             self.cost_ns[slot], self.late_ns[slot] = end - now, now - self._next
             self.cpu_ns[slot] = time.thread_time_ns() - cpu_start
+            use = resource.getrusage(resource.RUSAGE_THREAD)
+            self.faults[slot] = use.ru_minflt + use.ru_majflt - faults
             if first:
                 self._keep_first(now - self._next, end - now, cpu_start)
             self.ticks += 1

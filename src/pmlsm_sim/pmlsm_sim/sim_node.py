@@ -571,6 +571,9 @@ class SimNode(GraphNode):
             ticks = max(int(self.sample), 1)
             doc['realtime'] = {
                 'clock': self.realtime_clock, 'ticks': int(self.sample), 'timer_ticks': int(self.timer_ticks),
+                # sample 0's slot began here (CLOCK_MONOTONIC, ns): sample k's at + k T, to line
+                # the run up with a system trace (perf record -k CLOCK_MONOTONIC)
+                'clock_origin_ns': int(self.wall_start_ns),
                 'overrun_periods': int(self.overrun_periods), 'deadline_misses': self.deadline_misses,
                 'deadline_miss_ratio': self.deadline_misses / ticks,
                 'realtime_factor': int(self.sample) * self.sample_time_s / wall if wall > 0 else None,
