@@ -176,6 +176,41 @@ def test_lockstep_sim_does_not_hang_on_a_silent_axis(context, tmp_path):
     sim.destroy_node()
 
 
+class HeldCapture(Capture):
+    """A publisher whose write of one sample's state is held, as DDS held the sim's for 1.0 s
+    on the shared-memory port of a reader whose process was killed (2026-12-25)."""
+
+    def __init__(self, sample: int, hold_s: float) -> None:
+        super().__init__()
+        self.sample, self.hold_s = sample, hold_s
+
+    def publish_view(self, view, build) -> None:
+        if view.stamp_ns == self.sample * PERIOD:
+            time.sleep(self.hold_s)
+        super().publish_view(view, build)
+
+
+def test_the_lockstep_wait_starts_once_the_state_is_out(context, tmp_path):
+    """The sim's lockstep time-out counts from when a state went out, not from before its
+    publish: a write held 0.3 s in DDS (the time-out is 0.2 s here) costs no axis its drive,
+    and the slowest publish is in the summary. Before, the held time counted as the axes'
+    (coordinator_killed beside two CPU hogs: the sim's 4 s time-out fired with the axes' 2 s
+    one, on a state the axes had had for 2 s)."""
+    sim = _sim(context, tmp_path, 'lockstep', lockstep_timeout_s=0.2)
+    sim.state_pub = HeldCapture(15, 0.3)
+    controller = AxisController(axis_configs(PAPER_1S))
+    _drive_sim(sim, controller, 15, {})
+    assert sim.sample == 15 and len(sim.state_pub.messages) == 15
+    sim.on_lockstep_check()                 # the axes have not answered 15 yet: they just got it
+    assert sim.fault_events == []
+    _drive_sim(sim, controller, 50, {})
+    slowest = sim.summary(1.0)['slowest_state_publish']
+    print(f'slowest state publish: {slowest}; faults {sim.fault_events}')
+    assert sim.sample == 65 and sim.fault_events == []
+    assert slowest['sample'] == 15 and 300 <= slowest['ms'] < 1000
+    sim.destroy_node()
+
+
 def test_sim_brings_every_axis_to_rest_when_stopped(context, tmp_path):
     sim = _sim(context, tmp_path, 'lockstep')
     _drive_sim(sim, AxisController(axis_configs(PAPER_1S)), 20, {})

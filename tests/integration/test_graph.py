@@ -174,6 +174,12 @@ def test_in_process_delivery_is_bit_identical_and_yields_to_an_outside_reader(tm
         counts = graph.bus.counts()
         assert all(a.answered == n for a in graph.axes)
         fault_subs = graph.bus.subscriptions(topics.FAULTS)
+        # The DDS copies of the fault reports come when DDS delivers them, which may be after
+        # the run's last sample (a fast run: 2 of 3 pairs here failed the check below without
+        # this wait, 2026-12-25): wait for them, bounded.
+        deadline = time.monotonic() + 10.0
+        while not all(s.echoes_dropped >= 1 for s in fault_subs) and time.monotonic() < deadline:
+            graph.step()
     finally:
         graph.close()
     # The fault reports (durable: both paths): every node's subscription had each one
@@ -937,6 +943,49 @@ def test_the_live_fields_tested_are_every_writable_parameter_of_the_graph(tmp_pa
 
 
 @pytest.mark.timeout(180)
+def test_a_lockstep_axis_left_behind_by_the_sim_rejoins_once_its_drive_stopped(tmp_path, ros_domain):
+    """An axis that fell more than one sample behind the sim used to refuse every later state
+    as future to the end of the run (coordinator_killed beside two CPU hogs, 2026-12-25:
+    axis2 refused 1196). Here the in-process bus loses states 100-110 on their way to axis2:
+    the sim times axis2 out at sample 100 (its drive quick-stops) and goes on without it;
+    the states after that mark axis2's drive stopped, and axis2 answers from the first that
+    reaches it (111) on: every later sample is answered or skipped by a rejoin. The other
+    axes and the sim's count of its samples are untouched."""
+    sc = load_scenario(SCENARIO, {'duration_s': 0.5, 'supervision': {'lockstep_timeout_s': 2.5}})
+    params = tmp_path / 'params.yaml'
+    params.write_text(dump_yaml(node_parameters(sc, tmp_path, 'lockstep')))
+    graph = InProcessGraph(params, ['axis1', 'axis2', 'axis3'], ros_domain, intra_process=True)
+    axis2 = graph.axes[1]
+    lost: list[int] = []
+    try:
+        for sub in graph.bus.subscriptions(topics.DRIVE_STATE):
+            if getattr(sub.callback, '__self__', None) is axis2:
+                def losing(msg, callback=sub.callback):
+                    stamp = getattr(msg, 'stamp_ns', None)
+                    if stamp is None:
+                        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                    if 100 <= stamp // 1_000_000 <= 110:
+                        lost.append(stamp // 1_000_000)
+                        return
+                    callback(msg)
+                sub.callback = losing
+        graph.spin_until_finished(60.0)
+        assert lost == list(range(100, 111))
+        assert [(e['axis'], e['code'], e['sample']) for e in graph.sim.fault_events] == [
+            ('axis2', 'lockstep_timeout', 100)]
+        # Every sample axis2 did not answer was skipped by a rejoin: the first at 111 (11
+        # skipped); a coupled axis2 may wait for a setpoint the coordinator sent while axis2
+        # was behind (refused as future then) and rejoin again a sample or two on.
+        skips = axis2.stopped_skips
+        print(f'axis2: {skips}, answered {axis2.answered}, refused {dict(axis2.rejected_detail)}')
+        assert skips['rejoins'] >= 1 and 11 <= skips['samples'] <= 30, skips
+        assert axis2.answered == 500 - skips['samples']
+        assert all(a.answered == 500 for a in graph.axes if a is not axis2)
+        assert graph.sim.sample == 500
+    finally:
+        graph.close()
+
+
 def test_a_lost_drive_state_is_skipped_by_every_lockstep_receiver(tmp_path, ros_domain):
     """Issue 26: a lockstep receiver that lost one drive state used to refuse every later one
     as future (SequentialInbox(0)): the identifier was lost for the rest of a run beside

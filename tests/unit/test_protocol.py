@@ -110,6 +110,32 @@ def test_skip_lost_by_hand_skips_one_sample_never_further():
     assert deep.skip_lost() == 1 and deep.take() == 'next' and deep.skip_lost() == 0
 
 
+
+def test_rejoin_moves_only_beyond_the_window_and_drops_what_is_held_before():
+    box: SequentialInbox[str] = SequentialInbox(1)
+    box.offer(0, 'a')
+    assert box.take() == 'a' and box.offer(2, 'c') is None  # expected 1, 2 held (depth 1)
+    assert box.rejoin(2, 'c2') == 0 and box.held == {2: 'c'}   # within the window: nothing changes
+    assert box.rejoin(0, 'old') == 0 and box.expected == 1     # behind it: nothing either
+    assert box.offer(9, 'i') == FUTURE
+    assert box.rejoin(9, 'i') == 8 and box.expected == 9 and box.held == {9: 'i'}
+    assert box.take() == 'i' and box.offer(10, 'j') is None and box.take() == 'j'
+    assert box.offer(8, 'late') == STALE                    # what was skipped stays behind
+
+
+@given(depth=st.integers(0, 5), expected=st.integers(0, 50), ahead=st.integers(0, 60))
+def test_rejoin_is_offer_where_offer_takes_and_a_jump_only_where_it_refuses_future(depth, expected, ahead):
+    """Against offer as the oracle: rejoin changes nothing where offer would take the message
+    or call it stale, and where offer says future it leaves the inbox expecting that sample
+    with that message alone held."""
+    box: SequentialInbox[int] = SequentialInbox(depth, first=expected)
+    probe: SequentialInbox[int] = SequentialInbox(depth, first=expected)
+    k = expected + ahead
+    if probe.offer(k, k) == FUTURE:
+        assert box.rejoin(k, k) == ahead and box.expected == k and box.held == {k: k}
+    else:
+        assert box.rejoin(k, k) == 0 and box.expected == expected and box.held == {}
+
 # One event of a received stream: the run's next message, or junk of a kind.
 JUNK = st.sampled_from(['foreign', 'stale', 'future', 'duplicate'])
 

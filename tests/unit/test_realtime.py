@@ -4,6 +4,7 @@ fallback in a child process that may not have SCHED_FIFO."""
 from __future__ import annotations
 
 import json
+import mmap
 import os
 import subprocess
 import sys
@@ -588,7 +589,7 @@ def test_reserved_arenas_take_the_runs_growth_without_mapping_new_pages():
 
 
 def test_the_page_faults_of_each_sample_are_counted_beside_its_cost(monkeypatch):
-    """A tick that touches 64 fresh pages (a 256 KiB bytearray, written) shows about 64 page
+    """A tick that touches 64 fresh pages (a 256 KiB anonymous mapping, written) shows about 64 page
     faults in its slowest-ticks entry and in the loop's totals; the others show none."""
     clock, bus = FakeClock(), FakeBus()
     monkeypatch.setattr(rt.time, 'sleep', lambda s: setattr(clock, 'ns', clock.ns + int(round(s * 1e9))))
@@ -599,7 +600,10 @@ def test_the_page_faults_of_each_sample_are_counted_beside_its_cost(monkeypatch)
         clock.ns += 100_000
         if len(done) == 5:
             clock.ns += 900_000                    # the slowest tick, and the one that faults
-            block = bytearray(256 * 1024)          # fresh pages, zero-filled on first touch
+            # fresh pages, zero-filled on first touch: an anonymous mapping of its own (a
+            # bytearray may come from heap pages an earlier test touched: glibc raises its
+            # mmap threshold once a large block is freed, and the full suite then saw 0 faults)
+            block = mmap.mmap(-1, 256 * 1024)
             for i in range(0, len(block), 4096):
                 block[i] = 1
             keep.append(block)
@@ -612,3 +616,4 @@ def test_the_page_faults_of_each_sample_are_counted_beside_its_cost(monkeypatch)
     slowest = figures['slowest_ticks_us'][0]
     assert slowest['tick'] == 5 and 60 <= slowest['page_faults'] <= 80, figures['slowest_ticks_us']
     assert figures['page_faults']['samples_with'] >= 1 and figures['page_faults']['max'] == slowest['page_faults']
+    keep.pop().close()

@@ -395,7 +395,11 @@ def test_parameter_file_is_checked_before_anything_starts(tmp_path):
              'axes': (b'identifier:\n  ros__parameters:\n    axes: [axis3, axis2, axis1]\n',
                       r"identifier\.axes: set by pmlsm launch .*the scenario's axes"),
              'mode': (b'coordinator:\n  ros__parameters:\n    mode: realtime\n', r'coordinator\.mode: .*--mode'),
-             'output_dir': (b'sim:\n  ros__parameters:\n    output_dir: /tmp/elsewhere\n', r'sim\.output_dir: .*--out')}
+             'output_dir': (b'sim:\n  ros__parameters:\n    output_dir: /tmp/elsewhere\n', r'sim\.output_dir: .*--out'),
+             'sample_time_s': (b'axis2:\n  ros__parameters:\n    sample_time_s: 0.002\n',
+                               r"axis2\.sample_time_s: .*the scenario's sample_time_s"),
+             'use_sim_time': (b'identifier:\n  ros__parameters:\n    use_sim_time: true\n',
+                              r'identifier\.use_sim_time: .*--mode')}
     for name, (content, text) in cases.items():
         path = tmp_path / f'{name}.yaml'
         path.write_bytes(content)

@@ -62,7 +62,7 @@ from pmlsm_coordinator.reference import reference_fields, reference_from
 from pmlsm_msgs_py import intra, topics
 from pmlsm_msgs_py.lifecycle import GraphNode, MatchNeed
 from pmlsm_msgs_py.callback_timing import callback_timing
-from pmlsm_msgs_py.protocol import (REALTIME_WINDOW_SAMPLES, CouplingWatch, NewestInbox, SampleClock,
+from pmlsm_msgs_py.protocol import (FUTURE, REALTIME_WINDOW_SAMPLES, CouplingWatch, NewestInbox, SampleClock,
                                     SequentialInbox, StateStream, span_s, held_axis_setpoint, run_refusal)
 from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
@@ -157,6 +157,8 @@ class AxisNode(GraphNode):
         # skipped (SequentialInbox.skip_lost)
         self.states: SequentialInbox[tuple[float, float, bool]] = SequentialInbox(1)
         self.states_lost = 0
+        # lockstep: rejoins at a later state after the sim went on without our stopped drive
+        self.stopped_skips = {'rejoins': 0, 'samples': 0}
         self.setpoints: SequentialInbox[tuple] = SequentialInbox(2)
         self.newest_setpoints: NewestInbox[tuple] = NewestInbox(self.clock, lead=1)
         self.coupling = CouplingWatch(self.coordinator_timeout_samples, self.coordinator_timeout_s)
@@ -253,6 +255,9 @@ class AxisNode(GraphNode):
         sample = (float(state.position_m[i]), float(state.applied_thrust_N[i]), self.axis in state.stopped)
         why = run_refusal(state.run_id, self.run_id) or (
             self.state_stream.offer(k) if self.mode == 'realtime' else self.states.offer(k, sample))
+        if why == FUTURE and sample[2] and self.mode == 'lockstep':
+            self._rejoin_stopped(k, sample)
+            why = None
         if why is not None:
             self._refuse(why)
             return
@@ -363,6 +368,18 @@ class AxisNode(GraphNode):
                 self.setpoints.skip_to(k + 1)
             self._waiting_since = None
             self.control(k * self.period_ns, self.states.take(), setpoint)
+
+    def _rejoin_stopped(self, k: int, sample: tuple[float, float, bool]) -> None:
+        """Lockstep: our drive has stopped and the sim went on without our commands, so the
+        state of sample ``k`` is beyond our window: answer from ``k`` on
+        (:meth:`SequentialInbox.rejoin`); setpoints of earlier samples are dropped."""
+        skipped = self.states.rejoin(k, sample)
+        self.setpoints.skip_to(k)
+        if not self.stopped_skips['rejoins']:
+            self.get_logger().warning(f'{self.axis}: the drive stopped and the sim went on without this axis: '
+                                      f'{skipped} sample(s) skipped, answering from sample {k} on')
+        self.stopped_skips['rejoins'] += 1
+        self.stopped_skips['samples'] += skipped
 
     def _skip_lost_states(self) -> bool:
         """Lockstep: a later state came while the expected one did not (the sim went on
@@ -526,7 +543,7 @@ class AxisNode(GraphNode):
                'answered_uncoupled': self.answered_uncoupled, 'rejected': self.rejected,
                'rejected_detail': dict(sorted(self.rejected_detail.items())), 'coupled_at_end': self.coupled,
                'coordinator_lost': self.lost_events, 'rearms': self.rearms, 'faults': self.fault_events,
-               'states_lost': self.states_lost,
+               'states_lost': self.states_lost, 'skipped_while_drive_stopped': dict(self.stopped_skips),
                'faulted_at_end': bool(self.controller.faulted[0]), 'foreign_writers': self.writers.events,
                'peak_following_error_armed_m': float(mon.peak_error_m[0]),
                'soft_limit_braking_samples': lim.braking_samples, 'soft_limit_clamped_samples': lim.clamped_samples}

@@ -230,6 +230,27 @@ class SequentialInbox(Generic[T]):
         self.expected += 1
         return 1
 
+    def rejoin(self, k: int, value: T) -> int:
+        """Lockstep: the writer went on without this receiver, and its message for sample ``k``,
+        beyond the window, says so (the drive state marks the receiving axis's drive stopped:
+        the sim waits only for the commands of drives that run). Expect ``k``, drop what is
+        held for earlier samples, hold ``value``; return how many samples were skipped (0:
+        ``k`` is within the window or behind it, nothing changes; offer it instead).
+
+        Without it, a receiver that fell two or more samples behind such a writer (its process
+        stalled, say, while the sim timed its drive out) refused every later message as future
+        to the end of the run (coordinator_killed beside two CPU hogs, 2026-12-25: axis2
+        refused 1196 states). Skipping costs nothing that could move a motor: the drive of a
+        stopped axis applies no command until its fault is reset, and by then the receiver
+        answers every sample again."""
+        if k <= self.expected + self.depth:
+            return 0
+        skipped = k - self.expected
+        self.held.clear()                # all of them earlier than k
+        self.expected = k
+        self.held[k] = value
+        return skipped
+
 
 class NewestInbox(Generic[T]):
     """Real time: the newest messages of a stream, by sample, within the receiver's clock.

@@ -38,6 +38,8 @@ from .motors import CurrentLoopParams, MotorParams
 I_D, I_Q, X, V, Z_D, Z_Q = range(6)
 STATE_SIZE = 6
 INPUT_SIZE = 2  # [i_q* (A), load force not proportional to x (N)]
+#: Where every mover starts, m: at rest, with no current, at this position.
+START_POSITION_M = 0.0
 
 
 class PlantKernel(NamedTuple):
@@ -314,6 +316,7 @@ class DrivePlant:
         self.friction = np.array([m.viscous_friction_Nspm for m in self.motors])
 
         self.state = np.zeros((n, STATE_SIZE))
+        self.state[:, X] = START_POSITION_M
         self._lifted = np.zeros((n, self.substeps + 1, STATE_SIZE, STATE_SIZE + INPUT_SIZE))
         self._sub_ad = np.zeros((n, 4, 4))
         self._sub_bd = np.zeros((n, 4, 3))

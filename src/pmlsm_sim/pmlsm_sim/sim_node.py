@@ -85,6 +85,7 @@ RECORDER_SLACK_SAMPLES = 250   # lockstep with a recorder: the most samples it m
 #: forged report.
 LATCHED_REPORT_SAMPLES = 100
 RECORDER_WAIT_S = 5.0          # the longest the sim waits for it to catch up, s
+SLOW_PUBLISH_S = 0.1           # a state publish slower than this is said in the log, s
 
 
 def declare_cabinet(node: Node) -> Cabinet:
@@ -185,6 +186,7 @@ class SimNode(GraphNode):
         self._miss_run = 0
         self._published_at = 0
         self._waiting_since = 0.0
+        self.slowest_publish: tuple[int, float] = (-1, 0.0)   # (sample, s) of the slowest state publish
         self.sample = 0
         self.started = False
         self.finished = False
@@ -323,7 +325,6 @@ class SimNode(GraphNode):
             clock.clock = ns_to_stamp(stamp_ns)
             self.clock_pub.publish(clock)
         self._published_at = time.perf_counter_ns()
-        self._waiting_since = time.monotonic()
         if self.mode == 'lockstep' and self.extra_subscribers and k and k % RECORDER_SLACK_SAMPLES == 0:
             # A recorder is not in the lockstep loop: if it fell more than the topics' history
             # (1000 samples) behind, reliable keep-last writers would drop what it has not read
@@ -333,6 +334,21 @@ class SimNode(GraphNode):
         stopped = tuple(a for a, f in zip(self.names, faulted) if f) if faulted.any() else ()
         state = DriveState(stamp_ns, self.names, y, velocity, self.applied_thrust, self.run_id, stopped)
         self.state_pub.publish_view(state, lambda: state.to_msg(intra.reusable(self.state_pub, self._state_msg)))
+        # The lockstep wait for the commands starts once the state is out: a publish can block
+        # in DDS (Fast DDS holds a write for 1.0 s on the shared-memory port of a reader whose
+        # process was killed, measured 2026-12-25), and that time is not the nodes' to answer in.
+        self._waiting_since = time.monotonic()
+        self._slowest_publish(k, (time.perf_counter_ns() - self._published_at) * 1e-9)
+
+    def _slowest_publish(self, k: int, took_s: float) -> None:
+        """Keep the slowest publish of a state (and its sample); say one that took longer than
+        SLOW_PUBLISH_S, since the nodes got that sample so much later."""
+        if took_s <= self.slowest_publish[1]:
+            return
+        self.slowest_publish = (k, took_s)
+        if took_s > SLOW_PUBLISH_S:
+            self.get_logger().warning(f'publishing the drive state of sample {k} took {took_s:.3f} s '
+                                      '(the write was held in DDS; a reader whose process died can hold it)')
 
     def match_needs(self) -> list[MatchNeed]:
         n = len(self.names)     # the state's readers: every axis, the identifier, the coordinator
@@ -563,7 +579,10 @@ class SimNode(GraphNode):
                'saturated_samples': self.drives.plant.saturated_samples,
                'watchdog_samples': self.watchdog_samples, 'lockstep_timeout_s': self.lockstep_timeout_s,
                'faults': self.fault_events, 'faulted_at_end': [a for a, f in zip(self.names, self.drives.faulted) if f],
-               'foreign_writers': self.writers.events}
+               'foreign_writers': self.writers.events,
+               # the slowest publish of a drive state: the nodes got that sample so much later
+               'slowest_state_publish': {'sample': self.slowest_publish[0],
+                                         'ms': round(self.slowest_publish[1] * 1e3, 3)}}
         if self.shutdown_stop is not None:
             doc['stopped_by_signal'] = True
             doc['shutdown_stop'] = self.shutdown_stop

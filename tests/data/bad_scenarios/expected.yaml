@@ -53,3 +53,4 @@ run_too_large.yaml: 'duration_s = 86400 s at sample_time_s = 0\.001 s with 100 a
 motors_false.yaml: 'motors: expected a list of at most 3 mappings, got False'
 soft_limits_outside_drive.yaml: "soft_limits: \\[-0\\.6, 0\\.5\\] m must lie within the drives' position limits drive_limits: \\[-0\\.6, 0\\.6\\] m by at least 0\\.099 m: the drives look ahead"
 drive_limits_crossed.yaml: 'drive_limits: position_min_m = 0\.2 must be below position_max_m = 0\.1'
+soft_limits_exclude_start.yaml: "soft_limits: \\[0\\.1, 0\\.45\\] m must contain the movers' start position 0 m"

@@ -137,9 +137,11 @@ def _parameter_groups() -> dict[str, type]:
 #: The parameters the launcher gives every node from its own options, the same for all:
 #: a parameter file that changed them for one node would run a broken graph (another run's
 #: id on one axis, the identifier's axes in another order, two modes, the sim's outputs
-#: elsewhere: issue 27). Name -> where it comes from.
+#: elsewhere: issue 27; an axis sampling at another period than the sim's, one node on
+#: /clock in a real-time run). Name -> where it comes from.
 LAUNCHER_OWNED = {'run_id': 'a new id per run', 'mode': '--mode', 'axes': "the scenario's axes",
-                  'output_dir': '--out'}
+                  'output_dir': '--out', 'sample_time_s': "the scenario's sample_time_s",
+                  'use_sim_time': '--mode: lockstep runs on /clock, real time on the wall clock'}
 
 
 def read_parameter_file(path: Path, nodes: list[str] | None = None) -> dict:

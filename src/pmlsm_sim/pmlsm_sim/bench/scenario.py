@@ -71,6 +71,7 @@ from ..drives import DriveLimits, limit_margin_m
 from ..encoder import Encoder
 from ..loads import LOAD_KINDS, Load
 from ..motors import CurrentLoopParams, MotorParams, bench_motors
+from ..plant import START_POSITION_M
 from .errors import ScenarioError
 from .yamlfile import read_yaml
 
@@ -289,6 +290,10 @@ def scenario_from_dict(data: object, overrides: dict | None = None) -> Scenario:
                             f'{drive.max_velocity_mps:g} m/s at quick_stop.decel_mps2 = {sc.quick_stop.decel_mps2:g} '
                             "m/s^2 (or 80 % of a drive's peak thrust, if less), starting 3 sample_time_s = "
                             f'{3 * sc.sample_time_s:g} s late')
+    if not soft.min_m < START_POSITION_M < soft.max_m:
+        raise ScenarioError(f'soft_limits: [{soft.min_m:g}, {soft.max_m:g}] m must contain the movers\' start '
+                            f'position {START_POSITION_M:g} m (every mover starts there): a mover outside its soft '
+                            'limits is braked from the first sample and cannot follow the reference')
     substeps = sc.current_loop.rate_hz * sc.sample_time_s
     if abs(substeps - round(substeps)) > 1e-9 * max(substeps, 1.0) or round(substeps) < 1:
         raise ScenarioError(f'current_loop.rate_hz = {sc.current_loop.rate_hz!r}: must be a whole multiple of the '
