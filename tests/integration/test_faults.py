@@ -278,6 +278,39 @@ def test_axis_detects_a_lost_coordinator_within_3_samples_and_goes_on_uncoupled(
     node.destroy_node()
 
 
+
+def _stopped_far_state(k: int) -> object:
+    """Sample ``k``'s state with axis2's drive marked stopped (frame_id), as the sim sends it
+    once axis2's drive has latched a fault."""
+    return DriveState(k * PERIOD, AXES, np.zeros(3), np.zeros(3), np.zeros(3), '', ('axis2',)).to_msg()
+
+
+def test_a_lockstep_axis_rejoins_a_later_state_only_once_it_knows_its_drive_stopped(context):
+    """Lockstep, axis2 answered up to sample 9 and waits at 10: a state for sample 40 that
+    marks axis2's drive stopped is refused as future while axis2 knows of no stop (one such
+    state alone, a forged one where writers are not judged, moves nothing); after the sim's
+    report of axis2's lockstep time-out, the next such state takes axis2 there, and it
+    answers from there on (uncoupled, the coordinator lost by then)."""
+    node = _axis(context, 'lockstep', coordinator_timeout_s=0.2)
+    for k in range(10):
+        node.on_setpoint(_setpoint(k, 0.03))
+        node.on_state(_state(k, 0.0))
+    assert node.answered == 10 and node.states.expected == 10
+    node.on_state(_stopped_far_state(40))
+    assert node.rejected_detail['future'] == 1 and node.states.expected == 10
+    assert node.stopped_skips == {'rejoins': 0, 'samples': 0}
+    timed_out = AxisFault('axis2', ERROR, 'lockstep_timeout', 10)
+    node.on_faults(FaultReport(10 * PERIOD, 'sim', [AxisFault('axis1'), timed_out, AxisFault('axis3')]).to_msg())
+    node.on_state(_stopped_far_state(41))
+    assert node.stopped_skips == {'rejoins': 1, 'samples': 31} and node.states.expected == 41
+    time.sleep(0.25)
+    node.on_wait_check()                    # no setpoint for 41: the coordinator is lost, 41 answered
+    for k in range(42, 50):
+        node.on_state(_stopped_far_state(k))
+    print(f'rejoin: {node.stopped_skips}; answered {node.answered}; refused {dict(node.rejected_detail)}')
+    assert node.answered == 10 + 9 and node.states.expected == 50 and node.rejected_detail['future'] == 1
+    node.destroy_node()
+
 TARGET = 0.03 + 1e-3          # the setpoints' r + c, m
 
 

@@ -32,7 +32,7 @@ from pmlsm_sim.bench import cli, schema
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.errors import InputError
 from pmlsm_sim.bench.params import read_parameter_file
-from pmlsm_sim.bench.scenario import LOAD_KINDS, SECTIONS, Scenario, ScenarioError, scenario_from_dict
+from pmlsm_sim.bench.scenario import LOAD_KINDS, SECTIONS, Scenario, ScenarioError, load_scenario, scenario_from_dict
 from pmlsm_sim.bench.yamlfile import parse_yaml, read_yaml
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -399,7 +399,10 @@ def test_parameter_file_is_checked_before_anything_starts(tmp_path):
              'sample_time_s': (b'axis2:\n  ros__parameters:\n    sample_time_s: 0.002\n',
                                r"axis2\.sample_time_s: .*the scenario's sample_time_s"),
              'use_sim_time': (b'identifier:\n  ros__parameters:\n    use_sim_time: true\n',
-                              r'identifier\.use_sim_time: .*--mode')}
+                              r'identifier\.use_sim_time: .*--mode'),
+             'identification_period': (b'identifier:\n  ros__parameters:\n    identification: {sample_time_s: 0.002}\n',
+                                       r"identifier\.identification\.sample_time_s: set by pmlsm launch .*"
+                                       r"the scenario's sample_time_s")}
     for name, (content, text) in cases.items():
         path = tmp_path / f'{name}.yaml'
         path.write_bytes(content)
@@ -530,6 +533,18 @@ def test_parameter_file_integers_for_floats_unknown_nodes_and_rules_across_field
     merged = {'coordinator': {'ros__parameters': {'fuzzy': {'gain_min': 3.0, 'gain_max': 1.0}}}}
     with pytest.raises(InputError, match=r'p\.yaml: coordinator\.fuzzy: fuzzy\.gain_min = 3\.0'):
         check_merged_parameters(merged, str(path))
+    # an axis's soft limits obey the scenario's rule (pmlsm launch checks them with its scenario)
+    sc = load_scenario('paper-noload-vgacc')
+    outside = {'axis1': {'ros__parameters': {'soft_limits': {'min_m': 0.1, 'max_m': 0.45}}}}
+    check_merged_parameters(outside, str(path))                 # without a scenario: within the group only
+    with pytest.raises(InputError, match=r"p\.yaml: axis1\.soft_limits: \[0\.1, 0\.45\] m must contain the "
+                                         r"movers' start position 0 m"):
+        check_merged_parameters(outside, str(path), sc)
+    beyond = {'axis2': {'ros__parameters': {'soft_limits': {'min_m': -0.59}}}}
+    with pytest.raises(InputError, match=r"p\.yaml: axis2\.soft_limits: \[-0\.59, 0\.5\] m must lie within the "
+                                         r"drives' position limits"):
+        check_merged_parameters(beyond, str(path), sc)
+    check_merged_parameters({'axis1': {'ros__parameters': {'soft_limits': {'min_m': -0.3}}}}, str(path), sc)
 
 
 def test_json_documents_hold_no_infinity():

@@ -255,7 +255,7 @@ class AxisNode(GraphNode):
         sample = (float(state.position_m[i]), float(state.applied_thrust_N[i]), self.axis in state.stopped)
         why = run_refusal(state.run_id, self.run_id) or (
             self.state_stream.offer(k) if self.mode == 'realtime' else self.states.offer(k, sample))
-        if why == FUTURE and sample[2] and self.mode == 'lockstep':
+        if why == FUTURE and sample[2] and self._stop_open and self.mode == 'lockstep':
             self._rejoin_stopped(k, sample)
             why = None
         if why is not None:
@@ -372,7 +372,10 @@ class AxisNode(GraphNode):
     def _rejoin_stopped(self, k: int, sample: tuple[float, float, bool]) -> None:
         """Lockstep: our drive has stopped and the sim went on without our commands, so the
         state of sample ``k`` is beyond our window: answer from ``k`` on
-        (:meth:`SequentialInbox.rejoin`); setpoints of earlier samples are dropped."""
+        (:meth:`SequentialInbox.rejoin`); setpoints of earlier samples are dropped. Taken only
+        when the stop is known already (the sim's fault report, or an earlier state, opened
+        it: ``_stop_open``), so one state alone that says so (a forged one, where writers are
+        not judged) moves nothing."""
         skipped = self.states.rejoin(k, sample)
         self.setpoints.skip_to(k)
         if not self.stopped_skips['rejoins']:

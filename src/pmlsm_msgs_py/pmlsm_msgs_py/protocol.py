@@ -221,8 +221,9 @@ class SequentialInbox(Generic[T]):
         sends k + 1 only once sample k is complete, or timed out for the nodes that did not
         answer it), the next sample's message means the expected one is lost: waiting for it
         would stop the receiver for the rest of the run (every later message refused as
-        future). Only one sample is skipped: a message further ahead is never jumped to (a
-        forged one could be), so two lost in a row still stop the receiver. One ahead grants a
+        future). Only one sample is skipped: a message further ahead is not jumped to here (a
+        forged one could be), so two lost in a row still stop the receiver, unless the
+        writer says it went on without it (:meth:`rejoin`). One ahead grants a
         forger nothing new: a forged message for the expected sample itself, coming first, is
         taken as well (judging messages by their writer is issue 27's)."""
         if self.expected == self.first or self.expected in self.held or self.expected + 1 not in self.held:
@@ -241,8 +242,8 @@ class SequentialInbox(Generic[T]):
         stalled, say, while the sim timed its drive out) refused every later message as future
         to the end of the run (coordinator_killed beside two CPU hogs, 2026-12-25: axis2
         refused 1196 states). Skipping costs nothing that could move a motor: the drive of a
-        stopped axis applies no command until its fault is reset, and by then the receiver
-        answers every sample again."""
+        stopped axis applies no command until its fault is reset. (If the fault is reset while
+        the receiver is still behind, the sim times it out again and it rejoins then.)"""
         if k <= self.expected + self.depth:
             return 0
         skipped = k - self.expected
@@ -316,7 +317,8 @@ def span_s(k: int, previous_k: int | None, sample_time_s: float) -> float:
     """The time a controller's sample spans, s: from the previous state it took
     (``previous_k``; None or not older: the first) to state ``k``.
 
-    In lockstep every state is taken, so this is one sample time. In real time a stall makes
+    In lockstep every state is taken, so this is one sample time (but after a lost state,
+    :meth:`SequentialInbox.skip_lost`, or a rejoin, :meth:`SequentialInbox.rejoin`). In real time a stall makes
     the drives step the slots that passed with the command they hold, and the next state
     taken is some samples on: a controller's derivatives, integrals and filters must span
     those samples, not one. Taken as one sample, a gap of three tripled the axes' velocity

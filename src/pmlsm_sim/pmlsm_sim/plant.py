@@ -465,7 +465,9 @@ class DrivePlant:
         return self.force_constant * self.state[:, I_Q]
 
     def reset(self, position_m: Sequence[float] | None = None) -> None:
-        """Stop every axis with zero current, at the given positions (default 0), m."""
+        """Stop every axis with zero current, at the given positions (default the start
+        position START_POSITION_M), m."""
         self.state[:] = 0.0
+        self.state[:, X] = START_POSITION_M
         if position_m is not None:
             self.state[:, X] = self._per_axis(position_m, 0.0, 'position_m')

@@ -333,12 +333,13 @@ class SimNode(GraphNode):
         faulted = self.drives.faulted        # said in the sample itself, as a drive's status word
         stopped = tuple(a for a, f in zip(self.names, faulted) if f) if faulted.any() else ()
         state = DriveState(stamp_ns, self.names, y, velocity, self.applied_thrust, self.run_id, stopped)
+        publish_start = time.perf_counter_ns()
         self.state_pub.publish_view(state, lambda: state.to_msg(intra.reusable(self.state_pub, self._state_msg)))
         # The lockstep wait for the commands starts once the state is out: a publish can block
         # in DDS (Fast DDS holds a write for 1.0 s on the shared-memory port of a reader whose
         # process was killed, measured 2026-12-25), and that time is not the nodes' to answer in.
         self._waiting_since = time.monotonic()
-        self._slowest_publish(k, (time.perf_counter_ns() - self._published_at) * 1e-9)
+        self._slowest_publish(k, (time.perf_counter_ns() - publish_start) * 1e-9)
 
     def _slowest_publish(self, k: int, took_s: float) -> None:
         """Keep the slowest publish of a state (and its sample); say one that took longer than

@@ -280,7 +280,7 @@ class Launcher:
                                  self.run_id)
         if self._params_extra is not None:
             params = merge_parameters(params, self._params_extra, f'parameter file {self.params_override}')
-            check_merged_parameters(params, f'parameter file {self.params_override}')
+            check_merged_parameters(params, f'parameter file {self.params_override}', self.scenario)
         params_file = out / 'params.yaml'
         params_file.write_text(dump_yaml(params))
         return params_file

@@ -9,11 +9,12 @@ import math
 from pathlib import Path
 
 import yaml
+from pmlsm_axis.limits import SoftLimitConfig
 
 from ..cabinet import cabinet_parameters
 from .engine import axis_configs
-from .errors import InputError
-from .scenario import SECTIONS, Scenario
+from .errors import InputError, ScenarioError
+from .scenario import SECTIONS, Scenario, check_soft_limits
 from .yamlfile import read_yaml
 
 class _NoAliasDumper(yaml.SafeDumper):
@@ -142,6 +143,8 @@ def _parameter_groups() -> dict[str, type]:
 LAUNCHER_OWNED = {'run_id': 'a new id per run', 'mode': '--mode', 'axes': "the scenario's axes",
                   'output_dir': '--out', 'sample_time_s': "the scenario's sample_time_s",
                   'use_sim_time': '--mode: lockstep runs on /clock, real time on the wall clock'}
+#: The same, for fields inside a group: (group, field) -> where it comes from.
+LAUNCHER_OWNED_FIELDS = {('identification', 'sample_time_s'): "the scenario's sample_time_s"}
 
 
 def read_parameter_file(path: Path, nodes: list[str] | None = None) -> dict:
@@ -176,6 +179,9 @@ def read_parameter_file(path: Path, nodes: list[str] | None = None) -> dict:
             if key in groups and isinstance(value, dict):
                 declared = specs(groups[key])
                 for name, item in value.items():
+                    if (key, name) in LAUNCHER_OWNED_FIELDS:
+                        raise InputError(f'{source}: {node}.{key}.{name}: set by pmlsm launch for every node alike '
+                                         f'({LAUNCHER_OWNED_FIELDS[key, name]}); a parameter file cannot change it')
                     if name not in declared:
                         raise InputError(f'{source}: {node}.{key}.{name}: unknown parameter; allowed: '
                                          f'{", ".join(declared)}')
@@ -199,9 +205,11 @@ def _ros_typed(value: object, kind: object) -> object:
     return float(value) if kind is float and isinstance(value, int) and not isinstance(value, bool) else value
 
 
-def check_merged_parameters(params: dict, source: str) -> None:
+def check_merged_parameters(params: dict, source: str, sc: Scenario | None = None) -> None:
     """The rules that tie a group's fields together (``fuzzy.gain_min <= gain_max``, ...),
-    on the parameters as the nodes will get them, before any node starts."""
+    on the parameters as the nodes will get them, before any node starts; with the scenario
+    ``sc``, an axis's soft limits against its drives and start position as well (the rule the
+    scenario's own obey, :func:`.scenario.check_soft_limits`)."""
     groups = _parameter_groups()
     for node, section in params.items():
         for key, value in section['ros__parameters'].items():
@@ -210,9 +218,12 @@ def check_merged_parameters(params: dict, source: str) -> None:
                 continue
             fields = {f.name for f in dataclasses.fields(cls)}
             try:
-                cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in value.items() if k in fields})
-            except (ValueError, TypeError) as exc:
-                raise InputError(f'{source}: {node}.{key}: {exc}') from None
+                config = cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in value.items() if k in fields})
+                if cls is SoftLimitConfig and sc is not None:
+                    check_soft_limits(config, sc, f'{node}.{key}')
+            except (ValueError, TypeError, ScenarioError) as exc:
+                raise InputError(f'{source}: {node}.{key}: {exc}' if not str(exc).startswith(f'{node}.{key}')
+                                 else f'{source}: {exc}') from None
 
 
 def merge_parameters(params: dict, override: object, source: str) -> dict:

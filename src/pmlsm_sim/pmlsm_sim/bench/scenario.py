@@ -281,19 +281,7 @@ def scenario_from_dict(data: object, overrides: dict | None = None) -> Scenario:
     sc.controller = _top(data, 'controller')
     for key, cls in SECTIONS.items():           # every section that is one config dataclass
         setattr(sc, key, _dataclass_from(key, cls, data.get(key)))
-    soft, drive = sc.soft_limits, sc.drive_limits
-    margin = limit_margin_m(drive, sc.quick_stop, sc.nominal_motors, sc.sample_time_s)
-    if soft.min_m < drive.position_min_m + margin or soft.max_m > drive.position_max_m - margin:
-        raise ScenarioError(f'soft_limits: [{soft.min_m:g}, {soft.max_m:g}] m must lie within the drives\' position '
-                            f'limits drive_limits: [{drive.position_min_m:g}, {drive.position_max_m:g}] m by at least '
-                            f'{margin:.3g} m: the drives look ahead by a stop from drive_limits.max_velocity_mps = '
-                            f'{drive.max_velocity_mps:g} m/s at quick_stop.decel_mps2 = {sc.quick_stop.decel_mps2:g} '
-                            "m/s^2 (or 80 % of a drive's peak thrust, if less), starting 3 sample_time_s = "
-                            f'{3 * sc.sample_time_s:g} s late')
-    if not soft.min_m < START_POSITION_M < soft.max_m:
-        raise ScenarioError(f'soft_limits: [{soft.min_m:g}, {soft.max_m:g}] m must contain the movers\' start '
-                            f'position {START_POSITION_M:g} m (every mover starts there): a mover outside its soft '
-                            'limits is braked from the first sample and cannot follow the reference')
+    check_soft_limits(sc.soft_limits, sc)
     substeps = sc.current_loop.rate_hz * sc.sample_time_s
     if abs(substeps - round(substeps)) > 1e-9 * max(substeps, 1.0) or round(substeps) < 1:
         raise ScenarioError(f'current_loop.rate_hz = {sc.current_loop.rate_hz!r}: must be a whole multiple of the '
@@ -312,6 +300,25 @@ def scenario_from_dict(data: object, overrides: dict | None = None) -> Scenario:
         raise ScenarioError(str(exc)) from None
     return sc
 
+
+def check_soft_limits(soft: SoftLimitConfig, sc: Scenario, where: str = 'soft_limits') -> None:
+    """The soft limits' rules against the scenario's drives, for the scenario's own and for an
+    axis's from a parameter file (``where`` names them): within the drives' position limits by
+    the margin their look-ahead needs (:func:`..drives.limit_margin_m`), and around the movers'
+    start position (:data:`..plant.START_POSITION_M`). Raises ScenarioError."""
+    drive = sc.drive_limits
+    margin = limit_margin_m(drive, sc.quick_stop, sc.nominal_motors, sc.sample_time_s)
+    if soft.min_m < drive.position_min_m + margin or soft.max_m > drive.position_max_m - margin:
+        raise ScenarioError(f'{where}: [{soft.min_m:g}, {soft.max_m:g}] m must lie within the drives\' position '
+                            f'limits drive_limits: [{drive.position_min_m:g}, {drive.position_max_m:g}] m by at least '
+                            f'{margin:.3g} m: the drives look ahead by a stop from drive_limits.max_velocity_mps = '
+                            f'{drive.max_velocity_mps:g} m/s at quick_stop.decel_mps2 = {sc.quick_stop.decel_mps2:g} '
+                            "m/s^2 (or 80 % of a drive's peak thrust, if less), starting 3 sample_time_s = "
+                            f'{3 * sc.sample_time_s:g} s late')
+    if not soft.min_m < START_POSITION_M < soft.max_m:
+        raise ScenarioError(f'{where}: [{soft.min_m:g}, {soft.max_m:g}] m must contain the movers\' start '
+                            f'position {START_POSITION_M:g} m (every mover starts there): a mover outside its soft '
+                            'limits is braked from the first sample and cannot follow the reference')
 
 def _check_reference(ref: dict, kind: str) -> None:
     """Check the fields of a reference of ``kind`` against their declarations."""
