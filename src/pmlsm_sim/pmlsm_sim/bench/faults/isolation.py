@@ -345,17 +345,20 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
 
 
 def case_foreign_publisher(out: Path, domain: int, other: int) -> dict:
-    """Lockstep: a stray node writes setpoints (every axis to 0.2 m, no run id) mid-run. Every
-    axis refuses them, the stray writer is named (ERROR foreign_writer) and every axis held;
-    once it has gone the faults and the hold are reset and the run completes."""
+    """Lockstep: a stray node writes setpoints (every axis to 0.2 m, no run id) mid-run.
+    Once every axis has reported it (ERROR foreign_writer, every axis held), it sends 10;
+    every axis refuses them and the stray writer is named; once it has gone the faults and
+    the hold are reset and the run completes."""
     from pmlsm_msgs_py.views import Setpoint
     from trajectory_msgs.msg import JointTrajectory
 
     from pmlsm_msgs_py import topics
-    # 10 s, not 3: the stray writer must match the axes' readers while the graph still runs,
-    # and the composed lockstep graph got faster (in-process views): a fresh-clone suite run
-    # of 2026-12-21 saw the 3 s run end before it matched, twice.
-    data = derive('paper-noload-vgacc', duration_s=10.0, reference=FAST_SQUARE, metrics=SHORT_SS)
+    # 30 s of samples, not 3 or 10: the stray writer must be discovered by the axes and the
+    # resets made while the graph still runs, and the composed lockstep graph runs at about
+    # 3 x real time: a fresh-clone suite run of 2026-12-21 saw the 3 s run end before the
+    # writer matched, twice; one of 2026-12-25 saw the axes discover it 2 s after it had
+    # matched their readers, and the 10 s run (3.2 s of wall time) ended before the resets.
+    data = derive('paper-noload-vgacc', duration_s=30.0, reference=FAST_SQUARE, metrics=SHORT_SS)
     sc = write_scenario(out, data)
     probe = Probe(domain)
     graph = Graph(out, domain, sc, mode='lockstep', monitors=1, extra=(TRUST,))   # the writer check and its hold
@@ -365,12 +368,16 @@ def case_foreign_publisher(out: Path, domain: int, other: int) -> dict:
         graph.wait_for_motion()
         probe.wait_until(lambda: probe.sample > 300, 60, 'sample 300')
         stray, pub = make_injector(domain, 'stray_tool', JointTrajectory, topics.SETPOINT, AXES)
+        # The writer's side matched the axes' readers; theirs match it once the axes'
+        # participant has discovered it, which is also when the axes report it. Sent before
+        # (2026-12-25, a fresh clone: the axes discovered it 2 s later), the 10 setpoints
+        # reached no axis: a volatile topic keeps nothing for a reader that matches late.
+        probe.wait_until(lambda: all(probe.fault(a, a, code='foreign_writer') is not None for a in AXES), 20,
+                         'the foreign writer reported by every axis')
+        reported = probe.fault('axis1', 'axis1', code='foreign_writer')
         now = probe.sample
         for i in range(10):
             pub.publish(Setpoint((now + 1 + i) * 1_000_000, list(AXES), 0.2, 0.0, 0.0, np.zeros(3)).to_msg())
-        probe.wait_until(lambda: probe.fault('axis1', 'axis1', code='foreign_writer') is not None, 20,
-                         'the foreign writer reported')
-        reported = probe.fault('axis1', 'axis1', code='foreign_writer')
         # Its node's name reaches the graph a little after the writer itself: reported again then.
         probe.wait_until(lambda: probe.reported('stray_tool'), 10, "the stray writer's node named")
         stray.close()
