@@ -336,8 +336,9 @@ class SimNode(GraphNode):
         publish_start = time.perf_counter_ns()
         self.state_pub.publish_view(state, lambda: state.to_msg(intra.reusable(self.state_pub, self._state_msg)))
         # The lockstep wait for the commands starts once the state is out: a publish can block
-        # in DDS (Fast DDS holds a write for 1.0 s on the shared-memory port of a reader whose
-        # process was killed, measured 2026-12-25), and that time is not the nodes' to answer in.
+        # (1.000 s measured on 2026-12-25 for the first state after a reader's process was
+        # killed; Fast DDS's shared-memory health check fits, not proven), and that time is
+        # not the nodes' to answer in.
         self._waiting_since = time.monotonic()
         self._slowest_publish(k, (time.perf_counter_ns() - publish_start) * 1e-9)
 
