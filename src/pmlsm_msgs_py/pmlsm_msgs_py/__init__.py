@@ -13,9 +13,20 @@ one per sample interval. Every matrix here is tiny, so importing any of the five
 imports this one first) asks OpenBLAS for one thread: ``OPENBLAS_NUM_THREADS=1`` before
 numpy loads it, unless the user set the variable, and :func:`.blas.limit` where numpy was
 loaded before (:mod:`.blas`).
+
+Loopback UDP, not shared memory, between the graph's processes: importing any of the five
+packages gives this process's Fast DDS the graph's profiles file (:mod:`.dds_profiles`:
+its readers receive over 127.0.0.1 UDP only, because a process killed at the wrong moment
+can leave a shared-memory port locked and every later write to it waiting for good),
+unless a profiles file is already given. It must come before the process's first
+participant (``rclpy.init``), as every entry point of the project does by importing it.
 """
 import os as _os
 import sys as _sys
+
+from .dds_profiles import default_to_graph as _default_to_graph
+
+_default_to_graph()
 
 _os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 if 'numpy' in _sys.modules and _os.environ['OPENBLAS_NUM_THREADS'] == '1':     # loaded before us

@@ -79,7 +79,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile
 from rclpy.serialization import serialize_message
 
-from . import writers
+from . import dds_profiles, writers
 from .cdr import UnsupportedType, encoder_of
 from .rcl_c import RcutilsAllocator as _RcutilsAllocator
 from .rcl_c import SerializedMessage as _SerializedMessage
@@ -91,9 +91,9 @@ __all__ = ['PROFILE', 'PROFILE_VARIABLES', 'CountingPublisher', 'IntraProcessBus
            'use_composed_profile', 'use_profile']
 
 #: Fast DDS profile of a composed process: its readers do not match its own writers.
-PROFILE = Path(__file__).with_name('composed_profile.xml')
+PROFILE = dds_profiles.COMPOSED
 #: The environment variables through which Fast DDS finds a profiles file (either name).
-PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+PROFILE_VARIABLES = dds_profiles.VARIABLES
 
 _BUSES: 'weakref.WeakKeyDictionary[object, IntraProcessBus]' = weakref.WeakKeyDictionary()   # context -> bus
 # What create_publisher / create_subscription made for each node (published(), refused_from_outside()).
@@ -650,13 +650,8 @@ def reusable(publisher, msg: Any) -> Any | None:
 def use_profile(profile: Path) -> bool:
     """Give this process's Fast DDS the profiles file ``profile``, unless the user already
     gives it one of their own; call it before ``rclpy.init``. Returns whether ``profile``
-    is set."""
-    given = {os.environ.get(v) for v in PROFILE_VARIABLES} - {None, ''}
-    if given and given != {str(profile)}:
-        return False
-    for variable in PROFILE_VARIABLES:
-        os.environ[variable] = str(profile)
-    return True
+    is set (:func:`pmlsm_msgs_py.dds_profiles.use`)."""
+    return dds_profiles.use(profile)
 
 
 def use_composed_profile() -> bool:

@@ -30,7 +30,6 @@ import signal
 import sys
 import threading
 import time
-from pathlib import Path
 from typing import Sequence
 
 import rclpy
@@ -43,8 +42,9 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from . import dds_profiles
 from .bag import BagError, qos_profile_dict, qos_profiles_yaml
-from .intra import PROFILE_VARIABLES, use_profile
+from .intra import use_profile
 
 __all__ = ['BagRecorder', 'RecorderError', 'adapt_qos_to_publishers', 'message_class',
            'qos_to_dict', 'main']
@@ -109,20 +109,18 @@ def qos_to_dict(qos: QoSProfile) -> dict:
 
 
 #: Fast DDS profile of the recorder's readers: no limit on the samples they keep.
-PROFILE = Path(__file__).with_name('recorder_profile.xml')
+PROFILE = dds_profiles.RECORDER
 
 
 #: Fast DDS profile of the graph's writers while an outside recorder records them: a
 #: heartbeat every 10 ms, so that the sim's waits for the recorder's acknowledgements are short.
-WRITER_PROFILE = Path(__file__).with_name('recorded_writer_profile.xml')
+WRITER_PROFILE = dds_profiles.RECORDED_WRITERS
 
 
 def recorded_writers_environment(env: dict[str, str]) -> dict[str, str]:
     """``env`` for a graph process that an outside recorder records: with
-    :data:`WRITER_PROFILE`, unless ``env`` already gives Fast DDS a profiles file."""
-    if any(env.get(v) for v in PROFILE_VARIABLES):
-        return env
-    return {**env, **{v: str(WRITER_PROFILE) for v in PROFILE_VARIABLES}}
+    :data:`WRITER_PROFILE`, unless ``env`` gives Fast DDS a profiles file of the user's own."""
+    return dds_profiles.with_profile(env, WRITER_PROFILE)
 
 
 def use_unbounded_readers() -> bool:

@@ -24,6 +24,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from pmlsm_msgs_py import dds_profiles
+
 from .engine import RunResult
 from .launch import LaunchError, Launcher, node_command, ros_environment
 from .scenario import load_scenario
@@ -97,6 +99,7 @@ def run_two_hosts(name: str, out: Path, duration_s: float | None = None, domain_
             env = ros_environment(out, domain_id)
             env.update({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET', 'ROS_STATIC_PEERS': peer,
                         'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'})
+            env = dds_profiles.with_profile(env)   # no loopback-only profile across hosts
             for node, package, exe in nodes:
                 cmd = ['ip', 'netns', 'exec', ns, *node_command(package, exe, [
                     '--ros-args', '--params-file', str(params), '-r', f'__node:={node}'])]

@@ -42,6 +42,7 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from pmlsm_msgs_py import dds_profiles
 from pmlsm_msgs_py.domains import DomainBusy, RunLock, claim_domain, remove_run_key, write_run_key
 from pmlsm_msgs_py.graph_params import KEY_ENV, MANAGED_ENV, new_run_key
 from pmlsm_msgs_py.realtime import RealtimeRequest
@@ -86,7 +87,8 @@ MANAGED = {MANAGED_ENV: 'managed'}
 
 
 def ros_environment(out: Path, domain_id: int) -> dict[str, str]:
-    """Environment of every node: own domain, localhost-only discovery, logs in the run dir."""
+    """Environment of every node: own domain, localhost-only discovery, logs in the run dir,
+    the graph's Fast DDS profile (loopback UDP, no shared memory)."""
     env = dict(os.environ)
     env.pop(KEY_ENV, None)           # a run's key reaches only the processes it is given to
     prefix = sys.prefix
@@ -95,7 +97,7 @@ def ros_environment(out: Path, domain_id: int) -> dict[str, str]:
     paths = [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     if prefix not in paths:
         env['AMENT_PREFIX_PATH'] = os.pathsep.join([prefix, *paths])
-    return env
+    return dds_profiles.with_profile(env)      # loopback UDP only (pmlsm_msgs_py.dds_profiles)
 
 
 def node_command(package: str, executable: str, extra: list[str]) -> list[str]:
