@@ -400,6 +400,9 @@ def test_parameter_file_is_checked_before_anything_starts(tmp_path):
                                r"axis2\.sample_time_s: .*the scenario's sample_time_s"),
              'use_sim_time': (b'identifier:\n  ros__parameters:\n    use_sim_time: true\n',
                               r'identifier\.use_sim_time: .*--mode'),
+             'run_samples': (b'coordinator:\n  ros__parameters:\n    run_samples: 10\n',
+                             r"coordinator\.run_samples: .*the scenario's duration_s / sample_time_s"),
+             'axis': (b'axis1:\n  ros__parameters:\n    axis: axis2\n', r"axis1\.axis: .*the axis node's name"),
              'identification_period': (b'identifier:\n  ros__parameters:\n    identification: {sample_time_s: 0.002}\n',
                                        r"identifier\.identification\.sample_time_s: set by pmlsm launch .*"
                                        r"the scenario's sample_time_s")}

@@ -336,9 +336,10 @@ class SimNode(GraphNode):
         publish_start = time.perf_counter_ns()
         self.state_pub.publish_view(state, lambda: state.to_msg(intra.reusable(self.state_pub, self._state_msg)))
         # The lockstep wait for the commands starts once the state is out: a publish can block
-        # (1.000 s measured on 2026-12-25 for the first state after a reader's process was
-        # killed; Fast DDS's shared-memory health check fits, not proven), and that time is
-        # not the nodes' to answer in.
+        # (1.000 s once, and for good in a CI run, after a reader's process was killed, both
+        # through Fast DDS shared memory, which the graph no longer uses: dds_profiles; a
+        # reader outside the graph may still offer it), and that time is not the nodes' to
+        # answer in.
         self._waiting_since = time.monotonic()
         self._slowest_publish(k, (time.perf_counter_ns() - publish_start) * 1e-9)
 
@@ -350,7 +351,8 @@ class SimNode(GraphNode):
         self.slowest_publish = (k, took_s)
         if took_s > SLOW_PUBLISH_S:
             self.get_logger().warning(f'publishing the drive state of sample {k} took {took_s:.3f} s '
-                                      '(the write was held in DDS; a reader whose process died can hold it)')
+                                      '(the write was held in DDS: a reader that takes it through shared memory, '
+                                      'and whose process died, can hold it; see pmlsm_msgs_py.dds_profiles)')
 
     def match_needs(self) -> list[MatchNeed]:
         n = len(self.names)     # the state's readers: every axis, the identifier, the coordinator

@@ -142,7 +142,9 @@ def _parameter_groups() -> dict[str, type]:
 #: /clock in a real-time run). Name -> where it comes from.
 LAUNCHER_OWNED = {'run_id': 'a new id per run', 'mode': '--mode', 'axes': "the scenario's axes",
                   'output_dir': '--out', 'sample_time_s': "the scenario's sample_time_s",
-                  'use_sim_time': '--mode: lockstep runs on /clock, real time on the wall clock'}
+                  'use_sim_time': '--mode: lockstep runs on /clock, real time on the wall clock',
+                  'run_samples': "the scenario's duration_s / sample_time_s (--duration)",
+                  'axis': "the axis node's name"}
 #: The same, for fields inside a group: (group, field) -> where it comes from.
 LAUNCHER_OWNED_FIELDS = {('identification', 'sample_time_s'): "the scenario's sample_time_s"}
 
