@@ -43,9 +43,9 @@ def shared_memory_ports(pid: int) -> set[str]:
 
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize('layout, expected', [
-    (['--composed', '--separate', 'coordinator'], {'composed', 'coordinator_node'}),
+    (['--composed', '--separate', 'coordinator', '--record'], {'composed', 'coordinator_node', 'recorder'}),
     (['--record'], {'sim_node', 'axis_node', 'identifier_node', 'coordinator_node', 'recorder'}),
-], ids=['composed-and-a-separate-node', 'process-per-node-recorded'])
+], ids=['composed-and-a-separate-node-recorded', 'process-per-node-recorded'])
 def test_no_process_of_the_graph_maps_a_shared_memory_port(tmp_path, ros_domain, reap, layout, expected):
     out = tmp_path / 'run'
     env = {k: v for k, v in os.environ.items() if k not in ('FASTRTPS_DEFAULT_PROFILES_FILE',

@@ -128,7 +128,8 @@ def test_the_recorded_writers_profile_shortens_the_heartbeat_unless_the_user_has
     assert env['FASTDDS_DEFAULT_PROFILES_FILE'] == env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(WRITER_PROFILE)
     assert env['ROS_DOMAIN_ID'] == '5'
     own = {'FASTDDS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'}
-    assert recorded_writers_environment(own) == own
+    # the user's file stays, given under the name Fast DDS 2.14 reads as well
+    assert recorded_writers_environment(own) == {**own, 'FASTRTPS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'}
 
 
 def test_the_recorders_executor_thread_keeps_what_ended_it():

@@ -14,18 +14,22 @@ are dropped. So on one host each process's profile gives its participant one def
 unicast locator, UDPv4 on 127.0.0.1: its readers receive over loopback UDP only, and the
 graph's writers, which send to the locators a reader announces, reach them so.
 
-Every process that imports the package gets the plain graph profile unless a profiles file
-is already given (:func:`default_to_graph`, from the package's ``__init__``, which every
-entry point imports before ``rclpy.init``). A process with a role of its own takes that
-role's file, with the same locator added (:func:`use`, :func:`with_profile`): the composed
-process (:data:`COMPOSED`), the recorder (:data:`RECORDER`), writers that an outside
-recorder records (:data:`RECORDED_WRITERS`). The files with the locator are written once
-per content to a directory of the user's own under the temporary directory. Under any other
-discovery range (across hosts, :mod:`pmlsm_sim.bench.hosts`) a process gets its role's file
-as shipped (or none), because a loopback locator would cut it off from the other host;
-there ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` keeps shared memory out, which rmw honours there.
+Every process started by ``pmlsm launch`` gets it (:func:`pmlsm_sim.bench.launch.ros_environment`),
+and so does every process that imports the package with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+in its environment, unless a profiles file is given already (:func:`default_to_graph`, from
+the package's ``__init__``, which every entry point imports before ``rclpy.init``; an entry
+point that sets the range itself calls it again). A process with roles of its own adds each
+role's file to what it has (:func:`use`): the composed process (:data:`COMPOSED`), the
+recorder (:data:`RECORDER`), writers that an outside recorder records
+(:data:`RECORDED_WRITERS`); a composed process recorded from outside keeps both. The files
+so made are written once per content to a directory of the user's own under the temporary
+directory. Where the graph is not on one host (another discovery range, or a static peer
+that is not a loopback address) no loopback locator is added, because it would cut the
+process off from the other host; across hosts (:mod:`pmlsm_sim.bench.hosts`)
+``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` keeps shared memory out, which rmw honours there.
 
-A profiles file of the user's own always wins: then the user decides the transport. A
+A profiles file of the user's own always wins: then the user decides the transport (one given
+only as ``FASTDDS_DEFAULT_PROFILES_FILE`` is copied to the name Fast DDS 2.14 reads). A
 reader outside the graph that offers shared memory (a plain ``ros2 topic echo`` run without
 these profiles) is still written to through it (doc/known-gaps.md).
 
@@ -33,8 +37,11 @@ Pure standard library, no rclpy: the engine's Dask workers import the package to
 """
 from __future__ import annotations
 
+import functools
 import hashlib
+import ipaddress
 import os
+import sys
 import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, MutableMapping
@@ -52,14 +59,20 @@ RECORDER = _HERE / 'recorder_profile.xml'
 RECORDED_WRITERS = _HERE / 'recorded_writer_profile.xml'
 #: The roles with a profiles file of their own, as shipped.
 ROLES = (COMPOSED, RECORDER, RECORDED_WRITERS)
-#: The environment variables through which Fast DDS finds a profiles file (either name;
-#: the Fast DDS 2.14 of Jazzy reads the first).
+#: The environment variables through which Fast DDS finds a profiles file (the Fast DDS 2.14
+#: of Jazzy reads the first only; Fast DDS 3 the second).
 VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 #: The one unicast locator of a participant on one host.
 LOOPBACK = '127.0.0.1'
 _RANGE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+_PEERS = 'ROS_STATIC_PEERS'
+_PREFIX = 'pmlsm-profile-'           # the files made here
 _NS = 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'
 _EMPTY = f'<dds xmlns="{_NS}"><profiles/></dds>'
+
+
+def _tag(name: str) -> str:
+    return f'{{{_NS}}}{name}'
 
 
 def given(env: Mapping[str, str]) -> set[str]:
@@ -67,29 +80,42 @@ def given(env: Mapping[str, str]) -> set[str]:
     return {env[v] for v in VARIABLES if env.get(v)}
 
 
+def _loopback_peer(peer: str) -> bool:
+    if peer.strip().lower() == 'localhost':
+        return True
+    try:
+        return ipaddress.ip_address(peer.strip()).is_loopback
+    except ValueError:
+        return False
+
+
 def loopback_only(env: Mapping[str, str]) -> bool:
-    """Whether ``env``'s discovery range keeps the graph on this host (``LOCALHOST``)."""
-    return env.get(_RANGE, '').strip().upper() == 'LOCALHOST'
+    """Whether ``env`` keeps the graph on this host: discovery range ``LOCALHOST`` and no
+    static peer (``ROS_STATIC_PEERS``, which rmw adds under that range too) off it."""
+    peers = [p for p in env.get(_PEERS, '').split(';') if p.strip()]
+    return env.get(_RANGE, '').strip().upper() == 'LOCALHOST' and all(_loopback_peer(p) for p in peers)
 
 
+@functools.cache
 def _generated_dir() -> Path:
-    """This user's directory of the files with the loopback locator (mode 0700; a fresh one
-    where the usual name is taken by someone else)."""
+    """This user's directory of the files made here (mode 0700; once per process a fresh one,
+    with a warning, where the usual name is someone else's or open to others)."""
     path = Path(tempfile.gettempdir()) / f'pmlsm-dds-profiles-{os.getuid()}'
     try:
         path.mkdir(mode=0o700, exist_ok=True)
         info = path.lstat()
         if path.is_symlink() or info.st_uid != os.getuid() or info.st_mode & 0o077:
-            raise PermissionError(path)
-    except OSError:
+            raise PermissionError(f'{path}: not a directory of this user\'s alone')
+    except OSError as exc:
         path = Path(tempfile.mkdtemp(prefix='pmlsm-dds-profiles-'))
+        print(f'pmlsm: {exc}; the Fast DDS profiles go to {path}', file=sys.stderr)
     return path
 
 
 def ours(path: str) -> bool:
-    """Whether ``path`` is one of the project's profiles files (shipped or generated)."""
+    """Whether ``path`` is one of the project's profiles files (shipped or made here)."""
     p = Path(path)
-    return p in ROLES or p.name.startswith('pmlsm-loopback-')
+    return p in ROLES or p.name.startswith(_PREFIX)
 
 
 def users_own(env: Mapping[str, str]) -> bool:
@@ -97,42 +123,61 @@ def users_own(env: Mapping[str, str]) -> bool:
     return any(not ours(p) for p in given(env))
 
 
-def _with_loopback(text: str) -> str:
-    """A profiles file's text with the loopback locator as its participant's default
-    unicast locator list (a default participant profile added where it has none)."""
+def _merged(base: Path | None, role: Path | None) -> ET.Element:
+    """The profiles of ``base`` (one of ours, or none) with ``role``'s default profiles in
+    place of those of the same kind (participant, data_writer, data_reader)."""
     ET.register_namespace('', _NS)
-    root = ET.fromstring(text)
-    profiles = root.find(f'{{{_NS}}}profiles')
+    root = ET.fromstring(base.read_text() if base is not None else _EMPTY)
+    profiles = root.find(_tag('profiles'))
     if profiles is None:
-        profiles = ET.SubElement(root, f'{{{_NS}}}profiles')
-    participant = next((p for p in profiles.findall(f'{{{_NS}}}participant')
+        profiles = ET.SubElement(root, _tag('profiles'))
+    shipped = ET.fromstring(role.read_text()).find(_tag('profiles')) if role is not None else None
+    if shipped is not None:
+        for element in list(shipped):
+            if element.get('is_default_profile') == 'true':
+                for old in [e for e in profiles if e.tag == element.tag and e.get('is_default_profile') == 'true']:
+                    profiles.remove(old)
+            profiles.append(element)
+    return root
+
+
+def _set_loopback(root: ET.Element, on: bool) -> None:
+    """The default participant's default unicast locators: the loopback one only (``on``),
+    or none of ours (the participant's own default)."""
+    profiles = root.find(_tag('profiles'))
+    assert profiles is not None
+    participant = next((p for p in profiles.findall(_tag('participant'))
                         if p.get('is_default_profile') == 'true'), None)
     if participant is None:
-        participant = ET.Element(f'{{{_NS}}}participant',
+        if not on:
+            return
+        participant = ET.Element(_tag('participant'),
                                  {'profile_name': 'pmlsm_graph_participant', 'is_default_profile': 'true'})
         profiles.insert(0, participant)
-    rtps = participant.find(f'{{{_NS}}}rtps')
+    rtps = participant.find(_tag('rtps'))
     if rtps is None:
-        rtps = ET.SubElement(participant, f'{{{_NS}}}rtps')
-    for old in rtps.findall(f'{{{_NS}}}defaultUnicastLocatorList'):
+        rtps = ET.SubElement(participant, _tag('rtps'))
+    for old in rtps.findall(_tag('defaultUnicastLocatorList')):
         rtps.remove(old)
-    locators = ET.Element(f'{{{_NS}}}defaultUnicastLocatorList')
-    address = ET.SubElement(ET.SubElement(ET.SubElement(locators, f'{{{_NS}}}locator'), f'{{{_NS}}}udpv4'),
-                            f'{{{_NS}}}address')
-    address.text = LOOPBACK
-    rtps.insert(0, locators)
-    return '<?xml version="1.0" encoding="UTF-8" ?>\n' + ET.tostring(root, encoding='unicode') + '\n'
+    if on:
+        locators = ET.Element(_tag('defaultUnicastLocatorList'))
+        udp = ET.SubElement(ET.SubElement(locators, _tag('locator')), _tag('udpv4'))
+        ET.SubElement(udp, _tag('address')).text = LOOPBACK
+        rtps.insert(0, locators)
 
 
-def profile_for(role: Path | None, env: Mapping[str, str]) -> Path | None:
-    """The profiles file of a process of ``role`` (None: a plain graph process) under
-    ``env``'s discovery range: on one host the role's file with the loopback locator
-    (written if not there yet), else the role's file as shipped (None for a plain one)."""
-    if not loopback_only(env):
+def profile_for(role: Path | None, env: Mapping[str, str], base: Path | None = None) -> Path | None:
+    """The profiles file of a process of ``role`` (None: a plain graph process) that has
+    ``base`` (one of ours) already, under ``env``: with the loopback locator where the graph
+    is on one host (:func:`loopback_only`). Off one host and with no ``base``: the role's
+    file as shipped (None for a plain one). A file made here is written once per content."""
+    on = loopback_only(env)
+    if base is None and not on:
         return role
-    text = _with_loopback(role.read_text() if role is not None else _EMPTY)
-    name = 'graph' if role is None else role.stem
-    path = _generated_dir() / f'pmlsm-loopback-{name}-{hashlib.sha256(text.encode()).hexdigest()[:12]}.xml'
+    root = _merged(base, role)
+    _set_loopback(root, on)
+    text = '<?xml version="1.0" encoding="UTF-8" ?>\n' + ET.tostring(root, encoding='unicode') + '\n'
+    path = _generated_dir() / f'{_PREFIX}{hashlib.sha256(text.encode()).hexdigest()[:16]}.xml'
     if not path.exists():
         partial = path.with_suffix(f'.{os.getpid()}.part')
         partial.write_text(text)
@@ -140,14 +185,25 @@ def profile_for(role: Path | None, env: Mapping[str, str]) -> Path | None:
     return path
 
 
-def use(role: Path | None, env: MutableMapping[str, str] = os.environ) -> bool:
+def use(role: Path | None, env: MutableMapping[str, str] = os.environ, keep: bool = True) -> bool:
     """Give ``env`` (this process's environment by default; call it before ``rclpy.init``:
     Fast DDS reads the file when the process's first participant is made) the profiles file
-    of ``role`` (:func:`profile_for`). Returns whether the project's file is in use (False:
-    the user's own stays)."""
+    of ``role`` (:func:`profile_for`), on top of the roles of the file of ours it has
+    (``keep``; else from none). Returns whether a file of the project's is in use (False:
+    the user's own stays, or the file could not be written: a warning says so)."""
     if users_own(env):
+        lone = [env[v] for v in VARIABLES if env.get(v)]
+        if len(lone) == 1:                # one name given: Fast DDS 2.14 reads only the first
+            for variable in VARIABLES:
+                env[variable] = lone[0]
         return False
-    path = profile_for(role, env)
+    current = next(iter(given(env)), None) if keep else None
+    base = Path(current) if current is not None and Path(current).is_file() else None
+    try:
+        path = profile_for(role, env, base)
+    except (OSError, ET.ParseError) as exc:
+        print(f'pmlsm: no Fast DDS profile for this process ({exc}); it may use shared memory', file=sys.stderr)
+        return False
     for variable in VARIABLES:
         if path is None:
             env.pop(variable, None)
@@ -156,11 +212,10 @@ def use(role: Path | None, env: MutableMapping[str, str] = os.environ) -> bool:
     return path is not None
 
 
-def with_profile(env: Mapping[str, str], role: Path | None = None) -> dict[str, str]:
-    """A copy of ``env`` with the profiles file of ``role`` for ``env``'s discovery range
-    (:func:`use`); ``env`` as it is where the user gives a file of their own."""
+def with_profile(env: Mapping[str, str], role: Path | None = None, keep: bool = True) -> dict[str, str]:
+    """A copy of ``env`` with :func:`use` applied; ``env``'s own file where it is the user's."""
     out = dict(env)
-    use(role, out)
+    use(role, out, keep)
     return out
 
 
@@ -169,3 +224,5 @@ def default_to_graph(env: MutableMapping[str, str] = os.environ) -> None:
     of ours that a launcher chose for this process)."""
     if not given(env):
         use(None, env)
+    elif users_own(env):
+        use(None, env)                    # only mirrors a lone name (see use)

@@ -15,6 +15,8 @@ import subprocess
 import sys
 import time
 
+from . import dds_profiles
+
 #: Topics whose writers make a domain busy for the bench: its control topics and /clock.
 BUSY_PREFIXES = ('/pmlsm/', '/clock')
 #: Names of the graph's own nodes (a graph still starting has no writers yet).
@@ -75,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--wait', type=float, default=1.0, help='discovery time, s (default 1.0)')
     args = parser.parse_args(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    dds_profiles.default_to_graph()
     print(json.dumps(probe(args.wait)), flush=True)
     return 0
 

@@ -97,7 +97,7 @@ def ros_environment(out: Path, domain_id: int) -> dict[str, str]:
     paths = [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     if prefix not in paths:
         env['AMENT_PREFIX_PATH'] = os.pathsep.join([prefix, *paths])
-    return dds_profiles.with_profile(env)      # loopback UDP only (pmlsm_msgs_py.dds_profiles)
+    return dds_profiles.with_profile(env, keep=False)   # loopback UDP only (pmlsm_msgs_py.dds_profiles)
 
 
 def node_command(package: str, executable: str, extra: list[str]) -> list[str]:

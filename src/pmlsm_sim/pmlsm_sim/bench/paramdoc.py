@@ -79,8 +79,11 @@ def page() -> str:
     from pmlsm_identification.identifier_node import IdentifierNode
     from pmlsm_msgs_py.domains import claim_domain
 
+    from pmlsm_msgs_py import dds_profiles
+
     from ..sim_node import SimNode
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    dds_profiles.default_to_graph()
     nodes = (('sim', SimNode, 'pmlsm_sim sim_node'), ('axis1', AxisNode, 'pmlsm_axis axis_node (one per axis)'),
              ('identifier', IdentifierNode, 'pmlsm_identification identifier_node'),
              ('coordinator', CoordinatorNode, 'pmlsm_coordinator coordinator_node'))

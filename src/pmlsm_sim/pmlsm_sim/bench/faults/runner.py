@@ -6,6 +6,7 @@ import sys
 import time
 from pathlib import Path
 
+from pmlsm_msgs_py import dds_profiles
 from pmlsm_msgs_py.domains import claim_domain
 
 from ..procs import reap
@@ -60,6 +61,7 @@ def run_cases(names: list[str], out: Path, domain_base: int | None = None, progr
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    dds_profiles.default_to_graph()    # this process's probes too: loopback UDP only (set after the import)
     os.environ.setdefault('ROS_LOG_DIR', str(out / 'ros_log'))
     os.environ.setdefault('ROS_HOME', str(out / 'ros_home'))
     rows = []
