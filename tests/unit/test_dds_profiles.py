@@ -127,3 +127,15 @@ def test_a_directory_of_someone_elses_is_not_used(tmp_path, monkeypatch, capsys)
         assert dds_profiles.profile_for(None, LOCAL).parent == path.parent     # once per process
     finally:
         dds_profiles._generated_dir.cache_clear()
+
+
+def test_a_profile_that_cannot_be_written_is_a_warning_and_changes_nothing(monkeypatch, capsys):
+    def refuse(*_args):
+        raise OSError(28, 'No space left on device')
+    monkeypatch.setattr(dds_profiles, 'profile_for', refuse)
+    env = dict(LOCAL)
+    assert dds_profiles.use(dds_profiles.COMPOSED, env) is False
+    assert env == LOCAL
+    assert 'no Fast DDS profile for this process' in capsys.readouterr().err
+    dds_profiles.default_to_graph(env)          # what the package's import does: no exception
+    assert env == LOCAL
