@@ -12,8 +12,7 @@ import pytest
 from pmlsm_msgs_py import dds_profiles
 from pmlsm_msgs_py.domains import claim_domain
 
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-dds_profiles.default_to_graph()      # loopback UDP only, as every process of the graph (the import came first)
+dds_profiles.on_this_host(force=True)      # LOCALHOST and loopback UDP only, as every process of the graph
 _LOGS = tempfile.mkdtemp(prefix='pmlsm-test-ros-')
 os.environ.setdefault('ROS_LOG_DIR', os.path.join(_LOGS, 'log'))
 os.environ.setdefault('ROS_HOME', os.path.join(_LOGS, 'home'))

@@ -139,3 +139,31 @@ def test_a_profile_that_cannot_be_written_is_a_warning_and_changes_nothing(monke
     assert 'no Fast DDS profile for this process' in capsys.readouterr().err
     dds_profiles.default_to_graph(env)          # what the package's import does: no exception
     assert env == LOCAL
+
+
+def test_an_entry_point_keeps_its_graph_on_this_host_and_a_range_set_stays():
+    env: dict[str, str] = {}
+    dds_profiles.on_this_host(env)
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert {env[v] for v in dds_profiles.VARIABLES} == {str(dds_profiles.profile_for(None, LOCAL))}
+    subnet = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}
+    env = dict(subnet)
+    dds_profiles.on_this_host(env)
+    assert env == subnet                        # the user's range, and no loopback profile under it
+    dds_profiles.on_this_host(env, force=True)
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert {env[v] for v in dds_profiles.VARIABLES} == {str(dds_profiles.profile_for(None, LOCAL))}
+
+
+def test_a_profile_worked_out_once_is_written_again_where_it_went_missing(tmp_path, monkeypatch):
+    monkeypatch.setattr(dds_profiles.tempfile, 'gettempdir', lambda: str(tmp_path))   # not the files in use
+    dds_profiles._generated_dir.cache_clear()
+    try:
+        path = dds_profiles.profile_for(dds_profiles.COMPOSED, LOCAL)
+        assert path.parent.parent == tmp_path
+        text = path.read_text()
+        path.unlink()                           # e.g. a cleaner of the temporary directory
+        assert dds_profiles.profile_for(dds_profiles.COMPOSED, LOCAL) == path
+        assert path.read_text() == text
+    finally:
+        dds_profiles._generated_dir.cache_clear()

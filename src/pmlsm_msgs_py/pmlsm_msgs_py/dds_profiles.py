@@ -48,7 +48,7 @@ from collections.abc import Mapping, MutableMapping
 from pathlib import Path
 
 __all__ = ['COMPOSED', 'LOOPBACK', 'RECORDED_WRITERS', 'RECORDER', 'ROLES', 'VARIABLES', 'default_to_graph',
-           'given', 'loopback_only', 'ours', 'profile_for', 'use', 'users_own', 'with_profile']
+           'given', 'loopback_only', 'on_this_host', 'ours', 'profile_for', 'use', 'users_own', 'with_profile']
 
 _HERE = Path(__file__).parent
 #: The composed process: its readers do not match its own writers.
@@ -170,19 +170,28 @@ def profile_for(role: Path | None, env: Mapping[str, str], base: Path | None = N
     """The profiles file of a process of ``role`` (None: a plain graph process) that has
     ``base`` (one of ours) already, under ``env``: with the loopback locator where the graph
     is on one host (:func:`loopback_only`). Off one host and with no ``base``: the role's
-    file as shipped (None for a plain one). A file made here is written once per content."""
+    file as shipped (None for a plain one). A file made here is written once per content
+    (and its content worked out once per process for each role, base and range)."""
     on = loopback_only(env)
     if base is None and not on:
         return role
-    root = _merged(base, role)
-    _set_loopback(root, on)
-    text = '<?xml version="1.0" encoding="UTF-8" ?>\n' + ET.tostring(root, encoding='unicode') + '\n'
-    path = _generated_dir() / f'{_PREFIX}{hashlib.sha256(text.encode()).hexdigest()[:16]}.xml'
+    name, text = _made(role, base, on)
+    path = _generated_dir() / name
     if not path.exists():
         partial = path.with_suffix(f'.{os.getpid()}.part')
         partial.write_text(text)
         os.replace(partial, path)         # a reader never sees a half-written file
     return path
+
+
+@functools.lru_cache(maxsize=32)
+def _made(role: Path | None, base: Path | None, on: bool) -> tuple[str, str]:
+    """The name and text of the file :func:`profile_for` makes (a base of ours is named by
+    its content, or shipped, so the same name always holds the same profiles)."""
+    root = _merged(base, role)
+    _set_loopback(root, on)
+    text = '<?xml version="1.0" encoding="UTF-8" ?>\n' + ET.tostring(root, encoding='unicode') + '\n'
+    return f'{_PREFIX}{hashlib.sha256(text.encode()).hexdigest()[:16]}.xml', text
 
 
 def use(role: Path | None, env: MutableMapping[str, str] = os.environ, keep: bool = True) -> bool:
@@ -226,3 +235,15 @@ def default_to_graph(env: MutableMapping[str, str] = os.environ) -> None:
         use(None, env)
     elif users_own(env):
         use(None, env)                    # only mirrors a lone name (see use)
+
+
+def on_this_host(env: MutableMapping[str, str] = os.environ, force: bool = False) -> None:
+    """Keep this process's graph on this host: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+    (where ``env`` sets no range; over any range with ``force``), then the plain graph
+    profile (:func:`default_to_graph`: the package's import looked at the range before it
+    was set). For an entry point that starts ROS nodes; call it before ``rclpy.init``."""
+    if force:
+        env[_RANGE] = 'LOCALHOST'
+    else:
+        env.setdefault(_RANGE, 'LOCALHOST')
+    default_to_graph(env)

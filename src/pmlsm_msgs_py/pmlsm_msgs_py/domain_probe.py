@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import time
@@ -76,8 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='python -m pmlsm_msgs_py.domain_probe', description=__doc__.split('\n')[0])
     parser.add_argument('--wait', type=float, default=1.0, help='discovery time, s (default 1.0)')
     args = parser.parse_args(argv)
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    dds_profiles.default_to_graph()
+    dds_profiles.on_this_host()
     print(json.dumps(probe(args.wait)), flush=True)
     return 0
 

@@ -72,7 +72,6 @@ import time
 import weakref
 from collections import deque
 from collections.abc import Callable, Iterable
-from pathlib import Path
 from typing import Any
 
 from rclpy.node import Node
@@ -85,15 +84,13 @@ from .rcl_c import RcutilsAllocator as _RcutilsAllocator
 from .rcl_c import SerializedMessage as _SerializedMessage
 from .writers import GUID_PREFIX_BYTES
 
-__all__ = ['PROFILE', 'PROFILE_VARIABLES', 'CountingPublisher', 'IntraProcessBus', 'IntraProcessPublisher',
+__all__ = ['PROFILE', 'CountingPublisher', 'IntraProcessBus', 'IntraProcessPublisher',
            'LocalSubscription', 'OutsideSender', 'RclWriter', 'bus_for', 'create_publisher', 'create_subscription',
            'disable', 'enable', 'local_endpoints_match', 'published', 'refused_from_outside', 'reusable',
-           'use_composed_profile', 'use_profile']
+           'use_composed_profile']
 
 #: Fast DDS profile of a composed process: its readers do not match its own writers.
 PROFILE = dds_profiles.COMPOSED
-#: The environment variables through which Fast DDS finds a profiles file (either name).
-PROFILE_VARIABLES = dds_profiles.VARIABLES
 
 _BUSES: 'weakref.WeakKeyDictionary[object, IntraProcessBus]' = weakref.WeakKeyDictionary()   # context -> bus
 # What create_publisher / create_subscription made for each node (published(), refused_from_outside()).
@@ -647,18 +644,12 @@ def reusable(publisher, msg: Any) -> Any | None:
     return publisher.reusable(msg) if isinstance(publisher, IntraProcessPublisher) else msg
 
 
-def use_profile(profile: Path) -> bool:
-    """Give this process's Fast DDS the profiles file ``profile``, unless the user already
-    gives it one of their own; call it before ``rclpy.init``. Returns whether ``profile``
-    is set (:func:`pmlsm_msgs_py.dds_profiles.use`)."""
-    return dds_profiles.use(profile)
-
-
 def use_composed_profile() -> bool:
-    """:func:`use_profile` with :data:`PROFILE` (the process's readers do not match its own
-    writers). Whether it holds, :func:`enable` finds out (Fast DDS reads the file once per
-    process)."""
-    return use_profile(PROFILE)
+    """Give this process's Fast DDS :data:`PROFILE` (the process's readers do not match its
+    own writers) on top of the graph's (:func:`pmlsm_msgs_py.dds_profiles.use`), unless the
+    user gives it a profiles file of their own; call it before ``rclpy.init``. Whether it
+    holds, :func:`enable` finds out (Fast DDS reads the file once per process)."""
+    return dds_profiles.use(PROFILE)
 
 
 def _probe(context) -> tuple[bool, bytes]:

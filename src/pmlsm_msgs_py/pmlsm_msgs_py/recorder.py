@@ -44,7 +44,6 @@ from rclpy.signals import SignalHandlerOptions
 
 from . import dds_profiles
 from .bag import BagError, qos_profile_dict, qos_profiles_yaml
-from .intra import use_profile
 
 __all__ = ['BagRecorder', 'RecorderError', 'adapt_qos_to_publishers', 'message_class',
            'qos_to_dict', 'main']
@@ -127,7 +126,7 @@ def use_unbounded_readers() -> bool:
     """Make this process's DDS readers keep every sample until taken (:data:`PROFILE`),
     unless the user already gives Fast DDS a profiles file; call it before ``rclpy.init``.
     Returns whether the profile is in use."""
-    return use_profile(PROFILE)
+    return dds_profiles.use(PROFILE)
 
 
 def adapt_qos_to_publishers(endpoints: Sequence[object], depth: int = 1000, keep_all: bool = False) -> QoSProfile:

@@ -15,7 +15,9 @@ own rclpy Context and has no /rosout publisher, so it can be called from inside 
 program (``main(argv)`` returns the exit code and never calls ``sys.exit``).
 
 Every process that starts ROS nodes should run with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-and its own ROS_DOMAIN_ID (see the project's design notes).
+and its own ROS_DOMAIN_ID (see the project's design notes). Where the environment sets no
+discovery range, the command takes LOCALHOST itself, with the graph's loopback-UDP Fast DDS
+profile (:func:`pmlsm_msgs_py.dds_profiles.on_this_host`); a range that is set stays.
 """
 from __future__ import annotations
 
@@ -33,6 +35,7 @@ from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
+from . import dds_profiles
 from .recorder import RecorderError, adapt_qos_to_publishers, message_class
 
 __all__ = ['main', 'message_to_yaml', 'TopicCliError', 'RateStats', 'rate_stats']
@@ -533,6 +536,7 @@ def main(argv: Sequence[str] | None = None, *, prog: str = 'pmlsm-topic',
             print(f'{prog}: {exc}', file=sys.stderr)
             return EXIT_USAGE
     command = {'list': _cmd_list, 'echo': _cmd_echo, 'hz': _cmd_hz, 'info': _cmd_info}
+    dds_profiles.on_this_host()            # before the command's participant exists
     session = None
     try:
         try:

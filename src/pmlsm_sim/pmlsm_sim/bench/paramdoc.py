@@ -8,7 +8,6 @@ every parameter at once. A test fails while the page is stale.
 """
 from __future__ import annotations
 
-import os
 import sys
 
 from rcl_interfaces.msg import ParameterType
@@ -82,8 +81,7 @@ def page() -> str:
     from pmlsm_msgs_py import dds_profiles
 
     from ..sim_node import SimNode
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    dds_profiles.default_to_graph()
+    dds_profiles.on_this_host()
     nodes = (('sim', SimNode, 'pmlsm_sim sim_node'), ('axis1', AxisNode, 'pmlsm_axis axis_node (one per axis)'),
              ('identifier', IdentifierNode, 'pmlsm_identification identifier_node'),
              ('coordinator', CoordinatorNode, 'pmlsm_coordinator coordinator_node'))

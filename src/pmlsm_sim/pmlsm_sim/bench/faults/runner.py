@@ -60,8 +60,7 @@ def run_cases(names: list[str], out: Path, domain_base: int | None = None, progr
             raise ValueError(f'case {name!r}: unknown; cases: {", ".join(CASES)}')
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    dds_profiles.default_to_graph()    # this process's probes too: loopback UDP only (set after the import)
+    dds_profiles.on_this_host(force=True)    # this process's probes too: loopback UDP only
     os.environ.setdefault('ROS_LOG_DIR', str(out / 'ros_log'))
     os.environ.setdefault('ROS_HOME', str(out / 'ros_home'))
     rows = []
