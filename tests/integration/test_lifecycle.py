@@ -276,8 +276,9 @@ def test_a_managed_node_process_waits_unconfigured_and_the_lifecycle_command_dri
 
 def test_the_launchers_process_list_ends_with_the_lifecycle_start_and_only_graph_nodes_wait_for_it(tmp_path):
     """The launcher's half: the lifecycle process is in the process list of both forms (one
-    process per node, composed), the node processes get the managed environment, and the
-    recorder and the viewer (late joiners, plain nodes) do not."""
+    process per node, composed), the node processes get the managed environment, the
+    lifecycle process the run's key only (its change_state requests are judged by caller),
+    and the recorder and the viewer (late joiners, plain nodes) neither."""
     from pmlsm_msgs_py.graph_params import KEY_ENV
     from pmlsm_sim.bench.launch import LIFECYCLE as NAME
     from pmlsm_sim.bench.launch import Launcher
@@ -294,11 +295,13 @@ def test_the_launchers_process_list_ends_with_the_lifecycle_start_and_only_graph
         for spec, _ in procs:
             managed = spec.name not in ('recorder', 'viewer', NAME)
             key = spec.env.get(KEY_ENV)
-            assert spec.env == ({'PMLSM_LIFECYCLE': 'managed', KEY_ENV: key} if managed else {}), spec.name
-            if managed:
+            expected = ({'PMLSM_LIFECYCLE': 'managed', KEY_ENV: key} if managed
+                        else {KEY_ENV: key} if spec.name == NAME else {})
+            assert spec.env == expected, spec.name
+            if key is not None:
                 assert len(bytes.fromhex(key)) == 32
                 keys.add(key)
-        assert len(keys) == 1                     # one key per run, in every node process and nowhere else
+        assert len(keys) == 1                     # one key per run, in every node process and the manager only
         assert ('recorder' in names) is (not composed)
     # --force (beside another graph of the same node names): no handshake, whose services would
     # answer for both graphs; the nodes bring themselves up.
@@ -306,3 +309,65 @@ def test_the_launchers_process_list_ends_with_the_lifecycle_start_and_only_graph
     assert NAME not in [spec.name for spec, _ in forced]
     assert all(set(spec.env) == {KEY_ENV} for spec, _ in forced if spec.name not in ('recorder', 'viewer'))
     assert len({spec.env[KEY_ENV] for spec, _ in forced}) == 1      # one key for the run's processes
+
+
+def test_in_a_run_with_a_key_only_the_runs_processes_change_a_nodes_state(graph_context, ros_domain, tmp_path,
+                                                                          monkeypatch):
+    """Issue 27: an axis process of a run with a key (as pmlsm launch starts it) judges each
+    change_state by its caller, as the resets are. A manager that is not one of the run's
+    (a ``ros2 lifecycle set`` from a shell) is answered no, the reason in the node's log,
+    and the node stays as it was; ``pmlsm-lifecycle set`` joins with the key the launcher
+    leaves for its user and is obeyed, and so is a manager announced under the key; a
+    ``get`` answers anyone."""
+    import secrets
+
+    from pmlsm_msgs_py import domains, writers
+    from pmlsm_msgs_py.graph_params import KEY_ENV
+    from pmlsm_msgs_py.writer_services import REFUSED
+    from pmlsm_msgs_py.writers import RunWriters
+    _, params = graph_context
+    key = secrets.token_bytes(32)
+    monkeypatch.setenv('PMLSM_DOMAIN_LOCK_DIR', str(tmp_path))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PMLSM_LIFECYCLE='managed')
+    executable = Path(sys.prefix) / 'lib' / 'pmlsm_axis' / 'axis_node'
+    node_log = open(tmp_path / 'axis1.log', 'wb')
+    proc = subprocess.Popen([str(executable), '--ros-args', '--params-file', str(params), '-r', '__node:=axis1'],
+                            env={**env, KEY_ENV: key.hex()}, stdout=node_log, stderr=subprocess.STDOUT)
+    node_log.close()
+    contexts = []
+    try:
+        def manager_of(name: str, judge: RunWriters | None) -> LifecycleManager:
+            ctx = Context()
+            rclpy.init(context=ctx, domain_id=ros_domain)
+            contexts.append(ctx)
+            node = rclpy.create_node(name, context=ctx)
+            if judge is not None:
+                writers.join_run(node, judge)
+            return LifecycleManager(node, timeout_s=20.0)
+
+        stranger = manager_of('lifecycle_test_stranger', None)
+        assert stranger.wait_for(['axis1'], 60.0) == []
+        assert stranger.get('axis1') == 'unconfigured'
+        assert not stranger.set('axis1', 'configure')
+        why = stranger.why('axis1', 'configure', wait_s=10.0)
+        assert why.startswith(f'change_state refused: {REFUSED}'), why
+        assert stranger.get('axis1') == 'unconfigured'
+        domains.write_run_key(ros_domain, key.hex())
+        done = subprocess.run([LIFECYCLE, 'set', 'axis1', 'configure'], env=env, capture_output=True, text=True,
+                              timeout=60)
+        assert done.returncode == 0 and done.stdout.strip() == 'configure: done; now inactive', done.stderr
+        own = manager_of('lifecycle_test_own', RunWriters(key))
+        assert own.wait_for(['axis1'], 60.0) == []
+        assert own.set('axis1', 'activate') and own.get('axis1') == 'active'
+        assert not stranger.set('axis1', 'deactivate') and stranger.get('axis1') == 'active'
+        assert own.set('axis1', 'shutdown')
+        assert proc.wait(timeout=30) == 0, (tmp_path / 'axis1.log').read_text()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        domains.remove_run_key(ros_domain, key.hex())
+        for ctx in contexts:
+            rclpy.shutdown(context=ctx)
+            ctx.destroy()

@@ -8,7 +8,8 @@ caller of the run (announced under the key: answered by the callback); one of an
 ``success: false`` with the reason after UNANNOUNCED_WAIT_S, the callback never called;
 and one that joins with the key file a launcher leaves (``join_with_run_key``, as
 ``pmlsm reset`` does) only after its request was sent: answered by the callback once its
-announcement comes. Under both rclpy executors."""
+announcement comes. Under both rclpy executors, and for a node of a composed process (an
+in-process bus on the server's context: its resets are judged alike since 2026-12-25)."""
 from __future__ import annotations
 
 import os
@@ -21,7 +22,7 @@ import pytest
 SERVICE = '/pmlsm_test/reset_faults'
 
 
-@pytest.mark.parametrize('kind', ['events', 'single'])
+@pytest.mark.parametrize('kind', ['events', 'single', 'composed'])
 def test_a_judged_service_answers_only_the_run(ros_domain, participants, spin_until, kind, tmp_path, monkeypatch):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.experimental import EventsExecutor
@@ -29,12 +30,14 @@ def test_a_judged_service_answers_only_the_run(ros_domain, participants, spin_un
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
 
-    from pmlsm_msgs_py import domains, writer_services, writers
+    from pmlsm_msgs_py import domains, intra, writer_services, writers
     from pmlsm_msgs_py.writers import UNANNOUNCED_WAIT_S, RunWriters
 
     monkeypatch.setenv('PMLSM_DOMAIN_LOCK_DIR', str(tmp_path))
     key, other_key = secrets.token_bytes(32), secrets.token_bytes(32)
     contexts = [participants() for _ in range(5)]
+    if kind == 'composed':
+        intra.enable(contexts[0])                    # the server's nodes share an in-process bus
     server = Node('server', context=contexts[0])
     names = ('own', 'other_run', 'keyless', 'late')
     callers = {name: Node(f'caller_{name}', context=contexts[i]) for i, name in enumerate(names, start=1)}
@@ -50,7 +53,7 @@ def test_a_judged_service_answers_only_the_run(ros_domain, participants, spin_un
     assert isinstance(service, writer_services.CheckedService)
     writers.join_run(callers['own'], RunWriters(key))
     writers.join_run(callers['other_run'], RunWriters(other_key))
-    executors = [(EventsExecutor if kind == 'events' else SingleThreadedExecutor)(context=c) for c in contexts]
+    executors = [(SingleThreadedExecutor if kind == 'single' else EventsExecutor)(context=c) for c in contexts]
     for executor, node in zip(executors, [server, *callers.values()]):
         executor.add_node(node)
     try:
@@ -92,6 +95,7 @@ def test_a_judged_service_answers_only_the_run(ros_domain, participants, spin_un
     finally:
         for executor in executors:
             executor.shutdown(timeout_sec=1.0)
+        intra.disable(contexts[0])
         writers.leave_run(server)
         for node in [server, *callers.values()]:
             node.destroy_node()

@@ -38,6 +38,7 @@ import os
 import signal
 import sys
 import time
+import weakref
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -117,6 +118,8 @@ class GraphNode(LifecycleNode):
         # A process of a run started with the run's key: it announces itself as one of the
         # run's writers and judges each message by its writer (pmlsm_msgs_py.writers).
         self.run_writers = writers.join_run(self)
+        if self.run_writers is not None:
+            self._judge_change_state()
         if autostart is None:
             autostart = not _UNCONFIGURED.get()
         if autostart:
@@ -229,6 +232,29 @@ class GraphNode(LifecycleNode):
     def state_label(self) -> str:
         return self._state_machine.current_state[1]
 
+    def _judge_change_state(self) -> None:
+        """In a run with a key, only the run's processes change this node's state (the
+        launcher's manager, ``pmlsm lifecycle``, which join with the key): rclpy's own
+        change_state service is taken off the node's list (no executor waits on it) and its
+        rcl service's requests are judged by their caller, as the resets are
+        (:class:`pmlsm_msgs_py.writer_services.CheckedService`). The other lifecycle
+        services only tell, and answer anyone (``ros2 lifecycle get``)."""
+        plain = self._service_change_state                   # rclpy's wrapper (LifecycleNodeMixin)
+        self._services.remove(plain)
+        self.default_callback_group.entities.discard(weakref.ref(plain))
+        writers.read_announcements(self)
+        service = writer_services.CheckedService(
+            self, ChangeState, plain.srv_name, self._LifecycleNodeMixin__on_change_state, self.run_writers,
+            refuse=self._refuse_change, handle=plain.handle)
+        writers.keep_judged(self, service)
+
+    def _refuse_change(self, response: ChangeState.Response, reason: str) -> ChangeState.Response:
+        """A change_state that is not answered: ``success: false``, and the reason in the
+        node's log (what :meth:`LifecycleManager.why` reads)."""
+        self.get_logger().warning(f'change_state refused: {reason}')
+        response.success = False
+        return response
+
     def _LifecycleNodeMixin__on_change_state(self, request: ChangeState.Request,
                                              response: ChangeState.Response) -> ChangeState.Response:
         """The change_state service (rclpy 7.1 binds it under this name when the node is
@@ -325,8 +351,8 @@ class LifecycleManager:
         key, since = self._key(name), self._asked_ns.get(self._key(name), 0)
 
         def found() -> str:
-            return next((line for stamp, line in self._logged.get(key, [])
-                         if stamp >= since and line.startswith(f'{transition} refused:')), '')
+            return next((line for stamp, line in self._logged.get(key, []) if stamp >= since and
+                         line.startswith((f'{transition} refused:', 'change_state refused:'))), '')
         deadline = time.monotonic() + wait_s
         while not found() and time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.05)
@@ -438,6 +464,19 @@ class LifecycleManager:
             raise LifecycleError(f'endpoints not matched within {timeout_s:g} s: '
                                  + '; '.join(f'{n}: {why}' for n, why in last.items()))
 
+    def wait_announced(self, readers: int, timeout_s: float) -> None:
+        """Where this manager is one of a run's processes (:func:`pmlsm_msgs_py.writers.join_run`),
+        wait until its announcement has matched ``readers`` readers (one per node): a node
+        judges each change_state by its caller and refuses one whose announcement it has not
+        had within :data:`~pmlsm_msgs_py.writers.UNANNOUNCED_WAIT_S`, which discovery on a
+        loaded machine could pass."""
+        deadline = time.monotonic() + timeout_s
+        while (writers.announcement_readers(self.node) or readers) < readers:
+            if time.monotonic() > deadline:
+                raise LifecycleError(f'the manager\'s announcement reached {writers.announcement_readers(self.node)} '
+                                     f'of {readers} nodes within {timeout_s:g} s')
+            self.executor.spin_once(timeout_sec=0.05)
+
     def set(self, name: str, transition: str) -> bool:
         """Ask ``name`` for ``transition``; whether it succeeded."""
         return self.change([name], transition)[name]
@@ -448,6 +487,7 @@ class LifecycleManager:
         missing = self.wait_for(names, wait_s)
         if missing:
             raise LifecycleError(f'no lifecycle services of {", ".join(missing)} within {wait_s:g} s')
+        self.wait_announced(len(names), wait_s)
         states = self.states(names)
         stuck = [f'{n} ({s})' for n, s in states.items() if s not in ('unconfigured', 'inactive', 'active')]
         if stuck:
@@ -498,6 +538,11 @@ def main(args: list[str] | None = None) -> int:
         parser.error(f'--wait-s {opts.wait_s:g}: allowed 0 < S <= 3600')
     context, node = _manager_node(f'_pmlsm_lifecycle_{os.getpid()}')
     try:
+        # One of the run's processes (a run with a key judges change_state by its caller):
+        # with the key it was given (the launcher's manager), else the one the launcher
+        # leaves for its user (pmlsm lifecycle from a shell); a run without a key takes anyone.
+        if writers.join_run(node) is None:
+            writer_services.join_with_run_key(node, int(os.environ.get('ROS_DOMAIN_ID') or 0))
         manager = LifecycleManager(node)
         if opts.command == 'up':
             manager.bring_up(opts.nodes, opts.starts_motion, opts.wait_s,

@@ -19,10 +19,17 @@ message type's own C functions (its ``_CONVERT_FROM_PY`` capsule):
 The run's own tools join with the key the launcher leaves for its user
 (:func:`pmlsm_msgs_py.domains.read_run_key`, :func:`join_with_run_key`): ``pmlsm reset`` and
 the fault suite's probes. A ``ros2 service call`` from a shell is refused with that reason.
-A node without the key (started by hand, or ``--trust-outside-writers``), and for now every
-node of a composed process (:func:`create_run_service`), answers every caller, as before.
-Only services whose request has no fields and whose response has ``success`` and
-``message`` (std_srvs/Trigger) are judged: the refusal is said in them.
+A node without the key (started by hand, or ``--trust-outside-writers``) answers every
+caller, as before (:func:`create_run_service`). The nodes of a composed process judge their
+callers too since 2026-12-25 (an idle judged service costs the executor nothing measurable:
+``spin_once`` of an EventsExecutor with a 1 kHz timer, 5000 calls, 51 / 87 us of CPU a call
+without and 66 / 72 us with six judged services and their announcement readers, in two
+alternating rounds).
+A service of another shape is judged with a ``refuse`` of its own (how its response says
+no; :func:`refuse_trigger` is the default, for std_srvs/Trigger, and the lifecycle's
+``change_state`` says it with ``success: false`` and a log line,
+:mod:`pmlsm_msgs_py.lifecycle`), and may be one whose rcl service exists already (``handle``:
+the lifecycle state machine's own).
 """
 from __future__ import annotations
 
@@ -41,11 +48,11 @@ from rclpy.qos import QoSProfile, qos_profile_services_default
 from rclpy.type_support import check_is_valid_srv_type
 from rclpy.waitable import NumberOfEntities, Waitable
 
-from . import intra, writers
+from . import writers
 from .domains import read_run_key
 from .rcl_c import RequestId, ServiceInfo, c_function
 
-__all__ = ['REFUSED', 'CheckedService', 'create_run_service', 'join_with_run_key']
+__all__ = ['REFUSED', 'CheckedService', 'create_run_service', 'join_with_run_key', 'refuse_trigger']
 
 #: The start of the answer to a caller that is not one of the run's processes.
 REFUSED = "refused: the caller is not one of the run's processes"
@@ -72,9 +79,11 @@ class _MessageC:
         create = meta._CREATE_ROS_MESSAGE           # contract: rosidl's capsule
         destroy = meta._DESTROY_ROS_MESSAGE         # contract: rosidl's capsule
         from_py = meta._CONVERT_FROM_PY             # contract: rosidl's capsule
+        to_py = meta._CONVERT_TO_PY                 # contract: rosidl's capsule
         self.create = ctypes.PYFUNCTYPE(ctypes.c_void_p)(get(create, None))
         self.destroy = ctypes.PYFUNCTYPE(None, ctypes.c_void_p)(get(destroy, None))
         self.from_py = ctypes.PYFUNCTYPE(ctypes.c_bool, ctypes.py_object, ctypes.c_void_p)(get(from_py, None))
+        self.to_py = ctypes.PYFUNCTYPE(ctypes.py_object, ctypes.c_void_p)(get(to_py, None))
 
 
 class _RclServices:
@@ -96,7 +105,13 @@ def _check_shape(srv_type: type) -> None:
     if srv_type.Request.get_fields_and_field_types() or fields.get('success') != 'boolean' or \
             fields.get('message') != 'string':
         raise TypeError(f'{srv_type.__name__}: a judged service needs a request without fields and a response '
-                        'with success and message (std_srvs/Trigger)')
+                        'with success and message (std_srvs/Trigger), or a refuse of its own')
+
+
+def refuse_trigger(response: Any, reason: str) -> Any:
+    """A std_srvs/Trigger response that says no, and why."""
+    response.success, response.message = False, reason
+    return response
 
 
 class CheckedService(Waitable):
@@ -104,22 +119,34 @@ class CheckedService(Waitable):
     others are answered :data:`REFUSED` and counted (:attr:`refused`, :attr:`refused_writers`)."""
 
     def __init__(self, node: Node, srv_type: type, name: str, callback: Callable[[Any, Any], Any],
-                 judge: writers.RunWriters, qos: QoSProfile = qos_profile_services_default) -> None:
+                 judge: writers.RunWriters, qos: QoSProfile = qos_profile_services_default, *,
+                 refuse: Callable[[Any, str], Any] | None = None, handle: Any = None) -> None:
+        """``refuse(response, reason)``: the response that says no (default
+        :func:`refuse_trigger`, for Trigger-shaped services only); ``handle``: an
+        ``_rclpy.Service`` that exists already (named ``name``), which this takes the
+        requests of and leaves to its owner at :meth:`destroy`."""
         super().__init__(node.default_callback_group)
-        _check_shape(srv_type)
+        if refuse is None:
+            _check_shape(srv_type)
         check_is_valid_srv_type(srv_type)            # loads its type support, as node.create_service does
         self.srv_type, self.callback, self.judge = srv_type, callback, judge
+        self._say_no = refuse or refuse_trigger
         self.topic = node.resolve_service_name(name)
-        with node.handle:
-            self.handle = _rclpy.Service(node.handle, srv_type, self.topic, qos.get_c_qos_profile())
+        self._owns_handle = handle is None
+        if handle is None:
+            with node.handle:
+                handle = _rclpy.Service(node.handle, srv_type, self.topic, qos.get_c_qos_profile())
+        self.handle = handle
         self._rcl = _rcl()
         self._request_c, self._response_c = _MessageC(srv_type.Request), _MessageC(srv_type.Response)
-        self._request = self._request_c.create()     # taken into, never read (no fields)
+        self._request = self._request_c.create()     # taken into (read where the request has fields)
         if not self._request:
             raise MemoryError(f'{self.topic}: could not create a request')
+        self._fields = bool(srv_type.Request.get_fields_and_field_types())
         self._info = ServiceInfo()
         self._index: int | None = None
-        self.waiting: deque[tuple[float, RequestId, bytes]] = deque()     # (taken at, id, caller gid)
+        # (taken at, id, caller gid, request)
+        self.waiting: deque[tuple[float, RequestId, bytes, Any]] = deque()
         self.answered = 0
         self.refused = 0
         self.refused_writers: set[bytes] = set()
@@ -147,47 +174,49 @@ class CheckedService(Waitable):
     def is_ready(self, wait_set: Any) -> bool:
         return self._index is not None and wait_set.is_ready('service', self._index)
 
-    def take_data(self) -> list[tuple[RequestId, bytes]]:
-        out: list[tuple[RequestId, bytes]] = []
+    def take_data(self) -> list[tuple[RequestId, bytes, Any]]:
+        out: list[tuple[RequestId, bytes, Any]] = []
         with self.handle:
             while len(out) < TAKE_AT_MOST:
                 if self._rcl.take(self.handle.pointer, ctypes.byref(self._info), self._request) != 0:
                     self._rcl.reset_error()          # nothing left (RCL_RET_SERVICE_TAKE_FAILED) or an error
                     break
                 request_id = RequestId.from_buffer_copy(self._info.request_id)
-                out.append((request_id, bytes(request_id.writer_guid)))
+                request = self._request_c.to_py(self._request) if self._fields else self.srv_type.Request()
+                out.append((request_id, bytes(request_id.writer_guid), request))
         return out
 
-    async def execute(self, taken_data: list[tuple[RequestId, bytes]] | None) -> None:
+    async def execute(self, taken_data: list[tuple[RequestId, bytes, Any]] | None) -> None:
         now = time.monotonic()
-        for request_id, gid in taken_data or ():
+        for request_id, gid, request in taken_data or ():
             if self.judge.admits(gid):
-                self._answer(request_id)
+                self._answer(request_id, request)
             elif len(self.waiting) >= WAITING_AT_MOST:
                 self._refuse(request_id, gid)
             else:
-                self.waiting.append((now, request_id, gid))
+                self.waiting.append((now, request_id, gid, request))
         self._sweep()
 
     # -- the rest ----------------------------------------------------------------------------------
 
-    def _answer(self, request_id: RequestId) -> None:
-        """The callback's answer; one that raised is answered ``success: false`` with the error
-        (every other caller is still answered, and the executor goes on)."""
+    def _answer(self, request_id: RequestId, request: Any) -> None:
+        """The callback's answer; one that raised is answered no with the error (every other
+        caller is still answered, and the executor goes on)."""
         try:
-            response = self.callback(self.srv_type.Request(), self.srv_type.Response())
+            response = self.callback(request, self.srv_type.Response())
         except Exception as exc:          # noqa: BLE001 - said to the caller, not raised in the executor
-            response = self.srv_type.Response(success=False, message=f'error: {type(exc).__name__}: {exc}')
+            response = self._say_no(self.srv_type.Response(), f'error: {type(exc).__name__}: {exc}')
         self.answered += 1
         self._send(request_id, response)
 
     def _refuse(self, request_id: RequestId, gid: bytes) -> None:
         self.refused += 1
         self.refused_writers.add(gid)
-        self._send(request_id, self.srv_type.Response(
-            success=False, message=f'{REFUSED} (participant {gid[:writers.GUID_PREFIX_BYTES].hex()} was not '
-                                   "announced under the run's key); call it through `pmlsm reset`, which joins the "
-                                   'run with the key the launcher leaves for its user'))
+        self._send(request_id, self._say_no(
+            self.srv_type.Response(),
+            f'{REFUSED} (participant {gid[:writers.GUID_PREFIX_BYTES].hex()} was not announced under the '
+            "run's key); call it through `pmlsm reset` or `pmlsm lifecycle`, which join the run with the key "
+            'the launcher leaves for its user'))
 
     def _send(self, request_id: RequestId, response: Any) -> None:
         c = self._response_c.create()
@@ -205,7 +234,7 @@ class CheckedService(Waitable):
         some wait."""
         now = time.monotonic()
         while self.waiting and now - self.waiting[0][0] > writers.UNANNOUNCED_WAIT_S:
-            _, request_id, gid = self.waiting.popleft()
+            _, request_id, gid, _request = self.waiting.popleft()
             self._refuse(request_id, gid)
         if self.waiting and self._sweeper.is_canceled():
             self._sweeper.reset()
@@ -217,7 +246,7 @@ class CheckedService(Waitable):
         waiting, self.waiting = self.waiting, deque()
         for entry in waiting:             # _answer does not raise (a callback's error is answered)
             if self.judge.admits(entry[2]):
-                self._answer(entry[1])
+                self._answer(entry[1], entry[3])
             else:
                 self.waiting.append(entry)
         self._sweep()
@@ -236,18 +265,15 @@ class CheckedService(Waitable):
             node.remove_waitable(self)
             node.destroy_timer(self._sweeper)
         self.judge.forget(self.release_waiting)
-        self.handle.destroy_when_not_in_use()
+        if self._owns_handle:
+            self.handle.destroy_when_not_in_use()
 
 
 def create_run_service(node: Node, srv_type: type, name: str, callback: Callable[[Any, Any], Any]) -> Any:
     """A service of ``node`` that answers only the run's processes where the node judges by
     writer (:func:`pmlsm_msgs_py.writers.join_run`), else a plain rclpy service."""
     judge = writers.run_writers_of(node)
-    if judge is None or intra.bus_for(node.context) is not None:
-        # A composed process (an in-process bus) keeps plain services for now: its six
-        # judged services and announcement readers, 12 Waitables on its EventsExecutor, took
-        # the real-time graph from 2.9-3.1 % deadline misses to 9.4-12.2 % in alternating
-        # runs on one machine (2026-12-24; doc/known-gaps.md).
+    if judge is None:
         return node.create_service(srv_type, name, callback)
     writers.read_announcements(node)
     service = CheckedService(node, srv_type, name, callback, judge)

@@ -66,7 +66,8 @@ from .graph_params import KEY_ENV
 from .rcl_c import RcutilsAllocator, TakeBuffer
 
 __all__ = ['GID_BYTES', 'GUID_PREFIX_BYTES', 'KEY_ENV', 'UNANNOUNCED_WAIT_S', 'CheckedSubscription', 'RclTaker',
-           'RunWriters', 'abandon', 'create_checked_subscription', 'join_run', 'judges', 'keep_judged', 'leave_run',
+           'RunWriters', 'abandon', 'announcement_readers', 'create_checked_subscription', 'join_run', 'judges',
+           'keep_judged', 'leave_run',
            'publisher_gid', 'read_announcements', 'refused', 'run_writers_of']
 
 #: The bytes of an endpoint gid that name its participant (DDS's GUID prefix): one per process.
@@ -390,6 +391,13 @@ def join_run(node: Node, judge: RunWriters | None = None) -> RunWriters | None:
     prefix = publisher_gid(held.announcer)[:GUID_PREFIX_BYTES]
     held.announcer.publish(String(data=judge.announcement(prefix)))
     return judge
+
+
+def announcement_readers(node: Node) -> int | None:
+    """How many readers of the run's announcements ``node``'s own announcement has matched
+    (every judging node has one); None where ``node`` has not joined a run."""
+    held = _NODES.get(node)
+    return held.announcer.get_subscription_count() if held is not None else None
 
 
 def run_writers_of(node: Node) -> RunWriters | None:

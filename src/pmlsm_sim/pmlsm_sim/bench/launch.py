@@ -311,7 +311,9 @@ class Launcher:
             if spec.name not in ('recorder', 'viewer'):
                 spec.env = {**(MANAGED if not self.force else {}), **key}   # force: the class docstring
         if not self.force:
-            specs.append(NodeProcess(LIFECYCLE, 'pmlsm_msgs_py', 'pmlsm-lifecycle'))
+            # The manager is one of the run's processes: its change_state requests are judged
+            # by caller like the resets (pmlsm_msgs_py.lifecycle.GraphNode).
+            specs.append(NodeProcess(LIFECYCLE, 'pmlsm_msgs_py', 'pmlsm-lifecycle', env=dict(key)))
         out = []
         for spec in specs:
             if spec.name == LIFECYCLE:

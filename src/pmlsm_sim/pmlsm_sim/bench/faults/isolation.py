@@ -524,8 +524,7 @@ def _hijack(out: Path, domain: int, composed: bool) -> dict:
               'every axis refused setpoints of the short-lived writers too (judged per message)': all(
                   v > sent['setpoint'] for v in setpoint_refused.values()),
               "the drive refused the hijacker's commands": 1 <= command_refused <= sent['command'],
-              # (a composed process keeps plain services for now: writer_services.create_run_service)
-              "the resets refused the hijacker's calls": composed or all(
+              "the resets refused the hijacker's calls": all(
                   not ok and message.startswith(REFUSED) for ok, message in resets.values()),
               'the forged fault reports refused by every reader': all(
                   1 <= v <= sent['faults'] for v in faults_refused.values()),
