@@ -60,6 +60,7 @@ class Client:
         self.parameters: dict[str, list[dict]] = {}
         self._by_subscription: dict[int, str] = {}
         self.resubscribed: list[str] = []      # topics subscribed again (_subscribe_again)
+        self.closed: websockets.exceptions.ConnectionClosed | None = None     # how the server ended it
 
     async def connect(self, within_s: float) -> None:
         deadline = time.monotonic() + within_s
@@ -80,7 +81,8 @@ class Client:
                 frame = await asyncio.wait_for(self.ws.recv(), 0.2)
             except asyncio.TimeoutError:
                 continue
-            except websockets.exceptions.ConnectionClosed:
+            except websockets.exceptions.ConnectionClosed as exc:
+                self.closed = exc
                 return
             if isinstance(frame, bytes):
                 subscription, log_ns = struct.unpack_from('<IQ', frame, 1)
@@ -211,8 +213,16 @@ def _watch(port: int, launcher: subprocess.Popen, with_parameters: bool) -> Clie
                 '/axis1.pid.pole_radps', '/axis2.smc.damping'])
         launcher.send_signal(signal.SIGINT)
         await client.receive_for(60.0, until=lambda: launcher.poll() is not None)
+        await client.receive_for(10.0, until=lambda: client.closed is not None)
         return client
     return asyncio.run(run())
+
+
+def _assert_closed_with_a_close_frame(client: Client) -> None:
+    """Issue 29: the viewer ends each connection with a WebSocket close frame (the client
+    received one, and answered it), not by cutting it."""
+    assert client.closed is not None, 'the connection was still open 10 s after the run ended'
+    assert client.closed.rcvd is not None and client.closed.rcvd_then_sent, repr(client.closed)
 
 
 def _assert_drive_states_are_the_engines(client: Client, engine) -> int:
@@ -261,6 +271,7 @@ def test_a_composed_graph_streams_from_its_tap_and_takes_gains_through_the_proto
     assert refusals and '/axis2.smc.damping' in refusals[0] and 'damping' in refusals[0].split('refused: ')[1]
     after = {p['name']: p['value'] for p in client.after}
     assert after == {'/axis1.pid.pole_radps': 80.0, '/axis2.smc.damping': listed['/axis2.smc.damping']}
+    _assert_closed_with_a_close_frame(client)
     print(f'composed: {n} drive states and {len(derived)} derived messages of axis2 compared; '
           f'refused with: {refusals[0]}; subscribed again (foxglove-sdk race): {client.resubscribed}')
     assert n >= 200 and len(derived) >= 100
@@ -279,6 +290,7 @@ def test_a_graph_of_node_processes_is_streamed_by_a_viewer_process(tmp_path, ros
     assert launcher.returncode == 0, stderr          # stopped by Ctrl-C, cleanly
     engine = Engine(load_scenario(SCENARIO, {'duration_s': 300.0})).run()
     n = _assert_drive_states_are_the_engines(client, engine)
+    _assert_closed_with_a_close_frame(client)
     print(f'node processes: {n} drive states compared; subscribed again (foxglove-sdk race): {client.resubscribed}')
     assert n >= 100 and derived_topic('axis3') in client.channels
     assert (tmp_path / 'run' / 'logs' / 'viewer.log').exists()

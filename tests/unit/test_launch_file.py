@@ -64,7 +64,8 @@ def test_the_launch_file_starts_the_graph_of_pmlsm_launch_and_holds_the_run_lock
     env = composed.kwargs['additional_env']
     assert env == {'PMLSM_LIFECYCLE': 'managed', 'PMLSM_RUN_KEY': env['PMLSM_RUN_KEY']}   # nodes wait for the start
     assert len(bytes.fromhex(env['PMLSM_RUN_KEY'])) == 32          # and announce themselves under the run's key
-    assert start.kwargs['additional_env'] == {}
+    # the manager is one of the run's processes (the nodes judge change_state by caller)
+    assert start.kwargs['additional_env'] == {'PMLSM_RUN_KEY': env['PMLSM_RUN_KEY']}
     assert start.kwargs['arguments'] == ['up', 'sim', 'axis1', 'axis2', 'axis3', 'identifier', 'coordinator',
                                          '--starts-motion', 'sim']
     stop_if_failed = start.kwargs['on_exit']

@@ -50,7 +50,8 @@ def test_the_pure_parts_import_no_ros(module):
 #: for the engine, the scenario or the plant.
 PURE_CONTRACT = {'pmlsm_msgs_py', 'pmlsm_msgs_py.spec', 'pmlsm_msgs_py.supervision', 'pmlsm_msgs_py.quickstop',
                  'pmlsm_msgs_py.protocol', 'pmlsm_msgs_py.graph_params',
-                 'pmlsm_msgs_py.dds_profiles'}     # the package's import names the profiles file (stdlib only)
+                 'pmlsm_msgs_py.dds_profiles',     # the package's import names the profiles file (stdlib only)
+                 'pmlsm_msgs_py.errors'}           # the one base of the project's errors (stdlib only)
 
 
 def contract_modules(module: str) -> set[str]:

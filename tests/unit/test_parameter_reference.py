@@ -66,3 +66,33 @@ def test_params_yaml_keeps_every_string_a_string_for_rcl(tmp_path, text):
             node.destroy_node()
         finally:
             rclpy.shutdown(context=ctx)
+
+
+def test_a_nodes_parameter_groups_are_its_config_classes_own_config_fields():
+    """The groups an axis and the coordinator declare (``smc.damping``) come from one list:
+    the fields of AxisConfig / CoordinatorConfig that are configurations of their own
+    (``spec.groups``), in declaration order; the launcher's checks and the engine take
+    theirs from the same."""
+    from pmlsm_axis.axis import AxisConfig
+    from pmlsm_axis.limits import SoftLimitConfig
+    from pmlsm_axis.monitor import FollowingErrorConfig
+    from pmlsm_axis.observer import ObserverConfig
+    from pmlsm_axis.pid import PidGains
+    from pmlsm_axis.smc import SmcGains
+    from pmlsm_coordinator.coupling import CoordinatorConfig, CouplingPid, EstimateBounds
+    from pmlsm_coordinator.fuzzy import FuzzyScheduleConfig
+    from pmlsm_coordinator.profile import SyncConfig
+    from pmlsm_identification.identifier import IdentifierConfig
+    from pmlsm_msgs_py import spec
+    from pmlsm_msgs_py.quickstop import QuickStopConfig
+    from pmlsm_sim.bench.params import ENGINE_GROUPS, _parameter_groups
+    assert spec.groups(AxisConfig) == {'observer': ObserverConfig, 'smc': SmcGains, 'pid': PidGains,
+                                       'soft_limits': SoftLimitConfig, 'following_error': FollowingErrorConfig,
+                                       'quick_stop': QuickStopConfig}
+    assert spec.groups(CoordinatorConfig) == {'coupling': CouplingPid, 'fuzzy': FuzzyScheduleConfig,
+                                              'estimate_bounds': EstimateBounds, 'sync': SyncConfig}
+    assert spec.groups(SmcGains) == {}                       # a config of plain fields has none
+    assert _parameter_groups() == {**spec.groups(AxisConfig), **spec.groups(CoordinatorConfig),
+                                   'identification': IdentifierConfig}
+    assert ENGINE_GROUPS['axis'] == ('observer', 'smc', 'pid', 'soft_limits', 'following_error')
+    assert ENGINE_GROUPS['coordinator'] == ('coupling', 'fuzzy', 'estimate_bounds', 'sync')

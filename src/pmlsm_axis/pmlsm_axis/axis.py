@@ -37,6 +37,7 @@ from .observer import ExtendedStateObserver, ObserverConfig
 from .limits import SoftLimitConfig, SoftLimits
 from .monitor import FollowingErrorConfig, FollowingErrorMonitor
 from .pid import PidController, PidGains
+from pmlsm_msgs_py.errors import PmlsmError
 from pmlsm_msgs_py.quickstop import QuickStop, QuickStopConfig
 from pmlsm_msgs_py.spec import check_fields, param
 from .smc import SlidingModeController, SmcGains
@@ -44,7 +45,7 @@ from .smc import SlidingModeController, SmcGains
 CONTROLLERS = ('smc', 'pid')
 
 
-class AxisInputError(ValueError):
+class AxisInputError(PmlsmError, ValueError):
     """A sample given to the position loop is not finite or has the wrong shape."""
 
 
@@ -368,7 +369,7 @@ class AxisController:
 _FLOAT64 = np.dtype(np.float64)     # numpy's one float64 descriptor (other byte orders take the slow path)
 
 
-class _NotAVector(Exception):
+class _NotAVector(PmlsmError):
     """An input that :func:`_as_vector` leaves to the slow, checking conversion."""
 
 

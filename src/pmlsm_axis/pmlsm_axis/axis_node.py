@@ -68,17 +68,13 @@ from pmlsm_msgs_py.graph_params import GraphParams
 from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
                                    declare_field, declare_fields, declare_run_id, keep_clock_fixed, run_nodes,
                                    validating_callback, wall_timer, write_summary)
-from pmlsm_msgs_py.spec import check_value, specs
+from pmlsm_msgs_py.spec import check_value, groups, specs
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import DRIVE_STOP_CODES, ERROR, OK, WARN, AxisFault, ContractError, CurrentCommand, \
     FaultReport, decode_setpoint, decode_state
 
 from .axis import AxisConfig, AxisController, AxisInputError
-from .limits import SoftLimitConfig
-from .monitor import FollowingErrorConfig
 from .pid import PidGains
-from pmlsm_msgs_py.quickstop import QuickStopConfig
-from .observer import ObserverConfig
 from .smc import SmcGains
 from .stability import loop_problem
 
@@ -111,18 +107,12 @@ class AxisNode(GraphNode):
         self.own_reference = reference_from(declare_fields(
             self, 'reference', reference_fields('own copy of the reference (used uncoupled): '), read_only=True))
         base = AxisConfig()
-        values = declare_config(self, '', base,
-                                skip=('smc', 'pid', 'soft_limits', 'following_error', 'quick_stop', 'observer'))
-        for group, cls in (('observer', ObserverConfig), ('smc', SmcGains), ('pid', PidGains),
-                           ('soft_limits', SoftLimitConfig), ('following_error', FollowingErrorConfig),
-                           ('quick_stop', QuickStopConfig)):
+        axis_groups = groups(AxisConfig)          # observer, smc, pid, soft_limits, ...: AxisConfig's own
+        values = declare_config(self, '', base, skip=tuple(axis_groups))
+        for group, cls in axis_groups.items():
             declare_config(self, group, cls())        # gains live, the rest read-only: their declarations say
-        self.config = AxisConfig(**values, smc=config_from_parameters(self, 'smc', SmcGains),
-                                 pid=config_from_parameters(self, 'pid', PidGains),
-                                 soft_limits=config_from_parameters(self, 'soft_limits', SoftLimitConfig),
-                                 following_error=config_from_parameters(self, 'following_error', FollowingErrorConfig),
-                                 quick_stop=config_from_parameters(self, 'quick_stop', QuickStopConfig),
-                                 observer=config_from_parameters(self, 'observer', ObserverConfig))
+        self.config = AxisConfig(**values, **{group: config_from_parameters(self, group, cls)
+                                              for group, cls in axis_groups.items()})
         problem = loop_problem(self.config, self.sample_time_s)
         if problem:
             raise ValueError(f'{self.axis}: the {self.config.controller} gains are refused: {problem}')

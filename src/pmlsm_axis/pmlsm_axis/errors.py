@@ -1,5 +1,7 @@
 """Exceptions of the axis package."""
 
+from pmlsm_msgs_py.errors import PmlsmError
 
-class AxisConfigError(ValueError):
+
+class AxisConfigError(PmlsmError, ValueError):
     """A controller parameter is outside its allowed range."""

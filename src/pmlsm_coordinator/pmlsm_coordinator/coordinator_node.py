@@ -56,13 +56,13 @@ from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_par
                                    declare_config, declare_field, declare_fields, declare_nominal_models,
                                    declare_run_id, keep_clock_fixed, run_nodes, validating_callback, wall_timer,
                                    write_summary)
+from pmlsm_msgs_py.spec import groups
 from pmlsm_msgs_py.supervision import Supervision
 from pmlsm_msgs_py.views import AXIS_STOP_CODES, DRIVE_STOP_CODES, ERROR, WARN, AxisFault, ContractError, \
     CoordinatorStatus, Estimates, FaultReport, Setpoint, decode_state
 
-from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, CouplingPid, EstimateBounds, coordinated_reference
-from .fuzzy import FuzzyScheduleConfig
-from .profile import REJOIN_ACCEL_FRACTION, REJOIN_SPEED_MPS, RejoinOffsets, SyncConfig, rejoin, target_position
+from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, coordinated_reference
+from .profile import REJOIN_ACCEL_FRACTION, REJOIN_SPEED_MPS, RejoinOffsets, rejoin, target_position
 from . import reference_kernels
 from .reference import reference_fields, reference_from
 
@@ -88,17 +88,15 @@ class CoordinatorNode(GraphNode):
         self.estimates_timeout_samples = declare_field(self, Supervision, 'estimates_timeout_samples')
         self.estimates_timeout_s = declare_field(self, Supervision, 'estimates_timeout_s')
         self.reference = reference_from(declare_fields(self, 'reference', reference_fields(), read_only=True))
-        # Gains live (coupling.kp, ki, kd), the rest read-only: the declarations say so.
-        declare_config(self, 'coupling', CouplingPid())
-        declare_config(self, 'fuzzy', FuzzyScheduleConfig())
-        declare_config(self, 'sync', SyncConfig())
+        # CoordinatorConfig's groups (coupling, fuzzy, estimate_bounds, sync): gains live
+        # (coupling.kp, ki, kd), the rest read-only: the declarations say so.
+        coordinator_groups = groups(CoordinatorConfig)
+        for group, cls in coordinator_groups.items():
+            declare_config(self, group, cls())
         force_limit = declare(self, 'force_limit_N', [600.0] * n, 'per-axis thrust limit k_t I_peak, N',
                               read_only=True, array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)
-        declare_config(self, 'estimate_bounds', EstimateBounds())
-        config = CoordinatorConfig(strategy=strategy, coupling=config_from_parameters(self, 'coupling', CouplingPid),
-                                   fuzzy=config_from_parameters(self, 'fuzzy', FuzzyScheduleConfig),
-                                   estimate_bounds=config_from_parameters(self, 'estimate_bounds', EstimateBounds),
-                                   sync=config_from_parameters(self, 'sync', SyncConfig))
+        config = CoordinatorConfig(strategy=strategy, **{group: config_from_parameters(self, group, cls)
+                                                         for group, cls in coordinator_groups.items()})
         if len(nominal_mass) != n or len(nominal_friction) != n or len(force_limit) != n:
             raise ValueError(f'nominal_mass_kg, nominal_friction_Nspm, force_limit_N: need {n} values each '
                              '(one per axis)')

@@ -1,5 +1,7 @@
 """Exceptions of the coordinator package."""
 
+from pmlsm_msgs_py.errors import PmlsmError
 
-class CoordinatorConfigError(ValueError):
+
+class CoordinatorConfigError(PmlsmError, ValueError):
     """A reference, strategy or gain parameter is outside its allowed range."""

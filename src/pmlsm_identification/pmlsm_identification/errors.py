@@ -1,5 +1,7 @@
 """Exceptions of the identification package."""
 
+from pmlsm_msgs_py.errors import PmlsmError
 
-class IdentificationConfigError(ValueError):
+
+class IdentificationConfigError(PmlsmError, ValueError):
     """An identifier parameter is outside its allowed range."""

@@ -30,6 +30,8 @@ import struct
 from collections.abc import Callable
 from typing import Any
 
+from .errors import PmlsmError
+
 __all__ = ['UnsupportedType', 'cdr_end', 'encoder_of', 'plan_of', 'snapshot_of', 'wire_bytes', 'wire_bytes_of']
 
 ENCAPSULATION = b'\x00\x01\x00\x00'        # CDR, little endian, no options
@@ -44,7 +46,7 @@ _SNAPSHOTS: dict[type, Callable[[Any], tuple]] = {}
 _ENCODERS: dict[type, Callable[[tuple], bytes]] = {}
 
 
-class UnsupportedType(TypeError):
+class UnsupportedType(PmlsmError, TypeError):
     """A field type that the generated snapshot and encoder do not take."""
 
 

@@ -18,6 +18,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from .errors import PmlsmError
+
 MAX_DOMAIN = 101
 
 
@@ -40,7 +42,7 @@ class DomainClaim:
         self.release()
 
 
-class DomainBusy(RuntimeError):
+class DomainBusy(PmlsmError, RuntimeError):
     """Another graph runs on the domain; the message names its holder."""
 
 

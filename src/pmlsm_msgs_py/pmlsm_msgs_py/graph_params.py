@@ -10,6 +10,7 @@ from __future__ import annotations
 import secrets
 from dataclasses import dataclass
 
+from .errors import PmlsmError
 from .spec import check_fields, param
 
 MODES = ('lockstep', 'realtime')
@@ -31,7 +32,7 @@ def new_run_key() -> str:
     return secrets.token_hex(32)
 
 
-class GraphParamsError(ValueError):
+class GraphParamsError(PmlsmError, ValueError):
     """A graph parameter outside its declared range."""
 
 

@@ -49,6 +49,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from . import writer_services, writers
+from .errors import PmlsmError
 from .graph_params import MANAGED_ENV
 
 __all__ = ['GraphNode', 'LifecycleError', 'LifecycleManager', 'MANAGED_ENV', 'MATCH_WAIT_S', 'MatchNeed', 'TRANSITIONS',
@@ -75,7 +76,7 @@ MatchNeed = tuple[str, Callable[[], int], int]
 MATCH_WAIT_S = 30.0
 
 
-class LifecycleError(RuntimeError):
+class LifecycleError(PmlsmError, RuntimeError):
     """A node refused a transition, or did not answer."""
 
 

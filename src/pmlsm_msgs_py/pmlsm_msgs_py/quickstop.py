@@ -34,10 +34,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import PmlsmError
 from .spec import check_fields, param
 
 
-class QuickStopConfigError(ValueError):
+class QuickStopConfigError(PmlsmError, ValueError):
     """A quick-stop setting is outside its allowed range; the message names it."""
 
 

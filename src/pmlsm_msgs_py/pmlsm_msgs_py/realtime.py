@@ -52,6 +52,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .errors import PmlsmError
+
 __all__ = ['ENV_CPUS', 'ENV_PRIORITY', 'DEFAULT_PRIORITY', 'LogRelay', 'RealtimeLoop', 'YoungCollector',
            'RealtimeRequest', 'Scheduling', 'SchedulingError', 'check_request', 'confine', 'cpu_steal_ticks',
            'lock_memory', 'make_realtime', 'parse_cpus', 'split_cpus', 'steal_ms', 'warning_line']
@@ -66,7 +68,7 @@ GRANT_HINT = ("to grant it, add '<user> - rtprio 99' and '<user> - memlock unlim
 _DIGITS = re.compile(r'[0-9]+')        # ASCII digits only (str.isdigit takes '²', which int() refuses)
 
 
-class SchedulingError(ValueError):
+class SchedulingError(PmlsmError, ValueError):
     """A real-time request that cannot be honoured as written (names the variable or option)."""
 
 

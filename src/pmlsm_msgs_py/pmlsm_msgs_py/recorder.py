@@ -44,12 +44,13 @@ from rclpy.signals import SignalHandlerOptions
 
 from . import dds_profiles
 from .bag import BagError, qos_profile_dict, qos_profiles_yaml
+from .errors import PmlsmError
 
 __all__ = ['BagRecorder', 'RecorderError', 'adapt_qos_to_publishers', 'message_class',
            'qos_to_dict', 'main']
 
 
-class RecorderError(RuntimeError):
+class RecorderError(PmlsmError, RuntimeError):
     """The recorder cannot start (bad arguments, bag directory not usable...)."""
 
 

@@ -34,6 +34,7 @@ from . import intra
 from . import lifecycle
 from . import realtime as rt
 from . import writers
+from .errors import PmlsmError
 from .graph_params import MANAGED_ENV
 from .intra import IntraProcessBus
 
@@ -757,7 +758,7 @@ CONFIGURE_WAIT_S = 120.0     # a managed process's longest wait for its manager'
 EXECUTOR_SHUTDOWN_S = 1.0    # how long the end of a process waits for its executor's callbacks, s
 
 
-class _EndedBeforeTheStart(Exception):
+class _EndedBeforeTheStart(PmlsmError):
     """A managed process stopped (a signal, every node shut down) before its nodes were
     configured: it ends as on SIGINT, status 0."""
 

@@ -96,6 +96,18 @@ def specs(cls: type) -> dict[str, tuple[Spec, object]]:
     return {f.name: (f.metadata[_KEY], hints[f.name]) for f in dataclasses.fields(cls) if _KEY in f.metadata}
 
 
+def groups(cls: type) -> dict[str, type]:
+    """Field name -> config class of every field of ``cls`` that is a configuration of its
+    own (``AxisConfig.smc`` -> ``SmcGains``), in declaration order: a node's parameter groups
+    (``smc.damping``), declared, read and checked from this one list."""
+    out: dict[str, type] = {}
+    for f in dataclasses.fields(cls):
+        factory = f.default_factory
+        if isinstance(factory, type) and dataclasses.is_dataclass(factory):
+            out[f.name] = factory
+    return out
+
+
 def ranges(cls: type) -> dict[str, tuple[float, float]]:
     """Field name -> (low, high) of every bounded number of ``cls`` (for ROS parameter ranges)."""
     out = {}

@@ -23,10 +23,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .errors import PmlsmError
 from .spec import check_fields, param
 
 
-class SupervisionError(ValueError):
+class SupervisionError(PmlsmError, ValueError):
     """A time-out is out of range or the lockstep time-outs do not nest; names the field."""
 
 

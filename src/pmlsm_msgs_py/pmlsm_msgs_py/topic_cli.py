@@ -36,6 +36,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from . import dds_profiles
+from .errors import PmlsmError
 from .recorder import RecorderError, adapt_qos_to_publishers, message_class
 
 __all__ = ['main', 'message_to_yaml', 'TopicCliError', 'RateStats', 'rate_stats']
@@ -45,7 +46,7 @@ EXIT_NOT_FOUND = 1
 EXIT_USAGE = 2
 
 
-class TopicCliError(RuntimeError):
+class TopicCliError(PmlsmError, RuntimeError):
     """A topic command failed (topic not found, no message in time, bad type...)."""
 
 
@@ -441,7 +442,7 @@ class _Parser(argparse.ArgumentParser):
         raise _ParserExit(status)
 
 
-class _ParserExit(Exception):
+class _ParserExit(PmlsmError):
     def __init__(self, status: int):
         super().__init__(status)
         self.status = status

@@ -27,13 +27,14 @@ from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from .errors import PmlsmError
 from .protocol import MAX_AXES
 
 
 REFUSAL_KINDS = ('size', 'non_finite', 'magnitude', 'names', 'stamp', 'missing', 'value')
 
 
-class ContractError(ValueError):
+class ContractError(PmlsmError, ValueError):
     """A message does not satisfy the bench's contract; the message names the field.
 
     ``kind`` is one of :data:`REFUSAL_KINDS` (what the nodes count refusals by)."""

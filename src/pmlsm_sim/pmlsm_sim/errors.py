@@ -1,5 +1,7 @@
 """Exceptions of the simulator package."""
 
+from pmlsm_msgs_py.errors import PmlsmError
 
-class SimConfigError(ValueError):
+
+class SimConfigError(PmlsmError, ValueError):
     """A motor, drive or load parameter is outside its allowed range."""

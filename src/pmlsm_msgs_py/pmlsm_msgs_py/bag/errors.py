@@ -1,8 +1,10 @@
 """What goes wrong writing or recovering a bag."""
 from __future__ import annotations
 
+from ..errors import PmlsmError
 
-class BagError(RuntimeError):
+
+class BagError(PmlsmError, RuntimeError):
     """A bag cannot be written or recovered (bad path, unknown topic, closed writer...)."""
 
 

@@ -9,12 +9,15 @@ import math
 from pathlib import Path
 
 import yaml
+from pmlsm_axis.axis import AxisConfig
 from pmlsm_axis.limits import SoftLimitConfig
+from pmlsm_coordinator.coupling import CoordinatorConfig
+from pmlsm_msgs_py.spec import groups
 
 from ..cabinet import cabinet_parameters
 from .engine import axis_configs
 from .errors import InputError, ScenarioError
-from .scenario import SECTIONS, Scenario, check_soft_limits
+from .scenario import Scenario, check_soft_limits
 from .yamlfile import read_yaml
 
 class _NoAliasDumper(yaml.SafeDumper):
@@ -127,12 +130,11 @@ def node_parameters(sc: Scenario, out: Path, mode: str, record: bool = False,
 
 
 def _parameter_groups() -> dict[str, type]:
-    """The nodes' parameter groups that are one config dataclass each (``group.field``): the
-    scenario's sections the nodes declare, and the identifier's ``identification``."""
+    """The nodes' parameter groups that are one config dataclass each (``group.field``), as the
+    nodes declare them: an axis's (``AxisConfig``'s, the sim's ``quick_stop`` among them), the
+    coordinator's (``CoordinatorConfig``'s), and the identifier's ``identification``."""
     from pmlsm_identification.identifier import IdentifierConfig
-    node_groups = ('smc', 'pid', 'observer', 'soft_limits', 'following_error', 'quick_stop', 'coupling', 'fuzzy',
-                   'sync', 'estimate_bounds')
-    return {**{g: SECTIONS[g] for g in node_groups}, 'identification': IdentifierConfig}
+    return {**groups(AxisConfig), **groups(CoordinatorConfig), 'identification': IdentifierConfig}
 
 
 #: The parameters the launcher gives every node from its own options, the same for all:
@@ -265,8 +267,8 @@ def merge_parameters(params: dict, override: object, source: str) -> dict:
 #: scenario sections of the same name (``pmlsm run --params-file``). Not an axis's
 #: ``quick_stop``: the engine's scenario section also sets the drives' stop, the graph's axis
 #: parameter only the axis's, so the same file would mean two things.
-ENGINE_GROUPS = {'coordinator': ('coupling', 'fuzzy', 'sync', 'estimate_bounds'), 'identifier': ('identification',),
-                 'axis': ('smc', 'pid', 'observer', 'soft_limits', 'following_error')}
+ENGINE_GROUPS = {'coordinator': tuple(groups(CoordinatorConfig)), 'identifier': ('identification',),
+                 'axis': tuple(g for g in groups(AxisConfig) if g != 'quick_stop')}
 
 
 def scenario_with_parameters(sc: Scenario, path: Path, overrides: dict | None = None) -> Scenario:

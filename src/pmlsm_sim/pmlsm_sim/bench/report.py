@@ -23,6 +23,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from pmlsm_msgs_py import topics
 from pmlsm_msgs_py.bag import BagError, check_mcap
+from pmlsm_msgs_py.errors import PmlsmError
 from pmlsm_msgs_py.views import (ContractError, CoordinatorStatus, CurrentCommand, DriveState, Estimates, Setpoint,
                                  sample_index)
 
@@ -32,7 +33,7 @@ from .yamlfile import read_yaml
 from .scenario import Scenario, ScenarioError, load_scenario
 
 
-class ReportError(ValueError):
+class ReportError(PmlsmError, ValueError):
     """The recording cannot be turned into a report; the message says what is missing."""
 
 

@@ -148,6 +148,7 @@ class FoxgloveBridge:
                 print(f'[viewer] {topic}: no derived values from a message: {exc}', file=sys.stderr, flush=True)
 
     def close(self) -> None:
+        """Stop the server: each connected client is sent a WebSocket close frame first."""
         self.server.stop()
 
 

@@ -20,13 +20,15 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 
+from pmlsm_msgs_py.errors import PmlsmError
+
 #: rclpy's own parameters: writable by their descriptors, but not a gain (and the nodes
 #: refuse a change of the clock source while they run).
 ROS_OWN = frozenset({'use_sim_time', 'start_type_description_service'})
 TIMEOUT_S = 3.0          # how long a parameter service may take to answer, s
 
 
-class ParameterError(RuntimeError):
+class ParameterError(PmlsmError, RuntimeError):
     """A parameter service did not answer, or the name is not one the viewer offers."""
 
 

@@ -103,6 +103,10 @@ def main(argv: list[str] | None = None) -> int:
         stop.set()
         for t in threads:
             t.join(2.0)
+        try:
+            bridge.close()                # every client gets a WebSocket close frame (os._exit sends none)
+        except Exception as exc:          # noqa: BLE001 - the counts still go out
+            error = error or f'closing the Foxglove server: {exc!r}'
         print(json.dumps({'counts': dict(bridge.logged), 'error': error}), flush=True)
     # Nothing is left to keep: end at once rather than wait for the server's and DDS's threads
     # to wind down (a viewer must never outlive the graph's stop).

@@ -1,0 +1,15 @@
+"""The one base of every error the project raises.
+
+Each package's errors keep the built-in class a caller already catches (a bad parameter is
+still a ``ValueError``, a failed lifecycle transition a ``RuntimeError``) and derive from
+:class:`PmlsmError` as well, so that a program embedding the bench can catch everything the
+project raises, and only that, with one ``except PmlsmError``. Pure standard library: every
+package, the pure maths modules included, imports it.
+"""
+from __future__ import annotations
+
+__all__ = ['PmlsmError']
+
+
+class PmlsmError(Exception):
+    """An error raised by this project (a refused input, a run that cannot go on, ...)."""
