@@ -6,8 +6,10 @@ import functools
 import os
 import tempfile
 import weakref
+from pathlib import Path
 
 import pytest
+from packages import OWNERS, owner_of
 
 from pmlsm_msgs_py import dds_profiles
 from pmlsm_msgs_py.domains import claim_domain
@@ -22,6 +24,27 @@ os.environ.setdefault('MPLBACKEND', 'Agg')
 # ports fall into Linux's ephemeral range). Each test claims its domains machine-wide
 # (pmlsm_msgs_py.domains: a file lock held until the test ends), so two pytest sessions, a
 # benchmark or a launcher running at the same time never share one.
+
+
+_TESTS = Path(__file__).resolve().parent
+
+
+def pytest_addoption(parser):
+    parser.addoption('--package', choices=sorted(OWNERS), default=None,
+                     help="run only this package's modules of the suite (tests/packages.py; what colcon test "
+                          'runs for each package)')
+
+
+def pytest_ignore_collect(collection_path, config):
+    """With ``--package``, the modules of the other packages are not collected at all."""
+    package = config.getoption('package')
+    if package is None or collection_path.suffix != '.py' or not collection_path.name.startswith('test_'):
+        return None
+    try:
+        module = collection_path.resolve().relative_to(_TESTS).as_posix()
+    except ValueError:
+        return None
+    return True if owner_of(module) != package else None
 
 
 @pytest.fixture

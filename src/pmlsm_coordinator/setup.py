@@ -13,6 +13,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
     ],
     install_requires=['setuptools'],
+    extras_require={'test': ['pytest']},      # colcon test runs pytest (setup.cfg: the shared suite)
     zip_safe=True,
     maintainer='PMLSM bench maintainers',
     maintainer_email='pmlsm-bench@example.org',

@@ -108,3 +108,22 @@ def test_the_projects_own_keys_install_what_requirements_pin():
     for key, packages in _own_keys().items():
         assert key.startswith('python3-') and key.endswith('-pip'), key
         assert {p.lower() for p in packages} <= pinned, (key, packages)
+
+
+def test_every_test_module_belongs_to_one_package_and_each_package_runs_its_own():
+    """``colcon test`` runs, for each package, its modules of the shared suite
+    (tests/packages.py): every test module is some package's, exactly one's, and each
+    package's setup.cfg points pytest at the suite with its own name."""
+    import configparser
+
+    from packages import OWNERS
+    found = sorted(p.relative_to(ROOT / 'tests').as_posix() for p in (ROOT / 'tests').rglob('test_*.py'))
+    owned = [m for modules in OWNERS.values() for m in modules]
+    assert sorted(owned) == found, (sorted(set(found) - set(owned)), sorted(set(owned) - set(found)))
+    assert len(owned) == len(set(owned))
+    assert set(OWNERS) == set(PACKAGES)
+    for package in PACKAGES:
+        cfg = configparser.ConfigParser()
+        cfg.read(ROOT / 'src' / package / 'setup.cfg')
+        assert cfg['tool:pytest']['testpaths'].split() == ['../../tests'], package
+        assert cfg['tool:pytest']['addopts'].split() == [f'--package={package}'], package
