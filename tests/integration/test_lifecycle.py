@@ -371,3 +371,32 @@ def test_in_a_run_with_a_key_only_the_runs_processes_change_a_nodes_state(graph_
         for ctx in contexts:
             rclpy.shutdown(context=ctx)
             ctx.destroy()
+
+
+def test_a_manager_of_the_run_waits_until_its_announcement_reached_every_node(ros_domain):
+    """Before its first change_state, a manager that joined a run waits until its
+    announcement has matched a reader on every node; alone on the domain it says how far it
+    got, and a manager outside any run does not wait."""
+    import secrets
+
+    from pmlsm_msgs_py import writers
+    from pmlsm_msgs_py.writers import RunWriters
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    try:
+        plain = LifecycleManager(rclpy.create_node('lifecycle_test_plain', context=ctx))
+        started = time.monotonic()
+        plain.wait_announced(3, 5.0)                     # no run: returns at once
+        assert time.monotonic() - started < 1.0
+        node = rclpy.create_node('lifecycle_test_joined', context=ctx)
+        writers.join_run(node, RunWriters(secrets.token_bytes(32)))
+        joined = LifecycleManager(node)
+        with pytest.raises(lifecycle.LifecycleError, match="announcement reached 0 of 3 nodes within 0.5 s"):
+            joined.wait_announced(3, 0.5)
+        reader = rclpy.create_node('lifecycle_test_reader', context=ctx)
+        writers.join_run(reader, RunWriters(secrets.token_bytes(32)))
+        writers.read_announcements(reader)               # one node's reader of the announcements
+        joined.wait_announced(1, 10.0)
+    finally:
+        rclpy.shutdown(context=ctx)
+        ctx.destroy()

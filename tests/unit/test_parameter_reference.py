@@ -86,11 +86,12 @@ def test_a_nodes_parameter_groups_are_its_config_classes_own_config_fields():
     from pmlsm_msgs_py import spec
     from pmlsm_msgs_py.quickstop import QuickStopConfig
     from pmlsm_sim.bench.params import ENGINE_GROUPS, _parameter_groups
-    assert spec.groups(AxisConfig) == {'observer': ObserverConfig, 'smc': SmcGains, 'pid': PidGains,
-                                       'soft_limits': SoftLimitConfig, 'following_error': FollowingErrorConfig,
-                                       'quick_stop': QuickStopConfig}
-    assert spec.groups(CoordinatorConfig) == {'coupling': CouplingPid, 'fuzzy': FuzzyScheduleConfig,
-                                              'estimate_bounds': EstimateBounds, 'sync': SyncConfig}
+    assert list(spec.groups(AxisConfig).items()) == [
+        ('observer', ObserverConfig), ('smc', SmcGains), ('pid', PidGains), ('soft_limits', SoftLimitConfig),
+        ('following_error', FollowingErrorConfig), ('quick_stop', QuickStopConfig)]
+    assert list(spec.groups(CoordinatorConfig).items()) == [
+        ('coupling', CouplingPid), ('fuzzy', FuzzyScheduleConfig), ('estimate_bounds', EstimateBounds),
+        ('sync', SyncConfig)]
     assert spec.groups(SmcGains) == {}                       # a config of plain fields has none
     assert _parameter_groups() == {**spec.groups(AxisConfig), **spec.groups(CoordinatorConfig),
                                    'identification': IdentifierConfig}

@@ -223,6 +223,9 @@ class GraphNode(LifecycleNode):
         node, and the participant of a destroyed context, stayed on the domain until a
         collection found it (a later test's domain look saw "/coordinator")."""
         writers.leave_run(self)
+        taken = getattr(self, '_judged_change_state', None)
+        if taken is not None:             # off the node's list (_judge_change_state): destroyed here
+            taken.destroy()
         super().destroy_node()
         machine = getattr(self, '_state_machine', None)
         if machine is not None:
@@ -242,6 +245,7 @@ class GraphNode(LifecycleNode):
         services only tell, and answer anyone (``ros2 lifecycle get``)."""
         plain = self._service_change_state                   # rclpy's wrapper (LifecycleNodeMixin)
         self._services.remove(plain)
+        self._judged_change_state = plain                    # destroy_node destroys it (rclpy no longer does)
         self.default_callback_group.entities.discard(weakref.ref(plain))
         writers.read_announcements(self)
         service = writer_services.CheckedService(
@@ -472,10 +476,13 @@ class LifecycleManager:
         had within :data:`~pmlsm_msgs_py.writers.UNANNOUNCED_WAIT_S`, which discovery on a
         loaded machine could pass."""
         deadline = time.monotonic() + timeout_s
-        while (writers.announcement_readers(self.node) or readers) < readers:
+        while True:
+            matched = writers.announcement_readers(self.node)
+            if matched is None or matched >= readers:
+                return
             if time.monotonic() > deadline:
-                raise LifecycleError(f'the manager\'s announcement reached {writers.announcement_readers(self.node)} '
-                                     f'of {readers} nodes within {timeout_s:g} s')
+                raise LifecycleError(f"the manager's announcement reached {matched} of {readers} nodes "
+                                     f'within {timeout_s:g} s')
             self.executor.spin_once(timeout_sec=0.05)
 
     def set(self, name: str, transition: str) -> bool:

@@ -100,12 +100,9 @@ def groups(cls: type) -> dict[str, type]:
     """Field name -> config class of every field of ``cls`` that is a configuration of its
     own (``AxisConfig.smc`` -> ``SmcGains``), in declaration order: a node's parameter groups
     (``smc.damping``), declared, read and checked from this one list."""
-    out: dict[str, type] = {}
-    for f in dataclasses.fields(cls):
-        factory = f.default_factory
-        if isinstance(factory, type) and dataclasses.is_dataclass(factory):
-            out[f.name] = factory
-    return out
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)
+            if isinstance(hints[f.name], type) and dataclasses.is_dataclass(hints[f.name])}
 
 
 def ranges(cls: type) -> dict[str, tuple[float, float]]:

@@ -17,7 +17,8 @@ program (``main(argv)`` returns the exit code and never calls ``sys.exit``).
 Every process that starts ROS nodes should run with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 and its own ROS_DOMAIN_ID (see the project's design notes). Where the environment sets no
 discovery range, the command takes LOCALHOST itself, with the graph's loopback-UDP Fast DDS
-profile (:func:`pmlsm_msgs_py.dds_profiles.on_this_host`); a range that is set stays.
+profile (:func:`pmlsm_msgs_py.dds_profiles.on_this_host`), in this process's environment (a
+program that calls ``main`` keeps them); a range that is set stays.
 """
 from __future__ import annotations
 

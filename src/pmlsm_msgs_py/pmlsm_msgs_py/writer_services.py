@@ -22,9 +22,7 @@ the fault suite's probes. A ``ros2 service call`` from a shell is refused with t
 A node without the key (started by hand, or ``--trust-outside-writers``) answers every
 caller, as before (:func:`create_run_service`). The nodes of a composed process judge their
 callers too since 2026-12-25 (an idle judged service costs the executor nothing measurable:
-``spin_once`` of an EventsExecutor with a 1 kHz timer, 5000 calls, 51 / 87 us of CPU a call
-without and 66 / 72 us with six judged services and their announcement readers, in two
-alternating rounds).
+doc/known-gaps.md has the figures).
 A service of another shape is judged with a ``refuse`` of its own (how its response says
 no; :func:`refuse_trigger` is the default, for std_srvs/Trigger, and the lifecycle's
 ``change_state`` says it with ``success: false`` and a log line,

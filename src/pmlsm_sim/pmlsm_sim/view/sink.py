@@ -14,6 +14,7 @@ of its own (the nodes' parameter services are not on the control path).
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pickle
@@ -103,11 +104,11 @@ def main(argv: list[str] | None = None) -> int:
         stop.set()
         for t in threads:
             t.join(2.0)
-        try:
-            bridge.close()                # every client gets a WebSocket close frame (os._exit sends none)
-        except Exception as exc:          # noqa: BLE001 - the counts still go out
-            error = error or f'closing the Foxglove server: {exc!r}'
+        # The counts first (the graph's process waits 3 s for them), then the server's stop,
+        # which sends every client a WebSocket close frame (os._exit below sends none).
         print(json.dumps({'counts': dict(bridge.logged), 'error': error}), flush=True)
+        with contextlib.suppress(Exception):
+            bridge.close()
     # Nothing is left to keep: end at once rather than wait for the server's and DDS's threads
     # to wind down (a viewer must never outlive the graph's stop).
     sys.stderr.flush()
