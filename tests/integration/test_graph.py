@@ -658,6 +658,11 @@ def test_realtime_mode_reports_deadlines_and_latency(tmp_path, ros_domain, reap)
     # a command, so this test (about the figures, not the watchdog) gives them 100.
     params = {n: {'ros__parameters': {'profile_callbacks': True}} for n in nodes}
     params['sim']['ros__parameters'].update(watchdog_samples=100, hold_samples=100)
+    # Nor the following-error supervision: in a quiet fresh clone of 2026-12-25 the host took
+    # 680 ms of the control CPU in this 2 s run (cpu_steal_ms), 40 % of the slots passed, and
+    # axis3's |e| reached 8.7 mm during a stall: a following_error fault held the run.
+    for axis in nodes[1:4]:
+        params[axis]['ros__parameters']['following_error'] = {'enabled': False}
     profile.write_text(dump_yaml(params))
     result = launch([SCENARIO, '--duration', '2', '--mode', 'realtime', '--composed', '--params-file', str(profile)],
                     tmp_path, ros_domain)
