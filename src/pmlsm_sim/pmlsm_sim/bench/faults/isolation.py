@@ -495,8 +495,23 @@ def _hijack(out: Path, domain: int, composed: bool) -> dict:
         # The bursts (about 1.5 s) while those writers stay alive for several of the nodes'
         # writer checks (every 0.25 s).
         sent['bursts'] = _setpoint_bursts(probe, run_id)
+        # A call is sent again while it has no answer after RESEND_S: a service is "ready" once
+        # the request's way has matched, and an answer sent before the way back has matched is
+        # lost (beside two CPU hogs, 2026-12-25: both refusals counted, neither received).
+        sent_at = time.monotonic()
+
+        def answered() -> bool:
+            nonlocal sent_at
+            if all(f.done() for f in calls.values()):
+                return True
+            if time.monotonic() - sent_at > RESEND_S:
+                for service, future in calls.items():
+                    if not future.done():
+                        calls[service] = clients[service].call_async(Trigger.Request())
+                sent_at = time.monotonic()
+            return False
         with contextlib.suppress(RuntimeError):          # an unanswered call is a failed check below
-            probe.wait_until(lambda: all(f.done() for f in calls.values()), 15, 'the resets answered')
+            probe.wait_until(answered, 15, 'the resets answered')
         resets = {service: (bool(f.result().success), f.result().message) if f.done() else (False, 'no answer')
                   for service, f in calls.items()}
         rc = graph.wait(300)
@@ -536,6 +551,10 @@ def _hijack(out: Path, domain: int, composed: bool) -> dict:
                f"engine: {same}; holds {len(metrics.get('holds') or [])}; status {status}, exit {rc}")
     return case_row('outside_hijack' if composed else 'process_hijack', 'lockstep', figures, checks, summary)
 
+
+#: How long an outsider's reset call waits for its answer before it is sent again, s (the
+#: judged services answer an unannounced caller after writers.UNANNOUNCED_WAIT_S).
+RESEND_S = 4.0
 
 #: Short-lived hijacking writers: how many, how long each publishes (s), the pause between.
 BURSTS, BURST_S, BURST_GAP_S = 4, 0.06, 0.3
