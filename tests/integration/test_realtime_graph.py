@@ -61,12 +61,18 @@ def test_a_freeze_of_the_control_thread_costs_samples_not_a_fault_and_the_start_
     assert not [h for h in out['coordinator'].get('holds', []) if any(c.startswith('sim/') for c in h['because'])]
     # Each freeze passes 20 slots without a tick (the drives keep the wall clock, holding the
     # last commands); after it the graph answers within the sample again: every state was
-    # taken (above), the commands the drives held were never older than the freeze and a few
-    # samples, and the typical state -> command latency is a fraction of the period. (How
-    # many deadlines a loaded machine misses besides is a benchmark figure, not a test's.)
+    # taken (above), the commands the drives held were never older than the longest stall
+    # and a few samples, and the typical state -> command latency is a fraction of the
+    # period. The longest stall is the freeze, or one the host made that was longer (a
+    # fresh-clone CI run on 2026-12-25: the hypervisor took 820 ms of the control CPU in
+    # the 3 s run and one stall lasted 26 samples; the graph caught up after it as after
+    # the freeze). How many deadlines a loaded machine misses besides is a benchmark
+    # figure, not a test's.
     assert rt['overrun_periods'] >= 2 * (FREEZE_MS - 1)
     assert rt['control_loop']['late_wakeups'] >= 2
-    assert rt['max_command_age_samples'] <= FREEZE_MS + 5, rt
+    assert rt['max_misses_in_a_row'] >= FREEZE_MS - 1, rt
+    longest_stall = max(FREEZE_MS, rt['max_misses_in_a_row'])
+    assert rt['max_command_age_samples'] <= longest_stall + 5, rt
     assert rt['latency_us']['p50'] < 1000, rt['latency_us']
     sched = rt['scheduling']
     assert set(sched) >= {'policy', 'priority', 'cpus', 'other_cpus', 'memory_locked', 'warnings'}
