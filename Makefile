@@ -22,7 +22,7 @@ $(STAMP): requirements.txt requirements-test.txt $(SETUPS) tools/install_ament_i
 	$(PY) -m pip install -q -r requirements.txt -r requirements-test.txt
 	$(PY) -m pip install -q --no-deps $(foreach p,$(PKGS),-e src/$(p))
 	$(PY) tools/install_ament_index.py --prefix $(VENV) $(PKGS)
-	$(PY) -m pmlsm_sim.bench.precompile
+	$(PY) -m pmlsm_sim.commands.precompile
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -32,6 +32,8 @@ run: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests tools
 	$(PY) tools/contract_lint.py src
+	$(PY) tools/structure_lint.py src
+	$(PY) -m mypy
 
 test: lint
 	$(PY) -m pytest -q tests

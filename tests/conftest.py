@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 from packages import OWNERS, owner_of
 
-from pmlsm_msgs_py import dds_profiles
-from pmlsm_msgs_py.domains import claim_domain
+from pmlsm_msgs_py.core import dds_profiles
+from pmlsm_msgs_py.runtime.domains import claim_domain
 
 dds_profiles.on_this_host(force=True)      # LOCALHOST and loopback UDP only, as every process of the graph
 _LOGS = tempfile.mkdtemp(prefix='pmlsm-test-ros-')
@@ -22,7 +22,7 @@ os.environ.setdefault('MPLBACKEND', 'Agg')
 
 # Domains 1-60 belong to the graph tests (the recorder tests use 61-101; above 101 Fast DDS's
 # ports fall into Linux's ephemeral range). Each test claims its domains machine-wide
-# (pmlsm_msgs_py.domains: a file lock held until the test ends), so two pytest sessions, a
+# (pmlsm_msgs_py.runtime.domains: a file lock held until the test ends), so two pytest sessions, a
 # benchmark or a launcher running at the same time never share one.
 
 
@@ -148,7 +148,7 @@ def ros_left_as_found(monkeypatch):
 @pytest.fixture
 def reap(tmp_path):
     """After the test, kill any process still running from its run directory."""
-    from pmlsm_sim.bench.procs import reap as reap_run
+    from pmlsm_sim.commands.procs import reap as reap_run
     yield
     reap_run(tmp_path)
 

@@ -92,7 +92,7 @@ def scenario_rows() -> None:
     the compiled loop's cost per axis-sample and its share of the samples, and the fixed
     cost of a run around the loop (building the scenario and the engine, the metrics, and
     writing ``metrics.json``), ms."""
-    from pmlsm_sim.bench.api import write_run
+    from pmlsm_sim.bench.results import write_run
     from pmlsm_sim.bench.scenario import builtin_scenarios
     print('\n## engine, every shipped scenario, warm: compiled loop | Python loop, same run')
     print('  scenario                      s    compiled | Python loop, x real time   us per axis-sample   '
@@ -118,11 +118,10 @@ def scenario_rows() -> None:
 def piece_rows(calls: int = 20000) -> None:
     """The per-sample call of each piece from Python (what its node runs each sample), on
     the paper scenario's 3 axes mid-run: the mean of ``calls`` calls, us."""
-    from pmlsm_sim.drives import SimulatedDrives
     engine = Engine(load_scenario('paper-noload-vgacc', {'duration_s': 2.0}))
     engine.run(compiled=False)                      # every kernel loaded; the objects mid-run
     axes, coordinator, identifier = engine.axes, engine.coordinator, engine.identifier
-    drives = SimulatedDrives.from_cabinet(engine.scenario.cabinet(), 10 * calls + 10, 1e-3)
+    drives = engine.scenario.cabinet().drives(10 * calls + 10, 1e-3)
     y, comp, force, zero = np.array([0.03, 0.0301, 0.0299]), np.zeros(3), np.array([1.0, 2.0, 3.0]), np.zeros(3)
 
     def drives_sample() -> None:
@@ -221,7 +220,7 @@ GRAPHS = {'one process per node': (False, False), 'composed': (True, True), 'com
 def ros_rtfs(name: str, duration_s: float, axes: int | None = None) -> dict[str, float]:
     """Lockstep real-time factor of each graph in GRAPHS and of the engine, one after the other
     (None for a graph that did not finish within the launcher's time limit)."""
-    from pmlsm_sim.bench.launch import Launcher, LaunchError
+    from pmlsm_sim.commands.launch import Launcher, LaunchError
     out: dict[str, float | None] = {}
     for label, (composed, intra_process) in GRAPHS.items():
         sc = load_scenario(name, {'duration_s': duration_s, 'axes': axes})
@@ -251,7 +250,7 @@ def realtime_run(name: str, duration_s: float, composed: bool, callbacks: bool, 
     """One real-time launch; returns its metrics' "realtime" block, every node's callback
     figures (if ``callbacks``) and the launcher's wall time. ``on_start(launcher)`` runs in a
     thread once the node processes exist (the memory sampler)."""
-    from pmlsm_sim.bench.launch import Launcher
+    from pmlsm_sim.commands.launch import Launcher
     sc = load_scenario(name, {'duration_s': duration_s, **({'supervision': supervision} if supervision else {})})
     names = ['sim', *sc.axis_names, 'identifier', 'coordinator']
     override = profile_override(out / 'profile.yaml', names) if callbacks else None
@@ -439,9 +438,9 @@ def first_run_rows() -> None:
 def distributed_rows(draws: int = 20, duration_s: float = 5.0) -> None:
     """A sweep serial and on a local Dask cluster (one worker per core), and a small tuning
     run on Dask: wall times side by side in this run, and whether the sweeps agree."""
-    from pmlsm_sim.bench.distributed import default_workers, run_jobs
-    from pmlsm_sim.bench.sweep import sweep
-    from pmlsm_sim.bench.tune import TuneSettings, tune
+    from pmlsm_sim.commands.distributed import default_workers, run_jobs
+    from pmlsm_sim.commands.sweep import sweep
+    from pmlsm_sim.commands.tune import TuneSettings, tune
     workers = default_workers(draws)
     print(f'\n## {draws}-draw sweep of paper-noload-vgacc, {duration_s:g} s per run')
     start = time.perf_counter()
@@ -555,7 +554,7 @@ def main(argv: list[str] | None = None) -> int:
 def recorded_run(mode: str, composed: bool, record: bool, duration_s: float, hogs: int = 0) -> dict:
     """One launch of paper-noload-vgacc; its figures (``hogs`` CPU hogs run beside it)."""
     import subprocess
-    from pmlsm_sim.bench.launch import Launcher
+    from pmlsm_sim.commands.launch import Launcher
     sc = load_scenario('paper-noload-vgacc', {'duration_s': duration_s})
     hog = [subprocess.Popen(['yes'], stdout=subprocess.DEVNULL) for _ in range(hogs)]   # killed below
     try:
@@ -625,7 +624,7 @@ def viewed_run(view: bool, duration_s: float, rate_hz: float | None = None) -> d
     and a client subscribed to everything; its figures."""
     import socket
     import threading
-    from pmlsm_sim.bench.launch import Launcher
+    from pmlsm_sim.commands.launch import Launcher
     from pmlsm_sim.view.tap import DEFAULT_RATE_HZ
     sc = load_scenario('paper-noload-vgacc', {'duration_s': duration_s})
     counts: dict = {}

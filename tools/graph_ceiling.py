@@ -168,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.role:
         run_role(args.role, args.seconds, args.estimates)
         return 0
-    from pmlsm_msgs_py.domains import claim_domain
+    from pmlsm_msgs_py.runtime.domains import claim_domain
     print(f'# graph ceiling, {time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}, {os.cpu_count()} cores; '
           f'load average {" ".join(f"{x:.2f}" for x in os.getloadavg())}')
     with claim_domain(1, 99) as claim:

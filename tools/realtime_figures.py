@@ -46,9 +46,9 @@ def one_run(case: str, duration_s: float, keep: Path | None = None) -> dict:
     a run that faulted, or that raised before its figures were read, is copied there (its
     logs, summaries and traces, and the side processes' logs) before its temporary
     directory goes."""
-    from pmlsm_msgs_py import topics
-    from pmlsm_msgs_py.domains import claim_domain
-    from pmlsm_sim.bench.launch import Launcher
+    from pmlsm_msgs_py.contract import topics
+    from pmlsm_msgs_py.runtime.domains import claim_domain
+    from pmlsm_sim.commands.launch import Launcher
     from pmlsm_sim.bench.scenario import load_scenario
     axes = 12 if case == 'axes12' else None
     sc = load_scenario('paper-noload-vgacc', {'duration_s': duration_s, 'axes': axes})

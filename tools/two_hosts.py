@@ -10,9 +10,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from pmlsm_sim.bench.api import metrics_table, write_run
+from pmlsm_sim.commands.api import metrics_table
+from pmlsm_sim.bench.results import write_run
 from pmlsm_sim.bench.engine import Engine
-from pmlsm_sim.bench.hosts import run_two_hosts
+from pmlsm_sim.commands.hosts import run_two_hosts
 from pmlsm_sim.bench.scenario import load_scenario
 
 

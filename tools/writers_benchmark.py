@@ -1,11 +1,11 @@
 #!/usr/bin/env python3
-"""What judging each message by its writer costs (pmlsm_msgs_py.writers).
+"""What judging each message by its writer costs (pmlsm_msgs_py.runtime.writers).
 
 One writer and one reader in two participants of this process (rclpy contexts of their own,
 as two node processes would be), on a domain claimed for the run. The writer sends
 ``--messages`` drive-state-sized JointStates (3 axes, reliable, keep-all) in windows of 50;
 the time from the first publish until the reader's callback has had them all, per message,
-for a plain rclpy subscription and for a :class:`~pmlsm_msgs_py.writers.CheckedSubscription`
+for a plain rclpy subscription and for a :class:`~pmlsm_msgs_py.runtime.writers.CheckedSubscription`
 (both announced under one key), under each executor, in ``--rounds`` alternating rounds.
 Prints min / median / max and the ratio of the medians measured in the same run.
 
@@ -30,9 +30,9 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from pmlsm_msgs_py import intra, writers  # noqa: E402
-from pmlsm_msgs_py.domains import claim_domain  # noqa: E402
-from pmlsm_msgs_py.writers import RunWriters  # noqa: E402
+from pmlsm_msgs_py.runtime import intra, writers  # noqa: E402
+from pmlsm_msgs_py.runtime.domains import claim_domain  # noqa: E402
+from pmlsm_msgs_py.runtime.writers import RunWriters  # noqa: E402
 
 QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 TOPIC = '/pmlsm_bench/judged'

@@ -8,7 +8,8 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={package_name: ['recorder_profile.xml', 'recorded_writer_profile.xml', 'composed_profile.xml']},
+    package_data={package_name + '.core': ['recorder_profile.xml', 'recorded_writer_profile.xml',
+                                           'composed_profile.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -23,9 +24,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'recorder = pmlsm_msgs_py.recorder:main',
-            'pmlsm-topic = pmlsm_msgs_py.topic_cli:main',
-            'pmlsm-lifecycle = pmlsm_msgs_py.lifecycle:main',
+            'recorder = pmlsm_msgs_py.recording.recorder:main',
+            'pmlsm-topic = pmlsm_msgs_py.cli.topic:main',
+            'pmlsm-lifecycle = pmlsm_msgs_py.runtime.lifecycle:main',
         ],
     },
 )

@@ -24,7 +24,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'pmlsm = pmlsm_sim.bench.entry:main',
+            'pmlsm = pmlsm_sim.commands.entry:main',
             'sim_node = pmlsm_sim.sim_node:main',
             'composed = pmlsm_sim.composed:main',
             'viewer = pmlsm_sim.view.outside:cli'

@@ -1,4 +1,4 @@
-"""Tests of pmlsm_msgs_py.bag: rosbag2's schema text and bags that independent readers accept.
+"""Tests of pmlsm_msgs_py.recording.bag: rosbag2's schema text and bags that independent readers accept.
 
 The oracles are independent implementations: the rosbags library (its own CDR codec and
 bag reader, typestore ROS2_JAZZY), mcap-ros2-support (its own .msg parser and CDR codec,
@@ -22,8 +22,8 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pmlsm_msgs_py import bag
-from pmlsm_msgs_py.bag import BagError, BagWriter, DefinitionNotFoundError, TypeNameError
+from pmlsm_msgs_py.recording import bag
+from pmlsm_msgs_py.recording.bag import BagError, BagWriter, DefinitionNotFoundError, TypeNameError
 
 SHARE = Path(sys.prefix) / 'share'
 SEP = '\n' + '=' * 80 + '\n'

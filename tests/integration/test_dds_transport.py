@@ -1,5 +1,5 @@
 """No process of a running graph uses Fast DDS's shared-memory transport
-(pmlsm_msgs_py.dds_profiles): a process killed while it held a shared-memory port's mutex
+(pmlsm_msgs_py.core.dds_profiles): a process killed while it held a shared-memory port's mutex
 once left the sim's state publish waiting for 90 s. Checked on what the kernel says each
 process of the run has mapped: a process that receives, or sends, through shared memory maps
 a ``/dev/shm/fastrtps_port*`` segment."""

@@ -1,4 +1,4 @@
-"""Engine runs on Dask (:mod:`pmlsm_sim.bench.distributed`): a local cluster of two worker
+"""Engine runs on Dask (:mod:`pmlsm_sim.commands.distributed`): a local cluster of two worker
 processes and a cluster that is already running give the serial run's results, bit for bit.
 
 The clusters listen on 127.0.0.1 only and are closed by the test (a bounded wait each)."""
@@ -11,11 +11,11 @@ import cloudpickle
 import numpy as np
 import pytest
 
-from pmlsm_sim.bench.distributed import run_jobs
+from pmlsm_sim.commands.distributed import run_jobs
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.errors import InputError
 from pmlsm_sim.bench.scenario import load_scenario
-from pmlsm_sim.bench.sweep import sweep
+from pmlsm_sim.commands.sweep import sweep
 
 # The workers cannot import this test module: send its functions by value.
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -77,7 +77,7 @@ def test_a_drawn_scenario_keeps_the_files_own_motor_settings():
     catalogue and the 5 A were lost)."""
     import numpy as np
 
-    from pmlsm_sim.bench.sweep import drawn_scenario
+    from pmlsm_sim.commands.sweep import drawn_scenario
     base = load_scenario('weak-drive-spring-vgacc')
     factors = np.array([[1.1, 0.9, 1.0], [1.0, 1.0, 1.0], [0.8, 1.2, 1.05]])
     sc = drawn_scenario(base.source, 1.0, factors)

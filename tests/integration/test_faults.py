@@ -6,7 +6,7 @@ Two tiers, each test printing its figures:
 * in-process: the real node classes in their own rclpy Context, driven sample by sample
   through their callbacks with hand-made messages, so the default thresholds (watchdog 5
   samples, coordinator lost after 3) are checked exactly, at speed;
-* processes: every case of ``pmlsm faults`` (pmlsm_sim/bench/faults/): ``pmlsm launch``
+* processes: every case of ``pmlsm faults`` (pmlsm_sim/faults/): ``pmlsm launch``
   with real processes, SIGSTOP / SIGKILL / SIGINT / SIGTERM, a probe node on the graph's
   domain, and the figures read from the run directory.
 """
@@ -25,12 +25,12 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pmlsm_axis.axis import AxisController
 from pmlsm_coordinator.coupling import Coordinator
-from pmlsm_msgs_py.views import ERROR, AxisFault, CurrentCommand, DriveState, Estimates, FaultReport, Setpoint
-from pmlsm_sim.bench import faults
+from pmlsm_msgs_py.contract.views import ERROR, AxisFault, CurrentCommand, DriveState, Estimates, FaultReport, Setpoint
+from pmlsm_sim import faults
 from pmlsm_sim.bench.engine import axis_configs, coordinator_config
 from pmlsm_sim.bench.params import sim_parameters
 from pmlsm_sim.bench.scenario import load_scenario, scenario_from_dict
-from pmlsm_sim.bench.procs import leftovers
+from pmlsm_sim.commands.procs import leftovers
 
 AXES = ['axis1', 'axis2', 'axis3']
 PERIOD = 1_000_000
@@ -469,7 +469,7 @@ def test_realtime_axis_refuses_what_is_ahead_of_its_own_clock_or_of_another_run(
 def test_writer_watch_latches_a_second_writer_names_it_and_resets_once_it_left(context):
     """One writer per control topic: a second one is latched and named (after the first,
     which is not); reset is refused while it is there and accepted once it has gone."""
-    from pmlsm_msgs_py.runtime import WriterWatch
+    from pmlsm_msgs_py.runtime.watching import WriterWatch
     reader = rclpy.create_node('watcher', context=context)
     first = rclpy.create_node('first_writer', context=context)
     second = rclpy.create_node('second_writer', context=context)
@@ -565,7 +565,7 @@ def test_first_sample_gate_does_not_wait_for_a_reader_discovered_after_its_first
     graph's readers does not keep the first sample back: the gate counts the readers it
     discovered at its first look."""
     from types import SimpleNamespace
-    from pmlsm_msgs_py.runtime import FirstSampleGate
+    from pmlsm_msgs_py.runtime.watching import FirstSampleGate
     seen = {'discovered': 2, 'matched': 0}
     node = SimpleNamespace(count_subscribers=lambda topic: seen['discovered'], get_logger=lambda: None)
     gate = FirstSampleGate(node, lambda: seen['matched'], '/pmlsm/setpoint', at_least=1, wait_s=60.0)
@@ -579,7 +579,7 @@ def test_first_sample_gate_waits_for_the_readers_then_gives_up(context):
     than it needs, open once a reader in the same participant is matched; without any reader
     it opens after wait_s (and logs it) rather than holding the run for ever."""
     from rclpy.node import Node
-    from pmlsm_msgs_py.runtime import FirstSampleGate
+    from pmlsm_msgs_py.runtime.watching import FirstSampleGate
     node = Node('gate_probe', context=context)
     try:
         pub = node.create_publisher(JointTrajectory, '/gate_probe/setpoint', 10)
@@ -635,7 +635,7 @@ def test_matched_readers_needs_a_reader_of_every_named_node_and_every_reader_dis
     """The harness's match rule (faults.harness.matched_readers), on a fake node: a count
     alone is not enough (the probe's own reader counts too)."""
     from types import SimpleNamespace
-    from pmlsm_sim.bench.faults.harness import matched_readers
+    from pmlsm_sim.faults.harness import matched_readers
     infos = [SimpleNamespace(node_name=n) for n in ('fault_probe', 'identifier', 'coordinator', 'axis1', 'axis2')]
     node = SimpleNamespace(get_subscriptions_info_by_topic=lambda topic: infos)
     pub = SimpleNamespace(topic_name='/pmlsm/drive/state', get_subscription_count=lambda: 5)
@@ -652,7 +652,7 @@ def test_the_probe_keeps_the_graph_clock_and_ignores_a_far_future_state(ros_doma
     """Probe.graph_sample: the newest state's sample plus the periods since it was sent
     (its DDS source timestamp); a state 10^9 samples ahead (far_future_state injects such)
     moves neither the probe's sample nor its clock."""
-    from pmlsm_sim.bench.faults.harness import AXES, Probe
+    from pmlsm_sim.faults.harness import AXES, Probe
     probe = Probe(ros_domain, 'clock_probe')
     try:
         with pytest.raises(RuntimeError, match='no drive state yet'):

@@ -26,10 +26,11 @@ from sensor_msgs.msg import JointState
 from pmlsm_axis.axis_node import AxisNode
 from pmlsm_coordinator.coordinator_node import CoordinatorNode
 from pmlsm_identification.identifier_node import IdentifierNode
-from pmlsm_msgs_py import intra, runtime, topics
+from pmlsm_msgs_py.runtime import intra, spinning
+from pmlsm_msgs_py.contract import topics
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.params import dump_yaml, node_parameters
-from pmlsm_sim.bench.procs import leftovers, node_pid, wait_for_motion
+from pmlsm_sim.commands.procs import leftovers, node_pid, wait_for_motion
 from pmlsm_sim.bench.results import EXIT_STATUS
 from pmlsm_sim.bench.scenario import load_scenario
 from pmlsm_sim.sim_node import SimNode
@@ -90,10 +91,10 @@ class InProcessGraph:
         return self.sim.finished and self.coordinator.finished
 
     def step(self, timeout_s: float = 0.05) -> None:
-        """One turn of the loop: queued in-process deliveries first (as runtime.spin_until
+        """One turn of the loop: queued in-process deliveries first (as spinning.spin_until
         does in the composed process), then what the executor has ready."""
         if self.bus is not None and self.bus.pending:
-            self.bus.drain(runtime.INTRA_SLICE_S)
+            self.bus.drain(spinning.INTRA_SLICE_S)
             self.executor.spin_once(timeout_sec=0.0)
         else:
             self.executor.spin_once(timeout_sec=timeout_s)
@@ -275,7 +276,7 @@ def test_a_forged_fault_report_is_cleared_by_the_documented_resets(tmp_path, ros
     the hold."""
     from std_srvs.srv import Trigger
 
-    from pmlsm_msgs_py.views import ERROR, AxisFault, FaultReport
+    from pmlsm_msgs_py.contract.views import ERROR, AxisFault, FaultReport
     params = write_params(tmp_path, SCENARIO, 1.0)
     graph = InProcessGraph(params, ['axis1', 'axis2', 'axis3'], ros_domain, intra_process=True)
     try:
@@ -320,7 +321,7 @@ def test_a_forged_ok_in_the_drives_name_is_replaced_by_their_own_report_within_a
     OK lasts at most that long, and the coordinator refuses the reset again after it."""
     from std_srvs.srv import Trigger
 
-    from pmlsm_msgs_py.views import AxisFault, FaultReport
+    from pmlsm_msgs_py.contract.views import AxisFault, FaultReport
     from pmlsm_sim.sim_node import LATCHED_REPORT_SAMPLES
     axes = ['axis1', 'axis2', 'axis3']
     graph = InProcessGraph(write_params(tmp_path, SCENARIO, 1.0), axes, ros_domain, intra_process=True)
@@ -354,7 +355,7 @@ def test_a_hold_released_during_a_move_rejoins_without_overshoot(tmp_path, ros_d
     +-30 mm by more than the 30 um of an ordinary step."""
     from std_srvs.srv import Trigger
 
-    from pmlsm_msgs_py.views import ERROR, AxisFault, FaultReport
+    from pmlsm_msgs_py.contract.views import ERROR, AxisFault, FaultReport
     sc = load_scenario(SCENARIO, {'duration_s': 1.5, 'reference': {'kind': 'square', 'amplitude_m': 0.03,
                                                                    'frequency_hz': 1.0}})
     params = tmp_path / 'params.yaml'
@@ -450,7 +451,7 @@ def test_pmlsm_reset_clears_every_latched_fault_and_ends_the_hold(tmp_path, ros_
     and of the identifier's (axis1) hold every axis; ``pmlsm reset``, a process of its own
     on the graph's domain, calls the sim's, every axis's and the identifier's resets (their
     reports replace the forged ones) and then the coordinator's, which releases the hold."""
-    from pmlsm_msgs_py.views import ERROR, AxisFault, FaultReport
+    from pmlsm_msgs_py.contract.views import ERROR, AxisFault, FaultReport
     params = write_params(tmp_path, SCENARIO, 0.5)
     graph = InProcessGraph(params, ['axis1', 'axis2', 'axis3'], ros_domain, intra_process=True)
     child = None
@@ -462,7 +463,7 @@ def test_pmlsm_reset_clears_every_latched_fault_and_ends_the_hold(tmp_path, ros_
         graph.spin_until_finished(60.0)
         assert coordinator.hold is not None and 'released_at_sample' not in coordinator.holds[-1]
         env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(ros_domain))
-        child = subprocess.Popen([sys.executable, '-m', 'pmlsm_sim.bench.entry', 'reset'], env=env,
+        child = subprocess.Popen([sys.executable, '-m', 'pmlsm_sim.commands.entry', 'reset'], env=env,
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 60
         while child.poll() is None:
@@ -488,7 +489,7 @@ def test_pmlsm_reset_clears_every_latched_fault_and_ends_the_hold(tmp_path, ros_
 @pytest.mark.timeout(60)
 def test_pmlsm_reset_without_a_graph_says_so_and_fails(ros_domain):
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(ros_domain))
-    done = subprocess.run([sys.executable, '-m', 'pmlsm_sim.bench.entry', 'reset', '--wait-s', '0.5'], env=env,
+    done = subprocess.run([sys.executable, '-m', 'pmlsm_sim.commands.entry', 'reset', '--wait-s', '0.5'], env=env,
                           capture_output=True, text=True, timeout=50)
     assert done.returncode == 1
     assert done.stdout.strip() == (f'pmlsm reset: no graph on ROS_DOMAIN_ID={ros_domain}: no '
@@ -580,7 +581,7 @@ def test_outside_readers_joining_a_composed_lockstep_run_change_nothing(tmp_path
     no message: the run stays bit-identical to the engine and nobody refuses a state. (Before
     the composed profile, such a reader switched the topic from in-process to DDS, and the
     identifier refused 3597 states as future and was lost.)"""
-    from pmlsm_sim.bench.procs import wait_for_motion
+    from pmlsm_sim.commands.procs import wait_for_motion
     duration = 40.0                     # long enough for two readers to start while it moves
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(ros_domain))
     graph = subprocess.Popen([PMLSM, 'launch', SCENARIO, '--composed', '--duration', str(duration),
@@ -852,7 +853,7 @@ def _live_fields() -> list[tuple[str, str, str, object]]:
     from pmlsm_axis.pid import PidGains
     from pmlsm_axis.smc import SmcGains
     from pmlsm_coordinator.coupling import CouplingPid
-    from pmlsm_msgs_py.spec import specs
+    from pmlsm_msgs_py.core.spec import specs
     out = []
     for controller, node, prefix, cls in (('smc', 'axis2', 'smc', SmcGains), ('pid', 'axis2', 'pid', PidGains),
                                           ('smc', 'coordinator', 'coupling', CouplingPid)):

@@ -18,7 +18,7 @@ CHILD = textwrap.dedent('''
     import rclpy
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
-    from pmlsm_msgs_py import intra
+    from pmlsm_msgs_py.runtime import intra
     QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1, reliability=ReliabilityPolicy.RELIABLE)
     use_profile = sys.argv[1] == 'profile'
     if use_profile:
@@ -110,7 +110,7 @@ CLOSED_CHILD = textwrap.dedent('''
     import rclpy
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
-    from pmlsm_msgs_py import intra
+    from pmlsm_msgs_py.runtime import intra
     QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1, reliability=ReliabilityPolicy.RELIABLE)
     intra.use_composed_profile()
     rclpy.init()

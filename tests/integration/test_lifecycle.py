@@ -1,4 +1,4 @@
-"""The graph's nodes as managed nodes (pmlsm_msgs_py.lifecycle): what each state holds, the
+"""The graph's nodes as managed nodes (pmlsm_msgs_py.runtime.lifecycle): what each state holds, the
 start order, the refusals, and the lifecycle services across processes (what ``ros2
 lifecycle get/set`` calls; ``pmlsm lifecycle`` here, where ros2cli is not installed)."""
 from __future__ import annotations
@@ -22,8 +22,8 @@ from sensor_msgs.msg import JointState
 from pmlsm_axis.axis_node import AxisNode
 from pmlsm_coordinator.coordinator_node import CoordinatorNode
 from pmlsm_identification.identifier_node import IdentifierNode
-from pmlsm_msgs_py import lifecycle
-from pmlsm_msgs_py.lifecycle import GraphNode, LifecycleManager, built_unconfigured, start_order
+from pmlsm_msgs_py.runtime import lifecycle
+from pmlsm_msgs_py.runtime.lifecycle import GraphNode, LifecycleManager, built_unconfigured, start_order
 from pmlsm_sim.bench.params import dump_yaml, node_parameters
 from pmlsm_sim.bench.scenario import load_scenario
 from pmlsm_sim.sim_node import SimNode
@@ -279,9 +279,9 @@ def test_the_launchers_process_list_ends_with_the_lifecycle_start_and_only_graph
     process per node, composed), the node processes get the managed environment, the
     lifecycle process the run's key only (its change_state requests are judged by caller),
     and the recorder and the viewer (late joiners, plain nodes) neither."""
-    from pmlsm_msgs_py.graph_params import KEY_ENV
-    from pmlsm_sim.bench.launch import LIFECYCLE as NAME
-    from pmlsm_sim.bench.launch import Launcher
+    from pmlsm_msgs_py.core.graph_params import KEY_ENV
+    from pmlsm_sim.commands.launch import LIFECYCLE as NAME
+    from pmlsm_sim.commands.launch import Launcher
     sc = load_scenario(SCENARIO, {'duration_s': 0.2})
     for composed in (False, True):
         launcher = Launcher(sc, tmp_path / f'run{composed}', composed=composed, domain_id=1, record=True)
@@ -321,10 +321,10 @@ def test_in_a_run_with_a_key_only_the_runs_processes_change_a_nodes_state(graph_
     ``get`` answers anyone."""
     import secrets
 
-    from pmlsm_msgs_py import domains, writers
-    from pmlsm_msgs_py.graph_params import KEY_ENV
-    from pmlsm_msgs_py.writer_services import REFUSED
-    from pmlsm_msgs_py.writers import RunWriters
+    from pmlsm_msgs_py.runtime import domains, writers
+    from pmlsm_msgs_py.core.graph_params import KEY_ENV
+    from pmlsm_msgs_py.runtime.writer_services import REFUSED
+    from pmlsm_msgs_py.runtime.writers import RunWriters
     _, params = graph_context
     key = secrets.token_bytes(32)
     monkeypatch.setenv('PMLSM_DOMAIN_LOCK_DIR', str(tmp_path))
@@ -379,8 +379,8 @@ def test_a_manager_of_the_run_waits_until_its_announcement_reached_every_node(ro
     got, and a manager outside any run does not wait."""
     import secrets
 
-    from pmlsm_msgs_py import writers
-    from pmlsm_msgs_py.writers import RunWriters
+    from pmlsm_msgs_py.runtime import writers
+    from pmlsm_msgs_py.runtime.writers import RunWriters
     ctx = Context()
     rclpy.init(context=ctx, domain_id=ros_domain)
     try:

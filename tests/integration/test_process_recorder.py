@@ -1,4 +1,4 @@
-"""The composed graph's in-process recorder (pmlsm_msgs_py.tap.ProcessRecorder) with its real
+"""The composed graph's in-process recorder (pmlsm_msgs_py.recording.tap.ProcessRecorder) with its real
 writer process: what the control thread hands over arrives in the bag value for value, a
 stalled writer does not block the control thread until the high water, past it a publisher
 waits and nothing is lost, and the writer runs on idle CPU time only. No ROS graph: the
@@ -18,8 +18,8 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 
-from pmlsm_msgs_py.tap import ProcessRecorder
-from pmlsm_msgs_py.views import CurrentCommand, DriveState
+from pmlsm_msgs_py.recording.tap import ProcessRecorder
+from pmlsm_msgs_py.contract.views import CurrentCommand, DriveState
 
 NAMES = ['axis1', 'axis2', 'axis3']
 
@@ -139,7 +139,7 @@ def test_a_writer_given_its_usual_priority_while_it_starts_keeps_it(recorder):
     """run_as_usual (as close calls it) while the writer is still importing: the writer does
     not go back to idle once it has started (it did, and a close beside CPU hogs then waited
     for CPU time that never came)."""
-    from pmlsm_msgs_py.tap import run_as_usual
+    from pmlsm_msgs_py.recording.tap import run_as_usual
     pid = recorder._process.pid
     assert run_as_usual(pid)                  # the constructor has just started it
     deadline = time.monotonic() + 20
@@ -198,7 +198,7 @@ def test_after_close_a_tap_records_nothing_and_writes_nowhere(recorder, tmp_path
 
 
 def test_the_writer_has_a_process_group_of_its_own_and_close_gives_every_thread_its_usual_priority(recorder):
-    from pmlsm_msgs_py.tap import run_as_usual, run_when_idle
+    from pmlsm_msgs_py.recording.tap import run_as_usual, run_when_idle
     tap = recorder.tap(StandIn(JointState), '/state')
     _publish_states(tap, 10)
     recorder.send()

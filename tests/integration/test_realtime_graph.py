@@ -1,4 +1,4 @@
-"""The composed graph in real time as it would drive motors (pmlsm_msgs_py.realtime): the
+"""The composed graph in real time as it would drive motors (pmlsm_msgs_py.runtime.realtime): the
 drives' clock starts only once sample 0 has been answered, a 20 ms freeze of the control
 thread at sample 3 and again mid-run costs a few samples and no fault, and the scheduling
 obtained is in the sim's summary. Real processes, real rclpy executors, a domain of the

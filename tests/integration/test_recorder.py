@@ -25,8 +25,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from pmlsm_msgs_py.domains import claim_domain
-from pmlsm_sim.bench.faults.harness import Process, SpunNode
+from pmlsm_msgs_py.runtime.domains import claim_domain
+from pmlsm_sim.faults.harness import Process, SpunNode
 
 MATCH_TIMEOUT_S = 20.0
 
@@ -129,11 +129,11 @@ def publisher(ros_env):
 
 
 def recorder_cmd(*args: str) -> list[str]:
-    return [sys.executable, '-m', 'pmlsm_msgs_py.recorder', *args]
+    return [sys.executable, '-m', 'pmlsm_msgs_py.recording.recorder', *args]
 
 
 def topic_cmd(*args: str) -> list[str]:
-    return [sys.executable, '-m', 'pmlsm_msgs_py.topic_cli', *args]
+    return [sys.executable, '-m', 'pmlsm_msgs_py.cli.topic', *args]
 
 
 # --------------------------------------------------------------------------------------------
@@ -226,7 +226,7 @@ def test_recorder_sigint_records_every_message(tmp_path, procs, publisher):
 #: a loaded machine starves it (DDS's own threads go on receiving and acknowledging).
 STALLED_RECORDER = (
     'import sys, time\n'
-    'import pmlsm_msgs_py.recorder as r\n'
+    'import pmlsm_msgs_py.recording.recorder as r\n'
     'take, stalled = r.BagRecorder._on_message, []\n'
     'def slow(self, topic, describe, data, info):\n'
     '    if not stalled:\n'
@@ -303,7 +303,7 @@ def test_recorder_sigkill_leaves_readable_chunks(tmp_path, procs, publisher):
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from pmlsm_msgs_py.bag import recover
+    from pmlsm_msgs_py.recording.bag import recover
 
     topic = '/test/identifier/estimates'
     bag_dir = tmp_path / 'bag_kill'
@@ -344,7 +344,7 @@ def test_recorder_sigkill_leaves_readable_chunks(tmp_path, procs, publisher):
 def test_qos_adaptation_rules():
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    from pmlsm_msgs_py.recorder import adapt_qos_to_publishers, qos_to_dict
+    from pmlsm_msgs_py.recording.types import adapt_qos_to_publishers, qos_to_dict
 
     class Endpoint:
         def __init__(self, reliability, durability):
@@ -442,7 +442,7 @@ def test_topic_cli_missing_topic_and_usage(procs):
 
 
 def test_topic_cli_main_usage_codes(capsys):
-    from pmlsm_msgs_py.topic_cli import main, rate_stats
+    from pmlsm_msgs_py.cli.topic import main, rate_stats
 
     assert main([]) == 2
     assert main(['bogus']) == 2
@@ -458,12 +458,12 @@ def test_topic_cli_main_usage_codes(capsys):
 
 #: What ``pmlsm topic`` must not load: the bench's engine, numba's kernels, matplotlib
 #: (seconds of imports, which a ``pmlsm topic hz`` would spend before it measures anything).
-BENCH_MODULES = ('pmlsm_sim.bench.engine', 'pmlsm_sim.bench.cli', 'numba', 'matplotlib')
+BENCH_MODULES = ('pmlsm_sim.bench.engine', 'pmlsm_sim.commands.cli', 'numba', 'matplotlib')
 
 HZ_PROBE = """
 import json, sys, time
-from pmlsm_sim.bench.entry import main
-import pmlsm_msgs_py.topic_cli, rclpy              # loaded before the clock starts, as hz's own clock
+from pmlsm_sim.commands.entry import main
+import pmlsm_msgs_py.cli.topic, rclpy              # loaded before the clock starts, as hz's own clock
 start = time.monotonic()
 code = main(['topic', 'hz', sys.argv[1], '--duration', '4'])
 elapsed = time.monotonic() - start

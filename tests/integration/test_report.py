@@ -80,8 +80,8 @@ def _copy_bag(src: Path, dst: Path, edit) -> None:
     from mcap.reader import make_reader
     from rclpy.serialization import serialize_message
 
-    from pmlsm_msgs_py.bag import BagWriter
-    from pmlsm_msgs_py.recorder import message_class
+    from pmlsm_msgs_py.recording.bag import BagWriter
+    from pmlsm_msgs_py.recording.types import message_class
     dst.mkdir()
     for name in ('scenario.yaml', 'params.yaml'):
         shutil.copy(src / name, dst / name)
@@ -113,7 +113,7 @@ def test_crafted_bags_are_read_as_the_nodes_read_their_messages(tmp_path, ros_do
     left out and counted, never scored; what then misses is named."""
     import copy
 
-    from pmlsm_msgs_py.views import split_frame_id
+    from pmlsm_msgs_py.contract.views import split_frame_id
     run = tmp_path / 'run'
     live = _run(['launch', 'paper-noload-vgacc', '--duration', '1.0', '--composed', '--record',
                  '--out', str(run), '--domain-id', str(ros_domain)])

@@ -26,7 +26,7 @@ def _netns_available() -> bool:
 @pytest.mark.timeout(240)
 @pytest.mark.skipif(not _netns_available(), reason='needs root and ip netns')
 def test_sim_and_controllers_on_two_hosts_match_the_engine(tmp_path, ros_domain):
-    from pmlsm_sim.bench.hosts import run_two_hosts
+    from pmlsm_sim.commands.hosts import run_two_hosts
     result, link = run_two_hosts('paper-noload-vgacc', tmp_path, 1.0, ros_domain)
     engine = Engine(load_scenario('paper-noload-vgacc', {'duration_s': 1.0})).run()
     print('two hosts: link bytes', link['link_bytes'], 'wall', round(link['wall_s'], 2), 's')

@@ -25,10 +25,10 @@ import pytest
 import websockets
 from rosbags.typesys import Stores, get_typestore
 
-from pmlsm_msgs_py import topics
-from pmlsm_msgs_py.bag.schema import schema_text
+from pmlsm_msgs_py.contract import topics
+from pmlsm_msgs_py.recording.bag.schema import schema_text
 from pmlsm_sim.bench.engine import Engine
-from pmlsm_sim.bench.procs import leftovers
+from pmlsm_sim.commands.procs import leftovers
 from pmlsm_sim.bench.scenario import load_scenario
 from pmlsm_sim.view import layout
 from pmlsm_sim.view.bridge import FoxgloveBridge

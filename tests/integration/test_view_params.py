@@ -23,7 +23,7 @@ from rclpy.parameter_client import AsyncParameterClient
 
 from pmlsm_axis.axis_node import AxisNode
 from pmlsm_coordinator.coordinator_node import CoordinatorNode
-from pmlsm_msgs_py.lifecycle import built_unconfigured
+from pmlsm_msgs_py.runtime.lifecycle import built_unconfigured
 from pmlsm_sim.bench.params import dump_yaml, node_parameters
 from pmlsm_sim.bench.scenario import load_scenario
 from pmlsm_sim.view.derived import DESCRIPTION_PARAMETERS, GraphDescription

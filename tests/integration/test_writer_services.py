@@ -1,4 +1,4 @@
-"""Each request of a judged service judged by its caller (pmlsm_msgs_py.writer_services),
+"""Each request of a judged service judged by its caller (pmlsm_msgs_py.runtime.writer_services),
 through real DDS.
 
 Participants on the test's domain, each an rclpy context of its own (its own DDS
@@ -30,8 +30,8 @@ def test_a_judged_service_answers_only_the_run(ros_domain, participants, spin_un
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
 
-    from pmlsm_msgs_py import domains, intra, writer_services, writers
-    from pmlsm_msgs_py.writers import UNANNOUNCED_WAIT_S, RunWriters
+    from pmlsm_msgs_py.runtime import domains, intra, writer_services, writers
+    from pmlsm_msgs_py.runtime.writers import UNANNOUNCED_WAIT_S, RunWriters
 
     monkeypatch.setenv('PMLSM_DOMAIN_LOCK_DIR', str(tmp_path))
     key, other_key = secrets.token_bytes(32), secrets.token_bytes(32)
@@ -107,7 +107,7 @@ def test_a_node_without_the_key_answers_every_caller(context):
     from rclpy.service import Service
     from std_srvs.srv import Trigger
 
-    from pmlsm_msgs_py import writer_services
+    from pmlsm_msgs_py.runtime import writer_services
     node = Node('by_hand', context=context)
     try:
         service = writer_services.create_run_service(node, Trigger, SERVICE, lambda q, r: r)
@@ -122,8 +122,8 @@ def test_only_trigger_shaped_services_are_judged(context):
     from rclpy.node import Node
     from std_srvs.srv import SetBool
 
-    from pmlsm_msgs_py import writer_services, writers
-    from pmlsm_msgs_py.writers import RunWriters
+    from pmlsm_msgs_py.runtime import writer_services, writers
+    from pmlsm_msgs_py.runtime.writers import RunWriters
     node = Node('shapes', context=context)
     try:
         judge = writers.join_run(node, RunWriters(secrets.token_bytes(32)))

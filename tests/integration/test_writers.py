@@ -1,4 +1,4 @@
-"""Each message judged by its writer (pmlsm_msgs_py.writers), through real DDS.
+"""Each message judged by its writer (pmlsm_msgs_py.runtime.writers), through real DDS.
 
 Participants on the test's domain, each an rclpy context of its own (its own DDS participant,
 as a process would be): the reader's; a writer of the run (announced under the run's key); one
@@ -27,8 +27,9 @@ def test_only_the_run_writers_reach_the_callback(participants, spin_until, kind)
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
 
-    from pmlsm_msgs_py import intra, topics, writers
-    from pmlsm_msgs_py.writers import GUID_PREFIX_BYTES, RunWriters
+    from pmlsm_msgs_py.runtime import intra, writers
+    from pmlsm_msgs_py.contract import topics
+    from pmlsm_msgs_py.runtime.writers import GUID_PREFIX_BYTES, RunWriters
 
     key, other_key = secrets.token_bytes(32), secrets.token_bytes(32)
     qos = QoSProfile(depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
@@ -92,8 +93,8 @@ def test_a_node_without_the_key_takes_every_writer(context, monkeypatch):
     from rclpy.subscription import Subscription
     from std_msgs.msg import String
 
-    from pmlsm_msgs_py import intra, writers
-    from pmlsm_msgs_py.graph_params import KEY_ENV
+    from pmlsm_msgs_py.runtime import intra, writers
+    from pmlsm_msgs_py.core.graph_params import KEY_ENV
     monkeypatch.delenv(KEY_ENV, raising=False)
     node = Node('by_hand', context=context)
     assert writers.join_run(node) is None
@@ -105,7 +106,7 @@ def test_announcements_admit_only_the_announcing_participant_under_the_key():
     """The judge itself: an announcement admits its participant only with the key's tag and
     written by that participant; a message is the run's when its gid's first 12 bytes are an
     admitted participant's (any endpoint of that process)."""
-    from pmlsm_msgs_py.writers import RunWriters
+    from pmlsm_msgs_py.runtime.writers import RunWriters
     key = bytes(range(32))
     judge, forger = RunWriters(key), RunWriters(bytes(32))
     p, q = b'P' * 12, b'Q' * 12
@@ -126,8 +127,8 @@ def test_announcements_admit_only_the_announcing_participant_under_the_key():
 
 
 def test_the_key_from_the_environment():
-    from pmlsm_msgs_py.graph_params import KEY_ENV, new_run_key
-    from pmlsm_msgs_py.writers import RunWriters
+    from pmlsm_msgs_py.core.graph_params import KEY_ENV, new_run_key
+    from pmlsm_msgs_py.runtime.writers import RunWriters
     assert RunWriters.from_environ({}) is None
     assert RunWriters.from_environ({KEY_ENV: new_run_key()}) is not None
     assert new_run_key() != new_run_key() and len(bytes.fromhex(new_run_key())) == 32

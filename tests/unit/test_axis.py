@@ -359,7 +359,7 @@ def test_the_nominal_model_ranges_are_declared_once_and_named_when_broken():
     which AxisConfig shares: the error names the field and its range."""
     from pmlsm_axis._checks import NominalModel
     from pmlsm_axis.smc import SlidingModeController
-    from pmlsm_msgs_py.spec import specs
+    from pmlsm_msgs_py.core.spec import specs
     for name in ('nominal_mass_kg', 'nominal_friction_Nspm'):
         assert specs(AxisConfig)[name] == specs(NominalModel)[name]
     for law in (SlidingModeController, PidController):

@@ -16,7 +16,7 @@ if order == 'numpy-first':
     import numpy, scipy.linalg
 import pmlsm_sim.plant
 import numpy, scipy.linalg
-from pmlsm_msgs_py.blas import threads
+from pmlsm_msgs_py.core.blas import threads
 print(json.dumps(threads()))
 """
 

@@ -1,11 +1,11 @@
-"""pmlsm_msgs_py.callback_timing: ring-buffer percentiles against numpy on the same data,
+"""pmlsm_msgs_py.runtime.callback_timing: ring-buffer percentiles against numpy on the same data,
 the wrap-around, the timed wrapper, the committed arrays and the control-period figures."""
 import inspect
 
 import numpy as np
 import pytest
 
-from pmlsm_msgs_py.callback_timing import CallbackTimes, NoTiming, callback_timing, committed, period_figures
+from pmlsm_msgs_py.runtime.callback_timing import CallbackTimes, NoTiming, callback_timing, committed, period_figures
 
 
 def _fill(times: CallbackTimes, name: str, values: np.ndarray) -> None:

@@ -1,4 +1,4 @@
-"""The recorder's snapshot and CDR encoder (pmlsm_msgs_py.cdr) against two independent
+"""The recorder's snapshot and CDR encoder (pmlsm_msgs_py.contract.cdr) against two independent
 decoders: rclpy's own (Fast CDR) and rosbags' typestore. Padding bytes are not compared
 (Fast CDR leaves them uninitialised; the encoder writes zeros)."""
 from __future__ import annotations
@@ -11,11 +11,11 @@ from hypothesis import given, settings, strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 
-from pmlsm_msgs_py import cdr
-from pmlsm_msgs_py.cdr import cdr_end, wire_bytes, wire_bytes_of
-from pmlsm_msgs_py.tap import _snapshot_or_serialise, type_name_of, wire_encoder
-from pmlsm_msgs_py.views import (AxisFault, CoordinatorStatus, CurrentCommand, DriveState, Estimates, FaultReport,
-                                 Setpoint)
+from pmlsm_msgs_py.contract import cdr
+from pmlsm_msgs_py.contract.cdr import cdr_end, wire_bytes, wire_bytes_of
+from pmlsm_msgs_py.recording.tap import _snapshot_or_serialise, type_name_of, wire_encoder
+from pmlsm_msgs_py.contract.views import (AxisFault, CoordinatorStatus, CurrentCommand, DriveState, Estimates,
+                                          FaultReport, Setpoint)
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 MESSAGE_PACKAGES = ('builtin_interfaces', 'std_msgs', 'geometry_msgs', 'sensor_msgs', 'trajectory_msgs',
@@ -161,8 +161,8 @@ def test_the_recorders_two_sides_agree_for_a_type_the_snapshot_refuses(monkeypat
 
     def refuse(cls):
         raise cdr.UnsupportedType('refused for the test')
-    monkeypatch.setattr('pmlsm_msgs_py.tap.snapshot_of', refuse)
-    monkeypatch.setattr('pmlsm_msgs_py.tap.encoder_of', refuse)
+    monkeypatch.setattr('pmlsm_msgs_py.recording.tap.snapshot_of', refuse)
+    monkeypatch.setattr('pmlsm_msgs_py.recording.tap.encoder_of', refuse)
     kept = _snapshot_or_serialise(JointState)(msg)
     assert isinstance(kept, bytes)
     slow = wire_encoder(JointState)(kept)

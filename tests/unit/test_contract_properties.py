@@ -25,8 +25,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pmlsm_sim.bench.params import sim_parameters
 from pmlsm_sim.bench.scenario import load_scenario
-from pmlsm_msgs_py.views import (ESTIMATE_FIELDS, FAULT_CODES, ContractError, CurrentCommand, DriveState, Estimates,
-                                 FaultReport, Setpoint)
+from pmlsm_msgs_py.contract.views import (ESTIMATE_FIELDS, FAULT_CODES, ContractError, CurrentCommand, DriveState,
+                                          Estimates, FaultReport, Setpoint)
 
 SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -1,4 +1,4 @@
-"""The Fast DDS profiles of the graph's processes (pmlsm_msgs_py.dds_profiles): on one host
+"""The Fast DDS profiles of the graph's processes (pmlsm_msgs_py.core.dds_profiles): on one host
 every one makes the process receive over loopback UDP only and keeps what its roles' files
 say (a composed process recorded from outside keeps both roles); off one host each role's
 file is used as shipped; the user's own file always wins."""
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from pmlsm_msgs_py import dds_profiles
+from pmlsm_msgs_py.core import dds_profiles
 
 F = 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'
 NS = {'f': F}

@@ -1,4 +1,4 @@
-"""Machine-wide ROS_DOMAIN_ID claims (pmlsm_msgs_py.domains)."""
+"""Machine-wide ROS_DOMAIN_ID claims (pmlsm_msgs_py.runtime.domains)."""
 from __future__ import annotations
 
 import subprocess
@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from pmlsm_msgs_py.domains import claim_domain
+from pmlsm_msgs_py.runtime.domains import claim_domain
 
 
 @pytest.fixture
@@ -26,7 +26,7 @@ def test_claims_are_exclusive_until_released(lock_dir):
 def test_a_domain_held_by_another_process_is_skipped_and_freed_when_it_exits(lock_dir):
     holder = subprocess.Popen([sys.executable, '-c', (
         'import sys, time\n'
-        'from pmlsm_msgs_py.domains import claim_domain\n'
+        'from pmlsm_msgs_py.runtime.domains import claim_domain\n'
         'c = claim_domain(20, 21, start=20)\n'
         'print(c.domain_id, flush=True)\n'
         'time.sleep(30)\n')], stdout=subprocess.PIPE, text=True, env={'PMLSM_DOMAIN_LOCK_DIR': str(lock_dir),
@@ -55,10 +55,10 @@ def _pythonpath() -> dict[str, str]:
 
 
 def test_a_run_lock_refuses_a_second_run_on_the_domain_naming_the_first(lock_dir):
-    from pmlsm_msgs_py.domains import DomainBusy, RunLock
+    from pmlsm_msgs_py.runtime.domains import DomainBusy, RunLock
     holder = subprocess.Popen([sys.executable, '-c', (
         'import sys, time\n'
-        'from pmlsm_msgs_py.domains import RunLock\n'
+        'from pmlsm_msgs_py.runtime.domains import RunLock\n'
         'lock = RunLock(33, "pmlsm launch first --out /runs/first")\n'
         'print("held", flush=True)\n'
         'time.sleep(30)\n')], stdout=subprocess.PIPE, text=True, env={**__import__('os').environ,
@@ -76,7 +76,7 @@ def test_a_run_lock_refuses_a_second_run_on_the_domain_naming_the_first(lock_dir
 
 
 def test_the_domain_probe_counts_graph_writers_and_graph_nodes_not_lookers():
-    from pmlsm_msgs_py.domain_probe import clashes
+    from pmlsm_msgs_py.runtime.domain_probe import clashes
     found = [{'node': '/_ros2cli_daemon_0_abc', 'writes': ['/parameter_events', '/rosout']},
              {'node': '/_ros2cli_12', 'writes': ['/rosout']},                 # ros2 topic echo
              {'node': '/recorder', 'writes': ['/rosout']},

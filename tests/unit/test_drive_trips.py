@@ -195,7 +195,7 @@ def test_the_look_ahead_counts_only_on_the_thrust_the_drive_has(decel):
     thrust gives its 4.6 kg mover about 125): the look-ahead counts on 80 % of the peak
     thrust instead, and the mover still stops inside (found by a review: at 1000 m/s^2 it
     stopped 73 mm past a 0.3 m limit)."""
-    from pmlsm_msgs_py.quickstop import QuickStopConfig
+    from pmlsm_msgs_py.core.quickstop import QuickStopConfig
     motors = bench_motors(3)
     d = SimulatedDrives(motors, [[], [], []], 2000, 1e-3, None, 1e-6, QuickStopConfig(decel_mps2=decel), motors,
                         DriveLimits(position_min_m=-0.3, position_max_m=0.3, max_velocity_mps=100))

@@ -1,4 +1,4 @@
-"""Every error the project defines derives from the one base, ``pmlsm_msgs_py.errors.PmlsmError``
+"""Every error the project defines derives from the one base, ``pmlsm_msgs_py.core.errors.PmlsmError``
 (issue 29), and keeps the built-in class its callers catch; checked on what a fresh
 interpreter finds when it imports every module of the five packages."""
 from __future__ import annotations
@@ -7,15 +7,15 @@ import json
 import subprocess
 import sys
 
-from pmlsm_msgs_py.errors import PmlsmError
-from pmlsm_msgs_py.views import ContractError
+from pmlsm_msgs_py.core.errors import PmlsmError
+from pmlsm_msgs_py.contract.views import ContractError
 from pmlsm_sim.bench.errors import InputError, ScenarioError
 
 PACKAGES = ('pmlsm_axis', 'pmlsm_coordinator', 'pmlsm_identification', 'pmlsm_sim', 'pmlsm_msgs_py')
 
 _FIND = r'''
 import importlib, inspect, json, pkgutil, sys
-from pmlsm_msgs_py.errors import PmlsmError
+from pmlsm_msgs_py.core.errors import PmlsmError
 found, outside = [], []
 for package in sys.argv[1:]:
     root = importlib.import_module(package)

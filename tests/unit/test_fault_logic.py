@@ -16,9 +16,9 @@ from pmlsm_axis.axis import AxisConfig, AxisController
 from pmlsm_axis.errors import AxisConfigError
 from pmlsm_axis.limits import SoftLimitConfig, SoftLimits, allowed_velocity, braking_force_bounds
 from pmlsm_axis.monitor import FollowingErrorConfig, FollowingErrorMonitor
-from pmlsm_msgs_py.quickstop import QuickStop, QuickStopConfig, QuickStopConfigError, stopping_distance_m
+from pmlsm_msgs_py.core.quickstop import QuickStop, QuickStopConfig, QuickStopConfigError, stopping_distance_m
 from pmlsm_coordinator.coupling import Coordinator, CoordinatorConfig, EstimateBounds
-from pmlsm_msgs_py.supervision import Supervision, SupervisionError
+from pmlsm_msgs_py.core.supervision import Supervision, SupervisionError
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.scenario import ScenarioError, load_scenario, scenario_from_dict
 from pmlsm_sim.drives import DriveLimits, SimulatedDrives
@@ -350,6 +350,6 @@ def test_the_axis_stop_codes_are_the_following_error_monitors():
     """The contract (pmlsm_msgs_py, which imports no control package) names the codes with
     which an axis's controller quick-stops its mover; they are the monitor's, written twice."""
     from pmlsm_axis.monitor import CODES
-    from pmlsm_msgs_py.views import AXIS_STOP_CODES, FAULT_CODES
+    from pmlsm_msgs_py.contract.views import AXIS_STOP_CODES, FAULT_CODES
     assert set(AXIS_STOP_CODES) == set(CODES) - {''}
     assert set(AXIS_STOP_CODES) <= set(FAULT_CODES)

@@ -1,4 +1,4 @@
-"""The intra-process bus (pmlsm_msgs_py.intra) without DDS: order, history depth, no
+"""The intra-process bus (pmlsm_msgs_py.runtime.intra) without DDS: order, history depth, no
 recursion, the time slice, and the switch to DDS when a reader outside the process matches."""
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import time
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from pmlsm_msgs_py import intra
-from pmlsm_msgs_py.intra import IntraProcessBus, IntraProcessPublisher, reusable
+from pmlsm_msgs_py.runtime import intra
+from pmlsm_msgs_py.runtime.intra import IntraProcessBus, IntraProcessPublisher, reusable
 
 KEEP_10 = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 KEEP_1 = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -241,7 +241,7 @@ def test_last_decoded_checks_each_message_object_once():
     """The composed graph's five drive-state subscribers share one message object: it is
     checked once; another object (from DDS) is checked again, and a refused one is not kept."""
     import numpy as np
-    from pmlsm_msgs_py.views import ContractError, DriveState, LastDecoded
+    from pmlsm_msgs_py.contract.views import ContractError, DriveState, LastDecoded
 
     calls = []
 
@@ -404,7 +404,7 @@ def test_an_outside_reader_of_a_view_gets_its_cdr_without_the_message_being_buil
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
 
-    from pmlsm_msgs_py.views import DriveState
+    from pmlsm_msgs_py.contract.views import DriveState
     bus = IntraProcessBus(local_endpoints_match=False)
     local = []
     bus.add_subscription('/state', local.append, KEEP_10)
@@ -428,7 +428,7 @@ def test_a_view_on_a_topic_of_another_type_is_built_not_encoded_as_its_own():
     import numpy as np
     from geometry_msgs.msg import Vector3Stamped
 
-    from pmlsm_msgs_py.views import DriveState
+    from pmlsm_msgs_py.contract.views import DriveState
     bus = IntraProcessBus(local_endpoints_match=False)
     tapped = []
 

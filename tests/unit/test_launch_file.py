@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from pmlsm_msgs_py.domains import RunLock
+from pmlsm_msgs_py.runtime.domains import RunLock
 
 LAUNCH_FILE = Path(__file__).resolve().parents[2] / 'src' / 'pmlsm_sim' / 'launch' / 'bench.launch.py'
 

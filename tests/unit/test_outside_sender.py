@@ -1,4 +1,4 @@
-"""The real-time graph's writer for readers outside the process (pmlsm_msgs_py.intra.OutsideSender):
+"""The real-time graph's writer for readers outside the process (pmlsm_msgs_py.runtime.intra.OutsideSender):
 the newest message per topic, overwritten ones counted, written by a thread of its own, so a
 DDS write that blocks never delays a tick; and RclWriter's bytes as a real reader gets them."""
 from __future__ import annotations
@@ -11,8 +11,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Float64
 
-from pmlsm_msgs_py import realtime as rt
-from pmlsm_msgs_py.intra import IntraProcessBus, IntraProcessPublisher, OutsideSender, RclWriter, reusable
+from pmlsm_msgs_py.runtime import realtime as rt
+from pmlsm_msgs_py.runtime.intra import IntraProcessBus, IntraProcessPublisher, OutsideSender, RclWriter, reusable
 
 KEEP_10 = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 

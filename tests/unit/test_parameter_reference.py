@@ -14,9 +14,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_the_parameter_reference_is_not_stale():
-    """Regenerate: python -m pmlsm_sim.bench.paramdoc > doc/parameter-reference.md"""
+    """Regenerate: python -m pmlsm_sim.commands.paramdoc > doc/parameter-reference.md"""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    out = subprocess.run([sys.executable, '-m', 'pmlsm_sim.bench.paramdoc'], capture_output=True, text=True,
+    out = subprocess.run([sys.executable, '-m', 'pmlsm_sim.commands.paramdoc'], capture_output=True, text=True,
                          env=env, timeout=300, check=True).stdout
     assert (ROOT / 'doc' / 'parameter-reference.md').read_text() == out
 
@@ -25,7 +25,7 @@ def test_the_nodes_declare_the_config_fields_from_their_declarations():
     """Every ``group.field`` row of the page has the description and range of its field's
     declaration, and is live exactly when the declaration says so."""
     from pmlsm_sim.bench.params import _parameter_groups
-    from pmlsm_msgs_py import spec
+    from pmlsm_msgs_py.core import spec
     rows = {}
     for line in (ROOT / 'doc' / 'parameter-reference.md').read_text().splitlines():
         if line.startswith('| `'):
@@ -52,7 +52,7 @@ def test_params_yaml_keeps_every_string_a_string_for_rcl(tmp_path, text):
     from rclpy.context import Context
     from rclpy.node import Node
 
-    from pmlsm_msgs_py.domains import claim_domain
+    from pmlsm_msgs_py.runtime.domains import claim_domain
     from pmlsm_sim.bench.params import dump_yaml
     path = tmp_path / 'params.yaml'
     path.write_text(dump_yaml({'probe': {'ros__parameters': {'run_id': text, 'axes': [text, 'axis2']}}}))
@@ -83,8 +83,8 @@ def test_a_nodes_parameter_groups_are_its_config_classes_own_config_fields():
     from pmlsm_coordinator.fuzzy import FuzzyScheduleConfig
     from pmlsm_coordinator.profile import SyncConfig
     from pmlsm_identification.identifier import IdentifierConfig
-    from pmlsm_msgs_py import spec
-    from pmlsm_msgs_py.quickstop import QuickStopConfig
+    from pmlsm_msgs_py.core import spec
+    from pmlsm_msgs_py.core.quickstop import QuickStopConfig
     from pmlsm_sim.bench.params import ENGINE_GROUPS, _parameter_groups
     assert list(spec.groups(AxisConfig).items()) == [
         ('observer', ObserverConfig), ('smc', SmcGains), ('pid', PidGains), ('soft_limits', SoftLimitConfig),

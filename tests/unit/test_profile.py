@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from pmlsm_coordinator.coupling import CoordinatorConfig, coordinated_reference
 from pmlsm_coordinator.errors import CoordinatorConfigError
 from pmlsm_coordinator.profile import (RejoinOffsets, SyncConfig, SynchronisedReference, bang_bang, rejoin,
-                                     sync_acceleration, target_position)
+                                       sync_acceleration, target_position)
 from pmlsm_coordinator.reference import PointToPoint, SquareWave, Step, plain_positions
 
 A = 84.6          # 0.8 x 52 N/A * 12 A / 5.9 kg, the bench's a_sync, m/s^2

@@ -1,4 +1,4 @@
-"""The sample protocol (pmlsm_msgs_py.protocol) over arbitrary message sequences.
+"""The sample protocol (pmlsm_msgs_py.core.protocol) over arbitrary message sequences.
 
 Properties: nothing outside a receiver's window is ever taken; a refused message changes
 nothing; in lockstep the samples taken from a stream that carries the run's own messages
@@ -16,9 +16,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pmlsm_msgs_py.protocol import (DUPLICATE, FOREIGN, FUTURE, STALE, START_GRACE_SAMPLES, CommandArbiter,
-                                    CouplingWatch, Freshness, NewestInbox, SampleClock, SequentialInbox, StateStream,
-                                    check_run_id, held_axis_setpoint, held_setpoint, run_refusal)
+from pmlsm_msgs_py.core.protocol import (DUPLICATE, FOREIGN, FUTURE, STALE, START_GRACE_SAMPLES, CommandArbiter,
+                                         CouplingWatch, Freshness, NewestInbox, SampleClock, SequentialInbox,
+                                         StateStream, check_run_id, held_axis_setpoint, held_setpoint, run_refusal)
 
 PERIOD_NS = 1_000_000
 RUN = 'r1'
@@ -444,8 +444,8 @@ def test_run_ids():
 def test_start_up_waits_nest_as_the_time_outs_do():
     """Lockstep start-up: each wait for a first sample covers the writer gates before it, and
     the waits still nest (estimates < setpoints < commands), for every valid supervision."""
-    from pmlsm_msgs_py.protocol import START_MATCH_S, first_sample_wait
-    from pmlsm_msgs_py.supervision import Supervision
+    from pmlsm_msgs_py.core.protocol import START_MATCH_S, first_sample_wait
+    from pmlsm_msgs_py.core.supervision import Supervision
     sup = Supervision()
     estimates, setpoint, commands = (first_sample_wait(sup.estimates_timeout_s, 1),
                                      first_sample_wait(sup.coordinator_timeout_s, 1),
@@ -459,7 +459,7 @@ def test_start_up_waits_nest_as_the_time_outs_do():
 
 @given(e=st.floats(0.01, 100), c=st.floats(0.01, 100), lock=st.floats(0.01, 100))
 def test_start_up_waits_nest_whenever_the_time_outs_do(e, c, lock):
-    from pmlsm_msgs_py.protocol import first_sample_wait
+    from pmlsm_msgs_py.core.protocol import first_sample_wait
     if e < c < lock:
         assert first_sample_wait(e, 1) < first_sample_wait(c, 1) < first_sample_wait(lock, 2)
 
@@ -479,7 +479,7 @@ def test_a_receiver_that_starts_late_still_starts():
 def test_a_sample_spans_the_samples_since_the_state_taken_before_it():
     """Lockstep takes every state: one sample time. In real time after a stall the next
     state taken is some samples on, and the controllers' dt must span them."""
-    from pmlsm_msgs_py.protocol import samples_spanned, span_s
+    from pmlsm_msgs_py.core.protocol import samples_spanned, span_s
     assert samples_spanned(0, None) == 1 and span_s(0, None, 1e-3) == 1e-3     # the first state
     assert samples_spanned(8, 7) == 1 and span_s(8, 7, 1e-3) == 1e-3
     assert samples_spanned(10, 7) == 3 and span_s(10, 7, 1e-3) == 3e-3         # two slots passed

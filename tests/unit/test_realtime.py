@@ -1,4 +1,4 @@
-"""The real-time module (pmlsm_msgs_py.realtime): the request's checks, the CPU split, the
+"""The real-time module (pmlsm_msgs_py.runtime.realtime): the request's checks, the CPU split, the
 control loop on a clock of the test's, the log relay, and the scheduler request and its
 fallback in a child process that may not have SCHED_FIFO."""
 from __future__ import annotations
@@ -12,7 +12,7 @@ import threading
 
 import pytest
 
-from pmlsm_msgs_py import realtime as rt
+from pmlsm_msgs_py.runtime import realtime as rt
 
 
 def test_cpu_lists_by_hand():
@@ -296,7 +296,7 @@ def test_without_a_thread_the_relay_writes_in_the_loops_slack_and_a_late_line_wi
 
 _CHILD = r'''
 import json, os, resource, sys
-from pmlsm_msgs_py import realtime as rt
+from pmlsm_msgs_py.runtime import realtime as rt
 if os.geteuid() == 0:                 # root passes any RLIMIT_RTPRIO: become nobody, who may not
     os.setgid(65534); os.setuid(65534)
 resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
@@ -331,7 +331,7 @@ CAN_FIFO = _capable(23) and _capable(14)       # root in a container may have ne
 def test_where_permitted_the_control_thread_gets_sched_fifo_and_its_cpu():
     child = r'''
 import json, os
-from pmlsm_msgs_py import realtime as rt
+from pmlsm_msgs_py.runtime import realtime as rt
 cpus = sorted(os.sched_getaffinity(0))
 got = rt.make_realtime(rt.RealtimeRequest(42, None), cpus[-1:], cpus[:-1])
 print(json.dumps({'got': got.as_dict(), 'policy': os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK,
@@ -490,7 +490,7 @@ def test_without_a_clock_python_keeps_collecting_and_a_cancel_hands_collection_b
 def test_steal_time_is_read_per_cpu_from_proc_stat_and_given_in_ms(tmp_path):
     """/proc/stat: user nice system idle iowait irq softirq steal ... per CPU; the steal
     column (8th) in USER_HZ ticks, hand-made here; lines without it are left out."""
-    from pmlsm_msgs_py.realtime import cpu_steal_ticks, steal_ms
+    from pmlsm_msgs_py.runtime.realtime import cpu_steal_ticks, steal_ms
     stat = tmp_path / 'stat'
     stat.write_text('cpu  2065035 16593 399535 2520744 3303 0 9987 3269 0 0\n'
                     'cpu0 783529 7234 185337 1527080 471 0 6685 1664 0 0\n'
@@ -560,7 +560,7 @@ def test_a_helper_thread_runs_one_below_the_control_thread_on_the_other_cpus():
 
 ARENA_CHILD = r'''
 import json, resource, sys
-from pmlsm_msgs_py import realtime as rt
+from pmlsm_msgs_py.runtime import realtime as rt
 kept = rt.reserve_arenas(int(sys.argv[1])) if int(sys.argv[1]) else 0
 def chain(n):                      # small objects only (tuples and floats), no large array
     x = None

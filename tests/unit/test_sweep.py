@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pmlsm_sim.bench.sweep import Spread, draws, sweep, sweep_table
+from pmlsm_sim.commands.sweep import Spread, draws, sweep, sweep_table
 
 
 def test_draws_are_reproducible_and_within_their_spreads():

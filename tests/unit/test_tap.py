@@ -7,9 +7,9 @@ from hypothesis import given, settings, strategies as st
 from rclpy.serialization import serialize_message
 from rosbags.typesys import Stores, get_typestore
 
-from pmlsm_msgs_py.cdr import cdr_end, wire_bytes, wire_bytes_of
-from pmlsm_msgs_py.tap import type_name_of
-from pmlsm_msgs_py.views import CurrentCommand, DriveState, Setpoint
+from pmlsm_msgs_py.contract.cdr import cdr_end, wire_bytes, wire_bytes_of
+from pmlsm_msgs_py.recording.tap import type_name_of
+from pmlsm_msgs_py.contract.views import CurrentCommand, DriveState, Setpoint
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 
@@ -120,7 +120,7 @@ def test_a_message_without_fields_keeps_its_placeholder_byte():
 
 def test_the_recorded_writers_profile_shortens_the_heartbeat_unless_the_user_has_a_profile():
     import xml.etree.ElementTree as ET
-    from pmlsm_msgs_py.recorder import WRITER_PROFILE, recorded_writers_environment
+    from pmlsm_msgs_py.recording.recorder import WRITER_PROFILE, recorded_writers_environment
     ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
     period = ET.parse(WRITER_PROFILE).getroot().find('.//f:data_writer/f:times/f:heartbeatPeriod', ns)
     assert int(period.find('f:sec', ns).text) == 0 and int(period.find('f:nanosec', ns).text) == 10_000_000
@@ -137,12 +137,12 @@ def test_the_recorders_executor_thread_keeps_what_ended_it():
     for main(), which stops and exits 1 (before, the recorder went on without discovery)."""
     from unittest import mock
 
-    from pmlsm_msgs_py.recorder import _spin_until, _StopFlag
+    from pmlsm_msgs_py.recording.recorder import _spin_until, _StopFlag
 
     class Failing:
         def spin_once(self, timeout_sec):
             raise ValueError('discovery failed')
     failure: list = []
-    with mock.patch('pmlsm_msgs_py.recorder.rclpy.ok', lambda: True):
+    with mock.patch('pmlsm_msgs_py.recording.recorder.rclpy.ok', lambda: True):
         _spin_until(Failing(), _StopFlag(), failure)
     assert [repr(e) for e in failure] == [repr(ValueError('discovery failed'))]

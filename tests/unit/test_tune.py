@@ -1,4 +1,4 @@
-"""``pmlsm tune`` (:mod:`pmlsm_sim.bench.tune`) on a small budget, serially: the search starts
+"""``pmlsm tune`` (:mod:`pmlsm_sim.commands.tune`) on a small budget, serially: the search starts
 from the untuned gains, refuses ringing candidates, keeps the constraint, is repeatable for
 its seed, and writes a parameter file the engine takes back."""
 from __future__ import annotations
@@ -11,7 +11,7 @@ import yaml
 from pmlsm_sim.bench.errors import InputError
 from pmlsm_sim.bench.params import scenario_with_parameters
 from pmlsm_sim.bench.scenario import load_scenario
-from pmlsm_sim.bench.tune import CONSTRAINED, TuneSettings, _evaluate, parameter_file, score, sections, tune, untuned
+from pmlsm_sim.commands.tune import CONSTRAINED, TuneSettings, _evaluate, parameter_file, score, sections, tune, untuned
 
 SMALL = TuneSettings('acc', trials=6, seeds=1, draws=1, duration_s=2.0, batch=3, seed=7)
 

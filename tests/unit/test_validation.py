@@ -1,6 +1,6 @@
 """Bad input gets one clear line and exit 2; no accepted value crashes a run.
 
-* The field declarations (pmlsm_msgs_py.spec) against hand-derived cases.
+* The field declarations (pmlsm_msgs_py.core.spec) against hand-derived cases.
 * A corpus of hand-picked bad files (tests/data/bad_scenarios), each with the error it must give.
 * A fuzz test (hypothesis) of scenario files generated from the declarations: a clear error
   naming a field, or a run that finishes with a finite trace, within a time bound.
@@ -27,8 +27,9 @@ from hypothesis import strategies as st
 from pmlsm_axis.errors import AxisConfigError
 from pmlsm_axis.smc import SmcGains
 from pmlsm_coordinator.reference import SPECS as REFERENCE_SPECS
-from pmlsm_msgs_py.spec import Spec, check_value, param, specs
-from pmlsm_sim.bench import cli, schema
+from pmlsm_msgs_py.core.spec import Spec, check_value, param, specs
+from pmlsm_sim.commands import cli
+from pmlsm_sim.bench import schema
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.errors import InputError
 from pmlsm_sim.bench.params import read_parameter_file
@@ -346,7 +347,7 @@ def test_a_layout_is_not_written_into_a_fifo(tmp_path, capsys):
 
 def test_a_message_type_that_is_not_one_is_refused_by_name():
     """``pmlsm topic echo T os/path/join`` imported any attribute and used it as a type."""
-    from pmlsm_msgs_py.recorder import RecorderError, message_class
+    from pmlsm_msgs_py.recording.types import RecorderError, message_class
     assert message_class('sensor_msgs/msg/JointState').__name__ == 'JointState'
     assert message_class('std_msgs/String').__name__ == 'String'
     for name in ('os/path/join', 'pkg/srv/X', 'a/msg/lower', 'os/msg/Path', 'builtins/msg/Exception'):
@@ -439,7 +440,7 @@ def test_the_scenario_reference_is_current():
 # -- bags --------------------------------------------------------------------------------------
 
 def _bag(tmp_path: Path) -> Path:
-    from pmlsm_msgs_py.bag import BagWriter
+    from pmlsm_msgs_py.recording.bag import BagWriter
     string = b'\x00\x01\x00\x00' + (3).to_bytes(4, 'little') + b'hi\x00'      # CDR of std_msgs/String 'hi'
     with BagWriter(tmp_path / 'bag', chunk_size=64) as writer:
         writer.add_topic('/t', 'std_msgs/msg/String')

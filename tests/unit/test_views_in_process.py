@@ -1,4 +1,4 @@
-"""A view handed over in-process (pmlsm_msgs_py.intra.publish_view) reads as its message
+"""A view handed over in-process (pmlsm_msgs_py.runtime.intra.publish_view) reads as its message
 would: the same values to the bit, the same refusals (views.from_msg takes both)."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pmlsm_msgs_py.views import ContractError, CurrentCommand, DriveState, Estimates, Setpoint
+from pmlsm_msgs_py.contract.views import ContractError, CurrentCommand, DriveState, Estimates, Setpoint
 
 NAMES = ['axis1', 'axis2', 'axis3']
 finite = st.floats(-0.5, 0.5, allow_nan=False, width=64)
@@ -122,7 +122,7 @@ def test_a_views_wire_snapshot_is_its_messages_snapshot(n, k, data, run_id):
     what it kept of the message ``to_msg`` builds (cdr.snapshot_of), value for value and bit
     for bit: any doubles or floats (NaN, infinities, -0.0), float64 or float32 arrays, any
     stamp a message carries, 1-4 axes."""
-    from pmlsm_msgs_py.cdr import encoder_of, snapshot_of
+    from pmlsm_msgs_py.contract.cdr import encoder_of, snapshot_of
     names = [f'axis{i + 1}' for i in range(n)]
     dtype = data.draw(st.sampled_from([np.float64, np.float32]))     # a view may carry float32 arrays
     element = wide if dtype is np.float64 else st.floats(width=32)
@@ -178,7 +178,7 @@ def test_a_message_naming_more_axes_than_any_graph_has_is_refused_by_its_size():
     and a message at the bound is still read."""
     from sensor_msgs.msg import JointState
 
-    from pmlsm_msgs_py.protocol import MAX_AXES
+    from pmlsm_msgs_py.core.protocol import MAX_AXES
     big = JointState()
     big.name = [f'a{i}' for i in range(MAX_AXES + 1)]
     big.position = big.velocity = big.effort = [0.0] * (MAX_AXES + 1)

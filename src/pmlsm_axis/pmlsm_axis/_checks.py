@@ -2,11 +2,12 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from pmlsm_msgs_py.spec import param, specs
+from pmlsm_msgs_py.core.spec import param, specs
 
 from .errors import AxisConfigError
 
@@ -19,9 +20,9 @@ def per_axis(name: str, value: float | np.ndarray, n_axes: int, low: float, high
     return arr
 
 
-def declared_per_axis(cls: type, name: str, value: float | np.ndarray, n_axes: int) -> np.ndarray:
+def declared_per_axis(cls: type, name: str, value: float | Sequence[float] | np.ndarray, n_axes: int) -> np.ndarray:
     """:func:`per_axis` with the range ``cls`` declares for its field ``name``
-    (:mod:`pmlsm_msgs_py.spec`): the bounds are written once, on the field."""
+    (:mod:`pmlsm_msgs_py.core.spec`): the bounds are written once, on the field."""
     spec = specs(cls)[name][0]
     low = -math.inf if spec.low is None else spec.low
     high = math.inf if spec.high is None else spec.high

@@ -26,7 +26,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
 import numpy as np
 
 from ._checks import check_dt, declared_per_axis, nominal_friction_field, nominal_mass_field
@@ -37,10 +40,12 @@ from .observer import ExtendedStateObserver, ObserverConfig
 from .limits import SoftLimitConfig, SoftLimits
 from .monitor import FollowingErrorConfig, FollowingErrorMonitor
 from .pid import PidController, PidGains
-from pmlsm_msgs_py.errors import PmlsmError
-from pmlsm_msgs_py.quickstop import QuickStop, QuickStopConfig
-from pmlsm_msgs_py.spec import check_fields, param
+from pmlsm_msgs_py.core.errors import PmlsmError
+from pmlsm_msgs_py.core.quickstop import QuickStop, QuickStopConfig
+from pmlsm_msgs_py.core.spec import check_fields, param
 from .smc import SlidingModeController, SmcGains
+
+GainsT = TypeVar('GainsT', SmcGains, PidGains)
 
 CONTROLLERS = ('smc', 'pid')
 
@@ -118,11 +123,11 @@ class AxisController:
         self._load_feedforward = self.observer_config.enabled and self.observer_config.load_feedforward
         self.load_feedforward_N = np.zeros(n)     # low-passed observer load force, N
         if configs[0].controller == 'smc':
-            gains = _stack_gains([c.smc for c in configs], SmcGains)
-            self.law: SlidingModeController | PidController = SlidingModeController(mass, friction, limit, gains)
+            smc_gains = _stack_gains([c.smc for c in configs], SmcGains)
+            self.law: SlidingModeController | PidController = SlidingModeController(mass, friction, limit, smc_gains)
         else:
-            gains = _stack_gains([c.pid for c in configs], PidGains)
-            self.law = PidController(mass, friction, limit, gains)
+            pid_gains = _stack_gains([c.pid for c in configs], PidGains)
+            self.law = PidController(mass, friction, limit, pid_gains)
         self.limits = SoftLimits([c.soft_limits for c in configs], mass, friction, limit)
         self.monitor = FollowingErrorMonitor([c.following_error for c in configs])
         # The stop follows the ramp on the estimated velocity: its delay is the backward
@@ -145,17 +150,18 @@ class AxisController:
         self._held = np.zeros(n)          # k_t i_q* of the last command: the thrust held since, N
         self._ff_dt, self._ff_alpha = math.nan, 0.0
         self._constants_dt = math.nan     # sample_constants' last interval (s) and its constants
-        self._constants: tuple = ()
-        self._constant_key: tuple = ()    # _constant_fields' last (dt, flags) and its answer
-        self._constant_values: tuple = ()
+        self._constants: tuple[Any, ...] = ()
+        self._constant_key: tuple[Any, ...] = ()    # _constant_fields' last (dt, flags) and its answer
+        self._constant_values: tuple[Any, ...] = ()
         law, mon, obs = self.law, self.monitor, self.observer
-        smc = self._smc
         self.parameters = AxisParameters(self.limits.parameters, law.parameters, mon.parameters, mon.enabled,
                                          self._drive)
         self.state = AxisState(obs.state, obs.scratch, self.load_feedforward_N, self.velocity.velocity,
                                self.velocity.last_position_m, self.limits.clamped,
-                               law.z if smc else self._unused, law.surface if smc else self._unused,
-                               self._unused if smc else law.integral, law.saturated, mon.state)
+                               law.z if isinstance(law, SlidingModeController) else self._unused,
+                               law.surface if isinstance(law, SlidingModeController) else self._unused,
+                               law.integral if isinstance(law, PidController) else self._unused, law.saturated,
+                               mon.state)
         # The records as the kernel takes them: their fields as plain tuples (kernels, "Records").
         self._parameter_fields, self._state_fields = fields_of(self.parameters), fields_of(self.state)
 
@@ -164,7 +170,7 @@ class AxisController:
         observer's discrete model (a matrix exponential per axis, a few ms; at the first
         sample of a 1 kHz real-time graph it made every axis miss 4-8 samples). ``spans``:
         also for the intervals of 2 .. ``spans`` samples, which a real-time sample spans after
-        a stall (:func:`pmlsm_msgs_py.protocol.span_s`)."""
+        a stall (:func:`pmlsm_msgs_py.core.protocol.span_s`)."""
         check_dt(dt)
         for j in range(1, spans + 1):
             self.observer.model(j * dt)
@@ -179,7 +185,7 @@ class AxisController:
         for old, new in zip(self.configs, configs):
             if dataclasses.replace(new, smc=old.smc, pid=old.pid) != old:
                 raise AxisConfigError('retune: only the smc and pid gains can change while running')
-        if self._smc:
+        if isinstance(self.law, SlidingModeController):
             self.law.retune(_stack_gains([c.smc for c in configs], SmcGains))
         else:
             self.law.retune(_stack_gains([c.pid for c in configs], PidGains))
@@ -276,10 +282,11 @@ class AxisController:
         self._constants_dt = dt
         return self._constants
 
-    def _constant_fields(self, dt: float) -> tuple:
+    def _constant_fields(self, dt: float) -> tuple[Any, ...]:
         """:meth:`compiled_constants` as the kernel takes them from Python (kernels, "Records"),
         made again only when the interval or a flag of what has history changed."""
-        key = (dt, self.observer.started, self.velocity.started, self.law.started if self._smc else False)
+        key = (dt, self.observer.started, self.velocity.started,
+               isinstance(self.law, SlidingModeController) and self.law.started)
         if key != self._constant_key:
             self._constant_key, self._constant_values = key, tuple(self.compiled_constants(dt))
         return self._constant_values
@@ -289,7 +296,8 @@ class AxisController:
         what has history, as the engine's compiled loop takes them."""
         alpha, phi, gamma, gain_o, ff_alpha = self.sample_constants(dt)
         return AxisConstants(self.observer_config.enabled, self.observer.started, self._load_feedforward, ff_alpha,
-                             self.velocity.started, alpha, self._smc, self._smc and self.law.started, phi, gamma,
+                             self.velocity.started, alpha, self._smc,
+                             isinstance(self.law, SlidingModeController) and self.law.started, phi, gamma,
                              gain_o, self.force_constant)
 
     def finish(self, status: int, dt: float, force: np.ndarray, target: np.ndarray, iq: np.ndarray) -> np.ndarray:
@@ -324,7 +332,7 @@ class AxisController:
         estimators and the law have history from then on."""
         self.velocity.started = True
         self.observer.started = self.observer.started or self.observer_config.enabled
-        if self._smc:
+        if isinstance(self.law, SlidingModeController):
             self.law.started = True
         self.limits.clamped_samples += clamped
         self.limits.braking_samples += capped
@@ -351,7 +359,7 @@ class AxisController:
             self._ff_dt = dt
         return self._ff_alpha
 
-    def _check_inputs(self, values: tuple) -> list[np.ndarray]:
+    def _check_inputs(self, values: tuple[Any, ...]) -> list[np.ndarray]:
         """Raise naming the first input that is misshapen or not finite (nothing is updated)."""
         names = ('position_m', 'reference_m', 'reference_rate_mps', 'reference_accel_mps2', 'compensation_m',
                  'applied_force_N')
@@ -390,15 +398,15 @@ def _as_vector(value: object, buffer: np.ndarray, n_axes: int) -> np.ndarray:
     raise _NotAVector
 
 
-def _as_vectors(values: tuple, buffers: list[np.ndarray], n_axes: int) -> list[np.ndarray]:
+def _as_vectors(values: tuple[Any, ...], buffers: list[np.ndarray], n_axes: int) -> list[np.ndarray]:
     """:func:`_as_vector` of each of ``values`` into its buffer of ``buffers``."""
     return [_as_vector(value, buffer, n_axes) for value, buffer in zip(values, buffers)]
 
 
-def _stack_gains(items: list, cls: type) -> object:
+def _stack_gains(items: Sequence[GainsT], cls: type[GainsT]) -> GainsT:
     """One gains object whose fields are per-axis arrays (or the common scalar)."""
-    values = {}
-    for name in cls.__dataclass_fields__:
+    values: dict[str, Any] = {}
+    for name in (f.name for f in dataclasses.fields(cls)):
         column = [getattr(g, name) for g in items]
         values[name] = column[0] if all(v == column[0] for v in column) else np.array(column)
     return cls(**values)

@@ -11,7 +11,7 @@ runs the sliding-mode law (or the PID baseline) and sends i_q* (i_d* = 0) to its
   backlog).
 
 Callbacks only store samples; the control step runs on complete samples. Which message is
-taken for which sample is the graph's sample protocol (:mod:`pmlsm_msgs_py.protocol`):
+taken for which sample is the graph's sample protocol (:mod:`pmlsm_msgs_py.core.protocol`):
 malformed, non-finite, absurd, foreign (another run's), stale (already answered) and future
 (beyond the axis's own sample clock) messages are refused and counted by kind (they never
 reach the controller). In real time the axis answers state k with the newest setpoint
@@ -59,19 +59,21 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pmlsm_coordinator import reference_kernels
 from pmlsm_coordinator.reference import reference_fields, reference_from
-from pmlsm_msgs_py import intra, topics
-from pmlsm_msgs_py.lifecycle import GraphNode, MatchNeed
-from pmlsm_msgs_py.callback_timing import callback_timing
-from pmlsm_msgs_py.protocol import (FUTURE, REALTIME_WINDOW_SAMPLES, CouplingWatch, NewestInbox, SampleClock,
-                                    SequentialInbox, StateStream, span_s, held_axis_setpoint, run_refusal)
-from pmlsm_msgs_py.graph_params import GraphParams
-from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_config,
-                                   declare_field, declare_fields, declare_run_id, keep_clock_fixed, run_nodes,
-                                   validating_callback, wall_timer, write_summary)
-from pmlsm_msgs_py.spec import check_value, groups, specs
-from pmlsm_msgs_py.supervision import Supervision
-from pmlsm_msgs_py.views import DRIVE_STOP_CODES, ERROR, OK, WARN, AxisFault, ContractError, CurrentCommand, \
-    FaultReport, decode_setpoint, decode_state
+from pmlsm_msgs_py.runtime import intra
+from pmlsm_msgs_py.contract import topics
+from pmlsm_msgs_py.runtime.lifecycle import GraphNode, MatchNeed
+from pmlsm_msgs_py.runtime.callback_timing import callback_timing
+from pmlsm_msgs_py.core.protocol import (FUTURE, REALTIME_WINDOW_SAMPLES, CouplingWatch, NewestInbox, SampleClock,
+                                         SequentialInbox, StateStream, span_s, held_axis_setpoint, run_refusal)
+from pmlsm_msgs_py.core.graph_params import GraphParams
+from pmlsm_msgs_py.runtime.watching import FirstSampleGate, WriterWatch, wall_timer
+from pmlsm_msgs_py.runtime.parameters import (config_from_parameters, declare, declare_config, declare_field,
+                                              declare_fields, declare_run_id, keep_clock_fixed, validating_callback)
+from pmlsm_msgs_py.runtime.main import run_nodes, write_summary
+from pmlsm_msgs_py.core.spec import check_value, groups, specs
+from pmlsm_msgs_py.core.supervision import Supervision
+from pmlsm_msgs_py.contract.views import (DRIVE_STOP_CODES, ERROR, OK, WARN, AxisFault, ContractError, CurrentCommand,
+                                          FaultReport, decode_setpoint, decode_state)
 
 from .axis import AxisConfig, AxisController, AxisInputError
 from .pid import PidGains

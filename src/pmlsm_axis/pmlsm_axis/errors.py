@@ -1,6 +1,6 @@
 """Exceptions of the axis package."""
 
-from pmlsm_msgs_py.errors import PmlsmError
+from pmlsm_msgs_py.core.errors import PmlsmError
 
 
 class AxisConfigError(PmlsmError, ValueError):

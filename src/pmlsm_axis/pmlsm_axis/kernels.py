@@ -37,7 +37,7 @@ a reference count per array and axis.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -98,10 +98,10 @@ class AxisState(NamedTuple):
     surface: np.ndarray         # the SMC's sliding variable s (unused by the PID), m/s
     integral: np.ndarray        # the PID's integral of x1 (unused by the SMC), m*s
     saturated: np.ndarray       # the law's thrust was at its limit (bool)
-    monitor: tuple              # the following-error window's MonitorState (as its fields from Python)
+    monitor: Any                # the following-error window's MonitorState (as its fields from Python)
 
 
-def fields_of(record: tuple) -> tuple:
+def fields_of(record: tuple[Any, ...]) -> tuple[Any, ...]:
     """A record as a kernel takes it from Python: the plain tuple of its fields, a record
     within it as the plain tuple of its own (module docstring, "Records")."""
     return tuple(fields_of(f) if isinstance(f, tuple) else f for f in record)
@@ -477,11 +477,12 @@ def _flags(clamped: bool, capped: bool, latched: bool) -> int:
 
 
 @numba.njit(cache=True)
-def axis_sample(dt: float, inputs: tuple, constants: tuple, parameters: tuple, state: tuple,
-                outputs: tuple) -> int:
+def axis_sample(dt: float, inputs: tuple[Any, ...], constants: tuple[Any, ...], parameters: tuple[Any, ...],
+                state: tuple[Any, ...], outputs: tuple[Any, ...]) -> int:
     """:func:`axis_sample_records` called from Python: the arguments are the fields of its
     records (module docstring, "Records"), the state's :class:`MonitorState` included."""
-    s = AxisState(*state[:-1], MonitorState(*state[-1]))        # its last field: the window's record
+    # its last field: the window's record (numba builds the records from the tuples' fields)
+    s = AxisState(*state[:-1], MonitorState(*state[-1]))  # type: ignore[call-arg]
     return axis_sample_records(dt, AxisInputs(*inputs), AxisConstants(*constants), AxisParameters(*parameters), s,
                                AxisOutputs(*outputs))
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import AxisConfigError
-from pmlsm_msgs_py.spec import check_fields, param
+from pmlsm_msgs_py.core.spec import check_fields, param
 from .kernels import WINDOW_LAST_REFERENCE, MonitorState, monitor_step
 
 CODES = ('', 'following_error', 'move_timeout')

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from pmlsm_msgs_py.spec import check_fields, param
+from pmlsm_msgs_py.core.spec import check_fields, param
 
 from .errors import AxisConfigError
 from .kernels import observe_step

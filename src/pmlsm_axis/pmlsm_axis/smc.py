@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pmlsm_msgs_py.spec import check_fields, param
+from pmlsm_msgs_py.core.spec import check_fields, param
 
 from ._checks import check_dt, declared_per_axis, nominal_model
 from .errors import AxisConfigError
@@ -79,6 +79,15 @@ class SlidingModeController:
         force_limit_N: per-axis largest thrust the drive can deliver, N.
         gains: tuning; scalars or per-axis arrays are accepted field by field.
     """
+
+    # Per-axis gains (set from SmcGains in __init__, then rows of ``parameters``):
+    omega: np.ndarray
+    zeta: np.ndarray
+    lam: np.ndarray
+    eta: np.ndarray
+    eps: np.ndarray
+    k_sw: np.ndarray
+    sigma: np.ndarray
 
     def __init__(self, nominal_mass_kg: np.ndarray, nominal_friction_Nspm: np.ndarray,
                  force_limit_N: np.ndarray, gains: SmcGains | None = None) -> None:

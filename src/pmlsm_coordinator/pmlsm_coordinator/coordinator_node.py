@@ -8,7 +8,7 @@ Takes the drives' state (/pmlsm/drive/state) and the identifier's estimates
 Timing (as in the engine): from the state of sample k and the estimates of sample k-1 it
 computes the compensation for sample k+1 and publishes the setpoint stamped k+1; the setpoint
 of sample 0 (no compensation) goes out with the first state (in lockstep once the setpoint
-writer has matched its readers, :class:`pmlsm_msgs_py.runtime.FirstSampleGate`). In
+writer has matched its readers, :class:`pmlsm_msgs_py.runtime.watching.FirstSampleGate`). In
 realtime mode it uses the newest estimates instead of waiting for those of sample k-1.
 
 Faults (not safety-rated):
@@ -46,20 +46,22 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from pmlsm_msgs_py import intra, topics
-from pmlsm_msgs_py.lifecycle import GraphNode, MatchNeed
-from pmlsm_msgs_py.callback_timing import callback_timing, committed
-from pmlsm_msgs_py.protocol import (LOCKSTEP_DEPTH_SAMPLES, Freshness, NewestInbox, SampleClock, SequentialInbox,
-                                    StateStream, held_setpoint, lockstep_wait, run_refusal, span_s)
-from pmlsm_msgs_py.graph_params import GraphParams
-from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare, declare_axes,
-                                   declare_config, declare_field, declare_fields, declare_nominal_models,
-                                   declare_run_id, keep_clock_fixed, run_nodes, validating_callback, wall_timer,
-                                   write_summary)
-from pmlsm_msgs_py.spec import groups
-from pmlsm_msgs_py.supervision import Supervision
-from pmlsm_msgs_py.views import AXIS_STOP_CODES, DRIVE_STOP_CODES, ERROR, WARN, AxisFault, ContractError, \
-    CoordinatorStatus, Estimates, FaultReport, Setpoint, decode_state
+from pmlsm_msgs_py.runtime import intra
+from pmlsm_msgs_py.contract import topics
+from pmlsm_msgs_py.runtime.lifecycle import GraphNode, MatchNeed
+from pmlsm_msgs_py.runtime.callback_timing import callback_timing, committed
+from pmlsm_msgs_py.core.protocol import (LOCKSTEP_DEPTH_SAMPLES, Freshness, NewestInbox, SampleClock, SequentialInbox,
+                                         StateStream, held_setpoint, lockstep_wait, run_refusal, span_s)
+from pmlsm_msgs_py.core.graph_params import GraphParams
+from pmlsm_msgs_py.runtime.watching import FirstSampleGate, WriterWatch, wall_timer
+from pmlsm_msgs_py.runtime.parameters import (config_from_parameters, declare, declare_axes, declare_config,
+                                              declare_field, declare_fields, declare_nominal_models, declare_run_id,
+                                              keep_clock_fixed, validating_callback)
+from pmlsm_msgs_py.runtime.main import run_nodes, write_summary
+from pmlsm_msgs_py.core.spec import groups
+from pmlsm_msgs_py.core.supervision import Supervision
+from pmlsm_msgs_py.contract.views import (AXIS_STOP_CODES, DRIVE_STOP_CODES, ERROR, WARN, AxisFault, ContractError,
+                                          CoordinatorStatus, Estimates, FaultReport, Setpoint, decode_state)
 
 from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, coordinated_reference
 from .profile import REJOIN_ACCEL_FRACTION, REJOIN_SPEED_MPS, RejoinOffsets, rejoin, target_position

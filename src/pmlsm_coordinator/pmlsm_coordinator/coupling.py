@@ -43,10 +43,11 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from pmlsm_msgs_py.spec import check_fields, param
+from pmlsm_msgs_py.core.spec import check_fields, param
 
 from . import kernels
 from .kernels import CoordinatorKernel
@@ -186,8 +187,8 @@ class Coordinator:
         self._last_sync = np.zeros(n)
         self._started = False
         self._alpha, self._alpha_dt = 0.0, math.nan     # derivative filter coefficient for the last dt
-        self._record_key: tuple = ()           # _record_fields' last (dt, started, alpha) and answer
-        self._record_values: tuple = ()
+        self._record_key: tuple[Any, ...] = ()           # _record_fields' last (dt, started, alpha) and answer
+        self._record_values: tuple[Any, ...] = ()
         self.gains = np.ones(n)
         self.compensation = np.zeros(n)
         self.errors = np.zeros(n)
@@ -232,9 +233,10 @@ class Coordinator:
             self.good_friction, self.good, mass, friction, use)
         return mass, friction, use
 
-    def _estimates(self, mass_kg: np.ndarray, friction_Nspm: np.ndarray,
-                   converged: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The identified values as float64 / bool vectors of one entry per axis."""
+    def _estimates(self, mass_kg: np.ndarray | None, friction_Nspm: np.ndarray | None,
+                   converged: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The identified values as float64 / bool vectors of one entry per axis (a missing
+        one has shape (), and is refused with the others' shapes)."""
         values = (np.ascontiguousarray(mass_kg, dtype=np.float64),
                   np.ascontiguousarray(friction_Nspm, dtype=np.float64),
                   np.ascontiguousarray(converged, dtype=np.bool_))
@@ -263,7 +265,7 @@ class Coordinator:
             schedule.output_sets, schedule.area_weights, schedule.moment_weights, self.integral, self.derivative,
             self._last_sync, errors, synergistic, gains, compensation)
 
-    def _record_fields(self, dt: float) -> tuple:
+    def _record_fields(self, dt: float) -> tuple[Any, ...]:
         """The fields of :meth:`kernel_record` before its outputs, as :func:`.kernels.coordinate`
         takes them from Python (kernels, "Records"), made again only when the interval, the
         PID's history or the derivative filter's coefficient changed (a retune rewrites

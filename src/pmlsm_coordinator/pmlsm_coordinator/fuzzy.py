@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pmlsm_msgs_py.spec import check_fields, param
+from pmlsm_msgs_py.core.spec import check_fields, param
 
 from .errors import CoordinatorConfigError
 from . import kernels
@@ -147,8 +147,9 @@ class MamdaniGainSchedule:
         error = np.asarray(error_m, dtype=f64).reshape(-1)
         n = error.size
         out = np.empty((n, 3))
-        kernels.normalise(error, *(np.broadcast_to(np.asarray(v, dtype=f64), (n,)).copy()
-                                   for v in (mass_kg, friction_Nspm, mass_ref_kg, friction_ref_Nspm)),
+        mass, friction, mass_ref, friction_ref = (np.broadcast_to(np.asarray(v, dtype=f64), (n,)).copy()
+                                                  for v in (mass_kg, friction_Nspm, mass_ref_kg, friction_ref_Nspm))
+        kernels.normalise(error, mass, friction, mass_ref, friction_ref,
                           cfg.error_scale_m, cfg.mass_span, cfg.friction_span, out)
         return out
 

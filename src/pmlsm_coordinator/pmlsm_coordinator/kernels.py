@@ -20,7 +20,7 @@ record itself.
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -206,7 +206,7 @@ def ring_errors(reference: float, position: np.ndarray, errors: np.ndarray, sync
 @numba.njit(cache=True)
 def coordinate(reference: float, target: float, integrate: bool, position: np.ndarray, dt: float, started: bool,
                estimates: bool, mass_kg: np.ndarray, friction_Nspm: np.ndarray, converged: np.ndarray,
-               record: tuple) -> int:
+               record: tuple[Any, ...]) -> int:
     """:func:`coordinate_records` called from Python: ``record`` the fields of a
     :class:`CoordinatorKernel` (module docstring, "Records")."""
     return coordinate_records(reference, target, integrate, position, dt, started, estimates, mass_kg, friction_Nspm,

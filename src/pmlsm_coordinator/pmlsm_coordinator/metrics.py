@@ -21,10 +21,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from pmlsm_msgs_py.spec import check_fields, param
+from pmlsm_msgs_py.core.spec import check_fields, param
 
 from .coupling import synergistic_errors
 from .errors import CoordinatorConfigError
@@ -55,7 +56,7 @@ def steady_state_mask(t: np.ndarray, segments: Sequence[Segment], window_s: floa
 
 
 def axis_metrics(t: np.ndarray, reference_m: np.ndarray, position_m: np.ndarray,
-                 segments: Sequence[Segment], config: MetricsConfig | None = None) -> list[dict]:
+                 segments: Sequence[Segment], config: MetricsConfig | None = None) -> list[dict[str, Any]]:
     """Per-axis figures (see the module docstring).
 
     Args:
@@ -72,7 +73,7 @@ def axis_metrics(t: np.ndarray, reference_m: np.ndarray, position_m: np.ndarray,
     n = position_m.shape[1]
     out = []
     for i in range(n):
-        row: dict = {}
+        row: dict[str, Any] = {}
         if ss.any():
             ei, Ei = np.abs(e[ss, i]), np.abs(sync[ss, i])
             row.update(ss_max_abs_e_um=float(ei.max() * UM), ss_mean_abs_e_um=float(ei.mean() * UM),
@@ -82,7 +83,8 @@ def axis_metrics(t: np.ndarray, reference_m: np.ndarray, position_m: np.ndarray,
             row.update(ss_max_abs_e_um=None, ss_mean_abs_e_um=None, ss_rms_e_um=None,
                        ss_max_abs_E_um=None, ss_mean_abs_E_um=None)
         row['peak_abs_E_um'] = float(np.abs(sync[:, i]).max() * UM)
-        overshoot, settling = 0.0, 0.0
+        overshoot = 0.0
+        settling: float | None = 0.0
         for seg in segments:
             move = seg.target_m - seg.from_m
             if move == 0.0:

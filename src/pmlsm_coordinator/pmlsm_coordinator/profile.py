@@ -26,12 +26,12 @@ unchanged.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
 
-from pmlsm_msgs_py.spec import check_fields, param
+from pmlsm_msgs_py.core.spec import check_fields, param
 
 from . import reference_kernels
 from .errors import CoordinatorConfigError
@@ -59,7 +59,7 @@ class SyncConfig:
         check_fields(self, 'sync', CoordinatorConfigError)
 
 
-def sync_acceleration(force_limit_N, mass_kg, accel_fraction: float) -> float:
+def sync_acceleration(force_limit_N: Iterable[float], mass_kg: Iterable[float], accel_fraction: float) -> float:
     """a_sync = accel_fraction * min_i F_max,i / M_i, m/s^2."""
     ratios = [float(f) / float(m) for f, m in zip(force_limit_N, mass_kg, strict=True)]
     if not ratios or not all(math.isfinite(r) and r > 0 for r in ratios):

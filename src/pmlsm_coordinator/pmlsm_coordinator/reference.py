@@ -6,12 +6,15 @@ use to find steady state, overshoot and settling.
 """
 from __future__ import annotations
 
+import inspect
 import math
+import typing
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
-from pmlsm_msgs_py.spec import Spec, check_value
+from pmlsm_msgs_py.core.spec import Spec, check_value
 
 from .errors import CoordinatorConfigError
 from .reference_kernels import NO_PIECES, P2P, PLAIN, SQUARE, STEP, ReferenceView, base_sample, base_target, positions
@@ -52,7 +55,7 @@ def _plain_view(kind: int, params: np.ndarray) -> ReferenceView:
 
 
 def _check(kind: str, name: str, value: float) -> float:
-    return check_value(SPECS[kind][name], float, f'reference.{name}', value, CoordinatorConfigError)
+    return typing.cast(float, check_value(SPECS[kind][name], float, f'reference.{name}', value, CoordinatorConfigError))
 
 
 class SquareWave:
@@ -155,7 +158,7 @@ class PointToPoint:
 
 
 Reference = SquareWave | Step | PointToPoint
-REFERENCE_KINDS = {'square': SquareWave, 'step': Step, 'p2p': PointToPoint}
+REFERENCE_KINDS: dict[str, Callable[..., Reference]] = {'square': SquareWave, 'step': Step, 'p2p': PointToPoint}
 
 
 #: Defaults of the ``reference.*`` parameters: the paper's 0.2 Hz, 30 mm square wave.
@@ -171,8 +174,8 @@ def reference_fields(purpose: str = '') -> dict[str, tuple[object, str, float | 
         'kind': (PARAMETER_DEFAULTS['kind'], f'{purpose}one of {", ".join(REFERENCE_KINDS)}', None, None)}
     for name in ('amplitude_m', 'frequency_hz', 'move_time_s', 'time_s'):
         takers = {kind: s[name] for kind, s in SPECS.items() if name in s}
-        low = min(s.low for s in takers.values())
-        high = max(s.high for s in takers.values())
+        low = min(typing.cast(float, s.low) for s in takers.values())         # every one is bounded
+        high = max(typing.cast(float, s.high) for s in takers.values())
         text = '; '.join(f'{kind}: {s.description}' for kind, s in takers.items())
         unit = next(iter(takers.values())).unit
         fields[name] = (PARAMETER_DEFAULTS[name], f'{text}, {unit}', low, high)
@@ -184,11 +187,10 @@ def reference_from(values: dict[str, object]) -> Reference:
     return make_reference(str(values['kind']), {k: v for k, v in values.items() if k != 'kind'})
 
 
-def make_reference(kind: str, values: dict[str, float]) -> Reference:
+def make_reference(kind: str, values: Mapping[str, object]) -> Reference:
     """The reference of ``kind`` from the fields it takes among ``values`` (others ignored):
     how the coordinator and the axes (their own copy, for when the coordinator is lost)
     build the same r(t) from the same parameters."""
-    import inspect
     if kind not in REFERENCE_KINDS:
         raise CoordinatorConfigError(f'reference.kind = {kind!r}; allowed: {", ".join(REFERENCE_KINDS)}')
     wanted = inspect.signature(REFERENCE_KINDS[kind]).parameters

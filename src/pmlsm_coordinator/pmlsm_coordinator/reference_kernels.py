@@ -11,7 +11,7 @@ A reference is described to the kernels by a :class:`ReferenceView`: its base ki
 :data:`PARAMS`), and how it is shaped (:data:`PLAIN`, the synchronised moves averaged over
 the jerk window, :data:`WINDOW`, or the bare bang-bang moves, :data:`BANG_BANG`) with the
 planned pieces (rows of ``pieces``: start s, position m, velocity m/s, acceleration m/s^2;
-the first ``count`` rows are planned). ``plan_horizon_s`` and ``next_start_s`` say when the
+the first ``n_pieces`` rows are planned). ``plan_horizon_s`` and ``next_start_s`` say when the
 Python planner must run again (:func:`plan_due`).
 """
 from __future__ import annotations
@@ -38,7 +38,7 @@ class ReferenceView(NamedTuple):
     params: np.ndarray
     shape: int
     pieces: np.ndarray
-    count: int
+    n_pieces: int                   # the first n_pieces rows of pieces are planned
     jerk_time_s: float
     plan_horizon_s: float
     next_start_s: float
@@ -78,7 +78,7 @@ def base_sample(kind: int, params: np.ndarray, t: float) -> tuple[float, float, 
 @numba.njit(cache=True)
 def _piece_index(pieces: np.ndarray, count: int, t: float) -> int:
     """Index of the last planned piece that starts at or before t (bisect right, minus 1)."""
-    return np.searchsorted(pieces[:count, T0], t, side='right') - 1
+    return int(np.searchsorted(pieces[:count, T0], t, side='right')) - 1
 
 
 @numba.njit(cache=True)
@@ -86,8 +86,8 @@ def pieces_up_to(pieces: np.ndarray, count: int, t: float, inclusive: bool) -> i
     """How many of the first ``count`` pieces (in time order) start before t s, or at t too
     if ``inclusive`` (where a plan is cut: Python's bisect right, or left)."""
     if inclusive:
-        return np.searchsorted(pieces[:count, T0], t, side='right')
-    return np.searchsorted(pieces[:count, T0], t, side='left')
+        return int(np.searchsorted(pieces[:count, T0], t, side='right'))
+    return int(np.searchsorted(pieces[:count, T0], t, side='left'))
 
 
 @numba.njit(cache=True)

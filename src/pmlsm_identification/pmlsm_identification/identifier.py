@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pmlsm_msgs_py.spec import check_fields, param
+from pmlsm_msgs_py.core.spec import check_fields, param
 
 from .errors import IdentificationConfigError
 from .kernels import (NOT_FINITE, VEC_FRICTION, VEC_MASS, IdentifierBlocks, IdentifierConstants, arx_of, state_of,
@@ -142,7 +142,8 @@ class MoverIdentifier:
         self.constants = IdentifierConstants(
             float(ys), float(fs), float(cfg.min_step_m), float(cfg.max_force_step_N), self.rls.forgetting,
             self.rls.max_trace, self.rls.initial_covariance, ts, math.exp(cfg.max_unstable_rate_per_s * ts),
-            ys / fs, *map(float, cfg.mass_bounds_kg), *map(float, cfg.friction_bounds_Nspm),
+            ys / fs, float(cfg.mass_bounds_kg[0]), float(cfg.mass_bounds_kg[1]), float(cfg.friction_bounds_Nspm[0]),
+            float(cfg.friction_bounds_Nspm[1]),
             float(cfg.termination_tolerance), float(cfg.friction_termination_tolerance),
             int(cfg.termination_samples), float(cfg.rearm_error_m), int(cfg.rearm_samples))
         self.blocks = blocks = IdentifierBlocks(

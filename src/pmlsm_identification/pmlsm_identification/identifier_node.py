@@ -4,7 +4,7 @@ Takes the drives' state (/pmlsm/drive/state: encoder positions y_k and the thrus
 F_(k-1) each drive held since the previous sample), runs the RLS identifier and publishes
 a1, a2, b0, b1, M, B, K and convergence per axis on /pmlsm/identifier/estimates, stamped
 with the state sample used. States are used in sample order, each exactly once (the sample
-protocol, :mod:`pmlsm_msgs_py.protocol`); malformed, foreign, stale and future states are
+protocol, :mod:`pmlsm_msgs_py.core.protocol`); malformed, foreign, stale and future states are
 refused and counted by kind, and the counts are logged (and written to
 ``identifier_summary.json`` in ``output_dir``, if set) at shutdown. A second writer of the
 drive state is reported on /pmlsm/faults (ERROR ``foreign_writer``; the coordinator then
@@ -19,15 +19,17 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from pmlsm_msgs_py import intra, topics
-from pmlsm_msgs_py.lifecycle import GraphNode, MatchNeed
-from pmlsm_msgs_py.callback_timing import callback_timing
-from pmlsm_msgs_py.protocol import SampleClock, SequentialInbox, StateStream, run_refusal, samples_spanned
-from pmlsm_msgs_py.graph_params import GraphParams
-from pmlsm_msgs_py.runtime import (FirstSampleGate, WriterWatch, config_from_parameters, declare_config,
-                                   declare_axes, declare_field, declare_nominal_models,
-                                   declare_run_id, keep_clock_fixed, run_nodes, wall_timer, write_summary)
-from pmlsm_msgs_py.views import ERROR, OK, AxisFault, ContractError, Estimates, FaultReport, decode_state
+from pmlsm_msgs_py.runtime import intra
+from pmlsm_msgs_py.contract import topics
+from pmlsm_msgs_py.runtime.lifecycle import GraphNode, MatchNeed
+from pmlsm_msgs_py.runtime.callback_timing import callback_timing
+from pmlsm_msgs_py.core.protocol import SampleClock, SequentialInbox, StateStream, run_refusal, samples_spanned
+from pmlsm_msgs_py.core.graph_params import GraphParams
+from pmlsm_msgs_py.runtime.watching import FirstSampleGate, WriterWatch, wall_timer
+from pmlsm_msgs_py.runtime.parameters import (config_from_parameters, declare_config, declare_axes, declare_field,
+                                              declare_nominal_models, declare_run_id, keep_clock_fixed)
+from pmlsm_msgs_py.runtime.main import run_nodes, write_summary
+from pmlsm_msgs_py.contract.views import ERROR, OK, AxisFault, ContractError, Estimates, FaultReport, decode_state
 
 from .identifier import IdentifierConfig, MoverIdentifier
 

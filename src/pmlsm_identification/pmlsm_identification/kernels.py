@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import cmath
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -438,7 +438,7 @@ def restart_covariance(covariance: np.ndarray, rows: np.ndarray, r: float) -> No
 
 
 @numba.njit(cache=True)
-def take_sample(y: np.ndarray, force: np.ndarray, constants: tuple, blocks: tuple) -> int:
+def take_sample(y: np.ndarray, force: np.ndarray, constants: tuple[Any, ...], blocks: tuple[Any, ...]) -> int:
     """:func:`take_sample_records` called from Python: ``constants`` and ``blocks`` the fields
     of the :class:`IdentifierConstants` and :class:`IdentifierBlocks` (module docstring,
     "Records")."""

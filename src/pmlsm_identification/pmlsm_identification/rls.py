@@ -54,9 +54,9 @@ class RecursiveLeastSquares:
 
     def reset(self, rows: np.ndarray | None = None) -> None:
         """theta = theta_0 and P = r I, for every problem or the given rows."""
-        rows = slice(None) if rows is None else rows
-        self.theta[rows] = self._theta0[rows]
-        self.covariance[rows] = self.initial_covariance * np.eye(self.n_params)
+        which: slice | np.ndarray = slice(None) if rows is None else rows
+        self.theta[which] = self._theta0[which]
+        self.covariance[which] = self.initial_covariance * np.eye(self.n_params)
 
     def restart_covariance(self, rows: np.ndarray) -> None:
         """P = r I for the given rows (a mask or indices), keeping theta (re-arm after a

@@ -24,11 +24,11 @@ participant (``rclpy.init``), as every entry point of the project does by import
 import os as _os
 import sys as _sys
 
-from .dds_profiles import default_to_graph as _default_to_graph
+from pmlsm_msgs_py.core.dds_profiles import default_to_graph as _default_to_graph
 
 _default_to_graph()
 
 _os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 if 'numpy' in _sys.modules and _os.environ['OPENBLAS_NUM_THREADS'] == '1':     # loaded before us
-    from .blas import limit as _limit
+    from pmlsm_msgs_py.core.blas import limit as _limit
     _limit(1)

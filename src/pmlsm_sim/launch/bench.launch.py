@@ -45,7 +45,7 @@ _LAUNCHERS: list = []
 
 
 def _graph(context, *args, **kwargs):
-    from pmlsm_sim.bench.launch import LIFECYCLE, LaunchError, Launcher
+    from pmlsm_sim.commands.launch import LIFECYCLE, LaunchError, Launcher
     from pmlsm_sim.bench.outdir import default_out, prepare_out
     from pmlsm_sim.bench.scenario import load_scenario
 

@@ -16,7 +16,7 @@ parameter file. The names, one entry per axis in the order of ``axes``::
     loads.axis3.random.seed: [1]
     loads.axis3.step.time_s: [4.0]
 
-Every value is checked against its field's declaration (:mod:`pmlsm_msgs_py.spec`), and a
+Every value is checked against its field's declaration (:mod:`pmlsm_msgs_py.core.spec`), and a
 bad one raises :class:`CabinetError` naming the parameter (``motors.mass_kg[1]``) and the
 allowed range. :func:`cabinet_parameters` and :func:`cabinet_from` are inverses: the
 drives built from the parameters are the ones the scenario describes, bit for bit.
@@ -28,13 +28,13 @@ import typing
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from pmlsm_msgs_py.spec import check_value, specs
-
-from .drives import DriveLimits
-from .encoder import Encoder
-from .errors import SimConfigError
-from .loads import LOAD_KINDS, Load
-from .motors import CurrentLoopParams, MotorParams, bench_motors
+from pmlsm_msgs_py.core.quickstop import QuickStopConfig
+from pmlsm_msgs_py.core.spec import check_value, specs
+from pmlsm_sim.drives import DriveLimits, SimulatedDrives
+from pmlsm_sim.encoder import Encoder
+from pmlsm_sim.errors import SimConfigError
+from pmlsm_sim.loads import LOAD_KINDS, Load
+from pmlsm_sim.motors import CurrentLoopParams, MotorParams, bench_motors
 
 MOTOR_GROUPS = ('motors', 'drive_models')
 
@@ -54,6 +54,13 @@ class Cabinet:
     current_loop: CurrentLoopParams = CurrentLoopParams()
     encoder: Encoder = Encoder()
     drive_limits: DriveLimits = DriveLimits()
+
+    def drives(self, n_samples: int, sample_time_s: float,
+               quick_stop: QuickStopConfig | None = None) -> SimulatedDrives:
+        """The simulated drives of this cabinet for a run of ``n_samples`` of ``sample_time_s``, s."""
+        return SimulatedDrives(self.motors, self.loads, n_samples, sample_time_s, self.current_loop,
+                               self.encoder.resolution_m, quick_stop, self.drive_models, self.drive_limits)
+
 
 #: The cabinet's settings common to every drive: parameter prefix (= the Cabinet field) -> class.
 COMMON_GROUPS = {'current_loop': CurrentLoopParams, 'encoder': Encoder, 'drive_limits': DriveLimits}

@@ -6,7 +6,7 @@ inter-process hops, so lockstep runs several times faster. Parameters come from 
 file as for separate processes (each node picks its own section by node name).
 
 The control topics (drive state, current commands, setpoint, estimates, status) are handed
-from node to node in-process (:mod:`pmlsm_msgs_py.intra`) while no other process subscribes
+from node to node in-process (:mod:`pmlsm_msgs_py.runtime.intra`) while no other process subscribes
 to them; ``--no-intra-process`` sends everything through DDS as between processes.
 """
 from __future__ import annotations
@@ -18,11 +18,10 @@ import time
 from pmlsm_axis.axis_node import AxisNode
 from pmlsm_coordinator.coordinator_node import CoordinatorNode
 from pmlsm_identification.identifier_node import IdentifierNode
-from pmlsm_msgs_py import topics
-from pmlsm_msgs_py.realtime import RealtimeRequest, SchedulingError
-from pmlsm_msgs_py.runtime import run_nodes
-
-from .sim_node import SimNode
+from pmlsm_msgs_py.contract import topics
+from pmlsm_msgs_py.runtime.main import run_nodes
+from pmlsm_msgs_py.runtime.realtime import RealtimeRequest, SchedulingError
+from pmlsm_sim.sim_node import SimNode
 
 
 COORDINATOR_GRACE_S = 10.0     # s after the sim finished (pmlsm launch passes its own, also 10 s by default)
@@ -70,7 +69,7 @@ def main(args: list[str] | None = None) -> int:
                              'refused per message where every writer of the topic is here; for tests that inject '
                              'messages to check the nodes\' own refusals)')
     parser.add_argument('--record', metavar='BAG', help='record the graph in this process into the bag directory '
-                        'BAG (the control path stays in-process; see pmlsm_msgs_py.tap)')
+                        'BAG (the control path stays in-process; see pmlsm_msgs_py.recording.tap)')
     parser.add_argument('--coordinator-grace-s', type=float, default=COORDINATOR_GRACE_S, metavar='S',
                         help='how long the coordinator may take to finish after the sim, s (default %(default)s)')
     parser.add_argument('--record-topics', nargs='+', metavar='TOPIC', default=[],
@@ -103,8 +102,8 @@ def main(args: list[str] | None = None) -> int:
             parser.error(f'--view {opts.view}: expected HOST:PORT, PORT in [0, 65535]')
         view_at = (host, int(port))
         # deferred: the viewer's modules are loaded only by a process that streams
-        from .view.options import view_problem
-        from .view.tap import DEFAULT_RATE_HZ
+        from pmlsm_sim.view.options import view_problem
+        from pmlsm_sim.view.tap import DEFAULT_RATE_HZ  # deferred: as above
         problem = view_problem(int(port), DEFAULT_RATE_HZ if opts.view_rate is None else opts.view_rate, '--view-')
         if problem:
             parser.error(problem)
@@ -121,13 +120,13 @@ def main(args: list[str] | None = None) -> int:
     done = RunEnd(names, grace_s=opts.coordinator_grace_s)
     recorder = None
     if opts.record or view_at:
-        from pmlsm_msgs_py.tap import ProcessRecorder, TapSet
+        from pmlsm_msgs_py.recording.tap import ProcessRecorder, TapSet  # deferred: recording, only with --record
         wanted = opts.record_topics or topics.graph_topics(opts.axes)
 
         def recorder():
             taps = [ProcessRecorder(opts.record, wanted)] if opts.record else []
             if view_at:
-                from .view.tap import DEFAULT_RATE_HZ, ViewTap
+                from pmlsm_sim.view.tap import DEFAULT_RATE_HZ, ViewTap  # deferred: the viewer's tap, only with --view
                 rate = DEFAULT_RATE_HZ if opts.view_rate is None else opts.view_rate
                 taps.append(ViewTap(topics.graph_topics(opts.axes), *view_at, rate))
             return taps[0] if len(taps) == 1 else TapSet(taps)

@@ -6,7 +6,7 @@ sample k, then :meth:`apply` with the current commands answering it.
 Drive faults (not safety-rated). :meth:`SimulatedDrives.fault` latches a fault on some
 drives (the sim node does so when an axis's commands stop: watchdog, lockstep time-out);
 a faulted drive ignores its commands and quick-stops its mover on its own
-(:class:`pmlsm_msgs_py.quickstop.QuickStop`, from the encoder velocity, on the drive's
+(:class:`pmlsm_msgs_py.core.quickstop.QuickStop`, from the encoder velocity, on the drive's
 commissioning model of the motor), then holds zero current until :meth:`reset_faults`.
 
 Drive trips (physical faults, not numerical ones). After every sample each drive checks its
@@ -34,21 +34,18 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from pmlsm_msgs_py.quickstop import QuickStop, QuickStopConfig
-from pmlsm_msgs_py.spec import check_fields, param
+from pmlsm_msgs_py.core.quickstop import QuickStop, QuickStopConfig
+from pmlsm_msgs_py.core.spec import check_fields, param
+from pmlsm_sim.encoder import IncrementalEncoder, read_encoders
+from pmlsm_sim.errors import SimConfigError
+from pmlsm_sim.loads import Load, LoadSchedule
+from pmlsm_sim.motors import CurrentLoopParams, MotorParams
+from pmlsm_sim.plant import I_D, I_Q, SATURATED, TRIPPED, V, X, DrivePlant, PlantKernel, apply_in_place
 
-from .encoder import IncrementalEncoder, read_encoders
-from .loads import Load, LoadSchedule
-from .motors import CurrentLoopParams, MotorParams
-from .errors import SimConfigError
-from .plant import I_D, I_Q, SATURATED, TRIPPED, V, X, DrivePlant, PlantKernel, apply_in_place
-
-if TYPE_CHECKING:
-    from .cabinet import Cabinet
 
 #: A drive trips when |i_d| or |i_q| exceeds this multiple of its peak current.
 OVERCURRENT_RATIO = 2.0
@@ -179,15 +176,8 @@ class SimulatedDrives:
         self._last_position = np.zeros(self.n_axes)     # the positions before the last step, m
         self._trip_code = np.zeros(self.n_axes, dtype=np.int64)
         self._compiled_from: int | None = None         # begin_compiled's sample, until end_compiled
-        self.trips: list[dict] = []                     # every trip: axis index, code, sample, message
+        self.trips: list[dict[str, Any]] = []                     # every trip: axis index, code, sample, message
 
-
-    @classmethod
-    def from_cabinet(cls, cabinet: Cabinet, n_samples: int, sample_time_s: float,
-                     quick_stop: QuickStopConfig | None = None) -> SimulatedDrives:
-        """The drives of ``cabinet`` (:mod:`pmlsm_sim.cabinet`) for a run of ``n_samples``."""
-        return cls(cabinet.motors, cabinet.loads, n_samples, sample_time_s, cabinet.current_loop,
-                   cabinet.encoder.resolution_m, quick_stop, cabinet.drive_models, cabinet.drive_limits)
 
     def warm_up(self) -> None:
         """Load every compiled kernel of a sample (measure, step, the voltage-limited step) on
@@ -334,7 +324,7 @@ class SimulatedDrives:
             self.quick_stop.engage(braking, np.zeros(self.n_axes))    # at rest at once: the brake holds it
             self.plant.brake(self.braked, self._brake_position)
 
-    def bring_to_rest(self, max_s: float = 5.0) -> dict:
+    def bring_to_rest(self, max_s: float = 5.0) -> dict[str, Any]:
         """Quick-stop every axis and step the drives until all are at rest (zero current),
         at most ``max_s`` of simulated time; loads keep acting while there are samples.
 

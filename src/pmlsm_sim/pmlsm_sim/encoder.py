@@ -6,9 +6,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from pmlsm_msgs_py.spec import check_fields, param
-
-from .errors import SimConfigError
+from pmlsm_msgs_py.core.spec import check_fields, param
+from pmlsm_sim.errors import SimConfigError
 
 
 @dataclass(frozen=True)
@@ -77,7 +76,7 @@ class IncrementalEncoder:
         position = np.asarray(position_m, dtype=np.float64)
         zero = self.zero_m
         if position.ndim == 1 and position.shape == zero.shape:
-            out = np.empty(position.shape[0])
+            out: np.ndarray = np.empty(position.shape[0])
             quantize(position, zero, self.resolution_m, scale, out)
             return out
         position, zero = (np.ascontiguousarray(a, dtype=np.float64) for a in np.broadcast_arrays(position, zero))

@@ -1,6 +1,6 @@
 """Exceptions of the simulator package."""
 
-from pmlsm_msgs_py.errors import PmlsmError
+from pmlsm_msgs_py.core.errors import PmlsmError
 
 
 class SimConfigError(PmlsmError, ValueError):

@@ -13,9 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pmlsm_msgs_py.spec import check_fields, param
-
-from .errors import SimConfigError
+from pmlsm_msgs_py.core.spec import check_fields, param
+from pmlsm_sim.errors import SimConfigError
 
 
 @dataclass(frozen=True)

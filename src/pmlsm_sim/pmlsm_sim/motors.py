@@ -14,10 +14,10 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
-from pmlsm_msgs_py.spec import check_fields, param
-
-from .errors import SimConfigError
+from pmlsm_msgs_py.core.spec import check_fields, param
+from pmlsm_sim.errors import SimConfigError
 
 
 def _check_range(owner: str, name: str, value: float, low: float, high: float) -> None:
@@ -75,7 +75,7 @@ class MotorParams:
         """Thrust at peak current, N."""
         return self.force_constant_NpA * self.peak_current_A
 
-    def replace(self, **changes: object) -> 'MotorParams':
+    def replace(self, **changes: Any) -> 'MotorParams':
         """Return a copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 

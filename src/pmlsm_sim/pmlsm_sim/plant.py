@@ -25,14 +25,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
 import scipy.linalg
 
-from .errors import SimConfigError
-from .motors import CurrentLoopParams, MotorParams
+from pmlsm_sim.errors import SimConfigError
+from pmlsm_sim.motors import CurrentLoopParams, MotorParams
 
 # State columns of one axis.
 I_D, I_Q, X, V, Z_D, Z_Q = range(6)
@@ -145,7 +145,7 @@ def _saturating_substeps(state: np.ndarray, iq_ref: np.ndarray, w_f: np.ndarray,
 
 
 @numba.njit(cache=True)
-def step_in_place(iq_ref: np.ndarray, load: np.ndarray, plant: tuple) -> bool:
+def step_in_place(iq_ref: np.ndarray, load: np.ndarray, plant: tuple[Any, ...]) -> bool:
     """:func:`step_plant` called from Python (``plant``: the fields of a :class:`PlantKernel`)."""
     return step_plant(iq_ref, load, PlantKernel(*plant))
 
@@ -192,7 +192,7 @@ SATURATED, TRIPPED = 1, 2
 @numba.njit(cache=True)
 def apply_in_place(iq_ref: np.ndarray, load: np.ndarray, braked: np.ndarray, brake_position: np.ndarray,
                    applied: np.ndarray, last_position: np.ndarray, trip_limits: np.ndarray, trip_code: np.ndarray,
-                   plant: tuple) -> int:
+                   plant: tuple[Any, ...]) -> int:
     """:func:`apply_drives` called from Python (``plant``: the fields of a :class:`PlantKernel`)."""
     return apply_drives(iq_ref, load, braked, brake_position, applied, last_position, trip_limits, trip_code,
                         PlantKernel(*plant))
@@ -276,8 +276,8 @@ class DrivePlant:
 
     def __init__(self, motors: Sequence[MotorParams], sample_time_s: float = 1e-3,
                  current_loop: CurrentLoopParams | None = None,
-                 spring_stiffness_Npm: Sequence[float] | None = None,
-                 spring_zero_m: Sequence[float] | None = None) -> None:
+                 spring_stiffness_Npm: Sequence[float] | np.ndarray | None = None,
+                 spring_zero_m: Sequence[float] | np.ndarray | None = None) -> None:
         if len(motors) < 1:
             raise SimConfigError('motors: at least one motor is needed')
         if not (1e-5 <= sample_time_s <= 0.1):
@@ -327,7 +327,7 @@ class DrivePlant:
         self.saturated_samples = 0  # position samples in which some axis hit the voltage limit
         self.kernel_fields = tuple(self.kernel_record())      # as step_in_place takes them
 
-    def _per_axis(self, values: Sequence[float] | None, default: float, name: str) -> np.ndarray:
+    def _per_axis(self, values: Sequence[float] | np.ndarray | None, default: float, name: str) -> np.ndarray:
         if values is None:
             return np.full(self.n_axes, default)
         arr = np.asarray(values, dtype=float)
@@ -422,7 +422,7 @@ class DrivePlant:
         _saturating_substeps(state, np.zeros(1), np.zeros(1), self._sub_ad[one], self._sub_bd[one],
                              self.kp_current[one], self.ki_substep[one], self.inductance[one], self.flux[one],
                              self.pi_over_tau[one], self.voltage_limit[one], self.substeps)
-        first = PlantKernel(*(f[one] if isinstance(f, np.ndarray) else f for f in self.kernel_record()))
+        first = PlantKernel._make(f[one] if isinstance(f, np.ndarray) else f for f in self.kernel_record())
         step_in_place(np.zeros(1), np.zeros(1), tuple(first._replace(state=state, sw=np.zeros((1, self._sw.shape[1])),
                                                                      over=over)))
 

@@ -13,7 +13,7 @@ one current command per axis on /pmlsm/<axis>/current_command.
 
 Nothing moves before every axis, the identifier and the coordinator are matched. Which
 command a drive applies is the graph's sample protocol (its command arbiter,
-:class:`pmlsm_msgs_py.protocol.CommandArbiter`). Commands that are malformed, non-finite,
+:class:`pmlsm_msgs_py.core.protocol.CommandArbiter`). Commands that are malformed, non-finite,
 above the peak current, for an unknown axis, of another run (``foreign``), stale (older
 than the sample being stepped, in real time older than the watchdog), duplicates, from the
 future or not multiples of the sample time are refused and counted (``rejected``, broken
@@ -47,30 +47,30 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import ParameterType
 from rclpy.duration import Duration
-from rclpy.parameter import Parameter
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from pmlsm_msgs_py.quickstop import QuickStopConfig
-from pmlsm_msgs_py import intra, topics
-from pmlsm_msgs_py.lifecycle import GraphNode, MatchNeed
-from pmlsm_msgs_py.callback_timing import callback_timing, committed, period_figures
-from pmlsm_msgs_py.protocol import (DUPLICATE, FOREIGN, FUTURE, START_GRACE_SAMPLES, STALE, CommandArbiter,
-                                    lockstep_wait, run_refusal)
-from pmlsm_msgs_py.runtime import (WriterWatch, config_from_parameters, declare, declare_axes, declare_config,
-                                   declare_field, declare_run_id, keep_clock_fixed, run_nodes, wall_timer,
-                                   write_summary)
-from pmlsm_msgs_py.graph_params import GraphParams
-from pmlsm_msgs_py.spec import specs
-from pmlsm_msgs_py.supervision import Supervision
-from pmlsm_msgs_py.views import ERROR, AxisFault, ContractError, CurrentCommand, DriveState, FaultReport, \
-    ns_to_stamp
-
-from .cabinet import Cabinet, cabinet_from, declarations, load_declarations
-from .drives import SimulatedDrives
-from .sim_params import SimNodeParams
+from pmlsm_msgs_py.contract import topics
+from pmlsm_msgs_py.contract.views import (ERROR, AxisFault, ContractError, CurrentCommand, DriveState, FaultReport,
+                                          ns_to_stamp)
+from pmlsm_msgs_py.core.graph_params import GraphParams
+from pmlsm_msgs_py.core.protocol import (DUPLICATE, FOREIGN, FUTURE, STALE, START_GRACE_SAMPLES, CommandArbiter,
+                                         lockstep_wait, run_refusal)
+from pmlsm_msgs_py.core.quickstop import QuickStopConfig
+from pmlsm_msgs_py.core.spec import specs
+from pmlsm_msgs_py.core.supervision import Supervision
+from pmlsm_msgs_py.runtime import intra
+from pmlsm_msgs_py.runtime.callback_timing import callback_timing, committed, period_figures
+from pmlsm_msgs_py.runtime.lifecycle import GraphNode, MatchNeed
+from pmlsm_msgs_py.runtime.main import run_nodes, write_summary
+from pmlsm_msgs_py.runtime.parameters import (config_from_parameters, declare, declare_axes, declare_config,
+                                              declare_field, declare_run_id, keep_clock_fixed)
+from pmlsm_msgs_py.runtime.watching import WriterWatch, wall_timer
+from pmlsm_sim.cabinet import Cabinet, cabinet_from, declarations, load_declarations
+from pmlsm_sim.sim_params import SimNodeParams
 
 _ARRAY_TYPES = {float: ParameterType.PARAMETER_DOUBLE_ARRAY, int: ParameterType.PARAMETER_INTEGER_ARRAY,
                 str: ParameterType.PARAMETER_STRING_ARRAY}
@@ -135,7 +135,7 @@ class SimNode(GraphNode):
         self.cabinet = declare_cabinet(self)
         self.names = list(self.cabinet.axes)
         self.period_ns = int(round(self.sample_time_s * 1e9))
-        self.drives = SimulatedDrives.from_cabinet(self.cabinet, self.n_samples, self.sample_time_s, quick_stop)
+        self.drives = self.cabinet.drives(self.n_samples, self.sample_time_s, quick_stop)
         self.drives.warm_up()
         self.peak_current = np.array([m.peak_current_A for m in self.cabinet.motors])
         self._peak_current_A = self.peak_current.tolist()      # per axis, as every command is checked
@@ -199,7 +199,7 @@ class SimNode(GraphNode):
         self.start_timer = None         # activate_node: waits for the graph to match
         self.step_timer = None
         # Real time: what steps the drives at 1/T_s. None: an rclpy timer of this node; the
-        # composed graph's control loop sets itself here (pmlsm_msgs_py.realtime.RealtimeLoop).
+        # composed graph's control loop sets itself here (pmlsm_msgs_py.runtime.realtime.RealtimeLoop).
         self.tick_source = None
         self.scheduling = None          # real time: what the control thread obtained (runtime sets it)
         self._start_wait = 0.0          # real time: when sample 0 went out (monotonic), s
@@ -352,7 +352,7 @@ class SimNode(GraphNode):
         if took_s > SLOW_PUBLISH_S:
             self.get_logger().warning(f'publishing the drive state of sample {k} took {took_s:.3f} s '
                                       '(the write was held in DDS: a reader that takes it through shared memory, '
-                                      'and whose process died, can hold it; see pmlsm_msgs_py.dds_profiles)')
+                                      'and whose process died, can hold it; see pmlsm_msgs_py.core.dds_profiles)')
 
     def match_needs(self) -> list[MatchNeed]:
         n = len(self.names)     # the state's readers: every axis, the identifier, the coordinator

@@ -1,17 +1,16 @@
 """The sim node's own parameters, declared once (pure, no rclpy).
 
 Beside these the sim takes the graph's shared parameters
-(:class:`pmlsm_msgs_py.graph_params.GraphParams`), the drives' supervision
-(:class:`pmlsm_msgs_py.supervision.Supervision`), the quick stop and the drive cabinet
+(:class:`pmlsm_msgs_py.core.graph_params.GraphParams`), the drives' supervision
+(:class:`pmlsm_msgs_py.core.supervision.Supervision`), the quick stop and the drive cabinet
 (:mod:`pmlsm_sim.cabinet`).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pmlsm_msgs_py.spec import check_fields, param
-
-from .errors import SimConfigError
+from pmlsm_msgs_py.core.spec import check_fields, param
+from pmlsm_sim.errors import SimConfigError
 
 REALTIME_CLOCKS = ('wall', 'paced')
 

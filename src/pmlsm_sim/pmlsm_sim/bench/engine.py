@@ -21,7 +21,7 @@ Faults (the same pure code as the nodes): soft limits, following-error supervisi
 quick stop of a faulted axis live in :class:`~pmlsm_axis.axis.AxisController`; the drives'
 trips (overcurrent, a motor state no longer finite) in :class:`~pmlsm_sim.drives.SimulatedDrives`.
 When an axis faults or a drive trips at sample k the engine does what the coordinator node
-does on the fault report (the hold policy of :mod:`pmlsm_msgs_py.protocol`): from sample k + 1 on
+does on the fault report (the hold policy of :mod:`pmlsm_msgs_py.core.protocol`): from sample k + 1 on
 every axis is held at its position of sample k (the graph
 learns of the fault a few samples later, through /pmlsm/faults, so faulted runs agree with
 the graph in behaviour, not sample for sample). The coordinator node also moves the held
@@ -39,18 +39,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pmlsm_axis.axis import AxisConfig, AxisController
-from pmlsm_coordinator.coupling import CoordinatorConfig, Coordinator, coordinated_reference, synchronised
+from pmlsm_coordinator.coupling import Coordinator, CoordinatorConfig, coordinated_reference, synchronised
 from pmlsm_coordinator.metrics import axis_metrics
 from pmlsm_coordinator.profile import target_position
 from pmlsm_coordinator.reference import plain_positions
 from pmlsm_coordinator.reference_kernels import plan_due
 from pmlsm_identification.identifier import MoverIdentifier
-from pmlsm_msgs_py.protocol import held_setpoint
-
-from ..drives import SimulatedDrives
-from . import engine_kernel
-from .engine_kernel import RECORDED_ROWS, record
-from .scenario import Scenario
+from pmlsm_msgs_py.core.protocol import held_setpoint
+from pmlsm_sim.bench import engine_kernel
+from pmlsm_sim.bench.engine_kernel import RECORDED_ROWS, record
+from pmlsm_sim.bench.scenario import Scenario
 
 @dataclass
 class Trace:
@@ -147,7 +145,7 @@ class Engine:
         sc = self.scenario = scenario
         n = sc.axes
         self.n_samples = int(round(sc.duration_s / sc.sample_time_s))
-        self.drives = SimulatedDrives.from_cabinet(sc.cabinet(), self.n_samples, sc.sample_time_s, sc.quick_stop)
+        self.drives = sc.cabinet().drives(self.n_samples, sc.sample_time_s, sc.quick_stop)
         self.axes = AxisController(axis_configs(sc))
         nominal_mass = np.array([m.mass_kg for m in sc.nominal_motors])
         nominal_friction = np.array([m.viscous_friction_Nspm for m in sc.nominal_motors])

@@ -188,7 +188,7 @@ def _build(digest: str):
         axis_inputs = AxisInputs(y, loop.reference, loop.rate, loop.accel, comp, force_prev, loop.reference)
         axis_outputs = AxisOutputs(loop.force_N, loop.target_m, iq)
         # The fields the loop reads, once: a record's field read in the loop costs every sample.
-        kind, params, shape, planned, count = ref.kind, ref.params, ref.shape, ref.pieces, ref.count
+        kind, params, shape, planned, count = ref.kind, ref.params, ref.shape, ref.pieces, ref.n_pieces
         jerk_time_s, horizon, next_start = ref.jerk_time_s, ref.plan_horizon_s, ref.next_start_s
         zero, resolution, last_reading, velocity_mps = d.zero_m, d.resolution_m, d.last_reading, d.velocity_mps
         loads, braked, brake_position, applied = d.loads_N, d.braked, d.brake_position_m, d.applied_iq_A

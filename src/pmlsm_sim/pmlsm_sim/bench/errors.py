@@ -1,6 +1,6 @@
 """Errors of the bench's commands."""
 
-from pmlsm_msgs_py.errors import PmlsmError
+from pmlsm_msgs_py.core.errors import PmlsmError
 
 
 class InputError(PmlsmError, ValueError):

@@ -8,7 +8,7 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from .errors import InputError
+from pmlsm_sim.bench.errors import InputError
 
 
 def prepare_out(path: Path, option: str = '--out') -> Path:

@@ -1,6 +1,6 @@
 """The scenario as the graph's ROS parameters: ``params.yaml`` for every node, and the
 checks of a ``--params-file`` merged over it (one source: the config declarations,
-:mod:`pmlsm_msgs_py.spec`, and the scenario's sections).
+:mod:`pmlsm_msgs_py.core.spec`, and the scenario's sections).
 """
 from __future__ import annotations
 
@@ -9,16 +9,18 @@ import math
 from pathlib import Path
 
 import yaml
+
 from pmlsm_axis.axis import AxisConfig
 from pmlsm_axis.limits import SoftLimitConfig
 from pmlsm_coordinator.coupling import CoordinatorConfig
-from pmlsm_msgs_py.spec import groups
-
-from ..cabinet import cabinet_parameters
-from .engine import axis_configs
-from .errors import InputError, ScenarioError
-from .scenario import Scenario, check_soft_limits
-from .yamlfile import read_yaml
+from pmlsm_identification.identifier import IdentifierConfig
+from pmlsm_msgs_py.core.spec import check_value, groups, specs
+from pmlsm_msgs_py.core.supervision import Supervision
+from pmlsm_sim.bench.engine import axis_configs
+from pmlsm_sim.bench.errors import InputError, ScenarioError
+from pmlsm_sim.bench.scenario import Scenario, check_soft_limits, scenario_from_dict
+from pmlsm_sim.bench.yamlfile import read_yaml
+from pmlsm_sim.cabinet import cabinet_parameters
 
 class _NoAliasDumper(yaml.SafeDumper):
     """rcl's parameter file parser refuses YAML anchors and aliases, and types a plain scalar
@@ -79,7 +81,8 @@ def sim_parameters(sc: Scenario) -> dict[str, object]:
 
 def recorded_topics(sc: Scenario) -> list[str]:
     """Every topic of the graph (what ``--record`` records)."""
-    from pmlsm_msgs_py import topics
+    # deferred: the contract layer (rclpy's QoS): the library loads only the core
+    from pmlsm_msgs_py.contract import topics
     return topics.graph_topics(sc.axis_names)
 
 
@@ -88,7 +91,7 @@ def node_parameters(sc: Scenario, out: Path, mode: str, record: bool = False,
     """The ROS parameter file (as a dict) of every node of the graph for scenario ``sc``;
     with ``record`` the sim also waits for the recorder before moving, and for ``monitors``
     more subscribers of the drive state. ``run_id``: the id every node sends and requires
-    in its messages (:mod:`pmlsm_msgs_py.protocol`)."""
+    in its messages (:mod:`pmlsm_msgs_py.core.protocol`)."""
     sim_time = mode == 'lockstep'
     names = sc.axis_names
     n_samples = int(round(sc.duration_s / sc.sample_time_s))
@@ -133,7 +136,6 @@ def _parameter_groups() -> dict[str, type]:
     """The nodes' parameter groups that are one config dataclass each (``group.field``), as the
     nodes declare them: an axis's (``AxisConfig``'s, the sim's ``quick_stop`` among them), the
     coordinator's (``CoordinatorConfig``'s), and the identifier's ``identification``."""
-    from pmlsm_identification.identifier import IdentifierConfig
     return {**groups(AxisConfig), **groups(CoordinatorConfig), 'identification': IdentifierConfig}
 
 
@@ -155,15 +157,13 @@ def read_parameter_file(path: Path, nodes: list[str] | None = None) -> dict:
     """A user's ROS parameter file, read and checked before anything starts.
 
     File-level faults (not UTF-8, not YAML, duplicate keys, too deep) and values outside the
-    declared range of their field (:mod:`pmlsm_msgs_py.spec`: the ``smc.*``, ``coupling.*``,
+    declared range of their field (:mod:`pmlsm_msgs_py.core.spec`: the ``smc.*``, ``coupling.*``,
     ... groups and the supervision time-outs) raise InputError naming the file and the
     parameter, and so do a node that is not in ``nodes``, a non-finite ``reference.*`` and a
     parameter the launcher sets for every node alike (:data:`LAUNCHER_OWNED`).
     An integer given for a declared float (``damping: 2``) is made a float, as ROS would
     refuse its type. Names the declarations do not cover are checked by the nodes at start-up.
     """
-    from pmlsm_msgs_py.spec import check_value, specs
-    from pmlsm_msgs_py.supervision import Supervision
     data = read_yaml(path, 'parameter file')
     source = f'parameter file {path}'
     if not isinstance(data, dict):
@@ -283,7 +283,6 @@ def scenario_with_parameters(sc: Scenario, path: Path, overrides: dict | None = 
     Raises:
         InputError: naming the file and the parameter.
     """
-    from .scenario import scenario_from_dict
     source = f'parameter file {path}'
     data = read_parameter_file(path, ['sim', 'identifier', 'coordinator', *sc.axis_names])
     merged = dict(sc.source)

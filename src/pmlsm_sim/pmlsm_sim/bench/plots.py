@@ -11,7 +11,7 @@ import numpy as np  # noqa: E402
 
 from pmlsm_coordinator.coupling import synergistic_errors  # noqa: E402
 
-from .engine import Trace  # noqa: E402
+from pmlsm_sim.bench.engine import Trace  # noqa: E402
 
 UM, MM = 1e6, 1e3
 DETAIL_BIN_S = 0.02          # the +-10 um details summarise each 20 ms

@@ -21,16 +21,15 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from pmlsm_msgs_py import topics
-from pmlsm_msgs_py.bag import BagError, check_mcap
-from pmlsm_msgs_py.errors import PmlsmError
-from pmlsm_msgs_py.views import (ContractError, CoordinatorStatus, CurrentCommand, DriveState, Estimates, Setpoint,
-                                 sample_index)
-
-from .engine import RunResult, Trace, metrics_document
-from .errors import InputError
-from .yamlfile import read_yaml
-from .scenario import Scenario, ScenarioError, load_scenario
+from pmlsm_msgs_py.contract import topics
+from pmlsm_msgs_py.contract.views import (ContractError, CoordinatorStatus, CurrentCommand, DriveState, Estimates,
+                                          Setpoint, sample_index)
+from pmlsm_msgs_py.core.errors import PmlsmError
+from pmlsm_msgs_py.recording.bag import BagError, check_mcap
+from pmlsm_sim.bench.engine import RunResult, Trace, metrics_document
+from pmlsm_sim.bench.errors import InputError
+from pmlsm_sim.bench.scenario import Scenario, ScenarioError, load_scenario
+from pmlsm_sim.bench.yamlfile import read_yaml
 
 
 class ReportError(PmlsmError, ValueError):
@@ -39,7 +38,7 @@ class ReportError(PmlsmError, ValueError):
 
 def find_mcap(bag: Path) -> Path:
     """The .mcap file of a bag directory (or the file itself), checked to be a complete MCAP
-    recording (:func:`pmlsm_msgs_py.bag.check_mcap`)."""
+    recording (:func:`pmlsm_msgs_py.recording.bag.check_mcap`)."""
     if bag.is_file():
         return _complete(bag)
     if not bag.exists():
@@ -168,7 +167,7 @@ def _run_id_beside(bag: Path) -> str | None:
 
 def _view_of(topic: str, msg: object, command_topics: dict[str, int], names: list[str]) -> object:
     """The checked view of a recorded control message (the contract's own checks,
-    :mod:`pmlsm_msgs_py.views`); raises ContractError for one a node would refuse."""
+    :mod:`pmlsm_msgs_py.contract.views`); raises ContractError for one a node would refuse."""
     if topic == topics.DRIVE_STATE:
         return DriveState.from_msg(msg)
     if topic == topics.SETPOINT:

@@ -6,18 +6,26 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 import yaml
 
-from .engine import RunResult, Trace, metrics_document, setpoint_reference
-from .errors import LaunchError
-from .params import recorded_topics
-from .scenario import Scenario
+from pmlsm_sim.bench.engine import RunResult, Trace, metrics_document, setpoint_reference
+from pmlsm_sim.bench.errors import LaunchError
+from pmlsm_sim.bench.params import recorded_topics
+from pmlsm_sim.bench.plots import plot_drive, plot_tracking
+from pmlsm_sim.bench.scenario import Scenario
 
-if TYPE_CHECKING:
-    from .launch import Launcher
+
+class LaunchedRun(Protocol):
+    """What :func:`collect` reads of a launched graph run (``pmlsm_sim.commands.launch.Launcher``)."""
+    scenario: Scenario
+    out: Path          # the run directory the nodes wrote their traces and summaries into
+    mode: str          # 'lockstep' or 'realtime'
+    composed: bool     # the nodes in one process
+    record: bool       # a bag was recorded
+    record_in_process: bool
 
 
 def summary(out: Path, name: str) -> dict | None:
@@ -98,7 +106,7 @@ def run_status(doc: dict, died: dict[str, int] | None = None) -> tuple[str, list
         return 'held', held + degraded
     return ('degraded', degraded) if degraded else ('ok', [])
 
-def collect(launcher: "Launcher", wall_s: float) -> RunResult:
+def collect(launcher: LaunchedRun, wall_s: float) -> RunResult:
     """Merge the nodes' traces into a Trace and compute the metrics document."""
     sc, out = launcher.scenario, launcher.out
     sim = np.load(out / 'sim_trace.npz')
@@ -163,3 +171,18 @@ def recording_check(out: Path, sc: Scenario, in_process: bool) -> dict:
               for t in recorded_topics(sc)}
     return {'in_process': in_process, 'topics': topics,
             'complete': all(v['published'] == v['recorded'] for v in topics.values())}
+
+
+def write_run(result: RunResult, out: Path, plots: bool = True) -> list[Path]:
+    """Write ``metrics.json`` (and the plots) of a run into ``out``; return the paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    sc = result.scenario
+    paths = [out / 'metrics.json']
+    paths[0].write_text(json.dumps(result.metrics, indent=2) + '\n')
+    if plots:
+        paths.append(plot_tracking(result.trace, sc.axis_names, f'{sc.name} ({sc.strategy}, {sc.controller})',
+                                   out / 'tracking.png'))
+        paths.append(plot_drive(result.trace, sc.axis_names, [m.mass_kg for m in sc.motors],
+                                [m.viscous_friction_Nspm for m in sc.motors], f'{sc.name}: drive and estimates',
+                                out / 'drive.png'))
+    return paths

@@ -30,14 +30,14 @@ Top-level fields (all optional except ``name``), SI units::
     # Fault handling (not safety-rated), every axis alike:
     soft_limits: {min_m: -0.5, max_m: 0.5, decel_fraction: 0.7}   # pmlsm_axis.limits.SoftLimitConfig
     following_error: {window_m: 0.005, timeout_s: 0.05}            # pmlsm_axis.monitor.FollowingErrorConfig
-    quick_stop: {decel_mps2: 50.0}                                 # pmlsm_msgs_py.quickstop.QuickStopConfig
+    quick_stop: {decel_mps2: 50.0}                                 # pmlsm_msgs_py.core.quickstop.QuickStopConfig
     drive_limits: {position_min_m: -0.6, position_max_m: 0.6, max_velocity_mps: 3.0}    # pmlsm_sim.drives.DriveLimits
-    supervision: {watchdog_samples: 5, lockstep_timeout_s: 4.0}    # pmlsm_msgs_py.supervision.Supervision
+    supervision: {watchdog_samples: 5, lockstep_timeout_s: 4.0}    # pmlsm_msgs_py.core.supervision.Supervision
     estimate_bounds: {mass_min_ratio: 0.2}                         # pmlsm_coordinator.coupling.EstimateBounds
 
 The controllers' nominal models are always the bench's catalogue motors; ``motors`` changes
 only the simulated plant, which is how model errors are studied. Every field's type, unit and
-range is declared once on its config dataclass (:mod:`pmlsm_msgs_py.spec`); the validation
+range is declared once on its config dataclass (:mod:`pmlsm_msgs_py.core.spec`); the validation
 here reads those declarations, and so does the generated ``doc/scenario-reference.md``. Every
 error names the field (by its path in the file) and the allowed values.
 """
@@ -53,27 +53,25 @@ from pmlsm_axis.limits import SoftLimitConfig
 from pmlsm_axis.monitor import FollowingErrorConfig
 from pmlsm_axis.observer import ObserverConfig
 from pmlsm_axis.pid import PidGains
-from pmlsm_msgs_py.quickstop import QuickStopConfig
 from pmlsm_axis.smc import SmcGains
 from pmlsm_coordinator.coupling import STRATEGIES, CouplingPid, EstimateBounds
 from pmlsm_coordinator.fuzzy import FuzzyScheduleConfig
-from pmlsm_coordinator.profile import SyncConfig
 from pmlsm_coordinator.metrics import MetricsConfig
-from pmlsm_coordinator.reference import REFERENCE_KINDS
-from pmlsm_coordinator.reference import SPECS as REFERENCE_SPECS
+from pmlsm_coordinator.profile import SyncConfig
+from pmlsm_coordinator.reference import REFERENCE_KINDS, SPECS as REFERENCE_SPECS
 from pmlsm_identification.identifier import IdentifierConfig
-from pmlsm_msgs_py.protocol import MAX_AXES
-from pmlsm_msgs_py.spec import check_value, param, specs
-from pmlsm_msgs_py.supervision import Supervision
-
-from ..cabinet import Cabinet
-from ..drives import DriveLimits, limit_margin_m
-from ..encoder import Encoder
-from ..loads import LOAD_KINDS, Load
-from ..motors import CurrentLoopParams, MotorParams, bench_motors
-from ..plant import START_POSITION_M
-from .errors import ScenarioError
-from .yamlfile import read_yaml
+from pmlsm_msgs_py.core.protocol import MAX_AXES
+from pmlsm_msgs_py.core.quickstop import QuickStopConfig
+from pmlsm_msgs_py.core.spec import check_value, param, specs
+from pmlsm_msgs_py.core.supervision import Supervision
+from pmlsm_sim.bench.errors import ScenarioError
+from pmlsm_sim.bench.yamlfile import read_yaml
+from pmlsm_sim.cabinet import Cabinet
+from pmlsm_sim.drives import DriveLimits, limit_margin_m
+from pmlsm_sim.encoder import Encoder
+from pmlsm_sim.loads import LOAD_KINDS, Load
+from pmlsm_sim.motors import CurrentLoopParams, MotorParams, bench_motors
+from pmlsm_sim.plant import START_POSITION_M
 
 __all__ = ['Scenario', 'ScenarioError', 'builtin_scenarios', 'load_scenario', 'scenario_from_dict']
 
@@ -167,7 +165,7 @@ def _mapping(path: str, data: object) -> dict:
 
 def _dataclass_from(path: str, cls: type, data: object, exclude: tuple[str, ...] = ()) -> object:
     """Build a frozen config dataclass from a mapping, checking each field against its
-    declaration (:mod:`pmlsm_msgs_py.spec`) and naming the field by its path in the file."""
+    declaration (:mod:`pmlsm_msgs_py.core.spec`) and naming the field by its path in the file."""
     data = _mapping(path, data)
     declared = specs(cls)
     allowed = [f.name for f in dataclasses.fields(cls) if f.name not in exclude]

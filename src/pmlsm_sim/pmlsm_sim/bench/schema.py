@@ -1,7 +1,7 @@
 """The scenario reference (``doc/scenario-reference.md``), generated from the declarations.
 
 Every range in it is the one the validation applies, because both read the same
-:func:`pmlsm_msgs_py.spec.param` declarations. Regenerate it after changing one::
+:func:`pmlsm_msgs_py.core.spec.param` declarations. Regenerate it after changing one::
 
     python -m pmlsm_sim.bench.schema > doc/scenario-reference.md
 
@@ -9,20 +9,19 @@ Every range in it is the one the validation applies, because both read the same
 """
 from __future__ import annotations
 
+import inspect
 import sys
 
-from pmlsm_coordinator.reference import REFERENCE_KINDS
-from pmlsm_coordinator.reference import SPECS as REFERENCE_SPECS
+from pmlsm_coordinator.reference import REFERENCE_KINDS, SPECS as REFERENCE_SPECS
 from pmlsm_identification.identifier import IdentifierConfig
-from pmlsm_msgs_py.spec import Spec, reference_rows
-
-from ..motors import MotorParams
-from .scenario import LOAD_KINDS, MAX_TRACE_GIB, SECTIONS, TRACE_BYTES_PER_AXIS_SAMPLE, Scenario
-from .yamlfile import MAX_BYTES, MAX_DEPTH, MAX_NODES
+from pmlsm_msgs_py.core.spec import Spec, reference_rows
+from pmlsm_sim.bench.scenario import LOAD_KINDS, MAX_TRACE_GIB, SECTIONS, TRACE_BYTES_PER_AXIS_SAMPLE, Scenario
+from pmlsm_sim.bench.yamlfile import MAX_BYTES, MAX_DEPTH, MAX_NODES
+from pmlsm_sim.motors import MotorParams
 
 _HEAD = f"""# Scenario reference
 
-Generated from the field declarations (`pmlsm_msgs_py.spec.param`) by
+Generated from the field declarations (`pmlsm_msgs_py.core.spec.param`) by
 `python -m pmlsm_sim.bench.schema > doc/scenario-reference.md`; the validation of
 `pmlsm run`, `pmlsm launch` and the nodes' parameters reads the same declarations.
 Units are SI. A scenario file is a YAML mapping; every field but `name` is optional.
@@ -52,7 +51,6 @@ def _spec_rows(fields: dict[str, Spec]) -> list[tuple[str, str, str, str]]:
 
 
 def _defaults(cls: type) -> dict[str, str]:
-    import inspect
     return {k: f'{v.default:g}' for k, v in inspect.signature(cls).parameters.items()
             if v.default is not inspect.Parameter.empty}
 

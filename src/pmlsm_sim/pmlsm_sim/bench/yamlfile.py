@@ -16,7 +16,7 @@ from pathlib import Path
 
 import yaml
 
-from .errors import InputError
+from pmlsm_sim.bench.errors import InputError
 
 MAX_BYTES = 1 << 20        # 1 MiB: a scenario is a few hundred bytes
 MAX_DEPTH = 32             # nesting levels of mappings and lists

@@ -2,7 +2,7 @@
 graph topic and the derived channels of :mod:`.derived`.
 
 Every graph topic goes out as it was published: CDR payloads with the ``ros2msg`` schema
-text a bag carries (:func:`pmlsm_msgs_py.bag.schema.schema_text`), so Foxglove decodes them
+text a bag carries (:func:`pmlsm_msgs_py.recording.bag.schema.schema_text`), so Foxglove decodes them
 with no extension. The derived channels are JSON. Where a client asks, the nodes' live gains
 are offered as Foxglove parameters (:mod:`.params`); a value a node refuses is answered with
 its unchanged value and a warning status carrying the node's reason.
@@ -21,17 +21,16 @@ from typing import Any
 import foxglove
 from foxglove import Channel, Parameter, Schema
 from foxglove.websocket import Capability, ServerListener, StatusLevel
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
-from pmlsm_msgs_py import topics
-from pmlsm_msgs_py.bag.schema import schema_text
-from pmlsm_msgs_py.views import ContractError, CoordinatorStatus, DriveState, Estimates
-
-from .derived import DerivedChannels, GraphDescription, derived_topic, json_schema
-from .params import ParameterError, ParameterGateway
-
-from .tap import DEFAULT_HOST, DEFAULT_PORT
+from pmlsm_msgs_py.contract import topics
+from pmlsm_msgs_py.contract.views import ContractError, CoordinatorStatus, DriveState, Estimates
+from pmlsm_msgs_py.recording.bag.schema import schema_text
+from pmlsm_sim.view.derived import DESCRIPTION_PARAMETERS, DerivedChannels, GraphDescription, derived_topic, json_schema
+from pmlsm_sim.view.params import ParameterError, ParameterGateway, fetch
+from pmlsm_sim.view.tap import DEFAULT_HOST, DEFAULT_PORT
 
 
 class _Listener(ServerListener):
@@ -161,10 +160,6 @@ def describe_when_known(bridge: FoxgloveBridge, node: Any, stop: threading.Event
                         described: threading.Event | None = None) -> None:
     """Ask the coordinator for the graph's description until it answers (or ``stop``);
     then describe the bridge and set ``described`` (a thread's target)."""
-    from rclpy.parameter_client import AsyncParameterClient
-
-    from .derived import DESCRIPTION_PARAMETERS
-    from .params import fetch
     coordinator = AsyncParameterClient(node, '/coordinator')
     said = False
     started = time.monotonic()

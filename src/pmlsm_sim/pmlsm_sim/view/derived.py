@@ -19,8 +19,8 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-from pmlsm_coordinator.reference import reference_from, reference_fields
-from pmlsm_msgs_py.views import CoordinatorStatus, DriveState, Estimates, sample_index
+from pmlsm_coordinator.reference import reference_fields, reference_from
+from pmlsm_msgs_py.contract.views import CoordinatorStatus, DriveState, Estimates, sample_index
 
 #: The fields of a derived message, with their units (the JSON schema's descriptions).
 FIELDS = {'t_s': 's, the sample time', 'y_mm': 'mm, encoder position', 'r_mm': 'mm, the plain reference',

@@ -15,9 +15,8 @@ import os
 import stat
 from pathlib import Path
 
-from pmlsm_msgs_py import topics
-
-from .derived import derived_topic
+from pmlsm_msgs_py.contract import topics
+from pmlsm_sim.view.derived import derived_topic
 
 SHIPPED = Path(__file__).with_name('pmlsm.foxglove-layout.json')
 DEFAULT_AXES = ('axis1', 'axis2', 'axis3')

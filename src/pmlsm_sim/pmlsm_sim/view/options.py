@@ -2,7 +2,7 @@
 the viewer itself so that building the ``pmlsm`` parser imports neither rclpy nor foxglove."""
 from __future__ import annotations
 
-from .tap import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_RATE_HZ
+from pmlsm_sim.view.tap import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_RATE_HZ
 
 #: The viewer's rates, messages per topic and second (besides 0: every message): one every
 #: 1000 s at the least, and above the graph's 1 kHz nothing is left to drop.

@@ -9,6 +9,7 @@ tap, :mod:`.sink`).
 """
 from __future__ import annotations
 
+import argparse
 import sys
 import threading
 import time
@@ -18,12 +19,12 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from pmlsm_msgs_py import topics
-from pmlsm_msgs_py.recorder import message_class
-
-from .bridge import FoxgloveBridge, describe_when_known
-from .options import add_arguments, check_arguments
-from .tap import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_RATE_HZ, view_decimator
+from pmlsm_msgs_py.contract import topics
+from pmlsm_msgs_py.recording.types import message_class
+from pmlsm_sim.view.bridge import FoxgloveBridge, describe_when_known
+from pmlsm_sim.view.layout import write
+from pmlsm_sim.view.options import add_arguments, check_arguments
+from pmlsm_sim.view.tap import DEFAULT_HOST, DEFAULT_PORT, DEFAULT_RATE_HZ, view_decimator
 
 VIEW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 #: Topics kept reliable (few, and none may be missed): the faults, with their own QoS.
@@ -95,7 +96,6 @@ def main(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, rate_hz: float = DE
 
 def cli(argv: list[str] | None = None) -> int:
     """The ``viewer`` executable (``ros2 run pmlsm_sim viewer``; ``pmlsm launch --view``)."""
-    import argparse
     parser = argparse.ArgumentParser(prog='viewer', description=__doc__.splitlines()[0])
     add_arguments(parser)
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -108,7 +108,6 @@ def cli(argv: list[str] | None = None) -> int:
 def run(args) -> int:
     """``--write-layout``, or stream (the checked arguments of :func:`add_arguments`)."""
     if args.write_layout:
-        from .layout import write
         try:
             write(Path(args.write_layout), args.axes)
         except OSError as exc:

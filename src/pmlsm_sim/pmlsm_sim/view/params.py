@@ -20,7 +20,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 
-from pmlsm_msgs_py.errors import PmlsmError
+from pmlsm_msgs_py.core.errors import PmlsmError
 
 #: rclpy's own parameters: writable by their descriptors, but not a gain (and the nodes
 #: refuse a change of the clock source while they run).

@@ -1,6 +1,6 @@
 """The viewer process behind a composed graph's in-process tap (:class:`.tap.ViewTap`).
 
-:class:`.tap.ViewTap` is the control thread's side (:class:`pmlsm_msgs_py.tap.ProcessRecorder`'s
+:class:`.tap.ViewTap` is the control thread's side (:class:`pmlsm_msgs_py.recording.tap.ProcessRecorder`'s
 tap, lossy and decimated): each publisher hands it its messages, it keeps the values of one
 message per topic every 1 / ``rate_hz`` s (every message at full rate; the faults topic
 always), and every 5 ms writes what it kept to a pipe that never blocks the publisher (what
@@ -8,13 +8,14 @@ the viewer process has not taken past the high water is dropped, never waited fo
 
 :func:`main` is the viewer process (``python -m pmlsm_sim.view.sink CONFIG``), at nice 10
 (:data:`.tap.VIEWER_NICE`, set by the tap when it starts the process): it encodes the CDR
-(:func:`pmlsm_msgs_py.tap.wire_encoder`), streams it through the
+(:func:`pmlsm_msgs_py.recording.tap.wire_encoder`), streams it through the
 :class:`.bridge.FoxgloveBridge` and answers Foxglove's parameter requests through a ROS node
 of its own (the nodes' parameter services are not on the control path).
 """
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import json
 import os
 import pickle
@@ -24,9 +25,15 @@ import threading
 import time
 from typing import Any
 
+import rclpy
+from rclpy.node import Node
+
+from pmlsm_msgs_py.recording.tap import wire_encoder
+from pmlsm_msgs_py.recording.types import message_class
+from pmlsm_sim.view.bridge import FoxgloveBridge, describe_when_known
+
 
 def _spin(node: Any, stop: threading.Event) -> None:
-    import rclpy
     executor = rclpy.executors.SingleThreadedExecutor()
     executor.add_node(node)
     while not stop.is_set() and rclpy.ok():
@@ -41,13 +48,6 @@ def main(argv: list[str] | None = None) -> int:
     """The viewer process of a :class:`ViewTap` (module docstring). It reads the pickled
     batches on stdin until the ``None`` that ends them or the pipe's end, then prints its
     counts as JSON (what :meth:`ProcessRecorder.close` reads)."""
-    import rclpy
-    from rclpy.node import Node
-
-    from pmlsm_msgs_py.recorder import message_class
-    from pmlsm_msgs_py.tap import wire_encoder
-
-    from .bridge import FoxgloveBridge, describe_when_known
     args = sys.argv[1:] if argv is None else argv
     config = json.loads(args[0])
     for sig in (signal.SIGINT, signal.SIGTERM):         # the graph's process decides when to stop
@@ -119,7 +119,6 @@ def _die_with(parent: int) -> None:
     """Be killed when the graph's process ends, however it ends (Linux's PR_SET_PDEATHSIG):
     a viewer left behind would stay on the graph's domain."""
     try:
-        import ctypes
         ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
     except OSError:
         return

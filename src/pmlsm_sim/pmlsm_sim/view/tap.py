@@ -4,10 +4,11 @@ viewer's own (foxglove, the bridge): the graph's process stays as light as witho
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
 
-from pmlsm_msgs_py import topics
-from pmlsm_msgs_py.tap import Decimator, ProcessRecorder, run_as_usual
+from pmlsm_msgs_py.contract import topics
+from pmlsm_msgs_py.recording.tap import Decimator, ProcessRecorder, run_as_usual
 
 #: Where a viewer listens by default (loopback only: pass ``--host`` to serve a network).
 DEFAULT_HOST, DEFAULT_PORT = '127.0.0.1', 8765
@@ -50,7 +51,6 @@ class ViewTap(ProcessRecorder):
 
         :raises RuntimeError: the viewer failed, or did not stop in time (it is killed).
         """
-        import subprocess
         with self._send_lock:
             self._closed = True
             self._lost += len(self._pending) + sum(self._unsent_counts)
