@@ -97,6 +97,15 @@ class AxisNode(GraphNode):
         super().__init__(node_name, **node_kwargs)
 
     def configure_node(self) -> None:           # GraphNode.configure_node: parameters, kernels, endpoints
+        self._configure_parameters()
+        self._create_endpoints()
+        self._init_sample_state()
+        if self.mode == 'lockstep':
+            self.wait_timer = wall_timer(self, 0.02, self.timing.wrap('on_wait_check', self.on_wait_check))
+        self.writers = WriterWatch(self, [topics.DRIVE_STATE, topics.SETPOINT], self.on_foreign_writer)
+
+    def _configure_parameters(self) -> None:
+        """Declare and check every parameter; build the controller from them and warm its kernels."""
         self.axis = declare(self, 'axis', self.get_name(), 'axis name as in the drive state', read_only=True)
         self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
@@ -123,6 +132,8 @@ class AxisNode(GraphNode):
         warm_up_axis(self.config, self.sample_time_s)
         validating_callback(self, self.apply_parameters)
 
+    def _create_endpoints(self) -> None:
+        """The publishers, subscriptions and services of the axis."""
         self.command_pub = intra.create_publisher(self, Vector3Stamped, topics.current_command_topic(self.axis),
                                                   topics.CONTROL_QOS)
         self.first_command = FirstSampleGate(self, lambda: self.command_pub.get_subscription_count(),
@@ -139,6 +150,9 @@ class AxisNode(GraphNode):
                                   topics.FAULTS_QOS)
         self.create_run_service(Trigger, topics.axis_reset_faults_service(self.axis), self.on_reset_faults)
         self.create_run_service(Trigger, topics.axis_rearm_coupling_service(self.axis), self.on_rearm)
+
+    def _init_sample_state(self) -> None:
+        """The sample protocol's state: clock, inboxes, the coupling watch and the counts the summary reports."""
         self.period_ns = int(round(self.sample_time_s * 1e9))
         # The sample protocol: lockstep answers sample k once its state (the sim sends k + 1
         # only after our answer to k) and its setpoint (computed from state k - 1) are in;
@@ -182,9 +196,6 @@ class AxisNode(GraphNode):
         self._one = np.zeros(1)
         self._axes = [self.axis]          # the names decode_state finds in a drive state
         self._applied = np.zeros(1)
-        if self.mode == 'lockstep':
-            self.wait_timer = wall_timer(self, 0.02, timed('on_wait_check', self.on_wait_check))
-        self.writers = WriterWatch(self, [topics.DRIVE_STATE, topics.SETPOINT], self.on_foreign_writer)
 
     def match_needs(self) -> list[MatchNeed]:
         return [(f'{topics.current_command_topic(self.axis)} readers', self.command_pub.get_subscription_count, 1),

@@ -76,6 +76,16 @@ class CoordinatorNode(GraphNode):
         super().__init__(node_name, **node_kwargs)
 
     def configure_node(self) -> None:           # GraphNode.configure_node: parameters, kernels, endpoints
+        self._configure_parameters()
+        self._create_endpoints()
+        self._init_sample_state()
+        if self.mode == 'lockstep':
+            self.wait_timer = wall_timer(self, 0.02, self.timing.wrap('on_wait_check', self.on_wait_check))
+        self.writers = WriterWatch(self, [topics.DRIVE_STATE, topics.ESTIMATES], self.on_foreign_writer)
+
+    def _configure_parameters(self) -> None:
+        """Declare and check every parameter; build the coordinator and its reference from them and
+        warm their kernels."""
         self.axes = declare_axes(self)
         n = len(self.axes)
         self.mode = declare_field(self, GraphParams, 'mode')
@@ -116,6 +126,8 @@ class CoordinatorNode(GraphNode):
                         warm.nominal_friction, np.ones(n, dtype=bool))
         validating_callback(self, self.apply_parameters)
 
+    def _create_endpoints(self) -> None:
+        """The publishers, subscriptions and service of the coordinator."""
         self.setpoint_pub = intra.create_publisher(self, JointTrajectory, topics.SETPOINT, topics.CONTROL_QOS)
         self.status_pub = intra.create_publisher(self, JointState, topics.COORDINATOR_STATUS, topics.CONTROL_QOS)
         self.fault_pub = intra.create_publisher(self, DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)
@@ -129,6 +141,10 @@ class CoordinatorNode(GraphNode):
         intra.create_subscription(self, DiagnosticArray, topics.FAULTS, timed('on_faults', self.on_faults),
                                   topics.FAULTS_QOS)
         self.create_run_service(Trigger, topics.COORDINATOR_RESET_FAULTS, self.on_reset_faults)
+
+    def _init_sample_state(self) -> None:
+        """The sample protocol's state, the fault table, the holds and the preallocated trace."""
+        n = len(self.axes)
         self.period_ns = int(round(self.sample_time_s * 1e9))
         # The sample protocol: lockstep takes the states in order (it may fall behind axes that
         # went on uncoupled, by at most the topics' history) and the estimates of k - 1 with
@@ -169,9 +185,6 @@ class CoordinatorNode(GraphNode):
         self.trace['hold'] = committed(size, dtype=bool)
         self.trace['seen'] = committed(size, dtype=bool)       # real time: the states that came in
         self.final_stiffness = np.zeros(n)
-        if self.mode == 'lockstep':
-            self.wait_timer = wall_timer(self, 0.02, timed('on_wait_check', self.on_wait_check))
-        self.writers = WriterWatch(self, [topics.DRIVE_STATE, topics.ESTIMATES], self.on_foreign_writer)
 
     @property
     def identifier_lost(self) -> bool:

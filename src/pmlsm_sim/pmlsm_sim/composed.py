@@ -52,10 +52,7 @@ class RunEnd:
         return True
 
 
-def main(args: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if args is None else args)
-    ros_args = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
-    own = argv[:len(argv) - len(ros_args)]
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='composed', description=__doc__.splitlines()[0])
     parser.add_argument('--axes', nargs='+', required=True, help='axis names (one axis node each)')
     parser.add_argument('--executor', choices=('events', 'single'), default='events')
@@ -81,7 +78,13 @@ def main(args: list[str] | None = None) -> int:
     parser.add_argument('--freeze-at', action='append', default=[], metavar='TICK:MS',
                         help='real time, fault injection for tests: stop the control thread MS ms right after '
                              'its TICK-th tick, as a stall of the process would (repeatable)')
-    opts = parser.parse_args(own)
+    return parser
+
+
+def _checked_options(parser: argparse.ArgumentParser,
+                     opts: argparse.Namespace) -> tuple[dict[int, float], tuple[str, int] | None]:
+    """The freezes asked for (tick -> s) and where to stream to; a bad option ends the
+    process through ``parser.error`` (one line, exit 2)."""
     freeze: dict[int, float] = {}
     for item in opts.freeze_at:
         tick, _, ms = item.partition(':')
@@ -95,7 +98,7 @@ def main(args: list[str] | None = None) -> int:
         parser.error('--record records the in-process delivery; it needs intra-process delivery')
     if opts.view and not opts.intra_process:
         parser.error('--view taps the in-process delivery; it needs intra-process delivery')
-    view_at = None
+    view_at: tuple[str, int] | None = None
     if opts.view:
         host, _, port = opts.view.rpartition(':')
         if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
@@ -107,6 +110,16 @@ def main(args: list[str] | None = None) -> int:
         problem = view_problem(int(port), DEFAULT_RATE_HZ if opts.view_rate is None else opts.view_rate, '--view-')
         if problem:
             parser.error(problem)
+    return freeze, view_at
+
+
+def main(args: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if args is None else args)
+    ros_args = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
+    own = argv[:len(argv) - len(ros_args)]
+    parser = _parser()
+    opts = parser.parse_args(own)
+    freeze, view_at = _checked_options(parser, opts)
     known = ['sim', *opts.axes, 'identifier', 'coordinator']
     for name in opts.without:
         if name not in known:

@@ -115,6 +115,12 @@ class SimNode(GraphNode):
         super().__init__(node_name, **node_kwargs)
 
     def configure_node(self) -> None:           # GraphNode.configure_node: parameters, kernels, endpoints
+        self._configure_parameters()
+        self._create_endpoints()
+        self._init_sample_state()
+
+    def _configure_parameters(self) -> None:
+        """Declare and check every parameter; build the drives of the cabinet and warm their kernels."""
         self.mode = declare_field(self, GraphParams, 'mode')
         self.run_id = declare_run_id(self)
         keep_clock_fixed(self)
@@ -139,6 +145,9 @@ class SimNode(GraphNode):
         self.drives.warm_up()
         self.peak_current = np.array([m.peak_current_A for m in self.cabinet.motors])
         self._peak_current_A = self.peak_current.tolist()      # per axis, as every command is checked
+
+    def _create_endpoints(self) -> None:
+        """Who must listen before anything moves; the publishers, subscriptions and service of the drives."""
         n, extra = len(self.names), self.extra_subscribers
         # Who must listen before anything moves: the graph's own nodes, plus any recorder.
         self.expected = {topics.DRIVE_STATE: n + 2 + extra + self.monitors, topics.SETPOINT: n + extra,
@@ -154,6 +163,10 @@ class SimNode(GraphNode):
                                       topics.CONTROL_QOS, urgent=self.mode == 'realtime')
             for i, name in enumerate(self.names)]
         self.create_run_service(Trigger, topics.SIM_RESET_FAULTS, self.on_reset_faults)
+
+    def _init_sample_state(self) -> None:
+        """The drives' command arbiter, the counts the summary reports and the preallocated trace and timing records."""
+        n = len(self.names)
         self.applied_thrust = np.zeros(n)           # F* held over the previous sample, N
         self.commands = CommandArbiter(n, self.mode == 'realtime', self.watchdog_samples, self.hold_samples)
         self.writers = WriterWatch(self, [topics.current_command_topic(a) for a in self.names], self.on_foreign_writer)

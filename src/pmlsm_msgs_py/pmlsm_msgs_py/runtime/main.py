@@ -11,7 +11,9 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import rclpy
 from rclpy.exceptions import ParameterException
@@ -94,80 +96,37 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
 
     SIGUSR1 writes every thread's Python stack to stderr (the node's log under the launcher),
     which is how the launcher shows where a node that does not finish is stuck."""
-    argv_given = list(sys.argv if args is None else args)
-    if help_asked(argv_given):
-        print(node_help(factories, argv_given))
+    argv = list(sys.argv if args is None else args)
+    if help_asked(argv):
+        print(node_help(factories, argv))
         return 0
     faulthandler.register(signal.SIGUSR1, all_threads=True)
-    # SIGINT / SIGTERM only note the request: rclpy's own handlers raise KeyboardInterrupt
-    # wherever Python happens to run, and inside a callback that C++ called (a service's,
-    # under ``ros2 launch``'s Ctrl-C) that ended in std::terminate ("pybind11::error_already_set",
-    # exit -6). The spin loop sees the note within DONE_CHECK_S and shuts down in order.
-    stop: list[int] = []
-    if intra_process:
-        intra.use_composed_profile()      # before the process's participant exists
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda signum, _frame: stop.append(signum))
-        # An inherited blocked mask would keep them from ever arriving (see pmlsm's entry point).
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
-    bus = intra.enable(rclpy.get_default_context()) if intra_process else None
-    if bus is not None and shared_topics is not None:
-        bus.close_to_outside_writers(shared_topics)
-    if bus is not None and recorder is not None:
-        bus.recorder = recorder()
-    nodes: list[Node] = []
-    executor = None
+    stop: list[int] = []          # the signals received (SIGINT / SIGTERM only note the request)
+    bus = _init(args, intra_process, shared_topics, recorder, stop)
+    renamed = [a.split(':=', 1)[1] for a in argv if a.startswith('__node:=')]
+    proc = _Process(labels=list(names) if names is not None else renamed[-1:] * len(factories))
     status = 0
     finished = False          # the run ended by itself (not a signal): let subscribers catch up
-    argv = list(sys.argv if args is None else args)
-    renamed = [a.split(':=', 1)[1] for a in argv if a.startswith('__node:=')]
-    labels = list(names) if names is not None else renamed[-1:] * len(factories)
-    starting = ''
-    managed = os.environ.get(MANAGED_ENV) == 'managed'
     try:
-        nodes = []
-        with lifecycle.built_unconfigured():
-            for i, make in enumerate(factories):
-                starting = labels[i] if i < len(labels) else ''
-                nodes.append(make())
-        starting = ''
-        graph = [n for n in nodes if isinstance(n, lifecycle.GraphNode)]
-        executor = make_executor(executor_kind)
-        for node in nodes:
-            executor.add_node(node)
-        # The start (pmlsm_msgs_py.runtime.lifecycle): every node configured, then activated, the sim
-        # last; by a manager in another process (its transitions come through the services
-        # the executor serves here), or here.
-        if managed:
-            if not _wait_until_configured(executor, graph, stop):
-                raise _EndedBeforeTheStart
-        else:
-            for i, node in enumerate(nodes):
-                if node in graph:
-                    starting = labels[i] if i < len(labels) else ''
-                    lifecycle.configure(node)
-            starting = ''
-        for node in nodes:
-            if getattr(node, 'configured', True):      # a graph node's own parameters exist once configured
-                check_overrides(node)
-        realtime = any(getattr(n, 'mode', None) == 'realtime' for n in nodes)
+        graph = _build_and_configure(proc, factories, executor_kind, stop)
+        realtime = any(getattr(n, 'mode', None) == 'realtime' for n in proc.nodes)
         # Everything built so far (modules, nodes, warmed-up kernels) lives for the whole run:
         # moved out of the collector's generations, a full collection during the 1 kHz loop
         # no longer walks it (without this, one took up to 12 ms at start-up, 12 samples).
         gc.collect()
         gc.freeze()
-        if not managed:
+        if not proc.managed:
             lifecycle.bring_up(graph)
+
         def until() -> bool:          # a signal, every node shut down (lifecycle), or the run's end
             return (bool(stop) or (bool(graph) and all(n.shut_down for n in graph))
-                    or (done is not None and done(nodes)))
+                    or (done is not None and done(proc.nodes)))
         if not stop and realtime and (realtime_request is not None or bus is None):
-            spin_realtime(executor, nodes, until, bus, realtime_request or rt.RealtimeRequest.from_environ(), freeze)
+            spin_realtime(proc.executor, proc.nodes, until, bus,
+                          realtime_request or rt.RealtimeRequest.from_environ(), freeze)
         elif not stop:
-            spin_until(executor, until, bus=bus, watch=nodes[0] if nodes else None)
-        status = max((getattr(n, 'exit_status', 0) for n in nodes), default=0)
+            spin_until(proc.executor, until, bus=bus, watch=proc.nodes[0] if proc.nodes else None)
+        status = max((getattr(n, 'exit_status', 0) for n in proc.nodes), default=0)
         finished = not stop
     except (KeyboardInterrupt, ExternalShutdownException, _EndedBeforeTheStart):
         pass
@@ -182,38 +141,116 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         print(f'error: {exc}', file=sys.stderr, flush=True)
         status = 2
     except (ValueError, ParameterException, lifecycle.LifecycleError) as exc:   # a bad parameter at start-up
+        starting = proc.starting
         where = f'{starting}: ' if starting and not str(exc).startswith(f'{starting}:') else ''
         print(f'error: {where}{exc}', file=sys.stderr, flush=True)
         status = 2
     finally:
+        status = _tear_down(proc, bus, finished, status)
+    return status
+
+
+@dataclass
+class _Process:
+    """What :func:`run_nodes` holds while the process's nodes run."""
+
+    labels: list[str]                           # the nodes' names, for the start-up errors
+    nodes: list[Node] = field(default_factory=list)
+    executor: Any = None
+    starting: str = ''          # the node being built or configured (its name prefixes a start-up error)
+    managed: bool = field(default_factory=lambda: os.environ.get(MANAGED_ENV) == 'managed')
+
+    def label(self, i: int) -> str:
+        return self.labels[i] if i < len(self.labels) else ''
+
+
+def _init(args: list[str] | None, intra_process: bool, shared_topics: Sequence[str] | None,
+          recorder: Callable[[], object] | None, stop: list[int]) -> intra.IntraProcessBus | None:
+    """rclpy's init with the signals noted in ``stop``, and the in-process bus if asked for."""
+    # SIGINT / SIGTERM only note the request: rclpy's own handlers raise KeyboardInterrupt
+    # wherever Python happens to run, and inside a callback that C++ called (a service's,
+    # under ``ros2 launch``'s Ctrl-C) that ended in std::terminate ("pybind11::error_already_set",
+    # exit -6). The spin loop sees the note within DONE_CHECK_S and shuts down in order.
+    if intra_process:
+        intra.use_composed_profile()      # before the process's participant exists
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda signum, _frame: stop.append(signum))
+        # An inherited blocked mask would keep them from ever arriving (see pmlsm's entry point).
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+    bus = intra.enable(rclpy.get_default_context()) if intra_process else None
+    if bus is not None and shared_topics is not None:
+        bus.close_to_outside_writers(shared_topics)
+    if bus is not None and recorder is not None:
+        bus.recorder = recorder()
+    return bus
+
+
+def _build_and_configure(proc: _Process, factories: Sequence[Callable[[], Node]], executor_kind: str,
+                         stop: list[int]) -> list[lifecycle.GraphNode]:
+    """Build the nodes into ``proc``, add them to its executor and configure the graph's
+    nodes; returns those. Their parameters are checked against the overrides given."""
+    with lifecycle.built_unconfigured():
+        for i, make in enumerate(factories):
+            proc.starting = proc.label(i)
+            proc.nodes.append(make())
+    proc.starting = ''
+    graph = [n for n in proc.nodes if isinstance(n, lifecycle.GraphNode)]
+    proc.executor = make_executor(executor_kind)
+    for node in proc.nodes:
+        proc.executor.add_node(node)
+    # The start (pmlsm_msgs_py.runtime.lifecycle): every node configured, then activated, the sim
+    # last; by a manager in another process (its transitions come through the services
+    # the executor serves here), or here.
+    if proc.managed:
+        if not _wait_until_configured(proc.executor, graph, stop):
+            raise _EndedBeforeTheStart
+    else:
+        for i, node in enumerate(proc.nodes):
+            if node in graph:
+                proc.starting = proc.label(i)
+                lifecycle.configure(node)
+        proc.starting = ''
+    for node in proc.nodes:
+        if getattr(node, 'configured', True):      # a graph node's own parameters exist once configured
+            check_overrides(node)
+    return graph
+
+
+def _tear_down(proc: _Process, bus: intra.IntraProcessBus | None, finished: bool, status: int) -> int:
+    """Every configured graph node's ``on_exit``, the deliveries' wait (a run that ended by
+    itself), the executor, the nodes, the bus and its recorder, rclpy: in that order. Returns
+    the status, raised by a recorder that failed."""
+    nodes, executor = proc.nodes, proc.executor
+    for node in nodes:
+        if isinstance(node, lifecycle.GraphNode) and node.configured:
+            try:
+                node.on_exit()
+            except Exception as exc:          # never let one node's hook keep the others alive
+                print(f'error: {node.get_name()} shutdown: {exc!r}', file=sys.stderr, flush=True)
+    if finished:
+        wait_until_delivered(nodes, ACK_TIMEOUT_S)
+    if executor is not None and not executor.shutdown(timeout_sec=EXECUTOR_SHUTDOWN_S):
+        # Before the nodes: the EventsExecutor keeps the rcl subscription of a node's
+        # CheckedSubscription (a Waitable) until it lets go of the node. Where it has not
+        # within the time, those subscriptions are left to the process's end (a node
+        # process stopped by SIGTERM beside two CPU hogs was killed after 7 s, its summary
+        # written, with an unbounded shutdown here).
         for node in nodes:
-            if isinstance(node, lifecycle.GraphNode) and node.configured:
-                try:
-                    node.on_exit()
-                except Exception as exc:          # never let one node's hook keep the others alive
-                    print(f'error: {node.get_name()} shutdown: {exc!r}', file=sys.stderr, flush=True)
-        if finished:
-            wait_until_delivered(nodes, ACK_TIMEOUT_S)
-        if executor is not None and not executor.shutdown(timeout_sec=EXECUTOR_SHUTDOWN_S):
-            # Before the nodes: the EventsExecutor keeps the rcl subscription of a node's
-            # CheckedSubscription (a Waitable) until it lets go of the node. Where it has not
-            # within the time, those subscriptions are left to the process's end (a node
-            # process stopped by SIGTERM beside two CPU hogs was killed after 7 s, its summary
-            # written, with an unbounded shutdown here).
-            for node in nodes:
-                writers.abandon(node)
-        for node in nodes:
-            node.destroy_node()
-        if bus is not None:
-            if bus.recorder is not None:
-                status = max(status, _close_recorder(bus.recorder))
-            intra.disable(rclpy.get_default_context())
-        rclpy.try_shutdown()
-        # Stopped: a further SIGINT (the terminal's and then ros2 launch's) is ignored from here
-        # on, also while Python tears the C++ objects down (it raised there) or exits (-2).
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                signal.signal(sig, signal.SIG_IGN)
+            writers.abandon(node)
+    for node in nodes:
+        node.destroy_node()
+    if bus is not None:
+        if bus.recorder is not None:
+            status = max(status, _close_recorder(bus.recorder))
+        intra.disable(rclpy.get_default_context())
+    rclpy.try_shutdown()
+    # Stopped: a further SIGINT (the terminal's and then ros2 launch's) is ignored from here
+    # on, also while Python tears the C++ objects down (it raised there) or exits (-2).
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
     return status
 
 

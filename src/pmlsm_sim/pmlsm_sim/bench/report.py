@@ -15,6 +15,7 @@ import struct
 from collections import Counter
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from mcap.exceptions import McapError
@@ -182,6 +183,38 @@ def _view_of(topic: str, msg: object, command_topics: dict[str, int], names: lis
     return view
 
 
+def _store(trace: Trace, recorded_reference: np.ndarray, topic: str, view: Any, order: list[int] | None, k: int,
+           command_topics: dict[str, int]) -> None:
+    """Sample ``k`` of one accepted message into the trace (and the reference the setpoints carry)."""
+    if topic == topics.DRIVE_STATE:
+        trace.position[k] = view.position_m[order]
+        if k > 0:
+            trace.force_cmd[k - 1] = view.applied_thrust_N[order]
+    elif topic == topics.SETPOINT:
+        trace.compensation[k] = view.compensation_m[order]
+        recorded_reference[k] = view.positions_m[order[0]] - view.compensation_m[order[0]]
+    elif topic == topics.COORDINATOR_STATUS:
+        trace.gain[k] = view.gains[order]
+    elif topic == topics.ESTIMATES:
+        trace.mass_hat[k] = view.mass_kg[order]
+        trace.friction_hat[k] = view.friction_Nspm[order]
+        trace.converged[k] = view.converged[order]
+    else:
+        trace.iq_ref[k, command_topics[topic]] = view.iq_ref_A
+
+
+def _check_reference(sc: Scenario, recorded_reference: np.ndarray, known: np.ndarray, n_samples: int) -> None:
+    """Every segment of the recorded setpoints ends on the scenario's target, or the bag is
+    not of this scenario (:class:`ReportError`)."""
+    plain = sc.make_reference()
+    for seg in plain.segments(n_samples * sc.sample_time_s):
+        last = min(int(round(seg.end_s / sc.sample_time_s)) - 1, n_samples - 1)
+        if seg.end_s - seg.start_s >= 0.2 and known[last] and not abs(recorded_reference[last] - seg.target_m) < 1e-12:
+            raise ReportError(f'the recorded setpoints do not follow the scenario\'s reference (r = '
+                              f'{recorded_reference[last]:.6g} m at {last * sc.sample_time_s:.3f} s, the scenario '
+                              f'heads for {seg.target_m:.6g} m): wrong scenario?')
+
+
 def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
     """Every sample of the run from the recording; raises if samples are missing.
 
@@ -240,21 +273,7 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
                 continue
             mask[k] = True
             log_ns.append(message.log_time)
-            if topic == topics.DRIVE_STATE:
-                trace.position[k] = view.position_m[order]
-                if k > 0:
-                    trace.force_cmd[k - 1] = view.applied_thrust_N[order]
-            elif topic == topics.SETPOINT:
-                trace.compensation[k] = view.compensation_m[order]
-                recorded_reference[k] = view.positions_m[order[0]] - view.compensation_m[order[0]]
-            elif topic == topics.COORDINATOR_STATUS:
-                trace.gain[k] = view.gains[order]
-            elif topic == topics.ESTIMATES:
-                trace.mass_hat[k] = view.mass_kg[order]
-                trace.friction_hat[k] = view.friction_Nspm[order]
-                trace.converged[k] = view.converged[order]
-            else:
-                trace.iq_ref[k, command_topics[topic]] = view.iq_ref_A
+            _store(trace, recorded_reference, topic, view, order, k, command_topics)
     per_topic = {topics.DRIVE_STATE: seen['state'], topics.SETPOINT: seen['setpoint'],
                  topics.ESTIMATES: seen['estimates'], **{topics.current_command_topic(a): commands[a] for a in names}}
     gaps = {topic: sample_gaps(mask) for topic, mask in per_topic.items()}
@@ -270,13 +289,7 @@ def trace_from_bag(bag: Path, sc: Scenario) -> tuple[Trace, dict]:
     # on the scenario's target, or the bag is not of this scenario.
     known = np.isfinite(recorded_reference)
     trace.reference[:] = np.where(known, recorded_reference, np.nan)
-    plain = sc.make_reference()
-    for seg in plain.segments(n_samples * sc.sample_time_s):
-        last = min(int(round(seg.end_s / sc.sample_time_s)) - 1, n_samples - 1)
-        if seg.end_s - seg.start_s >= 0.2 and known[last] and not abs(recorded_reference[last] - seg.target_m) < 1e-12:
-            raise ReportError(f'the recorded setpoints do not follow the scenario\'s reference (r = '
-                              f'{recorded_reference[last]:.6g} m at {last * sc.sample_time_s:.3f} s, the scenario '
-                              f'heads for {seg.target_m:.6g} m): wrong scenario?')
+    _check_reference(sc, recorded_reference, known, n_samples)
     trace.true_position[:] = np.nan                      # not observable on the bus
     info = {'gaps': gaps, 'log_span_s': (max(log_ns) - min(log_ns)) * 1e-9 if log_ns else 0.0,
             'commands_missing': {a: int((~m).sum()) for a, m in commands.items()}, 'left_out': left_out,

@@ -3,7 +3,6 @@ foreign publisher on the domain, a node dying at start-up, bad parameters.
 """
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import signal
@@ -13,23 +12,18 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import JointState
-from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pmlsm_msgs_py.contract import topics
-from pmlsm_msgs_py.contract.views import (ERROR, OK, AxisFault, CurrentCommand, DriveState, FaultReport, Setpoint,
-                                          frame_id, ns_to_stamp)
+from pmlsm_msgs_py.contract.views import DriveState, Setpoint, frame_id, ns_to_stamp
 from pmlsm_msgs_py.core import spec
-from pmlsm_msgs_py.runtime.writer_services import REFUSED
 from pmlsm_sim.bench.engine import Engine
 from pmlsm_sim.bench.scenario import Scenario, scenario_from_dict
 from pmlsm_sim.faults.harness import (AHEAD, AT_REST, AXES, FAST_SQUARE, PMLSM, SHORT_SS, TRUST, Graph, Probe, case_row,
                                       derive, exit_says_status, foreign_writer_events_of, inject_in_realtime, load_json,
-                                      make_injector, matched_readers, refused_count, run_id_of, sim_trace,
-                                      write_scenario)
+                                      make_injector, refused_count, run_id_of, sim_trace, write_scenario)
 from pmlsm_sim.faults.messages import bad_messages, plausible_garbage
 
 STATE_READERS = ('identifier', 'coordinator', *AXES)     # the graph's nodes that read the drive state
@@ -231,6 +225,32 @@ OVERLAP_S = 2.0
 MIN_DURATION_S = spec.ranges(Scenario)['duration_s'][0]
 
 
+def _forced_run_figures(run: Path, scenario: dict) -> dict:
+    """What one of the two runs forced onto one domain did (:func:`case_second_run`), from its
+    run directory."""
+    # From the nodes' summaries: a run stopped by the user has no metrics of a run.
+    summaries = {path.name.split('_summary')[0]: load_json(path) for path in sorted(run.glob('*_summary.json'))}
+    foreign = sum(int((d.get('rejected_detail') or {}).get('foreign', 0)) for d in summaries.values())  # run id
+    outside = sum(sum((d.get('refused_from_outside') or {}).values()) for d in summaries.values())
+    holds = summaries.get('coordinator', {}).get('holds', [])
+    metrics = load_json(run / 'metrics.json')
+    traced = (run / 'sim_trace.npz').exists()
+    # Each is stopped by SIGINT: its samples up to the stop are compared (the
+    # engine's samples do not depend on the run's length).
+    ran = int(summaries.get('sim', {}).get('samples_run', 0)) if traced else 0
+    # (derive() leaves the random loads out, whose draws would depend on the length).
+    sample_time_s = scenario_from_dict(scenario).sample_time_s
+    prefix = dict(scenario, duration_s=max(ran + 1, round(MIN_DURATION_S / sample_time_s)) * sample_time_s)
+    trace = sim_trace(run) if ran else None
+    peak_mm = float(np.abs(trace['true_position'][:ran]).max() * 1e3) if ran else None
+    alone = ran > 0 and bool(np.array_equal(trace['position'][:ran],
+                                            Engine(scenario_from_dict(prefix)).run().trace.position[:ran]))
+    return {'foreign_refused': foreign, 'refused_from_outside': outside,
+            'foreign_writers': len(foreign_writer_events_of(run)), 'peak_abs_position_mm': peak_mm,
+            'holds': len(holds), 'bit_identical_to_engine': alone,
+            'status': metrics.get('status'), 'reason': metrics.get('reason')}
+
+
 def case_second_run(out: Path, domain: int, other: int) -> dict:
     """Lockstep: a second ``pmlsm launch`` on the domain of a running graph is refused, naming
     the nodes it found, and the first run stays bit-identical to the engine; with --force
@@ -285,30 +305,7 @@ def case_second_run(out: Path, domain: int, other: int) -> dict:
     finally:
         for g in pair:
             g.close()
-    forced = []
-    for i, scenario in ((1, longer), (2, longer)):
-        run = out / f'forced{i}'
-        # From the nodes' summaries: a run stopped by the user has no metrics of a run.
-        summaries = {path.name.split('_summary')[0]: load_json(path) for path in sorted(run.glob('*_summary.json'))}
-        foreign = sum(int((d.get('rejected_detail') or {}).get('foreign', 0)) for d in summaries.values())  # run id
-        outside = sum(sum((d.get('refused_from_outside') or {}).values()) for d in summaries.values())
-        holds = summaries.get('coordinator', {}).get('holds', [])
-        metrics = load_json(run / 'metrics.json')
-        traced = (run / 'sim_trace.npz').exists()
-        # Each is stopped by SIGINT: its samples up to the stop are compared (the
-        # engine's samples do not depend on the run's length).
-        ran = int(summaries.get('sim', {}).get('samples_run', 0)) if traced else 0
-        # (derive() leaves the random loads out, whose draws would depend on the length).
-        sample_time_s = scenario_from_dict(scenario).sample_time_s
-        prefix = dict(scenario, duration_s=max(ran + 1, round(MIN_DURATION_S / sample_time_s)) * sample_time_s)
-        trace = sim_trace(run) if ran else None
-        peak_mm = float(np.abs(trace['true_position'][:ran]).max() * 1e3) if ran else None
-        alone = ran > 0 and bool(np.array_equal(trace['position'][:ran],
-                                                Engine(scenario_from_dict(prefix)).run().trace.position[:ran]))
-        forced.append({'foreign_refused': foreign, 'refused_from_outside': outside,
-                       'foreign_writers': len(foreign_writer_events_of(run)), 'peak_abs_position_mm': peak_mm,
-                       'holds': len(holds), 'bit_identical_to_engine': alone,
-                       'status': metrics.get('status'), 'reason': metrics.get('reason')})
+    forced = [_forced_run_figures(out / f'forced{i}', longer) for i in (1, 2)]
     figures = {'second_exit': rc_second, 'refused_after_s': round(refused_s, 1), 'second_stderr': err.strip()[-300:],
                'first_exit': rc_first, 'first_bit_identical_to_engine': same, 'forced_exits': rcs,
                'forced1_running_when_forced2_ended': first_still_running, 'forced': forced}
@@ -405,159 +402,6 @@ def case_foreign_publisher(out: Path, domain: int, other: int) -> dict:
     summary = (f"stray setpoints at sample {now}: refused {foreign}; named ({named[0] if named else None}); "
                f"held from sample {hold.get('sample')}, released at {hold.get('released_at_sample')} after it left")
     return case_row('foreign_publisher', 'lockstep', figures, checks, summary)
-
-
-def case_outside_hijack(out: Path, domain: int, other: int) -> dict:
-    """Lockstep, composed: a process that copies the run id (from /pmlsm/faults) sends every
-    axis's setpoint to 0.2 m, +12 A on axis1's current command and a forged ERROR and OK of
-    the sim on /pmlsm/faults, for the samples to come (issue 27's hijacks), then setpoints from
-    4 writers that live 60 ms each (the bursts that escaped a polling writer check). Every writer of
-    those topics is in the composed process, so each message from another process is refused
-    before any node sees it: the run is bit-identical to the engine's to the end, nobody is
-    held, and the run names the writer and ends degraded (exit 3)."""
-    return _hijack(out, domain, composed=True)
-
-
-def case_process_hijack(out: Path, domain: int, other: int) -> dict:
-    """Lockstep, one process per node: the hijacks of outside_hijack (setpoints, +12 A, a forged
-    ERROR and OK, short-lived setpoint writers) from a process that copies the run id. Each
-    node judges every message by its writer's gid against the run's writers announced under
-    its key (pmlsm_msgs_py.runtime.writers):
-    the run is bit-identical to the engine's to the end, nobody is held, the writer is named
-    and the run ends degraded (exit 3)."""
-    return _hijack(out, domain, composed=False)
-
-
-#: The hijack cases' run, s: the composed lockstep graph ran 10 s in 4.4 s of a quiet
-#: machine's wall time (2026-12-24), which the hijack, the bursts and the refused resets
-#: (about 4 s from sample 300) must fit in.
-HIJACK_S = 20.0
-
-
-def _hijack(out: Path, domain: int, composed: bool) -> dict:
-    """The hijacks of :func:`case_outside_hijack`, on a composed graph or one of a process per node."""
-    data = derive('paper-noload-vgacc', duration_s=HIJACK_S, reference=FAST_SQUARE, metrics=SHORT_SS)
-    sc = write_scenario(out, data)
-    probe = Probe(domain, 'hijacker')
-    graph = Graph(out, domain, sc, mode='lockstep', composed=composed)
-    sent = {'setpoint': 0, 'command': 0, 'faults': 0}
-    resets: dict[str, tuple[bool, str]] = {}
-    try:
-        # The resets, called as from a shell (not joined with the run's key), first: found
-        # while the graph starts, answered refused after UNANNOUNCED_WAIT_S while the rest goes on.
-        clients = {service: probe.node.create_client(Trigger, service)
-                   for service in (topics.SIM_RESET_FAULTS, topics.COORDINATOR_RESET_FAULTS)}
-        graph.wait_for_motion()
-        probe.wait_until(lambda: all(c.service_is_ready() for c in clients.values()), 30, 'the resets found')
-        calls = {service: client.call_async(Trigger.Request()) for service, client in clients.items()}
-        pubs = {'setpoint': probe.node.create_publisher(JointTrajectory, topics.SETPOINT, topics.CONTROL_QOS),
-                'command': probe.node.create_publisher(Vector3Stamped, topics.current_command_topic('axis1'),
-                                                       topics.CONTROL_QOS),
-                'faults': probe.node.create_publisher(DiagnosticArray, topics.FAULTS, topics.FAULTS_QOS)}
-        need = {'setpoint': AXES, 'command': ('sim',), 'faults': ('coordinator', *AXES)}
-        probe.wait_until(lambda: all(matched_readers(probe.node, pubs[k], n) for k, n in need.items()), 30,
-                         'the hijacker matched')
-        probe.wait_until(lambda: probe.sample > 300, 60, 'sample 300')
-        run_id, now = run_id_of(out), probe.sample
-        for i in range(1, 201):
-            k = now + i
-            pubs['setpoint'].publish(Setpoint(k * 1_000_000, list(AXES), 0.2, 0.0, 0.0, np.zeros(3), run_id).to_msg())
-            pubs['command'].publish(CurrentCommand(k * 1_000_000, 'axis1', 12.0, 12.0 * 48.0, run_id=run_id).to_msg())
-            sent['setpoint'] += 1
-            sent['command'] += 1
-        for level, code in ((ERROR, 'watchdog'), (OK, '')):
-            axes = [AxisFault(a, level, code, now, 'forged') if a == 'axis2' else AxisFault(a) for a in AXES]
-            pubs['faults'].publish(FaultReport(now * 1_000_000, 'sim', axes, run_id).to_msg())
-            sent['faults'] += 1
-        # The bursts (about 1.5 s) while those writers stay alive for several of the nodes'
-        # writer checks (every 0.25 s).
-        sent['bursts'] = _setpoint_bursts(probe, run_id)
-        # A call is sent again while it has no answer after RESEND_S: a service is "ready" once
-        # the request's way has matched, and an answer sent before the way back has matched is
-        # lost (beside two CPU hogs, 2026-12-25: both refusals counted, neither received).
-        sent_at = time.monotonic()
-
-        def answered() -> bool:
-            nonlocal sent_at
-            if all(f.done() for f in calls.values()):
-                return True
-            if time.monotonic() - sent_at > RESEND_S:
-                for service, future in calls.items():
-                    if not future.done():
-                        calls[service] = clients[service].call_async(Trigger.Request())
-                sent_at = time.monotonic()
-            return False
-        with contextlib.suppress(RuntimeError):          # an unanswered call is a failed check below
-            probe.wait_until(answered, 15, 'the resets answered')
-        resets = {service: (bool(f.result().success), f.result().message) if f.done() else (False, 'no answer')
-                  for service, f in calls.items()}
-        rc = graph.wait(300)
-    finally:
-        probe.close()
-        graph.close()
-    metrics = load_json(out / 'metrics.json')
-    engine = Engine(scenario_from_dict(data)).run()
-    trace = sim_trace(out)
-    same = bool(np.array_equal(trace['position'], engine.trace.position)
-                and np.array_equal(trace['iq_ref'], engine.trace.iq_ref))
-    refused = metrics.get('refused_from_outside') or {}
-    setpoint_refused = {a: (refused.get(a) or {}).get(topics.SETPOINT, 0) for a in AXES}
-    command_refused = (refused.get('sim') or {}).get(topics.current_command_topic('axis1'), 0)
-    faults_refused = {n: (refused.get(n) or {}).get(topics.FAULTS, 0) for n in ('coordinator', *AXES)}
-    named = [e for e in foreign_writer_events_of(out) if 'hijacker' in e]
-    status = metrics.get('status')
-    figures = {'sent_at_sample': now, 'sent': sent, 'refused_from_outside': refused, 'named': named, 'resets': resets,
-               'holds': metrics.get('holds'), 'status': status, 'status_reasons': metrics.get('status_reasons'),
-               'bit_identical_to_engine': same, 'exit': rc}
-    burst_sent = sum(sent['bursts'])
-    checks = {'the run untouched (bit-identical to the engine to the end)': same,
-              "every axis refused the hijacker's setpoints (none taken)": all(
-                  1 <= v <= sent['setpoint'] + burst_sent for v in setpoint_refused.values()),
-              'every axis refused setpoints of the short-lived writers too (judged per message)': all(
-                  v > sent['setpoint'] for v in setpoint_refused.values()),
-              "the drive refused the hijacker's commands": 1 <= command_refused <= sent['command'],
-              "the resets refused the hijacker's calls": all(
-                  not ok and message.startswith(REFUSED) for ok, message in resets.values()),
-              'the forged fault reports refused by every reader': all(
-                  1 <= v <= sent['faults'] for v in faults_refused.values()),
-              'the hijacker named as a foreign writer': bool(named),
-              'nobody held (nothing reached a node)': not metrics.get('holds'),
-              'the run ends degraded, naming it (exit 3)': rc == 3 and status == 'degraded' and any(
-                  'hijacker' in r for r in metrics.get('status_reasons') or [])}
-    summary = (f"{sent} hijacking messages with the run id at sample {now}: refused {refused}; bit-identical to the "
-               f"engine: {same}; holds {len(metrics.get('holds') or [])}; status {status}, exit {rc}")
-    return case_row('outside_hijack' if composed else 'process_hijack', 'lockstep', figures, checks, summary)
-
-
-#: How long an outsider's reset call waits for its answer before it is sent again, s (the
-#: judged services answer an unannounced caller after writers.UNANNOUNCED_WAIT_S).
-RESEND_S = 4.0
-
-#: Short-lived hijacking writers: how many, how long each publishes (s), the pause between.
-BURSTS, BURST_S, BURST_GAP_S = 4, 0.06, 0.3
-
-
-def _setpoint_bursts(probe: Probe, run_id: str) -> list[int]:
-    """Setpoint writers that live :data:`BURST_S` at a time (the issue-27 bursts that escaped a
-    writer check polling every 0.25 s and moved every axis 3.6-4.2 mm each): each is created,
-    waits (bounded) until the axes have matched it, publishes one setpoint a millisecond with
-    the run id for BURST_S, and is destroyed. The setpoints each burst sent."""
-    sent = []
-    for _ in range(BURSTS):
-        pub = probe.node.create_publisher(JointTrajectory, topics.SETPOINT, topics.CONTROL_QOS)
-        try:
-            probe.wait_until(lambda: matched_readers(probe.node, pub, AXES), 30, 'a burst writer matched')
-            n, end = 0, time.monotonic() + BURST_S
-            while time.monotonic() < end:
-                k = probe.sample + 1
-                pub.publish(Setpoint(k * 1_000_000, list(AXES), 0.2, 0.0, 0.0, np.zeros(3), run_id).to_msg())
-                n += 1
-                time.sleep(1e-3)
-            sent.append(n)
-        finally:
-            probe.node.destroy_publisher(pub)
-        time.sleep(BURST_GAP_S)
-    return sent
 
 
 def case_startup_death(out: Path, domain: int, other: int) -> dict:

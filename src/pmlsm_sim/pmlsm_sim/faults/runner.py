@@ -10,9 +10,10 @@ from pmlsm_msgs_py.core import dds_profiles
 from pmlsm_msgs_py.runtime.domains import claim_domain
 from pmlsm_sim.commands.procs import reap
 from pmlsm_sim.faults.harness import Case, case_row
+from pmlsm_sim.faults.hijack import case_outside_hijack, case_process_hijack
 from pmlsm_sim.faults.isolation import (case_bad_messages, case_bad_parameters, case_far_future_state,
-                                        case_foreign_publisher, case_nan_burst_at_rest, case_outside_hijack,
-                                        case_process_hijack, case_second_run, case_spoofed_setpoint, case_startup_death)
+                                        case_foreign_publisher, case_nan_burst_at_rest, case_second_run,
+                                        case_spoofed_setpoint, case_startup_death)
 from pmlsm_sim.faults.stops import case_sigint, case_sigterm
 from pmlsm_sim.faults.supervision import (case_coordinator_killed, case_coordinator_stalled, case_following_error,
                                           case_identifier_lost, case_lockstep_timeout, case_soft_limits, case_watchdog)

@@ -69,6 +69,12 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
         reset_at = probe.sample
         reset = probe.call(topics.SIM_RESET_FAULTS)
         probe.wait_until(lambda: probe.fault('sim', 'axis2', 0), 5, 'the drive fault cleared')
+        # axis2's own latch too, in the order pmlsm reset takes (drives, axes, coordinator): the
+        # drive coasts at zero current from hold_samples to the watchdog, and a resumed axis2
+        # that takes a queued state of that stretch sees the error grown and latches a
+        # following error of its own (a fresh clone on 2026-12-25: |e| 10.3 mm at sample 722,
+        # the coordinator's release then refused and every axis held to the end).
+        axis_reset = probe.call(topics.axis_reset_faults_service('axis2'))
         time.sleep(0.2)
         release = probe.call(topics.COORDINATOR_RESET_FAULTS)
         rc = graph.wait(90)
@@ -85,7 +91,8 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
                'stop_distance_mm': distance * 1e3,
                'ramp_distance_mm': event['velocity_mps'] ** 2 / (2 * 50.0) * 1e3,
                'hold_after_samples': holds[0]['sample'] - event['sample'] if holds else None,
-               'reset': reset, 'hold_released': release, 'exit_codes': launch.get('exit_codes'),
+               'reset': reset, 'axis2_reset': axis_reset, 'hold_released': release,
+               'exit_codes': launch.get('exit_codes'),
                'axis2_answered': axis2.get('answered'), 'axis2_rejected': axis2.get('rejected_detail'),
                'watchdog_again_after_reset': len(after), 'faults_after_reset': after[:3],
                'reset_at_sample': reset_at, 'samples': sim.get('samples')}
@@ -94,7 +101,7 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
               'axis2 back under control after the reset (for 2 x the watchdog at least)': not after
               and reset_at + 2 * watchdog < int(sim.get('samples_run', 0)),
               'axis2 at rest within 200 ms': rest is not None and rest <= 200,
-              'others held': bool(holds), 'reset accepted': reset[0], 'hold released': release[0],
+              'others held': bool(holds), 'reset accepted': reset[0] and axis_reset[0], 'hold released': release[0],
               'launcher exit says the run status': exit_says_status(out, rc),
               'every node exit 0': all_zero(launch.get('exit_codes', {}))}
     summary = (f"SIGSTOP axis2 (standing) at sample {fired[0][1]}; watchdog ({watchdog}) fired after "
@@ -180,6 +187,59 @@ def case_following_error(out: Path, domain: int, other: int) -> dict:
     return case_row('following_error', 'lockstep', figures, checks, summary)
 
 
+def _rearm_every_axis(probe: Probe, timeout_s: float) -> dict[str, tuple[bool, str]]:
+    """Each axis's re-arm service called until it answers success or ``timeout_s`` passed."""
+    rearms = {}
+    for a in AXES:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            rearms[a] = probe.call(topics.axis_rearm_coupling_service(a))
+            if rearms[a][0] or time.monotonic() > deadline:
+                break
+            time.sleep(0.1)
+    return rearms
+
+
+def _stalled_row(out: Path, data: dict, timeout: int, stop_sample: int, resumed_at: int,
+                 before: dict[str, tuple[bool, str]], rearms: dict[str, tuple[bool, str]], rc: int) -> dict:
+    """The figures and checks of :func:`case_coordinator_stalled` from its run directory."""
+    summaries = {a: load_json(out / f'{a}_summary.json') for a in AXES}
+    # The stall's detection is the first loss at or after the SIGSTOP (a heavily loaded
+    # machine can make a healthy graph lag by more than the time-out before it; reported, and
+    # re-armed before the stall).
+    lost = {a: next((e for e in s.get('coordinator_lost', []) if e.get('sample', -1) >= stop_sample), {})
+            for a, s in summaries.items()}
+    early = {a: sum(1 for e in s.get('coordinator_lost', []) if e.get('sample', -1) < stop_sample)
+             for a, s in summaries.items()}
+    trace = sim_trace(out)
+    level = scenario_from_dict(data).make_reference().target((resumed_at - 10) * 1e-3)
+    err_um = float(np.abs(trace['position'][resumed_at - 10] - level).max() * 1e6)
+    figures = {'sigstop_at_sample': stop_sample, 'timeout_samples': timeout,
+               'detection_samples': {a: e.get('detection_samples') for a, e in lost.items()},
+               'detected_at_sample': {a: e.get('sample') for a, e in lost.items()},
+               'answered_uncoupled': {a: s.get('answered_uncoupled') for a, s in summaries.items()},
+               'max_abs_e_uncoupled_um': err_um, 'rearm': rearms,
+               'coupled_at_end': {a: s.get('coupled_at_end') for a, s in summaries.items()},
+               'lost_before_the_stall': early, 'rearmed_before_the_stall': before,
+               'lost_again_after_rearm': {a: len(s.get('coordinator_lost', [])) - 1 - early[a]
+                                          for a, s in summaries.items()}}
+    checks = {'every axis detected the stall': all(e.get('sample', -1) >= stop_sample for e in lost.values()),
+              # The axis needs the time-out in samples and as many states answered without a
+              # new setpoint: a sample the drives stepped without publishing (their timer
+              # overran) delays the detection by one (protocol.CouplingWatch).
+              'detection = time-out': all(timeout <= e.get('detection_samples', -1) <= timeout + 20
+                                          for e in lost.values()),
+              'tracked the step uncoupled (|e| < 20 um)': err_um < 20,
+              're-armed': all(r[0] for r in rearms.values()),
+              'launcher exit says the run status': exit_says_status(out, rc)}
+    summary = (f"SIGSTOP coordinator at sample {stop_sample}; axes detected after "
+               f"{sorted(set(figures['detection_samples'].values()))} samples (time-out {timeout}), answered "
+               f"{min(figures['answered_uncoupled'].values())}+ samples uncoupled, |e| {err_um:.0f} um after the "
+               f"uncoupled step; re-armed: {all(r[0] for r in rearms.values())} (uncoupled again later: "
+               f"{sum(v > 0 for v in figures['lost_again_after_rearm'].values())} of 3)")
+    return case_row('coordinator_stalled', 'realtime', figures, checks, summary)
+
+
 def case_coordinator_stalled(out: Path, domain: int, other: int) -> dict:
     """Real time: SIGSTOP the coordinator; every axis detects it and goes on uncoupled on its
     own reference (a 60 mm step happens meanwhile); SIGCONT; re-arm every axis.
@@ -222,54 +282,12 @@ def case_coordinator_stalled(out: Path, domain: int, other: int) -> dict:
         probe.wait_until(lambda: probe.sample > settled, 30, f'sample {settled} (a step done uncoupled)')
         resumed_at = probe.sample
         graph.kill('coordinator', signal.SIGCONT)
-        rearms = {}
-        for a in AXES:
-            deadline = time.monotonic() + 10
-            while True:
-                rearms[a] = probe.call(topics.axis_rearm_coupling_service(a))
-                if rearms[a][0] or time.monotonic() > deadline:
-                    break
-                time.sleep(0.1)
+        rearms = _rearm_every_axis(probe, 10.0)
         rc = graph.wait(90)
     finally:
         probe.close()
         graph.close()
-    summaries = {a: load_json(out / f'{a}_summary.json') for a in AXES}
-    stop_sample = fired[0][1]
-    # The stall's detection is the first loss at or after the SIGSTOP (a heavily loaded
-    # machine can make a healthy graph lag by more than the time-out before it; reported, and
-    # re-armed before the stall).
-    lost = {a: next((e for e in s.get('coordinator_lost', []) if e.get('sample', -1) >= stop_sample), {})
-            for a, s in summaries.items()}
-    early = {a: sum(1 for e in s.get('coordinator_lost', []) if e.get('sample', -1) < stop_sample)
-             for a, s in summaries.items()}
-    trace = sim_trace(out)
-    level = scenario_from_dict(data).make_reference().target((resumed_at - 10) * 1e-3)
-    err_um = float(np.abs(trace['position'][resumed_at - 10] - level).max() * 1e6)
-    figures = {'sigstop_at_sample': stop_sample, 'timeout_samples': timeout,
-               'detection_samples': {a: e.get('detection_samples') for a, e in lost.items()},
-               'detected_at_sample': {a: e.get('sample') for a, e in lost.items()},
-               'answered_uncoupled': {a: s.get('answered_uncoupled') for a, s in summaries.items()},
-               'max_abs_e_uncoupled_um': err_um, 'rearm': rearms,
-               'coupled_at_end': {a: s.get('coupled_at_end') for a, s in summaries.items()},
-               'lost_before_the_stall': early, 'rearmed_before_the_stall': before,
-               'lost_again_after_rearm': {a: len(s.get('coordinator_lost', [])) - 1 - early[a]
-                                          for a, s in summaries.items()}}
-    checks = {'every axis detected the stall': all(e.get('sample', -1) >= stop_sample for e in lost.values()),
-              # The axis needs the time-out in samples and as many states answered without a
-              # new setpoint: a sample the drives stepped without publishing (their timer
-              # overran) delays the detection by one (protocol.CouplingWatch).
-              'detection = time-out': all(timeout <= e.get('detection_samples', -1) <= timeout + 20
-                                          for e in lost.values()),
-              'tracked the step uncoupled (|e| < 20 um)': err_um < 20,
-              're-armed': all(r[0] for r in rearms.values()),
-              'launcher exit says the run status': exit_says_status(out, rc)}
-    summary = (f"SIGSTOP coordinator at sample {stop_sample}; axes detected after "
-               f"{sorted(set(figures['detection_samples'].values()))} samples (time-out {timeout}), answered "
-               f"{min(figures['answered_uncoupled'].values())}+ samples uncoupled, |e| {err_um:.0f} um after the "
-               f"uncoupled step; re-armed: {all(r[0] for r in rearms.values())} (uncoupled again later: "
-               f"{sum(v > 0 for v in figures['lost_again_after_rearm'].values())} of 3)")
-    return case_row('coordinator_stalled', 'realtime', figures, checks, summary)
+    return _stalled_row(out, data, timeout, fired[0][1], resumed_at, before, rearms, rc)
 
 
 def case_coordinator_killed(out: Path, domain: int, other: int) -> dict:

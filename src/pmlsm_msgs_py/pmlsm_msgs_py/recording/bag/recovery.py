@@ -7,6 +7,7 @@ import os
 import shutil
 import stat
 import struct
+from collections.abc import Callable
 from pathlib import Path
 
 from mcap.exceptions import EndOfFile, McapError
@@ -91,6 +92,35 @@ def _next_chunk(data: bytes | mmap.mmap, start: int) -> int | None:
     return None
 
 
+def _scan(path: Path, data: mmap.mmap, keep: Callable[[object], None], damaged: list[dict] | None) -> None:
+    """Every sound record of one mapped .mcap file to ``keep``, in order; what is left out
+    is said in ``damaged`` (see :func:`recover`)."""
+    pos = len(MCAP_MAGIC)
+    while pos + 9 <= len(data):
+        end = _framing(data, pos)
+        if end is None:           # the file ends inside this record, or its framing is damaged
+            resume = _next_chunk(data, pos + 1)
+            if resume is None:
+                break             # a recorder killed mid-write: keep what came before
+            if damaged is not None:
+                damaged.append({'file': str(path), 'offset': pos, 'length': resume - pos,
+                                'opcode': data[pos], 'why': 'damaged record framing; resumed at the '
+                                f'next sound chunk, byte {resume}'})
+            pos = resume
+            continue
+        try:
+            records = _records_of(data, pos, end)   # a damaged chunk costs its own messages only
+        except (McapError, EOFError, ValueError, KeyError, struct.error) as exc:
+            if damaged is not None:
+                damaged.append({'file': str(path), 'offset': pos, 'length': end - pos,
+                                'opcode': data[pos], 'why': f'{type(exc).__name__}: {exc}'})
+            pos = end
+            continue
+        for record in records:
+            keep(record)
+        pos = end
+
+
 def recover(path_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None,
             damaged: list[dict] | None = None) -> dict[str, int]:
     """Rewrite a bag whose recorder died (no summary, no metadata.yaml), or whose file took
@@ -141,30 +171,7 @@ def recover(path_dir: str | os.PathLike, out_dir: str | os.PathLike | None = Non
     try:
         for path in files:
             with open(path, 'rb') as stream, mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ) as data:
-                pos = len(MCAP_MAGIC)
-                while pos + 9 <= len(data):
-                    end = _framing(data, pos)
-                    if end is None:           # the file ends inside this record, or its framing is damaged
-                        resume = _next_chunk(data, pos + 1)
-                        if resume is None:
-                            break             # a recorder killed mid-write: keep what came before
-                        if damaged is not None:
-                            damaged.append({'file': str(path), 'offset': pos, 'length': resume - pos,
-                                            'opcode': data[pos], 'why': 'damaged record framing; resumed at the '
-                                            f'next sound chunk, byte {resume}'})
-                        pos = resume
-                        continue
-                    try:
-                        records = _records_of(data, pos, end)   # a damaged chunk costs its own messages only
-                    except (McapError, EOFError, ValueError, KeyError, struct.error) as exc:
-                        if damaged is not None:
-                            damaged.append({'file': str(path), 'offset': pos, 'length': end - pos,
-                                            'opcode': data[pos], 'why': f'{type(exc).__name__}: {exc}'})
-                        pos = end
-                        continue
-                    for record in records:
-                        keep(record)
-                    pos = end
+                _scan(path, data, keep, damaged)
     finally:
         writer.close()
     if not writer.message_count:
