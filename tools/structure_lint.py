@@ -54,10 +54,6 @@ SEALED: dict[str, tuple[str, ...]] = {
 #: 2026-12-25 every import cycle, layer break and undeferred import inside a function was
 #: gone; these long files and functions were left.
 PENDING: dict[tuple[str, str], int] = {
-    ('pmlsm_msgs_py/pmlsm_msgs_py/contract/views.py', 'file lines'): 661,
-    ('pmlsm_msgs_py/pmlsm_msgs_py/recording/tap.py', 'file lines'): 630,
-    ('pmlsm_msgs_py/pmlsm_msgs_py/runtime/intra.py', 'file lines'): 740,
-    ('pmlsm_msgs_py/pmlsm_msgs_py/runtime/realtime.py', 'file lines'): 768,
     ('pmlsm_sim/pmlsm_sim/sim_node.py', 'file lines'): 673,
 }
 

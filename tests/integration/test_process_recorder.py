@@ -139,7 +139,7 @@ def test_a_writer_given_its_usual_priority_while_it_starts_keeps_it(recorder):
     """run_as_usual (as close calls it) while the writer is still importing: the writer does
     not go back to idle once it has started (it did, and a close beside CPU hogs then waited
     for CPU time that never came)."""
-    from pmlsm_msgs_py.recording.tap import run_as_usual
+    from pmlsm_msgs_py.recording.writer_process import run_as_usual
     pid = recorder._process.pid
     assert run_as_usual(pid)                  # the constructor has just started it
     deadline = time.monotonic() + 20
@@ -198,7 +198,7 @@ def test_after_close_a_tap_records_nothing_and_writes_nowhere(recorder, tmp_path
 
 
 def test_the_writer_has_a_process_group_of_its_own_and_close_gives_every_thread_its_usual_priority(recorder):
-    from pmlsm_msgs_py.recording.tap import run_as_usual, run_when_idle
+    from pmlsm_msgs_py.recording.writer_process import run_as_usual, run_when_idle
     tap = recorder.tap(StandIn(JointState), '/state')
     _publish_states(tap, 10)
     recorder.send()

@@ -13,7 +13,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from pmlsm_msgs_py.contract import cdr
 from pmlsm_msgs_py.contract.cdr import cdr_end, wire_bytes, wire_bytes_of
-from pmlsm_msgs_py.recording.tap import _snapshot_or_serialise, type_name_of, wire_encoder
+from pmlsm_msgs_py.recording.tap import type_name_of
+from pmlsm_msgs_py.recording.writer_process import snapshot_or_serialise, wire_encoder
 from pmlsm_msgs_py.contract.views import (AxisFault, CoordinatorStatus, CurrentCommand, DriveState, Estimates,
                                           FaultReport, Setpoint)
 
@@ -157,13 +158,13 @@ def test_the_recorders_two_sides_agree_for_a_type_the_snapshot_refuses(monkeypat
     writer cuts them to the wire end: the same bytes as the snapshot path, padding aside."""
     from sensor_msgs.msg import JointState
     msg = DriveState(4_000_000, ['axis1'], np.array([0.5]), np.zeros(1), np.ones(1), 'r9').to_msg()
-    fast = wire_encoder(JointState)(_snapshot_or_serialise(JointState)(msg))
+    fast = wire_encoder(JointState)(snapshot_or_serialise(JointState)(msg))
 
     def refuse(cls):
         raise cdr.UnsupportedType('refused for the test')
-    monkeypatch.setattr('pmlsm_msgs_py.recording.tap.snapshot_of', refuse)
-    monkeypatch.setattr('pmlsm_msgs_py.recording.tap.encoder_of', refuse)
-    kept = _snapshot_or_serialise(JointState)(msg)
+    monkeypatch.setattr('pmlsm_msgs_py.recording.writer_process.snapshot_of', refuse)
+    monkeypatch.setattr('pmlsm_msgs_py.recording.writer_process.encoder_of', refuse)
+    kept = snapshot_or_serialise(JointState)(msg)
     assert isinstance(kept, bytes)
     slow = wire_encoder(JointState)(kept)
     assert len(slow) == len(fast) + (-len(fast)) % 4          # wire_bytes pads a cut to 4 bytes

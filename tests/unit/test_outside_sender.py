@@ -1,6 +1,7 @@
-"""The real-time graph's writer for readers outside the process (pmlsm_msgs_py.runtime.intra.OutsideSender):
-the newest message per topic, overwritten ones counted, written by a thread of its own, so a
-DDS write that blocks never delays a tick; and RclWriter's bytes as a real reader gets them."""
+"""The real-time graph's writer for readers outside the process
+(pmlsm_msgs_py.runtime.outside_sender.OutsideSender): the newest message per topic,
+overwritten ones counted, written by a thread of its own, so a DDS write that blocks never
+delays a tick; and RclWriter's bytes as a real reader gets them."""
 from __future__ import annotations
 
 import threading
@@ -12,7 +13,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Float64
 
 from pmlsm_msgs_py.runtime import realtime as rt
-from pmlsm_msgs_py.runtime.intra import IntraProcessBus, IntraProcessPublisher, OutsideSender, RclWriter, reusable
+from pmlsm_msgs_py.runtime.intra import IntraProcessBus, IntraProcessPublisher, reusable
+from pmlsm_msgs_py.runtime.outside_sender import OutsideSender, RclWriter
 
 KEEP_10 = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 

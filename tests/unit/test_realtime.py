@@ -12,58 +12,58 @@ import threading
 
 import pytest
 
-from pmlsm_msgs_py.runtime import realtime as rt
+from pmlsm_msgs_py.runtime import logrelay, realtime as rt, scheduling
 
 
 def test_cpu_lists_by_hand():
-    assert rt.parse_cpus('1') == (1,)
-    assert rt.parse_cpus('0,2') == (0, 2)
-    assert rt.parse_cpus('2-3,1') == (1, 2, 3)
-    assert rt.parse_cpus('all') == ()
+    assert scheduling.parse_cpus('1') == (1,)
+    assert scheduling.parse_cpus('0,2') == (0, 2)
+    assert scheduling.parse_cpus('2-3,1') == (1, 2, 3)
+    assert scheduling.parse_cpus('all') == ()
     for bad in ('', 'a', '1-', '3-1', '1;2', '-1', '\u00b2'):
-        with pytest.raises(rt.SchedulingError, match='--cpus'):
-            rt.parse_cpus(bad)
+        with pytest.raises(scheduling.SchedulingError, match='--cpus'):
+            scheduling.parse_cpus(bad)
 
 
 def test_requests_outside_the_allowed_range_name_the_option():
     for priority in (0, 100, -5):
-        with pytest.raises(rt.SchedulingError, match=r'--rt-priority .*1-99'):
-            rt.check_request(priority, None, [0, 1])
-    with pytest.raises(rt.SchedulingError, match=r'--cpus 7: .*no CPU 7'):
-        rt.check_request(50, (7,), [0, 1])
-    with pytest.raises(rt.SchedulingError, match='leaves no CPU for the rest'):
-        rt.check_request(50, (0, 1), [0, 1])
-    rt.check_request(1, (1,), [0, 1])
-    rt.check_request(99, None, [0])
+        with pytest.raises(scheduling.SchedulingError, match=r'--rt-priority .*1-99'):
+            scheduling.check_request(priority, None, [0, 1])
+    with pytest.raises(scheduling.SchedulingError, match=r'--cpus 7: .*no CPU 7'):
+        scheduling.check_request(50, (7,), [0, 1])
+    with pytest.raises(scheduling.SchedulingError, match='leaves no CPU for the rest'):
+        scheduling.check_request(50, (0, 1), [0, 1])
+    scheduling.check_request(1, (1,), [0, 1])
+    scheduling.check_request(99, None, [0])
 
 
 def test_the_environment_hands_the_request_to_node_processes():
     cpus = sorted(os.sched_getaffinity(0))
-    request = rt.RealtimeRequest(70, (cpus[-1],))
+    request = scheduling.RealtimeRequest(70, (cpus[-1],))
     env = request.environ()
-    assert env == {rt.ENV_PRIORITY: '70', rt.ENV_CPUS: str(cpus[-1])}
+    assert env == {scheduling.ENV_PRIORITY: '70', scheduling.ENV_CPUS: str(cpus[-1])}
     if len(cpus) >= 2:
-        assert rt.RealtimeRequest.from_environ(env) == request
-    assert rt.RealtimeRequest.from_environ({}) == rt.RealtimeRequest(rt.DEFAULT_PRIORITY, None)
-    with pytest.raises(rt.SchedulingError, match=rt.ENV_PRIORITY):
-        rt.RealtimeRequest.from_environ({rt.ENV_PRIORITY: 'high'})
-    with pytest.raises(rt.SchedulingError, match=rt.ENV_PRIORITY):
-        rt.RealtimeRequest.from_environ({rt.ENV_PRIORITY: '0'})
+        assert scheduling.RealtimeRequest.from_environ(env) == request
+    assert scheduling.RealtimeRequest.from_environ({}) == scheduling.RealtimeRequest(scheduling.DEFAULT_PRIORITY, None)
+    with pytest.raises(scheduling.SchedulingError, match=scheduling.ENV_PRIORITY):
+        scheduling.RealtimeRequest.from_environ({scheduling.ENV_PRIORITY: 'high'})
+    with pytest.raises(scheduling.SchedulingError, match=scheduling.ENV_PRIORITY):
+        scheduling.RealtimeRequest.from_environ({scheduling.ENV_PRIORITY: '0'})
     for bad in ('--5', '\u00b2'):
-        with pytest.raises(rt.SchedulingError, match=rt.ENV_PRIORITY):
-            rt.RealtimeRequest.from_environ({rt.ENV_PRIORITY: bad})
+        with pytest.raises(scheduling.SchedulingError, match=scheduling.ENV_PRIORITY):
+            scheduling.RealtimeRequest.from_environ({scheduling.ENV_PRIORITY: bad})
 
 
 def test_cpu_split():
-    default = rt.RealtimeRequest()
-    assert rt.split_cpus(default, [0, 1], composed=True) == ([1], [0])
-    assert rt.split_cpus(default, [0, 1, 2, 3], composed=True) == ([3], [0, 1, 2])
-    assert rt.split_cpus(default, [0], composed=True) == ([0], [0])          # one CPU: shared
-    assert rt.split_cpus(default, [0, 1], composed=False) == ([0, 1], [0, 1])   # a node process: not pinned
-    assert rt.split_cpus(rt.RealtimeRequest(50, (0,)), [0, 1], composed=True) == ([0], [1])
-    assert rt.split_cpus(rt.RealtimeRequest(50, ()), [0, 1], composed=True) == ([0, 1], [0, 1])   # all
-    assert rt.RealtimeRequest(50, ()).environ()[rt.ENV_CPUS] == 'all'
-    assert rt.RealtimeRequest.from_environ({rt.ENV_CPUS: 'all'}).cpus == ()
+    default = scheduling.RealtimeRequest()
+    assert scheduling.split_cpus(default, [0, 1], composed=True) == ([1], [0])
+    assert scheduling.split_cpus(default, [0, 1, 2, 3], composed=True) == ([3], [0, 1, 2])
+    assert scheduling.split_cpus(default, [0], composed=True) == ([0], [0])          # one CPU: shared
+    assert scheduling.split_cpus(default, [0, 1], composed=False) == ([0, 1], [0, 1])   # a node process: not pinned
+    assert scheduling.split_cpus(scheduling.RealtimeRequest(50, (0,)), [0, 1], composed=True) == ([0], [1])
+    assert scheduling.split_cpus(scheduling.RealtimeRequest(50, ()), [0, 1], composed=True) == ([0, 1], [0, 1])   # all
+    assert scheduling.RealtimeRequest(50, ()).environ()[scheduling.ENV_CPUS] == 'all'
+    assert scheduling.RealtimeRequest.from_environ({scheduling.ENV_CPUS: 'all'}).cpus == ()
 
 
 class FakeClock:
@@ -239,7 +239,7 @@ def test_a_line_rclpy_refuses_is_counted_and_the_relay_goes_on():
     class Refusing(FakeLogger):
         def info(self, message: str) -> None:
             raise ValueError('Requested logging filters cannot be changed between calls.')
-    relay = rt.LogRelay()
+    relay = logrelay.LogRelay()
     logger = Refusing()
     deferred = relay.wrap(logger)
     deferred.info('refused')
@@ -249,7 +249,7 @@ def test_a_line_rclpy_refuses_is_counted_and_the_relay_goes_on():
 
 
 def test_the_log_relay_writes_every_line_in_order_and_after_close_at_once():
-    relay = rt.LogRelay()
+    relay = logrelay.LogRelay()
     logger = FakeLogger()
     deferred = relay.wrap(logger)
     deferred.info('a')
@@ -274,7 +274,7 @@ def test_without_a_thread_the_relay_writes_in_the_loops_slack_and_a_late_line_wi
         def info(self, message: str) -> None:
             clock.ns += 40_000
             super().info(message)
-    relay = rt.LogRelay(threaded=False)
+    relay = logrelay.LogRelay(threaded=False)
     assert {t.name for t in threading.enumerate()} == before          # no thread of its own
     logger = Slow()
     deferred = relay.wrap(logger)
@@ -287,7 +287,7 @@ def test_without_a_thread_the_relay_writes_in_the_loops_slack_and_a_late_line_wi
     assert logger.lines == [('info', f'line {i}') for i in range(7)]
     relay.write_in_slack(0)                       # no slack, and line 7 has not waited LATE_NS
     assert len(logger.lines) == 7
-    clock.ns += rt.LogRelay.LATE_NS               # now it has: one line, no more
+    clock.ns += logrelay.LogRelay.LATE_NS               # now it has: one line, no more
     relay.write_in_slack(0)
     assert logger.lines[-1] == ('info', 'line 7') and len(logger.lines) == 8
     relay.close()                                 # the rest at once
@@ -296,12 +296,12 @@ def test_without_a_thread_the_relay_writes_in_the_loops_slack_and_a_late_line_wi
 
 _CHILD = r'''
 import json, os, resource, sys
-from pmlsm_msgs_py.runtime import realtime as rt
+from pmlsm_msgs_py.runtime import scheduling
 if os.geteuid() == 0:                 # root passes any RLIMIT_RTPRIO: become nobody, who may not
     os.setgid(65534); os.setuid(65534)
 resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
-got = rt.make_realtime(rt.RealtimeRequest(50, None), sorted(os.sched_getaffinity(0)), [])
-print(json.dumps({'got': got.as_dict(), 'line': rt.warning_line(got),
+got = scheduling.make_realtime(scheduling.RealtimeRequest(50, None), sorted(os.sched_getaffinity(0)), [])
+print(json.dumps({'got': got.as_dict(), 'line': scheduling.warning_line(got),
                   'policy': os.sched_getscheduler(0)}))
 '''
 
@@ -331,9 +331,9 @@ CAN_FIFO = _capable(23) and _capable(14)       # root in a container may have ne
 def test_where_permitted_the_control_thread_gets_sched_fifo_and_its_cpu():
     child = r'''
 import json, os
-from pmlsm_msgs_py.runtime import realtime as rt
+from pmlsm_msgs_py.runtime import scheduling
 cpus = sorted(os.sched_getaffinity(0))
-got = rt.make_realtime(rt.RealtimeRequest(42, None), cpus[-1:], cpus[:-1])
+got = scheduling.make_realtime(scheduling.RealtimeRequest(42, None), cpus[-1:], cpus[:-1])
 print(json.dumps({'got': got.as_dict(), 'policy': os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK,
                   'prio': os.sched_getparam(0).sched_priority, 'cpus': sorted(os.sched_getaffinity(0)),
                   'child': os.popen('python3 -c "import os; print(os.sched_getscheduler(0))"').read().strip()}))
@@ -490,7 +490,7 @@ def test_without_a_clock_python_keeps_collecting_and_a_cancel_hands_collection_b
 def test_steal_time_is_read_per_cpu_from_proc_stat_and_given_in_ms(tmp_path):
     """/proc/stat: user nice system idle iowait irq softirq steal ... per CPU; the steal
     column (8th) in USER_HZ ticks, hand-made here; lines without it are left out."""
-    from pmlsm_msgs_py.runtime.realtime import cpu_steal_ticks, steal_ms
+    from pmlsm_msgs_py.runtime.scheduling import cpu_steal_ticks, steal_ms
     stat = tmp_path / 'stat'
     stat.write_text('cpu  2065035 16593 399535 2520744 3303 0 9987 3269 0 0\n'
                     'cpu0 783529 7234 185337 1527080 471 0 6685 1664 0 0\n'
@@ -538,12 +538,12 @@ def test_a_helper_thread_runs_one_below_the_control_thread_on_the_other_cpus():
     cpus = sorted(os.sched_getaffinity(0))[:1]
     seen: dict[str, tuple] = {}
 
-    def helper(name: str, control: rt.Scheduling) -> None:
-        said = rt.take_helper_thread(control, cpus)
+    def helper(name: str, control: scheduling.Scheduling) -> None:
+        said = scheduling.take_helper_thread(control, cpus)
         seen[name] = (said, sorted(os.sched_getaffinity(0)), os.sched_getscheduler(0),
                       os.sched_getparam(0).sched_priority)
-    for name, control in (('other', rt.Scheduling(50)), ('fifo', rt.Scheduling(50, 'SCHED_FIFO', 50)),
-                          ('lowest', rt.Scheduling(1, 'SCHED_FIFO', 1))):
+    for name, control in (('other', scheduling.Scheduling(50)), ('fifo', scheduling.Scheduling(50, 'SCHED_FIFO', 50)),
+                          ('lowest', scheduling.Scheduling(1, 'SCHED_FIFO', 1))):
         t = threading.Thread(target=helper, args=(name, control))
         t.start()
         t.join(10)
@@ -560,8 +560,8 @@ def test_a_helper_thread_runs_one_below_the_control_thread_on_the_other_cpus():
 
 ARENA_CHILD = r'''
 import json, resource, sys
-from pmlsm_msgs_py.runtime import realtime as rt
-kept = rt.reserve_arenas(int(sys.argv[1])) if int(sys.argv[1]) else 0
+from pmlsm_msgs_py.runtime import realtime as rt, scheduling
+kept = scheduling.reserve_arenas(int(sys.argv[1])) if int(sys.argv[1]) else 0
 def chain(n):                      # small objects only (tuples and floats), no large array
     x = None
     for i in range(n):

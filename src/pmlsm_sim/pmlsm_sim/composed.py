@@ -20,7 +20,7 @@ from pmlsm_coordinator.coordinator_node import CoordinatorNode
 from pmlsm_identification.identifier_node import IdentifierNode
 from pmlsm_msgs_py.contract import topics
 from pmlsm_msgs_py.runtime.main import run_nodes
-from pmlsm_msgs_py.runtime.realtime import RealtimeRequest, SchedulingError
+from pmlsm_msgs_py.runtime.scheduling import RealtimeRequest, SchedulingError
 from pmlsm_sim.sim_node import SimNode
 
 

@@ -16,140 +16,18 @@ started without a run id sends and accepts only messages without one.
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pmlsm_msgs_py.core.errors import PmlsmError
-from pmlsm_msgs_py.core.protocol import MAX_AXES
-
-
-REFUSAL_KINDS = ('size', 'non_finite', 'magnitude', 'names', 'stamp', 'missing', 'value')
-
-
-class ContractError(PmlsmError, ValueError):
-    """A message does not satisfy the bench's contract; the message names the field.
-
-    ``kind`` is one of :data:`REFUSAL_KINDS` (what the nodes count refusals by)."""
-
-    def __init__(self, message: str, kind: str = 'value') -> None:
-        super().__init__(message)
-        self.kind = kind
-
-
-def stamp_to_ns(stamp: Time) -> int:
-    """Nanoseconds of a stamp; refuses negative seconds and nanoseconds outside [0, 1e9)."""
-    sec, nanosec = int(stamp.sec), int(stamp.nanosec)
-    if sec < 0 or not 0 <= nanosec < 1_000_000_000:
-        raise ContractError(f'header.stamp: {sec} s {nanosec} ns is not a time of the run', 'stamp')
-    return sec * 1_000_000_000 + nanosec
-
-
-_STAMP_END_NS = 2**31 * 1_000_000_000      # the first time a message's int32 seconds cannot carry, ns
-
-
-def _view_stamp(ns: object) -> int:
-    """A view's stamp, ns, checked as :func:`stamp_to_ns` checks a message's: a whole number,
-    not negative, and within what a message's int32 seconds can carry."""
-    if type(ns) is int and 0 <= ns < _STAMP_END_NS:          # the usual view: a plain int
-        return ns
-    if isinstance(ns, bool) or not isinstance(ns, (int, np.integer)) or not 0 <= int(ns) < _STAMP_END_NS:
-        raise ContractError(f'header.stamp: {ns!r} ns is not a time of the run', 'stamp')
-    return int(ns)
-
-
-def _names(field: str, names: object, required: int | None = None) -> list[str]:
-    """Non-empty, unique names (and exactly ``required`` of them if given), at most
-    :data:`MAX_AXES`."""
-    if hasattr(names, '__len__') and len(names) > MAX_AXES:
-        raise ContractError(f'{field}: {len(names)} names, at most {MAX_AXES}', 'size')
-    out = list(names)
-    if not out:
-        raise ContractError(f'{field}: no names', 'names')
-    if required is not None and len(out) != required:
-        raise ContractError(f'{field}: expected {required} names, got {len(out)}', 'names')
-    if any(not n for n in out) or len(set(out)) != len(out):
-        raise ContractError(f'{field}: names must be non-empty and unique, got {out!r}', 'names')
-    return out
-
-
-RUN_MARK = '@'
-
-
-def frame_id(name: str, run_id: str) -> str:
-    """``header.frame_id`` of a message: its ``name`` (axis, source or nothing) and the run."""
-    return f'{name}{RUN_MARK}{run_id}' if run_id else name
-
-
-def split_frame_id(value: str) -> tuple[str, str]:
-    """(name, run id) of a ``header.frame_id`` (see :func:`frame_id`)."""
-    name, _, run_id = value.partition(RUN_MARK)
-    return name, run_id
-
-
-def ns_to_stamp(ns: int) -> Time:
-    sec, nanosec = _stamp_fields(ns)
-    return Time(sec=sec, nanosec=nanosec)
-
-
-# -- wire snapshots ---------------------------------------------------------------------------
-# A view's ``wire_snapshot()`` is the flat tuple :func:`pmlsm_msgs_py.contract.cdr.snapshot_of` takes
-# from the message its ``to_msg()`` builds (the same values, in the order of the message's
-# fields), made from the view's own arrays without building that message: an in-process
-# recorder or viewer keeps it for the writer, which encodes the CDR (a composed real-time
-# run recorded spent 172 us of every 1 ms sample building rclpy messages only for the bag,
-# 2026-12-23). tests/unit/test_views_in_process.py checks every view's snapshot against its message's.
-
-def _stamp_fields(ns: int) -> tuple[int, int]:
-    return int(ns // 1_000_000_000), int(ns % 1_000_000_000)
-
-
-def _doubles(values: object) -> bytes:
-    """A float64[] field's snapshot: the raw doubles (as rclpy's array('d') holds them)."""
-    return np.ascontiguousarray(values, dtype=np.float64).tobytes()
-
-
-def _within(values: list[float], limit: float) -> bool:
-    """Whether every |x| <= limit (False for NaN, which fails every comparison)."""
-    for x in values:
-        if not abs(x) <= limit:
-            return False
-    return True
-
-
-SMALL = 32     # up to this many values the check runs in plain Python (numpy costs ~1.2 us per call)
-
-
-def _floats_within(values: tuple, limit: float) -> bool:
-    """Whether every value is a Python float with |x| <= limit: the values of a view made
-    in-process, checked without an array (anything else takes :func:`_finite`'s path)."""
-    for x in values:
-        if type(x) is not float or not abs(x) <= limit:
-            return False
-    return True
-
-
-def _finite(name: str, values: object, size: int | None = None, limit: float = 1e9) -> np.ndarray:
-    """Values as a float array, refusing wrong sizes, NaN, +-inf and |x| > limit."""
-    arr = np.array(values, dtype=float)
-    if arr.ndim != 1 or (size is not None and arr.size != size):
-        raise ContractError(f'{name}: expected {size} values, got {arr.size}', 'size')
-    if arr.size:
-        if arr.size <= SMALL and _within(arr.tolist(), limit):
-            return arr
-        peak = float(np.abs(arr).max())
-        if not peak <= limit:            # NaN fails every comparison
-            if not math.isfinite(peak) or not np.all(np.isfinite(arr)):
-                raise ContractError(f'{name}: non-finite value', 'non_finite')
-            raise ContractError(f'{name}: magnitude above {limit:g}', 'magnitude')
-    return arr
+from pmlsm_msgs_py.contract.fields import (ContractError, checked_names, doubles, finite_array,
+                                           floats_within, frame_id, ns_to_stamp, split_frame_id, stamp_fields,
+                                           stamp_to_ns, view_stamp)
 
 
 @dataclass
@@ -197,8 +75,8 @@ class DriveState:
 
     def wire_snapshot(self) -> tuple:
         """``snapshot_of(JointState)(self.to_msg())``, without the message (see above)."""
-        return (*_stamp_fields(self.stamp_ns), frame_id(stopped_name(self.stopped), self.run_id), tuple(self.names),
-                _doubles(self.position_m), _doubles(self.velocity_mps), _doubles(self.applied_thrust_N))
+        return (*stamp_fields(self.stamp_ns), frame_id(stopped_name(self.stopped), self.run_id), tuple(self.names),
+                doubles(self.position_m), doubles(self.velocity_mps), doubles(self.applied_thrust_N))
 
     POSITION_LIMIT_M = 10.0
     VELOCITY_LIMIT_MPS = 100.0
@@ -209,18 +87,18 @@ class DriveState:
         """The checked view of a message, or of a view handed over in-process (the same
         checks, on copies of its arrays; :func:`pmlsm_msgs_py.runtime.intra.publish_view`)."""
         if isinstance(msg, DriveState):
-            stamp, name, pos, vel, eff, run_id = (_view_stamp(msg.stamp_ns), msg.names, msg.position_m,
+            stamp, name, pos, vel, eff, run_id = (view_stamp(msg.stamp_ns), msg.names, msg.position_m,
                                                   msg.velocity_mps, msg.applied_thrust_N, msg.run_id)
             stopped = stopped_name(msg.stopped)
         else:
             stamp, name, pos, vel, eff = stamp_to_ns(msg.header.stamp), msg.name, msg.position, msg.velocity, msg.effort
             stopped, run_id = split_frame_id(msg.header.frame_id)
-        names = _names('name', name)
+        names = checked_names('name', name)
         n = len(names)
         return cls(stamp_ns=stamp, names=names,
-                   position_m=_finite('position', pos, n, cls.POSITION_LIMIT_M),
-                   velocity_mps=_finite('velocity', vel, n, cls.VELOCITY_LIMIT_MPS),
-                   applied_thrust_N=_finite('effort', eff, n, cls.THRUST_LIMIT_N),
+                   position_m=finite_array('position', pos, n, cls.POSITION_LIMIT_M),
+                   velocity_mps=finite_array('velocity', vel, n, cls.VELOCITY_LIMIT_MPS),
+                   applied_thrust_N=finite_array('effort', eff, n, cls.THRUST_LIMIT_N),
                    run_id=run_id, stopped=parse_stopped(stopped, names))
 
 
@@ -333,7 +211,7 @@ class CurrentCommand:
 
     def wire_snapshot(self) -> tuple:
         """``snapshot_of(Vector3Stamped)(self.to_msg())``, without the message."""
-        return (*_stamp_fields(self.stamp_ns), frame_id(self.axis, self.run_id), float(self.id_ref_A),
+        return (*stamp_fields(self.stamp_ns), frame_id(self.axis, self.run_id), float(self.id_ref_A),
                 float(self.iq_ref_A), float(self.thrust_N))
 
     @classmethod
@@ -343,14 +221,14 @@ class CurrentCommand:
         same checks)."""
         if isinstance(msg, CurrentCommand):
             values, (axis, run_id), stamp = (msg.id_ref_A, msg.iq_ref_A, msg.thrust_N), (msg.axis, msg.run_id), \
-                _view_stamp(msg.stamp_ns)
-            if _floats_within(values, 1e6) and abs(values[0]) <= peak_current_A and \
+                view_stamp(msg.stamp_ns)
+            if floats_within(values, 1e6) and abs(values[0]) <= peak_current_A and \
                     abs(values[1]) <= peak_current_A and axis:
                 return cls(stamp, axis, values[1], values[2], values[0], run_id)     # the usual command
         else:
             values, (axis, run_id) = [msg.vector.x, msg.vector.y, msg.vector.z], split_frame_id(msg.header.frame_id)
             stamp = stamp_to_ns(msg.header.stamp)
-        v = _finite('vector', values, 3, 1e6)
+        v = finite_array('vector', values, 3, 1e6)
         if abs(v[0]) > peak_current_A or abs(v[1]) > peak_current_A:
             raise ContractError(f'vector: |i_d*| or |i_q*| above the peak current {peak_current_A} A', 'magnitude')
         if not axis:
@@ -397,9 +275,9 @@ class Setpoint:
         """``snapshot_of(JointTrajectory)(self.to_msg())``, without the message (one point;
         time_from_start 0)."""
         n = len(self.names)
-        point = (_doubles(self.reference_m + self.compensation_m), _doubles([float(self.rate_mps)] * n),
-                 _doubles([float(self.accel_mps2)] * n), _doubles(self.compensation_m), 0, 0)
-        return (*_stamp_fields(self.stamp_ns), frame_id('', self.run_id), tuple(self.names), (point,))
+        point = (doubles(self.reference_m + self.compensation_m), doubles([float(self.rate_mps)] * n),
+                 doubles([float(self.accel_mps2)] * n), doubles(self.compensation_m), 0, 0)
+        return (*stamp_fields(self.stamp_ns), frame_id('', self.run_id), tuple(self.names), (point,))
 
     @classmethod
     def from_msg(cls, msg: 'JointTrajectory | Setpoint') -> 'Setpoint':
@@ -408,23 +286,23 @@ class Setpoint:
         and a malformed stamp. A view handed over in-process is read as its message would be
         (r + c_i as the message carries it, r = (r + c_0) - c_0), with the same checks."""
         if isinstance(msg, Setpoint):
-            names = _names('joint_names', msg.names)
+            names = checked_names('joint_names', msg.names)
             n = len(names)
             positions = msg.reference_m + msg.compensation_m
             efforts, rates, accels = msg.compensation_m, [float(msg.rate_mps)] * n, [float(msg.accel_mps2)] * n
-            stamp, run_id = _view_stamp(msg.stamp_ns), msg.run_id
+            stamp, run_id = view_stamp(msg.stamp_ns), msg.run_id
         else:
-            names = _names('joint_names', msg.joint_names)
+            names = checked_names('joint_names', msg.joint_names)
             n = len(names)
             if len(msg.points) != 1:
                 raise ContractError(f'points: exactly one point is required, got {len(msg.points)}', 'size')
             p = msg.points[0]
             positions, efforts, rates, accels = p.positions, p.effort, p.velocities, p.accelerations
             stamp, run_id = stamp_to_ns(msg.header.stamp), split_frame_id(msg.header.frame_id)[1]
-        pos = _finite('points[0].positions', positions, n, 10.0)
-        comp = _finite('points[0].effort', efforts, n, 1.0)
-        vel = _finite('points[0].velocities', rates, n, 100.0)
-        acc = _finite('points[0].accelerations', accels, n, 1e5)
+        pos = finite_array('points[0].positions', positions, n, 10.0)
+        comp = finite_array('points[0].effort', efforts, n, 1.0)
+        vel = finite_array('points[0].velocities', rates, n, 100.0)
+        acc = finite_array('points[0].accelerations', accels, n, 1e5)
         return cls(stamp, names, float(pos[0] - comp[0]), float(vel[0]), float(acc[0]), comp, run_id, pos)
 
 
@@ -459,9 +337,9 @@ class CoordinatorStatus:
 
     @classmethod
     def from_msg(cls, msg: JointState) -> 'CoordinatorStatus':
-        n = len(_names('name', msg.name))
-        return cls(stamp_to_ns(msg.header.stamp), list(msg.name), _finite('position', msg.position, n),
-                   _finite('velocity', msg.velocity, n), _finite('effort', msg.effort, n),
+        n = len(checked_names('name', msg.name))
+        return cls(stamp_to_ns(msg.header.stamp), list(msg.name), finite_array('position', msg.position, n),
+                   finite_array('velocity', msg.velocity, n), finite_array('effort', msg.effort, n),
                    split_frame_id(msg.header.frame_id)[1])
 
 
@@ -521,8 +399,8 @@ class Estimates:
 
     def wire_snapshot(self) -> tuple:
         """``snapshot_of(JointState)(self.to_msg())``, without the message."""
-        return (*_stamp_fields(self.stamp_ns), frame_id('', self.run_id), _estimate_names(tuple(self.names)),
-                _doubles(self.values()), b'', b'')
+        return (*stamp_fields(self.stamp_ns), frame_id('', self.run_id), _estimate_names(tuple(self.names)),
+                doubles(self.values()), b'', b'')
 
     @classmethod
     def from_msg(cls, msg: 'JointState | Estimates') -> 'Estimates':
@@ -530,7 +408,7 @@ class Estimates:
         (:meth:`values`), with the same checks."""
         k = len(ESTIMATE_FIELDS)
         if isinstance(msg, Estimates):
-            names = _names('name', msg.names)
+            names = checked_names('name', msg.names)
             quick = cls._view_quickly(msg, names)
             if quick is not None:
                 return quick
@@ -538,13 +416,13 @@ class Estimates:
                 flat = msg.values().ravel()
             except ValueError as exc:        # arrays of different lengths
                 raise ContractError(f'position: {exc}', 'size') from None
-            values = _finite('position', flat, len(names) * k, 1e9).reshape(-1, k)
-            stamp, run_id = _view_stamp(msg.stamp_ns), msg.run_id
+            values = finite_array('position', flat, len(names) * k, 1e9).reshape(-1, k)
+            stamp, run_id = view_stamp(msg.stamp_ns), msg.run_id
         else:
             if len(msg.name) == 0 or len(msg.name) % k:
                 raise ContractError(f'name: expected a multiple of {k} named values', 'names')
-            values = _finite('position', msg.position, len(msg.name), 1e9).reshape(-1, k)
-            names = _names('name', [n.rsplit('/', 1)[0] for n in msg.name[::k]])
+            values = finite_array('position', msg.position, len(msg.name), 1e9).reshape(-1, k)
+            names = checked_names('name', [n.rsplit('/', 1)[0] for n in msg.name[::k]])
             for i, axis in enumerate(names):
                 for j, f in enumerate(ESTIMATE_FIELDS):
                     if msg.name[i * k + j] != f'{axis}/{f}':
@@ -570,7 +448,7 @@ class Estimates:
         flat[np.isnan(flat)] = 0.0
         if flat.size and not float(np.abs(flat).max()) <= 1e9:
             raise ContractError('position: magnitude above 1e+09', 'magnitude')
-        return cls(_view_stamp(view.stamp_ns), names, flat[:4 * n].reshape(n, 4), flat[4 * n:5 * n],
+        return cls(view_stamp(view.stamp_ns), names, flat[:4 * n].reshape(n, 4), flat[4 * n:5 * n],
                    flat[5 * n:6 * n], flat[6 * n:7 * n], flat[7 * n:] > 0.5, view.run_id)
 
 
@@ -657,5 +535,5 @@ class FaultReport:
             except ValueError:
                 raise ContractError(f'status[{i}].values.sample: {values.get("sample")!r}', 'value') from None
             axes.append(AxisFault(st.hardware_id, level, code, sample, st.message))
-        _names('status[].hardware_id', [a.axis for a in axes])
+        checked_names('status[].hardware_id', [a.axis for a in axes])
         return cls(stamp_to_ns(msg.header.stamp), source, axes, run_id)

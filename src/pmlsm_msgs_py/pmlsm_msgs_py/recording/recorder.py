@@ -44,7 +44,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from pmlsm_msgs_py.core import dds_profiles
 from pmlsm_msgs_py.recording.bag import BagError, qos_profiles_yaml, schema_text
-from pmlsm_msgs_py.recording.tap import QueuedBag
+from pmlsm_msgs_py.recording.writer_process import QueuedBag
 from pmlsm_msgs_py.recording.types import RecorderError, adapt_qos_to_publishers, message_class, qos_to_dict
 
 __all__ = ['BagRecorder', 'RecorderError', 'adapt_qos_to_publishers', 'message_class',

@@ -23,7 +23,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from pmlsm_msgs_py.core.errors import PmlsmError
 from pmlsm_msgs_py.core.graph_params import MANAGED_ENV
-from pmlsm_msgs_py.runtime import intra, lifecycle, realtime as rt, writers
+from pmlsm_msgs_py.runtime import intra, lifecycle, scheduling, writers
 from pmlsm_msgs_py.runtime.parameters import check_overrides
 from pmlsm_msgs_py.runtime.spinning import ACK_TIMEOUT_S, make_executor, spin_realtime, spin_until, wait_until_delivered
 
@@ -71,7 +71,7 @@ def node_help(factories: Sequence[Callable[[], Node]], argv: Sequence[str]) -> s
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None, executor_kind: str = 'events',
               done: Callable[[Sequence[Node]], bool] | None = None, names: Sequence[str] | None = None,
               intra_process: bool = False, recorder: Callable[[], object] | None = None,
-              realtime_request: rt.RealtimeRequest | None = None, freeze: dict[int, float] | None = None,
+              realtime_request: scheduling.RealtimeRequest | None = None, freeze: dict[int, float] | None = None,
               shared_topics: Sequence[str] | None = None) -> int:
     """The Jazzy main(): init, build the nodes, spin, and always shut down cleanly.
 
@@ -123,7 +123,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
                     or (done is not None and done(proc.nodes)))
         if not stop and realtime and (realtime_request is not None or bus is None):
             spin_realtime(proc.executor, proc.nodes, until, bus,
-                          realtime_request or rt.RealtimeRequest.from_environ(), freeze)
+                          realtime_request or scheduling.RealtimeRequest.from_environ(), freeze)
         elif not stop:
             spin_until(proc.executor, until, bus=bus, watch=proc.nodes[0] if proc.nodes else None)
         status = max((getattr(n, 'exit_status', 0) for n in proc.nodes), default=0)
@@ -137,7 +137,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         # requested shutdown, not a failure.
         if rclpy.ok() and 'Unable to convert call argument' not in str(exc):
             raise
-    except rt.SchedulingError as exc:
+    except scheduling.SchedulingError as exc:
         print(f'error: {exc}', file=sys.stderr, flush=True)
         status = 2
     except (ValueError, ParameterException, lifecycle.LifecycleError) as exc:   # a bad parameter at start-up

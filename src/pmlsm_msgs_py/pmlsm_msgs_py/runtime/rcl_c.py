@@ -1,5 +1,6 @@
 """The few rcl and rcutils C structures this package hands to librcl through ctypes (Jazzy's
-layouts), for :class:`pmlsm_msgs_py.runtime.intra.RclWriter`, :class:`pmlsm_msgs_py.runtime.writers.RclTaker` and
+layouts), for :class:`pmlsm_msgs_py.runtime.outside_sender.RclWriter`,
+:class:`pmlsm_msgs_py.runtime.writers.RclTaker` and
 :class:`pmlsm_msgs_py.runtime.writer_services.CheckedService`."""
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Spinning the bench's nodes: the executor, the loop that interleaves it with the
 in-process bus, and the real-time loop (the control thread's policy, its CPUs and locked
-memory, :mod:`pmlsm_msgs_py.runtime.realtime`)."""
+memory, :mod:`pmlsm_msgs_py.runtime.scheduling`)."""
 from __future__ import annotations
 
 import os
@@ -16,7 +16,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
 
-from pmlsm_msgs_py.runtime import intra, realtime as rt
+from pmlsm_msgs_py.runtime import logrelay, outside_sender, realtime as rt, scheduling
 from pmlsm_msgs_py.runtime.intra import IntraProcessBus
 from pmlsm_msgs_py.runtime.watching import wall_timer
 
@@ -110,20 +110,20 @@ def _other_tasks() -> list[int]:
     return tids
 
 
-def take_realtime(nodes: Sequence[Node], request: rt.RealtimeRequest, control: Sequence[int],
+def take_realtime(nodes: Sequence[Node], request: scheduling.RealtimeRequest, control: Sequence[int],
                   others: Sequence[int], threaded_log: bool = True):
-    """Real time: every node logs through a :class:`~pmlsm_msgs_py.runtime.realtime.LogRelay`
+    """Real time: every node logs through a :class:`~pmlsm_msgs_py.runtime.logrelay.LogRelay`
     (``threaded_log``: from a thread of its own; else the caller gives its
     ``write_in_slack`` to the real-time loop), every
     other thread of the process (and its children) moves to the others' CPUs, and the
-    calling thread becomes the control thread (:func:`~pmlsm_msgs_py.runtime.realtime.make_realtime`).
+    calling thread becomes the control thread (:func:`~pmlsm_msgs_py.runtime.scheduling.make_realtime`).
     Returns (the relay, what was obtained); the obtained is handed to every node that has a
     ``scheduling`` attribute (the sim reports it), a warning line printed if something was
     refused."""
     # A control thread waiting for the interpreter (the log relay's Python, rclpy's caller
     # lookup) gets it within 0.2 ms instead of the default 5 ms.
     sys.setswitchinterval(0.0002)
-    relay = rt.LogRelay(threaded=threaded_log)
+    relay = logrelay.LogRelay(threaded=threaded_log)
     for node in nodes:
         deferred = relay.wrap(node.get_logger())
         node.get_logger = lambda deferred=deferred: deferred
@@ -132,8 +132,8 @@ def take_realtime(nodes: Sequence[Node], request: rt.RealtimeRequest, control: S
             os.sched_setaffinity(tid, set(others))
         except OSError:                  # a thread that ended meanwhile
             pass
-    got = rt.make_realtime(request, control, others)
-    line = rt.warning_line(got)
+    got = scheduling.make_realtime(request, control, others)
+    line = scheduling.warning_line(got)
     if line is not None:
         print(line, file=sys.stderr, flush=True)
     for node in nodes:
@@ -143,18 +143,18 @@ def take_realtime(nodes: Sequence[Node], request: rt.RealtimeRequest, control: S
 
 
 def spin_realtime(executor, nodes: Sequence[Node], done: Callable[[], bool], bus: IntraProcessBus | None,
-                  request: rt.RealtimeRequest, freeze: dict[int, float] | None = None) -> None:
+                  request: scheduling.RealtimeRequest, freeze: dict[int, float] | None = None) -> None:
     """Spin a real-time process until ``done()``: the calling thread becomes the control
     thread (:func:`take_realtime`). Composed (a ``bus``): it runs a
     :class:`~pmlsm_msgs_py.runtime.realtime.RealtimeLoop` (the drives' tick source: every node with a
     ``tick_source`` attribute gets it) that serves ``executor`` between samples. A node
     process of its own: it spins ``executor`` as :func:`spin_until` does."""
-    if bus is None and rt.ENV_PRIORITY not in os.environ:
+    if bus is None and scheduling.ENV_PRIORITY not in os.environ:
         # A node process of its own asks for real-time scheduling only when told to (the
         # launcher tells one process per node; a node split off a composed graph is not).
         spin_until(executor, done, watch=nodes[0] if nodes else None)
         return
-    control, others = rt.split_cpus(request, sorted(os.sched_getaffinity(0)), composed=bus is not None)
+    control, others = scheduling.split_cpus(request, sorted(os.sched_getaffinity(0)), composed=bus is not None)
     relay, got = take_realtime(nodes, request, control, others, threaded_log=bus is None)
     try:
         if bus is None:
@@ -163,10 +163,10 @@ def spin_realtime(executor, nodes: Sequence[Node], done: Callable[[], bool], bus
         # The log lines and the in-process recorder's (or viewer's) batches go out in the
         # samples' slack, on the control thread: no other Python thread runs beside it but
         # the writer of the messages for readers outside the process, which holds the
-        # interpreter lock only between its writes (intra.OutsideSender).
+        # interpreter lock only between its writes (outside_sender.OutsideSender).
         sender = getattr(bus.recorder, 'slack_sender', None)
-        bus.outside = intra.OutsideSender()
-        bus.outside.start(lambda: rt.take_helper_thread(got, others))
+        bus.outside = outside_sender.OutsideSender()
+        bus.outside.start(lambda: scheduling.take_helper_thread(got, others))
         loop = rt.RealtimeLoop(bus, lambda timeout_s: executor.spin_once(timeout_sec=timeout_s), freeze=freeze,
                                slack_work=[relay.write_in_slack, bus.outside.send_in_slack,
                                            *([sender()] if sender is not None else [])])

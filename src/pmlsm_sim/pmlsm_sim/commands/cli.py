@@ -29,7 +29,8 @@ import yaml
 
 from pmlsm_coordinator.coupling import STRATEGIES
 from pmlsm_msgs_py.recording.bag import BagError, recover
-from pmlsm_msgs_py.runtime.realtime import DEFAULT_PRIORITY, RealtimeRequest, SchedulingError, check_request, parse_cpus
+from pmlsm_msgs_py.runtime.scheduling import (DEFAULT_PRIORITY, RealtimeRequest, SchedulingError, check_request,
+                                              parse_cpus)
 from pmlsm_sim.bench import results
 from pmlsm_sim.bench.errors import InputError
 from pmlsm_sim.bench.outdir import default_out, prepare_out

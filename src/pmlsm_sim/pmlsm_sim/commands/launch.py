@@ -47,7 +47,7 @@ from pathlib import Path
 from pmlsm_msgs_py.core import dds_profiles
 from pmlsm_msgs_py.core.graph_params import KEY_ENV, MANAGED_ENV, new_run_key
 from pmlsm_msgs_py.runtime.domains import DomainBusy, RunLock, claim_domain, remove_run_key, write_run_key
-from pmlsm_msgs_py.runtime.realtime import RealtimeRequest
+from pmlsm_msgs_py.runtime.scheduling import RealtimeRequest
 from pmlsm_sim.bench import results
 from pmlsm_sim.bench.engine import RunResult
 from pmlsm_sim.bench.errors import LaunchError

@@ -8,7 +8,7 @@ the viewer process has not taken past the high water is dropped, never waited fo
 
 :func:`main` is the viewer process (``python -m pmlsm_sim.view.sink CONFIG``), at nice 10
 (:data:`.tap.VIEWER_NICE`, set by the tap when it starts the process): it encodes the CDR
-(:func:`pmlsm_msgs_py.recording.tap.wire_encoder`), streams it through the
+(:func:`pmlsm_msgs_py.recording.writer_process.wire_encoder`), streams it through the
 :class:`.bridge.FoxgloveBridge` and answers Foxglove's parameter requests through a ROS node
 of its own (the nodes' parameter services are not on the control path).
 """
@@ -28,7 +28,7 @@ from typing import Any
 import rclpy
 from rclpy.node import Node
 
-from pmlsm_msgs_py.recording.tap import wire_encoder
+from pmlsm_msgs_py.recording.writer_process import wire_encoder
 from pmlsm_msgs_py.recording.types import message_class
 from pmlsm_sim.view.bridge import FoxgloveBridge, describe_when_known
 

@@ -8,7 +8,8 @@ import subprocess
 import sys
 
 from pmlsm_msgs_py.contract import topics
-from pmlsm_msgs_py.recording.tap import Decimator, ProcessRecorder, run_as_usual
+from pmlsm_msgs_py.recording.tap import Decimator, ProcessRecorder
+from pmlsm_msgs_py.recording.writer_process import run_as_usual
 
 #: Where a viewer listens by default (loopback only: pass ``--host`` to serve a network).
 DEFAULT_HOST, DEFAULT_PORT = '127.0.0.1', 8765
