@@ -9,7 +9,7 @@
      too: with one `pmlsm topic hz /pmlsm/drive/state` beside a composed real-time run the
      graph missed 18-39 % of its deadlines and held every axis, against 0.07-0.18 % with it
      (2 runs each, 2026-12-21 19:35, doc/results.md). Set by
-     pmlsm_msgs_py.runtime.nodes.run_nodes for a composed process unless the user has a Fast DDS
+     pmlsm_msgs_py.runtime.main.run_nodes for a composed process unless the user has a Fast DDS
      profiles file of their own (pmlsm_msgs_py.runtime.intra finds out which holds). -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>

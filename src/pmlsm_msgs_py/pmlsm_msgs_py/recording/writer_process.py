@@ -182,7 +182,7 @@ def run_as_usual(pid: int) -> bool:
 
 
 def _writer_main(path: str, flush_interval_s: float, chunk_size: int) -> int:
-    """The bag writer of a :class:`ProcessRecorder` (``python -m pmlsm_msgs_py.recording.tap``): takes
+    """The bag writer of a :class:`ProcessRecorder` (``python -m pmlsm_msgs_py.recording.writer_process``): takes
     pickled batches from stdin until the ``None`` that ends them, or the pipe's end (the
     recording process died), finishes the bag either way, and prints its counts as JSON."""
     for sig in (signal.SIGINT, signal.SIGTERM):         # the recording process decides when to stop

@@ -28,7 +28,6 @@ from pathlib import Path
 import yaml
 
 from pmlsm_coordinator.coupling import STRATEGIES
-from pmlsm_msgs_py.recording.bag import BagError, recover
 from pmlsm_msgs_py.runtime.scheduling import (DEFAULT_PRIORITY, RealtimeRequest, SchedulingError, check_request,
                                               parse_cpus)
 from pmlsm_sim.bench import results
@@ -324,6 +323,7 @@ def _finite(value: object) -> object:
 
 
 def _cmd_recover(args: argparse.Namespace) -> int:
+    from pmlsm_msgs_py.recording.bag import BagError, recover  # deferred: the bag and mcap, for pmlsm recover only
     if args.out is not None:
         target = Path(args.out)
         if not args.out.strip() or (target.exists() and not target.is_dir()) or \

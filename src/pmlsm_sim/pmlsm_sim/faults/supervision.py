@@ -107,7 +107,7 @@ def case_watchdog(out: Path, domain: int, other: int) -> dict:
     summary = (f"SIGSTOP axis2 (standing) at sample {fired[0][1]}; watchdog ({watchdog}) fired after "
                f"{event['detection_samples']} samples; quick stop from {figures['speed_at_fault_mps']:.2f} m/s to rest "
                f"in {rest} ms over {distance * 1e3:.1f} mm; others held {figures['hold_after_samples']} samples "
-               f"later; reset + release ok: {reset[0] and release[0]}")
+               f"later; resets + release ok: {reset[0] and axis_reset[0] and release[0]}")
     return case_row('watchdog', 'realtime', figures, checks, summary)
 
 
