@@ -99,9 +99,26 @@ def findings(source: str) -> list[tuple[int, str, str]]:
     return out
 
 
+def ratchet(counts: Counter[tuple[str, str]], where: dict[tuple[str, str], list[str]],
+            pending: dict[tuple[str, str], int], owner: str) -> list[str]:
+    """The findings a pending list does not cover: every (file, rule) whose count is above its
+    entry in ``pending`` (the new findings listed), or below it (the entry to lower, so the
+    list only ever shrinks); ``owner`` names the file that holds the list."""
+    problems: list[str] = []
+    for key in sorted(set(counts) | set(pending)):
+        have, allowed = counts.get(key, 0), pending.get(key, 0)
+        if have > allowed:
+            problems.extend(where[key] if allowed == 0 else
+                            [f'{key[0]}: {key[1]}: {have} where {allowed} are pending (PENDING in '
+                             f'{owner}); the new one(s):'] + where[key])
+        elif have < allowed:
+            problems.append(f'{key[0]}: {key[1]}: {have} left where PENDING in {owner} says '
+                            f'{allowed}: lower it to {have}' + (' (remove the entry)' if have == 0 else ''))
+    return problems
+
+
 def check(roots: list[Path]) -> list[str]:
     """The problems in the ``.py`` files under ``roots``, as lines (none: clean)."""
-    problems: list[str] = []
     counts: Counter[tuple[str, str]] = Counter()
     where: dict[tuple[str, str], list[str]] = {}
     for root in roots:
@@ -113,16 +130,7 @@ def check(roots: list[Path]) -> list[str]:
                 weight = int(text.split()[0]) if rule.startswith('kernel ') else 1
                 counts[key] += weight
                 where.setdefault(key, []).append(f'{path}:{lineno}: {text}')
-    for key in sorted(set(counts) | set(PENDING)):
-        have, allowed = counts.get(key, 0), PENDING.get(key, 0)
-        if have > allowed:
-            problems.extend(where[key] if allowed == 0 else
-                            [f'{key[0]}: {key[1]}: {have} where {allowed} are pending (PENDING in '
-                             f'tools/contract_lint.py); the new one(s):'] + where[key])
-        elif have < allowed:
-            problems.append(f'{key[0]}: {key[1]}: {have} left where PENDING in tools/contract_lint.py says '
-                            f'{allowed}: lower it to {have}' + (' (remove the entry)' if have == 0 else ''))
-    return problems
+    return ratchet(counts, where, PENDING, 'tools/contract_lint.py')
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -33,6 +33,9 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))       # the lints beside this one
+from contract_lint import ratchet  # noqa: E402  (the pending list's rule, written once there)
+
 MAX_FILE_LINES = 600
 MAX_FUNCTION_LINES = 80
 DEFERRED = '# deferred:'
@@ -248,16 +251,7 @@ def check(src: Path) -> list[str]:
             key = (key_file, rule)
             counts[key] += weight
             where.setdefault(key, []).append(f'{module.path}:{lineno}: {text}')
-    for key in sorted(set(counts) | set(PENDING)):
-        have, allowed = counts.get(key, 0), PENDING.get(key, 0)
-        if have > allowed:
-            problems.extend(where[key] if allowed == 0 else
-                            [f'{key[0]}: {key[1]}: {have} where {allowed} are pending (PENDING in '
-                             f'tools/structure_lint.py):'] + where[key])
-        elif have < allowed:
-            problems.append(f'{key[0]}: {key[1]}: {have} left where PENDING in tools/structure_lint.py says '
-                            f'{allowed}: lower it to {have}' + (' (remove the entry)' if have == 0 else ''))
-    return problems
+    return problems + ratchet(counts, where, PENDING, 'tools/structure_lint.py')
 
 
 def main(argv: list[str] | None = None) -> int:
