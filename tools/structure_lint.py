@@ -39,6 +39,12 @@ from contract_lint import ratchet  # noqa: E402  (the pending list's rule, writt
 MAX_FILE_LINES = 600
 MAX_FUNCTION_LINES = 80
 DEFERRED = '# deferred:'
+#: Built-in error classes a project module raises only with a reason on the line (or the one
+#: before): every error the project raises for a caller derives from PmlsmError
+#: (pmlsm_msgs_py.core.errors); a built-in one is for a broken invariant of the code itself.
+BUILTIN = '# builtin:'
+BUILTIN_ERRORS = frozenset({'Exception', 'ValueError', 'RuntimeError', 'TypeError', 'KeyError', 'IndexError',
+                            'LookupError', 'OSError', 'AttributeError', 'AssertionError'})
 
 #: Layered packages: the subpackages in order; a module may import its own layer and those before it.
 LAYERS: dict[str, tuple[str, ...]] = {
@@ -57,7 +63,6 @@ SEALED: dict[str, tuple[str, ...]] = {
 #: 2026-12-25 every import cycle, layer break and undeferred import inside a function was
 #: gone; these long files and functions were left.
 PENDING: dict[tuple[str, str], int] = {
-    ('pmlsm_sim/pmlsm_sim/sim_node.py', 'file lines'): 673,
 }
 
 
@@ -213,10 +218,17 @@ def module_findings(module: Module) -> list[tuple[int, str, str, int]]:
     if len(module.lines) > MAX_FILE_LINES:
         out.append((1, 'file lines', f'{len(module.lines)} lines (at most {MAX_FILE_LINES})', len(module.lines)))
 
+    def marked(lineno: int, mark: str) -> bool:
+        return any(mark in module.lines[i - 1] for i in (lineno, lineno - 1) if 0 < i <= len(module.lines))
+
     def deferred(lineno: int) -> bool:
-        return any(DEFERRED in module.lines[i - 1] for i in (lineno, lineno - 1) if 0 < i <= len(module.lines))
+        return marked(lineno, DEFERRED)
 
     for node in ast.walk(module.tree):
+        if isinstance(node, ast.Raise) and isinstance(node.exc, ast.Call) and isinstance(node.exc.func, ast.Name) \
+                and node.exc.func.id in BUILTIN_ERRORS and not marked(node.lineno, BUILTIN):
+            out.append((node.lineno, 'built-in error', f'raise {node.exc.func.id}: a project error (one that derives '
+                        f'from PmlsmError), or say why it is built-in ({BUILTIN} ...)', 1))
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
             first = min([node.lineno, *(d.lineno for d in node.decorator_list)])
             length = _end(node) - first + 1

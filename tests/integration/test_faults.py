@@ -107,7 +107,7 @@ def test_drive_watchdog_quick_stops_a_silent_axis_at_speed(context, tmp_path):
     sim = _sim(context, tmp_path, 'realtime')
     controller = AxisController(axis_configs(PAPER_1S))
     _drive_sim(sim, controller, 400, {1: 15})
-    event = sim.fault_events[0]
+    event = sim.fault_log.events[0]
     v = sim.trace_true_v[:, 1]
     rest = next(k for k in range(event['sample'], 400) if np.all(np.abs(v[k:k + 20]) < 2e-3))
     distance = abs(sim.trace_true[rest, 1] - sim.trace_true[event['sample'], 1])
@@ -141,8 +141,8 @@ def test_a_late_tick_steps_every_sample_whose_slot_passed_and_counts_each_as_mis
     sim = _sim(context, tmp_path, 'realtime')
     controller = AxisController(axis_configs(PAPER_1S))
     _drive_sim(sim, controller, 30, {})
-    before = (sim.sample, sim.deadline_misses, sim.timer_ticks)
-    published = sim.state_pub.get_subscription_count() >= 0 and len(sim.fault_events)
+    before = (sim.sample, sim.deadlines.deadline_misses, sim.deadlines.timer_ticks)
+    published = sim.state_pub.get_subscription_count() >= 0 and len(sim.fault_log.events)
     sim.clock_offset_ns = 11 * PERIOD                # the next tick comes 12 periods after the last
     k = sim.sample
     y = sim.trace_y[k]
@@ -150,14 +150,14 @@ def test_a_late_tick_steps_every_sample_whose_slot_passed_and_counts_each_as_mis
     for i, name in enumerate(AXES):
         sim.on_command(i, CurrentCommand(k * PERIOD, name, float(iq[i]), float(50 * iq[i])).to_msg())
     sim.on_realtime_tick()
-    print(f'late tick: samples {before[0]} -> {sim.sample}, misses {before[1]} -> {sim.deadline_misses}, '
-          f'overrun periods {sim.overrun_periods}, '
-          f'faults {[(e["axis"], e["code"], e["sample"]) for e in sim.fault_events]}')
-    assert sim.sample == before[0] + 12 and sim.timer_ticks == before[2] + 1
-    assert sim.overrun_periods == 11 and sim.deadline_misses == before[1] + 11
+    print(f'late tick: samples {before[0]} -> {sim.sample}, misses {before[1]} -> {sim.deadlines.deadline_misses}, '
+          f'overrun periods {sim.deadlines.overrun_periods}, '
+          f'faults {[(e["axis"], e["code"], e["sample"]) for e in sim.fault_log.events]}')
+    assert sim.sample == before[0] + 12 and sim.deadlines.timer_ticks == before[2] + 1
+    assert sim.deadlines.overrun_periods == 11 and sim.deadlines.deadline_misses == before[1] + 11
     assert np.all(sim.trace_y[k + 1:k + 13] != 0.0)          # every passed sample was measured
-    assert [e['code'] for e in sim.fault_events[published:]] == ['watchdog'] * 3
-    assert all(e['sample'] == k + 6 for e in sim.fault_events[published:])   # 6 samples after the command
+    assert [e['code'] for e in sim.fault_log.events[published:]] == ['watchdog'] * 3
+    assert all(e['sample'] == k + 6 for e in sim.fault_log.events[published:])   # 6 samples after the command
     sim.destroy_node()
 
 
@@ -167,7 +167,7 @@ def test_lockstep_sim_does_not_hang_on_a_silent_axis(context, tmp_path):
     sim = _sim(context, tmp_path, 'lockstep', lockstep_timeout_s=0.2)
     controller = AxisController(axis_configs(PAPER_1S))
     _drive_sim(sim, controller, 300, {1: 15}, wait_s=0.25)
-    event = sim.fault_events[0]
+    event = sim.fault_log.events[0]
     print(f"lockstep time-out {sim.lockstep_timeout_s} s: axis2 faulted at sample {event['sample']} after "
           f"{event['waited_s']:.2f} s, {abs(event['velocity_mps']):.2f} m/s; run at sample {sim.sample}")
     assert (event['axis'], event['code'], event['sample']) == ('axis2', 'lockstep_timeout', 15)
@@ -202,11 +202,11 @@ def test_the_lockstep_wait_starts_once_the_state_is_out(context, tmp_path):
     _drive_sim(sim, controller, 15, {})
     assert sim.sample == 15 and len(sim.state_pub.messages) == 15
     sim.on_lockstep_check()                 # the axes have not answered 15 yet: they just got it
-    assert sim.fault_events == []
+    assert sim.fault_log.events == []
     _drive_sim(sim, controller, 50, {})
     slowest = sim.summary(1.0)['slowest_state_publish']
-    print(f'slowest state publish: {slowest}; faults {sim.fault_events}')
-    assert sim.sample == 65 and sim.fault_events == []
+    print(f'slowest state publish: {slowest}; faults {sim.fault_log.events}')
+    assert sim.sample == 65 and sim.fault_log.events == []
     assert slowest['sample'] == 15 and 300 <= slowest['ms'] < 1000
     sim.destroy_node()
 

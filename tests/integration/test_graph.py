@@ -322,7 +322,7 @@ def test_a_forged_ok_in_the_drives_name_is_replaced_by_their_own_report_within_a
     from std_srvs.srv import Trigger
 
     from pmlsm_msgs_py.contract.views import AxisFault, FaultReport
-    from pmlsm_sim.sim_node import LATCHED_REPORT_SAMPLES
+    from pmlsm_sim.drive_side.node import LATCHED_REPORT_SAMPLES
     axes = ['axis1', 'axis2', 'axis3']
     graph = InProcessGraph(write_params(tmp_path, SCENARIO, 1.0), axes, ros_domain, intra_process=True)
     try:
@@ -434,8 +434,8 @@ def test_an_axis_its_drive_stopped_off_the_others_is_held_where_it_stops_and_rej
     rate = np.abs(np.diff(off)) / sc.sample_time_s
     print(f"hold {hold}: axis2 {off[release] * 1e3:.2f} mm off at the release; |d off/dt| max "
           f"{rate[reset:release].max():.3f} m/s between the reset and the release, {rate[release:].max():.3f} m/s "
-          f"after it; faults {[e['code'] for e in sim.fault_events]}")
-    assert [e['code'] for e in sim.fault_events] == ['watchdog']           # nothing faulted again
+          f"after it; faults {[e['code'] for e in sim.fault_log.events]}")
+    assert [e['code'] for e in sim.fault_log.events] == ['watchdog']           # nothing faulted again
     assert abs(off[release]) > 0.005, 'the test needs axis2 stopped off the others'
     assert abs(hold['rejoin_offsets_m'][1]) == pytest.approx(abs(off[release]), abs=2e-3)
     # the reset did not send it back to where the hold began (that step was 0.32 m/s here;
@@ -977,7 +977,7 @@ def test_a_lockstep_axis_left_behind_by_the_sim_rejoins_once_its_drive_stopped(t
                 sub.callback = losing
         graph.spin_until_finished(60.0)
         assert lost == list(range(100, 111))
-        assert [(e['axis'], e['code'], e['sample']) for e in graph.sim.fault_events] == [
+        assert [(e['axis'], e['code'], e['sample']) for e in graph.sim.fault_log.events] == [
             ('axis2', 'lockstep_timeout', 100)]
         # Every sample axis2 did not answer was skipped by a rejoin: the first at 111 (11
         # skipped); a coupled axis2 may wait for a setpoint the coordinator sent while axis2
@@ -1031,7 +1031,7 @@ def test_a_lost_drive_state_is_skipped_by_every_lockstep_receiver(tmp_path, ros_
         assert axis2.answered == 500 - 1 and all(a.answered == 500 for a in graph.axes if a is not axis2)
         for node in summaries.values():
             assert node.rejected_detail.get('future', 0) == 0, (node.get_name(), dict(node.rejected_detail))
-        assert [(e['axis'], e['code'], e['sample']) for e in graph.sim.fault_events] == [
+        assert [(e['axis'], e['code'], e['sample']) for e in graph.sim.fault_log.events] == [
             ('axis2', 'lockstep_timeout', 100)]
         assert all(a.coupled and not a.lost_events for a in graph.axes), [a.lost_events for a in graph.axes]
         assert graph.coordinator.identifier_events == [], graph.coordinator.identifier_events

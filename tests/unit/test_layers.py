@@ -147,3 +147,17 @@ def test_the_engine_commands_load_no_ros():
     command that talks to a graph (an import deferred in the command's function)."""
     loaded = imported_by('pmlsm_sim.commands.cli')
     assert not loaded & set(ROS), sorted(loaded & set(ROS))
+
+
+def test_drive_side_loads_no_simulation():
+    """The drive side (:mod:`pmlsm_sim.drive_side`: its node, faults, deadlines and the
+    ``Drives`` protocol) runs over any drives, so it loads none of the simulated cabinet and
+    no controller: a bridge to real drives builds on it without the plant."""
+    code = ('import json, sys; import pmlsm_sim.drive_side.node; '
+            'print(json.dumps(sorted(m for m in sys.modules if m.startswith("pmlsm"))))')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True, timeout=120)
+    loaded = set(json.loads(out.stdout))
+    simulation = {f'pmlsm_sim.{m}' for m in ('plant', 'drives', 'cabinet', 'encoder', 'loads', 'motors', 'sim_node')}
+    assert not loaded & simulation, sorted(loaded & simulation)
+    assert not {m for m in loaded if m.split('.')[0] in CONTROLLERS or m.startswith('pmlsm_sim.bench')}
+    assert 'pmlsm_sim.drive_side.node' in loaded      # the check saw the module itself

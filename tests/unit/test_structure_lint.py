@@ -99,6 +99,27 @@ def test_an_import_inside_a_function_needs_its_reason(tmp_path, rules):
     assert len(problems) == 1 and 'import json inside f' in problems[0]
 
 
+def test_a_built_in_error_needs_its_reason_and_a_project_error_none(tmp_path, rules):
+    src = tree(tmp_path, {'pkg/a.py': '''
+        class PkgError(Exception):
+            pass
+
+        def f(x):
+            if x == 1:
+                raise ValueError(f'x = {x}: refused')
+            if x == 2:
+                # builtin: a call out of order by the code itself
+                raise RuntimeError('out of order')
+            if x == 3:
+                raise TypeError('no')  # builtin: as above
+            if x == 4:
+                raise PkgError('a project error')
+            raise NotImplementedError
+        '''})
+    problems = rules.check(src)
+    assert len(problems) == 1 and 'raise ValueError: a project error' in problems[0], problems
+
+
 def test_long_files_and_functions_are_found(tmp_path, rules):
     body = ''.join(f'    x{i} = {i}\n' for i in range(80))
     src = tree(tmp_path, {'pkg/a.py': f'def short():\n    pass\n\n\ndef long():\n{body}',

@@ -33,7 +33,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from ._checks import check_dt, declared_per_axis, nominal_friction_field, nominal_mass_field
-from .errors import AxisConfigError
+from .errors import AxisConfigError, AxisInputError
 from .estimation import EncoderVelocityEstimator
 from .kernels import CAPPED, CLAMPED, NEW_FAULT, AxisConstants, AxisParameters, AxisState, axis_sample, fields_of
 from .observer import ExtendedStateObserver, ObserverConfig
@@ -48,10 +48,6 @@ from .smc import SlidingModeController, SmcGains
 GainsT = TypeVar('GainsT', SmcGains, PidGains)
 
 CONTROLLERS = ('smc', 'pid')
-
-
-class AxisInputError(PmlsmError, ValueError):
-    """A sample given to the position loop is not finite or has the wrong shape."""
 
 
 @dataclass(frozen=True)

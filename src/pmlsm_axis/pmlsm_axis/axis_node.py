@@ -79,6 +79,7 @@ from .axis import AxisConfig, AxisController, AxisInputError
 from .pid import PidGains
 from .smc import SmcGains
 from .stability import loop_problem
+from pmlsm_axis.errors import AxisConfigError
 
 
 def warm_up_axis(config: AxisConfig, dt: float) -> None:
@@ -126,7 +127,7 @@ class AxisNode(GraphNode):
                                               for group, cls in axis_groups.items()})
         problem = loop_problem(self.config, self.sample_time_s)
         if problem:
-            raise ValueError(f'{self.axis}: the {self.config.controller} gains are refused: {problem}')
+            raise AxisConfigError(f'{self.axis}: the {self.config.controller} gains are refused: {problem}')
         self.controller = AxisController([self.config])
         self.controller.prepare(self.sample_time_s, REALTIME_WINDOW_SAMPLES)
         warm_up_axis(self.config, self.sample_time_s)
@@ -233,7 +234,7 @@ class AxisNode(GraphNode):
         if problem:
             given = ', '.join(f'{group}.{k} = {v!r}' for group, values in (('smc', smc), ('pid', pid))
                               for k, v in values.items())
-            raise ValueError(f'{given}: refused, the gains stay as they were: {problem}')
+            raise AxisConfigError(f'{given}: refused, the gains stay as they were: {problem}')
         self.controller.retune([config])          # keeps the estimators, integral states and supervision
         self.config = config
         self.get_logger().info(f'gains changed: {smc or pid}')

@@ -30,6 +30,7 @@ import numpy as np
 from .axis import AxisConfig, AxisController
 from .kernels import (AxisConstants, AxisInputs, AxisOutputs, AxisParameters, AxisState, axis_sample_records,
                       constants_after_sample)
+from .errors import AxisInputError
 
 __all__ = ['GROWTH', 'HORIZON_S', 'RINGING_CROSSINGS', 'RINGING_SHRINK', 'SETTLED_SHARE', 'STEP_M', 'loop_problem',
            'verdict']
@@ -114,7 +115,7 @@ def verdict(errors: np.ndarray, dt: float, mass_kg: float) -> str | None:
     (settled, or slow without growing or ringing) or what is wrong, with the figures."""
     samples = len(errors)
     if samples < 8:
-        raise ValueError(f'verdict: {samples} samples; a step response of at least 8 is needed (quarters of 2)')
+        raise AxisInputError(f'verdict: {samples} samples; a step response of at least 8 is needed (quarters of 2)')
     quarter = samples // 4
     tail = float(np.abs(errors[-quarter:]).max())            # the last quarter
     mid = float(np.abs(errors[quarter:2 * quarter]).max())    # the second

@@ -67,6 +67,7 @@ from .coupling import STRATEGIES, Coordinator, CoordinatorConfig, coordinated_re
 from .profile import REJOIN_ACCEL_FRACTION, REJOIN_SPEED_MPS, RejoinOffsets, rejoin, target_position
 from . import reference_kernels
 from .reference import reference_fields, reference_from
+from pmlsm_coordinator.errors import CoordinatorConfigError
 
 
 class CoordinatorNode(GraphNode):
@@ -110,7 +111,7 @@ class CoordinatorNode(GraphNode):
         config = CoordinatorConfig(strategy=strategy, **{group: config_from_parameters(self, group, cls)
                                                          for group, cls in coordinator_groups.items()})
         if len(nominal_mass) != n or len(nominal_friction) != n or len(force_limit) != n:
-            raise ValueError(f'nominal_mass_kg, nominal_friction_Nspm, force_limit_N: need {n} values each '
+            raise CoordinatorConfigError(f'nominal_mass_kg, nominal_friction_Nspm, force_limit_N: need {n} values each '
                              '(one per axis)')
         self.coordinator = Coordinator(config, np.array(nominal_mass), np.array(nominal_friction),
                                        np.array(force_limit))

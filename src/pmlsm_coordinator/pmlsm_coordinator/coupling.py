@@ -55,6 +55,7 @@ from .errors import CoordinatorConfigError
 from .fuzzy import FuzzyScheduleConfig, MamdaniGainSchedule, schedule_scaling
 from .profile import SyncConfig, SynchronisedReference, sync_acceleration
 from .reference import Reference
+from .errors import CoordinatorInputError
 
 STRATEGIES = ('parallel', 'master-slave', 'acc', 'vgacc')
 
@@ -242,8 +243,8 @@ class Coordinator:
                   np.ascontiguousarray(converged, dtype=np.bool_))
         if values[0].shape != (self.n_axes,) or values[1].shape != (self.n_axes,) or \
                 values[2].shape != (self.n_axes,):
-            raise ValueError(f'mass_kg, friction_Nspm, converged: expected {self.n_axes} values each, got shapes '
-                             f'{[v.shape for v in values]}')
+            raise CoordinatorInputError(f'mass_kg, friction_Nspm, converged: expected {self.n_axes} values each, got '
+                                        f'shapes {[v.shape for v in values]}')
         return values
 
     def reset(self) -> None:
@@ -345,7 +346,7 @@ class Coordinator:
         n = self.n_axes
         position = np.ascontiguousarray(position_m, dtype=np.float64)
         if position.shape != (n,):
-            raise ValueError(f'position_m: expected {n} values, got shape {position.shape}')
+            raise CoordinatorInputError(f'position_m: expected {n} values, got shape {position.shape}')
         errors, sync, gains, comp = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
         if strategy in ('parallel', 'master-slave'):
             kernels.compensate_plain(strategy == 'master-slave', float(reference_m), position, errors, sync, comp)

@@ -54,6 +54,7 @@ from .errors import IdentificationConfigError
 from .kernels import (NOT_FINITE, VEC_FRICTION, VEC_MASS, IdentifierBlocks, IdentifierConstants, arx_of, state_of,
                       take_sample)
 from .rls import RecursiveLeastSquares
+from .errors import IdentificationInputError
 
 
 @dataclass(frozen=True)
@@ -192,10 +193,10 @@ class MoverIdentifier:
         y = np.ascontiguousarray(position_m, dtype=np.float64)
         force = np.ascontiguousarray(force_N, dtype=np.float64)
         if y.shape != (self.n_axes,) or force.shape != (self.n_axes,):
-            raise ValueError('position_m and force_N must be finite arrays of one value per axis')
+            raise IdentificationInputError('position_m and force_N must be finite arrays of one value per axis')
         flags = take_sample(y, force, self._constant_fields, self._block_fields)
         if flags == NOT_FINITE:
-            raise ValueError('position_m and force_N must be finite arrays of one value per axis')
+            raise IdentificationInputError('position_m and force_N must be finite arrays of one value per axis')
         if not flags:
             return self._none_updated
         return s.learning.copy()

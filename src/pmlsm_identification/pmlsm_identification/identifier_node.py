@@ -32,6 +32,7 @@ from pmlsm_msgs_py.runtime.main import run_nodes, write_summary
 from pmlsm_msgs_py.contract.views import ERROR, OK, AxisFault, ContractError, Estimates, FaultReport, decode_state
 
 from .identifier import IdentifierConfig, MoverIdentifier
+from pmlsm_identification.errors import IdentificationConfigError
 
 
 class IdentifierNode(GraphNode):
@@ -52,7 +53,8 @@ class IdentifierNode(GraphNode):
         declare_config(self, 'identification', IdentifierConfig())
         config = config_from_parameters(self, 'identification', IdentifierConfig)
         if len(nominal_mass) != n or len(nominal_friction) != n:
-            raise ValueError(f'nominal_mass_kg, nominal_friction_Nspm: need {n} values each (one per axis)')
+            raise IdentificationConfigError(f'nominal_mass_kg, nominal_friction_Nspm: need {n} values each (one per '
+                                            'axis)')
         self.identifier = MoverIdentifier(n, config, np.array(nominal_mass), np.array(nominal_friction))
         # Load the numba kernels on a throwaway identifier, so the first sample is not late.
         warm = MoverIdentifier(n, config, np.array(nominal_mass), np.array(nominal_friction))

@@ -31,6 +31,7 @@ import math
 import numpy as np
 
 from .kernels import arx_rows, physical_rows
+from .errors import IdentificationInputError
 
 def arx_from_physical(mass_kg: np.ndarray, friction_Nspm: np.ndarray, stiffness_Npm: np.ndarray | float,
                       ts: float) -> np.ndarray:
@@ -66,7 +67,7 @@ def physical_from_arx(theta: np.ndarray, ts: float,
     """
     theta = np.asarray(theta, dtype=np.float64)
     if theta.ndim == 0 or theta.shape[-1] != 4:
-        raise ValueError(f'theta: expected shape (..., 4) of [a1, a2, b0, b1], got {theta.shape}')
+        raise IdentificationInputError(f'theta: expected shape (..., 4) of [a1, a2, b0, b1], got {theta.shape}')
     shape = theta.shape[:-1]
     rows = np.ascontiguousarray(theta).reshape(-1, 4)
     n = rows.shape[0]

@@ -230,6 +230,7 @@ class SimulatedDrives:
         the sample after the stepped ones (its step done, the trip not yet latched)."""
         k = self._compiled_from
         if k is None:
+            # builtin: a call out of order by the engine's own code
             raise RuntimeError('end_compiled without begin_compiled')
         self._compiled_from = None
         self.sample = k + stepped
@@ -261,6 +262,7 @@ class SimulatedDrives:
         Faulted drives ignore their command and apply their quick-stop ramp instead
         (``applied_iq_A`` says what was applied)."""
         if self.sample >= self.n_samples:
+            # builtin: a step past the run its owner made it for, as indexing past an array
             raise IndexError(f'sample {self.sample} is past the end of the run ({self.n_samples} samples)')
         self._step(iq_ref_A, self.loads.force_N(self.sample))
         self.sample += 1

@@ -269,6 +269,7 @@ def _value_end(kind: Any, value: Any, pos: int) -> int:
         for item in value:
             pos = _value_end(element, item, pos)
         return pos
+    # builtin: a type kind the codec is not written for (an IDL construct no ROS message of the graph uses)
     raise TypeError(f'CDR size of {kind!r} not known')
 
 
@@ -313,6 +314,7 @@ def _element_plan(kind: Any) -> tuple:
     if isinstance(kind, d.BasicType):
         return (_PRIM, _PRIMITIVE_SIZE[kind.typename])
     if isinstance(kind, d.AbstractWString):
+        # builtin: as above: no message of the graph has a wide string
         raise TypeError('wide strings: the bytes-only cut is not verified for them')
     if isinstance(kind, d.AbstractString):
         return (_STRING,)
@@ -327,6 +329,7 @@ def _element_plan(kind: Any) -> tuple:
             return (_SEQ_PRIM, size) if sequence else (_ARRAY_PRIM, size, kind.size)
         inner = _element_plan(element)
         return (_SEQ_ITEMS, inner) if sequence else (_ARRAY_ITEMS, inner, kind.size)
+    # builtin: as above
     raise TypeError(f'CDR layout of {kind!r} not known')
 
 

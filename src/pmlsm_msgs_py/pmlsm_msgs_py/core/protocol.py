@@ -42,6 +42,7 @@ from collections.abc import Callable
 from typing import Generic, TypeVar
 
 import numpy as np
+from pmlsm_msgs_py.core.errors import SettingError
 
 T = TypeVar('T')
 
@@ -90,7 +91,7 @@ _RUN_ID = re.compile(r'[A-Za-z0-9_-]{0,64}')
 def check_run_id(run_id: str) -> str:
     """A run id as the launcher hands it out: up to 64 letters, digits, ``_`` or ``-``."""
     if not isinstance(run_id, str) or not _RUN_ID.fullmatch(run_id):
-        raise ValueError(f'run_id = {run_id!r}: up to 64 letters, digits, _ or -')
+        raise SettingError(f'run_id = {run_id!r}: up to 64 letters, digits, _ or -')
     return run_id
 
 

@@ -38,6 +38,8 @@ from rclpy.serialization import serialize_message
 from pmlsm_msgs_py.recording.bag import BagError, qos_profiles_yaml
 from pmlsm_msgs_py.recording.types import qos_to_dict
 from pmlsm_msgs_py.recording.writer_process import run_as_usual, run_when_idle, snapshot_or_serialise
+from pmlsm_msgs_py.core.errors import SettingError
+from pmlsm_msgs_py.recording.types import RecorderError
 
 __all__ = ['Decimator', 'ProcessRecorder', 'TapSet', 'offered_qos_yaml', 'type_name_of']
 
@@ -49,7 +51,7 @@ class Decimator:
 
     def __init__(self, rate_hz: float, exempt: frozenset[str] = frozenset()) -> None:
         if not (rate_hz == 0 or 1e-6 <= rate_hz <= 1e9):
-            raise ValueError(f'rate_hz = {rate_hz!r}: 0 (every message) or 1e-6-1e9 messages per second')
+            raise SettingError(f'rate_hz = {rate_hz!r}: 0 (every message) or 1e-6-1e9 messages per second')
         self.period_ns = int(round(1e9 / rate_hz)) if rate_hz > 0 else 0
         self.exempt = frozenset(exempt)
         self._last: dict[str, int] = {}
@@ -364,7 +366,7 @@ class ProcessRecorder:
             out, _ = self._process.communicate(timeout=max(deadline - time.monotonic(), 1.0))   # EOF: it finishes
         except subprocess.TimeoutExpired:
             self._process.kill()
-            raise RuntimeError(f'{self.label}: the {self.process_name} did not finish within {timeout_s} s') from None
+            raise RecorderError(f'{self.label}: the {self.process_name} did not finish within {timeout_s} s') from None
         return self._sink_counts(out, error)
 
     def _sink_counts(self, out: bytes, error: str = '') -> dict[str, int]:
@@ -375,10 +377,10 @@ class ProcessRecorder:
         except (ValueError, IndexError):
             what = error or f'the {self.process_name}'
             code = self._process.returncode
-            raise RuntimeError(f'{self.label}: {what} (it ended with {code} and no counts)') from None
+            raise RecorderError(f'{self.label}: {what} (it ended with {code} and no counts)') from None
         error = result['error'] or error
         if error:
-            raise RuntimeError(f'{self.label}: {error}')
+            raise RecorderError(f'{self.label}: {error}')
         return result['counts']
 
 

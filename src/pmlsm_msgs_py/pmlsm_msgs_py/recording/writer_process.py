@@ -24,6 +24,7 @@ from rclpy.serialization import serialize_message
 from pmlsm_msgs_py.contract.cdr import UnsupportedType, encoder_of, snapshot_of, wire_bytes_of
 from pmlsm_msgs_py.recording.bag import BagWriter
 from pmlsm_msgs_py.recording.types import message_class
+from pmlsm_msgs_py.recording.types import RecorderError
 
 __all__ = ['QueuedBag', 'run_as_usual', 'run_when_idle', 'snapshot_or_serialise', 'wire_encoder']
 
@@ -108,10 +109,10 @@ class QueuedBag:
         self._wake.set()
         self._thread.join(timeout_s)
         if self._thread.is_alive():
-            raise RuntimeError(f'recorder: {len(self._queue)} messages still queued after {timeout_s} s')
+            raise RecorderError(f'recorder: {len(self._queue)} messages still queued after {timeout_s} s')
         counts = self.bag.close()
         if self.error is not None:
-            raise RuntimeError(f'recorder: the writer thread failed: {self.error!r}') from self.error
+            raise RecorderError(f'recorder: the writer thread failed: {self.error!r}') from self.error
         return counts
 
 

@@ -15,6 +15,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+from pmlsm_msgs_py.core.errors import SettingError
 
 DEFAULT_CAPACITY = 1 << 16      # 65 536 calls per callback: 65 s of a 1 kHz callback
 
@@ -24,7 +25,7 @@ class CallbackTimes:
 
     def __init__(self, capacity: int = DEFAULT_CAPACITY) -> None:
         if capacity < 1:
-            raise ValueError(f'capacity = {capacity}; must be >= 1')
+            raise SettingError(f'capacity = {capacity}; must be >= 1')
         self.capacity = int(capacity)
         self._rows: dict[str, np.ndarray] = {}
         self._counts: dict[str, list[int]] = {}     # name -> [calls, largest ns ever]

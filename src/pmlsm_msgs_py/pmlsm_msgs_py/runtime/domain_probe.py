@@ -18,6 +18,7 @@ import rclpy
 from rclpy.node import Node
 
 from pmlsm_msgs_py.core import dds_profiles
+from pmlsm_msgs_py.core.errors import OperationError
 
 #: Topics whose writers make a domain busy for the bench: its control topics and /clock.
 BUSY_PREFIXES = ('/pmlsm/', '/clock')
@@ -67,7 +68,7 @@ def run_probe(env: dict[str, str], wait_s: float = 1.0, timeout_s: float = 30.0)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith('[')]
     if proc.returncode != 0 or not lines:
         tail = (proc.stderr.strip().splitlines() or [''])[-1]
-        raise RuntimeError(f'the domain probe failed (status {proc.returncode}): {tail}')
+        raise OperationError(f'the domain probe failed (status {proc.returncode}): {tail}')
     return json.loads(lines[-1])
 
 

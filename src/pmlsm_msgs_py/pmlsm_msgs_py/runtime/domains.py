@@ -19,6 +19,7 @@ import tempfile
 from pathlib import Path
 
 from pmlsm_msgs_py.core.errors import PmlsmError
+from pmlsm_msgs_py.core.errors import OperationError, SettingError
 
 MAX_DOMAIN = 101
 
@@ -86,7 +87,7 @@ def claim_domain(low: int = 1, high: int = MAX_DOMAIN, start: int | None = None)
         RuntimeError: every domain of the range is held by another process.
     """
     if not (0 <= low <= high <= MAX_DOMAIN):
-        raise ValueError(f'domain range [{low}, {high}] must lie within [0, {MAX_DOMAIN}]')
+        raise SettingError(f'domain range [{low}, {high}] must lie within [0, {MAX_DOMAIN}]')
     span = high - low + 1
     first = (os.getpid() if start is None else start - low) % span
     directory = lock_dir()
@@ -99,7 +100,7 @@ def claim_domain(low: int = 1, high: int = MAX_DOMAIN, start: int | None = None)
             os.close(fd)
             continue
         return DomainClaim(domain, fd)
-    raise RuntimeError(f'no free ROS_DOMAIN_ID in [{low}, {high}]: all are held by other runs '
+    raise OperationError(f'no free ROS_DOMAIN_ID in [{low}, {high}]: all are held by other runs '
                        f'(locks in {directory})')
 
 

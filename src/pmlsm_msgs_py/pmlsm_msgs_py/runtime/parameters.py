@@ -14,6 +14,7 @@ from rclpy.node import Node
 
 from pmlsm_msgs_py.core import spec
 from pmlsm_msgs_py.core.protocol import check_run_id
+from pmlsm_msgs_py.core.graph_params import GraphParamsError
 
 _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
           float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
@@ -86,7 +87,7 @@ def declare_axes(node: Node) -> list[str]:
                         'pairs each with the next, the last with the first)', read_only=True,
                         array_type=ParameterType.PARAMETER_STRING_ARRAY))
     if len(axes) < 2 or len(set(axes)) != len(axes) or not all(_AXIS_NAME.fullmatch(a) for a in axes):
-        raise ValueError(f'axes = {axes!r}: at least two distinct names, each a letter then letters, digits or _ '
+        raise GraphParamsError(f'axes = {axes!r}: at least two distinct names, each a letter then letters, digits or _ '
                          '(they name topics and parameters)')
     return axes
 
@@ -107,7 +108,7 @@ def declare_nominal_models(node: Node, n_axes: int) -> tuple[list[float], list[f
         values = [float(v) for v in declare(node, name, [default] * n_axes, description, read_only=True,
                                             array_type=ParameterType.PARAMETER_DOUBLE_ARRAY)]
         if len(values) != n_axes or not all(math.isfinite(v) and v > 0 for v in values):
-            raise ValueError(f'{name} = {values!r}: need {n_axes} finite values > 0, one per axis')
+            raise GraphParamsError(f'{name} = {values!r}: need {n_axes} finite values > 0, one per axis')
         out.append(values)
     return out[0], out[1]
 
@@ -157,7 +158,7 @@ def check_overrides(node: Node) -> None:
     overrides = getattr(node, '_parameter_overrides', {}) or {}   # contract: rclpy's (no public accessor)
     unknown = sorted(name for name in overrides if not node.has_parameter(name))
     if unknown:
-        raise ValueError(f'{node.get_name()}: unknown parameter(s) {", ".join(unknown)}; declared: '
+        raise GraphParamsError(f'{node.get_name()}: unknown parameter(s) {", ".join(unknown)}; declared: '
                          f'{", ".join(sorted(node.list_parameters([], 0).names))}')
 
 

@@ -102,6 +102,7 @@ def _check_shape(srv_type: type) -> None:
     fields = srv_type.Response.get_fields_and_field_types()
     if srv_type.Request.get_fields_and_field_types() or fields.get('success') != 'boolean' or \
             fields.get('message') != 'string':
+        # builtin: a service type the code passes that this wrapper does not take
         raise TypeError(f'{srv_type.__name__}: a judged service needs a request without fields and a response '
                         'with success and message (std_srvs/Trigger), or a refuse of its own')
 
@@ -220,6 +221,7 @@ class CheckedService(Waitable):
         c = self._response_c.create()
         try:
             if not self._response_c.from_py(response, c):
+                # builtin: rclpy's conversion of a response of the service's own type failed
                 raise TypeError(f'{self.topic}: the response could not be converted')
             with self.handle:
                 if self._rcl.send(self.handle.pointer, ctypes.byref(request_id), c) != 0:

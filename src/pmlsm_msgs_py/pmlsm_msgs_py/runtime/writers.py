@@ -64,6 +64,7 @@ from std_msgs.msg import String
 from pmlsm_msgs_py.contract import topics
 from pmlsm_msgs_py.core.graph_params import KEY_ENV
 from pmlsm_msgs_py.runtime.rcl_c import RcutilsAllocator, TakeBuffer
+from pmlsm_msgs_py.core.errors import OperationError, SettingError
 
 __all__ = ['GID_BYTES', 'GUID_PREFIX_BYTES', 'KEY_ENV', 'UNANNOUNCED_WAIT_S', 'CheckedSubscription', 'RclTaker',
            'RunWriters', 'abandon', 'announcement_readers', 'create_checked_subscription', 'join_run', 'judges',
@@ -146,7 +147,7 @@ class RclTaker:
             ret = self._gid(self._rmw_publisher(publisher.handle.pointer), ctypes.byref(gid))
         if ret != self.RCL_RET_OK:
             self.reset_error()
-            raise RuntimeError(f'{publisher.topic_name}: rmw_get_gid_for_publisher failed ({ret})')
+            raise OperationError(f'{publisher.topic_name}: rmw_get_gid_for_publisher failed ({ret})')
         return bytes(gid.data)
 
 
@@ -167,7 +168,7 @@ class RunWriters:
 
     def __init__(self, key: bytes) -> None:
         if len(key) < 16:
-            raise ValueError(f'{KEY_ENV}: a key of at least 16 bytes (32 hex digits) is required')
+            raise SettingError(f'{KEY_ENV}: a key of at least 16 bytes (32 hex digits) is required')
         self._key = key
         self.participants: set[bytes] = set()
         self.refused_announcements = 0
@@ -182,7 +183,7 @@ class RunWriters:
         try:
             key = bytes.fromhex(text)
         except ValueError:
-            raise ValueError(f'{KEY_ENV}: hex digits are required (got {len(text)} characters)') from None
+            raise SettingError(f'{KEY_ENV}: hex digits are required (got {len(text)} characters)') from None
         return cls(key)
 
     def _tag(self, prefix: bytes) -> str:

@@ -49,6 +49,7 @@ from pmlsm_msgs_py.core.protocol import held_setpoint
 from pmlsm_sim.bench import engine_kernel
 from pmlsm_sim.bench.engine_kernel import RECORDED_ROWS, record
 from pmlsm_sim.bench.scenario import Scenario
+from pmlsm_sim.bench.errors import InputError
 
 @dataclass
 class Trace:
@@ -315,10 +316,11 @@ class Engine:
             if why != engine_kernel.STOP_FAULT:
                 axes.quiet_outputs(force, target, iq)
         if why == engine_kernel.STOP_NOT_FINITE:
-            raise ValueError('position_m and force_N must be finite arrays of one value per axis')
+            raise InputError('position_m and force_N must be finite arrays of one value per axis')
         if why == engine_kernel.STOP_FAULT:
             status = int(counters[engine_kernel.STATUS])
             if status < 0:
+                # builtin: the compiled loop gave the axes a sample they refuse: the loop itself is wrong
                 raise RuntimeError(f'sample {k_end}: the axes refused a sample the compiled loop gave them '
                                    f'(status {status})')
             t, r = float(scalars[0]), float(scalars[1])

@@ -6,6 +6,7 @@ import os
 import signal
 import time
 from pathlib import Path
+from pmlsm_sim.bench.errors import LaunchError
 
 
 def leftovers(out: Path) -> list[int]:
@@ -45,7 +46,7 @@ def node_pid(out: Path, node: str, timeout_s: float = 10.0) -> int:
             if f'__node:={node}' in cmd.split('\0'):
                 return pid
         time.sleep(0.05)
-    raise RuntimeError(f'no process for node {node}')
+    raise LaunchError(f'no process for node {node}')
 
 
 def wait_for_motion(out: Path, timeout_s: float = 60.0, alive=None) -> None:
@@ -67,6 +68,6 @@ def wait_for_log(out: Path, text: str, timeout_s: float = 60.0, alive=None, what
             if text in log.read_text(errors='replace'):
                 return
         if alive is not None and not alive():
-            raise RuntimeError(f'the graph stopped before it {what}')
+            raise LaunchError(f'the graph stopped before it {what}')
         time.sleep(0.05)
-    raise RuntimeError(f'the graph never {what} (waited {timeout_s:.0f} s)')
+    raise LaunchError(f'the graph never {what} (waited {timeout_s:.0f} s)')

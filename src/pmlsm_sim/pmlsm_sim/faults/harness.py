@@ -31,6 +31,7 @@ from pmlsm_msgs_py.runtime.writer_services import join_with_run_key
 from pmlsm_sim.bench.results import EXIT_STATUS
 from pmlsm_sim.bench.scenario import load_scenario, scenario_from_dict
 from pmlsm_sim.commands.procs import node_pid, reap, wait_for_log, wait_for_motion
+from pmlsm_sim.bench.errors import LaunchError
 
 PMLSM = str(Path(sys.executable).with_name('pmlsm'))
 AXES = ('axis1', 'axis2', 'axis3')
@@ -83,7 +84,7 @@ class Process:
         try:
             return self.popen.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
-            raise RuntimeError(f'{self.popen.args[0]} did not exit within {timeout:.0f} s') from None
+            raise LaunchError(f'{self.popen.args[0]} did not exit within {timeout:.0f} s') from None
 
     @property
     def stdout(self) -> str:
@@ -146,7 +147,7 @@ class Graph:
             wait_for_motion(self.out, timeout, alive=lambda: self.popen.poll() is None)
         except RuntimeError as exc:
             if self.popen.poll() is not None:
-                raise RuntimeError(f'the launcher exited with {self.popen.returncode}: {self.stderr()}') from None
+                raise LaunchError(f'the launcher exited with {self.popen.returncode}: {self.stderr()}') from None
             raise exc
 
     def wait_for_log(self, text: str, timeout: float = 60.0) -> None:
@@ -278,7 +279,7 @@ class Probe(SpunNode):
         with self._lock:
             sample, sent = self.sample, self.sample_sent_ns
         if sample < 0:
-            raise RuntimeError('the probe has taken no drive state yet: the graph\'s sample is not known')
+            raise LaunchError('the probe has taken no drive state yet: the graph\'s sample is not known')
         return sample + max(0, time.time_ns() - sent) // period_ns
 
     def _on_command(self, axis: str, msg) -> None:
@@ -334,7 +335,7 @@ class Probe(SpunNode):
             if condition():
                 return
             time.sleep(0.02)
-        raise RuntimeError(f'timed out after {timeout:.0f} s waiting for {what}')
+        raise LaunchError(f'timed out after {timeout:.0f} s waiting for {what}')
 
     def call(self, service: str, timeout: float = 5.0, join: bool = True) -> tuple[bool, str]:
         """Call a std_srvs/Trigger service; (success, message). The probe first joins the run

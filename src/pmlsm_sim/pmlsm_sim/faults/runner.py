@@ -17,6 +17,7 @@ from pmlsm_sim.faults.isolation import (case_bad_messages, case_bad_parameters, 
 from pmlsm_sim.faults.stops import case_sigint, case_sigterm
 from pmlsm_sim.faults.supervision import (case_coordinator_killed, case_coordinator_stalled, case_following_error,
                                           case_identifier_lost, case_lockstep_timeout, case_soft_limits, case_watchdog)
+from pmlsm_sim.bench.errors import InputError
 
 CASES: dict[str, Case] = {c.name: c for c in (
     Case('watchdog', 'realtime', case_watchdog.__doc__.split('\n')[0], case_watchdog),
@@ -57,7 +58,7 @@ def run_cases(names: list[str], out: Path, domain_base: int | None = None, progr
     machine-wide while the case runs; ``domain_base``: where to start looking)."""
     for name in names:
         if name not in CASES:
-            raise ValueError(f'case {name!r}: unknown; cases: {", ".join(CASES)}')
+            raise InputError(f'case {name!r}: unknown; cases: {", ".join(CASES)}')
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     dds_profiles.on_this_host(force=True)    # this process's probes too: loopback UDP only

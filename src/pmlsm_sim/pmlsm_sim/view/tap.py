@@ -10,6 +10,7 @@ import sys
 from pmlsm_msgs_py.contract import topics
 from pmlsm_msgs_py.recording.tap import Decimator, ProcessRecorder
 from pmlsm_msgs_py.recording.writer_process import run_as_usual
+from pmlsm_msgs_py.core.errors import OperationError
 
 #: Where a viewer listens by default (loopback only: pass ``--host`` to serve a network).
 DEFAULT_HOST, DEFAULT_PORT = '127.0.0.1', 8765
@@ -65,6 +66,6 @@ class ViewTap(ProcessRecorder):
         except subprocess.TimeoutExpired:
             self._process.kill()
             self._process.wait()
-            raise RuntimeError(f'viewer: it did not stop within {timeout_s:g} s and was killed') from None
+            raise OperationError(f'viewer: it did not stop within {timeout_s:g} s and was killed') from None
         return self._sink_counts(out)
 
