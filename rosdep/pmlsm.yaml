@@ -25,3 +25,7 @@ python3-foxglove-sdk-pip:
   '*':
     pip:
       packages: [foxglove-sdk]
+python3-canopen-pip:
+  '*':
+    pip:
+      packages: [canopen]

@@ -29,7 +29,8 @@ OWNERS: dict[str, tuple[str, ...]] = {
     ),
     'pmlsm_sim': (
         # the plant, the sim node, the bench (engine, launcher, faults, viewer) and the graph
-        'unit/test_accuracy.py', 'unit/test_cabinet.py', 'unit/test_composed_end.py', 'unit/test_drive_side.py',
+        'unit/test_accuracy.py', 'unit/test_cabinet.py', 'unit/test_canopen.py', 'unit/test_composed_end.py',
+        'unit/test_drive_side.py',
         'unit/test_drive_trips.py',
         'unit/test_encoder_loads.py', 'unit/test_engine_compiled.py', 'unit/test_fault_logic.py',
         'unit/test_launch_file.py', 'unit/test_parameter_reference.py', 'unit/test_plant.py', 'unit/test_plots.py',

@@ -8,7 +8,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={'pmlsm_sim': ['scenarios/*.yaml', 'view/*.json']},
+    package_data={'pmlsm_sim': ['scenarios/*.yaml', 'view/*.json'], 'pmlsm_sim.canopen': ['*.eds']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -26,6 +26,7 @@ setup(
         'console_scripts': [
             'pmlsm = pmlsm_sim.commands.entry:main',
             'sim_node = pmlsm_sim.sim_node:main',
+            'drive_bridge = pmlsm_sim.canopen.bridge_node:main',
             'composed = pmlsm_sim.composed:main',
             'viewer = pmlsm_sim.view.outside:cli'
         ],

@@ -29,6 +29,8 @@ from pmlsm_identification.identifier_node import IdentifierNode
 from pmlsm_msgs_py.runtime import intra, spinning
 from pmlsm_msgs_py.contract import topics
 from pmlsm_sim.bench.engine import Engine
+from pmlsm_coordinator.metrics import axis_metrics
+from pmlsm_coordinator.reference import plain_positions
 from pmlsm_sim.bench.params import dump_yaml, node_parameters
 from pmlsm_sim.commands.procs import leftovers, node_pid, wait_for_motion
 from pmlsm_sim.bench.results import EXIT_STATUS
@@ -68,16 +70,17 @@ def assert_same_as_engine(out: Path, name: str, duration_s: float) -> None:
 
 class InProcessGraph:
     """Every node of a scenario in one Context and executor of the test process
-    (``intra_process``: the control topics handed over in-process, as ``composed`` does)."""
+    (``intra_process``: the control topics handed over in-process, as ``composed`` does);
+    ``drive_side`` the node in the sim's place (the CANopen bridge)."""
 
     def __init__(self, params: Path, axes: list[str], domain_id: int, intra_process: bool = False,
-                 extra_args: list[str] | None = None) -> None:
+                 extra_args: list[str] | None = None, drive_side: type = SimNode) -> None:
         self.context = Context()
         rclpy.init(args=['--ros-args', '--params-file', str(params), *(extra_args or [])], context=self.context,
                    domain_id=domain_id)
         self.bus = intra.enable(self.context) if intra_process else None
         kw = {'context': self.context}
-        self.sim = SimNode('sim', **kw)
+        self.sim = drive_side('sim', **kw)
         self.axes = [AxisNode(a, **kw) for a in axes]
         self.identifier = IdentifierNode('identifier', **kw)
         self.coordinator = CoordinatorNode('coordinator', **kw)
@@ -1038,3 +1041,35 @@ def test_a_lost_drive_state_is_skipped_by_every_lockstep_receiver(tmp_path, ros_
         assert graph.coordinator.last_sample == 499
     finally:
         graph.close()
+
+
+@pytest.mark.timeout(240)
+def test_the_graph_on_simulated_canopen_drives_tracks_like_the_sim(tmp_path, ros_domain):
+    """Issue 30: the CANopen bridge in the sim's place, on simulated CiA 402 drives of the
+    same cabinet (python-can's virtual bus in the test process), lockstep, 3 s of the no-load
+    case: every sample is one SYNC; the only difference from the sim node is the torque's
+    quantization to per mille of rated force, so the steady-state error stays within 2 um of
+    the engine's and no drive faults."""
+    from pmlsm_sim.canopen.bridge_node import DriveBridgeNode
+    duration, n = 3.0, 3000
+    graph = InProcessGraph(write_params(tmp_path, SCENARIO, duration), ['axis1', 'axis2', 'axis3'], ros_domain,
+                           drive_side=DriveBridgeNode)
+    try:
+        graph.spin_until_finished(200)
+        rejected, faults = dict(graph.sim.rejected), list(graph.sim.fault_log.events)
+        syncs = graph.sim.bridge.syncs
+    finally:
+        graph.close()
+    sc = load_scenario(SCENARIO, {'duration_s': duration})
+    ref = Engine(sc).run()
+    got = np.load(tmp_path / 'sim_trace.npz')
+    reference = sc.make_reference()          # the errors are judged against the plain reference
+    bridge = axis_metrics(ref.trace.t, plain_positions(reference, ref.trace.t), got['position'],
+                          reference.segments(duration), sc.metrics)
+    ss_bridge = np.array([row['ss_max_abs_e_um'] for row in bridge])
+    ss_engine = np.array([row['ss_max_abs_e_um'] for row in ref.metrics['axes']])
+    print(f'canopen-sim: {syncs} SYNCs; ss max |e| bridge {ss_bridge} um, engine {ss_engine} um; largest |iq| '
+          f'difference {np.abs(got["iq_ref"] - ref.trace.iq_ref).max():.4f} A')
+    assert faults == [] and sum(rejected.values()) == 0, (faults, rejected)
+    assert syncs == n
+    assert np.all(np.abs(ss_bridge - ss_engine) <= 2.0), (ss_bridge, ss_engine)

@@ -12,6 +12,7 @@ import pytest
 LIB = Path(sys.prefix) / 'lib'
 NODES = [('pmlsm_axis', 'axis_node', 'one motor\'s position loop'),
          ('pmlsm_sim', 'sim_node', 'the simulated drives and motors of a scenario'),
+         ('pmlsm_sim', 'drive_bridge', 'the drive side of the graph over CiA 402 drives on CANopen'),
          ('pmlsm_coordinator', 'coordinator_node', 'reference, synergistic errors, compensation'),
          ('pmlsm_identification', 'identifier_node', 'online M and B of every mover')]
 

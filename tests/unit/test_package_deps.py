@@ -30,10 +30,10 @@ PACKAGES = ('pmlsm_msgs_py', 'pmlsm_sim', 'pmlsm_axis', 'pmlsm_identification', 
 KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'numba': 'python3-numba', 'yaml': 'python3-yaml',
         'matplotlib': 'python3-matplotlib', 'mcap_ros2': 'mcap-ros2-support', 'mcap': 'python3-mcap-pip',
         'dask': 'python3-dask-pip', 'distributed': 'python3-distributed-pip', 'optuna': 'python3-optuna-pip',
-        'foxglove': 'python3-foxglove-sdk-pip'}
+        'foxglove': 'python3-foxglove-sdk-pip', 'can': 'python3-can', 'canopen': 'python3-canopen-pip'}
 #: Keys of rosdistro's rosdep/python.yaml this project uses (see the module docstring).
 ROSDISTRO_KEYS = {'python3-numpy', 'python3-scipy', 'python3-numba', 'python3-yaml', 'python3-matplotlib',
-                  'python3-pytest', 'python3-hypothesis', 'mcap-ros2-support'}
+                  'python3-pytest', 'python3-hypothesis', 'mcap-ros2-support', 'python3-can'}
 #: ROS Jazzy packages the pip install does not carry (not importable here), checked by hand
 #: against ros/rosdistro 8468e88ccd, jazzy/distribution.yaml: the launch file's and the CDR
 #: plan's.

@@ -84,10 +84,14 @@ def page() -> str:
 
 
     from pmlsm_sim.sim_node import SimNode  # deferred: the nodes (rclpy), only while the page is generated
+    # deferred: as above (and the CANopen stack)
+    from pmlsm_sim.canopen.bridge_node import DriveBridgeNode
     dds_profiles.on_this_host()
-    nodes = (('sim', SimNode, 'pmlsm_sim sim_node'), ('axis1', AxisNode, 'pmlsm_axis axis_node (one per axis)'),
-             ('identifier', IdentifierNode, 'pmlsm_identification identifier_node'),
-             ('coordinator', CoordinatorNode, 'pmlsm_coordinator coordinator_node'))
+    nodes = (('sim', 'sim', SimNode, 'pmlsm_sim sim_node'),
+             ('sim (the drive bridge, in the sim\'s place)', 'sim', DriveBridgeNode, 'pmlsm_sim drive_bridge'),
+             ('axis1', 'axis1', AxisNode, 'pmlsm_axis axis_node (one per axis)'),
+             ('identifier', 'identifier', IdentifierNode, 'pmlsm_identification identifier_node'),
+             ('coordinator', 'coordinator', CoordinatorNode, 'pmlsm_coordinator coordinator_node'))
     out = ['# Parameter reference', '',
            'Every ROS parameter of every node, generated from the nodes\' own declarations (which come from',
            'the config dataclasses\' field declarations, `pmlsm_msgs_py.core.spec`):',
@@ -100,11 +104,11 @@ def page() -> str:
         ctx = Context()
         rclpy.init(context=ctx, domain_id=claim.domain_id, args=['--ros-args', '--disable-rosout-logs'])
         try:
-            for name, cls, command in nodes:
+            for title, name, cls, command in nodes:
                 examples = given.get(name, {})
                 node = cls(name, context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in examples.items()])
                 try:
-                    out += [f'## {name}', '', f'`ros2 run {command}`', '', *node_table(node, examples), '']
+                    out += [f'## {title}', '', f'`ros2 run {command}`', '', *node_table(node, examples), '']
                 finally:
                     node.destroy_node()
         finally:

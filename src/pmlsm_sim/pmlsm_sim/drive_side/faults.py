@@ -27,11 +27,12 @@ class FaultLog:
         self.foreign = np.zeros(len(self.names), dtype=bool)   # a second writer on its command topic
 
     def record(self, i: int, code: str, sample: int, message: str, last_valid_sample: int,
-               detection_samples: int, velocity_mps: float) -> dict[str, Any]:
-        """A drive fault of axis ``i`` latched at ``sample``: its event (returned, and kept)."""
+               detection_samples: int, velocity_mps: float, **detail: object) -> dict[str, Any]:
+        """A drive fault of axis ``i`` latched at ``sample``: its event (returned, and kept);
+        ``detail`` what the drive said of it (a CANopen drive's EMCY code)."""
         event = {'axis': self.names[i], 'code': code, 'sample': sample, 't_s': sample * self.sample_time_s,
                  'last_valid_sample': last_valid_sample, 'detection_samples': detection_samples,
-                 'velocity_mps': velocity_mps, 'message': message}
+                 'velocity_mps': velocity_mps, 'message': message, **detail}
         self.events.append(event)
         self.codes[i] = code
         return event

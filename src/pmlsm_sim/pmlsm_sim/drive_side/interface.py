@@ -22,6 +22,7 @@ class Drives(Protocol):
     applied_iq_A: np.ndarray     # i_q* the drive held over the last sample (its own limits, a stop), A
     force_constant: np.ndarray   # what each drive takes its motor's k_t to be, N/A
     trips: list[dict[str, Any]]  # faults the drives latched themselves: axis index, code, sample, message
+    #                              (and 'detail', a dict of what the drive said: a CANopen EMCY code)
 
     def measure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The current sample's encoder positions (m), velocities (m/s) and thrust (N)."""

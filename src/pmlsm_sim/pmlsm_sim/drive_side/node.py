@@ -474,7 +474,7 @@ class DriveSideNode(GraphNode):
         for trip in trips:
             i = trip['axis']
             self.fault_log.record(i, trip['code'], trip['sample'], trip['message'], int(self.commands.last_valid[i]),
-                                  0, 0.0)
+                                  0, 0.0, **trip.get('detail', {}))
             self.get_logger().error(f'drive {self.names[i]}: {trip["code"]}: {trip["message"]} '
                                     f'(latched until {topics.SIM_RESET_FAULTS})')
         self.publish_faults()
