@@ -1073,3 +1073,33 @@ def test_the_graph_on_simulated_canopen_drives_tracks_like_the_sim(tmp_path, ros
     assert faults == [] and sum(rejected.values()) == 0, (faults, rejected)
     assert syncs == n
     assert np.all(np.abs(ss_bridge - ss_engine) <= 2.0), (ss_bridge, ss_engine)
+
+
+@pytest.mark.timeout(240)
+def test_launcher_on_simulated_canopen_drives_and_its_refused_flags(tmp_path, ros_domain, reap):
+    """Issue 30: ``pmlsm launch SCENARIO --drives canopen-sim`` (one process per node, the
+    drive bridge in the sim's place with simulated CiA 402 drives on the virtual bus): the
+    run is "ok" and its steady-state errors within 2 um of the engine's; a bus flag without
+    ``--drives canopen``, and node ids that do not fit the axes, are refused before anything
+    starts."""
+    duration = 3.0
+    result = launch([SCENARIO, '--duration', str(duration), '--drives', 'canopen-sim', '--node-ids', '5', '6', '7'],
+                    tmp_path / 'run', ros_domain)
+    assert result.returncode == 0, result.stderr + result.stdout
+    metrics = json.loads((tmp_path / 'run' / 'metrics.json').read_text())
+    sim = json.loads((tmp_path / 'run' / 'sim_summary.json').read_text())
+    engine = engine_trace(SCENARIO, duration).metrics
+    ss = [a['ss_max_abs_e_um'] for a in metrics['axes']]
+    print('launcher on canopen-sim:', ss, 'engine', [a['ss_max_abs_e_um'] for a in engine['axes']],
+          'bus', sim['bus'], 'drives', sim['simulated_drives']['states'])
+    assert metrics['status'] == 'ok' and sim['faults'] == []
+    assert sim['bus'] == {'syncs': 3000, 'node_ids': [5, 6, 7]}
+    assert all(abs(a - b['ss_max_abs_e_um']) <= 2.0 for a, b in zip(ss, engine['axes']))
+    refused = launch([SCENARIO, '--drives', 'canopen-sim', '--can-interface', 'socketcan'], tmp_path / 'r1',
+                     ros_domain)
+    assert refused.returncode == 2 and '--can-interface and --can-channel are for --drives canopen' in refused.stderr
+    refused = launch([SCENARIO, '--drives', 'canopen'], tmp_path / 'r2', ros_domain)
+    assert refused.returncode == 2 and 'needs --can-interface and --can-channel' in refused.stderr
+    refused = launch([SCENARIO, '--drives', 'canopen-sim', '--node-ids', '1', '1', '2'], tmp_path / 'r3', ros_domain)
+    assert refused.returncode == 1 and 'node_ids = [1, 1, 2]: need 3 different CANopen node ids' in refused.stderr
+    assert not (tmp_path / 'r3').exists() or not (tmp_path / 'r3' / 'params.yaml').exists()

@@ -6,6 +6,7 @@ refuses, a node id that does not answer, malformed frames)."""
 from __future__ import annotations
 
 import itertools
+import struct
 import time
 
 import canopen
@@ -118,7 +119,8 @@ def test_configure_enables_every_drive_and_the_process_data_follow_the_plant(bus
 def test_a_drive_applies_no_torque_unless_operation_is_enabled(bus):
     b = bus()
     b.drives.configure()
-    b.drives.nodes[1].state = 'SWITCHED ON'            # disable operation on axis2 only
+    with b.drives.receiving():
+        b.drives.nodes[1].state = 'SWITCHED ON'        # disable operation on axis2 only
     assert b.sim.states[1] == 'SWITCHED ON'
     b.drives.measure()
     for _ in range(50):
@@ -162,12 +164,14 @@ def test_a_trip_is_a_fault_with_the_drives_emcy_code_and_fault_reset_clears_it(b
     code = obj.EMCY_CODES[own['code']]
     assert trip['axis'] == 0 and trip['code'] == 'drive_fault' and trip['detail'] == {'emcy_code': f'0x{code:04X}'}
     assert b.drives.faulted[0] and b.sim.states[0] == 'FAULT'
-    assert b.drives.nodes[0].sdo[obj.ERROR_CODE].raw == code
+    with b.drives.receiving():
+        assert b.drives.nodes[0].sdo[obj.ERROR_CODE].raw == code
     for _ in range(600):
         b.drives.apply(np.zeros(3))
         b.drives.measure()
     b.drives.reset_faults()
-    assert b.sim.states[0] == 'OPERATION ENABLED' and b.drives.nodes[0].sdo[obj.ERROR_CODE].raw == 0
+    with b.drives.receiving():
+        assert b.sim.states[0] == 'OPERATION ENABLED' and b.drives.nodes[0].sdo[obj.ERROR_CODE].raw == 0
 
 
 def test_a_drive_that_stops_answering_trips_and_a_lost_heartbeat_trips(bus):
@@ -182,9 +186,12 @@ def test_a_drive_that_stops_answering_trips_and_a_lost_heartbeat_trips(bus):
     b.drives.apply(np.zeros(3))
     assert [(t['axis'], t['code']) for t in b.drives.trips] == [(1, 'no_answer')]
     b.sim.nodes[2].nmt.stop_heartbeat()               # axis3 goes silent on the heartbeat
-    time.sleep(0.1)                                   # 5 periods of 20 ms
-    b.drives.apply(np.zeros(3))
-    assert (2, 'heartbeat_lost') in [(t['axis'], t['code']) for t in b.drives.trips]
+    start = time.monotonic()
+    while (2, 'heartbeat_lost') not in [(t['axis'], t['code']) for t in b.drives.trips]:
+        assert time.monotonic() - start < 2.0, b.drives.trips
+        b.drives.apply(np.zeros(3))                   # the samples go on, about one a millisecond
+        time.sleep(0.001)
+    assert time.monotonic() - start >= 0.04           # three periods of 20 ms from its last beat, at least
     assert wait_until(lambda: b.sim.states[2] == 'QUICK STOP ACTIVE')     # the bridge quick-stopped it
 
 
@@ -204,23 +211,25 @@ def test_a_node_id_that_does_not_answer_is_named_and_nothing_moves(bus):
 
 
 def test_malformed_and_unknown_frames_change_nothing(bus):
+    """A frame of a drive's TPDO1 of another length, and frames of ids nobody uses, between two
+    samples: the bridge counts the first, ignores the others, and the next sample reads what
+    the drives sent."""
     b = bus()
     b.drives.configure()
     b.drives.measure()
     b.drives.apply(np.array([0.5, 0.5, 0.5]))
-    y, _, _ = b.drives.measure()
     stray = canopen.Network().connect(interface='virtual', channel=b.channel)
     try:
         stray.send_message(0x181, b'\x01\x02')           # axis1's TPDO1 COB-ID, too short
         stray.send_message(0x5FF, b'\xff' * 8)           # nobody's
         stray.send_message(0x7E5, b'\x00')               # an LSS id
-        assert wait_until(lambda: b.drives.malformed_frames == 1)
     finally:
         stray.disconnect()
-    y2, _, _ = b.drives.measure()
-    assert np.array_equal(y, y2)                       # the bridge's reading did not change
     b.drives.apply(np.array([0.5, 0.5, 0.5]))
-    assert b.drives.trips == [] and b.sim.syncs == 2
+    y, _, _ = b.drives.measure()
+    sent = [struct.unpack('<i', node.data_store[obj.POSITION_ACTUAL][0])[0] for node in b.sim.nodes]
+    assert b.drives.malformed_frames == 1 and b.drives.trips == [] and b.sim.syncs == 2
+    assert y.tolist() == [s.position_m(c) for s, c in zip(b.drives.scaling, sent)] and y.min() > 0
 
 
 def test_the_statusword_of_each_state_decodes_to_it():

@@ -56,6 +56,8 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='composed', description=__doc__.splitlines()[0])
     parser.add_argument('--axes', nargs='+', required=True, help='axis names (one axis node each)')
     parser.add_argument('--executor', choices=('events', 'single'), default='events')
+    parser.add_argument('--drive-bridge', action='store_true', help="the CANopen drive bridge in the sim's place "
+                        '(its parameters: drives, can_interface, can_channel, node_ids)')
     parser.add_argument('--no-intra-process', dest='intra_process', action='store_false',
                         help='send the control topics through DDS even between the nodes of this process')
     parser.add_argument('--without', nargs='+', default=[], metavar='NODE',
@@ -124,7 +126,12 @@ def main(args: list[str] | None = None) -> int:
     for name in opts.without:
         if name not in known:
             parser.error(f'--without {name}: no such node; nodes: {", ".join(known)}')
-    makers = {'sim': lambda: SimNode('sim'), 'identifier': lambda: IdentifierNode('identifier'),
+    drive_side: type = SimNode
+    if opts.drive_bridge:
+        # deferred: the CANopen stack, only for a graph on the drive bridge
+        from pmlsm_sim.canopen.bridge_node import DriveBridgeNode
+        drive_side = DriveBridgeNode
+    makers = {'sim': lambda: drive_side('sim'), 'identifier': lambda: IdentifierNode('identifier'),
               'coordinator': lambda: CoordinatorNode('coordinator'),
               **{a: (lambda a=a: AxisNode(a)) for a in opts.axes}}
     names = [n for n in known if n not in opts.without]

@@ -114,8 +114,11 @@ def collect(launcher: LaunchedRun, wall_s: float) -> RunResult:
     coord = np.load(coord_path) if coord_path.exists() else None
     n_samples, n = sim['position'].shape
     trace = Trace.empty(n_samples, n)
-    trace.position[:], trace.true_position[:] = sim['position'], sim['true_position']
-    trace.iq_ref[:], trace.iq[:] = sim['iq_ref'], sim['iq']
+    # Real drives (the CANopen bridge) give no true position or current-loop state: NaN.
+    unknown = np.full(sim['position'].shape, np.nan)
+    trace.position[:], trace.iq_ref[:] = sim['position'], sim['iq_ref']
+    trace.true_position[:] = sim['true_position'] if 'true_position' in sim.files else unknown
+    trace.iq[:] = sim['iq'] if 'iq' in sim.files else unknown
     force_constant = np.array([m.force_constant_NpA for m in sc.nominal_motors])
     trace.force_cmd[:] = force_constant * trace.iq_ref
     report = fault_report(out, sc)

@@ -11,8 +11,9 @@ state machine: the transition table, the statusword decoding and the controlword
   node that does not answer, or a drive that will not take the mode or the state, is a
   :class:`DriveBridgeError` naming the node id; nothing is enabled then.
 * each sample: :meth:`apply` writes every target torque (0x6071, per mille of rated force)
-  by RPDO1 and sends one SYNC; the drives answer with TPDO1 (position actual, torque actual)
-  and :meth:`measure` reads them (encoder positions, m; backward-difference velocity, m/s).
+  by RPDO1 and sends one SYNC; the drives answer with TPDO1 (position actual, torque actual),
+  which the sample's own thread takes off the bus, and :meth:`measure` reads them (encoder
+  positions, m; backward-difference velocity, m/s).
   A drive that does not answer within the answer time is a trip (``no_answer``).
 * a drive's EMCY is a trip carrying its error code; a drive whose statusword says FAULT,
   or whose heartbeat is older than its limit, is a trip too (``drive_fault``,
@@ -23,12 +24,14 @@ Not safety-rated: the drives' STO and hardware enable stay outside.
 """
 from __future__ import annotations
 
+import contextlib
+import logging
 import struct
-import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
+import can
 import canopen
 import numpy as np
 from canopen.profiles.p402 import BaseNode402, State402
@@ -39,6 +42,7 @@ from pmlsm_sim.canopen import objects as obj
 __all__ = ['CanopenDrives', 'DriveBridgeError']
 
 _TPDO1 = struct.Struct('<ih')      # position actual (increments), torque actual (per mille)
+logger = logging.getLogger(__name__)
 
 
 class DriveBridgeError(PmlsmError, RuntimeError):
@@ -53,11 +57,20 @@ class CanopenDrives:
         answer_timeout_s: the longest a sample waits for every drive's TPDO1, s.
         heartbeat_ms: each drive's producer heartbeat (0x1017); a drive silent for three of
             them trips ``heartbeat_lost`` (0: not watched).
+        peers: the networks of simulated drives in this process (``canopen-sim``), whose
+            frames the sample's thread delivers too.
+
+    After :meth:`configure` no thread of python-canopen's delivers frames: each sample
+    delivers its own (it sends, then takes what the bus holds, in order, until every drive
+    has answered), so a sample costs no thread hand-over; a reset, which speaks SDO, runs
+    with the receive threads again.
     """
 
     def __init__(self, network: canopen.Network, node_ids: Sequence[int], sample_time_s: float,
-                 answer_timeout_s: float = 0.05, heartbeat_ms: int = 100) -> None:
+                 answer_timeout_s: float = 0.05, heartbeat_ms: int = 100,
+                 peers: Sequence[canopen.Network] = ()) -> None:
         self.network = network
+        self.peers = list(peers)
         self.node_ids = list(node_ids)
         self.n_axes = n = len(self.node_ids)
         self.sample_time_s = sample_time_s
@@ -67,6 +80,7 @@ class CanopenDrives:
         for node in self.nodes:
             network.add_node(node)
         self.scaling: list[obj.DriveScaling] = []
+        self.peak_current_A: list[float] = []           # each drive's max torque 0x6072 as a current, A
         self.faulted = np.zeros(n, dtype=bool)
         self.velocity_mps = np.zeros(n)
         self.applied_iq_A = np.zeros(n)
@@ -75,11 +89,11 @@ class CanopenDrives:
         self.sample = 0
         self.syncs = 0
         self.malformed_frames = 0          # TPDO1 frames of another length than the mapping's
+        self.undecodable_frames = 0        # frames a callback could not decode (logged, else ignored)
         self._counts = np.zeros(n, dtype=np.int64)
         self._torque = np.zeros(n, dtype=np.int64)
         self._answered = np.zeros(n, dtype=bool)
         self._last_y: np.ndarray | None = None
-        self._arrived = threading.Condition()
         self._emcy: list[tuple[int, int]] = []              # (axis, code), taken by the next sample
         self._heartbeat_at = np.zeros(n)
 
@@ -96,6 +110,40 @@ class CanopenDrives:
             self._enable(i, node)
         self.force_constant = np.array([s.force_constant_NpA for s in self.scaling])
         self._read_sample_zero()
+        self._receive_threads(False)
+
+    def _receive_threads(self, on: bool) -> None:
+        """python-canopen's receive threads on (configure, resets: SDO waits for them) or off
+        (the samples deliver their own frames)."""
+        for net in (self.network, *self.peers):
+            if on and net.notifier is None:
+                net.notifier = can.Notifier(net.bus, net.listeners, net.NOTIFIER_CYCLE)
+            elif not on and net.notifier is not None:
+                net.notifier.stop(net.NOTIFIER_SHUTDOWN_TIMEOUT)
+                net.notifier = None
+
+    @contextlib.contextmanager
+    def receiving(self) -> Iterator[None]:
+        """Between samples: python-canopen's receive threads deliver frames, so that SDO and
+        ``BaseNode402``'s state changes work (a reset, a test); the samples' own delivery after."""
+        self._receive_threads(True)
+        try:
+            yield
+        finally:
+            self._receive_threads(False)
+
+    def _deliver(self, net: canopen.Network, timeout_s: float) -> bool:
+        """Deliver one received frame of ``net`` (waiting at most ``timeout_s``); False: none."""
+        msg = net.bus.recv(timeout_s)
+        if msg is None:
+            return False
+        if not (msg.is_error_frame or msg.is_remote_frame):
+            try:
+                net.notify(msg.arbitration_id, msg.data, msg.timestamp)
+            except Exception as exc:     # noqa: BLE001 - as python-canopen's own listener: a frame no callback
+                self.undecodable_frames += 1       # can decode (BaseNode402's of a short TPDO) stops nothing
+                logger.warning('frame 0x%X not decoded: %s', msg.arbitration_id, exc)
+        return True
 
     def _configure_one(self, i: int, node: BaseNode402) -> None:
         try:
@@ -134,6 +182,7 @@ class CanopenDrives:
             if not value > 0:
                 raise DriveBridgeError(f'CANopen node {node.id}: {what} is {value:g}: the drive is not commissioned')
         self.scaling.append(scaling)
+        self.peak_current_A.append(scaling.current_A(node.sdo[obj.MAX_TORQUE].raw))   # the drive's own limit
         node.sdo[0x1006].raw = int(round(self.sample_time_s * 1e6))
         node.sdo[obj.HEARTBEAT_TIME].raw = self.heartbeat_ms
         # before BaseNode402's own callback, which cannot decode a frame of another length
@@ -164,12 +213,8 @@ class CanopenDrives:
         if len(pdo.data) != _TPDO1.size:            # not the mapping the bridge wrote: refused, counted
             self.malformed_frames += 1
             return
-        counts, torque = _TPDO1.unpack_from(pdo.data)
-        with self._arrived:
-            self._counts[i], self._torque[i] = counts, torque
-            self._answered[i] = True
-            if self._answered.all():
-                self._arrived.notify_all()
+        self._counts[i], self._torque[i] = _TPDO1.unpack_from(pdo.data)
+        self._answered[i] = True
 
     def _on_emcy(self, i: int, entry: Any) -> None:
         if entry.code:
@@ -196,13 +241,20 @@ class CanopenDrives:
             iq = 0.0 if self.faulted[i] else float(iq_ref_A[i])
             node.rpdo[1][0].raw = self.scaling[i].permille(iq)
             node.rpdo[1].transmit()
-        with self._arrived:
-            self._answered[:] = False
+        self._answered[:] = False
         self.network.sync.transmit()
         self.syncs += 1
-        with self._arrived:
-            self._arrived.wait_for(self._answered.all, self.answer_timeout_s)
-            answered = self._answered.copy()
+        for peer in self.peers:                 # simulated drives: they take their frames and answer
+            while self._deliver(peer, 0.0):
+                pass
+        deadline = time.monotonic() + self.answer_timeout_s
+        while not self._answered.all():
+            left = deadline - time.monotonic()
+            if left <= 0 or not self._deliver(self.network, left):
+                break
+        while self._deliver(self.network, 0.0):    # the rest the bus holds: EMCY, heartbeats, statuswords
+            pass
+        answered = self._answered.copy()
         self.applied_iq_A = np.array([s.current_A(int(t)) for s, t in zip(self.scaling, self._torque)])
         self.sample += 1
         self._watch(answered)
@@ -254,8 +306,9 @@ class CanopenDrives:
         """Fault reset where a drive is in FAULT, then enable operation; return those cleared."""
         m = np.ones(self.n_axes, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         cleared = m & self.faulted
-        for i in np.flatnonzero(cleared):
-            self._enable(i, self.nodes[i])
+        with self.receiving():
+            for i in np.flatnonzero(cleared):
+                self._enable(i, self.nodes[i])
         self.faulted &= ~cleared
         return cleared
 

@@ -62,10 +62,10 @@ class DriveBridgeNode(DriveSideNode):
             rated = [m.peak_force_N * own['sim_rated_force_share'] for m in self.cabinet.motors]
             self.sim_cabinet = SimulatedCanopenCabinet(plant, ids, rated, self._network('virtual', channel, 0))
         network = self._network('virtual' if simulated else own['can_interface'], channel, own['bitrate'])
-        self.bridge = CanopenDrives(network, ids, self.sample_time_s, own['answer_timeout_s'], own['heartbeat_ms'])
+        self.bridge = CanopenDrives(network, ids, self.sample_time_s, own['answer_timeout_s'], own['heartbeat_ms'],
+                                    peers=[self.sim_cabinet.network] if self.sim_cabinet is not None else [])
         self.bridge.configure()
-        peak = np.array([s.current_A(node.sdo[0x6072].raw) for s, node in zip(self.bridge.scaling,
-                                                                              self.bridge.nodes)])
+        peak = np.array(self.bridge.peak_current_A)
         self.get_logger().info(f'{len(ids)} CiA 402 drives enabled (node ids {ids}, '
                                f'{"simulated, virtual bus" if simulated else own["can_interface"]} {channel})')
         return axes, self.bridge, peak
@@ -82,17 +82,19 @@ class DriveBridgeNode(DriveSideNode):
         if self.sim_cabinet is not None:
             self.trace_true = committed((self.n_samples, n))       # simulated drives: the true positions, m
             self.trace_true_v = committed((self.n_samples, n))     # and velocities, m/s
+            self.trace_iq = committed((self.n_samples, n))         # the i_q their current loops reached, A
 
     def record_measurement(self, k: int) -> None:
         if self.sim_cabinet is not None:
             plant = self.sim_cabinet.drives.plant
             self.trace_true[k] = plant.position_m
             self.trace_true_v[k] = plant.velocity_mps
+            self.trace_iq[k] = plant.current_dq_A[:, 1]
 
     def trace_arrays(self) -> dict[str, np.ndarray]:
         arrays = super().trace_arrays()
         if self.sim_cabinet is not None:
-            arrays.update(true_position=self.trace_true, true_velocity=self.trace_true_v)
+            arrays.update(true_position=self.trace_true, true_velocity=self.trace_true_v, iq=self.trace_iq)
         return arrays
 
     def drive_figures(self) -> dict[str, object]:
@@ -100,6 +102,18 @@ class DriveBridgeNode(DriveSideNode):
         if self.sim_cabinet is not None:
             doc['simulated_drives'] = self.sim_cabinet.figures()
         return doc
+
+    def finish(self) -> None:
+        """The end of the run: the outputs, then every drive's voltage off (NMT pre-operational)."""
+        super().finish()
+        self.bridge.disable()
+
+    def on_exit(self) -> None:
+        """SIGINT/SIGTERM: every axis brought to rest on the drives' quick stop, then voltage off."""
+        stopping = self.started and not self.finished
+        super().on_exit()
+        if stopping:
+            self.bridge.disable()
 
     def destroy_node(self) -> None:
         for network in self.networks:

@@ -6,13 +6,13 @@ drives, the cabinet the sim node takes (:mod:`pmlsm_sim.cabinet`).
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from pmlsm_msgs_py.core.spec import check_fields, param
+from pmlsm_msgs_py.core.spec import check_fields, param, specs
 from pmlsm_sim.errors import SimConfigError
 
-__all__ = ['DRIVE_KINDS', 'BridgeParams', 'check_node_ids']
+__all__ = ['DRIVE_KINDS', 'BridgeParams', 'check_node_ids', 'checked_drives']
 
 DRIVE_KINDS = ('canopen-sim', 'canopen')
 
@@ -39,6 +39,23 @@ class BridgeParams:
 
     def __post_init__(self) -> None:
         check_fields(self, '', SimConfigError)
+
+
+def checked_drives(drives: Mapping[str, object], n_axes: int, error: type[Exception]) -> dict[str, object]:
+    """The bridge's parameters a launcher gives the drive side (``drives``, ``can_*``,
+    ``node_ids``), checked against their declarations; ``error`` (naming the field) if not."""
+    out = dict(drives)
+    try:
+        given = {k: v for k, v in out.items() if k in specs(BridgeParams)}
+        BridgeParams(**given)                   # type: ignore[arg-type]
+        unknown = sorted(set(out) - set(given) - {'node_ids'})
+        if unknown:
+            raise SimConfigError(f'{", ".join(unknown)}: not a parameter of the drive bridge')
+        if 'node_ids' in out:
+            check_node_ids(out['node_ids'], n_axes)     # type: ignore[arg-type]
+    except (SimConfigError, TypeError) as exc:
+        raise error(f'the drive bridge: {exc}') from None
+    return out
 
 
 def check_node_ids(node_ids: Sequence[int], n_axes: int) -> list[int]:

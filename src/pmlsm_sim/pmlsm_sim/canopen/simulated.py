@@ -106,6 +106,7 @@ class SimulatedCanopenCabinet:
         self._lock = threading.Lock()
         self.nodes = []
         self._reported_trips = 0
+        self._layouts: dict[tuple[int, int], list[tuple[int, int]]] = {}   # (axis, TPDO) -> mapped objects
         for i, node_id in enumerate(self.node_ids):
             node = canopen.LocalNode(node_id, str(obj.EDS_PATH))
             network.add_node(node)
@@ -143,6 +144,13 @@ class SimulatedCanopenCabinet:
                 if data[1] in (0, node_id):
                     node.rpdo.read()
                     node.tpdo.read()
+                    i = self.nodes.index(node)
+                    for number, tpdo in node.tpdo.map.items():
+                        if tpdo.enabled:
+                            for var in tpdo:           # every mapped object has a value to send
+                                node.data_store.setdefault(var.index, {}).setdefault(
+                                    var.subindex, node.get_data(var.index, var.subindex))
+                            self._layouts[(i, number)] = [(var.index, var.subindex) for var in tpdo]
                     for tpdo in node.tpdo.values():        # an event timer: sent at least that often
                         if tpdo.enabled and tpdo.trans_type >= 254 and tpdo.event_timer:
                             tpdo.start(tpdo.event_timer / 1e3)
@@ -240,14 +248,18 @@ class SimulatedCanopenCabinet:
         self._send_tpdo(i, 2)
 
     def _send_tpdo(self, i: int, number: int) -> None:
-        """Send TPDO ``number`` of drive ``i`` as the master mapped it (in OPERATIONAL only)."""
+        """Send TPDO ``number`` of drive ``i`` as the master mapped it (in OPERATIONAL only):
+        the mapped objects' bytes in order (whole-byte objects, as every mapping here is)."""
         node = self.nodes[i]
         tpdo = node.tpdo[number]
-        if node.nmt.state != 'OPERATIONAL' or not tpdo.enabled:
+        layout = self._layouts.get((i, number))
+        if layout is None or node.nmt.state != 'OPERATIONAL':
             return
-        for var in tpdo:
-            var.set_data(node.get_data(var.index, var.subindex))
-        tpdo.transmit()
+        store = node.data_store
+        data = b''.join([store[index][sub] for index, sub in layout])
+        tpdo.data[:] = data                    # the event timer's task sends the newest
+        tpdo.update()
+        self.network.send_message(tpdo.cob_id, data)
 
     def _emcy(self, i: int, code: int) -> None:
         self.emcy_sent.append((i, code))

@@ -114,7 +114,7 @@ def _cmd_launch(args: argparse.Namespace) -> int:
                         args.separate, launcher_box=box, monitors=args.monitors,
                         intra_process=args.intra_process, force=args.force, view=_view_options(args),
                         realtime=RealtimeRequest(priority, cpus) if asked else None,
-                        trust_outside_writers=args.trust_outside_writers)
+                        trust_outside_writers=args.trust_outside_writers, drives=_drive_options(args))
     except LaunchError as exc:
         print(f'pmlsm launch: {exc}', file=sys.stderr)
         return 1
@@ -197,6 +197,25 @@ def _cmd_view(args: argparse.Namespace) -> int:
     from pmlsm_sim.view.outside import run  # deferred: rclpy and foxglove, for pmlsm view only (pmlsm run needs no ROS)
     check_arguments(args.parser, args)
     return run(args)
+
+
+def _drive_options(args: argparse.Namespace) -> dict | None:
+    """The bridge's parameters from ``--drives`` and ``--can-*``/``--node-ids`` (None: the sim node)."""
+    bus = {'can_interface': args.can_interface, 'can_channel': args.can_channel}
+    if args.drives != 'canopen' and any(bus.values()):
+        print('pmlsm launch: --can-interface and --can-channel are for --drives canopen (the simulated drives '
+              "are on python-can's virtual bus)", file=sys.stderr)
+        raise SystemExit(2)
+    if args.drives == 'sim':
+        if args.node_ids:
+            print('pmlsm launch: --node-ids needs --drives canopen or canopen-sim', file=sys.stderr)
+            raise SystemExit(2)
+        return None
+    if args.drives == 'canopen' and not all(bus.values()):
+        print('pmlsm launch: --drives canopen needs --can-interface and --can-channel', file=sys.stderr)
+        raise SystemExit(2)
+    return {'drives': args.drives, **{k: v for k, v in bus.items() if v},
+            **({'node_ids': list(args.node_ids)} if args.node_ids else {})}
 
 
 def _view_options(args: argparse.Namespace) -> dict | None:

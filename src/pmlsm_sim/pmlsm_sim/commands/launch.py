@@ -51,6 +51,7 @@ from pmlsm_msgs_py.runtime.scheduling import RealtimeRequest
 from pmlsm_sim.bench import results
 from pmlsm_sim.bench.engine import RunResult
 from pmlsm_sim.bench.errors import LaunchError
+from pmlsm_sim.canopen.params import checked_drives
 from pmlsm_sim.bench.params import (check_merged_parameters, dump_yaml, merge_parameters, node_parameters,
                                     read_parameter_file, recorded_topics)
 from pmlsm_sim.bench.scenario import Scenario, load_scenario
@@ -168,7 +169,7 @@ class Launcher:
                  params_override: Path | None = None, separate: list[str] | None = None,
                  coordinator_grace_s: float = 10.0, monitors: int = 0, intra_process: bool = True,
                  force: bool = False, view: dict | None = None, realtime: RealtimeRequest | None = None,
-                 trust_outside_writers: bool = False) -> None:
+                 trust_outside_writers: bool = False, drives: dict | None = None) -> None:
         if mode not in MODES:
             raise LaunchError(f'mode = {mode!r}; allowed: {", ".join(MODES)}')
         self.scenario, self.out, self.mode, self.composed = scenario, out, mode, composed
@@ -202,6 +203,8 @@ class Launcher:
         self.monitors = monitors
         self.intra_process = intra_process
         self.trust_outside_writers = trust_outside_writers
+        # The drive side: None, the sim node; else the CANopen bridge's parameters, in the sim's place.
+        self.drives = checked_drives(drives, len(scenario.axis_names), LaunchError) if drives else None
         self.force = force
         self._run_lock: RunLock | None = None
         self._run_key: str | None = None      # the key left for this user's tools (write_run_key)
@@ -281,6 +284,8 @@ class Launcher:
         outside_recorder = self.record and not self.record_in_process
         params = node_parameters(self.scenario, out, self.mode, outside_recorder, self.monitors,
                                  self.run_id)
+        if self.drives:
+            params['sim']['ros__parameters'].update(self.drives)
         if self._params_extra is not None:
             params = merge_parameters(params, self._params_extra, f'parameter file {self.params_override}')
             check_merged_parameters(params, f'parameter file {self.params_override}', self.scenario)
@@ -324,6 +329,7 @@ class Launcher:
                          '--coordinator-grace-s', str(self.coordinator_grace_s),
                          *([] if self.intra_process else ['--no-intra-process']),
                          *(['--trust-outside-writers'] if self.trust_outside_writers else []),
+                         *(['--drive-bridge'] if self.drives else []),
                          *(['--record', str(self.out / 'bag')] if self.record_in_process else []),
                          *(['--view', f'{view["host"]}:{view["port"]}', '--view-rate', str(view['rate_hz'])]
                            if self.view_in_process else []),
@@ -383,7 +389,7 @@ class Launcher:
 
     def _spec(self, name: str) -> NodeProcess:
         if name == 'sim':
-            return NodeProcess('sim', 'pmlsm_sim', 'sim_node')
+            return NodeProcess('sim', 'pmlsm_sim', 'drive_bridge' if self.drives else 'sim_node')
         if name == 'identifier':
             return NodeProcess('identifier', 'pmlsm_identification', 'identifier_node')
         if name == 'coordinator':
@@ -562,13 +568,14 @@ def launch(name: str, out: Path, mode: str = 'lockstep', composed: bool = False,
            record: bool = False, params_override: Path | None = None, separate: list[str] | None = None,
            launcher_box: list | None = None, monitors: int = 0, intra_process: bool = True,
            force: bool = False, view: dict | None = None, realtime: RealtimeRequest | None = None,
-           trust_outside_writers: bool = False) -> RunResult:
+           trust_outside_writers: bool = False, drives: dict | None = None) -> RunResult:
     """Run scenario ``name`` through the graph; write metrics.json and plots into ``out``.
     ``launcher_box``, if given, receives the Launcher (to read ``stop_record`` after Ctrl-C)."""
     sc = load_scenario(name, {'duration_s': duration_s, 'axes': axes, 'seed': seed})
     launcher = Launcher(sc, out, mode, composed, domain_id, record, params_override=params_override,
                         separate=separate, monitors=monitors, intra_process=intra_process, force=force,
-                        view=view, realtime=realtime, trust_outside_writers=trust_outside_writers)
+                        view=view, realtime=realtime, trust_outside_writers=trust_outside_writers,
+                        drives=drives)
     if launcher_box is not None:
         launcher_box.append(launcher)
     print(f'{sc.name}: graph on ROS_DOMAIN_ID={launcher.domain_id} (localhost only), logs in {out / "logs"}',

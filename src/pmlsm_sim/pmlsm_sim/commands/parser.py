@@ -216,6 +216,16 @@ def _add_launch_command(sub: typing.Any) -> None:
     lau.add_argument('--view-port', type=int, default=None, metavar='PORT', help='with --view: WebSocket port')
     lau.add_argument('--view-rate', type=float, default=None, metavar='HZ',
                      help='with --view: messages per topic and second (0: every message; default 100)')
+    lau.add_argument('--drives', choices=('sim', 'canopen-sim', 'canopen'), default='sim',
+                     help="the drive side: 'sim' (the sim node), 'canopen-sim' (the CANopen drive bridge on "
+                          "simulated CiA 402 drives of the scenario's cabinet, python-can's virtual bus) or "
+                          "'canopen' (the bridge on real drives: --can-interface, --can-channel, --node-ids)")
+    lau.add_argument('--can-interface', metavar='NAME', help="with --drives canopen: python-can's interface "
+                     '(socketcan, pcan, kvaser, ...)')
+    lau.add_argument('--can-channel', metavar='NAME', help="with --drives canopen: python-can's channel (can0, "
+                     'PCAN_USBBUS1, ...)')
+    lau.add_argument('--node-ids', type=int, nargs='+', metavar='ID', help="with --drives canopen(-sim): each "
+                     "axis's CANopen node id, in the axes order (default 1, 2, ...)")
 
 
 def _add_view_command(sub: typing.Any) -> None:
