@@ -31,6 +31,8 @@ def test_fault_log_records_reports_and_clears():
     assert log.codes == ['', '', ''] and not log.foreign.any()
     assert [a.level for a in log.axis_faults(np.zeros(3, dtype=bool), 420, lambda: '')] == [OK] * 3
     assert len(log.events) == 2                                   # the history stays for the summary
+    emcy = log.record(0, 'drive_fault', 500, 'EMCY 0x2310 from node 1', 499, 0, 0.0, emcy_code='0x2310')
+    assert emcy['emcy_code'] == '0x2310' and log.events[-1] is emcy   # what the drive said, in the summary
 
 
 def test_deadline_record_counts_by_hand():
