@@ -1093,13 +1093,16 @@ def test_launcher_on_simulated_canopen_drives_and_its_refused_flags(tmp_path, ro
     print('launcher on canopen-sim:', ss, 'engine', [a['ss_max_abs_e_um'] for a in engine['axes']],
           'bus', sim['bus'], 'drives', sim['simulated_drives']['states'])
     assert metrics['status'] == 'ok' and sim['faults'] == []
-    assert sim['bus'] == {'syncs': 3000, 'node_ids': [5, 6, 7]}
+    assert sim['bus'] == {'syncs': 3000, 'node_ids': [5, 6, 7], 'malformed_frames': 0, 'undecodable_frames': 0}
     assert all(abs(a - b['ss_max_abs_e_um']) <= 2.0 for a, b in zip(ss, engine['axes']))
     refused = launch([SCENARIO, '--drives', 'canopen-sim', '--can-interface', 'socketcan'], tmp_path / 'r1',
                      ros_domain)
     assert refused.returncode == 2 and '--can-interface and --can-channel are for --drives canopen' in refused.stderr
     refused = launch([SCENARIO, '--drives', 'canopen'], tmp_path / 'r2', ros_domain)
     assert refused.returncode == 2 and 'needs --can-interface and --can-channel' in refused.stderr
+    refused = launch([SCENARIO, '--drives', 'canopen', '--can-interface', 'socketcan', '--can-channel', 'can0'],
+                     tmp_path / 'r2', ros_domain)            # lockstep: real drives would hold torque between SYNCs
+    assert refused.returncode == 2 and '--drives canopen needs --mode realtime' in refused.stderr
     refused = launch([SCENARIO, '--drives', 'canopen-sim', '--node-ids', '1', '1', '2'], tmp_path / 'r3', ros_domain)
     assert refused.returncode == 1 and 'node_ids = [1, 1, 2]: need 3 different CANopen node ids' in refused.stderr
     assert not (tmp_path / 'r3').exists() or not (tmp_path / 'r3' / 'params.yaml').exists()

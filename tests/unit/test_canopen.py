@@ -51,8 +51,9 @@ class Bus:
         self.sim_net = canopen.Network().connect(interface='virtual', channel=self.channel)
         self.net = canopen.Network().connect(interface='virtual', channel=self.channel)
         self.sim = SimulatedCanopenCabinet(self.plant, list(node_ids), self.rated, self.sim_net, **sim_kwargs)
+        # As the bridge node builds them: the simulated drives' frames delivered by the sample.
         self.drives = CanopenDrives(self.net, list(bridge_ids or node_ids), 1e-3, answer_timeout_s=0.5,
-                                    heartbeat_ms=heartbeat_ms)
+                                    heartbeat_ms=heartbeat_ms, peers=[self.sim_net])
 
     def close(self) -> None:
         self.net.disconnect()
@@ -128,6 +129,8 @@ def test_a_drive_applies_no_torque_unless_operation_is_enabled(bus):
     y, _, _ = b.drives.measure()
     assert y[1] == 0.0 and y[0] > 0 and y[2] > 0
     assert b.drives.applied_iq_A[1] == 0.0            # torque actual 0 while switched on
+    # the bridge saw it leave OPERATION ENABLED (as STO or undervoltage would) and stopped taking it
+    assert [(t['axis'], t['code']) for t in b.drives.trips] == [(1, 'drive_disabled')] and b.drives.faulted[1]
 
 
 def test_quick_stop_ramps_and_enable_operation_releases(bus):
@@ -138,7 +141,7 @@ def test_quick_stop_ramps_and_enable_operation_releases(bus):
         b.drives.apply(np.array([1.0, 0.0, 0.0]))
         b.drives.measure()
     moving = b.drives.velocity_mps[0]
-    new = b.drives.fault(np.array([True, False, False]))
+    new = b.drives.fault(np.array([True, False, False]))    # taken by the drive with the next sample's frames
     assert new.tolist() == [True, False, False]
     b.drives.apply(np.array([1.0, 0.0, 0.0]))
     assert b.sim.states[0] == 'QUICK STOP ACTIVE'
@@ -181,10 +184,13 @@ def test_a_drive_that_stops_answering_trips_and_a_lost_heartbeat_trips(bus):
     b.drives.measure()
     b.drives.apply(np.zeros(3))
     assert b.drives.trips == []
-    b.sim_net.unsubscribe(0x180 + 2)                  # axis2's TPDO1 no longer reaches... the bridge's side
-    b.net.unsubscribe(0x180 + 2)
+    b.net.unsubscribe(0x180 + 2)                      # axis2's TPDO1 no longer reaches the bridge
     b.drives.apply(np.zeros(3))
     assert [(t['axis'], t['code']) for t in b.drives.trips] == [(1, 'no_answer')]
+    start = time.monotonic()
+    for _ in range(5):
+        b.drives.apply(np.zeros(3))                   # the silent drive is not waited for again
+    assert time.monotonic() - start < 0.25 and len(b.drives.trips) == 1
     b.sim.nodes[2].nmt.stop_heartbeat()               # axis3 goes silent on the heartbeat
     start = time.monotonic()
     while (2, 'heartbeat_lost') not in [(t['axis'], t['code']) for t in b.drives.trips]:
@@ -192,7 +198,8 @@ def test_a_drive_that_stops_answering_trips_and_a_lost_heartbeat_trips(bus):
         b.drives.apply(np.zeros(3))                   # the samples go on, about one a millisecond
         time.sleep(0.001)
     assert time.monotonic() - start >= 0.04           # three periods of 20 ms from its last beat, at least
-    assert wait_until(lambda: b.sim.states[2] == 'QUICK STOP ACTIVE')     # the bridge quick-stopped it
+    b.drives.apply(np.zeros(3))                       # the quick stop reaches the drive with the next sample
+    assert b.sim.states[2] == 'QUICK STOP ACTIVE'     # the bridge quick-stopped it
 
 
 def test_a_drive_that_refuses_the_torque_mode_fails_the_configure_and_nothing_is_enabled(bus):
@@ -201,6 +208,15 @@ def test_a_drive_that_refuses_the_torque_mode_fails_the_configure_and_nothing_is
     with pytest.raises(DriveBridgeError, match=r'node 2: refused modes of operation 0x6060 := 10'):
         b.drives.configure()
     assert 'OPERATION ENABLED' not in b.sim.states and b.sim.syncs == 0
+
+
+def test_a_drive_that_will_not_enable_fails_the_configure_and_the_others_are_disabled_again(bus):
+    b = bus()
+    b.sim._on_controlword = lambda i, word, on=b.sim._on_controlword: None if i == 2 else on(i, word)
+    with pytest.raises(DriveBridgeError, match=r'CANopen node 3: not enabled'):
+        b.drives.configure()                          # nodes 1 and 2 were enabled before node 3 failed
+    assert wait_until(lambda: b.sim.states[:2] == ['SWITCH ON DISABLED'] * 2), b.sim.states
+    assert b.sim.syncs == 0 and b.sim.target == [0, 0, 0]
 
 
 def test_a_node_id_that_does_not_answer_is_named_and_nothing_moves(bus):
@@ -230,6 +246,13 @@ def test_malformed_and_unknown_frames_change_nothing(bus):
     sent = [struct.unpack('<i', node.data_store[obj.POSITION_ACTUAL][0])[0] for node in b.sim.nodes]
     assert b.drives.malformed_frames == 1 and b.drives.trips == [] and b.sim.syncs == 2
     assert y.tolist() == [s.position_m(c) for s, c in zip(b.drives.scaling, sent)] and y.min() > 0
+
+
+def test_the_bridges_drives_offer_what_the_drive_side_needs(bus):
+    from pmlsm_sim.drive_side.interface import Drives
+    drives = bus().drives
+    for name in {n for n in vars(Drives) if not n.startswith('_')} | set(Drives.__annotations__):
+        assert hasattr(drives, name), name
 
 
 def test_the_statusword_of_each_state_decodes_to_it():

@@ -35,6 +35,8 @@ import can
 import canopen
 import numpy as np
 from canopen.profiles.p402 import BaseNode402, State402
+from canopen.nmt import NmtError
+from canopen.sdo.exceptions import SdoError
 
 from pmlsm_msgs_py.core.errors import PmlsmError
 from pmlsm_sim.canopen import objects as obj
@@ -42,6 +44,8 @@ from pmlsm_sim.canopen import objects as obj
 __all__ = ['CanopenDrives', 'DriveBridgeError']
 
 _TPDO1 = struct.Struct('<ih')      # position actual (increments), torque actual (per mille)
+RECEIVE_CYCLE_S = 0.005            # the receive threads' poll while a reset speaks SDO, s
+MODE_SWITCH_S = 0.5                # the longest the bridge waits for 0x6061 to show the mode, s
 logger = logging.getLogger(__name__)
 
 
@@ -93,6 +97,7 @@ class CanopenDrives:
         self._counts = np.zeros(n, dtype=np.int64)
         self._torque = np.zeros(n, dtype=np.int64)
         self._answered = np.zeros(n, dtype=bool)
+        self._silent = np.zeros(n, dtype=bool)              # tripped no_answer / heartbeat_lost, until reset
         self._last_y: np.ndarray | None = None
         self._emcy: list[tuple[int, int]] = []              # (axis, code), taken by the next sample
         self._heartbeat_at = np.zeros(n)
@@ -101,23 +106,28 @@ class CanopenDrives:
 
     def configure(self) -> None:
         """Map, scale and enable every drive (see the module docstring); raise on the first
-        drive that cannot be, naming it, with none enabled."""
-        for i, node in enumerate(self.nodes):
-            self._configure_one(i, node)
-        for node in self.nodes:
-            node.nmt.state = 'OPERATIONAL'
-        for i, node in enumerate(self.nodes):
-            self._enable(i, node)
-        self.force_constant = np.array([s.force_constant_NpA for s in self.scaling])
-        self._read_sample_zero()
+        drive that cannot be, naming it, with none enabled (those enabled before it are
+        disabled again)."""
+        try:
+            for i, node in enumerate(self.nodes):
+                self._configure_one(i, node)
+            for node in self.nodes:
+                node.nmt.state = 'OPERATIONAL'
+            for i, node in enumerate(self.nodes):
+                self._enable(i, node)
+            self.force_constant = np.array([s.force_constant_NpA for s in self.scaling])
+            self._read_sample_zero()
+        except BaseException:
+            self.disable()
+            raise
         self._receive_threads(False)
 
     def _receive_threads(self, on: bool) -> None:
         """python-canopen's receive threads on (configure, resets: SDO waits for them) or off
         (the samples deliver their own frames)."""
         for net in (self.network, *self.peers):
-            if on and net.notifier is None:
-                net.notifier = can.Notifier(net.bus, net.listeners, net.NOTIFIER_CYCLE)
+            if on and net.notifier is None:        # a short cycle: stopping it waits one cycle at most
+                net.notifier = can.Notifier(net.bus, net.listeners, RECEIVE_CYCLE_S)
             elif not on and net.notifier is not None:
                 net.notifier.stop(net.NOTIFIER_SHUTDOWN_TIMEOUT)
                 net.notifier = None
@@ -147,6 +157,12 @@ class CanopenDrives:
 
     def _configure_one(self, i: int, node: BaseNode402) -> None:
         try:
+            self._configure_objects(i, node)
+        except (SdoError, NmtError) as exc:
+            raise DriveBridgeError(f'CANopen node {node.id}: configure failed ({type(exc).__name__}: {exc})') from None
+
+    def _configure_objects(self, i: int, node: BaseNode402) -> None:
+        try:
             device_type = node.sdo[obj.DEVICE_TYPE].raw
         except (canopen.SdoCommunicationError, canopen.SdoAbortedError) as exc:
             raise DriveBridgeError(f'CANopen node {node.id}: no answer to an SDO read of 0x1000 ({exc}); check '
@@ -170,7 +186,11 @@ class CanopenDrives:
             raise DriveBridgeError(f'CANopen node {node.id}: refused modes of operation 0x6060 := {obj.CST_MODE} '
                                    f'(cyclic synchronous torque): {exc}') from None
         node.rpdo[2][obj.MODES_OF_OPERATION].raw = obj.CST_MODE   # sent with every controlword
-        mode = node.sdo[obj.MODES_DISPLAY].raw
+        node.sdo[obj.TARGET_TORQUE].raw = 0          # no torque of an earlier run waits for the enable
+        node.rpdo[1][0].raw = 0
+        deadline = time.monotonic() + MODE_SWITCH_S  # a drive switches modes in its own time
+        while (mode := node.sdo[obj.MODES_DISPLAY].raw) != obj.CST_MODE and time.monotonic() < deadline:
+            time.sleep(0.01)
         if mode != obj.CST_MODE:
             raise DriveBridgeError(f'CANopen node {node.id}: modes of operation display 0x6061 = {mode} after '
                                    f'0x6060 := {obj.CST_MODE} (cyclic synchronous torque): the drive refused the mode')
@@ -194,10 +214,10 @@ class CanopenDrives:
     def _enable(self, i: int, node: BaseNode402) -> None:
         """Shutdown, switch on, enable operation: python-canopen's state machine."""
         try:
-            if node.state == 'FAULT':
-                node.reset_from_fault()
+            # From FAULT python-canopen's path is fault reset (a rising edge of bit 7) first:
+            # no reset_from_fault, whose wait takes its whole 0.4 s time-out.
             node.state = 'OPERATION ENABLED'
-        except (RuntimeError, ValueError) as exc:
+        except (RuntimeError, ValueError, SdoError) as exc:
             raise DriveBridgeError(f'CANopen node {node.id}: not enabled ({exc}; statusword '
                                    f'0x{node.statusword:04X}, state {node.state})') from None
         self._heartbeat_at[i] = time.monotonic()
@@ -248,7 +268,7 @@ class CanopenDrives:
             while self._deliver(peer, 0.0):
                 pass
         deadline = time.monotonic() + self.answer_timeout_s
-        while not self._answered.all():
+        while not (self._answered | self._silent).all():      # a silent drive tripped: not waited for
             left = deadline - time.monotonic()
             if left <= 0 or not self._deliver(self.network, left):
                 break
@@ -269,11 +289,16 @@ class CanopenDrives:
             if self.faulted[i]:
                 continue
             if not answered[i]:
+                self._silent[i] = True
                 self._trip(i, 'no_answer', f'node {node.id}: no TPDO1 within {self.answer_timeout_s * 1e3:.0f} ms '
                            'of the SYNC')
             elif node.state == 'FAULT':
                 self._trip(i, 'drive_fault', f'node {node.id}: statusword 0x{node.statusword:04X} (FAULT)')
+            elif node.state != 'OPERATION ENABLED':      # STO, undervoltage, its own quick stop, ...
+                self._trip(i, 'drive_disabled', f'node {node.id}: statusword 0x{node.statusword:04X} '
+                           f'({node.state}) while the bridge had it enabled')
             elif self.heartbeat_ms and now - self._heartbeat_at[i] > 3 * self.heartbeat_ms / 1e3:
+                self._silent[i] = True
                 self._trip(i, 'heartbeat_lost', f'node {node.id}: no heartbeat for '
                            f'{(now - self._heartbeat_at[i]) * 1e3:.0f} ms')
 
@@ -310,6 +335,7 @@ class CanopenDrives:
             for i in np.flatnonzero(cleared):
                 self._enable(i, self.nodes[i])
         self.faulted &= ~cleared
+        self._silent &= ~cleared
         return cleared
 
     def bring_to_rest(self, max_s: float = 5.0) -> dict[str, Any]:
@@ -332,7 +358,14 @@ class CanopenDrives:
                 'all_at_rest': not bool(np.abs(self.velocity_mps).any())}
 
     def disable(self) -> None:
-        """Disable voltage on every drive (the end of a run) and stop their PDOs (NMT pre-operational)."""
+        """Zero target torque, disable voltage and NMT pre-operational on every drive (the end
+        of a run, a failed configure): each drive in turn, whatever the others answer."""
         for node in self.nodes:
-            node.controlword = State402.CW_DISABLE_VOLTAGE
-            node.nmt.state = 'PRE-OPERATIONAL'
+            try:
+                if 0x6071 in node.rpdo_pointers:
+                    node.rpdo[1][0].raw = 0
+                    node.rpdo[1].transmit()
+                node.controlword = State402.CW_DISABLE_VOLTAGE
+                node.nmt.state = 'PRE-OPERATIONAL'
+            except (SdoError, can.CanError, RuntimeError) as exc:
+                logger.error('node %d: not disabled: %s', node.id, exc)

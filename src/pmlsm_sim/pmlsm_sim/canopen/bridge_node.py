@@ -9,6 +9,8 @@ puts simulated CiA 402 drives of the scenario's cabinet (:mod:`pmlsm_sim.canopen
 on python-can's virtual bus in this process; ``drives:=canopen`` speaks to the drives on
 ``can_interface`` / ``can_channel`` (``node_ids`` in the axes order).
 
+Real drives need ``mode:=realtime`` (they hold their torque between SYNCs). The
+``quick_stop.*`` parameters are the simulated drives' ramp; a real drive stops on its own.
 Not safety-rated: STO and the hardware enable stay outside the bridge.
 """
 from __future__ import annotations
@@ -29,6 +31,7 @@ from pmlsm_sim.canopen.params import BridgeParams, check_node_ids
 from pmlsm_sim.canopen.simulated import SimulatedCanopenCabinet
 from pmlsm_sim.drive_side.interface import Drives
 from pmlsm_sim.drive_side.node import DriveSideNode
+from pmlsm_sim.errors import SimConfigError
 from pmlsm_sim.sim_node import declare_cabinet
 
 __all__ = ['DriveBridgeNode', 'main']
@@ -40,6 +43,7 @@ class DriveBridgeNode(DriveSideNode):
     def __init__(self, node_name: str = 'sim', **node_kwargs) -> None:
         self.networks: list[canopen.Network] = []
         self.sim_cabinet: SimulatedCanopenCabinet | None = None
+        self.disabled = False
         super().__init__(node_name, **node_kwargs)
 
     def build_drives(self, quick_stop: QuickStopConfig) -> tuple[list[str], Drives, np.ndarray]:
@@ -47,6 +51,11 @@ class DriveBridgeNode(DriveSideNode):
         the virtual bus; then every drive configured and enabled."""
         own = {name: declare_field(self, BridgeParams, name) for name in specs(BridgeParams)}
         simulated = own['drives'] == 'canopen-sim'
+        if not simulated and self.mode != 'realtime':
+            # A drive in cyclic synchronous torque mode holds its torque between SYNCs: the
+            # bus must be clocked at T_s, which lockstep (SYNC at the graph's pace) does not do.
+            raise SimConfigError(f"drives = 'canopen' needs mode = 'realtime' (got {self.mode!r}): real drives "
+                                 'hold their torque between SYNCs, which only real time sends every T_s')
         if simulated:
             self.cabinet = declare_cabinet(self)
             axes = list(self.cabinet.axes)
@@ -64,7 +73,11 @@ class DriveBridgeNode(DriveSideNode):
         network = self._network('virtual' if simulated else own['can_interface'], channel, own['bitrate'])
         self.bridge = CanopenDrives(network, ids, self.sample_time_s, own['answer_timeout_s'], own['heartbeat_ms'],
                                     peers=[self.sim_cabinet.network] if self.sim_cabinet is not None else [])
-        self.bridge.configure()
+        try:
+            self.bridge.configure()
+        except BaseException:
+            self.disabled = True           # the configure disabled what it had enabled
+            raise
         peak = np.array(self.bridge.peak_current_A)
         self.get_logger().info(f'{len(ids)} CiA 402 drives enabled (node ids {ids}, '
                                f'{"simulated, virtual bus" if simulated else own["can_interface"]} {channel})')
@@ -98,7 +111,9 @@ class DriveBridgeNode(DriveSideNode):
         return arrays
 
     def drive_figures(self) -> dict[str, object]:
-        doc: dict[str, object] = {'bus': {'syncs': self.bridge.syncs, 'node_ids': self.bridge.node_ids}}
+        doc: dict[str, object] = {'bus': {'syncs': self.bridge.syncs, 'node_ids': self.bridge.node_ids,
+                                          'malformed_frames': self.bridge.malformed_frames,
+                                          'undecodable_frames': self.bridge.undecodable_frames}}
         if self.sim_cabinet is not None:
             doc['simulated_drives'] = self.sim_cabinet.figures()
         return doc
@@ -106,16 +121,22 @@ class DriveBridgeNode(DriveSideNode):
     def finish(self) -> None:
         """The end of the run: the outputs, then every drive's voltage off (NMT pre-operational)."""
         super().finish()
-        self.bridge.disable()
+        self._disable()
 
     def on_exit(self) -> None:
-        """SIGINT/SIGTERM: every axis brought to rest on the drives' quick stop, then voltage off."""
-        stopping = self.started and not self.finished
+        """SIGINT/SIGTERM: every axis brought to rest on the drives' quick stop, then voltage off
+        (also when the run never started: the drives were enabled at configure)."""
         super().on_exit()
-        if stopping:
-            self.bridge.disable()
+        self._disable()
+
+    def _disable(self) -> None:
+        bridge = getattr(self, 'bridge', None)     # none: the configure failed before (it disabled them)
+        if bridge is not None and not self.disabled:
+            self.disabled = True
+            bridge.disable()
 
     def destroy_node(self) -> None:
+        self._disable()
         for network in self.networks:
             network.disconnect()
         self.networks = []

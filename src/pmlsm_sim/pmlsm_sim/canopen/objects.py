@@ -14,9 +14,10 @@ The process data, mapped by the bridge by SDO at configure (:data:`PDO_MAPS`):
 * TPDO2, on change and every 10 ms (event timer): statusword 0x6041, modes of operation
   display 0x6061.
 
-The statusword travels on change, so the power state machine's handshake at configure needs
-no SYNC (python-canopen's ``BaseNode402`` reads it by SDO when its TPDO is not periodic) and
-the drives' motion clock ticks only when the bridge sends SYNC.
+The statusword travels on change and every 10 ms, so the power state machine's handshake at
+configure needs no SYNC (python-canopen's ``BaseNode402`` waits for the next TPDO2, which it
+takes for periodic once two have come, at most 10 ms) and the drives' motion clock ticks
+only when the bridge sends SYNC.
 
 Units: target and actual torque in per mille of the motor's rated torque 0x6076, which for
 a linear motor is its rated force in mN; position in encoder increments, each

@@ -54,7 +54,7 @@ def statusword_of(state: str) -> int:
 def _command(controlword: int) -> str:
     """The device command a controlword gives (CiA 402, table of device control commands)."""
     if controlword & 0x0080:
-        return 'fault reset'
+        return 'fault reset'            # acted on at its rising edge (the caller keeps the last word)
     if controlword & 0x0002 == 0:
         return 'disable voltage'
     if controlword & 0x0004 == 0:
@@ -68,7 +68,7 @@ def _command(controlword: int) -> str:
 _NEXT = {
     ('SWITCH ON DISABLED', 'shutdown'): 'READY TO SWITCH ON',
     ('READY TO SWITCH ON', 'switch on'): 'SWITCHED ON',
-    ('READY TO SWITCH ON', 'enable operation'): 'SWITCHED ON',       # 3, then 4 with the next word
+    ('READY TO SWITCH ON', 'enable operation'): 'OPERATION ENABLED',  # 3 and 4 at once
     ('SWITCHED ON', 'enable operation'): 'OPERATION ENABLED',
     ('OPERATION ENABLED', 'switch on'): 'SWITCHED ON',
     ('OPERATION ENABLED', 'shutdown'): 'READY TO SWITCH ON',
@@ -101,6 +101,7 @@ class SimulatedCanopenCabinet:
         self.supported = list(supported_modes or [1 << (obj.CST_MODE - 1)] * n)
         self.mode = [0] * n
         self.target = [0] * n                      # target torque from the last RPDO1, per mille
+        self.last_controlword = [0] * n
         self.emcy_sent: list[tuple[int, int]] = []      # (axis, code)
         self.syncs = 0
         self._lock = threading.Lock()
@@ -180,8 +181,10 @@ class SimulatedCanopenCabinet:
     def _on_controlword(self, i: int, controlword: int) -> None:
         with self._lock:
             state, command = self.states[i], _command(controlword)
+            rising = bool(controlword & 0x0080) and not self.last_controlword[i] & 0x0080
+            self.last_controlword[i] = controlword
             if state == 'FAULT':
-                if command == 'fault reset':
+                if command == 'fault reset' and rising:
                     self.drives.reset_faults(self._mask(i))
                     self.nodes[i].data_store.setdefault(obj.ERROR_CODE, {})[0] = struct.pack('<H', 0)
                     self._set_state(i, 'SWITCH ON DISABLED')

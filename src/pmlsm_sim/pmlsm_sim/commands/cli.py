@@ -214,6 +214,10 @@ def _drive_options(args: argparse.Namespace) -> dict | None:
     if args.drives == 'canopen' and not all(bus.values()):
         print('pmlsm launch: --drives canopen needs --can-interface and --can-channel', file=sys.stderr)
         raise SystemExit(2)
+    if args.drives == 'canopen' and args.mode != 'realtime':
+        print('pmlsm launch: --drives canopen needs --mode realtime (real drives hold their torque between '
+              'SYNCs, which only real time sends every sample time)', file=sys.stderr)
+        raise SystemExit(2)
     return {'drives': args.drives, **{k: v for k, v in bus.items() if v},
             **({'node_ids': list(args.node_ids)} if args.node_ids else {})}
 

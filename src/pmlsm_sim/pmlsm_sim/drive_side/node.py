@@ -6,11 +6,10 @@ one current command per axis on /pmlsm/<axis>/current_command.
 
 * lockstep (default): sample k is published only after every axis has answered sample
   k-1; the run is deterministic.
-* realtime: a wall-clock timer steps the drives at 1/T_s; each drive holds the newest valid
-  command it has (one that arrives a few samples late still replaces an older one), for at
-  most ``hold_samples`` samples, then applies zero current (coasts). A command that has not
-  arrived for the sample being stepped is a deadline miss; latency from publishing a state
-  to receiving its command is recorded.
+* realtime: a wall-clock timer steps the drives at 1/T_s; each drive holds its newest valid
+  command (a late one still replaces an older one) for at most ``hold_samples`` samples, then
+  applies zero current. A command missing for the sample stepped is a deadline miss; the
+  latency from a state to its command is recorded.
 
 Nothing moves before every axis, the identifier and the coordinator are matched. Which
 command a drive applies is the graph's sample protocol (its command arbiter,
@@ -52,6 +51,7 @@ from std_srvs.srv import Trigger
 
 from pmlsm_msgs_py.contract import topics
 from pmlsm_msgs_py.contract.views import ContractError, CurrentCommand, DriveState, FaultReport, ns_to_stamp
+from pmlsm_msgs_py.core.errors import PmlsmError
 from pmlsm_msgs_py.core.graph_params import GraphParams, GraphParamsError
 from pmlsm_msgs_py.core.protocol import (DUPLICATE, FOREIGN, FUTURE, STALE, START_GRACE_SAMPLES, CommandArbiter,
                                          lockstep_wait, run_refusal)
@@ -218,10 +218,8 @@ class DriveSideNode(GraphNode):
             self.start_timer = self.create_timer(0.01, self.on_start_check)
 
     def deactivate_refusal(self) -> str:
-        if self.started and not self.finished:
-            return ('motion has started: stop the run by SIGINT (the drives quick-stop every axis to rest) or let '
-                    'it end')
-        return ''
+        return ('motion has started: stop the run by SIGINT (the drives quick-stop every axis) or let it end'
+                if self.started and not self.finished else '')
 
     def on_start_check(self) -> None:
         """Start once every node is matched; give up after start_timeout_s."""
@@ -343,9 +341,8 @@ class DriveSideNode(GraphNode):
             return
         self.slowest_publish = (k, took_s)
         if took_s > SLOW_PUBLISH_S:
-            self.get_logger().warning(f'publishing the drive state of sample {k} took {took_s:.3f} s '
-                                      '(the write was held in DDS: a reader that takes it through shared memory, '
-                                      'and whose process died, can hold it; see pmlsm_msgs_py.core.dds_profiles)')
+            self.get_logger().warning(f'publishing the drive state of sample {k} took {took_s:.3f} s (held in DDS: '
+                                      'a dead reader through shared memory can; pmlsm_msgs_py.core.dds_profiles)')
 
     def match_needs(self) -> list[MatchNeed]:
         n = len(self.names)     # the state's readers: every axis, the identifier, the coordinator
@@ -497,7 +494,11 @@ class DriveSideNode(GraphNode):
             response.success = False
             response.message = f'not reset: {self.writers.describe()} (still there)'
             return response
-        cleared = self.drives.reset_faults()
+        try:
+            cleared = self.drives.reset_faults()
+        except PmlsmError as exc:          # a drive that will not be enabled again: said, the run goes on
+            response.success, response.message = False, f'not reset: {exc}'
+            return response
         names = self.fault_log.clear(cleared)
         self.commands.reset(cleared, self.sample)     # the watchdog starts afresh
         response.success = True
