@@ -33,9 +33,10 @@ def wait_until(condition, timeout_s: float = 2.0) -> bool:
     return True
 
 
-def cabinet(n_samples: int = 400):
+def cabinet():
+    """The cabinet a sim node has with no parameters (the paper's three motors)."""
     values = {name: default for name, (default, _) in declarations(AXES).items()}
-    return cabinet_from(AXES, values), values
+    return cabinet_from(AXES, values)
 
 
 class Bus:
@@ -44,7 +45,7 @@ class Bus:
     def __init__(self, n_samples: int = 400, node_ids=(1, 2, 3), bridge_ids=None, heartbeat_ms: int = 0,
                  **sim_kwargs) -> None:
         self.channel = f'pmlsm-test-{next(_channels)}-{time.monotonic_ns()}'
-        cab, _ = cabinet()
+        cab = cabinet()
         self.plant = cab.drives(n_samples, 1e-3)
         self.reference = cab.drives(n_samples, 1e-3)      # the plant stepped directly, for comparison
         self.rated = [m.peak_force_N / 3 for m in cab.motors]

@@ -95,6 +95,8 @@ class CanopenDrives:
         self.malformed_frames = 0          # TPDO1 frames of another length than the mapping's
         self.undecodable_frames = 0        # frames a callback could not decode (logged, else ignored)
         self._counts = np.zeros(n, dtype=np.int64)
+        self._increment_m = np.zeros(n)
+        self._rated_N = np.ones(n)
         self._torque = np.zeros(n, dtype=np.int64)
         self._answered = np.zeros(n, dtype=bool)
         self._silent = np.zeros(n, dtype=bool)              # tripped no_answer / heartbeat_lost, until reset
@@ -116,6 +118,9 @@ class CanopenDrives:
             for i, node in enumerate(self.nodes):
                 self._enable(i, node)
             self.force_constant = np.array([s.force_constant_NpA for s in self.scaling])
+            # DriveScaling's conversions as arrays, in its order of operations (the same bits)
+            self._increment_m = np.array([s.increment_m for s in self.scaling])
+            self._rated_N = np.array([s.rated_force_N for s in self.scaling])
             self._read_sample_zero()
         except BaseException:
             self.disable()
@@ -247,7 +252,7 @@ class CanopenDrives:
 
     def measure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The current sample's encoder positions (m), velocities (m/s) and held thrust (N)."""
-        y = np.array([s.position_m(int(c)) for s, c in zip(self.scaling, self._counts)])
+        y = self._counts * self._increment_m                      # DriveScaling.position_m
         self.velocity_mps = (np.zeros(self.n_axes) if self._last_y is None
                              else (y - self._last_y) / self.sample_time_s)
         self._last_y = y
@@ -275,7 +280,7 @@ class CanopenDrives:
         while self._deliver(self.network, 0.0):    # the rest the bus holds: EMCY, heartbeats, statuswords
             pass
         answered = self._answered.copy()
-        self.applied_iq_A = np.array([s.current_A(int(t)) for s, t in zip(self.scaling, self._torque)])
+        self.applied_iq_A = self._torque * self._rated_N / 1000.0 / self.force_constant   # DriveScaling.current_A
         self.sample += 1
         self._watch(answered)
 
