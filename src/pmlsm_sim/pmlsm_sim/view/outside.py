@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -81,8 +82,14 @@ def main(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, rate_hz: float = DE
     try:
         while rclpy.ok() and (end is None or time.monotonic() < end):
             executor.spin_once(timeout_sec=0.1)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:               # noqa: BLE001 - re-raised unless the context was shut down
+        # Ctrl-C inside spin_once: rclpy's handler shut the context down while the executor
+        # was making its wait's timer (RCLError "the given context is not valid"; a fresh
+        # clone's make test saw it once): a stop, not an error. Anything else still raises.
+        if rclpy.ok():
+            raise
     finally:
         stop.set()
         streamed = sum(bridge.logged.values())
